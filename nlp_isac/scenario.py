@@ -1,0 +1,231 @@
+"""The `Scenario`: geometry, radio and flight parameters of one design problem.
+
+A frozen dataclass with SI units in the field names, validated on construction. Solver options
+are kept out of it (they are passed to the solvers). The defaults are the paper's simulation
+settings; `data/paper_default.toml` holds the same values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from nlp_isac.errors import ScenarioError
+
+Point = tuple[float, float]
+
+_POINT_FIELDS = ("start_m", "end_m", "user_m", "target_m", "eavesdropper_m")
+_INT_FIELDS = ("slots", "antennas")
+_POSITIVE_FIELDS = ("altitude_m", "duration_s", "v_max_m_s", "p_max_w", "gamma_t", "gamma_e")
+_FLOAT_FIELDS = _POSITIVE_FIELDS + ("beta0_db", "noise_dbm")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One secure UAV-ISAC design problem (the paper's system model, Section II).
+
+    Parameters
+    ----------
+    start_m, end_m : (float, float)
+        Horizontal start and end points rho_I, rho_F of the UAV, metres (eq. (1)).
+    user_m, target_m, eavesdropper_m : (float, float)
+        Horizontal positions s_u, s_t, s_e of the ground nodes, metres.
+    altitude_m : float
+        Flight altitude D, metres.
+    duration_s : float
+        Service duration T, seconds; the slot length is ``t_s = T / N``.
+    slots : int
+        Number of slots N (at least 2).
+    v_max_m_s : float
+        Maximum speed, m/s; the per-slot displacement bound is ``V_max = v_max t_s`` (eq. (2)).
+    antennas : int
+        Number M of antennas of the vertical half-wavelength ULA.
+    p_max_w : float
+        Per-slot transmit power budget P_max, watts (eq. (13e)).
+    beta0_db : float
+        Channel power gain at 1 m, dB. The paper prints "-30 dBm"; its published SINRs only
+        fit -60 dB (linear 1e-6), the default here.
+    noise_dbm : float
+        Receiver noise power sigma^2, dBm.
+    gamma_t, gamma_e : float
+        Beampattern thresholds Gamma_t, Gamma_e (watts per square metre of distance):
+        target floor ``zeta_t >= Gamma_t d_t^2`` (13c), eavesdropper cap
+        ``zeta_e <= Gamma_e d_e^2`` (13d).
+    """
+
+    start_m: Point = (300.0, 400.0)
+    end_m: Point = (300.0, 600.0)
+    user_m: Point = (250.0, 520.0)
+    target_m: Point = (250.0, 480.0)
+    eavesdropper_m: Point = (350.0, 500.0)
+    altitude_m: float = 200.0
+    duration_s: float = 12.0
+    slots: int = 24
+    v_max_m_s: float = 25.0
+    antennas: int = 4
+    p_max_w: float = 1.0
+    beta0_db: float = -60.0
+    noise_dbm: float = -90.0
+    gamma_t: float = 1e-6
+    gamma_e: float = 1e-6
+
+    def __post_init__(self) -> None:
+        for name in _POINT_FIELDS:
+            object.__setattr__(self, name, _as_point(name, getattr(self, name)))
+        for name in _INT_FIELDS:
+            object.__setattr__(self, name, _as_int(name, getattr(self, name)))
+        for name in _FLOAT_FIELDS:
+            object.__setattr__(self, name, _as_float(name, getattr(self, name)))
+        if self.slots < 2:
+            raise ScenarioError("slots", f"is {self.slots}", "use at least 2 slots")
+        if self.antennas < 1:
+            raise ScenarioError("antennas", f"is {self.antennas}", "use at least 1 antenna")
+        for name in _POSITIVE_FIELDS:
+            if not getattr(self, name) > 0.0:
+                raise ScenarioError(name, f"is {getattr(self, name)!r}", "it must be positive")
+        straight = math.dist(self.start_m, self.end_m)
+        reach = self.max_path_m
+        if straight > reach * (1.0 + 1e-12):
+            raise ScenarioError(
+                "end_m",
+                f"is {straight:.2f} m from start_m but at most (N-1)*v_max*t_s = {reach:.2f} m "
+                "can be flown",
+                "move end_m closer, or raise v_max_m_s, duration_s or slots",
+            )
+
+    # ----------------------------------------------------------------- derived quantities
+    @property
+    def slot_s(self) -> float:
+        """Slot length t_s = T / N, seconds."""
+        return self.duration_s / self.slots
+
+    @property
+    def v_step_m(self) -> float:
+        """Maximum displacement per slot V_max = v_max t_s, metres (eq. (2))."""
+        return self.v_max_m_s * self.slot_s
+
+    @property
+    def max_path_m(self) -> float:
+        """Longest flyable path (N - 1) V_max, metres."""
+        return (self.slots - 1) * self.v_step_m
+
+    @property
+    def beta0(self) -> float:
+        """Reference channel power gain beta_0, linear."""
+        return 10.0 ** (self.beta0_db / 10.0)
+
+    @property
+    def noise_w(self) -> float:
+        """Noise power sigma^2, watts."""
+        return 10.0 ** ((self.noise_dbm - 30.0) / 10.0)
+
+    # ----------------------------------------------------------------- conversion
+    def replace(self, **changes: Any) -> Scenario:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario as plain TOML-ready values (points as lists)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    def to_toml(self) -> str:
+        """The full scenario as TOML text (every field, `repr`-exact floats)."""
+        lines = []
+        for key, value in self.to_dict().items():
+            if isinstance(value, list):
+                lines.append(f"{key} = [{_toml_float(value[0])}, {_toml_float(value[1])}]")
+            elif isinstance(value, int):
+                lines.append(f"{key} = {value}")
+            else:
+                lines.append(f"{key} = {_toml_float(value)}")
+        return "\n".join(lines) + "\n"
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """The TOML keys a scenario file may contain."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "scenario") -> Scenario:
+        """Build a scenario from a mapping; missing keys take the paper's values.
+
+        Raises
+        ------
+        ScenarioError
+            For an unknown key (with the closest valid key as a hint) or a bad value.
+        """
+        known = cls.field_names()
+        for key in data:
+            if key not in known:
+                raise ScenarioError(key, f"unknown key in {source}", _suggest(key, known))
+        return cls(**dict(data))
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Scenario:
+        """Load a scenario TOML file (keys as in `data/paper_default.toml`)."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ScenarioError("--scenario", f"cannot read {path}: {exc.strerror}") from exc
+        return cls.from_toml_text(text, source=str(path))
+
+    @classmethod
+    def from_toml_text(cls, text: str, source: str = "scenario") -> Scenario:
+        """Parse scenario TOML text."""
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(source, f"is not valid TOML: {exc}") from exc
+        return cls.from_dict(data, source=source)
+
+
+def paper_scenario() -> Scenario:
+    """The paper's simulation scenario (all defaults)."""
+    return Scenario()
+
+
+# --------------------------------------------------------------------- helpers
+def _toml_float(x: float) -> str:
+    text = repr(float(x))
+    return text if ("e" in text or "." in text or "inf" in text or "nan" in text) else text + ".0"
+
+
+def _suggest(key: str, known: tuple[str, ...]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+    hint = f"did you mean '{close[0]}'? " if close else ""
+    return hint + "valid keys: " + ", ".join(known)
+
+
+def _as_float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(name, f"must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ScenarioError(name, f"must be finite, got {value!r}")
+    return value
+
+
+def _as_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(name, f"must be an integer, got {type(value).__name__} {value!r}")
+    if isinstance(value, float) and not value.is_integer():
+        raise ScenarioError(name, f"must be an integer, got {value!r}")
+    return int(value)
+
+
+def _as_point(name: str, value: Any) -> Point:
+    if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ScenarioError(name, f"must be a point [x, y] in metres, got {value!r}")
+    return (_as_float(name, value[0]), _as_float(name, value[1]))
