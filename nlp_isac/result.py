@@ -79,7 +79,8 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     rho = np.asarray(rho)
     b = np.asarray(b)
     A = np.asarray(A)
-    shapes = {"trajectory": (rho.shape, (N, 2)), "b": (b.shape, (N, M)), "A_s": (A.shape, (N, M, M))}
+    shapes = {"trajectory": (rho.shape, (N, 2)), "b": (b.shape, (N, M)),
+              "A_s": (A.shape, (N, M, M))}
     bad = [f"{k} has shape {s}, expected {e}" for k, (s, e) in shapes.items() if s != e]
     if bad:
         return Verification(False, tuple(bad), float("nan"), np.full(N, np.nan), {})

@@ -1,0 +1,210 @@
+"""Alternating optimization (the paper's Section III): beamforming step, trajectory step, repeat.
+
+Every iterate is feasible: the beamforming step returns its best verified point and the
+trajectory step only accepts steps that keep the true constraints, so the objective after each
+outer iteration is the verified average secrecy rate, and it never decreases.
+
+Initial trajectory (left open by the paper): the best, after one beamforming step, of the
+candidates of `nlp_isac.initial.initial_candidates` (a dynamic-programming path over a proxy
+secrecy map, and the straight line when feasible); or the point of a verified warm start.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from nlp_isac import initial, model
+from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
+from nlp_isac.result import Result, Status, verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.trajectory import TrajectoryResult, optimize_trajectory_sca
+
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "max_outer": 30,        # outer AO iterations
+    "tolerance": 5e-4,      # stop when an outer iteration gains less (relative)
+    "time_limit_s": None,   # wall-clock budget of the AO loop
+}
+
+Progress = Callable[[dict[str, Any]], None]
+TrajectoryStep = Callable[..., TrajectoryResult]
+
+
+def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    return (np.zeros((sc.slots, sc.antennas), complex),
+            np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
+
+
+def mrt_design(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """MRT baseline design at trajectory rho (see `nlp_isac.initial.mrt_design`)."""
+    b, A, _ = initial.mrt_design(sc, model.links(sc, rho))
+    return b, A
+
+
+def mrt_acceptor(sc: Scenario, tol: float) -> Callable[[np.ndarray], tuple[float, bool]]:
+    """Judge a trajectory with the MRT beam following it (target floor (13c), speed (2))."""
+
+    def accept(rho: np.ndarray) -> tuple[float, bool]:
+        b, A = mrt_design(sc, rho)
+        mg = model.margins(sc, rho, b, A)
+        ok = mg.target.min() >= -tol and mg.speed.min() >= -tol and mg.eavesdropper.min() >= -tol
+        return model.average_secrecy_rate(sc, rho, b, A), bool(ok)
+
+    return accept
+
+
+def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_trajectory: bool,
+                             beam: str, scheme: str, method: str = "ao",
+                             trajectory_step: TrajectoryStep = optimize_trajectory_sca,
+                             options: dict[str, Any] | None = None,
+                             warm_start: Result | None = None,
+                             progress: Progress | None = None) -> Result:
+    """Run the AO of the paper for one scheme.
+
+    Parameters
+    ----------
+    sensing_security : bool
+        Keep the eavesdropper cap (13d).
+    fixed_trajectory : bool
+        Straight flight: only the beamforming step runs.
+    beam : {"optimized", "mrt"}
+        "optimized": SDR+SCA beamforming; "mrt": the MRT baseline beam, which follows rho.
+    trajectory_step : callable
+        `optimize_trajectory_sca` (the paper) or the IPOPT step (same signature).
+    options : dict, optional
+        Nested: ``{"ao": {...}, "beamforming": {...}, "trajectory": {...}}``; see the
+        ``DEFAULT_OPTIONS`` of each module.
+    warm_start : Result, optional
+        A verified design to start from (e.g. the proposed design for the relaxation without
+        sensing security).
+
+    Returns
+    -------
+    Result
+        Unverified (the caller runs `nlp_isac.result.finalize`), holding the best verified
+        iterate, with the objective after every outer iteration.
+    """
+    options = options or {}
+    ao = {**DEFAULT_OPTIONS, **options.get("ao", {})}
+    bf_opts = options.get("beamforming", {})
+    tr_opts = options.get("trajectory", {})
+    t0 = time.perf_counter()
+    t_bf = t_tr = 0.0
+    it_bf = it_tr = 0
+    stats: dict[str, Any] = {}
+    history: list[dict[str, Any]] = []
+
+    def beams(rho: np.ndarray, init: tuple[np.ndarray, np.ndarray] | None) -> BeamformingResult:
+        nonlocal t_bf, it_bf
+        if beam == "mrt":
+            b, A = mrt_design(sc, rho)
+            f = model.average_secrecy_rate(sc, rho, b, A)
+            ok = verify(sc, rho, b, A, sensing_security=sensing_security).ok
+            return BeamformingResult(b, A, f, ok, Status.CONVERGED, 0, [f])
+        r = optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
+                                 options=bf_opts)
+        t_bf += r.time_s
+        it_bf += r.iterations
+        return r
+
+    # ---- starting point
+    start: tuple[np.ndarray, BeamformingResult] | None = None
+    if warm_start is not None and warm_start.trajectory_m.shape == (sc.slots, 2):
+        v = verify(sc, warm_start.trajectory_m, warm_start.b, warm_start.A_s,
+                   sensing_security=sensing_security)
+        if v.ok and (not fixed_trajectory or np.allclose(warm_start.trajectory_m,
+                                                         model.straight_trajectory(sc))):
+            rho = np.array(warm_start.trajectory_m, dtype=float)
+            start = (rho, beams(rho, (warm_start.b, warm_start.A_s)))
+            stats["initial_trajectory"] = f"warm start ({warm_start.scheme}/{warm_start.method})"
+    if start is None:
+        if fixed_trajectory:
+            candidates = {"straight": model.straight_trajectory(sc)}
+        else:
+            candidates = initial.initial_candidates(sc, sensing_security=sensing_security,
+                                                    beam=beam)
+        scores = {}
+        for name, rho in candidates.items():
+            r = beams(rho, None)
+            scores[name] = r.objective if r.feasible else float("-inf")
+            if r.feasible and (start is None or r.objective > start[1].objective):
+                start = (rho, r)
+                stats["initial_trajectory"] = name
+        stats["initial_candidates"] = scores
+    if start is None:
+        b, A = _zeros_like_design(sc)
+        rho = model.straight_trajectory(sc)
+        return Result(scheme, method, Status.INFEASIBLE, rho, b, A, np.zeros(0),
+                      {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
+                       "solver": _solver_name(beam, bf_opts, trajectory_step), **stats},
+                      message="no feasible starting design found")
+    rho, bf = start
+    b, A, f = bf.b, bf.A_s, bf.objective
+    objective_history = [f]
+    status = Status.ITERATION_LIMIT
+    message = ""
+    if progress:
+        progress({"event": "start", "scheme": scheme, "method": method, "objective": f,
+                  "initial": stats.get("initial_trajectory")})
+    if fixed_trajectory:
+        status, message = bf.status, bf.message or "beamforming step finished"
+    else:
+        accept = mrt_acceptor(sc, 1e-9) if beam == "mrt" else None
+        for k in range(1, int(ao["max_outer"]) + 1):
+            t_it = time.perf_counter()
+            tr = trajectory_step(sc, rho, b, A, sensing_security=sensing_security,
+                                 options=tr_opts, accept=accept)
+            t_tr += tr.time_s
+            it_tr += tr.iterations
+            rho_new = tr.trajectory_m
+            new = beams(rho_new, None if beam == "mrt" else (b, A))
+            gain = new.objective - f
+            if new.feasible and gain > 0.0:
+                rho, b, A, f = rho_new, new.b, new.A_s, new.objective
+            objective_history.append(f)
+            history.append({"iteration": k, "objective": f,
+                            "trajectory_objective": tr.objective,
+                            "trajectory_iterations": tr.iterations,
+                            "trajectory_status": str(tr.status),
+                            "beamforming_iterations": new.iterations,
+                            "beamforming_status": str(new.status),
+                            "time_s": time.perf_counter() - t_it})
+            if progress:
+                progress({"event": "outer", "scheme": scheme, "method": method, "iteration": k,
+                          "objective": f, "time_s": time.perf_counter() - t0})
+            if gain <= float(ao["tolerance"]) * max(1.0, abs(f)):
+                status, message = Status.CONVERGED, f"outer improvement {gain:.2e} below tolerance"
+                break
+            limit = ao["time_limit_s"]
+            if limit is not None and time.perf_counter() - t0 > float(limit):
+                status, message = Status.ITERATION_LIMIT, "time limit reached"
+                break
+        else:
+            message = "maximum number of outer iterations reached"
+    stats.update({
+        "solve_time_s": time.perf_counter() - t0,
+        "iterations": len(objective_history) - 1,
+        "solver": _solver_name(beam, bf_opts, trajectory_step, fixed_trajectory),
+        "beamforming_time_s": t_bf,
+        "trajectory_time_s": t_tr,
+        "beamforming_iterations": it_bf,
+        "trajectory_iterations": it_tr,
+    })
+    return Result(scheme, method, status, rho, b, A, np.asarray(objective_history), stats,
+                  message=message, history=history)
+
+
+def _solver_name(beam: str, bf_opts: dict[str, Any], step: TrajectoryStep,
+                 fixed: bool = False) -> str:
+    parts = []
+    if beam != "mrt":
+        parts.append(f"sdr-sca/cvxpy-{str(bf_opts.get('solver', 'clarabel')).lower()}")
+    else:
+        parts.append("mrt")
+    if not fixed:
+        parts.append("trust-region-sca/cvxpy" if step is optimize_trajectory_sca
+                     else getattr(step, "solver_name", step.__name__))
+    return " + ".join(parts)

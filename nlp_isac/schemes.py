@@ -1,0 +1,206 @@
+"""The paper's scheme and its three baselines, the method registry, and `solve`.
+
+Schemes (Section IV):
+
+``proposed``             (P1) as stated.
+``no_sensing_security``  (P1) without the eavesdropper beampattern cap (13d).
+``straight_flight``      uniform-speed straight line; beamforming by the SDR+SCA step.
+``mrt``                  MRT information beam ``sqrt(min(P_max, P_c)) g_u/||g_u||`` (P_c the
+                         largest power meeting (13d)), A_s = 0; trajectory by the trust-region
+                         SCA, alternating because the beam follows rho; (13c) stays a
+                         constraint.
+
+Methods are chosen by name (``ao`` here; the CasADi/IPOPT modes register themselves). Every
+result leaves `solve` verified by `nlp_isac.result.finalize`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from nlp_isac import initial, model
+from nlp_isac.ao import Progress, alternating_optimization
+from nlp_isac.errors import ScenarioError
+from nlp_isac.result import Result, Status, finalize
+from nlp_isac.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class SchemeSpec:
+    """What a scheme optimizes.
+
+    Attributes
+    ----------
+    name : str
+    sensing_security : bool
+        Keep the eavesdropper cap (13d).
+    fixed_trajectory : bool
+        Straight flight (no trajectory optimization).
+    beam : {"optimized", "mrt"}
+    """
+
+    name: str
+    sensing_security: bool
+    fixed_trajectory: bool
+    beam: str
+
+
+SCHEMES: dict[str, SchemeSpec] = {
+    "proposed": SchemeSpec("proposed", True, False, "optimized"),
+    "no_sensing_security": SchemeSpec("no_sensing_security", False, False, "optimized"),
+    "straight_flight": SchemeSpec("straight_flight", True, True, "optimized"),
+    "mrt": SchemeSpec("mrt", True, False, "mrt"),
+}
+
+Method = Callable[[Scenario, SchemeSpec, dict[str, Any], Result | None, Progress | None], Result]
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    fn: Method
+    schemes: tuple[str, ...]
+    description: str
+
+
+_METHODS: dict[str, MethodEntry] = {}
+
+#: Modules that register further methods when imported.
+_PLUGINS = ("nlp_isac.nlp_methods",)
+
+
+def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = ""
+                    ) -> None:
+    """Register a method under ``name`` for the given schemes."""
+    _METHODS[name] = MethodEntry(fn, tuple(schemes), description)
+
+
+def methods() -> dict[str, MethodEntry]:
+    """All registered methods (loading the optional ones on first use)."""
+    for mod in _PLUGINS:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+    return dict(_METHODS)
+
+
+def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Result | None,
+        progress: Progress | None) -> Result:
+    return alternating_optimization(sc, sensing_security=spec.sensing_security,
+                                    fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
+                                    scheme=spec.name, method="ao", options=options,
+                                    warm_start=warm_start, progress=progress)
+
+
+register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
+                "trajectory (cvxpy)")
+
+
+def scheme_spec(name: str) -> SchemeSpec:
+    """The `SchemeSpec` of ``name`` (a `ScenarioError` naming --schemes when unknown)."""
+    if name not in SCHEMES:
+        raise ScenarioError("--schemes", f"unknown scheme {name!r}",
+                            "choose from " + ", ".join(SCHEMES))
+    return SCHEMES[name]
+
+
+def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao") -> None:
+    """Validate scheme and method names and the thresholds of every scheme, before solving.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the field (``--schemes``, ``--methods``, ``gamma_t``/``gamma_e``) and the fix.
+    """
+    table = methods()
+    if method not in table:
+        raise ScenarioError("--methods", f"unknown method {method!r}",
+                            "choose from " + ", ".join(table))
+    for name in schemes:
+        spec = scheme_spec(name)
+        if name not in table[method].schemes:
+            raise ScenarioError("--methods", f"method {method!r} does not apply to {name!r}",
+                                "applies to " + ", ".join(table[method].schemes))
+        initial.check_thresholds(sc, sensing_security=spec.sensing_security, beam=spec.beam,
+                                 fixed_trajectory=spec.fixed_trajectory)
+
+
+def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
+          options: dict[str, Any] | None = None, warm_start: Result | None = None,
+          progress: Progress | None = None, check: bool = True) -> Result:
+    """Solve one scheme of a scenario with one method; the result is always verified.
+
+    Parameters
+    ----------
+    sc : Scenario
+    scheme : str
+        One of `SCHEMES`.
+    method : str
+        A registered method: ``"ao"``, ``"ao_ipopt"``, ``"joint_nlp"``, ...
+    options : dict, optional
+        Nested backend options, e.g. ``{"ao": {"max_outer": 10},
+        "beamforming": {"solver": "scs"}, "ipopt": {"max_iter": 500}}``.
+    warm_start : Result, optional
+        A verified design to start from.
+    progress : callable, optional
+        Called with a dict after each outer iteration.
+    check : bool
+        Run `check_inputs` first (raises `ScenarioError` on bad input).
+
+    Returns
+    -------
+    Result
+        ``verified`` tells whether the stored arrays pass the verifier; a solver failure
+        gives a status and the last verified point, never an exception.
+    """
+    spec = scheme_spec(scheme)
+    if check:
+        check_inputs(sc, [scheme], method)
+    entry = methods()[method]
+    t0 = time.perf_counter()
+    try:
+        result = entry.fn(sc, spec, dict(options or {}), warm_start, progress)
+    except (ScenarioError, KeyboardInterrupt):
+        raise
+    except Exception as exc:  # a backend crashed: report, keep the warm start if any
+        rho = model.straight_trajectory(sc)
+        b = np.zeros((sc.slots, sc.antennas), complex)
+        A = np.zeros((sc.slots, sc.antennas, sc.antennas), complex)
+        if warm_start is not None:
+            rho, b, A = warm_start.trajectory_m, warm_start.b, warm_start.A_s
+        result = Result(scheme, method, Status.SOLVER_ERROR, rho, b, A, np.zeros(0),
+                        {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
+                         "solver": method,
+                         "traceback": traceback.format_exc(limit=5)},
+                        message=f"{type(exc).__name__}: {exc}")
+    return finalize(sc, result, sensing_security=spec.sensing_security)
+
+
+def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
+                  options: dict[str, Any] | None = None, progress: Progress | None = None
+                  ) -> dict[str, Result]:
+    """Solve several schemes; inputs are checked for all of them before any solve.
+
+    ``no_sensing_security`` is a relaxation of ``proposed``: when both are asked for,
+    ``proposed`` runs first and its verified design warm-starts the relaxation, so the
+    relaxation never reports less.
+    """
+    names = list(dict.fromkeys(schemes))
+    check_inputs(sc, names, method)
+    order = sorted(names, key=lambda s: (s != "proposed", names.index(s)))
+    out: dict[str, Result] = {}
+    for name in order:
+        warm = None
+        if name == "no_sensing_security" and "proposed" in out and out["proposed"].verified:
+            warm = out["proposed"]
+        out[name] = solve(sc, name, method, options=options, warm_start=warm,
+                          progress=progress, check=False)
+    return {name: out[name] for name in names}
