@@ -260,7 +260,7 @@ def _paper_gradient_difference(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: 
     vu, ve = get("varrho_u"), get("varrho_e")
     if vu is not None and ve is not None:
         return np.asarray(vu) - np.asarray(ve)
-    for name in ("varrho", "gradient", "secrecy_gradient"):
+    for name in ("objective_grad", "varrho", "gradient", "secrecy_gradient"):
         value = get(name)
         if value is not None:
             return np.asarray(value)

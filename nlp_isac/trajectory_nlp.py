@@ -1,0 +1,300 @@
+"""Exact trajectory step (P4) as a nonlinear program solved by IPOPT, beams fixed.
+
+With b[n] and A_s[n] fixed, (P4) is solved directly, without the paper's linearizations
+(P5.l):
+
+* variables: the interior positions rho[2..N-1] (the end points (1) ``rho[1] = rho_I``,
+  ``rho[N] = rho_F`` are parameters, so (1) holds exactly);
+* objective: maximize ``(1/N) sum_n (R_u[n] - R_e[n])`` - the true objective of (P4) *without*
+  the ``[.]^+`` of `eq:secrecy_rate_from_UAV_to_user`, dropped for smoothness. The returned
+  point is judged by the true objective with ``[.]^+`` (`nlp_isac.model.average_secrecy_rate`);
+* constraints (interior slots; the end slots are constants), all scaled to O(1) and tightened
+  by ``margin`` (default 1e-7) so that IPOPT's point passes the verifier strictly:
+
+  - (23a) target floor ``zeta_t / (Gamma_t d_t^2) - 1 >= margin``;
+  - (23b) eavesdropper cap ``1 - zeta_e / (Gamma_e d_e^2) >= margin`` (only with
+    ``sensing_security``);
+  - (2) speed, squared: ``1 - ||rho[n+1] - rho[n]||^2 / V_max^2 >= margin``, n = 1..N-1.
+
+The model is `nlp_isac.casadi_model` (``sensing="covariance"``: A_s is a parameter); the
+scenario and the beams are NLP *parameters*, so one ``casadi.nlpsol`` serves every scenario
+and beam of a shape. Solvers are cached per ``(M, N, sensing_security, IPOPT options)``.
+
+The step never returns a worse point than ``rho0``: IPOPT's point is returned only when it is
+feasible (true margins >= -``feasibility_tol``) and its true objective is higher (or ``rho0``
+itself is infeasible); otherwise ``rho0`` is returned, with the mapped IPOPT status.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from nlp_isac import casadi_model as cm
+from nlp_isac import model
+from nlp_isac.result import VERIFY_RTOL, Status
+from nlp_isac.scenario import Scenario
+from nlp_isac.trajectory import TrajectoryResult
+
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "IPOPT_STATUS",
+    "TrajectorySolver",
+    "map_ipopt_status",
+    "optimize_trajectory_ipopt",
+    "trajectory_solver",
+]
+
+Accept = Callable[[np.ndarray], tuple[float, bool]]
+
+#: Options of `optimize_trajectory_ipopt` (other keys are ignored, so one options dict can be
+#: shared with the SCA step).
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "max_iter": 300,              # IPOPT iterations
+    "tol": 1e-8,                  # IPOPT overall tolerance
+    "max_cpu_time": None,         # IPOPT CPU-time budget, seconds (None: unlimited)
+    "margin": 1e-7,               # tightening of every scaled constraint inside the NLP
+    "feasibility_tol": VERIFY_RTOL,  # true-constraint test of rho0 and of IPOPT's point
+    "ipopt": {},                  # further raw IPOPT options (e.g. {"mu_strategy": "adaptive"})
+}
+
+#: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
+_BASE_IPOPT: dict[str, Any] = {
+    "print_level": 0,
+    "sb": "yes",
+    "linear_solver": "mumps",
+    "constr_viol_tol": 1e-9,
+    "acceptable_constr_viol_tol": 1e-8,
+}
+
+#: IPOPT ``return_status`` -> `Status` (anything else is ``SOLVER_ERROR``).
+IPOPT_STATUS: dict[str, Status] = {
+    "Solve_Succeeded": Status.CONVERGED,
+    "Solved_To_Acceptable_Level": Status.ACCEPTABLE,
+    "Maximum_Iterations_Exceeded": Status.ITERATION_LIMIT,
+    "Maximum_CpuTime_Exceeded": Status.ITERATION_LIMIT,
+    "Maximum_WallTime_Exceeded": Status.ITERATION_LIMIT,
+    "Infeasible_Problem_Detected": Status.INFEASIBLE,
+}
+
+
+def map_ipopt_status(return_status: str) -> Status:
+    """Map IPOPT's ``return_status`` string to a `Status`.
+
+    ``Solve_Succeeded`` -> CONVERGED, ``Solved_To_Acceptable_Level`` -> ACCEPTABLE, iteration /
+    CPU / wall-time limits -> ITERATION_LIMIT, ``Infeasible_Problem_Detected`` -> INFEASIBLE,
+    everything else (``Restoration_Failed``, ``Invalid_Number_Detected``,
+    ``Error_In_Step_Computation``, ...) -> SOLVER_ERROR.
+    """
+    return IPOPT_STATUS.get(str(return_status), Status.SOLVER_ERROR)
+
+
+# --------------------------------------------------------------------------- the NLP
+@dataclasses.dataclass(frozen=True)
+class TrajectorySolver:
+    """A built (P4) solver of one shape.
+
+    Attributes
+    ----------
+    solver : casadi.Function
+        ``casadi.nlpsol`` (IPOPT). Decision vector ``x = vec(rho[2..N-1]^T)`` (2 (N-2),
+        column-major, i.e. x0, y0, x1, y1, ...), metres; parameter vector as packed by
+        `pack_parameters`.
+    M, N : int
+    sensing_security : bool
+    n_constraints : int
+        Rows of g: (N-2) target [+ (N-2) eavesdropper] + (N-1) speed.
+    build_time_s : float
+        Wall time spent building the graph and the solver.
+    """
+
+    solver: ca.Function
+    M: int
+    N: int
+    sensing_security: bool
+    n_constraints: int
+    build_time_s: float
+
+    def pack_parameters(self, sc: Scenario, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+        """NLP parameter vector: scenario (`casadi_model.scenario_parameters`), then
+        vec(b_re), vec(b_im) (M x N), vec(A_re), vec(A_im) (M x M N), column-major."""
+        _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
+        parts = [cm.scenario_parameters(sc)] + [X.ravel(order="F")
+                                                for X in (b_re, b_im, A_re, A_im)]
+        return np.concatenate(parts)
+
+
+def trajectory_solver(M: int, N: int, *, sensing_security: bool,
+                      ipopt_options: Mapping[str, Any] | None = None) -> TrajectorySolver:
+    """The (P4) IPOPT solver for shape (M, N), built once per options and then cached.
+
+    Parameters
+    ----------
+    M, N : int
+        Antennas and slots (N >= 3: with N = 2 there is nothing to optimize).
+    sensing_security : bool
+        Include (23b).
+    ipopt_options : mapping, optional
+        IPOPT options (without the ``ipopt.`` prefix), merged over the module's defaults
+        (print_level 0, MUMPS, ...). Part of the cache key.
+
+    Returns
+    -------
+    TrajectorySolver
+        The same object for the same ``(M, N, sensing_security, ipopt_options)``.
+    """
+    if int(N) < 3:
+        raise ValueError(f"the trajectory NLP needs N >= 3 slots, got {N}")
+    opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
+    key = tuple(sorted(opts.items()))
+    return _build_solver(int(M), int(N), bool(sensing_security), key)
+
+
+@functools.cache
+def _build_solver(M: int, N: int, sensing_security: bool,
+                  ipopt_items: tuple[tuple[str, Any], ...]) -> TrajectorySolver:
+    t0 = time.perf_counter()
+    tf = cm.trajectory_functions(M, N, "covariance")
+    ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
+    X = ca.SX.sym("rho_interior", 2, N - 2)
+    p = ca.SX.sym("p", cm.N_PARAMETERS)
+    b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
+    A_re, A_im = ca.SX.sym("A_re", M, M * N), ca.SX.sym("A_im", M, M * N)
+    start = p[ix["start_x_m"]:ix["start_x_m"] + 2]
+    end = p[ix["end_x_m"]:ix["end_x_m"] + 2]
+    rho = ca.horzcat(start, X, end)
+    out = dict(zip(cm.SLOT_OUTPUTS, tf.all(rho, b_re, b_im, A_re, A_im, p), strict=True))
+    objective = -ca.sum2(out["secrecy_diff"]) / N          # minimize -(1/N) sum (R_u - R_e)
+    inner = slice(1, N - 1)
+    g = [out["target_margin"][:, inner].T]                 # (23a), interior slots
+    if sensing_security:
+        g.append(out["eavesdropper_margin"][:, inner].T)   # (23b)
+    g.append(tf.speed_margin(rho, p).T)                    # (2), squared
+    g = ca.vertcat(*g)
+    params = ca.vertcat(p, ca.vec(b_re), ca.vec(b_im), ca.vec(A_re), ca.vec(A_im))
+    nlp = {"x": ca.vec(X), "p": params, "f": objective, "g": g}
+    tag = f"traj_ipopt_M{M}_N{N}_{'ss' if sensing_security else 'nss'}"
+    solver = ca.nlpsol(tag, "ipopt", nlp, {
+        "ipopt": dict(ipopt_items),
+        "print_time": False,
+        "error_on_fail": False,
+    })
+    return TrajectorySolver(solver, M, N, sensing_security, int(g.shape[0]),
+                            time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------- the step
+def _fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *,
+                         sensing_security: bool, tol: float) -> Accept:
+    """True (P4) objective (with [.]^+) and feasibility of (1), (2), (23a), (23b)."""
+
+    def accept(rho: np.ndarray) -> tuple[float, bool]:
+        mg = model.margins(sc, rho, b, A)
+        worst = [mg.target.min(), mg.speed.min(), mg.endpoints]
+        if sensing_security:
+            worst.append(mg.eavesdropper.min())
+        ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)
+        return model.average_secrecy_rate(sc, rho, b, A), ok
+
+    return accept
+
+
+def _result(rho: np.ndarray, objective: float, iterations: int, status: Status,
+            history: list[float], time_s: float, message: str) -> TrajectoryResult:
+    names = {f.name for f in dataclasses.fields(TrajectoryResult)}
+    extra = {"message": message} if "message" in names else {}
+    return TrajectoryResult(trajectory_m=rho, objective=float(objective),
+                            iterations=int(iterations), status=status, history=history,
+                            time_s=float(time_s), **extra)
+
+
+def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                              sensing_security: bool, options: dict[str, Any] | None = None,
+                              accept: Accept | None = None) -> TrajectoryResult:
+    """Solve the trajectory step (P4) exactly with IPOPT, beams (b, A_s) fixed.
+
+    Parameters
+    ----------
+    sc : Scenario
+    rho0 : (N, 2) float
+        Starting trajectory, metres (IPOPT's initial point; the fallback result).
+    b : (N, M) complex
+        Fixed information beams, sqrt(W).
+    A : (N, M, M) complex
+        Fixed sensing covariances A_s (Hermitian PSD), W.
+    sensing_security : bool
+        Keep the eavesdropper cap (23b).
+    options : dict, optional
+        Keys of `DEFAULT_OPTIONS` (``max_iter``, ``tol``, ``max_cpu_time``, ``margin``,
+        ``feasibility_tol``, ``ipopt``); unknown keys are ignored. The IPOPT options are part of
+        the solver cache key, so changing them builds (and caches) another solver.
+    accept : callable, optional
+        ``accept(rho) -> (objective, feasible)`` judging ``rho0`` and IPOPT's point instead of
+        the fixed-beam evaluation (true objective with [.]^+ and the true margins of (1), (2),
+        (23a), (23b) to relative ``feasibility_tol``).
+
+    Returns
+    -------
+    TrajectoryResult
+        ``trajectory_m`` is IPOPT's point when it is feasible and better than ``rho0`` (or
+        ``rho0`` is infeasible), else ``rho0``; ``status`` is IPOPT's status mapped by
+        `map_ipopt_status` in both cases (non-finite inputs: SOLVER_ERROR without running IPOPT);
+        ``iterations`` are IPOPT's; ``history`` is ``[objective(rho0)]``, followed by the
+        objective of IPOPT's point when it is accepted; ``message`` says which.
+    """
+    t_start = time.perf_counter()
+    opts = {**DEFAULT_OPTIONS, **(options or {})}
+    N, M = sc.slots, sc.antennas
+    rho0 = np.array(rho0, dtype=float)
+    b = np.asarray(b, dtype=complex)
+    A = np.asarray(A, dtype=complex)
+    if rho0.shape != (N, 2) or b.shape != (N, M) or A.shape != (N, M, M):
+        raise ValueError(f"expected rho0 {(N, 2)}, b {(N, M)}, A {(N, M, M)}; got "
+                         f"{rho0.shape}, {b.shape}, {A.shape}")
+    if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
+        return _result(rho0, float("nan"), 0, Status.SOLVER_ERROR, [],
+                       time.perf_counter() - t_start, "non-finite rho0, b or A_s; IPOPT not run")
+    judge = accept or _fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
+                                           tol=float(opts["feasibility_tol"]))
+    f0, ok0 = judge(rho0)
+    history = [float(f0)]
+    if N < 3:
+        return _result(rho0, f0, 0, Status.CONVERGED, history,
+                       time.perf_counter() - t_start, "no interior slots to optimize")
+
+    ipopt = {"max_iter": int(opts["max_iter"]), "tol": float(opts["tol"]),
+             **dict(opts["ipopt"] or {})}
+    if opts["max_cpu_time"] is not None:
+        ipopt["max_cpu_time"] = float(opts["max_cpu_time"])
+    ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt)
+    margin = float(opts["margin"])
+    try:
+        sol = ts.solver(x0=rho0[1:-1].ravel(), p=ts.pack_parameters(sc, b, A),
+                        lbg=np.full(ts.n_constraints, margin), ubg=np.inf)
+        stats = ts.solver.stats()
+        return_status = str(stats.get("return_status", "unknown"))
+        iterations = int(stats.get("iter_count", 0))
+        x = np.asarray(sol["x"], dtype=float).ravel()
+    except RuntimeError as exc:  # evaluation errors that escape error_on_fail=False
+        return _result(rho0, f0, 0, Status.SOLVER_ERROR, history,
+                       time.perf_counter() - t_start, f"IPOPT failed: {exc}")
+    status = map_ipopt_status(return_status)
+
+    cand = np.vstack([np.asarray(sc.start_m), x.reshape(N - 2, 2), np.asarray(sc.end_m)])
+    fc, okc = judge(cand) if np.all(np.isfinite(cand)) else (float("nan"), False)
+    if okc and (fc > f0 or not ok0):
+        rho, f, verdict = cand, fc, "IPOPT point accepted"
+        history.append(float(f))
+    else:
+        rho, f = rho0, f0
+        verdict = ("IPOPT point infeasible, kept rho0" if not okc
+                   else "IPOPT point not better, kept rho0")
+    message = f"IPOPT {return_status} after {iterations} iterations; {verdict}"
+    return _result(rho, f, iterations, status, history, time.perf_counter() - t_start,
+                   message)

@@ -1,0 +1,198 @@
+"""The exact IPOPT trajectory step (P4) with fixed beams."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from nlp_isac import model
+from nlp_isac.result import Status, verify
+from nlp_isac.scenario import Scenario, paper_scenario
+
+tn = pytest.importorskip("nlp_isac.trajectory_nlp")
+
+
+# --------------------------------------------------------------------------- fixtures
+def arc_trajectory(sc: Scenario, bulge_m: float) -> np.ndarray:
+    """Straight flight bowed west (towards the user and target) by ``bulge_m`` at mid-flight."""
+    s = np.linspace(0.0, 1.0, sc.slots)[:, None]
+    return model.straight_trajectory(sc) + bulge_m * np.sin(np.pi * s) * np.array([-1.0, 0.0])
+
+
+def simple_beams(sc: Scenario, rho: np.ndarray, *, p_info: float = 0.2, cap_frac: float = 0.8,
+                 p_sense: float = 0.75) -> tuple[np.ndarray, np.ndarray]:
+    """Feasible beams at ``rho`` by construction.
+
+    b: the user's steering vector projected orthogonally to the eavesdropper's (a null towards
+    e), power ``p_info P_max``. A_s = a a^H with a = x u_e + y u_perp, u_e = Phi_e / sqrt(M),
+    u_perp the normalized part of Phi_t orthogonal to u_e: the eavesdropper sees ``M |x|^2 =
+    cap_frac Gamma_e d_e^2`` and the rest of ``p_sense P_max`` goes to u_perp (the phase of x is
+    aligned so both parts add up at the target).
+    """
+    lk = model.links(sc, rho)
+    M = sc.antennas
+    ue = lk.phi_e / np.sqrt(M)
+
+    def perp(v: np.ndarray) -> np.ndarray:
+        w = v - np.einsum("ni,ni->n", ue.conj(), v)[:, None] * ue
+        return w / np.linalg.norm(w, axis=1, keepdims=True)
+
+    b = np.sqrt(p_info * sc.p_max_w) * perp(lk.phi_u)
+    alpha = np.einsum("ni,ni->n", ue.conj(), lk.phi_t)
+    cap = model.eavesdropper_threshold_w(sc, lk.d_e)
+    x = np.sqrt(cap_frac * cap / M) * alpha / np.abs(alpha)
+    y = np.sqrt(p_sense * sc.p_max_w - np.abs(x) ** 2)
+    a = x[:, None] * ue + y[:, None] * perp(lk.phi_t)
+    return b, np.einsum("ni,nj->nij", a, a.conj())
+
+
+@functools.cache
+def paper_start() -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
+    """Paper scenario, a feasible arc start and feasible beams (margins >= 0.05)."""
+    sc = paper_scenario()
+    rho0 = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho0)
+    return sc, rho0, b, A
+
+
+def strictly_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                      sensing_security: bool) -> bool:
+    mg = model.margins(sc, rho, b, A)
+    worst = [mg.target.min(), mg.speed.min(), mg.endpoints, mg.power.min()]
+    if sensing_security:
+        worst.append(mg.eavesdropper.min())
+    return min(worst) >= 0.0
+
+
+def test_fixture_start_is_feasible() -> None:
+    sc, rho0, b, A = paper_start()
+    v = verify(sc, rho0, b, A, sensing_security=True)
+    assert v.ok, v.reasons
+    assert min(v.worst["target"], v.worst["eavesdropper"], v.worst["speed"]) > 0.05
+    assert v.avg_secrecy_rate_bps_hz > 0.1
+
+
+# --------------------------------------------------------------------------- the step
+@pytest.mark.parametrize("sensing_security", [True, False])
+def test_improves_feasible_start_on_paper_scenario(sensing_security: bool) -> None:
+    sc, rho0, b, A = paper_start()
+    f0 = model.average_secrecy_rate(sc, rho0, b, A)
+    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security)
+    assert r.status == Status.CONVERGED
+    assert r.trajectory_m.shape == (sc.slots, 2)
+    assert r.objective >= f0
+    assert r.objective > f0 + 0.02          # IPOPT really moves on this start (0.18 -> 0.26)
+    assert r.objective == pytest.approx(model.average_secrecy_rate(sc, r.trajectory_m, b, A),
+                                        rel=1e-12)
+    assert r.history == [pytest.approx(f0), pytest.approx(r.objective)]
+    assert r.iterations > 0 and r.time_s > 0.0
+    v = verify(sc, r.trajectory_m, b, A, sensing_security=sensing_security)
+    assert v.ok, v.reasons
+    assert strictly_feasible(sc, r.trajectory_m, b, A, sensing_security=sensing_security)
+    np.testing.assert_array_equal(r.trajectory_m[0], sc.start_m)
+    np.testing.assert_array_equal(r.trajectory_m[-1], sc.end_m)
+
+
+def test_iteration_limit_returns_feasible_point_no_worse() -> None:
+    sc, rho0, b, A = paper_start()
+    f0 = model.average_secrecy_rate(sc, rho0, b, A)
+    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True,
+                                     options={"max_iter": 1})
+    assert r.status == Status.ITERATION_LIMIT
+    assert r.iterations == 1
+    assert r.objective >= f0
+    assert r.history[0] == pytest.approx(f0) and r.history[-1] == r.objective
+    assert verify(sc, r.trajectory_m, b, A, sensing_security=True).ok
+
+
+def test_solver_is_built_once_and_serves_other_scenarios() -> None:
+    sc, rho0, b, A = paper_start()
+    tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True)
+    misses = tn._build_solver.cache_info().misses
+    ts = tn.trajectory_solver(sc.antennas, sc.slots, sensing_security=True,
+                              ipopt_options={"max_iter": tn.DEFAULT_OPTIONS["max_iter"],
+                                             "tol": tn.DEFAULT_OPTIONS["tol"]})
+    r1 = tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True)
+    # another scenario of the same shape (moved user, more power): same solver, no rebuild
+    sc2 = sc.replace(user_m=(240.0, 540.0), p_max_w=1.2)
+    b2, A2 = simple_beams(sc2, rho0)
+    r2 = tn.optimize_trajectory_ipopt(sc2, rho0, b2, A2, sensing_security=True)
+    assert tn._build_solver.cache_info().misses == misses
+    assert tn.trajectory_solver(sc.antennas, sc.slots, sensing_security=True,
+                                ipopt_options={"max_iter": tn.DEFAULT_OPTIONS["max_iter"],
+                                               "tol": tn.DEFAULT_OPTIONS["tol"]}) is ts
+    assert r1.status == r2.status == Status.CONVERGED
+    assert r2.objective >= model.average_secrecy_rate(sc2, rho0, b2, A2)
+    assert verify(sc2, r2.trajectory_m, b2, A2, sensing_security=True).ok
+    # a different shape or constraint set is a different solver
+    assert tn.trajectory_solver(sc.antennas, sc.slots, sensing_security=False) is not ts
+
+
+def test_accept_callable_decides() -> None:
+    sc, rho0, b, A = paper_start()
+    calls: list[np.ndarray] = []
+
+    def reject_all_but_start(rho: np.ndarray) -> tuple[float, bool]:
+        calls.append(np.array(rho))
+        is_start = np.array_equal(rho, rho0)
+        return (1.0 if is_start else 2.0), is_start
+
+    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True,
+                                     accept=reject_all_but_start)
+    assert len(calls) == 2
+    np.testing.assert_array_equal(r.trajectory_m, rho0)
+    assert r.objective == 1.0 and r.history == [1.0]
+    assert r.status == Status.CONVERGED       # IPOPT's status is reported all the same
+
+
+def test_infeasible_start_is_repaired() -> None:
+    """rho0 violating the speed limit: IPOPT's feasible point is returned."""
+    sc, rho0, b, A = paper_start()
+    bad = rho0.copy()
+    bad[5] += np.array([15.0, 0.0])
+    assert model.margins(sc, bad, b, A).speed.min() < 0.0
+    r = tn.optimize_trajectory_ipopt(sc, bad, b, A, sensing_security=True)
+    assert r.status == Status.CONVERGED
+    assert verify(sc, r.trajectory_m, b, A, sensing_security=True).ok
+
+
+def test_invalid_numbers_keep_rho0() -> None:
+    sc, rho0, b, A = paper_start()
+    b_nan = b.copy()
+    b_nan[3, 0] = np.nan
+    r = tn.optimize_trajectory_ipopt(sc, rho0, b_nan, A, sensing_security=True)
+    assert r.status == Status.SOLVER_ERROR
+    np.testing.assert_array_equal(r.trajectory_m, rho0)
+
+
+def test_two_slots_have_nothing_to_optimize() -> None:
+    sc = Scenario(slots=2, duration_s=20.0)
+    rho0 = model.straight_trajectory(sc)
+    b, A = simple_beams(sc, rho0)
+    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True)
+    assert r.status == Status.CONVERGED and r.iterations == 0
+    np.testing.assert_array_equal(r.trajectory_m, rho0)
+
+
+def test_status_mapping() -> None:
+    expected = {
+        "Solve_Succeeded": Status.CONVERGED,
+        "Solved_To_Acceptable_Level": Status.ACCEPTABLE,
+        "Maximum_Iterations_Exceeded": Status.ITERATION_LIMIT,
+        "Maximum_CpuTime_Exceeded": Status.ITERATION_LIMIT,
+        "Infeasible_Problem_Detected": Status.INFEASIBLE,
+        "Restoration_Failed": Status.SOLVER_ERROR,
+        "Invalid_Number_Detected": Status.SOLVER_ERROR,
+        "Error_In_Step_Computation": Status.SOLVER_ERROR,
+        "Search_Direction_Becomes_Too_Small": Status.SOLVER_ERROR,
+    }
+    for ipopt_status, status in expected.items():
+        assert tn.map_ipopt_status(ipopt_status) == status
+
+
+def test_shape_errors() -> None:
+    sc, rho0, b, A = paper_start()
+    with pytest.raises(ValueError):
+        tn.optimize_trajectory_ipopt(sc, rho0[:-1], b, A, sensing_security=True)
