@@ -20,6 +20,7 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from nlp_isac import model
 from nlp_isac.result import Status
@@ -148,9 +149,30 @@ def from_embedding(Y: np.ndarray, antennas: int) -> np.ndarray:
     return 0.5 * (Y11 + Y22) + 0.5j * (Y21 - Y12)
 
 
+def _triu(antennas: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row-major upper-triangle indices of a 2M x 2M matrix."""
+    return np.triu_indices(2 * antennas)
+
+
+def _unvec_matrix(antennas: int) -> sp.csr_matrix:
+    """Sparse T with vec_rowmajor(Y) = T @ x for the upper-triangle vector x of symmetric Y."""
+    K = 2 * antennas
+    iu, ju = _triu(antennas)
+    k = np.arange(len(iu))
+    rows = np.concatenate([iu * K + ju, (ju * K + iu)[iu != ju]])
+    cols = np.concatenate([k, k[iu != ju]])
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(K * K, len(iu)))
+
+
 def _coeffs(H: np.ndarray) -> np.ndarray:
-    """Row n: the vector c with ``c @ vec(Y_n) = tr(H_n X_n)``, (N, 4 M^2)."""
-    return 0.5 * real_embedding(H).reshape(H.shape[0], -1)
+    """Row n: the vector c with ``c @ x_n = tr(H_n X_n)``, x_n the upper triangle of emb(X_n).
+
+    ``tr(H X) = <emb(H), emb(X)> / 2``; an off-diagonal upper entry stands for two entries.
+    """
+    M = H.shape[-1]
+    iu, ju = _triu(M)
+    weight = np.where(iu == ju, 0.5, 1.0)
+    return real_embedding(H)[:, iu, ju] * weight
 
 
 def _outer(v: np.ndarray) -> np.ndarray:
@@ -160,8 +182,9 @@ def _outer(v: np.ndarray) -> np.ndarray:
 class SdrProblem:
     """The SCA subproblem of (P3) for all N slots, built once per shape.
 
-    Variables per slot are the real embeddings (2M x 2M, symmetric PSD) of ``B[n] / P_max``
-    and ``A_s[n] / P_max``. Parameters, one row per slot, are the linear functionals of
+    Variables per slot are the upper triangles of the real embeddings (2M x 2M, symmetric
+    PSD) of ``B[n] / P_max`` and ``A_s[n] / P_max``. Parameters, one row per slot, are the
+    linear functionals of
     ``Hu = P h_u h_u^H``, ``He = P h_e h_e^H`` (noise-normalized channels),
     ``Pt = P Phi_t Phi_t^H / (Gamma_t d_t^2)``, ``Pe = P Phi_e Phi_e^H / (Gamma_e d_e^2)``, and
     of the Taylor gradients ``Lambda_e`` (for B) and ``Lambda_u + Lambda_e`` (for A_s) of
@@ -172,22 +195,27 @@ class SdrProblem:
         N, M = slots, antennas
         K = 2 * M
         self.shape = (N, M, sensing_security)
-        par = functools.partial(cp.Parameter, (N, K * K))
+        nu = K * (K + 1) // 2
+        par = functools.partial(cp.Parameter, (N, nu))
         self.cu, self.ce, self.ct, self.lb, self.la = par(), par(), par(), par(), par()
         self.cq = par() if sensing_security else None
-        self.YB = [cp.Variable((K, K), symmetric=True) for _ in range(N)]
-        self.YA = [cp.Variable((K, K), symmetric=True) for _ in range(N)]
-        vb = cp.vstack([cp.vec(y, order="F") for y in self.YB])
-        va = cp.vstack([cp.vec(y, order="F") for y in self.YA])
-        ve = vb + va
+        # upper triangles of the embeddings of B[n]/P and A_s[n]/P, one row per slot
+        self.xb = cp.Variable((N, nu))
+        self.xa = cp.Variable((N, nu))
+        self._T = _unvec_matrix(M)
+        iu, ju = _triu(M)
+        diag = np.flatnonzero(iu == ju)
+
+        def psd(x: cp.Expression) -> cp.Constraint:
+            return cp.reshape(self._T @ x, (K, K), order="C") >> 0
 
         def lin(c: cp.Parameter, v: cp.Expression) -> cp.Expression:
             return cp.sum(cp.multiply(c, v), axis=1)
 
-        diag = np.arange(K) * (K + 1)
-        objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) + cp.log(lin(self.ce, va) + 1.0)
-                           - lin(self.lb, vb) - lin(self.la, va))
-        cons = [y >> 0 for y in self.YB] + [y >> 0 for y in self.YA]
+        ve = self.xb + self.xa
+        objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) + cp.log(lin(self.ce, self.xa) + 1.0)
+                           - lin(self.lb, self.xb) - lin(self.la, self.xa))
+        cons = [psd(self.xb[n]) for n in range(N)] + [psd(self.xa[n]) for n in range(N)]
         cons += [lin(self.ct, ve) >= 1.0 + FEAS_MARGIN,
                  0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - FEAS_MARGIN]
         if sensing_security:
@@ -230,9 +258,12 @@ class SdrProblem:
         status = _CVXPY_STATUS.get(self.problem.status, Status.SOLVER_ERROR)
         if status not in (Status.CONVERGED, Status.ACCEPTABLE):
             return status, None, None, t
-        M = self.shape[1]
-        B = project_psd(from_embedding(np.stack([y.value for y in self.YB]), M))
-        A = project_psd(from_embedding(np.stack([y.value for y in self.YA]), M))
+        N, M = self.shape[:2]
+        K = 2 * M
+        YB = (self.xb.value @ self._T.T).reshape(N, K, K)
+        YA = (self.xa.value @ self._T.T).reshape(N, K, K)
+        B = project_psd(from_embedding(YB, M))
+        A = project_psd(from_embedding(YA, M))
         return status, B, A, t
 
 
