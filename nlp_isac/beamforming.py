@@ -35,6 +35,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "max_iterations": 30,      # SCA iterations
     "tolerance": 1e-5,         # relative change of the true objective
     "solver_options": {},      # passed to the cvxpy backend
+    "subspace": True,          # exact reduction to span{Phi_u, Phi_t, Phi_e} (M > 3)
 }
 
 _SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
@@ -224,18 +225,34 @@ class SdrProblem:
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("beamforming subproblem is not DPP")
 
-    def set_geometry(self, sc: Scenario, lk: model.Links) -> None:
-        """Load the channel and threshold parameters of one trajectory."""
+    def set_geometry(self, sc: Scenario, lk: model.Links, basis: np.ndarray | None = None
+                     ) -> None:
+        """Load the channel and threshold parameters of one trajectory.
+
+        Parameters
+        ----------
+        basis : (N, M, r) complex, optional
+            Orthonormal per-slot basis Q of the subspace the variables live in (see
+            `subspace_basis`); the problem's variables are then ``Q^H X Q``. None: the full
+            space (r = M).
+        """
         P = sc.p_max_w
-        self._Hu = P * _outer(lk.h_u)
-        self._He = P * _outer(lk.h_e)
+
+        def red(v: np.ndarray) -> np.ndarray:
+            return v if basis is None else np.einsum("nmr,nm->nr", basis.conj(), v)
+
+        h_u, h_e, phi_t, phi_e = red(lk.h_u), red(lk.h_e), red(lk.phi_t), red(lk.phi_e)
+        if h_u.shape[1] != self.shape[1]:
+            raise ValueError(f"basis dimension {h_u.shape[1]} != problem size {self.shape[1]}")
+        self._Hu = P * _outer(h_u)
+        self._He = P * _outer(h_e)
         self.cu.value = _coeffs(self._Hu)
         self.ce.value = _coeffs(self._He)
         wt = P / model.target_threshold_w(sc, lk.d_t)
-        self.ct.value = _coeffs(wt[:, None, None] * _outer(lk.phi_t))
+        self.ct.value = _coeffs(wt[:, None, None] * _outer(phi_t))
         if self.cq is not None:
             we = P / model.eavesdropper_threshold_w(sc, lk.d_e)
-            self.cq.value = _coeffs(we[:, None, None] * _outer(lk.phi_e))
+            self.cq.value = _coeffs(we[:, None, None] * _outer(phi_e))
 
     def set_point(self, B: np.ndarray, A: np.ndarray) -> None:
         """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max."""
@@ -268,9 +285,30 @@ class SdrProblem:
 
 
 @functools.lru_cache(maxsize=16)
-def sdr_problem(slots: int, antennas: int, sensing_security: bool) -> SdrProblem:
-    """The cached `SdrProblem` of one shape (built once per process)."""
-    return SdrProblem(slots, antennas, sensing_security)
+def sdr_problem(slots: int, dimension: int, sensing_security: bool) -> SdrProblem:
+    """The cached `SdrProblem` of one shape (built once per process).
+
+    ``dimension`` is the size of the matrix variables: M for the full problem, or the
+    dimension r of the subspace of `subspace_basis`.
+    """
+    return SdrProblem(slots, dimension, sensing_security)
+
+
+def subspace_basis(lk: model.Links) -> np.ndarray | None:
+    """Orthonormal basis of span{Phi_u, Phi_t, Phi_e} per slot, (N, M, min(M, 3)), or None.
+
+    Every quantity of (P3) is a functional ``tr(H X)`` with H built from these three steering
+    vectors, plus the trace. Compressing ``X -> Q Q^H X Q Q^H`` keeps every functional and
+    does not raise the trace, so an optimal (B, A_s) of (P3), and of each SCA subproblem,
+    lies in this subspace: solving over ``Z = Q^H X Q`` (r x r, r <= 3) is exact, and the
+    SDP no longer grows with M. Returns None when M <= 3 (no reduction).
+    """
+    M = lk.phi_u.shape[1]
+    if M <= 3:
+        return None
+    stacked = np.stack([lk.phi_u, lk.phi_t, lk.phi_e], axis=2)  # (N, M, 3)
+    Q, _ = np.linalg.qr(stacked)  # span(stacked) is contained in span(Q), always
+    return Q
 
 
 # --------------------------------------------------------------------------- the step
@@ -316,8 +354,15 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = np.asarray(rho, dtype=float)
     lk = model.links(sc, rho)
-    prob = sdr_problem(N, M, sensing_security)
-    prob.set_geometry(sc, lk)
+    Q = subspace_basis(lk) if opts["subspace"] else None
+    prob = sdr_problem(N, M if Q is None else Q.shape[2], sensing_security)
+    prob.set_geometry(sc, lk, Q)
+
+    def reduce(X: np.ndarray) -> np.ndarray:
+        return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
+
+    def lift(Z: np.ndarray) -> np.ndarray:
+        return Z if Q is None else np.einsum("nmr,nrs,nks->nmk", Q, Z, Q.conj())
 
     def evaluate(b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
         f = model.average_secrecy_rate(sc, rho, b, A)
@@ -335,12 +380,13 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         if ok0:
             best = (f0, b0, A0)
             history.append(f0)
+    r = prob.shape[1]
     if best is None:  # feasibility step: linearize at zero
-        Bl = np.zeros((N, M, M), complex)
-        Al = np.zeros((N, M, M), complex)
+        Bl = np.zeros((N, r, r), complex)
+        Al = np.zeros((N, r, r), complex)
     else:
-        Bl = np.einsum("ni,nj->nij", best[1], best[1].conj()) / P
-        Al = best[2] / P
+        Bl = reduce(np.einsum("ni,nj->nij", best[1], best[1].conj())) / P
+        Al = reduce(best[2]) / P
     f_prev = best[0] if best is not None else -np.inf
     for _ in range(int(opts["max_iterations"])):
         prob.set_point(Bl, Al)
@@ -353,7 +399,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             if best is None and st is Status.INFEASIBLE:
                 message = infeasibility_message(sc, rho, sensing_security)
             break
-        b, A = rank_one_recovery(Bs * P, As * P, lk.h_u)
+        b, A = rank_one_recovery(lift(Bs) * P, lift(As) * P, lk.h_u)
         f, ok = evaluate(b, A)
         history.append(f)
         if ok and (best is None or f > best[0]):
@@ -362,8 +408,8 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
             message = "SDP solution failed the feasibility re-check"
             break
-        Bl = np.einsum("ni,nj->nij", b, b.conj()) / P
-        Al = A / P
+        Bl = reduce(np.einsum("ni,nj->nij", b, b.conj())) / P
+        Al = reduce(A) / P
         if abs(f - f_prev) <= float(opts["tolerance"]) * max(1.0, abs(f)):
             status = Status.CONVERGED
             break

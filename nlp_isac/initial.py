@@ -291,7 +291,7 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: b
         n = int(bad[0])
         raise ScenarioError(
             threshold_names(sensing_security),
-            f"at slot {n + 1} (UAV at {tuple(np.round(rho[n], 2))} m) the best target gain "
+            f"at slot {n + 1} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain "
             f"{gain[n]:.4g} W is below the floor gamma_t*d_t^2 = {need[n]:.4g} W"
             + (" under the eavesdropper cap" if sensing_security else ""),
             "lower gamma_t, raise gamma_e or p_max_w")
