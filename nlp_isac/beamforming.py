@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -267,7 +268,9 @@ class SdrProblem:
               ) -> tuple[Status, np.ndarray | None, np.ndarray | None, float]:
         """Solve; return (status, B / P, A / P, solver seconds)."""
         try:
-            self.problem.solve(solver=_SOLVERS[solver], **solver_options)
+            with warnings.catch_warnings():  # inaccuracy is reported through the status
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=_SOLVERS[solver], **solver_options)
         except cp.error.SolverError:
             return Status.SOLVER_ERROR, None, None, 0.0
         stats = self.problem.solver_stats

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -262,7 +263,9 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
         prob.radius.value = psi / V
         iterations += 1
         try:
-            prob.problem.solve(solver=solver)
+            with warnings.catch_warnings():  # inaccuracy is reported through the status
+                warnings.simplefilter("ignore", UserWarning)
+                prob.problem.solve(solver=solver)
         except cp.error.SolverError:
             status, message = Status.SOLVER_ERROR, "trajectory SOCP solver error"
             break

@@ -67,7 +67,7 @@ def format_table(results: dict[str, Result], baseline: dict[str, Result] | None 
     if baseline is not None:
         head += "  gain vs ao"
     lines = [head, "-" * len(head)]
-    for key, r in results.items():
+    for r in results.values():
         row = (f"{r.scheme:<22}{r.method:<20}{r.objective:>14.4f}{r.iterations:>6d}"
                f"{r.solve_time_s:>10.2f}  {('yes' if r.verified else 'NO'):<9}{r.status}")
         if baseline is not None:
