@@ -29,6 +29,8 @@ from nlp_isac.scenario import Scenario
 
 #: Grid points per V_max in the DP initializer.
 GRID_PER_STEP = 3
+#: Largest number of grid points along a side of the DP grid (long paths get a coarser grid).
+MAX_GRID_SIDE = 240
 
 
 # --------------------------------------------------------------------------- closed forms
@@ -174,7 +176,9 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
 # --------------------------------------------------------------------------- the DP path
 def _grid(sc: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
     """Grid anchored at rho_I covering the reachable ellipse; returns (xs, ys, spacing)."""
-    h = sc.v_step_m / GRID_PER_STEP
+    # V_max / GRID_PER_STEP, coarsened (down to V_max) for long paths so that the grid keeps
+    # about MAX_GRID_SIDE points a side
+    h = min(sc.v_step_m, max(sc.v_step_m / GRID_PER_STEP, sc.max_path_m / MAX_GRID_SIDE))
     start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
     centre = 0.5 * (start + end)
     radius = 0.5 * sc.max_path_m + h
