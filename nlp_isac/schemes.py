@@ -129,8 +129,22 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao") -> No
         if name not in table[method].schemes:
             raise ScenarioError("--methods", f"method {method!r} does not apply to {name!r}",
                                 "applies to " + ", ".join(table[method].schemes))
-        initial.check_thresholds(sc, sensing_security=spec.sensing_security, beam=spec.beam,
-                                 fixed_trajectory=spec.fixed_trajectory)
+        try:
+            initial.check_thresholds(sc, sensing_security=spec.sensing_security,
+                                     beam=spec.beam, fixed_trajectory=spec.fixed_trajectory)
+        except ScenarioError as exc:
+            raise ScenarioError(exc.field, f"scheme {name}: {exc.problem}",
+                                exc.fix + (f", or leave {name} out of --schemes"
+                                           if exc.fix else "")) from exc
+
+
+def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> Result:
+    """A failed `Result` for a scheme whose thresholds cannot be met (nothing was solved)."""
+    return Result(scheme, method, Status.INFEASIBLE, model.straight_trajectory(sc),
+                  np.zeros((sc.slots, sc.antennas), complex),
+                  np.zeros((sc.slots, sc.antennas, sc.antennas), complex), np.zeros(0),
+                  {"solve_time_s": 0.0, "iterations": 0, "solver": method},
+                  verified=False, message=message)
 
 
 def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
@@ -185,18 +199,34 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
 
 
 def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
-                  options: dict[str, Any] | None = None, progress: Progress | None = None
-                  ) -> dict[str, Result]:
+                  options: dict[str, Any] | None = None, progress: Progress | None = None,
+                  infeasible: str = "raise") -> dict[str, Result]:
     """Solve several schemes; inputs are checked for all of them before any solve.
 
     ``no_sensing_security`` is a relaxation of ``proposed``: when both are asked for,
     ``proposed`` runs first and its verified design warm-starts the relaxation, so the
     relaxation never reports less.
+
+    Parameters
+    ----------
+    infeasible : {"raise", "record"}
+        What to do with a scheme whose thresholds cannot be met: raise `ScenarioError`
+        before anything is solved (the command line), or return an unverified
+        ``INFEASIBLE`` result for it and solve the others (Monte Carlo sweeps).
     """
     names = list(dict.fromkeys(schemes))
-    check_inputs(sc, names, method)
-    order = sorted(names, key=lambda s: (s != "proposed", names.index(s)))
     out: dict[str, Result] = {}
+    if infeasible == "raise":
+        check_inputs(sc, names, method)
+    else:
+        check_inputs(sc, [], method)
+        for name in names:
+            try:
+                check_inputs(sc, [name], method)
+            except ScenarioError as exc:
+                out[name] = infeasible_result(sc, name, method, str(exc))
+    order = sorted((n for n in names if n not in out),
+                   key=lambda s: (s != "proposed", names.index(s)))
     for name in order:
         warm = None
         if name == "no_sensing_security" and "proposed" in out and out["proposed"].verified:
