@@ -14,7 +14,7 @@ import sys
 from nlp_isac.errors import ResultsFileError, ScenarioError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMANDS = ("run",)
+COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,219 @@
+"""``nlp-isac compare``: several methods on the same scenario, side by side.
+
+Runs each method (default ``ao, ao_ipopt, joint_nlp, joint_nlp_from_ao``) on every requested
+scheme it applies to (``mrt`` only for the AO-type methods), prints one table - per scheme the
+verified average secrecy rate, verified or not, solve time, iterations, IPOPT/AO status and
+the gain over ``ao`` - and writes every result to one HDF5 file
+(``/solutions/<scheme>/<method>/``, `nlp_isac.storage.write_results`).
+
+``joint_nlp_from_ao`` reuses the ``ao`` results of the same run (the AO is not run twice); its
+no_sensing_security run also starts from its proposed design, so the relaxation never reports
+less than the proposed scheme. The methods run on ``--jobs`` worker processes (default 2, one
+BLAS thread each); ``--jobs 1`` runs everything in this process.
+
+Exit status: 0 when every result verified, 1 when one did not, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import contextlib
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from nlp_isac.commands.run import format_table, load_scenario, parse_list, progress_printer
+from nlp_isac.errors import ScenarioError
+from nlp_isac.result import Result
+from nlp_isac.scenario import Scenario
+
+HELP = "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario side by side"
+
+#: Default ``--methods``.
+DEFAULT_METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
+
+_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+               "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``nlp-isac compare``."""
+    from nlp_isac.schemes import SCHEMES
+
+    p.add_argument("--scenario", type=Path, default=None,
+                   help="scenario TOML (default: the paper's scenario)")
+    p.add_argument("--out", type=Path, default=Path("compare.h5"),
+                   help="output HDF5 file (default: compare.h5)")
+    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                   help="comma-separated methods (default: %(default)s)")
+    p.add_argument("--schemes", default=",".join(SCHEMES),
+                   help="comma-separated schemes; each method runs those it applies to "
+                   "(default: %(default)s)")
+    p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default="clarabel",
+                   help="conic solver of the SDR beamforming step (default: clarabel)")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="worker processes, one method per task (default 2; 1: no workers)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+# --------------------------------------------------------------------------- planning
+def plan(sc: Scenario, methods: list[str], schemes: list[str]) -> dict[str, list[str]]:
+    """The schemes each method runs: requested ones it applies to (inputs checked first).
+
+    Raises
+    ------
+    ScenarioError
+        Unknown method or scheme, a method applying to none of the requested schemes, or
+        thresholds that no design can meet.
+    """
+    from nlp_isac.schemes import check_inputs, scheme_spec
+    from nlp_isac.schemes import methods as registered
+
+    table = registered()
+    for name in schemes:
+        scheme_spec(name)
+    out: dict[str, list[str]] = {}
+    for m in methods:
+        if m not in table:
+            raise ScenarioError("--methods", f"unknown method {m!r}",
+                                "choose from " + ", ".join(table))
+        applicable = [s for s in schemes if s in table[m].schemes]
+        if not applicable:
+            raise ScenarioError("--methods", f"method {m!r} applies to none of the schemes "
+                                f"{', '.join(schemes)}",
+                                "it applies to " + ", ".join(table[m].schemes))
+        check_inputs(sc, applicable, m)
+        out[m] = applicable
+    return out
+
+
+def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str, Any],
+               ao_results: dict[str, Result] | None = None, quiet: bool = True
+               ) -> dict[str, Result]:
+    """Solve ``schemes`` with ``method``; ``joint_nlp_from_ao`` reuses ``ao_results``.
+
+    Other methods go through `nlp_isac.schemes.solve_schemes` (no_sensing_security
+    warm-started from proposed).
+    """
+    from nlp_isac.schemes import solve, solve_schemes
+
+    progress = progress_printer(quiet)
+    if method != "joint_nlp_from_ao" or not ao_results:
+        return solve_schemes(sc, schemes, method, options=options, progress=progress)
+    order = sorted(schemes, key=lambda s: (s != "proposed", schemes.index(s)))
+    out: dict[str, Result] = {}
+    for name in order:
+        opts = options
+        if name == "no_sensing_security" and "proposed" in out and out["proposed"].verified:
+            joint = dict(options.get("joint", {}))
+            joint["extra_starts"] = [out["proposed"]]
+            opts = {**options, "joint": joint}
+        out[name] = solve(sc, name, method, options=opts, warm_start=ao_results.get(name),
+                          progress=progress, check=False)
+    return {name: out[name] for name in schemes}
+
+
+def _worker_init() -> None:
+    for name in _THREAD_ENV:
+        os.environ[name] = "1"
+    with contextlib.suppress(ImportError):
+        import threadpoolctl
+
+        threadpoolctl.threadpool_limits(1)
+
+
+def _task(sc_toml: str, method: str, schemes: list[str], options: dict[str, Any],
+          ao_results: dict[str, Result] | None, quiet: bool) -> tuple[dict[str, Result], float]:
+    t0 = time.perf_counter()
+    sc = Scenario.from_toml_text(sc_toml)
+    return run_method(sc, method, schemes, options, ao_results, quiet), time.perf_counter() - t0
+
+
+@contextlib.contextmanager
+def _pool(jobs: int) -> Iterator[cf.ProcessPoolExecutor]:
+    saved = {name: os.environ.get(name) for name in _THREAD_ENV}
+    os.environ.update({name: "1" for name in _THREAD_ENV})
+    try:
+        with cf.ProcessPoolExecutor(max_workers=jobs,
+                                    mp_context=multiprocessing.get_context("spawn"),
+                                    initializer=_worker_init) as pool:
+            yield pool
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any], *,
+            jobs: int = 2, quiet: bool = True) -> tuple[dict[str, dict[str, Result]],
+                                                        dict[str, float]]:
+    """Run every planned method; return ``{method: {scheme: Result}}`` and per-method walls.
+
+    With ``jobs > 1`` the methods run as tasks on a pool of spawned processes;
+    ``joint_nlp_from_ao`` is submitted once the ``ao`` task (if planned) has finished.
+    """
+    results: dict[str, dict[str, Result]] = {}
+    walls: dict[str, float] = {}
+    from_ao = "joint_nlp_from_ao"
+    dependent = from_ao in planned and "ao" in planned
+    if jobs <= 1:
+        for m, schemes in planned.items():
+            if m == from_ao and dependent and "ao" not in results:
+                continue
+            t0 = time.perf_counter()
+            results[m] = run_method(sc, m, schemes, options, results.get("ao"), quiet)
+            walls[m] = time.perf_counter() - t0
+            if m == "ao" and dependent and from_ao not in results:
+                t0 = time.perf_counter()
+                results[from_ao] = run_method(sc, from_ao, planned[from_ao], options,
+                                              results["ao"], quiet)
+                walls[from_ao] = time.perf_counter() - t0
+        return {m: results[m] for m in planned}, walls
+    toml = sc.to_toml()
+    with _pool(jobs) as pool:
+        first = ["ao"] if "ao" in planned else []
+        first += [m for m in planned if m not in ("ao", from_ao) or (m == from_ao
+                                                                      and not dependent)]
+        futures = {pool.submit(_task, toml, m, planned[m], options, None, quiet): m
+                   for m in first}
+        while futures:
+            done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                m = futures.pop(fut)
+                results[m], walls[m] = fut.result()
+                if m == "ao" and dependent:
+                    futures[pool.submit(_task, toml, from_ao, planned[from_ao], options,
+                                        results["ao"], quiet)] = from_ao
+    return {m: results[m] for m in planned}, walls
+
+
+def run(args: argparse.Namespace) -> int:
+    from nlp_isac import storage
+
+    sc = load_scenario(args.scenario)
+    methods = list(dict.fromkeys(parse_list(args.methods, "--methods")))
+    schemes = list(dict.fromkeys(parse_list(args.schemes, "--schemes")))
+    if args.jobs < 1:
+        raise ScenarioError("--jobs", f"is {args.jobs}", "use at least 1")
+    planned = plan(sc, methods, schemes)  # bad input: exit 2 before any solve
+    options = {"beamforming": {"solver": args.sdp_solver},
+               "trajectory": {"solver": "clarabel"}}
+    t0 = time.perf_counter()
+    results, walls = compare(sc, planned, options, jobs=args.jobs, quiet=args.quiet)
+    wall = time.perf_counter() - t0
+    flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
+    storage.write_results(args.out, sc, flat)
+    baseline = results.get("ao")
+    print(format_table({(r.scheme, r.method): r for r in flat}, baseline))
+    print("method wall times: " + ", ".join(f"{m} {walls[m]:.1f} s" for m in methods))
+    print(f"wall time {wall:.1f} s ({args.jobs} job{'s' if args.jobs > 1 else ''}); "
+          f"wrote {args.out}")
+    sys.stdout.flush()
+    return 0 if all(r.verified for r in flat) else 1

@@ -1,0 +1,622 @@
+"""Direct joint NLP of (P1): trajectory, information beams and sensing covariances by IPOPT.
+
+Problem (P1) is solved as one nonlinear program instead of alternating between the beamforming
+step (P2)/(P3) and the trajectory step (P4). The alternation crawls because a fixed beam's null
+towards the eavesdropper moves out of place as soon as the UAV moves; the joint NLP moves both
+together.
+
+Decision variables (all scaled to O(1))
+---------------------------------------
+* ``z[n] = (rho[n] - rho_ref[n]) / V_max`` for the interior slots n = 2 .. N-1 (the end points
+  (1) ``rho[1] = rho_I``, ``rho[N] = rho_F`` are parameters, so (1) holds exactly).
+  ``rho_ref`` is a parameter (the warm start's trajectory), so the warm start is ``z = 0``.
+  With a fixed trajectory (straight flight) there is no ``z``: ``rho = rho_ref``.
+* ``u[n] = b[n] / sqrt(P_max)`` (real and imaginary parts, ``M`` each).
+* ``L[n]``, with ``A_s[n] = P_max L[n] L[n]^H``: a lower-triangular factor with a real
+  diagonal (``M`` real diagonal entries, ``M (M-1) / 2`` complex entries below it; a Cholesky
+  factor). This is the issue's ``A_s = V V^H`` with ``V = sqrt(P_max) L``: PSD by
+  construction, and - unlike a full square factor - without the continuous unitary freedom
+  ``V -> V Q`` that would make every optimum non-isolated.
+
+Objective and constraints
+-------------------------
+* minimize ``-(1/N) sum_n (R_u[n] - R_e[n])`` (bps/Hz): the objective of (P1) without the
+  ``[.]^+`` of `eq:secrecy_rate_from_UAV_to_user`, dropped for smoothness (a slot can always
+  reach ``R_u - R_e >= 0``); the returned point is judged by the verifier's true objective;
+* (13c) ``zeta_t / (Gamma_t d_t^2) - 1 >= margin``  (`eq:sensing_constraint`);
+* (13d) ``1 - zeta_e / (Gamma_e d_e^2) >= margin`` (`eq:sensing_security_constraint`, only
+  with sensing security);
+* (13e) ``1 - (||b||^2 + tr A_s) / P_max >= margin`` (`eq:power_constraint`);
+* (2) squared: ``1 - ||rho[n+1] - rho[n]||^2 / V_max^2 >= margin``, n = 1 .. N-1
+  (`eq:single_time_slot_maximum_displacement`; squared so that no square root is taken at a
+  zero step).
+
+``margin`` (default 1e-7) tightens every constraint so that IPOPT's point passes the verifier
+(relative 1e-6) strictly. The only square root in the graph is ``d_o = sqrt(||rho - s_o||^2 +
+D^2)`` with ``D > 0`` (`nlp_isac.casadi_model`); there is no ``norm_2``.
+
+Building and caching
+--------------------
+The model comes from `nlp_isac.casadi_model` (``sensing="factor"``); the scenario, ``rho_ref``
+and ``sqrt(P_max)`` are NLP *parameters*, so one ``casadi.nlpsol`` serves every scenario of a
+shape. Solvers are cached per ``(M, N, sensing_security, fixed_trajectory, IPOPT options)``;
+`JointSolver.build_time_s` is the time spent building one (reported separately from solves).
+
+Outcome
+-------
+`solve_joint_nlp` recomputes the true objective and feasibility of IPOPT's point in numpy
+(`nlp_isac.result.verify`) and returns the best verified point among the start and IPOPT's
+point - never worse than a verified start - with IPOPT's ``return_status`` mapped to a
+`nlp_isac.result.Status` by `nlp_isac.trajectory_nlp.map_ipopt_status` ("acceptable level"
+is ``ACCEPTABLE``, not ``CONVERGED``), its iteration count, wall time and multipliers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from nlp_isac import casadi_model as cm
+from nlp_isac import model
+from nlp_isac.result import VERIFY_RTOL, Status, verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.trajectory_nlp import map_ipopt_status
+
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "JointNlpResult",
+    "JointSolver",
+    "cold_start",
+    "constraint_rows",
+    "joint_solver",
+    "solve_joint_nlp",
+    "triangular_factor",
+]
+
+#: Options of `solve_joint_nlp` (other keys are ignored).
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "max_iter": 500,              # IPOPT iterations
+    "tol": 1e-8,                  # IPOPT overall tolerance
+    "max_cpu_time": None,         # IPOPT CPU-time budget, seconds (None: unlimited)
+    "margin": 1e-7,               # tightening of every scaled constraint inside the NLP
+    "warm": True,                 # warm-start IPOPT settings (small mu_init and pushes)
+    "warm_mu_init": 1e-4,         # IPOPT mu_init for a warm start
+    "multiplier_mu_init": 1e-6,   # IPOPT mu_init for a warm start with multipliers
+    "warm_push": 1e-6,            # bound_push / slack_bound_push (and frac's) for a warm start
+    "multipliers": True,          # use lam_g0 when given (IPOPT warm_start_init_point)
+    "sensing_floor": 1e-6,        # A_s += floor P_max I before factoring the start (see below)
+    "ipopt": {},                  # further raw IPOPT options
+}
+
+#: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
+_BASE_IPOPT: dict[str, Any] = {
+    "print_level": 0,
+    "sb": "yes",
+    "linear_solver": "mumps",
+    "constr_viol_tol": 1e-9,
+    "acceptable_constr_viol_tol": 1e-8,
+}
+
+
+# --------------------------------------------------------------------------- layout
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Where each block of the decision vector x lives (slices into x).
+
+    ``z`` (2, N-2) column-major (x, y of slot 2, then slot 3, ...), empty with a fixed
+    trajectory; ``u_re``, ``u_im``, ``l_diag`` (M, N); ``l_re``, ``l_im`` (K, N) with
+    ``K = M (M-1) / 2`` the strictly lower entries of L in row-major order of
+    `numpy.tril_indices`; every (rows, N) block column-major (slot by slot).
+    """
+
+    M: int
+    N: int
+    fixed_trajectory: bool
+    z: slice
+    u_re: slice
+    u_im: slice
+    l_diag: slice
+    l_re: slice
+    l_im: slice
+    size: int
+
+    @classmethod
+    def of(cls, M: int, N: int, fixed_trajectory: bool) -> Layout:
+        K = M * (M - 1) // 2
+        sizes = [0 if fixed_trajectory else 2 * (N - 2), M * N, M * N, M * N, K * N, K * N]
+        edges = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        sl = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+        return cls(M, N, fixed_trajectory, *sl, size=int(edges[-1]))
+
+
+def triangular_factor(A: np.ndarray) -> np.ndarray:
+    """Lower-triangular L with real non-negative diagonal and ``L L^H = A`` (Hermitian PSD A).
+
+    Works for singular A (a Cholesky factorization would not): with ``V = covariance_factor(A)``
+    (``V V^H = A``), the QR factorization ``V^H = Q R`` gives ``A = R^H R``; the rows of R are
+    rotated so that its diagonal is real and non-negative, and ``L = R^H``.
+
+    Parameters
+    ----------
+    A : (..., M, M) complex
+        Hermitian PSD (negative eigenvalues are clipped), watts or any unit.
+
+    Returns
+    -------
+    (..., M, M) complex, lower triangular.
+    """
+    V = cm.covariance_factor(A)
+    _, R = np.linalg.qr(np.conj(np.swapaxes(V, -1, -2)))
+    d = np.diagonal(R, axis1=-2, axis2=-1)
+    mag = np.abs(d)
+    phase = np.where(mag > 0.0, d / np.where(mag > 0.0, mag, 1.0), 1.0)
+    R = np.conj(phase)[..., :, None] * R
+    L = np.conj(np.swapaxes(R, -1, -2))
+    return np.tril(L)
+
+
+def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False
+                    ) -> dict[str, slice]:
+    """Rows of the NLP's g per constraint family, in order (no solver is built).
+
+    ``target`` (13c) N rows, ``eavesdropper`` (13d) N rows (with sensing security), ``power``
+    (13e) N rows, ``speed`` (2) N-1 rows (unless the trajectory is fixed).
+    """
+    sizes = [("target", N)]
+    if sensing_security:
+        sizes.append(("eavesdropper", N))
+    sizes.append(("power", N))
+    if not fixed_trajectory:
+        sizes.append(("speed", N - 1))
+    rows, start = {}, 0
+    for name, k in sizes:
+        rows[name] = slice(start, start + k)
+        start += k
+    return rows
+
+
+# --------------------------------------------------------------------------- the solver
+@dataclasses.dataclass(frozen=True)
+class JointSolver:
+    """A built joint (P1) solver of one shape.
+
+    Attributes
+    ----------
+    solver : casadi.Function
+        ``casadi.nlpsol`` (IPOPT, MUMPS) over x (see `Layout`) with parameter vector
+        ``[casadi_model.scenario_parameters(sc), vec(rho_ref^T) (2 N), sqrt(P_max)]``.
+    evaluate : casadi.Function
+        ``(x, p) -> (f, g)``: the NLP's objective and constraint rows (for tests and checks).
+    layout : Layout
+    sensing_security, fixed_trajectory : bool
+    constraint_rows : dict of str -> slice
+        Rows of g per family: ``target`` (13c), ``eavesdropper`` (13d), ``power`` (13e),
+        ``speed`` (2).
+    n_constraints : int
+    build_time_s : float
+        Wall time spent building the graph and the solver, seconds.
+    ipopt_options : dict
+    """
+
+    solver: ca.Function
+    evaluate: ca.Function
+    layout: Layout
+    sensing_security: bool
+    fixed_trajectory: bool
+    constraint_rows: dict[str, slice]
+    n_constraints: int
+    build_time_s: float
+    ipopt_options: dict[str, Any]
+
+    # ------------------------------------------------------------------ packing
+    def parameters(self, sc: Scenario, rho_ref: np.ndarray) -> np.ndarray:
+        """NLP parameter vector for scenario ``sc`` and reference trajectory ``rho_ref``."""
+        rho_ref = np.asarray(rho_ref, dtype=float)
+        return np.concatenate([cm.scenario_parameters(sc), rho_ref.ravel(),
+                               [math.sqrt(sc.p_max_w)]])
+
+    def pack(self, sc: Scenario, rho: np.ndarray, b: np.ndarray, L: np.ndarray,
+             rho_ref: np.ndarray) -> np.ndarray:
+        """Decision vector x of (rho, b, L) (``A_s = L L^H``, L lower triangular), scaled."""
+        lay = self.layout
+        M, N = lay.M, lay.N
+        s = math.sqrt(sc.p_max_w)
+        x = np.zeros(lay.size)
+        if not lay.fixed_trajectory:
+            z = (np.asarray(rho, float)[1:-1] - np.asarray(rho_ref, float)[1:-1]) / sc.v_step_m
+            x[lay.z] = z.ravel()
+        b = np.asarray(b, dtype=complex) / s
+        L = np.asarray(L, dtype=complex) / s
+        x[lay.u_re] = b.real.ravel()
+        x[lay.u_im] = b.imag.ravel()
+        x[lay.l_diag] = np.real(np.diagonal(L, axis1=1, axis2=2)).ravel()
+        il = np.tril_indices(M, -1)
+        x[lay.l_re] = L[:, il[0], il[1]].real.ravel()
+        x[lay.l_im] = L[:, il[0], il[1]].imag.ravel()
+        assert x.shape == (lay.size,) and N == len(b)
+        return x
+
+    def unpack(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W) of a decision vector x."""
+        lay = self.layout
+        M, N = lay.M, lay.N
+        x = np.asarray(x, dtype=float).ravel()
+        rho = np.array(rho_ref, dtype=float)
+        if not lay.fixed_trajectory:
+            rho[1:-1] = rho[1:-1] + sc.v_step_m * x[lay.z].reshape(N - 2, 2)
+            rho[0], rho[-1] = sc.start_m, sc.end_m
+        s = math.sqrt(sc.p_max_w)
+        b = s * (x[lay.u_re] + 1j * x[lay.u_im]).reshape(N, M)
+        L = np.zeros((N, M, M), complex)
+        L[:, np.arange(M), np.arange(M)] = x[lay.l_diag].reshape(N, M)
+        il = np.tril_indices(M, -1)
+        K = len(il[0])
+        L[:, il[0], il[1]] = (x[lay.l_re] + 1j * x[lay.l_im]).reshape(N, K)
+        L *= s
+        A = L @ np.conj(np.swapaxes(L, 1, 2))
+        return rho, b, A
+
+
+def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
+                 ipopt_options: Mapping[str, Any] | None = None) -> JointSolver:
+    """The joint (P1) IPOPT solver of shape (M, N), built once per options and then cached.
+
+    Parameters
+    ----------
+    M, N : int
+        Antennas and slots (N >= 3 unless ``fixed_trajectory``; N >= 2 always).
+    sensing_security : bool
+        Include the eavesdropper cap (13d).
+    fixed_trajectory : bool
+        Trajectory fixed to the parameter ``rho_ref`` (the straight-flight scheme).
+    ipopt_options : mapping, optional
+        IPOPT options (no ``ipopt.`` prefix), merged over the module's (print_level 0, MUMPS,
+        ...). Part of the cache key.
+
+    Returns
+    -------
+    JointSolver
+        The same object for the same arguments.
+    """
+    if int(N) < (2 if fixed_trajectory else 3):
+        raise ValueError(f"the joint NLP needs N >= 3 slots (2 with a fixed trajectory), "
+                         f"got {N}")
+    opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
+    key = tuple(sorted(opts.items()))
+    return _build(int(M), int(N), bool(sensing_security), bool(fixed_trajectory), key)
+
+
+@functools.cache
+def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
+           ipopt_items: tuple[tuple[str, Any], ...]) -> JointSolver:
+    t0 = time.perf_counter()
+    lay = Layout.of(M, N, fixed_trajectory)
+    tf = cm.trajectory_functions(M, N, "factor")
+    ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
+    x = ca.SX.sym("x", lay.size)
+    p = ca.SX.sym("p", cm.N_PARAMETERS)
+    rho_ref = ca.reshape(ca.SX.sym("rho_ref", 2 * N), 2, N)   # column n = rho_ref[n]
+    s = ca.SX.sym("sqrt_p_max")                                # sqrt(P_max), sqrt(W)
+    if fixed_trajectory:
+        rho = rho_ref
+    else:
+        z = ca.reshape(x[lay.z], 2, N - 2)
+        start = p[ix["start_x_m"]:ix["start_x_m"] + 2]
+        end = p[ix["end_x_m"]:ix["end_x_m"] + 2]
+        rho = ca.horzcat(start, rho_ref[:, 1:N - 1] + p[ix["v_step_m"]] * z, end)
+    b_re = s * ca.reshape(x[lay.u_re], M, N)
+    b_im = s * ca.reshape(x[lay.u_im], M, N)
+    # L per slot (M x M, lower triangular, real diagonal), blocks side by side (M x M N)
+    diag = ca.reshape(x[lay.l_diag], M, N)
+    K = M * (M - 1) // 2
+    off_re = ca.reshape(x[lay.l_re], K, N) if K else None
+    off_im = ca.reshape(x[lay.l_im], K, N) if K else None
+    il = np.tril_indices(M, -1)
+    re_blocks, im_blocks = [], []
+    for n in range(N):
+        Lr = ca.SX.zeros(M, M)
+        Li = ca.SX.zeros(M, M)
+        for m in range(M):
+            Lr[m, m] = diag[m, n]
+        for k, (i, j) in enumerate(zip(il[0], il[1], strict=True)):
+            Lr[int(i), int(j)] = off_re[k, n]
+            Li[int(i), int(j)] = off_im[k, n]
+        re_blocks.append(Lr)
+        im_blocks.append(Li)
+    V_re = s * ca.horzcat(*re_blocks)
+    V_im = s * ca.horzcat(*im_blocks)
+    out = dict(zip(cm.SLOT_OUTPUTS, tf.all(rho, b_re, b_im, V_re, V_im, p), strict=True))
+    f = -ca.sum2(out["secrecy_diff"]) / N                 # -(1/N) sum (R_u - R_e), bps/Hz
+    rows: dict[str, slice] = {}
+    g_parts = []
+
+    def add(name: str, expr: ca.SX) -> None:
+        start_row = sum(int(e.shape[0]) for e in g_parts)
+        g_parts.append(expr)
+        rows[name] = slice(start_row, start_row + int(expr.shape[0]))
+
+    add("target", out["target_margin"].T)                 # (13c)
+    if sensing_security:
+        add("eavesdropper", out["eavesdropper_margin"].T)  # (13d)
+    add("power", out["power_margin"].T)                   # (13e)
+    if not fixed_trajectory:
+        add("speed", tf.speed_margin(rho, p).T)           # (2), squared
+    g = ca.vertcat(*g_parts)
+    assert rows == constraint_rows(N, sensing_security=sensing_security,
+                                   fixed_trajectory=fixed_trajectory)
+    params = ca.vertcat(p, ca.vec(rho_ref), s)
+    nlp = {"x": x, "p": params, "f": f, "g": g}
+    tag = (f"joint_M{M}_N{N}_{'ss' if sensing_security else 'nss'}"
+           f"{'_fixed' if fixed_trajectory else ''}")
+    opts = dict(ipopt_items)
+    solver = ca.nlpsol(tag, "ipopt", nlp, {"ipopt": opts, "print_time": False,
+                                            "error_on_fail": False})
+    evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
+    return JointSolver(solver, evaluate, lay, sensing_security, fixed_trajectory, rows,
+                       int(g.shape[0]), time.perf_counter() - t0, opts)
+
+
+# --------------------------------------------------------------------------- starts
+def cold_start(sc: Scenario, *, sensing_security: bool, sensing_power: float = 0.05
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cold start: straight flight, MRT information beam, small isotropic A_s.
+
+    Parameters
+    ----------
+    sensing_power : float
+        Fraction of P_max given to ``A_s = (sensing_power P_max / M) I``.
+
+    Returns
+    -------
+    rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W
+        b is MRT towards the user, ``sqrt((1 - sensing_power) P_max) g_u / ||g_u||``, scaled
+        down to meet the eavesdropper cap (13d) with sensing security. The start may violate
+        (13c)/(13d); IPOPT starts from infeasible points.
+    """
+    from nlp_isac import initial
+
+    rho = model.straight_trajectory(sc)
+    lk = model.links(sc, rho)
+    M = sc.antennas
+    u = lk.h_u / np.linalg.norm(lk.h_u, axis=1, keepdims=True)
+    b = math.sqrt((1.0 - sensing_power) * sc.p_max_w) * u
+    if sensing_security:
+        b = b * initial.cap_scale(sc, lk, b)[:, None]
+    A = np.broadcast_to(np.eye(M) * (sensing_power * sc.p_max_w / M),
+                        (sc.slots, M, M)).astype(complex)
+    return rho, b, A
+
+
+# --------------------------------------------------------------------------- the solve
+@dataclasses.dataclass
+class JointNlpResult:
+    """Outcome of one joint NLP solve.
+
+    Attributes
+    ----------
+    trajectory_m : (N, 2) float
+    b : (N, M) complex
+    A_s : (N, M, M) complex
+        The best verified point among the start and IPOPT's point (the start if neither is
+        verified and IPOPT's point is not finite; otherwise IPOPT's point).
+    objective : float
+        Verifier's average secrecy rate at the returned point, bps/Hz.
+    verified : bool
+        Whether the returned point passes `nlp_isac.result.verify`.
+    from_ipopt : bool
+        Whether the returned point is IPOPT's (else the start).
+    status : Status
+        IPOPT's ``return_status`` mapped by `map_ipopt_status`.
+    return_status : str
+    iterations : int
+        IPOPT iterations.
+    time_s : float
+        Wall time of this call (packing, IPOPT, verification), seconds.
+    ipopt_time_s : float
+        Wall time of the IPOPT call alone, seconds.
+    build_time_s : float
+        Time that building the solver took (0 when it was already cached).
+    start_objective : float
+        Verifier's objective of the start (NaN if it does not verify).
+    start_verified : bool
+    ipopt_objective : float
+        Verifier's objective of IPOPT's point (NaN if it does not verify).
+    ipopt_verified : bool
+    nlp_objective : float
+        IPOPT's final objective, negated: (1/N) sum (R_u - R_e) without [.]^+.
+    lam_g : (n_g,) float
+        IPOPT's constraint multipliers at its point (CasADi sign convention).
+    constraint_rows : dict
+    message : str
+    """
+
+    trajectory_m: np.ndarray
+    b: np.ndarray
+    A_s: np.ndarray
+    objective: float
+    verified: bool
+    from_ipopt: bool
+    status: Status
+    return_status: str
+    iterations: int
+    time_s: float
+    ipopt_time_s: float
+    build_time_s: float
+    start_objective: float
+    start_verified: bool
+    ipopt_objective: float
+    ipopt_verified: bool
+    nlp_objective: float
+    lam_g: np.ndarray
+    constraint_rows: dict[str, slice]
+    message: str = ""
+
+    def stats(self) -> dict[str, Any]:
+        """JSON-friendly summary for `nlp_isac.result.Result.stats`."""
+        return {
+            "return_status": self.return_status,
+            "ipopt_iterations": self.iterations,
+            "ipopt_time_s": self.ipopt_time_s,
+            "nlp_time_s": self.time_s,
+            "build_time_s": self.build_time_s,
+            "start_objective": self.start_objective,
+            "start_verified": self.start_verified,
+            "ipopt_objective": self.ipopt_objective,
+            "ipopt_verified": self.ipopt_verified,
+            "nlp_objective": self.nlp_objective,
+            "from_ipopt": self.from_ipopt,
+            "lam_g": [float(v) for v in self.lam_g],
+            "lam_g_rows": {k: [v.start, v.stop] for k, v in self.constraint_rows.items()},
+        }
+
+
+def _ipopt_options(opts: Mapping[str, Any], *, warm: bool, multipliers: bool) -> dict[str, Any]:
+    ipopt: dict[str, Any] = {"max_iter": int(opts["max_iter"]), "tol": float(opts["tol"])}
+    if opts["max_cpu_time"] is not None:
+        ipopt["max_cpu_time"] = float(opts["max_cpu_time"])
+    if warm:
+        push = float(opts["warm_push"])
+        ipopt.update({"mu_init": float(opts["warm_mu_init"]), "bound_push": push,
+                      "bound_frac": push, "slack_bound_push": push, "slack_bound_frac": push})
+    if multipliers:
+        push = float(opts["warm_push"])
+        ipopt.update({"mu_init": float(opts["multiplier_mu_init"]),
+                      "warm_start_init_point": "yes", "warm_start_bound_push": push,
+                      "warm_start_bound_frac": push, "warm_start_slack_bound_push": push,
+                      "warm_start_slack_bound_frac": push, "warm_start_mult_bound_push": push})
+    ipopt.update(dict(opts["ipopt"] or {}))
+    return ipopt
+
+
+def _judge(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, sensing_security: bool
+           ) -> tuple[float, bool]:
+    if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
+        return float("nan"), False
+    v = verify(sc, rho, b, A, sensing_security=sensing_security, rtol=VERIFY_RTOL)
+    return (v.avg_secrecy_rate_bps_hz if v.ok else float("nan")), v.ok
+
+
+def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, *,
+                    sensing_security: bool, fixed_trajectory: bool = False,
+                    options: Mapping[str, Any] | None = None,
+                    lam_g0: np.ndarray | None = None,
+                    parameters: np.ndarray | None = None) -> JointNlpResult:
+    """Solve (P1) jointly over (rho, b, A_s) with IPOPT from the start (rho0, b0, A0).
+
+    Parameters
+    ----------
+    sc : Scenario
+    rho0 : (N, 2) float
+        Starting trajectory, metres; it is the NLP's ``rho_ref`` (``z = 0``). With
+        ``fixed_trajectory`` it is the trajectory (kept as is).
+    b0 : (N, M) complex
+        Starting information beams, sqrt(W).
+    A0 : (N, M, M) complex
+        Starting sensing covariances (Hermitian PSD), W. IPOPT starts from the triangular factor
+        of ``A0 + sensing_floor P_max I`` (a zero eigenvalue of A_s would otherwise give zero
+        gradients in its direction); the unperturbed start is what is verified and kept.
+    sensing_security : bool
+        Keep the eavesdropper cap (13d).
+    fixed_trajectory : bool
+        Optimize b and A_s only (straight flight).
+    options : mapping, optional
+        Keys of `DEFAULT_OPTIONS`: ``max_iter``, ``tol``, ``max_cpu_time``, ``margin``,
+        ``warm`` (warm-start IPOPT settings: ``mu_init = warm_mu_init``, bound and slack pushes
+        ``warm_push``; use False for a cold start), ``multipliers`` (pass ``lam_g0`` with
+        ``warm_start_init_point``), ``sensing_floor``, ``ipopt`` (raw IPOPT options). IPOPT
+        options are part of the solver cache key.
+    lam_g0 : (n_g,) float, optional
+        Constraint multipliers of an earlier solve of the same structure (CasADi sign
+        convention, e.g. `JointNlpResult.lam_g`); ignored when the length does not match or
+        ``options["multipliers"]`` is False.
+    parameters : (n_p,) float, optional
+        Override of the NLP parameter vector (see `JointSolver.parameters`), e.g. to pose a
+        modified problem in tests; the returned point is still verified against ``sc``.
+
+    Returns
+    -------
+    JointNlpResult
+        The best verified point among the start and IPOPT's point, with IPOPT's status.
+    """
+    t_start = time.perf_counter()
+    opts = {**DEFAULT_OPTIONS, **dict(options or {})}
+    N, M = sc.slots, sc.antennas
+    rho0 = np.array(rho0, dtype=float)
+    b0 = np.asarray(b0, dtype=complex)
+    A0 = np.asarray(A0, dtype=complex)
+    if rho0.shape != (N, 2) or b0.shape != (N, M) or A0.shape != (N, M, M):
+        raise ValueError(f"expected rho0 {(N, 2)}, b0 {(N, M)}, A0 {(N, M, M)}; got "
+                         f"{rho0.shape}, {b0.shape}, {A0.shape}")
+    f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
+    rows = constraint_rows(N, sensing_security=sensing_security,
+                           fixed_trajectory=fixed_trajectory)
+    n_g = max(sl.stop for sl in rows.values())
+    use_lam = (lam_g0 is not None and bool(opts["multipliers"])
+               and np.asarray(lam_g0).shape == (n_g,))
+    ipopt = _ipopt_options(opts, warm=bool(opts["warm"]), multipliers=use_lam)
+    misses = _build.cache_info().misses
+    t_build = time.perf_counter()
+    js = joint_solver(M, N, sensing_security=sensing_security, fixed_trajectory=fixed_trajectory,
+                      ipopt_options=ipopt)
+    build_time = time.perf_counter() - t_build if _build.cache_info().misses > misses else 0.0
+    pv = js.parameters(sc, rho0) if parameters is None else np.asarray(parameters, float)
+
+    def fallback(status: Status, return_status: str, iters: int, t_ipopt: float,
+                 message: str) -> JointNlpResult:
+        return JointNlpResult(rho0, b0, A0, f0, ok0, False, status, return_status, iters,
+                              time.perf_counter() - t_start, t_ipopt, build_time, f0, ok0,
+                              float("nan"), False, float("nan"), np.zeros(js.n_constraints),
+                              js.constraint_rows, message)
+
+    finite = (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b0)) and np.all(np.isfinite(A0)))
+    if not finite:
+        return fallback(Status.SOLVER_ERROR, "not_run", 0, 0.0,
+                        "non-finite start; IPOPT not run")
+    floor = float(opts["sensing_floor"]) * sc.p_max_w
+    L0 = triangular_factor(A0 + floor * np.eye(M)[None])
+    x0 = js.pack(sc, rho0, b0, L0, rho0)
+    margin = float(opts["margin"])
+    kwargs: dict[str, Any] = {"x0": x0, "p": pv, "lbg": np.full(js.n_constraints, margin),
+                              "ubg": np.inf}
+    if use_lam:
+        kwargs["lam_g0"] = np.asarray(lam_g0, dtype=float)
+        kwargs["lam_x0"] = np.zeros(js.layout.size)
+    t_ipopt = time.perf_counter()
+    try:
+        sol = js.solver(**kwargs)
+        st = js.solver.stats()
+    except RuntimeError as exc:  # evaluation errors escaping error_on_fail=False
+        return fallback(Status.SOLVER_ERROR, "exception", 0, time.perf_counter() - t_ipopt,
+                        f"IPOPT failed: {exc}")
+    t_ipopt = time.perf_counter() - t_ipopt
+    return_status = str(st.get("return_status", "unknown"))
+    iterations = int(st.get("iter_count", 0))
+    status = map_ipopt_status(return_status)
+    x = np.asarray(sol["x"], dtype=float).ravel()
+    lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
+    nlp_f = -float(np.asarray(sol["f"]).ravel()[0])
+    rho, b, A = js.unpack(sc, x, rho0)
+    fc, okc = _judge(sc, rho, b, A, sensing_security)
+    if okc and (not ok0 or fc >= f0):
+        point, verdict, from_ipopt = (rho, b, A, fc, True), "IPOPT point kept", True
+    elif ok0:
+        point, from_ipopt = (rho0, b0, A0, f0, True), False
+        verdict = "IPOPT point not verified, kept the start" if not okc else \
+            "IPOPT point not better, kept the start"
+    elif np.all(np.isfinite(x)):
+        point, verdict, from_ipopt = (rho, b, A, fc, False), "neither point verified", True
+    else:
+        point, verdict, from_ipopt = (rho0, b0, A0, f0, False), "neither point verified", False
+    message = f"IPOPT {return_status} after {iterations} iterations; {verdict}"
+    return JointNlpResult(point[0], point[1], point[2], point[3], point[4], from_ipopt, status,
+                          return_status, iterations, time.perf_counter() - t_start, t_ipopt,
+                          build_time, f0, ok0, fc, okc, nlp_f, lam_g, js.constraint_rows,
+                          message)

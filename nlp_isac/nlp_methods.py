@@ -1,0 +1,323 @@
+"""The CasADi/IPOPT methods, registered with `nlp_isac.schemes` when this module is imported.
+
+``ao_ipopt``
+    The paper's AO (`nlp_isac.ao.alternating_optimization`) with the SDR+SCA beamforming step
+    and the exact IPOPT trajectory step (P4) (`nlp_isac.trajectory_nlp`). All four schemes.
+``joint_nlp``
+    The direct joint NLP of (P1) (`nlp_isac.joint_nlp`), warm-started from the SDR
+    beamforming on the AO's initial trajectory: the AO's own choice of starting point
+    (`nlp_isac.initial.initial_candidates`, one SDR+SCA beamforming step each, the best
+    kept) - obtained by running the AO with ``max_outer = 0`` - gives rho, the Lemma-1
+    rank-one b and A_s, whose triangular factor starts the NLP. With a verified
+    ``warm_start`` (``solve_schemes`` passes the proposed design to no_sensing_security) the
+    NLP starts from the warm start instead (with its IPOPT multipliers, when stored), so the
+    relaxation never reports less. Schemes proposed, no_sensing_security, straight_flight
+    (trajectory fixed: b and A_s only).
+``joint_nlp_from_ao``
+    The joint NLP started from the ``ao`` result. If ``warm_start`` is the ``ao`` result of
+    the same scheme it is used as is (``nlp-isac compare`` passes it, so the AO is not run
+    twice); otherwise the AO is run first, warm-started from ``warm_start`` (as
+    ``solve_schemes`` does for the AO). Never worse than the AO: the best verified point is
+    kept. Same schemes as ``joint_nlp``.
+``joint_nlp_cold``
+    The joint NLP from a cold start (straight flight, MRT b, small isotropic A_s; see
+    `nlp_isac.joint_nlp.cold_start`) with IPOPT's default (cold) initialization, for the
+    warm-start study. It ignores ``warm_start`` by design, so its no_sensing_security value
+    may fall below its proposed value.
+
+Options (the nested ``options`` of `nlp_isac.schemes.solve`)
+-------------------------------------------------------------
+``options["joint"]``: keys of `nlp_isac.joint_nlp.DEFAULT_OPTIONS` (``max_iter``, ``tol``,
+``margin``, ...) plus ``extra_starts``: a list of verified `Result` designs from which the NLP
+is also started (the best verified point over all runs is kept). ``options["ipopt"]``: raw
+IPOPT options for the joint NLP. ``options["ao"]``, ``["beamforming"]``, ``["trajectory"]``
+go to the AO and its steps as usual.
+
+Times in ``Result.stats``
+-------------------------
+``solve_time_s`` is the end-to-end cost of the method *excluding* building CasADi solvers:
+``warm_start_time_s`` (the SDR start of ``joint_nlp``; for ``joint_nlp_from_ao`` the AO's own
+``solve_time_s``, also when the AO result was passed in and reused) plus ``nlp_time_s`` (all
+IPOPT runs with packing and verification). ``build_time_s`` is the time spent building
+solvers in this call (0 when they were cached) and ``wall_time_s`` the time actually spent in
+this call. ``iterations`` are IPOPT iterations (all runs), ``return_status`` IPOPT's status of
+the kept run, ``lam_g`` / ``lam_g_rows`` its multipliers by constraint family.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from nlp_isac import joint_nlp, model
+from nlp_isac.ao import Progress, alternating_optimization
+from nlp_isac.result import Result, Status, verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.schemes import SchemeSpec, register_method, solve
+from nlp_isac.trajectory import TrajectoryResult
+from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt
+
+__all__ = [
+    "JOINT_METHODS",
+    "JOINT_SCHEMES",
+    "JOINT_SOLVER",
+    "ipopt_trajectory_step",
+    "joint_options",
+    "map_multipliers",
+]
+
+#: Schemes the joint NLP applies to (MRT stays AO-only: its beam is not optimized).
+JOINT_SCHEMES = ("proposed", "no_sensing_security", "straight_flight")
+#: The joint-NLP method names.
+JOINT_METHODS = ("joint_nlp", "joint_nlp_from_ao", "joint_nlp_cold")
+#: ``stats["solver"]`` of the joint methods.
+JOINT_SOLVER = "joint-nlp/casadi-ipopt-mumps"
+
+
+# --------------------------------------------------------------------------- ao_ipopt
+def ipopt_trajectory_step(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                          sensing_security: bool, options: dict[str, Any] | None = None,
+                          accept: Any = None) -> TrajectoryResult:
+    """The exact (P4) trajectory step (`optimize_trajectory_ipopt`), named for ``stats``."""
+    return optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security,
+                                     options=options, accept=accept)
+
+
+ipopt_trajectory_step.solver_name = "exact-trajectory/casadi-ipopt-mumps"  # type: ignore[attr-defined]
+
+
+def _ao_ipopt(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
+              warm_start: Result | None, progress: Progress | None) -> Result:
+    return alternating_optimization(sc, sensing_security=spec.sensing_security,
+                                    fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
+                                    scheme=spec.name, method="ao_ipopt",
+                                    trajectory_step=ipopt_trajectory_step, options=options,
+                                    warm_start=warm_start, progress=progress)
+
+
+# --------------------------------------------------------------------------- helpers
+def joint_options(options: dict[str, Any]) -> dict[str, Any]:
+    """The options of `joint_nlp.solve_joint_nlp` from a method's nested options.
+
+    ``options["joint"]`` (without ``extra_starts``) with ``options["ipopt"]`` merged under
+    its ``"ipopt"`` entry (the latter wins).
+    """
+    out = {k: v for k, v in dict(options.get("joint", {})).items() if k != "extra_starts"}
+    out["ipopt"] = {**dict(options.get("ipopt", {})), **dict(out.get("ipopt", {}) or {})}
+    return out
+
+
+def map_multipliers(stats: dict[str, Any], rows: dict[str, slice], n_constraints: int
+                    ) -> np.ndarray | None:
+    """Multipliers of an earlier joint solve (``stats["lam_g"]``), mapped family by family.
+
+    Parameters
+    ----------
+    stats : dict
+        ``Result.stats`` of a joint-NLP result (``lam_g``, ``lam_g_rows``).
+    rows : dict of str -> slice
+        Constraint rows of the target solver (`JointSolver.constraint_rows`).
+    n_constraints : int
+
+    Returns
+    -------
+    (n_constraints,) float or None
+        Families present in both keep their multipliers (same length required), missing
+        families get 0 (e.g. (13d) when going from proposed to no_sensing_security); None when
+        nothing can be mapped.
+    """
+    lam = stats.get("lam_g")
+    src = stats.get("lam_g_rows")
+    if lam is None or not isinstance(src, dict):
+        return None
+    lam = np.asarray(lam, dtype=float)
+    out = np.zeros(n_constraints)
+    mapped = False
+    for name, sl in rows.items():
+        if name in src:
+            a, b = (int(v) for v in src[name])
+            if b - a == sl.stop - sl.start and b <= len(lam):
+                out[sl] = lam[a:b]
+                mapped = True
+    return out if mapped and np.all(np.isfinite(out)) else None
+
+
+def _verified_for(sc: Scenario, spec: SchemeSpec, r: Result | None) -> bool:
+    """Whether ``r`` is a verified design of this scheme's constraint set and shape."""
+    if r is None or np.asarray(r.trajectory_m).shape != (sc.slots, 2):
+        return False
+    if spec.fixed_trajectory and not np.allclose(r.trajectory_m, model.straight_trajectory(sc)):
+        return False
+    return verify(sc, r.trajectory_m, r.b, r.A_s, sensing_security=spec.sensing_security).ok
+
+
+def _progress(progress: Progress | None, spec: SchemeSpec, method: str, **event: Any) -> None:
+    if progress:
+        progress({"scheme": spec.name, "method": method, **event})
+
+
+def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, Any],
+               starts: Sequence[tuple[str, Result | None, np.ndarray, np.ndarray, np.ndarray]],
+               *, t0: float, warm_start_time_s: float, progress: Progress | None,
+               extra_stats: dict[str, Any], cold: bool = False) -> Result:
+    """Run the joint NLP from each start; return the best verified point as a `Result`.
+
+    ``starts`` are ``(label, source Result or None, rho, b, A_s)``; the source's stored
+    multipliers are passed to IPOPT when its constraint families match.
+    """
+    jopts = joint_options(options)
+    if cold:
+        jopts.setdefault("warm", False)
+    best: tuple[float, joint_nlp.JointNlpResult, str] | None = None
+    runs: list[dict[str, Any]] = []
+    history: list[dict[str, Any]] = []
+    nlp_time = build_time = 0.0
+    iterations = 0
+    objective_history: list[float] = []
+    for label, source, rho, b, A in starts:
+        lam = None
+        if source is not None and not cold:
+            rows = joint_nlp.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
+                                             fixed_trajectory=spec.fixed_trajectory)
+            lam = map_multipliers(source.stats, rows, max(sl.stop for sl in rows.values()))
+        _progress(progress, spec, method, event="nlp",
+                  message=f"joint NLP from {label}" + (" (with multipliers)" if lam is not None
+                                                       else ""))
+        out = joint_nlp.solve_joint_nlp(sc, rho, b, A, sensing_security=spec.sensing_security,
+                                        fixed_trajectory=spec.fixed_trajectory, options=jopts,
+                                        lam_g0=lam)
+        nlp_time += out.time_s - out.build_time_s
+        build_time += out.build_time_s
+        iterations += out.iterations
+        if out.start_verified:
+            objective_history.append(out.start_objective)
+        run = {"start": label, "multipliers": lam is not None, "return_status": out.return_status,
+               "status": str(out.status), "iterations": out.iterations,
+               "ipopt_time_s": out.ipopt_time_s, "start_objective": out.start_objective,
+               "ipopt_objective": out.ipopt_objective, "objective": out.objective,
+               "verified": out.verified, "from_ipopt": out.from_ipopt, "message": out.message}
+        runs.append(run)
+        history.append({"stage": "nlp", **run})
+        score = out.objective if out.verified else -np.inf
+        if best is None or score > best[0] or (not best[1].verified and out.verified):
+            best = (score, out, label)
+    assert best is not None
+    _, out, label = best
+    if out.verified:
+        objective_history.append(out.objective)
+    stats: dict[str, Any] = {
+        **extra_stats,
+        **out.stats(),
+        "solver": JOINT_SOLVER,
+        "warm_start": label,
+        "warm_start_time_s": warm_start_time_s,
+        "nlp_time_s": nlp_time,
+        "build_time_s": build_time,
+        "solve_time_s": warm_start_time_s + nlp_time,
+        "wall_time_s": time.perf_counter() - t0,
+        "iterations": iterations,
+        "ipopt_iterations": out.iterations,
+        "nlp_runs": runs,
+    }
+    _progress(progress, spec, method, event="outer", iteration=1, objective=out.objective,
+              time_s=time.perf_counter() - t0)
+    message = out.message if len(starts) == 1 else f"best of {len(starts)} runs (from {label}): " \
+        f"{out.message}"
+    return Result(spec.name, method, out.status, out.trajectory_m, out.b, out.A_s,
+                  np.asarray(objective_history, dtype=float), stats, message=message,
+                  history=history)
+
+
+def _extra_starts(sc: Scenario, spec: SchemeSpec, options: dict[str, Any]
+                  ) -> list[tuple[str, Result | None, np.ndarray, np.ndarray, np.ndarray]]:
+    extra = dict(options.get("joint", {})).get("extra_starts") or []
+    out = []
+    for r in extra:
+        if isinstance(r, Result) and _verified_for(sc, spec, r):
+            out.append((f"{r.scheme}/{r.method}", r, r.trajectory_m, r.b, r.A_s))
+    return out
+
+
+def _infeasible(sc: Scenario, spec: SchemeSpec, method: str, start: Result, t0: float
+                ) -> Result:
+    """No verified starting design: report the start's status, run nothing."""
+    stats = {**start.stats, "solver": JOINT_SOLVER, "solve_time_s": time.perf_counter() - t0,
+             "iterations": 0, "warm_start": "none"}
+    status = start.status if start.status is not Status.CONVERGED else Status.FAILED
+    return Result(spec.name, method, status, start.trajectory_m, start.b, start.A_s,
+                  np.zeros(0), stats, message=start.message or "no verified starting design")
+
+
+# --------------------------------------------------------------------------- the methods
+def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
+               warm_start: Result | None, progress: Progress | None) -> Result:
+    t0 = time.perf_counter()
+    if _verified_for(sc, spec, warm_start):
+        assert warm_start is not None
+        starts = [(f"{warm_start.scheme}/{warm_start.method}", warm_start,
+                   warm_start.trajectory_m, warm_start.b, warm_start.A_s)]
+        extra = {"initial_trajectory": f"warm start ({warm_start.scheme}/{warm_start.method})"}
+        t_ws = 0.0
+    else:
+        # the AO's own starting point: initial candidates + one beamforming step each
+        ao_opts = {**options, "ao": {**dict(options.get("ao", {})), "max_outer": 0}}
+        sdr = alternating_optimization(sc, sensing_security=spec.sensing_security,
+                                       fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
+                                       scheme=spec.name, method="joint_nlp", options=ao_opts)
+        t_ws = time.perf_counter() - t0
+        extra = {k: sdr.stats[k] for k in ("initial_trajectory", "initial_candidates",
+                                           "beamforming_time_s", "beamforming_iterations")
+                 if k in sdr.stats}
+        if not _verified_for(sc, spec, sdr):
+            return _infeasible(sc, spec, "joint_nlp", sdr, t0)
+        starts = [("sdr", None, sdr.trajectory_m, sdr.b, sdr.A_s)]
+    starts += _extra_starts(sc, spec, options)
+    return _run_joint(sc, spec, "joint_nlp", options, starts, t0=t0, warm_start_time_s=t_ws,
+                      progress=progress, extra_stats=extra)
+
+
+def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
+                       warm_start: Result | None, progress: Progress | None) -> Result:
+    t0 = time.perf_counter()
+    if (warm_start is not None and warm_start.method == "ao" and warm_start.scheme == spec.name
+            and warm_start.verified):
+        ao_result = warm_start
+        extra = {"ao_reused": True}
+    else:
+        ao_result = solve(sc, spec.name, "ao", options=options, warm_start=warm_start,
+                          progress=progress, check=False)
+        extra = {"ao_reused": False}
+    extra.update({"ao_objective": ao_result.objective, "ao_status": str(ao_result.status),
+                  "ao_iterations": ao_result.iterations,
+                  "initial_trajectory": ao_result.stats.get("initial_trajectory")})
+    if not _verified_for(sc, spec, ao_result):
+        return _infeasible(sc, spec, "joint_nlp_from_ao", ao_result, t0)
+    starts = [("ao", ao_result, ao_result.trajectory_m, ao_result.b, ao_result.A_s)]
+    starts += _extra_starts(sc, spec, options)
+    return _run_joint(sc, spec, "joint_nlp_from_ao", options, starts, t0=t0,
+                      warm_start_time_s=ao_result.solve_time_s, progress=progress,
+                      extra_stats=extra)
+
+
+def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
+                    warm_start: Result | None, progress: Progress | None) -> Result:
+    t0 = time.perf_counter()
+    rho, b, A = joint_nlp.cold_start(sc, sensing_security=spec.sensing_security)
+    return _run_joint(sc, spec, "joint_nlp_cold", options, [("cold", None, rho, b, A)], t0=t0,
+                      warm_start_time_s=0.0, progress=progress,
+                      extra_stats={"initial_trajectory": "straight"}, cold=True)
+
+
+register_method("ao_ipopt", _ao_ipopt, ("proposed", "no_sensing_security", "straight_flight",
+                                        "mrt"),
+                "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)")
+register_method("joint_nlp", _joint_nlp, JOINT_SCHEMES,
+                "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
+                "initial trajectory")
+register_method("joint_nlp_from_ao", _joint_nlp_from_ao, JOINT_SCHEMES,
+                "joint NLP of (P1) by IPOPT, warm-started from the ao result")
+register_method("joint_nlp_cold", _joint_nlp_cold, JOINT_SCHEMES,
+                "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)")

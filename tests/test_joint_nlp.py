@@ -1,0 +1,236 @@
+"""The direct joint NLP of (P1) (`nlp_isac.joint_nlp`): model agreement, statuses, caching."""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from nlp_isac import casadi_model as cm
+from nlp_isac import joint_nlp as jn
+from nlp_isac import model
+from nlp_isac.result import Result, Status, verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.schemes import SCHEMES, solve_schemes
+
+SLOTS = 8
+
+
+@functools.cache
+def small() -> tuple[Scenario, dict[str, Result]]:
+    """The paper scenario with 8 slots and its AO designs (verified, feasible starts)."""
+    sc = Scenario(slots=SLOTS)
+    return sc, solve_schemes(sc, ["proposed", "no_sensing_security", "straight_flight"], "ao")
+
+
+def random_point(rng: np.random.Generator, sc: Scenario
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    N, M = sc.slots, sc.antennas
+    rho = model.straight_trajectory(sc) + rng.normal(scale=10.0, size=(N, 2))
+    b = 0.3 * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
+    V = 0.2 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
+    return rho, b, V @ np.conj(np.swapaxes(V, 1, 2))
+
+
+def solver_for(sc: Scenario, scheme: str) -> jn.JointSolver:
+    spec = SCHEMES[scheme]
+    return jn.joint_solver(sc.antennas, sc.slots, sensing_security=spec.sensing_security,
+                           fixed_trajectory=spec.fixed_trajectory)
+
+
+# --------------------------------------------------------------------------- the model
+def test_triangular_factor_reproduces_psd_matrices_also_singular() -> None:
+    rng = np.random.default_rng(1)
+    M = 4
+    for rank in (0, 1, 2, 4):
+        V = rng.normal(size=(3, M, rank)) + 1j * rng.normal(size=(3, M, rank))
+        A = V @ np.conj(np.swapaxes(V, 1, 2))
+        L = jn.triangular_factor(A)
+        np.testing.assert_allclose(L @ np.conj(np.swapaxes(L, 1, 2)), A, atol=1e-12)
+        np.testing.assert_array_equal(np.triu(L, 1), 0.0)
+        d = np.diagonal(L, axis1=1, axis2=2)
+        assert np.all(np.abs(d.imag) < 1e-14) and np.all(d.real >= -1e-14)
+
+
+@pytest.mark.parametrize("scheme", ["proposed", "no_sensing_security", "straight_flight"])
+def test_nlp_agrees_with_numpy_model(scheme: str) -> None:
+    """f and g of the NLP equal the numpy objective and margins; pack/unpack round-trips."""
+    sc = Scenario(slots=6, user_m=(240.0, 530.0), p_max_w=1.3)
+    spec = SCHEMES[scheme]
+    js = solver_for(sc, scheme)
+    rng = np.random.default_rng(7)
+    rho, b, A = random_point(rng, sc)
+    if spec.fixed_trajectory:
+        rho = model.straight_trajectory(sc)
+    rho[0], rho[-1] = sc.start_m, sc.end_m
+    rho_ref = rho + rng.normal(scale=5.0, size=rho.shape) * (not spec.fixed_trajectory)
+    x = js.pack(sc, rho, b, jn.triangular_factor(A), rho_ref)
+    rho2, b2, A2 = js.unpack(sc, x, rho_ref)
+    np.testing.assert_allclose(rho2, rho, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b2, b, atol=1e-12)
+    np.testing.assert_allclose(A2, A, atol=1e-12)
+    f, g = (np.asarray(v, dtype=float).ravel() for v in js.evaluate(x, js.parameters(sc,
+                                                                                      rho_ref)))
+    r_u, r_e = model.rates(sc, rho, b, A)
+    assert f[0] == pytest.approx(-np.mean(r_u - r_e), rel=1e-10)
+    mg = model.margins(sc, rho, b, A)
+    rows = js.constraint_rows
+    np.testing.assert_allclose(g[rows["target"]], mg.target, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(g[rows["power"]], mg.power, rtol=1e-10, atol=1e-12)
+    assert ("eavesdropper" in rows) == spec.sensing_security
+    if spec.sensing_security:
+        np.testing.assert_allclose(g[rows["eavesdropper"]], mg.eavesdropper, rtol=1e-10,
+                                   atol=1e-12)
+    assert ("speed" in rows) == (not spec.fixed_trajectory)
+    if not spec.fixed_trajectory:
+        np.testing.assert_allclose(g[rows["speed"]], 1.0 - (1.0 - mg.speed) ** 2, rtol=1e-10,
+                                   atol=1e-12)
+    assert js.n_constraints == len(g)
+    assert rows == jn.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
+                                      fixed_trajectory=spec.fixed_trajectory)
+
+
+def test_derivatives_finite_at_degenerate_points() -> None:
+    """No sqrt/norm_2 at zero: zero steps, zero beams and zero A_s give finite derivatives."""
+    sc = Scenario(slots=6)
+    js = solver_for(sc, "proposed")
+    x = ca.SX.sym("x", js.layout.size)
+    p = ca.SX.sym("p", js.evaluate.size1_in(1))
+    f, g = js.evaluate(x, p)
+    lam = ca.SX.sym("lam", js.n_constraints)
+    lag = f + ca.dot(lam, g)
+    derivs = ca.Function("d", [x, p, lam], [ca.gradient(f, x), ca.jacobian(g, x),
+                                            ca.hessian(lag, x)[0]])
+    rho = model.straight_trajectory(sc)
+    rho[2] = rho[3] = rho[1]                      # two zero-length steps
+    x0 = np.zeros(js.layout.size)                  # b = 0, L = 0 ...
+    x0[js.layout.z] = 0.0                          # ... and rho = rho_ref exactly
+    for out in derivs(x0, js.parameters(sc, rho), np.ones(js.n_constraints)):
+        assert np.all(np.isfinite(np.asarray(out.full())))
+
+
+# --------------------------------------------------------------------------- solving
+@pytest.mark.parametrize("scheme", ["proposed", "no_sensing_security", "straight_flight"])
+def test_from_ao_design_verified_and_no_worse(scheme: str) -> None:
+    sc, ao = small()
+    spec = SCHEMES[scheme]
+    r = ao[scheme]
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s,
+                             sensing_security=spec.sensing_security,
+                             fixed_trajectory=spec.fixed_trajectory)
+    assert out.status is Status.CONVERGED and out.return_status == "Solve_Succeeded"
+    assert out.verified and out.start_verified
+    assert out.objective >= r.objective - 1e-12
+    assert out.start_objective == pytest.approx(r.objective, rel=1e-12)
+    v = verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=spec.sensing_security)
+    assert v.ok, v.reasons
+    assert out.objective == v.avg_secrecy_rate_bps_hz
+    assert out.iterations > 0 and out.ipopt_time_s > 0.0
+    assert out.lam_g.shape == (len(out.lam_g),) and np.all(np.isfinite(out.lam_g))
+    np.testing.assert_array_equal(out.trajectory_m[0], sc.start_m)
+    np.testing.assert_array_equal(out.trajectory_m[-1], sc.end_m)
+    if spec.fixed_trajectory:
+        np.testing.assert_array_equal(out.trajectory_m, r.trajectory_m)
+    # IPOPT's smooth objective (no [.]^+) never exceeds the verifier's
+    assert out.nlp_objective <= out.ipopt_objective + 1e-9
+
+
+def test_multipliers_speed_up_a_repeated_solve() -> None:
+    sc, ao = small()
+    r = ao["proposed"]
+    first = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    cold = jn.solve_joint_nlp(sc, first.trajectory_m, first.b, first.A_s, sensing_security=True)
+    warm = jn.solve_joint_nlp(sc, first.trajectory_m, first.b, first.A_s, sensing_security=True,
+                              lam_g0=first.lam_g)
+    assert warm.status is Status.CONVERGED and warm.verified
+    assert warm.objective == pytest.approx(first.objective, abs=1e-6)
+    assert warm.iterations < cold.iterations
+
+
+def test_iteration_limit_keeps_the_verified_start() -> None:
+    sc, ao = small()
+    r = ao["proposed"]
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+                             options={"max_iter": 1})
+    assert out.status is Status.ITERATION_LIMIT
+    assert out.return_status == "Maximum_Iterations_Exceeded" and out.iterations == 1
+    assert out.verified and out.objective >= r.objective
+    if not out.from_ipopt:
+        np.testing.assert_array_equal(out.b, r.b)
+
+
+def test_infeasible_problem_maps_to_a_status_and_keeps_the_start() -> None:
+    """A target floor 1000x too high (posed through the parameter vector): no solution."""
+    sc, ao = small()
+    r = ao["proposed"]
+    js = solver_for(sc, "proposed")
+    p = js.parameters(sc, r.trajectory_m)
+    p[cm.PARAMETER_NAMES.index("gamma_t")] *= 1e3
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+                             parameters=p)
+    assert out.status in (Status.INFEASIBLE, Status.SOLVER_ERROR)
+    assert out.return_status in ("Infeasible_Problem_Detected", "Restoration_Failed")
+    assert out.verified and not out.from_ipopt
+    assert out.objective == pytest.approx(r.objective, rel=1e-12)
+    np.testing.assert_array_equal(out.trajectory_m, r.trajectory_m)
+
+
+def test_nan_in_evaluation_is_a_solver_error() -> None:
+    sc, ao = small()
+    r = ao["proposed"]
+    js = solver_for(sc, "proposed")
+    p = js.parameters(sc, r.trajectory_m)
+    p[cm.PARAMETER_NAMES.index("gain")] = np.nan
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+                             parameters=p)
+    assert out.status is Status.SOLVER_ERROR
+    assert out.return_status == "Invalid_Number_Detected"
+    assert out.verified and not out.from_ipopt
+    np.testing.assert_array_equal(out.A_s, r.A_s)
+
+
+def test_non_finite_start_is_not_run() -> None:
+    sc, ao = small()
+    r = ao["proposed"]
+    b = r.b.copy()
+    b[2, 1] = np.nan
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, b, r.A_s, sensing_security=True)
+    assert out.status is Status.SOLVER_ERROR and out.iterations == 0
+    assert not out.verified
+
+
+def test_solver_built_once_per_shape_and_serves_other_scenarios() -> None:
+    sc, ao = small()
+    r = ao["proposed"]
+    jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    misses = jn._build.cache_info().misses
+    sc2 = sc.replace(user_m=(245.0, 515.0), eavesdropper_m=(355.0, 505.0), p_max_w=1.1)
+    out = jn.solve_joint_nlp(sc2, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    assert jn._build.cache_info().misses == misses
+    assert out.build_time_s == 0.0
+    assert out.verified
+    assert verify(sc2, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
+    first = solver_for(sc, "proposed")
+    assert first.build_time_s > 0.0
+    assert solver_for(sc2, "proposed") is first
+    assert solver_for(sc, "no_sensing_security") is not first
+
+
+def test_cold_start_converges_to_a_verified_design() -> None:
+    sc = Scenario(slots=6)
+    rho, b, A = jn.cold_start(sc, sensing_security=False)
+    np.testing.assert_array_equal(rho, model.straight_trajectory(sc))
+    out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=False, options={"warm": False})
+    assert out.status is Status.CONVERGED and out.verified and out.from_ipopt
+    assert out.objective > 0.5
+
+
+def test_shape_errors() -> None:
+    sc, ao = small()
+    r = ao["proposed"]
+    with pytest.raises(ValueError):
+        jn.solve_joint_nlp(sc, r.trajectory_m[:-1], r.b, r.A_s, sensing_security=True)
+    with pytest.raises(ValueError):
+        jn.joint_solver(4, 2, sensing_security=True)
