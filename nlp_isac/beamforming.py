@@ -37,6 +37,15 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "tolerance": 1e-5,         # relative change of the true objective
     "solver_options": {},      # passed to the cvxpy backend
     "subspace": True,          # exact reduction to span{Phi_u, Phi_t, Phi_e} (M > 3)
+    "margin": None,            # constraint tightening; None: per solver (SOLVER_DEFAULTS)
+}
+
+#: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
+#: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
+SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
+    "clarabel": {"margin": FEAS_MARGIN, "solver_options": {}},
+    "scs": {"margin": 3e-5, "solver_options": {"eps_abs": 3e-6, "eps_rel": 3e-6,
+                                                "max_iters": 20000}},
 }
 
 _SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
@@ -218,10 +227,12 @@ class SdrProblem:
         objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) + cp.log(lin(self.ce, self.xa) + 1.0)
                            - lin(self.lb, self.xb) - lin(self.la, self.xa))
         cons = [psd(self.xb[n]) for n in range(N)] + [psd(self.xa[n]) for n in range(N)]
-        cons += [lin(self.ct, ve) >= 1.0 + FEAS_MARGIN,
-                 0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - FEAS_MARGIN]
+        #: relative tightening of (13c)-(13e); solver-dependent (see ``SOLVER_DEFAULTS``)
+        self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
+        cons += [lin(self.ct, ve) >= 1.0 + self.margin,
+                 0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - self.margin]
         if sensing_security:
-            cons.append(lin(self.cq, ve) <= 1.0 - FEAS_MARGIN)
+            cons.append(lin(self.cq, ve) <= 1.0 - self.margin)
         self.problem = cp.Problem(cp.Maximize(objective), cons)
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("beamforming subproblem is not DPP")
@@ -315,6 +326,25 @@ def subspace_basis(lk: model.Links) -> np.ndarray | None:
 
 
 # --------------------------------------------------------------------------- the step
+def scale_into_caps(sc: Scenario, lk: model.Links, b: np.ndarray, A: np.ndarray, *,
+                    sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Scale a slot's design down where the power (13e) or the eavesdropper cap (13d) is
+    exceeded by solver round-off (e.g. from clipping tiny negative eigenvalues).
+
+    Scaling by ``s <= 1`` multiplies every gain by s, so it leaves the beam directions and
+    the SINRs' structure alone and only eats into the target margin, which the solver's
+    constraint tightening provides.
+    """
+    s = np.minimum(1.0, sc.p_max_w / np.maximum(model.power_w(b, A), 1e-300))
+    if sensing_security:
+        zeta = model.beampattern(lk.phi_e, b, A)
+        cap = model.eavesdropper_threshold_w(sc, lk.d_e)
+        s = np.minimum(s, cap / np.maximum(zeta, 1e-300))
+    if np.all(s >= 1.0):
+        return b, A
+    return b * np.sqrt(s)[:, None], A * s[:, None, None]
+
+
 def is_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                 sensing_security: bool, rtol: float = 1e-6) -> bool:
     """Whether (b, A_s) satisfies (13c)-(13e) at trajectory rho, to relative ``rtol``."""
@@ -360,6 +390,10 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     Q = subspace_basis(lk) if opts["subspace"] else None
     prob = sdr_problem(N, M if Q is None else Q.shape[2], sensing_security)
     prob.set_geometry(sc, lk, Q)
+    defaults = SOLVER_DEFAULTS[solver]
+    prob.margin.value = float(opts["margin"] if opts["margin"] is not None
+                              else defaults["margin"])
+    solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
 
     def reduce(X: np.ndarray) -> np.ndarray:
         return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
@@ -393,7 +427,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     f_prev = best[0] if best is not None else -np.inf
     for _ in range(int(opts["max_iterations"])):
         prob.set_point(Bl, Al)
-        st, Bs, As, ts = prob.solve(solver, dict(opts["solver_options"]))
+        st, Bs, As, ts = prob.solve(solver, solver_options)
         solver_time += ts
         iterations += 1
         if Bs is None:
@@ -402,7 +436,8 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             if best is None and st is Status.INFEASIBLE:
                 message = infeasibility_message(sc, rho, sensing_security)
             break
-        b, A = rank_one_recovery(lift(Bs) * P, lift(As) * P, lk.h_u)
+        b, A = scale_into_caps(sc, lk, *rank_one_recovery(lift(Bs) * P, lift(As) * P, lk.h_u),
+                               sensing_security=sensing_security)
         f, ok = evaluate(b, A)
         history.append(f)
         if ok and (best is None or f > best[0]):
