@@ -135,7 +135,12 @@ def _task(sc_toml: str, method: str, schemes: list[str], options: dict[str, Any]
 
 
 @contextlib.contextmanager
-def _pool(jobs: int) -> Iterator[cf.ProcessPoolExecutor]:
+def process_pool(jobs: int) -> Iterator[cf.ProcessPoolExecutor]:
+    """A pool of ``jobs`` spawned worker processes with one BLAS/OpenMP thread each.
+
+    The thread variables are set in this process's environment while the pool starts its
+    workers (so they hold before numpy is imported there) and restored afterwards.
+    """
     saved = {name: os.environ.get(name) for name in _THREAD_ENV}
     os.environ.update({name: "1" for name in _THREAD_ENV})
     try:
@@ -177,7 +182,7 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
                 walls[from_ao] = time.perf_counter() - t0
         return {m: results[m] for m in planned}, walls
     toml = sc.to_toml()
-    with _pool(jobs) as pool:
+    with process_pool(jobs) as pool:
         first = ["ao"] if "ao" in planned else []
         first += [m for m in planned if m not in ("ao", from_ao) or (m == from_ao
                                                                       and not dependent)]
