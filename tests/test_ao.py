@@ -1,0 +1,220 @@
+"""Alternating optimization and the four schemes: small-scenario behaviour, failure handling,
+and regression floors on the paper scenario."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+import nlp_isac.ao
+from nlp_isac import model
+from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
+from nlp_isac.result import Result, Status, verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.schemes import SCHEMES, solve
+
+#: Regression floors on the paper scenario (best known: proposed 3.301, no_sensing_security
+#: 3.303, straight_flight 0.861 bps/Hz); a drop below means the method got worse.
+FLOOR_PROPOSED = 3.10
+FLOOR_STRAIGHT = 0.85
+
+
+def assert_monotone_history(r: Result) -> None:
+    h = np.asarray(r.objective_history)
+    assert h.size >= 1 and np.all(np.isfinite(h))
+    assert np.all(np.diff(h) >= 0.0), h
+    assert h[-1] == pytest.approx(r.objective, rel=1e-9, abs=1e-12)
+
+
+# --------------------------------------------------------------------------- small scenario
+def test_small_all_schemes_verify(small_results: dict[str, Result],
+                                  small_scenario: Scenario) -> None:
+    sc = small_scenario
+    assert list(small_results) == list(SCHEMES)
+    for name, r in small_results.items():
+        assert r.scheme == name and r.method == "ao"
+        assert r.verified, (name, r.message)
+        assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT, Status.ACCEPTABLE)
+        assert np.isfinite(r.objective) and r.objective > 0.0
+        v = verify(sc, r.trajectory_m, r.b, r.A_s,
+                   sensing_security=SCHEMES[name].sensing_security)
+        assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r.objective, rel=1e-12)
+        assert_monotone_history(r)
+        for key in ("solve_time_s", "iterations", "solver", "beamforming_time_s",
+                    "trajectory_time_s"):
+            assert key in r.stats, (name, key)
+        assert r.stats["solve_time_s"] >= r.stats["beamforming_time_s"] >= 0.0
+
+
+def test_small_scheme_ordering(small_results: dict[str, Result]) -> None:
+    p = small_results["proposed"].objective
+    # guaranteed: the relaxation starts from the verified proposed design (warm start)
+    assert small_results["no_sensing_security"].objective >= p
+    assert small_results["no_sensing_security"].stats["initial_trajectory"].startswith(
+        "warm start")
+    # expected (not guaranteed) on this scenario, by wide margins
+    assert p >= small_results["straight_flight"].objective + 0.5
+    assert p > small_results["mrt"].objective + 1.0
+
+
+def test_small_scheme_specifics(small_results: dict[str, Result],
+                                small_scenario: Scenario) -> None:
+    sc = small_scenario
+    sf = small_results["straight_flight"]
+    np.testing.assert_allclose(sf.trajectory_m, model.straight_trajectory(sc), rtol=0, atol=0)
+    assert sf.stats["trajectory_time_s"] == 0.0 and len(sf.objective_history) == 1
+    # the trajectory schemes really move, and keep rho_I, rho_F exactly
+    for name in ("proposed", "no_sensing_security", "mrt"):
+        rho = small_results[name].trajectory_m
+        assert np.max(np.abs(rho - model.straight_trajectory(sc))) > 1.0, name
+        np.testing.assert_array_equal(rho[0], sc.start_m)
+        np.testing.assert_array_equal(rho[-1], sc.end_m)
+    prop = small_results["proposed"]
+    assert set(prop.stats["initial_candidates"]) >= {"dp"}
+    assert prop.stats["initial_trajectory"] in prop.stats["initial_candidates"]
+    assert prop.objective_history[0] == pytest.approx(
+        max(prop.stats["initial_candidates"].values()), rel=1e-12)
+    # MRT: the information beam points along g_u in every slot
+    mrt = small_results["mrt"]
+    h_u = model.links(sc, mrt.trajectory_m).h_u
+    align = np.abs(np.einsum("ni,ni->n", h_u.conj(), mrt.b))
+    np.testing.assert_allclose(align, np.linalg.norm(h_u, axis=1)
+                               * np.linalg.norm(mrt.b, axis=1), rtol=1e-9)
+
+
+def test_progress_events(small_scenario: Scenario) -> None:
+    events: list[dict[str, Any]] = []
+    r = solve(small_scenario, "mrt", progress=events.append)
+    assert r.verified
+    assert events[0]["event"] == "start"
+    outer = [e for e in events if e["event"] == "outer"]
+    assert len(outer) == r.stats["iterations"]
+    assert [e["objective"] for e in outer] == pytest.approx(list(r.objective_history[1:]))
+
+
+# --------------------------------------------------------------------------- failures mid-run
+class FailingBeamforming:
+    """optimize_beamforming that fails at its ``fail_at``-th call from the AO loop (the calls
+    with an ``init``; the initial-candidate calls have none)."""
+
+    def __init__(self, mode: str, fail_at: int = 2) -> None:
+        self.mode, self.fail_at = mode, fail_at
+        self.loop_calls = 0
+        self.good: list[BeamformingResult] = []
+
+    def __call__(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
+                 init: Any = None, options: Any = None) -> BeamformingResult:
+        if init is not None:
+            self.loop_calls += 1
+            if self.loop_calls == self.fail_at:
+                return self.fail(sc)
+        r = optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
+                                 options=options)
+        if init is not None:
+            self.good.append(r)
+        return r
+
+    def fail(self, sc: Scenario) -> BeamformingResult:
+        N, M = sc.slots, sc.antennas
+        if self.mode == "raise":
+            raise RuntimeError("injected solver crash")
+        if self.mode == "nan":
+            return BeamformingResult(np.full((N, M), np.nan, complex),
+                                     np.full((N, M, M), np.nan, complex), float("nan"), False,
+                                     Status.SOLVER_ERROR, 1, [float("nan")],
+                                     message="injected NaN")
+        # what optimize_beamforming itself returns when the first SDP fails (no feasible init)
+        return BeamformingResult(np.zeros((N, M), complex), np.zeros((N, M, M), complex), 0.0,
+                                 False, Status.SOLVER_ERROR, 1, [],
+                                 message="SDP subproblem solver_error")
+
+
+def run_with_failure(monkeypatch: pytest.MonkeyPatch, sc: Scenario, mode: str
+                     ) -> tuple[Result, FailingBeamforming]:
+    fake = FailingBeamforming(mode)
+    monkeypatch.setattr(nlp_isac.ao, "optimize_beamforming", fake)
+    r = solve(sc, "proposed", options={"ao": {"max_outer": 4}})
+    assert fake.loop_calls >= 2, "the failure was not reached"
+    return r, fake
+
+
+def assert_last_verified_point(sc: Scenario, r: Result, fake: FailingBeamforming) -> None:
+    """The result is the design after the last successful outer iteration, verified."""
+    assert r.verified, r.message
+    assert np.isfinite(r.objective) and np.all(np.isfinite(r.objective_history))
+    last = fake.good[-1]
+    assert last.feasible
+    np.testing.assert_array_equal(r.b, last.b)
+    np.testing.assert_array_equal(r.A_s, last.A_s)
+    assert r.objective == pytest.approx(last.objective, rel=1e-12)
+    assert_monotone_history(r)
+
+
+@pytest.mark.parametrize("mode", ["solver_error", "nan"])
+def test_beamforming_failure_keeps_last_verified_point(monkeypatch: pytest.MonkeyPatch,
+                                                       small_scenario: Scenario,
+                                                       mode: str) -> None:
+    r, fake = run_with_failure(monkeypatch, small_scenario, mode)
+    assert isinstance(r.status, Status)
+    if mode == "solver_error":
+        # the AO stops at the failure: the last success is the final design
+        assert fake.loop_calls == 2
+        assert_last_verified_point(small_scenario, r, fake)
+    else:
+        assert r.verified and np.isfinite(r.objective)
+        assert_monotone_history(r)
+    assert any(h["beamforming_status"] == str(Status.SOLVER_ERROR) for h in r.history)
+
+
+@pytest.mark.xfail(strict=True, reason="after a failed beamforming step (SOLVER_ERROR, no "
+                   "feasible point) the AO reports Status.CONVERGED with the message 'outer "
+                   "improvement -2.81e+00 below tolerance': the negative gain of the failed "
+                   "step is taken for convergence, so the status hides the solver failure")
+def test_beamforming_failure_is_reported_in_status(monkeypatch: pytest.MonkeyPatch,
+                                                   small_scenario: Scenario) -> None:
+    r, _ = run_with_failure(monkeypatch, small_scenario, "solver_error")
+    assert r.verified
+    assert r.status == Status.SOLVER_ERROR
+    assert "solver" in r.message.lower()
+
+
+def test_beamforming_crash_gives_a_status_not_a_traceback(monkeypatch: pytest.MonkeyPatch,
+                                                          small_scenario: Scenario) -> None:
+    r, _ = run_with_failure(monkeypatch, small_scenario, "raise")
+    assert r.status in (Status.SOLVER_ERROR, Status.FAILED)
+    assert "injected solver crash" in r.message
+    assert np.isfinite(r.objective)
+
+
+@pytest.mark.xfail(strict=True, reason="an exception inside a step mid-run escapes "
+                   "alternating_optimization; schemes.solve() catches it but falls back to the "
+                   "warm start or to zero beams on the straight line, so the verified design "
+                   "of the earlier outer iterations is lost (status FAILED, objective 0.0)")
+def test_beamforming_crash_keeps_last_verified_point(monkeypatch: pytest.MonkeyPatch,
+                                                     small_scenario: Scenario) -> None:
+    r, fake = run_with_failure(monkeypatch, small_scenario, "raise")
+    assert_last_verified_point(small_scenario, r, fake)
+
+
+# --------------------------------------------------------------------------- paper floors
+def test_paper_every_result_verified(paper_results: dict[str, Result]) -> None:
+    for name, r in paper_results.items():
+        assert r.verified, (name, r.message)
+        assert_monotone_history(r)
+
+
+def test_paper_floors(paper_results: dict[str, Result]) -> None:
+    obj = {k: r.objective for k, r in paper_results.items()}
+    assert obj["proposed"] >= FLOOR_PROPOSED, obj
+    assert obj["straight_flight"] >= FLOOR_STRAIGHT, obj
+    assert obj["no_sensing_security"] >= obj["proposed"], obj
+    assert obj["proposed"] > obj["mrt"], obj
+    assert obj["proposed"] > obj["straight_flight"], obj
+
+
+def test_paper_straight_flight_is_straight(paper_results: dict[str, Result]) -> None:
+    sc = Scenario()
+    np.testing.assert_array_equal(paper_results["straight_flight"].trajectory_m,
+                                  model.straight_trajectory(sc))

@@ -1,0 +1,501 @@
+"""The beamforming step: Lemma 1, the cvxpy SCA subproblem (15) against numpy, and the step."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nlp_isac import beamforming as bf
+from nlp_isac import model
+from nlp_isac.result import Status, verify
+from nlp_isac.scenario import Scenario
+
+LOG2E = model.LOG2E
+
+
+# --------------------------------------------------------------------------- helpers
+def random_psd(rng: np.random.Generator, N: int, M: int, rank: int | None = None,
+               scale: float = 1.0) -> np.ndarray:
+    r = M if rank is None else rank
+    V = rng.normal(size=(N, M, r)) + 1j * rng.normal(size=(N, M, r))
+    return scale * V @ np.conj(np.swapaxes(V, 1, 2)) / (M * r)
+
+
+def cvec(rng: np.random.Generator, N: int, M: int, scale: float = 1.0) -> np.ndarray:
+    return scale * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
+
+
+def hquad(h: np.ndarray, X: np.ndarray) -> np.ndarray:
+    return np.real(np.einsum("ni,nij,nj->n", h.conj(), X, h))
+
+
+def sdr_rate(h: np.ndarray, B: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """log2(1 + h^H B h / (h^H A h + 1)): the rate of the relaxed (P3) with B not rank one."""
+    return np.log2(1.0 + hquad(h, B) / (hquad(h, A) + 1.0))
+
+
+def outer(v: np.ndarray) -> np.ndarray:
+    return np.einsum("ni,nj->nij", v, v.conj())
+
+
+# --------------------------------------------------------------------------- Lemma 1
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), M=st.sampled_from([1, 2, 3, 4, 6]),
+       N=st.integers(1, 4), rank_one=st.booleans())
+def test_rank_one_recovery_lemma1(seed: int, M: int, N: int, rank_one: bool) -> None:
+    rng = np.random.default_rng(seed)
+    B = random_psd(rng, N, M, rank=1 if rank_one else None)
+    A = random_psd(rng, N, M, scale=0.5)
+    h_u = cvec(rng, N, M, scale=3.0)
+    h_e = cvec(rng, N, M, scale=2.0)
+    b, A_bar = bf.rank_one_recovery(B, A, h_u)
+    scale = float(np.max(np.linalg.norm(B + A, axis=(1, 2))))
+    # b b^H + A_bar = B + A, A_bar Hermitian PSD
+    np.testing.assert_allclose(outer(b) + A_bar, B + A, atol=1e-12 * scale)
+    np.testing.assert_allclose(A_bar, np.conj(np.swapaxes(A_bar, 1, 2)), atol=1e-14 * scale)
+    assert np.min(np.linalg.eigvalsh(A_bar)) >= -1e-12 * scale
+    # user rate unchanged: |h_u^H b|^2 = h_u^H B h_u and h_u^H A_bar h_u = h_u^H A h_u
+    r_u_before = sdr_rate(h_u, B, A)
+    r_u_after = np.log2(1.0 + model.sinr(h_u, b, A_bar))
+    np.testing.assert_allclose(r_u_after, r_u_before, rtol=1e-10, atol=1e-12)
+    # every beampattern gain and the power unchanged
+    for _ in range(3):
+        phi = np.exp(1j * rng.uniform(0, 2 * np.pi, size=(N, M)))
+        np.testing.assert_allclose(model.beampattern(phi, b, A_bar), hquad(phi, B + A),
+                                   rtol=1e-10, atol=1e-12 * scale)
+    np.testing.assert_allclose(model.power_w(b, A_bar),
+                               np.real(np.trace(B + A, axis1=1, axis2=2)), rtol=1e-12)
+    # eavesdropper rate: never more (Cauchy-Schwarz); equal only for rank-one B
+    r_e_before = sdr_rate(h_e, B, A)
+    r_e_after = np.log2(1.0 + model.sinr(h_e, b, A_bar))
+    assert np.all(r_e_after <= r_e_before + 1e-12)
+    if rank_one:
+        np.testing.assert_allclose(r_e_after, r_e_before, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(A_bar, A, atol=1e-12 * scale)
+
+
+def test_rank_one_recovery_full_rank_b_strictly_lowers_eavesdropper_rate() -> None:
+    """The appendix claims g_e^H B_bar g_e = g_e^H B g_e; with a full-rank B it is smaller
+    (here by a clear margin), so the lemma's equality holds for R_u only."""
+    rng = np.random.default_rng(5)
+    B = random_psd(rng, 3, 4)
+    A = random_psd(rng, 3, 4, scale=0.2)
+    h_u, h_e = cvec(rng, 3, 4, 3.0), cvec(rng, 3, 4, 3.0)
+    b, A_bar = bf.rank_one_recovery(B, A, h_u)
+    assert np.all(model.beam_gain(h_e, b) < hquad(h_e, B) * (1 - 1e-3))
+    assert np.all(np.log2(1 + model.sinr(h_e, b, A_bar)) < sdr_rate(h_e, B, A) - 1e-4)
+
+
+def test_rank_one_recovery_of_a_rank_one_b_returns_b() -> None:
+    rng = np.random.default_rng(8)
+    v = cvec(rng, 2, 3)
+    A = random_psd(rng, 2, 3)
+    b, A_bar = bf.rank_one_recovery(outer(v), A, cvec(rng, 2, 3))
+    # b = v up to a phase
+    phase = np.einsum("ni,ni->n", v.conj(), b) / np.sum(np.abs(v) ** 2, axis=1)
+    np.testing.assert_allclose(np.abs(phase), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(b, phase[:, None] * v, atol=1e-12)
+    np.testing.assert_allclose(A_bar, A, atol=1e-12)
+
+
+def test_rank_one_recovery_of_zero_b() -> None:
+    rng = np.random.default_rng(9)
+    A = random_psd(rng, 2, 4)
+    b, A_bar = bf.rank_one_recovery(np.zeros((2, 4, 4), complex), A, cvec(rng, 2, 4))
+    assert np.all(np.isfinite(b)) and np.all(b == 0)
+    np.testing.assert_allclose(A_bar, A, atol=1e-15)
+
+
+def test_surrogate_after_recovery_is_never_lower() -> None:
+    """(15) at (B_bar, A_bar) vs (B, A): the log2(g_e^H A_s g_e + sigma^2) term can only grow
+    (the appendix claims equality), all other terms are unchanged."""
+    rng = np.random.default_rng(11)
+    N, M = 4, 4
+    B, A = random_psd(rng, N, M), random_psd(rng, N, M, scale=0.3)
+    Bl, Al = random_psd(rng, N, M), random_psd(rng, N, M, scale=0.3)
+    h_u, h_e = cvec(rng, N, M, 3.0), cvec(rng, N, M, 3.0)
+    b, A_bar = bf.rank_one_recovery(B, A, h_u)
+    before = surrogate_15(h_u, h_e, B, A, Bl, Al)
+    after = surrogate_15(h_u, h_e, outer(b), A_bar, Bl, Al)
+    assert np.all(after >= before - 1e-12)
+    assert np.all(after > before + 1e-6)       # full-rank B: strictly
+
+
+def surrogate_15(h_u: np.ndarray, h_e: np.ndarray, B: np.ndarray, A: np.ndarray,
+                 Bl: np.ndarray, Al: np.ndarray) -> np.ndarray:
+    """R_hat^(l)[n] of eq. (15) with noise-normalized channels, bits (the sigma^2 of each log
+    term cancels between the first two and the delta terms)."""
+    qu_l = hquad(h_u, Al) + 1.0
+    qe_l = hquad(h_e, Bl + Al) + 1.0
+    return (np.log2(hquad(h_u, B + A) + 1.0) + np.log2(hquad(h_e, A) + 1.0)
+            - (np.log2(qu_l) + LOG2E * hquad(h_u, A - Al) / qu_l)
+            - (np.log2(qe_l) + LOG2E * (hquad(h_e, B - Bl) + hquad(h_e, A - Al)) / qe_l))
+
+
+# --------------------------------------------------------------------------- embedding
+def test_real_embedding_identities() -> None:
+    rng = np.random.default_rng(2)
+    H = random_psd(rng, 3, 4) + 0.3j * np.eye(4)          # not PSD, any complex
+    H = 0.5 * (H + np.conj(np.swapaxes(H, 1, 2)))         # Hermitian
+    X = random_psd(rng, 3, 4)
+    lhs = np.real(np.einsum("nij,nji->n", H, X))
+    rhs = 0.5 * np.einsum("nij,nji->n", bf.real_embedding(H), bf.real_embedding(X))
+    np.testing.assert_allclose(lhs, rhs, rtol=1e-12)
+    np.testing.assert_allclose(bf.from_embedding(bf.real_embedding(X), 4), X, atol=1e-15)
+    Y = bf.real_embedding(X)
+    np.testing.assert_allclose(Y, np.swapaxes(Y, 1, 2), atol=0)           # symmetric
+    # a PSD Y without the embedding structure maps to a PSD X with equal functionals
+    W = rng.normal(size=(3, 8, 8))
+    Y = W @ np.swapaxes(W, 1, 2)
+    Xy = bf.from_embedding(Y, 4)
+    assert np.min(np.linalg.eigvalsh(Xy)) >= -1e-12
+    np.testing.assert_allclose(np.real(np.einsum("nij,nji->n", H, Xy)),
+                               0.5 * np.einsum("nij,nji->n", bf.real_embedding(H), Y),
+                               rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- cvxpy vs numpy
+@pytest.mark.parametrize("sensing_security", [True, False])
+def test_sdr_problem_is_dpp(sensing_security: bool) -> None:
+    prob = bf.sdr_problem(6, 3, sensing_security)
+    assert prob.problem.is_dpp()
+    assert prob is bf.sdr_problem(6, 3, sensing_security)       # cached per shape
+
+
+def load_variables(prob: bf.SdrProblem, B: np.ndarray, A: np.ndarray) -> None:
+    """Assign the variables from the real embeddings of (already scaled) B and A: the upper
+    triangle, row-major, of each 2r x 2r embedding."""
+    iu, ju = np.triu_indices(2 * B.shape[-1])
+    prob.xb.value = bf.real_embedding(B)[:, iu, ju]
+    prob.xa.value = bf.real_embedding(A)[:, iu, ju]
+
+
+@pytest.mark.parametrize("space", ["full", "subspace"])
+@pytest.mark.parametrize("sensing_security", [True, False])
+def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, arc_trajectory,
+                                                     simple_beams, sensing_security: bool,
+                                                     space: str) -> None:
+    """The cvxpy objective at assigned variable values against (15) computed by hand from the
+    numpy model; the constraint expressions against model.margins. The test beams lie in
+    span{Phi_u, Phi_t, Phi_e}, so the subspace-reduced problem must give the same numbers."""
+    sc = small_scenario.replace(p_max_w=1.5)            # P != 1 exercises the 1/P scaling
+    N, M, P = sc.slots, sc.antennas, sc.p_max_w
+    rho = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho)                                     # the evaluation point
+    b_l, A_l = simple_beams(sc, rho, p_info=0.1, cap_frac=0.5, p_sense=0.7)  # linearization
+    assert verify(sc, rho, b, A).ok and verify(sc, rho, b_l, A_l).ok
+    B, B_l = outer(b), outer(b_l)
+    lk = model.links(sc, rho)
+    if space == "full":
+        Q = None
+        prob = bf.sdr_problem(N, M, sensing_security)
+    else:
+        Q = bf.subspace_basis(lk)
+        assert Q is not None and Q.shape == (N, M, 3)
+        prob = bf.sdr_problem(N, 3, sensing_security)
+
+    def reduce(X: np.ndarray) -> np.ndarray:
+        return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
+
+    prob.set_geometry(sc, lk, Q)
+    prob.set_point(reduce(B_l) / P, reduce(A_l) / P)
+    load_variables(prob, reduce(B) / P, reduce(A) / P)
+
+    # (15) by hand, in nats, without its constant terms
+    qu_l = model.quad(lk.h_u, A_l) + 1.0
+    qe_l = model.beam_gain(lk.h_e, b_l) + model.quad(lk.h_e, A_l) + 1.0
+    g_u, g_e = model.beam_gain(lk.h_u, b), model.beam_gain(lk.h_e, b)
+    a_u, a_e = model.quad(lk.h_u, A), model.quad(lk.h_e, A)
+    nats = (np.log(g_u + a_u + 1.0) + np.log(a_e + 1.0)
+            - g_e / qe_l - a_u / qu_l - a_e / qe_l)
+    assert prob.problem.objective.value == pytest.approx(float(np.sum(nats)), rel=1e-10)
+    # ... plus the constants: the paper's (15) in bits, and it minorizes R_u - R_e
+    const = np.sum(-np.log(qu_l) - np.log(qe_l) + model.quad(lk.h_u, A_l) / qu_l
+                   + (model.beam_gain(lk.h_e, b_l) + model.quad(lk.h_e, A_l)) / qe_l)
+    r_hat = LOG2E * (prob.problem.objective.value + const)
+    assert r_hat == pytest.approx(float(np.sum(surrogate_15(lk.h_u, lk.h_e, B, A, B_l, A_l))),
+                                  rel=1e-10)
+    r_u, r_e = model.rates(sc, rho, b, A)
+    assert r_hat <= float(np.sum(r_u - r_e)) + 1e-12
+    assert r_hat < float(np.sum(r_u - r_e)) - 1e-3          # strictly, away from the point
+
+    # constraints: target / Gamma_t d_t^2, power / P_max, eavesdropper / Gamma_e d_e^2
+    mg = model.margins(sc, rho, b, A)
+    lower, upper = [], []
+    for c in prob.problem.constraints:
+        if isinstance(c, cp.constraints.Inequality):
+            lo, hi = c.args
+            if lo.shape == ():                   # bound <= expression (N,)
+                lower.append((float(lo.value), hi.value))
+            else:                                # expression (N,) <= bound
+                upper.append((lo.value, float(hi.value)))
+        else:                                    # the PSD cones hold at the assigned point
+            assert np.max(c.violation()) <= 1e-12
+    assert len(lower) == 1 and len(upper) == (2 if sensing_security else 1)
+    # the bounds are 1, tightened by a small relative margin
+    assert 1.0 <= lower[0][0] <= 1.0 + 1e-3
+    np.testing.assert_allclose(lower[0][1], mg.target + 1.0, rtol=1e-10)
+    expected_upper = [1.0 - mg.power] + ([1.0 - mg.eavesdropper] if sensing_security else [])
+    for expected in expected_upper:
+        hits = [c for v, c in upper if np.allclose(v, expected, rtol=1e-10, atol=0)]
+        assert len(hits) == 1 and 1.0 - 1e-3 <= hits[0] <= 1.0
+
+
+def test_cvxpy_objective_is_tight_at_the_linearization_point(small_scenario: Scenario,
+                                                             arc_trajectory,
+                                                             simple_beams) -> None:
+    """At (B, A) = (B^(l), A^(l)) the minorizer (15) equals R_u - R_e."""
+    sc = small_scenario
+    N, M, P = sc.slots, sc.antennas, sc.p_max_w
+    rho = arc_trajectory(sc, 30.0)
+    b, A = simple_beams(sc, rho)
+    lk = model.links(sc, rho)
+    prob = bf.sdr_problem(N, M, True)
+    prob.set_geometry(sc, lk)
+    prob.set_point(outer(b) / P, A / P)
+    load_variables(prob, outer(b) / P, A / P)
+    qu = model.quad(lk.h_u, A) + 1.0
+    qe = model.beam_gain(lk.h_e, b) + model.quad(lk.h_e, A) + 1.0
+    const = np.sum(-np.log(qu) - np.log(qe) + (qu - 1.0) / qu + (qe - 1.0) / qe)
+    r_u, r_e = model.rates(sc, rho, b, A)
+    assert LOG2E * (prob.problem.objective.value + const) == pytest.approx(
+        float(np.sum(r_u - r_e)), rel=1e-10)
+
+
+def test_subspace_basis_spans_the_steering_vectors(small_scenario: Scenario,
+                                                   arc_trajectory) -> None:
+    sc = small_scenario.replace(antennas=6)
+    lk = model.links(sc, arc_trajectory(sc, 30.0))
+    Q = bf.subspace_basis(lk)
+    assert Q.shape == (sc.slots, 6, 3)
+    np.testing.assert_allclose(np.conj(np.swapaxes(Q, 1, 2)) @ Q,
+                               np.broadcast_to(np.eye(3), (sc.slots, 3, 3)), atol=1e-12)
+    for phi in (lk.phi_u, lk.phi_t, lk.phi_e):
+        proj = np.einsum("nmr,nkr,nk->nm", Q, Q.conj(), phi)
+        np.testing.assert_allclose(proj, phi, atol=1e-12)
+    assert bf.subspace_basis(model.links(sc.replace(antennas=3), lk_rho(sc))) is None
+
+
+def lk_rho(sc: Scenario) -> np.ndarray:
+    return model.straight_trajectory(sc)
+
+
+# --------------------------------------------------------------------------- the step
+def assert_feasible_result(sc: Scenario, rho: np.ndarray, r: bf.BeamformingResult,
+                           sensing_security: bool = True) -> None:
+    assert r.feasible
+    assert r.b.shape == (sc.slots, sc.antennas)
+    assert r.A_s.shape == (sc.slots, sc.antennas, sc.antennas)
+    v = verify(sc, rho, r.b, r.A_s, sensing_security=sensing_security)
+    assert v.ok, v.reasons
+    assert r.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
+
+
+def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_trajectory,
+                                             simple_beams) -> None:
+    sc = small_scenario
+    rho = arc_trajectory(sc, 50.0)
+    b0, A0 = simple_beams(sc, rho)
+    f0 = model.average_secrecy_rate(sc, rho, b0, A0)
+    r = bf.optimize_beamforming(sc, rho, init=(b0, A0), options={"max_iterations": 8})
+    assert_feasible_result(sc, rho, r)
+    assert r.objective >= f0 and r.objective > f0 + 1.0       # 0.175 -> ~2.43
+    assert r.history[0] == pytest.approx(f0, rel=1e-12)
+    assert r.history[-1] == pytest.approx(r.objective, rel=1e-12)
+    # history: true objective after each SCA iteration, non-decreasing (minorizer + Lemma 1)
+    assert len(r.history) == r.iterations + 1
+    assert np.all(np.diff(r.history) >= -1e-7)
+    assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT)
+    assert r.time_s >= r.solver_time_s > 0.0
+    # restarting from the result: never worse
+    r2 = bf.optimize_beamforming(sc, rho, init=(r.b, r.A_s), options={"max_iterations": 2})
+    assert_feasible_result(sc, rho, r2)
+    assert r2.objective >= r.objective
+
+
+def test_step_iteration_limit(small_scenario: Scenario, arc_trajectory, simple_beams) -> None:
+    sc = small_scenario
+    rho = arc_trajectory(sc, 50.0)
+    b0, A0 = simple_beams(sc, rho)
+    r = bf.optimize_beamforming(sc, rho, init=(b0, A0), options={"max_iterations": 2})
+    assert r.status == Status.ITERATION_LIMIT and r.iterations == 2
+    assert_feasible_result(sc, rho, r)
+
+
+@pytest.mark.parametrize("init", ["none", "infeasible"])
+def test_step_without_feasible_init(small_scenario: Scenario, arc_trajectory,
+                                    init: str) -> None:
+    """The feasibility step (linearized at zero) gives the first feasible point."""
+    sc = small_scenario
+    rho = arc_trajectory(sc, 50.0)
+    start = None
+    if init == "infeasible":
+        start = (np.zeros((sc.slots, sc.antennas), complex),
+                 np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
+        assert not bf.is_feasible(sc, rho, *start, sensing_security=True)
+    r = bf.optimize_beamforming(sc, rho, init=start)
+    assert_feasible_result(sc, rho, r)
+    assert r.status == Status.CONVERGED
+    assert len(r.history) == r.iterations
+    assert np.all(np.diff(r.history) >= -1e-7)
+    assert r.objective > 2.0
+
+
+def test_relaxation_without_sensing_security(small_scenario: Scenario, arc_trajectory) -> None:
+    sc = small_scenario
+    rho = arc_trajectory(sc, 50.0)
+    r = bf.optimize_beamforming(sc, rho, sensing_security=True)
+    free = bf.optimize_beamforming(sc, rho, sensing_security=False, init=(r.b, r.A_s))
+    assert_feasible_result(sc, rho, free, sensing_security=False)
+    assert free.objective >= r.objective
+
+
+def test_scs_with_tight_tolerances_matches_clarabel(arc_trajectory) -> None:
+    sc = Scenario(slots=6, antennas=2)
+    rho = arc_trajectory(sc, 40.0)
+    ref = bf.optimize_beamforming(sc, rho)
+    # tight tolerances; no warm start, so the result does not depend on earlier solves of the
+    # cached problem
+    r = bf.optimize_beamforming(sc, rho, options={
+        "solver": "scs",
+        "solver_options": {"eps_abs": 1e-9, "eps_rel": 1e-9, "warm_start": False}})
+    assert_feasible_result(sc, rho, ref)
+    assert_feasible_result(sc, rho, r)
+    assert abs(r.objective - ref.objective) < 3e-3
+
+
+def scs_versus_clarabel(sc: Scenario, rho: np.ndarray) -> tuple[bf.BeamformingResult,
+                                                                 bf.BeamformingResult]:
+    """(Clarabel, SCS with the default options) on fresh problems: the cached problem of the
+    shape is rebuilt, so SCS starts cold whatever ran before in this process."""
+    bf.sdr_problem.cache_clear()
+    ref = bf.optimize_beamforming(sc, rho)
+    return ref, bf.optimize_beamforming(sc, rho, options={"solver": "scs"})
+
+
+def test_scs_default_options_match_clarabel(arc_trajectory) -> None:
+    sc = Scenario(slots=6, antennas=2)
+    rho = arc_trajectory(sc, 40.0)
+    ref, r = scs_versus_clarabel(sc, rho)
+    assert_feasible_result(sc, rho, ref)
+    assert_feasible_result(sc, rho, r)
+    assert abs(r.objective - ref.objective) < 3e-3
+
+
+@pytest.mark.xfail(strict=True, reason="SCS with the default options is warm-started by cvxpy "
+                   "(warm_start=True) from the previous SCA subproblem; on slots=8, M=4 its "
+                   "2nd solution fails the 1e-6 feasibility re-check, so the SCA stops after 2 "
+                   "iterations (ACCEPTABLE) 0.037 bps/Hz below Clarabel; with "
+                   "solver_options={'warm_start': False} it converges to within 2e-5")
+def test_scs_default_options_match_clarabel_m4(small_scenario: Scenario,
+                                               arc_trajectory) -> None:
+    sc = small_scenario
+    rho = arc_trajectory(sc, 50.0)
+    ref, r = scs_versus_clarabel(sc, rho)
+    assert_feasible_result(sc, rho, ref)
+    assert_feasible_result(sc, rho, r)
+    assert abs(r.objective - ref.objective) < 3e-3
+
+
+def test_scs_cold_started_matches_clarabel_m4(arc_trajectory) -> None:
+    sc = Scenario(slots=6)
+    rho = arc_trajectory(sc, 40.0)
+    bf.sdr_problem.cache_clear()
+    ref = bf.optimize_beamforming(sc, rho)
+    r = bf.optimize_beamforming(sc, rho, options={"solver": "scs",
+                                                  "solver_options": {"warm_start": False}})
+    assert_feasible_result(sc, rho, r)
+    assert abs(r.objective - ref.objective) < 3e-3
+
+
+def test_invalid_solver_name(small_scenario: Scenario) -> None:
+    with pytest.raises(ValueError, match="clarabel"):
+        bf.optimize_beamforming(small_scenario, model.straight_trajectory(small_scenario),
+                                options={"solver": "mosek"})
+
+
+def bisector_geometry() -> tuple[Scenario, np.ndarray]:
+    """Slot 4 at (300, 490) m, where d_t = d_e: Phi_t = Phi_e, so the target gain is at most
+    the eavesdropper cap Gamma_e d^2 < Gamma_t d^2 when Gamma_t = 1.5 Gamma_e."""
+    sc = Scenario(slots=8, gamma_t=1.5e-6)
+    rho = model.straight_trajectory(sc)
+    rho[3] = (300.0, 490.0)
+    lk = model.links(sc, rho)
+    assert lk.d_t[3] == pytest.approx(lk.d_e[3], rel=1e-14)
+    return sc, rho
+
+
+def test_infeasible_slot_is_reported_scs() -> None:
+    sc, rho = bisector_geometry()
+    r = bf.optimize_beamforming(sc, rho, options={"solver": "scs"})
+    assert not r.feasible
+    assert r.status == Status.INFEASIBLE
+    assert "slots [4]" in r.message and "gamma_t" in r.message
+    assert np.isfinite(r.objective)
+
+
+@pytest.mark.parametrize("geometry", ["one_slot", "all_slots"])
+def test_infeasible_thresholds_do_not_raise(geometry: str) -> None:
+    if geometry == "one_slot":
+        sc, rho = bisector_geometry()
+    else:
+        sc = Scenario(slots=8, gamma_t=1e-3)
+        rho = model.straight_trajectory(sc)
+    r = bf.optimize_beamforming(sc, rho)
+    assert not r.feasible
+    assert r.status in (Status.INFEASIBLE, Status.SOLVER_ERROR, Status.FAILED)
+    assert np.isfinite(r.objective)
+    assert np.all(np.isfinite(r.b)) and np.all(np.isfinite(r.A_s))
+    assert r.message
+
+
+def test_infeasible_everywhere_names_all_slots() -> None:
+    """gamma_t d_t^2 >= 40 W > M P_max: every slot is reported."""
+    sc = Scenario(slots=8, gamma_t=1e-3)
+    r = bf.optimize_beamforming(sc, model.straight_trajectory(sc))
+    assert not r.feasible and r.status == Status.INFEASIBLE
+    assert "slots [1, 2, 3, 4, 5, 6, 7, 8]" in r.message and "gamma_t" in r.message
+
+
+@pytest.mark.xfail(strict=True, reason="with the default solver (Clarabel) a geometry where "
+                   "one slot is infeasible (slot 4 on the t/e bisector, gamma_t = 1.5 "
+                   "gamma_e) ends in cvxpy SolverError (Clarabel stops with "
+                   "InsufficientProgress instead of certifying infeasibility), which "
+                   "optimize_beamforming maps to SOLVER_ERROR with the message 'SDP subproblem "
+                   "solver_error'; infeasibility_message(), which names the slots, is only "
+                   "used when the status is INFEASIBLE")
+def test_infeasible_slot_is_named_with_default_solver() -> None:
+    sc, rho = bisector_geometry()
+    r = bf.optimize_beamforming(sc, rho)
+    assert not r.feasible
+    assert "slots [4]" in r.message and "gamma_t" in r.message
+
+
+def test_subspace_reduction_gives_the_full_problems_optimum(arc_trajectory) -> None:
+    """M = 5 > 3: the SDP over span{Phi_u, Phi_t, Phi_e} reaches the full SDP's optimum."""
+    sc = Scenario(slots=6, antennas=5)
+    rho = arc_trajectory(sc, 40.0)
+    reduced = bf.optimize_beamforming(sc, rho)
+    full = bf.optimize_beamforming(sc, rho, options={"subspace": False})
+    assert_feasible_result(sc, rho, reduced)
+    assert_feasible_result(sc, rho, full)
+    assert reduced.objective == pytest.approx(full.objective, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_step_history_monotone_random_geometry(seed: int) -> None:
+    """Nodes uniform in [200,400] x [400,600] m, the straight line: every SCA iterate is
+    verified and the true objective never decreases (minorizer (15) + Lemma 1)."""
+    rng = np.random.default_rng(seed)
+    nodes = [(float(rng.uniform(200, 400)), float(rng.uniform(400, 600))) for _ in range(3)]
+    sc = Scenario(slots=6, user_m=nodes[0], target_m=nodes[1], eavesdropper_m=nodes[2])
+    rho = model.straight_trajectory(sc)
+    r = bf.optimize_beamforming(sc, rho)
+    assert_feasible_result(sc, rho, r)
+    assert r.status == Status.CONVERGED
+    assert len(r.history) == r.iterations >= 2
+    assert np.all(np.diff(r.history) >= -1e-7), r.history
+    assert r.objective == max(r.history)

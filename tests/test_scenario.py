@@ -1,0 +1,301 @@
+"""Scenario: paper defaults, TOML I/O, and input validation before any solver runs."""
+
+from __future__ import annotations
+
+import importlib.resources
+import tomllib
+from pathlib import Path
+
+import cvxpy as cp
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import nlp_isac.ao
+import nlp_isac.beamforming
+from nlp_isac import schemes
+from nlp_isac.errors import ScenarioError
+from nlp_isac.scenario import Scenario, paper_scenario
+
+REPO = Path(__file__).resolve().parents[1]
+DATA_TOML = REPO / "data" / "paper_default.toml"
+
+
+def package_toml_text() -> str:
+    return (importlib.resources.files("nlp_isac") / "data" / "paper_default.toml").read_text(
+        encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- paper defaults
+def test_defaults_are_the_papers_settings() -> None:
+    """Section "Numerical Results"; beta0 read as -60 dB (NOTES.md)."""
+    sc = paper_scenario()
+    assert sc == Scenario()
+    assert sc.start_m == (300.0, 400.0) and sc.end_m == (300.0, 600.0)
+    assert sc.target_m == (250.0, 480.0) and sc.user_m == (250.0, 520.0)
+    assert sc.eavesdropper_m == (350.0, 500.0)
+    assert sc.altitude_m == 200.0 and sc.duration_s == 12.0 and sc.slots == 24
+    assert sc.slot_s == 0.5                     # t_s = 0.5 s
+    assert sc.v_max_m_s == 25.0 and sc.v_step_m == 12.5 and sc.max_path_m == 287.5
+    assert sc.antennas == 4 and sc.p_max_w == 1.0
+    assert sc.gamma_t == 1e-6 and sc.gamma_e == 1e-6
+    assert sc.beta0_db == -60.0 and sc.beta0 == pytest.approx(1e-6, rel=1e-12)
+    assert sc.noise_dbm == -90.0 and sc.noise_w == pytest.approx(1e-12, rel=1e-12)
+
+
+@pytest.mark.parametrize("where", ["data", "package"])
+def test_default_toml_files_equal_the_defaults(where: str) -> None:
+    text = DATA_TOML.read_text(encoding="utf-8") if where == "data" else package_toml_text()
+    table = tomllib.loads(text)
+    assert set(table) == set(Scenario.field_names())    # every field spelled out
+    assert Scenario.from_toml_text(text) == paper_scenario()
+    for key, value in paper_scenario().to_dict().items():
+        assert table[key] == value, key
+
+
+def test_data_and_package_default_files_agree() -> None:
+    assert tomllib.loads(DATA_TOML.read_text(encoding="utf-8")) == tomllib.loads(
+        package_toml_text())
+    assert Scenario.from_toml(DATA_TOML) == paper_scenario()
+
+
+# --------------------------------------------------------------------------- TOML round trip
+coord = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False, allow_infinity=False)
+positive = st.floats(min_value=1e-9, max_value=1e6, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def scenarios(draw: st.DrawFn) -> Scenario:
+    start = (draw(coord), draw(coord))
+    slots = draw(st.integers(2, 200))
+    duration = draw(st.floats(1.0, 1e3))
+    v_max = draw(st.floats(1.0, 1e3))
+    reach = (slots - 1) * v_max * duration / slots
+    frac = draw(st.floats(0.0, 0.99))
+    end = (start[0] + frac * reach * 0.6, start[1] - frac * reach * 0.7)
+    return Scenario(start_m=start, end_m=end, user_m=(draw(coord), draw(coord)),
+                    target_m=(draw(coord), draw(coord)),
+                    eavesdropper_m=(draw(coord), draw(coord)), altitude_m=draw(positive),
+                    duration_s=duration, slots=slots, v_max_m_s=v_max,
+                    antennas=draw(st.integers(1, 64)), p_max_w=draw(positive),
+                    beta0_db=draw(st.floats(-200, 50)), noise_dbm=draw(st.floats(-200, 50)),
+                    gamma_t=draw(positive), gamma_e=draw(positive))
+
+
+@settings(max_examples=60, deadline=None)
+@given(scenarios())
+def test_toml_round_trip_is_exact(sc: Scenario) -> None:
+    text = sc.to_toml()
+    back = Scenario.from_toml_text(text)
+    assert back == sc                               # repr-exact floats
+    assert Scenario.from_dict(sc.to_dict()) == sc
+    assert set(tomllib.loads(text)) == set(Scenario.field_names())
+
+
+def test_toml_file_round_trip(tmp_path: Path) -> None:
+    sc = Scenario(user_m=(0.1 + 0.2, 1.0 / 3.0), gamma_t=1e-7 / 3.0, slots=31, antennas=6)
+    path = tmp_path / "s.toml"
+    path.write_text(sc.to_toml(), encoding="utf-8")
+    assert Scenario.from_toml(path) == sc
+
+
+def test_partial_toml_takes_paper_values() -> None:
+    sc = Scenario.from_toml_text("antennas = 6\nuser_m = [260.0, 530]\n")
+    assert sc == paper_scenario().replace(antennas=6, user_m=(260.0, 530.0))
+    assert isinstance(sc.user_m[1], float) and isinstance(sc.antennas, int)
+
+
+# --------------------------------------------------------------------------- bad input
+def raises_on(field: str, *contains: str):
+    """Context manager: a ScenarioError naming ``field`` (and the texts) in its message."""
+    class _Ctx:
+        def __enter__(self):
+            self._cm = pytest.raises(ScenarioError)
+            self.info = self._cm.__enter__()
+            return self.info
+
+        def __exit__(self, *exc):
+            out = self._cm.__exit__(*exc)
+            err = self.info.value
+            assert err.field == field, (err.field, str(err))
+            assert str(err).startswith(field + ":"), str(err)
+            for text in contains:
+                assert text in str(err), (text, str(err))
+            return out
+    return _Ctx()
+
+
+@pytest.mark.parametrize(("key", "suggestion"), [
+    ("slot", "slots"), ("antenna", "antennas"), ("gama_t", "gamma_t"), ("user", "user_m"),
+    ("p_max", "p_max_w"), ("eavesdroper_m", "eavesdropper_m"), ("altitude", "altitude_m"),
+])
+def test_unknown_key_suggests_the_close_key(key: str, suggestion: str) -> None:
+    with raises_on(key, f"did you mean '{suggestion}'", "unknown key"):
+        Scenario.from_toml_text(f"{key} = 3\n")
+
+
+def test_unknown_key_names_the_source_and_lists_keys(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text("slots = 24\nfoo_bar = 1\n", encoding="utf-8")
+    with raises_on("foo_bar", str(path), "valid keys", "gamma_e"):
+        Scenario.from_toml(path)
+
+
+@pytest.mark.parametrize(("text", "field"), [
+    ('slots = "24"', "slots"),
+    ('altitude_m = "200"', "altitude_m"),
+    ('gamma_t = "1e-6"', "gamma_t"),
+    ("p_max_w = true", "p_max_w"),
+    ("slots = true", "slots"),
+    ("antennas = false", "antennas"),
+    ("slots = 24.5", "slots"),
+    ("antennas = 2.5", "antennas"),
+    ("user_m = [250.0]", "user_m"),
+    ("user_m = [250.0, 520.0, 0.0]", "user_m"),
+    ('user_m = "250, 520"', "user_m"),
+    ('target_m = [250.0, "480"]', "target_m"),
+    ("eavesdropper_m = [true, 500.0]", "eavesdropper_m"),
+    ("start_m = 300.0", "start_m"),
+    ("noise_dbm = nan", "noise_dbm"),
+    ("beta0_db = -inf", "beta0_db"),
+    ("duration_s = inf", "duration_s"),
+    ("altitude_m = [200.0]", "altitude_m"),
+])
+def test_wrong_type_names_the_field(text: str, field: str) -> None:
+    with raises_on(field):
+        Scenario.from_toml_text(text + "\n")
+
+
+@pytest.mark.xfail(strict=True, reason="Scenario accepts a TOML float for an integer field: "
+                   "'slots = 24.0' / 'antennas = 4.0' silently become ints (_as_int accepts "
+                   "integral floats) instead of raising ScenarioError for the mistyped value")
+@pytest.mark.parametrize("text", ["slots = 24.0", "antennas = 4.0"])
+def test_integral_float_for_integer_field_is_rejected(text: str) -> None:
+    with pytest.raises(ScenarioError):
+        Scenario.from_toml_text(text + "\n")
+
+
+@pytest.mark.parametrize(("changes", "field"), [
+    ({"slots": 1}, "slots"), ({"slots": 0}, "slots"), ({"slots": -5}, "slots"),
+    ({"antennas": 0}, "antennas"), ({"antennas": -1}, "antennas"),
+    ({"p_max_w": 0.0}, "p_max_w"), ({"p_max_w": -1.0}, "p_max_w"),
+    ({"altitude_m": 0.0}, "altitude_m"), ({"altitude_m": -200.0}, "altitude_m"),
+    ({"duration_s": 0.0}, "duration_s"), ({"duration_s": -12.0}, "duration_s"),
+    ({"v_max_m_s": 0.0}, "v_max_m_s"), ({"v_max_m_s": -25.0}, "v_max_m_s"),
+    ({"gamma_t": 0.0}, "gamma_t"), ({"gamma_t": -1e-6}, "gamma_t"),
+    ({"gamma_e": 0.0}, "gamma_e"), ({"gamma_e": -1e-6}, "gamma_e"),
+])
+def test_out_of_range_values_name_the_field(changes: dict, field: str) -> None:
+    with raises_on(field):
+        Scenario(**changes)
+    # the same through TOML and through replace()
+    key, value = next(iter(changes.items()))
+    with raises_on(field):
+        Scenario.from_toml_text(f"{key} = {value}\n")
+    with raises_on(field):
+        paper_scenario().replace(**changes)
+
+
+def test_end_point_beyond_reach() -> None:
+    # paper: (N - 1) V_max = 23 * 12.5 = 287.5 m
+    assert Scenario(end_m=(300.0, 687.5)).max_path_m == 287.5         # exactly reachable
+    with raises_on("end_m", "287.50 m"):
+        Scenario(end_m=(300.0, 687.6))
+    with raises_on("end_m"):
+        Scenario(slots=8, duration_s=6.0)        # 7 * 0.75 * 25 = 131.25 m < 200 m
+    with raises_on("end_m"):
+        Scenario.from_toml_text("v_max_m_s = 10.0\n")      # 23 * 5 = 115 m
+
+
+def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
+    with raises_on("--scenario", "cannot read"):
+        Scenario.from_toml(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("slots = = 3\n", encoding="utf-8")
+    with raises_on(str(bad), "not valid TOML"):
+        Scenario.from_toml(bad)
+
+
+def test_scenario_is_frozen() -> None:
+    sc = paper_scenario()
+    with pytest.raises(AttributeError):
+        sc.slots = 3  # type: ignore[misc]
+
+
+# --------------------------------------------------------------------------- thresholds
+@pytest.fixture
+def no_solver(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Make every solver entry point fail loudly; returns the list of attempted calls."""
+    calls: list[str] = []
+
+    def forbidden(name: str):
+        def fn(*args, **kwargs):
+            calls.append(name)
+            raise AssertionError(f"{name} called before the inputs were checked")
+        return fn
+
+    monkeypatch.setattr(nlp_isac.beamforming, "optimize_beamforming",
+                        forbidden("optimize_beamforming"))
+    monkeypatch.setattr(nlp_isac.ao, "optimize_beamforming", forbidden("optimize_beamforming"))
+    monkeypatch.setattr(cp.Problem, "solve", forbidden("cvxpy.Problem.solve"))
+    return calls
+
+
+@pytest.mark.parametrize("scheme", list(schemes.SCHEMES))
+def test_unreachable_target_floor_is_rejected_before_solving(scheme: str,
+                                                             no_solver: list[str]) -> None:
+    # gamma_t d_t^2 >= 1e-3 * 200^2 = 40 W > M P_max = 4 W: no beam anywhere
+    sc = Scenario(slots=8, gamma_t=1e-3)
+    with pytest.raises(ScenarioError) as info:
+        schemes.check_inputs(sc, [scheme])
+    assert "gamma_t" in info.value.field
+    with pytest.raises(ScenarioError) as info:
+        schemes.solve(sc, scheme)
+    assert "gamma_t" in info.value.field
+    assert no_solver == []
+
+
+def test_straight_flight_threshold_checked_on_the_straight_line(no_solver: list[str]) -> None:
+    """Gamma_t = 1.2 Gamma_e: where d_t = d_e (y = 490 m on the straight line) Phi_t = Phi_e, so
+    the target gain is at most the eavesdropper cap; the straight line passes too close to that
+    point, a free trajectory does not have to."""
+    sc = Scenario(gamma_t=1.2e-6)
+    with pytest.raises(ScenarioError) as info:
+        schemes.check_inputs(sc, ["straight_flight"])
+    assert "gamma_t" in info.value.field and "slot" in str(info.value)
+    schemes.check_inputs(sc, ["proposed", "no_sensing_security", "mrt"])   # no error
+    # all schemes are checked before the first solve
+    with pytest.raises(ScenarioError):
+        schemes.solve_schemes(sc, ["proposed", "straight_flight"])
+    assert no_solver == []
+
+
+def test_sensing_security_makes_thresholds_infeasible(no_solver: list[str]) -> None:
+    """gamma_t = 5e-6: at rho_I the best target gain under the eavesdropper cap is ~0.2 W below
+    the 0.24 W floor; without (13d) the full M P_max = 4 W is available."""
+    sc = Scenario(gamma_t=5e-6)
+    for scheme in ("proposed", "straight_flight", "mrt"):
+        with pytest.raises(ScenarioError) as info:
+            schemes.check_inputs(sc, [scheme])
+        assert "gamma_t" in info.value.field and "gamma_e" in info.value.field
+    schemes.check_inputs(sc, ["no_sensing_security"])
+    assert no_solver == []
+
+
+def test_unknown_scheme_or_method(no_solver: list[str]) -> None:
+    sc = Scenario(slots=8)
+    with raises_on("--schemes", "propsed"):
+        schemes.check_inputs(sc, ["propsed"])
+    with raises_on("--methods", "nope"):
+        schemes.check_inputs(sc, ["proposed"], method="nope")
+    with raises_on("--schemes"):
+        schemes.solve(sc, "nope")
+    assert no_solver == []
+
+
+def test_threshold_message_is_readable() -> None:
+    with pytest.raises(ScenarioError) as info:
+        schemes.check_inputs(Scenario(gamma_t=1.2e-6), ["straight_flight"])
+    text = str(info.value)
+    assert "np.float64" not in text
+    assert "(300.00, " in text and "gamma_t*d_t^2" in text

@@ -1,0 +1,233 @@
+"""The paper's trajectory gradients (varrho, tau) and the trust-region SCA step (P5.l)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nlp_isac import model
+from nlp_isac import trajectory as tr
+from nlp_isac.beamforming import optimize_beamforming
+from nlp_isac.result import Status, verify
+from nlp_isac.scenario import Scenario
+
+ANTENNAS = (1, 2, 4, 6)
+FD_STEP_M = 1e-2
+
+
+# --------------------------------------------------------------------------- helpers
+def random_scenario(rng: np.random.Generator, M: int, N: int = 12) -> Scenario:
+    """Nodes uniform in [200,400] x [400,600] m, random altitude and radio parameters."""
+    def node() -> tuple[float, float]:
+        return (float(rng.uniform(200, 400)), float(rng.uniform(400, 600)))
+
+    return Scenario(user_m=node(), target_m=node(), eavesdropper_m=node(),
+                    altitude_m=float(rng.uniform(80.0, 300.0)), antennas=M, slots=N,
+                    p_max_w=float(rng.uniform(0.5, 2.0)),
+                    beta0_db=float(rng.uniform(-65.0, -55.0)),
+                    noise_dbm=float(rng.uniform(-95.0, -85.0)),
+                    gamma_t=float(rng.uniform(0.5e-6, 2e-6)),
+                    gamma_e=float(rng.uniform(0.5e-6, 2e-6)))
+
+
+def random_design(rng: np.random.Generator, sc: Scenario
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """rho anywhere in [150,450] x [350,650] m (not a trajectory: the gradients are per slot),
+    random complex b and a full-rank random A_s."""
+    N, M = sc.slots, sc.antennas
+    rho = np.stack([rng.uniform(150, 450, N), rng.uniform(350, 650, N)], axis=1)
+    b = 0.4 * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
+    V = 0.3 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
+    return rho, b, V @ np.conj(np.swapaxes(V, 1, 2))
+
+
+def central_difference(f, rho: np.ndarray, h: float = FD_STEP_M) -> np.ndarray:
+    """Per-slot gradient (N, 2) of a per-slot function f(rho) -> (N,) (slot n depends on
+    rho[n] only, so all slots are perturbed at once)."""
+    grad = np.empty_like(rho)
+    for k in range(2):
+        e = np.zeros(2)
+        e[k] = h
+        grad[:, k] = (f(rho + e) - f(rho - e)) / (2.0 * h)
+    return grad
+
+
+def assert_gradient_close(g: np.ndarray, fd: np.ndarray) -> None:
+    scale = max(float(np.max(np.abs(fd))), 1e-300)
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-6 * scale)
+
+
+# --------------------------------------------------------------------------- paper gradients
+@pytest.mark.parametrize("M", ANTENNAS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_objective_gradient_matches_finite_differences(M: int, seed: int) -> None:
+    """varrho_u - varrho_e (eq:de_second_term_of_equation2) = d(R_u - R_e)/d rho[n]."""
+    rng = np.random.default_rng(1000 * M + seed)
+    sc = random_scenario(rng, M)
+    rho, b, A = random_design(rng, sc)
+
+    def diff(r: np.ndarray) -> np.ndarray:
+        r_u, r_e = model.rates(sc, r, b, A)
+        return r_u - r_e
+
+    terms = tr.paper_gradients(sc, rho, b, A)
+    fd = central_difference(diff, rho)
+    assert np.max(np.abs(fd)) > 1e-6           # a real, non-trivial gradient
+    assert_gradient_close(terms.objective_grad, fd)
+
+
+@pytest.mark.parametrize("M", ANTENNAS)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_beampattern_constraint_gradients_match_finite_differences(M: int, seed: int) -> None:
+    """Xi_o / d_o^2 and its gradient from tau (eq:first-derivative_of_first_part_of_eta),
+    the left sides of (23a), (23b), against model.beampattern / d^2."""
+    rng = np.random.default_rng(7000 + 100 * M + seed)
+    sc = random_scenario(rng, M)
+    rho, b, A = random_design(rng, sc)
+    terms = tr.paper_gradients(sc, rho, b, A)
+    for name, node in (("target", sc.target_m), ("eavesdropper", sc.eavesdropper_m)):
+
+        def ratio(r: np.ndarray, node=node) -> np.ndarray:
+            d = model.distance_m(r, node, sc.altitude_m)
+            phi = model.steering(d, sc.altitude_m, sc.antennas)
+            return model.beampattern(phi, b, A) / d**2
+
+        np.testing.assert_allclose(getattr(terms, name), ratio(rho), rtol=1e-11)
+        assert_gradient_close(getattr(terms, f"{name}_grad"), central_difference(ratio, rho))
+
+
+@pytest.mark.parametrize("M", ANTENNAS)
+def test_eta_xi_are_model_quantities(M: int) -> None:
+    """eta_o = Phi_o^H E Phi_o + sigma^2 d_o^2 / beta0, xi_o = Phi_o^H A_s Phi_o + same
+    (eq:eta_of_c, eq:mu_of_c), and R_u - R_e = log2 eta_u + log2 xi_e - log2 xi_u - log2 eta_e
+    (eq:objective_function_expansion_equation2)."""
+    rng = np.random.default_rng(42 + M)
+    sc = random_scenario(rng, M)
+    rho, b, A = random_design(rng, sc)
+    lk = model.links(sc, rho)
+    E = model.covariance(b, A)
+    nr = sc.noise_w / sc.beta0
+    terms = tr.paper_gradients(sc, rho, b, A)
+    for o, d, phi in (("u", lk.d_u, lk.phi_u), ("e", lk.d_e, lk.phi_e)):
+        np.testing.assert_allclose(getattr(terms, f"eta_{o}"),
+                                   model.quad(phi, E) + nr * d**2, rtol=1e-11)
+        np.testing.assert_allclose(getattr(terms, f"xi_{o}"),
+                                   model.quad(phi, A) + nr * d**2, rtol=1e-11)
+    r_u, r_e = model.rates(sc, rho, b, A)
+    split = (np.log2(terms.eta_u) + np.log2(terms.xi_e) - np.log2(terms.xi_u)
+             - np.log2(terms.eta_e))
+    np.testing.assert_allclose(split, r_u - r_e, rtol=1e-9, atol=1e-12)
+
+
+def test_gradient_of_nadir_single_antenna_by_hand() -> None:
+    """M = 1: eta = E + c d^2, xi = A + c d^2 (c = sigma^2/beta0), so
+    d/drho log2(eta/xi) = log2(e) (2c/eta - 2c/xi) (rho - s): zero right above the node."""
+    sc = Scenario(antennas=1, slots=2, start_m=(250.0, 520.0), end_m=(250.0, 520.0))
+    rho = np.array([[250.0, 520.0], [260.0, 520.0]])    # slot 1 at the user's nadir
+    b = np.full((2, 1), 0.3, complex)
+    A = np.full((2, 1, 1), 0.1, complex)
+    terms = tr.paper_gradients(sc, rho, b, A)
+    c = sc.noise_w / sc.beta0
+    d2 = 10.0**2 + 200.0**2
+    eta, xi = 0.09 + 0.1 + c * d2, 0.1 + c * d2
+    expected_u = model.LOG2E * (2 * c / eta - 2 * c / xi) * np.array([10.0, 0.0])
+    lk = model.links(sc, rho)
+    d_e2 = lk.d_e[1] ** 2
+    eta_e, xi_e = 0.19 + c * d_e2, 0.1 + c * d_e2
+    rel_e = rho[1] - np.asarray(sc.eavesdropper_m)
+    expected_e = model.LOG2E * (2 * c / eta_e - 2 * c / xi_e) * rel_e
+    np.testing.assert_allclose(terms.objective_grad[1], expected_u - expected_e, rtol=1e-10)
+
+
+# --------------------------------------------------------------------------- (P5.l)
+@pytest.mark.parametrize("sensing_security", [True, False])
+def test_trust_region_problem_is_dpp(sensing_security: bool) -> None:
+    prob = tr.trust_region_problem(8, sensing_security)
+    assert prob.problem.is_dpp()
+    assert prob is tr.trust_region_problem(8, sensing_security)       # cached per shape
+
+
+def assert_step_result(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray,
+                       r: tr.TrajectoryResult, sensing_security: bool) -> None:
+    f0 = model.average_secrecy_rate(sc, rho0, b, A)
+    assert r.objective >= f0                                     # never worse
+    assert r.objective == pytest.approx(model.average_secrecy_rate(sc, r.trajectory_m, b, A),
+                                        rel=1e-12)
+    assert r.history[0] == pytest.approx(f0, rel=1e-12) and r.history[-1] == r.objective
+    assert np.all(np.diff(r.history) > 0.0)                      # accepted steps improve
+    # end points (1) exactly, speed (2) to 1e-6 relative
+    np.testing.assert_array_equal(r.trajectory_m[0], sc.start_m)
+    np.testing.assert_array_equal(r.trajectory_m[-1], sc.end_m)
+    mg = model.margins(sc, r.trajectory_m, b, A)
+    assert mg.endpoints == 0.0
+    assert mg.speed.min() >= -1e-6
+    # (23a), (23b) hold to the step's own test (1e-9 relative)
+    assert mg.target.min() >= -1e-9
+    if sensing_security:
+        assert mg.eavesdropper.min() >= -1e-9
+    assert verify(sc, r.trajectory_m, b, A, sensing_security=sensing_security).ok
+
+
+@pytest.mark.parametrize("sensing_security", [True, False])
+def test_step_from_simple_beams(small_scenario: Scenario, arc_trajectory, simple_beams,
+                                sensing_security: bool) -> None:
+    sc = small_scenario
+    rho0 = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho0)
+    assert verify(sc, rho0, b, A).ok
+    r = tr.optimize_trajectory_sca(sc, rho0, b, A, sensing_security=sensing_security)
+    assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT)
+    assert r.iterations > 0 and r.time_s > 0.0
+    assert_step_result(sc, rho0, b, A, r, sensing_security)
+    assert r.objective > model.average_secrecy_rate(sc, rho0, b, A)   # it does move
+
+
+@pytest.mark.parametrize("sensing_security", [True, False])
+def test_step_with_optimized_beams_keeps_active_constraints(
+        small_scenario: Scenario, arc_trajectory, sensing_security: bool) -> None:
+    """Beams from the beamforming step sit on their constraints (the eavesdropper cap is
+    tight): the step must still improve without breaking them."""
+    sc = small_scenario
+    rho0 = arc_trajectory(sc, 50.0)
+    bf = optimize_beamforming(sc, rho0, sensing_security=sensing_security)
+    assert bf.feasible
+    r = tr.optimize_trajectory_sca(sc, rho0, bf.b, bf.A_s, sensing_security=sensing_security)
+    assert_step_result(sc, rho0, bf.b, bf.A_s, r, sensing_security)
+    assert r.objective > bf.objective + 0.05          # 2.436 -> 2.621 on this start
+
+
+def test_iteration_limit(small_scenario: Scenario, arc_trajectory, simple_beams) -> None:
+    sc = small_scenario
+    rho0 = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho0)
+    r = tr.optimize_trajectory_sca(sc, rho0, b, A, options={"max_iterations": 1})
+    assert r.status == Status.ITERATION_LIMIT
+    assert r.iterations == 1
+    assert_step_result(sc, rho0, b, A, r, True)
+
+
+def test_rejecting_acceptor_keeps_the_start(small_scenario: Scenario, arc_trajectory,
+                                            simple_beams) -> None:
+    sc = small_scenario
+    rho0 = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho0)
+    seen: list[np.ndarray] = []
+
+    def accept(rho: np.ndarray) -> tuple[float, bool]:
+        seen.append(np.array(rho))
+        return (1.0, True) if np.array_equal(rho, rho0) else (2.0, False)
+
+    r = tr.optimize_trajectory_sca(sc, rho0, b, A, accept=accept)
+    np.testing.assert_array_equal(r.trajectory_m, rho0)
+    assert r.objective == 1.0 and r.history == [1.0]
+    assert r.status == Status.CONVERGED        # the radius shrinks below its minimum
+    assert len(seen) >= 2
+
+
+def test_two_slots_have_nothing_to_move(simple_beams) -> None:
+    sc = Scenario(slots=2, duration_s=20.0)
+    rho0 = model.straight_trajectory(sc)
+    b, A = simple_beams(sc, rho0)
+    r = tr.optimize_trajectory_sca(sc, rho0, b, A)
+    assert r.status == Status.CONVERGED and r.iterations == 0
+    np.testing.assert_array_equal(r.trajectory_m, rho0)
