@@ -1,0 +1,140 @@
+"""``nlp-isac figures``: the paper's figures (PNG and PDF) from stored results.
+
+Examples
+--------
+::
+
+    nlp-isac figures --results paper.h5 sweep.h5 --out figs/
+
+A results file (``run``/``reproduce``) gives the trajectory, power, beampattern and
+convergence figures; a sweep file (``sweep``) gives the secrecy rate versus M.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+
+from nlp_isac import plots, storage, sweep
+from nlp_isac.errors import ResultsFileError, ScenarioError
+from nlp_isac.result import Result
+from nlp_isac.scenario import Scenario
+
+HELP = "draw the paper's figures (PNG and PDF) from results and sweep files"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``nlp-isac figures``."""
+    p.add_argument("--results", required=True, nargs="+", type=Path, metavar="FILE",
+                   help="results file(s) and/or a sweep file (HDF5), told apart by format")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="folder for the figures (created)")
+    p.add_argument("--method", default=None,
+                   help="method whose designs to draw (default: ao, or the only one stored)")
+    p.add_argument("--slot", type=int, default=10,
+                   help="1-based slot of the beampattern figure (default 10, as in the paper)")
+    p.add_argument("--formats", default="png,pdf", metavar="LIST",
+                   help="comma-separated file formats (default png,pdf)")
+    p.add_argument("--dpi", type=int, default=150, help="resolution of raster formats")
+
+
+@dataclass
+class Inputs:
+    """The designs and the sweep read from the files given on the command line."""
+
+    scenario: Scenario | None = None
+    results: dict[tuple[str, str], Result] = field(default_factory=dict)
+    sweep: sweep.SweepData | None = None
+    sources: list[Path] = field(default_factory=list)
+
+
+def file_format(path: Path) -> str:
+    """The root ``format`` attribute of an HDF5 file (ResultsFileError when unreadable)."""
+    if not path.exists():
+        raise ResultsFileError(f"{path}: no such file")
+    if path.is_dir():
+        raise ResultsFileError(f"{path}: is a directory, expected an HDF5 file")
+    try:
+        with h5py.File(path, "r") as f:
+            value = f.attrs.get("format", None)
+    except OSError as exc:
+        raise ResultsFileError(f"{path}: not an HDF5 file or corrupt ({exc})") from exc
+    if value is None:
+        raise ResultsFileError(f"{path}: not an nlp_isac file (HDF5 without a 'format' "
+                               "attribute)")
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def load_inputs(paths: list[Path]) -> Inputs:
+    """Read results and sweep files; several results files must share one scenario.
+
+    Raises
+    ------
+    ResultsFileError
+        For a missing, corrupt or foreign file, two sweep files, or results files with
+        different scenarios.
+    """
+    out = Inputs()
+    for path in paths:
+        fmt = file_format(path)
+        if fmt == storage.FORMAT:
+            sc, res = storage.read_results(path)
+            if out.scenario is not None and sc != out.scenario:
+                raise ResultsFileError(f"{path}: its scenario differs from that of "
+                                       f"{out.sources[0]}; give results of one scenario")
+            out.scenario = sc
+            out.results.update(res)
+        elif fmt == sweep.FORMAT:
+            if out.sweep is not None:
+                raise ResultsFileError(f"{path}: only one sweep file can be drawn at a time")
+            out.sweep = sweep.read_sweep(path)
+        else:
+            raise ResultsFileError(f"{path}: is an {fmt!r} file, expected an "
+                                   f"{storage.FORMAT!r} or {sweep.FORMAT!r} file")
+        out.sources.append(path)
+    return out
+
+
+def parse_formats(text: str) -> tuple[str, ...]:
+    """``"png,pdf"`` -> ("png", "pdf") (ScenarioError for an unknown format)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    known = FigureCanvasBase.get_supported_filetypes()
+    fmts = tuple(f.strip().lower().lstrip(".") for f in text.split(",") if f.strip())
+    if not fmts:
+        raise ScenarioError("--formats", "is empty", "e.g. png,pdf")
+    for f in fmts:
+        if f not in known:
+            raise ScenarioError("--formats", f"unknown format {f!r}",
+                                "choose from " + ", ".join(sorted(known)))
+    return fmts
+
+
+def make_output_dir(path: Path) -> None:
+    """Create ``path`` (ResultsFileError when impossible)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultsFileError(f"cannot create {path}: {exc.strerror}") from exc
+    if not os.access(path, os.W_OK):
+        raise ResultsFileError(f"cannot write into {path}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``nlp-isac figures``."""
+    formats = parse_formats(args.formats)
+    inputs = load_inputs(list(args.results))
+    make_output_dir(args.out)
+    if inputs.scenario is not None and inputs.results:
+        plots.check_slot(inputs.scenario, args.slot)
+    written = plots.write_figures(args.out, scenario=inputs.scenario,
+                                  results=inputs.results or None, sweep=inputs.sweep,
+                                  method=args.method, slot=args.slot, formats=formats,
+                                  dpi=args.dpi)
+    for path in written:
+        print(path)
+    return 0

@@ -1,0 +1,236 @@
+"""``nlp-isac reproduce``: the paper's scenario, every figure and the Monte Carlo sweep.
+
+Writes into ``--out DIR``::
+
+    paper.h5                 the four schemes on the paper's scenario (results file)
+    sweep.h5                 the sweep (sweep_quick.h5 with --quick)
+    figures/*.png, *.pdf     every figure
+    csv/                     CSV export of both files
+    report.md                the checks of the paper's claims and the measured timings
+
+Every step is resumable: an existing ``paper.h5`` with the same scenario, method and all four
+verified schemes is reused, and the sweep resumes where it stopped. With ``--quick`` the sweep
+is M = 4, 6 with 5 runs (a few minutes, for CI). Exit status 1 when a design fails
+verification or a check fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nlp_isac import model, plots, storage, sweep
+from nlp_isac.commands import export as export_cmd
+from nlp_isac.commands import figures as figures_cmd
+from nlp_isac.commands import sweep as sweep_cmd
+from nlp_isac.errors import ResultsFileError
+from nlp_isac.result import Result
+from nlp_isac.scenario import Scenario
+from nlp_isac.schemes import SCHEMES, solve_schemes
+
+HELP = "reproduce the paper: its scenario, every figure and the Monte Carlo sweep"
+
+#: Sweep of --quick: antenna numbers and runs.
+QUICK_ANTENNAS = (4, 6)
+QUICK_RUNS = 5
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``nlp-isac reproduce``."""
+    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+                   help="output folder (created; an earlier run in it is resumed)")
+    p.add_argument("--quick", action="store_true",
+                   help=f"small sweep (M = {', '.join(map(str, QUICK_ANTENNAS))}, "
+                   f"{QUICK_RUNS} runs) that finishes in a few minutes")
+    p.add_argument("--seed", type=int, default=1, help="seed of the sweep (default 1)")
+    p.add_argument("--runs", type=int, default=None,
+                   help=f"Monte Carlo runs (default 100, {QUICK_RUNS} with --quick)")
+    p.add_argument("--antennas", default=None, metavar="LIST",
+                   help="antenna numbers of the sweep (default 4,6,...,18; 4,6 with --quick)")
+    p.add_argument("--slot", type=int, default=10, help="slot of the beampattern figure")
+    sweep_cmd.add_execution_arguments(p)
+    p.set_defaults(schemes=",".join(SCHEMES))
+
+
+# --------------------------------------------------------------------------- paper scenario
+def paper_results(path: Path, sc: Scenario, method: str, options: dict[str, Any],
+                  log: Any) -> dict[tuple[str, str], Result]:
+    """Solve (or reuse from ``path``) the four schemes on ``sc``; return the results."""
+    if path.exists():
+        try:
+            stored_sc, stored = storage.read_results(path)
+        except ResultsFileError as exc:
+            raise ResultsFileError(f"{exc}; delete it or use another --out") from None
+        keys = [(s, method) for s in SCHEMES]
+        if stored_sc == sc and all(k in stored and stored[k].verified for k in keys):
+            log(f"reproduce: reusing {path} (all schemes verified)")
+            return stored
+    log(f"reproduce: solving the paper scenario, {len(SCHEMES)} schemes, method {method}")
+    t0 = time.perf_counter()
+    res = solve_schemes(sc, list(SCHEMES), method, options=options)
+    log(f"reproduce: solved in {time.perf_counter() - t0:.1f} s: " + ", ".join(
+        f"{s} {r.objective:.3f} ({r.status})" for s, r in res.items()))
+    storage.write_results(path, sc, res, mode="a" if path.exists() else "w")
+    _, stored = storage.read_results(path)
+    return stored
+
+
+def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: str,
+                 slot: int) -> list[sweep.Check]:
+    """The qualitative claims of the paper's figures on its scenario."""
+    checks = []
+    res = {s: results[(s, method)] for s in SCHEMES if (s, method) in results}
+    unverified = [s for s, r in res.items() if not r.verified]
+    checks.append(sweep.Check("every design verified", not unverified,
+                              ", ".join(f"{s} {r.objective:.3f} bps/Hz ({r.status})"
+                                        for s, r in res.items())))
+    straight = model.straight_trajectory(sc)
+    for name in ("proposed", "no_sensing_security"):
+        if name not in res:
+            continue
+        rho = np.asarray(res[name].trajectory_m)
+        d = {o: np.linalg.norm(rho - np.asarray(getattr(sc, f"{o}_m")), axis=1)
+             for o in ("user", "target", "eavesdropper")}
+        d0 = {o: np.linalg.norm(straight - np.asarray(getattr(sc, f"{o}_m")), axis=1)
+              for o in d}
+        dev = float(np.max(np.abs(np.linalg.norm(rho - straight, axis=1))))
+        toward = d["user"].min() < d0["user"].min() and d["target"].min() < d0["target"].min()
+        away = d["eavesdropper"].mean() > d0["eavesdropper"].mean()
+        checks.append(sweep.Check(
+            f"{name}: arc toward user and target, away from the eavesdropper",
+            toward and away and dev > sc.v_step_m,
+            f"largest deviation from the straight line {dev:.1f} m; closest approach to user "
+            f"{d['user'].min():.1f} m (straight {d0['user'].min():.1f}), target "
+            f"{d['target'].min():.1f} m (straight {d0['target'].min():.1f}); mean distance "
+            f"to eavesdropper {d['eavesdropper'].mean():.1f} m (straight "
+            f"{d0['eavesdropper'].mean():.1f})"))
+    if "proposed" in res:
+        r = res["proposed"]
+        sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
+        N = sc.slots
+        mid = sens[N // 4: N - N // 4]
+        checks.append(sweep.Check(
+            "proposed: sensing power near zero in the middle slots",
+            float(mid.max()) <= 0.05 * sc.p_max_w,
+            f"max tr(A_s) over slots {N // 4 + 1}..{N - N // 4} is {mid.max():.3g} W; slot 2 "
+            f"{sens[1]:.3g} W, slot {N} {sens[-1]:.3g} W (paper: ~0.15, ~0, ~0.2 W)"))
+        n = plots.check_slot(sc, slot)
+        rho = np.asarray(r.trajectory_m)
+        ext = plots.ground_extent(sc, [rho])
+        xs, ys = np.linspace(ext[0], ext[1], 121), np.linspace(ext[2], ext[3], 121)
+        gmap = model.beampattern_map(sc, rho[n], np.asarray(r.b)[n], np.asarray(r.A_s)[n],
+                                     xs, ys)
+        lk = model.links(sc, rho[n:n + 1])
+        b, A = np.asarray(r.b)[n:n + 1], np.asarray(r.A_s)[n:n + 1]
+        z_e = float(model.beampattern(lk.phi_e, b, A)[0])
+        g_u = float(model.sinr(lk.h_u, b, A)[0])
+        g_e = float(model.sinr(lk.h_e, b, A)[0])
+        checks.append(sweep.Check(
+            f"proposed: eavesdropper in the low-gain region at slot {slot}",
+            z_e <= 0.1 * float(gmap.max()),
+            f"gain at eavesdropper {z_e:.3g} W = {z_e / gmap.max():.1%} of the map's maximum "
+            f"{gmap.max():.3g} W; SINR user {g_u:.3g}, eavesdropper {g_e:.3g} (paper: ~17.5, "
+            "~0.027)"))
+    return checks
+
+
+# --------------------------------------------------------------------------- report
+def write_report(path: Path, checks: list[sweep.Check], data: sweep.SweepData,
+                 timing: dict[str, Any], wall: dict[str, float]) -> None:
+    """Write ``report.md``: checks, sweep means and timings."""
+    lines = ["# nlp-isac reproduce report", ""]
+    lines += ["## Checks", "", "| check | result | numbers |", "| --- | --- | --- |"]
+    lines += [f"| {c.name} | {'pass' if c.ok else 'FAIL'} | {c.detail} |" for c in checks]
+    summ = sweep.summarize(data)
+    cfg = data.config
+    lines += ["", f"## Sweep: average secrecy rate (bps/Hz), mean ± 95 % CI half-width "
+              f"[runs], seed {cfg.seed}, method {cfg.method}", "",
+              "| scheme | " + " | ".join(f"M={m}" for m in cfg.antennas) + " |",
+              "| --- |" + " --- |" * len(cfg.antennas)]
+    for s, name in enumerate(cfg.schemes):
+        cells = [f"{summ['mean'][s, k]:.3f} ± {summ['half_width'][s, k]:.3f} "
+                 f"[{int(summ['n'][s, k])}]" for k in range(len(cfg.antennas))]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "## Timing", "", "Wall time of one instance (all schemes) on one worker:", "",
+              "| M | instances | median (s) | mean (s) | max (s) |",
+              "| --- | --- | --- | --- | --- |"]
+    for i, m in enumerate(timing["antennas"]):
+        lines.append(f"| {m} | {timing['n'][i]} | {timing['median_s'][i]:.1f} | "
+                     f"{timing['mean_s'][i]:.1f} | {timing['max_s'][i]:.1f} |")
+    full = sweep.timing_table(data, runs=100)
+    paper_k = [m for m in sweep.PAPER_ANTENNAS if m not in cfg.antennas]
+    lines += ["", f"Projected serial time of this sweep: {timing['projected_serial_s'] / 60:.1f}"
+              f" min; of {full['projected_runs']} runs at these M: "
+              f"{full['projected_serial_s'] / 3600:.2f} h on one worker"
+              + (f" (M = {', '.join(map(str, paper_k))} not measured here)" if paper_k
+                 else "") + ".", ""]
+    lines += [f"- {k}: {v:.1f} s" for k, v in wall.items()]
+    try:
+        path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise ResultsFileError(f"cannot write {path}: {exc.strerror}") from exc
+
+
+# --------------------------------------------------------------------------- entry point
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``nlp-isac reproduce``."""
+    out: Path = args.out
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    if args.antennas is None:
+        antennas = QUICK_ANTENNAS if args.quick else sweep.PAPER_ANTENNAS
+    else:
+        antennas = sweep.parse_int_list(args.antennas)
+    runs = args.runs if args.runs is not None else (QUICK_RUNS if args.quick else 100)
+    cfg = sweep_cmd.config_from_args(args, antennas=antennas, runs=runs)
+    plots.check_slot(cfg.base, args.slot)
+    figures_cmd.make_output_dir(out)
+    wall: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    results = paper_results(out / "paper.h5", cfg.base, cfg.method, dict(cfg.options), log)
+    wall["paper scenario"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    sweep_path = out / ("sweep_quick.h5" if args.quick else "sweep.h5")
+    log(f"reproduce: sweep M = {','.join(map(str, cfg.antennas))}, {cfg.runs} runs -> "
+        f"{sweep_path}")
+    try:
+        data = sweep_cmd.execute(cfg, sweep_path, args)
+    except sweep_cmd.SweepAborted as exc:
+        log(f"nlp-isac: error: {exc}")
+        return 1
+    wall["sweep"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    written = plots.write_figures(out / "figures", scenario=cfg.base, results=results,
+                                  sweep=data, method=cfg.method, slot=args.slot)
+    written += export_cmd.export_results(_mkdir(out / "csv"), cfg.base, results)
+    written += export_cmd.export_sweep(out / "csv", data)
+    wall["figures and CSV"] = time.perf_counter() - t0
+    log(f"reproduce: wrote {len(written)} figure and CSV files under {out}")
+
+    checks = paper_checks(cfg.base, results, cfg.method, args.slot) + sweep.floor_checks(data)
+    timing = sweep.timing_table(data)
+    write_report(out / "report.md", checks, data, timing, wall)
+    sweep_cmd.report(data)
+    for c in checks:
+        print(f"[{'pass' if c.ok else 'FAIL'}] {c.name}: {c.detail}")
+    print(f"wrote {out / 'report.md'}")
+    failed = [c for c in checks if not c.ok]
+    counts = data.counts()
+    if counts.get("failed", 0) or counts.get(sweep.ERROR, 0):
+        failed.append(sweep.Check("sweep runs", False, str(counts)))
+    return 1 if failed else 0
+
+
+def _mkdir(path: Path) -> Path:
+    figures_cmd.make_output_dir(path)
+    return path

@@ -1,0 +1,171 @@
+"""``nlp-isac sweep``: the Monte Carlo study of the average secrecy rate versus M.
+
+Examples
+--------
+::
+
+    nlp-isac sweep --antennas 4,6,...,18 --runs 100 --seed 1 --out sweep.h5 --workers 2
+    nlp-isac sweep --antennas 4,6 --runs 5 --seed 1 --out s.h5 --scheduler local --workers 4
+    nlp-isac sweep ... --scheduler tcp://10.0.0.5:8786     # an existing Dask cluster
+
+Run the same command again to resume an interrupted sweep.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import contextlib
+import json
+import signal
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nlp_isac import schemes as schemes_mod
+from nlp_isac import sweep
+from nlp_isac.errors import ScenarioError
+from nlp_isac.scenario import Scenario
+
+HELP = "Monte Carlo sweep of the average secrecy rate over the antenna number M (resumable)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``nlp-isac sweep``."""
+    p.add_argument("--antennas", default="4,6,...,18", metavar="LIST",
+                   help="antenna numbers M: '4,6,8', '4,6,...,18' or '4:18:2' "
+                   "(default: the paper's 4,6,...,18)")
+    p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (default 100)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the node positions (default 1)")
+    p.add_argument("--out", required=True, type=Path, metavar="FILE",
+                   help="sweep HDF5 file (resumed when it exists with the same settings)")
+    add_execution_arguments(p)
+
+
+def add_execution_arguments(p: argparse.ArgumentParser) -> None:
+    """Options shared with ``nlp-isac reproduce``: schemes, method, scenario, executor."""
+    p.add_argument("--schemes", default=",".join(schemes_mod.SCHEMES), metavar="LIST",
+                   help="comma-separated schemes (default: all four)")
+    p.add_argument("--method", default="ao",
+                   help="solution method: ao, ao_ipopt, joint_nlp, ... (default ao)")
+    p.add_argument("--scenario", type=Path, metavar="TOML",
+                   help="base scenario (start/end, altitude, power, ...); node positions and M "
+                   "are set per run (default: the paper's)")
+    p.add_argument("--options", metavar="JSON", default=None,
+                   help='solver options as JSON, e.g. \'{"ao": {"max_outer": 10}}\'')
+    p.add_argument("--workers", type=int, default=None, metavar="K",
+                   help="run on K local worker processes (one BLAS thread each); with "
+                   "--scheduler local, the number of Dask workers (default: in-process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on a Dask cluster: a scheduler address (tcp://host:8786) or "
+                   "'local' for a LocalCluster of --workers processes (needs dask[distributed])")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar or log lines")
+
+
+def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | None = None,
+                     runs: int | None = None) -> sweep.SweepConfig:
+    """Build and validate the `SweepConfig` of the command line (ScenarioError on bad input)."""
+    base = Scenario.from_toml(args.scenario) if args.scenario else Scenario()
+    options: dict[str, Any] = {}
+    if args.options:
+        try:
+            options = json.loads(args.options)
+        except json.JSONDecodeError as exc:
+            raise ScenarioError("--options", f"is not valid JSON ({exc})") from None
+        if not isinstance(options, dict):
+            raise ScenarioError("--options", "must be a JSON object",
+                                'e.g. \'{"ao": {"max_outer": 10}}\'')
+    names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
+    ants = antennas if antennas is not None else sweep.parse_int_list(args.antennas)
+    cfg = sweep.SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
+                            seed=args.seed, schemes=names, method=args.method, base=base,
+                            options=options)
+    cfg.validate()
+    return cfg
+
+
+@contextlib.contextmanager
+def executor_from_args(args: argparse.Namespace) -> Iterator[cf.Executor | None]:
+    """The executor chosen by ``--workers``/``--scheduler`` (None: in-process)."""
+    if args.workers is not None and args.workers < 1:
+        raise ScenarioError("--workers", f"is {args.workers}", "use at least 1 worker")
+    if args.scheduler:
+        with sweep.dask_executor(args.scheduler, args.workers or 2) as ex:
+            yield ex
+    elif args.workers is not None:
+        with sweep.local_process_pool(args.workers) as ex:
+            yield ex
+    else:
+        yield None
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM (``kill``) into KeyboardInterrupt, so the sweep stops cleanly."""
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not in the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def execute(cfg: sweep.SweepConfig, out: Path, args: argparse.Namespace) -> sweep.SweepData:
+    """Run the sweep of ``cfg`` into ``out`` with the executor of ``args``."""
+    with sigterm_as_interrupt(), executor_from_args(args) as ex:
+        try:
+            return sweep.run_sweep(cfg, out, executor=ex,
+                                   progress=False if args.no_progress else None)
+        except cf.BrokenExecutor as exc:
+            raise SweepAborted(f"a worker process died ({exc}); the finished runs are in "
+                               f"{out}, run the same command to resume") from exc
+
+
+class SweepAborted(RuntimeError):
+    """The executor broke (a worker died); finished runs are stored."""
+
+
+def report(data: sweep.SweepData, stream: Any = None) -> int:
+    """Print per-M means and status counts; return 1 when a run failed, else 0."""
+    stream = stream or sys.stdout
+    summ = sweep.summarize(data)
+    cfg = data.config
+    width = max(len(s) for s in cfg.schemes)
+    stream.write(f"average secrecy rate (bps/Hz), mean over verified runs [n], method "
+                 f"{cfg.method}\n")
+    stream.write(" " * (width + 2) + "".join(f"{'M=' + str(m):>14}" for m in cfg.antennas)
+                 + "\n")
+    for s, name in enumerate(cfg.schemes):
+        cells = "".join(
+            f"{summ['mean'][s, k]:>9.3f} [{int(summ['n'][s, k]):>2}]"
+            if np.isfinite(summ["mean"][s, k]) else f"{'-':>14}"
+            for k in range(len(cfg.antennas)))
+        stream.write(f"{name:<{width + 2}}{cells}\n")
+    counts = data.counts()
+    stream.write("runs by status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+                 + "\n")
+    bad = sum(v for k, v in counts.items() if k in ("failed", sweep.ERROR))
+    return 1 if bad else 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``nlp-isac sweep``."""
+    cfg = config_from_args(args)
+    try:
+        data = execute(cfg, args.out, args)
+    except SweepAborted as exc:
+        print(f"nlp-isac: error: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {args.out}")
+    return report(data)

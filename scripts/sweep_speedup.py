@@ -1,0 +1,126 @@
+"""Measure the speed-up of a local process pool on the same Monte Carlo sweep.
+
+Runs one sweep (default: the paper's M = 4, 6, ..., 18 with 20 runs, all four schemes, AO)
+from scratch once per worker count (default 1 and 2 local worker processes, one BLAS thread
+each), checks that every run gives the same numbers, and writes the wall times, the speed-up
+and the time per instance per M to a JSON file and a markdown table.
+
+Usage::
+
+    /work/venv/bin/python scripts/sweep_speedup.py                  # ~30 min on 2 cores
+    /work/venv/bin/python scripts/sweep_speedup.py --antennas 4 --runs 20 --out /tmp/s.json
+
+The wall time includes starting the pool and each worker's first solve (imports and cvxpy
+compilation, ~10-20 s per worker), as a user sees it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from nlp_isac import __version__, sweep
+
+
+def measure(cfg: sweep.SweepConfig, workers: int, folder: Path) -> tuple[float, sweep.SweepData]:
+    """Wall time (s) of the whole sweep on ``workers`` local processes, and its data."""
+    out = folder / f"speedup_w{workers}.h5"
+    if out.exists():
+        out.unlink()
+    t0 = time.perf_counter()
+    with sweep.local_process_pool(workers) as ex:
+        data = sweep.run_sweep(cfg, out, executor=ex, progress=sweep.Progress(
+            len(cfg.antennas) * cfg.runs, stream=sys.stderr, bar=False))
+    return time.perf_counter() - t0, data
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--antennas", default="4,6,...,18")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--method", default="ao")
+    p.add_argument("--workers", default="1,2", help="worker counts to compare")
+    p.add_argument("--out", type=Path, default=Path("data/sweep_speedup.json"),
+                   help="JSON output; a .md table is written next to it")
+    p.add_argument("--keep", type=Path, default=None,
+                   help="folder for the sweep files (default: a temporary folder)")
+    args = p.parse_args(argv)
+    cfg = sweep.SweepConfig(antennas=sweep.parse_int_list(args.antennas), runs=args.runs,
+                            seed=args.seed, method=args.method)
+    cfg.validate()
+    counts = [int(w) for w in args.workers.split(",")]
+    tmp = None
+    if args.keep is None:
+        tmp = tempfile.TemporaryDirectory()
+        folder = Path(tmp.name)
+    else:
+        folder = args.keep
+        folder.mkdir(parents=True, exist_ok=True)
+    walls: dict[int, float] = {}
+    datas: dict[int, sweep.SweepData] = {}
+    loads: dict[int, list[float]] = {}
+    for w in counts:
+        print(f"speedup: {w} worker(s) ...", file=sys.stderr, flush=True)
+        l0 = os.getloadavg()[0]
+        walls[w], datas[w] = measure(cfg, w, folder)
+        loads[w] = [l0, os.getloadavg()[0]]
+        print(f"speedup: {w} worker(s): {walls[w]:.1f} s", file=sys.stderr, flush=True)
+    ref = datas[counts[0]]
+    same = all(np.allclose(d.rate_bps_hz, ref.rate_bps_hz, rtol=1e-6, atol=1e-9,
+                           equal_nan=True) and np.array_equal(d.status, ref.status)
+               for d in datas.values())
+    base = walls[counts[0]]
+    timing = sweep.timing_table(ref, runs=100)
+    result = {
+        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "nlp_isac_version": __version__,
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
+                    "python": platform.python_version()},
+        "sweep": {"antennas": list(cfg.antennas), "runs": cfg.runs, "seed": cfg.seed,
+                  "schemes": list(cfg.schemes), "method": cfg.method,
+                  "instances": len(cfg.antennas) * cfg.runs},
+        "wall_time_s": {str(w): walls[w] for w in counts},
+        "speedup_vs_first": {str(w): base / walls[w] for w in counts},
+        "load_average_1min_before_after": {str(w): loads[w] for w in counts},
+        "same_numbers": bool(same),
+        "time_per_instance_s": {k: timing[k] for k in ("antennas", "n", "median_s", "mean_s",
+                                                        "max_s")},
+        "projected_paper_sweep_serial_s": timing["projected_serial_s"],
+        "projected_paper_sweep_runs": 100,
+        "status_counts": ref.counts(),
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    lines = [f"# Sweep speed-up ({result['created_utc']}, {os.cpu_count()} CPUs)", "",
+             f"Sweep: M = {','.join(map(str, cfg.antennas))}, {cfg.runs} runs, "
+             f"{result['sweep']['instances']} instances, method {cfg.method}; same numbers "
+             f"for every worker count: {same}.", "",
+             "| workers | wall time (s) | speed-up |", "| --- | --- | --- |"]
+    lines += [f"| {w} | {walls[w]:.1f} | {base / walls[w]:.2f}x |" for w in counts]
+    lines += ["", "Time per instance (all four schemes, one worker process):", "",
+              "| M | instances | median (s) | mean (s) | max (s) |",
+              "| --- | --- | --- | --- | --- |"]
+    for i, m in enumerate(timing["antennas"]):
+        lines.append(f"| {m} | {timing['n'][i]} | {timing['median_s'][i]:.1f} | "
+                     f"{timing['mean_s'][i]:.1f} | {timing['max_s'][i]:.1f} |")
+    lines += ["", f"Projected 100-run sweep at these M on one worker: "
+              f"{timing['projected_serial_s'] / 3600:.2f} h"]
+    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print("\n".join(lines))
+    if tmp is not None:
+        tmp.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""Tests of the figures (nlp_isac.plots) and the figures/export commands."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+from matplotlib.collections import PolyCollection
+from matplotlib.image import AxesImage
+
+from nlp_isac import cli, model, plots, storage, sweep
+from nlp_isac.result import Result
+from nlp_isac.scenario import Scenario
+from nlp_isac.schemes import solve_schemes
+
+SC = Scenario(slots=8)
+SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
+
+
+@pytest.fixture(scope="module")
+def results() -> dict[tuple[str, str], Result]:
+    """The four schemes of an 8-slot paper scenario (2 outer iterations, a few seconds)."""
+    res = solve_schemes(SC, SCHEMES, options={"ao": {"max_outer": 2}})
+    return {(s, r.method): r for s, r in res.items()}
+
+
+@pytest.fixture(scope="module")
+def sweep_data() -> sweep.SweepData:
+    """A synthetic sweep (no solver): 4 schemes, M = 4, 6, 8, 5 runs."""
+    cfg = sweep.SweepConfig(antennas=(4, 6, 8), runs=5, seed=0)
+    d = sweep.SweepData.empty(cfg)
+    rng = np.random.default_rng(1)
+    for s in range(4):
+        d.rate_bps_hz[s] = (np.array([3.0, 4.0, 5.0])[:, None] - 0.7 * s
+                            + 0.2 * rng.standard_normal((3, 5)))
+    d.rate_bps_hz[3, 0, 4] = np.nan
+    d.status[:] = "converged"
+    d.status[3, 0, 4] = sweep.INFEASIBLE_INPUT
+    d.instance_time_s[:] = 1.0
+    return d
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory: pytest.TempPathFactory, results, sweep_data
+          ) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("files")
+    res = storage.write_results(folder / "paper.h5", SC, results)
+    sw = sweep.write_sweep(folder / "sweep.h5", sweep_data)
+    return res, sw
+
+
+def test_trajectories(results) -> None:
+    fig, ax = plots.plot_trajectories(SC, results)
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert len(ax.get_lines()) == 3  # straight line and the two designs
+    assert labels[0] == "straight flight"
+    assert labels[1].startswith("proposed") and labels[2].startswith("without sensing")
+    np.testing.assert_allclose(ax.get_lines()[1].get_xydata(),
+                               results[("proposed", "ao")].trajectory_m)
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    for name in ("user", "target", "eavesdropper", r"start $\rho_I$", r"end $\rho_F$"):
+        assert name in legend
+    assert ax.get_aspect() == 1.0
+    assert "(m)" in ax.get_xlabel() and "(m)" in ax.get_ylabel()
+
+
+def test_power(results) -> None:
+    fig, ax = plots.plot_power(SC, results)
+    lines = ax.get_lines()
+    assert len(lines) == 5  # ||b||^2 and tr(A_s) for two designs, and P_max
+    r = results[("proposed", "ao")]
+    np.testing.assert_allclose(lines[0].get_ydata(), np.sum(np.abs(r.b) ** 2, axis=1))
+    np.testing.assert_allclose(lines[1].get_ydata(),
+                               np.real(np.trace(r.A_s, axis1=1, axis2=2)), atol=1e-12)
+    np.testing.assert_array_equal(lines[0].get_xdata(), np.arange(1, SC.slots + 1))
+    assert "(W)" in ax.get_ylabel()
+
+
+def test_beampattern_shares_one_colour_scale(results) -> None:
+    fig, axes = plots.plot_beampattern(SC, results, slot=4, resolution=61)
+    assert len(axes) == 2
+    images = [next(a for a in ax.get_children() if isinstance(a, AxesImage)) for ax in axes]
+    clims = [im.get_clim() for im in images]
+    assert clims[0] == clims[1]
+    assert clims[0][1] == pytest.approx(max(float(im.get_array().max()) for im in images))
+    assert all(ax.get_aspect() == 1.0 for ax in axes)
+    assert len(fig.axes) == 3  # two panels and one colour bar
+    for ax, scheme in zip(axes, ("proposed", "no_sensing_security"), strict=True):
+        texts = " ".join(t.get_text() for t in ax.texts)
+        assert r"$\gamma_u$" in texts and r"$\gamma_e$" in texts
+        r = results[(scheme, "ao")]
+        lk = model.links(SC, r.trajectory_m[3:4])
+        g_u = model.sinr(lk.h_u, r.b[3:4], r.A_s[3:4])[0]
+        assert f"{g_u:.3g}" in texts
+    # the map is the beampattern of the slot: its value at the eavesdropper matches
+    r = results[("proposed", "ao")]
+    ext = plots.ground_extent(SC, [r.trajectory_m, results[("no_sensing_security", "ao")]
+                                   .trajectory_m])
+    g = model.beampattern_map(SC, r.trajectory_m[3], r.b[3], r.A_s[3], np.linspace(
+        ext[0], ext[1], 61), np.linspace(ext[2], ext[3], 61))
+    np.testing.assert_allclose(images[0].get_array(), g)
+
+
+def test_secrecy_vs_antennas(sweep_data) -> None:
+    fig, ax = plots.plot_secrecy_vs_antennas(sweep_data)
+    lines = ax.get_lines()
+    assert [line.get_label() for line in lines] == [plots.LABELS[s] for s in SCHEMES]
+    np.testing.assert_array_equal(lines[0].get_xdata(), [4, 6, 8])
+    summ = sweep.summarize(sweep_data)
+    np.testing.assert_allclose(lines[0].get_ydata(), summ["mean"][0])
+    bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+    assert len(bands) == 4
+    assert "M" in ax.get_xlabel() and "bps/Hz" in ax.get_ylabel()
+
+
+def test_convergence(results) -> None:
+    fig, ax = plots.plot_convergence(results)
+    assert len(ax.get_lines()) == len(results)
+    for line in ax.get_lines():
+        key = next(k for k in results if line.get_label().startswith(plots.LABELS[k[0]]))
+        np.testing.assert_allclose(line.get_ydata(), results[key].objective_history)
+    assert any("warm start" in line.get_label() for line in ax.get_lines())
+
+
+def test_missing_design_is_a_clear_error(results) -> None:
+    from nlp_isac.errors import ResultsFileError, ScenarioError
+
+    with pytest.raises(ResultsFileError, match="proposed/joint_nlp"):
+        plots.plot_trajectories(SC, results, method="joint_nlp")
+    with pytest.raises(ScenarioError, match="--slot"):
+        plots.plot_beampattern(SC, results, slot=SC.slots + 1)
+
+
+def test_figures_command_writes_png_and_pdf(files, tmp_path: Path) -> None:
+    out = tmp_path / "figs"
+    assert cli.main(["figures", "--results", str(files[0]), str(files[1]), "--out",
+                     str(out), "--slot", "4", "--dpi", "60"]) == 0
+    names = ("trajectories", "power", "beampattern_slot4", "convergence",
+             "secrecy_vs_antennas")
+    for name in names:
+        png, pdf = out / f"{name}.png", out / f"{name}.pdf"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert pdf.read_bytes()[:5] == b"%PDF-"
+        img = matplotlib.image.imread(png)
+        assert img.shape[0] > 100 and img.shape[1] > 100
+        assert img[..., :3].std() > 0.05  # not blank
+
+
+def test_figures_command_errors(files, tmp_path: Path, capsys) -> None:
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"\x00" * 64)
+    cases = [
+        ["--results", str(junk)],
+        ["--results", str(tmp_path / "missing.h5")],
+        ["--results", str(files[0]), "--slot", "99"],
+        ["--results", str(files[0]), "--method", "nope"],
+        ["--results", str(files[0]), "--formats", "png,xyz"],
+        ["--results", str(files[1]), str(files[1])],
+    ]
+    for case in cases:
+        assert cli.main(["figures", *case, "--out", str(tmp_path / "o")]) == 2, case
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("nlp-isac: error:") and len(err.splitlines()) == 1
+
+
+def test_export_command(files, results, sweep_data, tmp_path: Path) -> None:
+    out = tmp_path / "csv"
+    assert cli.main(["export", "--results", str(files[0]), str(files[1]), "--csv",
+                     str(out)]) == 0
+    with (out / "designs.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert {(r["scheme"], r["method"]) for r in rows} == set(results)
+    with (out / "design_proposed_ao.csv").open() as fh:
+        slots = list(csv.DictReader(fh))
+    assert len(slots) == SC.slots
+    r = results[("proposed", "ao")]
+    np.testing.assert_allclose([float(s["x_m"]) for s in slots], r.trajectory_m[:, 0])
+    np.testing.assert_allclose(np.mean([float(s["secrecy_rate_bps_hz"]) for s in slots]),
+                               r.objective)
+    with (out / "sweep_runs.csv").open() as fh:
+        runs = list(csv.DictReader(fh))
+    assert len(runs) == 4 * 3 * 5
+    nan_row = next(x for x in runs if x["status"] == sweep.INFEASIBLE_INPUT)
+    assert nan_row["avg_secrecy_rate_bps_hz"] == ""  # NaN is an empty field
+    with (out / "sweep_summary.csv").open() as fh:
+        summ = list(csv.DictReader(fh))
+    assert len(summ) == 12
+    assert float(summ[0]["mean_bps_hz"]) == pytest.approx(
+        sweep.summarize(sweep_data)["mean"][0, 0])
+    assert Scenario.from_toml(out / "scenario.toml") == SC
+    with (out / "convergence.csv").open() as fh:
+        conv = list(csv.DictReader(fh))
+    assert len(conv) == sum(len(r.objective_history) for r in results.values())

@@ -1,0 +1,435 @@
+"""Tests of the Monte Carlo sweep (nlp_isac.sweep) and its commands (sweep, reproduce).
+
+Real solves use a tiny study (6 slots, M = 2 and 3, 2 runs, at most 2 outer AO iterations, a
+few seconds); the driver's bookkeeping is also tested with a fake instance solver.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from nlp_isac import cli, storage, sweep
+from nlp_isac.errors import ResultsFileError, ScenarioError
+from nlp_isac.scenario import Scenario
+
+BASE = Scenario(slots=6)
+OPTIONS = {"ao": {"max_outer": 2}}
+TINY = sweep.SweepConfig(antennas=(2, 3), runs=2, seed=3, base=BASE, options=OPTIONS)
+
+
+def cli_args(out: Path, toml: Path, *extra: str) -> list[str]:
+    return ["sweep", "--antennas", "2,3", "--runs", "2", "--seed", "3", "--out", str(out),
+            "--scenario", str(toml), "--options", json.dumps(OPTIONS), "--no-progress",
+            *extra]
+
+
+@pytest.fixture(scope="module")
+def base_toml(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("scenario") / "tiny.toml"
+    path.write_text(BASE.to_toml(), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> sweep.SweepData:
+    """The tiny sweep, uninterrupted and in-process."""
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    sweep.run_sweep(TINY, out, progress=False)
+    return sweep.read_sweep(out)
+
+
+#: Relative agreement of two solves of one instance in processes with different histories.
+#: cvxpy's default ``warm_start=True`` reuses the Clarabel solver object of a cached problem
+#: (``solver.update``), so a solve depends slightly (~1e-5 here) on what the process solved
+#: before; with ``warm_start=False`` in the solver calls the numbers agree exactly.
+SOLVE_RTOL = 1e-3
+
+
+def assert_same_numbers(a: sweep.SweepData, b: sweep.SweepData) -> None:
+    np.testing.assert_allclose(a.rate_bps_hz, b.rate_bps_hz, rtol=SOLVE_RTOL, atol=1e-9)
+    assert a.finished().all() and b.finished().all()
+    assert set(a.status.ravel()) <= {"converged", "acceptable", "iteration_limit"}
+    np.testing.assert_array_equal(a.positions_m, b.positions_m)
+    assert a.config == b.config
+
+
+def fake_instance(task: sweep.InstanceTask) -> sweep.InstanceResult:
+    """A deterministic stand-in for `solve_instance` (no solver)."""
+    n = len(task.schemes)
+    rate = np.array([task.scenario.antennas + 0.1 * task.r + 0.01 * i for i in range(n)])
+    return sweep.InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
+                                np.ones(n, dtype=np.int64), ("",) * n, 0.01)
+
+
+# =========================================================================== configuration
+def test_positions_are_uniform_paired_and_prefix_stable() -> None:
+    p5 = sweep.draw_positions(7, 5)
+    assert p5.shape == (5, 3, 2)
+    np.testing.assert_array_equal(sweep.draw_positions(7, 2), p5[:2])
+    assert not np.array_equal(sweep.draw_positions(8, 2), p5[:2])
+    big = sweep.draw_positions(0, 400)
+    assert big[..., 0].min() >= 200 and big[..., 0].max() <= 400
+    assert big[..., 1].min() >= 400 and big[..., 1].max() <= 600
+    # roughly uniform: means near the centre of the region
+    assert abs(big[..., 0].mean() - 300) < 10 and abs(big[..., 1].mean() - 500) < 10
+    # every M of a run uses the same nodes
+    s2, s3 = TINY.scenario(0, 1), TINY.scenario(1, 1)
+    assert (s2.antennas, s3.antennas) == (2, 3)
+    assert s2.user_m == s3.user_m and s2.eavesdropper_m == s3.eavesdropper_m
+    assert s2.user_m == tuple(TINY.positions()[1, 0])
+    assert s2.start_m == BASE.start_m and s2.slots == 6
+
+
+@pytest.mark.parametrize("changes, option", [
+    ({"antennas": ()}, "--antennas"),
+    ({"antennas": (0, 2)}, "--antennas"),
+    ({"antennas": (2, 2)}, "--antennas"),
+    ({"runs": 0}, "--runs"),
+    ({"seed": -1}, "--seed"),
+    ({"schemes": ("proposed", "nope")}, "--schemes"),
+    ({"schemes": ()}, "--schemes"),
+    ({"method": "nope"}, "--method"),
+])
+def test_bad_settings_are_rejected(changes: dict, option: str) -> None:
+    with pytest.raises(ScenarioError, match=option):
+        sweep.SweepConfig(**{**dict(antennas=(2,), runs=1), **changes}).validate()
+
+
+def test_parse_int_list() -> None:
+    assert sweep.parse_int_list("4,6,...,18") == sweep.PAPER_ANTENNAS
+    assert sweep.parse_int_list("4:18:2") == sweep.PAPER_ANTENNAS
+    assert sweep.parse_int_list("2, 3") == (2, 3)
+    for bad in ("a,b", "4,...,18", "4,6,...,17", "4:x"):
+        with pytest.raises(ScenarioError, match="--antennas"):
+            sweep.parse_int_list(bad)
+
+
+# =========================================================================== real solves
+def test_sweep_file_layout_and_paired_results(reference: sweep.SweepData, tmp_path: Path
+                                              ) -> None:
+    S, K, R = TINY.shape
+    d = reference
+    assert d.rate_bps_hz.shape == (S, K, R) and d.status.shape == (S, K, R)
+    assert np.all(np.isfinite(d.rate_bps_hz))
+    assert d.finished().all() and d.pending() == []
+    # the relaxation is warm-started from the proposed design on every paired run
+    idx = {s: i for i, s in enumerate(d.schemes)}
+    assert np.all(d.rate_bps_hz[idx["no_sensing_security"]]
+                  >= d.rate_bps_hz[idx["proposed"]] - 1e-9)
+    assert np.all(d.instance_time_s > 0)
+    path = tmp_path / "copy.h5"
+    sweep.write_sweep(path, d)
+    with h5py.File(path, "r") as f:
+        assert f.attrs["format"] == sweep.FORMAT
+        g = f["sweep"]
+        assert g["antennas"][()].tolist() == [2, 3]
+        assert [s.decode() for s in g["schemes"][()]] == list(TINY.schemes)
+        assert g["positions_m"].shape == (R, 3, 2)
+        for name in ("avg_secrecy_rate_bps_hz", "status", "solve_time_s"):
+            assert g[name].shape == (S, K, R)
+        assert int(g.attrs["seed"]) == 3 and g.attrs["method"] == "ao"
+        assert g.attrs["nlp_isac_version"]
+    again = sweep.read_sweep(path)
+    assert again.config == TINY
+    assert_same_numbers(again, d)
+
+
+def test_interrupted_sweep_resumes_with_the_same_numbers(reference: sweep.SweepData,
+                                                         tmp_path: Path) -> None:
+    out = tmp_path / "s.h5"
+    commits: list[tuple[int, int]] = []
+
+    def stop_after_two(data: sweep.SweepData, res: sweep.InstanceResult | None) -> None:
+        commits.append((res.k, res.r))
+        if len(commits) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(TINY, out, progress=False, on_commit=stop_after_two)
+    partial = sweep.read_sweep(out)
+    done = partial.finished()
+    assert int(done.sum()) == 2
+    assert np.isnan(partial.rate_bps_hz[:, ~partial.finished()]).all()
+    assert set(partial.status[:, ~partial.finished()].ravel()) == {sweep.NOT_RUN}
+    resumed: list[tuple[int, int]] = []
+    sweep.run_sweep(TINY, out, progress=False,
+                    on_commit=lambda d, r: resumed.append((r.k, r.r)))
+    assert sorted(resumed + commits) == sorted((k, r) for k in range(2) for r in range(2))
+    assert not set(resumed) & set(commits)  # finished runs are not redone
+    final = sweep.read_sweep(out)
+    for name in ("rate_bps_hz", "status", "solve_time_s", "iterations", "instance_time_s"):
+        np.testing.assert_array_equal(getattr(final, name)[..., done],
+                                      getattr(partial, name)[..., done])  # kept bit-exact
+    assert final.created_utc == partial.created_utc
+    assert_same_numbers(final, reference)
+
+
+def test_killed_sweep_process_resumes(reference: sweep.SweepData, base_toml: Path,
+                                      tmp_path: Path) -> None:
+    """SIGKILL the CLI mid-sweep: the file stays valid, the same command finishes it."""
+    out = tmp_path / "killed.h5"
+    cmd = [sys.executable, "-m", "nlp_isac.cli", *cli_args(out, base_toml)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if out.exists() and sweep.read_sweep(out).finished().sum() >= 1:
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    left = sweep.read_sweep(out)  # valid after a kill at an arbitrary point
+    assert left.finished().sum() >= 1
+    assert cli.main(cli_args(out, base_toml)) == 0
+    assert_same_numbers(sweep.read_sweep(out), reference)
+    assert not list(tmp_path.glob(".killed.h5.*.tmp"))  # stale temporary files removed
+
+
+#: The M = 2 half of the tiny study (its instances are those of `TINY` at k = 0).
+HALF = sweep.SweepConfig(antennas=(2,), runs=2, seed=3, base=BASE, options=OPTIONS)
+
+
+def assert_matches_reference_half(data: sweep.SweepData, reference: sweep.SweepData) -> None:
+    assert data.finished().all()
+    np.testing.assert_array_equal(data.positions_m, reference.positions_m)
+    np.testing.assert_allclose(data.rate_bps_hz[:, 0], reference.rate_bps_hz[:, 0],
+                               rtol=SOLVE_RTOL, atol=1e-9)
+
+
+def test_local_process_pool_two_workers(reference: sweep.SweepData, tmp_path: Path) -> None:
+    before = {k: os.environ.get(k) for k in sweep.THREAD_ENV}
+    with sweep.local_process_pool(2) as ex:
+        env = [ex.submit(os.getenv, k).result() for k in sweep.THREAD_ENV]
+        data = sweep.run_sweep(HALF, tmp_path / "pool.h5", executor=ex, progress=False)
+    assert env == ["1"] * len(sweep.THREAD_ENV)  # one BLAS/OpenMP thread per worker
+    assert {k: os.environ.get(k) for k in sweep.THREAD_ENV} == before  # parent restored
+    assert_matches_reference_half(data, reference)
+
+
+def test_dask_local_cluster_two_workers(reference: sweep.SweepData, tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    with sweep.dask_executor("local", workers=2) as ex:
+        data = sweep.run_sweep(HALF, tmp_path / "dask.h5", executor=ex, progress=False)
+        pids = {ex.submit(os.getpid).result() for _ in range(6)}
+        env = ex.submit(os.getenv, "OMP_NUM_THREADS").result()
+    assert os.getpid() not in pids  # ran on the cluster's worker processes
+    assert env == "1"
+    assert_matches_reference_half(sweep.read_sweep(tmp_path / "dask.h5"), reference)
+    assert_matches_reference_half(data, reference)
+
+
+def test_infeasible_thresholds_are_recorded_not_raised(tmp_path: Path) -> None:
+    cfg = sweep.SweepConfig(antennas=(2,), runs=2, seed=0, base=Scenario(slots=6, gamma_t=1.0),
+                            options=OPTIONS)
+    data = sweep.run_sweep(cfg, tmp_path / "inf.h5", progress=False)
+    assert set(data.status.ravel()) == {sweep.INFEASIBLE_INPUT}
+    assert np.isnan(data.rate_bps_hz).all()
+    assert "gamma_t" in data.message[0, 0, 0]
+    assert data.finished().all()  # not retried on resume
+
+
+def test_one_infeasible_scheme_leaves_the_others(monkeypatch: pytest.MonkeyPatch,
+                                                 tmp_path: Path) -> None:
+    from nlp_isac import schemes
+
+    real = schemes.check_inputs
+
+    def check(sc: Scenario, names: list[str], method: str = "ao") -> None:
+        if "mrt" in names:
+            raise ScenarioError("gamma_e", "mrt cannot meet it (test)")
+        real(sc, names, method)
+
+    monkeypatch.setattr(schemes, "check_inputs", check)
+    cfg = sweep.SweepConfig(antennas=(2,), runs=1, seed=3, base=BASE, options=OPTIONS,
+                            schemes=("proposed", "no_sensing_security", "mrt"))
+    data = sweep.run_sweep(cfg, tmp_path / "one.h5", progress=False)
+    assert data.status[2, 0, 0] == sweep.INFEASIBLE_INPUT
+    assert np.isnan(data.rate_bps_hz[2, 0, 0])
+    assert np.isfinite(data.rate_bps_hz[:2, 0, 0]).all()
+    assert data.rate_bps_hz[1, 0, 0] >= data.rate_bps_hz[0, 0, 0] - 1e-9
+
+
+# =========================================================================== driver (fake solver)
+def test_existing_file_with_other_settings_is_refused(monkeypatch: pytest.MonkeyPatch,
+                                                      tmp_path: Path, capsys) -> None:
+    monkeypatch.setattr(sweep, "solve_instance", fake_instance)
+    out = tmp_path / "s.h5"
+    sweep.run_sweep(TINY, out, progress=False)
+    before = out.read_bytes()
+    for changes, word in (({"seed": 4}, "seed"), ({"antennas": (2, 4)}, "antennas"),
+                          ({"runs": 3}, "runs"), ({"method": "ao", "schemes": ("proposed",)},
+                                                  "schemes"),
+                          ({"options": {}}, "options"),
+                          ({"base": Scenario(slots=7)}, "slots")):
+        cfg = sweep.SweepConfig(**{**TINY.__dict__, **changes})
+        with pytest.raises(ResultsFileError, match=word) as exc:
+            sweep.run_sweep(cfg, out, progress=False)
+        assert "another --out" in str(exc.value)
+    assert out.read_bytes() == before
+    # through the command line: exit 2, one line
+    code = cli.main(["sweep", "--antennas", "2,3", "--runs", "2", "--seed", "9", "--out",
+                     str(out), "--no-progress"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "different sweep" in err
+
+
+def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
+                                                tmp_path: Path) -> None:
+    calls = {"n": 0}
+
+    def flaky(task: sweep.InstanceTask) -> sweep.InstanceResult:
+        calls["n"] += 1
+        if (task.k, task.r) == (1, 0):
+            raise RuntimeError("boom")
+        return fake_instance(task)
+
+    monkeypatch.setattr(sweep, "solve_instance", flaky)
+    out = tmp_path / "e.h5"
+    stream = io.StringIO()
+    data = sweep.run_sweep(TINY, out, progress=sweep.Progress(4, stream=stream, bar=False))
+    assert set(data.status[:, 1, 0]) == {sweep.ERROR}
+    assert "RuntimeError: boom" in data.message[0, 1, 0]
+    assert "failed in the worker" in stream.getvalue()
+    assert data.pending() == [(1, 0)]
+    monkeypatch.setattr(sweep, "solve_instance", fake_instance)
+    data = sweep.run_sweep(TINY, out, progress=False)
+    assert data.pending() == [] and sweep.ERROR not in data.counts()
+
+
+def test_a_second_driver_on_the_same_file_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "locked.h5"
+    with sweep._lock(out), pytest.raises(ResultsFileError, match="another sweep"):
+        sweep.run_sweep(TINY, out, progress=False)
+
+
+def test_progress_bar_and_log_lines(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setattr(sweep, "solve_instance", fake_instance)
+    log = io.StringIO()
+    sweep.run_sweep(TINY, tmp_path / "a.h5", progress=sweep.Progress(4, stream=log))
+    lines = log.getvalue().splitlines()
+    assert lines[0] == "sweep: 0/4 instances done, 4 to run"
+    assert lines[-1].startswith("sweep: 4/4 done, M=3 run 1") and "ETA" in lines[-1]
+    assert "\r" not in log.getvalue()  # a StringIO is no terminal
+    bar = io.StringIO()
+    sweep.run_sweep(TINY, tmp_path / "b.h5", progress=sweep.Progress(4, stream=bar, bar=True))
+    text = bar.getvalue()
+    assert "\r" in text and "4/4 100%" in text and "ETA" in text and "[####" in text
+
+
+def test_corrupt_foreign_and_truncated_files(monkeypatch: pytest.MonkeyPatch,
+                                             tmp_path: Path, capsys) -> None:
+    monkeypatch.setattr(sweep, "solve_instance", fake_instance)
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"this is not HDF5" * 100)
+    with pytest.raises(ResultsFileError, match="junk.h5"):
+        sweep.read_sweep(junk)
+    with pytest.raises(ResultsFileError):
+        sweep.run_sweep(TINY, junk, progress=False)
+    assert junk.read_bytes() == b"this is not HDF5" * 100  # never overwritten
+    results = tmp_path / "results.h5"
+    storage.write_results(results, BASE, [])
+    with pytest.raises(ResultsFileError, match="expected 'nlp_isac-sweep'"):
+        sweep.read_sweep(results)
+    good = tmp_path / "good.h5"
+    sweep.run_sweep(TINY, good, progress=False)
+    truncated = tmp_path / "truncated.h5"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(ResultsFileError, match="truncated.h5"):
+        sweep.read_sweep(truncated)
+    broken = tmp_path / "broken.h5"
+    broken.write_bytes(good.read_bytes())
+    with h5py.File(broken, "a") as f:
+        del f["sweep/status"]
+    with pytest.raises(ResultsFileError, match="status"):
+        sweep.read_sweep(broken)
+    with h5py.File(broken, "a") as f:
+        f["sweep/status"] = np.zeros((1, 1, 1), dtype="S3")
+    with pytest.raises(ResultsFileError, match="shape"):
+        sweep.read_sweep(broken)
+    code = cli.main(["sweep", "--antennas", "2,3", "--runs", "2", "--out", str(junk),
+                     "--no-progress"])
+    assert code == 2 and "junk.h5" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, word", [
+    (["--runs", "0"], "--runs"),
+    (["--antennas", "0,2"], "--antennas"),
+    (["--schemes", "proposed,bogus"], "--schemes"),
+    (["--method", "bogus"], "--method"),
+    (["--workers", "0"], "--workers"),
+    (["--options", "{bad json"], "--options"),
+])
+def test_cli_bad_input_is_one_line_exit_2(extra: list[str], word: str, tmp_path: Path,
+                                          capsys) -> None:
+    args = ["sweep", "--antennas", "2", "--runs", "1", "--out", str(tmp_path / "x.h5"),
+            "--no-progress", *extra]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and word in err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_summary_and_floor_checks() -> None:
+    cfg = sweep.SweepConfig(antennas=(4, 6), runs=3, seed=0)
+    d = sweep.SweepData.empty(cfg)
+    base = np.array([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]])  # (K, R)
+    d.rate_bps_hz[0] = base            # proposed
+    d.rate_bps_hz[1] = base + 0.1      # no sensing security
+    d.rate_bps_hz[2] = base - 0.5      # straight flight
+    d.rate_bps_hz[3] = base - 1.0      # mrt
+    d.rate_bps_hz[3, 0, 2] = np.nan    # one infeasible mrt run
+    d.status[:] = "converged"
+    s = sweep.summarize(d)
+    np.testing.assert_allclose(s["mean"][0], [2.0, 3.0])
+    np.testing.assert_allclose(s["half_width"][0], [4.302652729911275 / np.sqrt(3)] * 2)
+    assert s["n"][3].tolist() == [2, 3]
+    assert sweep.summarize(d, paired=True)["n"][0].tolist() == [2, 3]
+    checks = {c.name: c for c in sweep.floor_checks(d)}
+    assert len(checks) == 4 and all(c.ok for c in checks.values())
+    d.rate_bps_hz[1, 0, 1] = 1.5  # the relaxation below proposed on one run
+    d.rate_bps_hz[0, 1] = [0.5, 0.5, 0.5]  # and the mean falls with M
+    checks = {c.name: c for c in sweep.floor_checks(d)}
+    assert not checks["no_sensing_security >= proposed on every paired run"].ok
+    assert not checks["mean proposed rises with M"].ok
+    t = sweep.timing_table(d)
+    assert t["n"] == [0, 0]
+
+
+# =========================================================================== reproduce
+def test_reproduce_on_a_tiny_study(base_toml: Path, tmp_path: Path) -> None:
+    out = tmp_path / "repro"
+    args = ["reproduce", "--out", str(out), "--scenario", str(base_toml), "--antennas", "2,3",
+            "--runs", "1", "--seed", "3", "--options", json.dumps(OPTIONS), "--slot", "3",
+            "--no-progress"]
+    code = cli.main(args)
+    assert code in (0, 1)  # a tiny study need not show every claim of the paper
+    for name in ("paper.h5", "sweep.h5", "report.md", "csv/sweep_runs.csv",
+                 "csv/designs.csv", "figures/trajectories.png", "figures/power.pdf",
+                 "figures/beampattern_slot3.png", "figures/secrecy_vs_antennas.png",
+                 "figures/convergence.png"):
+        assert (out / name).stat().st_size > 0, name
+    report = (out / "report.md").read_text()
+    assert "mean proposed >= mean straight_flight" in report and "## Timing" in report
+    mtime = (out / "paper.h5").stat().st_mtime_ns
+    assert cli.main(args) == code  # everything reused
+    assert (out / "paper.h5").stat().st_mtime_ns == mtime
+
+
+@pytest.mark.slow
+def test_reproduce_quick_within_five_minutes(tmp_path: Path) -> None:
+    t0 = time.perf_counter()
+    code = cli.main(["reproduce", "--quick", "--out", str(tmp_path / "q"), "--no-progress"])
+    assert time.perf_counter() - t0 < 300
+    assert code == 0, (tmp_path / "q" / "report.md").read_text()
