@@ -12,6 +12,7 @@ secrecy map, and the straight line when feasible); or the point of a verified wa
 from __future__ import annotations
 
 import time
+import traceback
 from collections.abc import Callable
 from typing import Any
 
@@ -155,14 +156,20 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
         accept = mrt_acceptor(sc, 1e-9) if beam == "mrt" else None
         for k in range(1, int(ao["max_outer"]) + 1):
             t_it = time.perf_counter()
-            tr = trajectory_step(sc, rho, b, A, sensing_security=sensing_security,
-                                 options=tr_opts, accept=accept)
-            t_tr += tr.time_s
-            it_tr += tr.iterations
-            rho_new = tr.trajectory_m
-            new = beams(rho_new, None if beam == "mrt" else (b, A))
-            gain = new.objective - f
-            if new.feasible and gain > 0.0:
+            try:
+                tr = trajectory_step(sc, rho, b, A, sensing_security=sensing_security,
+                                     options=tr_opts, accept=accept)
+                t_tr += tr.time_s
+                it_tr += tr.iterations
+                rho_new = tr.trajectory_m
+                new = beams(rho_new, None if beam == "mrt" else (b, A))
+            except Exception as exc:  # a backend crashed: keep the last verified iterate
+                status = Status.SOLVER_ERROR
+                message = f"outer iteration {k}: {type(exc).__name__}: {exc}"
+                stats["traceback"] = traceback.format_exc(limit=5)
+                break
+            gain = new.objective - f if new.feasible else float("nan")
+            if gain > 0.0:
                 rho, b, A, f = rho_new, new.b, new.A_s, new.objective
             objective_history.append(f)
             history.append({"iteration": k, "objective": f,
@@ -172,6 +179,11 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
                             "beamforming_iterations": new.iterations,
                             "beamforming_status": str(new.status),
                             "time_s": time.perf_counter() - t_it})
+            if not new.feasible:  # the step lost feasibility: stop at the last verified point
+                status = new.status if new.status not in (Status.CONVERGED, Status.ACCEPTABLE) \
+                    else Status.SOLVER_ERROR
+                message = f"outer iteration {k}: beamforming step failed ({new.message})"
+                break
             if progress:
                 progress({"event": "outer", "scheme": scheme, "method": method, "iteration": k,
                           "objective": f, "time_s": time.perf_counter() - t0})

@@ -44,8 +44,10 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
 SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
     "clarabel": {"margin": FEAS_MARGIN, "solver_options": {}},
+    # no warm start: cvxpy would start SCS from the previous SCA subproblem's solution,
+    # which at these tolerances leaves points that fail the feasibility re-check
     "scs": {"margin": 3e-5, "solver_options": {"eps_abs": 3e-6, "eps_rel": 3e-6,
-                                                "max_iters": 20000}},
+                                                "max_iters": 20000, "warm_start": False}},
 }
 
 _SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
@@ -433,8 +435,12 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         if Bs is None:
             status = st
             message = f"SDP subproblem {st.value}"
-            if best is None and st is Status.INFEASIBLE:
-                message = infeasibility_message(sc, rho, sensing_security)
+            if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
+                # a conic solver may stall instead of certifying infeasibility: explain
+                # with the closed-form per-slot test when it finds the culprit slots
+                explained = infeasibility_message(sc, rho, sensing_security)
+                if explained is not None:
+                    status, message = Status.INFEASIBLE, explained
             break
         b, A = scale_into_caps(sc, lk, *rank_one_recovery(lift(Bs) * P, lift(As) * P, lk.h_u),
                                sensing_security=sensing_security)
@@ -466,8 +472,13 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
                              elapsed, solver_time, message)
 
 
-def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool) -> str:
-    """Explain which slots of trajectory rho admit no beam meeting (13c)-(13e)."""
+def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
+                          ) -> str | None:
+    """Explain which slots of trajectory rho admit no beam meeting (13c)-(13e).
+
+    None when the closed-form test of `nlp_isac.initial.max_target_gain_w` finds every slot
+    feasible.
+    """
     from nlp_isac.initial import max_target_gain_w
 
     lk = model.links(sc, rho)
@@ -477,6 +488,6 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool)
     what = "gamma_t (target floor)" + (" with gamma_e (eavesdropper cap)"
                                        if sensing_security else "")
     if len(bad) == 0:
-        return "SDP reported infeasible although every slot admits a feasible beam"
+        return None
     return (f"{what} cannot be met at slots {bad.tolist()[:8]} of this trajectory: "
             f"best target gain {gain[bad[0] - 1]:.3g} W < required {need[bad[0] - 1]:.3g} W")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
@@ -209,7 +210,7 @@ def _suggest(key: str, known: tuple[str, ...]) -> str:
 
 
 def _as_float(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ScenarioError(name, f"must be a number, got {type(value).__name__} {value!r}")
     value = float(value)
     if not math.isfinite(value):
@@ -218,10 +219,10 @@ def _as_float(name: str, value: Any) -> float:
 
 
 def _as_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(name, f"must be an integer, got {type(value).__name__} {value!r}")
-    if isinstance(value, float) and not value.is_integer():
-        raise ScenarioError(name, f"must be an integer, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ScenarioError(name, f"must be an integer, got {type(value).__name__} {value!r}",
+                            f"write {name} = {int(value)}" if isinstance(value, float)
+                            and value.is_integer() else "")
     return int(value)
 
 

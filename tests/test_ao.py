@@ -168,10 +168,6 @@ def test_beamforming_failure_keeps_last_verified_point(monkeypatch: pytest.Monke
     assert any(h["beamforming_status"] == str(Status.SOLVER_ERROR) for h in r.history)
 
 
-@pytest.mark.xfail(strict=True, reason="after a failed beamforming step (SOLVER_ERROR, no "
-                   "feasible point) the AO reports Status.CONVERGED with the message 'outer "
-                   "improvement -2.81e+00 below tolerance': the negative gain of the failed "
-                   "step is taken for convergence, so the status hides the solver failure")
 def test_beamforming_failure_is_reported_in_status(monkeypatch: pytest.MonkeyPatch,
                                                    small_scenario: Scenario) -> None:
     r, _ = run_with_failure(monkeypatch, small_scenario, "solver_error")
@@ -188,10 +184,6 @@ def test_beamforming_crash_gives_a_status_not_a_traceback(monkeypatch: pytest.Mo
     assert np.isfinite(r.objective)
 
 
-@pytest.mark.xfail(strict=True, reason="an exception inside a step mid-run escapes "
-                   "alternating_optimization; schemes.solve() catches it but falls back to the "
-                   "warm start or to zero beams on the straight line, so the verified design "
-                   "of the earlier outer iterations is lost (status FAILED, objective 0.0)")
 def test_beamforming_crash_keeps_last_verified_point(monkeypatch: pytest.MonkeyPatch,
                                                      small_scenario: Scenario) -> None:
     r, fake = run_with_failure(monkeypatch, small_scenario, "raise")

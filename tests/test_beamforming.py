@@ -385,11 +385,6 @@ def test_scs_default_options_match_clarabel(arc_trajectory) -> None:
     assert abs(r.objective - ref.objective) < 3e-3
 
 
-@pytest.mark.xfail(strict=True, reason="SCS with the default options is warm-started by cvxpy "
-                   "(warm_start=True) from the previous SCA subproblem; on slots=8, M=4 its "
-                   "2nd solution fails the 1e-6 feasibility re-check, so the SCA stops after 2 "
-                   "iterations (ACCEPTABLE) 0.037 bps/Hz below Clarabel; with "
-                   "solver_options={'warm_start': False} it converges to within 2e-5")
 def test_scs_default_options_match_clarabel_m4(small_scenario: Scenario,
                                                arc_trajectory) -> None:
     sc = small_scenario
@@ -460,13 +455,6 @@ def test_infeasible_everywhere_names_all_slots() -> None:
     assert "slots [1, 2, 3, 4, 5, 6, 7, 8]" in r.message and "gamma_t" in r.message
 
 
-@pytest.mark.xfail(strict=True, reason="with the default solver (Clarabel) a geometry where "
-                   "one slot is infeasible (slot 4 on the t/e bisector, gamma_t = 1.5 "
-                   "gamma_e) ends in cvxpy SolverError (Clarabel stops with "
-                   "InsufficientProgress instead of certifying infeasibility), which "
-                   "optimize_beamforming maps to SOLVER_ERROR with the message 'SDP subproblem "
-                   "solver_error'; infeasibility_message(), which names the slots, is only "
-                   "used when the status is INFEASIBLE")
 def test_infeasible_slot_is_named_with_default_solver() -> None:
     sc, rho = bisector_geometry()
     r = bf.optimize_beamforming(sc, rho)

@@ -166,9 +166,6 @@ def test_wrong_type_names_the_field(text: str, field: str) -> None:
         Scenario.from_toml_text(text + "\n")
 
 
-@pytest.mark.xfail(strict=True, reason="Scenario accepts a TOML float for an integer field: "
-                   "'slots = 24.0' / 'antennas = 4.0' silently become ints (_as_int accepts "
-                   "integral floats) instead of raising ScenarioError for the mistyped value")
 @pytest.mark.parametrize("text", ["slots = 24.0", "antennas = 4.0"])
 def test_integral_float_for_integer_field_is_rejected(text: str) -> None:
     with pytest.raises(ScenarioError):
