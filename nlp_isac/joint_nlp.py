@@ -234,13 +234,14 @@ class JointSolver:
             x[lay.z] = z.ravel()
         b = np.asarray(b, dtype=complex) / s
         L = np.asarray(L, dtype=complex) / s
+        if b.shape != (N, M) or L.shape != (N, M, M):
+            raise ValueError(f"expected b {(N, M)} and L {(N, M, M)}, got {b.shape}, {L.shape}")
         x[lay.u_re] = b.real.ravel()
         x[lay.u_im] = b.imag.ravel()
         x[lay.l_diag] = np.real(np.diagonal(L, axis1=1, axis2=2)).ravel()
         il = np.tril_indices(M, -1)
         x[lay.l_re] = L[:, il[0], il[1]].real.ravel()
         x[lay.l_im] = L[:, il[0], il[1]].imag.ravel()
-        assert x.shape == (lay.size,) and N == len(b)
         return x
 
     def unpack(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray

@@ -36,9 +36,10 @@ go to the AO and its steps as usual.
 Times in ``Result.stats``
 -------------------------
 ``solve_time_s`` is the end-to-end cost of the method *excluding* building CasADi solvers:
-``warm_start_time_s`` (the SDR start of ``joint_nlp``; for ``joint_nlp_from_ao`` the AO's own
-``solve_time_s``, also when the AO result was passed in and reused) plus ``nlp_time_s`` (all
-IPOPT runs with packing and verification). ``build_time_s`` is the time spent building
+``warm_start_time_s`` (the SDR start of ``joint_nlp``, 0 when it starts from a given warm
+start; for ``joint_nlp_from_ao`` the AO's own ``solve_time_s``, also when the AO result was
+passed in and reused; 0 for ``joint_nlp_cold``) plus ``nlp_time_s`` (all IPOPT runs with
+packing and verification). ``build_time_s`` is the time spent building
 solvers in this call (0 when they were cached) and ``wall_time_s`` the time actually spent in
 this call. ``iterations`` are IPOPT iterations (all runs), ``return_status`` IPOPT's status of
 the kept run, ``lam_g`` / ``lam_g_rows`` its multipliers by constraint family.

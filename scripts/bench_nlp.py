@@ -2,8 +2,9 @@
 
 Floors checked (a failing floor makes the exit status 1):
 
-1. ``nlp-isac compare`` on the paper scenario (default methods, all schemes) takes <= 60 s
-   wall (run as a subprocess, first, so nothing else competes for the cores);
+1. ``nlp-isac compare`` on the paper scenario (default methods, all schemes, default
+   ``--jobs``) takes <= 60 s wall, process start included (run as a subprocess, first, so
+   nothing else of this benchmark competes for the cores);
 2. on the paper scenario, from that run: ``joint_nlp_from_ao >= ao`` for every scheme, and
    ``joint_nlp`` and ``joint_nlp_from_ao`` reach proposed >= 3.29 and
    no_sensing_security >= 3.29 bps/Hz; every result verified;
@@ -42,16 +43,17 @@ JOINT_SCHEMES = ("proposed", "no_sensing_security", "straight_flight")
 TOL = 1e-9
 
 
-def compare_paper(workdir: Path, jobs: int) -> tuple[float, int, dict[tuple[str, str], Any],
-                                                      str]:
-    """Run ``nlp-isac compare`` on the paper scenario; (wall s, exit code, results, stdout)."""
+def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
+                                                             dict[tuple[str, str], Any], str]:
+    """Run ``nlp-isac compare`` (its default ``--jobs`` when None) on the paper scenario;
+    return (wall s, exit code, results, output)."""
     from nlp_isac import storage
 
     out = workdir / "compare_paper.h5"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "nlp_isac.cli", "compare", "--out", str(out),
-                           "--quiet", "--jobs", str(jobs)], capture_output=True, text=True,
-                          check=False)
+                           "--quiet", *([] if jobs is None else ["--jobs", str(jobs)])],
+                          capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     results = storage.read_results(out)[1] if out.exists() else {}
     return wall, proc.returncode, results, proc.stdout + proc.stderr
@@ -100,7 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--random", type=int, default=6, help="random scenarios (default 6)")
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--repeats", type=int, default=5, help="timed joint solves (default 5)")
-    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--jobs", type=int, default=2,
+                   help="worker processes for the random scenarios (default 2)")
+    p.add_argument("--compare-jobs", type=int, default=None,
+                   help="--jobs of the timed `nlp-isac compare` (default: its default, 1)")
     p.add_argument("--json", type=Path, default=Path("data/bench_nlp.json"))
     args = p.parse_args(argv)
     from nlp_isac.commands.compare import process_pool
@@ -109,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     report: dict[str, Any] = {"seed": args.seed, "random": args.random}
     with tempfile.TemporaryDirectory() as tmp:
         # 1. compare wall time (alone on the machine)
-        wall, code, paper, text = compare_paper(Path(tmp), args.jobs)
-    report["compare"] = {"wall_s": wall, "exit_code": code, "jobs": args.jobs,
+        wall, code, paper, text = compare_paper(Path(tmp), args.compare_jobs)
+    report["compare"] = {"wall_s": wall, "exit_code": code, "jobs": args.compare_jobs or 1,
                          "results": {f"{s}/{m}": {"objective": r.objective,
                                                   "verified": r.verified,
                                                   "status": str(r.status),

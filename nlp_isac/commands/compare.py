@@ -8,8 +8,11 @@ the gain over ``ao`` - and writes every result to one HDF5 file
 
 ``joint_nlp_from_ao`` reuses the ``ao`` results of the same run (the AO is not run twice); its
 no_sensing_security run also starts from its proposed design, so the relaxation never reports
-less than the proposed scheme. The methods run on ``--jobs`` worker processes (default 2, one
-BLAS thread each); ``--jobs 1`` runs everything in this process.
+less than the proposed scheme. By default everything runs in this process (``--jobs 1``: the
+methods share the compiled cvxpy problems and CasADi solvers, ~17 s on the paper scenario);
+``--jobs K`` runs the methods as tasks on K spawned worker processes (one BLAS thread each),
+which pays off only when the solves are long compared with importing and building (measured on
+the paper scenario with 2 cores: 22 s with ``--jobs 2``).
 
 Exit status: 0 when every result verified, 1 when one did not, 2 on bad input.
 """
@@ -56,8 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default: %(default)s)")
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default="clarabel",
                    help="conic solver of the SDR beamforming step (default: clarabel)")
-    p.add_argument("--jobs", type=int, default=2,
-                   help="worker processes, one method per task (default 2; 1: no workers)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes, one method per task (default 1: run in this "
+                   "process)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -157,7 +161,7 @@ def process_pool(jobs: int) -> Iterator[cf.ProcessPoolExecutor]:
 
 
 def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any], *,
-            jobs: int = 2, quiet: bool = True) -> tuple[dict[str, dict[str, Result]],
+            jobs: int = 1, quiet: bool = True) -> tuple[dict[str, dict[str, Result]],
                                                         dict[str, float]]:
     """Run every planned method; return ``{method: {scheme: Result}}`` and per-method walls.
 
