@@ -43,7 +43,10 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
 SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
-    "clarabel": {"margin": FEAS_MARGIN, "solver_options": {}},
+    # warm_start=False: cvxpy would otherwise update the previous Clarabel solver in place,
+    # whose result differs in the last digits from a fresh one, so a design would depend on
+    # what the process solved before (and a resumed sweep would not reproduce a fresh one)
+    "clarabel": {"margin": FEAS_MARGIN, "solver_options": {"warm_start": False}},
     # no warm start: cvxpy would start SCS from the previous SCA subproblem's solution,
     # which at these tolerances leaves points that fail the feasibility re-check
     "scs": {"margin": 3e-5, "solver_options": {"eps_abs": 3e-6, "eps_rel": 3e-6,

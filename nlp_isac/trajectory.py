@@ -265,7 +265,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
         try:
             with warnings.catch_warnings():  # inaccuracy is reported through the status
                 warnings.simplefilter("ignore", UserWarning)
-                prob.problem.solve(solver=solver)
+                prob.problem.solve(solver=solver, warm_start=False)  # deterministic
         except cp.error.SolverError:
             status, message = Status.SOLVER_ERROR, "trajectory SOCP solver error"
             break
