@@ -279,12 +279,12 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done))
         return 0
-    from nlp_isac.commands.compare import process_pool
+    from nlp_isac.sweep import local_process_pool
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows: list[dict[str, Any] | None] = [None] * args.runs
-    with process_pool(args.jobs) as pool:
+    with local_process_pool(args.jobs) as pool:
         futs = {pool.submit(study_one, args.seed, k, args.antennas, args.slots): k
                 for k in range(args.runs)}
         for i, fut in enumerate(cf.as_completed(futs)):

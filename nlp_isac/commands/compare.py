@@ -21,12 +21,8 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import contextlib
-import multiprocessing
-import os
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -34,15 +30,12 @@ from nlp_isac.commands.run import format_table, load_scenario, parse_list, progr
 from nlp_isac.errors import ScenarioError
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario
+from nlp_isac.sweep import local_process_pool
 
 HELP = "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario side by side"
 
 #: Default ``--methods``.
 DEFAULT_METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
-
-_THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-               "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac compare``."""
@@ -122,42 +115,11 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
     return {name: out[name] for name in schemes}
 
 
-def _worker_init() -> None:
-    for name in _THREAD_ENV:
-        os.environ[name] = "1"
-    with contextlib.suppress(ImportError):
-        import threadpoolctl
-
-        threadpoolctl.threadpool_limits(1)
-
-
 def _task(sc_toml: str, method: str, schemes: list[str], options: dict[str, Any],
           ao_results: dict[str, Result] | None, quiet: bool) -> tuple[dict[str, Result], float]:
     t0 = time.perf_counter()
     sc = Scenario.from_toml_text(sc_toml)
     return run_method(sc, method, schemes, options, ao_results, quiet), time.perf_counter() - t0
-
-
-@contextlib.contextmanager
-def process_pool(jobs: int) -> Iterator[cf.ProcessPoolExecutor]:
-    """A pool of ``jobs`` spawned worker processes with one BLAS/OpenMP thread each.
-
-    The thread variables are set in this process's environment while the pool starts its
-    workers (so they hold before numpy is imported there) and restored afterwards.
-    """
-    saved = {name: os.environ.get(name) for name in _THREAD_ENV}
-    os.environ.update({name: "1" for name in _THREAD_ENV})
-    try:
-        with cf.ProcessPoolExecutor(max_workers=jobs,
-                                    mp_context=multiprocessing.get_context("spawn"),
-                                    initializer=_worker_init) as pool:
-            yield pool
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
 
 
 def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any], *,
@@ -186,7 +148,7 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
                 walls[from_ao] = time.perf_counter() - t0
         return {m: results[m] for m in planned}, walls
     toml = sc.to_toml()
-    with process_pool(jobs) as pool:
+    with local_process_pool(jobs) as pool:
         first = ["ao"] if "ao" in planned else []
         first += [m for m in planned if m not in ("ao", from_ao) or (m == from_ao
                                                                       and not dependent)]
