@@ -38,6 +38,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "solver_options": {},      # passed to the cvxpy backend
     "subspace": True,          # exact reduction to span{Phi_u, Phi_t, Phi_e} (M > 3)
     "margin": None,            # constraint tightening; None: per solver (SOLVER_DEFAULTS)
+    "fallback": True,          # retry a failed subproblem once with the other conic solver
 }
 
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
@@ -396,8 +397,9 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     prob = sdr_problem(N, M if Q is None else Q.shape[2], sensing_security)
     prob.set_geometry(sc, lk, Q)
     defaults = SOLVER_DEFAULTS[solver]
-    prob.margin.value = float(opts["margin"] if opts["margin"] is not None
-                              else defaults["margin"])
+    margin = float(opts["margin"] if opts["margin"] is not None else defaults["margin"])
+    prob.margin.value = margin
+    fallbacks = 0
     solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
 
     def reduce(X: np.ndarray) -> np.ndarray:
@@ -433,6 +435,15 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     for _ in range(int(opts["max_iterations"])):
         prob.set_point(Bl, Al)
         st, Bs, As, ts = prob.solve(solver, solver_options)
+        if st is Status.SOLVER_ERROR and opts["fallback"]:
+            # e.g. Clarabel's "insufficient progress" on a nearly degenerate slot: one retry
+            # of this subproblem with the other conic solver, at its own tightening
+            other = "scs" if solver == "clarabel" else "clarabel"
+            prob.margin.value = SOLVER_DEFAULTS[other]["margin"]
+            st, Bs, As, t2 = prob.solve(other, SOLVER_DEFAULTS[other]["solver_options"])
+            prob.margin.value = margin
+            ts += t2
+            fallbacks += 1
         solver_time += ts
         iterations += 1
         if Bs is None:
@@ -464,6 +475,9 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     else:
         status = Status.ITERATION_LIMIT
     elapsed = time.perf_counter() - t0
+    if fallbacks:
+        note = f"{fallbacks} subproblem(s) retried with the other conic solver"
+        message = f"{message}; {note}" if message else note
     if best is None:
         zeros = (np.zeros((N, M), complex), np.zeros((N, M, M), complex))
         f, _ = evaluate(*zeros)
