@@ -26,7 +26,9 @@ from nlp_isac.trajectory import TrajectoryResult, optimize_trajectory_sca
 
 DEFAULT_OPTIONS: dict[str, Any] = {
     "max_outer": 30,        # outer AO iterations
-    "tolerance": 5e-4,      # stop when an outer iteration gains less (relative)
+    "tolerance": 5e-4,      # an outer iteration gaining less (relative) is "small"
+    "patience": 2,          # stop after this many small outer iterations in a row (a single
+                            # trust-region step can stall at a constraint and recover next)
     "time_limit_s": None,   # wall-clock budget of the AO loop
 }
 
@@ -154,6 +156,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
         status, message = bf.status, bf.message or "beamforming step finished"
     else:
         accept = mrt_acceptor(sc, 1e-9) if beam == "mrt" else None
+        small = 0
         for k in range(1, int(ao["max_outer"]) + 1):
             t_it = time.perf_counter()
             try:
@@ -187,8 +190,10 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
             if progress:
                 progress({"event": "outer", "scheme": scheme, "method": method, "iteration": k,
                           "objective": f, "time_s": time.perf_counter() - t0})
-            if gain <= float(ao["tolerance"]) * max(1.0, abs(f)):
-                status, message = Status.CONVERGED, f"outer improvement {gain:.2e} below tolerance"
+            small = small + 1 if gain <= float(ao["tolerance"]) * max(1.0, abs(f)) else 0
+            if small >= int(ao["patience"]):
+                status = Status.CONVERGED
+                message = f"outer improvement below tolerance {small} times in a row"
                 break
             limit = ao["time_limit_s"]
             if limit is not None and time.perf_counter() - t0 > float(limit):
