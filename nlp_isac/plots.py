@@ -318,8 +318,11 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     for s, scheme in enumerate(data.schemes):
         mean, half = summ["mean"][s], summ["half_width"][s]
         c = _color(scheme, s)
-        ax.plot(m, mean, color=c, marker=_MARKERS.get(scheme, "o"), lw=1.6,
-                label=_label(scheme))
+        # the relaxation often coincides with the proposed design: draw the first scheme
+        # wider, below the others, so that both stay visible
+        first = s == 0
+        ax.plot(m, mean, color=c, marker=_MARKERS.get(scheme, "o"), lw=3.0 if first else 1.6,
+                ms=9 if first else 5.5, zorder=2 if first else 3, label=_label(scheme))
         ok = np.isfinite(mean) & np.isfinite(half)
         ax.fill_between(m[ok], (mean - half)[ok], (mean + half)[ok], color=c, alpha=0.18,
                         lw=0)
@@ -359,12 +362,15 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
         hist = np.asarray(results[(scheme, method)].objective_history, dtype=float)
         if hist.size == 0:
             continue
-        label = _label(scheme) if len(all_methods) == 1 else f"{_label(scheme)} ({method})"
+        notes = [method] if len(all_methods) > 1 else []
         warm = str(results[(scheme, method)].stats.get("initial_trajectory", ""))
         if warm.startswith("warm start"):
-            label += " (warm start)"
+            notes.append("warm start")
+        label = _label(scheme) + (f" ({', '.join(notes)})" if notes else "")
+        first = method == all_methods[0]
         ax.plot(np.arange(hist.size), hist, color=_color(scheme, i), ls=style[method],
-                marker=_MARKERS.get(scheme, "o"), ms=4, lw=1.5, label=label)
+                marker=_MARKERS.get(scheme, "o"), ms=5 if first else 6, lw=1.5,
+                mfc=None if first else "white", label=label)
         drawn += 1
     if drawn == 0:
         raise ResultsFileError("the results hold no objective history to plot")

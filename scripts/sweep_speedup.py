@@ -79,6 +79,19 @@ def main(argv: list[str] | None = None) -> int:
     same = all(np.allclose(d.rate_bps_hz, ref.rate_bps_hz, rtol=1e-6, atol=1e-9,
                            equal_nan=True) and np.array_equal(d.status, ref.status)
                for d in datas.values())
+    rel = np.zeros_like(ref.rate_bps_hz)
+    for d in datas.values():
+        diff = np.abs(d.rate_bps_hz - ref.rate_bps_hz) / np.maximum(1.0, np.abs(
+            ref.rate_bps_hz))
+        rel = np.fmax(rel, diff)
+    finite = np.isfinite(rel)
+    differences = {
+        "max_relative": float(rel[finite].max()) if finite.any() else 0.0,
+        "fraction_above_1e-6": float(np.mean(rel[finite] > 1e-6)) if finite.any() else 0.0,
+        "mean_rate_change_per_scheme_bps_hz": {
+            s: float(np.nanmean(datas[counts[-1]].rate_bps_hz[i] - ref.rate_bps_hz[i]))
+            for i, s in enumerate(ref.schemes)},
+    }
     base = walls[counts[0]]
     timing = sweep.timing_table(ref, runs=100)
     result = {
@@ -93,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         "speedup_vs_first": {str(w): base / walls[w] for w in counts},
         "load_average_1min_before_after": {str(w): loads[w] for w in counts},
         "same_numbers": bool(same),
+        "differences": differences,
         "time_per_instance_s": {k: timing[k] for k in ("antennas", "n", "median_s", "mean_s",
                                                         "max_s")},
         "projected_paper_sweep_serial_s": timing["projected_serial_s"],
@@ -104,7 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"# Sweep speed-up ({result['created_utc']}, {os.cpu_count()} CPUs)", "",
              f"Sweep: M = {','.join(map(str, cfg.antennas))}, {cfg.runs} runs, "
              f"{result['sweep']['instances']} instances, method {cfg.method}; same numbers "
-             f"for every worker count: {same}.", "",
+             f"for every worker count: {same} (largest relative difference of a run "
+             f"{differences['max_relative']:.2g}, {differences['fraction_above_1e-6']:.0%} "
+             "of the runs differ by more than 1e-6: a cached cvxpy problem warm-starts "
+             "Clarabel from what the process solved before).", "",
              "| workers | wall time (s) | speed-up |", "| --- | --- | --- |"]
     lines += [f"| {w} | {walls[w]:.1f} | {base / walls[w]:.2f}x |" for w in counts]
     lines += ["", "Time per instance (all four schemes, one worker process):", "",

@@ -433,3 +433,17 @@ def test_reproduce_quick_within_five_minutes(tmp_path: Path) -> None:
     code = cli.main(["reproduce", "--quick", "--out", str(tmp_path / "q"), "--no-progress"])
     assert time.perf_counter() - t0 < 300
     assert code == 0, (tmp_path / "q" / "report.md").read_text()
+
+
+def test_default_schemes_follow_the_method() -> None:
+    from nlp_isac.commands import sweep as sweep_cmd
+    from nlp_isac.schemes import methods
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
+    assert sweep_cmd.config_from_args(args).schemes == tuple(sweep.schemes_mod.SCHEMES)
+    narrow = [m for m, e in methods().items() if set(e.schemes) != set(sweep.schemes_mod.SCHEMES)]
+    for m in narrow:
+        args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5",
+                                  "--method", m])
+        assert set(sweep_cmd.config_from_args(args).schemes) == set(methods()[m].schemes)

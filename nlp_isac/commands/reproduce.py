@@ -2,14 +2,14 @@
 
 Writes into ``--out DIR``::
 
-    paper.h5                 the four schemes on the paper's scenario (results file)
+    paper.h5                 the schemes (default all four) on the paper's scenario
     sweep.h5                 the sweep (sweep_quick.h5 with --quick)
     figures/*.png, *.pdf     every figure
     csv/                     CSV export of both files
     report.md                the checks of the paper's claims and the measured timings
 
-Every step is resumable: an existing ``paper.h5`` with the same scenario, method and all four
-verified schemes is reused, and the sweep resumes where it stopped. With ``--quick`` the sweep
+Every step is resumable: an existing ``paper.h5`` with the same scenario, method and every
+scheme verified is reused, and the sweep resumes where it stopped. With ``--quick`` the sweep
 is M = 4, 6 with 5 runs (a few minutes, for CI). Exit status 1 when a design fails
 verification or a check fails.
 """
@@ -54,25 +54,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="antenna numbers of the sweep (default 4,6,...,18; 4,6 with --quick)")
     p.add_argument("--slot", type=int, default=10, help="slot of the beampattern figure")
     sweep_cmd.add_execution_arguments(p)
-    p.set_defaults(schemes=",".join(SCHEMES))
 
 
 # --------------------------------------------------------------------------- paper scenario
-def paper_results(path: Path, sc: Scenario, method: str, options: dict[str, Any],
-                  log: Any) -> dict[tuple[str, str], Result]:
-    """Solve (or reuse from ``path``) the four schemes on ``sc``; return the results."""
+def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
+                  options: dict[str, Any], log: Any) -> dict[tuple[str, str], Result]:
+    """Solve (or reuse from ``path``) the schemes ``names`` on ``sc``; return the results."""
     if path.exists():
         try:
             stored_sc, stored = storage.read_results(path)
         except ResultsFileError as exc:
             raise ResultsFileError(f"{exc}; delete it or use another --out") from None
-        keys = [(s, method) for s in SCHEMES]
+        keys = [(s, method) for s in names]
         if stored_sc == sc and all(k in stored and stored[k].verified for k in keys):
             log(f"reproduce: reusing {path} (all schemes verified)")
             return stored
-    log(f"reproduce: solving the paper scenario, {len(SCHEMES)} schemes, method {method}")
+    log(f"reproduce: solving the paper scenario, {len(names)} schemes, method {method}")
     t0 = time.perf_counter()
-    res = solve_schemes(sc, list(SCHEMES), method, options=options)
+    res = solve_schemes(sc, list(names), method, options=options)
     log(f"reproduce: solved in {time.perf_counter() - t0:.1f} s: " + ", ".join(
         f"{s} {r.objective:.3f} ({r.status})" for s, r in res.items()))
     storage.write_results(path, sc, res, mode="a" if path.exists() else "w")
@@ -195,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
     wall: dict[str, float] = {}
 
     t0 = time.perf_counter()
-    results = paper_results(out / "paper.h5", cfg.base, cfg.method, dict(cfg.options), log)
+    results = paper_results(out / "paper.h5", cfg.base, cfg.schemes, cfg.method,
+                            dict(cfg.options), log)
     wall["paper scenario"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

@@ -47,8 +47,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared with ``nlp-isac reproduce``: schemes, method, scenario, executor."""
-    p.add_argument("--schemes", default=",".join(schemes_mod.SCHEMES), metavar="LIST",
-                   help="comma-separated schemes (default: all four)")
+    p.add_argument("--schemes", default=None, metavar="LIST",
+                   help="comma-separated schemes (default: all four, or those the method "
+                   "applies to)")
     p.add_argument("--method", default="ao",
                    help="solution method: ao, ao_ipopt, joint_nlp, ... (default ao)")
     p.add_argument("--scenario", type=Path, metavar="TOML",
@@ -79,7 +80,11 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
         if not isinstance(options, dict):
             raise ScenarioError("--options", "must be a JSON object",
                                 'e.g. \'{"ao": {"max_outer": 10}}\'')
-    names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
+    if args.schemes is None:
+        entry = schemes_mod.methods().get(args.method)
+        names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)
+    else:
+        names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     ants = antennas if antennas is not None else sweep.parse_int_list(args.antennas)
     cfg = sweep.SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
                             seed=args.seed, schemes=names, method=args.method, base=base,
