@@ -216,7 +216,7 @@ def _check_format(p: Path, handle: h5py.File, expect_format: str,
         raise ResultsFileError(
             f"{p}: not an {expect_format!r} file (HDF5 file without a 'format' attribute; "
             f"root contains {sorted(handle.keys())[:8]})")
-    fmt = _as_str(attrs["format"])
+    fmt = attr_str(attrs["format"])
     if fmt != expect_format:
         raise ResultsFileError(f"{p}: is an {fmt!r} file, expected {expect_format!r}")
     if "format_version" not in attrs:
@@ -292,7 +292,7 @@ def _merge_from(p: Path, src: h5py.File, dst: h5py.File, scenario: Scenario,
         raise ResultsFileError(f"{p}: cannot append, the scenario differs from the file's "
                                f"({_scenario_diff(existing, scenario)})")
     _copy_existing(p, src, dst, replace=replace)
-    return _as_str(src.attrs.get("created_utc", now))
+    return attr_str(src.attrs.get("created_utc", now))
 
 
 def _collect(results: Iterable[Result] | Mapping[Any, Result]) -> dict[Key, Result]:
@@ -490,7 +490,7 @@ def _read_scenario_from(p: Path, f: h5py.File) -> Scenario:
         raise ResultsFileError(f"{p}: unexpected layout, root attribute 'scenario_toml' is "
                                "missing")
     try:
-        sc = Scenario.from_toml_text(_as_str(f.attrs["scenario_toml"]),
+        sc = Scenario.from_toml_text(attr_str(f.attrs["scenario_toml"]),
                                      source=f"{p}:scenario_toml")
     except ScenarioError as exc:
         raise ResultsFileError(f"{p}: stored scenario is invalid: {exc}") from exc
@@ -526,7 +526,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str) -> Result:
     missing = [a for a in _REQUIRED_ATTRS if a not in g.attrs]
     if missing:
         raise ResultsFileError(f"{p}: unexpected layout, {where} lacks attributes {missing}")
-    raw_status = _as_str(g.attrs["status"])
+    raw_status = attr_str(g.attrs["status"])
     try:
         status = Status(raw_status)
     except ValueError:
@@ -535,7 +535,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str) -> Result:
     if stats is None:
         stats = {"solve_time_s": float(g.attrs["solve_time_s"]),
                  "iterations": int(g.attrs["iterations"]),
-                 "solver": _as_str(g.attrs["solver"])}
+                 "solver": attr_str(g.attrs["solver"])}
     history = _json_attr(p, g, "history_json", default=[])
     if not isinstance(stats, dict) or not isinstance(history, list):
         raise ResultsFileError(f"{p}: {where} stats_json must hold an object and "
@@ -550,7 +550,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str) -> Result:
         objective_history=arrays["objective_history"],
         stats=stats,
         verified=bool(g.attrs["verified"]),
-        message=_as_str(g.attrs.get("message", "")),
+        message=attr_str(g.attrs.get("message", "")),
         history=history,
         avg_secrecy_rate_bps_hz=float(g.attrs["avg_secrecy_rate_bps_hz"]),
         secrecy_rate_bps_hz=arrays["secrecy_rate_bps_hz"],
@@ -561,18 +561,19 @@ def _json_attr(p: Path, g: h5py.Group, name: str, *, default: Any) -> Any:
     if name not in g.attrs:
         return default
     try:
-        return json.loads(_as_str(g.attrs[name]))
+        return json.loads(attr_str(g.attrs[name]))
     except json.JSONDecodeError as exc:
         raise ResultsFileError(f"{p}: {g.name} attribute {name} is not valid JSON ({exc})"
                                ) from exc
 
 
 # --------------------------------------------------------------------------- helpers
-def _as_str(value: Any) -> str:
+def attr_str(value: Any) -> str:
+    """An HDF5 attribute or dataset element (bytes, 0-d array, str) as a str."""
     if isinstance(value, bytes):
         return value.decode("utf-8", errors="replace")
     if isinstance(value, np.ndarray) and value.shape == ():
-        return _as_str(value[()])
+        return attr_str(value[()])
     return str(value)
 
 

@@ -559,14 +559,14 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         return arr
 
     antennas = ds("antennas", 1)
-    schemes = tuple(_as_str(s) for s in ds("schemes", 1))
+    schemes = tuple(storage.attr_str(s) for s in ds("schemes", 1))
     try:
-        base = Scenario.from_toml_text(_as_str(g.attrs["base_scenario_toml"]),
+        base = Scenario.from_toml_text(storage.attr_str(g.attrs["base_scenario_toml"]),
                                        source=f"{p}:/sweep/base_scenario_toml")
-        options = json.loads(_as_str(g.attrs["options_json"]))
+        options = json.loads(storage.attr_str(g.attrs["options_json"]))
         cfg = SweepConfig(antennas=tuple(int(m) for m in antennas), runs=int(g.attrs["runs"]),
                           seed=int(g.attrs["seed"]), schemes=schemes,
-                          method=_as_str(g.attrs["method"]), base=base, options=options,
+                          method=storage.attr_str(g.attrs["method"]), base=base, options=options,
                           region_m=np.asarray(g.attrs["region_m"], dtype=float).tolist())
     except (ScenarioError, json.JSONDecodeError) as exc:
         raise ResultsFileError(f"{p}: invalid sweep settings ({exc})") from exc
@@ -575,14 +575,14 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         config=cfg,
         positions_m=ds("positions_m", 3).astype(float),
         rate_bps_hz=ds("avg_secrecy_rate_bps_hz", 3).astype(float),
-        status=np.vectorize(_as_str, otypes=[object])(ds("status", 3)),
+        status=np.vectorize(storage.attr_str, otypes=[object])(ds("status", 3)),
         solve_time_s=ds("solve_time_s", 3).astype(float),
         iterations=ds("iterations", 3).astype(np.int64),
-        message=np.vectorize(_as_str, otypes=[object])(ds("message", 3)),
+        message=np.vectorize(storage.attr_str, otypes=[object])(ds("message", 3)),
         instance_time_s=ds("instance_time_s", 2).astype(float),
-        created_utc=_as_str(f.attrs.get("created_utc", "")),
-        modified_utc=_as_str(f.attrs.get("modified_utc", "")),
-        nlp_isac_version=_as_str(g.attrs.get("nlp_isac_version",
+        created_utc=storage.attr_str(f.attrs.get("created_utc", "")),
+        modified_utc=storage.attr_str(f.attrs.get("modified_utc", "")),
+        nlp_isac_version=storage.attr_str(g.attrs.get("nlp_isac_version",
                                              f.attrs.get("nlp_isac_version", ""))),
     )
     expect = {"positions_m": (R, 3, 2), "avg_secrecy_rate_bps_hz": (S, K, R),
@@ -1117,14 +1117,6 @@ def _show(value: Any) -> str:
         return ",".join(str(v) for v in value) if value and not isinstance(
             value[0], tuple) else str(value)
     return repr(value)
-
-
-def _as_str(value: Any) -> str:
-    if isinstance(value, bytes):
-        return value.decode("utf-8", errors="replace")
-    if isinstance(value, np.ndarray) and value.shape == ():
-        return _as_str(value[()])
-    return str(value)
 
 
 def _utc_now() -> str:
