@@ -43,6 +43,41 @@ def measure(cfg: sweep.SweepConfig, workers: int, folder: Path) -> tuple[float, 
     return time.perf_counter() - t0, data
 
 
+def render_markdown(result: dict) -> str:
+    """The markdown table of a result of `main` (also from its JSON file)."""
+    sw, diff = result["sweep"], result["differences"]
+    walls = {int(w): t for w, t in result["wall_time_s"].items()}
+    first = walls[min(walls)]
+    same = result["same_numbers"]
+    note = ("" if same else f" (largest relative difference of a run {diff['max_relative']:.2g},"
+            f" {diff['fraction_above_1e-6']:.0%} of the runs differ by more than 1e-6)")
+    lines = [f"# Sweep speed-up ({result['created_utc']}, {result['machine']['cpus']} CPUs)",
+             "", f"Sweep: M = {','.join(map(str, sw['antennas']))}, {sw['runs']} runs, "
+             f"{sw['instances']} instances, schemes {', '.join(sw['schemes'])}, method "
+             f"{sw['method']}, seed {sw['seed']}; identical numbers for every worker count: "
+             f"{same}{note}.", "",
+             "| workers | wall time (s) | speed-up | 1-min load before / after |",
+             "| --- | --- | --- | --- |"]
+    for w in sorted(walls):
+        la = result["load_average_1min_before_after"][str(w)]
+        lines.append(f"| {w} | {walls[w]:.1f} | {first / walls[w]:.2f}x | "
+                     f"{la[0]:.2f} / {la[1]:.2f} |")
+    t = result["time_per_instance_s"]
+    lines += ["", "Time per instance (all four schemes, one worker process, wall time on "
+              "the worker):", "", "| M | instances | median (s) | mean (s) | max (s) |",
+              "| --- | --- | --- | --- | --- |"]
+    for i, m in enumerate(t["antennas"]):
+        lines.append(f"| {m} | {t['n'][i]} | {t['median_s'][i]:.1f} | {t['mean_s'][i]:.1f} | "
+                     f"{t['max_s'][i]:.1f} |")
+    proj = result["projected_paper_sweep_serial_s"]
+    most = max(walls)
+    speedup = first / walls[most]
+    lines += ["", f"Projected {result['projected_paper_sweep_runs']}-run sweep at these M: "
+              f"{proj / 3600:.2f} h on one worker, {proj / speedup / 3600:.2f} h on {most} "
+              f"workers at the measured {speedup:.2f}x."]
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--antennas", default="4,6,...,18")
@@ -54,7 +89,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="JSON output; a .md table is written next to it")
     p.add_argument("--keep", type=Path, default=None,
                    help="folder for the sweep files (default: a temporary folder)")
+    p.add_argument("--render", type=Path, default=None, metavar="JSON",
+                   help="only rewrite the markdown table of an earlier JSON result")
     args = p.parse_args(argv)
+    if args.render is not None:
+        result = json.loads(args.render.read_text(encoding="utf-8"))
+        text = render_markdown(result)
+        args.render.with_suffix(".md").write_text(text, encoding="utf-8")
+        print(text, end="")
+        return 0
     cfg = sweep.SweepConfig(antennas=sweep.parse_int_list(args.antennas), runs=args.runs,
                             seed=args.seed, method=args.method)
     cfg.validate()
@@ -115,25 +158,9 @@ def main(argv: list[str] | None = None) -> int:
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    lines = [f"# Sweep speed-up ({result['created_utc']}, {os.cpu_count()} CPUs)", "",
-             f"Sweep: M = {','.join(map(str, cfg.antennas))}, {cfg.runs} runs, "
-             f"{result['sweep']['instances']} instances, method {cfg.method}; same numbers "
-             f"for every worker count: {same} (largest relative difference of a run "
-             f"{differences['max_relative']:.2g}, {differences['fraction_above_1e-6']:.0%} "
-             "of the runs differ by more than 1e-6: a cached cvxpy problem warm-starts "
-             "Clarabel from what the process solved before).", "",
-             "| workers | wall time (s) | speed-up |", "| --- | --- | --- |"]
-    lines += [f"| {w} | {walls[w]:.1f} | {base / walls[w]:.2f}x |" for w in counts]
-    lines += ["", "Time per instance (all four schemes, one worker process):", "",
-              "| M | instances | median (s) | mean (s) | max (s) |",
-              "| --- | --- | --- | --- | --- |"]
-    for i, m in enumerate(timing["antennas"]):
-        lines.append(f"| {m} | {timing['n'][i]} | {timing['median_s'][i]:.1f} | "
-                     f"{timing['mean_s'][i]:.1f} | {timing['max_s'][i]:.1f} |")
-    lines += ["", f"Projected 100-run sweep at these M on one worker: "
-              f"{timing['projected_serial_s'] / 3600:.2f} h"]
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print("\n".join(lines))
+    text = render_markdown(result)
+    args.out.with_suffix(".md").write_text(text, encoding="utf-8")
+    print(text, end="")
     if tmp is not None:
         tmp.cleanup()
     return 0

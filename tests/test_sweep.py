@@ -49,11 +49,11 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> sweep.SweepData:
     return sweep.read_sweep(out)
 
 
-#: Relative agreement of two solves of one instance in processes with different histories.
-#: cvxpy's default ``warm_start=True`` reuses the Clarabel solver object of a cached problem
-#: (``solver.update``), so a solve depends slightly (~1e-5 here) on what the process solved
-#: before; with ``warm_start=False`` in the solver calls the numbers agree exactly.
-SOLVE_RTOL = 1e-3
+#: Relative agreement of two solves of one instance in processes with different histories
+#: (in-process, pool and Dask workers, before and after a resume). The solvers are called with
+#: ``warm_start=False``, so a solve does not depend on what the process solved before and the
+#: numbers agree to round-off (with cvxpy's default warm start they differed by up to 1e-2).
+SOLVE_RTOL = 1e-9
 
 
 def assert_same_numbers(a: sweep.SweepData, b: sweep.SweepData) -> None:
