@@ -290,7 +290,7 @@ def _merge_from(p: Path, src: h5py.File, dst: h5py.File, scenario: Scenario,
     existing = _read_scenario_from(p, src)
     if existing != scenario:
         raise ResultsFileError(f"{p}: cannot append, the scenario differs from the file's "
-                               f"({_scenario_diff(existing, scenario)})")
+                               f"({scenario_diff(existing, scenario)})")
     _copy_existing(p, src, dst, replace=replace)
     return attr_str(src.attrs.get("created_utc", now))
 
@@ -505,7 +505,7 @@ def _read_scenario_from(p: Path, f: h5py.File) -> Scenario:
     except ScenarioError as exc:
         raise ResultsFileError(f"{p}: /scenario group is invalid: {exc}") from exc
     if mirror != sc:
-        diff = _scenario_diff(sc, mirror, ("scenario_toml has", "/scenario has"))
+        diff = scenario_diff(sc, mirror, ("scenario_toml has", "/scenario has"))
         raise ResultsFileError(f"{p}: /scenario group disagrees with scenario_toml ({diff})")
     return sc
 
@@ -586,7 +586,7 @@ def _py_value(value: Any) -> Any:
     return value
 
 
-def _scenario_diff(a: Scenario, b: Scenario, labels: tuple[str, str] = ("file has", "given")
+def scenario_diff(a: Scenario, b: Scenario, labels: tuple[str, str] = ("file has", "given")
                    ) -> str:
     parts = []
     for f in dataclasses.fields(a):

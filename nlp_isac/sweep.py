@@ -610,7 +610,7 @@ def _compare(p: Path, have: SweepData, want: SweepConfig, positions: np.ndarray)
     if a.options_json != want.options_json:
         diffs.append(f"options: file has {a.options_json}, asked {want.options_json}")
     if a.base != want.base:
-        diffs.append("base scenario: " + storage._scenario_diff(a.base, want.base,
+        diffs.append("base scenario: " + storage.scenario_diff(a.base, want.base,
                                                                 ("file has", "asked")))
     if not diffs and not np.array_equal(have.positions_m, positions):
         diffs.append("node positions differ (drawn by another numpy version?)")
