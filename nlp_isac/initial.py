@@ -19,6 +19,7 @@ threshold to change.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -279,18 +280,32 @@ def threshold_names(sensing_security: bool) -> str:
     return "gamma_t/gamma_e" if sensing_security else "gamma_t"
 
 
-def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
-                           beam: str = "optimized") -> None:
-    """Raise `ScenarioError` when some slot of a fixed trajectory admits no feasible beam."""
+def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+                     beam: str = "optimized") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-slot test that some design meets the thresholds at the positions ``rho``.
+
+    Returns
+    -------
+    ok : (N,) bool
+    gain : (N,) float
+        Best target gain (for ``beam="mrt"``: the MRT design's), watts.
+    need : (N,) float
+        Target floor with the 1e-6 margin, watts.
+    """
     lk = model.links(sc, rho)
     need = model.target_threshold_w(sc, lk.d_t) * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, ok = mrt_design(sc, lk)
-        gain = model.beampattern(lk.phi_t, b, A)
-        bad = np.flatnonzero(~ok)
-    else:
-        gain = max_target_gain_w(sc, lk, sensing_security=sensing_security)
-        bad = np.flatnonzero(gain < need)
+        return ok, model.beampattern(lk.phi_t, b, A), need
+    gain = max_target_gain_w(sc, lk, sensing_security=sensing_security)
+    return gain >= need, gain, need
+
+
+def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+                           beam: str = "optimized") -> None:
+    """Raise `ScenarioError` when some slot of a fixed trajectory admits no feasible beam."""
+    ok, gain, need = slot_feasibility(sc, rho, sensing_security=sensing_security, beam=beam)
+    bad = np.flatnonzero(~ok)
     if len(bad):
         n = int(bad[0])
         raise ScenarioError(
@@ -301,6 +316,19 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: b
             "lower gamma_t, raise gamma_e or p_max_w")
 
 
+@functools.lru_cache(maxsize=16)
+def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
+    """End points checked exactly, then the DP path (read-only; cached so that the input
+    check and the AO's initial candidates compute it once)."""
+    ends = np.array([sc.start_m, sc.end_m])
+    check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
+    rho = dp_trajectory(sc, lambda p: proxy_value(sc, p, sensing_security=sensing_security,
+                                                  beam=beam),
+                        what=threshold_names(sensing_security))
+    rho.setflags(write=False)
+    return rho
+
+
 def check_thresholds(sc: Scenario, *, sensing_security: bool, beam: str = "optimized",
                      fixed_trajectory: bool = False) -> None:
     """Reject thresholds that no design can meet, before any solver runs.
@@ -308,15 +336,11 @@ def check_thresholds(sc: Scenario, *, sensing_security: bool, beam: str = "optim
     End points are checked exactly; intermediate slots over the DP grid of the reachable
     region (a path through feasible positions must exist).
     """
-    names = threshold_names(sensing_security)
     if fixed_trajectory:
         check_fixed_trajectory(sc, model.straight_trajectory(sc),
                                sensing_security=sensing_security, beam=beam)
-        return
-    ends = np.array([sc.start_m, sc.end_m])
-    check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
-    dp_trajectory(sc, lambda p: proxy_value(sc, p, sensing_security=sensing_security,
-                                            beam=beam), what=names)
+    else:
+        _dp_path(sc, sensing_security, beam)
 
 
 def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "optimized"
@@ -328,19 +352,8 @@ def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "opt
     ScenarioError
         When the thresholds cannot be met (see `check_thresholds`).
     """
-    names = threshold_names(sensing_security)
-    ends = np.array([sc.start_m, sc.end_m])
-    check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
-    dp = dp_trajectory(sc, lambda p: proxy_value(sc, p, sensing_security=sensing_security,
-                                                 beam=beam), what=names)
-    out = {"dp": dp}
+    out = {"dp": _dp_path(sc, sensing_security, beam).copy()}
     straight = model.straight_trajectory(sc)
-    lk = model.links(sc, straight)
-    need = model.target_threshold_w(sc, lk.d_t) * (1.0 + 1e-6)
-    if beam == "mrt":
-        feasible = mrt_design(sc, lk)[2]
-    else:
-        feasible = max_target_gain_w(sc, lk, sensing_security=sensing_security) >= need
-    if np.all(feasible):
+    if np.all(slot_feasibility(sc, straight, sensing_security=sensing_security, beam=beam)[0]):
         out["straight"] = straight
     return out
