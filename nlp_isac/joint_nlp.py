@@ -65,7 +65,7 @@ import numpy as np
 
 from nlp_isac import casadi_model as cm
 from nlp_isac import model
-from nlp_isac.result import VERIFY_RTOL, Status, verify
+from nlp_isac.result import VERIFY_RTOL, Status, design_arrays, verify
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory_nlp import map_ipopt_status
 
@@ -550,12 +550,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     t_start = time.perf_counter()
     opts = {**DEFAULT_OPTIONS, **dict(options or {})}
     N, M = sc.slots, sc.antennas
-    rho0 = np.array(rho0, dtype=float)
-    b0 = np.asarray(b0, dtype=complex)
-    A0 = np.asarray(A0, dtype=complex)
-    if rho0.shape != (N, 2) or b0.shape != (N, M) or A0.shape != (N, M, M):
-        raise ValueError(f"expected rho0 {(N, 2)}, b0 {(N, M)}, A0 {(N, M, M)}; got "
-                         f"{rho0.shape}, {b0.shape}, {A0.shape}")
+    rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
     rows = constraint_rows(N, sensing_security=sensing_security,
                            fixed_trajectory=fixed_trajectory)

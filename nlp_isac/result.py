@@ -59,6 +59,27 @@ class Verification:
     worst: dict[str, float]
 
 
+def design_arrays(sc: Scenario, rho: Any, b: Any, A: Any
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A design as fresh float / complex arrays of the scenario's shapes.
+
+    Returns ``rho`` (N, 2) float (a copy), ``b`` (N, M) complex and ``A_s`` (N, M, M) complex.
+
+    Raises
+    ------
+    ValueError
+        Naming the expected and the given shapes.
+    """
+    N, M = sc.slots, sc.antennas
+    rho = np.array(rho, dtype=float)
+    b = np.asarray(b, dtype=complex)
+    A = np.asarray(A, dtype=complex)
+    if rho.shape != (N, 2) or b.shape != (N, M) or A.shape != (N, M, M):
+        raise ValueError(f"expected trajectory {(N, 2)}, b {(N, M)}, A_s {(N, M, M)}; got "
+                         f"{rho.shape}, {b.shape}, {A.shape}")
+    return rho, b, A
+
+
 def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
            sensing_security: bool = True, rtol: float = VERIFY_RTOL) -> Verification:
     """Re-check a design from its arrays alone.

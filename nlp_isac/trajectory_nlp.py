@@ -38,7 +38,7 @@ import numpy as np
 
 from nlp_isac import casadi_model as cm
 from nlp_isac import model
-from nlp_isac.result import VERIFY_RTOL, Status
+from nlp_isac.result import VERIFY_RTOL, Status, design_arrays
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory import TrajectoryResult
 
@@ -251,12 +251,7 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     t_start = time.perf_counter()
     opts = {**DEFAULT_OPTIONS, **(options or {})}
     N, M = sc.slots, sc.antennas
-    rho0 = np.array(rho0, dtype=float)
-    b = np.asarray(b, dtype=complex)
-    A = np.asarray(A, dtype=complex)
-    if rho0.shape != (N, 2) or b.shape != (N, M) or A.shape != (N, M, M):
-        raise ValueError(f"expected rho0 {(N, 2)}, b {(N, M)}, A {(N, M, M)}; got "
-                         f"{rho0.shape}, {b.shape}, {A.shape}")
+    rho0, b, A = design_arrays(sc, rho0, b, A)
     if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return _result(rho0, float("nan"), 0, Status.SOLVER_ERROR, [],
                        time.perf_counter() - t_start, "non-finite rho0, b or A_s; IPOPT not run")
