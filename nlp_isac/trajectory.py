@@ -197,14 +197,16 @@ def trust_region_problem(slots: int, sensing_security: bool) -> TrustRegionProbl
 
 def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_security: bool,
                         tol: float) -> Accept:
-    """True objective and feasibility of (P4) at a candidate trajectory, beams fixed."""
+    """True objective (with [.]^+) and feasibility of (P4) at a candidate trajectory, beams
+    fixed: end points (1), speed (2), (23a) and, with sensing security, (23b)."""
 
     def accept(rho: np.ndarray) -> tuple[float, bool]:
         mg = model.margins(sc, rho, b, A)
-        ok = mg.target.min() >= -tol and mg.speed.min() >= -tol
+        worst = [mg.target.min(), mg.speed.min(), mg.endpoints]
         if sensing_security:
-            ok = ok and mg.eavesdropper.min() >= -tol
-        return model.average_secrecy_rate(sc, rho, b, A), bool(ok)
+            worst.append(mg.eavesdropper.min())
+        ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)
+        return model.average_secrecy_rate(sc, rho, b, A), ok
 
     return accept
 

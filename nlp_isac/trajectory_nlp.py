@@ -37,10 +37,9 @@ import casadi as ca
 import numpy as np
 
 from nlp_isac import casadi_model as cm
-from nlp_isac import model
 from nlp_isac.result import VERIFY_RTOL, Status, design_arrays
 from nlp_isac.scenario import Scenario
-from nlp_isac.trajectory import TrajectoryResult
+from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor
 
 __all__ = [
     "DEFAULT_OPTIONS",
@@ -190,21 +189,6 @@ def _build_solver(M: int, N: int, sensing_security: bool,
 
 
 # --------------------------------------------------------------------------- the step
-def _fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *,
-                         sensing_security: bool, tol: float) -> Accept:
-    """True (P4) objective (with [.]^+) and feasibility of (1), (2), (23a), (23b)."""
-
-    def accept(rho: np.ndarray) -> tuple[float, bool]:
-        mg = model.margins(sc, rho, b, A)
-        worst = [mg.target.min(), mg.speed.min(), mg.endpoints]
-        if sensing_security:
-            worst.append(mg.eavesdropper.min())
-        ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)
-        return model.average_secrecy_rate(sc, rho, b, A), ok
-
-    return accept
-
-
 def _result(rho: np.ndarray, objective: float, iterations: int, status: Status,
             history: list[float], time_s: float, message: str) -> TrajectoryResult:
     names = {f.name for f in dataclasses.fields(TrajectoryResult)}
@@ -255,8 +239,8 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return _result(rho0, float("nan"), 0, Status.SOLVER_ERROR, [],
                        time.perf_counter() - t_start, "non-finite rho0, b or A_s; IPOPT not run")
-    judge = accept or _fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
-                                           tol=float(opts["feasibility_tol"]))
+    judge = accept or fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
+                                          tol=float(opts["feasibility_tol"]))
     f0, ok0 = judge(rho0)
     history = [float(f0)]
     if N < 3:
