@@ -22,7 +22,7 @@ from nlp_isac import initial, model
 from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
 from nlp_isac.result import Result, Status, verify
 from nlp_isac.scenario import Scenario
-from nlp_isac.trajectory import TrajectoryResult, optimize_trajectory_sca
+from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor, optimize_trajectory_sca
 
 DEFAULT_OPTIONS: dict[str, Any] = {
     "max_outer": 30,        # outer AO iterations
@@ -52,9 +52,7 @@ def mrt_acceptor(sc: Scenario, tol: float) -> Callable[[np.ndarray], tuple[float
 
     def accept(rho: np.ndarray) -> tuple[float, bool]:
         b, A = mrt_design(sc, rho)
-        mg = model.margins(sc, rho, b, A)
-        ok = mg.target.min() >= -tol and mg.speed.min() >= -tol and mg.eavesdropper.min() >= -tol
-        return model.average_secrecy_rate(sc, rho, b, A), bool(ok)
+        return fixed_beam_acceptor(sc, b, A, sensing_security=True, tol=tol)(rho)
 
     return accept
 
