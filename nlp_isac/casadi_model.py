@@ -36,19 +36,24 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from nlp_isac import subspace
 from nlp_isac.scenario import Scenario
 
 __all__ = [
     "N_PARAMETERS",
     "PARAMETER_NAMES",
     "SENSING_PARAMETRIZATIONS",
+    "NODES",
     "SLOT_OUTPUTS",
+    "SUBSPACE_INPUTS",
     "SlotFunctions",
     "TrajectoryFunctions",
     "covariance_factor",
     "scenario_parameters",
     "slot_functions",
     "slot_inputs",
+    "subspace_slot_functions",
+    "subspace_trajectory_functions",
     "trajectory_functions",
     "trajectory_inputs",
 ]
@@ -80,6 +85,8 @@ SLOT_OUTPUTS: tuple[str, ...] = (
 )
 
 _LN2 = math.log(2.0)
+#: The three nodes whose steering vectors span the design subspace, in order.
+NODES = ("user", "target", "eavesdropper")
 
 
 # --------------------------------------------------------------------------- parameters
@@ -163,7 +170,6 @@ def _slot_expressions(M: int, sensing: str) -> tuple[_SlotSymbols, dict[str, ca.
     )
     p = sym.p
     D = p[_IDX["altitude_m"]]
-    gain = p[_IDX["gain"]]
     m = ca.DM(np.arange(M, dtype=float))
 
     def node(name: str) -> tuple[ca.SX, ca.SX, ca.SX]:
@@ -177,18 +183,24 @@ def _slot_expressions(M: int, sensing: str) -> tuple[_SlotSymbols, dict[str, ca.
         sens = _sensing_form(c, s, sym.S_re, sym.S_im, sensing)          # Phi^H A_s Phi, W
         return d2, beam, sens
 
-    d2_u, beam_u, sens_u = node("user")
-    d2_t, beam_t, sens_t = node("target")
-    d2_e, beam_e, sens_e = node("eavesdropper")
+    nodes = [node(name) for name in NODES]
+    power = ca.sumsqr(sym.b_re) + ca.sumsqr(sym.b_im) + _sensing_power(sym.S_re, sym.S_im,
+                                                                       sensing)
+    return sym, _slot_outputs(p, nodes, power)
+
+
+def _slot_outputs(p: ca.SX, nodes: list[tuple[ca.SX, ca.SX, ca.SX]], power: ca.SX
+                  ) -> dict[str, ca.SX]:
+    """The `SLOT_OUTPUTS` of one slot from ``(d_o^2, |Phi_o^H b|^2, Phi_o^H A_s Phi_o)`` of the
+    user, target and eavesdropper (m^2, W, W) and the transmit power ``||b||^2 + tr A_s`` (W)."""
+    (d2_u, beam_u, sens_u), (d2_t, beam_t, sens_t), (d2_e, beam_e, sens_e) = nodes
     # gamma_o = (g^2/d^2)|Phi^H b|^2 / ((g^2/d^2) Phi^H A Phi + 1) = beam / (sens + d^2/g^2)
-    g2 = gain**2
+    g2 = p[_IDX["gain"]] ** 2
     gamma_u = beam_u / (sens_u + d2_u / g2)
     gamma_e = beam_e / (sens_e + d2_e / g2)
     log_u = ca.log1p(gamma_u)
     log_e = ca.log1p(gamma_e)
-    power = ca.sumsqr(sym.b_re) + ca.sumsqr(sym.b_im) + _sensing_power(sym.S_re, sym.S_im,
-                                                                       sensing)
-    expr = {
+    return {
         "secrecy_diff": (log_u - log_e) / _LN2,
         "rate_u": log_u / _LN2,
         "rate_e": log_e / _LN2,
@@ -196,7 +208,6 @@ def _slot_expressions(M: int, sensing: str) -> tuple[_SlotSymbols, dict[str, ca.
         "eavesdropper_margin": 1.0 - (beam_e + sens_e) / (p[_IDX["gamma_e"]] * d2_e),
         "power_margin": 1.0 - power / p[_IDX["p_max_w"]],
     }
-    return sym, expr
 
 
 # --------------------------------------------------------------------------- per slot
@@ -377,6 +388,104 @@ def _trajectory_functions(M: int, N: int, sensing: str) -> TrajectoryFunctions:
         endpoint_residual=ca.Function("endpoint_residual" + tag, [rho, p], [ends],
                                       ["rho", "p"], ["endpoint_residual"]),
     )
+
+
+# --------------------------------------------------------------------------- subspace
+def _csinc(y: ca.SX) -> ca.SX:
+    """sin(y) / y with its Taylor series near 0 (`nlp_isac.subspace.sinc`); no 0/0."""
+    y2 = y * y
+    small = y2 < subspace.SINC_TAYLOR_RADIUS**2
+    series = 0
+    for coef in reversed(subspace.SINC_TAYLOR):
+        series = series * y2 + coef
+    safe = ca.if_else(small, 1.0, y)
+    return ca.if_else(small, series, ca.sin(safe) / safe)
+
+
+def _cmul(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """(ar + j ai) @ (br + j bi) as (real, imaginary) parts."""
+    return ar @ br - ai @ bi, ar @ bi + ai @ br
+
+
+def _cherm(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """(ar + j ai)^H @ (br + j bi) as (real, imaginary) parts."""
+    return ar.T @ br + ai.T @ bi, ar.T @ bi - ai.T @ br
+
+
+def _subspace_expressions() -> tuple[list[ca.SX], dict[str, ca.SX]]:
+    """Symbols and per-slot outputs of the subspace parametrization (`subspace_slot_functions`)."""
+    r = len(NODES)
+    rho = ca.SX.sym("rho", 2)
+    c_re, c_im = ca.SX.sym("c_re", r), ca.SX.sym("c_im", r)
+    L_re, L_im = ca.SX.sym("L_re", r, r), ca.SX.sym("L_im", r, r)
+    T_re, T_im = ca.SX.sym("T_re", r, r), ca.SX.sym("T_im", r, r)
+    p = ca.SX.sym("p", N_PARAMETERS)
+    M = ca.SX.sym("M")
+    D = p[_IDX["altitude_m"]]
+    d2 = [ca.sumsqr(rho - _node(p, name)) + D**2 for name in NODES]   # m^2, >= D^2 > 0
+    kappa = [D / ca.sqrt(v) for v in d2]                               # cos(theta_o)
+    # Gram matrix G_ij = Phi_i^H Phi_j, Dirichlet kernel of delta = pi (kappa_j - kappa_i)
+    G_re, G_im = ca.SX.zeros(r, r), ca.SX.zeros(r, r)
+    for i in range(r):
+        G_re[i, i] = M
+        for j in range(i + 1, r):
+            delta = math.pi * (kappa[j] - kappa[i])
+            mag = M * _csinc(0.5 * M * delta) / _csinc(0.5 * delta)
+            arg = 0.5 * (M - 1) * delta
+            G_re[i, j], G_im[i, j] = mag * ca.cos(arg), mag * ca.sin(arg)
+            G_re[j, i], G_im[j, i] = G_re[i, j], -G_im[i, j]
+    W_re, W_im = _cmul(G_re, G_im, T_re, T_im)          # Phi^H B, B = Phi T (row o: Phi_o^H B)
+    a_re, a_im = _cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b
+    F_re, F_im = _cmul(W_re, W_im, L_re, L_im)          # rows: Phi_o^H B L
+    H_re, H_im = _cherm(T_re, T_im, W_re, W_im)         # B^H B
+    Hc_re, Hc_im = _cmul(H_re, H_im, c_re, c_im)
+    HL_re, HL_im = _cmul(H_re, H_im, L_re, L_im)
+    power = (ca.dot(c_re, Hc_re) + ca.dot(c_im, Hc_im)          # ||b||^2 = c^H H c
+             + ca.sum1(ca.sum2(L_re * HL_re + L_im * HL_im)))  # tr A_s = tr(L^H H L)
+    nodes = [(d2[o], a_re[o] ** 2 + a_im[o] ** 2, ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :]))
+             for o in range(r)]
+    return [rho, c_re, c_im, L_re, L_im, T_re, T_im, p, M], _slot_outputs(p, nodes, power)
+
+
+#: Input names of the subspace functions, in order.
+SUBSPACE_INPUTS = ("rho", "c_re", "c_im", "L_re", "L_im", "T_re", "T_im", "p", "M")
+
+
+def subspace_slot_functions() -> ca.Function:
+    """Per-slot outputs of the subspace parametrization, independent of M (built once).
+
+    Inputs ``(rho (2,), c_re, c_im (3,), L_re, L_im (3, 3), T_re, T_im (3, 3), p, M)``: the
+    design is ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T``, ``Phi = [Phi_u
+    Phi_t Phi_e]`` (M x 3), T a fixed coordinate map (`nlp_isac.subspace.coordinate_map`).
+    Every quadratic form is evaluated through the closed-form Gram matrix ``Phi^H Phi``
+    (Dirichlet kernel, `nlp_isac.subspace`), so M (antennas) is a scalar *input*. Outputs: the
+    `SLOT_OUTPUTS`, in order.
+    """
+    return _subspace_slot_function()
+
+
+@functools.cache
+def _subspace_slot_function() -> ca.Function:
+    inputs, expr = _subspace_expressions()
+    return ca.Function("slot_subspace", inputs, [expr[k] for k in SLOT_OUTPUTS],
+                       list(SUBSPACE_INPUTS), list(SLOT_OUTPUTS))
+
+
+def subspace_trajectory_functions(N: int) -> ca.Function:
+    """`subspace_slot_functions` mapped over N slots (p and M shared; built once per N).
+
+    Inputs rho (2, N), c_re, c_im (3, N), L_re, L_im, T_re, T_im (3, 3 N) with slot n in
+    columns ``3 n : 3 (n+1)``, p, M; each output a (1, N) row.
+    """
+    if int(N) < 1:
+        raise ValueError(f"N must be at least 1, got {N}")
+    return _subspace_trajectory_function(int(N))
+
+
+@functools.cache
+def _subspace_trajectory_function(N: int) -> ca.Function:
+    f = _subspace_slot_function()
+    return f.map(f"slot_subspace_N{N}", "serial", N, [7, 8], [])
 
 
 # --------------------------------------------------------------------------- numpy packing

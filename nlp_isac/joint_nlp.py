@@ -64,13 +64,14 @@ import casadi as ca
 import numpy as np
 
 from nlp_isac import casadi_model as cm
-from nlp_isac import model
+from nlp_isac import model, subspace
 from nlp_isac.result import VERIFY_RTOL, Status, design_arrays, verify
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory_nlp import map_ipopt_status
 
 __all__ = [
     "DEFAULT_OPTIONS",
+    "PARAMETERIZATIONS",
     "JointNlpResult",
     "JointSolver",
     "cold_start",
@@ -79,6 +80,9 @@ __all__ = [
     "solve_joint_nlp",
     "triangular_factor",
 ]
+
+#: Decision spaces of the joint NLP (see `joint_solver`).
+PARAMETERIZATIONS = ("subspace", "full")
 
 #: Options of `solve_joint_nlp` (other keys are ignored).
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -92,6 +96,9 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "warm_push": 1e-6,            # bound_push / slack_bound_push (and frac's) for a warm start
     "multipliers": True,          # use lam_g0 when given (IPOPT warm_start_init_point)
     "sensing_floor": 1e-6,        # A_s += floor P_max I before factoring the start (see below)
+    "parameterization": "subspace",  # "subspace" (3 coordinates per slot) or "full" (M x M)
+    "basis_rtol": subspace.BASIS_RTOL,  # relative eigenvalue floor of the subspace basis
+    "basis_updates": 1,           # re-solves with a fresh basis where a slot's basis was reduced
     "ipopt": {},                  # further raw IPOPT options
 }
 
@@ -214,13 +221,25 @@ class JointSolver:
     n_constraints: int
     build_time_s: float
     ipopt_options: dict[str, Any]
+    parameterization: str = "full"
 
     # ------------------------------------------------------------------ packing
-    def parameters(self, sc: Scenario, rho_ref: np.ndarray) -> np.ndarray:
-        """NLP parameter vector for scenario ``sc`` and reference trajectory ``rho_ref``."""
+    def parameters(self, sc: Scenario, rho_ref: np.ndarray, T: np.ndarray | None = None
+                   ) -> np.ndarray:
+        """NLP parameter vector for scenario ``sc`` and reference trajectory ``rho_ref``.
+
+        The subspace solver also takes M and the coordinate map T (N, 3, 3)
+        (`nlp_isac.subspace.coordinate_map`), slot n's T in columns ``3 n : 3 (n+1)``.
+        """
         rho_ref = np.asarray(rho_ref, dtype=float)
-        return np.concatenate([cm.scenario_parameters(sc), rho_ref.ravel(),
-                               [math.sqrt(sc.p_max_w)]])
+        parts = [cm.scenario_parameters(sc), rho_ref.ravel(), [math.sqrt(sc.p_max_w)]]
+        if self.parameterization == "subspace":
+            if T is None or np.shape(T) != (self.layout.N, 3, 3):
+                raise ValueError(f"the subspace solver needs T of shape {(self.layout.N, 3, 3)}")
+            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((self.layout.N, 3)),
+                                                       np.asarray(T, dtype=complex))
+            parts += [[float(sc.antennas)], T_re.ravel(order="F"), T_im.ravel(order="F")]
+        return np.concatenate(parts)
 
     def pack(self, sc: Scenario, rho: np.ndarray, b: np.ndarray, L: np.ndarray,
              rho_ref: np.ndarray) -> np.ndarray:
@@ -244,9 +263,26 @@ class JointSolver:
         x[lay.l_im] = L[:, il[0], il[1]].imag.ravel()
         return x
 
-    def unpack(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W) of a decision vector x."""
+    def unpack(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray,
+               T: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W) of a decision vector x.
+
+        For the subspace solver, with the coordinate map T (N, 3, 3) of the solve, b and A_s
+        are reconstructed in M dimensions at the unpacked trajectory: ``b = Phi(rho) T c``,
+        ``A_s = (Phi(rho) T L)(Phi(rho) T L)^H``.
+        """
+        rho, b, L = self.coordinates(sc, x, rho_ref)
+        if self.parameterization == "subspace":
+            if T is None:
+                raise ValueError("the subspace solver needs the coordinate map T to unpack")
+            return (rho, *subspace.from_coordinates(subspace.steering_matrix(sc, rho) @ T,
+                                                     b, L))
+        return rho, b, L @ np.conj(np.swapaxes(L, 1, 2))
+
+    def coordinates(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rho (N, 2) m, u (N, r) sqrt(W), L (N, r, r) sqrt(W)) of x, unscaled; r = M (full)
+        or 3 (subspace: the coordinates c and the factor of S)."""
         lay = self.layout
         M, N = lay.M, lay.N
         x = np.asarray(x, dtype=float).ravel()
@@ -262,12 +298,12 @@ class JointSolver:
         K = len(il[0])
         L[:, il[0], il[1]] = (x[lay.l_re] + 1j * x[lay.l_im]).reshape(N, K)
         L *= s
-        A = L @ np.conj(np.swapaxes(L, 1, 2))
-        return rho, b, A
+        return rho, b, L
 
 
 def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
-                 ipopt_options: Mapping[str, Any] | None = None) -> JointSolver:
+                 ipopt_options: Mapping[str, Any] | None = None,
+                 parameterization: str = "full") -> JointSolver:
     """The joint (P1) IPOPT solver of shape (M, N), built once per options and then cached.
 
     Parameters
@@ -281,6 +317,11 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     ipopt_options : mapping, optional
         IPOPT options (no ``ipopt.`` prefix), merged over the module's (print_level 0, MUMPS,
         ...). Part of the cache key.
+    parameterization : {"full", "subspace"}
+        ``"full"``: b (M per slot) and the M x M factor L. ``"subspace"``: the coordinates
+        c (3 per slot) and the 3 x 3 factor of S in the basis ``Phi(rho) T`` (see
+        `nlp_isac.subspace`); the graph does not depend on M (M is a parameter), so one
+        solver serves every array size and M is not part of its cache key.
 
     Returns
     -------
@@ -290,17 +331,24 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     if int(N) < (2 if fixed_trajectory else 3):
         raise ValueError(f"the joint NLP needs N >= 3 slots (2 with a fixed trajectory), "
                          f"got {N}")
+    if parameterization not in PARAMETERIZATIONS:
+        raise ValueError(f"parameterization must be one of {PARAMETERIZATIONS}, "
+                         f"got {parameterization!r}")
     opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
     key = tuple(sorted(opts.items()))
-    return _build(int(M), int(N), bool(sensing_security), bool(fixed_trajectory), key)
+    M = int(M) if parameterization == "full" else 0
+    return _build(M, int(N), bool(sensing_security), bool(fixed_trajectory), key,
+                  parameterization)
 
 
 @functools.cache
 def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
-           ipopt_items: tuple[tuple[str, Any], ...]) -> JointSolver:
+           ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full"
+           ) -> JointSolver:
     t0 = time.perf_counter()
+    sub = parameterization == "subspace"
+    M = 3 if sub else M                   # coordinates per slot
     lay = Layout.of(M, N, fixed_trajectory)
-    tf = cm.trajectory_functions(M, N, "factor")
     ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
     x = ca.SX.sym("x", lay.size)
     p = ca.SX.sym("p", cm.N_PARAMETERS)
@@ -334,7 +382,16 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
         im_blocks.append(Li)
     V_re = s * ca.horzcat(*re_blocks)
     V_im = s * ca.horzcat(*im_blocks)
-    out = dict(zip(cm.SLOT_OUTPUTS, tf.all(rho, b_re, b_im, V_re, V_im, p), strict=True))
+    if sub:
+        antennas = ca.SX.sym("M")
+        T_re, T_im = ca.SX.sym("T_re", 3, 3 * N), ca.SX.sym("T_im", 3, 3 * N)
+        outs = cm.subspace_trajectory_functions(N)(rho, b_re, b_im, V_re, V_im, T_re, T_im, p,
+                                                   antennas)
+        extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
+    else:
+        outs = cm.trajectory_functions(M, N, "factor").all(rho, b_re, b_im, V_re, V_im, p)
+        extra = []
+    out = dict(zip(cm.SLOT_OUTPUTS, outs, strict=True))
     f = -ca.sum2(out["secrecy_diff"]) / N                 # -(1/N) sum (R_u - R_e), bps/Hz
     rows: dict[str, slice] = {}
     g_parts = []
@@ -349,20 +406,20 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
         add("eavesdropper", out["eavesdropper_margin"].T)  # (13d)
     add("power", out["power_margin"].T)                   # (13e)
     if not fixed_trajectory:
-        add("speed", tf.speed_margin(rho, p).T)           # (2), squared
+        add("speed", cm.trajectory_functions(1, N).speed_margin(rho, p).T)  # (2), squared
     g = ca.vertcat(*g_parts)
     assert rows == constraint_rows(N, sensing_security=sensing_security,
                                    fixed_trajectory=fixed_trajectory)
-    params = ca.vertcat(p, ca.vec(rho_ref), s)
+    params = ca.vertcat(p, ca.vec(rho_ref), s, *extra)
     nlp = {"x": x, "p": params, "f": f, "g": g}
-    tag = (f"joint_M{M}_N{N}_{'ss' if sensing_security else 'nss'}"
+    tag = (f"joint_{'sub' if sub else f'M{M}'}_N{N}_{'ss' if sensing_security else 'nss'}"
            f"{'_fixed' if fixed_trajectory else ''}")
     opts = dict(ipopt_items)
     solver = ca.nlpsol(tag, "ipopt", nlp, {"ipopt": opts, "print_time": False,
                                             "error_on_fail": False})
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
     return JointSolver(solver, evaluate, lay, sensing_security, fixed_trajectory, rows,
-                       int(g.shape[0]), time.perf_counter() - t0, opts)
+                       int(g.shape[0]), time.perf_counter() - t0, opts, parameterization)
 
 
 # --------------------------------------------------------------------------- starts
@@ -437,6 +494,13 @@ class JointNlpResult:
         IPOPT's constraint multipliers at its point (CasADi sign convention).
     constraint_rows : dict
     message : str
+    parameterization : str
+        ``"subspace"`` or ``"full"``: the decision space used.
+    basis_rank : (N,) int
+        Subspace dimension per slot in the last solve (3 unless steering vectors nearly
+        coincided at its start; M with the full parameterization).
+    solves : int
+        IPOPT solves (more than 1 when a reduced basis was updated, ``basis_updates``).
     """
 
     trajectory_m: np.ndarray
@@ -459,6 +523,9 @@ class JointNlpResult:
     lam_g: np.ndarray
     constraint_rows: dict[str, slice]
     message: str = ""
+    parameterization: str = "full"
+    basis_rank: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=int))
+    solves: int = 1
 
     def stats(self) -> dict[str, Any]:
         """JSON-friendly summary for `nlp_isac.result.Result.stats`."""
@@ -474,6 +541,9 @@ class JointNlpResult:
             "ipopt_verified": self.ipopt_verified,
             "nlp_objective": self.nlp_objective,
             "from_ipopt": self.from_ipopt,
+            "parameterization": self.parameterization,
+            "basis_rank_min": int(self.basis_rank.min(initial=3)),
+            "nlp_solves": self.solves,
             "lam_g": [float(v) for v in self.lam_g],
             "lam_g_rows": {k: [v.start, v.stop] for k, v in self.constraint_rows.items()},
         }
@@ -549,9 +619,42 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     """
     t_start = time.perf_counter()
     opts = {**DEFAULT_OPTIONS, **dict(options or {})}
-    N, M = sc.slots, sc.antennas
+    parameterization = str(opts["parameterization"])
+    if parameterization not in PARAMETERIZATIONS:
+        raise ValueError(f"options['parameterization'] must be one of {PARAMETERIZATIONS}, "
+                         f"got {parameterization!r}")
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
+    out = _solve_once(sc, rho0, b0, A0, f0, ok0, opts, parameterization, sensing_security,
+                      fixed_trajectory, lam_g0, parameters, t_start)
+    # a slot whose basis was reduced (nearly coinciding steering vectors at rho_ref) gets the
+    # full basis again once the UAV has moved away: re-solve from the point just found
+    for _ in range(int(opts["basis_updates"]) if parameterization == "subspace" else 0):
+        if not (out.verified and out.from_ipopt and parameters is None) or \
+                out.basis_rank.min(initial=3) >= 3:
+            break
+        _, rank_new = subspace.trajectory_map(sc, out.trajectory_m, float(opts["basis_rtol"]))
+        if not np.any(rank_new > out.basis_rank):
+            break
+        nxt = _solve_once(sc, out.trajectory_m, out.b, out.A_s, out.objective, True, opts,
+                          parameterization, sensing_security, fixed_trajectory, out.lam_g,
+                          None, time.perf_counter())
+        out = dataclasses.replace(
+            nxt, iterations=out.iterations + nxt.iterations,
+            ipopt_time_s=out.ipopt_time_s + nxt.ipopt_time_s,
+            build_time_s=out.build_time_s + nxt.build_time_s, start_objective=f0,
+            start_verified=ok0, from_ipopt=True, solves=out.solves + nxt.solves,
+            message=f"{out.message}; basis updated: {nxt.message}")
+    return dataclasses.replace(out, time_s=time.perf_counter() - t_start)
+
+
+def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, f0: float,
+                ok0: bool, opts: Mapping[str, Any], parameterization: str,
+                sensing_security: bool, fixed_trajectory: bool, lam_g0: np.ndarray | None,
+                parameters: np.ndarray | None, t_start: float) -> JointNlpResult:
+    """One IPOPT solve from a checked start (rho0, b0, A0) with verdict (f0, ok0)."""
+    N, M = sc.slots, sc.antennas
+    sub = parameterization == "subspace"
     rows = constraint_rows(N, sensing_security=sensing_security,
                            fixed_trajectory=fixed_trajectory)
     n_g = max(sl.stop for sl in rows.values())
@@ -561,27 +664,46 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     misses = _build.cache_info().misses
     t_build = time.perf_counter()
     js = joint_solver(M, N, sensing_security=sensing_security, fixed_trajectory=fixed_trajectory,
-                      ipopt_options=ipopt)
+                      ipopt_options=ipopt, parameterization=parameterization)
     build_time = time.perf_counter() - t_build if _build.cache_info().misses > misses else 0.0
-    pv = js.parameters(sc, rho0) if parameters is None else np.asarray(parameters, float)
+    rank = np.full(N, 3 if sub else M, dtype=int)
 
     def fallback(status: Status, return_status: str, iters: int, t_ipopt: float,
                  message: str) -> JointNlpResult:
         return JointNlpResult(rho0, b0, A0, f0, ok0, False, status, return_status, iters,
                               time.perf_counter() - t_start, t_ipopt, build_time, f0, ok0,
                               float("nan"), False, float("nan"), np.zeros(js.n_constraints),
-                              js.constraint_rows, message)
+                              js.constraint_rows, message, parameterization, rank)
 
     finite = (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b0)) and np.all(np.isfinite(A0)))
     if not finite:
         return fallback(Status.SOLVER_ERROR, "not_run", 0, 0.0,
                         "non-finite start; IPOPT not run")
     floor = float(opts["sensing_floor"]) * sc.p_max_w
-    L0 = triangular_factor(A0 + floor * np.eye(M)[None])
-    x0 = js.pack(sc, rho0, b0, L0, rho0)
+    lbx = np.full(js.layout.size, -np.inf)
+    ubx = np.full(js.layout.size, np.inf)
+    T = None
+    if sub:
+        # the start's coordinates in the whitened basis B = Phi(rho0) T (B^H B = I_r)
+        T, rank = subspace.trajectory_map(sc, rho0, float(opts["basis_rtol"]))
+        c0, S0 = subspace.to_coordinates(subspace.steering_matrix(sc, rho0) @ T, b0, A0)
+        kept = np.arange(3)[None, :] < rank[:, None]                      # (N, 3)
+        S0 = S0 + floor * (kept[:, :, None] & kept[:, None, :]) * np.eye(3)[None]
+        L0 = triangular_factor(S0) * (kept[:, :, None] & kept[:, None, :])
+        x0 = js.pack(sc, rho0, c0 * kept, L0, rho0)
+        # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
+        # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref)
+        unused = np.tril(~kept[:, :, None] | ~kept[:, None, :]) * (1.0 + 1.0j)
+        fixed = js.pack(sc, rho0, ~kept * (1.0 + 1.0j), unused, rho0) != 0.0
+        lbx[fixed] = ubx[fixed] = 0.0
+        x0[fixed] = 0.0
+    else:
+        L0 = triangular_factor(A0 + floor * np.eye(M)[None])
+        x0 = js.pack(sc, rho0, b0, L0, rho0)
+    pv = js.parameters(sc, rho0, T) if parameters is None else np.asarray(parameters, float)
     margin = float(opts["margin"])
     kwargs: dict[str, Any] = {"x0": x0, "p": pv, "lbg": np.full(js.n_constraints, margin),
-                              "ubg": np.inf}
+                              "ubg": np.inf, "lbx": lbx, "ubx": ubx}
     if use_lam:
         kwargs["lam_g0"] = np.asarray(lam_g0, dtype=float)
         kwargs["lam_x0"] = np.zeros(js.layout.size)
@@ -599,8 +721,11 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     x = np.asarray(sol["x"], dtype=float).ravel()
     lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
     nlp_f = -float(np.asarray(sol["f"]).ravel()[0])
-    rho, b, A = js.unpack(sc, x, rho0)
-    fc, okc = _judge(sc, rho, b, A, sensing_security)
+    if np.all(np.isfinite(x)):
+        rho, b, A = js.unpack(sc, x, rho0, T)
+        fc, okc = _judge(sc, rho, b, A, sensing_security)
+    else:
+        rho, b, A, fc, okc = rho0, b0, A0, float("nan"), False
     if okc and (not ok0 or fc >= f0):
         point, verdict, from_ipopt = (rho, b, A, fc, True), "IPOPT point kept", True
     elif ok0:
@@ -615,4 +740,4 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     return JointNlpResult(point[0], point[1], point[2], point[3], point[4], from_ipopt, status,
                           return_status, iterations, time.perf_counter() - t_start, t_ipopt,
                           build_time, f0, ok0, fc, okc, nlp_f, lam_g, js.constraint_rows,
-                          message)
+                          message, parameterization, rank)

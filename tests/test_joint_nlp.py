@@ -10,7 +10,7 @@ import pytest
 
 from nlp_isac import casadi_model as cm
 from nlp_isac import joint_nlp as jn
-from nlp_isac import model
+from nlp_isac import model, subspace
 from nlp_isac.result import Result, Status, verify
 from nlp_isac.scenario import Scenario
 from nlp_isac.schemes import SCHEMES, solve_schemes
@@ -34,10 +34,17 @@ def random_point(rng: np.random.Generator, sc: Scenario
     return rho, b, V @ np.conj(np.swapaxes(V, 1, 2))
 
 
-def solver_for(sc: Scenario, scheme: str) -> jn.JointSolver:
+def solver_for(sc: Scenario, scheme: str, parameterization: str = "full") -> jn.JointSolver:
     spec = SCHEMES[scheme]
     return jn.joint_solver(sc.antennas, sc.slots, sensing_security=spec.sensing_security,
-                           fixed_trajectory=spec.fixed_trajectory)
+                           fixed_trajectory=spec.fixed_trajectory,
+                           parameterization=parameterization)
+
+
+def parameters_for(sc: Scenario, rho: np.ndarray, parameterization: str) -> np.ndarray:
+    """The NLP parameter vector of the proposed scheme's solver at reference trajectory rho."""
+    js = solver_for(sc, "proposed", parameterization)
+    return js.parameters(sc, rho, subspace.trajectory_map(sc, rho)[0])
 
 
 # --------------------------------------------------------------------------- the model
@@ -161,15 +168,16 @@ def test_iteration_limit_keeps_the_verified_start() -> None:
         np.testing.assert_array_equal(out.b, r.b)
 
 
-def test_infeasible_problem_maps_to_a_status_and_keeps_the_start() -> None:
+@pytest.mark.parametrize("parameterization", jn.PARAMETERIZATIONS)
+def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterization: str) -> None:
     """A target floor 1000x too high (posed through the parameter vector): no solution."""
     sc, ao = small()
     r = ao["proposed"]
-    js = solver_for(sc, "proposed")
-    p = js.parameters(sc, r.trajectory_m)
+    p = parameters_for(sc, r.trajectory_m, parameterization)
     p[cm.PARAMETER_NAMES.index("gamma_t")] *= 1e3
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
-                             parameters=p)
+                             parameters=p, options={"parameterization": parameterization})
+    assert out.parameterization == parameterization
     assert out.status in (Status.INFEASIBLE, Status.SOLVER_ERROR)
     assert out.return_status in ("Infeasible_Problem_Detected", "Restoration_Failed")
     assert out.verified and not out.from_ipopt
@@ -177,14 +185,14 @@ def test_infeasible_problem_maps_to_a_status_and_keeps_the_start() -> None:
     np.testing.assert_array_equal(out.trajectory_m, r.trajectory_m)
 
 
-def test_nan_in_evaluation_is_a_solver_error() -> None:
+@pytest.mark.parametrize("parameterization", jn.PARAMETERIZATIONS)
+def test_nan_in_evaluation_is_a_solver_error(parameterization: str) -> None:
     sc, ao = small()
     r = ao["proposed"]
-    js = solver_for(sc, "proposed")
-    p = js.parameters(sc, r.trajectory_m)
+    p = parameters_for(sc, r.trajectory_m, parameterization)
     p[cm.PARAMETER_NAMES.index("gain")] = np.nan
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
-                             parameters=p)
+                             parameters=p, options={"parameterization": parameterization})
     assert out.status is Status.SOLVER_ERROR
     assert out.return_status == "Invalid_Number_Detected"
     assert out.verified and not out.from_ipopt
