@@ -1,0 +1,200 @@
+"""The steering subspace (`nlp_isac.subspace`) and the joint NLP over it."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from nlp_isac import casadi_model as cm
+from nlp_isac import joint_nlp as jn
+from nlp_isac import model
+from nlp_isac import subspace as sub
+from nlp_isac.result import Result, verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.schemes import SCHEMES, solve
+
+SLOTS = 8
+
+
+def explicit_gram(kappa: np.ndarray, M: int) -> np.ndarray:
+    phi = np.exp(1j * np.pi * np.arange(M)[None, :, None] * kappa[:, None, :])
+    return np.conj(np.swapaxes(phi, 1, 2)) @ phi
+
+
+def random_coordinates(rng: np.random.Generator, N: int, r: int = 3
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    c = rng.normal(size=(N, r)) + 1j * rng.normal(size=(N, r))
+    L = np.tril(rng.normal(size=(N, r, r)) + 1j * rng.normal(size=(N, r, r)))
+    return 0.3 * c, 0.3 * L
+
+
+def mirror_scenario(**kw: object) -> Scenario:
+    """User and eavesdropper mirror images about the straight flight line x = 300 m: their
+    steering vectors coincide at every slot of the straight trajectory."""
+    return Scenario(slots=SLOTS, user_m=(250.0, 520.0), eavesdropper_m=(350.0, 520.0), **kw)
+
+
+@functools.cache
+def ao_design(M: int, scheme: str = "proposed") -> tuple[Scenario, Result]:
+    sc = Scenario(slots=SLOTS, antennas=M)
+    return sc, solve(sc, scheme, "ao")
+
+
+# --------------------------------------------------------------------------- the kernel
+def test_closed_form_gram_matches_the_explicit_one_for_every_M() -> None:
+    rng = np.random.default_rng(3)
+    kappa = rng.uniform(0.05, 1.0, size=(12, 3))
+    kappa[0, 1] = kappa[0, 0]                 # coinciding nodes
+    kappa[1, 2] = kappa[1, 0] + 1e-9          # nearly coinciding
+    kappa[2] = [1.0, 1.0, 0.999]              # right above two nodes
+    kappa[3, 1] = kappa[3, 0] + 0.3 / 64      # |M delta / 2| near the Taylor switch
+    for M in range(1, 65):
+        G = sub.gram(kappa, M)
+        np.testing.assert_allclose(G, explicit_gram(kappa, M), rtol=0, atol=1e-13 * M)
+        np.testing.assert_array_equal(np.diagonal(G, axis1=1, axis2=2), M)
+
+
+def test_sinc_is_continuous_across_the_taylor_switch() -> None:
+    y = sub.SINC_TAYLOR_RADIUS * np.array([1 - 1e-12, 1 + 1e-12, 0.5, 1e-8, 0.0, -0.7, 3.0])
+    np.testing.assert_allclose(sub.sinc(y), np.sinc(y / np.pi), rtol=1e-15, atol=0)
+
+
+def test_coordinate_map_whitens_and_drops_coinciding_directions() -> None:
+    rng = np.random.default_rng(4)
+    kappa = rng.uniform(0.2, 1.0, size=(3, 3))
+    kappa[1, 2] = kappa[1, 0]
+    for M, ranks in ((1, [1, 1, 1]), (2, [2, 2, 2]), (8, [3, 2, 3])):
+        G = sub.gram(kappa, M)
+        T, rank = sub.coordinate_map(G)
+        np.testing.assert_array_equal(rank, ranks)
+        for n in range(3):
+            r = rank[n]
+            H = np.conj(T[n].T) @ G[n] @ T[n]
+            np.testing.assert_allclose(H[:r, :r], np.eye(r), atol=1e-9)
+            np.testing.assert_array_equal(T[n][:, r:], 0.0)
+
+
+# --------------------------------------------------------------------------- the model
+@pytest.mark.parametrize("M", [1, 2, 5, 64])
+def test_subspace_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: int) -> None:
+    """CasADi's Gram-matrix evaluation equals numpy's on the reconstructed M-dim design."""
+    rng = np.random.default_rng(M)
+    sc = Scenario(slots=6, antennas=M, p_max_w=1.3, eavesdropper_m=(350.0, 520.0))
+    rho = model.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
+    rho[2] = [300.0, 500.0]                   # equidistant from user and eavesdropper
+    T, rank = sub.trajectory_map(sc, rho)
+    c, L = random_coordinates(rng, 6)
+    b, A = sub.from_coordinates(sub.steering_matrix(sc, rho) @ T, c, L)
+    f = cm.subspace_trajectory_functions(6)
+    ins = cm.trajectory_inputs(rho, c, L)
+    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
+    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
+        *ins, T_re, T_im, cm.scenario_parameters(sc), M)), strict=True))
+    r_u, r_e = model.rates(sc, rho, b, A)
+    mg = model.margins(sc, rho, b, A)
+    np.testing.assert_allclose(out["rate_u"], r_u, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(out["rate_e"], r_e, rtol=1e-10, atol=1e-12)
+    for name in ("target", "eavesdropper", "power"):
+        ref = getattr(mg, name)
+        np.testing.assert_allclose(out[f"{name}_margin"], ref, rtol=1e-9,
+                                   atol=1e-10 * (1 + np.abs(ref).max()))
+
+
+def test_projection_keeps_every_form_and_does_not_raise_the_power(random_psd) -> None:
+    rng = np.random.default_rng(5)
+    sc = Scenario(slots=5, antennas=9)
+    rho = model.straight_trajectory(sc) + rng.normal(scale=20.0, size=(5, 2))
+    b = rng.normal(size=(5, 9)) + 1j * rng.normal(size=(5, 9))
+    A = random_psd(rng, (5,), 9)
+    T, rank = sub.trajectory_map(sc, rho)
+    assert np.all(rank == 3)
+    B = sub.steering_matrix(sc, rho) @ T
+    c, S = sub.to_coordinates(B, b, A)
+    b2, A2 = sub.from_coordinates(B, c, jn.triangular_factor(S))
+    lk = model.links(sc, rho)
+    for phi in (lk.phi_u, lk.phi_t, lk.phi_e):
+        np.testing.assert_allclose(model.beampattern(phi, b2, A2), model.beampattern(phi, b, A),
+                                   rtol=1e-10)
+    np.testing.assert_allclose(model.rates(sc, rho, b2, A2), model.rates(sc, rho, b, A),
+                               rtol=1e-10)
+    assert np.all(model.power_w(b2, A2) <= model.power_w(b, A) + 1e-12)
+    assert np.all(model.power_w(b2, A2) < 0.9 * model.power_w(b, A))   # M = 9 >> 3
+
+
+def test_one_subspace_solver_serves_every_array_size() -> None:
+    a = jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="subspace")
+    b = jn.joint_solver(64, SLOTS, sensing_security=True, parameterization="subspace")
+    assert a is b and a.layout.M == 3
+    assert a.layout.size == 2 * (SLOTS - 2) + 15 * SLOTS
+    with pytest.raises(ValueError, match="parameterization"):
+        jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="fancy")
+
+
+# --------------------------------------------------------------------------- solving
+@pytest.mark.parametrize("M", [4, 6])
+def test_subspace_and_full_optima_agree_from_the_same_start(M: int) -> None:
+    sc, ao = ao_design(M)
+    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                 options={"parameterization": p})
+           for p in jn.PARAMETERIZATIONS}
+    for p, o in out.items():
+        assert o.verified and o.from_ipopt and o.return_status == "Solve_Succeeded", p
+        assert o.parameterization == p
+    assert out["subspace"].objective == pytest.approx(out["full"].objective, abs=1e-6)
+    assert out["subspace"].objective >= ao.objective
+    np.testing.assert_allclose(out["subspace"].trajectory_m, out["full"].trajectory_m, atol=1e-2)
+
+
+@pytest.mark.parametrize("M", [1, 2])
+def test_span_smaller_than_three(M: int) -> None:
+    """M = 1, 2: the basis has M directions everywhere; the subspace NLP is exact (it matches
+    the full one) and its result verifies."""
+    sc = Scenario(slots=SLOTS, antennas=M)
+    sc = sc.replace(gamma_t=0.25 * sc.gamma_t)     # one antenna cannot meet the paper's floor
+    r = solve(sc, "proposed", "joint_nlp")
+    assert r.verified and r.stats["parameterization"] == "subspace"
+    assert r.stats["basis_rank_min"] == M and r.A_s.shape == (SLOTS, M, M)
+    full = solve(sc, "proposed", "joint_nlp", options={"joint": {"parameterization": "full"}})
+    assert full.verified and full.stats["parameterization"] == "full"
+    assert r.objective == pytest.approx(full.objective, abs=1e-6)
+
+
+@pytest.mark.parametrize("scheme", ["proposed", "straight_flight"])
+def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
+    sc = mirror_scenario(antennas=6)
+    rho = model.straight_trajectory(sc)
+    lk = model.links(sc, rho)
+    np.testing.assert_allclose(lk.phi_u, lk.phi_e, atol=1e-15)        # coinciding exactly
+    assert np.all(sub.trajectory_map(sc, rho)[1] == 2)
+    spec = SCHEMES[scheme]
+    r0, b0, A0 = jn.cold_start(sc, sensing_security=spec.sensing_security)
+    out = jn.solve_joint_nlp(sc, r0, b0, A0, sensing_security=spec.sensing_security,
+                             fixed_trajectory=spec.fixed_trajectory, options={"warm": False})
+    assert np.all(np.isfinite(out.b)) and np.all(np.isfinite(out.A_s))
+    assert np.isfinite(out.nlp_objective)
+    assert out.verified and out.from_ipopt, out.message
+    v = verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=spec.sensing_security)
+    assert v.ok and v.avg_secrecy_rate_bps_hz == out.objective
+    if scheme == "proposed":
+        # the UAV leaves the mirror line, where no secrecy is possible; the basis follows
+        assert out.objective > 0.5 and out.solves == 2
+        assert np.all(out.basis_rank[1:-1] == 3) and np.all(out.basis_rank[[0, -1]] == 2)
+    else:
+        assert out.objective == 0.0 and out.solves == 1
+
+
+def test_warm_start_from_each_source_verifies() -> None:
+    sc, ao = ao_design(5)
+    sdr = solve(sc, "proposed", "joint_nlp")                       # from the SDR beamforming
+    from_ao = solve(sc, "proposed", "joint_nlp_from_ao", warm_start=ao)   # from the AO
+    full = solve(sc, "proposed", "joint_nlp", options={"joint": {"parameterization": "full"}})
+    again = solve(sc, "proposed", "joint_nlp", warm_start=full)     # from any verified Result
+    for r in (sdr, from_ao, again):
+        assert r.verified and r.stats["parameterization"] == "subspace"
+        assert r.b.shape == (SLOTS, 5) and r.A_s.shape == (SLOTS, 5, 5)
+        assert verify(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True).ok
+    assert from_ao.objective >= ao.objective
+    assert again.objective >= full.objective - 1e-9
+    assert from_ao.stats["ao_reused"]
