@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from nlp_isac.commands import common
 from nlp_isac.errors import ResultsFileError, ScenarioError
 
 #: Subcommand modules, in the order ``--help`` lists them.
@@ -38,6 +39,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
         return int(exc.code or 0)
+    common.setup_logging(args)
     try:
         return int(args._run(args))
     except (ScenarioError, ResultsFileError) as exc:

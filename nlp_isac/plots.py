@@ -1,7 +1,7 @@
 """The paper's figures from stored results (matplotlib, no pyplot state).
 
 Every function takes stored designs (``{(scheme, method): Result}`` as returned by
-`nlp_isac.storage.read_results`, or a `nlp_isac.sweep.SweepData`) and returns ``(fig, ax)``
+`nlp_isac.storage.read_results`, or a `nlp_isac.storage.SweepData`) and returns ``(fig, ax)``
 (``ax`` is an array of two axes for the beampattern). Figures are plain
 `matplotlib.figure.Figure` objects, so nothing depends on an interactive backend; save them
 with `save_figure` or ``fig.savefig``.
@@ -300,9 +300,10 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
 
     Parameters
     ----------
-    data : nlp_isac.sweep.SweepData
+    data : nlp_isac.storage.SweepData
     paired : bool
-        Use only the runs where every scheme has a verified rate (see `sweep.summarize`).
+        Use only the runs where every scheme has a verified rate (see
+        `nlp_isac.analysis.summarize`).
     level : float
         Confidence level of the band (Student-t interval of the mean).
 
@@ -310,7 +311,7 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     -------
     (Figure, Axes)
     """
-    from nlp_isac.sweep import summarize
+    from nlp_isac.analysis import summarize
 
     summ = summarize(data, paired=paired, level=level)
     fig, ax = _new_figure(6.4, 4.6) if ax is None else (ax.figure, ax)

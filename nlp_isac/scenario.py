@@ -16,6 +16,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from nlp_isac.errors import ScenarioError
 
 Point = tuple[float, float]
@@ -193,6 +195,79 @@ class Scenario:
 def paper_scenario() -> Scenario:
     """The paper's simulation scenario (all defaults)."""
     return Scenario()
+
+
+# --------------------------------------------------------------------- random scenarios
+Region = tuple[tuple[float, float], tuple[float, float]]
+
+#: The paper's node region [200, 400] x [400, 600] m, as ((x_min, x_max), (y_min, y_max)).
+PAPER_REGION_M: Region = ((200.0, 400.0), (400.0, 600.0))
+
+
+def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M) -> np.ndarray:
+    """Uniform ground-node positions of ``runs`` random scenarios (the one generator).
+
+    Run ``r`` is `run_positions` ``(seed, r)``, so positions do not depend on ``runs`` (the
+    first 20 runs of a 100-run sweep are those of a 20-run sweep) and "seed 1, run 3" is the
+    same placement in the sweep, the benchmarks and the studies.
+
+    Parameters
+    ----------
+    seed : int
+        Non-negative seed.
+    runs : int
+    region_m : ((x_min, x_max), (y_min, y_max))
+        Metres; default the paper's region.
+
+    Returns
+    -------
+    (runs, 3, 2) float
+        Horizontal positions of the user, target and eavesdropper, metres.
+    """
+    out = np.empty((runs, 3, 2))
+    for r in range(runs):
+        out[r] = run_positions(seed, r, region_m)
+    return out
+
+
+def run_positions(seed: int, run: int, region_m: Region = PAPER_REGION_M, *,
+                  redraw: int = 0) -> np.ndarray:
+    """Positions of random scenario ``run`` of ``seed``, (3, 2) metres (user, target, eve).
+
+    Drawn from ``SeedSequence(seed, spawn_key=(run,))``; ``redraw = j > 0`` draws the j-th
+    replacement of that run from ``spawn_key=(run, j)`` (for studies that need scenarios whose
+    thresholds can be met: they redraw a run that cannot).
+    """
+    key = (run,) if redraw == 0 else (run, redraw)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+    (x0, x1), (y0, y1) = region_m
+    u = rng.random((3, 2))
+    return np.stack([x0 + (x1 - x0) * u[:, 0], y0 + (y1 - y0) * u[:, 1]], axis=-1)
+
+
+def place_nodes(base: Scenario, positions: np.ndarray) -> Scenario:
+    """``base`` with the user, target and eavesdropper at ``positions`` ((3, 2) metres)."""
+    p = np.asarray(positions, dtype=float)
+    return base.replace(user_m=(float(p[0, 0]), float(p[0, 1])),
+                        target_m=(float(p[1, 0]), float(p[1, 1])),
+                        eavesdropper_m=(float(p[2, 0]), float(p[2, 1])))
+
+
+def random_scenario(seed: int, run: int, base: Scenario | None = None,
+                    region_m: Region = PAPER_REGION_M, *, redraw: int = 0) -> Scenario:
+    """Random scenario ``run`` of ``seed``: `run_positions` placed into ``base``.
+
+    Parameters
+    ----------
+    seed, run : int
+    base : Scenario, optional
+        Everything but the node positions (default the paper's scenario).
+    region_m : ((x_min, x_max), (y_min, y_max))
+    redraw : int
+        0 for the run itself (as in the sweep), j > 0 for its j-th replacement.
+    """
+    pos = run_positions(seed, run, region_m, redraw=redraw)
+    return place_nodes(Scenario() if base is None else base, pos)
 
 
 # --------------------------------------------------------------------- helpers

@@ -139,11 +139,16 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao") -> No
 
 
 def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> Result:
-    """A failed `Result` for a scheme whose thresholds cannot be met (nothing was solved)."""
+    """A failed `Result` for a scheme whose thresholds cannot be met (nothing was solved).
+
+    Marked by ``stats["infeasible_input"] = True`` (a sweep stores it as
+    ``"infeasible_input"``, not as a solver's ``infeasible``).
+    """
     return Result(scheme, method, Status.INFEASIBLE, model.straight_trajectory(sc),
                   np.zeros((sc.slots, sc.antennas), complex),
                   np.zeros((sc.slots, sc.antennas, sc.antennas), complex), np.zeros(0),
-                  {"solve_time_s": 0.0, "iterations": 0, "solver": method},
+                  {"solve_time_s": 0.0, "iterations": 0, "solver": method,
+                   "infeasible_input": True},
                   verified=False, message=message)
 
 
@@ -212,7 +217,9 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
     infeasible : {"raise", "record"}
         What to do with a scheme whose thresholds cannot be met: raise `ScenarioError`
         before anything is solved (the command line), or return an unverified
-        ``INFEASIBLE`` result for it and solve the others (Monte Carlo sweeps).
+        ``INFEASIBLE`` result for it and solve the others (Monte Carlo sweeps). Such a
+        result has ``stats["infeasible_input"] = True``; so has one whose solve raised
+        `ScenarioError` (e.g. no flyable initial path) in ``"record"`` mode.
     """
     names = list(dict.fromkeys(schemes))
     out: dict[str, Result] = {}
@@ -231,6 +238,11 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
         warm = None
         if name == "no_sensing_security" and "proposed" in out and out["proposed"].verified:
             warm = out["proposed"]
-        out[name] = solve(sc, name, method, options=options, warm_start=warm,
-                          progress=progress, check=False)
+        try:
+            out[name] = solve(sc, name, method, options=options, warm_start=warm,
+                              progress=progress, check=False)
+        except ScenarioError as exc:  # raised inside a solve (e.g. no initial path)
+            if infeasible == "raise":
+                raise
+            out[name] = infeasible_result(sc, name, method, str(exc))
     return {name: out[name] for name in names}

@@ -24,6 +24,45 @@ the package, e.g. the Monte Carlo sweep's ``"nlp_isac-sweep"``, reuse).
 
 Every problem with an input file (missing, not HDF5, truncated, foreign, unexpected layout)
 raises `nlp_isac.errors.ResultsFileError` naming the file and the problem.
+
+Sweep files
+-----------
+The Monte Carlo sweep (`nlp_isac.sweep.run_sweep`) stores its settings (`SweepConfig`) and
+outcomes (`SweepData`) with `write_sweep` / `read_sweep`.
+
+Only the driver writes the file. The driver keeps the whole sweep in memory (a few hundred
+kilobytes at paper scale) and, after **every** finished instance, rewrites the file
+atomically (`nlp_isac.storage.atomic_h5`: temporary file, fsync, `os.replace`). We chose the
+atomic rewrite over appending slices in ``"a"`` mode because HDF5 has no journal: a process
+killed while h5py updates a file in place can leave its metadata inconsistent and the whole
+file unreadable, whereas a rename is all-or-nothing. So a kill between instances loses
+nothing finished, a kill during a write leaves the previous complete file, and at most the
+instances in flight are lost. The rewrite costs milliseconds per instance against seconds to
+minutes of solving. A lock file ``.<name>.lock`` (`filelock`) stops two drivers from
+writing the same file.
+
+Running the same sweep again with an existing ``out`` skips the finished runs (status other
+than ``not_run`` or ``error``) if the file holds the same settings (seed, antennas, runs,
+schemes, method, options, base scenario, region and positions); with other settings it is an
+error naming the differences.
+
+File layout (format ``"nlp_isac-sweep"``, version 1)::
+
+    /                          attrs: format, format_version, nlp_isac_version, created_utc,
+                                      modified_utc
+    /sweep                     attrs: seed, method, runs, nlp_isac_version, options_json,
+                                      base_scenario_toml, region_m (2, 2)
+    /sweep/antennas            (K,)       int64
+    /sweep/schemes             (S,)       str
+    /sweep/positions_m         (R, 3, 2)  float64   user, target, eavesdropper (x, y) in m
+    /sweep/avg_secrecy_rate_bps_hz (S, K, R) float64 NaN when not run / not verified
+    /sweep/status              (S, K, R)  str       "not_run", "infeasible_input", "error",
+                                                    or a `nlp_isac.result.Status` value
+    /sweep/solve_time_s        (S, K, R)  float64   NaN when not run
+    /sweep/iterations          (S, K, R)  int64     -1 when not run
+    /sweep/message             (S, K, R)  str       why a run failed or was infeasible
+    /sweep/instance_time_s     (K, R)     float64   wall time of the whole instance (all
+                                                    schemes, on the worker), NaN when not run
 """
 
 from __future__ import annotations
@@ -32,34 +71,77 @@ import contextlib
 import dataclasses
 import enum
 import json
+import math
 import os
+import re
 import secrets
-from collections.abc import Container, Iterable, Iterator, Mapping
+from collections.abc import Container, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
+import filelock
 import h5py
 import numpy as np
 
 from nlp_isac.errors import ResultsFileError, ScenarioError
 from nlp_isac.result import Result, Status
-from nlp_isac.scenario import Scenario
+from nlp_isac.scenario import (
+    PAPER_REGION_M,
+    Region,
+    Scenario,
+    place_nodes,
+    random_positions,
+)
+
+if TYPE_CHECKING:
+    from nlp_isac.sweep import InstanceResult
 
 __all__ = [
+    "ERROR",
     "FORMAT",
     "FORMAT_VERSION",
+    "INFEASIBLE_INPUT",
+    "NOT_RUN",
+    "SWEEP_FORMAT",
+    "SWEEP_FORMAT_VERSION",
+    "SweepConfig",
+    "SweepData",
     "atomic_h5",
     "open_results_file",
     "read_results",
     "read_scenario",
+    "read_sweep",
+    "sweep_lock",
     "write_results",
+    "write_sweep",
 ]
 
 #: Value of the root ``format`` attribute of a results file.
 FORMAT = "nlp_isac-results"
 #: Value of the root ``format_version`` attribute written by this module.
 FORMAT_VERSION = 1
+
+#: Root ``format`` attribute of a sweep file.
+SWEEP_FORMAT = "nlp_isac-sweep"
+#: Root ``format_version`` attribute of the sweep files written by this module.
+SWEEP_FORMAT_VERSION = 1
+#: Sweep format versions `read_sweep` reads.
+SWEEP_READABLE_VERSIONS = (1,)
+#: Status of a sweep run that has not been solved yet.
+NOT_RUN = "not_run"
+#: Status of a sweep run whose thresholds no design can meet (rejected before solving).
+INFEASIBLE_INPUT = "infeasible_input"
+#: Status of a sweep run whose worker raised (retried on resume).
+ERROR = "error"
+#: Statuses that a resumed sweep runs again.
+PENDING_STATUSES = frozenset({NOT_RUN, ERROR})
+#: The paper's antenna numbers M = 4, 6, ..., 18.
+PAPER_ANTENNAS: tuple[int, ...] = tuple(range(4, 19, 2))
+
+_NODES = ("user", "target", "eavesdropper")
+_STR = h5py.string_dtype(encoding="utf-8")
 
 _DATASETS: dict[str, type] = {
     "trajectory_m": np.float64,
@@ -594,3 +676,432 @@ def scenario_diff(a: Scenario, b: Scenario, labels: tuple[str, str] = ("file has
         if va != vb:
             parts.append(f"{f.name}: {labels[0]} {va!r}, {labels[1]} {vb!r}")
     return "; ".join(parts) or "no field differs"
+
+
+# =========================================================================== sweep files
+def _all_schemes() -> tuple[str, ...]:
+    from nlp_isac.schemes import SCHEMES
+
+    return tuple(SCHEMES)
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """What a sweep computes; two sweeps with equal configs produce the same file.
+
+    Parameters
+    ----------
+    antennas : sequence of int
+        Antenna numbers M (each >= 1, no repeats), e.g. `PAPER_ANTENNAS`.
+    runs : int
+        Monte Carlo runs R (node placements), >= 1.
+    seed : int
+        Seed (>= 0) of the node positions; run ``r`` uses its own stream, so the first runs of
+        a longer sweep are those of a shorter one.
+    schemes : sequence of str
+        Scheme names of `nlp_isac.schemes.SCHEMES`.
+    method : str
+        A registered method (`nlp_isac.schemes.methods`).
+    base : Scenario
+        Everything but the antennas and node positions (start/end, altitude, power, ...).
+    options : mapping
+        Nested solver options passed to every solve (JSON-serializable).
+    region_m : ((float, float), (float, float))
+        ``((x_min, x_max), (y_min, y_max))`` in metres; nodes are uniform in it.
+    """
+
+    antennas: tuple[int, ...] = PAPER_ANTENNAS
+    runs: int = 100
+    seed: int = 0
+    schemes: tuple[str, ...] = field(default_factory=_all_schemes)
+    method: str = "ao"
+    base: Scenario = field(default_factory=Scenario)
+    options: Mapping[str, Any] = field(default_factory=dict)
+    region_m: Region = PAPER_REGION_M
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "antennas", tuple(_int_list("--antennas", self.antennas)))
+        object.__setattr__(self, "schemes", tuple(self.schemes))
+        object.__setattr__(self, "runs", _as_int("--runs", self.runs))
+        object.__setattr__(self, "seed", _as_int("--seed", self.seed))
+        object.__setattr__(self, "method", str(self.method))
+        object.__setattr__(self, "options", _canonical_options(self.options))
+        object.__setattr__(self, "region_m", _as_region(self.region_m))
+        if not isinstance(self.base, Scenario):
+            raise ScenarioError("--scenario", f"must be a Scenario, got {type(self.base)}")
+
+    def validate(self) -> None:
+        """Check names and ranges (no solver runs).
+
+        Raises
+        ------
+        ScenarioError
+            Naming the option (``--antennas``, ``--runs``, ``--seed``, ``--schemes``,
+            ``--method``) and the fix.
+        """
+        from nlp_isac import schemes as schemes_mod
+
+        if not self.antennas:
+            raise ScenarioError("--antennas", "is empty", "give e.g. 4,6,8")
+        for m in self.antennas:
+            if m < 1:
+                raise ScenarioError("--antennas", f"contains {m}", "use at least 1 antenna")
+        dup = sorted({m for m in self.antennas if self.antennas.count(m) > 1})
+        if dup:
+            raise ScenarioError("--antennas", f"repeats {dup}", "give each M once")
+        if self.runs < 1:
+            raise ScenarioError("--runs", f"is {self.runs}", "use at least 1 run")
+        if self.seed < 0:
+            raise ScenarioError("--seed", f"is {self.seed}", "use a non-negative integer")
+        if not self.schemes:
+            raise ScenarioError("--schemes", "is empty",
+                                "choose from " + ", ".join(schemes_mod.SCHEMES))
+        for name in self.schemes:
+            schemes_mod.scheme_spec(name)
+        dup_s = sorted({s for s in self.schemes if self.schemes.count(s) > 1})
+        if dup_s:
+            raise ScenarioError("--schemes", f"repeats {dup_s}", "give each scheme once")
+        table = schemes_mod.methods()
+        if self.method not in table:
+            raise ScenarioError("--method", f"unknown method {self.method!r}",
+                                "choose from " + ", ".join(table))
+        for name in self.schemes:
+            if name not in table[self.method].schemes:
+                raise ScenarioError("--method", f"method {self.method!r} does not apply to "
+                                    f"{name!r}", "applies to "
+                                    + ", ".join(table[self.method].schemes))
+
+    @property
+    def options_json(self) -> str:
+        """The options as canonical JSON (sorted keys)."""
+        return json.dumps(self.options, sort_keys=True)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(S, K, R): schemes, antenna numbers, runs."""
+        return (len(self.schemes), len(self.antennas), self.runs)
+
+    def positions(self) -> np.ndarray:
+        """Node positions of every run, (R, 3, 2) metres (user, target, eavesdropper)."""
+        return random_positions(self.seed, self.runs, self.region_m)
+
+    def scenario(self, k: int, r: int, positions: np.ndarray | None = None) -> Scenario:
+        """The scenario of instance (antenna index ``k``, run ``r``)."""
+        pos = self.positions() if positions is None else positions
+        return place_nodes(self.base.replace(antennas=self.antennas[k]), pos[r])
+
+
+
+@dataclass
+class SweepData:
+    """A sweep in memory: its config, positions and per-run outcomes.
+
+    Attributes
+    ----------
+    config : SweepConfig
+    positions_m : (R, 3, 2) float
+    rate_bps_hz, solve_time_s : (S, K, R) float
+    status, message : (S, K, R) object (str)
+    iterations : (S, K, R) int64
+    instance_time_s : (K, R) float
+    created_utc, modified_utc, nlp_isac_version : str
+    """
+
+    config: SweepConfig
+    positions_m: np.ndarray
+    rate_bps_hz: np.ndarray
+    status: np.ndarray
+    solve_time_s: np.ndarray
+    iterations: np.ndarray
+    message: np.ndarray
+    instance_time_s: np.ndarray
+    created_utc: str = ""
+    modified_utc: str = ""
+    nlp_isac_version: str = ""
+
+    @classmethod
+    def empty(cls, config: SweepConfig) -> SweepData:
+        """A sweep with nothing run yet."""
+        from nlp_isac import __version__
+
+        shape = config.shape
+        now = _utc_now()
+        return cls(config, config.positions(), np.full(shape, np.nan),
+                   np.full(shape, NOT_RUN, dtype=object), np.full(shape, np.nan),
+                   np.full(shape, -1, dtype=np.int64), np.full(shape, "", dtype=object),
+                   np.full(shape[1:], np.nan), now, now, __version__)
+
+    @property
+    def antennas(self) -> np.ndarray:
+        """(K,) antenna numbers."""
+        return np.asarray(self.config.antennas)
+
+    @property
+    def schemes(self) -> tuple[str, ...]:
+        return self.config.schemes
+
+    def finished(self) -> np.ndarray:
+        """(K, R) bool: instances that need no more work."""
+        return ~np.any(np.isin(self.status, list(PENDING_STATUSES)), axis=0)
+
+    def pending(self) -> list[tuple[int, int]]:
+        """(k, r) of the instances still to run, run-major (all M of run 0 first)."""
+        fin = self.finished()
+        K, R = fin.shape
+        return [(k, r) for r in range(R) for k in range(K) if not fin[k, r]]
+
+    def record(self, res: InstanceResult) -> None:
+        """Store one instance's outcome."""
+        k, r = res.k, res.r
+        self.rate_bps_hz[:, k, r] = res.rate_bps_hz
+        self.status[:, k, r] = np.asarray(res.status, dtype=object)
+        self.solve_time_s[:, k, r] = res.solve_time_s
+        self.iterations[:, k, r] = res.iterations
+        self.message[:, k, r] = np.asarray(res.message, dtype=object)
+        self.instance_time_s[k, r] = res.wall_time_s
+
+    def record_error(self, k: int, r: int, message: str) -> None:
+        """Mark instance (k, r) as failed in the worker (it is retried on resume)."""
+        self.rate_bps_hz[:, k, r] = np.nan
+        self.status[:, k, r] = ERROR
+        self.solve_time_s[:, k, r] = np.nan
+        self.iterations[:, k, r] = -1
+        self.message[:, k, r] = message
+        self.instance_time_s[k, r] = np.nan
+
+    def counts(self) -> dict[str, int]:
+        """Number of (scheme, M, run) entries per status."""
+        values, n = np.unique(self.status.astype(str), return_counts=True)
+        return {str(v): int(c) for v, c in zip(values, n, strict=True)}
+
+
+
+def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
+    """Write a sweep file atomically (see the module docstring for the layout).
+
+    Raises
+    ------
+    ResultsFileError
+        If the file cannot be written.
+    """
+    target = Path(path)
+    cfg = data.config
+    data.modified_utc = _utc_now()
+    with atomic_h5(target) as f:
+        f.attrs["format"] = SWEEP_FORMAT
+        f.attrs["format_version"] = np.int64(SWEEP_FORMAT_VERSION)
+        f.attrs["nlp_isac_version"] = data.nlp_isac_version
+        f.attrs["created_utc"] = data.created_utc
+        f.attrs["modified_utc"] = data.modified_utc
+        g = f.create_group("sweep")
+        g.attrs["seed"] = np.int64(cfg.seed)
+        g.attrs["method"] = cfg.method
+        g.attrs["runs"] = np.int64(cfg.runs)
+        g.attrs["nlp_isac_version"] = data.nlp_isac_version
+        g.attrs["options_json"] = cfg.options_json
+        g.attrs["base_scenario_toml"] = cfg.base.to_toml()
+        g.attrs["region_m"] = np.asarray(cfg.region_m, dtype=np.float64)
+        g.create_dataset("antennas", data=np.asarray(cfg.antennas, dtype=np.int64))
+        g.create_dataset("schemes", data=np.asarray(cfg.schemes, dtype=object), dtype=_STR)
+        g.create_dataset("positions_m", data=np.asarray(data.positions_m, dtype=np.float64))
+        g.create_dataset("avg_secrecy_rate_bps_hz",
+                         data=np.asarray(data.rate_bps_hz, dtype=np.float64))
+        g.create_dataset("status", data=data.status.astype(object), dtype=_STR)
+        g.create_dataset("solve_time_s", data=np.asarray(data.solve_time_s, dtype=np.float64))
+        g.create_dataset("iterations", data=np.asarray(data.iterations, dtype=np.int64))
+        g.create_dataset("message", data=data.message.astype(object), dtype=_STR)
+        g.create_dataset("instance_time_s",
+                         data=np.asarray(data.instance_time_s, dtype=np.float64))
+        g["positions_m"].attrs["nodes"] = ",".join(_NODES)
+    return target
+
+
+def read_sweep(path: str | os.PathLike[str]) -> SweepData:
+    """Read a sweep file, checking its format and layout.
+
+    Raises
+    ------
+    ResultsFileError
+        If the file is missing, not HDF5, corrupt, of another format (e.g. a results file) or
+        has an unexpected layout; the message names the file and the problem.
+    """
+    p = Path(path)
+    with open_results_file(p, SWEEP_FORMAT,
+                           supported_versions=SWEEP_READABLE_VERSIONS) as f:
+        try:
+            return _read_sweep_from(p, f)
+        except ResultsFileError:
+            raise
+        except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
+            raise ResultsFileError(f"{p}: corrupt or unreadable sweep file ({exc})") from exc
+
+
+def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
+    if "sweep" not in f or not isinstance(f["sweep"], h5py.Group):
+        raise ResultsFileError(f"{p}: unexpected layout, group /sweep is missing")
+    g = f["sweep"]
+    for name in ("seed", "method", "runs", "options_json", "base_scenario_toml", "region_m"):
+        if name not in g.attrs:
+            raise ResultsFileError(f"{p}: unexpected layout, /sweep lacks attribute {name!r}")
+
+    def ds(name: str, ndim: int) -> np.ndarray:
+        if name not in g or not isinstance(g[name], h5py.Dataset):
+            raise ResultsFileError(f"{p}: unexpected layout, dataset /sweep/{name} is missing")
+        arr = g[name][()]
+        if np.ndim(arr) != ndim:
+            raise ResultsFileError(f"{p}: /sweep/{name} has {np.ndim(arr)} dimensions, "
+                                   f"expected {ndim}")
+        return arr
+
+    antennas = ds("antennas", 1)
+    schemes = tuple(attr_str(s) for s in ds("schemes", 1))
+    try:
+        base = Scenario.from_toml_text(attr_str(g.attrs["base_scenario_toml"]),
+                                       source=f"{p}:/sweep/base_scenario_toml")
+        options = json.loads(attr_str(g.attrs["options_json"]))
+        cfg = SweepConfig(antennas=tuple(int(m) for m in antennas), runs=int(g.attrs["runs"]),
+                          seed=int(g.attrs["seed"]), schemes=schemes,
+                          method=attr_str(g.attrs["method"]), base=base, options=options,
+                          region_m=np.asarray(g.attrs["region_m"], dtype=float).tolist())
+    except (ScenarioError, json.JSONDecodeError) as exc:
+        raise ResultsFileError(f"{p}: invalid sweep settings ({exc})") from exc
+    S, K, R = cfg.shape
+    data = SweepData(
+        config=cfg,
+        positions_m=ds("positions_m", 3).astype(float),
+        rate_bps_hz=ds("avg_secrecy_rate_bps_hz", 3).astype(float),
+        status=np.vectorize(attr_str, otypes=[object])(ds("status", 3)),
+        solve_time_s=ds("solve_time_s", 3).astype(float),
+        iterations=ds("iterations", 3).astype(np.int64),
+        message=np.vectorize(attr_str, otypes=[object])(ds("message", 3)),
+        instance_time_s=ds("instance_time_s", 2).astype(float),
+        created_utc=attr_str(f.attrs.get("created_utc", "")),
+        modified_utc=attr_str(f.attrs.get("modified_utc", "")),
+        nlp_isac_version=attr_str(g.attrs.get("nlp_isac_version",
+                                             f.attrs.get("nlp_isac_version", ""))),
+    )
+    expect = {"positions_m": (R, 3, 2), "avg_secrecy_rate_bps_hz": (S, K, R),
+              "status": (S, K, R), "solve_time_s": (S, K, R), "iterations": (S, K, R),
+              "message": (S, K, R), "instance_time_s": (K, R)}
+    got = {"positions_m": data.positions_m, "avg_secrecy_rate_bps_hz": data.rate_bps_hz,
+           "status": data.status, "solve_time_s": data.solve_time_s,
+           "iterations": data.iterations, "message": data.message,
+           "instance_time_s": data.instance_time_s}
+    for name, shape in expect.items():
+        if got[name].shape != shape:
+            raise ResultsFileError(f"{p}: /sweep/{name} has shape {got[name].shape}, expected "
+                                   f"{shape} (schemes x antennas x runs)")
+    return data
+
+
+def check_same_sweep(p: Path, have: SweepData, want: SweepConfig, positions: np.ndarray
+                     ) -> None:
+    """Raise when an existing sweep file holds other settings than those asked for."""
+    a = have.config
+    diffs = []
+    for name in ("seed", "antennas", "runs", "schemes", "method", "region_m"):
+        va, vb = getattr(a, name), getattr(want, name)
+        if va != vb:
+            diffs.append(f"{name}: file has {_show(va)}, asked {_show(vb)}")
+    if a.options_json != want.options_json:
+        diffs.append(f"options: file has {a.options_json}, asked {want.options_json}")
+    if a.base != want.base:
+        diffs.append("base scenario: " + scenario_diff(a.base, want.base,
+                                                                ("file has", "asked")))
+    if not diffs and not np.array_equal(have.positions_m, positions):
+        diffs.append("node positions differ (drawn by another numpy version?)")
+    if diffs:
+        raise ResultsFileError(
+            f"{p} holds a different sweep ({'; '.join(diffs)}); use another --out or delete "
+            "the file to start over")
+
+
+
+@contextlib.contextmanager
+def sweep_lock(target: Path) -> Iterator[None]:
+    """Exclusive lock on ``.<name>.lock`` next to ``target`` (`filelock`, any OS).
+
+    Raises
+    ------
+    ResultsFileError
+        If another process holds the lock or the lock file cannot be created.
+    """
+    lock_path = target.with_name(f".{target.name}.lock")
+    lock = filelock.FileLock(lock_path, timeout=0)
+    try:
+        lock.acquire()
+    except filelock.Timeout:
+        raise ResultsFileError(f"{target} is being written by another sweep (lock "
+                               f"{lock_path.name} is held); wait for it or use another "
+                               "--out") from None
+    except OSError as exc:
+        raise ResultsFileError(f"cannot write {target}: cannot create {lock_path.name}: "
+                               f"{exc.strerror}") from exc
+    try:
+        yield
+    finally:
+        lock.release()
+
+
+def remove_stale_temps(target: Path) -> None:
+    """Delete temporary files of `atomic_h5` left by killed writers of ``target``."""
+    pattern = re.compile(rf"^\.{re.escape(target.name)}\.(\d+)\.[0-9a-f]+\.tmp$")
+    for entry in target.parent.iterdir():
+        m = pattern.match(entry.name)
+        if not m:
+            continue
+        pid = int(m.group(1))
+        if pid == os.getpid() or _alive(pid):
+            continue
+        with contextlib.suppress(OSError):
+            entry.unlink()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+
+def _int_list(option: str, values: Sequence[Any]) -> list[int]:
+    return [_as_int(option, v) for v in values]
+
+
+def _as_int(option: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise ScenarioError(option, f"must be an integer, got {value!r}")
+    return int(value)
+
+
+def _as_region(region: Any) -> tuple[tuple[float, float], tuple[float, float]]:
+    try:
+        (x0, x1), (y0, y1) = region
+        out = ((float(x0), float(x1)), (float(y0), float(y1)))
+    except (TypeError, ValueError):
+        raise ScenarioError("region_m", f"must be ((x_min, x_max), (y_min, y_max)), got "
+                            f"{region!r}") from None
+    if not all(math.isfinite(v) for pair in out for v in pair) or not (
+            out[0][0] < out[0][1] and out[1][0] < out[1][1]):
+        raise ScenarioError("region_m", f"is {out}", "use finite bounds with min < max")
+    return out
+
+
+def _canonical_options(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    try:
+        return json.loads(json.dumps(dict(options or {}), sort_keys=True))
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError("--options", f"must be JSON-serializable: {exc}") from exc
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, tuple):
+        return ",".join(str(v) for v in value) if value and not isinstance(
+            value[0], tuple) else str(value)
+    return repr(value)

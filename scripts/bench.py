@@ -45,12 +45,11 @@ import numpy as np
 
 from nlp_isac import __version__
 from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac.scenario import Scenario, paper_scenario, random_scenario
 from nlp_isac.schemes import SCHEMES, solve_schemes
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEME_NAMES = tuple(SCHEMES)
-REGION_M = ((200.0, 400.0), (400.0, 600.0))
 #: Best known average secrecy rates on the paper scenario, bps/Hz.
 BEST_KNOWN = {"proposed": 3.301, "no_sensing_security": 3.303, "straight_flight": 0.861}
 FLOOR_PROPOSED = 3.10
@@ -72,13 +71,8 @@ print(json.dumps({"objectives": {k: r.objective for k, r in out.items()},
 
 # --------------------------------------------------------------------------- running
 def random_scenarios(n: int, seed: int) -> list[Scenario]:
-    rng = np.random.default_rng(seed)
-    (x0, x1), (y0, y1) = REGION_M
-    out = []
-    for _ in range(n):
-        nodes = [(float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))) for _ in range(3)]
-        out.append(Scenario(user_m=nodes[0], target_m=nodes[1], eavesdropper_m=nodes[2]))
-    return out
+    """Runs 0..n-1 of ``seed`` (`nlp_isac.scenario.random_scenario`, as in the sweep)."""
+    return [random_scenario(seed, k) for k in range(n)]
 
 
 def scheme_record(r: Result) -> dict[str, Any]:

@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="--jobs of the timed `nlp-isac compare` (default: its default, 1)")
     p.add_argument("--json", type=Path, default=Path("data/bench_nlp.json"))
     args = p.parse_args(argv)
-    from nlp_isac.sweep import local_process_pool
+    from nlp_isac.executors import local_process_pool
 
     floors: list[tuple[str, str, str, bool]] = []   # (floor, measured, required, ok)
     report: dict[str, Any] = {"seed": args.seed, "random": args.random}

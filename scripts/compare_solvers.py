@@ -35,10 +35,10 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac import scenario as scenario_mod
 from nlp_isac.errors import ScenarioError
 from nlp_isac.scenario import Scenario
 
-REGION_M = ((200.0, 400.0), (400.0, 600.0))
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
 SDP_SOLVERS = ("clarabel", "scs")
 TRAJ_STEPS = ("sca", "ipopt")
@@ -47,16 +47,14 @@ TRAJ_STEPS = ("sca", "ipopt")
 # --------------------------------------------------------------------------- scenarios
 def random_scenario(seed: int, k: int, *, antennas: int = 4, slots: int = 24,
                     schemes: tuple[str, ...] = ("proposed",)) -> tuple[Scenario, int]:
-    """Scenario ``k`` of ``seed``: nodes uniform in the paper's region, redrawn until the
-    thresholds of every scheme in ``schemes`` can be met. Returns (scenario, attempts)."""
+    """Scenario ``k`` of ``seed``: run ``k`` of `nlp_isac.scenario.random_scenario` (the
+    sweep's run k), redrawn (``redraw=1, 2, ...``) until the thresholds of every scheme in
+    ``schemes`` can be met. Returns (scenario, attempts)."""
     from nlp_isac.schemes import check_inputs
 
+    base = Scenario(antennas=antennas, slots=slots)
     for attempt in range(1000):
-        rng = np.random.default_rng([seed, k, attempt])
-        pts = [(float(rng.uniform(*REGION_M[0])), float(rng.uniform(*REGION_M[1])))
-               for _ in range(3)]
-        sc = Scenario(user_m=pts[0], target_m=pts[1], eavesdropper_m=pts[2],
-                      antennas=antennas, slots=slots)
+        sc = scenario_mod.random_scenario(seed, k, base, redraw=attempt)
         try:
             check_inputs(sc, list(schemes), "ao")
         except ScenarioError:
@@ -279,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done))
         return 0
-    from nlp_isac.sweep import local_process_pool
+    from nlp_isac.executors import local_process_pool
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

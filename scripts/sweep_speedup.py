@@ -28,18 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
-from nlp_isac import __version__, sweep
+from nlp_isac import __version__, executors, storage, sweep
+from nlp_isac.analysis import timing_table
+from nlp_isac.commands.common import SweepProgress, parse_int_list, setup_logging
 
 
-def measure(cfg: sweep.SweepConfig, workers: int, folder: Path) -> tuple[float, sweep.SweepData]:
+def measure(cfg: storage.SweepConfig, workers: int, folder: Path
+            ) -> tuple[float, storage.SweepData]:
     """Wall time (s) of the whole sweep on ``workers`` local processes, and its data."""
     out = folder / f"speedup_w{workers}.h5"
     if out.exists():
         out.unlink()
     t0 = time.perf_counter()
-    with sweep.local_process_pool(workers) as ex:
-        data = sweep.run_sweep(cfg, out, executor=ex, progress=sweep.Progress(
-            len(cfg.antennas) * cfg.runs, stream=sys.stderr, bar=False))
+    with executors.local_process_pool(workers) as ex:
+        data = sweep.run_sweep(cfg, out, executor=ex, progress=SweepProgress(bar=False))
     return time.perf_counter() - t0, data
 
 
@@ -92,14 +94,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--render", type=Path, default=None, metavar="JSON",
                    help="only rewrite the markdown table of an earlier JSON result")
     args = p.parse_args(argv)
+    setup_logging(args)
     if args.render is not None:
         result = json.loads(args.render.read_text(encoding="utf-8"))
         text = render_markdown(result)
         args.render.with_suffix(".md").write_text(text, encoding="utf-8")
         print(text, end="")
         return 0
-    cfg = sweep.SweepConfig(antennas=sweep.parse_int_list(args.antennas), runs=args.runs,
-                            seed=args.seed, method=args.method)
+    cfg = storage.SweepConfig(antennas=parse_int_list(args.antennas), runs=args.runs,
+                              seed=args.seed, method=args.method)
     cfg.validate()
     counts = [int(w) for w in args.workers.split(",")]
     tmp = None
@@ -110,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         folder = args.keep
         folder.mkdir(parents=True, exist_ok=True)
     walls: dict[int, float] = {}
-    datas: dict[int, sweep.SweepData] = {}
+    datas: dict[int, storage.SweepData] = {}
     loads: dict[int, list[float]] = {}
     for w in counts:
         print(f"speedup: {w} worker(s) ...", file=sys.stderr, flush=True)
@@ -136,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             for i, s in enumerate(ref.schemes)},
     }
     base = walls[counts[0]]
-    timing = sweep.timing_table(ref, runs=100)
+    timing = timing_table(ref, runs=100)
     result = {
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "nlp_isac_version": __version__,

@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done, meta["schemes"]))
         return 0
-    from nlp_isac.sweep import local_process_pool
+    from nlp_isac.executors import local_process_pool
 
     schemes = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     if "no_sensing_security" in schemes and "proposed" in schemes:

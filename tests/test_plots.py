@@ -11,7 +11,7 @@ import pytest
 from matplotlib.collections import PolyCollection
 from matplotlib.image import AxesImage
 
-from nlp_isac import cli, model, plots, storage, sweep
+from nlp_isac import analysis, cli, model, plots, storage
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario
 from nlp_isac.schemes import solve_schemes
@@ -28,17 +28,17 @@ def results() -> dict[tuple[str, str], Result]:
 
 
 @pytest.fixture(scope="module")
-def sweep_data() -> sweep.SweepData:
+def sweep_data() -> storage.SweepData:
     """A synthetic sweep (no solver): 4 schemes, M = 4, 6, 8, 5 runs."""
-    cfg = sweep.SweepConfig(antennas=(4, 6, 8), runs=5, seed=0)
-    d = sweep.SweepData.empty(cfg)
+    cfg = storage.SweepConfig(antennas=(4, 6, 8), runs=5, seed=0)
+    d = storage.SweepData.empty(cfg)
     rng = np.random.default_rng(1)
     for s in range(4):
         d.rate_bps_hz[s] = (np.array([3.0, 4.0, 5.0])[:, None] - 0.7 * s
                             + 0.2 * rng.standard_normal((3, 5)))
     d.rate_bps_hz[3, 0, 4] = np.nan
     d.status[:] = "converged"
-    d.status[3, 0, 4] = sweep.INFEASIBLE_INPUT
+    d.status[3, 0, 4] = storage.INFEASIBLE_INPUT
     d.instance_time_s[:] = 1.0
     return d
 
@@ -48,7 +48,7 @@ def files(tmp_path_factory: pytest.TempPathFactory, results, sweep_data
           ) -> tuple[Path, Path]:
     folder = tmp_path_factory.mktemp("files")
     res = storage.write_results(folder / "paper.h5", SC, results)
-    sw = sweep.write_sweep(folder / "sweep.h5", sweep_data)
+    sw = storage.write_sweep(folder / "sweep.h5", sweep_data)
     return res, sw
 
 
@@ -109,7 +109,7 @@ def test_secrecy_vs_antennas(sweep_data) -> None:
     lines = ax.get_lines()
     assert [line.get_label() for line in lines] == [plots.LABELS[s] for s in SCHEMES]
     np.testing.assert_array_equal(lines[0].get_xdata(), [4, 6, 8])
-    summ = sweep.summarize(sweep_data)
+    summ = analysis.summarize(sweep_data)
     np.testing.assert_allclose(lines[0].get_ydata(), summ["mean"][0])
     bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
     assert len(bands) == 4
@@ -183,13 +183,13 @@ def test_export_command(files, results, sweep_data, tmp_path: Path) -> None:
     with (out / "sweep_runs.csv").open() as fh:
         runs = list(csv.DictReader(fh))
     assert len(runs) == 4 * 3 * 5
-    nan_row = next(x for x in runs if x["status"] == sweep.INFEASIBLE_INPUT)
+    nan_row = next(x for x in runs if x["status"] == storage.INFEASIBLE_INPUT)
     assert nan_row["avg_secrecy_rate_bps_hz"] == ""  # NaN is an empty field
     with (out / "sweep_summary.csv").open() as fh:
         summ = list(csv.DictReader(fh))
     assert len(summ) == 12
     assert float(summ[0]["mean_bps_hz"]) == pytest.approx(
-        sweep.summarize(sweep_data)["mean"][0, 0])
+        analysis.summarize(sweep_data)["mean"][0, 0])
     assert Scenario.from_toml(out / "scenario.toml") == SC
     with (out / "convergence.csv").open() as fh:
         conv = list(csv.DictReader(fh))

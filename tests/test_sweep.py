@@ -6,6 +6,7 @@ few seconds); the driver's bookkeeping is also tested with a fake instance solve
 
 from __future__ import annotations
 
+import argparse
 import io
 import json
 import os
@@ -19,18 +20,20 @@ import h5py
 import numpy as np
 import pytest
 
-from nlp_isac import cli, storage, sweep
+from nlp_isac import analysis, cli, executors, storage, sweep
+from nlp_isac import schemes as schemes_mod
+from nlp_isac.commands import common
 from nlp_isac.errors import ResultsFileError, ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.scenario import Scenario, random_positions
 
 BASE = Scenario(slots=6)
 OPTIONS = {"ao": {"max_outer": 2}}
-TINY = sweep.SweepConfig(antennas=(2, 3), runs=2, seed=3, base=BASE, options=OPTIONS)
+TINY = storage.SweepConfig(antennas=(2, 3), runs=2, seed=3, base=BASE, options=OPTIONS)
 
 
 def cli_args(out: Path, toml: Path, *extra: str) -> list[str]:
     return ["sweep", "--antennas", "2,3", "--runs", "2", "--seed", "3", "--out", str(out),
-            "--scenario", str(toml), "--options", json.dumps(OPTIONS), "--no-progress",
+            "--scenario", str(toml), "--options", json.dumps(OPTIONS), "-q",
             *extra]
 
 
@@ -42,11 +45,11 @@ def base_toml(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> sweep.SweepData:
+def reference(tmp_path_factory: pytest.TempPathFactory) -> storage.SweepData:
     """The tiny sweep, uninterrupted and in-process."""
     out = tmp_path_factory.mktemp("ref") / "ref.h5"
-    sweep.run_sweep(TINY, out, progress=False)
-    return sweep.read_sweep(out)
+    sweep.run_sweep(TINY, out)
+    return storage.read_sweep(out)
 
 
 #: Relative agreement of two solves of one instance in processes with different histories
@@ -56,7 +59,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> sweep.SweepData:
 SOLVE_RTOL = 1e-9
 
 
-def assert_same_numbers(a: sweep.SweepData, b: sweep.SweepData) -> None:
+def assert_same_numbers(a: storage.SweepData, b: storage.SweepData) -> None:
     np.testing.assert_allclose(a.rate_bps_hz, b.rate_bps_hz, rtol=SOLVE_RTOL, atol=1e-9)
     assert a.finished().all() and b.finished().all()
     assert set(a.status.ravel()) <= {"converged", "acceptable", "iteration_limit"}
@@ -74,11 +77,11 @@ def fake_instance(task: sweep.InstanceTask) -> sweep.InstanceResult:
 
 # =========================================================================== configuration
 def test_positions_are_uniform_paired_and_prefix_stable() -> None:
-    p5 = sweep.draw_positions(7, 5)
+    p5 = random_positions(7, 5)
     assert p5.shape == (5, 3, 2)
-    np.testing.assert_array_equal(sweep.draw_positions(7, 2), p5[:2])
-    assert not np.array_equal(sweep.draw_positions(8, 2), p5[:2])
-    big = sweep.draw_positions(0, 400)
+    np.testing.assert_array_equal(random_positions(7, 2), p5[:2])
+    assert not np.array_equal(random_positions(8, 2), p5[:2])
+    big = random_positions(0, 400)
     assert big[..., 0].min() >= 200 and big[..., 0].max() <= 400
     assert big[..., 1].min() >= 400 and big[..., 1].max() <= 600
     # roughly uniform: means near the centre of the region
@@ -103,20 +106,20 @@ def test_positions_are_uniform_paired_and_prefix_stable() -> None:
 ])
 def test_bad_settings_are_rejected(changes: dict, option: str) -> None:
     with pytest.raises(ScenarioError, match=option):
-        sweep.SweepConfig(**{**dict(antennas=(2,), runs=1), **changes}).validate()
+        storage.SweepConfig(**{**dict(antennas=(2,), runs=1), **changes}).validate()
 
 
 def test_parse_int_list() -> None:
-    assert sweep.parse_int_list("4,6,...,18") == sweep.PAPER_ANTENNAS
-    assert sweep.parse_int_list("4:18:2") == sweep.PAPER_ANTENNAS
-    assert sweep.parse_int_list("2, 3") == (2, 3)
+    assert common.parse_int_list("4,6,...,18") == storage.PAPER_ANTENNAS
+    assert common.parse_int_list("4:18:2") == storage.PAPER_ANTENNAS
+    assert common.parse_int_list("2, 3") == (2, 3)
     for bad in ("a,b", "4,...,18", "4,6,...,17", "4:x"):
         with pytest.raises(ScenarioError, match="--antennas"):
-            sweep.parse_int_list(bad)
+            common.parse_int_list(bad)
 
 
 # =========================================================================== real solves
-def test_sweep_file_layout_and_paired_results(reference: sweep.SweepData, tmp_path: Path
+def test_sweep_file_layout_and_paired_results(reference: storage.SweepData, tmp_path: Path
                                               ) -> None:
     S, K, R = TINY.shape
     d = reference
@@ -129,9 +132,9 @@ def test_sweep_file_layout_and_paired_results(reference: sweep.SweepData, tmp_pa
                   >= d.rate_bps_hz[idx["proposed"]] - 1e-9)
     assert np.all(d.instance_time_s > 0)
     path = tmp_path / "copy.h5"
-    sweep.write_sweep(path, d)
+    storage.write_sweep(path, d)
     with h5py.File(path, "r") as f:
-        assert f.attrs["format"] == sweep.FORMAT
+        assert f.attrs["format"] == storage.SWEEP_FORMAT
         g = f["sweep"]
         assert g["antennas"][()].tolist() == [2, 3]
         assert [s.decode() for s in g["schemes"][()]] == list(TINY.schemes)
@@ -140,34 +143,34 @@ def test_sweep_file_layout_and_paired_results(reference: sweep.SweepData, tmp_pa
             assert g[name].shape == (S, K, R)
         assert int(g.attrs["seed"]) == 3 and g.attrs["method"] == "ao"
         assert g.attrs["nlp_isac_version"]
-    again = sweep.read_sweep(path)
+    again = storage.read_sweep(path)
     assert again.config == TINY
     assert_same_numbers(again, d)
 
 
-def test_interrupted_sweep_resumes_with_the_same_numbers(reference: sweep.SweepData,
+def test_interrupted_sweep_resumes_with_the_same_numbers(reference: storage.SweepData,
                                                          tmp_path: Path) -> None:
     out = tmp_path / "s.h5"
     commits: list[tuple[int, int]] = []
 
-    def stop_after_two(data: sweep.SweepData, res: sweep.InstanceResult | None) -> None:
+    def stop_after_two(data: storage.SweepData, res: sweep.InstanceResult | None) -> None:
         commits.append((res.k, res.r))
         if len(commits) == 2:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
         sweep.run_sweep(TINY, out, progress=False, on_commit=stop_after_two)
-    partial = sweep.read_sweep(out)
+    partial = storage.read_sweep(out)
     done = partial.finished()
     assert int(done.sum()) == 2
     assert np.isnan(partial.rate_bps_hz[:, ~partial.finished()]).all()
-    assert set(partial.status[:, ~partial.finished()].ravel()) == {sweep.NOT_RUN}
+    assert set(partial.status[:, ~partial.finished()].ravel()) == {storage.NOT_RUN}
     resumed: list[tuple[int, int]] = []
     sweep.run_sweep(TINY, out, progress=False,
                     on_commit=lambda d, r: resumed.append((r.k, r.r)))
     assert sorted(resumed + commits) == sorted((k, r) for k in range(2) for r in range(2))
     assert not set(resumed) & set(commits)  # finished runs are not redone
-    final = sweep.read_sweep(out)
+    final = storage.read_sweep(out)
     for name in ("rate_bps_hz", "status", "solve_time_s", "iterations", "instance_time_s"):
         np.testing.assert_array_equal(getattr(final, name)[..., done],
                                       getattr(partial, name)[..., done])  # kept bit-exact
@@ -175,7 +178,7 @@ def test_interrupted_sweep_resumes_with_the_same_numbers(reference: sweep.SweepD
     assert_same_numbers(final, reference)
 
 
-def test_killed_sweep_process_resumes(reference: sweep.SweepData, base_toml: Path,
+def test_killed_sweep_process_resumes(reference: storage.SweepData, base_toml: Path,
                                       tmp_path: Path) -> None:
     """SIGKILL the CLI mid-sweep: the file stays valid, the same command finishes it."""
     out = tmp_path / "killed.h5"
@@ -184,57 +187,57 @@ def test_killed_sweep_process_resumes(reference: sweep.SweepData, base_toml: Pat
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
-            if out.exists() and sweep.read_sweep(out).finished().sum() >= 1:
+            if out.exists() and storage.read_sweep(out).finished().sum() >= 1:
                 break
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
-    left = sweep.read_sweep(out)  # valid after a kill at an arbitrary point
+    left = storage.read_sweep(out)  # valid after a kill at an arbitrary point
     assert left.finished().sum() >= 1
     assert cli.main(cli_args(out, base_toml)) == 0
-    assert_same_numbers(sweep.read_sweep(out), reference)
+    assert_same_numbers(storage.read_sweep(out), reference)
     assert not list(tmp_path.glob(".killed.h5.*.tmp"))  # stale temporary files removed
 
 
 #: The M = 2 half of the tiny study (its instances are those of `TINY` at k = 0).
-HALF = sweep.SweepConfig(antennas=(2,), runs=2, seed=3, base=BASE, options=OPTIONS)
+HALF = storage.SweepConfig(antennas=(2,), runs=2, seed=3, base=BASE, options=OPTIONS)
 
 
-def assert_matches_reference_half(data: sweep.SweepData, reference: sweep.SweepData) -> None:
+def assert_matches_reference_half(data: storage.SweepData, reference: storage.SweepData) -> None:
     assert data.finished().all()
     np.testing.assert_array_equal(data.positions_m, reference.positions_m)
     np.testing.assert_allclose(data.rate_bps_hz[:, 0], reference.rate_bps_hz[:, 0],
                                rtol=SOLVE_RTOL, atol=1e-9)
 
 
-def test_local_process_pool_two_workers(reference: sweep.SweepData, tmp_path: Path) -> None:
-    before = {k: os.environ.get(k) for k in sweep.THREAD_ENV}
-    with sweep.local_process_pool(2) as ex:
-        env = [ex.submit(os.getenv, k).result() for k in sweep.THREAD_ENV]
-        data = sweep.run_sweep(HALF, tmp_path / "pool.h5", executor=ex, progress=False)
-    assert env == ["1"] * len(sweep.THREAD_ENV)  # one BLAS/OpenMP thread per worker
-    assert {k: os.environ.get(k) for k in sweep.THREAD_ENV} == before  # parent restored
+def test_local_process_pool_two_workers(reference: storage.SweepData, tmp_path: Path) -> None:
+    before = {k: os.environ.get(k) for k in executors.THREAD_ENV}
+    with executors.local_process_pool(2) as ex:
+        env = [ex.submit(os.getenv, k).result() for k in executors.THREAD_ENV]
+        data = sweep.run_sweep(HALF, tmp_path / "pool.h5", executor=ex)
+    assert env == ["1"] * len(executors.THREAD_ENV)  # one BLAS/OpenMP thread per worker
+    assert {k: os.environ.get(k) for k in executors.THREAD_ENV} == before  # parent restored
     assert_matches_reference_half(data, reference)
 
 
-def test_dask_local_cluster_two_workers(reference: sweep.SweepData, tmp_path: Path) -> None:
+def test_dask_local_cluster_two_workers(reference: storage.SweepData, tmp_path: Path) -> None:
     pytest.importorskip("distributed")
-    with sweep.dask_executor("local", workers=2) as ex:
-        data = sweep.run_sweep(HALF, tmp_path / "dask.h5", executor=ex, progress=False)
+    with executors.dask_executor("local", workers=2) as ex:
+        data = sweep.run_sweep(HALF, tmp_path / "dask.h5", executor=ex)
         pids = {ex.submit(os.getpid).result() for _ in range(6)}
         env = ex.submit(os.getenv, "OMP_NUM_THREADS").result()
     assert os.getpid() not in pids  # ran on the cluster's worker processes
     assert env == "1"
-    assert_matches_reference_half(sweep.read_sweep(tmp_path / "dask.h5"), reference)
+    assert_matches_reference_half(storage.read_sweep(tmp_path / "dask.h5"), reference)
     assert_matches_reference_half(data, reference)
 
 
 def test_infeasible_thresholds_are_recorded_not_raised(tmp_path: Path) -> None:
-    cfg = sweep.SweepConfig(antennas=(2,), runs=2, seed=0, base=Scenario(slots=6, gamma_t=1.0),
+    cfg = storage.SweepConfig(antennas=(2,), runs=2, seed=0, base=Scenario(slots=6, gamma_t=1.0),
                             options=OPTIONS)
-    data = sweep.run_sweep(cfg, tmp_path / "inf.h5", progress=False)
-    assert set(data.status.ravel()) == {sweep.INFEASIBLE_INPUT}
+    data = sweep.run_sweep(cfg, tmp_path / "inf.h5")
+    assert set(data.status.ravel()) == {storage.INFEASIBLE_INPUT}
     assert np.isnan(data.rate_bps_hz).all()
     assert "gamma_t" in data.message[0, 0, 0]
     assert data.finished().all()  # not retried on resume
@@ -252,10 +255,10 @@ def test_one_infeasible_scheme_leaves_the_others(monkeypatch: pytest.MonkeyPatch
         real(sc, names, method)
 
     monkeypatch.setattr(schemes, "check_inputs", check)
-    cfg = sweep.SweepConfig(antennas=(2,), runs=1, seed=3, base=BASE, options=OPTIONS,
+    cfg = storage.SweepConfig(antennas=(2,), runs=1, seed=3, base=BASE, options=OPTIONS,
                             schemes=("proposed", "no_sensing_security", "mrt"))
-    data = sweep.run_sweep(cfg, tmp_path / "one.h5", progress=False)
-    assert data.status[2, 0, 0] == sweep.INFEASIBLE_INPUT
+    data = sweep.run_sweep(cfg, tmp_path / "one.h5")
+    assert data.status[2, 0, 0] == storage.INFEASIBLE_INPUT
     assert np.isnan(data.rate_bps_hz[2, 0, 0])
     assert np.isfinite(data.rate_bps_hz[:2, 0, 0]).all()
     assert data.rate_bps_hz[1, 0, 0] >= data.rate_bps_hz[0, 0, 0] - 1e-9
@@ -266,16 +269,16 @@ def test_existing_file_with_other_settings_is_refused(monkeypatch: pytest.Monkey
                                                       tmp_path: Path, capsys) -> None:
     monkeypatch.setattr(sweep, "solve_instance", fake_instance)
     out = tmp_path / "s.h5"
-    sweep.run_sweep(TINY, out, progress=False)
+    sweep.run_sweep(TINY, out)
     before = out.read_bytes()
     for changes, word in (({"seed": 4}, "seed"), ({"antennas": (2, 4)}, "antennas"),
                           ({"runs": 3}, "runs"), ({"method": "ao", "schemes": ("proposed",)},
                                                   "schemes"),
                           ({"options": {}}, "options"),
                           ({"base": Scenario(slots=7)}, "slots")):
-        cfg = sweep.SweepConfig(**{**TINY.__dict__, **changes})
+        cfg = storage.SweepConfig(**{**TINY.__dict__, **changes})
         with pytest.raises(ResultsFileError, match=word) as exc:
-            sweep.run_sweep(cfg, out, progress=False)
+            sweep.run_sweep(cfg, out)
         assert "another --out" in str(exc.value)
     assert out.read_bytes() == before
     # through the command line: exit 2, one line
@@ -286,7 +289,8 @@ def test_existing_file_with_other_settings_is_refused(monkeypatch: pytest.Monkey
 
 
 def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
-                                                tmp_path: Path) -> None:
+                                                tmp_path: Path,
+                                                caplog: pytest.LogCaptureFixture) -> None:
     calls = {"n": 0}
 
     def flaky(task: sweep.InstanceTask) -> sweep.InstanceResult:
@@ -297,35 +301,45 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
 
     monkeypatch.setattr(sweep, "solve_instance", flaky)
     out = tmp_path / "e.h5"
-    stream = io.StringIO()
-    data = sweep.run_sweep(TINY, out, progress=sweep.Progress(4, stream=stream, bar=False))
-    assert set(data.status[:, 1, 0]) == {sweep.ERROR}
+    with caplog.at_level("WARNING", logger="nlp_isac.sweep"):
+        data = sweep.run_sweep(TINY, out)
+    assert set(data.status[:, 1, 0]) == {storage.ERROR}
     assert "RuntimeError: boom" in data.message[0, 1, 0]
-    assert "failed in the worker" in stream.getvalue()
+    assert "failed in the worker" in caplog.text
     assert data.pending() == [(1, 0)]
     monkeypatch.setattr(sweep, "solve_instance", fake_instance)
-    data = sweep.run_sweep(TINY, out, progress=False)
-    assert data.pending() == [] and sweep.ERROR not in data.counts()
+    data = sweep.run_sweep(TINY, out)
+    assert data.pending() == [] and storage.ERROR not in data.counts()
 
 
 def test_a_second_driver_on_the_same_file_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "locked.h5"
-    with sweep._lock(out), pytest.raises(ResultsFileError, match="another sweep"):
-        sweep.run_sweep(TINY, out, progress=False)
+    with storage.sweep_lock(out), pytest.raises(ResultsFileError, match="another sweep"):
+        sweep.run_sweep(TINY, out)
 
 
 def test_progress_bar_and_log_lines(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Not a terminal: one plain log line per finished instance; a terminal: a tqdm bar of
+    fixed width (the same length whatever the instance's text)."""
     monkeypatch.setattr(sweep, "solve_instance", fake_instance)
     log = io.StringIO()
-    sweep.run_sweep(TINY, tmp_path / "a.h5", progress=sweep.Progress(4, stream=log))
+    common.setup_logging(argparse.Namespace(quiet=False, verbose=0), stream=log)
+    prog = common.SweepProgress(stream=log)
+    with prog.active():
+        sweep.run_sweep(TINY, tmp_path / "a.h5", progress=prog)
     lines = log.getvalue().splitlines()
     assert lines[0] == "sweep: 0/4 instances done, 4 to run"
-    assert lines[-1].startswith("sweep: 4/4 done, M=3 run 1") and "ETA" in lines[-1]
+    assert len(lines) == 5
+    assert lines[-1].startswith("sweep: 4/4 done, M=3 run 1") and "prop 3.10 nss 3.11" in lines[-1]
     assert "\r" not in log.getvalue()  # a StringIO is no terminal
     bar = io.StringIO()
-    sweep.run_sweep(TINY, tmp_path / "b.h5", progress=sweep.Progress(4, stream=bar, bar=True))
-    text = bar.getvalue()
-    assert "\r" in text and "4/4 100%" in text and "ETA" in text and "[####" in text
+    prog = common.SweepProgress(stream=bar, bar=True)
+    with prog.active():
+        sweep.run_sweep(TINY, tmp_path / "b.h5", progress=prog)
+    frames = [f for f in bar.getvalue().replace("\n", "\r").split("\r") if f.strip()]
+    assert frames[-1].startswith("sweep 100%|") and "4/4" in frames[-1]
+    assert len({len(f.split("[")[0]) for f in frames}) == 1  # bar part has a fixed width
+    common.setup_logging(argparse.Namespace(quiet=True, verbose=0))
 
 
 def test_corrupt_foreign_and_truncated_files(monkeypatch: pytest.MonkeyPatch,
@@ -334,30 +348,30 @@ def test_corrupt_foreign_and_truncated_files(monkeypatch: pytest.MonkeyPatch,
     junk = tmp_path / "junk.h5"
     junk.write_bytes(b"this is not HDF5" * 100)
     with pytest.raises(ResultsFileError, match="junk.h5"):
-        sweep.read_sweep(junk)
+        storage.read_sweep(junk)
     with pytest.raises(ResultsFileError):
-        sweep.run_sweep(TINY, junk, progress=False)
+        sweep.run_sweep(TINY, junk)
     assert junk.read_bytes() == b"this is not HDF5" * 100  # never overwritten
     results = tmp_path / "results.h5"
     storage.write_results(results, BASE, [])
     with pytest.raises(ResultsFileError, match="expected 'nlp_isac-sweep'"):
-        sweep.read_sweep(results)
+        storage.read_sweep(results)
     good = tmp_path / "good.h5"
-    sweep.run_sweep(TINY, good, progress=False)
+    sweep.run_sweep(TINY, good)
     truncated = tmp_path / "truncated.h5"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(ResultsFileError, match="truncated.h5"):
-        sweep.read_sweep(truncated)
+        storage.read_sweep(truncated)
     broken = tmp_path / "broken.h5"
     broken.write_bytes(good.read_bytes())
     with h5py.File(broken, "a") as f:
         del f["sweep/status"]
     with pytest.raises(ResultsFileError, match="status"):
-        sweep.read_sweep(broken)
+        storage.read_sweep(broken)
     with h5py.File(broken, "a") as f:
         f["sweep/status"] = np.zeros((1, 1, 1), dtype="S3")
     with pytest.raises(ResultsFileError, match="shape"):
-        sweep.read_sweep(broken)
+        storage.read_sweep(broken)
     code = cli.main(["sweep", "--antennas", "2,3", "--runs", "2", "--out", str(junk),
                      "--no-progress"])
     assert code == 2 and "junk.h5" in capsys.readouterr().err
@@ -382,8 +396,8 @@ def test_cli_bad_input_is_one_line_exit_2(extra: list[str], word: str, tmp_path:
 
 
 def test_summary_and_floor_checks() -> None:
-    cfg = sweep.SweepConfig(antennas=(4, 6), runs=3, seed=0)
-    d = sweep.SweepData.empty(cfg)
+    cfg = storage.SweepConfig(antennas=(4, 6), runs=3, seed=0)
+    d = storage.SweepData.empty(cfg)
     base = np.array([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]])  # (K, R)
     d.rate_bps_hz[0] = base            # proposed
     d.rate_bps_hz[1] = base + 0.1      # no sensing security
@@ -391,19 +405,19 @@ def test_summary_and_floor_checks() -> None:
     d.rate_bps_hz[3] = base - 1.0      # mrt
     d.rate_bps_hz[3, 0, 2] = np.nan    # one infeasible mrt run
     d.status[:] = "converged"
-    s = sweep.summarize(d)
+    s = analysis.summarize(d)
     np.testing.assert_allclose(s["mean"][0], [2.0, 3.0])
     np.testing.assert_allclose(s["half_width"][0], [4.302652729911275 / np.sqrt(3)] * 2)
     assert s["n"][3].tolist() == [2, 3]
-    assert sweep.summarize(d, paired=True)["n"][0].tolist() == [2, 3]
-    checks = {c.name: c for c in sweep.floor_checks(d)}
+    assert analysis.summarize(d, paired=True)["n"][0].tolist() == [2, 3]
+    checks = {c.name: c for c in analysis.floor_checks(d)}
     assert len(checks) == 4 and all(c.ok for c in checks.values())
     d.rate_bps_hz[1, 0, 1] = 1.5  # the relaxation below proposed on one run
     d.rate_bps_hz[0, 1] = [0.5, 0.5, 0.5]  # and the mean falls with M
-    checks = {c.name: c for c in sweep.floor_checks(d)}
+    checks = {c.name: c for c in analysis.floor_checks(d)}
     assert not checks["no_sensing_security >= proposed on every paired run"].ok
     assert not checks["mean proposed rises with M"].ok
-    t = sweep.timing_table(d)
+    t = analysis.timing_table(d)
     assert t["n"] == [0, 0]
 
 
@@ -441,8 +455,8 @@ def test_default_schemes_follow_the_method() -> None:
 
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
-    assert sweep_cmd.config_from_args(args).schemes == tuple(sweep.schemes_mod.SCHEMES)
-    narrow = [m for m, e in methods().items() if set(e.schemes) != set(sweep.schemes_mod.SCHEMES)]
+    assert sweep_cmd.config_from_args(args).schemes == tuple(schemes_mod.SCHEMES)
+    narrow = [m for m, e in methods().items() if set(e.schemes) != set(schemes_mod.SCHEMES)]
     for m in narrow:
         args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5",
                                   "--method", m])

@@ -8,11 +8,11 @@ the gain over ``ao`` - and writes every result to one HDF5 file
 
 ``joint_nlp_from_ao`` reuses the ``ao`` results of the same run (the AO is not run twice); its
 no_sensing_security run also starts from its proposed design, so the relaxation never reports
-less than the proposed scheme. By default everything runs in this process (``--jobs 1``: the
+less than the proposed scheme. By default everything runs in this process (``--workers 1``: the
 methods share the compiled cvxpy problems and CasADi solvers, ~17 s on the paper scenario);
-``--jobs K`` runs the methods as tasks on K spawned worker processes (one BLAS thread each),
+``--workers K`` runs the methods as tasks on K spawned worker processes (one BLAS thread each),
 which pays off only when the solves are long compared with importing and building (measured on
-the paper scenario with 2 cores: 22 s with ``--jobs 2``).
+the paper scenario with 2 cores: 22 s with ``--workers 2``).
 
 Exit status: 0 when every result verified, 1 when one did not, 2 on bad input.
 """
@@ -23,14 +23,16 @@ import argparse
 import concurrent.futures as cf
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from nlp_isac.commands.run import format_table, load_scenario, parse_list, progress_printer
+from nlp_isac.commands import common
+from nlp_isac.commands.run import format_table
 from nlp_isac.errors import ScenarioError
+from nlp_isac.executors import local_process_pool
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario
-from nlp_isac.sweep import local_process_pool
 
 HELP = "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario side by side"
 
@@ -41,21 +43,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac compare``."""
     from nlp_isac.schemes import SCHEMES
 
-    p.add_argument("--scenario", type=Path, default=None,
-                   help="scenario TOML (default: the paper's scenario)")
-    p.add_argument("--out", type=Path, default=Path("compare.h5"),
+    common.add_scenario(p)
+    common.add_out(p, default=Path("compare.h5"),
                    help="output HDF5 file (default: compare.h5)")
-    p.add_argument("--methods", default=",".join(DEFAULT_METHODS),
-                   help="comma-separated methods (default: %(default)s)")
-    p.add_argument("--schemes", default=",".join(SCHEMES),
-                   help="comma-separated schemes; each method runs those it applies to "
-                   "(default: %(default)s)")
+    common.add_methods(p, ",".join(DEFAULT_METHODS))
+    common.add_schemes(p, ",".join(SCHEMES), "comma-separated schemes; each method runs "
+                       "those it applies to (default: %(default)s)")
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default="clarabel",
                    help="conic solver of the SDR beamforming step (default: clarabel)")
-    p.add_argument("--jobs", type=int, default=1,
-                   help="worker processes, one method per task (default 1: run in this "
-                   "process)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    common.add_workers(p, default=1, help="worker processes, one method per task (default 1: "
+                       "run in this process)")
+    common.add_verbosity(p)
 
 
 # --------------------------------------------------------------------------- planning
@@ -90,7 +88,8 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str]) -> dict[str, list
 
 
 def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str, Any],
-               ao_results: dict[str, Result] | None = None, quiet: bool = True
+               ao_results: dict[str, Result] | None = None,
+               progress: Callable[[dict[str, Any]], None] | None = None
                ) -> dict[str, Result]:
     """Solve ``schemes`` with ``method``; ``joint_nlp_from_ao`` reuses ``ao_results``.
 
@@ -99,7 +98,6 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
     """
     from nlp_isac.schemes import solve, solve_schemes
 
-    progress = progress_printer(quiet)
     if method != "joint_nlp_from_ao" or not ao_results:
         return solve_schemes(sc, schemes, method, options=options, progress=progress)
     order = sorted(schemes, key=lambda s: (s != "proposed", schemes.index(s)))
@@ -116,43 +114,43 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
 
 
 def _task(sc_toml: str, method: str, schemes: list[str], options: dict[str, Any],
-          ao_results: dict[str, Result] | None, quiet: bool) -> tuple[dict[str, Result], float]:
+          ao_results: dict[str, Result] | None) -> tuple[dict[str, Result], float]:
     t0 = time.perf_counter()
     sc = Scenario.from_toml_text(sc_toml)
-    return run_method(sc, method, schemes, options, ao_results, quiet), time.perf_counter() - t0
+    return run_method(sc, method, schemes, options, ao_results), time.perf_counter() - t0
 
 
 def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any], *,
-            jobs: int = 1, quiet: bool = True) -> tuple[dict[str, dict[str, Result]],
-                                                        dict[str, float]]:
+            workers: int = 1, progress: Callable[[dict[str, Any]], None] | None = None
+            ) -> tuple[dict[str, dict[str, Result]], dict[str, float]]:
     """Run every planned method; return ``{method: {scheme: Result}}`` and per-method walls.
 
-    With ``jobs > 1`` the methods run as tasks on a pool of spawned processes;
+    With ``workers > 1`` the methods run as tasks on a pool of spawned processes;
     ``joint_nlp_from_ao`` is submitted once the ``ao`` task (if planned) has finished.
     """
     results: dict[str, dict[str, Result]] = {}
     walls: dict[str, float] = {}
     from_ao = "joint_nlp_from_ao"
     dependent = from_ao in planned and "ao" in planned
-    if jobs <= 1:
+    if workers <= 1:
         for m, schemes in planned.items():
             if m == from_ao and dependent and "ao" not in results:
                 continue
             t0 = time.perf_counter()
-            results[m] = run_method(sc, m, schemes, options, results.get("ao"), quiet)
+            results[m] = run_method(sc, m, schemes, options, results.get("ao"), progress)
             walls[m] = time.perf_counter() - t0
             if m == "ao" and dependent and from_ao not in results:
                 t0 = time.perf_counter()
                 results[from_ao] = run_method(sc, from_ao, planned[from_ao], options,
-                                              results["ao"], quiet)
+                                              results["ao"], progress)
                 walls[from_ao] = time.perf_counter() - t0
         return {m: results[m] for m in planned}, walls
     toml = sc.to_toml()
-    with local_process_pool(jobs) as pool:
+    with local_process_pool(workers) as pool:
         first = ["ao"] if "ao" in planned else []
         first += [m for m in planned if m not in ("ao", from_ao) or (m == from_ao
                                                                       and not dependent)]
-        futures = {pool.submit(_task, toml, m, planned[m], options, None, quiet): m
+        futures = {pool.submit(_task, toml, m, planned[m], options, None): m
                    for m in first}
         while futures:
             done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
@@ -161,30 +159,32 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
                 results[m], walls[m] = fut.result()
                 if m == "ao" and dependent:
                     futures[pool.submit(_task, toml, from_ao, planned[from_ao], options,
-                                        results["ao"], quiet)] = from_ao
+                                        results["ao"])] = from_ao
     return {m: results[m] for m in planned}, walls
 
 
 def run(args: argparse.Namespace) -> int:
     from nlp_isac import storage
 
-    sc = load_scenario(args.scenario)
-    methods = list(dict.fromkeys(parse_list(args.methods, "--methods")))
-    schemes = list(dict.fromkeys(parse_list(args.schemes, "--schemes")))
-    if args.jobs < 1:
-        raise ScenarioError("--jobs", f"is {args.jobs}", "use at least 1")
+    sc = common.load_scenario(args.scenario)
+    methods = list(dict.fromkeys(common.parse_list(args.methods, "--methods")))
+    schemes = list(dict.fromkeys(common.parse_list(args.schemes, "--schemes")))
+    if args.workers < 1:
+        raise ScenarioError("--workers", f"is {args.workers}", "use at least 1")
     planned = plan(sc, methods, schemes)  # bad input: exit 2 before any solve
+    common.check_out(args.out)
     options = {"beamforming": {"solver": args.sdp_solver},
                "trajectory": {"solver": "clarabel"}}
     t0 = time.perf_counter()
-    results, walls = compare(sc, planned, options, jobs=args.jobs, quiet=args.quiet)
+    results, walls = compare(sc, planned, options, workers=args.workers,
+                             progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
     storage.write_results(args.out, sc, flat)
     baseline = results.get("ao")
     print(format_table({(r.scheme, r.method): r for r in flat}, baseline))
     print("method wall times: " + ", ".join(f"{m} {walls[m]:.1f} s" for m in methods))
-    print(f"wall time {wall:.1f} s ({args.jobs} job{'s' if args.jobs > 1 else ''}); "
+    print(f"wall time {wall:.1f} s ({args.workers} worker{'s' if args.workers > 1 else ''}); "
           f"wrote {args.out}")
     sys.stdout.flush()
     return 0 if all(r.verified for r in flat) else 1

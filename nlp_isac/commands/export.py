@@ -1,6 +1,6 @@
 """``nlp-isac export``: results and sweep files as CSV, for plotting elsewhere.
 
-Files written into ``--csv DIR`` (NaN is written as an empty field):
+Files written into ``--out DIR`` (NaN is written as an empty field):
 
 From a results file
     ``designs.csv``                 one row per (scheme, method): status, objective, time
@@ -24,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import model, sweep
+from nlp_isac import model, storage
+from nlp_isac.analysis import summarize
+from nlp_isac.commands import common
 from nlp_isac.commands.figures import load_inputs, make_output_dir
 from nlp_isac.errors import ResultsFileError
 from nlp_isac.result import Result
@@ -37,8 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac export``."""
     p.add_argument("--results", required=True, nargs="+", type=Path, metavar="FILE",
                    help="results file(s) and/or a sweep file (HDF5)")
-    p.add_argument("--csv", required=True, type=Path, metavar="DIR",
-                   help="folder for the CSV files (created)")
+    common.add_out(p, required=True, help="folder for the CSV files (created)",
+                   aliases=("--csv",))
+    common.add_verbosity(p)
 
 
 def _cell(v: Any) -> Any:
@@ -113,7 +116,7 @@ def export_results(out: Path, sc: Scenario, results: dict[tuple[str, str], Resul
     return written
 
 
-def export_sweep(out: Path, data: sweep.SweepData) -> list[Path]:
+def export_sweep(out: Path, data: storage.SweepData) -> list[Path]:
     """Write the CSV files of a sweep; return their paths."""
     cfg = data.config
     pos = data.positions_m
@@ -130,7 +133,7 @@ def export_sweep(out: Path, data: sweep.SweepData) -> list[Path]:
               "eavesdropper_x_m", "eavesdropper_y_m", "avg_secrecy_rate_bps_hz", "status",
               "solve_time_s", "iterations"]
     written = [write_csv(out / "sweep_runs.csv", header, run_rows())]
-    summ = sweep.summarize(data)
+    summ = summarize(data)
     rows = []
     for s, name in enumerate(cfg.schemes):
         for k, m in enumerate(cfg.antennas):
@@ -145,13 +148,14 @@ def export_sweep(out: Path, data: sweep.SweepData) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac export``."""
+    out = common.require_out(args, "give the folder for the CSV files")
     inputs = load_inputs(list(args.results))
-    make_output_dir(args.csv)
+    make_output_dir(out)
     written: list[Path] = []
     if inputs.scenario is not None:
-        written += export_results(args.csv, inputs.scenario, inputs.results)
+        written += export_results(out, inputs.scenario, inputs.results)
     if inputs.sweep is not None:
-        written += export_sweep(args.csv, inputs.sweep)
+        written += export_sweep(out, inputs.sweep)
     for path in written:
         print(path)
     return 0

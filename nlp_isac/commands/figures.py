@@ -19,7 +19,8 @@ from pathlib import Path
 
 import h5py
 
-from nlp_isac import plots, storage, sweep
+from nlp_isac import plots, storage
+from nlp_isac.commands import common
 from nlp_isac.errors import ResultsFileError, ScenarioError
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario
@@ -31,15 +32,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac figures``."""
     p.add_argument("--results", required=True, nargs="+", type=Path, metavar="FILE",
                    help="results file(s) and/or a sweep file (HDF5), told apart by format")
-    p.add_argument("--out", required=True, type=Path, metavar="DIR",
-                   help="folder for the figures (created)")
-    p.add_argument("--method", default=None,
+    common.add_out(p, required=True, help="folder for the figures (created)")
+    p.add_argument("--method", default=None, metavar="NAME",
                    help="method whose designs to draw (default: ao, or the only one stored)")
+    p.add_argument("--methods", dest="method", help=argparse.SUPPRESS)
     p.add_argument("--slot", type=int, default=10,
                    help="1-based slot of the beampattern figure (default 10, as in the paper)")
     p.add_argument("--formats", default="png,pdf", metavar="LIST",
                    help="comma-separated file formats (default png,pdf)")
     p.add_argument("--dpi", type=int, default=150, help="resolution of raster formats")
+    common.add_verbosity(p)
 
 
 @dataclass
@@ -48,7 +50,7 @@ class Inputs:
 
     scenario: Scenario | None = None
     results: dict[tuple[str, str], Result] = field(default_factory=dict)
-    sweep: sweep.SweepData | None = None
+    sweep: storage.SweepData | None = None
     sources: list[Path] = field(default_factory=list)
 
 
@@ -88,13 +90,13 @@ def load_inputs(paths: list[Path]) -> Inputs:
                                        f"{out.sources[0]}; give results of one scenario")
             out.scenario = sc
             out.results.update(res)
-        elif fmt == sweep.FORMAT:
+        elif fmt == storage.SWEEP_FORMAT:
             if out.sweep is not None:
                 raise ResultsFileError(f"{path}: only one sweep file can be drawn at a time")
-            out.sweep = sweep.read_sweep(path)
+            out.sweep = storage.read_sweep(path)
         else:
             raise ResultsFileError(f"{path}: is an {fmt!r} file, expected an "
-                                   f"{storage.FORMAT!r} or {sweep.FORMAT!r} file")
+                                   f"{storage.FORMAT!r} or {storage.SWEEP_FORMAT!r} file")
         out.sources.append(path)
     return out
 

@@ -17,14 +17,15 @@ verification or a check fails.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from nlp_isac import model, plots, storage, sweep
+from nlp_isac import model, plots, storage
+from nlp_isac.analysis import Check, floor_checks, summarize, timing_table
+from nlp_isac.commands import common
 from nlp_isac.commands import export as export_cmd
 from nlp_isac.commands import figures as figures_cmd
 from nlp_isac.commands import sweep as sweep_cmd
@@ -42,7 +43,7 @@ QUICK_RUNS = 5
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac reproduce``."""
-    p.add_argument("--out", required=True, type=Path, metavar="DIR",
+    common.add_out(p, required=True,
                    help="output folder (created; an earlier run in it is resumed)")
     p.add_argument("--quick", action="store_true",
                    help=f"small sweep (M = {', '.join(map(str, QUICK_ANTENNAS))}, "
@@ -80,12 +81,12 @@ def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
 
 
 def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: str,
-                 slot: int) -> list[sweep.Check]:
+                 slot: int) -> list[Check]:
     """The qualitative claims of the paper's figures on its scenario."""
     checks = []
     res = {s: results[(s, method)] for s in SCHEMES if (s, method) in results}
     unverified = [s for s, r in res.items() if not r.verified]
-    checks.append(sweep.Check("every design verified", not unverified,
+    checks.append(Check("every design verified", not unverified,
                               ", ".join(f"{s} {r.objective:.3f} bps/Hz ({r.status})"
                                         for s, r in res.items())))
     straight = model.straight_trajectory(sc)
@@ -100,7 +101,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
         dev = float(np.max(np.abs(np.linalg.norm(rho - straight, axis=1))))
         toward = d["user"].min() < d0["user"].min() and d["target"].min() < d0["target"].min()
         away = d["eavesdropper"].mean() > d0["eavesdropper"].mean()
-        checks.append(sweep.Check(
+        checks.append(Check(
             f"{name}: arc toward user and target, away from the eavesdropper",
             toward and away and dev > sc.v_step_m,
             f"largest deviation from the straight line {dev:.1f} m; closest approach to user "
@@ -113,7 +114,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
         sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
         N = sc.slots
         mid = sens[N // 4: N - N // 4]
-        checks.append(sweep.Check(
+        checks.append(Check(
             "proposed: sensing power near zero in the middle slots",
             float(mid.max()) <= 0.05 * sc.p_max_w,
             f"max tr(A_s) over slots {N // 4 + 1}..{N - N // 4} is {mid.max():.3g} W; slot 2 "
@@ -129,7 +130,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
         z_e = float(model.beampattern(lk.phi_e, b, A)[0])
         g_u = float(model.sinr(lk.h_u, b, A)[0])
         g_e = float(model.sinr(lk.h_e, b, A)[0])
-        checks.append(sweep.Check(
+        checks.append(Check(
             f"proposed: eavesdropper in the low-gain region at slot {slot}",
             z_e <= 0.1 * float(gmap.max()),
             f"gain at eavesdropper {z_e:.3g} W = {z_e / gmap.max():.1%} of the map's maximum "
@@ -139,13 +140,13 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
 
 
 # --------------------------------------------------------------------------- report
-def write_report(path: Path, checks: list[sweep.Check], data: sweep.SweepData,
+def write_report(path: Path, checks: list[Check], data: storage.SweepData,
                  timing: dict[str, Any], wall: dict[str, float]) -> None:
     """Write ``report.md``: checks, sweep means and timings."""
     lines = ["# nlp-isac reproduce report", ""]
     lines += ["## Checks", "", "| check | result | numbers |", "| --- | --- | --- |"]
     lines += [f"| {c.name} | {'pass' if c.ok else 'FAIL'} | {c.detail} |" for c in checks]
-    summ = sweep.summarize(data)
+    summ = summarize(data)
     cfg = data.config
     lines += ["", f"## Sweep: average secrecy rate (bps/Hz), mean ± 95 % CI half-width "
               f"[runs], seed {cfg.seed}, method {cfg.method}", "",
@@ -161,8 +162,8 @@ def write_report(path: Path, checks: list[sweep.Check], data: sweep.SweepData,
     for i, m in enumerate(timing["antennas"]):
         lines.append(f"| {m} | {timing['n'][i]} | {timing['median_s'][i]:.1f} | "
                      f"{timing['mean_s'][i]:.1f} | {timing['max_s'][i]:.1f} |")
-    full = sweep.timing_table(data, runs=100)
-    paper_k = [m for m in sweep.PAPER_ANTENNAS if m not in cfg.antennas]
+    full = timing_table(data, runs=100)
+    paper_k = [m for m in storage.PAPER_ANTENNAS if m not in cfg.antennas]
     lines += ["", f"Projected serial time of this sweep: {timing['projected_serial_s'] / 60:.1f}"
               f" min; of {full['projected_runs']} runs at these M: "
               f"{full['projected_serial_s'] / 3600:.2f} h on one worker"
@@ -180,13 +181,12 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac reproduce``."""
     out: Path = args.out
 
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
+    log = common.log.info
 
     if args.antennas is None:
-        antennas = QUICK_ANTENNAS if args.quick else sweep.PAPER_ANTENNAS
+        antennas = QUICK_ANTENNAS if args.quick else storage.PAPER_ANTENNAS
     else:
-        antennas = sweep.parse_int_list(args.antennas)
+        antennas = common.parse_int_list(args.antennas)
     runs = args.runs if args.runs is not None else (QUICK_RUNS if args.quick else 100)
     cfg = sweep_cmd.config_from_args(args, antennas=antennas, runs=runs)
     plots.check_slot(cfg.base, args.slot)
@@ -205,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         data = sweep_cmd.execute(cfg, sweep_path, args)
     except sweep_cmd.SweepAborted as exc:
-        log(f"nlp-isac: error: {exc}")
+        common.log.error("nlp-isac: error: %s", exc)
         return 1
     wall["sweep"] = time.perf_counter() - t0
 
@@ -217,8 +217,8 @@ def run(args: argparse.Namespace) -> int:
     wall["figures and CSV"] = time.perf_counter() - t0
     log(f"reproduce: wrote {len(written)} figure and CSV files under {out}")
 
-    checks = paper_checks(cfg.base, results, cfg.method, args.slot) + sweep.floor_checks(data)
-    timing = sweep.timing_table(data)
+    checks = paper_checks(cfg.base, results, cfg.method, args.slot) + floor_checks(data)
+    timing = timing_table(data)
     write_report(out / "report.md", checks, data, timing, wall)
     sweep_cmd.report(data)
     for c in checks:
@@ -226,8 +226,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {out / 'report.md'}")
     failed = [c for c in checks if not c.ok]
     counts = data.counts()
-    if counts.get("failed", 0) or counts.get(sweep.ERROR, 0):
-        failed.append(sweep.Check("sweep runs", False, str(counts)))
+    if counts.get("failed", 0) or counts.get(storage.ERROR, 0):
+        failed.append(Check("sweep runs", False, str(counts)))
     return 1 if failed else 0
 
 

@@ -3,61 +3,25 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
-from typing import Any
 
-from nlp_isac.errors import ScenarioError
+from nlp_isac.commands import common
 from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
 from nlp_isac.schemes import SCHEMES
 
 HELP = "solve the paper's scheme and baselines on one scenario, write an HDF5 file"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", type=Path, default=None,
-                   help="scenario TOML (default: the paper's scenario)")
-    p.add_argument("--out", type=Path, default=Path("results.h5"),
+    common.add_scenario(p)
+    common.add_out(p, default=Path("results.h5"),
                    help="output HDF5 file (default: results.h5)")
-    p.add_argument("--schemes", default=",".join(SCHEMES),
-                   help="comma-separated schemes (default: %(default)s)")
-    p.add_argument("--method", default="ao", help="solution method (default: ao)")
+    common.add_schemes(p, ",".join(SCHEMES), "comma-separated schemes (default: %(default)s)")
+    common.add_method(p)
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default="clarabel",
                    help="conic solver of the SDR beamforming step (default: clarabel)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
-
-
-def load_scenario(path: Path | None) -> Scenario:
-    """The scenario of ``--scenario`` (the paper's when None)."""
-    return Scenario() if path is None else Scenario.from_toml(path)
-
-
-def parse_list(text: str, option: str) -> list[str]:
-    """Split a comma-separated option value (a `ScenarioError` naming it when empty)."""
-    items = [s.strip() for s in text.split(",") if s.strip()]
-    if not items:
-        raise ScenarioError(option, "is empty", "give a comma-separated list")
-    return items
-
-
-def progress_printer(quiet: bool) -> Any:
-    """A progress callback printing one line per outer iteration to stderr."""
-    if quiet:
-        return None
-
-    def show(ev: dict[str, Any]) -> None:
-        if ev["event"] == "start":
-            msg = f"start from {ev.get('initial')}, {ev['objective']:.4f} bps/Hz"
-        elif ev["event"] == "outer":
-            msg = f"iteration {ev['iteration']:3d}: {ev['objective']:.4f} bps/Hz" \
-                  f"  ({ev['time_s']:.1f} s)"
-        else:
-            msg = str(ev.get("message", ev["event"]))
-        print(f"  [{ev['scheme']}/{ev['method']}] {msg}", file=sys.stderr, flush=True)
-
-    return show
+    common.add_verbosity(p)
 
 
 def format_table(results: dict[str, Result], baseline: dict[str, Result] | None = None) -> str:
@@ -84,14 +48,15 @@ def run(args: argparse.Namespace) -> int:
     from nlp_isac import storage
     from nlp_isac.schemes import check_inputs, solve_schemes
 
-    sc = load_scenario(args.scenario)
-    schemes = parse_list(args.schemes, "--schemes")
+    sc = common.load_scenario(args.scenario)
+    schemes = common.parse_list(args.schemes, "--schemes")
     check_inputs(sc, schemes, args.method)  # bad input: exit 2 before any solve
+    common.check_out(args.out)
     options = {"beamforming": {"solver": args.sdp_solver},
                "trajectory": {"solver": "clarabel"}}
     t0 = time.perf_counter()
     results = solve_schemes(sc, schemes, args.method, options=options,
-                            progress=progress_printer(args.quiet))
+                            progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     storage.write_results(args.out, sc, list(results.values()))
     print(format_table(results))

@@ -25,10 +25,11 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac import executors, storage, sweep
 from nlp_isac import schemes as schemes_mod
-from nlp_isac import sweep
+from nlp_isac.analysis import summarize
+from nlp_isac.commands import common
 from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario
 
 HELP = "Monte Carlo sweep of the average secrecy rate over the antenna number M (resumable)"
 
@@ -40,37 +41,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default: the paper's 4,6,...,18)")
     p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (default 100)")
     p.add_argument("--seed", type=int, default=1, help="seed of the node positions (default 1)")
-    p.add_argument("--out", required=True, type=Path, metavar="FILE",
+    common.add_out(p, required=True,
                    help="sweep HDF5 file (resumed when it exists with the same settings)")
     add_execution_arguments(p)
 
 
 def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared with ``nlp-isac reproduce``: schemes, method, scenario, executor."""
-    p.add_argument("--schemes", default=None, metavar="LIST",
-                   help="comma-separated schemes (default: all four, or those the method "
-                   "applies to)")
-    p.add_argument("--method", default="ao",
-                   help="solution method: ao, ao_ipopt, joint_nlp, ... (default ao)")
-    p.add_argument("--scenario", type=Path, metavar="TOML",
-                   help="base scenario (start/end, altitude, power, ...); node positions and M "
-                   "are set per run (default: the paper's)")
+    common.add_schemes(p, None, "comma-separated schemes (default: all four, or those the "
+                       "method applies to)")
+    common.add_method(p)
+    common.add_scenario(p, help="base scenario TOML (start/end, altitude, power, ...); node "
+                        "positions and M are set per run (default: the paper's)")
     p.add_argument("--options", metavar="JSON", default=None,
                    help='solver options as JSON, e.g. \'{"ao": {"max_outer": 10}}\'')
-    p.add_argument("--workers", type=int, default=None, metavar="K",
-                   help="run on K local worker processes (one BLAS thread each); with "
-                   "--scheduler local, the number of Dask workers (default: in-process)")
+    common.add_workers(p, default=None, help="run on K local worker processes (one BLAS "
+                       "thread each); with --scheduler local, the number of Dask workers "
+                       "(default: in-process)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run on a Dask cluster: a scheduler address (tcp://host:8786) or "
                    "'local' for a LocalCluster of --workers processes (needs dask[distributed])")
-    p.add_argument("--no-progress", action="store_true",
-                   help="no progress bar or log lines")
+    common.add_verbosity(p)
 
 
 def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | None = None,
-                     runs: int | None = None) -> sweep.SweepConfig:
+                     runs: int | None = None) -> storage.SweepConfig:
     """Build and validate the `SweepConfig` of the command line (ScenarioError on bad input)."""
-    base = Scenario.from_toml(args.scenario) if args.scenario else Scenario()
+    base = common.load_scenario(args.scenario)
     options: dict[str, Any] = {}
     if args.options:
         try:
@@ -85,9 +82,9 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
         names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
-    ants = antennas if antennas is not None else sweep.parse_int_list(args.antennas)
-    cfg = sweep.SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
-                            seed=args.seed, schemes=names, method=args.method, base=base,
+    ants = antennas if antennas is not None else common.parse_int_list(args.antennas)
+    cfg = storage.SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
+                              seed=args.seed, schemes=names, method=args.method, base=base,
                             options=options)
     cfg.validate()
     return cfg
@@ -99,10 +96,10 @@ def executor_from_args(args: argparse.Namespace) -> Iterator[cf.Executor | None]
     if args.workers is not None and args.workers < 1:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1 worker")
     if args.scheduler:
-        with sweep.dask_executor(args.scheduler, args.workers or 2) as ex:
+        with executors.dask_executor(args.scheduler, args.workers or 2) as ex:
             yield ex
     elif args.workers is not None:
-        with sweep.local_process_pool(args.workers) as ex:
+        with executors.local_process_pool(args.workers) as ex:
             yield ex
     else:
         yield None
@@ -126,12 +123,14 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def execute(cfg: sweep.SweepConfig, out: Path, args: argparse.Namespace) -> sweep.SweepData:
-    """Run the sweep of ``cfg`` into ``out`` with the executor of ``args``."""
-    with sigterm_as_interrupt(), executor_from_args(args) as ex:
+def execute(cfg: storage.SweepConfig, out: Path, args: argparse.Namespace
+            ) -> storage.SweepData:
+    """Run the sweep of ``cfg`` into ``out`` with the executor and progress of ``args``."""
+    progress = common.SweepProgress(verbose=bool(args.verbose))
+    with sigterm_as_interrupt(), executor_from_args(args) as ex, progress.active():
         try:
             return sweep.run_sweep(cfg, out, executor=ex,
-                                   progress=False if args.no_progress else None)
+                                   progress=None if args.quiet else progress)
         except cf.BrokenExecutor as exc:
             raise SweepAborted(f"a worker process died ({exc}); the finished runs are in "
                                f"{out}, run the same command to resume") from exc
@@ -141,10 +140,10 @@ class SweepAborted(RuntimeError):
     """The executor broke (a worker died); finished runs are stored."""
 
 
-def report(data: sweep.SweepData, stream: Any = None) -> int:
+def report(data: storage.SweepData, stream: Any = None) -> int:
     """Print per-M means and status counts; return 1 when a run failed, else 0."""
     stream = stream or sys.stdout
-    summ = sweep.summarize(data)
+    summ = summarize(data)
     cfg = data.config
     width = max(len(s) for s in cfg.schemes)
     stream.write(f"average secrecy rate (bps/Hz), mean over verified runs [n], method "
@@ -160,7 +159,7 @@ def report(data: sweep.SweepData, stream: Any = None) -> int:
     counts = data.counts()
     stream.write("runs by status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
                  + "\n")
-    bad = sum(v for k, v in counts.items() if k in ("failed", sweep.ERROR))
+    bad = sum(v for k, v in counts.items() if k in ("failed", storage.ERROR))
     return 1 if bad else 0
 
 

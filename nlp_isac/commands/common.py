@@ -1,0 +1,283 @@
+"""What every subcommand shares: the argument conventions, logging and progress display.
+
+One flag name per concept on every subcommand:
+
+``--scenario PATH``         scenario TOML (default: the paper's)
+``--out PATH``              the output file or folder
+``--schemes LIST``          comma-separated schemes
+``--method NAME``           one method (``run``, ``sweep``, ``reproduce``)
+``--methods LIST``          several methods (``compare``)
+``--workers K``             worker processes
+``-q/--quiet``              warnings and errors only, no progress
+``-v/--verbose``            more detail (once: per-iteration lines; twice: debug)
+
+Old spellings stay as hidden aliases: ``--no-progress`` (= ``--quiet``), ``--jobs``
+(= ``--workers``), ``--method``/``--methods`` for each other, ``--csv`` (= ``--out`` of
+``export``).
+
+Messages go through the standard `logging` module (logger ``nlp_isac``, on stderr).
+Progress of a sweep is a `tqdm` bar when stderr is a terminal, and one plain log line per
+finished instance otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, TextIO
+
+from nlp_isac.errors import ResultsFileError, ScenarioError
+from nlp_isac.scenario import Scenario
+
+__all__ = [
+    "SweepProgress",
+    "add_method",
+    "add_methods",
+    "add_out",
+    "add_scenario",
+    "add_schemes",
+    "add_verbosity",
+    "add_workers",
+    "check_out",
+    "load_scenario",
+    "parse_int_list",
+    "parse_list",
+    "progress_printer",
+    "require_out",
+    "setup_logging",
+]
+
+log = logging.getLogger("nlp_isac")
+
+
+# --------------------------------------------------------------------------- arguments
+def add_scenario(p: argparse.ArgumentParser, help: str | None = None) -> None:
+    """``--scenario PATH``."""
+    p.add_argument("--scenario", type=Path, default=None, metavar="PATH",
+                   help=help or "scenario TOML (default: the paper's scenario)")
+
+
+def add_out(p: argparse.ArgumentParser, *, default: Path | None = None, required: bool = False,
+            help: str, aliases: tuple[str, ...] = ()) -> None:
+    """``--out PATH`` (and hidden old spellings ``aliases`` with the same destination).
+
+    argparse cannot require one of two spellings, so with ``aliases`` a required ``--out``
+    is checked by `require_out` in the command instead.
+    """
+    p.add_argument("--out", type=Path, default=default, required=required and not aliases,
+                   metavar="PATH", help=help)
+    for alias in aliases:
+        p.add_argument(alias, type=Path, dest="out", help=argparse.SUPPRESS)
+
+
+def require_out(args: argparse.Namespace, fix: str) -> Path:
+    """``args.out``, or a `ScenarioError` (exit 2) when it was not given."""
+    if args.out is None:
+        raise ScenarioError("--out", "is required", fix)
+    return Path(args.out)
+
+
+def add_schemes(p: argparse.ArgumentParser, default: str | None, help: str) -> None:
+    """``--schemes LIST``."""
+    p.add_argument("--schemes", default=default, metavar="LIST", help=help)
+
+
+def add_method(p: argparse.ArgumentParser, default: str = "ao") -> None:
+    """``--method NAME`` (hidden alias ``--methods``)."""
+    p.add_argument("--method", default=default, metavar="NAME",
+                   help="solution method: ao, ao_ipopt, joint_nlp, ... (default: %(default)s; "
+                   "list them with `nlp-isac options`)")
+    p.add_argument("--methods", dest="method", help=argparse.SUPPRESS)
+
+
+def add_methods(p: argparse.ArgumentParser, default: str) -> None:
+    """``--methods LIST`` (hidden alias ``--method``)."""
+    p.add_argument("--methods", default=default, metavar="LIST",
+                   help="comma-separated methods (default: %(default)s)")
+    p.add_argument("--method", dest="methods", help=argparse.SUPPRESS)
+
+
+def add_workers(p: argparse.ArgumentParser, *, default: int | None, help: str) -> None:
+    """``--workers K`` (hidden alias ``--jobs``)."""
+    p.add_argument("--workers", type=int, default=default, metavar="K", help=help)
+    p.add_argument("--jobs", type=int, dest="workers", help=argparse.SUPPRESS)
+
+
+def add_verbosity(p: argparse.ArgumentParser) -> None:
+    """``-q/--quiet`` and ``-v/--verbose`` (hidden alias ``--no-progress``)."""
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="warnings and errors only, no progress")
+    p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="more detail (-vv: debug)")
+
+
+# --------------------------------------------------------------------------- parsing
+def load_scenario(path: Path | None) -> Scenario:
+    """The scenario of ``--scenario`` (the paper's when None)."""
+    return Scenario() if path is None else Scenario.from_toml(path)
+
+
+def parse_list(text: str, option: str) -> list[str]:
+    """Split a comma-separated option value (a `ScenarioError` naming it when empty)."""
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if not items:
+        raise ScenarioError(option, "is empty", "give a comma-separated list")
+    return items
+
+
+def parse_int_list(text: str, option: str = "--antennas") -> tuple[int, ...]:
+    """Parse ``"4,6,8"``, ``"4,6,...,18"`` or ``"4:18:2"`` (inclusive end) into integers.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``option`` when the text is not a list of integers.
+    """
+    text = text.strip()
+    try:
+        items = [x.strip() for x in text.split(",")]
+        if "..." in items:  # arithmetic progression "4,6,...,18"
+            i = items.index("...")
+            if i < 2 or i != len(items) - 2 or items.count("...") != 1:
+                raise ValueError
+            first, second, last = int(items[0]), int(items[1]), int(items[-1])
+            step = second - first
+            if step <= 0 or (last - first) % step:
+                raise ValueError
+            return tuple(range(first, last + 1, step))
+        if ":" in text:
+            parts = [int(x) for x in text.split(":")]
+            if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] <= 0):
+                raise ValueError
+            step = parts[2] if len(parts) == 3 else 1
+            return tuple(range(parts[0], parts[1] + 1, step))
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ScenarioError(option, f"cannot read {text!r}",
+                            "give integers like 4,6,8, 4,6,...,18 or 4:18:2") from None
+
+
+def check_out(path: Path, option: str = "--out") -> Path:
+    """Check, before any solve, that an output file can be created at ``path``.
+
+    Raises
+    ------
+    ResultsFileError
+        If ``path`` is a directory or its folder does not exist.
+    """
+    if path.is_dir():
+        raise ResultsFileError(f"{option} {path}: is a directory, give a file name")
+    if not path.parent.is_dir():
+        raise ResultsFileError(f"{option} {path}: folder {path.parent} does not exist "
+                               "(create it first)")
+    return path
+
+
+# --------------------------------------------------------------------------- logging
+def setup_logging(args: argparse.Namespace, stream: TextIO | None = None) -> None:
+    """Route the ``nlp_isac`` logger to stderr at the level of ``-q``/``-v``.
+
+    ``--quiet``: WARNING; default: INFO; ``-v``: INFO plus per-iteration lines; ``-vv``:
+    DEBUG. The handler is replaced on every call (one per process).
+    """
+    quiet = bool(getattr(args, "quiet", False))
+    verbose = int(getattr(args, "verbose", 0) or 0)
+    level = logging.WARNING if quiet else (logging.DEBUG if verbose >= 2 else logging.INFO)
+    for h in list(log.handlers):
+        if getattr(h, "_nlp_isac", False):
+            log.removeHandler(h)
+    handler = logging.StreamHandler(stream if stream is not None else sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler._nlp_isac = True  # type: ignore[attr-defined]
+    log.addHandler(handler)
+    log.setLevel(level)
+    log.propagate = False
+
+
+def progress_printer(args: argparse.Namespace) -> Callable[[dict[str, Any]], None] | None:
+    """The AO's per-iteration callback: a log line per outer iteration with ``-v``."""
+    if getattr(args, "quiet", False) or not getattr(args, "verbose", 0):
+        return None
+
+    def show(ev: dict[str, Any]) -> None:
+        if ev["event"] == "start":
+            msg = f"start from {ev.get('initial')}, {ev['objective']:.4f} bps/Hz"
+        elif ev["event"] == "outer":
+            msg = f"iteration {ev['iteration']:3d}: {ev['objective']:.4f} bps/Hz" \
+                  f"  ({ev['time_s']:.1f} s)"
+        else:
+            msg = str(ev.get("message", ev["event"]))
+        log.info("  [%s/%s] %s", ev["scheme"], ev["method"], msg)
+
+    return show
+
+
+class SweepProgress:
+    """Progress of a sweep (a `nlp_isac.sweep.run_sweep` ``progress`` callback).
+
+    On a terminal: a fixed-format `tqdm` bar (count, percentage, elapsed, remaining); the
+    description of each finished instance is printed above it with ``-v``. Elsewhere (a log
+    file, CI): one plain log line per finished instance.
+
+    Parameters
+    ----------
+    stream : text stream, optional
+        Default ``sys.stderr``.
+    bar : bool, optional
+        Force the bar on or off; default: on when ``stream`` is a terminal.
+    verbose : bool
+        Print each instance's line above the bar too.
+    """
+
+    BAR_FORMAT = "sweep {percentage:3.0f}%|{bar:30}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}]"
+
+    def __init__(self, stream: TextIO | None = None, bar: bool | None = None,
+                 verbose: bool = False) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        isatty = getattr(self.stream, "isatty", lambda: False)
+        self.bar = bool(isatty()) if bar is None else bar
+        self.verbose = verbose
+        self._tqdm: Any = None
+
+    def __call__(self, event: Any) -> None:
+        if event.kind == "start":
+            if self.bar:
+                from tqdm import tqdm
+
+                self._tqdm = tqdm(total=event.total, initial=event.done, file=self.stream,
+                                  bar_format=self.BAR_FORMAT, dynamic_ncols=False,
+                                  leave=True)
+            else:
+                log.info("sweep: %d/%d instances done, %d to run", event.done, event.total,
+                         event.total - event.done)
+            return
+        if self._tqdm is not None:
+            self._tqdm.update(1)
+            if self.verbose:
+                self._tqdm.write(event.text, file=self.stream)
+        else:
+            log.info("sweep: %d/%d done, %s", event.done, event.total, event.text)
+
+    def close(self) -> None:
+        if self._tqdm is not None:
+            self._tqdm.close()
+            self._tqdm = None
+
+    @contextlib.contextmanager
+    def active(self) -> Iterator[SweepProgress]:
+        """Use as ``with progress.active():``; log lines go above the bar meanwhile."""
+        try:
+            if self.bar:
+                from tqdm.contrib.logging import logging_redirect_tqdm
+
+                with logging_redirect_tqdm(loggers=[log]):
+                    yield self
+            else:
+                yield self
+        finally:
+            self.close()
