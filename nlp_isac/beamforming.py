@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nlp_isac import model
+from nlp_isac.errors import distinct
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
 
@@ -506,5 +507,6 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
                                        if sensing_security else "")
     if len(bad) == 0:
         return None
+    g, r = distinct(float(gain[bad[0] - 1]), float(need[bad[0] - 1]), 3)
     return (f"{what} cannot be met at slots {bad.tolist()[:8]} of this trajectory: "
-            f"best target gain {gain[bad[0] - 1]:.3g} W < required {need[bad[0] - 1]:.3g} W")
+            f"best target gain {g} W < required {r} W")

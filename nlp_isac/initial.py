@@ -25,13 +25,61 @@ from collections.abc import Callable
 import numpy as np
 
 from nlp_isac import model
-from nlp_isac.errors import ScenarioError
+from nlp_isac.errors import ScenarioError, distinct
 from nlp_isac.scenario import Scenario
 
 #: Grid points per V_max in the DP initializer.
 GRID_PER_STEP = 3
 #: Largest number of grid points along a side of the DP grid (long paths get a coarser grid).
 MAX_GRID_SIDE = 240
+
+
+#: Largest estimated peak memory (bytes) and time (seconds) of one solve that `check_size`
+#: lets through.
+MEMORY_LIMIT_B = 8e9
+TIME_LIMIT_S = 24 * 3600.0
+
+
+# --------------------------------------------------------------------------- size estimate
+def size_estimate(sc: Scenario) -> tuple[float, float, str]:
+    """Rough peak memory and time of one AO solve of one scheme, and the dominant field.
+
+    A fit to ``nlp-isac run --schemes proposed`` on the 2-core development machine
+    (2026-12-15; N = 24..192 at M = 4, M = 4..128 at N = 24; within 25 %):
+
+    * memory ``0.25 GB + 130 kB N^2`` (the compiled cvxpy problems grow as N^2)
+      ``+ 110 B K M^2`` (the DP proxy's per-position M x M matrices over the K grid points)
+      ``+ 2 B N K`` (the DP's back pointers);
+    * time ``6.5 ns K M^3`` (the proxy's eigenproblems) ``+ 15 x 0.45 s (N / 24)^1.6``
+      (typical outer iterations times the time of one).
+
+    Returns
+    -------
+    memory_b, time_s : float
+    field : {"slots", "antennas"}
+        The field whose term dominates the memory.
+    """
+    N, M = float(sc.slots), float(sc.antennas)
+    K = float(np.prod(_grid_counts(sc)))
+    cvx = 1.3e5 * N**2
+    proxy = 110.0 * K * M**2
+    memory = 2.5e8 + cvx + proxy + 2.0 * N * K
+    seconds = 6.5e-9 * K * M**3 + 15 * 0.45 * (N / 24.0) ** 1.6
+    return memory, seconds, "slots" if cvx + 2.0 * N * K >= proxy else "antennas"
+
+
+def check_size(sc: Scenario) -> None:
+    """Refuse a scenario whose estimated memory or time (`size_estimate`) is over the limits
+    `MEMORY_LIMIT_B`, `TIME_LIMIT_S`, with the estimate in the message."""
+    memory, seconds, field = size_estimate(sc)
+    if memory <= MEMORY_LIMIT_B and seconds <= TIME_LIMIT_S:
+        return
+    raise ScenarioError(
+        field, f"is {getattr(sc, field)} (with slots = {sc.slots}, antennas = {sc.antennas}): "
+        f"one solve would need about {memory / 1e9:.3g} GB of memory and "
+        f"{seconds / 3600:.3g} h, over the limits {MEMORY_LIMIT_B / 1e9:g} GB and "
+        f"{TIME_LIMIT_S / 3600:g} h",
+        "use fewer slots or antennas")
 
 
 # --------------------------------------------------------------------------- closed forms
@@ -175,8 +223,8 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
 
 
 # --------------------------------------------------------------------------- the DP path
-def _grid(sc: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
-    """Grid anchored at rho_I covering the reachable ellipse; returns (xs, ys, spacing)."""
+def _grid_layout(sc: Scenario) -> tuple[float, int, int, int, int]:
+    """Spacing h and the grid points left/right/below/above rho_I (see `_grid`)."""
     # V_max / GRID_PER_STEP, coarsened (down to V_max) for long paths so that the grid keeps
     # about MAX_GRID_SIDE points a side
     h = min(sc.v_step_m, max(sc.v_step_m / GRID_PER_STEP, sc.max_path_m / MAX_GRID_SIDE))
@@ -187,6 +235,19 @@ def _grid(sc: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
     nx_hi = int(np.ceil(((centre[0] + radius) - start[0]) / h))
     ny_lo = int(np.ceil((start[1] - (centre[1] - radius)) / h))
     ny_hi = int(np.ceil(((centre[1] + radius) - start[1]) / h))
+    return h, nx_lo, nx_hi, ny_lo, ny_hi
+
+
+def _grid_counts(sc: Scenario) -> tuple[int, int]:
+    """Points of the DP grid along x and y (without building it)."""
+    _, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
+    return nx_lo + nx_hi + 1, ny_lo + ny_hi + 1
+
+
+def _grid(sc: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
+    """Grid anchored at rho_I covering the reachable ellipse; returns (xs, ys, spacing)."""
+    h, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
+    start = np.asarray(sc.start_m)
     xs = start[0] + h * np.arange(-nx_lo, nx_hi + 1)
     ys = start[1] + h * np.arange(-ny_lo, ny_hi + 1)
     return xs, ys, h
@@ -308,10 +369,11 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: b
     bad = np.flatnonzero(~ok)
     if len(bad):
         n = int(bad[0])
+        g, f = distinct(float(gain[n]), float(need[n]))
         raise ScenarioError(
             threshold_names(sensing_security),
             f"at slot {n + 1} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain "
-            f"{gain[n]:.4g} W is below the floor gamma_t*d_t^2 = {need[n]:.4g} W"
+            f"{g} W is below the floor gamma_t*d_t^2 = {f} W"
             + (" under the eavesdropper cap" if sensing_security else ""),
             "lower gamma_t, raise gamma_e or p_max_w")
 

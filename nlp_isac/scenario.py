@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac.errors import ScenarioError
+from nlp_isac.errors import ScenarioError, echo
 
 Point = tuple[float, float]
 
@@ -26,6 +26,27 @@ _POINT_FIELDS = ("start_m", "end_m", "user_m", "target_m", "eavesdropper_m")
 _INT_FIELDS = ("slots", "antennas")
 _POSITIVE_FIELDS = ("altitude_m", "duration_s", "v_max_m_s", "p_max_w", "gamma_t", "gamma_e")
 _FLOAT_FIELDS = _POSITIVE_FIELDS + ("beta0_db", "noise_dbm")
+
+#: Inclusive range of every numeric field (units as in the names; for the points: each
+#: coordinate). Wide enough for any physical scenario, narrow enough that every derived
+#: quantity (beta_0, sigma^2, the scaled thresholds) stays a normal float. Sizes are further
+#: bounded by the memory/time estimate of `nlp_isac.initial.check_size`. README: "Input bounds".
+BOUNDS: dict[str, tuple[float, float]] = {
+    "coordinate_m": (-1e6, 1e6),
+    "altitude_m": (1e-3, 1e5),
+    "duration_s": (1e-3, 1e7),
+    "slots": (2, 1_000_000),
+    "v_max_m_s": (1e-3, 1e5),
+    "antennas": (1, 1_000_000),
+    "p_max_w": (1e-9, 1e6),
+    "beta0_db": (-200.0, 50.0),
+    "noise_dbm": (-200.0, 50.0),
+    "gamma_t": (1e-15, 1e6),
+    "gamma_e": (1e-15, 1e6),
+}
+_UNITS = {"coordinate_m": "m", "altitude_m": "m", "duration_s": "s", "v_max_m_s": "m/s",
+          "p_max_w": "W", "beta0_db": "dB", "noise_dbm": "dBm", "gamma_t": "W/m^2",
+          "gamma_e": "W/m^2", "slots": "", "antennas": ""}
 
 
 @dataclass(frozen=True)
@@ -85,12 +106,18 @@ class Scenario:
         for name in _FLOAT_FIELDS:
             object.__setattr__(self, name, _as_float(name, getattr(self, name)))
         if self.slots < 2:
-            raise ScenarioError("slots", f"is {self.slots}", "use at least 2 slots")
+            raise ScenarioError("slots", f"is {echo(self.slots)}", "use at least 2 slots")
         if self.antennas < 1:
-            raise ScenarioError("antennas", f"is {self.antennas}", "use at least 1 antenna")
+            raise ScenarioError("antennas", f"is {echo(self.antennas)}",
+                                "use at least 1 antenna")
         for name in _POSITIVE_FIELDS:
             if not getattr(self, name) > 0.0:
                 raise ScenarioError(name, f"is {getattr(self, name)!r}", "it must be positive")
+        for name in _INT_FIELDS + _FLOAT_FIELDS:
+            _check_range(name, getattr(self, name))
+        for name in _POINT_FIELDS:
+            for value in getattr(self, name):
+                _check_range("coordinate_m", value, name)
         straight = math.dist(self.start_m, self.end_m)
         reach = self.max_path_m
         if straight > reach * (1.0 + 1e-12):
@@ -169,7 +196,8 @@ class Scenario:
         known = cls.field_names()
         for key in data:
             if key not in known:
-                raise ScenarioError(key, f"unknown key in {source}", _suggest(key, known))
+                name = key if len(key) <= 40 else key[:35] + "[...]"
+                raise ScenarioError(name, f"unknown key in {source}", _suggest(key, known))
         return cls(**dict(data))
 
     @classmethod
@@ -177,19 +205,40 @@ class Scenario:
         """Load a scenario TOML file (keys as in `data/paper_default.toml`)."""
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            with path.open("rb") as fh:
+                raw = fh.read(MAX_FILE_BYTES + 1)
         except OSError as exc:
             raise ScenarioError("--scenario", f"cannot read {path}: {exc.strerror}") from exc
+        if len(raw) > MAX_FILE_BYTES:
+            raise ScenarioError("--scenario", f"{path} is larger than {MAX_FILE_BYTES} bytes",
+                                "a scenario file holds 15 short lines")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError("--scenario", f"{path} is not UTF-8 text (byte {exc.start}: "
+                                f"{raw[exc.start:exc.start + 1]!r})",
+                                "save it as UTF-8") from None
         return cls.from_toml_text(text, source=str(path))
 
     @classmethod
     def from_toml_text(cls, text: str, source: str = "scenario") -> Scenario:
         """Parse scenario TOML text."""
+        text = text.removeprefix("\ufeff")  # a UTF-8 byte-order mark is accepted
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(source, f"is not valid TOML: {exc}") from exc
+            raise ScenarioError(source, f"is not valid TOML: {exc}") from None
+        except ValueError as exc:  # e.g. an integer literal of thousands of digits
+            raise ScenarioError(source, f"is not a valid scenario: {echo(str(exc), 80)}"
+                                ) from None
+        except RecursionError:
+            raise ScenarioError(source, "is nested too deeply to be a scenario",
+                                "write each field as a number or a point [x, y]") from None
         return cls.from_dict(data, source=source)
+
+
+#: Largest scenario file read (bytes); the full scenario takes about 400.
+MAX_FILE_BYTES = 1 << 16
 
 
 def paper_scenario() -> Scenario:
@@ -284,10 +333,25 @@ def _suggest(key: str, known: tuple[str, ...]) -> str:
     return hint + "valid keys: " + ", ".join(known)
 
 
+def _check_range(key: str, value: float, name: str | None = None) -> None:
+    """Raise `ScenarioError` naming ``name`` (default ``key``) when ``value`` is outside
+    ``BOUNDS[key]``."""
+    lo, hi = BOUNDS[key]
+    if lo <= value <= hi:
+        return
+    unit = f" {_UNITS[key]}" if _UNITS[key] else ""
+    what = "each coordinate " if key == "coordinate_m" else ""
+    raise ScenarioError(name or key, f"is {echo(value)}, outside the supported range",
+                        f"{what}must lie in [{lo:g}, {hi:g}]{unit}")
+
+
 def _as_float(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ScenarioError(name, f"must be a number, got {type(value).__name__} {value!r}")
-    value = float(value)
+        raise ScenarioError(name, f"must be a number, got {type(value).__name__} {echo(value)}")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise ScenarioError(name, f"is {echo(value)}, outside the supported range") from None
     if not math.isfinite(value):
         raise ScenarioError(name, f"must be finite, got {value!r}")
     return value
@@ -295,13 +359,22 @@ def _as_float(name: str, value: Any) -> float:
 
 def _as_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ScenarioError(name, f"must be an integer, got {type(value).__name__} {value!r}",
-                            f"write {name} = {int(value)}" if isinstance(value, float)
-                            and value.is_integer() else "")
+        hint = ""
+        if isinstance(value, float) and value.is_integer():
+            hint = f"write {name} = {int(value)}"
+        raise ScenarioError(name, f"must be an integer, got {type(value).__name__} "
+                            f"{echo(value)}", hint)
     return int(value)
 
 
 def _as_point(name: str, value: Any) -> Point:
-    if isinstance(value, str) or not hasattr(value, "__len__") or len(value) != 2:
-        raise ScenarioError(name, f"must be a point [x, y] in metres, got {value!r}")
+    if isinstance(value, Mapping):
+        keys = sorted(str(k) for k in value)
+        hint = f"write {name} = [x, y]"
+        if set(keys) == {"x", "y"}:
+            hint = f"write {name} = [{echo(value['x'], 20)}, {echo(value['y'], 20)}]"
+        raise ScenarioError(name, f"must be a point [x, y] in metres, got a table with keys "
+                            f"{echo(keys)}", hint)
+    if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ScenarioError(name, f"must be a point [x, y] in metres, got {echo(value)}")
     return (_as_float(name, value[0]), _as_float(name, value[1]))

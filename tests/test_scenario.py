@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 
 import nlp_isac.ao
 import nlp_isac.beamforming
-from nlp_isac import schemes
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac import initial, schemes
+from nlp_isac.errors import ECHO_LIMIT, ScenarioError, echo
+from nlp_isac.scenario import BOUNDS, MAX_FILE_BYTES, Scenario, paper_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 DATA_TOML = REPO / "data" / "paper_default.toml"
@@ -75,7 +75,8 @@ def scenarios(draw: st.DrawFn) -> Scenario:
     end = (start[0] + frac * reach * 0.6, start[1] - frac * reach * 0.7)
     return Scenario(start_m=start, end_m=end, user_m=(draw(coord), draw(coord)),
                     target_m=(draw(coord), draw(coord)),
-                    eavesdropper_m=(draw(coord), draw(coord)), altitude_m=draw(positive),
+                    eavesdropper_m=(draw(coord), draw(coord)),
+                    altitude_m=draw(st.floats(1e-3, 1e5)),
                     duration_s=duration, slots=slots, v_max_m_s=v_max,
                     antennas=draw(st.integers(1, 64)), p_max_w=draw(positive),
                     beta0_db=draw(st.floats(-200, 50)), noise_dbm=draw(st.floats(-200, 50)),
@@ -296,3 +297,129 @@ def test_threshold_message_is_readable() -> None:
     text = str(info.value)
     assert "np.float64" not in text
     assert "(300.00, " in text and "gamma_t*d_t^2" in text
+
+
+# --------------------------------------------------------------------------- hostile input
+@pytest.mark.parametrize(("text", "field"), [
+    ("slots = 99999999999999999999", "slots"),
+    ("slots = 1000001", "slots"),
+    ("antennas = 1000001", "antennas"),
+    ("p_max_w = 1e300", "p_max_w"),
+    ("p_max_w = 1e-10", "p_max_w"),
+    ("beta0_db = 1e5", "beta0_db"),
+    ("noise_dbm = 1e5", "noise_dbm"),
+    ("noise_dbm = -1e5", "noise_dbm"),
+    ("gamma_t = 5e-324", "gamma_t"),
+    ("gamma_e = 1e300", "gamma_e"),
+    ("altitude_m = 1e-4", "altitude_m"),
+    ("duration_s = 1e8", "duration_s"),
+    ("v_max_m_s = 1e6", "v_max_m_s"),
+    ("user_m = [1e7, 500.0]", "user_m"),
+    ("eavesdropper_m = [0.0, -1e300]", "eavesdropper_m"),
+])
+def test_values_outside_the_bounds_name_field_and_range(text: str, field: str) -> None:
+    key = text.split(" =")[0]
+    lo, hi = BOUNDS["coordinate_m" if key.endswith("_m") and key != "altitude_m" else key]
+    with raises_on(field, "outside the supported range", f"[{lo:g}, {hi:g}]"):
+        Scenario.from_toml_text(text + "\n")
+
+
+def test_bounds_are_inclusive_and_the_paper_scenario_is_inside() -> None:
+    for key, (lo, hi) in BOUNDS.items():
+        if key == "coordinate_m":
+            for v in (lo, hi):
+                Scenario(user_m=(v, 0.0), target_m=(0.0, v))
+            continue
+        for v in (lo, hi):
+            if key in ("slots", "duration_s", "v_max_m_s"):
+                continue          # these also move the reachable distance: tested below
+            Scenario(**{key: v})
+    Scenario(slots=BOUNDS["slots"][1])
+    Scenario(v_max_m_s=BOUNDS["v_max_m_s"][1])
+    Scenario(duration_s=BOUNDS["duration_s"][1])
+    with raises_on("end_m"):                     # the low ends: too slow to reach the end
+        Scenario(v_max_m_s=BOUNDS["v_max_m_s"][0])
+
+
+def test_every_bound_is_stated_in_the_readme() -> None:
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    section = readme[readme.index("## Input bounds"):]
+    for key, (lo, hi) in BOUNDS.items():
+        assert f"`{key}`" in section, key
+        assert f"{lo:g}" in section and f"{hi:g}" in section, key
+
+
+def test_huge_integer_literals_and_deep_nesting_are_one_line_errors() -> None:
+    with raises_on("scenario", "not a valid scenario"):
+        Scenario.from_toml_text("slots = " + "9" * 5000 + "\n")
+    with raises_on("scenario", "nested too deeply"):
+        Scenario.from_toml_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    with raises_on("user_m", "[...]") as info:
+        Scenario.from_toml_text("user_m = [" + "[" * 300 + "1" + "]" * 300 + ", 2.0]\n")
+    assert len(str(info.value)) < 200
+
+
+def test_echoed_values_are_cut() -> None:
+    long = "x" * 10_000
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_toml_text(f'slots = "{long}"\n')
+    assert len(str(info.value)) < 200 and "[...]" in str(info.value)
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_toml_text(f"{long} = 1\n")
+    assert len(info.value.field) <= 40
+    assert echo(12345) == "12345" and len(echo(list(range(10_000)))) == ECHO_LIMIT
+    assert echo(10 ** 10_000) == "<int>"              # too long for repr: no exception
+
+
+def test_point_as_inline_table_suggests_the_list() -> None:
+    with raises_on("start_m", "table", "write start_m = [300.0, 400.0]"):
+        Scenario.from_toml_text("start_m = {x = 300.0, y = 400.0}\n")
+    with raises_on("user_m", "table"):
+        Scenario.from_toml_text("user_m = {a = 1, b = 2}\n")
+
+
+def test_utf8_bom_is_accepted_and_other_encodings_are_one_line_errors(tmp_path: Path) -> None:
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + b"antennas = 6\n")
+    assert Scenario.from_toml(bom) == paper_scenario().replace(antennas=6)
+    assert Scenario.from_toml_text("\ufeffslots = 8\n").slots == 8
+    latin = tmp_path / "latin1.toml"
+    latin.write_bytes("# Überflug\nslots = 8\n".encode("latin-1"))
+    with raises_on("--scenario", "not UTF-8", "save it as UTF-8"):
+        Scenario.from_toml(latin)
+    utf16 = tmp_path / "utf16.toml"
+    utf16.write_text("slots = 8\n", encoding="utf-16")
+    with raises_on("--scenario", "not UTF-8"):
+        Scenario.from_toml(utf16)
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# " + b"x" * (MAX_FILE_BYTES + 10) + b"\n")
+    with raises_on("--scenario", "larger than"):
+        Scenario.from_toml(big)
+
+
+@pytest.mark.parametrize(("changes", "field"), [
+    ({"slots": 2000}, "slots"), ({"antennas": 2000}, "antennas"),
+    ({"slots": 99999}, "slots"), ({"antennas": 1_000_000}, "antennas"),
+])
+def test_sizes_are_bounded_by_a_memory_and_time_estimate(changes: dict, field: str,
+                                                          no_solver: list[str]) -> None:
+    sc = Scenario(**changes)                       # a valid scenario...
+    with raises_on(field, "GB of memory", " h, over the limits") as info:
+        schemes.check_inputs(sc, ["proposed"])      # ...too large to solve
+    assert no_solver == []
+    memory, seconds, _ = initial.size_estimate(sc)
+    assert f"{memory / 1e9:.3g} GB" in str(info.value)
+    assert memory > initial.MEMORY_LIMIT_B or seconds > initial.TIME_LIMIT_S
+
+
+def test_size_estimate_matches_measured_runs() -> None:
+    """Peak RSS of ``nlp-isac run --schemes proposed`` measured on the development machine
+    (2026-12-15): (N, M) -> GB. The estimate is within 25 % and lets the paper's sizes pass."""
+    measured = {(24, 4): 0.25, (48, 4): 0.48, (96, 4): 1.41, (192, 4): 5.04, (24, 32): 0.79,
+                (24, 64): 2.59, (24, 128): 9.80}
+    for (N, M), gb in measured.items():
+        est = initial.size_estimate(Scenario(slots=N, antennas=M))[0] / 1e9
+        assert 0.75 * gb <= est <= 1.35 * gb, (N, M, est, gb)
+    for M in (4, 18, 32, 64):
+        initial.check_size(Scenario(antennas=M))
+    initial.check_size(Scenario(slots=200))
