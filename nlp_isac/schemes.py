@@ -19,7 +19,7 @@ from __future__ import annotations
 import importlib
 import time
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +27,7 @@ import numpy as np
 
 from nlp_isac import initial, model
 from nlp_isac.ao import Progress, alternating_optimization
-from nlp_isac.errors import ScenarioError
+from nlp_isac.errors import ScenarioError, echo
 from nlp_isac.result import Result, Status, finalize
 from nlp_isac.scenario import Scenario
 
@@ -112,6 +112,40 @@ def scheme_spec(name: str) -> SchemeSpec:
     return SCHEMES[name]
 
 
+#: Raw solver option names that make a backend write (or read) a file: IPOPT's
+#: ``output_file``/``option_file_name``, SCS's ``write_data_filename``/``log_csv_filename``,
+#: CasADi's ``dump*``; any name ending in ``file``, ``filename``, ``file_name`` or ``_dir``.
+FILE_OPTIONS = frozenset({"output_file", "option_file_name", "write_data_filename",
+                          "log_csv_filename", "dump", "dump_in", "dump_out", "dump_dir"})
+
+
+def check_options(options: Mapping[str, Any] | None, where: str = "--options") -> None:
+    """Refuse solver options that would make a solver write or read files.
+
+    A raw option such as ``{"ipopt": {"output_file": "/any/file"}}`` would truncate that
+    file; the toolkit writes only its own outputs (checked before any solve).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the option's path and the value.
+    """
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, Mapping):
+            for key, value in node.items():
+                name = str(key)
+                sub = f"{path}.{name}" if path else name
+                low = name.lower()
+                if low in FILE_OPTIONS or low.endswith(("file", "filename", "file_name",
+                                                        "_dir")):
+                    raise ScenarioError(where, f"{echo(sub)} = {echo(value)} would make a "
+                                        "solver write or read a file",
+                                        "leave it out: solver output files are not supported")
+                walk(value, sub)
+
+    walk(options, "")
+
+
 def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao") -> None:
     """Validate scheme and method names and the thresholds of every scheme, before solving.
 
@@ -120,6 +154,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao") -> No
     ScenarioError
         Naming the field (``--schemes``, ``--methods``, ``gamma_t``/``gamma_e``) and the fix.
     """
+    initial.check_size(sc)
     table = methods()
     if method not in table:
         raise ScenarioError("--methods", f"unknown method {method!r}",
@@ -181,6 +216,7 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
         gives a status and the last verified point, never an exception.
     """
     spec = scheme_spec(scheme)
+    check_options(options)  # always: a sweep worker solves with check=False
     if check:
         check_inputs(sc, [scheme], method)
     entry = methods()[method]
@@ -223,6 +259,7 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
     """
     names = list(dict.fromkeys(schemes))
     out: dict[str, Result] = {}
+    check_options(options)
     if infeasible == "raise":
         check_inputs(sc, names, method)
     else:

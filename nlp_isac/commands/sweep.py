@@ -77,6 +77,7 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
         if not isinstance(options, dict):
             raise ScenarioError("--options", "must be a JSON object",
                                 'e.g. \'{"ao": {"max_outer": 10}}\'')
+        schemes_mod.check_options(options)
     if args.schemes is None:
         entry = schemes_mod.methods().get(args.method)
         names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)
