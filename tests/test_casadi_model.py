@@ -243,28 +243,11 @@ def test_gradient_matches_finite_difference_and_paper(M: int) -> None:
 
 def _paper_gradient_difference(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
                                ) -> np.ndarray:
-    """varrho_u - varrho_e (N, 2) from nlp_isac.trajectory.paper_gradients, whatever its
-    container (attributes or mapping)."""
-    trajectory = pytest.importorskip(
-        "nlp_isac.trajectory",
-        reason="nlp_isac.trajectory (paper_gradients) is not written yet")
-    if not hasattr(trajectory, "paper_gradients"):
-        pytest.skip("nlp_isac.trajectory.paper_gradients does not exist yet")
-    out = trajectory.paper_gradients(sc, rho, b, A)
+    """varrho_u - varrho_e (N, 2) from nlp_isac.trajectory.paper_gradients (a missing or
+    renamed function or field fails this test: it never skips)."""
+    from nlp_isac.trajectory import paper_gradients
 
-    def get(name: str):
-        if isinstance(out, dict):
-            return out.get(name)
-        return getattr(out, name, None)
-
-    vu, ve = get("varrho_u"), get("varrho_e")
-    if vu is not None and ve is not None:
-        return np.asarray(vu) - np.asarray(ve)
-    for name in ("objective_grad", "varrho", "gradient", "secrecy_gradient"):
-        value = get(name)
-        if value is not None:
-            return np.asarray(value)
-    pytest.skip(f"cannot find varrho_u/varrho_e in paper_gradients output {type(out)!r}")
+    return np.asarray(paper_gradients(sc, rho, b, A).objective_grad)
 
 
 def test_gradient_matches_trajectory_paper_gradients() -> None:

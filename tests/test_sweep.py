@@ -222,7 +222,8 @@ def test_local_process_pool_two_workers(reference: storage.SweepData, tmp_path: 
 
 
 def test_dask_local_cluster_two_workers(reference: storage.SweepData, tmp_path: Path) -> None:
-    pytest.importorskip("distributed")
+    import distributed  # noqa: F401  (the test extra installs it: missing is a failure)
+
     with executors.dask_executor("local", workers=2) as ex:
         data = sweep.run_sweep(HALF, tmp_path / "dask.h5", executor=ex)
         pids = {ex.submit(os.getpid).result() for _ in range(6)}

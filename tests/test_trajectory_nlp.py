@@ -9,10 +9,9 @@ import pytest
 from designs import arc_trajectory, simple_beams
 
 from nlp_isac import model
+from nlp_isac import trajectory_nlp as tn
 from nlp_isac.result import Status, verify
 from nlp_isac.scenario import Scenario, paper_scenario
-
-tn = pytest.importorskip("nlp_isac.trajectory_nlp")
 
 
 # --------------------------------------------------------------------------- fixtures

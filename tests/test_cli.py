@@ -1,0 +1,115 @@
+"""End-to-end command line: exit codes 0 (verified), 1 (a result failed), 2 (bad input, one
+line, before any solve), through a real ``nlp-isac`` process and in-process."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from nlp_isac import beamforming, cli, storage
+from nlp_isac.result import Status
+from nlp_isac.scenario import Scenario
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = Scenario(slots=6)
+
+
+def nlp_isac(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """Run the command line in a fresh process (as ``nlp-isac`` would)."""
+    code = "import sys; from nlp_isac.cli import main; sys.exit(main())"
+    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300,
+                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin",
+                               "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"})
+
+
+@pytest.fixture
+def tiny_toml(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY.to_toml(), encoding="utf-8")
+    return path
+
+
+def one_error_line(stderr: str) -> str:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("nlp-isac: error: "), stderr
+    assert "Traceback" not in stderr
+    return lines[0]
+
+
+def test_run_exit_0_writes_a_verified_file(tmp_path: Path, tiny_toml: Path) -> None:
+    out = tmp_path / "r.h5"
+    p = nlp_isac("run", "--scenario", str(tiny_toml), "--schemes", "straight_flight",
+                 "--out", str(out), "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "straight_flight" in p.stdout and "yes" in p.stdout
+    sc, results = storage.read_results(out)
+    assert sc == TINY
+    assert results[("straight_flight", "ao")].verified
+    assert list(tmp_path.glob("*.tmp*")) == []
+
+
+@pytest.mark.parametrize(("args", "field"), [
+    (("run", "--schemes", "propsed"), "--schemes"),
+    (("run", "--method", "nope"), "--methods"),
+    (("run", "--scenario", "missing.toml"), "--scenario"),
+    (("sweep", "--antennas", "2", "--runs", "1", "--out", "s.h5", "--options",
+      json.dumps({"ipopt": {"output_file": "victim.txt"}})), "--options"),
+])
+def test_bad_input_exit_2_one_line(tmp_path: Path, args: tuple[str, ...], field: str,
+                                   monkeypatch, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "victim.txt").write_text("keep me", encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(list(args)) == 2
+    assert field in one_error_line(capsys.readouterr().err)
+    assert (tmp_path / "victim.txt").read_text(encoding="utf-8") == "keep me"
+    assert not (tmp_path / "results.h5").exists() and not (tmp_path / "s.h5").exists()
+
+
+def test_exit_2_from_a_real_process(tmp_path: Path) -> None:
+    (tmp_path / "s.toml").write_text("gamma_t = 5e-324\n", encoding="utf-8")
+    p = nlp_isac("run", "--scenario", "s.toml", cwd=tmp_path)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert "gamma_t" in one_error_line(p.stderr)
+    assert p.stdout == "" and not (tmp_path / "results.h5").exists()
+
+
+@pytest.mark.parametrize(("text", "field"), [
+    (b"p_max_w = 1e300\n", "p_max_w"),
+    (b"gamma_t = 5e-324\n", "gamma_t"),
+    (b"slots = 99999999999999999999\n", "slots"),
+    (b"slots = 2000\n", "slots"),
+    (b"antennas = 2000\n", "antennas"),
+    (b"start_m = {x = 300.0, y = 400.0}\n", "start_m"),
+    ("# \u00dcberflug\nslots = 8\n".encode("latin-1"), "--scenario"),
+    (b"a = " + b"[" * 5000 + b"]" * 5000 + b"\n", "scenario"),
+])
+def test_hostile_scenarios_exit_2_in_process(tmp_path: Path, text: bytes, field: str,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "s.toml"
+    path.write_bytes(text)
+    code = cli.main(["run", "--scenario", str(path), "--out", str(tmp_path / "r.h5"),
+                     "--quiet"])
+    assert code == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert field in line and len(line) < 400
+
+
+def test_a_failed_result_exits_1(tmp_path: Path, tiny_toml: Path, monkeypatch,
+                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """Both conic solvers fail on every subproblem: the result is reported, not verified."""
+    monkeypatch.setattr(beamforming.SdrProblem, "solve",
+                        lambda self, solver, opts: (Status.SOLVER_ERROR, None, None, 0.0))
+    out = tmp_path / "r.h5"
+    code = cli.main(["run", "--scenario", str(tiny_toml), "--schemes", "straight_flight",
+                     "--out", str(out), "--quiet"])
+    assert code == 1
+    text = capsys.readouterr().out
+    assert "NO" in text and "reason:" in text
+    _, results = storage.read_results(out)
+    assert not results[("straight_flight", "ao")].verified

@@ -1,0 +1,261 @@
+"""initial.py: closed forms, the secrecy and MRT beams, the MRT repair, the DP path and the
+input check that runs before any solve (exit 2 on the command line)."""
+
+from __future__ import annotations
+
+import itertools
+
+import cvxpy as cp
+import numpy as np
+import pytest
+import scipy.linalg
+
+from nlp_isac import initial, model
+from nlp_isac.errors import ScenarioError
+from nlp_isac.scenario import Scenario, paper_scenario
+
+
+def sdp_max_target_gain(sc: Scenario, lk: model.Links, n: int, sensing_security: bool) -> float:
+    """max Phi_t^H E Phi_t over E >= 0, tr E <= P (and Phi_e^H E Phi_e <= cap) by an SDP."""
+    M = sc.antennas
+    E = cp.Variable((M, M), hermitian=True)
+    pt, pe = lk.phi_t[n], lk.phi_e[n]
+    cons = [E >> 0, cp.real(cp.trace(E)) <= sc.p_max_w]
+    if sensing_security:
+        cap = float(model.eavesdropper_threshold_w(sc, lk.d_e)[n])
+        cons.append(cp.real(pe.conj() @ E @ pe) <= cap)
+    prob = cp.Problem(cp.Maximize(cp.real(pt.conj() @ E @ pt)), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return float(prob.value)
+
+
+# --------------------------------------------------------------------------- closed forms
+@pytest.mark.parametrize("sensing_security", [True, False])
+@pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
+def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
+    rng = np.random.default_rng(3)
+    sc = Scenario(antennas=5, gamma_e=3e-7)
+    pts = np.column_stack([rng.uniform(150, 450, 6), rng.uniform(350, 650, 6)])
+    lk = model.links(sc, pts)
+    closed = initial.max_target_gain_w(sc, lk, sensing_security=sensing_security)
+    sdp = [sdp_max_target_gain(sc, lk, n, sensing_security) for n in range(len(pts))]
+    np.testing.assert_allclose(closed, sdp, rtol=1e-6)
+    if sensing_security:   # the cap binds somewhere: the gain is below M P there
+        assert np.any(closed < sc.antennas * sc.p_max_w * (1 - 1e-3))
+    else:
+        np.testing.assert_allclose(closed, sc.antennas * sc.p_max_w)
+
+
+def test_secrecy_beam_is_the_generalized_eigenvector() -> None:
+    rng = np.random.default_rng(0)
+    sc = Scenario(antennas=4, gamma_e=1e-3)   # cap far away: the beam keeps full power
+    pts = np.column_stack([rng.uniform(200, 400, 5), rng.uniform(400, 600, 5)])
+    lk = model.links(sc, pts)
+    b = initial.secrecy_beam(sc, lk, sensing_security=True)
+    np.testing.assert_allclose(np.linalg.norm(b, axis=1) ** 2, sc.p_max_w, rtol=1e-12)
+    eye = np.eye(sc.antennas)
+
+    def ratio(n: int, v: np.ndarray) -> float:
+        return float((1 + abs(lk.h_u[n].conj() @ v) ** 2) / (1 + abs(lk.h_e[n].conj() @ v) ** 2))
+
+    for n in range(len(pts)):
+        Qu = eye / sc.p_max_w + np.outer(lk.h_u[n], lk.h_u[n].conj())
+        Qe = eye / sc.p_max_w + np.outer(lk.h_e[n], lk.h_e[n].conj())
+        w, V = scipy.linalg.eigh(Qu, Qe)
+        v = V[:, -1] / np.linalg.norm(V[:, -1]) * np.sqrt(sc.p_max_w)
+        assert ratio(n, b[n]) == pytest.approx(ratio(n, v), rel=1e-9)
+        for _ in range(50):  # no random full-power beam does better
+            z = rng.normal(size=sc.antennas) + 1j * rng.normal(size=sc.antennas)
+            z *= np.sqrt(sc.p_max_w) / np.linalg.norm(z)
+            assert ratio(n, z) <= ratio(n, b[n]) * (1 + 1e-12)
+
+
+def test_secrecy_beam_and_mrt_beam_respect_the_cap() -> None:
+    sc = paper_scenario()
+    rho = model.straight_trajectory(sc)
+    lk = model.links(sc, rho)
+    cap = model.eavesdropper_threshold_w(sc, lk.d_e)
+    for b in (initial.secrecy_beam(sc, lk, sensing_security=True), initial.mrt_beam(sc, lk)):
+        assert np.all(model.beam_gain(lk.phi_e, b) <= cap)
+        assert np.all(np.sum(abs(b) ** 2, axis=1) <= sc.p_max_w * (1 + 1e-12))
+    b = initial.mrt_beam(sc, lk)
+    # the MRT direction is the user's channel (|cos| = 1)
+    cos = abs(np.einsum("ni,ni->n", b.conj(), lk.h_u)) / (
+        np.linalg.norm(b, axis=1) * np.linalg.norm(lk.h_u, axis=1))
+    np.testing.assert_allclose(cos, 1.0, rtol=1e-12)
+    # power is min(P, cap power): full power where the cap does not bind
+    gain_full = model.beam_gain(lk.phi_e, np.sqrt(sc.p_max_w) * lk.h_u
+                                / np.linalg.norm(lk.h_u, axis=1, keepdims=True))
+    free = gain_full <= cap
+    np.testing.assert_allclose(np.sum(abs(b[free]) ** 2, axis=1), sc.p_max_w, rtol=1e-12)
+    np.testing.assert_allclose(model.beam_gain(lk.phi_e, b)[~free], cap[~free] * (1 - 1e-7),
+                               rtol=1e-9)
+
+
+# --------------------------------------------------------------------------- the MRT repair
+def test_mrt_repair_restores_the_target_floor_at_the_end_point() -> None:
+    """At rho_F the MRT beam misses (13c); a sensing beam orthogonal to Phi_e restores it."""
+    sc = paper_scenario()
+    pts = np.array([sc.start_m, sc.end_m])
+    lk = model.links(sc, pts)
+    need = model.target_threshold_w(sc, lk.d_t)
+    plain = initial.mrt_beam(sc, lk)
+    assert model.beam_gain(lk.phi_t, plain)[1] < need[1]        # the case repaired
+    b, A, ok = initial.mrt_design(sc, lk)
+    assert ok.all()
+    assert model.beampattern(lk.phi_t, b, A)[1] >= need[1]
+    assert np.all(model.power_w(b, A) <= sc.p_max_w)
+    # no leakage of the repair towards the eavesdropper; A_s rank one Hermitian PSD
+    assert abs(lk.phi_e[1].conj() @ A[1] @ lk.phi_e[1]) < 1e-9 * np.trace(A[1]).real
+    np.testing.assert_allclose(A[1], A[1].conj().T, atol=1e-15)
+    eig = np.linalg.eigvalsh(A[1])
+    assert eig[-1] > 0 and np.all(eig[:-1] > -1e-12 * eig[-1])
+    assert np.all(eig[:-1] < 1e-9 * eig[-1])
+    # where the MRT beam meets the floor, A_s = 0
+    if model.beam_gain(lk.phi_t, plain)[0] >= need[0] * (1 + 1e-7):
+        assert np.all(A[0] == 0)
+    # the repaired design passes the verifier's families at those positions
+    assert np.all(model.beam_gain(lk.phi_e, b) + np.real(
+        np.einsum("ni,nij,nj->n", lk.phi_e.conj(), A, lk.phi_e))
+        <= model.eavesdropper_threshold_w(sc, lk.d_e))
+
+
+def test_mrt_repair_is_impossible_with_one_antenna() -> None:
+    """M = 1: no direction orthogonal to Phi_e; feasible exactly when P >= gamma_t d_t^2."""
+    pts = np.array([[250.0, 480.0]])                      # above the target: d_t = 200 m
+    for gamma_t, expect in ((2e-5, True), (3e-5, False)):  # floor 0.8 W / 1.2 W, P = 1 W
+        sc = Scenario(antennas=1, gamma_t=gamma_t, gamma_e=1.0)
+        lk = model.links(sc, pts)
+        b, A, ok = initial.mrt_design(sc, lk)
+        assert bool(ok[0]) is expect
+        assert np.all(A == 0)
+        assert np.sum(abs(b) ** 2) == pytest.approx(sc.p_max_w, rel=1e-12)
+
+
+# --------------------------------------------------------------------------- the DP path
+def brute_force_best(sc: Scenario, value: np.ndarray, xs: np.ndarray, ys: np.ndarray
+                     ) -> float:
+    """Best sum of the grid value over every flyable grid path with 2 inner slots (N = 4)."""
+    V = sc.v_step_m
+    tol = 1e-9 * V
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    val = value.ravel()
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    first = np.flatnonzero(np.linalg.norm(pts - start, axis=1) <= V + tol)
+    last = np.flatnonzero(np.linalg.norm(pts - end, axis=1) <= V + tol)
+    best = -np.inf
+    for i, j in itertools.product(first, last):
+        if np.linalg.norm(pts[i] - pts[j]) <= V + tol:
+            best = max(best, val[i] + val[j])
+    return best
+
+
+def test_dp_path_is_optimal_on_its_grid_and_flyable() -> None:
+    sc = Scenario(slots=4)                      # V = 75 m, 225 m of reach for 200 m
+    xs, ys, h = initial._grid(sc)
+    rng = np.random.default_rng(7)
+    table = rng.uniform(0.0, 1.0, (len(ys), len(xs)))
+
+    def value(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ix = np.rint((points[:, 0] - xs[0]) / h).astype(int)
+        iy = np.rint((points[:, 1] - ys[0]) / h).astype(int)
+        return table[iy, ix], np.ones(len(points), bool)
+
+    rho = initial.dp_trajectory(sc, value)
+    assert rho.shape == (4, 2)
+    np.testing.assert_array_equal(rho[0], sc.start_m)
+    np.testing.assert_array_equal(rho[-1], sc.end_m)
+    steps = np.linalg.norm(np.diff(rho, axis=0), axis=1)
+    assert np.all(steps <= sc.v_step_m * (1 + 1e-9))
+    got = float(np.sum(value(rho[1:-1])[0]))
+    assert got == pytest.approx(brute_force_best(sc, table, xs, ys), rel=1e-12)
+
+
+def test_dp_follows_a_hand_made_value() -> None:
+    """Value = x coordinate: the path bulges east as far as the speed limit allows."""
+    sc = Scenario(slots=8)
+
+    def east(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return points[:, 0], np.ones(len(points), bool)
+
+    rho = initial.dp_trajectory(sc, east)
+    straight = model.straight_trajectory(sc)
+    assert np.sum(rho[1:-1, 0]) > np.sum(straight[1:-1, 0]) + 50.0
+    assert np.all(np.linalg.norm(np.diff(rho, axis=0), axis=1) <= sc.v_step_m * (1 + 1e-9))
+
+
+def test_dp_reports_the_slot_without_feasible_positions() -> None:
+    sc = Scenario(slots=8)
+
+    def band(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # nothing feasible in a band every path must cross (y in [495, 505])
+        ok = np.abs(points[:, 1] - 500.0) > 5.0 + 40.0
+        return np.ones(len(points)), ok
+
+    with pytest.raises(ScenarioError) as info:
+        initial.dp_trajectory(sc, band, what="gamma_t/gamma_e")
+    assert info.value.field == "gamma_t/gamma_e"
+    assert "slot" in str(info.value) and "lower gamma_t" in str(info.value)
+
+
+def test_grid_is_anchored_at_the_start_and_covers_the_reach() -> None:
+    for sc in (paper_scenario(), Scenario(slots=4), Scenario(slots=200, duration_s=120.0)):
+        xs, ys, h = initial._grid(sc)
+        assert np.min(np.abs(xs - sc.start_m[0])) < 1e-9 * h
+        assert np.min(np.abs(ys - sc.start_m[1])) < 1e-9 * h
+        assert h <= sc.v_step_m * (1 + 1e-12)
+        centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m))
+        r = 0.5 * sc.max_path_m
+        assert xs[0] <= centre[0] - r and xs[-1] >= centre[0] + r
+        assert ys[0] <= centre[1] - r and ys[-1] >= centre[1] + r
+        assert len(xs) <= 2 * initial.MAX_GRID_SIDE + 8   # bounded for long paths
+
+
+# --------------------------------------------------------------------------- input checks
+def test_check_thresholds_accepts_the_paper_scenario_and_caches_the_path() -> None:
+    sc = paper_scenario()
+    for ss in (True, False):
+        initial.check_thresholds(sc, sensing_security=ss)
+        initial.check_thresholds(sc, sensing_security=ss, fixed_trajectory=True)
+    initial.check_thresholds(sc, sensing_security=True, beam="mrt")
+    cands = initial.initial_candidates(sc, sensing_security=True)
+    assert set(cands) == {"dp", "straight"}
+    cands["dp"][3] = 0.0                  # a caller's change does not reach the cache
+    again = initial.initial_candidates(sc, sensing_security=True)
+    assert not np.array_equal(again["dp"][3], [0.0, 0.0])
+    ok, gain, need = initial.slot_feasibility(sc, again["dp"], sensing_security=True)
+    assert ok.all() and np.all(gain >= need)
+
+
+def test_straight_candidate_left_out_when_the_straight_line_fails() -> None:
+    sc = Scenario(gamma_t=1.2e-6)           # straight flight infeasible (test_scenario.py)
+    cands = initial.initial_candidates(sc, sensing_security=True)
+    assert set(cands) == {"dp"}
+    with pytest.raises(ScenarioError):
+        initial.check_thresholds(sc, sensing_security=True, fixed_trajectory=True)
+
+
+def test_infeasible_end_point_is_named() -> None:
+    sc = Scenario(gamma_t=1e-3)             # 40 W floor > M P = 4 W everywhere
+    with pytest.raises(ScenarioError) as info:
+        initial.check_thresholds(sc, sensing_security=False)
+    assert info.value.field == "gamma_t"
+    assert "slot 1" in str(info.value) and "below the floor" in str(info.value)
+
+
+def test_below_the_floor_message_has_enough_digits_to_be_true() -> None:
+    """A gain just under the floor must not print as equal to it."""
+    sc = paper_scenario()
+    rho = model.straight_trajectory(sc)
+    lk = model.links(sc, rho[:1])
+    # choose gamma_t so that the floor (with the 1e-6 margin) is a hair above M P at slot 1
+    d2 = float(lk.d_t[0]) ** 2
+    bad = Scenario(gamma_t=sc.antennas * sc.p_max_w / d2 * (1 + 1e-7) / (1 + 1e-6) * (1 + 2e-6))
+    with pytest.raises(ScenarioError) as info:
+        initial.check_fixed_trajectory(bad, rho, sensing_security=False)
+    text = str(info.value)
+    import re
+    gain, floor = (float(x) for x in re.findall(r"gain ([0-9.e+-]+) W is below the floor "
+                                                r"gamma_t\*d_t\^2 = ([0-9.e+-]+) W", text)[0])
+    assert gain < floor, text
