@@ -1,0 +1,169 @@
+"""Apply one-line mutations to a temporary copy of the project and run the default test suite
+on each; report the mutations that survive (the suite still passes).
+
+Each mutation replaces a text that occurs exactly once in the package (``nlp_isac/``) by
+another; a mutation whose text is not found exactly once is reported as ``missing`` (the list
+needs updating), which also fails the check. For speed the tests named by a mutation run
+first (with ``-x``); only when they pass does the whole default suite run (also ``-x``), so a
+mutation is "killed" exactly when the default suite fails on it.
+
+Usage::
+
+    python scripts/mutation_check.py              # every mutation
+    python scripts/mutation_check.py --list
+    python scripts/mutation_check.py --only psd,hermitian
+
+Exit status 0 when every mutation is killed, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutation:
+    """Replace ``old`` (unique in the package) by ``new``; ``tests`` run first."""
+
+    name: str
+    old: str
+    new: str
+    tests: tuple[str, ...] = ()
+
+
+MUTATIONS: tuple[Mutation, ...] = (
+    # ---- the mutations of issue 11
+    Mutation("psd", "if lam_min < -rtol * scale:", "if False:",
+             ("tests/test_regressions.py",)),
+    Mutation("hermitian", "if herm > rtol * scale:", "if False:",
+             ("tests/test_regressions.py",)),
+    Mutation("conic-fallback", 'if st is Status.SOLVER_ERROR and opts["fallback"]:',
+             "if False:", ("tests/test_regressions.py",)),
+    Mutation("ao-time-limit",
+             "if limit is not None and time.perf_counter() - t0 > float(limit):",
+             "if False:", ("tests/test_regressions.py",)),
+    Mutation("sweep-warm-start", 'if name == "no_sensing_security" and prop is not None '
+             "and prop.verified:", "if False:", ("tests/test_regressions.py",)),
+    Mutation("trust-region-growth", "psi = min(2.0 * psi, psi_max)", "psi = psi",
+             ("tests/test_regressions.py",)),
+    # ---- input bounds and messages
+    Mutation("scenario-bounds", "_check_range(name, getattr(self, name))", "pass",
+             ("tests/test_scenario.py",)),
+    Mutation("coordinate-bounds", '_check_range("coordinate_m", value, name)', "pass",
+             ("tests/test_scenario.py",)),
+    Mutation("size-estimate", "if memory <= MEMORY_LIMIT_B and seconds <= TIME_LIMIT_S:",
+             "if True:", ("tests/test_scenario.py",)),
+    Mutation("utf8-bom", 'text = text.removeprefix("\\ufeff")', "text = text",
+             ("tests/test_scenario.py",)),
+    Mutation("echo-cut", "return text if len(text) <= limit else", "return text if True else",
+             ("tests/test_scenario.py",)),
+    Mutation("distinct-digits", "if sa != sb or a == b:", "if True:",
+             ("tests/test_initial.py",)),
+    Mutation("inline-table", "if isinstance(value, Mapping):", "if False:",
+             ("tests/test_scenario.py", "tests/test_cli.py")),
+    Mutation("solver-file-options", "walk(options, \"\")", "pass",
+             ("tests/test_cli.py", "tests/test_regressions.py")),
+)
+
+
+def copy_project(dst: Path) -> None:
+    """The working tree (tracked and untracked, not ignored files) into ``dst``."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=REPO,
+                           capture_output=True, check=True).stdout.decode().split("\0")
+    for rel in filter(None, files):
+        src = REPO / rel
+        if src.is_file():
+            target = dst / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, target)
+
+
+def locate(root: Path, text: str) -> list[Path]:
+    """Package files containing ``text``, once per occurrence."""
+    hits = []
+    for path in sorted((root / "nlp_isac").rglob("*.py")):
+        hits += [path] * path.read_text(encoding="utf-8").count(text)
+    return hits
+
+
+def pytest(root: Path, targets: list[str], timeout: float) -> tuple[bool, float]:
+    """Run ``pytest -q -x`` on ``targets`` in ``root``; (passed, seconds)."""
+    env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    t0 = time.perf_counter()
+    try:
+        p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
+                            *targets], cwd=root, env=env, capture_output=True, timeout=timeout)
+        ok = p.returncode == 0
+    except subprocess.TimeoutExpired:
+        ok = False  # a mutation that hangs the suite is killed (by the CI's timeout)
+    return ok, time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", default="", help="comma-separated mutation names")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--no-baseline", action="store_true",
+                    help="skip the run of the unmutated suite")
+    ap.add_argument("--timeout", type=float, default=1200.0, help="seconds per suite run")
+    args = ap.parse_args(argv)
+    chosen = [m for m in MUTATIONS
+              if not args.only or m.name in {s.strip() for s in args.only.split(",")}]
+    if args.list:
+        for m in MUTATIONS:
+            print(f"{m.name:<22} {m.old!r} -> {m.new!r}")
+        return 0
+    if not chosen:
+        print(f"no mutation named {args.only!r} (see --list)", file=sys.stderr)
+        return 2
+    with tempfile.TemporaryDirectory(prefix="mutation_check_") as tmp:
+        root = Path(tmp)
+        copy_project(root)
+        if not args.no_baseline:
+            ok, secs = pytest(root, [], args.timeout)
+            print(f"baseline (unmutated) suite: {'passes' if ok else 'FAILS'} ({secs:.0f} s)",
+                  flush=True)
+            if not ok:
+                return 1
+        rows = []
+        for m in chosen:
+            hits = locate(root, m.old)
+            if len(hits) != 1:
+                rows.append((m.name, f"missing ({len(hits)} matches)", 0.0))
+                print(f"{m.name:<22} missing ({len(hits)} matches)", flush=True)
+                continue
+            path = hits[0]
+            original = path.read_text(encoding="utf-8")
+            path.write_text(original.replace(m.old, m.new, 1), encoding="utf-8")
+            try:
+                killed, secs = False, 0.0
+                if m.tests:
+                    ok, secs = pytest(root, list(m.tests), args.timeout)
+                    killed = not ok
+                if not killed:
+                    ok, more = pytest(root, [], args.timeout)
+                    killed, secs = not ok, secs + more
+            finally:
+                path.write_text(original, encoding="utf-8")
+            verdict = "killed" if killed else "SURVIVED"
+            rows.append((m.name, verdict, secs))
+            print(f"{m.name:<22} {verdict:<10} {secs:6.0f} s  "
+                  f"({path.relative_to(root)}: {m.old!r})", flush=True)
+    bad = [r for r in rows if r[1] != "killed"]
+    print(f"\n{len(rows) - len(bad)}/{len(rows)} mutations killed"
+          + (": survivors/missing: " + ", ".join(r[0] for r in bad) if bad else ""))
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
