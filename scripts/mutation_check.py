@@ -52,8 +52,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("ao-time-limit",
              "if limit is not None and time.perf_counter() - t0 > float(limit):",
              "if False:", ("tests/test_regressions.py",)),
-    Mutation("sweep-warm-start", 'if name == "no_sensing_security" and prop is not None '
-             "and prop.verified:", "if False:", ("tests/test_regressions.py",)),
+    Mutation("sweep-warm-start", 'if name == "no_sensing_security" and "proposed" in out '
+             'and out["proposed"].verified:', "if False:", ("tests/test_regressions.py",)),
     Mutation("trust-region-growth", "psi = min(2.0 * psi, psi_max)", "psi = psi",
              ("tests/test_regressions.py",)),
     # ---- input bounds and messages

@@ -128,7 +128,7 @@ def test_sweep_warm_starts_no_sensing_security_from_proposed(monkeypatch, tmp_pa
     cfg = sweep.SweepConfig(antennas=(2,), runs=1, seed=3, base=Scenario(slots=6),
                             schemes=("no_sensing_security", "proposed"),
                             options={"ao": {"max_outer": 1}})
-    data = sweep.run_sweep(cfg, tmp_path / "w.h5", progress=False)
+    data = sweep.run_sweep(cfg, tmp_path / "w.h5")
     assert data.finished().all()
     assert ("proposed", None) in calls
     assert ("no_sensing_security", "proposed") in calls, calls
