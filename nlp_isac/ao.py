@@ -20,17 +20,13 @@ import numpy as np
 
 from nlp_isac import initial, model
 from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
+from nlp_isac.options import AOOptions
 from nlp_isac.result import Result, Status, verify
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor, optimize_trajectory_sca
 
-DEFAULT_OPTIONS: dict[str, Any] = {
-    "max_outer": 30,        # outer AO iterations
-    "tolerance": 5e-4,      # an outer iteration gaining less (relative) is "small"
-    "patience": 2,          # stop after this many small outer iterations in a row (a single
-                            # trust-region step can stall at a constraint and recover next)
-    "time_limit_s": None,   # wall-clock budget of the AO loop
-}
+#: Defaults of ``options["ao"]`` (from `nlp_isac.options.AOOptions`).
+DEFAULT_OPTIONS: dict[str, Any] = AOOptions().to_dict()
 
 Progress = Callable[[dict[str, Any]], None]
 TrajectoryStep = Callable[..., TrajectoryResult]

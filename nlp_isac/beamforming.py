@@ -25,6 +25,7 @@ import scipy.sparse as sp
 
 from nlp_isac import model
 from nlp_isac.errors import distinct
+from nlp_isac.options import BeamformingOptions
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
 
@@ -32,15 +33,8 @@ from nlp_isac.scenario import Scenario
 #: solution accurate to the solver's tolerance passes the verifier at 1e-6.
 FEAS_MARGIN = 1e-7
 
-DEFAULT_OPTIONS: dict[str, Any] = {
-    "solver": "clarabel",      # "clarabel" | "scs"
-    "max_iterations": 30,      # SCA iterations
-    "tolerance": 1e-5,         # relative change of the true objective
-    "solver_options": {},      # passed to the cvxpy backend
-    "subspace": True,          # exact reduction to span{Phi_u, Phi_t, Phi_e} (M > 3)
-    "margin": None,            # constraint tightening; None: per solver (SOLVER_DEFAULTS)
-    "fallback": True,          # retry a failed subproblem once with the other conic solver
-}
+#: Defaults of the step's options (from `nlp_isac.options.BeamformingOptions`).
+DEFAULT_OPTIONS: dict[str, Any] = BeamformingOptions().to_dict()
 
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).

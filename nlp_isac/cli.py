@@ -1,4 +1,4 @@
-"""Command line: ``nlp-isac run | compare | figures | sweep | reproduce | export``.
+"""Command line: ``nlp-isac run | compare | figures | sweep | reproduce | export | options``.
 
 Each subcommand lives in ``nlp_isac/commands/<name>.py`` and defines ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``. Exit codes: 0 when every requested
@@ -15,7 +15,7 @@ from nlp_isac.commands import common
 from nlp_isac.errors import ResultsFileError, ScenarioError
 
 #: Subcommand modules, in the order ``--help`` lists them.
-COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export")
+COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export", "options")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -65,6 +65,7 @@ import numpy as np
 
 from nlp_isac import casadi_model as cm
 from nlp_isac import model, subspace
+from nlp_isac.options import PARAMETERIZATIONS, JointOptions
 from nlp_isac.result import VERIFY_RTOL, Status, design_arrays, verify
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory_nlp import map_ipopt_status
@@ -81,26 +82,12 @@ __all__ = [
     "triangular_factor",
 ]
 
-#: Decision spaces of the joint NLP (see `joint_solver`).
-PARAMETERIZATIONS = ("subspace", "full")
+#: Decision spaces of the joint NLP (see `joint_solver`): `nlp_isac.options.PARAMETERIZATIONS`.
 
-#: Options of `solve_joint_nlp` (other keys are ignored).
+#: Options of `solve_joint_nlp` (`nlp_isac.options.JointOptions`, plus ``ipopt``: raw IPOPT
+#: options, the method's ``options["ipopt"]``); other keys are ignored.
 DEFAULT_OPTIONS: dict[str, Any] = {
-    "max_iter": 500,              # IPOPT iterations
-    "tol": 1e-8,                  # IPOPT overall tolerance
-    "max_cpu_time": None,         # IPOPT CPU-time budget, seconds (None: unlimited)
-    "margin": 1e-7,               # tightening of every scaled constraint inside the NLP
-    "warm": True,                 # warm-start IPOPT settings (small mu_init and pushes)
-    "warm_mu_init": 1e-4,         # IPOPT mu_init for a warm start
-    "multiplier_mu_init": 1e-6,   # IPOPT mu_init for a warm start with multipliers
-    "warm_push": 1e-6,            # bound_push / slack_bound_push (and frac's) for a warm start
-    "multipliers": True,          # use lam_g0 when given (IPOPT warm_start_init_point)
-    "sensing_floor": 1e-6,        # A_s += floor P_max I before factoring the start (see below)
-    "parameterization": "subspace",  # "subspace" (3 coordinates per slot) or "full" (M x M)
-    "basis_rtol": subspace.BASIS_RTOL,  # relative eigenvalue floor of the subspace basis
-    "basis_updates": 1,           # re-solves with a fresh basis where a slot's basis was reduced
-    "ipopt": {},                  # further raw IPOPT options
-}
+    **{k: v for k, v in JointOptions().to_dict().items() if k != "extra_starts"}, "ipopt": {}}
 
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
 _BASE_IPOPT: dict[str, Any] = {

@@ -27,11 +27,13 @@
 
 Options (the nested ``options`` of `nlp_isac.schemes.solve`)
 -------------------------------------------------------------
-``options["joint"]``: keys of `nlp_isac.joint_nlp.DEFAULT_OPTIONS` (``max_iter``, ``tol``,
-``margin``, ...) plus ``extra_starts``: a list of verified `Result` designs from which the NLP
-is also started (the best verified point over all runs is kept). ``options["ipopt"]``: raw
-IPOPT options for the joint NLP. ``options["ao"]``, ``["beamforming"]``, ``["trajectory"]``
-go to the AO and its steps as usual.
+Each method's sections are frozen dataclasses of `nlp_isac.options` (``nlp-isac options
+METHOD`` lists them). ``options["joint"]``: `nlp_isac.options.JointOptions` (``max_iter``,
+``tol``, ``margin``, ``parameterization``, ...) plus ``extra_starts``: a list of verified
+`Result` designs from which the NLP is also started (the best verified point over all runs is
+kept). ``options["ipopt"]``: raw IPOPT options, the one IPOPT namespace, reaching every IPOPT
+solve of the method (the joint NLP; the trajectory step of ``ao_ipopt``).
+``options["ao"]``, ``["beamforming"]``, ``["trajectory"]`` go to the AO and its steps.
 
 Times in ``Result.stats``
 -------------------------
@@ -54,10 +56,11 @@ from typing import Any
 import numpy as np
 
 from nlp_isac import joint_nlp, model
+from nlp_isac import options as opt
 from nlp_isac.ao import Progress, alternating_optimization
 from nlp_isac.result import Result, Status, verify
 from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import SchemeSpec, register_method, solve
+from nlp_isac.schemes import AO_OPTIONS, SchemeSpec, register_method, solve
 from nlp_isac.trajectory import TrajectoryResult
 from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt
 
@@ -92,6 +95,7 @@ ipopt_trajectory_step.solver_name = "exact-trajectory/casadi-ipopt-mumps"  # typ
 
 def _ao_ipopt(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
               warm_start: Result | None, progress: Progress | None) -> Result:
+    options = with_ipopt(options, "trajectory")
     return alternating_optimization(sc, sensing_security=spec.sensing_security,
                                     fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
                                     scheme=spec.name, method="ao_ipopt",
@@ -100,14 +104,19 @@ def _ao_ipopt(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 
 
 # --------------------------------------------------------------------------- helpers
-def joint_options(options: dict[str, Any]) -> dict[str, Any]:
-    """The options of `joint_nlp.solve_joint_nlp` from a method's nested options.
+def with_ipopt(options: dict[str, Any], section: str) -> dict[str, Any]:
+    """``options`` with the method's one IPOPT namespace, ``options["ipopt"]`` (raw IPOPT
+    options), handed to the IPOPT solve that reads ``options[section]``."""
+    inner = {**dict(options.get(section, {})), "ipopt": dict(options.get("ipopt", {}))}
+    return {**options, section: inner}
 
-    ``options["joint"]`` (without ``extra_starts``) with ``options["ipopt"]`` merged under
-    its ``"ipopt"`` entry (the latter wins).
-    """
-    out = {k: v for k, v in dict(options.get("joint", {})).items() if k != "extra_starts"}
-    out["ipopt"] = {**dict(options.get("ipopt", {})), **dict(out.get("ipopt", {}) or {})}
+
+def joint_options(options: dict[str, Any]) -> dict[str, Any]:
+    """The options of `joint_nlp.solve_joint_nlp` from a method's nested options:
+    ``options["joint"]`` (without ``extra_starts``) with ``options["ipopt"]`` as its
+    ``"ipopt"`` entry."""
+    out = with_ipopt(options, "joint")["joint"]
+    out.pop("extra_starts", None)
     return out
 
 
@@ -288,8 +297,8 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         ao_result = warm_start
         extra = {"ao_reused": True}
     else:
-        ao_result = solve(sc, spec.name, "ao", options=options, warm_start=warm_start,
-                          progress=progress, check=False)
+        ao_result = solve(sc, spec.name, "ao", options=opt.restrict(AO_OPTIONS, options),
+                          warm_start=warm_start, progress=progress, check=False)
         extra = {"ao_reused": False}
     extra.update({"ao_objective": ao_result.objective, "ao_status": str(ao_result.status),
                   "ao_iterations": ao_result.iterations,
@@ -312,13 +321,19 @@ def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                       extra_stats={"initial_trajectory": "straight"}, cold=True)
 
 
+_JOINT = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions}
+
 register_method("ao_ipopt", _ao_ipopt, ("proposed", "no_sensing_security", "straight_flight",
                                         "mrt"),
-                "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)")
+                "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)",
+                options={"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
+                         "trajectory": opt.TrajectoryIpoptOptions, "ipopt": opt.IpoptOptions})
 register_method("joint_nlp", _joint_nlp, JOINT_SCHEMES,
                 "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
-                "initial trajectory")
+                "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT})
 register_method("joint_nlp_from_ao", _joint_nlp_from_ao, JOINT_SCHEMES,
-                "joint NLP of (P1) by IPOPT, warm-started from the ao result")
+                "joint NLP of (P1) by IPOPT, warm-started from the ao result",
+                options={**AO_OPTIONS, **_JOINT})
 register_method("joint_nlp_cold", _joint_nlp_cold, JOINT_SCHEMES,
-                "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)")
+                "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)",
+                options=_JOINT)

@@ -16,16 +16,19 @@ result leaves `solve` verified by `nlp_isac.result.finalize`.
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import importlib
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from nlp_isac import initial, model
+from nlp_isac import options as opt
 from nlp_isac.ao import Progress, alternating_optimization
 from nlp_isac.errors import ScenarioError, echo
 from nlp_isac.result import Result, Status, finalize
@@ -64,9 +67,17 @@ Method = Callable[[Scenario, SchemeSpec, dict[str, Any], Result | None, Progress
 
 @dataclass(frozen=True)
 class MethodEntry:
+    """A registered method: its function, schemes, description and option sections.
+
+    ``options`` maps each section of the nested options the method reads (``"ao"``,
+    ``"beamforming"``, ...) to its frozen dataclass (`nlp_isac.options`); any other section
+    is rejected before a solve.
+    """
+
     fn: Method
     schemes: tuple[str, ...]
     description: str
+    options: Mapping[str, type] = field(default_factory=dict)
 
 
 _METHODS: dict[str, MethodEntry] = {}
@@ -75,10 +86,38 @@ _METHODS: dict[str, MethodEntry] = {}
 _PLUGINS = ("nlp_isac.nlp_methods",)
 
 
-def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = ""
-                    ) -> None:
-    """Register a method under ``name`` for the given schemes."""
-    _METHODS[name] = MethodEntry(fn, tuple(schemes), description)
+def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",
+                    options: Mapping[str, type] | None = None) -> None:
+    """Register a method under ``name`` for the given schemes.
+
+    Parameters
+    ----------
+    options : mapping of str -> dataclass type, optional
+        The option sections the method reads, each a frozen dataclass (the toolkit's in
+        `nlp_isac.options`, or the method's own); `solve` validates a caller's options
+        against them before solving. Default: no options.
+    """
+    for section, cls in dict(options or {}).items():
+        if not dataclasses.is_dataclass(cls) or not isinstance(cls, type):
+            raise TypeError(f"method {name!r}: options section {section!r} must be a "
+                            f"dataclass type, got {cls!r}")
+    _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}))
+
+
+def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``options`` checked against the sections of ``method`` (see `nlp_isac.options`).
+
+    Raises
+    ------
+    ScenarioError
+        Unknown method, section or key (with did-you-mean), or a bad value.
+    """
+    table = methods()
+    if method not in table:
+        raise ScenarioError("--method", f"unknown method {method!r}",
+                            _did_you_mean(method, tuple(table)))
+    check_options(options)
+    return opt.validate(table[method].options, options, method)
 
 
 def methods() -> dict[str, MethodEntry]:
@@ -100,15 +139,24 @@ def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Res
                                     warm_start=warm_start, progress=progress)
 
 
+#: Option sections of the AO with the trust-region SCA trajectory step.
+AO_OPTIONS: dict[str, type] = {"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
+                               "trajectory": opt.TrajectoryScaOptions}
+
 register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
-                "trajectory (cvxpy)")
+                "trajectory (cvxpy)", options=AO_OPTIONS)
+
+
+def _did_you_mean(name: str, known: tuple[str, ...]) -> str:
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+    return (f"did you mean {close[0]!r}? " if close else "") + "choose from " + ", ".join(known)
 
 
 def scheme_spec(name: str) -> SchemeSpec:
     """The `SchemeSpec` of ``name`` (a `ScenarioError` naming --schemes when unknown)."""
     if name not in SCHEMES:
         raise ScenarioError("--schemes", f"unknown scheme {name!r}",
-                            "choose from " + ", ".join(SCHEMES))
+                            _did_you_mean(name, tuple(SCHEMES)))
     return SCHEMES[name]
 
 
@@ -146,23 +194,27 @@ def check_options(options: Mapping[str, Any] | None, where: str = "--options") -
     walk(options, "")
 
 
-def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao") -> None:
-    """Validate scheme and method names and the thresholds of every scheme, before solving.
+def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
+                 options: Mapping[str, Any] | None = None) -> None:
+    """Validate scheme and method names, the options and the thresholds of every scheme,
+    before solving.
 
     Raises
     ------
     ScenarioError
-        Naming the field (``--schemes``, ``--methods``, ``gamma_t``/``gamma_e``) and the fix.
+        Naming the field (``--schemes``, ``--method``, ``options.<section>.<key>``,
+        ``gamma_t``/``gamma_e``) and the fix.
     """
     initial.check_size(sc)
     table = methods()
+    validate_options(method, options)
     if method not in table:
-        raise ScenarioError("--methods", f"unknown method {method!r}",
-                            "choose from " + ", ".join(table))
+        raise ScenarioError("--method", f"unknown method {method!r}",
+                            _did_you_mean(method, tuple(table)))
     for name in schemes:
         spec = scheme_spec(name)
         if name not in table[method].schemes:
-            raise ScenarioError("--methods", f"method {method!r} does not apply to {name!r}",
+            raise ScenarioError("--method", f"method {method!r} does not apply to {name!r}",
                                 "applies to " + ", ".join(table[method].schemes))
         try:
             initial.check_thresholds(sc, sensing_security=spec.sensing_security,
@@ -201,7 +253,9 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
         A registered method: ``"ao"``, ``"ao_ipopt"``, ``"joint_nlp"``, ...
     options : dict, optional
         Nested backend options, e.g. ``{"ao": {"max_outer": 10},
-        "beamforming": {"solver": "scs"}, "ipopt": {"max_iter": 500}}``.
+        "beamforming": {"solver": "scs"}, "ipopt": {"mu_strategy": "adaptive"}}``; checked
+        against the method's sections (`nlp_isac.options`, ``nlp-isac options METHOD``)
+        before anything runs.
     warm_start : Result, optional
         A verified design to start from.
     progress : callable, optional
@@ -216,13 +270,13 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
         gives a status and the last verified point, never an exception.
     """
     spec = scheme_spec(scheme)
-    check_options(options)  # always: a sweep worker solves with check=False
+    opts = validate_options(method, options)  # always: cheap, and before any solve
     if check:
         check_inputs(sc, [scheme], method)
     entry = methods()[method]
     t0 = time.perf_counter()
     try:
-        result = entry.fn(sc, spec, dict(options or {}), warm_start, progress)
+        result = entry.fn(sc, spec, opts, warm_start, progress)
     except (ScenarioError, KeyboardInterrupt):
         raise
     except Exception as exc:  # a backend crashed: report, keep the warm start if any
@@ -259,7 +313,7 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
     """
     names = list(dict.fromkeys(schemes))
     out: dict[str, Result] = {}
-    check_options(options)
+    validate_options(method, options)  # bad options are an input error in either mode
     if infeasible == "raise":
         check_inputs(sc, names, method)
     else:

@@ -765,6 +765,7 @@ class SweepConfig:
         if self.method not in table:
             raise ScenarioError("--method", f"unknown method {self.method!r}",
                                 "choose from " + ", ".join(table))
+        schemes_mod.validate_options(self.method, self.options)
         for name in self.schemes:
             if name not in table[self.method].schemes:
                 raise ScenarioError("--method", f"method {self.method!r} does not apply to "

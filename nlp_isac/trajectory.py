@@ -29,18 +29,12 @@ import numpy as np
 
 from nlp_isac import model
 from nlp_isac.beamforming import FEAS_MARGIN
+from nlp_isac.options import TrajectoryScaOptions
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
 
-DEFAULT_OPTIONS: dict[str, Any] = {
-    "solver": "clarabel",
-    "max_iterations": 60,        # (P5.l) solves
-    "initial_radius_m": None,    # default: V_max
-    "max_radius_m": None,        # default: 4 V_max
-    "min_radius_m": 1e-3,        # stop when psi falls below
-    "tolerance": 1e-6,           # stop after 3 accepted steps improving by less (relative)
-    "feasibility_tol": 1e-9,     # true-constraint test of a candidate (relative)
-}
+#: Defaults of the step's options (from `nlp_isac.options.TrajectoryScaOptions`).
+DEFAULT_OPTIONS: dict[str, Any] = TrajectoryScaOptions().to_dict()
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 

@@ -37,7 +37,8 @@ import casadi as ca
 import numpy as np
 
 from nlp_isac import casadi_model as cm
-from nlp_isac.result import VERIFY_RTOL, Status, design_arrays
+from nlp_isac.options import TrajectoryIpoptOptions
+from nlp_isac.result import Status, design_arrays
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor
 
@@ -52,16 +53,9 @@ __all__ = [
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 
-#: Options of `optimize_trajectory_ipopt` (other keys are ignored, so one options dict can be
-#: shared with the SCA step).
-DEFAULT_OPTIONS: dict[str, Any] = {
-    "max_iter": 300,              # IPOPT iterations
-    "tol": 1e-8,                  # IPOPT overall tolerance
-    "max_cpu_time": None,         # IPOPT CPU-time budget, seconds (None: unlimited)
-    "margin": 1e-7,               # tightening of every scaled constraint inside the NLP
-    "feasibility_tol": VERIFY_RTOL,  # true-constraint test of rho0 and of IPOPT's point
-    "ipopt": {},                  # further raw IPOPT options (e.g. {"mu_strategy": "adaptive"})
-}
+#: Options of `optimize_trajectory_ipopt` (`nlp_isac.options.TrajectoryIpoptOptions`, plus
+#: ``ipopt``: raw IPOPT options, the method's ``options["ipopt"]``); other keys are ignored.
+DEFAULT_OPTIONS: dict[str, Any] = {**TrajectoryIpoptOptions().to_dict(), "ipopt": {}}
 
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
 _BASE_IPOPT: dict[str, Any] = {

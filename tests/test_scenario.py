@@ -284,8 +284,10 @@ def test_unknown_scheme_or_method(no_solver: list[str]) -> None:
     sc = Scenario(slots=8)
     with raises_on("--schemes", "propsed"):
         schemes.check_inputs(sc, ["propsed"])
-    with raises_on("--methods", "nope"):
+    with raises_on("--method", "nope"):
         schemes.check_inputs(sc, ["proposed"], method="nope")
+    with raises_on("--method", "'aoo'", "did you mean 'ao'"):  # run's flag, not --methods
+        schemes.check_inputs(sc, ["proposed"], method="aoo")
     with raises_on("--schemes"):
         schemes.solve(sc, "nope")
     assert no_solver == []

@@ -8,6 +8,7 @@ One flag name per concept on every subcommand:
 ``--method NAME``           one method (``run``, ``sweep``, ``reproduce``)
 ``--methods LIST``          several methods (``compare``)
 ``--workers K``             worker processes
+``--options JSON``          nested solver options (``nlp-isac options METHOD``)
 ``-q/--quiet``              warnings and errors only, no progress
 ``-v/--verbose``            more detail (once: per-iteration lines; twice: debug)
 
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import sys
 from collections.abc import Callable, Iterator
@@ -36,6 +38,7 @@ from nlp_isac.scenario import Scenario
 __all__ = [
     "SweepProgress",
     "add_method",
+    "add_options",
     "add_methods",
     "add_out",
     "add_scenario",
@@ -46,6 +49,8 @@ __all__ = [
     "load_scenario",
     "parse_int_list",
     "parse_list",
+    "method_options",
+    "parse_options",
     "progress_printer",
     "require_out",
     "setup_logging",
@@ -107,6 +112,13 @@ def add_workers(p: argparse.ArgumentParser, *, default: int | None, help: str) -
     p.add_argument("--jobs", type=int, dest="workers", help=argparse.SUPPRESS)
 
 
+def add_options(p: argparse.ArgumentParser) -> None:
+    """``--options JSON``: nested solver options, checked against the method(s)."""
+    p.add_argument("--options", metavar="JSON", default=None,
+                   help='solver options as JSON, e.g. \'{"ao": {"max_outer": 10}}\' (list '
+                   "them with `nlp-isac options METHOD`)")
+
+
 def add_verbosity(p: argparse.ArgumentParser) -> None:
     """``-q/--quiet`` and ``-v/--verbose`` (hidden alias ``--no-progress``)."""
     p.add_argument("-q", "--quiet", action="store_true",
@@ -160,6 +172,36 @@ def parse_int_list(text: str, option: str = "--antennas") -> tuple[int, ...]:
     except ValueError:
         raise ScenarioError(option, f"cannot read {text!r}",
                             "give integers like 4,6,8, 4,6,...,18 or 4:18:2") from None
+
+
+def parse_options(text: str | None) -> dict[str, Any]:
+    """The ``--options`` JSON object (``{}`` when not given); its content is checked later
+    against the method (`nlp_isac.schemes.validate_options`).
+
+    Raises
+    ------
+    ScenarioError
+        If the text is not a JSON object.
+    """
+    if not text:
+        return {}
+    try:
+        options = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError("--options", f"is not valid JSON ({exc})") from None
+    if not isinstance(options, dict):
+        raise ScenarioError("--options", "must be a JSON object",
+                            'e.g. \'{"ao": {"max_outer": 10}}\'')
+    return options
+
+
+def method_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``--options`` with ``--sdp-solver`` (when given) as ``beamforming.solver``."""
+    options = parse_options(getattr(args, "options", None))
+    solver = getattr(args, "sdp_solver", None)
+    if solver is not None:
+        options["beamforming"] = {**dict(options.get("beamforming", {})), "solver": solver}
+    return options
 
 
 def check_out(path: Path, option: str = "--out") -> Path:

@@ -31,6 +31,7 @@ from nlp_isac.commands import common
 from nlp_isac.commands.run import format_table
 from nlp_isac.errors import ScenarioError
 from nlp_isac.executors import local_process_pool
+from nlp_isac.options import restrict
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario
 
@@ -49,22 +50,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_methods(p, ",".join(DEFAULT_METHODS))
     common.add_schemes(p, ",".join(SCHEMES), "comma-separated schemes; each method runs "
                        "those it applies to (default: %(default)s)")
-    p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default="clarabel",
+    p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")
+    common.add_options(p)
     common.add_workers(p, default=1, help="worker processes, one method per task (default 1: "
                        "run in this process)")
     common.add_verbosity(p)
 
 
 # --------------------------------------------------------------------------- planning
-def plan(sc: Scenario, methods: list[str], schemes: list[str]) -> dict[str, list[str]]:
+def plan(sc: Scenario, methods: list[str], schemes: list[str],
+         options: dict[str, Any] | None = None) -> dict[str, list[str]]:
     """The schemes each method runs: requested ones it applies to (inputs checked first).
+
+    ``options`` is shared by the methods: each gets the sections it reads
+    (`nlp_isac.options.restrict`), and a section that no method reads is an error.
 
     Raises
     ------
     ScenarioError
-        Unknown method or scheme, a method applying to none of the requested schemes, or
-        thresholds that no design can meet.
+        Unknown method or scheme, a method applying to none of the requested schemes, bad
+        options, or thresholds that no design can meet.
     """
     from nlp_isac.schemes import check_inputs, scheme_spec
     from nlp_isac.schemes import methods as registered
@@ -82,8 +88,13 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str]) -> dict[str, list
             raise ScenarioError("--methods", f"method {m!r} applies to none of the schemes "
                                 f"{', '.join(schemes)}",
                                 "it applies to " + ", ".join(table[m].schemes))
-        check_inputs(sc, applicable, m)
+        check_inputs(sc, applicable, m, restrict(table[m].options, options))
         out[m] = applicable
+    read = {s for m in methods for s in table[m].options}
+    for section in options or {}:
+        if section not in read:
+            raise ScenarioError(f"options.{section}", "is read by none of the methods "
+                                + ", ".join(methods), "valid sections: " + ", ".join(sorted(read)))
     return out
 
 
@@ -96,8 +107,9 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
     Other methods go through `nlp_isac.schemes.solve_schemes` (no_sensing_security
     warm-started from proposed).
     """
-    from nlp_isac.schemes import solve, solve_schemes
+    from nlp_isac.schemes import methods, solve, solve_schemes
 
+    options = restrict(methods()[method].options, options)
     if method != "joint_nlp_from_ao" or not ao_results:
         return solve_schemes(sc, schemes, method, options=options, progress=progress)
     order = sorted(schemes, key=lambda s: (s != "proposed", schemes.index(s)))
@@ -171,10 +183,9 @@ def run(args: argparse.Namespace) -> int:
     schemes = list(dict.fromkeys(common.parse_list(args.schemes, "--schemes")))
     if args.workers < 1:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1")
-    planned = plan(sc, methods, schemes)  # bad input: exit 2 before any solve
+    options = common.method_options(args)
+    planned = plan(sc, methods, schemes, options)  # bad input: exit 2 before any solve
     common.check_out(args.out)
-    options = {"beamforming": {"solver": args.sdp_solver},
-               "trajectory": {"solver": "clarabel"}}
     t0 = time.perf_counter()
     results, walls = compare(sc, planned, options, workers=args.workers,
                              progress=common.progress_printer(args))

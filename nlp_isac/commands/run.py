@@ -19,8 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="output HDF5 file (default: results.h5)")
     common.add_schemes(p, ",".join(SCHEMES), "comma-separated schemes (default: %(default)s)")
     common.add_method(p)
-    p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default="clarabel",
+    p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")
+    common.add_options(p)
     common.add_verbosity(p)
 
 
@@ -50,10 +51,9 @@ def run(args: argparse.Namespace) -> int:
 
     sc = common.load_scenario(args.scenario)
     schemes = common.parse_list(args.schemes, "--schemes")
-    check_inputs(sc, schemes, args.method)  # bad input: exit 2 before any solve
+    options = common.method_options(args)
+    check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
     common.check_out(args.out)
-    options = {"beamforming": {"solver": args.sdp_solver},
-               "trajectory": {"solver": "clarabel"}}
     t0 = time.perf_counter()
     results = solve_schemes(sc, schemes, args.method, options=options,
                             progress=common.progress_printer(args))

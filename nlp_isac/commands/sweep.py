@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import contextlib
-import json
 import signal
 import sys
 from collections.abc import Iterator
@@ -53,8 +52,7 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     common.add_method(p)
     common.add_scenario(p, help="base scenario TOML (start/end, altitude, power, ...); node "
                         "positions and M are set per run (default: the paper's)")
-    p.add_argument("--options", metavar="JSON", default=None,
-                   help='solver options as JSON, e.g. \'{"ao": {"max_outer": 10}}\'')
+    common.add_options(p)
     common.add_workers(p, default=None, help="run on K local worker processes (one BLAS "
                        "thread each); with --scheduler local, the number of Dask workers "
                        "(default: in-process)")
@@ -68,16 +66,7 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
                      runs: int | None = None) -> storage.SweepConfig:
     """Build and validate the `SweepConfig` of the command line (ScenarioError on bad input)."""
     base = common.load_scenario(args.scenario)
-    options: dict[str, Any] = {}
-    if args.options:
-        try:
-            options = json.loads(args.options)
-        except json.JSONDecodeError as exc:
-            raise ScenarioError("--options", f"is not valid JSON ({exc})") from None
-        if not isinstance(options, dict):
-            raise ScenarioError("--options", "must be a JSON object",
-                                'e.g. \'{"ao": {"max_outer": 10}}\'')
-        schemes_mod.check_options(options)
+    options = common.parse_options(args.options)
     if args.schemes is None:
         entry = schemes_mod.methods().get(args.method)
         names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)

@@ -1,0 +1,42 @@
+"""``nlp-isac options [METHOD]``: every solver option of a method, its default and meaning.
+
+The options are the nested ``--options`` JSON of ``run``, ``compare``, ``sweep`` and
+``reproduce`` (and the ``options`` of `nlp_isac.schemes.solve`), one section per step; see
+`nlp_isac.options`.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from nlp_isac.options import describe
+
+HELP = "list the solver options of a method (default: every method) with defaults and meaning"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``nlp-isac options``."""
+    p.add_argument("method", nargs="?", default=None, metavar="METHOD",
+                   help="a method name (default: all methods)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``nlp-isac options``."""
+    from nlp_isac.schemes import methods, validate_options
+
+    table = methods()
+    if args.method is not None:
+        validate_options(args.method, None)  # unknown method: exit 2 with did-you-mean
+    names = [args.method] if args.method is not None else list(table)
+    for i, name in enumerate(names):
+        entry = table[name]
+        if i:
+            print()
+        print(f"{name}: {entry.description}")
+        print(f"  schemes: {', '.join(entry.schemes)}")
+        if not entry.options:
+            print("  (no options)")
+        for line in describe(entry.options):
+            print(line)
+    print('\nGive them as JSON, e.g. --options \'{"ao": {"max_outer": 10}}\'.')
+    return 0

@@ -1,0 +1,427 @@
+"""Typed, validated solver options: one frozen dataclass per step and method.
+
+The nested ``options`` of `nlp_isac.schemes.solve` is a mapping ``{section: {key: value}}``.
+Each method accepts a fixed set of sections (registered with the method,
+`nlp_isac.schemes.register_method`), and each section is a frozen dataclass here:
+
+=================  ==========================  =============================================
+section            dataclass                   read by
+=================  ==========================  =============================================
+``ao``             `AOOptions`                 the AO loop (`nlp_isac.ao`)
+``beamforming``    `BeamformingOptions`        the SDR+SCA step (`nlp_isac.beamforming`)
+``trajectory``     `TrajectoryScaOptions`      the trust-region SCA step (``ao``)
+``trajectory``     `TrajectoryIpoptOptions`    the IPOPT trajectory step (``ao_ipopt``)
+``joint``          `JointOptions`              the joint NLP (`nlp_isac.joint_nlp`)
+``ipopt``          `IpoptOptions`              raw IPOPT options: the one IPOPT namespace,
+                                               reaching every IPOPT solve of the method
+                                               (the joint NLP and the IPOPT trajectory step)
+=================  ==========================  =============================================
+
+`validate` checks a nested options mapping against a method's sections before anything is
+solved: an unknown section or key is rejected with the closest valid name (did-you-mean),
+a bad value with the field, the expected type or range, and the fix (`ScenarioError`, exit 2
+on the command line). The dataclass defaults are the single source of the defaults; the
+backends' ``DEFAULT_OPTIONS`` dicts are built from them.
+
+A new method registers its own dataclass as one of its sections, e.g.::
+
+    @dataclass(frozen=True)
+    class GlobalOptions:
+        max_nodes: int = 1000
+
+    register_method("global", fn, schemes, "...",
+                    options={"global": GlobalOptions, "beamforming": BeamformingOptions})
+
+A plain frozen dataclass works: unknown keys are checked against its fields, values against
+the type of the default (int, float, bool, str; None allowed when the default is None) and
+its own ``__post_init__``. Fields declared with `option` also carry a help text, choices and
+a range, which `describe` prints (``nlp-isac options``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import json
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from nlp_isac.errors import ScenarioError
+from nlp_isac.result import VERIFY_RTOL
+from nlp_isac.subspace import BASIS_RTOL
+
+__all__ = [
+    "PARAMETERIZATIONS",
+    "AOOptions",
+    "as_dict",
+    "BeamformingOptions",
+    "IpoptOptions",
+    "JointOptions",
+    "TrajectoryIpoptOptions",
+    "TrajectoryScaOptions",
+    "describe",
+    "option",
+    "parse_section",
+    "restrict",
+    "validate",
+]
+
+#: Decision spaces of the joint NLP (`JointOptions.parameterization`).
+PARAMETERIZATIONS = ("subspace", "full")
+
+
+def option(default: Any, help: str, *, kind: type | tuple[type, ...] | None = None,
+           choices: Sequence[str] | None = None, low: float | None = None,
+           low_open: bool = False, optional: bool = False, internal: bool = False) -> Any:
+    """A dataclass field with the metadata `validate` and `describe` use.
+
+    Parameters
+    ----------
+    default
+        Default value (a mapping default is copied per instance).
+    help : str
+        One line: what it does, with units.
+    kind : type or tuple of types, optional
+        Expected type: ``int``, ``float``, ``bool``, ``str`` or ``dict`` (default: the type
+        of ``default``). An int is accepted for a float.
+    choices : sequence of str, optional
+        Allowed values of a string option.
+    low : float, optional
+        Smallest allowed value (``low_open``: strictly greater).
+    optional : bool
+        None is allowed (default True when ``default`` is None).
+    internal : bool
+        Set by the toolkit itself (not JSON, not listed by `describe`).
+    """
+    if kind is None:
+        kind = dict if isinstance(default, Mapping) else type(default)
+    meta = {"help": help, "kind": kind, "choices": tuple(choices) if choices else None,
+            "low": low, "low_open": low_open, "optional": optional or default is None,
+            "internal": internal}
+    if isinstance(default, Mapping | list):
+        frozen = dict(default) if isinstance(default, Mapping) else list(default)
+        return dataclasses.field(default_factory=lambda: type(frozen)(frozen), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+class _Section:
+    """Mixin of the option dataclasses: ``to_dict`` and validation on construction."""
+
+    def __post_init__(self) -> None:
+        section = getattr(self, "SECTION", type(self).__name__)
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            object.__setattr__(self, f.name, _check_value(section, f, getattr(self, f.name)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options as a plain dict (what the backends read)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class AOOptions(_Section):
+    """The alternating optimization's outer loop (`nlp_isac.ao.alternating_optimization`)."""
+
+    SECTION = "ao"
+
+    max_outer: int = option(30, "outer AO iterations (beamforming + trajectory step each)",
+                            low=0)
+    tolerance: float = option(5e-4, "an outer iteration gaining less (relative) is small",
+                              low=0.0)
+    patience: int = option(2, "stop after this many small outer iterations in a row", low=1)
+    time_limit_s: float | None = option(None, "wall-clock budget of the AO loop, seconds",
+                                        kind=float, low=0.0, low_open=True)
+
+
+@dataclass(frozen=True)
+class BeamformingOptions(_Section):
+    """The SDR + SCA beamforming step (P3) (`nlp_isac.beamforming.optimize_beamforming`)."""
+
+    SECTION = "beamforming"
+
+    solver: str = option("clarabel", "conic solver of the SDPs", choices=("clarabel", "scs"))
+    max_iterations: int = option(30, "SCA iterations of the step", low=0)
+    tolerance: float = option(1e-5, "stop when the true objective changes less (relative)",
+                              low=0.0)
+    solver_options: dict = option({}, "extra keyword arguments of the cvxpy solve call")
+    subspace: bool = option(True, "exact reduction to span{Phi_u, Phi_t, Phi_e} (M > 3)")
+    margin: float | None = option(None, "relative constraint tightening inside the solver "
+                                  "(None: per solver, 1e-7 Clarabel, 3e-5 SCS)", kind=float,
+                                  low=0.0)
+    fallback: bool = option(True, "retry a failed subproblem once with the other solver")
+
+
+@dataclass(frozen=True)
+class TrajectoryScaOptions(_Section):
+    """The trust-region SCA trajectory step (P5.l) (`nlp_isac.trajectory`)."""
+
+    SECTION = "trajectory"
+
+    solver: str = option("clarabel", "conic solver of the (P5.l) subproblems",
+                         choices=("clarabel", "scs"))
+    max_iterations: int = option(60, "(P5.l) solves", low=0)
+    initial_radius_m: float | None = option(None, "initial trust radius, m (None: V_max)",
+                                            kind=float, low=0.0, low_open=True)
+    max_radius_m: float | None = option(None, "largest trust radius, m (None: 4 V_max)",
+                                        kind=float, low=0.0, low_open=True)
+    min_radius_m: float = option(1e-3, "stop when the trust radius falls below, m", low=0.0,
+                                 low_open=True)
+    tolerance: float = option(1e-6, "stop after 3 accepted steps improving by less "
+                              "(relative)", low=0.0)
+    feasibility_tol: float = option(1e-9, "true-constraint test of a candidate (relative)",
+                                    low=0.0)
+
+
+@dataclass(frozen=True)
+class TrajectoryIpoptOptions(_Section):
+    """The exact trajectory step (P4) by IPOPT (`nlp_isac.trajectory_nlp`)."""
+
+    SECTION = "trajectory"
+
+    max_iter: int = option(300, "IPOPT iterations", low=0)
+    tol: float = option(1e-8, "IPOPT overall tolerance", low=0.0, low_open=True)
+    max_cpu_time: float | None = option(None, "IPOPT CPU-time budget, seconds", kind=float,
+                                        low=0.0, low_open=True)
+    margin: float = option(1e-7, "tightening of every scaled constraint inside the NLP",
+                           low=0.0)
+    feasibility_tol: float = option(VERIFY_RTOL, "true-constraint test of the start and of "
+                                    "IPOPT's point (relative)", low=0.0)
+
+
+@dataclass(frozen=True)
+class JointOptions(_Section):
+    """The joint NLP (P1) by IPOPT (`nlp_isac.joint_nlp.solve_joint_nlp`)."""
+
+    SECTION = "joint"
+
+    max_iter: int = option(500, "IPOPT iterations", low=0)
+    tol: float = option(1e-8, "IPOPT overall tolerance", low=0.0, low_open=True)
+    max_cpu_time: float | None = option(None, "IPOPT CPU-time budget, seconds", kind=float,
+                                        low=0.0, low_open=True)
+    margin: float = option(1e-7, "tightening of every scaled constraint inside the NLP",
+                           low=0.0)
+    warm: bool = option(True, "warm-start IPOPT settings (small mu_init and pushes)")
+    warm_mu_init: float = option(1e-4, "IPOPT mu_init of a warm start", low=0.0,
+                                 low_open=True)
+    multiplier_mu_init: float = option(1e-6, "IPOPT mu_init of a warm start with multipliers",
+                                       low=0.0, low_open=True)
+    warm_push: float = option(1e-6, "bound_push / slack_bound_push of a warm start", low=0.0,
+                              low_open=True)
+    multipliers: bool = option(True, "use the multipliers of the start when given")
+    sensing_floor: float = option(1e-6, "A_s += floor P_max I before factoring the start",
+                                  low=0.0)
+    parameterization: str = option("subspace", "decision space: 3 coordinates per slot in "
+                                   "the steering subspace, or the full M x M",
+                                   choices=PARAMETERIZATIONS)
+    basis_rtol: float = option(BASIS_RTOL, "relative eigenvalue floor of the subspace basis",
+                               low=0.0, low_open=True)
+    basis_updates: int = option(1, "re-solves with a fresh basis where a slot's basis was "
+                                "reduced", low=0)
+    extra_starts: tuple = option((), "verified Results the NLP also starts from",
+                                 kind=(tuple, list), internal=True)
+
+
+@dataclass(frozen=True)
+class IpoptOptions:
+    """Raw IPOPT options (names as in the IPOPT documentation, e.g. ``mu_strategy``).
+
+    Passed to every IPOPT solve of the method (the joint NLP and the IPOPT trajectory step),
+    over the toolkit's settings. IPOPT itself checks the names when a solver is built.
+    """
+
+    SECTION = "ipopt"
+
+    values: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for key, value in self.values.items():
+            if not isinstance(key, str) or not key:
+                raise ScenarioError("options.ipopt", f"option name {key!r} is not a string")
+            if isinstance(value, bool) or not isinstance(value, str | numbers.Real):
+                raise ScenarioError(f"options.ipopt.{key}", f"must be a number or a string, "
+                                    f"got {type(value).__name__} {value!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.values)
+
+
+# --------------------------------------------------------------------------- validation
+def validate(sections: Mapping[str, type], options: Mapping[str, Any] | None,
+             method: str = "") -> dict[str, Any]:
+    """Check a nested options mapping against a method's sections, before any solve.
+
+    Parameters
+    ----------
+    sections : mapping of str -> dataclass type
+        The sections the method accepts (``MethodEntry.options``).
+    options : mapping or None
+        ``{section: {key: value}}``.
+    method : str
+        For the messages.
+
+    Returns
+    -------
+    dict
+        The options as given (same keys), with each section's values checked and converted
+        (e.g. an int where a float is expected stays a number; a list of extra starts a
+        tuple).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``options.<section>`` or ``options.<section>.<key>``, what is wrong and the
+        fix (the closest valid name for a typo, the valid names otherwise).
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ScenarioError("options", f"must be a mapping of sections, got "
+                            f"{type(options).__name__}", 'e.g. {"ao": {"max_outer": 10}}')
+    out: dict[str, Any] = {}
+    for name, values in options.items():
+        if name not in sections:
+            where = f" of method {method!r}" if method else ""
+            raise ScenarioError(f"options.{name}", f"unknown section{where}",
+                                _suggest(str(name), tuple(sections), "sections"))
+        parsed = parse_section(sections[name], values, name)
+        given = values.keys() if isinstance(values, Mapping) else ()
+        full = as_dict(parsed)
+        out[name] = (full if sections[name] is IpoptOptions
+                     else {k: full[k] for k in given})
+    return out
+
+
+def as_dict(section: Any) -> dict[str, Any]:
+    """A section's options as a plain dict (``to_dict`` of ours, the fields of any other
+    dataclass)."""
+    if hasattr(section, "to_dict"):
+        return section.to_dict()
+    return {f.name: getattr(section, f.name) for f in dataclasses.fields(section)}
+
+
+def restrict(sections: Mapping[str, type], options: Mapping[str, Any] | None
+             ) -> dict[str, Any]:
+    """The sections of ``options`` that a method accepts (for nested solves and for
+    commands that pass one options mapping to several methods)."""
+    return {k: v for k, v in dict(options or {}).items() if k in sections}
+
+
+def parse_section(cls: type, values: Any, section: str) -> Any:
+    """Build the dataclass ``cls`` of one section from a mapping (see `validate`)."""
+    if not isinstance(values, Mapping):
+        raise ScenarioError(f"options.{section}", f"must be a mapping of options, got "
+                            f"{type(values).__name__} {values!r}",
+                            f"e.g. {{\"{section}\": {{...}}}}")
+    if cls is IpoptOptions:
+        return IpoptOptions(dict(values))
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    public = tuple(n for n, f in fields.items() if not f.metadata.get("internal"))
+    for key in values:
+        if key not in fields:
+            raise ScenarioError(f"options.{section}.{key}", "unknown option",
+                                _suggest(str(key), public, "options"))
+    checked = {k: _check_value(section, fields[k], v) for k, v in values.items()}
+    try:
+        return cls(**checked)
+    except ScenarioError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(f"options.{section}", str(exc)) from exc
+
+
+def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
+    """One field's value, checked against its metadata (or its default's type)."""
+    where = f"options.{section}.{f.name}"
+    meta = f.metadata
+    if "kind" in meta:
+        kind, optional = meta["kind"], meta["optional"]
+    else:  # a plain dataclass field: the type of its default
+        default = (f.default if f.default is not dataclasses.MISSING
+                   else f.default_factory() if f.default_factory is not dataclasses.MISSING
+                   else None)
+        kind, optional = (object if default is None else type(default)), default is None
+        if isinstance(default, Mapping):
+            kind = dict
+    if value is None:
+        if optional:
+            return None
+        raise ScenarioError(where, "must not be null", f"give a {_kind_name(kind)}")
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    if float in kinds and int not in kinds:
+        ok = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        value = float(value) if ok else value
+        if ok and not math.isfinite(value):
+            raise ScenarioError(where, f"must be finite, got {value!r}")
+    elif int in kinds:
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        if not ok and isinstance(value, float) and value.is_integer():
+            raise ScenarioError(where, f"must be an integer, got {value!r}",
+                                f"write {int(value)}")
+        value = int(value) if ok else value
+    elif bool in kinds:
+        ok = isinstance(value, bool)
+    elif dict in kinds:
+        ok = isinstance(value, Mapping)
+        value = dict(value) if ok else value
+    elif kinds == (object,):
+        ok = True
+    else:
+        ok = isinstance(value, kinds)
+        if ok and tuple in kinds:
+            value = tuple(value)
+    if not ok:
+        raise ScenarioError(where, f"must be {_kind_name(kind)}, got {type(value).__name__} "
+                            f"{value!r}")
+    choices = meta.get("choices")
+    if choices and value not in choices:
+        hint = difflib.get_close_matches(str(value), choices, n=1, cutoff=0.5)
+        raise ScenarioError(where, f"unknown value {value!r}",
+                            (f"did you mean {hint[0]!r}? " if hint else "")
+                            + "choose from " + ", ".join(choices))
+    low = meta.get("low")
+    if low is not None and isinstance(value, numbers.Real):
+        if value < low or (meta.get("low_open") and value == low):
+            rel = ">" if meta.get("low_open") else ">="
+            raise ScenarioError(where, f"is {value!r}", f"use a value {rel} {low:g}")
+    return value
+
+
+def _kind_name(kind: Any) -> str:
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    names = {int: "an integer", float: "a number", bool: "true or false", str: "a string",
+             dict: "a mapping", tuple: "a list", list: "a list"}
+    return " or ".join(dict.fromkeys(names.get(k, getattr(k, "__name__", str(k)))
+                                     for k in kinds))
+
+
+def _suggest(key: str, known: tuple[str, ...], what: str) -> str:
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+    hint = f"did you mean '{close[0]}'? " if close else ""
+    return hint + f"valid {what}: " + ", ".join(known)
+
+
+# --------------------------------------------------------------------------- listing
+def describe(sections: Mapping[str, type]) -> list[str]:
+    """Lines listing every option of ``sections``: name, default, meaning."""
+    lines: list[str] = []
+    for name, cls in sections.items():
+        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        lines.append(f"  [{name}] {doc}")
+        if cls is IpoptOptions:
+            lines.append(f"    {'<name>':<20} {'':<11} any IPOPT option, e.g. "
+                         "{\"mu_strategy\": \"adaptive\"}")
+            continue
+        for f in dataclasses.fields(cls):
+            if f.metadata.get("internal"):
+                continue
+            default = (f.default if f.default is not dataclasses.MISSING
+                       else f.default_factory())  # type: ignore[misc]
+            shown = json.dumps(default)
+            extra = ""
+            if f.metadata.get("choices"):
+                extra = " (" + " | ".join(f.metadata["choices"]) + ")"
+            lines.append(f"    {f.name:<20} {shown:<11} {f.metadata.get('help', '')}{extra}")
+    return lines
