@@ -56,7 +56,7 @@ def test_run_exit_0_writes_a_verified_file(tmp_path: Path, tiny_toml: Path) -> N
 
 @pytest.mark.parametrize(("args", "field"), [
     (("run", "--schemes", "propsed"), "--schemes"),
-    (("run", "--method", "nope"), "--methods"),
+    (("run", "--method", "nope"), "--method:"),  # the flag it was given, not --methods
     (("run", "--scenario", "missing.toml"), "--scenario"),
     (("sweep", "--antennas", "2", "--runs", "1", "--out", "s.h5", "--options",
       json.dumps({"ipopt": {"output_file": "victim.txt"}})), "--options"),
