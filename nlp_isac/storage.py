@@ -1,18 +1,30 @@
 """HDF5 storage of designs: atomic writes, validated reads.
 
-File layout (format ``"nlp_isac-results"``, version 1)::
+File layout (format ``"nlp_isac-results"``, version 2)::
 
     /                         attrs: format, format_version, nlp_isac_version, created_utc,
                                      modified_utc, scenario_toml
+    /slot, /antenna, /antenna_col, /xy      axes (HDF5 dimension scales): slot 1..N,
+                                            antenna 1..M (twice: rows and columns of A_s),
+                                            xy = "x", "y"
     /scenario                 attrs: every Scenario field (points as (2,) float64)
     /solutions/<scheme>/<method>/
-        trajectory_m          (N, 2)    float64
-        b                     (N, M)    complex128
-        A_s                   (N, M, M) complex128
-        secrecy_rate_bps_hz   (N,)      float64
-        objective_history     (K,)      float64
-                              attrs: avg_secrecy_rate_bps_hz, status, verified, solve_time_s,
-                                     iterations, solver, message, stats_json, history_json
+        iteration             (K,)      int64      axis: 0..K-1 (0: the start)
+        trajectory_m          (N, 2)    float64    (slot, xy)                  m
+        b                     (N, M)    complex128 (slot, antenna)             W^0.5
+        A_s                   (N, M, M) complex128 (slot, antenna, antenna_col) W
+        secrecy_rate_bps_hz   (N,)      float64    (slot)                      bit/s/Hz
+        objective_history     (K,)      float64    (iteration)                 bit/s/Hz
+                              attrs: avg_secrecy_rate_bps_hz, status, verified (int8 0/1),
+                                     solve_time_s, iterations, solver, message, stats_json,
+                                     history_json
+
+Every dataset has ``units`` and ``long_name`` attributes and its axes attached as dimension
+scales, and every attribute is a scalar or 1-D array (no booleans), so netCDF tools read the
+file: ``xarray.open_datatree(path, engine="h5netcdf")`` or ``engine="netcdf4",
+auto_complex=True`` (complex arrays are HDF5 compounds ``(r, i)``, which h5netcdf reads as
+complex and netCDF4 with ``auto_complex``). Version 1 (no axes, units or long names;
+``verified`` a boolean) is still read.
 
 ``scenario_toml`` is the authoritative copy of the scenario; the ``/scenario`` group mirrors
 it for tools that do not parse TOML, and the reader checks that both agree.
@@ -46,23 +58,32 @@ than ``not_run`` or ``error``) if the file holds the same settings (seed, antenn
 schemes, method, options, base scenario, region and positions); with other settings it is an
 error naming the differences.
 
-File layout (format ``"nlp_isac-sweep"``, version 1)::
+File layout (format ``"nlp_isac-sweep"``, version 2; axes are dimension scales, every
+dataset has ``units`` and ``long_name``)::
 
     /                          attrs: format, format_version, nlp_isac_version, created_utc,
                                       modified_utc
     /sweep                     attrs: seed, method, runs, nlp_isac_version, options_json,
-                                      base_scenario_toml, region_m (2, 2)
-    /sweep/antennas            (K,)       int64
-    /sweep/schemes             (S,)       str
-    /sweep/positions_m         (R, 3, 2)  float64   user, target, eavesdropper (x, y) in m
-    /sweep/avg_secrecy_rate_bps_hz (S, K, R) float64 NaN when not run / not verified
-    /sweep/status              (S, K, R)  str       "not_run", "infeasible_input", "error",
-                                                    or a `nlp_isac.result.Status` value
-    /sweep/solve_time_s        (S, K, R)  float64   NaN when not run
-    /sweep/iterations          (S, K, R)  int64     -1 when not run
-    /sweep/message             (S, K, R)  str       why a run failed or was infeasible
-    /sweep/instance_time_s     (K, R)     float64   wall time of the whole instance (all
-                                                    schemes, on the worker), NaN when not run
+                                      base_scenario_toml, region_m (4,) = x_min, x_max,
+                                      y_min, y_max
+    /sweep/scheme              (S,)       str       axis
+    /sweep/antennas            (K,)       int64     axis
+    /sweep/run                 (R,)       int64     axis 0..R-1
+    /sweep/node                (3,)       str       axis: user, target, eavesdropper
+    /sweep/xy                  (2,)       str       axis: x, y
+    /sweep/positions_m         (run, node, xy)         float64  m
+    /sweep/avg_secrecy_rate_bps_hz (scheme, antennas, run) float64 NaN when not run /
+                                                                not verified
+    /sweep/status              (scheme, antennas, run) str "not_run", "infeasible_input",
+                                                       "error", or a `Status` value
+    /sweep/solve_time_s        (scheme, antennas, run) float64  s, NaN when not run
+    /sweep/iterations          (scheme, antennas, run) int64    -1 when not run
+    /sweep/message             (scheme, antennas, run) str      why a run failed
+    /sweep/instance_time_s     (antennas, run)         float64  s, wall time of the whole
+                                                                instance, NaN when not run
+
+Version 1 (``schemes`` instead of the ``scheme`` axis, no axes, ``region_m`` (2, 2)) is
+still read.
 """
 
 from __future__ import annotations
@@ -120,15 +141,19 @@ __all__ = [
 
 #: Value of the root ``format`` attribute of a results file.
 FORMAT = "nlp_isac-results"
-#: Value of the root ``format_version`` attribute written by this module.
-FORMAT_VERSION = 1
+#: Value of the root ``format_version`` attribute written by this module (2: dimension
+#: scales, units and long names, netCDF-readable attributes).
+FORMAT_VERSION = 2
+#: Results format versions `read_results` reads.
+READABLE_VERSIONS = (1, 2)
 
 #: Root ``format`` attribute of a sweep file.
 SWEEP_FORMAT = "nlp_isac-sweep"
-#: Root ``format_version`` attribute of the sweep files written by this module.
-SWEEP_FORMAT_VERSION = 1
+#: Root ``format_version`` attribute of the sweep files written by this module (2: as
+#: `FORMAT_VERSION` 2; ``schemes`` became the ``scheme`` axis, ``region_m`` a flat (4,)).
+SWEEP_FORMAT_VERSION = 2
 #: Sweep format versions `read_sweep` reads.
-SWEEP_READABLE_VERSIONS = (1,)
+SWEEP_READABLE_VERSIONS = (1, 2)
 #: Status of a sweep run that has not been solved yet.
 NOT_RUN = "not_run"
 #: Status of a sweep run whose thresholds no design can meet (rejected before solving).
@@ -143,18 +168,33 @@ PAPER_ANTENNAS: tuple[int, ...] = tuple(range(4, 19, 2))
 _NODES = ("user", "target", "eavesdropper")
 _STR = h5py.string_dtype(encoding="utf-8")
 
-_DATASETS: dict[str, type] = {
-    "trajectory_m": np.float64,
-    "b": np.complex128,
-    "A_s": np.complex128,
-    "secrecy_rate_bps_hz": np.float64,
-    "objective_history": np.float64,
+#: Datasets of a solution group: dtype, dimensions (HDF5 dimension scales), units, long name.
+_VARIABLES: dict[str, tuple[type, tuple[str, ...], str, str]] = {
+    "trajectory_m": (np.float64, ("slot", "xy"), "m", "UAV horizontal position rho[n]"),
+    "b": (np.complex128, ("slot", "antenna"), "W^0.5",
+          "information beam b[n] (|b[n]|^2 is its power in W)"),
+    "A_s": (np.complex128, ("slot", "antenna", "antenna_col"), "W",
+            "sensing covariance A_s[n] (row: antenna, column: antenna_col)"),
+    "secrecy_rate_bps_hz": (np.float64, ("slot",), "bit/s/Hz",
+                            "secrecy rate of slot n, [R_u - R_e]^+"),
+    "objective_history": (np.float64, ("iteration",), "bit/s/Hz",
+                          "average secrecy rate after each outer iteration (0: the start)"),
+}
+_DATASETS: dict[str, type] = {name: v[0] for name, v in _VARIABLES.items()}
+#: Axes (dimension scales) of a results file: units and long name; ``iteration`` lives in
+#: each solution group (its length differs per solution), the others at the root.
+_AXES: dict[str, tuple[str, str]] = {
+    "slot": ("1", "time slot n (1-based)"),
+    "antenna": ("1", "antenna m of the ULA (1-based)"),
+    "antenna_col": ("1", "antenna m' of the ULA (1-based), column index of A_s"),
+    "xy": ("1", "horizontal coordinate"),
+    "iteration": ("1", "outer iteration (0: the start)"),
 }
 _REQUIRED_ATTRS = ("avg_secrecy_rate_bps_hz", "status", "verified", "solve_time_s",
                    "iterations", "solver")
 _OWN_ROOT_ATTRS = ("format", "format_version", "nlp_isac_version", "created_utc",
                    "modified_utc", "scenario_toml")
-_OWN_ROOT_MEMBERS = ("scenario", "solutions")
+_OWN_ROOT_MEMBERS = ("scenario", "solutions", "slot", "antenna", "antenna_col", "xy")
 
 Key = tuple[str, str]
 
@@ -239,7 +279,7 @@ def atomic_h5(path: str | os.PathLike[str], **h5_kwargs: Any) -> Iterator[h5py.F
 
 # --------------------------------------------------------------------------- validated open
 def open_results_file(path: str | os.PathLike[str], expect_format: str, *,
-                      supported_versions: Container[int] | None = (FORMAT_VERSION,)
+                      supported_versions: Container[int] | None = READABLE_VERSIONS
                       ) -> h5py.File:
     """Open an HDF5 file of this package read-only and check its ``format`` attributes.
 
@@ -354,13 +394,13 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
     merge = mode == "a" and target.exists()
     now = _utc_now()
     with atomic_h5(target) as dst:
-        created = now
-        if merge:
-            with open_results_file(target, FORMAT) as src:
-                created = _guard(target, lambda: _merge_from(target, src, dst, scenario,
-                                                              set(new), now))
-        _write_header(dst, scenario, created=created, modified=now)
+        _write_header(dst, scenario, created=now, modified=now)
         sols = dst.require_group("solutions")
+        if merge:
+            with open_results_file(target, FORMAT, supported_versions=READABLE_VERSIONS
+                                   ) as src:
+                dst.attrs["created_utc"] = _guard(target, lambda: _merge_from(
+                    target, src, dst, scenario, set(new), now))
         for result in new.values():
             _write_solution(sols, result)
     return target
@@ -415,6 +455,10 @@ def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) 
     dst.attrs["created_utc"] = created
     dst.attrs["modified_utc"] = modified
     dst.attrs["scenario_toml"] = sc.to_toml()
+    _axis(dst, "slot", np.arange(1, sc.slots + 1, dtype=np.int64))
+    _axis(dst, "antenna", np.arange(1, sc.antennas + 1, dtype=np.int64))
+    _axis(dst, "antenna_col", np.arange(1, sc.antennas + 1, dtype=np.int64))
+    _axis(dst, "xy", np.array(["x", "y"], dtype=object))
     grp = dst.create_group("scenario")
     for f in dataclasses.fields(sc):
         value = getattr(sc, f.name)
@@ -443,7 +487,36 @@ def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key]
         for method in sgroup:
             if (scheme, method) in replace:
                 continue
-            src.copy(sgroup[method], sols.require_group(scheme), name=method)
+            # read back and rewrite (not h5py's copy): the dimension scales of a solution
+            # refer to objects of its own file, and a version-1 solution gets them now
+            _check_group(p, sgroup, method)
+            _write_solution(sols, _read_solution(p, sgroup[method], scheme, method))
+
+
+def _axis(group: h5py.Group, name: str, values: np.ndarray, units: str = "1",
+          long_name: str | None = None) -> h5py.Dataset:
+    """Create the 1-D dimension scale ``name`` (coordinate values, units, long name)."""
+    if values.dtype == object:
+        ds = group.create_dataset(name, data=values, dtype=_STR)
+    else:
+        ds = group.create_dataset(name, data=values)
+    ds.make_scale(name)
+    ds.attrs["units"] = units if name not in _AXES else _AXES[name][0]
+    ds.attrs["long_name"] = long_name or _AXES.get(name, ("", name))[1]
+    return ds
+
+
+def _variable(group: h5py.Group, name: str, data: np.ndarray, dims: tuple[str, ...],
+              units: str, long_name: str, scales: Mapping[str, h5py.Dataset],
+              dtype: Any = None) -> h5py.Dataset:
+    """Create a dataset with units and long name, its axes attached as dimension scales."""
+    ds = group.create_dataset(name, data=data, dtype=dtype)
+    for i, dim in enumerate(dims):
+        ds.dims[i].attach_scale(scales[dim])
+        ds.dims[i].label = dim
+    ds.attrs["units"] = units
+    ds.attrs["long_name"] = long_name
+    return ds
 
 
 def _write_solution(sols: h5py.Group, r: Result) -> None:
@@ -451,8 +524,12 @@ def _write_solution(sols: h5py.Group, r: Result) -> None:
     if r.method in grp:
         del grp[r.method]
     g = grp.create_group(r.method)
-    for name, dtype in _DATASETS.items():
-        g.create_dataset(name, data=_as_array(r, name, dtype))
+    root = sols.file
+    hist = _as_array(r, "objective_history", np.float64)
+    scales = {name: root[name] for name in ("slot", "antenna", "antenna_col", "xy")}
+    scales["iteration"] = _axis(g, "iteration", np.arange(hist.shape[0], dtype=np.int64))
+    for name, (dtype, dims, units, long_name) in _VARIABLES.items():
+        _variable(g, name, _as_array(r, name, dtype), dims, units, long_name, scales)
     try:
         status = Status(r.status)
     except ValueError:
@@ -460,7 +537,7 @@ def _write_solution(sols: h5py.Group, r: Result) -> None:
                          f"{[s.value for s in Status]}") from None
     g.attrs["avg_secrecy_rate_bps_hz"] = np.float64(r.avg_secrecy_rate_bps_hz)
     g.attrs["status"] = status.value
-    g.attrs["verified"] = np.bool_(bool(r.verified))
+    g.attrs["verified"] = np.int8(bool(r.verified))  # 0/1: netCDF has no boolean
     g.attrs["solve_time_s"] = np.float64(r.solve_time_s)
     g.attrs["iterations"] = np.int64(r.iterations)
     g.attrs["solver"] = str(r.stats.get("solver", ""))
@@ -512,7 +589,7 @@ def read_scenario(path: str | os.PathLike[str]) -> Scenario:
         If the file is missing, not a valid results file, or its scenario is invalid.
     """
     p = Path(path)
-    with open_results_file(p, FORMAT) as f:
+    with open_results_file(p, FORMAT, supported_versions=READABLE_VERSIONS) as f:
         return _guard(p, lambda: _read_scenario_from(p, f))
 
 
@@ -532,7 +609,7 @@ def read_results(path: str | os.PathLike[str]) -> tuple[Scenario, dict[Key, Resu
         If the file is missing, not HDF5, corrupt, foreign, or has an unexpected layout.
     """
     p = Path(path)
-    with open_results_file(p, FORMAT) as f:
+    with open_results_file(p, FORMAT, supported_versions=READABLE_VERSIONS) as f:
         return _guard(p, lambda: _read_all(p, f))
 
 
@@ -631,7 +708,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str) -> Result:
         A_s=arrays["A_s"],
         objective_history=arrays["objective_history"],
         stats=stats,
-        verified=bool(g.attrs["verified"]),
+        verified=bool(g.attrs["verified"]),  # v1: HDF5 boolean, v2: int8 0/1
         message=attr_str(g.attrs.get("message", "")),
         history=history,
         avg_secrecy_rate_bps_hz=float(g.attrs["avg_secrecy_rate_bps_hz"]),
@@ -901,19 +978,35 @@ def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
         g.attrs["nlp_isac_version"] = data.nlp_isac_version
         g.attrs["options_json"] = cfg.options_json
         g.attrs["base_scenario_toml"] = cfg.base.to_toml()
-        g.attrs["region_m"] = np.asarray(cfg.region_m, dtype=np.float64)
-        g.create_dataset("antennas", data=np.asarray(cfg.antennas, dtype=np.int64))
-        g.create_dataset("schemes", data=np.asarray(cfg.schemes, dtype=object), dtype=_STR)
-        g.create_dataset("positions_m", data=np.asarray(data.positions_m, dtype=np.float64))
-        g.create_dataset("avg_secrecy_rate_bps_hz",
-                         data=np.asarray(data.rate_bps_hz, dtype=np.float64))
-        g.create_dataset("status", data=data.status.astype(object), dtype=_STR)
-        g.create_dataset("solve_time_s", data=np.asarray(data.solve_time_s, dtype=np.float64))
-        g.create_dataset("iterations", data=np.asarray(data.iterations, dtype=np.int64))
-        g.create_dataset("message", data=data.message.astype(object), dtype=_STR)
-        g.create_dataset("instance_time_s",
-                         data=np.asarray(data.instance_time_s, dtype=np.float64))
-        g["positions_m"].attrs["nodes"] = ",".join(_NODES)
+        # flat (4,): netCDF reads only 1-D attributes
+        g.attrs["region_m"] = np.asarray(cfg.region_m, dtype=np.float64).ravel()
+        sc = {"scheme": _axis(g, "scheme", np.asarray(cfg.schemes, dtype=object),
+                              long_name="scheme"),
+              "antennas": _axis(g, "antennas", np.asarray(cfg.antennas, dtype=np.int64),
+                                long_name="number M of antennas"),
+              "run": _axis(g, "run", np.arange(cfg.runs, dtype=np.int64),
+                           long_name="Monte Carlo run (node placement)"),
+              "node": _axis(g, "node", np.asarray(_NODES, dtype=object),
+                            long_name="ground node"),
+              "xy": _axis(g, "xy", np.array(["x", "y"], dtype=object),
+                          long_name="horizontal coordinate")}
+        per_run = ("scheme", "antennas", "run")
+        _variable(g, "positions_m", np.asarray(data.positions_m, dtype=np.float64),
+                  ("run", "node", "xy"), "m", "horizontal position of a ground node", sc)
+        _variable(g, "avg_secrecy_rate_bps_hz", np.asarray(data.rate_bps_hz, dtype=np.float64),
+                  per_run, "bit/s/Hz", "verified average secrecy rate (NaN: not run or not "
+                  "verified)", sc)
+        _variable(g, "status", data.status.astype(object), per_run, "1",
+                  "status: not_run, infeasible_input, error or the solver's", sc, dtype=_STR)
+        _variable(g, "solve_time_s", np.asarray(data.solve_time_s, dtype=np.float64), per_run,
+                  "s", "solve time of the scheme (NaN: not run)", sc)
+        _variable(g, "iterations", np.asarray(data.iterations, dtype=np.int64), per_run, "1",
+                  "outer iterations (-1: not run)", sc)
+        _variable(g, "message", data.message.astype(object), per_run, "1",
+                  "why a run failed or was infeasible", sc, dtype=_STR)
+        _variable(g, "instance_time_s", np.asarray(data.instance_time_s, dtype=np.float64),
+                  ("antennas", "run"), "s", "wall time of the whole instance on its worker "
+                  "(NaN: not run)", sc)
     return target
 
 
@@ -955,7 +1048,7 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         return arr
 
     antennas = ds("antennas", 1)
-    schemes = tuple(attr_str(s) for s in ds("schemes", 1))
+    schemes = tuple(attr_str(s) for s in ds("scheme" if "scheme" in g else "schemes", 1))
     try:
         base = Scenario.from_toml_text(attr_str(g.attrs["base_scenario_toml"]),
                                        source=f"{p}:/sweep/base_scenario_toml")
@@ -963,7 +1056,8 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         cfg = SweepConfig(antennas=tuple(int(m) for m in antennas), runs=int(g.attrs["runs"]),
                           seed=int(g.attrs["seed"]), schemes=schemes,
                           method=attr_str(g.attrs["method"]), base=base, options=options,
-                          region_m=np.asarray(g.attrs["region_m"], dtype=float).tolist())
+                          region_m=np.asarray(g.attrs["region_m"], dtype=float)
+                          .reshape(2, 2).tolist())
     except (ScenarioError, json.JSONDecodeError) as exc:
         raise ResultsFileError(f"{p}: invalid sweep settings ({exc})") from exc
     S, K, R = cfg.shape

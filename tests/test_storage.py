@@ -93,7 +93,7 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
     path = write_results(tmp_path / "res.h5", SC, [r])
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "nlp_isac-results"
-        assert int(f.attrs["format_version"]) == 1
+        assert int(f.attrs["format_version"]) == 2
         assert f.attrs["nlp_isac_version"] == nlp_isac.__version__
         created = datetime.fromisoformat(f.attrs["created_utc"])
         assert created.utcoffset() is not None and created.utcoffset().total_seconds() == 0

@@ -137,7 +137,7 @@ def test_sweep_file_layout_and_paired_results(reference: storage.SweepData, tmp_
         assert f.attrs["format"] == storage.SWEEP_FORMAT
         g = f["sweep"]
         assert g["antennas"][()].tolist() == [2, 3]
-        assert [s.decode() for s in g["schemes"][()]] == list(TINY.schemes)
+        assert [s.decode() for s in g["scheme"][()]] == list(TINY.schemes)
         assert g["positions_m"].shape == (R, 3, 2)
         for name in ("avg_secrecy_rate_bps_hz", "status", "solve_time_s"):
             assert g[name].shape == (S, K, R)
