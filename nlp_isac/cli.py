@@ -12,7 +12,7 @@ import importlib
 import sys
 
 from nlp_isac.commands import common
-from nlp_isac.errors import ResultsFileError, ScenarioError
+from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export", "options")
@@ -45,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ResultsFileError) as exc:
         print(f"nlp-isac: error: {exc}", file=sys.stderr)
         return 2
+    except OutputWriteError as exc:  # checked output, failed write (e.g. disk full)
+        print(f"nlp-isac: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("nlp-isac: interrupted", file=sys.stderr)
         return 130

@@ -47,3 +47,11 @@ def distinct(a: float, b: float, digits: int = 4) -> tuple[str, str]:
         if sa != sb or a == b:
             return sa, sb
     return repr(float(a)), repr(float(b))
+
+
+class OutputWriteError(RuntimeError):
+    """An output could not be written although it was checked (disk full, I/O error).
+
+    The command line prints it on one line and exits with status 1: the input was fine, the
+    temporary file is removed and any old file is left as it was.
+    """

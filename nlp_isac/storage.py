@@ -91,6 +91,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
+import io
 import json
 import math
 import os
@@ -106,7 +107,7 @@ import filelock
 import h5py
 import numpy as np
 
-from nlp_isac.errors import ResultsFileError, ScenarioError
+from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
 from nlp_isac.result import Result, Status
 from nlp_isac.scenario import (
     PAPER_REGION_M,
@@ -218,10 +219,14 @@ def _fsync(path: Path) -> None:
 def atomic_h5(path: str | os.PathLike[str], **h5_kwargs: Any) -> Iterator[h5py.File]:
     """Write an HDF5 file atomically.
 
-    Yields an `h5py.File` open for writing on a temporary file next to ``path``. When the
-    ``with`` block ends normally the file is closed, flushed to disk and renamed onto ``path``
-    with `os.replace` (atomic on POSIX and Windows); if the block raises, the temporary file
-    is deleted, ``path`` is left untouched and the exception propagates.
+    Yields an `h5py.File` open for writing on an in-memory buffer. When the ``with`` block
+    ends normally the file is closed and its bytes are written with plain file I/O to a
+    temporary file next to ``path``, flushed to disk and renamed onto ``path`` with
+    `os.replace` (atomic on POSIX and Windows). If the block raises, nothing is written.
+    HDF5 itself never touches the disk, so a full disk is an ordinary ``OSError`` of that
+    write (the HDF5 library can crash on one), reported as `OutputWriteError`: the temporary
+    file is removed and ``path`` keeps its old content. A symbolic link ``path`` stays a link:
+    the file it points to is replaced.
 
     Parameters
     ----------
@@ -237,8 +242,10 @@ def atomic_h5(path: str | os.PathLike[str], **h5_kwargs: Any) -> Iterator[h5py.F
     Raises
     ------
     ResultsFileError
-        If the temporary file cannot be created or renamed onto ``path`` (missing folder,
-        no permission, ``path`` is a directory, ...).
+        If the folder is missing or ``path`` is a directory (checked before the block runs).
+    OutputWriteError
+        If the temporary file cannot be written or renamed onto ``path`` (disk full, no
+        permission, I/O error).
 
     Examples
     --------
@@ -246,35 +253,67 @@ def atomic_h5(path: str | os.PathLike[str], **h5_kwargs: Any) -> Iterator[h5py.F
     ...     f.attrs["format"] = "nlp_isac-sweep"
     """
     target = Path(path)
+    if target.is_symlink():
+        target = target.resolve()
     if not target.parent.is_dir():
         raise ResultsFileError(
             f"cannot write {target}: folder {target.parent} does not exist")
     if target.is_dir():
         raise ResultsFileError(f"cannot write {target}: it is a directory")
+    buffer = io.BytesIO()
+    handle = h5py.File(buffer, "w", **h5_kwargs)
+    try:
+        yield handle
+    finally:
+        handle.close()
+    write_bytes_atomic(target, buffer.getbuffer())
+
+
+def write_bytes_atomic(target: Path, data: bytes | memoryview) -> None:
+    """Write ``data`` to ``target`` through a temporary file and `os.replace`.
+
+    Raises
+    ------
+    OutputWriteError
+        On any OS error (the temporary file is removed, ``target`` is untouched).
+    """
     tmp = _temp_path(target)
     try:
-        handle = h5py.File(tmp, "w", **h5_kwargs)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[_os_write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, target)
     except OSError as exc:
         with contextlib.suppress(OSError):
             tmp.unlink()
-        raise ResultsFileError(f"cannot write {target}: cannot create {tmp.name}: {exc}"
-                               ) from exc
-    try:
-        try:
-            yield handle
-        finally:
-            handle.close()
-        _fsync(tmp)
-        try:
-            os.replace(tmp, target)
-        except OSError as exc:
-            raise ResultsFileError(f"cannot write {target}: rename from {tmp.name} failed: "
-                                   f"{exc}") from exc
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
+        reason = exc.strerror or str(exc)
+        raise OutputWriteError(f"cannot write {target}: {reason} (errno {exc.errno}); "
+                               "nothing was changed there") from None
     _fsync(target.parent)
+
+
+def _os_write(fd: int, data: memoryview) -> int:
+    """`os.write` (a seam for fault-injection tests)."""
+    return os.write(fd, data)
+
+
+def file_format(path: str | os.PathLike[str]) -> str | None:
+    """The root ``format`` attribute of an existing HDF5 file of this package, else None
+    (not HDF5, unreadable, or HDF5 without a ``format`` attribute)."""
+    p = Path(path)
+    try:
+        if not p.is_file() or not h5py.is_hdf5(p):
+            return None
+        with h5py.File(p, "r") as f:
+            value = f.attrs.get("format", None)
+    except (OSError, RuntimeError, ValueError):
+        return None
+    return None if value is None else attr_str(value)
 
 
 # --------------------------------------------------------------------------- validated open
@@ -321,10 +360,42 @@ def open_results_file(path: str | os.PathLike[str], expect_format: str, *,
         raise ResultsFileError(f"{p}: corrupt or truncated HDF5 file ({exc})") from exc
     try:
         _check_format(p, handle, expect_format, supported_versions)
+        _refuse_links(p, handle)
     except BaseException:
         handle.close()
         raise
     return handle
+
+
+def _refuse_links(p: Path, group: h5py.Group) -> None:
+    """Raise `ResultsFileError` for any link or dataset that reads outside the file.
+
+    The files of this package hold only hard links to groups and datasets with their data
+    inside the file; an external or soft link, a virtual dataset or external raw storage
+    would make a reader open (or point to) other files.
+    """
+    try:
+        names = list(group.keys())
+    except (OSError, RuntimeError, KeyError) as exc:
+        raise ResultsFileError(f"{p}: corrupt HDF5 file (cannot list {group.name}: {exc})"
+                               ) from exc
+    for name in names:
+        where = f"{group.name.rstrip('/')}/{name}"
+        link = group.get(name, getlink=True)
+        if isinstance(link, h5py.ExternalLink):
+            raise ResultsFileError(f"{p}: {where} is an external link to "
+                                   f"{link.filename}:{link.path}; refusing to follow it")
+        if isinstance(link, h5py.SoftLink):
+            raise ResultsFileError(f"{p}: {where} is a soft link; refusing to follow it")
+        try:
+            obj = group[name]
+        except (OSError, RuntimeError, KeyError) as exc:
+            raise ResultsFileError(f"{p}: corrupt HDF5 file ({where}: {exc})") from exc
+        if isinstance(obj, h5py.Group):
+            _refuse_links(p, obj)
+        elif isinstance(obj, h5py.Dataset) and (obj.is_virtual or obj.external):
+            raise ResultsFileError(f"{p}: dataset {where} keeps its data in other files; "
+                                   "refusing to read it")
 
 
 def _check_format(p: Path, handle: h5py.File, expect_format: str,
@@ -402,7 +473,7 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
                 dst.attrs["created_utc"] = _guard(target, lambda: _merge_from(
                     target, src, dst, scenario, set(new), now))
         for result in new.values():
-            _write_solution(sols, result)
+            _write_solution(sols, result, scenario)
     return target
 
 
@@ -519,7 +590,19 @@ def _variable(group: h5py.Group, name: str, data: np.ndarray, dims: tuple[str, .
     return ds
 
 
-def _write_solution(sols: h5py.Group, r: Result) -> None:
+def _design_shapes(sc: Scenario) -> dict[str, tuple[int, ...]]:
+    """Shapes of the design datasets of one solution of scenario ``sc``."""
+    N, M = sc.slots, sc.antennas
+    return {"trajectory_m": (N, 2), "b": (N, M), "A_s": (N, M, M),
+            "secrecy_rate_bps_hz": (N,)}
+
+
+def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
+    for name, want in _design_shapes(sc).items():
+        got = np.shape(getattr(r, name))
+        if got != want and not (name == "secrecy_rate_bps_hz" and got == (0,)):
+            raise ValueError(f"{r.scheme}/{r.method}: {name} has shape {got}, expected {want} "
+                             "for the scenario")
     grp = sols.require_group(r.scheme)
     if r.method in grp:
         del grp[r.method]
@@ -613,6 +696,33 @@ def read_results(path: str | os.PathLike[str]) -> tuple[Scenario, dict[Key, Resu
         return _guard(p, lambda: _read_all(p, f))
 
 
+def reverify(sc: Scenario, results: Mapping[Key, Result]) -> dict[Key, Result]:
+    """Run the verifier again on designs read from a file.
+
+    The stored flags and numbers are not trusted: the objective and per-slot rates are
+    recomputed from the arrays, and a design that fails the verifier is reported as
+    ``failed`` (not verified) whatever its stored flag says; a stored failure stays one.
+    """
+    from nlp_isac.result import verify
+    from nlp_isac.schemes import SCHEMES
+
+    out: dict[Key, Result] = {}
+    for key, r in results.items():
+        spec = SCHEMES.get(r.scheme)
+        v = verify(sc, r.trajectory_m, r.b, r.A_s,
+                   sensing_security=True if spec is None else spec.sensing_security)
+        verified, status, message = r.verified and v.ok, r.status, r.message
+        if not v.ok:
+            status = Status.FAILED
+            if r.verified:
+                message = "stored as verified, but fails the verifier on reading: " \
+                    + "; ".join(v.reasons)
+        out[key] = dataclasses.replace(r, verified=verified, status=status, message=message,
+                                       avg_secrecy_rate_bps_hz=v.avg_secrecy_rate_bps_hz,
+                                       secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)
+    return out
+
+
 def _guard(p: Path, fn: Any) -> Any:
     """Turn low-level h5py/numpy errors while reading into ResultsFileError."""
     try:
@@ -632,7 +742,8 @@ def _read_all(p: Path, f: h5py.File) -> tuple[Scenario, dict[Key, Result]]:
         _check_group(p, sols, scheme)
         for method in sols[scheme]:
             _check_group(p, sols[scheme], method)
-            out[(scheme, method)] = _read_solution(p, sols[scheme][method], scheme, method)
+            out[(scheme, method)] = _read_solution(p, sols[scheme][method], scheme, method,
+                                                   sc)
     return sc, out
 
 
@@ -669,9 +780,11 @@ def _read_scenario_from(p: Path, f: h5py.File) -> Scenario:
     return sc
 
 
-def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str) -> Result:
+def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenario) -> Result:
     where = g.name
     arrays: dict[str, np.ndarray] = {}
+    N, M = sc.slots, sc.antennas
+    shapes = _design_shapes(sc)
     for name, dtype in _DATASETS.items():
         if name not in g:
             raise ResultsFileError(f"{p}: unexpected layout, dataset {where}/{name} is missing")
@@ -681,6 +794,14 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str) -> Result:
         if ds.dtype != np.dtype(dtype):
             raise ResultsFileError(f"{p}: {where}/{name} has dtype {ds.dtype}, expected "
                                    f"{np.dtype(dtype)}")
+        want = shapes.get(name)
+        ok = ds.ndim == 1 if want is None else ds.shape == want
+        if name == "secrecy_rate_bps_hz":
+            ok = ds.shape in ((N,), (0,))  # (0,): never verified
+        if not ok:
+            raise ResultsFileError(f"{p}: {where}/{name} has shape {ds.shape}, expected "
+                                   f"{want or '(K,)'} for the stored scenario (N = {N}, "
+                                   f"M = {M})")
         arrays[name] = ds[()]
     missing = [a for a in _REQUIRED_ATTRS if a not in g.attrs]
     if missing:
@@ -1086,7 +1207,29 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         if got[name].shape != shape:
             raise ResultsFileError(f"{p}: /sweep/{name} has shape {got[name].shape}, expected "
                                    f"{shape} (schemes x antennas x runs)")
+    _check_sweep_values(p, data)
     return data
+
+
+#: Every status a sweep run can have.
+SWEEP_STATUSES = frozenset({NOT_RUN, INFEASIBLE_INPUT, ERROR} | {str(s) for s in Status})
+
+
+def _check_sweep_values(p: Path, data: SweepData) -> None:
+    """Statuses from the vocabulary; a rate only where a solve finished (>= 0), NaN else."""
+    bad = sorted({str(s) for s in data.status.ravel()} - SWEEP_STATUSES)
+    if bad:
+        raise ResultsFileError(f"{p}: /sweep/status holds unknown values "
+                               f"{[echo(b, 30) for b in bad[:3]]}")
+    rate = data.rate_bps_hz
+    finite = np.isfinite(rate)
+    no_solve = np.isin(data.status, [NOT_RUN, INFEASIBLE_INPUT, ERROR, str(Status.FAILED)])
+    if np.any(finite & no_solve):
+        raise ResultsFileError(f"{p}: /sweep/avg_secrecy_rate_bps_hz has values for runs that "
+                               "were not solved or did not verify")
+    if np.any(np.isinf(rate)) or np.any(rate[finite] < 0.0):
+        raise ResultsFileError(f"{p}: /sweep/avg_secrecy_rate_bps_hz holds negative or "
+                               "infinite rates")
 
 
 def check_same_sweep(p: Path, have: SweepData, want: SweepConfig, positions: np.ndarray
@@ -1114,28 +1257,64 @@ def check_same_sweep(p: Path, have: SweepData, want: SweepConfig, positions: np.
 
 @contextlib.contextmanager
 def sweep_lock(target: Path) -> Iterator[None]:
-    """Exclusive lock on ``.<name>.lock`` next to ``target`` (`filelock`, any OS).
+    """Exclusive lock on ``.<name>.lock`` next to the file ``target`` resolves to.
+
+    The path is resolved first, so a symbolic link and its target share one lock. On POSIX
+    the lock is an `fcntl.flock` on that file, which is removed again on release (no
+    ``.lock`` files are left behind): the holder unlinks it before unlocking, and a process
+    that locked a file that is no longer the one at that path retries. Elsewhere `filelock`.
 
     Raises
     ------
     ResultsFileError
         If another process holds the lock or the lock file cannot be created.
     """
-    lock_path = target.with_name(f".{target.name}.lock")
-    lock = filelock.FileLock(lock_path, timeout=0)
+    real = target.resolve()
+    lock_path = real.with_name(f".{real.name}.lock")
+    busy = ResultsFileError(f"{target} is being written by another sweep (lock "
+                            f"{lock_path} is held); wait for it or use another --out")
     try:
-        lock.acquire()
-    except filelock.Timeout:
-        raise ResultsFileError(f"{target} is being written by another sweep (lock "
-                               f"{lock_path.name} is held); wait for it or use another "
-                               "--out") from None
-    except OSError as exc:
-        raise ResultsFileError(f"cannot write {target}: cannot create {lock_path.name}: "
-                               f"{exc.strerror}") from exc
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        lock = filelock.FileLock(lock_path, timeout=0)
+        try:
+            lock.acquire()
+        except filelock.Timeout:
+            raise busy from None
+        except OSError as exc:
+            raise ResultsFileError(f"cannot write {target}: cannot create {lock_path.name}: "
+                                   f"{exc.strerror}") from exc
+        try:
+            yield
+        finally:
+            lock.release()
+        return
+    for _ in range(100):
+        try:
+            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise ResultsFileError(f"cannot write {target}: cannot create {lock_path.name}: "
+                                   f"{exc.strerror}") from exc
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise busy from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lock_path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # we locked a file its holder had just removed: take the new one
+    else:  # pragma: no cover - 100 lost races in a row
+        raise busy
     try:
         yield
     finally:
-        lock.release()
+        with contextlib.suppress(OSError):
+            lock_path.unlink()
+        os.close(fd)
 
 
 def remove_stale_temps(target: Path) -> None:

@@ -29,7 +29,7 @@ import numpy as np
 
 from nlp_isac import schemes as schemes_mod
 from nlp_isac import storage
-from nlp_isac.errors import ResultsFileError
+from nlp_isac.errors import OutputWriteError, ResultsFileError
 from nlp_isac.executors import InProcessExecutor, window
 from nlp_isac.scenario import Scenario
 from nlp_isac.storage import INFEASIBLE_INPUT, SweepConfig, SweepData
@@ -183,7 +183,7 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
     if not target.parent.is_dir():
         raise ResultsFileError(f"cannot write {target}: folder {target.parent} does not exist")
     with storage.sweep_lock(target):
-        storage.remove_stale_temps(target)
+        storage.remove_stale_temps(target.resolve())
         positions = config.positions()
         if target.exists():
             data = storage.read_sweep(target)
@@ -197,6 +197,7 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
             log.info("sweep: all %d instances of %s are already done", total, target)
             return data
         done = total - len(pending)
+        stored = int(data.finished().sum())  # what the file holds (told on a stop)
         if progress:
             progress(SweepEvent("start", total, done))
         ex = InProcessExecutor() if executor is None else executor
@@ -221,17 +222,24 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
                     else:
                         data.record(res)
                     storage.write_sweep(target, data)
+                    stored = int(data.finished().sum())
                     done += 1
                     if on_commit:
                         on_commit(data, res)
                     if progress:
                         progress(SweepEvent("instance", total, done,
                                             _describe(config, k, r, res)))
+        except OutputWriteError as exc:  # e.g. disk full: one line, the true count
+            for fut in running:
+                fut.cancel()
+            raise OutputWriteError(f"{exc}; {stored}/{total} instances are stored in "
+                                   f"{target} (make room and run the same command to "
+                                   "resume)") from None
         except BaseException:
             for fut in running:
                 fut.cancel()
             log.warning("sweep: stopped; %d/%d instances are stored in %s (run the same "
-                        "command to resume)", int(data.finished().sum()), total, target)
+                        "command to resume)", stored, total, target)
             raise
         return data
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from datetime import datetime
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pytest
 
 import nlp_isac
 from nlp_isac import model, storage
-from nlp_isac.errors import ResultsFileError
+from nlp_isac.errors import OutputWriteError, ResultsFileError
 from nlp_isac.result import Result, Status, finalize
 from nlp_isac.scenario import Scenario
 from nlp_isac.storage import (
@@ -143,8 +144,8 @@ def test_round_trip_finalized_failed_result(tmp_path: Path) -> None:
 
 
 def test_result_without_stats_and_nan_objective(tmp_path: Path) -> None:
-    r = Result("mrt", "fixed", Status.SOLVER_ERROR, np.zeros((0, 2)), np.zeros((0, 3), complex),
-               np.zeros((0, 3, 3), complex), np.zeros(0))
+    r = Result("mrt", "fixed", Status.SOLVER_ERROR, np.zeros((6, 2)), np.zeros((6, 3), complex),
+               np.zeros((6, 3, 3), complex), np.zeros(0))
     path = write_results(tmp_path / "res.h5", SC, [r])
     got = read_results(path)[1][("mrt", "fixed")]
     assert_results_equal(got, r)
@@ -227,9 +228,9 @@ def test_failure_mid_write_keeps_previous_file(tmp_path: Path, monkeypatch: pyte
     real = storage._write_solution
     calls = []
 
-    def failing(sols: h5py.Group, r: Result) -> None:
+    def failing(sols: h5py.Group, r: Result, sc: Scenario) -> None:
         calls.append(r.method)
-        real(sols, r)  # the temp file now holds a partial write
+        real(sols, r, sc)  # the file being built now holds a partial write
         if len(calls) == 2:
             raise RuntimeError("disk on fire")
 
@@ -261,14 +262,11 @@ def test_failure_on_first_write_leaves_no_target(tmp_path: Path,
 def test_atomic_h5_renames_on_success_and_cleans_on_error(tmp_path: Path) -> None:
     path = tmp_path / "sweep.h5"
     with atomic_h5(path) as f:
-        tmp_name = Path(f.filename)
-        assert tmp_name.parent == tmp_path and tmp_name.name.startswith(".sweep.h5.")
-        assert tmp_name.name.endswith(".tmp")
-        assert not path.exists()
+        assert not path.exists() and list(tmp_path.iterdir()) == []   # built in memory
         f.attrs["format"] = "nlp_isac-sweep"
         f.attrs["format_version"] = 1
         f["x"] = np.arange(3)
-    assert not tmp_name.exists()
+    assert tmp_files(tmp_path) == []
     with open_results_file(path, "nlp_isac-sweep") as g:
         assert list(g["x"][()]) == [0, 1, 2]
     before = path.read_bytes()
@@ -396,3 +394,45 @@ def test_empty_results_file(tmp_path: Path) -> None:
     path = write_results(tmp_path / "res.h5", SC, [])
     sc, results = read_results(path)
     assert sc == SC and results == {}
+
+
+# --------------------------------------------------------------------------- full disk
+def enospc_after(monkeypatch: pytest.MonkeyPatch, nbytes: int) -> None:
+    """Make the writer's `os.write` fail with ENOSPC once ``nbytes`` have been written."""
+    import errno
+
+    left = [nbytes]
+
+    def write(fd: int, data: memoryview) -> int:
+        if left[0] <= 0:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        n = os.write(fd, data[: left[0]])
+        left[0] -= n
+        return n
+
+    monkeypatch.setattr(storage, "_os_write", write)
+
+
+@pytest.mark.parametrize("mode", ["w", "a"])
+def test_full_disk_is_an_ordinary_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        mode: str) -> None:
+    path = tmp_path / "res.h5"
+    write_results(path, SC, [random_result("proposed", "ao", 1)])
+    before = path.read_bytes()
+    enospc_after(monkeypatch, 1000)
+    with pytest.raises(OutputWriteError, match="No space left on device") as info:
+        write_results(path, SC, [random_result("proposed", "x", 2)], mode=mode)
+    assert "errno 28" in str(info.value) and "\n" not in str(info.value)
+    assert path.read_bytes() == before                      # the old file is intact
+    assert tmp_files(tmp_path) == []                        # the temporary file is gone
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.h5"]
+
+
+def test_a_symlink_stays_a_link(tmp_path: Path) -> None:
+    real = tmp_path / "real.h5"
+    link = tmp_path / "link.h5"
+    write_results(real, SC, [random_result("proposed", "ao", 1)])
+    link.symlink_to(real)
+    write_results(link, SC, [random_result("proposed", "x", 2)], mode="a")
+    assert link.is_symlink() and link.resolve() == real
+    assert set(read_results(real)[1]) == {("proposed", "ao"), ("proposed", "x")}
