@@ -27,8 +27,9 @@ import argparse
 import contextlib
 import json
 import logging
+import os
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -41,6 +42,7 @@ __all__ = [
     "add_options",
     "add_methods",
     "add_out",
+    "add_overwrite",
     "add_scenario",
     "add_schemes",
     "add_verbosity",
@@ -54,6 +56,7 @@ __all__ = [
     "progress_printer",
     "require_out",
     "setup_logging",
+    "staged_output",
 ]
 
 log = logging.getLogger("nlp_isac")
@@ -204,20 +207,105 @@ def method_options(args: argparse.Namespace) -> dict[str, Any]:
     return options
 
 
-def check_out(path: Path, option: str = "--out") -> Path:
-    """Check, before any solve, that an output file can be created at ``path``.
+def add_overwrite(p: argparse.ArgumentParser) -> None:
+    """``--force`` / ``--append``: what to do with an existing results file at ``--out``."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force", action="store_true",
+                   help="replace an existing results file at --out")
+    g.add_argument("--append", action="store_true",
+                   help="add these results to an existing results file of the same scenario "
+                   "(same scheme and method: replaced)")
+
+
+def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None] = (),
+              fmt: str | None = None, force: bool = False, append: bool = False,
+              scenario: Scenario | None = None) -> Path:
+    """Check, before any solve, that an output file can be written at ``path``.
+
+    Refused: a directory, a missing or unwritable folder, one of the command's ``inputs``
+    (e.g. ``--scenario``), and an existing file that is not an HDF5 file of format ``fmt``
+    of this toolkit. With ``fmt`` given, an existing file of that format is replaced only
+    with ``force``, or merged with ``append`` (its scenario must equal ``scenario``).
 
     Raises
     ------
     ResultsFileError
-        If ``path`` is a directory or its folder does not exist.
+        Naming the option, the path and the fix (exit 2).
     """
+    from nlp_isac import storage
+
     if path.is_dir():
         raise ResultsFileError(f"{option} {path}: is a directory, give a file name")
-    if not path.parent.is_dir():
-        raise ResultsFileError(f"{option} {path}: folder {path.parent} does not exist "
+    real = path.resolve()
+    if not real.parent.is_dir():
+        raise ResultsFileError(f"{option} {path}: folder {real.parent} does not exist "
                                "(create it first)")
+    if not os.access(real.parent, os.W_OK | os.X_OK):
+        raise ResultsFileError(f"{option} {path}: folder {real.parent} is not writable")
+    for inp in inputs:
+        if inp is not None and real.exists() and Path(inp).exists() \
+                and os.path.samefile(real, inp):
+            raise ResultsFileError(f"{option} {path}: is the input file {inp}; refusing to "
+                                   "overwrite it (choose another --out)")
+    if not real.exists() or fmt is None:
+        return path
+    have = storage.file_format(real)
+    if have != fmt:
+        what = f"an {have!r} file" if have else "not a file of this toolkit"
+        raise ResultsFileError(f"{option} {path}: exists and is {what}, not an {fmt!r} "
+                               "file; refusing to overwrite it (choose another --out or "
+                               "delete it)")
+    if append:
+        old = storage.read_scenario(real)
+        if scenario is not None and old != scenario:
+            raise ResultsFileError(f"{option} {path}: --append to a file of another scenario "
+                                   f"({storage.scenario_diff(old, scenario)})")
+    elif not force:
+        raise ResultsFileError(f"{option} {path}: exists; pass --force to replace it or "
+                               "--append to add these results to it")
     return path
+
+
+@contextlib.contextmanager
+def staged_output(out: Path) -> Iterator[Path]:
+    """A staging folder inside ``out`` whose files move into ``out`` only on success.
+
+    Yields the staging folder ``out/.nlp_isac-staging-<pid>``; when the block ends normally
+    its files are renamed into ``out`` (replacing files of the same name); when it raises,
+    the staging folder is removed, and so is ``out`` if this call created it, so nothing
+    partial is left in the output folder.
+
+    Raises
+    ------
+    ResultsFileError
+        If ``out`` cannot be created or written (before the block runs).
+    OutputWriteError
+        If moving the files fails.
+    """
+    import shutil
+
+    from nlp_isac.errors import OutputWriteError
+
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        stage = out / f".nlp_isac-staging-{os.getpid()}"
+        stage.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise ResultsFileError(f"cannot write into {out}: {exc.strerror}") from exc
+    try:
+        yield stage
+        for item in sorted(stage.iterdir()):
+            os.replace(item, out / item.name)
+    except BaseException as exc:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise OutputWriteError(f"cannot write into {out}: {exc.strerror or exc}; "
+                                   "nothing was written there") from None
+        raise
+    stage.rmdir()
 
 
 # --------------------------------------------------------------------------- logging

@@ -55,6 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_options(p)
     common.add_workers(p, default=1, help="worker processes, one method per task (default 1: "
                        "run in this process)")
+    common.add_overwrite(p)
     common.add_verbosity(p)
 
 
@@ -185,13 +186,14 @@ def run(args: argparse.Namespace) -> int:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1")
     options = common.method_options(args)
     planned = plan(sc, methods, schemes, options)  # bad input: exit 2 before any solve
-    common.check_out(args.out)
+    common.check_out(args.out, inputs=[args.scenario], fmt=storage.FORMAT, force=args.force,
+                     append=args.append, scenario=sc)
     t0 = time.perf_counter()
     results, walls = compare(sc, planned, options, workers=args.workers,
                              progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
-    storage.write_results(args.out, sc, flat)
+    storage.write_results(args.out, sc, flat, mode="a" if args.append else "w")
     baseline = results.get("ao")
     print(format_table({(r.scheme, r.method): r for r in flat}, baseline))
     print("method wall times: " + ", ".join(f"{m} {walls[m]:.1f} s" for m in methods))

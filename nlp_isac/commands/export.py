@@ -27,8 +27,8 @@ import numpy as np
 from nlp_isac import model, storage
 from nlp_isac.analysis import summarize
 from nlp_isac.commands import common
-from nlp_isac.commands.figures import load_inputs, make_output_dir
-from nlp_isac.errors import ResultsFileError
+from nlp_isac.commands.figures import load_inputs
+from nlp_isac.errors import OutputWriteError
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario
 
@@ -63,7 +63,7 @@ def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) 
             for row in rows:
                 w.writerow([_cell(v) for v in row])
     except OSError as exc:
-        raise ResultsFileError(f"cannot write {path}: {exc.strerror}") from exc
+        raise OutputWriteError(f"cannot write {path}: {exc.strerror}") from exc
     return path
 
 
@@ -111,7 +111,7 @@ def export_results(out: Path, sc: Scenario, results: dict[tuple[str, str], Resul
     try:
         path.write_text(sc.to_toml(), encoding="utf-8")
     except OSError as exc:
-        raise ResultsFileError(f"cannot write {path}: {exc.strerror}") from exc
+        raise OutputWriteError(f"cannot write {path}: {exc.strerror}") from exc
     written.append(path)
     return written
 
@@ -150,12 +150,12 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac export``."""
     out = common.require_out(args, "give the folder for the CSV files")
     inputs = load_inputs(list(args.results))
-    make_output_dir(out)
     written: list[Path] = []
-    if inputs.scenario is not None:
-        written += export_results(out, inputs.scenario, inputs.results)
-    if inputs.sweep is not None:
-        written += export_sweep(out, inputs.sweep)
+    with common.staged_output(out) as stage:   # nothing partial on failure
+        if inputs.scenario is not None:
+            written += export_results(stage, inputs.scenario, inputs.results)
+        if inputs.sweep is not None:
+            written += export_sweep(stage, inputs.sweep)
     for path in written:
-        print(path)
-    return 0
+        print(out / path.name)
+    return 1 if inputs.failed_on_reading else 0

@@ -52,6 +52,12 @@ class Inputs:
     results: dict[tuple[str, str], Result] = field(default_factory=dict)
     sweep: storage.SweepData | None = None
     sources: list[Path] = field(default_factory=list)
+    #: "scheme/method in FILE" of each design stored as verified that fails the verifier now
+    failed_on_reading: list[str] = field(default_factory=list)
+
+
+#: Accepted ``--dpi`` (inclusive): a 6 x 4 inch figure at 1200 dpi has 35 Mpixel.
+DPI_RANGE = (10, 1200)
 
 
 def file_format(path: Path) -> str:
@@ -84,7 +90,14 @@ def load_inputs(paths: list[Path]) -> Inputs:
     for path in paths:
         fmt = file_format(path)
         if fmt == storage.FORMAT:
-            sc, res = storage.read_results(path)
+            sc, stored = storage.read_results(path)
+            res = storage.reverify(sc, stored)  # stored flags and numbers are not trusted
+            for key, r in res.items():
+                if stored[key].verified and not r.verified:
+                    out.failed_on_reading.append(f"{key[0]}/{key[1]} in {path}")
+                    common.log.warning("nlp-isac: warning: %s/%s in %s fails the verifier on "
+                                       "reading (%s); reported as failed", key[0], key[1], path,
+                                       r.message[:200])
             if out.scenario is not None and sc != out.scenario:
                 raise ResultsFileError(f"{path}: its scenario differs from that of "
                                        f"{out.sources[0]}; give results of one scenario")
@@ -129,14 +142,17 @@ def make_output_dir(path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac figures``."""
     formats = parse_formats(args.formats)
+    lo, hi = DPI_RANGE
+    if not lo <= args.dpi <= hi:
+        raise ScenarioError("--dpi", f"is {args.dpi}", f"use {lo} to {hi} dots per inch")
     inputs = load_inputs(list(args.results))
-    make_output_dir(args.out)
     if inputs.scenario is not None and inputs.results:
         plots.check_slot(inputs.scenario, args.slot)
-    written = plots.write_figures(args.out, scenario=inputs.scenario,
-                                  results=inputs.results or None, sweep=inputs.sweep,
-                                  method=args.method, slot=args.slot, formats=formats,
-                                  dpi=args.dpi)
+    with common.staged_output(args.out) as stage:   # nothing partial on failure
+        written = plots.write_figures(stage, scenario=inputs.scenario,
+                                      results=inputs.results or None, sweep=inputs.sweep,
+                                      method=args.method, slot=args.slot, formats=formats,
+                                      dpi=args.dpi)
     for path in written:
-        print(path)
-    return 0
+        print(args.out / Path(path).name)
+    return 1 if inputs.failed_on_reading else 0

@@ -22,6 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")
     common.add_options(p)
+    common.add_overwrite(p)
     common.add_verbosity(p)
 
 
@@ -53,12 +54,14 @@ def run(args: argparse.Namespace) -> int:
     schemes = common.parse_list(args.schemes, "--schemes")
     options = common.method_options(args)
     check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
-    common.check_out(args.out)
+    common.check_out(args.out, inputs=[args.scenario], fmt=storage.FORMAT, force=args.force,
+                     append=args.append, scenario=sc)
     t0 = time.perf_counter()
     results = solve_schemes(sc, schemes, args.method, options=options,
                             progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
-    storage.write_results(args.out, sc, list(results.values()))
+    storage.write_results(args.out, sc, list(results.values()),
+                          mode="a" if args.append else "w")
     print(format_table(results))
     print(f"wall time {wall:.1f} s; wrote {args.out}")
     return 0 if all(r.verified for r in results.values()) else 1

@@ -156,6 +156,7 @@ def report(data: storage.SweepData, stream: Any = None) -> int:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac sweep``."""
     cfg = config_from_args(args)
+    common.check_out(args.out, inputs=[args.scenario])  # a foreign file: read_sweep refuses
     try:
         data = execute(cfg, args.out, args)
     except SweepAborted as exc:
