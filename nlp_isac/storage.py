@@ -484,7 +484,7 @@ def _merge_from(p: Path, src: h5py.File, dst: h5py.File, scenario: Scenario,
     if existing != scenario:
         raise ResultsFileError(f"{p}: cannot append, the scenario differs from the file's "
                                f"({scenario_diff(existing, scenario)})")
-    _copy_existing(p, src, dst, replace=replace)
+    _copy_existing(p, src, dst, replace=replace, scenario=scenario)
     return attr_str(src.attrs.get("created_utc", now))
 
 
@@ -541,7 +541,8 @@ def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) 
             grp.attrs[f.name] = np.float64(value)
 
 
-def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key]) -> None:
+def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key],
+                   scenario: Scenario) -> None:
     """Copy the solutions (and any foreign extras) of ``src`` except the replaced ones."""
     for name, value in src.attrs.items():
         if name not in _OWN_ROOT_ATTRS:
@@ -561,7 +562,8 @@ def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key]
             # read back and rewrite (not h5py's copy): the dimension scales of a solution
             # refer to objects of its own file, and a version-1 solution gets them now
             _check_group(p, sgroup, method)
-            _write_solution(sols, _read_solution(p, sgroup[method], scheme, method))
+            _write_solution(sols, _read_solution(p, sgroup[method], scheme, method, scenario),
+                            scenario)
 
 
 def _axis(group: h5py.Group, name: str, values: np.ndarray, units: str = "1",
