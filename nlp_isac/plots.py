@@ -14,17 +14,28 @@ function                   paper figure
 `plot_power`               power allocation ||b[n]||^2 and tr(A_s[n]) over the slots
 `plot_beampattern`         beampattern gain over the ground at one slot (two panels)
 `plot_secrecy_vs_antennas` average secrecy rate versus M with 95 % confidence bands
-`plot_convergence`         average secrecy rate after each outer iteration
+`plot_convergence`         average secrecy rate after each outer iteration, one panel
+                           per scheme
 =========================  ===========================================================
+
+Journal style: every figure is drawn at its print width (``width``: ``"column"`` = 3.5 in,
+``"page"`` = 7.16 in, the IEEE sizes, or inches) with 8-pt text, so its fonts print at
+8 pt; PDF and PS files embed TrueType fonts (``pdf.fonttype = 42``; matplotlib's default
+Type 3 fonts fail IEEE's PDF check). Axis limits stay sensible for degenerate data (one M,
+one iteration): secrecy rates start at 0, a single x value gets a margin.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+import textwrap
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
+import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
@@ -36,6 +47,9 @@ from nlp_isac.scenario import Scenario
 
 __all__ = [
     "LABELS",
+    "STYLE",
+    "WIDTHS_IN",
+    "figure_width",
     "plot_beampattern",
     "plot_convergence",
     "plot_power",
@@ -70,6 +84,58 @@ _NODE_STYLE = {
 }
 DESIGN_SCHEMES = ("proposed", "no_sensing_security")
 
+#: Print widths, inches: an IEEE column and page (two columns).
+WIDTHS_IN: dict[str, float] = {"column": 3.5, "page": 7.16}
+#: matplotlib settings of every figure and file: 8-pt text at print size, thin lines, and
+#: TrueType (Type 42) fonts in PDF/PS instead of Type 3.
+STYLE: dict[str, Any] = {
+    "pdf.fonttype": 42, "ps.fonttype": 42,
+    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.labelsize": 8,
+    "ytick.labelsize": 8, "legend.fontsize": 8, "legend.title_fontsize": 8,
+    "figure.titlesize": 8, "lines.linewidth": 1.0, "lines.markersize": 3.5,
+    "axes.linewidth": 0.6, "grid.linewidth": 0.4, "xtick.major.width": 0.6,
+    "ytick.major.width": 0.6, "legend.handlelength": 1.8, "legend.borderpad": 0.3,
+    "legend.labelspacing": 0.3, "legend.framealpha": 0.9,
+}
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _styled(fn: _F) -> _F:
+    """Draw under `STYLE` (text sizes are fixed when an artist is made)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with matplotlib.rc_context(STYLE):
+            return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
+
+def figure_width(width: float | str | None, default: str = "column") -> float:
+    """Figure width in inches from ``"column"``, ``"page"``, a number of inches, or None.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--width`` for anything else (or a width outside 1..20 in).
+    """
+    if width is None:
+        width = default
+    if isinstance(width, str):
+        key = width.strip().lower()
+        if key in WIDTHS_IN:
+            return WIDTHS_IN[key]
+        try:
+            width = float(key)
+        except ValueError:
+            raise ScenarioError("--width", f"is {width!r}",
+                                "give column (3.5 in), page (7.16 in) or inches") from None
+    value = float(width)
+    if not (math.isfinite(value) and 1.0 <= value <= 20.0):
+        raise ScenarioError("--width", f"is {value:g} in", "use 1 to 20 inches")
+    return value
+
 
 # --------------------------------------------------------------------------- helpers
 def _label(scheme: str) -> str:
@@ -100,18 +166,19 @@ def pick(results: Results, scheme: str, method: str | None = None) -> Result:
     raise ResultsFileError(f"the results hold no design for {want} (they hold {held})")
 
 
-def _new_figure(width: float = 6.4, height: float = 4.8, ncols: int = 1
-                ) -> tuple[Figure, Any]:
+def _new_figure(width: float, height: float, nrows: int = 1, ncols: int = 1,
+                **kwargs: Any) -> tuple[Figure, Any]:
     fig = Figure(figsize=(width, height), layout="constrained")
-    ax = fig.subplots(1, ncols)
+    fig.get_layout_engine().set(w_pad=0.02, h_pad=0.02)
+    ax = fig.subplots(nrows, ncols, squeeze=nrows * ncols == 1, **kwargs)
     return fig, ax
 
 
-def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 90.0) -> None:
+def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.0) -> None:
     for node, style in _NODE_STYLE.items():
         x, y = getattr(sc, f"{node}_m")
         ax.scatter([x], [y], s=size, marker=style["marker"], color=style["color"],
-                   edgecolor="black", linewidth=0.8, zorder=5,
+                   edgecolor="black", linewidth=0.5, zorder=5,
                    label=style["label"] if labels else None)
 
 
@@ -123,9 +190,10 @@ def check_slot(sc: Scenario, slot: int) -> int:
 
 
 # --------------------------------------------------------------------------- figures
+@_styled
 def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = None,
-                      schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None
-                      ) -> tuple[Figure, Any]:
+                      schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None,
+                      width: float | str | None = None) -> tuple[Figure, Any]:
     """UAV trajectories with the straight line, start/end and the three ground nodes.
 
     Parameters
@@ -139,13 +207,16 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
         Schemes to draw (default the proposed design and the benchmark without sensing
         security, as in the paper).
     ax : matplotlib Axes, optional
+    width : "column", "page" or inches, optional
+        Print width (default a column); the legend goes below the axes.
 
     Returns
     -------
     (Figure, Axes)
         Axes in metres with equal aspect ratio.
     """
-    fig, ax = _new_figure(8.2, 5.6) if ax is None else (ax.figure, ax)
+    w = figure_width(width)
+    fig, ax = _new_figure(w, 1.15 * w) if ax is None else (ax.figure, ax)
     straight = model.straight_trajectory(sc)
     ax.plot(straight[:, 0], straight[:, 1], color="0.5", ls="--", lw=1.2,
             label="straight flight")
@@ -153,11 +224,11 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
         r = pick(results, scheme, method)
         rho = np.asarray(r.trajectory_m)
         ax.plot(rho[:, 0], rho[:, 1], color=_color(scheme, i), marker=_MARKERS.get(scheme, "o"),
-                ms=4, lw=1.6, label=f"{_label(scheme)} ({r.objective:.2f} bps/Hz)")
+                ms=3, lw=1.1, label=f"{_label(scheme)} ({r.objective:.2f} bps/Hz)")
     (x0, y0), (x1, y1) = sc.start_m, sc.end_m
-    ax.scatter([x0], [y0], s=110, marker="o", facecolor="white", edgecolor="black", zorder=6,
+    ax.scatter([x0], [y0], s=40, marker="o", facecolor="white", edgecolor="black", zorder=6,
                label=r"start $\rho_I$")
-    ax.scatter([x1], [y1], s=110, marker="s", facecolor="black", edgecolor="black", zorder=6,
+    ax.scatter([x1], [y1], s=40, marker="s", facecolor="black", edgecolor="black", zorder=6,
                label=r"end $\rho_F$")
     _plot_nodes(ax, sc)
     ax.set_aspect("equal", adjustable="datalim")
@@ -165,21 +236,31 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
     ax.set_ylabel("y (m)")
     ax.set_title(f"UAV trajectories (M = {sc.antennas}, N = {sc.slots})")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, borderaxespad=0.0)
+    handles, labels = ax.get_legend_handles_labels()
+    lines = [i for i, h in enumerate(handles) if hasattr(h, "get_xydata")]
+    marks = [i for i in range(len(handles)) if i not in lines]
+    # flight paths below the axes, one per row (they fit a column); point markers inside
+    fig.legend([handles[i] for i in lines], [labels[i] for i in lines],
+               loc="outside lower center", ncols=1)
+    ax.legend([handles[i] for i in marks], [labels[i] for i in marks], loc="best",
+              handletextpad=0.3)
     return fig, ax
 
 
+@_styled
 def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
-               schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None
-               ) -> tuple[Figure, Any]:
+               schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None,
+               width: float | str | None = None) -> tuple[Figure, Any]:
     """Information power ||b[n]||^2 (solid) and sensing power tr(A_s[n]) (dashed) per slot.
 
     Returns
     -------
     (Figure, Axes)
-        Slots 1..N on the x axis, watts on the y axis; two lines per scheme.
+        Slots 1..N on the x axis, watts on the y axis; two lines per scheme; the legend
+        below the axes.
     """
-    fig, ax = _new_figure(6.4, 4.2) if ax is None else (ax.figure, ax)
+    w = figure_width(width)
+    fig, ax = _new_figure(w, 0.95 * w) if ax is None else (ax.figure, ax)
     slots = np.arange(1, sc.slots + 1)
     for i, scheme in enumerate(schemes):
         r = pick(results, scheme, method)
@@ -188,19 +269,27 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
         c = _color(scheme, i)
         m = _MARKERS.get(scheme, "o")
         # later schemes are drawn on top with smaller markers, so overlapping lines stay visible
-        size, width, z = 6.5 - 2.5 * min(i, 1), 2.2 - 0.8 * min(i, 1), 3 + i
-        ax.plot(slots, info, color=c, marker=m, ms=size, lw=width, zorder=z,
+        size, lw, z = 4.5 - 1.7 * min(i, 1), 1.5 - 0.6 * min(i, 1), 3 + i
+        ax.plot(slots, info, color=c, marker=m, ms=size, lw=lw, zorder=z,
                 label=rf"{_label(scheme)}: $\|b[n]\|^2$")
-        ax.plot(slots, sens, color=c, marker=m, ms=size, lw=width, ls="--", mfc="white",
+        ax.plot(slots, sens, color=c, marker=m, ms=size, lw=lw, ls="--", mfc="white",
                 zorder=z, label=rf"{_label(scheme)}: tr$(A_s[n])$")
     ax.axhline(sc.p_max_w, color="0.4", lw=0.8, ls=":", label=r"$P_{\max}$")
     ax.set_xlabel("time slot n")
     ax.set_ylabel("power (W)")
     ax.set_xlim(0.5, sc.slots + 0.5)
     ax.set_ylim(-0.03 * sc.p_max_w, 1.08 * sc.p_max_w)
-    ax.set_title("Power allocation between communication and sensing")
+    ax.set_title("Power: communication and sensing")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="center right", fontsize=8, framealpha=0.9)
+    # colour = scheme, line style = quantity: short entries that fit a column
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=_color(sch, i), marker=_MARKERS.get(sch, "o"), ms=3.5,
+                      label=_label(sch)) for i, sch in enumerate(schemes)]
+    handles += [Line2D([], [], color="0.3", label=r"$\|b[n]\|^2$ (solid)"),
+                Line2D([], [], color="0.3", ls="--", label=r"tr$(A_s[n])$ (dashed)"),
+                Line2D([], [], color="0.4", lw=0.8, ls=":", label=r"$P_{\max}$")]
+    fig.legend(handles=handles, loc="outside lower center", ncols=2)
     return fig, ax
 
 
@@ -214,10 +303,11 @@ def ground_extent(sc: Scenario, trajectories: Iterable[np.ndarray], margin_m: fl
     return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
 
 
+@_styled
 def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
                      method: str | None = None, schemes: Sequence[str] = DESIGN_SCHEMES,
-                     resolution: int = 241, extent_m: Sequence[float] | None = None
-                     ) -> tuple[Figure, np.ndarray]:
+                     resolution: int = 241, extent_m: Sequence[float] | None = None,
+                     width: float | str | None = None) -> tuple[Figure, np.ndarray]:
     """Beampattern gain Phi^H (b b^H + A_s) Phi over the ground plane at one slot.
 
     One panel per scheme with a shared colour scale (watts), the nodes and the UAV's
@@ -231,6 +321,8 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         Grid points per axis.
     extent_m : (x_min, x_max, y_min, y_max), optional
         Ground region in metres (default: nodes and trajectories with a 40 m margin).
+    width : "column", "page" or inches, optional
+        Print width (default a page); below 5 in the panels are stacked.
 
     Returns
     -------
@@ -246,17 +338,22 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     maps = [model.beampattern_map(sc, np.asarray(r.trajectory_m)[n], np.asarray(r.b)[n],
                                   np.asarray(r.A_s)[n], xs, ys) for r in designs]
     vmax = max(float(m.max()) for m in maps)
-    panel_h = 4.3
-    width = len(designs) * (panel_h * (x1 - x0) / (y1 - y0) + 0.8) + 1.3
-    fig, axes = _new_figure(width, panel_h + 0.9, ncols=len(designs))
-    axes = np.atleast_1d(axes)
+    if not vmax > 0:
+        vmax = 1.0  # nothing radiated: a flat map still gets a colour scale
+    w = figure_width(width, "page")
+    k = len(designs)
+    rows, cols = (1, k) if w >= 5.0 else (k, 1)
+    panel_w = (w - 0.9) / cols
+    height = rows * panel_w * (y1 - y0) / (x1 - x0) + 0.45 * rows
+    fig, axes = _new_figure(w, height, nrows=rows, ncols=cols)
+    axes = np.atleast_1d(axes).ravel()
     image = None
     for ax, scheme, r, gain in zip(axes, schemes, designs, maps, strict=True):
         image = ax.imshow(gain, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis",
                           vmin=0.0, vmax=vmax, interpolation="bilinear", aspect="equal")
         rho = np.asarray(r.trajectory_m)
-        ax.plot(rho[:, 0], rho[:, 1], color="white", lw=0.8, alpha=0.6, ls="-")
-        ax.scatter([rho[n, 0]], [rho[n, 1]], s=160, marker="*", color="white",
+        ax.plot(rho[:, 0], rho[:, 1], color="white", lw=0.6, alpha=0.6, ls="-")
+        ax.scatter([rho[n, 0]], [rho[n, 1]], s=70, marker="*", color="white",
                    edgecolor="black", zorder=6, label=f"UAV at slot {slot}")
         _plot_nodes(ax, sc)
         lk = model.links(sc, rho[n:n + 1])
@@ -267,35 +364,27 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         z_t = float(model.beampattern(lk.phi_t, b, A)[0])
         z_e = float(model.beampattern(lk.phi_e, b, A)[0])
         cap = float(model.eavesdropper_threshold_w(sc, lk.d_e)[0])
-        centre = (0.5 * (x0 + x1), 0.5 * (y0 + y1))
-        _annotate(ax, sc.user_m, rf"$\gamma_u$ = {g_u:.3g}", centre)
-        _annotate(ax, sc.eavesdropper_m, rf"$\gamma_e$ = {g_e:.3g}" + "\n"
-                  + rf"$\zeta_e$ = {z_e:.2g} W" + "\n" + f"(cap {cap:.2g} W)", centre)
-        _annotate(ax, sc.target_m, rf"$\zeta_t$ = {z_t:.3g} W", centre)
+        # the numbers in one corner box: labels next to nearby nodes would overlap
+        ax.text(0.98, 0.98, rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g}" + "\n"
+                + rf"$\zeta_t$ = {z_t:.3g} W" + "\n"
+                + rf"$\zeta_e$ = {z_e:.2g} W (cap {cap:.2g} W)", transform=ax.transAxes,
+                ha="right", va="top", zorder=7,
+                bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.5", alpha=0.85))
         ax.set_title(f"{_label(scheme)}, slot {slot}")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-    axes[0].legend(loc="lower left", fontsize=7, framealpha=0.85)
+    axes[0].legend(loc="lower left", framealpha=0.85)
     cbar = fig.colorbar(image, ax=list(axes), shrink=0.9)
     cbar.set_label("beampattern gain (W)")
     return fig, axes
 
 
-def _annotate(ax: Any, xy: tuple[float, float], text: str, centre: tuple[float, float]
-              ) -> None:
-    """Label a node, placing the text toward the middle of the panel so it stays inside."""
-    right = xy[0] <= centre[0]
-    above = xy[1] <= centre[1]
-    ax.annotate(text, xy=xy, xytext=(9 if right else -9, 8 if above else -8),
-                textcoords="offset points", fontsize=8, color="black", zorder=7,
-                ha="left" if right else "right", va="bottom" if above else "top",
-                bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.5", alpha=0.85))
-
-
+@_styled
 def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 0.95,
-                             ax: Any = None) -> tuple[Figure, Any]:
+                             ax: Any = None, width: float | str | None = None
+                             ) -> tuple[Figure, Any]:
     """Average secrecy rate versus M, one line per scheme, with confidence bands.
 
     Parameters
@@ -305,16 +394,20 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
         Use only the runs where every scheme has a verified rate (see
         `nlp_isac.analysis.summarize`).
     level : float
-        Confidence level of the band (Student-t interval of the mean).
+        Confidence level of the band (Student-t interval of the mean; none for one run).
+    width : "column", "page" or inches, optional
+        Print width (default a column).
 
     Returns
     -------
     (Figure, Axes)
+        The y axis starts at 0 (secrecy rates are non-negative); one M gets a margin.
     """
     from nlp_isac.analysis import summarize
 
     summ = summarize(data, paired=paired, level=level)
-    fig, ax = _new_figure(6.4, 4.6) if ax is None else (ax.figure, ax)
+    w = figure_width(width)
+    fig, ax = _new_figure(w, 0.8 * w) if ax is None else (ax.figure, ax)
     m = np.asarray(data.antennas)
     for s, scheme in enumerate(data.schemes):
         mean, half = summ["mean"][s], summ["half_width"][s]
@@ -322,66 +415,92 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
         # the relaxation often coincides with the proposed design: draw the first scheme
         # wider, below the others, so that both stay visible
         first = s == 0
-        ax.plot(m, mean, color=c, marker=_MARKERS.get(scheme, "o"), lw=3.0 if first else 1.6,
-                ms=9 if first else 5.5, zorder=2 if first else 3, label=_label(scheme))
+        ax.plot(m, mean, color=c, marker=_MARKERS.get(scheme, "o"), lw=2.2 if first else 1.0,
+                ms=6 if first else 3.5, zorder=2 if first else 3, label=_label(scheme))
         ok = np.isfinite(mean) & np.isfinite(half)
         ax.fill_between(m[ok], (mean - half)[ok], (mean + half)[ok], color=c, alpha=0.18,
                         lw=0)
     n = summ["n"]
     runs = f"{int(n.min())}" if n.min() == n.max() else f"{int(n.min())}-{int(n.max())}"
+    runs += " run" if runs == "1" else " runs"
     ax.set_xlabel("number of antennas M")
     ax.set_ylabel("average secrecy rate (bps/Hz)")
     ax.set_xticks(m)
-    ax.set_title(f"Average secrecy rate versus M ({runs} runs, {round(100 * level)}% CI)")
+    if m.size == 1 or m.min() == m.max():
+        ax.set_xlim(float(m.min()) - 1.0, float(m.max()) + 1.0)
+    top = np.nanmax(np.where(np.isfinite(summ["half_width"]),
+                             summ["mean"] + summ["half_width"], summ["mean"]),
+                    initial=0.0)
+    ax.set_ylim(0.0, 1.12 * top if np.isfinite(top) and top > 0 else 1.0)
+    ax.set_title(f"Average secrecy rate vs. M ({runs}, {round(100 * level)}% CI)")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper left", fontsize=9)
+    ax.legend(loc="best")
     return fig, ax
 
 
+@_styled
 def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
-                     methods: Sequence[str] | None = None, ax: Any = None
-                     ) -> tuple[Figure, Any]:
-    """Average secrecy rate after each outer iteration, per scheme and method.
+                     methods: Sequence[str] | None = None, width: float | str | None = None
+                     ) -> tuple[Figure, np.ndarray]:
+    """Average secrecy rate after each outer iteration: one panel per scheme, one line per
+    method.
 
     Iteration 0 is the initial design (after the first beamforming step); a scheme that
     stops at once (straight flight) shows one marker.
 
+    Parameters
+    ----------
+    schemes, methods : sequence of str, optional
+        What to draw (default everything with a history).
+    width : "column", "page" or inches, optional
+        Print width (default a page: panels side by side; a column stacks them two per row).
+
     Returns
     -------
-    (Figure, Axes)
+    (Figure, ndarray of Axes)
+        One axes per drawn scheme, in the order of `LABELS`.
     """
-    fig, ax = _new_figure(6.4, 4.4) if ax is None else (ax.figure, ax)
     keys = sorted(results, key=lambda k: (list(LABELS).index(k[0]) if k[0] in LABELS
                                           else len(LABELS), k[0], k[1]))
+    keys = [k for k in keys
+            if (schemes is None or k[0] in schemes) and (methods is None or k[1] in methods)
+            and np.asarray(results[k].objective_history).size]
+    if not keys:
+        raise ResultsFileError("the results hold no objective history to plot")
+    panels = list(dict.fromkeys(s for s, _ in keys))
     all_methods = sorted({m for _, m in keys}, key=lambda m: (m != "ao", m))
     style = {m: _METHOD_STYLES[i % len(_METHOD_STYLES)] for i, m in enumerate(all_methods)}
-    drawn = 0
-    for i, (scheme, method) in enumerate(keys):
-        if (schemes is not None and scheme not in schemes) or (
-                methods is not None and method not in methods):
-            continue
-        hist = np.asarray(results[(scheme, method)].objective_history, dtype=float)
-        if hist.size == 0:
-            continue
-        notes = [method] if len(all_methods) > 1 else []
-        warm = str(results[(scheme, method)].stats.get("initial_trajectory", ""))
-        if warm.startswith("warm start"):
-            notes.append("warm start")
-        label = _label(scheme) + (f" ({', '.join(notes)})" if notes else "")
-        first = method == all_methods[0]
-        ax.plot(np.arange(hist.size), hist, color=_color(scheme, i), ls=style[method],
-                marker=_MARKERS.get(scheme, "o"), ms=5 if first else 6, lw=1.5,
-                mfc=None if first else "white", label=label)
-        drawn += 1
-    if drawn == 0:
-        raise ResultsFileError("the results hold no objective history to plot")
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlabel("outer iteration")
-    ax.set_ylabel("average secrecy rate (bps/Hz)")
-    ax.set_title("Convergence")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    return fig, ax
+    w = figure_width(width, "page")
+    cols = min(len(panels), 4 if w >= 5.0 else 2)
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = _new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.35, nrows=rows,
+                            ncols=cols)
+    axes = np.atleast_1d(axes).ravel()
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    for p, (ax, scheme) in enumerate(zip(axes, panels, strict=False)):
+        longest = 1
+        for j, method in enumerate(m for s, m in keys if s == scheme):
+            r = results[(scheme, method)]
+            hist = np.asarray(r.objective_history, dtype=float)
+            longest = max(longest, hist.size)
+            label = method
+            if str(r.stats.get("initial_trajectory", "")).startswith("warm start"):
+                label += " (warm start)"
+            ax.plot(np.arange(hist.size), hist, color=_color(scheme, p),
+                    ls=style[method], marker="os^D"[j % 4], ms=3.5, lw=1.0,
+                    mfc=None if j == 0 else "white", label=label)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlim(-0.5, max(longest - 1, 1) + 0.5)
+        narrow = w / cols < 2.2  # a column: wrap long scheme names
+        ax.set_title(textwrap.fill(_label(scheme), 16) if narrow else _label(scheme))
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best")
+        if p % cols == 0:
+            ax.set_ylabel("avg. secrecy rate (bps/Hz)")
+        if p >= len(panels) - cols:
+            ax.set_xlabel("outer iteration")
+    return fig, axes[:len(panels)]
 
 
 # --------------------------------------------------------------------------- output
@@ -393,7 +512,8 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike[str], name: str, *,
     paths = []
     for fmt in formats:
         path = out / f"{name}.{fmt}"
-        fig.savefig(path, dpi=dpi)
+        with matplotlib.rc_context(STYLE):  # TrueType fonts: read when the file is written
+            fig.savefig(path, dpi=dpi)
         paths.append(path)
     return paths
 
@@ -401,12 +521,14 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike[str], name: str, *,
 def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None = None,
                   results: Results | None = None, sweep: Any = None,
                   method: str | None = None, slot: int = 10,
-                  formats: Sequence[str] = ("png", "pdf"), dpi: int = 150) -> list[Path]:
+                  formats: Sequence[str] = ("png", "pdf"), dpi: int = 300,
+                  width: float | str | None = None) -> list[Path]:
     """Write every figure the inputs allow.
 
     With ``scenario`` and ``results``: ``trajectories``, ``power``, ``beampattern_slot<N>``
     (when both design schemes are stored) and ``convergence``; with ``sweep``:
-    ``secrecy_vs_antennas``.
+    ``secrecy_vs_antennas``. ``width`` applies to every figure (default: a column for the
+    single-panel figures, a page for the beampattern and convergence panels).
 
     Returns
     -------
@@ -418,17 +540,19 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
         have = {s for s, _ in results}
         designs = [s for s in DESIGN_SCHEMES if s in have]
         if designs:
-            fig, _ = plot_trajectories(scenario, results, method=method, schemes=designs)
+            fig, _ = plot_trajectories(scenario, results, method=method, schemes=designs,
+                                       width=width)
             written += save_figure(fig, out_dir, "trajectories", formats=formats, dpi=dpi)
-            fig, _ = plot_power(scenario, results, method=method, schemes=designs)
+            fig, _ = plot_power(scenario, results, method=method, schemes=designs,
+                                width=width)
             written += save_figure(fig, out_dir, "power", formats=formats, dpi=dpi)
             fig, _ = plot_beampattern(scenario, results, slot=slot, method=method,
-                                      schemes=designs)
+                                      schemes=designs, width=width)
             written += save_figure(fig, out_dir, f"beampattern_slot{slot}", formats=formats,
                                    dpi=dpi)
-        fig, _ = plot_convergence(results)
+        fig, _ = plot_convergence(results, width=width)
         written += save_figure(fig, out_dir, "convergence", formats=formats, dpi=dpi)
     if sweep is not None:
-        fig, _ = plot_secrecy_vs_antennas(sweep)
+        fig, _ = plot_secrecy_vs_antennas(sweep, width=width)
         written += save_figure(fig, out_dir, "secrecy_vs_antennas", formats=formats, dpi=dpi)
     return written

@@ -39,6 +39,7 @@ def sweep_data() -> storage.SweepData:
     d.rate_bps_hz[3, 0, 4] = np.nan
     d.status[:] = "converged"
     d.status[3, 0, 4] = storage.INFEASIBLE_INPUT
+    d.message[3, 0, 4] = "gamma_t: no beam"
     d.instance_time_s[:] = 1.0
     return d
 
@@ -61,7 +62,9 @@ def test_trajectories(results) -> None:
     np.testing.assert_allclose(ax.get_lines()[1].get_xydata(),
                                results[("proposed", "ao")].trajectory_m)
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
-    for name in ("user", "target", "eavesdropper", r"start $\rho_I$", r"end $\rho_F$"):
+    legend += [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    for name in ("user", "target", "eavesdropper", r"start $\rho_I$", r"end $\rho_F$",
+                 "straight flight"):
         assert name in legend
     assert ax.get_aspect() == 1.0
     assert "(m)" in ax.get_xlabel() and "(m)" in ax.get_ylabel()
@@ -116,13 +119,22 @@ def test_secrecy_vs_antennas(sweep_data) -> None:
     assert "M" in ax.get_xlabel() and "bps/Hz" in ax.get_ylabel()
 
 
-def test_convergence(results) -> None:
-    fig, ax = plots.plot_convergence(results)
-    assert len(ax.get_lines()) == len(results)
-    for line in ax.get_lines():
-        key = next(k for k in results if line.get_label().startswith(plots.LABELS[k[0]]))
-        np.testing.assert_allclose(line.get_ydata(), results[key].objective_history)
-    assert any("warm start" in line.get_label() for line in ax.get_lines())
+def test_convergence_one_panel_per_scheme(results) -> None:
+    both = {**results, **{(s, "other"): r for (s, _), r in results.items() if s != "mrt"}}
+    fig, axes = plots.plot_convergence(both)
+    assert [ax.get_title().replace("\n", " ") for ax in axes] == [plots.LABELS[s]
+                                                                  for s in SCHEMES]
+    for ax, scheme in zip(axes, SCHEMES, strict=True):
+        lines = ax.get_lines()
+        methods = ["ao"] + (["other"] if scheme != "mrt" else [])
+        assert [ln.get_label().split(" ")[0] for ln in lines] == methods
+        for ln, m in zip(lines, methods, strict=True):
+            np.testing.assert_allclose(ln.get_ydata(), both[(scheme, m)].objective_history)
+        lo, hi = ax.get_xlim()
+        assert lo < 0 and hi >= 1  # one-point histories get a visible x range
+    assert any("warm start" in ln.get_label() for ax in axes for ln in ax.get_lines())
+    fig, axes = plots.plot_convergence(results, schemes=["mrt", "proposed"], width="column")
+    assert len(axes) == 2 and fig.get_size_inches()[0] == pytest.approx(3.5)
 
 
 def test_missing_design_is_a_clear_error(results) -> None:
@@ -185,12 +197,103 @@ def test_export_command(files, results, sweep_data, tmp_path: Path) -> None:
     assert len(runs) == 4 * 3 * 5
     nan_row = next(x for x in runs if x["status"] == storage.INFEASIBLE_INPUT)
     assert nan_row["avg_secrecy_rate_bps_hz"] == ""  # NaN is an empty field
+    assert nan_row["message"] == "gamma_t: no beam" and nan_row["scheme"] == "mrt"
+    # every row names the sweep's method and seed
+    assert {(x["method"], x["seed"]) for x in runs} == {("ao", "0")}
     with (out / "sweep_summary.csv").open() as fh:
         summ = list(csv.DictReader(fh))
     assert len(summ) == 12
+    assert {(x["method"], x["seed"]) for x in summ} == {("ao", "0")}
     assert float(summ[0]["mean_bps_hz"]) == pytest.approx(
         analysis.summarize(sweep_data)["mean"][0, 0])
     assert Scenario.from_toml(out / "scenario.toml") == SC
     with (out / "convergence.csv").open() as fh:
         conv = list(csv.DictReader(fh))
     assert len(conv) == sum(len(r.objective_history) for r in results.values())
+
+
+def _all_text_sizes(fig) -> list[float]:
+    from matplotlib.text import Text
+
+    return [t.get_fontsize() for t in fig.findobj(Text) if t.get_visible() and t.get_text()]
+
+
+def test_print_width_and_8pt_text(results, sweep_data) -> None:
+    """At their print width every text is at least 8 pt (IEEE: 3.5 in column, 7.16 in
+    page)."""
+    makers = {
+        "trajectories": lambda w: plots.plot_trajectories(SC, results, width=w),
+        "power": lambda w: plots.plot_power(SC, results, width=w),
+        "beampattern": lambda w: plots.plot_beampattern(SC, results, slot=4, resolution=21,
+                                                        width=w),
+        "secrecy": lambda w: plots.plot_secrecy_vs_antennas(sweep_data, width=w),
+        "convergence": lambda w: plots.plot_convergence(results, width=w),
+    }
+    for name, make in makers.items():
+        for width, inches in (("column", 3.5), ("page", 7.16), (5.0, 5.0), ("4.2", 4.2)):
+            fig, _ = make(width)
+            assert fig.get_size_inches()[0] == pytest.approx(inches), (name, width)
+            sizes = _all_text_sizes(fig)
+            assert sizes and min(sizes) >= 8.0, (name, width, min(sizes))
+    assert plots.plot_power(SC, results)[0].get_size_inches()[0] == pytest.approx(3.5)
+    assert plots.plot_beampattern(SC, results, slot=4, resolution=21)[0].get_size_inches()[
+        0] == pytest.approx(7.16)
+    from nlp_isac.errors import ScenarioError
+
+    for bad in ("wide", 0.5, "30", "nan"):
+        with pytest.raises(ScenarioError, match="--width"):
+            plots.figure_width(bad)
+
+
+def test_pdf_fonts_are_truetype_not_type3(results, tmp_path: Path) -> None:
+    fig, _ = plots.plot_beampattern(SC, results, slot=4, resolution=21)  # mathtext too
+    (pdf,) = plots.save_figure(fig, tmp_path, "bp", formats=("pdf",))
+    data = pdf.read_bytes()
+    assert b"/Type3" not in data
+    assert b"/FontFile2" in data  # embedded TrueType
+    (ps,) = plots.save_figure(fig, tmp_path, "bp", formats=("ps",))
+    assert b"Type 3" not in ps.read_bytes() and b"/FontType 3" not in ps.read_bytes()
+
+
+def test_degenerate_sweeps_get_sensible_limits() -> None:
+    cfg = storage.SweepConfig(antennas=(4,), runs=1, seed=0)
+    d = storage.SweepData.empty(cfg)
+    d.rate_bps_hz[:, 0, 0] = [3.3, 3.31, 2.5, 0.3]
+    fig, ax = plots.plot_secrecy_vs_antennas(d)
+    assert ax.get_ylim()[0] == 0.0 and ax.get_ylim()[1] >= 3.31
+    assert ax.get_xlim()[0] < 4 < ax.get_xlim()[1] and ax.get_xlim()[1] - ax.get_xlim()[0] >= 2
+    assert "1 run," in ax.get_title()
+    d.rate_bps_hz[:] = np.nan  # nothing verified: still a valid axis
+    fig, ax = plots.plot_secrecy_vs_antennas(d)
+    assert ax.get_ylim() == (0.0, 1.0)
+
+
+def test_figures_command_width(files, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "w"
+    assert cli.main(["figures", "--results", str(files[1]), "--out", str(out), "--width",
+                     "page", "--formats", "png", "--dpi", "100", "-q"]) == 0
+    img = matplotlib.image.imread(out / "secrecy_vs_antennas.png")
+    assert img.shape[1] == pytest.approx(716, abs=2)  # 7.16 in at 100 dpi
+    assert cli.main(["figures", "--results", str(files[1]), "--out", str(out), "--width",
+                     "wide"]) == 2
+    assert "--width" in capsys.readouterr().err
+
+
+def test_one_run_has_no_interval(tmp_path: Path) -> None:
+    """n = 1: the mean is the run, its spread and 95 % interval are undefined (NaN, an empty
+    CSV field), not zero."""
+    cfg = storage.SweepConfig(antennas=(4, 6), runs=2, seed=0, schemes=("proposed",))
+    d = storage.SweepData.empty(cfg)
+    d.rate_bps_hz[0] = [[3.0, np.nan], [4.0, 5.0]]
+    summ = analysis.summarize(d)
+    assert summ["n"].tolist() == [[1, 2]] and summ["mean"][0, 0] == 3.0
+    assert np.isnan(summ["half_width"][0, 0]) and np.isnan(summ["std"][0, 0])
+    # n = 2: t_{0.975, 1} = 12.706..., std = 0.7071
+    assert summ["half_width"][0, 1] == pytest.approx(12.7062047 * np.sqrt(0.5) / np.sqrt(2))
+    from nlp_isac.commands.export import export_sweep
+
+    export_sweep(tmp_path, d)
+    with (tmp_path / "sweep_summary.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows[0]["ci95_low_bps_hz"] == "" and rows[0]["std_bps_hz"] == ""
+    assert float(rows[1]["ci95_high_bps_hz"]) == pytest.approx(4.5 + 12.7062047 * 0.5)

@@ -9,8 +9,10 @@ From a results file
     ``convergence.csv``             objective after each outer iteration
     ``scenario.toml``               the scenario
 From a sweep file
-    ``sweep_runs.csv``              one row per (scheme, M, run): positions, rate, status
-    ``sweep_summary.csv``           one row per (scheme, M): n, mean, 95 % interval, std
+    ``sweep_runs.csv``              one row per (scheme, M, run): method, seed, positions,
+                                    rate, status, time, iterations, message
+    ``sweep_summary.csv``           one row per (scheme, M): method, seed, n, mean, 95 %
+                                    interval, std (empty interval and std for n < 2)
 """
 
 from __future__ import annotations
@@ -125,24 +127,26 @@ def export_sweep(out: Path, data: storage.SweepData) -> list[Path]:
         for s, name in enumerate(cfg.schemes):
             for k, m in enumerate(cfg.antennas):
                 for r in range(cfg.runs):
-                    yield [name, m, r, *pos[r].ravel().tolist(), data.rate_bps_hz[s, k, r],
-                           data.status[s, k, r], data.solve_time_s[s, k, r],
-                           data.iterations[s, k, r]]
+                    yield [cfg.method, cfg.seed, name, m, r, *pos[r].ravel().tolist(),
+                           data.rate_bps_hz[s, k, r], data.status[s, k, r],
+                           data.solve_time_s[s, k, r], data.iterations[s, k, r],
+                           data.message[s, k, r]]
 
-    header = ["scheme", "antennas", "run", "user_x_m", "user_y_m", "target_x_m", "target_y_m",
-              "eavesdropper_x_m", "eavesdropper_y_m", "avg_secrecy_rate_bps_hz", "status",
-              "solve_time_s", "iterations"]
+    # method and seed on every row: a CSV can be traced back to its sweep
+    header = ["method", "seed", "scheme", "antennas", "run", "user_x_m", "user_y_m",
+              "target_x_m", "target_y_m", "eavesdropper_x_m", "eavesdropper_y_m",
+              "avg_secrecy_rate_bps_hz", "status", "solve_time_s", "iterations", "message"]
     written = [write_csv(out / "sweep_runs.csv", header, run_rows())]
     summ = summarize(data)
     rows = []
     for s, name in enumerate(cfg.schemes):
         for k, m in enumerate(cfg.antennas):
             mean, half = summ["mean"][s, k], summ["half_width"][s, k]
-            rows.append([name, m, int(summ["n"][s, k]), mean, mean - half, mean + half,
-                         summ["std"][s, k]])
+            rows.append([cfg.method, cfg.seed, name, m, int(summ["n"][s, k]), mean,
+                         mean - half, mean + half, summ["std"][s, k]])
     written.append(write_csv(out / "sweep_summary.csv",
-                             ["scheme", "antennas", "n", "mean_bps_hz", "ci95_low_bps_hz",
-                              "ci95_high_bps_hz", "std_bps_hz"], rows))
+                             ["method", "seed", "scheme", "antennas", "n", "mean_bps_hz",
+                              "ci95_low_bps_hz", "ci95_high_bps_hz", "std_bps_hz"], rows))
     return written
 
 

@@ -40,7 +40,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="1-based slot of the beampattern figure (default 10, as in the paper)")
     p.add_argument("--formats", default="png,pdf", metavar="LIST",
                    help="comma-separated file formats (default png,pdf)")
-    p.add_argument("--dpi", type=int, default=150, help="resolution of raster formats")
+    p.add_argument("--dpi", type=int, default=300,
+                   help="resolution of raster formats (default 300)")
+    p.add_argument("--width", default=None, metavar="column|page|INCHES",
+                   help="print width of every figure: an IEEE column (3.5 in), a page "
+                   "(7.16 in) or inches; text is 8 pt at that size (default: column, page "
+                   "for the multi-panel figures)")
     common.add_verbosity(p)
 
 
@@ -145,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
     lo, hi = DPI_RANGE
     if not lo <= args.dpi <= hi:
         raise ScenarioError("--dpi", f"is {args.dpi}", f"use {lo} to {hi} dots per inch")
+    if args.width is not None:
+        plots.figure_width(args.width)  # bad width: exit 2 before reading anything
     inputs = load_inputs(list(args.results))
     if inputs.scenario is not None and inputs.results:
         plots.check_slot(inputs.scenario, args.slot)
@@ -152,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         written = plots.write_figures(stage, scenario=inputs.scenario,
                                       results=inputs.results or None, sweep=inputs.sweep,
                                       method=args.method, slot=args.slot, formats=formats,
-                                      dpi=args.dpi)
+                                      dpi=args.dpi, width=args.width)
     for path in written:
         print(args.out / Path(path).name)
     return 1 if inputs.failed_on_reading else 0
