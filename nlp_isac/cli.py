@@ -16,21 +16,37 @@ from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export", "options")
+#: Width of ``--help`` (fixed, so that the README's synopsis is exactly ``--help``'s).
+HELP_WIDTH = 92
+
+
+def _formatter(prog: str) -> argparse.HelpFormatter:
+    return argparse.HelpFormatter(prog, width=HELP_WIDTH, max_help_position=30)
 
 
 def build_parser() -> argparse.ArgumentParser:
     from nlp_isac import __version__
 
     parser = argparse.ArgumentParser(
-        prog="nlp-isac", description="Secure UAV-enabled ISAC design (AO, CasADi/IPOPT).")
+        prog="nlp-isac", description="Secure UAV-enabled ISAC design (AO, CasADi/IPOPT).",
+        formatter_class=_formatter)
     parser.add_argument("--version", action="version", version=f"nlp-isac {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         module = importlib.import_module(f"nlp_isac.commands.{name}")
-        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP,
+                           formatter_class=_formatter)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
+
+
+def synopsis() -> str:
+    """The usage lines of every subcommand, as ``nlp-isac COMMAND --help`` prints them (the
+    README's "Command line" synopsis is this text)."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return "\n".join(sub.choices[name].format_usage().strip() for name in COMMANDS)
 
 
 def main(argv: list[str] | None = None) -> int:

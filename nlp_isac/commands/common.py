@@ -27,9 +27,10 @@ import argparse
 import contextlib
 import json
 import logging
+import math
 import os
 import sys
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -38,6 +39,7 @@ from nlp_isac.scenario import Scenario
 
 __all__ = [
     "SweepProgress",
+    "add_json",
     "add_method",
     "add_options",
     "add_methods",
@@ -53,8 +55,10 @@ __all__ = [
     "parse_list",
     "method_options",
     "parse_options",
+    "print_json",
     "progress_printer",
     "require_out",
+    "results_json",
     "setup_logging",
     "staged_output",
 ]
@@ -120,6 +124,46 @@ def add_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--options", metavar="JSON", default=None,
                    help='solver options as JSON, e.g. \'{"ao": {"max_outer": 10}}\' (list '
                    "them with `nlp-isac options METHOD`)")
+
+
+def add_json(p: argparse.ArgumentParser) -> None:
+    """``--json``: one JSON document on stdout instead of the table."""
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON document (the table's content) instead of the table")
+
+
+def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = None
+                 ) -> list[dict[str, Any]]:
+    """The rows of the results table as JSON-ready dicts (NaN as null).
+
+    One dict per `nlp_isac.result.Result`: ``scheme``, ``method``,
+    ``avg_secrecy_rate_bps_hz``, ``verified``, ``status``, ``iterations``, ``solve_time_s``,
+    ``message``, and with ``baseline`` (``{scheme: Result}`` of ``ao``) ``gain_vs_ao``
+    (null when either is not verified).
+    """
+    def num(v: float) -> float | None:
+        v = float(v)
+        return v if math.isfinite(v) else None
+
+    rows = []
+    for r in results:
+        row: dict[str, Any] = {
+            "scheme": r.scheme, "method": r.method,
+            "avg_secrecy_rate_bps_hz": num(r.objective), "verified": bool(r.verified),
+            "status": str(r.status), "iterations": int(r.iterations),
+            "solve_time_s": num(r.solve_time_s), "message": str(r.message)}
+        if baseline is not None:
+            ref = baseline.get(r.scheme)
+            row["gain_vs_ao"] = (num(r.objective - ref.objective)
+                                 if ref is not None and ref.verified and r.verified else None)
+        rows.append(row)
+    return rows
+
+
+def print_json(document: Mapping[str, Any]) -> None:
+    """Write ``document`` as one JSON document on stdout (strict JSON: no NaN)."""
+    sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
+    sys.stdout.flush()
 
 
 def add_verbosity(p: argparse.ArgumentParser) -> None:

@@ -56,6 +56,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_workers(p, default=1, help="worker processes, one method per task (default 1: "
                        "run in this process)")
     common.add_overwrite(p)
+    common.add_json(p)
     common.add_verbosity(p)
 
 
@@ -195,6 +196,13 @@ def run(args: argparse.Namespace) -> int:
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
     storage.write_results(args.out, sc, flat, mode="a" if args.append else "w")
     baseline = results.get("ao")
+    if args.json:
+        common.print_json({"command": "compare", "out": str(args.out), "wall_time_s": wall,
+                           "workers": args.workers,
+                           "method_wall_time_s": {m: walls[m] for m in methods},
+                           "all_verified": all(r.verified for r in flat),
+                           "results": common.results_json(flat, baseline)})
+        return 0 if all(r.verified for r in flat) else 1
     print(format_table({(r.scheme, r.method): r for r in flat}, baseline))
     print("method wall times: " + ", ".join(f"{m} {walls[m]:.1f} s" for m in methods))
     print(f"wall time {wall:.1f} s ({args.workers} worker{'s' if args.workers > 1 else ''}); "

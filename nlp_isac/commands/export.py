@@ -41,7 +41,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac export``."""
     p.add_argument("--results", required=True, nargs="+", type=Path, metavar="FILE",
                    help="results file(s) and/or a sweep file (HDF5)")
-    common.add_out(p, required=True, help="folder for the CSV files (created)",
+    common.add_out(p, required=True, help="folder for the CSV files (created; required)",
                    aliases=("--csv",))
     common.add_verbosity(p)
 

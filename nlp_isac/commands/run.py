@@ -23,6 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="conic solver of the SDR beamforming step (default: clarabel)")
     common.add_options(p)
     common.add_overwrite(p)
+    common.add_json(p)
     common.add_verbosity(p)
 
 
@@ -62,6 +63,11 @@ def run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     storage.write_results(args.out, sc, list(results.values()),
                           mode="a" if args.append else "w")
-    print(format_table(results))
-    print(f"wall time {wall:.1f} s; wrote {args.out}")
+    if args.json:
+        common.print_json({"command": "run", "out": str(args.out), "wall_time_s": wall,
+                           "all_verified": all(r.verified for r in results.values()),
+                           "results": common.results_json(results.values())})
+    else:
+        print(format_table(results))
+        print(f"wall time {wall:.1f} s; wrote {args.out}")
     return 0 if all(r.verified for r in results.values()) else 1
