@@ -57,15 +57,17 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     common.setup_logging(args)
     try:
-        return int(args._run(args))
+        with common.sigterm_as_interrupt():  # every command: SIGTERM stops as Ctrl-C does
+            return int(args._run(args))
     except (ScenarioError, ResultsFileError) as exc:
         print(f"nlp-isac: error: {exc}", file=sys.stderr)
         return 2
     except OutputWriteError as exc:  # checked output, failed write (e.g. disk full)
         print(f"nlp-isac: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print("nlp-isac: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # one line (a sweep says what its file holds)
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        print("nlp-isac: interrupted" + (f": {detail}" if detail else ""), file=sys.stderr)
         return 130
 
 

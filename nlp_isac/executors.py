@@ -17,15 +17,17 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import logging
 import multiprocessing
 import os
+import re
 import signal
 from collections.abc import Callable, Iterator
 from typing import Any
 
 import threadpoolctl
 
-from nlp_isac.errors import ScenarioError
+from nlp_isac.errors import ScenarioError, echo
 
 __all__ = ["THREAD_ENV", "InProcessExecutor", "dask_executor", "local_process_pool",
            "window"]
@@ -52,13 +54,50 @@ class InProcessExecutor(cf.Executor):
         return fut
 
 
-def _init_worker() -> None:
-    """Process-pool initializer: one BLAS/OpenMP thread, SIGINT left to the driver."""
+#: Seconds between two checks of a worker's parent (`watch_parent`).
+WATCHDOG_PERIOD_S = 0.5
+
+
+def watch_parent(parent_pid: int, period_s: float = WATCHDOG_PERIOD_S) -> None:
+    """Exit this process as soon as its parent ``parent_pid`` is gone.
+
+    A worker whose driver was killed (SIGKILL, a crash) would otherwise live on under PID 1
+    forever, holding its memory. On Linux the kernel sends SIGKILL on the parent's death
+    (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread checks ``os.getppid()`` every
+    ``period_s`` seconds (the parent may also have died before this call).
+    """
+    import sys
+    import threading
+    import time
+
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(period_s)
+
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    threading.Thread(target=watch, name="nlp_isac-parent-watchdog", daemon=True).start()
+
+
+def _init_worker(parent_pid: int | None = None) -> None:
+    """Process-pool initializer: one BLAS/OpenMP thread, SIGINT and SIGTERM left to the
+    driver (which terminates the pool), exit when the driver dies (`watch_parent`)."""
     for name in THREAD_ENV:
         os.environ[name] = "1"
     threadpoolctl.threadpool_limits(1)  # BLAS libraries already loaded in this process
     with contextlib.suppress(ValueError, OSError):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        watch_parent(parent_pid)
 
 
 @contextlib.contextmanager
@@ -95,7 +134,7 @@ def local_process_pool(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
     ctx = multiprocessing.get_context("spawn")
     with _thread_env():
         pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                      initializer=_init_worker)
+                                      initializer=_init_worker, initargs=(os.getpid(),))
         clean = False
         try:
             yield pool
@@ -146,21 +185,21 @@ def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.E
     if address in (None, "", "local"):
         if workers < 1:
             raise ScenarioError("--workers", f"is {workers}", "use at least 1 worker")
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        with _quiet_children():
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
         client = Client(cluster)
     else:
-        try:
-            client = Client(address, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise ScenarioError("--scheduler", f"cannot connect to {address}: {exc}",
-                                "check the address and that the scheduler runs") from exc
+        client = connect_scheduler(address, Client)
     executor = client.get_executor()
     clean = False
     try:
         yield executor
         clean = True
     finally:
+        if not clean:  # Ctrl-C, SIGTERM, an error: close without Dask's shutdown chatter
+            for name in ("distributed", "tornado", "asyncio"):
+                logging.getLogger(name).setLevel(logging.CRITICAL)
         with contextlib.suppress(Exception):
             executor.shutdown(wait=clean)
         with contextlib.suppress(Exception):
@@ -168,6 +207,104 @@ def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.E
         if cluster is not None:
             with contextlib.suppress(Exception):
                 cluster.close()
+
+
+#: Longest wait (seconds) for a Dask scheduler to answer, in total.
+SCHEDULER_TIMEOUT_S = 20.0
+
+_ADDRESS = re.compile(r"^(?:(tcp|tls)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
+
+
+def parse_scheduler_address(address: str) -> tuple[str, int]:
+    """``tcp://host:port``, ``tls://host:port`` or ``host:port`` -> (host, port).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--scheduler`` for anything else.
+    """
+    m = _ADDRESS.match(address.strip())
+    if m is None or not 0 < int(m.group(3)) < 65536:
+        raise ScenarioError("--scheduler", f"{echo(address)} is not a scheduler address",
+                            "give tcp://host:port (e.g. tcp://127.0.0.1:8786) or 'local'")
+    return m.group(2).strip("[]"), int(m.group(3))
+
+
+def connect_scheduler(address: str, client_cls: Any, timeout_s: float | None = None) -> Any:
+    """A Dask ``Client`` connected to ``address``, within ``timeout_s`` in total.
+
+    The TCP connection is probed first, so a refused connection, an unknown host or a
+    silent host are told apart; a service that accepts the connection but is no Dask
+    scheduler (an HTTP server, say) is given up after the timeout instead of hanging.
+
+    Raises
+    ------
+    ScenarioError
+        One line naming ``--scheduler``: bad address, connection refused, unknown host,
+        timed out, or no Dask scheduler answering.
+    """
+    import socket
+    import threading
+    import time
+
+    limit = SCHEDULER_TIMEOUT_S if timeout_s is None else timeout_s
+    host, port = parse_scheduler_address(address)
+    fix = "check the address and that a Dask scheduler runs there"
+    t0 = time.monotonic()
+    try:
+        with socket.create_connection((host, port), timeout=min(limit, 10.0)):
+            pass
+    except ConnectionRefusedError:
+        raise ScenarioError("--scheduler", f"connection refused by {host}:{port}",
+                            fix) from None
+    except socket.gaierror:
+        raise ScenarioError("--scheduler", f"unknown host {echo(host)}", fix) from None
+    except TimeoutError:
+        raise ScenarioError("--scheduler", f"{host}:{port} did not answer within "
+                            f"{min(limit, 10.0):g} s (timed out)", fix) from None
+    except OSError as exc:
+        raise ScenarioError("--scheduler", f"cannot connect to {host}:{port}: "
+                            f"{exc.strerror or exc}", fix) from None
+    left = max(limit - (time.monotonic() - t0), 1.0)
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = client_cls(address, timeout=f"{left}s")
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            box["error"] = exc
+
+    thread = threading.Thread(target=connect, name="nlp_isac-dask-connect", daemon=True)
+    thread.start()
+    thread.join(left + 2.0)
+    if "client" in box:
+        return box["client"]
+    error = box.get("error")
+    detail = "" if error is None else f" ({type(error).__name__})"
+    raise ScenarioError("--scheduler", f"{host}:{port} did not answer as a Dask scheduler "
+                        f"within {limit:g} s{detail}", fix)
+
+
+@contextlib.contextmanager
+def _quiet_children() -> Iterator[None]:
+    """While a local Dask cluster starts its worker processes: SIGINT ignored (inherited by
+    the workers, so a Ctrl-C reaches only the driver, which closes the cluster) and Dask's
+    log level ERROR in their environment (no warnings about cancelled tasks on shutdown)."""
+    saved = os.environ.get("DASK_LOGGING__DISTRIBUTED")
+    os.environ["DASK_LOGGING__DISTRIBUTED"] = "error"
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not in the main thread
+        old = None
+    try:
+        yield
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+        if saved is None:
+            os.environ.pop("DASK_LOGGING__DISTRIBUTED", None)
+        else:
+            os.environ["DASK_LOGGING__DISTRIBUTED"] = saved
 
 
 def window(executor: cf.Executor, pending: int) -> int:

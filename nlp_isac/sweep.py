@@ -235,6 +235,11 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
             raise OutputWriteError(f"{exc}; {stored}/{total} instances are stored in "
                                    f"{target} (make room and run the same command to "
                                    "resume)") from None
+        except KeyboardInterrupt:  # Ctrl-C / SIGTERM: one line, told by the command line
+            for fut in running:
+                fut.cancel()
+            raise KeyboardInterrupt(f"{stored}/{total} instances are stored in {target} (run "
+                                    "the same command to resume)") from None
         except BaseException:
             for fut in running:
                 fut.cancel()

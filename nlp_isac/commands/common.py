@@ -60,7 +60,9 @@ __all__ = [
     "require_out",
     "results_json",
     "setup_logging",
+    "sigterm_as_interrupt",
     "staged_output",
+    "useful_workers",
 ]
 
 log = logging.getLogger("nlp_isac")
@@ -164,6 +166,19 @@ def print_json(document: Mapping[str, Any]) -> None:
     """Write ``document`` as one JSON document on stdout (strict JSON: no NaN)."""
     sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
     sys.stdout.flush()
+
+
+def useful_workers(requested: int, tasks: int | None = None) -> int:
+    """``requested`` capped at the CPUs of this machine and at the number of ``tasks``,
+    with a notice on stderr when capped (more workers than either only cost memory)."""
+    cpus = os.cpu_count() or 1
+    cap = min(cpus, tasks) if tasks is not None else cpus
+    cap = max(cap, 1)
+    if requested > cap:
+        why = f"{cpus} CPUs" if cap == cpus else f"{tasks} tasks"
+        log.warning("nlp-isac: notice: --workers %d capped at %d (%s)", requested, cap, why)
+        return cap
+    return requested
 
 
 def add_verbosity(p: argparse.ArgumentParser) -> None:
@@ -350,6 +365,26 @@ def staged_output(out: Path) -> Iterator[Path]:
                                    "nothing was written there") from None
         raise
     stage.rmdir()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM (``kill``) into KeyboardInterrupt while the block runs, so that every
+    command (and the workers it started) stops as on Ctrl-C."""
+    import signal
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not in the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 # --------------------------------------------------------------------------- logging

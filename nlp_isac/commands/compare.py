@@ -189,8 +189,9 @@ def run(args: argparse.Namespace) -> int:
     planned = plan(sc, methods, schemes, options)  # bad input: exit 2 before any solve
     common.check_out(args.out, inputs=[args.scenario], fmt=storage.FORMAT, force=args.force,
                      append=args.append, scenario=sc)
+    workers = common.useful_workers(args.workers, len(planned)) if args.workers > 1 else 1
     t0 = time.perf_counter()
-    results, walls = compare(sc, planned, options, workers=args.workers,
+    results, walls = compare(sc, planned, options, workers=workers,
                              progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
@@ -205,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
         return 0 if all(r.verified for r in flat) else 1
     print(format_table({(r.scheme, r.method): r for r in flat}, baseline))
     print("method wall times: " + ", ".join(f"{m} {walls[m]:.1f} s" for m in methods))
-    print(f"wall time {wall:.1f} s ({args.workers} worker{'s' if args.workers > 1 else ''}); "
+    print(f"wall time {wall:.1f} s ({workers} worker{'s' if workers > 1 else ''}); "
           f"wrote {args.out}")
     sys.stdout.flush()
     return 0 if all(r.verified for r in flat) else 1

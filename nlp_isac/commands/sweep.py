@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import contextlib
-import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -81,43 +80,32 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
 
 
 @contextlib.contextmanager
-def executor_from_args(args: argparse.Namespace) -> Iterator[cf.Executor | None]:
-    """The executor chosen by ``--workers``/``--scheduler`` (None: in-process)."""
+def executor_from_args(args: argparse.Namespace, tasks: int | None = None
+                       ) -> Iterator[cf.Executor | None]:
+    """The executor chosen by ``--workers``/``--scheduler`` (None: in-process); local workers
+    are capped at the CPUs and at ``tasks`` (`nlp_isac.commands.common.useful_workers`)."""
     if args.workers is not None and args.workers < 1:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1 worker")
+    workers = args.workers
+    if args.scheduler == "local" or (workers is not None and not args.scheduler):
+        workers = common.useful_workers(workers or 2, tasks)
     if args.scheduler:
-        with executors.dask_executor(args.scheduler, args.workers or 2) as ex:
+        with executors.dask_executor(args.scheduler, workers or 2) as ex:
             yield ex
-    elif args.workers is not None:
-        with executors.local_process_pool(args.workers) as ex:
+    elif workers is not None:
+        with executors.local_process_pool(workers) as ex:
             yield ex
     else:
         yield None
-
-
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Turn SIGTERM (``kill``) into KeyboardInterrupt, so the sweep stops cleanly."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not in the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def execute(cfg: storage.SweepConfig, out: Path, args: argparse.Namespace
             ) -> storage.SweepData:
     """Run the sweep of ``cfg`` into ``out`` with the executor and progress of ``args``."""
     progress = common.SweepProgress(verbose=bool(args.verbose))
-    with sigterm_as_interrupt(), executor_from_args(args) as ex, progress.active():
+    tasks = len(cfg.antennas) * cfg.runs
+    with common.sigterm_as_interrupt(), executor_from_args(args, tasks) as ex, \
+            progress.active():
         try:
             return sweep.run_sweep(cfg, out, executor=ex,
                                    progress=None if args.quiet else progress)

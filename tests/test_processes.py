@@ -1,0 +1,213 @@
+"""Worker processes die with their driver, SIGTERM stops every command like Ctrl-C, and a
+bad ``--scheduler`` is a bounded, one-line error."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from nlp_isac import executors
+from nlp_isac.errors import ScenarioError
+from nlp_isac.scenario import Scenario
+
+REPO = Path(__file__).resolve().parents[1]
+CODE = "import sys; from nlp_isac.cli import main; sys.exit(main())"
+
+
+def start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
+    return subprocess.Popen([sys.executable, "-c", CODE, *args], cwd=cwd, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+
+
+def children(pid: int) -> set[int]:
+    """Live (non-zombie) processes whose parent is ``pid``."""
+    out = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        if int(fields[1]) == pid and fields[0] != "Z":
+            out.add(int(entry.name))
+    return out
+
+
+def alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"
+
+
+def wait_for(cond, timeout: float) -> bool:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if cond():
+            return True
+        time.sleep(0.1)
+    return cond()
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> Path:
+    path = tmp_path / "tiny.toml"
+    path.write_text(Scenario(slots=6).to_toml(), encoding="utf-8")
+    return path
+
+
+def sweep_args(tiny: Path, out: str, *extra: str) -> list[str]:
+    return ["sweep", "--antennas", "2,3", "--runs", "30", "--scenario", str(tiny), "--out",
+            out, "--options", '{"ao": {"max_outer": 1}}', *extra]
+
+
+def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None:
+    p = start(sweep_args(tiny, "s.h5", "--workers", "2", "-q"), tmp_path)
+    try:
+        assert wait_for(lambda: len(children(p.pid)) >= 2, 60), "workers did not start"
+        time.sleep(1.0)
+        workers = children(p.pid)                 # the workers and the resource tracker
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(10)
+        assert wait_for(lambda: not any(alive(w) for w in workers), 5.0), \
+            [w for w in workers if alive(w)]
+    finally:
+        with pytest.MonkeyPatch.context():
+            for w in children(p.pid):
+                os.kill(w, signal.SIGKILL)
+        p.kill()
+        p.communicate()
+
+
+def test_watchdog_exits_when_the_parent_is_gone() -> None:
+    code = ("import sys, time; from nlp_isac.executors import watch_parent; "
+            "watch_parent(int(sys.argv[1]), 0.05); time.sleep(60)")
+    # the watched process's parent is a shell that exits at once: the watchdog must notice
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    sh = subprocess.run(["sh", "-c", f"{sys.executable} -c \"{code}\" $$ >/dev/null 2>&1 & "
+                         "echo $!"], capture_output=True, text=True, env=env, timeout=30)
+    pid = int(sh.stdout.split()[0])
+    assert wait_for(lambda: not alive(pid), 10.0)
+
+
+def test_sigterm_stops_compare_and_its_workers(tmp_path: Path, tiny: Path) -> None:
+    pool = min(2, os.cpu_count() or 1)           # --workers is capped at the CPUs
+    p = start(["compare", "--scenario", str(tiny), "--out", "c.h5", "--methods",
+               "ao,ao_ipopt", "--workers", str(pool), "-q"], tmp_path)
+    try:
+        if pool > 1:
+            assert wait_for(lambda: len(children(p.pid)) >= 2, 60), "workers did not start"
+        else:
+            time.sleep(3.0)
+        workers = children(p.pid)
+        time.sleep(0.5)
+        os.kill(p.pid, signal.SIGTERM)
+        _, err = p.communicate(timeout=30)
+    finally:
+        p.kill()
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines == ["nlp-isac: interrupted"], err
+    assert wait_for(lambda: not any(alive(w) for w in workers), 5.0)
+
+
+def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: Path) -> None:
+    import distributed  # noqa: F401  (installed by the test extra: missing is a failure)
+
+    p = start(sweep_args(tiny, "d.h5", "--scheduler", "local", "--workers", "1"), tmp_path)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 90:         # the first finished instance
+            line = p.stderr.readline()
+            if "done," in line and " 0/" not in line:
+                break
+        os.killpg(p.pid, signal.SIGINT)           # a terminal's Ctrl-C: the whole group
+        _, err = p.communicate(timeout=60)
+    finally:
+        p.kill()
+    assert p.returncode == 130
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("nlp-isac: interrupted: "), err
+    assert "instances are stored in d.h5" in lines[0]
+
+
+# --------------------------------------------------------------------------- --scheduler
+@pytest.mark.parametrize("address", ["bogus", "http://127.0.0.1:8786", "tcp://host",
+                                     "tcp://127.0.0.1:99999", "x" * 500])
+def test_malformed_scheduler_address(address: str) -> None:
+    with pytest.raises(ScenarioError) as info:
+        executors.parse_scheduler_address(address)
+    assert info.value.field == "--scheduler" and len(str(info.value)) < 200
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_refused_connection_says_so() -> None:
+    from distributed import Client
+
+    with pytest.raises(ScenarioError, match="connection refused"):
+        executors.connect_scheduler(f"tcp://127.0.0.1:{free_port()}", Client, timeout_s=5)
+
+
+def test_a_service_that_is_no_scheduler_is_given_up_in_bounded_time() -> None:
+    """An HTTP-like server that accepts and never speaks Dask: bounded wait, one line."""
+    from distributed import Client
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    port = server.getsockname()[1]
+    conns: list[socket.socket] = []
+
+    def accept() -> None:
+        with server:
+            while True:
+                try:
+                    c, _ = server.accept()
+                except OSError:
+                    return
+                conns.append(c)
+                c.sendall(b"HTTP/1.0 400 Bad Request\r\n\r\n")
+
+    threading.Thread(target=accept, daemon=True).start()
+    t0 = time.monotonic()
+    with pytest.raises(ScenarioError, match="did not answer as a Dask scheduler"):
+        executors.connect_scheduler(f"tcp://127.0.0.1:{port}", Client, timeout_s=2)
+    assert time.monotonic() - t0 < 8
+    server.close()
+    for c in conns:
+        c.close()
+
+
+def test_workers_are_capped_at_the_useful_number(caplog: pytest.LogCaptureFixture) -> None:
+    from nlp_isac.commands import common
+
+    cpus = os.cpu_count() or 1
+    common.log.propagate = True
+    try:
+        with caplog.at_level("WARNING", logger="nlp_isac"):
+            assert common.useful_workers(cpus + 62) == cpus
+            assert common.useful_workers(8, tasks=1) == 1
+            assert common.useful_workers(1, tasks=5) == 1
+    finally:
+        common.log.propagate = False
+    notes = list(dict.fromkeys(r.getMessage() for r in caplog.records))  # once per handler
+    assert len(notes) == 2 and all("capped at" in n for n in notes), notes
+    assert f"--workers {cpus + 62} capped at {cpus} ({cpus} CPUs)" in notes[0]
