@@ -108,6 +108,7 @@ import h5py
 import numpy as np
 
 from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
+from nlp_isac.initial import check_size
 from nlp_isac.result import Result, Status
 from nlp_isac.scenario import (
     PAPER_REGION_M,
@@ -163,6 +164,12 @@ INFEASIBLE_INPUT = "infeasible_input"
 ERROR = "error"
 #: Statuses that a resumed sweep runs again.
 PENDING_STATUSES = frozenset({NOT_RUN, ERROR})
+#: Most Monte Carlo runs of one sweep (its file holds S x K x runs entries).
+MAX_RUNS = 100_000
+#: Largest seed (stored as a 64-bit HDF5 attribute).
+MAX_SEED = 2**63 - 1
+#: Typical time of one sweep instance (four schemes, M = 4..18, one worker; README).
+SECONDS_PER_INSTANCE = 5.0
 #: The paper's antenna numbers M = 4, 6, ..., 18.
 PAPER_ANTENNAS: tuple[int, ...] = tuple(range(4, 19, 2))
 
@@ -950,9 +957,18 @@ class SweepConfig:
         if dup:
             raise ScenarioError("--antennas", f"repeats {dup}", "give each M once")
         if self.runs < 1:
-            raise ScenarioError("--runs", f"is {self.runs}", "use at least 1 run")
-        if self.seed < 0:
-            raise ScenarioError("--seed", f"is {self.seed}", "use a non-negative integer")
+            raise ScenarioError("--runs", f"is {echo(self.runs)}", "use at least 1 run")
+        if self.runs > MAX_RUNS:
+            hours = self.runs * len(self.antennas) * SECONDS_PER_INSTANCE / 3600.0
+            raise ScenarioError("--runs", f"is {echo(self.runs)}: {len(self.antennas)} x "
+                                f"{self.runs} instances would take about {hours:.3g} h on one "
+                                f"worker (~{SECONDS_PER_INSTANCE:g} s each)",
+                                f"use at most {MAX_RUNS} runs")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ScenarioError("--seed", f"is {echo(self.seed)}",
+                                f"use an integer from 0 to 2**63 - 1 = {MAX_SEED}")
+        for m in self.antennas:
+            check_size(self.base.replace(antennas=m))
         if not self.schemes:
             raise ScenarioError("--schemes", "is empty",
                                 "choose from " + ", ".join(schemes_mod.SCHEMES))

@@ -113,3 +113,22 @@ def test_a_failed_result_exits_1(tmp_path: Path, tiny_toml: Path, monkeypatch,
     assert "NO" in text and "reason:" in text
     _, results = storage.read_results(out)
     assert not results[("straight_flight", "ao")].verified
+
+
+@pytest.mark.parametrize(("args", "field", "text"), [
+    (("--seed", str(2**128)), "--seed", "2**63 - 1"),
+    (("--seed", "-1"), "--seed", "2**63 - 1"),
+    (("--runs", "100000000"), "--runs", " h on one worker"),
+    (("--antennas", "2000"), "antennas", "GB of memory"),
+])
+def test_sweep_flags_are_bounded(tmp_path: Path, monkeypatch, args: tuple[str, ...],
+                                 field: str, text: str,
+                                 capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    base = {"--seed": "1", "--runs": "1", "--antennas": "2"}
+    base.update(dict(zip(args[::2], args[1::2], strict=True)))
+    argv = ["sweep", "--out", "s.h5", *[x for kv in base.items() for x in kv]]
+    assert cli.main(argv) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert field in line and text in line and len(line) < 300
+    assert list(tmp_path.iterdir()) == []
