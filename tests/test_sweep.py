@@ -462,3 +462,23 @@ def test_default_schemes_follow_the_method() -> None:
         args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5",
                                   "--method", m])
         assert set(sweep_cmd.config_from_args(args).schemes) == set(methods()[m].schemes)
+
+
+def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) -> None:
+    """"Seed 1, run r" is the same node placement in the sweep, the benchmark and the solver
+    study (one generator, `nlp_isac.scenario.random_scenario`)."""
+    import importlib
+
+    from nlp_isac.scenario import random_scenario
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
+    bench = importlib.import_module("bench")
+    study = importlib.import_module("compare_solvers")
+    cfg = storage.SweepConfig(antennas=(4,), runs=3, seed=1)
+    for r, sc in enumerate(bench.random_scenarios(3, 1)):
+        ref = random_scenario(1, r)
+        assert sc == ref
+        assert cfg.scenario(0, r) == ref.replace(antennas=4)
+    sc, attempts = study.random_scenario(1, 0)
+    assert attempts == 1 and sc.user_m == random_scenario(1, 0).user_m
+    assert random_scenario(1, 0, redraw=1).user_m != random_scenario(1, 0).user_m
