@@ -368,10 +368,11 @@ def _check_value(section: str, f: dataclasses.Field, value: Any) -> Any:
         value = dict(value) if ok else value
     elif kinds == (object,):
         ok = True
+    elif tuple in kinds or list in kinds:  # JSON has lists only
+        ok = isinstance(value, list | tuple)
+        value = tuple(value) if ok and tuple in kinds else value
     else:
         ok = isinstance(value, kinds)
-        if ok and tuple in kinds:
-            value = tuple(value)
     if not ok:
         raise ScenarioError(where, f"must be {_kind_name(kind)}, got {type(value).__name__} "
                             f"{value!r}")

@@ -83,9 +83,9 @@ def test_version_2_layout(v2_files: tuple[Path, Path]) -> None:
             assert ds.attrs["units"] and ds.attrs["long_name"]
         assert g["b"].attrs["units"] == "W^0.5" and g["A_s"].attrs["units"] == "W"
         assert g.attrs["verified"].dtype == np.int8
-        for name, value in f.attrs.items():  # netCDF: no boolean or 2-D attributes
-            assert np.ndim(value) <= 1 and not isinstance(value, np.bool_), name
+        _assert_netcdf_attributes(f)
     with h5py.File(sweep, "r") as f:
+        _assert_netcdf_attributes(f)
         assert int(f.attrs["format_version"]) == 2
         g = f["sweep"]
         assert g.attrs["region_m"].shape == (4,)
@@ -94,8 +94,18 @@ def test_version_2_layout(v2_files: tuple[Path, Path]) -> None:
             assert g[name].attrs["units"] and g[name].attrs["long_name"]
 
 
-def _all_attrs(node: xr.DataTree) -> list[dict]:
-    return [dict(n.attrs) for n in node.subtree]
+def _assert_netcdf_attributes(f: h5py.File) -> None:
+    """Every attribute of every group and dataset is one netCDF reads: a scalar or 1-D
+    array, no boolean (netCDF4 failed on the 2-D region_m and dropped the boolean
+    verified)."""
+    objects = [f]
+    f.visititems(lambda name, obj: objects.append(obj))
+    for obj in objects:
+        for name, value in obj.attrs.items():
+            if name in ("DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME"):
+                continue  # HDF5's own dimension-scale bookkeeping, which netCDF reads
+            assert np.ndim(value) <= 1, (obj.name, name)
+            assert np.asarray(value).dtype != np.bool_, (obj.name, name)
 
 
 @pytest.mark.parametrize("engine, kwargs", ENGINES)

@@ -110,6 +110,8 @@ def test_a_method_registers_its_own_dataclass(monkeypatch: pytest.MonkeyPatch) -
     class ToyOptions:
         depth: int = 3
         rule: str = "best"
+        seeds: tuple = (1, 2)
+        limit: float | None = None
 
         def __post_init__(self) -> None:
             if self.rule not in ("best", "depth"):
@@ -130,6 +132,11 @@ def test_a_method_registers_its_own_dataclass(monkeypatch: pytest.MonkeyPatch) -
         schemes.solve(SC, "proposed", "toy", options={"toy": {"depth": "2"}}, check=False)
     with pytest.raises(ScenarioError, match="options.toy: rule must be best or depth"):
         schemes.solve(SC, "proposed", "toy", options={"toy": {"rule": "x"}}, check=False)
+    assert schemes.validate_options("toy", {"toy": {"seeds": [3, 4], "limit": 2.5}}) == {
+        "toy": {"seeds": (3, 4), "limit": 2.5}}  # a JSON list fills a tuple field
+    with pytest.raises(ScenarioError, match="options.toy.seeds: must be a list"):
+        schemes.validate_options("toy", {"toy": {"seeds": 3}})
+    assert "depth" in "\n".join(opt.describe({"toy": ToyOptions}))
     r = schemes.solve(SC, "proposed", "toy", options={"toy": {"depth": 5}}, check=False)
     assert got == [{"toy": {"depth": 5}}] and not r.verified and "stop here" in r.message
     with pytest.raises(TypeError, match="dataclass"):
