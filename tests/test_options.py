@@ -168,6 +168,19 @@ def test_sweep_config_rejects_bad_options_before_writing(tmp_path: Path,
     assert code == 2 and not out.exists() and no_solve == []
 
 
+def test_sweep_options_are_canonical(tmp_path: Path) -> None:
+    from nlp_isac.commands import sweep as sweep_cmd
+
+    def cfg(text: str) -> storage.SweepConfig:
+        args = cli.build_parser().parse_args(["sweep", "--out", str(tmp_path / "s.h5"),
+                                              "--antennas", "2", "--runs", "1",
+                                              "--options", text])
+        return sweep_cmd.config_from_args(args)
+
+    a, b = cfg('{"ao": {"tolerance": 1}}'), cfg('{"ao": {"tolerance": 1.0}}')
+    assert a.options_json == b.options_json == '{"ao": {"tolerance": 1.0}}'
+
+
 def test_cli_options_exit_2_and_listing(tmp_path: Path, capsys: pytest.CaptureFixture,
                                         no_solve: list[str]) -> None:
     toml = tmp_path / "s.toml"

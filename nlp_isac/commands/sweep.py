@@ -65,7 +65,9 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
                      runs: int | None = None) -> storage.SweepConfig:
     """Build and validate the `SweepConfig` of the command line (ScenarioError on bad input)."""
     base = common.load_scenario(args.scenario)
-    options = common.parse_options(args.options)
+    # checked and converted (1 -> 1.0 for a float option), so that equal settings give an
+    # equal sweep file and a resume is not refused over a spelling
+    options = schemes_mod.validate_options(args.method, common.parse_options(args.options))
     if args.schemes is None:
         entry = schemes_mod.methods().get(args.method)
         names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)
