@@ -167,7 +167,8 @@ def test_refused_connection_says_so() -> None:
 
 
 def test_a_service_that_is_no_scheduler_is_given_up_in_bounded_time() -> None:
-    """An HTTP-like server that accepts and never speaks Dask: bounded wait, one line."""
+    """A server that accepts and never answers (as ``python -m http.server`` does to Dask's
+    handshake; a Dask Client then hangs despite its timeout): bounded wait, one line."""
     from distributed import Client
 
     server = socket.socket()
@@ -184,13 +185,24 @@ def test_a_service_that_is_no_scheduler_is_given_up_in_bounded_time() -> None:
                 except OSError:
                     return
                 conns.append(c)
-                c.sendall(b"HTTP/1.0 400 Bad Request\r\n\r\n")
 
     threading.Thread(target=accept, daemon=True).start()
+    box: dict[str, BaseException] = {}
+
+    def connect() -> None:
+        try:
+            executors.connect_scheduler(f"tcp://127.0.0.1:{port}", Client, timeout_s=2)
+        except BaseException as exc:  # noqa: BLE001 - inspected below
+            box["error"] = exc
+
     t0 = time.monotonic()
-    with pytest.raises(ScenarioError, match="did not answer as a Dask scheduler"):
-        executors.connect_scheduler(f"tcp://127.0.0.1:{port}", Client, timeout_s=2)
+    caller = threading.Thread(target=connect, daemon=True)
+    caller.start()
+    caller.join(15.0)
+    assert not caller.is_alive(), "connect_scheduler hung"
     assert time.monotonic() - t0 < 8
+    assert isinstance(box.get("error"), ScenarioError), box
+    assert "did not answer as a Dask scheduler" in str(box["error"])
     server.close()
     for c in conns:
         c.close()
