@@ -114,7 +114,7 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
     """
     table = methods()
     if method not in table:
-        raise ScenarioError("--method", f"unknown method {method!r}",
+        raise ScenarioError("--method", f"unknown method {echo(method)}",
                             _did_you_mean(method, tuple(table)))
     check_options(options)
     return opt.validate(table[method].options, options, method)
@@ -155,7 +155,7 @@ def _did_you_mean(name: str, known: tuple[str, ...]) -> str:
 def scheme_spec(name: str) -> SchemeSpec:
     """The `SchemeSpec` of ``name`` (a `ScenarioError` naming --schemes when unknown)."""
     if name not in SCHEMES:
-        raise ScenarioError("--schemes", f"unknown scheme {name!r}",
+        raise ScenarioError("--schemes", f"unknown scheme {echo(name)}",
                             _did_you_mean(name, tuple(SCHEMES)))
     return SCHEMES[name]
 
@@ -209,7 +209,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
     table = methods()
     validate_options(method, options)
     if method not in table:
-        raise ScenarioError("--method", f"unknown method {method!r}",
+        raise ScenarioError("--method", f"unknown method {echo(method)}",
                             _did_you_mean(method, tuple(table)))
     for name in schemes:
         spec = scheme_spec(name)

@@ -979,7 +979,7 @@ class SweepConfig:
             raise ScenarioError("--schemes", f"repeats {dup_s}", "give each scheme once")
         table = schemes_mod.methods()
         if self.method not in table:
-            raise ScenarioError("--method", f"unknown method {self.method!r}",
+            raise ScenarioError("--method", f"unknown method {echo(self.method)}",
                                 "choose from " + ", ".join(table))
         schemes_mod.validate_options(self.method, self.options)
         for name in self.schemes:

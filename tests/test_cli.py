@@ -132,3 +132,10 @@ def test_sweep_flags_are_bounded(tmp_path: Path, monkeypatch, args: tuple[str, .
     line = one_error_line(capsys.readouterr().err)
     assert field in line and text in line and len(line) < 300
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("flag", ["--schemes", "--method"])
+def test_huge_flag_values_are_cut_in_the_message(flag: str, capsys) -> None:
+    assert cli.main(["run", flag, "x" * 10_000, "--quiet"]) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert len(line) < 400 and "[...]" in line
