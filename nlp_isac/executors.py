@@ -203,10 +203,10 @@ def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.E
         with contextlib.suppress(Exception):
             executor.shutdown(wait=clean)
         with contextlib.suppress(Exception):
-            client.close()
+            client.close(timeout=None if clean else 10)
         if cluster is not None:
             with contextlib.suppress(Exception):
-                cluster.close()
+                cluster.close(timeout=None if clean else 10)
 
 
 #: Longest wait (seconds) for a Dask scheduler to answer, in total.

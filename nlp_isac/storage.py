@@ -91,7 +91,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import enum
-import io
 import json
 import math
 import os
@@ -267,13 +266,17 @@ def atomic_h5(path: str | os.PathLike[str], **h5_kwargs: Any) -> Iterator[h5py.F
             f"cannot write {target}: folder {target.parent} does not exist")
     if target.is_dir():
         raise ResultsFileError(f"cannot write {target}: it is a directory")
-    buffer = io.BytesIO()
-    handle = h5py.File(buffer, "w", **h5_kwargs)
+    # HDF5's in-memory "core" driver (not a Python file object: HDF5 would call back into
+    # Python for every write, where a Ctrl-C could interrupt it half-way)
+    handle = h5py.File(f"nlp_isac-{os.getpid()}-{secrets.token_hex(8)}.h5", "w",
+                       driver="core", backing_store=False, **h5_kwargs)
     try:
         yield handle
+        handle.flush()
+        image = handle.id.get_file_image()
     finally:
         handle.close()
-    write_bytes_atomic(target, buffer.getbuffer())
+    write_bytes_atomic(target, image)
 
 
 def write_bytes_atomic(target: Path, data: bytes | memoryview) -> None:

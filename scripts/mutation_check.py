@@ -145,17 +145,18 @@ def locate(root: Path, text: str) -> list[Path]:
     return hits
 
 
-def pytest(root: Path, targets: list[str], timeout: float) -> tuple[bool, float]:
-    """Run ``pytest -q -x`` on ``targets`` in ``root``; (passed, seconds)."""
+def pytest(root: Path, targets: list[str], timeout: float) -> tuple[bool, float, str]:
+    """Run ``pytest -q -x`` on ``targets`` in ``root``; (passed, seconds, output tail)."""
     env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
     t0 = time.perf_counter()
     try:
         p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
-                            *targets], cwd=root, env=env, capture_output=True, timeout=timeout)
-        ok = p.returncode == 0
+                            *targets], cwd=root, env=env, capture_output=True, text=True,
+                           timeout=timeout)
+        ok, tail = p.returncode == 0, "\n".join((p.stdout + p.stderr).splitlines()[-15:])
     except subprocess.TimeoutExpired:
-        ok = False  # a mutation that hangs the suite is killed (by the CI's timeout)
-    return ok, time.perf_counter() - t0
+        ok, tail = False, "timed out"  # a mutation that hangs the suite is killed
+    return ok, time.perf_counter() - t0, tail
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -179,10 +180,11 @@ def main(argv: list[str] | None = None) -> int:
         root = Path(tmp)
         copy_project(root)
         if not args.no_baseline:
-            ok, secs = pytest(root, [], args.timeout)
+            ok, secs, tail = pytest(root, [], args.timeout)
             print(f"baseline (unmutated) suite: {'passes' if ok else 'FAILS'} ({secs:.0f} s)",
                   flush=True)
             if not ok:
+                print(tail)
                 return 1
         rows = []
         for m in chosen:
@@ -197,10 +199,10 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 killed, secs = False, 0.0
                 if m.tests:
-                    ok, secs = pytest(root, list(m.tests), args.timeout)
+                    ok, secs, _ = pytest(root, list(m.tests), args.timeout)
                     killed = not ok
                 if not killed:
-                    ok, more = pytest(root, [], args.timeout)
+                    ok, more, _ = pytest(root, [], args.timeout)
                     killed, secs = not ok, secs + more
             finally:
                 path.write_text(original, encoding="utf-8")
