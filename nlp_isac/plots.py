@@ -344,7 +344,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     k = len(designs)
     rows, cols = (1, k) if w >= 5.0 else (k, 1)
     panel_w = (w - 0.9) / cols
-    height = rows * panel_w * (y1 - y0) / (x1 - x0) + 0.45 * rows
+    height = rows * panel_w * (y1 - y0) / (x1 - x0) + 0.2 + 0.25 * rows
     fig, axes = _new_figure(w, height, nrows=rows, ncols=cols)
     axes = np.atleast_1d(axes).ravel()
     image = None
