@@ -19,7 +19,10 @@ from nlp_isac.errors import ScenarioError
 from nlp_isac.scenario import Scenario
 
 REPO = Path(__file__).resolve().parents[1]
-CODE = "import sys; from nlp_isac.cli import main; sys.exit(main())"
+#: The command line in a child process; SIGINT gets Python's default handler even when this
+#: test runs in the background (``cmd &`` leaves SIGINT ignored, and children inherit that)
+CODE = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "from nlp_isac.cli import main; sys.exit(main())")
 
 
 def start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
