@@ -23,7 +23,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from nlp_isac import model
+from nlp_isac import model, subspace
 from nlp_isac.errors import distinct
 from nlp_isac.options import BeamformingOptions
 from nlp_isac.result import Status
@@ -321,9 +321,8 @@ def subspace_basis(lk: model.Links) -> np.ndarray | None:
     M = lk.phi_u.shape[1]
     if M <= 3:
         return None
-    stacked = np.stack([lk.phi_u, lk.phi_t, lk.phi_e], axis=2)  # (N, M, 3)
-    Q, _ = np.linalg.qr(stacked)  # span(stacked) is contained in span(Q), always
-    return Q
+    # span(Phi) is contained in span(Q), always (nlp_isac.subspace: one place for the basis)
+    return subspace.orthonormal_basis(np.stack([lk.phi_u, lk.phi_t, lk.phi_e], axis=2))
 
 
 # --------------------------------------------------------------------------- the step

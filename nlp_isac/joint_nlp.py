@@ -72,17 +72,34 @@ from nlp_isac.trajectory_nlp import map_ipopt_status
 
 __all__ = [
     "DEFAULT_OPTIONS",
+    "AUTO_FULL_MAX_ANTENNAS",
     "PARAMETERIZATIONS",
     "JointNlpResult",
     "JointSolver",
     "cold_start",
     "constraint_rows",
     "joint_solver",
+    "resolve_parameterization",
     "solve_joint_nlp",
     "triangular_factor",
 ]
 
 #: Decision spaces of the joint NLP (see `joint_solver`): `nlp_isac.options.PARAMETERIZATIONS`.
+#: ``parameterization="auto"`` uses the full M x M form up to this many antennas.
+AUTO_FULL_MAX_ANTENNAS = subspace.AUTO_FULL_MAX_ANTENNAS
+
+
+def resolve_parameterization(name: str, M: int) -> str:
+    """The decision space ``"subspace"`` or ``"full"`` that option value ``name`` means at M.
+
+    ``"auto"``: full for ``M <= AUTO_FULL_MAX_ANTENNAS``, subspace above.
+    """
+    if name == "auto":
+        return "full" if int(M) <= AUTO_FULL_MAX_ANTENNAS else "subspace"
+    if name not in PARAMETERIZATIONS:
+        raise ValueError(f"options['parameterization'] must be 'auto' or one of "
+                         f"{PARAMETERIZATIONS}, got {name!r}")
+    return name
 
 #: Options of `solve_joint_nlp` (`nlp_isac.options.JointOptions`, plus ``ipopt``: raw IPOPT
 #: options, the method's ``options["ipopt"]``); other keys are ignored.
@@ -606,10 +623,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     """
     t_start = time.perf_counter()
     opts = {**DEFAULT_OPTIONS, **dict(options or {})}
-    parameterization = str(opts["parameterization"])
-    if parameterization not in PARAMETERIZATIONS:
-        raise ValueError(f"options['parameterization'] must be one of {PARAMETERIZATIONS}, "
-                         f"got {parameterization!r}")
+    parameterization = resolve_parameterization(str(opts["parameterization"]), sc.antennas)
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
     out = _solve_once(sc, rho0, b0, A0, f0, ok0, opts, parameterization, sensing_security,

@@ -213,9 +213,9 @@ class JointOptions(_Section):
     multipliers: bool = option(True, "use the multipliers of the start when given")
     sensing_floor: float = option(1e-6, "A_s += floor P_max I before factoring the start",
                                   low=0.0)
-    parameterization: str = option("subspace", "decision space: 3 coordinates per slot in "
-                                   "the steering subspace, or the full M x M",
-                                   choices=PARAMETERIZATIONS)
+    parameterization: str = option("auto", "decision space: 3 coordinates per slot in "
+                                   "the steering subspace, the full M x M, or auto (full "
+                                   "for M <= 4)", choices=("auto", *PARAMETERIZATIONS))
     basis_rtol: float = option(BASIS_RTOL, "relative eigenvalue floor of the subspace basis",
                                low=0.0, low_open=True)
     basis_updates: int = option(1, "re-solves with a fresh basis where a slot's basis was "

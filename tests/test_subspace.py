@@ -153,7 +153,7 @@ def test_span_smaller_than_three(M: int) -> None:
     the full one) and its result verifies."""
     sc = Scenario(slots=SLOTS, antennas=M)
     sc = sc.replace(gamma_t=0.25 * sc.gamma_t)     # one antenna cannot meet the paper's floor
-    r = solve(sc, "proposed", "joint_nlp")
+    r = solve(sc, "proposed", "joint_nlp", options={"joint": {"parameterization": "subspace"}})
     assert r.verified and r.stats["parameterization"] == "subspace"
     assert r.stats["basis_rank_min"] == M and r.A_s.shape == (SLOTS, M, M)
     full = solve(sc, "proposed", "joint_nlp", options={"joint": {"parameterization": "full"}})
@@ -183,6 +183,14 @@ def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
         assert np.all(out.basis_rank[1:-1] == 3) and np.all(out.basis_rank[[0, -1]] == 2)
     else:
         assert out.objective == 0.0 and out.solves == 1
+
+
+def test_auto_parameterization() -> None:
+    assert jn.resolve_parameterization("auto", jn.AUTO_FULL_MAX_ANTENNAS) == "full"
+    assert jn.resolve_parameterization("auto", jn.AUTO_FULL_MAX_ANTENNAS + 1) == "subspace"
+    assert jn.resolve_parameterization("full", 64) == "full"
+    with pytest.raises(ValueError, match="parameterization"):
+        jn.resolve_parameterization("fancy", 8)
 
 
 def test_warm_start_from_each_source_verifies() -> None:
