@@ -1,0 +1,355 @@
+"""Scale study of the joint NLP (issue 8): time, IPOPT iterations, peak RSS and objective of
+one warm-started solve, for both decision spaces (``subspace`` and ``full``).
+
+Cases (paper geometry, scheme ``proposed``, start: the ``ao`` design of the same scenario):
+
+* ``M``: M in {4, 8, 16, 32, 64} at N = 24 (T = 12 s);
+* ``N_ts``: N in {24, 48, 96, 192} at M = 4 with t_s = 0.5 s (T = N / 2: longer missions);
+* ``N_T``: N in {24, 48, 96, 192} at M = 4 with T = 12 s (finer slots).
+
+Each (case, parameterization) runs in its own child process (``spawn``) so its peak resident
+set size (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) is its own: the child builds the
+solver (timed separately), then solves ``--repeats`` times from the same start; the reported
+time is the median solve (`nlp_isac.joint_nlp.solve_joint_nlp`: packing, IPOPT, verification,
+basis updates). A child that exceeds ``--cap`` seconds (build + solves) is killed and recorded
+as ``timed_out``; once the full NLP times out at some M, larger M are recorded as ``not_run``.
+
+``--quality`` runs the quality checks instead:
+
+* M in {2, 4, 6}: subspace vs full from the same ``ao`` starts on ``--instances`` random
+  scenarios (nodes uniform in the paper region): the objectives agree to 1e-6 where both end
+  at the same point, and the subspace mean is not lower;
+* M in {8, 16}: ``joint_nlp_from_ao >= ao`` on every one of ``--instances-large`` random
+  scenarios.
+
+Outputs (atomic): ``data/bench_scale.json`` (+ ``.png``: time against M and against N, log
+axes, and ``.md``: the README table); with ``--quality``: ``data/bench_scale_quality.json``.
+
+Usage::
+
+    python scripts/bench_scale.py [--cap 200] [--repeats 3]
+    python scripts/bench_scale.py --quality [--instances 20] [--instances-large 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+FLOORS = {"solve_n24_s": 1.0, "ratio_m64_m4": 3.0, "solve_n192_m4_s": 10.0, "rss_mb": 2048.0}
+
+
+def scenario_of(case: str, value: int) -> Any:
+    from nlp_isac.scenario import Scenario
+
+    if case == "M":
+        return Scenario(antennas=value, slots=24)
+    if case == "N_ts":
+        return Scenario(antennas=4, slots=value, duration_s=0.5 * value)
+    return Scenario(antennas=4, slots=value, duration_s=12.0)
+
+
+CASES: list[tuple[str, int]] = ([("M", m) for m in (4, 8, 16, 32, 64)]
+                                + [("N_ts", n) for n in (24, 48, 96, 192)]
+                                + [("N_T", n) for n in (24, 48, 96, 192)])
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------- the child
+def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[str, Any],
+           repeats: int) -> None:
+    import resource
+
+    from nlp_isac import joint_nlp as jn
+
+    sc = scenario_of(case, value)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rho, b, A = (np.asarray(start[k]) for k in ("rho", "b", "A"))
+    opts = {"parameterization": parameterization}
+    t0 = time.perf_counter()
+    runs = []
+    for _ in range(repeats):
+        out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options=opts)
+        runs.append({"time_s": out.time_s - out.build_time_s, "build_time_s": out.build_time_s,
+                     "iterations": out.iterations, "objective": out.objective,
+                     "verified": out.verified, "return_status": out.return_status,
+                     "solves": out.solves, "from_ipopt": out.from_ipopt,
+                     "basis_rank_min": int(out.basis_rank.min(initial=3))})
+    conn.send({"runs": runs, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+               "rss_after_import_mb": rss0, "wall_s": time.perf_counter() - t0})
+    conn.close()
+
+
+def run_child(case: str, value: int, parameterization: str, start: dict[str, Any],
+              repeats: int, cap: float) -> dict[str, Any]:
+    ctx = mp.get_context("spawn")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(send, case, value, parameterization, start, repeats))
+    t0 = time.perf_counter()
+    proc.start()
+    send.close()
+    got = recv.poll(cap)
+    if not got:
+        proc.kill()           # our own child, by its handle
+        proc.join()
+        return {"status": "timed_out", "cap_s": cap, "wall_s": time.perf_counter() - t0}
+    try:
+        msg = recv.recv()
+    except EOFError:
+        proc.join()
+        return {"status": "crashed", "exitcode": proc.exitcode}
+    proc.join()
+    runs = msg["runs"]
+    best = runs[-1]
+    return {"status": "ok", "time_s": statistics.median(r["time_s"] for r in runs),
+            "time_max_s": max(r["time_s"] for r in runs),
+            "build_time_s": runs[0]["build_time_s"], "iterations": best["iterations"],
+            "objective": best["objective"], "verified": all(r["verified"] for r in runs),
+            "return_status": best["return_status"], "solves": best["solves"],
+            "basis_rank_min": best["basis_rank_min"], "rss_mb": msg["rss_mb"],
+            "rss_after_import_mb": msg["rss_after_import_mb"],
+            "wall_s": time.perf_counter() - t0}
+
+
+# --------------------------------------------------------------------------- the study
+def ao_start(sc: Any) -> tuple[dict[str, Any], float, float]:
+    from nlp_isac.schemes import solve
+
+    t0 = time.perf_counter()
+    r = solve(sc, "proposed", "ao")
+    if not r.verified:
+        raise RuntimeError(f"the ao start does not verify ({r.message})")
+    return ({"rho": r.trajectory_m, "b": r.b, "A": r.A_s}, r.objective,
+            time.perf_counter() - t0)
+
+
+def scale_study(args: argparse.Namespace) -> dict[str, Any]:
+    rows = []
+    full_dead: set[str] = set()
+    wanted = CASES if not args.cases else [
+        (c, int(v)) for c, v in (item.split(":") for item in args.cases.split(","))]
+    for case, value in wanted:
+        sc = scenario_of(case, value)
+        start, ao_obj, ao_time = ao_start(sc)
+        row: dict[str, Any] = {"case": case, "M": sc.antennas, "N": sc.slots,
+                               "T_s": sc.duration_s, "t_s": sc.slot_s, "ao_objective": ao_obj,
+                               "ao_time_s": ao_time}
+        for par in ("subspace", "full"):
+            if par == "full" and case in full_dead:
+                row[par] = {"status": "not_run", "reason": "full timed out at a smaller size"}
+            else:
+                row[par] = run_child(case, value, par, start, args.repeats, args.cap)
+                if row[par]["status"] == "timed_out" and par == "full":
+                    full_dead.add(case)
+            r = row[par]
+            print(f"{case:5s} M={sc.antennas:3d} N={sc.slots:4d} {par:9s} {r['status']:9s} "
+                  + (f"{r['time_s']:.3f} s {r['iterations']:4d} it {r['rss_mb']:.0f} MB "
+                     f"obj {r['objective']:.6f} (ao {ao_obj:.6f}) {r['return_status']}"
+                     if r["status"] == "ok" else ""), flush=True)
+        rows.append(row)
+    return {"rows": rows, "floors": floors(rows), "repeats": args.repeats, "cap_s": args.cap,
+            "cpu_count": os.cpu_count(), "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                                      time.gmtime()),
+            "note": "shared 2-core machine, other jobs running: times are under load"}
+
+
+def floors(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    sub = {(r["case"], r["N"] if r["case"] != "M" else r["M"]): r["subspace"] for r in rows}
+    missing = {"status": "not_run"}
+    n24 = {m: sub.get(("M", m), missing) for m in (4, 8, 16, 32, 64)}
+    ok = [v for v in n24.values() if v["status"] == "ok"]
+    worst = max((v["time_s"] for v in ok), default=float("nan"))
+    ratio = (n24[64]["time_s"] / n24[4]["time_s"]
+             if n24[64]["status"] == "ok" and n24[4]["status"] == "ok" else float("nan"))
+    n192 = [sub.get((c, 192), missing) for c in ("N_ts", "N_T")]
+    t192 = max((v["time_s"] for v in n192 if v["status"] == "ok"), default=float("nan"))
+    rss = max((r[p]["rss_mb"] for r in rows for p in ("subspace", "full")
+               if r[p]["status"] == "ok"), default=float("nan"))
+    return {
+        "solve_n24_worst_s": worst, "solve_n24_ok": bool(worst <= FLOORS["solve_n24_s"]),
+        "ratio_m64_m4": ratio, "ratio_ok": bool(ratio <= FLOORS["ratio_m64_m4"]),
+        "solve_n192_m4_worst_s": t192, "n192_ok": bool(t192 <= FLOORS["solve_n192_m4_s"]),
+        "peak_rss_mb": rss, "rss_ok": bool(rss <= FLOORS["rss_mb"]),
+        "all_verified": all(r[p]["verified"] for r in rows for p in ("subspace", "full")
+                            if r[p]["status"] == "ok"),
+    }
+
+
+def _cell(r: dict[str, Any]) -> str:
+    if r["status"] == "ok":
+        return f"{r['time_s']:.2f} s / {r['iterations']} it / {r['rss_mb']:.0f} MB"
+    if r["status"] == "timed_out":
+        return f"timed out (> {r['cap_s']:.0f} s)"
+    return r["status"].replace("_", " ")
+
+
+def _obj(r: dict[str, Any]) -> str:
+    return f"{r['objective']:.4f}" if r["status"] == "ok" else "-"
+
+
+def markdown(report: dict[str, Any]) -> str:
+    lines = ["| case | M | N | t_s (s) | ao | subspace: time / iterations / peak RSS | "
+             "subspace objective | full: time / iterations / peak RSS | full objective |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in report["rows"]:
+        s, f = r["subspace"], r["full"]
+        lines.append(f"| {r['case']} | {r['M']} | {r['N']} | {r['t_s']:.4g} | "
+                     f"{r['ao_objective']:.4f} | {_cell(s)} | {_obj(s)} | {_cell(f)} | "
+                     f"{_obj(f)} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(report: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    styles = {"subspace": ("o-", "C0"), "full": ("s--", "C3")}
+    for ax, cases, key, label in ((axes[0], ("M",), "M", "antennas M (N = 24)"),
+                                  (axes[1], ("N_ts", "N_T"), "N", "slots N (M = 4)")):
+        for case in cases:
+            rows = [r for r in report["rows"] if r["case"] == case]
+            for par, (style, color) in styles.items():
+                pts = [(r[key], r[par]["time_s"]) for r in rows if r[par]["status"] == "ok"]
+                if not pts:
+                    continue
+                x, y = zip(*pts, strict=True)
+                tag = {"M": "", "N_ts": ", t_s = 0.5 s", "N_T": ", T = 12 s"}[case]
+                ls = style if case != "N_T" else style.replace("-", ":").replace("::", ":")
+                ax.plot(x, y, ls, color=color, alpha=1.0 if case != "N_T" else 0.6,
+                        label=f"{par}{tag}")
+                for r in rows:
+                    if r[par]["status"] == "timed_out":
+                        ax.plot([r[key]], [r[par]["cap_s"]], "x", color=color, ms=9)
+                        ax.annotate("timed out", (r[key], r[par]["cap_s"]), fontsize=7,
+                                    textcoords="offset points", xytext=(4, -10), color=color)
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("one warm-started joint NLP solve (s)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].axhline(FLOORS["solve_n24_s"], color="gray", lw=0.8, ls="-.")
+    axes[1].axhline(FLOORS["solve_n192_m4_s"], color="gray", lw=0.8, ls="-.")
+    fig.suptitle("Joint NLP solve time (from the ao design; median of repeats; shared machine)",
+                 fontsize=10)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------- quality
+def quality_study(args: argparse.Namespace) -> dict[str, Any]:
+    from compare_solvers import random_scenario
+
+    from nlp_isac import joint_nlp as jn
+    from nlp_isac import nlp_methods  # noqa: F401  (registers the joint methods)
+    from nlp_isac.schemes import solve
+
+    same: list[dict[str, Any]] = []
+    for M in (2, 4, 6):
+        for k in range(args.instances):
+            sc, _ = random_scenario(8, k, antennas=M, slots=args.slots)
+            ao = solve(sc, "proposed", "ao")
+            outs = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s,
+                                          sensing_security=True,
+                                          options={"parameterization": p})
+                    for p in jn.PARAMETERIZATIONS}
+            s, f = outs["subspace"], outs["full"]
+            same_point = bool(np.max(np.abs(s.trajectory_m - f.trajectory_m)) < 1e-3 * sc.v_step_m)
+            row = {"M": M, "k": k, "ao": ao.objective, "subspace": s.objective,
+                   "full": f.objective, "subspace_verified": s.verified,
+                   "full_verified": f.verified, "same_point": same_point,
+                   "subspace_status": s.return_status, "full_status": f.return_status,
+                   "subspace_iterations": s.iterations, "full_iterations": f.iterations}
+            same.append(row)
+            print(f"M={M} k={k:2d} ao {ao.objective:.6f} sub {s.objective:.8f} "
+                  f"full {f.objective:.8f} same_point {same_point}", flush=True)
+    summary: dict[str, Any] = {}
+    for M in (2, 4, 6):
+        rows = [r for r in same if r["M"] == M]
+        both = [r for r in rows if r["same_point"] and r["subspace_verified"]
+                and r["full_verified"]]
+        summary[str(M)] = {
+            "instances": len(rows),
+            "same_point": len(both),
+            "max_abs_diff_same_point": max((abs(r["subspace"] - r["full"]) for r in both),
+                                           default=0.0),
+            "mean_subspace": float(np.mean([r["subspace"] for r in rows])),
+            "mean_full": float(np.mean([r["full"] for r in rows])),
+            "all_verified": all(r["subspace_verified"] and r["full_verified"] for r in rows),
+        }
+        print(M, summary[str(M)], flush=True)
+    large: list[dict[str, Any]] = []
+    for M in (8, 16):
+        for k in range(args.instances_large):
+            sc, _ = random_scenario(9, k, antennas=M, slots=24)
+            ao = solve(sc, "proposed", "ao")
+            j = solve(sc, "proposed", "joint_nlp_from_ao", warm_start=ao)
+            large.append({"M": M, "k": k, "ao": ao.objective, "joint_nlp_from_ao": j.objective,
+                          "verified": j.verified, "parameterization":
+                          j.stats.get("parameterization"),
+                          "nlp_time_s": j.stats.get("nlp_time_s"),
+                          "ok": bool(j.verified and j.objective >= ao.objective)})
+            print(large[-1], flush=True)
+    return {"same_starts": same, "summary": summary, "large": large,
+            "large_all_ok": all(r["ok"] for r in large), "slots": args.slots,
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cap", type=float, default=200.0,
+                    help="seconds per child (build + repeats) before it is killed")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=ROOT / "data" / "bench_scale.json")
+    ap.add_argument("--quality", action="store_true", help="run the quality checks instead")
+    ap.add_argument("--cases", default="", help="subset, e.g. 'M:4,M:64,N_T:192' (default: all)")
+    ap.add_argument("--instances", type=int, default=20)
+    ap.add_argument("--instances-large", type=int, default=6)
+    ap.add_argument("--slots", type=int, default=24, help="N of the M in {2, 4, 6} checks")
+    args = ap.parse_args()
+    if not args.out.parent.is_dir():
+        print(f"--out: directory {args.out.parent} does not exist (create it or pick another)",
+              file=sys.stderr)
+        return 2
+    if args.quality:
+        out = args.out.with_name(args.out.stem + "_quality.json")
+        report = quality_study(args)
+        _atomic_write(out, json.dumps(report, indent=1, default=str) + "\n")
+        print(f"wrote {out}")
+        return 0
+    report = scale_study(args)
+    _atomic_write(args.out, json.dumps(report, indent=1, default=str) + "\n")
+    _atomic_write(args.out.with_suffix(".md"), markdown(report))
+    plot(report, args.out.with_suffix(".png"))
+    print(markdown(report))
+    print(json.dumps(report["floors"], indent=1))
+    print(f"wrote {args.out} (+ .md, .png)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
