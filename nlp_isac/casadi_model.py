@@ -43,12 +43,14 @@ __all__ = [
     "N_PARAMETERS",
     "PARAMETER_NAMES",
     "SENSING_PARAMETRIZATIONS",
+    "FIXED_BASIS_INPUTS",
     "NODES",
     "SLOT_OUTPUTS",
     "SUBSPACE_INPUTS",
     "SlotFunctions",
     "TrajectoryFunctions",
     "covariance_factor",
+    "fixed_basis_trajectory_functions",
     "scenario_parameters",
     "slot_functions",
     "slot_inputs",
@@ -402,6 +404,14 @@ def _csinc(y: ca.SX) -> ca.SX:
     return ca.if_else(small, series, ca.sin(safe) / safe)
 
 
+def _cdirichlet(delta: ca.SX, M: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """sum_{m<M} exp(j m delta) = exp(j (M-1) delta/2) M sinc(M delta/2) / sinc(delta/2),
+    as (real, imaginary) parts (`nlp_isac.subspace.dirichlet_kernel`), |delta| < pi."""
+    mag = M * _csinc(0.5 * M * delta) / _csinc(0.5 * delta)
+    arg = 0.5 * (M - 1) * delta
+    return mag * ca.cos(arg), mag * ca.sin(arg)
+
+
 def _cmul(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:
     """(ar + j ai) @ (br + j bi) as (real, imaginary) parts."""
     return ar @ br - ai @ bi, ar @ bi + ai @ br
@@ -429,10 +439,7 @@ def _subspace_expressions() -> tuple[list[ca.SX], dict[str, ca.SX]]:
     for i in range(r):
         G_re[i, i] = M
         for j in range(i + 1, r):
-            delta = math.pi * (kappa[j] - kappa[i])
-            mag = M * _csinc(0.5 * M * delta) / _csinc(0.5 * delta)
-            arg = 0.5 * (M - 1) * delta
-            G_re[i, j], G_im[i, j] = mag * ca.cos(arg), mag * ca.sin(arg)
+            G_re[i, j], G_im[i, j] = _cdirichlet(math.pi * (kappa[j] - kappa[i]), M)
             G_re[j, i], G_im[j, i] = G_re[i, j], -G_im[i, j]
     W_re, W_im = _cmul(G_re, G_im, T_re, T_im)          # Phi^H B, B = Phi T (row o: Phi_o^H B)
     a_re, a_im = _cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b
@@ -486,6 +493,61 @@ def subspace_trajectory_functions(N: int) -> ca.Function:
 def _subspace_trajectory_function(N: int) -> ca.Function:
     f = _subspace_slot_function()
     return f.map(f"slot_subspace_N{N}", "serial", N, [7, 8], [])
+
+
+def _fixed_basis_expressions() -> tuple[list[ca.SX], dict[str, ca.SX]]:
+    """Per-slot outputs for a design fixed in the span of the steering vectors at a reference
+    position (`fixed_basis_slot_functions`)."""
+    r = len(NODES)
+    rho = ca.SX.sym("rho", 2)
+    beta_re, beta_im = ca.SX.sym("beta_re", r), ca.SX.sym("beta_im", r)
+    Sig_re, Sig_im = ca.SX.sym("Sigma_re", r, r), ca.SX.sym("Sigma_im", r, r)
+    kappa_ref = ca.SX.sym("kappa_ref", r)
+    p = ca.SX.sym("p", N_PARAMETERS)
+    M = ca.SX.sym("M")
+    D = p[_IDX["altitude_m"]]
+    d2 = [ca.sumsqr(rho - _node(p, name)) + D**2 for name in NODES]   # m^2, >= D^2 > 0
+    kappa = [D / ca.sqrt(v) for v in d2]
+    nodes = []
+    for o in range(r):
+        # row o of C = Phi(rho)^H Phi(rho_ref): Dirichlet kernel of pi (kappa_ref_j - kappa_o)
+        cr, ci = zip(*(_cdirichlet(math.pi * (kappa_ref[j] - kappa[o]), M) for j in range(r)),
+                     strict=True)
+        w_re, w_im = ca.horzcat(*cr), ca.horzcat(*ci)                  # (1, 3)
+        a_re, a_im = _cmul(w_re, w_im, beta_re, beta_im)               # Phi_o^H b
+        s_re, _ = _cmul(*_cmul(w_re, w_im, Sig_re, Sig_im), w_re.T, -w_im.T)  # w Sigma w^H
+        nodes.append((d2[o], a_re**2 + a_im**2, s_re))
+    power = ca.SX(0.0)   # not used: the beams are fixed in the trajectory step
+    inputs = [rho, beta_re, beta_im, Sig_re, Sig_im, kappa_ref, p, M]
+    return inputs, _slot_outputs(p, nodes, power)
+
+
+#: Input names of the fixed-basis functions, in order.
+FIXED_BASIS_INPUTS = ("rho", "beta_re", "beta_im", "Sigma_re", "Sigma_im", "kappa_ref", "p",
+                      "M")
+
+
+def fixed_basis_trajectory_functions(N: int) -> ca.Function:
+    """Per-slot outputs (`SLOT_OUTPUTS`, each (1, N)) of fixed beams that lie in the steering
+    span at reference positions: ``b = Phi(rho_ref) beta``, ``A_s = Phi(rho_ref) Sigma
+    Phi(rho_ref)^H``, evaluated at the decision trajectory rho through the closed-form
+    cross-Gram matrix ``Phi(rho)^H Phi(rho_ref)`` (Dirichlet kernel), so the graph does not
+    depend on M (a scalar input). ``power_margin`` is 1 (unused).
+
+    Inputs rho (2, N), beta_re, beta_im (3, N), Sigma_re, Sigma_im (3, 3 N) (slot n in columns
+    ``3 n : 3 (n+1)``), kappa_ref (3, N), p, M. Built once per N.
+    """
+    if int(N) < 1:
+        raise ValueError(f"N must be at least 1, got {N}")
+    return _fixed_basis_trajectory_function(int(N))
+
+
+@functools.cache
+def _fixed_basis_trajectory_function(N: int) -> ca.Function:
+    inputs, expr = _fixed_basis_expressions()
+    f = ca.Function("slot_fixed_basis", inputs, [expr[k] for k in SLOT_OUTPUTS],
+                    list(FIXED_BASIS_INPUTS), list(SLOT_OUTPUTS))
+    return f.map(f"slot_fixed_basis_N{N}", "serial", N, [6, 7], [])
 
 
 # --------------------------------------------------------------------------- numpy packing

@@ -18,6 +18,27 @@ Decision variables (all scaled to O(1))
   construction, and - unlike a full square factor - without the continuous unitary freedom
   ``V -> V Q`` that would make every optimum non-isolated.
 
+Two decision spaces (option ``parameterization``)
+-------------------------------------------------
+* ``"full"``: u and L as above, ``M (M + 2)`` real variables per slot; the graph grows as
+  O(M^2 N) (at M = 32 building and solving take minutes).
+* ``"subspace"``: b and A_s in the span of the steering vectors at the decision trajectory
+  itself (`nlp_isac.subspace`): ``b[n] = B[n] c[n]``, ``A_s[n] = B[n] L[n] L[n]^H B[n]^H``
+  with ``B[n] = Phi(rho[n]) T[n]``, ``Phi = [Phi_u Phi_t Phi_e]`` and T[n] (3 x 3, a
+  parameter) whitening the Gram matrix at ``rho_ref`` (B orthonormal at the start). ``u[n] =
+  c[n] / sqrt(P_max)`` (3 complex) and the 3 x 3 lower-triangular L[n]: 15 real variables per
+  slot for every M. Projecting any (b, A_s) onto the span keeps every quadratic form of (P1)
+  and does not raise the power, so nothing is lost; the quadratic forms are evaluated through
+  the closed-form (Dirichlet-kernel) Gram matrix, so the graph does not depend on M - M is a
+  parameter and one solver serves every array size. Where steering vectors (nearly) coincide
+  at ``rho_ref`` (equidistant nodes; always for M < 3) the whitening keeps only the directions
+  with eigenvalue >= ``basis_rtol`` times the largest and fixes the other coordinates at 0;
+  once IPOPT's point has moved such a slot away from the coincidence, the NLP is re-solved
+  from it with a fresh basis (``basis_updates``). A warm start (SDR beamforming, AO, any
+  verified design) enters through its projection; the result is reconstructed in M
+  dimensions (b (N, M), A_s (N, M, M)) and verified as before.
+* ``"auto"`` (default): full for ``M <= AUTO_FULL_MAX_ANTENNAS`` (4), subspace above.
+
 Objective and constraints
 -------------------------
 * minimize ``-(1/N) sum_n (R_u[n] - R_e[n])`` (bps/Hz): the objective of (P1) without the
@@ -37,9 +58,12 @@ D^2)`` with ``D > 0`` (`nlp_isac.casadi_model`); there is no ``norm_2``.
 
 Building and caching
 --------------------
-The model comes from `nlp_isac.casadi_model` (``sensing="factor"``); the scenario, ``rho_ref``
-and ``sqrt(P_max)`` are NLP *parameters*, so one ``casadi.nlpsol`` serves every scenario of a
-shape. Solvers are cached per ``(M, N, sensing_security, fixed_trajectory, IPOPT options)``;
+The model comes from `nlp_isac.casadi_model` (``sensing="factor"``, or
+`nlp_isac.casadi_model.subspace_trajectory_functions`); the scenario, ``rho_ref`` and
+``sqrt(P_max)`` (and for the subspace M, T and ``kappa(rho_ref)``) are NLP *parameters*, so
+one ``casadi.nlpsol`` serves every scenario of a shape. Solvers are cached per ``(M, N,
+sensing_security, fixed_trajectory, IPOPT options, parameterization)`` (M left out for the
+subspace);
 `JointSolver.build_time_s` is the time spent building one (reported separately from solves).
 
 Outcome
@@ -597,7 +621,8 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     A0 : (N, M, M) complex
         Starting sensing covariances (Hermitian PSD), W. IPOPT starts from the triangular factor
         of ``A0 + sensing_floor P_max I`` (a zero eigenvalue of A_s would otherwise give zero
-        gradients in its direction); the unperturbed start is what is verified and kept.
+        gradients in its direction; for the subspace, of the projection ``B^H A0 B`` plus the
+        floor on the kept directions); the unperturbed start is what is verified and kept.
     sensing_security : bool
         Keep the eavesdropper cap (13d).
     fixed_trajectory : bool
@@ -606,8 +631,10 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         Keys of `DEFAULT_OPTIONS`: ``max_iter``, ``tol``, ``max_cpu_time``, ``margin``,
         ``warm`` (warm-start IPOPT settings: ``mu_init = warm_mu_init``, bound and slack pushes
         ``warm_push``; use False for a cold start), ``multipliers`` (pass ``lam_g0`` with
-        ``warm_start_init_point``), ``sensing_floor``, ``ipopt`` (raw IPOPT options). IPOPT
-        options are part of the solver cache key.
+        ``warm_start_init_point``), ``sensing_floor``, ``parameterization`` (``"auto"``,
+        ``"subspace"``, ``"full"``; see the module docstring), ``basis_rtol``,
+        ``basis_updates``, ``ipopt`` (raw IPOPT options). IPOPT options are part of the
+        solver cache key.
     lam_g0 : (n_g,) float, optional
         Constraint multipliers of an earlier solve of the same structure (CasADi sign
         convention, e.g. `JointNlpResult.lam_g`); ignored when the length does not match or

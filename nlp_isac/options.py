@@ -189,6 +189,12 @@ class TrajectoryIpoptOptions(_Section):
                            low=0.0)
     feasibility_tol: float = option(VERIFY_RTOL, "true-constraint test of the start and of "
                                     "IPOPT's point (relative)", low=0.0)
+    parameterization: str = option("auto", "fixed beams through their coefficients in the "
+                                   "steering span of the start (subspace), as M-vectors "
+                                   "(full), or auto (subspace for M > 4 when they lie in it)",
+                                   choices=("auto", *PARAMETERIZATIONS))
+    span_rtol: float = option(1e-9, "relative residual below which the beams count as in the "
+                              "steering span of the start", low=0.0, low_open=True)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ from nlp_isac import model
 from nlp_isac.scenario import Scenario
 
 __all__ = [
+    "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
     "SINC_TAYLOR_RADIUS",
     "SINC_TAYLOR",
@@ -59,6 +60,11 @@ __all__ = [
     "trajectory_map",
 ]
 
+#: The joint NLP and the IPOPT trajectory step keep the full M-dimensional form up to this many
+#: antennas by default (``parameterization="auto"``): at M <= 4 it has at most 24 real
+#: variables per slot against the subspace's 15, and on the benchmark
+#: (`scripts/bench_scale.py`) it needs fewer IPOPT iterations and less time.
+AUTO_FULL_MAX_ANTENNAS = 4
 #: Relative eigenvalue floor of G below which a direction is dropped from the basis.
 BASIS_RTOL = 1e-8
 #: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.

@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 
 from nlp_isac import casadi_model as cm
+from nlp_isac import subspace
 from nlp_isac.options import TrajectoryIpoptOptions
 from nlp_isac.result import Status, design_arrays
 from nlp_isac.scenario import Scenario
@@ -48,6 +49,7 @@ __all__ = [
     "TrajectorySolver",
     "map_ipopt_status",
     "optimize_trajectory_ipopt",
+    "span_coefficients",
     "trajectory_solver",
 ]
 
@@ -113,18 +115,52 @@ class TrajectorySolver:
     sensing_security: bool
     n_constraints: int
     build_time_s: float
+    parameterization: str = "full"
 
-    def pack_parameters(self, sc: Scenario, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+    def pack_parameters(self, sc: Scenario, b: np.ndarray, A: np.ndarray,
+                        rho_ref: np.ndarray | None = None) -> np.ndarray:
         """NLP parameter vector: scenario (`casadi_model.scenario_parameters`), then
-        vec(b_re), vec(b_im) (M x N), vec(A_re), vec(A_im) (M x M N), column-major."""
+        vec(b_re), vec(b_im) (M x N), vec(A_re), vec(A_im) (M x M N), column-major.
+
+        Subspace solver: b and A_s are given by their coefficients ``beta`` (N, 3) and
+        ``Sigma`` (N, 3, 3) in the steering vectors at ``rho_ref`` (``b = Phi(rho_ref) beta``,
+        see `span_coefficients`), then ``kappa(rho_ref)`` and M.
+        """
+        if self.parameterization == "subspace":
+            if rho_ref is None:
+                raise ValueError("the subspace trajectory solver needs rho_ref")
+            _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
+            return np.concatenate([cm.scenario_parameters(sc)]
+                                  + [X.ravel(order="F") for X in (b_re, b_im, A_re, A_im)]
+                                  + [subspace.steering_cosines(sc, rho_ref).ravel(),
+                                     [float(sc.antennas)]])
         _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
         parts = [cm.scenario_parameters(sc)] + [X.ravel(order="F")
                                                 for X in (b_re, b_im, A_re, A_im)]
         return np.concatenate(parts)
 
 
+def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                      rtol: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Coefficients (beta (N, 3), Sigma (N, 3, 3)) with ``b = Phi(rho) beta`` and
+    ``A_s = Phi(rho) Sigma Phi(rho)^H`` to relative residual ``rtol`` per slot, or None when
+    (b, A_s) is not in the steering span at rho (`nlp_isac.subspace`)."""
+    T, _ = subspace.trajectory_map(sc, rho)
+    B = subspace.steering_matrix(sc, rho) @ T
+    c, S = subspace.to_coordinates(B, b, A)
+    b2, A2 = B @ c[..., None], B @ S @ np.conj(np.swapaxes(B, 1, 2))
+    res_b = np.linalg.norm(b - b2[..., 0], axis=1)
+    res_A = np.linalg.norm(A - A2, axis=(1, 2))
+    scale = np.linalg.norm(b, axis=1) + np.linalg.norm(A, axis=(1, 2)) + 1e-300
+    if np.any(res_b + res_A > rtol * scale):
+        return None
+    Th = np.conj(np.swapaxes(T, 1, 2))
+    return np.einsum("nij,nj->ni", T, c), T @ S @ Th
+
+
 def trajectory_solver(M: int, N: int, *, sensing_security: bool,
-                      ipopt_options: Mapping[str, Any] | None = None) -> TrajectorySolver:
+                      ipopt_options: Mapping[str, Any] | None = None,
+                      parameterization: str = "full") -> TrajectorySolver:
     """The (P4) IPOPT solver for shape (M, N), built once per options and then cached.
 
     Parameters
@@ -136,24 +172,34 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
     ipopt_options : mapping, optional
         IPOPT options (without the ``ipopt.`` prefix), merged over the module's defaults
         (print_level 0, MUMPS, ...). Part of the cache key.
+    parameterization : {"full", "subspace"}
+        ``"full"``: b, A_s as M-dimensional parameters (graph O(M^2 N)). ``"subspace"``: b,
+        A_s by their coefficients in the steering vectors at the start trajectory
+        (`casadi_model.fixed_basis_trajectory_functions`; graph independent of M, which is
+        not part of the cache key).
 
     Returns
     -------
     TrajectorySolver
-        The same object for the same ``(M, N, sensing_security, ipopt_options)``.
+        The same object for the same ``(M, N, sensing_security, ipopt_options,
+        parameterization)``.
     """
     if int(N) < 3:
         raise ValueError(f"the trajectory NLP needs N >= 3 slots, got {N}")
+    if parameterization not in ("full", "subspace"):
+        raise ValueError(f"parameterization must be 'full' or 'subspace', got "
+                         f"{parameterization!r}")
     opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
     key = tuple(sorted(opts.items()))
-    return _build_solver(int(M), int(N), bool(sensing_security), key)
+    M = int(M) if parameterization == "full" else 3
+    return _build_solver(M, int(N), bool(sensing_security), key, parameterization)
 
 
 @functools.cache
 def _build_solver(M: int, N: int, sensing_security: bool,
-                  ipopt_items: tuple[tuple[str, Any], ...]) -> TrajectorySolver:
+                  ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full"
+                  ) -> TrajectorySolver:
     t0 = time.perf_counter()
-    tf = cm.trajectory_functions(M, N, "covariance")
     ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
     X = ca.SX.sym("rho_interior", 2, N - 2)
     p = ca.SX.sym("p", cm.N_PARAMETERS)
@@ -162,24 +208,33 @@ def _build_solver(M: int, N: int, sensing_security: bool,
     start = p[ix["start_x_m"]:ix["start_x_m"] + 2]
     end = p[ix["end_x_m"]:ix["end_x_m"] + 2]
     rho = ca.horzcat(start, X, end)
-    out = dict(zip(cm.SLOT_OUTPUTS, tf.all(rho, b_re, b_im, A_re, A_im, p), strict=True))
+    extra = []
+    if parameterization == "subspace":   # b, A_s: coefficients beta, Sigma (M = 3 here)
+        kappa_ref, antennas = ca.SX.sym("kappa_ref", 3, N), ca.SX.sym("M")
+        outs = cm.fixed_basis_trajectory_functions(N)(rho, b_re, b_im, A_re, A_im, kappa_ref,
+                                                      p, antennas)
+        extra = [ca.vec(kappa_ref), antennas]
+    else:
+        outs = cm.trajectory_functions(M, N, "covariance").all(rho, b_re, b_im, A_re, A_im, p)
+    out = dict(zip(cm.SLOT_OUTPUTS, outs, strict=True))
     objective = -ca.sum2(out["secrecy_diff"]) / N          # minimize -(1/N) sum (R_u - R_e)
     inner = slice(1, N - 1)
     g = [out["target_margin"][:, inner].T]                 # (23a), interior slots
     if sensing_security:
         g.append(out["eavesdropper_margin"][:, inner].T)   # (23b)
-    g.append(tf.speed_margin(rho, p).T)                    # (2), squared
+    g.append(cm.trajectory_functions(1, N).speed_margin(rho, p).T)   # (2), squared
     g = ca.vertcat(*g)
-    params = ca.vertcat(p, ca.vec(b_re), ca.vec(b_im), ca.vec(A_re), ca.vec(A_im))
+    params = ca.vertcat(p, ca.vec(b_re), ca.vec(b_im), ca.vec(A_re), ca.vec(A_im), *extra)
     nlp = {"x": ca.vec(X), "p": params, "f": objective, "g": g}
-    tag = f"traj_ipopt_M{M}_N{N}_{'ss' if sensing_security else 'nss'}"
+    shape = "sub" if parameterization == "subspace" else f"M{M}"
+    tag = f"traj_ipopt_{shape}_N{N}_{'ss' if sensing_security else 'nss'}"
     solver = ca.nlpsol(tag, "ipopt", nlp, {
         "ipopt": dict(ipopt_items),
         "print_time": False,
         "error_on_fail": False,
     })
     return TrajectorySolver(solver, M, N, sensing_security, int(g.shape[0]),
-                            time.perf_counter() - t0)
+                            time.perf_counter() - t0, parameterization)
 
 
 # --------------------------------------------------------------------------- the step
@@ -210,8 +265,13 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         Keep the eavesdropper cap (23b).
     options : dict, optional
         Keys of `DEFAULT_OPTIONS` (``max_iter``, ``tol``, ``max_cpu_time``, ``margin``,
-        ``feasibility_tol``, ``ipopt``); unknown keys are ignored. The IPOPT options are part of
-        the solver cache key, so changing them builds (and caches) another solver.
+        ``feasibility_tol``, ``ipopt``, ``parameterization``, ``span_rtol``); unknown keys are
+        ignored. The IPOPT options are part of the solver cache key, so changing them builds
+        (and caches) another solver. ``parameterization``: ``"subspace"`` evaluates the fixed
+        beams through their coefficients in the steering vectors at rho0 (closed-form Gram
+        matrix, graph independent of M) when they lie in that span to ``span_rtol`` - as the
+        beamforming step's designs do - else the full form; ``"auto"`` (default) does so for
+        M > `nlp_isac.subspace.AUTO_FULL_MAX_ANTENNAS`; ``"full"`` never.
     accept : callable, optional
         ``accept(rho) -> (objective, feasible)`` judging ``rho0`` and IPOPT's point instead of
         the fixed-beam evaluation (true objective with [.]^+ and the true margins of (1), (2),
@@ -245,10 +305,23 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
              **dict(opts["ipopt"] or {})}
     if opts["max_cpu_time"] is not None:
         ipopt["max_cpu_time"] = float(opts["max_cpu_time"])
-    ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt)
+    par = str(opts["parameterization"])
+    if par not in ("auto", "subspace", "full"):
+        raise ValueError(f"options['parameterization'] must be 'auto', 'subspace' or 'full', "
+                         f"got {par!r}")
+    coef = None
+    if par == "subspace" or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS):
+        coef = span_coefficients(sc, rho0, b, A, float(opts["span_rtol"]))
+    if coef is not None:
+        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt,
+                               parameterization="subspace")
+        pv = ts.pack_parameters(sc, coef[0], coef[1], rho0)
+    else:   # full, or (b, A_s) not in the steering span of rho0
+        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt)
+        pv = ts.pack_parameters(sc, b, A)
     margin = float(opts["margin"])
     try:
-        sol = ts.solver(x0=rho0[1:-1].ravel(), p=ts.pack_parameters(sc, b, A),
+        sol = ts.solver(x0=rho0[1:-1].ravel(), p=pv,
                         lbg=np.full(ts.n_constraints, margin), ubg=np.inf)
         stats = ts.solver.stats()
         return_status = str(stats.get("return_status", "unknown"))

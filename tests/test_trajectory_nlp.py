@@ -163,3 +163,47 @@ def test_shape_errors() -> None:
     sc, rho0, b, A = paper_start()
     with pytest.raises(ValueError):
         tn.optimize_trajectory_ipopt(sc, rho0[:-1], b, A, sensing_security=True)
+
+
+# --------------------------------------------------------------------------- subspace form
+@functools.cache
+def beamformed(M: int) -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
+    """An 8-slot scenario, an arc and the beamforming step's (b, A_s) there (in the span)."""
+    from nlp_isac.beamforming import optimize_beamforming
+
+    sc = Scenario(slots=8, antennas=M)
+    rho0 = arc_trajectory(sc, 30.0)
+    bf = optimize_beamforming(sc, rho0, sensing_security=True)
+    return sc, rho0, bf.b, bf.A_s
+
+
+@pytest.mark.parametrize("M", [6, 24])
+def test_subspace_form_gives_the_full_step(M: int) -> None:
+    """Beams in the steering span of rho0: the M-independent NLP returns the full one's point."""
+    sc, rho0, b, A = beamformed(M)
+    assert tn.span_coefficients(sc, rho0, b, A, 1e-9) is not None
+    out = {p: tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True,
+                                           options={"parameterization": p})
+           for p in ("subspace", "full")}
+    assert out["subspace"].iterations == out["full"].iterations > 0
+    np.testing.assert_allclose(out["subspace"].trajectory_m, out["full"].trajectory_m,
+                               atol=1e-6)
+    assert out["subspace"].objective == pytest.approx(out["full"].objective, abs=1e-9)
+    ts = tn.trajectory_solver(M, 8, sensing_security=True, ipopt_options={
+        "max_iter": 300, "tol": 1e-8}, parameterization="subspace")
+    assert ts is tn.trajectory_solver(64, 8, sensing_security=True, ipopt_options={
+        "max_iter": 300, "tol": 1e-8}, parameterization="subspace")
+
+
+def test_beams_outside_the_span_use_the_full_form() -> None:
+    sc, rho0, b, A = beamformed(6)
+    rng = np.random.default_rng(2)
+    b2 = b + 1e-3 * (rng.normal(size=b.shape) + 1j * rng.normal(size=b.shape))
+    assert tn.span_coefficients(sc, rho0, b2, A, 1e-9) is None
+    auto = tn.optimize_trajectory_ipopt(sc, rho0, b2, A, sensing_security=True)
+    full = tn.optimize_trajectory_ipopt(sc, rho0, b2, A, sensing_security=True,
+                                        options={"parameterization": "full"})
+    np.testing.assert_array_equal(auto.trajectory_m, full.trajectory_m)
+    with pytest.raises(ValueError, match="parameterization"):
+        tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True,
+                                     options={"parameterization": "fancy"})
