@@ -8,7 +8,7 @@ Cases (paper geometry, scheme ``proposed``, start: the ``ao`` design of the same
 * ``N_T``: N in {24, 48, 96, 192} at M = 4 with T = 12 s (finer slots).
 
 Each (case, parameterization) runs in its own child process (``spawn``) so its peak resident
-set size (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) is its own: the child builds the
+set size (VmHWM of ``/proc/self/status``, see `peak_rss_mb`) is its own: the child builds the
 solver (timed separately), then solves ``--repeats`` times from the same start; the reported
 time is the median solve (`nlp_isac.joint_nlp.solve_joint_nlp`: packing, IPOPT, verification,
 basis updates). A child that exceeds ``--cap`` seconds (build + solves) is killed and recorded
@@ -74,14 +74,24 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 # --------------------------------------------------------------------------- the child
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process's own address space (VmHWM), MiB.
+
+    Not ``getrusage(RUSAGE_SELF).ru_maxrss``: on Linux that survives fork + exec, so a child
+    would report its parent's peak."""
+    with open("/proc/self/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError("no VmHWM in /proc/self/status")
+
+
 def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[str, Any],
            repeats: int) -> None:
-    import resource
-
     from nlp_isac import joint_nlp as jn
 
     sc = scenario_of(case, value)
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rss0 = peak_rss_mb()
     rho, b, A = (np.asarray(start[k]) for k in ("rho", "b", "A"))
     opts = {"parameterization": parameterization}
     t0 = time.perf_counter()
@@ -93,7 +103,7 @@ def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[
                      "verified": out.verified, "return_status": out.return_status,
                      "solves": out.solves, "from_ipopt": out.from_ipopt,
                      "basis_rank_min": int(out.basis_rank.min(initial=3))})
-    conn.send({"runs": runs, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+    conn.send({"runs": runs, "rss_mb": peak_rss_mb(),
                "rss_after_import_mb": rss0, "wall_s": time.perf_counter() - t0})
     conn.close()
 
