@@ -11,8 +11,10 @@ Each (case, parameterization) runs in its own child process (``spawn``) so its p
 set size (VmHWM of ``/proc/self/status``, see `peak_rss_mb`) is its own: the child builds the
 solver (timed separately), then solves ``--repeats`` times from the same start; the reported
 time is the median solve (`nlp_isac.joint_nlp.solve_joint_nlp`: packing, IPOPT, verification,
-basis updates). A child that exceeds ``--cap`` seconds (build + solves) is killed and recorded
-as ``timed_out``; once the full NLP times out at some M, larger M are recorded as ``not_run``.
+basis updates), wall and process CPU time (the machine is shared: the CPU time is the less
+load-dependent one; the 1-minute load average is recorded with each case). A child that
+exceeds ``--cap`` seconds (build + solves) is killed and recorded as ``timed_out``; once the
+full NLP times out at some M, larger M are recorded as ``not_run``.
 
 ``--quality`` runs the quality checks instead:
 
@@ -97,8 +99,11 @@ def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[
     t0 = time.perf_counter()
     runs = []
     for _ in range(repeats):
+        c0 = time.process_time()
         out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options=opts)
+        cpu = time.process_time() - c0
         runs.append({"time_s": out.time_s - out.build_time_s, "build_time_s": out.build_time_s,
+                     "cpu_s": cpu if out.build_time_s == 0.0 else float("nan"),
                      "iterations": out.iterations, "objective": out.objective,
                      "verified": out.verified, "return_status": out.return_status,
                      "solves": out.solves, "from_ipopt": out.from_ipopt,
@@ -129,7 +134,10 @@ def run_child(case: str, value: int, parameterization: str, start: dict[str, Any
     proc.join()
     runs = msg["runs"]
     best = runs[-1]
+    cpu = [r["cpu_s"] for r in runs if np.isfinite(r["cpu_s"])]
     return {"status": "ok", "time_s": statistics.median(r["time_s"] for r in runs),
+            "cpu_s": statistics.median(cpu) if cpu else float("nan"),
+            "load_avg_1min": os.getloadavg()[0],
             "time_max_s": max(r["time_s"] for r in runs),
             "build_time_s": runs[0]["build_time_s"], "iterations": best["iterations"],
             "objective": best["objective"], "verified": all(r["verified"] for r in runs),
@@ -171,7 +179,8 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
                     full_dead.add(case)
             r = row[par]
             print(f"{case:5s} M={sc.antennas:3d} N={sc.slots:4d} {par:9s} {r['status']:9s} "
-                  + (f"{r['time_s']:.3f} s {r['iterations']:4d} it {r['rss_mb']:.0f} MB "
+                  + (f"{r['time_s']:.3f} s (cpu {r['cpu_s']:.3f} s, load "
+                     f"{r['load_avg_1min']:.1f}) {r['iterations']:4d} it {r['rss_mb']:.0f} MB "
                      f"obj {r['objective']:.6f} (ao {ao_obj:.6f}) {r['return_status']}"
                      if r["status"] == "ok" else ""), flush=True)
         rows.append(row)
@@ -191,12 +200,18 @@ def floors(rows: list[dict[str, Any]]) -> dict[str, Any]:
              if n24[64]["status"] == "ok" and n24[4]["status"] == "ok" else float("nan"))
     n192 = [sub.get((c, 192), missing) for c in ("N_ts", "N_T")]
     t192 = max((v["time_s"] for v in n192 if v["status"] == "ok"), default=float("nan"))
+    worst_cpu = max((v["cpu_s"] for v in ok), default=float("nan"))
+    ratio_cpu = (n24[64]["cpu_s"] / n24[4]["cpu_s"]
+                 if n24[64]["status"] == "ok" and n24[4]["status"] == "ok" else float("nan"))
+    t192_cpu = max((v["cpu_s"] for v in n192 if v["status"] == "ok"), default=float("nan"))
     rss = max((r[p]["rss_mb"] for r in rows for p in ("subspace", "full")
                if r[p]["status"] == "ok"), default=float("nan"))
     return {
         "solve_n24_worst_s": worst, "solve_n24_ok": bool(worst <= FLOORS["solve_n24_s"]),
         "ratio_m64_m4": ratio, "ratio_ok": bool(ratio <= FLOORS["ratio_m64_m4"]),
         "solve_n192_m4_worst_s": t192, "n192_ok": bool(t192 <= FLOORS["solve_n192_m4_s"]),
+        "solve_n24_worst_cpu_s": worst_cpu, "ratio_m64_m4_cpu": ratio_cpu,
+        "solve_n192_m4_worst_cpu_s": t192_cpu,
         "peak_rss_mb": rss, "rss_ok": bool(rss <= FLOORS["rss_mb"]),
         "all_verified": all(r[p]["verified"] for r in rows for p in ("subspace", "full")
                             if r[p]["status"] == "ok"),
@@ -205,7 +220,8 @@ def floors(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _cell(r: dict[str, Any]) -> str:
     if r["status"] == "ok":
-        return f"{r['time_s']:.2f} s / {r['iterations']} it / {r['rss_mb']:.0f} MB"
+        return (f"{r['time_s']:.2f} s ({r['cpu_s']:.2f} s CPU) / {r['iterations']} it / "
+                f"{r['rss_mb']:.0f} MB")
     if r["status"] == "timed_out":
         return f"timed out (> {r['cap_s']:.0f} s)"
     return r["status"].replace("_", " ")
@@ -216,8 +232,8 @@ def _obj(r: dict[str, Any]) -> str:
 
 
 def markdown(report: dict[str, Any]) -> str:
-    lines = ["| case | M | N | t_s (s) | ao | subspace: time / iterations / peak RSS | "
-             "subspace objective | full: time / iterations / peak RSS | full objective |",
+    lines = ["| case | M | N | t_s (s) | ao | subspace: wall (CPU) / iterations / peak RSS | "
+             "subspace objective | full: wall (CPU) / iterations / peak RSS | full objective |",
              "|---|---|---|---|---|---|---|---|---|"]
     for r in report["rows"]:
         s, f = r["subspace"], r["full"]
