@@ -184,14 +184,22 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
                      f"obj {r['objective']:.6f} (ao {ao_obj:.6f}) {r['return_status']}"
                      if r["status"] == "ok" else ""), flush=True)
         rows.append(row)
-    return {"rows": rows, "floors": floors(rows), "repeats": args.repeats, "cap_s": args.cap,
+    return {"rows": rows, "floors": floors(rows), "floors_default": floors(rows, default=True),
+            "repeats": args.repeats, "cap_s": args.cap,
             "cpu_count": os.cpu_count(), "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                       time.gmtime()),
             "note": "shared 2-core machine, other jobs running: times are under load"}
 
 
-def floors(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    sub = {(r["case"], r["N"] if r["case"] != "M" else r["M"]): r["subspace"] for r in rows}
+def floors(rows: list[dict[str, Any]], default: bool = False) -> dict[str, Any]:
+    """The issue's floors for the subspace column, or (``default``) for the default
+    ``parameterization="auto"`` (full for M <= AUTO_FULL_MAX_ANTENNAS)."""
+    from nlp_isac.subspace import AUTO_FULL_MAX_ANTENNAS
+
+    def pick(r: dict[str, Any]) -> dict[str, Any]:
+        return r["full"] if default and r["M"] <= AUTO_FULL_MAX_ANTENNAS else r["subspace"]
+
+    sub = {(r["case"], r["N"] if r["case"] != "M" else r["M"]): pick(r) for r in rows}
     missing = {"status": "not_run"}
     n24 = {m: sub.get(("M", m), missing) for m in (4, 8, 16, 32, 64)}
     ok = [v for v in n24.values() if v["status"] == "ok"]
@@ -352,6 +360,8 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=Path, default=ROOT / "data" / "bench_scale.json")
     ap.add_argument("--quality", action="store_true", help="run the quality checks instead")
+    ap.add_argument("--from-json", action="store_true",
+                    help="re-render --out's table, figure and floors without solving")
     ap.add_argument("--cases", default="", help="subset, e.g. 'M:4,M:64,N_T:192' (default: all)")
     ap.add_argument("--instances", type=int, default=20)
     ap.add_argument("--instances-large", type=int, default=6)
@@ -367,12 +377,18 @@ def main() -> int:
         _atomic_write(out, json.dumps(report, indent=1, default=str) + "\n")
         print(f"wrote {out}")
         return 0
-    report = scale_study(args)
+    if args.from_json:      # re-render the table, figure and floors of an earlier run
+        report = json.loads(args.out.read_text(encoding="utf-8"))
+        report["floors"] = floors(report["rows"])
+        report["floors_default"] = floors(report["rows"], default=True)
+    else:
+        report = scale_study(args)
     _atomic_write(args.out, json.dumps(report, indent=1, default=str) + "\n")
     _atomic_write(args.out.with_suffix(".md"), markdown(report))
     plot(report, args.out.with_suffix(".png"))
     print(markdown(report))
-    print(json.dumps(report["floors"], indent=1))
+    print("floors (subspace):", json.dumps(report["floors"], indent=1))
+    print("floors (default, auto):", json.dumps(report["floors_default"], indent=1))
     print(f"wrote {args.out} (+ .md, .png)")
     return 0
 
