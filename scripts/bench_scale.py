@@ -264,7 +264,7 @@ def plot(report: dict[str, Any], path: Path) -> None:
         for case in cases:
             rows = [r for r in report["rows"] if r["case"] == case]
             for par, (style, color) in styles.items():
-                pts = [(r[key], r[par]["time_s"]) for r in rows if r[par]["status"] == "ok"]
+                pts = [(r[key], r[par]["cpu_s"]) for r in rows if r[par]["status"] == "ok"]
                 if not pts:
                     continue
                 x, y = zip(*pts, strict=True)
@@ -273,20 +273,27 @@ def plot(report: dict[str, Any], path: Path) -> None:
                 ax.plot(x, y, ls, color=color, alpha=1.0 if case != "N_T" else 0.6,
                         label=f"{par}{tag}")
                 for r in rows:
+                    if r[par].get("return_status") == "Maximum_Iterations_Exceeded":
+                        ax.annotate(f"{r[par]['iterations']} it (limit)",
+                                    (r[key], r[par]["cpu_s"]), fontsize=7, color=color,
+                                    textcoords="offset points", xytext=(-30, 6))
                     if r[par]["status"] == "timed_out":
                         ax.plot([r[key]], [r[par]["cap_s"]], "x", color=color, ms=9)
-                        ax.annotate("timed out", (r[key], r[par]["cap_s"]), fontsize=7,
+                        ax.annotate(f"timed out (wall > {r[par]['cap_s']:.0f} s)",
+                                    (r[key], r[par]["cap_s"]), fontsize=7,
                                     textcoords="offset points", xytext=(4, -10), color=color)
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
+        ticks = sorted({r[key] for r in report["rows"] if r["case"] in cases})
+        ax.set_xticks(ticks, [str(t) for t in ticks])
         ax.set_xlabel(label)
-        ax.set_ylabel("one warm-started joint NLP solve (s)")
+        ax.set_ylabel("CPU time of one warm-started solve (s)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     axes[0].axhline(FLOORS["solve_n24_s"], color="gray", lw=0.8, ls="-.")
     axes[1].axhline(FLOORS["solve_n192_m4_s"], color="gray", lw=0.8, ls="-.")
-    fig.suptitle("Joint NLP solve time (from the ao design; median of repeats; shared machine)",
-                 fontsize=10)
+    fig.suptitle("Joint NLP, one solve from the ao design (process CPU time, median of repeats; "
+                 "x: killed at the cap)", fontsize=10)
     fig.tight_layout()
     tmp = path.with_name(path.stem + ".tmp.png")
     fig.savefig(tmp, dpi=120)
