@@ -83,7 +83,7 @@ class MethodEntry:
 _METHODS: dict[str, MethodEntry] = {}
 
 #: Modules that register further methods when imported.
-_PLUGINS = ("nlp_isac.nlp_methods",)
+_PLUGINS = ("nlp_isac.nlp_methods", "nlp_isac.globalopt")
 
 
 def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",

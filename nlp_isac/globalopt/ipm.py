@@ -1,0 +1,297 @@
+"""A batched primal-dual interior-point method for many tiny complex SDPs at once.
+
+The global method solves tens of thousands of SDPs of the same shape: per (position, t) two
+r x r Hermitian PSD blocks (r <= 3) plus a few scalars and 4-5 equality constraints. A general
+conic solver spends milliseconds on each; here every problem is one row of numpy arrays and all
+of them take the same steps together, so one iteration costs a few batched 3 x 3 and 5 x 5
+linear-algebra calls for thousands of problems.
+
+Problem (per row k, standard primal form)::
+
+    min  sum_j <C_j, X_j> + c^T x
+    s.t. sum_j <A_ij, X_j> + a_i^T x = b_i,   i = 1..m
+         X_j Hermitian PSD (r_j x r_j),  x >= 0
+
+with dual ``max b^T y`` s.t. ``Z_j = C_j - sum_i y_i A_ij >= 0``, ``z = c - sum_i y_i a_i >= 0``.
+
+Method: infeasible-start path following with the HKM direction and Mehrotra's
+predictor-corrector (Helmberg, Rendl, Vanderbei, Wolkowicz 1996; Kojima, Shindoh, Hara 1997;
+Monteiro 1997), per-row step lengths, rows leaving the batch when converged.
+
+Certificate: `dual_bound` turns *any* y into a rigorous lower bound of the primal optimum, given
+bounds on the primal variables' traces: for every feasible X,
+``<C, X> = sum_j <Z_j, X_j> + z^T x + b^T y >= b^T y + sum_j min(0, lambda_min(Z_j)) tr_max_j
++ sum_p min(0, z_p) x_max_p`` with Z, z recomputed exactly from y. An inexact or unconverged
+solve therefore still gives a valid (if looser) bound.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ["BatchSdp", "IpmResult", "dual_bound", "solve_batch"]
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchSdp:
+    """K SDPs of one shape.
+
+    Attributes
+    ----------
+    A : list of (K, m, r_j, r_j) complex
+        Constraint matrices of each PSD block (Hermitian).
+    C : list of (K, r_j, r_j) complex
+        Objective matrices of each PSD block.
+    a : (K, m, p) float
+        Constraint coefficients of the non-negative variables.
+    c : (K, p) float
+    b : (K, m) float
+    """
+
+    A: list[np.ndarray]
+    C: list[np.ndarray]
+    a: np.ndarray
+    c: np.ndarray
+    b: np.ndarray
+
+    def take(self, idx: np.ndarray) -> BatchSdp:
+        return BatchSdp([x[idx] for x in self.A], [x[idx] for x in self.C], self.a[idx],
+                        self.c[idx], self.b[idx])
+
+
+@dataclasses.dataclass(frozen=True)
+class IpmResult:
+    """Primal-dual point of every row.
+
+    Attributes
+    ----------
+    X : list of (K, r_j, r_j) complex
+    x : (K, p) float
+    y : (K, m) float
+    converged : (K,) bool
+        Relative gap and residuals below the tolerance.
+    iterations : int
+    """
+
+    X: list[np.ndarray]
+    x: np.ndarray
+    y: np.ndarray
+    converged: np.ndarray
+    iterations: int
+
+
+def _herm(X: np.ndarray) -> np.ndarray:
+    return 0.5 * (X + np.conj(np.swapaxes(X, -1, -2)))
+
+
+def _ip(A: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Re tr(A X) over the last two axes (Hermitian A, X)."""
+    return np.real(np.einsum("...ab,...ba->...", A, X))
+
+
+def _op(A: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """A(X)_i = <A_i, X>: (K, m) from A (K, m, r, r) and X (K, r, r)."""
+    return np.real(np.einsum("kiab,kba->ki", A, X))
+
+
+def _adj(A: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A^T y = sum_i y_i A_i: (K, r, r)."""
+    return np.einsum("ki,kiab->kab", y, A)
+
+
+def _inv_sqrt(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S, X^-1) with ``S S^H = X^-1`` for Hermitian positive definite X (eigenvalues floored
+    at 1e-300; non-finite rows replaced by the identity)."""
+    ok = np.all(np.isfinite(X), axis=(1, 2))
+    w, V = np.linalg.eigh(np.where(ok[:, None, None], _herm(X), np.eye(X.shape[-1])))
+    w = np.maximum(w, 1e-300)
+    S = V / np.sqrt(w)[:, None, :]
+    return S, _herm(S @ np.conj(np.swapaxes(S, 1, 2)))
+
+
+def _max_step(S: np.ndarray, dX: np.ndarray) -> np.ndarray:
+    """Largest alpha with X + alpha dX PSD (inf when dX keeps it), per row, from
+    ``S S^H = X^-1`` (`_inv_sqrt`)."""
+    ok = np.all(np.isfinite(dX), axis=(1, 2))
+    eye = np.eye(dX.shape[-1])
+    T = _herm(np.conj(np.swapaxes(S, 1, 2)) @ np.where(ok[:, None, None], dX, 0.0) @ S)
+    T = np.where(np.all(np.isfinite(T), axis=(1, 2))[:, None, None], T, -eye)
+    lam = np.linalg.eigvalsh(T)[:, 0]
+    with np.errstate(divide="ignore"):
+        return np.where(ok, np.where(lam < 0.0, -1.0 / lam, np.inf), 0.0)
+
+
+def _max_step_lp(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dx < 0.0, -x / dx, np.inf)
+    return np.min(ratio, axis=1, initial=np.inf)
+
+
+def solve_batch(prob: BatchSdp, *, tol: float = 1e-9, max_iter: int = 50) -> IpmResult:
+    """Solve every row of ``prob`` (see the module docstring)."""
+    K, m = prob.b.shape
+    p = prob.c.shape[1]
+    dims = [C.shape[-1] for C in prob.C]
+    n_total = sum(dims) + p
+    X = [np.broadcast_to(np.eye(r, dtype=complex), (K, r, r)).copy() for r in dims]
+    Z = [x.copy() for x in X]
+    x = np.ones((K, p))
+    z = np.ones((K, p))
+    y = np.zeros((K, m))
+    converged = np.zeros(K, bool)
+    b_norm = 1.0 + np.linalg.norm(prob.b, axis=1)
+    c_norm = 1.0 + np.sqrt(sum(np.real(np.einsum("kab,kab->k", C.conj(), C)) for C in prob.C)
+                           + np.sum(prob.c**2, axis=1))
+    active = np.arange(K)
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007 - reported
+        P = prob.take(active)
+        Xa = [Xj[active] for Xj in X]
+        Za = [Zj[active] for Zj in Z]
+        xa, za, ya = x[active], z[active], y[active]
+        # residuals and convergence
+        AX = sum(_op(Aj, Xj) for Aj, Xj in zip(P.A, Xa, strict=True)) + np.einsum(
+            "kip,kp->ki", P.a, xa)
+        Rp = P.b - AX
+        Rd = [Cj - Zj - _adj(Aj, ya) for Aj, Cj, Zj in zip(P.A, P.C, Za, strict=True)]
+        rd = P.c - za - np.einsum("kip,ki->kp", P.a, ya)
+        pobj = sum(_ip(Cj, Xj) for Cj, Xj in zip(P.C, Xa, strict=True)) + np.sum(P.c * xa, 1)
+        dobj = np.sum(P.b * ya, axis=1)
+        gap = sum(_ip(Xj, Zj) for Xj, Zj in zip(Xa, Za, strict=True)) + np.sum(xa * za, 1)
+        mu = gap / n_total
+        dres = np.sqrt(sum(np.real(np.einsum("kab,kab->k", R.conj(), R)) for R in Rd)
+                       + np.sum(rd**2, axis=1))
+        # residuals stall near 1e-9 as the Schur complement loses accuracy: 10 tol for them
+        done = ((np.abs(pobj - dobj) <= tol * (1.0 + np.abs(pobj) + np.abs(dobj)))
+                & (np.linalg.norm(Rp, axis=1) <= 10.0 * tol * b_norm[active])
+                & (dres <= 10.0 * tol * c_norm[active]))
+        # late rows whose gap and residuals are small but stall above tol stop too
+        if it >= 30:
+            done |= ((np.abs(pobj - dobj) <= 1e-7 * (1.0 + np.abs(pobj) + np.abs(dobj)))
+                     & (np.linalg.norm(Rp, axis=1) <= 1e-7 * b_norm[active])
+                     & (dres <= 1e-7 * c_norm[active]))
+        converged[active[done]] = True
+        # rows that diverge (an infeasible or unbounded problem, round-off) leave the batch
+        sane = np.isfinite(mu) & (mu < 1e14) & np.all(np.isfinite(ya), axis=1)
+        for Xj, Zj in zip(Xa, Za, strict=True):
+            sane &= np.all(np.isfinite(Xj), axis=(1, 2)) & np.all(np.isfinite(Zj), axis=(1, 2))
+        keep = ~done & sane
+        if not keep.any():
+            active = active[keep]
+            break
+        if not keep.all():
+            active = active[keep]
+            P = P.take(np.flatnonzero(keep))
+            Xa = [Xj[keep] for Xj in Xa]
+            Za = [Zj[keep] for Zj in Za]
+            xa, za, ya = xa[keep], za[keep], ya[keep]
+            Rp, rd, mu = Rp[keep], rd[keep], mu[keep]
+            Rd = [R[keep] for R in Rd]
+        SX = [_inv_sqrt(Xj)[0] for Xj in Xa]
+        SZ, Zi = zip(*(_inv_sqrt(Zj) for Zj in Za), strict=True)
+        # Schur complement M_il = <A_i, X A_l Z^-1> = sum_ab A_i[a,b] T_l[b,a] (+ LP part)
+        M = np.einsum("kip,kp,klp->kil", P.a, xa / za, P.a)
+        for Aj, Xj, Zij in zip(P.A, Xa, Zi, strict=True):
+            T = Xj[:, None] @ Aj @ Zij[:, None]
+            r2 = Aj.shape[-1] ** 2
+            M = M + np.real(Aj.reshape(len(Xj), m, r2)
+                            @ np.swapaxes(np.swapaxes(T, -1, -2).reshape(len(Xj), m, r2), 1, 2))
+        M = 0.5 * (M + np.swapaxes(M, 1, 2))
+        # a tiny ridge keeps M invertible where a constraint is (nearly) redundant
+        M = M + (1e-14 * np.max(np.abs(np.diagonal(M, axis1=1, axis2=2)), axis=1)
+                 + 1e-300)[:, None, None] * np.eye(m)
+
+        def direction(smu: np.ndarray, corr: list[np.ndarray] | None, corr_lp: np.ndarray | None
+                      ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, list[np.ndarray],
+                                 np.ndarray]:
+            G = []
+            for j, (Xj, Zij, Rdj) in enumerate(zip(Xa, Zi, Rd, strict=True)):
+                Gj = smu[:, None, None] * Zij - Xj - Xj @ Rdj @ Zij
+                if corr is not None:
+                    Gj = Gj - corr[j] @ Zij
+                G.append(Gj)
+            g = smu[:, None] / za - xa - xa * rd / za
+            if corr_lp is not None:
+                g = g - corr_lp / za
+            AG = sum(_op(Aj, Gj) for Aj, Gj in zip(P.A, G, strict=True)) + np.einsum(
+                "kip,kp->ki", P.a, g)
+            dy = np.linalg.solve(M, (Rp - AG)[:, :, None])[:, :, 0]
+            dZ = [Rdj - _adj(Aj, dy) for Aj, Rdj in zip(P.A, Rd, strict=True)]
+            dz = rd - np.einsum("kip,ki->kp", P.a, dy)
+            dX = []
+            for j, (Xj, Zij, dZj) in enumerate(zip(Xa, Zi, dZ, strict=True)):
+                D = smu[:, None, None] * Zij - Xj - Xj @ dZj @ Zij
+                if corr is not None:
+                    D = D - corr[j] @ Zij
+                dX.append(_herm(D))
+            dx = smu[:, None] / za - xa - (xa * dz + (0.0 if corr_lp is None else corr_lp)) / za
+            return dX, dx, dy, dZ, dz
+
+        def steps(dX: list[np.ndarray], dx: np.ndarray, dZ: list[np.ndarray], dz: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+            ap = _max_step_lp(xa, dx)
+            ad = _max_step_lp(za, dz)
+            for Sx, dXj, Sz, dZj in zip(SX, dX, SZ, dZ, strict=True):
+                ap = np.minimum(ap, _max_step(Sx, dXj))
+                ad = np.minimum(ad, _max_step(Sz, _herm(dZj)))
+            return ap, ad
+
+        zero = np.zeros(len(active))
+        dX, dx, dy, dZ, dz = direction(zero, None, None)
+        ap, ad = steps(dX, dx, dZ, dz)
+        ap1, ad1 = np.minimum(1.0, ap), np.minimum(1.0, ad)
+        gap_aff = np.sum((xa + ap1[:, None] * dx) * (za + ad1[:, None] * dz), axis=1)
+        for Xj, dXj, Zj, dZj in zip(Xa, dX, Za, dZ, strict=True):
+            gap_aff = gap_aff + _ip(Xj + ap1[:, None, None] * dXj,
+                                    Zj + ad1[:, None, None] * _herm(dZj))
+        sigma = np.clip(np.maximum(gap_aff, 0.0) / np.maximum(mu * n_total, 1e-300), 0.0,
+                        1.0) ** 3
+        corr = [dXj @ dZj for dXj, dZj in zip(dX, dZ, strict=True)]
+        dX, dx, dy, dZ, dz = direction(sigma * mu, corr, dx * dz)
+        ap, ad = steps(dX, dx, dZ, dz)
+        tau = 0.98
+        ap = np.minimum(1.0, tau * ap)
+        ad = np.minimum(1.0, tau * ad)
+        newX = [_herm(Xa[j] + ap[:, None, None] * dX[j]) for j in range(len(X))]
+        newZ = [_herm(Za[j] + ad[:, None, None] * _herm(dZ[j])) for j in range(len(X))]
+        newx, newz, newy = xa + ap[:, None] * dx, za + ad[:, None] * dz, ya + ad[:, None] * dy
+        # a step that breaks down (round-off near the end) is not taken: the row keeps its
+        # last finite point and leaves the batch
+        fine = (np.all(np.isfinite(newx), 1) & np.all(np.isfinite(newz), 1)
+                & np.all(np.isfinite(newy), 1) & (ap > 1e-12) & (ad > 1e-12))
+        for Xj, Zj in zip(newX, newZ, strict=True):
+            fine &= np.all(np.isfinite(Xj), axis=(1, 2)) & np.all(np.isfinite(Zj), axis=(1, 2))
+        rows = active[fine]
+        for j in range(len(X)):
+            X[j][rows] = newX[j][fine]
+            Z[j][rows] = newZ[j][fine]
+        x[rows], z[rows], y[rows] = newx[fine], newz[fine], newy[fine]
+        active = rows
+        if len(active) == 0:
+            break
+    finite = np.all(np.isfinite(y), axis=1) & np.all(np.isfinite(x), axis=1)
+    for Xj in X:
+        finite &= np.all(np.isfinite(Xj), axis=(1, 2))
+    return IpmResult(X, x, y, converged & finite, it)
+
+
+def dual_bound(prob: BatchSdp, y: np.ndarray, trace_max: list[np.ndarray],
+               x_max: np.ndarray) -> np.ndarray:
+    """Rigorous lower bound of every row's primal optimum from any dual vector y, (K,).
+
+    Parameters
+    ----------
+    trace_max : list of (K,) float
+        Upper bounds of ``tr X_j`` over the primal feasible set.
+    x_max : (K, p) float
+        Upper bounds of the non-negative variables over the primal feasible set.
+    """
+    bound = np.sum(prob.b * y, axis=1)
+    for Aj, Cj, tm in zip(prob.A, prob.C, trace_max, strict=True):
+        Zj = _herm(Cj - _adj(Aj, y))
+        lam = np.linalg.eigvalsh(Zj)[:, 0]
+        bound = bound + np.minimum(lam, 0.0) * tm
+    z = prob.c - np.einsum("kip,ki->kp", prob.a, y)
+    return bound + np.sum(np.minimum(z, 0.0) * x_max, axis=1)

@@ -1,0 +1,390 @@
+"""Method ``global``: the best design of (P1) over a secrecy map, and an upper bound beside it.
+
+For a fixed trajectory (P1) splits into N per-slot problems (P2), each a function of the UAV
+position only, so (P1) = max over flyable trajectories of (1/N) sum_n F*(rho[n]) with one map
+F* (`nlp_isac.globalopt.position`). Per scheme:
+
+``straight_flight``
+    The certified F* at every slot of the straight line: value and bound per slot.
+``proposed``, ``no_sensing_security``
+    1. F* on a raster of the reachable region (spacing ``grid_spacing_m``), interpolated to a
+       fine raster (``raster_spacing_m``) on which a DP (`nlp_isac.globalopt.dp`) finds the
+       best flyable raster path under (1), (2);
+    2. the map is recomputed on a finer raster in a band around that path and the DP rerun;
+    3. the path, with the certified per-slot designs, is polished by the joint NLP
+       (``joint_nlp``, warm-started from it; also from a verified ``warm_start``);
+    4. the beamforming of the polished trajectory is re-solved per slot to its certified
+       optimum (a slot keeps the better of the NLP's and the certified design).
+
+    The upper bound is the cell DP of `nlp_isac.globalopt.cells`, refined until the gap is
+    within ``gap_tol`` or the time limit.
+``mrt``
+    The MRT design has a closed form at each position (`nlp_isac.initial.mrt_design`): the DP
+    runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
+    design is feasible for (P1)), so its gap only says how far MRT is from the best design.
+
+Every result goes through the verifier (`nlp_isac.schemes.solve`). ``Result.stats`` adds
+``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (the bound rests only on the proofs
+in the docstrings here; False where a step could not be completed), ``gap_tol``, the cells and
+positions evaluated. The status is ``converged`` when the gap is within ``gap_tol`` (relative),
+``iteration_limit`` when the time limit stopped the refinement.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import RegularGridInterpolator
+
+from nlp_isac import initial, model
+from nlp_isac.errors import ScenarioError
+from nlp_isac.globalopt import cells as cellmod
+from nlp_isac.globalopt import dp
+from nlp_isac.globalopt.position import (
+    certified_optimum,
+    max_target_ratio,
+    position_data,
+    position_designs,
+)
+from nlp_isac.result import Result, Status, verify
+from nlp_isac.scenario import Scenario
+
+__all__ = ["GlobalOptions", "per_slot_optimum", "solve_global", "value_map"]
+
+#: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
+CELL_TOL = 5e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class GlobalOptions:
+    """Options of method ``global`` (``options["global"]``).
+
+    Attributes
+    ----------
+    gap_tol : float
+        Relative gap ``(bound - value) / value`` at which the refinement stops (0 < gap_tol < 1).
+    time_limit_s : float or None
+        Wall-clock budget of the bound's refinement per scheme, seconds (None: 20 s per
+        scheme, or until the gap closes).
+    grid_spacing_m : float or None
+        Spacing of the F* map and side of the initial cells, metres (default V_max / 2).
+    raster_spacing_m : float or None
+        Spacing of the DP raster, metres (default V_max / 12).
+    band_spacing_m : float or None
+        Spacing of the refined map within V_max / 2 of the first DP path (default V_max / 4).
+    cell_m : float or None
+        Side of the initial cells of the bound, metres (default V_max).
+    polish : bool
+        Polish the DP path with the joint NLP.
+    bound : bool
+        Compute the upper bound (False: report none, ``bound_certified = False``).
+    """
+
+    gap_tol: float = 1e-3
+    time_limit_s: float | None = None
+    grid_spacing_m: float | None = None
+    raster_spacing_m: float | None = None
+    band_spacing_m: float | None = None
+    cell_m: float | None = None
+    polish: bool = True
+    bound: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.gap_tol, bool) or not isinstance(self.gap_tol, (int, float)) \
+                or not (0.0 < float(self.gap_tol) < 1.0):
+            raise ScenarioError("global.gap_tol", f"is {self.gap_tol!r}",
+                                "use a relative gap in (0, 1), e.g. 1e-3")
+        for name in ("time_limit_s", "grid_spacing_m", "raster_spacing_m", "band_spacing_m",
+                     "cell_m"):
+            v = getattr(self, name)
+            if v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v <= 0.0:
+                raise ScenarioError(f"global.{name}", f"is {v!r}", "use a positive number")
+        for name in ("polish", "bound"):
+            if not isinstance(getattr(self, name), bool):
+                raise ScenarioError(f"global.{name}", f"is {getattr(self, name)!r}",
+                                    "use true or false")
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any] | None) -> GlobalOptions:
+        """Options from a mapping; unknown keys are an error with a did-you-mean."""
+        import difflib
+
+        data = dict(data or {})
+        known = [f.name for f in dataclasses.fields(cls)]
+        for key in data:
+            if key not in known:
+                close = difflib.get_close_matches(key, known, n=1)
+                raise ScenarioError(f"global.{key}", "unknown option",
+                                    (f"did you mean '{close[0]}'? " if close else "")
+                                    + "valid: " + ", ".join(known))
+        return cls(**data)
+
+    def spacings(self, sc: Scenario) -> tuple[float, float, float]:
+        V = sc.v_step_m
+        return (self.grid_spacing_m or V / 2.0, self.raster_spacing_m or V / 12.0,
+                self.band_spacing_m or V / 4.0)
+
+
+# --------------------------------------------------------------------------- building blocks
+def value_map(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
+              rel_tol: float = 5e-3, max_rounds: int = 5, chunk: int = 2048
+              ) -> tuple[np.ndarray, np.ndarray, int]:
+    """F* (lower value of the t-search, bps/Hz) at ``points`` (K, 2); ``-inf`` where (P2) is
+    infeasible. Returns (value (K,), upper (K,), SDPs solved)."""
+    value = np.full(len(points), -np.inf)
+    upper = np.full(len(points), -np.inf)
+    sdps = 0
+    for s in range(0, len(points), chunk):
+        part = points[s:s + chunk]
+        data = position_data(sc, part, sensing_security=sensing_security)
+        opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, max_rounds=max_rounds,
+                                initial_points=4)
+        value[s:s + chunk] = np.where(np.isfinite(opt.lower), opt.lower, -np.inf)
+        upper[s:s + chunk] = opt.upper
+        sdps += opt.sdps
+    return value, upper, sdps
+
+
+def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+                     rel_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                              int]:
+    """Certified optimum of (P2) at every slot of ``rho``: (b (N, M), A_s (N, M, M),
+    lower (N,), upper (N,), SDPs)."""
+    data = position_data(sc, rho, sensing_security=sensing_security)
+    opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=80)
+    b, A = position_designs(data, opt, sc.p_max_w)
+    return b, A, opt.lower, opt.upper, opt.sdps
+
+
+def _interpolate(coarse: dp.Raster, values: np.ndarray, fine: dp.Raster) -> np.ndarray:
+    """Bilinear interpolation of a coarse map onto a fine raster (infeasible points as 0)."""
+    grid = np.where(np.isfinite(values), values, 0.0).reshape(coarse.shape)
+    f = RegularGridInterpolator((coarse.ys, coarse.xs), grid, bounds_error=False, fill_value=0.0)
+    gx, gy = np.meshgrid(fine.xs, fine.ys)
+    return f(np.stack([gy.ravel(), gx.ravel()], axis=1)).reshape(fine.shape)
+
+
+def _reachable(sc: Scenario, pts: np.ndarray) -> np.ndarray:
+    ds = np.hypot(*(pts - np.asarray(sc.start_m)).T)
+    de = np.hypot(*(pts - np.asarray(sc.end_m)).T)
+    return ds + de <= sc.max_path_m + 1e-9
+
+
+def _feasible_mask(sc: Scenario, grid: dp.Raster, sensing_security: bool) -> np.ndarray:
+    """Exact per-point feasibility of (P2) on a raster (closed form), (Y, X) bool."""
+    pts = grid.points
+    ok = np.zeros(len(pts), bool)
+    reach = _reachable(sc, pts)
+    idx = np.flatnonzero(reach)
+    for s in range(0, len(idx), 20000):
+        sub = idx[s:s + 20000]
+        data = position_data(sc, pts[sub], sensing_security=sensing_security)
+        ok[sub] = max_target_ratio(data) >= 1.0 + 1e-6
+    return ok.reshape(grid.shape)
+
+
+def _map_path(sc: Scenario, sensing_security: bool, opts: GlobalOptions, stats: dict
+              ) -> np.ndarray:
+    """Steps 1-2 of the module docstring: the DP path over the F* map (N, 2)."""
+    g, h, band = opts.spacings(sc)
+    coarse = dp.raster(sc, g)
+    fine = dp.raster(sc, h)
+    pts = coarse.points
+    vals = np.full(len(pts), -np.inf)
+    reach = _reachable(sc, pts)
+    v, _, k = value_map(sc, pts[reach], sensing_security=sensing_security)
+    vals[reach] = v
+    feas = _feasible_mask(sc, fine, sensing_security)
+    fmap = np.where(feas, _interpolate(coarse, vals, fine), -np.inf)
+    rho, _ = dp.dp_path(sc, fine, fmap)
+    positions = int(reach.sum())
+    # band: the map again at the finer spacing within V_max of the path
+    fine_pts = fine.points
+    near = np.zeros(len(fine_pts), bool)
+    tree_pts = rho[1:-1]
+    mid = dp.raster(sc, band)
+    mpts = mid.points
+    dmin = np.min(np.hypot(mpts[:, None, 0] - tree_pts[None, :, 0],
+                           mpts[:, None, 1] - tree_pts[None, :, 1]), axis=1)
+    sel = (dmin <= 0.5 * sc.v_step_m) & _reachable(sc, mpts)
+    mv = np.full(len(mpts), np.nan)
+    v2, _, k2 = value_map(sc, mpts[sel], sensing_security=sensing_security)
+    mv[sel] = v2
+    # replace the interpolated values near the path by the band map's
+    band_vals = _interpolate(mid, np.where(sel, mv, 0.0), fine).ravel()
+    fdmin = np.min(np.hypot(fine_pts[:, None, 0] - tree_pts[None, :, 0],
+                            fine_pts[:, None, 1] - tree_pts[None, :, 1]), axis=1)
+    near = fdmin <= 0.5 * sc.v_step_m - band
+    fmap = fmap.ravel()
+    fmap[near & np.isfinite(fmap)] = band_vals[near & np.isfinite(fmap)]
+    rho, _ = dp.dp_path(sc, fine, fmap.reshape(fine.shape))
+    stats.update({"map_positions": positions + int(sel.sum()), "map_sdps": k + k2,
+                  "grid_spacing_m": g, "raster_spacing_m": h, "band_spacing_m": band})
+    return rho
+
+
+def _design_result(sc: Scenario, scheme: str, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                   stats: dict) -> Result:
+    return Result(scheme, "global", Status.CONVERGED, np.array(rho, float), b, A, np.zeros(0),
+                  dict(stats))
+
+
+def _better_per_slot(sc: Scenario, rho: np.ndarray, first: tuple[np.ndarray, np.ndarray],
+                     second: tuple[np.ndarray, np.ndarray], sensing_security: bool
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot, the design of higher secrecy rate among two feasible ones."""
+    r1 = model.secrecy_rate(sc, rho, *first)
+    r2 = model.secrecy_rate(sc, rho, *second)
+    ok2 = _slot_ok(sc, rho, *second, sensing_security)
+    ok1 = _slot_ok(sc, rho, *first, sensing_security)
+    take2 = ok2 & ((r2 > r1) | ~ok1)
+    b = np.where(take2[:, None], second[0], first[0])
+    A = np.where(take2[:, None, None], second[1], first[1])
+    return b, A
+
+
+def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+             sensing_security: bool) -> np.ndarray:
+    mg = model.margins(sc, rho, b, A)
+    ok = (mg.target >= -1e-7) & (mg.power >= -1e-7)
+    if sensing_security:
+        ok &= mg.eavesdropper >= -1e-7
+    lam = np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, 1, 2))))[:, 0]
+    return ok & (lam >= -1e-9 * sc.p_max_w)
+
+
+def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptions,
+           budget_s: float) -> dict:
+    """The cell DP's bound (`cells.branch_and_bound`) beside a verified value (stats dict).
+
+    The initial cells have side V_max; the refinement runs until the gap is within
+    ``gap_tol`` or ``budget_s`` seconds have passed.
+    """
+    deadline = time.perf_counter() + budget_s
+    ends = np.array([sc.start_m, sc.end_m])
+    _, _, _, up_ends, _ = per_slot_optimum(sc, ends, sensing_security=sensing_security,
+                                           rel_tol=opts.gap_tol / 4)
+    out = cellmod.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
+                                   end_bounds=float(np.sum(up_ends)),
+                                   cell_m=opts.cell_m or sc.v_step_m, rel_tol=CELL_TOL,
+                                   gap_tol=opts.gap_tol, deadline=deadline)
+    out["upper_bound_bps_hz"] = max(out.pop("bound"), float(value))
+    return out
+
+
+# --------------------------------------------------------------------------- the method
+def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: Result | None,
+                 progress: Any) -> Result:
+    """Method ``global`` for one scheme (signature of `nlp_isac.schemes.register_method`)."""
+    from nlp_isac.schemes import solve
+
+    opts = GlobalOptions.from_mapping(options.get("global"))
+    t0 = time.perf_counter()
+    ss = spec.sensing_security
+    budget = opts.time_limit_s if opts.time_limit_s is not None else 20.0
+    stats: dict[str, Any] = {"solver": "global/t-search-ipm+dp+cell-bound", "gap_tol":
+                             opts.gap_tol}
+
+    def report(**event: Any) -> None:
+        if progress:
+            progress({"scheme": spec.name, "method": "global", **event})
+
+    if spec.fixed_trajectory:
+        rho = model.straight_trajectory(sc)
+        b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
+                                           rel_tol=opts.gap_tol / 4)
+        value = model.average_secrecy_rate(sc, rho, b, A)
+        bound = float(np.mean(np.maximum(up, 0.0)))
+        stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0,
+                      "upper_bound_bps_hz": max(bound, value), "bound_certified": True,
+                      "bound_complete": True})
+        return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+    if spec.beam == "mrt":
+        g, h, _ = opts.spacings(sc)
+        fine = dp.raster(sc, h)
+        pts = fine.points
+        vals = np.full(len(pts), -np.inf)
+        reach = np.flatnonzero(_reachable(sc, pts))
+        for s in range(0, len(reach), 20000):
+            sub = reach[s:s + 20000]
+            lk = model.links(sc, pts[sub])
+            bb, AA, ok = initial.mrt_design(sc, lk)
+            r = model.secrecy_rate(sc, pts[sub], bb, AA)
+            vals[sub] = np.where(ok, r, -np.inf)
+        rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
+        b, A, _ = initial.mrt_design(sc, model.links(sc, rho))
+        value = model.average_secrecy_rate(sc, rho, b, A)
+        stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h})
+        if opts.bound:  # every MRT design is feasible for (P1): the proposed bound holds
+            bd = _bound(sc, True, value, opts, budget)
+            stats.update(_bound_stats(bd))
+            stats["bound_source"] = "bound of (P1) with sensing security"
+        return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+    # proposed, no_sensing_security
+    report(event="map", message="F* map and DP path")
+    rho = _map_path(sc, ss, opts, stats)
+    b, A, _, _, k = per_slot_optimum(sc, rho, sensing_security=ss, rel_tol=opts.gap_tol / 4)
+    stats["sdps"] = stats.get("map_sdps", 0) + k
+    dp_value = model.average_secrecy_rate(sc, rho, b, A)
+    stats["dp_value_bps_hz"] = dp_value
+    report(event="outer", iteration=1, objective=dp_value, time_s=time.perf_counter() - t0)
+    best = (dp_value, rho, b, A)
+    if opts.polish:
+        starts = [_design_result(sc, spec.name, rho, b, A, stats)]
+        if warm_start is not None and verify(sc, warm_start.trajectory_m, warm_start.b,
+                                             warm_start.A_s, sensing_security=ss).ok:
+            starts.append(warm_start)
+        for st in starts:
+            pol = solve(sc, spec.name, "joint_nlp", warm_start=st,
+                        options={k_: v for k_, v in options.items() if k_ != "global"},
+                        check=False)
+            if not pol.verified:
+                continue
+            b2, A2, _, _, k2 = per_slot_optimum(sc, pol.trajectory_m, sensing_security=ss,
+                                                rel_tol=opts.gap_tol / 4)
+            stats["sdps"] += k2
+            bb, AA = _better_per_slot(sc, pol.trajectory_m, (pol.b, pol.A_s), (b2, A2), ss)
+            v = model.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)
+            if v > best[0]:
+                best = (v, pol.trajectory_m, bb, AA)
+        report(event="outer", iteration=2, objective=best[0], time_s=time.perf_counter() - t0)
+    value, rho, b, A = best
+    if opts.bound:
+        report(event="bound", message=f"cell bound (value {value:.4f})")
+        bd = _bound(sc, ss, value, opts, budget)
+        stats.update(_bound_stats(bd))
+        report(event="bound", message=f"bound {bd['upper_bound_bps_hz']:.4f}")
+    return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+
+
+def _bound_stats(bd: dict) -> dict:
+    return {"upper_bound_bps_hz": bd["upper_bound_bps_hz"], "bound_certified": True,
+            "bound_complete": bd["complete"], "cells_evaluated": bd["cells_evaluated"],
+            "bound_sdps": bd["sdps"], "bound_rounds": bd["rounds"],
+            "bound_history": bd["history"], "min_cell_m": bd["min_cell_m"]}
+
+
+def _finish(sc: Scenario, spec: Any, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+            stats: dict, t0: float, value: float, opts: GlobalOptions) -> Result:
+    stats["solve_time_s"] = time.perf_counter() - t0
+    stats.setdefault("iterations", 1)
+    if "upper_bound_bps_hz" in stats:
+        stats["gap_bps_hz"] = float(stats["upper_bound_bps_hz"] - value)
+        closed = stats["gap_bps_hz"] <= opts.gap_tol * max(value, 1e-9)
+        status = Status.CONVERGED if closed else Status.ITERATION_LIMIT
+    else:
+        stats.update({"upper_bound_bps_hz": math.inf, "gap_bps_hz": math.inf,
+                      "bound_certified": False})
+        status = Status.CONVERGED
+    msg = (f"value {value:.4f}, bound {stats['upper_bound_bps_hz']:.4f} bps/Hz "
+           f"({'certified' if stats.get('bound_certified') else 'not certified'})")
+    return Result(spec.name, "global", status, np.array(rho, float), b, A,
+                  np.array([value]), stats, message=msg)
