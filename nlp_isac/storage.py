@@ -639,6 +639,10 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
     g.attrs["message"] = str(r.message)
     g.attrs["stats_json"] = json.dumps(_jsonable(dict(r.stats)))
     g.attrs["history_json"] = json.dumps(_jsonable(list(r.history)))
+    if "upper_bound_bps_hz" in r.stats:  # a method that reports a bound (``global``)
+        for name in ("upper_bound_bps_hz", "gap_bps_hz", "gap_tol"):
+            g.attrs[name] = np.float64(r.stats.get(name, np.nan))
+        g.attrs["bound_certified"] = np.int8(bool(r.stats.get("bound_certified", False)))
 
 
 def _as_array(r: Result, name: str, dtype: type) -> np.ndarray:

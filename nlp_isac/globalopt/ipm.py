@@ -130,7 +130,13 @@ def _max_step_lp(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
 
 
 def solve_batch(prob: BatchSdp, *, tol: float = 1e-9, max_iter: int = 50) -> IpmResult:
-    """Solve every row of ``prob`` (see the module docstring)."""
+    """Solve every row of ``prob`` (see the module docstring). Rows that break down (an
+    infeasible row, round-off) leave the batch with their last finite point."""
+    with np.errstate(all="ignore"):
+        return _solve_batch(prob, tol, max_iter)
+
+
+def _solve_batch(prob: BatchSdp, tol: float, max_iter: int) -> IpmResult:
     K, m = prob.b.shape
     p = prob.c.shape[1]
     dims = [C.shape[-1] for C in prob.C]

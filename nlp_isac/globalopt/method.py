@@ -42,6 +42,7 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from nlp_isac import initial, model
+from nlp_isac import options as opt
 from nlp_isac.errors import ScenarioError
 from nlp_isac.globalopt import cells as cellmod
 from nlp_isac.globalopt import dp
@@ -56,76 +57,47 @@ from nlp_isac.scenario import Scenario
 
 __all__ = ["GlobalOptions", "per_slot_optimum", "solve_global", "value_map"]
 
+#: Option sections of the joint NLP that polishes the DP path (and of the AO it may run).
+POLISH_OPTIONS: dict[str, type] = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions,
+                                   "ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
+                                   "trajectory": opt.TrajectoryScaOptions}
+#: Option sections of the AO that refines the MRT raster path.
+AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
+                                      for k in ("ao", "beamforming", "trajectory")}
+#: The last bound of (P1) with sensing security per scenario (the MRT scheme reuses it).
+_BOUNDS: dict[Scenario, dict] = {}
+
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
 CELL_TOL = 5e-3
 
 
 @dataclasses.dataclass(frozen=True)
 class GlobalOptions:
-    """Options of method ``global`` (``options["global"]``).
+    """Options of method ``global`` (section ``options["global"]``; ``nlp-isac options
+    global`` lists them)."""
 
-    Attributes
-    ----------
-    gap_tol : float
-        Relative gap ``(bound - value) / value`` at which the refinement stops (0 < gap_tol < 1).
-    time_limit_s : float or None
-        Wall-clock budget of the bound's refinement per scheme, seconds (None: 20 s per
-        scheme, or until the gap closes).
-    grid_spacing_m : float or None
-        Spacing of the F* map and side of the initial cells, metres (default V_max / 2).
-    raster_spacing_m : float or None
-        Spacing of the DP raster, metres (default V_max / 12).
-    band_spacing_m : float or None
-        Spacing of the refined map within V_max / 2 of the first DP path (default V_max / 4).
-    cell_m : float or None
-        Side of the initial cells of the bound, metres (default V_max).
-    polish : bool
-        Polish the DP path with the joint NLP.
-    bound : bool
-        Compute the upper bound (False: report none, ``bound_certified = False``).
-    """
-
-    gap_tol: float = 1e-3
-    time_limit_s: float | None = None
-    grid_spacing_m: float | None = None
-    raster_spacing_m: float | None = None
-    band_spacing_m: float | None = None
-    cell_m: float | None = None
-    polish: bool = True
-    bound: bool = True
+    gap_tol: float = opt.option(1e-3, "relative gap (bound - value) / value at which the "
+                                "bound's refinement stops, in (0, 1)", low=0.0, low_open=True)
+    time_limit_s: float | None = opt.option(None, "wall-clock budget of the bound's refinement "
+                                            "per scheme, s (default 5)", kind=float, low=0.0,
+                                            low_open=True)
+    grid_spacing_m: float | None = opt.option(None, "spacing of the F* map, m (default "
+                                              "V_max/2)", kind=float, low=0.0, low_open=True)
+    raster_spacing_m: float | None = opt.option(None, "spacing of the DP raster, m (default "
+                                                "V_max/12)", kind=float, low=0.0,
+                                                low_open=True)
+    band_spacing_m: float | None = opt.option(None, "spacing of the refined map within "
+                                              "V_max/2 of the first DP path, m (default "
+                                              "V_max/4)", kind=float, low=0.0, low_open=True)
+    cell_m: float | None = opt.option(None, "side of the bound's initial cells, m (default "
+                                      "V_max)", kind=float, low=0.0, low_open=True)
+    polish: bool = opt.option(True, "polish the DP path with the joint NLP")
+    bound: bool = opt.option(True, "compute the upper bound (false: none is reported)")
 
     def __post_init__(self) -> None:
-        if isinstance(self.gap_tol, bool) or not isinstance(self.gap_tol, (int, float)) \
-                or not (0.0 < float(self.gap_tol) < 1.0):
-            raise ScenarioError("global.gap_tol", f"is {self.gap_tol!r}",
+        if not float(self.gap_tol) < 1.0:
+            raise ScenarioError("options.global.gap_tol", f"is {self.gap_tol!r}",
                                 "use a relative gap in (0, 1), e.g. 1e-3")
-        for name in ("time_limit_s", "grid_spacing_m", "raster_spacing_m", "band_spacing_m",
-                     "cell_m"):
-            v = getattr(self, name)
-            if v is None:
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v <= 0.0:
-                raise ScenarioError(f"global.{name}", f"is {v!r}", "use a positive number")
-        for name in ("polish", "bound"):
-            if not isinstance(getattr(self, name), bool):
-                raise ScenarioError(f"global.{name}", f"is {getattr(self, name)!r}",
-                                    "use true or false")
-
-    @classmethod
-    def from_mapping(cls, data: Mapping[str, Any] | None) -> GlobalOptions:
-        """Options from a mapping; unknown keys are an error with a did-you-mean."""
-        import difflib
-
-        data = dict(data or {})
-        known = [f.name for f in dataclasses.fields(cls)]
-        for key in data:
-            if key not in known:
-                close = difflib.get_close_matches(key, known, n=1)
-                raise ScenarioError(f"global.{key}", "unknown option",
-                                    (f"did you mean '{close[0]}'? " if close else "")
-                                    + "valid: " + ", ".join(known))
-        return cls(**data)
 
     def spacings(self, sc: Scenario) -> tuple[float, float, float]:
         V = sc.v_step_m
@@ -286,10 +258,10 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     """Method ``global`` for one scheme (signature of `nlp_isac.schemes.register_method`)."""
     from nlp_isac.schemes import solve
 
-    opts = GlobalOptions.from_mapping(options.get("global"))
+    opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
     ss = spec.sensing_security
-    budget = opts.time_limit_s if opts.time_limit_s is not None else 20.0
+    budget = opts.time_limit_s if opts.time_limit_s is not None else 5.0
     stats: dict[str, Any] = {"solver": "global/t-search-ipm+dp+cell-bound", "gap_tol":
                              opts.gap_tol}
 
@@ -322,9 +294,16 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
         b, A, _ = initial.mrt_design(sc, model.links(sc, rho))
         value = model.average_secrecy_rate(sc, rho, b, A)
-        stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h})
-        if opts.bound:  # every MRT design is feasible for (P1): the proposed bound holds
-            bd = _bound(sc, True, value, opts, budget)
+        stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
+                      "dp_value_bps_hz": value})
+        if opts.polish:  # the raster path, refined by the AO's trajectory step (beam follows)
+            for st in (_design_result(sc, spec.name, rho, b, A, stats), None):
+                pol = solve(sc, spec.name, "ao", warm_start=st,
+                            options=opt.restrict(AO_POLISH_OPTIONS, options), check=False)
+                if pol.verified and pol.objective > value:
+                    value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
+        if opts.bound:  # every MRT design is feasible for (P1): its bound holds
+            bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget)
             stats.update(_bound_stats(bd))
             stats["bound_source"] = "bound of (P1) with sensing security"
         return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
@@ -338,14 +317,17 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     report(event="outer", iteration=1, objective=dp_value, time_s=time.perf_counter() - t0)
     best = (dp_value, rho, b, A)
     if opts.polish:
-        starts = [_design_result(sc, spec.name, rho, b, A, stats)]
+        # the DP path; the AO's own result (so that global is never below joint_nlp_from_ao);
+        # a verified warm start (the proposed design for its relaxation)
+        starts: list[tuple[str, Result | None]] = [
+            ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats)),
+            ("joint_nlp_from_ao", None)]
         if warm_start is not None and verify(sc, warm_start.trajectory_m, warm_start.b,
                                              warm_start.A_s, sensing_security=ss).ok:
-            starts.append(warm_start)
-        for st in starts:
-            pol = solve(sc, spec.name, "joint_nlp", warm_start=st,
-                        options={k_: v for k_, v in options.items() if k_ != "global"},
-                        check=False)
+            starts.append(("joint_nlp", warm_start))
+        for how, st in starts:
+            pol = solve(sc, spec.name, how, warm_start=st,
+                        options=opt.restrict(POLISH_OPTIONS, options), check=False)
             if not pol.verified:
                 continue
             b2, A2, _, _, k2 = per_slot_optimum(sc, pol.trajectory_m, sensing_security=ss,
@@ -360,6 +342,8 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     if opts.bound:
         report(event="bound", message=f"cell bound (value {value:.4f})")
         bd = _bound(sc, ss, value, opts, budget)
+        if ss:
+            _BOUNDS[sc] = bd
         stats.update(_bound_stats(bd))
         report(event="bound", message=f"bound {bd['upper_bound_bps_hz']:.4f}")
     return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
