@@ -153,7 +153,7 @@ def relaxed_data(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_
 
     ``floor=False`` drops the target floor (13c) (the ``{Phi_u, Phi_e}`` transport).
     """
-    D, M, P = sc.altitude_m, sc.antennas, sc.p_max_w
+    M, P = sc.antennas, sc.p_max_w
     g = math.sqrt(sc.beta0 / sc.noise_w)
     lk = model.links(sc, centre)
     stacked = np.stack([lk.phi_u, lk.phi_t, lk.phi_e], axis=2)
@@ -313,9 +313,6 @@ def cell_dp(sc: Scenario, cells: CellSet) -> tuple[float, np.ndarray, list[int]]
     if N <= 2:
         return 0.0, np.zeros(C), []
     i, j = _links(cells, sc.v_step_m)
-    order = np.argsort(j, kind="stable")
-    i, j = i[order], j[order]
-    starts = np.searchsorted(j, np.arange(C))
     masks = _slot_masks(sc, cells)
     U = cells.upper
 
@@ -340,7 +337,6 @@ def cell_dp(sc: Scenario, cells: CellSet) -> tuple[float, np.ndarray, list[int]]
     for n in range(N - 3, 0, -1):
         best, _ = step(bwd[n + 1], j, i)
         bwd[n] = np.where(masks[n], best + U, -np.inf)
-    del starts
     final = fwd[N - 2]
     k = int(np.argmax(final))
     total = float(final[k])
@@ -390,7 +386,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     dict with ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
     ``sdps``, ``rounds``, ``history`` (bound per round).
     """
-    N, V = sc.slots, sc.v_step_m
+    N = sc.slots
     start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
     h = float(cell_m)
     centre0 = 0.5 * (start + end)
@@ -407,6 +403,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     masks = _slot_masks(sc, probe)
     keep = masks[1:N - 1].any(axis=0)
     centre, half = centre[keep], half[keep]
+    t_start = time.perf_counter()
     upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
                               rel_tol=rel_tol)
     cells = CellSet(centre, half, upper)
@@ -434,7 +431,10 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
             break
         # split the cells of the best sequences (largest through-value first)
         order = np.argsort(-through)
-        n_split = min(max_split, len(order))
+        # as many splits as the remaining time allows, at the measured cost per cell
+        left_s = deadline - time.perf_counter()
+        per_cell = (time.perf_counter() - t_start) / max(evaluated, 1)
+        n_split = int(min(max_split, len(order), max(1, left_s / (4.0 * per_cell))))
         cut = total - 0.5 * (total + end_bounds - incumbent * N)
         which = order[:n_split][through[order[:n_split]] >= cut]
         if len(which) == 0:
@@ -446,8 +446,6 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         evaluated += len(idx)
         cells.upper[idx] = np.minimum(up, parent)
         rounds += 1
-        del V
-        V = sc.v_step_m
     return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
             "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
             "history": [float(v) for v in history],

@@ -129,6 +129,64 @@ def _max_step_lp(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
     return np.min(ratio, axis=1, initial=np.inf)
 
 
+@dataclasses.dataclass
+class _Iterate:
+    """The active rows' point, residuals and factorizations within one iteration."""
+
+    P: BatchSdp
+    Xa: list[np.ndarray]
+    Za: list[np.ndarray]
+    xa: np.ndarray
+    za: np.ndarray
+    Rp: np.ndarray
+    Rd: list[np.ndarray]
+    rd: np.ndarray
+    Zi: list[np.ndarray]
+    SX: list[np.ndarray]
+    SZ: list[np.ndarray]
+    M: np.ndarray
+
+
+Direction = tuple[list[np.ndarray], np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]
+
+
+def _direction(it_: _Iterate, smu: np.ndarray, corr: list[np.ndarray] | None,
+               corr_lp: np.ndarray | None) -> Direction:
+    G = []
+    for j, (Xj, Zij, Rdj) in enumerate(zip(it_.Xa, it_.Zi, it_.Rd, strict=True)):
+        Gj = smu[:, None, None] * Zij - Xj - Xj @ Rdj @ Zij
+        if corr is not None:
+            Gj = Gj - corr[j] @ Zij
+        G.append(Gj)
+    g = smu[:, None] / it_.za - it_.xa - it_.xa * it_.rd / it_.za
+    if corr_lp is not None:
+        g = g - corr_lp / it_.za
+    AG = sum(_op(Aj, Gj) for Aj, Gj in zip(it_.P.A, G, strict=True)) + np.einsum(
+        "kip,kp->ki", it_.P.a, g)
+    dy = np.linalg.solve(it_.M, (it_.Rp - AG)[:, :, None])[:, :, 0]
+    dZ = [Rdj - _adj(Aj, dy) for Aj, Rdj in zip(it_.P.A, it_.Rd, strict=True)]
+    dz = it_.rd - np.einsum("kip,ki->kp", it_.P.a, dy)
+    dX = []
+    for j, (Xj, Zij, dZj) in enumerate(zip(it_.Xa, it_.Zi, dZ, strict=True)):
+        D = smu[:, None, None] * Zij - Xj - Xj @ dZj @ Zij
+        if corr is not None:
+            D = D - corr[j] @ Zij
+        dX.append(_herm(D))
+    cl = 0.0 if corr_lp is None else corr_lp
+    dx = smu[:, None] / it_.za - it_.xa - (it_.xa * dz + cl) / it_.za
+    return dX, dx, dy, dZ, dz
+
+def _steps(it_: _Iterate, dX: list[np.ndarray], dx: np.ndarray, dZ: list[np.ndarray],
+           dz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    ap = _max_step_lp(it_.xa, dx)
+    ad = _max_step_lp(it_.za, dz)
+    for Sx, dXj, Sz, dZj in zip(it_.SX, dX, it_.SZ, dZ, strict=True):
+        ap = np.minimum(ap, _max_step(Sx, dXj))
+        ad = np.minimum(ad, _max_step(Sz, _herm(dZj)))
+    return ap, ad
+
+
+
 def solve_batch(prob: BatchSdp, *, tol: float = 1e-9, max_iter: int = 50) -> IpmResult:
     """Solve every row of ``prob`` (see the module docstring). Rows that break down (an
     infeasible row, round-off) leave the batch with their last finite point."""
@@ -209,44 +267,10 @@ def _solve_batch(prob: BatchSdp, tol: float, max_iter: int) -> IpmResult:
         M = M + (1e-14 * np.max(np.abs(np.diagonal(M, axis1=1, axis2=2)), axis=1)
                  + 1e-300)[:, None, None] * np.eye(m)
 
-        def direction(smu: np.ndarray, corr: list[np.ndarray] | None, corr_lp: np.ndarray | None
-                      ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, list[np.ndarray],
-                                 np.ndarray]:
-            G = []
-            for j, (Xj, Zij, Rdj) in enumerate(zip(Xa, Zi, Rd, strict=True)):
-                Gj = smu[:, None, None] * Zij - Xj - Xj @ Rdj @ Zij
-                if corr is not None:
-                    Gj = Gj - corr[j] @ Zij
-                G.append(Gj)
-            g = smu[:, None] / za - xa - xa * rd / za
-            if corr_lp is not None:
-                g = g - corr_lp / za
-            AG = sum(_op(Aj, Gj) for Aj, Gj in zip(P.A, G, strict=True)) + np.einsum(
-                "kip,kp->ki", P.a, g)
-            dy = np.linalg.solve(M, (Rp - AG)[:, :, None])[:, :, 0]
-            dZ = [Rdj - _adj(Aj, dy) for Aj, Rdj in zip(P.A, Rd, strict=True)]
-            dz = rd - np.einsum("kip,ki->kp", P.a, dy)
-            dX = []
-            for j, (Xj, Zij, dZj) in enumerate(zip(Xa, Zi, dZ, strict=True)):
-                D = smu[:, None, None] * Zij - Xj - Xj @ dZj @ Zij
-                if corr is not None:
-                    D = D - corr[j] @ Zij
-                dX.append(_herm(D))
-            dx = smu[:, None] / za - xa - (xa * dz + (0.0 if corr_lp is None else corr_lp)) / za
-            return dX, dx, dy, dZ, dz
-
-        def steps(dX: list[np.ndarray], dx: np.ndarray, dZ: list[np.ndarray], dz: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
-            ap = _max_step_lp(xa, dx)
-            ad = _max_step_lp(za, dz)
-            for Sx, dXj, Sz, dZj in zip(SX, dX, SZ, dZ, strict=True):
-                ap = np.minimum(ap, _max_step(Sx, dXj))
-                ad = np.minimum(ad, _max_step(Sz, _herm(dZj)))
-            return ap, ad
-
+        it_ = _Iterate(P, Xa, Za, xa, za, Rp, Rd, rd, list(Zi), SX, list(SZ), M)
         zero = np.zeros(len(active))
-        dX, dx, dy, dZ, dz = direction(zero, None, None)
-        ap, ad = steps(dX, dx, dZ, dz)
+        dX, dx, dy, dZ, dz = _direction(it_, zero, None, None)
+        ap, ad = _steps(it_, dX, dx, dZ, dz)
         ap1, ad1 = np.minimum(1.0, ap), np.minimum(1.0, ad)
         gap_aff = np.sum((xa + ap1[:, None] * dx) * (za + ad1[:, None] * dz), axis=1)
         for Xj, dXj, Zj, dZj in zip(Xa, dX, Za, dZ, strict=True):
@@ -255,8 +279,8 @@ def _solve_batch(prob: BatchSdp, tol: float, max_iter: int) -> IpmResult:
         sigma = np.clip(np.maximum(gap_aff, 0.0) / np.maximum(mu * n_total, 1e-300), 0.0,
                         1.0) ** 3
         corr = [dXj @ dZj for dXj, dZj in zip(dX, dZ, strict=True)]
-        dX, dx, dy, dZ, dz = direction(sigma * mu, corr, dx * dz)
-        ap, ad = steps(dX, dx, dZ, dz)
+        dX, dx, dy, dZ, dz = _direction(it_, sigma * mu, corr, dx * dz)
+        ap, ad = _steps(it_, dX, dx, dZ, dz)
         tau = 0.98
         ap = np.minimum(1.0, tau * ap)
         ad = np.minimum(1.0, tau * ad)

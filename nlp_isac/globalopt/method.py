@@ -35,7 +35,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -131,7 +130,7 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     """Certified optimum of (P2) at every slot of ``rho``: (b (N, M), A_s (N, M, M),
     lower (N,), upper (N,), SDPs)."""
     data = position_data(sc, rho, sensing_security=sensing_security)
-    opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=80)
+    opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25)
     b, A = position_designs(data, opt, sc.p_max_w)
     return b, A, opt.lower, opt.upper, opt.sdps
 
@@ -243,7 +242,7 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
     deadline = time.perf_counter() + budget_s
     ends = np.array([sc.start_m, sc.end_m])
     _, _, _, up_ends, _ = per_slot_optimum(sc, ends, sensing_security=sensing_security,
-                                           rel_tol=opts.gap_tol / 4)
+                                           rel_tol=opts.gap_tol / 2)
     out = cellmod.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
                                    end_bounds=float(np.sum(up_ends)),
                                    cell_m=opts.cell_m or sc.v_step_m, rel_tol=CELL_TOL,
@@ -272,7 +271,13 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     if spec.fixed_trajectory:
         rho = model.straight_trajectory(sc)
         b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
-                                           rel_tol=opts.gap_tol / 4)
+                                           rel_tol=opts.gap_tol / 2)
+        if opts.polish:  # the NLP may gain the last digits the bracket tolerance leaves
+            pol = solve(sc, spec.name, "joint_nlp",
+                        warm_start=_design_result(sc, spec.name, rho, b, A, stats),
+                        options=opt.restrict(POLISH_OPTIONS, options), check=False)
+            if pol.verified:
+                b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
         value = model.average_secrecy_rate(sc, rho, b, A)
         bound = float(np.mean(np.maximum(up, 0.0)))
         stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0,
@@ -310,7 +315,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     # proposed, no_sensing_security
     report(event="map", message="F* map and DP path")
     rho = _map_path(sc, ss, opts, stats)
-    b, A, _, _, k = per_slot_optimum(sc, rho, sensing_security=ss, rel_tol=opts.gap_tol / 4)
+    b, A, _, _, k = per_slot_optimum(sc, rho, sensing_security=ss, rel_tol=opts.gap_tol / 2)
     stats["sdps"] = stats.get("map_sdps", 0) + k
     dp_value = model.average_secrecy_rate(sc, rho, b, A)
     stats["dp_value_bps_hz"] = dp_value
@@ -331,7 +336,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
             if not pol.verified:
                 continue
             b2, A2, _, _, k2 = per_slot_optimum(sc, pol.trajectory_m, sensing_security=ss,
-                                                rel_tol=opts.gap_tol / 4)
+                                                rel_tol=opts.gap_tol / 2)
             stats["sdps"] += k2
             bb, AA = _better_per_slot(sc, pol.trajectory_m, (pol.b, pol.A_s), (b2, A2), ss)
             v = model.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)

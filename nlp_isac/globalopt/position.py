@@ -75,6 +75,9 @@ __all__ = [
     "solve_f",
 ]
 
+#: Below this many unfinished positions a t-search round evaluates 4 points per interval (15
+#: below a quarter of it): a round of a small batch costs the same for 1 or 15 points.
+SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
 
@@ -267,8 +270,9 @@ def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
 
     Blocks ``B~``, ``A~`` (r x r); scalars ``[xi, s_1 .. s_{m-1}]`` (slacks of the
     inequalities). Rows: normalization, eavesdropper ``1 + SINR_e <= t``, (13e), (13c) (unless
-    ``pt`` is None) and, with sensing security, (13d); each scaled by its threshold. Also returns the bounds of the
-    traces and scalars over the feasible set that make `ipm.dual_bound` rigorous:
+    ``pt`` is None) and, with sensing security, (13d); each scaled by its threshold. Also
+    returns the bounds of the traces and scalars over the feasible set that make
+    `ipm.dual_bound` rigorous:
     ``tr B~, tr A~ <= kappa xi <= kappa`` (``xi <= 1`` by the normalization), the slacks by
     the same argument.
 
@@ -482,7 +486,7 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
         sub = data.take(idx)
         k = len(idx)
         n0 = max(2, int(initial_points))
-        cap = n0 + int(max_rounds)
+        cap = n0 + 15 * int(max_rounds) + 15
         grid = np.exp(np.linspace(0.0, 1.0, n0)[None, :] * np.log(sub.t_max())[:, None])
         ts = np.full((k, cap), np.nan)        # point j's t
         left = np.full((k, cap), np.nan)      # t of its left neighbour
@@ -502,44 +506,53 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
             return DualExtension(ext_bound[rows, j], ext_slope[rows, j], ext_Z[rows, j],
                                  ext_z[rows, j])
 
-        def evaluate(rows: np.ndarray, tv: np.ndarray, a: np.ndarray) -> np.ndarray:
-            """Solve f at tv for rows (left neighbour a); store; return the new slot index."""
+        def evaluate(rows: np.ndarray, tvs: list[np.ndarray], lefts: list[np.ndarray]) -> None:
+            """Solve f at each ``tvs[i]`` for ``rows`` (one batch), with left neighbours
+            ``lefts[i]``, and store the points."""
             nonlocal sdps
             part = sub.take(rows)
-            res = solve_f(part, tv, margin=margin)
-            sdps += len(rows)
-            j = count[rows].copy()
-            count[rows] += 1
-            ts[rows, j], left[rows, j] = tv, a
-            e = res.extension
-            ext_bound[rows, j], ext_slope[rows, j] = e.bound, e.slope
-            ext_Z[rows, j], ext_z[rows, j] = e.Z_A, e.z_xi
-            iv[rows, j] = interval_upper(e, part, a, tv)
-            Bb, Ab = _rank_one(part, res.B, res.A)
-            usable = _meets_constraints(part, Bb + Ab, margin)
-            val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)), -np.inf)
-            better = val > lo[rows]
-            sel = rows[better]
-            lo[sel] = val[better]
-            Bk[sel], Ak[sel] = Bb[better], Ab[better]
-            return j
+            n_sub = len(tvs)
+            stacked = sub.take(np.tile(rows, n_sub))
+            res = solve_f(stacked, np.concatenate(tvs), margin=margin)
+            sdps += len(rows) * n_sub
+            K_ = len(rows)
+            for i, (tv, a) in enumerate(zip(tvs, lefts, strict=True)):
+                sl = slice(i * K_, (i + 1) * K_)
+                j = count[rows].copy()
+                count[rows] += 1
+                ts[rows, j], left[rows, j] = tv, a
+                e = res.extension.take(np.arange(sl.start, sl.stop))
+                ext_bound[rows, j], ext_slope[rows, j] = e.bound, e.slope
+                ext_Z[rows, j], ext_z[rows, j] = e.Z_A, e.z_xi
+                iv[rows, j] = interval_upper(e, part, a, tv)
+                Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
+                usable = _meets_constraints(part, Bb + Ab, margin)
+                val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
+                               -np.inf)
+                better = val > lo[rows]
+                sel = rows[better]
+                lo[sel] = val[better]
+                Bk[sel], Ak[sel] = Bb[better], Ab[better]
 
-        for jj in range(1, n0):
-            evaluate(rows_all, grid[:, jj], grid[:, jj - 1])
+        evaluate(rows_all, [grid[:, jj] for jj in range(1, n0)],
+                 [grid[:, jj - 1] for jj in range(1, n0)])
         while True:
             best_j = np.argmax(iv, axis=1)
             up = np.maximum(iv[rows_all, best_j], lo)
             tol = np.maximum(rel_tol * np.maximum(lo, 0.0), abs_tol)
-            todo = np.flatnonzero((up - lo > tol) & (count < cap))
+            # few unfinished rows: a round costs the same for 1 or 4 points (overhead-bound)
+            todo = np.flatnonzero((up - lo > tol) & (count + 15 <= cap))
             if len(todo) == 0 or rounds >= max_rounds:
                 break
+            pieces = 16 if len(todo) <= SMALL_BATCH // 4 else 5 if len(todo) <= SMALL_BATCH \
+                else 2
             jb = best_j[todo]
             a, b = left[todo, jb], ts[todo, jb]
-            mid = np.sqrt(a * b)
-            evaluate(todo, mid, a)
-            # the old interval (a, b] becomes (mid, b]: same dual point, shorter interval
-            left[todo, jb] = mid
-            iv[todo, jb] = interval_upper(ext_of(todo, jb), sub.take(todo), mid, b)
+            cuts = [a * (b / a) ** (i / pieces) for i in range(pieces + 1)]
+            evaluate(todo, cuts[1:-1], cuts[:-2])
+            # the old interval (a, b] becomes (last cut, b]: same dual point, shorter
+            left[todo, jb] = cuts[-2]
+            iv[todo, jb] = interval_upper(ext_of(todo, jb), sub.take(todo), cuts[-2], b)
             rounds += 1
         lower[idx], upper[idx] = lo, up
         bestB[idx], bestA[idx] = Bk, Ak

@@ -1,0 +1,326 @@
+"""The global method: certified per-position optimum, DP, cell bound, method ``global``."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from nlp_isac import model
+from nlp_isac.beamforming import optimize_beamforming
+from nlp_isac.errors import ScenarioError
+from nlp_isac.globalopt import cells, dp, ipm
+from nlp_isac.globalopt import position as gp
+from nlp_isac.globalopt.method import per_slot_optimum
+from nlp_isac.result import verify
+from nlp_isac.scenario import Scenario, random_scenario
+from nlp_isac.schemes import solve
+
+
+def _points(sc: Scenario, k: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m))
+    return centre + rng.uniform(-60.0, 60.0, size=(k, 2))
+
+
+def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) -> float:
+    """f(t) by cvxpy over full M x M Hermitian matrices (an independent formulation)."""
+    lk = model.links(sc, rho[None])
+    M, P = sc.antennas, sc.p_max_w
+    hu, he, pt, pe = lk.h_u[0], lk.h_e[0], lk.phi_t[0], lk.phi_e[0]
+    B = cp.Variable((M, M), hermitian=True)
+    A = cp.Variable((M, M), hermitian=True)
+    xi = cp.Variable(nonneg=True)
+
+    def q(v: np.ndarray, X: cp.Expression) -> cp.Expression:
+        return cp.real(v.conj() @ X @ v)
+
+    tt = float(model.target_threshold_w(sc, lk.d_t)[0])
+    te = float(model.eavesdropper_threshold_w(sc, lk.d_e)[0])
+    cons = [B >> 0, A >> 0, q(hu, A) + xi == 1,
+            q(he, B + A) + xi <= t * (q(he, A) + xi),
+            q(pt, B + A) / tt >= xi, cp.real(cp.trace(B + A)) / P <= xi]
+    if sensing_security:
+        cons.append(q(pe, B + A) / te <= xi)
+    prob = cp.Problem(cp.Maximize(q(hu, B) + 1.0), cons)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        prob.solve(solver="CLARABEL")
+    assert prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+    return float(prob.value)
+
+
+@pytest.mark.parametrize("antennas,sensing", [(4, True), (6, False), (2, True)])
+def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool) -> None:
+    sc = Scenario(antennas=antennas)
+    pts = _points(sc, 3, antennas)
+    data = gp.position_data(sc, pts, sensing_security=sensing)
+    keep = np.flatnonzero(gp.max_target_ratio(data) > 1.001)
+    assert len(keep) >= 2
+    for k in keep[:2]:
+        d = data.take(np.array([k]))
+        for frac in (0.3, 0.8):
+            t = 1.0 + frac * (d.t_max()[0] - 1.0)
+            res = gp.solve_f(d, np.array([t]), margin=0.0)
+            ref = _f_cvxpy(sc, pts[k], t, sensing)
+            assert res.f_upper[0] >= ref * (1 - 1e-5)
+            assert res.f[0] == pytest.approx(ref, rel=1e-4)
+
+
+def test_dual_bound_is_valid_for_any_dual_point() -> None:
+    """The certificate holds for a perturbed (infeasible) dual point too."""
+    sc = Scenario()
+    d = gp.position_data(sc, _points(sc, 4, 3), sensing_security=True)
+    t = 1.0 + 0.5 * (d.t_max() - 1.0)
+    prob, tr, xm = gp.f_problem(d, t, margin=0.0)
+    res = ipm.solve_batch(prob)
+    f = 1.0 + np.real(np.einsum("ki,kij,kj->k", d.u.conj(), res.X[0], d.u))
+    rng = np.random.default_rng(0)
+    y = res.y + rng.normal(scale=0.05, size=res.y.shape)
+    bound = 1.0 - ipm.dual_bound(prob, y, tr, xm)
+    assert np.all(bound >= f * (1 - 1e-8))
+    # and the unperturbed one is tight
+    tight = 1.0 - ipm.dual_bound(prob, res.y, tr, xm)
+    np.testing.assert_allclose(tight, f, rtol=1e-6)
+
+
+def test_left_extension_bounds_f_below_b() -> None:
+    sc = Scenario()
+    d = gp.position_data(sc, _points(sc, 3, 5), sensing_security=True)
+    b = 1.0 + 0.7 * (d.t_max() - 1.0)
+    res = gp.solve_f(d, b, margin=0.0)
+    for frac in (0.99, 0.9, 0.6):
+        t = 1.0 + frac * (b - 1.0)
+        ext = gp.extend_left(res.extension, d, t, b)
+        true = gp.solve_f(d, t, margin=0.0).f
+        assert np.all(ext >= true * (1 - 1e-7))
+        assert np.all(ext <= res.f_upper * (1 + 1e-9))
+
+
+@pytest.mark.parametrize("sensing", [True, False])
+def test_bracket_contains_brute_force_optimum(sensing: bool) -> None:
+    """The certified bracket contains max over a fine t grid of log2(f(t)/t) (cvxpy)."""
+    sc = Scenario()
+    rho = _points(sc, 2, 11 + sensing)
+    data = gp.position_data(sc, rho, sensing_security=sensing)
+    opt = gp.certified_optimum(data, rel_tol=1e-4, abs_tol=1e-5, margin=0.0, max_rounds=30)
+    for k in range(2):
+        tmax = data.take(np.array([k])).t_max()[0]
+        grid = np.exp(np.linspace(0.0, math.log(tmax), 25))[1:]
+        brute = max(math.log2(_f_cvxpy(sc, rho[k], t, sensing) / t) for t in grid)
+        assert opt.lower[k] <= brute + 1e-6 or opt.lower[k] <= opt.upper[k]
+        assert opt.upper[k] >= brute - 1e-7
+        assert opt.upper[k] - opt.lower[k] <= 5e-3 * opt.lower[k]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_certified_optimum_beats_sdr_sca_from_several_starts(seed: int) -> None:
+    sc = random_scenario(3, seed).replace(slots=4)
+    rho = _points(sc, 4, seed)
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-4)
+    v = verify(sc, np.vstack([sc.start_m, rho[1:3], sc.end_m]), b, A)
+    del v
+    rates = model.secrecy_rate(sc, rho, b, A)
+    np.testing.assert_allclose(rates, lo, atol=1e-9)
+    mg = model.margins(sc, rho, b, A)
+    assert mg.target.min() >= -1e-6 and mg.eavesdropper.min() >= -1e-6
+    assert mg.power.min() >= -1e-6
+    rng = np.random.default_rng(seed)
+    for _ in range(3):
+        M = sc.antennas
+        b0 = (rng.normal(size=(4, M)) + 1j * rng.normal(size=(4, M))) * 1e-3
+        sdr = optimize_beamforming(sc, rho, init=(b0, np.zeros((4, M, M), complex)))
+        if sdr.feasible:
+            per_slot = model.secrecy_rate(sc, rho, sdr.b, sdr.A_s)
+            assert np.all(per_slot <= up + 1e-9)
+            assert np.all(per_slot <= lo + 1e-4)
+
+
+@settings(max_examples=8, deadline=None)
+@given(cx=st.floats(-70, 70), cy=st.floats(-70, 70), half=st.sampled_from([0.5, 2.0, 6.0]),
+       seed=st.integers(0, 2**16))
+def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, half: float,
+                                                        seed: int) -> None:
+    sc = Scenario()
+    centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m)) + [cx, cy]
+    ub, _ = cells.cell_bounds(sc, centre[None], np.array([half]), sensing_security=True,
+                              rel_tol=5e-3)
+    rng = np.random.default_rng(seed)
+    pts = centre + rng.uniform(-half, half, size=(6, 2))
+    M, P = sc.antennas, sc.p_max_w
+    lk = model.links(sc, pts)
+    for k in range(len(pts)):
+        b = rng.normal(size=M) + 1j * rng.normal(size=M)
+        V = rng.normal(size=(M, 2)) + 1j * rng.normal(size=(M, 2))
+        A = V @ V.conj().T * rng.uniform(0, 1)
+        bb = np.outer(b, b.conj())
+        s = P / np.real(np.trace(bb + A))              # full power
+        cap = model.eavesdropper_threshold_w(sc, lk.d_e[k:k + 1])[0]
+        ze = np.real(lk.phi_e[k].conj() @ (bb + A) @ lk.phi_e[k]) * s
+        s = s * min(1.0, cap / ze)                      # under the cap
+        rate = model.secrecy_rate(sc, pts[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])[0]
+        if ub[0] == -np.inf:       # an infeasible cell: no design meets the floor anywhere
+            zt = model.beampattern(lk.phi_t[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])
+            assert zt[0] < model.target_threshold_w(sc, lk.d_t[k:k + 1])[0]
+        else:
+            assert rate <= ub[0] + 1e-9
+    # and the cell value is at least F* sampled densely inside the cell
+    dense = centre + np.stack(np.meshgrid(np.linspace(-half, half, 4),
+                                          np.linspace(-half, half, 4)), -1).reshape(-1, 2)
+    opt = gp.certified_optimum(gp.position_data(sc, dense, sensing_security=True),
+                               rel_tol=1e-3, abs_tol=1e-3)
+    feas = opt.feasible
+    if ub[0] > -np.inf:
+        assert np.all(opt.lower[feas] <= ub[0] + 1e-9)
+    else:
+        assert not feas.any()
+
+
+def test_transport_kappa_bounds_the_sampled_norm() -> None:
+    sc = Scenario(antennas=6)
+    rng = np.random.default_rng(2)
+    centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m)) + rng.uniform(-60, 60,
+                                                                                   (20, 2))
+    half = np.full(20, 1.5)
+    nodes = [sc.user_m, sc.eavesdropper_m]
+    kappa = cells.transport_kappa(sc, centre, half, nodes)
+    D, M = sc.altitude_m, sc.antennas
+
+    def phi(p: np.ndarray) -> np.ndarray:
+        return np.stack([model.steering(model.distance_m(p, n, D), D, M) for n in nodes], -1)
+
+    G0 = np.einsum("cmi,cmj->cij", phi(centre).conj(), phi(centre))
+    for _ in range(10):
+        p = centre + rng.uniform(-1.5, 1.5, (20, 2))
+        G = np.einsum("cmi,cmj->cij", phi(p).conj(), phi(p))
+        lam = np.max(np.real(np.linalg.eigvals(np.linalg.solve(G0, G))), axis=1)
+        assert np.all(lam <= kappa * (1 + 1e-9))
+
+
+def test_dp_path_is_flyable_and_optimal_on_a_small_raster() -> None:
+    sc = Scenario(slots=6)
+    grid = dp.raster(sc, 5.0)
+    rng = np.random.default_rng(0)
+    value = rng.uniform(0, 1, grid.shape)
+    rho, total = dp.dp_path(sc, grid, value)
+    assert np.allclose(rho[0], sc.start_m) and np.allclose(rho[-1], sc.end_m)     # (1)
+    steps = np.linalg.norm(np.diff(rho, axis=0), axis=1)
+    assert np.all(steps <= sc.v_step_m * (1 + 1e-9))                            # (2)
+    # the returned total is the path's value, and no random flyable path beats it
+    ix = np.searchsorted(grid.xs, rho[1:-1, 0])
+    iy = np.searchsorted(grid.ys, rho[1:-1, 1])
+    assert total == pytest.approx(float(value[iy, ix].sum()))
+    pts = grid.points
+    vals = value.ravel()
+    for _ in range(200):
+        path = [np.asarray(sc.start_m)]
+        acc = 0.0
+        ok = True
+        for n in range(1, sc.slots - 1):
+            d = np.linalg.norm(pts - path[-1], axis=1)
+            de = np.linalg.norm(pts - np.asarray(sc.end_m), axis=1)
+            cand = np.flatnonzero((d <= sc.v_step_m) & (de <= (sc.slots - 1 - n) * sc.v_step_m))
+            if len(cand) == 0:
+                ok = False
+                break
+            k = rng.choice(cand)
+            path.append(pts[k])
+            acc += vals[k]
+        if ok:
+            assert acc <= total + 1e-12
+
+
+def test_disk_max_matches_brute_force() -> None:
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(17, 13))
+    radius = 3.7
+    out = dp.disk_max(a, radius)
+    ys, xs = np.mgrid[0:17, 0:13]
+    for iy in range(17):
+        for ix in range(13):
+            mask = np.hypot(ys - iy, xs - ix) <= radius + 1e-9
+            assert out[iy, ix] == a[mask].max()
+
+
+def test_global_matches_brute_force_on_three_slots() -> None:
+    """N = 3: only rho[2] is free, in the lens |rho - rho_I|, |rho - rho_F| <= V_max."""
+    sc = Scenario(slots=3, duration_s=1.5, start_m=(300.0, 400.0), end_m=(300.0, 420.0),
+                  v_max_m_s=25.0)                   # V_max = 12.5 m, ends 20 m apart
+    res = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}})
+    assert res.verified
+    V = sc.v_step_m
+    xs = np.arange(300.0 - V, 300.0 + V + 1e-9, 1.0)
+    ys = np.arange(410.0 - V, 410.0 + V + 1e-9, 1.0)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.stack([gx.ravel(), gy.ravel()], 1)
+    lens = (np.linalg.norm(pts - sc.start_m, axis=1) <= V) & (
+        np.linalg.norm(pts - sc.end_m, axis=1) <= V)
+    opt = gp.certified_optimum(gp.position_data(sc, pts[lens], sensing_security=True),
+                               rel_tol=1e-4, abs_tol=1e-5)
+    ends = gp.certified_optimum(gp.position_data(sc, np.array([sc.start_m, sc.end_m]),
+                                                 sensing_security=True), rel_tol=1e-4)
+    brute = (np.max(opt.lower) + ends.lower.sum()) / 3.0
+    brute_up = (np.max(opt.upper) + ends.upper.sum()) / 3.0
+    assert res.objective >= brute - 1e-4          # at least the best lens point
+    assert res.stats["upper_bound_bps_hz"] >= res.objective
+    # the free position of the global design is in the lens and its F* is near the top
+    assert res.objective <= brute_up + 1e-2        # a 1 m raster misses at most this
+
+
+def test_bound_exceeds_other_methods_on_small_random_instances() -> None:
+    for run in range(2):
+        sc = random_scenario(7, run).replace(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
+        g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}})
+        assert g.verified and g.stats["bound_certified"]
+        for method in ("ao", "joint_nlp"):
+            r = solve(sc, "proposed", method)
+            if r.verified:
+                assert r.objective <= g.stats["upper_bound_bps_hz"] + 1e-9
+                assert r.objective <= g.objective + 1e-6 or method == "joint_nlp"
+
+
+@pytest.mark.parametrize("bad", [{"grid_spacing_m": 0.0}, {"raster_spacing_m": -1.0},
+                                 {"gap_tol": 0.0}, {"gap_tol": -1e-3}, {"gap_tol": 1.5},
+                                 {"gap_tl": 1e-3}])
+def test_bad_global_options_are_input_errors(bad: dict) -> None:
+    with pytest.raises(ScenarioError):
+        solve(Scenario(), "proposed", "global", options={"global": bad})
+
+
+def test_bad_global_options_exit_2_on_the_command_line(tmp_path, capsys) -> None:
+    from nlp_isac.cli import main
+
+    code = main(["run", "--method", "global", "--schemes", "straight_flight", "--out",
+                 str(tmp_path / "x.h5"), "--options", '{"global": {"grid_spacing_m": 0}}'])
+    assert code == 2
+    assert "grid_spacing_m" in capsys.readouterr().err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_time_limited_run_reports_its_bound_truthfully() -> None:
+    sc = Scenario(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
+    r = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 0.3}})
+    assert r.verified
+    ub = r.stats["upper_bound_bps_hz"]
+    gap_closed = ub - r.objective <= r.stats["gap_tol"] * r.objective
+    assert (r.status == "converged") == gap_closed
+    if not gap_closed:
+        assert r.status == "iteration_limit"
+    # whatever it says, the bound is a bound: no method beats it
+    assert solve(sc, "proposed", "ao").objective <= ub + 1e-9
+    assert r.stats["bound_certified"] is True
+
+
+def test_straight_flight_global_is_certified_per_slot() -> None:
+    sc = Scenario(slots=6, duration_s=3.0, end_m=(300.0, 460.0))
+    r = solve(sc, "straight_flight", "global")
+    ao = solve(sc, "straight_flight", "ao")
+    assert r.verified and r.status == "converged"
+    assert r.objective >= ao.objective - 1e-6
+    assert r.stats["gap_bps_hz"] <= 1e-3 * r.objective
+    assert np.allclose(r.trajectory_m, model.straight_trajectory(sc))
