@@ -16,6 +16,9 @@ function                   paper figure
 `plot_secrecy_vs_antennas` average secrecy rate versus M with 95 % confidence bands
 `plot_convergence`         average secrecy rate after each outer iteration, one panel
                            per scheme
+`plot_secrecy_map`         the per-position optimum F*(rho) over the reachable region
+                           (method ``global``) with every method's trajectory drawn over
+                           it (not in the paper)
 =========================  ===========================================================
 
 Journal style: every figure is drawn at its print width (``width``: ``"column"`` = 3.5 in,
@@ -53,6 +56,7 @@ __all__ = [
     "plot_beampattern",
     "plot_convergence",
     "plot_power",
+    "plot_secrecy_map",
     "plot_secrecy_vs_antennas",
     "plot_trajectories",
     "save_figure",
@@ -518,6 +522,83 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike[str], name: str, *,
     return paths
 
 
+@_styled
+def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed",
+                     spacing_m: float | None = None, ax: Any = None,
+                     width: float | str | None = None) -> tuple[Figure, Any]:
+    """Heat map of F*(rho), the certified per-position optimum of (P2), with trajectories.
+
+    F*(rho) is the best secrecy rate any beamforming reaches with the UAV at rho
+    (`nlp_isac.globalopt.position`); (P1) is the best flyable path over this map. Every
+    method's trajectory for ``scheme`` in ``results`` is drawn over it (the ``global`` one
+    bold), with the nodes: where a path leaves the bright ridge, its method stopped at a local
+    optimum.
+
+    Parameters
+    ----------
+    scheme : str
+        ``"proposed"`` (with the eavesdropper cap (13d)) or ``"no_sensing_security"``.
+    spacing_m : float, optional
+        Map resolution (default V_max / 3); the map is computed here (about 3000 positions).
+
+    Returns
+    -------
+    (Figure, Axes)
+    """
+    from matplotlib import patheffects
+    from matplotlib.patches import Ellipse
+
+    from nlp_isac.globalopt import dp
+    from nlp_isac.globalopt.method import value_map
+
+    sensing = scheme != "no_sensing_security"
+    h = float(spacing_m) if spacing_m is not None else sc.v_step_m / 3.0
+    grid = dp.raster(sc, h)
+    pts = grid.points
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    reach = (np.linalg.norm(pts - start, axis=1) + np.linalg.norm(pts - end, axis=1)
+             <= sc.max_path_m + 1e-9)
+    vals = np.full(len(pts), np.nan)
+    v, _, _ = value_map(sc, pts[reach], sensing_security=sensing)
+    vals[reach] = np.where(np.isfinite(v), v, np.nan)
+    w = figure_width(width)
+    fig, ax = _new_figure(w, 1.1 * w) if ax is None else (ax.figure, ax)
+    X = vals.reshape(grid.shape)
+    dx = 0.5 * h
+    mesh = ax.imshow(X, origin="lower", cmap="viridis", interpolation="nearest",
+                     extent=(grid.xs[0] - dx, grid.xs[-1] + dx, grid.ys[0] - dx,
+                             grid.ys[-1] + dx), vmin=0.0)
+    cbar = fig.colorbar(mesh, ax=ax, shrink=0.8)
+    cbar.set_label(r"$F^*(\rho)$ [bps/Hz]")
+    c = 0.5 * (start + end)
+    a = 0.5 * sc.max_path_m
+    bsemi = math.sqrt(max(a**2 - (0.5 * np.linalg.norm(end - start)) ** 2, 0.0))
+    angle = math.degrees(math.atan2(*(end - start)[::-1]))
+    ax.add_patch(Ellipse(tuple(c), 2 * a, 2 * bsemi, angle=angle, fill=False, ls=":",
+                         lw=0.6, color="white"))
+    mine = sorted(((m, r) for (s_, m), r in results.items() if s_ == scheme),
+                  key=lambda mr: mr[0] == "global")
+    for i, (m, r) in enumerate(mine):
+        rho = np.asarray(r.trajectory_m)
+        bold = m == "global"
+        ax.plot(rho[:, 0], rho[:, 1], color="white" if bold else f"C{(i + 1) % 10}",
+                lw=1.6 if bold else 0.9, ls="-" if bold else _METHOD_STYLES[i % 4],
+                marker="o" if bold else None, ms=2.2, mec="black", mew=0.3,
+                path_effects=[patheffects.withStroke(linewidth=2.4, foreground="black")]
+                if bold else None, label=f"{m} ({r.objective:.3f} bps/Hz)")
+    _plot_nodes(ax, sc, size=28.0)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal")
+    pad = 15.0
+    ax.set_xlim(c[0] - a - pad, c[0] + a + pad)
+    ax.set_ylim(c[1] - a - pad, c[1] + a + pad)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=6,
+              frameon=False)
+    ax.set_title(f"secrecy map, {_label(scheme)}")
+    return fig, ax
+
+
 def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None = None,
                   results: Results | None = None, sweep: Any = None,
                   method: str | None = None, slot: int = 10,
@@ -526,7 +607,8 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
     """Write every figure the inputs allow.
 
     With ``scenario`` and ``results``: ``trajectories``, ``power``, ``beampattern_slot<N>``
-    (when both design schemes are stored) and ``convergence``; with ``sweep``:
+    (when both design schemes are stored), ``convergence`` and, for each design scheme with a
+    ``global`` result, ``secrecy_map_<scheme>``; with ``sweep``:
     ``secrecy_vs_antennas``. ``width`` applies to every figure (default: a column for the
     single-panel figures, a page for the beampattern and convergence panels).
 
@@ -552,6 +634,11 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
                                    dpi=dpi)
         fig, _ = plot_convergence(results, width=width)
         written += save_figure(fig, out_dir, "convergence", formats=formats, dpi=dpi)
+        for scheme in DESIGN_SCHEMES:  # the secrecy map where a global result is present
+            if (scheme, "global") in results:
+                fig, _ = plot_secrecy_map(scenario, results, scheme=scheme, width=width)
+                written += save_figure(fig, out_dir, f"secrecy_map_{scheme}", formats=formats,
+                                       dpi=dpi)
     if sweep is not None:
         fig, _ = plot_secrecy_vs_antennas(sweep, width=width)
         written += save_figure(fig, out_dir, "secrecy_vs_antennas", formats=formats, dpi=dpi)

@@ -147,6 +147,8 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
         v = float(v)
         return v if math.isfinite(v) else None
 
+    results = list(results)
+    glob = global_reference(results)
     rows = []
     for r in results:
         row: dict[str, Any] = {
@@ -158,8 +160,31 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
             ref = baseline.get(r.scheme)
             row["gain_vs_ao"] = (num(r.objective - ref.objective)
                                  if ref is not None and ref.verified and r.verified else None)
+        if "upper_bound_bps_hz" in r.stats:
+            row["upper_bound_bps_hz"] = num(r.stats["upper_bound_bps_hz"])
+            row["bound_certified"] = bool(r.stats.get("bound_certified", False))
+        frac = fractions(r, glob.get(r.scheme)) if glob else None
+        if frac is not None:
+            row["fraction_of_global"], row["fraction_of_bound"] = num(frac[0]), num(frac[1])
         rows.append(row)
     return rows
+
+
+def global_reference(results: Iterable[Any]) -> dict[str, Any]:
+    """The verified ``global`` result of each scheme among ``results`` ({scheme: Result})."""
+    return {r.scheme: r for r in results if r.method == "global" and r.verified}
+
+
+def fractions(r: Any, ref: Any) -> tuple[float, float, bool] | None:
+    """(value / global value, value / bound, bound certified) of ``r`` against the global
+    result ``ref`` of its scheme; None when either is missing or not verified."""
+    if ref is None or not r.verified:
+        return None
+    g = float(ref.objective)
+    ub = float(ref.stats.get("upper_bound_bps_hz", math.nan))
+    of_g = r.objective / g if g > 0 else math.nan
+    of_b = r.objective / ub if ub > 0 and math.isfinite(ub) else math.nan
+    return of_g, of_b, bool(ref.stats.get("bound_certified", False))
 
 
 def print_json(document: Mapping[str, Any]) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 from nlp_isac.commands import common
 from nlp_isac.result import Result
@@ -27,21 +28,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_verbosity(p)
 
 
-def format_table(results: dict[str, Result], baseline: dict[str, Result] | None = None) -> str:
-    """Plain-text table: scheme, method, rate, verified, iterations, time, status."""
+def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None = None) -> str:
+    """Plain-text table: scheme, method, rate, verified, iterations, time, status.
+
+    With a ``baseline`` (the ``ao`` results) a column "gain vs ao"; when a ``global`` result
+    of a scheme is present, its rows show "of global" (value / global value) and "of bound"
+    (value / the global method's upper bound, ``*`` when that bound is not certified).
+    """
+    ref = common.global_reference(results.values())
     head = f"{'scheme':<22}{'method':<20}{'rate [bps/Hz]':>14}{'iter':>6}{'time [s]':>10}" \
-           f"  {'verified':<9}status"
+           f"  {'verified':<9}{'status':<16}"
     if baseline is not None:
         head += "  gain vs ao"
+    if ref:
+        head += "  of global  of bound"
     lines = [head, "-" * len(head)]
     for r in results.values():
         row = (f"{r.scheme:<22}{r.method:<20}{r.objective:>14.4f}{r.iterations:>6d}"
-               f"{r.solve_time_s:>10.2f}  {('yes' if r.verified else 'NO'):<9}{r.status}")
+               f"{r.solve_time_s:>10.2f}  {('yes' if r.verified else 'NO'):<9}"
+               f"{str(r.status):<16}")
         if baseline is not None:
-            ref = baseline.get(r.scheme)
-            if ref is not None and ref.verified and r.verified:
-                row += f"  {r.objective - ref.objective:+.4f}"
-        lines.append(row)
+            b = baseline.get(r.scheme)
+            row += (f"  {r.objective - b.objective:>+10.4f}" if b is not None and b.verified
+                    and r.verified else f"  {'':>10}")
+        if ref:
+            frac = common.fractions(r, ref.get(r.scheme))
+            if frac is not None:
+                of_g, of_b, certified = frac
+                row += f"  {of_g:>9.4f}  {of_b:>7.4f}{'' if certified else '*'}"
+        lines.append(row.rstrip())
         if not r.verified:
             lines.append(f"    reason: {r.message}")
     return "\n".join(lines)
