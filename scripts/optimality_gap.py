@@ -165,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
         seconds = np.full((*shape, len(METHODS)), np.nan)
     else:
         value, bound, done, seconds = got
-    todo = [(a, run) for a in range(len(antennas)) for run in range(runs) if not done[a, run]]
+    # interleaved over M, so that a partial study covers every M
+    todo = [(a, run) for run in range(runs) for a in range(len(antennas)) if not done[a, run]]
     g = METHODS.index("global")
 
     def store(a: int, run: int, got: tuple) -> None:

@@ -258,18 +258,25 @@ def test_global_matches_brute_force_on_three_slots() -> None:
     ys = np.arange(410.0 - V, 410.0 + V + 1e-9, 1.0)
     gx, gy = np.meshgrid(xs, ys)
     pts = np.stack([gx.ravel(), gy.ravel()], 1)
-    lens = (np.linalg.norm(pts - sc.start_m, axis=1) <= V) & (
-        np.linalg.norm(pts - sc.end_m, axis=1) <= V)
+    # the lens's two boundary arcs, densely (the best point uses the full speed)
+    half_angle = math.acos(10.0 / V)
+    ang = np.linspace(-half_angle, half_angle, 301)
+    arc_a = np.asarray(sc.start_m) + V * np.stack([np.sin(ang), np.cos(ang)], 1)
+    arc_b = np.asarray(sc.end_m) - V * np.stack([np.sin(ang), np.cos(ang)], 1)
+    pts = np.vstack([pts, arc_a * (1 - 1e-12) + 1e-12 * 410.0, arc_b])
+    lens = (np.linalg.norm(pts - sc.start_m, axis=1) <= V + 1e-9) & (
+        np.linalg.norm(pts - sc.end_m, axis=1) <= V + 1e-9)
     opt = gp.certified_optimum(gp.position_data(sc, pts[lens], sensing_security=True),
                                rel_tol=1e-4, abs_tol=1e-5)
     ends = gp.certified_optimum(gp.position_data(sc, np.array([sc.start_m, sc.end_m]),
                                                  sensing_security=True), rel_tol=1e-4)
     brute = (np.max(opt.lower) + ends.lower.sum()) / 3.0
-    brute_up = (np.max(opt.upper) + ends.upper.sum()) / 3.0
-    assert res.objective >= brute - 1e-4          # at least the best lens point
+    assert res.objective >= brute - 1e-4          # at least the best sampled point
+    assert res.objective <= brute + 2e-3          # and the dense samples come within 2e-3
     assert res.stats["upper_bound_bps_hz"] >= res.objective
-    # the free position of the global design is in the lens and its F* is near the top
-    assert res.objective <= brute_up + 1e-2        # a 1 m raster misses at most this
+    free = res.trajectory_m[1]
+    assert np.linalg.norm(free - sc.start_m) <= V * (1 + 1e-9)
+    assert np.linalg.norm(free - sc.end_m) <= V * (1 + 1e-9)
 
 
 def test_bound_exceeds_other_methods_on_small_random_instances() -> None:

@@ -184,25 +184,26 @@ def crude_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> np.ndarra
 
 
 def band_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_security: bool,
-               samples: int = 33) -> np.ndarray:
+               samples: int = 33, grid: int = 48) -> np.ndarray:
     """Bound of F* over cells where the user's and eavesdropper's steering vectors are close,
-    (C,) bps/Hz.
+    (C,) bps/Hz. It needs no invertible Gram matrix, so it holds on the equidistance line.
 
-    Proof. With ``Delta = ||Phi_u - Phi_e||`` and ``tr E <= P_max``, every quadratic form
-    obeys ``|Phi_u^H X Phi_u - Phi_e^H X Phi_e| <= 2 sqrt(M) Delta tr X <= eta`` for X in
-    ``{E, A_s}`` (``eta = 2 sqrt(M) Delta P_max``). Write ``mu, nu`` for the user's forms of E
-    and A_s (``0 <= nu <= mu <= M P_max``, and ``mu <= cap + eta`` with sensing security), so
-    the eavesdropper's are at most ``nu + eta`` (of A_s) and at least ``mu - eta`` (of E). The
-    ratio is at most ``(1 + g_u mu)/(1 + g_u nu) * (1 + g_e (nu + eta))/(1 + g_e (mu - eta)^+)``
-    with ``g_u`` the largest user gain and ``g_e`` the smallest eavesdropper gain over the
-    cell (both monotone, see the module docstring). It is linear-fractional in nu (maximum at
-    ``nu = 0`` or ``nu = mu``) and then in mu on ``[0, eta]`` and ``[eta, mu_max]``, so the
-    maximum is one of ``1 + 2 g_e eta``, ``(1 + g_u eta)(1 + g_e eta)`` and
-    ``(1 + g_u mu_max)(1 + g_e eta)/(1 + g_e (mu_max - eta))``.
+    Proof. Let ``Delta >= ||Phi_u - Phi_e||`` over the cell and ``s = sqrt(P_max) Delta``. For
+    a PSD X with ``lambda_max(X) <= P_max`` (both E = B + A_s and A_s),
+    ``|Phi_u^H X Phi_u - Phi_e^H X Phi_e| <= ||X^(1/2)(Phi_u - Phi_e)|| (||X^(1/2) Phi_u|| +
+    ||X^(1/2) Phi_e||)``, so with ``mu = Phi_u^H E Phi_u``, ``nu = Phi_u^H A_s Phi_u`` the
+    eavesdropper's forms obey ``Phi_e^H A_s Phi_e <= (sqrt(nu) + s)^2`` and
+    ``Phi_e^H E Phi_e >= ((sqrt(mu) - s)^+)^2``. The ratio of (P2) is then at most
+    ``R(mu, nu) = (1 + g_u mu)(1 + g_e (sqrt(nu) + s)^2) / ((1 + g_u nu)(1 + g_e ((sqrt(mu)
+    - s)^+)^2))`` over ``0 <= nu <= mu <= mu_max`` (``mu_max = M P_max``, and
+    ``(sqrt(cap) + s)^2`` with sensing security), ``g_u`` the largest user gain and ``g_e``
+    the smallest eavesdropper gain over the cell (both monotone, module docstring). On a grid
+    of ``[0, mu_max]``, every factor of R is monotone in mu or nu, so each grid box is bounded
+    by the numerator at its upper corner over the denominator at its lower corner.
 
     ``Delta^2 = 2M - 2 Re D(c_e - c_u)`` (Dirichlet kernel) is maximized over the interval of
-    ``c_e - c_u`` by sampling, plus ``2 L s`` between samples (``|D'| <= L = pi M(M-1)/2``, s
-    half the step).
+    ``c_e - c_u`` by sampling, plus ``2 L s'`` between samples (``|D'| <= L = pi M(M-1)/2``,
+    s' half the step).
     """
     D, M, P = sc.altitude_m, sc.antennas, sc.p_max_w
     g2 = sc.beta0 / sc.noise_w
@@ -219,17 +220,22 @@ def band_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_se
         worst = np.maximum(worst, 2.0 * M - 2.0 * np.real(Dk))
     L = math.pi * M * (M - 1) / 2.0
     d2 = worst + 2.0 * L * 0.5 * (hi - lo) / (n - 1)
-    eta = 2.0 * math.sqrt(M) * np.sqrt(np.maximum(d2, 0.0)) * P
+    s = math.sqrt(P) * np.sqrt(np.maximum(d2, 0.0))                   # (C,)
     gu = g2 / du_min**2
     ge = g2 / de_max**2
     mu_max = np.full(len(centre), M * P)
     if sensing_security:
-        mu_max = np.minimum(mu_max, sc.gamma_e * de_max**2 + eta)
-    c1 = 1.0 + 2.0 * ge * eta
-    c2 = (1.0 + gu * eta) * (1.0 + ge * eta)
-    c3 = np.where(mu_max > eta, (1.0 + gu * mu_max) * (1.0 + ge * eta)
-                  / (1.0 + ge * np.maximum(mu_max - eta, 0.0)), 0.0)
-    return np.log2(np.maximum.reduce([c1, c2, c3]))
+        mu_max = np.minimum(mu_max, (math.sqrt(sc.gamma_e) * de_max + s) ** 2)
+    q = np.linspace(0.0, 1.0, int(grid) + 1)[None, :] * mu_max[:, None]   # (C, G+1)
+    lo_q, hi_q = q[:, :-1], q[:, 1:]
+    # mu box j (axis 1), nu box i (axis 2); boxes with nu_lo > mu_hi are empty (nu <= mu)
+    num = (1.0 + gu[:, None, None] * hi_q[:, :, None]) * (
+        1.0 + ge[:, None, None] * (np.sqrt(hi_q[:, None, :]) + s[:, None, None]) ** 2)
+    den = (1.0 + gu[:, None, None] * lo_q[:, None, :]) * (
+        1.0 + ge[:, None, None] * np.maximum(np.sqrt(lo_q[:, :, None]) - s[:, None, None],
+                                             0.0) ** 2)
+    ratio = np.where(lo_q[:, None, :] <= hi_q[:, :, None], num / den, 0.0)
+    return np.log2(np.maximum(ratio.max(axis=(1, 2)), 1.0))
 
 
 def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_security: bool,

@@ -1,0 +1,70 @@
+"""Floors of the global method (issue 7) on the paper scenario, M = 4 and M = 8.
+
+Runs ``nlp-isac run --method global --json`` in a fresh process (wall time includes imports)
+for all four schemes, checks the values against the best known ones, and reports the
+certified gap. Writes ``data/bench_global.json``.
+
+    python scripts/bench_global.py            # M = 4 and M = 8
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+#: Best values known for the paper scenario (multi-start joint search), bps/Hz.
+BEST_KNOWN = {"proposed": 3.301, "no_sensing_security": 3.303, "straight_flight": 0.861}
+#: Wall-time floors, seconds.
+TIME_FLOOR_S = {4: 120.0, 8: 240.0}
+
+
+def run(antennas: int, workdir: Path) -> dict:
+    toml = workdir / f"m{antennas}.toml"
+    toml.write_text(f"antennas = {antennas}\n", encoding="utf-8")
+    out = workdir / f"m{antennas}.h5"
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "nlp_isac", "run", "--method", "global",
+                           "--scenario", str(toml), "--out", str(out), "--json", "--quiet"],
+                          capture_output=True, text=True, check=False)
+    wall = time.perf_counter() - t0
+    if proc.returncode not in (0, 1):
+        raise SystemExit(proc.stderr)
+    doc = json.loads(proc.stdout)
+    return {"antennas": antennas, "wall_time_s": wall, "exit_code": proc.returncode,
+            "results": doc["results"]}
+
+
+def main() -> int:
+    rows = []
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for M in (4, 8):
+            rec = run(M, Path(tmp))
+            rows.append(rec)
+            print(f"M = {M}: wall {rec['wall_time_s']:.1f} s (floor {TIME_FLOOR_S[M]:.0f} s)")
+            ok &= rec["wall_time_s"] <= TIME_FLOOR_S[M]
+            for r in rec["results"]:
+                ub = r.get("upper_bound_bps_hz")
+                v = r["avg_secrecy_rate_bps_hz"]
+                gap = (ub - v) / v if ub is not None and v else float("nan")
+                line = (f"  {r['scheme']:<20} {v:.4f} bps/Hz  bound {ub:.4f}  gap {100 * gap:.2f} %"
+                        f"  {r['status']}  verified={r['verified']}")
+                if M == 4 and r["scheme"] in BEST_KNOWN:
+                    meets = v >= BEST_KNOWN[r["scheme"]] - 5e-5
+                    ok &= meets
+                    verdict = "ok" if meets else "BELOW"
+                    line += f"  (best known {BEST_KNOWN[r['scheme']]}: {verdict})"
+                print(line)
+    Path("data").mkdir(exist_ok=True)
+    Path("data/bench_global.json").write_text(json.dumps(rows, indent=1) + "\n",
+                                              encoding="utf-8")
+    print("floors met" if ok else "some floors missed")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
