@@ -126,17 +126,13 @@ class TrajectorySolver:
         ``Sigma`` (N, 3, 3) in the steering vectors at ``rho_ref`` (``b = Phi(rho_ref) beta``,
         see `span_coefficients`), then ``kappa(rho_ref)`` and M.
         """
-        if self.parameterization == "subspace":
-            if rho_ref is None:
-                raise ValueError("the subspace trajectory solver needs rho_ref")
-            _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
-            return np.concatenate([cm.scenario_parameters(sc)]
-                                  + [X.ravel(order="F") for X in (b_re, b_im, A_re, A_im)]
-                                  + [subspace.steering_cosines(sc, rho_ref).ravel(),
-                                     [float(sc.antennas)]])
         _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
         parts = [cm.scenario_parameters(sc)] + [X.ravel(order="F")
                                                 for X in (b_re, b_im, A_re, A_im)]
+        if self.parameterization == "subspace":
+            if rho_ref is None:
+                raise ValueError("the subspace trajectory solver needs rho_ref")
+            parts += [subspace.steering_cosines(sc, rho_ref).ravel(), [float(sc.antennas)]]
         return np.concatenate(parts)
 
 
