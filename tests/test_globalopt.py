@@ -331,3 +331,18 @@ def test_straight_flight_global_is_certified_per_slot() -> None:
     assert r.objective >= ao.objective - 1e-6
     assert r.stats["gap_bps_hz"] <= 1e-3 * r.objective
     assert np.allclose(r.trajectory_m, model.straight_trajectory(sc))
+
+
+def test_bounds_hold_for_designs_the_verifier_accepts() -> None:
+    """A design that violates the constraints by the verifier's tolerance (1e-6) still stays
+    below the reported per-slot bound: the bound is of the relaxed problem."""
+    sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
+    rho = model.straight_trajectory(sc)
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
+                                       bound=True)
+    assert np.all(up >= lo)
+    # scaling the design by (1 + 1e-6) keeps it within the verifier's tolerance
+    s = 1.0 + 0.9e-6
+    big = model.secrecy_rate(sc, rho, b * math.sqrt(s), A * s)
+    assert verify(sc, rho, b * math.sqrt(s), A * s).ok
+    assert np.all(big <= up + 1e-12)

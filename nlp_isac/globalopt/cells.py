@@ -55,6 +55,7 @@ from scipy.spatial import cKDTree
 
 from nlp_isac import model
 from nlp_isac.globalopt.position import PositionData, certified_optimum, max_target_ratio
+from nlp_isac.result import VERIFY_RTOL
 from nlp_isac.scenario import Scenario
 
 __all__ = ["CellSet", "cell_bounds", "cell_dp", "relaxed_data", "transport_kappa"]
@@ -261,10 +262,11 @@ def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_s
             continue
         data = relaxed_data(sc, centre[use], half[use], sensing_security=sensing_security,
                             floor=floor, kappa=kappa[use])
-        feasible = max_target_ratio(data) >= 1.0
+        feasible = max_target_ratio(data) >= 1.0 - VERIFY_RTOL
         if floor:
             infeasible[use[~feasible]] = True
-        opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, margin=0.0,
+        # relaxed by the verifier's tolerance: no design the verifier accepts exceeds it
+        opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, margin=-VERIFY_RTOL,
                                 feasible=feasible, max_rounds=max_rounds, initial_points=4)
         sdps += opt.sdps
         up = np.where(feasible, opt.upper, best[use])

@@ -51,7 +51,7 @@ from nlp_isac.globalopt.position import (
     position_data,
     position_designs,
 )
-from nlp_isac.result import Result, Status, verify
+from nlp_isac.result import VERIFY_RTOL, Result, Status, verify
 from nlp_isac.scenario import Scenario
 
 __all__ = ["GlobalOptions", "per_slot_optimum", "solve_global", "value_map"]
@@ -125,14 +125,26 @@ def value_map(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
 
 
 def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
-                     rel_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                              int]:
+                     rel_tol: float, bound: bool = False
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Certified optimum of (P2) at every slot of ``rho``: (b (N, M), A_s (N, M, M),
-    lower (N,), upper (N,), SDPs)."""
+    lower (N,), upper (N,), SDPs).
+
+    The designs solve (P2) with its constraints tightened by `FEAS_MARGIN` (so that they pass
+    the verifier). With ``bound=True`` ``upper`` bounds (P2) with its constraints *relaxed*
+    by the verifier's tolerance instead (one more t-search), so that no design the verifier
+    accepts exceeds it; otherwise ``upper`` is the tightened problem's.
+    """
     data = position_data(sc, rho, sensing_security=sensing_security)
     opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25)
     b, A = position_designs(data, opt, sc.p_max_w)
-    return b, A, opt.lower, opt.upper, opt.sdps
+    upper, sdps = opt.upper, opt.sdps
+    if bound:
+        relaxed = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1,
+                                    max_rounds=25, margin=-VERIFY_RTOL,
+                                    feasible=opt.feasible | (max_target_ratio(data) >= 1.0))
+        upper, sdps = np.maximum(relaxed.upper, opt.lower), sdps + relaxed.sdps
+    return b, A, opt.lower, upper, sdps
 
 
 def _interpolate(coarse: dp.Raster, values: np.ndarray, fine: dp.Raster) -> np.ndarray:
@@ -242,7 +254,7 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
     deadline = time.perf_counter() + budget_s
     ends = np.array([sc.start_m, sc.end_m])
     _, _, _, up_ends, _ = per_slot_optimum(sc, ends, sensing_security=sensing_security,
-                                           rel_tol=opts.gap_tol / 2)
+                                           rel_tol=opts.gap_tol / 2, bound=True)
     out = cellmod.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
                                    end_bounds=float(np.sum(up_ends)),
                                    cell_m=opts.cell_m or sc.v_step_m, rel_tol=CELL_TOL,
@@ -271,7 +283,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     if spec.fixed_trajectory:
         rho = model.straight_trajectory(sc)
         b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
-                                           rel_tol=opts.gap_tol / 2)
+                                           rel_tol=opts.gap_tol / 2, bound=opts.bound)
         if opts.polish:  # the NLP may gain the last digits the bracket tolerance leaves
             pol = solve(sc, spec.name, "joint_nlp",
                         warm_start=_design_result(sc, spec.name, rho, b, A, stats),
@@ -279,10 +291,11 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
             if pol.verified:
                 b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
         value = model.average_secrecy_rate(sc, rho, b, A)
-        bound = float(np.mean(np.maximum(up, 0.0)))
-        stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0,
-                      "upper_bound_bps_hz": max(bound, value), "bound_certified": True,
-                      "bound_complete": True})
+        stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
+        if opts.bound:
+            bound = float(np.mean(np.maximum(up, 0.0)))
+            stats.update({"upper_bound_bps_hz": max(bound, value), "bound_certified": True,
+                          "bound_complete": True})
         return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
     if spec.beam == "mrt":
         g, h, _ = opts.spacings(sc)
