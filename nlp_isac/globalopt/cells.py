@@ -240,7 +240,7 @@ def band_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_se
 
 
 def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_security: bool,
-                rel_tol: float, max_rounds: int = 30) -> tuple[np.ndarray, int]:
+                rel_tol: float, max_rounds: int = 8) -> tuple[np.ndarray, int]:
     """Sound upper bounds of F* over square cells, (C,) bps/Hz; and the SDPs solved.
 
     ``-inf`` marks a cell in which no design meets the thresholds (the relaxed problem is
@@ -376,7 +376,7 @@ def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.nd
 
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
-                     deadline: float, max_split: int = 600) -> dict:
+                     deadline: float, max_split: int = 150) -> dict:
     """Upper bound of (P1) by the cell DP with refinement until ``gap <= gap_tol * value`` or
     the deadline (`time.perf_counter` seconds).
 
@@ -415,6 +415,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
                               rel_tol=rel_tol)
     cells = CellSet(centre, half, upper)
+    t_first = time.perf_counter() - t_start
     evaluated = len(half)
     history: list[float] = []
     rounds = 0
@@ -455,6 +456,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         cells.upper[idx] = np.minimum(up, parent)
         rounds += 1
     return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
+            "initial_cells_s": t_first,
             "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
             "history": [float(v) for v in history],
             "min_cell_m": float(2.0 * np.min(cells.half)) if len(cells.half) else 0.0}

@@ -67,7 +67,7 @@ AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
 _BOUNDS: dict[Scenario, dict] = {}
 
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
-CELL_TOL = 5e-3
+CELL_TOL = 1e-2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -328,6 +328,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     # proposed, no_sensing_security
     report(event="map", message="F* map and DP path")
     rho = _map_path(sc, ss, opts, stats)
+    stats["map_time_s"] = time.perf_counter() - t0
     b, A, _, _, k = per_slot_optimum(sc, rho, sensing_security=ss, rel_tol=opts.gap_tol / 2)
     stats["sdps"] = stats.get("map_sdps", 0) + k
     dp_value = model.average_secrecy_rate(sc, rho, b, A)
@@ -356,13 +357,16 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
             if v > best[0]:
                 best = (v, pol.trajectory_m, bb, AA)
         report(event="outer", iteration=2, objective=best[0], time_s=time.perf_counter() - t0)
+    stats["polish_time_s"] = time.perf_counter() - t0 - stats["map_time_s"]
     value, rho, b, A = best
     if opts.bound:
         report(event="bound", message=f"cell bound (value {value:.4f})")
+        t_b = time.perf_counter()
         bd = _bound(sc, ss, value, opts, budget)
         if ss:
             _BOUNDS[sc] = bd
         stats.update(_bound_stats(bd))
+        stats["bound_time_s"] = time.perf_counter() - t_b
         report(event="bound", message=f"bound {bd['upper_bound_bps_hz']:.4f}")
     return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
 
@@ -371,7 +375,8 @@ def _bound_stats(bd: dict) -> dict:
     return {"upper_bound_bps_hz": bd["upper_bound_bps_hz"], "bound_certified": True,
             "bound_complete": bd["complete"], "cells_evaluated": bd["cells_evaluated"],
             "bound_sdps": bd["sdps"], "bound_rounds": bd["rounds"],
-            "bound_history": bd["history"], "min_cell_m": bd["min_cell_m"]}
+            "bound_history": bd["history"], "min_cell_m": bd["min_cell_m"],
+            "initial_cells_time_s": bd["initial_cells_s"]}
 
 
 def _finish(sc: Scenario, spec: Any, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
