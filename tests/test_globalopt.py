@@ -311,8 +311,15 @@ def test_bad_global_options_exit_2_on_the_command_line(tmp_path, capsys) -> None
 
 def test_time_limited_run_reports_its_bound_truthfully() -> None:
     sc = Scenario(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
-    r = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 0.3}})
+    events: list[dict] = []
+    r = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 0.3}},
+              progress=events.append)
     assert r.verified
+    # progress shows the value and the bound closing: bounds never rise, the last is reported
+    shown = [float(e["message"].split("bound ")[1].split()[0]) for e in events
+             if e["event"] == "bound" and "cells" in e.get("message", "")]
+    assert shown and all(b <= a + 1e-12 for a, b in zip(shown, shown[1:], strict=False))
+    assert shown[-1] == pytest.approx(r.stats["upper_bound_bps_hz"], abs=5e-5)
     ub = r.stats["upper_bound_bps_hz"]
     gap_closed = ub - r.objective <= r.stats["gap_tol"] * r.objective
     assert (r.status == "converged") == gap_closed

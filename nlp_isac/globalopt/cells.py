@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -376,7 +377,8 @@ def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.nd
 
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
-                     deadline: float, max_split: int = 150) -> dict:
+                     deadline: float, max_split: int = 150,
+                     progress: Callable[[float, int], None] | None = None) -> dict:
     """Upper bound of (P1) by the cell DP with refinement until ``gap <= gap_tol * value`` or
     the deadline (`time.perf_counter` seconds).
 
@@ -425,6 +427,8 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         total, through, path = cell_dp(sc, cells)
         bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
         history.append(bound)
+        if progress is not None:
+            progress(bound, len(cells.half))
         if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
             complete = True
             break

@@ -245,7 +245,7 @@ def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
 
 
 def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptions,
-           budget_s: float) -> dict:
+           budget_s: float, report: Any = None) -> dict:
     """The cell DP's bound (`cells.branch_and_bound`) beside a verified value (stats dict).
 
     The initial cells have side V_max; the refinement runs until the gap is within
@@ -258,7 +258,11 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
     out = cellmod.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
                                    end_bounds=float(np.sum(up_ends)),
                                    cell_m=opts.cell_m or sc.v_step_m, rel_tol=CELL_TOL,
-                                   gap_tol=opts.gap_tol, deadline=deadline)
+                                   gap_tol=opts.gap_tol, deadline=deadline,
+                                   progress=None if report is None else (
+                                       lambda ub, n: report(event="bound", message=(
+                                           f"value {value:.4f}, bound {ub:.4f} bps/Hz "
+                                           f"({n} cells)"))))
     out["upper_bound_bps_hz"] = max(out.pop("bound"), float(value))
     return out
 
@@ -321,7 +325,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
                 if pol.verified and pol.objective > value:
                     value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
         if opts.bound:  # every MRT design is feasible for (P1): its bound holds
-            bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget)
+            bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget, report)
             stats.update(_bound_stats(bd))
             stats["bound_source"] = "bound of (P1) with sensing security"
         return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
@@ -362,7 +366,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     if opts.bound:
         report(event="bound", message=f"cell bound (value {value:.4f})")
         t_b = time.perf_counter()
-        bd = _bound(sc, ss, value, opts, budget)
+        bd = _bound(sc, ss, value, opts, budget, report)
         if ss:
             _BOUNDS[sc] = bd
         stats.update(_bound_stats(bd))
