@@ -29,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+#: Address-space limit of each test run (GB): the suite needs about 2.
+MEMORY_LIMIT_GB = 8.0
 
 
 @dataclass(frozen=True)
@@ -149,10 +151,17 @@ def pytest(root: Path, targets: list[str], timeout: float) -> tuple[bool, float,
     """Run ``pytest -q -x`` on ``targets`` in ``root``; (passed, seconds, output tail)."""
     env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
     t0 = time.perf_counter()
+
+    def limit_memory() -> None:  # a mutation that lets a huge size through fails, not swaps
+        import resource
+
+        cap = int(MEMORY_LIMIT_GB * 1e9)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
     try:
         p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
                             *targets], cwd=root, env=env, capture_output=True, text=True,
-                           timeout=timeout)
+                           timeout=timeout, preexec_fn=limit_memory)
         ok, tail = p.returncode == 0, "\n".join((p.stdout + p.stderr).splitlines()[-15:])
     except subprocess.TimeoutExpired:
         ok, tail = False, "timed out"  # a mutation that hangs the suite is killed
@@ -165,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
     ap.add_argument("--no-baseline", action="store_true",
                     help="skip the run of the unmutated suite")
-    ap.add_argument("--timeout", type=float, default=1200.0, help="seconds per suite run")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per suite run")
     args = ap.parse_args(argv)
     chosen = [m for m in MUTATIONS
               if not args.only or m.name in {s.strip() for s in args.only.split(",")}]

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from nlp_isac import beamforming, cli, storage
+from nlp_isac.errors import ScenarioError
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
 
@@ -124,7 +125,13 @@ def test_a_failed_result_exits_1(tmp_path: Path, tiny_toml: Path, monkeypatch,
 def test_sweep_flags_are_bounded(tmp_path: Path, monkeypatch, args: tuple[str, ...],
                                  field: str, text: str,
                                  capsys: pytest.CaptureFixture[str]) -> None:
+    from nlp_isac import storage
+
     monkeypatch.chdir(tmp_path)
+    cfg = {"--seed": "seed", "--runs": "runs", "--antennas": "antennas"}[args[0]]
+    value = (int(args[1]),) if cfg == "antennas" else int(args[1])
+    with pytest.raises(ScenarioError):       # the check itself (fails fast if it is gone)
+        storage.SweepConfig(**{cfg: value}).validate()
     base = {"--seed": "1", "--runs": "1", "--antennas": "2"}
     base.update(dict(zip(args[::2], args[1::2], strict=True)))
     argv = ["sweep", "--out", "s.h5", *[x for kv in base.items() for x in kv]]

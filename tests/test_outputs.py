@@ -89,7 +89,12 @@ def test_outputs_that_are_not_ours_are_refused_before_solving(
     code = cli.main([command, "--scenario", str(tiny_toml), "--out", str(out), "--schemes",
                      "straight_flight", "--quiet", "--force", *extra])
     assert code == 2
-    assert "--out" in one_error_line(capsys.readouterr().err)
+    line = one_error_line(capsys.readouterr().err)
+    assert "--out" in line
+    reason = {"scenario": "is the input file", "no_folder": "does not exist",
+              "directory": "is a directory", "text": "not a file of this toolkit",
+              "sweep": "'nlp_isac-sweep' file"}[victim]
+    assert reason in line                       # the precise reason
     assert no_solve == []
     if before is not None:
         assert out.read_bytes() == before

@@ -79,20 +79,21 @@ def sweep_args(tiny: Path, out: str, *extra: str) -> list[str]:
 
 def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None:
     p = start(sweep_args(tiny, "s.h5", "--workers", "2", "-q"), tmp_path)
+    workers: set[int] = set()
     try:
         assert wait_for(lambda: len(children(p.pid)) >= 2, 60), "workers did not start"
         time.sleep(1.0)
         workers = children(p.pid)                 # the workers and the resource tracker
         os.kill(p.pid, signal.SIGKILL)
         p.wait(10)
-        assert wait_for(lambda: not any(alive(w) for w in workers), 5.0), \
-            [w for w in workers if alive(w)]
+        survivors = [w for w in workers if not wait_for(lambda w=w: not alive(w), 5.0)]
+        assert survivors == [], "workers outlived their driver"
     finally:
-        with pytest.MonkeyPatch.context():
-            for w in children(p.pid):
+        for w in workers | children(p.pid):       # orphans hold the pipes open: end them
+            if alive(w):
                 os.kill(w, signal.SIGKILL)
         p.kill()
-        p.communicate()
+        p.communicate(timeout=30)
 
 
 def test_watchdog_exits_when_the_parent_is_gone() -> None:

@@ -406,8 +406,10 @@ def test_utf8_bom_is_accepted_and_other_encodings_are_one_line_errors(tmp_path: 
 def test_sizes_are_bounded_by_a_memory_and_time_estimate(changes: dict, field: str,
                                                           no_solver: list[str]) -> None:
     sc = Scenario(**changes)                       # a valid scenario...
+    with raises_on(field, "GB of memory", " h, over the limits"):
+        initial.check_size(sc)                      # ...too large to solve (checked alone
     with raises_on(field, "GB of memory", " h, over the limits") as info:
-        schemes.check_inputs(sc, ["proposed"])      # ...too large to solve
+        schemes.check_inputs(sc, ["proposed"])      # first, the DP would need it all)
     assert no_solver == []
     memory, seconds, _ = initial.size_estimate(sc)
     assert f"{memory / 1e9:.3g} GB" in str(info.value)
