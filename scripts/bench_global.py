@@ -5,6 +5,7 @@ for all four schemes, checks the values against the best known ones, and reports
 certified gap. Writes ``data/bench_global.json``.
 
     python scripts/bench_global.py            # M = 4 and M = 8
+    python scripts/bench_global.py --store data/paper_results.h5   # M = 4 results kept there
 """
 
 from __future__ import annotations
@@ -22,14 +23,17 @@ BEST_KNOWN = {"proposed": 3.301, "no_sensing_security": 3.303, "straight_flight"
 TIME_FLOOR_S = {4: 120.0, 8: 240.0}
 
 
-def run(antennas: int, workdir: Path) -> dict:
+def run(antennas: int, workdir: Path, store: Path | None = None) -> dict:
+    """``nlp-isac run --method global`` at M = antennas (the paper's scenario otherwise);
+    with ``store`` the results are appended to that results file instead of a temporary one."""
     toml = workdir / f"m{antennas}.toml"
     toml.write_text(f"antennas = {antennas}\n", encoding="utf-8")
-    out = workdir / f"m{antennas}.h5"
+    out = store if store is not None else workdir / f"m{antennas}.h5"
+    extra = ["--append"] if store is not None and store.exists() else []
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "nlp_isac", "run", "--method", "global",
-                           "--scenario", str(toml), "--out", str(out), "--json", "--quiet"],
-                          capture_output=True, text=True, check=False)
+                           "--scenario", str(toml), "--out", str(out), "--json", "--quiet",
+                           *extra], capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     if proc.returncode not in (0, 1):
         raise SystemExit(proc.stderr)
@@ -39,11 +43,12 @@ def run(antennas: int, workdir: Path) -> dict:
 
 
 def main() -> int:
+    store = Path(sys.argv[sys.argv.index("--store") + 1]) if "--store" in sys.argv else None
     rows = []
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         for M in (4, 8):
-            rec = run(M, Path(tmp))
+            rec = run(M, Path(tmp), store if M == 4 else None)
             rows.append(rec)
             print(f"M = {M}: wall {rec['wall_time_s']:.1f} s (floor {TIME_FLOOR_S[M]:.0f} s)")
             ok &= rec["wall_time_s"] <= TIME_FLOOR_S[M]

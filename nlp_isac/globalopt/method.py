@@ -189,9 +189,8 @@ def _map_path(sc: Scenario, sensing_security: bool, opts: GlobalOptions, stats: 
     fmap = np.where(feas, _interpolate(coarse, vals, fine), -np.inf)
     rho, _ = dp.dp_path(sc, fine, fmap)
     positions = int(reach.sum())
-    # band: the map again at the finer spacing within V_max of the path
+    # band: the map again at the finer spacing within V_max / 2 of the path
     fine_pts = fine.points
-    near = np.zeros(len(fine_pts), bool)
     tree_pts = rho[1:-1]
     mid = dp.raster(sc, band)
     mpts = mid.points
