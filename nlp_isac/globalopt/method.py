@@ -66,19 +66,20 @@ AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
 #: The last bound of (P1) with sensing security per scenario (the MRT scheme reuses it).
 _BOUNDS: dict[Scenario, dict] = {}
 
+#: Default wall-clock budget of the bound's refinement per scheme, seconds.
+DEFAULT_BOUND_TIME_S = 15.0
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
 CELL_TOL = 1e-2
 
 
 @dataclasses.dataclass(frozen=True)
 class GlobalOptions:
-    """Options of method ``global`` (section ``options["global"]``; ``nlp-isac options
-    global`` lists them)."""
+    """Options of method ``global`` (section ``global``), listed by ``nlp-isac options``."""
 
     gap_tol: float = opt.option(1e-3, "relative gap (bound - value) / value at which the "
                                 "bound's refinement stops, in (0, 1)", low=0.0, low_open=True)
     time_limit_s: float | None = opt.option(None, "wall-clock budget of the bound's refinement "
-                                            "per scheme, s (default 5)", kind=float, low=0.0,
+                                            "per scheme, s (default 15)", kind=float, low=0.0,
                                             low_open=True)
     grid_spacing_m: float | None = opt.option(None, "spacing of the F* map, m (default "
                                               "V_max/2)", kind=float, low=0.0, low_open=True)
@@ -275,7 +276,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
     ss = spec.sensing_security
-    budget = opts.time_limit_s if opts.time_limit_s is not None else 5.0
+    budget = opts.time_limit_s if opts.time_limit_s is not None else DEFAULT_BOUND_TIME_S
     stats: dict[str, Any] = {"solver": "global/t-search-ipm+dp+cell-bound", "gap_tol":
                              opts.gap_tol}
 
