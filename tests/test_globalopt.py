@@ -353,3 +353,13 @@ def test_bounds_hold_for_designs_the_verifier_accepts() -> None:
     big = model.secrecy_rate(sc, rho, b * math.sqrt(s), A * s)
     assert verify(sc, rho, b * math.sqrt(s), A * s).ok
     assert np.all(big <= up + 1e-12)
+
+
+@pytest.mark.slow
+def test_global_is_never_below_joint_nlp_on_the_study_instance() -> None:
+    """Run 16 of seed 1 at M = 8: the joint NLP from its own SDR start found 2.7e-4 more than
+    the polished DP path before global also polished from that start."""
+    sc = random_scenario(1, 16).replace(antennas=8)
+    g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 2.0}})
+    j = solve(sc, "proposed", "joint_nlp")
+    assert g.objective >= j.objective - 1e-6

@@ -340,11 +340,12 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     report(event="outer", iteration=1, objective=dp_value, time_s=time.perf_counter() - t0)
     best = (dp_value, rho, b, A)
     if opts.polish:
-        # the DP path; the AO's own result (so that global is never below joint_nlp_from_ao);
-        # a verified warm start (the proposed design for its relaxation)
+        # the DP path; the joint NLP's and the AO's own starts (so that global is never below
+        # joint_nlp or joint_nlp_from_ao); a verified warm start (the proposed design for its
+        # relaxation)
         starts: list[tuple[str, Result | None]] = [
             ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats)),
-            ("joint_nlp_from_ao", None)]
+            ("joint_nlp", None), ("joint_nlp_from_ao", None)]
         if warm_start is not None and verify(sc, warm_start.trajectory_m, warm_start.b,
                                              warm_start.A_s, sensing_security=ss).ok:
             starts.append(("joint_nlp", warm_start))
