@@ -124,6 +124,19 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("lock-resolved-path", "real = target.resolve()", "real = target",
              ("tests/test_outputs.py",)),
     Mutation("lock-file-removed", "lock_path.unlink()", "pass", ("tests/test_outputs.py",)),
+    # ---- the global method (issue 7)
+    Mutation("dual-bound", "bound = bound + np.minimum(lam, 0.0) * tm", "bound = bound + 0.0 * tm",
+             ("tests/test_globalopt.py::test_dual_bound_is_valid_for_any_dual_point",)),
+    Mutation("left-extension", "delta = np.minimum(ext.z_xi + s, cone)", "delta = ext.z_xi + s",
+             ("tests/test_globalopt.py::test_left_extension_bounds_f_below_b",)),
+    Mutation("dp-disk", "w = int(np.floor(np.sqrt(max(radius**2 - k**2, 0.0)) + _TOL))",
+             "w = int(np.floor(np.sqrt(max(radius**2 - k**2, 0.0)) + _TOL)) + 1",
+             ("tests/test_globalopt.py::test_disk_max_matches_brute_force",)),
+    Mutation("kappa-remainder", "kappa = np.maximum(best, 1.0) + np.sqrt(s2) / lam0",
+             "kappa = np.maximum(best, 1.0)",
+             ("tests/test_globalopt.py::test_transport_kappa_bounds_the_sampled_norm",)),
+    Mutation("relaxed-bound", "max_rounds=25, margin=-VERIFY_RTOL,", "max_rounds=25, margin=1e-3,",
+             ("tests/test_globalopt.py::test_bounds_hold_for_designs_the_verifier_accepts",)),
 )
 
 
