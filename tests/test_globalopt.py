@@ -181,21 +181,23 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
         assert not feas.any()
 
 
-def test_transport_kappa_bounds_the_sampled_norm() -> None:
+@pytest.mark.parametrize("samples", [17, 2])
+def test_transport_kappa_bounds_the_sampled_norm(samples: int) -> None:
+    """With 2 samples (the interval's ends) only the Lipschitz remainder covers the inside."""
     sc = Scenario(antennas=6)
     rng = np.random.default_rng(2)
     centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m)) + rng.uniform(-60, 60,
                                                                                    (20, 2))
     half = np.full(20, 1.5)
     nodes = [sc.user_m, sc.eavesdropper_m]
-    kappa = cells.transport_kappa(sc, centre, half, nodes)
+    kappa = cells.transport_kappa(sc, centre, half, nodes, samples=samples)
     D, M = sc.altitude_m, sc.antennas
 
     def phi(p: np.ndarray) -> np.ndarray:
         return np.stack([model.steering(model.distance_m(p, n, D), D, M) for n in nodes], -1)
 
     G0 = np.einsum("cmi,cmj->cij", phi(centre).conj(), phi(centre))
-    for _ in range(10):
+    for _ in range(40):
         p = centre + rng.uniform(-1.5, 1.5, (20, 2))
         G = np.einsum("cmi,cmj->cij", phi(p).conj(), phi(p))
         lam = np.max(np.real(np.linalg.eigvals(np.linalg.solve(G0, G))), axis=1)
