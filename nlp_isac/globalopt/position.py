@@ -45,17 +45,16 @@ compressing X onto their span keeps every functional and does not raise the trac
 is solved over ``Q^H X Q`` with Q an orthonormal basis (M x r, r = min(M, 3)) of a space that
 contains the three steering vectors (`nlp_isac.beamforming.subspace_basis`).
 
-The SDPs of all positions and t values of one round form one block-diagonal conic problem,
-handed to Clarabel directly (no modelling layer: the structure is fixed and built vectorized).
-The upper value of an SDP is the larger of its primal and (per-block) dual objective, inflated
-by `SDP_SLACK`, so that it is an upper bound up to the conic solver's tolerance (1e-9).
+The SDPs of all positions (and t values) of one round are solved together by the batched
+interior-point method of `nlp_isac.globalopt.ipm`. The upper value of an SDP is the rigorous
+dual bound `ipm.dual_bound` of its dual point (valid whether or not the method converged),
+inflated by `SDP_SLACK` for floating-point round-off.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
 
 import numpy as np
 
@@ -432,10 +431,8 @@ def interval_upper(ext: DualExtension, data: PositionData, a: np.ndarray, b: np.
     """Upper bound (bps/Hz) of ``log2(f(t) / t)`` over ``t in [a, b]`` from the dual point of
     ``f(b)``, (K,).
 
-    The interval is cut at ``t_j = a (b/a)^(j/pieces)``; on piece j, ``f(t) <= extend_left
-    (t_j+1)`` (`extend_left` decreases in t... it is evaluated at the piece's right end, where
-    it is largest among the piece's points since the room ``s`` shrinks with t) and
-    ``1/t <= 1/t_j``.
+    The interval is cut at ``t_j = a (b/a)^(j/pieces)``. `extend_left` increases with t (its
+    room ``s`` shrinks), so on piece j ``f(t) <= extend_left(t_j+1)``, and ``1/t <= 1/t_j``.
     """
     K = len(a)
     best = np.full(K, -np.inf)
@@ -578,10 +575,3 @@ def position_designs(data: PositionData, opt: PositionOptimum, p_max_w: float
     b[bad] = 0.0
     A[bad] = 0.0
     return b, A
-
-
-def summary(opt: PositionOptimum) -> dict[str, Any]:
-    """JSON-friendly counts of a `PositionOptimum`."""
-    return {"positions": int(len(opt.lower)), "feasible": int(opt.feasible.sum()),
-            "sdps": int(opt.sdps), "rounds": int(opt.rounds),
-            "max_gap_bps_hz": float(np.max(np.where(opt.feasible, opt.gap, 0.0), initial=0.0))}
