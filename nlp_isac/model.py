@@ -75,8 +75,59 @@ def channel_gain(sc: Scenario, d_m: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Nodes:
+    """Distances, steering vectors and channels of every ground node along a trajectory.
+
+    Rows are role-indexed as `Scenario.nodes_m`: the user (row 0), the T targets, the J
+    eavesdroppers (at their estimated positions; their disks: `nlp_isac.uncertainty`).
+
+    Attributes
+    ----------
+    roles : (K,) str
+    d : (K, N) float
+        Distances, metres.
+    phi : (K, N, M) complex
+        Steering vectors Phi_o(rho[n]).
+    h : (K, N, M) complex
+        Noise-normalized channels g_o / sigma.
+    """
+
+    roles: tuple[str, ...]
+    d: np.ndarray
+    phi: np.ndarray
+    h: np.ndarray
+
+    @property
+    def user(self) -> int:
+        """Row of the user (0)."""
+        return 0
+
+    @property
+    def targets(self) -> slice:
+        """Rows of the targets."""
+        return slice(1, 1 + self.roles.count("target"))
+
+    @property
+    def eavesdroppers(self) -> slice:
+        """Rows of the eavesdroppers."""
+        return slice(1 + self.roles.count("target"), len(self.roles))
+
+
+def nodes(sc: Scenario, rho: np.ndarray) -> Nodes:
+    """The `Nodes` of trajectory ``rho`` (N, 2) in scenario ``sc`` (the one place the
+    per-node geometry is computed)."""
+    rho = np.asarray(rho, dtype=float)
+    D, M = sc.altitude_m, sc.antennas
+    d = np.stack([distance_m(rho, p, D) for p in sc.nodes_m])
+    phi = steering(d, D, M)
+    h = channel_gain(sc, d)[..., None] * phi
+    return Nodes(sc.roles, d, phi, h)
+
+
+@dataclass(frozen=True)
 class Links:
-    """Distances, steering vectors and noise-normalized channels along a trajectory.
+    """The paper-shaped view of `Nodes`: one user, one target, one exactly known
+    eavesdropper (see `links`).
 
     Attributes
     ----------
@@ -99,16 +150,21 @@ class Links:
 
 
 def links(sc: Scenario, rho: np.ndarray) -> Links:
-    """Compute the `Links` of trajectory ``rho`` (N, 2) in scenario ``sc``."""
-    rho = np.asarray(rho, dtype=float)
-    D, M = sc.altitude_m, sc.antennas
-    d_u = distance_m(rho, sc.user_m, D)
-    d_t = distance_m(rho, sc.target_m, D)
-    d_e = distance_m(rho, sc.eavesdropper_m, D)
-    phi_u, phi_t, phi_e = (steering(d, D, M) for d in (d_u, d_t, d_e))
-    h_u = channel_gain(sc, d_u)[..., None] * phi_u
-    h_e = channel_gain(sc, d_e)[..., None] * phi_e
-    return Links(d_u, d_t, d_e, phi_u, phi_t, phi_e, h_u, h_e)
+    """The `Links` of trajectory ``rho`` (N, 2): only for the paper's shape.
+
+    Raises
+    ------
+    ValueError
+        When the scenario has several targets or eavesdroppers, or an error disk: code
+        that reads one d_t / d_e would ignore them; it must use `nodes` and
+        `nlp_isac.uncertainty`.
+    """
+    if sc.features & {"multiple_nodes", "uncertainty"}:
+        raise ValueError("model.links is the one-target, one-known-eavesdropper view; this "
+                         f"scenario needs {sorted(sc.features)}: use model.nodes")
+    nd = nodes(sc, rho)
+    return Links(nd.d[0], nd.d[1], nd.d[2], nd.phi[0], nd.phi[1], nd.phi[2], nd.h[0],
+                 nd.h[2])
 
 
 # --------------------------------------------------------------------------- signals
@@ -153,15 +209,45 @@ def sinr(h: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     return beam_gain(h, b) / (quad(h, A) + 1.0)
 
 
+def eavesdropper_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                       nd: Nodes | None = None) -> np.ndarray:
+    """Worst-case rate of each eavesdropper over its disk, (J, N) bps/Hz.
+
+    An exactly known eavesdropper (radius 0) is evaluated at its position; one with a disk
+    by `nlp_isac.uncertainty.worst_case` (the largest sampled rate, within its rigorous
+    bound ``BOUND_RTOL``).
+    """
+    from nlp_isac import uncertainty
+
+    nd = nodes(sc, rho) if nd is None else nd
+    rows = range(nd.eavesdroppers.start, nd.eavesdroppers.stop)
+    out = np.stack([np.log2(1.0 + sinr(nd.h[k], b, A)) for k in rows])
+    if sc.uncertain:
+        wc = uncertainty.worst_case(sc, rho, b, A)
+        disk = sc.error_m > 0.0
+        out[disk] = wc.rate_e[disk]
+    return out
+
+
 def rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
           ) -> tuple[np.ndarray, np.ndarray]:
-    """Achievable rates R_u[n], R_e[n] in bps/Hz, each (N,)."""
-    lk = links(sc, rho)
-    return np.log2(1.0 + sinr(lk.h_u, b, A)), np.log2(1.0 + sinr(lk.h_e, b, A))
+    """Achievable rates R_u[n] and worst eavesdropping rate R_e[n] = max over every
+    eavesdropper and every position of its disk, in bps/Hz, each (N,)."""
+    nd = nodes(sc, rho)
+    r_u = np.log2(1.0 + sinr(nd.h[0], b, A))
+    return r_u, np.max(eavesdropper_rates(sc, rho, b, A, nd), axis=0)
+
+
+def worst_eavesdropper(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Per slot the worst eavesdropper's rate (N,) bps/Hz and its index j (N,) int."""
+    r = eavesdropper_rates(sc, rho, b, A)
+    j = np.argmax(r, axis=0)
+    return r[j, np.arange(r.shape[1])], j
 
 
 def secrecy_rate(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """Per-slot secrecy rate R_s[n] = [R_u[n] - R_e[n]]^+ in bps/Hz, (N,)."""
+    """Per-slot worst-case secrecy rate R_s[n] = [R_u[n] - max R_e[n]]^+ in bps/Hz, (N,)."""
     r_u, r_e = rates(sc, rho, b, A)
     return np.maximum(r_u - r_e, 0.0)
 
@@ -182,13 +268,19 @@ def power_w(b: np.ndarray, A: np.ndarray) -> np.ndarray:
 
 
 def target_threshold_w(sc: Scenario, d_t: np.ndarray) -> np.ndarray:
-    """Target floor Gamma_t d_t^2, watts (13c)."""
-    return sc.gamma_t * np.asarray(d_t) ** 2
+    """Target floors Gamma_t d_t^2, watts (13c): ``d_t`` (T, N) -> (T, N); a (N,) ``d_t``
+    is the paper's one target."""
+    d_t = np.asarray(d_t)
+    g = sc.gamma_t_all
+    return (g[:, None] if d_t.ndim == 2 else g[0]) * d_t ** 2
 
 
 def eavesdropper_threshold_w(sc: Scenario, d_e: np.ndarray) -> np.ndarray:
-    """Eavesdropper cap Gamma_e d_e^2, watts (13d)."""
-    return sc.gamma_e * np.asarray(d_e) ** 2
+    """Eavesdropper caps Gamma_e d_e^2, watts (13d): ``d_e`` (J, N) -> (J, N); a (N,)
+    ``d_e`` is the paper's one eavesdropper."""
+    d_e = np.asarray(d_e)
+    g = sc.gamma_e_all
+    return (g[:, None] if d_e.ndim == 2 else g[0]) * d_e ** 2
 
 
 @dataclass(frozen=True)
@@ -197,16 +289,19 @@ class Margins:
 
     Attributes
     ----------
-    target : (N,) float
-        zeta_t / (Gamma_t d_t^2) - 1  (13c).
-    eavesdropper : (N,) float
-        1 - zeta_e / (Gamma_e d_e^2)  (13d).
+    target : (T, N) float
+        zeta_t / (Gamma_t d_t^2) - 1  (13c), every target.
+    eavesdropper : (J, N) float
+        1 - zeta_e / (Gamma_e d_e^2)  (13d), every eavesdropper, the least over its disk (a
+        rigorous lower bound, `nlp_isac.uncertainty`).
     power : (N,) float
         1 - (||b||^2 + tr A_s) / P_max  (13e).
     speed : (N-1,) float
         1 - ||rho[n+1] - rho[n]|| / V_max  (2).
     endpoints : float
         -max(||rho[1] - rho_I||, ||rho[N] - rho_F||) / V_max  (1); 0 when exact.
+    energy : float
+        1 - E / energy_budget_j (`nlp_isac.energy`); +inf without a budget.
     """
 
     target: np.ndarray
@@ -214,21 +309,35 @@ class Margins:
     power: np.ndarray
     speed: np.ndarray
     endpoints: float
+    energy: float = float("inf")
 
 
 def margins(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> Margins:
     """Scaled margins of every constraint of (P1) at (rho, b, A_s)."""
+    from nlp_isac import energy, uncertainty
+
     rho = np.asarray(rho, dtype=float)
-    lk = links(sc, rho)
+    nd = nodes(sc, rho)
     step = np.linalg.norm(np.diff(rho, axis=0), axis=1)
     ends = max(np.linalg.norm(rho[0] - np.asarray(sc.start_m)),
                np.linalg.norm(rho[-1] - np.asarray(sc.end_m)))
+    t, e = nd.targets, nd.eavesdroppers
+    target = np.stack([beampattern(nd.phi[k], b, A) for k in range(t.start, t.stop)])
+    cap = np.stack([beampattern(nd.phi[k], b, A) for k in range(e.start, e.stop)])
+    eaves = 1.0 - cap / eavesdropper_threshold_w(sc, nd.d[e])
+    if sc.uncertain:
+        wc = uncertainty.worst_case(sc, rho, b, A)
+        disk = sc.error_m > 0.0
+        eaves[disk] = wc.cap_bound[disk]
+    budget = sc.energy_budget_j
     return Margins(
-        target=beampattern(lk.phi_t, b, A) / target_threshold_w(sc, lk.d_t) - 1.0,
-        eavesdropper=1.0 - beampattern(lk.phi_e, b, A) / eavesdropper_threshold_w(sc, lk.d_e),
+        target=target / target_threshold_w(sc, nd.d[t]) - 1.0,
+        eavesdropper=eaves,
         power=1.0 - power_w(b, A) / sc.p_max_w,
         speed=1.0 - step / sc.v_step_m,
         endpoints=-float(ends) / sc.v_step_m,
+        energy=float("inf") if budget is None else 1.0 - energy.flight_energy_j(sc, rho) /
+        budget,
     )
 
 

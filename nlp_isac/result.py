@@ -84,10 +84,13 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
            sensing_security: bool = True, rtol: float = VERIFY_RTOL) -> Verification:
     """Re-check a design from its arrays alone.
 
-    Checks shapes and finiteness, the end points (1), the speed limit (2), the target floor
-    (13c), the eavesdropper cap (13d, unless ``sensing_security`` is False), the power budget
-    (13e), that every A_s[n] is Hermitian PSD, and recomputes the secrecy rates. Each
-    constraint is scaled by its threshold and must hold to relative ``rtol``.
+    Checks shapes and finiteness, the end points (1), the speed limit (2), every target's
+    floor (13c), every eavesdropper's cap (13d) at every position of its error disk (by the
+    rigorous between-sample bound of `nlp_isac.uncertainty`; unless ``sensing_security`` is
+    False), the power budget (13e), the flight-energy budget (when the scenario sets one),
+    that every A_s[n] is Hermitian PSD, and recomputes the worst-case secrecy rates (every
+    eavesdropper, every position of its disk). Each constraint is scaled by its threshold and
+    must hold to relative ``rtol``.
 
     Parameters
     ----------
@@ -117,13 +120,20 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     }
     if sensing_security:
         worst["eavesdropper"] = float(mg.eavesdropper.min())
+    if sc.energy_budget_j is not None:
+        worst["energy"] = mg.energy
     # end points are equalities: allow rtol of a slot's displacement
     for name, value in worst.items():
         if value < -rtol:
             family = np.asarray(getattr(mg, name))
-            slots = np.flatnonzero(family < -rtol) + 1 if family.ndim else []
+            slots = np.unique(np.nonzero(family < -rtol)[-1]) + 1 if family.ndim else []
             where = f" at slots {list(map(int, slots[:6]))}" if len(slots) else ""
-            reasons.append(f"{name} constraint violated by {-value:.3g} (relative){where}")
+            rows = ""
+            if family.ndim == 2 and family.shape[0] > 1:
+                bad_rows = np.unique(np.nonzero(family < -rtol)[0])
+                rows = f" ({name}s {list(map(int, bad_rows[:6]))})"
+            reasons.append(f"{name} constraint violated by {-value:.3g} (relative){where}"
+                           f"{rows}")
     herm = np.max(np.abs(A - np.conj(np.swapaxes(A, -1, -2))))
     scale = max(sc.p_max_w, 1e-300)
     if herm > rtol * scale:

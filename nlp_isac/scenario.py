@@ -22,10 +22,21 @@ from nlp_isac.errors import ScenarioError, echo
 
 Point = tuple[float, float]
 
-_POINT_FIELDS = ("start_m", "end_m", "user_m", "target_m", "eavesdropper_m")
+_POINT_FIELDS = ("start_m", "end_m", "user_m")
+#: Node fields that take one point or a list of points (T targets, J eavesdroppers).
+_NODE_FIELDS = ("target_m", "eavesdropper_m")
+#: Per-node fields: a scalar or one value per node of the named node field.
+_PER_NODE_FIELDS = {"gamma_t": "target_m", "gamma_e": "eavesdropper_m",
+                    "eavesdropper_error_m": "eavesdropper_m"}
 _INT_FIELDS = ("slots", "antennas")
-_POSITIVE_FIELDS = ("altitude_m", "duration_s", "v_max_m_s", "p_max_w", "gamma_t", "gamma_e")
+#: Constants of the rotary-wing propulsion power model (Zeng, Xu, Zhang, IEEE TWC 2019).
+ENERGY_FIELDS = ("blade_profile_power_w", "induced_power_w", "rotor_tip_speed_m_s",
+                 "mean_rotor_induced_velocity_m_s", "fuselage_drag_ratio", "air_density_kg_m3",
+                 "rotor_solidity", "rotor_disc_area_m2")
+_POSITIVE_FIELDS = ("altitude_m", "duration_s", "v_max_m_s", "p_max_w") + ENERGY_FIELDS
 _FLOAT_FIELDS = _POSITIVE_FIELDS + ("beta0_db", "noise_dbm")
+#: Most targets / eavesdroppers of one scenario.
+MAX_NODES_PER_ROLE = 64
 
 #: Inclusive range of every numeric field (units as in the names; for the points: each
 #: coordinate). Wide enough for any physical scenario, narrow enough that every derived
@@ -43,10 +54,24 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "noise_dbm": (-200.0, 50.0),
     "gamma_t": (1e-15, 1e6),
     "gamma_e": (1e-15, 1e6),
+    "eavesdropper_error_m": (0.0, 1e5),
+    "energy_budget_j": (1e-6, 1e12),
+    "blade_profile_power_w": (1e-6, 1e7),
+    "induced_power_w": (1e-6, 1e7),
+    "rotor_tip_speed_m_s": (1e-3, 1e4),
+    "mean_rotor_induced_velocity_m_s": (1e-3, 1e3),
+    "fuselage_drag_ratio": (1e-6, 1e3),
+    "air_density_kg_m3": (1e-6, 1e3),
+    "rotor_solidity": (1e-6, 1.0),
+    "rotor_disc_area_m2": (1e-6, 1e4),
 }
 _UNITS = {"coordinate_m": "m", "altitude_m": "m", "duration_s": "s", "v_max_m_s": "m/s",
           "p_max_w": "W", "beta0_db": "dB", "noise_dbm": "dBm", "gamma_t": "W/m^2",
-          "gamma_e": "W/m^2", "slots": "", "antennas": ""}
+          "gamma_e": "W/m^2", "slots": "", "antennas": "", "eavesdropper_error_m": "m",
+          "energy_budget_j": "J", "blade_profile_power_w": "W", "induced_power_w": "W",
+          "rotor_tip_speed_m_s": "m/s", "mean_rotor_induced_velocity_m_s": "m/s",
+          "fuselage_drag_ratio": "", "air_density_kg_m3": "kg/m^3", "rotor_solidity": "",
+          "rotor_disc_area_m2": "m^2"}
 
 
 @dataclass(frozen=True)
@@ -57,8 +82,12 @@ class Scenario:
     ----------
     start_m, end_m : (float, float)
         Horizontal start and end points rho_I, rho_F of the UAV, metres (eq. (1)).
-    user_m, target_m, eavesdropper_m : (float, float)
-        Horizontal positions s_u, s_t, s_e of the ground nodes, metres.
+    user_m : (float, float)
+        Horizontal position s_u of the user, metres.
+    target_m, eavesdropper_m : (float, float) or sequence of them
+        Horizontal positions of the T >= 1 targets and the J >= 1 eavesdroppers (their
+        estimated positions), metres. One node is stored as a point (the paper), several as
+        a tuple of points; new code reads the arrays `targets` (T, 2), `eavesdroppers` (J, 2).
     altitude_m : float
         Flight altitude D, metres.
     duration_s : float
@@ -76,17 +105,31 @@ class Scenario:
         fit -60 dB (linear 1e-6), the default here.
     noise_dbm : float
         Receiver noise power sigma^2, dBm.
-    gamma_t, gamma_e : float
+    gamma_t, gamma_e : float or sequence of float
         Beampattern thresholds Gamma_t, Gamma_e (watts per square metre of distance):
-        target floor ``zeta_t >= Gamma_t d_t^2`` (13c), eavesdropper cap
-        ``zeta_e <= Gamma_e d_e^2`` (13d).
+        target floor ``zeta_t >= Gamma_t d_t^2`` (13c) of every target, eavesdropper cap
+        ``zeta_e <= Gamma_e d_e^2`` (13d) of every eavesdropper; a scalar or one value per
+        node (arrays `gamma_t_all` (T,), `gamma_e_all` (J,)).
+    eavesdropper_error_m : float or sequence of float
+        Radius of the horizontal disk around each estimated eavesdropper position that
+        contains the true one, metres (default 0: known exactly); array `error_m` (J,). The
+        secrecy rate is against the worst position of every disk and the cap (13d) holds
+        on the whole disk (`nlp_isac.uncertainty`).
+    energy_budget_j : float or None
+        Cap on the propulsion energy of the flight, joules (`nlp_isac.energy`); None (the
+        default): no limit.
+    blade_profile_power_w, induced_power_w, rotor_tip_speed_m_s,
+    mean_rotor_induced_velocity_m_s, fuselage_drag_ratio, air_density_kg_m3, rotor_solidity,
+    rotor_disc_area_m2 : float
+        Constants P0, P_i, U_tip, v0, d0, rho_air, s, A of the rotary-wing power model
+        P(V) (Zeng, Xu and Zhang, IEEE TWC 2019), with that paper's values as defaults.
     """
 
     start_m: Point = (300.0, 400.0)
     end_m: Point = (300.0, 600.0)
     user_m: Point = (250.0, 520.0)
-    target_m: Point = (250.0, 480.0)
-    eavesdropper_m: Point = (350.0, 500.0)
+    target_m: Point | tuple[Point, ...] = (250.0, 480.0)
+    eavesdropper_m: Point | tuple[Point, ...] = (350.0, 500.0)
     altitude_m: float = 200.0
     duration_s: float = 12.0
     slots: int = 24
@@ -95,12 +138,31 @@ class Scenario:
     p_max_w: float = 1.0
     beta0_db: float = -60.0
     noise_dbm: float = -90.0
-    gamma_t: float = 1e-6
-    gamma_e: float = 1e-6
+    gamma_t: float | tuple[float, ...] = 1e-6
+    gamma_e: float | tuple[float, ...] = 1e-6
+    eavesdropper_error_m: float | tuple[float, ...] = 0.0
+    energy_budget_j: float | None = None
+    blade_profile_power_w: float = 79.86
+    induced_power_w: float = 88.63
+    rotor_tip_speed_m_s: float = 120.0
+    mean_rotor_induced_velocity_m_s: float = 4.03
+    fuselage_drag_ratio: float = 0.6
+    air_density_kg_m3: float = 1.225
+    rotor_solidity: float = 0.05
+    rotor_disc_area_m2: float = 0.503
 
     def __post_init__(self) -> None:
         for name in _POINT_FIELDS:
             object.__setattr__(self, name, _as_point(name, getattr(self, name)))
+        for name in _NODE_FIELDS:
+            object.__setattr__(self, name, _as_points(name, getattr(self, name)))
+        for name, node_field in _PER_NODE_FIELDS.items():
+            count = len(_point_list(getattr(self, node_field)))
+            object.__setattr__(self, name,
+                               _as_per_node(name, getattr(self, name), count, node_field))
+        if self.energy_budget_j is not None:
+            object.__setattr__(self, "energy_budget_j",
+                               _as_float("energy_budget_j", self.energy_budget_j))
         for name in _INT_FIELDS:
             object.__setattr__(self, name, _as_int(name, getattr(self, name)))
         for name in _FLOAT_FIELDS:
@@ -113,11 +175,27 @@ class Scenario:
         for name in _POSITIVE_FIELDS:
             if not getattr(self, name) > 0.0:
                 raise ScenarioError(name, f"is {getattr(self, name)!r}", "it must be positive")
+        for name in ("gamma_t", "gamma_e"):
+            for value in _values(getattr(self, name)):
+                if not value > 0.0:
+                    raise ScenarioError(name, f"has {value!r}", "every threshold must be "
+                                        "positive")
+        for value in _values(self.eavesdropper_error_m):
+            if value < 0.0:
+                raise ScenarioError("eavesdropper_error_m", f"has {echo(value)}",
+                                    "a radius must be >= 0 (0: position known exactly)")
         for name in _INT_FIELDS + _FLOAT_FIELDS:
             _check_range(name, getattr(self, name))
+        for name in _PER_NODE_FIELDS:
+            for value in _values(getattr(self, name)):
+                _check_range(name, value)
         for name in _POINT_FIELDS:
             for value in getattr(self, name):
                 _check_range("coordinate_m", value, name)
+        for name in _NODE_FIELDS:
+            for point in _point_list(getattr(self, name)):
+                for value in point:
+                    _check_range("coordinate_m", value, name)
         straight = math.dist(self.start_m, self.end_m)
         reach = self.max_path_m
         if straight > reach * (1.0 + 1e-12):
@@ -127,6 +205,11 @@ class Scenario:
                 "can be flown",
                 "move end_m closer, or raise v_max_m_s, duration_s or slots",
             )
+        if self.energy_budget_j is not None:
+            _check_range("energy_budget_j", self.energy_budget_j)
+            from nlp_isac import energy  # the model needs the validated fields
+
+            energy.check_budget(self)
 
     # ----------------------------------------------------------------- derived quantities
     @property
@@ -154,29 +237,104 @@ class Scenario:
         """Noise power sigma^2, watts."""
         return 10.0 ** ((self.noise_dbm - 30.0) / 10.0)
 
+    # ----------------------------------------------------------------- node arrays
+    @property
+    def targets(self) -> np.ndarray:
+        """Target positions, (T, 2) float, metres."""
+        return np.array(_point_list(self.target_m), dtype=float).reshape(-1, 2)
+
+    @property
+    def eavesdroppers(self) -> np.ndarray:
+        """Estimated eavesdropper positions, (J, 2) float, metres."""
+        return np.array(_point_list(self.eavesdropper_m), dtype=float).reshape(-1, 2)
+
+    @property
+    def n_targets(self) -> int:
+        """Number T of targets."""
+        return len(_point_list(self.target_m))
+
+    @property
+    def n_eavesdroppers(self) -> int:
+        """Number J of eavesdroppers."""
+        return len(_point_list(self.eavesdropper_m))
+
+    @property
+    def gamma_t_all(self) -> np.ndarray:
+        """Target thresholds Gamma_t, (T,) float, W/m^2 (13c)."""
+        return np.broadcast_to(np.asarray(self.gamma_t, dtype=float), (self.n_targets,)).copy()
+
+    @property
+    def gamma_e_all(self) -> np.ndarray:
+        """Eavesdropper thresholds Gamma_e, (J,) float, W/m^2 (13d)."""
+        return np.broadcast_to(np.asarray(self.gamma_e, dtype=float),
+                               (self.n_eavesdroppers,)).copy()
+
+    @property
+    def error_m(self) -> np.ndarray:
+        """Error-disk radii of the eavesdroppers, (J,) float, metres."""
+        return np.broadcast_to(np.asarray(self.eavesdropper_error_m, dtype=float),
+                               (self.n_eavesdroppers,)).copy()
+
+    @property
+    def uncertain(self) -> bool:
+        """Whether any eavesdropper position is uncertain (a radius > 0)."""
+        return bool(np.any(self.error_m > 0.0))
+
+    @property
+    def nodes_m(self) -> np.ndarray:
+        """Every ground node, (K, 2) float, metres: rows user, targets, eavesdroppers."""
+        return np.vstack([np.asarray(self.user_m, dtype=float)[None], self.targets,
+                          self.eavesdroppers])
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        """Role of each row of `nodes_m`: "user", "target" (T times), "eavesdropper" (J)."""
+        return ("user",) + ("target",) * self.n_targets + ("eavesdropper",) * \
+            self.n_eavesdroppers
+
+    @property
+    def features(self) -> frozenset[str]:
+        """What this scenario needs beyond the paper's problem: a subset of `FEATURES`."""
+        out = set()
+        if self.n_targets > 1 or self.n_eavesdroppers > 1:
+            out.add("multiple_nodes")
+        if self.uncertain:
+            out.add("uncertainty")
+        if self.energy_budget_j is not None:
+            out.add("energy_budget")
+        return frozenset(out)
+
     # ----------------------------------------------------------------- conversion
     def replace(self, **changes: Any) -> Scenario:
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """The scenario as plain TOML-ready values (points as lists)."""
+        """The scenario as plain TOML-ready values (points as lists, node lists as lists of
+        lists).
+
+        The fields added for several nodes, error disks and energy budgets are left out
+        while they hold their defaults' meaning (no disk, no budget: the energy constants
+        then play no part), so a paper-shaped scenario gives the same 15 keys as before.
+        """
         out: dict[str, Any] = {}
         for f in fields(self):
             value = getattr(self, f.name)
-            out[f.name] = list(value) if isinstance(value, tuple) else value
+            if f.name == "eavesdropper_error_m" and not self.uncertain:
+                continue
+            if (f.name == "energy_budget_j" or f.name in ENERGY_FIELDS) and \
+                    self.energy_budget_j is None:
+                continue
+            if isinstance(value, tuple):
+                value = [list(v) if isinstance(v, tuple) else v for v in value]
+            out[f.name] = value
         return out
 
     def to_toml(self) -> str:
-        """The full scenario as TOML text (every field, `repr`-exact floats)."""
+        """The full scenario as TOML text (`repr`-exact floats; see `to_dict`)."""
         lines = []
         for key, value in self.to_dict().items():
-            if isinstance(value, list):
-                lines.append(f"{key} = [{_toml_float(value[0])}, {_toml_float(value[1])}]")
-            elif isinstance(value, int):
-                lines.append(f"{key} = {value}")
-            else:
-                lines.append(f"{key} = {_toml_float(value)}")
+            lines.append(f"{key} = {_toml_value(value)}")
         return "\n".join(lines) + "\n"
 
     @classmethod
@@ -253,7 +411,8 @@ Region = tuple[tuple[float, float], tuple[float, float]]
 PAPER_REGION_M: Region = ((200.0, 400.0), (400.0, 600.0))
 
 
-def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M) -> np.ndarray:
+def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M, *,
+                     targets: int = 1, eavesdroppers: int = 1) -> np.ndarray:
     """Uniform ground-node positions of ``runs`` random scenarios (the one generator).
 
     Run ``r`` is `run_positions` ``(seed, r)``, so positions do not depend on ``runs`` (the
@@ -267,43 +426,79 @@ def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M) ->
     runs : int
     region_m : ((x_min, x_max), (y_min, y_max))
         Metres; default the paper's region.
+    targets, eavesdroppers : int
+        Nodes per role (T, J >= 1).
 
     Returns
     -------
-    (runs, 3, 2) float
-        Horizontal positions of the user, target and eavesdropper, metres.
+    (runs, 1 + T + J, 2) float
+        Horizontal positions, metres, rows as `Scenario.nodes_m`: user, targets,
+        eavesdroppers.
     """
-    out = np.empty((runs, 3, 2))
+    out = np.empty((runs, 1 + targets + eavesdroppers, 2))
     for r in range(runs):
-        out[r] = run_positions(seed, r, region_m)
+        out[r] = run_positions(seed, r, region_m, targets=targets, eavesdroppers=eavesdroppers)
     return out
 
 
 def run_positions(seed: int, run: int, region_m: Region = PAPER_REGION_M, *,
-                  redraw: int = 0) -> np.ndarray:
-    """Positions of random scenario ``run`` of ``seed``, (3, 2) metres (user, target, eve).
+                  redraw: int = 0, targets: int = 1, eavesdroppers: int = 1) -> np.ndarray:
+    """Positions of random scenario ``run`` of ``seed``, (1 + T + J, 2) metres (rows user,
+    targets, eavesdroppers; the paper's (3, 2) for T = J = 1).
 
     Drawn from ``SeedSequence(seed, spawn_key=(run,))``; ``redraw = j > 0`` draws the j-th
     replacement of that run from ``spawn_key=(run, j)`` (for studies that need scenarios whose
-    thresholds can be met: they redraw a run that cannot).
+    thresholds can be met: they redraw a run that cannot). The first three rows are drawn
+    first, as (user, target 1, eavesdropper 1), so a run with more nodes keeps the
+    placement of its one-target, one-eavesdropper version and adds nodes to it.
     """
+    if targets < 1 or eavesdroppers < 1:
+        raise ValueError("targets and eavesdroppers must be >= 1")
     key = (run,) if redraw == 0 else (run, redraw)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
     (x0, x1), (y0, y1) = region_m
-    u = rng.random((3, 2))
-    return np.stack([x0 + (x1 - x0) * u[:, 0], y0 + (y1 - y0) * u[:, 1]], axis=-1)
+    u = rng.random((1 + targets + eavesdroppers, 2))
+    pts = np.stack([x0 + (x1 - x0) * u[:, 0], y0 + (y1 - y0) * u[:, 1]], axis=-1)
+    # draw order: user, target 1, eavesdropper 1, further targets, further eavesdroppers
+    order = [0, 1] + list(range(3, 2 + targets)) + [2] + list(range(2 + targets,
+                                                                     1 + targets + eavesdroppers))
+    return pts[order]
 
 
-def place_nodes(base: Scenario, positions: np.ndarray) -> Scenario:
-    """``base`` with the user, target and eavesdropper at ``positions`` ((3, 2) metres)."""
+def place_nodes(base: Scenario, positions: np.ndarray, targets: int | None = None) -> Scenario:
+    """``base`` with its ground nodes at ``positions`` ((1 + T + J, 2) metres, rows as
+    `Scenario.nodes_m`).
+
+    ``targets`` is T (default: the base's T when the row count allows it, else 1). Per-node
+    values of the base (thresholds, radii) are kept when their count matches, else their
+    first value is used for every node.
+    """
     p = np.asarray(positions, dtype=float)
-    return base.replace(user_m=(float(p[0, 0]), float(p[0, 1])),
-                        target_m=(float(p[1, 0]), float(p[1, 1])),
-                        eavesdropper_m=(float(p[2, 0]), float(p[2, 1])))
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 3:
+        raise ValueError(f"positions must be (1 + T + J, 2) with T, J >= 1; got {p.shape}")
+    T = targets if targets is not None else (base.n_targets if p.shape[0] - 1 - base.n_targets
+                                             >= 1 else 1)
+    J = p.shape[0] - 1 - T
+    if T < 1 or J < 1:
+        raise ValueError(f"positions {p.shape} do not hold {T} targets and an eavesdropper")
+
+    def pts(rows: np.ndarray) -> Point | tuple[Point, ...]:
+        out = tuple((float(x), float(y)) for x, y in rows)
+        return out[0] if len(out) == 1 else out
+
+    def per(value: float | tuple[float, ...], count: int) -> float | tuple[float, ...]:
+        values = _values(value)
+        return value if len(values) in (1, count) else values[0]
+
+    return base.replace(user_m=(float(p[0, 0]), float(p[0, 1])), target_m=pts(p[1:1 + T]),
+                        eavesdropper_m=pts(p[1 + T:]), gamma_t=per(base.gamma_t, T),
+                        gamma_e=per(base.gamma_e, J),
+                        eavesdropper_error_m=per(base.eavesdropper_error_m, J))
 
 
 def random_scenario(seed: int, run: int, base: Scenario | None = None,
-                    region_m: Region = PAPER_REGION_M, *, redraw: int = 0) -> Scenario:
+                    region_m: Region = PAPER_REGION_M, *, redraw: int = 0, targets: int = 1,
+                    eavesdroppers: int = 1) -> Scenario:
     """Random scenario ``run`` of ``seed``: `run_positions` placed into ``base``.
 
     Parameters
@@ -314,12 +509,67 @@ def random_scenario(seed: int, run: int, base: Scenario | None = None,
     region_m : ((x_min, x_max), (y_min, y_max))
     redraw : int
         0 for the run itself (as in the sweep), j > 0 for its j-th replacement.
+    targets, eavesdroppers : int
+        Nodes per role (T, J).
     """
-    pos = run_positions(seed, run, region_m, redraw=redraw)
-    return place_nodes(Scenario() if base is None else base, pos)
+    pos = run_positions(seed, run, region_m, redraw=redraw, targets=targets,
+                        eavesdroppers=eavesdroppers)
+    return place_nodes(Scenario() if base is None else base, pos, targets=targets)
 
 
 # --------------------------------------------------------------------- helpers
+def _toml_value(value: Any) -> str:
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    return _toml_float(value)
+
+
+def _point_list(value: Point | tuple[Point, ...]) -> tuple[Point, ...]:
+    """The points of a node field: one point -> a one-tuple of it."""
+    if len(value) and isinstance(value[0], tuple):
+        return value  # type: ignore[return-value]
+    return (value,)  # type: ignore[return-value]
+
+
+def _values(value: float | tuple[float, ...]) -> tuple[float, ...]:
+    return value if isinstance(value, tuple) else (value,)
+
+
+def _as_points(name: str, value: Any) -> Point | tuple[Point, ...]:
+    """One point (kept as a point) or a non-empty list of points (a one-element list is
+    normalized to its point)."""
+    if (not isinstance(value, str | bytes | Mapping) and hasattr(value, "__len__")
+            and len(value) > 0 and all(hasattr(v, "__len__") and not isinstance(v, str | bytes)
+                                       for v in value)):
+        if len(value) > MAX_NODES_PER_ROLE:
+            raise ScenarioError(name, f"lists {len(value)} nodes",
+                                f"at most {MAX_NODES_PER_ROLE} are supported")
+        points = tuple(_as_point(f"{name}[{i}]", v) for i, v in enumerate(value))
+        return points[0] if len(points) == 1 else points
+    if hasattr(value, "__len__") and not isinstance(value, str | bytes | Mapping) and \
+            len(value) == 0:
+        raise ScenarioError(name, "is an empty list", f"give at least one point: {name} = "
+                            "[x, y] or [[x1, y1], [x2, y2]]")
+    return _as_point(name, value)
+
+
+def _as_per_node(name: str, value: Any, count: int, node_field: str) -> float | tuple[float, ...]:
+    """A scalar (for every node) or one value per node of ``node_field``."""
+    if isinstance(value, str | bytes | Mapping) or not hasattr(value, "__len__"):
+        return _as_float(name, value)
+    values = tuple(_as_float(f"{name}[{i}]", v) for i, v in enumerate(value))
+    if len(values) == 1:
+        return values[0]
+    if len(values) != count:
+        raise ScenarioError(name, f"lists {len(values)} values but {node_field} has {count} "
+                            f"point{'s' if count != 1 else ''}",
+                            f"give one value per point of {node_field}, or a single value "
+                            "for all")
+    return values
+
+
 def _toml_float(x: float) -> str:
     text = repr(float(x))
     return text if ("e" in text or "." in text or "inf" in text or "nan" in text) else text + ".0"

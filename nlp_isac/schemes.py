@@ -78,6 +78,7 @@ class MethodEntry:
     schemes: tuple[str, ...]
     description: str
     options: Mapping[str, type] = field(default_factory=dict)
+    features: frozenset[str] = frozenset()
 
 
 _METHODS: dict[str, MethodEntry] = {}
@@ -86,8 +87,18 @@ _METHODS: dict[str, MethodEntry] = {}
 _PLUGINS = ("nlp_isac.nlp_methods", "nlp_isac.globalopt")
 
 
+#: What a scenario can ask beyond the paper's problem (`Scenario.features`), and the
+#: scenario field that asks for it.
+FEATURES: dict[str, str] = {
+    "multiple_nodes": "target_m / eavesdropper_m (several points)",
+    "uncertainty": "eavesdropper_error_m",
+    "energy_budget": "energy_budget_j",
+}
+
+
 def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",
-                    options: Mapping[str, type] | None = None) -> None:
+                    options: Mapping[str, type] | None = None,
+                    features: Iterable[str] = ()) -> None:
     """Register a method under ``name`` for the given schemes.
 
     Parameters
@@ -96,12 +107,60 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
         The option sections the method reads, each a frozen dataclass (the toolkit's in
         `nlp_isac.options`, or the method's own); `solve` validates a caller's options
         against them before solving. Default: no options.
+    features : iterable of str
+        The `FEATURES` the method honours. A scenario that needs another one is refused
+        by `check_inputs` before any solve (never silently ignored).
     """
+    unknown = set(features) - set(FEATURES)
+    if unknown:
+        raise ValueError(f"method {name!r}: unknown features {sorted(unknown)}; "
+                         f"known: {sorted(FEATURES)}")
     for section, cls in dict(options or {}).items():
         if not dataclasses.is_dataclass(cls) or not isinstance(cls, type):
             raise TypeError(f"method {name!r}: options section {section!r} must be a "
                             f"dataclass type, got {cls!r}")
-    _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}))
+    _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}),
+                                 frozenset(features))
+
+
+def check_features(sc: Scenario, method: str) -> None:
+    """Refuse a scenario that needs a feature ``method`` does not honour.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the scenario field, the method and the methods that can solve it.
+    """
+    table = methods()
+    lacking = sorted(sc.features - table[method].features)
+    if not lacking:
+        return
+    able = [name for name, entry in table.items() if sc.features <= entry.features]
+    feature = lacking[0]
+    fix = (f"use method {' or '.join(able)}" if able
+           else "no method honours all of this scenario's features yet")
+    where = {"multiple_nodes": "eavesdropper_m" if sc.n_eavesdroppers > 1 else "target_m",
+             "uncertainty": "eavesdropper_error_m", "energy_budget": "energy_budget_j"}
+    raise ScenarioError(where[feature],
+                        f"needs {feature.replace('_', ' ')}, which method {method!r} does not "
+                        "support", fix)
+
+
+def check_uncertainty(sc: Scenario) -> None:
+    """Refuse a scenario whose worst-case secrecy is zero in every slot: an eavesdropper
+    disk that contains the user's position (the eavesdropper may stand on the user)."""
+    from nlp_isac import uncertainty
+
+    inside = np.flatnonzero(uncertainty.contains_user(sc))
+    if inside.size:
+        j = int(inside[0])
+        gap = float(np.linalg.norm(sc.eavesdroppers[j] - np.asarray(sc.user_m)))
+        raise ScenarioError(
+            "eavesdropper_error_m",
+            f"eavesdropper {j + 1}'s disk (radius {sc.error_m[j]:g} m) contains user_m "
+            f"({gap:.3g} m away): the eavesdropper may stand where the user is, so the "
+            "worst-case secrecy rate is 0 in every slot whatever the design",
+            f"use a radius below {gap:.3g} m, or move the user or the eavesdropper")
 
 
 def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -211,6 +270,8 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
     if method not in table:
         raise ScenarioError("--method", f"unknown method {echo(method)}",
                             _did_you_mean(method, tuple(table)))
+    check_uncertainty(sc)
+    check_features(sc, method)
     for name in schemes:
         spec = scheme_spec(name)
         if name not in table[method].schemes:

@@ -541,14 +541,13 @@ def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) 
     _axis(dst, "antenna_col", np.arange(1, sc.antennas + 1, dtype=np.int64))
     _axis(dst, "xy", np.array(["x", "y"], dtype=object))
     grp = dst.create_group("scenario")
-    for f in dataclasses.fields(sc):
-        value = getattr(sc, f.name)
-        if isinstance(value, tuple):
-            grp.attrs[f.name] = np.asarray(value, dtype=np.float64)
+    for name, value in sc.to_dict().items():  # the fields a paper-shaped scenario leaves
+        if isinstance(value, list):             # at their defaults are not written
+            grp.attrs[name] = np.asarray(value, dtype=np.float64)
         elif isinstance(value, int):
-            grp.attrs[f.name] = np.int64(value)
+            grp.attrs[name] = np.int64(value)
         else:
-            grp.attrs[f.name] = np.float64(value)
+            grp.attrs[name] = np.float64(value)
 
 
 def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key],
@@ -782,12 +781,12 @@ def _read_scenario_from(p: Path, f: h5py.File) -> Scenario:
         raise ResultsFileError(f"{p}: stored scenario is invalid: {exc}") from exc
     _check_group(p, f, "scenario")
     attrs = f["scenario"].attrs
-    missing = [k for k in Scenario.field_names() if k not in attrs]
+    missing = [k for k in sc.to_dict() if k not in attrs]
     if missing:
         raise ResultsFileError(f"{p}: unexpected layout, /scenario lacks attributes {missing}")
     try:
-        mirror = Scenario.from_dict({k: _py_value(attrs[k]) for k in Scenario.field_names()},
-                                    source=f"{p}:/scenario")
+        mirror = Scenario.from_dict({k: _py_value(attrs[k]) for k in Scenario.field_names()
+                                     if k in attrs}, source=f"{p}:/scenario")
     except ScenarioError as exc:
         raise ResultsFileError(f"{p}: /scenario group is invalid: {exc}") from exc
     if mirror != sc:

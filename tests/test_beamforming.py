@@ -237,8 +237,8 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
     assert len(lower) == 1 and len(upper) == (2 if sensing_security else 1)
     # the bounds are 1, tightened by a small relative margin
     assert 1.0 <= lower[0][0] <= 1.0 + 1e-3
-    np.testing.assert_allclose(lower[0][1], mg.target + 1.0, rtol=1e-10)
-    expected_upper = [1.0 - mg.power] + ([1.0 - mg.eavesdropper] if sensing_security else [])
+    np.testing.assert_allclose(lower[0][1], mg.target[0] + 1.0, rtol=1e-10)
+    expected_upper = [1.0 - mg.power] + ([1.0 - mg.eavesdropper[0]] if sensing_security else [])
     for expected in expected_upper:
         hits = [c for v, c in upper if np.allclose(v, expected, rtol=1e-10, atol=0)]
         assert len(hits) == 1 and 1.0 - 1e-3 <= hits[0] <= 1.0

@@ -57,8 +57,8 @@ def numpy_slot(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> d
         "secrecy_diff": float(r_u[0] - r_e[0]),
         "rate_u": float(r_u[0]),
         "rate_e": float(r_e[0]),
-        "target_margin": float(mg.target[0]),
-        "eavesdropper_margin": float(mg.eavesdropper[0]),
+        "target_margin": float(mg.target[0][0]),
+        "eavesdropper_margin": float(mg.eavesdropper[0][0]),
         "power_margin": float(mg.power[0]),
     }
 
@@ -157,8 +157,8 @@ def test_trajectory_maps_match_numpy(M: int, sensing: str) -> None:
     r_u, r_e = model.rates(sc, rho, b, A)
     mg = model.margins(sc, rho, b, A)
     refs = {
-        "secrecy_diff": r_u - r_e, "rate_u": r_u, "rate_e": r_e, "target_margin": mg.target,
-        "eavesdropper_margin": mg.eavesdropper, "power_margin": mg.power,
+        "secrecy_diff": r_u - r_e, "rate_u": r_u, "rate_e": r_e, "target_margin": mg.target[0],
+        "eavesdropper_margin": mg.eavesdropper[0], "power_margin": mg.power,
     }
     outs = tf.all(*args)
     scale = max(np.max(r_u), np.max(r_e), 1e-3)

@@ -84,11 +84,11 @@ def test_nlp_agrees_with_numpy_model(scheme: str) -> None:
     assert f[0] == pytest.approx(-np.mean(r_u - r_e), rel=1e-10)
     mg = model.margins(sc, rho, b, A)
     rows = js.constraint_rows
-    np.testing.assert_allclose(g[rows["target"]], mg.target, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(g[rows["target"]], mg.target[0], rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(g[rows["power"]], mg.power, rtol=1e-10, atol=1e-12)
     assert ("eavesdropper" in rows) == spec.sensing_security
     if spec.sensing_security:
-        np.testing.assert_allclose(g[rows["eavesdropper"]], mg.eavesdropper, rtol=1e-10,
+        np.testing.assert_allclose(g[rows["eavesdropper"]], mg.eavesdropper[0], rtol=1e-10,
                                    atol=1e-12)
     assert ("speed" in rows) == (not spec.fixed_trajectory)
     if not spec.fixed_trajectory:

@@ -193,8 +193,8 @@ def test_margins_feasible_are_positive_by_hand() -> None:
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
     mg = model.margins(sc, rho, b, A)
-    np.testing.assert_allclose(mg.target, [0.5, 0.5], rtol=1e-12)
-    np.testing.assert_allclose(mg.eavesdropper, [0.625, 0.625], rtol=1e-12)
+    np.testing.assert_allclose(mg.target[0], [0.5, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(mg.eavesdropper[0], [0.625, 0.625], rtol=1e-12)
     np.testing.assert_allclose(mg.power, [0.94, 0.94], rtol=1e-12)
     np.testing.assert_allclose(mg.speed, [1.0], rtol=1e-12)
     assert mg.endpoints == 0.0
@@ -208,9 +208,9 @@ def test_margins_violations_are_negative_by_hand() -> None:
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
     mg = model.margins(sc, rho, b / math.sqrt(2.0), A / 2.0)
-    np.testing.assert_allclose(mg.target, [-0.25, -0.25], rtol=1e-12)
+    np.testing.assert_allclose(mg.target[0], [-0.25, -0.25], rtol=1e-12)
     sc_e = hand_scenario(gamma_e=0.3e-6)
-    np.testing.assert_allclose(model.margins(sc_e, rho, b, A).eavesdropper, [-0.25, -0.25],
+    np.testing.assert_allclose(model.margins(sc_e, rho, b, A).eavesdropper[0], [-0.25, -0.25],
                                rtol=1e-12)
     sc_p = hand_scenario(p_max_w=0.05)
     np.testing.assert_allclose(model.margins(sc_p, rho, b, A).power, [-0.2, -0.2], rtol=1e-12)

@@ -100,7 +100,8 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
         assert created.utcoffset() is not None and created.utcoffset().total_seconds() == 0
         assert Scenario.from_toml_text(f.attrs["scenario_toml"]) == SC
         sgrp = f["scenario"]
-        for name in Scenario.field_names():
+        assert set(sgrp.attrs) == set(SC.to_dict())  # the paper's 15 fields, no more
+        for name in SC.to_dict():
             value = getattr(SC, name)
             if isinstance(value, tuple):
                 assert sgrp.attrs[name].dtype == np.float64

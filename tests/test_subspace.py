@@ -97,7 +97,7 @@ def test_subspace_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: i
     np.testing.assert_allclose(out["rate_u"], r_u, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(out["rate_e"], r_e, rtol=1e-10, atol=1e-12)
     for name in ("target", "eavesdropper", "power"):
-        ref = getattr(mg, name)
+        ref = np.atleast_2d(getattr(mg, name))[0]
         np.testing.assert_allclose(out[f"{name}_margin"], ref, rtol=1e-9,
                                    atol=1e-10 * (1 + np.abs(ref).max()))
 

@@ -237,9 +237,9 @@ def _better_per_slot(sc: Scenario, rho: np.ndarray, first: tuple[np.ndarray, np.
 def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
              sensing_security: bool) -> np.ndarray:
     mg = model.margins(sc, rho, b, A)
-    ok = (mg.target >= -1e-7) & (mg.power >= -1e-7)
+    ok = np.all(mg.target >= -1e-7, axis=0) & (mg.power >= -1e-7)
     if sensing_security:
-        ok &= mg.eavesdropper >= -1e-7
+        ok &= np.all(mg.eavesdropper >= -1e-7, axis=0)
     lam = np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, 1, 2))))[:, 0]
     return ok & (lam >= -1e-9 * sc.p_max_w)
 

@@ -1,0 +1,322 @@
+"""Eavesdroppers known up to an error disk: the worst case over a distance interval.
+
+Eavesdropper j is somewhere in the horizontal disk of radius r_j (``eavesdropper_error_m``)
+around its estimate e_j. With the vertical ULA everything the eavesdropper sees depends on its
+position only through its distance d to the UAV: its steering vector Phi(d) (phase
+``pi m D / d``), its channel ``sqrt(beta0) Phi(d) / d`` and its cap ``Gamma_e d^2`` (13d). So a
+disk maps to the distance interval
+
+    d in [d_min, d_max],  d_min = sqrt(max(0, delta - r)^2 + D^2),
+                          d_max = sqrt((delta + r)^2 + D^2),  delta = ||rho - e_j||,
+
+exactly (the nearest and farthest points of the disk; d_min = D when the disk contains the
+UAV's ground point). The worst case is taken over the whole interval, never only at samples:
+
+**The guarantee between samples.** Write u = D / d (the cosine of the paper's angle), so
+Phi_m = exp(j pi m u) and, for a Hermitian X, the gain g_X(u) = Phi^H X Phi is the
+trigonometric polynomial ``sum_k t_k exp(j pi k u)`` with t_k the sum of the k-th diagonal of
+X. Hence ``|g_X''(u)| <= C_X = pi^2 sum_k k^2 |t_k|``. For a C^2 function f on a subinterval
+[u_a, u_b] of width h, ``f - L = -(u - u_a)(u_b - u) f''(xi) / 2`` with L the chord, so
+
+    max f <= max(f(u_a), f(u_b)) + h^2 / 8 * max(0, -inf f'')                 (*)
+
+* Cap: f(u) = g_E(u) - Gamma D^2 / u^2 (E = b b^H + A_s) has f'' >= -(C_E + 6 Gamma D^2 /
+  u_a^4), so (*) bounds the beampattern's excess over the cap on every subinterval; the
+  scaled margin 1 - zeta / (Gamma d^2) is bounded below from it (`WorstCase.cap_bound`).
+* Rate: the SINR is N(u) / Den(u) with N = g_{bb^H} and Den = g_A + D^2 / (c^2 u^2)
+  (c^2 = beta0 / sigma^2). (*) bounds N from above with C_{bb^H}; the same argument bounds
+  Den from below with C_A + 6 D^2 / (c^2 u_a^4); their ratio bounds the SINR on the
+  subinterval (`WorstCase.rate_bound`).
+
+`worst_case` samples each interval uniformly in u, then splits every piece whose bound may
+exceed the best sampled value by more than `BOUND_RTOL` (relative), as a one-dimensional
+branch and bound, so the reported worst case and its bound agree to about that tolerance.
+An eavesdropper with r = 0 is evaluated at its one distance, exactly as `nlp_isac.model`
+does.
+
+For NLPs, `disk_distances` gives distances of points of the disk as smooth functions of rho:
+``d(s) = sqrt((delta + r s)^2 + D^2)`` for s in [-1, 1] runs over the whole interval (the
+points on the line through e_j and rho), with no ``max(0, .)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nlp_isac.scenario import Scenario
+
+#: Target relative slack of the between-sample bounds over the sampled values.
+BOUND_RTOL = 1e-9
+#: Samples of the first pass over each interval (uniform in u).
+MIN_SAMPLES = 33
+#: Each undecided piece is split into this many.
+SPLIT = 8
+#: Most refinement passes (the bound stays rigorous, only looser, when they run out).
+MAX_LEVELS = 12
+
+
+def horizontal_offset_m(sc: Scenario, rho: np.ndarray) -> np.ndarray:
+    """Horizontal distance delta = ||rho[n] - e_j|| of the UAV to each estimate, (J, N) m."""
+    rho = np.asarray(rho, dtype=float)
+    diff = rho[None, :, :] - sc.eavesdroppers[:, None, :]
+    return np.sqrt(np.sum(diff * diff, axis=-1))
+
+
+def distance_interval(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact range [d_min, d_max] of the UAV's distance to each eavesdropper's disk.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+        Trajectory, metres.
+
+    Returns
+    -------
+    d_min, d_max : (J, N) float
+        Metres; d_min = D where the disk contains the UAV's ground point.
+    """
+    delta = horizontal_offset_m(sc, rho)
+    r = sc.error_m[:, None]
+    D2 = sc.altitude_m ** 2
+    return np.sqrt(np.maximum(delta - r, 0.0) ** 2 + D2), np.sqrt((delta + r) ** 2 + D2)
+
+
+def disk_distances(sc: Scenario, rho: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Distances sqrt((delta + r_j s)^2 + D^2) of points of each disk, (J, N, S) metres.
+
+    For s running over [-1, 1] they cover [d_min, d_max] exactly (see the module text);
+    ``s`` (S,) or (J, N, S) in [-1, 1].
+    """
+    delta = horizontal_offset_m(sc, rho)[:, :, None]
+    r = sc.error_m[:, None, None]
+    return np.sqrt((delta + r * np.asarray(s, dtype=float)) ** 2 + sc.altitude_m ** 2)
+
+
+# --------------------------------------------------------------------------- gains in u
+def diagonal_sums(X: np.ndarray) -> np.ndarray:
+    """t_k = sum_m X[m, m + k] for k = 0 .. M - 1, (N, M) complex, of X (N, M, M)."""
+    M = X.shape[-1]
+    return np.stack([np.trace(X, offset=k, axis1=-2, axis2=-1) for k in range(M)], axis=-1)
+
+
+def gain_in_u(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """g(u) = t_0 + 2 Re sum_{k>0} t_k exp(j pi k u) per slot.
+
+    Parameters
+    ----------
+    t : (N, M) complex
+        `diagonal_sums` of a Hermitian X.
+    u : (N, S) float
+
+    Returns
+    -------
+    (N, S) float
+    """
+    k = np.arange(t.shape[-1])
+    ph = np.exp(1j * np.pi * u[..., None] * k)  # (N, S, M)
+    w = np.where(k == 0, 1.0, 2.0)
+    return np.real(np.einsum("nsk,nk->ns", ph, w * t))
+
+
+def curvature_bound(t: np.ndarray) -> np.ndarray:
+    """C = pi^2 sum_k k^2 |t_k| (both signs of k), bounding |g''(u)|, (N,) float."""
+    k = np.arange(t.shape[-1])
+    return np.pi ** 2 * 2.0 * np.sum(k * k * np.abs(t), axis=-1)
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """Worst case over every eavesdropper's disk, per eavesdropper and slot.
+
+    Attributes
+    ----------
+    rate_e : (J, N) float
+        Worst eavesdropping rate found (the largest sampled), bps/Hz.
+    rate_bound : (J, N) float
+        Rigorous upper bound of the worst rate over the whole interval, bps/Hz.
+    d_rate : (J, N) float
+        Distance of ``rate_e``, metres.
+    cap_margin : (J, N) float
+        Least sampled scaled cap margin 1 - zeta_e / (Gamma_e d^2) (13d).
+    cap_bound : (J, N) float
+        Rigorous lower bound of that margin over the whole interval.
+    d_cap : (J, N) float
+        Distance of ``cap_margin``, metres.
+    samples : (J,) int
+        Slots in which each eavesdropper was searched over an interval (0 when r_j = 0).
+    """
+
+    rate_e: np.ndarray
+    rate_bound: np.ndarray
+    d_rate: np.ndarray
+    cap_margin: np.ndarray
+    cap_bound: np.ndarray
+    d_cap: np.ndarray
+    samples: np.ndarray
+
+
+def _maximize(evaluate, bound, lo: float, hi: float) -> tuple[float, float, float]:
+    """Maximize a function of u on [lo, hi] with a rigorous upper bound.
+
+    ``evaluate(u (S,)) -> (S,)``; ``bound(u_a, u_b, f_a, f_b) -> (P,)`` an upper bound of the
+    function on each piece [u_a, u_b]. Pieces whose bound exceeds the best value by more
+    than `BOUND_RTOL` are split into `SPLIT` and evaluated again (a one-dimensional branch and
+    bound), at most `MAX_LEVELS` times.
+
+    Returns
+    -------
+    best, u_best, upper : float
+        The largest value found, where, and an upper bound of the maximum.
+    """
+    u = np.linspace(lo, hi, MIN_SAMPLES)
+    f = evaluate(u)
+    k = int(np.argmax(f))
+    best, u_best = float(f[k]), float(u[k])
+    ua, ub, fa, fb = u[:-1], u[1:], f[:-1], f[1:]
+    upper = best
+    for _ in range(MAX_LEVELS):
+        ubd = bound(ua, ub, fa, fb)
+        keep = ubd > best + BOUND_RTOL * max(abs(best), 1e-300)
+        if not np.any(keep):
+            upper = max(upper, float(np.max(ubd, initial=best)))
+            break
+        upper = max(upper, float(np.max(ubd[~keep], initial=best)))
+        ua, ub, fa, fb = ua[keep], ub[keep], fa[keep], fb[keep]
+        frac = np.linspace(0.0, 1.0, SPLIT + 1)[1:-1]
+        inner = ua[:, None] + (ub - ua)[:, None] * frac[None, :]  # (P, SPLIT - 1)
+        fi = evaluate(inner.ravel()).reshape(inner.shape)
+        k = int(np.argmax(fi))
+        if fi.flat[k] > best:
+            best, u_best = float(fi.flat[k]), float(inner.flat[k])
+        pts = np.concatenate([ua[:, None], inner, ub[:, None]], axis=1)
+        vals = np.concatenate([fa[:, None], fi, fb[:, None]], axis=1)
+        ua, ub = pts[:, :-1].ravel(), pts[:, 1:].ravel()
+        fa, fb = vals[:, :-1].ravel(), vals[:, 1:].ravel()
+    else:
+        upper = max(upper, float(np.max(bound(ua, ub, fa, fb), initial=best)))
+    return best, u_best, max(upper, best)
+
+
+def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
+    """Worst eavesdropping rate and cap margin over every disk, with rigorous bounds.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+    b : (N, M) complex
+    A : (N, M, M) complex
+
+    Returns
+    -------
+    WorstCase
+        For r_j = 0 the values at the one distance (bounds equal to them).
+    """
+    rho = np.asarray(rho, dtype=float)
+    b = np.asarray(b, dtype=complex)
+    A = np.asarray(A, dtype=complex)
+    J, N = sc.n_eavesdroppers, rho.shape[0]
+    M = b.shape[-1]
+    D = sc.altitude_m
+    c2 = sc.beta0 / sc.noise_w
+    gam = sc.gamma_e_all
+    d_min, d_max = distance_interval(sc, rho)
+    out = {k: np.empty((J, N)) for k in ("rate_e", "rate_bound", "d_rate", "cap_margin",
+                                         "cap_bound", "d_cap")}
+    samples = np.zeros(J, dtype=int)
+    Bb = np.einsum("ni,nj->nij", b, b.conj())
+    t_b, t_A = diagonal_sums(Bb), diagonal_sums(A)
+    t_E = t_b + t_A
+    k = np.arange(M)
+    w = np.where(k == 0, 1.0, 2.0)
+    C_b, C_A, C_E = curvature_bound(t_b), curvature_bound(t_A), curvature_bound(t_E)
+    G0 = np.sum(w * np.abs(t_E), axis=-1)                # |g_E| <= G0
+    G1 = np.pi * np.sum(w * k * np.abs(t_E), axis=-1)    # |g_E'| <= G1
+    floor_A = M * np.minimum(np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))
+                             [:, 0], 0.0)                # g_A >= M lambda_min(A_s)
+    for j in range(J):
+        scale = gam[j] * D * D
+        for n in range(N):
+            lo, hi = D / d_max[j, n], D / d_min[j, n]
+            one = sc.error_m[j] == 0.0 or hi <= lo
+
+            def excess(u: np.ndarray, n: int = n, scale: float = scale) -> np.ndarray:
+                return gain_in_u(t_E[n:n + 1], u[None])[0] * u * u / scale - 1.0
+
+            def excess_bound(ua, ub, fa, fb, n: int = n, scale: float = scale) -> np.ndarray:
+                h = ub - ua
+                curv = (C_E[n] * ub * ub + 4.0 * G1[n] * ub + 2.0 * G0[n]) / scale
+                return np.maximum(fa, fb) + h * h / 8.0 * curv
+
+            def sinr(u: np.ndarray, n: int = n) -> np.ndarray:
+                d2 = (D / u) ** 2
+                return gain_in_u(t_b[n:n + 1], u[None])[0] / (
+                    gain_in_u(t_A[n:n + 1], u[None])[0] + d2 / c2)
+
+            def sinr_bound(ua, ub, fa, fb, n: int = n) -> np.ndarray:
+                h2 = (ub - ua) ** 2 / 8.0
+                num = np.maximum(gain_in_u(t_b[n:n + 1], ua[None])[0],
+                                 gain_in_u(t_b[n:n + 1], ub[None])[0]) + h2 * C_b[n]
+                den_a = gain_in_u(t_A[n:n + 1], ua[None])[0] + (D / ua) ** 2 / c2
+                den_b = gain_in_u(t_A[n:n + 1], ub[None])[0] + (D / ub) ** 2 / c2
+                den = np.minimum(den_a, den_b) - h2 * (C_A[n] + 6.0 * D * D / (c2 * ua ** 4))
+                den = np.maximum(den, (D / ub) ** 2 / c2 + floor_A[n])
+                return np.maximum(num, 0.0) / den
+
+            if one:
+                u = np.array([lo])
+                e, g = float(excess(u)[0]), float(sinr(u)[0])
+                e_u = g_u = lo
+                e_up, g_up = e, g
+            else:
+                e, e_u, e_up = _maximize(excess, excess_bound, lo, hi)
+                g, g_u, g_up = _maximize(sinr, sinr_bound, lo, hi)
+                samples[j] += 1
+            out["cap_margin"][j, n], out["cap_bound"][j, n] = -e, -e_up
+            out["d_cap"][j, n] = D / e_u
+            out["rate_e"][j, n] = np.log2(1.0 + max(g, 0.0))
+            out["rate_bound"][j, n] = np.log2(1.0 + max(g_up, 0.0))
+            out["d_rate"][j, n] = D / g_u
+    return WorstCase(samples=samples, **out)
+
+
+def dense_check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                samples: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Cap margins and eavesdropping rates at ``samples`` distances per disk (the issue's
+    verification floor), uniformly spaced in distance over [d_min, d_max].
+
+    Returns
+    -------
+    margin : (J, N) float
+        Least scaled cap margin 1 - zeta_e / (Gamma_e d^2) among the samples.
+    rate : (J, N) float
+        Largest eavesdropping rate among the samples, bps/Hz.
+    """
+    rho = np.asarray(rho, dtype=float)
+    J, N = sc.n_eavesdroppers, rho.shape[0]
+    D = sc.altitude_m
+    c2 = sc.beta0 / sc.noise_w
+    d_min, d_max = distance_interval(sc, rho)
+    E = np.einsum("ni,nj->nij", b, np.conj(b)) + A
+    t_E, t_b, t_A = diagonal_sums(E), diagonal_sums(np.einsum("ni,nj->nij", b, np.conj(b))), \
+        diagonal_sums(np.asarray(A, dtype=complex))
+    margin, rate = np.empty((J, N)), np.empty((J, N))
+    frac = np.linspace(0.0, 1.0, samples)
+    for j in range(J):
+        d = d_min[j][:, None] + (d_max[j] - d_min[j])[:, None] * frac[None, :]
+        u = D / d
+        margin[j] = np.min(1.0 - gain_in_u(t_E, u) / (sc.gamma_e_all[j] * d * d), axis=1)
+        rate[j] = np.max(np.log2(1.0 + gain_in_u(t_b, u) / (gain_in_u(t_A, u) + d * d / c2)),
+                         axis=1)
+    return margin, rate
+
+
+def contains_user(sc: Scenario) -> np.ndarray:
+    """Which eavesdroppers' disks contain the user's position, (J,) bool.
+
+    An eavesdropper that may stand where the user stands sees the user's channel, so its
+    worst-case rate equals the user's and the worst-case secrecy rate of every slot is 0.
+    """
+    gap = np.linalg.norm(sc.eavesdroppers - np.asarray(sc.user_m, dtype=float), axis=1)
+    return gap <= sc.error_m

@@ -1,0 +1,252 @@
+"""The node-indexed model (issue 9): several targets and eavesdroppers, error disks, the
+flight-energy budget, and their input checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from nlp_isac import energy, model, schemes, uncertainty
+from nlp_isac.errors import ScenarioError
+from nlp_isac.result import verify
+from nlp_isac.scenario import Scenario, paper_scenario, random_positions, random_scenario
+
+
+def random_design(rng: np.random.Generator, N: int, M: int, power: float = 1.0
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    b = rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M))
+    b *= math.sqrt(0.6 * power) / np.linalg.norm(b, axis=1, keepdims=True)
+    G = rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M))
+    A = G @ np.conj(np.swapaxes(G, 1, 2))
+    A *= 0.4 * power / np.trace(A, axis1=1, axis2=2).real[:, None, None]
+    return b, A
+
+
+# --------------------------------------------------------------------------- reduction
+def test_one_element_lists_are_the_paper_scenario() -> None:
+    sc = Scenario(target_m=[[250.0, 480.0]], eavesdropper_m=[[350.0, 500.0]], gamma_t=[1e-6],
+                  gamma_e=[1e-6], eavesdropper_error_m=[0.0])
+    assert sc == paper_scenario()
+    assert sc.features == frozenset() and sc.to_toml() == paper_scenario().to_toml()
+
+
+def test_a_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
+    sc = paper_scenario()
+    two = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m))
+    rng = np.random.default_rng(0)
+    rho = model.straight_trajectory(sc)
+    b, A = random_design(rng, sc.slots, sc.antennas)
+    np.testing.assert_array_equal(model.secrecy_rate(two, rho, b, A),
+                                  model.secrecy_rate(sc, rho, b, A))
+    m1, m2 = model.margins(sc, rho, b, A), model.margins(two, rho, b, A)
+    np.testing.assert_array_equal(m2.eavesdropper, np.vstack([m1.eavesdropper] * 2))
+    assert verify(two, rho, b, A).worst == verify(sc, rho, b, A).worst
+
+
+def test_nodes_rows_follow_the_roles() -> None:
+    sc = Scenario(target_m=[[250.0, 480.0], [240.0, 470.0]],
+                  eavesdropper_m=[[350.0, 500.0], [330.0, 590.0], [210.0, 410.0]])
+    rho = model.straight_trajectory(sc)
+    nd = model.nodes(sc, rho)
+    assert nd.roles == ("user", "target", "target", "eavesdropper", "eavesdropper",
+                        "eavesdropper")
+    assert nd.d.shape == (6, sc.slots) and nd.h.shape == (6, sc.slots, sc.antennas)
+    np.testing.assert_allclose(nd.d[nd.eavesdroppers][1],
+                               model.distance_m(rho, (330.0, 590.0), sc.altitude_m))
+    with pytest.raises(ValueError, match="model.nodes"):
+        model.links(sc, rho)
+
+
+def test_worst_eavesdropper_is_the_max_over_eavesdroppers_and_targets_all_count() -> None:
+    rng = np.random.default_rng(1)
+    sc = Scenario(target_m=[[250.0, 480.0], [260.0, 560.0]], gamma_t=[1e-6, 3e-6],
+                  eavesdropper_m=[[350.0, 500.0], [310.0, 420.0]], slots=6)
+    rho = model.straight_trajectory(sc)
+    b, A = random_design(rng, sc.slots, sc.antennas)
+    per = model.eavesdropper_rates(sc, rho, b, A)
+    singles = [sc.replace(eavesdropper_m=e, gamma_e=1e-6) for e in sc.eavesdropper_m]
+    for j, one in enumerate(singles):
+        np.testing.assert_array_equal(per[j], model.rates(one, rho, b, A)[1])
+    rate, which = model.worst_eavesdropper(sc, rho, b, A)
+    np.testing.assert_array_equal(rate, per.max(axis=0))
+    np.testing.assert_array_equal(which, per.argmax(axis=0))
+    r_u, _ = model.rates(sc, rho, b, A)
+    np.testing.assert_array_equal(model.secrecy_rate(sc, rho, b, A),
+                                  np.maximum(r_u - per.max(axis=0), 0.0))
+    mg = model.margins(sc, rho, b, A)
+    nd = model.nodes(sc, rho)
+    zeta = model.beampattern(nd.phi[2], b, A)
+    np.testing.assert_allclose(mg.target[1], zeta / (3e-6 * nd.d[2] ** 2) - 1.0, rtol=1e-14)
+
+
+# --------------------------------------------------------------------------- error disks
+def test_hand_computed_interval_of_a_disk_containing_the_ground_point() -> None:
+    """UAV over (0, 0) at D = 100 m; estimate at (3, 4) (delta = 5 m), radius 10 m: the disk
+    contains the ground point, so d_min = D = 100 m, d_max = sqrt(15^2 + 100^2) m. A second
+    disk of radius 2 m does not: d_min = sqrt(3^2 + 100^2), d_max = sqrt(7^2 + 100^2)."""
+    sc = Scenario(start_m=(0.0, 0.0), end_m=(0.0, 0.0), user_m=(-50.0, 0.0),
+                  target_m=(0.0, 50.0), eavesdropper_m=[[3.0, 4.0], [3.0, 4.0]],
+                  eavesdropper_error_m=[10.0, 2.0], altitude_m=100.0, slots=2)
+    rho = np.zeros((2, 2))
+    d_min, d_max = uncertainty.distance_interval(sc, rho)
+    np.testing.assert_allclose(d_min[:, 0], [100.0, math.sqrt(9.0 + 1e4)], rtol=1e-15)
+    np.testing.assert_allclose(d_max[:, 0], [math.sqrt(225.0 + 1e4), math.sqrt(49.0 + 1e4)],
+                               rtol=1e-15)
+    s = np.linspace(-1.0, 1.0, 2001)
+    d = uncertainty.disk_distances(sc, rho, s)
+    np.testing.assert_allclose([d[0, 0].min(), d[0, 0].max()], [100.0, d_max[0, 0]],
+                               rtol=1e-12)
+    np.testing.assert_allclose([d[1, 0].min(), d[1, 0].max()], [d_min[1, 0], d_max[1, 0]],
+                               rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_between_sample_bounds_hold_against_dense_sampling(seed: int) -> None:
+    """The rigorous bounds contain the worst case of 200001 distances per disk, and the
+    reported worst case is within the bound's slack of it."""
+    rng = np.random.default_rng(seed)
+    M = int(rng.integers(2, 9))
+    r = float(rng.uniform(1.0, 40.0))
+    sc = Scenario(slots=4, antennas=M, eavesdropper_error_m=r,
+                  eavesdropper_m=(float(rng.uniform(280, 380)), float(rng.uniform(420, 580))))
+    rho = model.straight_trajectory(sc) + rng.normal(scale=20.0, size=(4, 2))
+    b, A = random_design(rng, 4, M)
+    wc = uncertainty.worst_case(sc, rho, b, A)
+    margin, rate = uncertainty.dense_check(sc, rho, b, A, samples=200001)
+    assert np.all(wc.cap_bound <= margin + 1e-12)
+    assert np.all(wc.cap_margin >= wc.cap_bound)
+    assert np.all(wc.rate_bound >= rate - 1e-12)
+    np.testing.assert_allclose(wc.rate_e, rate, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(wc.cap_margin, margin, rtol=1e-7, atol=1e-9)
+    assert np.all(wc.rate_bound - wc.rate_e <= 1e-6 * (1.0 + wc.rate_e))
+
+
+def test_the_worst_position_can_be_inside_the_disk() -> None:
+    """A null steered at the estimate: the worst case over the disk is above the estimate's
+    rate, and model.rates reports it."""
+    sc = Scenario(slots=2, start_m=(300.0, 500.0), end_m=(300.0, 505.0),
+                  eavesdropper_error_m=15.0)
+    exact = sc.replace(eavesdropper_error_m=0.0)
+    rho = np.array([[300.0, 500.0], [300.0, 505.0]])
+    nd = model.nodes(exact, rho)
+    # b along phi_u projected off phi_e: zero rate at the estimate
+    P = np.eye(sc.antennas)[None] - np.einsum("ni,nj->nij", nd.phi[2], nd.phi[2].conj()) / \
+        sc.antennas
+    b = np.einsum("nij,nj->ni", P, nd.phi[0])
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    A = np.zeros((2, sc.antennas, sc.antennas), complex)
+    assert np.all(model.rates(exact, rho, b, A)[1] < 1e-20)
+    r_e = model.rates(sc, rho, b, A)[1]
+    _, dense = uncertainty.dense_check(sc, rho, b, A)
+    assert np.all(r_e > 1e-3)
+    np.testing.assert_allclose(r_e, dense.max(axis=0), rtol=1e-6)
+
+
+def test_a_disk_that_contains_the_user_is_refused_clearly() -> None:
+    sc = Scenario(eavesdropper_error_m=110.0)  # the user is 102 m from the estimate
+    with pytest.raises(ScenarioError, match="0 in every slot") as info:
+        schemes.check_inputs(sc, ["proposed"], "ao")
+    assert info.value.field == "eavesdropper_error_m"
+
+
+# --------------------------------------------------------------------------- energy
+def test_propulsion_power_by_hand() -> None:
+    sc = paper_scenario()
+    assert energy.propulsion_power_w(sc, 0.0) == pytest.approx(79.86 + 88.63, rel=1e-15)
+    # V = 10 m/s: 79.86 (1 + 300/14400) + 88.63 sqrt(sqrt(1 + 1e4/(4 * 4.03^4))
+    #             - 100/(2 * 4.03^2)) + 0.5 * 0.6 * 1.225 * 0.05 * 0.503 * 1000
+    v0 = 4.03
+    hand = (79.86 * (1.0 + 300.0 / 14400.0)
+            + 88.63 * math.sqrt(math.sqrt(1.0 + 1e4 / (4.0 * v0 ** 4)) - 100.0 / (2.0 * v0 ** 2))
+            + 0.5 * 0.6 * 1.225 * 0.05 * 0.503 * 1000.0)
+    assert energy.propulsion_power_w(sc, 10.0) == pytest.approx(hand, rel=1e-12)
+    assert hand == pytest.approx(126.0337, abs=1e-4)
+
+
+def test_flight_energy_and_the_least_energy() -> None:
+    sc = paper_scenario()
+    hover = np.repeat(np.array([[300.0, 500.0]]), sc.slots, axis=0)
+    assert energy.flight_energy_j(sc, hover) == pytest.approx(
+        (sc.slots - 1) * sc.slot_s * (79.86 + 88.63), rel=1e-14)
+    straight = model.straight_trajectory(sc)
+    v = 200.0 / ((sc.slots - 1) * sc.slot_s)   # above the least-power speed (~10.2 m/s)
+    need = (sc.slots - 1) * sc.slot_s * float(energy.propulsion_power_w(sc, v))
+    assert energy.min_flight_energy_j(sc) == pytest.approx(need, rel=1e-12)
+    assert energy.flight_energy_j(sc, straight) == pytest.approx(need, rel=1e-12)
+    # no flyable path does better: random paths from start to end
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        rho = straight + np.vstack([[0, 0], rng.normal(scale=3.0, size=(sc.slots - 2, 2)),
+                                    [0, 0]])
+        assert energy.flight_energy_j(sc, rho) >= need * (1 - 1e-12)
+
+
+def test_a_budget_below_the_least_energy_is_refused() -> None:
+    need = energy.min_flight_energy_j(paper_scenario())
+    Scenario(energy_budget_j=need * 1.0001)
+    with pytest.raises(ScenarioError, match="least energy") as info:
+        Scenario(energy_budget_j=need * 0.999)
+    assert info.value.field == "energy_budget_j"
+
+
+def test_verify_checks_the_budget() -> None:
+    sc = paper_scenario()
+    rho = model.straight_trajectory(sc)
+    rng = np.random.default_rng(4)
+    b, A = random_design(rng, sc.slots, sc.antennas, power=0.5)
+    e = energy.flight_energy_j(sc, rho)
+    ok = verify(sc.replace(energy_budget_j=e * (1 + 1e-9)), rho, b, A)
+    assert ok.worst["energy"] == pytest.approx(1e-9, abs=1e-12)
+    zig = rho.copy()
+    zig[1:-1:2, 0] += 4.0
+    bad = verify(sc.replace(energy_budget_j=e * (1 + 1e-9)), zig, b, A)
+    assert not bad.ok and any("energy" in r for r in bad.reasons)
+
+
+# --------------------------------------------------------------------------- input
+@pytest.mark.parametrize(("changes", "field", "text"), [
+    ({"eavesdropper_m": [[1.0, 2.0], [3.0, 4.0]], "gamma_e": [1e-6, 1e-6, 1e-6]}, "gamma_e",
+     "lists 3 values but eavesdropper_m has 2"),
+    ({"target_m": [[1.0, 2.0], [3.0, 4.0]], "gamma_t": [1e-6, 1e-6, 1e-6]}, "gamma_t",
+     "target_m has 2"),
+    ({"eavesdropper_error_m": [1.0, 2.0]}, "eavesdropper_error_m",
+     "eavesdropper_m has 1 point"),
+    ({"eavesdropper_error_m": -1.0}, "eavesdropper_error_m", ">= 0"),
+    ({"target_m": []}, "target_m", "empty"),
+    ({"eavesdropper_m": [[1.0, 2.0], [3.0]]}, "eavesdropper_m[1]", "point"),
+    ({"gamma_t": [1e-6, -1.0], "target_m": [[1.0, 2.0], [3.0, 4.0]]}, "gamma_t", "positive"),
+    ({"energy_budget_j": 10.0}, "energy_budget_j", "least energy"),
+])
+def test_bad_node_input_names_the_field(changes: dict, field: str, text: str) -> None:
+    with pytest.raises(ScenarioError, match=text) as info:
+        Scenario(**changes)
+    assert info.value.field == field
+
+
+def test_multi_node_toml_round_trip() -> None:
+    sc = Scenario(target_m=[[250.0, 480.0], [1.0 / 3.0, 0.1 + 0.2]], gamma_t=[1e-6, 2e-6],
+                  eavesdropper_m=[[350.0, 500.0], [360.0, 410.0]], eavesdropper_error_m=[5.0, 0.0],
+                  energy_budget_j=5000.0, rotor_solidity=0.06)
+    assert Scenario.from_toml_text(sc.to_toml()) == sc
+    assert sc.features == {"multiple_nodes", "uncertainty", "energy_budget"}
+
+
+def test_a_method_without_a_feature_refuses_before_any_solve() -> None:
+    entry = schemes.methods()["ao"]
+    sc = Scenario(energy_budget_j=5000.0)
+    assert "energy_budget" not in entry.features
+    with pytest.raises(ScenarioError, match="does not support") as info:
+        schemes.solve(sc, "proposed", "ao")
+    assert info.value.field == "energy_budget_j"
+
+
+def test_random_positions_keep_the_one_node_placement() -> None:
+    one = random_positions(7, 3)
+    more = random_positions(7, 3, targets=2, eavesdroppers=3)
+    assert one.shape == (3, 3, 2) and more.shape == (3, 6, 2)
+    np.testing.assert_array_equal(more[:, [0, 1, 3]], one)
+    sc = random_scenario(7, 1, targets=2, eavesdroppers=3)
+    assert sc.n_targets == 2 and sc.n_eavesdroppers == 3
+    np.testing.assert_array_equal(sc.nodes_m, more[1])
