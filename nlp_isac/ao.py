@@ -19,17 +19,16 @@ from typing import Any
 import numpy as np
 
 from nlp_isac import initial, model
-from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
+from nlp_isac.beamforming import BeamformingResult
 from nlp_isac.options import AOOptions
 from nlp_isac.result import Result, Status, verify
 from nlp_isac.scenario import Scenario
-from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor, optimize_trajectory_sca
+from nlp_isac.steps import BEAMFORMING_STEPS, TRAJECTORY_STEPS, BeamformingStep, TrajectoryStep
 
 #: Defaults of ``options["ao"]`` (from `nlp_isac.options.AOOptions`).
 DEFAULT_OPTIONS: dict[str, Any] = AOOptions().to_dict()
 
 Progress = Callable[[dict[str, Any]], None]
-TrajectoryStep = Callable[..., TrajectoryResult]
 
 
 def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -37,25 +36,10 @@ def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
             np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
 
 
-def mrt_design(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """MRT baseline design at trajectory rho (see `nlp_isac.initial.mrt_design`)."""
-    b, A, _ = initial.mrt_design(sc, model.links(sc, rho))
-    return b, A
-
-
-def mrt_acceptor(sc: Scenario, tol: float) -> Callable[[np.ndarray], tuple[float, bool]]:
-    """Judge a trajectory with the MRT beam following it (target floor (13c), speed (2))."""
-
-    def accept(rho: np.ndarray) -> tuple[float, bool]:
-        b, A = mrt_design(sc, rho)
-        return fixed_beam_acceptor(sc, b, A, sensing_security=True, tol=tol)(rho)
-
-    return accept
-
-
 def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_trajectory: bool,
                              beam: str, scheme: str, method: str = "ao",
-                             trajectory_step: TrajectoryStep = optimize_trajectory_sca,
+                             trajectory_step: TrajectoryStep = TRAJECTORY_STEPS[
+                                 "trust_region_sca"],
                              options: dict[str, Any] | None = None,
                              warm_start: Result | None = None,
                              progress: Progress | None = None) -> Result:
@@ -67,10 +51,11 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
         Keep the eavesdropper cap (13d).
     fixed_trajectory : bool
         Straight flight: only the beamforming step runs.
-    beam : {"optimized", "mrt"}
-        "optimized": SDR+SCA beamforming; "mrt": the MRT baseline beam, which follows rho.
-    trajectory_step : callable
-        `optimize_trajectory_sca` (the paper) or the IPOPT step (same signature).
+    beam : str
+        The beamforming step, a key of `nlp_isac.steps.BEAMFORMING_STEPS` (``"optimized"``:
+        SDR+SCA; ``"mrt"``: the MRT baseline, whose beam follows rho).
+    trajectory_step : TrajectoryStep
+        `nlp_isac.steps.TrustRegionSca` (the paper) or `IpoptTrajectory`.
     options : dict, optional
         Nested: ``{"ao": {...}, "beamforming": {...}, "trajectory": {...}}``; see the
         ``DEFAULT_OPTIONS`` of each module.
@@ -84,6 +69,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
         Unverified (the caller runs `nlp_isac.result.finalize`), holding the best verified
         iterate, with the objective after every outer iteration.
     """
+    bstep: BeamformingStep = BEAMFORMING_STEPS[beam]
     options = options or {}
     ao = {**DEFAULT_OPTIONS, **options.get("ao", {})}
     bf_opts = options.get("beamforming", {})
@@ -96,13 +82,8 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
 
     def beams(rho: np.ndarray, init: tuple[np.ndarray, np.ndarray] | None) -> BeamformingResult:
         nonlocal t_bf, it_bf
-        if beam == "mrt":
-            b, A = mrt_design(sc, rho)
-            f = model.average_secrecy_rate(sc, rho, b, A)
-            ok = verify(sc, rho, b, A, sensing_security=sensing_security).ok
-            return BeamformingResult(b, A, f, ok, Status.CONVERGED, 0, [f])
-        r = optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
-                                 options=bf_opts)
+        r = bstep.solve(sc, rho, sensing_security=sensing_security, init=init,
+                        options=bf_opts)
         t_bf += r.time_s
         it_bf += r.iterations
         return r
@@ -136,7 +117,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
         rho = model.straight_trajectory(sc)
         return Result(scheme, method, Status.INFEASIBLE, rho, b, A, np.zeros(0),
                       {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
-                       "solver": _solver_name(beam, bf_opts, trajectory_step), **stats},
+                       "solver": _solver_name(bstep, bf_opts, trajectory_step), **stats},
                       message="no feasible starting design found")
     rho, bf = start
     b, A, f = bf.b, bf.A_s, bf.objective
@@ -149,7 +130,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     if fixed_trajectory:
         status, message = bf.status, bf.message or "beamforming step finished"
     else:
-        accept = mrt_acceptor(sc, 1e-9) if beam == "mrt" else None
+        accept = bstep.acceptor(sc, sensing_security=sensing_security, tol=1e-9)
         small = 0
         for k in range(1, int(ao["max_outer"]) + 1):
             t_it = time.perf_counter()
@@ -159,7 +140,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
                 t_tr += tr.time_s
                 it_tr += tr.iterations
                 rho_new = tr.trajectory_m
-                new = beams(rho_new, None if beam == "mrt" else (b, A))
+                new = beams(rho_new, (b, A))
             except Exception as exc:  # a backend crashed: keep the last verified iterate
                 status = Status.SOLVER_ERROR
                 message = f"outer iteration {k}: {type(exc).__name__}: {exc}"
@@ -198,7 +179,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     stats.update({
         "solve_time_s": time.perf_counter() - t0,
         "iterations": len(objective_history) - 1,
-        "solver": _solver_name(beam, bf_opts, trajectory_step, fixed_trajectory),
+        "solver": _solver_name(bstep, bf_opts, trajectory_step, fixed_trajectory),
         "beamforming_time_s": t_bf,
         "trajectory_time_s": t_tr,
         "beamforming_iterations": it_bf,
@@ -208,14 +189,9 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
                   message=message, history=history)
 
 
-def _solver_name(beam: str, bf_opts: dict[str, Any], step: TrajectoryStep,
+def _solver_name(bstep: BeamformingStep, bf_opts: dict[str, Any], step: TrajectoryStep,
                  fixed: bool = False) -> str:
-    parts = []
-    if beam != "mrt":
-        parts.append(f"sdr-sca/cvxpy-{str(bf_opts.get('solver', 'clarabel')).lower()}")
-    else:
-        parts.append("mrt")
+    parts = [bstep.solver_name(bf_opts)]
     if not fixed:
-        parts.append("trust-region-sca/cvxpy" if step is optimize_trajectory_sca
-                     else getattr(step, "solver_name", step.__name__))
+        parts.append(step.solver_name)
     return " + ".join(parts)

@@ -60,15 +60,13 @@ from nlp_isac import options as opt
 from nlp_isac.ao import Progress, alternating_optimization
 from nlp_isac.result import Result, Status, verify
 from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import AO_OPTIONS, SchemeSpec, register_method, solve
-from nlp_isac.trajectory import TrajectoryResult
-from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt
+from nlp_isac.schemes import AO_OPTIONS, SchemeSpec, ao_method_features, register_method, solve
+from nlp_isac.steps import TRAJECTORY_STEPS
 
 __all__ = [
     "JOINT_METHODS",
     "JOINT_SCHEMES",
     "JOINT_SOLVER",
-    "ipopt_trajectory_step",
     "joint_options",
     "map_multipliers",
 ]
@@ -82,24 +80,13 @@ JOINT_SOLVER = "joint-nlp/casadi-ipopt-mumps"
 
 
 # --------------------------------------------------------------------------- ao_ipopt
-def ipopt_trajectory_step(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                          sensing_security: bool, options: dict[str, Any] | None = None,
-                          accept: Any = None) -> TrajectoryResult:
-    """The exact (P4) trajectory step (`optimize_trajectory_ipopt`), named for ``stats``."""
-    return optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security,
-                                     options=options, accept=accept)
-
-
-ipopt_trajectory_step.solver_name = "exact-trajectory/casadi-ipopt-mumps"  # type: ignore[attr-defined]
-
-
 def _ao_ipopt(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
               warm_start: Result | None, progress: Progress | None) -> Result:
     options = with_ipopt(options, "trajectory")
     return alternating_optimization(sc, sensing_security=spec.sensing_security,
                                     fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
                                     scheme=spec.name, method="ao_ipopt",
-                                    trajectory_step=ipopt_trajectory_step, options=options,
+                                    trajectory_step=TRAJECTORY_STEPS["ipopt"], options=options,
                                     warm_start=warm_start, progress=progress)
 
 
@@ -327,7 +314,8 @@ register_method("ao_ipopt", _ao_ipopt, ("proposed", "no_sensing_security", "stra
                                         "mrt"),
                 "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)",
                 options={"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
-                         "trajectory": opt.TrajectoryIpoptOptions, "ipopt": opt.IpoptOptions})
+                         "trajectory": opt.TrajectoryIpoptOptions, "ipopt": opt.IpoptOptions},
+                features=ao_method_features("ipopt"))
 register_method("joint_nlp", _joint_nlp, JOINT_SCHEMES,
                 "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
                 "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT})

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import initial, model
+from nlp_isac import energy, initial, model, steps
 from nlp_isac import options as opt
 from nlp_isac.ao import Progress, alternating_optimization
 from nlp_isac.errors import ScenarioError, echo
@@ -37,7 +37,7 @@ from nlp_isac.scenario import Scenario
 
 @dataclass(frozen=True)
 class SchemeSpec:
-    """What a scheme optimizes.
+    """What a scheme optimizes: its whole semantics, read by every method.
 
     Attributes
     ----------
@@ -46,21 +46,58 @@ class SchemeSpec:
         Keep the eavesdropper cap (13d).
     fixed_trajectory : bool
         Straight flight (no trajectory optimization).
-    beam : {"optimized", "mrt"}
+    beam : str
+        The beamforming step, a key of `nlp_isac.steps.BEAMFORMING_STEPS`: ``"optimized"``
+        (SDR+SCA, or the joint NLP's own beams) or ``"mrt"`` (the closed-form MRT beam).
+    warm_start_from : str or None
+        A scheme whose verified design is feasible here and starts this one (a relaxation
+        starts from the scheme it relaxes, so it never reports less): `solve_schemes` runs
+        that scheme first (`warm_start_for`).
     """
 
     name: str
     sensing_security: bool
     fixed_trajectory: bool
     beam: str
+    warm_start_from: str | None = None
 
 
 SCHEMES: dict[str, SchemeSpec] = {
     "proposed": SchemeSpec("proposed", True, False, "optimized"),
-    "no_sensing_security": SchemeSpec("no_sensing_security", False, False, "optimized"),
+    "no_sensing_security": SchemeSpec("no_sensing_security", False, False, "optimized",
+                                      warm_start_from="proposed"),
     "straight_flight": SchemeSpec("straight_flight", True, True, "optimized"),
     "mrt": SchemeSpec("mrt", True, False, "mrt"),
 }
+
+
+def warm_start_for(spec: SchemeSpec, results: Mapping[str, Result]) -> Result | None:
+    """The verified result among ``results`` that starts ``spec`` (its
+    ``warm_start_from``), or None."""
+    if spec.warm_start_from is None:
+        return None
+    r = results.get(spec.warm_start_from)
+    return r if r is not None and r.verified else None
+
+
+def solve_order(names: Iterable[str]) -> list[str]:
+    """``names`` reordered so that every scheme runs after the scheme it warm-starts from
+    (stable otherwise)."""
+    names = list(dict.fromkeys(names))
+    out: list[str] = []
+
+    def visit(name: str, seen: tuple[str, ...] = ()) -> None:
+        if name in out or name in seen:
+            return
+        src = SCHEMES[name].warm_start_from if name in SCHEMES else None
+        if src is not None and src in names:
+            visit(src, seen + (name,))
+        out.append(name)
+
+    for name in names:
+        visit(name)
+    return out
+
 
 Method = Callable[[Scenario, SchemeSpec, dict[str, Any], Result | None, Progress | None], Result]
 
@@ -78,7 +115,12 @@ class MethodEntry:
     schemes: tuple[str, ...]
     description: str
     options: Mapping[str, type] = field(default_factory=dict)
-    features: frozenset[str] = frozenset()
+    features: frozenset[str] | Callable[[SchemeSpec], frozenset[str]] = frozenset()
+
+    def features_for(self, spec: SchemeSpec) -> frozenset[str]:
+        """The scenario features the method honours for scheme ``spec``."""
+        f = self.features
+        return frozenset(f(spec) if callable(f) else f)
 
 
 _METHODS: dict[str, MethodEntry] = {}
@@ -98,7 +140,8 @@ FEATURES: dict[str, str] = {
 
 def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",
                     options: Mapping[str, type] | None = None,
-                    features: Iterable[str] = ()) -> None:
+                    features: Iterable[str] | Callable[[SchemeSpec], frozenset[str]] = ()
+                    ) -> None:
     """Register a method under ``name`` for the given schemes.
 
     Parameters
@@ -107,11 +150,12 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
         The option sections the method reads, each a frozen dataclass (the toolkit's in
         `nlp_isac.options`, or the method's own); `solve` validates a caller's options
         against them before solving. Default: no options.
-    features : iterable of str
-        The `FEATURES` the method honours. A scenario that needs another one is refused
-        by `check_inputs` before any solve (never silently ignored).
+    features : iterable of str, or callable SchemeSpec -> frozenset of str
+        The `FEATURES` the method honours (per scheme, for a callable). A scenario that
+        needs another one is refused by `check_inputs` before any solve (never silently
+        ignored).
     """
-    unknown = set(features) - set(FEATURES)
+    unknown = set() if callable(features) else set(features) - set(FEATURES)
     if unknown:
         raise ValueError(f"method {name!r}: unknown features {sorted(unknown)}; "
                          f"known: {sorted(FEATURES)}")
@@ -120,11 +164,11 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
             raise TypeError(f"method {name!r}: options section {section!r} must be a "
                             f"dataclass type, got {cls!r}")
     _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}),
-                                 frozenset(features))
+                                 features if callable(features) else frozenset(features))
 
 
-def check_features(sc: Scenario, method: str) -> None:
-    """Refuse a scenario that needs a feature ``method`` does not honour.
+def check_features(sc: Scenario, method: str, scheme: str) -> None:
+    """Refuse a scenario that needs a feature ``method`` does not honour for ``scheme``.
 
     Raises
     ------
@@ -132,18 +176,20 @@ def check_features(sc: Scenario, method: str) -> None:
         Naming the scenario field, the method and the methods that can solve it.
     """
     table = methods()
-    lacking = sorted(sc.features - table[method].features)
+    spec = scheme_spec(scheme)
+    lacking = sorted(sc.features - table[method].features_for(spec))
     if not lacking:
         return
-    able = [name for name, entry in table.items() if sc.features <= entry.features]
+    able = [name for name, entry in table.items()
+            if scheme in entry.schemes and sc.features <= entry.features_for(spec)]
     feature = lacking[0]
     fix = (f"use method {' or '.join(able)}" if able
-           else "no method honours all of this scenario's features yet")
+           else f"no method honours all of this scenario's features for {scheme} yet")
     where = {"multiple_nodes": "eavesdropper_m" if sc.n_eavesdroppers > 1 else "target_m",
              "uncertainty": "eavesdropper_error_m", "energy_budget": "energy_budget_j"}
     raise ScenarioError(where[feature],
                         f"needs {feature.replace('_', ' ')}, which method {method!r} does not "
-                        "support", fix)
+                        f"support for scheme {scheme}", fix)
 
 
 def check_uncertainty(sc: Scenario) -> None:
@@ -198,12 +244,20 @@ def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Res
                                     warm_start=warm_start, progress=progress)
 
 
+def ao_method_features(trajectory: str) -> Callable[[SchemeSpec], frozenset[str]]:
+    """The per-scheme features of an AO with trajectory step ``trajectory`` (a key of
+    `nlp_isac.steps.TRAJECTORY_STEPS`): what its steps honour."""
+    step = steps.TRAJECTORY_STEPS[trajectory]
+    return lambda spec: steps.ao_features(spec.beam, spec.fixed_trajectory, step)
+
+
 #: Option sections of the AO with the trust-region SCA trajectory step.
 AO_OPTIONS: dict[str, type] = {"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
                                "trajectory": opt.TrajectoryScaOptions}
 
 register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
-                "trajectory (cvxpy)", options=AO_OPTIONS)
+                "trajectory (cvxpy)", options=AO_OPTIONS,
+                features=ao_method_features("trust_region_sca"))
 
 
 def _did_you_mean(name: str, known: tuple[str, ...]) -> str:
@@ -271,12 +325,19 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
         raise ScenarioError("--method", f"unknown method {echo(method)}",
                             _did_you_mean(method, tuple(table)))
     check_uncertainty(sc)
-    check_features(sc, method)
     for name in schemes:
         spec = scheme_spec(name)
         if name not in table[method].schemes:
             raise ScenarioError("--method", f"method {method!r} does not apply to {name!r}",
                                 "applies to " + ", ".join(table[method].schemes))
+        check_features(sc, method, name)
+        if spec.fixed_trajectory and sc.energy_budget_j is not None:
+            need = energy.flight_energy_j(sc, model.straight_trajectory(sc))
+            if need > sc.energy_budget_j:
+                raise ScenarioError("energy_budget_j",
+                                    f"scheme {name}: the straight flight needs {need:.6g} J, "
+                                    f"above the budget {sc.energy_budget_j:.6g} J",
+                                    f"raise the budget, or leave {name} out of --schemes")
         try:
             initial.check_thresholds(sc, sensing_security=spec.sensing_security,
                                      beam=spec.beam, fixed_trajectory=spec.fixed_trajectory)
@@ -359,9 +420,9 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
                   infeasible: str = "raise") -> dict[str, Result]:
     """Solve several schemes; inputs are checked for all of them before any solve.
 
-    ``no_sensing_security`` is a relaxation of ``proposed``: when both are asked for,
-    ``proposed`` runs first and its verified design warm-starts the relaxation, so the
-    relaxation never reports less.
+    A scheme with ``warm_start_from`` (``no_sensing_security``, the relaxation of
+    ``proposed``) runs after that scheme when both are asked for, starting from its
+    verified design (`warm_start_for`), so the relaxation never reports less.
 
     Parameters
     ----------
@@ -384,12 +445,8 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
                 check_inputs(sc, [name], method)
             except ScenarioError as exc:
                 out[name] = infeasible_result(sc, name, method, str(exc))
-    order = sorted((n for n in names if n not in out),
-                   key=lambda s: (s != "proposed", names.index(s)))
-    for name in order:
-        warm = None
-        if name == "no_sensing_security" and "proposed" in out and out["proposed"].verified:
-            warm = out["proposed"]
+    for name in solve_order(n for n in names if n not in out):
+        warm = warm_start_for(SCHEMES[name], out)
         try:
             out[name] = solve(sc, name, method, options=options, warm_start=warm,
                               progress=progress, check=False)

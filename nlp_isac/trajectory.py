@@ -192,11 +192,12 @@ def trust_region_problem(slots: int, sensing_security: bool) -> TrustRegionProbl
 def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_security: bool,
                         tol: float) -> Accept:
     """True objective (with [.]^+) and feasibility of (P4) at a candidate trajectory, beams
-    fixed: end points (1), speed (2), (23a) and, with sensing security, (23b)."""
+    fixed: end points (1), speed (2), (23a), with sensing security (23b), and the energy
+    budget when the scenario sets one (``Margins.energy`` is +inf without)."""
 
     def accept(rho: np.ndarray) -> tuple[float, bool]:
         mg = model.margins(sc, rho, b, A)
-        worst = [mg.target.min(), mg.speed.min(), mg.endpoints]
+        worst = [mg.target.min(), mg.speed.min(), mg.endpoints, mg.energy]
         if sensing_security:
             worst.append(mg.eavesdropper.min())
         ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import nlp_isac.ao
+import nlp_isac.steps
 from nlp_isac import model
 from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
 from nlp_isac.result import Result, Status, verify
@@ -134,7 +135,7 @@ class FailingBeamforming:
 def run_with_failure(monkeypatch: pytest.MonkeyPatch, sc: Scenario, mode: str
                      ) -> tuple[Result, FailingBeamforming]:
     fake = FailingBeamforming(mode)
-    monkeypatch.setattr(nlp_isac.ao, "optimize_beamforming", fake)
+    monkeypatch.setattr(nlp_isac.steps, "optimize_beamforming", fake)
     r = solve(sc, "proposed", options={"ao": {"max_outer": 4}})
     assert fake.loop_calls >= 2, "the failure was not reached"
     return r, fake

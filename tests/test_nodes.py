@@ -236,9 +236,23 @@ def test_multi_node_toml_round_trip() -> None:
 def test_a_method_without_a_feature_refuses_before_any_solve() -> None:
     entry = schemes.methods()["ao"]
     sc = Scenario(energy_budget_j=5000.0)
-    assert "energy_budget" not in entry.features
+    assert "energy_budget" not in entry.features_for(schemes.SCHEMES["proposed"])
     with pytest.raises(ScenarioError, match="does not support") as info:
         schemes.solve(sc, "proposed", "ao")
+    assert info.value.field == "energy_budget_j"
+
+
+def test_straight_flight_over_the_budget_is_refused() -> None:
+    sc = paper_scenario()
+    need = energy.flight_energy_j(sc, model.straight_trajectory(sc))
+    tight = sc.replace(energy_budget_j=energy.min_flight_energy_j(sc) * 1.0001)
+    assert need <= tight.energy_budget_j      # the straight flight is the least-energy one
+    zig = sc.replace(end_m=(300.0, 500.0), energy_budget_j=None)
+    low = zig.replace(energy_budget_j=energy.min_flight_energy_j(zig) * 1.0001)
+    # ending 100 m away in 11.5 s: the straight line flies below the least-power speed
+    assert energy.flight_energy_j(low, model.straight_trajectory(low)) > low.energy_budget_j
+    with pytest.raises(ScenarioError, match="straight flight needs") as info:
+        schemes.check_inputs(low, ["straight_flight"], "ao_ipopt")
     assert info.value.field == "energy_budget_j"
 
 

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 import nlp_isac.ao
 import nlp_isac.beamforming
+import nlp_isac.steps
 from nlp_isac import initial, schemes
 from nlp_isac.errors import ECHO_LIMIT, ScenarioError, echo
 from nlp_isac.scenario import BOUNDS, MAX_FILE_BYTES, Scenario, paper_scenario
@@ -234,7 +235,7 @@ def no_solver(monkeypatch: pytest.MonkeyPatch) -> list[str]:
 
     monkeypatch.setattr(nlp_isac.beamforming, "optimize_beamforming",
                         forbidden("optimize_beamforming"))
-    monkeypatch.setattr(nlp_isac.ao, "optimize_beamforming", forbidden("optimize_beamforming"))
+    monkeypatch.setattr(nlp_isac.steps, "optimize_beamforming", forbidden("optimize_beamforming"))
     monkeypatch.setattr(cp.Problem, "solve", forbidden("cvxpy.Problem.solve"))
     return calls
 

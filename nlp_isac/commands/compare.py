@@ -109,18 +109,18 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
     Other methods go through `nlp_isac.schemes.solve_schemes` (no_sensing_security
     warm-started from proposed).
     """
-    from nlp_isac.schemes import methods, solve, solve_schemes
+    from nlp_isac.schemes import SCHEMES, methods, solve, solve_order, solve_schemes, warm_start_for
 
     options = restrict(methods()[method].options, options)
     if method != "joint_nlp_from_ao" or not ao_results:
         return solve_schemes(sc, schemes, method, options=options, progress=progress)
-    order = sorted(schemes, key=lambda s: (s != "proposed", schemes.index(s)))
     out: dict[str, Result] = {}
-    for name in order:
+    for name in solve_order(schemes):
         opts = options
-        if name == "no_sensing_security" and "proposed" in out and out["proposed"].verified:
+        source = warm_start_for(SCHEMES[name], out)
+        if source is not None:
             joint = dict(options.get("joint", {}))
-            joint["extra_starts"] = [out["proposed"]]
+            joint["extra_starts"] = [source]
             opts = {**options, "joint": joint}
         out[name] = solve(sc, name, method, options=opts, warm_start=ao_results.get(name),
                           progress=progress, check=False)

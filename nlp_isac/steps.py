@@ -1,0 +1,180 @@
+"""The steps of the alternating optimization as named objects behind one protocol.
+
+A *beamforming step* designs (b, A_s) at a fixed trajectory; a *trajectory step* moves the
+trajectory at fixed beams. The AO driver (`nlp_isac.ao`) only talks to these protocols, so a
+scheme's beam is chosen by name in its `nlp_isac.schemes.SchemeSpec` and no driver branches on
+it. Each step states the scenario `FEATURES <nlp_isac.schemes.FEATURES>` it honours; a method
+built from steps honours what all of them do.
+
+Beamforming steps (`BEAMFORMING_STEPS`, keyed by ``SchemeSpec.beam``):
+
+``SdrSca``  the paper's SDR + SCA step (P3) in cvxpy with the Lemma-1 rank-one recovery.
+``Mrt``     the MRT baseline: a closed-form beam that follows the trajectory, so the
+            trajectory step judges every move with the beam recomputed at it.
+
+Trajectory steps (`TRAJECTORY_STEPS`):
+
+``TrustRegionSca``   the paper's trust-region SCA (P5.l) in cvxpy.
+``IpoptTrajectory``  the exact (P4) as a CasADi NLP, solved by IPOPT.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from nlp_isac import initial, model
+from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
+from nlp_isac.result import Status, verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor, optimize_trajectory_sca
+
+Accept = Callable[[np.ndarray], tuple[float, bool]]
+
+
+class BeamformingStep(Protocol):
+    """A beamforming step: (b, A_s) at a fixed trajectory.
+
+    Attributes
+    ----------
+    name : str
+    features : frozenset of str
+        The scenario features it honours.
+    follows_trajectory : bool
+        The beam is a function of the trajectory (MRT): a trajectory step must judge a
+        move with the beam recomputed at it (`acceptor`).
+    """
+
+    name: str
+    features: frozenset[str]
+    follows_trajectory: bool
+
+    def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+              init: tuple[np.ndarray, np.ndarray] | None,
+              options: Mapping[str, Any]) -> BeamformingResult:
+        """The design at ``rho`` (N, 2); ``init`` a previous (b, A_s) to warm-start from."""
+        ...
+
+    def acceptor(self, sc: Scenario, *, sensing_security: bool, tol: float) -> Accept | None:
+        """How a trajectory step judges a candidate trajectory, or None: at fixed beams."""
+        ...
+
+    def solver_name(self, options: Mapping[str, Any]) -> str:
+        """The step's part of ``Result.stats["solver"]``."""
+        ...
+
+
+class SdrSca:
+    """The paper's SDR + SCA beamforming step (`nlp_isac.beamforming.optimize_beamforming`)."""
+
+    name = "sdr_sca"
+    features: ClassVar[frozenset[str]] = frozenset()
+    follows_trajectory = False
+
+    def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+              init: tuple[np.ndarray, np.ndarray] | None,
+              options: Mapping[str, Any]) -> BeamformingResult:
+        return optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
+                                    options=dict(options))
+
+    def acceptor(self, sc: Scenario, *, sensing_security: bool, tol: float) -> Accept | None:
+        return None
+
+    def solver_name(self, options: Mapping[str, Any]) -> str:
+        return f"sdr-sca/cvxpy-{str(options.get('solver', 'clarabel')).lower()}"
+
+
+class Mrt:
+    """The MRT baseline beam (`nlp_isac.initial.mrt_design`); A_s only where the target
+    floor needs it. It ignores ``init`` and ``options``: it has a closed form."""
+
+    name = "mrt"
+    features: ClassVar[frozenset[str]] = frozenset()
+    follows_trajectory = True
+
+    def design(self, sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The MRT (b, A_s) at trajectory ``rho``."""
+        b, A, _ = initial.mrt_design(sc, model.links(sc, rho))
+        return b, A
+
+    def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+              init: tuple[np.ndarray, np.ndarray] | None,
+              options: Mapping[str, Any]) -> BeamformingResult:
+        b, A = self.design(sc, rho)
+        f = model.average_secrecy_rate(sc, rho, b, A)
+        ok = verify(sc, rho, b, A, sensing_security=sensing_security).ok
+        return BeamformingResult(b, A, f, ok, Status.CONVERGED, 0, [f])
+
+    def acceptor(self, sc: Scenario, *, sensing_security: bool, tol: float) -> Accept | None:
+        def accept(rho: np.ndarray) -> tuple[float, bool]:
+            b, A = self.design(sc, rho)
+            return fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
+                                       tol=tol)(rho)
+
+        return accept
+
+    def solver_name(self, options: Mapping[str, Any]) -> str:
+        return "mrt"
+
+
+class TrajectoryStep(Protocol):
+    """A trajectory step at fixed beams (or with the beam of ``accept``)."""
+
+    name: str
+    features: frozenset[str]
+    solver_name: str
+
+    def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                 sensing_security: bool, options: Mapping[str, Any] | None = None,
+                 accept: Accept | None = None) -> TrajectoryResult:
+        ...
+
+
+class TrustRegionSca:
+    """The paper's trust-region SCA trajectory step (`optimize_trajectory_sca`)."""
+
+    name = "trust_region_sca"
+    features: ClassVar[frozenset[str]] = frozenset()
+    solver_name = "trust-region-sca/cvxpy"
+
+    def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                 sensing_security: bool, options: Mapping[str, Any] | None = None,
+                 accept: Accept | None = None) -> TrajectoryResult:
+        return optimize_trajectory_sca(sc, rho0, b, A, sensing_security=sensing_security,
+                                       options=dict(options or {}), accept=accept)
+
+
+class IpoptTrajectory:
+    """The exact (P4) trajectory step (`nlp_isac.trajectory_nlp.optimize_trajectory_ipopt`)."""
+
+    name = "ipopt_trajectory"
+    features: ClassVar[frozenset[str]] = frozenset()
+    solver_name = "exact-trajectory/casadi-ipopt-mumps"
+
+    def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                 sensing_security: bool, options: Mapping[str, Any] | None = None,
+                 accept: Accept | None = None) -> TrajectoryResult:
+        from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt  # CasADi on demand
+
+        return optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security,
+                                         options=dict(options or {}), accept=accept)
+
+
+#: Beamforming steps by ``SchemeSpec.beam``.
+BEAMFORMING_STEPS: dict[str, BeamformingStep] = {"optimized": SdrSca(), "mrt": Mrt()}
+#: Trajectory steps by name.
+TRAJECTORY_STEPS: dict[str, TrajectoryStep] = {"trust_region_sca": TrustRegionSca(),
+                                               "ipopt": IpoptTrajectory()}
+
+
+def ao_features(beam: str, fixed_trajectory: bool, trajectory: TrajectoryStep
+                ) -> frozenset[str]:
+    """What an AO honours for one scheme: what its beamforming step and (unless the
+    trajectory is fixed) its trajectory step both do. A fixed (straight) trajectory honours an
+    energy budget by itself: its energy is checked against the budget before any solve."""
+    step = BEAMFORMING_STEPS[beam]
+    if fixed_trajectory:
+        return step.features | {"energy_budget"}
+    return step.features & trajectory.features

@@ -1,0 +1,79 @@
+"""Steps and schemes as objects (issue 9): the AO driver talks only to the step protocol, a
+scheme's semantics live in its spec."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from nlp_isac import steps
+from nlp_isac.ao import alternating_optimization
+from nlp_isac.result import Result, Status
+from nlp_isac.scenario import Scenario
+from nlp_isac.schemes import SCHEMES, solve_order, solve_schemes, warm_start_for
+
+
+class Counting(steps.SdrSca):
+    """The SDR+SCA step under another name, counting its calls."""
+
+    name = "counting"
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def solve(self, *args, **kwargs):
+        self.calls += 1
+        return super().solve(*args, **kwargs)
+
+    def solver_name(self, options) -> str:
+        return "counting"
+
+
+def test_a_new_beamforming_step_runs_through_the_driver_unchanged(monkeypatch) -> None:
+    step = Counting()
+    monkeypatch.setitem(steps.BEAMFORMING_STEPS, "counting", step)
+    sc = Scenario(slots=8)
+    r = alternating_optimization(sc, sensing_security=True, fixed_trajectory=False,
+                                 beam="counting", scheme="custom",
+                                 options={"ao": {"max_outer": 2}})
+    assert step.calls >= 2
+    assert r.stats["solver"].startswith("counting + trust-region-sca")
+
+
+def test_solve_order_puts_a_warm_start_source_first() -> None:
+    assert solve_order(["no_sensing_security", "mrt", "proposed"]) == [
+        "proposed", "no_sensing_security", "mrt"]
+    assert solve_order(["no_sensing_security", "mrt"]) == ["no_sensing_security", "mrt"]
+    assert solve_order(["mrt", "straight_flight"]) == ["mrt", "straight_flight"]
+
+
+def test_warm_start_for_takes_only_a_verified_source() -> None:
+    spec = SCHEMES["no_sensing_security"]
+    z = np.zeros((2, 2))
+    ok = Result("proposed", "ao", Status.CONVERGED, z, np.zeros((2, 1), complex),
+                np.zeros((2, 1, 1), complex), np.zeros(0), {}, verified=True)
+    bad = dataclasses.replace(ok, verified=False)
+    assert warm_start_for(spec, {"proposed": ok}) is ok
+    assert warm_start_for(spec, {"proposed": bad}) is None
+    assert warm_start_for(SCHEMES["proposed"], {"proposed": ok}) is None
+
+
+def test_the_relaxation_starts_from_the_proposed_design() -> None:
+    sc = Scenario(slots=8)
+    out = solve_schemes(sc, ["no_sensing_security", "proposed"], "ao",
+                        options={"ao": {"max_outer": 2}})
+    assert list(out) == ["no_sensing_security", "proposed"]
+    assert out["no_sensing_security"].stats["initial_trajectory"].startswith(
+        "warm start (proposed/ao)")
+    assert out["no_sensing_security"].objective >= out["proposed"].objective - 1e-12
+
+
+@pytest.mark.parametrize("beam", list(steps.BEAMFORMING_STEPS))
+def test_every_beamforming_step_has_the_protocol(beam: str) -> None:
+    step = steps.BEAMFORMING_STEPS[beam]
+    assert isinstance(step.name, str) and isinstance(step.features, frozenset)
+    assert isinstance(step.follows_trajectory, bool)
+    assert (step.acceptor(Scenario(), sensing_security=True, tol=1e-9) is None) != \
+        step.follows_trajectory
