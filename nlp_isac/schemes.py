@@ -395,6 +395,8 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
     opts = validate_options(method, options)  # always: cheap, and before any solve
     if check:
         check_inputs(sc, [scheme], method)
+    else:  # a method calling another one must not make it ignore a feature
+        check_features(sc, method, scheme)
     entry = methods()[method]
     t0 = time.perf_counter()
     try:

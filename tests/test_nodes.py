@@ -240,6 +240,8 @@ def test_a_method_without_a_feature_refuses_before_any_solve() -> None:
     with pytest.raises(ScenarioError, match="does not support") as info:
         schemes.solve(sc, "proposed", "ao")
     assert info.value.field == "energy_budget_j"
+    with pytest.raises(ScenarioError, match="does not support"):  # also from inside a method
+        schemes.solve(sc, "proposed", "ao", check=False)
 
 
 def test_straight_flight_over_the_budget_is_refused() -> None:
