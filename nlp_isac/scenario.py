@@ -304,6 +304,47 @@ class Scenario:
             out.add("energy_budget")
         return frozenset(out)
 
+    def without_duplicates(self) -> Scenario:
+        """The same problem with exact duplicate nodes dropped.
+
+        A target repeated with its threshold, or an eavesdropper repeated with its
+        threshold and radius, adds only copies of constraints and of the worst-case term
+        (the worst of two equal rates is that rate). Methods solve this scenario (fewer,
+        non-degenerate constraints) and the verifier judges the design on the original, so
+        such a repetition changes no result.
+        """
+        def distinct(points, *per):
+            keep: list[int] = []
+            seen: set[tuple] = set()
+            for i, p in enumerate(points):
+                key = (tuple(p),) + tuple(float(v[i]) for v in per)
+                if key not in seen:
+                    seen.add(key)
+                    keep.append(i)
+            return keep
+
+        def pick(value, keep, count):
+            vals = _values(value)
+            if len(vals) == 1:
+                return value
+            out = tuple(vals[i] for i in keep)
+            return out[0] if len(out) == 1 else out
+
+        def pts(points, keep):
+            out = tuple((float(points[i][0]), float(points[i][1])) for i in keep)
+            return out[0] if len(out) == 1 else out
+
+        t = distinct(self.targets, self.gamma_t_all)
+        e = distinct(self.eavesdroppers, self.gamma_e_all, self.error_m)
+        if len(t) == self.n_targets and len(e) == self.n_eavesdroppers:
+            return self
+        return self.replace(target_m=pts(self.targets, t),
+                            gamma_t=pick(self.gamma_t, t, self.n_targets),
+                            eavesdropper_m=pts(self.eavesdroppers, e),
+                            gamma_e=pick(self.gamma_e, e, self.n_eavesdroppers),
+                            eavesdropper_error_m=pick(self.eavesdropper_error_m, e,
+                                                      self.n_eavesdroppers))
+
     # ----------------------------------------------------------------- conversion
     def replace(self, **changes: Any) -> Scenario:
         """Return a copy with some fields changed (validated again)."""

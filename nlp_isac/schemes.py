@@ -318,6 +318,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
         Naming the field (``--schemes``, ``--method``, ``options.<section>.<key>``,
         ``gamma_t``/``gamma_e``) and the fix.
     """
+    sc = sc.without_duplicates()  # what the methods solve (see `solve`)
     initial.check_size(sc)
     table = methods()
     validate_options(method, options)
@@ -385,6 +386,9 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
     check : bool
         Run `check_inputs` first (raises `ScenarioError` on bad input).
 
+    The method solves `Scenario.without_duplicates` (a node repeated exactly only repeats
+    constraints); the result is verified on ``sc`` itself.
+
     Returns
     -------
     Result
@@ -393,14 +397,15 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
     """
     spec = scheme_spec(scheme)
     opts = validate_options(method, options)  # always: cheap, and before any solve
+    core = sc.without_duplicates()  # repeated nodes only repeat constraints: solve without
     if check:
-        check_inputs(sc, [scheme], method)
+        check_inputs(core, [scheme], method)
     else:  # a method calling another one must not make it ignore a feature
-        check_features(sc, method, scheme)
+        check_features(core, method, scheme)
     entry = methods()[method]
     t0 = time.perf_counter()
     try:
-        result = entry.fn(sc, spec, opts, warm_start, progress)
+        result = entry.fn(core, spec, opts, warm_start, progress)
     except (ScenarioError, KeyboardInterrupt):
         raise
     except Exception as exc:  # a backend crashed: report, keep the warm start if any

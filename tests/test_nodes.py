@@ -266,3 +266,28 @@ def test_random_positions_keep_the_one_node_placement() -> None:
     sc = random_scenario(7, 1, targets=2, eavesdroppers=3)
     assert sc.n_targets == 2 and sc.n_eavesdroppers == 3
     np.testing.assert_array_equal(sc.nodes_m, more[1])
+
+
+def test_duplicates_are_dropped_exactly() -> None:
+    sc = Scenario(target_m=[[250.0, 480.0], [250.0, 480.0], [1.0, 2.0]],
+                  gamma_t=[1e-6, 1e-6, 2e-6],
+                  eavesdropper_m=[[350.0, 500.0], [350.0, 500.0], [350.0, 500.0]],
+                  eavesdropper_error_m=[0.0, 0.0, 3.0])
+    core = sc.without_duplicates()
+    assert core.target_m == ((250.0, 480.0), (1.0, 2.0)) and core.gamma_t == (1e-6, 2e-6)
+    assert core.eavesdropper_m == ((350.0, 500.0), (350.0, 500.0))
+    assert core.eavesdropper_error_m == (0.0, 3.0)
+    assert paper_scenario().without_duplicates() is paper_scenario() or \
+        paper_scenario().without_duplicates() == paper_scenario()
+
+
+def test_a_repeated_eavesdropper_gives_the_paper_result_bit_for_bit() -> None:
+    sc = Scenario(slots=8)
+    two = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m))
+    opts = {"ao": {"max_outer": 2}}
+    a = schemes.solve(sc, "proposed", "ao", options=opts)
+    b = schemes.solve(two, "proposed", "ao", options=opts)
+    assert a.verified and b.verified
+    assert b.objective == a.objective
+    np.testing.assert_array_equal(b.trajectory_m, a.trajectory_m)
+    np.testing.assert_array_equal(b.b, a.b)
