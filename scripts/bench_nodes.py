@@ -1,0 +1,287 @@
+"""Floors of issue 9: several eavesdroppers and targets, error disks, energy budgets.
+
+Parts (``--part``, default all):
+
+``table``      which method honours which feature, per scheme (from the registry), written
+               into README.md between the ``features`` markers, and the energy model's
+               numbers on the paper scenario.
+``reduction``  one-element lists give the paper scenario itself; a second eavesdropper on
+               top of the first changes no result of any method (to 1e-9).
+``monotone``   proposed, ``joint_nlp_from_ao``: the secrecy rate does not rise as
+               ``eavesdropper_error_m`` grows through 0, 5, 10, 20 m (each run warm-started
+               from the previous one), nor as the energy budget tightens from above the
+               unconstrained design's energy to the least flight energy + 1 %.
+``verify``     every stored design meets every disk's cap and every target's floor at 4000
+               distances per disk.
+``time``       2 eavesdroppers (error 5 m) and 2 targets with ``joint_nlp``: at most 3x the
+               paper scenario's time.
+
+Writes ``data/bench_nodes.json`` and ``data/bench_nodes.md``; ``--quick`` runs a reduced set
+(fewer methods, radii and budgets) for CI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from nlp_isac import energy, uncertainty  # noqa: E402
+from nlp_isac.errors import ScenarioError  # noqa: E402
+from nlp_isac.result import Result  # noqa: E402
+from nlp_isac.scenario import Scenario, paper_scenario  # noqa: E402
+from nlp_isac.schemes import FEATURES, SCHEMES, methods, solve, solve_schemes  # noqa: E402
+
+VERIFY_RTOL = 1e-6
+BEGIN, END = "<!-- features:begin (scripts/bench_nodes.py) -->", "<!-- features:end -->"
+
+
+def feature_table() -> str:
+    """Markdown: per method, the schemes and features it honours."""
+    table = methods()
+    lines = ["| method | " + " | ".join(f"`{f}`" for f in FEATURES) + " |",
+             "| --- |" + " :---: |" * len(FEATURES)]
+    for name, entry in table.items():
+        cells = []
+        for feature in FEATURES:
+            ok = [s for s in entry.schemes if feature in entry.features_for(SCHEMES[s])]
+            if len(ok) == len(entry.schemes):
+                cells.append("yes")
+            elif ok:
+                cells.append(", ".join(ok))
+            else:
+                cells.append("–")
+        lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_table(out: dict[str, Any]) -> None:
+    sc = paper_scenario()
+    out["energy"] = {
+        "hover_power_w": float(energy.propulsion_power_w(sc, 0.0)),
+        "min_power_speed_m_s": energy.min_power_speed_m_s(sc),
+        "min_flight_energy_j": energy.min_flight_energy_j(sc),
+    }
+    readme = REPO / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    e = out["energy"]
+    block = (f"{BEGIN}\n{feature_table()}\n\nThe energy model on the paper's scenario: "
+             f"P(0) = {e['hover_power_w']:.2f} W, least power at "
+             f"{e['min_power_speed_m_s']:.1f} m/s, least flight energy "
+             f"{e['min_flight_energy_j']:.1f} J (the straight flight's).\n{END}")
+    if BEGIN in text:
+        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: block, text,
+                      flags=re.S)
+    else:
+        raise SystemExit(f"README.md lacks the marker {BEGIN!r}")
+    readme.write_text(text, encoding="utf-8")
+    print(feature_table())
+    print(json.dumps(out["energy"], indent=1))
+
+
+def dense_ok(sc: Scenario, r: Result, sensing_security: bool) -> dict[str, float]:
+    """Worst cap margin and target margin at 4000 distances per disk (exact points for
+    radius 0) and whether both hold to the verifier's tolerance."""
+    from nlp_isac import model
+
+    margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
+    mg = model.margins(sc, r.trajectory_m, r.b, r.A_s)
+    cap = float(margin.min()) if sensing_security else float("inf")
+    return {"cap_margin": cap, "target_margin": float(mg.target.min()),
+            "ok": bool(cap >= -VERIFY_RTOL and mg.target.min() >= -VERIFY_RTOL)}
+
+
+def supported(sc: Scenario, method: str, scheme: str) -> bool:
+    entry = methods()[method]
+    return scheme in entry.schemes and sc.without_duplicates().features <= \
+        entry.features_for(SCHEMES[scheme])
+
+
+def reduction(out: dict[str, Any], quick: bool) -> None:
+    base = Scenario(slots=8) if quick else paper_scenario()
+    one = base.replace(target_m=[list(base.target_m)], eavesdropper_m=[list(base.eavesdropper_m)],
+                       gamma_t=[base.gamma_t], gamma_e=[base.gamma_e], eavesdropper_error_m=[0.0])
+    two = base.replace(eavesdropper_m=(base.eavesdropper_m, base.eavesdropper_m))
+    rows = []
+    names = ["ao", "joint_nlp"] if quick else [m for m in methods() if m != "global"]
+    for method in names:
+        for scheme in methods()[method].schemes:
+            if not supported(two, method, scheme):
+                rows.append({"method": method, "scheme": scheme, "supported": False})
+                continue
+            a = solve(base, scheme, method)
+            b = solve(two, scheme, method)
+            rows.append({"method": method, "scheme": scheme, "supported": True,
+                         "paper": a.objective, "two_on_top": b.objective,
+                         "difference": abs(a.objective - b.objective),
+                         "ok": bool(a.verified and b.verified
+                                    and abs(a.objective - b.objective) <= 1e-9)})
+            print(rows[-1], flush=True)
+    out["reduction"] = {"one_element_lists_equal_paper": one == base, "runs": rows}
+
+
+def monotone(out: dict[str, Any], quick: bool) -> None:
+    base = paper_scenario()
+    method = "joint_nlp_from_ao"
+    radii = [0.0, 5.0] if quick else [0.0, 5.0, 10.0, 20.0]
+    res: dict[str, Any] = {"radius": [], "budget": []}
+    prev: Result | None = None
+    for r in radii:
+        sc = base.replace(eavesdropper_error_m=r)
+        t0 = time.perf_counter()
+        cur = solve(sc, "proposed", method, warm_start=prev)
+        row = {"radius_m": r, "rate": cur.objective, "verified": cur.verified,
+               "time_s": time.perf_counter() - t0, **dense_ok(sc, cur, True)}
+        if prev is not None:
+            row["rise"] = cur.objective - prev.objective
+        res["radius"].append(row)
+        print(row, flush=True)
+        prev = cur if cur.verified else prev
+    free = solve(base, "proposed", method)
+    e_free = energy.flight_energy_j(base, free.trajectory_m)
+    e_min = energy.min_flight_energy_j(base)
+    levels = np.linspace(1.0, 0.0, 3 if quick else 5)
+    budgets = [e_min * 1.01 + lv * (e_free * 1.05 - e_min * 1.01) for lv in levels]
+    prev = free
+    for budget in budgets:
+        sc = base.replace(energy_budget_j=float(budget))
+        t0 = time.perf_counter()
+        cur = solve(sc, "proposed", method, warm_start=prev)
+        row = {"budget_j": float(budget), "rate": cur.objective, "verified": cur.verified,
+               "energy_j": energy.flight_energy_j(sc, cur.trajectory_m),
+               "time_s": time.perf_counter() - t0, "rise": cur.objective - prev.objective}
+        res["budget"].append(row)
+        print(row, flush=True)
+        prev = cur if cur.verified else prev
+    res["unconstrained_energy_j"] = e_free
+    res["least_energy_j"] = e_min
+    res["ok"] = all(r.get("rise", 0.0) <= 1e-7 for r in res["radius"] + res["budget"]) and \
+        all(r["verified"] for r in res["radius"] + res["budget"])
+    out["monotone"] = res
+
+
+def multi_scenario(base: Scenario) -> Scenario:
+    return base.replace(target_m=(base.target_m, (240.0, 560.0)),
+                        eavesdropper_m=(base.eavesdropper_m, (330.0, 430.0)),
+                        eavesdropper_error_m=5.0)
+
+
+def verify_and_time(out: dict[str, Any], quick: bool) -> None:
+    base = paper_scenario()
+    multi = multi_scenario(base)
+    t0 = time.perf_counter()
+    ref = solve_schemes(base, ["proposed"], "joint_nlp")["proposed"]
+    t_ref = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = solve_schemes(multi, ["proposed"], "joint_nlp")["proposed"]
+    t_multi = time.perf_counter() - t0
+    out["time"] = {"paper_s": t_ref, "multi_s": t_multi, "ratio": t_multi / t_ref,
+                   "paper_rate": ref.objective, "multi_rate": res.objective,
+                   "multi_verified": res.verified, "ok": t_multi <= 3.0 * t_ref}
+    print(out["time"], flush=True)
+    rows = []
+    names = ["joint_nlp"] if quick else [m for m in methods()]
+    for method in names:
+        for scheme in methods()[method].schemes:
+            if not supported(multi, method, scheme):
+                continue
+            try:
+                r = solve(multi, scheme, method)
+            except ScenarioError as exc:
+                rows.append({"method": method, "scheme": scheme, "refused": str(exc)})
+                continue
+            row = {"method": method, "scheme": scheme, "rate": r.objective,
+                   "verified": r.verified,
+                   **dense_ok(multi, r, SCHEMES[scheme].sensing_security)}
+            rows.append(row)
+            print(row, flush=True)
+    out["verify"] = {"runs": rows, "ok": all(r.get("ok", True) for r in rows if r.get("verified"))}
+
+
+def markdown(out: dict[str, Any]) -> str:
+    lines = ["# Issue 9 floors (scripts/bench_nodes.py)", ""]
+    if "energy" in out:
+        e = out["energy"]
+        lines += [f"Energy model on the paper scenario: P(0) = {e['hover_power_w']:.2f} W, "
+                  f"least-power speed {e['min_power_speed_m_s']:.2f} m/s, least flight energy "
+                  f"{e['min_flight_energy_j']:.1f} J.", ""]
+    if "reduction" in out:
+        lines += ["## Reduction", "", "| method | scheme | paper | two on top | |Δ| |",
+                  "| --- | --- | ---: | ---: | ---: |"]
+        for r in out["reduction"]["runs"]:
+            if r["supported"]:
+                lines.append(f"| {r['method']} | {r['scheme']} | {r['paper']:.10f} | "
+                             f"{r['two_on_top']:.10f} | {r['difference']:.1e} |")
+            else:
+                lines.append(f"| {r['method']} | {r['scheme']} | refused | | |")
+        lines.append("")
+    if "monotone" in out:
+        m = out["monotone"]
+        lines += ["## Monotonicity (proposed, joint_nlp_from_ao)", "",
+                  "| radius [m] | rate [bps/Hz] | verified | worst cap margin (4000/disk) |",
+                  "| ---: | ---: | --- | ---: |"]
+        for r in m["radius"]:
+            lines.append(f"| {r['radius_m']:g} | {r['rate']:.6f} | {r['verified']} | "
+                         f"{r['cap_margin']:.2e} |")
+        lines += ["", f"Unconstrained design's energy {m['unconstrained_energy_j']:.1f} J; "
+                  f"least flight energy {m['least_energy_j']:.1f} J.", "",
+                  "| budget [J] | rate [bps/Hz] | energy [J] | verified |",
+                  "| ---: | ---: | ---: | --- |"]
+        for r in m["budget"]:
+            lines.append(f"| {r['budget_j']:.1f} | {r['rate']:.6f} | {r['energy_j']:.1f} | "
+                         f"{r['verified']} |")
+        lines.append("")
+    if "time" in out:
+        t = out["time"]
+        lines += ["## Time (joint_nlp, proposed)", "",
+                  f"Paper scenario {t['paper_s']:.2f} s; 2 eavesdroppers (5 m) + 2 targets "
+                  f"{t['multi_s']:.2f} s: ratio {t['ratio']:.2f} (floor 3).", ""]
+    if "verify" in out:
+        lines += ["## Dense verification (2 eavesdroppers, 5 m, 2 targets)", "",
+                  "| method | scheme | rate | verified | cap margin | target margin |",
+                  "| --- | --- | ---: | --- | ---: | ---: |"]
+        for r in out["verify"]["runs"]:
+            if "rate" in r:
+                lines.append(f"| {r['method']} | {r['scheme']} | {r['rate']:.6f} | "
+                             f"{r['verified']} | {r['cap_margin']:.2e} | "
+                             f"{r['target_margin']:.2e} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--part", choices=["all", "table", "reduction", "monotone", "verify"],
+                    default="all")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=str(REPO / "data" / "bench_nodes"))
+    args = ap.parse_args()
+    path = Path(args.out + ".json")
+    out: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    t0 = time.perf_counter()
+    if args.part in ("all", "table"):
+        write_table(out)
+    if args.part in ("all", "reduction"):
+        reduction(out, args.quick)
+    if args.part in ("all", "monotone"):
+        monotone(out, args.quick)
+    if args.part in ("all", "verify"):
+        verify_and_time(out, args.quick)
+    out["quick"] = args.quick
+    out["wall_s"] = time.perf_counter() - t0
+    path.write_text(json.dumps(out, indent=1, default=float) + "\n")
+    Path(args.out + ".md").write_text(markdown(out) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
