@@ -199,8 +199,14 @@ def _maximize(evaluate, bound, lo: float, hi: float) -> tuple[float, float, floa
     return best, u_best, max(upper, best)
 
 
+_LAST: list[tuple[tuple, WorstCase]] = []
+
+
 def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
     """Worst eavesdropping rate and cap margin over every disk, with rigorous bounds.
+
+    The last result is kept: the verifier, `nlp_isac.model.rates` and `margins` ask for the
+    same design in a row.
 
     Parameters
     ----------
@@ -213,9 +219,20 @@ def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> W
     WorstCase
         For r_j = 0 the values at the one distance (bounds equal to them).
     """
-    rho = np.asarray(rho, dtype=float)
-    b = np.asarray(b, dtype=complex)
-    A = np.asarray(A, dtype=complex)
+    rho = np.ascontiguousarray(rho, dtype=float)
+    b = np.ascontiguousarray(b, dtype=complex)
+    A = np.ascontiguousarray(A, dtype=complex)
+    key = (sc, rho.shape, b.shape, rho.tobytes(), b.tobytes(), A.tobytes())
+    if _LAST and _LAST[0][0] == key:
+        return _LAST[0][1]
+    out_wc = _worst_case(sc, rho, b, A)
+    for value in vars(out_wc).values():  # shared by the cache: read-only
+        value.flags.writeable = False
+    _LAST[:] = [(key, out_wc)]
+    return out_wc
+
+
+def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
     J, N = sc.n_eavesdroppers, rho.shape[0]
     M = b.shape[-1]
     D = sc.altitude_m
