@@ -1,4 +1,5 @@
-"""The system model of the paper (Section II) as CasADi SX graphs, built once per shape.
+"""The system model of the paper (Section II) as CasADi SX graphs, node-indexed, built once per
+shape.
 
 Every complex quantity is split into real and imaginary parts. Per slot the inputs are
 
@@ -10,20 +11,46 @@ Every complex quantity is split into real and imaginary parts. Per slot the inpu
     construction, for NLPs that optimize the sensing covariance;
   - ``"covariance"``: ``A_re``, ``A_im`` (M, M), the matrix A_s itself (Hermitian PSD supplied
     by the caller), for NLPs with fixed beams (the trajectory step (P4));
-* ``p`` (`N_PARAMETERS`,) - the scenario as a flat parameter vector (`scenario_parameters`).
+* ``p`` - the scenario as a flat parameter vector (`scenario_parameters`, layout
+  `parameter_names` (T, J));
+* ``s`` (`NodeShape.n_samples`,) - only for shapes with error disks: the disk samples
+  s in [-1, 1] of every uncertain eavesdropper (see "Nodes" below).
+
+Nodes
+-----
+The ground nodes are the user, T >= 1 targets and J >= 1 eavesdroppers (`NodeShape`). Every
+formula is written once per *steering node* - a distance d_o and its steering vector
+``Phi_o[m] = exp(j pi m D / d_o)``: the user, each target, and one row per eavesdropper whose
+position is known (error radius 0) or `NodeShape.samples` rows per uncertain eavesdropper,
+one per disk sample s_k:
+
+    d_jk^2 = ||rho - e_j||^2 + 2 r_j s_k delta_j + r_j^2 s_k^2 + D^2,
+    delta_j = sqrt(||rho - e_j||^2 + eps^2),  eps = DISK_SMOOTHING * D,
+
+i.e. ``(delta_j + r_j s_k)^2 + D^2 - eps^2``: with eps = 0 these are the distances
+``sqrt((delta + r s)^2 + D^2)`` of `nlp_isac.uncertainty.disk_distances`, which cover the
+disk's distance interval [d_min, d_max] as s runs over [-1, 1]; eps > 0 keeps the graph smooth
+where the UAV is above the estimate (no sqrt at 0) and only widens the covered interval
+(`sample_distances` is the numpy twin). The samples are NLP *parameters*; the NLPs exchange
+them for the worst distances found by `nlp_isac.uncertainty.worst_case` until the rigorous
+check passes.
 
 Because the scenario is a *parameter*, one built `casadi.Function` serves every scenario of the
-same shape (M, N); the builders are cached with `functools.cache` keyed by
-``(M, sensing)`` and ``(M, N, sensing)``, so calling them again returns the very same objects.
+same shape (M, N, node shape); the builders are cached with `functools.cache`, so calling them
+again returns the very same objects.
 
 Numerics
 --------
 * Channels are noise-normalized as in `nlp_isac.model`: with ``g = sqrt(beta0 / sigma^2)``
   and ``q_o = d_o^2 / g^2`` (the paper's ``sigma^2 d_o^2 / beta0``, watts), the SINR is
   ``gamma_o = |Phi_o^H b|^2 / (Phi_o^H A_s Phi_o + q_o)`` and ``R_o = log1p(gamma_o) / ln 2``.
-* The only square root is ``d_o = sqrt(||rho - s_o||^2 + D^2)``, safe because ``D > 0``;
-  magnitudes are formed as sums of squares, never with ``norm_2``/``fabs``. The speed limit (2)
-  is imposed squared, ``1 - ||rho[n+1] - rho[n]||^2 / V_max^2 >= 0``.
+* The square roots are ``d_o = sqrt(d_o^2)`` with ``d_o^2 >= D^2 - eps^2 > 0`` and delta_j
+  above (argument >= eps^2 > 0); magnitudes are formed as sums of squares, never with
+  ``norm_2``/``fabs``. The speed limit (2) is imposed squared,
+  ``1 - ||rho[n+1] - rho[n]||^2 / V_max^2 >= 0``.
+* The propulsion power (`energy_functions`) uses ``w = V^2`` and the smooth conservative bound
+  ``(w + eps_w)^(3/2) - eps_w^(3/2) >= w^(3/2)`` for the ``V^3`` term (not twice
+  differentiable at hover).
 * Constraints are divided by their thresholds (O(1) margins, feasible when >= 0).
 """
 
@@ -40,17 +67,25 @@ from nlp_isac import subspace
 from nlp_isac.scenario import Scenario
 
 __all__ = [
+    "DISK_SMOOTHING",
+    "ENERGY_SMOOTHING",
+    "EnergyFunctions",
+    "FIXED_BASIS_INPUTS",
     "N_PARAMETERS",
+    "NodeShape",
+    "PAPER_SHAPE",
     "PARAMETER_NAMES",
     "SENSING_PARAMETRIZATIONS",
-    "FIXED_BASIS_INPUTS",
-    "NODES",
     "SLOT_OUTPUTS",
     "SUBSPACE_INPUTS",
     "SlotFunctions",
     "TrajectoryFunctions",
     "covariance_factor",
+    "energy_functions",
     "fixed_basis_trajectory_functions",
+    "node_shape",
+    "parameter_names",
+    "sample_distances",
     "scenario_parameters",
     "slot_functions",
     "slot_inputs",
@@ -60,38 +95,157 @@ __all__ = [
     "trajectory_inputs",
 ]
 
-#: Names of the entries of the flat scenario parameter vector, in order.
-PARAMETER_NAMES: tuple[str, ...] = (
-    "user_x_m", "user_y_m",
-    "target_x_m", "target_y_m",
-    "eavesdropper_x_m", "eavesdropper_y_m",
+#: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
+#: the altitude D (``eps = DISK_SMOOTHING * D``).
+DISK_SMOOTHING = 1e-3
+#: Smoothing of the V^3 term of the propulsion power, as a fraction of v0^2
+#: (``eps_w = ENERGY_SMOOTHING * v0^2``, (m/s)^2); the power is overestimated by at most
+#: ``1.5 c eps_w V`` watts (c = d0 rho_air s A / 2), about 1e-6 W with the defaults.
+ENERGY_SMOOTHING = 1e-4
+#: Disk samples per uncertain eavesdropper used by default (`node_shape`).
+DISK_SAMPLES = 5
+
+#: Entries of the parameter vector that do not depend on the node counts, in order.
+_FIXED_NAMES: tuple[str, ...] = (
     "altitude_m",
     "gain",          # sqrt(beta0 / sigma^2), 1/sqrt(W) * m  (noise-normalized amplitude at 1 m)
-    "gamma_t",       # W / m^2  (13c)
-    "gamma_e",       # W / m^2  (13d)
     "p_max_w",       # W        (13e)
     "v_step_m",      # m        (2)
     "start_x_m", "start_y_m",
     "end_x_m", "end_y_m",
+    "slot_s",                     # t_s, s
+    "blade_profile_power_w",      # P0, W
+    "induced_power_w",            # P_i, W
+    "rotor_tip_speed_m_s",        # U_tip, m/s
+    "mean_rotor_induced_velocity_m_s",   # v0, m/s
+    "parasite_coefficient",       # d0 rho_air s A / 2, W s^3 / m^3
+    "energy_budget_j",            # J (1 without a budget: then unused)
+    "user_x_m", "user_y_m",
 )
-#: Length of the parameter vector.
+_IDX = {name: i for i, name in enumerate(_FIXED_NAMES)}
+_N_FIXED = len(_FIXED_NAMES)
+
+
+def parameter_names(targets: int = 1, eavesdroppers: int = 1) -> tuple[str, ...]:
+    """Names of the entries of the flat scenario parameter vector for T targets, J
+    eavesdroppers, in order: `_FIXED_NAMES`, then ``target{k}_x_m, target{k}_y_m`` (T),
+    ``eavesdropper{j}_x_m, ...`` (J), ``gamma_t{k}`` (T), ``gamma_e{j}`` (J),
+    ``error{j}_m`` (J)."""
+    T, J = int(targets), int(eavesdroppers)
+    return (_FIXED_NAMES
+            + tuple(f"target{k}_{c}_m" for k in range(T) for c in "xy")
+            + tuple(f"eavesdropper{j}_{c}_m" for j in range(J) for c in "xy")
+            + tuple(f"gamma_t{k}" for k in range(T)) + tuple(f"gamma_e{j}" for j in range(J))
+            + tuple(f"error{j}_m" for j in range(J)))
+
+
+#: Names of the parameter vector of the paper's node set (one target, one eavesdropper).
+PARAMETER_NAMES: tuple[str, ...] = parameter_names(1, 1)
+#: Length of the paper's parameter vector.
 N_PARAMETERS = len(PARAMETER_NAMES)
-_IDX = {name: i for i, name in enumerate(PARAMETER_NAMES)}
 
 #: The two parametrizations of the sensing covariance.
 SENSING_PARAMETRIZATIONS = ("factor", "covariance")
 
-#: Outputs of the combined per-slot function ``SlotFunctions.all``, in order.
+#: Outputs of the combined per-slot function ``SlotFunctions.all``, in order: ``rate_u``,
+#: ``power_margin`` (1 row each), ``target_margin`` (T rows), ``secrecy_diff``, ``rate_e``,
+#: ``eavesdropper_margin`` (one row per eavesdropper row, `NodeShape.n_rows`).
 SLOT_OUTPUTS: tuple[str, ...] = (
     "secrecy_diff", "rate_u", "rate_e", "target_margin", "eavesdropper_margin", "power_margin",
 )
 
 _LN2 = math.log(2.0)
-#: The three nodes whose steering vectors span the design subspace, in order.
-NODES = ("user", "target", "eavesdropper")
+
+
+# --------------------------------------------------------------------------- node shape
+@dataclass(frozen=True)
+class NodeShape:
+    """The node structure a CasADi graph is built for.
+
+    Attributes
+    ----------
+    targets : int
+        T >= 1.
+    samples : tuple of int
+        One entry per eavesdropper (J >= 1): 0 for a position known exactly (one row, no
+        sample), S >= 1 for an error disk (S rows, one per disk sample).
+    """
+
+    targets: int = 1
+    samples: tuple[int, ...] = (0,)
+
+    def __post_init__(self) -> None:
+        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0:
+            raise ValueError(f"invalid node shape {self}")
+
+    @property
+    def eavesdroppers(self) -> int:
+        """J."""
+        return len(self.samples)
+
+    @property
+    def rows(self) -> tuple[int, ...]:
+        """Rows per eavesdropper (1 for an exact position, S for a disk)."""
+        return tuple(max(int(s), 1) for s in self.samples)
+
+    @property
+    def n_rows(self) -> int:
+        """Eavesdropper rows per slot (E = sum of `rows`)."""
+        return sum(self.rows)
+
+    @property
+    def n_samples(self) -> int:
+        """Length of the per-slot sample input ``s``."""
+        return sum(int(s) for s in self.samples)
+
+    @property
+    def n_steering(self) -> int:
+        """Steering nodes per slot: 1 + T + E."""
+        return 1 + self.targets + self.n_rows
+
+    @property
+    def row_owner(self) -> np.ndarray:
+        """Eavesdropper index j of each eavesdropper row, (E,) int."""
+        return np.repeat(np.arange(self.eavesdroppers), self.rows)
+
+    @property
+    def tag(self) -> str:
+        """Short name for CasADi function names ('' for the paper's shape)."""
+        if self == PAPER_SHAPE:
+            return ""
+        return f"_T{self.targets}_E{'-'.join(str(s) for s in self.samples)}"
+
+
+#: The paper's nodes: one target, one exactly known eavesdropper.
+PAPER_SHAPE = NodeShape()
+
+
+def node_shape(sc: Scenario, samples: int = DISK_SAMPLES) -> NodeShape:
+    """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
+    eavesdropper."""
+    radii = _errors(sc)
+    return NodeShape(int(_targets(sc).shape[0]),
+                     tuple(int(samples) if r > 0.0 else 0 for r in radii))
 
 
 # --------------------------------------------------------------------------- parameters
+def _targets(sc: Scenario) -> np.ndarray:
+    return np.asarray(sc.target_m, dtype=float).reshape(-1, 2)
+
+
+def _eavesdroppers(sc: Scenario) -> np.ndarray:
+    return np.asarray(sc.eavesdropper_m, dtype=float).reshape(-1, 2)
+
+
+def _per_node(value: object, count: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(value, dtype=float).ravel(), (count,)).copy() \
+        if np.size(value) == 1 else np.asarray(value, dtype=float).ravel()
+
+
+def _errors(sc: Scenario) -> np.ndarray:
+    return _per_node(getattr(sc, "eavesdropper_error_m", 0.0), _eavesdroppers(sc).shape[0])
+
+
 def scenario_parameters(sc: Scenario) -> np.ndarray:
     """Pack the scenario into the flat parameter vector of the CasADi functions.
 
@@ -101,26 +255,150 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
 
     Returns
     -------
-    (N_PARAMETERS,) float
-        In the order of `PARAMETER_NAMES`: s_u, s_t, s_e (m), D (m),
-        ``sqrt(beta0 / sigma^2)``, Gamma_t, Gamma_e (W/m^2), P_max (W), V_max (m),
-        rho_I, rho_F (m).
+    (len(parameter_names(T, J)),) float
+        In the order of `parameter_names`: D (m), ``sqrt(beta0 / sigma^2)``, P_max (W),
+        V_max (m), rho_I, rho_F (m), t_s (s), the propulsion constants P0, P_i (W), U_tip,
+        v0 (m/s), ``d0 rho_air s A / 2``, the energy budget (J; 1 without one), s_u, the
+        targets, the eavesdroppers' estimates (m), Gamma_t (T), Gamma_e (J) (W/m^2), the
+        error radii (J, m).
     """
+    tg, ev = _targets(sc), _eavesdroppers(sc)
+    budget = getattr(sc, "energy_budget_j", None)
+    energy = [getattr(sc, name, 1.0) for name in (
+        "blade_profile_power_w", "induced_power_w", "rotor_tip_speed_m_s",
+        "mean_rotor_induced_velocity_m_s")]
+    drag = 0.5 * math.prod(getattr(sc, name, 1.0) for name in (
+        "fuselage_drag_ratio", "air_density_kg_m3", "rotor_solidity", "rotor_disc_area_m2"))
     return np.array([
-        *sc.user_m, *sc.target_m, *sc.eavesdropper_m,
         sc.altitude_m,
         math.sqrt(sc.beta0 / sc.noise_w),
-        sc.gamma_t, sc.gamma_e, sc.p_max_w, sc.v_step_m,
+        sc.p_max_w, sc.v_step_m,
         *sc.start_m, *sc.end_m,
+        sc.slot_s, *energy, drag, 1.0 if budget is None else float(budget),
+        *sc.user_m,
+        *tg.ravel(), *ev.ravel(),
+        *_per_node(sc.gamma_t, tg.shape[0]), *_per_node(sc.gamma_e, ev.shape[0]),
+        *_errors(sc),
     ], dtype=float)
 
 
-def _node(p: ca.SX, name: str) -> ca.SX:
-    i = _IDX[f"{name}_x_m"]
-    return p[i:i + 2]
+class _Params:
+    """Named views into the SX parameter vector p of a node shape."""
+
+    def __init__(self, p: ca.SX, shape: NodeShape) -> None:
+        self.p, self.T, self.J = p, shape.targets, shape.eavesdroppers
+
+    def __getitem__(self, name: str) -> ca.SX:
+        return self.p[_IDX[name]]
+
+    def point(self, name: str) -> ca.SX:
+        i = _IDX[f"{name}_x_m"]
+        return self.p[i:i + 2]
+
+    def target(self, k: int) -> ca.SX:
+        i = _N_FIXED + 2 * k
+        return self.p[i:i + 2]
+
+    def eavesdropper(self, j: int) -> ca.SX:
+        i = _N_FIXED + 2 * self.T + 2 * j
+        return self.p[i:i + 2]
+
+    def gamma_t(self, k: int) -> ca.SX:
+        return self.p[_N_FIXED + 2 * self.T + 2 * self.J + k]
+
+    def gamma_e(self, j: int) -> ca.SX:
+        return self.p[_N_FIXED + 3 * self.T + 2 * self.J + j]
+
+    def error(self, j: int) -> ca.SX:
+        return self.p[_N_FIXED + 3 * self.T + 3 * self.J + j]
+
+
+def _n_parameters(shape: NodeShape) -> int:
+    return _N_FIXED + 3 * shape.targets + 4 * shape.eavesdroppers
+
+
+def _psym(shape: NodeShape) -> ca.SX:
+    return ca.SX.sym("p", _n_parameters(shape))
+
+
+def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """The NLPs' distances to the disk samples of every eavesdropper (numpy twin of the graph).
+
+    Parameters
+    ----------
+    sc : Scenario
+    rho : (N, 2) float
+        Trajectory, metres.
+    samples : (J, N, S) float
+        Disk samples s in [-1, 1] (for an eavesdropper without a disk only s = 0 matters).
+
+    Returns
+    -------
+    (J, N, S) float
+        ``sqrt(||rho - e_j||^2 + 2 r_j s delta_j + r_j^2 s^2 + D^2)`` with
+        ``delta_j = sqrt(||rho - e_j||^2 + eps^2)``, eps = DISK_SMOOTHING D, metres (see the
+        module docstring).
+    """
+    rho = np.asarray(rho, dtype=float)
+    s = np.asarray(samples, dtype=float)
+    D = sc.altitude_m
+    h2 = np.sum((rho[None] - _eavesdroppers(sc)[:, None, :]) ** 2, axis=-1)[..., None]
+    r = _errors(sc)[:, None, None]
+    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
+    return np.sqrt(h2 + 2.0 * r * s * delta + (r * s) ** 2 + D**2)
+
+
+def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
+    """The disk sample s in [-1, 1] whose `sample_distances` at ``rho`` is ``distance_m``.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+    distance_m : (J, N) float
+        Distances in the disks' intervals (e.g. `nlp_isac.uncertainty.WorstCase.d_cap`).
+
+    Returns
+    -------
+    (J, N) float
+        The root of ``r^2 s^2 + 2 r delta s + h^2 - (d^2 - D^2) = 0`` nearest to
+        ``(sqrt(d^2 - D^2) - delta) / r``, clipped to [-1, 1]; 0 where r = 0.
+    """
+    rho = np.asarray(rho, dtype=float)
+    d = np.asarray(distance_m, dtype=float)
+    D = sc.altitude_m
+    h2 = np.sum((rho[None] - _eavesdroppers(sc)[:, None, :]) ** 2, axis=-1)
+    r = _errors(sc)[:, None]
+    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
+    # (delta + r s)^2 = d^2 - D^2 + eps^2  (h^2 = delta^2 - eps^2)
+    a = np.sqrt(np.maximum(d**2 - D**2, 0.0) + (DISK_SMOOTHING * D) ** 2)
+    safe = np.where(r > 0.0, r, 1.0)
+    up, down = (a - delta) / safe, (-a - delta) / safe
+    s = np.where(np.abs(up) <= 1.0 + 1e-12, up, down)
+    return np.where(r > 0.0, np.clip(s, -1.0, 1.0), 0.0)
 
 
 # --------------------------------------------------------------------------- expressions
+def _steering_d2(rho: ca.SX, P: _Params, shape: NodeShape, s: ca.SX) -> list[ca.SX]:
+    """d_o^2 (m^2) of every steering node in order: user, targets, eavesdropper rows."""
+    D = P["altitude_m"]
+    d2 = [ca.sumsqr(rho - P.point("user")) + D**2]
+    d2 += [ca.sumsqr(rho - P.target(k)) + D**2 for k in range(shape.targets)]
+    i = 0
+    eps2 = (DISK_SMOOTHING * D) ** 2
+    for j, S in enumerate(shape.samples):
+        if S == 0:
+            d2.append(ca.sumsqr(rho - P.eavesdropper(j)) + D**2)
+            continue
+        h2 = ca.sumsqr(rho - P.eavesdropper(j))
+        delta = ca.sqrt(h2 + eps2)                 # safe: argument >= eps^2 > 0
+        r = P.error(j)
+        for _ in range(S):
+            rs = r * s[i]
+            d2.append(h2 + 2.0 * rs * delta + rs**2 + D**2)
+            i += 1
+    return d2
+
+
 def _sensing_form(c: ca.SX, s: ca.SX, S_re: ca.SX, S_im: ca.SX, sensing: str) -> ca.SX:
     """Phi^H A_s Phi for Phi = c + j s, watts (real by construction)."""
     if sensing == "factor":
@@ -148,36 +426,39 @@ class _SlotSymbols:
     S_re: ca.SX
     S_im: ca.SX
     p: ca.SX
+    s: ca.SX
 
-    @property
-    def inputs(self) -> list[ca.SX]:
-        return [self.rho, self.b_re, self.b_im, self.S_re, self.S_im, self.p]
+    def inputs(self, shape: NodeShape) -> list[ca.SX]:
+        out = [self.rho, self.b_re, self.b_im, self.S_re, self.S_im, self.p]
+        return out + [self.s] if shape.n_samples else out
 
 
-def _input_names(sensing: str) -> list[str]:
+def _input_names(sensing: str, shape: NodeShape = PAPER_SHAPE) -> list[str]:
     m = "V" if sensing == "factor" else "A"
-    return ["rho", "b_re", "b_im", f"{m}_re", f"{m}_im", "p"]
+    return ["rho", "b_re", "b_im", f"{m}_re", f"{m}_im", "p"] + (["s"] if shape.n_samples
+                                                                  else [])
 
 
-def _slot_expressions(M: int, sensing: str) -> tuple[_SlotSymbols, dict[str, ca.SX]]:
+def _slot_expressions(M: int, sensing: str, shape: NodeShape
+                      ) -> tuple[_SlotSymbols, dict[str, ca.SX]]:
     """Symbols and SX expressions of every per-slot quantity."""
-    names = _input_names(sensing)
+    names = _input_names(sensing, shape)
     sym = _SlotSymbols(
         rho=ca.SX.sym(names[0], 2),
         b_re=ca.SX.sym(names[1], M),
         b_im=ca.SX.sym(names[2], M),
         S_re=ca.SX.sym(names[3], M, M),
         S_im=ca.SX.sym(names[4], M, M),
-        p=ca.SX.sym(names[5], N_PARAMETERS),
+        p=_psym(shape),
+        s=ca.SX.sym("s", shape.n_samples),
     )
-    p = sym.p
-    D = p[_IDX["altitude_m"]]
+    P = _Params(sym.p, shape)
+    D = P["altitude_m"]
     m = ca.DM(np.arange(M, dtype=float))
 
-    def node(name: str) -> tuple[ca.SX, ca.SX, ca.SX]:
-        """d_o^2 (m^2), |Phi_o^H b|^2 and Phi_o^H A_s Phi_o (W) of one node."""
-        d2 = ca.sumsqr(sym.rho - _node(p, name)) + D**2        # d_o^2 > 0, metres^2
-        d = ca.sqrt(d2)                                         # safe: d2 >= D^2 > 0
+    def node(d2: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        """d_o^2 (m^2), |Phi_o^H b|^2 and Phi_o^H A_s Phi_o (W) of one steering node."""
+        d = ca.sqrt(d2)                                         # safe: d2 >= D^2 - eps^2 > 0
         phase = (math.pi * D / d) * m                           # pi m cos(theta_o)
         c, s = ca.cos(phase), ca.sin(phase)
         br, bi = sym.b_re, sym.b_im
@@ -185,60 +466,72 @@ def _slot_expressions(M: int, sensing: str) -> tuple[_SlotSymbols, dict[str, ca.
         sens = _sensing_form(c, s, sym.S_re, sym.S_im, sensing)          # Phi^H A_s Phi, W
         return d2, beam, sens
 
-    nodes = [node(name) for name in NODES]
+    nodes = [node(d2) for d2 in _steering_d2(sym.rho, P, shape, sym.s)]
     power = ca.sumsqr(sym.b_re) + ca.sumsqr(sym.b_im) + _sensing_power(sym.S_re, sym.S_im,
                                                                        sensing)
-    return sym, _slot_outputs(p, nodes, power)
+    return sym, _slot_outputs(P, shape, nodes, power)
 
 
-def _slot_outputs(p: ca.SX, nodes: list[tuple[ca.SX, ca.SX, ca.SX]], power: ca.SX
-                  ) -> dict[str, ca.SX]:
-    """The `SLOT_OUTPUTS` of one slot from ``(d_o^2, |Phi_o^H b|^2, Phi_o^H A_s Phi_o)`` of the
-    user, target and eavesdropper (m^2, W, W) and the transmit power ``||b||^2 + tr A_s`` (W)."""
-    (d2_u, beam_u, sens_u), (d2_t, beam_t, sens_t), (d2_e, beam_e, sens_e) = nodes
+def _slot_outputs(P: _Params, shape: NodeShape, nodes: list[tuple[ca.SX, ca.SX, ca.SX]],
+                  power: ca.SX) -> dict[str, ca.SX]:
+    """The `SLOT_OUTPUTS` of one slot from ``(d_o^2, |Phi_o^H b|^2, Phi_o^H A_s Phi_o)`` of
+    every steering node (m^2, W, W; user, targets, eavesdropper rows) and the transmit power
+    ``||b||^2 + tr A_s`` (W)."""
+    T = shape.targets
+    (d2_u, beam_u, sens_u) = nodes[0]
     # gamma_o = (g^2/d^2)|Phi^H b|^2 / ((g^2/d^2) Phi^H A Phi + 1) = beam / (sens + d^2/g^2)
-    g2 = p[_IDX["gain"]] ** 2
+    g2 = P["gain"] ** 2
     gamma_u = beam_u / (sens_u + d2_u / g2)
-    gamma_e = beam_e / (sens_e + d2_e / g2)
     log_u = ca.log1p(gamma_u)
-    log_e = ca.log1p(gamma_e)
+    log_e = [ca.log1p(beam / (sens + d2 / g2)) for d2, beam, sens in nodes[1 + T:]]
+    owner = shape.row_owner
     return {
-        "secrecy_diff": (log_u - log_e) / _LN2,
+        "secrecy_diff": ca.vertcat(*[(log_u - le) / _LN2 for le in log_e]),
         "rate_u": log_u / _LN2,
-        "rate_e": log_e / _LN2,
-        "target_margin": (beam_t + sens_t) / (p[_IDX["gamma_t"]] * d2_t) - 1.0,
-        "eavesdropper_margin": 1.0 - (beam_e + sens_e) / (p[_IDX["gamma_e"]] * d2_e),
-        "power_margin": 1.0 - power / p[_IDX["p_max_w"]],
+        "rate_e": ca.vertcat(*[le / _LN2 for le in log_e]),
+        "target_margin": ca.vertcat(*[(beam + sens) / (P.gamma_t(k) * d2) - 1.0
+                                      for k, (d2, beam, sens) in enumerate(nodes[1:1 + T])]),
+        "eavesdropper_margin": ca.vertcat(*[
+            1.0 - (beam + sens) / (P.gamma_e(int(owner[r])) * d2)
+            for r, (d2, beam, sens) in enumerate(nodes[1 + T:])]),
+        "power_margin": 1.0 - power / P["p_max_w"],
     }
 
 
 # --------------------------------------------------------------------------- per slot
 @dataclass(frozen=True)
 class SlotFunctions:
-    """CasADi functions of one slot, all with inputs ``(rho, b_re, b_im, S_re, S_im, p)``.
+    """CasADi functions of one slot, all with inputs ``(rho, b_re, b_im, S_re, S_im, p)``
+    (and ``s``, the disk samples, for a shape with disks).
 
     ``S_re, S_im`` are ``V_re, V_im`` (``A_s = V V^H``) for ``sensing="factor"`` and
     ``A_re, A_im`` for ``sensing="covariance"``; shapes rho (2,1), b (M,1), S (M,M),
-    p (N_PARAMETERS,1). Every output is a scalar except ``secrecy_gradient`` (2,1).
+    p (`parameter_names` (T, J),1), s (`NodeShape.n_samples`, 1). With E =
+    `NodeShape.n_rows` eavesdropper rows:
 
     Attributes
     ----------
     secrecy_diff : casadi.Function
-        R_u - R_e, bps/Hz (eqs. (achievable rates); the [.]^+ of
+        (E, 1): R_u - R_e per eavesdropper row, bps/Hz (eqs. (achievable rates); the [.]^+ of
         `eq:secrecy_rate_from_UAV_to_user` is *not* applied, so it may be negative).
     rate_u, rate_e : casadi.Function
-        R_u = log2(1 + gamma_u), R_e = log2(1 + gamma_e), bps/Hz.
+        R_u = log2(1 + gamma_u) (1, 1) and R_e = log2(1 + gamma_e) (E, 1), bps/Hz.
     target_margin : casadi.Function
-        zeta_t / (Gamma_t d_t^2) - 1, feasible when >= 0 ((13c) / (23a)).
+        (T, 1): zeta_t / (Gamma_t d_t^2) - 1, feasible when >= 0 ((13c) / (23a)).
     eavesdropper_margin : casadi.Function
-        1 - zeta_e / (Gamma_e d_e^2), feasible when >= 0 ((13d) / (23b)).
+        (E, 1): 1 - zeta_e / (Gamma_e d_e^2), feasible when >= 0 ((13d) / (23b)).
     power_margin : casadi.Function
         1 - (||b||^2 + tr A_s) / P_max, feasible when >= 0 (13e).
     secrecy_gradient : casadi.Function
-        d(R_u - R_e)/d rho, (2,1), bps/Hz per metre (``casadi.jacobian``); equals the paper's
-        varrho_u - varrho_e (`eq:de_second_term_of_equation2`).
+        d(R_u - R_e)/d rho, (2, E), bps/Hz per metre (``casadi.jacobian``); for one
+        eavesdropper it equals the paper's varrho_u - varrho_e
+        (`eq:de_second_term_of_equation2`).
+    gradients : casadi.Function
+        Transposed Jacobians in rho of ``rate_u`` (2, 1), ``rate_e`` (2, E),
+        ``target_margin`` (2, T), ``eavesdropper_margin`` (2, E) (per metre), for the
+        trust-region SCA.
     all : casadi.Function
-        All scalar outputs at once, in the order of `SLOT_OUTPUTS`.
+        All outputs at once, in the order of `SLOT_OUTPUTS`.
     """
 
     M: int
@@ -250,7 +543,13 @@ class SlotFunctions:
     eavesdropper_margin: ca.Function
     power_margin: ca.Function
     secrecy_gradient: ca.Function
+    gradients: ca.Function
     all: ca.Function
+    shape: NodeShape = PAPER_SHAPE
+
+
+#: Outputs of `SlotFunctions.gradients`, in order.
+GRADIENT_OUTPUTS = ("rate_u", "rate_e", "target_margin", "eavesdropper_margin")
 
 
 def _check_sensing(sensing: str) -> None:
@@ -258,7 +557,8 @@ def _check_sensing(sensing: str) -> None:
         raise ValueError(f"sensing must be one of {SENSING_PARAMETRIZATIONS}, got {sensing!r}")
 
 
-def slot_functions(M: int, sensing: str = "factor") -> SlotFunctions:
+def slot_functions(M: int, sensing: str = "factor", shape: NodeShape = PAPER_SHAPE
+                   ) -> SlotFunctions:
     """The per-slot CasADi functions for M antennas (built once, then cached).
 
     Parameters
@@ -267,33 +567,40 @@ def slot_functions(M: int, sensing: str = "factor") -> SlotFunctions:
         Number of antennas.
     sensing : {"factor", "covariance"}
         Parametrization of A_s (see the module docstring).
+    shape : NodeShape
+        Node structure (default: the paper's one target, one exact eavesdropper).
 
     Returns
     -------
     SlotFunctions
-        The same object for the same ``(M, sensing)``.
+        The same object for the same ``(M, sensing, shape)``.
     """
     _check_sensing(sensing)
-    return _slot_functions(int(M), sensing)
+    return _slot_functions(int(M), sensing, shape)
 
 
 @functools.cache
-def _slot_functions(M: int, sensing: str) -> SlotFunctions:
-    sym, expr = _slot_expressions(M, sensing)
-    names = _input_names(sensing)
-    tag = f"_{sensing}_M{M}"
+def _slot_functions(M: int, sensing: str, shape: NodeShape) -> SlotFunctions:
+    sym, expr = _slot_expressions(M, sensing, shape)
+    names = _input_names(sensing, shape)
+    inputs = sym.inputs(shape)
+    tag = f"_{sensing}_M{M}{shape.tag}"
 
     def fn(name: str, out: ca.SX) -> ca.Function:
-        return ca.Function(name + tag, sym.inputs, [out], names, [name])
+        return ca.Function(name + tag, inputs, [out], names, [name])
 
     grad = ca.jacobian(expr["secrecy_diff"], sym.rho).T
+    grads = [ca.jacobian(expr[k], sym.rho).T for k in GRADIENT_OUTPUTS]
     return SlotFunctions(
         M=M,
         sensing=sensing,
         **{k: fn(k, v) for k, v in expr.items()},
         secrecy_gradient=fn("secrecy_gradient", grad),
-        all=ca.Function("slot" + tag, sym.inputs, [expr[k] for k in SLOT_OUTPUTS], names,
+        gradients=ca.Function("gradients" + tag, inputs, grads, names,
+                              [f"d_{k}" for k in GRADIENT_OUTPUTS]),
+        all=ca.Function("slot" + tag, inputs, [expr[k] for k in SLOT_OUTPUTS], names,
                         list(SLOT_OUTPUTS)),
+        shape=shape,
     )
 
 
@@ -303,13 +610,14 @@ class TrajectoryFunctions:
     """Whole-trajectory maps over N slots (``casadi.Function.map``, scenario input shared).
 
     Inputs of the mapped functions: rho (2, N), b_re, b_im (M, N), S_re, S_im (M, M N) with
-    slot n's matrix in columns ``n M : (n+1) M`` (see `trajectory_inputs`), p (N_PARAMETERS,).
-    Each scalar per-slot quantity becomes a (1, N) row; ``secrecy_gradient`` becomes (2, N).
+    slot n's matrix in columns ``n M : (n+1) M`` (see `trajectory_inputs`), p, and for a shape
+    with disks s (n_samples, N). Each per-slot quantity of k rows becomes a (k, N) matrix;
+    ``secrecy_gradient`` becomes (2, E N), ``gradients`` (2, k N) each.
 
     Attributes
     ----------
     secrecy_diff, rate_u, rate_e, target_margin, eavesdropper_margin, power_margin,
-    secrecy_gradient, all : casadi.Function
+    secrecy_gradient, gradients, all : casadi.Function
         The maps of the `SlotFunctions` of the same name.
     speed_margin : casadi.Function
         ``(rho (2, N), p) -> (1, N-1)``: 1 - ||rho[n+1] - rho[n]||^2 / V_max^2, feasible when
@@ -332,10 +640,13 @@ class TrajectoryFunctions:
     all: ca.Function
     speed_margin: ca.Function
     endpoint_residual: ca.Function
+    gradients: ca.Function | None = None
+    shape: NodeShape = PAPER_SHAPE
 
 
-def trajectory_functions(M: int, N: int, sensing: str = "factor") -> TrajectoryFunctions:
-    """Whole-trajectory CasADi functions for shape (M, N) (built once, then cached).
+def trajectory_functions(M: int, N: int, sensing: str = "factor",
+                         shape: NodeShape = PAPER_SHAPE) -> TrajectoryFunctions:
+    """Whole-trajectory CasADi functions for shape (M, N, node shape) (built once, then cached).
 
     Parameters
     ----------
@@ -344,35 +655,47 @@ def trajectory_functions(M: int, N: int, sensing: str = "factor") -> TrajectoryF
     N : int
         Number of slots (>= 2).
     sensing : {"factor", "covariance"}
+    shape : NodeShape
 
     Returns
     -------
     TrajectoryFunctions
-        The same object for the same ``(M, N, sensing)``.
+        The same object for the same ``(M, N, sensing, shape)``.
     """
     _check_sensing(sensing)
     if int(N) < 2:
         raise ValueError(f"N must be at least 2, got {N}")
-    return _trajectory_functions(int(M), int(N), sensing)
+    return _trajectory_functions(int(M), int(N), sensing, shape)
 
 
 @functools.cache
-def _trajectory_functions(M: int, N: int, sensing: str) -> TrajectoryFunctions:
-    slot = _slot_functions(M, sensing)
-    p_index = 5  # the scenario parameter is shared by all slots
-
-    def mapped(f: ca.Function) -> ca.Function:
-        return f.map(f"{f.name()}_N{N}", "serial", N, [p_index], [])
-
+def _motion_functions(N: int, shape: NodeShape) -> tuple[ca.Function, ca.Function]:
+    """speed_margin, endpoint_residual of N positions (p of the node shape)."""
     rho = ca.SX.sym("rho", 2, N)
-    p = ca.SX.sym("p", N_PARAMETERS)
+    p = _psym(shape)
     step = rho[:, 1:] - rho[:, :-1]
     v2 = p[_IDX["v_step_m"]] ** 2
     speed = 1.0 - ca.sum1(step**2) / v2
     start = p[_IDX["start_x_m"]:_IDX["start_x_m"] + 2]
     end = p[_IDX["end_x_m"]:_IDX["end_x_m"] + 2]
     ends = ca.vertcat(rho[:, 0] - start, rho[:, N - 1] - end) / p[_IDX["v_step_m"]]
-    tag = f"_N{N}"
+    tag = f"_N{N}{shape.tag}"
+    return (ca.Function("speed_margin" + tag, [rho, p], [speed], ["rho", "p"],
+                        ["speed_margin"]),
+            ca.Function("endpoint_residual" + tag, [rho, p], [ends], ["rho", "p"],
+                        ["endpoint_residual"]))
+
+
+@functools.cache
+def _trajectory_functions(M: int, N: int, sensing: str, shape: NodeShape
+                          ) -> TrajectoryFunctions:
+    slot = _slot_functions(M, sensing, shape)
+    p_index = 5  # the scenario parameter is shared by all slots
+
+    def mapped(f: ca.Function) -> ca.Function:
+        return f.map(f"{f.name()}_N{N}", "serial", N, [p_index], [])
+
+    speed, ends = _motion_functions(N, shape)
     return TrajectoryFunctions(
         M=M,
         N=N,
@@ -385,11 +708,69 @@ def _trajectory_functions(M: int, N: int, sensing: str) -> TrajectoryFunctions:
         power_margin=mapped(slot.power_margin),
         secrecy_gradient=mapped(slot.secrecy_gradient),
         all=mapped(slot.all),
-        speed_margin=ca.Function("speed_margin" + tag, [rho, p], [speed], ["rho", "p"],
-                                 ["speed_margin"]),
-        endpoint_residual=ca.Function("endpoint_residual" + tag, [rho, p], [ends],
-                                      ["rho", "p"], ["endpoint_residual"]),
+        speed_margin=speed,
+        endpoint_residual=ends,
+        gradients=mapped(slot.gradients),
+        shape=shape,
     )
+
+
+# --------------------------------------------------------------------------- energy
+@dataclass(frozen=True)
+class EnergyFunctions:
+    """Propulsion energy along a trajectory of N positions (`nlp_isac.energy`, smooth bound).
+
+    Attributes
+    ----------
+    energy_per_slot : casadi.Function
+        ``(rho (2, N), p) -> (1, N-1)``: t_s P~(V_n), joules, with P~ >= P the propulsion
+        power whose V^3 term is replaced by ``(w + eps_w)^(3/2) - eps_w^(3/2)``, w = V^2.
+    energy_margin : casadi.Function
+        ``(rho, p) -> (1, 1)``: 1 - sum_n t_s P~(V_n) / budget, feasible when >= 0.
+    """
+
+    N: int
+    energy_per_slot: ca.Function
+    energy_margin: ca.Function
+
+
+def energy_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> EnergyFunctions:
+    """The energy functions for N positions and the parameter vector of ``shape`` (built once,
+    then cached)."""
+    if int(N) < 2:
+        raise ValueError(f"N must be at least 2, got {N}")
+    return _energy_functions(int(N), shape)
+
+
+def _energy_expressions(rho: ca.SX, p: ca.SX) -> ca.SX:
+    """Per-move energies (1, N-1), joules, of the smooth conservative power model."""
+    ts = p[_IDX["slot_s"]]
+    step = rho[:, 1:] - rho[:, :-1]
+    w = ca.sum1(step**2) / ts**2                          # V^2, (m/s)^2
+    v0 = p[_IDX["mean_rotor_induced_velocity_m_s"]]
+    a = w / (2.0 * v0**2)
+    # (sqrt(1 + a^2) - a)^(1/2) = (1 / (sqrt(1 + a^2) + a))^(1/2): argument in (0, 1]
+    induced = ca.sqrt(1.0 / (ca.sqrt(1.0 + a**2) + a))
+    eps = ENERGY_SMOOTHING * v0**2
+    cube = (w + eps) * ca.sqrt(w + eps) - eps * ca.sqrt(eps)   # >= w^(3/2) = V^3
+    tip = p[_IDX["rotor_tip_speed_m_s"]]
+    power = (p[_IDX["blade_profile_power_w"]] * (1.0 + 3.0 * w / tip**2)
+             + p[_IDX["induced_power_w"]] * induced + p[_IDX["parasite_coefficient"]] * cube)
+    return ts * power
+
+
+@functools.cache
+def _energy_functions(N: int, shape: NodeShape) -> EnergyFunctions:
+    rho = ca.SX.sym("rho", 2, N)
+    p = _psym(shape)
+    e = _energy_expressions(rho, p)
+    margin = 1.0 - ca.sum2(e) / p[_IDX["energy_budget_j"]]
+    tag = f"_N{N}{shape.tag}"
+    return EnergyFunctions(
+        N,
+        ca.Function("energy_per_slot" + tag, [rho, p], [e], ["rho", "p"], ["energy_per_slot"]),
+        ca.Function("energy_margin" + tag, [rho, p], [margin], ["rho", "p"],
+                    ["energy_margin"]))
 
 
 # --------------------------------------------------------------------------- subspace
@@ -422,17 +803,19 @@ def _cherm(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:
     return ar.T @ br + ai.T @ bi, ar.T @ bi - ai.T @ br
 
 
-def _subspace_expressions() -> tuple[list[ca.SX], dict[str, ca.SX]]:
+def _subspace_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, ca.SX]]:
     """Symbols and per-slot outputs of the subspace parametrization (`subspace_slot_functions`)."""
-    r = len(NODES)
+    r = shape.n_steering
     rho = ca.SX.sym("rho", 2)
     c_re, c_im = ca.SX.sym("c_re", r), ca.SX.sym("c_im", r)
     L_re, L_im = ca.SX.sym("L_re", r, r), ca.SX.sym("L_im", r, r)
     T_re, T_im = ca.SX.sym("T_re", r, r), ca.SX.sym("T_im", r, r)
-    p = ca.SX.sym("p", N_PARAMETERS)
+    p = _psym(shape)
     M = ca.SX.sym("M")
-    D = p[_IDX["altitude_m"]]
-    d2 = [ca.sumsqr(rho - _node(p, name)) + D**2 for name in NODES]   # m^2, >= D^2 > 0
+    s = ca.SX.sym("s", shape.n_samples)
+    P = _Params(p, shape)
+    D = P["altitude_m"]
+    d2 = _steering_d2(rho, P, shape, s)                                # m^2, > 0
     kappa = [D / ca.sqrt(v) for v in d2]                               # cos(theta_o)
     # Gram matrix G_ij = Phi_i^H Phi_j, Dirichlet kernel of delta = pi (kappa_j - kappa_i)
     G_re, G_im = ca.SX.zeros(r, r), ca.SX.zeros(r, r)
@@ -451,103 +834,115 @@ def _subspace_expressions() -> tuple[list[ca.SX], dict[str, ca.SX]]:
              + ca.sum1(ca.sum2(L_re * HL_re + L_im * HL_im)))  # tr A_s = tr(L^H H L)
     nodes = [(d2[o], a_re[o] ** 2 + a_im[o] ** 2, ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :]))
              for o in range(r)]
-    return [rho, c_re, c_im, L_re, L_im, T_re, T_im, p, M], _slot_outputs(p, nodes, power)
+    inputs = [rho, c_re, c_im, L_re, L_im, T_re, T_im, p, M] + ([s] if shape.n_samples else [])
+    return inputs, _slot_outputs(P, shape, nodes, power)
 
 
-#: Input names of the subspace functions, in order.
+#: Input names of the subspace functions, in order (then ``s`` for a shape with disks).
 SUBSPACE_INPUTS = ("rho", "c_re", "c_im", "L_re", "L_im", "T_re", "T_im", "p", "M")
 
 
-def subspace_slot_functions() -> ca.Function:
-    """Per-slot outputs of the subspace parametrization, independent of M (built once).
+def subspace_slot_functions(shape: NodeShape = PAPER_SHAPE) -> ca.Function:
+    """Per-slot outputs of the subspace parametrization, independent of M (built once per
+    node shape).
 
-    Inputs ``(rho (2,), c_re, c_im (3,), L_re, L_im (3, 3), T_re, T_im (3, 3), p, M)``: the
-    design is ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T``, ``Phi = [Phi_u
-    Phi_t Phi_e]`` (M x 3), T a fixed coordinate map (`nlp_isac.subspace.coordinate_map`).
-    Every quadratic form is evaluated through the closed-form Gram matrix ``Phi^H Phi``
-    (Dirichlet kernel, `nlp_isac.subspace`), so M (antennas) is a scalar *input*. Outputs: the
-    `SLOT_OUTPUTS`, in order.
+    With K = `NodeShape.n_steering` steering nodes, inputs ``(rho (2,), c_re, c_im (K,),
+    L_re, L_im (K, K), T_re, T_im (K, K), p, M[, s])``: the design is ``b = B c``,
+    ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T``, ``Phi = [Phi_u Phi_t... Phi_e...]``
+    (M x K, every steering node of the shape, disk samples included), T a fixed coordinate
+    map (`nlp_isac.subspace.coordinate_map`; its columns beyond the rank, at most M, are
+    zero). Every quadratic form is evaluated through the closed-form Gram matrix ``Phi^H Phi``
+    (Dirichlet kernel, `nlp_isac.subspace`), so M (antennas) is a scalar *input*. Outputs:
+    the `SLOT_OUTPUTS`, in order.
     """
-    return _subspace_slot_function()
+    return _subspace_slot_function(shape)
 
 
 @functools.cache
-def _subspace_slot_function() -> ca.Function:
-    inputs, expr = _subspace_expressions()
-    return ca.Function("slot_subspace", inputs, [expr[k] for k in SLOT_OUTPUTS],
-                       list(SUBSPACE_INPUTS), list(SLOT_OUTPUTS))
+def _subspace_slot_function(shape: NodeShape) -> ca.Function:
+    inputs, expr = _subspace_expressions(shape)
+    names = list(SUBSPACE_INPUTS) + (["s"] if shape.n_samples else [])
+    return ca.Function("slot_subspace" + shape.tag, inputs, [expr[k] for k in SLOT_OUTPUTS],
+                       names, list(SLOT_OUTPUTS))
 
 
-def subspace_trajectory_functions(N: int) -> ca.Function:
-    """`subspace_slot_functions` mapped over N slots (p and M shared; built once per N).
+def subspace_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> ca.Function:
+    """`subspace_slot_functions` mapped over N slots (p and M shared; built once per N and
+    node shape).
 
-    Inputs rho (2, N), c_re, c_im (3, N), L_re, L_im, T_re, T_im (3, 3 N) with slot n in
-    columns ``3 n : 3 (n+1)``, p, M; each output a (1, N) row.
+    Inputs rho (2, N), c_re, c_im (K, N), L_re, L_im, T_re, T_im (K, K N) with slot n in
+    columns ``K n : K (n+1)``, p, M[, s (n_samples, N)]; each output a (rows, N) matrix.
     """
     if int(N) < 1:
         raise ValueError(f"N must be at least 1, got {N}")
-    return _subspace_trajectory_function(int(N))
+    return _subspace_trajectory_function(int(N), shape)
 
 
 @functools.cache
-def _subspace_trajectory_function(N: int) -> ca.Function:
-    f = _subspace_slot_function()
-    return f.map(f"slot_subspace_N{N}", "serial", N, [7, 8], [])
+def _subspace_trajectory_function(N: int, shape: NodeShape) -> ca.Function:
+    f = _subspace_slot_function(shape)
+    return f.map(f"slot_subspace_N{N}{shape.tag}", "serial", N, [7, 8], [])
 
 
-def _fixed_basis_expressions() -> tuple[list[ca.SX], dict[str, ca.SX]]:
+def _fixed_basis_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, ca.SX]]:
     """Per-slot outputs for a design fixed in the span of the steering vectors at a reference
-    position (`fixed_basis_slot_functions`)."""
-    r = len(NODES)
+    position (`fixed_basis_trajectory_functions`)."""
+    r = shape.n_steering
     rho = ca.SX.sym("rho", 2)
     beta_re, beta_im = ca.SX.sym("beta_re", r), ca.SX.sym("beta_im", r)
     Sig_re, Sig_im = ca.SX.sym("Sigma_re", r, r), ca.SX.sym("Sigma_im", r, r)
     kappa_ref = ca.SX.sym("kappa_ref", r)
-    p = ca.SX.sym("p", N_PARAMETERS)
+    p = _psym(shape)
     M = ca.SX.sym("M")
-    D = p[_IDX["altitude_m"]]
-    d2 = [ca.sumsqr(rho - _node(p, name)) + D**2 for name in NODES]   # m^2, >= D^2 > 0
+    s = ca.SX.sym("s", shape.n_samples)
+    P = _Params(p, shape)
+    D = P["altitude_m"]
+    d2 = _steering_d2(rho, P, shape, s)
     kappa = [D / ca.sqrt(v) for v in d2]
     nodes = []
     for o in range(r):
         # row o of C = Phi(rho)^H Phi(rho_ref): Dirichlet kernel of pi (kappa_ref_j - kappa_o)
         cr, ci = zip(*(_cdirichlet(math.pi * (kappa_ref[j] - kappa[o]), M) for j in range(r)),
                      strict=True)
-        w_re, w_im = ca.horzcat(*cr), ca.horzcat(*ci)                  # (1, 3)
+        w_re, w_im = ca.horzcat(*cr), ca.horzcat(*ci)                  # (1, K)
         a_re, a_im = _cmul(w_re, w_im, beta_re, beta_im)               # Phi_o^H b
         s_re, _ = _cmul(*_cmul(w_re, w_im, Sig_re, Sig_im), w_re.T, -w_im.T)  # w Sigma w^H
         nodes.append((d2[o], a_re**2 + a_im**2, s_re))
     power = ca.SX(0.0)   # not used: the beams are fixed in the trajectory step
-    inputs = [rho, beta_re, beta_im, Sig_re, Sig_im, kappa_ref, p, M]
-    return inputs, _slot_outputs(p, nodes, power)
+    inputs = [rho, beta_re, beta_im, Sig_re, Sig_im, kappa_ref, p, M] + \
+        ([s] if shape.n_samples else [])
+    return inputs, _slot_outputs(P, shape, nodes, power)
 
 
-#: Input names of the fixed-basis functions, in order.
+#: Input names of the fixed-basis functions, in order (then ``s`` for a shape with disks).
 FIXED_BASIS_INPUTS = ("rho", "beta_re", "beta_im", "Sigma_re", "Sigma_im", "kappa_ref", "p",
                       "M")
 
 
-def fixed_basis_trajectory_functions(N: int) -> ca.Function:
-    """Per-slot outputs (`SLOT_OUTPUTS`, each (1, N)) of fixed beams that lie in the steering
-    span at reference positions: ``b = Phi(rho_ref) beta``, ``A_s = Phi(rho_ref) Sigma
-    Phi(rho_ref)^H``, evaluated at the decision trajectory rho through the closed-form
-    cross-Gram matrix ``Phi(rho)^H Phi(rho_ref)`` (Dirichlet kernel), so the graph does not
-    depend on M (a scalar input). ``power_margin`` is 1 (unused).
+def fixed_basis_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> ca.Function:
+    """Per-slot outputs (`SLOT_OUTPUTS`, each (rows, N)) of fixed beams that lie in the
+    steering span at reference positions: ``b = Phi(rho_ref) beta``, ``A_s = Phi(rho_ref)
+    Sigma Phi(rho_ref)^H`` (Phi: the K = `NodeShape.n_steering` steering nodes), evaluated at
+    the decision trajectory rho through the closed-form cross-Gram matrix ``Phi(rho)^H
+    Phi(rho_ref)`` (Dirichlet kernel), so the graph does not depend on M (a scalar input).
+    ``power_margin`` is 1 (unused).
 
-    Inputs rho (2, N), beta_re, beta_im (3, N), Sigma_re, Sigma_im (3, 3 N) (slot n in columns
-    ``3 n : 3 (n+1)``), kappa_ref (3, N), p, M. Built once per N.
+    Inputs rho (2, N), beta_re, beta_im (K, N), Sigma_re, Sigma_im (K, K N) (slot n in columns
+    ``K n : K (n+1)``), kappa_ref (K, N), p, M[, s (n_samples, N)]. Built once per N and
+    node shape.
     """
     if int(N) < 1:
         raise ValueError(f"N must be at least 1, got {N}")
-    return _fixed_basis_trajectory_function(int(N))
+    return _fixed_basis_trajectory_function(int(N), shape)
 
 
 @functools.cache
-def _fixed_basis_trajectory_function(N: int) -> ca.Function:
-    inputs, expr = _fixed_basis_expressions()
-    f = ca.Function("slot_fixed_basis", inputs, [expr[k] for k in SLOT_OUTPUTS],
-                    list(FIXED_BASIS_INPUTS), list(SLOT_OUTPUTS))
-    return f.map(f"slot_fixed_basis_N{N}", "serial", N, [6, 7], [])
+def _fixed_basis_trajectory_function(N: int, shape: NodeShape) -> ca.Function:
+    inputs, expr = _fixed_basis_expressions(shape)
+    names = list(FIXED_BASIS_INPUTS) + (["s"] if shape.n_samples else [])
+    f = ca.Function("slot_fixed_basis" + shape.tag, inputs, [expr[k] for k in SLOT_OUTPUTS],
+                    names, list(SLOT_OUTPUTS))
+    return f.map(f"slot_fixed_basis_N{N}{shape.tag}", "serial", N, [6, 7], [])
 
 
 # --------------------------------------------------------------------------- numpy packing

@@ -174,7 +174,7 @@ def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterizatio
     sc, ao = small()
     r = ao["proposed"]
     p = parameters_for(sc, r.trajectory_m, parameterization)
-    p[cm.PARAMETER_NAMES.index("gamma_t")] *= 1e3
+    p[cm.PARAMETER_NAMES.index("gamma_t0")] *= 1e3
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
                              parameters=p, options={"parameterization": parameterization})
     assert out.parameterization == parameterization
