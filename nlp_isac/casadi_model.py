@@ -65,8 +65,23 @@ import numpy as np
 
 from nlp_isac import subspace
 from nlp_isac.scenario import Scenario
+from nlp_isac.subspace import (
+    DISK_SAMPLES,
+    DISK_SMOOTHING,
+    PAPER_SHAPE,
+    NodeShape,
+    eavesdropper_positions,
+    error_radii,
+    node_shape,
+    per_node,
+    sample_distances,
+    samples_for_distance,
+    target_positions,
+)
 
 __all__ = [
+    "DISK_SAMPLES",
+    "samples_for_distance",
     "DISK_SMOOTHING",
     "ENERGY_SMOOTHING",
     "EnergyFunctions",
@@ -95,16 +110,10 @@ __all__ = [
     "trajectory_inputs",
 ]
 
-#: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
-#: the altitude D (``eps = DISK_SMOOTHING * D``).
-DISK_SMOOTHING = 1e-3
 #: Smoothing of the V^3 term of the propulsion power, as a fraction of v0^2
 #: (``eps_w = ENERGY_SMOOTHING * v0^2``, (m/s)^2); the power is overestimated by at most
 #: ``1.5 c eps_w V`` watts (c = d0 rho_air s A / 2), about 1e-6 W with the defaults.
 ENERGY_SMOOTHING = 1e-4
-#: Disk samples per uncertain eavesdropper used by default (`node_shape`).
-DISK_SAMPLES = 5
-
 #: Entries of the parameter vector that do not depend on the node counts, in order.
 _FIXED_NAMES: tuple[str, ...] = (
     "altitude_m",
@@ -157,95 +166,7 @@ SLOT_OUTPUTS: tuple[str, ...] = (
 _LN2 = math.log(2.0)
 
 
-# --------------------------------------------------------------------------- node shape
-@dataclass(frozen=True)
-class NodeShape:
-    """The node structure a CasADi graph is built for.
-
-    Attributes
-    ----------
-    targets : int
-        T >= 1.
-    samples : tuple of int
-        One entry per eavesdropper (J >= 1): 0 for a position known exactly (one row, no
-        sample), S >= 1 for an error disk (S rows, one per disk sample).
-    """
-
-    targets: int = 1
-    samples: tuple[int, ...] = (0,)
-
-    def __post_init__(self) -> None:
-        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0:
-            raise ValueError(f"invalid node shape {self}")
-
-    @property
-    def eavesdroppers(self) -> int:
-        """J."""
-        return len(self.samples)
-
-    @property
-    def rows(self) -> tuple[int, ...]:
-        """Rows per eavesdropper (1 for an exact position, S for a disk)."""
-        return tuple(max(int(s), 1) for s in self.samples)
-
-    @property
-    def n_rows(self) -> int:
-        """Eavesdropper rows per slot (E = sum of `rows`)."""
-        return sum(self.rows)
-
-    @property
-    def n_samples(self) -> int:
-        """Length of the per-slot sample input ``s``."""
-        return sum(int(s) for s in self.samples)
-
-    @property
-    def n_steering(self) -> int:
-        """Steering nodes per slot: 1 + T + E."""
-        return 1 + self.targets + self.n_rows
-
-    @property
-    def row_owner(self) -> np.ndarray:
-        """Eavesdropper index j of each eavesdropper row, (E,) int."""
-        return np.repeat(np.arange(self.eavesdroppers), self.rows)
-
-    @property
-    def tag(self) -> str:
-        """Short name for CasADi function names ('' for the paper's shape)."""
-        if self == PAPER_SHAPE:
-            return ""
-        return f"_T{self.targets}_E{'-'.join(str(s) for s in self.samples)}"
-
-
-#: The paper's nodes: one target, one exactly known eavesdropper.
-PAPER_SHAPE = NodeShape()
-
-
-def node_shape(sc: Scenario, samples: int = DISK_SAMPLES) -> NodeShape:
-    """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
-    eavesdropper."""
-    radii = _errors(sc)
-    return NodeShape(int(_targets(sc).shape[0]),
-                     tuple(int(samples) if r > 0.0 else 0 for r in radii))
-
-
 # --------------------------------------------------------------------------- parameters
-def _targets(sc: Scenario) -> np.ndarray:
-    return np.asarray(sc.target_m, dtype=float).reshape(-1, 2)
-
-
-def _eavesdroppers(sc: Scenario) -> np.ndarray:
-    return np.asarray(sc.eavesdropper_m, dtype=float).reshape(-1, 2)
-
-
-def _per_node(value: object, count: int) -> np.ndarray:
-    return np.broadcast_to(np.asarray(value, dtype=float).ravel(), (count,)).copy() \
-        if np.size(value) == 1 else np.asarray(value, dtype=float).ravel()
-
-
-def _errors(sc: Scenario) -> np.ndarray:
-    return _per_node(getattr(sc, "eavesdropper_error_m", 0.0), _eavesdroppers(sc).shape[0])
-
-
 def scenario_parameters(sc: Scenario) -> np.ndarray:
     """Pack the scenario into the flat parameter vector of the CasADi functions.
 
@@ -262,7 +183,7 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
         targets, the eavesdroppers' estimates (m), Gamma_t (T), Gamma_e (J) (W/m^2), the
         error radii (J, m).
     """
-    tg, ev = _targets(sc), _eavesdroppers(sc)
+    tg, ev = target_positions(sc), eavesdropper_positions(sc)
     budget = getattr(sc, "energy_budget_j", None)
     energy = [getattr(sc, name, 1.0) for name in (
         "blade_profile_power_w", "induced_power_w", "rotor_tip_speed_m_s",
@@ -277,8 +198,8 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
         sc.slot_s, *energy, drag, 1.0 if budget is None else float(budget),
         *sc.user_m,
         *tg.ravel(), *ev.ravel(),
-        *_per_node(sc.gamma_t, tg.shape[0]), *_per_node(sc.gamma_e, ev.shape[0]),
-        *_errors(sc),
+        *per_node(sc.gamma_t, tg.shape[0]), *per_node(sc.gamma_e, ev.shape[0]),
+        *error_radii(sc),
     ], dtype=float)
 
 
@@ -319,62 +240,6 @@ def _n_parameters(shape: NodeShape) -> int:
 
 def _psym(shape: NodeShape) -> ca.SX:
     return ca.SX.sym("p", _n_parameters(shape))
-
-
-def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:
-    """The NLPs' distances to the disk samples of every eavesdropper (numpy twin of the graph).
-
-    Parameters
-    ----------
-    sc : Scenario
-    rho : (N, 2) float
-        Trajectory, metres.
-    samples : (J, N, S) float
-        Disk samples s in [-1, 1] (for an eavesdropper without a disk only s = 0 matters).
-
-    Returns
-    -------
-    (J, N, S) float
-        ``sqrt(||rho - e_j||^2 + 2 r_j s delta_j + r_j^2 s^2 + D^2)`` with
-        ``delta_j = sqrt(||rho - e_j||^2 + eps^2)``, eps = DISK_SMOOTHING D, metres (see the
-        module docstring).
-    """
-    rho = np.asarray(rho, dtype=float)
-    s = np.asarray(samples, dtype=float)
-    D = sc.altitude_m
-    h2 = np.sum((rho[None] - _eavesdroppers(sc)[:, None, :]) ** 2, axis=-1)[..., None]
-    r = _errors(sc)[:, None, None]
-    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
-    return np.sqrt(h2 + 2.0 * r * s * delta + (r * s) ** 2 + D**2)
-
-
-def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
-    """The disk sample s in [-1, 1] whose `sample_distances` at ``rho`` is ``distance_m``.
-
-    Parameters
-    ----------
-    rho : (N, 2) float
-    distance_m : (J, N) float
-        Distances in the disks' intervals (e.g. `nlp_isac.uncertainty.WorstCase.d_cap`).
-
-    Returns
-    -------
-    (J, N) float
-        The root of ``r^2 s^2 + 2 r delta s + h^2 - (d^2 - D^2) = 0`` nearest to
-        ``(sqrt(d^2 - D^2) - delta) / r``, clipped to [-1, 1]; 0 where r = 0.
-    """
-    rho = np.asarray(rho, dtype=float)
-    d = np.asarray(distance_m, dtype=float)
-    D = sc.altitude_m
-    h2 = np.sum((rho[None] - _eavesdroppers(sc)[:, None, :]) ** 2, axis=-1)
-    r = _errors(sc)[:, None]
-    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
-    # (delta + r s)^2 = d^2 - D^2 + eps^2  (h^2 = delta^2 - eps^2)
-    a = np.sqrt(np.maximum(d**2 - D**2, 0.0) + (DISK_SMOOTHING * D) ** 2)
-    safe = np.where(r > 0.0, r, 1.0)
-    up, down = (a - delta) / safe, (-a - delta) / safe
-    s = np.where(np.abs(up) <= 1.0 + 1e-12, up, down)
-    return np.where(r > 0.0, np.clip(s, -1.0, 1.0), 0.0)
 
 
 # --------------------------------------------------------------------------- expressions

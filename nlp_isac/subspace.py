@@ -1,15 +1,18 @@
-"""The steering subspace: span{Phi_u, Phi_t, Phi_e} per slot, its closed-form Gram matrix and
-the maps between M-dimensional designs and their coordinates in it.
+"""The steering subspace: the span of every steering vector per slot, its closed-form Gram
+matrix and the maps between M-dimensional designs and their coordinates in it.
 
 Why the subspace is exact
 -------------------------
 Every quantity of (P1) - the SINRs (`eq:secrecy_rate_from_UAV_to_user`), the beampatterns
-(13c), (13d) - is a quadratic form ``Phi_o^H b``, ``Phi_o^H A_s Phi_o`` in the three steering
-vectors ``Phi_o = Phi(rho, s_o)``, ``o in {u, t, e}``, and the power (13e) is
-``||b||^2 + tr A_s``. With P the orthogonal projector onto ``span{Phi_u, Phi_t, Phi_e}``,
-``b -> P b`` and ``A_s -> P A_s P`` keep every form and do not raise the power. So nothing is
-lost by designing ``b = Phi T c`` and ``A_s = Phi T S T^H Phi^H`` with ``Phi = [Phi_u Phi_t
-Phi_e]`` (M x 3), a fixed 3 x r coordinate map T and ``c in C^r``, ``S = L L^H`` (r x r).
+(13c), (13d) - is a quadratic form ``Phi_o^H b``, ``Phi_o^H A_s Phi_o`` in the steering
+vectors ``Phi_o = Phi(rho, s_o)`` of the nodes: the user, the T targets and the J
+eavesdroppers (paper: ``o in {u, t, e}``), and the power (13e) is ``||b||^2 + tr A_s``. With
+P the orthogonal projector onto their span, ``b -> P b`` and ``A_s -> P A_s P`` keep every
+form and do not raise the power. So nothing is lost by designing ``b = Phi T c`` and
+``A_s = Phi T S T^H Phi^H`` with ``Phi = [Phi_u Phi_t... Phi_e...]`` (M x K), a fixed K x K
+coordinate map T and ``c in C^K``, ``S = L L^H``. With an error disk the cap and the worst
+rate are imposed at disk samples (`NodeShape`): the steering vectors at the sampled distances
+are columns of Phi too (exact for every sampled quantity; the span has dimension at most M).
 
 Closed-form Gram matrix
 -----------------------
@@ -37,6 +40,7 @@ the NLP can fix the unused coordinates.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -44,6 +48,19 @@ from nlp_isac import model
 from nlp_isac.scenario import Scenario
 
 __all__ = [
+    "DISK_SAMPLES",
+    "DISK_SMOOTHING",
+    "NodeShape",
+    "PAPER_SHAPE",
+    "eavesdropper_positions",
+    "error_radii",
+    "flat_samples",
+    "node_shape",
+    "per_node",
+    "sample_distances",
+    "samples_for_distance",
+    "steering_distances",
+    "target_positions",
     "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
     "SINC_TAYLOR_RADIUS",
@@ -104,12 +121,201 @@ def dirichlet_kernel(delta: np.ndarray, M: int) -> np.ndarray:
     return np.exp(0.5j * (M - 1) * delta) * mag
 
 
-def steering_cosines(sc: Scenario, rho: np.ndarray) -> np.ndarray:
-    """``kappa_o = D / d_o`` of the user, target and eavesdropper, (N, 3), dimensionless."""
+#: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
+#: the altitude D (``eps = DISK_SMOOTHING * D``).
+DISK_SMOOTHING = 1e-3
+#: Disk samples per uncertain eavesdropper used by default (`node_shape`).
+DISK_SAMPLES = 5
+
+
+# --------------------------------------------------------------------------- node shape
+@dataclass(frozen=True)
+class NodeShape:
+    """The node structure a CasADi graph is built for.
+
+    Attributes
+    ----------
+    targets : int
+        T >= 1.
+    samples : tuple of int
+        One entry per eavesdropper (J >= 1): 0 for a position known exactly (one row, no
+        sample), S >= 1 for an error disk (S rows, one per disk sample).
+    """
+
+    targets: int = 1
+    samples: tuple[int, ...] = (0,)
+
+    def __post_init__(self) -> None:
+        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0:
+            raise ValueError(f"invalid node shape {self}")
+
+    @property
+    def eavesdroppers(self) -> int:
+        """J."""
+        return len(self.samples)
+
+    @property
+    def rows(self) -> tuple[int, ...]:
+        """Rows per eavesdropper (1 for an exact position, S for a disk)."""
+        return tuple(max(int(s), 1) for s in self.samples)
+
+    @property
+    def n_rows(self) -> int:
+        """Eavesdropper rows per slot (E = sum of `rows`)."""
+        return sum(self.rows)
+
+    @property
+    def n_samples(self) -> int:
+        """Length of the per-slot sample input ``s``."""
+        return sum(int(s) for s in self.samples)
+
+    @property
+    def n_steering(self) -> int:
+        """Steering nodes per slot: 1 + T + E."""
+        return 1 + self.targets + self.n_rows
+
+    @property
+    def row_owner(self) -> np.ndarray:
+        """Eavesdropper index j of each eavesdropper row, (E,) int."""
+        return np.repeat(np.arange(self.eavesdroppers), self.rows)
+
+    @property
+    def tag(self) -> str:
+        """Short name for CasADi function names ('' for the paper's shape)."""
+        if self == PAPER_SHAPE:
+            return ""
+        return f"_T{self.targets}_E{'-'.join(str(s) for s in self.samples)}"
+
+
+#: The paper's nodes: one target, one exactly known eavesdropper.
+PAPER_SHAPE = NodeShape()
+
+
+def node_shape(sc: Scenario, samples: int = DISK_SAMPLES) -> NodeShape:
+    """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
+    eavesdropper."""
+    radii = error_radii(sc)
+    return NodeShape(int(target_positions(sc).shape[0]),
+                     tuple(int(samples) if r > 0.0 else 0 for r in radii))
+
+
+def target_positions(sc: Scenario) -> np.ndarray:
+    return np.asarray(sc.target_m, dtype=float).reshape(-1, 2)
+
+
+def eavesdropper_positions(sc: Scenario) -> np.ndarray:
+    return np.asarray(sc.eavesdropper_m, dtype=float).reshape(-1, 2)
+
+
+def per_node(value: object, count: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(value, dtype=float).ravel(), (count,)).copy() \
+        if np.size(value) == 1 else np.asarray(value, dtype=float).ravel()
+
+
+def error_radii(sc: Scenario) -> np.ndarray:
+    return per_node(getattr(sc, "eavesdropper_error_m", 0.0), eavesdropper_positions(sc).shape[0])
+
+
+def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """The NLPs' distances to the disk samples of every eavesdropper (numpy twin of the graph).
+
+    Parameters
+    ----------
+    sc : Scenario
+    rho : (N, 2) float
+        Trajectory, metres.
+    samples : (J, N, S) float
+        Disk samples s in [-1, 1] (for an eavesdropper without a disk only s = 0 matters).
+
+    Returns
+    -------
+    (J, N, S) float
+        ``sqrt(||rho - e_j||^2 + 2 r_j s delta_j + r_j^2 s^2 + D^2)`` with
+        ``delta_j = sqrt(||rho - e_j||^2 + eps^2)``, eps = DISK_SMOOTHING D, metres (see the
+        module docstring).
+    """
+    rho = np.asarray(rho, dtype=float)
+    s = np.asarray(samples, dtype=float)
+    D = sc.altitude_m
+    h2 = np.sum((rho[None] - eavesdropper_positions(sc)[:, None, :]) ** 2, axis=-1)[..., None]
+    r = error_radii(sc)[:, None, None]
+    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
+    return np.sqrt(h2 + 2.0 * r * s * delta + (r * s) ** 2 + D**2)
+
+
+def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
+    """The disk sample s in [-1, 1] whose `sample_distances` at ``rho`` is ``distance_m``.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+    distance_m : (J, N) float
+        Distances in the disks' intervals (e.g. `nlp_isac.uncertainty.WorstCase.d_cap`).
+
+    Returns
+    -------
+    (J, N) float
+        The root of ``r^2 s^2 + 2 r delta s + h^2 - (d^2 - D^2) = 0`` nearest to
+        ``(sqrt(d^2 - D^2) - delta) / r``, clipped to [-1, 1]; 0 where r = 0.
+    """
+    rho = np.asarray(rho, dtype=float)
+    d = np.asarray(distance_m, dtype=float)
+    D = sc.altitude_m
+    h2 = np.sum((rho[None] - eavesdropper_positions(sc)[:, None, :]) ** 2, axis=-1)
+    r = error_radii(sc)[:, None]
+    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
+    # (delta + r s)^2 = d^2 - D^2 + eps^2  (h^2 = delta^2 - eps^2)
+    a = np.sqrt(np.maximum(d**2 - D**2, 0.0) + (DISK_SMOOTHING * D) ** 2)
+    safe = np.where(r > 0.0, r, 1.0)
+    up, down = (a - delta) / safe, (-a - delta) / safe
+    s = np.where(np.abs(up) <= 1.0 + 1e-12, up, down)
+    return np.where(r > 0.0, np.clip(s, -1.0, 1.0), 0.0)
+
+
+def flat_samples(shape: NodeShape, samples: np.ndarray | None, N: int) -> np.ndarray:
+    """The per-slot sample input ``s`` of the CasADi functions, (n_samples, N).
+
+    Parameters
+    ----------
+    shape : NodeShape
+    samples : (J, N, S) float or None
+        Disk samples per eavesdropper and slot; only the eavesdroppers with a disk
+        (``shape.samples[j] > 0``) are read, their first ``shape.samples[j]`` entries.
+    N : int
+    """
+    if shape.n_samples == 0:
+        return np.zeros((0, N))
+    s = np.asarray(samples, dtype=float)
+    if s.ndim != 3 or s.shape[:2] != (shape.eavesdroppers, N):
+        raise ValueError(f"samples must have shape (J, N, S) = ({shape.eavesdroppers}, {N}, S), "
+                         f"got {s.shape}")
+    rows = [s[j, :, :S].T for j, S in enumerate(shape.samples) if S > 0]
+    return np.vstack(rows)
+
+
+def steering_distances(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
+                       samples: np.ndarray | None = None) -> np.ndarray:
+    """Distances of every steering node of ``shape`` (user, targets, eavesdropper rows: the
+    estimate, or its disk samples), (N, K) metres, as the CasADi graphs compute them."""
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
-    d = [model.distance_m(rho, node, D) for node in (sc.user_m, sc.target_m, sc.eavesdropper_m)]
-    return D / np.stack(d, axis=-1)
+    cols = [model.distance_m(rho, sc.user_m, D)]
+    cols += [model.distance_m(rho, t, D) for t in target_positions(sc)]
+    ev = eavesdropper_positions(sc)
+    disk = None if shape.n_samples == 0 else sample_distances(sc, rho, samples)
+    for j, S in enumerate(shape.samples):
+        if S == 0:
+            cols.append(model.distance_m(rho, ev[j], D))
+        else:
+            cols += [disk[j, :, k] for k in range(S)]
+    return np.stack(cols, axis=-1)
+
+
+def steering_cosines(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
+                     samples: np.ndarray | None = None) -> np.ndarray:
+    """``kappa_o = D / d_o`` of every steering node (`steering_distances`), (N, K),
+    dimensionless (the paper's nodes: user, target, eavesdropper)."""
+    return sc.altitude_m / steering_distances(sc, rho, shape, samples)
 
 
 def gram(kappa: np.ndarray, M: int) -> np.ndarray:
@@ -127,9 +333,10 @@ def gram(kappa: np.ndarray, M: int) -> np.ndarray:
     return dirichlet_kernel(delta, int(M))
 
 
-def steering_matrix(sc: Scenario, rho: np.ndarray) -> np.ndarray:
-    """Explicit ``Phi = [Phi_u Phi_t Phi_e]`` per slot, (N, M, 3) complex."""
-    kappa = steering_cosines(sc, rho)
+def steering_matrix(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
+                    samples: np.ndarray | None = None) -> np.ndarray:
+    """Explicit ``Phi = [Phi_u Phi_t... Phi_e...]`` per slot, (N, M, K) complex."""
+    kappa = steering_cosines(sc, rho, shape, samples)
     m = np.arange(sc.antennas)
     return np.exp(1j * math.pi * m[None, :, None] * kappa[:, None, :])
 
@@ -149,17 +356,17 @@ def coordinate_map(G: np.ndarray, rtol: float = BASIS_RTOL) -> tuple[np.ndarray,
 
     Parameters
     ----------
-    G : (N, 3, 3) complex
+    G : (N, K, K) complex
         Gram matrices at the reference trajectory.
     rtol : float
         Eigenvalues below ``rtol * lambda_max`` (per slot) are dropped.
 
     Returns
     -------
-    T : (N, 3, 3) complex
+    T : (N, K, K) complex
         Columns ``u_k / sqrt(lambda_k)`` in decreasing order of lambda, zero for dropped k.
     rank : (N,) int
-        Number of kept directions per slot (1 .. 3).
+        Number of kept directions per slot (1 .. K; at most M, the rank of Phi).
     """
     H = 0.5 * (G + np.conj(np.swapaxes(G, -1, -2)))
     lam, U = np.linalg.eigh(H)
@@ -169,10 +376,12 @@ def coordinate_map(G: np.ndarray, rtol: float = BASIS_RTOL) -> tuple[np.ndarray,
     return U * scale[:, None, :], keep.sum(axis=1)
 
 
-def trajectory_map(sc: Scenario, rho: np.ndarray, rtol: float = BASIS_RTOL
+def trajectory_map(sc: Scenario, rho: np.ndarray, rtol: float = BASIS_RTOL,
+                   shape: NodeShape = PAPER_SHAPE, samples: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """`coordinate_map` of the closed-form Gram matrices along trajectory rho (N, 2)."""
-    return coordinate_map(gram(steering_cosines(sc, rho), sc.antennas), rtol)
+    """`coordinate_map` of the closed-form Gram matrices of every steering node of ``shape``
+    along trajectory rho (N, 2): (N, K, K) and the rank per slot (at most min(K, M))."""
+    return coordinate_map(gram(steering_cosines(sc, rho, shape, samples), sc.antennas), rtol)
 
 
 def to_coordinates(B: np.ndarray, b: np.ndarray, A: np.ndarray
