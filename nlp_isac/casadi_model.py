@@ -98,6 +98,7 @@ __all__ = [
     "covariance_factor",
     "energy_functions",
     "fixed_basis_trajectory_functions",
+    "n_parameters",
     "node_shape",
     "parameter_names",
     "sample_distances",
@@ -234,12 +235,13 @@ class _Params:
         return self.p[_N_FIXED + 3 * self.T + 3 * self.J + j]
 
 
-def _n_parameters(shape: NodeShape) -> int:
+def n_parameters(shape: NodeShape = PAPER_SHAPE) -> int:
+    """Length of the parameter vector of a node shape."""
     return _N_FIXED + 3 * shape.targets + 4 * shape.eavesdroppers
 
 
 def _psym(shape: NodeShape) -> ca.SX:
-    return ca.SX.sym("p", _n_parameters(shape))
+    return ca.SX.sym("p", n_parameters(shape))
 
 
 # --------------------------------------------------------------------------- expressions

@@ -125,9 +125,18 @@ def resolve_parameterization(name: str, M: int) -> str:
                          f"{PARAMETERIZATIONS}, got {name!r}")
     return name
 
+#: Error-disk options of `solve_joint_nlp` (and of the IPOPT trajectory step): disk samples per
+#: uncertain eavesdropper (``disk_samples``), how many of them are exchanged for the worst
+#: distances found (``exchange_slots``), at most ``max_exchanges`` re-solves, and the rate gap
+#: (bps/Hz) between the refined worst eavesdropper rate and the sampled one that triggers an
+#: exchange (``rate_tol``).
+DISK_OPTIONS: dict[str, Any] = {"disk_samples": cm.DISK_SAMPLES, "exchange_slots": 2,
+                                "max_exchanges": 8, "rate_tol": 1e-4}
+
 #: Options of `solve_joint_nlp` (`nlp_isac.options.JointOptions`, plus ``ipopt``: raw IPOPT
 #: options, the method's ``options["ipopt"]``); other keys are ignored.
 DEFAULT_OPTIONS: dict[str, Any] = {
+    **DISK_OPTIONS,
     **{k: v for k, v in JointOptions().to_dict().items() if k != "extra_starts"}, "ipopt": {}}
 
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
@@ -148,7 +157,9 @@ class Layout:
     ``z`` (2, N-2) column-major (x, y of slot 2, then slot 3, ...), empty with a fixed
     trajectory; ``u_re``, ``u_im``, ``l_diag`` (M, N); ``l_re``, ``l_im`` (K, N) with
     ``K = M (M-1) / 2`` the strictly lower entries of L in row-major order of
-    `numpy.tril_indices`; every (rows, N) block column-major (slot by slot).
+    `numpy.tril_indices`; every (rows, N) block column-major (slot by slot); ``w`` (N,) the
+    epigraph of the worst eavesdropper rate per slot (bps/Hz), empty with one eavesdropper
+    row (the paper's form, no epigraph).
     """
 
     M: int
@@ -161,14 +172,20 @@ class Layout:
     l_re: slice
     l_im: slice
     size: int
+    w: slice = dataclasses.field(default_factory=lambda: slice(0, 0))
 
     @classmethod
-    def of(cls, M: int, N: int, fixed_trajectory: bool) -> Layout:
+    def of(cls, M: int, N: int, fixed_trajectory: bool, epigraph: bool = False) -> Layout:
         K = M * (M - 1) // 2
-        sizes = [0 if fixed_trajectory else 2 * (N - 2), M * N, M * N, M * N, K * N, K * N]
+        sizes = [0 if fixed_trajectory else 2 * (N - 2), M * N, M * N, M * N, K * N, K * N,
+                 N if epigraph else 0]
         edges = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         sl = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
-        return cls(M, N, fixed_trajectory, *sl, size=int(edges[-1]))
+        return cls(M, N, fixed_trajectory, *sl[:6], size=int(edges[-1]), w=sl[6])
+
+    @property
+    def epigraph(self) -> bool:
+        return self.w.stop > self.w.start
 
 
 def triangular_factor(A: np.ndarray) -> np.ndarray:
@@ -197,19 +214,29 @@ def triangular_factor(A: np.ndarray) -> np.ndarray:
     return np.tril(L)
 
 
-def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False
+def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
+                    shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False
                     ) -> dict[str, slice]:
     """Rows of the NLP's g per constraint family, in order (no solver is built).
 
-    ``target`` (13c) N rows, ``eavesdropper`` (13d) N rows (with sensing security), ``power``
-    (13e) N rows, ``speed`` (2) N-1 rows (unless the trajectory is fixed).
+    With T targets and E = `casadi_model.NodeShape.n_rows` eavesdropper rows (one per exact
+    eavesdropper, one per disk sample): ``target`` (13c) T N rows, ``eavesdropper`` (13d) E N
+    rows (with sensing security), ``power`` (13e) N rows, ``speed`` (2) N-1 rows (unless the
+    trajectory is fixed), ``energy`` 1 row (with a budget, unless the trajectory is fixed),
+    ``worst`` E N rows ``w[n] - R_e[n, row] >= 0`` (the epigraph, when E > 1); within a family
+    slot by slot.
     """
-    sizes = [("target", N)]
+    T, E = shape.targets, shape.n_rows
+    sizes = [("target", T * N)]
     if sensing_security:
-        sizes.append(("eavesdropper", N))
+        sizes.append(("eavesdropper", E * N))
     sizes.append(("power", N))
     if not fixed_trajectory:
         sizes.append(("speed", N - 1))
+        if energy:
+            sizes.append(("energy", 1))
+    if E > 1:
+        sizes.append(("worst", E * N))
     rows, start = {}, 0
     for name, k in sizes:
         rows[name] = slice(start, start + k)
@@ -226,18 +253,25 @@ class JointSolver:
     ----------
     solver : casadi.Function
         ``casadi.nlpsol`` (IPOPT, MUMPS) over x (see `Layout`) with parameter vector
-        ``[casadi_model.scenario_parameters(sc), vec(rho_ref^T) (2 N), sqrt(P_max)]``.
+        ``[casadi_model.scenario_parameters(sc), vec(rho_ref^T) (2 N), sqrt(P_max)]``, then
+        for the subspace M, T_re, T_im, then for a node shape with disks the samples
+        (`nlp_isac.subspace.flat_samples`, column-major).
     evaluate : casadi.Function
         ``(x, p) -> (f, g)``: the NLP's objective and constraint rows (for tests and checks).
     layout : Layout
     sensing_security, fixed_trajectory : bool
     constraint_rows : dict of str -> slice
-        Rows of g per family: ``target`` (13c), ``eavesdropper`` (13d), ``power`` (13e),
-        ``speed`` (2).
+        Rows of g per family (`constraint_rows`).
     n_constraints : int
     build_time_s : float
         Wall time spent building the graph and the solver, seconds.
     ipopt_options : dict
+    parameterization : str
+    shape : casadi_model.NodeShape
+    energy : bool
+        Whether the energy budget is a row of g.
+    eavesdropper_rates : casadi.Function
+        ``(x, p) -> (E, N)``: the sampled eavesdropper rates R_e per row and slot, bps/Hz.
     """
 
     solver: ca.Function
@@ -250,28 +284,35 @@ class JointSolver:
     build_time_s: float
     ipopt_options: dict[str, Any]
     parameterization: str = "full"
+    shape: cm.NodeShape = cm.PAPER_SHAPE
+    energy: bool = False
+    eavesdropper_rates: ca.Function | None = None
 
     # ------------------------------------------------------------------ packing
-    def parameters(self, sc: Scenario, rho_ref: np.ndarray, T: np.ndarray | None = None
-                   ) -> np.ndarray:
+    def parameters(self, sc: Scenario, rho_ref: np.ndarray, T: np.ndarray | None = None,
+                   samples: np.ndarray | None = None) -> np.ndarray:
         """NLP parameter vector for scenario ``sc`` and reference trajectory ``rho_ref``.
 
-        The subspace solver also takes M and the coordinate map T (N, 3, 3)
-        (`nlp_isac.subspace.coordinate_map`), slot n's T in columns ``3 n : 3 (n+1)``.
+        The subspace solver also takes M and the coordinate map T (N, K, K)
+        (`nlp_isac.subspace.coordinate_map`, K = `NodeShape.n_steering`), slot n's T in
+        columns ``K n : K (n+1)``; a shape with disks the samples (J, N, S).
         """
         rho_ref = np.asarray(rho_ref, dtype=float)
+        N, K = self.layout.N, self.shape.n_steering
         parts = [cm.scenario_parameters(sc), rho_ref.ravel(), [math.sqrt(sc.p_max_w)]]
         if self.parameterization == "subspace":
-            if T is None or np.shape(T) != (self.layout.N, 3, 3):
-                raise ValueError(f"the subspace solver needs T of shape {(self.layout.N, 3, 3)}")
-            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((self.layout.N, 3)),
+            if T is None or np.shape(T) != (N, K, K):
+                raise ValueError(f"the subspace solver needs T of shape {(N, K, K)}")
+            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((N, K)),
                                                        np.asarray(T, dtype=complex))
             parts += [[float(sc.antennas)], T_re.ravel(order="F"), T_im.ravel(order="F")]
+        parts.append(subspace.flat_samples(self.shape, samples, N).ravel(order="F"))
         return np.concatenate(parts)
 
     def pack(self, sc: Scenario, rho: np.ndarray, b: np.ndarray, L: np.ndarray,
-             rho_ref: np.ndarray) -> np.ndarray:
-        """Decision vector x of (rho, b, L) (``A_s = L L^H``, L lower triangular), scaled."""
+             rho_ref: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+        """Decision vector x of (rho, b, L) (``A_s = L L^H``, L lower triangular), scaled; ``w``
+        (N,) the epigraph variables (bps/Hz), 0 when not given."""
         lay = self.layout
         M, N = lay.M, lay.N
         s = math.sqrt(sc.p_max_w)
@@ -289,28 +330,31 @@ class JointSolver:
         il = np.tril_indices(M, -1)
         x[lay.l_re] = L[:, il[0], il[1]].real.ravel()
         x[lay.l_im] = L[:, il[0], il[1]].imag.ravel()
+        if lay.epigraph and w is not None:
+            x[lay.w] = np.asarray(w, dtype=float).ravel()
         return x
 
     def unpack(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray,
-               T: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               T: np.ndarray | None = None, samples: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W) of a decision vector x.
 
-        For the subspace solver, with the coordinate map T (N, 3, 3) of the solve, b and A_s
-        are reconstructed in M dimensions at the unpacked trajectory: ``b = Phi(rho) T c``,
-        ``A_s = (Phi(rho) T L)(Phi(rho) T L)^H``.
+        For the subspace solver, with the coordinate map T (N, K, K) and the samples of the
+        solve, b and A_s are reconstructed in M dimensions at the unpacked trajectory:
+        ``b = Phi(rho) T c``, ``A_s = (Phi(rho) T L)(Phi(rho) T L)^H``.
         """
         rho, b, L = self.coordinates(sc, x, rho_ref)
         if self.parameterization == "subspace":
             if T is None:
                 raise ValueError("the subspace solver needs the coordinate map T to unpack")
-            return (rho, *subspace.from_coordinates(subspace.steering_matrix(sc, rho) @ T,
-                                                     b, L))
+            Phi = subspace.steering_matrix(sc, rho, self.shape, samples)
+            return (rho, *subspace.from_coordinates(Phi @ T, b, L))
         return rho, b, L @ np.conj(np.swapaxes(L, 1, 2))
 
     def coordinates(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rho (N, 2) m, u (N, r) sqrt(W), L (N, r, r) sqrt(W)) of x, unscaled; r = M (full)
-        or 3 (subspace: the coordinates c and the factor of S)."""
+        or K (subspace: the coordinates c and the factor of S)."""
         lay = self.layout
         M, N = lay.M, lay.N
         x = np.asarray(x, dtype=float).ravel()
@@ -331,7 +375,8 @@ class JointSolver:
 
 def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
                  ipopt_options: Mapping[str, Any] | None = None,
-                 parameterization: str = "full") -> JointSolver:
+                 parameterization: str = "full", shape: cm.NodeShape = cm.PAPER_SHAPE,
+                 energy: bool = False) -> JointSolver:
     """The joint (P1) IPOPT solver of shape (M, N), built once per options and then cached.
 
     Parameters
@@ -347,9 +392,14 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
         ...). Part of the cache key.
     parameterization : {"full", "subspace"}
         ``"full"``: b (M per slot) and the M x M factor L. ``"subspace"``: the coordinates
-        c (3 per slot) and the 3 x 3 factor of S in the basis ``Phi(rho) T`` (see
-        `nlp_isac.subspace`); the graph does not depend on M (M is a parameter), so one
-        solver serves every array size and M is not part of its cache key.
+        c (K per slot) and the K x K factor of S in the basis ``Phi(rho) T`` (K =
+        `NodeShape.n_steering`, see `nlp_isac.subspace`); the graph does not depend on M
+        (M is a parameter), so one solver serves every array size and M is not part of its
+        cache key.
+    shape : casadi_model.NodeShape
+        Targets and eavesdropper rows (`casadi_model.node_shape`).
+    energy : bool
+        Include the energy budget (ignored with a fixed trajectory).
 
     Returns
     -------
@@ -366,22 +416,25 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     key = tuple(sorted(opts.items()))
     M = int(M) if parameterization == "full" else 0
     return _build(M, int(N), bool(sensing_security), bool(fixed_trajectory), key,
-                  parameterization)
+                  parameterization, shape, bool(energy) and not fixed_trajectory)
 
 
 @functools.cache
 def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
-           ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full"
-           ) -> JointSolver:
+           ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
+           shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False) -> JointSolver:
     t0 = time.perf_counter()
     sub = parameterization == "subspace"
-    M = 3 if sub else M                   # coordinates per slot
-    lay = Layout.of(M, N, fixed_trajectory)
+    M = shape.n_steering if sub else M    # coordinates per slot
+    E = shape.n_rows
+    lay = Layout.of(M, N, fixed_trajectory, epigraph=E > 1)
     ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
     x = ca.SX.sym("x", lay.size)
-    p = ca.SX.sym("p", cm.N_PARAMETERS)
+    p = ca.SX.sym("p", cm.n_parameters(shape))
     rho_ref = ca.reshape(ca.SX.sym("rho_ref", 2 * N), 2, N)   # column n = rho_ref[n]
     s = ca.SX.sym("sqrt_p_max")                                # sqrt(P_max), sqrt(W)
+    samples = ca.SX.sym("samples", shape.n_samples, N)         # disk samples, per slot
+    sample_args = [samples] if shape.n_samples else []
     if fixed_trajectory:
         rho = rho_ref
     else:
@@ -412,15 +465,20 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     V_im = s * ca.horzcat(*im_blocks)
     if sub:
         antennas = ca.SX.sym("M")
-        T_re, T_im = ca.SX.sym("T_re", 3, 3 * N), ca.SX.sym("T_im", 3, 3 * N)
-        outs = cm.subspace_trajectory_functions(N)(rho, b_re, b_im, V_re, V_im, T_re, T_im, p,
-                                                   antennas)
+        T_re, T_im = ca.SX.sym("T_re", M, M * N), ca.SX.sym("T_im", M, M * N)
+        outs = cm.subspace_trajectory_functions(N, shape)(rho, b_re, b_im, V_re, V_im, T_re,
+                                                          T_im, p, antennas, *sample_args)
         extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
     else:
-        outs = cm.trajectory_functions(M, N, "factor").all(rho, b_re, b_im, V_re, V_im, p)
+        outs = cm.trajectory_functions(M, N, "factor", shape).all(rho, b_re, b_im, V_re, V_im,
+                                                                  p, *sample_args)
         extra = []
     out = dict(zip(cm.SLOT_OUTPUTS, outs, strict=True))
-    f = -ca.sum2(out["secrecy_diff"]) / N                 # -(1/N) sum (R_u - R_e), bps/Hz
+    if lay.epigraph:
+        w = x[lay.w].T                                     # (1, N) worst R_e per slot
+        f = -(ca.sum2(out["rate_u"]) - ca.sum2(w)) / N      # -(1/N) sum (R_u - max R_e)
+    else:
+        f = -ca.sum2(out["secrecy_diff"]) / N              # -(1/N) sum (R_u - R_e), bps/Hz
     rows: dict[str, slice] = {}
     g_parts = []
 
@@ -429,25 +487,33 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
         g_parts.append(expr)
         rows[name] = slice(start_row, start_row + int(expr.shape[0]))
 
-    add("target", out["target_margin"].T)                 # (13c)
+    add("target", ca.vec(out["target_margin"]))              # (13c), T per slot
     if sensing_security:
-        add("eavesdropper", out["eavesdropper_margin"].T)  # (13d)
+        add("eavesdropper", ca.vec(out["eavesdropper_margin"]))  # (13d), E per slot
     add("power", out["power_margin"].T)                   # (13e)
     if not fixed_trajectory:
-        add("speed", cm.trajectory_functions(1, N).speed_margin(rho, p).T)  # (2), squared
+        tf = cm.trajectory_functions(1, N, "factor", shape)
+        add("speed", tf.speed_margin(rho, p).T)           # (2), squared
+        if energy:
+            add("energy", cm.energy_functions(N, shape).energy_margin(rho, p))
+    if lay.epigraph:
+        add("worst", ca.vec(ca.repmat(w, E, 1) - out["rate_e"]))   # w[n] >= R_e[n, row]
     g = ca.vertcat(*g_parts)
     assert rows == constraint_rows(N, sensing_security=sensing_security,
-                                   fixed_trajectory=fixed_trajectory)
-    params = ca.vertcat(p, ca.vec(rho_ref), s, *extra)
+                                   fixed_trajectory=fixed_trajectory, shape=shape,
+                                   energy=energy)
+    params = ca.vertcat(p, ca.vec(rho_ref), s, *extra, ca.vec(samples))
     nlp = {"x": x, "p": params, "f": f, "g": g}
     tag = (f"joint_{'sub' if sub else f'M{M}'}_N{N}_{'ss' if sensing_security else 'nss'}"
-           f"{'_fixed' if fixed_trajectory else ''}")
+           f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}")
     opts = dict(ipopt_items)
     solver = ca.nlpsol(tag, "ipopt", nlp, {"ipopt": opts, "print_time": False,
                                             "error_on_fail": False})
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
+    rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     return JointSolver(solver, evaluate, lay, sensing_security, fixed_trajectory, rows,
-                       int(g.shape[0]), time.perf_counter() - t0, opts, parameterization)
+                       int(g.shape[0]), time.perf_counter() - t0, opts, parameterization,
+                       shape, energy, rates)
 
 
 # --------------------------------------------------------------------------- starts
@@ -528,7 +594,16 @@ class JointNlpResult:
         Subspace dimension per slot in the last solve (3 unless steering vectors nearly
         coincided at its start; M with the full parameterization).
     solves : int
-        IPOPT solves (more than 1 when a reduced basis was updated, ``basis_updates``).
+        IPOPT solves (more than 1 when a reduced basis was updated, ``basis_updates``, or
+        disk samples were exchanged).
+    exchanges : int
+        Disk-sample exchanges (re-solves with the worst distances found).
+    samples : (J, N, S) float or None
+        The disk samples of the last solve (None without error disks).
+    ipopt_point : (rho, b, A_s) or None
+        IPOPT's (finite) point of the last solve, verified or not.
+    sampled_rate_e : (E, N) float or None
+        The NLP's eavesdropper rates at the samples at ``ipopt_point``, bps/Hz.
     """
 
     trajectory_m: np.ndarray
@@ -554,6 +629,10 @@ class JointNlpResult:
     parameterization: str = "full"
     basis_rank: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=int))
     solves: int = 1
+    exchanges: int = 0
+    samples: np.ndarray | None = None
+    ipopt_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    sampled_rate_e: np.ndarray | None = None
 
     def stats(self) -> dict[str, Any]:
         """JSON-friendly summary for `nlp_isac.result.Result.stats`."""
@@ -570,8 +649,9 @@ class JointNlpResult:
             "nlp_objective": self.nlp_objective,
             "from_ipopt": self.from_ipopt,
             "parameterization": self.parameterization,
-            "basis_rank_min": int(self.basis_rank.min(initial=3)),
+            "basis_rank_min": int(self.basis_rank.min()) if self.basis_rank.size else 0,
             "nlp_solves": self.solves,
+            "disk_exchanges": self.exchanges,
             "lam_g": [float(v) for v in self.lam_g],
             "lam_g_rows": {k: [v.start, v.stop] for k, v in self.constraint_rows.items()},
         }
@@ -603,6 +683,93 @@ def _judge(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, sensing_
     return (v.avg_secrecy_rate_bps_hz if v.ok else float("nan")), v.ok
 
 
+# --------------------------------------------------------------------------- disk samples
+def initial_samples(shape: cm.NodeShape, N: int, exchange_slots: int) -> np.ndarray:
+    """The starting disk samples (J, N, S), S = max(shape.samples) (0 columns: no disk).
+
+    The first ``S - exchange_slots`` samples of a disk are spread evenly over [-1, 1] (the
+    interval's ends included) and stay fixed; the last ``exchange_slots`` start between them
+    and are exchanged for the worst distances found (`exchange_samples`).
+    """
+    S = max(shape.samples)
+    out = np.zeros((shape.eavesdroppers, N, S))
+    if S == 0:
+        return out
+    even = np.linspace(-1.0, 1.0, S)
+    n_fixed = max(S - int(exchange_slots), min(S, 2))
+    base = np.linspace(-1.0, 1.0, n_fixed)
+    extra = [v for v in even if np.min(np.abs(base - v)) > 1e-9][:S - n_fixed]
+    extra += [0.5 * (base[0] + base[-1])] * (S - n_fixed - len(extra))
+    out[:] = np.concatenate([base, extra])
+    return out
+
+
+def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                     samples: np.ndarray, shape: cm.NodeShape, *, sensing_security: bool,
+                     sampled_rate_e: np.ndarray | None, exchange_slots: int, rate_tol: float,
+                     turn: np.ndarray) -> tuple[np.ndarray, int, dict[str, float]]:
+    """Replace exchange samples by the worst distances of a design (one exchange step).
+
+    Parameters
+    ----------
+    rho, b, A : the design (N, 2), (N, M), (N, M, M)
+    samples : (J, N, S) float
+        The current disk samples (`initial_samples`).
+    sampled_rate_e : (E, N) float or None
+        The NLP's eavesdropper rates at the samples (`JointSolver.eavesdropper_rates`).
+    exchange_slots : int
+        The last ``exchange_slots`` samples of a disk may be replaced.
+    rate_tol : float
+        A slot's sample set is refined for the rate when the refined worst rate
+        (`nlp_isac.uncertainty.worst_case`) exceeds the sampled one by more than this, bps/Hz.
+    turn : (J, N) int
+        Round-robin counters of the exchange slots (updated in place).
+
+    Returns
+    -------
+    samples : (J, N, S) float
+        The new samples (a copy).
+    changed : int
+        Number of samples replaced (0: nothing to exchange).
+    info : dict
+        ``cap_bound_min`` (the rigorous lower bound of the scaled cap margin over every disk),
+        ``rate_gap_max`` (bps/Hz).
+    """
+    from nlp_isac import uncertainty
+
+    out = np.array(samples, dtype=float)
+    wc = uncertainty.worst_case(sc, rho, b, A)
+    S = out.shape[2]
+    n_ex = min(int(exchange_slots), S)
+    s_cap = cm.samples_for_distance(sc, rho, np.asarray(wc.d_cap))
+    s_rate = cm.samples_for_distance(sc, rho, np.asarray(wc.d_rate))
+    owner = shape.row_owner
+    changed = 0
+    info = {"cap_bound_min": float("inf"), "rate_gap_max": 0.0}
+    for j, S_j in enumerate(shape.samples):
+        if S_j == 0:
+            continue
+        wants = []
+        cap = np.asarray(wc.cap_bound)[j]
+        info["cap_bound_min"] = min(info["cap_bound_min"], float(cap.min()))
+        if sensing_security:
+            wants.append((cap < 0.0, s_cap[j]))
+        if sampled_rate_e is not None:
+            gap = np.asarray(wc.rate_e)[j] - np.max(sampled_rate_e[owner == j], axis=0)
+            info["rate_gap_max"] = max(info["rate_gap_max"], float(gap.max()))
+            wants.append((gap > rate_tol, s_rate[j]))
+        for need, s_new in wants:
+            for n in np.flatnonzero(need):
+                if n_ex == 0 or np.min(np.abs(out[j, n] - s_new[n])) <= 1e-9:
+                    continue              # already a sample: the NLP imposes it
+                k = S - n_ex + int(turn[j, n] % n_ex)
+                turn[j, n] += 1
+                out[j, n, k] = s_new[n]
+                changed += 1
+    return out, changed, info
+
+
+# --------------------------------------------------------------------------- the solve
 def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, *,
                     sensing_security: bool, fixed_trajectory: bool = False,
                     options: Mapping[str, Any] | None = None,
@@ -624,7 +791,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         gradients in its direction; for the subspace, of the projection ``B^H A0 B`` plus the
         floor on the kept directions); the unperturbed start is what is verified and kept.
     sensing_security : bool
-        Keep the eavesdropper cap (13d).
+        Keep the eavesdropper caps (13d).
     fixed_trajectory : bool
         Optimize b and A_s only (straight flight).
     options : mapping, optional
@@ -633,58 +800,128 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         ``warm_push``; use False for a cold start), ``multipliers`` (pass ``lam_g0`` with
         ``warm_start_init_point``), ``sensing_floor``, ``parameterization`` (``"auto"``,
         ``"subspace"``, ``"full"``; see the module docstring), ``basis_rtol``,
-        ``basis_updates``, ``ipopt`` (raw IPOPT options). IPOPT options are part of the
-        solver cache key.
+        ``basis_updates``, ``disk_samples``, ``exchange_slots``, ``max_exchanges``,
+        ``rate_tol`` (error disks, see the module docstring), ``ipopt`` (raw IPOPT options).
+        IPOPT options are part of the solver cache key.
     lam_g0 : (n_g,) float, optional
         Constraint multipliers of an earlier solve of the same structure (CasADi sign
         convention, e.g. `JointNlpResult.lam_g`); ignored when the length does not match or
         ``options["multipliers"]`` is False.
     parameters : (n_p,) float, optional
         Override of the NLP parameter vector (see `JointSolver.parameters`), e.g. to pose a
-        modified problem in tests; the returned point is still verified against ``sc``.
+        modified problem in tests; the returned point is still verified against ``sc`` (no
+        sample exchange).
 
     Returns
     -------
     JointNlpResult
-        The best verified point among the start and IPOPT's point, with IPOPT's status.
+        The best verified point among the start and IPOPT's points, with IPOPT's status.
     """
     t_start = time.perf_counter()
     opts = {**DEFAULT_OPTIONS, **dict(options or {})}
     parameterization = resolve_parameterization(str(opts["parameterization"]), sc.antennas)
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
-    out = _solve_once(sc, rho0, b0, A0, f0, ok0, opts, parameterization, sensing_security,
-                      fixed_trajectory, lam_g0, parameters, t_start)
+    shape = cm.node_shape(sc, int(opts["disk_samples"]))
+    energy = getattr(sc, "energy_budget_j", None) is not None and not fixed_trajectory
+    n_ex = int(opts["exchange_slots"])
+    samples = initial_samples(shape, sc.slots, n_ex)
+    ctx = _Context(sc, opts, parameterization, sensing_security, fixed_trajectory, shape,
+                   energy)
+    out = ctx.solve(rho0, b0, A0, f0, ok0, lam_g0, parameters, t_start, samples)
+    total = out
     # a slot whose basis was reduced (nearly coinciding steering vectors at rho_ref) gets the
     # full basis again once the UAV has moved away: re-solve from the point just found
+    full_rank = min(shape.n_steering, sc.antennas)
     for _ in range(int(opts["basis_updates"]) if parameterization == "subspace" else 0):
         if not (out.verified and out.from_ipopt and parameters is None) or \
-                out.basis_rank.min(initial=3) >= 3:
+                out.basis_rank.min(initial=full_rank) >= full_rank:
             break
-        _, rank_new = subspace.trajectory_map(sc, out.trajectory_m, float(opts["basis_rtol"]))
+        _, rank_new = subspace.trajectory_map(sc, out.trajectory_m, float(opts["basis_rtol"]),
+                                              shape, samples)
         if not np.any(rank_new > out.basis_rank):
             break
-        nxt = _solve_once(sc, out.trajectory_m, out.b, out.A_s, out.objective, True, opts,
-                          parameterization, sensing_security, fixed_trajectory, out.lam_g,
-                          None, time.perf_counter())
-        out = dataclasses.replace(
-            nxt, iterations=out.iterations + nxt.iterations,
-            ipopt_time_s=out.ipopt_time_s + nxt.ipopt_time_s,
-            build_time_s=out.build_time_s + nxt.build_time_s, start_objective=f0,
-            start_verified=ok0, from_ipopt=True, solves=out.solves + nxt.solves,
-            message=f"{out.message}; basis updated: {nxt.message}")
-    return dataclasses.replace(out, time_s=time.perf_counter() - t_start)
+        nxt = ctx.solve(out.trajectory_m, out.b, out.A_s, out.objective, True, out.lam_g,
+                        None, time.perf_counter(), samples)
+        total = _merged(total, nxt, f"basis updated: {nxt.message}")
+        out = nxt if nxt.verified else out
+    best = out
+    # error disks: exchange samples for the worst distances of IPOPT's point, re-solve warm,
+    # until the rigorous worst case holds and the sampled worst rate is within rate_tol
+    turn = np.zeros((shape.eavesdroppers, sc.slots), dtype=int)
+    exchanges = 0
+    last = out
+    for _ in range(int(opts["max_exchanges"]) if shape.n_samples and parameters is None else 0):
+        if last.ipopt_point is None:
+            break
+        rho_i, b_i, A_i = last.ipopt_point
+        samples, changed, info = exchange_samples(
+            sc, rho_i, b_i, A_i, samples, shape, sensing_security=sensing_security,
+            sampled_rate_e=last.sampled_rate_e, exchange_slots=n_ex,
+            rate_tol=float(opts["rate_tol"]), turn=turn)
+        if not changed:
+            break
+        exchanges += 1
+        f_i, ok_i = _judge(sc, rho_i, b_i, A_i, sensing_security)
+        last = ctx.solve(rho_i, b_i, A_i, f_i, ok_i, last.lam_g, None, time.perf_counter(),
+                         samples)
+        total = _merged(total, last, f"exchange {exchanges} ({changed} samples, cap bound "
+                        f"{info['cap_bound_min']:.2e}, rate gap {info['rate_gap_max']:.2e}): "
+                        f"{last.message}")
+        if last.verified and (not best.verified or last.objective >= best.objective):
+            best = last
+    if best is not out or total is not out:
+        best = dataclasses.replace(
+            best, iterations=total.iterations, ipopt_time_s=total.ipopt_time_s,
+            build_time_s=total.build_time_s, start_objective=f0, start_verified=ok0,
+            solves=total.solves, message=total.message,
+            from_ipopt=not (np.array_equal(best.trajectory_m, rho0)
+                            and np.array_equal(best.b, b0) and np.array_equal(best.A_s, A0)))
+    return dataclasses.replace(best, time_s=time.perf_counter() - t_start, exchanges=exchanges,
+                               samples=samples if shape.n_samples else None)
+
+
+def _merged(total: JointNlpResult, nxt: JointNlpResult, note: str) -> JointNlpResult:
+    """Running totals (iterations, times, solves, messages) after one more solve."""
+    return dataclasses.replace(
+        total, iterations=total.iterations + nxt.iterations,
+        ipopt_time_s=total.ipopt_time_s + nxt.ipopt_time_s,
+        build_time_s=total.build_time_s + nxt.build_time_s, solves=total.solves + nxt.solves,
+        message=f"{total.message}; {note}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Context:
+    """What every IPOPT solve of one `solve_joint_nlp` call shares."""
+
+    sc: Scenario
+    opts: Mapping[str, Any]
+    parameterization: str
+    sensing_security: bool
+    fixed_trajectory: bool
+    shape: cm.NodeShape
+    energy: bool
+
+    def solve(self, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, f0: float, ok0: bool,
+              lam_g0: np.ndarray | None, parameters: np.ndarray | None, t_start: float,
+              samples: np.ndarray) -> JointNlpResult:
+        return _solve_once(self.sc, rho0, b0, A0, f0, ok0, self.opts, self.parameterization,
+                           self.sensing_security, self.fixed_trajectory, lam_g0, parameters,
+                           t_start, self.shape, self.energy, samples)
 
 
 def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, f0: float,
                 ok0: bool, opts: Mapping[str, Any], parameterization: str,
                 sensing_security: bool, fixed_trajectory: bool, lam_g0: np.ndarray | None,
-                parameters: np.ndarray | None, t_start: float) -> JointNlpResult:
+                parameters: np.ndarray | None, t_start: float,
+                shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
+                samples: np.ndarray | None = None) -> JointNlpResult:
     """One IPOPT solve from a checked start (rho0, b0, A0) with verdict (f0, ok0)."""
     N, M = sc.slots, sc.antennas
     sub = parameterization == "subspace"
+    K = shape.n_steering
     rows = constraint_rows(N, sensing_security=sensing_security,
-                           fixed_trajectory=fixed_trajectory)
+                           fixed_trajectory=fixed_trajectory, shape=shape, energy=energy)
     n_g = max(sl.stop for sl in rows.values())
     use_lam = (lam_g0 is not None and bool(opts["multipliers"])
                and np.asarray(lam_g0).shape == (n_g,))
@@ -692,9 +929,10 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     misses = _build.cache_info().misses
     t_build = time.perf_counter()
     js = joint_solver(M, N, sensing_security=sensing_security, fixed_trajectory=fixed_trajectory,
-                      ipopt_options=ipopt, parameterization=parameterization)
+                      ipopt_options=ipopt, parameterization=parameterization, shape=shape,
+                      energy=energy)
     build_time = time.perf_counter() - t_build if _build.cache_info().misses > misses else 0.0
-    rank = np.full(N, 3 if sub else M, dtype=int)
+    rank = np.full(N, K if sub else M, dtype=int)
 
     def fallback(status: Status, return_status: str, iters: int, t_ipopt: float,
                  message: str) -> JointNlpResult:
@@ -713,10 +951,11 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     T = None
     if sub:
         # the start's coordinates in the whitened basis B = Phi(rho0) T (B^H B = I_r)
-        T, rank = subspace.trajectory_map(sc, rho0, float(opts["basis_rtol"]))
-        c0, S0 = subspace.to_coordinates(subspace.steering_matrix(sc, rho0) @ T, b0, A0)
-        kept = np.arange(3)[None, :] < rank[:, None]                      # (N, 3)
-        S0 = S0 + floor * (kept[:, :, None] & kept[:, None, :]) * np.eye(3)[None]
+        T, rank = subspace.trajectory_map(sc, rho0, float(opts["basis_rtol"]), shape, samples)
+        Phi = subspace.steering_matrix(sc, rho0, shape, samples)
+        c0, S0 = subspace.to_coordinates(Phi @ T, b0, A0)
+        kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
+        S0 = S0 + floor * (kept[:, :, None] & kept[:, None, :]) * np.eye(K)[None]
         L0 = triangular_factor(S0) * (kept[:, :, None] & kept[:, None, :])
         x0 = js.pack(sc, rho0, c0 * kept, L0, rho0)
         # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
@@ -728,7 +967,10 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     else:
         L0 = triangular_factor(A0 + floor * np.eye(M)[None])
         x0 = js.pack(sc, rho0, b0, L0, rho0)
-    pv = js.parameters(sc, rho0, T) if parameters is None else np.asarray(parameters, float)
+    pv = js.parameters(sc, rho0, T, samples) if parameters is None else \
+        np.asarray(parameters, float)
+    if js.layout.epigraph:   # w starts at the worst sampled eavesdropper rate
+        x0[js.layout.w] = np.max(np.asarray(js.eavesdropper_rates(x0, pv)), axis=0)
     margin = float(opts["margin"])
     kwargs: dict[str, Any] = {"x0": x0, "p": pv, "lbg": np.full(js.n_constraints, margin),
                               "ubg": np.inf, "lbx": lbx, "ubx": ubx}
@@ -749,9 +991,14 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     x = np.asarray(sol["x"], dtype=float).ravel()
     lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
     nlp_f = -float(np.asarray(sol["f"]).ravel()[0])
+    ipopt_point = None
+    sampled = None
     if np.all(np.isfinite(x)):
-        rho, b, A = js.unpack(sc, x, rho0, T)
+        rho, b, A = js.unpack(sc, x, rho0, T, samples)
         fc, okc = _judge(sc, rho, b, A, sensing_security)
+        if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A)):
+            ipopt_point = (rho, b, A)
+            sampled = np.asarray(js.eavesdropper_rates(x, pv), dtype=float)
     else:
         rho, b, A, fc, okc = rho0, b0, A0, float("nan"), False
     if okc and (not ok0 or fc >= f0):
@@ -768,4 +1015,5 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     return JointNlpResult(point[0], point[1], point[2], point[3], point[4], from_ipopt, status,
                           return_status, iterations, time.perf_counter() - t_start, t_ipopt,
                           build_time, f0, ok0, fc, okc, nlp_f, lam_g, js.constraint_rows,
-                          message, parameterization, rank)
+                          message, parameterization, rank, ipopt_point=ipopt_point,
+                          sampled_rate_e=sampled)
