@@ -59,6 +59,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -80,6 +81,9 @@ from nlp_isac.subspace import (
 )
 
 __all__ = [
+    "DISK_OPTIONS",
+    "exchange_samples",
+    "initial_samples",
     "DISK_SAMPLES",
     "samples_for_distance",
     "DISK_SMOOTHING",
@@ -115,6 +119,14 @@ __all__ = [
 #: (``eps_w = ENERGY_SMOOTHING * v0^2``, (m/s)^2); the power is overestimated by at most
 #: ``1.5 c eps_w V`` watts (c = d0 rho_air s A / 2), about 1e-6 W with the defaults.
 ENERGY_SMOOTHING = 1e-4
+#: Error-disk options of the joint NLP and the IPOPT trajectory step: disk samples per
+#: uncertain eavesdropper (``disk_samples``), how many of them are exchanged for the worst
+#: distances found (``exchange_slots``), at most ``max_exchanges`` re-solves, and the rate gap
+#: (bps/Hz) between the refined worst eavesdropper rate and the sampled one that triggers an
+#: exchange (``rate_tol``).
+DISK_OPTIONS: dict[str, Any] = {"disk_samples": DISK_SAMPLES, "exchange_slots": 2,
+                                "max_exchanges": 8, "rate_tol": 1e-4}
+
 #: Entries of the parameter vector that do not depend on the node counts, in order.
 _FIXED_NAMES: tuple[str, ...] = (
     "altitude_m",
@@ -810,6 +822,92 @@ def _fixed_basis_trajectory_function(N: int, shape: NodeShape) -> ca.Function:
     f = ca.Function("slot_fixed_basis" + shape.tag, inputs, [expr[k] for k in SLOT_OUTPUTS],
                     names, list(SLOT_OUTPUTS))
     return f.map(f"slot_fixed_basis_N{N}{shape.tag}", "serial", N, [6, 7], [])
+
+
+# --------------------------------------------------------------------------- disk samples
+def initial_samples(shape: NodeShape, N: int, exchange_slots: int) -> np.ndarray:
+    """The starting disk samples (J, N, S), S = max(shape.samples) (0 columns: no disk).
+
+    The first ``S - exchange_slots`` samples of a disk are spread evenly over [-1, 1] (the
+    interval's ends included) and stay fixed; the last ``exchange_slots`` start between them
+    and are exchanged for the worst distances found (`exchange_samples`).
+    """
+    S = max(shape.samples)
+    out = np.zeros((shape.eavesdroppers, N, S))
+    if S == 0:
+        return out
+    even = np.linspace(-1.0, 1.0, S)
+    n_fixed = max(S - int(exchange_slots), min(S, 2))
+    base = np.linspace(-1.0, 1.0, n_fixed)
+    extra = [v for v in even if np.min(np.abs(base - v)) > 1e-9][:S - n_fixed]
+    extra += [0.5 * (base[0] + base[-1])] * (S - n_fixed - len(extra))
+    out[:] = np.concatenate([base, extra])
+    return out
+
+
+def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                     samples: np.ndarray, shape: NodeShape, *, sensing_security: bool,
+                     sampled_rate_e: np.ndarray | None, exchange_slots: int, rate_tol: float,
+                     turn: np.ndarray) -> tuple[np.ndarray, int, dict[str, float]]:
+    """Replace exchange samples by the worst distances of a design (one exchange step).
+
+    Parameters
+    ----------
+    rho, b, A : the design (N, 2), (N, M), (N, M, M)
+    samples : (J, N, S) float
+        The current disk samples (`initial_samples`).
+    sampled_rate_e : (E, N) float or None
+        The NLP's eavesdropper rates at the samples (`JointSolver.eavesdropper_rates`).
+    exchange_slots : int
+        The last ``exchange_slots`` samples of a disk may be replaced.
+    rate_tol : float
+        A slot's sample set is refined for the rate when the refined worst rate
+        (`nlp_isac.uncertainty.worst_case`) exceeds the sampled one by more than this, bps/Hz.
+    turn : (J, N) int
+        Round-robin counters of the exchange slots (updated in place).
+
+    Returns
+    -------
+    samples : (J, N, S) float
+        The new samples (a copy).
+    changed : int
+        Number of samples replaced (0: nothing to exchange).
+    info : dict
+        ``cap_bound_min`` (the rigorous lower bound of the scaled cap margin over every disk),
+        ``rate_gap_max`` (bps/Hz).
+    """
+    from nlp_isac import uncertainty
+
+    out = np.array(samples, dtype=float)
+    wc = uncertainty.worst_case(sc, rho, b, A)
+    S = out.shape[2]
+    n_ex = min(int(exchange_slots), S)
+    s_cap = samples_for_distance(sc, rho, np.asarray(wc.d_cap))
+    s_rate = samples_for_distance(sc, rho, np.asarray(wc.d_rate))
+    owner = shape.row_owner
+    changed = 0
+    info = {"cap_bound_min": float("inf"), "rate_gap_max": 0.0}
+    for j, S_j in enumerate(shape.samples):
+        if S_j == 0:
+            continue
+        wants = []
+        cap = np.asarray(wc.cap_bound)[j]
+        info["cap_bound_min"] = min(info["cap_bound_min"], float(cap.min()))
+        if sensing_security:
+            wants.append((cap < 0.0, s_cap[j]))
+        if sampled_rate_e is not None:
+            gap = np.asarray(wc.rate_e)[j] - np.max(sampled_rate_e[owner == j], axis=0)
+            info["rate_gap_max"] = max(info["rate_gap_max"], float(gap.max()))
+            wants.append((gap > rate_tol, s_rate[j]))
+        for need, s_new in wants:
+            for n in np.flatnonzero(need):
+                if n_ex == 0 or np.min(np.abs(out[j, n] - s_new[n])) <= 1e-9:
+                    continue              # already a sample: the NLP imposes it
+                k = S - n_ex + int(turn[j, n] % n_ex)
+                turn[j, n] += 1
+                out[j, n, k] = s_new[n]
+                changed += 1
+    return out, changed, info
 
 
 # --------------------------------------------------------------------------- numpy packing
