@@ -57,7 +57,8 @@ Accept = Callable[[np.ndarray], tuple[float, bool]]
 
 #: Options of `optimize_trajectory_ipopt` (`nlp_isac.options.TrajectoryIpoptOptions`, plus
 #: ``ipopt``: raw IPOPT options, the method's ``options["ipopt"]``); other keys are ignored.
-DEFAULT_OPTIONS: dict[str, Any] = {**TrajectoryIpoptOptions().to_dict(), "ipopt": {}}
+DEFAULT_OPTIONS: dict[str, Any] = {**cm.DISK_OPTIONS, **TrajectoryIpoptOptions().to_dict(),
+                                   "ipopt": {}}
 
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
 _BASE_IPOPT: dict[str, Any] = {
@@ -99,14 +100,21 @@ class TrajectorySolver:
     ----------
     solver : casadi.Function
         ``casadi.nlpsol`` (IPOPT). Decision vector ``x = vec(rho[2..N-1]^T)`` (2 (N-2),
-        column-major, i.e. x0, y0, x1, y1, ...), metres; parameter vector as packed by
-        `pack_parameters`.
+        column-major, i.e. x0, y0, x1, y1, ...), metres, then with more than one eavesdropper
+        row the epigraph ``w`` (N,) of the worst eavesdropper rate per slot (bps/Hz);
+        parameter vector as packed by `pack_parameters`.
     M, N : int
     sensing_security : bool
     n_constraints : int
-        Rows of g: (N-2) target [+ (N-2) eavesdropper] + (N-1) speed.
+        Rows of g: T (N-2) target [+ E (N-2) eavesdropper] + (N-1) speed [+ 1 energy]
+        [+ E N epigraph rows ``w[n] - R_e[n, row] >= 0``].
     build_time_s : float
         Wall time spent building the graph and the solver.
+    parameterization : str
+    shape : casadi_model.NodeShape
+    energy : bool
+    eavesdropper_rates : casadi.Function
+        ``(x, p) -> (E, N)``: the sampled eavesdropper rates, bps/Hz.
     """
 
     solver: ca.Function
@@ -116,15 +124,24 @@ class TrajectorySolver:
     n_constraints: int
     build_time_s: float
     parameterization: str = "full"
+    shape: cm.NodeShape = cm.PAPER_SHAPE
+    energy: bool = False
+    eavesdropper_rates: ca.Function | None = None
+
+    @property
+    def epigraph(self) -> bool:
+        return self.shape.n_rows > 1
 
     def pack_parameters(self, sc: Scenario, b: np.ndarray, A: np.ndarray,
-                        rho_ref: np.ndarray | None = None) -> np.ndarray:
+                        rho_ref: np.ndarray | None = None,
+                        samples: np.ndarray | None = None) -> np.ndarray:
         """NLP parameter vector: scenario (`casadi_model.scenario_parameters`), then
         vec(b_re), vec(b_im) (M x N), vec(A_re), vec(A_im) (M x M N), column-major.
 
-        Subspace solver: b and A_s are given by their coefficients ``beta`` (N, 3) and
-        ``Sigma`` (N, 3, 3) in the steering vectors at ``rho_ref`` (``b = Phi(rho_ref) beta``,
-        see `span_coefficients`), then ``kappa(rho_ref)`` and M.
+        Subspace solver: b and A_s are given by their coefficients ``beta`` (N, K) and
+        ``Sigma`` (N, K, K) in the steering vectors at ``rho_ref`` (``b = Phi(rho_ref) beta``,
+        see `span_coefficients`), then ``kappa(rho_ref)`` and M. A node shape with disks
+        appends the samples (J, N, S) (`nlp_isac.subspace.flat_samples`).
         """
         _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
         parts = [cm.scenario_parameters(sc)] + [X.ravel(order="F")
@@ -132,17 +149,21 @@ class TrajectorySolver:
         if self.parameterization == "subspace":
             if rho_ref is None:
                 raise ValueError("the subspace trajectory solver needs rho_ref")
-            parts += [subspace.steering_cosines(sc, rho_ref).ravel(), [float(sc.antennas)]]
+            parts += [subspace.steering_cosines(sc, rho_ref, self.shape).ravel(),
+                      [float(sc.antennas)]]
+        parts.append(subspace.flat_samples(self.shape, samples, self.N).ravel(order="F"))
         return np.concatenate(parts)
 
 
 def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
-                      rtol: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """Coefficients (beta (N, 3), Sigma (N, 3, 3)) with ``b = Phi(rho) beta`` and
+                      rtol: float, shape: cm.NodeShape = cm.PAPER_SHAPE
+                      ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Coefficients (beta (N, K), Sigma (N, K, K)) with ``b = Phi(rho) beta`` and
     ``A_s = Phi(rho) Sigma Phi(rho)^H`` to relative residual ``rtol`` per slot, or None when
-    (b, A_s) is not in the steering span at rho (`nlp_isac.subspace`)."""
-    T, _ = subspace.trajectory_map(sc, rho)
-    B = subspace.steering_matrix(sc, rho) @ T
+    (b, A_s) is not in the steering span at rho (`nlp_isac.subspace`; Phi: the steering nodes
+    of an exact node ``shape``)."""
+    T, _ = subspace.trajectory_map(sc, rho, shape=shape)
+    B = subspace.steering_matrix(sc, rho, shape) @ T
     c, S = subspace.to_coordinates(B, b, A)
     b2, A2 = B @ c[..., None], B @ S @ np.conj(np.swapaxes(B, 1, 2))
     res_b = np.linalg.norm(b - b2[..., 0], axis=1)
@@ -156,7 +177,8 @@ def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarra
 
 def trajectory_solver(M: int, N: int, *, sensing_security: bool,
                       ipopt_options: Mapping[str, Any] | None = None,
-                      parameterization: str = "full") -> TrajectorySolver:
+                      parameterization: str = "full", shape: cm.NodeShape = cm.PAPER_SHAPE,
+                      energy: bool = False) -> TrajectorySolver:
     """The (P4) IPOPT solver for shape (M, N), built once per options and then cached.
 
     Parameters
@@ -172,13 +194,17 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
         ``"full"``: b, A_s as M-dimensional parameters (graph O(M^2 N)). ``"subspace"``: b,
         A_s by their coefficients in the steering vectors at the start trajectory
         (`casadi_model.fixed_basis_trajectory_functions`; graph independent of M, which is
-        not part of the cache key).
+        not part of the cache key; only for node shapes without disks).
+    shape : casadi_model.NodeShape
+        Targets and eavesdropper rows (`casadi_model.node_shape`).
+    energy : bool
+        Include the energy budget.
 
     Returns
     -------
     TrajectorySolver
         The same object for the same ``(M, N, sensing_security, ipopt_options,
-        parameterization)``.
+        parameterization, shape, energy)``.
     """
     if int(N) < 3:
         raise ValueError(f"the trajectory NLP needs N >= 3 slots, got {N}")
@@ -187,50 +213,71 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
                          f"{parameterization!r}")
     opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
     key = tuple(sorted(opts.items()))
-    M = int(M) if parameterization == "full" else 3
-    return _build_solver(M, int(N), bool(sensing_security), key, parameterization)
+    if parameterization == "subspace" and shape.n_samples:
+        raise ValueError("the subspace trajectory solver needs a node shape without disks")
+    M = int(M) if parameterization == "full" else shape.n_steering
+    return _build_solver(M, int(N), bool(sensing_security), key, parameterization, shape,
+                         bool(energy))
 
 
 @functools.cache
 def _build_solver(M: int, N: int, sensing_security: bool,
-                  ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full"
+                  ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
+                  shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False
                   ) -> TrajectorySolver:
     t0 = time.perf_counter()
     ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
+    E = shape.n_rows
     X = ca.SX.sym("rho_interior", 2, N - 2)
-    p = ca.SX.sym("p", cm.N_PARAMETERS)
+    w = ca.SX.sym("w", 1, N if E > 1 else 0)               # epigraph of the worst R_e
+    p = ca.SX.sym("p", cm.n_parameters(shape))
     b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
     A_re, A_im = ca.SX.sym("A_re", M, M * N), ca.SX.sym("A_im", M, M * N)
+    samples = ca.SX.sym("samples", shape.n_samples, N)
+    sample_args = [samples] if shape.n_samples else []
     start = p[ix["start_x_m"]:ix["start_x_m"] + 2]
     end = p[ix["end_x_m"]:ix["end_x_m"] + 2]
     rho = ca.horzcat(start, X, end)
     extra = []
-    if parameterization == "subspace":   # b, A_s: coefficients beta, Sigma (M = 3 here)
-        kappa_ref, antennas = ca.SX.sym("kappa_ref", 3, N), ca.SX.sym("M")
-        outs = cm.fixed_basis_trajectory_functions(N)(rho, b_re, b_im, A_re, A_im, kappa_ref,
-                                                      p, antennas)
+    if parameterization == "subspace":   # b, A_s: coefficients beta, Sigma (M = K here)
+        kappa_ref, antennas = ca.SX.sym("kappa_ref", M, N), ca.SX.sym("M")
+        outs = cm.fixed_basis_trajectory_functions(N, shape)(rho, b_re, b_im, A_re, A_im,
+                                                             kappa_ref, p, antennas,
+                                                             *sample_args)
         extra = [ca.vec(kappa_ref), antennas]
     else:
-        outs = cm.trajectory_functions(M, N, "covariance").all(rho, b_re, b_im, A_re, A_im, p)
+        outs = cm.trajectory_functions(M, N, "covariance", shape).all(rho, b_re, b_im, A_re,
+                                                                      A_im, p, *sample_args)
     out = dict(zip(cm.SLOT_OUTPUTS, outs, strict=True))
-    objective = -ca.sum2(out["secrecy_diff"]) / N          # minimize -(1/N) sum (R_u - R_e)
+    if E > 1:
+        objective = -(ca.sum2(out["rate_u"]) - ca.sum2(w)) / N   # -(1/N) sum (R_u - max R_e)
+    else:
+        objective = -ca.sum2(out["secrecy_diff"]) / N      # minimize -(1/N) sum (R_u - R_e)
     inner = slice(1, N - 1)
-    g = [out["target_margin"][:, inner].T]                 # (23a), interior slots
+    g = [ca.vec(out["target_margin"][:, inner])]           # (23a), interior slots
     if sensing_security:
-        g.append(out["eavesdropper_margin"][:, inner].T)   # (23b)
-    g.append(cm.trajectory_functions(1, N).speed_margin(rho, p).T)   # (2), squared
+        g.append(ca.vec(out["eavesdropper_margin"][:, inner]))   # (23b)
+    g.append(cm.trajectory_functions(1, N, "factor", shape).speed_margin(rho, p).T)  # (2)
+    if energy:
+        g.append(cm.energy_functions(N, shape).energy_margin(rho, p))
+    if E > 1:
+        g.append(ca.vec(ca.repmat(w, E, 1) - out["rate_e"]))    # w[n] >= R_e[n, row]
     g = ca.vertcat(*g)
-    params = ca.vertcat(p, ca.vec(b_re), ca.vec(b_im), ca.vec(A_re), ca.vec(A_im), *extra)
-    nlp = {"x": ca.vec(X), "p": params, "f": objective, "g": g}
-    shape = "sub" if parameterization == "subspace" else f"M{M}"
-    tag = f"traj_ipopt_{shape}_N{N}_{'ss' if sensing_security else 'nss'}"
+    params = ca.vertcat(p, ca.vec(b_re), ca.vec(b_im), ca.vec(A_re), ca.vec(A_im), *extra,
+                        ca.vec(samples))
+    xv = ca.vertcat(ca.vec(X), ca.vec(w))
+    nlp = {"x": xv, "p": params, "f": objective, "g": g}
+    shape_tag = "sub" if parameterization == "subspace" else f"M{M}"
+    tag = (f"traj_ipopt_{shape_tag}_N{N}_{'ss' if sensing_security else 'nss'}{shape.tag}"
+           f"{'_energy' if energy else ''}")
     solver = ca.nlpsol(tag, "ipopt", nlp, {
         "ipopt": dict(ipopt_items),
         "print_time": False,
         "error_on_fail": False,
     })
+    rates = ca.Function(tag + "_rate_e", [xv, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     return TrajectorySolver(solver, M, N, sensing_security, int(g.shape[0]),
-                            time.perf_counter() - t0, parameterization)
+                            time.perf_counter() - t0, parameterization, shape, energy, rates)
 
 
 # --------------------------------------------------------------------------- the step
@@ -305,38 +352,73 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     if par not in ("auto", "subspace", "full"):
         raise ValueError(f"options['parameterization'] must be 'auto', 'subspace' or 'full', "
                          f"got {par!r}")
+    shape = cm.node_shape(sc, int(opts["disk_samples"]))
+    energy = getattr(sc, "energy_budget_j", None) is not None
+    n_ex = int(opts["exchange_slots"])
+    samples = cm.initial_samples(shape, N, n_ex)
     coef = None
-    if par == "subspace" or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS):
-        coef = span_coefficients(sc, rho0, b, A, float(opts["span_rtol"]))
+    if shape.n_samples == 0 and (par == "subspace"
+                                 or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS)):
+        coef = span_coefficients(sc, rho0, b, A, float(opts["span_rtol"]), shape)
     if coef is not None:
         ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt,
-                               parameterization="subspace")
-        pv = ts.pack_parameters(sc, coef[0], coef[1], rho0)
-    else:   # full, or (b, A_s) not in the steering span of rho0
-        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt)
-        pv = ts.pack_parameters(sc, b, A)
-    margin = float(opts["margin"])
-    try:
-        sol = ts.solver(x0=rho0[1:-1].ravel(), p=pv,
-                        lbg=np.full(ts.n_constraints, margin), ubg=np.inf)
-        stats = ts.solver.stats()
-        return_status = str(stats.get("return_status", "unknown"))
-        iterations = int(stats.get("iter_count", 0))
-        x = np.asarray(sol["x"], dtype=float).ravel()
-    except RuntimeError as exc:  # evaluation errors that escape error_on_fail=False
-        return _result(rho0, f0, 0, Status.SOLVER_ERROR, history,
-                       time.perf_counter() - t_start, f"IPOPT failed: {exc}")
-    status = map_ipopt_status(return_status)
+                               parameterization="subspace", shape=shape, energy=energy)
 
-    cand = np.vstack([np.asarray(sc.start_m), x.reshape(N - 2, 2), np.asarray(sc.end_m)])
-    fc, okc = judge(cand) if np.all(np.isfinite(cand)) else (float("nan"), False)
-    if okc and (fc > f0 or not ok0):
-        rho, f, verdict = cand, fc, "IPOPT point accepted"
-        history.append(float(f))
-    else:
-        rho, f = rho0, f0
-        verdict = ("IPOPT point infeasible, kept rho0" if not okc
-                   else "IPOPT point not better, kept rho0")
+        def pack(smp: np.ndarray) -> np.ndarray:
+            return ts.pack_parameters(sc, coef[0], coef[1], rho0, smp)
+    else:   # full, or (b, A_s) not in the steering span of rho0
+        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt,
+                               shape=shape, energy=energy)
+
+        def pack(smp: np.ndarray) -> np.ndarray:
+            return ts.pack_parameters(sc, b, A, samples=smp)
+    margin = float(opts["margin"])
+    x0 = rho0[1:-1].ravel()
+    if ts.epigraph:   # w starts at the worst sampled eavesdropper rate of rho0
+        x0 = np.concatenate([x0, np.zeros(N)])
+        x0[2 * (N - 2):] = np.max(np.asarray(ts.eavesdropper_rates(x0, pack(samples))), axis=0)
+    rho, f, ok = rho0, f0, ok0
+    iterations, exchanges, status, return_status = 0, 0, Status.SOLVER_ERROR, "not_run"
+    verdicts: list[str] = []
+    turn = np.zeros((shape.eavesdroppers, N), dtype=int)
+    for _ in range(1 + (int(opts["max_exchanges"]) if shape.n_samples else 0)):
+        pv = pack(samples)
+        try:
+            sol = ts.solver(x0=x0, p=pv, lbg=np.full(ts.n_constraints, margin), ubg=np.inf)
+            stats = ts.solver.stats()
+            return_status = str(stats.get("return_status", "unknown"))
+            iterations += int(stats.get("iter_count", 0))
+            x = np.asarray(sol["x"], dtype=float).ravel()
+        except RuntimeError as exc:  # evaluation errors that escape error_on_fail=False
+            return _result(rho, f, iterations, Status.SOLVER_ERROR, history,
+                           time.perf_counter() - t_start, f"IPOPT failed: {exc}")
+        status = map_ipopt_status(return_status)
+        cand = np.vstack([np.asarray(sc.start_m), x[:2 * (N - 2)].reshape(N - 2, 2),
+                          np.asarray(sc.end_m)])
+        finite = bool(np.all(np.isfinite(x)))
+        fc, okc = judge(cand) if finite else (float("nan"), False)
+        if okc and (fc > f or not ok):
+            rho, f, ok = cand, fc, True
+            verdicts.append("IPOPT point accepted")
+            history.append(float(f))
+        else:
+            verdicts.append("IPOPT point infeasible, kept the best point" if not okc
+                            else "IPOPT point not better, kept the best point")
+        if not (shape.n_samples and finite):
+            break
+        # error disks: exchange samples for the worst distances of IPOPT's point, re-solve
+        samples, changed, _ = cm.exchange_samples(
+            sc, cand, b, A, samples, shape, sensing_security=sensing_security,
+            sampled_rate_e=np.asarray(ts.eavesdropper_rates(x, pv), dtype=float),
+            exchange_slots=n_ex, rate_tol=float(opts["rate_tol"]), turn=turn)
+        if not changed:
+            break
+        exchanges += 1
+        x0 = x
+    verdict = verdicts[-1] if len(verdicts) == 1 else \
+        f"{exchanges} disk-sample exchanges; " + "; ".join(verdicts)
+    if rho is rho0:
+        verdict = verdict.replace("kept the best point", "kept rho0")
     message = f"IPOPT {return_status} after {iterations} iterations; {verdict}"
     return _result(rho, f, iterations, status, history, time.perf_counter() - t_start,
                    message)
