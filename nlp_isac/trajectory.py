@@ -24,17 +24,27 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import casadi as ca
 import cvxpy as cp
 import numpy as np
 
+from nlp_isac import casadi_model as cm
 from nlp_isac import model
 from nlp_isac.beamforming import FEAS_MARGIN
 from nlp_isac.options import TrajectoryScaOptions
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
 
-#: Defaults of the step's options (from `nlp_isac.options.TrajectoryScaOptions`).
-DEFAULT_OPTIONS: dict[str, Any] = TrajectoryScaOptions().to_dict()
+#: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
+#: of `nlp_isac.casadi_model`, the paper's hand formulas (`paper_gradients`; one target and
+#: one eavesdropper only), or ``"auto"``: the paper's formulas for the paper's node set (so its
+#: results stay bit for bit what they were; the AO amplifies round-off differences of the
+#: gradients to ~1e-4 bps/Hz over its outer iterations), CasADi otherwise.
+GRADIENT_SOURCES = ("auto", "casadi", "paper")
+
+#: Defaults of the step's options (from `nlp_isac.options.TrajectoryScaOptions`, plus
+#: ``gradients``: one of `GRADIENT_SOURCES`).
+DEFAULT_OPTIONS: dict[str, Any] = {"gradients": "auto", **TrajectoryScaOptions().to_dict()}
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 
@@ -154,39 +164,76 @@ class TrustRegionProblem:
     Variable ``z[n] = (rho[n] - rho^(l)[n]) / V_max`` for the interior slots n = 2..N-1 (the end
     points (1) are fixed). Parameters: the objective gradient ``g`` (bps/Hz per V_max), the
     previous displacements ``dprev = diff(rho^(l)) / V_max`` with right-hand sides ``vrhs``
-    (speed (2)), the linearized (23a)/(23b) values and gradients, and the radius psi/V_max.
+    (speed (2)), the linearized (23a)/(23b) values and gradients (one set per target and per
+    eavesdropper), and the radius psi/V_max.
+
+    With several eavesdroppers the objective's worst eavesdropper rate is linearized piece by
+    piece: ``maximize sum(g z) - sum(t)`` with ``t[n] >= ecur_j[n] + ge_j[n] . z[n]`` for every
+    eavesdropper j (``ecur_j = R_e,j - max_j R_e,j <= 0`` at the linearization point, so
+    ``z = 0, t = 0`` is feasible); ``g`` is then the user's rate gradient alone. With one
+    eavesdropper ``g`` is the gradient of R_u - R_e and there is no ``t`` (the paper's
+    (P5.l)).
     """
 
-    def __init__(self, slots: int, sensing_security: bool) -> None:
+    def __init__(self, slots: int, sensing_security: bool, targets: int = 1,
+                 eavesdroppers: int = 1) -> None:
         K = slots - 2
+        self.targets, self.eavesdroppers = int(targets), int(eavesdroppers)
         self.z = cp.Variable((K, 2))
         self.g = cp.Parameter((K, 2))
         self.dprev = cp.Parameter((slots - 1, 2))
         self.vrhs = cp.Parameter(slots - 1, nonneg=True)
-        self.t0 = cp.Parameter(K)
-        self.tg = cp.Parameter((K, 2))
-        self.trhs = cp.Parameter(K)
         self.radius = cp.Parameter(nonneg=True)
         zpad = cp.vstack([np.zeros((1, 2)), self.z, np.zeros((1, 2))])
         steps = self.dprev + zpad[1:] - zpad[:-1]
         cons = [cp.norm(steps, 2, axis=1) <= self.vrhs,
-                cp.norm(self.z, 2, axis=1) <= self.radius,
-                self.t0 + cp.sum(cp.multiply(self.tg, self.z), axis=1) >= self.trhs]
-        self.e0 = self.eg = self.erhs = None
+                cp.norm(self.z, 2, axis=1) <= self.radius]
+        self.t0s, self.tgs, self.trhss = [], [], []
+        for _ in range(self.targets):
+            t0, tg, trhs = cp.Parameter(K), cp.Parameter((K, 2)), cp.Parameter(K)
+            cons.append(t0 + cp.sum(cp.multiply(tg, self.z), axis=1) >= trhs)
+            self.t0s.append(t0)
+            self.tgs.append(tg)
+            self.trhss.append(trhs)
+        self.e0s, self.egs, self.erhss = [], [], []
         if sensing_security:
-            self.e0 = cp.Parameter(K)
-            self.eg = cp.Parameter((K, 2))
-            self.erhs = cp.Parameter(K)
-            cons.append(self.e0 + cp.sum(cp.multiply(self.eg, self.z), axis=1) <= self.erhs)
-        self.problem = cp.Problem(cp.Maximize(cp.sum(cp.multiply(self.g, self.z))), cons)
+            for _ in range(self.eavesdroppers):
+                e0, eg, erhs = cp.Parameter(K), cp.Parameter((K, 2)), cp.Parameter(K)
+                cons.append(e0 + cp.sum(cp.multiply(eg, self.z), axis=1) <= erhs)
+                self.e0s.append(e0)
+                self.egs.append(eg)
+                self.erhss.append(erhs)
+        gain = cp.sum(cp.multiply(self.g, self.z))
+        self.t = None
+        self.ecurs, self.rgs = [], []
+        if self.eavesdroppers > 1:
+            self.t = cp.Variable(K)
+            for _ in range(self.eavesdroppers):
+                ecur, rg = cp.Parameter(K, nonpos=True), cp.Parameter((K, 2))
+                cons.append(ecur + cp.sum(cp.multiply(rg, self.z), axis=1) <= self.t)
+                self.ecurs.append(ecur)
+                self.rgs.append(rg)
+            gain = gain - cp.sum(self.t)
+        self.gain = gain
+        self.problem = cp.Problem(cp.Maximize(gain), cons)
+        # the paper's single-node names
+        self.t0, self.tg, self.trhs = self.t0s[0], self.tgs[0], self.trhss[0]
+        self.e0 = self.e0s[0] if self.e0s else None
+        self.eg = self.egs[0] if self.egs else None
+        self.erhs = self.erhss[0] if self.erhss else None
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("trajectory subproblem is not DPP")
 
+    def predicted(self) -> float:
+        """The linearized gain of the solved step (bps/Hz)."""
+        return float(self.gain.value)
+
 
 @functools.lru_cache(maxsize=16)
-def trust_region_problem(slots: int, sensing_security: bool) -> TrustRegionProblem:
+def trust_region_problem(slots: int, sensing_security: bool, targets: int = 1,
+                         eavesdroppers: int = 1) -> TrustRegionProblem:
     """The cached `TrustRegionProblem` of one shape."""
-    return TrustRegionProblem(slots, sensing_security)
+    return TrustRegionProblem(slots, sensing_security, targets, eavesdroppers)
 
 
 def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_security: bool,
@@ -243,7 +290,18 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     if N <= 2:
         return TrajectoryResult(rho, f, 0, Status.CONVERGED, history,
                                 time.perf_counter() - t_start)
-    prob = trust_region_problem(N, sensing_security)
+    n_t = np.asarray(sc.target_m, dtype=float).reshape(-1, 2).shape[0]
+    n_e = np.asarray(sc.eavesdropper_m, dtype=float).reshape(-1, 2).shape[0]
+    prob = trust_region_problem(N, sensing_security, n_t, n_e)
+    source = str(opts["gradients"])
+    if source not in GRADIENT_SOURCES:
+        raise ValueError(f"options['gradients'] must be one of {GRADIENT_SOURCES}, "
+                         f"got {source!r}")
+    if source == "auto":
+        source = "paper" if n_t == 1 and n_e == 1 else "casadi"
+    if source == "paper" and (n_t > 1 or n_e > 1):
+        raise ValueError("options['gradients'] = 'paper' needs one target and one "
+                         "eavesdropper (the paper's formulas); use 'casadi'")
     psi = float(opts["initial_radius_m"] or V)
     psi_max = float(opts["max_radius_m"] or 4.0 * V)
     psi_min = float(opts["min_radius_m"])
@@ -255,7 +313,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     linearized_at: np.ndarray | None = None
     for _ in range(int(opts["max_iterations"])):
         if linearized_at is None or not np.array_equal(linearized_at, rho):
-            _load(prob, sc, rho, b, A, sensing_security)
+            _load(prob, sc, rho, b, A, sensing_security, source)
             linearized_at = rho.copy()
         prob.radius.value = psi / V
         iterations += 1
@@ -270,7 +328,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
             status, message = Status.SOLVER_ERROR, f"trajectory SOCP {prob.problem.status}"
             break
         z = prob.z.value
-        predicted = float(np.sum(prob.g.value * z))
+        predicted = prob.predicted()
         if predicted <= 1e-12 * max(1.0, abs(f)):
             status, message = Status.CONVERGED, "no predicted improvement"
             break
@@ -299,9 +357,100 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                             message)
 
 
+@functools.lru_cache(maxsize=16)
+def _sca_function(M: int, N: int, shape: cm.NodeShape) -> ca.Function:
+    """``(rho, b_re, b_im, A_re, A_im, p) -> (values, gradients)`` of the trust-region step:
+    R_u (1, N), R_e (J, N), the target margins (T, N), the eavesdropper margins (J, N) and
+    their transposed Jacobians in rho (2, k N each), from CasADi's automatic differentiation
+    of `nlp_isac.casadi_model` (``sensing="covariance"``)."""
+    tf = cm.trajectory_functions(M, N, "covariance", shape)
+    rho = ca.SX.sym("rho", 2, N)
+    b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
+    A_re, A_im = ca.SX.sym("A_re", M, M * N), ca.SX.sym("A_im", M, M * N)
+    p = ca.SX.sym("p", cm.n_parameters(shape))
+    args = [rho, b_re, b_im, A_re, A_im, p]
+    out = dict(zip(cm.SLOT_OUTPUTS, tf.all(*args), strict=True))
+    grads = tf.gradients(*args)
+    values = [out["rate_u"], out["rate_e"], out["target_margin"], out["eavesdropper_margin"],
+              out["secrecy_diff"]]
+    return ca.Function(f"sca_M{M}_N{N}{shape.tag}", args,
+                       [*values, *grads, tf.secrecy_gradient(*args)])
+
+
+def casadi_terms(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
+                 ) -> dict[str, np.ndarray]:
+    """The trust-region step's values and gradients at (rho, b, A_s) by CasADi AD.
+
+    Returns
+    -------
+    dict of arrays
+        ``rate_u`` (N,), ``rate_e`` (J, N) bps/Hz; ``target`` (T, N), ``eavesdropper``
+        (J, N) the scaled margins of (23a), (23b); ``grad_rate_u`` (N, 2), ``grad_rate_e``
+        (J, N, 2), ``grad_target`` (T, N, 2), ``grad_eavesdropper`` (J, N, 2) per metre;
+        ``secrecy_grad`` (J, N, 2) the gradient of R_u - R_e,j (for one eavesdropper the
+        paper's varrho_u - varrho_e, `paper_gradients`). Eavesdroppers at their estimated
+        positions (the trust-region step does not take error disks).
+    """
+    rho = np.asarray(rho, dtype=float)
+    N, M = rho.shape[0], np.asarray(b).shape[1]
+    shape = cm.node_shape(sc, 0)
+    f = _sca_function(M, N, shape)
+    res = [np.asarray(v, dtype=float) for v in
+           f(*cm.trajectory_inputs(rho, b, A), cm.scenario_parameters(sc))]
+    r_u, r_e, tm, em, _, g_u, g_e, g_t, g_em, g_s = res
+
+    def per_row(g: np.ndarray, k: int) -> np.ndarray:   # (2, k N) slot-major -> (k, N, 2)
+        return g.reshape(2, N, k).transpose(2, 1, 0)
+
+    J, T = r_e.shape[0], tm.shape[0]
+    return {"rate_u": r_u.ravel(), "rate_e": r_e, "target": tm, "eavesdropper": em,
+            "grad_rate_u": g_u.T, "grad_rate_e": per_row(g_e, J),
+            "grad_target": per_row(g_t, T), "grad_eavesdropper": per_row(g_em, J),
+            "secrecy_grad": per_row(g_s, J)}
+
+
 def _load(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray,
-          A: np.ndarray, sensing_security: bool) -> None:
-    """Set the (P5.l) parameters at the linearization point rho (scaled to O(1))."""
+          A: np.ndarray, sensing_security: bool, source: str = "casadi") -> None:
+    """Set the (P5.l) parameters at the linearization point rho (scaled to O(1)), from the
+    CasADi gradients (`casadi_terms`) or the paper's (`paper_gradients`, ``source="paper"``:
+    one target, one eavesdropper)."""
+    if source == "paper":
+        _load_paper(prob, sc, rho, b, A, sensing_security)
+        return
+    V, N = sc.v_step_m, sc.slots
+    terms = casadi_terms(sc, rho, b, A)
+    inner = slice(1, N - 1)
+    cur = np.linalg.norm(np.diff(rho, axis=0), axis=1) / V
+    prob.dprev.value = np.diff(rho, axis=0) / V
+    prob.vrhs.value = np.maximum(1.0 - FEAS_MARGIN, cur)
+    if prob.eavesdroppers == 1:
+        prob.g.value = terms["secrecy_grad"][0, inner] * V / N
+    else:
+        prob.g.value = terms["grad_rate_u"][inner] * V / N
+        r_e = terms["rate_e"][:, inner]
+        worst = r_e.max(axis=0)
+        for j in range(prob.eavesdroppers):
+            prob.ecurs[j].value = np.minimum((r_e[j] - worst) / N, 0.0)
+            prob.rgs[j].value = terms["grad_rate_e"][j, inner] * V / N
+    for k in range(prob.targets):
+        # (23a) scaled: zeta_t / (Gamma_t d_t^2) = margin + 1
+        t0 = terms["target"][k, inner] + 1.0
+        prob.t0s[k].value = t0
+        prob.tgs[k].value = terms["grad_target"][k, inner] * V
+        prob.trhss[k].value = np.minimum(1.0 + FEAS_MARGIN, t0)
+    if sensing_security:
+        for j in range(prob.eavesdroppers):
+            # (23b) scaled: zeta_e / (Gamma_e d_e^2) = 1 - margin
+            e0 = 1.0 - terms["eavesdropper"][j, inner]
+            prob.e0s[j].value = e0
+            prob.egs[j].value = -terms["grad_eavesdropper"][j, inner] * V
+            prob.erhss[j].value = np.maximum(1.0 - FEAS_MARGIN, e0)
+
+
+def _load_paper(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray,
+                A: np.ndarray, sensing_security: bool) -> None:
+    """`_load` from the paper's hand gradients (`paper_gradients`), one target and one
+    eavesdropper."""
     V, N = sc.v_step_m, sc.slots
     terms = paper_gradients(sc, rho, b, A)
     inner = slice(1, N - 1)
