@@ -239,8 +239,10 @@ def trust_region_problem(slots: int, sensing_security: bool, targets: int = 1,
 def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_security: bool,
                         tol: float) -> Accept:
     """True objective (with [.]^+) and feasibility of (P4) at a candidate trajectory, beams
-    fixed: end points (1), speed (2), (23a), with sensing security (23b), and the energy
-    budget when the scenario sets one (``Margins.energy`` is +inf without)."""
+    fixed: end points (1), speed (2), every target's (23a), the energy budget (``Margins.energy``
+    is +inf without one) and, with sensing security, every eavesdropper's (23b) over its
+    whole error disk (the rigorous margins of `nlp_isac.model.margins`); the objective is the
+    worst case."""
 
     def accept(rho: np.ndarray) -> tuple[float, bool]:
         mg = model.margins(sc, rho, b, A)

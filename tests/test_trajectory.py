@@ -231,3 +231,46 @@ def test_two_slots_have_nothing_to_move(simple_beams) -> None:
     r = tr.optimize_trajectory_sca(sc, rho0, b, A)
     assert r.status == Status.CONVERGED and r.iterations == 0
     np.testing.assert_array_equal(r.trajectory_m, rho0)
+
+
+# --------------------------------------------------------------------------- CasADi gradients
+@pytest.mark.parametrize("M", ANTENNAS)
+def test_casadi_gradients_match_the_paper_formulas(M: int) -> None:
+    """The TR-SCA's CasADi AD gradients against the paper's hand formulas (the oracle of the
+    one-target, one-eavesdropper case): varrho_u - varrho_e, and tau of (23a), (23b)."""
+    rng = np.random.default_rng(700 + M)
+    for _ in range(3):
+        sc = random_scenario(rng, M)
+        rho, b, A = random_design(rng, sc)
+        paper = tr.paper_gradients(sc, rho, b, A)
+        ad = tr.casadi_terms(sc, rho, b, A)
+        scale = np.max(np.abs(paper.objective_grad))
+        np.testing.assert_allclose(ad["secrecy_grad"][0], paper.objective_grad, rtol=1e-8,
+                                   atol=1e-10 * scale)
+        np.testing.assert_allclose(ad["grad_rate_u"] - ad["grad_rate_e"][0],
+                                   paper.objective_grad, rtol=1e-8, atol=1e-10 * scale)
+        # (23a) scaled: d/drho (zeta_t / (Gamma_t d_t^2)) = target_grad / Gamma_t
+        for ours, theirs, sign in ((ad["grad_target"][0], paper.target_grad / sc.gamma_t, 1.0),
+                                   (ad["grad_eavesdropper"][0],
+                                    paper.eavesdropper_grad / sc.gamma_e, -1.0)):
+            s = np.max(np.abs(theirs))
+            np.testing.assert_allclose(sign * ours, theirs, rtol=1e-8, atol=1e-10 * s)
+        np.testing.assert_allclose(ad["target"][0] + 1.0, paper.target / sc.gamma_t, rtol=1e-10)
+        np.testing.assert_allclose(1.0 - ad["eavesdropper"][0],
+                                   paper.eavesdropper / sc.gamma_e, rtol=1e-10)
+
+
+def test_casadi_gradient_step_matches_the_paper_step(small_scenario: Scenario, arc_trajectory,
+                                                     simple_beams) -> None:
+    """One target, one eavesdropper: the step with CasADi gradients and the step with the
+    paper's formulas end at the same point (up to round-off amplified by the SOCPs)."""
+    sc = small_scenario
+    rho0 = arc_trajectory(sc, 40.0)
+    b, A = simple_beams(sc, rho0)
+    runs = {src: tr.optimize_trajectory_sca(sc, rho0, b, A, sensing_security=True,
+                                            options={"gradients": src})
+            for src in ("casadi", "paper")}
+    assert runs["casadi"].objective > runs["casadi"].history[0]
+    assert runs["casadi"].objective == pytest.approx(runs["paper"].objective, rel=1e-6)
+    with pytest.raises(ValueError, match="gradients"):
+        tr.optimize_trajectory_sca(sc, rho0, b, A, options={"gradients": "hand"})

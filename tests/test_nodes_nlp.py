@@ -1,0 +1,253 @@
+"""The CasADi side with several targets and eavesdroppers, error disks and an energy budget:
+the graphs against the numpy model at random points, the disk samples against the exact
+distance interval, the smooth energy bound, and the NLPs (joint and trajectory step) on
+multi-node scenarios, checked by the verifier and by dense sampling of every disk."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from nlp_isac import casadi_model as cm
+from nlp_isac import energy, model, subspace, uncertainty
+from nlp_isac import joint_nlp as jn
+from nlp_isac.result import verify
+from nlp_isac.scenario import Scenario
+from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt
+
+RTOL = 1e-10
+
+
+def node(rng: np.random.Generator) -> tuple[float, float]:
+    return (float(rng.uniform(200, 400)), float(rng.uniform(400, 600)))
+
+
+def random_nodes(rng: np.random.Generator, M: int, T: int, J: int, N: int = 6,
+                 error_m: float = 0.0) -> Scenario:
+    """T targets and J eavesdroppers uniform in [200,400] x [400,600] m, random radio."""
+    return Scenario(
+        user_m=node(rng), target_m=tuple(node(rng) for _ in range(T)),
+        eavesdropper_m=tuple(node(rng) for _ in range(J)),
+        eavesdropper_error_m=tuple(float(error_m * rng.uniform(0.5, 1.5)) for _ in range(J)),
+        altitude_m=float(rng.uniform(100.0, 300.0)), antennas=M, slots=N,
+        p_max_w=float(rng.uniform(0.5, 2.0)),
+        gamma_t=tuple(float(rng.uniform(0.5e-6, 2e-6)) for _ in range(T)),
+        gamma_e=tuple(float(rng.uniform(0.5e-6, 2e-6)) for _ in range(J)))
+
+
+def random_point(rng: np.random.Generator, M: int, N: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    rho = np.stack([rng.uniform(200, 400, N), rng.uniform(400, 600, N)], axis=-1)
+    b = 0.4 * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
+    V = 0.15 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
+    return rho, b, V, V @ np.conj(np.swapaxes(V, -1, -2))
+
+
+def rates_at(sc: Scenario, d: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """log2(1 + SINR) of a receiver at distances d (N, S) with beams b (N, M), A (N, M, M)."""
+    phi = model.steering(d, sc.altitude_m, sc.antennas)            # (N, S, M)
+    h = model.channel_gain(sc, d)[..., None] * phi
+    beam = np.abs(np.einsum("nsm,nm->ns", h.conj(), b)) ** 2
+    sens = np.real(np.einsum("nsi,nij,nsj->ns", h.conj(), A, h))
+    return np.log2(1.0 + beam / (sens + 1.0))
+
+
+# --------------------------------------------------------------------------- the graphs
+@pytest.mark.parametrize("sensing", cm.SENSING_PARAMETRIZATIONS)
+@pytest.mark.parametrize(("M", "T", "J"), [(1, 2, 2), (4, 2, 3), (6, 3, 1)])
+def test_multi_node_graph_matches_numpy(M: int, T: int, J: int, sensing: str) -> None:
+    """Every target floor, every eavesdropper's cap and rate of the mapped CasADi functions
+    equal the numpy model's (`model.margins`, `model.eavesdropper_rates`) at random points."""
+    rng = np.random.default_rng(10 * M + T + J)
+    N = 5
+    for _ in range(3):
+        sc = random_nodes(rng, M, T, J, N)
+        shape = cm.node_shape(sc)
+        assert shape == cm.NodeShape(T, (0,) * J)
+        rho, b, V, A = random_point(rng, M, N)
+        tf = cm.trajectory_functions(M, N, sensing, shape)
+        out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
+            *cm.trajectory_inputs(rho, b, V if sensing == "factor" else A),
+            cm.scenario_parameters(sc))), strict=True))
+        mg = model.margins(sc, rho, b, A)
+        r_u, _ = model.rates(sc, rho, b, A)
+        r_e = model.eavesdropper_rates(sc, rho, b, A)
+        np.testing.assert_allclose(out["target_margin"], mg.target, rtol=RTOL, atol=RTOL)
+        np.testing.assert_allclose(out["eavesdropper_margin"], mg.eavesdropper, rtol=RTOL,
+                                   atol=RTOL)
+        np.testing.assert_allclose(out["power_margin"].ravel(), mg.power, rtol=RTOL, atol=RTOL)
+        np.testing.assert_allclose(out["rate_u"].ravel(), r_u, rtol=RTOL, atol=RTOL)
+        np.testing.assert_allclose(out["rate_e"], r_e, rtol=RTOL, atol=RTOL)
+        np.testing.assert_allclose(out["secrecy_diff"], r_u[None] - r_e, rtol=RTOL,
+                                   atol=RTOL)
+
+
+def test_disk_rows_match_numpy_at_the_sample_distances() -> None:
+    """Eavesdropper rows of an uncertain eavesdropper: rate and cap at the NLP's sample
+    distances (`subspace.sample_distances`) in CasADi and in numpy; exact rows unchanged."""
+    rng = np.random.default_rng(5)
+    M, N, S = 4, 6, 4
+    sc = random_nodes(rng, M, 2, 2, N).replace(eavesdropper_error_m=(8.0, 0.0))
+    shape = cm.node_shape(sc, S)
+    assert shape == cm.NodeShape(2, (S, 0)) and shape.n_rows == S + 1
+    rho, b, V, A = random_point(rng, M, N)
+    s = rng.uniform(-1.0, 1.0, (2, N, S))
+    tf = cm.trajectory_functions(M, N, "factor", shape)
+    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
+        *cm.trajectory_inputs(rho, b, V), cm.scenario_parameters(sc),
+        subspace.flat_samples(shape, s, N))), strict=True))
+    d = subspace.sample_distances(sc, rho, s)[0]                     # (N, S)
+    np.testing.assert_allclose(out["rate_e"][:S].T, rates_at(sc, d, b, A), rtol=RTOL)
+    phi = model.steering(d, sc.altitude_m, M)
+    zeta = (np.abs(np.einsum("nsm,nm->ns", phi.conj(), b)) ** 2
+            + np.real(np.einsum("nsi,nij,nsj->ns", phi.conj(), A, phi)))
+    cap = 1.0 - zeta / (sc.gamma_e[0] * d**2)
+    np.testing.assert_allclose(out["eavesdropper_margin"][:S].T, cap, rtol=RTOL, atol=RTOL)
+    exact = model.eavesdropper_rates(sc.replace(eavesdropper_error_m=0.0), rho, b, A)[1]
+    np.testing.assert_allclose(out["rate_e"][S], exact, rtol=RTOL)
+
+
+def test_disk_samples_cover_the_exact_interval_and_invert() -> None:
+    """s in [-1, 1] covers [d_min, d_max] of `uncertainty.distance_interval` (also for a disk
+    that contains the UAV's ground point), smoothly, and `samples_for_distance` inverts it."""
+    sc = Scenario(eavesdropper_m=((350.0, 500.0), (300.0, 450.0)),
+                  eavesdropper_error_m=(10.0, 30.0), gamma_e=1e-6)
+    rho = np.array([[300.0, 400.0], [310.0, 455.0], [300.0, 450.0], [349.0, 500.5]])
+    d_min, d_max = uncertainty.distance_interval(sc, rho)
+    s = np.broadcast_to(np.linspace(-1.0, 1.0, 20001), (2, 4, 20001))
+    d = subspace.sample_distances(sc, rho, s)
+    eps = cm.DISK_SMOOTHING * sc.altitude_m
+    assert np.all(d.min(axis=2) <= d_min + 1e-3)          # covers the interval's lower end
+    assert np.all(d.max(axis=2) >= d_max - 1e-9)          # and its upper end
+    assert np.all(d.min(axis=2) >= d_min - eps) and np.all(d.max(axis=2) <= d_max + eps)
+    target = d_min + 0.37 * (d_max - d_min)
+    back = subspace.sample_distances(sc, rho, cm.samples_for_distance(sc, rho, target)[..., None])
+    np.testing.assert_allclose(back[..., 0], target, rtol=1e-12)
+    # smooth above the estimate: finite derivatives of every sample distance
+    shape = cm.NodeShape(1, (3, 3))
+    x = ca.SX.sym("rho", 2)
+    f = cm.subspace_slot_functions(shape)
+    assert f.n_in() == 10
+    p = cm.scenario_parameters(sc)
+    tf = cm.trajectory_functions(2, 1, "covariance", shape)
+    out = tf.eavesdropper_margin(x, np.ones((2, 1)), np.zeros((2, 1)), np.eye(2),
+                                 np.zeros((2, 2)), p, np.array([[-1.0], [0.0], [1.0]] * 2))
+    jac = ca.Function("j", [x], [ca.jacobian(out, x)])
+    assert np.all(np.isfinite(np.asarray(jac(np.array([350.0, 500.0])))))
+
+
+def test_smooth_energy_bounds_the_exact_energy_tightly() -> None:
+    """The NLPs' energy (smooth V^3 bound) is >= `energy.energy_per_slot_j` and within 1e-6
+    of it, at hover too, with finite derivatives at a zero step."""
+    rng = np.random.default_rng(3)
+    sc = Scenario(slots=8, energy_budget_j=1e5)
+    rho = model.straight_trajectory(sc) + rng.normal(scale=3.0, size=(8, 2))
+    rho[3] = rho[2]                                          # one hover move
+    ef = cm.energy_functions(8)
+    ours = np.asarray(ef.energy_per_slot(rho.T, cm.scenario_parameters(sc))).ravel()
+    exact = energy.energy_per_slot_j(sc, rho)
+    assert np.all(ours >= exact) and np.all(ours - exact <= 1e-6 * exact)
+    margin = float(ef.energy_margin(rho.T, cm.scenario_parameters(sc)))
+    assert margin == pytest.approx(1.0 - energy.flight_energy_j(sc, rho) / 1e5, abs=1e-9)
+    x = ca.SX.sym("x", 2, 8)
+    hess = ca.Function("h", [x], [ca.hessian(ef.energy_margin(x, cm.scenario_parameters(sc)),
+                                             x)[0]])
+    assert np.all(np.isfinite(np.asarray(hess(rho.T))))
+
+
+# --------------------------------------------------------------------------- the NLPs
+def two_and_two(error_m: float = 0.0, budget: float | None = None, slots: int = 10
+                ) -> Scenario:
+    """2 targets, 2 eavesdroppers around the paper's geometry."""
+    return Scenario(slots=slots, target_m=((250.0, 480.0), (230.0, 560.0)),
+                    eavesdropper_m=((350.0, 500.0), (360.0, 560.0)), gamma_t=(1e-6, 5e-7),
+                    gamma_e=(1e-6, 2e-6), eavesdropper_error_m=error_m, energy_budget_j=budget)
+
+
+def dense_ok(sc: Scenario, r: jn.JointNlpResult) -> bool:
+    """Every disk's cap at 4000 distances (the issue's verification floor)."""
+    margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s)
+    return bool(np.min(margin) >= -1e-6)
+
+
+@pytest.mark.parametrize("parameterization", ["full", "subspace"])
+def test_joint_nlp_two_targets_two_eavesdroppers(parameterization: str) -> None:
+    """From the cold start: a verified design meeting both floors and both caps, no worse
+    than any verified start, same value in both parameterizations."""
+    sc = two_and_two()
+    rho, b, A = jn.cold_start(sc, sensing_security=True)
+    out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True,
+                             options={"parameterization": parameterization, "warm": False})
+    assert out.verified and out.from_ipopt, out.message
+    mg = model.margins(sc, out.trajectory_m, out.b, out.A_s)
+    assert mg.target.shape == (2, sc.slots) and mg.eavesdropper.shape == (2, sc.slots)
+    assert mg.target.min() >= -1e-6 and mg.eavesdropper.min() >= -1e-6
+    assert out.constraint_rows["worst"].stop - out.constraint_rows["worst"].start == 2 * sc.slots
+    full = jn.solve_joint_nlp(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True,
+                              options={"parameterization": "full"})
+    assert full.objective == pytest.approx(out.objective, abs=1e-5)
+
+
+def test_error_disks_exchange_until_the_dense_check_passes() -> None:
+    """2 eavesdroppers with 5 m and 10 m disks: the exchange loop ends at a verified design
+    whose caps hold at 4000 distances per disk; its worst-case value is below the exact
+    eavesdroppers' optimum from the same start."""
+    sc = two_and_two(error_m=(5.0, 10.0))
+    exact = two_and_two()
+    rho, b, A = jn.cold_start(sc, sensing_security=True)
+    ref = jn.solve_joint_nlp(exact, rho, b, A, sensing_security=True, options={"warm": False})
+    out = jn.solve_joint_nlp(sc, ref.trajectory_m, ref.b, ref.A_s, sensing_security=True)
+    assert out.verified, out.message
+    assert dense_ok(sc, out)
+    assert out.samples is not None and out.samples.shape == (2, sc.slots, cm.DISK_SAMPLES)
+    assert out.objective <= ref.objective + 1e-9
+    wc = uncertainty.worst_case(sc, out.trajectory_m, out.b, out.A_s)
+    assert np.all(np.asarray(wc.cap_bound) >= -1e-6)
+
+
+def test_energy_budget_is_met_and_binds() -> None:
+    """A budget between the least flight energy and the unconstrained design's energy: the
+    joint NLP meets it (exact energy model) and loses secrecy to it."""
+    sc = two_and_two()
+    rho, b, A = jn.cold_start(sc, sensing_security=True)
+    free = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options={"warm": False})
+    e_free = energy.flight_energy_j(sc, free.trajectory_m)
+    e_min = energy.min_flight_energy_j(sc)
+    assert e_free > e_min * 1.01
+    budget = e_min + 0.3 * (e_free - e_min)
+    tight = sc.replace(energy_budget_j=budget)
+    out = jn.solve_joint_nlp(tight, free.trajectory_m, free.b, free.A_s, sensing_security=True)
+    assert out.verified, out.message
+    assert energy.flight_energy_j(tight, out.trajectory_m) <= budget
+    assert out.objective < free.objective
+    assert out.constraint_rows["energy"].stop - out.constraint_rows["energy"].start == 1
+
+
+def test_trajectory_step_with_nodes_disks_and_budget() -> None:
+    """The IPOPT trajectory step (ao_ipopt) with 2 targets, 2 eavesdroppers, disks and a
+    budget: the returned trajectory meets every constraint at fixed beams (rigorous disks)."""
+    base = two_and_two()
+    rho, b, A = jn.cold_start(base, sensing_security=True)
+    des = jn.solve_joint_nlp(base, rho, b, A, sensing_security=True, options={"warm": False})
+    e = energy.flight_energy_j(base, des.trajectory_m)
+    sc = two_and_two(error_m=(4.0, 6.0), budget=1.02 * e)
+    # beams with slack on the caps, so that the disks leave a feasible trajectory
+    b_s, A_s = 0.7 * des.b, 0.49 * des.A_s
+    out = optimize_trajectory_ipopt(sc, des.trajectory_m, b_s, A_s, sensing_security=True,
+                                    options={"max_iter": 200})
+    v = verify(sc, out.trajectory_m, b_s, A_s, sensing_security=True)
+    assert out.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
+    mg = model.margins(sc, out.trajectory_m, b_s, A_s)
+    assert mg.eavesdropper.min() >= -1e-6 and mg.target.min() >= -1e-6
+    assert energy.flight_energy_j(sc, out.trajectory_m) <= sc.energy_budget_j
+
+
+def test_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
+    sc = Scenario(slots=8)
+    twin = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m), gamma_e=1e-6)
+    rho, b, A = jn.cold_start(sc, sensing_security=True)
+    one = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options={"warm": False})
+    two = jn.solve_joint_nlp(twin, rho, b, A, sensing_security=True, options={"warm": False})
+    assert one.verified and two.verified
+    assert two.objective == pytest.approx(one.objective, abs=1e-6)
