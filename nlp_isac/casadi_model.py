@@ -71,13 +71,9 @@ from nlp_isac.subspace import (
     DISK_SMOOTHING,
     PAPER_SHAPE,
     NodeShape,
-    eavesdropper_positions,
-    error_radii,
     node_shape,
-    per_node,
     sample_distances,
     samples_for_distance,
-    target_positions,
 )
 
 __all__ = [
@@ -117,8 +113,9 @@ __all__ = [
 
 #: Smoothing of the V^3 term of the propulsion power, as a fraction of v0^2
 #: (``eps_w = ENERGY_SMOOTHING * v0^2``, (m/s)^2); the power is overestimated by at most
-#: ``1.5 c eps_w V`` watts (c = d0 rho_air s A / 2), about 1e-6 W with the defaults.
-ENERGY_SMOOTHING = 1e-4
+#: ``1.5 c eps_w V`` watts (c = d0 rho_air s A / 2), about 1e-10 W with the defaults; eps_w
+#: only keeps the derivatives of w^(3/2) finite at hover.
+ENERGY_SMOOTHING = 1e-8
 #: Error-disk options of the joint NLP and the IPOPT trajectory step: disk samples per
 #: uncertain eavesdropper (``disk_samples``), how many of them are exchanged for the worst
 #: distances found (``exchange_slots``), at most ``max_exchanges`` re-solves, and the rate gap
@@ -196,12 +193,11 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
         targets, the eavesdroppers' estimates (m), Gamma_t (T), Gamma_e (J) (W/m^2), the
         error radii (J, m).
     """
-    tg, ev = target_positions(sc), eavesdropper_positions(sc)
-    budget = getattr(sc, "energy_budget_j", None)
-    energy = [getattr(sc, name, 1.0) for name in (
+    budget = sc.energy_budget_j
+    energy = [getattr(sc, name) for name in (
         "blade_profile_power_w", "induced_power_w", "rotor_tip_speed_m_s",
         "mean_rotor_induced_velocity_m_s")]
-    drag = 0.5 * math.prod(getattr(sc, name, 1.0) for name in (
+    drag = 0.5 * math.prod(getattr(sc, name) for name in (
         "fuselage_drag_ratio", "air_density_kg_m3", "rotor_solidity", "rotor_disc_area_m2"))
     return np.array([
         sc.altitude_m,
@@ -210,9 +206,8 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
         *sc.start_m, *sc.end_m,
         sc.slot_s, *energy, drag, 1.0 if budget is None else float(budget),
         *sc.user_m,
-        *tg.ravel(), *ev.ravel(),
-        *per_node(sc.gamma_t, tg.shape[0]), *per_node(sc.gamma_e, ev.shape[0]),
-        *error_radii(sc),
+        *sc.targets.ravel(), *sc.eavesdroppers.ravel(),
+        *sc.gamma_t_all, *sc.gamma_e_all, *sc.error_m,
     ], dtype=float)
 
 

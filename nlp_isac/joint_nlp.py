@@ -522,18 +522,24 @@ def cold_start(sc: Scenario, *, sensing_security: bool, sensing_power: float = 0
     -------
     rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W
         b is MRT towards the user, ``sqrt((1 - sensing_power) P_max) g_u / ||g_u||``, scaled
-        down to meet the eavesdropper cap (13d) with sensing security. The start may violate
-        (13c)/(13d); IPOPT starts from infeasible points.
+        down to meet every eavesdropper's cap (13d) at its estimated position with sensing
+        security. The start may violate (13c)/(13d) (and the caps over the error disks);
+        IPOPT starts from infeasible points.
     """
-    from nlp_isac import initial
-
     rho = model.straight_trajectory(sc)
-    lk = model.links(sc, rho)
-    M = sc.antennas
-    u = lk.h_u / np.linalg.norm(lk.h_u, axis=1, keepdims=True)
+    M, D = sc.antennas, sc.altitude_m
+    d_u = model.distance_m(rho, sc.user_m, D)
+    h_u = model.channel_gain(sc, d_u)[..., None] * model.steering(d_u, D, M)
+    u = h_u / np.linalg.norm(h_u, axis=1, keepdims=True)
     b = math.sqrt((1.0 - sensing_power) * sc.p_max_w) * u
     if sensing_security:
-        b = b * initial.cap_scale(sc, lk, b)[:, None]
+        scale = np.ones(sc.slots)
+        for e, gamma in zip(sc.eavesdroppers, sc.gamma_e_all, strict=True):
+            d_e = model.distance_m(rho, e, D)
+            gain = model.beam_gain(model.steering(d_e, D, M), b)
+            cap = gamma * d_e**2 * (1.0 - 1e-7)
+            scale = np.minimum(scale, np.sqrt(np.minimum(1.0, cap / np.maximum(gain, 1e-300))))
+        b = b * scale[:, None]
     A = np.broadcast_to(np.eye(M) * (sensing_power * sc.p_max_w / M),
                         (sc.slots, M, M)).astype(complex)
     return rho, b, A
@@ -729,7 +735,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
     shape = cm.node_shape(sc, int(opts["disk_samples"]))
-    energy = getattr(sc, "energy_budget_j", None) is not None and not fixed_trajectory
+    energy = sc.energy_budget_j is not None and not fixed_trajectory
     n_ex = int(opts["exchange_slots"])
     samples = cm.initial_samples(shape, sc.slots, n_ex)
     ctx = _Context(sc, opts, parameterization, sensing_security, fixed_trajectory, shape,

@@ -14,11 +14,12 @@
     relaxation never reports less. Schemes proposed, no_sensing_security, straight_flight
     (trajectory fixed: b and A_s only).
 ``joint_nlp_from_ao``
-    The joint NLP started from the ``ao`` result. If ``warm_start`` is the ``ao`` result of
-    the same scheme it is used as is (``nlp-isac compare`` passes it, so the AO is not run
-    twice); otherwise the AO is run first, warm-started from ``warm_start`` (as
-    ``solve_schemes`` does for the AO). Never worse than the AO: the best verified point is
-    kept. Same schemes as ``joint_nlp``.
+    The joint NLP started from the ``ao`` result (from ``ao_ipopt`` for a scenario with error
+    disks or an energy budget, which the trust-region step of ``ao`` does not take). If
+    ``warm_start`` is that AO's result of the same scheme it is used as is (``nlp-isac
+    compare`` passes it, so the AO is not run twice); otherwise the AO is run first,
+    warm-started from ``warm_start`` (as ``solve_schemes`` does for the AO). Never worse than
+    the AO: the best verified point is kept. Same schemes as ``joint_nlp``.
 ``joint_nlp_cold``
     The joint NLP from a cold start (straight flight, MRT b, small isotropic A_s; see
     `nlp_isac.joint_nlp.cold_start`) with IPOPT's default (cold) initialization, for the
@@ -60,8 +61,15 @@ from nlp_isac import options as opt
 from nlp_isac.ao import Progress, alternating_optimization
 from nlp_isac.result import Result, Status, verify
 from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import AO_OPTIONS, SchemeSpec, ao_method_features, register_method, solve
-from nlp_isac.steps import TRAJECTORY_STEPS
+from nlp_isac.schemes import (
+    AO_OPTIONS,
+    SchemeSpec,
+    ao_method_features,
+    methods,
+    register_method,
+    solve,
+)
+from nlp_isac.steps import BEAMFORMING_STEPS, TRAJECTORY_STEPS
 
 __all__ = [
     "JOINT_METHODS",
@@ -276,23 +284,35 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                       progress=progress, extra_stats=extra)
 
 
+def _warm_ao_method(sc: Scenario, spec: SchemeSpec) -> str:
+    """The AO that warm-starts ``joint_nlp_from_ao``: the paper's ``ao`` when it honours the
+    scenario's features, else ``ao_ipopt`` (error disks, energy budget: the trust-region step
+    takes neither)."""
+    return "ao" if sc.features <= methods()["ao"].features_for(spec) else "ao_ipopt"
+
+
 def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                        warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
-    if (warm_start is not None and warm_start.method == "ao" and warm_start.scheme == spec.name
-            and warm_start.verified):
+    ao_method = _warm_ao_method(sc, spec)
+    if (warm_start is not None and warm_start.method == ao_method
+            and warm_start.scheme == spec.name and warm_start.verified):
         ao_result = warm_start
         extra = {"ao_reused": True}
     else:
-        ao_result = solve(sc, spec.name, "ao", options=opt.restrict(AO_OPTIONS, options),
-                          warm_start=warm_start, progress=progress, check=False)
+        if ao_method == "ao":
+            ao_opts = opt.restrict(AO_OPTIONS, options)
+        else:   # the SCA step's "trajectory" section does not apply to the IPOPT step
+            ao_opts = {k: v for k, v in options.items() if k in ("ao", "beamforming", "ipopt")}
+        ao_result = solve(sc, spec.name, ao_method, options=ao_opts, warm_start=warm_start,
+                          progress=progress, check=False)
         extra = {"ao_reused": False}
-    extra.update({"ao_objective": ao_result.objective, "ao_status": str(ao_result.status),
-                  "ao_iterations": ao_result.iterations,
+    extra.update({"ao_method": ao_method, "ao_objective": ao_result.objective,
+                  "ao_status": str(ao_result.status), "ao_iterations": ao_result.iterations,
                   "initial_trajectory": ao_result.stats.get("initial_trajectory")})
     if not _verified_for(sc, spec, ao_result):
         return _infeasible(sc, spec, "joint_nlp_from_ao", ao_result, t0)
-    starts = [("ao", ao_result, ao_result.trajectory_m, ao_result.b, ao_result.A_s)]
+    starts = [(ao_method, ao_result, ao_result.trajectory_m, ao_result.b, ao_result.A_s)]
     starts += _extra_starts(sc, spec, options)
     return _run_joint(sc, spec, "joint_nlp_from_ao", options, starts, t0=t0,
                       warm_start_time_s=ao_result.solve_time_s, progress=progress,
@@ -309,6 +329,22 @@ def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 
 
 _JOINT = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions}
+#: What the CasADi methods honour (`nlp_isac.schemes.FEATURES`): several targets and
+#: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
+#: energy budget (a smooth conservative row of every NLP with a free trajectory).
+NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
+
+
+def _sdr_start_features(spec: SchemeSpec) -> frozenset[str]:
+    """``joint_nlp``: what the NLP and its start (the AO's beamforming step) both honour."""
+    return NLP_FEATURES & BEAMFORMING_STEPS[spec.beam].features
+
+
+def _from_ao_features(spec: SchemeSpec) -> frozenset[str]:
+    """``joint_nlp_from_ao``: what the NLP and one of its warm-start AOs honour."""
+    table = methods()
+    return NLP_FEATURES & (table["ao"].features_for(spec) | table["ao_ipopt"].features_for(spec))
+
 
 register_method("ao_ipopt", _ao_ipopt, ("proposed", "no_sensing_security", "straight_flight",
                                         "mrt"),
@@ -318,10 +354,12 @@ register_method("ao_ipopt", _ao_ipopt, ("proposed", "no_sensing_security", "stra
                 features=ao_method_features("ipopt"))
 register_method("joint_nlp", _joint_nlp, JOINT_SCHEMES,
                 "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
-                "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT})
+                "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT},
+                features=_sdr_start_features)
 register_method("joint_nlp_from_ao", _joint_nlp_from_ao, JOINT_SCHEMES,
-                "joint NLP of (P1) by IPOPT, warm-started from the ao result",
-                options={**AO_OPTIONS, **_JOINT})
+                "joint NLP of (P1) by IPOPT, warm-started from the ao result (ao_ipopt when "
+                "the scenario has error disks or an energy budget)",
+                options={**AO_OPTIONS, **_JOINT}, features=_from_ao_features)
 register_method("joint_nlp_cold", _joint_nlp_cold, JOINT_SCHEMES,
                 "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)",
-                options=_JOINT)
+                options=_JOINT, features=NLP_FEATURES)

@@ -52,15 +52,11 @@ __all__ = [
     "DISK_SMOOTHING",
     "NodeShape",
     "PAPER_SHAPE",
-    "eavesdropper_positions",
-    "error_radii",
     "flat_samples",
     "node_shape",
-    "per_node",
     "sample_distances",
     "samples_for_distance",
     "steering_distances",
-    "target_positions",
     "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
     "SINC_TAYLOR_RADIUS",
@@ -184,7 +180,7 @@ class NodeShape:
         """Short name for CasADi function names ('' for the paper's shape)."""
         if self == PAPER_SHAPE:
             return ""
-        return f"_T{self.targets}_E{'-'.join(str(s) for s in self.samples)}"
+        return f"_T{self.targets}_E{'x'.join(str(s) for s in self.samples)}"
 
 
 #: The paper's nodes: one target, one exactly known eavesdropper.
@@ -194,26 +190,7 @@ PAPER_SHAPE = NodeShape()
 def node_shape(sc: Scenario, samples: int = DISK_SAMPLES) -> NodeShape:
     """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
     eavesdropper."""
-    radii = error_radii(sc)
-    return NodeShape(int(target_positions(sc).shape[0]),
-                     tuple(int(samples) if r > 0.0 else 0 for r in radii))
-
-
-def target_positions(sc: Scenario) -> np.ndarray:
-    return np.asarray(sc.target_m, dtype=float).reshape(-1, 2)
-
-
-def eavesdropper_positions(sc: Scenario) -> np.ndarray:
-    return np.asarray(sc.eavesdropper_m, dtype=float).reshape(-1, 2)
-
-
-def per_node(value: object, count: int) -> np.ndarray:
-    return np.broadcast_to(np.asarray(value, dtype=float).ravel(), (count,)).copy() \
-        if np.size(value) == 1 else np.asarray(value, dtype=float).ravel()
-
-
-def error_radii(sc: Scenario) -> np.ndarray:
-    return per_node(getattr(sc, "eavesdropper_error_m", 0.0), eavesdropper_positions(sc).shape[0])
+    return NodeShape(sc.n_targets, tuple(int(samples) if r > 0.0 else 0 for r in sc.error_m))
 
 
 def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:
@@ -237,8 +214,8 @@ def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.n
     rho = np.asarray(rho, dtype=float)
     s = np.asarray(samples, dtype=float)
     D = sc.altitude_m
-    h2 = np.sum((rho[None] - eavesdropper_positions(sc)[:, None, :]) ** 2, axis=-1)[..., None]
-    r = error_radii(sc)[:, None, None]
+    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)[..., None]
+    r = sc.error_m[:, None, None]
     delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
     return np.sqrt(h2 + 2.0 * r * s * delta + (r * s) ** 2 + D**2)
 
@@ -261,8 +238,8 @@ def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) 
     rho = np.asarray(rho, dtype=float)
     d = np.asarray(distance_m, dtype=float)
     D = sc.altitude_m
-    h2 = np.sum((rho[None] - eavesdropper_positions(sc)[:, None, :]) ** 2, axis=-1)
-    r = error_radii(sc)[:, None]
+    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)
+    r = sc.error_m[:, None]
     delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
     # (delta + r s)^2 = d^2 - D^2 + eps^2  (h^2 = delta^2 - eps^2)
     a = np.sqrt(np.maximum(d**2 - D**2, 0.0) + (DISK_SMOOTHING * D) ** 2)
@@ -300,8 +277,8 @@ def steering_distances(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_S
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
     cols = [model.distance_m(rho, sc.user_m, D)]
-    cols += [model.distance_m(rho, t, D) for t in target_positions(sc)]
-    ev = eavesdropper_positions(sc)
+    cols += [model.distance_m(rho, t, D) for t in sc.targets]
+    ev = sc.eavesdroppers
     disk = None if shape.n_samples == 0 else sample_distances(sc, rho, samples)
     for j, S in enumerate(shape.samples):
         if S == 0:

@@ -137,7 +137,7 @@ def paper_gradients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray)
     E = model.covariance(b, A)
     out: dict[str, Any] = {}
     grads = {}
-    for o, node in (("u", sc.user_m), ("e", sc.eavesdropper_m)):
+    for o, node in (("u", sc.user_m), ("e", sc.eavesdroppers[0])):
         rel = rho - np.asarray(node)
         d = model.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
@@ -146,7 +146,7 @@ def paper_gradients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray)
         vsig = 2.0 * nr + s_xi
         grads[o] = (model.LOG2E * (iota / eta - vsig / xi))[:, None] * rel
         out[f"eta_{o}"], out[f"xi_{o}"] = eta, xi
-    for node, name in ((sc.target_m, "target"), (sc.eavesdropper_m, "eavesdropper")):
+    for node, name in ((sc.targets[0], "target"), (sc.eavesdroppers[0], "eavesdropper")):
         rel = rho - np.asarray(node)
         d = model.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
@@ -292,8 +292,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     if N <= 2:
         return TrajectoryResult(rho, f, 0, Status.CONVERGED, history,
                                 time.perf_counter() - t_start)
-    n_t = np.asarray(sc.target_m, dtype=float).reshape(-1, 2).shape[0]
-    n_e = np.asarray(sc.eavesdropper_m, dtype=float).reshape(-1, 2).shape[0]
+    n_t, n_e = sc.n_targets, sc.n_eavesdroppers
     prob = trust_region_problem(N, sensing_security, n_t, n_e)
     source = str(opts["gradients"])
     if source not in GRADIENT_SOURCES:
@@ -460,12 +459,12 @@ def _load_paper(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.n
     cur = np.linalg.norm(np.diff(rho, axis=0), axis=1) / V
     prob.dprev.value = np.diff(rho, axis=0) / V
     prob.vrhs.value = np.maximum(1.0 - FEAS_MARGIN, cur)
-    t0 = terms.target[inner] / sc.gamma_t
+    t0 = terms.target[inner] / sc.gamma_t_all[0]
     prob.t0.value = t0
-    prob.tg.value = terms.target_grad[inner] * V / sc.gamma_t
+    prob.tg.value = terms.target_grad[inner] * V / sc.gamma_t_all[0]
     prob.trhs.value = np.minimum(1.0 + FEAS_MARGIN, t0)
     if sensing_security:
-        e0 = terms.eavesdropper[inner] / sc.gamma_e
+        e0 = terms.eavesdropper[inner] / sc.gamma_e_all[0]
         prob.e0.value = e0
-        prob.eg.value = terms.eavesdropper_grad[inner] * V / sc.gamma_e
+        prob.eg.value = terms.eavesdropper_grad[inner] * V / sc.gamma_e_all[0]
         prob.erhs.value = np.maximum(1.0 - FEAS_MARGIN, e0)

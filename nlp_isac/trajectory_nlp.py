@@ -353,7 +353,7 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         raise ValueError(f"options['parameterization'] must be 'auto', 'subspace' or 'full', "
                          f"got {par!r}")
     shape = cm.node_shape(sc, int(opts["disk_samples"]))
-    energy = getattr(sc, "energy_budget_j", None) is not None
+    energy = sc.energy_budget_j is not None
     n_ex = int(opts["exchange_slots"])
     samples = cm.initial_samples(shape, N, n_ex)
     coef = None

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from nlp_isac import casadi_model as cm
-from nlp_isac import energy, model, subspace, uncertainty
+from nlp_isac import energy, model, schemes, subspace, uncertainty
 from nlp_isac import joint_nlp as jn
 from nlp_isac.result import verify
 from nlp_isac.scenario import Scenario
@@ -127,12 +127,11 @@ def test_disk_samples_cover_the_exact_interval_and_invert() -> None:
     # smooth above the estimate: finite derivatives of every sample distance
     shape = cm.NodeShape(1, (3, 3))
     x = ca.SX.sym("rho", 2)
-    f = cm.subspace_slot_functions(shape)
-    assert f.n_in() == 10
+    assert cm.subspace_slot_functions(shape).n_in() == 10
     p = cm.scenario_parameters(sc)
-    tf = cm.trajectory_functions(2, 1, "covariance", shape)
-    out = tf.eavesdropper_margin(x, np.ones((2, 1)), np.zeros((2, 1)), np.eye(2),
-                                 np.zeros((2, 2)), p, np.array([[-1.0], [0.0], [1.0]] * 2))
+    f = cm.slot_functions(2, "covariance", shape)
+    out = f.eavesdropper_margin(x, np.ones(2), np.zeros(2), np.eye(2), np.zeros((2, 2)), p,
+                                np.array([-1.0, 0.0, 1.0] * 2))
     jac = ca.Function("j", [x], [ca.jacobian(out, x)])
     assert np.all(np.isfinite(np.asarray(jac(np.array([350.0, 500.0])))))
 
@@ -147,7 +146,7 @@ def test_smooth_energy_bounds_the_exact_energy_tightly() -> None:
     ef = cm.energy_functions(8)
     ours = np.asarray(ef.energy_per_slot(rho.T, cm.scenario_parameters(sc))).ravel()
     exact = energy.energy_per_slot_j(sc, rho)
-    assert np.all(ours >= exact) and np.all(ours - exact <= 1e-6 * exact)
+    assert np.all(ours >= exact) and np.all(ours - exact <= 1e-9 * exact)
     margin = float(ef.energy_margin(rho.T, cm.scenario_parameters(sc)))
     assert margin == pytest.approx(1.0 - energy.flight_energy_j(sc, rho) / 1e5, abs=1e-9)
     x = ca.SX.sym("x", 2, 8)
@@ -171,22 +170,23 @@ def dense_ok(sc: Scenario, r: jn.JointNlpResult) -> bool:
     return bool(np.min(margin) >= -1e-6)
 
 
-@pytest.mark.parametrize("parameterization", ["full", "subspace"])
-def test_joint_nlp_two_targets_two_eavesdroppers(parameterization: str) -> None:
-    """From the cold start: a verified design meeting both floors and both caps, no worse
-    than any verified start, same value in both parameterizations."""
+def test_joint_nlp_two_targets_two_eavesdroppers() -> None:
+    """From the cold start: a verified design meeting both floors and both caps; the
+    subspace form (5 steering vectors, rank <= M = 4) started there keeps its value."""
     sc = two_and_two()
     rho, b, A = jn.cold_start(sc, sensing_security=True)
     out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True,
-                             options={"parameterization": parameterization, "warm": False})
+                             options={"parameterization": "full", "warm": False})
     assert out.verified and out.from_ipopt, out.message
     mg = model.margins(sc, out.trajectory_m, out.b, out.A_s)
     assert mg.target.shape == (2, sc.slots) and mg.eavesdropper.shape == (2, sc.slots)
     assert mg.target.min() >= -1e-6 and mg.eavesdropper.min() >= -1e-6
     assert out.constraint_rows["worst"].stop - out.constraint_rows["worst"].start == 2 * sc.slots
-    full = jn.solve_joint_nlp(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True,
-                              options={"parameterization": "full"})
-    assert full.objective == pytest.approx(out.objective, abs=1e-5)
+    sub = jn.solve_joint_nlp(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True,
+                             options={"parameterization": "subspace"})
+    assert sub.verified and sub.parameterization == "subspace"
+    assert sub.objective == pytest.approx(out.objective, abs=1e-6)
+    assert np.all(sub.basis_rank <= sc.antennas)
 
 
 def test_error_disks_exchange_until_the_dense_check_passes() -> None:
@@ -226,28 +226,29 @@ def test_energy_budget_is_met_and_binds() -> None:
 
 def test_trajectory_step_with_nodes_disks_and_budget() -> None:
     """The IPOPT trajectory step (ao_ipopt) with 2 targets, 2 eavesdroppers, disks and a
-    budget: the returned trajectory meets every constraint at fixed beams (rigorous disks)."""
-    base = two_and_two()
-    rho, b, A = jn.cold_start(base, sensing_security=True)
-    des = jn.solve_joint_nlp(base, rho, b, A, sensing_security=True, options={"warm": False})
-    e = energy.flight_energy_j(base, des.trajectory_m)
-    sc = two_and_two(error_m=(4.0, 6.0), budget=1.02 * e)
-    # beams with slack on the caps, so that the disks leave a feasible trajectory
-    b_s, A_s = 0.7 * des.b, 0.49 * des.A_s
-    out = optimize_trajectory_ipopt(sc, des.trajectory_m, b_s, A_s, sensing_security=True,
-                                    options={"max_iter": 200})
-    v = verify(sc, out.trajectory_m, b_s, A_s, sensing_security=True)
+    budget, beams fixed at a robust design: the returned trajectory meets every constraint
+    (rigorous disks, exact energy) and is no worse than the start."""
+    sc0 = two_and_two(error_m=(4.0, 6.0))
+    rho, b, A = jn.cold_start(sc0, sensing_security=True)
+    des = jn.solve_joint_nlp(sc0, rho, b, A, sensing_security=True, options={"warm": False})
+    assert des.verified
+    sc = sc0.replace(energy_budget_j=1.01 * energy.flight_energy_j(sc0, des.trajectory_m))
+    out = optimize_trajectory_ipopt(sc, des.trajectory_m, des.b, des.A_s,
+                                    sensing_security=True)
+    v = verify(sc, out.trajectory_m, des.b, des.A_s, sensing_security=True)
+    assert v.ok, v.reasons
     assert out.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
-    mg = model.margins(sc, out.trajectory_m, b_s, A_s)
-    assert mg.eavesdropper.min() >= -1e-6 and mg.target.min() >= -1e-6
+    assert out.objective >= out.history[0]
     assert energy.flight_energy_j(sc, out.trajectory_m) <= sc.energy_budget_j
 
 
 def test_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
+    """A twin eavesdropper (same position and threshold) adds only duplicate rows: from the
+    same verified start the joint NLP reaches the same value."""
     sc = Scenario(slots=8)
     twin = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m), gamma_e=1e-6)
-    rho, b, A = jn.cold_start(sc, sensing_security=True)
-    one = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options={"warm": False})
-    two = jn.solve_joint_nlp(twin, rho, b, A, sensing_security=True, options={"warm": False})
-    assert one.verified and two.verified
-    assert two.objective == pytest.approx(one.objective, abs=1e-6)
+    r = schemes.solve(sc, "proposed", "ao")
+    one = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    two = jn.solve_joint_nlp(twin, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    assert one.verified and two.verified and two.from_ipopt
+    assert two.objective == pytest.approx(one.objective, abs=1e-7)
