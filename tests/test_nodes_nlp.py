@@ -252,3 +252,21 @@ def test_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
     two = jn.solve_joint_nlp(twin, r.trajectory_m, r.b, r.A_s, sensing_security=True)
     assert one.verified and two.verified and two.from_ipopt
     assert two.objective == pytest.approx(one.objective, abs=1e-7)
+
+
+def test_trust_region_step_with_two_targets_and_two_eavesdroppers() -> None:
+    """The TR-SCA (CasADi gradients, epigraph of the worst eavesdropper) from a feasible
+    trajectory with fixed beams: feasible steps only, never worse, and it moves."""
+    from nlp_isac.trajectory import optimize_trajectory_sca
+
+    sc = two_and_two()
+    rho, b, A = jn.cold_start(sc, sensing_security=True)
+    # beams for the straight line: the joint NLP with the trajectory fixed
+    des = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, fixed_trajectory=True,
+                             options={"warm": False})
+    assert des.verified
+    out = optimize_trajectory_sca(sc, rho, des.b, des.A_s, sensing_security=True)
+    assert verify(sc, out.trajectory_m, des.b, des.A_s).ok
+    assert out.objective > out.history[0] + 1e-3
+    assert out.objective == pytest.approx(
+        model.average_secrecy_rate(sc, out.trajectory_m, des.b, des.A_s), rel=1e-12)
