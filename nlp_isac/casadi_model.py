@@ -59,7 +59,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -77,7 +76,6 @@ from nlp_isac.subspace import (
 )
 
 __all__ = [
-    "DISK_OPTIONS",
     "exchange_samples",
     "initial_samples",
     "DISK_SAMPLES",
@@ -116,14 +114,6 @@ __all__ = [
 #: ``1.5 c eps_w V`` watts (c = d0 rho_air s A / 2), about 1e-10 W with the defaults; eps_w
 #: only keeps the derivatives of w^(3/2) finite at hover.
 ENERGY_SMOOTHING = 1e-8
-#: Error-disk options of the joint NLP and the IPOPT trajectory step: disk samples per
-#: uncertain eavesdropper (``disk_samples``), how many of them are exchanged for the worst
-#: distances found (``exchange_slots``), at most ``max_exchanges`` re-solves, and the rate gap
-#: (bps/Hz) between the refined worst eavesdropper rate and the sampled one that triggers an
-#: exchange (``rate_tol``).
-DISK_OPTIONS: dict[str, Any] = {"disk_samples": DISK_SAMPLES, "exchange_slots": 2,
-                                "max_exchanges": 8, "rate_tol": 1e-4}
-
 #: Entries of the parameter vector that do not depend on the node counts, in order.
 _FIXED_NAMES: tuple[str, ...] = (
     "altitude_m",

@@ -128,7 +128,6 @@ def resolve_parameterization(name: str, M: int) -> str:
 #: Options of `solve_joint_nlp` (`nlp_isac.options.JointOptions`, plus ``ipopt``: raw IPOPT
 #: options, the method's ``options["ipopt"]``); other keys are ignored.
 DEFAULT_OPTIONS: dict[str, Any] = {
-    **cm.DISK_OPTIONS,
     **{k: v for k, v in JointOptions().to_dict().items() if k != "extra_starts"}, "ipopt": {}}
 
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).

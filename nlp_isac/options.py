@@ -51,7 +51,7 @@ from typing import Any
 
 from nlp_isac.errors import ScenarioError
 from nlp_isac.result import VERIFY_RTOL
-from nlp_isac.subspace import BASIS_RTOL
+from nlp_isac.subspace import BASIS_RTOL, DISK_SAMPLES
 
 __all__ = [
     "PARAMETERIZATIONS",
@@ -173,10 +173,28 @@ class TrajectoryScaOptions(_Section):
                               "(relative)", low=0.0)
     feasibility_tol: float = option(1e-9, "true-constraint test of a candidate (relative)",
                                     low=0.0)
+    gradients: str = option("auto", "gradients of the (P5.l) linearization: CasADi AD, the "
+                            "paper's formulas (one target, one eavesdropper), or auto (the "
+                            "paper's for the paper's nodes, so its results stay bit for bit)",
+                            choices=("auto", "casadi", "paper"))
 
 
 @dataclass(frozen=True)
-class TrajectoryIpoptOptions(_Section):
+class _DiskSampling(_Section):
+    """Error disks in the CasADi NLPs: the cap and the worst rate at disk samples, exchanged
+    for the worst distances found until the rigorous check passes
+    (`nlp_isac.casadi_model.exchange_samples`)."""
+
+    disk_samples: int = option(DISK_SAMPLES, "samples per error disk in the NLP", low=2)
+    exchange_slots: int = option(2, "disk samples replaced by the worst distances found",
+                                 low=0)
+    max_exchanges: int = option(8, "re-solves with exchanged disk samples", low=0)
+    rate_tol: float = option(1e-4, "gap of the sampled worst eavesdropper rate to the "
+                             "refined one that triggers an exchange, bps/Hz", low=0.0)
+
+
+@dataclass(frozen=True)
+class TrajectoryIpoptOptions(_DiskSampling):
     """The exact trajectory step (P4) by IPOPT (`nlp_isac.trajectory_nlp`)."""
 
     SECTION = "trajectory"
@@ -198,7 +216,7 @@ class TrajectoryIpoptOptions(_Section):
 
 
 @dataclass(frozen=True)
-class JointOptions(_Section):
+class JointOptions(_DiskSampling):
     """The joint NLP (P1) by IPOPT (`nlp_isac.joint_nlp.solve_joint_nlp`)."""
 
     SECTION = "joint"

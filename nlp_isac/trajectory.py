@@ -42,9 +42,9 @@ from nlp_isac.scenario import Scenario
 #: gradients to ~1e-4 bps/Hz over its outer iterations), CasADi otherwise.
 GRADIENT_SOURCES = ("auto", "casadi", "paper")
 
-#: Defaults of the step's options (from `nlp_isac.options.TrajectoryScaOptions`, plus
-#: ``gradients``: one of `GRADIENT_SOURCES`).
-DEFAULT_OPTIONS: dict[str, Any] = {"gradients": "auto", **TrajectoryScaOptions().to_dict()}
+#: Defaults of the step's options (from `nlp_isac.options.TrajectoryScaOptions`; ``gradients``
+#: one of `GRADIENT_SOURCES`).
+DEFAULT_OPTIONS: dict[str, Any] = TrajectoryScaOptions().to_dict()
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 

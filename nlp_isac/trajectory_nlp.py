@@ -57,8 +57,7 @@ Accept = Callable[[np.ndarray], tuple[float, bool]]
 
 #: Options of `optimize_trajectory_ipopt` (`nlp_isac.options.TrajectoryIpoptOptions`, plus
 #: ``ipopt``: raw IPOPT options, the method's ``options["ipopt"]``); other keys are ignored.
-DEFAULT_OPTIONS: dict[str, Any] = {**cm.DISK_OPTIONS, **TrajectoryIpoptOptions().to_dict(),
-                                   "ipopt": {}}
+DEFAULT_OPTIONS: dict[str, Any] = {**TrajectoryIpoptOptions().to_dict(), "ipopt": {}}
 
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
 _BASE_IPOPT: dict[str, Any] = {

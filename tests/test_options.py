@@ -92,9 +92,10 @@ def test_one_ipopt_namespace_reaches_the_trajectory_step(monkeypatch: pytest.Mon
     seen: list[dict] = []
     original = trajectory_nlp.trajectory_solver
 
-    def spy(M, N, *, sensing_security, ipopt_options=None):
+    def spy(M, N, *, sensing_security, ipopt_options=None, **kw):
         seen.append(dict(ipopt_options or {}))
-        return original(M, N, sensing_security=sensing_security, ipopt_options=ipopt_options)
+        return original(M, N, sensing_security=sensing_security, ipopt_options=ipopt_options,
+                        **kw)
 
     monkeypatch.setattr(trajectory_nlp, "trajectory_solver", spy)
     r = schemes.solve(SC, "proposed", "ao_ipopt",
