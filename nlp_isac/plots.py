@@ -12,6 +12,8 @@ function                   paper figure
 `plot_trajectories`        trajectories of the proposed design and the benchmark without
                            sensing security, with the straight line and the nodes
 `plot_power`               power allocation ||b[n]||^2 and tr(A_s[n]) over the slots
+`plot_energy`              propulsion energy per slot and its running total against the
+                           budget (scenarios with ``energy_budget_j``; not in the paper)
 `plot_beampattern`         beampattern gain over the ground at one slot (two panels)
 `plot_secrecy_vs_antennas` average secrecy rate versus M with 95 % confidence bands
 `plot_convergence`         average secrecy rate after each outer iteration, one panel
@@ -55,6 +57,7 @@ __all__ = [
     "figure_width",
     "plot_beampattern",
     "plot_convergence",
+    "plot_energy",
     "plot_power",
     "plot_secrecy_map",
     "plot_secrecy_vs_antennas",
@@ -179,11 +182,32 @@ def _new_figure(width: float, height: float, nrows: int = 1, ncols: int = 1,
 
 
 def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.0) -> None:
-    for node, style in _NODE_STYLE.items():
-        x, y = getattr(sc, f"{node}_m")
-        ax.scatter([x], [y], s=size, marker=style["marker"], color=style["color"],
+    """Every ground node: the user, each target and each eavesdropper (numbered 1.. when a
+    role has several, as the ``target`` and ``eavesdropper`` axes of the HDF5 files), and the
+    error disk around each eavesdropper with a radius > 0 (dashed circle)."""
+    from matplotlib.patches import Circle
+
+    groups = {"user": np.asarray([sc.user_m], dtype=float),
+              "target": np.asarray(sc.targets, dtype=float),
+              "eavesdropper": np.asarray(sc.eavesdroppers, dtype=float)}
+    for node, pts in groups.items():
+        style = _NODE_STYLE[node]
+        name = style["label"] + ("s" if len(pts) > 1 else "")
+        ax.scatter(pts[:, 0], pts[:, 1], s=size, marker=style["marker"], color=style["color"],
                    edgecolor="black", linewidth=0.5, zorder=5,
-                   label=style["label"] if labels else None)
+                   label=name if labels else None)
+        if len(pts) > 1:
+            for i, (x, y) in enumerate(pts, start=1):
+                ax.annotate(f"{node[0]}{i}", (x, y), xytext=(3, 3), textcoords="offset points",
+                            fontsize=6, color=style["color"], zorder=6)
+    first = True
+    for (x, y), r in zip(groups["eavesdropper"], np.asarray(sc.error_m, dtype=float),
+                         strict=True):
+        if r > 0:
+            ax.add_patch(Circle((x, y), r, fill=False, ls="--", lw=0.8,
+                                color=_NODE_STYLE["eavesdropper"]["color"], zorder=4,
+                                label="error disk" if labels and first else None))
+            first = False
 
 
 def check_slot(sc: Scenario, slot: int) -> int:
@@ -297,14 +321,100 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
     return fig, ax
 
 
+@_styled
+def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
+                schemes: Sequence[str] = DESIGN_SCHEMES, width: float | str | None = None
+                ) -> tuple[Figure, np.ndarray]:
+    """Propulsion energy of each slot and its running total against the budget.
+
+    Top: the energy t_s P(V[n]) of the flight from slot n to n+1 (rotary-wing model,
+    `nlp_isac.energy.energy_per_slot_j`), one line per scheme. Bottom: the cumulative
+    energy, with the least energy any flight from rho_I to rho_F needs
+    (`nlp_isac.energy.min_flight_energy_j`, dotted) and the budget ``energy_budget_j``
+    (when set, dashed) as horizontal lines; a design within budget ends below the budget.
+
+    Returns
+    -------
+    (Figure, ndarray of two Axes)
+    """
+    from nlp_isac import energy
+
+    w = figure_width(width)
+    fig, axes = _new_figure(w, 1.45 * w, nrows=2, ncols=1, sharex=True)
+    axes = np.asarray(axes).ravel()
+    legs = np.arange(1, sc.slots)
+    for i, scheme in enumerate(schemes):
+        r = pick(results, scheme, method)
+        e = energy.energy_per_slot_j(sc, np.asarray(r.trajectory_m))
+        c, m = _color(scheme, i), _MARKERS.get(scheme, "o")
+        size, lw = 4.5 - 1.7 * min(i, 1), 1.5 - 0.6 * min(i, 1)
+        axes[0].plot(legs, e, color=c, marker=m, ms=size, lw=lw, zorder=3 + i,
+                     label=_label(scheme))
+        axes[1].plot(legs, np.cumsum(e), color=c, marker=m, ms=size, lw=lw, zorder=3 + i,
+                     label=f"{_label(scheme)} ({np.sum(e) / 1e3:.3g} kJ)")
+    least = energy.min_flight_energy_j(sc)
+    axes[1].axhline(least, color="0.5", lw=0.8, ls=":",
+                    label=f"least energy to reach $\\rho_F$ ({least / 1e3:.3g} kJ)")
+    if sc.energy_budget_j is not None:
+        axes[1].axhline(sc.energy_budget_j, color="tab:red", lw=1.0, ls="--",
+                        label=f"budget ({sc.energy_budget_j / 1e3:.3g} kJ)")
+    axes[0].set_ylabel("energy per slot (J)")
+    axes[0].set_title("Propulsion energy")
+    axes[1].set_ylabel("cumulative energy (J)")
+    axes[1].set_xlabel("flight from slot n to n+1")
+    axes[1].set_xlim(0.5, sc.slots - 0.5)
+    axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    # one legend below the axes (the colours are the same in both panels)
+    fig.legend(*axes[1].get_legend_handles_labels(), loc="outside lower center", ncols=1)
+    return fig, axes
+
+
 def ground_extent(sc: Scenario, trajectories: Iterable[np.ndarray], margin_m: float = 40.0
                    ) -> tuple[float, float, float, float]:
-    pts = [np.asarray([sc.start_m, sc.end_m, sc.user_m, sc.target_m, sc.eavesdropper_m])]
+    """(x_min, x_max, y_min, y_max), metres, holding the start and end points, every node
+    with its error disk, and the trajectories, with ``margin_m`` around them."""
+    r = np.asarray(sc.error_m, dtype=float)[:, None]
+    eve = np.asarray(sc.eavesdroppers, dtype=float)
+    pts = [np.asarray([sc.start_m, sc.end_m]), np.asarray(sc.nodes_m, dtype=float),
+           eve - r, eve + r]
     pts += [np.asarray(t) for t in trajectories]
     allp = np.concatenate(pts)
     lo = allp.min(axis=0) - margin_m
     hi = allp.max(axis=0) + margin_m
     return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> str:
+    """The annotation of a beampattern panel: SINRs and beampattern gains of one slot
+    (arrays of that slot: rho (1, 2), b (1, M), A (1, M, M)).
+
+    The paper's scenario shows gamma_u, gamma_e, zeta_t and zeta_e against its cap. With
+    several nodes or error disks: the worst eavesdropper's SINR (over its disk) and its
+    number, and the least scaled margin over the targets' floors and the eavesdroppers'
+    caps (over their disks), with the node that has it.
+    """
+    from nlp_isac.analysis import slot_report
+
+    rep = slot_report(sc, rho, b, A)
+    g_u = float(rep.sinr_user[0])
+    j = int(rep.worst_eavesdropper[0])
+    g_e = float(rep.sinr_eavesdroppers[j, 0])
+    if not sc.features & {"multiple_nodes", "uncertainty"}:
+        z_t = float(rep.beampattern_targets_w[0, 0])
+        z_e = float(rep.beampattern_eavesdroppers_w[0, 0])
+        cap = float(rep.eavesdropper_caps_w[0, 0])
+        return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g}" + "\n"
+                + rf"$\zeta_t$ = {z_t:.3g} W" + "\n"
+                + rf"$\zeta_e$ = {z_e:.2g} W (cap {cap:.2g} W)")
+    t = int(np.argmin(rep.target_margins[:, 0]))
+    k = int(np.argmin(rep.eavesdropper_margins[:, 0]))
+    bound = r"$\geq$" if sc.uncertain else "="  # over a disk: the rigorous lower bound
+    return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g} (e{j + 1}, worst)" + "\n"
+            + rf"min $\zeta_t$/floor $-$ 1 = {rep.target_margins[t, 0]:.2g} (t{t + 1})" + "\n"
+            + rf"min 1 $-$ $\zeta_e$/cap {bound} {rep.eavesdropper_margins[k, 0]:.2g} "
+            f"(e{k + 1})")
 
 
 @_styled
@@ -360,19 +470,10 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         ax.scatter([rho[n, 0]], [rho[n, 1]], s=70, marker="*", color="white",
                    edgecolor="black", zorder=6, label=f"UAV at slot {slot}")
         _plot_nodes(ax, sc)
-        lk = model.links(sc, rho[n:n + 1])
-        b = np.asarray(r.b)[n:n + 1]
-        A = np.asarray(r.A_s)[n:n + 1]
-        g_u = float(model.sinr(lk.h_u, b, A)[0])
-        g_e = float(model.sinr(lk.h_e, b, A)[0])
-        z_t = float(model.beampattern(lk.phi_t, b, A)[0])
-        z_e = float(model.beampattern(lk.phi_e, b, A)[0])
-        cap = float(model.eavesdropper_threshold_w(sc, lk.d_e)[0])
         # the numbers in one corner box: labels next to nearby nodes would overlap
-        ax.text(0.98, 0.98, rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g}" + "\n"
-                + rf"$\zeta_t$ = {z_t:.3g} W" + "\n"
-                + rf"$\zeta_e$ = {z_e:.2g} W (cap {cap:.2g} W)", transform=ax.transAxes,
-                ha="right", va="top", zorder=7,
+        ax.text(0.98, 0.98, _slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
+                                          np.asarray(r.A_s)[n:n + 1]),
+                transform=ax.transAxes, ha="right", va="top", zorder=7,
                 bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.5", alpha=0.85))
         ax.set_title(f"{_label(scheme)}, slot {slot}")
         ax.set_xlabel("x (m)")
@@ -606,9 +707,10 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
                   width: float | str | None = None) -> list[Path]:
     """Write every figure the inputs allow.
 
-    With ``scenario`` and ``results``: ``trajectories``, ``power``, ``beampattern_slot<N>``
-    (when both design schemes are stored), ``convergence`` and, for each design scheme with a
-    ``global`` result, ``secrecy_map_<scheme>``; with ``sweep``:
+    With ``scenario`` and ``results``: ``trajectories``, ``power``, ``energy`` (when the
+    scenario sets an energy budget), ``beampattern_slot<N>`` (when both design schemes are
+    stored), ``convergence`` and, for each design scheme with a ``global`` result,
+    ``secrecy_map_<scheme>``; with ``sweep``:
     ``secrecy_vs_antennas``. ``width`` applies to every figure (default: a column for the
     single-panel figures, a page for the beampattern and convergence panels).
 
@@ -628,6 +730,10 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
             fig, _ = plot_power(scenario, results, method=method, schemes=designs,
                                 width=width)
             written += save_figure(fig, out_dir, "power", formats=formats, dpi=dpi)
+            if scenario.energy_budget_j is not None:
+                fig, _ = plot_energy(scenario, results, method=method, schemes=designs,
+                                     width=width)
+                written += save_figure(fig, out_dir, "energy", formats=formats, dpi=dpi)
             fig, _ = plot_beampattern(scenario, results, slot=slot, method=method,
                                       schemes=designs, width=width)
             written += save_figure(fig, out_dir, f"beampattern_slot{slot}", formats=formats,

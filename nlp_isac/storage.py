@@ -1,30 +1,55 @@
 """HDF5 storage of designs: atomic writes, validated reads.
 
-File layout (format ``"nlp_isac-results"``, version 2)::
+File layout (format ``"nlp_isac-results"``, version 3; T targets, J eavesdroppers,
+K = 1 + T + J ground nodes)::
 
     /                         attrs: format, format_version, nlp_isac_version, created_utc,
                                      modified_utc, scenario_toml
     /slot, /antenna, /antenna_col, /xy      axes (HDF5 dimension scales): slot 1..N,
                                             antenna 1..M (twice: rows and columns of A_s),
                                             xy = "x", "y"
-    /scenario                 attrs: every Scenario field (points as (2,) float64)
+    /node, /target, /eavesdropper           axes: node names (`node_names`: "user",
+                                            "target", "eavesdropper", numbered "target1",
+                                            ... when a role has several), target 1..T,
+                                            eavesdropper 1..J
+    /leg                      axis 1..N-1 (flight from slot n to n+1), with an energy budget
+    /role                     (K,)      str        (node)     user, target or eavesdropper
+    /positions_m              (K, 2)    float64    (node, xy) m, rows as Scenario.nodes_m
+    /eavesdropper_error_m     (J,)      float64    (eavesdropper) m, error-disk radii
+    /scenario                 attrs: the Scenario fields of `Scenario.to_dict` (points
+                                     (2,), lists of points flattened to (2K,), lists (K,))
     /solutions/<scheme>/<method>/
-        iteration             (K,)      int64      axis: 0..K-1 (0: the start)
+        iteration             (I,)      int64      axis: 0..I-1 (0: the start)
         trajectory_m          (N, 2)    float64    (slot, xy)                  m
         b                     (N, M)    complex128 (slot, antenna)             W^0.5
         A_s                   (N, M, M) complex128 (slot, antenna, antenna_col) W
         secrecy_rate_bps_hz   (N,)      float64    (slot)                      bit/s/Hz
-        objective_history     (K,)      float64    (iteration)                 bit/s/Hz
+        objective_history     (I,)      float64    (iteration)                 bit/s/Hz
+        rate_user_bps_hz      (N,)      float64    (slot)                      bit/s/Hz
+        rate_eavesdropper_bps_hz (N,)   float64    (slot)   the worst eavesdropper's rate
+        worst_eavesdropper    (N,)      int64      (slot)   which one (1..J)
+        rate_eavesdroppers_bps_hz (J, N) float64   (eavesdropper, slot)        bit/s/Hz
+        target_margin         (T, N)    float64    (target, slot)   scaled floor margin
+        eavesdropper_margin   (J, N)    float64    (eavesdropper, slot)  cap margin, least
+                                                                         over the disk
+        energy_j              (N-1,)    float64    (leg)   J, only with an energy budget
                               attrs: avg_secrecy_rate_bps_hz, status, verified (int8 0/1),
                                      solve_time_s, iterations, solver, message, stats_json,
                                      history_json
+
+The per-slot report (``rate_user_bps_hz`` ... ``energy_j``, `nlp_isac.analysis.slot_report`)
+is computed from the design's arrays when the file is written, for tools that read the file
+without this package; eavesdropper rates and margins are worst cases over the error disks.
+The reader checks its layout, and `reverify` recomputes everything from the arrays: no
+stored number is trusted.
 
 Every dataset has ``units`` and ``long_name`` attributes and its axes attached as dimension
 scales, and every attribute is a scalar or 1-D array (no booleans), so netCDF tools read the
 file: ``xarray.open_datatree(path, engine="h5netcdf")`` or ``engine="netcdf4",
 auto_complex=True`` (complex arrays are HDF5 compounds ``(r, i)``, which h5netcdf reads as
-complex and netCDF4 with ``auto_complex``). Version 1 (no axes, units or long names;
-``verified`` a boolean) is still read.
+complex and netCDF4 with ``auto_complex``). Versions 2 (the paper's three nodes only: no
+node table, no per-slot report) and 1 (also no axes, units or long names; ``verified`` a
+boolean) are still read.
 
 ``scenario_toml`` is the authoritative copy of the scenario; the ``/scenario`` group mirrors
 it for tools that do not parse TOML, and the reader checks that both agree.
@@ -58,8 +83,8 @@ than ``not_run`` or ``error``) if the file holds the same settings (seed, antenn
 schemes, method, options, base scenario, region and positions); with other settings it is an
 error naming the differences.
 
-File layout (format ``"nlp_isac-sweep"``, version 2; axes are dimension scales, every
-dataset has ``units`` and ``long_name``)::
+File layout (format ``"nlp_isac-sweep"``, version 3; axes are dimension scales, every
+dataset has ``units`` and ``long_name``; K = 1 + T + J nodes per run)::
 
     /                          attrs: format, format_version, nlp_isac_version, created_utc,
                                       modified_utc
@@ -69,9 +94,10 @@ dataset has ``units`` and ``long_name``)::
     /sweep/scheme              (S,)       str       axis
     /sweep/antennas            (K,)       int64     axis
     /sweep/run                 (R,)       int64     axis 0..R-1
-    /sweep/node                (3,)       str       axis: user, target, eavesdropper
+    /sweep/node                (K,)       str       axis: node names (`node_names`)
     /sweep/xy                  (2,)       str       axis: x, y
-    /sweep/positions_m         (run, node, xy)         float64  m
+    /sweep/role                (node,)    str       user, target or eavesdropper
+    /sweep/positions_m         (run, node, xy)         float64  m, rows as Scenario.nodes_m
     /sweep/avg_secrecy_rate_bps_hz (scheme, antennas, run) float64 NaN when not run /
                                                                 not verified
     /sweep/status              (scheme, antennas, run) str "not_run", "infeasible_input",
@@ -82,8 +108,8 @@ dataset has ``units`` and ``long_name``)::
     /sweep/instance_time_s     (antennas, run)         float64  s, wall time of the whole
                                                                 instance, NaN when not run
 
-Version 1 (``schemes`` instead of the ``scheme`` axis, no axes, ``region_m`` (2, 2)) is
-still read.
+Versions 2 (no ``role``: the paper's user, target and eavesdropper) and 1 (also ``schemes``
+instead of the ``scheme`` axis, no axes, ``region_m`` (2, 2)) are still read.
 """
 
 from __future__ import annotations
@@ -110,6 +136,7 @@ from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError, e
 from nlp_isac.initial import check_size
 from nlp_isac.result import Result, Status
 from nlp_isac.scenario import (
+    MAX_NODES_PER_ROLE,
     PAPER_REGION_M,
     Region,
     Scenario,
@@ -143,18 +170,22 @@ __all__ = [
 #: Value of the root ``format`` attribute of a results file.
 FORMAT = "nlp_isac-results"
 #: Value of the root ``format_version`` attribute written by this module (2: dimension
-#: scales, units and long names, netCDF-readable attributes).
-FORMAT_VERSION = 2
+#: scales, units and long names, netCDF-readable attributes; 3: the node table and the
+#: per-slot, per-node report of each design for several targets and eavesdroppers, error
+#: disks and energy budgets).
+FORMAT_VERSION = 3
 #: Results format versions `read_results` reads.
-READABLE_VERSIONS = (1, 2)
+READABLE_VERSIONS = (1, 2, 3)
 
 #: Root ``format`` attribute of a sweep file.
 SWEEP_FORMAT = "nlp_isac-sweep"
 #: Root ``format_version`` attribute of the sweep files written by this module (2: as
-#: `FORMAT_VERSION` 2; ``schemes`` became the ``scheme`` axis, ``region_m`` a flat (4,)).
-SWEEP_FORMAT_VERSION = 2
+#: `FORMAT_VERSION` 2; ``schemes`` became the ``scheme`` axis, ``region_m`` a flat (4,);
+#: 3: one ``node`` row per ground node with its ``role``, for several targets and
+#: eavesdroppers).
+SWEEP_FORMAT_VERSION = 3
 #: Sweep format versions `read_sweep` reads.
-SWEEP_READABLE_VERSIONS = (1, 2)
+SWEEP_READABLE_VERSIONS = (1, 2, 3)
 #: Status of a sweep run that has not been solved yet.
 NOT_RUN = "not_run"
 #: Status of a sweep run whose thresholds no design can meet (rejected before solving).
@@ -172,7 +203,8 @@ SECONDS_PER_INSTANCE = 5.0
 #: The paper's antenna numbers M = 4, 6, ..., 18.
 PAPER_ANTENNAS: tuple[int, ...] = tuple(range(4, 19, 2))
 
-_NODES = ("user", "target", "eavesdropper")
+#: Roles of the paper's three ground nodes (the node rows of version-1/2 files).
+PAPER_ROLES = ("user", "target", "eavesdropper")
 _STR = h5py.string_dtype(encoding="utf-8")
 
 #: Datasets of a solution group: dtype, dimensions (HDF5 dimension scales), units, long name.
@@ -201,7 +233,35 @@ _REQUIRED_ATTRS = ("avg_secrecy_rate_bps_hz", "status", "verified", "solve_time_
                    "iterations", "solver")
 _OWN_ROOT_ATTRS = ("format", "format_version", "nlp_isac_version", "created_utc",
                    "modified_utc", "scenario_toml")
-_OWN_ROOT_MEMBERS = ("scenario", "solutions", "slot", "antenna", "antenna_col", "xy")
+_OWN_ROOT_MEMBERS = ("scenario", "solutions", "slot", "antenna", "antenna_col", "xy", "node",
+                     "target", "eavesdropper", "leg", "role", "positions_m",
+                     "eavesdropper_error_m")
+#: Per-slot report of each design (version 3; `nlp_isac.analysis.slot_report`): attribute of
+#: the report, dtype, dimensions, units, long name. Written from the design's arrays; on
+#: reading only their layout is checked: every number shown is recomputed from the arrays.
+_REPORT: dict[str, tuple[str, type, tuple[str, ...], str, str]] = {
+    "rate_user_bps_hz": ("rate_user_bps_hz", np.float64, ("slot",), "bit/s/Hz",
+                         "user rate R_u[n]"),
+    "rate_eavesdropper_bps_hz": (
+        "rate_eavesdropper_bps_hz", np.float64, ("slot",), "bit/s/Hz",
+        "rate R_e[n] of the worst eavesdropper (worst position of its error disk)"),
+    "worst_eavesdropper": ("worst_eavesdropper", np.int64, ("slot",), "1",
+                           "number (1-based, on the eavesdropper axis) of the worst "
+                           "eavesdropper in slot n"),
+    "rate_eavesdroppers_bps_hz": (
+        "rate_eavesdroppers_bps_hz", np.float64, ("eavesdropper", "slot"), "bit/s/Hz",
+        "rate of each eavesdropper at the worst position of its error disk"),
+    "target_margin": ("target_margins", np.float64, ("target", "slot"), "1",
+                      "scaled margin zeta_t / (Gamma_t d_t^2) - 1 of each target's floor "
+                      "(13c), >= 0 when met"),
+    "eavesdropper_margin": ("eavesdropper_margins", np.float64, ("eavesdropper", "slot"), "1",
+                            "scaled margin 1 - zeta_e / (Gamma_e d_e^2) of each "
+                            "eavesdropper's cap (13d), least over its error disk (a rigorous "
+                            "lower bound), >= 0 when met"),
+}
+#: With an energy budget: propulsion energy per flight leg (slot n to n+1).
+_ENERGY = ("energy_j", np.float64, ("leg",), "J",
+           "propulsion energy of the flight from slot n to n+1 (rotary-wing model)")
 
 Key = tuple[str, str]
 
@@ -476,6 +536,7 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
     now = _utc_now()
     with atomic_h5(target) as dst:
         _write_header(dst, scenario, created=now, modified=now)
+        _write_nodes(dst, scenario)
         sols = dst.require_group("solutions")
         if merge:
             with open_results_file(target, FORMAT, supported_versions=READABLE_VERSIONS
@@ -550,6 +611,70 @@ def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) 
             grp.attrs[name] = np.float64(value)
 
 
+def node_names(roles: Sequence[str]) -> list[str]:
+    """Names of the node rows: the role for a role held once (the paper's ``user``,
+    ``target``, ``eavesdropper``), numbered from 1 for a role held several times
+    (``target1``, ``target2``)."""
+    count = {r: list(roles).count(r) for r in roles}
+    seen: dict[str, int] = {}
+    out = []
+    for r in roles:
+        seen[r] = seen.get(r, 0) + 1
+        out.append(r if count[r] == 1 else f"{r}{seen[r]}")
+    return out
+
+
+def check_roles(where: str, roles: Sequence[str]) -> tuple[int, int]:
+    """(T, J) of node roles laid out as `Scenario.roles` (user, T >= 1 targets, J >= 1
+    eavesdroppers); ResultsFileError naming ``where`` otherwise."""
+    roles = list(roles)
+    T = roles.count("target")
+    J = roles.count("eavesdropper")
+    if roles != ["user"] + ["target"] * T + ["eavesdropper"] * J or T < 1 or J < 1:
+        raise ResultsFileError(f"{where} holds roles {[echo(r, 20) for r in roles[:8]]}, "
+                               "expected user, then targets, then eavesdroppers")
+    return T, J
+
+
+def _write_nodes(dst: h5py.File, sc: Scenario) -> None:
+    """The node table (version 3): axes ``node``, ``target``, ``eavesdropper`` (and ``leg``
+    with an energy budget); ``role`` and ``positions_m`` per node, the error radii."""
+    _axis(dst, "node", np.asarray(node_names(sc.roles), dtype=object))
+    _axis(dst, "target", np.arange(1, sc.n_targets + 1, dtype=np.int64))
+    _axis(dst, "eavesdropper", np.arange(1, sc.n_eavesdroppers + 1, dtype=np.int64))
+    if sc.energy_budget_j is not None:
+        _axis(dst, "leg", np.arange(1, sc.slots, dtype=np.int64))
+    scales = {name: dst[name] for name in ("node", "eavesdropper", "xy")}
+    _variable(dst, "role", np.asarray(sc.roles, dtype=object), ("node",), "1",
+              "role of the ground node: user, target or eavesdropper", scales, dtype=_STR)
+    _variable(dst, "positions_m", np.asarray(sc.nodes_m, dtype=np.float64), ("node", "xy"),
+              "m", "horizontal position of the ground node (eavesdroppers: estimated)",
+              scales)
+    _variable(dst, "eavesdropper_error_m", np.asarray(sc.error_m, dtype=np.float64),
+              ("eavesdropper",), "m", "radius of the eavesdropper's error disk (0: known "
+              "exactly)", scales)
+
+
+def _check_nodes(p: Path, f: h5py.File, sc: Scenario) -> None:
+    """Version 3: the node table agrees with the stored scenario."""
+    for name in ("role", "positions_m", "eavesdropper_error_m"):
+        if name not in f or not isinstance(f[name], h5py.Dataset):
+            raise ResultsFileError(f"{p}: unexpected layout, dataset /{name} is missing")
+    roles = [attr_str(r) for r in f["role"][()]]
+    check_roles(f"{p}: /role", roles)
+    if tuple(roles) != sc.roles:
+        raise ResultsFileError(f"{p}: /role disagrees with the stored scenario (file has "
+                               f"{len(roles)} nodes, the scenario {len(sc.roles)})")
+    pos = f["positions_m"][()]
+    if pos.shape != sc.nodes_m.shape or not np.array_equal(pos, sc.nodes_m):
+        raise ResultsFileError(f"{p}: /positions_m disagrees with the stored scenario's "
+                               "node positions")
+    err = f["eavesdropper_error_m"][()]
+    if err.shape != sc.error_m.shape or not np.array_equal(err, sc.error_m):
+        raise ResultsFileError(f"{p}: /eavesdropper_error_m disagrees with the stored "
+                               "scenario")
+
+
 def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key],
                    scenario: Scenario) -> None:
     """Copy the solutions (and any foreign extras) of ``src`` except the replaced ones."""
@@ -620,10 +745,13 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
     g = grp.create_group(r.method)
     root = sols.file
     hist = _as_array(r, "objective_history", np.float64)
-    scales = {name: root[name] for name in ("slot", "antenna", "antenna_col", "xy")}
+    scales = {name: root[name] for name in ("slot", "antenna", "antenna_col", "xy", "target",
+                                            "eavesdropper", "leg") if name in root}
     scales["iteration"] = _axis(g, "iteration", np.arange(hist.shape[0], dtype=np.int64))
     for name, (dtype, dims, units, long_name) in _VARIABLES.items():
         _variable(g, name, _as_array(r, name, dtype), dims, units, long_name, scales)
+    for name, (dtype, dims, units, long_name, data) in _report_arrays(sc, r).items():
+        _variable(g, name, data.astype(dtype), dims, units, long_name, scales)
     try:
         status = Status(r.status)
     except ValueError:
@@ -642,6 +770,43 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
         for name in ("upper_bound_bps_hz", "gap_bps_hz", "gap_tol"):
             g.attrs[name] = np.float64(r.stats.get(name, np.nan))
         g.attrs["bound_certified"] = np.int8(bool(r.stats.get("bound_certified", False)))
+
+
+def _report_shapes(sc: Scenario) -> dict[str, tuple[type, tuple[str, ...], tuple[int, ...]]]:
+    """Datasets of the per-slot report of a design of ``sc``: dtype, dimensions, shape."""
+    size = {"slot": sc.slots, "target": sc.n_targets, "eavesdropper": sc.n_eavesdroppers,
+            "leg": sc.slots - 1}
+    spec = {name: (v[1], v[2]) for name, v in _REPORT.items()}
+    if sc.energy_budget_j is not None:
+        spec[_ENERGY[0]] = (_ENERGY[1], _ENERGY[2])
+    return {name: (dtype, dims, tuple(size[d] for d in dims))
+            for name, (dtype, dims) in spec.items()}
+
+
+def _report_arrays(sc: Scenario, r: Result
+                   ) -> dict[str, tuple[type, tuple[str, ...], str, str, np.ndarray]]:
+    """The per-slot report of design ``r`` (`nlp_isac.analysis.slot_report`) as datasets;
+    NaN (and worst eavesdropper 0) for a design whose arrays are not finite."""
+    from nlp_isac.analysis import slot_report
+
+    arrays = (np.asarray(r.trajectory_m), np.asarray(r.b), np.asarray(r.A_s))
+    rep = None
+    if all(np.all(np.isfinite(a)) for a in arrays):
+        rep = slot_report(sc, *arrays)
+    spec = {name: (v[0], v[1], v[2], v[3], v[4]) for name, v in _REPORT.items()}
+    if sc.energy_budget_j is not None:
+        spec[_ENERGY[0]] = ("energy_j", *_ENERGY[1:])
+    out = {}
+    shapes = _report_shapes(sc)
+    for name, (attr, dtype, dims, units, long_name) in spec.items():
+        if rep is None:
+            data = np.full(shapes[name][2], 0 if dtype is np.int64 else np.nan)
+        else:
+            data = np.asarray(getattr(rep, attr))
+            if name == "worst_eavesdropper":
+                data = data + 1  # the number on the eavesdropper axis
+        out[name] = (dtype, dims, units, long_name, data)
+    return out
 
 
 def _as_array(r: Result, name: str, dtype: type) -> np.ndarray:
@@ -750,6 +915,8 @@ def _guard(p: Path, fn: Any) -> Any:
 
 def _read_all(p: Path, f: h5py.File) -> tuple[Scenario, dict[Key, Result]]:
     sc = _read_scenario_from(p, f)
+    if _version(f) >= 3:
+        _check_nodes(p, f, sc)
     _check_group(p, f, "solutions")
     out: dict[Key, Result] = {}
     sols = f["solutions"]
@@ -818,6 +985,15 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
                                    f"{want or '(K,)'} for the stored scenario (N = {N}, "
                                    f"M = {M})")
         arrays[name] = ds[()]
+    if _version(g.file) >= 3:
+        for name, (dtype, _, shape) in _report_shapes(sc).items():
+            if name not in g or not isinstance(g[name], h5py.Dataset):
+                raise ResultsFileError(f"{p}: unexpected layout, dataset {where}/{name} is "
+                                       "missing")
+            if g[name].dtype != np.dtype(dtype) or g[name].shape != shape:
+                raise ResultsFileError(f"{p}: {where}/{name} has shape {g[name].shape} and "
+                                       f"dtype {g[name].dtype}, expected {shape} "
+                                       f"{np.dtype(dtype)} for the stored scenario")
     missing = [a for a in _REQUIRED_ATTRS if a not in g.attrs]
     if missing:
         raise ResultsFileError(f"{p}: unexpected layout, {where} lacks attributes {missing}")
@@ -863,6 +1039,11 @@ def _json_attr(p: Path, g: h5py.Group, name: str, *, default: Any) -> Any:
 
 
 # --------------------------------------------------------------------------- helpers
+def _version(f: h5py.File) -> int:
+    """The file's ``format_version`` (checked when it was opened)."""
+    return int(f.attrs.get("format_version", 1))
+
+
 def attr_str(value: Any) -> str:
     """An HDF5 attribute or dataset element (bytes, 0-d array, str) as a str."""
     if isinstance(value, bytes):
@@ -921,6 +1102,11 @@ class SweepConfig:
         Nested solver options passed to every solve (JSON-serializable).
     region_m : ((float, float), (float, float))
         ``((x_min, x_max), (y_min, y_max))`` in metres; nodes are uniform in it.
+    targets, eavesdroppers : int, optional
+        Targets T and eavesdroppers J drawn per run (``--targets``, ``--eavesdroppers``);
+        default those of ``base`` (the paper's one each). Per-node values of ``base``
+        (``gamma_t``, ``gamma_e``, ``eavesdropper_error_m``) must be one value or one per
+        node.
     """
 
     antennas: tuple[int, ...] = PAPER_ANTENNAS
@@ -931,8 +1117,17 @@ class SweepConfig:
     base: Scenario = field(default_factory=Scenario)
     options: Mapping[str, Any] = field(default_factory=dict)
     region_m: Region = PAPER_REGION_M
+    targets: int | None = None
+    eavesdroppers: int | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.base, Scenario):
+            raise ScenarioError("--scenario", f"must be a Scenario, got {type(self.base)}")
+        object.__setattr__(self, "targets", _as_int(
+            "--targets", self.base.n_targets if self.targets is None else self.targets))
+        object.__setattr__(self, "eavesdroppers", _as_int(
+            "--eavesdroppers",
+            self.base.n_eavesdroppers if self.eavesdroppers is None else self.eavesdroppers))
         object.__setattr__(self, "antennas", tuple(_int_list("--antennas", self.antennas)))
         object.__setattr__(self, "schemes", tuple(self.schemes))
         object.__setattr__(self, "runs", _as_int("--runs", self.runs))
@@ -940,8 +1135,6 @@ class SweepConfig:
         object.__setattr__(self, "method", str(self.method))
         object.__setattr__(self, "options", _canonical_options(self.options))
         object.__setattr__(self, "region_m", _as_region(self.region_m))
-        if not isinstance(self.base, Scenario):
-            raise ScenarioError("--scenario", f"must be a Scenario, got {type(self.base)}")
 
     def validate(self) -> None:
         """Check names and ranges (no solver runs).
@@ -973,6 +1166,21 @@ class SweepConfig:
         if not 0 <= self.seed <= MAX_SEED:
             raise ScenarioError("--seed", f"is {echo(self.seed)}",
                                 f"use an integer from 0 to 2**63 - 1 = {MAX_SEED}")
+        for option, count in (("--targets", self.targets),
+                              ("--eavesdroppers", self.eavesdroppers)):
+            if not 1 <= count <= MAX_NODES_PER_ROLE:
+                raise ScenarioError(option, f"is {echo(count)}",
+                                    f"use 1 to {MAX_NODES_PER_ROLE} nodes per run")
+        for name, option, count in (("gamma_t", "--targets", self.targets),
+                                    ("gamma_e", "--eavesdroppers", self.eavesdroppers),
+                                    ("eavesdropper_error_m", "--eavesdroppers",
+                                     self.eavesdroppers)):
+            given = getattr(self.base, name)
+            n = len(given) if isinstance(given, tuple) else 1
+            if n not in (1, count):
+                raise ScenarioError(option, f"is {count}, but the base scenario gives {n} "
+                                    f"values of {name}",
+                                    f"give one {name} (used for every node) or {count}")
         for m in self.antennas:
             check_size(self.base.replace(antennas=m))
         if not self.schemes:
@@ -993,6 +1201,8 @@ class SweepConfig:
                 raise ScenarioError("--method", f"method {self.method!r} does not apply to "
                                     f"{name!r}", "applies to "
                                     + ", ".join(table[self.method].schemes))
+        # every run has the same features (node counts, the base's disks and budget)
+        schemes_mod.check_features(self.scenario(0, 0, self.positions(runs=1)), self.method)
 
     @property
     def options_json(self) -> str:
@@ -1004,14 +1214,23 @@ class SweepConfig:
         """(S, K, R): schemes, antenna numbers, runs."""
         return (len(self.schemes), len(self.antennas), self.runs)
 
-    def positions(self) -> np.ndarray:
-        """Node positions of every run, (R, 3, 2) metres (user, target, eavesdropper)."""
-        return random_positions(self.seed, self.runs, self.region_m)
+    @property
+    def roles(self) -> tuple[str, ...]:
+        """Role of each node row (as `Scenario.roles`): user, targets, eavesdroppers."""
+        return ("user",) + ("target",) * self.targets + ("eavesdropper",) * self.eavesdroppers
+
+    def positions(self, runs: int | None = None) -> np.ndarray:
+        """Node positions of every run (or of the first ``runs``), (R, 1 + T + J, 2) metres,
+        rows as `roles` (the paper's (R, 3, 2) for one target and one eavesdropper)."""
+        return random_positions(self.seed, self.runs if runs is None else runs,
+                                self.region_m, targets=self.targets,
+                                eavesdroppers=self.eavesdroppers)
 
     def scenario(self, k: int, r: int, positions: np.ndarray | None = None) -> Scenario:
         """The scenario of instance (antenna index ``k``, run ``r``)."""
         pos = self.positions() if positions is None else positions
-        return place_nodes(self.base.replace(antennas=self.antennas[k]), pos[r])
+        return place_nodes(self.base.replace(antennas=self.antennas[k]), pos[r],
+                           targets=self.targets)
 
 
 
@@ -1022,7 +1241,7 @@ class SweepData:
     Attributes
     ----------
     config : SweepConfig
-    positions_m : (R, 3, 2) float
+    positions_m : (R, 1 + T + J, 2) float
     rate_bps_hz, solve_time_s : (S, K, R) float
     status, message : (S, K, R) object (str)
     iterations : (S, K, R) int64
@@ -1131,13 +1350,16 @@ def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
                                 long_name="number M of antennas"),
               "run": _axis(g, "run", np.arange(cfg.runs, dtype=np.int64),
                            long_name="Monte Carlo run (node placement)"),
-              "node": _axis(g, "node", np.asarray(_NODES, dtype=object),
+              "node": _axis(g, "node", np.asarray(node_names(cfg.roles), dtype=object),
                             long_name="ground node"),
               "xy": _axis(g, "xy", np.array(["x", "y"], dtype=object),
                           long_name="horizontal coordinate")}
         per_run = ("scheme", "antennas", "run")
+        _variable(g, "role", np.asarray(cfg.roles, dtype=object), ("node",), "1",
+                  "role of the ground node: user, target or eavesdropper", sc, dtype=_STR)
         _variable(g, "positions_m", np.asarray(data.positions_m, dtype=np.float64),
-                  ("run", "node", "xy"), "m", "horizontal position of a ground node", sc)
+                  ("run", "node", "xy"), "m", "horizontal position of a ground node "
+                  "(eavesdroppers: estimated)", sc)
         _variable(g, "avg_secrecy_rate_bps_hz", np.asarray(data.rate_bps_hz, dtype=np.float64),
                   per_run, "bit/s/Hz", "verified average secrecy rate (NaN: not run or not "
                   "verified)", sc)
@@ -1194,6 +1416,8 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
 
     antennas = ds("antennas", 1)
     schemes = tuple(attr_str(s) for s in ds("scheme" if "scheme" in g else "schemes", 1))
+    roles = [attr_str(r) for r in ds("role", 1)] if _version(f) >= 3 else list(PAPER_ROLES)
+    T, J = check_roles(f"{p}: /sweep/role", roles)
     try:
         base = Scenario.from_toml_text(attr_str(g.attrs["base_scenario_toml"]),
                                        source=f"{p}:/sweep/base_scenario_toml")
@@ -1202,7 +1426,7 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
                           seed=int(g.attrs["seed"]), schemes=schemes,
                           method=attr_str(g.attrs["method"]), base=base, options=options,
                           region_m=np.asarray(g.attrs["region_m"], dtype=float)
-                          .reshape(2, 2).tolist())
+                          .reshape(2, 2).tolist(), targets=T, eavesdroppers=J)
     except (ScenarioError, json.JSONDecodeError) as exc:
         raise ResultsFileError(f"{p}: invalid sweep settings ({exc})") from exc
     S, K, R = cfg.shape
@@ -1220,7 +1444,7 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         nlp_isac_version=attr_str(g.attrs.get("nlp_isac_version",
                                              f.attrs.get("nlp_isac_version", ""))),
     )
-    expect = {"positions_m": (R, 3, 2), "avg_secrecy_rate_bps_hz": (S, K, R),
+    expect = {"positions_m": (R, 1 + T + J, 2), "avg_secrecy_rate_bps_hz": (S, K, R),
               "status": (S, K, R), "solve_time_s": (S, K, R), "iterations": (S, K, R),
               "message": (S, K, R), "instance_time_s": (K, R)}
     got = {"positions_m": data.positions_m, "avg_secrecy_rate_bps_hz": data.rate_bps_hz,
@@ -1261,7 +1485,8 @@ def check_same_sweep(p: Path, have: SweepData, want: SweepConfig, positions: np.
     """Raise when an existing sweep file holds other settings than those asked for."""
     a = have.config
     diffs = []
-    for name in ("seed", "antennas", "runs", "schemes", "method", "region_m"):
+    for name in ("seed", "antennas", "runs", "schemes", "method", "region_m", "targets",
+                 "eavesdroppers"):
         va, vb = getattr(a, name), getattr(want, name)
         if va != vb:
             diffs.append(f"{name}: file has {_show(va)}, asked {_show(vb)}")

@@ -34,6 +34,8 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+
 from nlp_isac.errors import ResultsFileError, ScenarioError
 from nlp_isac.scenario import Scenario
 
@@ -134,14 +136,15 @@ def add_json(p: argparse.ArgumentParser) -> None:
                    help="print one JSON document (the table's content) instead of the table")
 
 
-def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = None
-                 ) -> list[dict[str, Any]]:
+def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = None, *,
+                 scenario: Scenario | None = None) -> list[dict[str, Any]]:
     """The rows of the results table as JSON-ready dicts (NaN as null).
 
     One dict per `nlp_isac.result.Result`: ``scheme``, ``method``,
     ``avg_secrecy_rate_bps_hz``, ``verified``, ``status``, ``iterations``, ``solve_time_s``,
-    ``message``, and with ``baseline`` (``{scheme: Result}`` of ``ao``) ``gain_vs_ao``
-    (null when either is not verified).
+    ``message``, with ``baseline`` (``{scheme: Result}`` of ``ao``) ``gain_vs_ao``
+    (null when either is not verified), and with a ``scenario`` that sets an energy budget
+    ``flight_energy_j`` (the design's propulsion energy).
     """
     def num(v: float) -> float | None:
         v = float(v)
@@ -156,6 +159,8 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
             "avg_secrecy_rate_bps_hz": num(r.objective), "verified": bool(r.verified),
             "status": str(r.status), "iterations": int(r.iterations),
             "solve_time_s": num(r.solve_time_s), "message": str(r.message)}
+        if scenario is not None and scenario.energy_budget_j is not None:
+            row["flight_energy_j"] = num(flight_energy_j(scenario, r))
         if baseline is not None:
             ref = baseline.get(r.scheme)
             row["gain_vs_ao"] = (num(r.objective - ref.objective)
@@ -168,6 +173,30 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
             row["fraction_of_global"], row["fraction_of_bound"] = num(frac[0]), num(frac[1])
         rows.append(row)
     return rows
+
+
+def flight_energy_j(sc: Scenario, r: Any) -> float:
+    """Propulsion energy of design ``r``'s trajectory, J (NaN when it is not finite)."""
+    from nlp_isac import energy
+
+    rho = np.asarray(r.trajectory_m, dtype=float)
+    return float(energy.flight_energy_j(sc, rho)) if np.all(np.isfinite(rho)) else math.nan
+
+
+def scenario_note(sc: Scenario) -> str:
+    """One line on what a scenario beyond the paper's asks ("" for the paper's shape): its
+    targets, eavesdroppers, error disks and energy budget."""
+    if not sc.features:
+        return ""
+    T, J = sc.n_targets, sc.n_eavesdroppers
+    parts = [f"{T} target{'s' if T > 1 else ''}", f"{J} eavesdropper{'s' if J > 1 else ''}"]
+    if sc.uncertain:
+        parts[-1] += " (error disks " + ", ".join(f"{r:g}" for r in sc.error_m) + " m)"
+    text = ", ".join(parts) + ": rates are the worst case over every eavesdropper"
+    text += " and every position of its disk" if sc.uncertain else ""
+    if sc.energy_budget_j is not None:
+        text += f"; energy budget {sc.energy_budget_j / 1e3:.4g} kJ"
+    return text
 
 
 def global_reference(results: Iterable[Any]) -> dict[str, Any]:

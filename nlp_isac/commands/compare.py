@@ -61,6 +61,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 # --------------------------------------------------------------------------- planning
+def default_methods(sc: Scenario, methods: list[str]) -> list[str]:
+    """The default methods that honour the scenario's features (`Scenario.features`), with a
+    notice naming those left out; all of them when none does (`plan` then refuses the
+    scenario, naming the methods that can solve it). Methods named with ``--methods`` are
+    never dropped: one that cannot honour the scenario is refused."""
+    from nlp_isac.schemes import methods as registered
+
+    table = registered()
+    able = [m for m in methods if m in table and sc.features <= table[m].features]
+    left = [m for m in methods if m not in able]
+    if able and left:
+        why = "; ".join(f"{m} (no {', '.join(sorted(sc.features - table[m].features))})"
+                        for m in left if m in table)
+        common.log.warning("nlp-isac: notice: leaving out methods that cannot honour this "
+                           "scenario: %s", why.replace("_", " "))
+        return able
+    return methods
+
+
 def plan(sc: Scenario, methods: list[str], schemes: list[str],
          options: dict[str, Any] | None = None) -> dict[str, list[str]]:
     """The schemes each method runs: requested ones it applies to (inputs checked first).
@@ -182,6 +201,8 @@ def run(args: argparse.Namespace) -> int:
 
     sc = common.load_scenario(args.scenario)
     methods = list(dict.fromkeys(common.parse_list(args.methods, "--methods")))
+    if args.methods == ",".join(DEFAULT_METHODS):
+        methods = default_methods(sc, methods)
     schemes = list(dict.fromkeys(common.parse_list(args.schemes, "--schemes")))
     if args.workers < 1:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1")
@@ -202,9 +223,9 @@ def run(args: argparse.Namespace) -> int:
                            "workers": args.workers,
                            "method_wall_time_s": {m: walls[m] for m in methods},
                            "all_verified": all(r.verified for r in flat),
-                           "results": common.results_json(flat, baseline)})
+                           "results": common.results_json(flat, baseline, scenario=sc)})
         return 0 if all(r.verified for r in flat) else 1
-    print(format_table({(r.scheme, r.method): r for r in flat}, baseline))
+    print(format_table({(r.scheme, r.method): r for r in flat}, baseline, scenario=sc))
     print("method wall times: " + ", ".join(f"{m} {walls[m]:.1f} s" for m in methods))
     print(f"wall time {wall:.1f} s ({workers} worker{'s' if workers > 1 else ''}); "
           f"wrote {args.out}")

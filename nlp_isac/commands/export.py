@@ -9,8 +9,9 @@ From a results file
     ``convergence.csv``             objective after each outer iteration
     ``scenario.toml``               the scenario
 From a sweep file
-    ``sweep_runs.csv``              one row per (scheme, M, run): method, seed, positions,
-                                    rate, status, time, iterations, message
+    ``sweep_runs.csv``              one row per (scheme, M, run): method, seed, positions of
+                                    every node (``user_x_m``, ..., numbered ``target2_x_m``
+                                    with several), rate, status, time, iterations, message
     ``sweep_summary.csv``           one row per (scheme, M): method, seed, n, mean, 95 %
                                     interval, std (empty interval and std for n < 2)
 """
@@ -26,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import model, storage
-from nlp_isac.analysis import summarize
+from nlp_isac import storage
+from nlp_isac.analysis import slot_report, summarize
 from nlp_isac.commands import common
 from nlp_isac.commands.figures import load_inputs
 from nlp_isac.errors import OutputWriteError
@@ -69,24 +70,65 @@ def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) 
     return path
 
 
+def _numbered(template: str, count: int) -> list[str]:
+    """Column names of a per-node quantity: the paper's name for one node, numbered from 1
+    (as the HDF5 ``target``/``eavesdropper`` axes) for several."""
+    return [template.format("")] if count == 1 else [template.format(i)
+                                                     for i in range(1, count + 1)]
+
+
 def design_rows(sc: Scenario, r: Result) -> tuple[list[str], list[list[Any]]]:
-    """Per-slot table of one design."""
-    rho, b, A = np.asarray(r.trajectory_m), np.asarray(r.b), np.asarray(r.A_s)
-    lk = model.links(sc, rho)
-    info = np.sum(np.abs(b) ** 2, axis=-1)
-    sens = np.real(np.trace(A, axis1=-2, axis2=-1))
-    g_u, g_e = model.sinr(lk.h_u, b, A), model.sinr(lk.h_e, b, A)
-    r_u, r_e = np.log2(1 + g_u), np.log2(1 + g_e)
-    z_t, z_e = model.beampattern(lk.phi_t, b, A), model.beampattern(lk.phi_e, b, A)
+    """Per-slot table of one design (`nlp_isac.analysis.slot_report`).
+
+    The paper's scenario gives the paper's 15 columns. With several targets or
+    eavesdroppers the per-node columns are numbered (``beampattern_target2_w``,
+    ``sinr_eavesdropper2``, ...), ``rate_eavesdropper_bps_hz`` is the worst eavesdropper's
+    rate and ``worst_eavesdropper`` its number; a scenario with any feature beyond the
+    paper's also gets every target's and eavesdropper's scaled margin (the eavesdropper's
+    the least over its error disk), and one with an energy budget ``energy_j``: the
+    propulsion energy of the flight from slot n to n+1 (empty in the last slot).
+    """
+    rho = np.asarray(r.trajectory_m)
+    rep = slot_report(sc, rho, r.b, r.A_s)
+    T, J = sc.n_targets, sc.n_eavesdroppers
+    extra = bool(sc.features)
     header = ["slot", "x_m", "y_m", "info_power_w", "sensing_power_w", "total_power_w",
-              "sinr_user", "sinr_eavesdropper", "rate_user_bps_hz",
-              "rate_eavesdropper_bps_hz", "secrecy_rate_bps_hz", "beampattern_target_w",
-              "target_floor_w", "beampattern_eavesdropper_w", "eavesdropper_cap_w"]
-    floor, cap = model.target_threshold_w(sc, lk.d_t), model.eavesdropper_threshold_w(sc,
-                                                                                       lk.d_e)
-    rows = [[n + 1, rho[n, 0], rho[n, 1], info[n], sens[n], info[n] + sens[n], g_u[n], g_e[n],
-             r_u[n], r_e[n], max(r_u[n] - r_e[n], 0.0), z_t[n], floor[n], z_e[n], cap[n]]
-            for n in range(sc.slots)]
+              "sinr_user", *_numbered("sinr_eavesdropper{}", J), "rate_user_bps_hz"]
+    header += _numbered("rate_eavesdropper{}_bps_hz", J) if J == 1 else [
+        *_numbered("rate_eavesdropper{}_bps_hz", J), "rate_eavesdropper_bps_hz"]
+    if extra:
+        header.append("worst_eavesdropper")
+    header.append("secrecy_rate_bps_hz")
+    for t in range(T):
+        header += [_numbered("beampattern_target{}_w", T)[t], _numbered("target{}_floor_w", T)[t]]
+    for j in range(J):
+        header += [_numbered("beampattern_eavesdropper{}_w", J)[j],
+                   _numbered("eavesdropper{}_cap_w", J)[j]]
+    if extra:
+        header += _numbered("target{}_margin", T) + _numbered("eavesdropper{}_margin", J)
+    budget = sc.energy_budget_j is not None
+    if budget:
+        header.append("energy_j")
+    rows = []
+    for n in range(sc.slots):
+        row: list[Any] = [n + 1, rho[n, 0], rho[n, 1], rep.info_power_w[n],
+                          rep.sensing_power_w[n], rep.total_power_w[n], rep.sinr_user[n],
+                          *rep.sinr_eavesdroppers[:, n], rep.rate_user_bps_hz[n],
+                          *rep.rate_eavesdroppers_bps_hz[:, n]]
+        if J > 1:
+            row.append(rep.rate_eavesdropper_bps_hz[n])
+        if extra:
+            row.append(int(rep.worst_eavesdropper[n]) + 1)
+        row.append(rep.secrecy_rate_bps_hz[n])
+        for t in range(T):
+            row += [rep.beampattern_targets_w[t, n], rep.target_floors_w[t, n]]
+        for j in range(J):
+            row += [rep.beampattern_eavesdroppers_w[j, n], rep.eavesdropper_caps_w[j, n]]
+        if extra:
+            row += [*rep.target_margins[:, n], *rep.eavesdropper_margins[:, n]]
+        if budget:
+            row.append(rep.energy_j[n] if n < sc.slots - 1 else float("nan"))
+        rows.append(row)
     return header, rows
 
 
@@ -122,6 +164,7 @@ def export_sweep(out: Path, data: storage.SweepData) -> list[Path]:
     """Write the CSV files of a sweep; return their paths."""
     cfg = data.config
     pos = data.positions_m
+    names = storage.node_names(cfg.roles)
 
     def run_rows() -> Iterable[list[Any]]:
         for s, name in enumerate(cfg.schemes):
@@ -133,8 +176,8 @@ def export_sweep(out: Path, data: storage.SweepData) -> list[Path]:
                            data.message[s, k, r]]
 
     # method and seed on every row: a CSV can be traced back to its sweep
-    header = ["method", "seed", "scheme", "antennas", "run", "user_x_m", "user_y_m",
-              "target_x_m", "target_y_m", "eavesdropper_x_m", "eavesdropper_y_m",
+    header = ["method", "seed", "scheme", "antennas", "run",
+              *(f"{name}_{xy}_m" for name in names for xy in "xy"),
               "avg_secrecy_rate_bps_hz", "status", "solve_time_s", "iterations", "message"]
     written = [write_csv(out / "sweep_runs.csv", header, run_rows())]
     summ = summarize(data)

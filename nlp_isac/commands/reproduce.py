@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from nlp_isac import model, plots, storage
-from nlp_isac.analysis import Check, floor_checks, summarize, timing_table
+from nlp_isac.analysis import Check, floor_checks, slot_report, summarize, timing_table
 from nlp_isac.commands import common
 from nlp_isac.commands import export as export_cmd
 from nlp_isac.commands import figures as figures_cmd
@@ -90,25 +90,31 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
                               ", ".join(f"{s} {r.objective:.3f} bps/Hz ({r.status})"
                                         for s, r in res.items())))
     straight = model.straight_trajectory(sc)
+    names = storage.node_names(sc.roles)
+    roles = np.asarray(sc.roles)
     for name in ("proposed", "no_sensing_security"):
         if name not in res:
             continue
         rho = np.asarray(res[name].trajectory_m)
-        d = {o: np.linalg.norm(rho - np.asarray(getattr(sc, f"{o}_m")), axis=1)
-             for o in ("user", "target", "eavesdropper")}
-        d0 = {o: np.linalg.norm(straight - np.asarray(getattr(sc, f"{o}_m")), axis=1)
-              for o in d}
+        # (K, N) horizontal distances to every node, of the design and of the straight line
+        d = np.linalg.norm(rho[None] - sc.nodes_m[:, None], axis=-1)
+        d0 = np.linalg.norm(straight[None] - sc.nodes_m[:, None], axis=-1)
         dev = float(np.max(np.abs(np.linalg.norm(rho - straight, axis=1))))
-        toward = d["user"].min() < d0["user"].min() and d["target"].min() < d0["target"].min()
-        away = d["eavesdropper"].mean() > d0["eavesdropper"].mean()
+        near = roles != "eavesdropper"
+        toward = bool(np.all(d[near].min(axis=1) < d0[near].min(axis=1)))
+        away = bool(np.all(d[~near].mean(axis=1) > d0[~near].mean(axis=1)))
+        closest = ", ".join(f"{names[k]} {d[k].min():.1f} m (straight {d0[k].min():.1f})"
+                            for k in np.flatnonzero(near))
+        mean = ", ".join(f"{names[k]} {d[k].mean():.1f} m (straight {d0[k].mean():.1f})"
+                         for k in np.flatnonzero(~near))
+        if sc.roles == storage.PAPER_ROLES:
+            title = f"{name}: arc toward user and target, away from the eavesdropper"
+        else:
+            title = f"{name}: arc toward user and targets, away from the eavesdroppers"
         checks.append(Check(
-            f"{name}: arc toward user and target, away from the eavesdropper",
-            toward and away and dev > sc.v_step_m,
-            f"largest deviation from the straight line {dev:.1f} m; closest approach to user "
-            f"{d['user'].min():.1f} m (straight {d0['user'].min():.1f}), target "
-            f"{d['target'].min():.1f} m (straight {d0['target'].min():.1f}); mean distance "
-            f"to eavesdropper {d['eavesdropper'].mean():.1f} m (straight "
-            f"{d0['eavesdropper'].mean():.1f})"))
+            title, toward and away and dev > sc.v_step_m,
+            f"largest deviation from the straight line {dev:.1f} m; closest approach to "
+            f"{closest}; mean distance to {mean}"))
     if "proposed" in res:
         r = res["proposed"]
         sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
@@ -125,16 +131,20 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
         xs, ys = np.linspace(ext[0], ext[1], 121), np.linspace(ext[2], ext[3], 121)
         gmap = model.beampattern_map(sc, rho[n], np.asarray(r.b)[n], np.asarray(r.A_s)[n],
                                      xs, ys)
-        lk = model.links(sc, rho[n:n + 1])
-        b, A = np.asarray(r.b)[n:n + 1], np.asarray(r.A_s)[n:n + 1]
-        z_e = float(model.beampattern(lk.phi_e, b, A)[0])
-        g_u = float(model.sinr(lk.h_u, b, A)[0])
-        g_e = float(model.sinr(lk.h_e, b, A)[0])
+        rep = slot_report(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
+                          np.asarray(r.A_s)[n:n + 1])
+        j = int(np.argmax(rep.beampattern_eavesdroppers_w[:, 0]))  # the most illuminated
+        z_e = float(rep.beampattern_eavesdroppers_w[j, 0])
+        g_u = float(rep.sinr_user[0])
+        g_e = float(rep.sinr_eavesdroppers[j, 0])
+        one = sc.n_eavesdroppers == 1
+        who = "eavesdropper" if one else f"eavesdropper {j + 1} (the most illuminated)"
         checks.append(Check(
-            f"proposed: eavesdropper in the low-gain region at slot {slot}",
+            f"proposed: {'eavesdropper' if one else 'every eavesdropper'} in the low-gain "
+            f"region at slot {slot}",
             z_e <= 0.1 * float(gmap.max()),
-            f"gain at eavesdropper {z_e:.3g} W = {z_e / gmap.max():.1%} of the map's maximum "
-            f"{gmap.max():.3g} W; SINR user {g_u:.3g}, eavesdropper {g_e:.3g} (paper: ~17.5, "
+            f"gain at {who} {z_e:.3g} W = {z_e / gmap.max():.1%} of the map's maximum "
+            f"{gmap.max():.3g} W; SINR user {g_u:.3g}, {who} {g_e:.3g} (paper: ~17.5, "
             "~0.027)"))
     return checks
 

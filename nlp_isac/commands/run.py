@@ -9,6 +9,7 @@ from typing import Any
 
 from nlp_isac.commands import common
 from nlp_isac.result import Result
+from nlp_isac.scenario import Scenario
 from nlp_isac.schemes import SCHEMES
 
 HELP = "solve the paper's scheme and baselines on one scenario, write an HDF5 file"
@@ -28,25 +29,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_verbosity(p)
 
 
-def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None = None) -> str:
+def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None = None,
+                 scenario: Scenario | None = None) -> str:
     """Plain-text table: scheme, method, rate, verified, iterations, time, status.
 
     With a ``baseline`` (the ``ao`` results) a column "gain vs ao"; when a ``global`` result
     of a scheme is present, its rows show "of global" (value / global value) and "of bound"
-    (value / the global method's upper bound, ``*`` when that bound is not certified).
+    (value / the global method's upper bound, ``*`` when that bound is not certified). With
+    a ``scenario`` beyond the paper's (several nodes, error disks, an energy budget) a first
+    line says what the rates are worst cases over, and with a budget a column "energy [kJ]"
+    holds each design's propulsion energy.
     """
     ref = common.global_reference(results.values())
+    budget = scenario is not None and scenario.energy_budget_j is not None
     head = f"{'scheme':<22}{'method':<20}{'rate [bps/Hz]':>14}{'iter':>6}{'time [s]':>10}" \
            f"  {'verified':<9}{'status':<16}"
+    if budget:
+        head += "  energy [kJ]"
     if baseline is not None:
         head += "  gain vs ao"
     if ref:
         head += "  of global  of bound"
-    lines = [head, "-" * len(head)]
+    note = common.scenario_note(scenario) if scenario is not None else ""
+    lines = ([note] if note else []) + [head, "-" * len(head)]
     for r in results.values():
         row = (f"{r.scheme:<22}{r.method:<20}{r.objective:>14.4f}{r.iterations:>6d}"
                f"{r.solve_time_s:>10.2f}  {('yes' if r.verified else 'NO'):<9}"
                f"{str(r.status):<16}")
+        if budget:
+            row += f"  {common.flight_energy_j(scenario, r) / 1e3:>11.3f}"
         if baseline is not None:
             b = baseline.get(r.scheme)
             row += (f"  {r.objective - b.objective:>+10.4f}" if b is not None and b.verified
@@ -81,8 +92,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         common.print_json({"command": "run", "out": str(args.out), "wall_time_s": wall,
                            "all_verified": all(r.verified for r in results.values()),
-                           "results": common.results_json(results.values())})
+                           "results": common.results_json(results.values(), scenario=sc)})
     else:
-        print(format_table(results))
+        print(format_table(results, scenario=sc))
         print(f"wall time {wall:.1f} s; wrote {args.out}")
     return 0 if all(r.verified for r in results.values()) else 1

@@ -7,6 +7,8 @@ Examples
     nlp-isac sweep --antennas 4,6,...,18 --runs 100 --seed 1 --out sweep.h5 --workers 2
     nlp-isac sweep --antennas 4,6 --runs 5 --seed 1 --out s.h5 --scheduler local --workers 4
     nlp-isac sweep ... --scheduler tcp://10.0.0.5:8786     # an existing Dask cluster
+    nlp-isac sweep --antennas 4 --runs 20 --targets 2 --eavesdroppers 3 --method joint_nlp \
+        --out multi.h5                 # 2 targets and 3 eavesdroppers placed per run
 
 Run the same command again to resume an interrupted sweep.
 """
@@ -39,6 +41,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default: the paper's 4,6,...,18)")
     p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (default 100)")
     p.add_argument("--seed", type=int, default=1, help="seed of the node positions (default 1)")
+    p.add_argument("--targets", type=int, default=None, metavar="T",
+                   help="targets drawn per run (default: those of --scenario, 1 for the "
+                   "paper)")
+    p.add_argument("--eavesdroppers", type=int, default=None, metavar="J",
+                   help="eavesdroppers drawn per run (default: those of --scenario, 1 for "
+                   "the paper); error radii and thresholds come from --scenario")
     common.add_out(p, required=True,
                    help="sweep HDF5 file (resumed when it exists with the same settings)")
     add_execution_arguments(p)
@@ -76,7 +84,8 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     ants = antennas if antennas is not None else common.parse_int_list(args.antennas)
     cfg = storage.SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
                               seed=args.seed, schemes=names, method=args.method, base=base,
-                            options=options)
+                              options=options, targets=getattr(args, "targets", None),
+                              eavesdroppers=getattr(args, "eavesdroppers", None))
     cfg.validate()
     return cfg
 
@@ -126,8 +135,11 @@ def report(data: storage.SweepData, stream: Any = None) -> int:
     summ = summarize(data)
     cfg = data.config
     width = max(len(s) for s in cfg.schemes)
+    nodes = "" if cfg.roles == storage.PAPER_ROLES else (
+        f", {cfg.targets} target{'s' if cfg.targets > 1 else ''} and {cfg.eavesdroppers} "
+        f"eavesdropper{'s' if cfg.eavesdroppers > 1 else ''} per run")
     stream.write(f"average secrecy rate (bps/Hz), mean over verified runs [n], method "
-                 f"{cfg.method}\n")
+                 f"{cfg.method}{nodes}\n")
     stream.write(" " * (width + 2) + "".join(f"{'M=' + str(m):>14}" for m in cfg.antennas)
                  + "\n")
     for s, name in enumerate(cfg.schemes):

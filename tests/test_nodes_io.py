@@ -1,0 +1,332 @@
+"""Input and output of several targets, several eavesdroppers, error disks and an energy
+budget (issue 9): the HDF5 node table and per-slot report, read back and re-verified; old
+files; the sweep's ``--targets``/``--eavesdroppers``; the CSV export; the figures; refusals on
+the command line.
+
+The multi-node design here is feasible by construction for any node placement (no solver):
+with total power P <= Gamma_e D^2 / M every beampattern gain is at most M P <= Gamma_e D^2 <=
+every cap (d >= D), and A_s = (P_s / M) I gives every target zeta_t >= P_s, above its floor
+Gamma_t d_t^2 for a small Gamma_t.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import xarray as xr
+
+from nlp_isac import analysis, cli, energy, model, plots, storage
+from nlp_isac.result import Result, Status, finalize
+from nlp_isac.scenario import Scenario
+
+DATA = Path(__file__).parent / "data"
+ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
+
+#: Two targets, two eavesdroppers with error disks 5 m and 10 m (the second one close to
+#: the straight flight line x = 300, so it is the worst in every slot), an energy budget.
+BASE = Scenario(slots=8, antennas=4, gamma_t=1e-8,
+                target_m=((250.0, 480.0), (230.0, 560.0)),
+                eavesdropper_m=((420.0, 500.0), (320.0, 520.0)),
+                eavesdropper_error_m=(5.0, 10.0))
+STRAIGHT_J = energy.flight_energy_j(BASE, model.straight_trajectory(BASE))
+SC = BASE.replace(energy_budget_j=1.5 * STRAIGHT_J)
+
+
+def safe_design(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """b = sqrt(P_b) Phi_u / sqrt(M), A_s = (P_s / M) I with M (P_b + P_s) below every cap."""
+    M = sc.antennas
+    total = 0.9 * float(np.min(sc.gamma_e_all)) * sc.altitude_m**2 / M
+    p_b, p_s = 0.5 * total, 0.5 * total
+    phi_u = model.nodes(sc, rho).phi[0]
+    b = np.sqrt(p_b / M) * phi_u
+    A = np.broadcast_to(p_s / M * np.eye(M, dtype=complex), (sc.slots, M, M)).copy()
+    return b, A
+
+
+def design(sc: Scenario = SC, scheme: str = "proposed", bulge_m: float = 20.0) -> Result:
+    s = np.linspace(0.0, 1.0, sc.slots)[:, None]
+    rho = model.straight_trajectory(sc) + bulge_m * np.sin(np.pi * s) * np.array([-1.0, 0.0])
+    b, A = safe_design(sc, rho)
+    r = finalize(sc, Result(scheme, "joint_nlp", Status.CONVERGED, rho, b, A, np.zeros(1),
+                            {"solve_time_s": 0.1, "iterations": 1, "solver": "test"}),
+                 sensing_security=scheme != "no_sensing_security")
+    assert r.verified, r.message
+    return r
+
+
+@pytest.fixture(scope="module")
+def multi_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("multi") / "multi.h5"
+    storage.write_results(path, SC, [design(), design(scheme="no_sensing_security",
+                                                      bulge_m=30.0)])
+    return path
+
+
+# --------------------------------------------------------------------------- results file
+def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
+    want = {("proposed", "joint_nlp"): design(),
+            ("no_sensing_security", "joint_nlp"): design(scheme="no_sensing_security",
+                                                         bulge_m=30.0)}
+    sc, got = storage.read_results(multi_file)
+    assert sc == SC and sc.n_targets == 2 and sc.n_eavesdroppers == 2
+    assert sc.error_m.tolist() == [5.0, 10.0] and sc.energy_budget_j == SC.energy_budget_j
+    assert set(got) == set(want)
+    for key, r in want.items():
+        for name in ("trajectory_m", "b", "A_s", "secrecy_rate_bps_hz"):
+            assert getattr(got[key], name).tobytes() == getattr(r, name).tobytes(), name
+    again = storage.reverify(sc, got)
+    for key, r in again.items():
+        assert r.verified and r.status is Status.CONVERGED
+        assert r.objective == pytest.approx(want[key].objective, rel=1e-12)
+    with h5py.File(multi_file, "r") as f:
+        assert int(f.attrs["format_version"]) == storage.FORMAT_VERSION == 3
+        assert [storage.attr_str(v) for v in f["node"][()]] == [
+            "user", "target1", "target2", "eavesdropper1", "eavesdropper2"]
+        assert [storage.attr_str(v) for v in f["role"][()]] == list(SC.roles)
+        np.testing.assert_array_equal(f["positions_m"][()], SC.nodes_m)
+        np.testing.assert_array_equal(f["eavesdropper_error_m"][()], [5.0, 10.0])
+        assert f["target"][()].tolist() == [1, 2] and f["eavesdropper"][()].tolist() == [1, 2]
+        assert f["leg"][()].tolist() == list(range(1, SC.slots))
+        g = f["solutions/proposed/joint_nlp"]
+        r = want[("proposed", "joint_nlp")]
+        rep = analysis.slot_report(SC, r.trajectory_m, r.b, r.A_s)
+        each = g["rate_eavesdroppers_bps_hz"][()]
+        assert each.shape == (2, SC.slots)
+        np.testing.assert_array_equal(each, model.eavesdropper_rates(SC, r.trajectory_m, r.b,
+                                                                     r.A_s))
+        # the second eavesdropper is the nearer one: the worst in every slot, by its number
+        assert g["worst_eavesdropper"][()].tolist() == [2] * SC.slots
+        np.testing.assert_array_equal(g["rate_eavesdropper_bps_hz"][()], each[1])
+        assert np.all(each[1] > each[0])
+        # against the disk: the worst rate is at least the rate at the estimated position
+        nd = model.nodes(SC, r.trajectory_m)
+        at_centre = np.log2(1.0 + model.sinr(nd.h[nd.eavesdroppers][1], r.b, r.A_s))
+        assert np.all(each[1] >= at_centre) and np.any(each[1] > at_centre * (1 + 1e-6))
+        np.testing.assert_allclose(g["secrecy_rate_bps_hz"][()],
+                                   np.maximum(g["rate_user_bps_hz"][()] - each[1], 0.0),
+                                   rtol=0, atol=1e-15)
+        margins = model.margins(SC, r.trajectory_m, r.b, r.A_s)
+        np.testing.assert_array_equal(g["target_margin"][()], margins.target)
+        np.testing.assert_array_equal(g["eavesdropper_margin"][()], margins.eavesdropper)
+        assert g["target_margin"].shape == (2, SC.slots)
+        assert np.all(g["target_margin"][()] >= 0) and np.all(g["eavesdropper_margin"][()] >= 0)
+        e = g["energy_j"][()]
+        assert e.shape == (SC.slots - 1,)
+        np.testing.assert_array_equal(e, rep.energy_j)
+        assert float(e.sum()) == pytest.approx(energy.flight_energy_j(SC, r.trajectory_m))
+        assert float(e.sum()) <= SC.energy_budget_j
+        for name in ("worst_eavesdropper", "target_margin", "energy_j", "role", "positions_m"):
+            ds = g[name] if name in g else f[name]
+            assert ds.attrs["units"] and ds.attrs["long_name"], name
+        _assert_netcdf_attributes(f)
+
+
+def _assert_netcdf_attributes(f: h5py.File) -> None:
+    objects = [f]
+    f.visititems(lambda name, obj: objects.append(obj))
+    for obj in objects:
+        for name, value in obj.attrs.items():
+            if name in ("DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME"):
+                continue
+            assert np.ndim(value) <= 1, (obj.name, name)
+            assert np.asarray(value).dtype != np.bool_, (obj.name, name)
+
+
+@pytest.mark.parametrize("engine, kwargs", ENGINES)
+def test_xarray_reads_the_node_table_and_report(multi_file: Path, engine: str,
+                                                kwargs: dict) -> None:
+    tree = xr.open_datatree(multi_file, engine=engine, **kwargs)
+    try:
+        for node in tree.subtree:
+            for dim in node.dims:
+                assert not str(dim).startswith("phony"), (node.path, dim)
+        assert tree["positions_m"].dims == ("node", "xy")
+        assert tree["role"].sel(node="eavesdropper2").item() == "eavesdropper"
+        g = tree["solutions/proposed/joint_nlp"]
+        assert g["rate_eavesdroppers_bps_hz"].dims == ("eavesdropper", "slot")
+        assert g["target_margin"].dims == ("target", "slot")
+        assert g["energy_j"].dims == ("leg",)
+        # the worst eavesdropper's number selects its rate along the eavesdropper axis
+        worst = g["worst_eavesdropper"]
+        picked = g["rate_eavesdroppers_bps_hz"].sel(eavesdropper=worst)
+        np.testing.assert_array_equal(picked.values, g["rate_eavesdropper_bps_hz"].values)
+    finally:
+        tree.close()
+
+
+def test_tampered_report_or_node_table(multi_file: Path, tmp_path: Path) -> None:
+    """The report is not trusted (reverify recomputes it); a node table that disagrees with
+    the scenario or a report of the wrong shape is a layout error."""
+    path = tmp_path / "t.h5"
+    path.write_bytes(multi_file.read_bytes())
+    with h5py.File(path, "r+") as f:
+        f["solutions/proposed/joint_nlp/rate_eavesdropper_bps_hz"][...] = 0.0
+    sc, res = storage.read_results(path)
+    again = storage.reverify(sc, res)
+    assert again[("proposed", "joint_nlp")].verified
+    rep = analysis.slot_report(sc, res[("proposed", "joint_nlp")].trajectory_m,
+                               res[("proposed", "joint_nlp")].b,
+                               res[("proposed", "joint_nlp")].A_s)
+    assert np.all(rep.rate_eavesdropper_bps_hz > 0)
+    for damage in ("positions", "roles", "shape"):
+        path.write_bytes(multi_file.read_bytes())
+        with h5py.File(path, "r+") as f:
+            if damage == "positions":
+                f["positions_m"][0, 0] += 1.0
+            elif damage == "roles":
+                f["role"][1] = "eavesdropper"
+            else:
+                g = f["solutions/proposed/joint_nlp"]
+                del g["target_margin"]
+                g["target_margin"] = np.zeros((3, SC.slots))
+        with pytest.raises(storage.ResultsFileError,
+                           match="positions_m|roles|target_margin"):
+            storage.read_results(path)
+
+
+def test_paper_shape_has_no_budget_datasets_and_old_files_read(tmp_path: Path) -> None:
+    for name in ("results_v1.h5", "results_v2.h5"):
+        sc, res = storage.read_results(DATA / name)
+        assert sc.roles == storage.PAPER_ROLES and not sc.features
+        assert ("proposed", "ao") in res
+        assert all(r.verified for r in storage.reverify(sc, res).values())
+    for name in ("sweep_v1.h5", "sweep_v2.h5"):
+        data = storage.read_sweep(DATA / name)
+        assert data.config.roles == storage.PAPER_ROLES
+        assert data.positions_m.shape == (data.config.runs, 3, 2)
+    data = storage.read_sweep(DATA / "sweep_v2.h5")
+    np.testing.assert_array_equal(data.positions_m, data.config.positions())
+    assert data.rate_bps_hz[0, 0, 1] == 1.5 and data.status[0, 1, 1] == "failed"
+    # appending to a version-2 file upgrades it: node table and report for every solution
+    path = tmp_path / "v2.h5"
+    path.write_bytes((DATA / "results_v2.h5").read_bytes())
+    sc, res = storage.read_results(path)
+    storage.write_results(path, sc, [res[("straight_flight", "ao")]], mode="a")
+    with h5py.File(path, "r") as f:
+        assert int(f.attrs["format_version"]) == 3
+        assert [storage.attr_str(v) for v in f["node"][()]] == list(storage.PAPER_ROLES)
+        g = f["solutions/proposed/ao"]
+        assert g["worst_eavesdropper"][()].tolist() == [1] * sc.slots
+        assert "energy_j" not in g and "leg" not in f  # no budget: no energy datasets
+    _, again = storage.read_results(path)
+    assert again[("proposed", "ao")].b.tobytes() == res[("proposed", "ao")].b.tobytes()
+
+
+# --------------------------------------------------------------------------- sweep file
+def test_sweep_config_draws_targets_and_eavesdroppers(tmp_path: Path) -> None:
+    paper = storage.SweepConfig(antennas=(4,), runs=3, seed=5)
+    cfg = storage.SweepConfig(antennas=(4,), runs=3, seed=5, targets=2, eavesdroppers=3)
+    assert cfg.roles == ("user", "target", "target") + ("eavesdropper",) * 3
+    pos = cfg.positions()
+    assert pos.shape == (3, 6, 2)
+    # the paper's user, target and eavesdropper of each run are kept, nodes are added
+    np.testing.assert_array_equal(pos[:, [0, 1, 3]], paper.positions())
+    sc = cfg.scenario(0, 2, pos)
+    assert sc.n_targets == 2 and sc.n_eavesdroppers == 3
+    np.testing.assert_array_equal(sc.nodes_m, pos[2])
+    data = storage.SweepData.empty(cfg)
+    data.rate_bps_hz[:, 0, 1] = 0.5
+    data.status[:, 0, 1] = "converged"
+    path = storage.write_sweep(tmp_path / "s.h5", data)
+    back = storage.read_sweep(path)
+    assert back.config == cfg and back.config.targets == 2 and back.config.eavesdroppers == 3
+    np.testing.assert_array_equal(back.positions_m, pos)
+    with h5py.File(path, "r") as f:
+        assert int(f.attrs["format_version"]) == 3
+        assert [storage.attr_str(v) for v in f["sweep/role"][()]] == list(cfg.roles)
+        assert [d.label for d in f["sweep/positions_m"].dims] == ["run", "node", "xy"]
+        _assert_netcdf_attributes(f)
+    tree = xr.open_datatree(path, engine="h5netcdf")
+    try:
+        g = tree["sweep"]
+        assert g["node"].values.tolist() == ["user", "target1", "target2", "eavesdropper1",
+                                             "eavesdropper2", "eavesdropper3"]
+        assert g["positions_m"].sel(node="target2", run=2).values.tolist() == \
+            pos[2, 2].tolist()
+    finally:
+        tree.close()
+    with pytest.raises(storage.ResultsFileError, match="eavesdroppers: file has 3, asked 2"):
+        storage.check_same_sweep(path, back, storage.SweepConfig(
+            antennas=(4,), runs=3, seed=5, targets=2, eavesdroppers=2), pos)
+
+
+@pytest.mark.parametrize("changes, option", [
+    ({"eavesdroppers": 0}, "--eavesdroppers"),
+    ({"targets": 65}, "--targets"),
+    ({"eavesdroppers": 3, "base": BASE}, "--eavesdroppers"),  # 2 radii for 3 nodes
+])
+def test_bad_node_counts_are_refused(changes: dict, option: str) -> None:
+    with pytest.raises(storage.ScenarioError, match=option):
+        storage.SweepConfig(antennas=(4,), runs=2, **changes).validate()
+
+
+def test_sweep_csv_has_every_node(tmp_path: Path) -> None:
+    from nlp_isac.commands import export
+
+    cfg = storage.SweepConfig(antennas=(4,), runs=2, seed=1, targets=1, eavesdroppers=2,
+                              schemes=("proposed",))
+    data = storage.SweepData.empty(cfg)
+    export.export_sweep(tmp_path, data)
+    with (tmp_path / "sweep_runs.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2
+    assert float(rows[1]["eavesdropper2_y_m"]) == data.positions_m[1, 3, 1]
+    assert "target_x_m" in rows[0] and "eavesdropper1_x_m" in rows[0]
+
+
+# --------------------------------------------------------------------------- CSV export
+def test_export_of_multi_node_results(multi_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "csv"
+    assert cli.main(["export", "--results", str(multi_file), "--out", str(out),
+                     "--quiet"]) == 0
+    with (out / "design_proposed_joint_nlp.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == SC.slots
+    r = design()
+    rep = analysis.slot_report(SC, r.trajectory_m, r.b, r.A_s)
+    for name in ("beampattern_target2_w", "target2_floor_w", "eavesdropper2_cap_w",
+                 "sinr_eavesdropper1", "rate_eavesdropper2_bps_hz", "target1_margin",
+                 "eavesdropper2_margin"):
+        assert name in rows[0], name
+    assert [int(x["worst_eavesdropper"]) for x in rows] == [2] * SC.slots
+    np.testing.assert_allclose([float(x["rate_eavesdropper_bps_hz"]) for x in rows],
+                               rep.rate_eavesdropper_bps_hz, rtol=1e-15)
+    np.testing.assert_allclose([float(x["secrecy_rate_bps_hz"]) for x in rows],
+                               r.secrecy_rate_bps_hz, rtol=1e-12)
+    np.testing.assert_allclose([float(x["energy_j"]) for x in rows[:-1]], rep.energy_j,
+                               rtol=1e-15)
+    assert rows[-1]["energy_j"] == ""  # no flight after the last slot
+
+
+# --------------------------------------------------------------------------- figures
+def test_figures_draw_every_node_disks_and_energy(multi_file: Path, tmp_path: Path) -> None:
+    from matplotlib.patches import Circle
+
+    sc, res = storage.read_results(multi_file)
+    fig, ax = plots.plot_trajectories(sc, res, method="joint_nlp")
+    offsets = np.concatenate([c.get_offsets() for c in ax.collections])
+    for p in sc.nodes_m:  # every node is drawn
+        assert np.any(np.all(np.isclose(offsets, p), axis=1)), p
+    circles = [p for p in ax.patches if isinstance(p, Circle)]
+    assert sorted(c.get_radius() for c in circles) == [5.0, 10.0]
+    np.testing.assert_allclose(sorted(tuple(c.center) for c in circles),
+                               sorted(map(tuple, sc.eavesdroppers)))
+    fig, axes = plots.plot_energy(sc, res, method="joint_nlp")
+    r = res[("proposed", "joint_nlp")]
+    np.testing.assert_allclose(axes[0].get_lines()[0].get_ydata(),
+                               energy.energy_per_slot_j(sc, r.trajectory_m))
+    levels = [line.get_ydata()[0] for line in axes[1].get_lines()
+              if len(set(line.get_ydata())) == 1]
+    assert sc.energy_budget_j in levels and energy.min_flight_energy_j(sc) in levels
+    out = tmp_path / "figs"
+    assert cli.main(["figures", "--results", str(multi_file), "--out", str(out),
+                     "--method", "joint_nlp", "--formats", "png", "--dpi", "60",
+                     "--slot", "4", "--quiet"]) == 0
+    assert {p.name for p in out.iterdir()} >= {"trajectories.png", "power.png", "energy.png",
+                                               "beampattern_slot4.png"}
+    text = plots._slot_numbers(sc, r.trajectory_m[3:4], r.b[3:4], r.A_s[3:4])
+    assert "(e2, worst)" in text and "(t" in text and r"$\geq$" in text
