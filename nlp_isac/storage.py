@@ -604,7 +604,8 @@ def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) 
     grp = dst.create_group("scenario")
     for name, value in sc.to_dict().items():  # the fields a paper-shaped scenario leaves
         if isinstance(value, list):             # at their defaults are not written
-            grp.attrs[name] = np.asarray(value, dtype=np.float64)
+            # flat: netCDF reads only 1-D attributes (K points are (2K,))
+            grp.attrs[name] = np.asarray(value, dtype=np.float64).ravel()
         elif isinstance(value, int):
             grp.attrs[name] = np.int64(value)
         else:
@@ -792,7 +793,8 @@ def _report_arrays(sc: Scenario, r: Result
     arrays = (np.asarray(r.trajectory_m), np.asarray(r.b), np.asarray(r.A_s))
     rep = None
     if all(np.all(np.isfinite(a)) for a in arrays):
-        rep = slot_report(sc, *arrays)
+        with np.errstate(invalid="ignore", divide="ignore"):  # a failed design: NaN rates
+            rep = slot_report(sc, *arrays)
     spec = {name: (v[0], v[1], v[2], v[3], v[4]) for name, v in _REPORT.items()}
     if sc.energy_budget_j is not None:
         spec[_ENERGY[0]] = ("energy_j", *_ENERGY[1:])
@@ -952,8 +954,9 @@ def _read_scenario_from(p: Path, f: h5py.File) -> Scenario:
     if missing:
         raise ResultsFileError(f"{p}: unexpected layout, /scenario lacks attributes {missing}")
     try:
-        mirror = Scenario.from_dict({k: _py_value(attrs[k]) for k in Scenario.field_names()
-                                     if k in attrs}, source=f"{p}:/scenario")
+        mirror = Scenario.from_dict({k: _from_mirror(attrs[k], getattr(sc, k))
+                                     for k in Scenario.field_names() if k in attrs},
+                                    source=f"{p}:/scenario")
     except ScenarioError as exc:
         raise ResultsFileError(f"{p}: /scenario group is invalid: {exc}") from exc
     if mirror != sc:
@@ -1051,6 +1054,17 @@ def attr_str(value: Any) -> str:
     if isinstance(value, np.ndarray) and value.shape == ():
         return attr_str(value[()])
     return str(value)
+
+
+def _from_mirror(value: Any, like: Any) -> Any:
+    """A ``/scenario`` attribute as a value for `Scenario.from_dict`, shaped like ``like``
+    (the field as parsed from the authoritative ``scenario_toml``): a list of K points,
+    stored flat (2K,), becomes K pairs again."""
+    v = _py_value(value)
+    if (isinstance(like, tuple) and like and isinstance(like[0], tuple)
+            and isinstance(v, list) and len(v) == 2 * len(like)):
+        return [v[i:i + 2] for i in range(0, len(v), 2)]
+    return v
 
 
 def _py_value(value: Any) -> Any:

@@ -27,7 +27,13 @@ ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
 SOLUTION_DIMS = {"trajectory_m": ("slot", "xy"), "b": ("slot", "antenna"),
                  "A_s": ("slot", "antenna", "antenna_col"), "secrecy_rate_bps_hz": ("slot",),
                  "objective_history": ("iteration",)}
-SWEEP_DIMS = {"positions_m": ("run", "node", "xy"),
+#: The per-slot report of version 3 (recomputed from the arrays, not read back as a Result).
+REPORT_DIMS = {"rate_user_bps_hz": ("slot",), "rate_eavesdropper_bps_hz": ("slot",),
+               "worst_eavesdropper": ("slot",),
+               "rate_eavesdroppers_bps_hz": ("eavesdropper", "slot"),
+               "target_margin": ("target", "slot"),
+               "eavesdropper_margin": ("eavesdropper", "slot")}
+SWEEP_DIMS = {"positions_m": ("run", "node", "xy"), "role": ("node",),
               "avg_secrecy_rate_bps_hz": ("scheme", "antennas", "run"),
               "status": ("scheme", "antennas", "run"),
               "solve_time_s": ("scheme", "antennas", "run"),
@@ -71,12 +77,12 @@ def v2_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return results, sweep
 
 
-def test_version_2_layout(v2_files: tuple[Path, Path]) -> None:
+def test_current_layout(v2_files: tuple[Path, Path]) -> None:
     results, sweep = v2_files
     with h5py.File(results, "r") as f:
-        assert int(f.attrs["format_version"]) == 2
+        assert int(f.attrs["format_version"]) == storage.FORMAT_VERSION == 3
         g = f["solutions/proposed/ao"]
-        for name, dims in SOLUTION_DIMS.items():
+        for name, dims in {**SOLUTION_DIMS, **REPORT_DIMS}.items():
             ds = g[name]
             assert [d.label for d in ds.dims] == list(dims)
             assert all(len(d) == 1 for d in ds.dims)  # a scale attached to every axis
@@ -86,7 +92,7 @@ def test_version_2_layout(v2_files: tuple[Path, Path]) -> None:
         _assert_netcdf_attributes(f)
     with h5py.File(sweep, "r") as f:
         _assert_netcdf_attributes(f)
-        assert int(f.attrs["format_version"]) == 2
+        assert int(f.attrs["format_version"]) == storage.SWEEP_FORMAT_VERSION == 3
         g = f["sweep"]
         assert g.attrs["region_m"].shape == (4,)
         for name, dims in SWEEP_DIMS.items():
@@ -127,6 +133,8 @@ def test_xarray_reads_a_results_file(v2_files: tuple[Path, Path], engine: str, k
                 np.testing.assert_array_equal(var.values, getattr(r, name))
             assert var.values.dtype == np.float64
             assert node["b"].values.dtype == np.complex128
+            for name, dims in REPORT_DIMS.items():
+                assert node[name].dims == dims, name
             assert int(node.attrs["verified"]) == int(r.verified)
             assert node.attrs["status"] == str(r.status)
         assert tree["slot"].values.tolist() == list(range(1, sc.slots + 1))
@@ -171,7 +179,7 @@ def test_appending_to_a_version_1_file_upgrades_it(tmp_path: Path) -> None:
     new = res[("straight_flight", "ao")]
     storage.write_results(path, sc, [new], mode="a")
     with h5py.File(path, "r") as f:
-        assert int(f.attrs["format_version"]) == 2
+        assert int(f.attrs["format_version"]) == storage.FORMAT_VERSION
         kept = f["solutions/proposed/ao/b"]
         assert [d.label for d in kept.dims] == ["slot", "antenna"]
     _, again = storage.read_results(path)

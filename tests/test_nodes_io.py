@@ -330,3 +330,124 @@ def test_figures_draw_every_node_disks_and_energy(multi_file: Path, tmp_path: Pa
                                                "beampattern_slot4.png"}
     text = plots._slot_numbers(sc, r.trajectory_m[3:4], r.b[3:4], r.A_s[3:4])
     assert "(e2, worst)" in text and "(t" in text and r"$\geq$" in text
+
+
+# --------------------------------------------------------------------------- command line
+def one_error_line(stderr: str) -> str:
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("nlp-isac: error: ") and "Traceback" not in stderr, stderr
+    return lines[0]
+
+
+@pytest.fixture
+def budget_toml(tmp_path: Path) -> Path:
+    """The 8-slot paper scenario with an energy budget: the AO (trust-region SCA) does not
+    honour budgets (issue 9), so it must refuse this scenario before any solve."""
+    sc = Scenario(slots=8)
+    budget = 1.2 * energy.flight_energy_j(sc, model.straight_trajectory(sc))
+    path = tmp_path / "budget.toml"
+    path.write_text(sc.replace(energy_budget_j=budget).to_toml(), encoding="utf-8")
+    return path
+
+
+def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tmp_path: Path,
+                                                           capsys, monkeypatch) -> None:
+    from nlp_isac import schemes
+
+    def no_solve(*args, **kwargs):  # the refusal comes before any solve
+        raise AssertionError("solved")
+
+    monkeypatch.setattr(schemes, "solve", no_solve)
+    out = tmp_path / "r.h5"
+    assert cli.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--out",
+                     str(out)]) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert "energy_budget_j" in line and "'ao'" in line
+    assert not out.exists()
+    assert cli.main(["compare", "--scenario", str(budget_toml), "--methods", "ao,joint_nlp",
+                     "--out", str(out)]) == 2
+    assert "energy_budget_j" in one_error_line(capsys.readouterr().err)
+    sweep_out = tmp_path / "s.h5"
+    assert cli.main(["sweep", "--scenario", str(budget_toml), "--method", "ao", "--antennas",
+                     "4", "--runs", "1", "--out", str(sweep_out)]) == 2
+    assert "energy_budget_j" in one_error_line(capsys.readouterr().err)
+    assert not sweep_out.exists()
+
+
+def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, caplog) -> None:
+    import dataclasses
+
+    from nlp_isac import schemes
+    from nlp_isac.commands import compare
+
+    table = schemes.methods()
+    patched = {name: dataclasses.replace(e, features=frozenset({"energy_budget"}))
+               if name in ("joint_nlp", "ao_ipopt") else e for name, e in table.items()}
+    monkeypatch.setattr(schemes, "methods", lambda: patched)
+    budget = Scenario(slots=8, energy_budget_j=1e5)
+    assert compare.default_methods(budget, list(compare.DEFAULT_METHODS)) == ["ao_ipopt",
+                                                                            "joint_nlp"]
+    assert "ao (no energy budget)" in caplog.text
+    paper = Scenario(slots=8)
+    assert compare.default_methods(paper, list(compare.DEFAULT_METHODS)) == list(
+        compare.DEFAULT_METHODS)
+    none = {name: dataclasses.replace(e, features=frozenset()) for name, e in table.items()}
+    monkeypatch.setattr(schemes, "methods", lambda: none)
+    # nobody can: keep them all, so that `plan` refuses the scenario naming the field
+    assert compare.default_methods(budget, ["ao"]) == ["ao"]
+
+
+def _stand_in(sc, spec, options, warm_start, progress) -> Result:
+    """A method that returns the feasible-by-construction design (for the sweep's I/O)."""
+    rho = model.straight_trajectory(sc)
+    b, A = safe_design(sc, rho)
+    return Result(spec.name, "stand_in", Status.CONVERGED, rho, b, A, np.zeros(1),
+                  {"solve_time_s": 0.0, "iterations": 1, "solver": "stand_in"})
+
+
+def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeypatch,
+                                                         capsys) -> None:
+    """``nlp-isac sweep --targets 2 --eavesdroppers 3``: every run places 6 nodes, solves
+    them, stores the node table; the figure of the sweep and the CSV read it back."""
+    from nlp_isac import initial, schemes
+
+    monkeypatch.setitem(schemes._METHODS, "stand_in", schemes.MethodEntry(
+        _stand_in, ("proposed", "straight_flight"), "test stand-in", {},
+        frozenset(schemes.FEATURES)))
+    # the thresholds check of the initial path is the beamforming helper's (not this test's)
+    monkeypatch.setattr(initial, "check_thresholds", lambda *a, **k: None)
+    base = tmp_path / "base.toml"
+    base.write_text(Scenario(slots=6, gamma_t=1e-8, eavesdropper_error_m=2.0).to_toml(),
+                    encoding="utf-8")
+    out = tmp_path / "multi_sweep.h5"
+    args = ["sweep", "--scenario", str(base), "--targets", "2", "--eavesdroppers", "3",
+            "--antennas", "2,4", "--runs", "2", "--seed", "3", "--method", "stand_in",
+            "--schemes", "proposed,straight_flight", "--out", str(out), "--quiet"]
+    assert cli.main(args) == 0
+    printed = capsys.readouterr().out
+    assert "2 targets and 3 eavesdroppers per run" in printed
+    data = storage.read_sweep(out)
+    cfg = data.config
+    assert (cfg.targets, cfg.eavesdroppers) == (2, 3) and data.positions_m.shape == (2, 6, 2)
+    assert data.counts() == {"converged": 8}
+    for k in range(2):
+        for r in range(2):
+            sc = cfg.scenario(k, r, data.positions_m)
+            assert sc.error_m.tolist() == [2.0] * 3
+            rho = model.straight_trajectory(sc)
+            b, A = safe_design(sc, rho)
+            assert data.rate_bps_hz[0, k, r] == pytest.approx(
+                model.average_secrecy_rate(sc, rho, b, A), rel=1e-12)
+    # the same command resumes (nothing to do); other node counts are refused
+    assert cli.main(args) == 0
+    capsys.readouterr()
+    other = list(args)
+    other[other.index("--eavesdroppers") + 1] = "2"
+    assert cli.main(other) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert "eavesdroppers: file has 3, asked 2" in line and "seed" not in line
+    figs = tmp_path / "figs"
+    assert cli.main(["figures", "--results", str(out), "--out", str(figs), "--formats",
+                     "png", "--dpi", "60", "--quiet"]) == 0
+    assert (figs / "secrecy_vs_antennas.png").exists()

@@ -94,7 +94,7 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
     path = write_results(tmp_path / "res.h5", SC, [r])
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "nlp_isac-results"
-        assert int(f.attrs["format_version"]) == 2
+        assert int(f.attrs["format_version"]) == 3
         assert f.attrs["nlp_isac_version"] == nlp_isac.__version__
         created = datetime.fromisoformat(f.attrs["created_utc"])
         assert created.utcoffset() is not None and created.utcoffset().total_seconds() == 0
@@ -126,6 +126,12 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
         assert g.attrs["message"] == r.message
         assert json.loads(g.attrs["stats_json"])["iterations"] == 7
         assert json.loads(g.attrs["history_json"])[0] == {"it": 1, "obj": 1.5}
+        # version 3: the node table and the per-slot report of the paper's three nodes
+        assert [storage.attr_str(v) for v in f["role"][()]] == list(storage.PAPER_ROLES)
+        np.testing.assert_array_equal(f["positions_m"][()], SC.nodes_m)
+        assert g["worst_eavesdropper"].shape == (N,) and g["target_margin"].shape == (1, N)
+        assert g["rate_eavesdroppers_bps_hz"].shape == (1, N)
+        assert "energy_j" not in g  # no energy budget
 
 
 def test_round_trip_finalized_failed_result(tmp_path: Path) -> None:
