@@ -1216,7 +1216,9 @@ class SweepConfig:
                                     f"{name!r}", "applies to "
                                     + ", ".join(table[self.method].schemes))
         # every run has the same features (node counts, the base's disks and budget)
-        schemes_mod.check_features(self.scenario(0, 0, self.positions(runs=1)), self.method)
+        first = self.scenario(0, 0, self.positions(runs=1))
+        for name in self.schemes:
+            schemes_mod.check_features(first, self.method, name)
 
     @property
     def options_json(self) -> str:

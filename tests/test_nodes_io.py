@@ -386,16 +386,17 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
                if name in ("joint_nlp", "ao_ipopt") else e for name, e in table.items()}
     monkeypatch.setattr(schemes, "methods", lambda: patched)
     budget = Scenario(slots=8, energy_budget_j=1e5)
-    assert compare.default_methods(budget, list(compare.DEFAULT_METHODS)) == ["ao_ipopt",
-                                                                            "joint_nlp"]
+    every = list(schemes.SCHEMES)
+    assert compare.default_methods(budget, list(compare.DEFAULT_METHODS), every) == [
+        "ao_ipopt", "joint_nlp"]
     assert "ao (no energy budget)" in caplog.text
     paper = Scenario(slots=8)
-    assert compare.default_methods(paper, list(compare.DEFAULT_METHODS)) == list(
+    assert compare.default_methods(paper, list(compare.DEFAULT_METHODS), every) == list(
         compare.DEFAULT_METHODS)
     none = {name: dataclasses.replace(e, features=frozenset()) for name, e in table.items()}
     monkeypatch.setattr(schemes, "methods", lambda: none)
     # nobody can: keep them all, so that `plan` refuses the scenario naming the field
-    assert compare.default_methods(budget, ["ao"]) == ["ao"]
+    assert compare.default_methods(budget, ["ao"], every) == ["ao"]
 
 
 def _stand_in(sc, spec, options, warm_start, progress) -> Result:

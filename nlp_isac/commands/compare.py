@@ -61,19 +61,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 # --------------------------------------------------------------------------- planning
-def default_methods(sc: Scenario, methods: list[str]) -> list[str]:
-    """The default methods that honour the scenario's features (`Scenario.features`), with a
-    notice naming those left out; all of them when none does (`plan` then refuses the
-    scenario, naming the methods that can solve it). Methods named with ``--methods`` are
-    never dropped: one that cannot honour the scenario is refused."""
+def default_methods(sc: Scenario, methods: list[str], schemes: list[str]) -> list[str]:
+    """The default methods that honour the scenario's features (`Scenario.features`) for
+    every requested scheme they apply to, with a notice naming those left out; all of them
+    when none does (`plan` then refuses the scenario, naming the methods that can solve
+    it). Methods named with ``--methods`` are never dropped: one that cannot honour the
+    scenario is refused."""
+    from nlp_isac.schemes import SCHEMES
     from nlp_isac.schemes import methods as registered
 
     table = registered()
-    able = [m for m in methods if m in table and sc.features <= table[m].features]
+
+    def lacking(m: str) -> set[str]:
+        entry = table[m]
+        return {f for s in schemes if s in SCHEMES and s in entry.schemes
+                for f in sc.features - entry.features_for(SCHEMES[s])}
+
+    able = [m for m in methods if m in table and not lacking(m)]
     left = [m for m in methods if m not in able]
     if able and left:
-        why = "; ".join(f"{m} (no {', '.join(sorted(sc.features - table[m].features))})"
-                        for m in left if m in table)
+        why = "; ".join(f"{m} (no {', '.join(sorted(lacking(m)))})" for m in left
+                        if m in table)
         common.log.warning("nlp-isac: notice: leaving out methods that cannot honour this "
                            "scenario: %s", why.replace("_", " "))
         return able
@@ -201,9 +209,9 @@ def run(args: argparse.Namespace) -> int:
 
     sc = common.load_scenario(args.scenario)
     methods = list(dict.fromkeys(common.parse_list(args.methods, "--methods")))
-    if args.methods == ",".join(DEFAULT_METHODS):
-        methods = default_methods(sc, methods)
     schemes = list(dict.fromkeys(common.parse_list(args.schemes, "--schemes")))
+    if args.methods == ",".join(DEFAULT_METHODS):
+        methods = default_methods(sc, methods, schemes)
     if args.workers < 1:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1")
     options = common.method_options(args)
