@@ -452,3 +452,38 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
     assert cli.main(["figures", "--results", str(out), "--out", str(figs), "--formats",
                      "png", "--dpi", "60", "--quiet"]) == 0
     assert (figs / "secrecy_vs_antennas.png").exists()
+
+
+def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> None:
+    from nlp_isac.commands import common
+    from nlp_isac.commands.run import format_table
+
+    sc, res = storage.read_results(multi_file)
+    text = format_table(res, scenario=sc).splitlines()
+    assert text[0] == ("2 targets, 2 eavesdroppers (error disks 5, 10 m): rates are the worst "
+                       "case over every eavesdropper and every position of its disk; energy "
+                       f"budget {sc.energy_budget_j / 1e3:.4g} kJ")
+    assert "energy [kJ]" in text[1]
+    r = res[("proposed", "joint_nlp")]
+    row = next(line for line in text if line.startswith("proposed"))
+    assert f"{energy.flight_energy_j(sc, r.trajectory_m) / 1e3:.3f}" in row
+    rows = common.results_json(res.values(), scenario=sc)
+    assert rows[0]["flight_energy_j"] == pytest.approx(
+        energy.flight_energy_j(sc, res[(rows[0]["scheme"], "joint_nlp")].trajectory_m))
+    paper = Scenario(slots=8)
+    assert common.scenario_note(paper) == ""
+    assert "flight_energy_j" not in common.results_json(res.values(), scenario=paper)[0]
+
+
+def test_paper_scenario_keeps_the_papers_csv_columns() -> None:
+    from nlp_isac.commands import export
+
+    sc = Scenario(slots=6)
+    r = design(sc.replace(gamma_t=1e-8))
+    header, rows = export.design_rows(sc.replace(gamma_t=1e-8), r)
+    assert header == ["slot", "x_m", "y_m", "info_power_w", "sensing_power_w",
+                      "total_power_w", "sinr_user", "sinr_eavesdropper", "rate_user_bps_hz",
+                      "rate_eavesdropper_bps_hz", "secrecy_rate_bps_hz",
+                      "beampattern_target_w", "target_floor_w", "beampattern_eavesdropper_w",
+                      "eavesdropper_cap_w"]
+    assert len(rows) == 6 and all(len(row) == len(header) for row in rows)

@@ -186,17 +186,17 @@ def flight_energy_j(sc: Scenario, r: Any) -> float:
 def scenario_note(sc: Scenario) -> str:
     """One line on what a scenario beyond the paper's asks ("" for the paper's shape): its
     targets, eavesdroppers, error disks and energy budget."""
-    if not sc.features:
-        return ""
-    T, J = sc.n_targets, sc.n_eavesdroppers
-    parts = [f"{T} target{'s' if T > 1 else ''}", f"{J} eavesdropper{'s' if J > 1 else ''}"]
-    if sc.uncertain:
-        parts[-1] += " (error disks " + ", ".join(f"{r:g}" for r in sc.error_m) + " m)"
-    text = ", ".join(parts) + ": rates are the worst case over every eavesdropper"
-    text += " and every position of its disk" if sc.uncertain else ""
+    parts = []
+    if sc.features & {"multiple_nodes", "uncertainty"}:
+        T, J = sc.n_targets, sc.n_eavesdroppers
+        nodes = [f"{T} target{'s' if T > 1 else ''}", f"{J} eavesdropper{'s' if J > 1 else ''}"]
+        if sc.uncertain:
+            nodes[-1] += " (error disks " + ", ".join(f"{r:g}" for r in sc.error_m) + " m)"
+        parts.append(", ".join(nodes) + ": rates are the worst case over every eavesdropper"
+                     + (" and every position of its disk" if sc.uncertain else ""))
     if sc.energy_budget_j is not None:
-        text += f"; energy budget {sc.energy_budget_j / 1e3:.4g} kJ"
-    return text
+        parts.append(f"energy budget {sc.energy_budget_j / 1e3:.4g} kJ")
+    return "; ".join(parts)
 
 
 def global_reference(results: Iterable[Any]) -> dict[str, Any]:
