@@ -18,6 +18,8 @@ import h5py
 import numpy as np
 import pytest
 import xarray as xr
+from test_cli import one_error_line
+from test_formats import _assert_netcdf_attributes
 
 from nlp_isac import analysis, cli, energy, model, plots, storage
 from nlp_isac.result import Result, Status, finalize
@@ -123,17 +125,6 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
             ds = g[name] if name in g else f[name]
             assert ds.attrs["units"] and ds.attrs["long_name"], name
         _assert_netcdf_attributes(f)
-
-
-def _assert_netcdf_attributes(f: h5py.File) -> None:
-    objects = [f]
-    f.visititems(lambda name, obj: objects.append(obj))
-    for obj in objects:
-        for name, value in obj.attrs.items():
-            if name in ("DIMENSION_LIST", "REFERENCE_LIST", "CLASS", "NAME"):
-                continue
-            assert np.ndim(value) <= 1, (obj.name, name)
-            assert np.asarray(value).dtype != np.bool_, (obj.name, name)
 
 
 @pytest.mark.parametrize("engine, kwargs", ENGINES)
@@ -333,13 +324,6 @@ def test_figures_draw_every_node_disks_and_energy(multi_file: Path, tmp_path: Pa
 
 
 # --------------------------------------------------------------------------- command line
-def one_error_line(stderr: str) -> str:
-    lines = [ln for ln in stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1, stderr
-    assert lines[0].startswith("nlp-isac: error: ") and "Traceback" not in stderr, stderr
-    return lines[0]
-
-
 @pytest.fixture
 def budget_toml(tmp_path: Path) -> Path:
     """The 8-slot paper scenario with an energy budget: the AO (trust-region SCA) does not
