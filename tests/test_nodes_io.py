@@ -471,3 +471,19 @@ def test_paper_scenario_keeps_the_papers_csv_columns() -> None:
                       "beampattern_target_w", "target_floor_w", "beampattern_eavesdropper_w",
                       "eavesdropper_cap_w"]
     assert len(rows) == 6 and all(len(row) == len(header) for row in rows)
+
+
+def test_reproduce_checks_read_every_node(multi_file: Path) -> None:
+    from nlp_isac.commands import reproduce
+
+    sc, res = storage.read_results(multi_file)
+    checks = {c.name: c for c in reproduce.paper_checks(sc, res, "joint_nlp", slot=4)}
+    arc = checks["proposed: arc toward user and targets, away from the eavesdroppers"]
+    for name in ("user", "target1", "target2", "eavesdropper1", "eavesdropper2"):
+        assert name in arc.detail
+    low = checks["proposed: every eavesdropper in the low-gain region at slot 4"]
+    assert "the most illuminated" in low.detail
+    r = res[("proposed", "joint_nlp")]
+    rho = r.trajectory_m
+    d = np.linalg.norm(rho - sc.targets[1], axis=1).min()
+    assert f"target2 {d:.1f} m" in arc.detail
