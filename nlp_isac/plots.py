@@ -386,14 +386,16 @@ def ground_extent(sc: Scenario, trajectories: Iterable[np.ndarray], margin_m: fl
     return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
 
 
-def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> str:
+def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                  capped: bool = True) -> str:
     """The annotation of a beampattern panel: SINRs and beampattern gains of one slot
     (arrays of that slot: rho (1, 2), b (1, M), A (1, M, M)).
 
     The paper's scenario shows gamma_u, gamma_e, zeta_t and zeta_e against its cap. With
     several nodes or error disks: the worst eavesdropper's SINR (over its disk) and its
     number, and the least scaled margin over the targets' floors and the eavesdroppers'
-    caps (over their disks), with the node that has it.
+    caps (over their disks), with the node that has it; ``capped`` False (a scheme without
+    sensing security) marks the cap as not imposed.
     """
     from nlp_isac.analysis import slot_report
 
@@ -414,7 +416,7 @@ def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -
     return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g} (e{j + 1}, worst)" + "\n"
             + rf"min $\zeta_t$/floor $-$ 1 = {rep.target_margins[t, 0]:.2g} (t{t + 1})" + "\n"
             + rf"min 1 $-$ $\zeta_e$/cap {bound} {rep.eavesdropper_margins[k, 0]:.2g} "
-            f"(e{k + 1})")
+            f"(e{k + 1}{'' if capped else ', not imposed'})")
 
 
 @_styled
@@ -472,7 +474,8 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         _plot_nodes(ax, sc)
         # the numbers in one corner box: labels next to nearby nodes would overlap
         ax.text(0.98, 0.98, _slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
-                                          np.asarray(r.A_s)[n:n + 1]),
+                                          np.asarray(r.A_s)[n:n + 1],
+                                          capped=scheme != "no_sensing_security"),
                 transform=ax.transAxes, ha="right", va="top", zorder=7,
                 bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.5", alpha=0.85))
         ax.set_title(f"{_label(scheme)}, slot {slot}")

@@ -321,6 +321,9 @@ def test_figures_draw_every_node_disks_and_energy(multi_file: Path, tmp_path: Pa
                                                "beampattern_slot4.png"}
     text = plots._slot_numbers(sc, r.trajectory_m[3:4], r.b[3:4], r.A_s[3:4])
     assert "(e2, worst)" in text and "(t" in text and r"$\geq$" in text
+    assert "not imposed" not in text
+    assert "not imposed" in plots._slot_numbers(sc, r.trajectory_m[3:4], r.b[3:4],
+                                                r.A_s[3:4], capped=False)
 
 
 # --------------------------------------------------------------------------- command line
