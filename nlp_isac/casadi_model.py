@@ -59,6 +59,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -76,6 +77,7 @@ from nlp_isac.subspace import (
 )
 
 __all__ = [
+    "disk_lower_bounds",
     "exchange_samples",
     "initial_samples",
     "DISK_SAMPLES",
@@ -859,7 +861,8 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
         Number of samples replaced (0: nothing to exchange).
     info : dict
         ``cap_bound_min`` (the rigorous lower bound of the scaled cap margin over every disk),
-        ``rate_gap_max`` (bps/Hz).
+        ``rate_gap_max`` (bps/Hz), ``shortfall`` (J, N): how far the rigorous cap bound falls
+        below 0 per disk and slot (0 where it holds), for raising that slot's sampled margin.
     """
     from nlp_isac import uncertainty
 
@@ -871,7 +874,8 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
     s_rate = samples_for_distance(sc, rho, np.asarray(wc.d_rate))
     owner = shape.row_owner
     changed = 0
-    info = {"cap_bound_min": float("inf"), "rate_gap_max": 0.0}
+    info: dict[str, Any] = {"cap_bound_min": float("inf"), "rate_gap_max": 0.0,
+                            "shortfall": np.zeros(out.shape[:2])}
     for j, S_j in enumerate(shape.samples):
         if S_j == 0:
             continue
@@ -880,6 +884,8 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
         info["cap_bound_min"] = min(info["cap_bound_min"], float(cap.min()))
         if sensing_security:
             wants.append((cap < 0.0, s_cap[j]))
+            info["shortfall"][j] = np.maximum(-cap, 0.0)
+            changed += int(np.sum(cap < 0.0))
         if sampled_rate_e is not None:
             gap = np.asarray(wc.rate_e)[j] - np.max(sampled_rate_e[owner == j], axis=0)
             info["rate_gap_max"] = max(info["rate_gap_max"], float(gap.max()))
@@ -893,6 +899,24 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
                 out[j, n, k] = s_new[n]
                 changed += 1
     return out, changed, info
+
+
+def disk_lower_bounds(shape: NodeShape, N: int, margin: float, delta: np.ndarray,
+                      slots: slice | None = None) -> np.ndarray:
+    """Lower bounds of the eavesdropper cap rows (E per slot, slot by slot): ``margin``, plus
+    ``delta[j, n]`` on the disk-sample rows of eavesdropper j in slot n (the exchange raises
+    it where the rigorous bound fell short between samples).
+
+    Parameters
+    ----------
+    delta : (J, N) float, or a scalar
+    slots : slice, optional
+        The slots the rows cover (default all N).
+    """
+    delta = np.broadcast_to(np.asarray(delta, dtype=float),
+                            (shape.eavesdroppers, N))[:, slots or slice(None)]   # (J, n)
+    per_row = delta[shape.row_owner] * shape.disk_rows[:, None]            # (E, n)
+    return (margin + per_row).T.ravel()
 
 
 # --------------------------------------------------------------------------- numpy packing

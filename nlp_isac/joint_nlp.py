@@ -760,6 +760,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     # error disks: exchange samples for the worst distances of IPOPT's point, re-solve warm,
     # until the rigorous worst case holds and the sampled worst rate is within rate_tol
     turn = np.zeros((shape.eavesdroppers, sc.slots), dtype=int)
+    delta = np.zeros((shape.eavesdroppers, sc.slots))
     exchanges = 0
     last = out
     for _ in range(int(opts["max_exchanges"]) if shape.n_samples and parameters is None else 0):
@@ -773,9 +774,14 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         if not changed:
             break
         exchanges += 1
+        delta += 2.0 * info["shortfall"]    # room for what the samples missed, per slot
+        lam = last.lam_g
+        if last.status not in (Status.CONVERGED, Status.ACCEPTABLE) and best.verified:
+            # IPOPT failed (e.g. locally infeasible): go on from the best verified point
+            rho_i, b_i, A_i, lam = best.trajectory_m, best.b, best.A_s, None
         f_i, ok_i = _judge(sc, rho_i, b_i, A_i, sensing_security)
-        last = ctx.solve(rho_i, b_i, A_i, f_i, ok_i, last.lam_g, None, time.perf_counter(),
-                         samples)
+        last = ctx.solve(rho_i, b_i, A_i, f_i, ok_i, lam, None, time.perf_counter(), samples,
+                         delta)
         total = _merged(total, last, f"exchange {exchanges} ({changed} samples, cap bound "
                         f"{info['cap_bound_min']:.2e}, rate gap {info['rate_gap_max']:.2e}): "
                         f"{last.message}")
@@ -815,10 +821,10 @@ class _Context:
 
     def solve(self, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, f0: float, ok0: bool,
               lam_g0: np.ndarray | None, parameters: np.ndarray | None, t_start: float,
-              samples: np.ndarray) -> JointNlpResult:
+              samples: np.ndarray, disk_delta: np.ndarray | None = None) -> JointNlpResult:
         return _solve_once(self.sc, rho0, b0, A0, f0, ok0, self.opts, self.parameterization,
                            self.sensing_security, self.fixed_trajectory, lam_g0, parameters,
-                           t_start, self.shape, self.energy, samples)
+                           t_start, self.shape, self.energy, samples, disk_delta)
 
 
 def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, f0: float,
@@ -826,7 +832,8 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
                 sensing_security: bool, fixed_trajectory: bool, lam_g0: np.ndarray | None,
                 parameters: np.ndarray | None, t_start: float,
                 shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
-                samples: np.ndarray | None = None) -> JointNlpResult:
+                samples: np.ndarray | None = None, disk_delta: np.ndarray | None = None
+                ) -> JointNlpResult:
     """One IPOPT solve from a checked start (rho0, b0, A0) with verdict (f0, ok0)."""
     N, M = sc.slots, sc.antennas
     sub = parameterization == "subspace"
@@ -883,8 +890,13 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     if js.layout.epigraph:   # w starts at the worst sampled eavesdropper rate
         x0[js.layout.w] = np.max(np.asarray(js.eavesdropper_rates(x0, pv)), axis=0)
     margin = float(opts["margin"])
-    kwargs: dict[str, Any] = {"x0": x0, "p": pv, "lbg": np.full(js.n_constraints, margin),
-                              "ubg": np.inf, "lbx": lbx, "ubx": ubx}
+    lbg = np.full(js.n_constraints, margin)
+    if sensing_security and shape.n_samples:   # room for the beampattern between samples
+        lbg[js.constraint_rows["eavesdropper"]] = cm.disk_lower_bounds(
+            shape, N, margin, float(opts["disk_margin"]) + (
+                0.0 if disk_delta is None else np.asarray(disk_delta)))
+    kwargs: dict[str, Any] = {"x0": x0, "p": pv, "lbg": lbg, "ubg": np.inf, "lbx": lbx,
+                              "ubx": ubx}
     if use_lam:
         kwargs["lam_g0"] = np.asarray(lam_g0, dtype=float)
         kwargs["lam_x0"] = np.zeros(js.layout.size)

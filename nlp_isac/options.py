@@ -189,8 +189,11 @@ class _DiskSampling(_Section):
     exchange_slots: int = option(2, "disk samples replaced by the worst distances found",
                                  low=0)
     max_exchanges: int = option(8, "re-solves with exchanged disk samples", low=0)
-    rate_tol: float = option(1e-4, "gap of the sampled worst eavesdropper rate to the "
+    rate_tol: float = option(1e-3, "gap of the sampled worst eavesdropper rate to the "
                              "refined one that triggers an exchange, bps/Hz", low=0.0)
+    disk_margin: float = option(0.0, "tightening of the sampled caps of an error disk (room "
+                                "for the beampattern between samples; each exchange adds "
+                                "twice the shortfall found per slot)", low=0.0)
 
 
 @dataclass(frozen=True)

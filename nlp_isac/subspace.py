@@ -176,6 +176,11 @@ class NodeShape:
         return np.repeat(np.arange(self.eavesdroppers), self.rows)
 
     @property
+    def disk_rows(self) -> np.ndarray:
+        """Which eavesdropper rows are disk samples (not an exact position), (E,) bool."""
+        return np.repeat(np.asarray(self.samples) > 0, self.rows)
+
+    @property
     def tag(self) -> str:
         """Short name for CasADi function names ('' for the paper's shape)."""
         if self == PAPER_SHAPE:

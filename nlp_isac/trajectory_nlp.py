@@ -372,6 +372,17 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         def pack(smp: np.ndarray) -> np.ndarray:
             return ts.pack_parameters(sc, b, A, samples=smp)
     margin = float(opts["margin"])
+    cap_rows = slice(shape.targets * (N - 2), (shape.targets + shape.n_rows) * (N - 2))
+    delta = np.zeros((shape.eavesdroppers, N))
+
+    def lower_bounds() -> np.ndarray:
+        lbg = np.full(ts.n_constraints, margin)
+        if sensing_security and shape.n_samples:   # room for the beampattern between samples
+            lbg[cap_rows] = cm.disk_lower_bounds(shape, N, margin,
+                                                 float(opts["disk_margin"]) + delta,
+                                                 slice(1, N - 1))
+        return lbg
+
     x0 = rho0[1:-1].ravel()
     if ts.epigraph:   # w starts at the worst sampled eavesdropper rate of rho0
         x0 = np.concatenate([x0, np.zeros(N)])
@@ -383,7 +394,7 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     for _ in range(1 + (int(opts["max_exchanges"]) if shape.n_samples else 0)):
         pv = pack(samples)
         try:
-            sol = ts.solver(x0=x0, p=pv, lbg=np.full(ts.n_constraints, margin), ubg=np.inf)
+            sol = ts.solver(x0=x0, p=pv, lbg=lower_bounds(), ubg=np.inf)
             stats = ts.solver.stats()
             return_status = str(stats.get("return_status", "unknown"))
             iterations += int(stats.get("iter_count", 0))
@@ -406,13 +417,14 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         if not (shape.n_samples and finite):
             break
         # error disks: exchange samples for the worst distances of IPOPT's point, re-solve
-        samples, changed, _ = cm.exchange_samples(
+        samples, changed, info = cm.exchange_samples(
             sc, cand, b, A, samples, shape, sensing_security=sensing_security,
             sampled_rate_e=np.asarray(ts.eavesdropper_rates(x, pv), dtype=float),
             exchange_slots=n_ex, rate_tol=float(opts["rate_tol"]), turn=turn)
         if not changed:
             break
         exchanges += 1
+        delta += 2.0 * info["shortfall"]    # room for what the samples missed, per slot
         x0 = x
     verdict = verdicts[-1] if len(verdicts) == 1 else \
         f"{exchanges} disk-sample exchanges; " + "; ".join(verdicts)

@@ -270,3 +270,16 @@ def test_trust_region_step_with_two_targets_and_two_eavesdroppers() -> None:
     assert out.objective > out.history[0] + 1e-3
     assert out.objective == pytest.approx(
         model.average_secrecy_rate(sc, out.trajectory_m, des.b, des.A_s), rel=1e-12)
+
+
+def test_disk_lower_bounds_raise_only_the_disk_rows_of_their_slot() -> None:
+    """The exchange's extra room goes to the disk-sample rows of eavesdropper j in slot n
+    (rows slot by slot, E per slot), never to an exact eavesdropper's row."""
+    shape = cm.NodeShape(1, (0, 3))
+    delta = np.array([[9.0, 9.0, 9.0], [0.0, 0.5, 0.0]])     # (J, N): eavesdropper 0 exact
+    lb = cm.disk_lower_bounds(shape, 3, 1e-7, delta).reshape(3, 4)
+    np.testing.assert_allclose(lb[:, 0], 1e-7)                 # the exact row, every slot
+    np.testing.assert_allclose(lb[1, 1:], 0.5 + 1e-7)
+    np.testing.assert_allclose(lb[[0, 2], 1:], 1e-7)
+    inner = cm.disk_lower_bounds(shape, 3, 0.0, delta, slice(1, 2))
+    np.testing.assert_allclose(inner, [0.0, 0.5, 0.5, 0.5])
