@@ -540,7 +540,10 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
                              summ["mean"] + summ["half_width"], summ["mean"]),
                     initial=0.0)
     ax.set_ylim(0.0, 1.12 * top if np.isfinite(top) and top > 0 else 1.0)
-    ax.set_title(f"Average secrecy rate vs. M ({runs}, {round(100 * level)}% CI)")
+    cfg = data.config
+    nodes = "" if (cfg.targets, cfg.eavesdroppers) == (1, 1) else \
+        f"\n{cfg.targets} target(s), {cfg.eavesdroppers} eavesdropper(s) per run"
+    ax.set_title(f"Average secrecy rate vs. M ({runs}, {round(100 * level)}% CI){nodes}")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best")
     return fig, ax

@@ -439,6 +439,8 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
     assert cli.main(["figures", "--results", str(out), "--out", str(figs), "--formats",
                      "png", "--dpi", "60", "--quiet"]) == 0
     assert (figs / "secrecy_vs_antennas.png").exists()
+    fig, ax = plots.plot_secrecy_vs_antennas(data)
+    assert ax.get_title().endswith("CI)\n2 target(s), 3 eavesdropper(s) per run")
 
 
 def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> None:
@@ -490,3 +492,24 @@ def test_reproduce_checks_read_every_node(multi_file: Path) -> None:
     rho = r.trajectory_m
     d = np.linalg.norm(rho - sc.targets[1], axis=1).min()
     assert f"target2 {d:.1f} m" in arc.detail
+
+
+@pytest.mark.parametrize("flag, value", [("--targets", "0"), ("--eavesdroppers", "100")])
+def test_node_count_flags_are_bounded(flag: str, value: str, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "s.h5"
+    assert cli.main(["sweep", flag, value, "--antennas", "4", "--runs", "1", "--out",
+                     str(out)]) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert flag in line and "1 to 64" in line
+    assert not out.exists()
+
+
+def test_multi_node_instances_travel_to_workers() -> None:
+    """Sweep tasks are pickled to worker processes: a multi-node scenario survives it."""
+    import pickle
+
+    from nlp_isac.sweep import InstanceTask
+
+    task = InstanceTask(0, 1, SC, ("proposed",), "joint_nlp", {})
+    back = pickle.loads(pickle.dumps(task))
+    assert back.scenario == SC and back.scenario.features == SC.features
