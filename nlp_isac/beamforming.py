@@ -23,8 +23,9 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from nlp_isac import model, subspace
+from nlp_isac import initial, model, subspace, uncertainty
 from nlp_isac.errors import distinct
+from nlp_isac.initial import EavesdropperRows, Geometry
 from nlp_isac.options import BeamformingOptions
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
@@ -32,6 +33,18 @@ from nlp_isac.scenario import Scenario
 #: Relative tightening of the beampattern and power constraints inside the solvers, so that a
 #: solution accurate to the solver's tolerance passes the verifier at 1e-6.
 FEAS_MARGIN = 1e-7
+
+#: Distances per error disk (uniform in u = D / d, both ends included) at which every SCA
+#: subproblem imposes the cap (13d) and the rate epigraph from the start.
+DISK_SAMPLES = 5
+#: Further rows per error disk for the exchange: the worst distances found between the
+#: samples (`exchange`); when all are used, the oldest is replaced.
+EXCHANGE_ROWS = 6
+#: Most exchange rounds (re-solves of one SCA subproblem with new distances).
+MAX_EXCHANGE_ROUNDS = 8
+#: An eavesdropper's worst rate over its disk may exceed the largest at its rows by this much
+#: (bps/Hz) before its distance is added.
+RATE_EXCHANGE_TOL = 1e-6
 
 #: Defaults of the step's options (from `nlp_isac.options.BeamformingOptions`).
 DEFAULT_OPTIONS: dict[str, Any] = BeamformingOptions().to_dict()
@@ -196,21 +209,33 @@ class SdrProblem:
 
     Variables per slot are the upper triangles of the real embeddings (2M x 2M, symmetric
     PSD) of ``B[n] / P_max`` and ``A_s[n] / P_max``. Parameters, one row per slot, are the
-    linear functionals of
-    ``Hu = P h_u h_u^H``, ``He = P h_e h_e^H`` (noise-normalized channels),
-    ``Pt = P Phi_t Phi_t^H / (Gamma_t d_t^2)``, ``Pe = P Phi_e Phi_e^H / (Gamma_e d_e^2)``, and
-    of the Taylor gradients ``Lambda_e`` (for B) and ``Lambda_u + Lambda_e`` (for A_s) of
-    eqs. (17), (19), in nats. The objective is (15) in nats without its constant terms.
+    linear functionals of ``Hu = P h_u h_u^H`` (noise-normalized channels),
+    ``Pt_k = P Phi_tk Phi_tk^H / (Gamma_t,k d_tk^2)`` for every target k (13c), and, for every
+    eavesdropper row r (`nlp_isac.initial.EavesdropperRows`: a known eavesdropper, or a
+    sampled distance of an error disk), ``He_r = P h_r h_r^H`` and
+    ``Pe_r = P Phi_r Phi_r^H / (Gamma_e d_r^2)`` (13d).
+
+    Objective, in nats, the minorizer (15) with the Taylor coefficients (16)-(19):
+
+    * one eavesdropper row (the paper's problem): (15) without its constant terms;
+    * R > 1 rows (several eavesdroppers, or disks): the worst eavesdropper by an epigraph,
+      ``sum_n log(1 + Hu.(B+A)) - Lambda_u.A - t_n`` with, for every row r,
+      ``t_n >= kappa_r + Lambda_e,r.(B+A) - log(1 + He_r.A)`` (the linearized upper bound of
+      R_e,r: log of the concave numerator replaced by its tangent), so t_n bounds the largest
+      linearized R_e,r.
     """
 
-    def __init__(self, slots: int, antennas: int, sensing_security: bool) -> None:
-        N, M = slots, antennas
+    def __init__(self, slots: int, antennas: int, sensing_security: bool, targets: int = 1,
+                 rows: int = 1) -> None:
+        N, M, T, R = slots, antennas, targets, rows
         K = 2 * M
-        self.shape = (N, M, sensing_security)
+        self.shape = (N, M, sensing_security, T, R)
         nu = K * (K + 1) // 2
         par = functools.partial(cp.Parameter, (N, nu))
-        self.cu, self.ce, self.ct, self.lb, self.la = par(), par(), par(), par(), par()
-        self.cq = par() if sensing_security else None
+        self.cu = par()
+        self.ct = [par() for _ in range(T)]
+        self.ce = [par() for _ in range(R)]
+        self.cq = [par() for _ in range(R)] if sensing_security else []
         # upper triangles of the embeddings of B[n]/P and A_s[n]/P, one row per slot
         self.xb = cp.Variable((N, nu))
         self.xa = cp.Variable((N, nu))
@@ -225,56 +250,87 @@ class SdrProblem:
             return cp.sum(cp.multiply(c, v), axis=1)
 
         ve = self.xb + self.xa
-        objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) + cp.log(lin(self.ce, self.xa) + 1.0)
-                           - lin(self.lb, self.xb) - lin(self.la, self.xa))
+        if R == 1:
+            self.lb, self.la = par(), par()
+            objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0)
+                               + cp.log(lin(self.ce[0], self.xa) + 1.0)
+                               - lin(self.lb, self.xb) - lin(self.la, self.xa))
+        else:
+            self.lu = par()
+            self.le = [par() for _ in range(R)]
+            self.kappa = [cp.Parameter(N) for _ in range(R)]
+            self.t = cp.Variable(N)
+            objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) - lin(self.lu, self.xa) - self.t)
         cons = [psd(self.xb[n]) for n in range(N)] + [psd(self.xa[n]) for n in range(N)]
         #: relative tightening of (13c)-(13e); solver-dependent (see ``SOLVER_DEFAULTS``)
         self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
-        cons += [lin(self.ct, ve) >= 1.0 + self.margin,
-                 0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - self.margin]
-        if sensing_security:
-            cons.append(lin(self.cq, ve) <= 1.0 - self.margin)
+        cons += [lin(ct, ve) >= 1.0 + self.margin for ct in self.ct]
+        cons.append(0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - self.margin)
+        cons += [lin(cq, ve) <= 1.0 - self.margin for cq in self.cq]
+        if R > 1:
+            cons += [cp.log(lin(ce, self.xa) + 1.0) >= kap + lin(le, ve) - self.t
+                     for ce, le, kap in zip(self.ce, self.le, self.kappa, strict=True)]
         self.problem = cp.Problem(cp.Maximize(objective), cons)
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("beamforming subproblem is not DPP")
 
-    def set_geometry(self, sc: Scenario, lk: model.Links, basis: np.ndarray | None = None
+    def set_geometry(self, sc: Scenario, geo: Geometry, basis: np.ndarray | None = None
                      ) -> None:
         """Load the channel and threshold parameters of one trajectory.
 
         Parameters
         ----------
+        geo : Geometry
+            User, targets and eavesdropper rows (`nlp_isac.initial.geometry`).
         basis : (N, M, r) complex, optional
             Orthonormal per-slot basis Q of the subspace the variables live in (see
             `subspace_basis`); the problem's variables are then ``Q^H X Q``. None: the full
             space (r = M).
         """
         P = sc.p_max_w
+        N, r, _, T, R = self.shape
+        if geo.phi_t.shape[0] != T or geo.h_e.shape[0] != R:
+            raise ValueError(f"geometry with {geo.phi_t.shape[0]} targets and "
+                             f"{geo.h_e.shape[0]} eavesdropper rows != problem {T}, {R}")
 
         def red(v: np.ndarray) -> np.ndarray:
-            return v if basis is None else np.einsum("nmr,nm->nr", basis.conj(), v)
+            return v if basis is None else np.einsum("nmr,...nm->...nr", basis.conj(), v)
 
-        h_u, h_e, phi_t, phi_e = red(lk.h_u), red(lk.h_e), red(lk.phi_t), red(lk.phi_e)
-        if h_u.shape[1] != self.shape[1]:
-            raise ValueError(f"basis dimension {h_u.shape[1]} != problem size {self.shape[1]}")
+        h_u, phi_t, h_e, phi_e = red(geo.h_u), red(geo.phi_t), red(geo.h_e), red(geo.phi_e)
+        if h_u.shape[-1] != r:
+            raise ValueError(f"basis dimension {h_u.shape[-1]} != problem size {r}")
         self._Hu = P * _outer(h_u)
-        self._He = P * _outer(h_e)
+        # a row without a distance at a slot (an unused exchange row) drops out: zero
+        # coefficients, and its epigraph row made slack in `set_point`
+        self._active = geo.rows.active
+        self._He = [P * _outer(h) * a[:, None, None] for h, a in zip(h_e, self._active,
+                                                                     strict=True)]
         self.cu.value = _coeffs(self._Hu)
-        self.ce.value = _coeffs(self._He)
-        wt = P / model.target_threshold_w(sc, lk.d_t)
-        self.ct.value = _coeffs(wt[:, None, None] * _outer(phi_t))
-        if self.cq is not None:
-            we = P / model.eavesdropper_threshold_w(sc, lk.d_e)
-            self.cq.value = _coeffs(we[:, None, None] * _outer(phi_e))
+        for c, H in zip(self.ce, self._He, strict=True):
+            c.value = _coeffs(H)
+        for k, c in enumerate(self.ct):
+            wt = P / geo.floor_w[k]
+            c.value = _coeffs(wt[:, None, None] * _outer(phi_t[k]))
+        for k, c in enumerate(self.cq):
+            we = P / geo.cap_w[k] * self._active[k]
+            c.value = _coeffs(we[:, None, None] * _outer(phi_e[k]))
 
     def set_point(self, B: np.ndarray, A: np.ndarray) -> None:
-        """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max."""
+        """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max (in the
+        problem's coordinates: ``Q^H X Q / P`` with a basis)."""
         qu = np.real(np.einsum("nij,nji->n", self._Hu, A)) + 1.0
-        qe = np.real(np.einsum("nij,nji->n", self._He, B + A)) + 1.0
+        qe = [np.real(np.einsum("nij,nji->n", H, B + A)) + 1.0 for H in self._He]
         lu = _coeffs(self._Hu / qu[:, None, None])
-        le = _coeffs(self._He / qe[:, None, None])
-        self.lb.value = le
-        self.la.value = lu + le
+        le = [_coeffs(H / q[:, None, None]) for H, q in zip(self._He, qe, strict=True)]
+        if self.shape[4] == 1:
+            self.lb.value = le[0]
+            self.la.value = lu + le[0]
+            return
+        self.lu.value = lu
+        for p, v in zip(self.le, le, strict=True):
+            p.value = v
+        for p, q, a in zip(self.kappa, qe, self._active, strict=True):
+            p.value = np.where(a, np.log(q) - 1.0 + 1.0 / q, -1.0)  # t >= -1: slack
 
     def solve(self, solver: str, solver_options: dict[str, Any]
               ) -> tuple[Status, np.ndarray | None, np.ndarray | None, float]:
@@ -300,46 +356,58 @@ class SdrProblem:
 
 
 @functools.lru_cache(maxsize=16)
-def sdr_problem(slots: int, dimension: int, sensing_security: bool) -> SdrProblem:
+def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int = 1,
+                rows: int = 1) -> SdrProblem:
     """The cached `SdrProblem` of one shape (built once per process).
 
     ``dimension`` is the size of the matrix variables: M for the full problem, or the
-    dimension r of the subspace of `subspace_basis`.
+    dimension r of the subspace of `subspace_basis`; ``targets`` T and eavesdropper ``rows``
+    R (`nlp_isac.initial.EavesdropperRows`).
     """
-    return SdrProblem(slots, dimension, sensing_security)
+    return SdrProblem(slots, dimension, sensing_security, targets, rows)
 
 
-def subspace_basis(lk: model.Links) -> np.ndarray | None:
-    """Orthonormal basis of span{Phi_u, Phi_t, Phi_e} per slot, (N, M, min(M, 3)), or None.
+def subspace_basis(geo: Geometry) -> np.ndarray | None:
+    """Orthonormal basis of the span of every steering vector of (P3) per slot, or None.
 
-    Every quantity of (P3) is a functional ``tr(H X)`` with H built from these three steering
-    vectors, plus the trace. Compressing ``X -> Q Q^H X Q Q^H`` keeps every functional and
-    does not raise the trace, so an optimal (B, A_s) of (P3), and of each SCA subproblem,
-    lies in this subspace: solving over ``Z = Q^H X Q`` (r x r, r <= 3) is exact, and the
-    SDP no longer grows with M. Returns None when M <= 3 (no reduction).
+    The vectors are the user's, every target's and every eavesdropper row's (1 + T + R).
+    Every quantity of the sampled (P3) is a functional ``tr(H X)`` with H built from them,
+    plus the trace. Compressing ``X -> Q Q^H X Q Q^H`` keeps every functional and does not
+    raise the trace, so an optimal (B, A_s) of (P3), and of each SCA subproblem, lies in this
+    subspace: solving over ``Z = Q^H X Q`` (r x r, r = 1 + T + R) is exact, and the SDP no
+    longer grows with M. Returns None when M <= r (no reduction); else (N, M, r).
     """
-    M = lk.phi_u.shape[1]
-    if M <= 3:
+    vectors = np.concatenate([geo.phi_u[None], geo.phi_t, geo.phi_e], axis=0)  # (K, N, M)
+    M = vectors.shape[2]
+    if M <= vectors.shape[0]:
         return None
     # span(Phi) is contained in span(Q), always (nlp_isac.subspace: one place for the basis)
-    return subspace.orthonormal_basis(np.stack([lk.phi_u, lk.phi_t, lk.phi_e], axis=2))
+    return subspace.orthonormal_basis(np.moveaxis(vectors, 0, 2))
 
 
 # --------------------------------------------------------------------------- the step
-def scale_into_caps(sc: Scenario, lk: model.Links, b: np.ndarray, A: np.ndarray, *,
+def scale_into_caps(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, *,
                     sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Scale a slot's design down where the power (13e) or the eavesdropper cap (13d) is
-    exceeded by solver round-off (e.g. from clipping tiny negative eigenvalues).
+    """Scale a slot's design down where the power (13e) or a cap (13d) is exceeded: by solver
+    round-off (e.g. from clipping tiny negative eigenvalues) or, on an error disk, between
+    the sampled distances (rigorous bound of `nlp_isac.uncertainty.worst_case`).
 
     Scaling by ``s <= 1`` multiplies every gain by s, so it leaves the beam directions and
     the SINRs' structure alone and only eats into the target margin, which the solver's
-    constraint tightening provides.
+    constraint tightening provides (on a disk the exchange of `optimize_beamforming` keeps
+    the excess small).
     """
     s = np.minimum(1.0, sc.p_max_w / np.maximum(model.power_w(b, A), 1e-300))
     if sensing_security:
-        zeta = model.beampattern(lk.phi_e, b, A)
-        cap = model.eavesdropper_threshold_w(sc, lk.d_e)
-        s = np.minimum(s, cap / np.maximum(zeta, 1e-300))
+        exact = sc.error_m[geo.rows.owner] == 0.0
+        for r in np.flatnonzero(exact):
+            zeta = model.beampattern(geo.phi_e[r], b, A)
+            s = np.minimum(s, geo.cap_w[r] / np.maximum(zeta, 1e-300))
+        if sc.uncertain:
+            wc = uncertainty.worst_case(sc, geo.rho, b, A)
+            bound = wc.cap_bound[sc.error_m > 0.0]
+            # the true ratio zeta / cap is at most 1 - bound, and scales with s
+            s = np.minimum(s, np.min((1.0 - 1e-9) / np.maximum(1.0 - bound, 1e-300), axis=0))
     if np.all(s >= 1.0):
         return b, A
     return b * np.sqrt(s)[:, None], A * s[:, None, None]
@@ -347,7 +415,8 @@ def scale_into_caps(sc: Scenario, lk: model.Links, b: np.ndarray, A: np.ndarray,
 
 def is_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                 sensing_security: bool, rtol: float = 1e-6) -> bool:
-    """Whether (b, A_s) satisfies (13c)-(13e) at trajectory rho, to relative ``rtol``."""
+    """Whether (b, A_s) satisfies (13c)-(13e) at trajectory rho, to relative ``rtol`` (every
+    target, every eavesdropper over its whole disk: `nlp_isac.model.margins`)."""
     mg = model.margins(sc, rho, b, A)
     ok = mg.target.min() >= -rtol and mg.power.min() >= -rtol
     if sensing_security:
@@ -355,10 +424,72 @@ def is_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     return bool(ok)
 
 
+def exchange(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, filled: np.ndarray,
+             *, sensing_security: bool
+             ) -> tuple[EavesdropperRows | None, np.ndarray, np.ndarray]:
+    """One round of the exchange on the error disks: where the design (b, A_s) violates a cap
+    between the sampled distances (rigorous bound < 0), or an eavesdropper's worst rate over
+    its disk exceeds the largest at its rows by `RATE_EXCHANGE_TOL`, the worst distance found
+    by `nlp_isac.uncertainty.worst_case` replaces the eavesdropper's oldest exchange row at
+    that slot.
+
+    Parameters
+    ----------
+    filled : (J, N) int
+        Exchange rows used so far per eavesdropper and slot (updated copy returned).
+
+    Returns
+    -------
+    rows : EavesdropperRows or None
+        The new rows; None when nothing was added (the design passes the rigorous cap check
+        and its worst rates are at the rows, or no new distance is left to add).
+    filled : (J, N) int
+    changed : (N,) bool
+        The slots that got a new distance.
+    """
+    rows = geo.rows
+    wc = uncertainty.worst_case(sc, geo.rho, b, A)
+    r_rows = np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
+    r_rows = np.where(rows.active, r_rows, -np.inf)
+    d, active = rows.d.copy(), rows.active.copy()
+    filled = filled.copy()
+    changed = np.zeros(d.shape[1], dtype=bool)
+    for j in np.flatnonzero(sc.error_m > 0.0):
+        mine = rows.owner == j
+        slots_extra = np.flatnonzero(mine & ~rows.fixed)
+        if len(slots_extra) == 0:
+            continue
+        worst_row = np.max(r_rows[mine], axis=0)
+        wants = [(wc.rate_e[j] > worst_row + RATE_EXCHANGE_TOL, wc.d_rate[j])]
+        if sensing_security:
+            wants.insert(0, (wc.cap_bound[j] < 0.0, wc.d_cap[j]))
+        for need, dist in wants:
+            for n in np.flatnonzero(need):
+                have = d[mine & active[:, n], n]
+                if np.min(np.abs(have - dist[n])) <= 1e-9 * dist[n]:
+                    continue  # already a row: the bound's slack, nothing left to add
+                k = slots_extra[filled[j, n] % len(slots_extra)]
+                d[k, n] = dist[n]
+                active[k, n] = True
+                filled[j, n] += 1
+                changed[n] = True
+    if not np.any(changed):
+        return None, filled, changed
+    return EavesdropperRows(rows.owner, d, rows.fixed, active), filled, changed
+
+
 def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
                          init: tuple[np.ndarray, np.ndarray] | None = None,
                          options: dict[str, Any] | None = None) -> BeamformingResult:
     """Solve (P2) at a fixed trajectory by SDR + SCA, eqs. (15)-(19), then Lemma 1.
+
+    Every target's floor (13c), every eavesdropper's cap (13d) and its rate term enter each
+    SCA subproblem. An eavesdropper with an error disk enters at `DISK_SAMPLES` distances of
+    its interval plus `EXCHANGE_ROWS` exchange rows: after each subproblem the worst
+    distances of the recovered design (`exchange`) are added and the subproblem is solved
+    again, up to `MAX_EXCHANGE_ROUNDS` times, so that the rigorous cap check passes; what is
+    left between the samples is removed by `scale_into_caps`. The objective is always the
+    true worst case (`nlp_isac.model.average_secrecy_rate`).
 
     Parameters
     ----------
@@ -366,7 +497,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     rho : (N, 2) float
         Fixed trajectory, metres.
     sensing_security : bool
-        Keep the eavesdropper beampattern cap (13d).
+        Keep the eavesdropper beampattern caps (13d).
     init : (b (N, M), A_s (N, M, M)), optional
         Starting point. When it is missing or infeasible at ``rho``, a feasibility step
         (the SCA subproblem linearized at zero; its solution is feasible for (P3)) provides
@@ -386,48 +517,43 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     t0 = time.perf_counter()
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = np.asarray(rho, dtype=float)
-    lk = model.links(sc, rho)
-    Q = subspace_basis(lk) if opts["subspace"] else None
-    prob = sdr_problem(N, M if Q is None else Q.shape[2], sensing_security)
-    prob.set_geometry(sc, lk, Q)
+    geo = initial.geometry(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
+    T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
+    use_subspace = bool(opts["subspace"])
+    Q = subspace_basis(geo) if use_subspace else None
+    # (P3) separates over the slots. The paper's shape is one problem over all N slots; with
+    # several eavesdropper rows one problem per slot (cvxpy's compilation grows about as
+    # (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
+    block = N if R == 1 else 1
+    prob = sdr_problem(block, M if Q is None else Q.shape[2], sensing_security, T, R)
     defaults = SOLVER_DEFAULTS[solver]
     margin = float(opts["margin"] if opts["margin"] is not None else defaults["margin"])
     prob.margin.value = margin
     fallbacks = 0
+    exchanges = 0
+    filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
     solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
+    solver_time = 0.0
 
-    def reduce(X: np.ndarray) -> np.ndarray:
-        return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
+    def lift(Z: np.ndarray, basis: np.ndarray | None) -> np.ndarray:
+        return Z if basis is None else np.einsum("nmr,nrs,nks->nmk", basis, Z, basis.conj())
 
-    def lift(Z: np.ndarray) -> np.ndarray:
-        return Z if Q is None else np.einsum("nmr,nrs,nks->nmk", Q, Z, Q.conj())
+    def point(b: np.ndarray, A: np.ndarray, basis: np.ndarray | None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(B, A_s) / P in the problem's coordinates: projected on span(Q) (exact for every
+        SCA iterate, which lies in it; a warm start from elsewhere is projected)."""
+        B = np.einsum("ni,nj->nij", b, b.conj())
+        if basis is None:
+            return B / P, A / P
+        return (np.einsum("nmr,nmk,nks->nrs", basis.conj(), B, basis) / P,
+                np.einsum("nmr,nmk,nks->nrs", basis.conj(), A, basis) / P)
 
     def evaluate(b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
         f = model.average_secrecy_rate(sc, rho, b, A)
         return f, is_feasible(sc, rho, b, A, sensing_security=sensing_security)
 
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    history: list[float] = []
-    solver_time = 0.0
-    iterations = 0
-    status = Status.CONVERGED
-    message = ""
-    if init is not None:
-        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
-        f0, ok0 = evaluate(b0, A0)
-        if ok0:
-            best = (f0, b0, A0)
-            history.append(f0)
-    r = prob.shape[1]
-    if best is None:  # feasibility step: linearize at zero
-        Bl = np.zeros((N, r, r), complex)
-        Al = np.zeros((N, r, r), complex)
-    else:
-        Bl = reduce(np.einsum("ni,nj->nij", best[1], best[1].conj())) / P
-        Al = reduce(best[2]) / P
-    f_prev = best[0] if best is not None else -np.inf
-    for _ in range(int(opts["max_iterations"])):
-        prob.set_point(Bl, Al)
+    def solve_once() -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        nonlocal fallbacks, solver_time
         st, Bs, As, ts = prob.solve(solver, solver_options)
         if st is Status.SOLVER_ERROR and opts["fallback"]:
             # e.g. Clarabel's "insufficient progress" on a nearly degenerate slot: one retry
@@ -439,8 +565,64 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             ts += t2
             fallbacks += 1
         solver_time += ts
+        return st, Bs, As
+
+    def solve_slots(which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
+                    ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        """The subproblems of the slots ``which`` (all of them for one joint problem),
+        linearized at (b_l, A_l): (status, B, A_s) in watts, M-dimensional, or None."""
+        B_out = np.zeros((len(which), M, M), complex)
+        A_out = np.zeros((len(which), M, M), complex)
+        blocks = [slice(0, N)] if block == N else [slice(n, n + 1) for n in which]
+        for i, sl in enumerate(blocks):
+            basis = None if Q is None else Q[sl]
+            prob.set_geometry(sc, geo if block == N else geo.slots(sl), basis)
+            prob.set_point(*point(b_l[sl], A_l[sl], basis))
+            st, Bs, As = solve_once()
+            if Bs is None:
+                return st, None, None
+            out = slice(0, N) if block == N else slice(i, i + 1)
+            B_out[out], A_out[out] = lift(Bs, basis) * P, lift(As, basis) * P
+        return Status.CONVERGED, B_out, A_out
+
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    history: list[float] = []
+    iterations = 0
+    status = Status.CONVERGED
+    message = ""
+    if init is not None:
+        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
+        f0, ok0 = evaluate(b0, A0)
+        if ok0:
+            best = (f0, b0, A0)
+            history.append(f0)
+    if best is None:  # feasibility step: linearize at zero
+        b_l, A_l = np.zeros((N, M), complex), np.zeros((N, M, M), complex)
+    else:
+        b_l, A_l = best[1], best[2]
+    f_prev = best[0] if best is not None else -np.inf
+    every = np.arange(N)
+    for _ in range(int(opts["max_iterations"])):
+        st, Bw, Aw = solve_slots(every, b_l, A_l)
+        rounds = 0
+        while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
+            b, A = rank_one_recovery(Bw, Aw, geo.h_u)
+            rows, filled, changed = exchange(sc, geo, b, A, filled,
+                                             sensing_security=sensing_security)
+            if rows is None:
+                break
+            exchanges += 1  # re-solve the changed slots with the new distances
+            rounds += 1
+            geo = geo.with_rows(sc, rows)
+            Q = subspace_basis(geo) if use_subspace else None
+            which = every if block == N else np.flatnonzero(changed)
+            st, Bn, An = solve_slots(which, b_l, A_l)
+            if Bn is None:
+                Bw = None
+                break
+            Bw[which], Aw[which] = Bn, An
         iterations += 1
-        if Bs is None:
+        if Bw is None:
             status = st
             message = f"SDP subproblem {st.value}"
             if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
@@ -450,7 +632,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
                 if explained is not None:
                     status, message = Status.INFEASIBLE, explained
             break
-        b, A = scale_into_caps(sc, lk, *rank_one_recovery(lift(Bs) * P, lift(As) * P, lk.h_u),
+        b, A = scale_into_caps(sc, geo, *rank_one_recovery(Bw, Aw, geo.h_u),
                                sensing_security=sensing_security)
         f, ok = evaluate(b, A)
         history.append(f)
@@ -460,8 +642,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
             message = "SDP solution failed the feasibility re-check"
             break
-        Bl = reduce(np.einsum("ni,nj->nij", b, b.conj())) / P
-        Al = reduce(A) / P
+        b_l, A_l = b, A
         if abs(f - f_prev) <= float(opts["tolerance"]) * max(1.0, abs(f)):
             status = Status.CONVERGED
             break
@@ -469,9 +650,12 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     else:
         status = Status.ITERATION_LIMIT
     elapsed = time.perf_counter() - t0
+    notes = [message] if message else []
     if fallbacks:
-        note = f"{fallbacks} subproblem(s) retried with the other conic solver"
-        message = f"{message}; {note}" if message else note
+        notes.append(f"{fallbacks} subproblem(s) retried with the other conic solver")
+    if exchanges:
+        notes.append(f"{exchanges} exchange round(s) on the error disks")
+    message = "; ".join(notes)
     if best is None:
         zeros = (np.zeros((N, M), complex), np.zeros((N, M, M), complex))
         f, _ = evaluate(*zeros)
@@ -488,18 +672,20 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     """Explain which slots of trajectory rho admit no beam meeting (13c)-(13e).
 
     None when the closed-form test of `nlp_isac.initial.max_target_gain_w` finds every slot
-    feasible.
+    feasible (for several nodes or disks it is a necessary condition only).
     """
-    from nlp_isac.initial import max_target_gain_w
-
-    lk = model.links(sc, rho)
-    gain = max_target_gain_w(sc, lk, sensing_security=sensing_security)
-    need = model.target_threshold_w(sc, lk.d_t)
-    bad = np.flatnonzero(gain < need * (1.0 + FEAS_MARGIN)) + 1
+    geo = initial.geometry(sc, rho)
+    gain = initial.max_target_gain_w(sc, geo, sensing_security=sensing_security)
+    need = geo.floor_w
+    short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)
+    bad = np.flatnonzero(np.any(short, axis=0)) + 1
     what = "gamma_t (target floor)" + (" with gamma_e (eavesdropper cap)"
                                        if sensing_security else "")
     if len(bad) == 0:
         return None
-    g, r = distinct(float(gain[bad[0] - 1]), float(need[bad[0] - 1]), 3)
+    n = bad[0] - 1
+    k = int(np.argmin(gain[:, n] / need[:, n]))
+    g, r = distinct(float(gain[k, n]), float(need[k, n]), 3)
+    which = f" (target {k + 1})" if sc.n_targets > 1 else ""
     return (f"{what} cannot be met at slots {bad.tolist()[:8]} of this trajectory: "
-            f"best target gain {g} W < required {r} W")
+            f"best target gain{which} {g} W < required {r} W")

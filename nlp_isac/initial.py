@@ -19,12 +19,15 @@ threshold to change.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
+from scipy import optimize
 
-from nlp_isac import model
+from nlp_isac import model, uncertainty
 from nlp_isac.errors import ScenarioError, distinct
 from nlp_isac.scenario import Scenario
 
@@ -82,20 +85,176 @@ def check_size(sc: Scenario) -> None:
         "use fewer slots or antennas")
 
 
-# --------------------------------------------------------------------------- closed forms
-def max_target_gain_w(sc: Scenario, lk: model.Links, *, sensing_security: bool) -> np.ndarray:
-    """Largest target beampattern gain reachable at each position, watts, (N,).
+# --------------------------------------------------------------------------- geometry
+#: Distances per error disk (uniform in u = D / d, both ends included) at which the closed
+#: forms of this module (proxy map, input checks, MRT repair directions) sample a disk.
+DISK_SAMPLES = 9
+#: Relative singular-value floor of the numerical span of the eavesdroppers' steering vectors
+#: that the MRT repair keeps its sensing beams out of (the leakage left is bounded rigorously).
+SPAN_RTOL = 1e-6
+#: Relative margin by which the closed-form designs stay inside the caps (13d), the power
+#: (13e) and above the floors (13c), so that the verifier's 1e-6 test holds.
+CAP_MARGIN = 1e-7
 
-    ``max Phi_t^H E Phi_t`` over ``E >= 0`` with ``tr E <= P_max`` and, with sensing security,
-    ``Phi_e^H E Phi_e <= Gamma_e d_e^2``. With two constraints a rank-one E is optimal; writing
-    ``w = x u_e + y u_perp`` (``u_e = Phi_e / sqrt(M)``) gives the closed form
-    ``(|alpha| x + |beta| y)^2`` with ``alpha = u_e^H Phi_t``, ``|beta|^2 = M - |alpha|^2``.
+
+@dataclass(frozen=True)
+class EavesdropperRows:
+    """The eavesdroppers' positions as rows of distances along a trajectory.
+
+    An exactly known eavesdropper is one row (its distance); one with an error disk of
+    radius r > 0 is ``samples`` rows at distances uniform in u = D / d over its exact distance
+    interval (`nlp_isac.uncertainty.distance_interval`, both ends included), plus ``extra``
+    rows reserved for an exchange (`nlp_isac.beamforming`; filled with its first sample).
+
+    Attributes
+    ----------
+    owner : (R,) int
+        Eavesdropper j of each row.
+    d : (R, N) float
+        Distances, metres.
+    fixed : (R,) bool
+        False for the exchange rows.
+    active : (R, N) bool
+        Whether a row holds a distance at a slot (an exchange row only once it is used).
+    """
+
+    owner: np.ndarray
+    d: np.ndarray
+    fixed: np.ndarray
+    active: np.ndarray
+
+    def slots(self, sel: slice) -> EavesdropperRows:
+        """The rows at the slots ``sel``."""
+        return EavesdropperRows(self.owner, self.d[:, sel], self.fixed, self.active[:, sel])
+
+
+def eavesdropper_rows(sc: Scenario, rho: np.ndarray, samples: int = DISK_SAMPLES,
+                      extra: int = 0, nd: model.Nodes | None = None) -> EavesdropperRows:
+    """`EavesdropperRows` of trajectory rho (N, 2) (see there); ``nd``: its `model.Nodes`."""
+    rho = np.asarray(rho, dtype=float)
+    nd = model.nodes(sc, rho) if nd is None else nd
+    D = sc.altitude_m
+    d_min, d_max = uncertainty.distance_interval(sc, rho)
+    owner: list[int] = []
+    rows: list[np.ndarray] = []
+    fixed: list[bool] = []
+    for j in range(sc.n_eavesdroppers):
+        if sc.error_m[j] > 0.0:
+            frac = np.linspace(0.0, 1.0, samples) if samples > 1 else np.array([0.5])
+            u_lo, u_hi = D / d_max[j], D / d_min[j]
+            d = D / (u_lo[None, :] + (u_hi - u_lo)[None, :] * frac[:, None])
+            rows += [d, np.repeat(d[:1], extra, axis=0)]
+            owner += [j] * (len(frac) + extra)
+            fixed += [True] * len(frac) + [False] * extra
+        else:  # the exact distance, as model.nodes computes it
+            rows.append(nd.d[nd.eavesdroppers.start + j][None, :])
+            owner.append(j)
+            fixed.append(True)
+    d = np.concatenate(rows, axis=0)
+    fixed_rows = np.array(fixed, dtype=bool)
+    return EavesdropperRows(np.array(owner, dtype=int), d, fixed_rows,
+                            np.repeat(fixed_rows[:, None], d.shape[1], axis=1))
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Everything the beamforming step sees at a trajectory: the user, the targets and the
+    eavesdropper rows (`EavesdropperRows`), with their steering vectors and thresholds.
+
+    Attributes
+    ----------
+    rho : (N, 2) float or None
+        The trajectory (None only for the transitional `model.Links` input).
+    h_u, phi_u : (N, M) complex
+    phi_t : (T, N, M) complex
+    floor_w : (T, N) float
+        Target floors Gamma_t d_t^2 (13c), watts.
+    rows : EavesdropperRows
+    phi_e, h_e : (R, N, M) complex
+        Steering vectors and noise-normalized channels of the rows.
+    cap_w : (R, N) float
+        Caps Gamma_e d^2 (13d) of the rows, watts.
+    """
+
+    rho: np.ndarray | None
+    h_u: np.ndarray
+    phi_u: np.ndarray
+    phi_t: np.ndarray
+    floor_w: np.ndarray
+    rows: EavesdropperRows
+    phi_e: np.ndarray
+    h_e: np.ndarray
+    cap_w: np.ndarray
+
+    def slots(self, sel: slice) -> Geometry:
+        """The geometry at the slots ``sel`` (a slice keeps the slot axis)."""
+        return Geometry(None if self.rho is None else self.rho[sel], self.h_u[sel],
+                        self.phi_u[sel], self.phi_t[:, sel], self.floor_w[:, sel],
+                        self.rows.slots(sel), self.phi_e[:, sel], self.h_e[:, sel],
+                        self.cap_w[:, sel])
+
+    def with_rows(self, sc: Scenario, rows: EavesdropperRows) -> Geometry:
+        """The same geometry with other eavesdropper rows."""
+        phi_e, h_e, cap = _row_links(sc, rows)
+        return dataclasses.replace(self, rows=rows, phi_e=phi_e, h_e=h_e, cap_w=cap)
+
+
+def _row_links(sc: Scenario, rows: EavesdropperRows
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    phi = model.steering(rows.d, sc.altitude_m, sc.antennas)
+    h = model.channel_gain(sc, rows.d)[..., None] * phi
+    return phi, h, sc.gamma_e_all[rows.owner][:, None] * rows.d**2
+
+
+def geometry(sc: Scenario, where: np.ndarray | model.Links, samples: int = DISK_SAMPLES,
+             extra: int = 0) -> Geometry:
+    """The `Geometry` at trajectory ``where`` (N, 2).
+
+    ``where`` may also be a paper-shaped `model.Links` (one target, one known eavesdropper),
+    for callers not yet ported to positions; the rigorous disk checks then have no
+    trajectory, which such a scenario never needs.
+    """
+    if isinstance(where, model.Links):
+        lk = where
+        d = np.stack([lk.d_u, lk.d_t, lk.d_e])
+        h_t = model.channel_gain(sc, lk.d_t)[..., None] * lk.phi_t
+        nd = model.Nodes(("user", "target", "eavesdropper"), d,
+                         np.stack([lk.phi_u, lk.phi_t, lk.phi_e]), np.stack([lk.h_u, h_t, lk.h_e]))
+        rows = EavesdropperRows(np.zeros(1, int), lk.d_e[None, :], np.ones(1, bool),
+                                np.ones((1, len(lk.d_e)), bool))
+        rho = None
+    else:
+        rho = np.asarray(where, dtype=float)
+        nd = model.nodes(sc, rho)
+        rows = eavesdropper_rows(sc, rho, samples, extra, nd)
+    t = nd.targets
+    phi_e, h_e, cap = _row_links(sc, rows)
+    return Geometry(rho, nd.h[nd.user], nd.phi[nd.user], nd.phi[t],
+                    model.target_threshold_w(sc, nd.d[t]), rows, phi_e, h_e, cap)
+
+
+# --------------------------------------------------------------------------- closed forms
+def gain_under_cap_w(sc: Scenario, phi_t: np.ndarray, phi_e: np.ndarray, cap: np.ndarray
+                     ) -> np.ndarray:
+    """``max Phi_t^H E Phi_t`` over ``E >= 0``, ``tr E <= P_max``, ``Phi_e^H E Phi_e <= cap``.
+
+    With two constraints a rank-one E is optimal; writing ``w = x u_e + y u_perp``
+    (``u_e = Phi_e / sqrt(M)``) gives the closed form ``(|alpha| x + |beta| y)^2`` with
+    ``alpha = u_e^H Phi_t``, ``|beta|^2 = M - |alpha|^2``.
+
+    Parameters
+    ----------
+    phi_t, phi_e : (..., M) complex
+        Broadcasting steering vectors.
+    cap : (...) float
+        Cap, watts.
+
+    Returns
+    -------
+    (...) float, watts
     """
     M, P = sc.antennas, sc.p_max_w
-    if not sensing_security:
-        return np.full(lk.d_t.shape, M * P)
-    cap = model.eavesdropper_threshold_w(sc, lk.d_e)
-    alpha = np.abs(np.einsum("ni,ni->n", lk.phi_e.conj(), lk.phi_t)) / np.sqrt(M)
+    alpha = np.abs(np.sum(phi_e.conj() * phi_t, axis=-1)) / np.sqrt(M)
     beta = np.sqrt(np.maximum(M - alpha**2, 0.0))
     x_free = np.sqrt(P) * alpha / np.sqrt(M)
     x_cap = np.sqrt(cap / M)
@@ -104,17 +263,41 @@ def max_target_gain_w(sc: Scenario, lk: model.Links, *, sensing_security: bool) 
     return np.where(x_free <= x_cap, M * P, (alpha * x + beta * y) ** 2)
 
 
-def secrecy_beam(sc: Scenario, lk: model.Links, *, sensing_security: bool) -> np.ndarray:
-    """Best single beam without sensing covariance, scaled to the caps, (N, M) complex.
+def max_target_gain_w(sc: Scenario, geo: Geometry, *, sensing_security: bool) -> np.ndarray:
+    """Upper bound of each target's beampattern gain over the feasible designs, (T, N) watts.
 
-    The principal generalized eigenvector of ``(I/P + h_u h_u^H, I/P + h_e h_e^H)`` at full
-    power maximizes ``(1 + |h_u^H b|^2) / (1 + |h_e^H b|^2)``; it is scaled down, when needed,
-    to meet the eavesdropper cap (13d) (the ratio grows with the power when positive).
+    The least over the eavesdropper rows of `gain_under_cap_w` (each drops every other
+    constraint, so each is a relaxation): a slot where it is below a target's floor admits no
+    design. For one target and one exactly known eavesdropper it is the exact optimum.
+    """
+    T, N = geo.floor_w.shape
+    if not sensing_security:
+        return np.full((T, N), sc.antennas * sc.p_max_w)
+    g = gain_under_cap_w(sc, geo.phi_t[:, None], geo.phi_e[None], geo.cap_w[None])
+    return np.min(g, axis=1)
+
+
+def _row_weights(rows: EavesdropperRows) -> np.ndarray:
+    """1 / (rows of the same eavesdropper): each eavesdropper weighs 1 in a sum over rows."""
+    return 1.0 / np.bincount(rows.owner)[rows.owner]
+
+
+def secrecy_beam(sc: Scenario, geo: Geometry, *, sensing_security: bool) -> np.ndarray:
+    """A good single beam without sensing covariance, scaled to the caps, (N, M) complex.
+
+    The principal generalized eigenvector of ``(I/P + h_u h_u^H, I/P + sum_r w_r h_r h_r^H)``
+    at full power (rows r of the eavesdroppers, each eavesdropper's rows weighing 1 in
+    total); for one known eavesdropper it maximizes ``(1 + |h_u^H b|^2) / (1 + |h_e^H b|^2)``.
+    It is scaled down, when needed, to meet the caps (13d) at the rows.
     """
     M, P = sc.antennas, sc.p_max_w
     eye = np.eye(M)[None]
-    Qu = eye / P + np.einsum("ni,nj->nij", lk.h_u, lk.h_u.conj())
-    Qe = eye / P + np.einsum("ni,nj->nij", lk.h_e, lk.h_e.conj())
+    Qu = eye / P + np.einsum("ni,nj->nij", geo.h_u, geo.h_u.conj())
+    w = _row_weights(geo.rows)
+    if len(w) == 1:
+        Qe = eye / P + np.einsum("ni,nj->nij", geo.h_e[0], geo.h_e[0].conj())
+    else:
+        Qe = eye / P + np.einsum("r,rni,rnj->nij", w, geo.h_e, geo.h_e.conj())
     L = np.linalg.cholesky(Qe)
     Li = np.linalg.inv(L)
     C = Li @ Qu @ np.conj(np.swapaxes(Li, 1, 2))
@@ -123,73 +306,207 @@ def secrecy_beam(sc: Scenario, lk: model.Links, *, sensing_security: bool) -> np
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     b = np.sqrt(P) * v
     if sensing_security:
-        b *= cap_scale(sc, lk, b)[:, None]
+        b *= _sampled_cap_scale(geo, b)[:, None]
     return b
 
 
-def cap_scale(sc: Scenario, lk: model.Links, b: np.ndarray) -> np.ndarray:
-    """Amplitude factor <= 1 bringing beam b under the eavesdropper cap (13d), (N,)."""
-    gain = model.beam_gain(lk.phi_e, b)
-    cap = model.eavesdropper_threshold_w(sc, lk.d_e) * (1.0 - 1e-7)
-    return np.sqrt(np.minimum(1.0, cap / np.maximum(gain, 1e-300)))
+def _sampled_cap_scale(geo: Geometry, b: np.ndarray) -> np.ndarray:
+    """Amplitude factor <= 1 bringing beam b under the caps at the rows, (N,)."""
+    gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
+    cap = geo.cap_w * (1.0 - CAP_MARGIN)
+    return np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(gain, 1e-300), axis=0)))
 
 
-def mrt_beam(sc: Scenario, lk: model.Links) -> np.ndarray:
+def cap_ratio_bound(sc: Scenario, geo: Geometry, v: np.ndarray, *, rigorous: bool = True
+                    ) -> np.ndarray:
+    """Upper bound of ``max_d |Phi(d)^H v|^2 / (Gamma_e d^2)`` over each eavesdropper's
+    positions, (J, N): the fraction of every cap (13d) a beam v (N, M) uses.
+
+    Exactly known eavesdroppers: the value at the one distance. Disks: ``rigorous`` gives
+    1 - `nlp_isac.uncertainty.worst_case`'s rigorous margin bound (valid on the whole
+    interval); otherwise the largest value at the rows (for the cheap proxy map).
+    """
+    gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), v)) ** 2
+    row_ratio = gain / geo.cap_w
+    J = sc.n_eavesdroppers
+    out = np.stack([np.max(row_ratio[geo.rows.owner == j], axis=0) for j in range(J)])
+    if rigorous and sc.uncertain:
+        if geo.rho is None:  # pragma: no cover - Links are refused for uncertain scenarios
+            raise ValueError("a rigorous disk check needs the trajectory")
+        N, M = v.shape
+        wc = uncertainty.worst_case(sc, geo.rho, v, np.zeros((N, M, M), complex))
+        disk = sc.error_m > 0.0
+        out[disk] = np.maximum(1.0 - wc.cap_bound[disk], out[disk])
+    return out
+
+
+def cap_scale(sc: Scenario, where: np.ndarray | model.Links | Geometry, b: np.ndarray, *,
+              rigorous: bool = True) -> np.ndarray:
+    """Amplitude factor <= 1 bringing beam b under every cap (13d) over every disk, (N,).
+
+    ``where``: a trajectory (N, 2), its `Geometry`, or (transitional) a paper-shaped
+    `model.Links`.
+    """
+    geo = where if isinstance(where, Geometry) else geometry(sc, where)
+    if not sc.uncertain:  # the exact caps (the paper's formula)
+        gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
+        cap = geo.cap_w * (1.0 - CAP_MARGIN)
+        return np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(gain, 1e-300), axis=0)))
+    ratio = np.max(cap_ratio_bound(sc, geo, b, rigorous=rigorous), axis=0)
+    return np.sqrt(np.minimum(1.0, (1.0 - CAP_MARGIN) / np.maximum(ratio, 1e-300)))
+
+
+def mrt_beam(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
+             rigorous: bool = True) -> np.ndarray:
     """MRT baseline beam ``sqrt(min(P_max, P_c)) g_u / ||g_u||``, (N, M) complex.
 
-    ``P_c`` is the largest power meeting the eavesdropper cap (13d) (with a 1e-7 relative
-    margin so that the verifier's 1e-6 test holds).
+    ``P_c`` is the largest power meeting every cap (13d) over every disk (less a 1e-7
+    relative margin, so that the verifier's 1e-6 test holds; on a disk, less the rigorous
+    bound's slack of `nlp_isac.uncertainty.BOUND_RTOL`).
     """
-    u = lk.h_u / np.linalg.norm(lk.h_u, axis=1, keepdims=True)
+    geo = where if isinstance(where, Geometry) else geometry(sc, where)
+    u = geo.h_u / np.linalg.norm(geo.h_u, axis=1, keepdims=True)
     b = np.sqrt(sc.p_max_w) * u
-    return b * cap_scale(sc, lk, b)[:, None]
+    return b * cap_scale(sc, geo, b, rigorous=rigorous)[:, None]
 
 
-def mrt_design(sc: Scenario, lk: model.Links) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _eavesdropper_span(geo: Geometry, slots: np.ndarray) -> list[np.ndarray]:
+    """Per slot in ``slots``: orthonormal basis (M, r) of the numerical span of the rows'
+    steering vectors (singular values above `SPAN_RTOL` of the largest)."""
+    out = []
+    for n in slots:
+        U, s, _ = np.linalg.svd(geo.phi_e[:, n, :].T, full_matrices=False)
+        out.append(U[:, s > SPAN_RTOL * s[0]])
+    return out
+
+
+def mrt_design(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
+               rigorous: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The MRT baseline design at each position: (b (N, M), A_s (N, M, M), feasible (N,)).
 
-    ``A_s = 0`` wherever the MRT beam of `mrt_beam` meets the target floor (13c). Where it
+    ``A_s = 0`` wherever the MRT beam of `mrt_beam` meets every target floor (13c). Where it
     cannot (in the paper scenario: the fixed end point rho_F), A_s = 0 would make the baseline
-    infeasible, so the smallest sensing covariance ``p_s w w^H`` that restores (13c) is added,
-    with ``w`` the part of Phi_t orthogonal to Phi_e (no leakage to the eavesdropper, so (13d)
-    still holds); the MRT power is lowered only if the budget (13e) requires it. ``feasible``
-    is False where even that fails (e.g. M = 1).
+    infeasible, so the smallest sensing covariance ``sum_k p_k w_k w_k^H`` that restores (13c)
+    is added, with ``w_k`` the part of target k's steering vector orthogonal to the
+    eavesdroppers' steering vectors (each disk by the numerical span of its rows; what leaks
+    is bounded by `cap_ratio_bound` and kept inside every cap); the MRT power is lowered only
+    if the budget (13e) or a cap requires it. One target: closed form; several: a linear
+    program in (MRT power, p_k) per slot (most MRT power, then least sensing power).
+    ``feasible`` is False where even that fails (e.g. M = 1).
+
+    Parameters
+    ----------
+    where : (N, 2) trajectory, its `Geometry`, or (transitional) a paper-shaped `model.Links`
+    rigorous : bool
+        Bound the caps over whole disks (`cap_ratio_bound`); False: at the rows only (the
+        proxy map of the DP start).
     """
+    geo = where if isinstance(where, Geometry) else geometry(sc, where)
     P = sc.p_max_w
-    margin = 1.0 + 1e-7
-    b = mrt_beam(sc, lk)
+    margin = 1.0 + CAP_MARGIN
+    b = mrt_beam(sc, geo, rigorous=rigorous)
     N, M = b.shape
+    T = geo.floor_w.shape[0]
     A = np.zeros((N, M, M), complex)
-    need = model.target_threshold_w(sc, lk.d_t) * margin
-    a_gain = model.beam_gain(lk.phi_t, b)
-    feasible = a_gain >= need
+    need = geo.floor_w * margin                                        # (T, N)
+    a_gain = np.abs(np.einsum("kni,ni->kn", geo.phi_t.conj(), b)) ** 2  # (T, N)
+    feasible = np.all(a_gain >= need, axis=0)
     if M < 2 or np.all(feasible):
         return b, A, feasible
-    ue = lk.phi_e / np.sqrt(M)
-    w = lk.phi_t - np.einsum("ni,ni->n", ue.conj(), lk.phi_t)[:, None] * ue
-    wn = np.linalg.norm(w, axis=1)
-    ok_w = wn > 1e-9 * np.sqrt(M)
-    w = w / np.where(ok_w, wn, 1.0)[:, None]
-    c = np.abs(np.einsum("ni,ni->n", lk.phi_t.conj(), w)) ** 2      # gain of w at the target
-    q = np.sum(np.abs(b) ** 2, axis=1)                             # MRT power
-    a = a_gain / np.maximum(q, 1e-300)                             # gain per watt of MRT
-    p_s = np.maximum(need - q * a, 0.0) / np.maximum(c, 1e-300)
-    over = q + p_s > P * (1.0 - 1e-7)
-    # lower the MRT power: q (1 - a/c) <= P - need/c  (needs c > a)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q_max = (P * (1.0 - 1e-7) - need / c) / (1.0 - a / c)
-    q_new = np.where(over, np.clip(q_max, 0.0, q), q)
-    p_new = np.maximum(need - q_new * a, 0.0) / np.maximum(c, 1e-300)
-    fixable = ~feasible & ok_w & np.isfinite(q_new) & (~over | ((c > a) & (q_max >= 0.0)))
-    fixable &= q_new + p_new <= P * (1.0 - 1e-7) * (1.0 + 1e-12)
+    bad = np.flatnonzero(~feasible)
+    spans = _eavesdropper_span(geo, bad)
+    w = np.zeros((T, N, M), complex)
+    for i, n in enumerate(bad):
+        U = spans[i]
+        w[:, n] = geo.phi_t[:, n] - (geo.phi_t[:, n] @ U.conj()) @ U.T
+    wn = np.linalg.norm(w, axis=2)
+    ok_w = np.all(wn > 1e-9 * np.sqrt(M), axis=0)
+    w = w / np.where(wn > 1e-9 * np.sqrt(M), wn, 1.0)[:, :, None]
+    q = np.sum(np.abs(b) ** 2, axis=1)                                  # MRT power (N,)
+    a = a_gain / np.maximum(q, 1e-300)                                  # gain per watt (T, N)
+    # c[k, l] = gain of sensing direction w_l at target k; leakage of w_l into the caps
+    c = np.abs(np.einsum("kni,lni->kln", geo.phi_t.conj(), w)) ** 2    # (T, T, N)
+    u = b / np.sqrt(np.maximum(q, 1e-300))[:, None]
+    alpha = cap_ratio_bound(sc, geo, u, rigorous=rigorous)             # (J, N) per watt
+    lam = np.stack([cap_ratio_bound(sc, geo, w[k], rigorous=rigorous) for k in range(T)],
+                   axis=1)                                              # (J, T, N)
+    q_new, p_new, fixable = q.copy(), np.zeros((T, N)), np.zeros(N, bool)
+    budget = P * (1.0 - CAP_MARGIN)
+    if T == 1:
+        qn, pn, fx = _repair_one_target(q, a[0], c[0, 0], need[0], alpha, lam[:, 0], budget)
+        q_new, p_new[0], fixable = qn, pn, fx
+    else:
+        for n in bad:
+            sol = _repair_lp(q[n], a[:, n], c[:, :, n], need[:, n], alpha[:, n],
+                             lam[:, :, n], budget)
+            if sol is not None:
+                q_new[n], p_new[:, n], fixable[n] = sol[0], sol[1], True
+    fixable &= ~feasible & ok_w
     scale = np.sqrt(np.where(fixable, q_new / np.maximum(q, 1e-300), 1.0))
     b = b * scale[:, None]
     A = np.where(fixable[:, None, None],
-                 p_new[:, None, None] * np.einsum("ni,nj->nij", w, w.conj()), 0.0)
+                 np.einsum("kn,kni,knj->nij", np.where(fixable, p_new, 0.0), w, w.conj()), 0.0)
     return b, A, feasible | fixable
 
 
+def _repair_one_target(q: np.ndarray, a: np.ndarray, c: np.ndarray, need: np.ndarray,
+                       alpha: np.ndarray, lam: np.ndarray, budget: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One target: the largest MRT power q' <= q with sensing power p(q') = (need - q' a) / c
+    inside the budget (q' + p <= budget) and the caps (q' alpha_j + p lam_j <= 1 - margin;
+    only caps the sensing beam leaks into). Per slot (N,); returns (q', p, feasible)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p_s = np.maximum(need - q * a, 0.0) / np.maximum(c, 1e-300)
+        over = q + p_s > budget
+        # the budget: q (1 - a/c) <= budget - need/c  (needs c > a)
+        q_max = (budget - need / c) / (1.0 - a / c)
+        q_new = np.where(over, np.clip(q_max, 0.0, q), q)
+        ok = np.isfinite(q_new) & (~over | ((c > a) & (q_max >= 0.0)))
+        # caps the sensing beam leaks into: q (alpha - a lam / c) <= 1 - m - need lam / c
+        leaks = lam > 1e-12 * np.maximum(alpha, 1e-300)
+        k = alpha - a * lam / c
+        rhs = 1.0 - CAP_MARGIN - need * lam / c
+        upper = np.where(leaks & (k > 0.0), rhs / k, np.inf)
+        q_new = np.minimum(q_new, np.min(upper, axis=0))
+        ok &= np.all(~leaks | (k * q_new <= rhs + 1e-12 * np.abs(rhs)), axis=0)
+        p_new = np.maximum(need - q_new * a, 0.0) / np.maximum(c, 1e-300)
+    ok &= (q_new >= 0.0) & (q_new + p_new <= budget * (1.0 + 1e-12))
+    return q_new, p_new, ok
+
+
+def _repair_lp(q: float, a: np.ndarray, c: np.ndarray, need: np.ndarray, alpha: np.ndarray,
+               lam: np.ndarray, budget: float) -> tuple[float, np.ndarray] | None:
+    """Several targets at one slot: maximize the MRT power q' <= q, then minimize the sensing
+    power sum p_k, s.t. floors ``a_k q' + sum_l c_kl p_l >= need_k``, the budget
+    ``q' + sum p <= budget`` and the caps ``alpha_j q' + sum_l lam_jl p_l <= 1 - margin``.
+    None when infeasible."""
+    T = len(a)
+    A_ub = np.vstack([-np.column_stack([a, c]),
+                      np.concatenate([[1.0], np.ones(T)])[None, :],
+                      np.column_stack([alpha, lam])])
+    b_ub = np.concatenate([-need, [budget], np.full(len(alpha), 1.0 - CAP_MARGIN)])
+    bounds = [(0.0, q)] + [(0.0, None)] * T
+    first = optimize.linprog(np.concatenate([[-1.0], np.zeros(T)]), A_ub=A_ub, b_ub=b_ub,
+                             bounds=bounds, method="highs")
+    if first.status != 0:
+        return None
+    q_best = float(first.x[0])
+    bounds[0] = (q_best * (1.0 - 1e-9), q)
+    second = optimize.linprog(np.concatenate([[0.0], np.ones(T)]), A_ub=A_ub, b_ub=b_ub,
+                              bounds=bounds, method="highs")
+    x = second.x if second.status == 0 else first.x
+    return float(x[0]), np.maximum(x[1:], 0.0)
+
+
 # --------------------------------------------------------------------------- the proxy
+def row_secrecy_rate(geo: Geometry, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
+    (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
+    r_u = np.log2(1.0 + model.sinr(geo.h_u, b, A))
+    r_e = np.max(np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e]), axis=0)
+    return np.maximum(r_u - r_e, 0.0)
+
+
 def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-position proxy secrecy rate and feasibility, each (K,).
@@ -199,27 +516,29 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     points : (K, 2) float
         Candidate UAV positions, metres.
     beam : {"optimized", "mrt"}
-        Proxy beam: the secrecy beam of `secrecy_beam`, or the MRT beam (whose value is the
-        scheme's true per-slot rate).
+        Proxy beam: the secrecy beam of `secrecy_beam`, or the MRT design of `mrt_design`
+        (whose value is the scheme's true per-slot rate for known eavesdroppers). Disks are
+        evaluated at their `DISK_SAMPLES` rows.
 
     Returns
     -------
     value : (K,) float, bps/Hz
     feasible : (K,) bool
-        Whether some design meets the thresholds at that position (for ``"mrt"``: whether the
-        MRT beam meets the target floor).
+        Whether some design may meet the thresholds at that position (`max_target_gain_w`;
+        for ``"mrt"``: whether the MRT design meets every target floor).
     """
-    lk = model.links(sc, points)
-    need = model.target_threshold_w(sc, lk.d_t) * (1.0 + 1e-6)
+    geo = geometry(sc, points)
+    need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
-        b, A, feasible = mrt_design(sc, lk)
-        return np.where(feasible, model.secrecy_rate(sc, points, b, A), 0.0), feasible
-    b = secrecy_beam(sc, lk, sensing_security=sensing_security)
-    meets = model.beam_gain(lk.phi_t, b) >= need
-    feasible = max_target_gain_w(sc, lk, sensing_security=sensing_security) >= need
+        b, A, feasible = mrt_design(sc, geo, rigorous=False)
+        return np.where(feasible, row_secrecy_rate(geo, b, A), 0.0), feasible
+    b = secrecy_beam(sc, geo, sensing_security=sensing_security)
+    gain = np.abs(np.einsum("kni,ni->kn", geo.phi_t.conj(), b)) ** 2
+    meets = np.all(gain >= need, axis=0)
+    feasible = np.all(max_target_gain_w(sc, geo, sensing_security=sensing_security) >= need,
+                      axis=0)
     zero = np.zeros((len(points), sc.antennas, sc.antennas), complex)
-    r = model.secrecy_rate(sc, points, b, zero)
-    return np.where(meets, r, 0.0), feasible
+    return np.where(meets, row_secrecy_rate(geo, b, zero), 0.0), feasible
 
 
 # --------------------------------------------------------------------------- the DP path
@@ -343,23 +662,27 @@ def threshold_names(sensing_security: bool) -> str:
 
 def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
                      beam: str = "optimized") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-slot test that some design meets the thresholds at the positions ``rho``.
+    """Per-slot test that some design may meet the thresholds at the positions ``rho``.
+
+    Exact for one target and one known eavesdropper; otherwise a necessary condition
+    (`max_target_gain_w`: a slot it rejects admits no design).
 
     Returns
     -------
     ok : (N,) bool
-    gain : (N,) float
-        Best target gain (for ``beam="mrt"``: the MRT design's), watts.
-    need : (N,) float
-        Target floor with the 1e-6 margin, watts.
+    gain : (T, N) float
+        Best target gain, or its upper bound (for ``beam="mrt"``: the MRT design's), watts.
+    need : (T, N) float
+        Target floors with the 1e-6 margin, watts.
     """
-    lk = model.links(sc, rho)
-    need = model.target_threshold_w(sc, lk.d_t) * (1.0 + 1e-6)
+    geo = geometry(sc, rho)
+    need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
-        b, A, ok = mrt_design(sc, lk)
-        return ok, model.beampattern(lk.phi_t, b, A), need
-    gain = max_target_gain_w(sc, lk, sensing_security=sensing_security)
-    return gain >= need, gain, need
+        b, A, ok = mrt_design(sc, geo)
+        gain = np.stack([model.beampattern(phi, b, A) for phi in geo.phi_t])
+        return ok, gain, need
+    gain = max_target_gain_w(sc, geo, sensing_security=sensing_security)
+    return np.all(gain >= need, axis=0), gain, need
 
 
 def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
@@ -369,11 +692,14 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: b
     bad = np.flatnonzero(~ok)
     if len(bad):
         n = int(bad[0])
-        g, f = distinct(float(gain[n]), float(need[n]))
+        k = int(np.argmin(gain[:, n] / need[:, n]))
+        g, f = distinct(float(gain[k, n]), float(need[k, n]))
+        which = f" of target {k + 1}" if sc.n_targets > 1 else ""
+        bound = "" if beam == "mrt" or not sc.features else " (an upper bound)"
         raise ScenarioError(
             threshold_names(sensing_security),
-            f"at slot {n + 1} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain "
-            f"{g} W is below the floor gamma_t*d_t^2 = {f} W"
+            f"at slot {n + 1} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain"
+            f"{which} {g} W{bound} is below the floor gamma_t*d_t^2 = {f} W"
             + (" under the eavesdropper cap" if sensing_security else ""),
             "lower gamma_t, raise gamma_e or p_max_w")
 
