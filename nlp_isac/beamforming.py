@@ -36,12 +36,19 @@ FEAS_MARGIN = 1e-7
 
 #: Distances per error disk (uniform in u = D / d, both ends included) at which every SCA
 #: subproblem imposes the cap (13d) and the rate epigraph from the start.
-DISK_SAMPLES = 5
+DISK_SAMPLES = 3
 #: Further rows per error disk for the exchange: the worst distances found between the
 #: samples (`exchange`); when all are used, the oldest is replaced.
 EXCHANGE_ROWS = 6
 #: Most exchange rounds (re-solves of one SCA subproblem with new distances).
 MAX_EXCHANGE_ROUNDS = 8
+#: Relative tightening of the caps (13d) at a disk's sampled distances: room for the excess
+#: between them, so that the exchange needs no distances closer than about
+#: sqrt(2 DISK_CAP_MARGIN / curvature) in u (near-duplicate rows stall the conic solver).
+DISK_CAP_MARGIN = 1e-4
+#: A worst distance closer than this fraction of the disk's interval (in u = D / d) to one of
+#: its rows is not added (`DISK_CAP_MARGIN` covers it; what is left is scaled away).
+EXCHANGE_MIN_GAP = 2e-3
 #: An eavesdropper's worst rate over its disk may exceed the largest at its rows by this much
 #: (bps/Hz) before its distance is added.
 RATE_EXCHANGE_TOL = 1e-6
@@ -308,12 +315,8 @@ class SdrProblem:
         self.cu.value = _coeffs(self._Hu)
         for c, H in zip(self.ce, self._He, strict=True):
             c.value = _coeffs(H)
-        for k, c in enumerate(self.ct):
-            wt = P / geo.floor_w[k]
-            c.value = _coeffs(wt[:, None, None] * _outer(phi_t[k]))
-        for k, c in enumerate(self.cq):
-            we = P / geo.cap_w[k] * self._active[k]
-            c.value = _coeffs(we[:, None, None] * _outer(phi_e[k]))
+        # a disk's rows keep DISK_CAP_MARGIN, for the excess between the sampled distances
+        _load_thresholds(sc, geo, phi_t, phi_e, self.ct, self.cq, DISK_CAP_MARGIN)
 
     def set_point(self, B: np.ndarray, A: np.ndarray) -> None:
         """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max (in the
@@ -353,6 +356,85 @@ class SdrProblem:
         B = project_psd(from_embedding(YB, M))
         A = project_psd(from_embedding(YA, M))
         return status, B, A, t
+
+
+def _load_thresholds(sc: Scenario, geo: Geometry, phi_t: np.ndarray, phi_e: np.ndarray,
+                     ct: list[cp.Parameter], cq: list[cp.Parameter], disk_margin: float
+                     ) -> None:
+    """Set the floor (13c) and cap (13d) functionals ``P Phi Phi^H / threshold`` of the
+    (reduced) steering vectors; an inactive eavesdropper row gets zero, a disk's rows the
+    relative tightening ``disk_margin``."""
+    P = sc.p_max_w
+    for k, c in enumerate(ct):
+        wt = P / geo.floor_w[k]
+        c.value = _coeffs(wt[:, None, None] * _outer(phi_t[k]))
+    disk = sc.error_m[geo.rows.owner] > 0.0
+    for k, c in enumerate(cq):
+        cap = geo.cap_w[k] * (1.0 - disk_margin) if disk[k] else geo.cap_w[k]
+        we = P / cap * geo.rows.active[k]
+        c.value = _coeffs(we[:, None, None] * _outer(phi_e[k]))
+
+
+class FloorProblem:
+    """The most robust design of one slot: ``max t`` s.t. every target gain is at least t
+    times its floor (13c), every cap (13d) at the eavesdropper rows and the power (13e), over
+    the transmit covariance ``E / P_max`` (real embedding, PSD). Strictly feasible (E = 0
+    meets every cap), so an interior point method solves it accurately even where (P3) barely
+    has a feasible point; `optimize_beamforming` falls back on it for such slots.
+    """
+
+    def __init__(self, antennas: int, targets: int, rows: int) -> None:
+        M, K = antennas, 2 * antennas
+        nu = K * (K + 1) // 2
+        self.shape = (M, targets, rows)
+        par = functools.partial(cp.Parameter, (1, nu))
+        self.ct = [par() for _ in range(targets)]
+        self.cq = [par() for _ in range(rows)]
+        self.xe = cp.Variable((1, nu))
+        self.t = cp.Variable()
+        self._T = _unvec_matrix(M)
+        iu, ju = _triu(M)
+        diag = np.flatnonzero(iu == ju)
+        self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
+
+        def lin(c: cp.Parameter) -> cp.Expression:
+            return cp.sum(cp.multiply(c, self.xe))
+
+        cons = [cp.reshape(self._T @ self.xe[0], (K, K), order="C") >> 0,
+                0.5 * cp.sum(self.xe[0, diag]) <= 1.0 - self.margin]
+        cons += [lin(c) >= self.t for c in self.ct]
+        cons += [lin(c) <= 1.0 - self.margin for c in self.cq]
+        self.problem = cp.Problem(cp.Maximize(self.t), cons)
+        if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
+            raise RuntimeError("floor subproblem is not DPP")
+
+    def solve(self, sc: Scenario, geo: Geometry, basis: np.ndarray | None, solver: str,
+              solver_options: dict[str, Any]) -> tuple[float, np.ndarray | None]:
+        """Solve at the one-slot geometry ``geo``: (t, E (1, M, M) watts) or (nan, None)."""
+        def red(v: np.ndarray) -> np.ndarray:
+            return v if basis is None else np.einsum("nmr,...nm->...nr", basis.conj(), v)
+
+        _load_thresholds(sc, geo, red(geo.phi_t), red(geo.phi_e), self.ct, self.cq, 0.0)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=_SOLVERS[solver], **solver_options)
+        except cp.error.SolverError:
+            return float("nan"), None
+        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return float("nan"), None
+        M = self.shape[0]
+        Y = (self.xe.value @ self._T.T).reshape(1, 2 * M, 2 * M)
+        E = project_psd(from_embedding(Y, M)) * sc.p_max_w
+        if basis is not None:
+            E = np.einsum("nmr,nrs,nks->nmk", basis, E, basis.conj())
+        return float(self.t.value), E
+
+
+@functools.lru_cache(maxsize=16)
+def floor_problem(dimension: int, targets: int, rows: int) -> FloorProblem:
+    """The cached `FloorProblem` of one shape."""
+    return FloorProblem(dimension, targets, rows)
 
 
 @functools.lru_cache(maxsize=16)
@@ -413,19 +495,67 @@ def scale_into_caps(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, *
     return b * np.sqrt(s)[:, None], A * s[:, None, None]
 
 
+def slot_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                  sensing_security: bool, rtol: float = 1e-6) -> np.ndarray:
+    """Per slot, whether (b, A_s) satisfies (13c)-(13e) at trajectory rho to relative
+    ``rtol`` (every target, every eavesdropper over its whole disk:
+    `nlp_isac.model.margins`), (N,) bool."""
+    mg = model.margins(sc, rho, b, A)
+    ok = np.all(mg.target >= -rtol, axis=0) & (mg.power >= -rtol)
+    if sensing_security:
+        ok &= np.all(mg.eavesdropper >= -rtol, axis=0)
+    return ok
+
+
 def is_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                 sensing_security: bool, rtol: float = 1e-6) -> bool:
-    """Whether (b, A_s) satisfies (13c)-(13e) at trajectory rho, to relative ``rtol`` (every
-    target, every eavesdropper over its whole disk: `nlp_isac.model.margins`)."""
-    mg = model.margins(sc, rho, b, A)
-    ok = mg.target.min() >= -rtol and mg.power.min() >= -rtol
-    if sensing_security:
-        ok = ok and mg.eavesdropper.min() >= -rtol
-    return bool(ok)
+    """Whether (b, A_s) satisfies (13c)-(13e) at trajectory rho, to relative ``rtol``."""
+    return bool(np.all(slot_feasible(sc, rho, b, A, sensing_security=sensing_security,
+                                     rtol=rtol)))
+
+
+def robust_slots(sc: Scenario, geo: Geometry, slots: np.ndarray, filled: np.ndarray, *,
+                 sensing_security: bool, use_subspace: bool, solver: str,
+                 solver_options: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Designs of the `FloorProblem` (the most target slack) at ``slots``, with the exchange
+    on the disks, rank-one recovered and scaled into the caps.
+
+    Returns
+    -------
+    b (S, M), A_s (S, M, M), ok (S,) bool: whether each meets (13c)-(13e).
+    """
+    M = sc.antennas
+    out_b = np.zeros((len(slots), M), complex)
+    out_A = np.zeros((len(slots), M, M), complex)
+    ok = np.zeros(len(slots), bool)
+    for i, n in enumerate(slots):
+        g = geo.slots(slice(n, n + 1))
+        used = filled[:, n:n + 1]
+        for _ in range(MAX_EXCHANGE_ROUNDS + 1):
+            Q = subspace_basis(g) if use_subspace else None
+            T, R = g.phi_t.shape[0], g.h_e.shape[0] if sensing_security else 0
+            _, E = floor_problem(M if Q is None else Q.shape[2], T, R).solve(
+                sc, g, Q, solver, solver_options)
+            if E is None:
+                break
+            b, A = rank_one_recovery(E, np.zeros_like(E), g.h_u)
+            if not sc.uncertain:
+                break
+            rows, used, _ = exchange(sc, g, b, A, used, sensing_security=sensing_security,
+                                     min_gap=0.0)
+            if rows is None:
+                break
+            g = g.with_rows(sc, rows)
+        if E is None:
+            continue
+        b, A = scale_into_caps(sc, g, b, A, sensing_security=sensing_security)
+        out_b[i], out_A[i] = b[0], A[0]
+        ok[i] = slot_feasible(sc, g.rho, b, A, sensing_security=sensing_security)[0]
+    return out_b, out_A, ok
 
 
 def exchange(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, filled: np.ndarray,
-             *, sensing_security: bool
+             *, sensing_security: bool, min_gap: float = EXCHANGE_MIN_GAP
              ) -> tuple[EavesdropperRows | None, np.ndarray, np.ndarray]:
     """One round of the exchange on the error disks: where the design (b, A_s) violates a cap
     between the sampled distances (rigorous bound < 0), or an eavesdropper's worst rate over
@@ -454,7 +584,10 @@ def exchange(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, filled: 
     d, active = rows.d.copy(), rows.active.copy()
     filled = filled.copy()
     changed = np.zeros(d.shape[1], dtype=bool)
+    D = sc.altitude_m
+    d_min, d_max = uncertainty.distance_interval(sc, geo.rho)
     for j in np.flatnonzero(sc.error_m > 0.0):
+        width = D / d_min[j] - D / d_max[j]
         mine = rows.owner == j
         slots_extra = np.flatnonzero(mine & ~rows.fixed)
         if len(slots_extra) == 0:
@@ -465,9 +598,10 @@ def exchange(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, filled: 
             wants.insert(0, (wc.cap_bound[j] < 0.0, wc.d_cap[j]))
         for need, dist in wants:
             for n in np.flatnonzero(need):
-                have = d[mine & active[:, n], n]
-                if np.min(np.abs(have - dist[n])) <= 1e-9 * dist[n]:
-                    continue  # already a row: the bound's slack, nothing left to add
+                have = D / d[mine & active[:, n], n]
+                if np.min(np.abs(have - D / dist[n])) <= max(min_gap * width[n],
+                                                             1e-12 * have[0]):
+                    continue  # next to a row: DISK_CAP_MARGIN covers it
                 k = slots_extra[filled[j, n] % len(slots_extra)]
                 d[k, n] = dist[n]
                 active[k, n] = True
@@ -531,6 +665,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     prob.margin.value = margin
     fallbacks = 0
     exchanges = 0
+    kept = 0
     filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
     solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
     solver_time = 0.0
@@ -552,10 +687,10 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         f = model.average_secrecy_rate(sc, rho, b, A)
         return f, is_feasible(sc, rho, b, A, sensing_security=sensing_security)
 
-    def solve_once() -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+    def solve_once(fallback: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
         nonlocal fallbacks, solver_time
         st, Bs, As, ts = prob.solve(solver, solver_options)
-        if st is Status.SOLVER_ERROR and opts["fallback"]:
+        if st is Status.SOLVER_ERROR and opts["fallback"] and fallback:
             # e.g. Clarabel's "insufficient progress" on a nearly degenerate slot: one retry
             # of this subproblem with the other conic solver, at its own tightening
             other = "scs" if solver == "clarabel" else "clarabel"
@@ -578,10 +713,14 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             basis = None if Q is None else Q[sl]
             prob.set_geometry(sc, geo if block == N else geo.slots(sl), basis)
             prob.set_point(*point(b_l[sl], A_l[sl], basis))
-            st, Bs, As = solve_once()
-            if Bs is None:
-                return st, None, None
+            st, Bs, As = solve_once(block == N)
             out = slice(0, N) if block == N else slice(i, i + 1)
+            if Bs is None:
+                if block == N:
+                    return st, None, None
+                # one slot's subproblem failed: NaN marks it, its last design is kept
+                B_out[out] = A_out[out] = np.nan
+                continue
             B_out[out], A_out[out] = lift(Bs, basis) * P, lift(As, basis) * P
         return Status.CONVERGED, B_out, A_out
 
@@ -606,7 +745,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         st, Bw, Aw = solve_slots(every, b_l, A_l)
         rounds = 0
         while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
-            b, A = rank_one_recovery(Bw, Aw, geo.h_u)
+            b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), geo.h_u)
             rows, filled, changed = exchange(sc, geo, b, A, filled,
                                              sensing_security=sensing_security)
             if rows is None:
@@ -632,8 +771,26 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
                 if explained is not None:
                     status, message = Status.INFEASIBLE, explained
             break
+        failed = np.isnan(Bw[:, 0, 0])
+        Bw[failed] = Aw[failed] = 0.0
         b, A = scale_into_caps(sc, geo, *rank_one_recovery(Bw, Aw, geo.h_u),
                                sensing_security=sensing_security)
+        good = slot_feasible(sc, rho, b, A, sensing_security=sensing_security) & ~failed
+        if not np.all(good):
+            # (P3) separates over the slots: a slot whose solution fails the re-check (solver
+            # inaccuracy, e.g. where (13c) with (13d) barely holds) keeps its last verified
+            # design, or, before there is one, gets the most robust design of the slot
+            bad = np.flatnonzero(~good)
+            b, A = b.copy(), A.copy()
+            if best is not None:
+                b[bad], A[bad] = best[1][bad], best[2][bad]
+            else:
+                rb, rA, rok = robust_slots(sc, geo, bad, filled,
+                                           sensing_security=sensing_security,
+                                           use_subspace=use_subspace, solver=solver,
+                                           solver_options=solver_options)
+                b[bad], A[bad] = rb, rA
+            kept += len(bad)
         f, ok = evaluate(b, A)
         history.append(f)
         if ok and (best is None or f > best[0]):
@@ -641,6 +798,12 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         if not ok:  # solver inaccuracy: keep the best verified point and stop
             status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
             message = "SDP solution failed the feasibility re-check"
+            if best is None:
+                bad = np.flatnonzero(~slot_feasible(sc, rho, b, A,
+                                                    sensing_security=sensing_security)) + 1
+                explained = infeasibility_message(sc, rho, sensing_security)
+                status, message = ((Status.INFEASIBLE, explained) if explained is not None
+                                   else (status, f"{message} at slots {bad.tolist()[:8]}"))
             break
         b_l, A_l = b, A
         if abs(f - f_prev) <= float(opts["tolerance"]) * max(1.0, abs(f)):
@@ -655,6 +818,8 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         notes.append(f"{fallbacks} subproblem(s) retried with the other conic solver")
     if exchanges:
         notes.append(f"{exchanges} exchange round(s) on the error disks")
+    if kept:
+        notes.append(f"{kept} slot solution(s) failed the re-check and were replaced")
     message = "; ".join(notes)
     if best is None:
         zeros = (np.zeros((N, M), complex), np.zeros((N, M, M), complex))

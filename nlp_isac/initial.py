@@ -92,6 +92,9 @@ DISK_SAMPLES = 9
 #: Relative singular-value floor of the numerical span of the eavesdroppers' steering vectors
 #: that the MRT repair keeps its sensing beams out of (the leakage left is bounded rigorously).
 SPAN_RTOL = 1e-6
+#: Relative margin over the target floors that the DP start keeps, on scenarios with error
+#: disks, wherever a path with it exists (`_dp_path`).
+DISK_DP_MARGIN = 3e-2
 #: Relative margin by which the closed-form designs stay inside the caps (13d), the power
 #: (13e) and above the floors (13c), so that the verifier's 1e-6 test holds.
 CAP_MARGIN = 1e-7
@@ -277,6 +280,34 @@ def max_target_gain_w(sc: Scenario, geo: Geometry, *, sensing_security: bool) ->
     return np.min(g, axis=1)
 
 
+def sensing_directions(sc: Scenario, geo: Geometry) -> np.ndarray:
+    """Per target, the beam direction of most target gain per share of the caps,
+    ``w_k ~ (sum_r Phi_r Phi_r^H / cap_r + I / P_max)^{-1} Phi_tk`` (rows r of the
+    eavesdroppers), unit norm, (T, N, M)."""
+    M = sc.antennas
+    G = np.einsum("rn,rni,rnj->nij", 1.0 / geo.cap_w, geo.phi_e, geo.phi_e.conj())
+    G += np.eye(M)[None] / sc.p_max_w
+    w = np.linalg.solve(G[None], geo.phi_t[..., None])[..., 0]
+    return w / np.linalg.norm(w, axis=2, keepdims=True)
+
+
+def constructive_floor_ratio(sc: Scenario, geo: Geometry, cap_margin: float) -> np.ndarray:
+    """``min_k zeta_tk / (Gamma_t,k d_tk^2)`` of one explicit design, (N,): the average over
+    the targets of ``p_k w_k w_k^H`` (`sensing_directions`), each p_k the largest power
+    within P_max and within every cap at the rows tightened by ``cap_margin`` (the average
+    of such designs meets them too). A position where it is >= 1 has a design meeting the
+    floors (13c) and, up to the rows' sampling, the caps (13d): a sufficient test, where
+    `max_target_gain_w` is a necessary one."""
+    w = sensing_directions(sc, geo)                                     # (T, N, M)
+    T = w.shape[0]
+    leak = np.abs(np.einsum("rni,kni->krn", geo.phi_e.conj(), w)) ** 2  # (T, R, N)
+    share = np.max(leak / (geo.cap_w * (1.0 - cap_margin))[None], axis=1)
+    p = np.minimum(sc.p_max_w, 1.0 / np.maximum(share, 1e-300))         # (T, N)
+    gain = np.abs(np.einsum("kni,lni->kln", geo.phi_t.conj(), w)) ** 2  # (T, T, N)
+    zeta = np.einsum("kln,ln->kn", gain, p) / T
+    return np.min(zeta / geo.floor_w, axis=0)
+
+
 def _row_weights(rows: EavesdropperRows) -> np.ndarray:
     """1 / (rows of the same eavesdropper): each eavesdropper weighs 1 in a sum over rows."""
     return 1.0 / np.bincount(rows.owner)[rows.owner]
@@ -370,16 +401,6 @@ def mrt_beam(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
     return b * cap_scale(sc, geo, b, rigorous=rigorous)[:, None]
 
 
-def _eavesdropper_span(geo: Geometry, slots: np.ndarray) -> list[np.ndarray]:
-    """Per slot in ``slots``: orthonormal basis (M, r) of the numerical span of the rows'
-    steering vectors (singular values above `SPAN_RTOL` of the largest)."""
-    out = []
-    for n in slots:
-        U, s, _ = np.linalg.svd(geo.phi_e[:, n, :].T, full_matrices=False)
-        out.append(U[:, s > SPAN_RTOL * s[0]])
-    return out
-
-
 def mrt_design(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
                rigorous: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The MRT baseline design at each position: (b (N, M), A_s (N, M, M), feasible (N,)).
@@ -402,7 +423,6 @@ def mrt_design(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
         proxy map of the DP start).
     """
     geo = where if isinstance(where, Geometry) else geometry(sc, where)
-    P = sc.p_max_w
     margin = 1.0 + CAP_MARGIN
     b = mrt_beam(sc, geo, rigorous=rigorous)
     N, M = b.shape
@@ -413,40 +433,77 @@ def mrt_design(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
     feasible = np.all(a_gain >= need, axis=0)
     if M < 2 or np.all(feasible):
         return b, A, feasible
-    bad = np.flatnonzero(~feasible)
-    spans = _eavesdropper_span(geo, bad)
-    w = np.zeros((T, N, M), complex)
-    for i, n in enumerate(bad):
-        U = spans[i]
-        w[:, n] = geo.phi_t[:, n] - (geo.phi_t[:, n] @ U.conj()) @ U.T
-    wn = np.linalg.norm(w, axis=2)
-    ok_w = np.all(wn > 1e-9 * np.sqrt(M), axis=0)
-    w = w / np.where(wn > 1e-9 * np.sqrt(M), wn, 1.0)[:, :, None]
     q = np.sum(np.abs(b) ** 2, axis=1)                                  # MRT power (N,)
-    a = a_gain / np.maximum(q, 1e-300)                                  # gain per watt (T, N)
-    # c[k, l] = gain of sensing direction w_l at target k; leakage of w_l into the caps
-    c = np.abs(np.einsum("kni,lni->kln", geo.phi_t.conj(), w)) ** 2    # (T, T, N)
     u = b / np.sqrt(np.maximum(q, 1e-300))[:, None]
     alpha = cap_ratio_bound(sc, geo, u, rigorous=rigorous)             # (J, N) per watt
-    lam = np.stack([cap_ratio_bound(sc, geo, w[k], rigorous=rigorous) for k in range(T)],
-                   axis=1)                                              # (J, T, N)
-    q_new, p_new, fixable = q.copy(), np.zeros((T, N)), np.zeros(N, bool)
-    budget = P * (1.0 - CAP_MARGIN)
-    if T == 1:
-        qn, pn, fx = _repair_one_target(q, a[0], c[0, 0], need[0], alpha, lam[:, 0], budget)
-        q_new, p_new[0], fixable = qn, pn, fx
-    else:
-        for n in bad:
-            sol = _repair_lp(q[n], a[:, n], c[:, :, n], need[:, n], alpha[:, n],
-                             lam[:, :, n], budget)
-            if sol is not None:
-                q_new[n], p_new[:, n], fixable[n] = sol[0], sol[1], True
-    fixable &= ~feasible & ok_w
+    # first keep the sensing beams out of every eavesdropper's span (no leakage at all);
+    # where that leaves too little target gain, out of the saturated caps' only
+    saturated = alpha * q >= (1.0 - CAP_MARGIN) * (1.0 - 1e-6)
+    q_new, p_new, w = q.copy(), np.zeros((T, N)), np.zeros((T, N, M), complex)
+    fixable = np.zeros(N, bool)
+    # last, the direction of most target gain per share of the caps (leaks a little)
+    for avoid in (np.ones_like(saturated), saturated, None):
+        todo = np.flatnonzero(~feasible & ~fixable)
+        if len(todo) == 0:
+            break
+        qn, pn, wn, fx = _repair(sc, geo, todo, None if avoid is None else avoid[:, todo],
+                                 q[todo], a_gain[:, todo], need[:, todo], alpha[:, todo],
+                                 rigorous=rigorous)
+        q_new[todo], p_new[:, todo], w[:, todo], fixable[todo] = qn, pn, wn, fx
     scale = np.sqrt(np.where(fixable, q_new / np.maximum(q, 1e-300), 1.0))
     b = b * scale[:, None]
     A = np.where(fixable[:, None, None],
                  np.einsum("kn,kni,knj->nij", np.where(fixable, p_new, 0.0), w, w.conj()), 0.0)
     return b, A, feasible | fixable
+
+
+def _repair(sc: Scenario, geo: Geometry, slots: np.ndarray, avoid: np.ndarray | None,
+            q: np.ndarray, a_gain: np.ndarray, need: np.ndarray, alpha: np.ndarray, *,
+            rigorous: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The sensing repair of `mrt_design` at ``slots`` (S,): sensing directions w_k, the part
+    of each target's steering vector orthogonal to the rows of the eavesdroppers ``avoid``
+    (J, S) (None: ``w_k ~ (sum_r Phi_r Phi_r^H / cap_r + I / P)^{-1} Phi_tk``, the most target
+    gain per share of the caps), and the MRT power q' and sensing powers p_k. Returns
+    (q' (S,), p (T, S), w (T, S, M), feasible (S,))."""
+    M = sc.antennas
+    sub = geo.slots(slots)
+    T = sub.floor_w.shape[0]
+    w = sub.phi_t.copy()
+    if avoid is None:
+        w = sensing_directions(sc, sub)
+    for i in range(len(slots) if avoid is not None else 0):
+        rows = avoid[sub.rows.owner, i]
+        if np.any(rows):
+            U = _span(sub.phi_e[rows, i, :])
+            w[:, i] = sub.phi_t[:, i] - (sub.phi_t[:, i] @ U.conj()) @ U.T
+    wn = np.linalg.norm(w, axis=2)
+    ok_w = np.all(wn > 1e-9 * np.sqrt(M), axis=0)
+    w = w / np.where(wn > 1e-9 * np.sqrt(M), wn, 1.0)[:, :, None]
+    a = a_gain / np.maximum(q, 1e-300)                                  # gain per watt (T, S)
+    # c[k, l] = gain of sensing direction w_l at target k; lam: its share of every cap
+    c = np.abs(np.einsum("kni,lni->kln", sub.phi_t.conj(), w)) ** 2    # (T, T, S)
+    lam = np.stack([cap_ratio_bound(sc, sub, w[k], rigorous=rigorous) for k in range(T)],
+                   axis=1)                                              # (J, T, S)
+    budget = sc.p_max_w * (1.0 - CAP_MARGIN)
+    if T == 1:
+        q_new, p0, fixable = _repair_one_target(q, a[0], c[0, 0], need[0], alpha, lam[:, 0],
+                                                budget)
+        p_new = p0[None]
+    else:
+        q_new, p_new, fixable = q.copy(), np.zeros((T, len(slots))), np.zeros(len(slots), bool)
+        for i in range(len(slots)):
+            sol = _repair_lp(q[i], a[:, i], c[:, :, i], need[:, i], alpha[:, i],
+                             lam[:, :, i], budget)
+            if sol is not None:
+                q_new[i], p_new[:, i], fixable[i] = sol[0], sol[1], True
+    return q_new, p_new, w, fixable & ok_w
+
+
+def _span(vectors: np.ndarray) -> np.ndarray:
+    """Orthonormal basis (M, r) of the numerical span of ``vectors`` (R, M): singular values
+    above `SPAN_RTOL` of the largest."""
+    U, s, _ = np.linalg.svd(vectors.T, full_matrices=False)
+    return U[:, s > SPAN_RTOL * s[0]]
 
 
 def _repair_one_target(q: np.ndarray, a: np.ndarray, c: np.ndarray, need: np.ndarray,
@@ -507,8 +564,8 @@ def row_secrecy_rate(geo: Geometry, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     return np.maximum(r_u - r_e, 0.0)
 
 
-def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str
-                ) -> tuple[np.ndarray, np.ndarray]:
+def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str,
+                margin: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
     """Per-position proxy secrecy rate and feasibility, each (K,).
 
     Parameters
@@ -519,6 +576,8 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         Proxy beam: the secrecy beam of `secrecy_beam`, or the MRT design of `mrt_design`
         (whose value is the scheme's true per-slot rate for known eavesdroppers). Disks are
         evaluated at their `DISK_SAMPLES` rows.
+    margin : float
+        Relative margin over the target floors a position needs to count as feasible.
 
     Returns
     -------
@@ -528,7 +587,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         for ``"mrt"``: whether the MRT design meets every target floor).
     """
     geo = geometry(sc, points)
-    need = geo.floor_w * (1.0 + 1e-6)
+    need = geo.floor_w * (1.0 + margin)
     if beam == "mrt":
         b, A, feasible = mrt_design(sc, geo, rigorous=False)
         return np.where(feasible, row_secrecy_rate(geo, b, A), 0.0), feasible
@@ -537,6 +596,10 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     meets = np.all(gain >= need, axis=0)
     feasible = np.all(max_target_gain_w(sc, geo, sensing_security=sensing_security) >= need,
                       axis=0)
+    if sc.uncertain and sensing_security and margin > 1e-6:
+        # the closed form is only necessary, and a disk's rows miss what lies between them:
+        # with a margin, ask for an explicit design inside caps tightened by it
+        feasible &= constructive_floor_ratio(sc, geo, margin) >= 1.0 + margin
     zero = np.zeros((len(points), sc.antennas, sc.antennas), complex)
     return np.where(meets, row_secrecy_rate(geo, b, zero), 0.0), feasible
 
@@ -710,9 +773,22 @@ def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
     check and the AO's initial candidates compute it once)."""
     ends = np.array([sc.start_m, sc.end_m])
     check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
-    rho = dp_trajectory(sc, lambda p: proxy_value(sc, p, sensing_security=sensing_security,
-                                                  beam=beam),
-                        what=threshold_names(sensing_security))
+    what = threshold_names(sensing_security)
+
+    def path(margin: float) -> np.ndarray:
+        return dp_trajectory(sc, lambda p: proxy_value(sc, p, sensing_security=sensing_security,
+                                                       beam=beam, margin=margin), what=what)
+
+    rho = None
+    if sc.uncertain:
+        # a disk's sampled test is optimistic between its rows: keep the start away from
+        # positions where (13c) with (13d) barely holds (the SDR then has no interior)
+        try:
+            rho = path(DISK_DP_MARGIN)
+        except ScenarioError:
+            rho = None
+    if rho is None:
+        rho = path(1e-6)
     rho.setflags(write=False)
     return rho
 
