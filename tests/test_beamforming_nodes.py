@@ -1,0 +1,301 @@
+"""The beamforming step and the closed forms with several targets, several eavesdroppers and
+eavesdropper error disks (issue 9): Lemma 1 per eavesdropper, the epigraph subproblem against
+numpy, the step's results against the rigorous and the dense checks, MRT's P_c."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from nlp_isac import beamforming as bf
+from nlp_isac import initial, model, uncertainty
+from nlp_isac.result import verify
+from nlp_isac.scenario import Scenario
+
+LOG2E = model.LOG2E
+E2 = (350.0, 520.0)          # a second eavesdropper
+T2 = (280.0, 560.0)          # a second target
+
+
+def outer(v: np.ndarray) -> np.ndarray:
+    return np.einsum("ni,nj->nij", v, v.conj())
+
+
+def hquad(h: np.ndarray, X: np.ndarray) -> np.ndarray:
+    return np.real(np.einsum("ni,nij,nj->n", h.conj(), X, h))
+
+
+def two_eavesdroppers(**kw) -> Scenario:
+    base = Scenario(slots=8)
+    return base.replace(eavesdropper_m=(base.eavesdropper_m, E2), **kw)
+
+
+# --------------------------------------------------------------------------- Lemma 1
+@pytest.mark.parametrize("seed", range(6))
+def test_lemma1_never_raises_any_eavesdropper_rate(seed: int, random_psd) -> None:
+    """b = B h_u / sqrt(h_u^H B h_u), A_bar = B + A - b b^H: for EVERY channel g,
+    g^H A_bar g >= g^H A g and g^H (b b^H + A_bar) g = g^H (B + A) g, so each eavesdropper's
+    rate (and so the worst over several, and over a disk) can only drop; the epigraph rows
+    t >= kappa_r + Lambda_r.(B + A) - log(1 + He_r.A) stay satisfied with the same t."""
+    rng = np.random.default_rng(seed)
+    N, M, J = 3, 4, 5
+    B = random_psd(rng, (N,), M, scale=2.0)
+    A = random_psd(rng, (N,), M, scale=0.5)
+    h_u = 3.0 * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
+    g = 2.0 * (rng.normal(size=(J, N, M)) + 1j * rng.normal(size=(J, N, M)))
+    b, A_bar = bf.rank_one_recovery(B, A, h_u)
+    for gj in g:
+        before = np.log2(1.0 + hquad(gj, B) / (hquad(gj, A) + 1.0))
+        after = np.log2(1.0 + model.sinr(gj, b, A_bar))
+        assert np.all(after <= before + 1e-12)
+        assert np.all(after < before - 1e-6)          # full-rank B: strictly, each one
+        # the linearized row at any point (qe_l): its value can only drop as well
+        qe_l = rng.uniform(1.0, 5.0, N)
+        def row(X: np.ndarray, Y: np.ndarray, g: np.ndarray = gj,
+                q: np.ndarray = qe_l) -> np.ndarray:
+            return np.log(q) - 1.0 + (1.0 + hquad(g, X + Y)) / q - np.log(1.0 + hquad(g, Y))
+
+        assert np.all(row(outer(b), A_bar) <= row(B, A) + 1e-12)
+    np.testing.assert_allclose(np.log2(1.0 + model.sinr(h_u, b, A_bar)),
+                               np.log2(1.0 + hquad(h_u, B) / (hquad(h_u, A) + 1.0)),
+                               rtol=1e-10)
+
+
+# --------------------------------------------------------------------------- subproblem
+def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
+    """Several eavesdropper rows: the cvxpy objective and the epigraph rows at assigned
+    values against the hand formulas; each row bounds that eavesdropper's true rate and is
+    tight at the linearization point."""
+    sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
+    M, P = sc.antennas, sc.p_max_w
+    rho = model.straight_trajectory(sc) + np.array([40.0, 0.0]) * np.sin(
+        np.linspace(0, np.pi, sc.slots))[:, None]
+    geo = initial.geometry(sc, rho)
+    T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
+    assert (T, R) == (2, 2)
+    prob = bf.sdr_problem(1, M, True, T, R)
+    assert prob.problem.is_dpp()
+    rng = np.random.default_rng(1)
+    n = 3
+    g1 = geo.slots(slice(n, n + 1))
+    b = 0.3 * (rng.normal(size=(1, M)) + 1j * rng.normal(size=(1, M)))
+    A = 0.05 * outer(rng.normal(size=(1, M)) + 1j * rng.normal(size=(1, M)))
+    for lin_b, lin_A, tight in ((0.5 * b, 2.0 * A, False), (b, A, True)):
+        prob.set_geometry(sc, g1, None)
+        prob.set_point(outer(lin_b) / P, lin_A / P)
+        iu, ju = np.triu_indices(2 * M)
+        prob.xb.value = bf.real_embedding(outer(b) / P)[:, iu, ju]
+        prob.xa.value = bf.real_embedding(A / P)[:, iu, ju]
+        rates = [np.log(1.0 + model.sinr(h, b, A))[0] for h in g1.h_e]   # nats
+        qe_l = [1.0 + model.beam_gain(h, lin_b)[0] + model.quad(h, lin_A)[0] for h in g1.h_e]
+        rows = [np.log(q) - 1.0 + (1.0 + model.beam_gain(h, b)[0] + model.quad(h, A)[0]) / q
+                - np.log(1.0 + model.quad(h, A)[0]) for h, q in zip(g1.h_e, qe_l, strict=True)]
+        prob.t.value = np.array([max(rows)])
+        epi = [c for c in prob.problem.constraints if isinstance(c, cp.constraints.ExpCone)
+               or "log" in str(c)]
+        assert len(epi) >= R
+        for r in range(R):
+            assert rows[r] >= rates[r] - 1e-12
+            if tight:
+                assert rows[r] == pytest.approx(rates[r], rel=1e-10)
+        qu_l = 1.0 + model.quad(g1.h_u, lin_A)[0]
+        obj = (np.log(1.0 + model.beam_gain(g1.h_u, b)[0] + model.quad(g1.h_u, A)[0])
+               - model.quad(g1.h_u, A)[0] / qu_l - max(rows))
+        assert prob.problem.objective.value == pytest.approx(obj, rel=1e-10)
+
+
+def test_paper_shape_is_one_joint_problem_and_more_rows_are_per_slot() -> None:
+    sc = Scenario(slots=8)
+    geo = initial.geometry(sc, model.straight_trajectory(sc))
+    assert geo.phi_t.shape[0] == 1 and geo.h_e.shape[0] == 1
+    g2 = initial.geometry(two_eavesdroppers(), model.straight_trajectory(sc))
+    assert g2.h_e.shape[0] == 2 and list(g2.rows.owner) == [0, 1]
+    disk = initial.geometry(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
+                            bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
+    R = bf.DISK_SAMPLES + bf.EXCHANGE_ROWS
+    assert disk.h_e.shape[0] == R
+    assert np.all(disk.rows.active[:bf.DISK_SAMPLES]) and not np.any(
+        disk.rows.active[bf.DISK_SAMPLES:])
+    # the sampled rows span the exact distance interval, both ends included
+    d_min, d_max = uncertainty.distance_interval(sc.replace(eavesdropper_error_m=5.0),
+                                                 model.straight_trajectory(sc))
+    np.testing.assert_allclose(disk.rows.d[0], d_max[0], rtol=1e-12)
+    np.testing.assert_allclose(disk.rows.d[bf.DISK_SAMPLES - 1], d_min[0], rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- the step
+def assert_verified(sc: Scenario, rho: np.ndarray, r: bf.BeamformingResult) -> None:
+    assert r.feasible, r.message
+    v = verify(sc, rho, r.b, r.A_s)
+    assert v.ok, v.reasons
+    assert r.objective == pytest.approx(model.average_secrecy_rate(sc, rho, r.b, r.A_s),
+                                        rel=1e-12)
+    assert r.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
+
+
+def test_two_targets_two_eavesdroppers(arc_trajectory) -> None:
+    sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
+    rho = arc_trajectory(sc, 50.0)
+    r = bf.optimize_beamforming(sc, rho)
+    assert_verified(sc, rho, r)
+    assert r.status == bf.Status.CONVERGED
+    assert np.all(np.diff(r.history) >= -1e-7), r.history
+    mg = model.margins(sc, rho, r.b, r.A_s)
+    assert mg.target.shape == (2, sc.slots) and mg.eavesdropper.shape == (2, sc.slots)
+    # the second eavesdropper matters: the one-eavesdropper design leaks more to it
+    one = bf.optimize_beamforming(Scenario(slots=8, target_m=(Scenario().target_m, T2)), rho)
+    r_e2 = np.log2(1.0 + model.sinr(model.nodes(sc, rho).h[-1], one.b, one.A_s))
+    r_e2_new = np.log2(1.0 + model.sinr(model.nodes(sc, rho).h[-1], r.b, r.A_s))
+    assert np.mean(r_e2_new) < np.mean(r_e2) - 1e-3
+    assert r.objective <= one.objective + 1e-6       # one more constraint on the same path
+
+
+def test_second_eavesdropper_on_the_first_changes_nothing(arc_trajectory) -> None:
+    sc1 = Scenario(slots=8)
+    sc2 = sc1.replace(eavesdropper_m=(sc1.eavesdropper_m, sc1.eavesdropper_m))
+    rho = arc_trajectory(sc1, 50.0)
+    r1 = bf.optimize_beamforming(sc1, rho)
+    r2 = bf.optimize_beamforming(sc2, rho)
+    assert_verified(sc2, rho, r2)
+    # different formulations (joint vs per-slot epigraph): the same optimum to solver accuracy
+    assert r2.objective == pytest.approx(r1.objective, abs=2e-5)
+
+
+@pytest.mark.parametrize("radius", [2.0, 5.0])
+def test_error_disk_meets_every_cap_and_reports_the_worst_case(arc_trajectory,
+                                                               radius: float) -> None:
+    """A disk: the design passes the rigorous check and 4000 distances per disk; the
+    objective is the true worst case and at most the known-position design's value."""
+    sc0 = Scenario(slots=8)
+    sc = sc0.replace(eavesdropper_error_m=radius)
+    rho = arc_trajectory(sc, 50.0)
+    r = bf.optimize_beamforming(sc, rho)
+    assert_verified(sc, rho, r)
+    margin, rate = uncertainty.dense_check(sc, rho, r.b, r.A_s)
+    assert margin.min() >= -1e-6
+    wc = uncertainty.worst_case(sc, rho, r.b, r.A_s)
+    assert np.all(wc.cap_bound >= -1e-6)
+    # the reported worst rate is at least every densely sampled rate
+    r_u = np.log2(1.0 + model.sinr(model.nodes(sc, rho).h[0], r.b, r.A_s))
+    dense = np.mean(np.maximum(r_u - rate[0], 0.0))
+    assert r.objective <= dense + 1e-9
+    assert r.objective == pytest.approx(dense, abs=1e-6)
+    known = bf.optimize_beamforming(sc0, rho)
+    assert r.objective <= known.objective + 1e-6
+    # the same design judged at the estimated position only is better: the disk costs
+    assert model.average_secrecy_rate(sc0, rho, r.b, r.A_s) >= r.objective
+
+
+def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
+    sc = Scenario(slots=8, antennas=16, eavesdropper_error_m=20.0)
+    rho = model.straight_trajectory(sc)
+    geo = initial.geometry(sc, rho, bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
+    N, M = sc.slots, sc.antennas
+    # a beam on the steering vector a quarter into the interval (in u): its worst cap
+    # ratio lies between the sampled rows (both ends and the middle)
+    D = sc.altitude_m
+    d_min, d_max = uncertainty.distance_interval(sc, rho)
+    u = D / d_max[0] + 0.25 * (D / d_min[0] - D / d_max[0])
+    b = model.steering(D / u, D, M) * np.sqrt(sc.p_max_w / M)
+    A = np.zeros((N, M, M), complex)
+    filled = np.zeros((1, N), int)
+    rows, filled, changed = bf.exchange(sc, geo, b, A, filled, sensing_security=True)
+    wc = uncertainty.worst_case(sc, rho, b, A)
+    assert rows is not None and np.all(changed)         # a strong beam: caps violated
+    for n in range(N):
+        new = rows.d[rows.active[:, n] & ~rows.fixed, n]
+        assert np.min(np.abs(new - wc.d_cap[0, n])) <= 1e-9 * wc.d_cap[0, n]
+    # once the worst distances are rows, the same design adds nothing new at them
+    again, _, _ = bf.exchange(sc, geo.with_rows(sc, rows), b, A, filled,
+                              sensing_security=True)
+    if again is not None:
+        assert np.sum(again.active) > np.sum(rows.active)
+
+
+# --------------------------------------------------------------------------- MRT and checks
+def test_mrt_power_is_the_largest_meeting_every_cap() -> None:
+    sc = two_eavesdroppers()
+    rho = model.straight_trajectory(sc)
+    b = initial.mrt_beam(sc, rho)
+    nd = model.nodes(sc, rho)
+    ratio = lambda v: np.stack([model.beam_gain(nd.phi[k], v) for k in (2, 3)]) / (  # noqa
+        model.eavesdropper_threshold_w(sc, nd.d[2:]))
+    assert np.all(ratio(b) <= 1.0)
+    capped = np.sum(np.abs(b) ** 2, axis=1) < sc.p_max_w * (1 - 1e-9)
+    assert np.any(capped)
+    # where the power is capped, one eavesdropper's cap binds (to the 1e-7 margin)
+    np.testing.assert_allclose(np.max(ratio(b), axis=0)[capped], 1.0 - 1e-7, rtol=1e-9)
+
+
+def test_mrt_power_over_a_disk_is_the_largest(arc_trajectory) -> None:
+    sc = Scenario(slots=8, eavesdropper_error_m=10.0)
+    rho = arc_trajectory(sc, 30.0)
+    b = initial.mrt_beam(sc, rho)
+    zero = np.zeros((sc.slots, sc.antennas, sc.antennas), complex)
+    margin, _ = uncertainty.dense_check(sc, rho, b, zero)
+    assert margin.min() >= 0.0
+    capped = np.sum(np.abs(b) ** 2, axis=1) < sc.p_max_w * (1 - 1e-9)
+    assert np.any(capped)
+    # 1e-5 more power breaks the cap somewhere on the disk: P_c is the largest
+    more, _ = uncertainty.dense_check(sc, rho, b * np.sqrt(1 + 1e-5), zero)
+    assert np.all(more[0][capped] < 0.0)
+    # ... and the disk's P_c is below the known position's
+    b0 = initial.mrt_beam(Scenario(slots=8), rho)
+    assert np.all(np.sum(np.abs(b) ** 2, 1) <= np.sum(np.abs(b0) ** 2, 1) * (1 + 1e-12))
+
+
+def test_repair_lp_equals_the_one_target_closed_form() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        q = rng.uniform(0.1, 1.0, 1)
+        a = rng.uniform(0.5, 3.0, 1)
+        c = rng.uniform(1.0, 4.0, 1)
+        need = q * a * rng.uniform(1.01, 3.0, 1)
+        alpha = 1.0 / q[None, :] * rng.uniform(0.2, 1.0, (2, 1))
+        lam = rng.uniform(0.0, 0.2, (2, 1))
+        q1, p1, ok1 = initial._repair_one_target(q, a, c, need, alpha, lam, 1.0)
+        sol = initial._repair_lp(float(q[0]), a, c[:, None], need, alpha[:, 0],
+                                 lam[:, :1], 1.0)
+        assert bool(ok1[0]) is (sol is not None)
+        if sol is not None:
+            assert sol[0] == pytest.approx(q1[0], rel=1e-6)
+            assert sol[1][0] == pytest.approx(p1[0], rel=1e-6, abs=1e-9)
+
+
+def test_mrt_design_with_two_targets_meets_both_floors() -> None:
+    sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
+    pts = np.array([sc.start_m, sc.end_m])
+    b, A, ok = initial.mrt_design(sc, pts)
+    assert ok.all()
+    mg = model.margins(sc, pts, b, A)
+    assert mg.target.min() >= 0.0 and mg.eavesdropper.min() >= 0.0 and mg.power.min() >= 0.0
+    assert np.any(np.real(np.trace(A, axis1=1, axis2=2)) > 0)   # a repair happened
+
+
+def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
+    sc = two_eavesdroppers(target_m=(Scenario().target_m, T2), eavesdropper_error_m=5.0)
+    rng = np.random.default_rng(2)
+    pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
+    geo = initial.geometry(sc, pts)
+    bound = initial.max_target_gain_w(sc, geo, sensing_security=True)
+    M = sc.antennas
+    for n in range(len(pts)):
+        for k in range(2):
+            E = cp.Variable((M, M), hermitian=True)
+            cons = [E >> 0, cp.real(cp.trace(E)) <= sc.p_max_w]
+            cons += [cp.real(geo.phi_e[r, n].conj() @ E @ geo.phi_e[r, n]) <= geo.cap_w[r, n]
+                     for r in range(geo.phi_e.shape[0])]
+            pt = geo.phi_t[k, n]
+            val = cp.Problem(cp.Maximize(cp.real(pt.conj() @ E @ pt)), cons).solve(
+                solver=cp.CLARABEL)
+            assert val <= bound[k, n] * (1 + 1e-6)
+
+
+def test_threshold_message_names_the_target() -> None:
+    from nlp_isac.errors import ScenarioError
+
+    sc = Scenario(target_m=(Scenario().target_m, T2), gamma_t=(1e-6, 1e-3))
+    with pytest.raises(ScenarioError) as info:
+        initial.check_thresholds(sc, sensing_security=False)
+    assert "of target 2" in str(info.value) and "slot 1" in str(info.value)
