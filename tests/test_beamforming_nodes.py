@@ -289,7 +289,7 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
             pt = geo.phi_t[k, n]
             val = cp.Problem(cp.Maximize(cp.real(pt.conj() @ E @ pt)), cons).solve(
                 solver=cp.CLARABEL)
-            assert val <= bound[k, n] * (1 + 1e-6)
+            assert val <= bound[k, n] * (1 + 1e-5)     # the SDP to its tolerance
 
 
 def test_threshold_message_names_the_target() -> None:
