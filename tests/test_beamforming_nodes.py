@@ -274,7 +274,7 @@ def test_mrt_design_with_two_targets_meets_both_floors() -> None:
 
 
 def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
-    sc = two_eavesdroppers(target_m=(Scenario().target_m, T2), eavesdropper_error_m=5.0)
+    sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
     geo = initial.geometry(sc, pts)
@@ -289,7 +289,7 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
             pt = geo.phi_t[k, n]
             val = cp.Problem(cp.Maximize(cp.real(pt.conj() @ E @ pt)), cons).solve(
                 solver=cp.CLARABEL)
-            assert val <= bound[k, n] * (1 + 1e-5)     # the SDP to its tolerance
+            assert val <= bound[k, n] * (1 + 1e-6)
 
 
 def test_threshold_message_names_the_target() -> None:
