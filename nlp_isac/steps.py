@@ -32,6 +32,8 @@ from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor, optimize_trajectory_sca
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
+#: Every scenario feature (`nlp_isac.schemes.FEATURES`).
+ALL_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
 
 
 class BeamformingStep(Protocol):
@@ -70,7 +72,8 @@ class SdrSca:
     """The paper's SDR + SCA beamforming step (`nlp_isac.beamforming.optimize_beamforming`)."""
 
     name = "sdr_sca"
-    features: ClassVar[frozenset[str]] = frozenset()
+    #: at a fixed trajectory the energy budget does not constrain the beams
+    features: ClassVar[frozenset[str]] = ALL_FEATURES
     follows_trajectory = False
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
@@ -91,12 +94,12 @@ class Mrt:
     floor needs it. It ignores ``init`` and ``options``: it has a closed form."""
 
     name = "mrt"
-    features: ClassVar[frozenset[str]] = frozenset()
+    features: ClassVar[frozenset[str]] = ALL_FEATURES
     follows_trajectory = True
 
     def design(self, sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The MRT (b, A_s) at trajectory ``rho``."""
-        b, A, _ = initial.mrt_design(sc, model.links(sc, rho))
+        b, A, _ = initial.mrt_design(sc, rho)
         return b, A
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
@@ -136,7 +139,8 @@ class TrustRegionSca:
     """The paper's trust-region SCA trajectory step (`optimize_trajectory_sca`)."""
 
     name = "trust_region_sca"
-    features: ClassVar[frozenset[str]] = frozenset()
+    #: error disks and energy budgets: the IPOPT step (the paper's linearization has neither)
+    features: ClassVar[frozenset[str]] = frozenset({"multiple_nodes"})
     solver_name = "trust-region-sca/cvxpy"
 
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
@@ -150,7 +154,7 @@ class IpoptTrajectory:
     """The exact (P4) trajectory step (`nlp_isac.trajectory_nlp.optimize_trajectory_ipopt`)."""
 
     name = "ipopt_trajectory"
-    features: ClassVar[frozenset[str]] = frozenset()
+    features: ClassVar[frozenset[str]] = ALL_FEATURES
     solver_name = "exact-trajectory/casadi-ipopt-mumps"
 
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,

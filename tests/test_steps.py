@@ -77,3 +77,9 @@ def test_every_beamforming_step_has_the_protocol(beam: str) -> None:
     assert isinstance(step.follows_trajectory, bool)
     assert (step.acceptor(Scenario(), sensing_security=True, tol=1e-9) is None) != \
         step.follows_trajectory
+
+
+def test_the_steps_know_every_feature_of_the_registry() -> None:
+    from nlp_isac.schemes import FEATURES
+
+    assert steps.ALL_FEATURES == frozenset(FEATURES)
