@@ -191,6 +191,10 @@ def test_paper_shape_has_no_budget_datasets_and_old_files_read(tmp_path: Path) -
         assert data.positions_m.shape == (data.config.runs, 3, 2)
     data = storage.read_sweep(DATA / "sweep_v2.h5")
     np.testing.assert_array_equal(data.positions_m, data.config.positions())
+    # the same command resumes a version-2 sweep (same settings, same placements)
+    storage.check_same_sweep(DATA / "sweep_v2.h5", data, storage.SweepConfig(
+        antennas=(2, 3), runs=3, seed=4, schemes=("proposed", "mrt"),
+        base=data.config.base), data.config.positions())
     assert data.rate_bps_hz[0, 0, 1] == 1.5 and data.status[0, 1, 1] == "failed"
     # appending to a version-2 file upgrades it: node table and report for every solution
     path = tmp_path / "v2.h5"
