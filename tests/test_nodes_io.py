@@ -373,8 +373,9 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
     from nlp_isac.commands import compare
 
     table = schemes.methods()
-    patched = {name: dataclasses.replace(e, features=frozenset({"energy_budget"}))
-               if name in ("joint_nlp", "ao_ipopt") else e for name, e in table.items()}
+    patched = {name: dataclasses.replace(e, features=frozenset(
+        {"energy_budget"} if name in ("joint_nlp", "ao_ipopt") else ()))
+        for name, e in table.items()}
     monkeypatch.setattr(schemes, "methods", lambda: patched)
     budget = Scenario(slots=8, energy_budget_j=1e5)
     every = list(schemes.SCHEMES)
