@@ -6,7 +6,9 @@ outer iteration is the verified average secrecy rate, and it never decreases.
 
 Initial trajectory (left open by the paper): the best, after one beamforming step, of the
 candidates of `nlp_isac.initial.initial_candidates` (a dynamic-programming path over a proxy
-secrecy map, and the straight line when feasible); or the point of a verified warm start.
+secrecy map, and the straight line when feasible), each pulled within the energy budget
+(`nlp_isac.energy.within_budget`) when the scenario sets one; or the point of a verified warm
+start.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import initial, model
+from nlp_isac import energy, initial, model
 from nlp_isac.beamforming import BeamformingResult
 from nlp_isac.options import AOOptions
 from nlp_isac.result import Result, Status, verify
@@ -104,6 +106,12 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
         else:
             candidates = initial.initial_candidates(sc, sensing_security=sensing_security,
                                                     beam=beam)
+            # a start over the energy budget is pulled towards the least-energy flight
+            for name, rho in list(candidates.items()):
+                fit = energy.within_budget(sc, rho)
+                if fit is not rho:
+                    del candidates[name]
+                    candidates[f"{name} (within the energy budget)"] = fit
         scores = {}
         for name, rho in candidates.items():
             r = beams(rho, None)

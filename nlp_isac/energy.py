@@ -121,3 +121,56 @@ def check_budget(sc: Scenario) -> None:
                             f"is {sc.energy_budget_j:.6g} J, below the least energy "
                             f"{need:.6g} J of any flight from start_m to end_m",
                             f"raise it to at least {need:.6g} J, or move end_m closer")
+
+
+def min_energy_trajectory(sc: Scenario) -> np.ndarray:
+    """A flyable trajectory of the least flight energy, (N, 2) metres.
+
+    The straight line at uniform speed when that speed is at least the least-power speed
+    V*; otherwise (the end is too close) every move is V* t_s long: the first k moves turn
+    by +alpha from the direction to the end, the last k by -alpha, and with an odd number of
+    moves the middle one goes straight, cos(alpha) = (L - odd V* t_s) / (2 k V* t_s), so the
+    moves add up to the end point exactly.
+    """
+    n_moves = sc.slots - 1
+    start, end = np.asarray(sc.start_m, float), np.asarray(sc.end_m, float)
+    length = float(np.linalg.norm(end - start))
+    v_star = min_power_speed_m_s(sc)
+    s = np.linspace(0.0, 1.0, sc.slots)[:, None]
+    step = v_star * sc.slot_s
+    if length >= n_moves * step or n_moves < 2:
+        return (1.0 - s) * start + s * end
+    k, odd = divmod(n_moves, 2)
+    direction = (end - start) / length if length > 0 else np.array([1.0, 0.0])
+    cos_a = float(np.clip((length - odd * step) / (2 * k * step), -1.0, 1.0))
+    sin_a = float(np.sqrt(1.0 - cos_a * cos_a))
+    normal = np.array([-direction[1], direction[0]])
+    up = step * (cos_a * direction + sin_a * normal)
+    down = step * (cos_a * direction - sin_a * normal)
+    moves = [up] * k + [step * direction] * odd + [down] * k
+    out = start + np.vstack([np.zeros(2), np.cumsum(moves, axis=0)])
+    out[-1] = end  # exact by construction; removes the rounding of the sum
+    return out
+
+
+def within_budget(sc: Scenario, rho: np.ndarray, iterations: int = 40) -> np.ndarray:
+    """``rho`` if it meets the energy budget, else the blend (1 - lam) rho + lam rho_min with
+    `min_energy_trajectory` of least lam that meets it (bisection).
+
+    A blend of two flyable trajectories is flyable (same end points; the speed limit is a
+    norm bound, convex), and the energy is continuous in lam, so this gives a starting
+    trajectory within the budget that stays as close as it can to ``rho``.
+    """
+    rho = np.asarray(rho, dtype=float)
+    budget = sc.energy_budget_j
+    if budget is None or flight_energy_j(sc, rho) <= budget:
+        return rho
+    low = min_energy_trajectory(sc)
+    lo, hi = 0.0, 1.0                          # hi: within the budget
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if flight_energy_j(sc, (1.0 - mid) * rho + mid * low) <= budget:
+            hi = mid
+        else:
+            lo = mid
+    return (1.0 - hi) * rho + hi * low

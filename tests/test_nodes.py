@@ -291,3 +291,26 @@ def test_a_repeated_eavesdropper_gives_the_paper_result_bit_for_bit() -> None:
     assert b.objective == a.objective
     np.testing.assert_array_equal(b.trajectory_m, a.trajectory_m)
     np.testing.assert_array_equal(b.b, a.b)
+
+
+@pytest.mark.parametrize("end", [(300.0, 600.0), (300.0, 430.0)])
+def test_starts_are_pulled_within_the_budget(end: tuple[float, float]) -> None:
+    """The least-energy trajectory meets a budget 0.1 % above the least energy (straight
+    when the end is far, a V*-speed detour when it is near), and a blend towards it fits
+    a DP-like wandering start into the budget while keeping it flyable."""
+    sc = paper_scenario().replace(end_m=end)
+    need = energy.min_flight_energy_j(sc)
+    tight = sc.replace(energy_budget_j=need * 1.001)
+    low = energy.min_energy_trajectory(tight)
+    assert energy.flight_energy_j(tight, low) == pytest.approx(need, rel=1e-9)  # exact least
+    assert verify(tight, low, np.zeros((sc.slots, sc.antennas)),
+                  np.zeros((sc.slots, sc.antennas, sc.antennas))).worst["speed"] >= -1e-12
+    wander = model.straight_trajectory(sc) + np.vstack(
+        [[0, 0], 40.0 * np.sin(np.linspace(0, 3, sc.slots - 2))[:, None] * [1, 0], [0, 0]])
+    fit = energy.within_budget(tight, wander)
+    assert energy.flight_energy_j(tight, fit) <= tight.energy_budget_j
+    mg = model.margins(tight, fit, np.zeros((sc.slots, sc.antennas)),
+                       np.zeros((sc.slots, sc.antennas, sc.antennas)))
+    assert mg.speed.min() >= -1e-12 and mg.endpoints == 0.0
+    assert energy.within_budget(sc, wander) is wander or np.array_equal(
+        energy.within_budget(sc, wander), wander)
