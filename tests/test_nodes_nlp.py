@@ -283,3 +283,36 @@ def test_disk_lower_bounds_raise_only_the_disk_rows_of_their_slot() -> None:
     np.testing.assert_allclose(lb[[0, 2], 1:], 1e-7)
     inner = cm.disk_lower_bounds(shape, 3, 0.0, delta, slice(1, 2))
     np.testing.assert_allclose(inner, [0.0, 0.5, 0.5, 0.5])
+
+
+@pytest.mark.parametrize("M", [3, 16])
+def test_subspace_graph_with_disks_matches_the_full_graph(M: int) -> None:
+    """The subspace form over every steering node of a shape with disks (user, 2 targets, an
+    exact eavesdropper, 4 disk samples: K = 8 columns, rank <= min(K, M)) gives the full
+    graph's outputs for the reconstructed M-dimensional design."""
+    rng = np.random.default_rng(M)
+    N = 5
+    sc = random_nodes(rng, M, 2, 2, N).replace(eavesdropper_error_m=(0.0, 6.0))
+    shape = cm.node_shape(sc, 4)
+    K = shape.n_steering
+    assert K == 8
+    rho = np.stack([rng.uniform(200, 400, N), rng.uniform(400, 600, N)], axis=-1)
+    s = rng.uniform(-1.0, 1.0, (2, N, 4))
+    T, rank = subspace.trajectory_map(sc, rho, shape=shape, samples=s)
+    assert np.all(rank <= min(K, M)) and np.all(rank >= 3)   # close samples: near-collinear
+    c = rng.normal(size=(N, K)) + 1j * rng.normal(size=(N, K))
+    L = np.tril(rng.normal(size=(N, K, K)) + 1j * rng.normal(size=(N, K, K))) * 0.3
+    Phi = subspace.steering_matrix(sc, rho, shape, s)
+    b, A = subspace.from_coordinates(Phi @ T, c, L)
+    flat = subspace.flat_samples(shape, s, N)
+    ins = cm.trajectory_inputs(rho, c, L)
+    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
+    sub_out = cm.subspace_trajectory_functions(N, shape)(*ins, T_re, T_im,
+                                                         cm.scenario_parameters(sc), M, flat)
+    V = cm.covariance_factor(A)
+    full_out = cm.trajectory_functions(M, N, "factor", shape).all(
+        *cm.trajectory_inputs(rho, b, V), cm.scenario_parameters(sc), flat)
+    for name, x, y in zip(cm.SLOT_OUTPUTS, sub_out, full_out, strict=True):
+        x, y = np.asarray(x), np.asarray(y)
+        np.testing.assert_allclose(x, y, rtol=1e-8, atol=1e-9 * (1 + np.abs(y).max()),
+                                   err_msg=name)
