@@ -41,20 +41,49 @@ Two decision spaces (option ``parameterization``)
 
 Objective and constraints
 -------------------------
-* minimize ``-(1/N) sum_n (R_u[n] - R_e[n])`` (bps/Hz): the objective of (P1) without the
-  ``[.]^+`` of `eq:secrecy_rate_from_UAV_to_user`, dropped for smoothness (a slot can always
-  reach ``R_u - R_e >= 0``); the returned point is judged by the verifier's true objective;
-* (13c) ``zeta_t / (Gamma_t d_t^2) - 1 >= margin``  (`eq:sensing_constraint`);
-* (13d) ``1 - zeta_e / (Gamma_e d_e^2) >= margin`` (`eq:sensing_security_constraint`, only
-  with sensing security);
+Nodes: the user, T targets and J eavesdroppers; each eavesdropper contributes one *row* (its
+estimated position) or, with an error disk, one row per disk sample (E rows per slot in all,
+`casadi_model.NodeShape`).
+
+* minimize ``-(1/N) sum_n (R_u[n] - R_e[n])`` (bps/Hz) with one eavesdropper row (the paper's
+  form), else ``-(1/N) sum_n (R_u[n] - w[n])`` with the epigraph variables ``w[n] >=
+  R_e[n, row]`` for every row (``worst``: the worst eavesdropper and disk position, O(1) in
+  bps/Hz): the objective of (P1) without the ``[.]^+`` of
+  `eq:secrecy_rate_from_UAV_to_user`, dropped for smoothness (a slot can always reach
+  ``R_u - R_e >= 0``); the returned point is judged by the verifier's true worst case;
+* (13c) ``zeta_t / (Gamma_t d_t^2) - 1 >= margin`` for every target
+  (`eq:sensing_constraint`);
+* (13d) ``1 - zeta_e / (Gamma_e d_e^2) >= margin`` for every eavesdropper row
+  (`eq:sensing_security_constraint`, only with sensing security);
 * (13e) ``1 - (||b||^2 + tr A_s) / P_max >= margin`` (`eq:power_constraint`);
 * (2) squared: ``1 - ||rho[n+1] - rho[n]||^2 / V_max^2 >= margin``, n = 1 .. N-1
   (`eq:single_time_slot_maximum_displacement`; squared so that no square root is taken at a
-  zero step).
+  zero step);
+* energy budget (free trajectory only): ``1 - sum_n t_s P~(V_n) / budget >= margin`` with the
+  smooth upper bound P~ >= P of the rotary-wing power (`casadi_model.energy_functions`).
 
 ``margin`` (default 1e-7) tightens every constraint so that IPOPT's point passes the verifier
-(relative 1e-6) strictly. The only square root in the graph is ``d_o = sqrt(||rho - s_o||^2 +
-D^2)`` with ``D > 0`` (`nlp_isac.casadi_model`); there is no ``norm_2``.
+(relative 1e-6) strictly. The square roots in the graph are ``d_o = sqrt(d_o^2)`` with
+``d_o^2 >= D^2 - eps^2 > 0`` and the smoothed horizontal offset of the disk samples
+(`nlp_isac.casadi_model`); there is no ``norm_2``.
+
+Error disks
+-----------
+The cap and the worst rate over a disk are imposed at ``disk_samples`` samples s in [-1, 1]
+(NLP parameters: distances ``sqrt((delta + r s)^2 + D^2)``, `nlp_isac.uncertainty`); the
+first are spread evenly over [-1, 1], the last ``exchange_slots`` are exchanged. After a
+solve, `nlp_isac.uncertainty.worst_case` finds the worst distances of IPOPT's point; where the
+rigorous cap bound is negative (or the refined worst rate exceeds the sampled one by more than
+``rate_tol``) an exchange sample is replaced by the worst distance (round robin), the slot's
+sampled caps get twice the shortfall as extra room, and the NLP is solved again warm (from the
+best verified point if IPOPT failed), at most ``max_exchanges`` times. The best verified point
+over all solves is returned.
+
+Note: where a target's distance lies inside an eavesdropper's disk interval and Gamma_t >=
+Gamma_e, the floor and the cap ask for the same beampattern value at the same distance: such
+positions are infeasible (with any margin), so the flyable set is cut by bands around the
+target-eavesdropper equidistance curves and a start inside a band may end in
+``Infeasible_Problem_Detected``.
 
 Building and caching
 --------------------
@@ -62,8 +91,8 @@ The model comes from `nlp_isac.casadi_model` (``sensing="factor"``, or
 `nlp_isac.casadi_model.subspace_trajectory_functions`); the scenario, ``rho_ref`` and
 ``sqrt(P_max)`` (and for the subspace M, T and ``kappa(rho_ref)``) are NLP *parameters*, so
 one ``casadi.nlpsol`` serves every scenario of a shape. Solvers are cached per ``(M, N,
-sensing_security, fixed_trajectory, IPOPT options, parameterization)`` (M left out for the
-subspace);
+sensing_security, fixed_trajectory, IPOPT options, parameterization, node shape, energy)``
+(M left out for the subspace);
 `JointSolver.build_time_s` is the time spent building one (reported separately from solves).
 
 Outcome

@@ -1,12 +1,19 @@
-"""Trajectory step (P4)/(P5.l): the paper's trust-region SCA with its gradient expressions.
+"""Trajectory step (P4)/(P5.l): the paper's trust-region SCA, for any number of nodes.
 
-With the beams fixed, the objective of (P4) is rewritten as
-``R_s = log2 eta_u + log2 xi_e - log2 xi_u - log2 eta_e``
-(``eq:objective_function_expansion_equation2``) and linearized in rho with the gradients
-varrho (``eq:de_second_term_of_equation2``), iota (``eq:first-derivative_of_eta``), varsigma
-(``eq:first-derivative_of_xi``); the beampattern constraints (23a), (23b) are linearized with
-tau (``eq:first-derivative_of_first_part_of_eta``). Each (P5.l) is an SOCP in cvxpy (built
-once per shape, DPP), with the trust region (24) ``||rho[n] - rho^(l)[n]|| <= psi``.
+With the beams fixed, the objective of (P4) is linearized in rho and each (P5.l) is an SOCP
+in cvxpy (built once per shape, DPP), with the trust region (24)
+``||rho[n] - rho^(l)[n]|| <= psi``. The gradients come from CasADi's automatic
+differentiation of `nlp_isac.casadi_model` (`casadi_terms`): the user's rate, every
+eavesdropper's rate (the worst one enters through an epigraph of its linearized pieces, see
+`TrustRegionProblem`), every target's floor (23a) and every eavesdropper's cap (23b). The
+paper's own expressions - the expansion ``R_s = log2 eta_u + log2 xi_e - log2 xi_u - log2
+eta_e`` (``eq:objective_function_expansion_equation2``) with varrho
+(``eq:de_second_term_of_equation2``), iota (``eq:first-derivative_of_eta``), varsigma
+(``eq:first-derivative_of_xi``) and tau (``eq:first-derivative_of_first_part_of_eta``) - are
+`paper_gradients`, the test oracle for one target and one eavesdropper; option
+``gradients="auto"`` still uses them for the paper's node set, whose AO results then stay
+bit for bit (the AO amplifies round-off differences of the gradients). Error disks and energy
+budgets are not taken by this step (`nlp_isac.steps` refuses them; the IPOPT step takes them).
 
 Trust-region rule (the paper only says that a small enough psi converges): a step is
 accepted only when the true objective improves and the true constraints hold; the radius
