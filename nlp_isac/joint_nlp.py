@@ -79,11 +79,14 @@ sampled caps get twice the shortfall as extra room, and the NLP is solved again 
 best verified point if IPOPT failed), at most ``max_exchanges`` times. The best verified point
 over all solves is returned.
 
-Note: where a target's distance lies inside an eavesdropper's disk interval and Gamma_t >=
-Gamma_e, the floor and the cap ask for the same beampattern value at the same distance: such
-positions are infeasible (with any margin), so the flyable set is cut by bands around the
-target-eavesdropper equidistance curves and a start inside a band may end in
-``Infeasible_Problem_Detected``.
+Bands: where a target's distance lies inside an eavesdropper's disk interval and Gamma_t >=
+Gamma_e, the floor and the cap ask for the same beampattern value at the same distance, so no
+design meets both with a positive margin (a verified design can only sit there at the
+knife edge, within the verifier's tolerance). The samples cannot see this, so with sensing
+security and a free trajectory every slot is kept on one side of every such band (rows
+``bands``, `casadi_model.band_functions`; the side of the nearer end of the interval at the
+start). A start with slots inside a band may end in ``Infeasible_Problem_Detected``; the
+verified start is then kept.
 
 Building and caching
 --------------------
@@ -235,16 +238,18 @@ def triangular_factor(A: np.ndarray) -> np.ndarray:
 
 
 def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
-                    shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False
-                    ) -> dict[str, slice]:
+                    shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
+                    bands: int = 0) -> dict[str, slice]:
     """Rows of the NLP's g per constraint family, in order (no solver is built).
 
     With T targets and E = `casadi_model.NodeShape.n_rows` eavesdropper rows (one per exact
     eavesdropper, one per disk sample): ``target`` (13c) T N rows, ``eavesdropper`` (13d) E N
     rows (with sensing security), ``power`` (13e) N rows, ``speed`` (2) N-1 rows (unless the
     trajectory is fixed), ``energy`` 1 row (with a budget, unless the trajectory is fixed),
-    ``worst`` E N rows ``w[n] - R_e[n, row] >= 0`` (the epigraph, when E > 1); within a family
-    slot by slot.
+    ``worst`` E N rows ``w[n] - R_e[n, row] >= 0`` (the epigraph, when E > 1), ``bands``
+    ``bands`` N rows (`casadi_model.band_functions`: every slot on its side of each infeasible
+    target-in-disk band, with sensing security and a free trajectory); within a family slot by
+    slot.
     """
     T, E = shape.targets, shape.n_rows
     sizes = [("target", T * N)]
@@ -257,6 +262,8 @@ def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = 
             sizes.append(("energy", 1))
     if E > 1:
         sizes.append(("worst", E * N))
+    if bands and sensing_security and not fixed_trajectory:
+        sizes.append(("bands", bands * N))
     rows, start = {}, 0
     for name, k in sizes:
         rows[name] = slice(start, start + k)
@@ -307,6 +314,7 @@ class JointSolver:
     shape: cm.NodeShape = cm.PAPER_SHAPE
     energy: bool = False
     eavesdropper_rates: ca.Function | None = None
+    bands: tuple[tuple[int, int], ...] = ()
 
     # ------------------------------------------------------------------ packing
     def parameters(self, sc: Scenario, rho_ref: np.ndarray, T: np.ndarray | None = None,
@@ -327,6 +335,9 @@ class JointSolver:
                                                        np.asarray(T, dtype=complex))
             parts += [[float(sc.antennas)], T_re.ravel(order="F"), T_im.ravel(order="F")]
         parts.append(subspace.flat_samples(self.shape, samples, N).ravel(order="F"))
+        if "bands" in self.constraint_rows:   # the side of every band, chosen at rho_ref
+            above, below = cm.band_sides(sc, rho_ref, self.shape)
+            parts += [above.ravel(order="F"), below.ravel(order="F")]
         return np.concatenate(parts)
 
     def pack(self, sc: Scenario, rho: np.ndarray, b: np.ndarray, L: np.ndarray,
@@ -396,7 +407,8 @@ class JointSolver:
 def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
                  ipopt_options: Mapping[str, Any] | None = None,
                  parameterization: str = "full", shape: cm.NodeShape = cm.PAPER_SHAPE,
-                 energy: bool = False) -> JointSolver:
+                 energy: bool = False, bands: tuple[tuple[int, int], ...] = ()
+                 ) -> JointSolver:
     """The joint (P1) IPOPT solver of shape (M, N), built once per options and then cached.
 
     Parameters
@@ -420,6 +432,9 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
         Targets and eavesdropper rows (`casadi_model.node_shape`).
     energy : bool
         Include the energy budget (ignored with a fixed trajectory).
+    bands : tuple of (k, j)
+        Target-eavesdropper pairs whose bands the trajectory keeps out of
+        (`casadi_model.band_pairs`; with sensing security and a free trajectory only).
 
     Returns
     -------
@@ -436,13 +451,15 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     key = tuple(sorted(opts.items()))
     M = int(M) if parameterization == "full" else 0
     return _build(M, int(N), bool(sensing_security), bool(fixed_trajectory), key,
-                  parameterization, shape, bool(energy) and not fixed_trajectory)
+                  parameterization, shape, bool(energy) and not fixed_trajectory,
+                  tuple(bands) if sensing_security and not fixed_trajectory else ())
 
 
 @functools.cache
 def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
            ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
-           shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False) -> JointSolver:
+           shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
+           bands: tuple[tuple[int, int], ...] = ()) -> JointSolver:
     t0 = time.perf_counter()
     sub = parameterization == "subspace"
     M = shape.n_steering if sub else M    # coordinates per slot
@@ -518,11 +535,18 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
             add("energy", cm.energy_functions(N, shape).energy_margin(rho, p))
     if lay.epigraph:
         add("worst", ca.vec(ca.repmat(w, E, 1) - out["rate_e"]))   # w[n] >= R_e[n, row]
+    side = []
+    if bands:
+        above = ca.SX.sym("above", len(bands), N)
+        below = ca.SX.sym("below", len(bands), N)
+        bf = cm.band_functions(N, shape, bands)
+        add("bands", ca.vec(bf.margins(rho, p, above, below)))
+        side = [ca.vec(above), ca.vec(below)]
     g = ca.vertcat(*g_parts)
     assert rows == constraint_rows(N, sensing_security=sensing_security,
                                    fixed_trajectory=fixed_trajectory, shape=shape,
-                                   energy=energy)
-    params = ca.vertcat(p, ca.vec(rho_ref), s, *extra, ca.vec(samples))
+                                   energy=energy, bands=len(bands))
+    params = ca.vertcat(p, ca.vec(rho_ref), s, *extra, ca.vec(samples), *side)
     nlp = {"x": x, "p": params, "f": f, "g": g}
     tag = (f"joint_{'sub' if sub else f'M{M}'}_N{N}_{'ss' if sensing_security else 'nss'}"
            f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}")
@@ -533,7 +557,7 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     return JointSolver(solver, evaluate, lay, sensing_security, fixed_trajectory, rows,
                        int(g.shape[0]), time.perf_counter() - t0, opts, parameterization,
-                       shape, energy, rates)
+                       shape, energy, rates, bands)
 
 
 # --------------------------------------------------------------------------- starts
@@ -814,7 +838,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         total = _merged(total, last, f"exchange {exchanges} ({changed} samples, cap bound "
                         f"{info['cap_bound_min']:.2e}, rate gap {info['rate_gap_max']:.2e}): "
                         f"{last.message}")
-        if last.verified and (not best.verified or last.objective >= best.objective):
+        if last.verified and (not best.verified or last.objective > best.objective):
             best = last
     if best is not out or total is not out:
         best = dataclasses.replace(
@@ -867,8 +891,11 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     N, M = sc.slots, sc.antennas
     sub = parameterization == "subspace"
     K = shape.n_steering
+    bands = tuple(cm.band_pairs(sc, shape)) if sensing_security and not fixed_trajectory \
+        else ()
     rows = constraint_rows(N, sensing_security=sensing_security,
-                           fixed_trajectory=fixed_trajectory, shape=shape, energy=energy)
+                           fixed_trajectory=fixed_trajectory, shape=shape, energy=energy,
+                           bands=len(bands))
     n_g = max(sl.stop for sl in rows.values())
     use_lam = (lam_g0 is not None and bool(opts["multipliers"])
                and np.asarray(lam_g0).shape == (n_g,))
@@ -877,7 +904,7 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     t_build = time.perf_counter()
     js = joint_solver(M, N, sensing_security=sensing_security, fixed_trajectory=fixed_trajectory,
                       ipopt_options=ipopt, parameterization=parameterization, shape=shape,
-                      energy=energy)
+                      energy=energy, bands=bands)
     build_time = time.perf_counter() - t_build if _build.cache_info().misses > misses else 0.0
     rank = np.full(N, K if sub else M, dtype=int)
 

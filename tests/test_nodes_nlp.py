@@ -316,3 +316,30 @@ def test_subspace_graph_with_disks_matches_the_full_graph(M: int) -> None:
         x, y = np.asarray(x), np.asarray(y)
         np.testing.assert_allclose(x, y, rtol=1e-8, atol=1e-9 * (1 + np.abs(y).max()),
                                    err_msg=name)
+
+
+def test_band_rows_keep_a_target_out_of_a_disk_interval() -> None:
+    """Band rows (Gamma_t >= Gamma_e): negative exactly where the target's distance lies in
+    the eavesdropper's disk interval (on either side chosen), and conservative: a positive
+    row implies d_t outside [d_min, d_max]."""
+    sc = Scenario(slots=6, eavesdropper_error_m=8.0)
+    shape = cm.node_shape(sc)
+    pairs = tuple(cm.band_pairs(sc, shape))
+    assert pairs == ((0, 0),)
+    assert cm.band_pairs(sc.replace(gamma_t=0.5e-6), shape) == []
+    rng = np.random.default_rng(4)
+    rho = np.stack([rng.uniform(200, 400, 400), rng.uniform(400, 600, 400)], axis=-1)
+    d_min, d_max = uncertainty.distance_interval(sc, rho)
+    d_t = model.distance_m(rho, sc.targets[0], sc.altitude_m)
+    inside = (d_t >= d_min[0]) & (d_t <= d_max[0])
+    assert inside.any() and (~inside).any()
+    f = cm.band_functions(400, shape, pairs).margins
+    p = cm.scenario_parameters(sc)
+    one, zero = np.ones((1, 400)), np.zeros((1, 400))
+    far = np.asarray(f(rho.T, p, one, zero)).ravel()
+    near = np.asarray(f(rho.T, p, zero, one)).ravel()
+    assert np.all(far[inside] < 0) and np.all(near[inside] < 0)
+    assert np.all(d_t[far > 0] >= d_max[0][far > 0])
+    assert np.all(d_t[near > 0] <= d_min[0][near > 0])
+    above, below = cm.band_sides(sc, rho, shape)
+    assert np.all(above + below == 1.0)
