@@ -1,36 +1,45 @@
 """An upper bound of (P1): cell bounds of F* and a DP over cells (branch and bound).
 
+Several targets and eavesdroppers, error disks (why one eavesdropper suffices)
+------------------------------------------------------------------------------
+Every cell bound below keeps *one* eavesdropper j at *one* chosen point of its disk per UAV
+position (`ChosenEavesdropper`) and drops every target floor. That is a relaxation of the
+worst-case (P2): the worst over all eavesdroppers and all disk points is at least that one
+eavesdropper's rate at that point (``R_u - max_j R_e,j <= R_u - R_e,j(e(rho))``), the cap
+(13d) must hold at every disk point (so at the chosen one), and dropping constraints can only
+raise the maximum. Each eavesdropper gives a bound; the smallest is kept (`cell_bounds`).
+
 Cell bound (transport; proof)
 -----------------------------
 Let a cell be the square ``C`` with centre ``rho0`` and half side ``s``. For rho in C write
-``Phi(rho) = [Phi_u, Phi_t, Phi_e]`` (M x 3) and ``G = Phi^H Phi``; ``Phi0 = Phi(rho0)``,
-``G0 = G(rho0)`` (invertible). The map ``T^H = Phi G0^{-1} Phi0^H`` satisfies
-``T^H Phi0 = Phi``, so any design X at rho is carried to ``X0 = T X T^H`` at rho0 with
-*the same* quadratic forms ``Phi_o(rho0)^H X0 Phi_o(rho0) = Phi_o(rho)^H X Phi_o(rho)`` and
-power ``tr X0 <= ||T||^2 tr X``, ``||T||^2 = lambda_max(G0^{-1} G)``. The scalars of (P2) move
+``Phi(rho) = [Phi_u, Phi_e]`` (M x 2; ``Phi_e`` at the chosen distance) and
+``G = Phi^H Phi``; ``Phi0`` the pair at the centre, ``G0 = Phi0^H Phi0`` (invertible). The
+map ``T^H = Phi G0^{-1} Phi0^H`` satisfies ``T^H Phi0 = Phi``, so any design X at rho is
+carried to ``X0 = T X T^H`` at rho0 with *the same* quadratic forms
+``Phi_o(rho0)^H X0 Phi_o(rho0) = Phi_o(rho)^H X Phi_o(rho)`` and power
+``tr X0 <= ||T||^2 tr X``, ``||T||^2 = lambda_max(G0^{-1} G)``. The scalars of (P2) move
 monotonically with the distances: the user's gain ``g^2/d_u^2`` raises the objective, the
-eavesdropper's lowers it (``(1 + g a)/(1 + g e)`` with ``a <= e`` decreases in g), the floor
-``Gamma_t d_t^2`` and the cap ``Gamma_e d_e^2`` relax at ``d_t,min`` and ``d_e,max``. Hence
+eavesdropper's lowers it (``(1 + g a)/(1 + g e)`` with ``a <= e`` decreases in g), the cap
+``Gamma_e d_e^2`` relaxes at the largest distance. Hence
 
     sup_{rho in C} F*(rho) <= F*_relaxed(rho0)
 
-where the relaxed problem has the centre's steering vectors, power ``kappa P_max`` with
-``kappa >= sup_C lambda_max(G0^{-1} G)``, the user gain at ``d_u,min``, the eavesdropper gain at
-``d_e,max``, floor at ``d_t,min`` and cap at ``d_e,max`` (distances over the square, exact).
-It is solved by the same certified t-search (`position.certified_optimum`, upper side) with
-no constraint tightening.
+where the relaxed problem has the centre's pair of steering vectors, power ``kappa P_max``
+with ``kappa >= sup_C lambda_max(G0^{-1} G)``, the user gain at ``d_u,min``, the
+eavesdropper gain and cap at the largest chosen distance (`ChosenEavesdropper.d_max`), and no
+floor. It is solved by the same certified t-search (`position.certified_optimum`, upper side)
+with the constraints relaxed by the verifier's tolerance.
 
-``kappa``: every entry of G is a Dirichlet kernel ``D(c_j - c_i) = sum_m exp(j pi m
-(c_j - c_i))`` of the differences of ``c_o = D/d_o``, Lipschitz with constant
-``pi M (M-1) / 2``; over C each ``c_o`` lies in ``[D/d_o,max, D/d_o,min]``. So
-``||G - G0||_F <= pi M (M-1)/2 * sqrt(2 sum_{i<j} (dc_i + dc_j)^2)`` with dc_o the largest
-deviation of c_o from its centre value, and ``lambda_max(G0^{-1} G) <= 1 + ||G - G0||_F /
-lambda_min(G0)``.
+``kappa``: G's off-diagonal entry is a Dirichlet kernel ``D(c_e - c_u) = sum_m exp(j pi m
+(c_e - c_u))`` of the difference of the direction cosines ``c_o = D/d_o``, Lipschitz with
+constant ``pi M (M-1) / 2``; over C the difference lies in an interval computable exactly
+(`ChosenEavesdropper`), sampled with a remainder between samples (`_kappa`).
 
-Near a point where two steering vectors coincide, G0 is (nearly) singular and kappa large.
-Two further sound bounds are used there (the smallest of the three is kept):
+Near a point where the two steering vectors coincide, G0 is (nearly) singular and kappa
+large. Two further sound bounds are used (the smallest of all is kept):
 
-* transport of ``{Phi_u, Phi_e}`` only, with the target floor (13c) dropped (a relaxation);
+* the band bound (`band_bound`): the user's and the eavesdropper's forms differ by at most
+  ``||Phi_u - Phi_e||`` times the power, which needs no inverse;
 * ``log2(1 + g^2 M P_max / d_u,min^2)``: the user's rate with all power on it (SINR_e >= 0).
 
 The DP over cells
@@ -54,12 +63,13 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nlp_isac import model
+from nlp_isac import model, subspace
 from nlp_isac.globalopt.position import PositionData, certified_optimum, max_target_ratio
 from nlp_isac.result import VERIFY_RTOL
 from nlp_isac.scenario import Scenario
 
-__all__ = ["CellSet", "cell_bounds", "cell_dp", "relaxed_data", "transport_kappa"]
+__all__ = ["CellSet", "ChosenEavesdropper", "cell_bounds", "cell_dp", "chosen_eavesdropper",
+           "eavesdropper_kappa", "relaxed_data", "transport_kappa"]
 
 #: Largest kappa for which the transport bound is used (beyond it the fallbacks are tighter).
 KAPPA_MAX = 4.0
@@ -83,39 +93,114 @@ class CellSet:
     upper: np.ndarray
 
 
-def _distance_range(sc: Scenario, centre: np.ndarray, half: np.ndarray, node: tuple[float, float]
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact min and max UAV-node distance over squares, (C,) each, metres."""
+def _horizontal_range(centre: np.ndarray, half: np.ndarray, node: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Exact min and max horizontal distance from squares to a ground point, (C,) each."""
     dx = np.abs(centre[:, 0] - node[0])
     dy = np.abs(centre[:, 1] - node[1])
+    h_min = np.hypot(np.maximum(dx - half, 0.0), np.maximum(dy - half, 0.0))
+    h_max = np.hypot(dx + half, dy + half)
+    return h_min, h_max
+
+
+def _distance_range(sc: Scenario, centre: np.ndarray, half: np.ndarray, node: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Exact min and max UAV-node distance over squares, (C,) each, metres."""
+    h_min, h_max = _horizontal_range(centre, half, np.asarray(node, float))
     D2 = sc.altitude_m**2
-    d_min = np.sqrt(np.maximum(dx - half, 0.0) ** 2 + np.maximum(dy - half, 0.0) ** 2 + D2)
-    d_max = np.sqrt((dx + half) ** 2 + (dy + half) ** 2 + D2)
-    return d_min, d_max
+    return np.sqrt(h_min**2 + D2), np.sqrt(h_max**2 + D2)
 
 
-def transport_kappa(sc: Scenario, centre: np.ndarray, half: np.ndarray, nodes: list,
-                    samples: int = 17) -> np.ndarray:
-    """Upper bound of ``sup_cell lambda_max(G0^{-1} G)`` for the steering vectors of ``nodes``
-    (two or three), (C,); inf where G0 is singular.
+@dataclasses.dataclass(frozen=True)
+class ChosenEavesdropper:
+    """One eavesdropper position per UAV position of each cell, and what it implies.
 
-    G depends on the cell position only through the differences ``c_j - c_0`` of
-    ``c_o = D / d_o`` (Dirichlet kernels), each confined to an interval computable from the
-    exact distance ranges. The differences are sampled on a grid of ``samples`` points per axis
-    (``samples**(k-1)`` points); between samples ``||G - G_s||_F <= pi M (M-1)/2 *
-    sqrt(2 sum_{i<j} (s_i + s_j)^2)`` with ``s_o`` half the grid step of difference o (0 for
-    the reference node), and ``lambda_max(G0^{-1} G) <= lambda_max(G0^{-1} G_s) +
-    ||G - G_s||_F / lambda_min(G0)``.
+    The worst case over eavesdropper j's disk is at least the rate at any one point of the
+    disk, and the cap (13d) must hold at every point, so a bound of F* computed with the
+    eavesdropper at *any* chosen point ``e(rho)`` of its disk (the estimate, or a point that
+    depends on rho) is a bound of the worst-case F*. The choice here: the distance
+    ``d_e(rho) = clamp(d_u(rho), d_min(rho), d_max(rho))``, the disk distance nearest to the
+    user's (every distance of ``[d_min, d_max]`` is that of some point of the disk: the disk
+    is connected). In ``c = D/d`` (the ULA's direction cosine) the difference
+    ``c_e - c_u = clamp(0, c_lo - c_u, c_hi - c_u)`` (``c_lo = D/d_max``, ``c_hi = D/d_min``)
+    is nondecreasing in both clamp limits, so over a cell it lies in
+    ``[clamp(0, min c_lo - max c_u, min c_hi - max c_u), clamp(0, max c_lo - min c_u,
+    max c_hi - min c_u)]``, and ``d_e(rho) <= min(max d_max, max(max d_u, max d_min))``
+    (maxima and minima over the cell, exact). With radius 0 this is the estimated position.
+
+    Attributes
+    ----------
+    diff_lo, diff_hi : (C,) float
+        Interval of ``c_e - c_u`` over the cell.
+    diff0 : (C,) float
+        ``c_e - c_u`` at the cell's centre (the transport's reference).
+    d_max : (C,) float
+        Upper bound of ``d_e(rho)`` over the cell, metres.
+    gamma_e : float
+        The eavesdropper's cap constant Gamma_e.
     """
-    D, M = sc.altitude_m, sc.antennas
-    k = len(nodes)
-    c0, lo, hi = [], [], []
-    for node in nodes:
-        d0 = model.distance_m(centre, node, D)
-        dmin, dmax = _distance_range(sc, centre, half, node)
-        c0.append(D / d0)
-        lo.append(D / dmax)
-        hi.append(D / dmin)
+
+    diff_lo: np.ndarray
+    diff_hi: np.ndarray
+    diff0: np.ndarray
+    d_max: np.ndarray
+    gamma_e: float
+
+    def take(self, idx: np.ndarray) -> ChosenEavesdropper:
+        return ChosenEavesdropper(self.diff_lo[idx], self.diff_hi[idx], self.diff0[idx],
+                                  self.d_max[idx], self.gamma_e)
+
+
+def chosen_eavesdropper(sc: Scenario, centre: np.ndarray, half: np.ndarray, j: int
+                        ) -> ChosenEavesdropper:
+    """`ChosenEavesdropper` of eavesdropper j over square cells (docstring there)."""
+    D = sc.altitude_m
+    e_hat = np.asarray(sc.eavesdroppers[j], float)
+    r = float(sc.error_m[j])
+    user = np.asarray(sc.user_m, float)
+    D2 = D**2
+
+    def dist(h: np.ndarray) -> np.ndarray:
+        return np.sqrt(h**2 + D2)
+
+    hu_min, hu_max = _horizontal_range(centre, half, user)
+    he_min, he_max = _horizontal_range(centre, half, e_hat)
+    cu_min, cu_max = D / dist(hu_max), D / dist(hu_min)
+    dmax_lo, dmax_hi = dist(he_min + r), dist(he_max + r)            # range of d_max(rho)
+    dmin_lo = dist(np.maximum(he_min - r, 0.0))                     # range of d_min(rho)
+    dmin_hi = dist(np.maximum(he_max - r, 0.0))
+    clo_min, clo_max = D / dmax_hi, D / dmax_lo                     # range of c_lo(rho)
+    chi_min, chi_max = D / dmin_hi, D / dmin_lo                     # range of c_hi(rho)
+
+    def clamp0(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(0.0, lo), hi)
+
+    diff_lo = clamp0(clo_min - cu_max, chi_min - cu_max)
+    diff_hi = clamp0(clo_max - cu_min, chi_max - cu_min)
+    # at the centre itself
+    hu0 = np.hypot(*(centre - user).T)
+    he0 = np.hypot(*(centre - e_hat).T)
+    cu0 = D / dist(hu0)
+    diff0 = clamp0(D / dist(he0 + r) - cu0, D / dist(np.maximum(he0 - r, 0.0)) - cu0)
+    d_max = np.minimum(dmax_hi, np.maximum(dist(hu_max), dmin_hi))
+    return ChosenEavesdropper(diff_lo, diff_hi, diff0, d_max,
+                              float(sc.gamma_e_all[j]))
+
+
+def _kappa(M: int, c0: list[np.ndarray], d_lo: list[np.ndarray], d_hi: list[np.ndarray],
+           samples: int) -> np.ndarray:
+    """Upper bound of ``sup lambda_max(G0^{-1} G)`` over steering vectors whose direction
+    cosines differ from the first one's by ``delta_o in [d_lo[o], d_hi[o]]`` (o = 1 .. k-1),
+    G0 the Gram matrix of the reference cosines ``c0``; (C,), inf where G0 is singular.
+
+    G depends only on the differences ``c_o - c_0`` (Dirichlet kernels). They are sampled on
+    a grid of ``samples`` points per axis (``samples**(k-1)`` points); between samples
+    ``||G - G_s||_F <= pi M (M-1)/2 * sqrt(2 sum_{i<j} (s_i + s_j)^2)`` with ``s_o`` half the
+    grid step of difference o (0 for the reference node), and ``lambda_max(G0^{-1} G) <=
+    lambda_max(G0^{-1} G_s) + ||G - G_s||_F / lambda_min(G0)``.
+    """
+    k = len(c0)
+    C = len(c0[0])
     m = np.arange(M)
 
     def gram(c: list[np.ndarray]) -> np.ndarray:
@@ -126,21 +211,17 @@ def transport_kappa(sc: Scenario, centre: np.ndarray, half: np.ndarray, nodes: l
     lam0 = np.linalg.eigvalsh(G0)[:, 0]
     ok = lam0 > 1e-9 * M
     W = np.linalg.inv(np.where(ok[:, None, None], G0, np.eye(k)))
-    # differences relative to node 0: delta_o = c_o - c_0 in [lo_o - hi_0, hi_o - lo_0]
-    d_lo = [lo[o] - hi[0] for o in range(1, k)]
-    d_hi = [hi[o] - lo[0] for o in range(1, k)]
     n = max(2, int(samples))
     axes = [np.linspace(0.0, 1.0, n)] * (k - 1)
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, k - 1)
-    best = np.zeros(len(centre))
+    best = np.zeros(C)
     for g in grid:
-        c = [np.zeros(len(centre))] + [d_lo[o] + g[o] * (d_hi[o] - d_lo[o])
-                                        for o in range(k - 1)]
+        c = [np.zeros(C)] + [d_lo[o] + g[o] * (d_hi[o] - d_lo[o]) for o in range(k - 1)]
         lam = np.max(np.real(np.linalg.eigvals(W @ gram(c))), axis=1)
         best = np.maximum(best, lam)
-    step = [np.zeros(len(centre))] + [0.5 * (d_hi[o] - d_lo[o]) / (n - 1) for o in range(k - 1)]
+    step = [np.zeros(C)] + [0.5 * (d_hi[o] - d_lo[o]) / (n - 1) for o in range(k - 1)]
     L = math.pi * M * (M - 1) / 2.0
-    s2 = np.zeros(len(centre))
+    s2 = np.zeros(C)
     for i in range(k):
         for j in range(i + 1, k):
             s2 += 2.0 * (L * (step[i] + step[j])) ** 2
@@ -149,70 +230,101 @@ def transport_kappa(sc: Scenario, centre: np.ndarray, half: np.ndarray, nodes: l
     return np.where(ok, kappa, np.inf)
 
 
-def relaxed_data(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_security: bool,
-                 floor: bool, kappa: np.ndarray) -> PositionData:
-    """`PositionData` of the relaxed per-cell problem (module docstring), basis at the centres.
+def transport_kappa(sc: Scenario, centre: np.ndarray, half: np.ndarray, nodes: list,
+                    samples: int = 17) -> np.ndarray:
+    """Upper bound of ``sup_cell lambda_max(G0^{-1} G)`` for the steering vectors of ``nodes``
+    (ground points, two or three; G0 at the cell centre), (C,); inf where G0 is singular.
 
-    ``floor=False`` drops the target floor (13c) (the ``{Phi_u, Phi_e}`` transport).
+    Over a cell each ``c_o = D / d_o`` lies in ``[D/d_o,max, D/d_o,min]`` (exact distance
+    ranges), so each difference ``c_o - c_0`` in ``[lo_o - hi_0, hi_o - lo_0]``; `_kappa`
+    bounds the supremum over those intervals.
     """
-    M, P = sc.antennas, sc.p_max_w
+    D = sc.altitude_m
+    c0, lo, hi = [], [], []
+    for node in nodes:
+        d0 = model.distance_m(centre, node, D)
+        dmin, dmax = _distance_range(sc, centre, half, node)
+        c0.append(D / d0)
+        lo.append(D / dmax)
+        hi.append(D / dmin)
+    k = len(nodes)
+    return _kappa(sc.antennas, c0, [lo[o] - hi[0] for o in range(1, k)],
+                  [hi[o] - lo[0] for o in range(1, k)], samples)
+
+
+def eavesdropper_kappa(sc: Scenario, centre: np.ndarray, half: np.ndarray,
+                       ch: ChosenEavesdropper, samples: int = 17) -> np.ndarray:
+    """`_kappa` of the pair {Phi_u, Phi_e(d_e(rho))} of a `ChosenEavesdropper`, reference the
+    cell centre's pair; (C,)."""
+    cu0 = sc.altitude_m / model.distance_m(centre, sc.user_m, sc.altitude_m)
+    return _kappa(sc.antennas, [cu0, cu0 + ch.diff0], [ch.diff_lo], [ch.diff_hi], samples)
+
+
+def relaxed_data(sc: Scenario, centre: np.ndarray, half: np.ndarray, ch: ChosenEavesdropper,
+                 *, sensing_security: bool, kappa: np.ndarray) -> PositionData:
+    """`PositionData` of the relaxed per-cell problem of one chosen eavesdropper (module
+    docstring: the {Phi_u, Phi_e} transport, target floors dropped), basis at the centres.
+    """
+    M, P, D = sc.antennas, sc.p_max_w, sc.altitude_m
     g = math.sqrt(sc.beta0 / sc.noise_w)
-    lk = model.links(sc, centre)
-    stacked = np.stack([lk.phi_u, lk.phi_t, lk.phi_e], axis=2)
-    if M <= 3:
-        Q = np.broadcast_to(np.eye(M, dtype=complex), (len(centre), M, M))
-    else:
-        Q, _ = np.linalg.qr(stacked)
+    cu0 = D / model.distance_m(centre, sc.user_m, D)
+    m = np.arange(M)
+    phi_u = np.exp(1j * np.pi * np.multiply.outer(cu0, m))
+    phi_e = np.exp(1j * np.pi * np.multiply.outer(cu0 + ch.diff0, m))
+    Q = subspace.orthonormal_basis(np.stack([phi_u, phi_e], axis=2))
     du_min, _ = _distance_range(sc, centre, half, sc.user_m)
-    dt_min, _ = _distance_range(sc, centre, half, sc.target_m)
-    _, de_max = _distance_range(sc, centre, half, sc.eavesdropper_m)
 
     def red(v: np.ndarray) -> np.ndarray:
         return np.einsum("kmr,km->kr", Q.conj(), v)
 
     sp_ = math.sqrt(P)
-    u = sp_ * (g / du_min)[:, None] * red(lk.phi_u)
-    e = sp_ * (g / de_max)[:, None] * red(lk.phi_e)
-    pt = red(lk.phi_t) * np.sqrt(P / (sc.gamma_t * dt_min**2))[:, None] if floor else None
-    pe = (red(lk.phi_e) * np.sqrt(P / (sc.gamma_e * de_max**2))[:, None]
+    u = sp_ * (g / du_min)[:, None] * red(phi_u)
+    e = sp_ * (g / ch.d_max)[:, None] * red(phi_e)
+    pe = (red(phi_e) * np.sqrt(P / (ch.gamma_e * ch.d_max**2))[:, None]
           if sensing_security else None)
-    return PositionData(u, e, pt, pe, np.asarray(kappa, float), None)
+    return PositionData(u, e[:, None], None, None if pe is None else pe[:, None],
+                        np.asarray(kappa, float), None)
 
 
 def crude_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """``log2(1 + g^2 M P / d_u,min^2)``: the user's rate with all power on it, (C,)."""
+    """``log2(1 + g^2 M P / d_u,min^2)``: the user's rate with all power on it, (C,).
+
+    Sound for any number of targets and eavesdroppers: ``SINR_e >= 0`` and the floors and
+    caps only remove designs.
+    """
     du_min, _ = _distance_range(sc, centre, half, sc.user_m)
     return np.log2(1.0 + sc.beta0 / sc.noise_w * sc.antennas * sc.p_max_w / du_min**2)
 
 
-def band_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_security: bool,
-               samples: int = 33, grid: int = 48) -> np.ndarray:
-    """Bound of F* over cells where the user's and eavesdropper's steering vectors are close,
-    (C,) bps/Hz. It needs no invertible Gram matrix, so it holds on the equidistance line.
+def band_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, ch: ChosenEavesdropper, *,
+               sensing_security: bool, samples: int = 33, grid: int = 48) -> np.ndarray:
+    """Bound of F* over cells where the user's and the chosen eavesdropper's steering vectors
+    are close, (C,) bps/Hz. It needs no invertible Gram matrix, so it holds on the
+    equidistance line.
 
-    Proof. Let ``Delta >= ||Phi_u - Phi_e||`` over the cell and ``s = sqrt(P_max) Delta``. For
-    a PSD X with ``lambda_max(X) <= P_max`` (both E = B + A_s and A_s),
-    ``|Phi_u^H X Phi_u - Phi_e^H X Phi_e| <= ||X^(1/2)(Phi_u - Phi_e)|| (||X^(1/2) Phi_u|| +
-    ||X^(1/2) Phi_e||)``, so with ``mu = Phi_u^H E Phi_u``, ``nu = Phi_u^H A_s Phi_u`` the
-    eavesdropper's forms obey ``Phi_e^H A_s Phi_e <= (sqrt(nu) + s)^2`` and
-    ``Phi_e^H E Phi_e >= ((sqrt(mu) - s)^+)^2``. The ratio of (P2) is then at most
-    ``R(mu, nu) = (1 + g_u mu)(1 + g_e (sqrt(nu) + s)^2) / ((1 + g_u nu)(1 + g_e ((sqrt(mu)
-    - s)^+)^2))`` over ``0 <= nu <= mu <= mu_max`` (``mu_max = M P_max``, and
-    ``(sqrt(cap) + s)^2`` with sensing security), ``g_u`` the largest user gain and ``g_e``
-    the smallest eavesdropper gain over the cell (both monotone, module docstring). On a grid
-    of ``[0, mu_max]``, every factor of R is monotone in mu or nu, so each grid box is bounded
-    by the numerator at its upper corner over the denominator at its lower corner.
+    Proof. Keep one eavesdropper at its chosen point (`ChosenEavesdropper`: a relaxation) and
+    drop the target floors (another). Let ``Delta >= ||Phi_u - Phi_e||`` over the cell and
+    ``s = sqrt(P_max) Delta``. For a PSD X with ``lambda_max(X) <= P_max`` (both E = B + A_s
+    and A_s), ``|Phi_u^H X Phi_u - Phi_e^H X Phi_e| <= ||X^(1/2)(Phi_u - Phi_e)||
+    (||X^(1/2) Phi_u|| + ||X^(1/2) Phi_e||)``, so with ``mu = Phi_u^H E Phi_u``,
+    ``nu = Phi_u^H A_s Phi_u`` the eavesdropper's forms obey ``Phi_e^H A_s Phi_e <=
+    (sqrt(nu) + s)^2`` and ``Phi_e^H E Phi_e >= ((sqrt(mu) - s)^+)^2``. The ratio of (P2) is
+    then at most ``R(mu, nu) = (1 + g_u mu)(1 + g_e (sqrt(nu) + s)^2) / ((1 + g_u nu)(1 + g_e
+    ((sqrt(mu) - s)^+)^2))`` over ``0 <= nu <= mu <= mu_max`` (``mu_max = M P_max``, and
+    ``(sqrt(cap) + s)^2`` with sensing security, the cap at the largest chosen distance),
+    ``g_u`` the largest user gain and ``g_e`` the smallest eavesdropper gain over the cell
+    (both monotone, module docstring). On a grid of ``[0, mu_max]``, every factor of R is
+    monotone in mu or nu, so each grid box is bounded by the numerator at its upper corner
+    over the denominator at its lower corner.
 
     ``Delta^2 = 2M - 2 Re D(c_e - c_u)`` (Dirichlet kernel) is maximized over the interval of
     ``c_e - c_u`` by sampling, plus ``2 L s'`` between samples (``|D'| <= L = pi M(M-1)/2``,
     s' half the step).
     """
-    D, M, P = sc.altitude_m, sc.antennas, sc.p_max_w
+    M, P = sc.antennas, sc.p_max_w
     g2 = sc.beta0 / sc.noise_w
-    du_min, du_max = _distance_range(sc, centre, half, sc.user_m)
-    de_min, de_max = _distance_range(sc, centre, half, sc.eavesdropper_m)
-    lo = D / de_max - D / du_min
-    hi = D / de_min - D / du_max
+    du_min, _ = _distance_range(sc, centre, half, sc.user_m)
+    lo, hi = ch.diff_lo, ch.diff_hi
     m = np.arange(M)
     n = max(2, int(samples))
     worst = np.zeros(len(centre))
@@ -224,10 +336,10 @@ def band_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_se
     d2 = worst + 2.0 * L * 0.5 * (hi - lo) / (n - 1)
     s = math.sqrt(P) * np.sqrt(np.maximum(d2, 0.0))                   # (C,)
     gu = g2 / du_min**2
-    ge = g2 / de_max**2
+    ge = g2 / ch.d_max**2
     mu_max = np.full(len(centre), M * P)
     if sensing_security:
-        mu_max = np.minimum(mu_max, (math.sqrt(sc.gamma_e) * de_max + s) ** 2)
+        mu_max = np.minimum(mu_max, (math.sqrt(ch.gamma_e) * ch.d_max + s) ** 2)
     q = np.linspace(0.0, 1.0, int(grid) + 1)[None, :] * mu_max[:, None]   # (C, G+1)
     lo_q, hi_q = q[:, :-1], q[:, 1:]
     # mu box j (axis 1), nu box i (axis 2); boxes with nu_lo > mu_hi are empty (nu <= mu)
@@ -244,36 +356,37 @@ def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_s
                 rel_tol: float, max_rounds: int = 8) -> tuple[np.ndarray, int]:
     """Sound upper bounds of F* over square cells, (C,) bps/Hz; and the SDPs solved.
 
-    ``-inf`` marks a cell in which no design meets the thresholds (the relaxed problem is
-    infeasible).
+    The smallest of: `crude_bound`; per eavesdropper j, `band_bound` and the {Phi_u, Phi_e}
+    transport (module docstring) with eavesdropper j alone at its `ChosenEavesdropper`
+    point. Each is a bound of the worst-case F*: the worst over every eavesdropper and disk
+    is at least eavesdropper j's rate at one point of its disk (``R_u - max_j R_e,j <=
+    R_u - R_e,j``), keeping only j's cap at that point and dropping the floors removes
+    constraints, and a maximum over fewer constraints is no smaller. So the minimum over j of
+    the bounds is one too.
     """
-    C = len(centre)
-    best = np.minimum(crude_bound(sc, centre, half),
-                      band_bound(sc, centre, half, sensing_security=sensing_security))
+    best = crude_bound(sc, centre, half)
     sdps = 0
-    # the {u, t, e} transport keeps the floor but its G0 is nearly singular wherever the
-    # target's steering vector is close to the span of the other two (kappa in the hundreds
-    # even for 1 m cells in the paper scenario); it is used only for cells the {u, e}
-    # transport leaves loose
-    k2 = transport_kappa(sc, centre, half, [sc.user_m, sc.eavesdropper_m])
-    infeasible = np.zeros(C, bool)
-    for floor, kappa in ((False, k2),):
+    for j in range(sc.n_eavesdroppers):
+        ch = chosen_eavesdropper(sc, centre, half, j)
+        best = np.minimum(best, band_bound(sc, centre, half, ch,
+                                           sensing_security=sensing_security))
+        # the {u, t, e} transport would keep a floor but its G0 is nearly singular wherever
+        # the target's steering vector is close to the span of the other two (kappa in the
+        # hundreds even for 1 m cells in the paper scenario): only {u, e} is used
+        kappa = eavesdropper_kappa(sc, centre, half, ch)
         use = np.flatnonzero(kappa <= KAPPA_MAX)
         if len(use) == 0:
             continue
-        data = relaxed_data(sc, centre[use], half[use], sensing_security=sensing_security,
-                            floor=floor, kappa=kappa[use])
-        feasible = max_target_ratio(data) >= 1.0 - VERIFY_RTOL
-        if floor:
-            infeasible[use[~feasible]] = True
+        data = relaxed_data(sc, centre[use], half[use], ch.take(use),
+                            sensing_security=sensing_security, kappa=kappa[use])
+        feasible = max_target_ratio(data) >= 1.0 - VERIFY_RTOL      # no floor: always
         # relaxed by the verifier's tolerance: no design the verifier accepts exceeds it
         opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, margin=-VERIFY_RTOL,
                                 feasible=feasible, max_rounds=max_rounds, initial_points=4)
         sdps += opt.sdps
         up = np.where(feasible, opt.upper, best[use])
         best[use] = np.minimum(best[use], np.where(np.isfinite(up) | (up < 0), up, best[use]))
-    best = np.where(infeasible, -np.inf, np.maximum(best, 0.0))
-    return best, sdps
+    return np.maximum(best, 0.0), sdps
 
 
 # --------------------------------------------------------------------------- the cell DP

@@ -23,6 +23,17 @@ F* (`nlp_isac.globalopt.position`). Per scheme:
     runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
     design is feasible for (P1)), so its gap only says how far MRT is from the best design.
 
+Several targets and eavesdroppers, error disks
+    F* is the per-position problem with every target's floor and every eavesdropper's cap
+    and rate (`nlp_isac.globalopt.position`). With error disks the t-search imposes the caps
+    and rate terms at sampled distances of each disk: a relaxation, so its upper values (and
+    the map, the end points' and straight flight's bounds) remain bounds; its designs are
+    made to hold on the whole disk by an exchange of worst distances (`per_slot_optimum`)
+    and polished by the joint NLP, which supports disks itself. The cell bounds keep one
+    eavesdropper at a time (`nlp_isac.globalopt.cells`). The energy budget is not supported:
+    the method declares no ``energy_budget`` feature, so such a scenario is refused before
+    any solve (`nlp_isac.schemes`).
+
 Every result goes through the verifier (`nlp_isac.schemes.solve`). ``Result.stats`` adds
 ``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (the bound rests only on the proofs
 in the docstrings here; False where a step could not be completed), ``gap_tol``, the cells and
@@ -40,12 +51,15 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
-from nlp_isac import initial, model
+from nlp_isac import initial, model, uncertainty
 from nlp_isac import options as opt
 from nlp_isac.errors import ScenarioError
 from nlp_isac.globalopt import cells as cellmod
 from nlp_isac.globalopt import dp
+from nlp_isac.beamforming import FEAS_MARGIN
 from nlp_isac.globalopt.position import (
+    PositionData,
+    PositionOptimum,
     certified_optimum,
     max_target_ratio,
     position_data,
@@ -70,6 +84,10 @@ _BOUNDS: dict[Scenario, dict] = {}
 DEFAULT_BOUND_TIME_S = 15.0
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
 CELL_TOL = 1e-2
+#: Exchange rounds of `_disk_exchange` (worst distances added as rows) per slot.
+EXCHANGE_ROUNDS = 4
+#: DP reruns of `_checked_path` when the raster's feasibility mask is only necessary.
+PATH_CHECKS = 8
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,20 +150,104 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     lower (N,), upper (N,), SDPs).
 
     The designs solve (P2) with its constraints tightened by `FEAS_MARGIN` (so that they pass
-    the verifier). With ``bound=True`` ``upper`` bounds (P2) with its constraints *relaxed*
-    by the verifier's tolerance instead (one more t-search), so that no design the verifier
-    accepts exceeds it; otherwise ``upper`` is the tightened problem's.
+    the verifier). With error disks the t-search runs on sampled distances (a relaxation,
+    `nlp_isac.globalopt.position`), so its designs are checked over the whole interval
+    (`nlp_isac.uncertainty.worst_case` through `model.margins` and `model.secrecy_rate`) and
+    the exchange `_disk_exchange` adds each slot's worst distances as rows until they pass;
+    ``lower`` is then the design's worst-case rate (``-inf`` where no design passed). With
+    ``bound=True`` ``upper`` bounds (P2) with its constraints *relaxed* by the verifier's
+    tolerance instead (one more t-search), so that no design the verifier accepts exceeds
+    it; otherwise ``upper`` is the tightened (sampled) problem's.
     """
     data = position_data(sc, rho, sensing_security=sensing_security)
     opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25)
     b, A = position_designs(data, opt, sc.p_max_w)
-    upper, sdps = opt.upper, opt.sdps
+    lower, upper, sdps = opt.lower, opt.upper, opt.sdps
+    if sc.uncertain:
+        b, A, lower, data, k = _disk_exchange(sc, rho, sensing_security, data, opt, b, A,
+                                              rel_tol)
+        sdps += k
     if bound:
         relaxed = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1,
                                     max_rounds=25, margin=-VERIFY_RTOL,
                                     feasible=opt.feasible | (max_target_ratio(data) >= 1.0))
-        upper, sdps = np.maximum(relaxed.upper, opt.lower), sdps + relaxed.sdps
-    return b, A, opt.lower, upper, sdps
+        upper, sdps = np.maximum(relaxed.upper, lower), sdps + relaxed.sdps
+    return b, A, lower, upper, sdps
+
+
+def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: PositionData,
+                   opt: PositionOptimum, b: np.ndarray, A: np.ndarray, rel_tol: float
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, PositionData, int]:
+    """Make the sampled t-search's designs hold on the whole of every disk (exchange).
+
+    A round checks every slot's design rigorously (`_slot_ok`: `model.margins`, whose cap
+    margin is the rigorous lower bound over the disk, and `model.secrecy_rate`, the worst
+    case) and, for every slot whose design fails or whose worst-case rate falls more than the
+    tolerance below its sampled value, adds the distances of its worst cap and worst rate of
+    every disk (`uncertainty.worst_case`) as eavesdropper rows and solves it again. Each slot
+    keeps the best design that passed. After `EXCHANGE_ROUNDS` a design still over a cap by a
+    sliver is scaled down into it (`_scale_into_disk_caps`) when its floors allow.
+
+    Returns
+    -------
+    b, A, lower (worst-case rate, -inf where none passed), the data with every added row (a
+    relaxation still: every row is a distance of the disk), SDPs solved.
+    """
+    N = len(rho)
+    best_b, best_A = np.zeros_like(b), np.zeros_like(A)
+    best = np.full(N, -np.inf)
+    sampled = opt.lower.copy()
+    extra_d = np.zeros((N, 0))
+    extra_j = np.zeros((N, 0), int)
+    uncertain = np.flatnonzero(sc.error_m > 0.0)
+    sdps = 0
+    for rnd in range(EXCHANGE_ROUNDS + 1):
+        if rnd == EXCHANGE_ROUNDS:
+            b, A = _scale_into_disk_caps(sc, rho, b, A, sensing_security)
+        ok = _slot_ok(sc, rho, b, A, sensing_security)
+        val = np.where(ok, model.secrecy_rate(sc, rho, b, A), -np.inf)
+        take = val > best
+        best[take], best_b[take], best_A[take] = val[take], b[take], A[take]
+        tol = np.maximum(rel_tol * np.maximum(sampled, 0.0), rel_tol * 0.1)
+        todo = np.flatnonzero(np.isfinite(sampled) & (~ok | (sampled - best > tol)))
+        if len(todo) == 0 or rnd == EXCHANGE_ROUNDS:
+            break
+        wc = uncertainty.worst_case(sc, rho, b, A)
+        cols = [wc.d_rate[uncertain]] + ([wc.d_cap[uncertain]] if sensing_security else [])
+        extra_d = np.concatenate([extra_d, *(c.T for c in cols)], axis=1)
+        extra_j = np.concatenate([extra_j] + [np.broadcast_to(uncertain, (N, len(uncertain)))
+                                              for _ in cols], axis=1)
+        sub = position_data(sc, rho[todo], sensing_security=sensing_security,
+                            extra_rows=(extra_d[todo], extra_j[todo]))
+        o = certified_optimum(sub, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25)
+        sdps += o.sdps
+        b2, A2 = position_designs(sub, o, sc.p_max_w)
+        b, A = b.copy(), A.copy()
+        b[todo], A[todo] = b2, A2
+        sampled[todo] = np.minimum(sampled[todo], o.lower)
+    data = position_data(sc, rho, sensing_security=sensing_security,
+                         extra_rows=(extra_d, extra_j))
+    return best_b, best_A, best, data, sdps
+
+
+def _scale_into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                          sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Scale each slot's design by ``s <= 1`` so that its rigorous cap margin over every disk
+    is non-negative, where the floors keep a margin for it.
+
+    The cap margin is ``1 - zeta(d) / (Gamma d^2)`` and zeta is linear in the design, so if
+    ``c`` bounds the margin from below on the disk, the scaled design's margin is at least
+    ``1 - s (1 - c)``, non-negative for ``s = 1 / (1 - c)``. The floors' margins become
+    ``s (1 + m_t) - 1``; a slot whose floor would fail is left as it is.
+    """
+    if not sensing_security:
+        return b, A
+    mg = model.margins(sc, rho, b, A)
+    c = np.min(mg.eavesdropper, axis=0)
+    s = np.where(c < 0.0, (1.0 - FEAS_MARGIN) / (1.0 - c), 1.0)
+    floor_ok = np.all(s[None] * (1.0 + mg.target) - 1.0 >= FEAS_MARGIN, axis=0)
+    s = np.where(floor_ok, s, 1.0)
+    return b * np.sqrt(s)[:, None], A * s[:, None, None]
 
 
 def _interpolate(coarse: dp.Raster, values: np.ndarray, fine: dp.Raster) -> np.ndarray:
@@ -163,7 +265,9 @@ def _reachable(sc: Scenario, pts: np.ndarray) -> np.ndarray:
 
 
 def _feasible_mask(sc: Scenario, grid: dp.Raster, sensing_security: bool) -> np.ndarray:
-    """Exact per-point feasibility of (P2) on a raster (closed form), (Y, X) bool."""
+    """Per-point feasibility of (P2) on a raster (closed form, `max_target_ratio`), (Y, X)
+    bool: exact for one target and one exactly known eavesdropper, otherwise a necessary
+    condition (its points are checked along the DP path: `_map_path`)."""
     pts = grid.points
     ok = np.zeros(len(pts), bool)
     reach = _reachable(sc, pts)
@@ -208,10 +312,46 @@ def _map_path(sc: Scenario, sensing_security: bool, opts: GlobalOptions, stats: 
     near = fdmin <= 0.5 * sc.v_step_m - band
     fmap = fmap.ravel()
     fmap[near & np.isfinite(fmap)] = band_vals[near & np.isfinite(fmap)]
-    rho, _ = dp.dp_path(sc, fine, fmap.reshape(fine.shape))
-    stats.update({"map_positions": positions + int(sel.sum()), "map_sdps": k + k2,
+    rho, checked = _checked_path(sc, sensing_security, fine, fmap)
+    stats.update({"map_positions": positions + int(sel.sum()) + checked, "map_sdps": k + k2,
                   "grid_spacing_m": g, "raster_spacing_m": h, "band_spacing_m": band})
     return rho
+
+
+def _checked_path(sc: Scenario, sensing_security: bool, fine: dp.Raster, fmap: np.ndarray
+                  ) -> tuple[np.ndarray, int]:
+    """The DP path over ``fmap`` (flat, on ``fine``), with its points checked where the
+    raster's feasibility mask is only a necessary condition (`_feasible_mask`).
+
+    A path point at which the t-search finds no design marks the raster points within
+    V_max/4 of it that have none either as infeasible, and the DP runs again (at most
+    `PATH_CHECKS` times). Returns the path and the positions checked.
+    """
+    exact_mask = sc.n_targets == 1 and sc.n_eavesdroppers == 1 and not sc.uncertain
+    fmap = fmap.reshape(fine.shape).copy()
+    pts = fine.points
+    done = np.zeros(len(pts), bool)
+    checked = 0
+    for _ in range(PATH_CHECKS):
+        rho, _ = dp.dp_path(sc, fine, fmap)
+        if exact_mask:
+            break
+        v, _, _ = value_map(sc, rho[1:-1], sensing_security=sensing_security)
+        checked += len(v)
+        bad = rho[1:-1][~np.isfinite(v)]
+        if len(bad) == 0:
+            break
+        dist = np.min(np.hypot(pts[:, None, 0] - bad[None, :, 0],
+                               pts[:, None, 1] - bad[None, :, 1]), axis=1)
+        near = np.flatnonzero((dist <= 0.25 * sc.v_step_m) & ~done
+                              & np.isfinite(fmap.ravel()))
+        vn, _, _ = value_map(sc, pts[near], sensing_security=sensing_security)
+        checked += len(near)
+        done[near] = True
+        flat = fmap.ravel()
+        flat[near[~np.isfinite(vn)]] = -np.inf
+        fmap = flat.reshape(fine.shape)
+    return rho, checked
 
 
 def _design_result(sc: Scenario, scheme: str, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
@@ -236,6 +376,8 @@ def _better_per_slot(sc: Scenario, rho: np.ndarray, first: tuple[np.ndarray, np.
 
 def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
              sensing_security: bool) -> np.ndarray:
+    """Per slot, whether the design meets every floor, the power and (with sensing security)
+    every cap over the whole of every disk (`model.margins`: rigorous), (N,) bool."""
     mg = model.margins(sc, rho, b, A)
     ok = np.all(mg.target >= -1e-7, axis=0) & (mg.power >= -1e-7)
     if sensing_security:

@@ -2,48 +2,71 @@
 
 For a fixed UAV position rho, (P1) restricted to one slot is the beamforming problem (P2)
 
-    F*(rho) = max  log2( (1 + SINR_u) / (1 + SINR_e) )  over  B = b b^H, A_s >= 0
-              s.t. (13c) Phi_t^H (B + A_s) Phi_t >= Gamma_t d_t^2,
-                   (13d) Phi_e^H (B + A_s) Phi_e <= Gamma_e d_e^2   (with sensing security),
+    F*(rho) = max  log2( (1 + SINR_u) / max_j max_{d in I_j} (1 + SINR_e,j(d)) )
+              over  B = b b^H, A_s >= 0
+              s.t. (13c) Phi_t,i^H (B + A_s) Phi_t,i >= Gamma_t,i d_t,i^2   (every target i),
+                   (13d) Phi(d)^H (B + A_s) Phi(d) <= Gamma_e,j d^2   (every eavesdropper j,
+                         every d in I_j; with sensing security),
                    (13e) tr(B + A_s) <= P_max,
 
-with ``SINR_o = h_o^H B h_o / (h_o^H A_s h_o + 1)`` (noise-normalized channels). The value is
+with ``SINR_o = h_o^H B h_o / (h_o^H A_s h_o + 1)`` (noise-normalized channels). For the
+vertical ULA an eavesdropper's terms depend on its position only through its distance d, so
+its error disk enters through the distance interval ``I_j = [d_min, d_max]``
+(`nlp_isac.uncertainty`); an exactly known eavesdropper has ``I_j = {d_hat}``. The value is
 never negative: the secrecy rate's ``[.]^+`` is met by ``B = 0`` whenever (P2) is feasible.
+
+Eavesdropper rows and the sampled relaxation
+--------------------------------------------
+Every pair (eavesdropper j, distance d in I_j) is an *eavesdropper row*: one rate term
+``1 + SINR_e`` and, with sensing security, one cap. `PositionData` holds finitely many rows:
+the estimated distance of an exactly known eavesdropper (exact), sampled distances of an
+error disk (`eavesdropper_rows`). Imposing the rate terms and caps at finitely many
+distances of ``I_j`` keeps a subset of the constraints and of the terms of the worst case, so
+the sampled problem is a *relaxation*: its optimum, and every upper value below, bounds F*
+from above. Its designs need not meet the caps between samples, nor have their worst rate
+at a sample: designs are re-checked rigorously (`nlp_isac.uncertainty.worst_case`) by the
+caller (`nlp_isac.globalopt.method.per_slot_optimum`, with an exchange of worst distances).
 
 The t-search (proof)
 --------------------
-For ``t >= 1`` let ``f(t) = max (1 + SINR_u)`` subject to ``1 + SINR_e <= t`` and (13c)-(13e),
-with B relaxed to ``B >= 0``. Then ``F* = max_t log2(f(t) / t)``:
+For ``t >= 1`` let ``f(t) = max (1 + SINR_u)`` subject to ``1 + SINR_e <= t`` for every
+eavesdropper row and (13c)-(13e), with B relaxed to ``B >= 0``. Then
+``F* = max_t log2(f(t) / t)``:
 
-* for every design with ``1 + SINR_e = t'``, its ratio is at most ``f(t') / t'``;
-* the maximizer of ``f(t)`` has ``1 + SINR_e <= t``, so its ratio is at least ``f(t) / t``.
+* for every design whose worst row has ``1 + SINR_e = t'``, its ratio is at most
+  ``f(t') / t'``;
+* the maximizer of ``f(t)`` has ``1 + SINR_e <= t`` in every row, so its ratio is at least
+  ``f(t) / t``.
 
 The relaxation ``B >= 0`` is tight: the rank-one construction of Lemma 1
 (`nlp_isac.beamforming.rank_one_recovery`: ``b = B h_u / sqrt(h_u^H B h_u)``,
 ``A' = A_s + B - b b^H``) keeps ``h_u^H b b^H h_u = h_u^H B h_u``, ``h_u^H A' h_u = h_u^H A_s h_u``
 and ``B + A_s`` (so (13c)-(13e)), and by Cauchy-Schwarz ``|h_e^H b|^2 <= h_e^H B h_e``, which
-can only lower ``1 + SINR_e``. With the Charnes-Cooper change of variables
+can only lower ``1 + SINR_e`` (of every row: the inequality holds for any vector in place
+of ``h_e``). With the Charnes-Cooper change of variables
 ``xi = 1 / (h_u^H A_s h_u + 1)``, ``B~ = xi B``, ``A~ = xi A_s``, ``f(t)`` is the SDP
 
     max  h_u^H B~ h_u + 1
     s.t. h_u^H A~ h_u + xi = 1,
-         h_e^H (B~ + A~) h_e + xi <= t (h_e^H A~ h_e + xi),
-         Phi_t^H (B~ + A~) Phi_t >= xi Gamma_t d_t^2,   Phi_e^H (B~ + A~) Phi_e <= xi Gamma_e d_e^2,
+         h_e^H (B~ + A~) h_e + xi <= t (h_e^H A~ h_e + xi)        (every row),
+         Phi_t^H (B~ + A~) Phi_t >= xi Gamma_t d_t^2               (every target),
+         Phi_e^H (B~ + A~) Phi_e <= xi Gamma_e d_e^2               (every row),
          tr(B~ + A~) <= xi P_max,   B~, A~ >= 0,  xi >= 0.
 
 ``f`` is nondecreasing in t, so on any grid ``1 = t_0 < ... < t_K = t_max`` the values
 ``max_i log2(f(t_i) / t_i)`` (attained by a design) and ``max_i log2(f(t_{i+1}) / t_i)``
-bracket F*. The eavesdropper cap bounds ``SINR_e`` (``t_max = 1 + g_e^2 Gamma_e`` with sensing
-security, ``1 + g_e^2 M P_max`` without, ``g_e^2 = beta0 / (sigma^2 d_e^2)``), beyond which
-``f`` is constant and ``f(t) / t`` decreases. The search refines, per position, the interval
+bracket F*. The eavesdropper caps bound ``SINR_e`` (``t_max = 1 + max_rows g_e^2 Gamma_e`` with
+sensing security, ``1 + max_rows g_e^2 M P_max`` without, ``g_e^2 = beta0 / (sigma^2 d^2)``),
+beyond which ``f`` is constant and ``f(t) / t`` decreases. The search refines, per position, the interval
 of the largest upper value until it is within the tolerance of the best lower value.
 
 Subspace (exact)
 ----------------
-Every term is a functional ``tr(H X)`` with H built from Phi_u, Phi_t, Phi_e, plus the trace;
-compressing X onto their span keeps every functional and does not raise the trace, so each SDP
-is solved over ``Q^H X Q`` with Q an orthonormal basis (M x r, r = min(M, 3)) of a space that
-contains the three steering vectors (`nlp_isac.beamforming.subspace_basis`).
+Every term is a functional ``tr(H X)`` with H built from the steering vectors used (the
+user's, every target's, every eavesdropper row's), plus the trace; compressing X onto their
+span keeps every functional and does not raise the trace, so each SDP is solved over
+``Q^H X Q`` with Q an orthonormal basis (M x r, r = min(M, number of vectors)) of a space that
+contains them all (the identity when there are M or more).
 
 The SDPs of all positions (and t values) of one round are solved together by the batched
 interior-point method of `nlp_isac.globalopt.ipm`. The upper value of an SDP is the rigorous
@@ -58,16 +81,18 @@ import math
 
 import numpy as np
 
-from nlp_isac import model
-from nlp_isac.beamforming import FEAS_MARGIN, project_psd, subspace_basis
+from nlp_isac import model, subspace, uncertainty
+from nlp_isac.beamforming import FEAS_MARGIN, project_psd
 from nlp_isac.globalopt import ipm
 from nlp_isac.scenario import Scenario
 
 __all__ = [
+    "DISK_SAMPLES",
     "SDP_SLACK",
     "PositionData",
     "PositionOptimum",
     "certified_optimum",
+    "eavesdropper_rows",
     "max_target_ratio",
     "position_data",
     "position_designs",
@@ -79,6 +104,8 @@ __all__ = [
 SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
+#: Distances sampled per error disk in the sampled relaxation (`eavesdropper_rows`).
+DISK_SAMPLES = 5
 
 
 # --------------------------------------------------------------------------- data
@@ -86,17 +113,23 @@ SDP_SLACK = 1e-10
 class PositionData:
     """Reduced, scaled data of (P2) at K positions (every constraint O(1)).
 
+    One *eavesdropper row* per (eavesdropper, distance) pair: the estimated distance of an
+    exactly known eavesdropper, or sampled distances of an error disk (a relaxation, module
+    docstring). R rows in all; T targets.
+
     Attributes
     ----------
-    u, e : (K, r) complex
-        ``sqrt(P_max) Q^H h_u`` and ``sqrt(P_max) Q^H h_e`` (noise-normalized channels), so that
-        ``SINR`` terms are ``u^H X u`` with X in units of P_max.
-    pt : (K, r) complex or None
-        ``sqrt(P_max / (Gamma_t d_t^2)) Q^H Phi_t``: (13c) reads ``pt^H E pt >= 1``; None in
-        a relaxation without the target floor.
-    pe : (K, r) complex or None
-        ``sqrt(P_max / (Gamma_e d_e^2)) Q^H Phi_e``: (13d) reads ``pe^H E pe <= 1``; None
-        without sensing security.
+    u : (K, r) complex
+        ``sqrt(P_max) Q^H h_u`` (noise-normalized channel), so that ``SINR`` terms are
+        ``u^H X u`` with X in units of P_max.
+    e : (K, R, r) complex
+        ``sqrt(P_max) Q^H h_e`` of every eavesdropper row.
+    pt : (K, T, r) complex or None
+        ``sqrt(P_max / (Gamma_t d_t^2)) Q^H Phi_t`` per target: (13c) reads
+        ``pt^H E pt >= 1``; None in a relaxation without the target floors.
+    pe : (K, R, r) complex or None
+        ``sqrt(P_max / (Gamma_e d_e^2)) Q^H Phi_e`` per eavesdropper row: (13d) reads
+        ``pe^H E pe <= 1``; None without sensing security.
     power : (K,) float
         Power budget in units of P_max (1 for (P2) itself; larger in a cell relaxation).
     basis : (K, M, r) complex or None
@@ -118,6 +151,11 @@ class PositionData:
     def rank(self) -> int:
         return int(self.u.shape[1])
 
+    @property
+    def rows(self) -> int:
+        """Eavesdropper rows R."""
+        return int(self.e.shape[1])
+
     def take(self, idx: np.ndarray) -> PositionData:
         """The data of the positions ``idx``."""
         return PositionData(self.u[idx], self.e[idx], None if self.pt is None else self.pt[idx],
@@ -125,57 +163,119 @@ class PositionData:
                             None if self.basis is None else self.basis[idx])
 
     def t_max(self) -> np.ndarray:
-        """Largest reachable ``1 + SINR_e`` per position, (K,)."""
-        e2 = np.sum(np.abs(self.e) ** 2, axis=1)
+        """Largest reachable ``1 + SINR_e`` of any eavesdropper row per position, (K,)."""
+        e2 = np.sum(np.abs(self.e) ** 2, axis=2)
         if self.pe is None:
-            return 1.0 + e2 * self.power
-        # e and pe are parallel: e^H E e = (|e|^2 / |pe|^2) pe^H E pe <= |e|^2 / |pe|^2
-        pe2 = np.sum(np.abs(self.pe) ** 2, axis=1)
-        return 1.0 + np.minimum(e2 * self.power, e2 / pe2)
+            return 1.0 + np.max(e2, axis=1) * self.power
+        # e and pe of a row are parallel: e^H E e = (|e|^2 / |pe|^2) pe^H E pe <= |e|^2/|pe|^2
+        pe2 = np.sum(np.abs(self.pe) ** 2, axis=2)
+        return 1.0 + np.max(np.minimum(e2 * self.power[:, None], e2 / pe2), axis=1)
 
 
-def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool) -> PositionData:
-    """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres."""
+def eavesdropper_rows(sc: Scenario, points: np.ndarray, *, disk_samples: int = DISK_SAMPLES
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Distances of the eavesdropper rows at ``points`` (K, 2): (K, R) metres, and the
+    eavesdropper of each row, (R,) int.
+
+    An exactly known eavesdropper has one row (its estimated distance); one with an error disk
+    has ``disk_samples`` rows at ``uncertainty.disk_distances`` (s evenly spaced in [-1, 1],
+    which include the largest distance) and one at the exact smallest distance
+    (`uncertainty.distance_interval`). Every row's distance is a distance the eavesdropper may
+    be at, so imposing the rate and cap terms at the rows only is a relaxation of the worst
+    case over the disk.
+    """
     points = np.atleast_2d(np.asarray(points, dtype=float))
-    lk = model.links(sc, points)
-    Q = subspace_basis(lk)
-    if Q is None:
-        Q = np.broadcast_to(np.eye(sc.antennas, dtype=complex),
-                            (len(points), sc.antennas, sc.antennas)).copy()
+    nd = model.nodes(sc, points)
+    d_hat = nd.d[nd.eavesdroppers].T                                  # (K, J)
+    err = np.asarray(sc.error_m, dtype=float)
+    cols: list[np.ndarray] = []
+    owner: list[int] = []
+    if np.any(err > 0.0):
+        s = np.linspace(-1.0, 1.0, max(int(disk_samples), 2))
+        dd = uncertainty.disk_distances(sc, points, s)                   # (J, K, S)
+        d_min, _ = uncertainty.distance_interval(sc, points)            # (J, K)
+    for j in range(len(err)):
+        if err[j] > 0.0:
+            cols += [d_min[j][:, None], dd[j]]
+            owner += [j] * (1 + dd.shape[2])
+        else:
+            cols.append(d_hat[:, j:j + 1])
+            owner.append(j)
+    return np.concatenate(cols, axis=1), np.asarray(owner, dtype=int)
+
+
+def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
+                  disk_samples: int = DISK_SAMPLES,
+                  extra_rows: tuple[np.ndarray, np.ndarray] | None = None) -> PositionData:
+    """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
+
+    The eavesdropper rows are `eavesdropper_rows`; ``extra_rows = (d (K, X), j (K, X))`` adds
+    X rows per position at the given distances of the given eavesdroppers (the exchange step
+    of `nlp_isac.globalopt.method.per_slot_optimum`). The basis spans the user's, every
+    target's and every row's steering vector (all of C^M when there are M or more).
+    """
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    K, D, M = len(points), sc.altitude_m, sc.antennas
+    nd = model.nodes(sc, points)
+    d_rows, owner = eavesdropper_rows(sc, points, disk_samples=disk_samples)
+    owner = np.broadcast_to(owner, d_rows.shape)
+    if extra_rows is not None:
+        d_rows = np.concatenate([d_rows, np.asarray(extra_rows[0], float)], axis=1)
+        owner = np.concatenate([owner, np.asarray(extra_rows[1], int)], axis=1)
+    phi_u = nd.phi[nd.user]                                            # (K, M)
+    phi_t = np.swapaxes(nd.phi[nd.targets], 0, 1)                      # (K, T, M)
+    phi_e = model.steering(d_rows, D, M)                               # (K, R, M)
+    vectors = np.concatenate([phi_u[:, None], phi_t, phi_e], axis=1)   # (K, 1 + T + R, M)
+    if vectors.shape[1] >= M:
+        Q = np.broadcast_to(np.eye(M, dtype=complex), (K, M, M)).copy()
+    else:  # span(vectors) is contained in span(Q), always (one place for the basis)
+        Q = subspace.orthonormal_basis(np.swapaxes(vectors, 1, 2))
 
     def red(v: np.ndarray) -> np.ndarray:
-        return np.einsum("kmr,km->kr", Q.conj(), v)
+        return np.einsum("kmr,k...m->k...r", Q.conj(), v)
 
     P = sc.p_max_w
     sp_ = math.sqrt(P)
-    pt = red(lk.phi_t) * np.sqrt(P / model.target_threshold_w(sc, lk.d_t))[:, None]
-    pe = (red(lk.phi_e) * np.sqrt(P / model.eavesdropper_threshold_w(sc, lk.d_e))[:, None]
+    gamma_t = sc.gamma_t_all
+    gamma_e = sc.gamma_e_all[owner]                                    # (K, R)
+    d_t = nd.d[nd.targets].T                                           # (K, T)
+    pt = red(phi_t) * np.sqrt(P / (gamma_t[None] * d_t**2))[..., None]
+    pe = (red(phi_e) * np.sqrt(P / (gamma_e * d_rows**2))[..., None]
           if sensing_security else None)
-    return PositionData(sp_ * red(lk.h_u), sp_ * red(lk.h_e), pt, pe,
-                        np.ones(len(points)), Q)
+    u = sp_ * red(nd.h[nd.user])
+    e = sp_ * red(model.channel_gain(sc, d_rows)[..., None] * phi_e)
+    return PositionData(u, e, pt, pe, np.ones(K), Q)
 
 
 def max_target_ratio(data: PositionData) -> np.ndarray:
-    """Largest ``pt^H E pt`` over ``E >= 0``, ``tr E <= power``, ``pe^H E pe <= 1``; (K,).
+    """Upper bound of the largest ``min_i pt_i^H E pt_i`` over ``E >= 0``, ``tr E <= power``
+    and every cap ``pe_k^H E pe_k <= 1``; (K,). Exact for one target and one cap row.
 
-    The thresholds can be met at a position iff this is at least 1. With two constraints a
-    rank-one ``E = w w^H`` is optimal; writing ``w = x e_1 + y e_perp`` with ``e_1 = pe/|pe|``
-    and ``c = |e_1^H pt| / |pt|`` gives ``|pt|^2 (c x + sqrt(1 - c^2) y)^2``, maximized at
-    ``(x, y) = sqrt(power) (c, sqrt(1 - c^2))`` unless the cap forces ``x = 1/|pe|``.
+    The thresholds can be met at a position only if this is at least 1 (and, with one target
+    and one row, if and only if). Per pair (target i, cap row k) the largest
+    ``pt_i^H E pt_i`` under that one cap and the power is in closed form (below); keeping one
+    target and one cap is a relaxation, so the smallest pair value bounds the whole problem.
+    With two constraints a rank-one ``E = w w^H`` is optimal; writing
+    ``w = x e_1 + y e_perp`` with ``e_1 = pe/|pe|`` and ``c = |e_1^H pt| / |pt|`` gives
+    ``|pt|^2 (c x + sqrt(1 - c^2) y)^2``, maximized at ``(x, y) = sqrt(power) (c,
+    sqrt(1 - c^2))`` unless the cap forces ``x = 1/|pe|``.
     """
     if data.pt is None:
         return np.full(data.size, np.inf)
-    pt2 = np.sum(np.abs(data.pt) ** 2, axis=1)
+    pt2 = np.sum(np.abs(data.pt) ** 2, axis=2)                          # (K, T)
     if data.pe is None:
-        return pt2 * data.power
-    pe_n = np.sqrt(np.sum(np.abs(data.pe) ** 2, axis=1))
-    c = np.abs(np.einsum("kr,kr->k", data.pe.conj(), data.pt)) / (pe_n * np.sqrt(pt2))
+        return np.min(pt2, axis=1) * data.power
+    power = data.power[:, None, None]
+    pt2 = pt2[:, :, None]                                                # (K, T, 1)
+    pe_n = np.sqrt(np.sum(np.abs(data.pe) ** 2, axis=2))[:, None, :]     # (K, 1, R)
+    c = np.abs(np.einsum("kRr,kTr->kTR", data.pe.conj(), data.pt)) / (pe_n * np.sqrt(pt2))
     c = np.clip(c, 0.0, 1.0)
     s = np.sqrt(1.0 - c**2)
-    x_free = np.sqrt(data.power) * c
+    x_free = np.sqrt(power) * c
     x = np.minimum(x_free, 1.0 / pe_n)
-    y = np.sqrt(np.maximum(data.power - x**2, 0.0))
-    return np.where(x_free * pe_n <= 1.0, pt2 * data.power, pt2 * (c * x + s * y) ** 2)
+    y = np.sqrt(np.maximum(power - x**2, 0.0))
+    pair = np.where(x_free * pe_n <= 1.0, pt2 * power, pt2 * (c * x + s * y) ** 2)
+    return np.min(pair, axis=(1, 2))
 
 
 # --------------------------------------------------------------------------- the batched SDP
@@ -211,8 +311,8 @@ class DualExtension:
     ----------
     bound : (K,) float
         The rigorous upper bound of ``f(b)`` (`FValues.f_upper`).
-    slope : (K,) float
-        ``max(-y_e, 0)``: the eavesdropper row's multiplier.
+    slope : (K, R) float
+        ``max(-y_e, 0)``: the eavesdropper rows' multipliers.
     Z_A : (K, r, r) complex
         The dual slack of the ``A~`` block, recomputed from y, shifted to be PSD (the shift
         is already paid for in ``bound``).
@@ -234,33 +334,35 @@ def extend_left(ext: DualExtension, data: PositionData, t: np.ndarray, b: np.nda
     """Upper bound of ``f(t)`` for ``t <= b`` from the dual point of ``f(b)``, (K,).
 
     Proof. The dual of ``f(t)`` (in the form of `f_problem`) depends on t only through the
-    eavesdropper row, whose ``A~`` block is ``(1 - t) e e^H`` and whose ``xi`` coefficient is
-    ``1 - t``. Going from b to ``t < b`` adds ``s (e e^H (+) 1)`` to the dual slacks of the
-    ``A~`` block and of ``xi``, with ``s = -y_e (b - t) >= 0`` (``y_e <= 0`` is the dual
-    feasibility of the row's slack). That room lets the normalization multiplier ``y_0`` rise
-    by any ``delta`` with ``Z_A + s e e^H - delta u u^H >= 0`` and ``z_xi + s - delta >= 0``
-    (the normalization row has ``u u^H`` in the ``A~`` block and 1 at ``xi``, nothing
-    elsewhere), i.e. ``delta = min(z_xi + s, 1 / u^H (Z_A + s e e^H)^{-1} u)``; the dual
-    objective ``y_0`` rises by delta, so ``f(t) <= bound - delta``. A ridge ``eps I`` keeps
-    the inverse finite; it costs ``eps tr A~ <= eps kappa``, added back. With ``y_e > 0``
-    (round-off) delta is 0: ``f(t) <= f(b)`` holds anyway (the feasible sets are nested).
+    eavesdropper rows k, whose ``A~`` block is ``(1 - t) e_k e_k^H`` and whose ``xi``
+    coefficient is ``1 - t``. Going from b to ``t < b`` adds ``sum_k s_k (e_k e_k^H (+) 1)``
+    to the dual slacks of the ``A~`` block and of ``xi``, with ``s_k = -y_k (b - t) >= 0``
+    (``y_k <= 0`` is the dual feasibility of the row's slack). That room lets the
+    normalization multiplier ``y_0`` rise by any ``delta`` with ``Z_A + S - delta u u^H >= 0``
+    and ``z_xi + sum_k s_k - delta >= 0``, ``S = sum_k s_k e_k e_k^H`` (the normalization row
+    has ``u u^H`` in the ``A~`` block and 1 at ``xi``, nothing elsewhere), i.e.
+    ``delta = min(z_xi + sum_k s_k, 1 / u^H (Z_A + S)^{-1} u)``; the dual objective ``y_0``
+    rises by delta, so ``f(t) <= bound - delta``. A ridge ``eps I`` keeps the inverse finite;
+    it costs ``eps tr A~ <= eps kappa``, added back. With ``y_k > 0`` (round-off) that row
+    adds nothing: ``f(t) <= f(b)`` holds anyway (the feasible sets are nested).
     """
-    s = ext.slope * np.maximum(b - t, 0.0)
+    s = ext.slope * np.maximum(b - t, 0.0)[:, None]                     # (K, R)
     r = data.rank
     eps = 1e-12 * (1.0 + np.real(np.trace(ext.Z_A, axis1=1, axis2=2)))
-    Mx = (ext.Z_A + s[:, None, None] * _outer(data.e)
+    Mx = (ext.Z_A + np.einsum("kR,kRij->kij", s, _outer(data.e))
           + eps[:, None, None] * np.eye(r)[None])
     sol = np.linalg.solve(Mx, data.u[:, :, None])[:, :, 0]
     uMu = np.real(np.einsum("ki,ki->k", data.u.conj(), sol))
     with np.errstate(divide="ignore"):
         cone = np.where(uMu > 0.0, 1.0 / uMu, np.inf)
-    delta = np.minimum(ext.z_xi + s, cone)
+    delta = np.minimum(ext.z_xi + np.sum(s, axis=1), cone)
     delta = np.where(np.isfinite(delta) & (delta > 0.0), delta, 0.0)
     return ext.bound - delta + eps * data.power
 
 
 def _outer(v: np.ndarray) -> np.ndarray:
-    return np.einsum("ki,kj->kij", v, v.conj())
+    """``v v^H`` over the last axis: (..., r) -> (..., r, r)."""
+    return np.einsum("...i,...j->...ij", v, v.conj())
 
 
 def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
@@ -268,10 +370,10 @@ def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
     """The Charnes-Cooper SDP of ``f(t)`` (module docstring) in the form of `ipm.BatchSdp`.
 
     Blocks ``B~``, ``A~`` (r x r); scalars ``[xi, s_1 .. s_{m-1}]`` (slacks of the
-    inequalities). Rows: normalization, eavesdropper ``1 + SINR_e <= t``, (13e), (13c) (unless
-    ``pt`` is None) and, with sensing security, (13d); each scaled by its threshold. Also
-    returns the bounds of the traces and scalars over the feasible set that make
-    `ipm.dual_bound` rigorous:
+    inequalities). Rows: normalization, one ``1 + SINR_e <= t`` per eavesdropper row, (13e),
+    (13c) per target (unless ``pt`` is None) and, with sensing security, (13d) per
+    eavesdropper row; each scaled by its threshold. Also returns the bounds of the traces and
+    scalars over the feasible set that make `ipm.dual_bound` rigorous:
     ``tr B~, tr A~ <= kappa xi <= kappa`` (``xi <= 1`` by the normalization), the slacks by
     the same argument.
 
@@ -279,42 +381,45 @@ def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
     -------
     prob, trace_max, x_max
     """
-    K, r = data.size, data.rank
+    K, r, R = data.size, data.rank, data.rows
     t = np.asarray(t, dtype=float)
     kappa = data.power
-    U, E = _outer(data.u), _outer(data.e)
-    eye = np.broadcast_to(np.eye(r, dtype=complex), (K, r, r))
-    zero = np.zeros((K, r, r), complex)
-    e2 = np.sum(np.abs(data.e) ** 2, axis=1)
+    U, E = _outer(data.u), _outer(data.e)                               # (K,r,r), (K,R,r,r)
+    eye = np.broadcast_to(np.eye(r, dtype=complex), (K, 1, r, r))
+    zero = np.zeros((K, 1, r, r), complex)
+    e2 = np.sum(np.abs(data.e) ** 2, axis=2)                            # (K, R)
+    ones = np.ones((K, 1))
     rows_B = [zero, E, eye]
-    rows_A = [U, (1.0 - t)[:, None, None] * E, eye]
-    xi_coef = [np.ones(K), 1.0 - t, -kappa * (1.0 - margin)]
-    slack_sign = [1.0, 1.0]
-    slack_max = [(t - 1.0) * (e2 * kappa + 1.0), kappa]
+    rows_A = [U[:, None], (1.0 - t)[:, None, None, None] * E, eye]
+    xi_coef = [ones, np.repeat((1.0 - t)[:, None], R, axis=1),
+               -(kappa * (1.0 - margin))[:, None]]
+    slack_sign = [np.ones(R), np.ones(1)]
+    slack_max = [(t - 1.0)[:, None] * (e2 * kappa[:, None] + 1.0), kappa[:, None]]
     if data.pt is not None:
         T = _outer(data.pt)
+        n_t = T.shape[1]
         rows_B.append(T)
         rows_A.append(T)
-        xi_coef.append(-(1.0 + margin) * np.ones(K))
-        slack_sign.append(-1.0)
-        slack_max.append(np.sum(np.abs(data.pt) ** 2, 1) * kappa)
+        xi_coef.append(-(1.0 + margin) * np.ones((K, n_t)))
+        slack_sign.append(-np.ones(n_t))
+        slack_max.append(np.sum(np.abs(data.pt) ** 2, 2) * kappa[:, None])
     if data.pe is not None:
         Pe = _outer(data.pe)
         rows_B.append(Pe)
         rows_A.append(Pe)
-        xi_coef.append(-(1.0 - margin) * np.ones(K))
-        slack_sign.append(1.0)
-        slack_max.append(np.ones(K))
-    m = len(rows_B)
+        xi_coef.append(-(1.0 - margin) * np.ones((K, R)))
+        slack_sign.append(np.ones(R))
+        slack_max.append(np.ones((K, R)))
+    A_B, A_A = np.concatenate(rows_B, axis=1), np.concatenate(rows_A, axis=1)
+    m = A_B.shape[1]
     a = np.zeros((K, m, m))
-    a[:, :, 0] = np.stack(xi_coef, axis=1)
-    for i, sign in enumerate(slack_sign, start=1):
+    a[:, :, 0] = np.concatenate(xi_coef, axis=1)
+    for i, sign in enumerate(np.concatenate(slack_sign), start=1):
         a[:, i, i] = sign
     b = np.zeros((K, m))
     b[:, 0] = 1.0
-    prob = ipm.BatchSdp([np.stack(rows_B, axis=1), np.stack(rows_A, axis=1)],
-                        [-U, zero], a, np.zeros((K, m)), b)
-    x_max = np.stack([np.ones(K), *slack_max], axis=1)
+    prob = ipm.BatchSdp([A_B, A_A], [-U, zero[:, 0]], a, np.zeros((K, m)), b)
+    x_max = np.concatenate([ones, *slack_max], axis=1)
     return prob, [kappa, kappa], x_max
 
 
@@ -345,7 +450,8 @@ def solve_f(data: PositionData, t: np.ndarray, *, margin: float = FEAS_MARGIN) -
     lam = np.linalg.eigvalsh(Z_A)[:, 0]
     Z_A = Z_A - np.minimum(lam, 0.0)[:, None, None] * np.eye(data.rank)[None]
     z_xi = prob.c[:, 0] - np.einsum("ki,ki->k", prob.a[:, :, 0], y)
-    ext = DualExtension(f_up, np.maximum(-y[:, 1], 0.0), Z_A, np.maximum(z_xi, 0.0))
+    ext = DualExtension(f_up, np.maximum(-y[:, 1:1 + data.rows], 0.0), Z_A,
+                        np.maximum(z_xi, 0.0))
     return FValues(res.converged & good, f, f_up, B, A, ext)
 
 
@@ -387,30 +493,29 @@ class PositionOptimum:
         return self.upper - self.lower
 
 
+def _q(v: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``Re v^H X v`` per position: v (K, r) or (K, R, r), X (K, r, r) -> (K,) or (K, R)."""
+    return np.real(np.einsum("k...i,kij,k...j->k...", v.conj(), X, v))
+
+
 def _ratio(data: PositionData, B: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """``(1 + SINR_u) / (1 + SINR_e)`` of reduced designs (units of P_max), (K,)."""
+    """``(1 + SINR_u) / (1 + SINR_e)`` of reduced designs (units of P_max), the worst
+    eavesdropper row, (K,)."""
     E = B + A
-
-    def q(v: np.ndarray, X: np.ndarray) -> np.ndarray:
-        return np.real(np.einsum("ki,kij,kj->k", v.conj(), X, v))
-
-    return (1.0 + q(data.u, E)) / (1.0 + q(data.u, A)) * (1.0 + q(data.e, A)) / (
-        1.0 + q(data.e, E))
+    return (1.0 + _q(data.u, E)) / (1.0 + _q(data.u, A)) * np.min(
+        (1.0 + _q(data.e, A)) / (1.0 + _q(data.e, E)), axis=1)
 
 
 def _meets_constraints(data: PositionData, E: np.ndarray, margin: float) -> np.ndarray:
-    """Whether the transmit covariances E (units of P_max) meet (13c)-(13e) with half the
-    solver's tightening to spare (so that the verifier's 1e-6 holds after lifting), (K,)."""
-
-    def q(v: np.ndarray) -> np.ndarray:
-        return np.real(np.einsum("ki,kij,kj->k", v.conj(), E, v))
-
+    """Whether the transmit covariances E (units of P_max) meet (13c)-(13e) (every target,
+    every cap row) with half the solver's tightening to spare (so that the verifier's 1e-6
+    holds after lifting), (K,)."""
     slack = 0.5 * margin
     ok = np.real(np.trace(E, axis1=1, axis2=2)) <= data.power * (1.0 - slack)
     if data.pt is not None:
-        ok &= q(data.pt) >= 1.0 + slack
+        ok &= np.all(_q(data.pt, E) >= 1.0 + slack, axis=1)
     if data.pe is not None:
-        ok &= q(data.pe) <= 1.0 - slack
+        ok &= np.all(_q(data.pe, E) <= 1.0 - slack, axis=1)
     return ok & np.all(np.isfinite(E), axis=(1, 2))
 
 
@@ -431,19 +536,78 @@ def interval_upper(ext: DualExtension, data: PositionData, a: np.ndarray, b: np.
     """Upper bound (bps/Hz) of ``log2(f(t) / t)`` over ``t in [a, b]`` from the dual point of
     ``f(b)``, (K,).
 
-    The interval is cut at ``t_j = a (b/a)^(j/pieces)``. `extend_left` increases with t (its
-    room ``s`` shrinks), so on piece j ``f(t) <= extend_left(t_j+1)``, and ``1/t <= 1/t_j``.
+    Proof. `extend_left` is ``F - delta(t)`` with F constant and ``delta(t) = min(z + sum_k
+    s_k(t), 1 / u^H M(t)^{-1} u)``, where ``s_k(t)`` and ``M(t)`` are affine in t. The map
+    ``M -> 1 / u^H M^{-1} u = min_{u^H w = 1} w^H M w`` is a minimum of linear functions, so
+    concave, and so is delta (a minimum of concave functions of t). On a piece
+    ``[t_j, t_j+1]`` delta is at least its chord, hence ``F - delta(t) <= p + q t`` with
+    equality at both ends, and ``(p + q t) / t = p / t + q`` is monotone: its largest value
+    on the piece is at an end. So the bound is the largest ``extend_left(t_j) / t_j`` over
+    the cut points ``t_j = a (b/a)^(j/pieces)``, j = 0 .. pieces (more pieces only guard
+    against round-off in the concavity).
     """
-    K = len(a)
-    best = np.full(K, -np.inf)
+    best = np.full(len(a), -np.inf)
     ratio = np.log(np.maximum(b / a, 1.0))
-    for j in range(pieces):
-        lo_t = a * np.exp(ratio * j / pieces)
-        hi_t = a * np.exp(ratio * (j + 1) / pieces)
-        fu = extend_left(ext, data, hi_t, b)
-        best = np.maximum(best, fu / lo_t)
+    for j in range(pieces + 1):
+        t_j = a * np.exp(ratio * j / pieces)
+        best = np.maximum(best, extend_left(ext, data, t_j, b) / t_j)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(best > 0.0, np.log2(best), np.inf)
+
+
+def _occurrence(rows: np.ndarray) -> np.ndarray:
+    """For each entry of ``rows``, how many equal entries precede it, (P,) int."""
+    order = np.argsort(rows, kind="stable")
+    srt = rows[order]
+    first = np.r_[0, np.flatnonzero(np.diff(srt)) + 1]
+    start = np.repeat(first, np.diff(np.r_[first, len(srt)]))
+    occ = np.empty(len(rows), int)
+    occ[order] = np.arange(len(rows)) - start
+    return occ
+
+
+@dataclasses.dataclass
+class _Points:
+    """The t-search's points of k positions (growable columns): point j of position i has
+    ``t[i, j]``, its left neighbour ``left[i, j]``, the bound ``iv[i, j]`` over
+    ``(left, t]`` and the dual extension of ``f(t)`` (`DualExtension` fields)."""
+
+    t: np.ndarray
+    left: np.ndarray
+    iv: np.ndarray
+    bound: np.ndarray
+    slope: np.ndarray
+    Z: np.ndarray
+    z: np.ndarray
+    count: np.ndarray
+
+    @classmethod
+    def empty(cls, k: int, cap: int, rows: int, r: int) -> _Points:
+        return cls(np.full((k, cap), np.nan), np.full((k, cap), np.nan),
+                   np.full((k, cap), -np.inf), np.full((k, cap), np.nan),
+                   np.zeros((k, cap, rows)), np.zeros((k, cap, r, r), complex),
+                   np.zeros((k, cap)), np.ones(k, int))
+
+    def allocate(self, rows: np.ndarray, n_new: int) -> np.ndarray:
+        """Columns (P, n_new) for ``n_new`` new points of each entry of ``rows`` (entries may
+        repeat), growing the storage when needed."""
+        base = self.count[rows] + _occurrence(rows) * n_new
+        np.add.at(self.count, rows, n_new)
+        need = int(self.count.max())
+        cap = self.t.shape[1]
+        if need > cap:
+            grow = max(need, 2 * cap) - cap
+            for name in ("t", "left", "iv", "bound", "slope", "Z", "z"):
+                arr = getattr(self, name)
+                fill = -np.inf if name == "iv" else np.nan if name in ("t", "left",
+                                                                       "bound") else 0.0
+                pad = np.full((arr.shape[0], grow, *arr.shape[2:]), fill, dtype=arr.dtype)
+                setattr(self, name, np.concatenate([arr, pad], axis=1))
+        return base[:, None] + np.arange(n_new)[None, :]
+
+    def extension(self, rows: np.ndarray, j: np.ndarray) -> DualExtension:
+        return DualExtension(self.bound[rows, j], self.slope[rows, j], self.Z[rows, j],
+                             self.z[rows, j])
 
 
 def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: float = 1e-4,
@@ -453,8 +617,11 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
 
     The t-search of the module docstring: points ``1 = t_0 < t_1 < ...`` on ``[1, t_max]``
     (``f(1)`` is never needed), each interval ``[t_i, t_i+1]`` bounded by `interval_upper`
-    from the dual point of ``f(t_i+1)``; each round bisects (geometrically) every unfinished
-    position's interval of largest bound.
+    from the dual point of ``f(t_i+1)``; each round splits (geometrically) the open intervals
+    (bound above the best lower value plus the tolerance) of every unfinished position, the
+    largest first: up to 15 per position in small batches, 4 in medium and 1 in large ones
+    (with several eavesdropper rows `interval_upper` may hold little more than monotonicity,
+    so many intervals near the optimum need splitting).
 
     Parameters
     ----------
@@ -464,7 +631,7 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
     initial_points : int
         Points of the first, log-spaced t grid on ``[1, t_max]`` (at least 2, t = 1 included).
     max_rounds : int
-        Refinement rounds (each solves one SDP per unfinished position).
+        Refinement rounds.
     feasible : (K,) bool, optional
         Positions known to admit a design; default: ``max_target_ratio >= 1 + 10 margin``.
         The others get ``lower = upper = -inf``.
@@ -483,75 +650,68 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
         sub = data.take(idx)
         k = len(idx)
         n0 = max(2, int(initial_points))
-        cap = n0 + 15 * int(max_rounds) + 15
         grid = np.exp(np.linspace(0.0, 1.0, n0)[None, :] * np.log(sub.t_max())[:, None])
-        ts = np.full((k, cap), np.nan)        # point j's t
-        left = np.full((k, cap), np.nan)      # t of its left neighbour
-        iv = np.full((k, cap), -np.inf)       # upper bound over (left, t]
-        ext_bound = np.full((k, cap), np.nan)
-        ext_slope = np.zeros((k, cap))
-        ext_Z = np.zeros((k, cap, r, r), complex)
-        ext_z = np.zeros((k, cap))
+        pts = _Points.empty(k, n0 + 32, sub.rows, r)
+        pts.t[:, 0] = 1.0
         lo = np.full(k, -np.inf)
         Bk = np.zeros((k, r, r), complex)
         Ak = np.zeros((k, r, r), complex)
-        count = np.ones(k, int)
-        ts[:, 0] = 1.0
         rows_all = np.arange(k)
 
-        def ext_of(rows: np.ndarray, j: np.ndarray) -> DualExtension:
-            return DualExtension(ext_bound[rows, j], ext_slope[rows, j], ext_Z[rows, j],
-                                 ext_z[rows, j])
-
         def evaluate(rows: np.ndarray, tvs: list[np.ndarray], lefts: list[np.ndarray]) -> None:
-            """Solve f at each ``tvs[i]`` for ``rows`` (one batch), with left neighbours
-            ``lefts[i]``, and store the points."""
+            """Solve f at each ``tvs[i]`` for ``rows`` (one batch; rows may repeat), with left
+            neighbours ``lefts[i]``, and store the points."""
             nonlocal sdps
             part = sub.take(rows)
             n_sub = len(tvs)
-            stacked = sub.take(np.tile(rows, n_sub))
-            res = solve_f(stacked, np.concatenate(tvs), margin=margin)
+            res = solve_f(sub.take(np.tile(rows, n_sub)), np.concatenate(tvs), margin=margin)
             sdps += len(rows) * n_sub
             K_ = len(rows)
+            cols = pts.allocate(rows, n_sub)
             for i, (tv, a) in enumerate(zip(tvs, lefts, strict=True)):
                 sl = slice(i * K_, (i + 1) * K_)
-                j = count[rows].copy()
-                count[rows] += 1
-                ts[rows, j], left[rows, j] = tv, a
+                j = cols[:, i]
+                pts.t[rows, j], pts.left[rows, j] = tv, a
                 e = res.extension.take(np.arange(sl.start, sl.stop))
-                ext_bound[rows, j], ext_slope[rows, j] = e.bound, e.slope
-                ext_Z[rows, j], ext_z[rows, j] = e.Z_A, e.z_xi
-                iv[rows, j] = interval_upper(e, part, a, tv)
+                pts.bound[rows, j], pts.slope[rows, j] = e.bound, e.slope
+                pts.Z[rows, j], pts.z[rows, j] = e.Z_A, e.z_xi
+                pts.iv[rows, j] = interval_upper(e, part, a, tv)
                 Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
                 usable = _meets_constraints(part, Bb + Ab, margin)
                 val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
                                -np.inf)
-                better = val > lo[rows]
-                sel = rows[better]
-                lo[sel] = val[better]
-                Bk[sel], Ak[sel] = Bb[better], Ab[better]
+                # several entries of one row: the best of them (np.maximum.at), then its design
+                old = lo.copy()
+                np.maximum.at(lo, rows, val)
+                win = (val >= lo[rows]) & (val > old[rows])
+                Bk[rows[win]], Ak[rows[win]] = Bb[win], Ab[win]
 
         evaluate(rows_all, [grid[:, jj] for jj in range(1, n0)],
                  [grid[:, jj - 1] for jj in range(1, n0)])
         while True:
-            best_j = np.argmax(iv, axis=1)
-            up = np.maximum(iv[rows_all, best_j], lo)
             tol = np.maximum(rel_tol * np.maximum(lo, 0.0), abs_tol)
-            # few unfinished rows: a round costs the same for 1 or 4 points (overhead-bound)
-            todo = np.flatnonzero((up - lo > tol) & (count + 15 <= cap))
+            up = np.maximum(np.max(pts.iv, axis=1), lo)
+            todo = np.flatnonzero(up - lo > tol)
             if len(todo) == 0 or rounds >= max_rounds:
                 break
-            pieces = 16 if len(todo) <= SMALL_BATCH // 4 else 5 if len(todo) <= SMALL_BATCH \
-                else 2
-            jb = best_j[todo]
-            a, b = left[todo, jb], ts[todo, jb]
+            # a round of a small batch costs about the same for 1 or 60 points per position
+            small = len(todo) <= SMALL_BATCH // 4
+            pieces = 16 if small else 5 if len(todo) <= SMALL_BATCH else 2
+            width = 15 if small else 4 if len(todo) <= SMALL_BATCH else 1
+            order = np.argsort(-pts.iv[todo], axis=1)[:, :width]          # (P, width)
+            rr = np.repeat(todo, order.shape[1])
+            jb = order.ravel()
+            largest = np.tile(np.arange(order.shape[1]) == 0, len(todo))
+            open_ = largest | (pts.iv[rr, jb] > lo[rr] + tol[rr])
+            rr, jb = rr[open_], jb[open_]
+            a, b = pts.left[rr, jb], pts.t[rr, jb]
             cuts = [a * (b / a) ** (i / pieces) for i in range(pieces + 1)]
-            evaluate(todo, cuts[1:-1], cuts[:-2])
+            evaluate(rr, cuts[1:-1], cuts[:-2])
             # the old interval (a, b] becomes (last cut, b]: same dual point, shorter
-            left[todo, jb] = cuts[-2]
-            iv[todo, jb] = interval_upper(ext_of(todo, jb), sub.take(todo), cuts[-2], b)
+            pts.left[rr, jb] = cuts[-2]
+            pts.iv[rr, jb] = interval_upper(pts.extension(rr, jb), sub.take(rr), cuts[-2], b)
             rounds += 1
-        lower[idx], upper[idx] = lo, up
+        lower[idx], upper[idx] = lo, np.maximum(np.max(pts.iv, axis=1), lo)
         bestB[idx], bestA[idx] = Bk, Ak
     return PositionOptimum(lower, upper, feasible, bestB, bestA, sdps, rounds)
 
