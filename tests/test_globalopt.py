@@ -28,11 +28,17 @@ def _points(sc: Scenario, k: int, seed: int) -> np.ndarray:
     return centre + rng.uniform(-60.0, 60.0, size=(k, 2))
 
 
+#: Two targets and two exactly known eavesdroppers, the paper's geometry otherwise.
+MULTI = dict(target_m=((250.0, 480.0), (330.0, 420.0)), gamma_t=(1e-6, 5e-7),
+             eavesdropper_m=((350.0, 440.0), (260.0, 400.0)))
+
+
 def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) -> float:
-    """f(t) by cvxpy over full M x M Hermitian matrices (an independent formulation)."""
-    lk = model.links(sc, rho[None])
+    """f(t) by cvxpy over full M x M Hermitian matrices (an independent formulation), every
+    target and every (exactly known) eavesdropper from `model.nodes`."""
+    nd = model.nodes(sc, rho[None])
     M, P = sc.antennas, sc.p_max_w
-    hu, he, pt, pe = lk.h_u[0], lk.h_e[0], lk.phi_t[0], lk.phi_e[0]
+    hu = nd.h[nd.user, 0]
     B = cp.Variable((M, M), hermitian=True)
     A = cp.Variable((M, M), hermitian=True)
     xi = cp.Variable(nonneg=True)
@@ -40,13 +46,15 @@ def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) ->
     def q(v: np.ndarray, X: cp.Expression) -> cp.Expression:
         return cp.real(v.conj() @ X @ v)
 
-    tt = float(model.target_threshold_w(sc, lk.d_t)[0])
-    te = float(model.eavesdropper_threshold_w(sc, lk.d_e)[0])
-    cons = [B >> 0, A >> 0, q(hu, A) + xi == 1,
-            q(he, B + A) + xi <= t * (q(he, A) + xi),
-            q(pt, B + A) / tt >= xi, cp.real(cp.trace(B + A)) / P <= xi]
-    if sensing_security:
-        cons.append(q(pe, B + A) / te <= xi)
+    cons = [B >> 0, A >> 0, q(hu, A) + xi == 1, cp.real(cp.trace(B + A)) / P <= xi]
+    for i, k in enumerate(range(nd.targets.start, nd.targets.stop)):
+        tt = sc.gamma_t_all[i] * nd.d[k, 0] ** 2
+        cons.append(q(nd.phi[k, 0], B + A) / tt >= xi)
+    for j, k in enumerate(range(nd.eavesdroppers.start, nd.eavesdroppers.stop)):
+        he, pe = nd.h[k, 0], nd.phi[k, 0]
+        cons.append(q(he, B + A) + xi <= t * (q(he, A) + xi))
+        if sensing_security:
+            cons.append(q(pe, B + A) / (sc.gamma_e_all[j] * nd.d[k, 0] ** 2) <= xi)
     prob = cp.Problem(cp.Maximize(q(hu, B) + 1.0), cons)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
@@ -55,9 +63,14 @@ def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) ->
     return float(prob.value)
 
 
-@pytest.mark.parametrize("antennas,sensing", [(4, True), (6, False), (2, True)])
-def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool) -> None:
-    sc = Scenario(antennas=antennas)
+@pytest.mark.parametrize("antennas,sensing,multi", [(4, True, False), (6, False, False),
+                                                   (2, True, False), (4, True, True),
+                                                   (6, True, True)])
+def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool, multi: bool
+                                              ) -> None:
+    """The batched SDP of f(t), for one and for several targets and eavesdroppers (then the
+    steering subspace is all of C^M at M = 4, a 5-dimensional one at M = 6)."""
+    sc = Scenario(antennas=antennas, **(MULTI if multi else {}))
     pts = _points(sc, 3, antennas)
     data = gp.position_data(sc, pts, sensing_security=sensing)
     keep = np.flatnonzero(gp.max_target_ratio(data) > 1.001)
@@ -365,3 +378,147 @@ def test_global_is_never_below_joint_nlp_on_the_study_instance() -> None:
     g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 2.0}})
     j = solve(sc, "proposed", "joint_nlp")
     assert g.objective >= j.objective - 1e-6
+
+
+# --------------------------------------------------------------------------- issue 9: nodes
+#: One exactly known eavesdropper and one with a 6 m error disk; two targets.
+DISKS = dict(target_m=((250.0, 480.0), (330.0, 420.0)), gamma_t=(1e-6, 5e-7),
+             eavesdropper_m=((350.0, 440.0), (260.0, 400.0)), eavesdropper_error_m=(0.0, 6.0))
+
+
+def _designs_under_caps(sc: Scenario, rho: np.ndarray, rng: np.random.Generator
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random designs at full power scaled into every cap over every disk (the rigorous
+    margin of `model.margins` is linear in the scale); (b, A, meets every floor)."""
+    K, M, P = len(rho), sc.antennas, sc.p_max_w
+    b = rng.normal(size=(K, M)) + 1j * rng.normal(size=(K, M))
+    V = rng.normal(size=(K, M, 2)) + 1j * rng.normal(size=(K, M, 2))
+    A = np.einsum("kmi,kni->kmn", V, V.conj()) * rng.uniform(0, 1, (K, 1, 1))
+    s = P / model.power_w(b, A)
+    b, A = b * np.sqrt(s)[:, None], A * s[:, None, None]
+    c = np.min(model.margins(sc, rho, b, A).eavesdropper, axis=0)
+    s = np.minimum(1.0, (1.0 - 1e-9) / (1.0 - c))
+    b, A = b * np.sqrt(s)[:, None], A * s[:, None, None]
+    mg = model.margins(sc, rho, b, A)
+    assert np.all(mg.eavesdropper >= -1e-12)
+    return b, A, np.all(mg.target >= 0.0, axis=0)
+
+
+def test_interval_bound_holds_with_several_eavesdropper_rows() -> None:
+    """interval_upper (the concave-chord bound from the dual point of f(b)) is at least
+    log2(f(t)/t) on a dense t grid of [a, b], with two eavesdroppers and a sampled disk."""
+    sc = Scenario(**DISKS)
+    d = gp.position_data(sc, _points(sc, 3, 21), sensing_security=True)
+    assert d.rows == 1 + 1 + gp.DISK_SAMPLES
+    b = 1.0 + 0.6 * (d.t_max() - 1.0)
+    a = 1.0 + 0.4 * (d.t_max() - 1.0)
+    res = gp.solve_f(d, b, margin=0.0)
+    iv = gp.interval_upper(res.extension, d, a, b)
+    for frac in np.linspace(0.0, 1.0, 9):
+        t = a + frac * (b - a)
+        f = gp.solve_f(d, t, margin=0.0)
+        assert np.all(iv >= np.log2(f.f / t) - 1e-7)
+    # and it is no looser than monotonicity alone, f(t) <= f(b)
+    assert np.all(iv <= np.log2(res.f_upper / a) + 1e-9)
+
+
+def test_sampled_disk_relaxation_bounds_the_robust_value() -> None:
+    """With error disks the per-slot designs hold on the whole disk (rigorous margins and
+    4000 distances per disk), their value is the worst case, and the sampled relaxation's
+    bound is above it and above every random robust design."""
+    from nlp_isac import uncertainty
+
+    sc = Scenario(**DISKS)
+    rho = _points(sc, 4, 22)
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
+                                       bound=True)
+    assert np.all(np.isfinite(lo))
+    mg = model.margins(sc, rho, b, A)
+    assert mg.target.min() >= -1e-7 and mg.eavesdropper.min() >= -1e-7
+    dense_margin, _ = uncertainty.dense_check(sc, rho, b, A)
+    assert dense_margin.min() >= -1e-7
+    np.testing.assert_allclose(lo, model.secrecy_rate(sc, rho, b, A), atol=1e-12)
+    assert np.all(up >= lo)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        bb, AA, ok = _designs_under_caps(sc, rho, rng)
+        rate = model.secrecy_rate(sc, rho, bb, AA)
+        assert np.all(rate[ok] <= up[ok] + 1e-9)
+
+
+def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
+    """Random robust designs at random points of random cells stay below the cell bound; so
+    does F* (the certified designs) on a 3 x 3 grid of each cell."""
+    sc = Scenario(**DISKS)
+    rng = np.random.default_rng(4)
+    centre = _points(sc, 6, 23)
+    half = np.array([0.5, 2.0, 6.0, 0.5, 2.0, 6.0])
+    ub, _ = cells.cell_bounds(sc, centre, half, sensing_security=True, rel_tol=5e-3)
+    # the disk's eavesdropper alone already bounds: the minimum over eavesdroppers is kept
+    for c in range(len(centre)):
+        pts = centre[c] + rng.uniform(-half[c], half[c], size=(8, 2))
+        for _ in range(4):
+            bb, AA, ok = _designs_under_caps(sc, pts, rng)
+            assert np.all(model.secrecy_rate(sc, pts, bb, AA)[ok] <= ub[c] + 1e-9)
+    g = np.linspace(-1.0, 1.0, 3)
+    offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    grid = (centre[:, None, :] + offs[None] * half[:, None, None]).reshape(-1, 2)
+    _, _, lo, _, _ = per_slot_optimum(sc, grid, sensing_security=True, rel_tol=1e-2)
+    assert np.all(lo.reshape(len(centre), -1) <= ub[:, None] + 1e-9)
+
+
+def test_chosen_eavesdropper_interval_contains_the_clamped_distance() -> None:
+    """The interval of c_e - c_u over a cell holds for the clamped disk distance at points of
+    the cell, and its d_max bounds that distance (ChosenEavesdropper's proof)."""
+    from nlp_isac import uncertainty
+
+    sc = Scenario(**DISKS)
+    rng = np.random.default_rng(5)
+    centre = _points(sc, 30, 24)
+    half = rng.uniform(0.5, 8.0, 30)
+    ch = cells.chosen_eavesdropper(sc, centre, half, 1)
+    D = sc.altitude_m
+    for _ in range(10):
+        pts = centre + rng.uniform(-1, 1, (30, 2)) * half[:, None]
+        d_u = model.nodes(sc, pts).d[0]
+        d_min, d_max = uncertainty.distance_interval(sc, pts)
+        d_e = np.clip(d_u, d_min[1], d_max[1])
+        diff = D / d_e - D / d_u
+        assert np.all(diff >= ch.diff_lo - 1e-12) and np.all(diff <= ch.diff_hi + 1e-12)
+        assert np.all(d_e <= ch.d_max + 1e-9)
+
+
+def test_global_on_several_nodes_and_a_disk_is_verified_and_bounded() -> None:
+    """Method global on two targets, two eavesdroppers (one with a disk), N = 4: a verified
+    design whose value is at most its certified bound, which is above every verified value of
+    the other methods that honour the scenario and above the straight flight's global value
+    (a flyable design of the same problem)."""
+    from nlp_isac.schemes import methods, scheme_spec
+
+    sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0), **DISKS)
+    g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}},
+              check=False)
+    assert g.verified and g.stats["bound_certified"]
+    ub = g.stats["upper_bound_bps_hz"]
+    assert g.objective <= ub
+    straight = solve(sc, "straight_flight", "global", check=False)
+    assert straight.verified and straight.objective <= ub + 1e-9
+    table, spec = methods(), scheme_spec("proposed")
+    for method in ("ao", "joint_nlp"):
+        if sc.features <= table[method].features_for(spec):  # once it honours them
+            r = solve(sc, "proposed", method, check=False)
+            if r.verified:
+                assert r.objective <= ub + 1e-9
+
+
+def test_global_refuses_an_energy_budget_but_straight_flight_honours_it() -> None:
+    from nlp_isac import energy
+
+    sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
+    sc = sc.replace(energy_budget_j=2.0 * energy.flight_energy_j(sc,
+                                                                 model.straight_trajectory(sc)))
+    for scheme in ("proposed", "no_sensing_security"):
+        with pytest.raises(ScenarioError, match="energy_budget_j"):
+            solve(sc, scheme, "global")
+    r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
+    assert r.verified

@@ -1,7 +1,12 @@
 """The global method: certified per-position beamforming optimum, a DP trajectory over the
 secrecy map F*, and an upper bound of (P1) by a DP over cells (see `method`)."""
 
-from nlp_isac.globalopt.method import POLISH_OPTIONS, GlobalOptions, solve_global
+from nlp_isac.globalopt.method import (
+    POLISH_OPTIONS,
+    GlobalOptions,
+    global_features,
+    solve_global,
+)
 from nlp_isac.schemes import SCHEMES, register_method
 
 __all__ = ["GlobalOptions", "solve_global"]
@@ -9,4 +14,4 @@ __all__ = ["GlobalOptions", "solve_global"]
 register_method("global", solve_global, SCHEMES,
                 "global optimum: certified per-position beamforming, DP over the secrecy map, "
                 "joint-NLP polish, and a cell-DP upper bound",
-                options={"global": GlobalOptions, **POLISH_OPTIONS})
+                options={"global": GlobalOptions, **POLISH_OPTIONS}, features=global_features)

@@ -92,13 +92,17 @@ def _ip(A: np.ndarray, X: np.ndarray) -> np.ndarray:
 
 
 def _op(A: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """A(X)_i = <A_i, X>: (K, m) from A (K, m, r, r) and X (K, r, r)."""
-    return np.real(np.einsum("kiab,kba->ki", A, X))
+    """A(X)_i = <A_i, X>: (K, m) from A (K, m, r, r) and X (K, r, r) (a batched matmul of
+    the flattened blocks: sum_ab A_i[a, b] X[b, a])."""
+    K, m, r, _ = A.shape
+    Xt = np.swapaxes(X, 1, 2).reshape(K, r * r, 1)
+    return np.real(np.matmul(A.reshape(K, m, r * r), Xt)[:, :, 0])
 
 
 def _adj(A: np.ndarray, y: np.ndarray) -> np.ndarray:
     """A^T y = sum_i y_i A_i: (K, r, r)."""
-    return np.einsum("ki,kiab->kab", y, A)
+    K, m, r, _ = A.shape
+    return np.matmul(y[:, None, :].astype(A.dtype), A.reshape(K, m, r * r)).reshape(K, r, r)
 
 
 def _inv_sqrt(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

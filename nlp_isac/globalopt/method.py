@@ -53,10 +53,10 @@ from scipy.interpolate import RegularGridInterpolator
 
 from nlp_isac import initial, model, uncertainty
 from nlp_isac import options as opt
+from nlp_isac.beamforming import FEAS_MARGIN
 from nlp_isac.errors import ScenarioError
 from nlp_isac.globalopt import cells as cellmod
 from nlp_isac.globalopt import dp
-from nlp_isac.beamforming import FEAS_MARGIN
 from nlp_isac.globalopt.position import (
     PositionData,
     PositionOptimum,
@@ -68,7 +68,8 @@ from nlp_isac.globalopt.position import (
 from nlp_isac.result import VERIFY_RTOL, Result, Status, verify
 from nlp_isac.scenario import Scenario
 
-__all__ = ["GlobalOptions", "per_slot_optimum", "solve_global", "value_map"]
+__all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
+           "solve_global", "value_map"]
 
 #: Option sections of the joint NLP that polishes the DP path (and of the AO it may run).
 POLISH_OPTIONS: dict[str, type] = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions,
@@ -430,7 +431,8 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         rho = model.straight_trajectory(sc)
         b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
                                            rel_tol=opts.gap_tol / 2, bound=opts.bound)
-        if opts.polish:  # the NLP may gain the last digits the bracket tolerance leaves
+        if opts.polish and _honours(sc, "joint_nlp", spec):
+            # the NLP may gain the last digits the bracket tolerance leaves
             pol = solve(sc, spec.name, "joint_nlp",
                         warm_start=_design_result(sc, spec.name, rho, b, A, stats),
                         options=opt.restrict(POLISH_OPTIONS, options), check=False)
@@ -462,6 +464,8 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
                       "dp_value_bps_hz": value})
         if opts.polish:  # the raster path, refined by the AO's trajectory step (beam follows)
             for st in (_design_result(sc, spec.name, rho, b, A, stats), None):
+                if not _honours(sc, "ao", spec):
+                    break
                 pol = solve(sc, spec.name, "ao", warm_start=st,
                             options=opt.restrict(AO_POLISH_OPTIONS, options), check=False)
                 if pol.verified and pol.objective > value:
@@ -492,6 +496,8 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
                                              warm_start.A_s, sensing_security=ss).ok:
             starts.append(("joint_nlp", warm_start))
         for how, st in starts:
+            if not _honours(sc, how, spec):
+                continue
             pol = solve(sc, spec.name, how, warm_start=st,
                         options=opt.restrict(POLISH_OPTIONS, options), check=False)
             if not pol.verified:
@@ -516,6 +522,36 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         stats["bound_time_s"] = time.perf_counter() - t_b
         report(event="bound", message=f"bound {bd['upper_bound_bps_hz']:.4f}")
     return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+
+
+def _honours(sc: Scenario, method: str, spec: Any) -> bool:
+    """Whether ``method`` honours every feature of ``sc`` for scheme ``spec`` (a polish by a
+    method that does not is skipped, never run on a silently simplified problem)."""
+    from nlp_isac.schemes import methods
+
+    return sc.features <= methods()[method].features_for(spec)
+
+
+#: What `solve_global` honours itself: several targets and eavesdroppers and error disks
+#: (`nlp_isac.globalopt.position`), not the energy budget.
+OWN_FEATURES = frozenset({"multiple_nodes", "uncertainty"})
+
+
+def global_features(spec: Any) -> frozenset[str]:
+    """The features method ``global`` honours for scheme ``spec`` (`register_method`).
+
+    MRT designs come from `nlp_isac.initial.mrt_design` and are refined by the ``ao``
+    method, so that scheme honours only what both do. A fixed (straight) trajectory also
+    honours an energy budget: its energy is checked against the budget before any solve
+    (`nlp_isac.schemes.check_inputs`), and no step of the method moves it.
+    """
+    from nlp_isac.schemes import methods
+
+    if spec.beam == "mrt":
+        return OWN_FEATURES & methods()["ao"].features_for(spec)
+    if spec.fixed_trajectory:
+        return OWN_FEATURES | {"energy_budget"}
+    return OWN_FEATURES
 
 
 def _bound_stats(bd: dict) -> dict:

@@ -57,8 +57,8 @@ of ``h_e``). With the Charnes-Cooper change of variables
 ``max_i log2(f(t_i) / t_i)`` (attained by a design) and ``max_i log2(f(t_{i+1}) / t_i)``
 bracket F*. The eavesdropper caps bound ``SINR_e`` (``t_max = 1 + max_rows g_e^2 Gamma_e`` with
 sensing security, ``1 + max_rows g_e^2 M P_max`` without, ``g_e^2 = beta0 / (sigma^2 d^2)``),
-beyond which ``f`` is constant and ``f(t) / t`` decreases. The search refines, per position, the interval
-of the largest upper value until it is within the tolerance of the best lower value.
+beyond which ``f`` is constant and ``f(t) / t`` decreases. The search refines, per position,
+the intervals whose upper value exceeds the best lower value by more than the tolerance.
 
 Subspace (exact)
 ----------------
@@ -105,7 +105,7 @@ SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
 #: Distances sampled per error disk in the sampled relaxation (`eavesdropper_rows`).
-DISK_SAMPLES = 5
+DISK_SAMPLES = 3
 
 
 # --------------------------------------------------------------------------- data
@@ -621,7 +621,9 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
     (bound above the best lower value plus the tolerance) of every unfinished position, the
     largest first: up to 15 per position in small batches, 4 in medium and 1 in large ones
     (with several eavesdropper rows `interval_upper` may hold little more than monotonicity,
-    so many intervals near the optimum need splitting).
+    so many intervals near the optimum need splitting). Where no design is usable (a
+    relaxed problem, ``margin < 0``, solved for its upper value) the converged SDPs' own
+    values ``log2(f(t) / t)`` stand in for the lower value in the stopping test.
 
     Parameters
     ----------
@@ -654,6 +656,9 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
         pts = _Points.empty(k, n0 + 32, sub.rows, r)
         pts.t[:, 0] = 1.0
         lo = np.full(k, -np.inf)
+        # the converged SDPs' own values: the reference of the stopping test where no design
+        # is usable (a relaxed problem, margin < 0, computed for its upper value only)
+        lo_sdp = np.full(k, -np.inf)
         Bk = np.zeros((k, r, r), complex)
         Ak = np.zeros((k, r, r), complex)
         rows_all = np.arange(k)
@@ -685,13 +690,17 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
                 np.maximum.at(lo, rows, val)
                 win = (val >= lo[rows]) & (val > old[rows])
                 Bk[rows[win]], Ak[rows[win]] = Bb[win], Ab[win]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    est = np.where(res.ok[sl], np.log2(res.f[sl] / tv), -np.inf)
+                np.maximum.at(lo_sdp, rows, np.where(np.isfinite(est), est, -np.inf))
 
         evaluate(rows_all, [grid[:, jj] for jj in range(1, n0)],
                  [grid[:, jj - 1] for jj in range(1, n0)])
         while True:
-            tol = np.maximum(rel_tol * np.maximum(lo, 0.0), abs_tol)
+            ref = np.maximum(lo, lo_sdp)
+            tol = np.maximum(rel_tol * np.maximum(ref, 0.0), abs_tol)
             up = np.maximum(np.max(pts.iv, axis=1), lo)
-            todo = np.flatnonzero(up - lo > tol)
+            todo = np.flatnonzero(up - ref > tol)
             if len(todo) == 0 or rounds >= max_rounds:
                 break
             # a round of a small batch costs about the same for 1 or 60 points per position
@@ -702,7 +711,7 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
             rr = np.repeat(todo, order.shape[1])
             jb = order.ravel()
             largest = np.tile(np.arange(order.shape[1]) == 0, len(todo))
-            open_ = largest | (pts.iv[rr, jb] > lo[rr] + tol[rr])
+            open_ = largest | (pts.iv[rr, jb] > ref[rr] + tol[rr])
             rr, jb = rr[open_], jb[open_]
             a, b = pts.left[rr, jb], pts.t[rr, jb]
             cuts = [a * (b / a) ** (i / pieces) for i in range(pieces + 1)]
