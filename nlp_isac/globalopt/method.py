@@ -453,12 +453,11 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         reach = np.flatnonzero(_reachable(sc, pts))
         for s in range(0, len(reach), 20000):
             sub = reach[s:s + 20000]
-            lk = model.links(sc, pts[sub])
-            bb, AA, ok = initial.mrt_design(sc, lk)
+            bb, AA, ok = initial.mrt_design(sc, pts[sub])
             r = model.secrecy_rate(sc, pts[sub], bb, AA)
             vals[sub] = np.where(ok, r, -np.inf)
         rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
-        b, A, _ = initial.mrt_design(sc, model.links(sc, rho))
+        b, A, _ = initial.mrt_design(sc, rho)
         value = model.average_secrecy_rate(sc, rho, b, A)
         stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
                       "dp_value_bps_hz": value})
