@@ -6,6 +6,18 @@ objective is replaced by the minorizer (15) with the Taylor coefficients delta_u
 delta_e, Lambda_e of (16)-(19). Each convex subproblem is one cvxpy problem over all N slots,
 built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS.
 
+Several targets and eavesdroppers (issue 9): every target's floor (13c) and every
+eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
+the linearized rates of all eavesdropper rows (`SdrProblem`). An eavesdropper with an error
+disk is a set of rows: `DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`
+filled by an exchange with `nlp_isac.uncertainty.worst_case` (the worst cap and rate
+distances of each solution, then a re-solve), the caps at a disk's rows tightened by
+`DISK_CAP_MARGIN`; `scale_into_caps` removes what the rigorous bound still finds. The problem
+separates over the slots: with more than one row it is solved slot by slot (the compilation of
+one joint problem grows as (N R)^2), and a slot whose solution fails the re-check keeps its
+last verified design (or, at the start, the most robust one of `FloorProblem`). The reported
+objective is always the true worst case (`nlp_isac.model.average_secrecy_rate`).
+
 Scaling: channels are normalized by the noise, powers by ``P_max`` (variables
 ``B / P_max``, ``A_s / P_max``), beampattern constraints by their thresholds, so every
 constraint of the cvxpy problem is O(1).

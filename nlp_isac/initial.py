@@ -12,6 +12,12 @@ when it passes near the eavesdropper, so the AO starts from the best of several 
   eavesdropper cap (13d); positions where that beam misses the target floor (13c) count as
   zero, positions where no covariance at all meets (13c) with (13d) are excluded.
 
+Several targets and eavesdroppers: the eavesdroppers are rows of distances
+(`EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
+weighs each eavesdropper's rows, the closed-form test takes the least over the rows (a
+necessary condition), and with disks the DP path is re-run until the beamforming step's most
+robust design keeps target slack at every slot (`_dp_path`).
+
 The same grid tells, before any solve, whether the thresholds can be met at all: a slot whose
 reachable positions all fail the closed-form test in `max_target_gain_w` is reported with the
 threshold to change.
@@ -92,9 +98,11 @@ DISK_SAMPLES = 9
 #: Relative singular-value floor of the numerical span of the eavesdroppers' steering vectors
 #: that the MRT repair keeps its sensing beams out of (the leakage left is bounded rigorously).
 SPAN_RTOL = 1e-6
-#: Relative margin over the target floors that the DP start keeps, on scenarios with error
-#: disks, wherever a path with it exists (`_dp_path`).
-DISK_DP_MARGIN = 3e-2
+#: Relative target slack of the most robust design that the DP start keeps, on scenarios
+#: with error disks, wherever a path with it exists (`_dp_path`).
+DISK_DP_MARGIN = 1e-3
+#: Most DP re-runs that exclude positions without that slack.
+DISK_DP_ROUNDS = 6
 #: Relative margin by which the closed-form designs stay inside the caps (13d), the power
 #: (13e) and above the floors (13c), so that the verifier's 1e-6 test holds.
 CAP_MARGIN = 1e-7
@@ -289,23 +297,6 @@ def sensing_directions(sc: Scenario, geo: Geometry) -> np.ndarray:
     G += np.eye(M)[None] / sc.p_max_w
     w = np.linalg.solve(G[None], geo.phi_t[..., None])[..., 0]
     return w / np.linalg.norm(w, axis=2, keepdims=True)
-
-
-def constructive_floor_ratio(sc: Scenario, geo: Geometry, cap_margin: float) -> np.ndarray:
-    """``min_k zeta_tk / (Gamma_t,k d_tk^2)`` of one explicit design, (N,): the average over
-    the targets of ``p_k w_k w_k^H`` (`sensing_directions`), each p_k the largest power
-    within P_max and within every cap at the rows tightened by ``cap_margin`` (the average
-    of such designs meets them too). A position where it is >= 1 has a design meeting the
-    floors (13c) and, up to the rows' sampling, the caps (13d): a sufficient test, where
-    `max_target_gain_w` is a necessary one."""
-    w = sensing_directions(sc, geo)                                     # (T, N, M)
-    T = w.shape[0]
-    leak = np.abs(np.einsum("rni,kni->krn", geo.phi_e.conj(), w)) ** 2  # (T, R, N)
-    share = np.max(leak / (geo.cap_w * (1.0 - cap_margin))[None], axis=1)
-    p = np.minimum(sc.p_max_w, 1.0 / np.maximum(share, 1e-300))         # (T, N)
-    gain = np.abs(np.einsum("kni,lni->kln", geo.phi_t.conj(), w)) ** 2  # (T, T, N)
-    zeta = np.einsum("kln,ln->kn", gain, p) / T
-    return np.min(zeta / geo.floor_w, axis=0)
 
 
 def _row_weights(rows: EavesdropperRows) -> np.ndarray:
@@ -564,8 +555,8 @@ def row_secrecy_rate(geo: Geometry, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     return np.maximum(r_u - r_e, 0.0)
 
 
-def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str,
-                margin: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Per-position proxy secrecy rate and feasibility, each (K,).
 
     Parameters
@@ -576,8 +567,6 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         Proxy beam: the secrecy beam of `secrecy_beam`, or the MRT design of `mrt_design`
         (whose value is the scheme's true per-slot rate for known eavesdroppers). Disks are
         evaluated at their `DISK_SAMPLES` rows.
-    margin : float
-        Relative margin over the target floors a position needs to count as feasible.
 
     Returns
     -------
@@ -587,7 +576,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         for ``"mrt"``: whether the MRT design meets every target floor).
     """
     geo = geometry(sc, points)
-    need = geo.floor_w * (1.0 + margin)
+    need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, feasible = mrt_design(sc, geo, rigorous=False)
         return np.where(feasible, row_secrecy_rate(geo, b, A), 0.0), feasible
@@ -596,10 +585,6 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     meets = np.all(gain >= need, axis=0)
     feasible = np.all(max_target_gain_w(sc, geo, sensing_security=sensing_security) >= need,
                       axis=0)
-    if sc.uncertain and sensing_security and margin > 1e-6:
-        # the closed form is only necessary, and a disk's rows miss what lies between them:
-        # with a margin, ask for an explicit design inside caps tightened by it
-        feasible &= constructive_floor_ratio(sc, geo, margin) >= 1.0 + margin
     zero = np.zeros((len(points), sc.antennas, sc.antennas), complex)
     return np.where(meets, row_secrecy_rate(geo, b, zero), 0.0), feasible
 
@@ -770,27 +755,64 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: b
 @functools.lru_cache(maxsize=16)
 def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
     """End points checked exactly, then the DP path (read-only; cached so that the input
-    check and the AO's initial candidates compute it once)."""
+    check and the AO's initial candidates compute it once).
+
+    With error disks the closed-form test of the proxy is only necessary (a relaxation, at
+    the rows), so the path may cross positions where no design meets (13c) with (13d) over
+    the whole disk, or only barely (the SDR then has no interior). Each slot of the path is
+    then checked by the beamforming step's most robust design (`robust_floor_margin`);
+    positions with less than `DISK_DP_MARGIN` of target slack, and their grid neighbours,
+    are excluded and the DP is run again, up to `DISK_DP_ROUNDS` times (the last path is
+    kept if none is clean: the input check stays a necessary condition).
+    """
     ends = np.array([sc.start_m, sc.end_m])
     check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
     what = threshold_names(sensing_security)
+    xs, ys, h = _grid(sc)
+    excluded = np.zeros((len(ys), len(xs)), dtype=bool)
 
-    def path(margin: float) -> np.ndarray:
-        return dp_trajectory(sc, lambda p: proxy_value(sc, p, sensing_security=sensing_security,
-                                                       beam=beam, margin=margin), what=what)
+    def value(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        val, feas = proxy_value(sc, p, sensing_security=sensing_security, beam=beam)
+        ix = np.clip(np.rint((p[:, 0] - xs[0]) / h).astype(int), 0, len(xs) - 1)
+        iy = np.clip(np.rint((p[:, 1] - ys[0]) / h).astype(int), 0, len(ys) - 1)
+        return val, feas & ~excluded[iy, ix]
 
-    rho = None
-    if sc.uncertain:
-        # a disk's sampled test is optimistic between its rows: keep the start away from
-        # positions where (13c) with (13d) barely holds (the SDR then has no interior)
-        try:
-            rho = path(DISK_DP_MARGIN)
-        except ScenarioError:
-            rho = None
-    if rho is None:
-        rho = path(1e-6)
+    rho = dp_trajectory(sc, value, what=what)
+    if sc.uncertain and sensing_security and beam == "optimized":
+        for _ in range(DISK_DP_ROUNDS):
+            slack = robust_floor_margin(sc, rho)
+            weak = np.flatnonzero(slack[1:-1] < DISK_DP_MARGIN) + 1
+            if len(weak) == 0:
+                break
+            for n in weak:
+                ix = int(np.rint((rho[n, 0] - xs[0]) / h))
+                iy = int(np.rint((rho[n, 1] - ys[0]) / h))
+                excluded[max(iy - 1, 0):iy + 2, max(ix - 1, 0):ix + 2] = True
+            try:
+                rho = dp_trajectory(sc, value, what=what)
+            except ScenarioError:
+                break
     rho.setflags(write=False)
     return rho
+
+
+def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
+    """Per slot, the least relative target slack ``zeta_t / (Gamma_t d_t^2) - 1`` of the
+    beamforming step's most robust design (`nlp_isac.beamforming.robust_slots`), which meets
+    every cap over every disk; -inf where it finds none. (N,)"""
+    from nlp_isac import beamforming
+
+    rho = np.asarray(rho, dtype=float)
+    geo = geometry(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    N = rho.shape[0]
+    b, A, ok = beamforming.robust_slots(
+        sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),
+        sensing_security=True, use_subspace=True, solver="clarabel",
+        solver_options={"warm_start": False})
+    mg = model.margins(sc, rho, b, A)
+    slack = np.min(mg.target, axis=0)
+    feasible = np.all(mg.eavesdropper >= -1e-6, axis=0) & (mg.power >= -1e-6)
+    return np.where(feasible, slack, -np.inf)
 
 
 def check_thresholds(sc: Scenario, *, sensing_security: bool, beam: str = "optimized",

@@ -11,7 +11,7 @@ import pytest
 from nlp_isac import beamforming as bf
 from nlp_isac import initial, model, uncertainty
 from nlp_isac.result import verify
-from nlp_isac.scenario import Scenario
+from nlp_isac.scenario import Scenario, paper_scenario
 
 LOG2E = model.LOG2E
 E2 = (350.0, 520.0)          # a second eavesdropper
@@ -299,3 +299,28 @@ def test_threshold_message_names_the_target() -> None:
     with pytest.raises(ScenarioError) as info:
         initial.check_thresholds(sc, sensing_security=False)
     assert "of target 2" in str(info.value) and "slot 1" in str(info.value)
+
+
+def test_dp_start_with_a_disk_keeps_target_slack() -> None:
+    """The proxy's closed form is only necessary with a disk; the DP start re-runs until the
+    most robust design of every inner slot keeps DISK_DP_MARGIN of target slack (on the
+    paper scenario with a 5 m disk the first path crosses a slot where the floor barely
+    holds over the disk: robust slack ~2e-6)."""
+    sc = paper_scenario().replace(eavesdropper_error_m=5.0)
+    rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
+    slack = initial.robust_floor_margin(sc, rho)
+    assert np.all(slack[1:-1] >= initial.DISK_DP_MARGIN), slack
+    assert np.all(np.linalg.norm(np.diff(rho, axis=0), axis=1) <= sc.v_step_m * (1 + 1e-9))
+
+
+@pytest.mark.slow
+def test_beamforming_on_the_dp_start_with_a_disk() -> None:
+    """Paper scenario, 5 m disk, its DP start: verified, 4000-distance check, below the
+    known-position value (measured 2.7585 against 3.1043)."""
+    sc = paper_scenario().replace(eavesdropper_error_m=5.0)
+    rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
+    r = bf.optimize_beamforming(sc, rho)
+    assert_verified(sc, rho, r)
+    margin, _ = uncertainty.dense_check(sc, rho, r.b, r.A_s)
+    assert margin.min() >= -1e-6
+    assert 2.0 < r.objective < 3.1043
