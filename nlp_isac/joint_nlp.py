@@ -829,9 +829,11 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         exchanges += 1
         delta += 2.0 * info["shortfall"]    # room for what the samples missed, per slot
         lam = last.lam_g
-        if last.status not in (Status.CONVERGED, Status.ACCEPTABLE) and best.verified:
-            # IPOPT failed (e.g. locally infeasible): go on from the best verified point
-            rho_i, b_i, A_i, lam = best.trajectory_m, best.b, best.A_s, None
+        if best.verified and not last.ipopt_verified:
+            # go on from the best verified point (IPOPT then starts feasible: no row asks
+            # more than that point achieves), with the worst distances of IPOPT's point added
+            rho_i, b_i, A_i = best.trajectory_m, best.b, best.A_s
+            lam = best.lam_g if best.lam_g.shape == last.lam_g.shape else None
         f_i, ok_i = _judge(sc, rho_i, b_i, A_i, sensing_security)
         last = ctx.solve(rho_i, b_i, A_i, f_i, ok_i, lam, None, time.perf_counter(), samples,
                          delta)
@@ -951,6 +953,12 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
         lbg[js.constraint_rows["eavesdropper"]] = cm.disk_lower_bounds(
             shape, N, margin, float(opts["disk_margin"]) + (
                 0.0 if disk_delta is None else np.asarray(disk_delta)))
+    if ok0 and shape.n_samples and parameters is None:
+        # a verified start may sit at a knife edge (a floor and a disk's cap met with equality
+        # within the verifier's tolerance): a row the start meets by less than the margin
+        # asks only what the start achieves, so IPOPT keeps the start's verified margins
+        g0 = np.asarray(js.evaluate(x0, pv)[1], dtype=float).ravel()
+        lbg = np.where(np.isfinite(g0) & (g0 < margin), np.minimum(lbg, g0), lbg)
     kwargs: dict[str, Any] = {"x0": x0, "p": pv, "lbg": lbg, "ubg": np.inf, "lbx": lbx,
                               "ubx": ubx}
     if use_lam:

@@ -343,3 +343,18 @@ def test_band_rows_keep_a_target_out_of_a_disk_interval() -> None:
     assert np.all(d_t[near > 0] <= d_min[0][near > 0])
     above, below = cm.band_sides(sc, rho, shape)
     assert np.all(above + below == 1.0)
+
+
+def test_methods_on_two_eavesdroppers_with_disks() -> None:
+    """Through `schemes.solve`: joint_nlp_cold meets every disk's cap at 4000 distances;
+    joint_nlp_from_ao warm-starts from ao_ipopt when ao's trust-region step lacks a feature
+    (error disks) and is never below it."""
+    sc = two_and_two(error_m=4.0, slots=8)
+    cold = schemes.solve(sc, "proposed", "joint_nlp_cold")
+    assert cold.verified, cold.message
+    margin, _ = uncertainty.dense_check(sc, cold.trajectory_m, cold.b, cold.A_s)
+    assert margin.min() >= -1e-6
+    assert "disk_exchanges" in cold.stats
+    warm = schemes.solve(sc, "proposed", "joint_nlp_from_ao")
+    assert warm.stats["ao_method"] == "ao_ipopt"
+    assert warm.verified and warm.objective >= warm.stats["ao_objective"] - 1e-9
