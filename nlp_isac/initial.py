@@ -573,18 +573,22 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     value : (K,) float, bps/Hz
     feasible : (K,) bool
         Whether some design may meet the thresholds at that position (`max_target_gain_w`;
-        for ``"mrt"``: whether the MRT design meets every target floor).
+        for ``"mrt"``: whether the MRT design meets every target floor), and the position is
+        no knife edge of a floor and a disk's cap (`nlp_isac.uncertainty.knife_edge`).
     """
     geo = geometry(sc, points)
     need = geo.floor_w * (1.0 + 1e-6)
+    edge = uncertainty.knife_edge(sc, points) if sensing_security and sc.uncertain else \
+        np.zeros(len(points), bool)
     if beam == "mrt":
         b, A, feasible = mrt_design(sc, geo, rigorous=False)
+        feasible = feasible & ~edge
         return np.where(feasible, row_secrecy_rate(geo, b, A), 0.0), feasible
     b = secrecy_beam(sc, geo, sensing_security=sensing_security)
     gain = np.abs(np.einsum("kni,ni->kn", geo.phi_t.conj(), b)) ** 2
     meets = np.all(gain >= need, axis=0)
     feasible = np.all(max_target_gain_w(sc, geo, sensing_security=sensing_security) >= need,
-                      axis=0)
+                      axis=0) & ~edge
     zero = np.zeros((len(points), sc.antennas, sc.antennas), complex)
     return np.where(meets, row_secrecy_rate(geo, b, zero), 0.0), feasible
 

@@ -337,3 +337,33 @@ def contains_user(sc: Scenario) -> np.ndarray:
     """
     gap = np.linalg.norm(sc.eavesdroppers - np.asarray(sc.user_m, dtype=float), axis=1)
     return gap <= sc.error_m
+
+
+#: Relative slack below which a target floor in a disk's band counts as a knife edge.
+KNIFE_EDGE_RTOL = 1e-3
+
+
+def knife_edge(sc: Scenario, points: np.ndarray) -> np.ndarray:
+    """Positions where some target's floor and some disk's cap leave (almost) no room, (K,).
+
+    Where a target's distance d_t lies in eavesdropper j's interval [d_min, d_max], the
+    disk has a point at the target's distance, hence with the target's steering vector and
+    beampattern gain: the floor Gamma_t d_t^2 <= zeta_t <= Gamma_e d_t^2 (13c, 13d) leaves a
+    ratio of at most Gamma_e / Gamma_t. Below 1 + `KNIFE_EDGE_RTOL` (the paper's thresholds
+    are equal) only designs on the edge of both constraints remain there, so trajectory
+    starts avoid these positions (a flight can hop over such a band when it is narrower than
+    a slot's step).
+
+    Parameters
+    ----------
+    points : (K, 2) float
+        UAV horizontal positions, metres.
+    """
+    points = np.asarray(points, dtype=float)
+    d_min, d_max = distance_interval(sc, points)                       # (J, K)
+    D2 = sc.altitude_m ** 2
+    d_t = np.sqrt(np.sum((points[None] - sc.targets[:, None]) ** 2, axis=-1) + D2)  # (T, K)
+    tight = sc.gamma_e_all[None, :] <= sc.gamma_t_all[:, None] * (1.0 + KNIFE_EDGE_RTOL)
+    inside = (d_t[:, None] >= d_min[None]) & (d_t[:, None] <= d_max[None])  # (T, J, K)
+    disk = (sc.error_m > 0.0)[None, :, None]
+    return np.any(inside & tight[:, :, None] & disk, axis=(0, 1))

@@ -314,3 +314,26 @@ def test_starts_are_pulled_within_the_budget(end: tuple[float, float]) -> None:
     assert mg.speed.min() >= -1e-12 and mg.endpoints == 0.0
     assert energy.within_budget(sc, wander) is wander or np.array_equal(
         energy.within_budget(sc, wander), wander)
+
+
+def test_knife_edge_where_a_target_distance_is_in_a_disk_interval() -> None:
+    """UAV on the bisector of target and estimate (equal distances): the disk holds a point at
+    the target's distance, so with Gamma_e = Gamma_t the floor and the cap meet; not with a
+    looser cap, not without a disk, not far off the bisector."""
+    sc = Scenario(target_m=(250.0, 500.0), eavesdropper_m=(350.0, 500.0),
+                  eavesdropper_error_m=5.0)
+    pts = np.array([[300.0, 520.0], [300.0, 480.0], [230.0, 500.0]])
+    np.testing.assert_array_equal(uncertainty.knife_edge(sc, pts), [True, True, False])
+    assert not uncertainty.knife_edge(sc.replace(gamma_e=2e-6), pts).any()
+    assert not uncertainty.knife_edge(sc.replace(eavesdropper_error_m=0.0), pts).any()
+
+
+@pytest.mark.slow
+def test_a_10_m_disk_on_the_paper_scenario_is_solved() -> None:
+    """Every flight crosses the band where the target's distance lies in the 10 m disk's
+    interval; the start hops over it (without the knife-edge exclusion both starts fail)."""
+    sc = paper_scenario().replace(eavesdropper_error_m=10.0)
+    r = schemes.solve(sc, "proposed", "joint_nlp")
+    assert r.verified and r.objective > 1.5
+    margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s)
+    assert margin.min() >= -1e-6
