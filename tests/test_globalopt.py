@@ -522,3 +522,17 @@ def test_global_refuses_an_energy_budget_but_straight_flight_honours_it() -> Non
             solve(sc, scheme, "global")
     r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
     assert r.verified
+
+
+def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
+    """Slot 3 has target 0's distance inside the disk's distance interval with Gamma_t =
+    Gamma_e: floor and cap meet at one distance, so no design has the solver's tightening
+    to spare; the slot is solved within the verifier's tolerance (or taken from the AO)
+    instead of being reported as a failed design."""
+    sc0 = Scenario(**{**DISKS, "eavesdropper_m": ((350.0, 440.0), (260.0, 400.0)),
+                      "eavesdropper_error_m": (5.0, 0.0)})
+    rho = model.straight_trajectory(sc0)
+    sc = sc0.replace(start_m=tuple(rho[6]), end_m=tuple(rho[8]), slots=3,
+                     duration_s=2 * sc0.duration_s / (sc0.slots - 1))
+    r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
+    assert r.verified and r.objective > 0.0

@@ -87,6 +87,9 @@ DEFAULT_BOUND_TIME_S = 15.0
 CELL_TOL = 1e-2
 #: Exchange rounds of `_disk_exchange` (worst distances added as rows) per slot.
 EXCHANGE_ROUNDS = 4
+#: Constraint tightening of the slots where a floor and a cap meet at one distance: negative,
+#: within the verifier's tolerance (`per_slot_optimum`; `_slot_ok` accepts -1e-7).
+EDGE_MARGIN = -5e-8
 #: DP reruns of `_checked_path` when the raster's feasibility mask is only necessary.
 PATH_CHECKS = 8
 
@@ -168,6 +171,21 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
         b, A, lower, data, k = _disk_exchange(sc, rho, sensing_security, data, opt, b, A,
                                               rel_tol)
         sdps += k
+        # a floor and a cap that meet at one distance (a target whose distance lies in a
+        # disk's interval, Gamma_t = Gamma_e) leave no room for the solver's tightening: those
+        # slots are solved again within the verifier's tolerance (EDGE_MARGIN)
+        stuck = np.flatnonzero(~np.isfinite(lower) & opt.feasible)
+        if len(stuck):
+            sub = position_data(sc, rho[stuck], sensing_security=sensing_security)
+            o2 = certified_optimum(sub, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25,
+                                   margin=EDGE_MARGIN, feasible=opt.feasible[stuck])
+            b2, A2 = position_designs(sub, o2, sc.p_max_w)
+            b2, A2, lo2, _, k2 = _disk_exchange(sc, rho[stuck], sensing_security, sub, o2, b2,
+                                                A2, rel_tol, margin=EDGE_MARGIN)
+            sdps += k2 + o2.sdps
+            got = np.isfinite(lo2)
+            b, A, lower = b.copy(), A.copy(), lower.copy()
+            b[stuck[got]], A[stuck[got]], lower[stuck[got]] = b2[got], A2[got], lo2[got]
     if bound:
         relaxed = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1,
                                     max_rounds=25, margin=-VERIFY_RTOL,
@@ -177,7 +195,8 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
 
 
 def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: PositionData,
-                   opt: PositionOptimum, b: np.ndarray, A: np.ndarray, rel_tol: float
+                   opt: PositionOptimum, b: np.ndarray, A: np.ndarray, rel_tol: float,
+                   margin: float = FEAS_MARGIN
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, PositionData, int]:
     """Make the sampled t-search's designs hold on the whole of every disk (exchange).
 
@@ -204,13 +223,15 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
     sdps = 0
     for rnd in range(EXCHANGE_ROUNDS + 1):
         if rnd == EXCHANGE_ROUNDS:
-            b, A = _scale_into_disk_caps(sc, rho, b, A, sensing_security)
+            b, A = _scale_into_disk_caps(sc, rho, b, A, sensing_security, margin)
         ok = _slot_ok(sc, rho, b, A, sensing_security)
         val = np.where(ok, model.secrecy_rate(sc, rho, b, A), -np.inf)
         take = val > best
         best[take], best_b[take], best_A[take] = val[take], b[take], A[take]
         tol = np.maximum(rel_tol * np.maximum(sampled, 0.0), rel_tol * 0.1)
-        todo = np.flatnonzero(np.isfinite(sampled) & (~ok | (sampled - best > tol)))
+        with np.errstate(invalid="ignore"):  # -inf - -inf where nothing passed yet
+            short = sampled - best > tol
+        todo = np.flatnonzero(np.isfinite(sampled) & (~ok | short))
         if len(todo) == 0 or rnd == EXCHANGE_ROUNDS:
             break
         wc = uncertainty.worst_case(sc, rho, b, A)
@@ -220,7 +241,8 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
                                               for _ in cols], axis=1)
         sub = position_data(sc, rho[todo], sensing_security=sensing_security,
                             extra_rows=(extra_d[todo], extra_j[todo]))
-        o = certified_optimum(sub, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25)
+        o = certified_optimum(sub, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25,
+                              margin=margin)
         sdps += o.sdps
         b2, A2 = position_designs(sub, o, sc.p_max_w)
         b, A = b.copy(), A.copy()
@@ -232,7 +254,8 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
 
 
 def _scale_into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
-                          sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
+                          sensing_security: bool, margin: float = FEAS_MARGIN
+                          ) -> tuple[np.ndarray, np.ndarray]:
     """Scale each slot's design by ``s <= 1`` so that its rigorous cap margin over every disk
     is non-negative, where the floors keep a margin for it.
 
@@ -245,8 +268,8 @@ def _scale_into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.nd
         return b, A
     mg = model.margins(sc, rho, b, A)
     c = np.min(mg.eavesdropper, axis=0)
-    s = np.where(c < 0.0, (1.0 - FEAS_MARGIN) / (1.0 - c), 1.0)
-    floor_ok = np.all(s[None] * (1.0 + mg.target) - 1.0 >= FEAS_MARGIN, axis=0)
+    s = np.where(c < margin, (1.0 - margin) / (1.0 - c), 1.0)
+    floor_ok = np.all(s[None] * (1.0 + mg.target) - 1.0 >= margin, axis=0)
     s = np.where(floor_ok, s, 1.0)
     return b * np.sqrt(s)[:, None], A * s[:, None, None]
 
@@ -431,13 +454,21 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         rho = model.straight_trajectory(sc)
         b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
                                            rel_tol=opts.gap_tol / 2, bound=opts.bound)
-        if opts.polish and _honours(sc, "joint_nlp", spec):
-            # the NLP may gain the last digits the bracket tolerance leaves
-            pol = solve(sc, spec.name, "joint_nlp",
-                        warm_start=_design_result(sc, spec.name, rho, b, A, stats),
-                        options=opt.restrict(POLISH_OPTIONS, options), check=False)
-            if pol.verified:
-                b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
+        if opts.polish:
+            # the NLP may gain the last digits the bracket tolerance leaves; where a slot has
+            # no certified design (a target in a disk's band leaves a sliver only the
+            # verifier's tolerance admits), the AO's own design of that slot is a candidate
+            starts: list[tuple[str, Result | None]] = [
+                ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats))]
+            if not np.all(_slot_ok(sc, rho, b, A, ss)):
+                starts.append(("ao", None))
+            for how, st in starts:
+                if not _honours(sc, how, spec):
+                    continue
+                pol = solve(sc, spec.name, how, warm_start=st,
+                            options=opt.restrict(POLISH_OPTIONS, options), check=False)
+                if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
+                    b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
         value = model.average_secrecy_rate(sc, rho, b, A)
         stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
         if opts.bound:
