@@ -43,6 +43,8 @@ from nlp_isac.schemes import FEATURES, SCHEMES, methods, solve, solve_schemes  #
 
 VERIFY_RTOL = 1e-6
 BEGIN, END = "<!-- features:begin (scripts/bench_nodes.py) -->", "<!-- features:end -->"
+FLOORS_BEGIN, FLOORS_END = ("<!-- node-floors:begin (scripts/bench_nodes.py) -->",
+                            "<!-- node-floors:end -->")
 
 
 def feature_table() -> str:
@@ -258,10 +260,54 @@ def markdown(out: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def replace_block(begin: str, end: str, body: str) -> None:
+    readme = REPO / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    if begin not in text or end not in text:
+        raise SystemExit(f"README.md lacks the markers {begin!r} ... {end!r}")
+    block = f"{begin}\n{body}\n{end}"
+    text = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S)
+    readme.write_text(text, encoding="utf-8")
+
+
+def readme_floors(out: dict[str, Any]) -> str:
+    """The README's summary of the floors, from the stored measurements."""
+    lines = []
+    if "reduction" in out:
+        runs = [r for r in out["reduction"]["runs"] if r["supported"]]
+        worst = max((r["difference"] for r in runs), default=float("nan"))
+        lines.append(f"- **Reduction.** One-element lists give the paper scenario itself; a "
+                     f"second eavesdropper on top of the first changes no result of "
+                     f"{len(runs)} method/scheme pairs (largest difference {worst:.1e}).")
+    if "monotone" in out:
+        m = out["monotone"]
+        rad = ", ".join(f"{r['radius_m']:g} m: " + (f"{r['rate']:.4f}" if r["verified"]
+                                                     else "failed")
+                        for r in m["radius"])
+        bud = ", ".join(f"{r['budget_j']:.0f} J: {r['rate']:.4f}" for r in m["budget"])
+        lines.append(f"- **Monotonicity** (proposed, `joint_nlp_from_ao`, each run warm-"
+                     f"started from the previous one). Error radius: {rad}. Energy budget "
+                     f"(unconstrained design {m['unconstrained_energy_j']:.0f} J, least "
+                     f"{m['least_energy_j']:.0f} J): {bud}.")
+    if "verify" in out:
+        v = out["verify"]["runs"]
+        ok = [r for r in v if r.get("verified")]
+        worst = min((min(r["cap_margin"], r["target_margin"]) for r in ok), default=float("nan"))
+        lines.append(f"- **Verification.** {len(ok)} of {len(v)} designs on the 2-eavesdropper "
+                     f"(5 m), 2-target scenario verified; at 4000 distances per disk their "
+                     f"least cap or floor margin is {worst:.1e}.")
+    if "time" in out:
+        t = out["time"]
+        lines.append(f"- **Time** (`joint_nlp`, proposed): {t['multi_s']:.1f} s against "
+                     f"{t['paper_s']:.1f} s on the paper scenario, {t['ratio']:.1f}x "
+                     f"(floor 3x: {'met' if t['ok'] else 'not met'}).")
+    return "\n".join(lines)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=["all", "table", "reduction", "monotone", "verify"],
-                    default="all")
+    ap.add_argument("--part", choices=["all", "table", "reduction", "monotone", "verify",
+                                       "readme"], default="all")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(REPO / "data" / "bench_nodes"))
     args = ap.parse_args()
@@ -276,6 +322,8 @@ def main() -> int:
         monotone(out, args.quick)
     if args.part in ("all", "verify"):
         verify_and_time(out, args.quick)
+    if args.part in ("all", "readme"):
+        replace_block(FLOORS_BEGIN, FLOORS_END, readme_floors(out))
     out["quick"] = args.quick
     out["wall_s"] = time.perf_counter() - t0
     path.write_text(json.dumps(out, indent=1, default=float) + "\n")
