@@ -131,6 +131,33 @@ def reduction(out: dict[str, Any], quick: bool) -> None:
     out["reduction"] = {"one_element_lists_equal_paper": one == base, "runs": rows}
 
 
+def band_avoidable(sc: Scenario, spacing_m: float = 0.5) -> bool:
+    """Whether some flyable path from start_m to end_m keeps every slot off the knife-edge
+    band (`uncertainty.knife_edge`): the reachable set of each slot, dilated by V_max on a
+    grid of ``spacing_m`` and cut by the band, contains end_m at slot N."""
+    from scipy import ndimage
+
+    h = spacing_m
+    lo = np.minimum(sc.start_m, sc.end_m) - 0.5 * sc.max_path_m
+    hi = np.maximum(sc.start_m, sc.end_m) + 0.5 * sc.max_path_m
+    xs, ys = np.arange(lo[0], hi[0] + h, h), np.arange(lo[1], hi[1] + h, h)
+    X, Y = np.meshgrid(xs, ys)
+    free = ~uncertainty.knife_edge(sc, np.stack([X.ravel(), Y.ravel()], 1)).reshape(X.shape)
+    R = sc.v_step_m / h
+    k = int(R) + 1
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    disk = xx ** 2 + yy ** 2 <= R * R
+
+    def at(p: tuple[float, float]) -> tuple[int, int]:
+        return int(round((p[1] - ys[0]) / h)), int(round((p[0] - xs[0]) / h))
+
+    reach = np.zeros_like(free)
+    reach[at(sc.start_m)] = True
+    for _ in range(sc.slots - 1):
+        reach = ndimage.binary_dilation(reach, structure=disk) & free
+    return bool(reach[at(sc.end_m)])
+
+
 def monotone(out: dict[str, Any], quick: bool) -> None:
     base = paper_scenario()
     method = "joint_nlp_from_ao"
@@ -142,7 +169,8 @@ def monotone(out: dict[str, Any], quick: bool) -> None:
         t0 = time.perf_counter()
         cur = solve(sc, "proposed", method, warm_start=prev)
         row = {"radius_m": r, "rate": cur.objective, "verified": cur.verified,
-               "time_s": time.perf_counter() - t0, **dense_ok(sc, cur, True)}
+               "time_s": time.perf_counter() - t0, "band_avoidable": band_avoidable(sc),
+               **dense_ok(sc, cur, True)}
         if prev is not None:
             row["rise"] = cur.objective - prev.objective
         res["radius"].append(row)
@@ -283,6 +311,8 @@ def readme_floors(out: dict[str, Any]) -> str:
         m = out["monotone"]
         rad = ", ".join(f"{r['radius_m']:g} m: " + (f"{r['rate']:.4f}" if r["verified"]
                                                      else "failed")
+                        + ("" if r.get("band_avoidable", True) else
+                           " (no flyable path avoids the knife-edge band)")
                         for r in m["radius"])
         bud = ", ".join(f"{r['budget_j']:.0f} J: {r['rate']:.4f}" for r in m["budget"])
         lines.append(f"- **Monotonicity** (proposed, `joint_nlp_from_ao`, each run warm-"
