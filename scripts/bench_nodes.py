@@ -167,7 +167,14 @@ def monotone(out: dict[str, Any], quick: bool) -> None:
     for r in radii:
         sc = base.replace(eavesdropper_error_m=r)
         t0 = time.perf_counter()
-        cur = solve(sc, "proposed", method, warm_start=prev)
+        try:
+            cur = solve(sc, "proposed", method, warm_start=prev)
+        except ScenarioError as exc:  # refused before any solve (exit 2 on the CLI)
+            row = {"radius_m": r, "refused": str(exc), "verified": False,
+                   "band_avoidable": band_avoidable(sc)}
+            res["radius"].append(row)
+            print(row, flush=True)
+            continue
         row = {"radius_m": r, "rate": cur.objective, "verified": cur.verified,
                "time_s": time.perf_counter() - t0, "band_avoidable": band_avoidable(sc),
                **dense_ok(sc, cur, True)}
@@ -195,7 +202,7 @@ def monotone(out: dict[str, Any], quick: bool) -> None:
     res["unconstrained_energy_j"] = e_free
     res["least_energy_j"] = e_min
     res["ok"] = all(r.get("rise", 0.0) <= 1e-7 for r in res["radius"] + res["budget"]) and \
-        all(r["verified"] for r in res["radius"] + res["budget"])
+        all(r["verified"] or "refused" in r for r in res["radius"] + res["budget"])
     out["monotone"] = res
 
 
@@ -260,6 +267,9 @@ def markdown(out: dict[str, Any]) -> str:
                   "| radius [m] | rate [bps/Hz] | verified | worst cap margin (4000/disk) |",
                   "| ---: | ---: | --- | ---: |"]
         for r in m["radius"]:
+            if "refused" in r:
+                lines.append(f"| {r['radius_m']:g} | refused: {r['refused'][:90]} | | |")
+                continue
             lines.append(f"| {r['radius_m']:g} | {r['rate']:.6f} | {r['verified']} | "
                          f"{r['cap_margin']:.2e} |")
         lines += ["", f"Unconstrained design's energy {m['unconstrained_energy_j']:.1f} J; "
@@ -310,7 +320,8 @@ def readme_floors(out: dict[str, Any]) -> str:
     if "monotone" in out:
         m = out["monotone"]
         rad = ", ".join(f"{r['radius_m']:g} m: " + (f"{r['rate']:.4f}" if r["verified"]
-                                                     else "failed")
+                                                     else "refused before solving"
+                                                     if "refused" in r else "failed")
                         + ("" if r.get("band_avoidable", True) else
                            " (no flyable path avoids the knife-edge band)")
                         for r in m["radius"])
