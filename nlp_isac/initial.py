@@ -686,9 +686,14 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
         score = np.where(allowed & np.isfinite(best), best + val, neg)
         back.append(arg)
         if not np.any(np.isfinite(score)):
+            disk = (" (an error disk's band where a target's floor meets its cap, "
+                    "uncertainty.knife_edge, counts as not meeting them)" if sc.uncertain
+                    else "")
             raise ScenarioError(
-                what, f"no reachable position at slot {n + 1} meets the beampattern thresholds",
-                "lower gamma_t, raise gamma_e or p_max_w, or move the nodes")
+                what, f"no reachable position at slot {n + 1} meets the beampattern "
+                f"thresholds{disk}",
+                "lower gamma_t, raise gamma_e or p_max_w, "
+                + ("shrink eavesdropper_error_m, " if sc.uncertain else "") + "or move the nodes")
     final = np.where(d_end <= V + tol, score, neg)
     if not np.any(np.isfinite(final)):
         raise ScenarioError(what, "no flyable path meets the beampattern thresholds at every "

@@ -337,3 +337,11 @@ def test_a_10_m_disk_on_the_paper_scenario_is_solved() -> None:
     assert r.verified and r.objective > 1.5
     margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s)
     assert margin.min() >= -1e-6
+
+
+def test_a_disk_whose_band_no_flight_avoids_is_refused() -> None:
+    """Paper scenario, 20 m disk: every flyable path puts a slot on the knife-edge band."""
+    sc = paper_scenario().replace(eavesdropper_error_m=20.0)
+    with pytest.raises(ScenarioError, match="knife_edge") as info:
+        schemes.check_inputs(sc, ["proposed"], "joint_nlp")
+    assert "eavesdropper_error_m" in info.value.fix
