@@ -6,6 +6,12 @@ certified gap. Writes ``data/bench_global.json``.
 
     python scripts/bench_global.py            # M = 4 and M = 8
     python scripts/bench_global.py --store data/paper_results.h5   # M = 4 results kept there
+    python scripts/bench_global.py --nodes    # instead, issue 9's case: two targets, two
+                                              # eavesdroppers (one with a 5 m error disk)
+
+The ``--nodes`` case has no floor of its own: it reports the value, the certified bound and
+the wall time (``nlp-isac run --method global``, schemes proposed and straight_flight) beside
+``joint_nlp`` on the same scenario, and writes ``data/bench_global_nodes.json``.
 """
 
 from __future__ import annotations
@@ -23,15 +29,28 @@ BEST_KNOWN = {"proposed": 3.301, "no_sensing_security": 3.303, "straight_flight"
 TIME_FLOOR_S = {4: 120.0, 8: 240.0}
 
 
-def run(antennas: int, workdir: Path, store: Path | None = None) -> dict:
-    """``nlp-isac run --method global`` at M = antennas (the paper's scenario otherwise);
-    with ``store`` the results are appended to that results file instead of a temporary one."""
-    toml = workdir / f"m{antennas}.toml"
-    toml.write_text(f"antennas = {antennas}\n", encoding="utf-8")
-    out = store if store is not None else workdir / f"m{antennas}.h5"
+#: Issue 9's multi-node case: the paper's scenario with a second target and a second
+#: eavesdropper, the first eavesdropper known up to a 5 m disk.
+NODES_TOML = """target_m = [[250.0, 480.0], [330.0, 420.0]]
+gamma_t = [1e-6, 5e-7]
+eavesdropper_m = [[350.0, 440.0], [260.0, 400.0]]
+eavesdropper_error_m = [5.0, 0.0]
+"""
+
+
+def run(antennas: int, workdir: Path, store: Path | None = None, *, toml_text: str = "",
+        method: str = "global", schemes: str | None = None) -> dict:
+    """``nlp-isac run --method global`` at M = antennas (the paper's scenario otherwise, or
+    ``toml_text``); with ``store`` the results are appended to that results file instead of
+    a temporary one."""
+    toml = workdir / f"m{antennas}_{method}.toml"
+    toml.write_text(f"antennas = {antennas}\n{toml_text}", encoding="utf-8")
+    out = store if store is not None else workdir / f"m{antennas}_{method}.h5"
     extra = ["--append"] if store is not None and store.exists() else []
+    if schemes:
+        extra += ["--schemes", schemes]
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "nlp_isac", "run", "--method", "global",
+    proc = subprocess.run([sys.executable, "-m", "nlp_isac", "run", "--method", method,
                            "--scenario", str(toml), "--out", str(out), "--json", "--quiet",
                            *extra], capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
@@ -42,7 +61,31 @@ def run(antennas: int, workdir: Path, store: Path | None = None) -> dict:
             "results": doc["results"]}
 
 
+def nodes_case(workdir: Path) -> list[dict]:
+    """The ``--nodes`` case: global and joint_nlp, proposed and straight flight, M = 4."""
+    rows = []
+    for method in ("global", "joint_nlp"):
+        rec = run(4, workdir, toml_text=NODES_TOML, method=method,
+                  schemes="proposed,straight_flight")
+        rec["method"] = method
+        rows.append(rec)
+        print(f"nodes, {method}: wall {rec['wall_time_s']:.1f} s")
+        for r in rec["results"]:
+            ub = r.get("upper_bound_bps_hz")
+            print(f"  {r['scheme']:<20} {r['avg_secrecy_rate_bps_hz']:.4f} bps/Hz"
+                  + (f"  bound {ub:.4f}" if ub is not None else "")
+                  + f"  {r['status']}  verified={r['verified']}")
+    return rows
+
+
 def main() -> int:
+    if "--nodes" in sys.argv:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = nodes_case(Path(tmp))
+        Path("data").mkdir(exist_ok=True)
+        Path("data/bench_global_nodes.json").write_text(json.dumps(rows, indent=1) + "\n",
+                                                        encoding="utf-8")
+        return 0
     store = Path(sys.argv[sys.argv.index("--store") + 1]) if "--store" in sys.argv else None
     rows = []
     ok = True

@@ -536,3 +536,15 @@ def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
                      duration_s=2 * sc0.duration_s / (sc0.slots - 1))
     r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
     assert r.verified and r.objective > 0.0
+
+
+@pytest.mark.slow
+def test_global_never_returns_a_dp_design_that_fails_the_rigorous_check() -> None:
+    """N = 8 with two targets and two eavesdroppers (one with a disk): the DP path's design
+    fails the rigorous check at one slot (2.1001 when its zero slot is counted); the method
+    returns the best verified polish instead (1.9502 measured), never the failing design."""
+    sc = Scenario(slots=8, duration_s=4.0, end_m=(300.0, 470.0), **DISKS)
+    g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 2.0}})
+    assert g.verified
+    j = solve(sc, "proposed", "joint_nlp")
+    assert not j.verified or g.objective >= j.objective - 1e-6

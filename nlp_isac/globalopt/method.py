@@ -268,7 +268,8 @@ def _scale_into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.nd
         return b, A
     mg = model.margins(sc, rho, b, A)
     c = np.min(mg.eavesdropper, axis=0)
-    s = np.where(c < margin, (1.0 - margin) / (1.0 - c), 1.0)
+    with np.errstate(divide="ignore"):
+        s = np.where(c < margin, (1.0 - margin) / (1.0 - c), 1.0)
     floor_ok = np.all(s[None] * (1.0 + mg.target) - 1.0 >= margin, axis=0)
     s = np.where(floor_ok, s, 1.0)
     return b * np.sqrt(s)[:, None], A * s[:, None, None]
@@ -514,7 +515,11 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     dp_value = model.average_secrecy_rate(sc, rho, b, A)
     stats["dp_value_bps_hz"] = dp_value
     report(event="outer", iteration=1, objective=dp_value, time_s=time.perf_counter() - t0)
-    best = (dp_value, rho, b, A)
+    # a design with a slot that fails the rigorous check competes only when nothing else does
+    # (score, value, rho, b, A): a DP design with a slot that fails the rigorous check scores
+    # -inf, so any verified polish replaces it (it is kept, and fails, only when none exists)
+    ok = bool(np.all(_slot_ok(sc, rho, b, A, ss)))
+    best = (dp_value if ok else -np.inf, dp_value, rho, b, A)
     if opts.polish:
         # the DP path; the joint NLP's and the AO's own starts (so that global is never below
         # joint_nlp or joint_nlp_from_ao); a verified warm start (the proposed design for its
@@ -538,10 +543,10 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
             bb, AA = _better_per_slot(sc, pol.trajectory_m, (pol.b, pol.A_s), (b2, A2), ss)
             v = model.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)
             if v > best[0]:
-                best = (v, pol.trajectory_m, bb, AA)
-        report(event="outer", iteration=2, objective=best[0], time_s=time.perf_counter() - t0)
+                best = (v, v, pol.trajectory_m, bb, AA)
+        report(event="outer", iteration=2, objective=best[1], time_s=time.perf_counter() - t0)
     stats["polish_time_s"] = time.perf_counter() - t0 - stats["map_time_s"]
-    value, rho, b, A = best
+    _, value, rho, b, A = best
     if opts.bound:
         report(event="bound", message=f"cell bound (value {value:.4f})")
         t_b = time.perf_counter()
