@@ -931,9 +931,10 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
         Phi = subspace.steering_matrix(sc, rho0, shape, samples)
         c0, S0 = subspace.to_coordinates(Phi @ T, b0, A0)
         kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
-        S0 = S0 + floor * (kept[:, :, None] & kept[:, None, :]) * np.eye(K)[None]
-        L0 = triangular_factor(S0) * (kept[:, :, None] & kept[:, None, :])
+        kept2 = kept[:, :, None] & kept[:, None, :]
+        L0 = triangular_factor(S0 + floor * kept2 * np.eye(K)[None]) * kept2
         x0 = js.pack(sc, rho0, c0 * kept, L0, rho0)
+        x_start = js.pack(sc, rho0, c0 * kept, triangular_factor(S0) * kept2, rho0)
         # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
         # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref)
         unused = np.tril(~kept[:, :, None] | ~kept[:, None, :]) * (1.0 + 1.0j)
@@ -943,10 +944,12 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     else:
         L0 = triangular_factor(A0 + floor * np.eye(M)[None])
         x0 = js.pack(sc, rho0, b0, L0, rho0)
+        x_start = js.pack(sc, rho0, b0, triangular_factor(A0), rho0)
     pv = js.parameters(sc, rho0, T, samples) if parameters is None else \
         np.asarray(parameters, float)
     if js.layout.epigraph:   # w starts at the worst sampled eavesdropper rate
         x0[js.layout.w] = np.max(np.asarray(js.eavesdropper_rates(x0, pv)), axis=0)
+        x_start[js.layout.w] = np.max(np.asarray(js.eavesdropper_rates(x_start, pv)), axis=0)
     margin = float(opts["margin"])
     lbg = np.full(js.n_constraints, margin)
     if sensing_security and shape.n_samples:   # room for the beampattern between samples
@@ -956,8 +959,11 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     if ok0 and shape.n_samples and parameters is None:
         # a verified start may sit at a knife edge (a floor and a disk's cap met with equality
         # within the verifier's tolerance): a row the start meets by less than the margin
-        # asks only what the start achieves, so IPOPT keeps the start's verified margins
-        g0 = np.asarray(js.evaluate(x0, pv)[1], dtype=float).ravel()
+        # asks only what the start achieves, so IPOPT keeps the start's verified margins.
+        # The rows are evaluated at the verified start itself, not at x0: the sensing floor
+        # added to x0 costs power (and cap room), and a row relaxed to x0's value would let
+        # IPOPT's point violate what the verifier checks (power by about M * sensing_floor)
+        g0 = np.asarray(js.evaluate(x_start, pv)[1], dtype=float).ravel()
         lbg = np.where(np.isfinite(g0) & (g0 < margin), np.minimum(lbg, g0), lbg)
     kwargs: dict[str, Any] = {"x0": x0, "p": pv, "lbg": lbg, "ubg": np.inf, "lbx": lbx,
                               "ubx": ubx}

@@ -358,3 +358,23 @@ def test_methods_on_two_eavesdroppers_with_disks() -> None:
     warm = schemes.solve(sc, "proposed", "joint_nlp_from_ao")
     assert warm.stats["ao_method"] == "ao_ipopt"
     assert warm.verified and warm.objective >= warm.stats["ao_objective"] - 1e-9
+
+
+def test_rows_met_by_less_than_the_margin_keep_the_verified_start_not_its_floored_copy() -> None:
+    """A verified start at full power (a row met by less than the margin, as at knife
+    edges): IPOPT may ask only what the start itself achieves. Before, the rows were read at
+    IPOPT's x0, which carries the sensing floor (A_s + 1e-6 P_max I, M = 4 times that in
+    power), so IPOPT's point overspent the power by ~4e-6 and every exchange stalled on it."""
+    sc = two_and_two(error_m=4.0, slots=8)
+    rho, b, A = jn.cold_start(sc, sensing_security=True)
+    des = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options={"warm": False})
+    assert des.verified, des.message
+    k = 1.0 / (1.0 - model.margins(sc, des.trajectory_m, des.b, des.A_s).power)  # (N,)
+    b_full, A_full = des.b * np.sqrt(k)[:, None], des.A_s * k[:, None, None]
+    assert verify(sc, des.trajectory_m, b_full, A_full).ok
+    out = jn.solve_joint_nlp(sc, des.trajectory_m, b_full, A_full, sensing_security=True)
+    assert out.ipopt_point is not None
+    v = verify(sc, *out.ipopt_point)
+    assert v.worst["power"] >= -1e-7, v.reasons
+    assert v.ok, v.reasons
+    assert out.exchanges <= 2, out.message
