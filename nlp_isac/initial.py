@@ -3,7 +3,8 @@
 The paper leaves the AO's initial trajectory open. Straight flight is a poor local optimum
 when it passes near the eavesdropper, so the AO starts from the best of several candidates:
 
-* ``straight``: the uniform-speed straight line;
+* ``straight``: the uniform-speed straight line, when every slot passes the test the DP
+  applies to a position (the closed-form check and, with disks, off the knife-edge bands);
 * ``dp``: a dynamic-programming path over a grid of the reachable region that maximizes the
   sum over slots of a cheap per-position *proxy* secrecy rate, under the exact speed and
   end-point constraints (1), (2). The proxy is the secrecy rate of the best single beam at
@@ -849,6 +850,12 @@ def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "opt
     """
     out = {"dp": _dp_path(sc, sensing_security, beam).copy()}
     straight = model.straight_trajectory(sc)
-    if np.all(slot_feasibility(sc, straight, sensing_security=sensing_security, beam=beam)[0]):
+    # the straight line under the DP's own test of a position (`proxy_value`): it must pass
+    # the closed-form check and, with disks, keep off the knife-edge bands (a beamforming
+    # step there finds no design with room, only, at best, one at the edge of both)
+    edge = sensing_security and sc.uncertain and bool(np.any(
+        uncertainty.knife_edge(sc, straight)))
+    if not edge and np.all(slot_feasibility(sc, straight, sensing_security=sensing_security,
+                                            beam=beam)[0]):
         out["straight"] = straight
     return out

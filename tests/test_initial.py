@@ -238,6 +238,23 @@ def test_straight_candidate_left_out_when_the_straight_line_fails() -> None:
         initial.check_thresholds(sc, sensing_security=True, fixed_trajectory=True)
 
 
+def test_straight_candidate_left_out_when_it_crosses_a_knife_edge_band() -> None:
+    """With a 5 m disk every flight of the paper's scenario crosses the band where the
+    target's floor meets the disk's cap (`uncertainty.knife_edge`): the straight line
+    passes the closed-form test there, but the DP's test of a position rejects it, and so
+    must the candidates (its beamforming step finds no design with room: 2 s for nothing
+    on the 2-target, 2-eavesdropper scenario of bench_nodes)."""
+    from nlp_isac import uncertainty
+
+    sc = paper_scenario().replace(eavesdropper_error_m=5.0)
+    straight = model.straight_trajectory(sc)
+    assert np.any(uncertainty.knife_edge(sc, straight))
+    assert initial.slot_feasibility(sc, straight, sensing_security=True)[0].all()
+    assert set(initial.initial_candidates(sc, sensing_security=True)) == {"dp"}
+    # without the caps (13d) there is no knife edge
+    assert set(initial.initial_candidates(sc, sensing_security=False)) == {"dp", "straight"}
+
+
 def test_infeasible_end_point_is_named() -> None:
     sc = Scenario(gamma_t=1e-3)             # 40 W floor > M P = 4 W everywhere
     with pytest.raises(ScenarioError) as info:
