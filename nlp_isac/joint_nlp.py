@@ -95,8 +95,11 @@ The model comes from `nlp_isac.casadi_model` (``sensing="factor"``, or
 ``sqrt(P_max)`` (and for the subspace M, T and ``kappa(rho_ref)``) are NLP *parameters*, so
 one ``casadi.nlpsol`` serves every scenario of a shape. Solvers are cached per ``(M, N,
 sensing_security, fixed_trajectory, IPOPT options, parameterization, node shape, energy)``
-(M left out for the subspace);
-`JointSolver.build_time_s` is the time spent building one (reported separately from solves).
+(M left out for the subspace); the graph and its derivative functions (gradient, Jacobian,
+Hessian of the Lagrangian: most of a build) once per shape, so a solver of the same shape
+with other IPOPT options (the warm start with multipliers of an exchange round) costs a
+fraction of the first. `JointSolver.build_time_s` is the time spent building one (reported
+separately from solves).
 
 Outcome
 -------
@@ -460,7 +463,49 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
            ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
            shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
            bands: tuple[tuple[int, int], ...] = ()) -> JointSolver:
+    """The solver of one shape and one set of IPOPT options.
+
+    The NLP's graph and its derivative functions (gradient of f, Jacobian of g, Hessian of
+    the Lagrangian: most of the build time) are made once per shape (`_graph`); a solver
+    with other IPOPT options (e.g. the warm start with multipliers of an exchange round)
+    reuses them and only wraps them in a new ``casadi.nlpsol``.
+    """
     t0 = time.perf_counter()
+    graph = _graph(M, N, sensing_security, fixed_trajectory, parameterization, shape, energy,
+                   bands)
+    opts = dict(ipopt_items)
+    derivatives = dict(graph.derivatives)
+    solver = ca.nlpsol(graph.tag, "ipopt", graph.nlp, {"ipopt": opts, "print_time": False,
+                                                      "error_on_fail": False, **derivatives})
+    if not derivatives:   # the first solver of this shape generated them: keep them
+        graph.derivatives.update({"grad_f": solver.get_function("nlp_grad_f"),
+                                  "jac_g": solver.get_function("nlp_jac_g"),
+                                  "hess_lag": solver.get_function("nlp_hess_l")})
+    return JointSolver(solver, graph.evaluate, graph.layout, sensing_security,
+                       fixed_trajectory, graph.rows, graph.n_constraints,
+                       time.perf_counter() - t0, opts, parameterization, shape,
+                       energy, graph.rates, bands)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Graph:
+    """The joint NLP of one shape as CasADi expressions (see `_build`)."""
+
+    tag: str
+    nlp: dict[str, ca.SX]
+    layout: Layout
+    rows: dict[str, slice]
+    n_constraints: int
+    evaluate: ca.Function
+    rates: ca.Function
+    #: ``grad_f``, ``jac_g``, ``hess_lag`` once the first solver made them
+    derivatives: dict[str, ca.Function] = dataclasses.field(default_factory=dict)
+
+
+@functools.cache
+def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
+           parameterization: str, shape: cm.NodeShape, energy: bool,
+           bands: tuple[tuple[int, int], ...]) -> _Graph:
     sub = parameterization == "subspace"
     M = shape.n_steering if sub else M    # coordinates per slot
     E = shape.n_rows
@@ -550,14 +595,9 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     nlp = {"x": x, "p": params, "f": f, "g": g}
     tag = (f"joint_{'sub' if sub else f'M{M}'}_N{N}_{'ss' if sensing_security else 'nss'}"
            f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}")
-    opts = dict(ipopt_items)
-    solver = ca.nlpsol(tag, "ipopt", nlp, {"ipopt": opts, "print_time": False,
-                                            "error_on_fail": False})
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
     rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
-    return JointSolver(solver, evaluate, lay, sensing_security, fixed_trajectory, rows,
-                       int(g.shape[0]), time.perf_counter() - t0, opts, parameterization,
-                       shape, energy, rates, bands)
+    return _Graph(tag, nlp, lay, rows, int(g.shape[0]), evaluate, rates)
 
 
 # --------------------------------------------------------------------------- starts

@@ -226,6 +226,33 @@ def test_solver_built_once_per_shape_and_serves_other_scenarios() -> None:
     assert solver_for(sc, "no_sensing_security") is not first
 
 
+def test_solvers_of_one_shape_share_the_derivatives_and_solve_the_same() -> None:
+    """Other IPOPT options (an exchange round's warm start with multipliers) make another
+    solver of the same shape: it reuses the graph's gradient, Jacobian and Hessian
+    functions instead of generating them again (a second build costs a fraction of the
+    first), and solves bit for bit like a solver built from scratch."""
+    sc, ao = small()
+    r = ao["proposed"]
+    N, M = sc.slots, sc.antennas
+    shape = dict(sensing_security=True, parameterization="full")
+    jn._build.cache_clear()
+    jn._graph.cache_clear()
+    first = jn.joint_solver(M, N, ipopt_options={"max_iter": 61}, **shape)
+    again = jn.joint_solver(M, N, ipopt_options={"max_iter": 62}, **shape)
+    assert again.solver is not first.solver
+    assert again.build_time_s < 0.5 * first.build_time_s
+    jn._build.cache_clear()
+    jn._graph.cache_clear()
+    fresh = jn.joint_solver(M, N, ipopt_options={"max_iter": 62}, **shape)
+    assert fresh.build_time_s > again.build_time_s
+    x0 = fresh.pack(sc, r.trajectory_m, r.b, jn.triangular_factor(r.A_s), r.trajectory_m)
+    p = fresh.parameters(sc, r.trajectory_m)
+    kw = {"x0": x0, "p": p, "lbg": 1e-7, "ubg": np.inf}
+    a, b = again.solver(**kw), fresh.solver(**kw)
+    assert again.solver.stats()["iter_count"] == fresh.solver.stats()["iter_count"] > 0
+    assert np.array_equal(np.asarray(a["x"]), np.asarray(b["x"]))
+
+
 def test_cold_start_converges_to_a_verified_design() -> None:
     sc = Scenario(slots=6)
     rho, b, A = jn.cold_start(sc, sensing_security=False)
