@@ -8,7 +8,10 @@
     beamforming on the AO's initial trajectory: the AO's own choice of starting point
     (`nlp_isac.initial.initial_candidates`, one SDR+SCA beamforming step each, the best
     kept) - obtained by running the AO with ``max_outer = 0`` - gives rho, the Lemma-1
-    rank-one b and A_s, whose triangular factor starts the NLP. With a verified
+    rank-one b and A_s, whose triangular factor starts the NLP. With several eavesdropper
+    rows (several eavesdroppers, error disks) that step stops after its first verified SCA
+    iterate unless ``options["beamforming"]["max_iterations"]`` says otherwise
+    (`start_beamforming_options`). With a verified
     ``warm_start`` (``solve_schemes`` passes the proposed design to no_sensing_security) the
     NLP starts from the warm start instead (with its IPOPT multipliers, when stored), so the
     relaxation never reports less. Schemes proposed, no_sensing_security, straight_flight
@@ -75,8 +78,10 @@ __all__ = [
     "JOINT_METHODS",
     "JOINT_SCHEMES",
     "JOINT_SOLVER",
+    "PER_SLOT_START_ITERATIONS",
     "joint_options",
     "map_multipliers",
+    "start_beamforming_options",
 ]
 
 #: Schemes the joint NLP applies to (MRT stays AO-only: its beam is not optimized).
@@ -268,7 +273,8 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         t_ws = 0.0
     else:
         # the AO's own starting point: initial candidates + one beamforming step each
-        ao_opts = {**options, "ao": {**dict(options.get("ao", {})), "max_outer": 0}}
+        ao_opts = {**options, "ao": {**dict(options.get("ao", {})), "max_outer": 0},
+                   "beamforming": start_beamforming_options(sc, options)}
         sdr = alternating_optimization(sc, sensing_security=spec.sensing_security,
                                        fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
                                        scheme=spec.name, method="joint_nlp", options=ao_opts)
@@ -282,6 +288,29 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     starts += _extra_starts(sc, spec, options)
     return _run_joint(sc, spec, "joint_nlp", options, starts, t0=t0, warm_start_time_s=t_ws,
                       progress=progress, extra_stats=extra)
+
+
+#: SCA iterations of ``joint_nlp``'s SDR start with several eavesdropper rows.
+PER_SLOT_START_ITERATIONS = 1
+
+
+def start_beamforming_options(sc: Scenario, options: dict[str, Any]) -> dict[str, Any]:
+    """The beamforming options of ``joint_nlp``'s start: the caller's ``options["beamforming"]``;
+    with several eavesdropper rows (more than one eavesdropper, or an error disk) and no
+    ``max_iterations`` given, `PER_SLOT_START_ITERATIONS` SCA iterations.
+
+    There the SDR step solves one SDP per slot and, with disks, exchange rounds per
+    iteration (about 0.5 s per SCA iteration on 2 targets and 2 eavesdroppers with 5 m
+    disks, against 0.1 s for the paper's one problem over all slots), while the joint NLP,
+    which moves the trajectory and exchanges disk samples itself, reached the same design
+    from the first verified iterate on the scenarios measured (`scripts/bench_nodes.py`).
+    The paper's shape (one exact eavesdropper) keeps the full SDR+SCA start, and its
+    results.
+    """
+    bf = dict(options.get("beamforming", {}))
+    if (sc.n_eavesdroppers > 1 or sc.uncertain) and "max_iterations" not in bf:
+        bf["max_iterations"] = PER_SLOT_START_ITERATIONS
+    return bf
 
 
 def _warm_ao_method(sc: Scenario, spec: SchemeSpec) -> str:

@@ -378,3 +378,22 @@ def test_rows_met_by_less_than_the_margin_keep_the_verified_start_not_its_floore
     assert v.worst["power"] >= -1e-7, v.reasons
     assert v.ok, v.reasons
     assert out.exchanges <= 2, out.message
+
+
+def test_joint_nlp_starts_from_the_first_sdr_iterate_with_several_eavesdropper_rows() -> None:
+    """With several eavesdropper rows (per-slot SDPs, exchange rounds on the disks) the SDR
+    start of joint_nlp stops after one SCA iteration unless the caller sets max_iterations;
+    the paper's shape keeps the full SDR+SCA start (and its numbers)."""
+    from nlp_isac.nlp_methods import start_beamforming_options
+
+    paper = Scenario(slots=8)
+    assert start_beamforming_options(paper, {}) == {}
+    assert start_beamforming_options(paper.replace(eavesdropper_error_m=3.0), {}) == {
+        "max_iterations": 1}
+    sc = two_and_two(error_m=4.0, slots=8)
+    given = {"beamforming": {"max_iterations": 4, "solver": "clarabel"}}
+    assert start_beamforming_options(sc, given) == given["beamforming"]
+    r = schemes.solve(sc, "proposed", "joint_nlp")
+    assert r.verified, r.message
+    assert r.stats["beamforming_iterations"] == 1
+    assert r.objective >= r.stats["start_objective"] - 1e-12
