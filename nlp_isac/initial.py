@@ -789,9 +789,17 @@ def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
 
     rho = dp_trajectory(sc, value, what=what)
     if sc.uncertain and sensing_security and beam == "optimized":
+        known: dict[tuple[float, float], float] = {}   # slack per position checked
         for _ in range(DISK_DP_ROUNDS):
-            slack = robust_floor_margin(sc, rho)
-            weak = np.flatnonzero(slack[1:-1] < DISK_DP_MARGIN) + 1
+            # a slot's slack depends on its position only: check the positions that the
+            # earlier rounds' paths did not visit
+            keys = [(float(x), float(y)) for x, y in rho[1:-1]]
+            new = list(dict.fromkeys(k for k in keys if k not in known))
+            if new:
+                known.update(zip(new, robust_floor_margin(sc, np.array(new)).tolist(),
+                                 strict=True))
+            slack = np.array([known[k] for k in keys])
+            weak = np.flatnonzero(slack < DISK_DP_MARGIN) + 1
             if len(weak) == 0:
                 break
             for n in weak:
@@ -809,7 +817,9 @@ def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
 def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     """Per slot, the least relative target slack ``zeta_t / (Gamma_t d_t^2) - 1`` of the
     beamforming step's most robust design (`nlp_isac.beamforming.robust_slots`), which meets
-    every cap over every disk; -inf where it finds none. (N,)"""
+    every cap over every disk; -inf where it finds none. (N,)
+
+    Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""
     from nlp_isac import beamforming
 
     rho = np.asarray(rho, dtype=float)

@@ -255,6 +255,32 @@ def test_straight_candidate_left_out_when_it_crosses_a_knife_edge_band() -> None
     assert set(initial.initial_candidates(sc, sensing_security=False)) == {"dp", "straight"}
 
 
+def test_disk_dp_rounds_check_each_position_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With disks the DP path is re-run while some slot lacks robust target slack; a
+    position's slack depends on the position alone, so the rounds check only positions no
+    earlier path visited (the multi-node scenario of bench_nodes: 35 positions, not 72),
+    and the path is the one every position's own check gives."""
+    sc = Scenario(target_m=((250.0, 480.0), (240.0, 560.0)),
+                  eavesdropper_m=((350.0, 500.0), (330.0, 430.0)), eavesdropper_error_m=5.0)
+    seen: list[tuple[float, float]] = []
+    rounds = []
+    real = initial.robust_floor_margin
+
+    def spy(sc: Scenario, rho: np.ndarray) -> np.ndarray:
+        rounds.append(len(rho))
+        seen.extend(map(tuple, np.asarray(rho).tolist()))
+        return real(sc, rho)
+
+    monkeypatch.setattr(initial, "robust_floor_margin", spy)
+    initial._dp_path.cache_clear()
+    rho = initial._dp_path(sc, True, "optimized")
+    assert len(rounds) >= 2                         # the DP was re-run
+    assert len(seen) == len(set(seen))              # no position checked twice
+    slack = real(sc, rho)[1:-1]
+    assert np.all(slack >= initial.DISK_DP_MARGIN)
+    initial._dp_path.cache_clear()
+
+
 def test_infeasible_end_point_is_named() -> None:
     sc = Scenario(gamma_t=1e-3)             # 40 W floor > M P = 4 W everywhere
     with pytest.raises(ScenarioError) as info:
