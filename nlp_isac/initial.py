@@ -11,7 +11,11 @@ when it passes near the eavesdropper, so the AO starts from the best of several 
   that position with no sensing covariance: the principal generalized eigenvector of
   ``(I/P + H_u, I/P + H_e)`` (the rank-one secrecy beam), scaled down to meet the
   eavesdropper cap (13d); positions where that beam misses the target floor (13c) count as
-  zero, positions where no covariance at all meets (13c) with (13d) are excluded.
+  zero, positions where no covariance at all meets (13c) with (13d) are excluded;
+* ``dp (energy-weighted)``: with an energy budget that the ``dp`` path exceeds, the same DP
+  with every move charged a weighted propulsion energy, the least weight whose path meets
+  the budget (`budget_dp_path`): within the budget on admitted positions only (the AO also
+  keeps the candidates pulled towards the least-energy flight, `energy.within_budget`).
 
 Several targets and eavesdroppers: the eavesdroppers are rows of distances
 (`EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
@@ -638,8 +642,10 @@ def _shift(a: np.ndarray, dy: int, dx: int, fill: float) -> np.ndarray:
 
 
 def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-                  *, what: str = "gamma_t") -> np.ndarray:
-    """Trajectory maximizing sum_n value(rho[n]) over a grid under (1) and (2).
+                  *, what: str = "gamma_t",
+                  leg_cost: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """Trajectory maximizing sum_n value(rho[n]) - sum_n leg_cost(|rho[n+1] - rho[n]|)
+    over a grid under (1) and (2).
 
     Parameters
     ----------
@@ -647,6 +653,9 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
         ``value(points (K, 2)) -> (value (K,), feasible (K,))``.
     what : str
         Threshold names for the error message.
+    leg_cost : callable, optional
+        ``leg_cost(lengths (L,) m) -> (L,)`` in the units of ``value``, charged for every
+        move (from rho_I, between grid points, to rho_F); None: no cost.
 
     Returns
     -------
@@ -674,6 +683,9 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
     neg = -np.inf
     # slot 1 (index 1) reachable from rho_I directly
     score = np.where((d_start <= V + tol) & (d_end <= (N - 2) * V + tol) & feas, val, neg)
+    if leg_cost is not None:
+        score = score - leg_cost(d_start)
+        step_cost = leg_cost(np.array([np.hypot(dx, dy) * h for dy, dx in offsets]))
     back: list[np.ndarray] = []
     for n in range(2, N - 1):
         allowed = (d_start <= n * V + tol) & (d_end <= (N - 1 - n) * V + tol) & feas
@@ -681,6 +693,8 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
         arg = np.zeros(score.shape, dtype=np.int16)
         for k, (dy, dx) in enumerate(offsets):
             cand = _shift(score, dy, dx, neg)
+            if leg_cost is not None:
+                cand = cand - step_cost[k]
             better = cand > best
             best = np.where(better, cand, best)
             arg = np.where(better, k, arg)
@@ -696,6 +710,8 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
                 "lower gamma_t, raise gamma_e or p_max_w, "
                 + ("shrink eavesdropper_error_m, " if sc.uncertain else "") + "or move the nodes")
     final = np.where(d_end <= V + tol, score, neg)
+    if leg_cost is not None:
+        final = final - leg_cost(d_end)
     if not np.any(np.isfinite(final)):
         raise ScenarioError(what, "no flyable path meets the beampattern thresholds at every "
                             "slot", "lower gamma_t, raise gamma_e or p_max_w")
@@ -777,19 +793,44 @@ def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
     """
     ends = np.array([sc.start_m, sc.end_m])
     check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
-    what = threshold_names(sensing_security)
-    xs, ys, h = _grid(sc)
-    excluded = np.zeros((len(ys), len(xs)), dtype=bool)
+    rho = _DpSearch(sc, sensing_security, beam).path(None)
+    rho.setflags(write=False)
+    return rho
 
-    def value(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        val, feas = proxy_value(sc, p, sensing_security=sensing_security, beam=beam)
+
+class _DpSearch:
+    """The DP over the proxy map of one scenario (`dp_trajectory`), the map computed once,
+    with the robust re-runs of `_dp_path` on scenarios with error disks."""
+
+    def __init__(self, sc: Scenario, sensing_security: bool, beam: str) -> None:
+        self.sc, self.sensing_security, self.beam = sc, sensing_security, beam
+        self.what = threshold_names(sensing_security)
+        self.xs, self.ys, self.h = _grid(sc)
+        self.excluded = np.zeros((len(self.ys), len(self.xs)), dtype=bool)
+        self._proxy: tuple[np.ndarray, np.ndarray] | None = None
+        #: robust target slack per position checked (`robust_floor_margin`)
+        self.known: dict[tuple[float, float], float] = {}
+
+    def value(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._proxy is None or len(self._proxy[0]) != len(p):
+            self._proxy = proxy_value(self.sc, p, sensing_security=self.sensing_security,
+                                      beam=self.beam)
+        val, feas = self._proxy
+        xs, ys, h = self.xs, self.ys, self.h
         ix = np.clip(np.rint((p[:, 0] - xs[0]) / h).astype(int), 0, len(xs) - 1)
         iy = np.clip(np.rint((p[:, 1] - ys[0]) / h).astype(int), 0, len(ys) - 1)
-        return val, feas & ~excluded[iy, ix]
+        return val, feas & ~self.excluded[iy, ix]
 
-    rho = dp_trajectory(sc, value, what=what)
-    if sc.uncertain and sensing_security and beam == "optimized":
-        known: dict[tuple[float, float], float] = {}   # slack per position checked
+    def path(self, leg_cost: Callable[[np.ndarray], np.ndarray] | None,
+             robust: bool = True) -> np.ndarray:
+        """The DP path with ``leg_cost`` (see `dp_trajectory`); with disks (and ``robust``)
+        re-run while some slot lacks robust target slack (`_dp_path`)."""
+        sc = self.sc
+        rho = dp_trajectory(sc, self.value, what=self.what, leg_cost=leg_cost)
+        if not (robust and sc.uncertain and self.sensing_security and self.beam == "optimized"):
+            return rho
+        xs, ys, h = self.xs, self.ys, self.h
+        known = self.known
         for _ in range(DISK_DP_ROUNDS):
             # a slot's slack depends on its position only: check the positions that the
             # earlier rounds' paths did not visit
@@ -805,13 +846,78 @@ def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
             for n in weak:
                 ix = int(np.rint((rho[n, 0] - xs[0]) / h))
                 iy = int(np.rint((rho[n, 1] - ys[0]) / h))
-                excluded[max(iy - 1, 0):iy + 2, max(ix - 1, 0):ix + 2] = True
+                self.excluded[max(iy - 1, 0):iy + 2, max(ix - 1, 0):ix + 2] = True
             try:
-                rho = dp_trajectory(sc, value, what=what)
+                rho = dp_trajectory(sc, self.value, what=self.what, leg_cost=leg_cost)
             except ScenarioError:
                 break
-    rho.setflags(write=False)
-    return rho
+        return rho
+
+
+#: Bisection steps on the energy weight of `budget_dp_path`.
+BUDGET_DP_BISECTIONS = 20
+
+
+@functools.lru_cache(maxsize=16)
+def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
+                   ) -> np.ndarray | None:
+    """A DP start within the energy budget that avoids what the DP avoids (read-only).
+
+    The DP of `_dp_path` with every move charged ``lam E_leg(length) / E_ref`` (proxy
+    bps/Hz; E_leg = t_s P(length / t_s) the move's propulsion energy, `nlp_isac.energy`,
+    E_ref the least flight energy per move): the least ``lam`` (bisection over
+    `BUDGET_DP_BISECTIONS` steps, ``lam`` first doubled until a path meets the budget)
+    whose path's exact energy meets ``energy_budget_j``; with disks the robust re-runs of
+    `_dp_path` at that weight, and the bisection again on the positions they leave when
+    their detours break the budget. Unlike pulling a path towards the
+    least-energy flight (`nlp_isac.energy.within_budget`), every slot stays on positions the
+    proxy map admits: off the knife-edge bands of error disks (the straight line crosses
+    the band of the paper's geometry) and, with disks, with robust target slack (the
+    re-runs).
+
+    Returns
+    -------
+    (N, 2) float or None
+        None without a budget, when the plain DP path already meets it, or when no weight
+        gives a path within it.
+    """
+    from nlp_isac import energy
+
+    budget = sc.energy_budget_j
+    if budget is None:
+        return None
+    plain = _dp_path(sc, sensing_security, beam)
+    if energy.flight_energy_j(sc, plain) <= budget:
+        return None
+    search = _DpSearch(sc, sensing_security, beam)
+    e_ref = energy.min_flight_energy_j(sc) / (sc.slots - 1)
+
+    def path(lam: float, robust: bool = False) -> np.ndarray:
+        def cost(length: np.ndarray) -> np.ndarray:
+            return lam * sc.slot_s * energy.propulsion_power_w(sc, length / sc.slot_s) / e_ref
+
+        return search.path(cost, robust=robust)
+
+    def fits(rho: np.ndarray) -> bool:
+        return energy.flight_energy_j(sc, rho) <= budget
+
+    for _ in range(DISK_DP_ROUNDS + 1):
+        # the least weight whose path meets the budget on the positions admitted so far
+        lo, hi = 0.0, 1.0
+        while not fits(path(hi)):
+            lo, hi = hi, 2.0 * hi
+            if hi > 2.0 ** 40:
+                return None
+        for _ in range(BUDGET_DP_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if fits(path(mid)) else (mid, hi)
+        # with disks: the robust re-runs at that weight; when they detour over the budget,
+        # the weight is bisected again on the positions they left
+        rho = path(hi, robust=True)
+        if fits(rho):
+            rho.setflags(write=False)
+            return rho
+    return None
 
 
 def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
@@ -868,4 +974,7 @@ def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "opt
     if not edge and np.all(slot_feasibility(sc, straight, sensing_security=sensing_security,
                                             beam=beam)[0]):
         out["straight"] = straight
+    budgeted = budget_dp_path(sc, sensing_security, beam)
+    if budgeted is not None:   # the DP path is over the energy budget
+        out["dp (energy-weighted)"] = budgeted.copy()
     return out

@@ -281,6 +281,59 @@ def test_disk_dp_rounds_check_each_position_once(monkeypatch: pytest.MonkeyPatch
     initial._dp_path.cache_clear()
 
 
+def readme_multi(budget: float) -> Scenario:
+    """The README's two-target, two-eavesdropper scenario (5 m disks) with a budget."""
+    return Scenario(target_m=((250.0, 480.0), (240.0, 560.0)),
+                    eavesdropper_m=((350.0, 500.0), (330.0, 430.0)), eavesdropper_error_m=5.0,
+                    energy_budget_j=budget)
+
+
+def test_budget_start_keeps_off_the_knife_edge_band_within_the_budget() -> None:
+    """At 2500 J the DP path is over the budget, and pulling it towards the least-energy
+    flight (`energy.within_budget`) puts slots on the knife-edge band, where the AO's
+    beamforming step finds no design. The energy-weighted DP start meets the budget on
+    positions the DP admits: off the band, with robust target slack."""
+    from nlp_isac import energy, uncertainty
+
+    sc = readme_multi(2500.0)
+    plain = initial._dp_path(sc, True, "optimized")
+    assert energy.flight_energy_j(sc, plain) > sc.energy_budget_j
+    pulled = energy.within_budget(sc, plain)
+    assert np.any(uncertainty.knife_edge(sc, pulled[1:-1]))
+    cands = initial.initial_candidates(sc, sensing_security=True)
+    rho = cands["dp (energy-weighted)"]
+    assert energy.flight_energy_j(sc, rho) <= sc.energy_budget_j
+    assert np.all(np.linalg.norm(np.diff(rho, axis=0), axis=1) <= sc.v_step_m * (1 + 1e-9))
+    assert np.array_equal(rho[[0, -1]], [sc.start_m, sc.end_m])
+    assert not np.any(uncertainty.knife_edge(sc, rho[1:-1]))
+    assert np.all(initial.robust_floor_margin(sc, rho)[1:-1] >= initial.DISK_DP_MARGIN)
+    # no candidate without a budget, nor when the DP path already meets it
+    assert initial.budget_dp_path(sc.replace(energy_budget_j=None), True) is None
+    assert initial.budget_dp_path(sc.replace(energy_budget_j=2600.0), True) is None
+
+
+def test_dp_leg_cost_trades_proxy_value_for_energy() -> None:
+    """dp_trajectory with a leg cost: a larger weight never gives a path of more energy on
+    the paper's map, and a huge one flies the least-energy grid path (within 3 % of the
+    least flight energy, 1771 J: the grid's steps zigzag about the straight line)."""
+    from nlp_isac import energy
+
+    sc = paper_scenario()
+
+    def value(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return initial.proxy_value(sc, p, sensing_security=True, beam="optimized")
+
+    def cost(lam: float):
+        return lambda L: lam * sc.slot_s * energy.propulsion_power_w(sc, L / sc.slot_s)
+
+    plain = initial.dp_trajectory(sc, value)
+    e = [energy.flight_energy_j(sc, initial.dp_trajectory(sc, value, leg_cost=cost(lam)))
+         for lam in (0.0, 1e-3, 1e-2, 1e3)]
+    assert e[0] == energy.flight_energy_j(sc, plain)
+    assert e[0] >= e[1] >= e[2] >= e[3]
+    assert e[3] <= energy.min_flight_energy_j(sc) * 1.03
+
+
 def test_infeasible_end_point_is_named() -> None:
     sc = Scenario(gamma_t=1e-3)             # 40 W floor > M P = 4 W everywhere
     with pytest.raises(ScenarioError) as info:

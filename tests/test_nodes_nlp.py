@@ -397,3 +397,20 @@ def test_joint_nlp_starts_from_the_first_sdr_iterate_with_several_eavesdropper_r
     assert r.verified, r.message
     assert r.stats["beamforming_iterations"] == 1
     assert r.objective >= r.stats["start_objective"] - 1e-12
+
+
+@pytest.mark.slow
+def test_budget_on_two_targets_and_two_eavesdroppers_with_disks() -> None:
+    """The README's multi-node scenario at 2500 J (its starts used to be pulled onto the
+    knife-edge band and fail): joint_nlp and ao_ipopt start from the energy-weighted DP
+    path and return verified designs within the budget (about 40 s)."""
+    sc = Scenario(target_m=((250.0, 480.0), (240.0, 560.0)),
+                  eavesdropper_m=((350.0, 500.0), (330.0, 430.0)), eavesdropper_error_m=5.0,
+                  energy_budget_j=2500.0)
+    for method in ("joint_nlp", "ao_ipopt"):
+        r = schemes.solve(sc, "proposed", method)
+        assert r.verified and r.objective > 0.0, r.message
+        assert r.stats["initial_trajectory"] == "dp (energy-weighted)"
+        assert energy.flight_energy_j(sc, r.trajectory_m) <= 2500.0
+        margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s)
+        assert margin.min() >= -1e-6
