@@ -20,7 +20,10 @@ With b[n] and A_s[n] fixed, (P4) is solved directly, without the paper's lineari
   - the energy budget (smooth conservative bound, when the scenario sets one).
 
 Error disks are sampled and the samples exchanged for the worst distances of IPOPT's point
-until the judge (rigorous over every disk) accepts, as in `nlp_isac.joint_nlp`.
+until the judge (rigorous over every disk) accepts, as in `nlp_isac.joint_nlp`; as there, a
+verified start's rows met by less than the margin (knife edges: a floor and a disk's cap at
+equality) ask only what the start achieves, and an exchange round whose IPOPT point fails
+the judge goes on from the best verified point.
 
 The model is `nlp_isac.casadi_model` (``sensing="covariance"``: A_s is a parameter); the
 scenario and the beams are NLP *parameters*, so one ``casadi.nlpsol`` serves every scenario
@@ -121,6 +124,8 @@ class TrajectorySolver:
     energy : bool
     eavesdropper_rates : casadi.Function
         ``(x, p) -> (E, N)``: the sampled eavesdropper rates, bps/Hz.
+    evaluate : casadi.Function
+        ``(x, p) -> g``: the constraint rows.
     """
 
     solver: ca.Function
@@ -133,6 +138,7 @@ class TrajectorySolver:
     shape: cm.NodeShape = cm.PAPER_SHAPE
     energy: bool = False
     eavesdropper_rates: ca.Function | None = None
+    evaluate: ca.Function | None = None
 
     @property
     def epigraph(self) -> bool:
@@ -282,8 +288,10 @@ def _build_solver(M: int, N: int, sensing_security: bool,
         "error_on_fail": False,
     })
     rates = ca.Function(tag + "_rate_e", [xv, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
+    evaluate = ca.Function(tag + "_g", [xv, params], [g], ["x", "p"], ["g"])
     return TrajectorySolver(solver, M, N, sensing_security, int(g.shape[0]),
-                            time.perf_counter() - t0, parameterization, shape, energy, rates)
+                            time.perf_counter() - t0, parameterization, shape, energy, rates,
+                            evaluate)
 
 
 # --------------------------------------------------------------------------- the step
@@ -390,18 +398,31 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
                                                  slice(1, N - 1))
         return lbg
 
-    x0 = rho0[1:-1].ravel()
-    if ts.epigraph:   # w starts at the worst sampled eavesdropper rate of rho0
-        x0 = np.concatenate([x0, np.zeros(N)])
-        x0[2 * (N - 2):] = np.max(np.asarray(ts.eavesdropper_rates(x0, pack(samples))), axis=0)
+    def start_point(r: np.ndarray, smp: np.ndarray) -> np.ndarray:
+        """x of trajectory r (w at the worst sampled eavesdropper rate of r)."""
+        x = r[1:-1].ravel()
+        if ts.epigraph:
+            x = np.concatenate([x, np.zeros(N)])
+            x[2 * (N - 2):] = np.max(np.asarray(ts.eavesdropper_rates(x, pack(smp))), axis=0)
+        return x
+
+    x0 = start_point(rho0, samples)
     rho, f, ok = rho0, f0, ok0
+    x0_ok = ok0          # whether x0 is a verified point (rho0, or the best so far)
     iterations, exchanges, status, return_status = 0, 0, Status.SOLVER_ERROR, "not_run"
     verdicts: list[str] = []
     turn = np.zeros((shape.eavesdroppers, N), dtype=int)
     for _ in range(1 + (int(opts["max_exchanges"]) if shape.n_samples else 0)):
         pv = pack(samples)
+        lbg = lower_bounds()
+        if x0_ok and shape.n_samples:
+            # knife edges (as in `nlp_isac.joint_nlp`): a verified start may meet a floor
+            # and a disk's cap with equality within the verifier's tolerance; a row it meets
+            # by less than the margin asks only what it achieves, so IPOPT starts feasible
+            g0 = np.asarray(ts.evaluate(x0, pv), dtype=float).ravel()
+            lbg = np.where(np.isfinite(g0) & (g0 < margin), np.minimum(lbg, g0), lbg)
         try:
-            sol = ts.solver(x0=x0, p=pv, lbg=lower_bounds(), ubg=np.inf)
+            sol = ts.solver(x0=x0, p=pv, lbg=lbg, ubg=np.inf)
             stats = ts.solver.stats()
             return_status = str(stats.get("return_status", "unknown"))
             iterations += int(stats.get("iter_count", 0))
@@ -432,7 +453,10 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
             break
         exchanges += 1
         delta += 2.0 * info["shortfall"]    # room for what the samples missed, per slot
-        x0 = x
+        if okc or not ok:
+            x0, x0_ok = x, okc
+        else:   # go on from the best verified point, with the worst distances of IPOPT's
+            x0, x0_ok = start_point(rho, samples), True
     verdict = verdicts[-1] if len(verdicts) == 1 else \
         f"{exchanges} disk-sample exchanges; " + "; ".join(verdicts)
     if rho is rho0:

@@ -12,7 +12,7 @@ import pytest
 from nlp_isac import casadi_model as cm
 from nlp_isac import energy, model, schemes, subspace, uncertainty
 from nlp_isac import joint_nlp as jn
-from nlp_isac.result import verify
+from nlp_isac.result import Status, verify
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt
 
@@ -414,3 +414,25 @@ def test_budget_on_two_targets_and_two_eavesdroppers_with_disks() -> None:
         assert energy.flight_energy_j(sc, r.trajectory_m) <= 2500.0
         margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s)
         assert margin.min() >= -1e-6
+
+
+def test_trajectory_step_from_a_knife_edge_start_converges() -> None:
+    """ao_ipopt's trajectory step from a verified start with a knife-edge slot (the paper's
+    straight flight with a 5 m disk crosses the band at slot 6: the floor and the disk's cap
+    met at equality, both rows below the NLP's margin). Like the joint NLP, the step asks
+    there only what the start achieves, so IPOPT starts feasible and converges; before, it
+    ran into its iteration limit (300)."""
+    from nlp_isac import beamforming
+
+    sc = Scenario(slots=12, eavesdropper_error_m=5.0)
+    rho = model.straight_trajectory(sc)
+    assert np.flatnonzero(uncertainty.knife_edge(sc, rho)).tolist() == [5]
+    bf = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
+                                          options={"max_iterations": 1})
+    assert bf.feasible
+    mg = model.margins(sc, rho, bf.b, bf.A_s)
+    assert mg.target[0, 5] < 1e-7 and mg.eavesdropper[0, 5] < 1e-7   # below the margin
+    out = optimize_trajectory_ipopt(sc, rho, bf.b, bf.A_s, sensing_security=True)
+    assert out.status is Status.CONVERGED and out.iterations < 100, out.message
+    assert verify(sc, out.trajectory_m, bf.b, bf.A_s).ok
+    assert out.objective > out.history[0] + 0.05
