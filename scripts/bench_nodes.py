@@ -14,7 +14,8 @@ Parts (``--part``, default all):
 ``verify``     every stored design meets every disk's cap and every target's floor at 4000
                distances per disk.
 ``time``       2 eavesdroppers (error 5 m) and 2 targets with ``joint_nlp``: at most 3x the
-               paper scenario's time.
+               paper scenario's time (measured in the ``verify`` part, both in one run, and
+               on two random placements).
 
 Writes ``data/bench_nodes.json`` and ``data/bench_nodes.md``; ``--quick`` runs a reduced set
 (fewer methods, radii and budgets) for CI.
@@ -212,21 +213,45 @@ def multi_scenario(base: Scenario) -> Scenario:
                         eavesdropper_error_m=5.0)
 
 
-def verify_and_time(out: dict[str, Any], quick: bool) -> None:
+#: Random multi-node scenarios of the time floor (`scenario.random_scenario` seed, runs).
+RANDOM_SEED, RANDOM_RUNS = 7, (0, 4)
+
+
+def timed(sc: Scenario) -> tuple[float, Result]:
+    """Wall time of ``joint_nlp`` (proposed) on ``sc`` in this process, and its result."""
+    t0 = time.perf_counter()
+    r = solve_schemes(sc, ["proposed"], "joint_nlp")["proposed"]
+    return time.perf_counter() - t0, r
+
+
+def verify_and_time(out: dict[str, Any], quick: bool, skip: tuple[str, ...] = ()) -> None:
+    import os
+
+    from nlp_isac.scenario import random_scenario
+
     base = paper_scenario()
     multi = multi_scenario(base)
-    t0 = time.perf_counter()
-    ref = solve_schemes(base, ["proposed"], "joint_nlp")["proposed"]
-    t_ref = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = solve_schemes(multi, ["proposed"], "joint_nlp")["proposed"]
-    t_multi = time.perf_counter() - t0
+    load = os.getloadavg()[0]
+    t_ref, ref = timed(base)       # each first in this process: builds included on both
+    t_multi, res = timed(multi)
     out["time"] = {"paper_s": t_ref, "multi_s": t_multi, "ratio": t_multi / t_ref,
                    "paper_rate": ref.objective, "multi_rate": res.objective,
-                   "multi_verified": res.verified, "ok": t_multi <= 3.0 * t_ref}
+                   "multi_verified": res.verified, "ok": t_multi <= 3.0 * t_ref,
+                   "paper_build_s": ref.stats.get("build_time_s", 0.0),
+                   "multi_build_s": res.stats.get("build_time_s", 0.0),
+                   "load_average_1min": load}
     print(out["time"], flush=True)
+    rand = []
+    for run in RANDOM_RUNS:     # robustness: other placements (solvers of the shape cached)
+        sc = random_scenario(RANDOM_SEED, run, targets=2, eavesdroppers=2).replace(
+            eavesdropper_error_m=5.0)
+        t_r, r = timed(sc)
+        rand.append({"seed": RANDOM_SEED, "run": run, "time_s": t_r, "ratio": t_r / t_ref,
+                     "rate": r.objective, "verified": r.verified})
+        print(rand[-1], flush=True)
+    out["time"]["random"] = rand
     rows = []
-    names = ["joint_nlp"] if quick else [m for m in methods()]
+    names = ["joint_nlp"] if quick else [m for m in methods() if m not in skip]
     for method in names:
         for scheme in methods()[method].schemes:
             if not supported(multi, method, scheme):
@@ -241,7 +266,8 @@ def verify_and_time(out: dict[str, Any], quick: bool) -> None:
                    **dense_ok(multi, r, SCHEMES[scheme].sensing_security)}
             rows.append(row)
             print(row, flush=True)
-    out["verify"] = {"runs": rows, "ok": all(r.get("ok", True) for r in rows if r.get("verified"))}
+    out["verify"] = {"runs": rows, "ok": all(r.get("ok", True) for r in rows if r.get("verified")),
+                     "skipped": list(skip)}
 
 
 def markdown(out: dict[str, Any]) -> str:
@@ -284,9 +310,21 @@ def markdown(out: dict[str, Any]) -> str:
         t = out["time"]
         lines += ["## Time (joint_nlp, proposed)", "",
                   f"Paper scenario {t['paper_s']:.2f} s; 2 eavesdroppers (5 m) + 2 targets "
-                  f"{t['multi_s']:.2f} s: ratio {t['ratio']:.2f} (floor 3).", ""]
+                  f"{t['multi_s']:.2f} s: ratio {t['ratio']:.2f} (floor 3)."]
+        if "paper_build_s" in t:
+            lines.append(f"Both include building their solvers ({t['paper_build_s']:.2f} s and "
+                         f"{t['multi_build_s']:.2f} s); 1-minute load average "
+                         f"{t['load_average_1min']:.1f} on 2 cores.")
+        for r in t.get("random", []):
+            lines.append(f"- random_scenario({r['seed']}, {r['run']}), 2 + 2 nodes, 5 m: "
+                         f"{r['time_s']:.2f} s (solvers cached), ratio {r['ratio']:.2f}, rate "
+                         f"{r['rate']:.4f}, verified {r['verified']}")
+        lines.append("")
     if "verify" in out:
-        lines += ["## Dense verification (2 eavesdroppers, 5 m, 2 targets)", "",
+        lines += ["## Dense verification (2 eavesdroppers, 5 m, 2 targets)", ""]
+        if out["verify"].get("skipped"):
+            lines += [f"Not run here: {', '.join(out['verify']['skipped'])} (`--skip`).", ""]
+        lines += [
                   "| method | scheme | rate | verified | cap margin | target margin |",
                   "| --- | --- | ---: | --- | ---: | ---: |"]
         for r in out["verify"]["runs"]:
@@ -334,14 +372,23 @@ def readme_floors(out: dict[str, Any]) -> str:
         v = out["verify"]["runs"]
         ok = [r for r in v if r.get("verified")]
         worst = min((min(r["cap_margin"], r["target_margin"]) for r in ok), default=float("nan"))
+        skipped = out["verify"].get("skipped") or []
+        not_run = f" (not run: {', '.join(skipped)})" if skipped else ""
         lines.append(f"- **Verification.** {len(ok)} of {len(v)} designs on the 2-eavesdropper "
-                     f"(5 m), 2-target scenario verified; at 4000 distances per disk their "
-                     f"least cap or floor margin is {worst:.1e}.")
+                     f"(5 m), 2-target scenario verified{not_run}; at 4000 distances per disk "
+                     f"their least cap or floor margin is {worst:.1e}.")
     if "time" in out:
         t = out["time"]
-        lines.append(f"- **Time** (`joint_nlp`, proposed): {t['multi_s']:.1f} s against "
+        rand = t.get("random", [])
+        more = (f"; on random placements (`random_scenario({rand[0]['seed']}, run)`, 2 + 2 "
+                f"nodes, 5 m, solvers already built) " + ", ".join(
+                    f"{r['ratio']:.1f}x" for r in rand)) if rand else ""
+        load = (f", 1-minute load average {t['load_average_1min']:.1f} on 2 cores"
+                if "load_average_1min" in t else "")
+        lines.append(f"- **Time** (`joint_nlp`, proposed, one process, each including its "
+                     f"solver build{load}): {t['multi_s']:.1f} s against "
                      f"{t['paper_s']:.1f} s on the paper scenario, {t['ratio']:.1f}x "
-                     f"(floor 3x: {'met' if t['ok'] else 'not met'}).")
+                     f"(floor 3x: {'met' if t['ok'] else 'not met'}){more}.")
     return "\n".join(lines)
 
 
@@ -350,6 +397,8 @@ def main() -> int:
     ap.add_argument("--part", choices=["all", "table", "reduction", "monotone", "verify",
                                        "readme"], default="all")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--skip", action="append", default=[], metavar="METHOD",
+                    help="leave METHOD out of the verify part (recorded in the output)")
     ap.add_argument("--out", default=str(REPO / "data" / "bench_nodes"))
     args = ap.parse_args()
     path = Path(args.out + ".json")
@@ -362,7 +411,7 @@ def main() -> int:
     if args.part in ("all", "monotone"):
         monotone(out, args.quick)
     if args.part in ("all", "verify"):
-        verify_and_time(out, args.quick)
+        verify_and_time(out, args.quick, tuple(args.skip))
     if args.part in ("all", "readme"):
         replace_block(FLOORS_BEGIN, FLOORS_END, readme_floors(out))
     out["quick"] = args.quick
