@@ -194,27 +194,80 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
         assert not feas.any()
 
 
-@pytest.mark.parametrize("samples", [17, 2])
-def test_transport_kappa_bounds_the_sampled_norm(samples: int) -> None:
-    """With 2 samples (the interval's ends) only the Lipschitz remainder covers the inside."""
-    sc = Scenario(antennas=6)
-    rng = np.random.default_rng(2)
-    centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m)) + rng.uniform(-60, 60,
-                                                                                   (20, 2))
-    half = np.full(20, 1.5)
-    nodes = [sc.user_m, sc.eavesdropper_m]
-    kappa = cells.transport_kappa(sc, centre, half, nodes, samples=samples)
+def _aligned_pairs(sc: Scenario, centre: np.ndarray, half: np.ndarray, rng: np.random.Generator
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Random points of the cells and the user's and eavesdropper's steering vectors there,
+    the eavesdropper's multiplied by the unit phase that makes their inner product real
+    (it changes none of its quadratic forms): (C, 2), (C, M, 2)."""
     D, M = sc.altitude_m, sc.antennas
+    p = centre + rng.uniform(-1.0, 1.0, centre.shape) * half[:, None]
+    pu = model.steering(model.distance_m(p, sc.user_m, D), D, M)
+    pe = model.steering(model.distance_m(p, sc.eavesdropper_m, D), D, M)
+    ip = np.einsum("cm,cm->c", pu.conj(), pe)
+    pe = pe * (np.conj(ip) / np.abs(ip))[:, None]
+    return p, np.stack([pu, pe], axis=-1)
 
-    def phi(p: np.ndarray) -> np.ndarray:
-        return np.stack([model.steering(model.distance_m(p, n, D), D, M) for n in nodes], -1)
 
-    G0 = np.einsum("cmi,cmj->cij", phi(centre).conj(), phi(centre))
-    for _ in range(40):
-        p = centre + rng.uniform(-1.5, 1.5, (20, 2))
-        G = np.einsum("cmi,cmj->cij", phi(p).conj(), phi(p))
+@pytest.mark.parametrize("samples", [33, 2])
+def test_aligned_transport_carries_every_design_of_the_cell(samples: int) -> None:
+    """At random points of random cells (M = 6, 1.5 m to 12.5 m): the cosine lies in
+    `cosine_range` (with 2 samples, the interval's ends, only the Lipschitz remainder covers
+    the inside), and the transport ``T^H = Phi G0^{-1} Phi0^H`` keeps a random design's four
+    quadratic forms with power at most kappa times larger."""
+    sc = Scenario(antennas=6)
+    M = sc.antennas
+    rng = np.random.default_rng(2)
+    C = 40
+    centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m)) + rng.uniform(-90, 90,
+                                                                                   (C, 2))
+    half = rng.choice([0.75, 3.0, 6.25], C)
+    ch = cells.chosen_eavesdropper(sc, centre, half, 0)
+    c_lo, c_hi = cells.cosine_range(M, ch.diff_lo, ch.diff_hi, samples=samples,
+                                    max_samples=samples)
+    c0, kappa = cells.aligned_transport(c_lo, c_hi)
+    assert np.all((c_lo <= c0) & (c0 <= c_hi)) and np.all(kappa >= 1.0)
+    phi0 = np.zeros((C, M, 2), complex)
+    phi0[:, :, 0] = model.steering(np.full(C, sc.altitude_m), sc.altitude_m, M)  # all ones
+    # a pair with cosine c0: the second vector = c0 Phi_u + sqrt(1 - c0^2) (orthogonal part)
+    w = np.exp(2j * np.pi * np.arange(M) / M)          # orthogonal to all ones, norm sqrt(M)
+    phi0[:, :, 1] = c0[:, None] * phi0[:, :, 0] + np.sqrt(1 - c0**2)[:, None] * w
+    G0 = np.einsum("cmi,cmj->cij", phi0.conj(), phi0)
+    for _ in range(25):
+        _, phi = _aligned_pairs(sc, centre, half, rng)
+        G = np.einsum("cmi,cmj->cij", phi.conj(), phi)
+        c = np.real(G[:, 0, 1]) / M
+        assert np.all((c_lo - 1e-12 <= c) & (c <= c_hi + 1e-12))
         lam = np.max(np.real(np.linalg.eigvals(np.linalg.solve(G0, G))), axis=1)
         assert np.all(lam <= kappa * (1 + 1e-9))
+        # the transport of a random design: same forms, power within kappa
+        V = rng.normal(size=(C, M, 3)) + 1j * rng.normal(size=(C, M, 3))
+        X = V @ np.conj(np.swapaxes(V, 1, 2))
+        T = phi0 @ np.linalg.solve(G0, np.conj(np.swapaxes(phi, 1, 2)))
+        X0 = T @ X @ np.conj(np.swapaxes(T, 1, 2))
+        forms = np.real(np.einsum("cmi,cmn,cni->ci", phi.conj(), X, phi))
+        forms0 = np.real(np.einsum("cmi,cmn,cni->ci", phi0.conj(), X0, phi0))
+        np.testing.assert_allclose(forms0, forms, rtol=1e-8)
+        tr, tr0 = (np.real(np.trace(Y, axis1=1, axis2=2)) for Y in (X, X0))
+        assert np.all(tr0 <= kappa * tr * (1 + 1e-9))
+
+
+def test_cell_bounds_are_close_to_the_sampled_optimum_along_the_best_path() -> None:
+    """1 m cells at points of the paper's best trajectory: the bound is above F* sampled on a
+    5 x 5 grid of each cell, by at most 0.15 bps/Hz summed over the four cells (0.12 with
+    the phase-aligned transport; the transport of the complex Gram matrices, without the
+    phase alignment, gave 0.23)."""
+    sc = Scenario()
+    pts = np.array([[240.6, 421.9], [210.9, 467.2], [199.2, 510.2], [241.8, 576.2]])
+    half = np.full(len(pts), 0.5)
+    ub, _ = cells.cell_bounds(sc, pts, half, sensing_security=True, rel_tol=1e-3)
+    g = np.linspace(-0.5, 0.5, 5)
+    offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    dense = (pts[:, None] + offs[None]).reshape(-1, 2)
+    opt = gp.certified_optimum(gp.position_data(sc, dense, sensing_security=True),
+                               rel_tol=1e-4, abs_tol=1e-4)
+    sup = opt.upper.reshape(len(pts), -1).max(axis=1)
+    assert np.all(ub >= sup - 1e-9)
+    assert np.sum(ub - sup) <= 0.15
 
 
 def test_dp_path_is_flyable_and_optimal_on_a_small_raster() -> None:

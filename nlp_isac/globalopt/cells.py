@@ -9,38 +9,47 @@ eavesdropper's rate at that point (``R_u - max_j R_e,j <= R_u - R_e,j(e(rho))``)
 (13d) must hold at every disk point (so at the chosen one), and dropping constraints can only
 raise the maximum. Each eavesdropper gives a bound; the smallest is kept (`cell_bounds`).
 
-Cell bound (transport; proof)
------------------------------
-Let a cell be the square ``C`` with centre ``rho0`` and half side ``s``. For rho in C write
-``Phi(rho) = [Phi_u, Phi_e]`` (M x 2; ``Phi_e`` at the chosen distance) and
-``G = Phi^H Phi``; ``Phi0`` the pair at the centre, ``G0 = Phi0^H Phi0`` (invertible). The
-map ``T^H = Phi G0^{-1} Phi0^H`` satisfies ``T^H Phi0 = Phi``, so any design X at rho is
-carried to ``X0 = T X T^H`` at rho0 with *the same* quadratic forms
-``Phi_o(rho0)^H X0 Phi_o(rho0) = Phi_o(rho)^H X Phi_o(rho)`` and power
-``tr X0 <= ||T||^2 tr X``, ``||T||^2 = lambda_max(G0^{-1} G)``. The scalars of (P2) move
-monotonically with the distances: the user's gain ``g^2/d_u^2`` raises the objective, the
-eavesdropper's lowers it (``(1 + g a)/(1 + g e)`` with ``a <= e`` decreases in g), the cap
+Cell bound (phase-aligned transport; proof)
+-------------------------------------------
+Keep one eavesdropper at its chosen point and drop the floors (above). What is left of (P2)
+depends on the UAV position through five scalars: the user's gain ``g_u = beta0 / (sigma^2
+d_u^2)``, the eavesdropper's gain ``g_e`` and cap ``Gamma_e d_e^2``, and the pair of steering
+vectors ``Phi_u, Phi_e`` (norm ``sqrt(M)``) through their Gram matrix only (the problem is
+invariant under unitary maps of C^M, which keep traces and quadratic forms). Multiplying
+``Phi_e`` by a unit phase changes none of its quadratic forms, so take
+``Phi_u^H Phi_e = M c`` real, ``c = |D(c_e - c_u)| / M`` with ``D(x) = sum_m exp(j pi m x)``
+(a Dirichlet kernel of the difference of the direction cosines ``c_o = D / d_o``). The Gram
+matrix is then ``G(c) = M [[1, c], [c, 1]]``: every such matrix has the eigenvectors
+``(1, +-1)`` and eigenvalues ``M (1 +- c)``.
+
+Transport. Let ``Phi0`` be a pair with cosine ``c0`` and ``G0 = G(c0)`` (invertible for
+``c0 < 1``). ``T^H = Phi G0^{-1} Phi0^H`` maps ``Phi0`` to ``Phi``, so every design X for the
+pair ``Phi`` gives ``X0 = T X T^H`` for the pair ``Phi0`` with the same four quadratic forms,
+``X0 >= 0``, ``B0 = T B T^H <= E0`` (congruence keeps the order), and ``tr X0 <= ||T||^2
+tr X``, ``||T||^2 = lambda_max(G0^{-1} G(c)) = max((1 + c) / (1 + c0), (1 - c) / (1 - c0))``
+(the common eigenbasis). Over a cell ``c`` lies in ``[c_lo, c_hi]`` (`cosine_range`:
+rigorous), so with ``kappa = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``
+(`aligned_transport`: the c0 that minimizes it) every design anywhere in the cell is
+carried to a design of the reference pair with power ``kappa P_max``. The scalars of (P2)
+move monotonically with the distances: the user's gain raises the objective, the
+eavesdropper's lowers it (``(1 + g a) / (1 + g e)`` with ``a <= e`` decreases in g), the cap
 ``Gamma_e d_e^2`` relaxes at the largest distance. Hence
 
-    sup_{rho in C} F*(rho) <= F*_relaxed(rho0)
+    sup_{rho in C} F*(rho) <= F*_relaxed
 
-where the relaxed problem has the centre's pair of steering vectors, power ``kappa P_max``
-with ``kappa >= sup_C lambda_max(G0^{-1} G)``, the user gain at ``d_u,min``, the
-eavesdropper gain and cap at the largest chosen distance (`ChosenEavesdropper.d_max`), and no
-floor. It is solved by the same certified t-search (`position.certified_optimum`, upper side)
-with the constraints relaxed by the verifier's tolerance.
+with the reference pair, power ``kappa P_max``, the user's gain at ``d_u,min``, the
+eavesdropper's gain and cap at the largest chosen distance (`ChosenEavesdropper.d_max`) and
+no floor, solved by the same certified t-search (`position.certified_optimum`, upper side)
+with the constraints relaxed by the verifier's tolerance. The bound holds on the
+equidistance line too (``c = 1`` is the pair's most aligned case, ``kappa`` stays finite for
+``c0 < 1``; ``c_lo = c_hi = 1`` gives ``c0 = 1`` and ``kappa = 1``: no transport is needed).
+Near that line the user's and the eavesdropper's vectors are nearly parallel (``c`` close
+to 1 over most of the paper's region, since the vertical ULA sees only distances), where
+``1 - c`` and so F* are very sensitive to position: the cosine's range, not kappa, is what
+makes a cell's bound loose there.
 
-``kappa``: G's off-diagonal entry is a Dirichlet kernel ``D(c_e - c_u) = sum_m exp(j pi m
-(c_e - c_u))`` of the difference of the direction cosines ``c_o = D/d_o``, Lipschitz with
-constant ``pi M (M-1) / 2``; over C the difference lies in an interval computable exactly
-(`ChosenEavesdropper`), sampled with a remainder between samples (`_kappa`).
-
-Near a point where the two steering vectors coincide, G0 is (nearly) singular and kappa
-large. Two further sound bounds are used (the smallest of all is kept):
-
-* the band bound (`band_bound`): the user's and the eavesdropper's forms differ by at most
-  ``||Phi_u - Phi_e||`` times the power, which needs no inverse;
-* ``log2(1 + g^2 M P_max / d_u,min^2)``: the user's rate with all power on it (SINR_e >= 0).
+``log2(1 + g^2 M P_max / d_u,min^2)`` (the user's rate with all power on it, SINR_e >= 0)
+is kept as a fallback.
 
 The DP over cells
 -----------------
@@ -63,16 +72,12 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nlp_isac import model, subspace
-from nlp_isac.globalopt.position import PositionData, certified_optimum, max_target_ratio
+from nlp_isac.globalopt.position import PositionData, certified_optimum
 from nlp_isac.result import VERIFY_RTOL
 from nlp_isac.scenario import Scenario
 
 __all__ = ["CellSet", "ChosenEavesdropper", "cell_bounds", "cell_dp", "chosen_eavesdropper",
-           "eavesdropper_kappa", "relaxed_data", "transport_kappa"]
-
-#: Largest kappa for which the transport bound is used (beyond it the fallbacks are tighter).
-KAPPA_MAX = 4.0
+           "aligned_transport", "cosine_range", "dirichlet_abs", "relaxed_data"]
 
 
 @dataclasses.dataclass
@@ -132,8 +137,6 @@ class ChosenEavesdropper:
     ----------
     diff_lo, diff_hi : (C,) float
         Interval of ``c_e - c_u`` over the cell.
-    diff0 : (C,) float
-        ``c_e - c_u`` at the cell's centre (the transport's reference).
     d_max : (C,) float
         Upper bound of ``d_e(rho)`` over the cell, metres.
     gamma_e : float
@@ -142,13 +145,12 @@ class ChosenEavesdropper:
 
     diff_lo: np.ndarray
     diff_hi: np.ndarray
-    diff0: np.ndarray
     d_max: np.ndarray
     gamma_e: float
 
     def take(self, idx: np.ndarray) -> ChosenEavesdropper:
-        return ChosenEavesdropper(self.diff_lo[idx], self.diff_hi[idx], self.diff0[idx],
-                                  self.d_max[idx], self.gamma_e)
+        return ChosenEavesdropper(self.diff_lo[idx], self.diff_hi[idx], self.d_max[idx],
+                                  self.gamma_e)
 
 
 def chosen_eavesdropper(sc: Scenario, centre: np.ndarray, half: np.ndarray, j: int
@@ -177,110 +179,84 @@ def chosen_eavesdropper(sc: Scenario, centre: np.ndarray, half: np.ndarray, j: i
 
     diff_lo = clamp0(clo_min - cu_max, chi_min - cu_max)
     diff_hi = clamp0(clo_max - cu_min, chi_max - cu_min)
-    # at the centre itself
-    hu0 = np.hypot(*(centre - user).T)
-    he0 = np.hypot(*(centre - e_hat).T)
-    cu0 = D / dist(hu0)
-    diff0 = clamp0(D / dist(he0 + r) - cu0, D / dist(np.maximum(he0 - r, 0.0)) - cu0)
     d_max = np.minimum(dmax_hi, np.maximum(dist(hu_max), dmin_hi))
-    return ChosenEavesdropper(diff_lo, diff_hi, diff0, d_max,
-                              float(sc.gamma_e_all[j]))
+    return ChosenEavesdropper(diff_lo, diff_hi, d_max, float(sc.gamma_e_all[j]))
 
 
-def _kappa(M: int, c0: list[np.ndarray], d_lo: list[np.ndarray], d_hi: list[np.ndarray],
-           samples: int) -> np.ndarray:
-    """Upper bound of ``sup lambda_max(G0^{-1} G)`` over steering vectors whose direction
-    cosines differ from the first one's by ``delta_o in [d_lo[o], d_hi[o]]`` (o = 1 .. k-1),
-    G0 the Gram matrix of the reference cosines ``c0``; (C,), inf where G0 is singular.
-
-    G depends only on the differences ``c_o - c_0`` (Dirichlet kernels). They are sampled on
-    a grid of ``samples`` points per axis (``samples**(k-1)`` points); between samples
-    ``||G - G_s||_F <= pi M (M-1)/2 * sqrt(2 sum_{i<j} (s_i + s_j)^2)`` with ``s_o`` half the
-    grid step of difference o (0 for the reference node), and ``lambda_max(G0^{-1} G) <=
-    lambda_max(G0^{-1} G_s) + ||G - G_s||_F / lambda_min(G0)``.
-    """
-    k = len(c0)
-    C = len(c0[0])
-    m = np.arange(M)
-
-    def gram(c: list[np.ndarray]) -> np.ndarray:
-        ph = np.stack([np.exp(1j * np.pi * np.multiply.outer(ci, m)) for ci in c], axis=-1)
-        return np.einsum("...mi,...mj->...ij", ph.conj(), ph)
-
-    G0 = gram(c0)
-    lam0 = np.linalg.eigvalsh(G0)[:, 0]
-    ok = lam0 > 1e-9 * M
-    W = np.linalg.inv(np.where(ok[:, None, None], G0, np.eye(k)))
-    n = max(2, int(samples))
-    axes = [np.linspace(0.0, 1.0, n)] * (k - 1)
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, k - 1)
-    best = np.zeros(C)
-    for g in grid:
-        c = [np.zeros(C)] + [d_lo[o] + g[o] * (d_hi[o] - d_lo[o]) for o in range(k - 1)]
-        lam = np.max(np.real(np.linalg.eigvals(W @ gram(c))), axis=1)
-        best = np.maximum(best, lam)
-    step = [np.zeros(C)] + [0.5 * (d_hi[o] - d_lo[o]) / (n - 1) for o in range(k - 1)]
-    L = math.pi * M * (M - 1) / 2.0
-    s2 = np.zeros(C)
-    for i in range(k):
-        for j in range(i + 1, k):
-            s2 += 2.0 * (L * (step[i] + step[j])) ** 2
+def dirichlet_abs(delta: np.ndarray, M: int) -> np.ndarray:
+    """``|D(delta)| = |sum_m exp(j pi m delta)| = |sin(pi M delta / 2) / sin(pi delta / 2)|``
+    (m = 0 .. M-1), the modulus of the inner product of two steering vectors whose direction
+    cosines differ by delta; same shape as delta."""
+    delta = np.asarray(delta, float)
+    den = np.sin(0.5 * np.pi * delta)
+    small = np.abs(den) < 1e-9
     with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = np.maximum(best, 1.0) + np.sqrt(s2) / lam0
-    return np.where(ok, kappa, np.inf)
+        val = np.abs(np.sin(0.5 * np.pi * M * delta) / np.where(small, 1.0, den))
+    return np.minimum(np.where(small, float(M), val), float(M))
 
 
-def transport_kappa(sc: Scenario, centre: np.ndarray, half: np.ndarray, nodes: list,
-                    samples: int = 17) -> np.ndarray:
-    """Upper bound of ``sup_cell lambda_max(G0^{-1} G)`` for the steering vectors of ``nodes``
-    (ground points, two or three; G0 at the cell centre), (C,); inf where G0 is singular.
+def cosine_range(M: int, d_lo: np.ndarray, d_hi: np.ndarray, *, samples: int = 33,
+                 max_samples: int = 2049) -> tuple[np.ndarray, np.ndarray]:
+    """Rigorous range ``[c_lo, c_hi]`` of ``c = |D(delta)| / M`` over ``delta in [d_lo,
+    d_hi]``, (C,) each: the cosine of the angle between the user's and the eavesdropper's
+    steering vectors over a cell.
 
-    Over a cell each ``c_o = D / d_o`` lies in ``[D/d_o,max, D/d_o,min]`` (exact distance
-    ranges), so each difference ``c_o - c_0`` in ``[lo_o - hi_0, hi_o - lo_0]``; `_kappa`
-    bounds the supremum over those intervals.
+    ``|D|`` is Lipschitz with constant ``L = pi M (M - 1) / 2`` (``|D'| <= pi sum_m m``), so
+    between samples of spacing ``2 s`` it is within ``L s`` of the nearest sample. The
+    number of samples grows with ``L (d_hi - d_lo)`` (at least ``samples``, at most
+    ``max_samples``) so that the remainder stays near ``1e-4``; the remainder is added
+    whatever the count.
     """
-    D = sc.altitude_m
-    c0, lo, hi = [], [], []
-    for node in nodes:
-        d0 = model.distance_m(centre, node, D)
-        dmin, dmax = _distance_range(sc, centre, half, node)
-        c0.append(D / d0)
-        lo.append(D / dmax)
-        hi.append(D / dmin)
-    k = len(nodes)
-    return _kappa(sc.antennas, c0, [lo[o] - hi[0] for o in range(1, k)],
-                  [hi[o] - lo[0] for o in range(1, k)], samples)
+    d_lo = np.asarray(d_lo, float)
+    d_hi = np.asarray(d_hi, float)
+    L = math.pi * M * (M - 1) / 2.0
+    width = np.maximum(d_hi - d_lo, 0.0)
+    want = np.ceil(L * float(np.max(width, initial=0.0)) / (2e-4 * M)) + 1
+    n = int(min(max(samples, want), max_samples))
+    f = np.linspace(0.0, 1.0, n)
+    absd = dirichlet_abs(d_lo[:, None] + f[None, :] * width[:, None], M) / M     # (C, n)
+    rem = L * 0.5 * width / (n - 1) / M
+    return (np.clip(absd.min(axis=1) - rem, 0.0, 1.0),
+            np.clip(absd.max(axis=1) + rem, 0.0, 1.0))
 
 
-def eavesdropper_kappa(sc: Scenario, centre: np.ndarray, half: np.ndarray,
-                       ch: ChosenEavesdropper, samples: int = 17) -> np.ndarray:
-    """`_kappa` of the pair {Phi_u, Phi_e(d_e(rho))} of a `ChosenEavesdropper`, reference the
-    cell centre's pair; (C,)."""
-    cu0 = sc.altitude_m / model.distance_m(centre, sc.user_m, sc.altitude_m)
-    return _kappa(sc.antennas, [cu0, cu0 + ch.diff0], [ch.diff_lo], [ch.diff_hi], samples)
+def aligned_transport(c_lo: np.ndarray, c_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference cosine ``c0`` and power factor ``kappa`` of the transport of a cell whose
+    steering-vector cosine lies in ``[c_lo, c_hi]``, (C,) each (module docstring).
+
+    ``kappa(c0) = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``: the first term
+    decreases and the second increases in c0, so the smallest kappa is where they are equal,
+    ``c0 = (c_lo + c_hi) / (2 + c_hi - c_lo)`` (inside ``[c_lo, c_hi]``; 1 when both are).
+    """
+    c_lo = np.asarray(c_lo, float)
+    c_hi = np.asarray(c_hi, float)
+    c0 = np.clip((c_lo + c_hi) / (2.0 + c_hi - c_lo), c_lo, c_hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        second = np.where(c0 < 1.0, (1.0 - c_lo) / (1.0 - c0), 1.0)
+    return c0, np.maximum(np.maximum((1.0 + c_hi) / (1.0 + c0), second), 1.0)
 
 
-def relaxed_data(sc: Scenario, centre: np.ndarray, half: np.ndarray, ch: ChosenEavesdropper,
-                 *, sensing_security: bool, kappa: np.ndarray) -> PositionData:
+def relaxed_data(sc: Scenario, du_min: np.ndarray, ch: ChosenEavesdropper, c0: np.ndarray,
+                 kappa: np.ndarray, *, sensing_security: bool) -> PositionData:
     """`PositionData` of the relaxed per-cell problem of one chosen eavesdropper (module
-    docstring: the {Phi_u, Phi_e} transport, target floors dropped), basis at the centres.
+    docstring: the phase-aligned {Phi_u, Phi_e} transport, target floors dropped).
+
+    In the orthonormal basis of the reference pair, ``Phi_u = sqrt(M) (1, 0)`` and ``Phi_e =
+    sqrt(M) (c0, sqrt(1 - c0^2))``; the user's gain at ``du_min``, the eavesdropper's gain and
+    cap at ``ch.d_max``, the power ``kappa`` (units of P_max).
     """
-    M, P, D = sc.antennas, sc.p_max_w, sc.altitude_m
+    M, P = sc.antennas, sc.p_max_w
     g = math.sqrt(sc.beta0 / sc.noise_w)
-    cu0 = D / model.distance_m(centre, sc.user_m, D)
-    m = np.arange(M)
-    phi_u = np.exp(1j * np.pi * np.multiply.outer(cu0, m))
-    phi_e = np.exp(1j * np.pi * np.multiply.outer(cu0 + ch.diff0, m))
-    Q = subspace.orthonormal_basis(np.stack([phi_u, phi_e], axis=2))
-    du_min, _ = _distance_range(sc, centre, half, sc.user_m)
-
-    def red(v: np.ndarray) -> np.ndarray:
-        return np.einsum("kmr,km->kr", Q.conj(), v)
-
+    C = len(c0)
+    sM = math.sqrt(M)
+    phi_u = np.zeros((C, 2), complex)
+    phi_u[:, 0] = sM
+    phi_e = np.stack([sM * c0, sM * np.sqrt(np.maximum(1.0 - c0**2, 0.0))], axis=1
+                     ).astype(complex)
     sp_ = math.sqrt(P)
-    u = sp_ * (g / du_min)[:, None] * red(phi_u)
-    e = sp_ * (g / ch.d_max)[:, None] * red(phi_e)
-    pe = (red(phi_e) * np.sqrt(P / (ch.gamma_e * ch.d_max**2))[:, None]
+    u = sp_ * (g / du_min)[:, None] * phi_u
+    e = sp_ * (g / ch.d_max)[:, None] * phi_e
+    pe = (phi_e * np.sqrt(P / (ch.gamma_e * ch.d_max**2))[:, None]
           if sensing_security else None)
     return PositionData(u, e[:, None], None, None if pe is None else pe[:, None],
                         np.asarray(kappa, float), None)
@@ -296,67 +272,11 @@ def crude_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> np.ndarra
     return np.log2(1.0 + sc.beta0 / sc.noise_w * sc.antennas * sc.p_max_w / du_min**2)
 
 
-def band_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, ch: ChosenEavesdropper, *,
-               sensing_security: bool, samples: int = 33, grid: int = 48) -> np.ndarray:
-    """Bound of F* over cells where the user's and the chosen eavesdropper's steering vectors
-    are close, (C,) bps/Hz. It needs no invertible Gram matrix, so it holds on the
-    equidistance line.
-
-    Proof. Keep one eavesdropper at its chosen point (`ChosenEavesdropper`: a relaxation) and
-    drop the target floors (another). Let ``Delta >= ||Phi_u - Phi_e||`` over the cell and
-    ``s = sqrt(P_max) Delta``. For a PSD X with ``lambda_max(X) <= P_max`` (both E = B + A_s
-    and A_s), ``|Phi_u^H X Phi_u - Phi_e^H X Phi_e| <= ||X^(1/2)(Phi_u - Phi_e)||
-    (||X^(1/2) Phi_u|| + ||X^(1/2) Phi_e||)``, so with ``mu = Phi_u^H E Phi_u``,
-    ``nu = Phi_u^H A_s Phi_u`` the eavesdropper's forms obey ``Phi_e^H A_s Phi_e <=
-    (sqrt(nu) + s)^2`` and ``Phi_e^H E Phi_e >= ((sqrt(mu) - s)^+)^2``. The ratio of (P2) is
-    then at most ``R(mu, nu) = (1 + g_u mu)(1 + g_e (sqrt(nu) + s)^2) / ((1 + g_u nu)(1 + g_e
-    ((sqrt(mu) - s)^+)^2))`` over ``0 <= nu <= mu <= mu_max`` (``mu_max = M P_max``, and
-    ``(sqrt(cap) + s)^2`` with sensing security, the cap at the largest chosen distance),
-    ``g_u`` the largest user gain and ``g_e`` the smallest eavesdropper gain over the cell
-    (both monotone, module docstring). On a grid of ``[0, mu_max]``, every factor of R is
-    monotone in mu or nu, so each grid box is bounded by the numerator at its upper corner
-    over the denominator at its lower corner.
-
-    ``Delta^2 = 2M - 2 Re D(c_e - c_u)`` (Dirichlet kernel) is maximized over the interval of
-    ``c_e - c_u`` by sampling, plus ``2 L s'`` between samples (``|D'| <= L = pi M(M-1)/2``,
-    s' half the step).
-    """
-    M, P = sc.antennas, sc.p_max_w
-    g2 = sc.beta0 / sc.noise_w
-    du_min, _ = _distance_range(sc, centre, half, sc.user_m)
-    lo, hi = ch.diff_lo, ch.diff_hi
-    m = np.arange(M)
-    n = max(2, int(samples))
-    worst = np.zeros(len(centre))
-    for f in np.linspace(0.0, 1.0, n):
-        delta = lo + f * (hi - lo)
-        Dk = np.sum(np.exp(1j * np.pi * np.multiply.outer(delta, m)), axis=-1)
-        worst = np.maximum(worst, 2.0 * M - 2.0 * np.real(Dk))
-    L = math.pi * M * (M - 1) / 2.0
-    d2 = worst + 2.0 * L * 0.5 * (hi - lo) / (n - 1)
-    s = math.sqrt(P) * np.sqrt(np.maximum(d2, 0.0))                   # (C,)
-    gu = g2 / du_min**2
-    ge = g2 / ch.d_max**2
-    mu_max = np.full(len(centre), M * P)
-    if sensing_security:
-        mu_max = np.minimum(mu_max, (math.sqrt(ch.gamma_e) * ch.d_max + s) ** 2)
-    q = np.linspace(0.0, 1.0, int(grid) + 1)[None, :] * mu_max[:, None]   # (C, G+1)
-    lo_q, hi_q = q[:, :-1], q[:, 1:]
-    # mu box j (axis 1), nu box i (axis 2); boxes with nu_lo > mu_hi are empty (nu <= mu)
-    num = (1.0 + gu[:, None, None] * hi_q[:, :, None]) * (
-        1.0 + ge[:, None, None] * (np.sqrt(hi_q[:, None, :]) + s[:, None, None]) ** 2)
-    den = (1.0 + gu[:, None, None] * lo_q[:, None, :]) * (
-        1.0 + ge[:, None, None] * np.maximum(np.sqrt(lo_q[:, :, None]) - s[:, None, None],
-                                             0.0) ** 2)
-    ratio = np.where(lo_q[:, None, :] <= hi_q[:, :, None], num / den, 0.0)
-    return np.log2(np.maximum(ratio.max(axis=(1, 2)), 1.0))
-
-
 def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_security: bool,
                 rel_tol: float, max_rounds: int = 8) -> tuple[np.ndarray, int]:
     """Sound upper bounds of F* over square cells, (C,) bps/Hz; and the SDPs solved.
 
-    The smallest of: `crude_bound`; per eavesdropper j, `band_bound` and the {Phi_u, Phi_e}
+    The smallest of: `crude_bound`; per eavesdropper j, the phase-aligned {Phi_u, Phi_e}
     transport (module docstring) with eavesdropper j alone at its `ChosenEavesdropper`
     point. Each is a bound of the worst-case F*: the worst over every eavesdropper and disk
     is at least eavesdropper j's rate at one point of its disk (``R_u - max_j R_e,j <=
@@ -365,27 +285,23 @@ def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_s
     the bounds is one too.
     """
     best = crude_bound(sc, centre, half)
+    du_min, _ = _distance_range(sc, centre, half, sc.user_m)
     sdps = 0
     for j in range(sc.n_eavesdroppers):
         ch = chosen_eavesdropper(sc, centre, half, j)
-        best = np.minimum(best, band_bound(sc, centre, half, ch,
-                                           sensing_security=sensing_security))
-        # the {u, t, e} transport would keep a floor but its G0 is nearly singular wherever
-        # the target's steering vector is close to the span of the other two (kappa in the
-        # hundreds even for 1 m cells in the paper scenario): only {u, e} is used
-        kappa = eavesdropper_kappa(sc, centre, half, ch)
-        use = np.flatnonzero(kappa <= KAPPA_MAX)
-        if len(use) == 0:
-            continue
-        data = relaxed_data(sc, centre[use], half[use], ch.take(use),
-                            sensing_security=sensing_security, kappa=kappa[use])
-        feasible = max_target_ratio(data) >= 1.0 - VERIFY_RTOL      # no floor: always
+        # the {u, t, e} transport would keep a floor, but three steering vectors have no
+        # common eigenbasis (no closed-form kappa, and G0 is nearly singular wherever the
+        # target's vector is close to the span of the other two): only {u, e} is used
+        c_lo, c_hi = cosine_range(sc.antennas, ch.diff_lo, ch.diff_hi)
+        c0, kappa = aligned_transport(c_lo, c_hi)
+        data = relaxed_data(sc, du_min, ch, c0, kappa, sensing_security=sensing_security)
+        feasible = np.ones(len(centre), bool)                       # no floor: always
         # relaxed by the verifier's tolerance: no design the verifier accepts exceeds it
         opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, margin=-VERIFY_RTOL,
                                 feasible=feasible, max_rounds=max_rounds, initial_points=4)
         sdps += opt.sdps
-        up = np.where(feasible, opt.upper, best[use])
-        best[use] = np.minimum(best[use], np.where(np.isfinite(up) | (up < 0), up, best[use]))
+        up = opt.upper
+        best = np.minimum(best, np.where(np.isfinite(up) | (up < 0), up, best))
     return np.maximum(best, 0.0), sdps
 
 
@@ -551,20 +467,25 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         alive = through + end_bounds > incumbent * N * (1.0 + 1e-12)
         cells = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
         through = through[alive]
+        path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
         if len(cells.half) == 0:
             bound, complete = incumbent, True
             history.append(bound)
             break
         # split the cells of the best sequences (largest through-value first)
-        order = np.argsort(-through)
-        # as many splits as the remaining time allows, at the measured cost per cell
+        # split the best sequence's cells and those that can carry a sequence above the
+        # midpoint between the best one and the incumbent, the largest first (their bounds
+        # are the loosest), then by value
         left_s = deadline - time.perf_counter()
         per_cell = (time.perf_counter() - t_start) / max(evaluated, 1)
-        n_split = int(min(max_split, len(order), max(1, left_s / (4.0 * per_cell))))
+        n_split = int(min(max_split, max(1, left_s / (4.0 * per_cell))))
         cut = total - 0.5 * (total + end_bounds - incumbent * N)
-        which = order[:n_split][through[order[:n_split]] >= cut]
-        if len(which) == 0:
-            which = order[:1]
+        cand = np.flatnonzero(through >= cut)
+        if len(cand) == 0:
+            cand = np.array([int(np.argmax(through))])
+        order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
+        # the best sequence's own cells always: only splitting them can lower the bound
+        which = np.unique(np.concatenate([path, order[:n_split]]))
         cells, idx, parent = split(cells, which)
         up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
                             sensing_security=sensing_security, rel_tol=rel_tol)
