@@ -127,8 +127,9 @@ MUTATIONS: tuple[Mutation, ...] = (
     # ---- the global method (issue 7)
     Mutation("dual-bound", "bound = bound + np.minimum(lam, 0.0) * tm", "bound = bound + 0.0 * tm",
              ("tests/test_globalopt.py::test_dual_bound_is_valid_for_any_dual_point",)),
-    Mutation("left-extension", "delta = np.minimum(ext.z_xi + s, cone)", "delta = ext.z_xi + s",
-             ("tests/test_globalopt.py::test_left_extension_bounds_f_below_b",)),
+    Mutation("left-extension", "delta = np.minimum(ext.z_xi + np.sum(s, axis=1), cone)",
+             "delta = ext.z_xi + np.sum(s, axis=1)",
+             ("tests/test_globalopt.py::test_left_extension_keeps_the_shifted_slacks_feasible",)),
     Mutation("dp-disk", "w = int(np.floor(np.sqrt(max(radius**2 - k**2, 0.0)) + _TOL))",
              "w = int(np.floor(np.sqrt(max(radius**2 - k**2, 0.0)) + _TOL)) + 1",
              ("tests/test_globalopt.py::test_disk_max_matches_brute_force",)),

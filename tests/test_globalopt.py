@@ -116,6 +116,62 @@ def test_left_extension_bounds_f_below_b() -> None:
 
 
 @pytest.mark.parametrize("sensing", [True, False])
+def test_left_extension_is_a_dual_point_of_f_at_t(sensing: bool) -> None:
+    """The proof of `extend_left`, checked: the dual point of f(b) with y_0 raised by the
+    extension's delta is (up to the penalties already paid at b) a dual point of f(t), so
+    its rigorous bound (`ipm.dual_bound` of the SDP at t) is no larger than the extension.
+    A delta beyond the cone term's (the A~ block's slack must stay PSD) breaks this."""
+    sc = Scenario()
+    d = gp.position_data(sc, _points(sc, 12, 7), sensing_security=sensing)
+    b = 1.0 + 0.5 * (d.t_max() - 1.0)
+    prob, tr, xm = gp.f_problem(d, b, margin=0.0)
+    y = ipm.solve_batch(prob).y
+    # raise y_0 until the A~ block's slack is singular along u (still a dual point of f(b)):
+    # then only the eavesdropper rows' room lets y_0 rise further at t < b
+    Z_A = gp.dual_extension(prob, y, np.zeros(len(y)), d.rows).Z_A
+    y[:, 0] += 1.0 / np.real(np.einsum("ki,ki->k", d.u.conj(),
+                                       np.linalg.solve(Z_A, d.u[:, :, None])[:, :, 0]))
+    ext = gp.dual_extension(prob, y, 1.0 - ipm.dual_bound(prob, y, tr, xm), d.rows)
+    for frac in (0.99, 0.9, 0.6, 0.2):
+        t = 1.0 + frac * (b - 1.0)
+        val = gp.extend_left(ext, d, t, b)
+        y_t = y.copy()
+        y_t[:, 0] += ext.bound - val
+        prob_t, tr_t, xm_t = gp.f_problem(d, t, margin=0.0)
+        direct = 1.0 - ipm.dual_bound(prob_t, y_t, tr_t, xm_t)
+        assert np.all(direct <= val + 1e-7 * np.abs(val))
+
+
+def test_left_extension_keeps_the_shifted_slacks_feasible() -> None:
+    """The two conditions of `extend_left`'s proof on random dual slacks: the rise delta of
+    y_0 keeps ``Z_A + S - delta u u^H`` PSD and ``z_xi + sum s - delta >= 0``. The cone
+    condition binds where Z_A is (nearly) singular along u, which converged duals of the
+    paper's positions rarely are; here half the slacks are built that way."""
+    rng = np.random.default_rng(11)
+    K, r, R = 200, 3, 2
+    u = rng.normal(size=(K, r)) + 1j * rng.normal(size=(K, r))
+    e = rng.normal(size=(K, R, r)) + 1j * rng.normal(size=(K, R, r))
+    V = rng.normal(size=(K, r, r)) + 1j * rng.normal(size=(K, r, r))
+    Z = V @ np.conj(np.swapaxes(V, 1, 2))
+    # half of them singular along u: Z minus its largest multiple of u u^H
+    w = 1.0 / np.real(np.einsum("ki,ki->k", u.conj(), np.linalg.solve(Z, u[:, :, None])[..., 0]))
+    Z[: K // 2] -= (w[:, None, None] * np.einsum("ki,kj->kij", u, u.conj()))[: K // 2]
+    ext = gp.DualExtension(np.full(K, 50.0), rng.uniform(0.0, 2.0, (K, R)), Z,
+                           rng.uniform(0.0, 5.0, K))
+    data = gp.PositionData(u, e, None, None, np.ones(K))
+    b = np.full(K, 3.0)
+    for t in (2.9, 2.0, 1.0):
+        tv = np.full(K, t)
+        delta = ext.bound - gp.extend_left(ext, data, tv, b)
+        s = ext.slope * (b - tv)[:, None]
+        S = np.einsum("kR,kRi,kRj->kij", s, e, e.conj())
+        shifted = Z + S - delta[:, None, None] * np.einsum("ki,kj->kij", u, u.conj())
+        scale = 1.0 + np.linalg.norm(Z + S, axis=(1, 2))
+        assert np.all(np.linalg.eigvalsh(shifted)[:, 0] >= -1e-9 * scale)
+        assert np.all(ext.z_xi + s.sum(axis=1) - delta >= -1e-9 * scale)
+
+
+@pytest.mark.parametrize("sensing", [True, False])
 def test_bracket_contains_brute_force_optimum(sensing: bool) -> None:
     """The certified bracket contains max over a fine t grid of log2(f(t)/t) (cvxpy)."""
     sc = Scenario()

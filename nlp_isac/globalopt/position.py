@@ -445,14 +445,23 @@ def solve_f(data: PositionData, t: np.ndarray, *, margin: float = FEAS_MARGIN) -
     scale = np.where(good, xi, 1.0)[:, None, None]
     B = project_psd(res.X[0] / scale)
     A = project_psd(res.X[1] / scale)
-    y = np.where(np.isfinite(res.y), res.y, 0.0)
+    ext = dual_extension(prob, res.y, f_up, data.rows)
+    return FValues(res.converged & good, f, f_up, B, A, ext)
+
+
+def dual_extension(prob: ipm.BatchSdp, y: np.ndarray, f_upper: np.ndarray, rows: int
+                   ) -> DualExtension:
+    """`DualExtension` of the dual point y (any y: non-finite entries count as 0) of the SDP
+    `f_problem`, whose rigorous bound ``f_upper`` (`ipm.dual_bound`) already pays for the
+    shift that makes the ``A~`` block's slack PSD and for the negative part of ``xi``'s."""
+    y = np.where(np.isfinite(y), y, 0.0)
+    r = prob.C[1].shape[-1]
     Z_A = _herm(prob.C[1] - np.einsum("ki,kiab->kab", y, prob.A[1]))
     lam = np.linalg.eigvalsh(Z_A)[:, 0]
-    Z_A = Z_A - np.minimum(lam, 0.0)[:, None, None] * np.eye(data.rank)[None]
+    Z_A = Z_A - np.minimum(lam, 0.0)[:, None, None] * np.eye(r)[None]
     z_xi = prob.c[:, 0] - np.einsum("ki,ki->k", prob.a[:, :, 0], y)
-    ext = DualExtension(f_up, np.maximum(-y[:, 1:1 + data.rows], 0.0), Z_A,
-                        np.maximum(z_xi, 0.0))
-    return FValues(res.converged & good, f, f_up, B, A, ext)
+    return DualExtension(f_upper, np.maximum(-y[:, 1:1 + rows], 0.0), Z_A,
+                         np.maximum(z_xi, 0.0))
 
 
 def _herm(X: np.ndarray) -> np.ndarray:
