@@ -85,6 +85,21 @@ def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool, mult
             assert res.f[0] == pytest.approx(ref, rel=1e-4)
 
 
+def test_a_singular_row_leaves_the_batch_instead_of_stopping_it() -> None:
+    """A row whose Schur complement is exactly singular (met by the branch and bound's cell
+    bounds: LAPACK's "Singular matrix" stopped the whole batch) gets NaN and leaves the
+    batch with its last finite point; the other rows are solved as before."""
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(3, 4, 4))
+    M = A @ np.swapaxes(A, 1, 2) + np.eye(4)
+    M[1] = 0.0
+    rhs = rng.normal(size=(3, 4))
+    out = ipm._solve_rows(M, rhs)
+    assert np.all(np.isnan(out[1]))
+    want = np.linalg.solve(M[[0, 2]], rhs[[0, 2], :, None])[..., 0]
+    np.testing.assert_allclose(out[[0, 2]], want)
+
+
 def test_dual_bound_is_valid_for_any_dual_point() -> None:
     """The certificate holds for a perturbed (infeasible) dual point too."""
     sc = Scenario()

@@ -154,6 +154,22 @@ class _Iterate:
 Direction = tuple[list[np.ndarray], np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]
 
 
+def _solve_rows(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``M[k]^{-1} rhs[k]`` for every row; a row whose M is singular (every constraint of a
+    degenerate row redundant, round-off) gets NaN, so that it leaves the batch at the next
+    iteration with its last finite point instead of stopping the whole batch."""
+    try:
+        return np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:
+        out = np.full(rhs.shape, np.nan)
+        for k in range(len(M)):
+            try:
+                out[k] = np.linalg.solve(M[k], rhs[k])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
 def _direction(it_: _Iterate, smu: np.ndarray, corr: list[np.ndarray] | None,
                corr_lp: np.ndarray | None) -> Direction:
     G = []
@@ -167,7 +183,7 @@ def _direction(it_: _Iterate, smu: np.ndarray, corr: list[np.ndarray] | None,
         g = g - corr_lp / it_.za
     AG = sum(_op(Aj, Gj) for Aj, Gj in zip(it_.P.A, G, strict=True)) + np.einsum(
         "kip,kp->ki", it_.P.a, g)
-    dy = np.linalg.solve(it_.M, (it_.Rp - AG)[:, :, None])[:, :, 0]
+    dy = _solve_rows(it_.M, it_.Rp - AG)
     dZ = [Rdj - _adj(Aj, dy) for Aj, Rdj in zip(it_.P.A, it_.Rd, strict=True)]
     dz = it_.rd - np.einsum("kip,ki->kp", it_.P.a, dy)
     dX = []
