@@ -14,6 +14,11 @@ The study is resumable: instances already in the HDF5 file are kept (same seed a
 the file is rewritten atomically after every instance.
 
     python scripts/optimality_gap.py --runs 20 --antennas 4,8 --seed 1
+    python scripts/optimality_gap.py --runs 10 --antennas 4 --targets 2 --eavesdroppers 2 \
+        --error-m 5 --out data/optimality_gap_nodes.h5     # several nodes and error disks
+
+Methods that do not honour a scenario's features (``ao`` with error disks) are recorded as
+not run (NaN) for it.
 """
 
 from __future__ import annotations
@@ -28,11 +33,21 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from nlp_isac.errors import ScenarioError
 from nlp_isac.scenario import Scenario, random_scenario
-from nlp_isac.schemes import methods, solve_schemes
+from nlp_isac.schemes import check_features, methods, solve_schemes
 
 SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao", "global")
+
+
+def _honours(sc: Scenario, method: str, scheme: str) -> bool:
+    """Whether ``method`` honours every feature of ``sc`` for ``scheme``."""
+    try:
+        check_features(sc, method, scheme)
+    except ScenarioError:
+        return False
+    return True
 
 
 def solve_instance(sc: Scenario, global_time_s: float) -> tuple[np.ndarray, np.ndarray,
@@ -43,7 +58,9 @@ def solve_instance(sc: Scenario, global_time_s: float) -> tuple[np.ndarray, np.n
     bound = np.full(len(SCHEMES), np.nan)
     times: dict[str, float] = {}
     for j, method in enumerate(METHODS):
-        schemes = [s for s in SCHEMES if s in table[method].schemes]
+        schemes = [s for s in SCHEMES if s in table[method].schemes and _honours(sc, method, s)]
+        if not schemes:
+            continue
         opts = {"global": {"time_limit_s": global_time_s}} if method == "global" else None
         t0 = time.perf_counter()
         res = solve_schemes(sc, schemes, method, options=opts, infeasible="record")
@@ -57,12 +74,20 @@ def solve_instance(sc: Scenario, global_time_s: float) -> tuple[np.ndarray, np.n
     return value, bound, times
 
 
-def _write(path: Path, seed: int, antennas: list[int], runs: int, value: np.ndarray,
-           bound: np.ndarray, done: np.ndarray, seconds: np.ndarray) -> None:
+#: The study's attributes besides its sizes, with the values files written before they
+#: existed hold (one target, one exactly known eavesdropper).
+NODE_ATTRS = {"targets": 1, "eavesdroppers": 1, "eavesdropper_error_m": 0.0}
+
+
+def _write(path: Path, seed: int, antennas: list[int], runs: int, nodes: dict[str, float],
+           value: np.ndarray, bound: np.ndarray, done: np.ndarray, seconds: np.ndarray
+           ) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with h5py.File(tmp, "w") as f:
         f.attrs["format"] = "nlp_isac-optimality-gap"
         f.attrs["seed"] = seed
+        for name, v in nodes.items():
+            f.attrs[name] = v
         for name, data in (("antennas", np.array(antennas)), ("run", np.arange(runs)),
                            ("scheme", np.array(SCHEMES, dtype="S")),
                            ("method", np.array(METHODS, dtype="S"))):
@@ -82,13 +107,16 @@ def _write(path: Path, seed: int, antennas: list[int], runs: int, value: np.ndar
     os.replace(tmp, path)
 
 
-def _read(path: Path, seed: int, antennas: list[int], runs: int
+def _read(path: Path, seed: int, antennas: list[int], runs: int, nodes: dict[str, float]
           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     if not path.exists():
         return None
     with h5py.File(path, "r") as f:
+        same_nodes = all(float(f.attrs.get(k, d)) == float(nodes[k])
+                         for k, d in NODE_ATTRS.items())
         if (f.attrs.get("format") != "nlp_isac-optimality-gap" or int(f.attrs["seed"]) != seed
-                or list(f["antennas"][()]) != antennas or len(f["run"]) != runs):
+                or list(f["antennas"][()]) != antennas or len(f["run"]) != runs
+                or not same_nodes):
             sys.exit(f"{path} holds another study; choose another --out")
         return (f["value_bps_hz"][()], f["bound_bps_hz"][()], f["done"][()].astype(bool),
                 f["seconds"][()])
@@ -153,11 +181,20 @@ def main(argv: list[str] | None = None) -> int:
                    help="time limit of the global method's bound per scheme, s")
     p.add_argument("--out", type=Path, default=Path("data/optimality_gap.h5"))
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--targets", type=int, default=1, help="targets per scenario (T)")
+    p.add_argument("--eavesdroppers", type=int, default=1,
+                   help="eavesdroppers per scenario (J)")
+    p.add_argument("--error-m", type=float, default=0.0,
+                   help="radius of every eavesdropper's error disk, m")
     args = p.parse_args(argv)
+    if args.targets < 1 or args.eavesdroppers < 1 or not args.error_m >= 0.0:
+        p.error("--targets and --eavesdroppers must be at least 1, --error-m at least 0")
+    nodes = {"targets": args.targets, "eavesdroppers": args.eavesdroppers,
+             "eavesdropper_error_m": args.error_m}
     antennas = [int(a) for a in args.antennas.split(",")]
     runs = int(args.runs)
     shape = (len(antennas), runs)
-    got = _read(args.out, args.seed, antennas, runs)
+    got = _read(args.out, args.seed, antennas, runs, nodes)
     if got is None:
         value = np.full((*shape, len(SCHEMES), len(METHODS)), np.nan)
         bound = np.full((*shape, len(SCHEMES)), np.nan)
@@ -172,8 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     def store(a: int, run: int, got: tuple) -> None:
         v, b, t = got
         value[a, run], bound[a, run], done[a, run] = v, b, True
-        seconds[a, run] = [t[m] for m in METHODS]
-        _write(args.out, args.seed, antennas, runs, value, bound, done, seconds)
+        seconds[a, run] = [t.get(m, math.nan) for m in METHODS]
+        _write(args.out, args.seed, antennas, runs, nodes, value, bound, done, seconds)
         worst = np.nanmax(value[a, run] - value[a, run, :, g][:, None])
         print(f"M={antennas[a]} run {run}: {sum(t.values()):.0f} s; global "
               f"{np.round(value[a, run, :, g], 4).tolist()}, bound "
@@ -181,7 +218,9 @@ def main(argv: list[str] | None = None) -> int:
               flush=True)
 
     def scenario(a: int, run: int) -> Scenario:
-        return random_scenario(args.seed, run).replace(antennas=antennas[a])
+        sc = random_scenario(args.seed, run, targets=args.targets,
+                             eavesdroppers=args.eavesdroppers).replace(antennas=antennas[a])
+        return sc.replace(eavesdropper_error_m=args.error_m) if args.error_m else sc
 
     if args.workers <= 1:
         for a, run in todo:
