@@ -8,6 +8,9 @@ certified gap. Writes ``data/bench_global.json``.
     python scripts/bench_global.py --store data/paper_results.h5   # M = 4 results kept there
     python scripts/bench_global.py --nodes    # instead, issue 9's case: two targets, two
                                               # eavesdroppers (one with a 5 m error disk)
+    python scripts/bench_global.py --time-limit 60   # M = 4, proposed and
+                                              # no_sensing_security with a longer bound
+    python scripts/bench_global.py --readme   # the README block from the JSON files
 
 The ``--nodes`` case has no floor of its own: it reports the value, the certified bound and
 the wall time (``nlp-isac run --method global``, schemes proposed and straight_flight) beside
@@ -39,7 +42,8 @@ eavesdropper_error_m = [5.0, 0.0]
 
 
 def run(antennas: int, workdir: Path, store: Path | None = None, *, toml_text: str = "",
-        method: str = "global", schemes: str | None = None) -> dict:
+        method: str = "global", schemes: str | None = None,
+        time_limit_s: float | None = None) -> dict:
     """``nlp-isac run --method global`` at M = antennas (the paper's scenario otherwise, or
     ``toml_text``); with ``store`` the results are appended to that results file instead of
     a temporary one."""
@@ -49,6 +53,8 @@ def run(antennas: int, workdir: Path, store: Path | None = None, *, toml_text: s
     extra = ["--append"] if store is not None and store.exists() else []
     if schemes:
         extra += ["--schemes", schemes]
+    if time_limit_s is not None:
+        extra += ["--options", json.dumps({"global": {"time_limit_s": time_limit_s}})]
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "nlp_isac", "run", "--method", method,
                            "--scenario", str(toml), "--out", str(out), "--json", "--quiet",
@@ -78,7 +84,69 @@ def nodes_case(workdir: Path) -> list[dict]:
     return rows
 
 
+README_BEGIN = "<!-- global-floors:begin (scripts/bench_global.py --readme) -->"
+README_END = "<!-- global-floors:end -->"
+
+
+def readme_block(rows: list[dict], longer: list[dict]) -> str:
+    """The README's table of the global method on the paper scenario, from the JSON."""
+    out = ["| M = 4 (paper) | value [bps/Hz] | certified bound | gap | status |",
+           "| --- | ---: | ---: | ---: | --- |"]
+    by_m = {r["antennas"]: r for r in rows}
+    for r in by_m[4]["results"]:
+        v, ub = r["avg_secrecy_rate_bps_hz"], r.get("upper_bound_bps_hz")
+        if r["scheme"] == "mrt":
+            out.append(f"| mrt | {v:.4f} | {ub:.4f} (the bound of (P1)) | – | {r['status']} |")
+            continue
+        out.append(f"| {r['scheme']} | {v:.4f} | {ub:.4f} | {100 * (ub - v) / v:.1f} % "
+                   f"| {r['status']} |")
+    text = "\n".join(out) + "\n\n"
+    m8 = {r["scheme"]: r for r in by_m[8]["results"]}
+    p8 = m8["proposed"]
+    text += (f"Wall time {by_m[4]['wall_time_s']:.1f} s for the four schemes at M = 4 (floor "
+             f"{TIME_FLOOR_S[4]:.0f} s) and {by_m[8]['wall_time_s']:.1f} s at M = 8 (floor "
+             f"{TIME_FLOOR_S[8]:.0f} s; proposed {p8['avg_secrecy_rate_bps_hz']:.4f} against a "
+             f"bound of {p8['upper_bound_bps_hz']:.4f}, "
+             f"{100 * (p8['upper_bound_bps_hz'] / p8['avg_secrecy_rate_bps_hz'] - 1):.1f} %), "
+             f"with the default `time_limit_s` of the bound (15 s per scheme).")
+    for rec in longer:
+        parts = [f"{r['scheme']} {r['upper_bound_bps_hz']:.4f} "
+                 f"({100 * (r['upper_bound_bps_hz'] / r['avg_secrecy_rate_bps_hz'] - 1):.1f} %)"
+                 for r in rec["results"] if r.get("upper_bound_bps_hz") is not None]
+        text += (f" With `time_limit_s = {rec['time_limit_s']:g}` the M = 4 bounds reach "
+                 + ", ".join(parts) + f" ({rec['wall_time_s']:.0f} s wall).")
+    return text + "\n"
+
+
+def write_readme(block: str) -> None:
+    readme = Path(__file__).resolve().parents[1] / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    if README_BEGIN not in text or README_END not in text:
+        raise SystemExit(f"README.md lacks the markers {README_BEGIN!r} ... {README_END!r}")
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    readme.write_text(head + README_BEGIN + "\n" + block + README_END + tail, encoding="utf-8")
+
+
 def main() -> int:
+    if "--readme" in sys.argv:
+        rows = json.loads(Path("data/bench_global.json").read_text(encoding="utf-8"))
+        longer_path = Path("data/bench_global_longer.json")
+        longer = (json.loads(longer_path.read_text(encoding="utf-8"))
+                  if longer_path.exists() else [])
+        write_readme(readme_block(rows, longer))
+        return 0
+    if "--time-limit" in sys.argv:
+        limit = float(sys.argv[sys.argv.index("--time-limit") + 1])
+        with tempfile.TemporaryDirectory() as tmp:
+            rec = run(4, Path(tmp), schemes="proposed,no_sensing_security", time_limit_s=limit)
+        rec["time_limit_s"] = limit
+        for r in rec["results"]:
+            print(f"  {r['scheme']:<20} {r['avg_secrecy_rate_bps_hz']:.4f}  bound "
+                  f"{r.get('upper_bound_bps_hz')}")
+        Path("data/bench_global_longer.json").write_text(json.dumps([rec], indent=1) + "\n",
+                                                         encoding="utf-8")
+        return 0
     if "--nodes" in sys.argv:
         with tempfile.TemporaryDirectory() as tmp:
             rows = nodes_case(Path(tmp))
