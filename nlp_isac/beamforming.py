@@ -461,7 +461,7 @@ def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int
     return SdrProblem(slots, dimension, sensing_security, targets, rows)
 
 
-def subspace_basis(geo: Geometry | model.Links) -> np.ndarray | None:
+def subspace_basis(geo: Geometry) -> np.ndarray | None:
     """Orthonormal basis of the span of every steering vector of (P3) per slot, or None.
 
     The vectors are the user's, every target's and every eavesdropper row's (1 + T + R).
@@ -470,12 +470,8 @@ def subspace_basis(geo: Geometry | model.Links) -> np.ndarray | None:
     raise the trace, so an optimal (B, A_s) of (P3), and of each SCA subproblem, lies in this
     subspace: solving over ``Z = Q^H X Q`` (r x r, r = 1 + T + R) is exact, and the SDP no
     longer grows with M. Returns None when M <= r (no reduction); else (N, M, r).
-    (A paper-shaped `model.Links` is accepted for callers not yet ported.)
     """
-    if isinstance(geo, model.Links):
-        vectors = np.stack([geo.phi_u, geo.phi_t, geo.phi_e])
-    else:
-        vectors = np.concatenate([geo.phi_u[None], geo.phi_t, geo.phi_e], axis=0)  # (K, N, M)
+    vectors = np.concatenate([geo.phi_u[None], geo.phi_t, geo.phi_e], axis=0)  # (K, N, M)
     M = vectors.shape[2]
     if M <= vectors.shape[0]:
         return None

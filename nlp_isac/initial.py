@@ -179,8 +179,8 @@ class Geometry:
 
     Attributes
     ----------
-    rho : (N, 2) float or None
-        The trajectory (None only for the transitional `model.Links` input).
+    rho : (N, 2) float
+        The trajectory (or any positions, one per slot).
     h_u, phi_u : (N, M) complex
     phi_t : (T, N, M) complex
     floor_w : (T, N) float
@@ -192,7 +192,7 @@ class Geometry:
         Caps Gamma_e d^2 (13d) of the rows, watts.
     """
 
-    rho: np.ndarray | None
+    rho: np.ndarray
     h_u: np.ndarray
     phi_u: np.ndarray
     phi_t: np.ndarray
@@ -204,7 +204,7 @@ class Geometry:
 
     def slots(self, sel: slice) -> Geometry:
         """The geometry at the slots ``sel`` (a slice keeps the slot axis)."""
-        return Geometry(None if self.rho is None else self.rho[sel], self.h_u[sel],
+        return Geometry(self.rho[sel], self.h_u[sel],
                         self.phi_u[sel], self.phi_t[:, sel], self.floor_w[:, sel],
                         self.rows.slots(sel), self.phi_e[:, sel], self.h_e[:, sel],
                         self.cap_w[:, sel])
@@ -222,27 +222,12 @@ def _row_links(sc: Scenario, rows: EavesdropperRows
     return phi, h, sc.gamma_e_all[rows.owner][:, None] * rows.d**2
 
 
-def geometry(sc: Scenario, where: np.ndarray | model.Links, samples: int = DISK_SAMPLES,
+def geometry(sc: Scenario, where: np.ndarray, samples: int = DISK_SAMPLES,
              extra: int = 0) -> Geometry:
-    """The `Geometry` at trajectory ``where`` (N, 2).
-
-    ``where`` may also be a paper-shaped `model.Links` (one target, one known eavesdropper),
-    for callers not yet ported to positions; the rigorous disk checks then have no
-    trajectory, which such a scenario never needs.
-    """
-    if isinstance(where, model.Links):
-        lk = where
-        d = np.stack([lk.d_u, lk.d_t, lk.d_e])
-        h_t = model.channel_gain(sc, lk.d_t)[..., None] * lk.phi_t
-        nd = model.Nodes(("user", "target", "eavesdropper"), d,
-                         np.stack([lk.phi_u, lk.phi_t, lk.phi_e]), np.stack([lk.h_u, h_t, lk.h_e]))
-        rows = EavesdropperRows(np.zeros(1, int), lk.d_e[None, :], np.ones(1, bool),
-                                np.ones((1, len(lk.d_e)), bool))
-        rho = None
-    else:
-        rho = np.asarray(where, dtype=float)
-        nd = model.nodes(sc, rho)
-        rows = eavesdropper_rows(sc, rho, samples, extra, nd)
+    """The `Geometry` at trajectory ``where`` (N, 2) (or any positions, one per slot)."""
+    rho = np.asarray(where, dtype=float)
+    nd = model.nodes(sc, rho)
+    rows = eavesdropper_rows(sc, rho, samples, extra, nd)
     t = nd.targets
     phi_e, h_e, cap = _row_links(sc, rows)
     return Geometry(rho, nd.h[nd.user], nd.phi[nd.user], nd.phi[t],
@@ -358,8 +343,6 @@ def cap_ratio_bound(sc: Scenario, geo: Geometry, v: np.ndarray, *, rigorous: boo
     J = sc.n_eavesdroppers
     out = np.stack([np.max(row_ratio[geo.rows.owner == j], axis=0) for j in range(J)])
     if rigorous and sc.uncertain:
-        if geo.rho is None:  # pragma: no cover - Links are refused for uncertain scenarios
-            raise ValueError("a rigorous disk check needs the trajectory")
         N, M = v.shape
         wc = uncertainty.worst_case(sc, geo.rho, v, np.zeros((N, M, M), complex))
         disk = sc.error_m > 0.0
@@ -367,12 +350,11 @@ def cap_ratio_bound(sc: Scenario, geo: Geometry, v: np.ndarray, *, rigorous: boo
     return out
 
 
-def cap_scale(sc: Scenario, where: np.ndarray | model.Links | Geometry, b: np.ndarray, *,
+def cap_scale(sc: Scenario, where: np.ndarray | Geometry, b: np.ndarray, *,
               rigorous: bool = True) -> np.ndarray:
     """Amplitude factor <= 1 bringing beam b under every cap (13d) over every disk, (N,).
 
-    ``where``: a trajectory (N, 2), its `Geometry`, or (transitional) a paper-shaped
-    `model.Links`.
+    ``where``: a trajectory (N, 2) or its `Geometry`.
     """
     geo = where if isinstance(where, Geometry) else geometry(sc, where)
     if not sc.uncertain:  # the exact caps (the paper's formula)
@@ -383,7 +365,7 @@ def cap_scale(sc: Scenario, where: np.ndarray | model.Links | Geometry, b: np.nd
     return np.sqrt(np.minimum(1.0, (1.0 - CAP_MARGIN) / np.maximum(ratio, 1e-300)))
 
 
-def mrt_beam(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
+def mrt_beam(sc: Scenario, where: np.ndarray | Geometry, *,
              rigorous: bool = True) -> np.ndarray:
     """MRT baseline beam ``sqrt(min(P_max, P_c)) g_u / ||g_u||``, (N, M) complex.
 
@@ -397,7 +379,7 @@ def mrt_beam(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
     return b * cap_scale(sc, geo, b, rigorous=rigorous)[:, None]
 
 
-def mrt_design(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
+def mrt_design(sc: Scenario, where: np.ndarray | Geometry, *,
                rigorous: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The MRT baseline design at each position: (b (N, M), A_s (N, M, M), feasible (N,)).
 
@@ -413,7 +395,7 @@ def mrt_design(sc: Scenario, where: np.ndarray | model.Links | Geometry, *,
 
     Parameters
     ----------
-    where : (N, 2) trajectory, its `Geometry`, or (transitional) a paper-shaped `model.Links`
+    where : (N, 2) trajectory (or positions) or its `Geometry`
     rigorous : bool
         Bound the caps over whole disks (`cap_ratio_bound`); False: at the rows only (the
         proxy map of the DP start).

@@ -101,9 +101,9 @@ def test_mrt_repair_restores_the_target_floor_at_the_end_point() -> None:
     pts = np.array([sc.start_m, sc.end_m])
     lk = model.links(sc, pts)
     need = model.target_threshold_w(sc, lk.d_t)
-    plain = initial.mrt_beam(sc, lk)
+    plain = initial.mrt_beam(sc, pts)
     assert model.beam_gain(lk.phi_t, plain)[1] < need[1]        # the case repaired
-    b, A, ok = initial.mrt_design(sc, lk)
+    b, A, ok = initial.mrt_design(sc, pts)
     assert ok.all()
     assert model.beampattern(lk.phi_t, b, A)[1] >= need[1]
     assert np.all(model.power_w(b, A) <= sc.p_max_w)
@@ -127,8 +127,7 @@ def test_mrt_repair_is_impossible_with_one_antenna() -> None:
     pts = np.array([[250.0, 480.0]])                      # above the target: d_t = 200 m
     for gamma_t, expect in ((2e-5, True), (3e-5, False)):  # floor 0.8 W / 1.2 W, P = 1 W
         sc = Scenario(antennas=1, gamma_t=gamma_t, gamma_e=1.0)
-        lk = model.links(sc, pts)
-        b, A, ok = initial.mrt_design(sc, lk)
+        b, A, ok = initial.mrt_design(sc, pts)
         assert bool(ok[0]) is expect
         assert np.all(A == 0)
         assert np.sum(abs(b) ** 2) == pytest.approx(sc.p_max_w, rel=1e-12)
