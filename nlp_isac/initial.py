@@ -837,7 +837,7 @@ class _DpSearch:
 
 
 #: Bisection steps on the energy weight of `budget_dp_path`.
-BUDGET_DP_BISECTIONS = 20
+BUDGET_DP_BISECTIONS = 12
 
 
 @functools.lru_cache(maxsize=16)
@@ -857,11 +857,16 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
     the band of the paper's geometry) and, with disks, with robust target slack (the
     re-runs).
 
+    When even the most energy-weighted path is over the budget (the grid's steps zigzag
+    about the straight line, about 2 % of the least flight energy on the paper's geometry),
+    that path pulled within the budget (`nlp_isac.energy.within_budget`) is returned if no
+    slot lands on a band.
+
     Returns
     -------
     (N, 2) float or None
-        None without a budget, when the plain DP path already meets it, or when no weight
-        gives a path within it.
+        None without a budget, when the plain DP path already meets it, or when nothing
+        within it keeps off the bands.
     """
     from nlp_isac import energy
 
@@ -888,8 +893,17 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
         lo, hi = 0.0, 1.0
         while not fits(path(hi)):
             lo, hi = hi, 2.0 * hi
-            if hi > 2.0 ** 40:
-                return None
+            if hi > 2.0 ** 16:   # 1 J per move outweighs any proxy value: saturated
+                # the grid's least-energy admitted path is over the budget (its steps zigzag
+                # about the straight line; detours round a band): pulled within it, if that
+                # keeps every slot off the bands
+                rho = energy.within_budget(sc, path(hi))
+                edge = sensing_security and sc.uncertain and bool(np.any(
+                    uncertainty.knife_edge(sc, rho[1:-1])))
+                if edge:
+                    return None
+                rho.setflags(write=False)
+                return rho
         for _ in range(BUDGET_DP_BISECTIONS):
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if fits(path(mid)) else (mid, hi)

@@ -331,6 +331,12 @@ def test_dp_leg_cost_trades_proxy_value_for_energy() -> None:
     assert e[0] == energy.flight_energy_j(sc, plain)
     assert e[0] >= e[1] >= e[2] >= e[3]
     assert e[3] <= energy.min_flight_energy_j(sc) * 1.03
+    # a budget below the grid's least-energy path (0.5 % over the least flight energy): that
+    # path pulled within the budget (no disk, so no band to land on)
+    tight = sc.replace(energy_budget_j=1.005 * energy.min_flight_energy_j(sc))
+    assert e[3] > tight.energy_budget_j
+    rho = initial.budget_dp_path(tight, True)
+    assert rho is not None and energy.flight_energy_j(tight, rho) <= tight.energy_budget_j
 
 
 def test_infeasible_end_point_is_named() -> None:
