@@ -246,7 +246,9 @@ def verify_and_time(out: dict[str, Any], quick: bool, skip: tuple[str, ...] = ()
         sc = random_scenario(RANDOM_SEED, run, targets=2, eavesdroppers=2).replace(
             eavesdropper_error_m=5.0)
         t_r, r = timed(sc)
-        rand.append({"seed": RANDOM_SEED, "run": run, "time_s": t_r, "ratio": t_r / t_ref,
+        # its solvers are built: against the paper's time without its build
+        t_paper = t_ref - float(ref.stats.get("build_time_s", 0.0))
+        rand.append({"seed": RANDOM_SEED, "run": run, "time_s": t_r, "ratio": t_r / t_paper,
                      "rate": r.objective, "verified": r.verified})
         print(rand[-1], flush=True)
     out["time"]["random"] = rand
@@ -317,7 +319,8 @@ def markdown(out: dict[str, Any]) -> str:
                          f"{t['load_average_1min']:.1f} on 2 cores.")
         for r in t.get("random", []):
             lines.append(f"- random_scenario({r['seed']}, {r['run']}), 2 + 2 nodes, 5 m: "
-                         f"{r['time_s']:.2f} s (solvers cached), ratio {r['ratio']:.2f}, rate "
+                         f"{r['time_s']:.2f} s (solvers cached; ratio to the paper's time "
+                         f"without its build) {r['ratio']:.2f}, rate "
                          f"{r['rate']:.4f}, verified {r['verified']}")
         lines.append("")
     if "verify" in out:
@@ -369,7 +372,7 @@ def readme_floors(out: dict[str, Any]) -> str:
                      f"(unconstrained design {m['unconstrained_energy_j']:.0f} J, least "
                      f"{m['least_energy_j']:.0f} J): {bud}.")
     if "verify" in out:
-        v = out["verify"]["runs"]
+        v = [r for r in out["verify"]["runs"] if "rate" in r]   # designs (not refusals)
         ok = [r for r in v if r.get("verified")]
         worst = min((min(r["cap_margin"], r["target_margin"]) for r in ok), default=float("nan"))
         skipped = out["verify"].get("skipped") or []
@@ -381,7 +384,8 @@ def readme_floors(out: dict[str, Any]) -> str:
         t = out["time"]
         rand = t.get("random", [])
         more = (f"; on random placements (`random_scenario({rand[0]['seed']}, run)`, 2 + 2 "
-                f"nodes, 5 m, solvers already built) " + ", ".join(
+                f"nodes, 5 m, solvers already built, against the paper without its build) "
+                + ", ".join(
                     f"{r['ratio']:.1f}x" for r in rand)) if rand else ""
         load = (f", 1-minute load average {t['load_average_1min']:.1f} on 2 cores"
                 if "load_average_1min" in t else "")
