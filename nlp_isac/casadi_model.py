@@ -111,6 +111,7 @@ __all__ = [
     "slot_inputs",
     "subspace_slot_functions",
     "subspace_trajectory_functions",
+    "hybrid_subspace_trajectory_functions",
     "trajectory_functions",
     "trajectory_inputs",
 ]
@@ -756,8 +757,10 @@ def _cherm(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:
     return ar.T @ br + ai.T @ bi, ar.T @ bi - ai.T @ br
 
 
-def _subspace_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, ca.SX]]:
-    """Symbols and per-slot outputs of the subspace parametrization (`subspace_slot_functions`)."""
+def _subspace_expressions(shape: NodeShape, hybrid: bool = False
+                          ) -> tuple[list[ca.SX], dict[str, ca.SX]]:
+    """Symbols and per-slot outputs of the subspace parametrization (`subspace_slot_functions`;
+    ``hybrid``: `hybrid_subspace_trajectory_functions`)."""
     r = shape.n_steering
     rho = ca.SX.sym("rho", 2)
     c_re, c_im = ca.SX.sym("c_re", r), ca.SX.sym("c_im", r)
@@ -778,16 +781,39 @@ def _subspace_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, ca.S
             G_re[i, j], G_im[i, j] = _cdirichlet(math.pi * (kappa[j] - kappa[i]), M)
             G_re[j, i], G_im[j, i] = G_re[i, j], -G_im[i, j]
     W_re, W_im = _cmul(G_re, G_im, T_re, T_im)          # Phi^H B, B = Phi T (row o: Phi_o^H B)
+    H_re, H_im = _cherm(T_re, T_im, W_re, W_im)         # B^H B
+    inputs = [rho, c_re, c_im, L_re, L_im, T_re, T_im, p, M] + ([s] if shape.n_samples else [])
+    if hybrid:
+        # B = Phi(rho) T + Phi(rho_ref) T_f: the columns of T_f are fixed vectors in C^M
+        # (coordinate directions that nearly vanish at rho_ref), C = Phi(rho)^H Phi(rho_ref)
+        Tf_re, Tf_im = ca.SX.sym("Tf_re", r, r), ca.SX.sym("Tf_im", r, r)
+        kappa_ref = ca.SX.sym("kappa_ref", r)
+        C_re, C_im = ca.SX.zeros(r, r), ca.SX.zeros(r, r)
+        R_re, R_im = ca.SX.zeros(r, r), ca.SX.zeros(r, r)          # Gram at rho_ref
+        for i in range(r):
+            R_re[i, i] = M
+            for j in range(r):
+                C_re[i, j], C_im[i, j] = _cdirichlet(math.pi * (kappa_ref[j] - kappa[i]), M)
+                if j > i:
+                    R_re[i, j], R_im[i, j] = _cdirichlet(
+                        math.pi * (kappa_ref[j] - kappa_ref[i]), M)
+                    R_re[j, i], R_im[j, i] = R_re[i, j], -R_im[i, j]
+        Wf_re, Wf_im = _cmul(C_re, C_im, Tf_re, Tf_im)   # Phi(rho)^H Phi(rho_ref) T_f
+        Rf_re, Rf_im = _cmul(R_re, R_im, Tf_re, Tf_im)
+        X_re, X_im = _cherm(T_re, T_im, Wf_re, Wf_im)    # T^H Phi^H Phi_ref T_f
+        Y_re, Y_im = _cherm(Tf_re, Tf_im, Rf_re, Rf_im)  # T_f^H G_ref T_f
+        H_re = H_re + X_re + X_re.T + Y_re
+        H_im = H_im + X_im - X_im.T + Y_im
+        W_re, W_im = W_re + Wf_re, W_im + Wf_im
+        inputs += [Tf_re, Tf_im, kappa_ref]
     a_re, a_im = _cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b
     F_re, F_im = _cmul(W_re, W_im, L_re, L_im)          # rows: Phi_o^H B L
-    H_re, H_im = _cherm(T_re, T_im, W_re, W_im)         # B^H B
     Hc_re, Hc_im = _cmul(H_re, H_im, c_re, c_im)
     HL_re, HL_im = _cmul(H_re, H_im, L_re, L_im)
     power = (ca.dot(c_re, Hc_re) + ca.dot(c_im, Hc_im)          # ||b||^2 = c^H H c
              + ca.sum1(ca.sum2(L_re * HL_re + L_im * HL_im)))  # tr A_s = tr(L^H H L)
     nodes = [(d2[o], a_re[o] ** 2 + a_im[o] ** 2, ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :]))
              for o in range(r)]
-    inputs = [rho, c_re, c_im, L_re, L_im, T_re, T_im, p, M] + ([s] if shape.n_samples else [])
     return inputs, _slot_outputs(P, shape, nodes, power)
 
 
@@ -835,6 +861,34 @@ def subspace_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> ca.
 def _subspace_trajectory_function(N: int, shape: NodeShape) -> ca.Function:
     f = _subspace_slot_function(shape)
     return f.map(f"slot_subspace_N{N}{shape.tag}", "serial", N, [7, 8], [])
+
+
+def hybrid_subspace_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE
+                                         ) -> ca.Function:
+    """`subspace_trajectory_functions` with part of the basis held fixed in C^M.
+
+    The design is ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T + Phi(rho_ref)
+    T_f``: the columns of T move with the UAV, those of T_f (directions that nearly vanish at
+    the reference, where steering vectors nearly coincide) are fixed vectors, so the basis
+    stays regular when the UAV passes a coincidence (`nlp_isac.joint_nlp`). The forms use the
+    closed-form Gram matrix and cross-Gram matrix ``Phi(rho)^H Phi(rho_ref)``; the graph does
+    not depend on M. Inputs as `subspace_trajectory_functions` (rho, c_re, c_im, L_re, L_im,
+    T_re, T_im, p, M[, s]), then Tf_re, Tf_im (K, K N) and kappa_ref (K, N) (`D / d_o` at
+    rho_ref).
+    """
+    if int(N) < 1:
+        raise ValueError(f"N must be at least 1, got {N}")
+    return _hybrid_trajectory_function(int(N), shape)
+
+
+@functools.cache
+def _hybrid_trajectory_function(N: int, shape: NodeShape) -> ca.Function:
+    inputs, expr = _subspace_expressions(shape, hybrid=True)
+    names = list(SUBSPACE_INPUTS) + (["s"] if shape.n_samples else []) + \
+        ["Tf_re", "Tf_im", "kappa_ref"]
+    f = ca.Function("slot_hybrid" + shape.tag, inputs, [expr[k] for k in SLOT_OUTPUTS],
+                    names, list(SLOT_OUTPUTS))
+    return f.map(f"slot_hybrid_N{N}{shape.tag}", "serial", N, [7, 8], [])
 
 
 def _fixed_basis_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, ca.SX]]:

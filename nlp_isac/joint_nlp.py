@@ -39,6 +39,19 @@ Two decision spaces (option ``parameterization``)
   dimensions (b (N, M), A_s (N, M, M)) and verified as before.
 * ``"auto"`` (default): full for ``M <= AUTO_FULL_MAX_ANTENNAS`` (4), subspace above.
 
+Weak directions (option ``fixed_rtol``, default 0: off). The whitened basis direction of two
+nearly equidistant nodes is ``(Phi_i - Phi_j)`` divided by its tiny norm at ``rho_ref``; moving
+with the UAV it shrinks, vanishes and flips sign as the UAV crosses the coincidence, so the
+subspace NLP is nearly singular exactly where optima like to sit (one beam serving a user and
+a target at the same angle; measured on the paper scenario at M = 32 and 64, where IPOPT
+otherwise crawls with a large Hessian regularization to its iteration limit). With
+``fixed_rtol > 0`` the directions whose Gram eigenvalue at ``rho_ref`` is below ``fixed_rtol``
+times the largest are fixed vectors ``Phi(rho_ref) T[:, k]`` (`fixed_directions`,
+`casadi_model.hybrid_subspace_trajectory_functions`), and the NLP is re-solved from its point
+with a fresh basis while the trajectory moves (at most ``basis_updates`` times: raise it, e.g.
+to 10). A fixed point of these re-solves is a KKT point of (P1): the basis then spans the
+steering vectors at the trajectory itself.
+
 Objective and constraints
 -------------------------
 Nodes: the user, T targets and J eavesdroppers; each eavesdropper contributes one *row* (its
@@ -165,6 +178,10 @@ def resolve_parameterization(name: str, M: int) -> str:
 DEFAULT_OPTIONS: dict[str, Any] = {
     **{k: v for k, v in JointOptions().to_dict().items() if k != "extra_starts"}, "ipopt": {}}
 
+#: A re-solve with a fresh basis (`solve_joint_nlp`) needs the trajectory to have moved by more
+#: than this fraction of V_max in some slot.
+_REBASE_MOVE = 1e-4
+
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
 _BASE_IPOPT: dict[str, Any] = {
     "print_level": 0,
@@ -238,6 +255,31 @@ def triangular_factor(A: np.ndarray) -> np.ndarray:
     R = np.conj(phase)[..., :, None] * R
     L = np.conj(np.swapaxes(R, -1, -2))
     return np.tril(L)
+
+
+def fixed_directions(T: np.ndarray, rtol: float) -> np.ndarray:
+    """Which columns of a whitening map T (N, K, K) (`nlp_isac.subspace.coordinate_map`) the
+    subspace NLP holds fixed in C^M: kept directions whose Gram eigenvalue at the reference,
+    ``1 / ||T[:, k]||^2``, is below ``rtol`` times the slot's largest, (N, K) bool.
+
+    Such a direction is (nearly) the difference of two steering vectors of nodes that are
+    nearly equidistant from the UAV; moving with the UAV, ``Phi(rho) T[:, k]`` would shrink,
+    vanish and flip as the UAV crosses the coincidence (a singular parameterization: IPOPT
+    crawls there), while the fixed vector ``Phi(rho_ref) T[:, k]`` stays regular.
+    """
+    norm2 = np.sum(np.abs(np.asarray(T)) ** 2, axis=1)              # (N, K) 1 / lambda_k
+    kept = norm2 > 0.0
+    lam = np.where(kept, 1.0 / np.where(kept, norm2, 1.0), 0.0)
+    return kept & (lam < float(rtol) * lam.max(axis=1, keepdims=True))
+
+
+def _split_map(T: np.ndarray, fixed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(T with the fixed columns zeroed, T with only the fixed columns), complex."""
+    T = np.asarray(T, dtype=complex)
+    if fixed is None:
+        return T, np.zeros_like(T)
+    mask = np.asarray(fixed, dtype=bool)[:, None, :]
+    return np.where(mask, 0.0, T), np.where(mask, T, 0.0)
 
 
 def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
@@ -318,10 +360,12 @@ class JointSolver:
     energy: bool = False
     eavesdropper_rates: ca.Function | None = None
     bands: tuple[tuple[int, int], ...] = ()
+    hybrid: bool = False
 
     # ------------------------------------------------------------------ packing
     def parameters(self, sc: Scenario, rho_ref: np.ndarray, T: np.ndarray | None = None,
-                   samples: np.ndarray | None = None) -> np.ndarray:
+                   samples: np.ndarray | None = None, fixed: np.ndarray | None = None
+                   ) -> np.ndarray:
         """NLP parameter vector for scenario ``sc`` and reference trajectory ``rho_ref``.
 
         The subspace solver also takes M and the coordinate map T (N, K, K)
@@ -334,10 +378,14 @@ class JointSolver:
         if self.parameterization == "subspace":
             if T is None or np.shape(T) != (N, K, K):
                 raise ValueError(f"the subspace solver needs T of shape {(N, K, K)}")
-            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((N, K)),
-                                                       np.asarray(T, dtype=complex))
+            T_move, T_fix = _split_map(T, fixed)
+            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((N, K)), T_move)
             parts += [[float(sc.antennas)], T_re.ravel(order="F"), T_im.ravel(order="F")]
         parts.append(subspace.flat_samples(self.shape, samples, N).ravel(order="F"))
+        if self.hybrid:
+            _, _, _, F_re, F_im = cm.trajectory_inputs(rho_ref, np.zeros((N, K)), T_fix)
+            kappa = subspace.steering_cosines(sc, rho_ref, self.shape, samples)   # (N, K)
+            parts += [F_re.ravel(order="F"), F_im.ravel(order="F"), kappa.T.ravel(order="F")]
         if "bands" in self.constraint_rows:   # the side of every band, chosen at rho_ref
             above, below = cm.band_sides(sc, rho_ref, self.shape)
             parts += [above.ravel(order="F"), below.ravel(order="F")]
@@ -369,7 +417,8 @@ class JointSolver:
         return x
 
     def unpack(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray,
-               T: np.ndarray | None = None, samples: np.ndarray | None = None
+               T: np.ndarray | None = None, samples: np.ndarray | None = None,
+               fixed: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W) of a decision vector x.
 
@@ -381,8 +430,10 @@ class JointSolver:
         if self.parameterization == "subspace":
             if T is None:
                 raise ValueError("the subspace solver needs the coordinate map T to unpack")
-            Phi = subspace.steering_matrix(sc, rho, self.shape, samples)
-            return (rho, *subspace.from_coordinates(Phi @ T, b, L))
+            T_move, T_fix = _split_map(T, fixed)
+            B = (subspace.steering_matrix(sc, rho, self.shape, samples) @ T_move
+                 + subspace.steering_matrix(sc, rho_ref, self.shape, samples) @ T_fix)
+            return (rho, *subspace.from_coordinates(B, b, L))
         return rho, b, L @ np.conj(np.swapaxes(L, 1, 2))
 
     def coordinates(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
@@ -410,8 +461,8 @@ class JointSolver:
 def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
                  ipopt_options: Mapping[str, Any] | None = None,
                  parameterization: str = "full", shape: cm.NodeShape = cm.PAPER_SHAPE,
-                 energy: bool = False, bands: tuple[tuple[int, int], ...] = ()
-                 ) -> JointSolver:
+                 energy: bool = False, bands: tuple[tuple[int, int], ...] = (),
+                 hybrid: bool = False) -> JointSolver:
     """The joint (P1) IPOPT solver of shape (M, N), built once per options and then cached.
 
     Parameters
@@ -438,6 +489,10 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     bands : tuple of (k, j)
         Target-eavesdropper pairs whose bands the trajectory keeps out of
         (`casadi_model.band_pairs`; with sensing security and a free trajectory only).
+    hybrid : bool
+        Subspace only: some basis directions are fixed vectors in C^M
+        (`casadi_model.hybrid_subspace_trajectory_functions`, option ``fixed_rtol``); the
+        parameter vector then ends with T_f and kappa(rho_ref) (`JointSolver.parameters`).
 
     Returns
     -------
@@ -455,14 +510,15 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     M = int(M) if parameterization == "full" else 0
     return _build(M, int(N), bool(sensing_security), bool(fixed_trajectory), key,
                   parameterization, shape, bool(energy) and not fixed_trajectory,
-                  tuple(bands) if sensing_security and not fixed_trajectory else ())
+                  tuple(bands) if sensing_security and not fixed_trajectory else (),
+                  bool(hybrid) and parameterization == "subspace")
 
 
 @functools.cache
 def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
            ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
            shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
-           bands: tuple[tuple[int, int], ...] = ()) -> JointSolver:
+           bands: tuple[tuple[int, int], ...] = (), hybrid: bool = False) -> JointSolver:
     """The solver of one shape and one set of IPOPT options.
 
     The NLP's graph and its derivative functions (gradient of f, Jacobian of g, Hessian of
@@ -472,7 +528,7 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     """
     t0 = time.perf_counter()
     graph = _graph(M, N, sensing_security, fixed_trajectory, parameterization, shape, energy,
-                   bands)
+                   bands, hybrid)
     opts = dict(ipopt_items)
     derivatives = dict(graph.derivatives)
     solver = ca.nlpsol(graph.tag, "ipopt", graph.nlp, {"ipopt": opts, "print_time": False,
@@ -484,7 +540,7 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     return JointSolver(solver, graph.evaluate, graph.layout, sensing_security,
                        fixed_trajectory, graph.rows, graph.n_constraints,
                        time.perf_counter() - t0, opts, parameterization, shape,
-                       energy, graph.rates, bands)
+                       energy, graph.rates, bands, hybrid)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -505,7 +561,7 @@ class _Graph:
 @functools.cache
 def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
            parameterization: str, shape: cm.NodeShape, energy: bool,
-           bands: tuple[tuple[int, int], ...]) -> _Graph:
+           bands: tuple[tuple[int, int], ...], hybrid: bool = False) -> _Graph:
     sub = parameterization == "subspace"
     M = shape.n_steering if sub else M    # coordinates per slot
     E = shape.n_rows
@@ -548,13 +604,22 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     if sub:
         antennas = ca.SX.sym("M")
         T_re, T_im = ca.SX.sym("T_re", M, M * N), ca.SX.sym("T_im", M, M * N)
-        outs = cm.subspace_trajectory_functions(N, shape)(rho, b_re, b_im, V_re, V_im, T_re,
-                                                          T_im, p, antennas, *sample_args)
+        Tf_re, Tf_im = ca.SX.sym("Tf_re", M, M * N), ca.SX.sym("Tf_im", M, M * N)
+        kappa_ref = ca.SX.sym("kappa_ref", M, N)
         extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
+        if hybrid:
+            outs = cm.hybrid_subspace_trajectory_functions(N, shape)(
+                rho, b_re, b_im, V_re, V_im, T_re, T_im, p, antennas, *sample_args, Tf_re,
+                Tf_im, kappa_ref)
+            extra_after = [ca.vec(Tf_re), ca.vec(Tf_im), ca.vec(kappa_ref)]
+        else:
+            outs = cm.subspace_trajectory_functions(N, shape)(
+                rho, b_re, b_im, V_re, V_im, T_re, T_im, p, antennas, *sample_args)
+            extra_after = []
     else:
         outs = cm.trajectory_functions(M, N, "factor", shape).all(rho, b_re, b_im, V_re, V_im,
                                                                   p, *sample_args)
-        extra = []
+        extra, extra_after = [], []
     out = dict(zip(cm.SLOT_OUTPUTS, outs, strict=True))
     if lay.epigraph:
         w = x[lay.w].T                                     # (1, N) worst R_e per slot
@@ -591,10 +656,10 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     assert rows == constraint_rows(N, sensing_security=sensing_security,
                                    fixed_trajectory=fixed_trajectory, shape=shape,
                                    energy=energy, bands=len(bands))
-    params = ca.vertcat(p, ca.vec(rho_ref), s, *extra, ca.vec(samples), *side)
+    params = ca.vertcat(p, ca.vec(rho_ref), s, *extra, ca.vec(samples), *extra_after, *side)
     nlp = {"x": x, "p": params, "f": f, "g": g}
     tag = (f"joint_{'sub' if sub else f'M{M}'}_N{N}_{'ss' if sensing_security else 'nss'}"
-           f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}")
+           f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}{'_hybrid' if hybrid else ''}")
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
     rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     return _Graph(tag, nlp, lay, rows, int(g.shape[0]), evaluate, rates)
@@ -723,6 +788,7 @@ class JointNlpResult:
     samples: np.ndarray | None = None
     ipopt_point: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     sampled_rate_e: np.ndarray | None = None
+    fixed_directions: int = 0
 
     def stats(self) -> dict[str, Any]:
         """JSON-friendly summary for `nlp_isac.result.Result.stats`."""
@@ -836,15 +902,24 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     total = out
     # a slot whose basis was reduced (nearly coinciding steering vectors at rho_ref) gets the
     # full basis again once the UAV has moved away: re-solve from the point just found
+    # directions held fixed (nearly coinciding steering vectors at rho_ref) are re-based at
+    # the point just found once the UAV has moved: a fixed point of these re-solves is a KKT
+    # point of (P1) (the basis then spans the steering vectors at the trajectory itself)
     full_rank = min(shape.n_steering, sc.antennas)
+    rho_base = rho0
     for _ in range(int(opts["basis_updates"]) if parameterization == "subspace" else 0):
-        if not (out.verified and out.from_ipopt and parameters is None) or \
-                out.basis_rank.min(initial=full_rank) >= full_rank:
+        if not (out.verified and out.from_ipopt and parameters is None):
             break
-        _, rank_new = subspace.trajectory_map(sc, out.trajectory_m, float(opts["basis_rtol"]),
-                                              shape, samples)
-        if not np.any(rank_new > out.basis_rank):
+        reduced = out.basis_rank.min(initial=full_rank) < full_rank
+        moved = np.max(np.abs(out.trajectory_m - rho_base)) > _REBASE_MOVE * sc.v_step_m
+        if not (moved and (reduced or out.fixed_directions > 0)):
             break
+        if not out.fixed_directions:
+            _, rank_new = subspace.trajectory_map(sc, out.trajectory_m,
+                                                  float(opts["basis_rtol"]), shape, samples)
+            if not np.any(rank_new > out.basis_rank):
+                break
+        rho_base = out.trajectory_m
         nxt = ctx.solve(out.trajectory_m, out.b, out.A_s, out.objective, True, out.lam_g,
                         None, time.perf_counter(), samples)
         total = _merged(total, nxt, f"basis updated: {nxt.message}")
@@ -946,7 +1021,7 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     t_build = time.perf_counter()
     js = joint_solver(M, N, sensing_security=sensing_security, fixed_trajectory=fixed_trajectory,
                       ipopt_options=ipopt, parameterization=parameterization, shape=shape,
-                      energy=energy, bands=bands)
+                      energy=energy, bands=bands, hybrid=float(opts["fixed_rtol"]) > 0.0)
     build_time = time.perf_counter() - t_build if _build.cache_info().misses > misses else 0.0
     rank = np.full(N, K if sub else M, dtype=int)
 
@@ -964,10 +1039,11 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     floor = float(opts["sensing_floor"]) * sc.p_max_w
     lbx = np.full(js.layout.size, -np.inf)
     ubx = np.full(js.layout.size, np.inf)
-    T = None
+    T = frozen = None
     if sub:
         # the start's coordinates in the whitened basis B = Phi(rho0) T (B^H B = I_r)
         T, rank = subspace.trajectory_map(sc, rho0, float(opts["basis_rtol"]), shape, samples)
+        frozen = fixed_directions(T, float(opts["fixed_rtol"]))
         Phi = subspace.steering_matrix(sc, rho0, shape, samples)
         c0, S0 = subspace.to_coordinates(Phi @ T, b0, A0)
         kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
@@ -985,7 +1061,7 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
         L0 = triangular_factor(A0 + floor * np.eye(M)[None])
         x0 = js.pack(sc, rho0, b0, L0, rho0)
         x_start = js.pack(sc, rho0, b0, triangular_factor(A0), rho0)
-    pv = js.parameters(sc, rho0, T, samples) if parameters is None else \
+    pv = js.parameters(sc, rho0, T, samples, frozen) if parameters is None else \
         np.asarray(parameters, float)
     if js.layout.epigraph:   # w starts at the worst sampled eavesdropper rate
         x0[js.layout.w] = np.max(np.asarray(js.eavesdropper_rates(x0, pv)), axis=0)
@@ -1027,7 +1103,7 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     ipopt_point = None
     sampled = None
     if np.all(np.isfinite(x)):
-        rho, b, A = js.unpack(sc, x, rho0, T, samples)
+        rho, b, A = js.unpack(sc, x, rho0, T, samples, frozen)
         fc, okc = _judge(sc, rho, b, A, sensing_security)
         if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A)):
             ipopt_point = (rho, b, A)
@@ -1049,4 +1125,5 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
                           return_status, iterations, time.perf_counter() - t_start, t_ipopt,
                           build_time, f0, ok0, fc, okc, nlp_f, lam_g, js.constraint_rows,
                           message, parameterization, rank, ipopt_point=ipopt_point,
-                          sampled_rate_e=sampled)
+                          sampled_rate_e=sampled,
+                          fixed_directions=0 if frozen is None else int(frozen.sum()))

@@ -246,7 +246,10 @@ class JointOptions(_DiskSampling):
     basis_rtol: float = option(BASIS_RTOL, "relative eigenvalue floor of the subspace basis",
                                low=0.0, low_open=True)
     basis_updates: int = option(1, "re-solves with a fresh basis where a slot's basis was "
-                                "reduced", low=0)
+                                "reduced or held fixed", low=0)
+    fixed_rtol: float = option(0.0, "subspace directions with Gram eigenvalue below this "
+                               "fraction of the largest are fixed vectors, not moving with "
+                               "the UAV", low=0.0)
     extra_starts: tuple = option((), "verified Results the NLP also starts from",
                                  kind=(tuple, list), internal=True)
 

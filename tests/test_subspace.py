@@ -30,6 +30,19 @@ def random_coordinates(rng: np.random.Generator, N: int, r: int = 3
     return 0.3 * c, 0.3 * L
 
 
+def assert_forms_match(out: dict, sc: Scenario, rho: np.ndarray, b: np.ndarray,
+                       A: np.ndarray) -> None:
+    """CasADi slot outputs ``out`` equal numpy's rates and margins of the M-dim design."""
+    r_u, r_e = model.rates(sc, rho, b, A)
+    mg = model.margins(sc, rho, b, A)
+    np.testing.assert_allclose(out["rate_u"], r_u, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(out["rate_e"], r_e, rtol=1e-10, atol=1e-12)
+    for name in ("target", "eavesdropper", "power"):
+        want = np.atleast_2d(getattr(mg, name))[0]
+        np.testing.assert_allclose(out[f"{name}_margin"], want, rtol=1e-9,
+                                   atol=1e-10 * (1 + np.abs(want).max()))
+
+
 def mirror_scenario(**kw: object) -> Scenario:
     """User and eavesdropper mirror images about the straight flight line x = 300 m: their
     steering vectors coincide at every slot of the straight trajectory."""
@@ -92,14 +105,7 @@ def test_subspace_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: i
     _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
     out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
         *ins, T_re, T_im, cm.scenario_parameters(sc), M)), strict=True))
-    r_u, r_e = model.rates(sc, rho, b, A)
-    mg = model.margins(sc, rho, b, A)
-    np.testing.assert_allclose(out["rate_u"], r_u, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(out["rate_e"], r_e, rtol=1e-10, atol=1e-12)
-    for name in ("target", "eavesdropper", "power"):
-        ref = np.atleast_2d(getattr(mg, name))[0]
-        np.testing.assert_allclose(out[f"{name}_margin"], ref, rtol=1e-9,
-                                   atol=1e-10 * (1 + np.abs(ref).max()))
+    assert_forms_match(out, sc, rho, b, A)
 
 
 def test_projection_keeps_every_form_and_does_not_raise_the_power(random_psd) -> None:
@@ -206,3 +212,83 @@ def test_warm_start_from_each_source_verifies() -> None:
     assert from_ao.objective >= ao.objective
     assert again.objective >= full.objective - 1e-9
     assert from_ao.stats["ao_reused"]
+
+
+@pytest.mark.parametrize("M", [2, 5, 64])
+def test_hybrid_basis_gives_the_rates_and_beampatterns_of_the_full_arrays(M: int) -> None:
+    """Part of the basis fixed in C^M at rho_ref (B = Phi(rho) T + Phi(rho_ref) T_f): the
+    closed-form forms equal numpy's on the reconstructed M-dim design at another rho."""
+    rng = np.random.default_rng(10 + M)
+    sc = Scenario(slots=6, antennas=M, p_max_w=1.3, eavesdropper_m=(350.0, 520.0))
+    ref = model.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
+    ref[2] = [300.0, 500.0]                   # equidistant from user and eavesdropper
+    rho = ref + rng.normal(scale=3.0, size=(6, 2))
+    T, _ = sub.trajectory_map(sc, ref)
+    frozen = jn.fixed_directions(T, 0.3)
+    frozen[4, 0] = True                      # a fixed strong direction, too
+    T_move, T_fix = jn._split_map(T, frozen)
+    assert np.any(frozen) and not np.all(frozen)
+    c, L = random_coordinates(rng, 6)
+    B = sub.steering_matrix(sc, rho) @ T_move + sub.steering_matrix(sc, ref) @ T_fix
+    b, A = sub.from_coordinates(B, c, L)
+    f = cm.hybrid_subspace_trajectory_functions(6)
+    ins = cm.trajectory_inputs(rho, c, L)
+    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T_move)
+    _, _, _, F_re, F_im = cm.trajectory_inputs(rho, c, T_fix)
+    kappa = sub.steering_cosines(sc, ref).T
+    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
+        *ins, T_re, T_im, cm.scenario_parameters(sc), M, F_re, F_im, kappa)), strict=True))
+    assert_forms_match(out, sc, rho, b, A)
+
+
+def test_fixed_directions_are_the_nearly_coinciding_ones() -> None:
+    """User and target nearly equidistant at one slot: that slot's weak direction is fixed."""
+    sc = Scenario(slots=5, antennas=16)
+    rho = model.straight_trajectory(sc)
+    rho[2] = [400.0, 500.3]     # user (250, 520) and target (250, 480): almost the same distance
+    T, rank = sub.trajectory_map(sc, rho)
+    assert rank[2] == 3
+    frozen = jn.fixed_directions(T, 0.05)
+    assert frozen[2].tolist() == [False, False, True]
+    lam = 1.0 / np.sum(np.abs(T) ** 2, axis=1)
+    assert np.all(lam[frozen] < 0.05 * lam.max(axis=1, keepdims=True).repeat(3, 1)[frozen])
+    assert not np.any(jn.fixed_directions(T, 0.0))
+
+
+@functools.cache
+def _paper_ao(M: int) -> Result:
+    return solve(Scenario(antennas=M, slots=24), "proposed", "ao")
+
+
+def test_fixed_weak_directions_converge_faster_to_the_same_point() -> None:
+    """Paper scenario, M = 8, from the ao design: the moving whitened basis is singular where
+    the UAV passes user-target equidistance (IPOPT needs ~106 iterations); holding the weak
+    directions fixed and re-basing reaches the same value (1e-6) in far fewer."""
+    sc = Scenario(antennas=8, slots=24)
+    ao = _paper_ao(8)
+    base = {"parameterization": "subspace"}
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                options=base)
+    hybrid = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                options={**base, "fixed_rtol": 0.05, "basis_updates": 10})
+    assert moving.verified and hybrid.verified and hybrid.from_ipopt
+    assert verify(sc, hybrid.trajectory_m, hybrid.b, hybrid.A_s, sensing_security=True).ok
+    assert hybrid.status == moving.status == "converged"
+    assert hybrid.objective == pytest.approx(moving.objective, abs=1e-6)
+    assert hybrid.objective > ao.objective + 1e-3
+    assert hybrid.iterations < 0.6 * moving.iterations
+
+
+@pytest.mark.slow
+def test_fixed_weak_directions_converge_at_m32() -> None:
+    """M = 32: the moving basis stops at the 500-iteration limit (9.1566); with the weak
+    directions fixed IPOPT converges, to a better point (9.1590)."""
+    sc = Scenario(antennas=32, slots=24)
+    ao = _paper_ao(32)
+    opts = {"parameterization": "subspace", "max_iter": 2000}
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                options={**opts, "max_iter": 500})
+    hybrid = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                options={**opts, "fixed_rtol": 0.05, "basis_updates": 10})
+    assert hybrid.verified and hybrid.status == "converged"
+    assert hybrid.objective > moving.objective + 1e-3
