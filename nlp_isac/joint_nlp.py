@@ -659,7 +659,8 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     params = ca.vertcat(p, ca.vec(rho_ref), s, *extra, ca.vec(samples), *extra_after, *side)
     nlp = {"x": x, "p": params, "f": f, "g": g}
     tag = (f"joint_{'sub' if sub else f'M{M}'}_N{N}_{'ss' if sensing_security else 'nss'}"
-           f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}{'_hybrid' if hybrid else ''}")
+           f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}"
+           f"{'_hybrid' if hybrid else ''}")
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
     rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     return _Graph(tag, nlp, lay, rows, int(g.shape[0]), evaluate, rates)

@@ -89,13 +89,13 @@ def peak_rss_mb() -> float:
 
 
 def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[str, Any],
-           repeats: int) -> None:
+           repeats: int, extra: dict[str, Any]) -> None:
     from nlp_isac import joint_nlp as jn
 
     sc = scenario_of(case, value)
     rss0 = peak_rss_mb()
     rho, b, A = (np.asarray(start[k]) for k in ("rho", "b", "A"))
-    opts = {"parameterization": parameterization}
+    opts = {"parameterization": parameterization, **extra}
     t0 = time.perf_counter()
     runs = []
     for _ in range(repeats):
@@ -114,10 +114,11 @@ def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[
 
 
 def run_child(case: str, value: int, parameterization: str, start: dict[str, Any],
-              repeats: int, cap: float) -> dict[str, Any]:
+              repeats: int, cap: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     ctx = mp.get_context("spawn")
     recv, send = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(send, case, value, parameterization, start, repeats))
+    proc = ctx.Process(target=_child, args=(send, case, value, parameterization, start, repeats,
+                                            dict(extra or {})))
     t0 = time.perf_counter()
     proc.start()
     send.close()
@@ -171,13 +172,18 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
                                "T_s": sc.duration_s, "t_s": sc.slot_s, "ao_objective": ao_obj,
                                "ao_time_s": ao_time}
         for par in ("subspace", "full"):
-            if par == "full" and case in full_dead:
+            if par not in args.only.split(","):
+                row[par] = {"status": "not_run", "reason": "not asked for (--only)"}
+            elif par == "full" and case in full_dead:
                 row[par] = {"status": "not_run", "reason": "full timed out at a smaller size"}
             else:
-                row[par] = run_child(case, value, par, start, args.repeats, args.cap)
+                row[par] = run_child(case, value, par, start, args.repeats, args.cap,
+                                     json.loads(args.options))
                 if row[par]["status"] == "timed_out" and par == "full":
                     full_dead.add(case)
             r = row[par]
+            if r["status"] == "not_run":
+                continue
             print(f"{case:5s} M={sc.antennas:3d} N={sc.slots:4d} {par:9s} {r['status']:9s} "
                   + (f"{r['time_s']:.3f} s (cpu {r['cpu_s']:.3f} s, load "
                      f"{r['load_avg_1min']:.1f}) {r['iterations']:4d} it {r['rss_mb']:.0f} MB "
@@ -185,7 +191,7 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
                      if r["status"] == "ok" else ""), flush=True)
         rows.append(row)
     return {"rows": rows, "floors": floors(rows), "floors_default": floors(rows, default=True),
-            "repeats": args.repeats, "cap_s": args.cap,
+            "repeats": args.repeats, "cap_s": args.cap, "joint_options": json.loads(args.options),
             "cpu_count": os.cpu_count(), "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                       time.gmtime()),
             "note": "shared 2-core machine, other jobs running: times are under load"}
@@ -370,6 +376,11 @@ def main() -> int:
     ap.add_argument("--from-json", action="store_true",
                     help="re-render --out's table, figure and floors without solving")
     ap.add_argument("--cases", default="", help="subset, e.g. 'M:4,M:64,N_T:192' (default: all)")
+    ap.add_argument("--options", default="{}",
+                    help='joint-NLP options of every solve, JSON, e.g. \'{"fixed_rtol": 0.05, '
+                         '"basis_updates": 10}\'')
+    ap.add_argument("--only", default="subspace,full",
+                    help="parameterizations to run (default: subspace,full)")
     ap.add_argument("--instances", type=int, default=20)
     ap.add_argument("--instances-large", type=int, default=6)
     ap.add_argument("--slots", type=int, default=24, help="N of the M in {2, 4, 6} checks")
