@@ -31,6 +31,9 @@ Usage::
 
     python scripts/bench_scale.py [--cap 200] [--repeats 3]
     python scripts/bench_scale.py --quality [--instances 20] [--instances-large 6]
+
+``--options JSON`` passes joint-NLP options to every subspace solve (and to the
+``joint_nlp_from_ao`` solves of the quality study); ``--only`` picks the parameterizations.
 """
 
 from __future__ import annotations
@@ -315,6 +318,7 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
     from nlp_isac import nlp_methods  # noqa: F401  (registers the joint methods)
     from nlp_isac.schemes import solve
 
+    extra = json.loads(args.options)   # for the subspace form only
     same: list[dict[str, Any]] = []
     for M in (2, 4, 6):
         for k in range(args.instances):
@@ -322,7 +326,8 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
             ao = solve(sc, "proposed", "ao")
             outs = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s,
                                           sensing_security=True,
-                                          options={"parameterization": p})
+                                          options={"parameterization": p,
+                                                   **(extra if p == "subspace" else {})})
                     for p in jn.PARAMETERIZATIONS}
             s, f = outs["subspace"], outs["full"]
             same_point = bool(np.max(np.abs(s.trajectory_m - f.trajectory_m)) < 1e-3 * sc.v_step_m)
@@ -354,7 +359,8 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
         for k in range(args.instances_large):
             sc, _ = random_scenario(9, k, antennas=M, slots=24)
             ao = solve(sc, "proposed", "ao")
-            j = solve(sc, "proposed", "joint_nlp_from_ao", warm_start=ao)
+            j = solve(sc, "proposed", "joint_nlp_from_ao", warm_start=ao,
+                      options={"joint": extra} if extra else None)
             large.append({"M": M, "k": k, "ao": ao.objective, "joint_nlp_from_ao": j.objective,
                           "verified": j.verified, "parameterization":
                           j.stats.get("parameterization"),
@@ -363,6 +369,7 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
             print(large[-1], flush=True)
     return {"same_starts": same, "summary": summary, "large": large,
             "large_all_ok": all(r["ok"] for r in large), "slots": args.slots,
+            "subspace_options": extra,
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
