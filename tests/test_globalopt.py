@@ -322,6 +322,30 @@ def test_aligned_transport_carries_every_design_of_the_cell(samples: int) -> Non
         assert np.all(tr0 <= kappa * tr * (1 + 1e-9))
 
 
+@pytest.mark.parametrize(("antennas", "sensing"), [(2, True), (3, False), (8, True)])
+def test_cell_bounds_hold_on_random_scenarios_and_the_equidistance_line(antennas: int,
+                                                                        sensing: bool) -> None:
+    """Random placements (the sweep's generator), other array sizes, cells straddling the
+    line where the user and the eavesdropper are equidistant (their steering vectors
+    coincide): every cell's bound is above the certified designs on a 3 x 3 grid of it."""
+    sc = random_scenario(5, 1).replace(antennas=antennas)
+    rng = np.random.default_rng(antennas)
+    u, e = np.asarray(sc.user_m), np.asarray(sc.eavesdropper_m)
+    along = np.array([-(e - u)[1], (e - u)[0]]) / np.linalg.norm(e - u)
+    mid = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m))
+    centre = np.vstack([mid + rng.uniform(-100, 100, (4, 2)),
+                        0.5 * (u + e) + np.outer(rng.uniform(-80, 80, 4), along)])
+    half = rng.choice([0.25, 1.5, 6.25], len(centre))
+    ub, _ = cells.cell_bounds(sc, centre, half, sensing_security=sensing, rel_tol=1e-3)
+    g = np.linspace(-1.0, 1.0, 3)
+    offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    pts = (centre[:, None] + offs[None] * half[:, None, None]).reshape(-1, 2)
+    opt = gp.certified_optimum(gp.position_data(sc, pts, sensing_security=sensing),
+                               rel_tol=1e-4, abs_tol=1e-4)
+    lo = np.where(np.isfinite(opt.lower), opt.lower, -np.inf).reshape(len(centre), -1)
+    assert np.all(lo <= ub[:, None] + 1e-9)
+
+
 def test_cell_bounds_are_close_to_the_sampled_optimum_along_the_best_path() -> None:
     """1 m cells at points of the paper's best trajectory: the bound is above F* sampled on a
     5 x 5 grid of each cell, by at most 0.15 bps/Hz summed over the four cells (0.12 with
