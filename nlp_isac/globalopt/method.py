@@ -85,6 +85,12 @@ _BOUNDS: dict[Scenario, dict] = {}
 DEFAULT_BOUND_TIME_S = 15.0
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
 CELL_TOL = 1e-2
+#: The bound's initial cells have side V_max / this. With the 15 s default limit (paper
+#: scenario: M = 4 proposed and no_sensing_security, M = 8 proposed) a third of a slot's
+#: step gave lower bounds than V_max itself and than a quarter of it: the first rounds
+#: refine cells that a finer start never needs, and a still finer start spends the time
+#: on cells far from the best paths.
+INITIAL_CELL_STEPS = 3.0
 #: Exchange rounds of `_disk_exchange` (worst distances added as rows) per slot.
 EXCHANGE_ROUNDS = 4
 #: Constraint tightening of the slots where a floor and a cap meet at one distance: negative,
@@ -112,7 +118,7 @@ class GlobalOptions:
                                               "V_max/2 of the first DP path, m (default "
                                               "V_max/4)", kind=float, low=0.0, low_open=True)
     cell_m: float | None = opt.option(None, "side of the bound's initial cells, m (default "
-                                      "V_max)", kind=float, low=0.0, low_open=True)
+                                      "V_max/3)", kind=float, low=0.0, low_open=True)
     polish: bool = opt.option(True, "polish the DP path with the joint NLP")
     bound: bool = opt.option(True, "compute the upper bound (false: none is reported)")
 
@@ -415,8 +421,8 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
            budget_s: float, report: Any = None) -> dict:
     """The cell DP's bound (`cells.branch_and_bound`) beside a verified value (stats dict).
 
-    The initial cells have side V_max; the refinement runs until the gap is within
-    ``gap_tol`` or ``budget_s`` seconds have passed.
+    The initial cells have side V_max/3 (`INITIAL_CELL_STEPS`); the refinement runs until
+    the gap is within ``gap_tol`` or ``budget_s`` seconds have passed.
     """
     deadline = time.perf_counter() + budget_s
     ends = np.array([sc.start_m, sc.end_m])
@@ -424,7 +430,8 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
                                            rel_tol=opts.gap_tol / 2, bound=True)
     out = cellmod.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
                                    end_bounds=float(np.sum(up_ends)),
-                                   cell_m=opts.cell_m or sc.v_step_m, rel_tol=CELL_TOL,
+                                   cell_m=opts.cell_m or sc.v_step_m / INITIAL_CELL_STEPS,
+                                   rel_tol=CELL_TOL,
                                    gap_tol=opts.gap_tol, deadline=deadline,
                                    progress=None if report is None else (
                                        lambda ub, n: report(event="bound", message=(
