@@ -3,7 +3,7 @@
 Floors checked (a failing floor makes the exit status 1):
 
 1. ``nlp-isac compare`` on the paper scenario (default methods, all schemes, default
-   ``--jobs``) takes <= 60 s wall, process start included (run as a subprocess, first, so
+   ``--workers``) takes <= 60 s wall, process start included (run as a subprocess, first, so
    nothing else of this benchmark competes for the cores);
 2. on the paper scenario, from that run: ``joint_nlp_from_ao >= ao`` for every scheme, and
    ``joint_nlp`` and ``joint_nlp_from_ao`` reach proposed >= 3.29 and
@@ -45,14 +45,14 @@ TOL = 1e-9
 
 def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
                                                              dict[tuple[str, str], Any], str]:
-    """Run ``nlp-isac compare`` (its default ``--jobs`` when None) on the paper scenario;
+    """Run ``nlp-isac compare`` (its default ``--workers`` when None) on the paper scenario;
     return (wall s, exit code, results, output)."""
     from nlp_isac import storage
 
     out = workdir / "compare_paper.h5"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "nlp_isac.cli", "compare", "--out", str(out),
-                           "--quiet", *([] if jobs is None else ["--jobs", str(jobs)])],
+                           "--quiet", *([] if jobs is None else ["--workers", str(jobs)])],
                           capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
     results = storage.read_results(out)[1] if out.exists() else {}
@@ -65,7 +65,7 @@ def random_case(seed: int, k: int) -> dict[str, Any]:
 
     sc, _ = random_scenario(seed, k, schemes=JOINT_SCHEMES)
     planned = {"ao": list(JOINT_SCHEMES), "joint_nlp_from_ao": list(JOINT_SCHEMES)}
-    res, _ = compare(sc, planned, {}, jobs=1)
+    res, _ = compare(sc, planned, {}, workers=1)
     return {"scenario_toml": sc.to_toml(),
             **{f"{m}/{s}": {"objective": r.objective, "verified": r.verified,
                             "status": str(r.status), "solve_time_s": r.solve_time_s}
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=2,
                    help="worker processes for the random scenarios (default 2)")
     p.add_argument("--compare-jobs", type=int, default=None,
-                   help="--jobs of the timed `nlp-isac compare` (default: its default, 1)")
+                   help="--workers of the timed `nlp-isac compare` (default: its default, 1)")
     p.add_argument("--json", type=Path, default=Path("data/bench_nlp.json"))
     args = p.parse_args(argv)
     from nlp_isac.executors import local_process_pool
