@@ -98,7 +98,8 @@ def readme_block(rows: list[dict], longer: list[dict]) -> str:
         if r["scheme"] == "mrt":
             out.append(f"| mrt | {v:.4f} | {ub:.4f} (the bound of (P1)) | – | {r['status']} |")
             continue
-        out.append(f"| {r['scheme']} | {v:.4f} | {ub:.4f} | {100 * (ub - v) / v:.1f} % "
+        pct = 100 * (ub - v) / v
+        out.append(f"| {r['scheme']} | {v:.4f} | {ub:.4f} | {pct:.{2 if pct < 1 else 1}f} % "
                    f"| {r['status']} |")
     text = "\n".join(out) + "\n\n"
     m8 = {r["scheme"]: r for r in by_m[8]["results"]}

@@ -145,6 +145,42 @@ def summarize(value: np.ndarray, bound: np.ndarray, done: np.ndarray, antennas: 
     return "\n".join(lines) + "\n"
 
 
+def _shortfall(v: np.ndarray, methods: tuple[str, ...]) -> tuple[float, float]:
+    """Mean and largest shortfall (%) of ``methods`` from `global`, proposed and
+    no_sensing_security, over the instances of v (runs, scheme, method)."""
+    rows = [SCHEMES.index("proposed"), SCHEMES.index("no_sensing_security")]
+    ref = v[:, rows, METHODS.index("global")]
+    r = np.concatenate([(1.0 - v[:, rows, METHODS.index(m)] / ref).ravel() for m in methods])
+    r = r[np.isfinite(r)]
+    return 100 * float(np.mean(r)), 100 * float(np.max(r))
+
+
+def facts(value: np.ndarray, bound: np.ndarray, done: np.ndarray, seconds: np.ndarray,
+          antennas: list[int]) -> str:
+    """The floors of the study in words, per M: the least margin of the bound over every
+    value, the largest excess of any method over `global`, the mean and worst shortfall of
+    `ao` and of the joint NLPs from the global value (proposed and no_sensing_security), the
+    mean seconds of `global` per instance (all schemes)."""
+    g = METHODS.index("global")
+    out = []
+    for a, M in enumerate(antennas):
+        v = value[a, done[a]]                                 # (runs, scheme, method)
+        bd = bound[a, done[a]]
+        ref = v[:, :, g]
+        margin = np.nanmin(bd[:, :, None] - v) if np.isfinite(bd).any() else np.nan
+        excess = np.nanmax(v - ref[:, :, None])
+        ao_mean, ao_max = _shortfall(v, ("ao",))
+        nlp_mean, nlp_max = _shortfall(v, ("joint_nlp", "joint_nlp_from_ao"))
+        t = float(np.nanmean(seconds[a, done[a], g]))
+        out.append(f"- M = {M}, {int(done[a].sum())} instances: the bound is above every "
+                   f"method's value by at least {margin:.2g} bps/Hz; no method exceeds "
+                   f"`global` by more than {max(excess, 0.0):.2g} bps/Hz; `ao` is "
+                   f"{ao_mean:.1f} % below the global value on average (at most "
+                   f"{ao_max:.1f} %), the joint NLPs {nlp_mean:.2f} % (at most "
+                   f"{nlp_max:.1f} %); `global` took {t:.0f} s per instance (four schemes).")
+    return "\n".join(out) + "\n"
+
+
 def plot(value: np.ndarray, bound: np.ndarray, done: np.ndarray, out: Path) -> None:
     import matplotlib
 
@@ -181,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="time limit of the global method's bound per scheme, s")
     p.add_argument("--out", type=Path, default=Path("data/optimality_gap.h5"))
     p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--report", action="store_true",
+                   help="solve nothing: rewrite the .md and .png of the study in --out")
     p.add_argument("--targets", type=int, default=1, help="targets per scenario (T)")
     p.add_argument("--eavesdroppers", type=int, default=1,
                    help="eavesdroppers per scenario (J)")
@@ -204,6 +242,10 @@ def main(argv: list[str] | None = None) -> int:
         value, bound, done, seconds = got
     # interleaved over M, so that a partial study covers every M
     todo = [(a, run) for run in range(runs) for a in range(len(antennas)) if not done[a, run]]
+    if args.report:
+        if got is None:
+            p.error(f"--report: {args.out} does not exist")
+        todo = []
     g = METHODS.index("global")
 
     def store(a: int, run: int, got: tuple) -> None:
@@ -235,7 +277,8 @@ def main(argv: list[str] | None = None) -> int:
                     for a, run in todo}
             for fut in cf.as_completed(futs):
                 store(*futs[fut], fut.result())
-    table = summarize(value, bound, done, antennas)
+    table = summarize(value, bound, done, antennas) + "\n" + facts(value, bound, done,
+                                                                   seconds, antennas)
     args.out.with_suffix(".md").write_text(table, encoding="utf-8")
     plot(value, bound, done, args.out.with_suffix(".png"))
     print(table)
