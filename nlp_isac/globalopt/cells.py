@@ -472,7 +472,6 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
             bound, complete = incumbent, True
             history.append(bound)
             break
-        # split the cells of the best sequences (largest through-value first)
         # split the best sequence's cells and those that can carry a sequence above the
         # midpoint between the best one and the incumbent, the largest first (their bounds
         # are the loosest), then by value
