@@ -152,6 +152,8 @@ def _shortfall(v: np.ndarray, methods: tuple[str, ...]) -> tuple[float, float]:
     ref = v[:, rows, METHODS.index("global")]
     r = np.concatenate([(1.0 - v[:, rows, METHODS.index(m)] / ref).ravel() for m in methods])
     r = r[np.isfinite(r)]
+    if r.size == 0:                      # not run (a feature the method lacks)
+        return math.nan, math.nan
     return 100 * float(np.mean(r)), 100 * float(np.max(r))
 
 
