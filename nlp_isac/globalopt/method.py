@@ -46,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -470,11 +471,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
                 ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats))]
             if not np.all(_slot_ok(sc, rho, b, A, ss)):
                 starts.append(("ao", None))
-            for how, st in starts:
-                if not _honours(sc, how, spec):
-                    continue
-                pol = solve(sc, spec.name, how, warm_start=st,
-                            options=opt.restrict(POLISH_OPTIONS, options), check=False)
+            for pol in _polish(sc, spec, starts, options):
                 if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
                     b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
         value = model.average_secrecy_rate(sc, rho, b, A)
@@ -537,11 +534,7 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         if warm_start is not None and verify(sc, warm_start.trajectory_m, warm_start.b,
                                              warm_start.A_s, sensing_security=ss).ok:
             starts.append(("joint_nlp", warm_start))
-        for how, st in starts:
-            if not _honours(sc, how, spec):
-                continue
-            pol = solve(sc, spec.name, how, warm_start=st,
-                        options=opt.restrict(POLISH_OPTIONS, options), check=False)
+        for pol in _polish(sc, spec, starts, options):
             if not pol.verified:
                 continue
             b2, A2, _, _, k2 = per_slot_optimum(sc, pol.trajectory_m, sensing_security=ss,
@@ -564,6 +557,18 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         stats["bound_time_s"] = time.perf_counter() - t_b
         report(event="bound", message=f"bound {bd['upper_bound_bps_hz']:.4f}")
     return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+
+
+def _polish(sc: Scenario, spec: Any, starts: list[tuple[str, Result | None]],
+            options: dict[str, Any]) -> Iterator[Result]:
+    """The polish runs of ``starts`` ((method, warm start) pairs), in order: each by a method
+    that honours the scenario (`_honours`; the others are skipped), with the polish options."""
+    from nlp_isac.schemes import solve
+
+    for how, st in starts:
+        if _honours(sc, how, spec):
+            yield solve(sc, spec.name, how, warm_start=st,
+                        options=opt.restrict(POLISH_OPTIONS, options), check=False)
 
 
 def _honours(sc: Scenario, method: str, spec: Any) -> bool:
