@@ -282,6 +282,27 @@ def _sensing_form(c: ca.SX, s: ca.SX, S_re: ca.SX, S_im: ca.SX, sensing: str) ->
     return (c.T @ S_re @ c + s.T @ S_re @ s - c.T @ S_im @ s + s.T @ S_im @ c)
 
 
+def _diagonal_sums(X_re: ca.SX, X_im: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Real and imaginary parts of t_k = sum_m (X X^H)[m, m + k], k = 0 .. M - 1, (M,) each,
+    of the columns X (M, C) (`nlp_isac.uncertainty.diagonal_sums` of X X^H)."""
+    M = int(X_re.shape[0])
+    re, im = [], []
+    for k in range(M):
+        a_re, a_im = X_re[:M - k, :], X_im[:M - k, :]     # X[m], m = 0 .. M - k - 1
+        c_re, c_im = X_re[k:, :], X_im[k:, :]             # X[m + k]
+        # sum over m and columns of X[m] conj(X[m + k])
+        re.append(ca.sum1(ca.sum2(a_re * c_re + a_im * c_im)))
+        im.append(ca.sum1(ca.sum2(a_im * c_re - a_re * c_im)))
+    return ca.vertcat(*re), ca.vertcat(*im)
+
+
+def _trig_gain(t: tuple[ca.SX, ca.SX], c: ca.SX, s: ca.SX) -> ca.SX:
+    """Phi^H X Phi = t_0 + 2 Re sum_{k>0} t_k exp(j pi k u) for Phi = c + j s
+    (`nlp_isac.uncertainty.gain_in_u`): O(M) per node once the sums t are formed."""
+    t_re, t_im = t
+    return t_re[0] + 2.0 * (ca.dot(t_re[1:], c[1:]) - ca.dot(t_im[1:], s[1:]))
+
+
 def _sensing_power(S_re: ca.SX, S_im: ca.SX, sensing: str) -> ca.SX:
     """tr(A_s), watts."""
     if sensing == "factor":
@@ -327,17 +348,30 @@ def _slot_expressions(M: int, sensing: str, shape: NodeShape
     D = P["altitude_m"]
     m = ca.DM(np.arange(M, dtype=float))
 
-    def node(d2: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    br, bi = sym.b_re, sym.b_im
+    # diagonal sums of b b^H and A_s (`_diagonal_sums`), shared by every disk-sample row
+    t_b = _diagonal_sums(br, bi) if shape.n_samples else None
+    t_s = _diagonal_sums(sym.S_re, sym.S_im) if shape.n_samples and sensing == "factor" \
+        else None
+
+    def node(d2: ca.SX, sample: bool) -> tuple[ca.SX, ca.SX, ca.SX]:
         """d_o^2 (m^2), |Phi_o^H b|^2 and Phi_o^H A_s Phi_o (W) of one steering node."""
         d = ca.sqrt(d2)                                         # safe: d2 >= D^2 - eps^2 > 0
         phase = (math.pi * D / d) * m                           # pi m cos(theta_o)
         c, s = ca.cos(phase), ca.sin(phase)
-        br, bi = sym.b_re, sym.b_im
+        if sample and t_b is not None:   # the trigonometric polynomial in u = D / d
+            beam = _trig_gain(t_b, c, s)
+            sens = _trig_gain(t_s, c, s) if t_s is not None else \
+                _sensing_form(c, s, sym.S_re, sym.S_im, sensing)
+            return d2, beam, sens
         beam = (c.T @ br + s.T @ bi) ** 2 + (c.T @ bi - s.T @ br) ** 2   # |Phi^H b|^2, W
         sens = _sensing_form(c, s, sym.S_re, sym.S_im, sensing)          # Phi^H A_s Phi, W
         return d2, beam, sens
 
-    nodes = [node(d2) for d2 in _steering_d2(sym.rho, P, shape, sym.s)]
+    d2s = _steering_d2(sym.rho, P, shape, sym.s)
+    sample_rows = [False] * (1 + shape.targets) + [
+        S > 0 for S, rows in zip(shape.samples, shape.rows, strict=True) for _ in range(rows)]
+    nodes = [node(d2, smp) for d2, smp in zip(d2s, sample_rows, strict=True)]
     power = ca.sumsqr(sym.b_re) + ca.sumsqr(sym.b_im) + _sensing_power(sym.S_re, sym.S_im,
                                                                        sensing)
     return sym, _slot_outputs(P, shape, nodes, power)

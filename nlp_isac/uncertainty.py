@@ -157,46 +157,73 @@ class WorstCase:
     samples: np.ndarray
 
 
-def _maximize(evaluate, bound, lo: float, hi: float) -> tuple[float, float, float]:
-    """Maximize a function of u on [lo, hi] with a rigorous upper bound.
+def _maximize(evaluate, bound, lo: np.ndarray, hi: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Maximize P functions of u, each on its interval [lo[i], hi[i]], with rigorous upper
+    bounds, all intervals at once (each is searched independently).
 
-    ``evaluate(u (S,)) -> (S,)``; ``bound(u_a, u_b, f_a, f_b) -> (P,)`` an upper bound of the
-    function on each piece [u_a, u_b]. Pieces whose bound exceeds the best value by more
-    than `BOUND_RTOL` are split into `SPLIT` and evaluated again (a one-dimensional branch and
-    bound), at most `MAX_LEVELS` times.
+    ``evaluate(u (S,), i (S,)) -> (S,)``: function i[s] at u[s];
+    ``bound(u_a, u_b, f_a, f_b, i) -> (Q,)``: an upper bound of function i[q] on each piece
+    [u_a, u_b]. Each interval is sampled at `MIN_SAMPLES` points; pieces whose bound
+    exceeds their function's best value by more than `BOUND_RTOL` (relative) are split into
+    `SPLIT` and evaluated again (a one-dimensional branch and bound), at most `MAX_LEVELS`
+    times.
 
     Returns
     -------
-    best, u_best, upper : float
-        The largest value found, where, and an upper bound of the maximum.
+    best, u_best, upper : (P,) float
+        The largest value found per interval, where, and an upper bound of its maximum.
     """
-    u = np.linspace(lo, hi, MIN_SAMPLES)
-    f = evaluate(u)
-    k = int(np.argmax(f))
-    best, u_best = float(f[k]), float(u[k])
-    ua, ub, fa, fb = u[:-1], u[1:], f[:-1], f[1:]
-    upper = best
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    P = len(lo)
+    u = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, MIN_SAMPLES)[None, :]
+    own = np.repeat(np.arange(P), MIN_SAMPLES).reshape(P, MIN_SAMPLES)
+    f = evaluate(u.ravel(), own.ravel()).reshape(P, MIN_SAMPLES)
+    k = np.argmax(f, axis=1)
+    best, u_best = f[np.arange(P), k], u[np.arange(P), k]
+    ua, ub, fa, fb = u[:, :-1].ravel(), u[:, 1:].ravel(), f[:, :-1].ravel(), f[:, 1:].ravel()
+    owner = own[:, :-1].ravel()
+    upper = best.copy()
+    frac = np.linspace(0.0, 1.0, SPLIT + 1)[1:-1]
     for _ in range(MAX_LEVELS):
-        ubd = bound(ua, ub, fa, fb)
-        keep = ubd > best + BOUND_RTOL * max(abs(best), 1e-300)
+        ubd = bound(ua, ub, fa, fb, owner)
+        ref = best[owner]
+        keep = ubd > ref + BOUND_RTOL * np.maximum(np.abs(ref), 1e-300)
+        np.maximum.at(upper, owner[~keep], ubd[~keep])        # pieces settled
         if not np.any(keep):
-            upper = max(upper, float(np.max(ubd, initial=best)))
             break
-        upper = max(upper, float(np.max(ubd[~keep], initial=best)))
-        ua, ub, fa, fb = ua[keep], ub[keep], fa[keep], fb[keep]
-        frac = np.linspace(0.0, 1.0, SPLIT + 1)[1:-1]
-        inner = ua[:, None] + (ub - ua)[:, None] * frac[None, :]  # (P, SPLIT - 1)
-        fi = evaluate(inner.ravel()).reshape(inner.shape)
-        k = int(np.argmax(fi))
-        if fi.flat[k] > best:
-            best, u_best = float(fi.flat[k]), float(inner.flat[k])
+        ua, ub, fa, fb, owner = ua[keep], ub[keep], fa[keep], fb[keep], owner[keep]
+        inner = ua[:, None] + (ub - ua)[:, None] * frac[None, :]   # (Q, SPLIT - 1)
+        fi = evaluate(inner.ravel(), np.repeat(owner, SPLIT - 1)).reshape(inner.shape)
+        kq = np.argmax(fi, axis=1)
+        q = np.arange(len(kq))
+        fq, uq = fi[q, kq], inner[q, kq]
+        # per interval the first piece with the largest new value, where it beats the best
+        order = np.lexsort((q, -fq, owner))
+        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
+        win = first[fq[first] > best[owner[first]]]
+        best[owner[win]], u_best[owner[win]] = fq[win], uq[win]
         pts = np.concatenate([ua[:, None], inner, ub[:, None]], axis=1)
         vals = np.concatenate([fa[:, None], fi, fb[:, None]], axis=1)
         ua, ub = pts[:, :-1].ravel(), pts[:, 1:].ravel()
         fa, fb = vals[:, :-1].ravel(), vals[:, 1:].ravel()
+        owner = np.repeat(owner, SPLIT)
     else:
-        upper = max(upper, float(np.max(bound(ua, ub, fa, fb), initial=best)))
-    return best, u_best, max(upper, best)
+        np.maximum.at(upper, owner, bound(ua, ub, fa, fb, owner))
+    return best, u_best, np.maximum(upper, best)
+
+
+def _gain_rows(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """g_i(u_i) = t_i0 + 2 Re sum_{k>0} t_ik exp(j pi k u_i) (`gain_in_u`, row by row) for
+    t (S, M) complex, u (S,) float; (S,) float."""
+    M = t.shape[-1]
+    if M == 1:
+        return np.real(t[:, 0])
+    z = np.exp(1j * np.pi * u)
+    acc = 2.0 * t[:, M - 1]
+    for k in range(M - 2, 0, -1):                # Horner in z = exp(j pi u)
+        acc = acc * z + 2.0 * t[:, k]
+    return np.real(acc * z + t[:, 0])
 
 
 _LAST: list[tuple[tuple, WorstCase]] = []
@@ -252,49 +279,58 @@ def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     G1 = np.pi * np.sum(w * k * np.abs(t_E), axis=-1)    # |g_E'| <= G1
     floor_A = M * np.minimum(np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))
                              [:, 0], 0.0)                # g_A >= M lambda_min(A_s)
-    for j in range(J):
-        scale = gam[j] * D * D
-        for n in range(N):
-            lo, hi = D / d_max[j, n], D / d_min[j, n]
-            one = sc.error_m[j] == 0.0 or hi <= lo
+    u_lo, u_hi = D / d_max, D / d_min                    # (J, N): the intervals in u
+    one = (sc.error_m[:, None] == 0.0) | (u_hi <= u_lo)
+    scale = gam * D * D                                  # (J,)
 
-            def excess(u: np.ndarray, n: int = n, scale: float = scale) -> np.ndarray:
-                return gain_in_u(t_E[n:n + 1], u[None])[0] * u * u / scale - 1.0
+    def functions(jj: np.ndarray, nn: np.ndarray):
+        """The cap excess and the SINR of the intervals (jj[i], nn[i]), with their bounds
+        between samples (module text), as functions of (u, i)."""
 
-            def excess_bound(ua, ub, fa, fb, n: int = n, scale: float = scale) -> np.ndarray:
-                h = ub - ua
-                curv = (C_E[n] * ub * ub + 4.0 * G1[n] * ub + 2.0 * G0[n]) / scale
-                return np.maximum(fa, fb) + h * h / 8.0 * curv
+        def excess(u: np.ndarray, i: np.ndarray) -> np.ndarray:
+            return _gain_rows(t_E[nn[i]], u) * u * u / scale[jj[i]] - 1.0
 
-            def sinr(u: np.ndarray, n: int = n) -> np.ndarray:
-                d2 = (D / u) ** 2
-                return gain_in_u(t_b[n:n + 1], u[None])[0] / (
-                    gain_in_u(t_A[n:n + 1], u[None])[0] + d2 / c2)
+        def excess_bound(ua, ub, fa, fb, i) -> np.ndarray:
+            h, n = ub - ua, nn[i]
+            curv = (C_E[n] * ub * ub + 4.0 * G1[n] * ub + 2.0 * G0[n]) / scale[jj[i]]
+            return np.maximum(fa, fb) + h * h / 8.0 * curv
 
-            def sinr_bound(ua, ub, fa, fb, n: int = n) -> np.ndarray:
-                h2 = (ub - ua) ** 2 / 8.0
-                num = np.maximum(gain_in_u(t_b[n:n + 1], ua[None])[0],
-                                 gain_in_u(t_b[n:n + 1], ub[None])[0]) + h2 * C_b[n]
-                den_a = gain_in_u(t_A[n:n + 1], ua[None])[0] + (D / ua) ** 2 / c2
-                den_b = gain_in_u(t_A[n:n + 1], ub[None])[0] + (D / ub) ** 2 / c2
-                den = np.minimum(den_a, den_b) - h2 * (C_A[n] + 6.0 * D * D / (c2 * ua ** 4))
-                den = np.maximum(den, (D / ub) ** 2 / c2 + floor_A[n])
-                return np.maximum(num, 0.0) / den
+        def sinr(u: np.ndarray, i: np.ndarray) -> np.ndarray:
+            n = nn[i]
+            return _gain_rows(t_b[n], u) / (_gain_rows(t_A[n], u) + (D / u) ** 2 / c2)
 
-            if one:
-                u = np.array([lo])
-                e, g = float(excess(u)[0]), float(sinr(u)[0])
-                e_u = g_u = lo
-                e_up, g_up = e, g
-            else:
-                e, e_u, e_up = _maximize(excess, excess_bound, lo, hi)
-                g, g_u, g_up = _maximize(sinr, sinr_bound, lo, hi)
-                samples[j] += 1
-            out["cap_margin"][j, n], out["cap_bound"][j, n] = -e, -e_up
-            out["d_cap"][j, n] = D / e_u
-            out["rate_e"][j, n] = np.log2(1.0 + max(g, 0.0))
-            out["rate_bound"][j, n] = np.log2(1.0 + max(g_up, 0.0))
-            out["d_rate"][j, n] = D / g_u
+        def sinr_bound(ua, ub, fa, fb, i) -> np.ndarray:
+            n = nn[i]
+            h2 = (ub - ua) ** 2 / 8.0
+            num = np.maximum(_gain_rows(t_b[n], ua), _gain_rows(t_b[n], ub)) + h2 * C_b[n]
+            den_a = _gain_rows(t_A[n], ua) + (D / ua) ** 2 / c2
+            den_b = _gain_rows(t_A[n], ub) + (D / ub) ** 2 / c2
+            den = np.minimum(den_a, den_b) - h2 * (C_A[n] + 6.0 * D * D / (c2 * ua ** 4))
+            den = np.maximum(den, (D / ub) ** 2 / c2 + floor_A[n])
+            return np.maximum(num, 0.0) / den
+
+        return excess, excess_bound, sinr, sinr_bound
+
+    # an exactly known eavesdropper (or a degenerate interval): its one distance
+    jj, nn = np.nonzero(one)
+    excess, _, sinr, _ = functions(jj, nn)
+    u1, i1 = u_lo[jj, nn], np.arange(len(jj))
+    e1, g1 = excess(u1, i1), sinr(u1, i1)
+    out["cap_margin"][jj, nn] = out["cap_bound"][jj, nn] = -e1
+    out["d_cap"][jj, nn] = out["d_rate"][jj, nn] = D / u1
+    out["rate_e"][jj, nn] = out["rate_bound"][jj, nn] = np.log2(1.0 + np.maximum(g1, 0.0))
+    jj, nn = np.nonzero(~one)                            # the intervals searched
+    if len(jj):
+        excess, excess_bound, sinr, sinr_bound = functions(jj, nn)
+        lo, hi = u_lo[jj, nn], u_hi[jj, nn]
+        e, e_u, e_up = _maximize(excess, excess_bound, lo, hi)
+        g, g_u, g_up = _maximize(sinr, sinr_bound, lo, hi)
+        np.add.at(samples, jj, 1)
+        out["cap_margin"][jj, nn], out["cap_bound"][jj, nn] = -e, -e_up
+        out["d_cap"][jj, nn] = D / e_u
+        out["rate_e"][jj, nn] = np.log2(1.0 + np.maximum(g, 0.0))
+        out["rate_bound"][jj, nn] = np.log2(1.0 + np.maximum(g_up, 0.0))
+        out["d_rate"][jj, nn] = D / g_u
     return WorstCase(samples=samples, **out)
 
 

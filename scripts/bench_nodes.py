@@ -14,8 +14,12 @@ Parts (``--part``, default all):
 ``verify``     every stored design meets every disk's cap and every target's floor at 4000
                distances per disk.
 ``time``       2 eavesdroppers (error 5 m) and 2 targets with ``joint_nlp``: at most 3x the
-               paper scenario's time (measured in the ``verify`` part, both in one run, and
-               on two random placements).
+               paper scenario's time. ``--repeats`` pairs, interleaved in one run (paper,
+               then multi, then paper, ...), so that load affects both alike: each solve in
+               a fresh process (``cold``: imports warmed, solver builds and problem
+               compilations included), and in this process (``warm``: every solve after the
+               first of its scenario, solvers of the shape cached); median and range of the
+               ratios; then two random placements (warm).
 
 Writes ``data/bench_nodes.json`` and ``data/bench_nodes.md``; ``--quick`` runs a reduced set
 (fewer methods, radii and budgets) for CI.
@@ -224,34 +228,82 @@ def timed(sc: Scenario) -> tuple[float, Result]:
     return time.perf_counter() - t0, r
 
 
-def verify_and_time(out: dict[str, Any], quick: bool, skip: tuple[str, ...] = ()) -> None:
+def scenario_named(name: str) -> Scenario:
+    """The time floor's scenarios: ``paper`` or ``multi`` (`multi_scenario`)."""
+    base = paper_scenario()
+    return base if name == "paper" else multi_scenario(base)
+
+
+def time_one(name: str) -> dict[str, Any]:
+    """One timed solve of scenario ``name`` in this (fresh) process, after the imports and a
+    tiny solve of another shape have warmed the libraries (not the solvers of this shape)."""
+    warm = Scenario(slots=4, duration_s=4.0, end_m=(300.0, 420.0))
+    solve_schemes(warm, ["proposed"], "ao")     # imports, cvxpy and CasADi loaded
+    t, r = timed(scenario_named(name))
+    return {"time_s": t, "rate": r.objective, "verified": r.verified,
+            "build_s": float(r.stats.get("build_time_s", 0.0))}
+
+
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"median": float(np.median(values)), "min": float(np.min(values)),
+            "max": float(np.max(values))}
+
+
+def time_floor(out: dict[str, Any], repeats: int) -> None:
+    """The time floor (see the module docstring), into ``out["time"]``."""
     import os
+    import subprocess
 
     from nlp_isac.scenario import random_scenario
 
-    base = paper_scenario()
-    multi = multi_scenario(base)
-    load = os.getloadavg()[0]
-    t_ref, ref = timed(base)       # each first in this process: builds included on both
-    t_multi, res = timed(multi)
-    out["time"] = {"paper_s": t_ref, "multi_s": t_multi, "ratio": t_multi / t_ref,
-                   "paper_rate": ref.objective, "multi_rate": res.objective,
-                   "multi_verified": res.verified, "ok": t_multi <= 3.0 * t_ref,
-                   "paper_build_s": ref.stats.get("build_time_s", 0.0),
-                   "multi_build_s": res.stats.get("build_time_s", 0.0),
-                   "load_average_1min": load}
-    print(out["time"], flush=True)
+    load = [os.getloadavg()[0]]
+    cold: dict[str, list[dict[str, Any]]] = {"paper": [], "multi": []}
+    for _ in range(repeats):
+        for name in ("paper", "multi"):
+            proc = subprocess.run([sys.executable, __file__, "--time-one", name],
+                                  capture_output=True, text=True, check=True, cwd=REPO)
+            cold[name].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+            print(name, "cold", cold[name][-1], flush=True)
+        load.append(os.getloadavg()[0])
+    warm: dict[str, list[dict[str, Any]]] = {"paper": [], "multi": []}
+    for i in range(repeats + 1):   # the first pair builds the solvers: not counted
+        for name in ("paper", "multi"):
+            t, r = timed(scenario_named(name))
+            row = {"time_s": t, "rate": r.objective, "verified": r.verified}
+            if i:
+                warm[name].append(row)
+            print(name, "warm" if i else "first", row, flush=True)
+    load.append(os.getloadavg()[0])
+    res: dict[str, Any] = {"repeats": repeats, "load_average_1min": _spread(load)}
+    for kind, runs in (("cold", cold), ("warm", warm)):
+        tp = [r["time_s"] for r in runs["paper"]]
+        tm = [r["time_s"] for r in runs["multi"]]
+        res[kind] = {"paper_s": _spread(tp), "multi_s": _spread(tm),
+                     "ratio": _spread([m / p for m, p in zip(tm, tp, strict=True)]),
+                     "rates": sorted({round(r["rate"], 9) for r in runs["multi"]}),
+                     "paper_rates": sorted({round(r["rate"], 9) for r in runs["paper"]}),
+                     "verified": all(r["verified"] for r in runs["paper"] + runs["multi"])}
+        if kind == "cold":
+            res[kind]["build_s"] = {n: _spread([r["build_s"] for r in runs[n]])
+                                    for n in runs}
+    res["ok"] = bool(res["cold"]["ratio"]["median"] <= 3.0 and res["warm"]["ratio"]["median"]
+                     <= 3.0 and res["cold"]["verified"] and res["warm"]["verified"])
+    t_paper = res["warm"]["paper_s"]["median"]
     rand = []
     for run in RANDOM_RUNS:     # robustness: other placements (solvers of the shape cached)
         sc = random_scenario(RANDOM_SEED, run, targets=2, eavesdroppers=2).replace(
             eavesdropper_error_m=5.0)
         t_r, r = timed(sc)
-        # its solvers are built: against the paper's time without its build
-        t_paper = t_ref - float(ref.stats.get("build_time_s", 0.0))
         rand.append({"seed": RANDOM_SEED, "run": run, "time_s": t_r, "ratio": t_r / t_paper,
                      "rate": r.objective, "verified": r.verified})
         print(rand[-1], flush=True)
-    out["time"]["random"] = rand
+    res["random"] = rand
+    out["time"] = res
+    print(json.dumps({k: v for k, v in res.items() if k != "random"}, indent=1), flush=True)
+
+
+def verify_designs(out: dict[str, Any], quick: bool, skip: tuple[str, ...] = ()) -> None:
+    multi = multi_scenario(paper_scenario())
     rows = []
     names = ["joint_nlp"] if quick else [m for m in methods() if m not in skip]
     for method in names:
@@ -308,20 +360,29 @@ def markdown(out: dict[str, Any]) -> str:
             lines.append(f"| {r['budget_j']:.1f} | {r['rate']:.6f} | {r['energy_j']:.1f} | "
                          f"{r['verified']} |")
         lines.append("")
-    if "time" in out:
+    if "time" in out and "cold" in out["time"]:
         t = out["time"]
+        lo, hi = t["load_average_1min"]["min"], t["load_average_1min"]["max"]
         lines += ["## Time (joint_nlp, proposed)", "",
-                  f"Paper scenario {t['paper_s']:.2f} s; 2 eavesdroppers (5 m) + 2 targets "
-                  f"{t['multi_s']:.2f} s: ratio {t['ratio']:.2f} (floor 3)."]
-        if "paper_build_s" in t:
-            lines.append(f"Both include building their solvers ({t['paper_build_s']:.2f} s and "
-                         f"{t['multi_build_s']:.2f} s); 1-minute load average "
-                         f"{t['load_average_1min']:.1f} on 2 cores.")
+                  f"{t['repeats']} pairs, interleaved (paper, multi, paper, ...); 1-minute "
+                  f"load average {lo:.1f} to {hi:.1f} on 2 cores.", "",
+                  "| | paper [s] | 2 + 2 nodes, 5 m [s] | ratio |",
+                  "| --- | ---: | ---: | ---: |"]
+        for kind, what in (("cold", "fresh process, builds included"),
+                           ("warm", "solvers cached")):
+            c = t[kind]
+            cells = [f"{c[k]['median']:.2f} ({c[k]['min']:.2f} to {c[k]['max']:.2f})"
+                     for k in ("paper_s", "multi_s", "ratio")]
+            lines.append(f"| {kind} ({what}) | " + " | ".join(cells) + " |")
+        lines.append("")
+        lines.append("Median (least to largest). Rates of the multi-node solves: "
+                     + ", ".join(f"{v:.6f}" for v in t["cold"]["rates"] + t["warm"]["rates"])
+                     + f"; all verified: {t['cold']['verified'] and t['warm']['verified']}.")
         for r in t.get("random", []):
             lines.append(f"- random_scenario({r['seed']}, {r['run']}), 2 + 2 nodes, 5 m: "
-                         f"{r['time_s']:.2f} s (solvers cached; ratio to the paper's time "
-                         f"without its build) {r['ratio']:.2f}, rate "
-                         f"{r['rate']:.4f}, verified {r['verified']}")
+                         f"{r['time_s']:.2f} s (solvers cached; ratio to the paper's warm "
+                         f"median) {r['ratio']:.2f}, rate {r['rate']:.4f}, verified "
+                         f"{r['verified']}")
         lines.append("")
     if "verify" in out:
         lines += ["## Dense verification (2 eavesdroppers, 5 m, 2 targets)", ""]
@@ -380,31 +441,42 @@ def readme_floors(out: dict[str, Any]) -> str:
         lines.append(f"- **Verification.** {len(ok)} of {len(v)} designs on the 2-eavesdropper "
                      f"(5 m), 2-target scenario verified{not_run}; at 4000 distances per disk "
                      f"their least cap or floor margin is {worst:.1e}.")
-    if "time" in out:
+    if "time" in out and "cold" in out["time"]:
         t = out["time"]
+        c, w = t["cold"], t["warm"]
         rand = t.get("random", [])
         more = (f"; on random placements (`random_scenario({rand[0]['seed']}, run)`, 2 + 2 "
-                f"nodes, 5 m, solvers already built, against the paper without its build) "
-                + ", ".join(
-                    f"{r['ratio']:.1f}x" for r in rand)) if rand else ""
-        load = (f", 1-minute load average {t['load_average_1min']:.1f} on 2 cores"
-                if "load_average_1min" in t else "")
-        lines.append(f"- **Time** (`joint_nlp`, proposed, one process, each including its "
-                     f"solver build{load}): {t['multi_s']:.1f} s against "
-                     f"{t['paper_s']:.1f} s on the paper scenario, {t['ratio']:.1f}x "
-                     f"(floor 3x: {'met' if t['ok'] else 'not met'}){more}.")
+                f"nodes, 5 m, solvers cached) " + ", ".join(f"{r['ratio']:.1f}x" for r in rand)
+                ) if rand else ""
+        lines.append(
+            f"- **Time** (`joint_nlp`, proposed; {t['repeats']} pairs interleaved in one run, "
+            f"1-minute load average {t['load_average_1min']['min']:.1f} to "
+            f"{t['load_average_1min']['max']:.1f} on 2 cores; median, range in brackets). "
+            f"Each solve in a fresh process, solver builds included: "
+            f"{c['multi_s']['median']:.1f} s against {c['paper_s']['median']:.1f} s, "
+            f"{c['ratio']['median']:.2f}x ({c['ratio']['min']:.2f} to {c['ratio']['max']:.2f}). "
+            f"Solvers cached: {w['multi_s']['median']:.2f} s against "
+            f"{w['paper_s']['median']:.2f} s, {w['ratio']['median']:.2f}x "
+            f"({w['ratio']['min']:.2f} to {w['ratio']['max']:.2f}). Floor 3x: "
+            f"{'met' if t['ok'] else 'not met'}{more}.")
     return "\n".join(lines)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--part", choices=["all", "table", "reduction", "monotone", "verify",
-                                       "readme"], default="all")
+                                       "time", "readme"], default="all")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--repeats", type=int, default=5, help="pairs of the time floor")
+    ap.add_argument("--time-one", choices=["paper", "multi"],
+                    help=argparse.SUPPRESS)   # one cold solve (a child of the time part)
     ap.add_argument("--skip", action="append", default=[], metavar="METHOD",
                     help="leave METHOD out of the verify part (recorded in the output)")
     ap.add_argument("--out", default=str(REPO / "data" / "bench_nodes"))
     args = ap.parse_args()
+    if args.time_one:
+        print(json.dumps(time_one(args.time_one)))
+        return 0
     path = Path(args.out + ".json")
     out: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
     t0 = time.perf_counter()
@@ -415,7 +487,9 @@ def main() -> int:
     if args.part in ("all", "monotone"):
         monotone(out, args.quick)
     if args.part in ("all", "verify"):
-        verify_and_time(out, args.quick, tuple(args.skip))
+        verify_designs(out, args.quick, tuple(args.skip))
+    if args.part in ("all", "time"):
+        time_floor(out, 2 if args.quick else args.repeats)
     if args.part in ("all", "readme"):
         replace_block(FLOORS_BEGIN, FLOORS_END, readme_floors(out))
     out["quick"] = args.quick
