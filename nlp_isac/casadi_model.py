@@ -369,9 +369,7 @@ def _slot_expressions(M: int, sensing: str, shape: NodeShape
         return d2, beam, sens
 
     d2s = _steering_d2(sym.rho, P, shape, sym.s)
-    sample_rows = [False] * (1 + shape.targets) + [
-        S > 0 for S, rows in zip(shape.samples, shape.rows, strict=True) for _ in range(rows)]
-    nodes = [node(d2, smp) for d2, smp in zip(d2s, sample_rows, strict=True)]
+    nodes = [node(d2, True) for d2 in d2s]
     power = ca.sumsqr(sym.b_re) + ca.sumsqr(sym.b_im) + _sensing_power(sym.S_re, sym.S_im,
                                                                        sensing)
     return sym, _slot_outputs(P, shape, nodes, power)
