@@ -37,7 +37,7 @@ import scipy.sparse as sp
 
 from nlp_isac import initial, model, subspace, uncertainty
 from nlp_isac.errors import distinct
-from nlp_isac.initial import EavesdropperRows, Geometry
+from nlp_isac.model import EavesdropperRows, Nodes
 from nlp_isac.options import BeamformingOptions
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
@@ -230,7 +230,7 @@ class SdrProblem:
     PSD) of ``B[n] / P_max`` and ``A_s[n] / P_max``. Parameters, one row per slot, are the
     linear functionals of ``Hu = P h_u h_u^H`` (noise-normalized channels),
     ``Pt_k = P Phi_tk Phi_tk^H / (Gamma_t,k d_tk^2)`` for every target k (13c), and, for every
-    eavesdropper row r (`nlp_isac.initial.EavesdropperRows`: a known eavesdropper, or a
+    eavesdropper row r (`nlp_isac.model.EavesdropperRows`: a known eavesdropper, or a
     sampled distance of an error disk), ``He_r = P h_r h_r^H`` and
     ``Pe_r = P Phi_r Phi_r^H / (Gamma_e d_r^2)`` (13d).
 
@@ -293,14 +293,14 @@ class SdrProblem:
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("beamforming subproblem is not DPP")
 
-    def set_geometry(self, sc: Scenario, geo: Geometry, basis: np.ndarray | None = None
+    def set_geometry(self, sc: Scenario, geo: Nodes, basis: np.ndarray | None = None
                      ) -> None:
         """Load the channel and threshold parameters of one trajectory.
 
         Parameters
         ----------
-        geo : Geometry
-            User, targets and eavesdropper rows (`nlp_isac.initial.geometry`).
+        geo : Nodes
+            User, targets and eavesdropper rows (`nlp_isac.model.nodes`).
         basis : (N, M, r) complex, optional
             Orthonormal per-slot basis Q of the subspace the variables live in (see
             `subspace_basis`); the problem's variables are then ``Q^H X Q``. None: the full
@@ -370,7 +370,7 @@ class SdrProblem:
         return status, B, A, t
 
 
-def _load_thresholds(sc: Scenario, geo: Geometry, phi_t: np.ndarray, phi_e: np.ndarray,
+def _load_thresholds(sc: Scenario, geo: Nodes, phi_t: np.ndarray, phi_e: np.ndarray,
                      ct: list[cp.Parameter], cq: list[cp.Parameter], disk_margin: float
                      ) -> None:
     """Set the floor (13c) and cap (13d) functionals ``P Phi Phi^H / threshold`` of the
@@ -420,7 +420,7 @@ class FloorProblem:
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("floor subproblem is not DPP")
 
-    def solve(self, sc: Scenario, geo: Geometry, basis: np.ndarray | None, solver: str,
+    def solve(self, sc: Scenario, geo: Nodes, basis: np.ndarray | None, solver: str,
               solver_options: dict[str, Any]) -> tuple[float, np.ndarray | None]:
         """Solve at the one-slot geometry ``geo``: (t, E (1, M, M) watts) or (nan, None)."""
         def red(v: np.ndarray) -> np.ndarray:
@@ -456,12 +456,12 @@ def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int
 
     ``dimension`` is the size of the matrix variables: M for the full problem, or the
     dimension r of the subspace of `subspace_basis`; ``targets`` T and eavesdropper ``rows``
-    R (`nlp_isac.initial.EavesdropperRows`).
+    R (`nlp_isac.model.EavesdropperRows`).
     """
     return SdrProblem(slots, dimension, sensing_security, targets, rows)
 
 
-def subspace_basis(geo: Geometry) -> np.ndarray | None:
+def subspace_basis(geo: Nodes) -> np.ndarray | None:
     """Orthonormal basis of the span of every steering vector of (P3) per slot, or None.
 
     The vectors are the user's, every target's and every eavesdropper row's (1 + T + R).
@@ -471,7 +471,7 @@ def subspace_basis(geo: Geometry) -> np.ndarray | None:
     subspace: solving over ``Z = Q^H X Q`` (r x r, r = 1 + T + R) is exact, and the SDP no
     longer grows with M. Returns None when M <= r (no reduction); else (N, M, r).
     """
-    vectors = np.concatenate([geo.phi_u[None], geo.phi_t, geo.phi_e], axis=0)  # (K, N, M)
+    vectors = geo.phi                                   # (K, N, M): every row
     M = vectors.shape[2]
     if M <= vectors.shape[0]:
         return None
@@ -480,7 +480,7 @@ def subspace_basis(geo: Geometry) -> np.ndarray | None:
 
 
 # --------------------------------------------------------------------------- the step
-def scale_into_caps(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, *,
+def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
                     sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
     """Scale a slot's design down where the power (13e) or a cap (13d) is exceeded: by solver
     round-off (e.g. from clipping tiny negative eigenvalues) or, on an error disk, between
@@ -526,7 +526,7 @@ def is_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                                      rtol=rtol)))
 
 
-def robust_slots(sc: Scenario, geo: Geometry, slots: np.ndarray, filled: np.ndarray, *,
+def robust_slots(sc: Scenario, geo: Nodes, slots: np.ndarray, filled: np.ndarray, *,
                  sensing_security: bool, use_subspace: bool, solver: str,
                  solver_options: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Designs of the `FloorProblem` (the most target slack) at ``slots``, with the exchange
@@ -566,7 +566,7 @@ def robust_slots(sc: Scenario, geo: Geometry, slots: np.ndarray, filled: np.ndar
     return out_b, out_A, ok
 
 
-def exchange(sc: Scenario, geo: Geometry, b: np.ndarray, A: np.ndarray, filled: np.ndarray,
+def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.ndarray,
              *, sensing_security: bool, min_gap: float = EXCHANGE_MIN_GAP
              ) -> tuple[EavesdropperRows | None, np.ndarray, np.ndarray]:
     """One round of the exchange on the error disks: where the design (b, A_s) violates a cap
@@ -663,7 +663,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     t0 = time.perf_counter()
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = np.asarray(rho, dtype=float)
-    geo = initial.geometry(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
+    geo = model.nodes(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     use_subspace = bool(opts["subspace"])
     Q = subspace_basis(geo) if use_subspace else None
@@ -851,7 +851,7 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     None when the closed-form test of `nlp_isac.initial.max_target_gain_w` finds every slot
     feasible (for several nodes or disks it is a necessary condition only).
     """
-    geo = initial.geometry(sc, rho)
+    geo = model.nodes(sc, rho, initial.DISK_SAMPLES)
     gain = initial.max_target_gain_w(sc, geo, sensing_security=sensing_security)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)

@@ -18,7 +18,7 @@ when it passes near the eavesdropper, so the AO starts from the best of several 
   keeps the candidates pulled towards the least-energy flight, `energy.within_budget`).
 
 Several targets and eavesdroppers: the eavesdroppers are rows of distances
-(`EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
+(`model.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
 weighs each eavesdropper's rows, the closed-form test takes the least over the rows (a
 necessary condition), and with disks the DP path is re-run until the beamforming step's most
 robust design keeps target slack at every slot (`_dp_path`).
@@ -30,10 +30,8 @@ threshold to change.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize
@@ -113,127 +111,6 @@ DISK_DP_ROUNDS = 6
 CAP_MARGIN = 1e-7
 
 
-@dataclass(frozen=True)
-class EavesdropperRows:
-    """The eavesdroppers' positions as rows of distances along a trajectory.
-
-    An exactly known eavesdropper is one row (its distance); one with an error disk of
-    radius r > 0 is ``samples`` rows at distances uniform in u = D / d over its exact distance
-    interval (`nlp_isac.uncertainty.distance_interval`, both ends included), plus ``extra``
-    rows reserved for an exchange (`nlp_isac.beamforming`; filled with its first sample).
-
-    Attributes
-    ----------
-    owner : (R,) int
-        Eavesdropper j of each row.
-    d : (R, N) float
-        Distances, metres.
-    fixed : (R,) bool
-        False for the exchange rows.
-    active : (R, N) bool
-        Whether a row holds a distance at a slot (an exchange row only once it is used).
-    """
-
-    owner: np.ndarray
-    d: np.ndarray
-    fixed: np.ndarray
-    active: np.ndarray
-
-    def slots(self, sel: slice) -> EavesdropperRows:
-        """The rows at the slots ``sel``."""
-        return EavesdropperRows(self.owner, self.d[:, sel], self.fixed, self.active[:, sel])
-
-
-def eavesdropper_rows(sc: Scenario, rho: np.ndarray, samples: int = DISK_SAMPLES,
-                      extra: int = 0, nd: model.Nodes | None = None) -> EavesdropperRows:
-    """`EavesdropperRows` of trajectory rho (N, 2) (see there); ``nd``: its `model.Nodes`."""
-    rho = np.asarray(rho, dtype=float)
-    nd = model.nodes(sc, rho) if nd is None else nd
-    D = sc.altitude_m
-    d_min, d_max = uncertainty.distance_interval(sc, rho)
-    owner: list[int] = []
-    rows: list[np.ndarray] = []
-    fixed: list[bool] = []
-    for j in range(sc.n_eavesdroppers):
-        if sc.error_m[j] > 0.0:
-            frac = np.linspace(0.0, 1.0, samples) if samples > 1 else np.array([0.5])
-            u_lo, u_hi = D / d_max[j], D / d_min[j]
-            d = D / (u_lo[None, :] + (u_hi - u_lo)[None, :] * frac[:, None])
-            rows += [d, np.repeat(d[:1], extra, axis=0)]
-            owner += [j] * (len(frac) + extra)
-            fixed += [True] * len(frac) + [False] * extra
-        else:  # the exact distance, as model.nodes computes it
-            rows.append(nd.d[nd.eavesdroppers.start + j][None, :])
-            owner.append(j)
-            fixed.append(True)
-    d = np.concatenate(rows, axis=0)
-    fixed_rows = np.array(fixed, dtype=bool)
-    return EavesdropperRows(np.array(owner, dtype=int), d, fixed_rows,
-                            np.repeat(fixed_rows[:, None], d.shape[1], axis=1))
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """Everything the beamforming step sees at a trajectory: the user, the targets and the
-    eavesdropper rows (`EavesdropperRows`), with their steering vectors and thresholds.
-
-    Attributes
-    ----------
-    rho : (N, 2) float
-        The trajectory (or any positions, one per slot).
-    h_u, phi_u : (N, M) complex
-    phi_t : (T, N, M) complex
-    floor_w : (T, N) float
-        Target floors Gamma_t d_t^2 (13c), watts.
-    rows : EavesdropperRows
-    phi_e, h_e : (R, N, M) complex
-        Steering vectors and noise-normalized channels of the rows.
-    cap_w : (R, N) float
-        Caps Gamma_e d^2 (13d) of the rows, watts.
-    """
-
-    rho: np.ndarray
-    h_u: np.ndarray
-    phi_u: np.ndarray
-    phi_t: np.ndarray
-    floor_w: np.ndarray
-    rows: EavesdropperRows
-    phi_e: np.ndarray
-    h_e: np.ndarray
-    cap_w: np.ndarray
-
-    def slots(self, sel: slice) -> Geometry:
-        """The geometry at the slots ``sel`` (a slice keeps the slot axis)."""
-        return Geometry(self.rho[sel], self.h_u[sel],
-                        self.phi_u[sel], self.phi_t[:, sel], self.floor_w[:, sel],
-                        self.rows.slots(sel), self.phi_e[:, sel], self.h_e[:, sel],
-                        self.cap_w[:, sel])
-
-    def with_rows(self, sc: Scenario, rows: EavesdropperRows) -> Geometry:
-        """The same geometry with other eavesdropper rows."""
-        phi_e, h_e, cap = _row_links(sc, rows)
-        return dataclasses.replace(self, rows=rows, phi_e=phi_e, h_e=h_e, cap_w=cap)
-
-
-def _row_links(sc: Scenario, rows: EavesdropperRows
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    phi = model.steering(rows.d, sc.altitude_m, sc.antennas)
-    h = model.channel_gain(sc, rows.d)[..., None] * phi
-    return phi, h, sc.gamma_e_all[rows.owner][:, None] * rows.d**2
-
-
-def geometry(sc: Scenario, where: np.ndarray, samples: int = DISK_SAMPLES,
-             extra: int = 0) -> Geometry:
-    """The `Geometry` at trajectory ``where`` (N, 2) (or any positions, one per slot)."""
-    rho = np.asarray(where, dtype=float)
-    nd = model.nodes(sc, rho)
-    rows = eavesdropper_rows(sc, rho, samples, extra, nd)
-    t = nd.targets
-    phi_e, h_e, cap = _row_links(sc, rows)
-    return Geometry(rho, nd.h[nd.user], nd.phi[nd.user], nd.phi[t],
-                    model.target_threshold_w(sc, nd.d[t]), rows, phi_e, h_e, cap)
-
-
 # --------------------------------------------------------------------------- closed forms
 def gain_under_cap_w(sc: Scenario, phi_t: np.ndarray, phi_e: np.ndarray, cap: np.ndarray
                      ) -> np.ndarray:
@@ -264,7 +141,7 @@ def gain_under_cap_w(sc: Scenario, phi_t: np.ndarray, phi_e: np.ndarray, cap: np
     return np.where(x_free <= x_cap, M * P, (alpha * x + beta * y) ** 2)
 
 
-def max_target_gain_w(sc: Scenario, geo: Geometry, *, sensing_security: bool) -> np.ndarray:
+def max_target_gain_w(sc: Scenario, geo: model.Nodes, *, sensing_security: bool) -> np.ndarray:
     """Upper bound of each target's beampattern gain over the feasible designs, (T, N) watts.
 
     The least over the eavesdropper rows of `gain_under_cap_w` (each drops every other
@@ -278,7 +155,7 @@ def max_target_gain_w(sc: Scenario, geo: Geometry, *, sensing_security: bool) ->
     return np.min(g, axis=1)
 
 
-def sensing_directions(sc: Scenario, geo: Geometry) -> np.ndarray:
+def sensing_directions(sc: Scenario, geo: model.Nodes) -> np.ndarray:
     """Per target, the beam direction of most target gain per share of the caps,
     ``w_k ~ (sum_r Phi_r Phi_r^H / cap_r + I / P_max)^{-1} Phi_tk`` (rows r of the
     eavesdroppers), unit norm, (T, N, M)."""
@@ -289,12 +166,12 @@ def sensing_directions(sc: Scenario, geo: Geometry) -> np.ndarray:
     return w / np.linalg.norm(w, axis=2, keepdims=True)
 
 
-def _row_weights(rows: EavesdropperRows) -> np.ndarray:
+def _row_weights(rows: model.EavesdropperRows) -> np.ndarray:
     """1 / (rows of the same eavesdropper): each eavesdropper weighs 1 in a sum over rows."""
     return 1.0 / np.bincount(rows.owner)[rows.owner]
 
 
-def secrecy_beam(sc: Scenario, geo: Geometry, *, sensing_security: bool) -> np.ndarray:
+def secrecy_beam(sc: Scenario, geo: model.Nodes, *, sensing_security: bool) -> np.ndarray:
     """A good single beam without sensing covariance, scaled to the caps, (N, M) complex.
 
     The principal generalized eigenvector of ``(I/P + h_u h_u^H, I/P + sum_r w_r h_r h_r^H)``
@@ -322,14 +199,14 @@ def secrecy_beam(sc: Scenario, geo: Geometry, *, sensing_security: bool) -> np.n
     return b
 
 
-def _sampled_cap_scale(geo: Geometry, b: np.ndarray) -> np.ndarray:
+def _sampled_cap_scale(geo: model.Nodes, b: np.ndarray) -> np.ndarray:
     """Amplitude factor <= 1 bringing beam b under the caps at the rows, (N,)."""
     gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
     cap = geo.cap_w * (1.0 - CAP_MARGIN)
     return np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(gain, 1e-300), axis=0)))
 
 
-def cap_ratio_bound(sc: Scenario, geo: Geometry, v: np.ndarray, *, rigorous: bool = True
+def cap_ratio_bound(sc: Scenario, geo: model.Nodes, v: np.ndarray, *, rigorous: bool = True
                     ) -> np.ndarray:
     """Upper bound of ``max_d |Phi(d)^H v|^2 / (Gamma_e d^2)`` over each eavesdropper's
     positions, (J, N): the fraction of every cap (13d) a beam v (N, M) uses.
@@ -350,13 +227,13 @@ def cap_ratio_bound(sc: Scenario, geo: Geometry, v: np.ndarray, *, rigorous: boo
     return out
 
 
-def cap_scale(sc: Scenario, where: np.ndarray | Geometry, b: np.ndarray, *,
+def cap_scale(sc: Scenario, where: np.ndarray | model.Nodes, b: np.ndarray, *,
               rigorous: bool = True) -> np.ndarray:
     """Amplitude factor <= 1 bringing beam b under every cap (13d) over every disk, (N,).
 
-    ``where``: a trajectory (N, 2) or its `Geometry`.
+    ``where``: a trajectory (N, 2) or its `model.Nodes`.
     """
-    geo = where if isinstance(where, Geometry) else geometry(sc, where)
+    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
     if not sc.uncertain:  # the exact caps (the paper's formula)
         gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
         cap = geo.cap_w * (1.0 - CAP_MARGIN)
@@ -365,7 +242,7 @@ def cap_scale(sc: Scenario, where: np.ndarray | Geometry, b: np.ndarray, *,
     return np.sqrt(np.minimum(1.0, (1.0 - CAP_MARGIN) / np.maximum(ratio, 1e-300)))
 
 
-def mrt_beam(sc: Scenario, where: np.ndarray | Geometry, *,
+def mrt_beam(sc: Scenario, where: np.ndarray | model.Nodes, *,
              rigorous: bool = True) -> np.ndarray:
     """MRT baseline beam ``sqrt(min(P_max, P_c)) g_u / ||g_u||``, (N, M) complex.
 
@@ -373,13 +250,13 @@ def mrt_beam(sc: Scenario, where: np.ndarray | Geometry, *,
     relative margin, so that the verifier's 1e-6 test holds; on a disk, less the rigorous
     bound's slack of `nlp_isac.uncertainty.BOUND_RTOL`).
     """
-    geo = where if isinstance(where, Geometry) else geometry(sc, where)
+    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
     u = geo.h_u / np.linalg.norm(geo.h_u, axis=1, keepdims=True)
     b = np.sqrt(sc.p_max_w) * u
     return b * cap_scale(sc, geo, b, rigorous=rigorous)[:, None]
 
 
-def mrt_design(sc: Scenario, where: np.ndarray | Geometry, *,
+def mrt_design(sc: Scenario, where: np.ndarray | model.Nodes, *,
                rigorous: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The MRT baseline design at each position: (b (N, M), A_s (N, M, M), feasible (N,)).
 
@@ -395,12 +272,12 @@ def mrt_design(sc: Scenario, where: np.ndarray | Geometry, *,
 
     Parameters
     ----------
-    where : (N, 2) trajectory (or positions) or its `Geometry`
+    where : (N, 2) trajectory (or positions) or its `model.Nodes`
     rigorous : bool
         Bound the caps over whole disks (`cap_ratio_bound`); False: at the rows only (the
         proxy map of the DP start).
     """
-    geo = where if isinstance(where, Geometry) else geometry(sc, where)
+    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
     margin = 1.0 + CAP_MARGIN
     b = mrt_beam(sc, geo, rigorous=rigorous)
     N, M = b.shape
@@ -435,7 +312,7 @@ def mrt_design(sc: Scenario, where: np.ndarray | Geometry, *,
     return b, A, feasible | fixable
 
 
-def _repair(sc: Scenario, geo: Geometry, slots: np.ndarray, avoid: np.ndarray | None,
+def _repair(sc: Scenario, geo: model.Nodes, slots: np.ndarray, avoid: np.ndarray | None,
             q: np.ndarray, a_gain: np.ndarray, need: np.ndarray, alpha: np.ndarray, *,
             rigorous: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The sensing repair of `mrt_design` at ``slots`` (S,): sensing directions w_k, the part
@@ -534,7 +411,7 @@ def _repair_lp(q: float, a: np.ndarray, c: np.ndarray, need: np.ndarray, alpha: 
 
 
 # --------------------------------------------------------------------------- the proxy
-def row_secrecy_rate(geo: Geometry, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+def row_secrecy_rate(geo: model.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
     (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
     r_u = np.log2(1.0 + model.sinr(geo.h_u, b, A))
@@ -542,8 +419,8 @@ def row_secrecy_rate(geo: Geometry, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     return np.maximum(r_u - r_e, 0.0)
 
 
-def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str
-                ) -> tuple[np.ndarray, np.ndarray]:
+def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str,
+                bands: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Per-position proxy secrecy rate and feasibility, each (K,).
 
     Parameters
@@ -561,12 +438,14 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     feasible : (K,) bool
         Whether some design may meet the thresholds at that position (`max_target_gain_w`;
         for ``"mrt"``: whether the MRT design meets every target floor), and the position is
-        no knife edge of a floor and a disk's cap (`nlp_isac.uncertainty.knife_edge`).
+        no knife edge of a floor and a disk's cap (`nlp_isac.uncertainty.knife_edge`; not
+        checked with ``bands=False``).
     """
-    geo = geometry(sc, points)
+    geo = model.nodes(sc, points, DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
-    edge = uncertainty.knife_edge(sc, points) if sensing_security and sc.uncertain else \
-        np.zeros(len(points), bool)
+    edge = np.zeros(len(points), bool)
+    if bands and sensing_security and sc.uncertain:
+        edge = uncertainty.knife_edge(sc, points)
     if beam == "mrt":
         b, A, feasible = mrt_design(sc, geo, rigorous=False)
         feasible = feasible & ~edge
@@ -731,7 +610,7 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     need : (T, N) float
         Target floors with the 1e-6 margin, watts.
     """
-    geo = geometry(sc, rho)
+    geo = model.nodes(sc, rho, DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, ok = mrt_design(sc, geo)
@@ -775,17 +654,50 @@ def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
     """
     ends = np.array([sc.start_m, sc.end_m])
     check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
-    rho = _DpSearch(sc, sensing_security, beam).path(None)
+    try:
+        rho = _DpSearch(sc, sensing_security, beam).path(None)
+    except ScenarioError:
+        if sensing_security and sc.uncertain:
+            _refuse_bands(sc, beam)   # say so when the knife-edge bands are the cause
+        raise
     rho.setflags(write=False)
     return rho
+
+
+def _refuse_bands(sc: Scenario, beam: str) -> None:
+    """When the DP finds no path only because every path on its grid puts some slot on a
+    knife-edge band (`uncertainty.knife_edge`: it does find one with the bands admitted),
+    raise the `ScenarioError` that says so, naming the target, the eavesdropper and the
+    fields to change; else return."""
+    search = _DpSearch(sc, True, beam, bands=False)
+    try:
+        rho = dp_trajectory(sc, search.value, what=search.what)
+    except ScenarioError:
+        return   # not the bands alone
+    pairs = uncertainty.knife_edge_pairs(sc, rho[1:-1])          # (T, J, K)
+    k, j = (int(v[0]) for v in np.nonzero(np.any(pairs, axis=2)))
+    which = (f" (target {k + 1}, eavesdropper {j + 1})" if sc.n_targets > 1 or
+             sc.n_eavesdroppers > 1 else "")
+    ratio = sc.gamma_e_all[j] / sc.gamma_t_all[k]
+    raise ScenarioError(
+        threshold_names(True),
+        f"every flyable path from start_m to end_m (on the DP grid of {search.h:.3g} m) puts "
+        f"some slot on the knife-edge band of the error disk{which}, where the target's "
+        f"distance lies in the disk's distance interval: there a point of the disk has the "
+        f"target's steering vector, so the floor gamma_t*d_t^2 and the cap gamma_e*d_t^2 leave "
+        f"no room (gamma_e/gamma_t = {ratio:.6g}, at most 1 + {uncertainty.KNIFE_EDGE_RTOL:g})",
+        f"shrink eavesdropper_error_m, raise gamma_e above (1 + "
+        f"{uncertainty.KNIFE_EDGE_RTOL:g}) gamma_t, or move the nodes")
 
 
 class _DpSearch:
     """The DP over the proxy map of one scenario (`dp_trajectory`), the map computed once,
     with the robust re-runs of `_dp_path` on scenarios with error disks."""
 
-    def __init__(self, sc: Scenario, sensing_security: bool, beam: str) -> None:
+    def __init__(self, sc: Scenario, sensing_security: bool, beam: str, *,
+                 bands: bool = True) -> None:
         self.sc, self.sensing_security, self.beam = sc, sensing_security, beam
+        self.bands = bands   # False: knife-edge bands admitted (`_refuse_bands` only)
         self.what = threshold_names(sensing_security)
         self.xs, self.ys, self.h = _grid(sc)
         self.excluded = np.zeros((len(self.ys), len(self.xs)), dtype=bool)
@@ -796,7 +708,7 @@ class _DpSearch:
     def value(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._proxy is None or len(self._proxy[0]) != len(p):
             self._proxy = proxy_value(self.sc, p, sensing_security=self.sensing_security,
-                                      beam=self.beam)
+                                      beam=self.beam, bands=self.bands)
         val, feas = self._proxy
         xs, ys, h = self.xs, self.ys, self.h
         ix = np.clip(np.rint((p[:, 0] - xs[0]) / h).astype(int), 0, len(xs) - 1)
@@ -925,7 +837,7 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     from nlp_isac import beamforming
 
     rho = np.asarray(rho, dtype=float)
-    geo = geometry(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    geo = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
     N = rho.shape[0]
     b, A, ok = beamforming.robust_slots(
         sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),

@@ -75,27 +75,114 @@ def channel_gain(sc: Scenario, d_m: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Nodes:
-    """Distances, steering vectors and channels of every ground node along a trajectory.
+class EavesdropperRows:
+    """The eavesdroppers' positions as rows of distances along a trajectory.
 
-    Rows are role-indexed as `Scenario.nodes_m`: the user (row 0), the T targets, the J
-    eavesdroppers (at their estimated positions; their disks: `nlp_isac.uncertainty`).
+    An exactly known eavesdropper is one row (its distance). An eavesdropper with an error
+    disk is one row at its estimate (``samples = 0``, `nodes`' default), or ``samples`` rows
+    at distances uniform in u = D / d over its exact distance interval
+    (`nlp_isac.uncertainty.distance_interval`, both ends included for ``samples >= 2``),
+    plus ``extra`` rows reserved for an exchange (`nlp_isac.beamforming`; filled with its
+    first sample). Every row is a distance the eavesdropper may be at, so imposing the caps
+    and rate terms at the rows only is a relaxation of the worst case over the disk.
 
     Attributes
     ----------
-    roles : (K,) str
-    d : (K, N) float
+    owner : (R,) int
+        Eavesdropper j of each row.
+    d : (R, N) float
         Distances, metres.
-    phi : (K, N, M) complex
-        Steering vectors Phi_o(rho[n]).
-    h : (K, N, M) complex
-        Noise-normalized channels g_o / sigma.
+    fixed : (R,) bool
+        False for the exchange rows.
+    active : (R, N) bool
+        Whether a row holds a distance at a slot (an exchange row only once it is used).
     """
 
-    roles: tuple[str, ...]
+    owner: np.ndarray
+    d: np.ndarray
+    fixed: np.ndarray
+    active: np.ndarray
+
+    def slots(self, sel: slice | np.ndarray) -> EavesdropperRows:
+        """The rows at the slots ``sel``."""
+        return EavesdropperRows(self.owner, self.d[:, sel], self.fixed, self.active[:, sel])
+
+
+def eavesdropper_rows(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0
+                      ) -> EavesdropperRows:
+    """`EavesdropperRows` at trajectory (or positions) rho (N, 2): the one generator of the
+    rows of every finite model of the disks (beamforming, closed forms, the global method).
+
+    Parameters
+    ----------
+    samples : int
+        Rows per error disk (0: one row at the estimate; 1: the middle of the interval in
+        u; >= 2: uniform in u, both ends included).
+    extra : int
+        Exchange rows per error disk (with ``samples >= 1``).
+    """
+    from nlp_isac import uncertainty
+
+    rho = np.asarray(rho, dtype=float)
+    D = sc.altitude_m
+    if samples > 0 and sc.uncertain:
+        d_min, d_max = uncertainty.distance_interval(sc, rho)
+    owner: list[int] = []
+    rows: list[np.ndarray] = []
+    fixed: list[bool] = []
+    for j in range(sc.n_eavesdroppers):
+        if samples > 0 and sc.error_m[j] > 0.0:
+            frac = np.linspace(0.0, 1.0, samples) if samples > 1 else np.array([0.5])
+            u_lo, u_hi = D / d_max[j], D / d_min[j]
+            d = D / (u_lo[None, :] + (u_hi - u_lo)[None, :] * frac[:, None])
+            rows += [d, np.repeat(d[:1], extra, axis=0)]
+            owner += [j] * (len(frac) + extra)
+            fixed += [True] * len(frac) + [False] * extra
+        else:  # the estimate's distance
+            rows.append(distance_m(rho, sc.eavesdroppers[j], D)[None, :])
+            owner.append(j)
+            fixed.append(True)
+    d = np.concatenate(rows, axis=0)
+    fixed_rows = np.array(fixed, dtype=bool)
+    return EavesdropperRows(np.array(owner, dtype=int), d, fixed_rows,
+                            np.repeat(fixed_rows[:, None], d.shape[1], axis=1))
+
+
+@dataclass(frozen=True)
+class Nodes:
+    """The geometry of every steering node along a trajectory (or at any positions, one per
+    slot): distances, steering vectors, channels and thresholds (the one place they are
+    computed, `nodes`).
+
+    Rows are the user (row 0), the T targets, then the eavesdropper rows (`rows`: one per
+    eavesdropper at its estimate, or the sampled distances of its disk,
+    `eavesdropper_rows`).
+
+    Attributes
+    ----------
+    rho : (N, 2) float
+        The positions, metres.
+    d : (1 + T + R, N) float
+        Distances, metres.
+    phi : (1 + T + R, N, M) complex
+        Steering vectors Phi_o(rho[n]).
+    h : (1 + T + R, N, M) complex
+        Noise-normalized channels g_o / sigma.
+    rows : EavesdropperRows
+        The R eavesdropper rows.
+    floor_w : (T, N) float
+        Target floors Gamma_t d_t^2 (13c), watts.
+    cap_w : (R, N) float
+        Caps Gamma_e d^2 (13d) of the eavesdropper rows, watts.
+    """
+
+    rho: np.ndarray
     d: np.ndarray
     phi: np.ndarray
     h: np.ndarray
+    rows: EavesdropperRows
+    floor_w: np.ndarray
+    cap_w: np.ndarray
 
     @property
     def user(self) -> int:
@@ -105,23 +192,62 @@ class Nodes:
     @property
     def targets(self) -> slice:
         """Rows of the targets."""
-        return slice(1, 1 + self.roles.count("target"))
+        return slice(1, 1 + self.floor_w.shape[0])
 
     @property
     def eavesdroppers(self) -> slice:
-        """Rows of the eavesdroppers."""
-        return slice(1 + self.roles.count("target"), len(self.roles))
+        """Rows of the eavesdropper rows."""
+        return slice(1 + self.floor_w.shape[0], self.d.shape[0])
+
+    @property
+    def h_u(self) -> np.ndarray:
+        """The user's channel, (N, M)."""
+        return self.h[0]
+
+    @property
+    def phi_t(self) -> np.ndarray:
+        """The targets' steering vectors, (T, N, M)."""
+        return self.phi[self.targets]
+
+    @property
+    def phi_e(self) -> np.ndarray:
+        """The eavesdropper rows' steering vectors, (R, N, M)."""
+        return self.phi[self.eavesdroppers]
+
+    @property
+    def h_e(self) -> np.ndarray:
+        """The eavesdropper rows' channels, (R, N, M)."""
+        return self.h[self.eavesdroppers]
+
+    def slots(self, sel: slice | np.ndarray) -> Nodes:
+        """The nodes at the slots ``sel`` (a slice or an index array keeps the slot axis)."""
+        return Nodes(self.rho[sel], self.d[:, sel], self.phi[:, sel], self.h[:, sel],
+                     self.rows.slots(sel), self.floor_w[:, sel], self.cap_w[:, sel])
+
+    def with_rows(self, sc: Scenario, rows: EavesdropperRows) -> Nodes:
+        """The same nodes with other eavesdropper rows."""
+        return _assemble(sc, self.rho, self.d[:self.eavesdroppers.start], rows)
 
 
-def nodes(sc: Scenario, rho: np.ndarray) -> Nodes:
-    """The `Nodes` of trajectory ``rho`` (N, 2) in scenario ``sc`` (the one place the
-    per-node geometry is computed)."""
-    rho = np.asarray(rho, dtype=float)
+def _assemble(sc: Scenario, rho: np.ndarray, d_ut: np.ndarray, rows: EavesdropperRows
+              ) -> Nodes:
+    """`Nodes` from the distances of the user and targets (1 + T, N) and the rows."""
     D, M = sc.altitude_m, sc.antennas
-    d = np.stack([distance_m(rho, p, D) for p in sc.nodes_m])
+    d = np.concatenate([d_ut, rows.d], axis=0)
     phi = steering(d, D, M)
     h = channel_gain(sc, d)[..., None] * phi
-    return Nodes(sc.roles, d, phi, h)
+    return Nodes(rho, d, phi, h, rows, target_threshold_w(sc, d_ut[1:]),
+                 sc.gamma_e_all[rows.owner][:, None] * rows.d**2)
+
+
+def nodes(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0) -> Nodes:
+    """The `Nodes` of trajectory (or positions) ``rho`` (N, 2) in scenario ``sc``;
+    ``samples``, ``extra``: the eavesdropper rows (`eavesdropper_rows`; default: one row per
+    eavesdropper, at its estimate)."""
+    rho = np.asarray(rho, dtype=float)
+    D = sc.altitude_m
+    d_ut = np.stack([distance_m(rho, p, D) for p in (sc.user_m, *sc.targets)])
+    return _assemble(sc, rho, d_ut, eavesdropper_rows(sc, rho, samples, extra))
 
 
 @dataclass(frozen=True)

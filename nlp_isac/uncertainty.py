@@ -395,11 +395,23 @@ def knife_edge(sc: Scenario, points: np.ndarray) -> np.ndarray:
     points : (K, 2) float
         UAV horizontal positions, metres.
     """
+    inside, tight, disk = _band_terms(sc, points)
+    return np.any(inside & tight[:, :, None] & disk, axis=(0, 1))
+
+
+def knife_edge_pairs(sc: Scenario, points: np.ndarray) -> np.ndarray:
+    """`knife_edge` per (target k, eavesdropper j) pair: (T, J, K) bool."""
+    inside, tight, disk = _band_terms(sc, points)
+    return inside & tight[:, :, None] & disk
+
+
+def _band_terms(sc: Scenario, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(inside (T, J, K): target k's distance in disk j's interval, tight (T, J): Gamma_e,j
+    <= Gamma_t,k (1 + `KNIFE_EDGE_RTOL`), disk (1, J, 1): radius > 0) of `knife_edge`."""
     points = np.asarray(points, dtype=float)
     d_min, d_max = distance_interval(sc, points)                       # (J, K)
     D2 = sc.altitude_m ** 2
     d_t = np.sqrt(np.sum((points[None] - sc.targets[:, None]) ** 2, axis=-1) + D2)  # (T, K)
     tight = sc.gamma_e_all[None, :] <= sc.gamma_t_all[:, None] * (1.0 + KNIFE_EDGE_RTOL)
     inside = (d_t[:, None] >= d_min[None]) & (d_t[:, None] <= d_max[None])  # (T, J, K)
-    disk = (sc.error_m > 0.0)[None, :, None]
-    return np.any(inside & tight[:, :, None] & disk, axis=(0, 1))
+    return inside, tight, (sc.error_m > 0.0)[None, :, None]

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nlp_isac import beamforming as bf
-from nlp_isac import initial, model
+from nlp_isac import model
 from nlp_isac.result import Status, verify
 from nlp_isac.scenario import Scenario
 
@@ -193,14 +193,14 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
         Q = None
         prob = bf.sdr_problem(N, M, sensing_security)
     else:
-        Q = bf.subspace_basis(initial.geometry(sc, rho))
+        Q = bf.subspace_basis(model.nodes(sc, rho))
         assert Q is not None and Q.shape == (N, M, 3)
         prob = bf.sdr_problem(N, 3, sensing_security)
 
     def reduce(X: np.ndarray) -> np.ndarray:
         return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
 
-    prob.set_geometry(sc, initial.geometry(sc, rho), Q)
+    prob.set_geometry(sc, model.nodes(sc, rho), Q)
     prob.set_point(reduce(B_l) / P, reduce(A_l) / P)
     load_variables(prob, reduce(B) / P, reduce(A) / P)
 
@@ -254,7 +254,7 @@ def test_cvxpy_objective_is_tight_at_the_linearization_point(small_scenario: Sce
     b, A = simple_beams(sc, rho)
     lk = model.links(sc, rho)
     prob = bf.sdr_problem(N, M, True)
-    prob.set_geometry(sc, initial.geometry(sc, rho))
+    prob.set_geometry(sc, model.nodes(sc, rho))
     prob.set_point(outer(b) / P, A / P)
     load_variables(prob, outer(b) / P, A / P)
     qu = model.quad(lk.h_u, A) + 1.0
@@ -270,14 +270,14 @@ def test_subspace_basis_spans_the_steering_vectors(small_scenario: Scenario,
     sc = small_scenario.replace(antennas=6)
     rho = arc_trajectory(sc, 30.0)
     lk = model.links(sc, rho)
-    Q = bf.subspace_basis(initial.geometry(sc, rho))
+    Q = bf.subspace_basis(model.nodes(sc, rho))
     assert Q.shape == (sc.slots, 6, 3)
     np.testing.assert_allclose(np.conj(np.swapaxes(Q, 1, 2)) @ Q,
                                np.broadcast_to(np.eye(3), (sc.slots, 3, 3)), atol=1e-12)
     for phi in (lk.phi_u, lk.phi_t, lk.phi_e):
         proj = np.einsum("nmr,nkr,nk->nm", Q, Q.conj(), phi)
         np.testing.assert_allclose(proj, phi, atol=1e-12)
-    assert bf.subspace_basis(initial.geometry(sc.replace(antennas=3), lk_rho(sc))) is None
+    assert bf.subspace_basis(model.nodes(sc.replace(antennas=3), lk_rho(sc))) is None
 
 
 def lk_rho(sc: Scenario) -> np.ndarray:

@@ -71,7 +71,7 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
     M, P = sc.antennas, sc.p_max_w
     rho = model.straight_trajectory(sc) + np.array([40.0, 0.0]) * np.sin(
         np.linspace(0, np.pi, sc.slots))[:, None]
-    geo = initial.geometry(sc, rho)
+    geo = model.nodes(sc, rho, initial.DISK_SAMPLES)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     assert (T, R) == (2, 2)
     prob = bf.sdr_problem(1, M, True, T, R)
@@ -107,11 +107,11 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
 
 def test_paper_shape_is_one_joint_problem_and_more_rows_are_per_slot() -> None:
     sc = Scenario(slots=8)
-    geo = initial.geometry(sc, model.straight_trajectory(sc))
+    geo = model.nodes(sc, model.straight_trajectory(sc), initial.DISK_SAMPLES)
     assert geo.phi_t.shape[0] == 1 and geo.h_e.shape[0] == 1
-    g2 = initial.geometry(two_eavesdroppers(), model.straight_trajectory(sc))
+    g2 = model.nodes(two_eavesdroppers(), model.straight_trajectory(sc), initial.DISK_SAMPLES)
     assert g2.h_e.shape[0] == 2 and list(g2.rows.owner) == [0, 1]
-    disk = initial.geometry(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
+    disk = model.nodes(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
                             bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
     R = bf.DISK_SAMPLES + bf.EXCHANGE_ROWS
     assert disk.h_e.shape[0] == R
@@ -190,7 +190,7 @@ def test_error_disk_meets_every_cap_and_reports_the_worst_case(arc_trajectory,
 def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
     sc = Scenario(slots=8, antennas=16, eavesdropper_error_m=20.0)
     rho = model.straight_trajectory(sc)
-    geo = initial.geometry(sc, rho, bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
+    geo = model.nodes(sc, rho, bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
     N, M = sc.slots, sc.antennas
     # a beam on the steering vector a quarter into the interval (in u): its worst cap
     # ratio lies between the sampled rows (both ends and the middle)
@@ -277,7 +277,7 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
     sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
-    geo = initial.geometry(sc, pts)
+    geo = model.nodes(sc, pts, initial.DISK_SAMPLES)
     bound = initial.max_target_gain_w(sc, geo, sensing_security=True)
     M = sc.antennas
     for n in range(len(pts)):

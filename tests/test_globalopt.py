@@ -557,7 +557,7 @@ def test_interval_bound_holds_with_several_eavesdropper_rows() -> None:
     log2(f(t)/t) on a dense t grid of [a, b], with two eavesdroppers and a sampled disk."""
     sc = Scenario(**DISKS)
     d = gp.position_data(sc, _points(sc, 3, 21), sensing_security=True)
-    assert d.rows == 1 + 1 + gp.DISK_SAMPLES
+    assert d.rows == 1 + gp.DISK_SAMPLES     # the exact eavesdropper, the disk's samples
     b = 1.0 + 0.6 * (d.t_max() - 1.0)
     a = 1.0 + 0.4 * (d.t_max() - 1.0)
     res = gp.solve_f(d, b, margin=0.0)

@@ -37,7 +37,7 @@ def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
     sc = Scenario(antennas=5, gamma_e=3e-7)
     pts = np.column_stack([rng.uniform(150, 450, 6), rng.uniform(350, 650, 6)])
     lk = model.links(sc, pts)
-    closed = initial.max_target_gain_w(sc, initial.geometry(sc, pts),
+    closed = initial.max_target_gain_w(sc, model.nodes(sc, pts),
                                        sensing_security=sensing_security)[0]
     sdp = [sdp_max_target_gain(sc, lk, n, sensing_security) for n in range(len(pts))]
     np.testing.assert_allclose(closed, sdp, rtol=1e-6)
@@ -52,7 +52,7 @@ def test_secrecy_beam_is_the_generalized_eigenvector() -> None:
     sc = Scenario(antennas=4, gamma_e=1e-3)   # cap far away: the beam keeps full power
     pts = np.column_stack([rng.uniform(200, 400, 5), rng.uniform(400, 600, 5)])
     lk = model.links(sc, pts)
-    b = initial.secrecy_beam(sc, initial.geometry(sc, pts), sensing_security=True)
+    b = initial.secrecy_beam(sc, model.nodes(sc, pts), sensing_security=True)
     np.testing.assert_allclose(np.linalg.norm(b, axis=1) ** 2, sc.p_max_w, rtol=1e-12)
     eye = np.eye(sc.antennas)
 
@@ -76,7 +76,7 @@ def test_secrecy_beam_and_mrt_beam_respect_the_cap() -> None:
     rho = model.straight_trajectory(sc)
     lk = model.links(sc, rho)
     cap = model.eavesdropper_threshold_w(sc, lk.d_e)
-    for b in (initial.secrecy_beam(sc, initial.geometry(sc, rho), sensing_security=True),
+    for b in (initial.secrecy_beam(sc, model.nodes(sc, rho), sensing_security=True),
               initial.mrt_beam(sc, rho)):
         assert np.all(model.beam_gain(lk.phi_e, b) <= cap)
         assert np.all(np.sum(abs(b) ** 2, axis=1) <= sc.p_max_w * (1 + 1e-12))

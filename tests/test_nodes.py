@@ -50,8 +50,10 @@ def test_nodes_rows_follow_the_roles() -> None:
                   eavesdropper_m=[[350.0, 500.0], [330.0, 590.0], [210.0, 410.0]])
     rho = model.straight_trajectory(sc)
     nd = model.nodes(sc, rho)
-    assert nd.roles == ("user", "target", "target", "eavesdropper", "eavesdropper",
+    assert sc.roles == ("user", "target", "target", "eavesdropper", "eavesdropper",
                         "eavesdropper")
+    assert (nd.user, nd.targets, nd.eavesdroppers) == (0, slice(1, 3), slice(3, 6))
+    assert list(nd.rows.owner) == [0, 1, 2]
     assert nd.d.shape == (6, sc.slots) and nd.h.shape == (6, sc.slots, sc.antennas)
     np.testing.assert_allclose(nd.d[nd.eavesdroppers][1],
                                model.distance_m(rho, (330.0, 590.0), sc.altitude_m))
@@ -100,6 +102,46 @@ def test_hand_computed_interval_of_a_disk_containing_the_ground_point() -> None:
                                rtol=1e-12)
     np.testing.assert_allclose([d[1, 0].min(), d[1, 0].max()], [d_min[1, 0], d_max[1, 0]],
                                rtol=1e-12)
+
+
+def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> None:
+    """`model.eavesdropper_rows`: a disk's rows are uniform in u = D/d over the exact
+    interval with both ends (hand values for a disk containing the ground point), an exact
+    eavesdropper's row is its distance; `model.nodes`, the SDR's rows and the global
+    method's `position_data` are built from these very rows."""
+    from nlp_isac import beamforming
+    from nlp_isac.globalopt import position
+
+    sc = Scenario(start_m=(0.0, 0.0), end_m=(0.0, 0.0), user_m=(-50.0, 0.0),
+                  target_m=(0.0, 50.0), eavesdropper_m=[[3.0, 4.0], [30.0, 40.0]],
+                  eavesdropper_error_m=[10.0, 0.0], altitude_m=100.0, slots=2)
+    rho = np.zeros((2, 2))
+    rows = model.eavesdropper_rows(sc, rho, 3, extra=2)
+    u = 100.0 / np.array([math.sqrt(225.0 + 1e4), 100.0])   # d_max, d_min = D
+    d3 = 100.0 / np.array([u[0], 0.5 * (u[0] + u[1]), u[1]])
+    np.testing.assert_allclose(rows.d[:3, 0], d3, rtol=1e-15)
+    np.testing.assert_allclose(rows.d[3:5, 0], d3[0], rtol=1e-15)   # exchange rows
+    assert rows.d[5, 0] == math.sqrt(2500.0 + 1e4)                  # the exact one
+    assert list(rows.owner) == [0] * 5 + [1] and list(rows.fixed) == [True] * 3 + [False] * 2 \
+        + [True]
+    assert not np.any(rows.active[3:5]) and np.all(rows.active[[0, 1, 2, 5]])
+    nd = model.nodes(sc, rho, 3, 2)
+    np.testing.assert_array_equal(nd.d[nd.eavesdroppers], rows.d)
+    np.testing.assert_array_equal(nd.phi_e, model.steering(rows.d, 100.0, sc.antennas))
+    np.testing.assert_allclose(nd.cap_w, sc.gamma_e_all[rows.owner][:, None] * rows.d ** 2)
+    sdr = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    np.testing.assert_array_equal(
+        sdr.rows.d, model.eavesdropper_rows(sc, rho, beamforming.DISK_SAMPLES,
+                                            beamforming.EXCHANGE_ROWS).d)
+    # the global method: |e_r|^2 = P_max |h_r|^2 = P_max M g^2 / d_r^2 at every row
+    data = position.position_data(sc, rho, sensing_security=True, disk_samples=3)
+    e2 = np.sum(np.abs(data.e) ** 2, axis=2)                          # (K, R)
+    d_back = np.sqrt(sc.p_max_w * sc.antennas * sc.beta0 / sc.noise_w / e2)
+    np.testing.assert_allclose(d_back.T, model.eavesdropper_rows(sc, rho, 3).d, rtol=1e-12)
+    # the default rows are the estimates (what model.rates evaluates for r = 0)
+    est = model.nodes(sc, rho)
+    np.testing.assert_array_equal(est.d[est.eavesdroppers], np.stack(
+        [model.distance_m(rho, e, 100.0) for e in sc.eavesdroppers]))
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -342,6 +384,13 @@ def test_a_10_m_disk_on_the_paper_scenario_is_solved() -> None:
 def test_a_disk_whose_band_no_flight_avoids_is_refused() -> None:
     """Paper scenario, 20 m disk: every flyable path puts a slot on the knife-edge band."""
     sc = paper_scenario().replace(eavesdropper_error_m=20.0)
-    with pytest.raises(ScenarioError, match="knife_edge") as info:
+    with pytest.raises(ScenarioError, match="every flyable path from start_m to end_m .* "
+                       "knife-edge band") as info:
         schemes.check_inputs(sc, ["proposed"], "joint_nlp")
-    assert "eavesdropper_error_m" in info.value.fix
+    assert "eavesdropper_error_m" in info.value.fix and "gamma_e" in info.value.fix
+    assert "gamma_e/gamma_t = 1," in str(info.value)
+    # a scenario that fails for another reason keeps its own message
+    low = sc.replace(eavesdropper_error_m=5.0, gamma_t=1e-3)
+    with pytest.raises(ScenarioError) as other:
+        schemes.check_inputs(low, ["proposed"], "joint_nlp")
+    assert "knife-edge band of" not in str(other.value)

@@ -20,7 +20,7 @@ Eavesdropper rows and the sampled relaxation
 Every pair (eavesdropper j, distance d in I_j) is an *eavesdropper row*: one rate term
 ``1 + SINR_e`` and, with sensing security, one cap. `PositionData` holds finitely many rows:
 the estimated distance of an exactly known eavesdropper (exact), sampled distances of an
-error disk (`eavesdropper_rows`). Imposing the rate terms and caps at finitely many
+error disk (`nlp_isac.model.eavesdropper_rows`). Imposing the rate terms and caps at finitely many
 distances of ``I_j`` keeps a subset of the constraints and of the terms of the worst case, so
 the sampled problem is a *relaxation*: its optimum, and every upper value below, bounds F*
 from above. Its designs need not meet the caps between samples, nor have their worst rate
@@ -81,7 +81,7 @@ import math
 
 import numpy as np
 
-from nlp_isac import model, subspace, uncertainty
+from nlp_isac import model, subspace
 from nlp_isac.beamforming import FEAS_MARGIN, project_psd
 from nlp_isac.globalopt import ipm
 from nlp_isac.scenario import Scenario
@@ -92,7 +92,6 @@ __all__ = [
     "PositionData",
     "PositionOptimum",
     "certified_optimum",
-    "eavesdropper_rows",
     "max_target_ratio",
     "position_data",
     "position_designs",
@@ -104,7 +103,8 @@ __all__ = [
 SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
-#: Distances sampled per error disk in the sampled relaxation (`eavesdropper_rows`).
+#: Distances sampled per error disk in the sampled relaxation
+#: (`nlp_isac.model.eavesdropper_rows`: uniform in D / d over the exact interval, both ends).
 DISK_SAMPLES = 3
 
 
@@ -172,53 +172,22 @@ class PositionData:
         return 1.0 + np.max(np.minimum(e2 * self.power[:, None], e2 / pe2), axis=1)
 
 
-def eavesdropper_rows(sc: Scenario, points: np.ndarray, *, disk_samples: int = DISK_SAMPLES
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Distances of the eavesdropper rows at ``points`` (K, 2): (K, R) metres, and the
-    eavesdropper of each row, (R,) int.
-
-    An exactly known eavesdropper has one row (its estimated distance); one with an error disk
-    has ``disk_samples`` rows at ``uncertainty.disk_distances`` (s evenly spaced in [-1, 1],
-    which include the largest distance) and one at the exact smallest distance
-    (`uncertainty.distance_interval`). Every row's distance is a distance the eavesdropper may
-    be at, so imposing the rate and cap terms at the rows only is a relaxation of the worst
-    case over the disk.
-    """
-    points = np.atleast_2d(np.asarray(points, dtype=float))
-    nd = model.nodes(sc, points)
-    d_hat = nd.d[nd.eavesdroppers].T                                  # (K, J)
-    err = np.asarray(sc.error_m, dtype=float)
-    cols: list[np.ndarray] = []
-    owner: list[int] = []
-    if np.any(err > 0.0):
-        s = np.linspace(-1.0, 1.0, max(int(disk_samples), 2))
-        dd = uncertainty.disk_distances(sc, points, s)                   # (J, K, S)
-        d_min, _ = uncertainty.distance_interval(sc, points)            # (J, K)
-    for j in range(len(err)):
-        if err[j] > 0.0:
-            cols += [d_min[j][:, None], dd[j]]
-            owner += [j] * (1 + dd.shape[2])
-        else:
-            cols.append(d_hat[:, j:j + 1])
-            owner.append(j)
-    return np.concatenate(cols, axis=1), np.asarray(owner, dtype=int)
-
-
 def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
                   disk_samples: int = DISK_SAMPLES,
                   extra_rows: tuple[np.ndarray, np.ndarray] | None = None) -> PositionData:
     """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
 
-    The eavesdropper rows are `eavesdropper_rows`; ``extra_rows = (d (K, X), j (K, X))`` adds
-    X rows per position at the given distances of the given eavesdroppers (the exchange step
-    of `nlp_isac.globalopt.method.per_slot_optimum`). The basis spans the user's, every
-    target's and every row's steering vector (all of C^M when there are M or more).
+    The eavesdropper rows are `nlp_isac.model.eavesdropper_rows`; ``extra_rows = (d (K, X),
+    j (K, X))`` adds X rows per position at the given distances of the given eavesdroppers
+    (the exchange step of `nlp_isac.globalopt.method.per_slot_optimum`). The basis spans the
+    user's, every target's and every row's steering vector (all of C^M when there are M or
+    more).
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     K, D, M = len(points), sc.altitude_m, sc.antennas
-    nd = model.nodes(sc, points)
-    d_rows, owner = eavesdropper_rows(sc, points, disk_samples=disk_samples)
-    owner = np.broadcast_to(owner, d_rows.shape)
+    nd = model.nodes(sc, points, disk_samples)
+    d_rows = nd.rows.d.T                                               # (K, R)
+    owner = np.broadcast_to(nd.rows.owner, d_rows.shape)
     if extra_rows is not None:
         d_rows = np.concatenate([d_rows, np.asarray(extra_rows[0], float)], axis=1)
         owner = np.concatenate([owner, np.asarray(extra_rows[1], int)], axis=1)
