@@ -166,6 +166,29 @@ MUTATIONS: tuple[Mutation, ...] = (
              "return r_u, eavesdropper_rates(sc, rho, b, A, nd)[0]",
              ("tests/test_nodes.py::test_worst_eavesdropper_is_the_max_over_eavesdroppers_"
               "and_targets_all_count",)),
+    # ---- issue 9, last session: trigonometric disk rows, batched worst case, one row
+    # generator, the knife-edge refusal
+    Mutation("trig-gain-sign",
+             "return t_re[0] + 2.0 * (ca.dot(t_re[1:], c[1:]) - ca.dot(t_im[1:], s[1:]))",
+             "return t_re[0] + 2.0 * (ca.dot(t_re[1:], c[1:]) + ca.dot(t_im[1:], s[1:]))",
+             ("tests/test_nodes_nlp.py::test_disk_rows_match_numpy_at_the_sample_distances",)),
+    Mutation("diagonal-sum-conjugate",
+             "im.append(ca.sum1(ca.sum2(a_im * c_re - a_re * c_im)))",
+             "im.append(ca.sum1(ca.sum2(a_re * c_im - a_im * c_re)))",
+             ("tests/test_nodes_nlp.py::test_disk_rows_match_numpy_at_the_sample_distances",)),
+    Mutation("settled-pieces-bound", "np.maximum.at(upper, owner[~keep], ubd[~keep])",
+             "np.maximum.at(upper, owner[:0], ubd[:0])",
+             ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
+    Mutation("refined-best", "win = first[fq[first] > best[owner[first]]]",
+             "win = first[:0]",
+             ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
+    Mutation("global-rows", "nd = model.nodes(sc, points, disk_samples)",
+             "nd = model.nodes(sc, points)",
+             ("tests/test_nodes.py::test_one_row_generator_serves_the_nodes_the_sdr_and_the_"
+              "global_method",)),
+    Mutation("band-refusal", "            _refuse_bands(sc, beam)",
+             "            pass",
+             ("tests/test_nodes.py::test_a_disk_whose_band_no_flight_avoids_is_refused",)),
     Mutation("relaxed-bound", "max_rounds=25, margin=-VERIFY_RTOL,", "max_rounds=25, margin=1e-3,",
              ("tests/test_globalopt.py::test_bounds_hold_for_designs_the_verifier_accepts",)),
 )
