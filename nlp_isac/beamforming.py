@@ -216,11 +216,11 @@ def _coeffs(H: np.ndarray) -> np.ndarray:
     M = H.shape[-1]
     iu, ju = _triu(M)
     weight = np.where(iu == ju, 0.5, 1.0)
-    return real_embedding(H)[:, iu, ju] * weight
+    return real_embedding(H)[..., iu, ju] * weight
 
 
 def _outer(v: np.ndarray) -> np.ndarray:
-    return np.einsum("ni,nj->nij", v, v.conj())
+    return np.einsum("...i,...j->...ij", v, v.conj())
 
 
 class SdrProblem:
@@ -377,14 +377,16 @@ def _load_thresholds(sc: Scenario, geo: Nodes, phi_t: np.ndarray, phi_e: np.ndar
     (reduced) steering vectors; an inactive eavesdropper row gets zero, a disk's rows the
     relative tightening ``disk_margin``."""
     P = sc.p_max_w
-    for k, c in enumerate(ct):
-        wt = P / geo.floor_w[k]
-        c.value = _coeffs(wt[:, None, None] * _outer(phi_t[k]))
+    wt = P / geo.floor_w                                               # (T, n)
+    for c, row in zip(ct, _coeffs(wt[..., None, None] * _outer(phi_t)), strict=True):
+        c.value = row
+    if not cq:
+        return
     disk = sc.error_m[geo.rows.owner] > 0.0
-    for k, c in enumerate(cq):
-        cap = geo.cap_w[k] * (1.0 - disk_margin) if disk[k] else geo.cap_w[k]
-        we = P / cap * geo.rows.active[k]
-        c.value = _coeffs(we[:, None, None] * _outer(phi_e[k]))
+    cap = geo.cap_w * np.where(disk, 1.0 - disk_margin, 1.0)[:, None]
+    we = P / cap * geo.rows.active                                     # (R, n)
+    for c, row in zip(cq, _coeffs(we[..., None, None] * _outer(phi_e)), strict=True):
+        c.value = row
 
 
 class FloorProblem:
