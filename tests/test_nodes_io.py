@@ -23,7 +23,7 @@ from test_formats import _assert_netcdf_attributes
 
 from nlp_isac import analysis, cli, energy, model, plots, storage
 from nlp_isac.result import Result, Status, finalize
-from nlp_isac.scenario import Scenario
+from nlp_isac.scenario import Scenario, paper_scenario
 
 DATA = Path(__file__).parent / "data"
 ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
@@ -364,6 +364,41 @@ def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tm
                      "4", "--runs", "1", "--out", str(sweep_out)]) == 2
     assert "energy_budget_j" in one_error_line(capsys.readouterr().err)
     assert not sweep_out.exists()
+
+
+@pytest.mark.parametrize(("lines", "field", "text"), [
+    ('eavesdropper_m = [[350.0, 500.0], [330.0, 430.0]]\ngamma_e = [1e-6, 1e-6, 1e-6]\n',
+     "gamma_e", "lists 3 values but eavesdropper_m has 2"),
+    ('eavesdropper_m = [[350.0, 500.0], [330.0, 430.0]]\neavesdropper_error_m = [5.0, 5.0, 5.0]\n'
+     'gamma_e = 1e-6\n', "eavesdropper_error_m", "eavesdropper_m has 2"),
+    ('eavesdropper_m = [350.0, 500.0]\neavesdropper_error_m = -1.0\ngamma_e = 1e-6\n',
+     "eavesdropper_error_m", ">= 0"),
+    ('eavesdropper_m = [350.0, 500.0]\ngamma_e = 1e-6\nenergy_budget_j = 1700.0\n',
+     "energy_budget_j", "least energy"),
+])
+def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: str,
+                                                 tmp_path: Path, capsys, monkeypatch) -> None:
+    """The issue's bad inputs through the command line (lists of mismatched length, a
+    negative radius, a budget below the least energy): exit 2, one line naming the field,
+    before any solve."""
+    from nlp_isac import schemes
+
+    base = [ln for ln in paper_scenario().to_toml().splitlines()
+            if not ln.startswith(("target_m", "eavesdropper_m", "gamma_t", "gamma_e"))]
+    if "target_m" not in lines:
+        base += ["target_m = [250.0, 480.0]", "gamma_t = 1e-06"]
+    path = tmp_path / "bad.toml"
+    path.write_text("\n".join(base) + "\n" + lines, encoding="utf-8")
+    def no_solve(*args, **kwargs):
+        raise AssertionError("solved")
+
+    monkeypatch.setattr(schemes, "solve", no_solve)
+    out = tmp_path / "r.h5"
+    assert cli.main(["run", "--scenario", str(path), "--method", "joint_nlp", "--schemes",
+                     "proposed", "--out", str(out)]) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert field in line and text in line
+    assert not out.exists()
 
 
 def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, caplog) -> None:
