@@ -113,27 +113,30 @@ def supported(sc: Scenario, method: str, scheme: str) -> bool:
         entry.features_for(SCHEMES[scheme])
 
 
-def reduction(out: dict[str, Any], quick: bool) -> None:
+def reduction(out: dict[str, Any], quick: bool, skip: tuple[str, ...] = ()) -> None:
     base = Scenario(slots=8) if quick else paper_scenario()
     one = base.replace(target_m=[list(base.target_m)], eavesdropper_m=[list(base.eavesdropper_m)],
                        gamma_t=[base.gamma_t], gamma_e=[base.gamma_e], eavesdropper_error_m=[0.0])
     two = base.replace(eavesdropper_m=(base.eavesdropper_m, base.eavesdropper_m))
     rows = []
-    names = ["ao", "joint_nlp"] if quick else [m for m in methods() if m != "global"]
+    names = ["ao", "joint_nlp"] if quick else [m for m in methods() if m not in skip]
     for method in names:
         for scheme in methods()[method].schemes:
             if not supported(two, method, scheme):
                 rows.append({"method": method, "scheme": scheme, "supported": False})
                 continue
+            t0 = time.perf_counter()
             a = solve(base, scheme, method)
             b = solve(two, scheme, method)
             rows.append({"method": method, "scheme": scheme, "supported": True,
+                         "time_s": time.perf_counter() - t0,
                          "paper": a.objective, "two_on_top": b.objective,
                          "difference": abs(a.objective - b.objective),
                          "ok": bool(a.verified and b.verified
                                     and abs(a.objective - b.objective) <= 1e-9)})
             print(rows[-1], flush=True)
-    out["reduction"] = {"one_element_lists_equal_paper": one == base, "runs": rows}
+    out["reduction"] = {"one_element_lists_equal_paper": one == base, "runs": rows,
+                        "skipped": list(skip)}
 
 
 def band_avoidable(sc: Scenario, spacing_m: float = 0.5) -> bool:
@@ -244,6 +247,19 @@ def time_one(name: str) -> dict[str, Any]:
             "build_s": float(r.stats.get("build_time_s", 0.0))}
 
 
+def hessian_instructions(sc: Scenario) -> int:
+    """Instructions of the built joint NLP's Hessian of the Lagrangian (proposed, the
+    default options) of ``sc``'s shape; it must have been solved in this process."""
+    from nlp_isac import casadi_model as cm
+    from nlp_isac import joint_nlp
+
+    shape = cm.node_shape(sc, int(joint_nlp.DEFAULT_OPTIONS["disk_samples"]))
+    bands = tuple(cm.band_pairs(sc, shape))
+    graph = joint_nlp._graph(sc.antennas, sc.slots, True, False, "full", shape, False, bands,
+                             False)
+    return int(graph.derivatives["hess_lag"].n_instructions())
+
+
 def _spread(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(values)), "min": float(np.min(values)),
             "max": float(np.max(values))}
@@ -274,7 +290,9 @@ def time_floor(out: dict[str, Any], repeats: int) -> None:
                 warm[name].append(row)
             print(name, "warm" if i else "first", row, flush=True)
     load.append(os.getloadavg()[0])
-    res: dict[str, Any] = {"repeats": repeats, "load_average_1min": _spread(load)}
+    res: dict[str, Any] = {"repeats": repeats, "load_average_1min": _spread(load),
+                           "hessian_instructions": {n: hessian_instructions(scenario_named(n))
+                                                    for n in ("paper", "multi")}}
     for kind, runs in (("cold", cold), ("warm", warm)):
         tp = [r["time_s"] for r in runs["paper"]]
         tm = [r["time_s"] for r in runs["multi"]]
@@ -416,9 +434,13 @@ def readme_floors(out: dict[str, Any]) -> str:
     if "reduction" in out:
         runs = [r for r in out["reduction"]["runs"] if r["supported"]]
         worst = max((r["difference"] for r in runs), default=float("nan"))
+        methods_run = sorted({r["method"] for r in runs})
+        skipped = out["reduction"].get("skipped") or []
         lines.append(f"- **Reduction.** One-element lists give the paper scenario itself; a "
                      f"second eavesdropper on top of the first changes no result of "
-                     f"{len(runs)} method/scheme pairs (largest difference {worst:.1e}).")
+                     f"{len(runs)} method/scheme pairs of {', '.join(methods_run)} (largest "
+                     f"difference {worst:.1e}"
+                     + (f"; not run: {', '.join(skipped)}" if skipped else "") + ").")
     if "monotone" in out:
         m = out["monotone"]
         rad = ", ".join(f"{r['radius_m']:g} m: " + (f"{r['rate']:.4f}" if r["verified"]
@@ -458,7 +480,9 @@ def readme_floors(out: dict[str, Any]) -> str:
             f"Solvers cached: {w['multi_s']['median']:.2f} s against "
             f"{w['paper_s']['median']:.2f} s, {w['ratio']['median']:.2f}x "
             f"({w['ratio']['min']:.2f} to {w['ratio']['max']:.2f}). Floor 3x: "
-            f"{'met' if t['ok'] else 'not met'}{more}.")
+            f"{'met' if t['ok'] else 'not met'}{more}. The joint NLP's Hessian of the "
+            f"Lagrangian: {t['hessian_instructions']['paper']:,} instructions on the paper "
+            f"scenario, {t['hessian_instructions']['multi']:,} on this one.")
     return "\n".join(lines)
 
 
@@ -471,7 +495,7 @@ def main() -> int:
     ap.add_argument("--time-one", choices=["paper", "multi"],
                     help=argparse.SUPPRESS)   # one cold solve (a child of the time part)
     ap.add_argument("--skip", action="append", default=[], metavar="METHOD",
-                    help="leave METHOD out of the verify part (recorded in the output)")
+                    help="leave METHOD out of the reduction and verify parts (recorded)")
     ap.add_argument("--out", default=str(REPO / "data" / "bench_nodes"))
     args = ap.parse_args()
     if args.time_one:
@@ -483,7 +507,7 @@ def main() -> int:
     if args.part in ("all", "table"):
         write_table(out)
     if args.part in ("all", "reduction"):
-        reduction(out, args.quick)
+        reduction(out, args.quick, tuple(args.skip))
     if args.part in ("all", "monotone"):
         monotone(out, args.quick)
     if args.part in ("all", "verify"):
