@@ -18,8 +18,8 @@ Decision variables (all scaled to O(1))
   construction, and - unlike a full square factor - without the continuous unitary freedom
   ``V -> V Q`` that would make every optimum non-isolated.
 
-Two decision spaces (option ``parameterization``)
--------------------------------------------------
+Three decision spaces (option ``parameterization``)
+---------------------------------------------------
 * ``"full"``: u and L as above, ``M (M + 2)`` real variables per slot; the graph grows as
   O(M^2 N) (at M = 32 building and solving take minutes).
 * ``"subspace"``: b and A_s in the span of the steering vectors at the decision trajectory
@@ -37,6 +37,21 @@ Two decision spaces (option ``parameterization``)
   from it with a fresh basis (``basis_updates``). A warm start (SDR beamforming, AO, any
   verified design) enters through its projection; the result is reconstructed in M
   dimensions (b (N, M), A_s (N, M, M)) and verified as before.
+* ``"tangent"``: b and A_s in a basis fixed in C^M per slot, ``b[n] = Q[n] c[n]``,
+  ``A_s[n] = Q_K[n] L[n] L[n]^H Q_K[n]^H``, with Q[n] orthonormal over the K steering vectors
+  at ``rho_ref`` and their derivatives in kappa (`nlp_isac.subspace.tangent_map`; Q_K its
+  first K columns, the steering directions): 2 K coordinates c and a K x K factor L per
+  slot (21 real variables for the paper's K = 3), the forms at the decision trajectory from
+  the closed-form cross kernels D and D' (`casadi_model.tangent_trajectory_functions`; M a
+  parameter, one solver per N). The basis does not move with the UAV, so it stays regular
+  where steering vectors coincide (the moving basis flips there), and it contains the
+  steering vectors at the moved trajectory to second order; the NLP is re-solved with the
+  basis re-built at its point while the trajectory moves (``basis_updates``) and the basis
+  is not all of C^M. A fixed point is a KKT point of (P1). It needs far fewer IPOPT
+  iterations than the moving basis (paper scenario from ``ao``: 32 against 106 at M = 8, 129
+  against 500 at M = 32, `scripts/bench_scale.py`) but each costs about 3-4 times as much
+  (its Hessian carries the kernel derivatives of 2 K^2 cross forms), so it is an option, not
+  the default.
 * ``"auto"`` (default): full for ``M <= AUTO_FULL_MAX_ANTENNAS`` (4), subspace above.
 
 Weak directions (option ``fixed_rtol``, default 0: off). The whitened basis direction of two
@@ -137,7 +152,8 @@ import numpy as np
 
 from nlp_isac import casadi_model as cm
 from nlp_isac import model, subspace
-from nlp_isac.options import PARAMETERIZATIONS, JointOptions
+from nlp_isac.options import JOINT_PARAMETERIZATIONS as PARAMETERIZATIONS
+from nlp_isac.options import JointOptions
 from nlp_isac.result import VERIFY_RTOL, Status, design_arrays, verify
 from nlp_isac.scenario import Scenario
 from nlp_isac.trajectory_nlp import map_ipopt_status
@@ -198,8 +214,9 @@ class Layout:
     """Where each block of the decision vector x lives (slices into x).
 
     ``z`` (2, N-2) column-major (x, y of slot 2, then slot 3, ...), empty with a fixed
-    trajectory; ``u_re``, ``u_im``, ``l_diag`` (M, N); ``l_re``, ``l_im`` (K, N) with
-    ``K = M (M-1) / 2`` the strictly lower entries of L in row-major order of
+    trajectory; ``u_re``, ``u_im`` (M, N), ``l_diag`` (R, N); ``l_re``, ``l_im`` (K, N) with
+    ``K = R (R-1) / 2`` the strictly lower entries of L (R x R, R = M unless the sensing
+    factor acts on fewer coordinates than the beam) in row-major order of
     `numpy.tril_indices`; every (rows, N) block column-major (slot by slot); ``w`` (N,) the
     epigraph of the worst eavesdropper rate per slot (bps/Hz), empty with one eavesdropper
     row (the paper's form, no epigraph).
@@ -216,15 +233,19 @@ class Layout:
     l_im: slice
     size: int
     w: slice = dataclasses.field(default_factory=lambda: slice(0, 0))
+    R: int = 0
 
     @classmethod
-    def of(cls, M: int, N: int, fixed_trajectory: bool, epigraph: bool = False) -> Layout:
-        K = M * (M - 1) // 2
-        sizes = [0 if fixed_trajectory else 2 * (N - 2), M * N, M * N, M * N, K * N, K * N,
+    def of(cls, M: int, N: int, fixed_trajectory: bool, epigraph: bool = False,
+           R: int | None = None) -> Layout:
+        """``R``: rows and columns of L (default M; the tangent basis: its first K columns)."""
+        R = M if R is None else int(R)
+        K = R * (R - 1) // 2
+        sizes = [0 if fixed_trajectory else 2 * (N - 2), M * N, M * N, R * N, K * N, K * N,
                  N if epigraph else 0]
         edges = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         sl = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
-        return cls(M, N, fixed_trajectory, *sl[:6], size=int(edges[-1]), w=sl[6])
+        return cls(M, N, fixed_trajectory, *sl[:6], size=int(edges[-1]), w=sl[6], R=R)
 
     @property
     def epigraph(self) -> bool:
@@ -375,13 +396,18 @@ class JointSolver:
         rho_ref = np.asarray(rho_ref, dtype=float)
         N, K = self.layout.N, self.shape.n_steering
         parts = [cm.scenario_parameters(sc), rho_ref.ravel(), [math.sqrt(sc.p_max_w)]]
-        if self.parameterization == "subspace":
-            if T is None or np.shape(T) != (N, K, K):
-                raise ValueError(f"the subspace solver needs T of shape {(N, K, K)}")
+        width = self.layout.M      # coordinates per slot: K (subspace), 2 K (tangent)
+        if self.parameterization in ("subspace", "tangent"):
+            if T is None or np.shape(T) != (N, width, width):
+                raise ValueError(f"the {self.parameterization} solver needs T of shape "
+                                 f"{(N, width, width)}")
             T_move, T_fix = _split_map(T, fixed)
-            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((N, K)), T_move)
+            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((N, width)), T_move)
             parts += [[float(sc.antennas)], T_re.ravel(order="F"), T_im.ravel(order="F")]
         parts.append(subspace.flat_samples(self.shape, samples, N).ravel(order="F"))
+        if self.parameterization == "tangent":   # the generators' cosines at rho_ref
+            kappa = subspace.steering_cosines(sc, rho_ref, self.shape, samples)   # (N, K)
+            parts.append(kappa.T.ravel(order="F"))
         if self.hybrid:
             _, _, _, F_re, F_im = cm.trajectory_inputs(rho_ref, np.zeros((N, K)), T_fix)
             kappa = subspace.steering_cosines(sc, rho_ref, self.shape, samples)   # (N, K)
@@ -404,12 +430,13 @@ class JointSolver:
             x[lay.z] = z.ravel()
         b = np.asarray(b, dtype=complex) / s
         L = np.asarray(L, dtype=complex) / s
-        if b.shape != (N, M) or L.shape != (N, M, M):
-            raise ValueError(f"expected b {(N, M)} and L {(N, M, M)}, got {b.shape}, {L.shape}")
+        R = lay.R
+        if b.shape != (N, M) or L.shape != (N, R, R):
+            raise ValueError(f"expected b {(N, M)} and L {(N, R, R)}, got {b.shape}, {L.shape}")
         x[lay.u_re] = b.real.ravel()
         x[lay.u_im] = b.imag.ravel()
         x[lay.l_diag] = np.real(np.diagonal(L, axis1=1, axis2=2)).ravel()
-        il = np.tril_indices(M, -1)
+        il = np.tril_indices(R, -1)
         x[lay.l_re] = L[:, il[0], il[1]].real.ravel()
         x[lay.l_im] = L[:, il[0], il[1]].imag.ravel()
         if lay.epigraph and w is not None:
@@ -427,6 +454,14 @@ class JointSolver:
         ``b = Phi(rho) T c``, ``A_s = (Phi(rho) T L)(Phi(rho) T L)^H``.
         """
         rho, b, L = self.coordinates(sc, x, rho_ref)
+        lay = self.layout
+        if self.parameterization == "tangent":     # the basis is fixed at rho_ref
+            if T is None:
+                raise ValueError("the tangent solver needs the coordinate map T to unpack")
+            B = subspace.tangent_basis(sc, rho_ref, T, self.shape, samples)
+            Lp = np.zeros((lay.N, lay.M, lay.M), dtype=complex)   # L on the first R columns
+            Lp[:, :lay.R, :lay.R] = L
+            return (rho, *subspace.from_coordinates(B, b, Lp))
         if self.parameterization == "subspace":
             if T is None:
                 raise ValueError("the subspace solver needs the coordinate map T to unpack")
@@ -438,8 +473,9 @@ class JointSolver:
 
     def coordinates(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rho (N, 2) m, u (N, r) sqrt(W), L (N, r, r) sqrt(W)) of x, unscaled; r = M (full)
-        or K (subspace: the coordinates c and the factor of S)."""
+        """(rho (N, 2) m, u (N, r) sqrt(W), L (N, R, R) sqrt(W)) of x, unscaled; r = R = M
+        (full), K (subspace: the coordinates c and the factor of S), or r = 2 K, R = K
+        (tangent: L acts on the first K basis columns)."""
         lay = self.layout
         M, N = lay.M, lay.N
         x = np.asarray(x, dtype=float).ravel()
@@ -449,9 +485,10 @@ class JointSolver:
             rho[0], rho[-1] = sc.start_m, sc.end_m
         s = math.sqrt(sc.p_max_w)
         b = s * (x[lay.u_re] + 1j * x[lay.u_im]).reshape(N, M)
-        L = np.zeros((N, M, M), complex)
-        L[:, np.arange(M), np.arange(M)] = x[lay.l_diag].reshape(N, M)
-        il = np.tril_indices(M, -1)
+        R = lay.R
+        L = np.zeros((N, R, R), complex)
+        L[:, np.arange(R), np.arange(R)] = x[lay.l_diag].reshape(N, R)
+        il = np.tril_indices(R, -1)
         K = len(il[0])
         L[:, il[0], il[1]] = (x[lay.l_re] + 1j * x[lay.l_im]).reshape(N, K)
         L *= s
@@ -476,12 +513,13 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     ipopt_options : mapping, optional
         IPOPT options (no ``ipopt.`` prefix), merged over the module's (print_level 0, MUMPS,
         ...). Part of the cache key.
-    parameterization : {"full", "subspace"}
+    parameterization : {"full", "subspace", "tangent"}
         ``"full"``: b (M per slot) and the M x M factor L. ``"subspace"``: the coordinates
         c (K per slot) and the K x K factor of S in the basis ``Phi(rho) T`` (K =
-        `NodeShape.n_steering`, see `nlp_isac.subspace`); the graph does not depend on M
-        (M is a parameter), so one solver serves every array size and M is not part of its
-        cache key.
+        `NodeShape.n_steering`, see `nlp_isac.subspace`); ``"tangent"``: 2 K coordinates c
+        and a K x K factor in the basis fixed at ``rho_ref`` (`nlp_isac.subspace.tangent_map`).
+        For both the graph does not depend on M (M is a parameter), so one solver serves
+        every array size and M is not part of its cache key.
     shape : casadi_model.NodeShape
         Targets and eavesdropper rows (`casadi_model.node_shape`).
     energy : bool
@@ -507,7 +545,7 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
                          f"got {parameterization!r}")
     opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
     key = tuple(sorted(opts.items()))
-    M = int(M) if parameterization == "full" else 0
+    M = int(M) if parameterization == "full" else 0   # the subspace graphs: M a parameter
     return _build(M, int(N), bool(sensing_security), bool(fixed_trajectory), key,
                   parameterization, shape, bool(energy) and not fixed_trajectory,
                   tuple(bands) if sensing_security and not fixed_trajectory else (),
@@ -563,9 +601,11 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
            parameterization: str, shape: cm.NodeShape, energy: bool,
            bands: tuple[tuple[int, int], ...], hybrid: bool = False) -> _Graph:
     sub = parameterization == "subspace"
-    M = shape.n_steering if sub else M    # coordinates per slot
+    tangent = parameterization == "tangent"
+    M = shape.n_steering if sub else 2 * shape.n_steering if tangent else M   # per slot
+    R = shape.n_steering if tangent else M       # rows of the sensing factor L
     E = shape.n_rows
-    lay = Layout.of(M, N, fixed_trajectory, epigraph=E > 1)
+    lay = Layout.of(M, N, fixed_trajectory, epigraph=E > 1, R=R)
     ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
     x = ca.SX.sym("x", lay.size)
     p = ca.SX.sym("p", cm.n_parameters(shape))
@@ -582,17 +622,17 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
         rho = ca.horzcat(start, rho_ref[:, 1:N - 1] + p[ix["v_step_m"]] * z, end)
     b_re = s * ca.reshape(x[lay.u_re], M, N)
     b_im = s * ca.reshape(x[lay.u_im], M, N)
-    # L per slot (M x M, lower triangular, real diagonal), blocks side by side (M x M N)
-    diag = ca.reshape(x[lay.l_diag], M, N)
-    K = M * (M - 1) // 2
+    # L per slot (R x R, lower triangular, real diagonal), blocks side by side (R x R N)
+    diag = ca.reshape(x[lay.l_diag], R, N)
+    K = R * (R - 1) // 2
     off_re = ca.reshape(x[lay.l_re], K, N) if K else None
     off_im = ca.reshape(x[lay.l_im], K, N) if K else None
-    il = np.tril_indices(M, -1)
+    il = np.tril_indices(R, -1)
     re_blocks, im_blocks = [], []
     for n in range(N):
-        Lr = ca.SX.zeros(M, M)
-        Li = ca.SX.zeros(M, M)
-        for m in range(M):
+        Lr = ca.SX.zeros(R, R)
+        Li = ca.SX.zeros(R, R)
+        for m in range(R):
             Lr[m, m] = diag[m, n]
         for k, (i, j) in enumerate(zip(il[0], il[1], strict=True)):
             Lr[int(i), int(j)] = off_re[k, n]
@@ -601,7 +641,15 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
         im_blocks.append(Li)
     V_re = s * ca.horzcat(*re_blocks)
     V_im = s * ca.horzcat(*im_blocks)
-    if sub:
+    if tangent:
+        antennas = ca.SX.sym("M")
+        T_re, T_im = ca.SX.sym("T_re", M, M * N), ca.SX.sym("T_im", M, M * N)
+        kappa_ref = ca.SX.sym("kappa_ref", shape.n_steering, N)
+        extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
+        outs = cm.tangent_trajectory_functions(N, shape)(
+            rho, b_re, b_im, V_re, V_im, T_re, T_im, p, antennas, *sample_args, kappa_ref)
+        extra_after = [ca.vec(kappa_ref)]
+    elif sub:
         antennas = ca.SX.sym("M")
         T_re, T_im = ca.SX.sym("T_re", M, M * N), ca.SX.sym("T_im", M, M * N)
         Tf_re, Tf_im = ca.SX.sym("Tf_re", M, M * N), ca.SX.sym("Tf_im", M, M * N)
@@ -658,7 +706,8 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
                                    energy=energy, bands=len(bands))
     params = ca.vertcat(p, ca.vec(rho_ref), s, *extra, ca.vec(samples), *extra_after, *side)
     nlp = {"x": x, "p": params, "f": f, "g": g}
-    tag = (f"joint_{'sub' if sub else f'M{M}'}_N{N}_{'ss' if sensing_security else 'nss'}"
+    space = 'sub' if sub else 'tan' if tangent else f'M{M}'
+    tag = (f"joint_{space}_N{N}_{'ss' if sensing_security else 'nss'}"
            f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}"
            f"{'_hybrid' if hybrid else ''}")
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
@@ -748,7 +797,8 @@ class JointNlpResult:
         ``"subspace"`` or ``"full"``: the decision space used.
     basis_rank : (N,) int
         Subspace dimension per slot in the last solve (3 unless steering vectors nearly
-        coincided at its start; M with the full parameterization).
+        coincided at its start; up to min(6, M) with the tangent basis; M with the full
+        parameterization).
     solves : int
         IPOPT solves (more than 1 when a reduced basis was updated, ``basis_updates``, or
         disk samples were exchanged).
@@ -906,16 +956,23 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     # directions held fixed (nearly coinciding steering vectors at rho_ref) are re-based at
     # the point just found once the UAV has moved: a fixed point of these re-solves is a KKT
     # point of (P1) (the basis then spans the steering vectors at the trajectory itself)
+    # the tangent basis is fixed at rho_ref: re-based at the point just found while the
+    # trajectory moves (unless it spans all of C^M); at a fixed point it contains the steering
+    # vectors at the trajectory itself, so the point is a KKT point of (P1)
     full_rank = min(shape.n_steering, sc.antennas)
     rho_base = rho0
-    for _ in range(int(opts["basis_updates"]) if parameterization == "subspace" else 0):
+    updates = int(opts["basis_updates"]) if parameterization in ("subspace", "tangent") else 0
+    for _ in range(updates):
         if not (out.verified and out.from_ipopt and parameters is None):
             break
-        reduced = out.basis_rank.min(initial=full_rank) < full_rank
         moved = np.max(np.abs(out.trajectory_m - rho_base)) > _REBASE_MOVE * sc.v_step_m
-        if not (moved and (reduced or out.fixed_directions > 0)):
+        if parameterization == "tangent":
+            if not moved or out.basis_rank.min(initial=sc.antennas) >= sc.antennas:
+                break
+        elif not (moved and (out.basis_rank.min(initial=full_rank) < full_rank
+                             or out.fixed_directions > 0)):
             break
-        if not out.fixed_directions:
+        elif not out.fixed_directions:
             _, rank_new = subspace.trajectory_map(sc, out.trajectory_m,
                                                   float(opts["basis_rtol"]), shape, samples)
             if not np.any(rank_new > out.basis_rank):
@@ -1007,8 +1064,7 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
                 ) -> JointNlpResult:
     """One IPOPT solve from a checked start (rho0, b0, A0) with verdict (f0, ok0)."""
     N, M = sc.slots, sc.antennas
-    sub = parameterization == "subspace"
-    K = shape.n_steering
+    sub = parameterization in ("subspace", "tangent")
     bands = tuple(cm.band_pairs(sc, shape)) if sensing_security and not fixed_trajectory \
         else ()
     rows = constraint_rows(N, sensing_security=sensing_security,
@@ -1024,7 +1080,8 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
                       ipopt_options=ipopt, parameterization=parameterization, shape=shape,
                       energy=energy, bands=bands, hybrid=float(opts["fixed_rtol"]) > 0.0)
     build_time = time.perf_counter() - t_build if _build.cache_info().misses > misses else 0.0
-    rank = np.full(N, K if sub else M, dtype=int)
+    K = js.layout.M                        # coordinates per slot (M with the full form)
+    rank = np.full(N, K, dtype=int)
 
     def fallback(status: Status, return_status: str, iters: int, t_ipopt: float,
                  message: str) -> JointNlpResult:
@@ -1042,19 +1099,27 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     ubx = np.full(js.layout.size, np.inf)
     T = frozen = None
     if sub:
-        # the start's coordinates in the whitened basis B = Phi(rho0) T (B^H B = I_r)
-        T, rank = subspace.trajectory_map(sc, rho0, float(opts["basis_rtol"]), shape, samples)
-        frozen = fixed_directions(T, float(opts["fixed_rtol"]))
-        Phi = subspace.steering_matrix(sc, rho0, shape, samples)
-        c0, S0 = subspace.to_coordinates(Phi @ T, b0, A0)
+        # the start's coordinates in the orthonormal basis B (B^H B = I_r): the whitened
+        # moving basis Phi(rho0) T, or the fixed tangent basis G(rho0) T
+        if parameterization == "tangent":
+            T, rank = subspace.tangent_map(sc, rho0, float(opts["basis_rtol"]), shape, samples)
+            B0 = subspace.tangent_basis(sc, rho0, T, shape, samples)
+        else:
+            T, rank = subspace.trajectory_map(sc, rho0, float(opts["basis_rtol"]), shape,
+                                              samples)
+            frozen = fixed_directions(T, float(opts["fixed_rtol"]))
+            B0 = subspace.steering_matrix(sc, rho0, shape, samples) @ T
+        R = js.layout.R                    # the sensing factor acts on the first R columns
+        c0, S0 = subspace.to_coordinates(B0, b0, A0)
+        S0 = S0[:, :R, :R]
         kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
-        kept2 = kept[:, :, None] & kept[:, None, :]
-        L0 = triangular_factor(S0 + floor * kept2 * np.eye(K)[None]) * kept2
+        kept2 = kept[:, :R, None] & kept[:, None, :R]
+        L0 = triangular_factor(S0 + floor * kept2 * np.eye(R)[None]) * kept2
         x0 = js.pack(sc, rho0, c0 * kept, L0, rho0)
         x_start = js.pack(sc, rho0, c0 * kept, triangular_factor(S0) * kept2, rho0)
         # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
         # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref)
-        unused = np.tril(~kept[:, :, None] | ~kept[:, None, :]) * (1.0 + 1.0j)
+        unused = np.tril(~kept2) * (1.0 + 1.0j)
         fixed = js.pack(sc, rho0, ~kept * (1.0 + 1.0j), unused, rho0) != 0.0
         lbx[fixed] = ubx[fixed] = 0.0
         x0[fixed] = 0.0

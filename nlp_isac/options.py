@@ -54,6 +54,7 @@ from nlp_isac.result import VERIFY_RTOL
 from nlp_isac.subspace import BASIS_RTOL, DISK_SAMPLES
 
 __all__ = [
+    "JOINT_PARAMETERIZATIONS",
     "PARAMETERIZATIONS",
     "AOOptions",
     "as_dict",
@@ -69,8 +70,11 @@ __all__ = [
     "validate",
 ]
 
-#: Decision spaces of the joint NLP (`JointOptions.parameterization`).
+#: Decision spaces of the IPOPT trajectory step (`TrajectoryIpoptOptions.parameterization`).
 PARAMETERIZATIONS = ("subspace", "full")
+#: Decision spaces of the joint NLP (`JointOptions.parameterization`): those of the trajectory
+#: step and the fixed tangent basis (`nlp_isac.subspace.tangent_map`).
+JOINT_PARAMETERIZATIONS = (*PARAMETERIZATIONS, "tangent")
 
 
 def option(default: Any, help: str, *, kind: type | tuple[type, ...] | None = None,
@@ -241,12 +245,16 @@ class JointOptions(_DiskSampling):
     sensing_floor: float = option(1e-6, "A_s += floor P_max I before factoring the start",
                                   low=0.0)
     parameterization: str = option("auto", "decision space: 3 coordinates per slot in "
-                                   "the steering subspace, the full M x M, or auto (full "
-                                   "for M <= 4)", choices=("auto", *PARAMETERIZATIONS))
+                                   "the steering subspace, the full M x M, a basis fixed "
+                                   "at the start with the steering vectors' derivatives "
+                                   "(tangent, re-based while the UAV moves), or auto (full "
+                                   "for M <= 4, subspace above)",
+                                   choices=("auto", *JOINT_PARAMETERIZATIONS))
     basis_rtol: float = option(BASIS_RTOL, "relative eigenvalue floor of the subspace basis",
                                low=0.0, low_open=True)
     basis_updates: int = option(1, "re-solves with a fresh basis where a slot's basis was "
-                                "reduced or held fixed", low=0)
+                                "reduced or held fixed, or (tangent) while the trajectory "
+                                "moves", low=0)
     fixed_rtol: float = option(0.0, "subspace directions with Gram eigenvalue below this "
                                "fraction of the largest are fixed vectors, not moving with "
                                "the UAV", low=0.0)

@@ -35,6 +35,25 @@ whitens G at a reference trajectory: ``T = U_r diag(lambda_r)^{-1/2}`` over the 
 ``lambda >= rtol lambda_max``, so that the basis ``B = Phi T`` is orthonormal at the reference
 (``B^H B = I_r``) and its unused columns are zero. The per-slot rank r (1..3) is returned so
 the NLP can fix the unused coordinates.
+
+A fixed tangent basis
+---------------------
+A basis that moves with the UAV, ``Phi(rho) T``, is exact everywhere but singular where
+steering vectors coincide (the direction ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||`` turns over as
+the UAV crosses the equidistance line). `tangent_map` instead fixes, per slot, an orthonormal
+basis Q of the span of the steering vectors *and their derivatives in kappa* at a reference
+position, ``Phi_k(rho_ref)`` and ``dPhi_k / dkappa = j pi m * Phi_k(rho_ref)`` (2 K
+generators, `tangent_generators`): a fixed subspace of C^M, regular at every geometry, that
+contains ``Phi_k(rho)`` to second order in ``kappa(rho) - kappa(rho_ref)``. The forms of a
+design ``b = Q c`` at any rho use the closed-form cross kernels
+
+    Phi_o(rho)^H Phi_k(rho_ref) = D(delta),   Phi_o(rho)^H dPhi_k/dkappa = pi D'(delta),
+    delta = pi (kappa_k(rho_ref) - kappa_o(rho)),  D'(delta) = sum_m j m exp(j m delta),
+
+so the graph does not depend on M either, and ``||b||^2 = ||c||^2`` (Q is orthonormal). The
+joint NLP re-bases at its solution until the trajectory stops moving; at such a fixed point
+the basis contains the steering vectors at the trajectory itself, so the point is a KKT point
+of (P1) (every gradient of (P1) in b and A_s then lies in the span).
 """
 
 from __future__ import annotations
@@ -71,6 +90,9 @@ __all__ = [
     "steering_matrix",
     "to_coordinates",
     "trajectory_map",
+    "tangent_basis",
+    "tangent_generators",
+    "tangent_map",
 ]
 
 #: The joint NLP and the IPOPT trajectory step keep the full M-dimensional form up to this many
@@ -364,6 +386,93 @@ def trajectory_map(sc: Scenario, rho: np.ndarray, rtol: float = BASIS_RTOL,
     """`coordinate_map` of the closed-form Gram matrices of every steering node of ``shape``
     along trajectory rho (N, 2): (N, K, K) and the rank per slot (at most min(K, M))."""
     return coordinate_map(gram(steering_cosines(sc, rho, shape, samples), sc.antennas), rtol)
+
+
+def tangent_generators(kappa: np.ndarray, M: int) -> np.ndarray:
+    """The generators ``[Phi_1 .. Phi_K, dPhi_1/dkappa .. dPhi_K/dkappa]`` of the tangent
+    basis, explicitly, (N, M, 2K) complex.
+
+    Parameters
+    ----------
+    kappa : (N, K) float
+        ``cos(theta_k)`` of the K steering nodes at the reference positions.
+    M : int
+        Antennas. ``Phi_k[m] = exp(j pi m kappa_k)``, ``dPhi_k/dkappa [m] = j pi m Phi_k[m]``.
+    """
+    m = np.arange(int(M), dtype=float)[None, :, None]
+    phi = np.exp(1j * math.pi * m * np.asarray(kappa, dtype=float)[:, None, :])
+    return np.concatenate([phi, 1j * math.pi * m * phi], axis=-1)
+
+
+def _orthonormal_columns(X: np.ndarray, rtol: float, ref: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SVD of X (N, M, k) truncated at ``sigma^2 >= rtol ref^2`` (ref (N,) per slot):
+    (Q (N, M, k) orthonormal kept columns, zero others; C (N, k, k) with ``Q = X C``;
+    keep (N, k) bool)."""
+    N, _, k = X.shape
+    U, sv, Vh = np.linalg.svd(X, full_matrices=False)               # sv (N, min(M, k))
+    j = sv.shape[1]
+    sig = np.zeros((N, k))
+    sig[:, :j] = sv
+    keep = (sig > 0.0) & (sig**2 >= rtol * np.asarray(ref)[:, None] ** 2)
+    inv = np.where(keep, 1.0 / np.where(keep, sig, 1.0), 0.0)
+    C = np.zeros((N, k, k), dtype=complex)
+    C[:, :, :j] = np.conj(np.swapaxes(Vh, -1, -2)) * inv[:, None, :j]
+    Q = np.zeros((N, X.shape[1], k), dtype=complex)
+    Q[:, :, :j] = U * keep[:, None, :j]
+    return Q, C, keep
+
+
+def tangent_map(sc: Scenario, rho: np.ndarray, rtol: float = BASIS_RTOL,
+                shape: NodeShape = PAPER_SHAPE, samples: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinate map of the fixed tangent basis at the reference trajectory rho (N, 2).
+
+    The steering vectors come first: their unit-norm columns are orthonormalized by an SVD
+    per slot (singular directions with ``sigma^2 < rtol sigma_max^2`` dropped: nodes that
+    nearly coincide), so the basis contains every ``Phi_k(rho)`` (to that tolerance). Then
+    the unit-norm derivatives, with their part in that span removed, add the directions of
+    their SVD with ``sigma^2 >= rtol`` (a derivative already in the span, or beyond rank M,
+    adds nothing).
+
+    Returns
+    -------
+    T : (N, 2K, 2K) complex
+        ``Q = G T`` (G the raw `tangent_generators`) is orthonormal on the kept columns (the
+        steering directions first), zero on the dropped ones (`tangent_basis`).
+    rank : (N,) int
+        Kept columns per slot (at most min(2K, M)); they are the first ``rank`` ones.
+    """
+    G = tangent_generators(steering_cosines(sc, rho, shape, samples), sc.antennas)
+    N, _, width = G.shape
+    K = width // 2
+    norms = np.linalg.norm(G, axis=1)                                   # (N, 2K)
+    nz = norms > 0.0
+    scale = np.where(nz, 1.0 / np.where(nz, norms, 1.0), 0.0)          # 0 for dPhi at M = 1
+    Gn = G * scale[:, None, :]
+    Q1, C1, keep1 = _orthonormal_columns(Gn[..., :K], rtol,
+                                         np.linalg.norm(Gn[..., :K], 2, axis=(1, 2)))
+    Q1h = np.conj(np.swapaxes(Q1, -1, -2))
+    R = Gn[..., K:] - Q1 @ (Q1h @ Gn[..., K:])                          # outside span(Q1)
+    _, C2, keep2 = _orthonormal_columns(R, rtol, np.ones(N))
+    # Q2 = R C2 = Gn_d C2 - Gn_phi C1 (Q1^H Gn_d C2)
+    T = np.zeros((N, width, width), dtype=complex)
+    T[:, :K, :K] = C1
+    T[:, :K, K:] = -C1 @ (Q1h @ Gn[..., K:] @ C2)
+    T[:, K:, K:] = C2
+    T = scale[:, :, None] * T
+    # kept columns first: steering directions, then derivative directions
+    order = np.argsort(~np.concatenate([keep1, keep2], axis=1), axis=1, kind="stable")
+    T = np.take_along_axis(T, order[:, None, :], axis=2)
+    return T, (keep1.sum(axis=1) + keep2.sum(axis=1)).astype(int)
+
+
+def tangent_basis(sc: Scenario, rho: np.ndarray, T: np.ndarray,
+                  shape: NodeShape = PAPER_SHAPE, samples: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """The fixed tangent basis ``Q = G(rho) T`` (N, M, 2K) of `tangent_map` at rho (N, 2)."""
+    G = tangent_generators(steering_cosines(sc, rho, shape, samples), sc.antennas)
+    return G @ np.asarray(T, dtype=complex)
 
 
 def to_coordinates(B: np.ndarray, b: np.ndarray, A: np.ndarray

@@ -44,7 +44,8 @@ def solver_for(sc: Scenario, scheme: str, parameterization: str = "full") -> jn.
 def parameters_for(sc: Scenario, rho: np.ndarray, parameterization: str) -> np.ndarray:
     """The NLP parameter vector of the proposed scheme's solver at reference trajectory rho."""
     js = solver_for(sc, "proposed", parameterization)
-    return js.parameters(sc, rho, subspace.trajectory_map(sc, rho)[0])
+    basis = subspace.tangent_map if parameterization == "tangent" else subspace.trajectory_map
+    return js.parameters(sc, rho, basis(sc, rho)[0])
 
 
 # --------------------------------------------------------------------------- the model
