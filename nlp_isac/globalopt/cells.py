@@ -76,6 +76,9 @@ from nlp_isac.globalopt.position import PositionData, certified_optimum
 from nlp_isac.result import VERIFY_RTOL
 from nlp_isac.scenario import Scenario
 
+#: `ipm.solve_batch` tail fraction of the cell bounds (only their dual points matter).
+IPM_TAIL = 5e-3
+
 __all__ = ["CellSet", "ChosenEavesdropper", "cell_bounds", "cell_dp", "chosen_eavesdropper",
            "aligned_transport", "cosine_range", "dirichlet_abs", "relaxed_data"]
 
@@ -249,10 +252,9 @@ def relaxed_data(sc: Scenario, du_min: np.ndarray, ch: ChosenEavesdropper, c0: n
     g = math.sqrt(sc.beta0 / sc.noise_w)
     C = len(c0)
     sM = math.sqrt(M)
-    phi_u = np.zeros((C, 2), complex)
+    phi_u = np.zeros((C, 2))                    # real: the batched SDPs run in real arithmetic
     phi_u[:, 0] = sM
-    phi_e = np.stack([sM * c0, sM * np.sqrt(np.maximum(1.0 - c0**2, 0.0))], axis=1
-                     ).astype(complex)
+    phi_e = np.stack([sM * c0, sM * np.sqrt(np.maximum(1.0 - c0**2, 0.0))], axis=1)
     sp_ = math.sqrt(P)
     u = sp_ * (g / du_min)[:, None] * phi_u
     e = sp_ * (g / ch.d_max)[:, None] * phi_e
@@ -298,7 +300,8 @@ def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_s
         feasible = np.ones(len(centre), bool)                       # no floor: always
         # relaxed by the verifier's tolerance: no design the verifier accepts exceeds it
         opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, margin=-VERIFY_RTOL,
-                                feasible=feasible, max_rounds=max_rounds, initial_points=4)
+                                feasible=feasible, max_rounds=max_rounds, initial_points=4,
+                                tail=IPM_TAIL)
         sdps += opt.sdps
         up = opt.upper
         best = np.minimum(best, np.where(np.isfinite(up) | (up < 0), up, best))
@@ -353,34 +356,32 @@ def cell_dp(sc: Scenario, cells: CellSet) -> tuple[float, np.ndarray, list[int]]
     i, j = _links(cells, sc.v_step_m)
     masks = _slot_masks(sc, cells)
     U = cells.upper
+    # the links are symmetric and hold (c, c): grouped by destination once, every step is a
+    # segment maximum (`np.maximum.reduceat`, one segment per cell, in cell order)
+    order = np.argsort(j, kind="stable")
+    src, dst = i[order], j[order]
+    starts = np.flatnonzero(np.r_[True, dst[1:] != dst[:-1]])
 
-    def step(prev: np.ndarray, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        vals = prev[src]
-        best = np.full(C, -np.inf)
-        arg = np.full(C, -1)
-        np.maximum.at(best, dst, vals)
-        hit = vals >= best[dst]
-        arg[dst[hit]] = src[hit]
-        return best, arg
+    def step(prev: np.ndarray) -> np.ndarray:
+        return np.maximum.reduceat(prev[src], starts)
 
     fwd = np.full((N, C), -np.inf)
-    back_arg = np.full((N, C), -1)
     fwd[1] = np.where(masks[1], U, -np.inf)
     for n in range(2, N - 1):
-        best, arg = step(fwd[n - 1], i, j)
-        fwd[n] = np.where(masks[n], best + U, -np.inf)
-        back_arg[n] = arg
+        fwd[n] = np.where(masks[n], step(fwd[n - 1]) + U, -np.inf)
     bwd = np.full((N, C), -np.inf)
     bwd[N - 2] = np.where(masks[N - 2], U, -np.inf)
     for n in range(N - 3, 0, -1):
-        best, _ = step(bwd[n + 1], j, i)
-        bwd[n] = np.where(masks[n], best + U, -np.inf)
+        bwd[n] = np.where(masks[n], step(bwd[n + 1]) + U, -np.inf)
     final = fwd[N - 2]
     k = int(np.argmax(final))
     total = float(final[k])
+    # back-track: the best predecessor of the path's cell among its own links only
+    ends = np.r_[starts[1:], len(src)]
     path = [k]
     for n in range(N - 2, 1, -1):
-        k = int(back_arg[n, k])
+        cand = src[starts[k]:ends[k]]
+        k = int(cand[np.argmax(fwd[n - 1][cand])])
         path.append(k)
     path.reverse()
     through = np.max(fwd[1:N - 1] + bwd[1:N - 1] - U[None], axis=0)
@@ -406,7 +407,7 @@ def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.nd
 
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
-                     deadline: float, max_split: int = 150,
+                     deadline: float, max_split: int = 400,
                      progress: Callable[[float, int], None] | None = None) -> dict:
     """Upper bound of (P1) by the cell DP with refinement until ``gap <= gap_tol * value`` or
     the deadline (`time.perf_counter` seconds).

@@ -105,11 +105,40 @@ def _adj(A: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.matmul(y[:, None, :].astype(A.dtype), A.reshape(K, m, r * r)).reshape(K, r, r)
 
 
+def _eigh(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (ascending) and eigenvectors of Hermitian X (K, r, r).
+
+    Real 2 x 2 blocks (the cell bounds' SDPs) take the closed form -- ``m -+ rho`` with
+    ``m = (a + d) / 2``, ``rho = hypot((a - d) / 2, b)`` and the rotation by
+    ``theta = atan2(2 b, a - d) / 2`` -- instead of one LAPACK call per matrix, which costs
+    most of an iteration there. Only the iterations use it; the certificate (`dual_bound`)
+    keeps LAPACK.
+    """
+    if X.shape[-1] != 2 or np.iscomplexobj(X):
+        return np.linalg.eigh(X)
+    a, b, d = X[:, 0, 0], 0.5 * (X[:, 0, 1] + X[:, 1, 0]), X[:, 1, 1]
+    m, rho = 0.5 * (a + d), np.hypot(0.5 * (a - d), b)
+    th = 0.5 * np.arctan2(2.0 * b, a - d)
+    c, s = np.cos(th), np.sin(th)
+    V = np.empty(X.shape)
+    V[:, 0, 0], V[:, 1, 0] = -s, c          # eigenvalue m - rho
+    V[:, 0, 1], V[:, 1, 1] = c, s           # eigenvalue m + rho
+    return np.stack([m - rho, m + rho], axis=1), V
+
+
+def _eigvalsh_min(X: np.ndarray) -> np.ndarray:
+    """Smallest eigenvalue of Hermitian X (K, r, r) (closed form for real 2 x 2, `_eigh`)."""
+    if X.shape[-1] != 2 or np.iscomplexobj(X):
+        return np.linalg.eigvalsh(X)[:, 0]
+    a, b, d = X[:, 0, 0], 0.5 * (X[:, 0, 1] + X[:, 1, 0]), X[:, 1, 1]
+    return 0.5 * (a + d) - np.hypot(0.5 * (a - d), b)
+
+
 def _inv_sqrt(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(S, X^-1) with ``S S^H = X^-1`` for Hermitian positive definite X (eigenvalues floored
     at 1e-300; non-finite rows replaced by the identity)."""
     ok = np.all(np.isfinite(X), axis=(1, 2))
-    w, V = np.linalg.eigh(np.where(ok[:, None, None], _herm(X), np.eye(X.shape[-1])))
+    w, V = _eigh(np.where(ok[:, None, None], _herm(X), np.eye(X.shape[-1])))
     w = np.maximum(w, 1e-300)
     S = V / np.sqrt(w)[:, None, :]
     return S, _herm(S @ np.conj(np.swapaxes(S, 1, 2)))
@@ -122,7 +151,7 @@ def _max_step(S: np.ndarray, dX: np.ndarray) -> np.ndarray:
     eye = np.eye(dX.shape[-1])
     T = _herm(np.conj(np.swapaxes(S, 1, 2)) @ np.where(ok[:, None, None], dX, 0.0) @ S)
     T = np.where(np.all(np.isfinite(T), axis=(1, 2))[:, None, None], T, -eye)
-    lam = np.linalg.eigvalsh(T)[:, 0]
+    lam = _eigvalsh_min(T)
     with np.errstate(divide="ignore"):
         return np.where(ok, np.where(lam < 0.0, -1.0 / lam, np.inf), 0.0)
 
@@ -207,19 +236,34 @@ def _steps(it_: _Iterate, dX: list[np.ndarray], dx: np.ndarray, dZ: list[np.ndar
 
 
 
-def solve_batch(prob: BatchSdp, *, tol: float = 1e-9, max_iter: int = 50) -> IpmResult:
+#: Iterations after which a batch may stop on its tail (`solve_batch`).
+TAIL_ITER = 25
+
+
+def solve_batch(prob: BatchSdp, *, tol: float = 1e-9, max_iter: int = 50,
+                tail: float = 0.0) -> IpmResult:
     """Solve every row of ``prob`` (see the module docstring). Rows that break down (an
-    infeasible row, round-off) leave the batch with their last finite point."""
+    infeasible row, round-off) leave the batch with their last finite point.
+
+    ``tail``: after `TAIL_ITER` iterations the batch stops once at most this fraction of its
+    rows is still running; those rows keep their last point, unconverged. Each iteration
+    costs a fixed overhead whatever the rows left, so a few slow rows can double a batch's
+    time. Use it where any dual point will do (`dual_bound` is rigorous for every y).
+    """
     with np.errstate(all="ignore"):
-        return _solve_batch(prob, tol, max_iter)
+        return _solve_batch(prob, tol, max_iter, tail)
 
 
-def _solve_batch(prob: BatchSdp, tol: float, max_iter: int) -> IpmResult:
+def _solve_batch(prob: BatchSdp, tol: float, max_iter: int, tail: float = 0.0
+                 ) -> IpmResult:
     K, m = prob.b.shape
     p = prob.c.shape[1]
     dims = [C.shape[-1] for C in prob.C]
     n_total = sum(dims) + p
-    X = [np.broadcast_to(np.eye(r, dtype=complex), (K, r, r)).copy() for r in dims]
+    # real data (every block real symmetric) keeps real arithmetic: the same method, half
+    # the work of complex Hermitian blocks
+    dtype = np.result_type(*prob.A, *prob.C, np.float64)
+    X = [np.broadcast_to(np.eye(r, dtype=dtype), (K, r, r)).copy() for r in dims]
     Z = [x.copy() for x in X]
     x = np.ones((K, p))
     z = np.ones((K, p))
@@ -262,6 +306,8 @@ def _solve_batch(prob: BatchSdp, tol: float, max_iter: int) -> IpmResult:
         for Xj, Zj in zip(Xa, Za, strict=True):
             sane &= np.all(np.isfinite(Xj), axis=(1, 2)) & np.all(np.isfinite(Zj), axis=(1, 2))
         keep = ~done & sane
+        if it > TAIL_ITER and np.count_nonzero(keep) <= tail * K:
+            keep[:] = False
         if not keep.any():
             active = active[keep]
             break

@@ -85,7 +85,7 @@ _BOUNDS: dict[Scenario, dict] = {}
 #: Default wall-clock budget of the bound's refinement per scheme, seconds.
 DEFAULT_BOUND_TIME_S = 15.0
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
-CELL_TOL = 1e-2
+CELL_TOL = 1e-3
 #: The bound's initial cells have side V_max / this. With the 15 s default limit (paper
 #: scenario: M = 4 proposed and no_sensing_security, M = 8 proposed) a third of a slot's
 #: step gave lower bounds than V_max itself and than a quarter of it: the first rounds

@@ -354,8 +354,9 @@ def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
     t = np.asarray(t, dtype=float)
     kappa = data.power
     U, E = _outer(data.u), _outer(data.e)                               # (K,r,r), (K,R,r,r)
-    eye = np.broadcast_to(np.eye(r, dtype=complex), (K, 1, r, r))
-    zero = np.zeros((K, 1, r, r), complex)
+    dtype = np.result_type(data.u, data.e, np.float64)         # real data: a real SDP
+    eye = np.broadcast_to(np.eye(r, dtype=dtype), (K, 1, r, r))
+    zero = np.zeros((K, 1, r, r), dtype)
     e2 = np.sum(np.abs(data.e) ** 2, axis=2)                            # (K, R)
     ones = np.ones((K, 1))
     rows_B = [zero, E, eye]
@@ -392,7 +393,8 @@ def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
     return prob, [kappa, kappa], x_max
 
 
-def solve_f(data: PositionData, t: np.ndarray, *, margin: float = FEAS_MARGIN) -> FValues:
+def solve_f(data: PositionData, t: np.ndarray, *, margin: float = FEAS_MARGIN,
+            tail: float = 0.0) -> FValues:
     """Solve the SDP ``f(t_k)`` at every position k of ``data``, all in one batch.
 
     Parameters
@@ -403,9 +405,11 @@ def solve_f(data: PositionData, t: np.ndarray, *, margin: float = FEAS_MARGIN) -
         Bound on ``1 + SINR_e`` per position, >= 1.
     margin : float
         Relative tightening of (13c)-(13e), so that designs pass the verifier.
+    tail : float
+        `ipm.solve_batch`'s tail fraction (0: every row runs to convergence).
     """
     prob, trace_max, x_max = f_problem(data, t, margin)
-    res = ipm.solve_batch(prob)
+    res = ipm.solve_batch(prob, tail=tail)
     xi = res.x[:, 0]
     f = 1.0 + np.real(np.einsum("ki,kij,kj->k", data.u.conj(), res.X[0], data.u))
     f_up = (1.0 - ipm.dual_bound(prob, res.y, trace_max, x_max)) * (1.0 + SDP_SLACK)
@@ -590,7 +594,8 @@ class _Points:
 
 def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: float = 1e-4,
                       initial_points: int = 5, max_rounds: int = 30, margin: float = FEAS_MARGIN,
-                      feasible: np.ndarray | None = None) -> PositionOptimum:
+                      feasible: np.ndarray | None = None, tail: float = 0.0
+                      ) -> PositionOptimum:
     """Bracket F* at every position to ``upper - lower <= max(rel_tol * lower, abs_tol)``.
 
     The t-search of the module docstring: points ``1 = t_0 < t_1 < ...`` on ``[1, t_max]``
@@ -615,6 +620,9 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
     feasible : (K,) bool, optional
         Positions known to admit a design; default: ``max_target_ratio >= 1 + 10 margin``.
         The others get ``lower = upper = -inf``.
+    tail : float
+        `solve_f`'s tail fraction: where only the upper value is wanted (a cell bound), the
+        slowest rows of a batch may stop early with their (still rigorous) dual points.
     """
     K, r = data.size, data.rank
     if feasible is None:
@@ -647,7 +655,8 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
             nonlocal sdps
             part = sub.take(rows)
             n_sub = len(tvs)
-            res = solve_f(sub.take(np.tile(rows, n_sub)), np.concatenate(tvs), margin=margin)
+            res = solve_f(sub.take(np.tile(rows, n_sub)), np.concatenate(tvs), margin=margin,
+                          tail=tail)
             sdps += len(rows) * n_sub
             K_ = len(rows)
             cols = pts.allocate(rows, n_sub)
