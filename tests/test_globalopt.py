@@ -117,6 +117,78 @@ def test_dual_bound_is_valid_for_any_dual_point() -> None:
     np.testing.assert_allclose(tight, f, rtol=1e-6)
 
 
+def test_closed_form_eigen_of_real_2x2_blocks_matches_lapack() -> None:
+    """The IPM's closed-form eigen decomposition of real 2 x 2 blocks (the cell bounds'
+    SDPs) agrees with LAPACK, also on diagonal, scalar and nearly singular blocks."""
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(500, 2, 2))
+    X = X + np.swapaxes(X, 1, 2)
+    X[:5] = np.eye(2)
+    X[5:10, 0, 1] = X[5:10, 1, 0] = 0.0
+    X[10:15] = np.diag([1e-13, 2.0])
+    X[15:20] = np.array([[0.0, 0.0], [0.0, -3.0]])
+    w, V = ipm._eigh(X)
+    np.testing.assert_allclose(w, np.linalg.eigvalsh(X), atol=1e-14 * np.abs(X).max())
+    np.testing.assert_allclose(V @ (w[:, :, None] * np.swapaxes(V, 1, 2)), X, atol=1e-13)
+    np.testing.assert_allclose(np.swapaxes(V, 1, 2) @ V, np.broadcast_to(np.eye(2), X.shape),
+                               atol=1e-14)
+    np.testing.assert_allclose(ipm._eigvalsh_min(X), np.linalg.eigvalsh(X)[:, 0], atol=1e-13)
+
+
+def test_tail_cut_keeps_every_dual_bound_valid(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rows stopped on the batch's tail are unconverged, and their dual points still bound
+    f(t) from above (relaxed cell data: real arithmetic). The tail starts early here, so
+    that many rows are cut."""
+    sc = Scenario()
+    centre = _points(sc, 300, 8)
+    half = np.full(300, 0.5)
+    du_min, _ = cells._distance_range(sc, centre, half, sc.user_m)
+    ch = cells.chosen_eavesdropper(sc, centre, half, 0)
+    c0, kappa = cells.aligned_transport(*cells.cosine_range(sc.antennas, ch.diff_lo,
+                                                            ch.diff_hi))
+    d = cells.relaxed_data(sc, du_min, ch, c0, kappa, sensing_security=True)
+    assert not np.iscomplexobj(d.u) and not np.iscomplexobj(d.e)
+    t = 1.0 + 0.3 * (d.t_max() - 1.0)
+    full = gp.solve_f(d, t, margin=0.0)
+    monkeypatch.setattr(ipm, "TAIL_ITER", 4)
+    cut = gp.solve_f(d, t, margin=0.0, tail=1.0)
+    assert np.count_nonzero(full.ok) > 250 and np.count_nonzero(cut.ok) < 10
+    assert np.all(cut.f_upper[full.ok] >= full.f[full.ok] * (1.0 - 1e-9))
+    np.testing.assert_allclose(cut.f_upper[cut.ok], full.f_upper[cut.ok], rtol=1e-6)
+
+
+def test_cell_dp_matches_brute_force_over_cell_sequences() -> None:
+    """The cell DP's total, path and per-cell best sums against enumerating every sequence
+    of cells (links: squares at most V_max apart; slot masks) on five slots."""
+    sc = Scenario(slots=5, start_m=(0.0, 0.0), end_m=(30.0, 0.0), v_max_m_s=25.0)
+    V = sc.v_step_m
+    rng = np.random.default_rng(4)
+    C = 24
+    centre = rng.uniform([-5.0, -12.0], [35.0, 12.0], size=(C, 2))
+    half = rng.choice([1.0, 2.5, 4.0], size=C)
+    cs = cells.CellSet(centre, half, rng.uniform(0.0, 5.0, C))
+    total, through, path = cells.cell_dp(sc, cs)
+    masks = cells._slot_masks(sc, cs)
+
+    def gap(a: int, b: int) -> float:
+        g = np.maximum(np.abs(centre[a] - centre[b]) - half[a] - half[b], 0.0)
+        return float(np.hypot(*g))
+
+    best, best_through = -np.inf, np.full(C, -np.inf)
+    for seq in np.ndindex(C, C, C):
+        if not all(masks[n + 1, c] for n, c in enumerate(seq)):
+            continue
+        if gap(seq[0], seq[1]) > V or gap(seq[1], seq[2]) > V:
+            continue
+        val = float(cs.upper[list(seq)].sum())
+        best = max(best, val)
+        for c in set(seq):
+            best_through[c] = max(best_through[c], val)
+    assert total == pytest.approx(best, abs=1e-12)
+    assert float(cs.upper[path].sum()) == pytest.approx(best, abs=1e-12)
+    np.testing.assert_allclose(through, best_through, atol=1e-12)
+
+
 def test_left_extension_bounds_f_below_b() -> None:
     sc = Scenario()
     d = gp.position_data(sc, _points(sc, 3, 5), sensing_security=True)
