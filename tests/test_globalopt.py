@@ -158,23 +158,32 @@ def test_tail_cut_keeps_every_dual_bound_valid(monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_cell_dp_matches_brute_force_over_cell_sequences() -> None:
-    """The cell DP's total, path and per-cell best sums against enumerating every sequence
-    of cells (links: squares at most V_max apart; slot masks) on five slots."""
+    """The cell DP's total, path and per-slot best sums through each cell against
+    enumerating every sequence of cells (links: squares at most V_max apart; slot masks) on
+    five slots; with cells left out of some slots too (the branch and bound's pruning)."""
     sc = Scenario(slots=5, start_m=(0.0, 0.0), end_m=(30.0, 0.0), v_max_m_s=25.0)
-    V = sc.v_step_m
     rng = np.random.default_rng(4)
     C = 24
     centre = rng.uniform([-5.0, -12.0], [35.0, 12.0], size=(C, 2))
     half = rng.choice([1.0, 2.5, 4.0], size=C)
     cs = cells.CellSet(centre, half, rng.uniform(0.0, 5.0, C))
-    total, through, path = cells.cell_dp(sc, cs)
+    for alive in (None, rng.uniform(size=(sc.slots, C)) < 0.7):
+        _check_cell_dp(sc, cs, alive)
+
+
+def _check_cell_dp(sc: Scenario, cs: cells.CellSet, alive: np.ndarray | None) -> None:
+    V, C = sc.v_step_m, len(cs.half)
+    centre, half = cs.centre, cs.half
+    total, through, path = cells.cell_dp(sc, cs, alive)
     masks = cells._slot_masks(sc, cs)
+    if alive is not None:
+        masks &= alive
 
     def gap(a: int, b: int) -> float:
         g = np.maximum(np.abs(centre[a] - centre[b]) - half[a] - half[b], 0.0)
         return float(np.hypot(*g))
 
-    best, best_through = -np.inf, np.full(C, -np.inf)
+    best, best_through = -np.inf, np.full((sc.slots, C), -np.inf)
     for seq in np.ndindex(C, C, C):
         if not all(masks[n + 1, c] for n, c in enumerate(seq)):
             continue
@@ -182,8 +191,9 @@ def test_cell_dp_matches_brute_force_over_cell_sequences() -> None:
             continue
         val = float(cs.upper[list(seq)].sum())
         best = max(best, val)
-        for c in set(seq):
-            best_through[c] = max(best_through[c], val)
+        for n, c in enumerate(seq, start=1):
+            best_through[n, c] = max(best_through[n, c], val)
+    assert np.isfinite(best)
     assert total == pytest.approx(best, abs=1e-12)
     assert float(cs.upper[path].sum()) == pytest.approx(best, abs=1e-12)
     np.testing.assert_allclose(through, best_through, atol=1e-12)

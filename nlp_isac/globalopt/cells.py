@@ -309,15 +309,15 @@ def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_s
 
 
 # --------------------------------------------------------------------------- the cell DP
-def _links(cells: CellSet, V: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (i, j) of cells whose squares are at most V apart (both orders, and i == j)."""
-    tree = cKDTree(cells.centre)
-    reach = V + 2.0 * math.sqrt(2.0) * float(np.max(cells.half))
-    pairs = tree.query_pairs(reach, output_type="ndarray")
-    i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(len(cells.half))])
-    j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(len(cells.half))])
-    d = np.abs(cells.centre[i] - cells.centre[j])
-    gap = np.maximum(d - (cells.half[i] + cells.half[j])[:, None], 0.0)
+def _step_links(ca: np.ndarray, ha: np.ndarray, cb: np.ndarray, hb: np.ndarray, V: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (i, j) of squares ``(ca[i], ha[i])``, ``(cb[j], hb[j])`` at most V apart."""
+    if len(ca) == 0 or len(cb) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    reach = V + math.sqrt(2.0) * (float(np.max(ha)) + float(np.max(hb)))
+    sdm = cKDTree(ca).sparse_distance_matrix(cKDTree(cb), reach, output_type="ndarray")
+    i, j = sdm["i"].astype(int), sdm["j"].astype(int)
+    gap = np.maximum(np.abs(ca[i] - cb[j]) - (ha[i] + hb[j])[:, None], 0.0)
     ok = np.hypot(gap[:, 0], gap[:, 1]) <= V * (1.0 + 1e-12)
     return i[ok], j[ok]
 
@@ -334,57 +334,88 @@ def _slot_masks(sc: Scenario, cells: CellSet) -> np.ndarray:
     ds, de = mind(start), mind(end)
     n = np.arange(N)[:, None]
     tol = 1e-9 * V
-    return (ds[None] <= n * V + tol) & (de[None] <= (N - 1 - n) * V + tol)
+    masks = (ds[None] <= n * V + tol) & (de[None] <= (N - 1 - n) * V + tol)
+    masks[0] = masks[N - 1] = False
+    return masks
 
 
-def cell_dp(sc: Scenario, cells: CellSet) -> tuple[float, np.ndarray, list[int]]:
+def _segment_max(vals: np.ndarray, groups: np.ndarray, size: int) -> np.ndarray:
+    """``out[g] = max vals[groups == g]`` (``-inf`` for empty groups), (size,)."""
+    out = np.full(size, -np.inf)
+    if len(vals):
+        order = np.argsort(groups, kind="stable")
+        g = groups[order]
+        starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+        out[g[starts]] = np.maximum.reduceat(vals[order], starts)
+    return out
+
+
+def cell_dp(sc: Scenario, cells: CellSet, alive: np.ndarray | None = None
+            ) -> tuple[float, np.ndarray, list[int]]:
     """Best linked sequence of cell bounds over the interior slots.
+
+    Parameters
+    ----------
+    alive : (N, C) bool, optional
+        Cells that may hold the UAV at each slot (default `_slot_masks`). A cell left out of
+        a slot must be one through which no sequence can matter at that slot (the branch and
+        bound passes the slots where it could still beat the incumbent): only the links
+        between consecutive slots' alive cells are formed, so the work follows the tube of
+        near-optimal sequences, slot by slot, instead of every cell at every slot.
 
     Returns
     -------
     total : float
         Its sum (bps/Hz, over the N-2 interior slots); ``-inf`` when none exists.
-    through : (C,) float
-        For each cell, the best sum of a sequence that uses it at some slot.
+    through : (N, C) float
+        For each slot and cell, the best sum of a sequence through that cell at that slot
+        (``-inf`` where it is not alive, and at the fixed slots 0 and N-1).
     path : list of int
         The cells of the best sequence, slot 2 .. N-1.
     """
-    N = sc.slots
+    N, V = sc.slots, sc.v_step_m
     C = len(cells.half)
     if N <= 2:
-        return 0.0, np.zeros(C), []
-    i, j = _links(cells, sc.v_step_m)
+        return 0.0, np.full((N, C), -np.inf), []
     masks = _slot_masks(sc, cells)
+    if alive is not None:
+        masks &= np.asarray(alive, bool)
     U = cells.upper
-    # the links are symmetric and hold (c, c): grouped by destination once, every step is a
-    # segment maximum (`np.maximum.reduceat`, one segment per cell, in cell order)
-    order = np.argsort(j, kind="stable")
-    src, dst = i[order], j[order]
-    starts = np.flatnonzero(np.r_[True, dst[1:] != dst[:-1]])
-
-    def step(prev: np.ndarray) -> np.ndarray:
-        return np.maximum.reduceat(prev[src], starts)
-
+    live = [np.flatnonzero(masks[n] & np.isfinite(U)) for n in range(N)]
+    links = [None] * N            # links[n]: pairs (into live[n - 1], into live[n])
     fwd = np.full((N, C), -np.inf)
-    fwd[1] = np.where(masks[1], U, -np.inf)
+    fwd[1, live[1]] = U[live[1]]
     for n in range(2, N - 1):
-        fwd[n] = np.where(masks[n], step(fwd[n - 1]) + U, -np.inf)
+        a, b = live[n - 1], live[n]
+        a = a[np.isfinite(fwd[n - 1, a])]
+        live[n - 1] = a
+        ia, ib = _step_links(cells.centre[a], cells.half[a], cells.centre[b], cells.half[b], V)
+        links[n] = (ia, ib)
+        fwd[n, b] = _segment_max(fwd[n - 1, a[ia]], ib, len(b)) + U[b]
     bwd = np.full((N, C), -np.inf)
-    bwd[N - 2] = np.where(masks[N - 2], U, -np.inf)
+    last = live[N - 2]
+    bwd[N - 2, last] = U[last]
     for n in range(N - 3, 0, -1):
-        bwd[n] = np.where(masks[n], step(bwd[n + 1]) + U, -np.inf)
+        a, b = live[n], live[n + 1]
+        ia, ib = links[n + 1]
+        bwd[n, a] = _segment_max(bwd[n + 1, b[ib]], ia, len(a)) + U[a]
     final = fwd[N - 2]
     k = int(np.argmax(final))
     total = float(final[k])
-    # back-track: the best predecessor of the path's cell among its own links only
-    ends = np.r_[starts[1:], len(src)]
+    through = np.full((N, C), -np.inf)
+    through[1:N - 1] = fwd[1:N - 1] + bwd[1:N - 1] - U[None]
+    if not np.isfinite(total):
+        return total, through, []
+    # back-track: the best predecessor of the path's cell among its own links
     path = [k]
     for n in range(N - 2, 1, -1):
-        cand = src[starts[k]:ends[k]]
-        k = int(cand[np.argmax(fwd[n - 1][cand])])
+        a, b = live[n - 1], live[n]
+        ia, ib = links[n]
+        pos = int(np.flatnonzero(b == k)[0])
+        cand = a[ia[ib == pos]]
+        k = int(cand[np.argmax(fwd[n - 1, cand])])
         path.append(k)
     path.reverse()
-    through = np.max(fwd[1:N - 1] + bwd[1:N - 1] - U[None], axis=0)
     return total, through, path
 
 
@@ -453,8 +484,9 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     rounds = 0
     bound = math.inf
     complete = False
+    slots = _slot_masks(sc, cells)                     # (N, C): where each cell may matter
     while True:
-        total, through, path = cell_dp(sc, cells)
+        total, through_n, path = cell_dp(sc, cells, slots)
         bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
         history.append(bound)
         if progress is not None:
@@ -464,10 +496,14 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
             break
         if time.perf_counter() >= deadline:
             break
-        # drop cells that cannot carry a sequence better than the incumbent
-        alive = through + end_bounds > incumbent * N * (1.0 + 1e-12)
+        # a cell stops mattering at a slot once no sequence through it there can beat the
+        # incumbent (for good: splitting only lowers bounds and removes links); a cell that
+        # matters at no slot is dropped
+        slots = through_n + end_bounds > incumbent * N * (1.0 + 1e-12)
+        alive = slots.any(axis=0)
         cells = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
-        through = through[alive]
+        slots = slots[:, alive]
+        through = np.max(through_n[:, alive], axis=0)
         path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
         if len(cells.half) == 0:
             bound, complete = incumbent, True
@@ -486,7 +522,10 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
         # the best sequence's own cells always: only splitting them can lower the bound
         which = np.unique(np.concatenate([path, order[:n_split]]))
+        keep = np.ones(len(cells.half), bool)
+        keep[which] = False
         cells, idx, parent = split(cells, which)
+        slots = np.concatenate([slots[:, keep], np.repeat(slots[:, which], 4, axis=1)], axis=1)
         up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
                             sensing_security=sensing_security, rel_tol=rel_tol)
         sdps += k
