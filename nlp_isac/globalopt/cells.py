@@ -382,23 +382,22 @@ def cell_dp(sc: Scenario, cells: CellSet, alive: np.ndarray | None = None
         masks &= np.asarray(alive, bool)
     U = cells.upper
     live = [np.flatnonzero(masks[n] & np.isfinite(U)) for n in range(N)]
-    links = [None] * N            # links[n]: pairs (into live[n - 1], into live[n])
-    fwd = np.full((N, C), -np.inf)
+    links: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(0, int), np.zeros(0, int))] * N
+    fwd = np.full((N, C), -np.inf)               # links[n]: (cell at n - 1, cell at n)
     fwd[1, live[1]] = U[live[1]]
     for n in range(2, N - 1):
         a, b = live[n - 1], live[n]
         a = a[np.isfinite(fwd[n - 1, a])]
-        live[n - 1] = a
         ia, ib = _step_links(cells.centre[a], cells.half[a], cells.centre[b], cells.half[b], V)
-        links[n] = (ia, ib)
-        fwd[n, b] = _segment_max(fwd[n - 1, a[ia]], ib, len(b)) + U[b]
+        src, dst = a[ia], b[ib]
+        links[n] = (src, dst)
+        fwd[n, b] = (_segment_max(fwd[n - 1, src], dst, C) + U)[b]
     bwd = np.full((N, C), -np.inf)
     last = live[N - 2]
     bwd[N - 2, last] = U[last]
     for n in range(N - 3, 0, -1):
-        a, b = live[n], live[n + 1]
-        ia, ib = links[n + 1]
-        bwd[n, a] = _segment_max(bwd[n + 1, b[ib]], ia, len(a)) + U[a]
+        src, dst = links[n + 1]
+        bwd[n, live[n]] = (_segment_max(bwd[n + 1, dst], src, C) + U)[live[n]]
     final = fwd[N - 2]
     k = int(np.argmax(final))
     total = float(final[k])
@@ -409,10 +408,8 @@ def cell_dp(sc: Scenario, cells: CellSet, alive: np.ndarray | None = None
     # back-track: the best predecessor of the path's cell among its own links
     path = [k]
     for n in range(N - 2, 1, -1):
-        a, b = live[n - 1], live[n]
-        ia, ib = links[n]
-        pos = int(np.flatnonzero(b == k)[0])
-        cand = a[ia[ib == pos]]
+        src, dst = links[n]
+        cand = src[dst == k]
         k = int(cand[np.argmax(fwd[n - 1, cand])])
         path.append(k)
     path.reverse()
