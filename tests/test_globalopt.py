@@ -157,17 +157,21 @@ def test_tail_cut_keeps_every_dual_bound_valid(monkeypatch: pytest.MonkeyPatch) 
     np.testing.assert_allclose(cut.f_upper[cut.ok], full.f_upper[cut.ok], rtol=1e-6)
 
 
-def test_cell_dp_matches_brute_force_over_cell_sequences() -> None:
+@pytest.mark.parametrize("seed", range(4))
+def test_cell_dp_matches_brute_force_over_cell_sequences(seed: int) -> None:
     """The cell DP's total, path and per-slot best sums through each cell against
     enumerating every sequence of cells (links: squares at most V_max apart; slot masks) on
     five slots; with cells left out of some slots too (the branch and bound's pruning)."""
-    sc = Scenario(slots=5, start_m=(0.0, 0.0), end_m=(30.0, 0.0), v_max_m_s=25.0)
-    rng = np.random.default_rng(4)
+    sc = Scenario(slots=5, start_m=(0.0, 0.0), end_m=(30.0, 0.0), v_max_m_s=5.0)  # 12 m/slot
+    rng = np.random.default_rng(seed)
     C = 24
     centre = rng.uniform([-5.0, -12.0], [35.0, 12.0], size=(C, 2))
     half = rng.choice([1.0, 2.5, 4.0], size=C)
     cs = cells.CellSet(centre, half, rng.uniform(0.0, 5.0, C))
-    for alive in (None, rng.uniform(size=(sc.slots, C)) < 0.7):
+    # sparse slots leave cells that no live cell of the slot before reaches (the DP drops
+    # them from the slot: the links of the next step must still be read right)
+    for alive in (None, rng.uniform(size=(sc.slots, C)) < 0.7,
+                  rng.uniform(size=(sc.slots, C)) < 0.35):
         _check_cell_dp(sc, cs, alive)
 
 
