@@ -10,6 +10,9 @@ certified gap. Writes ``data/bench_global.json``.
                                               # eavesdroppers (one with a 5 m error disk)
     python scripts/bench_global.py --time-limit 60   # M = 4, proposed and
                                               # no_sensing_security with a longer bound
+    python scripts/bench_global.py --speed    # M = 4, proposed: the global value with a
+                                              # 2 % and a 4 % faster UAV (why the cell DP's
+                                              # link slack matters), data/bench_global_speed.json
     python scripts/bench_global.py --readme   # the README block from the JSON files
 
 The ``--nodes`` case has no floor of its own: it reports the value, the certified bound and
@@ -119,6 +122,39 @@ def readme_block(rows: list[dict], longer: list[dict]) -> str:
     return text + "\n"
 
 
+#: Speed factors of ``--speed``.
+SPEED_FACTORS = (1.0, 1.02, 1.04)
+
+
+def speed_case() -> list[dict]:
+    """The global value of the proposed scheme (no bound) with v_max scaled by each of
+    `SPEED_FACTORS`: how much a trajectory allowed to fly faster gains, which is what the cell
+    DP's links (squares at most V_max apart, so paths of cells of side s fly up to
+    V_max + sqrt(2) s per slot) give away."""
+    import dataclasses
+
+    from nlp_isac.scenario import Scenario
+    from nlp_isac.schemes import solve
+
+    base = Scenario()
+    rows = []
+    for f in SPEED_FACTORS:
+        sc = dataclasses.replace(base, v_max_m_s=base.v_max_m_s * f)
+        res = solve(sc, "proposed", "global", options={"global": {"bound": False}})
+        rows.append({"speed_factor": f, "v_step_m": sc.v_step_m, "verified": res.verified,
+                     "avg_secrecy_rate_bps_hz": float(res.objective)})
+        print(f"  v_max x {f:g}: {res.objective:.4f} bps/Hz (verified={res.verified})")
+    return rows
+
+
+def speed_sentence(rows: list[dict]) -> str:
+    base = rows[0]["avg_secrecy_rate_bps_hz"]
+    parts = [f"{100 * (r['speed_factor'] - 1):.0f} % faster: {r['avg_secrecy_rate_bps_hz']:.4f}"
+             f" (+{100 * (r['avg_secrecy_rate_bps_hz'] / base - 1):.1f} %)" for r in rows[1:]]
+    return (" The global value of the proposed scheme with a faster UAV (`--speed`): "
+            + ", ".join(parts) + f", against {base:.4f}.")
+
+
 def write_readme(block: str) -> None:
     readme = Path(__file__).resolve().parents[1] / "README.md"
     text = readme.read_text(encoding="utf-8")
@@ -135,7 +171,16 @@ def main() -> int:
         longer_path = Path("data/bench_global_longer.json")
         longer = (json.loads(longer_path.read_text(encoding="utf-8"))
                   if longer_path.exists() else [])
-        write_readme(readme_block(rows, longer))
+        block = readme_block(rows, longer)
+        speed_path = Path("data/bench_global_speed.json")
+        if speed_path.exists():
+            block = block.rstrip("\n") + speed_sentence(
+                json.loads(speed_path.read_text(encoding="utf-8"))) + "\n"
+        write_readme(block)
+        return 0
+    if "--speed" in sys.argv:
+        Path("data/bench_global_speed.json").write_text(
+            json.dumps(speed_case(), indent=1) + "\n", encoding="utf-8")
         return 0
     if "--time-limit" in sys.argv:
         limit = float(sys.argv[sys.argv.index("--time-limit") + 1])
