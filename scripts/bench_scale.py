@@ -1,5 +1,6 @@
 """Scale study of the joint NLP (issue 8): time, IPOPT iterations, peak RSS and objective of
-one warm-started solve, for both decision spaces (``subspace`` and ``full``).
+one warm-started solve, for the three decision spaces (``subspace``, ``tangent`` and
+``full``).
 
 Cases (paper geometry, scheme ``proposed``, start: the ``ao`` design of the same scenario):
 
@@ -18,9 +19,9 @@ full NLP times out at some M, larger M are recorded as ``not_run``.
 
 ``--quality`` runs the quality checks instead:
 
-* M in {2, 4, 6}: subspace vs full from the same ``ao`` starts on ``--instances`` random
-  scenarios (nodes uniform in the paper region): the objectives agree to 1e-6 where both end
-  at the same point, and the subspace mean is not lower;
+* M in {2, 4, 6}: subspace and tangent vs full from the same ``ao`` starts on
+  ``--instances`` random scenarios (nodes uniform in the paper region): the objectives agree
+  to 1e-6 where both end at the same point, and the subspace (tangent) mean is not lower;
 * M in {8, 16}: ``joint_nlp_from_ao >= ao`` on every one of ``--instances-large`` random
   scenarios.
 
@@ -34,6 +35,7 @@ Usage::
 
 ``--options JSON`` passes joint-NLP options to every subspace solve (and to the
 ``joint_nlp_from_ao`` solves of the quality study); ``--only`` picks the parameterizations.
+The tangent basis is re-based up to `TANGENT_OPTIONS` times (``basis_updates``).
 """
 
 from __future__ import annotations
@@ -53,6 +55,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
+
+#: Options of every tangent solve: re-based while the trajectory moves, up to 10 times.
+TANGENT_OPTIONS: dict[str, Any] = {"basis_updates": 10}
+#: The decision spaces studied, in table order.
+SPACES = ("subspace", "tangent", "full")
 
 FLOORS = {"solve_n24_s": 1.0, "ratio_m64_m4": 3.0, "solve_n192_m4_s": 10.0, "rss_mb": 2048.0}
 
@@ -174,14 +181,14 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
         row: dict[str, Any] = {"case": case, "M": sc.antennas, "N": sc.slots,
                                "T_s": sc.duration_s, "t_s": sc.slot_s, "ao_objective": ao_obj,
                                "ao_time_s": ao_time}
-        for par in ("subspace", "full"):
+        for par in SPACES:
             if par not in args.only.split(","):
                 row[par] = {"status": "not_run", "reason": "not asked for (--only)"}
             elif par == "full" and case in full_dead:
                 row[par] = {"status": "not_run", "reason": "full timed out at a smaller size"}
             else:
-                row[par] = run_child(case, value, par, start, args.repeats, args.cap,
-                                     json.loads(args.options))
+                extra = TANGENT_OPTIONS if par == "tangent" else json.loads(args.options)
+                row[par] = run_child(case, value, par, start, args.repeats, args.cap, extra)
                 if row[par]["status"] == "timed_out" and par == "full":
                     full_dead.add(case)
             r = row[par]
@@ -193,23 +200,36 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
                      f"obj {r['objective']:.6f} (ao {ao_obj:.6f}) {r['return_status']}"
                      if r["status"] == "ok" else ""), flush=True)
         rows.append(row)
+        # every finished case is kept: the report so far, rewritten atomically (a killed run
+        # is re-rendered with --from-json)
+        _atomic_write(args.out, json.dumps(_report(rows, args) | {"partial": True}, indent=1,
+                                           default=str) + "\n")
+    return _report(rows, args)
+
+
+def _report(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, Any]:
     return {"rows": rows, "floors": floors(rows), "floors_default": floors(rows, default=True),
+            "floors_tangent": floors(rows, "tangent"),
             "repeats": args.repeats, "cap_s": args.cap, "joint_options": json.loads(args.options),
             "cpu_count": os.cpu_count(), "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ",
                                                                       time.gmtime()),
             "note": "shared 2-core machine, other jobs running: times are under load"}
 
 
-def floors(rows: list[dict[str, Any]], default: bool = False) -> dict[str, Any]:
-    """The issue's floors for the subspace column, or (``default``) for the default
-    ``parameterization="auto"`` (full for M <= AUTO_FULL_MAX_ANTENNAS)."""
+def floors(rows: list[dict[str, Any]], par: str = "subspace", default: bool = False
+           ) -> dict[str, Any]:
+    """The issue's floors for the column ``par``, or (``default``) for the default
+    ``parameterization="auto"`` (full for M <= AUTO_FULL_MAX_ANTENNAS, subspace above)."""
     from nlp_isac.subspace import AUTO_FULL_MAX_ANTENNAS
 
+    missing = {"status": "not_run"}
+
     def pick(r: dict[str, Any]) -> dict[str, Any]:
-        return r["full"] if default and r["M"] <= AUTO_FULL_MAX_ANTENNAS else r["subspace"]
+        if default:
+            return r["full"] if r["M"] <= AUTO_FULL_MAX_ANTENNAS else r["subspace"]
+        return r.get(par, missing)
 
     sub = {(r["case"], r["N"] if r["case"] != "M" else r["M"]): pick(r) for r in rows}
-    missing = {"status": "not_run"}
     n24 = {m: sub.get(("M", m), missing) for m in (4, 8, 16, 32, 64)}
     ok = [v for v in n24.values() if v["status"] == "ok"]
     worst = max((v["time_s"] for v in ok), default=float("nan"))
@@ -221,8 +241,8 @@ def floors(rows: list[dict[str, Any]], default: bool = False) -> dict[str, Any]:
     ratio_cpu = (n24[64]["cpu_s"] / n24[4]["cpu_s"]
                  if n24[64]["status"] == "ok" and n24[4]["status"] == "ok" else float("nan"))
     t192_cpu = max((v["cpu_s"] for v in n192 if v["status"] == "ok"), default=float("nan"))
-    rss = max((r[p]["rss_mb"] for r in rows for p in ("subspace", "full")
-               if r[p]["status"] == "ok"), default=float("nan"))
+    rss = max((r[p]["rss_mb"] for r in rows for p in SPACES
+               if r.get(p, missing)["status"] == "ok"), default=float("nan"))
     return {
         "solve_n24_worst_s": worst, "solve_n24_ok": bool(worst <= FLOORS["solve_n24_s"]),
         "ratio_m64_m4": ratio, "ratio_ok": bool(ratio <= FLOORS["ratio_m64_m4"]),
@@ -230,8 +250,8 @@ def floors(rows: list[dict[str, Any]], default: bool = False) -> dict[str, Any]:
         "solve_n24_worst_cpu_s": worst_cpu, "ratio_m64_m4_cpu": ratio_cpu,
         "solve_n192_m4_worst_cpu_s": t192_cpu,
         "peak_rss_mb": rss, "rss_ok": bool(rss <= FLOORS["rss_mb"]),
-        "all_verified": all(r[p]["verified"] for r in rows for p in ("subspace", "full")
-                            if r[p]["status"] == "ok"),
+        "all_verified": all(r[p]["verified"] for r in rows for p in SPACES
+                            if r.get(p, missing)["status"] == "ok"),
     }
 
 
@@ -249,14 +269,14 @@ def _obj(r: dict[str, Any]) -> str:
 
 
 def markdown(report: dict[str, Any]) -> str:
-    lines = ["| case | M | N | t_s (s) | ao | subspace: wall (CPU) / iterations / peak RSS | "
-             "subspace objective | full: wall (CPU) / iterations / peak RSS | full objective |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    spaces = [p for p in SPACES if any(p in r for r in report["rows"])]
+    lines = ["| case | M | N | t_s (s) | ao | " + " | ".join(
+                 f"{p}: wall (CPU) / iterations / peak RSS | {p} objective" for p in spaces)
+             + " |", "|---|---|---|---|---|" + "---|---|" * len(spaces)]
     for r in report["rows"]:
-        s, f = r["subspace"], r["full"]
+        cells = " | ".join(f"{_cell(r[p])} | {_obj(r[p])}" for p in spaces)
         lines.append(f"| {r['case']} | {r['M']} | {r['N']} | {r['t_s']:.4g} | "
-                     f"{r['ao_objective']:.4f} | {_cell(s)} | {_obj(s)} | {_cell(f)} | "
-                     f"{_obj(f)} |")
+                     f"{r['ao_objective']:.4f} | {cells} |")
     return "\n".join(lines) + "\n"
 
 
@@ -267,13 +287,14 @@ def plot(report: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    styles = {"subspace": ("o-", "C0"), "full": ("s--", "C3")}
+    styles = {"subspace": ("o-", "C0"), "tangent": ("^-", "C2"), "full": ("s--", "C3")}
     for ax, cases, key, label in ((axes[0], ("M",), "M", "antennas M (N = 24)"),
                                   (axes[1], ("N_ts", "N_T"), "N", "slots N (M = 4)")):
         for case in cases:
             rows = [r for r in report["rows"] if r["case"] == case]
             for par, (style, color) in styles.items():
-                pts = [(r[key], r[par]["cpu_s"]) for r in rows if r[par]["status"] == "ok"]
+                have = [r for r in rows if par in r]
+                pts = [(r[key], r[par]["cpu_s"]) for r in have if r[par]["status"] == "ok"]
                 if not pts:
                     continue
                 x, y = zip(*pts, strict=True)
@@ -281,7 +302,7 @@ def plot(report: dict[str, Any], path: Path) -> None:
                 ls = style if case != "N_T" else style.replace("-", ":").replace("::", ":")
                 ax.plot(x, y, ls, color=color, alpha=1.0 if case != "N_T" else 0.6,
                         label=f"{par}{tag}")
-                for r in rows:
+                for r in have:
                     if r[par].get("return_status") == "Maximum_Iterations_Exceeded":
                         ax.annotate(f"{r[par]['iterations']} it (limit)",
                                     (r[key], r[par]["cpu_s"]), fontsize=7, color=color,
@@ -324,35 +345,40 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
         for k in range(args.instances):
             sc, _ = random_scenario(8, k, antennas=M, slots=args.slots)
             ao = solve(sc, "proposed", "ao")
+            space_opts = {"subspace": extra, "tangent": TANGENT_OPTIONS, "full": {}}
             outs = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s,
                                           sensing_security=True,
-                                          options={"parameterization": p,
-                                                   **(extra if p == "subspace" else {})})
-                    for p in jn.PARAMETERIZATIONS}
-            s, f = outs["subspace"], outs["full"]
-            same_point = bool(np.max(np.abs(s.trajectory_m - f.trajectory_m)) < 1e-3 * sc.v_step_m)
-            row = {"M": M, "k": k, "ao": ao.objective, "subspace": s.objective,
-                   "full": f.objective, "subspace_verified": s.verified,
-                   "full_verified": f.verified, "same_point": same_point,
-                   "subspace_status": s.return_status, "full_status": f.return_status,
-                   "subspace_iterations": s.iterations, "full_iterations": f.iterations}
+                                          options={"parameterization": p, **space_opts[p]})
+                    for p in SPACES}
+            f = outs["full"]
+            row = {"M": M, "k": k, "ao": ao.objective}
+            for p, o in outs.items():
+                row.update({p: o.objective, f"{p}_verified": o.verified,
+                            f"{p}_status": o.return_status, f"{p}_iterations": o.iterations})
+                if p != "full":
+                    row[f"{p}_same_point"] = bool(np.max(np.abs(
+                        o.trajectory_m - f.trajectory_m)) < 1e-3 * sc.v_step_m)
+            row["same_point"] = row["subspace_same_point"]
             same.append(row)
-            print(f"M={M} k={k:2d} ao {ao.objective:.6f} sub {s.objective:.8f} "
-                  f"full {f.objective:.8f} same_point {same_point}", flush=True)
+            print(f"M={M} k={k:2d} ao {ao.objective:.6f} sub {row['subspace']:.8f} tangent "
+                  f"{row['tangent']:.8f} full {f.objective:.8f} same_point "
+                  f"{row['subspace_same_point']}/{row['tangent_same_point']}", flush=True)
     summary: dict[str, Any] = {}
     for M in (2, 4, 6):
         rows = [r for r in same if r["M"] == M]
-        both = [r for r in rows if r["same_point"] and r["subspace_verified"]
-                and r["full_verified"]]
-        summary[str(M)] = {
-            "instances": len(rows),
-            "same_point": len(both),
-            "max_abs_diff_same_point": max((abs(r["subspace"] - r["full"]) for r in both),
-                                           default=0.0),
-            "mean_subspace": float(np.mean([r["subspace"] for r in rows])),
-            "mean_full": float(np.mean([r["full"] for r in rows])),
-            "all_verified": all(r["subspace_verified"] and r["full_verified"] for r in rows),
-        }
+        summary[str(M)] = {"instances": len(rows), "mean_full": float(np.mean(
+            [r["full"] for r in rows]))}
+        for p in ("subspace", "tangent"):
+            both = [r for r in rows if r[f"{p}_same_point"] and r[f"{p}_verified"]
+                    and r["full_verified"]]
+            tag = "" if p == "subspace" else "_tangent"
+            summary[str(M)].update({
+                f"same_point{tag}": len(both),
+                f"max_abs_diff_same_point{tag}": max((abs(r[p] - r["full"]) for r in both),
+                                                     default=0.0),
+                f"mean_{p}": float(np.mean([r[p] for r in rows])),
+                f"all_verified{tag}": all(r[f"{p}_verified"] and r["full_verified"]
+                                          for r in rows)})
         print(M, summary[str(M)], flush=True)
     large: list[dict[str, Any]] = []
     for M in (8, 16):
@@ -366,9 +392,15 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
                           j.stats.get("parameterization"),
                           "nlp_time_s": j.stats.get("nlp_time_s"),
                           "ok": bool(j.verified and j.objective >= ao.objective)})
+            t = solve(sc, "proposed", "joint_nlp_from_ao", warm_start=ao, options={
+                "joint": {"parameterization": "tangent", **TANGENT_OPTIONS}})
+            large[-1].update({"tangent": t.objective, "tangent_verified": t.verified,
+                              "tangent_nlp_time_s": t.stats.get("nlp_time_s"),
+                              "tangent_ok": bool(t.verified and t.objective >= ao.objective)})
             print(large[-1], flush=True)
     return {"same_starts": same, "summary": summary, "large": large,
-            "large_all_ok": all(r["ok"] for r in large), "slots": args.slots,
+            "large_all_ok": all(r["ok"] for r in large),
+            "large_all_ok_tangent": all(r["tangent_ok"] for r in large), "slots": args.slots,
             "subspace_options": extra,
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
@@ -386,8 +418,8 @@ def main() -> int:
     ap.add_argument("--options", default="{}",
                     help='joint-NLP options of every solve, JSON, e.g. \'{"fixed_rtol": 0.05, '
                          '"basis_updates": 10}\'')
-    ap.add_argument("--only", default="subspace,full",
-                    help="parameterizations to run (default: subspace,full)")
+    ap.add_argument("--only", default=",".join(SPACES),
+                    help=f"parameterizations to run (default: {','.join(SPACES)})")
     ap.add_argument("--instances", type=int, default=20)
     ap.add_argument("--instances-large", type=int, default=6)
     ap.add_argument("--slots", type=int, default=24, help="N of the M in {2, 4, 6} checks")
@@ -406,6 +438,7 @@ def main() -> int:
         report = json.loads(args.out.read_text(encoding="utf-8"))
         report["floors"] = floors(report["rows"])
         report["floors_default"] = floors(report["rows"], default=True)
+        report["floors_tangent"] = floors(report["rows"], "tangent")
     else:
         report = scale_study(args)
     _atomic_write(args.out, json.dumps(report, indent=1, default=str) + "\n")
@@ -413,6 +446,8 @@ def main() -> int:
     plot(report, args.out.with_suffix(".png"))
     print(markdown(report))
     print("floors (subspace):", json.dumps(report["floors"], indent=1))
+    if "floors_tangent" in report:
+        print("floors (tangent):", json.dumps(report["floors_tangent"], indent=1))
     print("floors (default, auto):", json.dumps(report["floors_default"], indent=1))
     print(f"wrote {args.out} (+ .md, .png)")
     return 0
