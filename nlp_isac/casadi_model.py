@@ -28,7 +28,7 @@ one per disk sample s_k:
     delta_j = sqrt(||rho - e_j||^2 + eps^2),  eps = DISK_SMOOTHING * D,
 
 i.e. ``(delta_j + r_j s_k)^2 + D^2 - eps^2``: with eps = 0 these are the distances
-``sqrt((delta + r s)^2 + D^2)`` of `nlp_isac.uncertainty.disk_distances`, which cover the
+``sqrt((delta + r s)^2 + D^2)`` of the points on the line through e_j and rho, which cover the
 disk's distance interval [d_min, d_max] as s runs over [-1, 1]; eps > 0 keeps the graph smooth
 where the UAV is above the estimate (no sqrt at 0) and only widens the covered interval
 (`sample_distances` is the numpy twin). The samples are NLP *parameters*; the NLPs exchange

@@ -34,9 +34,9 @@ branch and bound, so the reported worst case and its bound agree to about that t
 An eavesdropper with r = 0 is evaluated at its one distance, exactly as `nlp_isac.model`
 does.
 
-For NLPs, `disk_distances` gives distances of points of the disk as smooth functions of rho:
-``d(s) = sqrt((delta + r s)^2 + D^2)`` for s in [-1, 1] runs over the whole interval (the
-points on the line through e_j and rho), with no ``max(0, .)``.
+Finite models of a disk (the SDR, the closed forms, the global method) take it at rows of
+distances of its interval (`nlp_isac.model.eavesdropper_rows`); the NLPs at disk samples s
+in [-1, 1], distances smooth in rho (`nlp_isac.subspace.sample_distances`).
 """
 
 from __future__ import annotations
@@ -81,17 +81,6 @@ def distance_interval(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.nda
     r = sc.error_m[:, None]
     D2 = sc.altitude_m ** 2
     return np.sqrt(np.maximum(delta - r, 0.0) ** 2 + D2), np.sqrt((delta + r) ** 2 + D2)
-
-
-def disk_distances(sc: Scenario, rho: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Distances sqrt((delta + r_j s)^2 + D^2) of points of each disk, (J, N, S) metres.
-
-    For s running over [-1, 1] they cover [d_min, d_max] exactly (see the module text);
-    ``s`` (S,) or (J, N, S) in [-1, 1].
-    """
-    delta = horizontal_offset_m(sc, rho)[:, :, None]
-    r = sc.error_m[:, None, None]
-    return np.sqrt((delta + r * np.asarray(s, dtype=float)) ** 2 + sc.altitude_m ** 2)
 
 
 # --------------------------------------------------------------------------- gains in u

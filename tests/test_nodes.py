@@ -96,12 +96,6 @@ def test_hand_computed_interval_of_a_disk_containing_the_ground_point() -> None:
     np.testing.assert_allclose(d_min[:, 0], [100.0, math.sqrt(9.0 + 1e4)], rtol=1e-15)
     np.testing.assert_allclose(d_max[:, 0], [math.sqrt(225.0 + 1e4), math.sqrt(49.0 + 1e4)],
                                rtol=1e-15)
-    s = np.linspace(-1.0, 1.0, 2001)
-    d = uncertainty.disk_distances(sc, rho, s)
-    np.testing.assert_allclose([d[0, 0].min(), d[0, 0].max()], [100.0, d_max[0, 0]],
-                               rtol=1e-12)
-    np.testing.assert_allclose([d[1, 0].min(), d[1, 0].max()], [d_min[1, 0], d_max[1, 0]],
-                               rtol=1e-12)
 
 
 def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> None:
