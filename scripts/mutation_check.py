@@ -149,7 +149,8 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
     Mutation("sinr-between-samples", "_gain_rows(t_b[n], ub)) + h2 * C_b[n]",
              "_gain_rows(t_b[n], ub)) + 0.0 * C_b[n]",
-             ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
+             ("tests/test_nodes.py::test_first_pass_bounds_hold_where_the_beam_peaks_between_"
+              "samples",)),
     Mutation("induced-power", "induced = np.sqrt(1.0 / (np.sqrt(1.0 + a * a) + a))",
              "induced = np.sqrt(1.0 / (np.sqrt(1.0 + a * a) + 2.0 * a))",
              ("tests/test_nodes.py::test_propulsion_power_by_hand",)),

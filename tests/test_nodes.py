@@ -159,6 +159,25 @@ def test_between_sample_bounds_hold_against_dense_sampling(seed: int) -> None:
     assert np.all(wc.rate_bound - wc.rate_e <= 1e-6 * (1.0 + wc.rate_e))
 
 
+def test_first_pass_bounds_hold_where_the_beam_peaks_between_samples(monkeypatch) -> None:
+    """Without refinement (`MAX_LEVELS` = 0) the bounds of the first samples alone must hold:
+    a beam steered between two samples, an isotropic A_s that makes the SINR's denominator
+    flat (low noise), so only the numerator's curvature term covers the peak."""
+    monkeypatch.setattr(uncertainty, "MAX_LEVELS", 0)
+    sc = Scenario(slots=4, antennas=8, eavesdropper_error_m=20.0, noise_dbm=-130.0)
+    rho = model.straight_trajectory(sc)
+    d_min, d_max = uncertainty.distance_interval(sc, rho)
+    D, M = sc.altitude_m, sc.antennas
+    u_lo, u_hi = D / d_max[0], D / d_min[0]
+    u_peak = u_lo + 0.5 * (u_hi - u_lo) / (uncertainty.MIN_SAMPLES - 1)
+    b = model.steering(D / u_peak, D, M) * math.sqrt(0.5 * sc.p_max_w / M)
+    A = np.broadcast_to(0.5 * sc.p_max_w / M * np.eye(M), (4, M, M)).astype(complex)
+    wc = uncertainty.worst_case(sc, rho, b, A)
+    margin, rate = uncertainty.dense_check(sc, rho, b, A, samples=200001)
+    assert np.all(wc.rate_bound >= rate - 1e-12)
+    assert np.all(wc.cap_bound <= margin + 1e-12)
+
+
 def test_the_worst_position_can_be_inside_the_disk() -> None:
     """A null steered at the estimate: the worst case over the disk is above the estimate's
     rate, and model.rates reports it."""
