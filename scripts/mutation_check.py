@@ -139,6 +139,25 @@ MUTATIONS: tuple[Mutation, ...] = (
              "return c0, np.maximum(np.maximum((1.0 + c_hi) / (1.0 + c0), second), 1.0)",
              "return c0, np.ones_like(c0)",
              ("tests/test_globalopt.py::test_aligned_transport_carries_every_design_of_the_cell",)),
+    # ---- issue 7, this session: the real 2 x 2 IPM path, the tail cut, the per-slot cell DP
+    Mutation("eigen-2x2-min", "return 0.5 * (a + d) - np.hypot(0.5 * (a - d), b)",
+             "return 0.5 * (a + d) - np.abs(0.5 * (a - d))",
+             ("tests/test_globalopt.py::test_closed_form_eigen_of_real_2x2_blocks_matches_"
+              "lapack",)),
+    Mutation("eigen-2x2-vectors", "V[:, 0, 0], V[:, 1, 0] = -s, c",
+             "V[:, 0, 0], V[:, 1, 0] = s, c",
+             ("tests/test_globalopt.py::test_closed_form_eigen_of_real_2x2_blocks_matches_"
+              "lapack",)),
+    Mutation("tail-cut", "            keep[:] = False\n", "            pass\n",
+             ("tests/test_globalopt.py::test_tail_cut_keeps_every_dual_bound_valid",)),
+    Mutation("cell-dp-backtrack", "        cand = src[dst == k]", "        cand = dst[src == k]",
+             ("tests/test_globalopt.py::test_cell_dp_matches_brute_force_over_cell_sequences",)),
+    Mutation("cell-dp-live-slots", "        masks &= np.asarray(alive, bool)", "        pass",
+             ("tests/test_globalopt.py::test_cell_dp_matches_brute_force_over_cell_sequences",)),
+    Mutation("step-links-gap",
+             "    gap = np.maximum(np.abs(ca[i] - cb[j]) - (ha[i] + hb[j])[:, None], 0.0)",
+             "    gap = np.abs(ca[i] - cb[j])",
+             ("tests/test_globalopt.py::test_cell_dp_matches_brute_force_over_cell_sequences",)),
     # ---- several nodes, error disks and the energy budget (issue 9)
     Mutation("disk-dmin-clamp",
              "return np.sqrt(np.maximum(delta - r, 0.0) ** 2 + D2), np.sqrt((delta + r) ** 2 + D2)",

@@ -57,9 +57,17 @@ Slot n's cells must lie within ``(n-1) V_max`` of rho_I and ``(N-n) V_max`` of r
 of consecutive slots are linked when the distance between the squares is at most V_max. Every
 flyable trajectory visits one cell per slot along links, so the best linked sequence of cell
 bounds (plus the exact bounds at rho_I and rho_F) bounds N times (P1). A cell through which no
-linked sequence beats the incumbent design can be dropped (every trajectory through it is worth
-at most the incumbent); the cells on near-optimal sequences are split in four
-(branch and bound), each child keeping the smaller of its own and its parent's bound.
+linked sequence beats the incumbent design *at slot n* can be dropped from slot n (every
+trajectory there is worth at most the incumbent), for good: splitting only lowers bounds and
+removes links. So each cell carries the slots at which it still matters, and only consecutive
+slots' live cells are linked: the work follows the tube of near-optimal sequences slot by
+slot. The cells on near-optimal sequences are split in four (branch and bound), each child
+keeping its parent's live slots and the smaller of its own and its parent's bound.
+
+What keeps the bound above the value: each cell's bound exceeds F* inside it (O(side)), and
+the links let a sequence of cells of side s fly up to ``V_max + sqrt(2) s`` per slot, which
+the paper's trajectories (at full speed in every slot) turn into value at every slot
+(`scripts/bench_global.py --speed` measures how much a faster UAV gains).
 """
 
 from __future__ import annotations
