@@ -65,9 +65,9 @@ slot. The cells on near-optimal sequences are split in four (branch and bound), 
 keeping its parent's live slots and the smaller of its own and its parent's bound.
 
 What keeps the bound above the value: each cell's bound exceeds F* inside it (O(side)), and
-the links let a sequence of cells of side s fly up to ``V_max + sqrt(2) s`` per slot, which
-the paper's trajectories (at full speed in every slot) turn into value at every slot
-(`scripts/bench_global.py --speed` measures how much a faster UAV gains).
+the links let a sequence of cells of side s fly up to ``V_max + sqrt(2) s`` per slot; the
+paper's trajectories fly at full speed in every slot, where speed is worth much
+(`scripts/bench_global.py --speed` measures what a faster UAV gains).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""A batched primal-dual interior-point method for many tiny complex SDPs at once.
+"""A batched primal-dual interior-point method for many tiny complex (or real) SDPs at once.
 
 The global method solves tens of thousands of SDPs of the same shape: per (position, t) two
 r x r Hermitian PSD blocks (r <= 3) plus a few scalars and 4-5 equality constraints. A general
@@ -40,9 +40,10 @@ class BatchSdp:
 
     Attributes
     ----------
-    A : list of (K, m, r_j, r_j) complex
-        Constraint matrices of each PSD block (Hermitian).
-    C : list of (K, r_j, r_j) complex
+    A : list of (K, m, r_j, r_j) complex, or float
+        Constraint matrices of each PSD block (Hermitian; real symmetric ones, with real C,
+        make the method run in real arithmetic).
+    C : list of (K, r_j, r_j) complex (or float)
         Objective matrices of each PSD block.
     a : (K, m, p) float
         Constraint coefficients of the non-negative variables.
@@ -67,7 +68,7 @@ class IpmResult:
 
     Attributes
     ----------
-    X : list of (K, r_j, r_j) complex
+    X : list of (K, r_j, r_j) complex (float for real data)
     x : (K, p) float
     y : (K, m) float
     converged : (K,) bool

@@ -119,9 +119,10 @@ class PositionData:
 
     Attributes
     ----------
-    u : (K, r) complex
+    u : (K, r) complex, or float
         ``sqrt(P_max) Q^H h_u`` (noise-normalized channel), so that ``SINR`` terms are
-        ``u^H X u`` with X in units of P_max.
+        ``u^H X u`` with X in units of P_max. Real data (the cell relaxations of
+        `nlp_isac.globalopt.cells`, a phase-aligned pair) gives real SDPs (`f_problem`).
     e : (K, R, r) complex
         ``sqrt(P_max) Q^H h_e`` of every eavesdropper row.
     pt : (K, T, r) complex or None
