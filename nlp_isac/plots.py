@@ -700,7 +700,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     pad = 15.0
     ax.set_xlim(c[0] - a - pad, c[0] + a + pad)
     ax.set_ylim(c[1] - a - pad, c[1] + a + pad)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=6,
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, fontsize=6,
               frameon=False)
     ax.set_title(f"secrecy map, {_label(scheme)}")
     return fig, ax
