@@ -425,20 +425,19 @@ def cell_dp(sc: Scenario, cells: CellSet, alive: np.ndarray | None = None
 
 
 def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.ndarray]:
-    """Split the cells ``which`` in four; returns the new set, the children's indices and
-    their parents' bounds (children come last)."""
+    """Split the cells ``which`` in four, each child keeping its parent's bound; returns the
+    new set, the children's indices (children come last) and, for every new cell, the index
+    of the cell it comes from (itself, or its parent), so that per-cell data follows."""
     keep = np.ones(len(cells.half), bool)
     keep[which] = False
+    origin = np.concatenate([np.flatnonzero(keep), np.repeat(which, 4)])
     q = cells.half[which] / 2.0
     offs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]], float)
     child_c = (cells.centre[which][:, None, :] + offs[None] * q[:, None, None]).reshape(-1, 2)
-    child_h = np.repeat(q, 4)
-    parent_u = np.repeat(cells.upper[which], 4)
     new = CellSet(np.concatenate([cells.centre[keep], child_c]),
-                  np.concatenate([cells.half[keep], child_h]),
-                  np.concatenate([cells.upper[keep], parent_u]))
+                  np.concatenate([cells.half[keep], np.repeat(q, 4)]), cells.upper[origin])
     idx = np.arange(int(keep.sum()), len(new.half))
-    return new, idx, parent_u
+    return new, idx, origin
 
 
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
@@ -527,15 +526,13 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
         # the best sequence's own cells always: only splitting them can lower the bound
         which = np.unique(np.concatenate([path, order[:n_split]]))
-        keep = np.ones(len(cells.half), bool)
-        keep[which] = False
-        cells, idx, parent = split(cells, which)
-        slots = np.concatenate([slots[:, keep], np.repeat(slots[:, which], 4, axis=1)], axis=1)
+        cells, idx, origin = split(cells, which)
+        slots = slots[:, origin]
         up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
                             sensing_security=sensing_security, rel_tol=rel_tol)
         sdps += k
         evaluated += len(idx)
-        cells.upper[idx] = np.minimum(up, parent)
+        cells.upper[idx] = np.minimum(up, cells.upper[idx])
         rounds += 1
     return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
             "initial_cells_s": t_first,
