@@ -603,6 +603,10 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
                     mfc=None if j == 0 else "white", label=label)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlim(-0.5, max(longest - 1, 1) + 0.5)
+        # room above and below the markers for the legend, and plain tick labels (a panel
+        # whose values differ by 1e-5, straight flight, got an offset label instead)
+        ax.margins(y=0.15)
+        ax.ticklabel_format(axis="y", useOffset=False)
         narrow = w / cols < 2.2  # a column: wrap long scheme names
         ax.set_title(textwrap.fill(_label(scheme), 16) if narrow else _label(scheme))
         ax.grid(True, alpha=0.3)
