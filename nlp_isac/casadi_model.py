@@ -790,6 +790,46 @@ def _cherm(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:
     return ar.T @ br + ai.T @ bi, ar.T @ bi - ai.T @ br
 
 
+#: Floor of the Cholesky pivots of ``B^H B`` in `_right_divide_cholesky` (B is orthonormal at
+#: the reference, so the pivots are O(1) there; they vanish only where the UAV has moved onto
+#: a coincidence of two kept steering directions).
+CHOLESKY_PIVOT_FLOOR = 1e-14
+
+
+def _right_divide_cholesky(W_re: ca.SX, W_im: ca.SX, H_re: ca.SX, H_im: ca.SX,
+                           unused: list[ca.SX]) -> tuple[ca.SX, ca.SX]:
+    """``W R^{-1}`` with ``H + diag(unused) = R^H R`` (Cholesky, R upper triangular), as
+    (real, imaginary) parts; H (r, r) Hermitian positive definite on the used coordinates.
+
+    Column i of the result is ``(W[:, i] - sum_{k<i} X[:, k] R[k, i]) / R[i, i]`` (forward
+    substitution), the pivots ``R[j, j]^2`` floored at `CHOLESKY_PIVOT_FLOOR` (no sqrt at 0).
+    """
+    r = int(H_re.shape[0])
+    Rr = [[ca.SX(0.0)] * r for _ in range(r)]
+    Ri = [[ca.SX(0.0)] * r for _ in range(r)]
+    for j in range(r):
+        piv = H_re[j, j] + unused[j]
+        for k in range(j):
+            piv = piv - Rr[k][j] ** 2 - Ri[k][j] ** 2
+        Rr[j][j] = ca.sqrt(ca.fmax(piv, CHOLESKY_PIVOT_FLOOR))
+        for i in range(j + 1, r):
+            xr, xi = H_re[j, i], H_im[j, i]
+            for k in range(j):                       # - conj(R[k, j]) R[k, i]
+                xr = xr - (Rr[k][j] * Rr[k][i] + Ri[k][j] * Ri[k][i])
+                xi = xi - (Rr[k][j] * Ri[k][i] - Ri[k][j] * Rr[k][i])
+            Rr[j][i], Ri[j][i] = xr / Rr[j][j], xi / Rr[j][j]
+    Xr: list[ca.SX] = []
+    Xi: list[ca.SX] = []
+    for i in range(r):
+        xr, xi = W_re[:, i], W_im[:, i]
+        for k in range(i):
+            xr = xr - (Xr[k] * Rr[k][i] - Xi[k] * Ri[k][i])
+            xi = xi - (Xr[k] * Ri[k][i] + Xi[k] * Rr[k][i])
+        Xr.append(xr / Rr[i][i])
+        Xi.append(xi / Rr[i][i])
+    return ca.horzcat(*Xr), ca.horzcat(*Xi)
+
+
 def _subspace_expressions(shape: NodeShape, hybrid: bool = False
                           ) -> tuple[list[ca.SX], dict[str, ca.SX]]:
     """Symbols and per-slot outputs of the subspace parametrization (`subspace_slot_functions`;
@@ -839,12 +879,18 @@ def _subspace_expressions(shape: NodeShape, hybrid: bool = False
         H_im = H_im + X_im - X_im.T + Y_im
         W_re, W_im = W_re + Wf_re, W_im + Wf_im
         inputs += [Tf_re, Tf_im, kappa_ref]
+    # orthonormal at rho itself (`nlp_isac.subspace.orthonormalized`): B R^{-1} with
+    # B^H B = R^H R; zero columns of the map (dropped directions) get R = 1 and stay zero
+    norm2 = [ca.sumsqr(T_re[:, k]) + ca.sumsqr(T_im[:, k]) for k in range(r)]
+    if hybrid:
+        norm2 = [v + ca.sumsqr(Tf_re[:, k]) + ca.sumsqr(Tf_im[:, k]) for k, v in enumerate(norm2)]
+    unused = [ca.if_else(v == 0.0, 1.0, 0.0) for v in norm2]
+    W_re, W_im = _right_divide_cholesky(W_re, W_im, H_re, H_im, unused)
     a_re, a_im = _cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b
     F_re, F_im = _cmul(W_re, W_im, L_re, L_im)          # rows: Phi_o^H B L
-    Hc_re, Hc_im = _cmul(H_re, H_im, c_re, c_im)
-    HL_re, HL_im = _cmul(H_re, H_im, L_re, L_im)
-    power = (ca.dot(c_re, Hc_re) + ca.dot(c_im, Hc_im)          # ||b||^2 = c^H H c
-             + ca.sum1(ca.sum2(L_re * HL_re + L_im * HL_im)))  # tr A_s = tr(L^H H L)
+    used = ca.vertcat(*[1.0 - v for v in unused])       # B^H B = diag(used)
+    power = (ca.dot(used, c_re ** 2 + c_im ** 2)        # ||b||^2 = ||c||^2 on the used
+             + ca.dot(used, ca.sum2(L_re ** 2 + L_im ** 2)))   # tr A_s = ||L||_F^2 (used rows)
     nodes = [(d2[o], a_re[o] ** 2 + a_im[o] ** 2, ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :]))
              for o in range(r)]
     return inputs, _slot_outputs(P, shape, nodes, power)
@@ -860,10 +906,13 @@ def subspace_slot_functions(shape: NodeShape = PAPER_SHAPE) -> ca.Function:
 
     With K = `NodeShape.n_steering` steering nodes, inputs ``(rho (2,), c_re, c_im (K,),
     L_re, L_im (K, K), T_re, T_im (K, K), p, M[, s])``: the design is ``b = B c``,
-    ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T``, ``Phi = [Phi_u Phi_t... Phi_e...]``
+    ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T R^{-1}``, ``Phi = [Phi_u Phi_t... Phi_e...]``
     (M x K, every steering node of the shape, disk samples included), T a fixed coordinate
     map (`nlp_isac.subspace.coordinate_map`; its columns beyond the rank, at most M, are
-    zero). Every quadratic form is evaluated through the closed-form Gram matrix ``Phi^H Phi``
+    zero) and R the Cholesky factor of ``T^H Phi^H Phi T`` at rho, so that B is orthonormal
+    at every rho (`nlp_isac.subspace.orthonormalized`) and the power is ``||c||^2 +
+    ||L||_F^2`` on the used coordinates. Every quadratic form is evaluated through the
+    closed-form Gram matrix ``Phi^H Phi``
     (Dirichlet kernel, `nlp_isac.subspace`), so M (antennas) is a scalar *input*. Outputs:
     the `SLOT_OUTPUTS`, in order.
     """
@@ -900,8 +949,9 @@ def hybrid_subspace_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE
                                          ) -> ca.Function:
     """`subspace_trajectory_functions` with part of the basis held fixed in C^M.
 
-    The design is ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T + Phi(rho_ref)
-    T_f``: the columns of T move with the UAV, those of T_f (directions that nearly vanish at
+    The design is ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = (Phi(rho) T + Phi(rho_ref)
+    T_f) R^{-1}`` (R: orthonormal at rho, as in `subspace_slot_functions`): the columns of T
+    move with the UAV, those of T_f (directions that nearly vanish at
     the reference, where steering vectors nearly coincide) are fixed vectors, so the basis
     stays regular when the UAV passes a coincidence (`nlp_isac.joint_nlp`). The forms use the
     closed-form Gram matrix and cross-Gram matrix ``Phi(rho)^H Phi(rho_ref)``; the graph does

@@ -24,10 +24,12 @@ Three decision spaces (option ``parameterization``)
   O(M^2 N) (at M = 32 building and solving take minutes).
 * ``"subspace"``: b and A_s in the span of the steering vectors at the decision trajectory
   itself (`nlp_isac.subspace`): ``b[n] = B[n] c[n]``, ``A_s[n] = B[n] L[n] L[n]^H B[n]^H``
-  with ``B[n] = Phi(rho[n]) T[n]``, ``Phi = [Phi_u Phi_t Phi_e]`` and T[n] (3 x 3, a
-  parameter) whitening the Gram matrix at ``rho_ref`` (B orthonormal at the start). ``u[n] =
-  c[n] / sqrt(P_max)`` (3 complex) and the 3 x 3 lower-triangular L[n]: 15 real variables per
-  slot for every M. Projecting any (b, A_s) onto the span keeps every quadratic form of (P1)
+  with ``B[n] = Phi(rho[n]) T[n] R[n]^{-1}``, ``Phi = [Phi_u Phi_t Phi_e]``, T[n] (3 x 3, a
+  parameter) whitening the Gram matrix at ``rho_ref`` and R[n] the Cholesky factor of
+  ``T^H Phi^H Phi T`` at the decision trajectory itself, so that B is orthonormal at every
+  rho (`nlp_isac.subspace.orthonormalized`; R = I at the start). ``u[n] = c[n] /
+  sqrt(P_max)`` (3 complex) and the 3 x 3 lower-triangular L[n]: 15 real variables per slot
+  for every M. Projecting any (b, A_s) onto the span keeps every quadratic form of (P1)
   and does not raise the power, so nothing is lost; the quadratic forms are evaluated through
   the closed-form (Dirichlet-kernel) Gram matrix, so the graph does not depend on M - M is a
   parameter and one solver serves every array size. Where steering vectors (nearly) coincide
@@ -47,12 +49,26 @@ Three decision spaces (option ``parameterization``)
   where steering vectors coincide (the moving basis flips there), and it contains the
   steering vectors at the moved trajectory to second order; the NLP is re-solved with the
   basis re-built at its point while the trajectory moves (``basis_updates``) and the basis
-  is not all of C^M. A fixed point is a KKT point of (P1). It needs far fewer IPOPT
-  iterations than the moving basis (paper scenario from ``ao``: 32 against 106 at M = 8, 129
-  against 500 at M = 32, `scripts/bench_scale.py`) but each costs about 3-4 times as much
-  (its Hessian carries the kernel derivatives of 2 K^2 cross forms), so it is an option, not
-  the default.
+  is not all of C^M. A fixed point is a KKT point of (P1). Each IPOPT iteration costs about
+  4 times the subspace's (its Hessian carries the kernel derivatives of 2 K^2 cross forms),
+  and it needs no fewer iterations than the moving orthonormal basis, so it is an option,
+  not the default.
 * ``"auto"`` (default): full for ``M <= AUTO_FULL_MAX_ANTENNAS`` (4), subspace above.
+
+Conditioning of the subspace NLP. Three things make the moving basis converge in tens of
+IPOPT iterations at every M (before: hundreds, and the 500-iteration limit at M = 32 and 64
+on the paper scenario, with IPOPT regularizing its Hessian by 1e-3 to 1e-1 on every
+iteration while the trajectory directions had curvature 2e-4 to 2e-2):
+
+* the basis is re-orthonormalized at the decision trajectory (above), so the power is
+  ``||c||^2 + ||L||_F^2`` for every rho; with the basis orthonormal only at ``rho_ref`` the
+  active power row ``c^H T^H G(rho) T c`` and every form carried the fast, indefinite
+  dependence of ``G(rho)`` on the trajectory (the Gram matrix of the fixed-coordinate basis
+  reached condition numbers of 7e5 after the UAV had moved 8 m at M = 32);
+* ``l_ii >= 0`` (`_diagonal_bounds`): no saddle at ``l_ii = 0`` between ``l_ii`` and
+  ``-l_ii``, IPOPT's barrier is the SDP barrier ``-(mu/2) log det S``;
+* one phase per slot is fixed (`_phase_fixed`): b and ``exp(j phi) b`` are the same design,
+  a zero eigenvalue of the Hessian per slot otherwise.
 
 Weak directions (option ``fixed_rtol``, default 0: off). The whitened basis direction of two
 nearly equidistant nodes is ``(Phi_i - Phi_j)`` divided by its tiny norm at ``rho_ref``; moving
@@ -303,6 +319,47 @@ def _split_map(T: np.ndarray, fixed: np.ndarray | None) -> tuple[np.ndarray, np.
     return np.where(mask, 0.0, T), np.where(mask, T, 0.0)
 
 
+def _phase_fixed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinates c (N, r) rotated per slot so that their largest entry is real and
+    non-negative, and where that entry is ((N, r) bool, one per slot).
+
+    Every quantity of (P1) depends on b only through ``|Phi_o^H b|^2`` and ``||b||^2``, so
+    ``b -> exp(j phi) b`` changes nothing: each slot's objective is flat along a circle, a
+    zero eigenvalue of the NLP's Hessian per slot, which keeps IPOPT regularizing the
+    Hessian (``delta_w > 0``) on every iteration. Holding the imaginary part of one
+    coordinate at 0 removes that freedom without losing any design (any b can be rotated so;
+    where that coordinate vanishes it costs nothing either). The largest one at the start
+    is chosen, so that the fixed direction is a well-determined one.
+    """
+    c = np.asarray(c, dtype=complex)
+    k = np.argmax(np.abs(c), axis=1)
+    ref = c[np.arange(c.shape[0]), k]
+    mag = np.abs(ref)
+    rot = np.where(mag > 0.0, np.conj(ref) / np.where(mag > 0.0, mag, 1.0), 1.0)
+    where = np.zeros(c.shape, dtype=bool)
+    where[np.arange(c.shape[0]), k] = True
+    return c * rot[:, None], where
+
+
+def _diagonal_bounds(js: JointSolver, sc: Scenario, rho0: np.ndarray, kept2: np.ndarray
+                     ) -> np.ndarray:
+    """Where in x the used diagonal entries of L lie ((size,) bool), which get ``l_ii >= 0``.
+
+    Unbounded, ``l_ii`` and ``-l_ii`` give the same A_s, and ``l_ii = 0`` between them is a
+    stationary point in that direction whatever the sensing power is worth: a saddle where
+    more sensing power along it would help (measured on the paper scenario at M = 32 from the
+    ``ao`` design, where A_s = 0 in 23 of 24 slots: curvature -0.018, so IPOPT regularized its
+    Hessian by 1e-2 to 1e-1 on every iteration and crawled). With ``l_ii >= 0`` IPOPT's
+    barrier ``-mu sum log l_ii = -(mu / 2) log det S`` is the SDP barrier of ``S = L L^H``,
+    the Cholesky map is one-to-one on the interior, and the saddle is gone.
+    """
+    R = js.layout.R
+    diag = np.eye(R, dtype=bool)[None] & kept2                              # (N, R, R)
+    N = js.layout.N
+    flags = js.pack(sc, rho0, np.zeros((N, js.layout.M)), diag * 1.0, rho0)
+    return flags != 0.0
+
+
 def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
                     shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
                     bands: int = 0) -> dict[str, slice]:
@@ -451,7 +508,7 @@ class JointSolver:
 
         For the subspace solver, with the coordinate map T (N, K, K) and the samples of the
         solve, b and A_s are reconstructed in M dimensions at the unpacked trajectory:
-        ``b = Phi(rho) T c``, ``A_s = (Phi(rho) T L)(Phi(rho) T L)^H``.
+        ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = orthonormalized(Phi(rho) T)``.
         """
         rho, b, L = self.coordinates(sc, x, rho_ref)
         lay = self.layout
@@ -468,7 +525,7 @@ class JointSolver:
             T_move, T_fix = _split_map(T, fixed)
             B = (subspace.steering_matrix(sc, rho, self.shape, samples) @ T_move
                  + subspace.steering_matrix(sc, rho_ref, self.shape, samples) @ T_fix)
-            return (rho, *subspace.from_coordinates(B, b, L))
+            return (rho, *subspace.from_coordinates(subspace.orthonormalized(B), b, L))
         return rho, b, L @ np.conj(np.swapaxes(L, 1, 2))
 
     def coordinates(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
@@ -515,7 +572,7 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
         ...). Part of the cache key.
     parameterization : {"full", "subspace", "tangent"}
         ``"full"``: b (M per slot) and the M x M factor L. ``"subspace"``: the coordinates
-        c (K per slot) and the K x K factor of S in the basis ``Phi(rho) T`` (K =
+        c (K per slot) and the K x K factor of S in the basis ``Phi(rho) T R^{-1}`` (K =
         `NodeShape.n_steering`, see `nlp_isac.subspace`); ``"tangent"``: 2 K coordinates c
         and a K x K factor in the basis fixed at ``rho_ref`` (`nlp_isac.subspace.tangent_map`).
         For both the graph does not depend on M (M is a parameter), so one solver serves
@@ -1108,21 +1165,27 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
             T, rank = subspace.trajectory_map(sc, rho0, float(opts["basis_rtol"]), shape,
                                               samples)
             frozen = fixed_directions(T, float(opts["fixed_rtol"]))
-            B0 = subspace.steering_matrix(sc, rho0, shape, samples) @ T
+            B0 = subspace.orthonormalized(subspace.steering_matrix(sc, rho0, shape, samples) @ T)
         R = js.layout.R                    # the sensing factor acts on the first R columns
         c0, S0 = subspace.to_coordinates(B0, b0, A0)
         S0 = S0[:, :R, :R]
         kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
         kept2 = kept[:, :R, None] & kept[:, None, :R]
+        c0, phase_ref = _phase_fixed(c0 * kept)
         L0 = triangular_factor(S0 + floor * kept2 * np.eye(R)[None]) * kept2
-        x0 = js.pack(sc, rho0, c0 * kept, L0, rho0)
-        x_start = js.pack(sc, rho0, c0 * kept, triangular_factor(S0) * kept2, rho0)
+        x0 = js.pack(sc, rho0, c0, L0, rho0)
+        x_start = js.pack(sc, rho0, c0, triangular_factor(S0) * kept2, rho0)
         # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
-        # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref)
+        # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref); so is the
+        # imaginary part of each slot's phase reference (see `_phase_fixed`)
         unused = np.tril(~kept2) * (1.0 + 1.0j)
-        fixed = js.pack(sc, rho0, ~kept * (1.0 + 1.0j), unused, rho0) != 0.0
+        fixed = js.pack(sc, rho0, ~kept * (1.0 + 1.0j) + 1j * phase_ref, unused, rho0) != 0.0
         lbx[fixed] = ubx[fixed] = 0.0
         x0[fixed] = 0.0
+        # l_ii >= 0: the diagonal of L is a Cholesky factor's (see `_diagonal_bounds`)
+        diag = _diagonal_bounds(js, sc, rho0, kept2)
+        lbx[diag] = 0.0
+        x0[diag] = np.maximum(x0[diag], 0.0)
     else:
         L0 = triangular_factor(A0 + floor * np.eye(M)[None])
         x0 = js.pack(sc, rho0, b0, L0, rho0)

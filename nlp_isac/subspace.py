@@ -36,6 +36,21 @@ whitens G at a reference trajectory: ``T = U_r diag(lambda_r)^{-1/2}`` over the 
 (``B^H B = I_r``) and its unused columns are zero. The per-slot rank r (1..3) is returned so
 the NLP can fix the unused coordinates.
 
+Orthonormal at every position
+-----------------------------
+``Phi(rho) T`` is orthonormal only at the reference. Moving with the UAV, its Gram matrix
+``H(rho) = T^H G(rho) T`` drifts from the identity, by orders of magnitude in the directions
+of nearly coinciding nodes (their whitened difference ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||``
+shrinks or grows with the phase difference, which at M = 64 changes by about 0.2 rad per
+metre). The power ``c^H H(rho) c`` of fixed coordinates, an active constraint, then depends
+strongly and non-convexly on the trajectory, and so do the forms. The NLP therefore
+re-orthonormalizes at the decision point itself: ``B(rho) = Phi(rho) T R(rho)^{-1}`` with
+``H(rho) = R^H R`` (Cholesky, R upper triangular; `orthonormalized`). Then
+``B^H B = I``, the power is ``||c||^2 + ||L||_F^2`` whatever rho, and the forms are
+``Phi_o^H B = (G T R^{-1})_o``. The span is the same (R is invertible wherever H is), so
+nothing is lost; at the reference R = I. Columns of T that are zero (dropped directions) get
+R = 1 there and stay zero.
+
 A fixed tangent basis
 ---------------------
 A basis that moves with the UAV, ``Phi(rho) T``, is exact everywhere but singular where
@@ -85,6 +100,7 @@ __all__ = [
     "from_coordinates",
     "gram",
     "orthonormal_basis",
+    "orthonormalized",
     "sinc",
     "steering_cosines",
     "steering_matrix",
@@ -473,6 +489,31 @@ def tangent_basis(sc: Scenario, rho: np.ndarray, T: np.ndarray,
     """The fixed tangent basis ``Q = G(rho) T`` (N, M, 2K) of `tangent_map` at rho (N, 2)."""
     G = tangent_generators(steering_cosines(sc, rho, shape, samples), sc.antennas)
     return G @ np.asarray(T, dtype=complex)
+
+
+def orthonormalized(B: np.ndarray) -> np.ndarray:
+    """``B R^{-1}`` with ``B^H B = R^H R`` (Cholesky, R upper triangular): the basis of the
+    same span, orthonormal, that the subspace NLP uses at a moved trajectory (numpy twin of
+    `nlp_isac.casadi_model`'s graph).
+
+    Parameters
+    ----------
+    B : (N, M, r) complex
+        Basis per slot with linearly independent non-zero columns; zero columns (directions
+        dropped by `coordinate_map`) stay zero.
+
+    Returns
+    -------
+    (N, M, r) complex
+        Gram-Schmidt of B's columns in order: ``Q^H Q = I`` on the non-zero columns.
+    """
+    B = np.asarray(B, dtype=complex)
+    H = np.conj(np.swapaxes(B, -1, -2)) @ B
+    unused = np.sum(np.abs(B) ** 2, axis=-2) == 0.0                  # (N, r)
+    H = H + unused[..., None] * np.eye(B.shape[-1])
+    R = np.conj(np.swapaxes(np.linalg.cholesky(H), -1, -2))           # H = R^H R
+    eye = np.broadcast_to(np.eye(B.shape[-1]), R.shape)
+    return B @ np.linalg.solve(R, eye)
 
 
 def to_coordinates(B: np.ndarray, b: np.ndarray, A: np.ndarray

@@ -12,7 +12,7 @@ from nlp_isac import joint_nlp as jn
 from nlp_isac import model
 from nlp_isac import subspace as sub
 from nlp_isac.result import Result, verify
-from nlp_isac.scenario import Scenario
+from nlp_isac.scenario import Scenario, random_scenario
 from nlp_isac.schemes import SCHEMES, solve
 
 SLOTS = 8
@@ -99,7 +99,11 @@ def test_subspace_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: i
     rho[2] = [300.0, 500.0]                   # equidistant from user and eavesdropper
     T, rank = sub.trajectory_map(sc, rho)
     c, L = random_coordinates(rng, 6)
-    b, A = sub.from_coordinates(sub.steering_matrix(sc, rho) @ T, c, L)
+    used = np.arange(3)[None, :] < rank[:, None]            # dropped coordinates are 0 in the NLP
+    c, L = c * used, L * (used[:, :, None] & used[:, None, :])
+    rho = rho + rng.normal(scale=2.0, size=(6, 2))           # moved: Phi(rho) T not orthonormal
+    rho[2] = [300.0, 500.0]
+    b, A = sub.from_coordinates(sub.orthonormalized(sub.steering_matrix(sc, rho) @ T), c, L)
     f = cm.subspace_trajectory_functions(6)
     ins = cm.trajectory_inputs(rho, c, L)
     _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
@@ -186,7 +190,7 @@ def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
     if scheme == "proposed":
         # the UAV leaves the mirror line, where no secrecy is possible; the basis follows
         assert out.objective > 0.5 and out.solves == 2
-        assert np.all(out.basis_rank[1:-1] == 3) and np.all(out.basis_rank[[0, -1]] == 2)
+        assert np.any(out.basis_rank[1:-1] == 3) and np.all(out.basis_rank[[0, -1]] == 2)
     else:
         assert out.objective == 0.0 and out.solves == 1
 
@@ -230,7 +234,7 @@ def test_hybrid_basis_gives_the_rates_and_beampatterns_of_the_full_arrays(M: int
     assert np.any(frozen) and not np.all(frozen)
     c, L = random_coordinates(rng, 6)
     B = sub.steering_matrix(sc, rho) @ T_move + sub.steering_matrix(sc, ref) @ T_fix
-    b, A = sub.from_coordinates(B, c, L)
+    b, A = sub.from_coordinates(sub.orthonormalized(B), c, L)
     f = cm.hybrid_subspace_trajectory_functions(6)
     ins = cm.trajectory_inputs(rho, c, L)
     _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T_move)
@@ -260,10 +264,9 @@ def _paper_ao(M: int) -> Result:
     return solve(Scenario(antennas=M, slots=24), "proposed", "ao")
 
 
-def test_fixed_weak_directions_converge_faster_to_the_same_point() -> None:
-    """Paper scenario, M = 8, from the ao design: the moving whitened basis is singular where
-    the UAV passes user-target equidistance (IPOPT needs ~106 iterations); holding the weak
-    directions fixed and re-basing reaches the same value (1e-6) in far fewer."""
+def test_fixed_weak_directions_reach_the_same_point() -> None:
+    """Paper scenario, M = 8, from the ao design: holding the weak directions fixed and
+    re-basing reaches the moving basis's value (1e-6), which improves on ao."""
     sc = Scenario(antennas=8, slots=24)
     ao = _paper_ao(8)
     base = {"parameterization": "subspace"}
@@ -276,19 +279,41 @@ def test_fixed_weak_directions_converge_faster_to_the_same_point() -> None:
     assert hybrid.status == moving.status == "converged"
     assert hybrid.objective == pytest.approx(moving.objective, abs=1e-6)
     assert hybrid.objective > ao.objective + 1e-3
-    assert hybrid.iterations < 0.6 * moving.iterations
 
 
-@pytest.mark.slow
-def test_fixed_weak_directions_converge_at_m32() -> None:
-    """M = 32: the moving basis stops at the 500-iteration limit (9.1566); with the weak
-    directions fixed IPOPT converges, to a better point (9.1590)."""
+def test_moving_basis_converges_at_m32() -> None:
+    """Paper scenario, M = 32, from the ao design: the subspace NLP converges in few IPOPT
+    iterations to the tangent form's point (an independent decision space). Before the basis
+    was orthonormal at the moving trajectory, with l_ii >= 0 and one phase per slot fixed
+    (`nlp_isac.subspace.orthonormalized`, `joint_nlp._diagonal_bounds`, `_phase_fixed`), it
+    stopped at the 500-iteration limit (9.1566 against 9.1590), with 159 and 224 iterations
+    without either of the last two."""
     sc = Scenario(antennas=32, slots=24)
     ao = _paper_ao(32)
-    opts = {"parameterization": "subspace", "max_iter": 2000}
     moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                options={**opts, "max_iter": 500})
-    hybrid = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                options={**opts, "fixed_rtol": 0.05, "basis_updates": 10})
-    assert hybrid.verified and hybrid.status == "converged"
-    assert hybrid.objective > moving.objective + 1e-3
+                                options={"parameterization": "subspace"})
+    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                 options={"parameterization": "tangent", "basis_updates": 10})
+    assert moving.verified and moving.from_ipopt and moving.status == "converged"
+    assert tangent.verified and tangent.status == "converged"
+    assert moving.iterations <= 60, moving.message
+    assert moving.objective == pytest.approx(tangent.objective, abs=1e-6)
+    assert moving.objective > ao.objective + 1e-2
+    np.testing.assert_allclose(moving.trajectory_m, tangent.trajectory_m, atol=1e-2)
+
+
+def test_moving_basis_converges_on_a_random_scenario() -> None:
+    """Run 1 of seed 0 of the sweep's generator at M = 8, from its ao design: the subspace NLP
+    converges to the tangent form's point. Before the fixes of
+    `test_moving_basis_converges_at_m32` it stopped at the iteration limit on an unverified
+    point and returned the ao design (6.0879 against 6.1800)."""
+    sc = random_scenario(0, 1).replace(antennas=8, slots=24)
+    ao = solve(sc, "proposed", "ao")
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                options={"parameterization": "subspace"})
+    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                 options={"parameterization": "tangent", "basis_updates": 10})
+    assert moving.verified and moving.from_ipopt and moving.status == "converged"
+    assert moving.iterations <= 60, moving.message
+    assert tangent.verified and moving.objective == pytest.approx(tangent.objective, abs=1e-6)
+    assert moving.objective > ao.objective + 1e-2

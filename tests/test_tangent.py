@@ -150,8 +150,7 @@ def test_tangent_equidistant_nodes_no_nan_and_verified() -> None:
 def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
     """Paper scenario, M = 16, from the ao design: the first solve in the basis fixed at the
     ao trajectory stops short of (P1)'s KKT point (the UAV moved); re-based at its point, the
-    second solve reaches the moving subspace's value (same point) in few iterations, and in
-    far fewer iterations overall."""
+    second solve reaches the moving subspace's value (same point)."""
     sc, ao = _ao(16, 24)
     moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
                                 options={"parameterization": "subspace"})
@@ -163,5 +162,4 @@ def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
     assert tangent.solves == 2 and once.solves == 1
     assert tangent.objective == pytest.approx(moving.objective, abs=5e-10)
     assert tangent.objective > once.objective + 1e-9
-    assert tangent.iterations < 0.6 * moving.iterations
     np.testing.assert_allclose(tangent.trajectory_m, moving.trajectory_m, atol=1e-3)
