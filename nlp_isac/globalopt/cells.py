@@ -67,7 +67,11 @@ keeping its parent's live slots and the smaller of its own and its parent's boun
 What keeps the bound above the value: each cell's bound exceeds F* inside it (O(side)), and
 the links let a sequence of cells of side s fly up to ``V_max + sqrt(2) s`` per slot; the
 paper's trajectories fly at full speed in every slot, where speed is worth much
-(`scripts/bench_global.py --speed` measures what a faster UAV gains).
+(`scripts/bench_global.py --speed` measures what a faster UAV gains). The second slack needs
+no new cell bound: the last step of the branch and bound paints the cells' bounds on pixels
+much smaller than the cells and runs the DP over pixels (`pixels.pixel_bound`), whose links
+let a sequence fly only ``V_max + sqrt(2) p`` per slot, on the finest pixels that a share of
+the budget (`PIXEL_SHARE`) affords.
 """
 
 from __future__ import annotations
@@ -80,12 +84,16 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
+from nlp_isac.globalopt.pixels import pass_seconds, pixel_bound, pixel_cost
 from nlp_isac.globalopt.position import PositionData, certified_optimum
 from nlp_isac.result import VERIFY_RTOL
 from nlp_isac.scenario import Scenario
 
 #: `ipm.solve_batch` tail fraction of the cell bounds (only their dual points matter).
 IPM_TAIL = 5e-3
+#: Share of the branch and bound's budget that its last step, the pixel DP
+#: (`pixels.pixel_bound`), may take: it runs on the finest pixels that fit.
+PIXEL_SHARE = 0.15
 
 __all__ = ["CellSet", "ChosenEavesdropper", "cell_bounds", "cell_dp", "chosen_eavesdropper",
            "aligned_transport", "cosine_range", "dirichlet_abs", "relaxed_data"]
@@ -410,7 +418,8 @@ def cell_dp(sc: Scenario, cells: CellSet, alive: np.ndarray | None = None
     k = int(np.argmax(final))
     total = float(final[k])
     through = np.full((N, C), -np.inf)
-    through[1:N - 1] = fwd[1:N - 1] + bwd[1:N - 1] - U[None]
+    through[1:N - 1] = np.where(np.isfinite(U), fwd[1:N - 1] + bwd[1:N - 1]
+                                - np.where(np.isfinite(U), U, 0.0), -np.inf)
     if not np.isfinite(total):
         return total, through, []
     # back-track: the best predecessor of the path's cell among its own links
@@ -440,12 +449,29 @@ def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.nd
     return new, idx, origin
 
 
+def _pixel_level(sc: Scenario, cells: CellSet, alive: np.ndarray, cell_m: float,
+                 budget_s: float) -> tuple[float | None, float]:
+    """The finest pixel side ``cell_m / 2^j`` whose pixel DP is predicted to take at most
+    ``budget_s`` seconds, and that prediction; ``(None, 0)`` if none fits. (Pixels coarser
+    than some cells still bound (P1), if less tightly there: the caller keeps the smaller
+    of the two bounds.)"""
+    masks = _slot_masks(sc, cells) & alive
+    best: tuple[float | None, float] = (None, 0.0)
+    for j in range(1, 16):
+        p = cell_m / 2**j
+        need = pixel_cost(sc, cells.centre, cells.half, masks, p) * pass_seconds()
+        if need > budget_s:
+            break
+        best = (p, need)
+    return best
+
+
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
                      deadline: float, max_split: int = 400,
                      progress: Callable[[float, int], None] | None = None) -> dict:
     """Upper bound of (P1) by the cell DP with refinement until ``gap <= gap_tol * value`` or
-    the deadline (`time.perf_counter` seconds).
+    the deadline (`time.perf_counter` seconds), then the pixel DP over the last cells.
 
     Parameters
     ----------
@@ -459,11 +485,13 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     Returns
     -------
     dict with ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
-    ``sdps``, ``rounds``, ``history`` (bound per round).
+    ``sdps``, ``rounds``, ``history`` (bound per round, the pixel DP's last), ``pixel_m``
+    (the pixel DP's pixel side, m; None if it did not run).
     """
     N = sc.slots
     start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
     h = float(cell_m)
+    t_start = time.perf_counter()
     centre0 = 0.5 * (start + end)
     a = 0.5 * sc.max_path_m + h
     xs = start[0] + h * np.arange(-np.ceil((start[0] - centre0[0] + a) / h),
@@ -478,7 +506,6 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     masks = _slot_masks(sc, probe)
     keep = masks[1:N - 1].any(axis=0)
     centre, half = centre[keep], half[keep]
-    t_start = time.perf_counter()
     upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
                               rel_tol=rel_tol)
     cells = CellSet(centre, half, upper)
@@ -489,6 +516,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     bound = math.inf
     complete = False
     slots = _slot_masks(sc, cells)                     # (N, C): where each cell may matter
+    reserve = 0.0                                      # seconds kept for the pixel DP
     while True:
         total, through_n, path = cell_dp(sc, cells, slots)
         bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
@@ -498,8 +526,6 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
             complete = True
             break
-        if time.perf_counter() >= deadline:
-            break
         # a cell stops mattering at a slot once no sequence through it there can beat the
         # incumbent (for good: splitting only lowers bounds and removes links); a cell that
         # matters at no slot is dropped
@@ -507,16 +533,22 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         alive = slots.any(axis=0)
         cells = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
         slots = slots[:, alive]
-        through = np.max(through_n[:, alive], axis=0)
-        path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
         if len(cells.half) == 0:
             bound, complete = incumbent, True
             history.append(bound)
             break
+        # the pixel DP at the end keeps what the finest pixels that a share of the budget
+        # affords need (the tube shrinks as cells die, and with it their price)
+        reserve = _pixel_level(sc, cells, slots, h, PIXEL_SHARE * (deadline - t_start))[1]
+        now = time.perf_counter()
+        if now >= deadline - reserve:
+            break
+        through = np.max(through_n[:, alive], axis=0)
+        path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
         # split the best sequence's cells and those that can carry a sequence above the
         # midpoint between the best one and the incumbent, the largest first (their bounds
         # are the loosest), then by value
-        left_s = deadline - time.perf_counter()
+        left_s = deadline - reserve - now
         per_cell = (time.perf_counter() - t_start) / max(evaluated, 1)
         n_split = int(min(max_split, max(1, left_s / (4.0 * per_cell))))
         cut = total - 0.5 * (total + end_bounds - incumbent * N)
@@ -534,7 +566,24 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         evaluated += len(idx)
         cells.upper[idx] = np.minimum(up, cells.upper[idx])
         rounds += 1
+    pixel_m = None
+    if not complete and len(cells.half):
+        # the cell bounds on the finest pixels the time left affords: tighter links
+        # (at least the reserved pixels, should the splitting have overrun the deadline)
+        p, need = _pixel_level(sc, cells, slots, h,
+                               max(deadline - time.perf_counter(), reserve))
+        px = None if p is None else pixel_bound(
+            sc, cells.centre, cells.half, cells.upper, _slot_masks(sc, cells) & slots,
+            origin=start - h / 2.0, pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
+        if px is not None:
+            pixel_m = p
+            px_bound = max(incumbent, (px + end_bounds) / N) if np.isfinite(px) else incumbent
+            if px_bound < bound:
+                bound = px_bound
+                history.append(bound)
+                complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
     return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
+            "pixel_m": pixel_m,
             "initial_cells_s": t_first,
             "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
             "history": [float(v) for v in history],

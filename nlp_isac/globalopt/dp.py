@@ -8,8 +8,9 @@ no flyable path passes it). The DP maximizes the sum of a per-point value map.
 The transition "best predecessor within V_max" is a maximum filter with a disk footprint. On
 the raster the disk ``{(dx, dy): h sqrt(dx^2 + dy^2) <= V_max}`` is exactly the union of the
 rectangles ``[-w(k), w(k)] x [-k, k]``, ``w(k) = floor(sqrt(R^2 - k^2))``, ``R = V_max / h``
-(w decreases in k), and each rectangle's maximum is two running-maximum passes
-(`scipy.ndimage.maximum_filter1d`), so a slot costs O(R) passes instead of O(R^2).
+(w decreases in k), that is of the rows ``+-k`` of half width ``w(k)``: one running-maximum
+pass per row offset (`scipy.ndimage.maximum_filter1d`) and shifted row maxima
+(`footprint_max`), so a slot costs O(R) passes instead of O(R^2).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from scipy import ndimage
 from nlp_isac.errors import ScenarioError
 from nlp_isac.scenario import Scenario
 
-__all__ = ["Raster", "disk_max", "dp_path", "raster"]
+__all__ = ["Raster", "disk_max", "dp_path", "footprint_max", "raster"]
 
 _TOL = 1e-9
 
@@ -91,19 +92,37 @@ def _rectangles(radius: float) -> list[tuple[int, int]]:
     return out
 
 
+def footprint_max(score: np.ndarray, widths: np.ndarray | list[int]) -> np.ndarray:
+    """``out[y, x] = max score[y + k, x + d]`` over ``|k| < len(widths)``, ``|d| <= widths[|k|]``.
+
+    A symmetric footprint given by its half widths per row offset (a negative width leaves
+    that offset out); points outside the array count as ``-inf``. One running-maximum pass
+    (`scipy.ndimage.maximum_filter1d`) per row offset, then shifted row maxima.
+
+    Parameters
+    ----------
+    score : (Y, X) float
+    widths : (K,) int
+    """
+    out = np.full(score.shape, -np.inf)
+    Y = score.shape[0]
+    for k, w in enumerate(widths):
+        if w < 0 or k >= Y:
+            continue
+        m = ndimage.maximum_filter1d(score, size=2 * int(w) + 1, axis=1, mode="constant",
+                                     cval=-np.inf)
+        np.maximum(out[:Y - k], m[k:], out=out[:Y - k])       # row y takes row y + k
+        if k:
+            np.maximum(out[k:], m[:Y - k], out=out[k:])       # and row y - k
+    return out
+
+
 def disk_max(score: np.ndarray, radius: float) -> np.ndarray:
     """``out[p] = max score[q]`` over raster points q with ``|p - q| <= radius`` (in points).
 
     Points outside the array count as ``-inf``.
     """
-    out = np.full(score.shape, -np.inf)
-    for w, k in _rectangles(radius):
-        m = ndimage.maximum_filter1d(score, size=2 * w + 1, axis=1, mode="constant",
-                                     cval=-np.inf)
-        m = ndimage.maximum_filter1d(m, size=2 * k + 1, axis=0, mode="constant",
-                                     cval=-np.inf)
-        np.maximum(out, m, out=out)
-    return out
+    return footprint_max(score, [w for w, _ in _rectangles(radius)])
 
 
 def dp_path(sc: Scenario, grid: Raster, value: np.ndarray) -> tuple[np.ndarray, float]:

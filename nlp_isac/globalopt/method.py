@@ -606,6 +606,7 @@ def _bound_stats(bd: dict) -> dict:
             "bound_complete": bd["complete"], "cells_evaluated": bd["cells_evaluated"],
             "bound_sdps": bd["sdps"], "bound_rounds": bd["rounds"],
             "bound_history": bd["history"], "min_cell_m": bd["min_cell_m"],
+            "bound_pixel_m": bd["pixel_m"],
             "initial_cells_time_s": bd["initial_cells_s"]}
 
 

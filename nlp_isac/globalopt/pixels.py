@@ -1,0 +1,216 @@
+"""The cell DP's links on a fine pixel raster: a tighter upper bound from the same cell bounds.
+
+Why
+---
+The cell DP (`cells.cell_dp`) links two cells when the squares are at most V_max apart, so a
+sequence of cells of side s can fly up to ``V_max + sqrt(2) s`` per slot; over a mission
+flown at full speed that slack is most of the gap between the bound and the value. Splitting
+cells tightens both the cell bounds (each costs SDPs) and the links. This module tightens the
+links alone, with no new SDP: it paints the cell bounds on pixels of side ``p`` (much smaller
+than the cells) and runs the DP over pixels, where two pixels of consecutive slots are linked
+when the pixel squares are at most V_max apart. The slack per slot falls from about
+``sqrt(2) s`` to ``sqrt(2) p``.
+
+Proof that it bounds (P1)
+-------------------------
+Let ``alive[n, c]`` be the cells that may hold the UAV at slot n (`cells.cell_dp`): a cell is
+left out of slot n only when no trajectory through it at slot n beats the incumbent. Paint
+each pixel, at slot n, with the largest bound of the alive cells that meet it (``-inf`` if
+none). Take any flyable trajectory worth more than the incumbent. At every interior slot its
+point lies in an alive cell c, and in a pixel meeting c, whose value is then at least
+``U_c >= F*(rho[n])``. Consecutive points are at most V_max apart (eq. (2)), so their pixels'
+squares are too, and the pixels are linked; the first and last interior pixels are within
+V_max of rho_I and rho_F (eq. (1)). So the best linked pixel sequence is worth at least the
+trajectory's interior sum. Pixels need not nest in the cells (a pixel meeting several cells
+takes the largest bound), so any pixel side is sound; nesting only makes it tighter.
+
+Two pixels with centre offset ``(dx, dy) p`` are at most V_max apart iff
+``(max(|dx| - 1, 0) p)^2 + (max(|dy| - 1, 0) p)^2 <= V_max^2``: a footprint with half width
+``1 + floor(sqrt(R^2 - max(|dy| - 1, 0)^2))`` per row offset ``|dy| <= 1 + floor(R)``,
+``R = V_max / p``, so one slot costs O(R) running-maximum passes (`dp.footprint_max`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from nlp_isac.globalopt.dp import footprint_max
+from nlp_isac.scenario import Scenario
+
+__all__ = ["pass_seconds", "pixel_bound", "pixel_cost", "pixel_footprint"]
+
+_TOL = 1e-12
+
+
+def pixel_footprint(V: float, p: float) -> np.ndarray:
+    """Half widths (in pixels) per row offset 0, 1, ... of the pixel pairs at most V apart.
+
+    Returns
+    -------
+    (K,) int
+        ``widths[k]``: the largest ``|dx|`` with pixel squares of side ``p`` at offset
+        ``(dx, k)`` (in pixels) at most ``V`` apart.
+    """
+    R = V / p
+    ks = np.arange(int(math.floor(R * (1 + _TOL))) + 2)
+    gy = np.maximum(ks - 1, 0).astype(float)
+    room = np.sqrt(np.maximum(R * R * (1 + _TOL) ** 2 - gy**2, 0.0))
+    return (1 + np.floor(room)).astype(int)
+
+
+def _boxes(centre: np.ndarray, half: np.ndarray, origin: np.ndarray, p: float
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel index ranges ``[lo, hi)`` (x, y) of the pixels meeting each square, (C, 2) each.
+
+    A pixel (i, j) is the closed square ``origin + p [i, i + 1] x p [j, j + 1]``; a square
+    whose side is a multiple of p on the pixel grid meets exactly the pixels it covers (the
+    rounding tolerance keeps neighbours that only touch it out).
+    """
+    lo = (centre - half[:, None] - origin) / p
+    hi = (centre + half[:, None] - origin) / p
+    lo_i = np.floor(lo + 1e-9).astype(np.int64)
+    hi_i = np.ceil(hi - 1e-9).astype(np.int64)
+    return lo_i, np.maximum(hi_i, lo_i + 1)
+
+
+def _paint(lo: np.ndarray, hi: np.ndarray, upper: np.ndarray, corner: np.ndarray,
+           shape: tuple[int, int]) -> np.ndarray:
+    """(Y, X) pixels of a frame at ``corner`` (x, y index) holding the largest bound that
+    meets each (``-inf`` elsewhere)."""
+    out = np.full(shape, -np.inf)
+    flat = out.reshape(-1)
+    size = hi - lo
+    for kx, ky in np.unique(size, axis=0):
+        g = np.flatnonzero((size[:, 0] == kx) & (size[:, 1] == ky))
+        ix = (lo[g, 0] - corner[0])[:, None, None] + np.arange(kx)[None, None, :]
+        iy = (lo[g, 1] - corner[1])[:, None, None] + np.arange(ky)[None, :, None]
+        idx = (iy * shape[1] + ix).reshape(len(g), -1)
+        np.maximum.at(flat, idx.ravel(), np.repeat(upper[g], kx * ky))
+    return out
+
+
+def _centres(corner: np.ndarray, shape: tuple[int, int], origin: np.ndarray, p: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    xs = origin[0] + p * (corner[0] + np.arange(shape[1]) + 0.5)
+    ys = origin[1] + p * (corner[1] + np.arange(shape[0]) + 0.5)
+    return xs, ys
+
+
+def _near(corner: np.ndarray, shape: tuple[int, int], origin: np.ndarray, p: float,
+          point: np.ndarray, V: float) -> np.ndarray:
+    """(Y, X) bool: pixel square within V of ``point``."""
+    xs, ys = _centres(corner, shape, origin, p)
+    gx = np.maximum(np.abs(xs - point[0]) - p / 2, 0.0)
+    gy = np.maximum(np.abs(ys - point[1]) - p / 2, 0.0)
+    return np.hypot(gy[:, None], gx[None, :]) <= V * (1 + _TOL)
+
+
+def pixel_cost(sc: Scenario, centre: np.ndarray, half: np.ndarray, alive: np.ndarray,
+               pixel_m: float) -> float:
+    """Element passes of running maxima that `pixel_bound` takes (its work, up to a machine
+    constant: `pass_seconds`), from the frames it builds."""
+    V, p = sc.v_step_m, float(pixel_m)
+    lo = np.asarray(centre) - np.asarray(half)[:, None]
+    hi = np.asarray(centre) + np.asarray(half)[:, None]
+    pad = 2.0 * (V / p + 2.0)
+    boxes = []
+    for n in range(1, alive.shape[0] - 1):
+        idx = np.flatnonzero(alive[n])
+        boxes.append((lo[idx].min(0), hi[idx].max(0)) if len(idx) else None)
+    total = 0.0
+    for a, b in zip(boxes[:-1], boxes[1:], strict=True):
+        if a is None or b is None:
+            continue
+        ext = (np.maximum(a[1], b[1]) - np.minimum(a[0], b[0])) / p + pad
+        total += float(ext[0] * ext[1]) * (V / p + 2.0)
+    return total
+
+
+_PASS_S: list[float] = []
+
+
+def pass_seconds() -> float:
+    """Seconds per element of one running-maximum pass on this machine (measured once)."""
+    if not _PASS_S:
+        # blocks of equal values and -inf, as painted cell bounds are (the running maximum's
+        # cost depends on the data)
+        blocks = np.random.default_rng(0).normal(size=(25, 75))
+        blocks[blocks < -0.5] = -np.inf
+        a = np.repeat(np.repeat(blocks, 8, axis=0), 8, axis=1)
+        widths = pixel_footprint(12.0, 0.5)
+        runs = []
+        for _ in range(3):
+            t = time.perf_counter()
+            footprint_max(a, widths)
+            runs.append((time.perf_counter() - t) / (len(widths) * a.size))
+        _PASS_S.append(min(runs))
+    return _PASS_S[0]
+
+
+def pixel_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, upper: np.ndarray,
+                alive: np.ndarray, *, origin: np.ndarray, pixel_m: float,
+                deadline: float = math.inf) -> float | None:
+    """Best linked pixel sequence of painted cell bounds over the interior slots (bps/Hz sum).
+
+    Parameters
+    ----------
+    centre : (C, 2) float
+        Cell centres, metres.
+    half : (C,) float
+        Cell half sides, metres.
+    upper : (C,) float
+        Cell bounds of F* (bps/Hz; ``-inf``: no design).
+    alive : (N, C) bool
+        Cells that may hold the UAV at each slot (rows 0 and N-1, the fixed ends, unused).
+    origin : (2,) float
+        A corner of the pixel grid, metres (cells aligned to it paint exactly).
+    pixel_m : float
+        Pixel side, metres.
+    deadline : float
+        `time.perf_counter` time after which the DP gives up (returns None).
+
+    Returns
+    -------
+    float or None
+        The sum (``-inf`` if no sequence exists); None past the deadline.
+    """
+    N, V = sc.slots, sc.v_step_m
+    if N <= 2:
+        return 0.0
+    p = float(pixel_m)
+    origin = np.asarray(origin, float)
+    start, end = np.asarray(sc.start_m, float), np.asarray(sc.end_m, float)
+    lo, hi = _boxes(np.asarray(centre, float), np.asarray(half, float), origin, p)
+    upper = np.asarray(upper, float)
+    widths = pixel_footprint(V, p)
+    pad = len(widths)
+    W = np.zeros((0, 0))
+    cW = np.zeros(2, np.int64)
+    for n in range(1, N - 1):
+        idx = np.flatnonzero(np.asarray(alive[n], bool) & np.isfinite(upper))
+        if len(idx) == 0:
+            return -math.inf
+        corner = lo[idx].min(0)
+        shape = tuple(int(v) for v in (hi[idx].max(0) - corner)[::-1])
+        U = _paint(lo[idx], hi[idx], upper[idx], corner, shape)
+        if n == 1:
+            W = np.where(_near(corner, shape, origin, p, start, V), U, -np.inf)
+        else:
+            # a frame holding the previous slot's pixels and this slot's, padded by the reach
+            f_lo = np.minimum(cW, corner) - pad
+            f_hi = np.maximum(cW + np.array(W.shape[::-1]),
+                              corner + np.array(shape[::-1])) + pad
+            frame = np.full((int(f_hi[1] - f_lo[1]), int(f_hi[0] - f_lo[0])), -np.inf)
+            oy, ox = int(cW[1] - f_lo[1]), int(cW[0] - f_lo[0])
+            frame[oy:oy + W.shape[0], ox:ox + W.shape[1]] = W
+            best = footprint_max(frame, widths)
+            uy, ux = int(corner[1] - f_lo[1]), int(corner[0] - f_lo[0])
+            W = U + best[uy:uy + shape[0], ux:ux + shape[1]]
+        cW = corner
+        if time.perf_counter() > deadline:
+            return None
+    W = np.where(_near(cW, W.shape, origin, p, end, V), W, -np.inf)
+    return float(np.max(W))

@@ -1,0 +1,112 @@
+"""The pixel DP (`globalopt.pixels`): its footprint, its agreement with the cell DP, and that
+it bounds every flyable trajectory."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from nlp_isac.globalopt import cells, dp, pixels
+from nlp_isac.scenario import Scenario
+
+#: Six slots, 12 m per slot, ends 40 m apart: a lens wide enough to bend the path.
+SC = Scenario(slots=6, start_m=(0.0, 0.0), end_m=(40.0, 0.0), v_max_m_s=5.0)
+
+
+def test_footprint_max_matches_brute_force() -> None:
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(19, 23))
+    a[rng.uniform(size=a.shape) < 0.2] = -np.inf
+    widths = [4, 5, -1, 2, 0, 3]                   # any widths, a left-out offset among them
+    out = dp.footprint_max(a, widths)
+    for y in range(a.shape[0]):
+        for x in range(a.shape[1]):
+            vals = [a[y + k, x + d] for k in range(-5, 6) for d in range(-6, 7)
+                    if 0 <= y + k < a.shape[0] and 0 <= x + d < a.shape[1]
+                    and abs(d) <= widths[abs(k)]]
+            assert out[y, x] == max(vals, default=-np.inf)
+
+
+@pytest.mark.parametrize(("V", "p"), [(12.5, 0.26), (12.0, 1.0), (12.0, 3.0), (5.0, 0.7)])
+def test_pixel_footprint_is_the_pixel_pairs_at_most_V_apart(V: float, p: float) -> None:
+    """V / p whole (pairs exactly V apart belong) and not."""
+    w = pixels.pixel_footprint(V, p)
+    K = int(V / p) + 4
+    for dy in range(K):
+        for dx in range(K):
+            gap = math.hypot(max(dx - 1, 0) * p, max(dy - 1, 0) * p)
+            linked = dy < len(w) and dx <= w[dy]
+            assert linked == (gap <= V * (1 + 1e-9)), (dx, dy)
+
+
+def _grid_cells(sc: Scenario, h: float, rng: np.random.Generator) -> cells.CellSet:
+    """Square cells of side h, aligned with rho_I, over the reachable region, random bounds."""
+    start = np.asarray(sc.start_m)
+    k = np.arange(-8, 20)
+    gx, gy = np.meshgrid(start[0] + h * k, start[1] + h * np.arange(-12, 13))
+    centre = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    half = np.full(len(centre), h / 2)
+    keep = cells._slot_masks(sc, cells.CellSet(centre, half, half))[1:-1].any(axis=0)
+    upper = rng.uniform(0.0, 5.0, int(keep.sum()))
+    upper[rng.uniform(size=len(upper)) < 0.05] = -np.inf        # no design in a few cells
+    return cells.CellSet(centre[keep], half[keep], upper)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pixels_of_the_cells_size_give_the_cell_dp(seed: int) -> None:
+    """With every cell one pixel, the pixel DP is the cell DP: same links, same sums; with
+    cells left out of some slots too."""
+    rng = np.random.default_rng(seed)
+    h = SC.v_step_m / 3
+    cs = _grid_cells(SC, h, rng)
+    origin = np.asarray(SC.start_m) - h / 2
+    for alive in (None, rng.uniform(size=(SC.slots, len(cs.half))) < 0.8):
+        masks = cells._slot_masks(SC, cs) if alive is None else cells._slot_masks(SC, cs) & alive
+        total, _, _ = cells.cell_dp(SC, cs, masks)
+        px = pixels.pixel_bound(SC, cs.centre, cs.half, cs.upper, masks, origin=origin,
+                                pixel_m=h)
+        assert px == pytest.approx(total, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pixel_bound_bounds_every_flyable_trajectory(seed: int) -> None:
+    """Cells of several sizes (random splits of the base grid). The best flyable path on a
+    fine point raster, with each point worth the largest bound of the cells holding it, is a
+    lower estimate of the best trajectory; every pixel DP must be at least that, whether its
+    pixels nest in the cells or not, and pixels nesting in every cell give at most the cell
+    DP (they only cut links)."""
+    rng = np.random.default_rng(10 + seed)
+    h = SC.v_step_m / 3
+    cs = _grid_cells(SC, h, rng)
+    for _ in range(2):
+        which = np.flatnonzero(rng.uniform(size=len(cs.half)) < 0.4)
+        cs, idx, _ = cells.split(cs, which)
+        cs.upper[idx] = np.minimum(cs.upper[idx], rng.uniform(0.0, 5.0, len(idx)))
+    masks = cells._slot_masks(SC, cs)
+    grid = dp.raster(SC, h / 12)
+    pts = grid.points
+    inside = np.all(np.abs(pts[:, None, :] - cs.centre[None]) <= cs.half[None, :, None]
+                    + 1e-12, axis=2)
+    value = np.where(inside, cs.upper[None], -np.inf).max(axis=1).reshape(grid.shape)
+    _, best = dp.dp_path(SC, grid, value)
+    total, _, _ = cells.cell_dp(SC, cs, masks)
+    origin = np.asarray(SC.start_m) - h / 2
+    for p in (h / 2, h / 4, h / 8, 0.37 * h):       # the last does not nest in the cells
+        px = pixels.pixel_bound(SC, cs.centre, cs.half, cs.upper, masks, origin=origin,
+                                pixel_m=p)
+        assert px >= best - 1e-12
+        if p <= 2 * np.min(cs.half) and math.log2(h / p).is_integer():
+            assert px <= total + 1e-12
+
+
+def test_branch_and_bound_ends_with_a_tighter_pixel_dp() -> None:
+    """The last bound is the pixel DP's, at most every cell DP's before it."""
+    sc = Scenario(slots=8, start_m=(240.0, 440.0), end_m=(280.0, 460.0), v_max_m_s=5.0)
+    out = cells.branch_and_bound(sc, sensing_security=True, incumbent=0.0, end_bounds=0.0,
+                                 cell_m=sc.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
+                                 deadline=time.perf_counter() + 2.0)
+    assert out["pixel_m"] is not None and out["pixel_m"] < sc.v_step_m / 3
+    assert out["bound"] == out["history"][-1] < min(out["history"][:-1])
