@@ -109,4 +109,40 @@ def test_branch_and_bound_ends_with_a_tighter_pixel_dp() -> None:
                                  cell_m=sc.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
                                  deadline=time.perf_counter() + 2.0)
     assert out["pixel_m"] is not None and out["pixel_m"] < sc.v_step_m / 3
-    assert out["bound"] == out["history"][-1] < min(out["history"][:-1])
+    assert out["bound"] == out["history"][-1] < out["cell_bound"] == min(out["history"][:-1])
+
+
+@pytest.mark.parametrize("k", [2, 8])
+def test_four_slots_pixel_bound_matches_enumerating_pixel_pairs(k: int) -> None:
+    """N = 4 (two free slots): the bound against every pair of pixels, slot 2's within V_max
+    of rho_I, slot 3's within V_max of rho_F, at most V_max apart (the pixel squares'
+    distances), each worth its cell's bound; bounds rising away from rho_I, so that the
+    pixels that reach no end at full speed would win."""
+    sc = Scenario(slots=4, duration_s=2.0, start_m=(300.0, 400.0), end_m=(300.0, 430.0),
+                  v_max_m_s=25.0)                   # V_max = 12.5 m, ends 30 m apart
+    rng = np.random.default_rng(7)
+    V, h = sc.v_step_m, sc.v_step_m / 3
+    cs = _grid_cells(sc, h, rng)
+    far = np.hypot(*(cs.centre - np.asarray(sc.start_m)).T)
+    cs.upper[:] = far + rng.uniform(0.0, 1.0, len(far))
+    masks = cells._slot_masks(sc, cs)
+    p = h / k
+    origin = np.asarray(sc.start_m) - h / 2
+    px = pixels.pixel_bound(sc, cs.centre, cs.half, cs.upper, masks, origin=origin,
+                            pixel_m=p)
+    offsets = p * np.stack(np.meshgrid(np.arange(k), np.arange(k)), -1).reshape(-1, 2)
+
+    def slot_pixels(n: int, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        c = np.flatnonzero(masks[n])
+        lo = (cs.centre[c] - h / 2)[:, None, :] + offsets[None]
+        lo, val = lo.reshape(-1, 2), np.repeat(cs.upper[c], k * k)
+        gap = np.maximum(np.maximum(lo - end, end - lo - p), 0.0)
+        near = np.hypot(gap[:, 0], gap[:, 1]) <= V * (1 + 1e-12)
+        return lo[near], val[near]
+
+    lo1, v1 = slot_pixels(1, np.asarray(sc.start_m))
+    lo2, v2 = slot_pixels(2, np.asarray(sc.end_m))
+    gap = np.maximum(np.abs(lo1[:, None] - lo2[None]) - p, 0.0)
+    linked = np.hypot(gap[..., 0], gap[..., 1]) <= V * (1 + 1e-12)
+    best = float(np.max(np.where(linked, v1[:, None] + v2[None], -np.inf)))
+    assert px == pytest.approx(best, abs=1e-12)

@@ -457,7 +457,7 @@ def _pixel_level(sc: Scenario, cells: CellSet, alive: np.ndarray, cell_m: float,
     of the two bounds.)"""
     masks = _slot_masks(sc, cells) & alive
     best: tuple[float | None, float] = (None, 0.0)
-    for j in range(1, 16):
+    for j in range(1, 13):
         p = cell_m / 2**j
         need = pixel_cost(sc, cells.centre, cells.half, masks, p) * pass_seconds()
         if need > budget_s:
@@ -486,7 +486,8 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     -------
     dict with ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
     ``sdps``, ``rounds``, ``history`` (bound per round, the pixel DP's last), ``pixel_m``
-    (the pixel DP's pixel side, m; None if it did not run).
+    (the pixel DP's pixel side, m; None if it did not run), ``cell_bound`` (the last cell
+    DP's bound).
     """
     N = sc.slots
     start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
@@ -566,7 +567,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         evaluated += len(idx)
         cells.upper[idx] = np.minimum(up, cells.upper[idx])
         rounds += 1
-    pixel_m = None
+    pixel_m, cell_bound = None, bound
     if not complete and len(cells.half):
         # the cell bounds on the finest pixels the time left affords: tighter links
         # (at least the reserved pixels, should the splitting have overrun the deadline)
@@ -583,7 +584,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                 history.append(bound)
                 complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
     return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
-            "pixel_m": pixel_m,
+            "pixel_m": pixel_m, "cell_bound": float(cell_bound),
             "initial_cells_s": t_first,
             "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
             "history": [float(v) for v in history],

@@ -43,6 +43,8 @@ from nlp_isac.scenario import Scenario
 __all__ = ["pass_seconds", "pixel_bound", "pixel_cost", "pixel_footprint"]
 
 _TOL = 1e-12
+#: Largest frame (pixels) of one DP step: 2^24 doubles, 128 MiB, a few of which are alive.
+MAX_FRAME = 2**24
 
 
 def pixel_footprint(V: float, p: float) -> np.ndarray:
@@ -111,7 +113,8 @@ def _near(corner: np.ndarray, shape: tuple[int, int], origin: np.ndarray, p: flo
 def pixel_cost(sc: Scenario, centre: np.ndarray, half: np.ndarray, alive: np.ndarray,
                pixel_m: float) -> float:
     """Element passes of running maxima that `pixel_bound` takes (its work, up to a machine
-    constant: `pass_seconds`), from the frames it builds."""
+    constant: `pass_seconds`), from the frames it builds; ``inf`` when a frame would exceed
+    `MAX_FRAME` pixels."""
     V, p = sc.v_step_m, float(pixel_m)
     lo = np.asarray(centre) - np.asarray(half)[:, None]
     hi = np.asarray(centre) + np.asarray(half)[:, None]
@@ -121,10 +124,16 @@ def pixel_cost(sc: Scenario, centre: np.ndarray, half: np.ndarray, alive: np.nda
         idx = np.flatnonzero(alive[n])
         boxes.append((lo[idx].min(0), hi[idx].max(0)) if len(idx) else None)
     total = 0.0
+    for box in boxes:                                  # painting and the end checks
+        if box is not None:
+            ext = (box[1] - box[0]) / p + 1.0
+            total += 4.0 * float(ext[0] * ext[1])
     for a, b in zip(boxes[:-1], boxes[1:], strict=True):
         if a is None or b is None:
             continue
         ext = (np.maximum(a[1], b[1]) - np.minimum(a[0], b[0])) / p + pad
+        if float(ext[0] * ext[1]) > MAX_FRAME:
+            return math.inf
         total += float(ext[0] * ext[1]) * (V / p + 2.0)
     return total
 
