@@ -603,14 +603,21 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
                     mfc=None if j == 0 else "white", label=label)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlim(-0.5, max(longest - 1, 1) + 0.5)
-        # room above and below the markers for the legend, and plain tick labels (a panel
-        # whose values differ by 1e-5, straight flight, got an offset label instead)
-        ax.margins(y=0.15)
+        # a band above every marker for the legend (wherever "best" put it, it could cover a
+        # single global marker at the top), and plain tick labels (a panel whose values
+        # differ by 1e-5, straight flight, got an offset label instead)
+        ys = np.concatenate([np.asarray(results[(scheme, m)].objective_history, float)
+                             for s, m in keys if s == scheme])
+        ys = ys[np.isfinite(ys)]
+        if ys.size:
+            lo, hi = float(ys.min()), float(ys.max())
+            r = max(hi - lo, 1e-6 * max(abs(hi), 1.0))
+            ax.set_ylim(lo - 0.12 * r, hi + (0.3 + 0.28 * len(ax.get_lines())) * r)
         ax.ticklabel_format(axis="y", useOffset=False)
         narrow = w / cols < 2.2  # a column: wrap long scheme names
         ax.set_title(textwrap.fill(_label(scheme), 16) if narrow else _label(scheme))
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
+        ax.legend(loc="upper center")
         if p % cols == 0:
             ax.set_ylabel("avg. secrecy rate (bps/Hz)")
         if p >= len(panels) - cols:

@@ -137,6 +137,32 @@ def test_convergence_one_panel_per_scheme(results) -> None:
     assert len(axes) == 2 and fig.get_size_inches()[0] == pytest.approx(3.5)
 
 
+def test_convergence_legends_cover_no_marker(results) -> None:
+    """A single-point history at the top of a panel (the global value beside AO's curve)
+    stays visible: no marker lies under the legend."""
+    import dataclasses
+
+    both = {}
+    for (s, m), r in results.items():
+        # the shape of the paper's no-sensing-security panel: AO rising over four
+        # iterations to 65 % of the way up to the global value
+        lo, d = 3.2875, 0.0158
+        both[(s, m)] = dataclasses.replace(r, objective_history=list(
+            lo + d * np.array([0.0, 0.52, 0.62, 0.65])))
+        both[(s, "global")] = dataclasses.replace(r, method="global",
+                                                  objective_history=[lo + d])
+    fig, axes = plots.plot_convergence(both)
+    fig.canvas.draw()
+    for ax in axes:
+        box = ax.get_legend().get_window_extent()
+        for ln in ax.get_lines():
+            xy = ax.transData.transform(np.c_[ln.get_xdata(), ln.get_ydata()])
+            assert not any(box.contains(x, y) for x, y in xy), ax.get_title()
+        lo, hi = ax.get_ylim()
+        ys = np.concatenate([ln.get_ydata() for ln in ax.get_lines()])
+        assert lo < ys.min() and ys.max() < hi
+
+
 def test_missing_design_is_a_clear_error(results) -> None:
     from nlp_isac.errors import ResultsFileError, ScenarioError
 
