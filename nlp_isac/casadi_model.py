@@ -790,19 +790,14 @@ def _cherm(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:
     return ar.T @ br + ai.T @ bi, ar.T @ bi - ai.T @ br
 
 
-#: Floor of the Cholesky pivots of ``B^H B`` in `_right_divide_cholesky` (B is orthonormal at
-#: the reference, so the pivots are O(1) there; they vanish only where the UAV has moved onto
-#: a coincidence of two kept steering directions).
-CHOLESKY_PIVOT_FLOOR = 1e-14
-
-
 def _right_divide_cholesky(W_re: ca.SX, W_im: ca.SX, H_re: ca.SX, H_im: ca.SX,
                            unused: list[ca.SX]) -> tuple[ca.SX, ca.SX]:
     """``W R^{-1}`` with ``H + diag(unused) = R^H R`` (Cholesky, R upper triangular), as
     (real, imaginary) parts; H (r, r) Hermitian positive definite on the used coordinates.
 
     Column i of the result is ``(W[:, i] - sum_{k<i} X[:, k] R[k, i]) / R[i, i]`` (forward
-    substitution), the pivots ``R[j, j]^2`` floored at `CHOLESKY_PIVOT_FLOOR` (no sqrt at 0).
+    substitution), the pivots ``R[j, j]^2`` floored at
+    `nlp_isac.subspace.CHOLESKY_PIVOT_FLOOR` (no sqrt at 0).
     """
     r = int(H_re.shape[0])
     Rr = [[ca.SX(0.0)] * r for _ in range(r)]
@@ -811,7 +806,7 @@ def _right_divide_cholesky(W_re: ca.SX, W_im: ca.SX, H_re: ca.SX, H_im: ca.SX,
         piv = H_re[j, j] + unused[j]
         for k in range(j):
             piv = piv - Rr[k][j] ** 2 - Ri[k][j] ** 2
-        Rr[j][j] = ca.sqrt(ca.fmax(piv, CHOLESKY_PIVOT_FLOOR))
+        Rr[j][j] = ca.sqrt(ca.fmax(piv, subspace.CHOLESKY_PIVOT_FLOOR))
         for i in range(j + 1, r):
             xr, xi = H_re[j, i], H_im[j, i]
             for k in range(j):                       # - conj(R[k, j]) R[k, i]

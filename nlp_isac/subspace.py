@@ -93,6 +93,7 @@ __all__ = [
     "steering_distances",
     "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
+    "CHOLESKY_PIVOT_FLOOR",
     "SINC_TAYLOR_RADIUS",
     "SINC_TAYLOR",
     "coordinate_map",
@@ -116,6 +117,10 @@ __all__ = [
 #: variables per slot against the subspace's 15, and on the benchmark
 #: (`scripts/bench_scale.py`) it needs fewer IPOPT iterations and less time.
 AUTO_FULL_MAX_ANTENNAS = 4
+#: Floor of the Cholesky pivots in `orthonormalized` (and the NLP graph): the basis is
+#: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
+#: has moved onto a coincidence of two kept steering directions.
+CHOLESKY_PIVOT_FLOOR = 1e-14
 #: Relative eigenvalue floor of G below which a direction is dropped from the basis.
 BASIS_RTOL = 1e-8
 #: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
@@ -508,11 +513,20 @@ def orthonormalized(B: np.ndarray) -> np.ndarray:
         Gram-Schmidt of B's columns in order: ``Q^H Q = I`` on the non-zero columns.
     """
     B = np.asarray(B, dtype=complex)
+    r = B.shape[-1]
     H = np.conj(np.swapaxes(B, -1, -2)) @ B
     unused = np.sum(np.abs(B) ** 2, axis=-2) == 0.0                  # (N, r)
-    H = H + unused[..., None] * np.eye(B.shape[-1])
-    R = np.conj(np.swapaxes(np.linalg.cholesky(H), -1, -2))           # H = R^H R
-    eye = np.broadcast_to(np.eye(B.shape[-1]), R.shape)
+    H = H + unused[..., None] * np.eye(r)
+    # H = R^H R column by column, pivots floored as in the graph (a B that has become
+    # singular, the UAV on a coincidence, gives a finite basis, not an error)
+    R = np.zeros_like(H)
+    for j in range(r):
+        piv = H[..., j, j].real - np.sum(np.abs(R[..., :j, j]) ** 2, axis=-1)
+        R[..., j, j] = np.sqrt(np.maximum(piv, CHOLESKY_PIVOT_FLOOR))
+        for i in range(j + 1, r):
+            R[..., j, i] = (H[..., j, i] - np.sum(np.conj(R[..., :j, j]) * R[..., :j, i],
+                                                  axis=-1)) / R[..., j, j]
+    eye = np.broadcast_to(np.eye(r), R.shape)
     return B @ np.linalg.solve(R, eye)
 
 

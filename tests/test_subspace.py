@@ -317,3 +317,23 @@ def test_moving_basis_converges_on_a_random_scenario() -> None:
     assert moving.iterations <= 60, moving.message
     assert tangent.verified and moving.objective == pytest.approx(tangent.objective, abs=1e-6)
     assert moving.objective > ao.objective + 1e-2
+
+
+def test_orthonormalized_keeps_the_span_and_survives_a_coincidence() -> None:
+    """Q = B R^{-1} (R upper triangular): orthonormal, Gram-Schmidt of B's columns in order,
+    zero columns stay zero; a B whose columns coincide (the UAV moved onto an equidistance)
+    gives a finite basis instead of a Cholesky error."""
+    rng = np.random.default_rng(3)
+    B = rng.normal(size=(4, 7, 3)) + 1j * rng.normal(size=(4, 7, 3))
+    B[1, :, 2] = 0.0
+    Q = sub.orthonormalized(B)
+    QhQ = np.conj(np.swapaxes(Q, 1, 2)) @ Q
+    np.testing.assert_allclose(QhQ[[0, 2, 3]], np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(QhQ[1, :2, :2], np.eye(2), atol=1e-12)
+    np.testing.assert_array_equal(Q[1, :, 2], 0.0)
+    C = np.linalg.lstsq(B[0], Q[0], rcond=None)[0]                   # Q = B C
+    np.testing.assert_allclose(B[0] @ C, Q[0], atol=1e-12)
+    np.testing.assert_allclose(np.tril(C, -1), 0.0, atol=1e-12)      # upper triangular
+    Bc = B.copy()
+    Bc[2, :, 1] = Bc[2, :, 0]                                         # coinciding columns
+    assert np.all(np.isfinite(sub.orthonormalized(Bc)))
