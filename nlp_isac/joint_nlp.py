@@ -74,8 +74,8 @@ Weak directions (option ``fixed_rtol``, default 0: off). The whitened basis dire
 nearly equidistant nodes is ``(Phi_i - Phi_j)`` divided by its tiny norm at ``rho_ref``; moving
 with the UAV it shrinks, vanishes and flips sign as the UAV crosses the coincidence, so the
 subspace NLP is nearly singular exactly where optima like to sit (one beam serving a user and
-a target at the same angle; measured on the paper scenario at M = 32 and 64, where IPOPT
-otherwise crawls with a large Hessian regularization to its iteration limit). With
+a target at the same angle). Since the basis is re-orthonormalized at the decision point
+(above) this no longer slows IPOPT down, and the option is not faster than the default. With
 ``fixed_rtol > 0`` the directions whose Gram eigenvalue at ``rho_ref`` is below ``fixed_rtol``
 times the largest are fixed vectors ``Phi(rho_ref) T[:, k]`` (`fixed_directions`,
 `casadi_model.hybrid_subspace_trajectory_functions`), and the NLP is re-solved from its point

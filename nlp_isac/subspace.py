@@ -115,7 +115,8 @@ __all__ = [
 #: The joint NLP and the IPOPT trajectory step keep the full M-dimensional form up to this many
 #: antennas by default (``parameterization="auto"``): at M <= 4 it has at most 24 real
 #: variables per slot against the subspace's 15, and on the benchmark
-#: (`scripts/bench_scale.py`) it needs fewer IPOPT iterations and less time.
+#: (`scripts/bench_scale.py`, paper scenario from ``ao``) it is as fast (0.080 s against
+#: 0.093 s at M = 4, N = 24).
 AUTO_FULL_MAX_ANTENNAS = 4
 #: Floor of the Cholesky pivots in `orthonormalized` (and the NLP graph): the basis is
 #: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
