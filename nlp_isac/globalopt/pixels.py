@@ -4,7 +4,8 @@ Why
 ---
 The cell DP (`cells.cell_dp`) links two cells when the squares are at most V_max apart, so a
 sequence of cells of side s can fly up to ``V_max + sqrt(2) s`` per slot; over a mission
-flown at full speed that slack is most of the gap between the bound and the value. Splitting
+flown at full speed that slack is a large part of the gap between the bound and the value
+(the cell bounds' own excess over F* is the rest). Splitting
 cells tightens both the cell bounds (each costs SDPs) and the links. This module tightens the
 links alone, with no new SDP: it paints the cell bounds on pixels of side ``p`` (much smaller
 than the cells) and runs the DP over pixels, where two pixels of consecutive slots are linked
@@ -24,6 +25,12 @@ V_max of rho_I and rho_F (eq. (1)). So the best linked pixel sequence is worth a
 trajectory's interior sum. Pixels need not nest in the cells (a pixel meeting several cells
 takes the largest bound), so any pixel side is sound; nesting only makes it tighter.
 
+Rounding: a cell's pixels are found from its edges in pixel units with a tolerance of 1e-9
+(aligned edges land on integers only up to rounding), so a point of the cell within 1e-9 p of
+its edge may lie only in a pixel left out of it; it is within 1e-9 p of one kept. The links
+and the end checks accept distances up to ``V_max (1 + 3e-9)``, which covers that for both
+ends of a link (``2 sqrt(2) 1e-9 p <= 3e-9 V_max`` for pixels no larger than V_max).
+
 Two pixels with centre offset ``(dx, dy) p`` are at most V_max apart iff
 ``(max(|dx| - 1, 0) p)^2 + (max(|dy| - 1, 0) p)^2 <= V_max^2``: a footprint with half width
 ``1 + floor(sqrt(R^2 - max(|dy| - 1, 0)^2))`` per row offset ``|dy| <= 1 + floor(R)``,
@@ -42,7 +49,8 @@ from nlp_isac.scenario import Scenario
 
 __all__ = ["pass_seconds", "pixel_bound", "pixel_cost", "pixel_footprint"]
 
-_TOL = 1e-12
+#: Relative slack of the links and end checks (the rounding of `_boxes`: module docstring).
+_TOL = 3e-9
 #: Largest frame (pixels) of one DP step: 2^24 doubles, 128 MiB, a few of which are alive.
 MAX_FRAME = 2**24
 
