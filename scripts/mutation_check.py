@@ -172,6 +172,9 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("pixel-box-cover", "    hi_i = np.ceil(hi - 1e-9).astype(np.int64)",
              "    hi_i = np.floor(hi - 1e-9).astype(np.int64)",
              ("tests/test_pixels.py::test_pixel_bound_bounds_every_flyable_trajectory",)),
+    Mutation("pixel-rounding-slack", "_TOL = 3e-9", "_TOL = 1e-12",
+             ("tests/test_pixels.py::test_a_cell_edge_a_rounding_away_from_a_pixel_edge_is_"
+              "still_reached",)),
     Mutation("pixel-pass-kept", "            if px_bound < bound:", "            if False:",
              ("tests/test_pixels.py::test_branch_and_bound_ends_with_a_tighter_pixel_dp",)),
     Mutation("footprint-lower-rows", "            np.maximum(out[k:], m[:Y - k], out=out[k:])",

@@ -146,3 +146,18 @@ def test_four_slots_pixel_bound_matches_enumerating_pixel_pairs(k: int) -> None:
     linked = np.hypot(gap[..., 0], gap[..., 1]) <= V * (1 + 1e-12)
     best = float(np.max(np.where(linked, v1[:, None] + v2[None], -np.inf)))
     assert px == pytest.approx(best, abs=1e-12)
+
+
+def test_a_cell_edge_a_rounding_away_from_a_pixel_edge_is_still_reached() -> None:
+    """Cell A's left edge lies 5e-10 pixels left of a pixel edge, so its pixels (found with a
+    1e-9 tolerance) leave out the pixel holding that sliver; the sliver is within V_max of
+    rho_I, the pixel A starts at is V_max + 1e-10 p away. A's bound must still count."""
+    sc = Scenario(slots=3, duration_s=1.5, start_m=(300.0, 400.0), end_m=(300.0, 400.0),
+                  v_max_m_s=25.0)                   # V_max = 12.5 m, rho_F = rho_I
+    V, p, k = sc.v_step_m, 0.5, 30
+    origin = np.array([300.0 + V + 1e-10 * p - k * p, 400.0 - p / 2])
+    half = np.array([2 * p, 1.0])
+    centre = np.array([[origin[0] + p * (k - 5e-10) + half[0], 400.0], [300.0, 400.0]])
+    px = pixels.pixel_bound(sc, centre, half, np.array([1.0, 0.0]), np.ones((3, 2), bool),
+                            origin=origin, pixel_m=p)
+    assert px == 1.0
