@@ -591,10 +591,12 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
         ax.set_visible(False)
     for p, (ax, scheme) in enumerate(zip(axes, panels, strict=False)):
         longest = 1
+        drawn = []
         for j, method in enumerate(m for s, m in keys if s == scheme):
             r = results[(scheme, method)]
             hist = np.asarray(r.objective_history, dtype=float)
             longest = max(longest, hist.size)
+            drawn.append(hist)
             label = method
             if str(r.stats.get("initial_trajectory", "")).startswith("warm start"):
                 label += " (warm start)"
@@ -606,8 +608,7 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
         # a band above every marker for the legend (wherever "best" put it, it could cover a
         # single global marker at the top), and plain tick labels (a panel whose values
         # differ by 1e-5, straight flight, got an offset label instead)
-        ys = np.concatenate([np.asarray(results[(scheme, m)].objective_history, float)
-                             for s, m in keys if s == scheme])
+        ys = np.concatenate(drawn)
         ys = ys[np.isfinite(ys)]
         if ys.size:
             lo, hi = float(ys.min()), float(ys.max())

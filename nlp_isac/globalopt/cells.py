@@ -84,7 +84,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nlp_isac.globalopt.pixels import pass_seconds, pixel_bound, pixel_cost
+from nlp_isac.globalopt.pixels import pass_seconds, pixel_bound, pixel_costs
 from nlp_isac.globalopt.position import PositionData, certified_optimum
 from nlp_isac.result import VERIFY_RTOL
 from nlp_isac.scenario import Scenario
@@ -449,21 +449,18 @@ def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.nd
     return new, idx, origin
 
 
-def _pixel_level(sc: Scenario, cells: CellSet, alive: np.ndarray, cell_m: float,
+def _pixel_level(sc: Scenario, cells: CellSet, masks: np.ndarray, cell_m: float,
                  budget_s: float) -> tuple[float | None, float]:
-    """The finest pixel side ``cell_m / 2^j`` whose pixel DP is predicted to take at most
-    ``budget_s`` seconds, and that prediction; ``(None, 0)`` if none fits. (Pixels coarser
-    than some cells still bound (P1), if less tightly there: the caller keeps the smaller
-    of the two bounds.)"""
-    masks = _slot_masks(sc, cells) & alive
-    best: tuple[float | None, float] = (None, 0.0)
-    for j in range(1, 13):
-        p = cell_m / 2**j
-        need = pixel_cost(sc, cells.centre, cells.half, masks, p) * pass_seconds()
-        if need > budget_s:
-            break
-        best = (p, need)
-    return best
+    """The finest pixel side ``cell_m / 2^j`` (j = 1 .. 12) whose pixel DP over the cells
+    alive in ``masks`` (N, C) is predicted to take at most ``budget_s`` seconds, and that
+    prediction; ``(None, 0)`` if none fits. (Pixels coarser than some cells still bound
+    (P1), if less tightly there: the caller keeps the smaller of the two bounds.)"""
+    sides = cell_m / 2.0 ** np.arange(1, 13)
+    need = pixel_costs(sc, cells.centre, cells.half, masks, sides) * pass_seconds()
+    fits = np.flatnonzero(np.cumprod(need <= budget_s))
+    if len(fits) == 0:
+        return None, 0.0
+    return float(sides[fits[-1]]), float(need[fits[-1]])
 
 
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
@@ -540,7 +537,8 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
             break
         # the pixel DP at the end keeps what the finest pixels that a share of the budget
         # affords need (the tube shrinks as cells die, and with it their price)
-        reserve = _pixel_level(sc, cells, slots, h, PIXEL_SHARE * (deadline - t_start))[1]
+        reserve = _pixel_level(sc, cells, _slot_masks(sc, cells) & slots, h,
+                               PIXEL_SHARE * (deadline - t_start))[1]
         now = time.perf_counter()
         if now >= deadline - reserve:
             break
@@ -571,11 +569,11 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     if not complete and len(cells.half):
         # the cell bounds on the finest pixels the time left affords: tighter links
         # (at least the reserved pixels, should the splitting have overrun the deadline)
-        p, need = _pixel_level(sc, cells, slots, h,
-                               max(deadline - time.perf_counter(), reserve))
+        masks = _slot_masks(sc, cells) & slots
+        p, need = _pixel_level(sc, cells, masks, h, max(deadline - time.perf_counter(), reserve))
         px = None if p is None else pixel_bound(
-            sc, cells.centre, cells.half, cells.upper, _slot_masks(sc, cells) & slots,
-            origin=start - h / 2.0, pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
+            sc, cells.centre, cells.half, cells.upper, masks, origin=start - h / 2.0,
+            pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
         if px is not None:
             pixel_m = p
             px_bound = max(incumbent, (px + end_bounds) / N) if np.isfinite(px) else incumbent

@@ -82,14 +82,11 @@ def raster(sc: Scenario, spacing_m: float) -> Raster:
     return Raster(xs, ys, h)
 
 
-def _rectangles(radius: float) -> list[tuple[int, int]]:
-    """(w, k) of the rectangles whose union is the raster disk of ``radius`` (in points)."""
+def _disk_widths(radius: float) -> list[int]:
+    """Half widths ``w(k) = floor(sqrt(radius^2 - k^2))`` per row offset k of the raster disk
+    of ``radius`` (in points)."""
     R = int(np.floor(radius + _TOL))
-    out = []
-    for k in range(R + 1):
-        w = int(np.floor(np.sqrt(max(radius**2 - k**2, 0.0)) + _TOL))
-        out.append((w, k))
-    return out
+    return [int(np.floor(np.sqrt(max(radius**2 - k**2, 0.0)) + _TOL)) for k in range(R + 1)]
 
 
 def footprint_max(score: np.ndarray, widths: np.ndarray | list[int]) -> np.ndarray:
@@ -122,7 +119,7 @@ def disk_max(score: np.ndarray, radius: float) -> np.ndarray:
 
     Points outside the array count as ``-inf``.
     """
-    return footprint_max(score, [w for w, _ in _rectangles(radius)])
+    return footprint_max(score, _disk_widths(radius))
 
 
 def dp_path(sc: Scenario, grid: Raster, value: np.ndarray) -> tuple[np.ndarray, float]:

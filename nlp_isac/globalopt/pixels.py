@@ -39,6 +39,7 @@ Two pixels with centre offset ``(dx, dy) p`` are at most V_max apart iff
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -47,7 +48,7 @@ import numpy as np
 from nlp_isac.globalopt.dp import footprint_max
 from nlp_isac.scenario import Scenario
 
-__all__ = ["pass_seconds", "pixel_bound", "pixel_cost", "pixel_footprint"]
+__all__ = ["pass_seconds", "pixel_bound", "pixel_costs", "pixel_footprint"]
 
 #: Relative slack of the links and end checks (the rounding of `_boxes`: module docstring).
 _TOL = 3e-9
@@ -118,53 +119,61 @@ def _near(corner: np.ndarray, shape: tuple[int, int], origin: np.ndarray, p: flo
     return np.hypot(gy[:, None], gx[None, :]) <= V * (1 + _TOL)
 
 
-def pixel_cost(sc: Scenario, centre: np.ndarray, half: np.ndarray, alive: np.ndarray,
-               pixel_m: float) -> float:
+def pixel_costs(sc: Scenario, centre: np.ndarray, half: np.ndarray, alive: np.ndarray,
+                sides_m: np.ndarray) -> np.ndarray:
     """Element passes of running maxima that `pixel_bound` takes (its work, up to a machine
-    constant: `pass_seconds`), from the frames it builds; ``inf`` when a frame would exceed
-    `MAX_FRAME` pixels."""
-    V, p = sc.v_step_m, float(pixel_m)
+    constant: `pass_seconds`) for each pixel side, from the frames it builds; ``inf`` where a
+    frame would exceed `MAX_FRAME` pixels.
+
+    Parameters
+    ----------
+    alive : (N, C) bool
+    sides_m : (P,) float
+        Pixel sides, metres.
+
+    Returns
+    -------
+    (P,) float
+    """
+    V = sc.v_step_m
+    p = np.asarray(sides_m, float)
     lo = np.asarray(centre) - np.asarray(half)[:, None]
     hi = np.asarray(centre) + np.asarray(half)[:, None]
-    pad = 2.0 * (V / p + 2.0)
     boxes = []
     for n in range(1, alive.shape[0] - 1):
         idx = np.flatnonzero(alive[n])
         boxes.append((lo[idx].min(0), hi[idx].max(0)) if len(idx) else None)
-    total = 0.0
+    total = np.zeros(len(p))
     for box in boxes:                                  # painting and the end checks
         if box is not None:
-            ext = (box[1] - box[0]) / p + 1.0
-            total += 4.0 * float(ext[0] * ext[1])
+            ext = (box[1] - box[0])[None] / p[:, None] + 1.0
+            total += 4.0 * ext[:, 0] * ext[:, 1]
+    pad = 2.0 * (V / p + 2.0)
     for a, b in zip(boxes[:-1], boxes[1:], strict=True):
         if a is None or b is None:
             continue
-        ext = (np.maximum(a[1], b[1]) - np.minimum(a[0], b[0])) / p + pad
-        if float(ext[0] * ext[1]) > MAX_FRAME:
-            return math.inf
-        total += float(ext[0] * ext[1]) * (V / p + 2.0)
+        ext = (np.maximum(a[1], b[1]) - np.minimum(a[0], b[0]))[None] / p[:, None] \
+            + pad[:, None]
+        frame = ext[:, 0] * ext[:, 1]
+        total += np.where(frame > MAX_FRAME, np.inf, frame * (V / p + 2.0))
     return total
 
 
-_PASS_S: list[float] = []
-
-
+@functools.cache
 def pass_seconds() -> float:
     """Seconds per element of one running-maximum pass on this machine (measured once)."""
-    if not _PASS_S:
-        # blocks of equal values and -inf, as painted cell bounds are (the running maximum's
-        # cost depends on the data)
-        blocks = np.random.default_rng(0).normal(size=(25, 75))
-        blocks[blocks < -0.5] = -np.inf
-        a = np.repeat(np.repeat(blocks, 8, axis=0), 8, axis=1)
-        widths = pixel_footprint(12.0, 0.5)
-        runs = []
-        for _ in range(3):
-            t = time.perf_counter()
-            footprint_max(a, widths)
-            runs.append((time.perf_counter() - t) / (len(widths) * a.size))
-        _PASS_S.append(min(runs))
-    return _PASS_S[0]
+    # blocks of equal values and -inf, as painted cell bounds are (the running maximum's
+    # cost depends on the data)
+    blocks = np.random.default_rng(0).normal(size=(25, 75))
+    blocks[blocks < -0.5] = -np.inf
+    a = np.repeat(np.repeat(blocks, 8, axis=0), 8, axis=1)
+    widths = pixel_footprint(12.0, 0.5)
+    runs = []
+    for _ in range(3):
+        t = time.perf_counter()
+        footprint_max(a, widths)
+        runs.append((time.perf_counter() - t) / (len(widths) * a.size))
+    return min(runs)
 
 
 def pixel_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray, upper: np.ndarray,
