@@ -53,7 +53,12 @@ Three decision spaces (option ``parameterization``)
   4 times the subspace's (its Hessian carries the kernel derivatives of 2 K^2 cross forms),
   and it needs no fewer iterations than the moving orthonormal basis, so it is an option,
   not the default.
-* ``"auto"`` (default): full for ``M <= AUTO_FULL_MAX_ANTENNAS`` (4), subspace above.
+* ``"auto"`` (default): the subspace wherever it is smaller than the array (K < M steering
+  nodes: every M >= 4 for the paper's K = 3), the full form where the K steering vectors span
+  all of C^M (K >= M: M <= 3 for the paper's nodes, or M = 4 with two eavesdroppers and two
+  targets, or error disks whose samples are steering nodes too). The subspace then has no
+  fewer coordinates than the full form and only adds its orthonormalization (with disk
+  samples K can exceed 20, and its graph grows as K^3 per slot).
 
 Conditioning of the subspace NLP. Three things make the moving basis converge in tens of
 IPOPT iterations at every M (before: hundreds, and the 500-iteration limit at M = 32 and 64
@@ -176,7 +181,6 @@ from nlp_isac.trajectory_nlp import map_ipopt_status
 
 __all__ = [
     "DEFAULT_OPTIONS",
-    "AUTO_FULL_MAX_ANTENNAS",
     "PARAMETERIZATIONS",
     "JointNlpResult",
     "JointSolver",
@@ -188,18 +192,15 @@ __all__ = [
     "triangular_factor",
 ]
 
-#: Decision spaces of the joint NLP (see `joint_solver`): `nlp_isac.options.PARAMETERIZATIONS`.
-#: ``parameterization="auto"`` uses the full M x M form up to this many antennas.
-AUTO_FULL_MAX_ANTENNAS = subspace.AUTO_FULL_MAX_ANTENNAS
+def resolve_parameterization(name: str, M: int, n_steering: int = 3) -> str:
+    """The decision space that option value ``name`` means for M antennas and ``n_steering``
+    steering nodes per slot (`nlp_isac.subspace.NodeShape.n_steering`; 3 for the paper's).
 
-
-def resolve_parameterization(name: str, M: int) -> str:
-    """The decision space ``"subspace"`` or ``"full"`` that option value ``name`` means at M.
-
-    ``"auto"``: full for ``M <= AUTO_FULL_MAX_ANTENNAS``, subspace above.
+    ``"auto"``: ``"subspace"`` where ``n_steering < M``, else ``"full"`` (the steering vectors
+    then span all of C^M).
     """
     if name == "auto":
-        return "full" if int(M) <= AUTO_FULL_MAX_ANTENNAS else "subspace"
+        return "subspace" if int(n_steering) < int(M) else "full"
     if name not in PARAMETERIZATIONS:
         raise ValueError(f"options['parameterization'] must be 'auto' or one of "
                          f"{PARAMETERIZATIONS}, got {name!r}")
@@ -997,10 +998,11 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     """
     t_start = time.perf_counter()
     opts = {**DEFAULT_OPTIONS, **dict(options or {})}
-    parameterization = resolve_parameterization(str(opts["parameterization"]), sc.antennas)
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
     shape = cm.node_shape(sc, int(opts["disk_samples"]))
+    parameterization = resolve_parameterization(str(opts["parameterization"]), sc.antennas,
+                                                shape.n_steering)
     energy = sc.energy_budget_j is not None and not fixed_trajectory
     n_ex = int(opts["exchange_slots"])
     samples = cm.initial_samples(shape, sc.slots, n_ex)
@@ -1020,6 +1022,20 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     rho_base = rho0
     updates = int(opts["basis_updates"]) if parameterization in ("subspace", "tangent") else 0
     for _ in range(updates):
+        if parameters is None and _on_coincidence(sc, out, parameterization, opts, shape,
+                                                  samples, full_rank):
+            # IPOPT's point is not verified because the UAV moved onto a coincidence of two
+            # steering vectors, where the moving basis degenerates (its Cholesky pivot is
+            # floored, so B^H B = I and the power ||c||^2 no longer hold): re-solve from that
+            # point with the basis built there, reduced at the coincidence
+            rho_i, b_i, A_i = out.ipopt_point
+            rho_base = rho_i
+            nxt = ctx.solve(rho_i, b_i, A_i, float("nan"), False, out.lam_g, None,
+                            time.perf_counter(), samples)
+            total = _merged(total, nxt, f"basis rebuilt on a coincidence: {nxt.message}")
+            if nxt.verified and (not out.verified or nxt.objective >= out.objective):
+                out = nxt
+            continue
         if not (out.verified and out.from_ipopt and parameters is None):
             break
         moved = np.max(np.abs(out.trajectory_m - rho_base)) > _REBASE_MOVE * sc.v_step_m
@@ -1081,6 +1097,19 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
                             and np.array_equal(best.b, b0) and np.array_equal(best.A_s, A0)))
     return dataclasses.replace(best, time_s=time.perf_counter() - t_start, exchanges=exchanges,
                                samples=samples if shape.n_samples else None)
+
+
+def _on_coincidence(sc: Scenario, out: JointNlpResult, parameterization: str,
+                    opts: Mapping[str, Any], shape: cm.NodeShape, samples: np.ndarray | None,
+                    full_rank: int) -> bool:
+    """Whether ``out`` holds an unverified IPOPT point of the moving subspace basis that sits
+    where the basis built at that point is reduced (two steering vectors nearly coincide at
+    some slot) although the solve's own basis was not reduced there."""
+    if parameterization != "subspace" or out.ipopt_point is None or out.ipopt_verified:
+        return False
+    _, rank = subspace.trajectory_map(sc, out.ipopt_point[0], float(opts["basis_rtol"]),
+                                      shape, samples)
+    return bool(np.any(rank < np.minimum(out.basis_rank, full_rank)))
 
 
 def _merged(total: JointNlpResult, nxt: JointNlpResult, note: str) -> JointNlpResult:

@@ -244,11 +244,13 @@ class JointOptions(_DiskSampling):
     multipliers: bool = option(True, "use the multipliers of the start when given")
     sensing_floor: float = option(1e-6, "A_s += floor P_max I before factoring the start",
                                   low=0.0)
-    parameterization: str = option("auto", "decision space: 3 coordinates per slot in "
-                                   "the steering subspace, the full M x M, a basis fixed "
-                                   "at the start with the steering vectors' derivatives "
-                                   "(tangent, re-based while the UAV moves), or auto (full "
-                                   "for M <= 4, subspace above)",
+    parameterization: str = option("auto", "decision space: coordinates in the span of "
+                                   "the K steering vectors (subspace; K = 3 for the "
+                                   "paper's nodes), the full M x M (for cross-checks), a "
+                                   "basis fixed at the start with the steering vectors' "
+                                   "derivatives (tangent, re-based while the UAV moves), "
+                                   "or auto (subspace where K < M, full where the span is "
+                                   "all of C^M)",
                                    choices=("auto", *JOINT_PARAMETERIZATIONS))
     basis_rtol: float = option(BASIS_RTOL, "relative eigenvalue floor of the subspace basis",
                                low=0.0, low_open=True)

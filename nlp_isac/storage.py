@@ -104,7 +104,9 @@ dataset has ``units`` and ``long_name``; K = 1 + T + J nodes per run)::
                                                        "error", or a `Status` value
     /sweep/solve_time_s        (scheme, antennas, run) float64  s, NaN when not run
     /sweep/iterations          (scheme, antennas, run) int64    -1 when not run
-    /sweep/message             (scheme, antennas, run) str      why a run failed
+    /sweep/message             (scheme, antennas, run) str      why a run failed, or how
+                                                                it stopped short of
+                                                                converging
     /sweep/instance_time_s     (antennas, run)         float64  s, wall time of the whole
                                                                 instance, NaN when not run
 
@@ -1386,7 +1388,8 @@ def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
         _variable(g, "iterations", np.asarray(data.iterations, dtype=np.int64), per_run, "1",
                   "outer iterations (-1: not run)", sc)
         _variable(g, "message", data.message.astype(object), per_run, "1",
-                  "why a run failed or was infeasible", sc, dtype=_STR)
+                  "why a run failed or was infeasible, or how it stopped short of "
+                  "converging", sc, dtype=_STR)
         _variable(g, "instance_time_s", np.asarray(data.instance_time_s, dtype=np.float64),
                   ("antennas", "run"), "s", "wall time of the whole instance on its worker "
                   "(NaN: not run)", sc)

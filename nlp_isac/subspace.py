@@ -112,9 +112,9 @@ __all__ = [
     "tangent_map",
 ]
 
-#: The joint NLP and the IPOPT trajectory step keep the full M-dimensional form up to this many
-#: antennas by default (``parameterization="auto"``): at M <= 4 it has at most 24 real
-#: variables per slot against the subspace's 15, and on the benchmark
+#: The IPOPT trajectory step keeps the full M-dimensional form up to this many antennas by
+#: default (``parameterization="auto"``): at M <= 4 it has at most 24 real variables per slot
+#: against the subspace's 15, and on the benchmark
 #: (`scripts/bench_scale.py`, paper scenario from ``ao``) it is as fast (0.080 s against
 #: 0.093 s at M = 4, N = 24).
 AUTO_FULL_MAX_ANTENNAS = 4
@@ -122,8 +122,13 @@ AUTO_FULL_MAX_ANTENNAS = 4
 #: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
 #: has moved onto a coincidence of two kept steering directions.
 CHOLESKY_PIVOT_FLOOR = 1e-14
-#: Relative eigenvalue floor of G below which a direction is dropped from the basis.
-BASIS_RTOL = 1e-8
+#: Relative eigenvalue floor of G below which a direction is dropped from the basis. A kept
+#: direction at the floor is orthonormalized through a Cholesky pivot of relative size 1e-10,
+#: found to about 1e-6 (relative), which the verifier checks; dropping directions down to
+#: 1e-8 lost up to 1.1e-6 bps/Hz where the UAV settles next to (not on) an equidistance
+#: (`tests/test_subspace.py::test_a_near_coincidence_keeps_its_direction`); exact
+#: coincidences are rebuilt (`nlp_isac.joint_nlp`).
+BASIS_RTOL = 1e-10
 #: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
 SINC_TAYLOR_RADIUS = 0.1
 #: Taylor coefficients of sinc in y^2: 1 - y^2/3! + y^4/5! - y^6/7! + y^8/9! (truncation error

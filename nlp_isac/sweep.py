@@ -31,6 +31,7 @@ from nlp_isac import schemes as schemes_mod
 from nlp_isac import storage
 from nlp_isac.errors import OutputWriteError, ResultsFileError
 from nlp_isac.executors import InProcessExecutor, window
+from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
 from nlp_isac.storage import INFEASIBLE_INPUT, SweepConfig, SweepData
 
@@ -105,7 +106,10 @@ def solve_instance(task: InstanceTask) -> InstanceResult:
             message.append(str(res.message))
             continue
         status.append(str(res.status))
-        message.append("" if res.verified else str(res.message))
+        # why a run failed, and how a verified one stopped short of converging (e.g. the
+        # joint NLP's IPOPT status when it kept its verified start)
+        message.append("" if res.verified and res.status is Status.CONVERGED
+                       else str(res.message))
         rate[i] = res.objective if res.verified else np.nan
         times[i] = res.solve_time_s
         iters[i] = res.iterations

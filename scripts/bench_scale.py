@@ -219,14 +219,15 @@ def _report(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, A
 def floors(rows: list[dict[str, Any]], par: str = "subspace", default: bool = False
            ) -> dict[str, Any]:
     """The issue's floors for the column ``par``, or (``default``) for the default
-    ``parameterization="auto"`` (full for M <= AUTO_FULL_MAX_ANTENNAS, subspace above)."""
-    from nlp_isac.subspace import AUTO_FULL_MAX_ANTENNAS
+    ``parameterization="auto"`` (`nlp_isac.joint_nlp.resolve_parameterization`: the subspace
+    for the paper's three steering nodes at every M >= 4)."""
+    from nlp_isac.joint_nlp import resolve_parameterization
 
     missing = {"status": "not_run"}
 
     def pick(r: dict[str, Any]) -> dict[str, Any]:
         if default:
-            return r["full"] if r["M"] <= AUTO_FULL_MAX_ANTENNAS else r["subspace"]
+            return r.get(resolve_parameterization("auto", r["M"]), missing)
         return r.get(par, missing)
 
     sub = {(r["case"], r["N"] if r["case"] != "M" else r["M"]): pick(r) for r in rows}

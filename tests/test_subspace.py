@@ -196,8 +196,14 @@ def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
 
 
 def test_auto_parameterization() -> None:
-    assert jn.resolve_parameterization("auto", jn.AUTO_FULL_MAX_ANTENNAS) == "full"
-    assert jn.resolve_parameterization("auto", jn.AUTO_FULL_MAX_ANTENNAS + 1) == "subspace"
+    """auto: the subspace where it is smaller than the array (K < M), the full form where the
+    K steering vectors span C^M (the paper's K = 3 at M <= 3; two targets and two disks of 8
+    samples, K = 19, at M <= 19)."""
+    assert [jn.resolve_parameterization("auto", M) for M in (1, 2, 3, 4, 64)] == [
+        "full", "full", "full", "subspace", "subspace"]
+    assert jn.resolve_parameterization("auto", 19, 19) == "full"
+    assert jn.resolve_parameterization("auto", 20, 19) == "subspace"
+    assert jn.resolve_parameterization("subspace", 2) == "subspace"
     assert jn.resolve_parameterization("full", 64) == "full"
     with pytest.raises(ValueError, match="parameterization"):
         jn.resolve_parameterization("fancy", 8)
@@ -337,3 +343,46 @@ def test_orthonormalized_keeps_the_span_and_survives_a_coincidence() -> None:
     Bc = B.copy()
     Bc[2, :, 1] = Bc[2, :, 0]                                         # coinciding columns
     assert np.all(np.isfinite(sub.orthonormalized(Bc)))
+
+
+def test_a_point_on_a_coincidence_is_rebuilt_not_dropped() -> None:
+    """A random M = 6 scenario (target and eavesdropper at nearly the same height angle from
+    the middle of the flight): from the ao design, IPOPT's subspace point puts slot 19 exactly
+    on the target-eavesdropper bisector, where the moving basis degenerates and the
+    reconstructed design exceeds the power budget by 3.7e-6 (relative). Before, that point was
+    dropped and the ao design returned (4.3707 against the full form's 4.3834); now the NLP is
+    re-solved from it with the basis built there (reduced at slot 19) and reaches the full
+    form's value."""
+    sc = Scenario(antennas=6, slots=24, start_m=(300.0, 400.0), end_m=(300.0, 600.0),
+                  user_m=(251.87383147644425, 538.2411470314419),
+                  target_m=(311.8149075813136, 505.669309692075),
+                  eavesdropper_m=(269.0877368816405, 599.712009093851))
+    ao = solve(sc, "proposed", "ao")
+    out = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                             options={"parameterization": "subspace"})
+    full = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                              options={"parameterization": "full"})
+    assert out.verified and out.from_ipopt and out.solves == 2, out.message
+    assert "coincidence" in out.message
+    assert out.basis_rank.min() == 2                   # the last basis: reduced on the bisector
+    assert full.verified and out.objective == pytest.approx(full.objective, abs=1e-6)
+    assert out.objective > ao.objective + 1e-2
+    assert verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
+
+
+def test_a_near_coincidence_keeps_its_direction() -> None:
+    """A random M = 4 scenario whose optimum puts slot 6 next to an equidistance: with the
+    basis floor at 1e-8 the direction there was dropped on the re-based solve and the value
+    stayed 1.1e-6 below the full form's at the same point; at `BASIS_RTOL` = 1e-10 it is kept
+    and the two agree."""
+    sc = Scenario(antennas=4, slots=24, start_m=(300.0, 400.0), end_m=(300.0, 600.0),
+                  user_m=(286.57144645238674, 490.1565681379741),
+                  target_m=(327.2743546537997, 517.3388141246637),
+                  eavesdropper_m=(282.894383315489, 459.93774161288786))
+    ao = solve(sc, "proposed", "ao")
+    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                                 options={"parameterization": p}) for p in ("subspace", "full")}
+    assert all(o.verified and o.from_ipopt for o in out.values())
+    np.testing.assert_allclose(out["subspace"].trajectory_m, out["full"].trajectory_m,
+                               atol=1e-3 * sc.v_step_m)
+    assert out["subspace"].objective == pytest.approx(out["full"].objective, abs=2e-7)

@@ -244,6 +244,16 @@ def test_infeasible_thresholds_are_recorded_not_raised(tmp_path: Path) -> None:
     assert data.finished().all()  # not retried on resume
 
 
+def test_a_verified_run_that_stopped_short_says_how() -> None:
+    """The joint NLP stopped by its iteration limit keeps its verified ao start: the sweep
+    stores the rate and IPOPT's return in the message (it stored an empty message)."""
+    task = sweep.InstanceTask(0, 0, BASE.replace(antennas=2), ("proposed",),
+                              "joint_nlp_from_ao", {**OPTIONS, "joint": {"max_iter": 1}})
+    res = sweep.solve_instance(task)
+    assert res.status == ("iteration_limit",) and np.isfinite(res.rate_bps_hz[0])
+    assert "Maximum_Iterations_Exceeded" in res.message[0], res.message
+
+
 def test_one_infeasible_scheme_leaves_the_others(monkeypatch: pytest.MonkeyPatch,
                                                  tmp_path: Path) -> None:
     from nlp_isac import schemes

@@ -150,14 +150,17 @@ def test_tangent_equidistant_nodes_no_nan_and_verified() -> None:
 def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
     """Paper scenario, M = 16, from the ao design: the first solve in the basis fixed at the
     ao trajectory stops short of (P1)'s KKT point (the UAV moved); re-based at its point, the
-    second solve reaches the moving subspace's value (same point)."""
+    second solve reaches the moving subspace's value (same point). The tangent bases drop
+    directions below 1e-8 of the largest eigenvalue (at the default 1e-10 they keep more
+    derivative directions and the first solve ends within 1e-9 of the point)."""
     sc, ao = _ao(16, 24)
     moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
                                 options={"parameterization": "subspace"})
+    fixed = {"parameterization": "tangent", "basis_rtol": 1e-8}
     once = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                              options={"parameterization": "tangent", "basis_updates": 0})
+                              options={**fixed, "basis_updates": 0})
     tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                 options={"parameterization": "tangent"})
+                                 options=fixed)
     assert moving.verified and once.verified and tangent.verified
     assert tangent.solves == 2 and once.solves == 1
     assert tangent.objective == pytest.approx(moving.objective, abs=5e-10)
