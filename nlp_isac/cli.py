@@ -50,13 +50,13 @@ def synopsis() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
-        return int(exc.code or 0)
-    common.setup_logging(args)
-    try:
+    try:  # a Ctrl-C while the modules load is one line too
+        parser = build_parser()
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
+            return int(exc.code or 0)
+        common.setup_logging(args)
         with common.sigterm_as_interrupt():  # every command: SIGTERM stops as Ctrl-C does
             return int(args._run(args))
     except (ScenarioError, ResultsFileError) as exc:

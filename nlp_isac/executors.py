@@ -22,15 +22,16 @@ import multiprocessing
 import os
 import re
 import signal
-from collections.abc import Callable, Iterator
+import threading
+from collections.abc import Callable, Collection, Iterator
 from typing import Any
 
 import threadpoolctl
 
 from nlp_isac.errors import ScenarioError, echo
 
-__all__ = ["THREAD_ENV", "InProcessExecutor", "dask_executor", "local_process_pool",
-           "window"]
+__all__ = ["THREAD_ENV", "DeferredInterrupts", "InProcessExecutor", "dask_executor",
+           "deferred_interrupts", "local_process_pool", "window"]
 
 #: Thread-count variables set to 1 in local workers.
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
@@ -52,6 +53,75 @@ class InProcessExecutor(cf.Executor):
         except BaseException as exc:  # noqa: BLE001 - reported through the future
             fut.set_exception(exc)
         return fut
+
+
+#: Longest wait (seconds) for futures between two checks for a deferred Ctrl-C.
+INTERRUPT_POLL_S = 0.2
+
+
+class DeferredInterrupts:
+    """The Ctrl-C (SIGINT) and SIGTERM noted inside a `deferred_interrupts` block."""
+
+    def __init__(self) -> None:
+        self.active = True
+        self.caught: list[tuple[int, Callable[[int, Any], Any]]] = []
+
+    def check(self) -> None:
+        """Call the handler of the first signal noted (it raises KeyboardInterrupt)."""
+        if self.caught:
+            signum, handler = self.caught[0]
+            self.caught.clear()
+            handler(signum, None)
+
+    def wait_first(self, futures: Collection[cf.Future],
+                   poll_s: float = INTERRUPT_POLL_S) -> set[cf.Future]:
+        """`concurrent.futures.wait` for the first of ``futures`` (``FIRST_COMPLETED``), in
+        slices of ``poll_s`` seconds with a `check` before each."""
+        while True:
+            self.check()
+            done, _ = cf.wait(futures, timeout=poll_s, return_when=cf.FIRST_COMPLETED)
+            if done:
+                return done
+
+
+@contextlib.contextmanager
+def deferred_interrupts(active: bool = True) -> Iterator[DeferredInterrupts]:
+    """Run the block with Ctrl-C (SIGINT) and SIGTERM noted, not raised where they land; their
+    handlers (Python's KeyboardInterrupt, `sigterm_as_interrupt`'s) run at the block's
+    `DeferredInterrupts.check` points and at its end.
+
+    Driving an executor whose futures another thread completes (Dask's event loop, a process
+    pool's manager) must not be interrupted at an arbitrary point: a KeyboardInterrupt raised
+    while `concurrent.futures.wait` takes the futures' locks one by one leaves them held, so
+    that thread blocks forever on them and the shutdown with it; one raised in a finalizer or
+    a garbage-collector callback (Dask's scheduler installs one in this process) is printed
+    and dropped, and the work goes on. Only Python-level handlers are replaced (an ignored
+    SIGINT stays ignored), only in the main thread; ``active=False`` changes nothing (a solve
+    that runs in this thread must stay interruptible). Waits inside the block must be short
+    (`DeferredInterrupts.wait_first`).
+    """
+    state = DeferredInterrupts()
+    saved: dict[int, Callable[[int, Any], Any]] = {}
+
+    def note(signum: int, frame: Any) -> None:
+        if state.active:
+            state.caught.append((signum, saved[signum]))
+        else:  # left installed by a signal that landed while the block ended
+            saved[signum](signum, frame)
+
+    try:
+        if active and threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                handler = signal.getsignal(signum)
+                if callable(handler):
+                    saved[signum] = handler
+                    signal.signal(signum, note)
+        yield state
+    finally:
+        state.active = False
+        for signum, handler in saved.items():
+            signal.signal(signum, handler)
+    state.check()
 
 
 #: Seconds between two checks of a worker's parent (`watch_parent`).
@@ -181,32 +251,49 @@ def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.E
     except ImportError as exc:
         raise ScenarioError("--scheduler", "needs dask[distributed]",
                             "pip install 'nlp_isac[dask]'") from exc
-    cluster = None
-    if address in (None, "", "local"):
-        if workers < 1:
-            raise ScenarioError("--workers", f"is {workers}", "use at least 1 worker")
-        with _quiet_children():
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-        client = Client(cluster)
-    else:
-        client = connect_scheduler(address, Client)
-    executor = client.get_executor()
+    local = address in (None, "", "local")
+    if local and workers < 1:
+        raise ScenarioError("--workers", f"is {workers}", "use at least 1 worker")
+    cluster = client = executor = None
     clean = False
     try:
+        if local:
+            # a Ctrl-C while the cluster starts is raised once it is assigned (and closed below)
+            with deferred_interrupts(), _quiet_children():
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                       dashboard_address=None)
+            client = Client(cluster)
+        else:
+            client = connect_scheduler(address, Client)
+        executor = client.get_executor()
         yield executor
         clean = True
     finally:
-        if not clean:  # Ctrl-C, SIGTERM, an error: close without Dask's shutdown chatter
-            for name in ("distributed", "tornado", "asyncio"):
-                logging.getLogger(name).setLevel(logging.CRITICAL)
+        _close_dask(executor, client, cluster, clean)
+
+
+#: Longest wait (seconds) for a Dask client, then its local cluster, to close after a Ctrl-C
+#: or an error (a clean close waits as long as it takes).
+DASK_CLOSE_TIMEOUT_S = 10.0
+
+
+def _close_dask(executor: Any, client: Any, cluster: Any, clean: bool) -> None:
+    """Close what `dask_executor` opened. After a Ctrl-C, SIGTERM or an error: without Dask's
+    shutdown chatter, and every step bounded (no `ClientExecutor.shutdown`, whose cancel
+    waits without a timeout on the event loop)."""
+    if not clean:
+        for name in ("distributed", "tornado", "asyncio"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+    timeout = None if clean else DASK_CLOSE_TIMEOUT_S
+    if clean and executor is not None:
         with contextlib.suppress(Exception):
-            executor.shutdown(wait=clean)
+            executor.shutdown(wait=True)
+    if client is not None:
         with contextlib.suppress(Exception):
-            client.close(timeout=None if clean else 10)
-        if cluster is not None:
-            with contextlib.suppress(Exception):
-                cluster.close(timeout=None if clean else 10)
+            client.close(timeout=timeout)
+    if cluster is not None:
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=timeout)
 
 
 #: Longest wait (seconds) for a Dask scheduler to answer, in total.
@@ -287,24 +374,34 @@ def connect_scheduler(address: str, client_cls: Any, timeout_s: float | None = N
 
 @contextlib.contextmanager
 def _quiet_children() -> Iterator[None]:
-    """While a local Dask cluster starts its worker processes: SIGINT ignored (inherited by
-    the workers, so a Ctrl-C reaches only the driver, which closes the cluster) and Dask's
-    log level ERROR in their environment (no warnings about cancelled tasks on shutdown)."""
+    """While a local Dask cluster starts its worker processes: SIGINT blocked in this thread
+    and Dask's log level CRITICAL in their environment.
+
+    The cluster's event-loop thread, started meanwhile, inherits the signal mask, and so do
+    the workers it spawns: a Ctrl-C (SIGINT to the terminal's process group) reaches only the
+    driver, which closes the cluster, and no worker prints a traceback or a shutdown error
+    (a heartbeat cut short, cancelled tasks). A SIGINT received meanwhile stays pending and is
+    raised when the block ends (ignoring SIGINT instead, as children inherit that too, would
+    lose it). Multiprocessing's resource tracker is started first: its start unblocks SIGINT
+    in the thread that starts it.
+    """
+    from multiprocessing import resource_tracker
+
     saved = os.environ.get("DASK_LOGGING__DISTRIBUTED")
-    os.environ["DASK_LOGGING__DISTRIBUTED"] = "error"
+    os.environ["DASK_LOGGING__DISTRIBUTED"] = "critical"
+    old_mask = None
     try:
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    except ValueError:  # not in the main thread
-        old = None
-    try:
+        if hasattr(signal, "pthread_sigmask"):
+            resource_tracker.ensure_running()
+            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         yield
     finally:
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
         if saved is None:
             os.environ.pop("DASK_LOGGING__DISTRIBUTED", None)
         else:
             os.environ["DASK_LOGGING__DISTRIBUTED"] = saved
+        if old_mask is not None:  # last: a pending SIGINT is delivered here
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
 
 def window(executor: cf.Executor, pending: int) -> int:

@@ -30,7 +30,7 @@ import numpy as np
 from nlp_isac import schemes as schemes_mod
 from nlp_isac import storage
 from nlp_isac.errors import OutputWriteError, ResultsFileError
-from nlp_isac.executors import InProcessExecutor, window
+from nlp_isac.executors import InProcessExecutor, deferred_interrupts, window
 from nlp_isac.result import Status
 from nlp_isac.scenario import Scenario
 from nlp_isac.storage import INFEASIBLE_INPUT, SweepConfig, SweepData
@@ -208,48 +208,51 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
         in_flight = max_in_flight or window(ex, len(pending))
         todo = list(pending)
         running: dict[cf.Future, tuple[int, int]] = {}
-        try:
-            while todo or running:
-                while todo and len(running) < in_flight:
-                    k, r = todo.pop(0)
-                    task = InstanceTask(k, r, config.scenario(k, r, positions), config.schemes,
-                                        config.method, config.options)
-                    running[ex.submit(solve_instance, task)] = (k, r)
-                finished, _ = cf.wait(list(running), return_when=cf.FIRST_COMPLETED)
-                for fut in finished:
-                    k, r = running.pop(fut)
-                    res = _outcome(fut, k, r)
-                    if res is None:
-                        data.record_error(k, r, _error_text(fut))
-                        log.warning("sweep: M=%d run %d failed in the worker: %s (retried on "
-                                    "resume)", config.antennas[k], r, _error_text(fut))
-                    else:
-                        data.record(res)
-                    storage.write_sweep(target, data)
-                    stored = int(data.finished().sum())
-                    done += 1
-                    if on_commit:
-                        on_commit(data, res)
-                    if progress:
-                        progress(SweepEvent("instance", total, done,
-                                            _describe(config, k, r, res)))
-        except OutputWriteError as exc:  # e.g. disk full: one line, the true count
-            for fut in running:
-                fut.cancel()
-            raise OutputWriteError(f"{exc}; {stored}/{total} instances are stored in "
-                                   f"{target} (make room and run the same command to "
-                                   "resume)") from None
-        except KeyboardInterrupt:  # Ctrl-C / SIGTERM: one line, told by the command line
-            for fut in running:
-                fut.cancel()
-            raise KeyboardInterrupt(f"{stored}/{total} instances are stored in {target} (run "
-                                    "the same command to resume)") from None
-        except BaseException:
-            for fut in running:
-                fut.cancel()
-            log.warning("sweep: stopped; %d/%d instances are stored in %s (run the same "
-                        "command to resume)", stored, total, target)
-            raise
+        # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`); in-process
+        # solves run in this thread and stay interruptible
+        with deferred_interrupts(active=not isinstance(ex, InProcessExecutor)) as interrupts:
+            try:
+                while todo or running:
+                    while todo and len(running) < in_flight:
+                        k, r = todo.pop(0)
+                        task = InstanceTask(k, r, config.scenario(k, r, positions), config.schemes,
+                                            config.method, config.options)
+                        running[ex.submit(solve_instance, task)] = (k, r)
+                    finished = interrupts.wait_first(list(running))
+                    for fut in finished:
+                        k, r = running.pop(fut)
+                        res = _outcome(fut, k, r)
+                        if res is None:
+                            data.record_error(k, r, _error_text(fut))
+                            log.warning("sweep: M=%d run %d failed in the worker: %s (retried on "
+                                        "resume)", config.antennas[k], r, _error_text(fut))
+                        else:
+                            data.record(res)
+                        storage.write_sweep(target, data)
+                        stored = int(data.finished().sum())
+                        done += 1
+                        if on_commit:
+                            on_commit(data, res)
+                        if progress:
+                            progress(SweepEvent("instance", total, done,
+                                                _describe(config, k, r, res)))
+            except OutputWriteError as exc:  # e.g. disk full: one line, the true count
+                for fut in running:
+                    fut.cancel()
+                raise OutputWriteError(f"{exc}; {stored}/{total} instances are stored in "
+                                       f"{target} (make room and run the same command to "
+                                       "resume)") from None
+            except KeyboardInterrupt:  # Ctrl-C / SIGTERM: one line, told by the command line
+                for fut in running:
+                    fut.cancel()
+                raise KeyboardInterrupt(f"{stored}/{total} instances are stored in {target} (run "
+                                        "the same command to resume)") from None
+            except BaseException:
+                for fut in running:
+                    fut.cancel()
+                log.warning("sweep: stopped; %d/%d instances are stored in %s (run the same "
+                            "command to resume)", stored, total, target)
+                raise
         return data
 
 

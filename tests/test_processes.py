@@ -3,6 +3,7 @@ bad ``--scheduler`` is a bounded, one-line error."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -146,6 +147,65 @@ def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: 
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("nlp-isac: interrupted: "), err
     assert "instances are stored in d.h5" in lines[0]
+
+
+#: Child code sending a terminal's Ctrl-C (SIGINT to its process group) at a chosen moment
+#: of a local-Dask sweep, then running the command line.
+HOOKED = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+          "def ctrl_c(): os.killpg(0, signal.SIGINT)\n"
+          "{hook}\n"
+          "from nlp_isac.cli import main; sys.exit(main())")
+#: The moment: while `concurrent.futures.wait` takes the futures' locks (as the original
+#: loop does) for the first time, after the fifth; a KeyboardInterrupt raised there left
+#: them held and Dask's event loop blocked on them, so the sweep never exited.
+IN_WAIT = """
+import concurrent.futures._base as cfb
+def enter(self, fired=[]):
+    for i, future in enumerate(self.futures):
+        future._condition.acquire()
+        if i == 5 and not fired:
+            fired.append(1)
+            ctrl_c()
+cfb._AcquireFutures.__enter__ = enter
+"""
+#: The moment: the cluster and its worker are up, `LocalCluster()` returns (a Ctrl-C while
+#: SIGINT was ignored for the workers' sake was lost and the sweep ran to its end).
+IN_STARTUP = """
+import distributed
+class Cluster(distributed.LocalCluster):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        ctrl_c()
+distributed.LocalCluster = Cluster
+"""
+
+
+STORED = ": 0/{runs} instances are stored in d.h5 (run the same command to resume)"
+
+
+@pytest.mark.parametrize("hook, runs, detail", [(IN_WAIT, 30, STORED), (IN_STARTUP, 2, "")],
+                         ids=["inside-wait", "cluster-startup"])
+def test_ctrl_c_at_a_racy_moment_of_a_local_dask_sweep(tmp_path: Path, tiny: Path, hook: str,
+                                                      runs: int, detail: str) -> None:
+    import distributed  # noqa: F401
+
+    args = ["sweep", "--antennas", "2", "--runs", str(runs), "--scenario", str(tiny), "--out",
+            "d.h5", "--options", '{"ao": {"max_outer": 1}}', "--scheduler", "local",
+            "--workers", "1", "-q"]
+    env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
+    p = subprocess.Popen([sys.executable, "-c", HOOKED.format(hook=hook), *args], cwd=tmp_path,
+                         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         start_new_session=True)
+    try:
+        _, err = p.communicate(timeout=40)     # unfixed: hung for ever / ran every instance
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)  # the driver and any worker left
+        p.communicate()
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines == ["nlp-isac: interrupted" + detail.format(runs=runs)], err
+    assert (tmp_path / "d.h5").exists() == bool(detail)  # before the sweep: no file begun
 
 
 # --------------------------------------------------------------------------- --scheduler
