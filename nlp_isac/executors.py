@@ -76,10 +76,12 @@ class DeferredInterrupts:
     def wait_first(self, futures: Collection[cf.Future],
                    poll_s: float = INTERRUPT_POLL_S) -> set[cf.Future]:
         """`concurrent.futures.wait` for the first of ``futures`` (``FIRST_COMPLETED``), in
-        slices of ``poll_s`` seconds with a `check` before each."""
+        slices of ``poll_s`` seconds with a `check` before and after each (a Ctrl-C wins over
+        the futures it broke: workers that died of it, say)."""
+        self.check()
         while True:
-            self.check()
             done, _ = cf.wait(futures, timeout=poll_s, return_when=cf.FIRST_COMPLETED)
+            self.check()
             if done:
                 return done
 

@@ -26,9 +26,9 @@ CODE = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_han
         "from nlp_isac.cli import main; sys.exit(main())")
 
 
-def start(args: list[str], cwd: Path) -> subprocess.Popen[str]:
+def start(args: list[str], cwd: Path, code: str = CODE) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
-    return subprocess.Popen([sys.executable, "-c", CODE, *args], cwd=cwd, env=env, text=True,
+    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=cwd, env=env, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             start_new_session=True)
 
@@ -156,14 +156,14 @@ HOOKED = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.default_i
           "{hook}\n"
           "from nlp_isac.cli import main; sys.exit(main())")
 #: The moment: while `concurrent.futures.wait` takes the futures' locks (as the original
-#: loop does) for the first time, after the fifth; a KeyboardInterrupt raised there left
+#: loop does) for the first time, after the sixth; a KeyboardInterrupt raised there left
 #: them held and Dask's event loop blocked on them, so the sweep never exited.
 IN_WAIT = """
 import concurrent.futures._base as cfb
 def enter(self, fired=[]):
     for i, future in enumerate(self.futures):
         future._condition.acquire()
-        if i == 5 and not fired:
+        if i == min(5, len(self.futures) - 1) and not fired:
             fired.append(1)
             ctrl_c()
 cfb._AcquireFutures.__enter__ = enter
@@ -189,23 +189,35 @@ def test_ctrl_c_at_a_racy_moment_of_a_local_dask_sweep(tmp_path: Path, tiny: Pat
                                                       runs: int, detail: str) -> None:
     import distributed  # noqa: F401
 
-    args = ["sweep", "--antennas", "2", "--runs", str(runs), "--scenario", str(tiny), "--out",
-            "d.h5", "--options", '{"ao": {"max_outer": 1}}', "--scheduler", "local",
-            "--workers", "1", "-q"]
-    env = {**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"}
-    p = subprocess.Popen([sys.executable, "-c", HOOKED.format(hook=hook), *args], cwd=tmp_path,
-                         env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         start_new_session=True)
+    p = start(["sweep", "--antennas", "2", "--runs", str(runs), "--scenario", str(tiny),
+               "--out", "d.h5", "--options", '{"ao": {"max_outer": 1}}', "--scheduler", "local",
+               "--workers", "1", "-q"], tmp_path, HOOKED.format(hook=hook))
+    lines = stderr_lines(p)                       # unfixed: hung for ever / ran every instance
+    assert p.returncode == 130, lines
+    assert lines == ["nlp-isac: interrupted" + detail.format(runs=runs)]
+    assert (tmp_path / "d.h5").exists() == bool(detail)  # before the sweep: no file begun
+
+
+def test_ctrl_c_inside_a_wait_of_compare_with_workers(tmp_path: Path, tiny: Path) -> None:
+    """The same race with a process pool: `compare` printed its line, then hung for ever at
+    exit (the pool's manager thread blocked on the locks left held)."""
+    p = start(["compare", "--scenario", str(tiny), "--out", "c.h5", "--methods", "ao,ao_ipopt",
+               "--workers", "2", "-q"], tmp_path, HOOKED.format(hook=IN_WAIT))
+    lines = stderr_lines(p)
+    assert p.returncode == 130, lines
+    assert lines == ["nlp-isac: interrupted"]
+
+
+def stderr_lines(p: subprocess.Popen[str], timeout: float = 40.0) -> list[str]:
+    """The non-empty stderr lines of ``p`` once it exits (within ``timeout`` s, else
+    TimeoutExpired); its process group is killed in any case (workers left behind)."""
     try:
-        _, err = p.communicate(timeout=40)     # unfixed: hung for ever / ran every instance
+        _, err = p.communicate(timeout=timeout)
     finally:
         with contextlib.suppress(ProcessLookupError):
-            os.killpg(p.pid, signal.SIGKILL)  # the driver and any worker left
+            os.killpg(p.pid, signal.SIGKILL)
         p.communicate()
-    assert p.returncode == 130, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert lines == ["nlp-isac: interrupted" + detail.format(runs=runs)], err
-    assert (tmp_path / "d.h5").exists() == bool(detail)  # before the sweep: no file begun
+    return [ln for ln in err.splitlines() if ln.strip()]
 
 
 # --------------------------------------------------------------------------- --scheduler

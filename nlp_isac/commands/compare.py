@@ -20,7 +20,6 @@ Exit status: 0 when every result verified, 1 when one did not, 2 on bad input.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import sys
 import time
 from collections.abc import Callable
@@ -30,7 +29,7 @@ from typing import Any
 from nlp_isac.commands import common
 from nlp_isac.commands.run import format_table
 from nlp_isac.errors import ScenarioError
-from nlp_isac.executors import local_process_pool
+from nlp_isac.executors import deferred_interrupts, local_process_pool
 from nlp_isac.options import restrict
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario
@@ -187,14 +186,15 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
                 walls[from_ao] = time.perf_counter() - t0
         return {m: results[m] for m in planned}, walls
     toml = sc.to_toml()
-    with local_process_pool(workers) as pool:
+    # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`)
+    with local_process_pool(workers) as pool, deferred_interrupts() as interrupts:
         first = ["ao"] if "ao" in planned else []
         first += [m for m in planned if m not in ("ao", from_ao) or (m == from_ao
                                                                       and not dependent)]
         futures = {pool.submit(_task, toml, m, planned[m], options, None): m
                    for m in first}
         while futures:
-            done, _ = cf.wait(futures, return_when=cf.FIRST_COMPLETED)
+            done = interrupts.wait_first(futures)
             for fut in done:
                 m = futures.pop(fut)
                 results[m], walls[m] = fut.result()
