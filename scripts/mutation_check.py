@@ -241,6 +241,18 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_nodes.py::test_a_disk_whose_band_no_flight_avoids_is_refused",)),
     Mutation("relaxed-bound", "max_rounds=25, margin=-VERIFY_RTOL,", "max_rounds=25, margin=1e-3,",
              ("tests/test_globalopt.py::test_bounds_hold_for_designs_the_verifier_accepts",)),
+    # ---- issue 8: the joint NLP in the steering subspace
+    Mutation("coincidence-rebuild", "        if parameters is None and _on_coincidence(",
+             "        if False and _on_coincidence(",
+             ("tests/test_subspace.py::test_a_point_on_a_coincidence_is_rebuilt_not_dropped",)),
+    Mutation("basis-floor", "BASIS_RTOL = 1e-10", "BASIS_RTOL = 1e-8",
+             ("tests/test_subspace.py::test_a_near_coincidence_keeps_its_direction",)),
+    Mutation("auto-span", 'return "subspace" if int(n_steering) < int(M) else "full"',
+             'return "subspace" if int(M) > 4 else "full"',
+             ("tests/test_subspace.py::test_auto_parameterization",)),
+    Mutation("sweep-stopped-message", "if res.verified and res.status is Status.CONVERGED",
+             "if res.verified", ("tests/test_sweep.py::test_a_verified_run_that_stopped_short_"
+                                 "says_how",)),
 )
 
 
