@@ -1021,13 +1021,16 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     full_rank = min(shape.n_steering, sc.antennas)
     rho_base = rho0
     updates = int(opts["basis_updates"]) if parameterization in ("subspace", "tangent") else 0
+    rebuilt = False
     for _ in range(updates):
-        if parameters is None and _on_coincidence(sc, out, parameterization, opts, shape,
-                                                  samples, full_rank):
+        if not rebuilt and parameters is None and _on_coincidence(
+                sc, out, parameterization, opts, shape, samples, full_rank):
             # IPOPT's point is not verified because the UAV moved onto a coincidence of two
             # steering vectors, where the moving basis degenerates (its Cholesky pivot is
-            # floored, so B^H B = I and the power ||c||^2 no longer hold): re-solve from that
-            # point with the basis built there, reduced at the coincidence
+            # floored, so neither B^H B = I nor the power ||c||^2 holds there): re-solve once
+            # from that point with the basis built there, reduced at the coincidence
+            rebuilt = True
+            assert out.ipopt_point is not None
             rho_i, b_i, A_i = out.ipopt_point
             rho_base = rho_i
             nxt = ctx.solve(rho_i, b_i, A_i, float("nan"), False, out.lam_g, None,
