@@ -171,10 +171,11 @@ def ao_start(sc: Any) -> tuple[dict[str, Any], float, float]:
 
 
 def scale_study(args: argparse.Namespace) -> dict[str, Any]:
-    rows = []
+    rows: list[dict[str, Any]] = []
     full_dead: set[str] = set()
     wanted = CASES if not args.cases else [
         (c, int(v)) for c, v in (item.split(":") for item in args.cases.split(","))]
+    kept = _kept_rows(args.out, wanted) if args.update else []
     for case, value in wanted:
         sc = scenario_of(case, value)
         start, ao_obj, ao_time = ao_start(sc)
@@ -202,9 +203,28 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
         rows.append(row)
         # every finished case is kept: the report so far, rewritten atomically (a killed run
         # is re-rendered with --from-json)
-        _atomic_write(args.out, json.dumps(_report(rows, args) | {"partial": True}, indent=1,
-                                           default=str) + "\n")
-    return _report(rows, args)
+        _atomic_write(args.out, json.dumps(_report(_in_order(kept + rows), args)
+                                           | {"partial": True}, indent=1, default=str) + "\n")
+    return _report(_in_order(kept + rows), args)
+
+
+def _key(row: dict[str, Any]) -> tuple[str, int]:
+    return row["case"], row["M"] if row["case"] == "M" else row["N"]
+
+
+def _kept_rows(path: Path, wanted: list[tuple[str, int]]) -> list[dict[str, Any]]:
+    """The rows of ``path`` (an earlier report) for cases not in ``wanted``, each tagged
+    with the report's time (``measured_utc``)."""
+    if not path.exists():
+        return []
+    old = json.loads(path.read_text(encoding="utf-8"))
+    return [{"measured_utc": old.get("created_utc"), **r} for r in old["rows"]
+            if _key(r) not in set(wanted)]
+
+
+def _in_order(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    order = {c: i for i, c in enumerate(CASES)}
+    return sorted(rows, key=lambda r: order.get(_key(r), len(order)))
 
 
 def _report(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, Any]:
@@ -416,6 +436,9 @@ def main() -> int:
     ap.add_argument("--from-json", action="store_true",
                     help="re-render --out's table, figure and floors without solving")
     ap.add_argument("--cases", default="", help="subset, e.g. 'M:4,M:64,N_T:192' (default: all)")
+    ap.add_argument("--update", action="store_true",
+                    help="keep --out's rows of the cases not run now (a study run in parts, "
+                         "e.g. the slow ao start of N_T:192 on its own)")
     ap.add_argument("--options", default="{}",
                     help='joint-NLP options of every solve, JSON, e.g. \'{"fixed_rtol": 0.05, '
                          '"basis_updates": 10}\'')
