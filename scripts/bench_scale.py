@@ -31,6 +31,9 @@ axes, and ``.md``: the README table); with ``--quality``: ``data/bench_scale_qua
 Usage::
 
     python scripts/bench_scale.py [--cap 200] [--repeats 3]
+    python scripts/bench_scale.py --cases N_T:192 --out part.json   # a study in parts,
+    python scripts/bench_scale.py --cases M:4,...,N_T:96 --out rest.json   # then
+    python scripts/bench_scale.py --merge part.json rest.json           # data/bench_scale.*
     python scripts/bench_scale.py --quality [--instances 20] [--instances-large 6]
 
 ``--options JSON`` passes joint-NLP options to every subspace solve (and to the
@@ -175,7 +178,6 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
     full_dead: set[str] = set()
     wanted = CASES if not args.cases else [
         (c, int(v)) for c, v in (item.split(":") for item in args.cases.split(","))]
-    kept = _kept_rows(args.out, wanted) if args.update else []
     for case, value in wanted:
         sc = scenario_of(case, value)
         start, ao_obj, ao_time = ao_start(sc)
@@ -203,28 +205,26 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
         rows.append(row)
         # every finished case is kept: the report so far, rewritten atomically (a killed run
         # is re-rendered with --from-json)
-        _atomic_write(args.out, json.dumps(_report(_in_order(kept + rows), args)
-                                           | {"partial": True}, indent=1, default=str) + "\n")
-    return _report(_in_order(kept + rows), args)
+        _atomic_write(args.out, json.dumps(_report(rows, args) | {"partial": True}, indent=1,
+                                           default=str) + "\n")
+    return _report(rows, args)
 
 
-def _key(row: dict[str, Any]) -> tuple[str, int]:
-    return row["case"], row["M"] if row["case"] == "M" else row["N"]
+def merged_rows(paths: list[Path]) -> list[dict[str, Any]]:
+    """The rows of the reports ``paths``, one per case (a later report's replaces an earlier
+    one's), in `CASES` order, each tagged with its report's time (``measured_utc``)."""
+    def key(row: dict[str, Any]) -> tuple[str, int]:
+        return row["case"], row["M"] if row["case"] == "M" else row["N"]
 
-
-def _kept_rows(path: Path, wanted: list[tuple[str, int]]) -> list[dict[str, Any]]:
-    """The rows of ``path`` (an earlier report) for cases not in ``wanted``, each tagged
-    with the report's time (``measured_utc``)."""
-    if not path.exists():
-        return []
-    old = json.loads(path.read_text(encoding="utf-8"))
-    return [{"measured_utc": old.get("created_utc"), **r} for r in old["rows"]
-            if _key(r) not in set(wanted)]
-
-
-def _in_order(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows: dict[tuple[str, int], dict[str, Any]] = {}
+    for path in paths:
+        report = json.loads(path.read_text(encoding="utf-8"))
+        if report.get("partial"):
+            raise SystemExit(f"--merge: {path} is the partial report of an unfinished run")
+        for r in report["rows"]:
+            rows[key(r)] = {"measured_utc": report.get("created_utc"), **r}
     order = {c: i for i, c in enumerate(CASES)}
-    return sorted(rows, key=lambda r: order.get(_key(r), len(order)))
+    return sorted(rows.values(), key=lambda r: order.get(key(r), len(order)))
 
 
 def _report(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, Any]:
@@ -262,8 +262,8 @@ def floors(rows: list[dict[str, Any]], par: str = "subspace", default: bool = Fa
     ratio_cpu = (n24[64]["cpu_s"] / n24[4]["cpu_s"]
                  if n24[64]["status"] == "ok" and n24[4]["status"] == "ok" else float("nan"))
     t192_cpu = max((v["cpu_s"] for v in n192 if v["status"] == "ok"), default=float("nan"))
-    rss = max((r[p]["rss_mb"] for r in rows for p in SPACES
-               if r.get(p, missing)["status"] == "ok"), default=float("nan"))
+    # of this column's solves (the tangent form's 2.2 GB at N = 192 is not the subspace's)
+    rss = max((v["rss_mb"] for v in sub.values() if v["status"] == "ok"), default=float("nan"))
     return {
         "solve_n24_worst_s": worst, "solve_n24_ok": bool(worst <= FLOORS["solve_n24_s"]),
         "ratio_m64_m4": ratio, "ratio_ok": bool(ratio <= FLOORS["ratio_m64_m4"]),
@@ -271,8 +271,7 @@ def floors(rows: list[dict[str, Any]], par: str = "subspace", default: bool = Fa
         "solve_n24_worst_cpu_s": worst_cpu, "ratio_m64_m4_cpu": ratio_cpu,
         "solve_n192_m4_worst_cpu_s": t192_cpu,
         "peak_rss_mb": rss, "rss_ok": bool(rss <= FLOORS["rss_mb"]),
-        "all_verified": all(r[p]["verified"] for r in rows for p in SPACES
-                            if r.get(p, missing)["status"] == "ok"),
+        "all_verified": all(v["verified"] for v in sub.values() if v["status"] == "ok"),
     }
 
 
@@ -436,9 +435,11 @@ def main() -> int:
     ap.add_argument("--from-json", action="store_true",
                     help="re-render --out's table, figure and floors without solving")
     ap.add_argument("--cases", default="", help="subset, e.g. 'M:4,M:64,N_T:192' (default: all)")
-    ap.add_argument("--update", action="store_true",
-                    help="keep --out's rows of the cases not run now (a study run in parts, "
-                         "e.g. the slow ao start of N_T:192 on its own)")
+    ap.add_argument("--merge", nargs="+", type=Path, default=None, metavar="JSON",
+                    help="solve nothing: write --out (+ .md, .png) from the rows of these "
+                         "reports, a later one's row replacing an earlier one's for the same "
+                         "case (a study run in parts, e.g. N_T:192, whose ao start takes 20 "
+                         "min, on its own)")
     ap.add_argument("--options", default="{}",
                     help='joint-NLP options of every solve, JSON, e.g. \'{"fixed_rtol": 0.05, '
                          '"basis_updates": 10}\'')
@@ -458,7 +459,17 @@ def main() -> int:
         _atomic_write(out, json.dumps(report, indent=1, default=str) + "\n")
         print(f"wrote {out}")
         return 0
-    if args.from_json:      # re-render the table, figure and floors of an earlier run
+    if args.merge:
+        parts = [json.loads(p.read_text(encoding="utf-8")) for p in args.merge]
+        settings = {k: sorted({json.dumps(r.get(k)) for r in parts})
+                    for k in ("repeats", "cap_s", "joint_options")}
+        bad = [k for k, v in settings.items() if len(v) > 1]
+        if bad:
+            raise SystemExit(f"--merge: the reports differ in {', '.join(bad)}")
+        report = _report(merged_rows(args.merge), args) | {
+            k: json.loads(v[0]) for k, v in settings.items()} | {
+            "merged_from": [str(p) for p in args.merge]}
+    elif args.from_json:      # re-render the table, figure and floors of an earlier run
         report = json.loads(args.out.read_text(encoding="utf-8"))
         report["floors"] = floors(report["rows"])
         report["floors_default"] = floors(report["rows"], default=True)
