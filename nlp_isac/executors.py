@@ -167,7 +167,9 @@ def _init_worker(parent_pid: int | None = None) -> None:
         os.environ[name] = "1"
     threadpoolctl.threadpool_limits(1)  # BLAS libraries already loaded in this process
     with contextlib.suppress(ValueError, OSError):
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)   # discards a Ctrl-C pending since start
+        if hasattr(signal, "pthread_sigmask"):         # blocked while it started (`_Pool`)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     if parent_pid is not None:
         watch_parent(parent_pid)
 
@@ -205,8 +207,8 @@ def local_process_pool(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
         raise ScenarioError("--workers", f"is {workers}", "use at least 1 worker")
     ctx = multiprocessing.get_context("spawn")
     with _thread_env():
-        pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                      initializer=_init_worker, initargs=(os.getpid(),))
+        pool = _Pool(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                     initargs=(os.getpid(),))
         clean = False
         try:
             yield pool
@@ -216,6 +218,24 @@ def local_process_pool(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
                 pool.shutdown(wait=True)
             else:
                 _terminate_pool(pool)
+
+
+class _Pool(cf.ProcessPoolExecutor):
+    """A process pool whose workers start with SIGINT blocked (the mask is inherited through
+    the spawn's exec): a Ctrl-C to the terminal's process group while a worker's interpreter
+    starts would otherwise kill it with "Fatal Python error: init_import_site" on the shared
+    stderr. The worker's initializer then ignores SIGINT and unblocks it; in the driver a
+    Ctrl-C received meanwhile stays pending and is raised once the worker is spawned."""
+
+    def _spawn_process(self) -> None:
+        if not hasattr(signal, "pthread_sigmask"):
+            super()._spawn_process()   # type: ignore[misc]
+            return
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            super()._spawn_process()   # type: ignore[misc]
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _terminate_pool(pool: cf.ProcessPoolExecutor) -> None:
