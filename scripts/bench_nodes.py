@@ -255,7 +255,9 @@ def hessian_instructions(sc: Scenario) -> int:
 
     shape = cm.node_shape(sc, int(joint_nlp.DEFAULT_OPTIONS["disk_samples"]))
     bands = tuple(cm.band_pairs(sc, shape))
-    graph = joint_nlp._graph(sc.antennas, sc.slots, True, False, "full", shape, False, bands,
+    par = joint_nlp.resolve_parameterization(str(joint_nlp.DEFAULT_OPTIONS["parameterization"]),
+                                             sc.antennas, shape.n_steering)
+    graph = joint_nlp._graph(sc.antennas, sc.slots, True, False, par, shape, False, bands,
                              False)
     return int(graph.derivatives["hess_lag"].n_instructions())
 
