@@ -241,6 +241,10 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_nodes.py::test_a_disk_whose_band_no_flight_avoids_is_refused",)),
     Mutation("relaxed-bound", "max_rounds=25, margin=-VERIFY_RTOL,", "max_rounds=25, margin=1e-3,",
              ("tests/test_globalopt.py::test_bounds_hold_for_designs_the_verifier_accepts",)),
+    Mutation("pool-start-sigint-blocked",
+             "        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})",
+             "        old = signal.pthread_sigmask(signal.SIG_BLOCK, set())",
+             ("tests/test_processes.py::test_ctrl_c_inside_a_wait_of_compare_with_workers",)),
     # ---- issue 8: the joint NLP in the steering subspace
     Mutation("coincidence-rebuild", "        if parameters is None and _on_coincidence(",
              "        if False and _on_coincidence(",
