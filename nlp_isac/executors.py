@@ -221,21 +221,16 @@ def local_process_pool(workers: int) -> Iterator[cf.ProcessPoolExecutor]:
 
 
 class _Pool(cf.ProcessPoolExecutor):
-    """A process pool whose workers start with SIGINT blocked (the mask is inherited through
-    the spawn's exec): a Ctrl-C to the terminal's process group while a worker's interpreter
-    starts would otherwise kill it with "Fatal Python error: init_import_site" on the shared
-    stderr. The worker's initializer then ignores SIGINT and unblocks it; in the driver a
-    Ctrl-C received meanwhile stays pending and is raised once the worker is spawned."""
+    """A process pool whose workers start with SIGINT blocked (`_sigint_blocked`; the mask is
+    inherited through the spawn's exec): a Ctrl-C to the terminal's process group while a
+    worker's interpreter starts would otherwise kill it with "Fatal Python error:
+    init_import_site" on the shared stderr. The worker's initializer then ignores SIGINT and
+    unblocks it; in the driver a Ctrl-C received meanwhile stays pending and is raised once
+    the worker is spawned."""
 
     def _spawn_process(self) -> None:
-        if not hasattr(signal, "pthread_sigmask"):
+        with _sigint_blocked():
             super()._spawn_process()   # type: ignore[misc]
-            return
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            super()._spawn_process()   # type: ignore[misc]
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _terminate_pool(pool: cf.ProcessPoolExecutor) -> None:
@@ -404,26 +399,37 @@ def _quiet_children() -> Iterator[None]:
     driver, which closes the cluster, and no worker prints a traceback or a shutdown error
     (a heartbeat cut short, cancelled tasks). A SIGINT received meanwhile stays pending and is
     raised when the block ends (ignoring SIGINT instead, as children inherit that too, would
-    lose it). Multiprocessing's resource tracker is started first: its start unblocks SIGINT
-    in the thread that starts it.
+    lose it).
     """
-    from multiprocessing import resource_tracker
-
     saved = os.environ.get("DASK_LOGGING__DISTRIBUTED")
     os.environ["DASK_LOGGING__DISTRIBUTED"] = "critical"
-    old_mask = None
+    with _sigint_blocked():       # entered first, left last: a pending SIGINT comes after
+        try:
+            yield
+        finally:
+            if saved is None:
+                os.environ.pop("DASK_LOGGING__DISTRIBUTED", None)
+            else:
+                os.environ["DASK_LOGGING__DISTRIBUTED"] = saved
+
+
+@contextlib.contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """SIGINT blocked in this thread for the block (inherited by the threads it starts and
+    the processes they spawn); a SIGINT received meanwhile is delivered when it ends. No-op
+    where ``signal.pthread_sigmask`` does not exist. Multiprocessing's resource tracker is
+    started first: its start unblocks SIGINT in the thread that starts it."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        if hasattr(signal, "pthread_sigmask"):
-            resource_tracker.ensure_running()
-            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         yield
     finally:
-        if saved is None:
-            os.environ.pop("DASK_LOGGING__DISTRIBUTED", None)
-        else:
-            os.environ["DASK_LOGGING__DISTRIBUTED"] = saved
-        if old_mask is not None:  # last: a pending SIGINT is delivered here
-            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def window(executor: cf.Executor, pending: int) -> int:
