@@ -603,11 +603,17 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
                          f"got {parameterization!r}")
     opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
     key = tuple(sorted(opts.items()))
-    M = int(M) if parameterization == "full" else 0   # the subspace graphs: M a parameter
-    return _build(M, int(N), bool(sensing_security), bool(fixed_trajectory), key,
-                  parameterization, shape, bool(energy) and not fixed_trajectory,
+    return _build(_graph_antennas(M, parameterization), int(N), bool(sensing_security),
+                  bool(fixed_trajectory), key, parameterization, shape,
+                  bool(energy) and not fixed_trajectory,
                   tuple(bands) if sensing_security and not fixed_trajectory else (),
                   bool(hybrid) and parameterization == "subspace")
+
+
+def _graph_antennas(M: int, parameterization: str) -> int:
+    """The M under which the graphs of ``parameterization`` are built and cached: M for the
+    full form, 0 for the subspace forms (M is a parameter of their graph)."""
+    return int(M) if parameterization == "full" else 0
 
 
 @functools.cache
@@ -1024,7 +1030,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     rebuilt = False
     for _ in range(updates):
         if not rebuilt and parameters is None and _on_coincidence(
-                sc, out, parameterization, opts, shape, samples, full_rank):
+                sc, out, parameterization, opts, shape, samples):
             # IPOPT's point is not verified because the UAV moved onto a coincidence of two
             # steering vectors, where the moving basis degenerates (its Cholesky pivot is
             # floored, so neither B^H B = I nor the power ||c||^2 holds there): re-solve once
@@ -1103,8 +1109,8 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
 
 
 def _on_coincidence(sc: Scenario, out: JointNlpResult, parameterization: str,
-                    opts: Mapping[str, Any], shape: cm.NodeShape, samples: np.ndarray | None,
-                    full_rank: int) -> bool:
+                    opts: Mapping[str, Any], shape: cm.NodeShape, samples: np.ndarray | None
+                    ) -> bool:
     """Whether ``out`` holds an unverified IPOPT point of the moving subspace basis that sits
     where the basis built at that point is reduced (two steering vectors nearly coincide at
     some slot) although the solve's own basis was not reduced there."""
@@ -1112,7 +1118,7 @@ def _on_coincidence(sc: Scenario, out: JointNlpResult, parameterization: str,
         return False
     _, rank = subspace.trajectory_map(sc, out.ipopt_point[0], float(opts["basis_rtol"]),
                                       shape, samples)
-    return bool(np.any(rank < np.minimum(out.basis_rank, full_rank)))
+    return bool(np.any(rank < out.basis_rank))
 
 
 def _merged(total: JointNlpResult, nxt: JointNlpResult, note: str) -> JointNlpResult:

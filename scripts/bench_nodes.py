@@ -257,8 +257,8 @@ def hessian_instructions(sc: Scenario) -> int:
     bands = tuple(cm.band_pairs(sc, shape))
     par = joint_nlp.resolve_parameterization(str(joint_nlp.DEFAULT_OPTIONS["parameterization"]),
                                              sc.antennas, shape.n_steering)
-    M = sc.antennas if par == "full" else 0      # the subspace graphs: M a parameter
-    graph = joint_nlp._graph(M, sc.slots, True, False, par, shape, False, bands, False)
+    graph = joint_nlp._graph(joint_nlp._graph_antennas(sc.antennas, par), sc.slots, True, False,
+                             par, shape, False, bands, False)
     return int(graph.derivatives["hess_lag"].n_instructions())
 
 
