@@ -210,21 +210,18 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
     return _report(rows, args)
 
 
-def merged_rows(paths: list[Path]) -> list[dict[str, Any]]:
-    """The rows of the reports ``paths``, one per case (a later report's replaces an earlier
-    one's), in `CASES` order, each tagged with its report's time (``measured_utc``)."""
-    def key(row: dict[str, Any]) -> tuple[str, int]:
-        return row["case"], row["M"] if row["case"] == "M" else row["N"]
+def case_key(row: dict[str, Any]) -> tuple[str, int]:
+    """A row's entry of `CASES`: ``("M", M)`` or ``(case, N)``."""
+    return row["case"], row["M"] if row["case"] == "M" else row["N"]
 
-    rows: dict[tuple[str, int], dict[str, Any]] = {}
-    for path in paths:
-        report = json.loads(path.read_text(encoding="utf-8"))
-        if report.get("partial"):
-            raise SystemExit(f"--merge: {path} is the partial report of an unfinished run")
-        for r in report["rows"]:
-            rows[key(r)] = {"measured_utc": report.get("created_utc"), **r}
+
+def merged_rows(reports: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of ``reports``, one per case (a later report's replaces an earlier one's), in
+    `CASES` order, each tagged with its report's time (``measured_utc``)."""
+    rows = {case_key(r): {"measured_utc": rep.get("created_utc"), **r}
+            for rep in reports for r in rep["rows"]}
     order = {c: i for i, c in enumerate(CASES)}
-    return sorted(rows.values(), key=lambda r: order.get(key(r), len(order)))
+    return sorted(rows.values(), key=lambda r: order.get(case_key(r), len(order)))
 
 
 def _report(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, Any]:
@@ -250,7 +247,7 @@ def floors(rows: list[dict[str, Any]], par: str = "subspace", default: bool = Fa
             return r.get(resolve_parameterization("auto", r["M"]), missing)
         return r.get(par, missing)
 
-    sub = {(r["case"], r["N"] if r["case"] != "M" else r["M"]): pick(r) for r in rows}
+    sub = {case_key(r): pick(r) for r in rows}
     n24 = {m: sub.get(("M", m), missing) for m in (4, 8, 16, 32, 64)}
     ok = [v for v in n24.values() if v["status"] == "ok"]
     worst = max((v["time_s"] for v in ok), default=float("nan"))
@@ -461,12 +458,16 @@ def main() -> int:
         return 0
     if args.merge:
         parts = [json.loads(p.read_text(encoding="utf-8")) for p in args.merge]
+        unfinished = [str(p) for p, r in zip(args.merge, parts, strict=True) if r.get("partial")]
+        if unfinished:
+            raise SystemExit(f"--merge: {', '.join(unfinished)}: the partial report of an "
+                             "unfinished run")
         settings = {k: sorted({json.dumps(r.get(k)) for r in parts})
                     for k in ("repeats", "cap_s", "joint_options")}
         bad = [k for k, v in settings.items() if len(v) > 1]
         if bad:
             raise SystemExit(f"--merge: the reports differ in {', '.join(bad)}")
-        report = _report(merged_rows(args.merge), args) | {
+        report = _report(merged_rows(parts), args) | {
             k: json.loads(v[0]) for k, v in settings.items()} | {
             "merged_from": [str(p) for p in args.merge]}
     elif args.from_json:      # re-render the table, figure and floors of an earlier run
