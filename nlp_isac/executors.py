@@ -85,6 +85,16 @@ class DeferredInterrupts:
             if done:
                 return done
 
+    def as_completed(self, futures: Collection[cf.Future],
+                     poll_s: float = INTERRUPT_POLL_S) -> Iterator[cf.Future]:
+        """`concurrent.futures.as_completed` by `wait_first`: every one of ``futures`` once,
+        as it completes, a Ctrl-C raised between two waits (never inside one)."""
+        pending = set(futures)
+        while pending:
+            done = self.wait_first(pending, poll_s)
+            pending -= done
+            yield from done
+
 
 @contextlib.contextmanager
 def deferred_interrupts(active: bool = True) -> Iterator[DeferredInterrupts]:

@@ -25,7 +25,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import json
 import subprocess
 import sys
@@ -108,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="--workers of the timed `nlp-isac compare` (default: its default, 1)")
     p.add_argument("--json", type=Path, default=Path("data/bench_nlp.json"))
     args = p.parse_args(argv)
-    from nlp_isac.executors import local_process_pool
+    from nlp_isac.executors import deferred_interrupts, local_process_pool
 
     floors: list[tuple[str, str, str, bool]] = []   # (floor, measured, required, ok)
     report: dict[str, Any] = {"seed": args.seed, "random": args.random}
@@ -153,9 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     # 3. random scenarios
     t0 = time.perf_counter()
     cases: list[dict[str, Any]] = []
-    with local_process_pool(args.jobs) as pool:
+    # a Ctrl-C lands between two waits, not inside one (`executors.deferred_interrupts`)
+    with local_process_pool(args.jobs) as pool, deferred_interrupts() as interrupts:
         futs = [pool.submit(random_case, args.seed, k) for k in range(args.random)]
-        for fut in cf.as_completed(futs):
+        for fut in interrupts.as_completed(futs):
             cases.append(fut.result())
     report["random_cases"] = cases
     report["random_wall_s"] = time.perf_counter() - t0

@@ -26,7 +26,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import json
 import sys
 import time
@@ -277,15 +276,16 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done))
         return 0
-    from nlp_isac.executors import local_process_pool
+    from nlp_isac.executors import deferred_interrupts, local_process_pool
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows: list[dict[str, Any] | None] = [None] * args.runs
-    with local_process_pool(args.jobs) as pool:
+    # a Ctrl-C lands between two waits, not inside one (`executors.deferred_interrupts`)
+    with local_process_pool(args.jobs) as pool, deferred_interrupts() as interrupts:
         futs = {pool.submit(study_one, args.seed, k, args.antennas, args.slots): k
                 for k in range(args.runs)}
-        for i, fut in enumerate(cf.as_completed(futs)):
+        for i, fut in enumerate(interrupts.as_completed(futs)):
             k = futs[fut]
             rows[k] = fut.result()
             r = rows[k]

@@ -270,14 +270,14 @@ def main(argv: list[str] | None = None) -> int:
         for a, run in todo:
             store(a, run, solve_instance(scenario(a, run), args.global_time))
     else:
-        import concurrent.futures as cf
 
-        from nlp_isac.executors import local_process_pool
+        from nlp_isac.executors import deferred_interrupts, local_process_pool
 
-        with local_process_pool(args.workers) as pool:
+        # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`)
+        with local_process_pool(args.workers) as pool, deferred_interrupts() as interrupts:
             futs = {pool.submit(solve_instance, scenario(a, run), args.global_time): (a, run)
                     for a, run in todo}
-            for fut in cf.as_completed(futs):
+            for fut in interrupts.as_completed(futs):
                 store(*futs[fut], fut.result())
     table = summarize(value, bound, done, antennas) + "\n" + facts(value, bound, done,
                                                                    seconds, antennas)

@@ -208,6 +208,42 @@ def test_ctrl_c_inside_a_wait_of_compare_with_workers(tmp_path: Path, tiny: Path
     assert lines == ["nlp-isac: interrupted"]
 
 
+#: A pool driven by `DeferredInterrupts.as_completed` with the same Ctrl-C inside a wait.
+AS_COMPLETED = """
+import time
+from nlp_isac.executors import deferred_interrupts, local_process_pool
+done = 0
+try:
+    with local_process_pool(2) as pool, deferred_interrupts() as interrupts:
+        futures = [pool.submit(time.sleep, 0.3) for _ in range(8)]
+        for fut in interrupts.as_completed(futures):
+            fut.result()
+            done += 1
+finally:
+    print(f"{done} done", file=sys.stderr)
+"""
+
+
+def test_as_completed_of_a_pool_survives_a_ctrl_c_inside_a_wait(tmp_path: Path) -> None:
+    """The scripts' loops over a process pool: with `concurrent.futures.as_completed` the
+    Ctrl-C left the futures' locks held and the process hung at exit; by
+    `DeferredInterrupts.as_completed` it stops at the next wait with a KeyboardInterrupt
+    (`concurrent.futures.as_completed` inside `deferred_interrupts` runs every task first)."""
+    code = HOOKED.replace("from nlp_isac.cli import main; sys.exit(main())", "").format(
+        hook=IN_WAIT) + AS_COMPLETED
+    lines = stderr_lines(start([], tmp_path, code))
+    assert lines and lines[-1] == "KeyboardInterrupt", lines
+    assert lines[0] != "8 done", lines            # stopped at the wait, not after every task
+
+
+def test_as_completed_yields_every_future_once() -> None:
+    with executors.deferred_interrupts() as interrupts:
+        pool = executors.InProcessExecutor()
+        futures = [pool.submit(pow, 2, k) for k in range(5)]
+        got = [f.result() for f in interrupts.as_completed(futures)]
+    assert sorted(got) == [1, 2, 4, 8, 16]
+
+
 def stderr_lines(p: subprocess.Popen[str], timeout: float = 40.0) -> list[str]:
     """The non-empty stderr lines of ``p`` once it exits (within ``timeout`` s, else
     TimeoutExpired); its process group is killed in any case (workers left behind)."""
