@@ -71,7 +71,9 @@ iteration while the trajectory directions had curvature 2e-4 to 2e-2):
   dependence of ``G(rho)`` on the trajectory (the Gram matrix of the fixed-coordinate basis
   reached condition numbers of 7e5 after the UAV had moved 8 m at M = 32);
 * ``l_ii >= 0`` (`_diagonal_bounds`): no saddle at ``l_ii = 0`` between ``l_ii`` and
-  ``-l_ii``, IPOPT's barrier is the SDP barrier ``-(mu/2) log det S``;
+  ``-l_ii``, IPOPT's barrier is the SDP barrier ``-(mu/2) log det S``; the sensing power it
+  leaves where none is wanted (``l_ii^2 = mu / (2 g)``) goes back to the beam after the solve
+  (`barrier_residue_removed`);
 * one phase per slot is fixed (`_phase_fixed`): b and ``exp(j phi) b`` are the same design,
   a zero eigenvalue of the Hessian per slot otherwise.
 
@@ -946,6 +948,66 @@ def _ipopt_options(opts: Mapping[str, Any], *, warm: bool, multipliers: bool) ->
     return ipopt
 
 
+def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                            rank: int, *, sensing_security: bool
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """(b, A_s) without the sensing directions that only the ``l_ii >= 0`` barrier kept open.
+
+    IPOPT stops at a barrier parameter mu > 0, and a diagonal entry whose best value is 0 (no
+    sensing power wanted along it) ends at ``l_ii^2 = mu / (2 g)``, g the marginal cost of
+    sensing power there: a covariance of 1e-8 to 1e-6 P_max per slot that interferes with the
+    user and takes power from the beam (3.5e-8 bps/Hz on average over 20 random M = 6
+    instances, where the full form, whose diagonal is unbounded, reaches A_s = 0). Per slot,
+    the candidates keep the top k eigen-directions of A_s[n], k = 0 .. ``rank`` - 1, and give
+    the power of the others to the beam (b scaled so that ``||b||^2 + tr A_s`` is what it
+    was); a slot takes the candidate of the highest secrecy rate among those that keep every
+    one of its margins (13c), (13d) (with sensing security) and (13e) at least where it was
+    (or >= 0), and keeps (b, A_s) as they are when none is better. Slots are independent given
+    the trajectory, so the result is at least as good and as feasible in every slot.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+    b : (N, M) complex
+    A : (N, M, M) complex
+        Hermitian PSD, W.
+    rank : int
+        An upper bound on rank A_s[n] (the sensing factor's size).
+
+    Returns
+    -------
+    b : (N, M) complex
+    A : (N, M, M) complex
+        The chosen slots replaced, the others unchanged.
+    """
+    M = A.shape[1]
+    k_max = min(int(rank), M)
+    lam, U = np.linalg.eigh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))
+    lam, U = lam[:, ::-1][:, :k_max], U[:, :, ::-1][:, :, :k_max]         # descending
+    lam = np.maximum(lam, 0.0)
+    beam = np.sum(np.abs(b) ** 2, axis=1)                                 # (N,) W
+    total = beam + np.sum(lam, axis=1)
+
+    def scores(bx: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mg = model.margins(sc, rho, bx, X)
+        rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if sensing_security else [])
+        return model.secrecy_rate(sc, rho, bx, X), np.concatenate(rows, axis=0)
+
+    rate0, marg0 = scores(b, A)
+    floor = np.minimum(marg0, 0.0)
+    best_b, best_A, best_rate = b.copy(), A.copy(), rate0.copy()
+    for k in range(k_max):
+        V = U[:, :, :k] * np.sqrt(lam[:, None, :k])
+        X = V @ np.conj(np.swapaxes(V, -1, -2))
+        gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
+                                 out=np.ones_like(beam), where=beam > 0.0))
+        bx = b * gain[:, None]
+        rate, marg = scores(bx, X)
+        take = np.all(marg >= floor, axis=0) & (rate > best_rate)
+        best_b[take], best_A[take], best_rate[take] = bx[take], X[take], rate[take]
+    return best_b, best_A
+
+
 def _judge(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, sensing_security: bool
            ) -> tuple[float, bool]:
     if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
@@ -1271,6 +1333,9 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     sampled = None
     if np.all(np.isfinite(x)):
         rho, b, A = js.unpack(sc, x, rho0, T, samples, frozen)
+        if sub and np.all(np.isfinite(A)):    # the l_ii >= 0 barrier's leftover (see there)
+            b, A = barrier_residue_removed(sc, rho, b, A, js.layout.R,
+                                           sensing_security=sensing_security)
         fc, okc = _judge(sc, rho, b, A, sensing_security)
         if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A)):
             ipopt_point = (rho, b, A)

@@ -246,6 +246,10 @@ MUTATIONS: tuple[Mutation, ...] = (
              "        with _sigint_blocked():\n            super()._spawn_process()",
              "        with contextlib.nullcontext():\n            super()._spawn_process()",
              ("tests/test_processes.py::test_ctrl_c_inside_a_wait_of_compare_with_workers",)),
+    Mutation("as-completed-deferred", "            done = self.wait_first(pending, poll_s)\n",
+             "            done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)\n",
+             ("tests/test_processes.py::test_as_completed_of_a_pool_survives_a_ctrl_c_inside_"
+              "a_wait",)),
     # ---- issue 8: the joint NLP in the steering subspace
     Mutation("coincidence-rebuild", "if not rebuilt and parameters is None and _on_coincidence(",
              "if False and _on_coincidence(",
@@ -255,6 +259,15 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("auto-span", 'return "subspace" if int(n_steering) < int(M) else "full"',
              'return "subspace" if int(M) > 4 else "full"',
              ("tests/test_subspace.py::test_auto_parameterization",)),
+    Mutation("barrier-residue", "        if sub and np.all(np.isfinite(A)):    # the l_ii",
+             "        if False and np.all(np.isfinite(A)):    # the l_ii",
+             ("tests/test_subspace.py::test_subspace_and_full_optima_agree_from_the_same_start",)),
+    Mutation("barrier-residue-margins",
+             "take = np.all(marg >= floor, axis=0) & (rate > best_rate)",
+             "take = rate > best_rate",
+             ("tests/test_subspace.py::test_barrier_residue_goes_back_to_the_beam",)),
+    Mutation("barrier-residue-power", "        bx = b * gain[:, None]\n", "        bx = b\n",
+             ("tests/test_subspace.py::test_barrier_residue_goes_back_to_the_beam",)),
     Mutation("sweep-stopped-message", "if res.verified and res.status is Status.CONVERGED",
              "if res.verified", ("tests/test_sweep.py::test_a_verified_run_that_stopped_short_"
                                  "says_how",)),

@@ -155,6 +155,51 @@ def test_subspace_and_full_optima_agree_from_the_same_start(M: int) -> None:
     assert out["subspace"].objective == pytest.approx(out["full"].objective, abs=1e-6)
     assert out["subspace"].objective >= ao.objective
     np.testing.assert_allclose(out["subspace"].trajectory_m, out["full"].trajectory_m, atol=1e-2)
+    # not lower: the sensing power that only the l_ii >= 0 barrier kept open goes back to the
+    # beam (`barrier_residue_removed`); without that both bases stayed 1.1e-8 (M = 4) and
+    # 1.2e-8 (M = 6) below the full form
+    for p in ("subspace", "tangent"):
+        assert out[p].objective >= out["full"].objective - 1e-9, p
+
+
+def test_barrier_residue_goes_back_to_the_beam() -> None:
+    """A small covariance along the user's steering vector only interferes: it is removed and
+    its power given to the beam, slot by slot; a covariance the target floor needs is kept."""
+    sc, ao = ao_design(4)
+    rho, b = ao.trajectory_m, ao.b
+    # ao's covariance without its own interior-point leftovers: the top direction where it
+    # carries power, none elsewhere
+    lam, U = np.linalg.eigh(ao.A_s)
+    top = np.where(lam[:, -1] > 1e-3 * sc.p_max_w, lam[:, -1], 0.0)
+    A = top[:, None, None] * U[:, :, -1, None] * np.conj(U[:, None, :, -1])
+    assert verify(sc, rho, b, A).ok and np.any(top > 0.0) and np.any(top == 0.0)
+    phi = model.links(sc, rho)
+    # the residue: along the user's steering vector, orthogonal to A's range
+    u = phi.phi_u - np.sum(np.conj(U[:, :, -1]) * phi.phi_u, axis=1, keepdims=True) * \
+        U[:, :, -1] * (top > 0.0)[:, None]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    eps = 1e-7 * sc.p_max_w
+    A_res = A + eps * u[:, :, None] * np.conj(u[:, None, :])
+    b_res = b * np.sqrt(1.0 - eps / np.sum(np.abs(b) ** 2, axis=1))[:, None]
+    rank = 2
+    b2, A2 = jn.barrier_residue_removed(sc, rho, b_res, A_res, rank, sensing_security=True)
+    before = model.secrecy_rate(sc, rho, b_res, A_res)
+    after = model.secrecy_rate(sc, rho, b2, A2)
+    assert np.all(after > before)
+    np.testing.assert_allclose(A2, A, atol=1e-12 * sc.p_max_w)
+    np.testing.assert_allclose(model.power_w(b2, A2), model.power_w(b_res, A_res), rtol=1e-12)
+    assert verify(sc, rho, b2, A2).ok
+    # the same residue along the target, with the floor raised to what it gives: removing it
+    # would break (13c), so (b, A_s) stay as they are
+    tgt = phi.phi_t / np.linalg.norm(phi.phi_t, axis=1, keepdims=True)
+    A_t = A + eps * tgt[:, :, None] * np.conj(tgt[:, None, :])
+    zeta = model.beampattern(phi.phi_t, b_res, A_t)
+    tight = sc.replace(gamma_t=float(np.min(zeta / phi.d_t ** 2)))
+    b3, A3 = jn.barrier_residue_removed(tight, rho, b_res, A_t, rank, sensing_security=True)
+    worst = int(np.argmin(zeta / phi.d_t ** 2))
+    np.testing.assert_array_equal(A3[worst], A_t[worst])
+    np.testing.assert_array_equal(b3[worst], b_res[worst])
+    assert np.all(model.margins(tight, rho, b3, A3).target >= 0.0)
 
 
 @pytest.mark.parametrize("M", [1, 2])
