@@ -513,23 +513,30 @@ class JointSolver:
         solve, b and A_s are reconstructed in M dimensions at the unpacked trajectory:
         ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = orthonormalized(Phi(rho) T)``.
         """
+        rho, b, V = self.unpack_factor(sc, x, rho_ref, T, samples, fixed)
+        return rho, b, V @ np.conj(np.swapaxes(V, 1, 2))
+
+    def unpack_factor(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray,
+                      T: np.ndarray | None = None, samples: np.ndarray | None = None,
+                      fixed: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`unpack` with the sensing covariance as its factor: (rho, b, V), ``A_s = V V^H``;
+        V is (N, M, R) sqrt(W) (``B L``; L itself, (N, M, M), for the full form)."""
         rho, b, L = self.coordinates(sc, x, rho_ref)
-        lay = self.layout
         if self.parameterization == "tangent":     # the basis is fixed at rho_ref
             if T is None:
                 raise ValueError("the tangent solver needs the coordinate map T to unpack")
             B = subspace.tangent_basis(sc, rho_ref, T, self.shape, samples)
-            Lp = np.zeros((lay.N, lay.M, lay.M), dtype=complex)   # L on the first R columns
-            Lp[:, :lay.R, :lay.R] = L
-            return (rho, *subspace.from_coordinates(B, b, Lp))
+            return (rho, *subspace.factor_from_coordinates(B, b, L))
         if self.parameterization == "subspace":
             if T is None:
                 raise ValueError("the subspace solver needs the coordinate map T to unpack")
             T_move, T_fix = _split_map(T, fixed)
-            B = (subspace.steering_matrix(sc, rho, self.shape, samples) @ T_move
-                 + subspace.steering_matrix(sc, rho_ref, self.shape, samples) @ T_fix)
-            return (rho, *subspace.from_coordinates(subspace.orthonormalized(B), b, L))
-        return rho, b, L @ np.conj(np.swapaxes(L, 1, 2))
+            B = subspace.orthonormalized(
+                subspace.steering_matrix(sc, rho, self.shape, samples) @ T_move
+                + subspace.steering_matrix(sc, rho_ref, self.shape, samples) @ T_fix)
+            return (rho, *subspace.factor_from_coordinates(B, b, L))
+        return rho, b, L
 
     def coordinates(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -948,9 +955,8 @@ def _ipopt_options(opts: Mapping[str, Any], *, warm: bool, multipliers: bool) ->
     return ipopt
 
 
-def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
-                            rank: int, *, sensing_security: bool
-                            ) -> tuple[np.ndarray, np.ndarray]:
+def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.ndarray, *,
+                            sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
     """(b, A_s) without the sensing directions that only the ``l_ii >= 0`` barrier kept open.
 
     IPOPT stops at a barrier parameter mu > 0, and a diagonal entry whose best value is 0 (no
@@ -958,33 +964,31 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.
     sensing power there: a covariance of 1e-8 to 1e-6 P_max per slot that interferes with the
     user and takes power from the beam (3.5e-8 bps/Hz on average over 20 random M = 6
     instances, where the full form, whose diagonal is unbounded, reaches A_s = 0). Per slot,
-    the candidates keep the top k eigen-directions of A_s[n], k = 0 .. ``rank`` - 1, and give
-    the power of the others to the beam (b scaled so that ``||b||^2 + tr A_s`` is what it
-    was); a slot takes the candidate of the highest secrecy rate among those that keep every
-    one of its margins (13c), (13d) (with sensing security) and (13e) at least where it was
-    (or >= 0), and keeps (b, A_s) as they are when none is better. Slots are independent given
-    the trajectory, so the result is at least as good and as feasible in every slot.
+    the candidates keep the top k eigen-directions of ``A_s[n] = V[n] V[n]^H``, k = 0 .. R - 1,
+    and give the power of the others to the beam (b scaled so that ``||b||^2 + tr A_s`` is
+    what it was); a slot takes the candidate of the highest secrecy rate among those that
+    keep every one of its margins (13c), (13d) (with sensing security) and (13e) at least
+    where it was (or >= 0), and keeps (b, V V^H) as they are when none is better. Slots are
+    independent given the trajectory, so the result is at least as good and as feasible in
+    every slot.
 
     Parameters
     ----------
     rho : (N, 2) float
     b : (N, M) complex
-    A : (N, M, M) complex
-        Hermitian PSD, W.
-    rank : int
-        An upper bound on rank A_s[n] (the sensing factor's size).
+        sqrt(W).
+    V : (N, M, R) complex
+        The factor of the sensing covariances, ``A_s = V V^H``, sqrt(W).
 
     Returns
     -------
     b : (N, M) complex
     A : (N, M, M) complex
-        The chosen slots replaced, the others unchanged.
+        ``V V^H`` with the chosen slots replaced, the others as they were.
     """
-    M = A.shape[1]
-    k_max = min(int(rank), M)
-    lam, U = np.linalg.eigh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))
-    lam, U = lam[:, ::-1][:, :k_max], U[:, :, ::-1][:, :, :k_max]         # descending
-    lam = np.maximum(lam, 0.0)
+    U, sv, _ = np.linalg.svd(V, full_matrices=False)       # (N, M, R), (N, R) descending
+    lam = sv ** 2
+    A = V @ np.conj(np.swapaxes(V, -1, -2))
     beam = np.sum(np.abs(b) ** 2, axis=1)                                 # (N,) W
     total = beam + np.sum(lam, axis=1)
 
@@ -996,9 +1000,9 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.
     rate0, marg0 = scores(b, A)
     floor = np.minimum(marg0, 0.0)
     best_b, best_A, best_rate = b.copy(), A.copy(), rate0.copy()
-    for k in range(k_max):
-        V = U[:, :, :k] * np.sqrt(lam[:, None, :k])
-        X = V @ np.conj(np.swapaxes(V, -1, -2))
+    for k in range(lam.shape[1]):
+        W = U[:, :, :k] * sv[:, None, :k]
+        X = W @ np.conj(np.swapaxes(W, -1, -2))
         gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
                                  out=np.ones_like(beam), where=beam > 0.0))
         bx = b * gain[:, None]
@@ -1332,10 +1336,12 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
     ipopt_point = None
     sampled = None
     if np.all(np.isfinite(x)):
-        rho, b, A = js.unpack(sc, x, rho0, T, samples, frozen)
-        if sub and np.all(np.isfinite(A)):    # the l_ii >= 0 barrier's leftover (see there)
-            b, A = barrier_residue_removed(sc, rho, b, A, js.layout.R,
-                                           sensing_security=sensing_security)
+        rho, b, V = js.unpack_factor(sc, x, rho0, T, samples, frozen)
+        if sub and np.all(np.isfinite(V)) and np.all(np.isfinite(b)):
+            # the sensing power the l_ii >= 0 barrier left open goes back to the beam
+            b, A = barrier_residue_removed(sc, rho, b, V, sensing_security=sensing_security)
+        else:
+            A = V @ np.conj(np.swapaxes(V, 1, 2))
         fc, okc = _judge(sc, rho, b, A, sensing_security)
         if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A)):
             ipopt_point = (rho, b, A)

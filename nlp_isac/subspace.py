@@ -98,6 +98,7 @@ __all__ = [
     "SINC_TAYLOR",
     "coordinate_map",
     "dirichlet_kernel",
+    "factor_from_coordinates",
     "from_coordinates",
     "gram",
     "orthonormal_basis",
@@ -550,6 +551,12 @@ def to_coordinates(B: np.ndarray, b: np.ndarray, A: np.ndarray
 def from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
     """``b = B c`` (N, M) and ``A_s = (B L)(B L)^H`` (N, M, M) of c (N, r), L (N, r, r)."""
-    b = np.einsum("nmk,nk->nm", B, c)
-    V = B @ L
+    b, V = factor_from_coordinates(B, c, L)
     return b, V @ np.conj(np.swapaxes(V, -1, -2))
+
+
+def factor_from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """``b = B c`` (N, M) and the factor ``V = B L`` (N, M, R) of ``A_s = V V^H`` of c (N, r)
+    and L (N, r', R) (r' <= r: L acts on the first r' columns of B)."""
+    return np.einsum("nmk,nk->nm", B, c), B[:, :, :L.shape[1]] @ L

@@ -36,6 +36,9 @@ Usage::
     python scripts/bench_scale.py --merge part.json rest.json           # data/bench_scale.*
     python scripts/bench_scale.py --quality [--instances 20] [--instances-large 6]
 
+``--starts DIR`` keeps the ``ao`` starts (``<case>_<value>.npz``) so that a rerun reads them
+back (checked against the scenario and re-verified) instead of solving ``ao`` again.
+
 ``--options JSON`` passes joint-NLP options to every subspace solve (and to the
 ``joint_nlp_from_ao`` solves of the quality study); ``--only`` picks the parameterizations.
 The tangent basis is re-based up to `TANGENT_OPTIONS` times (``basis_updates``).
@@ -162,15 +165,42 @@ def run_child(case: str, value: int, parameterization: str, start: dict[str, Any
 
 
 # --------------------------------------------------------------------------- the study
-def ao_start(sc: Any) -> tuple[dict[str, Any], float, float]:
+def ao_start(sc: Any, starts: Path | None = None, name: str = ""
+             ) -> tuple[dict[str, Any], float, float, str]:
+    """The ``ao`` design of ``sc`` (verified): (start, objective, seconds, source).
+
+    With ``starts`` (a directory), ``<name>.npz`` there is the cached start of this scenario:
+    read back, checked against the scenario (its TOML) and re-verified, else computed and
+    written (atomically); ``source`` says which, and the seconds are those of the run that
+    computed it.
+    """
+    from nlp_isac.result import verify
     from nlp_isac.schemes import solve
 
+    path = None if starts is None else starts / f"{name}.npz"
+    if path is not None and path.exists():
+        with np.load(path) as z:
+            if str(z["scenario_toml"]) != sc.to_toml():
+                raise SystemExit(f"--starts: {path} is the start of another scenario (move it "
+                                 "away or pick another directory)")
+            start = {"rho": z["rho"], "b": z["b"], "A": z["A"]}
+            v = verify(sc, start["rho"], start["b"], start["A"])
+            if not v.ok:
+                raise SystemExit(f"--starts: {path} does not verify ({'; '.join(v.reasons)})")
+            return start, v.avg_secrecy_rate_bps_hz, float(z["time_s"]), \
+                f"cached {path.name} ({z['created_utc']})"
     t0 = time.perf_counter()
     r = solve(sc, "proposed", "ao")
     if not r.verified:
         raise RuntimeError(f"the ao start does not verify ({r.message})")
-    return ({"rho": r.trajectory_m, "b": r.b, "A": r.A_s}, r.objective,
-            time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+    if path is not None:
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, rho=r.trajectory_m, b=r.b, A=r.A_s, time_s=seconds,
+                 scenario_toml=sc.to_toml(),
+                 created_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        os.replace(tmp, path)
+    return {"rho": r.trajectory_m, "b": r.b, "A": r.A_s}, r.objective, seconds, "computed"
 
 
 def scale_study(args: argparse.Namespace) -> dict[str, Any]:
@@ -180,10 +210,10 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
         (c, int(v)) for c, v in (item.split(":") for item in args.cases.split(","))]
     for case, value in wanted:
         sc = scenario_of(case, value)
-        start, ao_obj, ao_time = ao_start(sc)
+        start, ao_obj, ao_time, source = ao_start(sc, args.starts, f"{case}_{value}")
         row: dict[str, Any] = {"case": case, "M": sc.antennas, "N": sc.slots,
                                "T_s": sc.duration_s, "t_s": sc.slot_s, "ao_objective": ao_obj,
-                               "ao_time_s": ao_time}
+                               "ao_time_s": ao_time, "ao_start": source}
         for par in SPACES:
             if par not in args.only.split(","):
                 row[par] = {"status": "not_run", "reason": "not asked for (--only)"}
@@ -437,6 +467,9 @@ def main() -> int:
                          "reports, a later one's row replacing an earlier one's for the same "
                          "case (a study run in parts, e.g. N_T:192, whose ao start takes 20 "
                          "min, on its own)")
+    ap.add_argument("--starts", type=Path, default=None, metavar="DIR",
+                    help="cache of the ao starts: <case>_<value>.npz in DIR is read back "
+                         "(checked and re-verified) or written (N_T:192's takes 20 min)")
     ap.add_argument("--options", default="{}",
                     help='joint-NLP options of every solve, JSON, e.g. \'{"fixed_rtol": 0.05, '
                          '"basis_updates": 10}\'')
@@ -448,6 +481,10 @@ def main() -> int:
     args = ap.parse_args()
     if not args.out.parent.is_dir():
         print(f"--out: directory {args.out.parent} does not exist (create it or pick another)",
+              file=sys.stderr)
+        return 2
+    if args.starts is not None and not args.starts.is_dir():
+        print(f"--starts: {args.starts} is not a directory (create it or pick another)",
               file=sys.stderr)
         return 2
     if args.quality:

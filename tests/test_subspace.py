@@ -179,10 +179,10 @@ def test_barrier_residue_goes_back_to_the_beam() -> None:
         U[:, :, -1] * (top > 0.0)[:, None]
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     eps = 1e-7 * sc.p_max_w
-    A_res = A + eps * u[:, :, None] * np.conj(u[:, None, :])
+    V = np.stack([np.sqrt(top)[:, None] * U[:, :, -1], np.sqrt(eps) * u], axis=2)  # (N, M, 2)
+    A_res = V @ np.conj(np.swapaxes(V, 1, 2))
     b_res = b * np.sqrt(1.0 - eps / np.sum(np.abs(b) ** 2, axis=1))[:, None]
-    rank = 2
-    b2, A2 = jn.barrier_residue_removed(sc, rho, b_res, A_res, rank, sensing_security=True)
+    b2, A2 = jn.barrier_residue_removed(sc, rho, b_res, V, sensing_security=True)
     before = model.secrecy_rate(sc, rho, b_res, A_res)
     after = model.secrecy_rate(sc, rho, b2, A2)
     assert np.all(after > before)
@@ -192,10 +192,11 @@ def test_barrier_residue_goes_back_to_the_beam() -> None:
     # the same residue along the target, with the floor raised to what it gives: removing it
     # would break (13c), so (b, A_s) stay as they are
     tgt = phi.phi_t / np.linalg.norm(phi.phi_t, axis=1, keepdims=True)
-    A_t = A + eps * tgt[:, :, None] * np.conj(tgt[:, None, :])
+    V[:, :, 1] = np.sqrt(eps) * tgt
+    A_t = V @ np.conj(np.swapaxes(V, 1, 2))
     zeta = model.beampattern(phi.phi_t, b_res, A_t)
     tight = sc.replace(gamma_t=float(np.min(zeta / phi.d_t ** 2)))
-    b3, A3 = jn.barrier_residue_removed(tight, rho, b_res, A_t, rank, sensing_security=True)
+    b3, A3 = jn.barrier_residue_removed(tight, rho, b_res, V, sensing_security=True)
     worst = int(np.argmin(zeta / phi.d_t ** 2))
     np.testing.assert_array_equal(A3[worst], A_t[worst])
     np.testing.assert_array_equal(b3[worst], b_res[worst])
