@@ -292,6 +292,18 @@ class SdrProblem:
         self.problem = cp.Problem(cp.Maximize(objective), cons)
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("beamforming subproblem is not DPP")
+        #: the problem per conic solver, on the same variables and parameters: cvxpy keeps
+        #: the compilation of the last solver only, so one problem that alternated between
+        #: Clarabel and its SCS fallback was compiled again at every switch (about 11 s at
+        #: N = 192, two switches per SCA iteration where Clarabel kept failing)
+        self._by_solver: dict[str, cp.Problem] = {}
+
+    def _problem(self, solver: str) -> cp.Problem:
+        """The problem compiled for ``solver`` (`problem` itself for the first solver)."""
+        if solver not in self._by_solver:
+            self._by_solver[solver] = self.problem if not self._by_solver else cp.Problem(
+                self.problem.objective, self.problem.constraints)
+        return self._by_solver[solver]
 
     def set_geometry(self, sc: Scenario, geo: Nodes, basis: np.ndarray | None = None
                      ) -> None:
@@ -350,15 +362,16 @@ class SdrProblem:
     def solve(self, solver: str, solver_options: dict[str, Any]
               ) -> tuple[Status, np.ndarray | None, np.ndarray | None, float]:
         """Solve; return (status, B / P, A / P, solver seconds)."""
+        problem = self._problem(solver)
         try:
             with warnings.catch_warnings():  # inaccuracy is reported through the status
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=_SOLVERS[solver], **solver_options)
+                problem.solve(solver=_SOLVERS[solver], **solver_options)
         except cp.error.SolverError:
             return Status.SOLVER_ERROR, None, None, 0.0
-        stats = self.problem.solver_stats
+        stats = problem.solver_stats
         t = float(stats.solve_time or 0.0) if stats is not None else 0.0
-        status = _CVXPY_STATUS.get(self.problem.status, Status.SOLVER_ERROR)
+        status = _CVXPY_STATUS.get(problem.status, Status.SOLVER_ERROR)
         if status not in (Status.CONVERGED, Status.ACCEPTABLE):
             return status, None, None, t
         N, M = self.shape[:2]

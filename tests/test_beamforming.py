@@ -488,3 +488,36 @@ def test_step_history_monotone_random_geometry(seed: int) -> None:
     assert len(r.history) == r.iterations >= 2
     assert np.all(np.diff(r.history) >= -1e-7), r.history
     assert r.objective == max(r.history)
+
+
+def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajectory,
+                                            simple_beams, monkeypatch: pytest.MonkeyPatch
+                                            ) -> None:
+    """Clarabel, then its SCS fallback, then Clarabel again: each solver's compilation is
+    kept (cvxpy keeps only the last solver's per problem: one problem recompiled at every
+    switch, 11 s a time at N = 192), and both give the same subproblem's solution."""
+    sc = small_scenario
+    N, M, P = sc.slots, sc.antennas, sc.p_max_w
+    rho = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho)
+    bf.sdr_problem.cache_clear()
+    prob = bf.sdr_problem(N, M, True)
+    prob.set_geometry(sc, model.nodes(sc, rho))
+    prob.set_point(outer(b) / P, A / P)
+    chains = []
+    construct = cp.Problem._construct_chain
+
+    def counted(self, *args, **kwargs):
+        chains.append(kwargs.get("solver", args[0] if args else None))
+        return construct(self, *args, **kwargs)
+
+    monkeypatch.setattr(cp.Problem, "_construct_chain", counted)
+    out = {}
+    for solver in ("clarabel", "scs", "clarabel", "scs"):
+        st, B, A_s, _ = prob.solve(solver, bf.SOLVER_DEFAULTS[solver]["solver_options"])
+        assert st is Status.CONVERGED, solver
+        out.setdefault(solver, []).append(np.real(np.trace(B, axis1=1, axis2=2)))
+    assert len(chains) == 2
+    np.testing.assert_allclose(out["clarabel"][0], out["clarabel"][1], rtol=1e-9)
+    np.testing.assert_allclose(out["scs"][0], out["clarabel"][0], rtol=1e-3)
+    bf.sdr_problem.cache_clear()
