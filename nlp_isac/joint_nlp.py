@@ -1003,8 +1003,9 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     for k in range(lam.shape[1]):
         W = U[:, :, :k] * sv[:, None, :k]
         X = W @ np.conj(np.swapaxes(W, -1, -2))
+        # a slot without a beam (below 1e-12 P_max) keeps the freed power unused
         gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
-                                 out=np.ones_like(beam), where=beam > 0.0))
+                                 out=np.ones_like(beam), where=beam > 1e-12 * sc.p_max_w))
         bx = b * gain[:, None]
         rate, marg = scores(bx, X)
         take = np.all(marg >= floor, axis=0) & (rate > best_rate)
