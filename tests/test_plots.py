@@ -117,6 +117,11 @@ def test_secrecy_vs_antennas(sweep_data) -> None:
     bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
     assert len(bands) == 4
     assert "M" in ax.get_xlabel() and "bps/Hz" in ax.get_ylabel()
+    # the legend sits above every line and band ("best" put it over the MRT line)
+    fig.canvas.draw()
+    box = ax.get_legend().get_window_extent().transformed(ax.transData.inverted())
+    highest = max(float(np.nanmax(b.get_paths()[0].vertices[:, 1])) for b in bands)
+    assert box.y0 > highest
 
 
 def test_convergence_one_panel_per_scheme(results) -> None:
