@@ -515,7 +515,8 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
 
     summ = summarize(data, paired=paired, level=level)
     w = figure_width(width)
-    fig, ax = _new_figure(w, 0.8 * w) if ax is None else (ax.figure, ax)
+    own = ax is None
+    fig, ax = _new_figure(w, 0.8 * w) if own else (ax.figure, ax)
     m = np.asarray(data.antennas)
     for s, scheme in enumerate(data.schemes):
         mean, half = summ["mean"][s], summ["half_width"][s]
@@ -539,17 +540,16 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     top = np.nanmax(np.where(np.isfinite(summ["half_width"]),
                              summ["mean"] + summ["half_width"], summ["mean"]),
                     initial=0.0)
-    # a band above every line and band for the legend (two columns): "best" had put it over
-    # the MRT line of the paper's study
-    rows = -(-len(data.schemes) // 2)
-    ax.set_ylim(0.0, (1.12 + 0.11 * rows) * top if np.isfinite(top) and top > 0 else 1.0)
+    ax.set_ylim(0.0, 1.12 * top if np.isfinite(top) and top > 0 else 1.0)
     cfg = data.config
     nodes = "" if (cfg.targets, cfg.eavesdroppers) == (1, 1) else \
         f"\n{cfg.targets} target(s), {cfg.eavesdroppers} eavesdropper(s) per run"
     ax.set_title(f"Average secrecy rate vs. M ({runs}, {round(100 * level)}% CI){nodes}")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper center", ncols=2, fontsize="small", handlelength=1.2,
-              columnspacing=0.8, borderaxespad=0.3)
+    if own:   # below the axes: inside, "best" had put it over the MRT line of the study
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2)
+    else:
+        ax.legend(loc="best")
     return fig, ax
 
 

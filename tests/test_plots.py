@@ -117,11 +117,18 @@ def test_secrecy_vs_antennas(sweep_data) -> None:
     bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
     assert len(bands) == 4
     assert "M" in ax.get_xlabel() and "bps/Hz" in ax.get_ylabel()
-    # the legend sits above every line and band ("best" put it over the MRT line)
-    fig.canvas.draw()
-    box = ax.get_legend().get_window_extent().transformed(ax.transData.inverted())
-    highest = max(float(np.nanmax(b.get_paths()[0].vertices[:, 1])) for b in bands)
-    assert box.y0 > highest
+    # the legend sits below the axes, inside the figure ("best" put it over the MRT line)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)       # the figure's own canvas draws nothing
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    assert ax.get_legend() is None and len(fig.legends) == 1
+    legend = fig.legends[0].get_window_extent(renderer)
+    assert legend.y1 <= ax.xaxis.label.get_window_extent(renderer).y0 and legend.y0 >= 0.0
+    assert 0.0 <= legend.x0 and legend.x1 <= fig.bbox.x1
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == [plots.LABELS[s]
+                                                                  for s in SCHEMES]
 
 
 def test_convergence_one_panel_per_scheme(results) -> None:
