@@ -180,6 +180,11 @@ def ao_start(sc: Any, starts: Path | None = None, name: str = ""
     path = None if starts is None else starts / f"{name}.npz"
     if path is not None and path.exists():
         with np.load(path) as z:
+            missing = {"rho", "b", "A", "time_s", "scenario_toml", "created_utc"} - set(z.files)
+            if missing:
+                raise SystemExit(f"--starts: {path} is not a start of this script (no "
+                                 f"{', '.join(sorted(missing))}; move it away or pick another "
+                                 "directory)")
             if str(z["scenario_toml"]) != sc.to_toml():
                 raise SystemExit(f"--starts: {path} is the start of another scenario (move it "
                                  "away or pick another directory)")

@@ -270,7 +270,6 @@ def main(argv: list[str] | None = None) -> int:
         for a, run in todo:
             store(a, run, solve_instance(scenario(a, run), args.global_time))
     else:
-
         from nlp_isac.executors import deferred_interrupts, local_process_pool
 
         # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`)
