@@ -514,7 +514,7 @@ class JointSolver:
         ``b = B c``, ``A_s = (B L)(B L)^H`` with ``B = orthonormalized(Phi(rho) T)``.
         """
         rho, b, V = self.unpack_factor(sc, x, rho_ref, T, samples, fixed)
-        return rho, b, V @ np.conj(np.swapaxes(V, 1, 2))
+        return rho, b, subspace.factor_covariance(V)
 
     def unpack_factor(self, sc: Scenario, x: np.ndarray, rho_ref: np.ndarray,
                       T: np.ndarray | None = None, samples: np.ndarray | None = None,
@@ -988,7 +988,7 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     """
     U, sv, _ = np.linalg.svd(V, full_matrices=False)       # (N, M, R), (N, R) descending
     lam = sv ** 2
-    A = V @ np.conj(np.swapaxes(V, -1, -2))
+    A = subspace.factor_covariance(V)
     beam = np.sum(np.abs(b) ** 2, axis=1)                                 # (N,) W
     total = beam + np.sum(lam, axis=1)
 
@@ -1001,8 +1001,7 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     floor = np.minimum(marg0, 0.0)
     best_b, best_A, best_rate = b.copy(), A.copy(), rate0.copy()
     for k in range(lam.shape[1]):
-        W = U[:, :, :k] * sv[:, None, :k]
-        X = W @ np.conj(np.swapaxes(W, -1, -2))
+        X = subspace.factor_covariance(U[:, :, :k] * sv[:, None, :k])
         # a slot without a beam (below 1e-12 P_max) keeps the freed power unused
         gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
                                  out=np.ones_like(beam), where=beam > 1e-12 * sc.p_max_w))
@@ -1342,7 +1341,7 @@ def _solve_once(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, 
             # the sensing power the l_ii >= 0 barrier left open goes back to the beam
             b, A = barrier_residue_removed(sc, rho, b, V, sensing_security=sensing_security)
         else:
-            A = V @ np.conj(np.swapaxes(V, 1, 2))
+            A = subspace.factor_covariance(V)
         fc, okc = _judge(sc, rho, b, A, sensing_security)
         if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A)):
             ipopt_point = (rho, b, A)

@@ -98,6 +98,7 @@ __all__ = [
     "SINC_TAYLOR",
     "coordinate_map",
     "dirichlet_kernel",
+    "factor_covariance",
     "factor_from_coordinates",
     "from_coordinates",
     "gram",
@@ -552,7 +553,12 @@ def from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
     """``b = B c`` (N, M) and ``A_s = (B L)(B L)^H`` (N, M, M) of c (N, r), L (N, r, r)."""
     b, V = factor_from_coordinates(B, c, L)
-    return b, V @ np.conj(np.swapaxes(V, -1, -2))
+    return b, factor_covariance(V)
+
+
+def factor_covariance(V: np.ndarray) -> np.ndarray:
+    """``A_s = V V^H`` (N, M, M) of a factor V (N, M, R)."""
+    return V @ np.conj(np.swapaxes(V, -1, -2))
 
 
 def factor_from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
