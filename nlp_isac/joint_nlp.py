@@ -159,6 +159,9 @@ Outcome
 point - never worse than a verified start - with IPOPT's ``return_status`` mapped to a
 `nlp_isac.result.Status` by `nlp_isac.trajectory_nlp.map_ipopt_status` ("acceptable level"
 is ``ACCEPTABLE``, not ``CONVERGED``), its iteration count, wall time and multipliers.
+IPOPT's acceptable test is set as a stall stop (``stall_iterations``, ``stall_rtol``;
+`_ipopt_options`): in its last barrier stage, on a feasible point, it stops once the objective
+no longer moves, instead of crawling and entering restoration there.
 """
 
 from __future__ import annotations
@@ -216,6 +219,10 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 #: A re-solve with a fresh basis (`solve_joint_nlp`) needs the trajectory to have moved by more
 #: than this fraction of V_max in some slot.
 _REBASE_MOVE = 1e-4
+
+#: Scaled NLP error (IPOPT's ``acceptable_tol``) below which a stalled iteration counts
+#: (`_ipopt_options`).
+_STALL_ERROR = 1e-3
 
 #: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
 _BASE_IPOPT: dict[str, Any] = {
@@ -938,7 +945,24 @@ class JointNlpResult:
 
 
 def _ipopt_options(opts: Mapping[str, Any], *, warm: bool, multipliers: bool) -> dict[str, Any]:
-    ipopt: dict[str, Any] = {"max_iter": int(opts["max_iter"]), "tol": float(opts["tol"])}
+    """The IPOPT options of one solve from the method's options (`DEFAULT_OPTIONS`).
+
+    The stall stop (``stall_iterations`` > 0) is IPOPT's "acceptable" test, set so that it
+    fires only in the last barrier stage (complementarity at most ``10 tol``), on a point
+    within the constraint tolerance, once the objective has changed by less than
+    ``stall_rtol`` (relative) in each of ``stall_iterations`` consecutive iterations and the
+    scaled NLP error is below `_STALL_ERROR`. Without it IPOPT can spend hundreds of
+    iterations there at the same objective (dual infeasibility that the Cholesky
+    orthonormalization of a nearly singular Gram matrix leaves at about 1e-6, then
+    restoration; the N = 192, T = 12 s case of `scripts/bench_scale.py`).
+    """
+    tol = float(opts["tol"])
+    ipopt: dict[str, Any] = {"max_iter": int(opts["max_iter"]), "tol": tol}
+    if int(opts["stall_iterations"]) > 0:
+        ipopt.update({"acceptable_iter": int(opts["stall_iterations"]),
+                      "acceptable_obj_change_tol": float(opts["stall_rtol"]),
+                      "acceptable_tol": _STALL_ERROR,
+                      "acceptable_compl_inf_tol": 10.0 * tol})
     if opts["max_cpu_time"] is not None:
         ipopt["max_cpu_time"] = float(opts["max_cpu_time"])
     if warm:

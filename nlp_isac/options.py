@@ -235,6 +235,12 @@ class JointOptions(_DiskSampling):
     margin: float = option(1e-7, "tightening of every scaled constraint inside the NLP",
                            low=0.0)
     warm: bool = option(True, "warm-start IPOPT settings (small mu_init and pushes)")
+    stall_iterations: int = option(5, "IPOPT stops as stalled ('acceptable') after this many "
+                                   "consecutive iterations of its last barrier stage that "
+                                   "change the objective by less than stall_rtol; 0 keeps "
+                                   "IPOPT's own acceptable test", low=0)
+    stall_rtol: float = option(1e-9, "relative objective change per iteration below which "
+                               "an iteration counts as stalled", low=0.0, low_open=True)
     warm_mu_init: float = option(1e-4, "IPOPT mu_init of a warm start", low=0.0,
                                  low_open=True)
     multiplier_mu_init: float = option(1e-6, "IPOPT mu_init of a warm start with multipliers",

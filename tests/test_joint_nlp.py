@@ -169,6 +169,27 @@ def test_iteration_limit_keeps_the_verified_start() -> None:
         np.testing.assert_array_equal(out.b, r.b)
 
 
+def test_stall_stop_fires_only_in_the_last_barrier_stage() -> None:
+    """With ``stall_rtol`` = 1 every iteration counts as stalled, so IPOPT stops ("acceptable")
+    at the first iteration (``stall_iterations`` = 1) of its last barrier stage: fewer
+    iterations than the converged solve, and the same value to 1e-6 (an early barrier stage
+    would be further off). ``stall_iterations`` = 0 is IPOPT's own test: it converges."""
+    sc, ao = small()
+    r = ao["proposed"]
+
+    def solve(**options: float) -> jn.JointNlpResult:
+        return jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+                                  options={"parameterization": "subspace", **options})
+
+    ref = solve(stall_iterations=0)
+    stop = solve(stall_rtol=1.0, stall_iterations=1)
+    assert ref.status is Status.CONVERGED and ref.return_status == "Solve_Succeeded"
+    assert stop.status is Status.ACCEPTABLE
+    assert stop.return_status == "Solved_To_Acceptable_Level" and stop.verified
+    assert stop.iterations < ref.iterations
+    assert stop.objective == pytest.approx(ref.objective, abs=1e-6)
+
+
 @pytest.mark.parametrize("parameterization", jn.PARAMETERIZATIONS)
 def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterization: str) -> None:
     """A target floor 1000x too high (posed through the parameter vector): no solution."""
