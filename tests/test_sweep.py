@@ -492,3 +492,26 @@ def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) 
     sc, attempts = study.random_scenario(1, 0)
     assert attempts == 1 and sc.user_m == random_scenario(1, 0).user_m
     assert random_scenario(1, 0, redraw=1).user_m != random_scenario(1, 0).user_m
+
+
+def test_sweep_gain_script_compares_paired_runs(reference: storage.SweepData,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """`scripts/sweep_gain.py` (the README's per-run comparisons of two studies): the gain
+    per scheme over paired runs, the runs below the baseline, and a clear error for sweeps of
+    other positions."""
+    import dataclasses
+    import importlib
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
+    sg = importlib.import_module("sweep_gain")
+    lower = dataclasses.replace(reference, rate_bps_hz=reference.rate_bps_hz.copy())
+    lower.rate_bps_hz[0, 0, 0] -= 0.25
+    g = sg.gains(reference, lower)
+    first = reference.schemes[0]
+    assert g[first]["max"] == pytest.approx(0.25) and g[first]["below"] == 0
+    assert g[first]["runs"] == np.isfinite(reference.rate_bps_hz[0]).sum()
+    assert sg.gains(lower, reference)[first]["below"] == 1
+    assert sg.gains(lower, reference)[first]["min"] == pytest.approx(-0.25)
+    moved = dataclasses.replace(reference, positions_m=reference.positions_m + 1.0)
+    with pytest.raises(ValueError, match="same node positions"):
+        sg.gains(moved, reference)

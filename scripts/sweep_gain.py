@@ -1,0 +1,74 @@
+"""Per-run gain of one Monte Carlo sweep over another on the same runs (the README's "every
+run is at least its `ao` run" and the statuses of a study).
+
+Both files must be sweeps of the same node positions and antenna numbers (the same ``--seed``
+and ``--antennas``; the method may differ). For every scheme present in both, the gain
+``rate(file) - rate(baseline)`` is taken over the runs where both are finite (verified).
+
+Usage::
+
+    python scripts/sweep_gain.py data/sweep_joint_seed1.h5 --baseline data/sweep_paper_seed1.h5
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from nlp_isac import storage
+
+
+def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[str, float]]:
+    """Per scheme present in both: min, mean and max gain (bps/Hz), the number of runs
+    compared and the number below the baseline by more than 1e-9."""
+    if not np.array_equal(data.antennas, base.antennas):
+        raise ValueError(f"antennas differ: {data.antennas.tolist()} against "
+                         f"{base.antennas.tolist()}")
+    if data.positions_m.shape != base.positions_m.shape or not np.allclose(
+            data.positions_m, base.positions_m, rtol=0.0, atol=1e-9):
+        raise ValueError("the two sweeps are not of the same node positions (use the same "
+                         "--seed and --runs)")
+    out: dict[str, dict[str, float]] = {}
+    for s, scheme in enumerate(data.schemes):
+        if scheme not in base.schemes:
+            continue
+        g = data.rate_bps_hz[s] - base.rate_bps_hz[base.schemes.index(scheme)]
+        g = g[np.isfinite(g)]
+        out[scheme] = {"runs": int(g.size), "min": float(g.min(initial=np.inf)),
+                       "mean": float(g.mean()) if g.size else float("nan"),
+                       "max": float(g.max(initial=-np.inf)),
+                       "below": int(np.sum(g < -1e-9))}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("sweep", type=Path)
+    ap.add_argument("--baseline", type=Path, required=True)
+    args = ap.parse_args(argv)
+    for p in (args.sweep, args.baseline):
+        if not p.is_file():
+            print(f"{p}: no such file", file=sys.stderr)
+            return 2
+    data, base = storage.read_sweep(args.sweep), storage.read_sweep(args.baseline)
+    try:
+        table = gains(data, base)
+    except ValueError as e:
+        print(f"{args.sweep} against {args.baseline}: {e}", file=sys.stderr)
+        return 2
+    print(f"{args.sweep} ({data.config.method}) against {args.baseline} "
+          f"({base.config.method})")
+    print("statuses:", data.counts())
+    print("| scheme | runs | min gain | mean gain | max gain | runs below |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    for scheme, g in table.items():
+        print(f"| {scheme} | {g['runs']} | {g['min']:+.2e} | {g['mean']:+.4f} | "
+              f"{g['max']:+.4f} | {g['below']} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
