@@ -269,6 +269,12 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_subspace.py::test_barrier_residue_goes_back_to_the_beam",)),
     Mutation("barrier-residue-power", "        bx = b * gain[:, None]\n", "        bx = b\n",
              ("tests/test_subspace.py::test_barrier_residue_goes_back_to_the_beam",)),
+    Mutation("stall-stop", '    if int(opts["stall_iterations"]) > 0:',
+             '    if False:',
+             ("tests/test_joint_nlp.py::test_stall_stop_fires_only_in_the_last_barrier_stage",)),
+    Mutation("stall-stop-last-stage", '"acceptable_compl_inf_tol": 10.0 * tol',
+             '"acceptable_compl_inf_tol": 1e-2',
+             ("tests/test_joint_nlp.py::test_stall_stop_fires_only_in_the_last_barrier_stage",)),
     Mutation("sweep-stopped-message", "if res.verified and res.status is Status.CONVERGED",
              "if res.verified", ("tests/test_sweep.py::test_a_verified_run_that_stopped_short_"
                                  "says_how",)),
