@@ -44,10 +44,28 @@ def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[st
     return out
 
 
+def differing(data: storage.SweepData, base: storage.SweepData, tol: float
+              ) -> list[tuple[str, int, int, float, str, str]]:
+    """(scheme, M, run, gain, baseline status, status) of every paired run whose gain differs
+    from 0 by more than ``tol`` (call `gains` first: it checks that the runs are paired)."""
+    rows = []
+    for s, scheme in enumerate(data.schemes):
+        if scheme not in base.schemes:
+            continue
+        sb = base.schemes.index(scheme)
+        g = data.rate_bps_hz[s] - base.rate_bps_hz[sb]
+        for k, r in zip(*np.nonzero(np.abs(np.nan_to_num(g)) > tol), strict=True):
+            rows.append((scheme, int(data.antennas[k]), int(r), float(g[k, r]),
+                         str(base.status[sb, k, r]), str(data.status[s, k, r])))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("sweep", type=Path)
     ap.add_argument("--baseline", type=Path, required=True)
+    ap.add_argument("--list", type=float, default=None, metavar="TOL",
+                    help="also list every run whose gain differs from 0 by more than TOL")
     args = ap.parse_args(argv)
     for p in (args.sweep, args.baseline):
         if not p.is_file():
@@ -67,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     for scheme, g in table.items():
         print(f"| {scheme} | {g['runs']} | {g['min']:+.2e} | {g['mean']:+.4f} | "
               f"{g['max']:+.4f} | {g['below']} |")
+    if args.list is not None:
+        for scheme, k, r, g, was, now in differing(data, base, args.list):
+            print(f"{scheme} M={k} run {r}: {g:+.3e} ({was} -> {now})")
     return 0
 
 

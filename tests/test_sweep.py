@@ -512,6 +512,8 @@ def test_sweep_gain_script_compares_paired_runs(reference: storage.SweepData,
     assert g[first]["runs"] == np.isfinite(reference.rate_bps_hz[0]).sum()
     assert sg.gains(lower, reference)[first]["below"] == 1
     assert sg.gains(lower, reference)[first]["min"] == pytest.approx(-0.25)
+    (row,) = sg.differing(lower, reference, 1e-9)
+    assert row[:3] == (first, reference.antennas[0], 0) and row[3] == pytest.approx(-0.25)
     moved = dataclasses.replace(reference, positions_m=reference.positions_m + 1.0)
     with pytest.raises(ValueError, match="same node positions"):
         sg.gains(moved, reference)
