@@ -1072,7 +1072,8 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     options : mapping, optional
         Keys of `DEFAULT_OPTIONS`: ``max_iter``, ``tol``, ``max_cpu_time``, ``margin``,
         ``warm`` (warm-start IPOPT settings: ``mu_init = warm_mu_init``, bound and slack pushes
-        ``warm_push``; use False for a cold start), ``multipliers`` (pass ``lam_g0`` with
+        ``warm_push``; use False for a cold start), ``stall_iterations``, ``stall_rtol`` (the
+        stall stop, `_ipopt_options`), ``multipliers`` (pass ``lam_g0`` with
         ``warm_start_init_point``), ``sensing_floor``, ``parameterization`` (``"auto"``,
         ``"subspace"``, ``"full"``; see the module docstring), ``basis_rtol``,
         ``basis_updates``, ``disk_samples``, ``exchange_slots``, ``max_exchanges``,

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from nlp_isac import storage
+from nlp_isac.errors import ResultsFileError
 
 
 def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[str, float]]:
@@ -67,11 +68,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", type=float, default=None, metavar="TOL",
                     help="also list every run whose gain differs from 0 by more than TOL")
     args = ap.parse_args(argv)
-    for p in (args.sweep, args.baseline):
-        if not p.is_file():
-            print(f"{p}: no such file", file=sys.stderr)
-            return 2
-    data, base = storage.read_sweep(args.sweep), storage.read_sweep(args.baseline)
+    try:
+        data, base = storage.read_sweep(args.sweep), storage.read_sweep(args.baseline)
+    except ResultsFileError as e:       # no such file, not a sweep, corrupt
+        print(e, file=sys.stderr)
+        return 2
     try:
         table = gains(data, base)
     except ValueError as e:

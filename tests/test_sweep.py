@@ -517,3 +517,4 @@ def test_sweep_gain_script_compares_paired_runs(reference: storage.SweepData,
     moved = dataclasses.replace(reference, positions_m=reference.positions_m + 1.0)
     with pytest.raises(ValueError, match="same node positions"):
         sg.gains(moved, reference)
+    assert sg.main([str(Path(__file__)), "--baseline", str(Path(__file__))]) == 2
