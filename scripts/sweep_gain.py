@@ -1,9 +1,10 @@
 """Per-run gain of one Monte Carlo sweep over another on the same runs (the README's "every
 run is at least its `ao` run" and the statuses of a study).
 
-Both files must be sweeps of the same node positions and antenna numbers (the same ``--seed``
-and ``--antennas``; the method may differ). For every scheme present in both, the gain
-``rate(file) - rate(baseline)`` is taken over the runs where both are finite (verified).
+Both files must be sweeps of the same antenna numbers and seed (the method may differ); a
+shorter sweep is compared on its runs, which are the first runs of the longer one. For every
+scheme present in both, the gain ``rate(file) - rate(baseline)`` is taken over the paired
+runs where both are finite (verified).
 
 Usage::
 
@@ -22,21 +23,29 @@ from nlp_isac import storage
 from nlp_isac.errors import ResultsFileError
 
 
+def _paired_runs(data: storage.SweepData, base: storage.SweepData) -> int:
+    """The number of leading runs the two sweeps share (run r of a seed is the same node
+    placement in a sweep of any length); ValueError when their positions differ there."""
+    R = min(data.positions_m.shape[0], base.positions_m.shape[0])
+    a, b = data.positions_m[:R], base.positions_m[:R]
+    if a.shape != b.shape or not np.allclose(a, b, rtol=0.0, atol=1e-9):
+        raise ValueError("the two sweeps are not of the same node positions (use the same "
+                         "--seed, targets and eavesdroppers)")
+    return R
+
+
 def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[str, float]]:
     """Per scheme present in both: min, mean and max gain (bps/Hz), the number of runs
     compared and the number below the baseline by more than 1e-9."""
     if not np.array_equal(data.antennas, base.antennas):
         raise ValueError(f"antennas differ: {data.antennas.tolist()} against "
                          f"{base.antennas.tolist()}")
-    if data.positions_m.shape != base.positions_m.shape or not np.allclose(
-            data.positions_m, base.positions_m, rtol=0.0, atol=1e-9):
-        raise ValueError("the two sweeps are not of the same node positions (use the same "
-                         "--seed and --runs)")
+    R = _paired_runs(data, base)
     out: dict[str, dict[str, float]] = {}
     for s, scheme in enumerate(data.schemes):
         if scheme not in base.schemes:
             continue
-        g = data.rate_bps_hz[s] - base.rate_bps_hz[base.schemes.index(scheme)]
+        g = data.rate_bps_hz[s, :, :R] - base.rate_bps_hz[base.schemes.index(scheme), :, :R]
         g = g[np.isfinite(g)]
         out[scheme] = {"runs": int(g.size), "min": float(g.min(initial=np.inf)),
                        "mean": float(g.mean()) if g.size else float("nan"),
@@ -48,13 +57,14 @@ def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[st
 def differing(data: storage.SweepData, base: storage.SweepData, tol: float
               ) -> list[tuple[str, int, int, float, str, str]]:
     """(scheme, M, run, gain, baseline status, status) of every paired run whose gain differs
-    from 0 by more than ``tol`` (call `gains` first: it checks that the runs are paired)."""
+    from 0 by more than ``tol``."""
     rows = []
+    R = _paired_runs(data, base)
     for s, scheme in enumerate(data.schemes):
         if scheme not in base.schemes:
             continue
         sb = base.schemes.index(scheme)
-        g = data.rate_bps_hz[s] - base.rate_bps_hz[sb]
+        g = data.rate_bps_hz[s, :, :R] - base.rate_bps_hz[sb, :, :R]
         for k, r in zip(*np.nonzero(np.abs(np.nan_to_num(g)) > tol), strict=True):
             rows.append((scheme, int(data.antennas[k]), int(r), float(g[k, r]),
                          str(base.status[sb, k, r]), str(data.status[s, k, r])))

@@ -497,8 +497,8 @@ def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) 
 def test_sweep_gain_script_compares_paired_runs(reference: storage.SweepData,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     """`scripts/sweep_gain.py` (the README's per-run comparisons of two studies): the gain
-    per scheme over paired runs, the runs below the baseline, and a clear error for sweeps of
-    other positions."""
+    per scheme over paired runs (a shorter sweep: its runs, the first of the longer one), the
+    runs below the baseline, and a clear error for sweeps of other positions."""
     import dataclasses
     import importlib
 
@@ -514,6 +514,12 @@ def test_sweep_gain_script_compares_paired_runs(reference: storage.SweepData,
     assert sg.gains(lower, reference)[first]["min"] == pytest.approx(-0.25)
     (row,) = sg.differing(lower, reference, 1e-9)
     assert row[:3] == (first, reference.antennas[0], 0) and row[3] == pytest.approx(-0.25)
+    R = reference.positions_m.shape[0]
+    head = dataclasses.replace(lower, positions_m=lower.positions_m[:1],
+                               rate_bps_hz=lower.rate_bps_hz[:, :, :1])
+    assert sg.gains(head, reference)[first]["runs"] == np.isfinite(
+        reference.rate_bps_hz[0, :, :1]).sum() < np.isfinite(reference.rate_bps_hz[0]).sum()
+    assert sg.gains(head, reference)[first]["min"] == pytest.approx(-0.25) and R > 1
     moved = dataclasses.replace(reference, positions_m=reference.positions_m + 1.0)
     with pytest.raises(ValueError, match="same node positions"):
         sg.gains(moved, reference)
