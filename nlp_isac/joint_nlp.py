@@ -951,9 +951,9 @@ def _ipopt_options(opts: Mapping[str, Any], *, warm: bool, multipliers: bool) ->
     fires only in the last barrier stage (complementarity at most ``10 tol``), on a point
     within the constraint tolerance, once the objective has changed by less than
     ``stall_rtol`` (relative) in each of ``stall_iterations`` consecutive iterations and the
-    scaled NLP error is below `_STALL_ERROR`. Without it IPOPT sat at one objective for 20
-    to 50 iterations of each solve (dual infeasibility 1e-6 to 1e-2, steps cut by the line
-    search), then entered restoration: the N = 192, T = 12 s case of
+    scaled NLP error is below `_STALL_ERROR`. Without it IPOPT sat at one objective for 16
+    to 32 iterations of each solve (dual infeasibility 1e-6 to 1e-2, steps cut by the line
+    search), then spent 22 more in restoration: the N = 192, T = 12 s case of
     `scripts/bench_scale.py` (495 iterations in two solves; 211 with the stop).
     """
     tol = float(opts["tol"])
