@@ -23,29 +23,29 @@ from nlp_isac import storage
 from nlp_isac.errors import ResultsFileError
 
 
-def _paired_runs(data: storage.SweepData, base: storage.SweepData) -> int:
-    """The number of leading runs the two sweeps share (run r of a seed is the same node
-    placement in a sweep of any length); ValueError when their positions differ there."""
+def _paired_gains(data: storage.SweepData, base: storage.SweepData
+                  ) -> list[tuple[str, int, int, np.ndarray]]:
+    """(scheme, its index in ``data``, in ``base``, gain (K, R) bps/Hz) per scheme present in
+    both, over the leading runs the two share (run r of a seed is the same node placement in
+    a sweep of any length); ValueError when the antennas or those runs' positions differ."""
+    if not np.array_equal(data.antennas, base.antennas):
+        raise ValueError(f"antennas differ: {data.antennas.tolist()} against "
+                         f"{base.antennas.tolist()}")
     R = min(data.positions_m.shape[0], base.positions_m.shape[0])
     a, b = data.positions_m[:R], base.positions_m[:R]
     if a.shape != b.shape or not np.allclose(a, b, rtol=0.0, atol=1e-9):
         raise ValueError("the two sweeps are not of the same node positions (use the same "
                          "--seed, targets and eavesdroppers)")
-    return R
+    return [(scheme, s, base.schemes.index(scheme),
+             data.rate_bps_hz[s, :, :R] - base.rate_bps_hz[base.schemes.index(scheme), :, :R])
+            for s, scheme in enumerate(data.schemes) if scheme in base.schemes]
 
 
 def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[str, float]]:
     """Per scheme present in both: min, mean and max gain (bps/Hz), the number of runs
     compared and the number below the baseline by more than 1e-9."""
-    if not np.array_equal(data.antennas, base.antennas):
-        raise ValueError(f"antennas differ: {data.antennas.tolist()} against "
-                         f"{base.antennas.tolist()}")
-    R = _paired_runs(data, base)
     out: dict[str, dict[str, float]] = {}
-    for s, scheme in enumerate(data.schemes):
-        if scheme not in base.schemes:
-            continue
-        g = data.rate_bps_hz[s, :, :R] - base.rate_bps_hz[base.schemes.index(scheme), :, :R]
+    for scheme, _, _, g in _paired_gains(data, base):
         g = g[np.isfinite(g)]
         out[scheme] = {"runs": int(g.size), "min": float(g.min(initial=np.inf)),
                        "mean": float(g.mean()) if g.size else float("nan"),
@@ -58,17 +58,10 @@ def differing(data: storage.SweepData, base: storage.SweepData, tol: float
               ) -> list[tuple[str, int, int, float, str, str]]:
     """(scheme, M, run, gain, baseline status, status) of every paired run whose gain differs
     from 0 by more than ``tol``."""
-    rows = []
-    R = _paired_runs(data, base)
-    for s, scheme in enumerate(data.schemes):
-        if scheme not in base.schemes:
-            continue
-        sb = base.schemes.index(scheme)
-        g = data.rate_bps_hz[s, :, :R] - base.rate_bps_hz[sb, :, :R]
-        for k, r in zip(*np.nonzero(np.abs(np.nan_to_num(g)) > tol), strict=True):
-            rows.append((scheme, int(data.antennas[k]), int(r), float(g[k, r]),
-                         str(base.status[sb, k, r]), str(data.status[s, k, r])))
-    return rows
+    return [(scheme, int(data.antennas[k]), int(r), float(g[k, r]), str(base.status[sb, k, r]),
+             str(data.status[s, k, r]))
+            for scheme, s, sb, g in _paired_gains(data, base)
+            for k, r in zip(*np.nonzero(np.abs(np.nan_to_num(g)) > tol), strict=True)]
 
 
 def main(argv: list[str] | None = None) -> int:
