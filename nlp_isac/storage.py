@@ -4,7 +4,9 @@ File layout (format ``"nlp_isac-results"``, version 3; T targets, J eavesdropper
 K = 1 + T + J ground nodes)::
 
     /                         attrs: format, format_version, nlp_isac_version, created_utc,
-                                     modified_utc, scenario_toml
+                                     modified_utc, scenario_toml, and the provenance
+                                     (`nlp_isac.provenance`): versions_json, version_<lib>,
+                                     git_commit, git_dirty, created_provenance_json
     /slot, /antenna, /antenna_col, /xy      axes (HDF5 dimension scales): slot 1..N,
                                             antenna 1..M (twice: rows and columns of A_s),
                                             xy = "x", "y"
@@ -51,6 +53,12 @@ complex and netCDF4 with ``auto_complex``). Versions 2 (the paper's three nodes 
 node table, no per-slot report) and 1 (also no axes, units or long names; ``verified`` a
 boolean) are still read.
 
+The provenance attributes (`nlp_isac.provenance`: the versions of Python, numpy, scipy, cvxpy,
+clarabel, scs, casadi, IPOPT, h5py and nlp_isac, and the git commit) are the last write's;
+``created_provenance_json`` is the first write's, carried over when ``--append`` or a resumed
+sweep rewrites the file. Files without them (written before) read as before; `file_provenance`
+reads them.
+
 ``scenario_toml`` is the authoritative copy of the scenario; the ``/scenario`` group mirrors
 it for tools that do not parse TOML, and the reader checks that both agree.
 
@@ -86,8 +94,9 @@ error naming the differences.
 File layout (format ``"nlp_isac-sweep"``, version 3; axes are dimension scales, every
 dataset has ``units`` and ``long_name``; K = 1 + T + J nodes per run)::
 
-    /                          attrs: format, format_version, nlp_isac_version, created_utc,
-                                      modified_utc
+    /                          attrs: format, format_version, nlp_isac_version (of the
+                                      first write), created_utc, modified_utc, and the
+                                      provenance as in a results file
     /sweep                     attrs: seed, method, runs, nlp_isac_version, options_json,
                                       base_scenario_toml, region_m (4,) = x_min, x_max,
                                       y_min, y_max
@@ -134,6 +143,7 @@ import filelock
 import h5py
 import numpy as np
 
+from nlp_isac import provenance
 from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
 from nlp_isac.initial import check_size
 from nlp_isac.result import Result, Status
@@ -160,6 +170,7 @@ __all__ = [
     "SweepConfig",
     "SweepData",
     "atomic_h5",
+    "file_provenance",
     "open_results_file",
     "read_results",
     "read_scenario",
@@ -234,7 +245,7 @@ _AXES: dict[str, tuple[str, str]] = {
 _REQUIRED_ATTRS = ("avg_secrecy_rate_bps_hz", "status", "verified", "solve_time_s",
                    "iterations", "solver")
 _OWN_ROOT_ATTRS = ("format", "format_version", "nlp_isac_version", "created_utc",
-                   "modified_utc", "scenario_toml")
+                   "modified_utc", "scenario_toml", *provenance.ATTRS)
 _OWN_ROOT_MEMBERS = ("scenario", "solutions", "slot", "antenna", "antenna_col", "xy", "node",
                      "target", "eavesdropper", "leg", "role", "positions_m",
                      "eavesdropper_error_m")
@@ -386,6 +397,26 @@ def file_format(path: str | os.PathLike[str]) -> str | None:
     except (OSError, RuntimeError, ValueError):
         return None
     return None if value is None else attr_str(value)
+
+
+def file_provenance(path: str | os.PathLike[str]
+                    ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """(last write's, first write's) provenance records (`nlp_isac.provenance`) of any HDF5
+    file this package or its scripts wrote; None for what the file does not record (files
+    written before provenance was kept).
+
+    Raises
+    ------
+    ResultsFileError
+        If the file is missing or not a readable HDF5 file.
+    """
+    p = Path(path)
+    try:
+        with h5py.File(p, "r") as f:
+            attrs = dict(f.attrs)
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise ResultsFileError(f"{p}: cannot be read as HDF5 ({exc})") from exc
+    return provenance.from_attrs(attrs), provenance.created_from_attrs(attrs)
 
 
 # --------------------------------------------------------------------------- validated open
@@ -545,6 +576,8 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
                                    ) as src:
                 dst.attrs["created_utc"] = _guard(target, lambda: _merge_from(
                     target, src, dst, scenario, set(new), now))
+                # the first write's provenance (unknown for a file written before it was kept)
+                provenance.to_attrs(dst.attrs, created=provenance.created_from_attrs(src.attrs))
         for result in new.values():
             _write_solution(sols, result, scenario)
     return target
@@ -599,6 +632,7 @@ def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) 
     dst.attrs["created_utc"] = created
     dst.attrs["modified_utc"] = modified
     dst.attrs["scenario_toml"] = sc.to_toml()
+    provenance.to_attrs(dst.attrs)
     _axis(dst, "slot", np.arange(1, sc.slots + 1, dtype=np.int64))
     _axis(dst, "antenna", np.arange(1, sc.antennas + 1, dtype=np.int64))
     _axis(dst, "antenna_col", np.arange(1, sc.antennas + 1, dtype=np.int64))
@@ -682,7 +716,7 @@ def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key]
                    scenario: Scenario) -> None:
     """Copy the solutions (and any foreign extras) of ``src`` except the replaced ones."""
     for name, value in src.attrs.items():
-        if name not in _OWN_ROOT_ATTRS:
+        if name not in _OWN_ROOT_ATTRS and not provenance.is_own_attr(name):
             dst.attrs[name] = value
     for name in src:
         if name not in _OWN_ROOT_MEMBERS:
@@ -1265,6 +1299,10 @@ class SweepData:
     iterations : (S, K, R) int64
     instance_time_s : (K, R) float
     created_utc, modified_utc, nlp_isac_version : str
+    created_provenance, last_provenance : dict or None
+        The provenance records (`nlp_isac.provenance`) of the file's first and last write
+        (None: unknown, a file written before they were kept); `write_sweep` keeps the
+        first and sets the last.
     """
 
     config: SweepConfig
@@ -1278,6 +1316,8 @@ class SweepData:
     created_utc: str = ""
     modified_utc: str = ""
     nlp_isac_version: str = ""
+    created_provenance: dict[str, Any] | None = None
+    last_provenance: dict[str, Any] | None = None
 
     @classmethod
     def empty(cls, config: SweepConfig) -> SweepData:
@@ -1289,7 +1329,8 @@ class SweepData:
         return cls(config, config.positions(), np.full(shape, np.nan),
                    np.full(shape, NOT_RUN, dtype=object), np.full(shape, np.nan),
                    np.full(shape, -1, dtype=np.int64), np.full(shape, "", dtype=object),
-                   np.full(shape[1:], np.nan), now, now, __version__)
+                   np.full(shape[1:], np.nan), now, now, __version__,
+                   created_provenance=provenance.provenance())
 
     @property
     def antennas(self) -> np.ndarray:
@@ -1347,12 +1388,15 @@ def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
     target = Path(path)
     cfg = data.config
     data.modified_utc = _utc_now()
+    written = provenance.provenance()
     with atomic_h5(target) as f:
         f.attrs["format"] = SWEEP_FORMAT
         f.attrs["format_version"] = np.int64(SWEEP_FORMAT_VERSION)
         f.attrs["nlp_isac_version"] = data.nlp_isac_version
         f.attrs["created_utc"] = data.created_utc
         f.attrs["modified_utc"] = data.modified_utc
+        # the last write's provenance; the first write's is carried over (a resumed sweep)
+        provenance.to_attrs(f.attrs, created=data.created_provenance)
         g = f.create_group("sweep")
         g.attrs["seed"] = np.int64(cfg.seed)
         g.attrs["method"] = cfg.method
@@ -1393,6 +1437,7 @@ def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
         _variable(g, "instance_time_s", np.asarray(data.instance_time_s, dtype=np.float64),
                   ("antennas", "run"), "s", "wall time of the whole instance on its worker "
                   "(NaN: not run)", sc)
+    data.last_provenance = written
     return target
 
 
@@ -1462,6 +1507,8 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         modified_utc=attr_str(f.attrs.get("modified_utc", "")),
         nlp_isac_version=attr_str(g.attrs.get("nlp_isac_version",
                                              f.attrs.get("nlp_isac_version", ""))),
+        created_provenance=provenance.created_from_attrs(f.attrs),
+        last_provenance=provenance.from_attrs(f.attrs),
     )
     expect = {"positions_m": (R, 1 + T + J, 2), "avg_secrecy_rate_bps_hz": (S, K, R),
               "status": (S, K, R), "solve_time_s": (S, K, R), "iterations": (S, K, R),
