@@ -3,6 +3,10 @@
 Each subcommand lives in ``nlp_isac/commands/<name>.py`` and defines ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``. Exit codes: 0 when every requested
 result verified, 1 when one failed, 2 on bad input (a one-line message, no traceback).
+
+``nlp-isac --version`` prints the package's version and the versions and git commit every
+output records (`nlp_isac.provenance`); it is answered before the subcommands (and the
+solvers they import) are loaded.
 """
 
 from __future__ import annotations
@@ -24,13 +28,47 @@ def _formatter(prog: str) -> argparse.HelpFormatter:
     return argparse.HelpFormatter(prog, width=HELP_WIDTH, max_help_position=30)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from nlp_isac import __version__
+def version_text() -> str:
+    """What ``--version`` prints: ``nlp-isac <version>``, then one line per library and the
+    git commit (`nlp_isac.provenance.describe`)."""
+    from nlp_isac import __version__, provenance
 
+    return f"nlp-isac {__version__}\n{provenance.describe()}"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: print `version_text` and exit 0 (argparse's own takes a fixed string)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0,
+                         help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        parser.exit(message=version_text() + "\n")
+
+
+def _asks_version(argv: list[str]) -> bool:
+    """Whether argparse would act on ``--version`` (or an abbreviation of it) before anything
+    else: it comes before the subcommand and before any ``-h/--help``."""
+    for arg in argv:
+        if not arg.startswith("-") or arg == "--":
+            return False  # the subcommand (or an operand): --version after it is its error
+        if arg.startswith("--v") and "--version".startswith(arg):
+            return True
+        if arg in ("-h", "--help") or (arg.startswith("--h") and "--help".startswith(arg)):
+            return False
+    return False
+
+
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="nlp-isac", description="Secure UAV-enabled ISAC design (AO, CasADi/IPOPT).",
         formatter_class=_formatter)
-    parser.add_argument("--version", action="version", version=f"nlp-isac {__version__}")
+    parser.add_argument("--version", action=_VersionAction,
+                        help="show the version, the versions of the libraries and the git "
+                        "commit, and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         module = importlib.import_module(f"nlp_isac.commands.{name}")
@@ -50,10 +88,19 @@ def synopsis() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    args_in = sys.argv[1:] if argv is None else list(argv)
+    if _asks_version(args_in):  # fast: no subcommand module (cvxpy, casadi) is imported
+        try:
+            sys.stdout.write(version_text() + "\n")
+            sys.stdout.flush()
+        except KeyboardInterrupt:
+            print("nlp-isac: interrupted", file=sys.stderr)
+            return 130
+        return 0
     try:  # a Ctrl-C while the modules load is one line too
         parser = build_parser()
         try:
-            args = parser.parse_args(argv)
+            args = parser.parse_args(args_in)
         except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help
             return int(exc.code or 0)
         common.setup_logging(args)

@@ -217,8 +217,11 @@ def fractions(r: Any, ref: Any) -> tuple[float, float, bool] | None:
 
 
 def print_json(document: Mapping[str, Any]) -> None:
-    """Write ``document`` as one JSON document on stdout (strict JSON: no NaN)."""
-    sys.stdout.write(json.dumps(document, indent=2, allow_nan=False) + "\n")
+    """Write ``document`` as one JSON document on stdout (strict JSON: no NaN), with the
+    ``"provenance"`` of this process (`nlp_isac.provenance.stamp`)."""
+    from nlp_isac import provenance
+
+    sys.stdout.write(json.dumps(provenance.stamp(document), indent=2, allow_nan=False) + "\n")
     sys.stdout.flush()
 
 

@@ -6,7 +6,8 @@ Writes into ``--out DIR``::
     sweep.h5                 the sweep (sweep_quick.h5 with --quick)
     figures/*.png, *.pdf     every figure
     csv/                     CSV export of both files
-    report.md                the checks of the paper's claims and the measured timings
+    report.md                the checks of the paper's claims, the measured timings and
+                             the versions and git commit (`nlp_isac.provenance`)
 
 Every step is resumable: an existing ``paper.h5`` with the same scenario, method and every
 scheme verified is reused, and the sweep resumes where it stopped. With ``--quick`` the sweep
@@ -23,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import model, plots, storage
+from nlp_isac import model, plots, provenance, storage
 from nlp_isac.analysis import Check, floor_checks, slot_report, summarize, timing_table
 from nlp_isac.commands import common
 from nlp_isac.commands import export as export_cmd
@@ -152,7 +153,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
 # --------------------------------------------------------------------------- report
 def write_report(path: Path, checks: list[Check], data: storage.SweepData,
                  timing: dict[str, Any], wall: dict[str, float]) -> None:
-    """Write ``report.md``: checks, sweep means and timings."""
+    """Write ``report.md``: checks, sweep means, timings and the versions."""
     lines = ["# nlp-isac reproduce report", ""]
     lines += ["## Checks", "", "| check | result | numbers |", "| --- | --- | --- |"]
     lines += [f"| {c.name} | {'pass' if c.ok else 'FAIL'} | {c.detail} |" for c in checks]
@@ -180,6 +181,7 @@ def write_report(path: Path, checks: list[Check], data: storage.SweepData,
               + (f" (M = {', '.join(map(str, paper_k))} not measured here)" if paper_k
                  else "") + ".", ""]
     lines += [f"- {k}: {v:.1f} s" for k, v in wall.items()]
+    lines += ["", "## Versions", "", "```text", provenance.describe(), "```"]
     try:
         path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     except OSError as exc:
