@@ -14,7 +14,8 @@ fresh ``python -c`` process, imports and cvxpy compilation included).
 Reports per scheme: verified objective, gap to the best-known paper-scenario values
 (proposed 3.301, no_sensing_security 3.303, straight_flight 0.861 bps/Hz), solve time and its
 split into the beamforming and trajectory steps (``Result.stats``), outer iterations and the
-initial-trajectory candidates. Writes JSON (``--output``, default ``data/bench_ao.json``),
+initial-trajectory candidates. Writes JSON (``--output``, default ``data/bench_ao.json``, with
+the versions and git commit under ``"provenance"``),
 prints a markdown report on stdout (progress on stderr), and exits 1 when a check fails:
 
 * paper: proposed >= 3.10, straight_flight >= 0.85, no_sensing_security >= proposed,
@@ -43,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import __version__
+from nlp_isac import __version__, provenance
 from nlp_isac.result import Result
 from nlp_isac.scenario import Scenario, paper_scenario, random_scenario
 from nlp_isac.schemes import SCHEMES, solve_schemes
@@ -322,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.output.with_suffix(args.output.suffix + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2, allow_nan=False, default=str) + "\n",
+    tmp.write_text(json.dumps(provenance.stamp(report), indent=2, allow_nan=False,
+                              default=str) + "\n",
                    encoding="utf-8")
     tmp.replace(args.output)
     print(markdown(report))

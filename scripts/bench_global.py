@@ -18,6 +18,10 @@ certified gap. Writes ``data/bench_global.json``.
 The ``--nodes`` case has no floor of its own: it reports the value, the certified bound and
 the wall time (``nlp-isac run --method global``, schemes proposed and straight_flight) beside
 ``joint_nlp`` on the same scenario, and writes ``data/bench_global_nodes.json``.
+
+Each JSON file is ``{"rows": [...], "provenance": {...}}``: the rows and the versions and git
+commit of the run (`nlp_isac.provenance`); files written before provenance was kept are the
+bare list of rows, which ``--readme`` still reads.
 """
 
 from __future__ import annotations
@@ -155,6 +159,22 @@ def speed_sentence(rows: list[dict]) -> str:
             + ", ".join(parts) + f", against {base:.4f}.")
 
 
+def write_rows(path: Path, rows: list[dict]) -> None:
+    """Write ``rows`` with this run's provenance (a list cannot hold a ``"provenance"``
+    key, so the file is ``{"rows": rows, "provenance": ...}``)."""
+    from nlp_isac import provenance
+
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(json.dumps(provenance.stamp({"rows": rows}), indent=1) + "\n",
+                    encoding="utf-8")
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows of a file of `write_rows`, or of an older one (the bare list)."""
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    return doc["rows"] if isinstance(doc, dict) else doc
+
+
 def write_readme(block: str) -> None:
     readme = Path(__file__).resolve().parents[1] / "README.md"
     text = readme.read_text(encoding="utf-8")
@@ -167,20 +187,17 @@ def write_readme(block: str) -> None:
 
 def main() -> int:
     if "--readme" in sys.argv:
-        rows = json.loads(Path("data/bench_global.json").read_text(encoding="utf-8"))
+        rows = read_rows(Path("data/bench_global.json"))
         longer_path = Path("data/bench_global_longer.json")
-        longer = (json.loads(longer_path.read_text(encoding="utf-8"))
-                  if longer_path.exists() else [])
+        longer = read_rows(longer_path) if longer_path.exists() else []
         block = readme_block(rows, longer)
         speed_path = Path("data/bench_global_speed.json")
         if speed_path.exists():
-            block = block.rstrip("\n") + speed_sentence(
-                json.loads(speed_path.read_text(encoding="utf-8"))) + "\n"
+            block = block.rstrip("\n") + speed_sentence(read_rows(speed_path)) + "\n"
         write_readme(block)
         return 0
     if "--speed" in sys.argv:
-        Path("data/bench_global_speed.json").write_text(
-            json.dumps(speed_case(), indent=1) + "\n", encoding="utf-8")
+        write_rows(Path("data/bench_global_speed.json"), speed_case())
         return 0
     if "--time-limit" in sys.argv:
         limit = float(sys.argv[sys.argv.index("--time-limit") + 1])
@@ -190,15 +207,12 @@ def main() -> int:
         for r in rec["results"]:
             print(f"  {r['scheme']:<20} {r['avg_secrecy_rate_bps_hz']:.4f}  bound "
                   f"{r.get('upper_bound_bps_hz')}")
-        Path("data/bench_global_longer.json").write_text(json.dumps([rec], indent=1) + "\n",
-                                                         encoding="utf-8")
+        write_rows(Path("data/bench_global_longer.json"), [rec])
         return 0
     if "--nodes" in sys.argv:
         with tempfile.TemporaryDirectory() as tmp:
             rows = nodes_case(Path(tmp))
-        Path("data").mkdir(exist_ok=True)
-        Path("data/bench_global_nodes.json").write_text(json.dumps(rows, indent=1) + "\n",
-                                                        encoding="utf-8")
+        write_rows(Path("data/bench_global_nodes.json"), rows)
         return 0
     store = Path(sys.argv[sys.argv.index("--store") + 1]) if "--store" in sys.argv else None
     rows = []
@@ -221,9 +235,7 @@ def main() -> int:
                     verdict = "ok" if meets else "BELOW"
                     line += f"  (best known {BEST_KNOWN[r['scheme']]}: {verdict})"
                 print(line)
-    Path("data").mkdir(exist_ok=True)
-    Path("data/bench_global.json").write_text(json.dumps(rows, indent=1) + "\n",
-                                              encoding="utf-8")
+    write_rows(Path("data/bench_global.json"), rows)
     print("floors met" if ok else "some floors missed")
     return 0 if ok else 1
 

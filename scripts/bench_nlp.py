@@ -15,7 +15,8 @@ Floors checked (a failing floor makes the exit status 1):
    (packing, IPOPT and verification); building the CasADi solver is timed separately
    (once per shape).
 
-Prints a markdown table and writes ``--json`` (default ``data/bench_nlp.json``).
+Prints a markdown table and writes ``--json`` (default ``data/bench_nlp.json``; the versions
+and git commit under ``"provenance"``).
 
 Usage::
 
@@ -170,7 +171,10 @@ def main(argv: list[str] | None = None) -> int:
     report["floors"] = [{"floor": f, "measured": m, "required": r, "ok": ok}
                         for f, m, r, ok in floors]
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=1, default=str) + "\n", encoding="utf-8")
+    from nlp_isac import provenance
+
+    args.json.write_text(json.dumps(provenance.stamp(report), indent=1, default=str) + "\n",
+                         encoding="utf-8")
     print("| floor | measured | required | ok |\n| --- | --- | --- | --- |")
     for f, m, r, ok in floors:
         print(f"| {f} | {m} | {r} | {'yes' if ok else '**NO**'} |")

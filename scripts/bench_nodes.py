@@ -22,7 +22,10 @@ Parts (``--part``, default all):
                ratios; then two random placements (warm).
 
 Writes ``data/bench_nodes.json`` and ``data/bench_nodes.md``; ``--quick`` runs a reduced set
-(fewer methods, radii and budgets) for CI.
+(fewer methods, radii and budgets) for CI. A run of some parts keeps the others' numbers in the
+JSON file, so it records the versions and git commit (`nlp_isac.provenance`) of the last run
+(``"provenance"``), of the first (``"created_provenance"``) and of the run that measured each
+part (``"part_provenance"``).
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from nlp_isac import energy, uncertainty  # noqa: E402
+from nlp_isac import energy, provenance, uncertainty  # noqa: E402
 from nlp_isac.errors import ScenarioError  # noqa: E402
 from nlp_isac.result import Result  # noqa: E402
 from nlp_isac.scenario import Scenario, paper_scenario  # noqa: E402
@@ -504,7 +507,8 @@ def main() -> int:
         print(json.dumps(time_one(args.time_one)))
         return 0
     path = Path(args.out + ".json")
-    out: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    previous = json.loads(path.read_text()) if path.exists() else None
+    out: dict[str, Any] = dict(previous or {})
     t0 = time.perf_counter()
     if args.part in ("all", "table"):
         write_table(out)
@@ -520,7 +524,12 @@ def main() -> int:
         replace_block(FLOORS_BEGIN, FLOORS_END, readme_floors(out))
     out["quick"] = args.quick
     out["wall_s"] = time.perf_counter() - t0
-    path.write_text(json.dumps(out, indent=1, default=float) + "\n")
+    measured = out.setdefault("part_provenance", {})
+    for part in ("table", "reduction", "monotone", "verify", "time"):
+        if args.part in ("all", part):
+            measured[part] = provenance.provenance()
+    path.write_text(json.dumps(provenance.stamp(out, previous), indent=1, default=float)
+                    + "\n")
     Path(args.out + ".md").write_text(markdown(out) + "\n")
     return 0
 

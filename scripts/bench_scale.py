@@ -27,6 +27,10 @@ full NLP times out at some M, larger M are recorded as ``not_run``.
 
 Outputs (atomic): ``data/bench_scale.json`` (+ ``.png``: time against M and against N, log
 axes, and ``.md``: the README table); with ``--quality``: ``data/bench_scale_quality.json``.
+Each JSON report holds the versions and git commit of the run that wrote it under
+``"provenance"`` (`nlp_isac.provenance`); a merged report's rows each keep their own run's as
+``"measured_provenance"``, and a report re-rendered by ``--from-json`` keeps the measuring
+run's as ``"created_provenance"``.
 
 Usage::
 
@@ -83,6 +87,13 @@ def scenario_of(case: str, value: int) -> Any:
 CASES: list[tuple[str, int]] = ([("M", m) for m in (4, 8, 16, 32, 64)]
                                 + [("N_ts", n) for n in (24, 48, 96, 192)]
                                 + [("N_T", n) for n in (24, 48, 96, 192)])
+
+
+def _stamped(report: dict[str, Any], previous: dict[str, Any] | None = None) -> str:
+    """``report`` as JSON with this run's provenance (``previous``: the report it rewrites)."""
+    from nlp_isac import provenance
+
+    return json.dumps(provenance.stamp(report, previous), indent=1, default=str) + "\n"
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -240,8 +251,7 @@ def scale_study(args: argparse.Namespace) -> dict[str, Any]:
         rows.append(row)
         # every finished case is kept: the report so far, rewritten atomically (a killed run
         # is re-rendered with --from-json)
-        _atomic_write(args.out, json.dumps(_report(rows, args) | {"partial": True}, indent=1,
-                                           default=str) + "\n")
+        _atomic_write(args.out, _stamped(_report(rows, args) | {"partial": True}))
     return _report(rows, args)
 
 
@@ -252,8 +262,10 @@ def case_key(row: dict[str, Any]) -> tuple[str, int]:
 
 def merged_rows(reports: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The rows of ``reports``, one per case (a later report's replaces an earlier one's), in
-    `CASES` order, each tagged with its report's time (``measured_utc``)."""
-    rows = {case_key(r): {"measured_utc": rep.get("created_utc"), **r}
+    `CASES` order, each tagged with its report's time (``measured_utc``) and provenance
+    (``measured_provenance``; None for a report written before provenance was kept)."""
+    rows = {case_key(r): {"measured_utc": rep.get("created_utc"),
+                          "measured_provenance": rep.get("provenance"), **r}
             for rep in reports for r in rep["rows"]}
     order = {c: i for i, c in enumerate(CASES)}
     return sorted(rows.values(), key=lambda r: order.get(case_key(r), len(order)))
@@ -495,9 +507,10 @@ def main() -> int:
     if args.quality:
         out = args.out.with_name(args.out.stem + "_quality.json")
         report = quality_study(args)
-        _atomic_write(out, json.dumps(report, indent=1, default=str) + "\n")
+        _atomic_write(out, _stamped(report))
         print(f"wrote {out}")
         return 0
+    previous = None
     if args.merge:
         parts = [json.loads(p.read_text(encoding="utf-8")) for p in args.merge]
         unfinished = [str(p) for p, r in zip(args.merge, parts, strict=True) if r.get("partial")]
@@ -514,12 +527,13 @@ def main() -> int:
             "merged_from": [str(p) for p in args.merge]}
     elif args.from_json:      # re-render the table, figure and floors of an earlier run
         report = json.loads(args.out.read_text(encoding="utf-8"))
+        previous = report
         report["floors"] = floors(report["rows"])
         report["floors_default"] = floors(report["rows"], default=True)
         report["floors_tangent"] = floors(report["rows"], "tangent")
     else:
         report = scale_study(args)
-    _atomic_write(args.out, json.dumps(report, indent=1, default=str) + "\n")
+    _atomic_write(args.out, _stamped(report, previous))
     _atomic_write(args.out.with_suffix(".md"), markdown(report))
     plot(report, args.out.with_suffix(".png"))
     print(markdown(report))

@@ -16,7 +16,8 @@ scheme:
 
 Every process warms up (builds the cvxpy problems and CasADi solvers of the shape) before it
 times anything. Writes an HDF5 file (``--out``, one dataset per quantity, the scenarios as
-TOML) and a PNG plot next to it, and prints a markdown summary.
+TOML, the versions and git commit as root attributes: `nlp_isac.provenance`) and a PNG plot
+next to it, and prints a markdown summary.
 
 Usage::
 
@@ -140,12 +141,14 @@ def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
 def write_h5(path: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> None:
     import h5py
 
+    from nlp_isac import provenance
     from nlp_isac.storage import atomic_h5
 
     keys = sorted({k for r in rows for k in r})
     with atomic_h5(path) as f:
         f.attrs["format"] = "nlp_isac-study-compare_solvers"
         f.attrs["meta_json"] = json.dumps(meta)
+        provenance.to_attrs(f.attrs)
         for key in keys:
             values = [r.get(key) for r in rows]
             if all(isinstance(v, int | float | np.floating) for v in values):

@@ -11,7 +11,9 @@ upper bound. Writes
 * ``data/optimality_gap.md``: the summary table (README).
 
 The study is resumable: instances already in the HDF5 file are kept (same seed and sizes), and
-the file is rewritten atomically after every instance.
+the file is rewritten atomically after every instance. Its root attributes hold the versions
+and git commit (`nlp_isac.provenance`) of the last write and, in ``created_provenance_json``,
+of the first (a resumed study may run on newer versions).
 
     python scripts/optimality_gap.py --runs 20 --antennas 4,8 --seed 1
     python scripts/optimality_gap.py --runs 10 --antennas 4 --targets 2 --eavesdroppers 2 \
@@ -33,6 +35,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from nlp_isac import provenance
 from nlp_isac.errors import ScenarioError
 from nlp_isac.scenario import Scenario, random_scenario
 from nlp_isac.schemes import check_features, methods, solve_schemes
@@ -80,12 +83,14 @@ NODE_ATTRS = {"targets": 1, "eavesdroppers": 1, "eavesdropper_error_m": 0.0}
 
 
 def _write(path: Path, seed: int, antennas: list[int], runs: int, nodes: dict[str, float],
-           value: np.ndarray, bound: np.ndarray, done: np.ndarray, seconds: np.ndarray
-           ) -> None:
+           value: np.ndarray, bound: np.ndarray, done: np.ndarray, seconds: np.ndarray,
+           created: dict | None) -> None:
+    """Rewrite the study; ``created``: the provenance of its first write (None: unknown)."""
     tmp = path.with_name(path.name + ".tmp")
     with h5py.File(tmp, "w") as f:
         f.attrs["format"] = "nlp_isac-optimality-gap"
         f.attrs["seed"] = seed
+        provenance.to_attrs(f.attrs, created=created)
         for name, v in nodes.items():
             f.attrs[name] = v
         for name, data in (("antennas", np.array(antennas)), ("run", np.arange(runs)),
@@ -236,6 +241,11 @@ def main(argv: list[str] | None = None) -> int:
     shape = (len(antennas), runs)
     got = _read(args.out, args.seed, antennas, runs, nodes)
     if got is None:
+        created = provenance.provenance()
+    else:  # resumed: the first write's provenance (unknown for a file from before it was kept)
+        with h5py.File(args.out, "r") as f:
+            created = provenance.created_from_attrs(f.attrs)
+    if got is None:
         value = np.full((*shape, len(SCHEMES), len(METHODS)), np.nan)
         bound = np.full((*shape, len(SCHEMES)), np.nan)
         done = np.zeros(shape, bool)
@@ -254,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         v, b, t = got
         value[a, run], bound[a, run], done[a, run] = v, b, True
         seconds[a, run] = [t.get(m, math.nan) for m in METHODS]
-        _write(args.out, args.seed, antennas, runs, nodes, value, bound, done, seconds)
+        _write(args.out, args.seed, antennas, runs, nodes, value, bound, done, seconds,
+               created)
         worst = np.nanmax(value[a, run] - value[a, run, :, g][:, None])
         print(f"M={antennas[a]} run {run}: {sum(t.values()):.0f} s; global "
               f"{np.round(value[a, run, :, g], 4).tolist()}, bound "

@@ -3,7 +3,8 @@
 Runs one sweep (default: the paper's M = 4, 6, ..., 18 with 20 runs, all four schemes, AO)
 from scratch once per worker count (default 1 and 2 local worker processes, one BLAS thread
 each), checks that every run gives the same numbers, and writes the wall times, the speed-up
-and the time per instance per M to a JSON file and a markdown table.
+and the time per instance per M to a JSON file (with the versions and git commit under
+``"provenance"``) and a markdown table.
 
 Usage::
 
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nlp_isac import __version__, executors, storage, sweep
+from nlp_isac import __version__, executors, provenance, storage, sweep
 from nlp_isac.analysis import timing_table
 from nlp_isac.commands.common import SweepProgress, parse_int_list, setup_logging
 
@@ -160,7 +161,8 @@ def main(argv: list[str] | None = None) -> int:
         "status_counts": ref.counts(),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    args.out.write_text(json.dumps(provenance.stamp(result), indent=2) + "\n",
+                        encoding="utf-8")
     text = render_markdown(result)
     args.out.with_suffix(".md").write_text(text, encoding="utf-8")
     print(text, end="")
