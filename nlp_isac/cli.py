@@ -46,7 +46,8 @@ class _VersionAction(argparse.Action):
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
                  values: object, option_string: str | None = None) -> None:
-        parser.exit(message=version_text() + "\n")
+        sys.stdout.write(version_text() + "\n")  # on stdout, as argparse's own
+        parser.exit()
 
 
 def _asks_version(argv: list[str]) -> bool:
