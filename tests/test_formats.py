@@ -8,6 +8,7 @@ straight_flight), and a 2-scheme, 2-M, 3-run sweep with hand-set numbers.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from nlp_isac import storage
+from nlp_isac import provenance, storage
 from nlp_isac.result import Status
 
 DATA = Path(__file__).parent / "data"
@@ -141,6 +142,10 @@ def test_xarray_reads_a_results_file(v2_files: tuple[Path, Path], engine: str, k
         assert tree["xy"].values.tolist() == ["x", "y"]
         assert tree["slot"].attrs["units"] == "1"
         assert tree.attrs["format"] == "nlp_isac-results"
+        # the provenance root attributes (issue 21) are plain netCDF attributes too
+        assert tree.attrs["version_numpy"] == provenance.versions()["numpy"]
+        assert json.loads(tree.attrs["versions_json"]) == provenance.versions()
+        assert int(tree.attrs["git_dirty"]) in (-1, 0, 1)
     finally:
         tree.close()
 
