@@ -57,7 +57,9 @@ HDF5 root attributes (`to_attrs`; scalars only, no booleans, so netCDF reads the
     created_provenance_json   str   JSON of the first write's record
 
 The per-library names are ``version_<name>``, not ``<name>_version``: the older root attribute
-``nlp_isac_version`` keeps its meaning (in a sweep file, the version that created it).
+``nlp_isac_version`` keeps its meaning (in a sweep file, the version that created it). The
+``version_`` prefix is reserved: a rewrite replaces every such attribute of the old file
+instead of copying it over (a later version may record more libraries).
 Readers (`from_attrs`, `created_from_attrs`) return None for a file without them (the older
 files in ``data/``).
 """

@@ -237,10 +237,15 @@ def test_files_without_provenance_still_read_and_append(tmp_path: Path) -> None:
     sc, res = storage.read_results(v1)
     path = tmp_path / "r.h5"
     shutil.copy(v1, path)
+    with h5py.File(path, "a") as f:   # a foreign attribute, and one of a later version's
+        f.attrs["note"] = "kept"
+        f.attrs["version_future_lib"] = "9.9"
     storage.write_results(path, sc, [dataclasses.replace(res[("proposed", "ao")],
                                                          method="copy")], mode="a")
     last, first = storage.file_provenance(path)
     assert last == provenance.provenance() and first is None   # its first write is unknown
+    with h5py.File(path, "r") as f:
+        assert f.attrs["note"] == "kept" and "version_future_lib" not in f.attrs
     assert len(storage.read_results(path)[1]) == 3
     data = storage.read_sweep(Path(__file__).parent / "data" / "sweep_v1.h5")
     assert data.created_provenance is None and data.last_provenance is None
