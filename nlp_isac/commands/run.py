@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None = None,
-                 scenario: Scenario | None = None) -> str:
+                 scenario: Scenario | None = None, *, times: bool = True) -> str:
     """Plain-text table: scheme, method, rate, verified, iterations, time, status.
 
     With a ``baseline`` (the ``ao`` results) a column "gain vs ao"; when a ``global`` result
@@ -38,11 +38,13 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
     (value / the global method's upper bound, ``*`` when that bound is not certified). With
     a ``scenario`` beyond the paper's (several nodes, error disks, an energy budget) a first
     line says what the rates are worst cases over, and with a budget a column "energy [kJ]"
-    holds each design's propulsion energy.
+    holds each design's propulsion energy. ``times=False`` leaves out the column "time [s]"
+    (the README's copy of the table: times vary from run to run).
     """
     ref = common.global_reference(results.values())
     budget = scenario is not None and scenario.energy_budget_j is not None
-    head = f"{'scheme':<22}{'method':<20}{'rate [bps/Hz]':>14}{'iter':>6}{'time [s]':>10}" \
+    clock = f"{'time [s]':>10}" if times else ""
+    head = f"{'scheme':<22}{'method':<20}{'rate [bps/Hz]':>14}{'iter':>6}{clock}" \
            f"  {'verified':<9}{'status':<16}"
     if budget:
         head += "  energy [kJ]"
@@ -54,8 +56,8 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
     lines = ([note] if note else []) + [head, "-" * len(head)]
     for r in results.values():
         row = (f"{r.scheme:<22}{r.method:<20}{r.objective:>14.4f}{r.iterations:>6d}"
-               f"{r.solve_time_s:>10.2f}  {('yes' if r.verified else 'NO'):<9}"
-               f"{str(r.status):<16}")
+               + (f"{r.solve_time_s:>10.2f}" if times else "")
+               + f"  {('yes' if r.verified else 'NO'):<9}{str(r.status):<16}")
         if budget:
             row += f"  {common.flight_energy_j(scenario, r) / 1e3:>11.3f}"
         if baseline is not None:
