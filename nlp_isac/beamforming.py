@@ -6,7 +6,7 @@ objective is replaced by the minorizer (15) with the Taylor coefficients delta_u
 delta_e, Lambda_e of (16)-(19). Each convex subproblem is one cvxpy problem over all N slots,
 built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS.
 
-Several targets and eavesdroppers (issue 9): every target's floor (13c) and every
+Several targets and eavesdroppers: every target's floor (13c) and every
 eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
 the linearized rates of all eavesdropper rows (`SdrProblem`). An eavesdropper with an error
 disk is a set of rows: `DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`

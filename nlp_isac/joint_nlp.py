@@ -14,7 +14,7 @@ Decision variables (all scaled to O(1))
 * ``u[n] = b[n] / sqrt(P_max)`` (real and imaginary parts, ``M`` each).
 * ``L[n]``, with ``A_s[n] = P_max L[n] L[n]^H``: a lower-triangular factor with a real
   diagonal (``M`` real diagonal entries, ``M (M-1) / 2`` complex entries below it; a Cholesky
-  factor). This is the issue's ``A_s = V V^H`` with ``V = sqrt(P_max) L``: PSD by
+  factor). This is the factorization ``A_s = V V^H`` with ``V = sqrt(P_max) L``: PSD by
   construction, and - unlike a full square factor - without the continuous unitary freedom
   ``V -> V Q`` that would make every optimum non-isolated.
 

@@ -367,6 +367,9 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
           progress: Progress | None = None, check: bool = True) -> Result:
     """Solve one scheme of a scenario with one method; the result is always verified.
 
+    The method solves `Scenario.without_duplicates` (a node repeated exactly only repeats
+    constraints); the result is verified on ``sc`` itself.
+
     Parameters
     ----------
     sc : Scenario
@@ -385,9 +388,6 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
         Called with a dict after each outer iteration.
     check : bool
         Run `check_inputs` first (raises `ScenarioError` on bad input).
-
-    The method solves `Scenario.without_duplicates` (a node repeated exactly only repeats
-    constraints); the result is verified on ``sc`` itself.
 
     Returns
     -------

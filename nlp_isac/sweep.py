@@ -129,7 +129,7 @@ class SweepEvent:
     total : int
         Instances of the sweep.
     done : int
-        Instances finished so far (including those of earlier sessions).
+        Instances finished so far (including those of earlier runs of the sweep, resumed).
     text : str
         One line describing the finished instance (rates per scheme, or the error).
     """

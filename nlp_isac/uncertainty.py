@@ -325,8 +325,8 @@ def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
 
 def dense_check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
                 samples: int = 4000) -> tuple[np.ndarray, np.ndarray]:
-    """Cap margins and eavesdropping rates at ``samples`` distances per disk (the issue's
-    verification floor), uniformly spaced in distance over [d_min, d_max].
+    """Cap margins and eavesdropping rates at ``samples`` distances per disk (the
+    verification study's check), uniformly spaced in distance over [d_min, d_max].
 
     Returns
     -------
