@@ -13,7 +13,8 @@ certified gap. Writes ``data/bench_global.json``.
     python scripts/bench_global.py --speed    # M = 4, proposed: the global value with a
                                               # 2 % and a 4 % faster UAV (why the cell DP's
                                               # link slack matters), data/bench_global_speed.json
-    python scripts/bench_global.py --readme   # the README block from the JSON files
+    python scripts/bench_global.py --readme   # the docs' block from the JSON files
+                                              # (scripts/docs_blocks.py --write global-paper)
 
 The ``--nodes`` case has no floor of its own: it reports the value, the certified bound and
 the wall time (``nlp-isac run --method global``, schemes proposed and straight_flight) beside
@@ -87,12 +88,9 @@ def nodes_case(workdir: Path) -> list[dict]:
     return rows
 
 
-README_BEGIN = "<!-- global-floors:begin (scripts/bench_global.py --readme) -->"
-README_END = "<!-- global-floors:end -->"
-
-
 def readme_block(rows: list[dict], longer: list[dict]) -> str:
-    """The README's table of the global method on the paper scenario, from the JSON."""
+    """The docs' table of the global method on the paper scenario, from the JSON (block
+    ``global-paper`` of `docs_blocks`)."""
     out = ["| M = 4 (paper) | value [bps/Hz] | certified bound | gap | status |",
            "| --- | ---: | ---: | ---: | --- |"]
     by_m = {r["antennas"]: r for r in rows}
@@ -107,10 +105,11 @@ def readme_block(rows: list[dict], longer: list[dict]) -> str:
     text = "\n".join(out) + "\n\n"
     m8 = {r["scheme"]: r for r in by_m[8]["results"]}
     p8 = m8["proposed"]
-    text += (f"Wall time {by_m[4]['wall_time_s']:.1f} s for the four schemes at M = 4 (floor "
-             f"{TIME_FLOOR_S[4]:.0f} s) and {by_m[8]['wall_time_s']:.1f} s at M = 8 (floor "
-             f"{TIME_FLOOR_S[8]:.0f} s; proposed {p8['avg_secrecy_rate_bps_hz']:.4f} against a "
-             f"bound of {p8['upper_bound_bps_hz']:.4f}, "
+    text += (f"Wall time {by_m[4]['wall_time_s']:.1f} s for the four schemes at M = 4 "
+             f"(required: at most {TIME_FLOOR_S[4]:.0f} s) and {by_m[8]['wall_time_s']:.1f} s at "
+             f"M = 8 (required: at most {TIME_FLOOR_S[8]:.0f} s; proposed "
+             f"{p8['avg_secrecy_rate_bps_hz']:.4f} against a bound of "
+             f"{p8['upper_bound_bps_hz']:.4f}, "
              f"{100 * (p8['upper_bound_bps_hz'] / p8['avg_secrecy_rate_bps_hz'] - 1):.1f} %), "
              f"with the default `time_limit_s` of the bound (15 s per scheme).")
     for rec in longer:
@@ -155,28 +154,12 @@ def speed_sentence(rows: list[dict]) -> str:
             + ", ".join(parts) + f", against {base:.4f}.")
 
 
-def write_readme(block: str) -> None:
-    readme = Path(__file__).resolve().parents[1] / "README.md"
-    text = readme.read_text(encoding="utf-8")
-    if README_BEGIN not in text or README_END not in text:
-        raise SystemExit(f"README.md lacks the markers {README_BEGIN!r} ... {README_END!r}")
-    head, rest = text.split(README_BEGIN, 1)
-    _, tail = rest.split(README_END, 1)
-    readme.write_text(head + README_BEGIN + "\n" + block + README_END + tail, encoding="utf-8")
-
-
 def main() -> int:
     if "--readme" in sys.argv:
-        rows = json.loads(Path("data/bench_global.json").read_text(encoding="utf-8"))
-        longer_path = Path("data/bench_global_longer.json")
-        longer = (json.loads(longer_path.read_text(encoding="utf-8"))
-                  if longer_path.exists() else [])
-        block = readme_block(rows, longer)
-        speed_path = Path("data/bench_global_speed.json")
-        if speed_path.exists():
-            block = block.rstrip("\n") + speed_sentence(
-                json.loads(speed_path.read_text(encoding="utf-8"))) + "\n"
-        write_readme(block)
+        import docs_blocks
+
+        for page in docs_blocks.write({"global-paper"}):
+            print(f"wrote {page}")
         return 0
     if "--speed" in sys.argv:
         Path("data/bench_global_speed.json").write_text(

@@ -2,9 +2,9 @@
 
 Parts (``--part``, default all):
 
-``table``      which method honours which feature, per scheme (from the registry), written
-               into README.md between the ``features`` markers, and the energy model's
-               numbers on the paper scenario.
+``table``      which method honours which feature, per scheme (from the registry), and the
+               energy model's numbers on the paper scenario: the block ``features`` of
+               the docs (`docs_blocks`).
 ``reduction``  one-element lists give the paper scenario itself; a second eavesdropper on
                top of the first changes no result of any method (to 1e-9).
 ``monotone``   proposed, ``joint_nlp_from_ao``: the secrecy rate does not rise as
@@ -21,15 +21,15 @@ Parts (``--part``, default all):
                first of its scenario, solvers of the shape cached); median and range of the
                ratios; then two random placements (warm).
 
-Writes ``data/bench_nodes.json`` and ``data/bench_nodes.md``; ``--quick`` runs a reduced set
-(fewer methods, radii and budgets) for CI.
+Writes ``data/bench_nodes.json`` and ``data/bench_nodes.md``, then the docs' blocks
+``features`` and ``node-floors`` from the JSON (``--part readme``: only those); ``--quick``
+runs a reduced set (fewer methods, radii and budgets) for CI.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import time
 from pathlib import Path
@@ -47,9 +47,6 @@ from nlp_isac.scenario import Scenario, paper_scenario  # noqa: E402
 from nlp_isac.schemes import FEATURES, SCHEMES, methods, solve, solve_schemes  # noqa: E402
 
 VERIFY_RTOL = 1e-6
-BEGIN, END = "<!-- features:begin (scripts/bench_nodes.py) -->", "<!-- features:end -->"
-FLOORS_BEGIN, FLOORS_END = ("<!-- node-floors:begin (scripts/bench_nodes.py) -->",
-                            "<!-- node-floors:end -->")
 
 
 def feature_table() -> str:
@@ -72,25 +69,13 @@ def feature_table() -> str:
 
 
 def write_table(out: dict[str, Any]) -> None:
+    """The energy model's numbers on the paper scenario into ``out`` (block ``features``)."""
     sc = paper_scenario()
     out["energy"] = {
         "hover_power_w": float(energy.propulsion_power_w(sc, 0.0)),
         "min_power_speed_m_s": energy.min_power_speed_m_s(sc),
         "min_flight_energy_j": energy.min_flight_energy_j(sc),
     }
-    readme = REPO / "README.md"
-    text = readme.read_text(encoding="utf-8")
-    e = out["energy"]
-    block = (f"{BEGIN}\n{feature_table()}\n\nThe energy model on the paper's scenario: "
-             f"P(0) = {e['hover_power_w']:.2f} W, least power at "
-             f"{e['min_power_speed_m_s']:.1f} m/s, least flight energy "
-             f"{e['min_flight_energy_j']:.1f} J (the straight flight's).\n{END}")
-    if BEGIN in text:
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: block, text,
-                      flags=re.S)
-    else:
-        raise SystemExit(f"README.md lacks the marker {BEGIN!r}")
-    readme.write_text(text, encoding="utf-8")
     print(feature_table())
     print(json.dumps(out["energy"], indent=1))
 
@@ -420,18 +405,8 @@ def markdown(out: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def replace_block(begin: str, end: str, body: str) -> None:
-    readme = REPO / "README.md"
-    text = readme.read_text(encoding="utf-8")
-    if begin not in text or end not in text:
-        raise SystemExit(f"README.md lacks the markers {begin!r} ... {end!r}")
-    block = f"{begin}\n{body}\n{end}"
-    text = re.sub(re.escape(begin) + ".*?" + re.escape(end), lambda _: block, text, flags=re.S)
-    readme.write_text(text, encoding="utf-8")
-
-
 def readme_floors(out: dict[str, Any]) -> str:
-    """The README's summary of the floors, from the stored measurements."""
+    """The docs' summary of the study (block ``node-floors``), from the measurements."""
     lines = []
     if "reduction" in out:
         runs = [r for r in out["reduction"]["runs"] if r["supported"]]
@@ -481,7 +456,7 @@ def readme_floors(out: dict[str, Any]) -> str:
             f"{c['ratio']['median']:.2f}x ({c['ratio']['min']:.2f} to {c['ratio']['max']:.2f}). "
             f"Solvers cached: {w['multi_s']['median']:.2f} s against "
             f"{w['paper_s']['median']:.2f} s, {w['ratio']['median']:.2f}x "
-            f"({w['ratio']['min']:.2f} to {w['ratio']['max']:.2f}). Floor 3x: "
+            f"({w['ratio']['min']:.2f} to {w['ratio']['max']:.2f}). Required at most 3x: "
             f"{'met' if t['ok'] else 'not met'}{more}. The joint NLP's Hessian of the "
             f"Lagrangian: {t['hessian_instructions']['paper']:,} instructions on the paper "
             f"scenario, {t['hessian_instructions']['multi']:,} on this one.")
@@ -516,12 +491,16 @@ def main() -> int:
         verify_designs(out, args.quick, tuple(args.skip))
     if args.part in ("all", "time"):
         time_floor(out, 2 if args.quick else args.repeats)
-    if args.part in ("all", "readme"):
-        replace_block(FLOORS_BEGIN, FLOORS_END, readme_floors(out))
-    out["quick"] = args.quick
-    out["wall_s"] = time.perf_counter() - t0
-    path.write_text(json.dumps(out, indent=1, default=float) + "\n")
-    Path(args.out + ".md").write_text(markdown(out) + "\n")
+    if args.part != "readme":
+        out["quick"] = args.quick
+        out["wall_s"] = time.perf_counter() - t0
+        path.write_text(json.dumps(out, indent=1, default=float) + "\n")
+        Path(args.out + ".md").write_text(markdown(out) + "\n")
+    if path.resolve() == (REPO / "data" / "bench_nodes.json") and not args.quick:
+        import docs_blocks
+
+        for page in docs_blocks.write({"features", "node-floors"}):
+            print(f"wrote {page}")
     return 0
 
 

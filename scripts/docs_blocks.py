@@ -1,0 +1,614 @@
+"""The generated blocks of README.md and docs/: every measured number on a page, rendered
+from the data file it comes from.
+
+A generated block on a page reads::
+
+    <!-- NAME:begin (COMMAND) -->
+    ...text rendered by BLOCKS[NAME] from its data files...
+    <!-- NAME:end -->
+
+``COMMAND`` is the command that regenerates the block's data files (for ``run-table`` and
+``synopsis``: the command whose output the block is). ``tests/test_docs.py`` renders every
+block found on a page again and compares; a study rerun is therefore followed by::
+
+    python scripts/docs_blocks.py --write            # every block of every page
+    python scripts/docs_blocks.py --write NAME ...   # these blocks only
+    python scripts/docs_blocks.py                    # check only: exit 1 when one is stale
+
+``run-table`` solves the paper scenario (about 30 s); every other block only reads files.
+Pages keep no provenance (no dates, times, commits): the data files hold it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for _p in (ROOT, ROOT / "scripts"):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+#: The pages that carry generated blocks.
+PAGES = ("README.md", "docs")
+
+#: One block: ``<!-- name:begin (command) -->`` ... ``<!-- name:end -->``.
+BLOCK_RE = re.compile(r"<!-- (?P<name>[a-z0-9-]+):begin \((?P<command>[^\n]*?)\) -->\n"
+                      r"(?P<body>.*?)\n?<!-- (?P=name):end -->", re.S)
+
+SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
+
+
+@dataclass(frozen=True)
+class Block:
+    """A kind of generated block: the command that regenerates its data, the data files
+    (relative to the repository) and the renderer (data files in, markdown out)."""
+
+    command: str
+    sources: tuple[str, ...]
+    render: Callable[..., str]
+
+
+def _json(name: str) -> Any:
+    return json.loads((ROOT / "data" / name).read_text(encoding="utf-8"))
+
+
+def _f(x: float, spec: str = ".4f") -> str:
+    return "–" if x is None or not math.isfinite(x) else format(x, spec)
+
+
+def _minutes(data: Any) -> float:
+    """Minutes from a sweep file's creation to its last commit (one uninterrupted run)."""
+    from datetime import datetime
+
+    t0 = datetime.fromisoformat(data.created_utc)
+    t1 = datetime.fromisoformat(data.modified_utc)
+    return (t1 - t0).total_seconds() / 60.0
+
+
+def _ranges(slots: list[int]) -> str:
+    """1-based slot numbers as '3–21' runs."""
+    out, start = [], None
+    for i, s in enumerate(slots):
+        if start is None:
+            start = s
+        if i + 1 == len(slots) or slots[i + 1] != s + 1:
+            out.append(f"{start}" if start == s else f"{start}–{s}")
+            start = None
+    return ", ".join(out)
+
+
+# --------------------------------------------------------------------------- README
+def run_table(results: dict[Any, Any] | None = None) -> str:
+    """The table ``nlp-isac run`` prints on the paper scenario, without its times.
+
+    ``results``: ``{scheme: Result}`` of the four schemes by ``ao`` (the tests' session
+    fixture ``paper_results``); solved here when not given.
+    """
+    from nlp_isac.commands.run import format_table
+    from nlp_isac.scenario import paper_scenario
+
+    if results is None:
+        from nlp_isac.schemes import solve_schemes
+
+        results = solve_schemes(paper_scenario(), SCHEMES)
+    table = format_table(results, scenario=paper_scenario(), times=False)
+    return "```text\n" + "\n".join(line.rstrip() for line in table.splitlines()) + "\n```"
+
+
+def synopsis() -> str:
+    """``nlp-isac COMMAND --help``'s usage lines (`nlp_isac.cli.synopsis`)."""
+    from nlp_isac.cli import synopsis as text
+
+    return "```text\n" + text() + "\n```"
+
+
+# --------------------------------------------------------------------------- paper scenario
+def paper_methods() -> str:
+    """Each scheme's value by each method on the paper scenario (``nlp-isac compare``, from
+    ``scripts/bench_nlp.py``) beside the best-known values (``scripts/bench.py``)."""
+    nlp, ao = _json("bench_nlp.json"), _json("bench_ao.json")
+    res, best = nlp["compare"]["results"], ao["best_known"]
+    methods = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
+    lines = ["| scheme | " + " | ".join(f"`{m}`" for m in methods) + " | best known |",
+             "| --- |" + " ---: |" * (len(methods) + 1)]
+    for s in SCHEMES:
+        cells = []
+        for m in methods:
+            r = res.get(f"{s}/{m}")
+            cells.append("–" if r is None else
+                         f"{r['objective']:.4f}" + ("" if r["verified"] else " (failed)"))
+        lines.append(f"| {s} | " + " | ".join(cells) + f" | {_f(best.get(s), '.3f')} |")
+    gaps = [f"{best[s] - res[f'{s}/ao']['objective']:.3f} ({s})"
+            for s in ("proposed", "no_sensing_security")]
+    return ("\n".join(lines) + "\n\n"
+            f"Every value passed the verifier. The paper's AO ends {' and '.join(gaps)} below "
+            f"the best-known values; the joint NLPs reach them.")
+
+
+def paper_ao_steps() -> str:
+    """Per scheme: the AO's time in each step, its outer iterations and its start
+    (``scripts/bench.py``, ``data/bench_ao.json``)."""
+    d = _json("bench_ao.json")
+    lines = ["| scheme | total [s] | beamforming (SDR+SCA) [s] | trajectory (TR-SCA) [s] "
+             "| outer iterations | start |", "| --- | ---: | ---: | ---: | ---: | --- |"]
+    for s, r in d["paper"]["schemes"].items():
+        cands = r.get("initial_candidates") or {}
+        start = str(r["initial_trajectory"])
+        if cands:
+            start += " (" + ", ".join(f"{k} {v:.3f}" for k, v in cands.items()) + ")"
+        traj = f"{r['trajectory_time_s']:.2f}" if r["trajectory_time_s"] > 0 else "–"
+        beam = f"{r['beamforming_time_s']:.2f}" if r["beamforming_time_s"] > 0 else "–"
+        lines.append(f"| {s} | {r['solve_time_s']:.2f} | {beam} | {traj} "
+                     f"| {r['outer_iterations']} | {start} |")
+    fresh = d["fresh_process"]
+    summ = d["random_summary"]
+    verified = all(v["n_verified"] == v["n"] for v in summ.values())
+    relax = next((c for c in d["checks"] if c["name"].startswith("random: no_sensing")), None)
+    return ("\n".join(lines) + "\n\n"
+            f"The four schemes in a fresh process (imports and the one-off cvxpy compilation "
+            f"included, like `nlp-isac run`): {fresh['wall_time_s']:.1f} s wall. In the table "
+            f"the first solve includes the compilation; the start values are the secrecy "
+            f"rates after one beamforming step. On {d['n_random']} random scenarios (runs "
+            f"0–{d['n_random'] - 1} of seed {d['seed']} of `nlp_isac.scenario.random_scenario`) "
+            f"{'every' if verified else 'not every'} `ao` result verifies"
+            + (f", no_sensing_security ≥ proposed {relax['detail'].replace('holds', 'on each')}"
+               if relax else "")
+            + f", and proposed averages {summ['proposed']['mean_objective']:.2f} bps/Hz "
+            f"against {summ['straight_flight']['mean_objective']:.2f} for straight flight.")
+
+
+def paper_nlp_timing() -> str:
+    """``nlp-isac compare``'s wall time, one warm-started joint solve, the random scenarios
+    (``scripts/bench_nlp.py``, ``data/bench_nlp.json``)."""
+    d = _json("bench_nlp.json")
+    parts = [f"`nlp-isac compare` (four methods, every scheme, one process) takes "
+             f"{d['compare']['wall_s']:.1f} s wall, process start included."]
+    for s, t in d["timing"].items():
+        parts.append(f"One warm-started joint NLP solve of {s} at M = 4, N = 24 takes at most "
+                     f"{max(t['solve_time_s']):.3f} s (median "
+                     f"{float(np.median(t['solve_time_s'])):.3f} s, {t['iterations'][0]} IPOPT "
+                     f"iterations); building its CasADi functions and solver, "
+                     f"{t['build_time_s']:.2f} s, happens once per shape.")
+    cases = d["random_cases"]
+    for s in ("proposed", "no_sensing_security"):
+        g = [c[f"joint_nlp_from_ao/{s}"]["objective"] - c[f"ao/{s}"]["objective"]
+             for c in cases]
+        parts.append(f"On {len(cases)} random scenarios (seed {d['seed']}) `joint_nlp_from_ao` "
+                     f"gains {min(g):+.4f} to {max(g):+.4f} bps/Hz over `ao` for {s} (mean "
+                     f"{float(np.mean(g)):+.4f}).")
+    return " ".join(parts)
+
+
+def _read_study(name: str) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    from compare_solvers import read_h5
+
+    return read_h5(ROOT / "data" / name)
+
+
+def solver_study() -> str:
+    """SDR solvers, trajectory steps and methods on random scenarios
+    (``scripts/compare_solvers.py``, ``data/compare_solvers.h5``)."""
+    import compare_solvers as cs
+
+    rows, meta = _read_study("compare_solvers.h5")
+    col = cs.col
+    d = col(rows, "sdr/scs/objective") - col(rows, "sdr/clarabel/objective")
+    slow = np.nanmedian(col(rows, "sdr/scs/time_s") / col(rows, "sdr/clarabel/time_s"))
+    better = np.mean(col(rows, "traj/ipopt/objective") >= col(rows, "traj/sca/objective") - 1e-9)
+    fast = np.nanmedian(col(rows, "traj/sca/time_s") / col(rows, "traj/ipopt/time_s"))
+    return (f"{meta['runs']} random scenarios (seed {meta['seed']}, M = {meta['antennas']}, "
+            f"N = {meta['slots']}, scheme {meta['scheme']}). SCS reaches Clarabel's SDR "
+            f"objective within {np.nanmax(np.abs(d)):.1e} bps/Hz and takes {slow:.0f}× as long "
+            f"(median ratio); the IPOPT trajectory step is at least as good as the trust-region "
+            f"SCA on {better:.0%} of the scenarios and {fast:.0f}× faster (median ratio).\n\n"
+            + cs.summary(rows))
+
+
+def warm_start_study() -> str:
+    """IPOPT iterations and values of the joint NLP from each start
+    (``scripts/warm_start_study.py``, ``data/warm_start_study.h5``)."""
+    import warm_start_study as ws
+
+    rows, meta = _read_study("warm_start_study.h5")
+    loss = max(float(np.nanmax(ws.col(rows, f"{s}/ao/objective")
+                               - ws.col(rows, f"{s}/cold/objective"))) for s in meta["schemes"])
+    it = {s: float(np.mean(ws.col(rows, f"proposed/{s}/iterations")))
+          for s in ("cold", "sdr", "ao")}
+    return (f"{meta['runs']} random scenarios (seed {meta['seed']}, M = {meta['antennas']}, "
+            f"N = {meta['slots']}). For proposed, warm starts cut the mean IPOPT iterations "
+            f"from {it['cold']:.0f} (cold) to {it['sdr']:.0f} (SDR) and {it['ao']:.0f} (AO); "
+            f"a cold start loses up to {loss:.2f} bps/Hz against the AO start.\n\n"
+            + ws.summary(rows, list(meta["schemes"])))
+
+
+# --------------------------------------------------------------------------- array size
+def scale_table() -> str:
+    """The scale study's table (``scripts/bench_scale.py``, ``data/bench_scale.json``)."""
+    import bench_scale
+
+    return bench_scale.markdown(_json("bench_scale.json")).rstrip("\n")
+
+
+def scale_summary() -> str:
+    """Iterations against M and the study's requirements (``data/bench_scale.json``)."""
+    import bench_scale
+
+    rep = _json("bench_scale.json")
+    rows = {(r["case"], r["M"] if r["case"] == "M" else r["N"]): r for r in rep["rows"]}
+    ms = [m for m in (4, 8, 16, 32, 64) if ("M", m) in rows]
+    sub = [rows[("M", m)]["subspace"] for m in ms]
+    it = ", ".join(str(r["iterations"]) for r in sub)
+    wall = ", ".join(f"{r['time_s']:.3f}" for r in sub)
+    per_it = [1e3 * r["time_s"] / r["iterations"] for r in sub]
+    f = rep["floors_default"]
+    fl = bench_scale.FLOORS
+    met = {True: "met", False: "**not met**"}
+    t192 = {c: rows[(c, 192)]["subspace"] for c in ("N_ts", "N_T") if (c, 192) in rows}
+    table = [
+        "| requirement | measured |", "| --- | --- |",
+        f"| one solve at N = 24 ≤ {fl['solve_n24_s']:g} s for every M ≤ 64 "
+        f"| {met[f['solve_n24_ok']]}: at most {f['solve_n24_worst_s']:.3f} s |",
+        f"| time(M = 64) / time(M = 4) ≤ {fl['ratio_m64_m4']:g} "
+        f"| {met[f['ratio_ok']]}: {f['ratio_m64_m4']:.2f} (process CPU time "
+        f"{f['ratio_m64_m4_cpu']:.2f}) |",
+        f"| N = 192, M = 4 ≤ {fl['solve_n192_m4_s']:g} s "
+        f"| {met[f['n192_ok']]}: " + ", ".join(
+            f"{r['time_s']:.2f} s ({r['iterations']} iterations) with "
+            + ("t_s = 0.5 s" if c == "N_ts" else "T = 12 s") for c, r in t192.items()) + " |",
+        f"| peak RSS ≤ {fl['rss_mb'] / 1024:g} GB | {met[f['rss_ok']]}: at most "
+        f"{f['peak_rss_mb']:.0f} MB |"]
+    return (f"From the `ao` design at N = 24 the default (subspace) NLP takes {it} IPOPT "
+            f"iterations at M = {', '.join(map(str, ms))}: {wall} s wall per solve, "
+            f"{min(per_it):.1f} to {max(per_it):.1f} ms per iteration. Every solve "
+            f"{'verified' if f['all_verified'] else 'did not verify'}.\n\n" + "\n".join(table))
+
+
+def scale_quality() -> str:
+    """The subspace and tangent forms against the full form from the same starts
+    (``scripts/bench_scale.py --quality``, ``data/bench_scale_quality.json``)."""
+    d = _json("bench_scale_quality.json")
+    lines = ["| M | instances | mean: subspace | mean: tangent | mean: full | same point "
+             "as full (subspace) | largest difference there |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for m, s in d["summary"].items():
+        lines.append(f"| {m} | {s['instances']} | {s['mean_subspace']:.7f} | "
+                     f"{s['mean_tangent']:.7f} | {s['mean_full']:.7f} | {s['same_point']} | "
+                     f"{s['max_abs_diff_same_point']:.1e} |")
+    large = d["large"]
+    ms = sorted({r["M"] for r in large})
+    gains = [r["joint_nlp_from_ao"] - r["ao"] for r in large]
+    every = "every" if d["large_all_ok"] else "not every"
+    return ("\n".join(lines) + "\n\n"
+            f"At M = {' and '.join(map(str, ms))} ({len(large) // len(ms)} instances each) "
+            f"`joint_nlp_from_ao` ≥ `ao` on {every} instance, with gains of "
+            f"{min(gains):.4f} to {max(gains):.3f} bps/Hz.")
+
+
+# --------------------------------------------------------------------------- global
+def global_paper() -> str:
+    """The global method on the paper scenario (``scripts/bench_global.py``)."""
+    import bench_global
+
+    block = bench_global.readme_block(_json("bench_global.json"),
+                                      _json("bench_global_longer.json"))
+    return (block.rstrip("\n") + bench_global.speed_sentence(_json("bench_global_speed.json")))
+
+
+def global_pixels() -> str:
+    """The bound's last step on the stored designs (``data/paper_results.h5``)."""
+    from nlp_isac import storage
+
+    _, res = storage.read_results(ROOT / "data" / "paper_results.h5")
+    stats = [r.stats for (s, m), r in res.items() if m == "global" and "bound_pixel_m" in r.stats]
+    pix = max(s["bound_pixel_m"] for s in stats)
+    cell = min(s["min_cell_m"] for s in stats)
+    return (f"In the stored designs (`data/paper_results.h5`, stats `bound_pixel_m` and "
+            f"`min_cell_m`) the pixels are at most {pix:.2f} m against cells of at least "
+            f"{cell:.2f} m.")
+
+
+def _gap(name: str) -> str:
+    import h5py
+    import optimality_gap as og
+
+    with h5py.File(ROOT / "data" / name, "r") as f:
+        antennas = [int(a) for a in f["antennas"][()]]
+        value, bound = f["value_bps_hz"][()], f["bound_bps_hz"][()]
+        done, seconds = f["done"][()].astype(bool), f["seconds"][()]
+    return (og.summarize(value, bound, done, antennas) + "\n"
+            + og.facts(value, bound, done, seconds, antennas)).rstrip("\n")
+
+
+def gap_m4() -> str:
+    """The optimality-gap study at M = 4 (``data/optimality_gap_m4.h5``)."""
+    return _gap("optimality_gap_m4.h5")
+
+
+def gap_m8() -> str:
+    """The optimality-gap study at M = 8 (``data/optimality_gap_m8.h5``)."""
+    return _gap("optimality_gap_m8.h5")
+
+
+# --------------------------------------------------------------------------- Monte Carlo
+def _sweep(name: str) -> Any:
+    from nlp_isac import storage
+
+    return storage.read_sweep(ROOT / "data" / name)
+
+
+def _means_table(data: Any) -> str:
+    from nlp_isac.analysis import summarize
+
+    summ = summarize(data)
+    ants = [int(m) for m in data.config.antennas]
+    lines = ["| M | " + " | ".join(map(str, ants)) + " |", "| --- |" + " ---: |" * len(ants)]
+    for s, name in enumerate(data.config.schemes):
+        lines.append(f"| {name} | " + " | ".join(_f(summ["mean"][s, k], ".3f")
+                                                  for k in range(len(ants))) + " |")
+    return "\n".join(lines)
+
+
+def _statuses(data: Any) -> str:
+    return ", ".join(f"{v} `{k}`" for k, v in sorted(data.counts().items(),
+                                                      key=lambda kv: -kv[1]))
+
+
+def sweep_ao() -> str:
+    """The paper's Monte Carlo study by ``ao`` (``data/sweep_paper_seed1.h5``)."""
+    from nlp_isac.analysis import floor_checks
+
+    data = _sweep("sweep_paper_seed1.h5")
+    cfg = data.config
+    n = int(np.prod(data.status.shape[1:]))
+    refused = [(data.config.schemes[s], int(cfg.antennas[k]), int(r))
+               for s, k, r in zip(*np.nonzero(data.status.astype(str) == "infeasible_input"),
+                                  strict=True)]
+    checks = {c.name: c for c in floor_checks(data)}
+    ok = all(c.ok for c in checks.values())
+    text = (f"{n} instances ({len(cfg.antennas)} array sizes × {cfg.runs} runs, four schemes "
+            f"each) in {_minutes(data):.1f} min wall on 2 local workers. Mean average secrecy "
+            f"rate, bps/Hz:\n\n" + _means_table(data) + "\n\n"
+            f"The paper's claims hold on every M: {'yes' if ok else 'no'} (the mean rises with "
+            f"M, proposed ≥ straight_flight ≥ mrt, and no_sensing_security ≥ proposed on every "
+            f"paired run: {checks['no_sensing_security >= proposed on every paired run'].detail})."
+            f" Runs by status: {_statuses(data)}.")
+    if refused:
+        text += (" Refused before solving (`infeasible_input`: the beam cannot light the "
+                 "target under the eavesdropper cap at the start point): "
+                 + ", ".join(f"{s} at M = {m} in run {r}" for s, m, r in refused) + ".")
+    return text
+
+
+def sweep_joint() -> str:
+    """The study by ``joint_nlp_from_ao`` against the ``ao`` study
+    (``data/sweep_joint_seed1.h5``, ``data/sweep_paper_seed1.h5``)."""
+    import sweep_gain
+
+    data, base = _sweep("sweep_joint_seed1.h5"), _sweep("sweep_paper_seed1.h5")
+    g = sweep_gain.gains(data, base)
+    runs = sum(v["runs"] for v in g.values())
+    below = sum(v["below"] for v in g.values())
+    least = min(v["min"] for v in g.values())
+    p = g["proposed"]
+    return (f"{int(np.prod(data.status.shape[1:]))} instances in {_minutes(data):.1f} min wall "
+            f"on 2 local workers. Mean average secrecy rate, bps/Hz:\n\n" + _means_table(data)
+            + f"\n\nRuns by status: {_statuses(data)}. Against the `ao` study on the same runs "
+            f"({runs} pairs): {below} below it, the least gain {least:+.1e} bps/Hz; proposed "
+            f"gains {p['mean']:+.3f} on average, at most {p['max']:+.2f}.")
+
+
+SWEEPS = (("ao", "sweep_paper_seed1.h5"), ("joint_nlp_from_ao", "sweep_joint_seed1.h5"),
+          ("joint_nlp", "sweep_joint_nlp_seed1.h5"), ("ao_ipopt", "sweep_ao_ipopt_seed1.h5"),
+          ("global", "sweep_global_seed1_runs4.h5"))
+
+
+def sweep_methods() -> str:
+    """Wall time, statuses and the proposed means of the study by every method."""
+    import sweep_gain
+
+    from nlp_isac.analysis import summarize, timing_table
+
+    lines = ["| method | schemes | instances | wall time (2 workers) | runs by status | "
+             "proposed, M = 4 … 18 | data |", "| --- | ---: | ---: | ---: | --- | --- | --- |"]
+    notes = []
+    for method, name in SWEEPS:
+        data = _sweep(name)
+        cfg = data.config
+        inst = int(np.prod(data.status.shape[1:]))
+        wall = f"{_minutes(data):.1f} min"
+        mean = summarize(data)["mean"][cfg.schemes.index("proposed")]
+        if cfg.runs < 100:
+            t = timing_table(data, runs=100)
+            hours = t["projected_serial_s"] / 2 / 3600
+            wall += f" ({cfg.runs} runs); 100 runs: {hours:.1f} h projected"
+            ref = _sweep("sweep_joint_seed1.h5")
+            gp = sweep_gain.gains(data, ref)
+            least = min(v["min"] for v in gp.values())
+            notes.append(f"The `global` study ran the first {cfg.runs} runs of every M "
+                         f"({inst} instances, {float(np.nanmean(data.instance_time_s)):.1f} s "
+                         f"per instance on average); the projection is 100 runs × the mean "
+                         f"instance time per M / 2 workers. On those runs `global` ≥ "
+                         f"`joint_nlp_from_ao` on every paired run (the least difference "
+                         f"{least:.1e} bps/Hz; "
+                         f"proposed: mean {gp['proposed']['mean']:+.4f}, at most "
+                         f"{gp['proposed']['max']:+.3f}).")
+        lines.append(f"| `{method}` | {len(cfg.schemes)} | {inst} | {wall} | {_statuses(data)} "
+                     f"| {', '.join(_f(v, '.3f') for v in mean)} | `data/{name}` |")
+    return "\n".join(lines) + "\n\n" + " ".join(notes)
+
+
+def sweep_speedup() -> str:
+    """The pool's speed-up on one sweep (``scripts/sweep_speedup.py``,
+    ``data/sweep_speedup.json``); the data file records the version it measured."""
+    import sweep_speedup as sp
+
+    text = sp.render_markdown(_json("sweep_speedup.json"))
+    lines = text.splitlines()
+    assert lines[0].startswith("# Sweep speed-up")   # its heading carries the run's date
+    return "\n".join(lines[2:]).rstrip("\n")
+
+
+# --------------------------------------------------------------------------- nodes, figures
+def features() -> str:
+    """Which method honours which feature (the registry) and the energy model on the paper
+    scenario (``data/bench_nodes.json``)."""
+    import bench_nodes
+
+    e = _json("bench_nodes.json")["energy"]
+    return (f"{bench_nodes.feature_table()}\n\nThe energy model on the paper's scenario: "
+            f"P(0) = {e['hover_power_w']:.2f} W, least power at "
+            f"{e['min_power_speed_m_s']:.1f} m/s, least flight energy "
+            f"{e['min_flight_energy_j']:.1f} J (the straight flight's).")
+
+
+def node_floors() -> str:
+    """The study of several nodes, disks and budgets (``data/bench_nodes.json``)."""
+    import bench_nodes
+
+    return bench_nodes.readme_floors(_json("bench_nodes.json"))
+
+
+def figure_facts() -> str:
+    """What the power and beampattern figures show (``data/paper_results.h5``, ``ao``)."""
+    from nlp_isac import analysis, storage
+
+    sc, res = storage.read_results(ROOT / "data" / "paper_results.h5")
+    r = res[("proposed", "ao")]
+    rep = analysis.slot_report(sc, r.trajectory_m, r.b, r.A_s)
+    p = rep.sensing_power_w
+    zero = [n + 1 for n in range(len(p)) if p[n] < 5e-4]
+    lit = [f"{p[n]:.2f} W in slot {n + 1}" for n in range(len(p)) if p[n] >= 5e-4]
+    k = 9                                               # slot 10
+    return (f"The proposed design (`ao`, {r.objective:.4f} bps/Hz) spends sensing power "
+            f"{', '.join(lit)} and none (below 0.5 mW) in slots {_ranges(zero)}. At slot "
+            f"{k + 1} the user's SINR is {rep.sinr_user[k]:.1f} and the eavesdropper's "
+            f"{rep.sinr_eavesdroppers[0, k]:.3f} (linear).")
+
+
+BLOCKS: dict[str, Block] = {
+    "run-table": Block("nlp-isac run --out results.h5", (), run_table),
+    "synopsis": Block("nlp-isac COMMAND --help", (), synopsis),
+    "paper-methods": Block("scripts/bench_nlp.py; scripts/bench.py",
+                           ("data/bench_nlp.json", "data/bench_ao.json"), paper_methods),
+    "paper-ao-steps": Block("scripts/bench.py", ("data/bench_ao.json",), paper_ao_steps),
+    "paper-nlp-timing": Block("scripts/bench_nlp.py", ("data/bench_nlp.json",),
+                              paper_nlp_timing),
+    "solver-study": Block("scripts/compare_solvers.py --runs 20 --seed 1",
+                          ("data/compare_solvers.h5",), solver_study),
+    "warm-start-study": Block("scripts/warm_start_study.py --runs 20 --seed 1",
+                              ("data/warm_start_study.h5",), warm_start_study),
+    "scale-table": Block("scripts/bench_scale.py --cap 60", ("data/bench_scale.json",),
+                         scale_table),
+    "scale-summary": Block("scripts/bench_scale.py --cap 60", ("data/bench_scale.json",),
+                           scale_summary),
+    "scale-quality": Block("scripts/bench_scale.py --quality",
+                           ("data/bench_scale_quality.json",), scale_quality),
+    "global-paper": Block("scripts/bench_global.py; --time-limit 60; --speed",
+                          ("data/bench_global.json", "data/bench_global_longer.json",
+                           "data/bench_global_speed.json"), global_paper),
+    "global-pixels": Block("scripts/bench_global.py --store data/paper_results.h5",
+                           ("data/paper_results.h5",), global_pixels),
+    "gap-m4": Block("scripts/optimality_gap.py --runs 20 --antennas 4 --seed 1 "
+                    "--out data/optimality_gap_m4.h5", ("data/optimality_gap_m4.h5",), gap_m4),
+    "gap-m8": Block("scripts/optimality_gap.py --runs 20 --antennas 8 --seed 1 "
+                    "--out data/optimality_gap_m8.h5", ("data/optimality_gap_m8.h5",), gap_m8),
+    "sweep-ao": Block("nlp-isac sweep --antennas 4,6,...,18 --runs 100 --seed 1 --workers 2 "
+                      "--out data/sweep_paper_seed1.h5", ("data/sweep_paper_seed1.h5",),
+                      sweep_ao),
+    "sweep-joint": Block("nlp-isac sweep --antennas 4,6,...,18 --runs 100 --seed 1 --workers 2 "
+                         "--method joint_nlp_from_ao --out data/sweep_joint_seed1.h5",
+                         ("data/sweep_joint_seed1.h5", "data/sweep_paper_seed1.h5"),
+                         sweep_joint),
+    "sweep-methods": Block("nlp-isac sweep ... --method METHOD; scripts/sweep_gain.py",
+                           tuple(f"data/{n}" for _, n in SWEEPS), sweep_methods),
+    "sweep-speedup": Block("scripts/sweep_speedup.py", ("data/sweep_speedup.json",),
+                           sweep_speedup),
+    "features": Block("scripts/bench_nodes.py --part table", ("data/bench_nodes.json",),
+                      features),
+    "node-floors": Block("scripts/bench_nodes.py", ("data/bench_nodes.json",), node_floors),
+    "figure-facts": Block("nlp-isac run --method global --out data/paper_results.h5",
+                          ("data/paper_results.h5",), figure_facts),
+}
+
+
+# --------------------------------------------------------------------------- pages
+def pages() -> list[Path]:
+    """README.md and every markdown page under docs/."""
+    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+def blocks(path: Path) -> Iterator[re.Match[str]]:
+    """The generated blocks of one page."""
+    return BLOCK_RE.finditer(path.read_text(encoding="utf-8"))
+
+
+def write(names: set[str] | None = None) -> list[Path]:
+    """Render the blocks (``names``, default all) on every page; return the pages changed."""
+    changed, cache = [], {}
+
+    def sub(m: re.Match[str]) -> str:
+        name = m["name"]
+        if name not in BLOCKS:
+            raise SystemExit(f"unknown generated block {name!r}")
+        if names is not None and name not in names:
+            return m.group(0)
+        if name not in cache:
+            cache[name] = BLOCKS[name].render()
+        return (f"<!-- {name}:begin ({BLOCKS[name].command}) -->\n{cache[name]}\n"
+                f"<!-- {name}:end -->")
+
+    for page in pages():
+        text = page.read_text(encoding="utf-8")
+        new = BLOCK_RE.sub(sub, text)
+        if new != text:
+            page.write_text(new, encoding="utf-8")
+            changed.append(page)
+    return changed
+
+
+def stale() -> list[str]:
+    """``page: name`` of every block whose text is not what its data renders."""
+    out, cache = [], {}
+    for page in pages():
+        for m in blocks(page):
+            name = m["name"]
+            if name not in BLOCKS:
+                out.append(f"{page.relative_to(ROOT)}: unknown block {name!r}")
+                continue
+            if name not in cache:
+                cache[name] = BLOCKS[name].render()
+            if m["body"] != cache[name] or m["command"] != BLOCKS[name].command:
+                out.append(f"{page.relative_to(ROOT)}: {name}")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("names", nargs="*", help="blocks to write (default: all)")
+    ap.add_argument("--write", action="store_true", help="rewrite the blocks in place")
+    args = ap.parse_args(argv)
+    unknown = set(args.names) - set(BLOCKS)
+    if unknown:
+        ap.error(f"unknown blocks {sorted(unknown)}; known: {', '.join(BLOCKS)}")
+    if args.write:
+        for page in write(set(args.names) or None):
+            print(f"wrote {page.relative_to(ROOT)}")
+        return 0
+    bad = stale()
+    for line in bad:
+        print(f"stale: {line}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
