@@ -288,10 +288,14 @@ def scale_quality() -> str:
     ms = sorted({r["M"] for r in large})
     gains = [r["joint_nlp_from_ao"] - r["ao"] for r in large]
     every = "every" if d["large_all_ok"] else "not every"
+    verified = (all(r[f"{p}_verified"] for r in d["same_starts"]
+                    for p in ("subspace", "tangent", "full"))
+                and all(r["verified"] and r["tangent_verified"] for r in large))
     return ("\n".join(lines) + "\n\n"
             f"At M = {' and '.join(map(str, ms))} ({len(large) // len(ms)} instances each) "
             f"`joint_nlp_from_ao` ≥ `ao` on {every} instance, with gains of "
-            f"{min(gains):.4f} to {max(gains):.3f} bps/Hz.")
+            f"{min(gains):.4f} to {max(gains):.3f} bps/Hz. "
+            + ("Every result verified." if verified else "**Not every result verified.**"))
 
 
 # --------------------------------------------------------------------------- global
@@ -374,14 +378,15 @@ def sweep_ao() -> str:
                for s, k, r in zip(*np.nonzero(data.status.astype(str) == "infeasible_input"),
                                   strict=True)]
     checks = {c.name: c for c in floor_checks(data)}
-    ok = all(c.ok for c in checks.values())
+    failed = [name for name, c in checks.items() if not c.ok]
+    claims = ("For every M the mean rises, proposed ≥ straight_flight ≥ mrt on the means, and "
+              "no_sensing_security ≥ proposed on every paired run ("
+              + checks["no_sensing_security >= proposed on every paired run"].detail + ")."
+              if not failed else "The paper's claims fail: " + "; ".join(failed) + ".")
     text = (f"{n} instances ({len(cfg.antennas)} array sizes × {cfg.runs} runs, four schemes "
             f"each) in {_minutes(data):.1f} min wall on 2 local workers. Mean average secrecy "
             f"rate, bps/Hz:\n\n" + _means_table(data) + "\n\n"
-            f"The paper's claims hold on every M: {'yes' if ok else 'no'} (the mean rises with "
-            f"M, proposed ≥ straight_flight ≥ mrt, and no_sensing_security ≥ proposed on every "
-            f"paired run: {checks['no_sensing_security >= proposed on every paired run'].detail})."
-            f" Runs by status: {_statuses(data)}.")
+            f"{claims} Runs by status: {_statuses(data)}.")
     if refused:
         text += (" Refused before solving (`infeasible_input`: the beam cannot light the "
                  "target under the eavesdropper cap at the start point): "
@@ -495,6 +500,33 @@ def figure_facts() -> str:
             f"{rep.sinr_eavesdroppers[0, k]:.3f} (linear).")
 
 
+def size_limits() -> str:
+    """The largest slots and antennas the size estimate admits for the paper's geometry
+    (`nlp_isac.initial.size_estimate`, a fit in the code: no data file)."""
+    import dataclasses
+
+    from nlp_isac import initial
+    from nlp_isac.scenario import paper_scenario
+
+    base = paper_scenario()
+
+    def fits(**kw: int) -> bool:
+        memory, seconds, _ = initial.size_estimate(dataclasses.replace(base, **kw))
+        return memory <= initial.MEMORY_LIMIT_B and seconds <= initial.TIME_LIMIT_S
+
+    most = {}
+    for key in ("slots", "antennas"):
+        lo, hi = 2, 10**6                 # fits at lo, not at hi
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (mid, hi) if fits(**{key: mid}) else (lo, mid)
+        most[key] = lo
+    return (f"For the paper's geometry the estimate admits at most {most['slots']} slots (at "
+            f"M = {base.antennas}) and {most['antennas']} antennas (at N = {base.slots}); "
+            f"the limits are {initial.MEMORY_LIMIT_B / 1e9:g} GB and "
+            f"{initial.TIME_LIMIT_S / 3600:g} h.")
+
+
 BLOCKS: dict[str, Block] = {
     "run-table": Block("nlp-isac run --out results.h5", (), run_table),
     "synopsis": Block("nlp-isac COMMAND --help", (), synopsis),
@@ -536,7 +568,9 @@ BLOCKS: dict[str, Block] = {
     "features": Block("scripts/bench_nodes.py --part table", ("data/bench_nodes.json",),
                       features),
     "node-floors": Block("scripts/bench_nodes.py", ("data/bench_nodes.json",), node_floors),
-    "figure-facts": Block("nlp-isac run --method global --out data/paper_results.h5",
+    "size-limits": Block("nlp_isac.initial.size_estimate", ("nlp_isac/initial.py",),
+                         size_limits),
+    "figure-facts": Block("nlp-isac run --out data/paper_results.h5",
                           ("data/paper_results.h5",), figure_facts),
 }
 
