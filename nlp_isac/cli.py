@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def synopsis() -> str:
     """The usage lines of every subcommand, as ``nlp-isac COMMAND --help`` prints them (the
-    README's "Command line" synopsis is this text)."""
+    synopsis of the README and of docs/cli.md is this text)."""
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return "\n".join(sub.choices[name].format_usage().strip() for name in COMMANDS)

@@ -41,7 +41,7 @@ MAX_NODES_PER_ROLE = 64
 #: Inclusive range of every numeric field (units as in the names; for the points: each
 #: coordinate). Wide enough for any physical scenario, narrow enough that every derived
 #: quantity (beta_0, sigma^2, the scaled thresholds) stays a normal float. Sizes are further
-#: bounded by the memory/time estimate of `nlp_isac.initial.check_size`. README: "Input bounds".
+#: bounded by the memory/time estimate of `nlp_isac.initial.check_size` (docs/scenarios.md).
 BOUNDS: dict[str, tuple[float, float]] = {
     "coordinate_m": (-1e6, 1e6),
     "altitude_m": (1e-3, 1e5),

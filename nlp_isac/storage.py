@@ -200,7 +200,7 @@ PENDING_STATUSES = frozenset({NOT_RUN, ERROR})
 MAX_RUNS = 100_000
 #: Largest seed (stored as a 64-bit HDF5 attribute).
 MAX_SEED = 2**63 - 1
-#: Typical time of one sweep instance (four schemes, M = 4..18, one worker; README).
+#: Typical time of one sweep instance (four schemes, M = 4..18, one worker; docs/studies).
 SECONDS_PER_INSTANCE = 5.0
 #: The paper's antenna numbers M = 4, 6, ..., 18.
 PAPER_ANTENNAS: tuple[int, ...] = tuple(range(4, 19, 2))

@@ -347,9 +347,9 @@ def test_bounds_are_inclusive_and_the_paper_scenario_is_inside() -> None:
         Scenario(v_max_m_s=BOUNDS["v_max_m_s"][0])
 
 
-def test_every_bound_is_stated_in_the_readme() -> None:
-    readme = (REPO / "README.md").read_text(encoding="utf-8")
-    section = readme[readme.index("## Input bounds"):]
+def test_every_bound_is_stated_in_the_docs() -> None:
+    page = (REPO / "docs" / "scenarios.md").read_text(encoding="utf-8")
+    section = page[page.index("## Input bounds"):]
     for key, (lo, hi) in BOUNDS.items():
         assert f"`{key}`" in section, key
         assert f"{lo:g}" in section and f"{hi:g}" in section, key
