@@ -57,7 +57,7 @@ def size_estimate(sc: Scenario) -> tuple[float, float, str]:
     """Rough peak memory and time of one AO solve of one scheme, and the dominant field.
 
     A fit to ``nlp-isac run --schemes proposed`` on the 2-core development machine
-    (2026-12-15; N = 24..192 at M = 4, M = 4..128 at N = 24; within 25 %):
+    (`scripts/size_measure.py`: N = 24..192 at M = 4, M = 4..128 at N = 24; within 25 %):
 
     * memory ``0.25 GB + 130 kB N^2`` (the compiled cvxpy problems grow as N^2)
       ``+ 110 B K M^2`` (the DP proxy's per-position M x M matrices over the K grid points)
