@@ -488,16 +488,22 @@ def figure_facts() -> str:
     from nlp_isac import analysis, storage
 
     sc, res = storage.read_results(ROOT / "data" / "paper_results.h5")
-    r = res[("proposed", "ao")]
+
+    def power(r: Any) -> str:
+        p = analysis.slot_report(sc, r.trajectory_m, r.b, r.A_s).sensing_power_w
+        zero = [n + 1 for n in range(len(p)) if p[n] < 5e-4]
+        lit = [f"{p[n]:.2f} W in slot {n + 1}" for n in range(len(p)) if p[n] >= 5e-4]
+        return f"{', '.join(lit)} and none (below 0.5 mW) in slots {_ranges(zero)}"
+
+    r, q = res[("proposed", "ao")], res[("no_sensing_security", "ao")]
     rep = analysis.slot_report(sc, r.trajectory_m, r.b, r.A_s)
-    p = rep.sensing_power_w
-    zero = [n + 1 for n in range(len(p)) if p[n] < 5e-4]
-    lit = [f"{p[n]:.2f} W in slot {n + 1}" for n in range(len(p)) if p[n] >= 5e-4]
     k = 9                                               # slot 10
+    apart = float(np.max(np.linalg.norm(r.trajectory_m - q.trajectory_m, axis=1)))
     return (f"The proposed design (`ao`, {r.objective:.4f} bps/Hz) spends sensing power "
-            f"{', '.join(lit)} and none (below 0.5 mW) in slots {_ranges(zero)}. At slot "
-            f"{k + 1} the user's SINR is {rep.sinr_user[k]:.1f} and the eavesdropper's "
-            f"{rep.sinr_eavesdroppers[0, k]:.3f} (linear).")
+            f"{power(r)}. At slot {k + 1} the user's SINR is {rep.sinr_user[k]:.1f} and the "
+            f"eavesdropper's {rep.sinr_eavesdroppers[0, k]:.3f} (linear). Without sensing "
+            f"security (`ao`, {q.objective:.4f} bps/Hz) the design spends {power(q)}; its "
+            f"trajectory stays within {apart:.1f} m of the proposed one.")
 
 
 def size_limits() -> str:
