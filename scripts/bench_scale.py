@@ -26,7 +26,8 @@ full NLP times out at some M, larger M are recorded as ``not_run``.
   scenarios.
 
 Outputs (atomic): ``data/bench_scale.json`` (+ ``.png``: time against M and against N, log
-axes, and ``.md``: the README table); with ``--quality``: ``data/bench_scale_quality.json``.
+axes, and ``.md``: the table of the docs' block ``scale-table``); with ``--quality``:
+``data/bench_scale_quality.json``. Then ``python scripts/docs_blocks.py --write``.
 
 Usage::
 

@@ -8,7 +8,7 @@ upper bound. Writes
 * ``data/optimality_gap.h5``: datasets ``value_bps_hz`` (antennas, run, scheme, method) and
   ``bound_bps_hz`` (antennas, run, scheme), NaN where not run or not verified;
 * ``data/optimality_gap.png``: histograms of value / global and value / bound per method;
-* ``data/optimality_gap.md``: the summary table (README).
+* ``data/optimality_gap.md``: the summary table (the docs: blocks ``gap-m4``, ``gap-m8``).
 
 The study is resumable: instances already in the HDF5 file are kept (same seed and sizes), and
 the file is rewritten atomically after every instance.

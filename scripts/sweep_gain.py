@@ -1,4 +1,4 @@
-"""Per-run gain of one Monte Carlo sweep over another on the same runs (the README's "every
+"""Per-run gain of one Monte Carlo sweep over another on the same runs (the docs' "every
 run is at least its `ao` run" and the statuses of a study).
 
 Both files must be sweeps of the same antenna numbers and seed (the method may differ); a

@@ -281,7 +281,7 @@ def test_disk_dp_rounds_check_each_position_once(monkeypatch: pytest.MonkeyPatch
 
 
 def readme_multi(budget: float) -> Scenario:
-    """The README's two-target, two-eavesdropper scenario (5 m disks) with a budget."""
+    """docs/python.md's two-target, two-eavesdropper scenario (5 m disks) with a budget."""
     return Scenario(target_m=((250.0, 480.0), (240.0, 560.0)),
                     eavesdropper_m=((350.0, 500.0), (330.0, 430.0)), eavesdropper_error_m=5.0,
                     energy_budget_j=budget)

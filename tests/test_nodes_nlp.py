@@ -401,7 +401,7 @@ def test_joint_nlp_starts_from_the_first_sdr_iterate_with_several_eavesdropper_r
 
 @pytest.mark.slow
 def test_budget_on_two_targets_and_two_eavesdroppers_with_disks() -> None:
-    """The README's multi-node scenario at 2500 J (its starts used to be pulled onto the
+    """docs/python.md's multi-node scenario at 2500 J (its starts used to be pulled onto the
     knife-edge band and fail): joint_nlp and ao_ipopt start from the energy-weighted DP
     path and return verified designs within the budget (about 40 s)."""
     sc = Scenario(target_m=((250.0, 480.0), (240.0, 560.0)),

@@ -496,7 +496,7 @@ def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) 
 
 def test_sweep_gain_script_compares_paired_runs(reference: storage.SweepData,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
-    """`scripts/sweep_gain.py` (the README's per-run comparisons of two studies): the gain
+    """`scripts/sweep_gain.py` (the docs' per-run comparisons of two studies): the gain
     per scheme over paired runs (a shorter sweep: its runs, the first of the longer one), the
     runs below the baseline, and a clear error for sweeps of other positions."""
     import dataclasses
