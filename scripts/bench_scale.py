@@ -26,7 +26,8 @@ full NLP times out at some M, larger M are recorded as ``not_run``.
   scenarios.
 
 Outputs (atomic): ``data/bench_scale.json`` (+ ``.png``: time against M and against N, log
-axes, and ``.md``: the README table); with ``--quality``: ``data/bench_scale_quality.json``.
+axes, and ``.md``: the table of the docs' block ``scale-table``); with ``--quality``:
+``data/bench_scale_quality.json``. Then ``python scripts/docs_blocks.py --write``.
 Each JSON report holds the versions and git commit of the run that wrote it under
 ``"provenance"`` (`nlp_isac.provenance`); a merged report's rows each keep their own run's as
 ``"measured_provenance"``, and a report re-rendered by ``--from-json`` keeps the measuring
