@@ -4,7 +4,10 @@ With the trajectory fixed, (P3) is solved by semidefinite relaxation (the rank c
 dropped) and successive convex approximation: at iterate l the concave-minus-concave
 objective is replaced by the minorizer (15) with the Taylor coefficients delta_u, Lambda_u,
 delta_e, Lambda_e of (16)-(19). Each convex subproblem is one cvxpy problem over all N slots,
-built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS.
+built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS. When
+the solver gives up on it, its slots are solved on their own (the one-slot problem, also built
+once), and a slot that fails again goes down `slot_attempts`: Clarabel regularized more, then
+the other solver, on that slot only.
 
 Several targets and eavesdroppers (issue 9): every target's floor (13c) and every
 eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
@@ -25,6 +28,7 @@ constraint of the cvxpy problem is O(1).
 
 from __future__ import annotations
 
+import collections
 import functools
 import time
 import warnings
@@ -81,6 +85,15 @@ SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
                                                 "max_iters": 20000, "warm_start": False}},
 }
 
+#: Clarabel's settings for a slot it gave up on: its KKT system regularized more (static
+#: regularization 1e-6, default 1e-8). At the slot of the eavesdropper at (300, 540) in the
+#: paper's scenario, with the floor (13c) and the cap (13d) nearly the same functional, Clarabel
+#: stalls at the default at a gap of 1e-3 ("insufficient progress"), while 1e-7 to 1e-6 solve
+#: it in under 20 iterations (1e-6 the closest to SCS at 1e-10: 1e-8 in the objective);
+#: turning equilibration off or widening its bounds, shorter steps or more iterative refinement
+#: did not (the slot is not badly scaled: its constraints are O(1) as they are).
+CLARABEL_RETRY_OPTIONS: dict[str, Any] = {"static_regularization_constant": 1e-6}
+
 _SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
 _CVXPY_STATUS = {
     cp.OPTIMAL: Status.CONVERGED,
@@ -126,6 +139,27 @@ class BeamformingResult:
     time_s: float = 0.0
     solver_time_s: float = 0.0
     message: str = ""
+
+
+def slot_attempts(solver: str, solver_options: dict[str, Any], margin: float
+                  ) -> list[tuple[str, str, dict[str, Any], float]]:
+    """The solves of one slot on its own once its N-slot subproblem failed, in order:
+    (what, solver, solver options, tightening). The first is the step's own solver and
+    settings; then Clarabel with `CLARABEL_RETRY_OPTIONS` and the other conic solver at its
+    defaults (each solver at its own tightening, `SOLVER_DEFAULTS`)."""
+    clarabel = SOLVER_DEFAULTS["clarabel"]
+    own = "as asked"
+    if solver == "clarabel":
+        return [(own, solver, solver_options, margin),
+                ("with Clarabel regularized more", "clarabel",
+                 {**solver_options, **CLARABEL_RETRY_OPTIONS}, margin),
+                ("with the other conic solver", "scs", SOLVER_DEFAULTS["scs"]["solver_options"],
+                 SOLVER_DEFAULTS["scs"]["margin"])]
+    return [(own, solver, solver_options, margin),
+            ("with the other conic solver", "clarabel", clarabel["solver_options"],
+             clarabel["margin"]),
+            ("with Clarabel regularized more", "clarabel",
+             {**clarabel["solver_options"], **CLARABEL_RETRY_OPTIONS}, clarabel["margin"])]
 
 
 # --------------------------------------------------------------------------- Lemma 1
@@ -341,6 +375,21 @@ class SdrProblem:
             c.value = _coeffs(H)
         # a disk's rows keep DISK_CAP_MARGIN, for the excess between the sampled distances
         _load_thresholds(sc, geo, phi_t, phi_e, self.ct, self.cq, DISK_CAP_MARGIN)
+
+    def _rows(self) -> list[cp.Parameter]:
+        """Every parameter with one row per slot, in a fixed order."""
+        rows = [self.cu, *self.ct, *self.ce, *self.cq]
+        if self.shape[4] == 1:
+            return rows + [self.lb, self.la]
+        return rows + [self.lu, *self.le, *self.kappa]
+
+    def load_slot(self, joint: SdrProblem, n: int) -> None:
+        """Load slot ``n`` of the loaded problem ``joint`` (same shape but N) into this
+        one-slot problem: its rows of every parameter, as they are (not the margin)."""
+        if self.shape[0] != 1 or self.shape[1:] != joint.shape[1:]:
+            raise ValueError(f"slot of a {joint.shape} problem into a {self.shape} one")
+        for mine, theirs in zip(self._rows(), joint._rows(), strict=True):
+            mine.value = theirs.value[n:n + 1]
 
     def set_point(self, B: np.ndarray, A: np.ndarray) -> None:
         """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max (in the
@@ -690,11 +739,14 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     defaults = SOLVER_DEFAULTS[solver]
     margin = float(opts["margin"] if opts["margin"] is not None else defaults["margin"])
     prob.margin.value = margin
-    fallbacks = 0
+    split = 0  # N-slot subproblems that failed and were solved slot by slot
+    # the slots retried on their own, by the attempt that solved them
+    retried: collections.Counter[str] = collections.Counter()
     exchanges = 0
     kept = 0
     filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
     solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
+    attempts = slot_attempts(solver, solver_options, margin)
     solver_time = 0.0
 
     def lift(Z: np.ndarray, basis: np.ndarray | None) -> np.ndarray:
@@ -714,19 +766,54 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         f = model.average_secrecy_rate(sc, rho, b, A)
         return f, is_feasible(sc, rho, b, A, sensing_security=sensing_security)
 
-    def solve_once(fallback: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
-        nonlocal fallbacks, solver_time
+    def solve_once(joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        nonlocal solver_time, split
+        if not (joint and opts["fallback"]):
+            st, Bs, As, ts = prob.solve(solver, solver_options)
+            solver_time += ts
+            return st, Bs, As
         st, Bs, As, ts = prob.solve(solver, solver_options)
-        if st is Status.SOLVER_ERROR and opts["fallback"] and fallback:
-            # e.g. Clarabel's "insufficient progress" on a nearly degenerate slot: one retry
-            # of this subproblem with the other conic solver, at its own tightening
-            other = "scs" if solver == "clarabel" else "clarabel"
-            prob.margin.value = SOLVER_DEFAULTS[other]["margin"]
-            st, Bs, As, t2 = prob.solve(other, SOLVER_DEFAULTS[other]["solver_options"])
-            prob.margin.value = margin
-            ts += t2
-            fallbacks += 1
         solver_time += ts
+        if st is not Status.SOLVER_ERROR:
+            return st, Bs, As
+        # e.g. Clarabel's "insufficient progress": one nearly degenerate slot stalls the whole
+        # N-slot problem (where the UAV is about as far from a target as from an eavesdropper,
+        # the floor (13c) and the cap (13d) are nearly the same functional). (P3) separates
+        # over the slots: each slot on its own, and only a slot that fails again goes down
+        # `slot_attempts` (SCS on the whole problem took 8 s a time)
+        split += 1
+        st, Bs, As = solve_by_slot(np.arange(N))
+        return (st, None, None) if np.all(np.isnan(Bs[:, 0, 0])) else (Status.CONVERGED, Bs, As)
+
+    def solve_by_slot(slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
+        """``slots`` of the N-slot subproblem loaded in ``prob``, each on its own:
+        (status of the last failed attempt, B / P, A / P (len(slots), r, r)), NaN at a slot
+        no attempt of `slot_attempts` solved."""
+        nonlocal solver_time
+        one = prob if N == 1 else sdr_problem(1, *prob.shape[1:])
+        # with one slot, the failed problem was the slot's first attempt
+        tried = attempts[1:] if one is prob else attempts
+        r = prob.shape[1]
+        Bs = np.full((len(slots), r, r), np.nan, complex)
+        As = np.full((len(slots), r, r), np.nan, complex)
+        st = Status.SOLVER_ERROR
+        for i, n in enumerate(slots):
+            if one is not prob:
+                one.load_slot(prob, n)
+            how = "unsolved"
+            for what, name, options, tightening in tried:
+                one.margin.value = tightening
+                st_n, B_n, A_n, ts = one.solve(name, options)
+                solver_time += ts
+                if B_n is not None:
+                    Bs[i], As[i], how = B_n[0], A_n[0], what
+                    break
+                st = st_n
+                if st_n is Status.INFEASIBLE:  # a certificate: no other settings will help
+                    break
+            one.margin.value = margin
+            if how != attempts[0][0]:
+                retried[how] += 1
         return st, Bs, As
 
     def solve_slots(which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
@@ -841,8 +928,11 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         status = Status.ITERATION_LIMIT
     elapsed = time.perf_counter() - t0
     notes = [message] if message else []
-    if fallbacks:
-        notes.append(f"{fallbacks} subproblem(s) retried with the other conic solver")
+    if split:
+        notes.append(f"{split} {N}-slot subproblem(s) failed and were solved slot by slot")
+    if retried:
+        notes.append(f"{retried.total()} slot subproblem(s) retried on their own ("
+                     + ", ".join(f"{k} {what}" for what, k in sorted(retried.items())) + ")")
     if exchanges:
         notes.append(f"{exchanges} exchange round(s) on the error disks")
     if kept:

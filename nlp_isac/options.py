@@ -155,7 +155,8 @@ class BeamformingOptions(_Section):
     margin: float | None = option(None, "relative constraint tightening inside the solver "
                                   "(None: per solver, 1e-7 Clarabel, 3e-5 SCS)", kind=float,
                                   low=0.0)
-    fallback: bool = option(True, "retry a failed subproblem once with the other solver")
+    fallback: bool = option(True, "solve a failed N-slot subproblem slot by slot; a slot "
+                            "failing again: Clarabel regularized more, then the other solver")
 
 
 @dataclass(frozen=True)

@@ -463,6 +463,54 @@ def test_infeasible_slot_is_named_with_default_solver() -> None:
     assert "slots [4]" in r.message and "gamma_t" in r.message
 
 
+def near_bisector_geometry() -> tuple[Scenario, np.ndarray]:
+    """The eavesdropper at (300, 540) m (issue 21), slot 3 of the straight flight 4 mm short
+    of y = 58700 / 120 m, where d_t = d_e on x = 300: d_t - d_e = -1.2 mm, so Phi_t is nearly
+    Phi_e and the floor (13c) and the cap (13d) (Gamma_t = Gamma_e) nearly the same
+    functional, met only in a thin sliver. Clarabel stalls on that slot at its defaults
+    ("insufficient progress"), on its own and in the 6-slot problem (from 2 to 10 mm short
+    of that point; at 1 mm and less it returns inaccurate solutions instead)."""
+    sc = Scenario(slots=6, eavesdropper_m=(300.0, 540.0))
+    rho = model.straight_trajectory(sc)
+    rho[2] = (300.0, 58700.0 / 120.0 - 4e-3)
+    lk = model.links(sc, rho)
+    assert lk.d_t[2] - lk.d_e[2] == pytest.approx(-1.16e-3, rel=1e-2)
+    return sc, rho
+
+
+def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """The 6-slot problem fails; every slot is solved on its own and only the near-bisector
+    slot fails again, which Clarabel with more regularization solves: SCS is never called
+    (it took 8 s a time on the 24-slot problem), and the design verifies."""
+    sc, rho = near_bisector_geometry()
+    geo = model.nodes(sc, rho)
+    probe = bf.SdrProblem(sc.slots, 3, True)
+    probe.set_geometry(sc, geo, bf.subspace_basis(geo))
+    rows = probe.cu.value.copy()             # the user channel of each slot: which slot it is
+    real_solve = bf.SdrProblem.solve
+    calls = []
+
+    def solve(self, solver, solver_options):
+        out = real_solve(self, solver, solver_options)
+        regularized = "static_regularization_constant" in solver_options
+        slot = int(np.flatnonzero(np.all(rows == self.cu.value[0], axis=1))[0])
+        calls.append((self.shape[0], slot if self.shape[0] == 1 else None, solver,
+                      regularized, out[0]))
+        return out
+
+    monkeypatch.setattr(bf.SdrProblem, "solve", solve)
+    r = bf.optimize_beamforming(sc, rho, options={"max_iterations": 3})
+    assert_feasible_result(sc, rho, r)
+    assert {c[2] for c in calls} == {"clarabel"}
+    joint = [c[4] for c in calls if c[0] == sc.slots]
+    assert Status.SOLVER_ERROR in joint and len(joint) == r.iterations
+    stalled = {c[1] for c in calls if c[0] == 1 and not c[3] and c[4] is not Status.CONVERGED}
+    assert stalled == {2}
+    assert all(c[1] == 2 and c[4] is Status.CONVERGED for c in calls if c[3])
+    assert "retried on their own" in r.message and "with Clarabel regularized more" in r.message
+
+
 def test_subspace_reduction_gives_the_full_problems_optimum(arc_trajectory) -> None:
     """M = 5 > 3: the SDP over span{Phi_u, Phi_t, Phi_e} reaches the full SDP's optimum."""
     sc = Scenario(slots=6, antennas=5)

@@ -80,12 +80,54 @@ def test_failed_conic_subproblem_is_retried_with_the_other_solver(monkeypatch) -
     res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
                                            options={"max_iterations": 2})
     assert res.feasible, res.message
-    assert "retried with the other conic solver" in res.message
+    # every slot on its own, by SCS: 6 slots at each of the 2 SCA iterations
+    assert "2 6-slot subproblem(s) failed and were solved slot by slot" in res.message
+    assert "12 slot subproblem(s) retried on their own (12 with the other conic solver)" \
+        in res.message
     assert verify(sc, rho, res.b, res.A_s).ok
     # and without the fallback the same step fails
     res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
                                            options={"max_iterations": 2, "fallback": False})
     assert not res.feasible
+
+
+@pytest.mark.parametrize("fails", ["as asked", "every Clarabel setting"])
+def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str) -> None:
+    """Clarabel "fails" on every problem holding slot 3 (as asked, or also with more
+    regularization): only that slot is retried on its own (regularized Clarabel, then SCS on
+    that slot), the 6-slot problem is never handed to SCS, and the design verifies."""
+    sc = Scenario(slots=6)
+    rho = model.straight_trajectory(sc)
+    geo = model.nodes(sc, rho)
+    probe = beamforming.SdrProblem(sc.slots, 3, True)
+    probe.set_geometry(sc, geo, beamforming.subspace_basis(geo))
+    marker = probe.cu.value[3].copy()        # slot 3's user channel, at every SCA iteration
+    real = beamforming.SdrProblem.solve
+    calls = []
+
+    def fails_at_slot_3(self, solver, solver_options):
+        holds = bool(np.any(np.all(self.cu.value == marker, axis=1)))
+        regularized = "static_regularization_constant" in solver_options
+        calls.append((self.shape[0], holds, solver, regularized))
+        if solver == "clarabel" and holds and (fails != "as asked" or not regularized):
+            return Status.SOLVER_ERROR, None, None, 0.0
+        return real(self, solver, solver_options)
+
+    monkeypatch.setattr(beamforming.SdrProblem, "solve", fails_at_slot_3)
+    res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
+                                           options={"max_iterations": 2})
+    assert res.feasible, res.message
+    assert verify(sc, rho, res.b, res.A_s).ok
+    assert not [c for c in calls if c[0] == 6 and c[2] == "scs"]
+    # the 6-slot problem fails at both SCA iterations, and is solved slot by slot
+    assert [c[:2] for c in calls if c[0] == 6] == [(6, True), (6, True)]
+    retries = [c for c in calls if c[0] == 1 and (c[2] == "scs" or c[3])]
+    assert retries and all(c[1] for c in retries)           # slot 3 only
+    other = [c for c in retries if c[2] == "scs"]
+    assert len(other) == (2 if fails != "as asked" else 0)
+    how = "with the other conic solver" if other else "with Clarabel regularized more"
+    assert "2 6-slot subproblem(s) failed and were solved slot by slot" in res.message
+    assert f"2 slot subproblem(s) retried on their own (2 {how})" in res.message
 
 
 # --------------------------------------------------------------------------- AO time limit
