@@ -29,9 +29,11 @@ constraint of the cvxpy problem is O(1).
 from __future__ import annotations
 
 import collections
+import contextlib
 import functools
 import time
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -391,6 +393,22 @@ class SdrProblem:
         for mine, theirs in zip(self._rows(), joint._rows(), strict=True):
             mine.value = theirs.value[n:n + 1]
 
+    @contextlib.contextmanager
+    def stand_in(self, slots: np.ndarray, n: int) -> Iterator[None]:
+        """Within the block, slot ``n``'s rows stand in for those of ``slots`` (the problem
+        separates over the slots: the other slots' solutions are those of the problem as
+        loaded); the rows are restored after it."""
+        saved = [p.value for p in self._rows()]
+        for p, v in zip(self._rows(), saved, strict=True):
+            w = v.copy()
+            w[slots] = v[n]
+            p.value = w
+        try:
+            yield
+        finally:
+            for p, v in zip(self._rows(), saved, strict=True):
+                p.value = v
+
     def set_point(self, B: np.ndarray, A: np.ndarray) -> None:
         """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max (in the
         problem's coordinates: ``Q^H X Q / P`` with a basis)."""
@@ -740,7 +758,9 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     margin = float(opts["margin"] if opts["margin"] is not None else defaults["margin"])
     prob.margin.value = margin
     split = 0  # N-slot subproblems that failed and were solved slot by slot
+    # the slots that stalled the N-slot subproblem (at its latest slot-by-slot solve), and
     # the slots retried on their own, by the attempt that solved them
+    hard = np.zeros(N, dtype=bool)
     retried: collections.Counter[str] = collections.Counter()
     exchanges = 0
     kept = 0
@@ -772,10 +792,23 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             st, Bs, As, ts = prob.solve(solver, solver_options)
             solver_time += ts
             return st, Bs, As
-        st, Bs, As, ts = prob.solve(solver, solver_options)
-        solver_time += ts
-        if st is not Status.SOLVER_ERROR:
-            return st, Bs, As
+        known = np.flatnonzero(hard)
+        if 0 < len(known) < N:
+            # slots that stalled the N-slot problem at an earlier SCA iteration of this step
+            # (its geometry is the same): on their own, while a healthy slot stands in for
+            # them in the N-slot problem
+            own = solve_by_slot(known)
+            with prob.stand_in(known, int(np.flatnonzero(~hard)[0])):
+                st, Bs, As, ts = prob.solve(solver, solver_options)
+            solver_time += ts
+            if Bs is not None:
+                Bs[known], As[known] = own[1], own[2]
+                return st, Bs, As
+        else:
+            st, Bs, As, ts = prob.solve(solver, solver_options)
+            solver_time += ts
+            if st is not Status.SOLVER_ERROR:
+                return st, Bs, As
         # e.g. Clarabel's "insufficient progress": one nearly degenerate slot stalls the whole
         # N-slot problem (where the UAV is about as far from a target as from an eavesdropper,
         # the floor (13c) and the cap (13d) are nearly the same functional). (P3) separates
@@ -788,7 +821,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     def solve_by_slot(slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
         """``slots`` of the N-slot subproblem loaded in ``prob``, each on its own:
         (status of the last failed attempt, B / P, A / P (len(slots), r, r)), NaN at a slot
-        no attempt of `slot_attempts` solved."""
+        no attempt of `slot_attempts` solved; `hard` marks the slots whose first one failed."""
         nonlocal solver_time
         one = prob if N == 1 else sdr_problem(1, *prob.shape[1:])
         # with one slot, the failed problem was the slot's first attempt
@@ -812,7 +845,8 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
                 if st_n is Status.INFEASIBLE:  # a certificate: no other settings will help
                     break
             one.margin.value = margin
-            if how != attempts[0][0]:
+            hard[n] = how != attempts[0][0]
+            if hard[n]:
                 retried[how] += 1
         return st, Bs, As
 

@@ -58,6 +58,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("slot-regularized",
              'CLARABEL_RETRY_OPTIONS: dict[str, Any] = {"static_regularization_constant": 1e-6}',
              "CLARABEL_RETRY_OPTIONS: dict[str, Any] = {}", ("tests/test_beamforming.py",)),
+    Mutation("slot-stand-in", "if 0 < len(known) < N:", "if False:",
+             ("tests/test_regressions.py",)),
     Mutation("ao-time-limit",
              "if limit is not None and time.perf_counter() - t0 > float(limit):",
              "if False:", ("tests/test_regressions.py",)),

@@ -119,14 +119,15 @@ def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str)
     assert res.feasible, res.message
     assert verify(sc, rho, res.b, res.A_s).ok
     assert not [c for c in calls if c[0] == 6 and c[2] == "scs"]
-    # the 6-slot problem fails at both SCA iterations, and is solved slot by slot
-    assert [c[:2] for c in calls if c[0] == 6] == [(6, True), (6, True)]
+    # slot by slot once; at the second SCA iteration slot 3 is known: it is solved on its
+    # own while a healthy slot stands in for it in the 6-slot problem, which then succeeds
+    assert [c[:2] for c in calls if c[0] == 6] == [(6, True), (6, False)]
     retries = [c for c in calls if c[0] == 1 and (c[2] == "scs" or c[3])]
     assert retries and all(c[1] for c in retries)           # slot 3 only
     other = [c for c in retries if c[2] == "scs"]
     assert len(other) == (2 if fails != "as asked" else 0)
     how = "with the other conic solver" if other else "with Clarabel regularized more"
-    assert "2 6-slot subproblem(s) failed and were solved slot by slot" in res.message
+    assert "1 6-slot subproblem(s) failed and were solved slot by slot" in res.message
     assert f"2 slot subproblem(s) retried on their own (2 {how})" in res.message
 
 
