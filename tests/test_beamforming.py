@@ -511,6 +511,31 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
     assert "retried on their own" in r.message and "with Clarabel regularized more" in r.message
 
 
+def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The eavesdropper at (300, 540) m in the paper's scenario: by the third AO iteration the
+    trajectory has a slot next to the point equidistant from target and eavesdropper, where
+    Clarabel stalls on the 24-slot SDP. SCS ran on the whole SDP there (6 solves, 33 s of
+    the command's 36.7 s); now no 24-slot problem goes to SCS, and the design verifies."""
+    from nlp_isac import schemes
+
+    sc = Scenario(eavesdropper_m=(300.0, 540.0))
+    real_solve = bf.SdrProblem.solve
+    calls = []
+
+    def solve(self, solver, solver_options):
+        out = real_solve(self, solver, solver_options)
+        calls.append((self.shape[0], solver, out[0]))
+        return out
+
+    monkeypatch.setattr(bf.SdrProblem, "solve", solve)
+    r = schemes.solve(sc, "proposed", options={"ao": {"max_outer": 3}})
+    assert r.verified, r.message
+    # the point of the test: the placement still stalls Clarabel on the whole SDP
+    assert (sc.slots, "clarabel", Status.SOLVER_ERROR) in calls
+    assert not [c for c in calls if c[0] == sc.slots and c[1] == "scs"]
+
+
 def test_subspace_reduction_gives_the_full_problems_optimum(arc_trajectory) -> None:
     """M = 5 > 3: the SDP over span{Phi_u, Phi_t, Phi_e} reaches the full SDP's optimum."""
     sc = Scenario(slots=6, antennas=5)
