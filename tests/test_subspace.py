@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import math
 
 import numpy as np
 import pytest
@@ -391,26 +393,97 @@ def test_orthonormalized_keeps_the_span_and_survives_a_coincidence() -> None:
     assert np.all(np.isfinite(sub.orthonormalized(Bc)))
 
 
-def test_a_point_on_a_coincidence_is_rebuilt_not_dropped() -> None:
+def _bisector_projection(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, int, float]:
+    """``rho`` with its slot nearest to the target-eavesdropper bisector moved onto it (the
+    nearest point of the perpendicular bisector of their ground points: equal distances at
+    any altitude); returns (trajectory, slot, metres moved)."""
+    t, e = np.asarray(sc.target_m, float), np.asarray(sc.eavesdropper_m, float)
+    u = (t - e) / np.linalg.norm(t - e)
+    off = (rho - 0.5 * (t + e)) @ u                       # signed distance to the bisector
+    n = int(np.argmin(np.abs(off[1:-1]))) + 1
+    out = rho.copy()
+    out[n] -= off[n] * u
+    return out, n, float(abs(off[n]))
+
+
+class _FirstAnswerOnTheBisector:
+    """IPOPT whose first answer is what the IPOPT of casadi 3.6 returned on the instance
+    below: its slot nearest to the target-eavesdropper bisector exactly on it, its design
+    over the power budget by a few 1e-6 there (3.7e-6 measured; here that slot's coordinates
+    are scaled by sqrt(1 + `POWER_EXCESS`)). Every later call is IPOPT's own."""
+
+    POWER_EXCESS = 4e-6
+
+    def __init__(self, js: jn.JointSolver, sc: Scenario, rho_ref: np.ndarray) -> None:
+        self.js, self.sc, self.rho_ref = js, sc, rho_ref
+        self.calls = 0
+        self.moved_m = float("nan")
+        self.slot = -1
+
+    def __call__(self, **kwargs):
+        sol = self.js.solver(**kwargs)
+        self.calls += 1
+        if self.calls == 1:
+            lay, V, N = self.js.layout, self.sc.v_step_m, self.sc.slots
+            x = np.asarray(sol["x"], float).ravel().copy()
+            rho = self.rho_ref.copy()
+            rho[1:-1] += x[lay.z].reshape(-1, 2) * V
+            on, n, self.moved_m = _bisector_projection(self.sc, rho)
+            self.slot = n
+            x[lay.z] = ((on - self.rho_ref)[1:-1] / V).ravel()
+            for sl in (lay.u_re, lay.u_im, lay.l_diag, lay.l_re, lay.l_im):
+                k = (sl.stop - sl.start) // N                  # entries per slot
+                x[sl.start + n * k:sl.start + (n + 1) * k] *= math.sqrt(1 + self.POWER_EXCESS)
+            sol = {**sol, "x": x}
+        return sol
+
+    def stats(self) -> dict:
+        return self.js.solver.stats()
+
+
+def test_a_point_on_a_coincidence_is_rebuilt_not_dropped(monkeypatch: pytest.MonkeyPatch
+                                                         ) -> None:
     """A random M = 6 scenario (target and eavesdropper at nearly the same height angle from
-    the middle of the flight): from the ao design, IPOPT's subspace point puts slot 19 exactly
-    on the target-eavesdropper bisector, where the moving basis degenerates and the
-    reconstructed design exceeds the power budget by 3.7e-6 (relative). Before, that point was
-    dropped and the ao design returned (4.3707 against the full form's 4.3834); now the NLP is
-    re-solved from it with the basis built there (reduced at slot 19) and reaches the full
-    form's value."""
+    the middle of the flight): from the ao design IPOPT's subspace point puts slot 19 on (the
+    IPOPT of casadi 3.6) or within 1e-6 m of (casadi 3.8) the target-eavesdropper bisector.
+    On it the moving basis degenerates and the reconstructed design misses the power budget
+    (by 3.7e-6, relative, with casadi 3.6). Before, that point was dropped and the ao design
+    returned (4.3707 against the full form's 4.3834); now the NLP is re-solved from it with
+    the basis built there (reduced at slot 19) and reaches the full form's value. casadi 3.8's
+    answer, 1.6e-6 m off the bisector, verifies (and does so moved onto it), so the first
+    answer is made casadi 3.6's here (`_FirstAnswerOnTheBisector`): the rebuild is tested
+    whatever an IPOPT release does next to the bisector."""
     sc = Scenario(antennas=6, slots=24, start_m=(300.0, 400.0), end_m=(300.0, 600.0),
                   user_m=(251.87383147644425, 538.2411470314419),
                   target_m=(311.8149075813136, 505.669309692075),
                   eavesdropper_m=(269.0877368816405, 599.712009093851))
     ao = solve(sc, "proposed", "ao")
-    out = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                             options={"parameterization": "subspace"})
     full = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
                               options={"parameterization": "full"})
-    assert out.verified and out.from_ipopt and out.solves == 2, out.message
-    assert "coincidence" in out.message
-    assert out.basis_rank.min() == 2                   # the last basis: reduced on the bisector
+    # the optimum lies next to the bisector: the forced answer is a point IPOPT nearly returns
+    _, n, off = _bisector_projection(sc, full.trajectory_m)
+    assert off < 1e-3 * sc.v_step_m
+    build = jn.joint_solver
+    fake: list[_FirstAnswerOnTheBisector] = []
+
+    def forced(*args, **kwargs) -> jn.JointSolver:
+        js = build(*args, **kwargs)
+        if kwargs.get("parameterization") != "subspace":
+            return js
+        if not fake:
+            fake.append(_FirstAnswerOnTheBisector(js, sc, ao.trajectory_m))
+        return dataclasses.replace(js, solver=fake[0])
+
+    monkeypatch.setattr(jn, "joint_solver", forced)
+    out = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+                             options={"parameterization": "subspace"})
+    assert fake and fake[0].calls == 2 and fake[0].slot == n
+    assert fake[0].moved_m < 1e-3 * sc.v_step_m           # a point next to IPOPT's own
+    # the forced answer, on the bisector with the basis reduced there, fails the power check:
+    # the NLP is solved again from it with the basis built there
+    assert out.solves == 2 and "coincidence" in out.message, out.message
+    assert out.basis_rank.min() == 2 and out.basis_rank[n] == 2   # rebuilt: reduced at n
+    assert out.verified and out.from_ipopt
     assert full.verified and out.objective == pytest.approx(full.objective, abs=1e-6)
     assert out.objective > ao.objective + 1e-2
     assert verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
