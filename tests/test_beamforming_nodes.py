@@ -7,6 +7,7 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 import pytest
+import references
 
 from nlp_isac import beamforming as bf
 from nlp_isac import initial, model, uncertainty
@@ -279,17 +280,18 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
     pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
     geo = model.nodes(sc, pts, initial.DISK_SAMPLES)
     bound = initial.max_target_gain_w(sc, geo, sensing_security=True)
-    M = sc.antennas
+    M, P = sc.antennas, sc.p_max_w
     for n in range(len(pts)):
         for k in range(2):
-            E = cp.Variable((M, M), hermitian=True)
-            cons = [E >> 0, cp.real(cp.trace(E)) <= sc.p_max_w]
-            cons += [cp.real(geo.phi_e[r, n].conj() @ E @ geo.phi_e[r, n]) <= geo.cap_w[r, n]
-                     for r in range(geo.phi_e.shape[0])]
+            X = cp.Variable((M, M), hermitian=True)                  # E = P X
+            cons = [X >> 0, cp.real(cp.trace(X)) <= 1.0]
+            cons += [cp.real(geo.phi_e[r, n].conj() @ X @ geo.phi_e[r, n])
+                     * (P / geo.cap_w[r, n]) <= 1.0 for r in range(geo.phi_e.shape[0])]
             pt = geo.phi_t[k, n]
-            val = cp.Problem(cp.Maximize(cp.real(pt.conj() @ E @ pt)), cons).solve(
-                solver=cp.CLARABEL)
-            assert val <= bound[k, n] * (1 + 1e-6)
+            val = P * references.solve(cp.Problem(cp.Maximize(cp.real(pt.conj() @ X @ pt)),
+                                                  cons))
+            # the bound is a relaxation's optimum: above the SDP up to the SDP's accuracy
+            assert val <= bound[k, n] * (1 + references.RTOL)
 
 
 def test_threshold_message_names_the_target() -> None:

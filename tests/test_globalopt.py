@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import cvxpy as cp
 import numpy as np
 import pytest
+import references
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -55,12 +55,13 @@ def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) ->
         cons.append(q(he, B + A) + xi <= t * (q(he, A) + xi))
         if sensing_security:
             cons.append(q(pe, B + A) / (sc.gamma_e_all[j] * nd.d[k, 0] ** 2) <= xi)
-    prob = cp.Problem(cp.Maximize(q(hu, B) + 1.0), cons)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        prob.solve(solver="CLARABEL")
-    assert prob.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
-    return float(prob.value)
+    return references.solve(cp.Problem(cp.Maximize(q(hu, B) + 1.0), cons))
+
+
+#: Accuracy of `gp.solve_f`'s primal estimate f: rows that converge after 30 iterations stop
+#: at relative gap and residuals 1e-7 (`ipm.solve_batch`), so f is within a few 1e-7 of
+#: f(t) (measured: 1.0e-7 below the reference at worst).
+F_RTOL = 1e-6
 
 
 @pytest.mark.parametrize("antennas,sensing,multi", [(4, True, False), (6, False, False),
@@ -69,7 +70,10 @@ def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) ->
 def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool, multi: bool
                                               ) -> None:
     """The batched SDP of f(t), for one and for several targets and eavesdroppers (then the
-    steering subspace is all of C^M at M = 4, a 5-dimensional one at M = 6)."""
+    steering subspace is all of C^M at M = 4, a 5-dimensional one at M = 6), against an
+    accurate reference (`references.solve`). The bound holds to the reference's accuracy;
+    the primal estimate ``f`` never exceeds the bound and is within F_RTOL of the
+    reference."""
     sc = Scenario(antennas=antennas, **(MULTI if multi else {}))
     pts = _points(sc, 3, antennas)
     data = gp.position_data(sc, pts, sensing_security=sensing)
@@ -81,8 +85,9 @@ def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool, mult
             t = 1.0 + frac * (d.t_max()[0] - 1.0)
             res = gp.solve_f(d, np.array([t]), margin=0.0)
             ref = _f_cvxpy(sc, pts[k], t, sensing)
-            assert res.f_upper[0] >= ref * (1 - 1e-5)
-            assert res.f[0] == pytest.approx(ref, rel=1e-4)
+            assert res.f_upper[0] >= ref * (1 - references.RTOL)
+            assert res.f[0] <= res.f_upper[0]
+            assert res.f[0] == pytest.approx(ref, rel=F_RTOL)
 
 
 def test_a_singular_row_leaves_the_batch_instead_of_stopping_it() -> None:
@@ -283,8 +288,9 @@ def test_bracket_contains_brute_force_optimum(sensing: bool) -> None:
         tmax = data.take(np.array([k])).t_max()[0]
         grid = np.exp(np.linspace(0.0, math.log(tmax), 25))[1:]
         brute = max(math.log2(_f_cvxpy(sc, rho[k], t, sensing) / t) for t in grid)
-        assert opt.lower[k] <= brute + 1e-6 or opt.lower[k] <= opt.upper[k]
-        assert opt.upper[k] >= brute - 1e-7
+        assert opt.lower[k] <= opt.upper[k]
+        # each reference f(t) is accurate to references.RTOL: log2(f / t) to RTOL / ln 2
+        assert opt.upper[k] >= brute - references.RTOL / math.log(2)
         assert opt.upper[k] - opt.lower[k] <= 5e-3 * opt.lower[k]
 
 

@@ -8,6 +8,7 @@ import itertools
 import cvxpy as cp
 import numpy as np
 import pytest
+import references
 import scipy.linalg
 
 from nlp_isac import initial, model
@@ -16,23 +17,25 @@ from nlp_isac.scenario import Scenario, paper_scenario
 
 
 def sdp_max_target_gain(sc: Scenario, lk: model.Links, n: int, sensing_security: bool) -> float:
-    """max Phi_t^H E Phi_t over E >= 0, tr E <= P (and Phi_e^H E Phi_e <= cap) by an SDP."""
-    M = sc.antennas
-    E = cp.Variable((M, M), hermitian=True)
+    """max Phi_t^H E Phi_t over E >= 0, tr E <= P (and Phi_e^H E Phi_e <= cap) by an SDP, W:
+    E = P X with every constraint scaled to O(1), solved accurately (`references.solve`)."""
+    M, P = sc.antennas, sc.p_max_w
+    X = cp.Variable((M, M), hermitian=True)
     pt, pe = lk.phi_t[n], lk.phi_e[n]
-    cons = [E >> 0, cp.real(cp.trace(E)) <= sc.p_max_w]
+    cons = [X >> 0, cp.real(cp.trace(X)) <= 1.0]
     if sensing_security:
         cap = float(model.eavesdropper_threshold_w(sc, lk.d_e)[n])
-        cons.append(cp.real(pe.conj() @ E @ pe) <= cap)
-    prob = cp.Problem(cp.Maximize(cp.real(pt.conj() @ E @ pt)), cons)
-    prob.solve(solver=cp.CLARABEL)
-    return float(prob.value)
+        cons.append(cp.real(pe.conj() @ X @ pe) * (P / cap) <= 1.0)
+    return P * references.solve(cp.Problem(cp.Maximize(cp.real(pt.conj() @ X @ pt)), cons))
 
 
 # --------------------------------------------------------------------------- closed forms
 @pytest.mark.parametrize("sensing_security", [True, False])
-@pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
 def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
+    """The closed form (exact up to round-off) against an accurate SDP: to the reference's
+    accuracy, `references.RTOL`. (Clarabel at its defaults returned optimal_inaccurate at
+    point 2, its cap violated by 1.3e-5 relative and its value 2.2e-6 above the closed form;
+    the closed form agrees with SCS at eps 1e-10 to 2.1e-9.)"""
     rng = np.random.default_rng(3)
     sc = Scenario(antennas=5, gamma_e=3e-7)
     pts = np.column_stack([rng.uniform(150, 450, 6), rng.uniform(350, 650, 6)])
@@ -40,7 +43,7 @@ def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
     closed = initial.max_target_gain_w(sc, model.nodes(sc, pts),
                                        sensing_security=sensing_security)[0]
     sdp = [sdp_max_target_gain(sc, lk, n, sensing_security) for n in range(len(pts))]
-    np.testing.assert_allclose(closed, sdp, rtol=1e-6)
+    np.testing.assert_allclose(closed, sdp, rtol=references.RTOL)
     if sensing_security:   # the cap binds somewhere: the gain is below M P there
         assert np.any(closed < sc.antennas * sc.p_max_w * (1 - 1e-3))
     else:

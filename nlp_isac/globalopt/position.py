@@ -258,7 +258,16 @@ class FValues:
     ok : (K,) bool
         Whether the interior-point method converged (the upper value is valid either way).
     f : (K,) float
-        Primal value ``1 + SINR_u`` of the SDP's point.
+        Estimate of ``f(t)``: the primal value ``1 + SINR_u`` of the interior-point
+        method's point, capped at ``f_upper``. Not a certified lower value: that point meets
+        the equality rows only to the method's residual tolerance (``10 tol (1 + |b|)`` =
+        2e-8, or 1e-7 (1 + |b|) = 2e-7 for rows that converge after 30 iterations), and its
+        value can exceed ``f(t)`` by, to first order, ``y^T Rp`` (measured: 2.2e-7, 1.6e-8
+        relative, above the rigorous ``f_upper``). Capped, it exceeds ``f(t)`` by at most
+        ``f_upper - f(t)``, the dual point's suboptimality, within the method's gap and
+        residual tolerances at convergence (measured 1e-10 to 1.4e-9 relative against SCS
+        at eps 1e-10). `certified_optimum` uses it only in its stopping test where no design
+        is usable; its lower values are those of designs that meet the constraints.
     f_upper : (K,) float
         Rigorous upper bound of ``f(t)`` from the dual point (`ipm.dual_bound`).
     B, A : (K, r, r) complex
@@ -416,6 +425,8 @@ def solve_f(data: PositionData, t: np.ndarray, *, margin: float = FEAS_MARGIN,
     f_up = (1.0 - ipm.dual_bound(prob, res.y, trace_max, x_max)) * (1.0 + SDP_SLACK)
     good = (xi > 0) & np.isfinite(f) & np.isfinite(f_up)
     f_up = np.where(np.isfinite(f_up), f_up, np.inf)
+    # the point is primal feasible only to the residual tolerance: never above the bound
+    f = np.minimum(f, f_up)
     scale = np.where(good, xi, 1.0)[:, None, None]
     B = project_psd(res.X[0] / scale)
     A = project_psd(res.X[1] / scale)
