@@ -286,6 +286,22 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("sweep-stopped-message", "if res.verified and res.status is Status.CONVERGED",
              "if res.verified", ("tests/test_sweep.py::test_a_verified_run_that_stopped_short_"
                                  "says_how",)),
+    # ---- issue 21: results that hold across solver releases
+    Mutation("f-capped", "    f = np.minimum(f, f_up)\n", "    pass\n",
+             ("tests/test_globalopt.py::test_f_matches_cvxpy_and_upper_is_a_bound",)),
+    Mutation("edge-slack", "max_rounds=EDGE_ROUNDS, margin=EDGE_MARGIN, slack=EDGE_SLACK,",
+             "max_rounds=EDGE_ROUNDS, margin=EDGE_MARGIN, slack=None,",
+             ("tests/test_globalopt.py::test_straight_flight_through_a_target_in_a_disk_band_is_"
+              "verified",)),
+    Mutation("edge-stationary",
+             "            stat = (d_t[idx][:, ti], np.broadcast_to(tj, (len(idx), len(tj))))",
+             "            stat = None",
+             ("tests/test_globalopt.py::test_straight_flight_through_a_target_in_a_disk_band_is_"
+              "verified",)),
+    Mutation("edge-known", "stuck = np.flatnonzero(~np.isfinite(lower) & edge_ok)",
+             "stuck = np.flatnonzero(~np.isfinite(lower) & edge_ok & opt.feasible)",
+             ("tests/test_globalopt.py::test_a_floor_met_only_at_equality_by_a_known_"
+              "eavesdropper_gets_a_design",)),
 )
 
 

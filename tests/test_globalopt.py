@@ -15,6 +15,7 @@ from nlp_isac import model
 from nlp_isac.beamforming import optimize_beamforming
 from nlp_isac.errors import ScenarioError
 from nlp_isac.globalopt import cells, dp, ipm
+from nlp_isac.globalopt import method as gm
 from nlp_isac.globalopt import position as gp
 from nlp_isac.globalopt.method import per_slot_optimum
 from nlp_isac.result import verify
@@ -765,17 +766,66 @@ def test_global_refuses_an_energy_budget_but_straight_flight_honours_it() -> Non
 
 
 def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
-    """Slot 3 has target 0's distance inside the disk's distance interval with Gamma_t =
+    """Slot 2 of 3 has target 0's distance inside the disk's distance interval with Gamma_t =
     Gamma_e: floor and cap meet at one distance, so no design has the solver's tightening
-    to spare; the slot is solved within the verifier's tolerance (or taken from the AO)
-    instead of being reported as a failed design."""
+    to spare; the slot is solved within the verifier's tolerance by the t-search itself
+    (`method._edge_designs`; before, it got no design, and with Clarabel 0.11 neither did the
+    AO that the method then asked: reported failed)."""
     sc0 = Scenario(**{**DISKS, "eavesdropper_m": ((350.0, 440.0), (260.0, 400.0)),
                       "eavesdropper_error_m": (5.0, 0.0)})
     rho = model.straight_trajectory(sc0)
     sc = sc0.replace(start_m=tuple(rho[6]), end_m=tuple(rho[8]), slots=3,
                      duration_s=2 * sc0.duration_s / (sc0.slots - 1))
+    rho = model.straight_trajectory(sc)
+    assert gm._meeting_caps(sc, rho)[1, 0, 0]            # the premise: floor meets cap
+    b, A, lower, _, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=5e-4)
+    assert np.all(np.isfinite(lower)) and np.all(gm._slot_ok(sc, rho, b, A, True))
     r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
     assert r.verified and r.objective > 0.0
+
+
+def test_a_floor_met_only_at_equality_by_a_known_eavesdropper_gets_a_design() -> None:
+    """On the target-eavesdropper bisector of the paper scenario (Gamma_t = Gamma_e, the
+    eavesdropper known exactly) floor and cap are one quadratic form, met only at equality:
+    the tightened t-search is infeasible there (before, no design), the relaxed one gives a
+    design that `_slot_ok` (1e-7) and so the verifier (1e-6) accept."""
+    sc = Scenario()
+    t, e = np.asarray(sc.target_m, float), np.asarray(sc.eavesdropper_m, float)
+    u = (t - e) / np.linalg.norm(t - e)
+    pts = 0.5 * (t + e) + np.array([[-30.0], [25.0]]) * np.array([-u[1], u[0]])
+    nd = model.nodes(sc, pts)
+    np.testing.assert_allclose(nd.d[nd.targets], nd.d[nd.eavesdroppers], rtol=1e-14)
+    b, A, lower, _, _ = per_slot_optimum(sc, pts, sensing_security=True, rel_tol=5e-4)
+    assert np.all(np.isfinite(lower)) and np.all(lower > 0.0)
+    assert np.all(gm._slot_ok(sc, pts, b, A, True))
+    np.testing.assert_allclose(lower, model.secrecy_rate(sc, pts, b, A), rtol=1e-9)
+
+
+def test_stationary_row_is_the_derivative_of_the_scaled_cap(random_psd) -> None:
+    """`position_data`'s stationary row is, on designs in the basis' span, proportional to
+    d/du [u^2 Phi(u)^H E Phi(u)] (the scaled cap's derivative; u = D / d), by central
+    differences (step 1e-6 in u: error ~1e-12 relative)."""
+    sc = Scenario(antennas=6)
+    rng = np.random.default_rng(4)
+    pts = _points(sc, 3, 4)
+    D, M = sc.altitude_m, sc.antennas
+    d = rng.uniform(205.0, 215.0, size=(3, 2))
+    data = gp.position_data(sc, pts, sensing_security=True,
+                            stationary=(d, np.zeros((3, 2), int)))
+    Q, H = data.basis, data.stationary                            # (K, M, r), (K, S, r, r)
+    X = random_psd(rng, (5, 3), Q.shape[-1])                      # (5 designs, K, r, r)
+    E = np.einsum("kmr,jkrs,kns->jkmn", Q, X, Q.conj())
+
+    def scaled(uu: np.ndarray) -> np.ndarray:                     # u^2 Phi^H E Phi, (j, K, S)
+        phi = model.steering(D / uu, D, M)
+        return uu**2 * np.real(np.einsum("ksm,jkmn,ksn->jks", phi.conj(), E, phi))
+
+    h = 1e-6
+    deriv = (scaled(D / d + h) - scaled(D / d - h)) / (2 * h)
+    row = np.real(np.einsum("ksab,jkba->jks", H, X))
+    ratio = row / deriv
+    np.testing.assert_allclose(ratio, np.broadcast_to(ratio[:1], ratio.shape), rtol=1e-6)
+    assert np.all(np.abs(ratio) > 0.0)
 
 
 @pytest.mark.slow

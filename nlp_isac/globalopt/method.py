@@ -94,9 +94,23 @@ CELL_TOL = 1e-3
 INITIAL_CELL_STEPS = 3.0
 #: Exchange rounds of `_disk_exchange` (worst distances added as rows) per slot.
 EXCHANGE_ROUNDS = 4
-#: Constraint tightening of the slots where a floor and a cap meet at one distance: negative,
-#: within the verifier's tolerance (`per_slot_optimum`; `_slot_ok` accepts -1e-7).
+#: Constraint tightening of the slots whose floor can be met only at equality (a cap meets it
+#: at one distance: a target equidistant from an eavesdropper, or inside a disk's distance
+#: band, with Gamma_t = Gamma_e): negative, within the verifier's tolerance
+#: (`per_slot_optimum`; `_slot_ok` accepts -1e-7).
 EDGE_MARGIN = -5e-8
+#: The slack that such a slot's designs need (`certified_optimum`'s ``slack``): EDGE_MARGIN
+#: and half of it again for the interior-point method's error, larger in a problem without a
+#: strictly feasible point (measured: 6e-8 beyond the relaxed floor), still within the -1e-7
+#: of `_slot_ok`. The default, half the margin, rejects every design of such a slot: its
+#: optimum has the floor and the cap at the relaxed edge, EDGE_MARGIN.
+EDGE_SLACK = 1.5 * EDGE_MARGIN
+#: t-search rounds of such a slot's relaxed problem: only its designs are used, and its dual
+#: bounds stay loose where a floor and a cap are one functional (an exactly known
+#: eavesdropper equidistant with the target), so further rounds only chase the upper value
+#: (on the paper scenario's bisector 25 rounds, 29 s for 3 points, gave the designs of 4,
+#: 3.7 s).
+EDGE_ROUNDS = 4
 #: DP reruns of `_checked_path` when the raster's feasibility mask is only necessary.
 PATH_CHECKS = 8
 
@@ -174,25 +188,23 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25)
     b, A = position_designs(data, opt, sc.p_max_w)
     lower, upper, sdps = opt.lower, opt.upper, opt.sdps
+    edge_ok = _edge_feasible(data)
     if sc.uncertain:
         b, A, lower, data, k = _disk_exchange(sc, rho, sensing_security, data, opt, b, A,
                                               rel_tol)
         sdps += k
-        # a floor and a cap that meet at one distance (a target whose distance lies in a
-        # disk's interval, Gamma_t = Gamma_e) leave no room for the solver's tightening: those
-        # slots are solved again within the verifier's tolerance (EDGE_MARGIN)
-        stuck = np.flatnonzero(~np.isfinite(lower) & opt.feasible)
-        if len(stuck):
-            sub = position_data(sc, rho[stuck], sensing_security=sensing_security)
-            o2 = certified_optimum(sub, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25,
-                                   margin=EDGE_MARGIN, feasible=opt.feasible[stuck])
-            b2, A2 = position_designs(sub, o2, sc.p_max_w)
-            b2, A2, lo2, _, k2 = _disk_exchange(sc, rho[stuck], sensing_security, sub, o2, b2,
-                                                A2, rel_tol, margin=EDGE_MARGIN)
-            sdps += k2 + o2.sdps
-            got = np.isfinite(lo2)
-            b, A, lower = b.copy(), A.copy(), lower.copy()
-            b[stuck[got]], A[stuck[got]], lower[stuck[got]] = b2[got], A2[got], lo2[got]
+    # a floor that can be met only at equality (a cap meets it at one distance: a target
+    # equidistant from an exactly known eavesdropper, or inside a disk's distance interval,
+    # with Gamma_t = Gamma_e) leaves no room for the solver's tightening, whether the
+    # tightened problem is infeasible (no design at all) or only its exchange fails: those
+    # slots are solved again with the constraints relaxed within the verifier's tolerance
+    stuck = np.flatnonzero(~np.isfinite(lower) & edge_ok)
+    if len(stuck):
+        b2, A2, lo2, k2 = _edge_designs(sc, rho[stuck], sensing_security, rel_tol)
+        sdps += k2
+        got = np.isfinite(lo2)
+        b, A, lower = b.copy(), A.copy(), lower.copy()
+        b[stuck[got]], A[stuck[got]], lower[stuck[got]] = b2[got], A2[got], lo2[got]
     if bound:
         relaxed = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1,
                                     max_rounds=25, margin=-VERIFY_RTOL,
@@ -201,9 +213,107 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     return b, A, lower, upper, sdps
 
 
+def _edge_feasible(data: PositionData) -> np.ndarray:
+    """Per position, whether (P2) relaxed by `EDGE_MARGIN` may be feasible, (K,) bool.
+
+    Relaxed, the floors read ``pt^H E pt >= 1 + EDGE_MARGIN`` and the caps and the power
+    scale by ``1 - EDGE_MARGIN``; the largest floor value is homogeneous in those, so it is
+    ``(1 - EDGE_MARGIN) max_target_ratio`` (`max_target_ratio`: exact for one target and one
+    cap row, otherwise an upper bound, so this is necessary).
+    """
+    return max_target_ratio(data) >= (1.0 + EDGE_MARGIN) / (1.0 - EDGE_MARGIN)
+
+
+def _target_rows(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Eavesdropper rows at every target's distance, clamped to every disk's distance
+    interval: (d (N, T J'), j (N, T J')) for the J' eavesdroppers with a disk, None without.
+
+    Where a target's distance lies in a disk's interval its cap meets the floor there: the
+    row makes the first design meet both at that distance instead of leaving the exchange to
+    find it (every row is a distance of the disk, so the problem stays a relaxation).
+    """
+    disks = np.flatnonzero(sc.error_m > 0.0)
+    if len(disks) == 0:
+        return None
+    d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
+    nd = model.nodes(sc, rho)
+    d_t = nd.d[nd.targets]                                                 # (T, N)
+    d = np.clip(d_t[:, None, :], d_min[disks][None], d_max[disks][None])   # (T, J', N)
+    j = np.broadcast_to(disks[None, :, None], d.shape)
+    return d.reshape(-1, len(rho)).T, j.reshape(-1, len(rho)).T
+
+
+def _meeting_caps(sc: Scenario, rho: np.ndarray) -> np.ndarray:
+    """(N, T, J) bool: target i's distance lies strictly inside disk j's distance interval
+    and ``Gamma_t,i >= Gamma_e,j``, so that a design meets target i's floor and disk j's cap
+    only with the cap met with equality at that distance, inside the interval: there the
+    scaled cap is stationary (`position_data`'s ``stationary`` rows)."""
+    d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
+    nd = model.nodes(sc, rho)
+    d_t = nd.d[nd.targets]                                                 # (T, N)
+    inside = (d_t[:, None] > d_min[None]) & (d_t[:, None] < d_max[None])   # (T, J, N)
+    meet = sc.gamma_t_all[:, None] >= sc.gamma_e_all[None, :]              # (T, J)
+    disk = sc.error_m > 0.0
+    return np.moveaxis(inside & (meet & disk[None])[..., None], -1, 0)
+
+
+def _edge_designs(sc: Scenario, rho: np.ndarray, sensing_security: bool, rel_tol: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Designs of slots whose floor can be met only at equality: (P2) relaxed by
+    `EDGE_MARGIN`, its designs accepted within `EDGE_SLACK`, kept where `_slot_ok` passes
+    them. Returns b, A, lower (the design's rate, ``-inf`` where none passed)
+    and the SDPs solved.
+
+    With error disks the problem has a row at every target's distance in every disk
+    (`_target_rows`) and, where a target's floor meets a disk's cap inside its interval
+    (`_meeting_caps`), the equality row that the cap is stationary there; the exchange
+    (`_disk_exchange`) then makes the design hold on the whole disk. Without that row the
+    exchange's worst distances close in on the target's only by half per round (the cap's
+    excess falling 4x a round: 2e-5 to 3.5e-7 in 3 rounds measured) and the nearly parallel
+    rows stall the interior-point method after a few rounds; with it the first design
+    holds on the disk (cap margin -6.6e-8 measured, disks of 0.5 to 20 m). Slots are solved
+    in groups of the same meeting pairs (one shape of SDP per group).
+    """
+    N = len(rho)
+    b = np.zeros((N, sc.antennas), complex)
+    A = np.zeros((N, sc.antennas, sc.antennas), complex)
+    lower = np.full(N, -np.inf)
+    sdps = 0
+    meet = _meeting_caps(sc, rho) if sensing_security else np.zeros((N, 0, 0), bool)
+    base = _target_rows(sc, rho)
+    nd = model.nodes(sc, rho)
+    d_t = nd.d[nd.targets].T                                                # (N, T)
+    keys = meet.reshape(N, -1)
+    for key in np.unique(keys, axis=0) if keys.size else [keys[0]]:
+        idx = np.flatnonzero(np.all(keys == key, axis=1))
+        ti, tj = np.nonzero(key.reshape(meet.shape[1:]))
+        stat = None
+        if len(ti):
+            stat = (d_t[idx][:, ti], np.broadcast_to(tj, (len(idx), len(tj))))
+        rows = None if base is None else (base[0][idx], base[1][idx])
+        data = position_data(sc, rho[idx], sensing_security=sensing_security,
+                             extra_rows=rows, stationary=stat)
+        opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1,
+                                max_rounds=EDGE_ROUNDS, margin=EDGE_MARGIN, slack=EDGE_SLACK,
+                                feasible=_edge_feasible(data))
+        bk, Ak = position_designs(data, opt, sc.p_max_w)
+        lo, k = opt.lower, opt.sdps
+        if sc.uncertain:
+            bk, Ak, lo, _, k2 = _disk_exchange(
+                sc, rho[idx], sensing_security, data, opt, bk, Ak, rel_tol,
+                margin=EDGE_MARGIN, slack=EDGE_SLACK, rows=rows, stationary=stat)
+            k += k2
+        ok = _slot_ok(sc, rho[idx], bk, Ak, sensing_security)
+        b[idx], A[idx], lower[idx] = bk, Ak, np.where(ok, lo, -np.inf)
+        sdps += k
+    return b, A, lower, sdps
+
+
 def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: PositionData,
                    opt: PositionOptimum, b: np.ndarray, A: np.ndarray, rel_tol: float,
-                   margin: float = FEAS_MARGIN
+                   margin: float = FEAS_MARGIN, slack: float | None = None,
+                   rows: tuple[np.ndarray, np.ndarray] | None = None,
+                   stationary: tuple[np.ndarray, np.ndarray] | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, PositionData, int]:
     """Make the sampled t-search's designs hold on the whole of every disk (exchange).
 
@@ -224,8 +334,12 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
     best_b, best_A = np.zeros_like(b), np.zeros_like(A)
     best = np.full(N, -np.inf)
     sampled = opt.lower.copy()
-    extra_d = np.zeros((N, 0))
-    extra_j = np.zeros((N, 0), int)
+    extra_d = np.zeros((N, 0)) if rows is None else np.asarray(rows[0], float)
+    extra_j = np.zeros((N, 0), int) if rows is None else np.asarray(rows[1], int)
+
+    def stat(sel: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray] | None:
+        return None if stationary is None else (stationary[0][sel], stationary[1][sel])
+
     uncertain = np.flatnonzero(sc.error_m > 0.0)
     sdps = 0
     for rnd in range(EXCHANGE_ROUNDS + 1):
@@ -247,16 +361,16 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
         extra_j = np.concatenate([extra_j] + [np.broadcast_to(uncertain, (N, len(uncertain)))
                                               for _ in cols], axis=1)
         sub = position_data(sc, rho[todo], sensing_security=sensing_security,
-                            extra_rows=(extra_d[todo], extra_j[todo]))
+                            extra_rows=(extra_d[todo], extra_j[todo]), stationary=stat(todo))
         o = certified_optimum(sub, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25,
-                              margin=margin)
+                              margin=margin, slack=slack)
         sdps += o.sdps
         b2, A2 = position_designs(sub, o, sc.p_max_w)
         b, A = b.copy(), A.copy()
         b[todo], A[todo] = b2, A2
         sampled[todo] = np.minimum(sampled[todo], o.lower)
     data = position_data(sc, rho, sensing_security=sensing_security,
-                         extra_rows=(extra_d, extra_j))
+                         extra_rows=(extra_d, extra_j), stationary=stat(slice(None)))
     return best_b, best_A, best, data, sdps
 
 

@@ -135,6 +135,9 @@ class PositionData:
         Power budget in units of P_max (1 for (P2) itself; larger in a cell relaxation).
     basis : (K, M, r) complex or None
         The basis Q, to lift designs back to M antennas (None for relaxations).
+    stationary : (K, S, r, r) complex or None
+        Equality rows ``<H_s, E> = 0``: a cap stationary at a distance (`position_data`'s
+        ``stationary``); None without.
     """
 
     u: np.ndarray
@@ -143,6 +146,7 @@ class PositionData:
     pe: np.ndarray | None
     power: np.ndarray
     basis: np.ndarray | None = None
+    stationary: np.ndarray | None = None
 
     @property
     def size(self) -> int:
@@ -161,7 +165,8 @@ class PositionData:
         """The data of the positions ``idx``."""
         return PositionData(self.u[idx], self.e[idx], None if self.pt is None else self.pt[idx],
                             None if self.pe is None else self.pe[idx], self.power[idx],
-                            None if self.basis is None else self.basis[idx])
+                            None if self.basis is None else self.basis[idx],
+                            None if self.stationary is None else self.stationary[idx])
 
     def t_max(self) -> np.ndarray:
         """Largest reachable ``1 + SINR_e`` of any eavesdropper row per position, (K,)."""
@@ -175,7 +180,8 @@ class PositionData:
 
 def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
                   disk_samples: int = DISK_SAMPLES,
-                  extra_rows: tuple[np.ndarray, np.ndarray] | None = None) -> PositionData:
+                  extra_rows: tuple[np.ndarray, np.ndarray] | None = None,
+                  stationary: tuple[np.ndarray, np.ndarray] | None = None) -> PositionData:
     """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
 
     The eavesdropper rows are `nlp_isac.model.eavesdropper_rows`; ``extra_rows = (d (K, X),
@@ -183,6 +189,15 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     (the exchange step of `nlp_isac.globalopt.method.per_slot_optimum`). The basis spans the
     user's, every target's and every row's steering vector (all of C^M when there are M or
     more).
+
+    ``stationary = (d (K, S), j (K, S))`` adds S equality rows: eavesdropper j's scaled cap
+    ``c(u) = Phi(u)^H E Phi(u) / (Gamma_j D^2 / u^2)`` (u = D / d) has zero derivative at
+    d. Where a floor meets a cap at a distance inside the disk's interval (a target's
+    distance with Gamma_t >= Gamma_e: c = 1 there) every design that meets both has
+    ``c <= 1`` around an interior point where ``c = 1``, so ``c' = 0`` there: the row only
+    states that (a restriction of the designs lying in the basis' span, exact for them:
+    ``<Q^H H Q, X> = <H, Q X Q^H>``). With it the sampled caps no longer need rows ever
+    closer to that distance (`nlp_isac.globalopt.method._edge_designs`).
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     K, D, M = len(points), sc.altitude_m, sc.antennas
@@ -214,7 +229,21 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
           if sensing_security else None)
     u = sp_ * red(nd.h[nd.user])
     e = sp_ * red(model.channel_gain(sc, d_rows)[..., None] * phi_e)
-    return PositionData(u, e, pt, pe, np.ones(K), Q)
+    flat = None
+    if stationary is not None:
+        d_s = np.asarray(stationary[0], float)                          # (K, S)
+        uu = D / d_s
+        phi = model.steering(d_s, D, M)                                 # (K, S, M)
+        dphi = 1j * np.pi * np.arange(M) * phi                          # d Phi / du
+        # d/du [u^2 Phi^H E Phi] = <2 u Phi Phi^H + u^2 (Phi' Phi^H + Phi Phi'^H), E>; the
+        # constant P / (Gamma D^2) and the row's scale do not matter for "= 0": unit norm
+        H = (2.0 * uu[..., None, None] * _outer(phi)
+             + uu[..., None, None] ** 2 * (np.einsum("ksi,ksj->ksij", dphi, phi.conj())
+                                           + np.einsum("ksi,ksj->ksij", phi, dphi.conj())))
+        flat = np.einsum("kma,ksmn,knb->ksab", Q.conj(), H, Q)
+        flat = 0.5 * (flat + np.conj(np.swapaxes(flat, -1, -2)))
+        flat = flat / np.linalg.norm(flat, axis=(2, 3), keepdims=True)
+    return PositionData(u, e, pt, pe, np.ones(K), Q, flat)
 
 
 def max_target_ratio(data: PositionData) -> np.ndarray:
@@ -351,7 +380,8 @@ def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
     Blocks ``B~``, ``A~`` (r x r); scalars ``[xi, s_1 .. s_{m-1}]`` (slacks of the
     inequalities). Rows: normalization, one ``1 + SINR_e <= t`` per eavesdropper row, (13e),
     (13c) per target (unless ``pt`` is None) and, with sensing security, (13d) per
-    eavesdropper row; each scaled by its threshold. Also returns the bounds of the traces and
+    eavesdropper row; each scaled by its threshold; last the ``stationary`` equality rows
+    (no slack). Also returns the bounds of the traces and
     scalars over the feasible set that make `ipm.dual_bound` rigorous:
     ``tr B~, tr A~ <= kappa xi <= kappa`` (``xi <= 1`` by the normalization), the slacks by
     the same argument.
@@ -390,15 +420,21 @@ def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
         xi_coef.append(-(1.0 - margin) * np.ones((K, R)))
         slack_sign.append(np.ones(R))
         slack_max.append(np.ones((K, R)))
+    n_ineq = sum(len(sg) for sg in slack_sign)
+    if data.stationary is not None:   # equality rows, last: no slack, no xi term
+        S = data.stationary.shape[1]
+        rows_B.append(data.stationary.astype(dtype, copy=False))
+        rows_A.append(data.stationary.astype(dtype, copy=False))
+        xi_coef.append(np.zeros((K, S)))
     A_B, A_A = np.concatenate(rows_B, axis=1), np.concatenate(rows_A, axis=1)
     m = A_B.shape[1]
-    a = np.zeros((K, m, m))
+    a = np.zeros((K, m, 1 + n_ineq))
     a[:, :, 0] = np.concatenate(xi_coef, axis=1)
     for i, sign in enumerate(np.concatenate(slack_sign), start=1):
         a[:, i, i] = sign
     b = np.zeros((K, m))
     b[:, 0] = 1.0
-    prob = ipm.BatchSdp([A_B, A_A], [-U, zero[:, 0]], a, np.zeros((K, m)), b)
+    prob = ipm.BatchSdp([A_B, A_A], [-U, zero[:, 0]], a, np.zeros((K, 1 + n_ineq)), b)
     x_max = np.concatenate([ones, *slack_max], axis=1)
     return prob, [kappa, kappa], x_max
 
@@ -500,11 +536,10 @@ def _ratio(data: PositionData, B: np.ndarray, A: np.ndarray) -> np.ndarray:
         (1.0 + _q(data.e, A)) / (1.0 + _q(data.e, E)), axis=1)
 
 
-def _meets_constraints(data: PositionData, E: np.ndarray, margin: float) -> np.ndarray:
+def _meets_constraints(data: PositionData, E: np.ndarray, slack: float) -> np.ndarray:
     """Whether the transmit covariances E (units of P_max) meet (13c)-(13e) (every target,
-    every cap row) with half the solver's tightening to spare (so that the verifier's 1e-6
-    holds after lifting), (K,)."""
-    slack = 0.5 * margin
+    every cap row) with relative ``slack`` to spare (`certified_optimum`: by default half
+    the solver's tightening, so that the verifier's 1e-6 holds after lifting), (K,)."""
     ok = np.real(np.trace(E, axis1=1, axis2=2)) <= data.power * (1.0 - slack)
     if data.pt is not None:
         ok &= np.all(_q(data.pt, E) >= 1.0 + slack, axis=1)
@@ -606,8 +641,8 @@ class _Points:
 
 def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: float = 1e-4,
                       initial_points: int = 5, max_rounds: int = 30, margin: float = FEAS_MARGIN,
-                      feasible: np.ndarray | None = None, tail: float = 0.0
-                      ) -> PositionOptimum:
+                      feasible: np.ndarray | None = None, tail: float = 0.0,
+                      slack: float | None = None) -> PositionOptimum:
     """Bracket F* at every position to ``upper - lower <= max(rel_tol * lower, abs_tol)``.
 
     The t-search of the module docstring: points ``1 = t_0 < t_1 < ...`` on ``[1, t_max]``
@@ -635,7 +670,15 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
     tail : float
         `solve_f`'s tail fraction: where only the upper value is wanted (a cell bound), the
         slowest rows of a batch may stop early with their (still rigorous) dual points.
+    slack : float, optional
+        Relative slack in (13c)-(13e) that a design needs to be usable (a lower value);
+        default ``margin / 2``: half the tightening to spare for the solver's error. A
+        negative value accepts designs that miss a constraint by at most ``-slack``: a
+        problem relaxed by a negative ``margin`` whose floor and cap can only meet at
+        equality has its optimum there (`nlp_isac.globalopt.method.EDGE_MARGIN`).
     """
+    if slack is None:
+        slack = 0.5 * margin
     K, r = data.size, data.rank
     if feasible is None:
         feasible = max_target_ratio(data) >= 1.0 + 10.0 * margin
@@ -681,7 +724,7 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
                 pts.Z[rows, j], pts.z[rows, j] = e.Z_A, e.z_xi
                 pts.iv[rows, j] = interval_upper(e, part, a, tv)
                 Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
-                usable = _meets_constraints(part, Bb + Ab, margin)
+                usable = _meets_constraints(part, Bb + Ab, slack)
                 val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
                                -np.inf)
                 # several entries of one row: the best of them (np.maximum.at), then its design
