@@ -294,8 +294,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_globalopt.py::test_straight_flight_through_a_target_in_a_disk_band_is_"
               "verified",)),
     Mutation("edge-stationary",
-             "            stat = (d_t[idx][:, ti], np.broadcast_to(tj, (len(idx), len(tj))))",
-             "            stat = None",
+             "stat = d_t[idx][:, ti] if len(ti) else None", "stat = None",
              ("tests/test_globalopt.py::test_straight_flight_through_a_target_in_a_disk_band_is_"
               "verified",)),
     Mutation("edge-known", "stuck = np.flatnonzero(~np.isfinite(lower) & edge_ok)",

@@ -810,8 +810,7 @@ def test_stationary_row_is_the_derivative_of_the_scaled_cap(random_psd) -> None:
     pts = _points(sc, 3, 4)
     D, M = sc.altitude_m, sc.antennas
     d = rng.uniform(205.0, 215.0, size=(3, 2))
-    data = gp.position_data(sc, pts, sensing_security=True,
-                            stationary=(d, np.zeros((3, 2), int)))
+    data = gp.position_data(sc, pts, sensing_security=True, stationary=d)
     Q, H = data.basis, data.stationary                            # (K, M, r), (K, S, r, r)
     X = random_psd(rng, (5, 3), Q.shape[-1])                      # (5 designs, K, r, r)
     E = np.einsum("kmr,jkrs,kns->jkmn", Q, X, Q.conj())

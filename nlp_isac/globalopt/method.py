@@ -286,10 +286,9 @@ def _edge_designs(sc: Scenario, rho: np.ndarray, sensing_security: bool, rel_tol
     keys = meet.reshape(N, -1)
     for key in np.unique(keys, axis=0) if keys.size else [keys[0]]:
         idx = np.flatnonzero(np.all(keys == key, axis=1))
-        ti, tj = np.nonzero(key.reshape(meet.shape[1:]))
-        stat = None
-        if len(ti):
-            stat = (d_t[idx][:, ti], np.broadcast_to(tj, (len(idx), len(tj))))
+        # one row per target (the row does not depend on the disk: two would be one twice)
+        ti = np.flatnonzero(np.any(key.reshape(meet.shape[1:]), axis=1))
+        stat = d_t[idx][:, ti] if len(ti) else None           # (slots, S) distances
         rows = None if base is None else (base[0][idx], base[1][idx])
         data = position_data(sc, rho[idx], sensing_security=sensing_security,
                              extra_rows=rows, stationary=stat)
@@ -313,7 +312,7 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
                    opt: PositionOptimum, b: np.ndarray, A: np.ndarray, rel_tol: float,
                    margin: float = FEAS_MARGIN, slack: float | None = None,
                    rows: tuple[np.ndarray, np.ndarray] | None = None,
-                   stationary: tuple[np.ndarray, np.ndarray] | None = None
+                   stationary: np.ndarray | None = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, PositionData, int]:
     """Make the sampled t-search's designs hold on the whole of every disk (exchange).
 
@@ -337,8 +336,8 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
     extra_d = np.zeros((N, 0)) if rows is None else np.asarray(rows[0], float)
     extra_j = np.zeros((N, 0), int) if rows is None else np.asarray(rows[1], int)
 
-    def stat(sel: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray] | None:
-        return None if stationary is None else (stationary[0][sel], stationary[1][sel])
+    def stat(sel: np.ndarray | slice) -> np.ndarray | None:
+        return None if stationary is None else stationary[sel]
 
     uncertain = np.flatnonzero(sc.error_m > 0.0)
     sdps = 0

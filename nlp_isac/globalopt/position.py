@@ -181,7 +181,7 @@ class PositionData:
 def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
                   disk_samples: int = DISK_SAMPLES,
                   extra_rows: tuple[np.ndarray, np.ndarray] | None = None,
-                  stationary: tuple[np.ndarray, np.ndarray] | None = None) -> PositionData:
+                  stationary: np.ndarray | None = None) -> PositionData:
     """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
 
     The eavesdropper rows are `nlp_isac.model.eavesdropper_rows`; ``extra_rows = (d (K, X),
@@ -190,14 +190,16 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     user's, every target's and every row's steering vector (all of C^M when there are M or
     more).
 
-    ``stationary = (d (K, S), j (K, S))`` adds S equality rows: eavesdropper j's scaled cap
-    ``c(u) = Phi(u)^H E Phi(u) / (Gamma_j D^2 / u^2)`` (u = D / d) has zero derivative at
-    d. Where a floor meets a cap at a distance inside the disk's interval (a target's
-    distance with Gamma_t >= Gamma_e: c = 1 there) every design that meets both has
-    ``c <= 1`` around an interior point where ``c = 1``, so ``c' = 0`` there: the row only
-    states that (a restriction of the designs lying in the basis' span, exact for them:
-    ``<Q^H H Q, X> = <H, Q X Q^H>``). With it the sampled caps no longer need rows ever
-    closer to that distance (`nlp_isac.globalopt.method._edge_designs`).
+    ``stationary`` (K, S) distances d adds S equality rows: a scaled cap
+    ``c(u) = Phi(u)^H E Phi(u) / (Gamma_e D^2 / u^2)`` (u = D / d; Gamma_e only scales the
+    row) has zero derivative at d. Where a floor meets a disk's cap at a distance inside its
+    interval (a target's distance with Gamma_t >= Gamma_e: c >= 1 there) every design that
+    meets both has ``c <= 1`` around an interior point where ``c = 1``, so ``c' = 0`` there:
+    the rows only state that, for the designs in the basis' span (exactly:
+    ``<Q^H H Q, X> = <H, Q X Q^H>``). They restrict the relaxed problems that admit designs
+    within a tolerance, so the t-search's upper values then bound the restricted problem
+    only: `nlp_isac.globalopt.method._edge_designs` uses only its designs, which no longer
+    need sampled rows ever closer to that distance.
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     K, D, M = len(points), sc.altitude_m, sc.antennas
@@ -231,7 +233,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     e = sp_ * red(model.channel_gain(sc, d_rows)[..., None] * phi_e)
     flat = None
     if stationary is not None:
-        d_s = np.asarray(stationary[0], float)                          # (K, S)
+        d_s = np.asarray(stationary, float)                             # (K, S)
         uu = D / d_s
         phi = model.steering(d_s, D, M)                                 # (K, S, M)
         dphi = 1j * np.pi * np.arange(M) * phi                          # d Phi / du
