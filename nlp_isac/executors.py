@@ -254,6 +254,13 @@ def _terminate_pool(pool: cf.ProcessPoolExecutor) -> None:
             proc.join(timeout=5)
 
 
+#: The local cluster's scheduler: its HTTP server (which it starts even without a dashboard,
+#: for ``/health``) on a free port of this host. Left to Dask it asks for 8787, and when another
+#: Dask cluster on the machine holds that port (a second sweep, another suite) it prints a
+#: four-line "Port 8787 is already in use" UserWarning on stderr.
+LOCAL_SCHEDULER_KWARGS = {"dashboard_address": "127.0.0.1:0"}
+
+
 @contextlib.contextmanager
 def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.Executor]:
     """A `concurrent.futures.Executor` on a Dask distributed cluster.
@@ -263,7 +270,9 @@ def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.E
     address : str or None
         Scheduler address (``tcp://host:8786``); None or ``"local"`` starts a `LocalCluster` of
         ``workers`` processes with one thread each (Dask's nanny sets ``OMP_NUM_THREADS=1``
-        etc. in its workers). Remote workers need ``nlp_isac`` installed.
+        etc. in its workers), its scheduler on free ports of this host (nothing said when
+        another cluster holds Dask's default ports). Remote workers need ``nlp_isac``
+        installed.
     workers : int
         Workers of the local cluster.
 
@@ -288,7 +297,8 @@ def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.E
             # a Ctrl-C while the cluster starts is raised once it is assigned (and closed below)
             with deferred_interrupts(), _quiet_children():
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                       dashboard_address=None)
+                                       dashboard_address=None,
+                                       scheduler_kwargs=dict(LOCAL_SCHEDULER_KWARGS))
             client = Client(cluster)
         else:
             client = connect_scheduler(address, Client)

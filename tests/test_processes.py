@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -78,6 +79,23 @@ def sweep_args(tiny: Path, out: str, *extra: str) -> list[str]:
             out, "--options", '{"ao": {"max_outer": 1}}', *extra]
 
 
+@pytest.fixture
+def dask_port_taken() -> Iterator[None]:
+    """Dask's default scheduler HTTP port (127.0.0.1:8787) held, as another Dask cluster on the
+    machine holds it (another suite, a second sweep): a local cluster must then say nothing
+    about it ("Port 8787 is already in use" broke the one-line Ctrl-C message). Already held
+    by someone else: the same case."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    with contextlib.suppress(OSError):
+        sock.bind(("127.0.0.1", 8787))
+        sock.listen()
+    try:
+        yield
+    finally:
+        sock.close()
+
+
 def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None:
     p = start(sweep_args(tiny, "s.h5", "--workers", "2", "-q"), tmp_path)
     workers: set[int] = set()
@@ -129,7 +147,8 @@ def test_sigterm_stops_compare_and_its_workers(tmp_path: Path, tiny: Path) -> No
     assert wait_for(lambda: not any(alive(w) for w in workers), 5.0)
 
 
-def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: Path) -> None:
+def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: Path,
+                                                          dask_port_taken: None) -> None:
     import distributed  # noqa: F401  (installed by the test extra: missing is a failure)
 
     p = start(sweep_args(tiny, "d.h5", "--scheduler", "local", "--workers", "1"), tmp_path)
@@ -186,7 +205,8 @@ STORED = ": 0/{runs} instances are stored in d.h5 (run the same command to resum
 @pytest.mark.parametrize("hook, runs, detail", [(IN_WAIT, 30, STORED), (IN_STARTUP, 2, "")],
                          ids=["inside-wait", "cluster-startup"])
 def test_ctrl_c_at_a_racy_moment_of_a_local_dask_sweep(tmp_path: Path, tiny: Path, hook: str,
-                                                      runs: int, detail: str) -> None:
+                                                      runs: int, detail: str,
+                                                      dask_port_taken: None) -> None:
     import distributed  # noqa: F401
 
     p = start(["sweep", "--antennas", "2", "--runs", str(runs), "--scenario", str(tiny),
