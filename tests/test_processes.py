@@ -5,18 +5,20 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
+import re
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
-from nlp_isac import executors
+from nlp_isac import executors, storage
 from nlp_isac.errors import ScenarioError
 from nlp_isac.scenario import Scenario
 
@@ -77,6 +79,72 @@ def tiny(tmp_path: Path) -> Path:
 def sweep_args(tiny: Path, out: str, *extra: str) -> list[str]:
     return ["sweep", "--antennas", "2,3", "--runs", "30", "--scenario", str(tiny), "--out",
             out, "--options", '{"ao": {"max_outer": 1}}', *extra]
+
+
+#: Longest wait (s) for a child to be ready (its workers started, an instance finished, its
+#: watchdog at work): generous, as a loaded machine may be slow; readiness ends it sooner.
+READY_S = 90.0
+
+#: Longest wait (s) for a child to exit after its Ctrl-C or SIGTERM: the product's own bound
+#: (a Dask client, then its cluster, closed within DASK_CLOSE_TIMEOUT_S each) and 40 s for the
+#: rest (a pool's workers joined, interpreter exit) on a loaded machine; a hang is for ever.
+EXIT_S = 2 * executors.DASK_CLOSE_TIMEOUT_S + 40.0
+
+#: A sweep's progress line for a finished instance (``-q`` not given, stderr no terminal).
+DONE = re.compile(r"^sweep: (\d+)/(\d+) done, ")
+
+
+class Stderr:
+    """A child's stderr, read line by line by a thread as it comes: a test waits for the line
+    that says the child is ready (`wait_for`), with a bound, instead of sleeping a fixed time;
+    `rest` gives the lines that follow, once the child has exited."""
+
+    def __init__(self, p: subprocess.Popen[str]) -> None:
+        self.p = p
+        self.seen: list[str] = []
+        self._lines: queue.Queue[str | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        assert self.p.stderr is not None
+        for line in self.p.stderr:
+            self._lines.put(line.rstrip("\n"))
+        self._lines.put(None)
+
+    def wait_for(self, pred: Callable[[str], object], timeout: float = READY_S) -> str:
+        """The first line for which ``pred`` is true; AssertionError when the child exits or
+        ``timeout`` seconds pass first (with what it printed)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                line = self._lines.get(timeout=max(deadline - time.monotonic(), 0.0))
+            except queue.Empty:
+                raise AssertionError(f"no such line within {timeout:g} s: {self.seen}") from None
+            if line is None:
+                raise AssertionError(f"exited ({self.p.wait()}) first: {self.seen}")
+            self.seen.append(line)
+            if pred(line):
+                return line
+
+    def rest(self, timeout: float) -> list[str]:
+        """The non-empty lines after the last `wait_for`, once the child has exited (within
+        ``timeout`` s, else TimeoutExpired) and every process holding its stderr with it;
+        its process group is killed in any case (workers left behind)."""
+        try:
+            self.p.wait(timeout)
+            self._thread.join(timeout)
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.p.pid, signal.SIGKILL)
+            self._thread.join(30)
+            self.p.communicate()
+        lines: list[str] = []
+        while not self._lines.empty():
+            line = self._lines.get()
+            if line is not None and line.strip():
+                lines.append(line)
+        return lines
 
 
 @pytest.fixture
@@ -152,20 +220,23 @@ def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: 
     import distributed  # noqa: F401  (installed by the test extra: missing is a failure)
 
     p = start(sweep_args(tiny, "d.h5", "--scheduler", "local", "--workers", "1"), tmp_path)
+    err = Stderr(p)
     try:
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 90:         # the first finished instance
-            line = p.stderr.readline()
-            if "done," in line and " 0/" not in line:
-                break
+        first = err.wait_for(DONE.match)          # the first finished instance
         os.killpg(p.pid, signal.SIGINT)           # a terminal's Ctrl-C: the whole group
-        _, err = p.communicate(timeout=60)
+        lines = err.rest(EXIT_S)
     finally:
         p.kill()
-    assert p.returncode == 130
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("nlp-isac: interrupted: "), err
-    assert "instances are stored in d.h5" in lines[0]
+    assert p.returncode == 130, lines
+    assert err.seen[:-1] == ["sweep: 0/60 instances done, 60 to run"], err.seen  # no chatter
+    # an instance that finished before the Ctrl-C took effect (the test is late on a loaded
+    # machine, or the driver was committing it) is told and stored as usual; then one line
+    *progress, last = lines
+    assert all(DONE.match(ln) for ln in progress), lines
+    stored = int(DONE.match(([first] + progress)[-1])[1])  # type: ignore[index]
+    assert last == (f"nlp-isac: interrupted: {stored}/60 instances are stored in d.h5 (run the "
+                    "same command to resume)"), lines
+    assert int(storage.read_sweep(tmp_path / "d.h5").finished().sum()) == stored
 
 
 #: Child code sending a terminal's Ctrl-C (SIGINT to its process group) at a chosen moment
