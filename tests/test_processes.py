@@ -165,22 +165,26 @@ def dask_port_taken() -> Iterator[None]:
 
 
 def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None:
-    p = start(sweep_args(tiny, "s.h5", "--workers", "2", "-q"), tmp_path)
+    p = start(sweep_args(tiny, "s.h5", "--workers", "2"), tmp_path)
+    err = Stderr(p)
     workers: set[int] = set()
     try:
-        assert wait_for(lambda: len(children(p.pid)) >= 2, 60), "workers did not start"
-        time.sleep(1.0)
-        workers = children(p.pid)                 # the workers and the resource tracker
+        err.wait_for(DONE.match)                  # an instance finished: the workers run
+        # both workers and the resource tracker (the pool spawns a worker per submit)
+        assert wait_for(lambda: len(children(p.pid)) >= 3, READY_S), children(p.pid)
+        workers = children(p.pid)
         os.kill(p.pid, signal.SIGKILL)
         p.wait(10)
-        survivors = [w for w in workers if not wait_for(lambda w=w: not alive(w), 5.0)]
-        assert survivors == [], "workers outlived their driver"
+        # a worker still starting exits in its initializer (its parent is gone), when a loaded
+        # machine lets it get there: a generous bound, met at once by a running worker
+        assert wait_for(lambda: not any(alive(w) for w in workers), READY_S), \
+            "workers outlived their driver"
     finally:
         for w in workers | children(p.pid):       # orphans hold the pipes open: end them
             if alive(w):
                 os.kill(w, signal.SIGKILL)
         p.kill()
-        p.communicate(timeout=30)
+        err.rest(30)
 
 
 def test_watchdog_exits_when_the_parent_is_gone() -> None:
@@ -191,27 +195,32 @@ def test_watchdog_exits_when_the_parent_is_gone() -> None:
     sh = subprocess.run(["sh", "-c", f"{sys.executable} -c \"{code}\" $$ >/dev/null 2>&1 & "
                          "echo $!"], capture_output=True, text=True, env=env, timeout=30)
     pid = int(sh.stdout.split()[0])
-    assert wait_for(lambda: not alive(pid), 10.0)
+    # the process exits in watch_parent, once it has started and imported nlp_isac: as late as
+    # a loaded machine lets it (a generous bound, not a fixed time)
+    assert wait_for(lambda: not alive(pid), READY_S)
 
 
 def test_sigterm_stops_compare_and_its_workers(tmp_path: Path, tiny: Path) -> None:
     pool = min(2, os.cpu_count() or 1)           # --workers is capped at the CPUs
     p = start(["compare", "--scenario", str(tiny), "--out", "c.h5", "--methods",
-               "ao,ao_ipopt", "--workers", str(pool), "-q"], tmp_path)
+               "ao,ao_ipopt", "--workers", str(pool), "-q" if pool > 1 else "-v"], tmp_path)
+    err = Stderr(p)
     try:
+        # ready: every worker spawned with the resource tracker (in the driver: inside the
+        # wait), or in-process the AO at work (a SIGTERM before the command's handler is set
+        # would kill it outright)
         if pool > 1:
-            assert wait_for(lambda: len(children(p.pid)) >= 2, 60), "workers did not start"
+            assert wait_for(lambda: len(children(p.pid)) >= pool + 1, READY_S), \
+                "workers did not start"
         else:
-            time.sleep(3.0)
+            err.wait_for(lambda ln: "iteration" in ln)
         workers = children(p.pid)
-        time.sleep(0.5)
         os.kill(p.pid, signal.SIGTERM)
-        _, err = p.communicate(timeout=30)
+        lines = err.rest(EXIT_S)
     finally:
         p.kill()
-    assert p.returncode == 130, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert lines == ["nlp-isac: interrupted"], err
+    assert p.returncode == 130, lines
+    assert [ln for ln in lines if not ln.startswith("  [")] == ["nlp-isac: interrupted"], lines
     assert wait_for(lambda: not any(alive(w) for w in workers), 5.0)
 
 
@@ -335,9 +344,11 @@ def test_as_completed_yields_every_future_once() -> None:
     assert sorted(got) == [1, 2, 4, 8, 16]
 
 
-def stderr_lines(p: subprocess.Popen[str], timeout: float = 40.0) -> list[str]:
+def stderr_lines(p: subprocess.Popen[str], timeout: float = READY_S + EXIT_S) -> list[str]:
     """The non-empty stderr lines of ``p`` once it exits (within ``timeout`` s, else
-    TimeoutExpired); its process group is killed in any case (workers left behind)."""
+    TimeoutExpired); its process group is killed in any case (workers left behind). The
+    default covers a start-up on a loaded machine, then the exit after its own Ctrl-C (40 s
+    left 20 s beyond the Dask close's own bound: about twice a start-up measured at load 8)."""
     try:
         _, err = p.communicate(timeout=timeout)
     finally:
