@@ -130,21 +130,27 @@ class Stderr:
     def rest(self, timeout: float) -> list[str]:
         """The non-empty lines after the last `wait_for`, once the child has exited (within
         ``timeout`` s, else TimeoutExpired) and every process holding its stderr with it;
-        its process group is killed in any case (workers left behind)."""
+        `close` in any case."""
         try:
             self.p.wait(timeout)
             self._thread.join(timeout)
         finally:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(self.p.pid, signal.SIGKILL)
-            self._thread.join(30)
-            self.p.communicate()
+            self.close()
         lines: list[str] = []
         while not self._lines.empty():
             line = self._lines.get()
             if line is not None and line.strip():
                 lines.append(line)
         return lines
+
+    def close(self) -> None:
+        """Kill the child's process group (workers left behind; nothing if gone) and close
+        its pipes; again: nothing."""
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.p.pid, signal.SIGKILL)
+        self._thread.join(30)
+        if self.p.returncode is None or not (self.p.stdout is None or self.p.stdout.closed):
+            self.p.communicate()
 
 
 @pytest.fixture
@@ -183,8 +189,7 @@ def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None
         for w in workers | children(p.pid):       # orphans hold the pipes open: end them
             if alive(w):
                 os.kill(w, signal.SIGKILL)
-        p.kill()
-        err.rest(30)
+        err.close()
 
 
 def test_watchdog_exits_when_the_parent_is_gone() -> None:
@@ -218,7 +223,7 @@ def test_sigterm_stops_compare_and_its_workers(tmp_path: Path, tiny: Path) -> No
         os.kill(p.pid, signal.SIGTERM)
         lines = err.rest(EXIT_S)
     finally:
-        p.kill()
+        err.close()
     assert p.returncode == 130, lines
     assert [ln for ln in lines if not ln.startswith("  [")] == ["nlp-isac: interrupted"], lines
     assert wait_for(lambda: not any(alive(w) for w in workers), 5.0)
@@ -235,8 +240,8 @@ def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: 
         os.killpg(p.pid, signal.SIGINT)           # a terminal's Ctrl-C: the whole group
         lines = err.rest(EXIT_S)
     finally:
-        p.kill()
-    assert p.returncode == 130, lines
+        err.close()
+    assert p.returncode == 130 and lines, lines
     assert err.seen[:-1] == ["sweep: 0/60 instances done, 60 to run"], err.seen  # no chatter
     # an instance that finished before the Ctrl-C took effect (the test is late on a loaded
     # machine, or the driver was committing it) is told and stored as usual; then one line
