@@ -194,15 +194,20 @@ def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None
 
 def test_watchdog_exits_when_the_parent_is_gone() -> None:
     code = ("import sys, time; from nlp_isac.executors import watch_parent; "
-            "watch_parent(int(sys.argv[1]), 0.05); time.sleep(60)")
+            f"watch_parent(int(sys.argv[1]), 0.05); time.sleep({10 * READY_S:g})")
     # the watched process's parent is a shell that exits at once: the watchdog must notice
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     sh = subprocess.run(["sh", "-c", f"{sys.executable} -c \"{code}\" $$ >/dev/null 2>&1 & "
                          "echo $!"], capture_output=True, text=True, env=env, timeout=30)
     pid = int(sh.stdout.split()[0])
     # the process exits in watch_parent, once it has started and imported nlp_isac: as late as
-    # a loaded machine lets it (a generous bound, not a fixed time)
-    assert wait_for(lambda: not alive(pid), READY_S)
+    # a loaded machine lets it (a generous bound, not a fixed time; its sleep outlasts the
+    # bound, so only the watchdog ends it in time)
+    try:
+        assert wait_for(lambda: not alive(pid), READY_S)
+    finally:
+        if alive(pid):
+            os.kill(pid, signal.SIGKILL)
 
 
 def test_sigterm_stops_compare_and_its_workers(tmp_path: Path, tiny: Path) -> None:
