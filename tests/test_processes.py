@@ -5,17 +5,20 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
+import re
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
-from nlp_isac import executors
+from nlp_isac import executors, storage
 from nlp_isac.errors import ScenarioError
 from nlp_isac.scenario import Scenario
 
@@ -78,75 +81,181 @@ def sweep_args(tiny: Path, out: str, *extra: str) -> list[str]:
             out, "--options", '{"ao": {"max_outer": 1}}', *extra]
 
 
+#: Longest wait (s) for a child to be ready (its workers started, an instance finished, its
+#: watchdog at work): generous, as a loaded machine may be slow; readiness ends it sooner.
+READY_S = 90.0
+
+#: Longest wait (s) for a child to exit after its Ctrl-C or SIGTERM: the product's own bound
+#: (a Dask client, then its cluster, closed within DASK_CLOSE_TIMEOUT_S each) and 40 s for the
+#: rest (a pool's workers joined, interpreter exit) on a loaded machine; a hang is for ever.
+EXIT_S = 2 * executors.DASK_CLOSE_TIMEOUT_S + 40.0
+
+#: A sweep's progress line for a finished instance (``-q`` not given, stderr no terminal).
+DONE = re.compile(r"^sweep: (\d+)/(\d+) done, ")
+
+
+class Stderr:
+    """A child's stderr, read line by line by a thread as it comes: a test waits for the line
+    that says the child is ready (`wait_for`), with a bound, instead of sleeping a fixed time;
+    `rest` gives the lines that follow, once the child has exited."""
+
+    def __init__(self, p: subprocess.Popen[str]) -> None:
+        self.p = p
+        self.seen: list[str] = []
+        self._lines: queue.Queue[str | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        assert self.p.stderr is not None
+        for line in self.p.stderr:
+            self._lines.put(line.rstrip("\n"))
+        self._lines.put(None)
+
+    def wait_for(self, pred: Callable[[str], object], timeout: float = READY_S) -> str:
+        """The first line for which ``pred`` is true; AssertionError when the child exits or
+        ``timeout`` seconds pass first (with what it printed)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                line = self._lines.get(timeout=max(deadline - time.monotonic(), 0.0))
+            except queue.Empty:
+                raise AssertionError(f"no such line within {timeout:g} s: {self.seen}") from None
+            if line is None:
+                raise AssertionError(f"exited ({self.p.wait()}) first: {self.seen}")
+            self.seen.append(line)
+            if pred(line):
+                return line
+
+    def rest(self, timeout: float) -> list[str]:
+        """The non-empty lines after the last `wait_for`, once the child has exited (within
+        ``timeout`` s, else TimeoutExpired) and every process holding its stderr with it;
+        `close` in any case."""
+        try:
+            self.p.wait(timeout)
+            self._thread.join(timeout)
+        finally:
+            self.close()
+        lines: list[str] = []
+        while not self._lines.empty():
+            line = self._lines.get()
+            if line is not None and line.strip():
+                lines.append(line)
+        return lines
+
+    def close(self) -> None:
+        """Kill the child's process group (workers left behind; nothing if gone) and close
+        its pipes; again: nothing."""
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.p.pid, signal.SIGKILL)
+        self._thread.join(30)
+        if self.p.returncode is None or not (self.p.stdout is None or self.p.stdout.closed):
+            self.p.communicate()
+
+
+@pytest.fixture
+def dask_port_taken() -> Iterator[None]:
+    """Dask's default scheduler HTTP port (127.0.0.1:8787) held, as another Dask cluster on the
+    machine holds it (another suite, a second sweep): a local cluster must then say nothing
+    about it ("Port 8787 is already in use" broke the one-line Ctrl-C message). Already held
+    by someone else: the same case."""
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    with contextlib.suppress(OSError):
+        sock.bind(("127.0.0.1", 8787))
+        sock.listen()
+    try:
+        yield
+    finally:
+        sock.close()
+
+
 def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None:
-    p = start(sweep_args(tiny, "s.h5", "--workers", "2", "-q"), tmp_path)
+    p = start(sweep_args(tiny, "s.h5", "--workers", "2"), tmp_path)
+    err = Stderr(p)
     workers: set[int] = set()
     try:
-        assert wait_for(lambda: len(children(p.pid)) >= 2, 60), "workers did not start"
-        time.sleep(1.0)
-        workers = children(p.pid)                 # the workers and the resource tracker
+        err.wait_for(DONE.match)                  # an instance finished: the workers run
+        # both workers and the resource tracker (the pool spawns a worker per submit)
+        assert wait_for(lambda: len(children(p.pid)) >= 3, READY_S), children(p.pid)
+        workers = children(p.pid)
         os.kill(p.pid, signal.SIGKILL)
         p.wait(10)
-        survivors = [w for w in workers if not wait_for(lambda w=w: not alive(w), 5.0)]
-        assert survivors == [], "workers outlived their driver"
+        # a worker still starting exits in its initializer (its parent is gone), when a loaded
+        # machine lets it get there: a generous bound, met at once by a running worker
+        assert wait_for(lambda: not any(alive(w) for w in workers), READY_S), \
+            "workers outlived their driver"
     finally:
         for w in workers | children(p.pid):       # orphans hold the pipes open: end them
             if alive(w):
                 os.kill(w, signal.SIGKILL)
-        p.kill()
-        p.communicate(timeout=30)
+        err.close()
 
 
 def test_watchdog_exits_when_the_parent_is_gone() -> None:
     code = ("import sys, time; from nlp_isac.executors import watch_parent; "
-            "watch_parent(int(sys.argv[1]), 0.05); time.sleep(60)")
+            f"watch_parent(int(sys.argv[1]), 0.05); time.sleep({10 * READY_S:g})")
     # the watched process's parent is a shell that exits at once: the watchdog must notice
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     sh = subprocess.run(["sh", "-c", f"{sys.executable} -c \"{code}\" $$ >/dev/null 2>&1 & "
                          "echo $!"], capture_output=True, text=True, env=env, timeout=30)
     pid = int(sh.stdout.split()[0])
-    assert wait_for(lambda: not alive(pid), 10.0)
+    # the process exits in watch_parent, once it has started and imported nlp_isac: as late as
+    # a loaded machine lets it (a generous bound, not a fixed time; its sleep outlasts the
+    # bound, so only the watchdog ends it in time)
+    try:
+        assert wait_for(lambda: not alive(pid), READY_S)
+    finally:
+        if alive(pid):
+            os.kill(pid, signal.SIGKILL)
 
 
 def test_sigterm_stops_compare_and_its_workers(tmp_path: Path, tiny: Path) -> None:
     pool = min(2, os.cpu_count() or 1)           # --workers is capped at the CPUs
     p = start(["compare", "--scenario", str(tiny), "--out", "c.h5", "--methods",
-               "ao,ao_ipopt", "--workers", str(pool), "-q"], tmp_path)
+               "ao,ao_ipopt", "--workers", str(pool), "-q" if pool > 1 else "-v"], tmp_path)
+    err = Stderr(p)
     try:
+        # ready: every worker spawned with the resource tracker (in the driver: inside the
+        # wait), or in-process the AO at work (a SIGTERM before the command's handler is set
+        # would kill it outright)
         if pool > 1:
-            assert wait_for(lambda: len(children(p.pid)) >= 2, 60), "workers did not start"
+            assert wait_for(lambda: len(children(p.pid)) >= pool + 1, READY_S), \
+                "workers did not start"
         else:
-            time.sleep(3.0)
+            err.wait_for(lambda ln: "iteration" in ln)
         workers = children(p.pid)
-        time.sleep(0.5)
         os.kill(p.pid, signal.SIGTERM)
-        _, err = p.communicate(timeout=30)
+        lines = err.rest(EXIT_S)
     finally:
-        p.kill()
-    assert p.returncode == 130, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert lines == ["nlp-isac: interrupted"], err
+        err.close()
+    assert p.returncode == 130, lines
+    assert [ln for ln in lines if not ln.startswith("  [")] == ["nlp-isac: interrupted"], lines
     assert wait_for(lambda: not any(alive(w) for w in workers), 5.0)
 
 
-def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: Path) -> None:
+def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: Path,
+                                                          dask_port_taken: None) -> None:
     import distributed  # noqa: F401  (installed by the test extra: missing is a failure)
 
     p = start(sweep_args(tiny, "d.h5", "--scheduler", "local", "--workers", "1"), tmp_path)
+    err = Stderr(p)
     try:
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 90:         # the first finished instance
-            line = p.stderr.readline()
-            if "done," in line and " 0/" not in line:
-                break
+        first = err.wait_for(DONE.match)          # the first finished instance
         os.killpg(p.pid, signal.SIGINT)           # a terminal's Ctrl-C: the whole group
-        _, err = p.communicate(timeout=60)
+        lines = err.rest(EXIT_S)
     finally:
-        p.kill()
-    assert p.returncode == 130
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("nlp-isac: interrupted: "), err
-    assert "instances are stored in d.h5" in lines[0]
+        err.close()
+    assert p.returncode == 130 and lines, lines
+    assert err.seen[:-1] == ["sweep: 0/60 instances done, 60 to run"], err.seen  # no chatter
+    # an instance that finished before the Ctrl-C took effect (the test is late on a loaded
+    # machine, or the driver was committing it) is told and stored as usual; then one line
+    *progress, last = lines
+    assert all(DONE.match(ln) for ln in progress), lines
+    stored = int(DONE.match(([first] + progress)[-1])[1])  # type: ignore[index]
+    assert last == (f"nlp-isac: interrupted: {stored}/60 instances are stored in d.h5 (run the "
+                    "same command to resume)"), lines
+    assert int(storage.read_sweep(tmp_path / "d.h5").finished().sum()) == stored
 
 
 #: Child code sending a terminal's Ctrl-C (SIGINT to its process group) at a chosen moment
@@ -186,7 +295,8 @@ STORED = ": 0/{runs} instances are stored in d.h5 (run the same command to resum
 @pytest.mark.parametrize("hook, runs, detail", [(IN_WAIT, 30, STORED), (IN_STARTUP, 2, "")],
                          ids=["inside-wait", "cluster-startup"])
 def test_ctrl_c_at_a_racy_moment_of_a_local_dask_sweep(tmp_path: Path, tiny: Path, hook: str,
-                                                      runs: int, detail: str) -> None:
+                                                      runs: int, detail: str,
+                                                      dask_port_taken: None) -> None:
     import distributed  # noqa: F401
 
     p = start(["sweep", "--antennas", "2", "--runs", str(runs), "--scenario", str(tiny),
@@ -244,9 +354,11 @@ def test_as_completed_yields_every_future_once() -> None:
     assert sorted(got) == [1, 2, 4, 8, 16]
 
 
-def stderr_lines(p: subprocess.Popen[str], timeout: float = 40.0) -> list[str]:
+def stderr_lines(p: subprocess.Popen[str], timeout: float = READY_S + EXIT_S) -> list[str]:
     """The non-empty stderr lines of ``p`` once it exits (within ``timeout`` s, else
-    TimeoutExpired); its process group is killed in any case (workers left behind)."""
+    TimeoutExpired); its process group is killed in any case (workers left behind). The
+    default covers a start-up on a loaded machine, then the exit after its own Ctrl-C (40 s
+    left 20 s beyond the Dask close's own bound: about twice a start-up measured at load 8)."""
     try:
         _, err = p.communicate(timeout=timeout)
     finally:
