@@ -44,10 +44,11 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import __version__, provenance
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario, paper_scenario, random_scenario
-from nlp_isac.schemes import SCHEMES, solve_schemes
+from nlp_isac import __version__
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario, paper_scenario, random_scenario
+from nlp_isac.io import provenance
+from nlp_isac.methods.registry import SCHEMES, solve_schemes
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEME_NAMES = tuple(SCHEMES)
@@ -61,8 +62,8 @@ GUARANTEE_TOL = 1e-9
 CLI_CODE = """\
 import json, time
 t0 = time.perf_counter()
-from nlp_isac.scenario import paper_scenario
-from nlp_isac.schemes import SCHEMES, solve_schemes
+from nlp_isac.core.scenario import paper_scenario
+from nlp_isac.methods.registry import SCHEMES, solve_schemes
 out = solve_schemes(paper_scenario(), list(SCHEMES))
 print(json.dumps({"objectives": {k: r.objective for k, r in out.items()},
                   "verified": {k: r.verified for k, r in out.items()},

@@ -136,8 +136,8 @@ def speed_case() -> list[dict]:
     V_max + sqrt(2) s per slot) give away."""
     import dataclasses
 
-    from nlp_isac.scenario import Scenario
-    from nlp_isac.schemes import solve
+    from nlp_isac.core.scenario import Scenario
+    from nlp_isac.methods.registry import solve
 
     base = Scenario()
     rows = []
@@ -161,7 +161,7 @@ def speed_sentence(rows: list[dict]) -> str:
 def write_rows(path: Path, rows: list[dict]) -> None:
     """Write ``rows`` with this run's provenance (a list cannot hold a ``"provenance"``
     key, so the file is ``{"rows": rows, "provenance": ...}``)."""
-    from nlp_isac import provenance
+    from nlp_isac.io import provenance
 
     path.parent.mkdir(exist_ok=True)
     path.write_text(json.dumps(provenance.stamp({"rows": rows}), indent=1) + "\n",

@@ -47,11 +47,11 @@ def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
                                                              dict[tuple[str, str], Any], str]:
     """Run ``nlp-isac compare`` (its default ``--workers`` when None) on the paper scenario;
     return (wall s, exit code, results, output)."""
-    from nlp_isac import storage
+    from nlp_isac.io import storage
 
     out = workdir / "compare_paper.h5"
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "nlp_isac.cli", "compare", "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "nlp_isac.cli.app", "compare", "--out", str(out),
                            "--quiet", *([] if jobs is None else ["--workers", str(jobs)])],
                           capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
@@ -61,7 +61,7 @@ def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
 
 def random_case(seed: int, k: int) -> dict[str, Any]:
     """``ao`` and ``joint_nlp_from_ao`` (reusing that AO) on random scenario k."""
-    from nlp_isac.commands.compare import compare
+    from nlp_isac.cli.commands.compare import compare
 
     sc, _ = random_scenario(seed, k, schemes=JOINT_SCHEMES)
     planned = {"ao": list(JOINT_SCHEMES), "joint_nlp_from_ao": list(JOINT_SCHEMES)}
@@ -74,8 +74,8 @@ def random_case(seed: int, k: int) -> dict[str, Any]:
 
 def solve_timing(ao: Any, repeats: int) -> dict[str, Any]:
     """Build time and warm-started solve times at the paper scenario (M = 4, N = 24)."""
-    from nlp_isac import joint_nlp
-    from nlp_isac.scenario import paper_scenario
+    from nlp_isac.core.scenario import paper_scenario
+    from nlp_isac.methods import joint as joint_nlp
 
     sc = paper_scenario()
     out: dict[str, Any] = {}
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="--workers of the timed `nlp-isac compare` (default: its default, 1)")
     p.add_argument("--json", type=Path, default=Path("data/bench_nlp.json"))
     args = p.parse_args(argv)
-    from nlp_isac.executors import deferred_interrupts, local_process_pool
+    from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
     floors: list[tuple[str, str, str, bool]] = []   # (floor, measured, required, ok)
     report: dict[str, Any] = {"seed": args.seed, "random": args.random}
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     report["floors"] = [{"floor": f, "measured": m, "required": r, "ok": ok}
                         for f, m, r, ok in floors]
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    from nlp_isac import provenance
+    from nlp_isac.io import provenance
 
     args.json.write_text(json.dumps(provenance.stamp(report), indent=1, default=str) + "\n",
                          encoding="utf-8")

@@ -43,11 +43,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from nlp_isac import energy, provenance, uncertainty  # noqa: E402
-from nlp_isac.errors import ScenarioError  # noqa: E402
-from nlp_isac.result import Result  # noqa: E402
-from nlp_isac.scenario import Scenario, paper_scenario  # noqa: E402
-from nlp_isac.schemes import FEATURES, SCHEMES, methods, solve, solve_schemes  # noqa: E402
+from nlp_isac.core.errors import ScenarioError  # noqa: E402
+from nlp_isac.core.result import Result  # noqa: E402
+from nlp_isac.core.scenario import Scenario, paper_scenario  # noqa: E402
+from nlp_isac.io import provenance  # noqa: E402
+from nlp_isac.methods.registry import FEATURES, SCHEMES, methods, solve, solve_schemes  # noqa: E402
+from nlp_isac.model import energy, uncertainty  # noqa: E402
 
 VERIFY_RTOL = 1e-6
 
@@ -86,7 +87,7 @@ def write_table(out: dict[str, Any]) -> None:
 def dense_ok(sc: Scenario, r: Result, sensing_security: bool) -> dict[str, float]:
     """Worst cap margin and target margin at 4000 distances per disk (exact points for
     radius 0) and whether both hold to the verifier's tolerance."""
-    from nlp_isac import model
+    from nlp_isac.model import secrecy as model
 
     margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
     mg = model.margins(sc, r.trajectory_m, r.b, r.A_s)
@@ -238,8 +239,8 @@ def time_one(name: str) -> dict[str, Any]:
 def hessian_instructions(sc: Scenario) -> int:
     """Instructions of the built joint NLP's Hessian of the Lagrangian (proposed, the
     default options) of ``sc``'s shape; it must have been solved in this process."""
-    from nlp_isac import casadi_model as cm
-    from nlp_isac import joint_nlp
+    from nlp_isac.methods import joint as joint_nlp
+    from nlp_isac.symbolic import graphs as cm
 
     shape = cm.node_shape(sc, int(joint_nlp.DEFAULT_OPTIONS["disk_samples"]))
     bands = tuple(cm.band_pairs(sc, shape))
@@ -260,7 +261,7 @@ def time_floor(out: dict[str, Any], repeats: int) -> None:
     import os
     import subprocess
 
-    from nlp_isac.scenario import random_scenario
+    from nlp_isac.core.scenario import random_scenario
 
     load = [os.getloadavg()[0]]
     cold: dict[str, list[dict[str, Any]]] = {"paper": [], "multi": []}

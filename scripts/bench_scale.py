@@ -76,7 +76,7 @@ FLOORS = {"solve_n24_s": 1.0, "ratio_m64_m4": 3.0, "solve_n192_m4_s": 10.0, "rss
 
 
 def scenario_of(case: str, value: int) -> Any:
-    from nlp_isac.scenario import Scenario
+    from nlp_isac.core.scenario import Scenario
 
     if case == "M":
         return Scenario(antennas=value, slots=24)
@@ -92,7 +92,7 @@ CASES: list[tuple[str, int]] = ([("M", m) for m in (4, 8, 16, 32, 64)]
 
 def _stamped(report: dict[str, Any], previous: dict[str, Any] | None = None) -> str:
     """``report`` as JSON with this run's provenance (``previous``: the report it rewrites)."""
-    from nlp_isac import provenance
+    from nlp_isac.io import provenance
 
     return json.dumps(provenance.stamp(report, previous), indent=1, default=str) + "\n"
 
@@ -118,7 +118,7 @@ def peak_rss_mb() -> float:
 
 def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[str, Any],
            repeats: int, extra: dict[str, Any]) -> None:
-    from nlp_isac import joint_nlp as jn
+    from nlp_isac.methods import joint as jn
 
     sc = scenario_of(case, value)
     rss0 = peak_rss_mb()
@@ -186,8 +186,8 @@ def ao_start(sc: Any, starts: Path | None = None, name: str = ""
     written (atomically); ``source`` says which, and the seconds are those of the run that
     computed it.
     """
-    from nlp_isac.result import verify
-    from nlp_isac.schemes import solve
+    from nlp_isac.core.result import verify
+    from nlp_isac.methods.registry import solve
 
     path = None if starts is None else starts / f"{name}.npz"
     if path is not None and path.exists():
@@ -286,7 +286,7 @@ def floors(rows: list[dict[str, Any]], par: str = "subspace", default: bool = Fa
     """The issue's floors for the column ``par``, or (``default``) for the default
     ``parameterization="auto"`` (`nlp_isac.joint_nlp.resolve_parameterization`: the subspace
     for the paper's three steering nodes at every M >= 4)."""
-    from nlp_isac.joint_nlp import resolve_parameterization
+    from nlp_isac.methods.joint import resolve_parameterization
 
     missing = {"status": "not_run"}
 
@@ -400,9 +400,9 @@ def plot(report: dict[str, Any], path: Path) -> None:
 def quality_study(args: argparse.Namespace) -> dict[str, Any]:
     from compare_solvers import random_scenario
 
-    from nlp_isac import joint_nlp as jn
-    from nlp_isac import nlp_methods  # noqa: F401  (registers the joint methods)
-    from nlp_isac.schemes import solve
+    from nlp_isac.methods import joint as jn
+    from nlp_isac.methods import nlp as nlp_methods  # noqa: F401  (registers the joint methods)
+    from nlp_isac.methods.registry import solve
 
     extra = json.loads(args.options)   # for the subspace form only
     same: list[dict[str, Any]] = []

@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import scenario as scenario_mod
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.core import scenario as scenario_mod
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario
 
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
 SDP_SOLVERS = ("clarabel", "scs")
@@ -50,7 +50,7 @@ def random_scenario(seed: int, k: int, *, antennas: int = 4, slots: int = 24,
     """Scenario ``k`` of ``seed``: run ``k`` of `nlp_isac.scenario.random_scenario` (the
     sweep's run k), redrawn (``redraw=1, 2, ...``) until the thresholds of every scheme in
     ``schemes`` can be met. Returns (scenario, attempts)."""
-    from nlp_isac.schemes import check_inputs
+    from nlp_isac.methods.registry import check_inputs
 
     base = Scenario(antennas=antennas, slots=slots)
     for attempt in range(1000):
@@ -70,8 +70,11 @@ def warm_up(antennas: int, slots: int) -> None:
     """Build every cvxpy problem and CasADi solver of the shape once in this process."""
     if (antennas, slots) in _WARM:
         return
-    from nlp_isac import beamforming, initial, trajectory, trajectory_nlp
-    from nlp_isac.schemes import solve
+    from nlp_isac.methods.registry import solve
+    from nlp_isac.planning import initial
+    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
+    from nlp_isac.steps import trajectory_sca as trajectory
 
     sc = Scenario(antennas=antennas, slots=slots)
     rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
@@ -89,9 +92,12 @@ def warm_up(antennas: int, slots: int) -> None:
 # --------------------------------------------------------------------------- one scenario
 def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
     """All measurements on scenario ``k`` (a flat dict of floats / strings)."""
-    from nlp_isac import beamforming, initial, trajectory, trajectory_nlp
-    from nlp_isac.result import verify
-    from nlp_isac.schemes import solve
+    from nlp_isac.core.result import verify
+    from nlp_isac.methods.registry import solve
+    from nlp_isac.planning import initial
+    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
+    from nlp_isac.steps import trajectory_sca as trajectory
 
     warm_up(antennas, slots)
     sc, attempts = random_scenario(seed, k, antennas=antennas, slots=slots)
@@ -141,8 +147,8 @@ def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
 def write_h5(path: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> None:
     import h5py
 
-    from nlp_isac import provenance
-    from nlp_isac.storage import atomic_h5
+    from nlp_isac.io import provenance
+    from nlp_isac.io.storage import atomic_h5
 
     keys = sorted({k for r in rows for k in r})
     with atomic_h5(path) as f:
@@ -279,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done))
         return 0
-    from nlp_isac.executors import deferred_interrupts, local_process_pool
+    from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

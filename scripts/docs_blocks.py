@@ -94,11 +94,11 @@ def run_table(results: dict[Any, Any] | None = None) -> str:
     ``results``: ``{scheme: Result}`` of the four schemes by ``ao`` (the tests' session
     fixture ``paper_results``); solved here when not given.
     """
-    from nlp_isac.commands.run import format_table
-    from nlp_isac.scenario import paper_scenario
+    from nlp_isac.cli.commands.run import format_table
+    from nlp_isac.core.scenario import paper_scenario
 
     if results is None:
-        from nlp_isac.schemes import solve_schemes
+        from nlp_isac.methods.registry import solve_schemes
 
         results = solve_schemes(paper_scenario(), SCHEMES)
     table = format_table(results, scenario=paper_scenario(), times=False)
@@ -107,7 +107,7 @@ def run_table(results: dict[Any, Any] | None = None) -> str:
 
 def synopsis() -> str:
     """``nlp-isac COMMAND --help``'s usage lines (`nlp_isac.cli.synopsis`)."""
-    from nlp_isac.cli import synopsis as text
+    from nlp_isac.cli.app import synopsis as text
 
     return "```text\n" + text() + "\n```"
 
@@ -312,7 +312,7 @@ def global_paper() -> str:
 
 def global_pixels() -> str:
     """The bound's last step on the stored designs (``data/paper_results.h5``)."""
-    from nlp_isac import storage
+    from nlp_isac.io import storage
 
     _, res = storage.read_results(ROOT / "data" / "paper_results.h5")
     stats = [r.stats for (s, m), r in res.items() if m == "global" and "bound_pixel_m" in r.stats]
@@ -347,13 +347,13 @@ def gap_m8() -> str:
 
 # --------------------------------------------------------------------------- Monte Carlo
 def _sweep(name: str) -> Any:
-    from nlp_isac import storage
+    from nlp_isac.io import storage
 
     return storage.read_sweep(ROOT / "data" / name)
 
 
 def _means_table(data: Any) -> str:
-    from nlp_isac.analysis import summarize
+    from nlp_isac.study.analysis import summarize
 
     summ = summarize(data)
     ants = [int(m) for m in data.config.antennas]
@@ -371,7 +371,7 @@ def _statuses(data: Any) -> str:
 
 def sweep_ao() -> str:
     """The paper's Monte Carlo study by ``ao`` (``data/sweep_paper_seed1.h5``)."""
-    from nlp_isac.analysis import floor_checks
+    from nlp_isac.study.analysis import floor_checks
 
     data = _sweep("sweep_paper_seed1.h5")
     cfg = data.config
@@ -423,7 +423,7 @@ def sweep_methods() -> str:
     """Wall time, statuses and the proposed means of the study by every method."""
     import sweep_gain
 
-    from nlp_isac.analysis import summarize, timing_table
+    from nlp_isac.study.analysis import summarize, timing_table
 
     lines = ["| method | schemes | instances | wall time (2 workers) | runs by status | "
              "proposed, M = 4 … 18 | data |", "| --- | ---: | ---: | ---: | --- | --- | --- |"]
@@ -487,7 +487,8 @@ def node_floors() -> str:
 
 def figure_facts() -> str:
     """What the power and beampattern figures show (``data/paper_results.h5``, ``ao``)."""
-    from nlp_isac import analysis, storage
+    from nlp_isac.io import storage
+    from nlp_isac.study import analysis
 
     sc, res = storage.read_results(ROOT / "data" / "paper_results.h5")
 
@@ -513,8 +514,8 @@ def size_limits() -> str:
     (`nlp_isac.initial.size_estimate`, a fit in the code: no data file)."""
     import dataclasses
 
-    from nlp_isac import initial
-    from nlp_isac.scenario import paper_scenario
+    from nlp_isac.core.scenario import paper_scenario
+    from nlp_isac.planning import initial
 
     base = paper_scenario()
 
@@ -576,7 +577,7 @@ BLOCKS: dict[str, Block] = {
     "features": Block("scripts/bench_nodes.py --part table", ("data/bench_nodes.json",),
                       features),
     "node-floors": Block("scripts/bench_nodes.py", ("data/bench_nodes.json",), node_floors),
-    "size-limits": Block("nlp_isac.initial.size_estimate", ("nlp_isac/initial.py",),
+    "size-limits": Block("nlp_isac.planning.initial.size_estimate", ("nlp_isac/initial.py",),
                          size_limits),
     "figure-facts": Block("nlp-isac run --out data/paper_results.h5",
                           ("data/paper_results.h5",), figure_facts),

@@ -35,10 +35,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from nlp_isac import provenance
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario, random_scenario
-from nlp_isac.schemes import check_features, methods, solve_schemes
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario, random_scenario
+from nlp_isac.io import provenance
+from nlp_isac.methods.registry import check_features, methods, solve_schemes
 
 SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao", "global")
@@ -281,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         for a, run in todo:
             store(a, run, solve_instance(scenario(a, run), args.global_time))
     else:
-        from nlp_isac.executors import deferred_interrupts, local_process_pool
+        from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
         # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`)
         with local_process_pool(args.workers) as pool, deferred_interrupts() as interrupts:

@@ -22,8 +22,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from nlp_isac.initial import size_estimate  # noqa: E402
-from nlp_isac.scenario import Scenario  # noqa: E402
+from nlp_isac.core.scenario import Scenario  # noqa: E402
+from nlp_isac.planning.initial import size_estimate  # noqa: E402
 
 DEFAULT = ("24x4", "48x4", "96x4", "24x32", "24x64")
 
@@ -32,7 +32,7 @@ def measure(slots: int, antennas: int, folder: Path) -> tuple[float, float]:
     """(peak RSS in GB, wall seconds) of one run in a fresh process."""
     toml = folder / f"s_{slots}_{antennas}.toml"
     toml.write_text(f"slots = {slots}\nantennas = {antennas}\n", encoding="utf-8")
-    code = ("import resource, sys; from nlp_isac.cli import main; rc = main(); "
+    code = ("import resource, sys; from nlp_isac.cli.app import main; rc = main(); "
             "print('maxrss_kb', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "
             "file=sys.stderr); sys.exit(rc)")
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1",

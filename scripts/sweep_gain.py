@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from nlp_isac import storage
-from nlp_isac.errors import ResultsFileError
+from nlp_isac.core.errors import ResultsFileError
+from nlp_isac.io import storage
 
 
 def _paired_gains(data: storage.SweepData, base: storage.SweepData

@@ -29,9 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from nlp_isac import __version__, executors, provenance, storage, sweep
-from nlp_isac.analysis import timing_table
-from nlp_isac.commands.common import SweepProgress, parse_int_list, setup_logging
+from nlp_isac import __version__
+from nlp_isac.cli.commands.common import SweepProgress, parse_int_list, setup_logging
+from nlp_isac.io import provenance, storage
+from nlp_isac.study import executors, sweep
+from nlp_isac.study.analysis import timing_table
 
 
 def measure(cfg: storage.SweepConfig, workers: int, folder: Path

@@ -43,9 +43,9 @@ STARTS = ("cold", "sdr", "ao", "ao_plain", "resolve", "resolve_mult")
 
 def study_one(seed: int, k: int, antennas: int, slots: int, schemes: tuple[str, ...]
               ) -> dict[str, Any]:
-    from nlp_isac import joint_nlp
-    from nlp_isac.result import Result
-    from nlp_isac.schemes import SCHEMES, solve
+    from nlp_isac.core.result import Result
+    from nlp_isac.methods import joint as joint_nlp
+    from nlp_isac.methods.registry import SCHEMES, solve
 
     warm_up(antennas, slots)
     sc, attempts = random_scenario(seed, k, antennas=antennas, slots=slots, schemes=schemes)
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done, meta["schemes"]))
         return 0
-    from nlp_isac.executors import deferred_interrupts, local_process_pool
+    from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
     schemes = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     if "no_sensing_security" in schemes and "proposed" in schemes:

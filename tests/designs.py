@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nlp_isac import model
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
 
 
 def arc_trajectory(sc: Scenario, bulge_m: float) -> np.ndarray:

@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 import pytest
 
-import nlp_isac.ao
-import nlp_isac.steps
-from nlp_isac import model
-from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
-from nlp_isac.result import Result, Status, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import SCHEMES, solve
+import nlp_isac.methods.ao
+import nlp_isac.steps.protocol
+from nlp_isac.core.result import Result, Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.registry import SCHEMES, solve
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
 
 #: Regression floors on the paper scenario (best known: proposed 3.301, no_sensing_security
 #: 3.303, straight_flight 0.861 bps/Hz); a drop below means the method got worse.
@@ -135,7 +135,7 @@ class FailingBeamforming:
 def run_with_failure(monkeypatch: pytest.MonkeyPatch, sc: Scenario, mode: str
                      ) -> tuple[Result, FailingBeamforming]:
     fake = FailingBeamforming(mode)
-    monkeypatch.setattr(nlp_isac.steps, "optimize_beamforming", fake)
+    monkeypatch.setattr(nlp_isac.steps.protocol, "optimize_beamforming", fake)
     r = solve(sc, "proposed", options={"ao": {"max_outer": 4}})
     assert fake.loop_calls >= 2, "the failure was not reached"
     return r, fake

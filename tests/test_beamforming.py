@@ -8,10 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nlp_isac import beamforming as bf
-from nlp_isac import model
-from nlp_isac.result import Status, verify
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.result import Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps import sdr as bf
 
 LOG2E = model.LOG2E
 
@@ -517,7 +517,7 @@ def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
     trajectory has a slot next to the point equidistant from target and eavesdropper, where
     Clarabel stalls on the 24-slot SDP. SCS ran on the whole SDP there (6 solves, 33 s of
     the command's 36.7 s); now no 24-slot problem goes to SCS, and the design verifies."""
-    from nlp_isac import schemes
+    from nlp_isac.methods import registry as schemes
 
     sc = Scenario(eavesdropper_m=(300.0, 540.0))
     real_solve = bf.SdrProblem.solve

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 import references
 
-from nlp_isac import beamforming as bf
-from nlp_isac import initial, model, uncertainty
-from nlp_isac.result import verify
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac.core.result import verify
+from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import uncertainty
+from nlp_isac.planning import initial
+from nlp_isac.steps import sdr as bf
 
 LOG2E = model.LOG2E
 E2 = (350.0, 520.0)          # a second eavesdropper
@@ -295,7 +297,7 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
 
 
 def test_threshold_message_names_the_target() -> None:
-    from nlp_isac.errors import ScenarioError
+    from nlp_isac.core.errors import ScenarioError
 
     sc = Scenario(target_m=(Scenario().target_m, T2), gamma_t=(1e-6, 1e-3))
     with pytest.raises(ScenarioError) as info:

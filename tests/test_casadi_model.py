@@ -6,9 +6,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import model
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.symbolic import graphs as cm
 
 RTOL = 1e-10
 ANTENNAS = (1, 2, 4, 6)
@@ -243,9 +243,9 @@ def test_gradient_matches_finite_difference_and_paper(M: int) -> None:
 
 def _paper_gradient_difference(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
                                ) -> np.ndarray:
-    """varrho_u - varrho_e (N, 2) from nlp_isac.trajectory.paper_gradients (a missing or
+    """varrho_u - varrho_e (N, 2) from nlp_isac.steps.trajectory_sca.paper_gradients (a missing or
     renamed function or field fails this test: it never skips)."""
-    from nlp_isac.trajectory import paper_gradients
+    from nlp_isac.steps.trajectory_sca import paper_gradients
 
     return np.asarray(paper_gradients(sc, rho, b, A).objective_grad)
 

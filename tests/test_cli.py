@@ -10,10 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from nlp_isac import beamforming, cli, storage
-from nlp_isac.errors import ScenarioError
-from nlp_isac.result import Status
-from nlp_isac.scenario import Scenario
+from nlp_isac.cli import app as cli
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.result import Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.steps import sdr as beamforming
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = Scenario(slots=6)
@@ -21,7 +23,7 @@ TINY = Scenario(slots=6)
 
 def nlp_isac(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     """Run the command line in a fresh process (as ``nlp-isac`` would)."""
-    code = "import sys; from nlp_isac.cli import main; sys.exit(main())"
+    code = "import sys; from nlp_isac.cli.app import main; sys.exit(main())"
     return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True,
                           text=True, timeout=300,
                           env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin",
@@ -125,7 +127,7 @@ def test_a_failed_result_exits_1(tmp_path: Path, tiny_toml: Path, monkeypatch,
 def test_sweep_flags_are_bounded(tmp_path: Path, monkeypatch, args: tuple[str, ...],
                                  field: str, text: str,
                                  capsys: pytest.CaptureFixture[str]) -> None:
-    from nlp_isac import storage
+    from nlp_isac.io import storage
 
     monkeypatch.chdir(tmp_path)
     cfg = {"--seed": "seed", "--runs": "runs", "--antennas": "antennas"}[args[0]]

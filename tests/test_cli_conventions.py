@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from nlp_isac import cli, storage
-from nlp_isac.scenario import Scenario
+from nlp_isac.cli import app as cli
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = Scenario(slots=6)

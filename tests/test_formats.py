@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from nlp_isac import provenance, storage
-from nlp_isac.result import Status
+from nlp_isac.core.result import Status
+from nlp_isac.io import provenance, storage
 
 DATA = Path(__file__).parent / "data"
 RESULTS_V1 = DATA / "results_v1.h5"

@@ -11,16 +11,16 @@ import references
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nlp_isac import model
-from nlp_isac.beamforming import optimize_beamforming
-from nlp_isac.errors import ScenarioError
-from nlp_isac.globalopt import cells, dp, ipm
-from nlp_isac.globalopt import method as gm
-from nlp_isac.globalopt import position as gp
-from nlp_isac.globalopt.method import per_slot_optimum
-from nlp_isac.result import verify
-from nlp_isac.scenario import Scenario, random_scenario
-from nlp_isac.schemes import solve
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.result import verify
+from nlp_isac.core.scenario import Scenario, random_scenario
+from nlp_isac.methods.globalopt import cells, dp, ipm
+from nlp_isac.methods.globalopt import method as gm
+from nlp_isac.methods.globalopt import position as gp
+from nlp_isac.methods.globalopt.method import per_slot_optimum
+from nlp_isac.methods.registry import solve
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps.sdr import optimize_beamforming
 
 
 def _points(sc: Scenario, k: int, seed: int) -> np.ndarray:
@@ -667,7 +667,7 @@ def test_sampled_disk_relaxation_bounds_the_robust_value() -> None:
     """With error disks the per-slot designs hold on the whole disk (rigorous margins and
     4000 distances per disk), their value is the worst case, and the sampled relaxation's
     bound is above it and above every random robust design."""
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     sc = Scenario(**DISKS)
     rho = _points(sc, 4, 22)
@@ -711,7 +711,7 @@ def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
 def test_chosen_eavesdropper_interval_contains_the_clamped_distance() -> None:
     """The interval of c_e - c_u over a cell holds for the clamped disk distance at points of
     the cell, and its d_max bounds that distance (ChosenEavesdropper's proof)."""
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     sc = Scenario(**DISKS)
     rng = np.random.default_rng(5)
@@ -734,7 +734,7 @@ def test_global_on_several_nodes_and_a_disk_is_verified_and_bounded() -> None:
     design whose value is at most its certified bound, which is above every verified value of
     the other methods that honour the scenario and above the straight flight's global value
     (a flyable design of the same problem)."""
-    from nlp_isac.schemes import methods, scheme_spec
+    from nlp_isac.methods.registry import methods, scheme_spec
 
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0), **DISKS)
     g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}},
@@ -753,7 +753,7 @@ def test_global_on_several_nodes_and_a_disk_is_verified_and_bounded() -> None:
 
 
 def test_global_refuses_an_energy_budget_but_straight_flight_honours_it() -> None:
-    from nlp_isac import energy
+    from nlp_isac.model import energy
 
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
     sc = sc.replace(energy_budget_j=2.0 * energy.flight_energy_j(sc,

@@ -11,9 +11,10 @@ import pytest
 import references
 import scipy.linalg
 
-from nlp_isac import initial, model
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.planning import initial
 
 
 def sdp_max_target_gain(sc: Scenario, lk: model.Links, n: int, sensing_security: bool) -> float:
@@ -246,7 +247,7 @@ def test_straight_candidate_left_out_when_it_crosses_a_knife_edge_band() -> None
     passes the closed-form test there, but the DP's test of a position rejects it, and so
     must the candidates (its beamforming step finds no design with room: 2 s for nothing
     on the 2-target, 2-eavesdropper scenario of bench_nodes)."""
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     sc = paper_scenario().replace(eavesdropper_error_m=5.0)
     straight = model.straight_trajectory(sc)
@@ -295,7 +296,7 @@ def test_budget_start_keeps_off_the_knife_edge_band_within_the_budget() -> None:
     flight (`energy.within_budget`) puts slots on the knife-edge band, where the AO's
     beamforming step finds no design. The energy-weighted DP start meets the budget on
     positions the DP admits: off the band, with robust target slack."""
-    from nlp_isac import energy, uncertainty
+    from nlp_isac.model import energy, uncertainty
 
     sc = readme_multi(2500.0)
     plain = initial._dp_path(sc, True, "optimized")
@@ -318,7 +319,7 @@ def test_dp_leg_cost_trades_proxy_value_for_energy() -> None:
     """dp_trajectory with a leg cost: a larger weight never gives a path of more energy on
     the paper's map, and a huge one flies the least-energy grid path (within 3 % of the
     least flight energy, 1771 J: the grid's steps zigzag about the straight line)."""
-    from nlp_isac import energy
+    from nlp_isac.model import energy
 
     sc = paper_scenario()
 

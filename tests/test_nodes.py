@@ -8,10 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from nlp_isac import energy, model, schemes, uncertainty
-from nlp_isac.errors import ScenarioError
-from nlp_isac.result import verify
-from nlp_isac.scenario import Scenario, paper_scenario, random_positions, random_scenario
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.result import verify
+from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
+from nlp_isac.methods import registry as schemes
+from nlp_isac.model import energy, uncertainty
+from nlp_isac.model import secrecy as model
 
 
 def random_design(rng: np.random.Generator, N: int, M: int, power: float = 1.0
@@ -103,8 +105,8 @@ def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> N
     interval with both ends (hand values for a disk containing the ground point), an exact
     eavesdropper's row is its distance; `model.nodes`, the SDR's rows and the global
     method's `position_data` are built from these very rows."""
-    from nlp_isac import beamforming
-    from nlp_isac.globalopt import position
+    from nlp_isac.methods.globalopt import position
+    from nlp_isac.steps import sdr as beamforming
 
     sc = Scenario(start_m=(0.0, 0.0), end_m=(0.0, 0.0), user_m=(-50.0, 0.0),
                   target_m=(0.0, 50.0), eavesdropper_m=[[3.0, 4.0], [30.0, 40.0]],

@@ -21,9 +21,14 @@ import xarray as xr
 from test_cli import one_error_line
 from test_formats import _assert_netcdf_attributes
 
-from nlp_isac import analysis, cli, energy, model, plots, storage
-from nlp_isac.result import Result, Status, finalize
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac.cli import app as cli
+from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.io import storage
+from nlp_isac.model import energy
+from nlp_isac.model import secrecy as model
+from nlp_isac.report import plots
+from nlp_isac.study import analysis
 
 DATA = Path(__file__).parent / "data"
 ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
@@ -260,7 +265,7 @@ def test_bad_node_counts_are_refused(changes: dict, option: str) -> None:
 
 
 def test_sweep_csv_has_every_node(tmp_path: Path) -> None:
-    from nlp_isac.commands import export
+    from nlp_isac.cli.commands import export
 
     cfg = storage.SweepConfig(antennas=(4,), runs=2, seed=1, targets=1, eavesdroppers=2,
                               schemes=("proposed",))
@@ -344,7 +349,7 @@ def budget_toml(tmp_path: Path) -> Path:
 
 def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tmp_path: Path,
                                                            capsys, monkeypatch) -> None:
-    from nlp_isac import schemes
+    from nlp_isac.methods import registry as schemes
 
     def no_solve(*args, **kwargs):  # the refusal comes before any solve
         raise AssertionError("solved")
@@ -381,7 +386,7 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
     """The issue's bad inputs through the command line (lists of mismatched length, a
     negative radius, a budget below the least energy): exit 2, one line naming the field,
     before any solve."""
-    from nlp_isac import schemes
+    from nlp_isac.methods import registry as schemes
 
     base = [ln for ln in paper_scenario().to_toml().splitlines()
             if not ln.startswith(("target_m", "eavesdropper_m", "gamma_t", "gamma_e"))]
@@ -404,8 +409,8 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
 def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, caplog) -> None:
     import dataclasses
 
-    from nlp_isac import schemes
-    from nlp_isac.commands import compare
+    from nlp_isac.cli.commands import compare
+    from nlp_isac.methods import registry as schemes
 
     table = schemes.methods()
     patched = {name: dataclasses.replace(e, features=frozenset(
@@ -438,7 +443,8 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
                                                          capsys) -> None:
     """``nlp-isac sweep --targets 2 --eavesdroppers 3``: every run places 6 nodes, solves
     them, stores the node table; the figure of the sweep and the CSV read it back."""
-    from nlp_isac import initial, schemes
+    from nlp_isac.methods import registry as schemes
+    from nlp_isac.planning import initial
 
     monkeypatch.setitem(schemes._METHODS, "stand_in", schemes.MethodEntry(
         _stand_in, ("proposed", "straight_flight"), "test stand-in", {},
@@ -484,8 +490,8 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
 
 
 def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> None:
-    from nlp_isac.commands import common
-    from nlp_isac.commands.run import format_table
+    from nlp_isac.cli.commands import common
+    from nlp_isac.cli.commands.run import format_table
 
     sc, res = storage.read_results(multi_file)
     text = format_table(res, scenario=sc).splitlines()
@@ -505,7 +511,7 @@ def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> Non
 
 
 def test_paper_scenario_keeps_the_papers_csv_columns() -> None:
-    from nlp_isac.commands import export
+    from nlp_isac.cli.commands import export
 
     sc = Scenario(slots=6)
     r = design(sc.replace(gamma_t=1e-8))
@@ -519,7 +525,7 @@ def test_paper_scenario_keeps_the_papers_csv_columns() -> None:
 
 
 def test_reproduce_checks_read_every_node(multi_file: Path) -> None:
-    from nlp_isac.commands import reproduce
+    from nlp_isac.cli.commands import reproduce
 
     sc, res = storage.read_results(multi_file)
     checks = {c.name: c for c in reproduce.paper_checks(sc, res, "joint_nlp", slot=4)}
@@ -548,7 +554,7 @@ def test_multi_node_instances_travel_to_workers() -> None:
     """Sweep tasks are pickled to worker processes: a multi-node scenario survives it."""
     import pickle
 
-    from nlp_isac.sweep import InstanceTask
+    from nlp_isac.study.sweep import InstanceTask
 
     task = InstanceTask(0, 1, SC, ("proposed",), "joint_nlp", {})
     back = pickle.loads(pickle.dumps(task))

@@ -9,12 +9,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import energy, model, schemes, subspace, uncertainty
-from nlp_isac import joint_nlp as jn
-from nlp_isac.result import Status, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt
+from nlp_isac.core.result import Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods import joint as jn
+from nlp_isac.methods import registry as schemes
+from nlp_isac.model import energy, subspace, uncertainty
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt
+from nlp_isac.symbolic import graphs as cm
 
 RTOL = 1e-10
 
@@ -257,7 +259,7 @@ def test_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
 def test_trust_region_step_with_two_targets_and_two_eavesdroppers() -> None:
     """The TR-SCA (CasADi gradients, epigraph of the worst eavesdropper) from a feasible
     trajectory with fixed beams: feasible steps only, never worse, and it moves."""
-    from nlp_isac.trajectory import optimize_trajectory_sca
+    from nlp_isac.steps.trajectory_sca import optimize_trajectory_sca
 
     sc = two_and_two()
     rho, b, A = jn.cold_start(sc, sensing_security=True)
@@ -384,7 +386,7 @@ def test_joint_nlp_starts_from_the_first_sdr_iterate_with_several_eavesdropper_r
     """With several eavesdropper rows (per-slot SDPs, exchange rounds on the disks) the SDR
     start of joint_nlp stops after one SCA iteration unless the caller sets max_iterations;
     the paper's shape keeps the full SDR+SCA start (and its numbers)."""
-    from nlp_isac.nlp_methods import start_beamforming_options
+    from nlp_isac.methods.nlp import start_beamforming_options
 
     paper = Scenario(slots=8)
     assert start_beamforming_options(paper, {}) == {}
@@ -422,7 +424,7 @@ def test_trajectory_step_from_a_knife_edge_start_converges() -> None:
     met at equality, both rows below the NLP's margin). Like the joint NLP, the step asks
     there only what the start achieves, so IPOPT starts feasible and converges; before, it
     ran into its iteration limit (300)."""
-    from nlp_isac import beamforming
+    from nlp_isac.steps import sdr as beamforming
 
     sc = Scenario(slots=12, eavesdropper_error_m=5.0)
     rho = model.straight_trajectory(sc)

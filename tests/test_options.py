@@ -9,10 +9,13 @@ from pathlib import Path
 import cvxpy as cp
 import pytest
 
-from nlp_isac import cli, schemes, storage, trajectory_nlp
-from nlp_isac import options as opt
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.cli import app as cli
+from nlp_isac.core import options as opt
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.methods import registry as schemes
+from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
 
 SC = Scenario(slots=6)
 
@@ -145,7 +148,10 @@ def test_a_method_registers_its_own_dataclass(monkeypatch: pytest.MonkeyPatch) -
 
 
 def test_defaults_come_from_the_dataclasses() -> None:
-    from nlp_isac import ao, beamforming, joint_nlp, trajectory
+    from nlp_isac.methods import ao
+    from nlp_isac.methods import joint as joint_nlp
+    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import trajectory_sca as trajectory
 
     assert ao.DEFAULT_OPTIONS == opt.AOOptions().to_dict()
     assert beamforming.DEFAULT_OPTIONS == opt.BeamformingOptions().to_dict()
@@ -170,7 +176,7 @@ def test_sweep_config_rejects_bad_options_before_writing(tmp_path: Path,
 
 
 def test_sweep_options_are_canonical(tmp_path: Path) -> None:
-    from nlp_isac.commands import sweep as sweep_cmd
+    from nlp_isac.cli.commands import sweep as sweep_cmd
 
     def cfg(text: str) -> storage.SweepConfig:
         args = cli.build_parser().parse_args(["sweep", "--out", str(tmp_path / "s.h5"),

@@ -13,10 +13,13 @@ import numpy as np
 import pytest
 from designs import arc_trajectory, simple_beams
 
-from nlp_isac import cli, schemes, storage, sweep
-from nlp_isac.errors import OutputWriteError, ResultsFileError
-from nlp_isac.result import Result, Status, finalize
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac.cli import app as cli
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError
+from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.io import storage
+from nlp_isac.methods import registry as schemes
+from nlp_isac.study import sweep
 
 TINY = Scenario(slots=6)
 
@@ -241,7 +244,7 @@ def test_wrong_shapes_and_links_exit_2_and_leave_nothing(verified_file: Path, tm
 
 def test_failure_while_writing_leaves_no_partial_folder(verified_file: Path, tmp_path: Path,
                                                         monkeypatch, capsys) -> None:
-    from nlp_isac.commands import export as export_cmd
+    from nlp_isac.cli.commands import export as export_cmd
 
     real = export_cmd.write_csv
     calls = []

@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from nlp_isac.globalopt import cells, dp, pixels
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.globalopt import cells, dp, pixels
 
 #: Six slots, 12 m per slot, ends 40 m apart: a lens wide enough to bend the path.
 SC = Scenario(slots=6, start_m=(0.0, 0.0), end_m=(40.0, 0.0), v_max_m_s=5.0)

@@ -11,10 +11,14 @@ import pytest
 from matplotlib.collections import PolyCollection
 from matplotlib.image import AxesImage
 
-from nlp_isac import analysis, cli, model, plots, storage
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import solve_schemes
+from nlp_isac.cli import app as cli
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.methods.registry import solve_schemes
+from nlp_isac.model import secrecy as model
+from nlp_isac.report import plots
+from nlp_isac.study import analysis
 
 SC = Scenario(slots=8)
 SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
@@ -176,7 +180,7 @@ def test_convergence_legends_cover_no_marker(results) -> None:
 
 
 def test_missing_design_is_a_clear_error(results) -> None:
-    from nlp_isac.errors import ResultsFileError, ScenarioError
+    from nlp_isac.core.errors import ResultsFileError, ScenarioError
 
     with pytest.raises(ResultsFileError, match="proposed/joint_nlp"):
         plots.plot_trajectories(SC, results, method="joint_nlp")
@@ -276,7 +280,7 @@ def test_print_width_and_8pt_text(results, sweep_data) -> None:
     assert plots.plot_power(SC, results)[0].get_size_inches()[0] == pytest.approx(3.5)
     assert plots.plot_beampattern(SC, results, slot=4, resolution=21)[0].get_size_inches()[
         0] == pytest.approx(7.16)
-    from nlp_isac.errors import ScenarioError
+    from nlp_isac.core.errors import ScenarioError
 
     for bad in ("wide", 0.5, "30", "nan"):
         with pytest.raises(ScenarioError, match="--width"):
@@ -328,7 +332,7 @@ def test_one_run_has_no_interval(tmp_path: Path) -> None:
     assert np.isnan(summ["half_width"][0, 0]) and np.isnan(summ["std"][0, 0])
     # n = 2: t_{0.975, 1} = 12.706..., std = 0.7071
     assert summ["half_width"][0, 1] == pytest.approx(12.7062047 * np.sqrt(0.5) / np.sqrt(2))
-    from nlp_isac.commands.export import export_sweep
+    from nlp_isac.cli.commands.export import export_sweep
 
     export_sweep(tmp_path, d)
     with (tmp_path / "sweep_summary.csv").open() as fh:

@@ -15,15 +15,15 @@ from pathlib import Path
 
 import pytest
 
-from nlp_isac import executors
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.study import executors
 
 REPO = Path(__file__).resolve().parents[1]
 #: The command line in a child process; SIGINT gets Python's default handler even when this
 #: test runs in the background (``cmd &`` leaves SIGINT ignored, and children inherit that)
 CODE = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-        "from nlp_isac.cli import main; sys.exit(main())")
+        "from nlp_isac.cli.app import main; sys.exit(main())")
 
 
 def start(args: list[str], cwd: Path, code: str = CODE) -> subprocess.Popen[str]:
@@ -98,7 +98,7 @@ def test_workers_die_with_a_sigkilled_driver(tmp_path: Path, tiny: Path) -> None
 
 
 def test_watchdog_exits_when_the_parent_is_gone() -> None:
-    code = ("import sys, time; from nlp_isac.executors import watch_parent; "
+    code = ("import sys, time; from nlp_isac.study.executors import watch_parent; "
             "watch_parent(int(sys.argv[1]), 0.05); time.sleep(60)")
     # the watched process's parent is a shell that exits at once: the watchdog must notice
     env = {**os.environ, "PYTHONPATH": str(REPO)}
@@ -154,7 +154,7 @@ def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: 
 HOOKED = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
           "def ctrl_c(): os.killpg(0, signal.SIGINT)\n"
           "{hook}\n"
-          "from nlp_isac.cli import main; sys.exit(main())")
+          "from nlp_isac.cli.app import main; sys.exit(main())")
 #: The moment: while `concurrent.futures.wait` takes the futures' locks (as the original
 #: loop does) for the first time, after the sixth; a KeyboardInterrupt raised there left
 #: them held and Dask's event loop blocked on them, so the sweep never exited.
@@ -211,7 +211,7 @@ def test_ctrl_c_inside_a_wait_of_compare_with_workers(tmp_path: Path, tiny: Path
 #: A pool driven by `DeferredInterrupts.as_completed` with the same Ctrl-C inside a wait.
 AS_COMPLETED = """
 import time
-from nlp_isac.executors import deferred_interrupts, local_process_pool
+from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 done = 0
 try:
     with local_process_pool(2) as pool, deferred_interrupts() as interrupts:
@@ -229,7 +229,7 @@ def test_as_completed_of_a_pool_survives_a_ctrl_c_inside_a_wait(tmp_path: Path) 
     Ctrl-C left the futures' locks held and the process hung at exit; by
     `DeferredInterrupts.as_completed` it stops at the next wait with a KeyboardInterrupt
     (`concurrent.futures.as_completed` inside `deferred_interrupts` runs every task first)."""
-    code = HOOKED.replace("from nlp_isac.cli import main; sys.exit(main())", "").format(
+    code = HOOKED.replace("from nlp_isac.cli.app import main; sys.exit(main())", "").format(
         hook=IN_WAIT) + AS_COMPLETED
     lines = stderr_lines(start([], tmp_path, code))
     assert lines and lines[-1] == "KeyboardInterrupt", lines
@@ -321,7 +321,7 @@ def test_a_service_that_is_no_scheduler_is_given_up_in_bounded_time() -> None:
 
 
 def test_workers_are_capped_at_the_useful_number(caplog: pytest.LogCaptureFixture) -> None:
-    from nlp_isac.commands import common
+    from nlp_isac.cli.commands import common
 
     cpus = os.cpu_count() or 1
     common.log.propagate = True

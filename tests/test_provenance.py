@@ -21,9 +21,11 @@ import numpy as np
 import pytest
 
 import nlp_isac
-from nlp_isac import cli, provenance, storage, sweep
-from nlp_isac.result import Result, Status
-from nlp_isac.scenario import Scenario
+from nlp_isac.cli import app as cli
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import provenance, storage
+from nlp_isac.study import sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = Path(nlp_isac.__file__).resolve().parent
@@ -301,7 +303,7 @@ def test_version_prints_every_library_and_the_commit(capsys: pytest.CaptureFixtu
 
 
 def test_version_loads_no_solver() -> None:
-    code = ("import sys; from nlp_isac.cli import main; rc = main(['--version']); "
+    code = ("import sys; from nlp_isac.cli.app import main; rc = main(['--version']); "
             "print(sorted(m for m in ('cvxpy', 'casadi', 'matplotlib', 'h5py') "
             "if m in sys.modules), file=sys.stderr); sys.exit(rc)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -11,12 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import nlp_isac.ao
-import nlp_isac.beamforming
-import nlp_isac.steps
-from nlp_isac import initial, schemes
-from nlp_isac.errors import ECHO_LIMIT, ScenarioError, echo
-from nlp_isac.scenario import BOUNDS, MAX_FILE_BYTES, Scenario, paper_scenario
+import nlp_isac.methods.ao
+import nlp_isac.steps.protocol
+import nlp_isac.steps.sdr
+from nlp_isac.core.errors import ECHO_LIMIT, ScenarioError, echo
+from nlp_isac.core.scenario import BOUNDS, MAX_FILE_BYTES, Scenario, paper_scenario
+from nlp_isac.methods import registry as schemes
+from nlp_isac.planning import initial
 
 REPO = Path(__file__).resolve().parents[1]
 DATA_TOML = REPO / "data" / "paper_default.toml"
@@ -233,9 +234,10 @@ def no_solver(monkeypatch: pytest.MonkeyPatch) -> list[str]:
             raise AssertionError(f"{name} called before the inputs were checked")
         return fn
 
-    monkeypatch.setattr(nlp_isac.beamforming, "optimize_beamforming",
+    monkeypatch.setattr(nlp_isac.steps.sdr, "optimize_beamforming",
                         forbidden("optimize_beamforming"))
-    monkeypatch.setattr(nlp_isac.steps, "optimize_beamforming", forbidden("optimize_beamforming"))
+    monkeypatch.setattr(nlp_isac.steps.protocol, "optimize_beamforming",
+                        forbidden("optimize_beamforming"))
     monkeypatch.setattr(cp.Problem, "solve", forbidden("cvxpy.Problem.solve"))
     return calls
 

@@ -8,11 +8,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from nlp_isac import steps
-from nlp_isac.ao import alternating_optimization
-from nlp_isac.result import Result, Status
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import SCHEMES, solve_order, solve_schemes, warm_start_for
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.ao import alternating_optimization
+from nlp_isac.methods.registry import SCHEMES, solve_order, solve_schemes, warm_start_for
+from nlp_isac.steps import protocol as steps
 
 
 class Counting(steps.SdrSca):
@@ -80,6 +80,6 @@ def test_every_beamforming_step_has_the_protocol(beam: str) -> None:
 
 
 def test_the_steps_know_every_feature_of_the_registry() -> None:
-    from nlp_isac.schemes import FEATURES
+    from nlp_isac.methods.registry import FEATURES
 
     assert steps.ALL_FEATURES == frozenset(FEATURES)

@@ -12,17 +12,18 @@ import numpy as np
 import pytest
 
 import nlp_isac
-from nlp_isac import model, storage
-from nlp_isac.errors import OutputWriteError, ResultsFileError
-from nlp_isac.result import Result, Status, finalize
-from nlp_isac.scenario import Scenario
-from nlp_isac.storage import (
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError
+from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.io.storage import (
     atomic_h5,
     open_results_file,
     read_results,
     read_scenario,
     write_results,
 )
+from nlp_isac.model import secrecy as model
 
 SC = Scenario(slots=6, antennas=3)
 

@@ -9,13 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import joint_nlp as jn
-from nlp_isac import model
-from nlp_isac import subspace as sub
-from nlp_isac.result import Result, verify
-from nlp_isac.scenario import Scenario, random_scenario
-from nlp_isac.schemes import SCHEMES, solve
+from nlp_isac.core.result import Result, verify
+from nlp_isac.core.scenario import Scenario, random_scenario
+from nlp_isac.methods import joint as jn
+from nlp_isac.methods.registry import SCHEMES, solve
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace as sub
+from nlp_isac.symbolic import graphs as cm
 
 SLOTS = 8
 

@@ -20,11 +20,13 @@ import h5py
 import numpy as np
 import pytest
 
-from nlp_isac import analysis, cli, executors, storage, sweep
-from nlp_isac import schemes as schemes_mod
-from nlp_isac.commands import common
-from nlp_isac.errors import ResultsFileError, ScenarioError
-from nlp_isac.scenario import Scenario, random_positions
+from nlp_isac.cli import app as cli
+from nlp_isac.cli.commands import common
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.scenario import Scenario, random_positions
+from nlp_isac.io import storage
+from nlp_isac.methods import registry as schemes_mod
+from nlp_isac.study import analysis, executors, sweep
 
 BASE = Scenario(slots=6)
 OPTIONS = {"ao": {"max_outer": 2}}
@@ -182,7 +184,7 @@ def test_killed_sweep_process_resumes(reference: storage.SweepData, base_toml: P
                                       tmp_path: Path) -> None:
     """SIGKILL the CLI mid-sweep: the file stays valid, the same command finishes it."""
     out = tmp_path / "killed.h5"
-    cmd = [sys.executable, "-m", "nlp_isac.cli", *cli_args(out, base_toml)]
+    cmd = [sys.executable, "-m", "nlp_isac.cli.app", *cli_args(out, base_toml)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
@@ -256,7 +258,7 @@ def test_a_verified_run_that_stopped_short_says_how() -> None:
 
 def test_one_infeasible_scheme_leaves_the_others(monkeypatch: pytest.MonkeyPatch,
                                                  tmp_path: Path) -> None:
-    from nlp_isac import schemes
+    from nlp_isac.methods import registry as schemes
 
     real = schemes.check_inputs
 
@@ -312,7 +314,7 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
 
     monkeypatch.setattr(sweep, "solve_instance", flaky)
     out = tmp_path / "e.h5"
-    with caplog.at_level("WARNING", logger="nlp_isac.sweep"):
+    with caplog.at_level("WARNING", logger="nlp_isac.study.sweep"):
         data = sweep.run_sweep(TINY, out)
     assert set(data.status[:, 1, 0]) == {storage.ERROR}
     assert "RuntimeError: boom" in data.message[0, 1, 0]
@@ -461,8 +463,8 @@ def test_reproduce_quick_within_five_minutes(tmp_path: Path) -> None:
 
 
 def test_default_schemes_follow_the_method() -> None:
-    from nlp_isac.commands import sweep as sweep_cmd
-    from nlp_isac.schemes import methods
+    from nlp_isac.cli.commands import sweep as sweep_cmd
+    from nlp_isac.methods.registry import methods
 
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
@@ -479,7 +481,7 @@ def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) 
     study (one generator, `nlp_isac.scenario.random_scenario`)."""
     import importlib
 
-    from nlp_isac.scenario import random_scenario
+    from nlp_isac.core.scenario import random_scenario
 
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
     bench = importlib.import_module("bench")

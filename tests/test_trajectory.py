@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nlp_isac import model
-from nlp_isac import trajectory as tr
-from nlp_isac.beamforming import optimize_beamforming
-from nlp_isac.result import Status, verify
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.result import Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps import trajectory_sca as tr
+from nlp_isac.steps.sdr import optimize_beamforming
 
 ANTENNAS = (1, 2, 4, 6)
 FD_STEP_M = 1e-2

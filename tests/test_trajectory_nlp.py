@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from designs import arc_trajectory, simple_beams
 
-from nlp_isac import model
-from nlp_isac import trajectory_nlp as tn
-from nlp_isac.result import Status, verify
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac.core.result import Status, verify
+from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps import trajectory_ipopt as tn
 
 
 # --------------------------------------------------------------------------- fixtures
@@ -169,7 +169,7 @@ def test_shape_errors() -> None:
 @functools.cache
 def beamformed(M: int) -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
     """An 8-slot scenario, an arc and the beamforming step's (b, A_s) there (in the span)."""
-    from nlp_isac.beamforming import optimize_beamforming
+    from nlp_isac.steps.sdr import optimize_beamforming
 
     sc = Scenario(slots=8, antennas=M)
     rho0 = arc_trajectory(sc, 30.0)

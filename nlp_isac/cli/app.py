@@ -15,8 +15,8 @@ import argparse
 import importlib
 import sys
 
-from nlp_isac.commands import common
-from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError
+from nlp_isac.cli.commands import common
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export", "options")
@@ -31,7 +31,8 @@ def _formatter(prog: str) -> argparse.HelpFormatter:
 def version_text() -> str:
     """What ``--version`` prints: ``nlp-isac <version>``, then one line per library and the
     git commit (`nlp_isac.provenance.describe`)."""
-    from nlp_isac import __version__, provenance
+    from nlp_isac import __version__
+    from nlp_isac.io import provenance
 
     return f"nlp-isac {__version__}\n{provenance.describe()}"
 
@@ -72,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "commit, and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        module = importlib.import_module(f"nlp_isac.commands.{name}")
+        module = importlib.import_module(f"nlp_isac.cli.commands.{name}")
         p = sub.add_parser(name, help=module.HELP, description=module.HELP,
                            formatter_class=_formatter)
         module.add_arguments(p)

@@ -49,9 +49,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from nlp_isac.errors import ScenarioError
-from nlp_isac.result import VERIFY_RTOL
-from nlp_isac.subspace import BASIS_RTOL, DISK_SAMPLES
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.result import VERIFY_RTOL
+from nlp_isac.model.subspace import BASIS_RTOL, DISK_SAMPLES
 
 __all__ = [
     "JOINT_PARAMETERIZATIONS",

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import model
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
 
 #: Relative feasibility tolerance of the verifier.
 VERIFY_RTOL = 1e-6

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac.errors import ScenarioError, echo
+from nlp_isac.core.errors import ScenarioError, echo
 
 Point = tuple[float, float]
 
@@ -207,7 +207,7 @@ class Scenario:
             )
         if self.energy_budget_j is not None:
             _check_range("energy_budget_j", self.energy_budget_j)
-            from nlp_isac import energy  # the model needs the validated fields
+            from nlp_isac.model import energy  # the model needs the validated fields
 
             energy.check_budget(self)
 

@@ -143,11 +143,9 @@ import filelock
 import h5py
 import numpy as np
 
-from nlp_isac import provenance
-from nlp_isac.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
-from nlp_isac.initial import check_size
-from nlp_isac.result import Result, Status
-from nlp_isac.scenario import (
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import (
     MAX_NODES_PER_ROLE,
     PAPER_REGION_M,
     Region,
@@ -155,9 +153,11 @@ from nlp_isac.scenario import (
     place_nodes,
     random_positions,
 )
+from nlp_isac.io import provenance
+from nlp_isac.planning.initial import check_size
 
 if TYPE_CHECKING:
-    from nlp_isac.sweep import InstanceResult
+    from nlp_isac.study.sweep import InstanceResult
 
 __all__ = [
     "ERROR",
@@ -824,7 +824,7 @@ def _report_arrays(sc: Scenario, r: Result
                    ) -> dict[str, tuple[type, tuple[str, ...], str, str, np.ndarray]]:
     """The per-slot report of design ``r`` (`nlp_isac.analysis.slot_report`) as datasets;
     NaN (and worst eavesdropper 0) for a design whose arrays are not finite."""
-    from nlp_isac.analysis import slot_report
+    from nlp_isac.study.analysis import slot_report
 
     arrays = (np.asarray(r.trajectory_m), np.asarray(r.b), np.asarray(r.A_s))
     rep = None
@@ -921,8 +921,8 @@ def reverify(sc: Scenario, results: Mapping[Key, Result]) -> dict[Key, Result]:
     recomputed from the arrays, and a design that fails the verifier is reported as
     ``failed`` (not verified) whatever its stored flag says; a stored failure stays one.
     """
-    from nlp_isac.result import verify
-    from nlp_isac.schemes import SCHEMES
+    from nlp_isac.core.result import verify
+    from nlp_isac.methods.registry import SCHEMES
 
     out: dict[Key, Result] = {}
     for key, r in results.items():
@@ -1124,7 +1124,7 @@ def scenario_diff(a: Scenario, b: Scenario, labels: tuple[str, str] = ("file has
 
 # =========================================================================== sweep files
 def _all_schemes() -> tuple[str, ...]:
-    from nlp_isac.schemes import SCHEMES
+    from nlp_isac.methods.registry import SCHEMES
 
     return tuple(SCHEMES)
 
@@ -1195,7 +1195,7 @@ class SweepConfig:
             Naming the option (``--antennas``, ``--runs``, ``--seed``, ``--schemes``,
             ``--method``) and the fix.
         """
-        from nlp_isac import schemes as schemes_mod
+        from nlp_isac.methods import registry as schemes_mod
 
         if not self.antennas:
             raise ScenarioError("--antennas", "is empty", "give e.g. 4,6,8")

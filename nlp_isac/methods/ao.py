@@ -20,12 +20,19 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import energy, initial, model
-from nlp_isac.beamforming import BeamformingResult
-from nlp_isac.options import AOOptions
-from nlp_isac.result import Result, Status, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.steps import BEAMFORMING_STEPS, TRAJECTORY_STEPS, BeamformingStep, TrajectoryStep
+from nlp_isac.core.options import AOOptions
+from nlp_isac.core.result import Result, Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import energy
+from nlp_isac.model import secrecy as model
+from nlp_isac.planning import initial
+from nlp_isac.steps.protocol import (
+    BEAMFORMING_STEPS,
+    TRAJECTORY_STEPS,
+    BeamformingStep,
+    TrajectoryStep,
+)
+from nlp_isac.steps.sdr import BeamformingResult
 
 #: Defaults of ``options["ao"]`` (from `nlp_isac.options.AOOptions`).
 DEFAULT_OPTIONS: dict[str, Any] = AOOptions().to_dict()

@@ -176,13 +176,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import model, subspace
-from nlp_isac.options import JOINT_PARAMETERIZATIONS as PARAMETERIZATIONS
-from nlp_isac.options import JointOptions
-from nlp_isac.result import VERIFY_RTOL, Status, design_arrays, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.trajectory_nlp import map_ipopt_status
+from nlp_isac.core.options import JOINT_PARAMETERIZATIONS as PARAMETERIZATIONS
+from nlp_isac.core.options import JointOptions
+from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace
+from nlp_isac.steps.trajectory_ipopt import map_ipopt_status
+from nlp_isac.symbolic import graphs as cm
 
 __all__ = [
     "DEFAULT_OPTIONS",

@@ -59,12 +59,12 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import joint_nlp, model
-from nlp_isac import options as opt
-from nlp_isac.ao import Progress, alternating_optimization
-from nlp_isac.result import Result, Status, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import (
+from nlp_isac.core import options as opt
+from nlp_isac.core.result import Result, Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods import joint as joint_nlp
+from nlp_isac.methods.ao import Progress, alternating_optimization
+from nlp_isac.methods.registry import (
     AO_OPTIONS,
     SchemeSpec,
     ao_method_features,
@@ -72,7 +72,8 @@ from nlp_isac.schemes import (
     register_method,
     solve,
 )
-from nlp_isac.steps import BEAMFORMING_STEPS, TRAJECTORY_STEPS
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps.protocol import BEAMFORMING_STEPS, TRAJECTORY_STEPS
 
 __all__ = [
     "JOINT_METHODS",

@@ -27,12 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import energy, initial, model, steps
-from nlp_isac import options as opt
-from nlp_isac.ao import Progress, alternating_optimization
-from nlp_isac.errors import ScenarioError, echo
-from nlp_isac.result import Result, Status, finalize
-from nlp_isac.scenario import Scenario
+from nlp_isac.core import options as opt
+from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.ao import Progress, alternating_optimization
+from nlp_isac.model import energy
+from nlp_isac.model import secrecy as model
+from nlp_isac.planning import initial
+from nlp_isac.steps import protocol as steps
 
 
 @dataclass(frozen=True)
@@ -126,7 +129,7 @@ class MethodEntry:
 _METHODS: dict[str, MethodEntry] = {}
 
 #: Modules that register further methods when imported.
-_PLUGINS = ("nlp_isac.nlp_methods", "nlp_isac.globalopt")
+_PLUGINS = ("nlp_isac.methods.nlp", "nlp_isac.methods.globalopt")
 
 
 #: What a scenario can ask beyond the paper's problem (`Scenario.features`), and the
@@ -195,7 +198,7 @@ def check_features(sc: Scenario, method: str, scheme: str) -> None:
 def check_uncertainty(sc: Scenario) -> None:
     """Refuse a scenario whose worst-case secrecy is zero in every slot: an eavesdropper
     disk that contains the user's position (the eavesdropper may stand on the user)."""
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     inside = np.flatnonzero(uncertainty.contains_user(sc))
     if inside.size:

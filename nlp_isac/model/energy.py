@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario
 
 
 def propulsion_power_w(sc: Scenario, speed_m_s: np.ndarray | float) -> np.ndarray:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
 
 LOG2E = 1.0 / np.log(2.0)
 
@@ -121,7 +121,7 @@ def eavesdropper_rows(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: in
     extra : int
         Exchange rows per error disk (with ``samples >= 1``).
     """
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
@@ -343,7 +343,7 @@ def eavesdropper_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarr
     by `nlp_isac.uncertainty.worst_case` (the largest sampled rate, within its rigorous
     bound ``BOUND_RTOL``).
     """
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     nd = nodes(sc, rho) if nd is None else nd
     rows = range(nd.eavesdroppers.start, nd.eavesdroppers.stop)
@@ -440,7 +440,7 @@ class Margins:
 
 def margins(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> Margins:
     """Scaled margins of every constraint of (P1) at (rho, b, A_s)."""
-    from nlp_isac import energy, uncertainty
+    from nlp_isac.model import energy, uncertainty
 
     rho = np.asarray(rho, dtype=float)
     nd = nodes(sc, rho)

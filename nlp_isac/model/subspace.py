@@ -78,8 +78,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nlp_isac import model
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
 
 __all__ = [
     "DISK_SAMPLES",

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
 
 #: Target relative slack of the between-sample bounds over the sampled values.
 BOUND_RTOL = 1e-9

@@ -36,9 +36,10 @@ from collections.abc import Callable
 import numpy as np
 from scipy import optimize
 
-from nlp_isac import model, uncertainty
-from nlp_isac.errors import ScenarioError, distinct
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.errors import ScenarioError, distinct
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import uncertainty
 
 #: Grid points per V_max in the DP initializer.
 GRID_PER_STEP = 3
@@ -780,7 +781,7 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
         None without a budget, when the plain DP path already meets it, or when nothing
         within it keeps off the bands.
     """
-    from nlp_isac import energy
+    from nlp_isac.model import energy
 
     budget = sc.energy_budget_j
     if budget is None:
@@ -834,7 +835,7 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     every cap over every disk; -inf where it finds none. (N,)
 
     Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""
-    from nlp_isac import beamforming
+    from nlp_isac.steps import sdr as beamforming
 
     rho = np.asarray(rho, dtype=float)
     geo = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)

@@ -45,10 +45,10 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from nlp_isac import model
-from nlp_isac.errors import ResultsFileError, ScenarioError
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
 
 __all__ = [
     "LABELS",
@@ -337,7 +337,7 @@ def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
     -------
     (Figure, ndarray of two Axes)
     """
-    from nlp_isac import energy
+    from nlp_isac.model import energy
 
     w = figure_width(width)
     fig, axes = _new_figure(w, 1.45 * w, nrows=2, ncols=1, sharex=True)
@@ -397,7 +397,7 @@ def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
     caps (over their disks), with the node that has it; ``capped`` False (a scheme without
     sensing security) marks the cap as not imposed.
     """
-    from nlp_isac.analysis import slot_report
+    from nlp_isac.study.analysis import slot_report
 
     rep = slot_report(sc, rho, b, A)
     g_u = float(rep.sinr_user[0])
@@ -511,7 +511,7 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     (Figure, Axes)
         The y axis starts at 0 (secrecy rates are non-negative); one M gets a margin.
     """
-    from nlp_isac.analysis import summarize
+    from nlp_isac.study.analysis import summarize
 
     summ = summarize(data, paired=paired, level=level)
     w = figure_width(width)
@@ -671,8 +671,8 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     from matplotlib import patheffects
     from matplotlib.patches import Ellipse
 
-    from nlp_isac.globalopt import dp
-    from nlp_isac.globalopt.method import value_map
+    from nlp_isac.methods.globalopt import dp
+    from nlp_isac.methods.globalopt.method import value_map
 
     sensing = scheme != "no_sensing_security"
     h = float(spacing_m) if spacing_m is not None else sc.v_step_m / 3.0

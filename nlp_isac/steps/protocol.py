@@ -25,11 +25,16 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-from nlp_isac import initial, model
-from nlp_isac.beamforming import BeamformingResult, optimize_beamforming
-from nlp_isac.result import Status, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor, optimize_trajectory_sca
+from nlp_isac.core.result import Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.planning import initial
+from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
+from nlp_isac.steps.trajectory_sca import (
+    TrajectoryResult,
+    fixed_beam_acceptor,
+    optimize_trajectory_sca,
+)
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 #: Every scenario feature (`nlp_isac.schemes.FEATURES`).
@@ -160,7 +165,7 @@ class IpoptTrajectory:
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                  sensing_security: bool, options: Mapping[str, Any] | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
-        from nlp_isac.trajectory_nlp import optimize_trajectory_ipopt  # CasADi on demand
+        from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt  # CasADi on demand
 
         return optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security,
                                          options=dict(options or {}), accept=accept)

@@ -41,12 +41,14 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from nlp_isac import initial, model, subspace, uncertainty
-from nlp_isac.errors import distinct
-from nlp_isac.model import EavesdropperRows, Nodes
-from nlp_isac.options import BeamformingOptions
-from nlp_isac.result import Status
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.errors import distinct
+from nlp_isac.core.options import BeamformingOptions
+from nlp_isac.core.result import Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace, uncertainty
+from nlp_isac.model.secrecy import EavesdropperRows, Nodes
+from nlp_isac.planning import initial
 
 #: Relative tightening of the beampattern and power constraints inside the solvers, so that a
 #: solution accurate to the solver's tolerance passes the verifier at 1e-6.

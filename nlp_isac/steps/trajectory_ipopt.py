@@ -46,12 +46,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import subspace
-from nlp_isac.options import TrajectoryIpoptOptions
-from nlp_isac.result import Status, design_arrays
-from nlp_isac.scenario import Scenario
-from nlp_isac.trajectory import TrajectoryResult, fixed_beam_acceptor
+from nlp_isac.core.options import TrajectoryIpoptOptions
+from nlp_isac.core.result import Status, design_arrays
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import subspace
+from nlp_isac.steps.trajectory_sca import TrajectoryResult, fixed_beam_acceptor
+from nlp_isac.symbolic import graphs as cm
 
 __all__ = [
     "DEFAULT_OPTIONS",

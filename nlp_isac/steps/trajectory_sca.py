@@ -35,12 +35,12 @@ import casadi as ca
 import cvxpy as cp
 import numpy as np
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import model
-from nlp_isac.beamforming import FEAS_MARGIN
-from nlp_isac.options import TrajectoryScaOptions
-from nlp_isac.result import Status
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.options import TrajectoryScaOptions
+from nlp_isac.core.result import Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps.sdr import FEAS_MARGIN
+from nlp_isac.symbolic import graphs as cm
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
 #: of `nlp_isac.casadi_model`, the paper's hand formulas (`paper_gradients`; one target and

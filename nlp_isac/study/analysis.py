@@ -18,11 +18,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from nlp_isac import model
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
 
 if TYPE_CHECKING:
-    from nlp_isac.storage import SweepData
+    from nlp_isac.io.storage import SweepData
 
 __all__ = ["Check", "SlotReport", "floor_checks", "slot_report", "summarize", "timing_table"]
 
@@ -86,7 +86,7 @@ def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     Built from `nlp_isac.model` (`nodes`, `eavesdropper_rates`, `margins`) and
     `nlp_isac.energy`; nothing is recomputed here in another way.
     """
-    from nlp_isac import energy
+    from nlp_isac.model import energy
 
     rho = np.asarray(rho, dtype=float)
     b = np.asarray(b, dtype=complex)

@@ -28,7 +28,7 @@ from typing import Any
 
 import threadpoolctl
 
-from nlp_isac.errors import ScenarioError, echo
+from nlp_isac.core.errors import ScenarioError, echo
 
 __all__ = ["THREAD_ENV", "DeferredInterrupts", "InProcessExecutor", "dask_executor",
            "deferred_interrupts", "local_process_pool", "window"]

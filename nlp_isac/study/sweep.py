@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import schemes as schemes_mod
-from nlp_isac import storage
-from nlp_isac.errors import OutputWriteError, ResultsFileError
-from nlp_isac.executors import InProcessExecutor, deferred_interrupts, window
-from nlp_isac.result import Status
-from nlp_isac.scenario import Scenario
-from nlp_isac.storage import INFEASIBLE_INPUT, SweepConfig, SweepData
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError
+from nlp_isac.core.result import Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.io.storage import INFEASIBLE_INPUT, SweepConfig, SweepData
+from nlp_isac.methods import registry as schemes_mod
+from nlp_isac.study.executors import InProcessExecutor, deferred_interrupts, window
 
 __all__ = ["InstanceResult", "InstanceTask", "SweepEvent", "run_sweep", "solve_instance"]
 

@@ -64,9 +64,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from nlp_isac import model, subspace
-from nlp_isac.scenario import Scenario
-from nlp_isac.subspace import (
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace
+from nlp_isac.model.subspace import (
     DISK_SAMPLES,
     DISK_SMOOTHING,
     PAPER_SHAPE,
@@ -703,7 +704,7 @@ def band_sides(sc: Scenario, rho: np.ndarray, shape: NodeShape
         ground point); ``below``: keep d_t <= d_min. Exactly one is 1 per row: the side of the
         nearer end of the interval at ``rho``.
     """
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     pairs = band_pairs(sc, shape)
     rho = np.asarray(rho, dtype=float)
@@ -1158,7 +1159,7 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
         ``rate_gap_max`` (bps/Hz), ``shortfall`` (J, N): how far the rigorous cap bound falls
         below 0 per disk and slot (0 where it holds), for raising that slot's sampled margin.
     """
-    from nlp_isac import uncertainty
+    from nlp_isac.model import uncertainty
 
     out = np.array(samples, dtype=float)
     wc = uncertainty.worst_case(sc, rho, b, A)

@@ -36,8 +36,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from nlp_isac.errors import ResultsFileError, ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.scenario import Scenario
 
 __all__ = [
     "SweepProgress",
@@ -177,7 +177,7 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
 
 def flight_energy_j(sc: Scenario, r: Any) -> float:
     """Propulsion energy of design ``r``'s trajectory, J (NaN when it is not finite)."""
-    from nlp_isac import energy
+    from nlp_isac.model import energy
 
     rho = np.asarray(r.trajectory_m, dtype=float)
     return float(energy.flight_energy_j(sc, rho)) if np.all(np.isfinite(rho)) else math.nan
@@ -219,7 +219,7 @@ def fractions(r: Any, ref: Any) -> tuple[float, float, bool] | None:
 def print_json(document: Mapping[str, Any]) -> None:
     """Write ``document`` as one JSON document on stdout (strict JSON: no NaN), with the
     ``"provenance"`` of this process (`nlp_isac.provenance.stamp`)."""
-    from nlp_isac import provenance
+    from nlp_isac.io import provenance
 
     sys.stdout.write(json.dumps(provenance.stamp(document), indent=2, allow_nan=False) + "\n")
     sys.stdout.flush()
@@ -348,7 +348,7 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
     ResultsFileError
         Naming the option, the path and the fix (exit 2).
     """
-    from nlp_isac import storage
+    from nlp_isac.io import storage
 
     if path.is_dir():
         raise ResultsFileError(f"{option} {path}: is a directory, give a file name")
@@ -400,7 +400,7 @@ def staged_output(out: Path) -> Iterator[Path]:
     """
     import shutil
 
-    from nlp_isac.errors import OutputWriteError
+    from nlp_isac.core.errors import OutputWriteError
 
     created = not out.exists()
     try:

@@ -26,13 +26,13 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from nlp_isac.commands import common
-from nlp_isac.commands.run import format_table
-from nlp_isac.errors import ScenarioError
-from nlp_isac.executors import deferred_interrupts, local_process_pool
-from nlp_isac.options import restrict
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
+from nlp_isac.cli.commands import common
+from nlp_isac.cli.commands.run import format_table
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.options import restrict
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
 HELP = "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario side by side"
 
@@ -41,7 +41,7 @@ DEFAULT_METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac compare``."""
-    from nlp_isac.schemes import SCHEMES
+    from nlp_isac.methods.registry import SCHEMES
 
     common.add_scenario(p)
     common.add_out(p, default=Path("compare.h5"),
@@ -66,8 +66,8 @@ def default_methods(sc: Scenario, methods: list[str], schemes: list[str]) -> lis
     when none does (`plan` then refuses the scenario, naming the methods that can solve
     it). Methods named with ``--methods`` are never dropped: one that cannot honour the
     scenario is refused."""
-    from nlp_isac.schemes import SCHEMES
-    from nlp_isac.schemes import methods as registered
+    from nlp_isac.methods.registry import SCHEMES
+    from nlp_isac.methods.registry import methods as registered
 
     table = registered()
 
@@ -100,8 +100,8 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
         Unknown method or scheme, a method applying to none of the requested schemes, bad
         options, or thresholds that no design can meet.
     """
-    from nlp_isac.schemes import check_inputs, scheme_spec
-    from nlp_isac.schemes import methods as registered
+    from nlp_isac.methods.registry import check_inputs, scheme_spec
+    from nlp_isac.methods.registry import methods as registered
 
     table = registered()
     for name in schemes:
@@ -135,7 +135,14 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
     Other methods go through `nlp_isac.schemes.solve_schemes` (no_sensing_security
     warm-started from proposed).
     """
-    from nlp_isac.schemes import SCHEMES, methods, solve, solve_order, solve_schemes, warm_start_for
+    from nlp_isac.methods.registry import (
+        SCHEMES,
+        methods,
+        solve,
+        solve_order,
+        solve_schemes,
+        warm_start_for,
+    )
 
     options = restrict(methods()[method].options, options)
     if method != "joint_nlp_from_ao" or not ao_results:
@@ -205,7 +212,7 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
 
 
 def run(args: argparse.Namespace) -> int:
-    from nlp_isac import storage
+    from nlp_isac.io import storage
 
     sc = common.load_scenario(args.scenario)
     methods = list(dict.fromkeys(common.parse_list(args.methods, "--methods")))

@@ -27,13 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import storage
-from nlp_isac.analysis import slot_report, summarize
-from nlp_isac.commands import common
-from nlp_isac.commands.figures import load_inputs
-from nlp_isac.errors import OutputWriteError
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
+from nlp_isac.cli.commands import common
+from nlp_isac.cli.commands.figures import load_inputs
+from nlp_isac.core.errors import OutputWriteError
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.study.analysis import slot_report, summarize
 
 HELP = "export results and sweep files to CSV"
 

@@ -19,11 +19,12 @@ from pathlib import Path
 
 import h5py
 
-from nlp_isac import plots, storage
-from nlp_isac.commands import common
-from nlp_isac.errors import ResultsFileError, ScenarioError
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
+from nlp_isac.cli.commands import common
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.report import plots
 
 HELP = "draw the paper's figures (PNG and PDF) from results and sweep files"
 

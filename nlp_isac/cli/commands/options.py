@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from nlp_isac.options import describe
+from nlp_isac.core.options import describe
 
 HELP = "list the solver options of a method (default: every method) with defaults and meaning"
 
@@ -22,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac options``."""
-    from nlp_isac.schemes import methods, validate_options
+    from nlp_isac.methods.registry import methods, validate_options
 
     table = methods()
     if args.method is not None:

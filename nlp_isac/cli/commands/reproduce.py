@@ -24,16 +24,18 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import model, plots, provenance, storage
-from nlp_isac.analysis import Check, floor_checks, slot_report, summarize, timing_table
-from nlp_isac.commands import common
-from nlp_isac.commands import export as export_cmd
-from nlp_isac.commands import figures as figures_cmd
-from nlp_isac.commands import sweep as sweep_cmd
-from nlp_isac.errors import ResultsFileError
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import SCHEMES, solve_schemes
+from nlp_isac.cli.commands import common
+from nlp_isac.cli.commands import export as export_cmd
+from nlp_isac.cli.commands import figures as figures_cmd
+from nlp_isac.cli.commands import sweep as sweep_cmd
+from nlp_isac.core.errors import ResultsFileError
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import provenance, storage
+from nlp_isac.methods.registry import SCHEMES, solve_schemes
+from nlp_isac.model import secrecy as model
+from nlp_isac.report import plots
+from nlp_isac.study.analysis import Check, floor_checks, slot_report, summarize, timing_table
 
 HELP = "reproduce the paper: its scenario, every figure and the Monte Carlo sweep"
 

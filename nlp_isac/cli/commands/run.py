@@ -7,10 +7,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from nlp_isac.commands import common
-from nlp_isac.result import Result
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import SCHEMES
+from nlp_isac.cli.commands import common
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.registry import SCHEMES
 
 HELP = "solve the paper's scheme and baselines on one scenario, write an HDF5 file"
 
@@ -76,8 +76,8 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
 
 
 def run(args: argparse.Namespace) -> int:
-    from nlp_isac import storage
-    from nlp_isac.schemes import check_inputs, solve_schemes
+    from nlp_isac.io import storage
+    from nlp_isac.methods.registry import check_inputs, solve_schemes
 
     sc = common.load_scenario(args.scenario)
     schemes = common.parse_list(args.schemes, "--schemes")

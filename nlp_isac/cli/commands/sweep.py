@@ -25,11 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import executors, storage, sweep
-from nlp_isac import schemes as schemes_mod
-from nlp_isac.analysis import summarize
-from nlp_isac.commands import common
-from nlp_isac.errors import ScenarioError
+from nlp_isac.cli.commands import common
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.io import storage
+from nlp_isac.methods import registry as schemes_mod
+from nlp_isac.study import executors, sweep
+from nlp_isac.study.analysis import summarize
 
 HELP = "Monte Carlo sweep of the average secrecy rate over the antenna number M (resumable)"
 

@@ -84,10 +84,10 @@ from collections.abc import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from nlp_isac.globalopt.pixels import pass_seconds, pixel_bound, pixel_costs
-from nlp_isac.globalopt.position import PositionData, certified_optimum
-from nlp_isac.result import VERIFY_RTOL
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.result import VERIFY_RTOL
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.globalopt.pixels import pass_seconds, pixel_bound, pixel_costs
+from nlp_isac.methods.globalopt.position import PositionData, certified_optimum
 
 #: `ipm.solve_batch` tail fraction of the cell bounds (only their dual points matter).
 IPM_TAIL = 5e-3

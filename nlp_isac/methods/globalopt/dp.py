@@ -20,8 +20,8 @@ import dataclasses
 import numpy as np
 from scipy import ndimage
 
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario
 
 __all__ = ["Raster", "disk_max", "dp_path", "footprint_max", "raster"]
 

@@ -52,13 +52,13 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
-from nlp_isac import initial, model, uncertainty
-from nlp_isac import options as opt
-from nlp_isac.beamforming import FEAS_MARGIN
-from nlp_isac.errors import ScenarioError
-from nlp_isac.globalopt import cells as cellmod
-from nlp_isac.globalopt import dp
-from nlp_isac.globalopt.position import (
+from nlp_isac.core import options as opt
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.result import VERIFY_RTOL, Result, Status, verify
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.globalopt import cells as cellmod
+from nlp_isac.methods.globalopt import dp
+from nlp_isac.methods.globalopt.position import (
     PositionData,
     PositionOptimum,
     certified_optimum,
@@ -66,8 +66,10 @@ from nlp_isac.globalopt.position import (
     position_data,
     position_designs,
 )
-from nlp_isac.result import VERIFY_RTOL, Result, Status, verify
-from nlp_isac.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import uncertainty
+from nlp_isac.planning import initial
+from nlp_isac.steps.sdr import FEAS_MARGIN
 
 __all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
            "solve_global", "value_map"]
@@ -559,7 +561,7 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
 def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: Result | None,
                  progress: Any) -> Result:
     """Method ``global`` for one scheme (signature of `nlp_isac.schemes.register_method`)."""
-    from nlp_isac.schemes import solve
+    from nlp_isac.methods.registry import solve
 
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
@@ -676,7 +678,7 @@ def _polish(sc: Scenario, spec: Any, starts: list[tuple[str, Result | None]],
             options: dict[str, Any]) -> Iterator[Result]:
     """The polish runs of ``starts`` ((method, warm start) pairs), in order: each by a method
     that honours the scenario (`_honours`; the others are skipped), with the polish options."""
-    from nlp_isac.schemes import solve
+    from nlp_isac.methods.registry import solve
 
     for how, st in starts:
         if _honours(sc, how, spec):
@@ -687,7 +689,7 @@ def _polish(sc: Scenario, spec: Any, starts: list[tuple[str, Result | None]],
 def _honours(sc: Scenario, method: str, spec: Any) -> bool:
     """Whether ``method`` honours every feature of ``sc`` for scheme ``spec`` (a polish by a
     method that does not is skipped, never run on a silently simplified problem)."""
-    from nlp_isac.schemes import methods
+    from nlp_isac.methods.registry import methods
 
     return sc.features <= methods()[method].features_for(spec)
 
@@ -705,7 +707,7 @@ def global_features(spec: Any) -> frozenset[str]:
     honours an energy budget: its energy is checked against the budget before any solve
     (`nlp_isac.schemes.check_inputs`), and no step of the method moves it.
     """
-    from nlp_isac.schemes import methods
+    from nlp_isac.methods.registry import methods
 
     if spec.beam == "mrt":
         return OWN_FEATURES & methods()["ao"].features_for(spec)

@@ -45,8 +45,8 @@ import time
 
 import numpy as np
 
-from nlp_isac.globalopt.dp import footprint_max
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.globalopt.dp import footprint_max
 
 __all__ = ["pass_seconds", "pixel_bound", "pixel_costs", "pixel_footprint"]
 

@@ -81,10 +81,11 @@ import math
 
 import numpy as np
 
-from nlp_isac import model, subspace
-from nlp_isac.beamforming import FEAS_MARGIN, project_psd
-from nlp_isac.globalopt import ipm
-from nlp_isac.scenario import Scenario
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.globalopt import ipm
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace
+from nlp_isac.steps.sdr import FEAS_MARGIN, project_psd
 
 __all__ = [
     "DISK_SAMPLES",

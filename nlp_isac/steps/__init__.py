@@ -1,0 +1,6 @@
+"""Layer 4: the steps of the alternating optimization and the closed-form beams.
+
+`protocol` (the step protocols and their tables), `sdr` (the SDR+SCA beamforming step in
+cvxpy), `trajectory_sca` (the trust-region SCA trajectory step), `trajectory_ipopt` (the
+exact trajectory step by IPOPT).
+"""

@@ -1,0 +1,2 @@
+"""Layer 8: studies over many instances: the Monte Carlo sweep driver (`sweep`), the
+executors it runs on (`executors`) and the analysis of a sweep (`analysis`)."""

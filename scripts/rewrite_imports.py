@@ -1,0 +1,198 @@
+"""Rewrite references to the flat modules of nlp_isac to the layered layout (issue 22).
+
+The modules moved unchanged into packages by layer (``nlp_isac/model.py`` is now
+``nlp_isac/model/secrecy.py``, ``nlp_isac/beamforming.py`` is ``nlp_isac/steps/sdr.py``, ...:
+`MOVES`). This script rewrites what refers to them:
+
+* ``from nlp_isac import a, b as c``: each moved module is imported from its package under
+  the local name it had (``from nlp_isac.model import secrecy as model``), so the code that
+  uses it is unchanged (and so merges);
+* every dotted path ``nlp_isac.<old>[.<name>]``: imports, ``import nlp_isac.<old>`` and its
+  uses, module paths and code in strings (``importlib``, ``python -m``, logger names, the
+  code a test runs in a subprocess), and, with ``--docs``, docstrings, comments and Markdown.
+
+Run it once on code written against the flat layout (a branch from before the move), e.g.::
+
+    python scripts/rewrite_imports.py --code $(git diff --name-only main -- '*.py')
+    python scripts/rewrite_imports.py --docs $(git diff --name-only main -- '*.py' '*.md')
+
+A path that is already new is left alone (``nlp_isac.cli.main``, the old ``main`` of
+``cli.py``, is the same function in the new layout: the entry point `nlp_isac.cli` exports).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import io
+import re
+import sys
+import tokenize
+from pathlib import Path
+
+#: Old module (below ``nlp_isac``) -> its new dotted path; a package's submodules follow it.
+MOVES: dict[str, str] = {
+    "scenario": "core.scenario",
+    "errors": "core.errors",
+    "result": "core.result",
+    "options": "core.options",
+    "model": "model.secrecy",
+    "energy": "model.energy",
+    "uncertainty": "model.uncertainty",
+    "subspace": "model.subspace",
+    "casadi_model": "symbolic.graphs",
+    "steps": "steps.protocol",
+    "beamforming": "steps.sdr",
+    "trajectory": "steps.trajectory_sca",
+    "trajectory_nlp": "steps.trajectory_ipopt",
+    "initial": "planning.initial",
+    "schemes": "methods.registry",
+    "ao": "methods.ao",
+    "nlp_methods": "methods.nlp",
+    "joint_nlp": "methods.joint",
+    "globalopt": "methods.globalopt",
+    "storage": "io.storage",
+    "sweep": "study.sweep",
+    "executors": "study.executors",
+    "analysis": "study.analysis",
+    "plots": "report.plots",
+    "provenance": "io.provenance",
+    "cli": "cli.app",
+    "commands": "cli.commands",
+}
+#: New modules of packages that reuse an old module's name: a path that continues with one of
+#: them is already new.
+_NEW_CHILDREN: dict[str, tuple[str, ...]] = {
+    "model": ("secrecy", "energy", "uncertainty", "subspace", "verify", "report"),
+    "steps": ("protocol", "sdr", "trajectory_sca", "trajectory_ipopt", "closed_forms"),
+    "cli": ("app", "commands", "main"),
+}
+_OLD = "|".join(sorted(MOVES, key=len, reverse=True))
+_DOTTED = re.compile(rf"(?<![\w.])nlp_isac\.({_OLD})(?![\w])(\.\w+)?")
+
+
+def _dotted(match: re.Match[str]) -> str:
+    old, rest = match.group(1), match.group(2) or ""
+    if rest and rest[1:] in _NEW_CHILDREN.get(old, ()):
+        return match.group(0)
+    return f"nlp_isac.{MOVES[old]}{rest}"
+
+
+def _from_nlp_isac(node: ast.ImportFrom, indent: str, comment: str) -> list[str]:
+    """``from nlp_isac import ...`` as one statement per package (aliases on their own)."""
+    plain: dict[str, list[str]] = {}
+    aliased: list[str] = []
+    for a in node.names:
+        local = a.asname or a.name
+        if a.name not in MOVES:
+            plain.setdefault("nlp_isac", []).append(
+                a.name if a.asname is None else f"{a.name} as {a.asname}")
+            continue
+        parent, leaf = f"nlp_isac.{MOVES[a.name]}".rsplit(".", 1)
+        if leaf == local:
+            plain.setdefault(parent, []).append(leaf)
+        else:
+            aliased.append(f"from {parent} import {leaf} as {local}")
+    lines = [f"from {p} import {', '.join(sorted(n))}" for p, n in sorted(plain.items())]
+    lines += sorted(aliased)
+    tail = f"  {comment}" if comment else ""
+    return [f"{indent}{line}{tail}\n" for line in lines]
+
+
+def _spans(text: str) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """Character ranges of (module paths and code in strings, other strings and comments)."""
+    starts = [0]
+    for line in text.splitlines(keepends=True):
+        starts.append(starts[-1] + len(line))
+    paths, docs = [], []
+    for tok in tokenize.generate_tokens(io.StringIO(text).readline):
+        if tok.type not in (tokenize.STRING, tokenize.COMMENT):
+            continue
+        span = (starts[tok.start[0] - 1] + tok.start[1], starts[tok.end[0] - 1] + tok.end[1])
+        body = tok.string.lstrip("rRbBfFuU").lstrip("\"'")
+        is_path = tok.type == tokenize.STRING and (
+            body.startswith("nlp_isac.") or "from nlp_isac" in body or "import nlp_isac" in body)
+        (paths if is_path else docs).append(span)
+    return paths, docs
+
+
+def _new_imports(text: str) -> list[tuple[int, int]]:
+    """Character ranges of ``from nlp_isac.<package> import <its new modules>`` statements
+    of the packages that reuse an old module's name (already new: left alone)."""
+    starts = [0]
+    for line in text.splitlines(keepends=True):
+        starts.append(starts[-1] + len(line))
+    out = []
+    for node in ast.walk(ast.parse(text)):
+        if (isinstance(node, ast.ImportFrom) and node.level == 0 and node.module
+                and node.module.startswith("nlp_isac.")):
+            children = _NEW_CHILDREN.get(node.module.removeprefix("nlp_isac."), ())
+            if children and all(a.name in children for a in node.names):
+                out.append((starts[node.lineno - 1] + node.col_offset,
+                            starts[node.end_lineno - 1] + node.end_col_offset))
+    return out
+
+
+def rewrite_code(text: str) -> str:
+    """Imports, code and module-path strings of one Python source."""
+    _, docs = _spans(text)
+    skip = docs + _new_imports(text)
+    out, pos = [], 0
+    for m in _DOTTED.finditer(text):
+        if any(a <= m.start() < b for a, b in skip):
+            continue
+        out += [text[pos:m.start()], _dotted(m)]
+        pos = m.end()
+    text = "".join(out) + text[pos:]
+    lines = text.splitlines(keepends=True)
+    for node in sorted((n for n in ast.walk(ast.parse(text)) if isinstance(n, ast.ImportFrom)
+                        and n.module == "nlp_isac" and n.level == 0),
+                       key=lambda n: n.lineno, reverse=True):
+        first, last = node.lineno - 1, node.end_lineno - 1
+        head, tail = lines[first][:node.col_offset], lines[last][node.end_col_offset:]
+        if head.strip() or (tail.strip() and not tail.strip().startswith("#")):
+            raise SystemExit(f"line {node.lineno}: import shares its line; rewrite by hand")
+        lines[first:last + 1] = _from_nlp_isac(node, head, tail.strip())
+    return "".join(lines)
+
+
+def rewrite_docs(text: str, python: bool) -> str:
+    """Docstrings and comments of a Python source, or the whole of a text file."""
+    if not python:
+        return _DOTTED.sub(_dotted, text)
+    _, docs = _spans(text)
+    out, pos = [], 0
+    for m in _DOTTED.finditer(text):
+        if not any(a <= m.start() < b for a, b in docs):
+            continue
+        out += [text[pos:m.start()], _dotted(m)]
+        pos = m.end()
+    return "".join(out) + text[pos:]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    group = ap.add_mutually_exclusive_group(required=True)
+    group.add_argument("--code", action="store_true",
+                       help="imports, code and module-path strings of Python files")
+    group.add_argument("--docs", action="store_true",
+                       help="docstrings and comments of Python files; text files entirely")
+    ap.add_argument("files", nargs="+", type=Path)
+    args = ap.parse_args(argv)
+    changed = 0
+    for path in args.files:
+        text = path.read_text(encoding="utf-8")
+        python = path.suffix == ".py"
+        if args.code:
+            new = rewrite_code(text) if python else _DOTTED.sub(_dotted, text)
+        else:
+            new = rewrite_docs(text, python)
+        if new != text:
+            path.write_text(new, encoding="utf-8")
+            changed += 1
+    print(f"rewrote {changed} of {len(args.files)} files", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
