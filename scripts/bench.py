@@ -73,7 +73,7 @@ print(json.dumps({"objectives": {k: r.objective for k, r in out.items()},
 
 # --------------------------------------------------------------------------- running
 def random_scenarios(n: int, seed: int) -> list[Scenario]:
-    """Runs 0..n-1 of ``seed`` (`nlp_isac.scenario.random_scenario`, as in the sweep)."""
+    """Runs 0..n-1 of ``seed`` (`nlp_isac.core.scenario.random_scenario`, as in the sweep)."""
     return [random_scenario(seed, k) for k in range(n)]
 
 

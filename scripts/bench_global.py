@@ -21,7 +21,7 @@ the wall time (``nlp-isac run --method global``, schemes proposed and straight_f
 ``joint_nlp`` on the same scenario, and writes ``data/bench_global_nodes.json``.
 
 Each JSON file is ``{"rows": [...], "provenance": {...}}``: the rows and the versions and git
-commit of the run (`nlp_isac.provenance`); files written before provenance was kept are the
+commit of the run (`nlp_isac.io.provenance`); files written before provenance was kept are the
 bare list of rows, which ``--readme`` still reads.
 """
 

@@ -11,7 +11,7 @@ Floors checked (a failing floor makes the exit status 1):
 3. on ``--random`` random scenarios (nodes uniform in [200, 400] x [400, 600] m):
    ``joint_nlp_from_ao >= ao`` for proposed, no_sensing_security and straight_flight;
 4. one warm-started joint NLP solve (from the paper's ``ao`` design, M = 4, N = 24) takes
-   <= 1.5 s - the worst of ``--repeats`` solves of `nlp_isac.joint_nlp.solve_joint_nlp`
+   <= 1.5 s - the worst of ``--repeats`` solves of `nlp_isac.methods.joint.solve_joint_nlp`
    (packing, IPOPT and verification); building the CasADi solver is timed separately
    (once per shape).
 

@@ -24,7 +24,7 @@ Parts (``--part``, default all):
 Writes ``data/bench_nodes.json`` and ``data/bench_nodes.md``, then the docs' blocks
 ``features`` and ``node-floors`` from the JSON (``--part readme``: only those); ``--quick``
 runs a reduced set (fewer methods, radii and budgets) for CI. A run of some parts keeps the others' numbers in the
-JSON file, so it records the versions and git commit (`nlp_isac.provenance`) of the last run
+JSON file, so it records the versions and git commit (`nlp_isac.io.provenance`) of the last run
 (``"provenance"``), of the first (``"created_provenance"``) and of the run that measured each
 part (``"part_provenance"``).
 """

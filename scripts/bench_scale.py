@@ -11,7 +11,7 @@ Cases (paper geometry, scheme ``proposed``, start: the ``ao`` design of the same
 Each (case, parameterization) runs in its own child process (``spawn``) so its peak resident
 set size (VmHWM of ``/proc/self/status``, see `peak_rss_mb`) is its own: the child builds the
 solver (timed separately), then solves ``--repeats`` times from the same start; the reported
-time is the median solve (`nlp_isac.joint_nlp.solve_joint_nlp`: packing, IPOPT, verification,
+time is the median solve (`nlp_isac.methods.joint.solve_joint_nlp`: packing, IPOPT, verification,
 basis updates), wall and process CPU time (the machine is shared: the CPU time is the less
 load-dependent one; the 1-minute load average is recorded with each case). A child that
 exceeds ``--cap`` seconds (build + solves) is killed and recorded as ``timed_out``; once the
@@ -29,7 +29,7 @@ Outputs (atomic): ``data/bench_scale.json`` (+ ``.png``: time against M and agai
 axes, and ``.md``: the table of the docs' block ``scale-table``); with ``--quality``:
 ``data/bench_scale_quality.json``. Then ``python scripts/docs_blocks.py --write``.
 Each JSON report holds the versions and git commit of the run that wrote it under
-``"provenance"`` (`nlp_isac.provenance`); a merged report's rows each keep their own run's as
+``"provenance"`` (`nlp_isac.io.provenance`); a merged report's rows each keep their own run's as
 ``"measured_provenance"``, and a report re-rendered by ``--from-json`` keeps the measuring
 run's as ``"created_provenance"``.
 
@@ -284,7 +284,7 @@ def _report(rows: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, A
 def floors(rows: list[dict[str, Any]], par: str = "subspace", default: bool = False
            ) -> dict[str, Any]:
     """The issue's floors for the column ``par``, or (``default``) for the default
-    ``parameterization="auto"`` (`nlp_isac.joint_nlp.resolve_parameterization`: the subspace
+    ``parameterization="auto"`` (`nlp_isac.methods.joint.resolve_parameterization`: the subspace
     for the paper's three steering nodes at every M >= 4)."""
     from nlp_isac.methods.joint import resolve_parameterization
 

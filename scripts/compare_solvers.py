@@ -5,18 +5,19 @@ eavesdropper uniform in [200, 400] x [400, 600] m, every other parameter the pap
 from ``--seed``; scenarios whose thresholds no design can meet are redrawn), for the proposed
 scheme:
 
-1. the beamforming step (P3) (SDR + SCA, `nlp_isac.beamforming.optimize_beamforming`) on the
+1. the beamforming step (P3) (SDR + SCA, `nlp_isac.steps.sdr.optimize_beamforming`) on the
    AO's dynamic-programming initial trajectory with Clarabel and with SCS: verified
    objective, feasibility, wall and conic-solver time, SCA iterations;
 2. the trajectory step (P4) at those (Clarabel) beams, from the same trajectory: the paper's
-   trust-region SCA (`nlp_isac.trajectory.optimize_trajectory_sca`) and the exact IPOPT step
-   (`nlp_isac.trajectory_nlp.optimize_trajectory_ipopt`): objective, time, iterations;
+   trust-region SCA (`nlp_isac.steps.trajectory_sca.optimize_trajectory_sca`) and the exact
+   IPOPT step (`nlp_isac.steps.trajectory_ipopt.optimize_trajectory_ipopt`): objective,
+   time, iterations;
 3. the full methods ``ao``, ``ao_ipopt``, ``joint_nlp`` and ``joint_nlp_from_ao`` (from that
    ``ao`` result): verified objective, solve time (without solver building), iterations.
 
 Every process warms up (builds the cvxpy problems and CasADi solvers of the shape) before it
 times anything. Writes an HDF5 file (``--out``, one dataset per quantity, the scenarios as
-TOML, the versions and git commit as root attributes: `nlp_isac.provenance`) and a PNG plot
+TOML, the versions and git commit as root attributes: `nlp_isac.io.provenance`) and a PNG plot
 next to it, and prints a markdown summary.
 
 Usage::
@@ -47,7 +48,7 @@ TRAJ_STEPS = ("sca", "ipopt")
 # --------------------------------------------------------------------------- scenarios
 def random_scenario(seed: int, k: int, *, antennas: int = 4, slots: int = 24,
                     schemes: tuple[str, ...] = ("proposed",)) -> tuple[Scenario, int]:
-    """Scenario ``k`` of ``seed``: run ``k`` of `nlp_isac.scenario.random_scenario` (the
+    """Scenario ``k`` of ``seed``: run ``k`` of `nlp_isac.core.scenario.random_scenario` (the
     sweep's run k), redrawn (``redraw=1, 2, ...``) until the thresholds of every scheme in
     ``schemes`` can be met. Returns (scenario, attempts)."""
     from nlp_isac.methods.registry import check_inputs

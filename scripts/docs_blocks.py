@@ -106,7 +106,7 @@ def run_table(results: dict[Any, Any] | None = None) -> str:
 
 
 def synopsis() -> str:
-    """``nlp-isac COMMAND --help``'s usage lines (`nlp_isac.cli.synopsis`)."""
+    """``nlp-isac COMMAND --help``'s usage lines (`nlp_isac.cli.app.synopsis`)."""
     from nlp_isac.cli.app import synopsis as text
 
     return "```text\n" + text() + "\n```"
@@ -159,7 +159,8 @@ def paper_ao_steps() -> str:
             f"included, like `nlp-isac run`): {fresh['wall_time_s']:.1f} s wall. In the table "
             f"the first solve includes the compilation; the start values are the secrecy "
             f"rates after one beamforming step. On {d['n_random']} random scenarios (runs "
-            f"0–{d['n_random'] - 1} of seed {d['seed']} of `nlp_isac.scenario.random_scenario`) "
+            f"0–{d['n_random'] - 1} of seed {d['seed']} of "
+            f"`nlp_isac.core.scenario.random_scenario`) "
             f"{'every' if verified else 'not every'} `ao` result verifies"
             + (f", no_sensing_security ≥ proposed {relax['detail'].replace('holds', 'on each')}"
                if relax else "")
@@ -511,7 +512,7 @@ def figure_facts() -> str:
 
 def size_limits() -> str:
     """The largest slots and antennas the size estimate admits for the paper's geometry
-    (`nlp_isac.initial.size_estimate`, a fit in the code: no data file)."""
+    (`nlp_isac.planning.initial.size_estimate`, a fit in the code: no data file)."""
     import dataclasses
 
     from nlp_isac.core.scenario import paper_scenario

@@ -1,6 +1,6 @@
 """How far every method is from the best design: value / global value and value / bound.
 
-Random scenarios (nodes uniform in [200,400]x[400,600] m, `nlp_isac.scenario.random_scenario`,
+Random scenarios (nodes uniform in [200,400]x[400,600] m, `nlp_isac.core.scenario.random_scenario`,
 the sweep's generator) at M = 4 and M = 8; every method on every scheme it applies to. For
 each instance it stores the verified value of every (scheme, method), and the global method's
 upper bound. Writes
@@ -12,7 +12,7 @@ upper bound. Writes
 
 The study is resumable: instances already in the HDF5 file are kept (same seed and sizes), and
 the file is rewritten atomically after every instance. Its root attributes hold the versions
-and git commit (`nlp_isac.provenance`) of the last write and, in ``created_provenance_json``,
+and git commit (`nlp_isac.io.provenance`) of the last write and, in ``created_provenance_json``,
 of the first (a resumed study may run on newer versions).
 
     python scripts/optimality_gap.py --runs 20 --antennas 4,8 --seed 1

@@ -1,5 +1,5 @@
 """Measure peak memory and wall time of ``nlp-isac run --schemes proposed`` at several sizes
-and compare them with `nlp_isac.initial.size_estimate` (the fit behind the size check).
+and compare them with `nlp_isac.planning.initial.size_estimate` (the fit behind the size check).
 
 Usage::
 

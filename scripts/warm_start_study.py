@@ -2,7 +2,7 @@
 
 Over ``--runs`` random scenarios (as in ``compare_solvers.py``: nodes uniform in the paper's
 region, seed ``--seed``), for each scheme of ``--schemes`` (default proposed), the joint NLP
-of (P1) (`nlp_isac.joint_nlp`) is solved from
+of (P1) (`nlp_isac.methods.joint`) is solved from
 
 ``cold``       straight flight, MRT beam, small isotropic A_s, IPOPT's default initialization
                (method ``joint_nlp_cold``);

@@ -1,4 +1,4 @@
-"""The direct joint NLP of (P1) (`nlp_isac.joint_nlp`): model agreement, statuses, caching."""
+"""The direct joint NLP of (P1) (`nlp_isac.methods.joint`): model agreement, statuses, caching."""
 
 from __future__ import annotations
 

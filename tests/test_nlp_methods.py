@@ -1,4 +1,4 @@
-"""The CasADi/IPOPT methods (`nlp_isac.nlp_methods`) and ``nlp-isac compare``."""
+"""The CasADi/IPOPT methods (`nlp_isac.methods.nlp`) and ``nlp-isac compare``."""
 
 from __future__ import annotations
 

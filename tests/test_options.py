@@ -1,4 +1,4 @@
-"""Typed, validated solver options (nlp_isac.options) and ``nlp-isac options``."""
+"""Typed, validated solver options (nlp_isac.core.options) and ``nlp-isac options``."""
 
 from __future__ import annotations
 

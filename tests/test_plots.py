@@ -1,4 +1,4 @@
-"""Tests of the figures (nlp_isac.plots) and the figures/export commands."""
+"""Tests of the figures (nlp_isac.report.plots) and the figures/export commands."""
 
 from __future__ import annotations
 

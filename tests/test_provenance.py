@@ -1,4 +1,4 @@
-"""Versions in every output (issue 21): `nlp_isac.provenance`, the HDF5 and JSON writers of the
+"""Versions in every output (issue 21): `nlp_isac.io.provenance`, the HDF5 and JSON writers of the
 package and its scripts, and ``nlp-isac --version``."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Tests of the HDF5 results storage (nlp_isac.storage)."""
+"""Tests of the HDF5 results storage (nlp_isac.io.storage)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The steering subspace (`nlp_isac.subspace`) and the joint NLP over it."""
+"""The steering subspace (`nlp_isac.model.subspace`) and the joint NLP over it."""
 
 from __future__ import annotations
 
@@ -339,7 +339,7 @@ def test_moving_basis_converges_at_m32() -> None:
     """Paper scenario, M = 32, from the ao design: the subspace NLP converges in few IPOPT
     iterations to the tangent form's point (an independent decision space). Before the basis
     was orthonormal at the moving trajectory, with l_ii >= 0 and one phase per slot fixed
-    (`nlp_isac.subspace.orthonormalized`, `joint_nlp._diagonal_bounds`, `_phase_fixed`), it
+    (`nlp_isac.model.subspace.orthonormalized`, `joint_nlp._diagonal_bounds`, `_phase_fixed`), it
     stopped at the 500-iteration limit (9.1566 against 9.1590), with 159 and 224 iterations
     without either of the last two."""
     sc = Scenario(antennas=32, slots=24)

@@ -1,4 +1,4 @@
-"""Tests of the Monte Carlo sweep (nlp_isac.sweep) and its commands (sweep, reproduce).
+"""Tests of the Monte Carlo sweep (nlp_isac.study.sweep) and its commands (sweep, reproduce).
 
 Real solves use a tiny study (6 slots, M = 2 and 3, 2 runs, at most 2 outer AO iterations, a
 few seconds); the driver's bookkeeping is also tested with a fake instance solver.
@@ -478,7 +478,7 @@ def test_default_schemes_follow_the_method() -> None:
 
 def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) -> None:
     """"Seed 1, run r" is the same node placement in the sweep, the benchmark and the solver
-    study (one generator, `nlp_isac.scenario.random_scenario`)."""
+    study (one generator, `nlp_isac.core.scenario.random_scenario`)."""
     import importlib
 
     from nlp_isac.core.scenario import random_scenario

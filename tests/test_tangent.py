@@ -1,5 +1,5 @@
 """The fixed tangent basis of the joint NLP (``parameterization="tangent"``,
-`nlp_isac.subspace.tangent_map`, `nlp_isac.casadi_model.tangent_trajectory_functions`)."""
+`nlp_isac.model.subspace.tangent_map`, `nlp_isac.symbolic.graphs.tangent_trajectory_functions`)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,11 @@
 """Command line: ``nlp-isac run | compare | figures | sweep | reproduce | export | options``.
 
-Each subcommand lives in ``nlp_isac/commands/<name>.py`` and defines ``HELP``,
+Each subcommand lives in ``nlp_isac/cli/commands/<name>.py`` and defines ``HELP``,
 ``add_arguments(parser)`` and ``run(args) -> int``. Exit codes: 0 when every requested
 result verified, 1 when one failed, 2 on bad input (a one-line message, no traceback).
 
 ``nlp-isac --version`` prints the package's version and the versions and git commit every
-output records (`nlp_isac.provenance`); it is answered before the subcommands (and the
+output records (`nlp_isac.io.provenance`); it is answered before the subcommands (and the
 solvers they import) are loaded.
 """
 
@@ -30,7 +30,7 @@ def _formatter(prog: str) -> argparse.HelpFormatter:
 
 def version_text() -> str:
     """What ``--version`` prints: ``nlp-isac <version>``, then one line per library and the
-    git commit (`nlp_isac.provenance.describe`)."""
+    git commit (`nlp_isac.io.provenance.describe`)."""
     from nlp_isac import __version__
     from nlp_isac.io import provenance
 

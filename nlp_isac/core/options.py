@@ -1,17 +1,18 @@
 """Typed, validated solver options: one frozen dataclass per step and method.
 
-The nested ``options`` of `nlp_isac.schemes.solve` is a mapping ``{section: {key: value}}``.
-Each method accepts a fixed set of sections (registered with the method,
-`nlp_isac.schemes.register_method`), and each section is a frozen dataclass here:
+The nested ``options`` of `nlp_isac.methods.registry.solve` is a mapping
+``{section: {key: value}}``. Each method accepts a fixed set of sections (registered with the
+method,
+`nlp_isac.methods.registry.register_method`), and each section is a frozen dataclass here:
 
 =================  ==========================  =============================================
 section            dataclass                   read by
 =================  ==========================  =============================================
-``ao``             `AOOptions`                 the AO loop (`nlp_isac.ao`)
-``beamforming``    `BeamformingOptions`        the SDR+SCA step (`nlp_isac.beamforming`)
+``ao``             `AOOptions`                 the AO loop (`nlp_isac.methods.ao`)
+``beamforming``    `BeamformingOptions`        the SDR+SCA step (`nlp_isac.steps.sdr`)
 ``trajectory``     `TrajectoryScaOptions`      the trust-region SCA step (``ao``)
 ``trajectory``     `TrajectoryIpoptOptions`    the IPOPT trajectory step (``ao_ipopt``)
-``joint``          `JointOptions`              the joint NLP (`nlp_isac.joint_nlp`)
+``joint``          `JointOptions`              the joint NLP (`nlp_isac.methods.joint`)
 ``ipopt``          `IpoptOptions`              raw IPOPT options: the one IPOPT namespace,
                                                reaching every IPOPT solve of the method
                                                (the joint NLP and the IPOPT trajectory step)
@@ -73,7 +74,7 @@ __all__ = [
 #: Decision spaces of the IPOPT trajectory step (`TrajectoryIpoptOptions.parameterization`).
 PARAMETERIZATIONS = ("subspace", "full")
 #: Decision spaces of the joint NLP (`JointOptions.parameterization`): those of the trajectory
-#: step and the fixed tangent basis (`nlp_isac.subspace.tangent_map`).
+#: step and the fixed tangent basis (`nlp_isac.model.subspace.tangent_map`).
 JOINT_PARAMETERIZATIONS = (*PARAMETERIZATIONS, "tangent")
 
 
@@ -127,7 +128,8 @@ class _Section:
 # --------------------------------------------------------------------------- sections
 @dataclass(frozen=True)
 class AOOptions(_Section):
-    """The alternating optimization's outer loop (`nlp_isac.ao.alternating_optimization`)."""
+    """The alternating optimization's outer loop
+    (`nlp_isac.methods.ao.alternating_optimization`)."""
 
     SECTION = "ao"
 
@@ -142,7 +144,7 @@ class AOOptions(_Section):
 
 @dataclass(frozen=True)
 class BeamformingOptions(_Section):
-    """The SDR + SCA beamforming step (P3) (`nlp_isac.beamforming.optimize_beamforming`)."""
+    """The SDR + SCA beamforming step (P3) (`nlp_isac.steps.sdr.optimize_beamforming`)."""
 
     SECTION = "beamforming"
 
@@ -161,7 +163,7 @@ class BeamformingOptions(_Section):
 
 @dataclass(frozen=True)
 class TrajectoryScaOptions(_Section):
-    """The trust-region SCA trajectory step (P5.l) (`nlp_isac.trajectory`)."""
+    """The trust-region SCA trajectory step (P5.l) (`nlp_isac.steps.trajectory_sca`)."""
 
     SECTION = "trajectory"
 
@@ -188,7 +190,7 @@ class TrajectoryScaOptions(_Section):
 class _DiskSampling(_Section):
     """Error disks in the CasADi NLPs: the cap and the worst rate at disk samples, exchanged
     for the worst distances found until the rigorous check passes
-    (`nlp_isac.casadi_model.exchange_samples`)."""
+    (`nlp_isac.symbolic.graphs.exchange_samples`)."""
 
     disk_samples: int = option(DISK_SAMPLES, "samples per error disk in the NLP", low=2)
     exchange_slots: int = option(2, "disk samples replaced by the worst distances found",
@@ -203,7 +205,7 @@ class _DiskSampling(_Section):
 
 @dataclass(frozen=True)
 class TrajectoryIpoptOptions(_DiskSampling):
-    """The exact trajectory step (P4) by IPOPT (`nlp_isac.trajectory_nlp`)."""
+    """The exact trajectory step (P4) by IPOPT (`nlp_isac.steps.trajectory_ipopt`)."""
 
     SECTION = "trajectory"
 
@@ -225,7 +227,7 @@ class TrajectoryIpoptOptions(_DiskSampling):
 
 @dataclass(frozen=True)
 class JointOptions(_DiskSampling):
-    """The joint NLP (P1) by IPOPT (`nlp_isac.joint_nlp.solve_joint_nlp`)."""
+    """The joint NLP (P1) by IPOPT (`nlp_isac.methods.joint.solve_joint_nlp`)."""
 
     SECTION = "joint"
 

@@ -86,7 +86,7 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
 
     Checks shapes and finiteness, the end points (1), the speed limit (2), every target's
     floor (13c), every eavesdropper's cap (13d) at every position of its error disk (by the
-    rigorous between-sample bound of `nlp_isac.uncertainty`; unless ``sensing_security`` is
+    rigorous between-sample bound of `nlp_isac.model.uncertainty`; unless ``sensing_security`` is
     False), the power budget (13e), the flight-energy budget (when the scenario sets one),
     that every A_s[n] is Hermitian PSD, and recomputes the worst-case secrecy rates (every
     eavesdropper, every position of its disk). Each constraint is scaled by its threshold and

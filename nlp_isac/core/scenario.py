@@ -41,7 +41,8 @@ MAX_NODES_PER_ROLE = 64
 #: Inclusive range of every numeric field (units as in the names; for the points: each
 #: coordinate). Wide enough for any physical scenario, narrow enough that every derived
 #: quantity (beta_0, sigma^2, the scaled thresholds) stays a normal float. Sizes are further
-#: bounded by the memory/time estimate of `nlp_isac.initial.check_size` (docs/scenarios.md).
+#: bounded by the memory/time estimate of `nlp_isac.planning.initial.check_size`
+#: (docs/scenarios.md).
 BOUNDS: dict[str, tuple[float, float]] = {
     "coordinate_m": (-1e6, 1e6),
     "altitude_m": (1e-3, 1e5),
@@ -114,9 +115,9 @@ class Scenario:
         Radius of the horizontal disk around each estimated eavesdropper position that
         contains the true one, metres (default 0: known exactly); array `error_m` (J,). The
         secrecy rate is against the worst position of every disk and the cap (13d) holds
-        on the whole disk (`nlp_isac.uncertainty`).
+        on the whole disk (`nlp_isac.model.uncertainty`).
     energy_budget_j : float or None
-        Cap on the propulsion energy of the flight, joules (`nlp_isac.energy`); None (the
+        Cap on the propulsion energy of the flight, joules (`nlp_isac.model.energy`); None (the
         default): no limit.
     blade_profile_power_w, induced_power_w, rotor_tip_speed_m_s,
     mean_rotor_induced_velocity_m_s, fuselage_drag_ratio, air_density_kg_m3, rotor_solidity,

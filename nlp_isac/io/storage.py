@@ -5,7 +5,7 @@ K = 1 + T + J ground nodes)::
 
     /                         attrs: format, format_version, nlp_isac_version, created_utc,
                                      modified_utc, scenario_toml, and the provenance
-                                     (`nlp_isac.provenance`): versions_json, version_<lib>,
+                                     (`nlp_isac.io.provenance`): versions_json, version_<lib>,
                                      git_commit, git_dirty, created_provenance_json
     /slot, /antenna, /antenna_col, /xy      axes (HDF5 dimension scales): slot 1..N,
                                             antenna 1..M (twice: rows and columns of A_s),
@@ -39,7 +39,7 @@ K = 1 + T + J ground nodes)::
                                      solve_time_s, iterations, solver, message, stats_json,
                                      history_json
 
-The per-slot report (``rate_user_bps_hz`` ... ``energy_j``, `nlp_isac.analysis.slot_report`)
+The per-slot report (``rate_user_bps_hz`` ... ``energy_j``, `nlp_isac.study.analysis.slot_report`)
 is computed from the design's arrays when the file is written, for tools that read the file
 without this package; eavesdropper rates and margins are worst cases over the error disks.
 The reader checks its layout, and `reverify` recomputes everything from the arrays: no
@@ -53,7 +53,7 @@ complex and netCDF4 with ``auto_complex``). Versions 2 (the paper's three nodes 
 node table, no per-slot report) and 1 (also no axes, units or long names; ``verified`` a
 boolean) are still read.
 
-The provenance attributes (`nlp_isac.provenance`: the versions of Python, numpy, scipy, cvxpy,
+The provenance attributes (`nlp_isac.io.provenance`: the versions of Python, numpy, scipy, cvxpy,
 clarabel, scs, casadi, IPOPT, h5py and nlp_isac, and the git commit) are the last write's;
 ``created_provenance_json`` is the first write's, carried over when ``--append`` or a resumed
 sweep rewrites the file. Files without them (written before) read as before; `file_provenance`
@@ -68,16 +68,16 @@ an exception never leaves a half-written target (see `atomic_h5`, which other fi
 the package, e.g. the Monte Carlo sweep's ``"nlp_isac-sweep"``, reuse).
 
 Every problem with an input file (missing, not HDF5, truncated, foreign, unexpected layout)
-raises `nlp_isac.errors.ResultsFileError` naming the file and the problem.
+raises `nlp_isac.core.errors.ResultsFileError` naming the file and the problem.
 
 Sweep files
 -----------
-The Monte Carlo sweep (`nlp_isac.sweep.run_sweep`) stores its settings (`SweepConfig`) and
+The Monte Carlo sweep (`nlp_isac.study.sweep.run_sweep`) stores its settings (`SweepConfig`) and
 outcomes (`SweepData`) with `write_sweep` / `read_sweep`.
 
 Only the driver writes the file. The driver keeps the whole sweep in memory (a few hundred
 kilobytes at paper scale) and, after **every** finished instance, rewrites the file
-atomically (`nlp_isac.storage.atomic_h5`: temporary file, fsync, `os.replace`). We chose the
+atomically (`nlp_isac.io.storage.atomic_h5`: temporary file, fsync, `os.replace`). We chose the
 atomic rewrite over appending slices in ``"a"`` mode because HDF5 has no journal: a process
 killed while h5py updates a file in place can leave its metadata inconsistent and the whole
 file unreadable, whereas a rename is all-or-nothing. So a kill between instances loses
@@ -249,7 +249,7 @@ _OWN_ROOT_ATTRS = ("format", "format_version", "nlp_isac_version", "created_utc"
 _OWN_ROOT_MEMBERS = ("scenario", "solutions", "slot", "antenna", "antenna_col", "xy", "node",
                      "target", "eavesdropper", "leg", "role", "positions_m",
                      "eavesdropper_error_m")
-#: Per-slot report of each design (version 3; `nlp_isac.analysis.slot_report`): attribute of
+#: Per-slot report of each design (version 3; `nlp_isac.study.analysis.slot_report`): attribute of
 #: the report, dtype, dimensions, units, long name. Written from the design's arrays; on
 #: reading only their layout is checked: every number shown is recomputed from the arrays.
 _REPORT: dict[str, tuple[str, type, tuple[str, ...], str, str]] = {
@@ -401,7 +401,7 @@ def file_format(path: str | os.PathLike[str]) -> str | None:
 
 def file_provenance(path: str | os.PathLike[str]
                     ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
-    """(last write's, first write's) provenance records (`nlp_isac.provenance`) of any HDF5
+    """(last write's, first write's) provenance records (`nlp_isac.io.provenance`) of any HDF5
     file this package or its scripts wrote; None for what the file does not record (files
     written before provenance was kept).
 
@@ -822,7 +822,7 @@ def _report_shapes(sc: Scenario) -> dict[str, tuple[type, tuple[str, ...], tuple
 
 def _report_arrays(sc: Scenario, r: Result
                    ) -> dict[str, tuple[type, tuple[str, ...], str, str, np.ndarray]]:
-    """The per-slot report of design ``r`` (`nlp_isac.analysis.slot_report`) as datasets;
+    """The per-slot report of design ``r`` (`nlp_isac.study.analysis.slot_report`) as datasets;
     NaN (and worst eavesdropper 0) for a design whose arrays are not finite."""
     from nlp_isac.study.analysis import slot_report
 
@@ -1143,9 +1143,9 @@ class SweepConfig:
         Seed (>= 0) of the node positions; run ``r`` uses its own stream, so the first runs of
         a longer sweep are those of a shorter one.
     schemes : sequence of str
-        Scheme names of `nlp_isac.schemes.SCHEMES`.
+        Scheme names of `nlp_isac.methods.registry.SCHEMES`.
     method : str
-        A registered method (`nlp_isac.schemes.methods`).
+        A registered method (`nlp_isac.methods.registry.methods`).
     base : Scenario
         Everything but the antennas and node positions (start/end, altitude, power, ...).
     options : mapping
@@ -1300,7 +1300,7 @@ class SweepData:
     instance_time_s : (K, R) float
     created_utc, modified_utc, nlp_isac_version : str
     created_provenance, last_provenance : dict or None
-        The provenance records (`nlp_isac.provenance`) of the file's first and last write
+        The provenance records (`nlp_isac.io.provenance`) of the file's first and last write
         (None: unknown, a file written before they were kept); `write_sweep` keeps the
         first and sets the last.
     """

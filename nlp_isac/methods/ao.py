@@ -5,9 +5,9 @@ trajectory step only accepts steps that keep the true constraints, so the object
 outer iteration is the verified average secrecy rate, and it never decreases.
 
 Initial trajectory (left open by the paper): the best, after one beamforming step, of the
-candidates of `nlp_isac.initial.initial_candidates` (a dynamic-programming path over a proxy
-secrecy map, and the straight line when feasible), each pulled within the energy budget
-(`nlp_isac.energy.within_budget`) when the scenario sets one; or the point of a verified warm
+candidates of `nlp_isac.planning.initial.initial_candidates` (a dynamic-programming path over a
+proxy secrecy map, and the straight line when feasible), each pulled within the energy budget
+(`nlp_isac.model.energy.within_budget`) when the scenario sets one; or the point of a verified warm
 start.
 """
 
@@ -34,7 +34,7 @@ from nlp_isac.steps.protocol import (
 )
 from nlp_isac.steps.sdr import BeamformingResult
 
-#: Defaults of ``options["ao"]`` (from `nlp_isac.options.AOOptions`).
+#: Defaults of ``options["ao"]`` (from `nlp_isac.core.options.AOOptions`).
 DEFAULT_OPTIONS: dict[str, Any] = AOOptions().to_dict()
 
 Progress = Callable[[dict[str, Any]], None]
@@ -61,10 +61,10 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     fixed_trajectory : bool
         Straight flight: only the beamforming step runs.
     beam : str
-        The beamforming step, a key of `nlp_isac.steps.BEAMFORMING_STEPS` (``"optimized"``:
+        The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS` (``"optimized"``:
         SDR+SCA; ``"mrt"``: the MRT baseline, whose beam follows rho).
     trajectory_step : TrajectoryStep
-        `nlp_isac.steps.TrustRegionSca` (the paper) or `IpoptTrajectory`.
+        `nlp_isac.steps.protocol.TrustRegionSca` (the paper) or `IpoptTrajectory`.
     options : dict, optional
         Nested: ``{"ao": {...}, "beamforming": {...}, "trajectory": {...}}``; see the
         ``DEFAULT_OPTIONS`` of each module.
@@ -75,7 +75,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     Returns
     -------
     Result
-        Unverified (the caller runs `nlp_isac.result.finalize`), holding the best verified
+        Unverified (the caller runs `nlp_isac.core.result.finalize`), holding the best verified
         iterate, with the objective after every outer iteration.
     """
     bstep: BeamformingStep = BEAMFORMING_STEPS[beam]

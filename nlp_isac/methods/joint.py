@@ -23,11 +23,11 @@ Three decision spaces (option ``parameterization``)
 * ``"full"``: u and L as above, ``M (M + 2)`` real variables per slot; the graph grows as
   O(M^2 N) (at M = 32 building and solving take minutes).
 * ``"subspace"``: b and A_s in the span of the steering vectors at the decision trajectory
-  itself (`nlp_isac.subspace`): ``b[n] = B[n] c[n]``, ``A_s[n] = B[n] L[n] L[n]^H B[n]^H``
+  itself (`nlp_isac.model.subspace`): ``b[n] = B[n] c[n]``, ``A_s[n] = B[n] L[n] L[n]^H B[n]^H``
   with ``B[n] = Phi(rho[n]) T[n] R[n]^{-1}``, ``Phi = [Phi_u Phi_t Phi_e]``, T[n] (3 x 3, a
   parameter) whitening the Gram matrix at ``rho_ref`` and R[n] the Cholesky factor of
   ``T^H Phi^H Phi T`` at the decision trajectory itself, so that B is orthonormal at every
-  rho (`nlp_isac.subspace.orthonormalized`; R = I at the start). ``u[n] = c[n] /
+  rho (`nlp_isac.model.subspace.orthonormalized`; R = I at the start). ``u[n] = c[n] /
   sqrt(P_max)`` (3 complex) and the 3 x 3 lower-triangular L[n]: 15 real variables per slot
   for every M. Projecting any (b, A_s) onto the span keeps every quadratic form of (P1)
   and does not raise the power, so nothing is lost; the quadratic forms are evaluated through
@@ -41,7 +41,7 @@ Three decision spaces (option ``parameterization``)
   dimensions (b (N, M), A_s (N, M, M)) and verified as before.
 * ``"tangent"``: b and A_s in a basis fixed in C^M per slot, ``b[n] = Q[n] c[n]``,
   ``A_s[n] = Q_K[n] L[n] L[n]^H Q_K[n]^H``, with Q[n] orthonormal over the K steering vectors
-  at ``rho_ref`` and their derivatives in kappa (`nlp_isac.subspace.tangent_map`; Q_K its
+  at ``rho_ref`` and their derivatives in kappa (`nlp_isac.model.subspace.tangent_map`; Q_K its
   first K columns, the steering directions): 2 K coordinates c and a K x K factor L per
   slot (21 real variables for the paper's K = 3), the forms at the decision trajectory from
   the closed-form cross kernels D and D' (`casadi_model.tangent_trajectory_functions`; M a
@@ -116,14 +116,14 @@ estimated position) or, with an error disk, one row per disk sample (E rows per 
 ``margin`` (default 1e-7) tightens every constraint so that IPOPT's point passes the verifier
 (relative 1e-6) strictly. The square roots in the graph are ``d_o = sqrt(d_o^2)`` with
 ``d_o^2 >= D^2 - eps^2 > 0`` and the smoothed horizontal offset of the disk samples
-(`nlp_isac.casadi_model`); there is no ``norm_2``.
+(`nlp_isac.symbolic.graphs`); there is no ``norm_2``.
 
 Error disks
 -----------
 The cap and the worst rate over a disk are imposed at ``disk_samples`` samples s in [-1, 1]
-(NLP parameters: distances ``sqrt((delta + r s)^2 + D^2)``, `nlp_isac.uncertainty`); the
+(NLP parameters: distances ``sqrt((delta + r s)^2 + D^2)``, `nlp_isac.model.uncertainty`); the
 first are spread evenly over [-1, 1], the last ``exchange_slots`` are exchanged. After a
-solve, `nlp_isac.uncertainty.worst_case` finds the worst distances of IPOPT's point; where the
+solve, `nlp_isac.model.uncertainty.worst_case` finds the worst distances of IPOPT's point; where the
 rigorous cap bound is negative (or the refined worst rate exceeds the sampled one by more than
 ``rate_tol``) an exchange sample is replaced by the worst distance (round robin), the slot's
 sampled caps get twice the shortfall as extra room, and the NLP is solved again warm (from the
@@ -141,8 +141,8 @@ verified start is then kept.
 
 Building and caching
 --------------------
-The model comes from `nlp_isac.casadi_model` (``sensing="factor"``, or
-`nlp_isac.casadi_model.subspace_trajectory_functions`); the scenario, ``rho_ref`` and
+The model comes from `nlp_isac.symbolic.graphs` (``sensing="factor"``, or
+`nlp_isac.symbolic.graphs.subspace_trajectory_functions`); the scenario, ``rho_ref`` and
 ``sqrt(P_max)`` (and for the subspace M, T and ``kappa(rho_ref)``) are NLP *parameters*, so
 one ``casadi.nlpsol`` serves every scenario of a shape. Solvers are cached per ``(M, N,
 sensing_security, fixed_trajectory, IPOPT options, parameterization, node shape, energy)``
@@ -155,10 +155,11 @@ separately from solves).
 Outcome
 -------
 `solve_joint_nlp` recomputes the true objective and feasibility of IPOPT's point in numpy
-(`nlp_isac.result.verify`) and returns the best verified point among the start and IPOPT's
+(`nlp_isac.core.result.verify`) and returns the best verified point among the start and IPOPT's
 point - never worse than a verified start - with IPOPT's ``return_status`` mapped to a
-`nlp_isac.result.Status` by `nlp_isac.trajectory_nlp.map_ipopt_status` ("acceptable level"
-is ``ACCEPTABLE``, not ``CONVERGED``), its iteration count, wall time and multipliers.
+`nlp_isac.core.result.Status` by `nlp_isac.steps.trajectory_ipopt.map_ipopt_status`
+("acceptable level" is ``ACCEPTABLE``, not ``CONVERGED``), its iteration count, wall time and
+multipliers.
 IPOPT's acceptable test is set as a stall stop (``stall_iterations``, ``stall_rtol``;
 `_ipopt_options`): in its last barrier stage, on a feasible point, it stops once the objective
 no longer moves, instead of crawling and entering restoration there.
@@ -200,7 +201,7 @@ __all__ = [
 
 def resolve_parameterization(name: str, M: int, n_steering: int = 3) -> str:
     """The decision space that option value ``name`` means for M antennas and ``n_steering``
-    steering nodes per slot (`nlp_isac.subspace.NodeShape.n_steering`; 3 for the paper's).
+    steering nodes per slot (`nlp_isac.model.subspace.NodeShape.n_steering`; 3 for the paper's).
 
     ``"auto"``: ``"subspace"`` where ``n_steering < M``, else ``"full"`` (the steering vectors
     then span all of C^M).
@@ -212,7 +213,7 @@ def resolve_parameterization(name: str, M: int, n_steering: int = 3) -> str:
                          f"{PARAMETERIZATIONS}, got {name!r}")
     return name
 
-#: Options of `solve_joint_nlp` (`nlp_isac.options.JointOptions`, plus ``ipopt``: raw IPOPT
+#: Options of `solve_joint_nlp` (`nlp_isac.core.options.JointOptions`, plus ``ipopt``: raw IPOPT
 #: options, the method's ``options["ipopt"]``); other keys are ignored.
 DEFAULT_OPTIONS: dict[str, Any] = {
     **{k: v for k, v in JointOptions().to_dict().items() if k != "extra_starts"}, "ipopt": {}}
@@ -306,7 +307,7 @@ def triangular_factor(A: np.ndarray) -> np.ndarray:
 
 
 def fixed_directions(T: np.ndarray, rtol: float) -> np.ndarray:
-    """Which columns of a whitening map T (N, K, K) (`nlp_isac.subspace.coordinate_map`) the
+    """Which columns of a whitening map T (N, K, K) (`nlp_isac.model.subspace.coordinate_map`) the
     subspace NLP holds fixed in C^M: kept directions whose Gram eigenvalue at the reference,
     ``1 / ||T[:, k]||^2``, is below ``rtol`` times the slot's largest, (N, K) bool.
 
@@ -416,7 +417,7 @@ class JointSolver:
         ``casadi.nlpsol`` (IPOPT, MUMPS) over x (see `Layout`) with parameter vector
         ``[casadi_model.scenario_parameters(sc), vec(rho_ref^T) (2 N), sqrt(P_max)]``, then
         for the subspace M, T_re, T_im, then for a node shape with disks the samples
-        (`nlp_isac.subspace.flat_samples`, column-major).
+        (`nlp_isac.model.subspace.flat_samples`, column-major).
     evaluate : casadi.Function
         ``(x, p) -> (f, g)``: the NLP's objective and constraint rows (for tests and checks).
     layout : Layout
@@ -458,7 +459,7 @@ class JointSolver:
         """NLP parameter vector for scenario ``sc`` and reference trajectory ``rho_ref``.
 
         The subspace solver also takes M and the coordinate map T (N, K, K)
-        (`nlp_isac.subspace.coordinate_map`, K = `NodeShape.n_steering`), slot n's T in
+        (`nlp_isac.model.subspace.coordinate_map`, K = `NodeShape.n_steering`), slot n's T in
         columns ``K n : K (n+1)``; a shape with disks the samples (J, N, S).
         """
         rho_ref = np.asarray(rho_ref, dtype=float)
@@ -591,8 +592,9 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     parameterization : {"full", "subspace", "tangent"}
         ``"full"``: b (M per slot) and the M x M factor L. ``"subspace"``: the coordinates
         c (K per slot) and the K x K factor of S in the basis ``Phi(rho) T R^{-1}`` (K =
-        `NodeShape.n_steering`, see `nlp_isac.subspace`); ``"tangent"``: 2 K coordinates c
-        and a K x K factor in the basis fixed at ``rho_ref`` (`nlp_isac.subspace.tangent_map`).
+        `NodeShape.n_steering`, see `nlp_isac.model.subspace`); ``"tangent"``: 2 K coordinates c
+        and a K x K factor in the basis fixed at ``rho_ref``
+        (`nlp_isac.model.subspace.tangent_map`).
         For both the graph does not depend on M (M is a parameter), so one solver serves
         every array size and M is not part of its cache key.
     shape : casadi_model.NodeShape
@@ -848,7 +850,7 @@ class JointNlpResult:
     objective : float
         Verifier's average secrecy rate at the returned point, bps/Hz.
     verified : bool
-        Whether the returned point passes `nlp_isac.result.verify`.
+        Whether the returned point passes `nlp_isac.core.result.verify`.
     from_ipopt : bool
         Whether the returned point is IPOPT's (else the start).
     status : Status
@@ -923,7 +925,7 @@ class JointNlpResult:
     fixed_directions: int = 0
 
     def stats(self) -> dict[str, Any]:
-        """JSON-friendly summary for `nlp_isac.result.Result.stats`."""
+        """JSON-friendly summary for `nlp_isac.core.result.Result.stats`."""
         return {
             "return_status": self.return_status,
             "ipopt_iterations": self.iterations,

@@ -1,12 +1,14 @@
-"""The CasADi/IPOPT methods, registered with `nlp_isac.schemes` when this module is imported.
+"""The CasADi/IPOPT methods, registered with `nlp_isac.methods.registry` when this module is
+imported.
 
 ``ao_ipopt``
-    The paper's AO (`nlp_isac.ao.alternating_optimization`) with the SDR+SCA beamforming step
-    and the exact IPOPT trajectory step (P4) (`nlp_isac.trajectory_nlp`). All four schemes.
+    The paper's AO (`nlp_isac.methods.ao.alternating_optimization`) with the SDR+SCA
+    beamforming step and the exact IPOPT trajectory step (P4)
+    (`nlp_isac.steps.trajectory_ipopt`). All four schemes.
 ``joint_nlp``
-    The direct joint NLP of (P1) (`nlp_isac.joint_nlp`), warm-started from the SDR
+    The direct joint NLP of (P1) (`nlp_isac.methods.joint`), warm-started from the SDR
     beamforming on the AO's initial trajectory: the AO's own choice of starting point
-    (`nlp_isac.initial.initial_candidates`, one SDR+SCA beamforming step each, the best
+    (`nlp_isac.planning.initial.initial_candidates`, one SDR+SCA beamforming step each, the best
     kept) - obtained by running the AO with ``max_outer = 0`` - gives rho, the Lemma-1
     rank-one b and A_s, whose triangular factor starts the NLP. With several eavesdropper
     rows (several eavesdroppers, error disks) that step stops after its first verified SCA
@@ -25,14 +27,14 @@
     the AO: the best verified point is kept. Same schemes as ``joint_nlp``.
 ``joint_nlp_cold``
     The joint NLP from a cold start (straight flight, MRT b, small isotropic A_s; see
-    `nlp_isac.joint_nlp.cold_start`) with IPOPT's default (cold) initialization, for the
+    `nlp_isac.methods.joint.cold_start`) with IPOPT's default (cold) initialization, for the
     warm-start study. It ignores ``warm_start`` by design, so its no_sensing_security value
     may fall below its proposed value.
 
-Options (the nested ``options`` of `nlp_isac.schemes.solve`)
+Options (the nested ``options`` of `nlp_isac.methods.registry.solve`)
 -------------------------------------------------------------
-Each method's sections are frozen dataclasses of `nlp_isac.options` (``nlp-isac options
-METHOD`` lists them). ``options["joint"]``: `nlp_isac.options.JointOptions` (``max_iter``,
+Each method's sections are frozen dataclasses of `nlp_isac.core.options` (``nlp-isac options
+METHOD`` lists them). ``options["joint"]``: `nlp_isac.core.options.JointOptions` (``max_iter``,
 ``tol``, ``margin``, ``parameterization``, ...) plus ``extra_starts``: a list of verified
 `Result` designs from which the NLP is also started (the best verified point over all runs is
 kept). ``options["ipopt"]``: raw IPOPT options, the one IPOPT namespace, reaching every IPOPT
@@ -359,7 +361,7 @@ def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 
 
 _JOINT = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions}
-#: What the CasADi methods honour (`nlp_isac.schemes.FEATURES`): several targets and
+#: What the CasADi methods honour (`nlp_isac.methods.registry.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
 NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})

@@ -11,7 +11,7 @@ Schemes (Section IV):
                          constraint.
 
 Methods are chosen by name (``ao`` here; the CasADi/IPOPT modes register themselves). Every
-result leaves `solve` verified by `nlp_isac.result.finalize`.
+result leaves `solve` verified by `nlp_isac.core.result.finalize`.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class SchemeSpec:
     fixed_trajectory : bool
         Straight flight (no trajectory optimization).
     beam : str
-        The beamforming step, a key of `nlp_isac.steps.BEAMFORMING_STEPS`: ``"optimized"``
+        The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS`: ``"optimized"``
         (SDR+SCA, or the joint NLP's own beams) or ``"mrt"`` (the closed-form MRT beam).
     warm_start_from : str or None
         A scheme whose verified design is feasible here and starts this one (a relaxation
@@ -110,7 +110,7 @@ class MethodEntry:
     """A registered method: its function, schemes, description and option sections.
 
     ``options`` maps each section of the nested options the method reads (``"ao"``,
-    ``"beamforming"``, ...) to its frozen dataclass (`nlp_isac.options`); any other section
+    ``"beamforming"``, ...) to its frozen dataclass (`nlp_isac.core.options`); any other section
     is rejected before a solve.
     """
 
@@ -151,7 +151,7 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
     ----------
     options : mapping of str -> dataclass type, optional
         The option sections the method reads, each a frozen dataclass (the toolkit's in
-        `nlp_isac.options`, or the method's own); `solve` validates a caller's options
+        `nlp_isac.core.options`, or the method's own); `solve` validates a caller's options
         against them before solving. Default: no options.
     features : iterable of str, or callable SchemeSpec -> frozenset of str
         The `FEATURES` the method honours (per scheme, for a callable). A scenario that
@@ -213,7 +213,7 @@ def check_uncertainty(sc: Scenario) -> None:
 
 
 def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
-    """``options`` checked against the sections of ``method`` (see `nlp_isac.options`).
+    """``options`` checked against the sections of ``method`` (see `nlp_isac.core.options`).
 
     Raises
     ------
@@ -249,7 +249,7 @@ def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Res
 
 def ao_method_features(trajectory: str) -> Callable[[SchemeSpec], frozenset[str]]:
     """The per-scheme features of an AO with trajectory step ``trajectory`` (a key of
-    `nlp_isac.steps.TRAJECTORY_STEPS`): what its steps honour."""
+    `nlp_isac.steps.protocol.TRAJECTORY_STEPS`): what its steps honour."""
     step = steps.TRAJECTORY_STEPS[trajectory]
     return lambda spec: steps.ao_features(spec.beam, spec.fixed_trajectory, step)
 
@@ -383,7 +383,7 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
     options : dict, optional
         Nested backend options, e.g. ``{"ao": {"max_outer": 10},
         "beamforming": {"solver": "scs"}, "ipopt": {"mu_strategy": "adaptive"}}``; checked
-        against the method's sections (`nlp_isac.options`, ``nlp-isac options METHOD``)
+        against the method's sections (`nlp_isac.core.options`, ``nlp-isac options METHOD``)
         before anything runs.
     warm_start : Result, optional
         A verified design to start from.

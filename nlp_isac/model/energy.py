@@ -12,7 +12,7 @@ with V the horizontal speed (m/s), and the flight energy of a trajectory
     E = sum_{n=1}^{N-1} t_s P(||rho[n+1] - rho[n]|| / t_s)   (joules),
 
 the speed being constant within each of the N - 1 moves. Its constants are `Scenario` fields
-(`nlp_isac.scenario.ENERGY_FIELDS`); the budget is ``Scenario.energy_budget_j``.
+(`nlp_isac.core.scenario.ENERGY_FIELDS`); the budget is ``Scenario.energy_budget_j``.
 """
 
 from __future__ import annotations

@@ -81,8 +81,8 @@ class EavesdropperRows:
     An exactly known eavesdropper is one row (its distance). An eavesdropper with an error
     disk is one row at its estimate (``samples = 0``, `nodes`' default), or ``samples`` rows
     at distances uniform in u = D / d over its exact distance interval
-    (`nlp_isac.uncertainty.distance_interval`, both ends included for ``samples >= 2``),
-    plus ``extra`` rows reserved for an exchange (`nlp_isac.beamforming`; filled with its
+    (`nlp_isac.model.uncertainty.distance_interval`, both ends included for ``samples >= 2``),
+    plus ``extra`` rows reserved for an exchange (`nlp_isac.steps.sdr`; filled with its
     first sample). Every row is a distance the eavesdropper may be at, so imposing the caps
     and rate terms at the rows only is a relaxation of the worst case over the disk.
 
@@ -283,7 +283,7 @@ def links(sc: Scenario, rho: np.ndarray) -> Links:
     ValueError
         When the scenario has several targets or eavesdroppers, or an error disk: code
         that reads one d_t / d_e would ignore them; it must use `nodes` and
-        `nlp_isac.uncertainty`.
+        `nlp_isac.model.uncertainty`.
     """
     if sc.features & {"multiple_nodes", "uncertainty"}:
         raise ValueError("model.links is the one-target, one-known-eavesdropper view; this "
@@ -340,7 +340,7 @@ def eavesdropper_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarr
     """Worst-case rate of each eavesdropper over its disk, (J, N) bps/Hz.
 
     An exactly known eavesdropper (radius 0) is evaluated at its position; one with a disk
-    by `nlp_isac.uncertainty.worst_case` (the largest sampled rate, within its rigorous
+    by `nlp_isac.model.uncertainty.worst_case` (the largest sampled rate, within its rigorous
     bound ``BOUND_RTOL``).
     """
     from nlp_isac.model import uncertainty
@@ -419,7 +419,7 @@ class Margins:
         zeta_t / (Gamma_t d_t^2) - 1  (13c), every target.
     eavesdropper : (J, N) float
         1 - zeta_e / (Gamma_e d_e^2)  (13d), every eavesdropper, the least over its disk (a
-        rigorous lower bound, `nlp_isac.uncertainty`).
+        rigorous lower bound, `nlp_isac.model.uncertainty`).
     power : (N,) float
         1 - (||b||^2 + tr A_s) / P_max  (13e).
     speed : (N-1,) float
@@ -427,7 +427,7 @@ class Margins:
     endpoints : float
         -max(||rho[1] - rho_I||, ||rho[N] - rho_F||) / V_max  (1); 0 when exact.
     energy : float
-        1 - E / energy_budget_j (`nlp_isac.energy`); +inf without a budget.
+        1 - E / energy_budget_j (`nlp_isac.model.energy`); +inf without a budget.
     """
 
     target: np.ndarray

@@ -16,7 +16,8 @@ are columns of Phi too (exact for every sampled quantity; the span has dimension
 
 Closed-form Gram matrix
 -----------------------
-``Phi_o[m] = exp(j pi m kappa_o)``, ``kappa_o = cos(theta_o) = D / d_o`` (`nlp_isac.model`), so
+``Phi_o[m] = exp(j pi m kappa_o)``, ``kappa_o = cos(theta_o) = D / d_o``
+(`nlp_isac.model.secrecy`), so
 
     G_ij = Phi_i^H Phi_j = sum_{m=0}^{M-1} exp(j m delta),  delta = pi (kappa_j - kappa_i),
          = exp(j (M-1) delta / 2) M sinc(M delta / 2) / sinc(delta / 2)   (Dirichlet kernel)
@@ -24,7 +25,7 @@ Closed-form Gram matrix
 with ``sinc(y) = sin(y) / y``. Since ``kappa in (0, 1]``, ``|delta / 2| < pi / 2`` and the
 denominator ``sinc(delta / 2) >= 2 / pi`` never vanishes; ``sinc`` itself is evaluated by its
 Taylor series for ``|y| < SINC_TAYLOR_RADIUS`` (no 0/0 at coinciding nodes). The same formula
-is built in CasADi by `nlp_isac.casadi_model` (M a parameter), so the NLP graph does not grow
+is built in CasADi by `nlp_isac.symbolic.graphs` (M a parameter), so the NLP graph does not grow
 with M.
 
 Degenerate geometry
@@ -129,7 +130,7 @@ CHOLESKY_PIVOT_FLOOR = 1e-14
 #: found to about 1e-6 (relative), which the verifier checks; dropping directions down to
 #: 1e-8 lost up to 1.1e-6 bps/Hz where the UAV settles next to (not on) an equidistance
 #: (`tests/test_subspace.py::test_a_near_coincidence_keeps_its_direction`); exact
-#: coincidences are rebuilt (`nlp_isac.joint_nlp`).
+#: coincidences are rebuilt (`nlp_isac.methods.joint`).
 BASIS_RTOL = 1e-10
 #: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
 SINC_TAYLOR_RADIUS = 0.1
@@ -283,7 +284,7 @@ def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) 
     ----------
     rho : (N, 2) float
     distance_m : (J, N) float
-        Distances in the disks' intervals (e.g. `nlp_isac.uncertainty.WorstCase.d_cap`).
+        Distances in the disks' intervals (e.g. `nlp_isac.model.uncertainty.WorstCase.d_cap`).
 
     Returns
     -------
@@ -507,7 +508,7 @@ def tangent_basis(sc: Scenario, rho: np.ndarray, T: np.ndarray,
 def orthonormalized(B: np.ndarray) -> np.ndarray:
     """``B R^{-1}`` with ``B^H B = R^H R`` (Cholesky, R upper triangular): the basis of the
     same span, orthonormal, that the subspace NLP uses at a moved trajectory (numpy twin of
-    `nlp_isac.casadi_model`'s graph).
+    `nlp_isac.symbolic.graphs`'s graph).
 
     Parameters
     ----------

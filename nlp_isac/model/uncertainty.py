@@ -31,12 +31,12 @@ X. Hence ``|g_X''(u)| <= C_X = pi^2 sum_k k^2 |t_k|``. For a C^2 function f on a
 `worst_case` samples each interval uniformly in u, then splits every piece whose bound may
 exceed the best sampled value by more than `BOUND_RTOL` (relative), as a one-dimensional
 branch and bound, so the reported worst case and its bound agree to about that tolerance.
-An eavesdropper with r = 0 is evaluated at its one distance, exactly as `nlp_isac.model`
+An eavesdropper with r = 0 is evaluated at its one distance, exactly as `nlp_isac.model.secrecy`
 does.
 
 Finite models of a disk (the SDR, the closed forms, the global method) take it at rows of
-distances of its interval (`nlp_isac.model.eavesdropper_rows`); the NLPs at disk samples s
-in [-1, 1], distances smooth in rho (`nlp_isac.subspace.sample_distances`).
+distances of its interval (`nlp_isac.model.secrecy.eavesdropper_rows`); the NLPs at disk samples s
+in [-1, 1], distances smooth in rho (`nlp_isac.model.subspace.sample_distances`).
 """
 
 from __future__ import annotations
@@ -221,7 +221,7 @@ _LAST: list[tuple[tuple, WorstCase]] = []
 def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
     """Worst eavesdropping rate and cap margin over every disk, with rigorous bounds.
 
-    The last result is kept: the verifier, `nlp_isac.model.rates` and `margins` ask for the
+    The last result is kept: the verifier, `nlp_isac.model.secrecy.rates` and `margins` ask for the
     same design in a row.
 
     Parameters

@@ -213,7 +213,7 @@ def cap_ratio_bound(sc: Scenario, geo: model.Nodes, v: np.ndarray, *, rigorous: 
     positions, (J, N): the fraction of every cap (13d) a beam v (N, M) uses.
 
     Exactly known eavesdroppers: the value at the one distance. Disks: ``rigorous`` gives
-    1 - `nlp_isac.uncertainty.worst_case`'s rigorous margin bound (valid on the whole
+    1 - `nlp_isac.model.uncertainty.worst_case`'s rigorous margin bound (valid on the whole
     interval); otherwise the largest value at the rows (for the cheap proxy map).
     """
     gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), v)) ** 2
@@ -249,7 +249,7 @@ def mrt_beam(sc: Scenario, where: np.ndarray | model.Nodes, *,
 
     ``P_c`` is the largest power meeting every cap (13d) over every disk (less a 1e-7
     relative margin, so that the verifier's 1e-6 test holds; on a disk, less the rigorous
-    bound's slack of `nlp_isac.uncertainty.BOUND_RTOL`).
+    bound's slack of `nlp_isac.model.uncertainty.BOUND_RTOL`).
     """
     geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
     u = geo.h_u / np.linalg.norm(geo.h_u, axis=1, keepdims=True)
@@ -439,7 +439,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     feasible : (K,) bool
         Whether some design may meet the thresholds at that position (`max_target_gain_w`;
         for ``"mrt"``: whether the MRT design meets every target floor), and the position is
-        no knife edge of a floor and a disk's cap (`nlp_isac.uncertainty.knife_edge`; not
+        no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
         checked with ``bands=False``).
     """
     geo = model.nodes(sc, points, DISK_SAMPLES)
@@ -759,20 +759,20 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
     """A DP start within the energy budget that avoids what the DP avoids (read-only).
 
     The DP of `_dp_path` with every move charged ``lam E_leg(length) / E_ref`` (proxy
-    bps/Hz; E_leg = t_s P(length / t_s) the move's propulsion energy, `nlp_isac.energy`,
+    bps/Hz; E_leg = t_s P(length / t_s) the move's propulsion energy, `nlp_isac.model.energy`,
     E_ref the least flight energy per move): the least ``lam`` (bisection over
     `BUDGET_DP_BISECTIONS` steps, ``lam`` first doubled until a path meets the budget)
     whose path's exact energy meets ``energy_budget_j``; with disks the robust re-runs of
     `_dp_path` at that weight, and the bisection again on the positions they leave when
     their detours break the budget. Unlike pulling a path towards the
-    least-energy flight (`nlp_isac.energy.within_budget`), every slot stays on positions the
+    least-energy flight (`nlp_isac.model.energy.within_budget`), every slot stays on positions the
     proxy map admits: off the knife-edge bands of error disks (the straight line crosses
     the band of the paper's geometry) and, with disks, with robust target slack (the
     re-runs).
 
     When even the most energy-weighted path is over the budget (the grid's steps zigzag
     about the straight line, about 2 % of the least flight energy on the paper's geometry),
-    that path pulled within the budget (`nlp_isac.energy.within_budget`) is returned if no
+    that path pulled within the budget (`nlp_isac.model.energy.within_budget`) is returned if no
     slot lands on a band.
 
     Returns
@@ -831,7 +831,7 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
 
 def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     """Per slot, the least relative target slack ``zeta_t / (Gamma_t d_t^2) - 1`` of the
-    beamforming step's most robust design (`nlp_isac.beamforming.robust_slots`), which meets
+    beamforming step's most robust design (`nlp_isac.steps.sdr.robust_slots`), which meets
     every cap over every disk; -inf where it finds none. (N,)
 
     Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""

@@ -1,7 +1,7 @@
 """The paper's figures from stored results (matplotlib, no pyplot state).
 
 Every function takes stored designs (``{(scheme, method): Result}`` as returned by
-`nlp_isac.storage.read_results`, or a `nlp_isac.storage.SweepData`) and returns ``(fig, ax)``
+`nlp_isac.io.storage.read_results`, or a `nlp_isac.io.storage.SweepData`) and returns ``(fig, ax)``
 (``ax`` is an array of two axes for the beampattern). Figures are plain
 `matplotlib.figure.Figure` objects, so nothing depends on an interactive backend; save them
 with `save_figure` or ``fig.savefig``.
@@ -328,9 +328,9 @@ def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
     """Propulsion energy of each slot and its running total against the budget.
 
     Top: the energy t_s P(V[n]) of the flight from slot n to n+1 (rotary-wing model,
-    `nlp_isac.energy.energy_per_slot_j`), one line per scheme. Bottom: the cumulative
+    `nlp_isac.model.energy.energy_per_slot_j`), one line per scheme. Bottom: the cumulative
     energy, with the least energy any flight from rho_I to rho_F needs
-    (`nlp_isac.energy.min_flight_energy_j`, dotted) and the budget ``energy_budget_j``
+    (`nlp_isac.model.energy.min_flight_energy_j`, dotted) and the budget ``energy_budget_j``
     (when set, dashed) as horizontal lines; a design within budget ends below the budget.
 
     Returns
@@ -497,10 +497,10 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
 
     Parameters
     ----------
-    data : nlp_isac.storage.SweepData
+    data : nlp_isac.io.storage.SweepData
     paired : bool
         Use only the runs where every scheme has a verified rate (see
-        `nlp_isac.analysis.summarize`).
+        `nlp_isac.study.analysis.summarize`).
     level : float
         Confidence level of the band (Student-t interval of the mean; none for one run).
     width : "column", "page" or inches, optional
@@ -652,7 +652,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     """Heat map of F*(rho), the certified per-position optimum of (P2), with trajectories.
 
     F*(rho) is the best secrecy rate any beamforming reaches with the UAV at rho
-    (`nlp_isac.globalopt.position`); (P1) is the best flyable path over this map. Every
+    (`nlp_isac.methods.globalopt.position`); (P1) is the best flyable path over this map. Every
     method's trajectory for ``scheme`` in ``results`` is drawn over it (the ``global`` one
     bold), with the nodes: where a path leaves the bright ridge, its method stopped at a local
     optimum.

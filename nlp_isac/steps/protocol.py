@@ -1,10 +1,11 @@
 """The steps of the alternating optimization as named objects behind one protocol.
 
 A *beamforming step* designs (b, A_s) at a fixed trajectory; a *trajectory step* moves the
-trajectory at fixed beams. The AO driver (`nlp_isac.ao`) only talks to these protocols, so a
-scheme's beam is chosen by name in its `nlp_isac.schemes.SchemeSpec` and no driver branches on
-it. Each step states the scenario `FEATURES <nlp_isac.schemes.FEATURES>` it honours; a method
-built from steps honours what all of them do.
+trajectory at fixed beams. The AO driver (`nlp_isac.methods.ao`) only talks to these
+protocols, so a scheme's beam is chosen by name in its `nlp_isac.methods.registry.SchemeSpec`
+and no driver branches on it. Each step states the scenario
+`FEATURES <nlp_isac.methods.registry.FEATURES>` it honours; a method built from steps honours
+what all of them do.
 
 Beamforming steps (`BEAMFORMING_STEPS`, keyed by ``SchemeSpec.beam``):
 
@@ -37,7 +38,7 @@ from nlp_isac.steps.trajectory_sca import (
 )
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
-#: Every scenario feature (`nlp_isac.schemes.FEATURES`).
+#: Every scenario feature (`nlp_isac.methods.registry.FEATURES`).
 ALL_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
 
 
@@ -74,7 +75,7 @@ class BeamformingStep(Protocol):
 
 
 class SdrSca:
-    """The paper's SDR + SCA beamforming step (`nlp_isac.beamforming.optimize_beamforming`)."""
+    """The paper's SDR + SCA beamforming step (`nlp_isac.steps.sdr.optimize_beamforming`)."""
 
     name = "sdr_sca"
     #: at a fixed trajectory the energy budget does not constrain the beams
@@ -95,7 +96,7 @@ class SdrSca:
 
 
 class Mrt:
-    """The MRT baseline beam (`nlp_isac.initial.mrt_design`); A_s only where the target
+    """The MRT baseline beam (`nlp_isac.planning.initial.mrt_design`); A_s only where the target
     floor needs it. It ignores ``init`` and ``options``: it has a closed form."""
 
     name = "mrt"
@@ -156,7 +157,8 @@ class TrustRegionSca:
 
 
 class IpoptTrajectory:
-    """The exact (P4) trajectory step (`nlp_isac.trajectory_nlp.optimize_trajectory_ipopt`)."""
+    """The exact (P4) trajectory step
+    (`nlp_isac.steps.trajectory_ipopt.optimize_trajectory_ipopt`)."""
 
     name = "ipopt_trajectory"
     features: ClassVar[frozenset[str]] = ALL_FEATURES

@@ -13,13 +13,13 @@ Several targets and eavesdroppers: every target's floor (13c) and every
 eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
 the linearized rates of all eavesdropper rows (`SdrProblem`). An eavesdropper with an error
 disk is a set of rows: `DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`
-filled by an exchange with `nlp_isac.uncertainty.worst_case` (the worst cap and rate
+filled by an exchange with `nlp_isac.model.uncertainty.worst_case` (the worst cap and rate
 distances of each solution, then a re-solve), the caps at a disk's rows tightened by
 `DISK_CAP_MARGIN`; `scale_into_caps` removes what the rigorous bound still finds. The problem
 separates over the slots: with more than one row it is solved slot by slot (the compilation of
 one joint problem grows as (N R)^2), and a slot whose solution fails the re-check keeps its
 last verified design (or, at the start, the most robust one of `FloorProblem`). The reported
-objective is always the true worst case (`nlp_isac.model.average_secrecy_rate`).
+objective is always the true worst case (`nlp_isac.model.secrecy.average_secrecy_rate`).
 
 Scaling: channels are normalized by the noise, powers by ``P_max`` (variables
 ``B / P_max``, ``A_s / P_max``), beampattern constraints by their thresholds, so every
@@ -73,7 +73,7 @@ EXCHANGE_MIN_GAP = 2e-3
 #: (bps/Hz) before its distance is added.
 RATE_EXCHANGE_TOL = 1e-6
 
-#: Defaults of the step's options (from `nlp_isac.options.BeamformingOptions`).
+#: Defaults of the step's options (from `nlp_isac.core.options.BeamformingOptions`).
 DEFAULT_OPTIONS: dict[str, Any] = BeamformingOptions().to_dict()
 
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
@@ -268,7 +268,7 @@ class SdrProblem:
     PSD) of ``B[n] / P_max`` and ``A_s[n] / P_max``. Parameters, one row per slot, are the
     linear functionals of ``Hu = P h_u h_u^H`` (noise-normalized channels),
     ``Pt_k = P Phi_tk Phi_tk^H / (Gamma_t,k d_tk^2)`` for every target k (13c), and, for every
-    eavesdropper row r (`nlp_isac.model.EavesdropperRows`: a known eavesdropper, or a
+    eavesdropper row r (`nlp_isac.model.secrecy.EavesdropperRows`: a known eavesdropper, or a
     sampled distance of an error disk), ``He_r = P h_r h_r^H`` and
     ``Pe_r = P Phi_r Phi_r^H / (Gamma_e d_r^2)`` (13d).
 
@@ -350,7 +350,7 @@ class SdrProblem:
         Parameters
         ----------
         geo : Nodes
-            User, targets and eavesdropper rows (`nlp_isac.model.nodes`).
+            User, targets and eavesdropper rows (`nlp_isac.model.secrecy.nodes`).
         basis : (N, M, r) complex, optional
             Orthonormal per-slot basis Q of the subspace the variables live in (see
             `subspace_basis`); the problem's variables are then ``Q^H X Q``. None: the full
@@ -540,7 +540,7 @@ def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int
 
     ``dimension`` is the size of the matrix variables: M for the full problem, or the
     dimension r of the subspace of `subspace_basis`; ``targets`` T and eavesdropper ``rows``
-    R (`nlp_isac.model.EavesdropperRows`).
+    R (`nlp_isac.model.secrecy.EavesdropperRows`).
     """
     return SdrProblem(slots, dimension, sensing_security, targets, rows)
 
@@ -559,7 +559,7 @@ def subspace_basis(geo: Nodes) -> np.ndarray | None:
     M = vectors.shape[2]
     if M <= vectors.shape[0]:
         return None
-    # span(Phi) is contained in span(Q), always (nlp_isac.subspace: one place for the basis)
+    # span(Phi) is contained in span(Q), always (nlp_isac.model.subspace: one place for the basis)
     return subspace.orthonormal_basis(np.moveaxis(vectors, 0, 2))
 
 
@@ -568,7 +568,7 @@ def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
                     sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
     """Scale a slot's design down where the power (13e) or a cap (13d) is exceeded: by solver
     round-off (e.g. from clipping tiny negative eigenvalues) or, on an error disk, between
-    the sampled distances (rigorous bound of `nlp_isac.uncertainty.worst_case`).
+    the sampled distances (rigorous bound of `nlp_isac.model.uncertainty.worst_case`).
 
     Scaling by ``s <= 1`` multiplies every gain by s, so it leaves the beam directions and
     the SINRs' structure alone and only eats into the target margin, which the solver's
@@ -595,7 +595,7 @@ def slot_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
                   sensing_security: bool, rtol: float = 1e-6) -> np.ndarray:
     """Per slot, whether (b, A_s) satisfies (13c)-(13e) at trajectory rho to relative
     ``rtol`` (every target, every eavesdropper over its whole disk:
-    `nlp_isac.model.margins`), (N,) bool."""
+    `nlp_isac.model.secrecy.margins`), (N,) bool."""
     mg = model.margins(sc, rho, b, A)
     ok = np.all(mg.target >= -rtol, axis=0) & (mg.power >= -rtol)
     if sensing_security:
@@ -656,7 +656,7 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
     """One round of the exchange on the error disks: where the design (b, A_s) violates a cap
     between the sampled distances (rigorous bound < 0), or an eavesdropper's worst rate over
     its disk exceeds the largest at its rows by `RATE_EXCHANGE_TOL`, the worst distance found
-    by `nlp_isac.uncertainty.worst_case` replaces the eavesdropper's oldest exchange row at
+    by `nlp_isac.model.uncertainty.worst_case` replaces the eavesdropper's oldest exchange row at
     that slot.
 
     Parameters
@@ -719,7 +719,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     distances of the recovered design (`exchange`) are added and the subproblem is solved
     again, up to `MAX_EXCHANGE_ROUNDS` times, so that the rigorous cap check passes; what is
     left between the samples is removed by `scale_into_caps`. The objective is always the
-    true worst case (`nlp_isac.model.average_secrecy_rate`).
+    true worst case (`nlp_isac.model.secrecy.average_secrecy_rate`).
 
     Parameters
     ----------
@@ -989,7 +989,7 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
                           ) -> str | None:
     """Explain which slots of trajectory rho admit no beam meeting (13c)-(13e).
 
-    None when the closed-form test of `nlp_isac.initial.max_target_gain_w` finds every slot
+    None when the closed-form test of `nlp_isac.planning.initial.max_target_gain_w` finds every slot
     feasible (for several nodes or disks it is a necessary condition only).
     """
     geo = model.nodes(sc, rho, initial.DISK_SAMPLES)

@@ -8,8 +8,8 @@ With b[n] and A_s[n] fixed, (P4) is solved directly, without the paper's lineari
 * objective: maximize ``(1/N) sum_n (R_u[n] - R_e[n])`` - the true objective of (P4) *without*
   the ``[.]^+`` of `eq:secrecy_rate_from_UAV_to_user`, dropped for smoothness; with several
   eavesdropper rows (J eavesdroppers, disk samples) R_e[n] is the epigraph variable w[n] >=
-  every row's rate, as in `nlp_isac.joint_nlp`. The returned point is judged by the true
-  worst-case objective with ``[.]^+`` (`nlp_isac.model.average_secrecy_rate`);
+  every row's rate, as in `nlp_isac.methods.joint`. The returned point is judged by the true
+  worst-case objective with ``[.]^+`` (`nlp_isac.model.secrecy.average_secrecy_rate`);
 * constraints (interior slots; the end slots are constants), all scaled to O(1) and tightened
   by ``margin`` (default 1e-7) so that IPOPT's point passes the verifier strictly:
 
@@ -20,12 +20,12 @@ With b[n] and A_s[n] fixed, (P4) is solved directly, without the paper's lineari
   - the energy budget (smooth conservative bound, when the scenario sets one).
 
 Error disks are sampled and the samples exchanged for the worst distances of IPOPT's point
-until the judge (rigorous over every disk) accepts, as in `nlp_isac.joint_nlp`; as there, a
+until the judge (rigorous over every disk) accepts, as in `nlp_isac.methods.joint`; as there, a
 verified start's rows met by less than the margin (knife edges: a floor and a disk's cap at
 equality) ask only what the start achieves, and an exchange round whose IPOPT point fails
 the judge goes on from the best verified point.
 
-The model is `nlp_isac.casadi_model` (``sensing="covariance"``: A_s is a parameter); the
+The model is `nlp_isac.symbolic.graphs` (``sensing="covariance"``: A_s is a parameter); the
 scenario and the beams are NLP *parameters*, so one ``casadi.nlpsol`` serves every scenario
 and beam of a shape. Solvers are cached per ``(M, N, sensing_security, IPOPT options,
 parameterization, node shape, energy)``.
@@ -65,7 +65,7 @@ __all__ = [
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 
-#: Options of `optimize_trajectory_ipopt` (`nlp_isac.options.TrajectoryIpoptOptions`, plus
+#: Options of `optimize_trajectory_ipopt` (`nlp_isac.core.options.TrajectoryIpoptOptions`, plus
 #: ``ipopt``: raw IPOPT options, the method's ``options["ipopt"]``); other keys are ignored.
 DEFAULT_OPTIONS: dict[str, Any] = {**TrajectoryIpoptOptions().to_dict(), "ipopt": {}}
 
@@ -153,7 +153,7 @@ class TrajectorySolver:
         Subspace solver: b and A_s are given by their coefficients ``beta`` (N, K) and
         ``Sigma`` (N, K, K) in the steering vectors at ``rho_ref`` (``b = Phi(rho_ref) beta``,
         see `span_coefficients`), then ``kappa(rho_ref)`` and M. A node shape with disks
-        appends the samples (J, N, S) (`nlp_isac.subspace.flat_samples`).
+        appends the samples (J, N, S) (`nlp_isac.model.subspace.flat_samples`).
         """
         _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
         parts = [cm.scenario_parameters(sc)] + [X.ravel(order="F")
@@ -172,7 +172,7 @@ def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarra
                       ) -> tuple[np.ndarray, np.ndarray] | None:
     """Coefficients (beta (N, K), Sigma (N, K, K)) with ``b = Phi(rho) beta`` and
     ``A_s = Phi(rho) Sigma Phi(rho)^H`` to relative residual ``rtol`` per slot, or None when
-    (b, A_s) is not in the steering span at rho (`nlp_isac.subspace`; Phi: the steering nodes
+    (b, A_s) is not in the steering span at rho (`nlp_isac.model.subspace`; Phi: the steering nodes
     of an exact node ``shape``)."""
     T, _ = subspace.trajectory_map(sc, rho, shape=shape)
     B = subspace.steering_matrix(sc, rho, shape) @ T
@@ -328,7 +328,7 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         beams through their coefficients in the steering vectors at rho0 (closed-form Gram
         matrix, graph independent of M) when they lie in that span to ``span_rtol`` - as the
         beamforming step's designs do - else the full form; ``"auto"`` (default) does so for
-        M > `nlp_isac.subspace.AUTO_FULL_MAX_ANTENNAS`; ``"full"`` never.
+        M > `nlp_isac.model.subspace.AUTO_FULL_MAX_ANTENNAS`; ``"full"`` never.
     accept : callable, optional
         ``accept(rho) -> (objective, feasible)`` judging ``rho0`` and IPOPT's point instead of
         the fixed-beam evaluation (true objective with [.]^+ and the true margins of (1), (2),
@@ -416,7 +416,7 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         pv = pack(samples)
         lbg = lower_bounds()
         if x0_ok and shape.n_samples:
-            # knife edges (as in `nlp_isac.joint_nlp`): a verified start may meet a floor
+            # knife edges (as in `nlp_isac.methods.joint`): a verified start may meet a floor
             # and a disk's cap with equality within the verifier's tolerance; a row it meets
             # by less than the margin asks only what it achieves, so IPOPT starts feasible
             g0 = np.asarray(ts.evaluate(x0, pv), dtype=float).ravel()

@@ -3,7 +3,7 @@
 With the beams fixed, the objective of (P4) is linearized in rho and each (P5.l) is an SOCP
 in cvxpy (built once per shape, DPP), with the trust region (24)
 ``||rho[n] - rho^(l)[n]|| <= psi``. The gradients come from CasADi's automatic
-differentiation of `nlp_isac.casadi_model` (`casadi_terms`): the user's rate, every
+differentiation of `nlp_isac.symbolic.graphs` (`casadi_terms`): the user's rate, every
 eavesdropper's rate (the worst one enters through an epigraph of its linearized pieces, see
 `TrustRegionProblem`), every target's floor (23a) and every eavesdropper's cap (23b). The
 paper's own expressions - the expansion ``R_s = log2 eta_u + log2 xi_e - log2 xi_u - log2
@@ -13,7 +13,8 @@ eta_e`` (``eq:objective_function_expansion_equation2``) with varrho
 `paper_gradients`, the test oracle for one target and one eavesdropper; option
 ``gradients="auto"`` still uses them for the paper's node set, whose AO results then stay
 bit for bit (the AO amplifies round-off differences of the gradients). Error disks and energy
-budgets are not taken by this step (`nlp_isac.steps` refuses them; the IPOPT step takes them).
+budgets are not taken by this step (`nlp_isac.steps.protocol` refuses them; the IPOPT step
+takes them).
 
 Trust-region rule (the paper only says that a small enough psi converges): a step is
 accepted only when the true objective improves and the true constraints hold; the radius
@@ -43,13 +44,13 @@ from nlp_isac.steps.sdr import FEAS_MARGIN
 from nlp_isac.symbolic import graphs as cm
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
-#: of `nlp_isac.casadi_model`, the paper's hand formulas (`paper_gradients`; one target and
+#: of `nlp_isac.symbolic.graphs`, the paper's hand formulas (`paper_gradients`; one target and
 #: one eavesdropper only), or ``"auto"``: the paper's formulas for the paper's node set (so its
 #: results stay bit for bit what they were; the AO amplifies round-off differences of the
 #: gradients to ~1e-4 bps/Hz over its outer iterations), CasADi otherwise.
 GRADIENT_SOURCES = ("auto", "casadi", "paper")
 
-#: Defaults of the step's options (from `nlp_isac.options.TrajectoryScaOptions`; ``gradients``
+#: Defaults of the step's options (from `nlp_isac.core.options.TrajectoryScaOptions`; ``gradients``
 #: one of `GRADIENT_SOURCES`).
 DEFAULT_OPTIONS: dict[str, Any] = TrajectoryScaOptions().to_dict()
 
@@ -248,8 +249,8 @@ def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_s
     """True objective (with [.]^+) and feasibility of (P4) at a candidate trajectory, beams
     fixed: end points (1), speed (2), every target's (23a), the energy budget (``Margins.energy``
     is +inf without one) and, with sensing security, every eavesdropper's (23b) over its
-    whole error disk (the rigorous margins of `nlp_isac.model.margins`); the objective is the
-    worst case."""
+    whole error disk (the rigorous margins of `nlp_isac.model.secrecy.margins`); the objective
+    is the worst case."""
 
     def accept(rho: np.ndarray) -> tuple[float, bool]:
         mg = model.margins(sc, rho, b, A)
@@ -370,7 +371,7 @@ def _sca_function(M: int, N: int, shape: cm.NodeShape) -> ca.Function:
     """``(rho, b_re, b_im, A_re, A_im, p) -> (values, gradients)`` of the trust-region step:
     R_u (1, N), R_e (J, N), the target margins (T, N), the eavesdropper margins (J, N) and
     their transposed Jacobians in rho (2, k N each), from CasADi's automatic differentiation
-    of `nlp_isac.casadi_model` (``sensing="covariance"``)."""
+    of `nlp_isac.symbolic.graphs` (``sensing="covariance"``)."""
     tf = cm.trajectory_functions(M, N, "covariance", shape)
     rho = ca.SX.sym("rho", 2, N)
     b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)

@@ -5,8 +5,8 @@ tables.
 `slot_report` is the one per-slot table of a design (powers, SINRs and rates of the user and
 of every eavesdropper, which eavesdropper is the worst, every target's and eavesdropper's
 beampattern, threshold and margin, the propulsion energy), read by the results file
-(`nlp_isac.storage`), the CSV export, the figures and the ``reproduce`` checks. The other
-functions take a `nlp_isac.storage.SweepData` (as read by `nlp_isac.storage.read_sweep`) and
+(`nlp_isac.io.storage`), the CSV export, the figures and the ``reproduce`` checks. The other
+functions take a `nlp_isac.io.storage.SweepData` (as read by `nlp_isac.io.storage.read_sweep`) and
 return plain arrays, dicts or `Check` records; nothing here solves or writes.
 """
 
@@ -31,7 +31,7 @@ __all__ = ["Check", "SlotReport", "floor_checks", "slot_report", "summarize", "t
 class SlotReport:
     """Per-slot quantities of one design (N slots, T targets, J eavesdroppers).
 
-    Eavesdropper quantities are worst cases over the error disk (`nlp_isac.uncertainty`):
+    Eavesdropper quantities are worst cases over the error disk (`nlp_isac.model.uncertainty`):
     an exactly known eavesdropper is evaluated at its position, one with a disk at its worst
     position for the rate and by the rigorous lower bound for the cap margin; its beampattern
     gain and cap are those at the estimated position.
@@ -58,7 +58,7 @@ class SlotReport:
     eavesdropper_margins : (J, N) float
         1 - zeta_e / cap, the least over the disk (a rigorous lower bound).
     energy_j : (N-1,) float
-        Propulsion energy of the flight from slot n to n+1, J (`nlp_isac.energy`).
+        Propulsion energy of the flight from slot n to n+1, J (`nlp_isac.model.energy`).
     """
 
     info_power_w: np.ndarray
@@ -83,8 +83,8 @@ class SlotReport:
 def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> SlotReport:
     """The `SlotReport` of design (rho (N, 2) m, b (N, M), A_s (N, M, M)) in scenario ``sc``.
 
-    Built from `nlp_isac.model` (`nodes`, `eavesdropper_rates`, `margins`) and
-    `nlp_isac.energy`; nothing is recomputed here in another way.
+    Built from `nlp_isac.model.secrecy` (`nodes`, `eavesdropper_rates`, `margins`) and
+    `nlp_isac.model.energy`; nothing is recomputed here in another way.
     """
     from nlp_isac.model import energy
 

@@ -1,7 +1,7 @@
 """Executors for independent solves: in-process, a local spawn pool, a Dask cluster.
 
 Every function returns (or yields) a `concurrent.futures.Executor`, so a caller (the Monte
-Carlo sweep `nlp_isac.sweep.run_sweep`, ``nlp-isac compare``, the study scripts) submits
+Carlo sweep `nlp_isac.study.sweep.run_sweep`, ``nlp-isac compare``, the study scripts) submits
 picklable tasks without caring where they run:
 
 `InProcessExecutor`

@@ -1,17 +1,17 @@
 """Monte Carlo sweep over the antenna number M (the paper's Fig. "secrecy rate versus M").
 
 One *instance* is one (M, run) pair: the node positions of run ``r``
-(`nlp_isac.scenario.random_positions` of the seed, the same for every M and scheme, so
+(`nlp_isac.core.scenario.random_positions` of the seed, the same for every M and scheme, so
 schemes and antenna numbers are compared on paired instances) with ``M`` antennas; it solves
-every requested scheme in one go (`nlp_isac.schemes.solve_schemes`, so the relaxation
+every requested scheme in one go (`nlp_isac.methods.registry.solve_schemes`, so the relaxation
 ``no_sensing_security`` is warm-started from ``proposed``).
 
-Instances run on any `concurrent.futures.Executor` (`nlp_isac.executors`: in-process, a
+Instances run on any `concurrent.futures.Executor` (`nlp_isac.study.executors`: in-process, a
 local spawn pool, a Dask cluster). Only the driver writes the file, after every finished
 instance, atomically; the file format, its lock and the resume rules live with the other
-formats in `nlp_isac.storage` (`SweepConfig`, `SweepData`, `write_sweep`, `read_sweep`).
-The analysis of a finished sweep is in `nlp_isac.analysis`; the progress display belongs
-to the command line (`run_sweep` reports to a callback and logs to ``nlp_isac.sweep``).
+formats in `nlp_isac.io.storage` (`SweepConfig`, `SweepData`, `write_sweep`, `read_sweep`).
+The analysis of a finished sweep is in `nlp_isac.study.analysis`; the progress display belongs
+to the command line (`run_sweep` reports to a callback and logs to ``nlp_isac.study.sweep``).
 """
 
 from __future__ import annotations
@@ -85,9 +85,9 @@ class InstanceResult:
 def solve_instance(task: InstanceTask) -> InstanceResult:
     """Solve every scheme of one instance (runs on a worker).
 
-    `nlp_isac.schemes.solve_schemes` with ``infeasible="record"``: a scheme whose thresholds
-    no design can meet gets status ``"infeasible_input"`` and NaN instead of an exception,
-    and the others are still solved; ``proposed`` runs first and its verified design
+    `nlp_isac.methods.registry.solve_schemes` with ``infeasible="record"``: a scheme whose
+    thresholds no design can meet gets status ``"infeasible_input"`` and NaN instead of an
+    exception, and the others are still solved; ``proposed`` runs first and its verified design
     warm-starts ``no_sensing_security``.
     """
     t0 = time.perf_counter()
@@ -154,14 +154,14 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
         Sweep file. If it exists with the same settings, its finished runs are kept and only
         the others are run.
     executor : concurrent.futures.Executor, optional
-        Where instances run; default `nlp_isac.executors.InProcessExecutor`. The caller owns
+        Where instances run; default `nlp_isac.study.executors.InProcessExecutor`. The caller owns
         (and shuts down) it.
     max_in_flight : int, optional
         Instances submitted at once; default 2 per worker of a pool (all for Dask).
     progress : callable, optional
         Called with a `SweepEvent` before the first instance and after every commit (the
         command line draws its progress bar from these). Worker errors, "already done" and
-        "stopped" are logged to the ``nlp_isac.sweep`` logger.
+        "stopped" are logged to the ``nlp_isac.study.sweep`` logger.
     on_commit : callable, optional
         Called as ``on_commit(data, result)`` after each commit (for tests and callers).
 

@@ -32,7 +32,7 @@ i.e. ``(delta_j + r_j s_k)^2 + D^2 - eps^2``: with eps = 0 these are the distanc
 disk's distance interval [d_min, d_max] as s runs over [-1, 1]; eps > 0 keeps the graph smooth
 where the UAV is above the estimate (no sqrt at 0) and only widens the covered interval
 (`sample_distances` is the numpy twin). The samples are NLP *parameters*; the NLPs exchange
-them for the worst distances found by `nlp_isac.uncertainty.worst_case` until the rigorous
+them for the worst distances found by `nlp_isac.model.uncertainty.worst_case` until the rigorous
 check passes.
 
 Because the scenario is a *parameter*, one built `casadi.Function` serves every scenario of the
@@ -41,7 +41,7 @@ again returns the very same objects.
 
 Numerics
 --------
-* Channels are noise-normalized as in `nlp_isac.model`: with ``g = sqrt(beta0 / sigma^2)``
+* Channels are noise-normalized as in `nlp_isac.model.secrecy`: with ``g = sqrt(beta0 / sigma^2)``
   and ``q_o = d_o^2 / g^2`` (the paper's ``sigma^2 d_o^2 / beta0``, watts), the SINR is
   ``gamma_o = |Phi_o^H b|^2 / (Phi_o^H A_s Phi_o + q_o)`` and ``R_o = log1p(gamma_o) / ln 2``.
 * The square roots are ``d_o = sqrt(d_o^2)`` with ``d_o^2 >= D^2 - eps^2 > 0`` and delta_j
@@ -280,13 +280,13 @@ def _sensing_form(c: ca.SX, s: ca.SX, S_re: ca.SX, S_im: ca.SX, sensing: str) ->
         im = S_re.T @ s - S_im.T @ c
         return ca.sumsqr(re) + ca.sumsqr(im)
     # Re[(c - j s)^T (A_re + j A_im)(c + j s)], valid for any (even non-Hermitian) A like
-    # np.real(v^H A v) in nlp_isac.model.quad
+    # np.real(v^H A v) in nlp_isac.model.secrecy.quad
     return (c.T @ S_re @ c + s.T @ S_re @ s - c.T @ S_im @ s + s.T @ S_im @ c)
 
 
 def _diagonal_sums(X_re: ca.SX, X_im: ca.SX) -> tuple[ca.SX, ca.SX]:
     """Real and imaginary parts of t_k = sum_m (X X^H)[m, m + k], k = 0 .. M - 1, (M,) each,
-    of the columns X (M, C) (`nlp_isac.uncertainty.diagonal_sums` of X X^H)."""
+    of the columns X (M, C) (`nlp_isac.model.uncertainty.diagonal_sums` of X X^H)."""
     M = int(X_re.shape[0])
     re, im = [], []
     for k in range(M):
@@ -300,7 +300,7 @@ def _diagonal_sums(X_re: ca.SX, X_im: ca.SX) -> tuple[ca.SX, ca.SX]:
 
 def _trig_gain(t: tuple[ca.SX, ca.SX], c: ca.SX, s: ca.SX) -> ca.SX:
     """Phi^H X Phi = t_0 + 2 Re sum_{k>0} t_k exp(j pi k u) for Phi = c + j s
-    (`nlp_isac.uncertainty.gain_in_u`): O(M) per node once the sums t are formed."""
+    (`nlp_isac.model.uncertainty.gain_in_u`): O(M) per node once the sums t are formed."""
     t_re, t_im = t
     return t_re[0] + 2.0 * (ca.dot(t_re[1:], c[1:]) - ca.dot(t_im[1:], s[1:]))
 
@@ -623,7 +623,7 @@ def _trajectory_functions(M: int, N: int, sensing: str, shape: NodeShape
 # --------------------------------------------------------------------------- energy
 @dataclass(frozen=True)
 class EnergyFunctions:
-    """Propulsion energy along a trajectory of N positions (`nlp_isac.energy`, smooth bound).
+    """Propulsion energy along a trajectory of N positions (`nlp_isac.model.energy`, smooth bound).
 
     Attributes
     ----------
@@ -763,7 +763,7 @@ def _band_functions(N: int, shape: NodeShape, pairs: tuple[tuple[int, int], ...]
 
 # --------------------------------------------------------------------------- subspace
 def _csinc(y: ca.SX) -> ca.SX:
-    """sin(y) / y with its Taylor series near 0 (`nlp_isac.subspace.sinc`); no 0/0."""
+    """sin(y) / y with its Taylor series near 0 (`nlp_isac.model.subspace.sinc`); no 0/0."""
     y2 = y * y
     small = y2 < subspace.SINC_TAYLOR_RADIUS**2
     series = 0
@@ -775,7 +775,7 @@ def _csinc(y: ca.SX) -> ca.SX:
 
 def _cdirichlet(delta: ca.SX, M: ca.SX) -> tuple[ca.SX, ca.SX]:
     """sum_{m<M} exp(j m delta) = exp(j (M-1) delta/2) M sinc(M delta/2) / sinc(delta/2),
-    as (real, imaginary) parts (`nlp_isac.subspace.dirichlet_kernel`), |delta| < pi."""
+    as (real, imaginary) parts (`nlp_isac.model.subspace.dirichlet_kernel`), |delta| < pi."""
     mag = M * _csinc(0.5 * M * delta) / _csinc(0.5 * delta)
     arg = 0.5 * (M - 1) * delta
     return mag * ca.cos(arg), mag * ca.sin(arg)
@@ -798,7 +798,7 @@ def _right_divide_cholesky(W_re: ca.SX, W_im: ca.SX, H_re: ca.SX, H_im: ca.SX,
 
     Column i of the result is ``(W[:, i] - sum_{k<i} X[:, k] R[k, i]) / R[i, i]`` (forward
     substitution), the pivots ``R[j, j]^2`` floored at
-    `nlp_isac.subspace.CHOLESKY_PIVOT_FLOOR` (no sqrt at 0).
+    `nlp_isac.model.subspace.CHOLESKY_PIVOT_FLOOR` (no sqrt at 0).
     """
     r = int(H_re.shape[0])
     Rr = [[ca.SX(0.0)] * r for _ in range(r)]
@@ -875,7 +875,7 @@ def _subspace_expressions(shape: NodeShape, hybrid: bool = False
         H_im = H_im + X_im - X_im.T + Y_im
         W_re, W_im = W_re + Wf_re, W_im + Wf_im
         inputs += [Tf_re, Tf_im, kappa_ref]
-    # orthonormal at rho itself (`nlp_isac.subspace.orthonormalized`): B R^{-1} with
+    # orthonormal at rho itself (`nlp_isac.model.subspace.orthonormalized`): B R^{-1} with
     # B^H B = R^H R; zero columns of the map (dropped directions) get R = 1 and stay zero
     norm2 = [ca.sumsqr(T_re[:, k]) + ca.sumsqr(T_im[:, k]) for k in range(r)]
     if hybrid:
@@ -904,12 +904,12 @@ def subspace_slot_functions(shape: NodeShape = PAPER_SHAPE) -> ca.Function:
     L_re, L_im (K, K), T_re, T_im (K, K), p, M[, s])``: the design is ``b = B c``,
     ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T R^{-1}``, ``Phi = [Phi_u Phi_t... Phi_e...]``
     (M x K, every steering node of the shape, disk samples included), T a fixed coordinate
-    map (`nlp_isac.subspace.coordinate_map`; its columns beyond the rank, at most M, are
+    map (`nlp_isac.model.subspace.coordinate_map`; its columns beyond the rank, at most M, are
     zero) and R the Cholesky factor of ``T^H Phi^H Phi T`` at rho, so that B is orthonormal
-    at every rho (`nlp_isac.subspace.orthonormalized`) and the power is ``||c||^2 +
+    at every rho (`nlp_isac.model.subspace.orthonormalized`) and the power is ``||c||^2 +
     ||L||_F^2`` on the used coordinates. Every quadratic form is evaluated through the
     closed-form Gram matrix ``Phi^H Phi``
-    (Dirichlet kernel, `nlp_isac.subspace`), so M (antennas) is a scalar *input*. Outputs:
+    (Dirichlet kernel, `nlp_isac.model.subspace`), so M (antennas) is a scalar *input*. Outputs:
     the `SLOT_OUTPUTS`, in order.
     """
     return _subspace_slot_function(shape)
@@ -949,7 +949,7 @@ def hybrid_subspace_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE
     T_f) R^{-1}`` (R: orthonormal at rho, as in `subspace_slot_functions`): the columns of T
     move with the UAV, those of T_f (directions that nearly vanish at
     the reference, where steering vectors nearly coincide) are fixed vectors, so the basis
-    stays regular when the UAV passes a coincidence (`nlp_isac.joint_nlp`). The forms use the
+    stays regular when the UAV passes a coincidence (`nlp_isac.methods.joint`). The forms use the
     closed-form Gram matrix and cross-Gram matrix ``Phi(rho)^H Phi(rho_ref)``; the graph does
     not depend on M. Inputs as `subspace_trajectory_functions` (rho, c_re, c_im, L_re, L_im,
     T_re, T_im, p, M[, s]), then Tf_re, Tf_im (K, K N) and kappa_ref (K, N) (`D / d_o` at
@@ -1028,10 +1028,10 @@ def tangent_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> ca.F
 
     The design is ``b = Q c``, ``A_s = (Q_K L)(Q_K L)^H`` (Q_K: the first K columns of Q, the
     steering directions) with ``Q = G(rho_ref) T`` orthonormal
-    (`nlp_isac.subspace.tangent_map`): G the K steering vectors at the reference position
+    (`nlp_isac.model.subspace.tangent_map`): G the K steering vectors at the reference position
     and their derivatives in kappa (2K generators, K = `NodeShape.n_steering`), fixed in C^M
     while rho moves. Every form ``Phi_o(rho)^H Q`` comes from the closed-form cross kernels
-    D and D' (`nlp_isac.subspace`), so the graph does not depend on M (a scalar input), and
+    D and D' (`nlp_isac.model.subspace`), so the graph does not depend on M (a scalar input), and
     the power is ``||c||^2 + ||L||_F^2``. Inputs rho (2, N), c_re, c_im (2K, N), L_re, L_im
     (K, K N), T_re, T_im (2K, 2K N) (slot n in columns ``2K n : 2K (n+1)``), p, M[, s
     (n_samples, N)],
@@ -1144,7 +1144,7 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
         The last ``exchange_slots`` samples of a disk may be replaced.
     rate_tol : float
         A slot's sample set is refined for the rate when the refined worst rate
-        (`nlp_isac.uncertainty.worst_case`) exceeds the sampled one by more than this, bps/Hz.
+        (`nlp_isac.model.uncertainty.worst_case`) exceeds the sampled one by more than this, bps/Hz.
     turn : (J, N) int
         Round-robin counters of the exchange slots (updated in place).
 

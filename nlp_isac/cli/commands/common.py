@@ -140,7 +140,7 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
                  scenario: Scenario | None = None) -> list[dict[str, Any]]:
     """The rows of the results table as JSON-ready dicts (NaN as null).
 
-    One dict per `nlp_isac.result.Result`: ``scheme``, ``method``,
+    One dict per `nlp_isac.core.result.Result`: ``scheme``, ``method``,
     ``avg_secrecy_rate_bps_hz``, ``verified``, ``status``, ``iterations``, ``solve_time_s``,
     ``message``, with ``baseline`` (``{scheme: Result}`` of ``ao``) ``gain_vs_ao``
     (null when either is not verified), and with a ``scenario`` that sets an energy budget
@@ -218,7 +218,7 @@ def fractions(r: Any, ref: Any) -> tuple[float, float, bool] | None:
 
 def print_json(document: Mapping[str, Any]) -> None:
     """Write ``document`` as one JSON document on stdout (strict JSON: no NaN), with the
-    ``"provenance"`` of this process (`nlp_isac.provenance.stamp`)."""
+    ``"provenance"`` of this process (`nlp_isac.io.provenance.stamp`)."""
     from nlp_isac.io import provenance
 
     sys.stdout.write(json.dumps(provenance.stamp(document), indent=2, allow_nan=False) + "\n")
@@ -295,7 +295,7 @@ def parse_int_list(text: str, option: str = "--antennas") -> tuple[int, ...]:
 
 def parse_options(text: str | None) -> dict[str, Any]:
     """The ``--options`` JSON object (``{}`` when not given); its content is checked later
-    against the method (`nlp_isac.schemes.validate_options`).
+    against the method (`nlp_isac.methods.registry.validate_options`).
 
     Raises
     ------
@@ -484,7 +484,7 @@ def progress_printer(args: argparse.Namespace) -> Callable[[dict[str, Any]], Non
 
 
 class SweepProgress:
-    """Progress of a sweep (a `nlp_isac.sweep.run_sweep` ``progress`` callback).
+    """Progress of a sweep (a `nlp_isac.study.sweep.run_sweep` ``progress`` callback).
 
     On a terminal: a fixed-format `tqdm` bar (count, percentage, elapsed, remaining); the
     description of each finished instance is printed above it with ``-v``. Elsewhere (a log

@@ -4,7 +4,7 @@ Runs each method (default ``ao, ao_ipopt, joint_nlp, joint_nlp_from_ao``) on eve
 scheme it applies to (``mrt`` only for the AO-type methods), prints one table - per scheme the
 verified average secrecy rate, verified or not, solve time, iterations, IPOPT/AO status and
 the gain over ``ao`` - and writes every result to one HDF5 file
-(``/solutions/<scheme>/<method>/``, `nlp_isac.storage.write_results`).
+(``/solutions/<scheme>/<method>/``, `nlp_isac.io.storage.write_results`).
 
 ``joint_nlp_from_ao`` reuses the ``ao`` results of the same run (the AO is not run twice); its
 no_sensing_security run also starts from its proposed design, so the relaxation never reports
@@ -92,7 +92,7 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
     """The schemes each method runs: requested ones it applies to (inputs checked first).
 
     ``options`` is shared by the methods: each gets the sections it reads
-    (`nlp_isac.options.restrict`), and a section that no method reads is an error.
+    (`nlp_isac.core.options.restrict`), and a section that no method reads is an error.
 
     Raises
     ------
@@ -132,7 +132,7 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
                ) -> dict[str, Result]:
     """Solve ``schemes`` with ``method``; ``joint_nlp_from_ao`` reuses ``ao_results``.
 
-    Other methods go through `nlp_isac.schemes.solve_schemes` (no_sensing_security
+    Other methods go through `nlp_isac.methods.registry.solve_schemes` (no_sensing_security
     warm-started from proposed).
     """
     from nlp_isac.methods.registry import (

@@ -78,7 +78,7 @@ def _numbered(template: str, count: int) -> list[str]:
 
 
 def design_rows(sc: Scenario, r: Result) -> tuple[list[str], list[list[Any]]]:
-    """Per-slot table of one design (`nlp_isac.analysis.slot_report`).
+    """Per-slot table of one design (`nlp_isac.study.analysis.slot_report`).
 
     The paper's scenario gives the paper's 15 columns. With several targets or
     eavesdroppers the per-node columns are numbered (``beampattern_target2_w``,

@@ -1,8 +1,8 @@
 """``nlp-isac options [METHOD]``: every solver option of a method, its default and meaning.
 
 The options are the nested ``--options`` JSON of ``run``, ``compare``, ``sweep`` and
-``reproduce`` (and the ``options`` of `nlp_isac.schemes.solve`), one section per step; see
-`nlp_isac.options`.
+``reproduce`` (and the ``options`` of `nlp_isac.methods.registry.solve`), one section per step; see
+`nlp_isac.core.options`.
 """
 
 from __future__ import annotations

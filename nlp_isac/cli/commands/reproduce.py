@@ -7,7 +7,7 @@ Writes into ``--out DIR``::
     figures/*.png, *.pdf     every figure
     csv/                     CSV export of both files
     report.md                the checks of the paper's claims, the measured timings and
-                             the versions and git commit (`nlp_isac.provenance`)
+                             the versions and git commit (`nlp_isac.io.provenance`)
 
 Every step is resumable: an existing ``paper.h5`` with the same scenario, method and every
 scheme verified is reused, and the sweep resumes where it stopped. With ``--quick`` the sweep

@@ -95,7 +95,7 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
 def executor_from_args(args: argparse.Namespace, tasks: int | None = None
                        ) -> Iterator[cf.Executor | None]:
     """The executor chosen by ``--workers``/``--scheduler`` (None: in-process); local workers
-    are capped at the CPUs and at ``tasks`` (`nlp_isac.commands.common.useful_workers`)."""
+    are capped at the CPUs and at ``tasks`` (`nlp_isac.cli.commands.common.useful_workers`)."""
     if args.workers is not None and args.workers < 1:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1 worker")
     workers = args.workers

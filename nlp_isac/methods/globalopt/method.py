@@ -2,13 +2,13 @@
 
 For a fixed trajectory (P1) splits into N per-slot problems (P2), each a function of the UAV
 position only, so (P1) = max over flyable trajectories of (1/N) sum_n F*(rho[n]) with one map
-F* (`nlp_isac.globalopt.position`). Per scheme:
+F* (`nlp_isac.methods.globalopt.position`). Per scheme:
 
 ``straight_flight``
     The certified F* at every slot of the straight line: value and bound per slot.
 ``proposed``, ``no_sensing_security``
     1. F* on a raster of the reachable region (spacing ``grid_spacing_m``), interpolated to a
-       fine raster (``raster_spacing_m``) on which a DP (`nlp_isac.globalopt.dp`) finds the
+       fine raster (``raster_spacing_m``) on which a DP (`nlp_isac.methods.globalopt.dp`) finds the
        best flyable raster path under (1), (2);
     2. the map is recomputed on a finer raster in a band around that path and the DP rerun;
     3. the path, with the certified per-slot designs, is polished by the joint NLP
@@ -16,25 +16,25 @@ F* (`nlp_isac.globalopt.position`). Per scheme:
     4. the beamforming of the polished trajectory is re-solved per slot to its certified
        optimum (a slot keeps the better of the NLP's and the certified design).
 
-    The upper bound is the cell DP of `nlp_isac.globalopt.cells`, refined until the gap is
+    The upper bound is the cell DP of `nlp_isac.methods.globalopt.cells`, refined until the gap is
     within ``gap_tol`` or the time limit.
 ``mrt``
-    The MRT design has a closed form at each position (`nlp_isac.initial.mrt_design`): the DP
-    runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
+    The MRT design has a closed form at each position (`nlp_isac.planning.initial.mrt_design`):
+    the DP runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
     design is feasible for (P1)), so its gap only says how far MRT is from the best design.
 
 Several targets and eavesdroppers, error disks
     F* is the per-position problem with every target's floor and every eavesdropper's cap
-    and rate (`nlp_isac.globalopt.position`). With error disks the t-search imposes the caps
+    and rate (`nlp_isac.methods.globalopt.position`). With error disks the t-search imposes the caps
     and rate terms at sampled distances of each disk: a relaxation, so its upper values (and
     the map, the end points' and straight flight's bounds) remain bounds; its designs are
     made to hold on the whole disk by an exchange of worst distances (`per_slot_optimum`)
     and polished by the joint NLP, which supports disks itself. The cell bounds keep one
-    eavesdropper at a time (`nlp_isac.globalopt.cells`). The energy budget is not supported:
+    eavesdropper at a time (`nlp_isac.methods.globalopt.cells`). The energy budget is not supported:
     the method declares no ``energy_budget`` feature, so such a scenario is refused before
-    any solve (`nlp_isac.schemes`).
+    any solve (`nlp_isac.methods.registry`).
 
-Every result goes through the verifier (`nlp_isac.schemes.solve`). ``Result.stats`` adds
+Every result goes through the verifier (`nlp_isac.methods.registry.solve`). ``Result.stats`` adds
 ``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (the bound rests only on the proofs
 in the docstrings here; False where a step could not be completed), ``gap_tol``, the cells and
 positions evaluated. The status is ``converged`` when the gap is within ``gap_tol`` (relative),
@@ -178,8 +178,8 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
 
     The designs solve (P2) with its constraints tightened by `FEAS_MARGIN` (so that they pass
     the verifier). With error disks the t-search runs on sampled distances (a relaxation,
-    `nlp_isac.globalopt.position`), so its designs are checked over the whole interval
-    (`nlp_isac.uncertainty.worst_case` through `model.margins` and `model.secrecy_rate`) and
+    `nlp_isac.methods.globalopt.position`), so its designs are checked over the whole interval
+    (`nlp_isac.model.uncertainty.worst_case` through `model.margins` and `model.secrecy_rate`) and
     the exchange `_disk_exchange` adds each slot's worst distances as rows until they pass;
     ``lower`` is then the design's worst-case rate (``-inf`` where no design passed). With
     ``bound=True`` ``upper`` bounds (P2) with its constraints *relaxed* by the verifier's
@@ -560,7 +560,8 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
 # --------------------------------------------------------------------------- the method
 def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: Result | None,
                  progress: Any) -> Result:
-    """Method ``global`` for one scheme (signature of `nlp_isac.schemes.register_method`)."""
+    """Method ``global`` for one scheme (signature of
+    `nlp_isac.methods.registry.register_method`)."""
     from nlp_isac.methods.registry import solve
 
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
@@ -695,17 +696,17 @@ def _honours(sc: Scenario, method: str, spec: Any) -> bool:
 
 
 #: What `solve_global` honours itself: several targets and eavesdroppers and error disks
-#: (`nlp_isac.globalopt.position`), not the energy budget.
+#: (`nlp_isac.methods.globalopt.position`), not the energy budget.
 OWN_FEATURES = frozenset({"multiple_nodes", "uncertainty"})
 
 
 def global_features(spec: Any) -> frozenset[str]:
     """The features method ``global`` honours for scheme ``spec`` (`register_method`).
 
-    MRT designs come from `nlp_isac.initial.mrt_design` and are refined by the ``ao``
+    MRT designs come from `nlp_isac.planning.initial.mrt_design` and are refined by the ``ao``
     method, so that scheme honours only what both do. A fixed (straight) trajectory also
     honours an energy budget: its energy is checked against the budget before any solve
-    (`nlp_isac.schemes.check_inputs`), and no step of the method moves it.
+    (`nlp_isac.methods.registry.check_inputs`), and no step of the method moves it.
     """
     from nlp_isac.methods.registry import methods
 

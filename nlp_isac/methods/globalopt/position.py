@@ -12,20 +12,21 @@ For a fixed UAV position rho, (P1) restricted to one slot is the beamforming pro
 with ``SINR_o = h_o^H B h_o / (h_o^H A_s h_o + 1)`` (noise-normalized channels). For the
 vertical ULA an eavesdropper's terms depend on its position only through its distance d, so
 its error disk enters through the distance interval ``I_j = [d_min, d_max]``
-(`nlp_isac.uncertainty`); an exactly known eavesdropper has ``I_j = {d_hat}``. The value is
+(`nlp_isac.model.uncertainty`); an exactly known eavesdropper has ``I_j = {d_hat}``. The value is
 never negative: the secrecy rate's ``[.]^+`` is met by ``B = 0`` whenever (P2) is feasible.
 
 Eavesdropper rows and the sampled relaxation
 --------------------------------------------
 Every pair (eavesdropper j, distance d in I_j) is an *eavesdropper row*: one rate term
-``1 + SINR_e`` and, with sensing security, one cap. `PositionData` holds finitely many rows:
-the estimated distance of an exactly known eavesdropper (exact), sampled distances of an
-error disk (`nlp_isac.model.eavesdropper_rows`). Imposing the rate terms and caps at finitely many
-distances of ``I_j`` keeps a subset of the constraints and of the terms of the worst case, so
-the sampled problem is a *relaxation*: its optimum, and every upper value below, bounds F*
-from above. Its designs need not meet the caps between samples, nor have their worst rate
-at a sample: designs are re-checked rigorously (`nlp_isac.uncertainty.worst_case`) by the
-caller (`nlp_isac.globalopt.method.per_slot_optimum`, with an exchange of worst distances).
+``1 + SINR_e`` and, with sensing security, one cap. `PositionData` holds finitely many rows: the
+estimated distance of an exactly known eavesdropper (exact), sampled distances of an error
+disk (`nlp_isac.model.secrecy.eavesdropper_rows`). Imposing the rate terms and caps at
+finitely many distances of ``I_j`` keeps a subset of the constraints and of the terms of the
+worst case, so the sampled problem is a *relaxation*: its optimum, and every upper value
+below, bounds F* from above. Its designs need not meet the caps between samples, nor have
+their worst rate at a sample: designs are re-checked rigorously
+(`nlp_isac.model.uncertainty.worst_case`) by the caller
+(`nlp_isac.methods.globalopt.method.per_slot_optimum`, with an exchange of worst distances).
 
 The t-search (proof)
 --------------------
@@ -39,7 +40,7 @@ eavesdropper row and (13c)-(13e), with B relaxed to ``B >= 0``. Then
   ``f(t) / t``.
 
 The relaxation ``B >= 0`` is tight: the rank-one construction of Lemma 1
-(`nlp_isac.beamforming.rank_one_recovery`: ``b = B h_u / sqrt(h_u^H B h_u)``,
+(`nlp_isac.steps.sdr.rank_one_recovery`: ``b = B h_u / sqrt(h_u^H B h_u)``,
 ``A' = A_s + B - b b^H``) keeps ``h_u^H b b^H h_u = h_u^H B h_u``, ``h_u^H A' h_u = h_u^H A_s h_u``
 and ``B + A_s`` (so (13c)-(13e)), and by Cauchy-Schwarz ``|h_e^H b|^2 <= h_e^H B h_e``, which
 can only lower ``1 + SINR_e`` (of every row: the inequality holds for any vector in place
@@ -69,7 +70,7 @@ span keeps every functional and does not raise the trace, so each SDP is solved 
 contains them all (the identity when there are M or more).
 
 The SDPs of all positions (and t values) of one round are solved together by the batched
-interior-point method of `nlp_isac.globalopt.ipm`. The upper value of an SDP is the rigorous
+interior-point method of `nlp_isac.methods.globalopt.ipm`. The upper value of an SDP is the rigorous
 dual bound `ipm.dual_bound` of its dual point (valid whether or not the method converged),
 inflated by `SDP_SLACK` for floating-point round-off.
 """
@@ -105,7 +106,8 @@ SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
 #: Distances sampled per error disk in the sampled relaxation
-#: (`nlp_isac.model.eavesdropper_rows`: uniform in D / d over the exact interval, both ends).
+#: (`nlp_isac.model.secrecy.eavesdropper_rows`: uniform in D / d over the exact interval, both
+#: ends).
 DISK_SAMPLES = 3
 
 
@@ -123,7 +125,7 @@ class PositionData:
     u : (K, r) complex, or float
         ``sqrt(P_max) Q^H h_u`` (noise-normalized channel), so that ``SINR`` terms are
         ``u^H X u`` with X in units of P_max. Real data (the cell relaxations of
-        `nlp_isac.globalopt.cells`, a phase-aligned pair) gives real SDPs (`f_problem`).
+        `nlp_isac.methods.globalopt.cells`, a phase-aligned pair) gives real SDPs (`f_problem`).
     e : (K, R, r) complex
         ``sqrt(P_max) Q^H h_e`` of every eavesdropper row.
     pt : (K, T, r) complex or None
@@ -185,9 +187,9 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
                   stationary: np.ndarray | None = None) -> PositionData:
     """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
 
-    The eavesdropper rows are `nlp_isac.model.eavesdropper_rows`; ``extra_rows = (d (K, X),
+    The eavesdropper rows are `nlp_isac.model.secrecy.eavesdropper_rows`; ``extra_rows = (d (K, X),
     j (K, X))`` adds X rows per position at the given distances of the given eavesdroppers
-    (the exchange step of `nlp_isac.globalopt.method.per_slot_optimum`). The basis spans the
+    (the exchange step of `nlp_isac.methods.globalopt.method.per_slot_optimum`). The basis spans the
     user's, every target's and every row's steering vector (all of C^M when there are M or
     more).
 
