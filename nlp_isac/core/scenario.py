@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.core import propulsion
 from nlp_isac.core.errors import ScenarioError, echo
 
 Point = tuple[float, float]
@@ -208,9 +209,7 @@ class Scenario:
             )
         if self.energy_budget_j is not None:
             _check_range("energy_budget_j", self.energy_budget_j)
-            from nlp_isac.model import energy  # the model needs the validated fields
-
-            energy.check_budget(self)
+            propulsion.check_budget(self)  # after the fields it reads are validated
 
     # ----------------------------------------------------------------- derived quantities
     @property
