@@ -50,9 +50,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from nlp_isac.core.constants import BASIS_RTOL, NLP_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import VERIFY_RTOL
-from nlp_isac.model.subspace import BASIS_RTOL, DISK_SAMPLES
 
 __all__ = [
     "JOINT_PARAMETERIZATIONS",
@@ -192,7 +192,7 @@ class _DiskSampling(_Section):
     for the worst distances found until the rigorous check passes
     (`nlp_isac.symbolic.graphs.exchange_samples`)."""
 
-    disk_samples: int = option(DISK_SAMPLES, "samples per error disk in the NLP", low=2)
+    disk_samples: int = option(NLP_DISK_SAMPLES, "samples per error disk in the NLP", low=2)
     exchange_slots: int = option(2, "disk samples replaced by the worst distances found",
                                  low=0)
     max_exchanges: int = option(8, "re-solves with exchanged disk samples", low=0)

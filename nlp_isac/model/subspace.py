@@ -79,6 +79,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nlp_isac.core.constants import BASIS_RTOL
+from nlp_isac.core.constants import NLP_DISK_SAMPLES as DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
 
@@ -125,13 +127,6 @@ AUTO_FULL_MAX_ANTENNAS = 4
 #: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
 #: has moved onto a coincidence of two kept steering directions.
 CHOLESKY_PIVOT_FLOOR = 1e-14
-#: Relative eigenvalue floor of G below which a direction is dropped from the basis. A kept
-#: direction at the floor is orthonormalized through a Cholesky pivot of relative size 1e-10,
-#: found to about 1e-6 (relative), which the verifier checks; dropping directions down to
-#: 1e-8 lost up to 1.1e-6 bps/Hz where the UAV settles next to (not on) an equidistance
-#: (`tests/test_subspace.py::test_a_near_coincidence_keeps_its_direction`); exact
-#: coincidences are rebuilt (`nlp_isac.methods.joint`).
-BASIS_RTOL = 1e-10
 #: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
 SINC_TAYLOR_RADIUS = 0.1
 #: Taylor coefficients of sinc in y^2: 1 - y^2/3! + y^4/5! - y^6/7! + y^8/9! (truncation error
@@ -172,8 +167,6 @@ def dirichlet_kernel(delta: np.ndarray, M: int) -> np.ndarray:
 #: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
 #: the altitude D (``eps = DISK_SMOOTHING * D``).
 DISK_SMOOTHING = 1e-3
-#: Disk samples per uncertain eavesdropper used by default (`node_shape`).
-DISK_SAMPLES = 5
 
 
 # --------------------------------------------------------------------------- node shape
