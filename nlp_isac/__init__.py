@@ -8,8 +8,9 @@ in CasADi/IPOPT; the paper's baselines, figures and Monte Carlo study.
 
 from importlib.metadata import PackageNotFoundError, version
 
-from nlp_isac.core.result import Result, Status, verify
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.model.verify import verify
 
 try:
     __version__ = version("nlp_isac")

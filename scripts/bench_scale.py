@@ -186,8 +186,8 @@ def ao_start(sc: Any, starts: Path | None = None, name: str = ""
     written (atomically); ``source`` says which, and the seconds are those of the run that
     computed it.
     """
-    from nlp_isac.core.result import verify
     from nlp_isac.methods.registry import solve
+    from nlp_isac.model.verify import verify
 
     path = None if starts is None else starts / f"{name}.npz"
     if path is not None and path.exists():

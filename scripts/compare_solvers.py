@@ -93,8 +93,8 @@ def warm_up(antennas: int, slots: int) -> None:
 # --------------------------------------------------------------------------- one scenario
 def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
     """All measurements on scenario ``k`` (a flat dict of floats / strings)."""
-    from nlp_isac.core.result import verify
     from nlp_isac.methods.registry import solve
+    from nlp_isac.model.verify import verify
     from nlp_isac.planning import initial
     from nlp_isac.steps import sdr as beamforming
     from nlp_isac.steps import trajectory_ipopt as trajectory_nlp

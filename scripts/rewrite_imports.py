@@ -7,6 +7,9 @@ The modules moved unchanged into packages by layer (``nlp_isac/model.py`` is now
 * ``from nlp_isac import a, b as c``: each moved module is imported from its package under
   the local name it had (``from nlp_isac.model import secrecy as model``), so the code that
   uses it is unchanged (and so merges);
+* the names that left their module to break an import cycle (`NAMES`: ``verify`` is in
+  `nlp_isac.model.verify`, ...): in ``from M import ...``, as ``alias.name`` of an imported
+  module (the defining module is then imported too) and as dotted paths;
 * every dotted path ``nlp_isac.<old>[.<name>]``: imports, ``import nlp_isac.<old>`` and its
   uses, module paths and code in strings (``importlib``, ``python -m``, logger names, the
   code a test runs in a subprocess), and, with ``--docs``, docstrings, comments and Markdown.
@@ -66,6 +69,13 @@ _NEW_CHILDREN: dict[str, tuple[str, ...]] = {
     "model": ("secrecy", "energy", "uncertainty", "subspace", "verify", "report"),
     "steps": ("protocol", "sdr", "trajectory_sca", "trajectory_ipopt", "closed_forms"),
     "cli": ("app", "commands", "main"),
+}
+#: Names that left their module to break an import cycle: module (new path) -> name -> the
+#: module that now defines it.
+NAMES: dict[str, dict[str, str]] = {
+    "nlp_isac.core.result": {"verify": "nlp_isac.model.verify",
+                             "Verification": "nlp_isac.model.verify",
+                             "finalize": "nlp_isac.methods.registry"},
 }
 _OLD = "|".join(sorted(MOVES, key=len, reverse=True))
 _DOTTED = re.compile(rf"(?<![\w.])nlp_isac\.({_OLD})(?![\w])(\.\w+)?")
@@ -133,6 +143,88 @@ def _new_imports(text: str) -> list[tuple[int, int]]:
     return out
 
 
+def _moved_from(text: str) -> str:
+    """``from M import a, b`` of a module of `NAMES`: one statement per defining module."""
+    lines = text.splitlines(keepends=True)
+    nodes = [n for n in ast.walk(ast.parse(text)) if isinstance(n, ast.ImportFrom)
+             and n.level == 0 and n.module in NAMES]
+    for node in sorted(nodes, key=lambda n: n.lineno, reverse=True):
+        moved = NAMES[node.module]
+        if not any(a.name in moved for a in node.names):
+            continue
+        first, last = node.lineno - 1, node.end_lineno - 1
+        head, tail = lines[first][:node.col_offset], lines[last][node.end_col_offset:]
+        if head.strip() or (tail.strip() and not tail.strip().startswith("#")):
+            raise SystemExit(f"line {node.lineno}: import shares its line; rewrite by hand")
+        by_module: dict[str, list[str]] = {}
+        for a in node.names:
+            spelled = a.name if a.asname is None else f"{a.name} as {a.asname}"
+            by_module.setdefault(moved.get(a.name, node.module), []).append(spelled)
+        comment = f"  {tail.strip()}" if tail.strip() else ""
+        lines[first:last + 1] = [f"{head}from {m} import {', '.join(n)}{comment}\n"
+                                 for m, n in sorted(by_module.items())]
+    return "".join(lines)
+
+
+def _moved_attributes(text: str) -> str:
+    """``alias.name`` of a moved name, where ``alias`` is a module of `NAMES`: the defining
+    module's last component, imported next to the alias's import when it is not yet."""
+    tree = ast.parse(text)
+    bound: dict[str, tuple[str, ast.stmt]] = {}    # local name -> (module, its import)
+    have: set[tuple[str, str]] = set()             # (local name, module) already imported
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            for a in node.names:
+                full = f"{node.module}.{a.name}"
+                have.add((a.asname or a.name, full))
+                if full in NAMES:
+                    bound[a.asname or a.name] = (full, node)
+    if not bound:
+        return text
+    paths, docs = _spans(text)
+    skip = paths + docs
+    adds: dict[int, tuple[str, str]] = {}          # line after which -> (indent, statement)
+    out, pos = [], 0
+    pattern = re.compile(r"(?<![\w.])(" + "|".join(map(re.escape, bound)) + r")\.(\w+)\b")
+    for m in pattern.finditer(text):
+        module, node = bound[m.group(1)]
+        target = NAMES[module].get(m.group(2))
+        if target is None or any(a <= m.start() < b for a, b in skip):
+            continue
+        parent, leaf = target.rsplit(".", 1)
+        out += [text[pos:m.start()], f"{leaf}.{m.group(2)}"]
+        pos = m.end()
+        if (leaf, target) not in have:
+            indent = " " * node.col_offset
+            adds.setdefault(node.end_lineno, (indent, f"from {parent} import {leaf}"))
+            have.add((leaf, target))
+    text = "".join(out) + text[pos:]
+    lines = text.splitlines(keepends=True)
+    for after, (indent, stmt) in sorted(adds.items(), reverse=True):
+        lines.insert(after, f"{indent}{stmt}\n")
+    return "".join(lines)
+
+
+def _moved_dotted(text: str, inside: bool | None) -> str:
+    """``nlp_isac.M.name`` of a moved name -> its defining module; ``inside``: only in
+    docstrings and comments (True), only outside them (False), everywhere (None)."""
+    keys = sorted((f"{m}.{n}", t) for m, names in NAMES.items() for n, t in names.items())
+    if not keys:
+        return text
+    table = {k: f"{t}.{k.rsplit('.', 1)[1]}" for k, t in keys}
+    pattern = re.compile(r"(?<![\w.])(" + "|".join(re.escape(k) for k, _ in keys)
+                         + r")(?![\w])")
+    docs = _spans(text)[1] if inside is not None else []
+    out, pos = [], 0
+    for m in pattern.finditer(text):
+        in_docs = any(a <= m.start() < b for a, b in docs)
+        if inside is not None and in_docs != inside:
+            continue
+        out += [text[pos:m.start()], table[m.group(1)]]
+        pos = m.end()
+    return "".join(out) + text[pos:]
+
+
 def rewrite_code(text: str) -> str:
     """Imports, code and module-path strings of one Python source."""
     _, docs = _spans(text)
@@ -153,13 +245,14 @@ def rewrite_code(text: str) -> str:
         if head.strip() or (tail.strip() and not tail.strip().startswith("#")):
             raise SystemExit(f"line {node.lineno}: import shares its line; rewrite by hand")
         lines[first:last + 1] = _from_nlp_isac(node, head, tail.strip())
-    return "".join(lines)
+    text = "".join(lines)
+    return _moved_dotted(_moved_attributes(_moved_from(text)), inside=False)
 
 
 def rewrite_docs(text: str, python: bool) -> str:
     """Docstrings and comments of a Python source, or the whole of a text file."""
     if not python:
-        return _DOTTED.sub(_dotted, text)
+        return _moved_dotted(_DOTTED.sub(_dotted, text), inside=None)
     _, docs = _spans(text)
     out, pos = [], 0
     for m in _DOTTED.finditer(text):
@@ -167,7 +260,7 @@ def rewrite_docs(text: str, python: bool) -> str:
             continue
         out += [text[pos:m.start()], _dotted(m)]
         pos = m.end()
-    return "".join(out) + text[pos:]
+    return _moved_dotted("".join(out) + text[pos:], inside=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -184,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         text = path.read_text(encoding="utf-8")
         python = path.suffix == ".py"
         if args.code:
-            new = rewrite_code(text) if python else _DOTTED.sub(_dotted, text)
+            new = rewrite_code(text) if python else text
         else:
             new = rewrite_docs(text, python)
         if new != text:

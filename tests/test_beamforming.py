@@ -8,9 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from nlp_isac.core.result import Status, verify
+from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.steps import sdr as bf
 
 LOG2E = model.LOG2E

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import references
 
-from nlp_isac.core.result import verify
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
+from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps import sdr as bf
 

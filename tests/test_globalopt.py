@@ -12,7 +12,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nlp_isac.core.errors import ScenarioError
-from nlp_isac.core.result import verify
 from nlp_isac.core.scenario import Scenario, random_scenario
 from nlp_isac.methods.globalopt import cells, dp, ipm
 from nlp_isac.methods.globalopt import method as gm
@@ -20,6 +19,7 @@ from nlp_isac.methods.globalopt import position as gp
 from nlp_isac.methods.globalopt.method import per_slot_optimum
 from nlp_isac.methods.registry import solve
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.steps.sdr import optimize_beamforming
 
 

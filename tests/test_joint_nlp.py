@@ -8,12 +8,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nlp_isac.core.result import Result, Status, verify
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.registry import SCHEMES, solve_schemes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace
+from nlp_isac.model.verify import verify
 from nlp_isac.symbolic import graphs as cm
 
 SLOTS = 8

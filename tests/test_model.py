@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from nlp_isac.core.result import verify
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 
 # An eavesdropper at horizontal distance sqrt(120000) m from the nadir point, D = 200 m:
 # d_e = sqrt(120000 + 40000) = 400 m, so cos(theta_e) = D / d_e = 1/2.

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from nlp_isac.core.errors import ScenarioError
-from nlp_isac.core.result import verify
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
 from nlp_isac.methods import registry as schemes
 from nlp_isac.model import energy, uncertainty
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 
 
 def random_design(rng: np.random.Generator, N: int, M: int, power: float = 1.0

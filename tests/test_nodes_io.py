@@ -22,9 +22,10 @@ from test_cli import one_error_line
 from test_formats import _assert_netcdf_attributes
 
 from nlp_isac.cli import app as cli
-from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.io import storage
+from nlp_isac.methods.registry import finalize
 from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
 from nlp_isac.report import plots

@@ -9,12 +9,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nlp_isac.core.result import Status, verify
+from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods import registry as schemes
 from nlp_isac.model import energy, subspace, uncertainty
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt
 from nlp_isac.symbolic import graphs as cm
 

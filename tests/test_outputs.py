@@ -15,10 +15,11 @@ from designs import arc_trajectory, simple_beams
 
 from nlp_isac.cli import app as cli
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
-from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.io import storage
 from nlp_isac.methods import registry as schemes
+from nlp_isac.methods.registry import finalize
 from nlp_isac.study import sweep
 
 TINY = Scenario(slots=6)

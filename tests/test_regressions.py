@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from designs import arc_trajectory, simple_beams
 
-from nlp_isac.core.result import Status, verify
+from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.methods import registry as schemes
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.steps import sdr as beamforming
 from nlp_isac.steps import trajectory_sca as trajectory
 from nlp_isac.study import sweep

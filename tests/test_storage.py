@@ -13,7 +13,7 @@ import pytest
 
 import nlp_isac
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
-from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import storage
 from nlp_isac.io.storage import (
@@ -23,6 +23,7 @@ from nlp_isac.io.storage import (
     read_scenario,
     write_results,
 )
+from nlp_isac.methods.registry import finalize
 from nlp_isac.model import secrecy as model
 
 SC = Scenario(slots=6, antennas=3)

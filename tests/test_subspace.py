@@ -9,12 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from nlp_isac.core.result import Result, verify
+from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, random_scenario
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.registry import SCHEMES, solve
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace as sub
+from nlp_isac.model.verify import verify
 from nlp_isac.symbolic import graphs as cm
 
 SLOTS = 8

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nlp_isac.core.result import Status, verify
+from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.steps import trajectory_sca as tr
 from nlp_isac.steps.sdr import optimize_beamforming
 

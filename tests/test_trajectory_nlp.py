@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 from designs import arc_trajectory, simple_beams
 
-from nlp_isac.core.result import Status, verify
+from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.steps import trajectory_ipopt as tn
 
 

@@ -921,8 +921,8 @@ def reverify(sc: Scenario, results: Mapping[Key, Result]) -> dict[Key, Result]:
     recomputed from the arrays, and a design that fails the verifier is reported as
     ``failed`` (not verified) whatever its stored flag says; a stored failure stays one.
     """
-    from nlp_isac.core.result import verify
     from nlp_isac.methods.registry import SCHEMES
+    from nlp_isac.model.verify import verify
 
     out: dict[Key, Result] = {}
     for key, r in results.items():

@@ -21,10 +21,11 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.core.options import AOOptions
-from nlp_isac.core.result import Result, Status, verify
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps.protocol import (
     BEAMFORMING_STEPS,
@@ -75,7 +76,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     Returns
     -------
     Result
-        Unverified (the caller runs `nlp_isac.core.result.finalize`), holding the best verified
+        Unverified (the caller runs `nlp_isac.methods.registry.finalize`), holding the best verified
         iterate, with the objective after every outer iteration.
     """
     bstep: BeamformingStep = BEAMFORMING_STEPS[beam]

@@ -155,7 +155,7 @@ separately from solves).
 Outcome
 -------
 `solve_joint_nlp` recomputes the true objective and feasibility of IPOPT's point in numpy
-(`nlp_isac.core.result.verify`) and returns the best verified point among the start and IPOPT's
+(`nlp_isac.model.verify.verify`) and returns the best verified point among the start and IPOPT's
 point - never worse than a verified start - with IPOPT's ``return_status`` mapped to a
 `nlp_isac.core.result.Status` by `nlp_isac.steps.trajectory_ipopt.map_ipopt_status`
 ("acceptable level" is ``ACCEPTABLE``, not ``CONVERGED``), its iteration count, wall time and
@@ -179,10 +179,11 @@ import numpy as np
 
 from nlp_isac.core.options import JOINT_PARAMETERIZATIONS as PARAMETERIZATIONS
 from nlp_isac.core.options import JointOptions
-from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays, verify
+from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace
+from nlp_isac.model.verify import verify
 from nlp_isac.steps.trajectory_ipopt import map_ipopt_status
 from nlp_isac.symbolic import graphs as cm
 
@@ -850,7 +851,7 @@ class JointNlpResult:
     objective : float
         Verifier's average secrecy rate at the returned point, bps/Hz.
     verified : bool
-        Whether the returned point passes `nlp_isac.core.result.verify`.
+        Whether the returned point passes `nlp_isac.model.verify.verify`.
     from_ipopt : bool
         Whether the returned point is IPOPT's (else the start).
     status : Status

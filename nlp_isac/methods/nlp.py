@@ -62,7 +62,7 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.core import options as opt
-from nlp_isac.core.result import Result, Status, verify
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import joint as joint_nlp
 from nlp_isac.methods.ao import Progress, alternating_optimization
@@ -75,6 +75,7 @@ from nlp_isac.methods.registry import (
     solve,
 )
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.steps.protocol import BEAMFORMING_STEPS, TRAJECTORY_STEPS
 
 __all__ = [

@@ -11,7 +11,7 @@ Schemes (Section IV):
                          constraint.
 
 Methods are chosen by name (``ao`` here; the CasADi/IPOPT modes register themselves). Every
-result leaves `solve` verified by `nlp_isac.core.result.finalize`.
+result leaves `solve` verified by `nlp_isac.methods.registry.finalize`.
 """
 
 from __future__ import annotations
@@ -22,18 +22,19 @@ import importlib
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
-from nlp_isac.core.result import Result, Status, finalize
+from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.ao import Progress, alternating_optimization
 from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps import protocol as steps
 
@@ -363,6 +364,23 @@ def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> R
                   {"solve_time_s": 0.0, "iterations": 0, "solver": method,
                    "infeasible_input": True},
                   verified=False, message=message)
+
+
+def finalize(sc: Scenario, result: Result, *, sensing_security: bool) -> Result:
+    """Run the verifier on ``result`` and fill its objective; failures become ``FAILED``.
+
+    The objective always comes from the verifier's recomputation, never from a solver.
+    """
+    v = verify(sc, result.trajectory_m, result.b, result.A_s, sensing_security=sensing_security)
+    status = result.status
+    message = result.message
+    if not v.ok:
+        status = Status.FAILED
+        message = (message + "; " if message else "") + "verification failed: " + "; ".join(
+            v.reasons)
+    return replace(result, status=status, verified=v.ok, message=message,
+                   avg_secrecy_rate_bps_hz=v.avg_secrecy_rate_bps_hz,
+                   secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)
 
 
 def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,

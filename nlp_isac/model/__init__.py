@@ -1,6 +1,6 @@
 """Layer 2: the physics in numpy, above `nlp_isac.core` only.
 
-`secrecy` (nodes, steering, SINRs, rates, beampatterns, margins), `energy` (propulsion
-power, flight energy), `uncertainty` (error disks: rigorous worst cases), `subspace` (the
-steering subspace), and the independent verifier. No solver is imported here.
+`secrecy` (nodes, steering, SINRs, rates, beampatterns, margins), `energy` (the flight
+energy), `uncertainty` (error disks: rigorous worst cases), `subspace` (the steering
+subspace) and `verify` (the independent verifier). No solver is imported here.
 """

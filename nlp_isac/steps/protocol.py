@@ -26,9 +26,10 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
-from nlp_isac.core.result import Status, verify
+from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
 from nlp_isac.steps.trajectory_sca import (

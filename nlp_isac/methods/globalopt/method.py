@@ -54,7 +54,7 @@ from scipy.interpolate import RegularGridInterpolator
 
 from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError
-from nlp_isac.core.result import VERIFY_RTOL, Result, Status, verify
+from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt import cells as cellmod
 from nlp_isac.methods.globalopt import dp
@@ -68,6 +68,7 @@ from nlp_isac.methods.globalopt.position import (
 )
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
+from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps.sdr import FEAS_MARGIN
 
