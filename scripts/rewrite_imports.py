@@ -76,6 +76,11 @@ NAMES: dict[str, dict[str, str]] = {
     "nlp_isac.core.result": {"verify": "nlp_isac.model.verify",
                              "Verification": "nlp_isac.model.verify",
                              "finalize": "nlp_isac.methods.registry"},
+    "nlp_isac.planning.initial": dict.fromkeys(
+        ("DISK_SAMPLES", "SPAN_RTOL", "CAP_MARGIN", "gain_under_cap_w", "max_target_gain_w",
+         "sensing_directions", "_row_weights", "secrecy_beam", "_sampled_cap_scale",
+         "cap_ratio_bound", "cap_scale", "mrt_beam", "mrt_design", "_repair", "_span",
+         "_repair_one_target", "_repair_lp"), "nlp_isac.steps.closed_forms"),
 }
 _OLD = "|".join(sorted(MOVES, key=len, reverse=True))
 _DOTTED = re.compile(rf"(?<![\w.])nlp_isac\.({_OLD})(?![\w])(\.\w+)?")

@@ -14,6 +14,7 @@ from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
+from nlp_isac.steps import closed_forms
 from nlp_isac.steps import sdr as bf
 
 LOG2E = model.LOG2E
@@ -74,7 +75,7 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
     M, P = sc.antennas, sc.p_max_w
     rho = model.straight_trajectory(sc) + np.array([40.0, 0.0]) * np.sin(
         np.linspace(0, np.pi, sc.slots))[:, None]
-    geo = model.nodes(sc, rho, initial.DISK_SAMPLES)
+    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     assert (T, R) == (2, 2)
     prob = bf.sdr_problem(1, M, True, T, R)
@@ -110,9 +111,9 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
 
 def test_paper_shape_is_one_joint_problem_and_more_rows_are_per_slot() -> None:
     sc = Scenario(slots=8)
-    geo = model.nodes(sc, model.straight_trajectory(sc), initial.DISK_SAMPLES)
+    geo = model.nodes(sc, model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
     assert geo.phi_t.shape[0] == 1 and geo.h_e.shape[0] == 1
-    g2 = model.nodes(two_eavesdroppers(), model.straight_trajectory(sc), initial.DISK_SAMPLES)
+    g2 = model.nodes(two_eavesdroppers(), model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
     assert g2.h_e.shape[0] == 2 and list(g2.rows.owner) == [0, 1]
     disk = model.nodes(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
                             bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
@@ -220,7 +221,7 @@ def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
 def test_mrt_power_is_the_largest_meeting_every_cap() -> None:
     sc = two_eavesdroppers()
     rho = model.straight_trajectory(sc)
-    b = initial.mrt_beam(sc, rho)
+    b = closed_forms.mrt_beam(sc, rho)
     nd = model.nodes(sc, rho)
     ratio = lambda v: np.stack([model.beam_gain(nd.phi[k], v) for k in (2, 3)]) / (  # noqa
         model.eavesdropper_threshold_w(sc, nd.d[2:]))
@@ -234,7 +235,7 @@ def test_mrt_power_is_the_largest_meeting_every_cap() -> None:
 def test_mrt_power_over_a_disk_is_the_largest(arc_trajectory) -> None:
     sc = Scenario(slots=8, eavesdropper_error_m=10.0)
     rho = arc_trajectory(sc, 30.0)
-    b = initial.mrt_beam(sc, rho)
+    b = closed_forms.mrt_beam(sc, rho)
     zero = np.zeros((sc.slots, sc.antennas, sc.antennas), complex)
     margin, _ = uncertainty.dense_check(sc, rho, b, zero)
     assert margin.min() >= 0.0
@@ -244,7 +245,7 @@ def test_mrt_power_over_a_disk_is_the_largest(arc_trajectory) -> None:
     more, _ = uncertainty.dense_check(sc, rho, b * np.sqrt(1 + 1e-5), zero)
     assert np.all(more[0][capped] < 0.0)
     # ... and the disk's P_c is below the known position's
-    b0 = initial.mrt_beam(Scenario(slots=8), rho)
+    b0 = closed_forms.mrt_beam(Scenario(slots=8), rho)
     assert np.all(np.sum(np.abs(b) ** 2, 1) <= np.sum(np.abs(b0) ** 2, 1) * (1 + 1e-12))
 
 
@@ -257,8 +258,8 @@ def test_repair_lp_equals_the_one_target_closed_form() -> None:
         need = q * a * rng.uniform(1.01, 3.0, 1)
         alpha = 1.0 / q[None, :] * rng.uniform(0.2, 1.0, (2, 1))
         lam = rng.uniform(0.0, 0.2, (2, 1))
-        q1, p1, ok1 = initial._repair_one_target(q, a, c, need, alpha, lam, 1.0)
-        sol = initial._repair_lp(float(q[0]), a, c[:, None], need, alpha[:, 0],
+        q1, p1, ok1 = closed_forms._repair_one_target(q, a, c, need, alpha, lam, 1.0)
+        sol = closed_forms._repair_lp(float(q[0]), a, c[:, None], need, alpha[:, 0],
                                  lam[:, :1], 1.0)
         assert bool(ok1[0]) is (sol is not None)
         if sol is not None:
@@ -269,7 +270,7 @@ def test_repair_lp_equals_the_one_target_closed_form() -> None:
 def test_mrt_design_with_two_targets_meets_both_floors() -> None:
     sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     pts = np.array([sc.start_m, sc.end_m])
-    b, A, ok = initial.mrt_design(sc, pts)
+    b, A, ok = closed_forms.mrt_design(sc, pts)
     assert ok.all()
     mg = model.margins(sc, pts, b, A)
     assert mg.target.min() >= 0.0 and mg.eavesdropper.min() >= 0.0 and mg.power.min() >= 0.0
@@ -280,8 +281,8 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
     sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
-    geo = model.nodes(sc, pts, initial.DISK_SAMPLES)
-    bound = initial.max_target_gain_w(sc, geo, sensing_security=True)
+    geo = model.nodes(sc, pts, closed_forms.DISK_SAMPLES)
+    bound = closed_forms.max_target_gain_w(sc, geo, sensing_security=True)
     M, P = sc.antennas, sc.p_max_w
     for n in range(len(pts)):
         for k in range(2):

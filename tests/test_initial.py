@@ -15,6 +15,7 @@ from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.planning import initial
+from nlp_isac.steps import closed_forms
 
 
 def sdp_max_target_gain(sc: Scenario, lk: model.Links, n: int, sensing_security: bool) -> float:
@@ -41,7 +42,7 @@ def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
     sc = Scenario(antennas=5, gamma_e=3e-7)
     pts = np.column_stack([rng.uniform(150, 450, 6), rng.uniform(350, 650, 6)])
     lk = model.links(sc, pts)
-    closed = initial.max_target_gain_w(sc, model.nodes(sc, pts),
+    closed = closed_forms.max_target_gain_w(sc, model.nodes(sc, pts),
                                        sensing_security=sensing_security)[0]
     sdp = [sdp_max_target_gain(sc, lk, n, sensing_security) for n in range(len(pts))]
     np.testing.assert_allclose(closed, sdp, rtol=references.RTOL)
@@ -56,7 +57,7 @@ def test_secrecy_beam_is_the_generalized_eigenvector() -> None:
     sc = Scenario(antennas=4, gamma_e=1e-3)   # cap far away: the beam keeps full power
     pts = np.column_stack([rng.uniform(200, 400, 5), rng.uniform(400, 600, 5)])
     lk = model.links(sc, pts)
-    b = initial.secrecy_beam(sc, model.nodes(sc, pts), sensing_security=True)
+    b = closed_forms.secrecy_beam(sc, model.nodes(sc, pts), sensing_security=True)
     np.testing.assert_allclose(np.linalg.norm(b, axis=1) ** 2, sc.p_max_w, rtol=1e-12)
     eye = np.eye(sc.antennas)
 
@@ -80,11 +81,11 @@ def test_secrecy_beam_and_mrt_beam_respect_the_cap() -> None:
     rho = model.straight_trajectory(sc)
     lk = model.links(sc, rho)
     cap = model.eavesdropper_threshold_w(sc, lk.d_e)
-    for b in (initial.secrecy_beam(sc, model.nodes(sc, rho), sensing_security=True),
-              initial.mrt_beam(sc, rho)):
+    for b in (closed_forms.secrecy_beam(sc, model.nodes(sc, rho), sensing_security=True),
+              closed_forms.mrt_beam(sc, rho)):
         assert np.all(model.beam_gain(lk.phi_e, b) <= cap)
         assert np.all(np.sum(abs(b) ** 2, axis=1) <= sc.p_max_w * (1 + 1e-12))
-    b = initial.mrt_beam(sc, rho)
+    b = closed_forms.mrt_beam(sc, rho)
     # the MRT direction is the user's channel (|cos| = 1)
     cos = abs(np.einsum("ni,ni->n", b.conj(), lk.h_u)) / (
         np.linalg.norm(b, axis=1) * np.linalg.norm(lk.h_u, axis=1))
@@ -105,9 +106,9 @@ def test_mrt_repair_restores_the_target_floor_at_the_end_point() -> None:
     pts = np.array([sc.start_m, sc.end_m])
     lk = model.links(sc, pts)
     need = model.target_threshold_w(sc, lk.d_t)
-    plain = initial.mrt_beam(sc, pts)
+    plain = closed_forms.mrt_beam(sc, pts)
     assert model.beam_gain(lk.phi_t, plain)[1] < need[1]        # the case repaired
-    b, A, ok = initial.mrt_design(sc, pts)
+    b, A, ok = closed_forms.mrt_design(sc, pts)
     assert ok.all()
     assert model.beampattern(lk.phi_t, b, A)[1] >= need[1]
     assert np.all(model.power_w(b, A) <= sc.p_max_w)
@@ -131,7 +132,7 @@ def test_mrt_repair_is_impossible_with_one_antenna() -> None:
     pts = np.array([[250.0, 480.0]])                      # above the target: d_t = 200 m
     for gamma_t, expect in ((2e-5, True), (3e-5, False)):  # floor 0.8 W / 1.2 W, P = 1 W
         sc = Scenario(antennas=1, gamma_t=gamma_t, gamma_e=1.0)
-        b, A, ok = initial.mrt_design(sc, pts)
+        b, A, ok = closed_forms.mrt_design(sc, pts)
         assert bool(ok[0]) is expect
         assert np.all(A == 0)
         assert np.sum(abs(b) ** 2) == pytest.approx(sc.p_max_w, rel=1e-12)

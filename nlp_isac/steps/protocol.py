@@ -30,7 +30,7 @@ from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
-from nlp_isac.planning import initial
+from nlp_isac.steps import closed_forms
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
 from nlp_isac.steps.trajectory_sca import (
     TrajectoryResult,
@@ -97,7 +97,7 @@ class SdrSca:
 
 
 class Mrt:
-    """The MRT baseline beam (`nlp_isac.planning.initial.mrt_design`); A_s only where the target
+    """The MRT baseline beam (`nlp_isac.steps.closed_forms.mrt_design`); A_s only where the target
     floor needs it. It ignores ``init`` and ``options``: it has a closed form."""
 
     name = "mrt"
@@ -106,7 +106,7 @@ class Mrt:
 
     def design(self, sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The MRT (b, A_s) at trajectory ``rho``."""
-        b, A, _ = initial.mrt_design(sc, rho)
+        b, A, _ = closed_forms.mrt_design(sc, rho)
         return b, A
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,

@@ -48,7 +48,7 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace, uncertainty
 from nlp_isac.model.secrecy import EavesdropperRows, Nodes
-from nlp_isac.planning import initial
+from nlp_isac.steps import closed_forms
 
 #: Relative tightening of the beampattern and power constraints inside the solvers, so that a
 #: solution accurate to the solver's tolerance passes the verifier at 1e-6.
@@ -989,11 +989,11 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
                           ) -> str | None:
     """Explain which slots of trajectory rho admit no beam meeting (13c)-(13e).
 
-    None when the closed-form test of `nlp_isac.planning.initial.max_target_gain_w` finds every slot
-    feasible (for several nodes or disks it is a necessary condition only).
+    None when the closed-form test of `nlp_isac.steps.closed_forms.max_target_gain_w` finds
+    every slot feasible (for several nodes or disks it is a necessary condition only).
     """
-    geo = model.nodes(sc, rho, initial.DISK_SAMPLES)
-    gain = initial.max_target_gain_w(sc, geo, sensing_security=sensing_security)
+    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
+    gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)
     bad = np.flatnonzero(np.any(short, axis=0)) + 1

@@ -19,7 +19,7 @@ F* (`nlp_isac.methods.globalopt.position`). Per scheme:
     The upper bound is the cell DP of `nlp_isac.methods.globalopt.cells`, refined until the gap is
     within ``gap_tol`` or the time limit.
 ``mrt``
-    The MRT design has a closed form at each position (`nlp_isac.planning.initial.mrt_design`):
+    The MRT design has a closed form at each position (`nlp_isac.steps.closed_forms.mrt_design`):
     the DP runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
     design is feasible for (P1)), so its gap only says how far MRT is from the best design.
 
@@ -69,7 +69,7 @@ from nlp_isac.methods.globalopt.position import (
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
-from nlp_isac.planning import initial
+from nlp_isac.steps import closed_forms
 from nlp_isac.steps.sdr import FEAS_MARGIN
 
 __all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
@@ -606,11 +606,11 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
         reach = np.flatnonzero(_reachable(sc, pts))
         for s in range(0, len(reach), 20000):
             sub = reach[s:s + 20000]
-            bb, AA, ok = initial.mrt_design(sc, pts[sub])
+            bb, AA, ok = closed_forms.mrt_design(sc, pts[sub])
             r = model.secrecy_rate(sc, pts[sub], bb, AA)
             vals[sub] = np.where(ok, r, -np.inf)
         rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
-        b, A, _ = initial.mrt_design(sc, rho)
+        b, A, _ = closed_forms.mrt_design(sc, rho)
         value = model.average_secrecy_rate(sc, rho, b, A)
         stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
                       "dp_value_bps_hz": value})
@@ -704,7 +704,7 @@ OWN_FEATURES = frozenset({"multiple_nodes", "uncertainty"})
 def global_features(spec: Any) -> frozenset[str]:
     """The features method ``global`` honours for scheme ``spec`` (`register_method`).
 
-    MRT designs come from `nlp_isac.planning.initial.mrt_design` and are refined by the ``ao``
+    MRT designs come from `nlp_isac.steps.closed_forms.mrt_design` and are refined by the ``ao``
     method, so that scheme honours only what both do. A fixed (straight) trajectory also
     honours an energy budget: its energy is checked against the budget before any solve
     (`nlp_isac.methods.registry.check_inputs`), and no step of the method moves it.
