@@ -81,6 +81,9 @@ NAMES: dict[str, dict[str, str]] = {
          "sensing_directions", "_row_weights", "secrecy_beam", "_sampled_cap_scale",
          "cap_ratio_bound", "cap_scale", "mrt_beam", "mrt_design", "_repair", "_span",
          "_repair_one_target", "_repair_lp"), "nlp_isac.steps.closed_forms"),
+    "nlp_isac.study.analysis": dict.fromkeys(("SlotReport", "slot_report"),
+                                             "nlp_isac.model.report"),
+    "nlp_isac.study.sweep": {"InstanceResult": "nlp_isac.io.storage"},
 }
 _OLD = "|".join(sorted(MOVES, key=len, reverse=True))
 _DOTTED = re.compile(rf"(?<![\w.])nlp_isac\.({_OLD})(?![\w])(\.\w+)?")

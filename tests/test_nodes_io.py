@@ -26,10 +26,9 @@ from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.io import storage
 from nlp_isac.methods.registry import finalize
-from nlp_isac.model import energy
+from nlp_isac.model import energy, report
 from nlp_isac.model import secrecy as model
 from nlp_isac.report import plots
-from nlp_isac.study import analysis
 
 DATA = Path(__file__).parent / "data"
 ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
@@ -101,7 +100,7 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
         assert f["leg"][()].tolist() == list(range(1, SC.slots))
         g = f["solutions/proposed/joint_nlp"]
         r = want[("proposed", "joint_nlp")]
-        rep = analysis.slot_report(SC, r.trajectory_m, r.b, r.A_s)
+        rep = report.slot_report(SC, r.trajectory_m, r.b, r.A_s)
         each = g["rate_eavesdroppers_bps_hz"][()]
         assert each.shape == (2, SC.slots)
         np.testing.assert_array_equal(each, model.eavesdropper_rates(SC, r.trajectory_m, r.b,
@@ -165,7 +164,7 @@ def test_tampered_report_or_node_table(multi_file: Path, tmp_path: Path) -> None
     sc, res = storage.read_results(path)
     again = storage.reverify(sc, res)
     assert again[("proposed", "joint_nlp")].verified
-    rep = analysis.slot_report(sc, res[("proposed", "joint_nlp")].trajectory_m,
+    rep = report.slot_report(sc, res[("proposed", "joint_nlp")].trajectory_m,
                                res[("proposed", "joint_nlp")].b,
                                res[("proposed", "joint_nlp")].A_s)
     assert np.all(rep.rate_eavesdropper_bps_hz > 0)
@@ -288,7 +287,7 @@ def test_export_of_multi_node_results(multi_file: Path, tmp_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert len(rows) == SC.slots
     r = design()
-    rep = analysis.slot_report(SC, r.trajectory_m, r.b, r.A_s)
+    rep = report.slot_report(SC, r.trajectory_m, r.b, r.A_s)
     for name in ("beampattern_target2_w", "target2_floor_w", "eavesdropper2_cap_w",
                  "sinr_eavesdropper1", "rate_eavesdropper2_bps_hz", "target1_margin",
                  "eavesdropper2_margin"):

@@ -69,11 +69,11 @@ def assert_same_numbers(a: storage.SweepData, b: storage.SweepData) -> None:
     assert a.config == b.config
 
 
-def fake_instance(task: sweep.InstanceTask) -> sweep.InstanceResult:
+def fake_instance(task: sweep.InstanceTask) -> storage.InstanceResult:
     """A deterministic stand-in for `solve_instance` (no solver)."""
     n = len(task.schemes)
     rate = np.array([task.scenario.antennas + 0.1 * task.r + 0.01 * i for i in range(n)])
-    return sweep.InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
+    return storage.InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
                                 np.ones(n, dtype=np.int64), ("",) * n, 0.01)
 
 
@@ -155,7 +155,7 @@ def test_interrupted_sweep_resumes_with_the_same_numbers(reference: storage.Swee
     out = tmp_path / "s.h5"
     commits: list[tuple[int, int]] = []
 
-    def stop_after_two(data: storage.SweepData, res: sweep.InstanceResult | None) -> None:
+    def stop_after_two(data: storage.SweepData, res: storage.InstanceResult | None) -> None:
         commits.append((res.k, res.r))
         if len(commits) == 2:
             raise KeyboardInterrupt
@@ -306,7 +306,7 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
                                                 caplog: pytest.LogCaptureFixture) -> None:
     calls = {"n": 0}
 
-    def flaky(task: sweep.InstanceTask) -> sweep.InstanceResult:
+    def flaky(task: sweep.InstanceTask) -> storage.InstanceResult:
         calls["n"] += 1
         if (task.k, task.r) == (1, 0):
             raise RuntimeError("boom")

@@ -39,7 +39,7 @@ K = 1 + T + J ground nodes)::
                                      solve_time_s, iterations, solver, message, stats_json,
                                      history_json
 
-The per-slot report (``rate_user_bps_hz`` ... ``energy_j``, `nlp_isac.study.analysis.slot_report`)
+The per-slot report (``rate_user_bps_hz`` ... ``energy_j``, `nlp_isac.model.report.slot_report`)
 is computed from the design's arrays when the file is written, for tools that read the file
 without this package; eavesdropper rates and margins are worst cases over the error disks.
 The reader checks its layout, and `reverify` recomputes everything from the arrays: no
@@ -72,8 +72,10 @@ raises `nlp_isac.core.errors.ResultsFileError` naming the file and the problem.
 
 Sweep files
 -----------
-The Monte Carlo sweep (`nlp_isac.study.sweep.run_sweep`) stores its settings (`SweepConfig`) and
-outcomes (`SweepData`) with `write_sweep` / `read_sweep`.
+The Monte Carlo sweep (`nlp_isac.study.sweep.run_sweep`) stores its settings (`SweepConfig`)
+and outcomes (`SweepData`, filled one `InstanceResult` at a time) with `write_sweep` /
+`read_sweep`. This data model lives here, below the sweep driver, because the file format
+reads and writes it (the io layer is below the study layer).
 
 Only the driver writes the file. The driver keeps the whole sweep in memory (a few hundred
 kilobytes at paper scale) and, after **every** finished instance, rewrites the file
@@ -137,7 +139,7 @@ from collections.abc import Container, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import filelock
 import h5py
@@ -154,10 +156,8 @@ from nlp_isac.core.scenario import (
     random_positions,
 )
 from nlp_isac.io import provenance
+from nlp_isac.model.report import slot_report
 from nlp_isac.planning.initial import check_size
-
-if TYPE_CHECKING:
-    from nlp_isac.study.sweep import InstanceResult
 
 __all__ = [
     "ERROR",
@@ -167,6 +167,7 @@ __all__ = [
     "NOT_RUN",
     "SWEEP_FORMAT",
     "SWEEP_FORMAT_VERSION",
+    "InstanceResult",
     "SweepConfig",
     "SweepData",
     "atomic_h5",
@@ -249,7 +250,7 @@ _OWN_ROOT_ATTRS = ("format", "format_version", "nlp_isac_version", "created_utc"
 _OWN_ROOT_MEMBERS = ("scenario", "solutions", "slot", "antenna", "antenna_col", "xy", "node",
                      "target", "eavesdropper", "leg", "role", "positions_m",
                      "eavesdropper_error_m")
-#: Per-slot report of each design (version 3; `nlp_isac.study.analysis.slot_report`): attribute of
+#: Per-slot report of each design (version 3; `nlp_isac.model.report.slot_report`): attribute of
 #: the report, dtype, dimensions, units, long name. Written from the design's arrays; on
 #: reading only their layout is checked: every number shown is recomputed from the arrays.
 _REPORT: dict[str, tuple[str, type, tuple[str, ...], str, str]] = {
@@ -822,10 +823,8 @@ def _report_shapes(sc: Scenario) -> dict[str, tuple[type, tuple[str, ...], tuple
 
 def _report_arrays(sc: Scenario, r: Result
                    ) -> dict[str, tuple[type, tuple[str, ...], str, str, np.ndarray]]:
-    """The per-slot report of design ``r`` (`nlp_isac.study.analysis.slot_report`) as datasets;
+    """The per-slot report of design ``r`` (`nlp_isac.model.report.slot_report`) as datasets;
     NaN (and worst eavesdropper 0) for a design whose arrays are not finite."""
-    from nlp_isac.study.analysis import slot_report
-
     arrays = (np.asarray(r.trajectory_m), np.asarray(r.b), np.asarray(r.A_s))
     rep = None
     if all(np.all(np.isfinite(a)) for a in arrays):
@@ -1284,6 +1283,34 @@ class SweepConfig:
         return place_nodes(self.base.replace(antennas=self.antennas[k]), pos[r],
                            targets=self.targets)
 
+
+
+@dataclass(frozen=True)
+class InstanceResult:
+    """What a worker returns for one instance; arrays are per scheme, in task order.
+
+    Attributes
+    ----------
+    k, r : int
+        Antenna index and run index.
+    rate_bps_hz : (S,) float
+        Verified average secrecy rate, NaN when not verified or infeasible.
+    status : tuple of str
+    solve_time_s : (S,) float
+    iterations : (S,) int
+    message : tuple of str
+    wall_time_s : float
+        Wall time of the whole instance on the worker, seconds.
+    """
+
+    k: int
+    r: int
+    rate_bps_hz: np.ndarray
+    status: tuple[str, ...]
+    solve_time_s: np.ndarray
+    iterations: np.ndarray
+    message: tuple[str, ...]
+    wall_time_s: float
 
 
 @dataclass

@@ -397,7 +397,7 @@ def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
     caps (over their disks), with the node that has it; ``capped`` False (a scheme without
     sensing security) marks the cap as not imposed.
     """
-    from nlp_isac.study.analysis import slot_report
+    from nlp_isac.model.report import slot_report
 
     rep = slot_report(sc, rho, b, A)
     g_u = float(rep.sinr_user[0])

@@ -1,127 +1,22 @@
-"""Analysis of designs and of a Monte Carlo sweep: the per-slot report of one design, means
-with confidence intervals, the paper's qualitative claims as pass/fail checks, and timing
-tables.
+"""Analysis of a Monte Carlo sweep: means with confidence intervals, the paper's qualitative
+claims as pass/fail checks, and timing tables.
 
-`slot_report` is the one per-slot table of a design (powers, SINRs and rates of the user and
-of every eavesdropper, which eavesdropper is the worst, every target's and eavesdropper's
-beampattern, threshold and margin, the propulsion energy), read by the results file
-(`nlp_isac.io.storage`), the CSV export, the figures and the ``reproduce`` checks. The other
-functions take a `nlp_isac.io.storage.SweepData` (as read by `nlp_isac.io.storage.read_sweep`) and
-return plain arrays, dicts or `Check` records; nothing here solves or writes.
+The functions take a `nlp_isac.io.storage.SweepData` (as read by
+`nlp_isac.io.storage.read_sweep`) and return plain arrays, dicts or `Check` records; nothing
+here solves or writes. The per-slot report of one design is `nlp_isac.model.report`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.io.storage import SweepData
 
-if TYPE_CHECKING:
-    from nlp_isac.io.storage import SweepData
-
-__all__ = ["Check", "SlotReport", "floor_checks", "slot_report", "summarize", "timing_table"]
-
-
-@dataclass(frozen=True)
-class SlotReport:
-    """Per-slot quantities of one design (N slots, T targets, J eavesdroppers).
-
-    Eavesdropper quantities are worst cases over the error disk (`nlp_isac.model.uncertainty`):
-    an exactly known eavesdropper is evaluated at its position, one with a disk at its worst
-    position for the rate and by the rigorous lower bound for the cap margin; its beampattern
-    gain and cap are those at the estimated position.
-
-    Attributes
-    ----------
-    info_power_w, sensing_power_w, total_power_w : (N,) float
-        ||b[n]||^2, tr A_s[n] and their sum, W (13e).
-    sinr_user, rate_user_bps_hz : (N,) float
-        gamma_u[n] and R_u[n] = log2(1 + gamma_u[n]).
-    sinr_eavesdroppers, rate_eavesdroppers_bps_hz : (J, N) float
-        Worst SINR and rate of each eavesdropper over its disk.
-    worst_eavesdropper : (N,) int
-        Index j (0-based) of the eavesdropper with the largest rate in slot n (the first of
-        equal ones).
-    rate_eavesdropper_bps_hz : (N,) float
-        R_e[n], the rate of the worst eavesdropper.
-    secrecy_rate_bps_hz : (N,) float
-        [R_u[n] - R_e[n]]^+.
-    beampattern_targets_w, target_floors_w, target_margins : (T, N) float
-        zeta_t[n], the floor Gamma_t d_t^2 (13c) and the scaled margin zeta_t/floor - 1.
-    beampattern_eavesdroppers_w, eavesdropper_caps_w : (J, N) float
-        zeta_e[n] and the cap Gamma_e d_e^2 (13d) at the estimated position.
-    eavesdropper_margins : (J, N) float
-        1 - zeta_e / cap, the least over the disk (a rigorous lower bound).
-    energy_j : (N-1,) float
-        Propulsion energy of the flight from slot n to n+1, J (`nlp_isac.model.energy`).
-    """
-
-    info_power_w: np.ndarray
-    sensing_power_w: np.ndarray
-    total_power_w: np.ndarray
-    sinr_user: np.ndarray
-    rate_user_bps_hz: np.ndarray
-    sinr_eavesdroppers: np.ndarray
-    rate_eavesdroppers_bps_hz: np.ndarray
-    worst_eavesdropper: np.ndarray
-    rate_eavesdropper_bps_hz: np.ndarray
-    secrecy_rate_bps_hz: np.ndarray
-    beampattern_targets_w: np.ndarray
-    target_floors_w: np.ndarray
-    target_margins: np.ndarray
-    beampattern_eavesdroppers_w: np.ndarray
-    eavesdropper_caps_w: np.ndarray
-    eavesdropper_margins: np.ndarray
-    energy_j: np.ndarray
-
-
-def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> SlotReport:
-    """The `SlotReport` of design (rho (N, 2) m, b (N, M), A_s (N, M, M)) in scenario ``sc``.
-
-    Built from `nlp_isac.model.secrecy` (`nodes`, `eavesdropper_rates`, `margins`) and
-    `nlp_isac.model.energy`; nothing is recomputed here in another way.
-    """
-    from nlp_isac.model import energy
-
-    rho = np.asarray(rho, dtype=float)
-    b = np.asarray(b, dtype=complex)
-    A = np.asarray(A, dtype=complex)
-    nd = model.nodes(sc, rho)
-    t, e = nd.targets, nd.eavesdroppers
-    info = np.sum(np.abs(b) ** 2, axis=-1)
-    sens = np.real(np.trace(A, axis1=-2, axis2=-1))
-    g_u = model.sinr(nd.h[nd.user], b, A)
-    r_u = np.log2(1.0 + g_u)
-    r_e = model.eavesdropper_rates(sc, rho, b, A, nd)
-    # exactly known eavesdroppers: their SINR as computed (the paper's numbers, bit for
-    # bit); a disk: the SINR of its worst position, 2^R - 1
-    g_e = np.stack([model.sinr(nd.h[k], b, A) for k in range(e.start, e.stop)])
-    disk = np.asarray(sc.error_m) > 0.0
-    g_e[disk] = np.exp2(r_e[disk]) - 1.0
-    worst = np.argmax(r_e, axis=0)
-    r_worst = r_e[worst, np.arange(r_e.shape[1])]
-    mg = model.margins(sc, rho, b, A)
-    return SlotReport(
-        info_power_w=info, sensing_power_w=sens, total_power_w=info + sens,
-        sinr_user=g_u, rate_user_bps_hz=r_u, sinr_eavesdroppers=g_e,
-        rate_eavesdroppers_bps_hz=r_e, worst_eavesdropper=worst.astype(np.int64),
-        rate_eavesdropper_bps_hz=r_worst,
-        secrecy_rate_bps_hz=np.maximum(r_u - r_worst, 0.0),
-        beampattern_targets_w=np.stack([model.beampattern(nd.phi[k], b, A)
-                                        for k in range(t.start, t.stop)]),
-        target_floors_w=model.target_threshold_w(sc, nd.d[t]),
-        target_margins=np.asarray(mg.target),
-        beampattern_eavesdroppers_w=np.stack([model.beampattern(nd.phi[k], b, A)
-                                              for k in range(e.start, e.stop)]),
-        eavesdropper_caps_w=model.eavesdropper_threshold_w(sc, nd.d[e]),
-        eavesdropper_margins=np.asarray(mg.eavesdropper),
-        energy_j=energy.energy_per_slot_j(sc, rho),
-    )
+__all__ = ["Check", "floor_checks", "summarize", "timing_table"]
 
 
 def summarize(data: SweepData, *, paired: bool = False, level: float = 0.95

@@ -31,11 +31,11 @@ from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import storage
-from nlp_isac.io.storage import INFEASIBLE_INPUT, SweepConfig, SweepData
+from nlp_isac.io.storage import INFEASIBLE_INPUT, InstanceResult, SweepConfig, SweepData
 from nlp_isac.methods import registry as schemes_mod
 from nlp_isac.study.executors import InProcessExecutor, deferred_interrupts, window
 
-__all__ = ["InstanceResult", "InstanceTask", "SweepEvent", "run_sweep", "solve_instance"]
+__all__ = ["InstanceTask", "SweepEvent", "run_sweep", "solve_instance"]
 
 log = logging.getLogger(__name__)
 
@@ -51,35 +51,6 @@ class InstanceTask:
     schemes: tuple[str, ...]
     method: str
     options: Mapping[str, Any]
-
-
-@dataclass(frozen=True)
-class InstanceResult:
-    """What a worker returns for one instance; arrays are per scheme, in task order.
-
-    Attributes
-    ----------
-    k, r : int
-        Antenna index and run index.
-    rate_bps_hz : (S,) float
-        Verified average secrecy rate, NaN when not verified or infeasible.
-    status : tuple of str
-    solve_time_s : (S,) float
-    iterations : (S,) int
-    message : tuple of str
-    wall_time_s : float
-        Wall time of the whole instance on the worker, seconds.
-    """
-
-    k: int
-    r: int
-    rate_bps_hz: np.ndarray
-    status: tuple[str, ...]
-    solve_time_s: np.ndarray
-    iterations: np.ndarray
-    message: tuple[str, ...]
-    wall_time_s: float
-
 
 
 def solve_instance(task: InstanceTask) -> InstanceResult:

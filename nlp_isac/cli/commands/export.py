@@ -33,7 +33,8 @@ from nlp_isac.core.errors import OutputWriteError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import storage
-from nlp_isac.study.analysis import slot_report, summarize
+from nlp_isac.model.report import slot_report
+from nlp_isac.study.analysis import summarize
 
 HELP = "export results and sweep files to CSV"
 
@@ -78,7 +79,7 @@ def _numbered(template: str, count: int) -> list[str]:
 
 
 def design_rows(sc: Scenario, r: Result) -> tuple[list[str], list[list[Any]]]:
-    """Per-slot table of one design (`nlp_isac.study.analysis.slot_report`).
+    """Per-slot table of one design (`nlp_isac.model.report.slot_report`).
 
     The paper's scenario gives the paper's 15 columns. With several targets or
     eavesdroppers the per-node columns are numbered (``beampattern_target2_w``,

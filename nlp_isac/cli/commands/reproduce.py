@@ -34,8 +34,9 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import provenance, storage
 from nlp_isac.methods.registry import SCHEMES, solve_schemes
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.report import slot_report
 from nlp_isac.report import plots
-from nlp_isac.study.analysis import Check, floor_checks, slot_report, summarize, timing_table
+from nlp_isac.study.analysis import Check, floor_checks, summarize, timing_table
 
 HELP = "reproduce the paper: its scenario, every figure and the Monte Carlo sweep"
 
