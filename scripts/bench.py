@@ -48,7 +48,8 @@ from nlp_isac import __version__
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_scenario
 from nlp_isac.io import provenance
-from nlp_isac.methods.registry import SCHEMES, solve_schemes
+from nlp_isac.methods.api import solve_schemes
+from nlp_isac.methods.registry import SCHEMES
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEME_NAMES = tuple(SCHEMES)

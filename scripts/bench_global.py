@@ -137,7 +137,7 @@ def speed_case() -> list[dict]:
     import dataclasses
 
     from nlp_isac.core.scenario import Scenario
-    from nlp_isac.methods.registry import solve
+    from nlp_isac.methods.api import solve
 
     base = Scenario()
     rows = []

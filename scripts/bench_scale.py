@@ -186,7 +186,7 @@ def ao_start(sc: Any, starts: Path | None = None, name: str = ""
     written (atomically); ``source`` says which, and the seconds are those of the run that
     computed it.
     """
-    from nlp_isac.methods.registry import solve
+    from nlp_isac.methods.api import solve
     from nlp_isac.model.verify import verify
 
     path = None if starts is None else starts / f"{name}.npz"
@@ -402,7 +402,7 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
 
     from nlp_isac.methods import joint as jn
     from nlp_isac.methods import nlp as nlp_methods  # noqa: F401  (registers the joint methods)
-    from nlp_isac.methods.registry import solve
+    from nlp_isac.methods.api import solve
 
     extra = json.loads(args.options)   # for the subspace form only
     same: list[dict[str, Any]] = []

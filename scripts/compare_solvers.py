@@ -51,7 +51,7 @@ def random_scenario(seed: int, k: int, *, antennas: int = 4, slots: int = 24,
     """Scenario ``k`` of ``seed``: run ``k`` of `nlp_isac.core.scenario.random_scenario` (the
     sweep's run k), redrawn (``redraw=1, 2, ...``) until the thresholds of every scheme in
     ``schemes`` can be met. Returns (scenario, attempts)."""
-    from nlp_isac.methods.registry import check_inputs
+    from nlp_isac.methods.api import check_inputs
 
     base = Scenario(antennas=antennas, slots=slots)
     for attempt in range(1000):
@@ -71,7 +71,7 @@ def warm_up(antennas: int, slots: int) -> None:
     """Build every cvxpy problem and CasADi solver of the shape once in this process."""
     if (antennas, slots) in _WARM:
         return
-    from nlp_isac.methods.registry import solve
+    from nlp_isac.methods.api import solve
     from nlp_isac.planning import initial
     from nlp_isac.steps import sdr as beamforming
     from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
@@ -93,7 +93,7 @@ def warm_up(antennas: int, slots: int) -> None:
 # --------------------------------------------------------------------------- one scenario
 def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
     """All measurements on scenario ``k`` (a flat dict of floats / strings)."""
-    from nlp_isac.methods.registry import solve
+    from nlp_isac.methods.api import solve
     from nlp_isac.model.verify import verify
     from nlp_isac.planning import initial
     from nlp_isac.steps import sdr as beamforming

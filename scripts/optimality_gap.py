@@ -38,7 +38,8 @@ import numpy as np
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, random_scenario
 from nlp_isac.io import provenance
-from nlp_isac.methods.registry import check_features, methods, solve_schemes
+from nlp_isac.methods.api import methods, solve_schemes
+from nlp_isac.methods.registry import check_features
 
 SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao", "global")

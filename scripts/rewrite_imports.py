@@ -84,6 +84,12 @@ NAMES: dict[str, dict[str, str]] = {
     "nlp_isac.study.analysis": dict.fromkeys(("SlotReport", "slot_report"),
                                              "nlp_isac.model.report"),
     "nlp_isac.study.sweep": {"InstanceResult": "nlp_isac.io.storage"},
+    # the registry apart from the entry point (outside nlp_isac/methods: a method calls
+    # registry.run_method and registry.methods, never the api)
+    "nlp_isac.methods.registry": {
+        **dict.fromkeys(("check_uncertainty", "check_inputs", "infeasible_result", "solve",
+                         "solve_schemes", "methods"), "nlp_isac.methods.api"),
+        **dict.fromkeys(("AO_OPTIONS", "ao_method_features", "_ao"), "nlp_isac.methods.ao")},
 }
 _OLD = "|".join(sorted(MOVES, key=len, reverse=True))
 _DOTTED = re.compile(rf"(?<![\w.])nlp_isac\.({_OLD})(?![\w])(\.\w+)?")
@@ -176,36 +182,49 @@ def _moved_from(text: str) -> str:
 
 def _moved_attributes(text: str) -> str:
     """``alias.name`` of a moved name, where ``alias`` is a module of `NAMES`: the defining
-    module's last component, imported next to the alias's import when it is not yet."""
+    module's last component, imported next to the import of ``alias`` that the use follows
+    (the nearest one above it) when that import is not yet beside it."""
     tree = ast.parse(text)
-    bound: dict[str, tuple[str, ast.stmt]] = {}    # local name -> (module, its import)
-    have: set[tuple[str, str]] = set()             # (local name, module) already imported
+    bound: dict[str, list[tuple[str, ast.stmt]]] = {}   # local name -> [(module, import)]
+    have: set[tuple[int, str]] = set()                  # (import line, module) added
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             for a in node.names:
                 full = f"{node.module}.{a.name}"
-                have.add((a.asname or a.name, full))
                 if full in NAMES:
-                    bound[a.asname or a.name] = (full, node)
+                    bound.setdefault(a.asname or a.name, []).append((full, node))
     if not bound:
         return text
+    imports = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module]
     paths, docs = _spans(text)
     skip = paths + docs
+    starts = [0]
+    for line in text.splitlines(keepends=True):
+        starts.append(starts[-1] + len(line))
     adds: dict[int, tuple[str, str]] = {}          # line after which -> (indent, statement)
     out, pos = [], 0
     pattern = re.compile(r"(?<![\w.])(" + "|".join(map(re.escape, bound)) + r")\.(\w+)\b")
     for m in pattern.finditer(text):
-        module, node = bound[m.group(1)]
+        if any(a <= m.start() < b for a, b in skip):
+            continue
+        line = next(k for k in range(len(starts)) if starts[k + 1] > m.start()) + 1
+        above = [(mod, n) for mod, n in bound[m.group(1)] if n.lineno <= line]
+        if not above:
+            continue
+        module, node = max(above, key=lambda x: x[1].lineno)
         target = NAMES[module].get(m.group(2))
-        if target is None or any(a <= m.start() < b for a, b in skip):
+        if target is None:
             continue
         parent, leaf = target.rsplit(".", 1)
         out += [text[pos:m.start()], f"{leaf}.{m.group(2)}"]
         pos = m.end()
-        if (leaf, target) not in have:
-            indent = " " * node.col_offset
-            adds.setdefault(node.end_lineno, (indent, f"from {parent} import {leaf}"))
-            have.add((leaf, target))
+        beside = any(n.module == parent and any((a.asname or a.name) == leaf for a in n.names)
+                     and n.col_offset == node.col_offset and n.lineno <= line
+                     for n in imports)
+        if not beside and (node.end_lineno, target) not in have:
+            adds.setdefault(node.end_lineno, (" " * node.col_offset,
+                                              f"from {parent} import {leaf}"))
+            have.add((node.end_lineno, target))
     text = "".join(out) + text[pos:]
     lines = text.splitlines(keepends=True)
     for after, (indent, stmt) in sorted(adds.items(), reverse=True):

@@ -48,7 +48,7 @@ def small_scenario() -> Scenario:
 @pytest.fixture(scope="session")
 def paper_results() -> dict[str, Result]:
     """All four schemes of the paper scenario by the AO, solved once per session (~20 s)."""
-    from nlp_isac.methods.registry import solve_schemes
+    from nlp_isac.methods.api import solve_schemes
 
     return solve_schemes(paper_scenario(), ALL_SCHEMES)
 
@@ -56,6 +56,6 @@ def paper_results() -> dict[str, Result]:
 @pytest.fixture(scope="session")
 def small_results(small_scenario: Scenario) -> dict[str, Result]:
     """All four schemes of `small_scenario` by the AO (a few seconds)."""
-    from nlp_isac.methods.registry import solve_schemes
+    from nlp_isac.methods.api import solve_schemes
 
     return solve_schemes(small_scenario, ALL_SCHEMES)

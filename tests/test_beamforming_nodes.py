@@ -260,7 +260,7 @@ def test_repair_lp_equals_the_one_target_closed_form() -> None:
         lam = rng.uniform(0.0, 0.2, (2, 1))
         q1, p1, ok1 = closed_forms._repair_one_target(q, a, c, need, alpha, lam, 1.0)
         sol = closed_forms._repair_lp(float(q[0]), a, c[:, None], need, alpha[:, 0],
-                                 lam[:, :1], 1.0)
+                                      lam[:, :1], 1.0)
         assert bool(ok1[0]) is (sol is not None)
         if sol is not None:
             assert sol[0] == pytest.approx(q1[0], rel=1e-6)

@@ -13,11 +13,11 @@ from hypothesis import strategies as st
 
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, random_scenario
+from nlp_isac.methods.api import solve
 from nlp_isac.methods.globalopt import cells, dp, ipm
 from nlp_isac.methods.globalopt import method as gm
 from nlp_isac.methods.globalopt import position as gp
 from nlp_isac.methods.globalopt.method import per_slot_optimum
-from nlp_isac.methods.registry import solve
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.sdr import optimize_beamforming
@@ -734,7 +734,8 @@ def test_global_on_several_nodes_and_a_disk_is_verified_and_bounded() -> None:
     design whose value is at most its certified bound, which is above every verified value of
     the other methods that honour the scenario and above the straight flight's global value
     (a flyable design of the same problem)."""
-    from nlp_isac.methods.registry import methods, scheme_spec
+    from nlp_isac.methods.api import methods
+    from nlp_isac.methods.registry import scheme_spec
 
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0), **DISKS)
     g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}},

@@ -43,7 +43,7 @@ def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
     pts = np.column_stack([rng.uniform(150, 450, 6), rng.uniform(350, 650, 6)])
     lk = model.links(sc, pts)
     closed = closed_forms.max_target_gain_w(sc, model.nodes(sc, pts),
-                                       sensing_security=sensing_security)[0]
+                                            sensing_security=sensing_security)[0]
     sdp = [sdp_max_target_gain(sc, lk, n, sensing_security) for n in range(len(pts))]
     np.testing.assert_allclose(closed, sdp, rtol=references.RTOL)
     if sensing_security:   # the cap binds somewhere: the gain is below M P there

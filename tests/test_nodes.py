@@ -10,6 +10,7 @@ import pytest
 
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
+from nlp_isac.methods import api
 from nlp_isac.methods import registry as schemes
 from nlp_isac.model import energy, uncertainty
 from nlp_isac.model import secrecy as model
@@ -204,7 +205,7 @@ def test_the_worst_position_can_be_inside_the_disk() -> None:
 def test_a_disk_that_contains_the_user_is_refused_clearly() -> None:
     sc = Scenario(eavesdropper_error_m=110.0)  # the user is 102 m from the estimate
     with pytest.raises(ScenarioError, match="0 in every slot") as info:
-        schemes.check_inputs(sc, ["proposed"], "ao")
+        api.check_inputs(sc, ["proposed"], "ao")
     assert info.value.field == "eavesdropper_error_m"
 
 
@@ -291,14 +292,14 @@ def test_multi_node_toml_round_trip() -> None:
 
 
 def test_a_method_without_a_feature_refuses_before_any_solve() -> None:
-    entry = schemes.methods()["ao"]
+    entry = api.methods()["ao"]
     sc = Scenario(energy_budget_j=5000.0)
     assert "energy_budget" not in entry.features_for(schemes.SCHEMES["proposed"])
     with pytest.raises(ScenarioError, match="does not support") as info:
-        schemes.solve(sc, "proposed", "ao")
+        api.solve(sc, "proposed", "ao")
     assert info.value.field == "energy_budget_j"
     with pytest.raises(ScenarioError, match="does not support"):  # also from inside a method
-        schemes.solve(sc, "proposed", "ao", check=False)
+        api.solve(sc, "proposed", "ao", check=False)
 
 
 def test_straight_flight_over_the_budget_is_refused() -> None:
@@ -311,7 +312,7 @@ def test_straight_flight_over_the_budget_is_refused() -> None:
     # ending 100 m away in 11.5 s: the straight line flies below the least-power speed
     assert energy.flight_energy_j(low, model.straight_trajectory(low)) > low.energy_budget_j
     with pytest.raises(ScenarioError, match="straight flight needs") as info:
-        schemes.check_inputs(low, ["straight_flight"], "ao_ipopt")
+        api.check_inputs(low, ["straight_flight"], "ao_ipopt")
     assert info.value.field == "energy_budget_j"
 
 
@@ -342,8 +343,8 @@ def test_a_repeated_eavesdropper_gives_the_paper_result_bit_for_bit() -> None:
     sc = Scenario(slots=8)
     two = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m))
     opts = {"ao": {"max_outer": 2}}
-    a = schemes.solve(sc, "proposed", "ao", options=opts)
-    b = schemes.solve(two, "proposed", "ao", options=opts)
+    a = api.solve(sc, "proposed", "ao", options=opts)
+    b = api.solve(two, "proposed", "ao", options=opts)
     assert a.verified and b.verified
     assert b.objective == a.objective
     np.testing.assert_array_equal(b.trajectory_m, a.trajectory_m)
@@ -390,7 +391,7 @@ def test_a_10_m_disk_on_the_paper_scenario_is_solved() -> None:
     """Every flight crosses the band where the target's distance lies in the 10 m disk's
     interval; the start hops over it (without the knife-edge exclusion both starts fail)."""
     sc = paper_scenario().replace(eavesdropper_error_m=10.0)
-    r = schemes.solve(sc, "proposed", "joint_nlp")
+    r = api.solve(sc, "proposed", "joint_nlp")
     assert r.verified and r.objective > 1.5
     margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s)
     assert margin.min() >= -1e-6
@@ -401,11 +402,11 @@ def test_a_disk_whose_band_no_flight_avoids_is_refused() -> None:
     sc = paper_scenario().replace(eavesdropper_error_m=20.0)
     with pytest.raises(ScenarioError, match="every flyable path from start_m to end_m .* "
                        "knife-edge band") as info:
-        schemes.check_inputs(sc, ["proposed"], "joint_nlp")
+        api.check_inputs(sc, ["proposed"], "joint_nlp")
     assert "eavesdropper_error_m" in info.value.fix and "gamma_e" in info.value.fix
     assert "gamma_e/gamma_t = 1," in str(info.value)
     # a scenario that fails for another reason keeps its own message
     low = sc.replace(eavesdropper_error_m=5.0, gamma_t=1e-3)
     with pytest.raises(ScenarioError) as other:
-        schemes.check_inputs(low, ["proposed"], "joint_nlp")
+        api.check_inputs(low, ["proposed"], "joint_nlp")
     assert "knife-edge band of" not in str(other.value)

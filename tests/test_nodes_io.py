@@ -165,8 +165,8 @@ def test_tampered_report_or_node_table(multi_file: Path, tmp_path: Path) -> None
     again = storage.reverify(sc, res)
     assert again[("proposed", "joint_nlp")].verified
     rep = report.slot_report(sc, res[("proposed", "joint_nlp")].trajectory_m,
-                               res[("proposed", "joint_nlp")].b,
-                               res[("proposed", "joint_nlp")].A_s)
+                             res[("proposed", "joint_nlp")].b,
+                             res[("proposed", "joint_nlp")].A_s)
     assert np.all(rep.rate_eavesdropper_bps_hz > 0)
     for damage in ("positions", "roles", "shape"):
         path.write_bytes(multi_file.read_bytes())
@@ -349,12 +349,12 @@ def budget_toml(tmp_path: Path) -> Path:
 
 def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tmp_path: Path,
                                                            capsys, monkeypatch) -> None:
-    from nlp_isac.methods import registry as schemes
+    from nlp_isac.methods import api
 
     def no_solve(*args, **kwargs):  # the refusal comes before any solve
         raise AssertionError("solved")
 
-    monkeypatch.setattr(schemes, "solve", no_solve)
+    monkeypatch.setattr(api, "solve", no_solve)
     out = tmp_path / "r.h5"
     assert cli.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--out",
                      str(out)]) == 2
@@ -386,7 +386,7 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
     """The issue's bad inputs through the command line (lists of mismatched length, a
     negative radius, a budget below the least energy): exit 2, one line naming the field,
     before any solve."""
-    from nlp_isac.methods import registry as schemes
+    from nlp_isac.methods import api
 
     base = [ln for ln in paper_scenario().to_toml().splitlines()
             if not ln.startswith(("target_m", "eavesdropper_m", "gamma_t", "gamma_e"))]
@@ -397,7 +397,7 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
     def no_solve(*args, **kwargs):
         raise AssertionError("solved")
 
-    monkeypatch.setattr(schemes, "solve", no_solve)
+    monkeypatch.setattr(api, "solve", no_solve)
     out = tmp_path / "r.h5"
     assert cli.main(["run", "--scenario", str(path), "--method", "joint_nlp", "--schemes",
                      "proposed", "--out", str(out)]) == 2
@@ -410,13 +410,14 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
     import dataclasses
 
     from nlp_isac.cli.commands import compare
+    from nlp_isac.methods import api
     from nlp_isac.methods import registry as schemes
 
-    table = schemes.methods()
+    table = api.methods()
     patched = {name: dataclasses.replace(e, features=frozenset(
         {"energy_budget"} if name in ("joint_nlp", "ao_ipopt") else ()))
         for name, e in table.items()}
-    monkeypatch.setattr(schemes, "methods", lambda: patched)
+    monkeypatch.setattr(schemes, "_METHODS", patched)  # what every table lookup reads
     budget = Scenario(slots=8, energy_budget_j=1e5)
     every = list(schemes.SCHEMES)
     assert compare.default_methods(budget, list(compare.DEFAULT_METHODS), every) == [
@@ -426,7 +427,7 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
     assert compare.default_methods(paper, list(compare.DEFAULT_METHODS), every) == list(
         compare.DEFAULT_METHODS)
     none = {name: dataclasses.replace(e, features=frozenset()) for name, e in table.items()}
-    monkeypatch.setattr(schemes, "methods", lambda: none)
+    monkeypatch.setattr(schemes, "_METHODS", none)
     # nobody can: keep them all, so that `plan` refuses the scenario naming the field
     assert compare.default_methods(budget, ["ao"], every) == ["ao"]
 

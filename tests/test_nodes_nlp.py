@@ -11,8 +11,8 @@ import pytest
 
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods import api
 from nlp_isac.methods import joint as jn
-from nlp_isac.methods import registry as schemes
 from nlp_isac.model import energy, subspace, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -250,7 +250,7 @@ def test_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
     same verified start the joint NLP reaches the same value."""
     sc = Scenario(slots=8)
     twin = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m), gamma_e=1e-6)
-    r = schemes.solve(sc, "proposed", "ao")
+    r = api.solve(sc, "proposed", "ao")
     one = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
     two = jn.solve_joint_nlp(twin, r.trajectory_m, r.b, r.A_s, sensing_security=True)
     assert one.verified and two.verified and two.from_ipopt
@@ -353,12 +353,12 @@ def test_methods_on_two_eavesdroppers_with_disks() -> None:
     joint_nlp_from_ao warm-starts from ao_ipopt when ao's trust-region step lacks a feature
     (error disks) and is never below it."""
     sc = two_and_two(error_m=4.0, slots=8)
-    cold = schemes.solve(sc, "proposed", "joint_nlp_cold")
+    cold = api.solve(sc, "proposed", "joint_nlp_cold")
     assert cold.verified, cold.message
     margin, _ = uncertainty.dense_check(sc, cold.trajectory_m, cold.b, cold.A_s)
     assert margin.min() >= -1e-6
     assert "disk_exchanges" in cold.stats
-    warm = schemes.solve(sc, "proposed", "joint_nlp_from_ao")
+    warm = api.solve(sc, "proposed", "joint_nlp_from_ao")
     assert warm.stats["ao_method"] == "ao_ipopt"
     assert warm.verified and warm.objective >= warm.stats["ao_objective"] - 1e-9
 
@@ -396,7 +396,7 @@ def test_joint_nlp_starts_from_the_first_sdr_iterate_with_several_eavesdropper_r
     sc = two_and_two(error_m=4.0, slots=8)
     given = {"beamforming": {"max_iterations": 4, "solver": "clarabel"}}
     assert start_beamforming_options(sc, given) == given["beamforming"]
-    r = schemes.solve(sc, "proposed", "joint_nlp")
+    r = api.solve(sc, "proposed", "joint_nlp")
     assert r.verified, r.message
     assert r.stats["beamforming_iterations"] == 1
     assert r.objective >= r.stats["start_objective"] - 1e-12
@@ -411,7 +411,7 @@ def test_budget_on_two_targets_and_two_eavesdroppers_with_disks() -> None:
                   eavesdropper_m=((350.0, 500.0), (330.0, 430.0)), eavesdropper_error_m=5.0,
                   energy_budget_j=2500.0)
     for method in ("joint_nlp", "ao_ipopt"):
-        r = schemes.solve(sc, "proposed", method)
+        r = api.solve(sc, "proposed", method)
         assert r.verified and r.objective > 0.0, r.message
         assert r.stats["initial_trajectory"] == "dp (energy-weighted)"
         assert energy.flight_energy_j(sc, r.trajectory_m) <= 2500.0

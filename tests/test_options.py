@@ -14,6 +14,7 @@ from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import storage
+from nlp_isac.methods import api
 from nlp_isac.methods import registry as schemes
 from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
 
@@ -55,9 +56,9 @@ def no_solve(monkeypatch: pytest.MonkeyPatch) -> list[str]:
 ])
 def test_bad_options_are_rejected_before_any_solve(options: dict, field: str, texts: list[str],
                                                   no_solve: list[str]) -> None:
-    for call in (lambda: schemes.solve(SC, "proposed", "ao", options=options),
-                 lambda: schemes.solve_schemes(SC, ["proposed", "mrt"], "ao", options=options,
-                                               infeasible="record")):
+    for call in (lambda: api.solve(SC, "proposed", "ao", options=options),
+                 lambda: api.solve_schemes(SC, ["proposed", "mrt"], "ao", options=options,
+                                           infeasible="record")):
         with pytest.raises(ScenarioError) as info:
             call()
         assert info.value.field == field, str(info.value)
@@ -85,7 +86,7 @@ def test_method_sections_differ_and_check_their_own_fields(no_solve: list[str]) 
 
 def test_valid_option_takes_effect() -> None:
     """``max_outer`` bounds the AO's outer iterations (a typo of it used to be ignored)."""
-    one = schemes.solve(SC, "proposed", "ao", options={"ao": {"max_outer": 1}})
+    one = api.solve(SC, "proposed", "ao", options={"ao": {"max_outer": 1}})
     assert one.iterations <= 1 and len(one.objective_history) <= 2
     assert one.verified
 
@@ -101,7 +102,7 @@ def test_one_ipopt_namespace_reaches_the_trajectory_step(monkeypatch: pytest.Mon
                         **kw)
 
     monkeypatch.setattr(trajectory_nlp, "trajectory_solver", spy)
-    r = schemes.solve(SC, "proposed", "ao_ipopt",
+    r = api.solve(SC, "proposed", "ao_ipopt",
                       options={"ao": {"max_outer": 1}, "ipopt": {"mu_strategy": "adaptive"},
                                "trajectory": {"max_iter": 50}})
     assert seen and all(s.get("mu_strategy") == "adaptive" and s["max_iter"] == 50
@@ -131,17 +132,17 @@ def test_a_method_registers_its_own_dataclass(monkeypatch: pytest.MonkeyPatch) -
     schemes.register_method("toy", toy, ("proposed",), "a toy",
                             options={"toy": ToyOptions, "ao": opt.AOOptions})
     with pytest.raises(ScenarioError, match="options.toy.dept: unknown option .*'depth'"):
-        schemes.solve(SC, "proposed", "toy", options={"toy": {"dept": 2}}, check=False)
+        api.solve(SC, "proposed", "toy", options={"toy": {"dept": 2}}, check=False)
     with pytest.raises(ScenarioError, match="options.toy.depth: must be an integer"):
-        schemes.solve(SC, "proposed", "toy", options={"toy": {"depth": "2"}}, check=False)
+        api.solve(SC, "proposed", "toy", options={"toy": {"depth": "2"}}, check=False)
     with pytest.raises(ScenarioError, match="options.toy: rule must be best or depth"):
-        schemes.solve(SC, "proposed", "toy", options={"toy": {"rule": "x"}}, check=False)
+        api.solve(SC, "proposed", "toy", options={"toy": {"rule": "x"}}, check=False)
     assert schemes.validate_options("toy", {"toy": {"seeds": [3, 4], "limit": 2.5}}) == {
         "toy": {"seeds": (3, 4), "limit": 2.5}}  # a JSON list fills a tuple field
     with pytest.raises(ScenarioError, match="options.toy.seeds: must be a list"):
         schemes.validate_options("toy", {"toy": {"seeds": 3}})
     assert "depth" in "\n".join(opt.describe({"toy": ToyOptions}))
-    r = schemes.solve(SC, "proposed", "toy", options={"toy": {"depth": 5}}, check=False)
+    r = api.solve(SC, "proposed", "toy", options={"toy": {"depth": 5}}, check=False)
     assert got == [{"toy": {"depth": 5}}] and not r.verified and "stop here" in r.message
     with pytest.raises(TypeError, match="dataclass"):
         schemes.register_method("bad", toy, ("proposed",), options={"x": dict})
@@ -207,7 +208,7 @@ def test_cli_options_exit_2_and_listing(tmp_path: Path, capsys: pytest.CaptureFi
 
     assert cli.main(["options"]) == 0
     text = capsys.readouterr().out
-    for name, entry in schemes.methods().items():
+    for name, entry in api.methods().items():
         assert text.count(f"{name}: {entry.description}") == 1
     for cls in (opt.AOOptions, opt.BeamformingOptions, opt.TrajectoryScaOptions,
                 opt.TrajectoryIpoptOptions, opt.JointOptions):

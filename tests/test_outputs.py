@@ -18,7 +18,7 @@ from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.io import storage
-from nlp_isac.methods import registry as schemes
+from nlp_isac.methods import api
 from nlp_isac.methods.registry import finalize
 from nlp_isac.study import sweep
 
@@ -40,7 +40,7 @@ def no_solve(monkeypatch: pytest.MonkeyPatch) -> list[str]:
         calls.append("solve")
         raise AssertionError("solved before the output was checked")
 
-    monkeypatch.setattr(schemes, "solve", forbidden)
+    monkeypatch.setattr(api, "solve", forbidden)
     return calls
 
 

@@ -15,7 +15,7 @@ from nlp_isac.cli import app as cli
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import storage
-from nlp_isac.methods.registry import solve_schemes
+from nlp_isac.methods.api import solve_schemes
 from nlp_isac.model import secrecy as model
 from nlp_isac.report import plots
 from nlp_isac.study import analysis

@@ -12,7 +12,7 @@ from designs import arc_trajectory, simple_beams
 
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
-from nlp_isac.methods import registry as schemes
+from nlp_isac.methods import api
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import sdr as beamforming
@@ -139,7 +139,7 @@ def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str)
 # --------------------------------------------------------------------------- AO time limit
 def test_ao_stops_at_its_time_limit() -> None:
     sc = Scenario(slots=6)
-    res = schemes.solve(sc, "proposed", options={"ao": {"time_limit_s": 1e-9}})
+    res = api.solve(sc, "proposed", options={"ao": {"time_limit_s": 1e-9}})
     assert res.status is Status.ITERATION_LIMIT
     assert "time limit" in res.message
     assert res.iterations == 1                        # one outer iteration, then stop
@@ -165,14 +165,14 @@ def test_trust_region_grows_after_good_steps() -> None:
 # --------------------------------------------------------------------------- sweep warm start
 def test_sweep_warm_starts_no_sensing_security_from_proposed(monkeypatch, tmp_path) -> None:
     calls: list[tuple[str, str | None]] = []
-    real = schemes.solve
+    real = api.solve
 
     def spy(sc, scheme, method="ao", **kw):
         ws = kw.get("warm_start")
         calls.append((scheme, None if ws is None else ws.scheme))
         return real(sc, scheme, method, **kw)
 
-    monkeypatch.setattr(schemes, "solve", spy)
+    monkeypatch.setattr(api, "solve", spy)
     cfg = sweep.SweepConfig(antennas=(2,), runs=1, seed=3, base=Scenario(slots=6),
                             schemes=("no_sensing_security", "proposed"),
                             options={"ao": {"max_outer": 1}})

@@ -16,6 +16,7 @@ import nlp_isac.steps.protocol
 import nlp_isac.steps.sdr
 from nlp_isac.core.errors import ECHO_LIMIT, ScenarioError, echo
 from nlp_isac.core.scenario import BOUNDS, MAX_FILE_BYTES, Scenario, paper_scenario
+from nlp_isac.methods import api
 from nlp_isac.methods import registry as schemes
 from nlp_isac.planning import initial
 
@@ -248,10 +249,10 @@ def test_unreachable_target_floor_is_rejected_before_solving(scheme: str,
     # gamma_t d_t^2 >= 1e-3 * 200^2 = 40 W > M P_max = 4 W: no beam anywhere
     sc = Scenario(slots=8, gamma_t=1e-3)
     with pytest.raises(ScenarioError) as info:
-        schemes.check_inputs(sc, [scheme])
+        api.check_inputs(sc, [scheme])
     assert "gamma_t" in info.value.field
     with pytest.raises(ScenarioError) as info:
-        schemes.solve(sc, scheme)
+        api.solve(sc, scheme)
     assert "gamma_t" in info.value.field
     assert no_solver == []
 
@@ -262,12 +263,12 @@ def test_straight_flight_threshold_checked_on_the_straight_line(no_solver: list[
     point, a free trajectory does not have to."""
     sc = Scenario(gamma_t=1.2e-6)
     with pytest.raises(ScenarioError) as info:
-        schemes.check_inputs(sc, ["straight_flight"])
+        api.check_inputs(sc, ["straight_flight"])
     assert "gamma_t" in info.value.field and "slot" in str(info.value)
-    schemes.check_inputs(sc, ["proposed", "no_sensing_security", "mrt"])   # no error
+    api.check_inputs(sc, ["proposed", "no_sensing_security", "mrt"])   # no error
     # all schemes are checked before the first solve
     with pytest.raises(ScenarioError):
-        schemes.solve_schemes(sc, ["proposed", "straight_flight"])
+        api.solve_schemes(sc, ["proposed", "straight_flight"])
     assert no_solver == []
 
 
@@ -277,28 +278,28 @@ def test_sensing_security_makes_thresholds_infeasible(no_solver: list[str]) -> N
     sc = Scenario(gamma_t=5e-6)
     for scheme in ("proposed", "straight_flight", "mrt"):
         with pytest.raises(ScenarioError) as info:
-            schemes.check_inputs(sc, [scheme])
+            api.check_inputs(sc, [scheme])
         assert "gamma_t" in info.value.field and "gamma_e" in info.value.field
-    schemes.check_inputs(sc, ["no_sensing_security"])
+    api.check_inputs(sc, ["no_sensing_security"])
     assert no_solver == []
 
 
 def test_unknown_scheme_or_method(no_solver: list[str]) -> None:
     sc = Scenario(slots=8)
     with raises_on("--schemes", "propsed"):
-        schemes.check_inputs(sc, ["propsed"])
+        api.check_inputs(sc, ["propsed"])
     with raises_on("--method", "nope"):
-        schemes.check_inputs(sc, ["proposed"], method="nope")
+        api.check_inputs(sc, ["proposed"], method="nope")
     with raises_on("--method", "'aoo'", "did you mean 'ao'"):  # run's flag, not --methods
-        schemes.check_inputs(sc, ["proposed"], method="aoo")
+        api.check_inputs(sc, ["proposed"], method="aoo")
     with raises_on("--schemes"):
-        schemes.solve(sc, "nope")
+        api.solve(sc, "nope")
     assert no_solver == []
 
 
 def test_threshold_message_is_readable() -> None:
     with pytest.raises(ScenarioError) as info:
-        schemes.check_inputs(Scenario(gamma_t=1.2e-6), ["straight_flight"])
+        api.check_inputs(Scenario(gamma_t=1.2e-6), ["straight_flight"])
     text = str(info.value)
     assert "np.float64" not in text
     assert "(300.00, " in text and "gamma_t*d_t^2" in text
@@ -415,7 +416,7 @@ def test_sizes_are_bounded_by_a_memory_and_time_estimate(changes: dict, field: s
     with raises_on(field, "GB of memory", " h, over the limits"):
         initial.check_size(sc)                      # ...too large to solve (checked alone
     with raises_on(field, "GB of memory", " h, over the limits") as info:
-        schemes.check_inputs(sc, ["proposed"])      # first, the DP would need it all)
+        api.check_inputs(sc, ["proposed"])      # first, the DP would need it all)
     assert no_solver == []
     memory, seconds, _ = initial.size_estimate(sc)
     assert f"{memory / 1e9:.3g} GB" in str(info.value)

@@ -74,7 +74,7 @@ def fake_instance(task: sweep.InstanceTask) -> storage.InstanceResult:
     n = len(task.schemes)
     rate = np.array([task.scenario.antennas + 0.1 * task.r + 0.01 * i for i in range(n)])
     return storage.InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
-                                np.ones(n, dtype=np.int64), ("",) * n, 0.01)
+                                  np.ones(n, dtype=np.int64), ("",) * n, 0.01)
 
 
 # =========================================================================== configuration
@@ -258,16 +258,16 @@ def test_a_verified_run_that_stopped_short_says_how() -> None:
 
 def test_one_infeasible_scheme_leaves_the_others(monkeypatch: pytest.MonkeyPatch,
                                                  tmp_path: Path) -> None:
-    from nlp_isac.methods import registry as schemes
+    from nlp_isac.methods import api
 
-    real = schemes.check_inputs
+    real = api.check_inputs
 
     def check(sc: Scenario, names: list[str], method: str = "ao") -> None:
         if "mrt" in names:
             raise ScenarioError("gamma_e", "mrt cannot meet it (test)")
         real(sc, names, method)
 
-    monkeypatch.setattr(schemes, "check_inputs", check)
+    monkeypatch.setattr(api, "check_inputs", check)
     cfg = storage.SweepConfig(antennas=(2,), runs=1, seed=3, base=BASE, options=OPTIONS,
                             schemes=("proposed", "no_sensing_security", "mrt"))
     data = sweep.run_sweep(cfg, tmp_path / "one.h5")
@@ -464,7 +464,7 @@ def test_reproduce_quick_within_five_minutes(tmp_path: Path) -> None:
 
 def test_default_schemes_follow_the_method() -> None:
     from nlp_isac.cli.commands import sweep as sweep_cmd
-    from nlp_isac.methods.registry import methods
+    from nlp_isac.methods.api import methods
 
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])

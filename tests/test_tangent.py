@@ -13,7 +13,7 @@ from test_subspace import assert_forms_match, mirror_scenario
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import joint as jn
-from nlp_isac.methods.registry import solve
+from nlp_isac.methods.api import solve
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace as sub
 from nlp_isac.model.verify import verify

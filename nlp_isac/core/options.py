@@ -1,6 +1,6 @@
 """Typed, validated solver options: one frozen dataclass per step and method.
 
-The nested ``options`` of `nlp_isac.methods.registry.solve` is a mapping
+The nested ``options`` of `nlp_isac.methods.api.solve` is a mapping
 ``{section: {key: value}}``. Each method accepts a fixed set of sections (registered with the
 method,
 `nlp_isac.methods.registry.register_method`), and each section is a frozen dataclass here:

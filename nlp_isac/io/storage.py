@@ -1144,7 +1144,7 @@ class SweepConfig:
     schemes : sequence of str
         Scheme names of `nlp_isac.methods.registry.SCHEMES`.
     method : str
-        A registered method (`nlp_isac.methods.registry.methods`).
+        A registered method (`nlp_isac.methods.api.methods`).
     base : Scenario
         Everything but the antennas and node positions (start/end, altitude, power, ...).
     options : mapping
@@ -1194,6 +1194,7 @@ class SweepConfig:
             Naming the option (``--antennas``, ``--runs``, ``--seed``, ``--schemes``,
             ``--method``) and the fix.
         """
+        from nlp_isac.methods import api
         from nlp_isac.methods import registry as schemes_mod
 
         if not self.antennas:
@@ -1240,7 +1241,7 @@ class SweepConfig:
         dup_s = sorted({s for s in self.schemes if self.schemes.count(s) > 1})
         if dup_s:
             raise ScenarioError("--schemes", f"repeats {dup_s}", "give each scheme once")
-        table = schemes_mod.methods()
+        table = api.methods()
         if self.method not in table:
             raise ScenarioError("--method", f"unknown method {echo(self.method)}",
                                 "choose from " + ", ".join(table))

@@ -9,6 +9,9 @@ candidates of `nlp_isac.planning.initial.initial_candidates` (a dynamic-programm
 proxy secrecy map, and the straight line when feasible), each pulled within the energy budget
 (`nlp_isac.model.energy.within_budget`) when the scenario sets one; or the point of a verified warm
 start.
+
+Registered as method ``ao`` (the trust-region SCA trajectory step, `AO_OPTIONS`) when imported;
+`nlp_isac.methods.nlp` registers ``ao_ipopt``, the same loop with the IPOPT trajectory step.
 """
 
 from __future__ import annotations
@@ -20,9 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac.core.options import AOOptions
+from nlp_isac.core.options import AOOptions, BeamformingOptions, TrajectoryScaOptions
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.registry import SCHEMES, Progress, SchemeSpec, register_method
 from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -32,13 +36,12 @@ from nlp_isac.steps.protocol import (
     TRAJECTORY_STEPS,
     BeamformingStep,
     TrajectoryStep,
+    ao_features,
 )
 from nlp_isac.steps.sdr import BeamformingResult
 
 #: Defaults of ``options["ao"]`` (from `nlp_isac.core.options.AOOptions`).
 DEFAULT_OPTIONS: dict[str, Any] = AOOptions().to_dict()
-
-Progress = Callable[[dict[str, Any]], None]
 
 
 def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -211,3 +214,28 @@ def _solver_name(bstep: BeamformingStep, bf_opts: dict[str, Any], step: Trajecto
     if not fixed:
         parts.append(step.solver_name)
     return " + ".join(parts)
+
+
+# --------------------------------------------------------------------------- the method
+def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Result | None,
+        progress: Progress | None) -> Result:
+    return alternating_optimization(sc, sensing_security=spec.sensing_security,
+                                    fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
+                                    scheme=spec.name, method="ao", options=options,
+                                    warm_start=warm_start, progress=progress)
+
+
+def ao_method_features(trajectory: str) -> Callable[[SchemeSpec], frozenset[str]]:
+    """The per-scheme features of an AO with trajectory step ``trajectory`` (a key of
+    `nlp_isac.steps.protocol.TRAJECTORY_STEPS`): what its steps honour."""
+    step = TRAJECTORY_STEPS[trajectory]
+    return lambda spec: ao_features(spec.beam, spec.fixed_trajectory, step)
+
+
+#: Option sections of the AO with the trust-region SCA trajectory step.
+AO_OPTIONS: dict[str, type] = {"ao": AOOptions, "beamforming": BeamformingOptions,
+                               "trajectory": TrajectoryScaOptions}
+
+register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
+                "trajectory (cvxpy)", options=AO_OPTIONS,
+                features=ao_method_features("trust_region_sca"))

@@ -31,7 +31,7 @@ imported.
     warm-start study. It ignores ``warm_start`` by design, so its no_sensing_security value
     may fall below its proposed value.
 
-Options (the nested ``options`` of `nlp_isac.methods.registry.solve`)
+Options (the nested ``options`` of `nlp_isac.methods.api.solve`)
 -------------------------------------------------------------
 Each method's sections are frozen dataclasses of `nlp_isac.core.options` (``nlp-isac options
 METHOD`` lists them). ``options["joint"]``: `nlp_isac.core.options.JointOptions` (``max_iter``,
@@ -65,14 +65,13 @@ from nlp_isac.core import options as opt
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import joint as joint_nlp
-from nlp_isac.methods.ao import Progress, alternating_optimization
+from nlp_isac.methods.ao import AO_OPTIONS, alternating_optimization, ao_method_features
 from nlp_isac.methods.registry import (
-    AO_OPTIONS,
+    Progress,
     SchemeSpec,
-    ao_method_features,
     methods,
     register_method,
-    solve,
+    run_method,
 )
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -337,8 +336,8 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
             ao_opts = opt.restrict(AO_OPTIONS, options)
         else:   # the SCA step's "trajectory" section does not apply to the IPOPT step
             ao_opts = {k: v for k, v in options.items() if k in ("ao", "beamforming", "ipopt")}
-        ao_result = solve(sc, spec.name, ao_method, options=ao_opts, warm_start=warm_start,
-                          progress=progress, check=False)
+        ao_result = run_method(sc, spec.name, ao_method, options=ao_opts,
+                               warm_start=warm_start, progress=progress)
         extra = {"ao_reused": False}
     extra.update({"ao_method": ao_method, "ao_objective": ao_result.objective,
                   "ao_status": str(ao_result.status), "ao_iterations": ao_result.iterations,

@@ -1,4 +1,4 @@
-"""The paper's scheme and its three baselines, the method registry, and `solve`.
+"""The paper's scheme and its three baselines, and the method registry.
 
 Schemes (Section IV):
 
@@ -10,15 +10,17 @@ Schemes (Section IV):
                          SCA, alternating because the beam follows rho; (13c) stays a
                          constraint.
 
-Methods are chosen by name (``ao`` here; the CasADi/IPOPT modes register themselves). Every
-result leaves `solve` verified by `nlp_isac.methods.registry.finalize`.
+A method registers itself (`register_method`) when its module is imported: ``ao`` in
+`nlp_isac.methods.ao`, the CasADi/IPOPT methods in `nlp_isac.methods.nlp`, ``global`` in
+`nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. This module imports no
+method. A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
+every result it returns is verified by `finalize`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
-import importlib
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
@@ -31,12 +33,8 @@ from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.methods.ao import Progress, alternating_optimization
-from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
-from nlp_isac.planning import initial
-from nlp_isac.steps import protocol as steps
 
 
 @dataclass(frozen=True)
@@ -103,6 +101,8 @@ def solve_order(names: Iterable[str]) -> list[str]:
     return out
 
 
+#: A progress callback: called with a dict after each outer iteration.
+Progress = Callable[[dict[str, Any]], None]
 Method = Callable[[Scenario, SchemeSpec, dict[str, Any], Result | None, Progress | None], Result]
 
 
@@ -128,9 +128,6 @@ class MethodEntry:
 
 
 _METHODS: dict[str, MethodEntry] = {}
-
-#: Modules that register further methods when imported.
-_PLUGINS = ("nlp_isac.methods.nlp", "nlp_isac.methods.globalopt")
 
 
 #: What a scenario can ask beyond the paper's problem (`Scenario.features`), and the
@@ -196,23 +193,6 @@ def check_features(sc: Scenario, method: str, scheme: str) -> None:
                         f"support for scheme {scheme}", fix)
 
 
-def check_uncertainty(sc: Scenario) -> None:
-    """Refuse a scenario whose worst-case secrecy is zero in every slot: an eavesdropper
-    disk that contains the user's position (the eavesdropper may stand on the user)."""
-    from nlp_isac.model import uncertainty
-
-    inside = np.flatnonzero(uncertainty.contains_user(sc))
-    if inside.size:
-        j = int(inside[0])
-        gap = float(np.linalg.norm(sc.eavesdroppers[j] - np.asarray(sc.user_m)))
-        raise ScenarioError(
-            "eavesdropper_error_m",
-            f"eavesdropper {j + 1}'s disk (radius {sc.error_m[j]:g} m) contains user_m "
-            f"({gap:.3g} m away): the eavesdropper may stand where the user is, so the "
-            "worst-case secrecy rate is 0 in every slot whatever the design",
-            f"use a radius below {gap:.3g} m, or move the user or the eavesdropper")
-
-
 def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
     """``options`` checked against the sections of ``method`` (see `nlp_isac.core.options`).
 
@@ -224,47 +204,18 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
     table = methods()
     if method not in table:
         raise ScenarioError("--method", f"unknown method {echo(method)}",
-                            _did_you_mean(method, tuple(table)))
+                            did_you_mean(method, tuple(table)))
     check_options(options)
     return opt.validate(table[method].options, options, method)
 
 
 def methods() -> dict[str, MethodEntry]:
-    """All registered methods (loading the optional ones on first use)."""
-    for mod in _PLUGINS:
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
+    """The methods registered so far (a method registers itself when its module is imported;
+    `nlp_isac.methods.api` imports every method of the toolkit)."""
     return dict(_METHODS)
 
 
-def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Result | None,
-        progress: Progress | None) -> Result:
-    return alternating_optimization(sc, sensing_security=spec.sensing_security,
-                                    fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
-                                    scheme=spec.name, method="ao", options=options,
-                                    warm_start=warm_start, progress=progress)
-
-
-def ao_method_features(trajectory: str) -> Callable[[SchemeSpec], frozenset[str]]:
-    """The per-scheme features of an AO with trajectory step ``trajectory`` (a key of
-    `nlp_isac.steps.protocol.TRAJECTORY_STEPS`): what its steps honour."""
-    step = steps.TRAJECTORY_STEPS[trajectory]
-    return lambda spec: steps.ao_features(spec.beam, spec.fixed_trajectory, step)
-
-
-#: Option sections of the AO with the trust-region SCA trajectory step.
-AO_OPTIONS: dict[str, type] = {"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
-                               "trajectory": opt.TrajectoryScaOptions}
-
-register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
-                "trajectory (cvxpy)", options=AO_OPTIONS,
-                features=ao_method_features("trust_region_sca"))
-
-
-def _did_you_mean(name: str, known: tuple[str, ...]) -> str:
+def did_you_mean(name: str, known: tuple[str, ...]) -> str:
     close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
     return (f"did you mean {close[0]!r}? " if close else "") + "choose from " + ", ".join(known)
 
@@ -273,7 +224,7 @@ def scheme_spec(name: str) -> SchemeSpec:
     """The `SchemeSpec` of ``name`` (a `ScenarioError` naming --schemes when unknown)."""
     if name not in SCHEMES:
         raise ScenarioError("--schemes", f"unknown scheme {echo(name)}",
-                            _did_you_mean(name, tuple(SCHEMES)))
+                            did_you_mean(name, tuple(SCHEMES)))
     return SCHEMES[name]
 
 
@@ -311,61 +262,6 @@ def check_options(options: Mapping[str, Any] | None, where: str = "--options") -
     walk(options, "")
 
 
-def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
-                 options: Mapping[str, Any] | None = None) -> None:
-    """Validate scheme and method names, the options and the thresholds of every scheme,
-    before solving.
-
-    Raises
-    ------
-    ScenarioError
-        Naming the field (``--schemes``, ``--method``, ``options.<section>.<key>``,
-        ``gamma_t``/``gamma_e``) and the fix.
-    """
-    sc = sc.without_duplicates()  # what the methods solve (see `solve`)
-    initial.check_size(sc)
-    table = methods()
-    validate_options(method, options)
-    if method not in table:
-        raise ScenarioError("--method", f"unknown method {echo(method)}",
-                            _did_you_mean(method, tuple(table)))
-    check_uncertainty(sc)
-    for name in schemes:
-        spec = scheme_spec(name)
-        if name not in table[method].schemes:
-            raise ScenarioError("--method", f"method {method!r} does not apply to {name!r}",
-                                "applies to " + ", ".join(table[method].schemes))
-        check_features(sc, method, name)
-        if spec.fixed_trajectory and sc.energy_budget_j is not None:
-            need = energy.flight_energy_j(sc, model.straight_trajectory(sc))
-            if need > sc.energy_budget_j:
-                raise ScenarioError("energy_budget_j",
-                                    f"scheme {name}: the straight flight needs {need:.6g} J, "
-                                    f"above the budget {sc.energy_budget_j:.6g} J",
-                                    f"raise the budget, or leave {name} out of --schemes")
-        try:
-            initial.check_thresholds(sc, sensing_security=spec.sensing_security,
-                                     beam=spec.beam, fixed_trajectory=spec.fixed_trajectory)
-        except ScenarioError as exc:
-            raise ScenarioError(exc.field, f"scheme {name}: {exc.problem}",
-                                exc.fix + (f", or leave {name} out of --schemes"
-                                           if exc.fix else "")) from exc
-
-
-def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> Result:
-    """A failed `Result` for a scheme whose thresholds cannot be met (nothing was solved).
-
-    Marked by ``stats["infeasible_input"] = True`` (a sweep stores it as
-    ``"infeasible_input"``, not as a solver's ``infeasible``).
-    """
-    return Result(scheme, method, Status.INFEASIBLE, model.straight_trajectory(sc),
-                  np.zeros((sc.slots, sc.antennas), complex),
-                  np.zeros((sc.slots, sc.antennas, sc.antennas), complex), np.zeros(0),
-                  {"solve_time_s": 0.0, "iterations": 0, "solver": method,
-                   "infeasible_input": True},
-                  verified=False, message=message)
-
-
 def finalize(sc: Scenario, result: Result, *, sensing_security: bool) -> Result:
     """Run the verifier on ``result`` and fill its objective; failures become ``FAILED``.
 
@@ -383,46 +279,24 @@ def finalize(sc: Scenario, result: Result, *, sensing_security: bool) -> Result:
                    secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)
 
 
-def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
-          options: dict[str, Any] | None = None, warm_start: Result | None = None,
-          progress: Progress | None = None, check: bool = True) -> Result:
-    """Solve one scheme of a scenario with one method; the result is always verified.
+def run_method(sc: Scenario, scheme: str, method: str, *,
+               options: Mapping[str, Any] | None = None, warm_start: Result | None = None,
+               progress: Progress | None = None) -> Result:
+    """Run registered ``method`` on ``scheme`` of ``sc``; the result is always verified.
 
-    The method solves `Scenario.without_duplicates` (a node repeated exactly only repeats
-    constraints); the result is verified on ``sc`` itself.
-
-    Parameters
-    ----------
-    sc : Scenario
-    scheme : str
-        One of `SCHEMES`.
-    method : str
-        A registered method: ``"ao"``, ``"ao_ipopt"``, ``"joint_nlp"``, ...
-    options : dict, optional
-        Nested backend options, e.g. ``{"ao": {"max_outer": 10},
-        "beamforming": {"solver": "scs"}, "ipopt": {"mu_strategy": "adaptive"}}``; checked
-        against the method's sections (`nlp_isac.core.options`, ``nlp-isac options METHOD``)
-        before anything runs.
-    warm_start : Result, optional
-        A verified design to start from.
-    progress : callable, optional
-        Called with a dict after each outer iteration.
-    check : bool
-        Run `check_inputs` first (raises `ScenarioError` on bad input).
-
-    Returns
-    -------
-    Result
-        ``verified`` tells whether the stored arrays pass the verifier; a solver failure
-        gives a status and the last verified point, never an exception.
+    What a method calls to run another one (the AO start of ``joint_nlp_from_ao``, the
+    polish of ``global``), and what `nlp_isac.methods.api.solve` calls after its input checks:
+    the options are validated against the method's sections and the scenario's features
+    checked (a method is never run on a silently simplified problem); the thresholds and
+    sizes are the caller's to check. The method solves `Scenario.without_duplicates`; the
+    result is verified on ``sc`` itself (`finalize`). A backend that raises gives a
+    ``SOLVER_ERROR`` result (the warm start's point, if any), never an exception, except
+    `ScenarioError` and `KeyboardInterrupt`.
     """
     spec = scheme_spec(scheme)
-    opts = validate_options(method, options)  # always: cheap, and before any solve
+    opts = validate_options(method, options)
     core = sc.without_duplicates()  # repeated nodes only repeat constraints: solve without
-    if check:
-        check_inputs(core, [scheme], method)
-    else:  # a method calling another one must not make it ignore a feature
-        check_features(core, method, scheme)
+    check_features(core, method, scheme)  # a method calling another must not drop a feature
     entry = methods()[method]
     t0 = time.perf_counter()
     try:
@@ -441,45 +315,3 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
                          "traceback": traceback.format_exc(limit=5)},
                         message=f"{type(exc).__name__}: {exc}")
     return finalize(sc, result, sensing_security=spec.sensing_security)
-
-
-def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
-                  options: dict[str, Any] | None = None, progress: Progress | None = None,
-                  infeasible: str = "raise") -> dict[str, Result]:
-    """Solve several schemes; inputs are checked for all of them before any solve.
-
-    A scheme with ``warm_start_from`` (``no_sensing_security``, the relaxation of
-    ``proposed``) runs after that scheme when both are asked for, starting from its
-    verified design (`warm_start_for`), so the relaxation never reports less.
-
-    Parameters
-    ----------
-    infeasible : {"raise", "record"}
-        What to do with a scheme whose thresholds cannot be met: raise `ScenarioError`
-        before anything is solved (the command line), or return an unverified
-        ``INFEASIBLE`` result for it and solve the others (Monte Carlo sweeps). Such a
-        result has ``stats["infeasible_input"] = True``; so has one whose solve raised
-        `ScenarioError` (e.g. no flyable initial path) in ``"record"`` mode.
-    """
-    names = list(dict.fromkeys(schemes))
-    out: dict[str, Result] = {}
-    validate_options(method, options)  # bad options are an input error in either mode
-    if infeasible == "raise":
-        check_inputs(sc, names, method)
-    else:
-        check_inputs(sc, [], method)
-        for name in names:
-            try:
-                check_inputs(sc, [name], method)
-            except ScenarioError as exc:
-                out[name] = infeasible_result(sc, name, method, str(exc))
-    for name in solve_order(n for n in names if n not in out):
-        warm = warm_start_for(SCHEMES[name], out)
-        try:
-            out[name] = solve(sc, name, method, options=options, warm_start=warm,
-                              progress=progress, check=False)
-        except ScenarioError as exc:  # raised inside a solve (e.g. no initial path)
-            if infeasible == "raise":
-                raise
-            out[name] = infeasible_result(sc, name, method, str(exc))
-    return {name: out[name] for name in names}

@@ -3,7 +3,7 @@
 One *instance* is one (M, run) pair: the node positions of run ``r``
 (`nlp_isac.core.scenario.random_positions` of the seed, the same for every M and scheme, so
 schemes and antenna numbers are compared on paired instances) with ``M`` antennas; it solves
-every requested scheme in one go (`nlp_isac.methods.registry.solve_schemes`, so the relaxation
+every requested scheme in one go (`nlp_isac.methods.api.solve_schemes`, so the relaxation
 ``no_sensing_security`` is warm-started from ``proposed``).
 
 Instances run on any `concurrent.futures.Executor` (`nlp_isac.study.executors`: in-process, a
@@ -32,7 +32,7 @@ from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import storage
 from nlp_isac.io.storage import INFEASIBLE_INPUT, InstanceResult, SweepConfig, SweepData
-from nlp_isac.methods import registry as schemes_mod
+from nlp_isac.methods import api
 from nlp_isac.study.executors import InProcessExecutor, deferred_interrupts, window
 
 __all__ = ["InstanceTask", "SweepEvent", "run_sweep", "solve_instance"]
@@ -56,14 +56,14 @@ class InstanceTask:
 def solve_instance(task: InstanceTask) -> InstanceResult:
     """Solve every scheme of one instance (runs on a worker).
 
-    `nlp_isac.methods.registry.solve_schemes` with ``infeasible="record"``: a scheme whose
+    `nlp_isac.methods.api.solve_schemes` with ``infeasible="record"``: a scheme whose
     thresholds no design can meet gets status ``"infeasible_input"`` and NaN instead of an
     exception, and the others are still solved; ``proposed`` runs first and its verified design
     warm-starts ``no_sensing_security``.
     """
     t0 = time.perf_counter()
-    results = schemes_mod.solve_schemes(task.scenario, task.schemes, task.method,
-                                        options=dict(task.options), infeasible="record")
+    results = api.solve_schemes(task.scenario, task.schemes, task.method,
+                                options=dict(task.options), infeasible="record")
     n = len(task.schemes)
     rate = np.full(n, np.nan)
     times = np.full(n, np.nan)

@@ -66,8 +66,8 @@ def default_methods(sc: Scenario, methods: list[str], schemes: list[str]) -> lis
     when none does (`plan` then refuses the scenario, naming the methods that can solve
     it). Methods named with ``--methods`` are never dropped: one that cannot honour the
     scenario is refused."""
+    from nlp_isac.methods.api import methods as registered
     from nlp_isac.methods.registry import SCHEMES
-    from nlp_isac.methods.registry import methods as registered
 
     table = registered()
 
@@ -100,8 +100,9 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
         Unknown method or scheme, a method applying to none of the requested schemes, bad
         options, or thresholds that no design can meet.
     """
-    from nlp_isac.methods.registry import check_inputs, scheme_spec
-    from nlp_isac.methods.registry import methods as registered
+    from nlp_isac.methods.api import check_inputs
+    from nlp_isac.methods.api import methods as registered
+    from nlp_isac.methods.registry import scheme_spec
 
     table = registered()
     for name in schemes:
@@ -132,17 +133,11 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
                ) -> dict[str, Result]:
     """Solve ``schemes`` with ``method``; ``joint_nlp_from_ao`` reuses ``ao_results``.
 
-    Other methods go through `nlp_isac.methods.registry.solve_schemes` (no_sensing_security
+    Other methods go through `nlp_isac.methods.api.solve_schemes` (no_sensing_security
     warm-started from proposed).
     """
-    from nlp_isac.methods.registry import (
-        SCHEMES,
-        methods,
-        solve,
-        solve_order,
-        solve_schemes,
-        warm_start_for,
-    )
+    from nlp_isac.methods.api import methods, solve, solve_schemes
+    from nlp_isac.methods.registry import SCHEMES, solve_order, warm_start_for
 
     options = restrict(methods()[method].options, options)
     if method != "joint_nlp_from_ao" or not ao_results:

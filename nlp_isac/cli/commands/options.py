@@ -1,7 +1,7 @@
 """``nlp-isac options [METHOD]``: every solver option of a method, its default and meaning.
 
 The options are the nested ``--options`` JSON of ``run``, ``compare``, ``sweep`` and
-``reproduce`` (and the ``options`` of `nlp_isac.methods.registry.solve`), one section per step; see
+``reproduce`` (and the ``options`` of `nlp_isac.methods.api.solve`), one section per step; see
 `nlp_isac.core.options`.
 """
 
@@ -22,7 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac options``."""
-    from nlp_isac.methods.registry import methods, validate_options
+    from nlp_isac.methods.api import methods
+    from nlp_isac.methods.registry import validate_options
 
     table = methods()
     if args.method is not None:

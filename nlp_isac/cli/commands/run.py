@@ -77,7 +77,7 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
 
 def run(args: argparse.Namespace) -> int:
     from nlp_isac.io import storage
-    from nlp_isac.methods.registry import check_inputs, solve_schemes
+    from nlp_isac.methods.api import check_inputs, solve_schemes
 
     sc = common.load_scenario(args.scenario)
     schemes = common.parse_list(args.schemes, "--schemes")

@@ -28,6 +28,7 @@ import numpy as np
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.io import storage
+from nlp_isac.methods import api
 from nlp_isac.methods import registry as schemes_mod
 from nlp_isac.study import executors, sweep
 from nlp_isac.study.analysis import summarize
@@ -78,7 +79,7 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     # equal sweep file and a resume is not refused over a spelling
     options = schemes_mod.validate_options(args.method, common.parse_options(args.options))
     if args.schemes is None:
-        entry = schemes_mod.methods().get(args.method)
+        entry = api.methods().get(args.method)
         names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())

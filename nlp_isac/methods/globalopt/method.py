@@ -34,7 +34,7 @@ Several targets and eavesdroppers, error disks
     the method declares no ``energy_budget`` feature, so such a scenario is refused before
     any solve (`nlp_isac.methods.registry`).
 
-Every result goes through the verifier (`nlp_isac.methods.registry.solve`). ``Result.stats`` adds
+Every result goes through the verifier (`nlp_isac.methods.api.solve`). ``Result.stats`` adds
 ``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (the bound rests only on the proofs
 in the docstrings here; False where a step could not be completed), ``gap_tol``, the cells and
 positions evaluated. The status is ``converged`` when the gap is within ``gap_tol`` (relative),
@@ -56,6 +56,7 @@ from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods import ao, nlp  # noqa: F401  (the polish methods: registered by import)
 from nlp_isac.methods.globalopt import cells as cellmod
 from nlp_isac.methods.globalopt import dp
 from nlp_isac.methods.globalopt.position import (
@@ -66,6 +67,7 @@ from nlp_isac.methods.globalopt.position import (
     position_data,
     position_designs,
 )
+from nlp_isac.methods.registry import Progress, SchemeSpec, methods, run_method
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
@@ -559,12 +561,10 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
 
 
 # --------------------------------------------------------------------------- the method
-def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: Result | None,
-                 progress: Any) -> Result:
+def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
+                 warm_start: Result | None, progress: Progress | None) -> Result:
     """Method ``global`` for one scheme (signature of
     `nlp_isac.methods.registry.register_method`)."""
-    from nlp_isac.methods.registry import solve
-
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
     ss = spec.sensing_security
@@ -618,8 +618,8 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
             for st in (_design_result(sc, spec.name, rho, b, A, stats), None):
                 if not _honours(sc, "ao", spec):
                     break
-                pol = solve(sc, spec.name, "ao", warm_start=st,
-                            options=opt.restrict(AO_POLISH_OPTIONS, options), check=False)
+                pol = run_method(sc, spec.name, "ao", warm_start=st,
+                                 options=opt.restrict(AO_POLISH_OPTIONS, options))
                 if pol.verified and pol.objective > value:
                     value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
         if opts.bound:  # every MRT design is feasible for (P1): its bound holds
@@ -676,23 +676,19 @@ def solve_global(sc: Scenario, spec: Any, options: dict[str, Any], warm_start: R
     return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
 
 
-def _polish(sc: Scenario, spec: Any, starts: list[tuple[str, Result | None]],
+def _polish(sc: Scenario, spec: SchemeSpec, starts: list[tuple[str, Result | None]],
             options: dict[str, Any]) -> Iterator[Result]:
     """The polish runs of ``starts`` ((method, warm start) pairs), in order: each by a method
     that honours the scenario (`_honours`; the others are skipped), with the polish options."""
-    from nlp_isac.methods.registry import solve
-
     for how, st in starts:
         if _honours(sc, how, spec):
-            yield solve(sc, spec.name, how, warm_start=st,
-                        options=opt.restrict(POLISH_OPTIONS, options), check=False)
+            yield run_method(sc, spec.name, how, warm_start=st,
+                             options=opt.restrict(POLISH_OPTIONS, options))
 
 
-def _honours(sc: Scenario, method: str, spec: Any) -> bool:
+def _honours(sc: Scenario, method: str, spec: SchemeSpec) -> bool:
     """Whether ``method`` honours every feature of ``sc`` for scheme ``spec`` (a polish by a
     method that does not is skipped, never run on a silently simplified problem)."""
-    from nlp_isac.methods.registry import methods
-
     return sc.features <= methods()[method].features_for(spec)
 
 
@@ -701,16 +697,14 @@ def _honours(sc: Scenario, method: str, spec: Any) -> bool:
 OWN_FEATURES = frozenset({"multiple_nodes", "uncertainty"})
 
 
-def global_features(spec: Any) -> frozenset[str]:
+def global_features(spec: SchemeSpec) -> frozenset[str]:
     """The features method ``global`` honours for scheme ``spec`` (`register_method`).
 
     MRT designs come from `nlp_isac.steps.closed_forms.mrt_design` and are refined by the ``ao``
     method, so that scheme honours only what both do. A fixed (straight) trajectory also
     honours an energy budget: its energy is checked against the budget before any solve
-    (`nlp_isac.methods.registry.check_inputs`), and no step of the method moves it.
+    (`nlp_isac.methods.api.check_inputs`), and no step of the method moves it.
     """
-    from nlp_isac.methods.registry import methods
-
     if spec.beam == "mrt":
         return OWN_FEATURES & methods()["ao"].features_for(spec)
     if spec.fixed_trajectory:
@@ -727,7 +721,7 @@ def _bound_stats(bd: dict) -> dict:
             "initial_cells_time_s": bd["initial_cells_s"]}
 
 
-def _finish(sc: Scenario, spec: Any, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+def _finish(sc: Scenario, spec: SchemeSpec, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
             stats: dict, t0: float, value: float, opts: GlobalOptions) -> Result:
     stats["solve_time_s"] = time.perf_counter() - t0
     stats.setdefault("iterations", 1)

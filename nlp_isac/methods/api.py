@@ -1,0 +1,193 @@
+"""The entry point: `solve` one scheme, `solve_schemes` several, after `check_inputs`.
+
+Importing this module registers every method of the toolkit: ``ao`` (`nlp_isac.methods.ao`),
+the CasADi/IPOPT methods (`nlp_isac.methods.nlp`) and ``global``
+(`nlp_isac.methods.globalopt`), each by the import of its module (no plug-in strings), so
+`methods` here is the whole table. `check_inputs` refuses, before anything is solved, what no
+method can solve (unknown names, bad options, sizes, thresholds no design meets, features a
+method lacks); `solve` then runs the method through `nlp_isac.methods.registry.run_method`,
+which verifies every result.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods import ao, globalopt, nlp  # noqa: F401  (each registers its methods)
+from nlp_isac.methods.registry import (
+    SCHEMES,
+    Progress,
+    check_features,
+    did_you_mean,
+    methods,
+    run_method,
+    scheme_spec,
+    solve_order,
+    validate_options,
+    warm_start_for,
+)
+from nlp_isac.model import energy, uncertainty
+from nlp_isac.model import secrecy as model
+from nlp_isac.planning import initial
+
+__all__ = ["SCHEMES", "check_inputs", "check_uncertainty", "infeasible_result", "methods",
+           "solve", "solve_schemes"]
+
+
+def check_uncertainty(sc: Scenario) -> None:
+    """Refuse a scenario whose worst-case secrecy is zero in every slot: an eavesdropper
+    disk that contains the user's position (the eavesdropper may stand on the user)."""
+    inside = np.flatnonzero(uncertainty.contains_user(sc))
+    if inside.size:
+        j = int(inside[0])
+        gap = float(np.linalg.norm(sc.eavesdroppers[j] - np.asarray(sc.user_m)))
+        raise ScenarioError(
+            "eavesdropper_error_m",
+            f"eavesdropper {j + 1}'s disk (radius {sc.error_m[j]:g} m) contains user_m "
+            f"({gap:.3g} m away): the eavesdropper may stand where the user is, so the "
+            "worst-case secrecy rate is 0 in every slot whatever the design",
+            f"use a radius below {gap:.3g} m, or move the user or the eavesdropper")
+
+
+def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
+                 options: Mapping[str, Any] | None = None) -> None:
+    """Validate scheme and method names, the options and the thresholds of every scheme,
+    before solving.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the field (``--schemes``, ``--method``, ``options.<section>.<key>``,
+        ``gamma_t``/``gamma_e``) and the fix.
+    """
+    sc = sc.without_duplicates()  # what the methods solve (see `solve`)
+    initial.check_size(sc)
+    table = methods()
+    validate_options(method, options)
+    if method not in table:
+        raise ScenarioError("--method", f"unknown method {echo(method)}",
+                            did_you_mean(method, tuple(table)))
+    check_uncertainty(sc)
+    for name in schemes:
+        spec = scheme_spec(name)
+        if name not in table[method].schemes:
+            raise ScenarioError("--method", f"method {method!r} does not apply to {name!r}",
+                                "applies to " + ", ".join(table[method].schemes))
+        check_features(sc, method, name)
+        if spec.fixed_trajectory and sc.energy_budget_j is not None:
+            need = energy.flight_energy_j(sc, model.straight_trajectory(sc))
+            if need > sc.energy_budget_j:
+                raise ScenarioError("energy_budget_j",
+                                    f"scheme {name}: the straight flight needs {need:.6g} J, "
+                                    f"above the budget {sc.energy_budget_j:.6g} J",
+                                    f"raise the budget, or leave {name} out of --schemes")
+        try:
+            initial.check_thresholds(sc, sensing_security=spec.sensing_security,
+                                     beam=spec.beam, fixed_trajectory=spec.fixed_trajectory)
+        except ScenarioError as exc:
+            raise ScenarioError(exc.field, f"scheme {name}: {exc.problem}",
+                                exc.fix + (f", or leave {name} out of --schemes"
+                                           if exc.fix else "")) from exc
+
+
+def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> Result:
+    """A failed `Result` for a scheme whose thresholds cannot be met (nothing was solved).
+
+    Marked by ``stats["infeasible_input"] = True`` (a sweep stores it as
+    ``"infeasible_input"``, not as a solver's ``infeasible``).
+    """
+    return Result(scheme, method, Status.INFEASIBLE, model.straight_trajectory(sc),
+                  np.zeros((sc.slots, sc.antennas), complex),
+                  np.zeros((sc.slots, sc.antennas, sc.antennas), complex), np.zeros(0),
+                  {"solve_time_s": 0.0, "iterations": 0, "solver": method,
+                   "infeasible_input": True},
+                  verified=False, message=message)
+
+
+def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
+          options: dict[str, Any] | None = None, warm_start: Result | None = None,
+          progress: Progress | None = None, check: bool = True) -> Result:
+    """Solve one scheme of a scenario with one method; the result is always verified.
+
+    The method solves `Scenario.without_duplicates` (a node repeated exactly only repeats
+    constraints); the result is verified on ``sc`` itself.
+
+    Parameters
+    ----------
+    sc : Scenario
+    scheme : str
+        One of `SCHEMES`.
+    method : str
+        A registered method: ``"ao"``, ``"ao_ipopt"``, ``"joint_nlp"``, ...
+    options : dict, optional
+        Nested backend options, e.g. ``{"ao": {"max_outer": 10},
+        "beamforming": {"solver": "scs"}, "ipopt": {"mu_strategy": "adaptive"}}``; checked
+        against the method's sections (`nlp_isac.core.options`, ``nlp-isac options METHOD``)
+        before anything runs.
+    warm_start : Result, optional
+        A verified design to start from.
+    progress : callable, optional
+        Called with a dict after each outer iteration.
+    check : bool
+        Run `check_inputs` first (raises `ScenarioError` on bad input).
+
+    Returns
+    -------
+    Result
+        ``verified`` tells whether the stored arrays pass the verifier; a solver failure
+        gives a status and the last verified point, never an exception.
+    """
+    scheme_spec(scheme)  # the errors in the order of the checks: scheme, options, inputs
+    validate_options(method, options)  # always: cheap, and before any solve
+    if check:
+        check_inputs(sc.without_duplicates(), [scheme], method)
+    return run_method(sc, scheme, method, options=options, warm_start=warm_start,
+                      progress=progress)
+
+
+def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
+                  options: dict[str, Any] | None = None, progress: Progress | None = None,
+                  infeasible: str = "raise") -> dict[str, Result]:
+    """Solve several schemes; inputs are checked for all of them before any solve.
+
+    A scheme with ``warm_start_from`` (``no_sensing_security``, the relaxation of
+    ``proposed``) runs after that scheme when both are asked for, starting from its
+    verified design (`warm_start_for`), so the relaxation never reports less.
+
+    Parameters
+    ----------
+    infeasible : {"raise", "record"}
+        What to do with a scheme whose thresholds cannot be met: raise `ScenarioError`
+        before anything is solved (the command line), or return an unverified
+        ``INFEASIBLE`` result for it and solve the others (Monte Carlo sweeps). Such a
+        result has ``stats["infeasible_input"] = True``; so has one whose solve raised
+        `ScenarioError` (e.g. no flyable initial path) in ``"record"`` mode.
+    """
+    names = list(dict.fromkeys(schemes))
+    out: dict[str, Result] = {}
+    validate_options(method, options)  # bad options are an input error in either mode
+    if infeasible == "raise":
+        check_inputs(sc, names, method)
+    else:
+        check_inputs(sc, [], method)
+        for name in names:
+            try:
+                check_inputs(sc, [name], method)
+            except ScenarioError as exc:
+                out[name] = infeasible_result(sc, name, method, str(exc))
+    for name in solve_order(n for n in names if n not in out):
+        warm = warm_start_for(SCHEMES[name], out)
+        try:
+            out[name] = solve(sc, name, method, options=options, warm_start=warm,
+                              progress=progress, check=False)
+        except ScenarioError as exc:  # raised inside a solve (e.g. no initial path)
+            if infeasible == "raise":
+                raise
+            out[name] = infeasible_result(sc, name, method, str(exc))
+    return {name: out[name] for name in names}
