@@ -12,13 +12,15 @@ solvers they import) are loaded.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
+from types import ModuleType
 
+from nlp_isac import __version__
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
+from nlp_isac.io import provenance
 
-#: Subcommand modules, in the order ``--help`` lists them.
+#: Subcommand names, in the order ``--help`` lists them (their modules: `subcommands`).
 COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export", "options")
 #: Width of ``--help`` (fixed, so that the README's synopsis is exactly ``--help``'s).
 HELP_WIDTH = 92
@@ -31,9 +33,6 @@ def _formatter(prog: str) -> argparse.HelpFormatter:
 def version_text() -> str:
     """What ``--version`` prints: ``nlp-isac <version>``, then one line per library and the
     git commit (`nlp_isac.io.provenance.describe`)."""
-    from nlp_isac import __version__
-    from nlp_isac.io import provenance
-
     return f"nlp-isac {__version__}\n{provenance.describe()}"
 
 
@@ -64,6 +63,16 @@ def _asks_version(argv: list[str]) -> bool:
     return False
 
 
+def subcommands() -> dict[str, ModuleType]:
+    """The subcommand modules by name, in the order of `COMMANDS`."""
+    # deferred: the subcommands import the solvers (cvxpy, casadi); --version answers first
+    from nlp_isac.cli.commands import compare, export, figures, options, reproduce, run, sweep
+
+    modules = {"run": run, "compare": compare, "figures": figures, "sweep": sweep,
+               "reproduce": reproduce, "export": export, "options": options}
+    return {name: modules[name] for name in COMMANDS}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="nlp-isac", description="Secure UAV-enabled ISAC design (AO, CasADi/IPOPT).",
@@ -72,8 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the version, the versions of the libraries and the git "
                         "commit, and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS:
-        module = importlib.import_module(f"nlp_isac.cli.commands.{name}")
+    for name, module in subcommands().items():
         p = sub.add_parser(name, help=module.HELP, description=module.HELP,
                            formatter_class=_formatter)
         module.add_arguments(p)

@@ -8,6 +8,7 @@ settings; `data/paper_default.toml` holds the same values.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
 import tomllib
@@ -617,8 +618,6 @@ def _toml_float(x: float) -> str:
 
 
 def _suggest(key: str, known: tuple[str, ...]) -> str:
-    import difflib
-
     close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
     hint = f"did you mean '{close[0]}'? " if close else ""
     return hint + "valid keys: " + ", ".join(known)

@@ -145,6 +145,7 @@ import filelock
 import h5py
 import numpy as np
 
+from nlp_isac import __version__
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import (
@@ -156,7 +157,10 @@ from nlp_isac.core.scenario import (
     random_positions,
 )
 from nlp_isac.io import provenance
+from nlp_isac.methods import registry as schemes_mod
+from nlp_isac.methods.registry import SCHEMES
 from nlp_isac.model.report import slot_report
+from nlp_isac.model.verify import verify
 from nlp_isac.planning.initial import check_size
 
 __all__ = [
@@ -625,8 +629,6 @@ def _check_name(kind: str, name: Any) -> str:
 
 
 def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) -> None:
-    from nlp_isac import __version__
-
     dst.attrs["format"] = FORMAT
     dst.attrs["format_version"] = np.int64(FORMAT_VERSION)
     dst.attrs["nlp_isac_version"] = __version__
@@ -920,9 +922,6 @@ def reverify(sc: Scenario, results: Mapping[Key, Result]) -> dict[Key, Result]:
     recomputed from the arrays, and a design that fails the verifier is reported as
     ``failed`` (not verified) whatever its stored flag says; a stored failure stays one.
     """
-    from nlp_isac.methods.registry import SCHEMES
-    from nlp_isac.model.verify import verify
-
     out: dict[Key, Result] = {}
     for key, r in results.items():
         spec = SCHEMES.get(r.scheme)
@@ -1123,8 +1122,6 @@ def scenario_diff(a: Scenario, b: Scenario, labels: tuple[str, str] = ("file has
 
 # =========================================================================== sweep files
 def _all_schemes() -> tuple[str, ...]:
-    from nlp_isac.methods.registry import SCHEMES
-
     return tuple(SCHEMES)
 
 
@@ -1194,8 +1191,9 @@ class SweepConfig:
             Naming the option (``--antennas``, ``--runs``, ``--seed``, ``--schemes``,
             ``--method``) and the fix.
         """
+        # deferred: the whole method table registers every method (cvxpy, casadi), which
+        # reading or writing a file does not need
         from nlp_isac.methods import api
-        from nlp_isac.methods import registry as schemes_mod
 
         if not self.antennas:
             raise ScenarioError("--antennas", "is empty", "give e.g. 4,6,8")
@@ -1350,8 +1348,6 @@ class SweepData:
     @classmethod
     def empty(cls, config: SweepConfig) -> SweepData:
         """A sweep with nothing run yet."""
-        from nlp_isac import __version__
-
         shape = config.shape
         now = _utc_now()
         return cls(config, config.positions(), np.full(shape, np.nan),
@@ -1617,7 +1613,7 @@ def sweep_lock(target: Path) -> Iterator[None]:
     busy = ResultsFileError(f"{target} is being written by another sweep (lock "
                             f"{lock_path} is held); wait for it or use another --out")
     try:
-        import fcntl
+        import fcntl  # POSIX only (filelock elsewhere)
     except ImportError:  # pragma: no cover - not POSIX
         lock = filelock.FileLock(lock_path, timeout=0)
         try:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import energy, uncertainty
 
 LOG2E = 1.0 / np.log(2.0)
 
@@ -121,8 +122,6 @@ def eavesdropper_rows(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: in
     extra : int
         Exchange rows per error disk (with ``samples >= 1``).
     """
-    from nlp_isac.model import uncertainty
-
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
     if samples > 0 and sc.uncertain:
@@ -343,8 +342,6 @@ def eavesdropper_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarr
     by `nlp_isac.model.uncertainty.worst_case` (the largest sampled rate, within its rigorous
     bound ``BOUND_RTOL``).
     """
-    from nlp_isac.model import uncertainty
-
     nd = nodes(sc, rho) if nd is None else nd
     rows = range(nd.eavesdroppers.start, nd.eavesdroppers.stop)
     out = np.stack([np.log2(1.0 + sinr(nd.h[k], b, A)) for k in rows])
@@ -440,8 +437,6 @@ class Margins:
 
 def margins(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> Margins:
     """Scaled margins of every constraint of (P1) at (rho, b, A_s)."""
-    from nlp_isac.model import energy, uncertainty
-
     rho = np.asarray(rho, dtype=float)
     nd = nodes(sc, rho)
     step = np.linalg.norm(np.diff(rho, axis=0), axis=1)

@@ -37,9 +37,8 @@ import numpy as np
 
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import energy, uncertainty
 from nlp_isac.model import secrecy as model
-from nlp_isac.model import uncertainty
-from nlp_isac.steps import sdr as beamforming
 from nlp_isac.steps.closed_forms import DISK_SAMPLES, max_target_gain_w, mrt_design, secrecy_beam
 
 #: Grid points per V_max in the DP initializer.
@@ -474,8 +473,6 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
         None without a budget, when the plain DP path already meets it, or when nothing
         within it keeps off the bands.
     """
-    from nlp_isac.model import energy
-
     budget = sc.energy_budget_j
     if budget is None:
         return None
@@ -528,6 +525,9 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     every cap over every disk; -inf where it finds none. (N,)
 
     Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""
+    # deferred: the SDR step imports cvxpy, which only the DP on error disks needs
+    from nlp_isac.steps import sdr as beamforming
+
     rho = np.asarray(rho, dtype=float)
     geo = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
     N = rho.shape[0]

@@ -42,13 +42,19 @@ from typing import Any, TypeVar
 
 import matplotlib
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Ellipse
 from matplotlib.ticker import MaxNLocator
 
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
+from nlp_isac.model.report import slot_report
+from nlp_isac.study.analysis import summarize
 
 __all__ = [
     "LABELS",
@@ -185,8 +191,6 @@ def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.
     """Every ground node: the user, each target and each eavesdropper (numbered 1.. when a
     role has several, as the ``target`` and ``eavesdropper`` axes of the HDF5 files), and the
     error disk around each eavesdropper with a radius > 0 (dashed circle)."""
-    from matplotlib.patches import Circle
-
     groups = {"user": np.asarray([sc.user_m], dtype=float),
               "target": np.asarray(sc.targets, dtype=float),
               "eavesdropper": np.asarray(sc.eavesdroppers, dtype=float)}
@@ -310,7 +314,6 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
     ax.set_title("Power: communication and sensing")
     ax.grid(True, alpha=0.3)
     # colour = scheme, line style = quantity: short entries that fit a column
-    from matplotlib.lines import Line2D
 
     handles = [Line2D([], [], color=_color(sch, i), marker=_MARKERS.get(sch, "o"), ms=3.5,
                       label=_label(sch)) for i, sch in enumerate(schemes)]
@@ -337,8 +340,6 @@ def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
     -------
     (Figure, ndarray of two Axes)
     """
-    from nlp_isac.model import energy
-
     w = figure_width(width)
     fig, axes = _new_figure(w, 1.45 * w, nrows=2, ncols=1, sharex=True)
     axes = np.asarray(axes).ravel()
@@ -397,8 +398,6 @@ def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
     caps (over their disks), with the node that has it; ``capped`` False (a scheme without
     sensing security) marks the cap as not imposed.
     """
-    from nlp_isac.model.report import slot_report
-
     rep = slot_report(sc, rho, b, A)
     g_u = float(rep.sinr_user[0])
     j = int(rep.worst_eavesdropper[0])
@@ -511,8 +510,6 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     (Figure, Axes)
         The y axis starts at 0 (secrecy rates are non-negative); one M gets a margin.
     """
-    from nlp_isac.study.analysis import summarize
-
     summ = summarize(data, paired=paired, level=level)
     w = figure_width(width)
     own = ax is None
@@ -668,9 +665,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     -------
     (Figure, Axes)
     """
-    from matplotlib import patheffects
-    from matplotlib.patches import Ellipse
-
+    # deferred: the global method imports cvxpy and casadi, which no other figure needs
     from nlp_isac.methods.globalopt import dp
     from nlp_isac.methods.globalopt.method import value_map
 

@@ -32,6 +32,7 @@ from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
+from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt  # CasADi on demand
 from nlp_isac.steps.trajectory_sca import (
     TrajectoryResult,
     fixed_beam_acceptor,
@@ -168,8 +169,6 @@ class IpoptTrajectory:
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                  sensing_security: bool, options: Mapping[str, Any] | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
-        from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt  # CasADi on demand
-
         return optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security,
                                          options=dict(options or {}), accept=accept)
 

@@ -40,7 +40,7 @@ def summarize(data: SweepData, *, paired: bool = False, level: float = 0.95
         ``half_width`` are NaN where fewer than two runs are (one run says nothing about
         the spread).
     """
-    from scipy import stats
+    from scipy import stats  # deferred: scipy.stats takes seconds to import (the intervals)
 
     x = np.array(data.rate_bps_hz, dtype=float)
     if paired:

@@ -17,13 +17,18 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import ctypes
 import logging
 import multiprocessing
 import os
 import re
 import signal
+import socket
+import sys
 import threading
+import time
 from collections.abc import Callable, Collection, Iterator
+from multiprocessing import resource_tracker
 from typing import Any
 
 import threadpoolctl
@@ -148,14 +153,8 @@ def watch_parent(parent_pid: int, period_s: float = WATCHDOG_PERIOD_S) -> None:
     (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread checks ``os.getppid()`` every
     ``period_s`` seconds (the parent may also have died before this call).
     """
-    import sys
-    import threading
-    import time
-
     if sys.platform.startswith("linux"):
         with contextlib.suppress(Exception):
-            import ctypes
-
             libc = ctypes.CDLL(None, use_errno=True)
             libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
 
@@ -274,7 +273,7 @@ def dask_executor(address: str | None = None, workers: int = 2) -> Iterator[cf.E
         scheduler cannot be reached.
     """
     try:
-        from distributed import Client, LocalCluster
+        from distributed import Client, LocalCluster  # optional: the dask extra
     except ImportError as exc:
         raise ScenarioError("--scheduler", "needs dask[distributed]",
                             "pip install 'nlp_isac[dask]'") from exc
@@ -357,10 +356,6 @@ def connect_scheduler(address: str, client_cls: Any, timeout_s: float | None = N
         One line naming ``--scheduler``: bad address, connection refused, unknown host,
         timed out, or no Dask scheduler answering.
     """
-    import socket
-    import threading
-    import time
-
     limit = SCHEDULER_TIMEOUT_S if timeout_s is None else timeout_s
     host, port = parse_scheduler_address(address)
     fix = "check the address and that a Dask scheduler runs there"
@@ -432,7 +427,6 @@ def _sigint_blocked() -> Iterator[None]:
     if not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    from multiprocessing import resource_tracker
 
     resource_tracker.ensure_running()
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})

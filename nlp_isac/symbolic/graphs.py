@@ -66,7 +66,7 @@ import numpy as np
 
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace
+from nlp_isac.model import subspace, uncertainty
 from nlp_isac.model.subspace import (
     DISK_SAMPLES,
     DISK_SMOOTHING,
@@ -704,8 +704,6 @@ def band_sides(sc: Scenario, rho: np.ndarray, shape: NodeShape
         ground point); ``below``: keep d_t <= d_min. Exactly one is 1 per row: the side of the
         nearer end of the interval at ``rho``.
     """
-    from nlp_isac.model import uncertainty
-
     pairs = band_pairs(sc, shape)
     rho = np.asarray(rho, dtype=float)
     d_min, d_max = uncertainty.distance_interval(sc, rho)
@@ -1159,8 +1157,6 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
         ``rate_gap_max`` (bps/Hz), ``shortfall`` (J, N): how far the rigorous cap bound falls
         below 0 per disk and slot (0 where it holds), for raising that slot's sampled margin.
     """
-    from nlp_isac.model import uncertainty
-
     out = np.array(samples, dtype=float)
     wc = uncertainty.worst_case(sc, rho, b, A)
     S = out.shape[2]

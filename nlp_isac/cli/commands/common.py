@@ -29,15 +29,21 @@ import json
 import logging
 import math
 import os
+import shutil
+import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
+from tqdm import tqdm
+from tqdm.contrib.logging import logging_redirect_tqdm
 
-from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import provenance
+from nlp_isac.model import energy
 
 __all__ = [
     "SweepProgress",
@@ -177,8 +183,6 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
 
 def flight_energy_j(sc: Scenario, r: Any) -> float:
     """Propulsion energy of design ``r``'s trajectory, J (NaN when it is not finite)."""
-    from nlp_isac.model import energy
-
     rho = np.asarray(r.trajectory_m, dtype=float)
     return float(energy.flight_energy_j(sc, rho)) if np.all(np.isfinite(rho)) else math.nan
 
@@ -219,8 +223,6 @@ def fractions(r: Any, ref: Any) -> tuple[float, float, bool] | None:
 def print_json(document: Mapping[str, Any]) -> None:
     """Write ``document`` as one JSON document on stdout (strict JSON: no NaN), with the
     ``"provenance"`` of this process (`nlp_isac.io.provenance.stamp`)."""
-    from nlp_isac.io import provenance
-
     sys.stdout.write(json.dumps(provenance.stamp(document), indent=2, allow_nan=False) + "\n")
     sys.stdout.flush()
 
@@ -348,8 +350,6 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
     ResultsFileError
         Naming the option, the path and the fix (exit 2).
     """
-    from nlp_isac.io import storage
-
     if path.is_dir():
         raise ResultsFileError(f"{option} {path}: is a directory, give a file name")
     real = path.resolve()
@@ -365,6 +365,8 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
                                    "overwrite it (choose another --out)")
     if not real.exists() or fmt is None:
         return path
+    from nlp_isac.io import storage  # deferred: h5py, which nlp-isac --version does not load
+
     have = storage.file_format(real)
     if have != fmt:
         what = f"an {have!r} file" if have else "not a file of this toolkit"
@@ -398,9 +400,6 @@ def staged_output(out: Path) -> Iterator[Path]:
     OutputWriteError
         If moving the files fails.
     """
-    import shutil
-
-    from nlp_isac.core.errors import OutputWriteError
 
     created = not out.exists()
     try:
@@ -428,8 +427,6 @@ def staged_output(out: Path) -> Iterator[Path]:
 def sigterm_as_interrupt() -> Iterator[None]:
     """Turn SIGTERM (``kill``) into KeyboardInterrupt while the block runs, so that every
     command (and the workers it started) stops as on Ctrl-C."""
-    import signal
-
     def handler(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
@@ -513,8 +510,6 @@ class SweepProgress:
     def __call__(self, event: Any) -> None:
         if event.kind == "start":
             if self.bar:
-                from tqdm import tqdm
-
                 self._tqdm = tqdm(total=event.total, initial=event.done, file=self.stream,
                                   bar_format=self.BAR_FORMAT, dynamic_ncols=False,
                                   leave=True)
@@ -539,8 +534,6 @@ class SweepProgress:
         """Use as ``with progress.active():``; log lines go above the bar meanwhile."""
         try:
             if self.bar:
-                from tqdm.contrib.logging import logging_redirect_tqdm
-
                 with logging_redirect_tqdm(loggers=[log]):
                     yield self
             else:

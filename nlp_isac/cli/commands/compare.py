@@ -32,6 +32,9 @@ from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import restrict
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.methods import api
+from nlp_isac.methods.registry import SCHEMES, scheme_spec, solve_order, warm_start_for
 from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
 HELP = "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario side by side"
@@ -41,8 +44,6 @@ DEFAULT_METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac compare``."""
-    from nlp_isac.methods.registry import SCHEMES
-
     common.add_scenario(p)
     common.add_out(p, default=Path("compare.h5"),
                    help="output HDF5 file (default: compare.h5)")
@@ -66,10 +67,7 @@ def default_methods(sc: Scenario, methods: list[str], schemes: list[str]) -> lis
     when none does (`plan` then refuses the scenario, naming the methods that can solve
     it). Methods named with ``--methods`` are never dropped: one that cannot honour the
     scenario is refused."""
-    from nlp_isac.methods.api import methods as registered
-    from nlp_isac.methods.registry import SCHEMES
-
-    table = registered()
+    table = api.methods()
 
     def lacking(m: str) -> set[str]:
         entry = table[m]
@@ -100,11 +98,7 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
         Unknown method or scheme, a method applying to none of the requested schemes, bad
         options, or thresholds that no design can meet.
     """
-    from nlp_isac.methods.api import check_inputs
-    from nlp_isac.methods.api import methods as registered
-    from nlp_isac.methods.registry import scheme_spec
-
-    table = registered()
+    table = api.methods()
     for name in schemes:
         scheme_spec(name)
     out: dict[str, list[str]] = {}
@@ -117,7 +111,7 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
             raise ScenarioError("--methods", f"method {m!r} applies to none of the schemes "
                                 f"{', '.join(schemes)}",
                                 "it applies to " + ", ".join(table[m].schemes))
-        check_inputs(sc, applicable, m, restrict(table[m].options, options))
+        api.check_inputs(sc, applicable, m, restrict(table[m].options, options))
         out[m] = applicable
     read = {s for m in methods for s in table[m].options}
     for section in options or {}:
@@ -136,12 +130,9 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
     Other methods go through `nlp_isac.methods.api.solve_schemes` (no_sensing_security
     warm-started from proposed).
     """
-    from nlp_isac.methods.api import methods, solve, solve_schemes
-    from nlp_isac.methods.registry import SCHEMES, solve_order, warm_start_for
-
-    options = restrict(methods()[method].options, options)
+    options = restrict(api.methods()[method].options, options)
     if method != "joint_nlp_from_ao" or not ao_results:
-        return solve_schemes(sc, schemes, method, options=options, progress=progress)
+        return api.solve_schemes(sc, schemes, method, options=options, progress=progress)
     out: dict[str, Result] = {}
     for name in solve_order(schemes):
         opts = options
@@ -150,8 +141,8 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
             joint = dict(options.get("joint", {}))
             joint["extra_starts"] = [source]
             opts = {**options, "joint": joint}
-        out[name] = solve(sc, name, method, options=opts, warm_start=ao_results.get(name),
-                          progress=progress, check=False)
+        out[name] = api.solve(sc, name, method, options=opts, warm_start=ao_results.get(name),
+                              progress=progress, check=False)
     return {name: out[name] for name in schemes}
 
 
@@ -207,8 +198,6 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
 
 
 def run(args: argparse.Namespace) -> int:
-    from nlp_isac.io import storage
-
     sc = common.load_scenario(args.scenario)
     methods = list(dict.fromkeys(common.parse_list(args.methods, "--methods")))
     schemes = list(dict.fromkeys(common.parse_list(args.schemes, "--schemes")))

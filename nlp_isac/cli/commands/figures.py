@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
+from matplotlib.backend_bases import FigureCanvasBase
 
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
@@ -122,8 +123,6 @@ def load_inputs(paths: list[Path]) -> Inputs:
 
 def parse_formats(text: str) -> tuple[str, ...]:
     """``"png,pdf"`` -> ("png", "pdf") (ScenarioError for an unknown format)."""
-    from matplotlib.backend_bases import FigureCanvasBase
-
     known = FigureCanvasBase.get_supported_filetypes()
     fmts = tuple(f.strip().lower().lstrip(".") for f in text.split(",") if f.strip())
     if not fmts:

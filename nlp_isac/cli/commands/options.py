@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 
 from nlp_isac.core.options import describe
+from nlp_isac.methods import api
+from nlp_isac.methods.registry import validate_options
 
 HELP = "list the solver options of a method (default: every method) with defaults and meaning"
 
@@ -22,10 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac options``."""
-    from nlp_isac.methods.api import methods
-    from nlp_isac.methods.registry import validate_options
-
-    table = methods()
+    table = api.methods()
     if args.method is not None:
         validate_options(args.method, None)  # unknown method: exit 2 with did-you-mean
     names = [args.method] if args.method is not None else list(table)

@@ -10,6 +10,8 @@ from typing import Any
 from nlp_isac.cli.commands import common
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.methods import api
 from nlp_isac.methods.registry import SCHEMES
 
 HELP = "solve the paper's scheme and baselines on one scenario, write an HDF5 file"
@@ -76,18 +78,15 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
 
 
 def run(args: argparse.Namespace) -> int:
-    from nlp_isac.io import storage
-    from nlp_isac.methods.api import check_inputs, solve_schemes
-
     sc = common.load_scenario(args.scenario)
     schemes = common.parse_list(args.schemes, "--schemes")
     options = common.method_options(args)
-    check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
+    api.check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
     common.check_out(args.out, inputs=[args.scenario], fmt=storage.FORMAT, force=args.force,
                      append=args.append, scenario=sc)
     t0 = time.perf_counter()
-    results = solve_schemes(sc, schemes, args.method, options=options,
-                            progress=common.progress_printer(args))
+    results = api.solve_schemes(sc, schemes, args.method, options=options,
+                                progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     storage.write_results(args.out, sc, list(results.values()),
                           mode="a" if args.append else "w")
