@@ -1,0 +1,70 @@
+"""The packages are layers (issue 22): import-linter's contracts in pyproject.toml hold, a
+broken contract is reported, and ``import nlp_isac`` stays light."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+#: Runs import-linter's command line on a config file (argv[1]; default pyproject.toml).
+_LINT = ("import sys; from importlinter.cli import lint_imports; "
+         "sys.exit(lint_imports(config_filename=(sys.argv[1:] or [None])[0], no_cache=True, "
+         "no_logo=True))")
+
+
+def lint_imports(*config: str) -> subprocess.CompletedProcess[str]:
+    """import-linter on the package: its API in this interpreter (the test extra), else the
+    ``lint-imports`` command beside it or on PATH (e.g. a tools venv). Run in a fresh
+    process from the repository root, without a cache (nothing is written there)."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    try:
+        import importlinter  # noqa: F401
+        cmd = [sys.executable, "-c", _LINT, *config]
+    except ImportError:
+        beside = Path(sys.executable).with_name("lint-imports")
+        exe = str(beside) if beside.exists() else shutil.which("lint-imports")
+        assert exe, "import-linter is not installed: pip install -e '.[test]'"
+        cmd = [exe, "--no-cache", *config]
+    return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_the_import_contracts_hold() -> None:
+    """Every contract of ``[tool.importlinter]`` is kept: the layers cli > report > study >
+    io > methods > planning > steps > symbolic > model > core, no cycle inside a package,
+    the methods' entry point above them and their registry below, the verifier and the
+    physics free of solvers."""
+    p = lint_imports()
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out
+    assert "0 broken" in out and "KEPT" in out, out
+
+
+def test_a_broken_contract_is_reported(tmp_path: Path) -> None:
+    """The check is not vacuous: a contract the package breaks (the command line imports
+    the core) fails, naming the import."""
+    config = tmp_path / "broken.toml"
+    config.write_text('[tool.importlinter]\nroot_package = "nlp_isac"\n\n'
+                      '[[tool.importlinter.contracts]]\nname = "cli without core"\n'
+                      'type = "forbidden"\nsource_modules = ["nlp_isac.cli"]\n'
+                      'forbidden_modules = ["nlp_isac.core"]\n', encoding="utf-8")
+    p = lint_imports(str(config))
+    out = p.stdout + p.stderr
+    assert p.returncode != 0, out
+    assert "cli without core BROKEN" in out and "nlp_isac.core" in out, out
+
+
+def test_import_nlp_isac_is_light() -> None:
+    """``import nlp_isac`` gives the scenario, the result type and the verifier without
+    cvxpy or casadi; ``solve`` loads them on first use and is the api's."""
+    code = ("import sys, nlp_isac; heavy = [m for m in ('cvxpy', 'casadi') if m in sys.modules];"
+            " print(heavy); from nlp_isac import solve, solve_schemes;"
+            " from nlp_isac.methods import api;"
+            " print(solve is api.solve and solve_schemes is api.solve_schemes)")
+    p = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["[]", "True"], p.stdout
