@@ -12,6 +12,11 @@ Usage::
     python scripts/mutation_check.py              # every mutation
     python scripts/mutation_check.py --list
     python scripts/mutation_check.py --only psd,hermitian
+    python scripts/mutation_check.py --check-patterns   # each text found once, tests exist
+
+``--check-patterns`` runs no test: it checks that every mutation's text occurs exactly once
+in the package and that the tests it names exist (after code moves, e.g. the layered
+layout of issue 22), in seconds.
 
 Exit status 0 when every mutation is killed, 1 otherwise.
 """
@@ -345,10 +350,40 @@ def pytest(root: Path, targets: list[str], timeout: float) -> tuple[bool, float,
     return ok, time.perf_counter() - t0, tail
 
 
+def check_patterns(mutations: tuple[Mutation, ...]) -> int:
+    """Each mutation's text found exactly once in the package, and its tests present (the
+    file, and a ``def`` of the test function when one is named); 0 when all are, else 1."""
+    bad = 0
+    for m in mutations:
+        hits = locate(REPO, m.old)
+        where = ""
+        if len(hits) == 1:
+            text = hits[0].read_text(encoding="utf-8")
+            line = text[:text.index(m.old)].count("\n") + 1
+            where = f"{hits[0].relative_to(REPO)}:{line}"
+        missing = []
+        for t in m.tests:
+            path, _, func = t.partition("::")
+            f = REPO / path
+            if not f.is_file() or (func and f"def {func}(" not in f.read_text(encoding="utf-8")):
+                missing.append(t)
+        ok = len(hits) == 1 and not missing
+        bad += not ok
+        state = "ok" if ok else (f"{len(hits)} matches" if len(hits) != 1 else "missing tests")
+        print(f"{m.name:<27} {state:<14} {where}" + (f"  no {', '.join(missing)}"
+                                                      if missing else ""))
+    print(f"\n{len(mutations) - bad}/{len(mutations)} mutations match exactly once with their "
+          "tests present")
+    return 1 if bad else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--only", default="", help="comma-separated mutation names")
     ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--check-patterns", action="store_true",
+                    help="check that each mutation's text occurs once in the package and that "
+                    "its tests exist, run nothing, and exit")
     ap.add_argument("--no-baseline", action="store_true",
                     help="skip the run of the unmutated suite")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per suite run")
@@ -359,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
         for m in MUTATIONS:
             print(f"{m.name:<22} {m.old!r} -> {m.new!r}")
         return 0
+    if args.check_patterns:
+        return check_patterns(tuple(chosen))
     if not chosen:
         print(f"no mutation named {args.only!r} (see --list)", file=sys.stderr)
         return 2

@@ -1,5 +1,6 @@
 """The packages are layers (issue 22): import-linter's contracts in pyproject.toml hold, a
-broken contract is reported, and ``import nlp_isac`` stays light."""
+broken contract is reported, ``import nlp_isac`` stays light, and the mutation list still
+points at the code it mutates."""
 
 from __future__ import annotations
 
@@ -68,3 +69,14 @@ def test_import_nlp_isac_is_light() -> None:
                        env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=300)
     assert p.returncode == 0, p.stderr
     assert p.stdout.split() == ["[]", "True"], p.stdout
+
+
+def test_every_mutation_still_matches_exactly_once(monkeypatch, capsys) -> None:
+    """``scripts/mutation_check.py --check-patterns``: after code moves, each mutation's text
+    is still found exactly once in the package and the tests it names exist (a mutation
+    matching nothing would be reported ``missing`` only by the hour-long kill check)."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(REPO / "scripts"))
+    check = importlib.import_module("mutation_check")
+    assert check.main(["--check-patterns"]) == 0, capsys.readouterr().out
