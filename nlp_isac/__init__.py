@@ -9,7 +9,7 @@ The public objects: `Scenario` and `paper_scenario` (the problem), `solve` and
 `solve_schemes` (the entry point, `nlp_isac.methods.api`), `Result` and `Status` (what a
 method returns), `verify` (the independent verifier). The packages are layers, each
 importing only from those below it: core, model, symbolic, steps, planning, methods, io,
-study, report, cli (docs/CONTRACTS.md).
+study, report, cli (docs/design/contracts.md).
 """
 
 from importlib.metadata import PackageNotFoundError, version
