@@ -98,7 +98,7 @@ def run_table(results: dict[Any, Any] | None = None) -> str:
     from nlp_isac.core.scenario import paper_scenario
 
     if results is None:
-        from nlp_isac.methods.registry import solve_schemes
+        from nlp_isac.methods.api import solve_schemes
 
         results = solve_schemes(paper_scenario(), SCHEMES)
     table = format_table(results, scenario=paper_scenario(), times=False)
@@ -489,18 +489,18 @@ def node_floors() -> str:
 def figure_facts() -> str:
     """What the power and beampattern figures show (``data/paper_results.h5``, ``ao``)."""
     from nlp_isac.io import storage
-    from nlp_isac.study import analysis
+    from nlp_isac.model import report
 
     sc, res = storage.read_results(ROOT / "data" / "paper_results.h5")
 
     def power(r: Any) -> str:
-        p = analysis.slot_report(sc, r.trajectory_m, r.b, r.A_s).sensing_power_w
+        p = report.slot_report(sc, r.trajectory_m, r.b, r.A_s).sensing_power_w
         zero = [n + 1 for n in range(len(p)) if p[n] < 5e-4]
         lit = [f"{p[n]:.2f} W in slot {n + 1}" for n in range(len(p)) if p[n] >= 5e-4]
         return f"{', '.join(lit)} and none (below 0.5 mW) in slots {_ranges(zero)}"
 
     r, q = res[("proposed", "ao")], res[("no_sensing_security", "ao")]
-    rep = analysis.slot_report(sc, r.trajectory_m, r.b, r.A_s)
+    rep = report.slot_report(sc, r.trajectory_m, r.b, r.A_s)
     k = 9                                               # slot 10
     apart = float(np.max(np.linalg.norm(r.trajectory_m - q.trajectory_m, axis=1)))
     return (f"The proposed design (`ao`, {r.objective:.4f} bps/Hz) spends sensing power "
@@ -578,8 +578,8 @@ BLOCKS: dict[str, Block] = {
     "features": Block("scripts/bench_nodes.py --part table", ("data/bench_nodes.json",),
                       features),
     "node-floors": Block("scripts/bench_nodes.py", ("data/bench_nodes.json",), node_floors),
-    "size-limits": Block("nlp_isac.planning.initial.size_estimate", ("nlp_isac/initial.py",),
-                         size_limits),
+    "size-limits": Block("nlp_isac.planning.initial.size_estimate",
+                         ("nlp_isac/planning/initial.py",), size_limits),
     "figure-facts": Block("nlp-isac run --out data/paper_results.h5",
                           ("data/paper_results.h5",), figure_facts),
 }

@@ -123,6 +123,27 @@ def _from_nlp_isac(node: ast.ImportFrom, indent: str, comment: str) -> list[str]
     return [f"{indent}{line}{tail}\n" for line in lines]
 
 
+_FROM_IN_STRING = re.compile(r"from nlp_isac import (\w+(?: as \w+)?(?:, \w+(?: as \w+)?)*)")
+
+
+def _from_in_strings(text: str) -> str:
+    """``from nlp_isac import a, b`` inside the strings that hold code (a test's subprocess
+    script): the statements of `_from_nlp_isac`, joined by ``"; "``."""
+    paths, _ = _spans(text)
+
+    def one(m: re.Match[str]) -> str:
+        names = [n.split(" as ") for n in m.group(1).split(", ")]
+        node = ast.ImportFrom(module="nlp_isac", level=0, names=[
+            ast.alias(name=n[0], asname=n[1] if len(n) > 1 else None) for n in names])
+        return "; ".join(line.strip() for line in _from_nlp_isac(node, "", ""))
+
+    out, pos = [], 0
+    for a, b in sorted(paths):
+        out += [text[pos:a], _FROM_IN_STRING.sub(one, text[a:b])]
+        pos = b
+    return "".join(out) + text[pos:]
+
+
 def _spans(text: str) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
     """Character ranges of (module paths and code in strings, other strings and comments)."""
     starts = [0]
@@ -272,7 +293,7 @@ def rewrite_code(text: str) -> str:
         if head.strip() or (tail.strip() and not tail.strip().startswith("#")):
             raise SystemExit(f"line {node.lineno}: import shares its line; rewrite by hand")
         lines[first:last + 1] = _from_nlp_isac(node, head, tail.strip())
-    text = "".join(lines)
+    text = _from_in_strings("".join(lines))
     return _moved_dotted(_moved_attributes(_moved_from(text)), inside=False)
 
 

@@ -518,7 +518,7 @@ def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
     trajectory has a slot next to the point equidistant from target and eavesdropper, where
     Clarabel stalls on the 24-slot SDP. SCS ran on the whole SDP there (6 solves, 33 s of
     the command's 36.7 s); now no 24-slot problem goes to SCS, and the design verifies."""
-    from nlp_isac.methods import registry as schemes
+    from nlp_isac.methods import api
 
     sc = Scenario(eavesdropper_m=(300.0, 540.0))
     real_solve = bf.SdrProblem.solve
@@ -530,7 +530,7 @@ def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
         return out
 
     monkeypatch.setattr(bf.SdrProblem, "solve", solve)
-    r = schemes.solve(sc, "proposed", options={"ao": {"max_outer": 3}})
+    r = api.solve(sc, "proposed", options={"ao": {"max_outer": 3}})
     assert r.verified, r.message
     # the point of the test: the placement still stalls Clarabel on the whole SDP
     assert (sc.slots, "clarabel", Status.SOLVER_ERROR) in calls

@@ -90,7 +90,7 @@ def api_modules() -> list[str]:
 def test_the_api_reference_carries_no_provenance() -> None:
     """The docstrings the API pages show (module, public classes and functions)."""
     modules = api_modules()
-    assert "nlp_isac.core.scenario" in modules and "nlp_isac.methods.registry" in modules
+    assert "nlp_isac.core.scenario" in modules and "nlp_isac.methods.api" in modules
     bad = []
     for name in modules:
         path = ROOT / (name.replace(".", "/") + ".py")

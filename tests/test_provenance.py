@@ -96,7 +96,7 @@ def test_versions_are_the_installed_distributions() -> None:
 
 
 def test_reading_the_versions_imports_no_solver() -> None:
-    code = ("import sys, json; from nlp_isac import provenance; provenance.provenance(); "
+    code = ("import sys, json; from nlp_isac.io import provenance; provenance.provenance(); "
             "print(json.dumps(sorted(m for m in ('cvxpy', 'casadi', 'clarabel', 'scs', "
             "'h5py', 'scipy') if m in sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -147,7 +147,8 @@ def test_no_commit_outside_a_checkout(tmp_path: Path) -> None:
     copy_dir = tmp_path / "site"
     shutil.copytree(PACKAGE, copy_dir / "nlp_isac",
                     ignore=shutil.ignore_patterns("__pycache__"))
-    code = ("import json, nlp_isac; from nlp_isac import provenance, cli; "
+    code = ("import json, nlp_isac; from nlp_isac.io import provenance; "
+            "from nlp_isac.cli import app as cli; "
             "print(json.dumps({'file': nlp_isac.__file__, **provenance.provenance()}))")
     env = {**os.environ, "PYTHONPATH": str(copy_dir)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -266,11 +267,11 @@ def test_a_sweep_resumed_by_another_version_is_the_same_sweep(
         storage.write_sweep(path, data)
     assert storage.file_provenance(path) == (OLD, OLD)
 
-    def fake_instance(task: sweep.InstanceTask) -> sweep.InstanceResult:
+    def fake_instance(task: sweep.InstanceTask) -> storage.InstanceResult:
         n = len(task.schemes)
-        return sweep.InstanceResult(task.k, task.r, np.full(n, 1.5), ("converged",) * n,
-                                    np.full(n, 0.5), np.ones(n, dtype=np.int64), ("",) * n,
-                                    0.01)
+        return storage.InstanceResult(task.k, task.r, np.full(n, 1.5), ("converged",) * n,
+                                      np.full(n, 0.5), np.ones(n, dtype=np.int64), ("",) * n,
+                                      0.01)
 
     monkeypatch.setattr(sweep, "solve_instance", fake_instance)
     data = sweep.run_sweep(cfg, path)
