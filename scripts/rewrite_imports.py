@@ -95,9 +95,17 @@ _OLD = "|".join(sorted(MOVES, key=len, reverse=True))
 _DOTTED = re.compile(rf"(?<![\w.])nlp_isac\.({_OLD})(?![\w])(\.\w+)?")
 
 
+_IMPORTED = re.compile(r" import (\w+)")
+
+
 def _dotted(match: re.Match[str]) -> str:
     old, rest = match.group(1), match.group(2) or ""
-    if rest and rest[1:] in _NEW_CHILDREN.get(old, ()):
+    children = _NEW_CHILDREN.get(old, ())
+    if rest and rest[1:] in children:
+        return match.group(0)
+    # ``from nlp_isac.model import secrecy`` (in a string of code): already new
+    after = _IMPORTED.match(match.string, match.end())
+    if not rest and after and after.group(1) in children:
         return match.group(0)
     return f"nlp_isac.{MOVES[old]}{rest}"
 

@@ -201,7 +201,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     the rows only state that, for the designs in the basis' span (exactly:
     ``<Q^H H Q, X> = <H, Q X Q^H>``). They restrict the relaxed problems that admit designs
     within a tolerance, so the t-search's upper values then bound the restricted problem
-    only: `nlp_isac.globalopt.method._edge_designs` uses only its designs, which no longer
+    only: `nlp_isac.methods.globalopt.method._edge_designs` uses only its designs, which no longer
     need sampled rows ever closer to that distance.
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
@@ -680,7 +680,7 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
         default ``margin / 2``: half the tightening to spare for the solver's error. A
         negative value accepts designs that miss a constraint by at most ``-slack``: a
         problem relaxed by a negative ``margin`` whose floor and cap can only meet at
-        equality has its optimum there (`nlp_isac.globalopt.method.EDGE_MARGIN`).
+        equality has its optimum there (`nlp_isac.methods.globalopt.method.EDGE_MARGIN`).
     """
     if slack is None:
         slack = 0.5 * margin
