@@ -5,18 +5,19 @@ eavesdropper uniform in [200, 400] x [400, 600] m, every other parameter the pap
 from ``--seed``; scenarios whose thresholds no design can meet are redrawn), for the proposed
 scheme:
 
-1. the beamforming step (P3) (SDR + SCA, `nlp_isac.beamforming.optimize_beamforming`) on the
+1. the beamforming step (P3) (SDR + SCA, `nlp_isac.steps.sdr.optimize_beamforming`) on the
    AO's dynamic-programming initial trajectory with Clarabel and with SCS: verified
    objective, feasibility, wall and conic-solver time, SCA iterations;
 2. the trajectory step (P4) at those (Clarabel) beams, from the same trajectory: the paper's
-   trust-region SCA (`nlp_isac.trajectory.optimize_trajectory_sca`) and the exact IPOPT step
-   (`nlp_isac.trajectory_nlp.optimize_trajectory_ipopt`): objective, time, iterations;
+   trust-region SCA (`nlp_isac.steps.trajectory_sca.optimize_trajectory_sca`) and the exact
+   IPOPT step (`nlp_isac.steps.trajectory_ipopt.optimize_trajectory_ipopt`): objective,
+   time, iterations;
 3. the full methods ``ao``, ``ao_ipopt``, ``joint_nlp`` and ``joint_nlp_from_ao`` (from that
    ``ao`` result): verified objective, solve time (without solver building), iterations.
 
 Every process warms up (builds the cvxpy problems and CasADi solvers of the shape) before it
 times anything. Writes an HDF5 file (``--out``, one dataset per quantity, the scenarios as
-TOML, the versions and git commit as root attributes: `nlp_isac.provenance`) and a PNG plot
+TOML, the versions and git commit as root attributes: `nlp_isac.io.provenance`) and a PNG plot
 next to it, and prints a markdown summary.
 
 Usage::
@@ -35,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac import scenario as scenario_mod
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario
+from nlp_isac.core import scenario as scenario_mod
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario
 
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
 SDP_SOLVERS = ("clarabel", "scs")
@@ -47,10 +48,10 @@ TRAJ_STEPS = ("sca", "ipopt")
 # --------------------------------------------------------------------------- scenarios
 def random_scenario(seed: int, k: int, *, antennas: int = 4, slots: int = 24,
                     schemes: tuple[str, ...] = ("proposed",)) -> tuple[Scenario, int]:
-    """Scenario ``k`` of ``seed``: run ``k`` of `nlp_isac.scenario.random_scenario` (the
+    """Scenario ``k`` of ``seed``: run ``k`` of `nlp_isac.core.scenario.random_scenario` (the
     sweep's run k), redrawn (``redraw=1, 2, ...``) until the thresholds of every scheme in
     ``schemes`` can be met. Returns (scenario, attempts)."""
-    from nlp_isac.schemes import check_inputs
+    from nlp_isac.methods.api import check_inputs
 
     base = Scenario(antennas=antennas, slots=slots)
     for attempt in range(1000):
@@ -70,8 +71,11 @@ def warm_up(antennas: int, slots: int) -> None:
     """Build every cvxpy problem and CasADi solver of the shape once in this process."""
     if (antennas, slots) in _WARM:
         return
-    from nlp_isac import beamforming, initial, trajectory, trajectory_nlp
-    from nlp_isac.schemes import solve
+    from nlp_isac.methods.api import solve
+    from nlp_isac.planning import initial
+    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
+    from nlp_isac.steps import trajectory_sca as trajectory
 
     sc = Scenario(antennas=antennas, slots=slots)
     rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
@@ -89,9 +93,12 @@ def warm_up(antennas: int, slots: int) -> None:
 # --------------------------------------------------------------------------- one scenario
 def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
     """All measurements on scenario ``k`` (a flat dict of floats / strings)."""
-    from nlp_isac import beamforming, initial, trajectory, trajectory_nlp
-    from nlp_isac.result import verify
-    from nlp_isac.schemes import solve
+    from nlp_isac.methods.api import solve
+    from nlp_isac.model.verify import verify
+    from nlp_isac.planning import initial
+    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
+    from nlp_isac.steps import trajectory_sca as trajectory
 
     warm_up(antennas, slots)
     sc, attempts = random_scenario(seed, k, antennas=antennas, slots=slots)
@@ -141,8 +148,8 @@ def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
 def write_h5(path: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> None:
     import h5py
 
-    from nlp_isac import provenance
-    from nlp_isac.storage import atomic_h5
+    from nlp_isac.io import provenance
+    from nlp_isac.io.storage import atomic_h5
 
     keys = sorted({k for r in rows for k in r})
     with atomic_h5(path) as f:
@@ -279,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done))
         return 0
-    from nlp_isac.executors import deferred_interrupts, local_process_pool
+    from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 """How far every method is from the best design: value / global value and value / bound.
 
-Random scenarios (nodes uniform in [200,400]x[400,600] m, `nlp_isac.scenario.random_scenario`,
+Random scenarios (nodes uniform in [200,400]x[400,600] m, `nlp_isac.core.scenario.random_scenario`,
 the sweep's generator) at M = 4 and M = 8; every method on every scheme it applies to. For
 each instance it stores the verified value of every (scheme, method), and the global method's
 upper bound. Writes
@@ -12,7 +12,7 @@ upper bound. Writes
 
 The study is resumable: instances already in the HDF5 file are kept (same seed and sizes), and
 the file is rewritten atomically after every instance. Its root attributes hold the versions
-and git commit (`nlp_isac.provenance`) of the last write and, in ``created_provenance_json``,
+and git commit (`nlp_isac.io.provenance`) of the last write and, in ``created_provenance_json``,
 of the first (a resumed study may run on newer versions).
 
     python scripts/optimality_gap.py --runs 20 --antennas 4,8 --seed 1
@@ -35,10 +35,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from nlp_isac import provenance
-from nlp_isac.errors import ScenarioError
-from nlp_isac.scenario import Scenario, random_scenario
-from nlp_isac.schemes import check_features, methods, solve_schemes
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario, random_scenario
+from nlp_isac.io import provenance
+from nlp_isac.methods.api import methods, solve_schemes
+from nlp_isac.methods.registry import check_features
 
 SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao", "global")
@@ -281,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         for a, run in todo:
             store(a, run, solve_instance(scenario(a, run), args.global_time))
     else:
-        from nlp_isac.executors import deferred_interrupts, local_process_pool
+        from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
         # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`)
         with local_process_pool(args.workers) as pool, deferred_interrupts() as interrupts:

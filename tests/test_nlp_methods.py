@@ -1,4 +1,4 @@
-"""The CasADi/IPOPT methods (`nlp_isac.nlp_methods`) and ``nlp-isac compare``."""
+"""The CasADi/IPOPT methods (`nlp_isac.methods.nlp`) and ``nlp-isac compare``."""
 
 from __future__ import annotations
 
@@ -8,10 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nlp_isac import cli, joint_nlp, nlp_methods, storage
-from nlp_isac.result import Result, Status, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import SCHEMES, methods, solve, solve_schemes
+from nlp_isac.cli import app as cli
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.methods import joint as joint_nlp
+from nlp_isac.methods import nlp as nlp_methods
+from nlp_isac.methods.api import methods, solve, solve_schemes
+from nlp_isac.methods.registry import SCHEMES
+from nlp_isac.model.verify import verify
 
 JOINT = ("proposed", "no_sensing_security", "straight_flight")
 

@@ -21,9 +21,14 @@ import xarray as xr
 from test_cli import one_error_line
 from test_formats import _assert_netcdf_attributes
 
-from nlp_isac import analysis, cli, energy, model, plots, storage
-from nlp_isac.result import Result, Status, finalize
-from nlp_isac.scenario import Scenario, paper_scenario
+from nlp_isac.cli import app as cli
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.io import storage
+from nlp_isac.methods.registry import finalize
+from nlp_isac.model import energy, report
+from nlp_isac.model import secrecy as model
+from nlp_isac.report import plots
 
 DATA = Path(__file__).parent / "data"
 ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
@@ -95,7 +100,7 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
         assert f["leg"][()].tolist() == list(range(1, SC.slots))
         g = f["solutions/proposed/joint_nlp"]
         r = want[("proposed", "joint_nlp")]
-        rep = analysis.slot_report(SC, r.trajectory_m, r.b, r.A_s)
+        rep = report.slot_report(SC, r.trajectory_m, r.b, r.A_s)
         each = g["rate_eavesdroppers_bps_hz"][()]
         assert each.shape == (2, SC.slots)
         np.testing.assert_array_equal(each, model.eavesdropper_rates(SC, r.trajectory_m, r.b,
@@ -159,9 +164,9 @@ def test_tampered_report_or_node_table(multi_file: Path, tmp_path: Path) -> None
     sc, res = storage.read_results(path)
     again = storage.reverify(sc, res)
     assert again[("proposed", "joint_nlp")].verified
-    rep = analysis.slot_report(sc, res[("proposed", "joint_nlp")].trajectory_m,
-                               res[("proposed", "joint_nlp")].b,
-                               res[("proposed", "joint_nlp")].A_s)
+    rep = report.slot_report(sc, res[("proposed", "joint_nlp")].trajectory_m,
+                             res[("proposed", "joint_nlp")].b,
+                             res[("proposed", "joint_nlp")].A_s)
     assert np.all(rep.rate_eavesdropper_bps_hz > 0)
     for damage in ("positions", "roles", "shape"):
         path.write_bytes(multi_file.read_bytes())
@@ -260,7 +265,7 @@ def test_bad_node_counts_are_refused(changes: dict, option: str) -> None:
 
 
 def test_sweep_csv_has_every_node(tmp_path: Path) -> None:
-    from nlp_isac.commands import export
+    from nlp_isac.cli.commands import export
 
     cfg = storage.SweepConfig(antennas=(4,), runs=2, seed=1, targets=1, eavesdroppers=2,
                               schemes=("proposed",))
@@ -282,7 +287,7 @@ def test_export_of_multi_node_results(multi_file: Path, tmp_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert len(rows) == SC.slots
     r = design()
-    rep = analysis.slot_report(SC, r.trajectory_m, r.b, r.A_s)
+    rep = report.slot_report(SC, r.trajectory_m, r.b, r.A_s)
     for name in ("beampattern_target2_w", "target2_floor_w", "eavesdropper2_cap_w",
                  "sinr_eavesdropper1", "rate_eavesdropper2_bps_hz", "target1_margin",
                  "eavesdropper2_margin"):
@@ -344,12 +349,12 @@ def budget_toml(tmp_path: Path) -> Path:
 
 def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tmp_path: Path,
                                                            capsys, monkeypatch) -> None:
-    from nlp_isac import schemes
+    from nlp_isac.methods import api
 
     def no_solve(*args, **kwargs):  # the refusal comes before any solve
         raise AssertionError("solved")
 
-    monkeypatch.setattr(schemes, "solve", no_solve)
+    monkeypatch.setattr(api, "solve", no_solve)
     out = tmp_path / "r.h5"
     assert cli.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--out",
                      str(out)]) == 2
@@ -381,7 +386,7 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
     """The issue's bad inputs through the command line (lists of mismatched length, a
     negative radius, a budget below the least energy): exit 2, one line naming the field,
     before any solve."""
-    from nlp_isac import schemes
+    from nlp_isac.methods import api
 
     base = [ln for ln in paper_scenario().to_toml().splitlines()
             if not ln.startswith(("target_m", "eavesdropper_m", "gamma_t", "gamma_e"))]
@@ -392,7 +397,7 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
     def no_solve(*args, **kwargs):
         raise AssertionError("solved")
 
-    monkeypatch.setattr(schemes, "solve", no_solve)
+    monkeypatch.setattr(api, "solve", no_solve)
     out = tmp_path / "r.h5"
     assert cli.main(["run", "--scenario", str(path), "--method", "joint_nlp", "--schemes",
                      "proposed", "--out", str(out)]) == 2
@@ -404,14 +409,15 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
 def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, caplog) -> None:
     import dataclasses
 
-    from nlp_isac import schemes
-    from nlp_isac.commands import compare
+    from nlp_isac.cli.commands import compare
+    from nlp_isac.methods import api
+    from nlp_isac.methods import registry as schemes
 
-    table = schemes.methods()
+    table = api.methods()
     patched = {name: dataclasses.replace(e, features=frozenset(
         {"energy_budget"} if name in ("joint_nlp", "ao_ipopt") else ()))
         for name, e in table.items()}
-    monkeypatch.setattr(schemes, "methods", lambda: patched)
+    monkeypatch.setattr(schemes, "_METHODS", patched)  # what every table lookup reads
     budget = Scenario(slots=8, energy_budget_j=1e5)
     every = list(schemes.SCHEMES)
     assert compare.default_methods(budget, list(compare.DEFAULT_METHODS), every) == [
@@ -421,7 +427,7 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
     assert compare.default_methods(paper, list(compare.DEFAULT_METHODS), every) == list(
         compare.DEFAULT_METHODS)
     none = {name: dataclasses.replace(e, features=frozenset()) for name, e in table.items()}
-    monkeypatch.setattr(schemes, "methods", lambda: none)
+    monkeypatch.setattr(schemes, "_METHODS", none)
     # nobody can: keep them all, so that `plan` refuses the scenario naming the field
     assert compare.default_methods(budget, ["ao"], every) == ["ao"]
 
@@ -438,7 +444,8 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
                                                          capsys) -> None:
     """``nlp-isac sweep --targets 2 --eavesdroppers 3``: every run places 6 nodes, solves
     them, stores the node table; the figure of the sweep and the CSV read it back."""
-    from nlp_isac import initial, schemes
+    from nlp_isac.methods import registry as schemes
+    from nlp_isac.planning import initial
 
     monkeypatch.setitem(schemes._METHODS, "stand_in", schemes.MethodEntry(
         _stand_in, ("proposed", "straight_flight"), "test stand-in", {},
@@ -484,8 +491,8 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
 
 
 def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> None:
-    from nlp_isac.commands import common
-    from nlp_isac.commands.run import format_table
+    from nlp_isac.cli.commands import common
+    from nlp_isac.cli.commands.run import format_table
 
     sc, res = storage.read_results(multi_file)
     text = format_table(res, scenario=sc).splitlines()
@@ -505,7 +512,7 @@ def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> Non
 
 
 def test_paper_scenario_keeps_the_papers_csv_columns() -> None:
-    from nlp_isac.commands import export
+    from nlp_isac.cli.commands import export
 
     sc = Scenario(slots=6)
     r = design(sc.replace(gamma_t=1e-8))
@@ -519,7 +526,7 @@ def test_paper_scenario_keeps_the_papers_csv_columns() -> None:
 
 
 def test_reproduce_checks_read_every_node(multi_file: Path) -> None:
-    from nlp_isac.commands import reproduce
+    from nlp_isac.cli.commands import reproduce
 
     sc, res = storage.read_results(multi_file)
     checks = {c.name: c for c in reproduce.paper_checks(sc, res, "joint_nlp", slot=4)}
@@ -548,7 +555,7 @@ def test_multi_node_instances_travel_to_workers() -> None:
     """Sweep tasks are pickled to worker processes: a multi-node scenario survives it."""
     import pickle
 
-    from nlp_isac.sweep import InstanceTask
+    from nlp_isac.study.sweep import InstanceTask
 
     task = InstanceTask(0, 1, SC, ("proposed",), "joint_nlp", {})
     back = pickle.loads(pickle.dumps(task))

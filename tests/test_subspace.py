@@ -1,4 +1,4 @@
-"""The steering subspace (`nlp_isac.subspace`) and the joint NLP over it."""
+"""The steering subspace (`nlp_isac.model.subspace`) and the joint NLP over it."""
 
 from __future__ import annotations
 
@@ -9,13 +9,15 @@ import math
 import numpy as np
 import pytest
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import joint_nlp as jn
-from nlp_isac import model
-from nlp_isac import subspace as sub
-from nlp_isac.result import Result, verify
-from nlp_isac.scenario import Scenario, random_scenario
-from nlp_isac.schemes import SCHEMES, solve
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario, random_scenario
+from nlp_isac.methods import joint as jn
+from nlp_isac.methods.api import solve
+from nlp_isac.methods.registry import SCHEMES
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace as sub
+from nlp_isac.model.verify import verify
+from nlp_isac.symbolic import graphs as cm
 
 SLOTS = 8
 
@@ -339,7 +341,7 @@ def test_moving_basis_converges_at_m32() -> None:
     """Paper scenario, M = 32, from the ao design: the subspace NLP converges in few IPOPT
     iterations to the tangent form's point (an independent decision space). Before the basis
     was orthonormal at the moving trajectory, with l_ii >= 0 and one phase per slot fixed
-    (`nlp_isac.subspace.orthonormalized`, `joint_nlp._diagonal_bounds`, `_phase_fixed`), it
+    (`nlp_isac.model.subspace.orthonormalized`, `joint_nlp._diagonal_bounds`, `_phase_fixed`), it
     stopped at the 500-iteration limit (9.1566 against 9.1590), with 159 and 224 iterations
     without either of the last two."""
     sc = Scenario(antennas=32, slots=24)

@@ -1,4 +1,4 @@
-"""Tests of the Monte Carlo sweep (nlp_isac.sweep) and its commands (sweep, reproduce).
+"""Tests of the Monte Carlo sweep (nlp_isac.study.sweep) and its commands (sweep, reproduce).
 
 Real solves use a tiny study (6 slots, M = 2 and 3, 2 runs, at most 2 outer AO iterations, a
 few seconds); the driver's bookkeeping is also tested with a fake instance solver.
@@ -20,11 +20,13 @@ import h5py
 import numpy as np
 import pytest
 
-from nlp_isac import analysis, cli, executors, storage, sweep
-from nlp_isac import schemes as schemes_mod
-from nlp_isac.commands import common
-from nlp_isac.errors import ResultsFileError, ScenarioError
-from nlp_isac.scenario import Scenario, random_positions
+from nlp_isac.cli import app as cli
+from nlp_isac.cli.commands import common
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.scenario import Scenario, random_positions
+from nlp_isac.io import storage
+from nlp_isac.methods import registry as schemes_mod
+from nlp_isac.study import analysis, executors, sweep
 
 BASE = Scenario(slots=6)
 OPTIONS = {"ao": {"max_outer": 2}}
@@ -67,12 +69,12 @@ def assert_same_numbers(a: storage.SweepData, b: storage.SweepData) -> None:
     assert a.config == b.config
 
 
-def fake_instance(task: sweep.InstanceTask) -> sweep.InstanceResult:
+def fake_instance(task: sweep.InstanceTask) -> storage.InstanceResult:
     """A deterministic stand-in for `solve_instance` (no solver)."""
     n = len(task.schemes)
     rate = np.array([task.scenario.antennas + 0.1 * task.r + 0.01 * i for i in range(n)])
-    return sweep.InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
-                                np.ones(n, dtype=np.int64), ("",) * n, 0.01)
+    return storage.InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
+                                  np.ones(n, dtype=np.int64), ("",) * n, 0.01)
 
 
 # =========================================================================== configuration
@@ -153,7 +155,7 @@ def test_interrupted_sweep_resumes_with_the_same_numbers(reference: storage.Swee
     out = tmp_path / "s.h5"
     commits: list[tuple[int, int]] = []
 
-    def stop_after_two(data: storage.SweepData, res: sweep.InstanceResult | None) -> None:
+    def stop_after_two(data: storage.SweepData, res: storage.InstanceResult | None) -> None:
         commits.append((res.k, res.r))
         if len(commits) == 2:
             raise KeyboardInterrupt
@@ -182,7 +184,7 @@ def test_killed_sweep_process_resumes(reference: storage.SweepData, base_toml: P
                                       tmp_path: Path) -> None:
     """SIGKILL the CLI mid-sweep: the file stays valid, the same command finishes it."""
     out = tmp_path / "killed.h5"
-    cmd = [sys.executable, "-m", "nlp_isac.cli", *cli_args(out, base_toml)]
+    cmd = [sys.executable, "-m", "nlp_isac.cli.app", *cli_args(out, base_toml)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
@@ -256,16 +258,16 @@ def test_a_verified_run_that_stopped_short_says_how() -> None:
 
 def test_one_infeasible_scheme_leaves_the_others(monkeypatch: pytest.MonkeyPatch,
                                                  tmp_path: Path) -> None:
-    from nlp_isac import schemes
+    from nlp_isac.methods import api
 
-    real = schemes.check_inputs
+    real = api.check_inputs
 
     def check(sc: Scenario, names: list[str], method: str = "ao") -> None:
         if "mrt" in names:
             raise ScenarioError("gamma_e", "mrt cannot meet it (test)")
         real(sc, names, method)
 
-    monkeypatch.setattr(schemes, "check_inputs", check)
+    monkeypatch.setattr(api, "check_inputs", check)
     cfg = storage.SweepConfig(antennas=(2,), runs=1, seed=3, base=BASE, options=OPTIONS,
                             schemes=("proposed", "no_sensing_security", "mrt"))
     data = sweep.run_sweep(cfg, tmp_path / "one.h5")
@@ -304,7 +306,7 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
                                                 caplog: pytest.LogCaptureFixture) -> None:
     calls = {"n": 0}
 
-    def flaky(task: sweep.InstanceTask) -> sweep.InstanceResult:
+    def flaky(task: sweep.InstanceTask) -> storage.InstanceResult:
         calls["n"] += 1
         if (task.k, task.r) == (1, 0):
             raise RuntimeError("boom")
@@ -312,7 +314,7 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
 
     monkeypatch.setattr(sweep, "solve_instance", flaky)
     out = tmp_path / "e.h5"
-    with caplog.at_level("WARNING", logger="nlp_isac.sweep"):
+    with caplog.at_level("WARNING", logger="nlp_isac.study.sweep"):
         data = sweep.run_sweep(TINY, out)
     assert set(data.status[:, 1, 0]) == {storage.ERROR}
     assert "RuntimeError: boom" in data.message[0, 1, 0]
@@ -461,8 +463,8 @@ def test_reproduce_quick_within_five_minutes(tmp_path: Path) -> None:
 
 
 def test_default_schemes_follow_the_method() -> None:
-    from nlp_isac.commands import sweep as sweep_cmd
-    from nlp_isac.schemes import methods
+    from nlp_isac.cli.commands import sweep as sweep_cmd
+    from nlp_isac.methods.api import methods
 
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
@@ -476,10 +478,10 @@ def test_default_schemes_follow_the_method() -> None:
 
 def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) -> None:
     """"Seed 1, run r" is the same node placement in the sweep, the benchmark and the solver
-    study (one generator, `nlp_isac.scenario.random_scenario`)."""
+    study (one generator, `nlp_isac.core.scenario.random_scenario`)."""
     import importlib
 
-    from nlp_isac.scenario import random_scenario
+    from nlp_isac.core.scenario import random_scenario
 
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
     bench = importlib.import_module("bench")

@@ -1,5 +1,5 @@
 """The fixed tangent basis of the joint NLP (``parameterization="tangent"``,
-`nlp_isac.subspace.tangent_map`, `nlp_isac.casadi_model.tangent_trajectory_functions`)."""
+`nlp_isac.model.subspace.tangent_map`, `nlp_isac.symbolic.graphs.tangent_trajectory_functions`)."""
 
 from __future__ import annotations
 
@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 from test_subspace import assert_forms_match, mirror_scenario
 
-from nlp_isac import casadi_model as cm
-from nlp_isac import joint_nlp as jn
-from nlp_isac import model
-from nlp_isac import subspace as sub
-from nlp_isac.result import Result, verify
-from nlp_isac.scenario import Scenario
-from nlp_isac.schemes import solve
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods import joint as jn
+from nlp_isac.methods.api import solve
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace as sub
+from nlp_isac.model.verify import verify
+from nlp_isac.symbolic import graphs as cm
 
 SLOTS = 8
 

@@ -1,0 +1,165 @@
+"""``nlp-isac figures``: the paper's figures (PNG and PDF) from stored results.
+
+Examples
+--------
+::
+
+    nlp-isac figures --results paper.h5 sweep.h5 --out figs/
+
+A results file (``run``/``reproduce``) gives the trajectory, power, beampattern and
+convergence figures; a sweep file (``sweep``) gives the secrecy rate versus M.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+from matplotlib.backend_bases import FigureCanvasBase
+
+from nlp_isac.cli.commands import common
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import storage
+from nlp_isac.report import plots
+
+HELP = "draw the paper's figures (PNG and PDF) from results and sweep files"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``nlp-isac figures``."""
+    p.add_argument("--results", required=True, nargs="+", type=Path, metavar="FILE",
+                   help="results file(s) and/or a sweep file (HDF5), told apart by format")
+    common.add_out(p, required=True, help="folder for the figures (created)")
+    p.add_argument("--method", default=None, metavar="NAME",
+                   help="method whose designs to draw (default: ao, or the only one stored)")
+    p.add_argument("--methods", dest="method", help=argparse.SUPPRESS)
+    p.add_argument("--slot", type=int, default=10,
+                   help="1-based slot of the beampattern figure (default 10, as in the paper)")
+    p.add_argument("--formats", default="png,pdf", metavar="LIST",
+                   help="comma-separated file formats (default png,pdf)")
+    p.add_argument("--dpi", type=int, default=300,
+                   help="resolution of raster formats (default 300)")
+    p.add_argument("--width", default=None, metavar="column|page|INCHES",
+                   help="print width of every figure: an IEEE column (3.5 in), a page "
+                   "(7.16 in) or inches; text is 8 pt at that size (default: column, page "
+                   "for the multi-panel figures)")
+    common.add_verbosity(p)
+
+
+@dataclass
+class Inputs:
+    """The designs and the sweep read from the files given on the command line."""
+
+    scenario: Scenario | None = None
+    results: dict[tuple[str, str], Result] = field(default_factory=dict)
+    sweep: storage.SweepData | None = None
+    sources: list[Path] = field(default_factory=list)
+    #: "scheme/method in FILE" of each design stored as verified that fails the verifier now
+    failed_on_reading: list[str] = field(default_factory=list)
+
+
+#: Accepted ``--dpi`` (inclusive): a 6 x 4 inch figure at 1200 dpi has 35 Mpixel.
+DPI_RANGE = (10, 1200)
+
+
+def file_format(path: Path) -> str:
+    """The root ``format`` attribute of an HDF5 file (ResultsFileError when unreadable)."""
+    if not path.exists():
+        raise ResultsFileError(f"{path}: no such file")
+    if path.is_dir():
+        raise ResultsFileError(f"{path}: is a directory, expected an HDF5 file")
+    try:
+        with h5py.File(path, "r") as f:
+            value = f.attrs.get("format", None)
+    except OSError as exc:
+        raise ResultsFileError(f"{path}: not an HDF5 file or corrupt ({exc})") from exc
+    if value is None:
+        raise ResultsFileError(f"{path}: not an nlp_isac file (HDF5 without a 'format' "
+                               "attribute)")
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def load_inputs(paths: list[Path]) -> Inputs:
+    """Read results and sweep files; several results files must share one scenario.
+
+    Raises
+    ------
+    ResultsFileError
+        For a missing, corrupt or foreign file, two sweep files, or results files with
+        different scenarios.
+    """
+    out = Inputs()
+    for path in paths:
+        fmt = file_format(path)
+        if fmt == storage.FORMAT:
+            sc, stored = storage.read_results(path)
+            res = storage.reverify(sc, stored)  # stored flags and numbers are not trusted
+            for key, r in res.items():
+                if stored[key].verified and not r.verified:
+                    out.failed_on_reading.append(f"{key[0]}/{key[1]} in {path}")
+                    common.log.warning("nlp-isac: warning: %s/%s in %s fails the verifier on "
+                                       "reading (%s); reported as failed", key[0], key[1], path,
+                                       r.message[:200])
+            if out.scenario is not None and sc != out.scenario:
+                raise ResultsFileError(f"{path}: its scenario differs from that of "
+                                       f"{out.sources[0]}; give results of one scenario")
+            out.scenario = sc
+            out.results.update(res)
+        elif fmt == storage.SWEEP_FORMAT:
+            if out.sweep is not None:
+                raise ResultsFileError(f"{path}: only one sweep file can be drawn at a time")
+            out.sweep = storage.read_sweep(path)
+        else:
+            raise ResultsFileError(f"{path}: is an {fmt!r} file, expected an "
+                                   f"{storage.FORMAT!r} or {storage.SWEEP_FORMAT!r} file")
+        out.sources.append(path)
+    return out
+
+
+def parse_formats(text: str) -> tuple[str, ...]:
+    """``"png,pdf"`` -> ("png", "pdf") (ScenarioError for an unknown format)."""
+    known = FigureCanvasBase.get_supported_filetypes()
+    fmts = tuple(f.strip().lower().lstrip(".") for f in text.split(",") if f.strip())
+    if not fmts:
+        raise ScenarioError("--formats", "is empty", "e.g. png,pdf")
+    for f in fmts:
+        if f not in known:
+            raise ScenarioError("--formats", f"unknown format {f!r}",
+                                "choose from " + ", ".join(sorted(known)))
+    return fmts
+
+
+def make_output_dir(path: Path) -> None:
+    """Create ``path`` (ResultsFileError when impossible)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ResultsFileError(f"cannot create {path}: {exc.strerror}") from exc
+    if not os.access(path, os.W_OK):
+        raise ResultsFileError(f"cannot write into {path}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``nlp-isac figures``."""
+    formats = parse_formats(args.formats)
+    lo, hi = DPI_RANGE
+    if not lo <= args.dpi <= hi:
+        raise ScenarioError("--dpi", f"is {args.dpi}", f"use {lo} to {hi} dots per inch")
+    if args.width is not None:
+        plots.figure_width(args.width)  # bad width: exit 2 before reading anything
+    inputs = load_inputs(list(args.results))
+    if inputs.scenario is not None and inputs.results:
+        plots.check_slot(inputs.scenario, args.slot)
+    with common.staged_output(args.out) as stage:   # nothing partial on failure
+        written = plots.write_figures(stage, scenario=inputs.scenario,
+                                      results=inputs.results or None, sweep=inputs.sweep,
+                                      method=args.method, slot=args.slot, formats=formats,
+                                      dpi=args.dpi, width=args.width)
+    for path in written:
+        print(args.out / Path(path).name)
+    return 1 if inputs.failed_on_reading else 0

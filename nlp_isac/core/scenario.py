@@ -1,0 +1,670 @@
+"""The `Scenario`: geometry, radio and flight parameters of one design problem.
+
+A frozen dataclass with SI units in the field names, validated on construction. Solver options
+are kept out of it (they are passed to the solvers). The defaults are the paper's simulation
+settings; `data/paper_default.toml` holds the same values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import numbers
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nlp_isac.core import propulsion
+from nlp_isac.core.errors import ScenarioError, echo
+
+Point = tuple[float, float]
+
+_POINT_FIELDS = ("start_m", "end_m", "user_m")
+#: Node fields that take one point or a list of points (T targets, J eavesdroppers).
+_NODE_FIELDS = ("target_m", "eavesdropper_m")
+#: Per-node fields: a scalar or one value per node of the named node field.
+_PER_NODE_FIELDS = {"gamma_t": "target_m", "gamma_e": "eavesdropper_m",
+                    "eavesdropper_error_m": "eavesdropper_m"}
+_INT_FIELDS = ("slots", "antennas")
+#: Constants of the rotary-wing propulsion power model (Zeng, Xu, Zhang, IEEE TWC 2019).
+ENERGY_FIELDS = ("blade_profile_power_w", "induced_power_w", "rotor_tip_speed_m_s",
+                 "mean_rotor_induced_velocity_m_s", "fuselage_drag_ratio", "air_density_kg_m3",
+                 "rotor_solidity", "rotor_disc_area_m2")
+_POSITIVE_FIELDS = ("altitude_m", "duration_s", "v_max_m_s", "p_max_w") + ENERGY_FIELDS
+_FLOAT_FIELDS = _POSITIVE_FIELDS + ("beta0_db", "noise_dbm")
+#: Most targets / eavesdroppers of one scenario.
+MAX_NODES_PER_ROLE = 64
+
+#: Inclusive range of every numeric field (units as in the names; for the points: each
+#: coordinate). Wide enough for any physical scenario, narrow enough that every derived
+#: quantity (beta_0, sigma^2, the scaled thresholds) stays a normal float. Sizes are further
+#: bounded by the memory/time estimate of `nlp_isac.planning.initial.check_size`
+#: (docs/scenarios.md).
+BOUNDS: dict[str, tuple[float, float]] = {
+    "coordinate_m": (-1e6, 1e6),
+    "altitude_m": (1e-3, 1e5),
+    "duration_s": (1e-3, 1e7),
+    "slots": (2, 1_000_000),
+    "v_max_m_s": (1e-3, 1e5),
+    "antennas": (1, 1_000_000),
+    "p_max_w": (1e-9, 1e6),
+    "beta0_db": (-200.0, 50.0),
+    "noise_dbm": (-200.0, 50.0),
+    "gamma_t": (1e-15, 1e6),
+    "gamma_e": (1e-15, 1e6),
+    "eavesdropper_error_m": (0.0, 1e5),
+    "energy_budget_j": (1e-6, 1e12),
+    "blade_profile_power_w": (1e-6, 1e7),
+    "induced_power_w": (1e-6, 1e7),
+    "rotor_tip_speed_m_s": (1e-3, 1e4),
+    "mean_rotor_induced_velocity_m_s": (1e-3, 1e3),
+    "fuselage_drag_ratio": (1e-6, 1e3),
+    "air_density_kg_m3": (1e-6, 1e3),
+    "rotor_solidity": (1e-6, 1.0),
+    "rotor_disc_area_m2": (1e-6, 1e4),
+}
+_UNITS = {"coordinate_m": "m", "altitude_m": "m", "duration_s": "s", "v_max_m_s": "m/s",
+          "p_max_w": "W", "beta0_db": "dB", "noise_dbm": "dBm", "gamma_t": "W/m^2",
+          "gamma_e": "W/m^2", "slots": "", "antennas": "", "eavesdropper_error_m": "m",
+          "energy_budget_j": "J", "blade_profile_power_w": "W", "induced_power_w": "W",
+          "rotor_tip_speed_m_s": "m/s", "mean_rotor_induced_velocity_m_s": "m/s",
+          "fuselage_drag_ratio": "", "air_density_kg_m3": "kg/m^3", "rotor_solidity": "",
+          "rotor_disc_area_m2": "m^2"}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One secure UAV-ISAC design problem (the paper's system model, Section II).
+
+    Parameters
+    ----------
+    start_m, end_m : (float, float)
+        Horizontal start and end points rho_I, rho_F of the UAV, metres (eq. (1)).
+    user_m : (float, float)
+        Horizontal position s_u of the user, metres.
+    target_m, eavesdropper_m : (float, float) or sequence of them
+        Horizontal positions of the T >= 1 targets and the J >= 1 eavesdroppers (their
+        estimated positions), metres. One node is stored as a point (the paper), several as
+        a tuple of points; new code reads the arrays `targets` (T, 2), `eavesdroppers` (J, 2).
+    altitude_m : float
+        Flight altitude D, metres.
+    duration_s : float
+        Service duration T, seconds; the slot length is ``t_s = T / N``.
+    slots : int
+        Number of slots N (at least 2).
+    v_max_m_s : float
+        Maximum speed, m/s; the per-slot displacement bound is ``V_max = v_max t_s`` (eq. (2)).
+    antennas : int
+        Number M of antennas of the vertical half-wavelength ULA.
+    p_max_w : float
+        Per-slot transmit power budget P_max, watts (eq. (13e)).
+    beta0_db : float
+        Channel power gain at 1 m, dB. The paper prints "-30 dBm"; its published SINRs only
+        fit -60 dB (linear 1e-6), the default here.
+    noise_dbm : float
+        Receiver noise power sigma^2, dBm.
+    gamma_t, gamma_e : float or sequence of float
+        Beampattern thresholds Gamma_t, Gamma_e (watts per square metre of distance):
+        target floor ``zeta_t >= Gamma_t d_t^2`` (13c) of every target, eavesdropper cap
+        ``zeta_e <= Gamma_e d_e^2`` (13d) of every eavesdropper; a scalar or one value per
+        node (arrays `gamma_t_all` (T,), `gamma_e_all` (J,)).
+    eavesdropper_error_m : float or sequence of float
+        Radius of the horizontal disk around each estimated eavesdropper position that
+        contains the true one, metres (default 0: known exactly); array `error_m` (J,). The
+        secrecy rate is against the worst position of every disk and the cap (13d) holds
+        on the whole disk (`nlp_isac.model.uncertainty`).
+    energy_budget_j : float or None
+        Cap on the propulsion energy of the flight, joules (`nlp_isac.model.energy`); None (the
+        default): no limit.
+    blade_profile_power_w, induced_power_w, rotor_tip_speed_m_s,
+    mean_rotor_induced_velocity_m_s, fuselage_drag_ratio, air_density_kg_m3, rotor_solidity,
+    rotor_disc_area_m2 : float
+        Constants P0, P_i, U_tip, v0, d0, rho_air, s, A of the rotary-wing power model
+        P(V) (Zeng, Xu and Zhang, IEEE TWC 2019), with that paper's values as defaults.
+    """
+
+    start_m: Point = (300.0, 400.0)
+    end_m: Point = (300.0, 600.0)
+    user_m: Point = (250.0, 520.0)
+    target_m: Point | tuple[Point, ...] = (250.0, 480.0)
+    eavesdropper_m: Point | tuple[Point, ...] = (350.0, 500.0)
+    altitude_m: float = 200.0
+    duration_s: float = 12.0
+    slots: int = 24
+    v_max_m_s: float = 25.0
+    antennas: int = 4
+    p_max_w: float = 1.0
+    beta0_db: float = -60.0
+    noise_dbm: float = -90.0
+    gamma_t: float | tuple[float, ...] = 1e-6
+    gamma_e: float | tuple[float, ...] = 1e-6
+    eavesdropper_error_m: float | tuple[float, ...] = 0.0
+    energy_budget_j: float | None = None
+    blade_profile_power_w: float = 79.86
+    induced_power_w: float = 88.63
+    rotor_tip_speed_m_s: float = 120.0
+    mean_rotor_induced_velocity_m_s: float = 4.03
+    fuselage_drag_ratio: float = 0.6
+    air_density_kg_m3: float = 1.225
+    rotor_solidity: float = 0.05
+    rotor_disc_area_m2: float = 0.503
+
+    def __post_init__(self) -> None:
+        for name in _POINT_FIELDS:
+            object.__setattr__(self, name, _as_point(name, getattr(self, name)))
+        for name in _NODE_FIELDS:
+            object.__setattr__(self, name, _as_points(name, getattr(self, name)))
+        for name, node_field in _PER_NODE_FIELDS.items():
+            count = len(_point_list(getattr(self, node_field)))
+            object.__setattr__(self, name,
+                               _as_per_node(name, getattr(self, name), count, node_field))
+        if self.energy_budget_j is not None:
+            object.__setattr__(self, "energy_budget_j",
+                               _as_float("energy_budget_j", self.energy_budget_j))
+        for name in _INT_FIELDS:
+            object.__setattr__(self, name, _as_int(name, getattr(self, name)))
+        for name in _FLOAT_FIELDS:
+            object.__setattr__(self, name, _as_float(name, getattr(self, name)))
+        if self.slots < 2:
+            raise ScenarioError("slots", f"is {echo(self.slots)}", "use at least 2 slots")
+        if self.antennas < 1:
+            raise ScenarioError("antennas", f"is {echo(self.antennas)}",
+                                "use at least 1 antenna")
+        for name in _POSITIVE_FIELDS:
+            if not getattr(self, name) > 0.0:
+                raise ScenarioError(name, f"is {getattr(self, name)!r}", "it must be positive")
+        for name in ("gamma_t", "gamma_e"):
+            for value in _values(getattr(self, name)):
+                if not value > 0.0:
+                    raise ScenarioError(name, f"has {value!r}", "every threshold must be "
+                                        "positive")
+        for value in _values(self.eavesdropper_error_m):
+            if value < 0.0:
+                raise ScenarioError("eavesdropper_error_m", f"has {echo(value)}",
+                                    "a radius must be >= 0 (0: position known exactly)")
+        for name in _INT_FIELDS + _FLOAT_FIELDS:
+            _check_range(name, getattr(self, name))
+        for name in _PER_NODE_FIELDS:
+            for value in _values(getattr(self, name)):
+                _check_range(name, value)
+        for name in _POINT_FIELDS:
+            for value in getattr(self, name):
+                _check_range("coordinate_m", value, name)
+        for name in _NODE_FIELDS:
+            for point in _point_list(getattr(self, name)):
+                for value in point:
+                    _check_range("coordinate_m", value, name)
+        straight = math.dist(self.start_m, self.end_m)
+        reach = self.max_path_m
+        if straight > reach * (1.0 + 1e-12):
+            raise ScenarioError(
+                "end_m",
+                f"is {straight:.2f} m from start_m but at most (N-1)*v_max*t_s = {reach:.2f} m "
+                "can be flown",
+                "move end_m closer, or raise v_max_m_s, duration_s or slots",
+            )
+        if self.energy_budget_j is not None:
+            _check_range("energy_budget_j", self.energy_budget_j)
+            propulsion.check_budget(self)  # after the fields it reads are validated
+
+    # ----------------------------------------------------------------- derived quantities
+    @property
+    def slot_s(self) -> float:
+        """Slot length t_s = T / N, seconds."""
+        return self.duration_s / self.slots
+
+    @property
+    def v_step_m(self) -> float:
+        """Maximum displacement per slot V_max = v_max t_s, metres (eq. (2))."""
+        return self.v_max_m_s * self.slot_s
+
+    @property
+    def max_path_m(self) -> float:
+        """Longest flyable path (N - 1) V_max, metres."""
+        return (self.slots - 1) * self.v_step_m
+
+    @property
+    def beta0(self) -> float:
+        """Reference channel power gain beta_0, linear."""
+        return 10.0 ** (self.beta0_db / 10.0)
+
+    @property
+    def noise_w(self) -> float:
+        """Noise power sigma^2, watts."""
+        return 10.0 ** ((self.noise_dbm - 30.0) / 10.0)
+
+    # ----------------------------------------------------------------- node arrays
+    @property
+    def targets(self) -> np.ndarray:
+        """Target positions, (T, 2) float, metres."""
+        return np.array(_point_list(self.target_m), dtype=float).reshape(-1, 2)
+
+    @property
+    def eavesdroppers(self) -> np.ndarray:
+        """Estimated eavesdropper positions, (J, 2) float, metres."""
+        return np.array(_point_list(self.eavesdropper_m), dtype=float).reshape(-1, 2)
+
+    @property
+    def n_targets(self) -> int:
+        """Number T of targets."""
+        return len(_point_list(self.target_m))
+
+    @property
+    def n_eavesdroppers(self) -> int:
+        """Number J of eavesdroppers."""
+        return len(_point_list(self.eavesdropper_m))
+
+    @property
+    def gamma_t_all(self) -> np.ndarray:
+        """Target thresholds Gamma_t, (T,) float, W/m^2 (13c)."""
+        return np.broadcast_to(np.asarray(self.gamma_t, dtype=float), (self.n_targets,)).copy()
+
+    @property
+    def gamma_e_all(self) -> np.ndarray:
+        """Eavesdropper thresholds Gamma_e, (J,) float, W/m^2 (13d)."""
+        return np.broadcast_to(np.asarray(self.gamma_e, dtype=float),
+                               (self.n_eavesdroppers,)).copy()
+
+    @property
+    def error_m(self) -> np.ndarray:
+        """Error-disk radii of the eavesdroppers, (J,) float, metres."""
+        return np.broadcast_to(np.asarray(self.eavesdropper_error_m, dtype=float),
+                               (self.n_eavesdroppers,)).copy()
+
+    @property
+    def uncertain(self) -> bool:
+        """Whether any eavesdropper position is uncertain (a radius > 0)."""
+        return bool(np.any(self.error_m > 0.0))
+
+    @property
+    def nodes_m(self) -> np.ndarray:
+        """Every ground node, (K, 2) float, metres: rows user, targets, eavesdroppers."""
+        return np.vstack([np.asarray(self.user_m, dtype=float)[None], self.targets,
+                          self.eavesdroppers])
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        """Role of each row of `nodes_m`: "user", "target" (T times), "eavesdropper" (J)."""
+        return ("user",) + ("target",) * self.n_targets + ("eavesdropper",) * \
+            self.n_eavesdroppers
+
+    @property
+    def features(self) -> frozenset[str]:
+        """What this scenario needs beyond the paper's problem: a subset of `FEATURES`."""
+        out = set()
+        if self.n_targets > 1 or self.n_eavesdroppers > 1:
+            out.add("multiple_nodes")
+        if self.uncertain:
+            out.add("uncertainty")
+        if self.energy_budget_j is not None:
+            out.add("energy_budget")
+        return frozenset(out)
+
+    def without_duplicates(self) -> Scenario:
+        """The same problem with exact duplicate nodes dropped.
+
+        A target repeated with its threshold, or an eavesdropper repeated with its
+        threshold and radius, adds only copies of constraints and of the worst-case term
+        (the worst of two equal rates is that rate). Methods solve this scenario (fewer,
+        non-degenerate constraints) and the verifier judges the design on the original, so
+        such a repetition changes no result.
+        """
+        def distinct(points, *per):
+            keep: list[int] = []
+            seen: set[tuple] = set()
+            for i, p in enumerate(points):
+                key = (tuple(p),) + tuple(float(v[i]) for v in per)
+                if key not in seen:
+                    seen.add(key)
+                    keep.append(i)
+            return keep
+
+        def pick(value, keep, count):
+            vals = _values(value)
+            if len(vals) == 1:
+                return value
+            out = tuple(vals[i] for i in keep)
+            return out[0] if len(out) == 1 else out
+
+        def pts(points, keep):
+            out = tuple((float(points[i][0]), float(points[i][1])) for i in keep)
+            return out[0] if len(out) == 1 else out
+
+        t = distinct(self.targets, self.gamma_t_all)
+        e = distinct(self.eavesdroppers, self.gamma_e_all, self.error_m)
+        if len(t) == self.n_targets and len(e) == self.n_eavesdroppers:
+            return self
+        return self.replace(target_m=pts(self.targets, t),
+                            gamma_t=pick(self.gamma_t, t, self.n_targets),
+                            eavesdropper_m=pts(self.eavesdroppers, e),
+                            gamma_e=pick(self.gamma_e, e, self.n_eavesdroppers),
+                            eavesdropper_error_m=pick(self.eavesdropper_error_m, e,
+                                                      self.n_eavesdroppers))
+
+    # ----------------------------------------------------------------- conversion
+    def replace(self, **changes: Any) -> Scenario:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The scenario as plain TOML-ready values (points as lists, node lists as lists of
+        lists).
+
+        The fields added for several nodes, error disks and energy budgets are left out
+        while they hold their defaults' meaning (no disk, no budget: the energy constants
+        then play no part), so a paper-shaped scenario gives the same 15 keys as before.
+        """
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name == "eavesdropper_error_m" and not self.uncertain:
+                continue
+            if (f.name == "energy_budget_j" or f.name in ENERGY_FIELDS) and \
+                    self.energy_budget_j is None:
+                continue
+            if isinstance(value, tuple):
+                value = [list(v) if isinstance(v, tuple) else v for v in value]
+            out[f.name] = value
+        return out
+
+    def to_toml(self) -> str:
+        """The full scenario as TOML text (`repr`-exact floats; see `to_dict`)."""
+        lines = []
+        for key, value in self.to_dict().items():
+            lines.append(f"{key} = {_toml_value(value)}")
+        return "\n".join(lines) + "\n"
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """The TOML keys a scenario file may contain."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], source: str = "scenario") -> Scenario:
+        """Build a scenario from a mapping; missing keys take the paper's values.
+
+        Raises
+        ------
+        ScenarioError
+            For an unknown key (with the closest valid key as a hint) or a bad value.
+        """
+        known = cls.field_names()
+        for key in data:
+            if key not in known:
+                name = key if len(key) <= 40 else key[:35] + "[...]"
+                raise ScenarioError(name, f"unknown key in {source}", _suggest(key, known))
+        return cls(**dict(data))
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> Scenario:
+        """Load a scenario TOML file (keys as in `data/paper_default.toml`)."""
+        path = Path(path)
+        try:
+            with path.open("rb") as fh:
+                raw = fh.read(MAX_FILE_BYTES + 1)
+        except OSError as exc:
+            raise ScenarioError("--scenario", f"cannot read {path}: {exc.strerror}") from exc
+        if len(raw) > MAX_FILE_BYTES:
+            raise ScenarioError("--scenario", f"{path} is larger than {MAX_FILE_BYTES} bytes",
+                                "a scenario file holds 15 short lines")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError("--scenario", f"{path} is not UTF-8 text (byte {exc.start}: "
+                                f"{raw[exc.start:exc.start + 1]!r})",
+                                "save it as UTF-8") from None
+        return cls.from_toml_text(text, source=str(path))
+
+    @classmethod
+    def from_toml_text(cls, text: str, source: str = "scenario") -> Scenario:
+        """Parse scenario TOML text."""
+        text = text.removeprefix("\ufeff")  # a UTF-8 byte-order mark is accepted
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(source, f"is not valid TOML: {exc}") from None
+        except ValueError as exc:  # e.g. an integer literal of thousands of digits
+            raise ScenarioError(source, f"is not a valid scenario: {echo(str(exc), 80)}"
+                                ) from None
+        except RecursionError:
+            raise ScenarioError(source, "is nested too deeply to be a scenario",
+                                "write each field as a number or a point [x, y]") from None
+        return cls.from_dict(data, source=source)
+
+
+#: Largest scenario file read (bytes); the full scenario takes about 400.
+MAX_FILE_BYTES = 1 << 16
+
+
+def paper_scenario() -> Scenario:
+    """The paper's simulation scenario (all defaults)."""
+    return Scenario()
+
+
+# --------------------------------------------------------------------- random scenarios
+Region = tuple[tuple[float, float], tuple[float, float]]
+
+#: The paper's node region [200, 400] x [400, 600] m, as ((x_min, x_max), (y_min, y_max)).
+PAPER_REGION_M: Region = ((200.0, 400.0), (400.0, 600.0))
+
+
+def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M, *,
+                     targets: int = 1, eavesdroppers: int = 1) -> np.ndarray:
+    """Uniform ground-node positions of ``runs`` random scenarios (the one generator).
+
+    Run ``r`` is `run_positions` ``(seed, r)``, so positions do not depend on ``runs`` (the
+    first 20 runs of a 100-run sweep are those of a 20-run sweep) and "seed 1, run 3" is the
+    same placement in the sweep, the benchmarks and the studies.
+
+    Parameters
+    ----------
+    seed : int
+        Non-negative seed.
+    runs : int
+    region_m : ((x_min, x_max), (y_min, y_max))
+        Metres; default the paper's region.
+    targets, eavesdroppers : int
+        Nodes per role (T, J >= 1).
+
+    Returns
+    -------
+    (runs, 1 + T + J, 2) float
+        Horizontal positions, metres, rows as `Scenario.nodes_m`: user, targets,
+        eavesdroppers.
+    """
+    out = np.empty((runs, 1 + targets + eavesdroppers, 2))
+    for r in range(runs):
+        out[r] = run_positions(seed, r, region_m, targets=targets, eavesdroppers=eavesdroppers)
+    return out
+
+
+def run_positions(seed: int, run: int, region_m: Region = PAPER_REGION_M, *,
+                  redraw: int = 0, targets: int = 1, eavesdroppers: int = 1) -> np.ndarray:
+    """Positions of random scenario ``run`` of ``seed``, (1 + T + J, 2) metres (rows user,
+    targets, eavesdroppers; the paper's (3, 2) for T = J = 1).
+
+    Drawn from ``SeedSequence(seed, spawn_key=(run,))``; ``redraw = j > 0`` draws the j-th
+    replacement of that run from ``spawn_key=(run, j)`` (for studies that need scenarios whose
+    thresholds can be met: they redraw a run that cannot). The first three rows are drawn
+    first, as (user, target 1, eavesdropper 1), so a run with more nodes keeps the
+    placement of its one-target, one-eavesdropper version and adds nodes to it.
+    """
+    if targets < 1 or eavesdroppers < 1:
+        raise ValueError("targets and eavesdroppers must be >= 1")
+    key = (run,) if redraw == 0 else (run, redraw)
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+    (x0, x1), (y0, y1) = region_m
+    u = rng.random((1 + targets + eavesdroppers, 2))
+    pts = np.stack([x0 + (x1 - x0) * u[:, 0], y0 + (y1 - y0) * u[:, 1]], axis=-1)
+    # draw order: user, target 1, eavesdropper 1, further targets, further eavesdroppers
+    order = [0, 1] + list(range(3, 2 + targets)) + [2] + list(range(2 + targets,
+                                                                     1 + targets + eavesdroppers))
+    return pts[order]
+
+
+def place_nodes(base: Scenario, positions: np.ndarray, targets: int | None = None) -> Scenario:
+    """``base`` with its ground nodes at ``positions`` ((1 + T + J, 2) metres, rows as
+    `Scenario.nodes_m`).
+
+    ``targets`` is T (default: the base's T when the row count allows it, else 1). Per-node
+    values of the base (thresholds, radii) are kept when their count matches, else their
+    first value is used for every node.
+    """
+    p = np.asarray(positions, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 3:
+        raise ValueError(f"positions must be (1 + T + J, 2) with T, J >= 1; got {p.shape}")
+    T = targets if targets is not None else (base.n_targets if p.shape[0] - 1 - base.n_targets
+                                             >= 1 else 1)
+    J = p.shape[0] - 1 - T
+    if T < 1 or J < 1:
+        raise ValueError(f"positions {p.shape} do not hold {T} targets and an eavesdropper")
+
+    def pts(rows: np.ndarray) -> Point | tuple[Point, ...]:
+        out = tuple((float(x), float(y)) for x, y in rows)
+        return out[0] if len(out) == 1 else out
+
+    def per(value: float | tuple[float, ...], count: int) -> float | tuple[float, ...]:
+        values = _values(value)
+        return value if len(values) in (1, count) else values[0]
+
+    return base.replace(user_m=(float(p[0, 0]), float(p[0, 1])), target_m=pts(p[1:1 + T]),
+                        eavesdropper_m=pts(p[1 + T:]), gamma_t=per(base.gamma_t, T),
+                        gamma_e=per(base.gamma_e, J),
+                        eavesdropper_error_m=per(base.eavesdropper_error_m, J))
+
+
+def random_scenario(seed: int, run: int, base: Scenario | None = None,
+                    region_m: Region = PAPER_REGION_M, *, redraw: int = 0, targets: int = 1,
+                    eavesdroppers: int = 1) -> Scenario:
+    """Random scenario ``run`` of ``seed``: `run_positions` placed into ``base``.
+
+    Parameters
+    ----------
+    seed, run : int
+    base : Scenario, optional
+        Everything but the node positions (default the paper's scenario).
+    region_m : ((x_min, x_max), (y_min, y_max))
+    redraw : int
+        0 for the run itself (as in the sweep), j > 0 for its j-th replacement.
+    targets, eavesdroppers : int
+        Nodes per role (T, J).
+    """
+    pos = run_positions(seed, run, region_m, redraw=redraw, targets=targets,
+                        eavesdroppers=eavesdroppers)
+    return place_nodes(Scenario() if base is None else base, pos, targets=targets)
+
+
+# --------------------------------------------------------------------- helpers
+def _toml_value(value: Any) -> str:
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return str(value)
+    return _toml_float(value)
+
+
+def _point_list(value: Point | tuple[Point, ...]) -> tuple[Point, ...]:
+    """The points of a node field: one point -> a one-tuple of it."""
+    if len(value) and isinstance(value[0], tuple):
+        return value  # type: ignore[return-value]
+    return (value,)  # type: ignore[return-value]
+
+
+def _values(value: float | tuple[float, ...]) -> tuple[float, ...]:
+    return value if isinstance(value, tuple) else (value,)
+
+
+def _as_points(name: str, value: Any) -> Point | tuple[Point, ...]:
+    """One point (kept as a point) or a non-empty list of points (a one-element list is
+    normalized to its point)."""
+    if (not isinstance(value, str | bytes | Mapping) and hasattr(value, "__len__")
+            and len(value) > 0 and all(hasattr(v, "__len__") and not isinstance(v, str | bytes)
+                                       for v in value)):
+        if len(value) > MAX_NODES_PER_ROLE:
+            raise ScenarioError(name, f"lists {len(value)} nodes",
+                                f"at most {MAX_NODES_PER_ROLE} are supported")
+        points = tuple(_as_point(f"{name}[{i}]", v) for i, v in enumerate(value))
+        return points[0] if len(points) == 1 else points
+    if hasattr(value, "__len__") and not isinstance(value, str | bytes | Mapping) and \
+            len(value) == 0:
+        raise ScenarioError(name, "is an empty list", f"give at least one point: {name} = "
+                            "[x, y] or [[x1, y1], [x2, y2]]")
+    return _as_point(name, value)
+
+
+def _as_per_node(name: str, value: Any, count: int, node_field: str) -> float | tuple[float, ...]:
+    """A scalar (for every node) or one value per node of ``node_field``."""
+    if isinstance(value, str | bytes | Mapping) or not hasattr(value, "__len__"):
+        return _as_float(name, value)
+    values = tuple(_as_float(f"{name}[{i}]", v) for i, v in enumerate(value))
+    if len(values) == 1:
+        return values[0]
+    if len(values) != count:
+        raise ScenarioError(name, f"lists {len(values)} values but {node_field} has {count} "
+                            f"point{'s' if count != 1 else ''}",
+                            f"give one value per point of {node_field}, or a single value "
+                            "for all")
+    return values
+
+
+def _toml_float(x: float) -> str:
+    text = repr(float(x))
+    return text if ("e" in text or "." in text or "inf" in text or "nan" in text) else text + ".0"
+
+
+def _suggest(key: str, known: tuple[str, ...]) -> str:
+    close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
+    hint = f"did you mean '{close[0]}'? " if close else ""
+    return hint + "valid keys: " + ", ".join(known)
+
+
+def _check_range(key: str, value: float, name: str | None = None) -> None:
+    """Raise `ScenarioError` naming ``name`` (default ``key``) when ``value`` is outside
+    ``BOUNDS[key]``."""
+    lo, hi = BOUNDS[key]
+    if lo <= value <= hi:
+        return
+    unit = f" {_UNITS[key]}" if _UNITS[key] else ""
+    what = "each coordinate " if key == "coordinate_m" else ""
+    raise ScenarioError(name or key, f"is {echo(value)}, outside the supported range",
+                        f"{what}must lie in [{lo:g}, {hi:g}]{unit}")
+
+
+def _as_float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ScenarioError(name, f"must be a number, got {type(value).__name__} {echo(value)}")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond the float range
+        raise ScenarioError(name, f"is {echo(value)}, outside the supported range") from None
+    if not math.isfinite(value):
+        raise ScenarioError(name, f"must be finite, got {value!r}")
+    return value
+
+
+def _as_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        hint = ""
+        if isinstance(value, float) and value.is_integer():
+            hint = f"write {name} = {int(value)}"
+        raise ScenarioError(name, f"must be an integer, got {type(value).__name__} "
+                            f"{echo(value)}", hint)
+    return int(value)
+
+
+def _as_point(name: str, value: Any) -> Point:
+    if isinstance(value, Mapping):
+        keys = sorted(str(k) for k in value)
+        hint = f"write {name} = [x, y]"
+        if set(keys) == {"x", "y"}:
+            hint = f"write {name} = [{echo(value['x'], 20)}, {echo(value['y'], 20)}]"
+        raise ScenarioError(name, f"must be a point [x, y] in metres, got a table with keys "
+                            f"{echo(keys)}", hint)
+    if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ScenarioError(name, f"must be a point [x, y] in metres, got {echo(value)}")
+    return (_as_float(name, value[0]), _as_float(name, value[1]))

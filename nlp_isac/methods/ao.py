@@ -1,0 +1,241 @@
+"""Alternating optimization (the paper's Section III): beamforming step, trajectory step, repeat.
+
+Every iterate is feasible: the beamforming step returns its best verified point and the
+trajectory step only accepts steps that keep the true constraints, so the objective after each
+outer iteration is the verified average secrecy rate, and it never decreases.
+
+Initial trajectory (left open by the paper): the best, after one beamforming step, of the
+candidates of `nlp_isac.planning.initial.initial_candidates` (a dynamic-programming path over a
+proxy secrecy map, and the straight line when feasible), each pulled within the energy budget
+(`nlp_isac.model.energy.within_budget`) when the scenario sets one; or the point of a verified warm
+start.
+
+Registered as method ``ao`` (the trust-region SCA trajectory step, `AO_OPTIONS`) when imported;
+`nlp_isac.methods.nlp` registers ``ao_ipopt``, the same loop with the IPOPT trajectory step.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from nlp_isac.core.options import AOOptions, BeamformingOptions, TrajectoryScaOptions
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.registry import SCHEMES, Progress, SchemeSpec, register_method
+from nlp_isac.model import energy
+from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
+from nlp_isac.planning import initial
+from nlp_isac.steps.protocol import (
+    BEAMFORMING_STEPS,
+    TRAJECTORY_STEPS,
+    BeamformingStep,
+    TrajectoryStep,
+    ao_features,
+)
+from nlp_isac.steps.sdr import BeamformingResult
+
+#: Defaults of ``options["ao"]`` (from `nlp_isac.core.options.AOOptions`).
+DEFAULT_OPTIONS: dict[str, Any] = AOOptions().to_dict()
+
+
+def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    return (np.zeros((sc.slots, sc.antennas), complex),
+            np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
+
+
+def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_trajectory: bool,
+                             beam: str, scheme: str, method: str = "ao",
+                             trajectory_step: TrajectoryStep = TRAJECTORY_STEPS[
+                                 "trust_region_sca"],
+                             options: dict[str, Any] | None = None,
+                             warm_start: Result | None = None,
+                             progress: Progress | None = None) -> Result:
+    """Run the AO of the paper for one scheme.
+
+    Parameters
+    ----------
+    sensing_security : bool
+        Keep the eavesdropper cap (13d).
+    fixed_trajectory : bool
+        Straight flight: only the beamforming step runs.
+    beam : str
+        The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS` (``"optimized"``:
+        SDR+SCA; ``"mrt"``: the MRT baseline, whose beam follows rho).
+    trajectory_step : TrajectoryStep
+        `nlp_isac.steps.protocol.TrustRegionSca` (the paper) or `IpoptTrajectory`.
+    options : dict, optional
+        Nested: ``{"ao": {...}, "beamforming": {...}, "trajectory": {...}}``; see the
+        ``DEFAULT_OPTIONS`` of each module.
+    warm_start : Result, optional
+        A verified design to start from (e.g. the proposed design for the relaxation without
+        sensing security).
+
+    Returns
+    -------
+    Result
+        Unverified (the caller runs `nlp_isac.methods.registry.finalize`), holding the best verified
+        iterate, with the objective after every outer iteration.
+    """
+    bstep: BeamformingStep = BEAMFORMING_STEPS[beam]
+    options = options or {}
+    ao = {**DEFAULT_OPTIONS, **options.get("ao", {})}
+    bf_opts = options.get("beamforming", {})
+    tr_opts = options.get("trajectory", {})
+    t0 = time.perf_counter()
+    t_bf = t_tr = 0.0
+    it_bf = it_tr = 0
+    stats: dict[str, Any] = {}
+    history: list[dict[str, Any]] = []
+
+    def beams(rho: np.ndarray, init: tuple[np.ndarray, np.ndarray] | None) -> BeamformingResult:
+        nonlocal t_bf, it_bf
+        r = bstep.solve(sc, rho, sensing_security=sensing_security, init=init,
+                        options=bf_opts)
+        t_bf += r.time_s
+        it_bf += r.iterations
+        return r
+
+    # ---- starting point
+    start: tuple[np.ndarray, BeamformingResult] | None = None
+    if warm_start is not None and warm_start.trajectory_m.shape == (sc.slots, 2):
+        v = verify(sc, warm_start.trajectory_m, warm_start.b, warm_start.A_s,
+                   sensing_security=sensing_security)
+        if v.ok and (not fixed_trajectory or np.allclose(warm_start.trajectory_m,
+                                                         model.straight_trajectory(sc))):
+            rho = np.array(warm_start.trajectory_m, dtype=float)
+            start = (rho, beams(rho, (warm_start.b, warm_start.A_s)))
+            stats["initial_trajectory"] = f"warm start ({warm_start.scheme}/{warm_start.method})"
+    if start is None:
+        if fixed_trajectory:
+            candidates = {"straight": model.straight_trajectory(sc)}
+        else:
+            candidates = initial.initial_candidates(sc, sensing_security=sensing_security,
+                                                    beam=beam)
+            # a start over the energy budget is pulled towards the least-energy flight
+            for name, rho in list(candidates.items()):
+                fit = energy.within_budget(sc, rho)
+                if fit is not rho:
+                    del candidates[name]
+                    candidates[f"{name} (within the energy budget)"] = fit
+        scores = {}
+        for name, rho in candidates.items():
+            r = beams(rho, None)
+            scores[name] = r.objective if r.feasible else float("-inf")
+            if r.feasible and (start is None or r.objective > start[1].objective):
+                start = (rho, r)
+                stats["initial_trajectory"] = name
+        stats["initial_candidates"] = scores
+    if start is None:
+        b, A = _zeros_like_design(sc)
+        rho = model.straight_trajectory(sc)
+        return Result(scheme, method, Status.INFEASIBLE, rho, b, A, np.zeros(0),
+                      {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
+                       "solver": _solver_name(bstep, bf_opts, trajectory_step), **stats},
+                      message="no feasible starting design found")
+    rho, bf = start
+    b, A, f = bf.b, bf.A_s, bf.objective
+    objective_history = [f]
+    status = Status.ITERATION_LIMIT
+    message = ""
+    if progress:
+        progress({"event": "start", "scheme": scheme, "method": method, "objective": f,
+                  "initial": stats.get("initial_trajectory")})
+    if fixed_trajectory:
+        status, message = bf.status, bf.message or "beamforming step finished"
+    else:
+        accept = bstep.acceptor(sc, sensing_security=sensing_security, tol=1e-9)
+        small = 0
+        for k in range(1, int(ao["max_outer"]) + 1):
+            t_it = time.perf_counter()
+            try:
+                tr = trajectory_step(sc, rho, b, A, sensing_security=sensing_security,
+                                     options=tr_opts, accept=accept)
+                t_tr += tr.time_s
+                it_tr += tr.iterations
+                rho_new = tr.trajectory_m
+                new = beams(rho_new, (b, A))
+            except Exception as exc:  # a backend crashed: keep the last verified iterate
+                status = Status.SOLVER_ERROR
+                message = f"outer iteration {k}: {type(exc).__name__}: {exc}"
+                stats["traceback"] = traceback.format_exc(limit=5)
+                break
+            gain = new.objective - f if new.feasible else float("nan")
+            if gain > 0.0:
+                rho, b, A, f = rho_new, new.b, new.A_s, new.objective
+            objective_history.append(f)
+            history.append({"iteration": k, "objective": f,
+                            "trajectory_objective": tr.objective,
+                            "trajectory_iterations": tr.iterations,
+                            "trajectory_status": str(tr.status),
+                            "beamforming_iterations": new.iterations,
+                            "beamforming_status": str(new.status),
+                            "time_s": time.perf_counter() - t_it})
+            if not new.feasible:  # the step lost feasibility: stop at the last verified point
+                status = new.status if new.status not in (Status.CONVERGED, Status.ACCEPTABLE) \
+                    else Status.SOLVER_ERROR
+                message = f"outer iteration {k}: beamforming step failed ({new.message})"
+                break
+            if progress:
+                progress({"event": "outer", "scheme": scheme, "method": method, "iteration": k,
+                          "objective": f, "time_s": time.perf_counter() - t0})
+            small = small + 1 if gain <= float(ao["tolerance"]) * max(1.0, abs(f)) else 0
+            if small >= int(ao["patience"]):
+                status = Status.CONVERGED
+                message = f"outer improvement below tolerance {small} times in a row"
+                break
+            limit = ao["time_limit_s"]
+            if limit is not None and time.perf_counter() - t0 > float(limit):
+                status, message = Status.ITERATION_LIMIT, "time limit reached"
+                break
+        else:
+            message = "maximum number of outer iterations reached"
+    stats.update({
+        "solve_time_s": time.perf_counter() - t0,
+        "iterations": len(objective_history) - 1,
+        "solver": _solver_name(bstep, bf_opts, trajectory_step, fixed_trajectory),
+        "beamforming_time_s": t_bf,
+        "trajectory_time_s": t_tr,
+        "beamforming_iterations": it_bf,
+        "trajectory_iterations": it_tr,
+    })
+    return Result(scheme, method, status, rho, b, A, np.asarray(objective_history), stats,
+                  message=message, history=history)
+
+
+def _solver_name(bstep: BeamformingStep, bf_opts: dict[str, Any], step: TrajectoryStep,
+                 fixed: bool = False) -> str:
+    parts = [bstep.solver_name(bf_opts)]
+    if not fixed:
+        parts.append(step.solver_name)
+    return " + ".join(parts)
+
+
+# --------------------------------------------------------------------------- the method
+def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Result | None,
+        progress: Progress | None) -> Result:
+    return alternating_optimization(sc, sensing_security=spec.sensing_security,
+                                    fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
+                                    scheme=spec.name, method="ao", options=options,
+                                    warm_start=warm_start, progress=progress)
+
+
+def ao_method_features(trajectory: str) -> Callable[[SchemeSpec], frozenset[str]]:
+    """The per-scheme features of an AO with trajectory step ``trajectory`` (a key of
+    `nlp_isac.steps.protocol.TRAJECTORY_STEPS`): what its steps honour."""
+    step = TRAJECTORY_STEPS[trajectory]
+    return lambda spec: ao_features(spec.beam, spec.fixed_trajectory, step)
+
+
+#: Option sections of the AO with the trust-region SCA trajectory step.
+AO_OPTIONS: dict[str, type] = {"ao": AOOptions, "beamforming": BeamformingOptions,
+                               "trajectory": TrajectoryScaOptions}
+
+register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
+                "trajectory (cvxpy)", options=AO_OPTIONS,
+                features=ao_method_features("trust_region_sca"))

@@ -1,0 +1,589 @@
+"""An upper bound of (P1): cell bounds of F* and a DP over cells (branch and bound).
+
+Several targets and eavesdroppers, error disks (why one eavesdropper suffices)
+------------------------------------------------------------------------------
+Every cell bound below keeps *one* eavesdropper j at *one* chosen point of its disk per UAV
+position (`ChosenEavesdropper`) and drops every target floor. That is a relaxation of the
+worst-case (P2): the worst over all eavesdroppers and all disk points is at least that one
+eavesdropper's rate at that point (``R_u - max_j R_e,j <= R_u - R_e,j(e(rho))``), the cap
+(13d) must hold at every disk point (so at the chosen one), and dropping constraints can only
+raise the maximum. Each eavesdropper gives a bound; the smallest is kept (`cell_bounds`).
+
+Cell bound (phase-aligned transport; proof)
+-------------------------------------------
+Keep one eavesdropper at its chosen point and drop the floors (above). What is left of (P2)
+depends on the UAV position through five scalars: the user's gain ``g_u = beta0 / (sigma^2
+d_u^2)``, the eavesdropper's gain ``g_e`` and cap ``Gamma_e d_e^2``, and the pair of steering
+vectors ``Phi_u, Phi_e`` (norm ``sqrt(M)``) through their Gram matrix only (the problem is
+invariant under unitary maps of C^M, which keep traces and quadratic forms). Multiplying
+``Phi_e`` by a unit phase changes none of its quadratic forms, so take
+``Phi_u^H Phi_e = M c`` real, ``c = |D(c_e - c_u)| / M`` with ``D(x) = sum_m exp(j pi m x)``
+(a Dirichlet kernel of the difference of the direction cosines ``c_o = D / d_o``). The Gram
+matrix is then ``G(c) = M [[1, c], [c, 1]]``: every such matrix has the eigenvectors
+``(1, +-1)`` and eigenvalues ``M (1 +- c)``.
+
+Transport. Let ``Phi0`` be a pair with cosine ``c0`` and ``G0 = G(c0)`` (invertible for
+``c0 < 1``). ``T^H = Phi G0^{-1} Phi0^H`` maps ``Phi0`` to ``Phi``, so every design X for the
+pair ``Phi`` gives ``X0 = T X T^H`` for the pair ``Phi0`` with the same four quadratic forms,
+``X0 >= 0``, ``B0 = T B T^H <= E0`` (congruence keeps the order), and ``tr X0 <= ||T||^2
+tr X``, ``||T||^2 = lambda_max(G0^{-1} G(c)) = max((1 + c) / (1 + c0), (1 - c) / (1 - c0))``
+(the common eigenbasis). Over a cell ``c`` lies in ``[c_lo, c_hi]`` (`cosine_range`:
+rigorous), so with ``kappa = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``
+(`aligned_transport`: the c0 that minimizes it) every design anywhere in the cell is
+carried to a design of the reference pair with power ``kappa P_max``. The scalars of (P2)
+move monotonically with the distances: the user's gain raises the objective, the
+eavesdropper's lowers it (``(1 + g a) / (1 + g e)`` with ``a <= e`` decreases in g), the cap
+``Gamma_e d_e^2`` relaxes at the largest distance. Hence
+
+    sup_{rho in C} F*(rho) <= F*_relaxed
+
+with the reference pair, power ``kappa P_max``, the user's gain at ``d_u,min``, the
+eavesdropper's gain and cap at the largest chosen distance (`ChosenEavesdropper.d_max`) and
+no floor, solved by the same certified t-search (`position.certified_optimum`, upper side)
+with the constraints relaxed by the verifier's tolerance. The bound holds on the
+equidistance line too (``c = 1`` is the pair's most aligned case, ``kappa`` stays finite for
+``c0 < 1``; ``c_lo = c_hi = 1`` gives ``c0 = 1`` and ``kappa = 1``: no transport is needed).
+Near that line the user's and the eavesdropper's vectors are nearly parallel (``c`` close
+to 1 over most of the paper's region, since the vertical ULA sees only distances), where
+``1 - c`` and so F* are very sensitive to position: the cosine's range, not kappa, is what
+makes a cell's bound loose there.
+
+``log2(1 + g^2 M P_max / d_u,min^2)`` (the user's rate with all power on it, SINR_e >= 0)
+is kept as a fallback.
+
+The DP over cells
+-----------------
+Slot n's cells must lie within ``(n-1) V_max`` of rho_I and ``(N-n) V_max`` of rho_F; cells
+of consecutive slots are linked when the distance between the squares is at most V_max. Every
+flyable trajectory visits one cell per slot along links, so the best linked sequence of cell
+bounds (plus the exact bounds at rho_I and rho_F) bounds N times (P1). A cell through which no
+linked sequence beats the incumbent design *at slot n* can be dropped from slot n (every
+trajectory there is worth at most the incumbent), for good: splitting only lowers bounds and
+removes links. So each cell carries the slots at which it still matters, and only consecutive
+slots' live cells are linked: the work follows the tube of near-optimal sequences slot by
+slot. The cells on near-optimal sequences are split in four (branch and bound), each child
+keeping its parent's live slots and the smaller of its own and its parent's bound.
+
+What keeps the bound above the value: each cell's bound exceeds F* inside it (O(side)), and
+the links let a sequence of cells of side s fly up to ``V_max + sqrt(2) s`` per slot; the
+paper's trajectories fly at full speed in every slot, where speed is worth much
+(`scripts/bench_global.py --speed` measures what a faster UAV gains). The second slack needs
+no new cell bound: the last step of the branch and bound paints the cells' bounds on pixels
+much smaller than the cells and runs the DP over pixels (`pixels.pixel_bound`), whose links
+let a sequence fly only ``V_max + sqrt(2) p`` per slot, on the finest pixels that a share of
+the budget (`PIXEL_SHARE`) affords.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nlp_isac.core.result import VERIFY_RTOL
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.globalopt.pixels import pass_seconds, pixel_bound, pixel_costs
+from nlp_isac.methods.globalopt.position import PositionData, certified_optimum
+
+#: `ipm.solve_batch` tail fraction of the cell bounds (only their dual points matter).
+IPM_TAIL = 5e-3
+#: Share of the branch and bound's budget that its last step, the pixel DP
+#: (`pixels.pixel_bound`), may take: it runs on the finest pixels that fit.
+PIXEL_SHARE = 0.15
+
+__all__ = ["CellSet", "ChosenEavesdropper", "cell_bounds", "cell_dp", "chosen_eavesdropper",
+           "aligned_transport", "cosine_range", "dirichlet_abs", "relaxed_data"]
+
+
+@dataclasses.dataclass
+class CellSet:
+    """Square cells with their bounds.
+
+    Attributes
+    ----------
+    centre : (C, 2) float
+    half : (C,) float
+        Half side, metres.
+    upper : (C,) float
+        Upper bound of F* over the cell, bps/Hz (``-inf``: no feasible design in the cell).
+    """
+
+    centre: np.ndarray
+    half: np.ndarray
+    upper: np.ndarray
+
+
+def _horizontal_range(centre: np.ndarray, half: np.ndarray, node: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Exact min and max horizontal distance from squares to a ground point, (C,) each."""
+    dx = np.abs(centre[:, 0] - node[0])
+    dy = np.abs(centre[:, 1] - node[1])
+    h_min = np.hypot(np.maximum(dx - half, 0.0), np.maximum(dy - half, 0.0))
+    h_max = np.hypot(dx + half, dy + half)
+    return h_min, h_max
+
+
+def _distance_range(sc: Scenario, centre: np.ndarray, half: np.ndarray, node: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Exact min and max UAV-node distance over squares, (C,) each, metres."""
+    h_min, h_max = _horizontal_range(centre, half, np.asarray(node, float))
+    D2 = sc.altitude_m**2
+    return np.sqrt(h_min**2 + D2), np.sqrt(h_max**2 + D2)
+
+
+@dataclasses.dataclass(frozen=True)
+class ChosenEavesdropper:
+    """One eavesdropper position per UAV position of each cell, and what it implies.
+
+    The worst case over eavesdropper j's disk is at least the rate at any one point of the
+    disk, and the cap (13d) must hold at every point, so a bound of F* computed with the
+    eavesdropper at *any* chosen point ``e(rho)`` of its disk (the estimate, or a point that
+    depends on rho) is a bound of the worst-case F*. The choice here: the distance
+    ``d_e(rho) = clamp(d_u(rho), d_min(rho), d_max(rho))``, the disk distance nearest to the
+    user's (every distance of ``[d_min, d_max]`` is that of some point of the disk: the disk
+    is connected). In ``c = D/d`` (the ULA's direction cosine) the difference
+    ``c_e - c_u = clamp(0, c_lo - c_u, c_hi - c_u)`` (``c_lo = D/d_max``, ``c_hi = D/d_min``)
+    is nondecreasing in both clamp limits, so over a cell it lies in
+    ``[clamp(0, min c_lo - max c_u, min c_hi - max c_u), clamp(0, max c_lo - min c_u,
+    max c_hi - min c_u)]``, and ``d_e(rho) <= min(max d_max, max(max d_u, max d_min))``
+    (maxima and minima over the cell, exact). With radius 0 this is the estimated position.
+
+    Attributes
+    ----------
+    diff_lo, diff_hi : (C,) float
+        Interval of ``c_e - c_u`` over the cell.
+    d_max : (C,) float
+        Upper bound of ``d_e(rho)`` over the cell, metres.
+    gamma_e : float
+        The eavesdropper's cap constant Gamma_e.
+    """
+
+    diff_lo: np.ndarray
+    diff_hi: np.ndarray
+    d_max: np.ndarray
+    gamma_e: float
+
+    def take(self, idx: np.ndarray) -> ChosenEavesdropper:
+        return ChosenEavesdropper(self.diff_lo[idx], self.diff_hi[idx], self.d_max[idx],
+                                  self.gamma_e)
+
+
+def chosen_eavesdropper(sc: Scenario, centre: np.ndarray, half: np.ndarray, j: int
+                        ) -> ChosenEavesdropper:
+    """`ChosenEavesdropper` of eavesdropper j over square cells (docstring there)."""
+    D = sc.altitude_m
+    e_hat = np.asarray(sc.eavesdroppers[j], float)
+    r = float(sc.error_m[j])
+    user = np.asarray(sc.user_m, float)
+    D2 = D**2
+
+    def dist(h: np.ndarray) -> np.ndarray:
+        return np.sqrt(h**2 + D2)
+
+    hu_min, hu_max = _horizontal_range(centre, half, user)
+    he_min, he_max = _horizontal_range(centre, half, e_hat)
+    cu_min, cu_max = D / dist(hu_max), D / dist(hu_min)
+    dmax_lo, dmax_hi = dist(he_min + r), dist(he_max + r)            # range of d_max(rho)
+    dmin_lo = dist(np.maximum(he_min - r, 0.0))                     # range of d_min(rho)
+    dmin_hi = dist(np.maximum(he_max - r, 0.0))
+    clo_min, clo_max = D / dmax_hi, D / dmax_lo                     # range of c_lo(rho)
+    chi_min, chi_max = D / dmin_hi, D / dmin_lo                     # range of c_hi(rho)
+
+    def clamp0(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        return np.minimum(np.maximum(0.0, lo), hi)
+
+    diff_lo = clamp0(clo_min - cu_max, chi_min - cu_max)
+    diff_hi = clamp0(clo_max - cu_min, chi_max - cu_min)
+    d_max = np.minimum(dmax_hi, np.maximum(dist(hu_max), dmin_hi))
+    return ChosenEavesdropper(diff_lo, diff_hi, d_max, float(sc.gamma_e_all[j]))
+
+
+def dirichlet_abs(delta: np.ndarray, M: int) -> np.ndarray:
+    """``|D(delta)| = |sum_m exp(j pi m delta)| = |sin(pi M delta / 2) / sin(pi delta / 2)|``
+    (m = 0 .. M-1), the modulus of the inner product of two steering vectors whose direction
+    cosines differ by delta; same shape as delta."""
+    delta = np.asarray(delta, float)
+    den = np.sin(0.5 * np.pi * delta)
+    small = np.abs(den) < 1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        val = np.abs(np.sin(0.5 * np.pi * M * delta) / np.where(small, 1.0, den))
+    return np.minimum(np.where(small, float(M), val), float(M))
+
+
+def cosine_range(M: int, d_lo: np.ndarray, d_hi: np.ndarray, *, samples: int = 33,
+                 max_samples: int = 2049) -> tuple[np.ndarray, np.ndarray]:
+    """Rigorous range ``[c_lo, c_hi]`` of ``c = |D(delta)| / M`` over ``delta in [d_lo,
+    d_hi]``, (C,) each: the cosine of the angle between the user's and the eavesdropper's
+    steering vectors over a cell.
+
+    ``|D|`` is Lipschitz with constant ``L = pi M (M - 1) / 2`` (``|D'| <= pi sum_m m``), so
+    between samples of spacing ``2 s`` it is within ``L s`` of the nearest sample. The
+    number of samples grows with ``L (d_hi - d_lo)`` (at least ``samples``, at most
+    ``max_samples``) so that the remainder stays near ``1e-4``; the remainder is added
+    whatever the count.
+    """
+    d_lo = np.asarray(d_lo, float)
+    d_hi = np.asarray(d_hi, float)
+    L = math.pi * M * (M - 1) / 2.0
+    width = np.maximum(d_hi - d_lo, 0.0)
+    want = np.ceil(L * float(np.max(width, initial=0.0)) / (2e-4 * M)) + 1
+    n = int(min(max(samples, want), max_samples))
+    f = np.linspace(0.0, 1.0, n)
+    absd = dirichlet_abs(d_lo[:, None] + f[None, :] * width[:, None], M) / M     # (C, n)
+    rem = L * 0.5 * width / (n - 1) / M
+    return (np.clip(absd.min(axis=1) - rem, 0.0, 1.0),
+            np.clip(absd.max(axis=1) + rem, 0.0, 1.0))
+
+
+def aligned_transport(c_lo: np.ndarray, c_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference cosine ``c0`` and power factor ``kappa`` of the transport of a cell whose
+    steering-vector cosine lies in ``[c_lo, c_hi]``, (C,) each (module docstring).
+
+    ``kappa(c0) = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``: the first term
+    decreases and the second increases in c0, so the smallest kappa is where they are equal,
+    ``c0 = (c_lo + c_hi) / (2 + c_hi - c_lo)`` (inside ``[c_lo, c_hi]``; 1 when both are).
+    """
+    c_lo = np.asarray(c_lo, float)
+    c_hi = np.asarray(c_hi, float)
+    c0 = np.clip((c_lo + c_hi) / (2.0 + c_hi - c_lo), c_lo, c_hi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        second = np.where(c0 < 1.0, (1.0 - c_lo) / (1.0 - c0), 1.0)
+    return c0, np.maximum(np.maximum((1.0 + c_hi) / (1.0 + c0), second), 1.0)
+
+
+def relaxed_data(sc: Scenario, du_min: np.ndarray, ch: ChosenEavesdropper, c0: np.ndarray,
+                 kappa: np.ndarray, *, sensing_security: bool) -> PositionData:
+    """`PositionData` of the relaxed per-cell problem of one chosen eavesdropper (module
+    docstring: the phase-aligned {Phi_u, Phi_e} transport, target floors dropped).
+
+    In the orthonormal basis of the reference pair, ``Phi_u = sqrt(M) (1, 0)`` and ``Phi_e =
+    sqrt(M) (c0, sqrt(1 - c0^2))``; the user's gain at ``du_min``, the eavesdropper's gain and
+    cap at ``ch.d_max``, the power ``kappa`` (units of P_max).
+    """
+    M, P = sc.antennas, sc.p_max_w
+    g = math.sqrt(sc.beta0 / sc.noise_w)
+    C = len(c0)
+    sM = math.sqrt(M)
+    phi_u = np.zeros((C, 2))                    # real: the batched SDPs run in real arithmetic
+    phi_u[:, 0] = sM
+    phi_e = np.stack([sM * c0, sM * np.sqrt(np.maximum(1.0 - c0**2, 0.0))], axis=1)
+    sp_ = math.sqrt(P)
+    u = sp_ * (g / du_min)[:, None] * phi_u
+    e = sp_ * (g / ch.d_max)[:, None] * phi_e
+    pe = (phi_e * np.sqrt(P / (ch.gamma_e * ch.d_max**2))[:, None]
+          if sensing_security else None)
+    return PositionData(u, e[:, None], None, None if pe is None else pe[:, None],
+                        np.asarray(kappa, float), None)
+
+
+def crude_bound(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """``log2(1 + g^2 M P / d_u,min^2)``: the user's rate with all power on it, (C,).
+
+    Sound for any number of targets and eavesdroppers: ``SINR_e >= 0`` and the floors and
+    caps only remove designs.
+    """
+    du_min, _ = _distance_range(sc, centre, half, sc.user_m)
+    return np.log2(1.0 + sc.beta0 / sc.noise_w * sc.antennas * sc.p_max_w / du_min**2)
+
+
+def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_security: bool,
+                rel_tol: float, max_rounds: int = 8) -> tuple[np.ndarray, int]:
+    """Sound upper bounds of F* over square cells, (C,) bps/Hz; and the SDPs solved.
+
+    The smallest of: `crude_bound`; per eavesdropper j, the phase-aligned {Phi_u, Phi_e}
+    transport (module docstring) with eavesdropper j alone at its `ChosenEavesdropper`
+    point. Each is a bound of the worst-case F*: the worst over every eavesdropper and disk
+    is at least eavesdropper j's rate at one point of its disk (``R_u - max_j R_e,j <=
+    R_u - R_e,j``), keeping only j's cap at that point and dropping the floors removes
+    constraints, and a maximum over fewer constraints is no smaller. So the minimum over j of
+    the bounds is one too.
+    """
+    best = crude_bound(sc, centre, half)
+    du_min, _ = _distance_range(sc, centre, half, sc.user_m)
+    sdps = 0
+    for j in range(sc.n_eavesdroppers):
+        ch = chosen_eavesdropper(sc, centre, half, j)
+        # the {u, t, e} transport would keep a floor, but three steering vectors have no
+        # common eigenbasis (no closed-form kappa, and G0 is nearly singular wherever the
+        # target's vector is close to the span of the other two): only {u, e} is used
+        c_lo, c_hi = cosine_range(sc.antennas, ch.diff_lo, ch.diff_hi)
+        c0, kappa = aligned_transport(c_lo, c_hi)
+        data = relaxed_data(sc, du_min, ch, c0, kappa, sensing_security=sensing_security)
+        feasible = np.ones(len(centre), bool)                       # no floor: always
+        # relaxed by the verifier's tolerance: no design the verifier accepts exceeds it
+        opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, margin=-VERIFY_RTOL,
+                                feasible=feasible, max_rounds=max_rounds, initial_points=4,
+                                tail=IPM_TAIL)
+        sdps += opt.sdps
+        up = opt.upper
+        best = np.minimum(best, np.where(np.isfinite(up) | (up < 0), up, best))
+    return np.maximum(best, 0.0), sdps
+
+
+# --------------------------------------------------------------------------- the cell DP
+def _step_links(ca: np.ndarray, ha: np.ndarray, cb: np.ndarray, hb: np.ndarray, V: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (i, j) of squares ``(ca[i], ha[i])``, ``(cb[j], hb[j])`` at most V apart."""
+    if len(ca) == 0 or len(cb) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    reach = V + math.sqrt(2.0) * (float(np.max(ha)) + float(np.max(hb)))
+    sdm = cKDTree(ca).sparse_distance_matrix(cKDTree(cb), reach, output_type="ndarray")
+    i, j = sdm["i"].astype(int), sdm["j"].astype(int)
+    gap = np.maximum(np.abs(ca[i] - cb[j]) - (ha[i] + hb[j])[:, None], 0.0)
+    ok = np.hypot(gap[:, 0], gap[:, 1]) <= V * (1.0 + 1e-12)
+    return i[ok], j[ok]
+
+
+def _slot_masks(sc: Scenario, cells: CellSet) -> np.ndarray:
+    """(N, C) bool: cell may hold the UAV at slot n (0-based; slots 0 and N-1 are fixed)."""
+    N, V = sc.slots, sc.v_step_m
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+
+    def mind(p: np.ndarray) -> np.ndarray:
+        d = np.maximum(np.abs(cells.centre - p) - cells.half[:, None], 0.0)
+        return np.hypot(d[:, 0], d[:, 1])
+
+    ds, de = mind(start), mind(end)
+    n = np.arange(N)[:, None]
+    tol = 1e-9 * V
+    masks = (ds[None] <= n * V + tol) & (de[None] <= (N - 1 - n) * V + tol)
+    masks[0] = masks[N - 1] = False
+    return masks
+
+
+def _segment_max(vals: np.ndarray, groups: np.ndarray, size: int) -> np.ndarray:
+    """``out[g] = max vals[groups == g]`` (``-inf`` for empty groups), (size,)."""
+    out = np.full(size, -np.inf)
+    if len(vals):
+        order = np.argsort(groups, kind="stable")
+        g = groups[order]
+        starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+        out[g[starts]] = np.maximum.reduceat(vals[order], starts)
+    return out
+
+
+def cell_dp(sc: Scenario, cells: CellSet, alive: np.ndarray | None = None
+            ) -> tuple[float, np.ndarray, list[int]]:
+    """Best linked sequence of cell bounds over the interior slots.
+
+    Parameters
+    ----------
+    alive : (N, C) bool, optional
+        Cells that may hold the UAV at each slot (default `_slot_masks`). A cell left out of
+        a slot must be one through which no sequence can matter at that slot (the branch and
+        bound passes the slots where it could still beat the incumbent): only the links
+        between consecutive slots' alive cells are formed, so the work follows the tube of
+        near-optimal sequences, slot by slot, instead of every cell at every slot.
+
+    Returns
+    -------
+    total : float
+        Its sum (bps/Hz, over the N-2 interior slots); ``-inf`` when none exists.
+    through : (N, C) float
+        For each slot and cell, the best sum of a sequence through that cell at that slot
+        (``-inf`` where it is not alive, and at the fixed slots 0 and N-1).
+    path : list of int
+        The cells of the best sequence, slot 2 .. N-1.
+    """
+    N, V = sc.slots, sc.v_step_m
+    C = len(cells.half)
+    if N <= 2:
+        return 0.0, np.full((N, C), -np.inf), []
+    masks = _slot_masks(sc, cells)
+    if alive is not None:
+        masks &= np.asarray(alive, bool)
+    U = cells.upper
+    live = [np.flatnonzero(masks[n] & np.isfinite(U)) for n in range(N)]
+    links: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(0, int), np.zeros(0, int))] * N
+    fwd = np.full((N, C), -np.inf)               # links[n]: (cell at n - 1, cell at n)
+    fwd[1, live[1]] = U[live[1]]
+    for n in range(2, N - 1):
+        a, b = live[n - 1], live[n]
+        a = a[np.isfinite(fwd[n - 1, a])]
+        ia, ib = _step_links(cells.centre[a], cells.half[a], cells.centre[b], cells.half[b], V)
+        src, dst = a[ia], b[ib]
+        links[n] = (src, dst)
+        fwd[n, b] = (_segment_max(fwd[n - 1, src], dst, C) + U)[b]
+    bwd = np.full((N, C), -np.inf)
+    last = live[N - 2]
+    bwd[N - 2, last] = U[last]
+    for n in range(N - 3, 0, -1):
+        src, dst = links[n + 1]
+        bwd[n, live[n]] = (_segment_max(bwd[n + 1, dst], src, C) + U)[live[n]]
+    final = fwd[N - 2]
+    k = int(np.argmax(final))
+    total = float(final[k])
+    through = np.full((N, C), -np.inf)
+    through[1:N - 1] = np.where(np.isfinite(U), fwd[1:N - 1] + bwd[1:N - 1]
+                                - np.where(np.isfinite(U), U, 0.0), -np.inf)
+    if not np.isfinite(total):
+        return total, through, []
+    # back-track: the best predecessor of the path's cell among its own links
+    path = [k]
+    for n in range(N - 2, 1, -1):
+        src, dst = links[n]
+        cand = src[dst == k]
+        k = int(cand[np.argmax(fwd[n - 1, cand])])
+        path.append(k)
+    path.reverse()
+    return total, through, path
+
+
+def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.ndarray]:
+    """Split the cells ``which`` in four, each child keeping its parent's bound; returns the
+    new set, the children's indices (children come last) and, for every new cell, the index
+    of the cell it comes from (itself, or its parent), so that per-cell data follows."""
+    keep = np.ones(len(cells.half), bool)
+    keep[which] = False
+    origin = np.concatenate([np.flatnonzero(keep), np.repeat(which, 4)])
+    q = cells.half[which] / 2.0
+    offs = np.array([[-1, -1], [-1, 1], [1, -1], [1, 1]], float)
+    child_c = (cells.centre[which][:, None, :] + offs[None] * q[:, None, None]).reshape(-1, 2)
+    new = CellSet(np.concatenate([cells.centre[keep], child_c]),
+                  np.concatenate([cells.half[keep], np.repeat(q, 4)]), cells.upper[origin])
+    idx = np.arange(int(keep.sum()), len(new.half))
+    return new, idx, origin
+
+
+def _pixel_level(sc: Scenario, cells: CellSet, masks: np.ndarray, cell_m: float,
+                 budget_s: float) -> tuple[float | None, float]:
+    """The finest pixel side ``cell_m / 2^j`` (j = 1 .. 12) whose pixel DP over the cells
+    alive in ``masks`` (N, C) is predicted to take at most ``budget_s`` seconds, and that
+    prediction; ``(None, 0)`` if none fits. (Pixels coarser than some cells still bound
+    (P1), if less tightly there: the caller keeps the smaller of the two bounds.)"""
+    sides = cell_m / 2.0 ** np.arange(1, 13)
+    need = pixel_costs(sc, cells.centre, cells.half, masks, sides) * pass_seconds()
+    fits = np.flatnonzero(np.cumprod(need <= budget_s))
+    if len(fits) == 0:
+        return None, 0.0
+    return float(sides[fits[-1]]), float(need[fits[-1]])
+
+
+def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
+                     end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
+                     deadline: float, max_split: int = 400,
+                     progress: Callable[[float, int], None] | None = None) -> dict:
+    """Upper bound of (P1) by the cell DP with refinement until ``gap <= gap_tol * value`` or
+    the deadline (`time.perf_counter` seconds), then the pixel DP over the last cells.
+
+    Parameters
+    ----------
+    incumbent : float
+        Average secrecy rate of the best verified design (bps/Hz).
+    end_bounds : float
+        Sum of the upper bounds of F* at rho_I and rho_F (the fixed slots), bps/Hz.
+    cell_m : float
+        Side of the initial cells, metres.
+
+    Returns
+    -------
+    dict with ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
+    ``sdps``, ``rounds``, ``history`` (bound per round, the pixel DP's last), ``pixel_m``
+    (the pixel DP's pixel side, m; None if it did not run), ``cell_bound`` (the last cell
+    DP's bound).
+    """
+    N = sc.slots
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    h = float(cell_m)
+    t_start = time.perf_counter()
+    centre0 = 0.5 * (start + end)
+    a = 0.5 * sc.max_path_m + h
+    xs = start[0] + h * np.arange(-np.ceil((start[0] - centre0[0] + a) / h),
+                                  np.ceil((centre0[0] + a - start[0]) / h) + 1)
+    ys = start[1] + h * np.arange(-np.ceil((start[1] - centre0[1] + a) / h),
+                                  np.ceil((centre0[1] + a - start[1]) / h) + 1)
+    gx, gy = np.meshgrid(xs, ys)
+    centre = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    half = np.full(len(centre), h / 2.0)
+    # keep cells reachable at some interior slot: within the ellipse (distance sum)
+    probe = CellSet(centre, half, np.zeros(len(centre)))
+    masks = _slot_masks(sc, probe)
+    keep = masks[1:N - 1].any(axis=0)
+    centre, half = centre[keep], half[keep]
+    upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
+                              rel_tol=rel_tol)
+    cells = CellSet(centre, half, upper)
+    t_first = time.perf_counter() - t_start
+    evaluated = len(half)
+    history: list[float] = []
+    rounds = 0
+    bound = math.inf
+    complete = False
+    slots = _slot_masks(sc, cells)                     # (N, C): where each cell may matter
+    reserve = 0.0                                      # seconds kept for the pixel DP
+    while True:
+        total, through_n, path = cell_dp(sc, cells, slots)
+        bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
+        history.append(bound)
+        if progress is not None:
+            progress(bound, len(cells.half))
+        if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
+            complete = True
+            break
+        # a cell stops mattering at a slot once no sequence through it there can beat the
+        # incumbent (for good: splitting only lowers bounds and removes links); a cell that
+        # matters at no slot is dropped
+        slots = through_n + end_bounds > incumbent * N * (1.0 + 1e-12)
+        alive = slots.any(axis=0)
+        cells = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
+        slots = slots[:, alive]
+        if len(cells.half) == 0:
+            bound, complete = incumbent, True
+            history.append(bound)
+            break
+        # the pixel DP at the end keeps what the finest pixels that a share of the budget
+        # affords need (the tube shrinks as cells die, and with it their price)
+        reserve = _pixel_level(sc, cells, _slot_masks(sc, cells) & slots, h,
+                               PIXEL_SHARE * (deadline - t_start))[1]
+        now = time.perf_counter()
+        if now >= deadline - reserve:
+            break
+        through = np.max(through_n[:, alive], axis=0)
+        path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
+        # split the best sequence's cells and those that can carry a sequence above the
+        # midpoint between the best one and the incumbent, the largest first (their bounds
+        # are the loosest), then by value
+        left_s = deadline - reserve - now
+        per_cell = (time.perf_counter() - t_start) / max(evaluated, 1)
+        n_split = int(min(max_split, max(1, left_s / (4.0 * per_cell))))
+        cut = total - 0.5 * (total + end_bounds - incumbent * N)
+        cand = np.flatnonzero(through >= cut)
+        if len(cand) == 0:
+            cand = np.array([int(np.argmax(through))])
+        order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
+        # the best sequence's own cells always: only splitting them can lower the bound
+        which = np.unique(np.concatenate([path, order[:n_split]]))
+        cells, idx, origin = split(cells, which)
+        slots = slots[:, origin]
+        up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
+                            sensing_security=sensing_security, rel_tol=rel_tol)
+        sdps += k
+        evaluated += len(idx)
+        cells.upper[idx] = np.minimum(up, cells.upper[idx])
+        rounds += 1
+    pixel_m, cell_bound = None, bound
+    if not complete and len(cells.half):
+        # the cell bounds on the finest pixels the time left affords: tighter links
+        # (at least the reserved pixels, should the splitting have overrun the deadline)
+        masks = _slot_masks(sc, cells) & slots
+        p, need = _pixel_level(sc, cells, masks, h, max(deadline - time.perf_counter(), reserve))
+        px = None if p is None else pixel_bound(
+            sc, cells.centre, cells.half, cells.upper, masks, origin=start - h / 2.0,
+            pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
+        if px is not None:
+            pixel_m = p
+            px_bound = max(incumbent, (px + end_bounds) / N) if np.isfinite(px) else incumbent
+            if px_bound < bound:
+                bound = px_bound
+                history.append(bound)
+                complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
+    return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
+            "pixel_m": pixel_m, "cell_bound": float(cell_bound),
+            "initial_cells_s": t_first,
+            "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
+            "history": [float(v) for v in history],
+            "min_cell_m": float(2.0 * np.min(cells.half)) if len(cells.half) else 0.0}

@@ -1,0 +1,317 @@
+"""The paper's scheme and its three baselines, and the method registry.
+
+Schemes (Section IV):
+
+``proposed``             (P1) as stated.
+``no_sensing_security``  (P1) without the eavesdropper beampattern cap (13d).
+``straight_flight``      uniform-speed straight line; beamforming by the SDR+SCA step.
+``mrt``                  MRT information beam ``sqrt(min(P_max, P_c)) g_u/||g_u||`` (P_c the
+                         largest power meeting (13d)), A_s = 0; trajectory by the trust-region
+                         SCA, alternating because the beam follows rho; (13c) stays a
+                         constraint.
+
+A method registers itself (`register_method`) when its module is imported: ``ao`` in
+`nlp_isac.methods.ao`, the CasADi/IPOPT methods in `nlp_isac.methods.nlp`, ``global`` in
+`nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. This module imports no
+method. A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
+every result it returns is verified by `finalize`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import time
+import traceback
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from nlp_isac.core import options as opt
+from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model.verify import verify
+
+
+@dataclass(frozen=True)
+class SchemeSpec:
+    """What a scheme optimizes: its whole semantics, read by every method.
+
+    Attributes
+    ----------
+    name : str
+    sensing_security : bool
+        Keep the eavesdropper cap (13d).
+    fixed_trajectory : bool
+        Straight flight (no trajectory optimization).
+    beam : str
+        The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS`: ``"optimized"``
+        (SDR+SCA, or the joint NLP's own beams) or ``"mrt"`` (the closed-form MRT beam).
+    warm_start_from : str or None
+        A scheme whose verified design is feasible here and starts this one (a relaxation
+        starts from the scheme it relaxes, so it never reports less): `solve_schemes` runs
+        that scheme first (`warm_start_for`).
+    """
+
+    name: str
+    sensing_security: bool
+    fixed_trajectory: bool
+    beam: str
+    warm_start_from: str | None = None
+
+
+SCHEMES: dict[str, SchemeSpec] = {
+    "proposed": SchemeSpec("proposed", True, False, "optimized"),
+    "no_sensing_security": SchemeSpec("no_sensing_security", False, False, "optimized",
+                                      warm_start_from="proposed"),
+    "straight_flight": SchemeSpec("straight_flight", True, True, "optimized"),
+    "mrt": SchemeSpec("mrt", True, False, "mrt"),
+}
+
+
+def warm_start_for(spec: SchemeSpec, results: Mapping[str, Result]) -> Result | None:
+    """The verified result among ``results`` that starts ``spec`` (its
+    ``warm_start_from``), or None."""
+    if spec.warm_start_from is None:
+        return None
+    r = results.get(spec.warm_start_from)
+    return r if r is not None and r.verified else None
+
+
+def solve_order(names: Iterable[str]) -> list[str]:
+    """``names`` reordered so that every scheme runs after the scheme it warm-starts from
+    (stable otherwise)."""
+    names = list(dict.fromkeys(names))
+    out: list[str] = []
+
+    def visit(name: str, seen: tuple[str, ...] = ()) -> None:
+        if name in out or name in seen:
+            return
+        src = SCHEMES[name].warm_start_from if name in SCHEMES else None
+        if src is not None and src in names:
+            visit(src, seen + (name,))
+        out.append(name)
+
+    for name in names:
+        visit(name)
+    return out
+
+
+#: A progress callback: called with a dict after each outer iteration.
+Progress = Callable[[dict[str, Any]], None]
+Method = Callable[[Scenario, SchemeSpec, dict[str, Any], Result | None, Progress | None], Result]
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    """A registered method: its function, schemes, description and option sections.
+
+    ``options`` maps each section of the nested options the method reads (``"ao"``,
+    ``"beamforming"``, ...) to its frozen dataclass (`nlp_isac.core.options`); any other section
+    is rejected before a solve.
+    """
+
+    fn: Method
+    schemes: tuple[str, ...]
+    description: str
+    options: Mapping[str, type] = field(default_factory=dict)
+    features: frozenset[str] | Callable[[SchemeSpec], frozenset[str]] = frozenset()
+
+    def features_for(self, spec: SchemeSpec) -> frozenset[str]:
+        """The scenario features the method honours for scheme ``spec``."""
+        f = self.features
+        return frozenset(f(spec) if callable(f) else f)
+
+
+_METHODS: dict[str, MethodEntry] = {}
+
+
+#: What a scenario can ask beyond the paper's problem (`Scenario.features`), and the
+#: scenario field that asks for it.
+FEATURES: dict[str, str] = {
+    "multiple_nodes": "target_m / eavesdropper_m (several points)",
+    "uncertainty": "eavesdropper_error_m",
+    "energy_budget": "energy_budget_j",
+}
+
+
+def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",
+                    options: Mapping[str, type] | None = None,
+                    features: Iterable[str] | Callable[[SchemeSpec], frozenset[str]] = ()
+                    ) -> None:
+    """Register a method under ``name`` for the given schemes.
+
+    Parameters
+    ----------
+    options : mapping of str -> dataclass type, optional
+        The option sections the method reads, each a frozen dataclass (the toolkit's in
+        `nlp_isac.core.options`, or the method's own); `solve` validates a caller's options
+        against them before solving. Default: no options.
+    features : iterable of str, or callable SchemeSpec -> frozenset of str
+        The `FEATURES` the method honours (per scheme, for a callable). A scenario that
+        needs another one is refused by `check_inputs` before any solve (never silently
+        ignored).
+    """
+    unknown = set() if callable(features) else set(features) - set(FEATURES)
+    if unknown:
+        raise ValueError(f"method {name!r}: unknown features {sorted(unknown)}; "
+                         f"known: {sorted(FEATURES)}")
+    for section, cls in dict(options or {}).items():
+        if not dataclasses.is_dataclass(cls) or not isinstance(cls, type):
+            raise TypeError(f"method {name!r}: options section {section!r} must be a "
+                            f"dataclass type, got {cls!r}")
+    _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}),
+                                 features if callable(features) else frozenset(features))
+
+
+def check_features(sc: Scenario, method: str, scheme: str) -> None:
+    """Refuse a scenario that needs a feature ``method`` does not honour for ``scheme``.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the scenario field, the method and the methods that can solve it.
+    """
+    table = methods()
+    spec = scheme_spec(scheme)
+    lacking = sorted(sc.features - table[method].features_for(spec))
+    if not lacking:
+        return
+    able = [name for name, entry in table.items()
+            if scheme in entry.schemes and sc.features <= entry.features_for(spec)]
+    feature = lacking[0]
+    fix = (f"use method {' or '.join(able)}" if able
+           else f"no method honours all of this scenario's features for {scheme} yet")
+    where = {"multiple_nodes": "eavesdropper_m" if sc.n_eavesdroppers > 1 else "target_m",
+             "uncertainty": "eavesdropper_error_m", "energy_budget": "energy_budget_j"}
+    raise ScenarioError(where[feature],
+                        f"needs {feature.replace('_', ' ')}, which method {method!r} does not "
+                        f"support for scheme {scheme}", fix)
+
+
+def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``options`` checked against the sections of ``method`` (see `nlp_isac.core.options`).
+
+    Raises
+    ------
+    ScenarioError
+        Unknown method, section or key (with did-you-mean), or a bad value.
+    """
+    table = methods()
+    if method not in table:
+        raise ScenarioError("--method", f"unknown method {echo(method)}",
+                            did_you_mean(method, tuple(table)))
+    check_options(options)
+    return opt.validate(table[method].options, options, method)
+
+
+def methods() -> dict[str, MethodEntry]:
+    """The methods registered so far (a method registers itself when its module is imported;
+    `nlp_isac.methods.api` imports every method of the toolkit)."""
+    return dict(_METHODS)
+
+
+def did_you_mean(name: str, known: tuple[str, ...]) -> str:
+    close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
+    return (f"did you mean {close[0]!r}? " if close else "") + "choose from " + ", ".join(known)
+
+
+def scheme_spec(name: str) -> SchemeSpec:
+    """The `SchemeSpec` of ``name`` (a `ScenarioError` naming --schemes when unknown)."""
+    if name not in SCHEMES:
+        raise ScenarioError("--schemes", f"unknown scheme {echo(name)}",
+                            did_you_mean(name, tuple(SCHEMES)))
+    return SCHEMES[name]
+
+
+#: Raw solver option names that make a backend write (or read) a file: IPOPT's
+#: ``output_file``/``option_file_name``, SCS's ``write_data_filename``/``log_csv_filename``,
+#: CasADi's ``dump*``; any name ending in ``file``, ``filename``, ``file_name`` or ``_dir``.
+FILE_OPTIONS = frozenset({"output_file", "option_file_name", "write_data_filename",
+                          "log_csv_filename", "dump", "dump_in", "dump_out", "dump_dir"})
+
+
+def check_options(options: Mapping[str, Any] | None, where: str = "--options") -> None:
+    """Refuse solver options that would make a solver write or read files.
+
+    A raw option such as ``{"ipopt": {"output_file": "/any/file"}}`` would truncate that
+    file; the toolkit writes only its own outputs (checked before any solve).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the option's path and the value.
+    """
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, Mapping):
+            for key, value in node.items():
+                name = str(key)
+                sub = f"{path}.{name}" if path else name
+                low = name.lower()
+                if low in FILE_OPTIONS or low.endswith(("file", "filename", "file_name",
+                                                        "_dir")):
+                    raise ScenarioError(where, f"{echo(sub)} = {echo(value)} would make a "
+                                        "solver write or read a file",
+                                        "leave it out: solver output files are not supported")
+                walk(value, sub)
+
+    walk(options, "")
+
+
+def finalize(sc: Scenario, result: Result, *, sensing_security: bool) -> Result:
+    """Run the verifier on ``result`` and fill its objective; failures become ``FAILED``.
+
+    The objective always comes from the verifier's recomputation, never from a solver.
+    """
+    v = verify(sc, result.trajectory_m, result.b, result.A_s, sensing_security=sensing_security)
+    status = result.status
+    message = result.message
+    if not v.ok:
+        status = Status.FAILED
+        message = (message + "; " if message else "") + "verification failed: " + "; ".join(
+            v.reasons)
+    return replace(result, status=status, verified=v.ok, message=message,
+                   avg_secrecy_rate_bps_hz=v.avg_secrecy_rate_bps_hz,
+                   secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)
+
+
+def run_method(sc: Scenario, scheme: str, method: str, *,
+               options: Mapping[str, Any] | None = None, warm_start: Result | None = None,
+               progress: Progress | None = None) -> Result:
+    """Run registered ``method`` on ``scheme`` of ``sc``; the result is always verified.
+
+    What a method calls to run another one (the AO start of ``joint_nlp_from_ao``, the
+    polish of ``global``), and what `nlp_isac.methods.api.solve` calls after its input checks:
+    the options are validated against the method's sections and the scenario's features
+    checked (a method is never run on a silently simplified problem); the thresholds and
+    sizes are the caller's to check. The method solves `Scenario.without_duplicates`; the
+    result is verified on ``sc`` itself (`finalize`). A backend that raises gives a
+    ``SOLVER_ERROR`` result (the warm start's point, if any), never an exception, except
+    `ScenarioError` and `KeyboardInterrupt`.
+    """
+    spec = scheme_spec(scheme)
+    opts = validate_options(method, options)
+    core = sc.without_duplicates()  # repeated nodes only repeat constraints: solve without
+    check_features(core, method, scheme)  # a method calling another must not drop a feature
+    entry = methods()[method]
+    t0 = time.perf_counter()
+    try:
+        result = entry.fn(core, spec, opts, warm_start, progress)
+    except (ScenarioError, KeyboardInterrupt):
+        raise
+    except Exception as exc:  # a backend crashed: report, keep the warm start if any
+        rho = model.straight_trajectory(sc)
+        b = np.zeros((sc.slots, sc.antennas), complex)
+        A = np.zeros((sc.slots, sc.antennas, sc.antennas), complex)
+        if warm_start is not None:
+            rho, b, A = warm_start.trajectory_m, warm_start.b, warm_start.A_s
+        result = Result(scheme, method, Status.SOLVER_ERROR, rho, b, A, np.zeros(0),
+                        {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
+                         "solver": method,
+                         "traceback": traceback.format_exc(limit=5)},
+                        message=f"{type(exc).__name__}: {exc}")
+    return finalize(sc, result, sensing_security=spec.sensing_security)

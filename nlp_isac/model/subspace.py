@@ -1,0 +1,562 @@
+"""The steering subspace: the span of every steering vector per slot, its closed-form Gram
+matrix and the maps between M-dimensional designs and their coordinates in it.
+
+Why the subspace is exact
+-------------------------
+Every quantity of (P1) - the SINRs (`eq:secrecy_rate_from_UAV_to_user`), the beampatterns
+(13c), (13d) - is a quadratic form ``Phi_o^H b``, ``Phi_o^H A_s Phi_o`` in the steering
+vectors ``Phi_o = Phi(rho, s_o)`` of the nodes: the user, the T targets and the J
+eavesdroppers (paper: ``o in {u, t, e}``), and the power (13e) is ``||b||^2 + tr A_s``. With
+P the orthogonal projector onto their span, ``b -> P b`` and ``A_s -> P A_s P`` keep every
+form and do not raise the power. So nothing is lost by designing ``b = Phi T c`` and
+``A_s = Phi T S T^H Phi^H`` with ``Phi = [Phi_u Phi_t... Phi_e...]`` (M x K), a fixed K x K
+coordinate map T and ``c in C^K``, ``S = L L^H``. With an error disk the cap and the worst
+rate are imposed at disk samples (`NodeShape`): the steering vectors at the sampled distances
+are columns of Phi too (exact for every sampled quantity; the span has dimension at most M).
+
+Closed-form Gram matrix
+-----------------------
+``Phi_o[m] = exp(j pi m kappa_o)``, ``kappa_o = cos(theta_o) = D / d_o``
+(`nlp_isac.model.secrecy`), so
+
+    G_ij = Phi_i^H Phi_j = sum_{m=0}^{M-1} exp(j m delta),  delta = pi (kappa_j - kappa_i),
+         = exp(j (M-1) delta / 2) M sinc(M delta / 2) / sinc(delta / 2)   (Dirichlet kernel)
+
+with ``sinc(y) = sin(y) / y``. Since ``kappa in (0, 1]``, ``|delta / 2| < pi / 2`` and the
+denominator ``sinc(delta / 2) >= 2 / pi`` never vanishes; ``sinc`` itself is evaluated by its
+Taylor series for ``|y| < SINC_TAYLOR_RADIUS`` (no 0/0 at coinciding nodes). The same formula
+is built in CasADi by `nlp_isac.symbolic.graphs` (M a parameter), so the NLP graph does not grow
+with M.
+
+Degenerate geometry
+-------------------
+Where two nodes are (nearly) equidistant from the UAV their steering vectors (nearly)
+coincide and G is (nearly) singular; for M < 3 it is singular everywhere. `coordinate_map`
+whitens G at a reference trajectory: ``T = U_r diag(lambda_r)^{-1/2}`` over the eigenpairs with
+``lambda >= rtol lambda_max``, so that the basis ``B = Phi T`` is orthonormal at the reference
+(``B^H B = I_r``) and its unused columns are zero. The per-slot rank r (1..3) is returned so
+the NLP can fix the unused coordinates.
+
+Orthonormal at every position
+-----------------------------
+``Phi(rho) T`` is orthonormal only at the reference. Moving with the UAV, its Gram matrix
+``H(rho) = T^H G(rho) T`` drifts from the identity, by orders of magnitude in the directions
+of nearly coinciding nodes (their whitened difference ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||``
+shrinks or grows with the phase difference, which at M = 64 changes by about 0.2 rad per
+metre). The power ``c^H H(rho) c`` of fixed coordinates, an active constraint, then depends
+strongly and non-convexly on the trajectory, and so do the forms. The NLP therefore
+re-orthonormalizes at the decision point itself: ``B(rho) = Phi(rho) T R(rho)^{-1}`` with
+``H(rho) = R^H R`` (Cholesky, R upper triangular; `orthonormalized`). Then
+``B^H B = I``, the power is ``||c||^2 + ||L||_F^2`` whatever rho, and the forms are
+``Phi_o^H B = (G T R^{-1})_o``. The span is the same (R is invertible wherever H is), so
+nothing is lost; at the reference R = I. Columns of T that are zero (dropped directions) get
+R = 1 there and stay zero.
+
+A fixed tangent basis
+---------------------
+A basis that moves with the UAV, ``Phi(rho) T``, is exact everywhere but singular where
+steering vectors coincide (the direction ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||`` turns over as
+the UAV crosses the equidistance line). `tangent_map` instead fixes, per slot, an orthonormal
+basis Q of the span of the steering vectors *and their derivatives in kappa* at a reference
+position, ``Phi_k(rho_ref)`` and ``dPhi_k / dkappa = j pi m * Phi_k(rho_ref)`` (2 K
+generators, `tangent_generators`): a fixed subspace of C^M, regular at every geometry, that
+contains ``Phi_k(rho)`` to second order in ``kappa(rho) - kappa(rho_ref)``. The forms of a
+design ``b = Q c`` at any rho use the closed-form cross kernels
+
+    Phi_o(rho)^H Phi_k(rho_ref) = D(delta),   Phi_o(rho)^H dPhi_k/dkappa = pi D'(delta),
+    delta = pi (kappa_k(rho_ref) - kappa_o(rho)),  D'(delta) = sum_m j m exp(j m delta),
+
+so the graph does not depend on M either, and ``||b||^2 = ||c||^2`` (Q is orthonormal). The
+joint NLP re-bases at its solution until the trajectory stops moving; at such a fixed point
+the basis contains the steering vectors at the trajectory itself, so the point is a KKT point
+of (P1) (every gradient of (P1) in b and A_s then lies in the span).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from nlp_isac.core.constants import BASIS_RTOL
+from nlp_isac.core.constants import NLP_DISK_SAMPLES as DISK_SAMPLES
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+
+__all__ = [
+    "DISK_SAMPLES",
+    "DISK_SMOOTHING",
+    "NodeShape",
+    "PAPER_SHAPE",
+    "flat_samples",
+    "node_shape",
+    "sample_distances",
+    "samples_for_distance",
+    "steering_distances",
+    "AUTO_FULL_MAX_ANTENNAS",
+    "BASIS_RTOL",
+    "CHOLESKY_PIVOT_FLOOR",
+    "SINC_TAYLOR_RADIUS",
+    "SINC_TAYLOR",
+    "coordinate_map",
+    "dirichlet_kernel",
+    "factor_covariance",
+    "factor_from_coordinates",
+    "from_coordinates",
+    "gram",
+    "orthonormal_basis",
+    "orthonormalized",
+    "sinc",
+    "steering_cosines",
+    "steering_matrix",
+    "to_coordinates",
+    "trajectory_map",
+    "tangent_basis",
+    "tangent_generators",
+    "tangent_map",
+]
+
+#: The IPOPT trajectory step keeps the full M-dimensional form up to this many antennas by
+#: default (``parameterization="auto"``): at M <= 4 it has at most 24 real variables per slot
+#: against the subspace's 15, and on the benchmark
+#: (`scripts/bench_scale.py`, paper scenario from ``ao``) it is as fast (0.080 s against
+#: 0.093 s at M = 4, N = 24).
+AUTO_FULL_MAX_ANTENNAS = 4
+#: Floor of the Cholesky pivots in `orthonormalized` (and the NLP graph): the basis is
+#: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
+#: has moved onto a coincidence of two kept steering directions.
+CHOLESKY_PIVOT_FLOOR = 1e-14
+#: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
+SINC_TAYLOR_RADIUS = 0.1
+#: Taylor coefficients of sinc in y^2: 1 - y^2/3! + y^4/5! - y^6/7! + y^8/9! (truncation error
+#: below 3e-18 for |y| < 0.1).
+SINC_TAYLOR: tuple[float, ...] = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(5))
+
+
+# --------------------------------------------------------------------------- the kernel
+def sinc(y: np.ndarray) -> np.ndarray:
+    """``sin(y) / y`` (1 at y = 0), unnormalized, accurate to round-off for every y."""
+    y = np.asarray(y, dtype=float)
+    y2 = y * y
+    small = y2 < SINC_TAYLOR_RADIUS**2
+    series = np.polynomial.polynomial.polyval(y2, SINC_TAYLOR)
+    safe = np.where(small, 1.0, y)
+    return np.where(small, series, np.sin(safe) / safe)
+
+
+def dirichlet_kernel(delta: np.ndarray, M: int) -> np.ndarray:
+    """``sum_{m=0}^{M-1} exp(j m delta)`` in closed form, for ``|delta| < pi``.
+
+    Parameters
+    ----------
+    delta : array of float
+        Phase differences ``pi (kappa_j - kappa_i)``, radians.
+    M : int
+        Number of antennas (>= 1).
+
+    Returns
+    -------
+    complex array of delta's shape
+    """
+    delta = np.asarray(delta, dtype=float)
+    mag = M * sinc(0.5 * M * delta) / sinc(0.5 * delta)
+    return np.exp(0.5j * (M - 1) * delta) * mag
+
+
+#: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
+#: the altitude D (``eps = DISK_SMOOTHING * D``).
+DISK_SMOOTHING = 1e-3
+
+
+# --------------------------------------------------------------------------- node shape
+@dataclass(frozen=True)
+class NodeShape:
+    """The node structure a CasADi graph is built for.
+
+    Attributes
+    ----------
+    targets : int
+        T >= 1.
+    samples : tuple of int
+        One entry per eavesdropper (J >= 1): 0 for a position known exactly (one row, no
+        sample), S >= 1 for an error disk (S rows, one per disk sample).
+    """
+
+    targets: int = 1
+    samples: tuple[int, ...] = (0,)
+
+    def __post_init__(self) -> None:
+        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0:
+            raise ValueError(f"invalid node shape {self}")
+
+    @property
+    def eavesdroppers(self) -> int:
+        """J."""
+        return len(self.samples)
+
+    @property
+    def rows(self) -> tuple[int, ...]:
+        """Rows per eavesdropper (1 for an exact position, S for a disk)."""
+        return tuple(max(int(s), 1) for s in self.samples)
+
+    @property
+    def n_rows(self) -> int:
+        """Eavesdropper rows per slot (E = sum of `rows`)."""
+        return sum(self.rows)
+
+    @property
+    def n_samples(self) -> int:
+        """Length of the per-slot sample input ``s``."""
+        return sum(int(s) for s in self.samples)
+
+    @property
+    def n_steering(self) -> int:
+        """Steering nodes per slot: 1 + T + E."""
+        return 1 + self.targets + self.n_rows
+
+    @property
+    def row_owner(self) -> np.ndarray:
+        """Eavesdropper index j of each eavesdropper row, (E,) int."""
+        return np.repeat(np.arange(self.eavesdroppers), self.rows)
+
+    @property
+    def disk_rows(self) -> np.ndarray:
+        """Which eavesdropper rows are disk samples (not an exact position), (E,) bool."""
+        return np.repeat(np.asarray(self.samples) > 0, self.rows)
+
+    @property
+    def tag(self) -> str:
+        """Short name for CasADi function names ('' for the paper's shape)."""
+        if self == PAPER_SHAPE:
+            return ""
+        return f"_T{self.targets}_E{'x'.join(str(s) for s in self.samples)}"
+
+
+#: The paper's nodes: one target, one exactly known eavesdropper.
+PAPER_SHAPE = NodeShape()
+
+
+def node_shape(sc: Scenario, samples: int = DISK_SAMPLES) -> NodeShape:
+    """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
+    eavesdropper."""
+    return NodeShape(sc.n_targets, tuple(int(samples) if r > 0.0 else 0 for r in sc.error_m))
+
+
+def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """The NLPs' distances to the disk samples of every eavesdropper (numpy twin of the graph).
+
+    Parameters
+    ----------
+    sc : Scenario
+    rho : (N, 2) float
+        Trajectory, metres.
+    samples : (J, N, S) float
+        Disk samples s in [-1, 1] (for an eavesdropper without a disk only s = 0 matters).
+
+    Returns
+    -------
+    (J, N, S) float
+        ``sqrt(||rho - e_j||^2 + 2 r_j s delta_j + r_j^2 s^2 + D^2)`` with
+        ``delta_j = sqrt(||rho - e_j||^2 + eps^2)``, eps = DISK_SMOOTHING D, metres (see the
+        module docstring).
+    """
+    rho = np.asarray(rho, dtype=float)
+    s = np.asarray(samples, dtype=float)
+    D = sc.altitude_m
+    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)[..., None]
+    r = sc.error_m[:, None, None]
+    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
+    return np.sqrt(h2 + 2.0 * r * s * delta + (r * s) ** 2 + D**2)
+
+
+def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
+    """The disk sample s in [-1, 1] whose `sample_distances` at ``rho`` is ``distance_m``.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+    distance_m : (J, N) float
+        Distances in the disks' intervals (e.g. `nlp_isac.model.uncertainty.WorstCase.d_cap`).
+
+    Returns
+    -------
+    (J, N) float
+        The root of ``r^2 s^2 + 2 r delta s + h^2 - (d^2 - D^2) = 0`` nearest to
+        ``(sqrt(d^2 - D^2) - delta) / r``, clipped to [-1, 1]; 0 where r = 0.
+    """
+    rho = np.asarray(rho, dtype=float)
+    d = np.asarray(distance_m, dtype=float)
+    D = sc.altitude_m
+    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)
+    r = sc.error_m[:, None]
+    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
+    # (delta + r s)^2 = d^2 - D^2 + eps^2  (h^2 = delta^2 - eps^2)
+    a = np.sqrt(np.maximum(d**2 - D**2, 0.0) + (DISK_SMOOTHING * D) ** 2)
+    safe = np.where(r > 0.0, r, 1.0)
+    up, down = (a - delta) / safe, (-a - delta) / safe
+    s = np.where(np.abs(up) <= 1.0 + 1e-12, up, down)
+    return np.where(r > 0.0, np.clip(s, -1.0, 1.0), 0.0)
+
+
+def flat_samples(shape: NodeShape, samples: np.ndarray | None, N: int) -> np.ndarray:
+    """The per-slot sample input ``s`` of the CasADi functions, (n_samples, N).
+
+    Parameters
+    ----------
+    shape : NodeShape
+    samples : (J, N, S) float or None
+        Disk samples per eavesdropper and slot; only the eavesdroppers with a disk
+        (``shape.samples[j] > 0``) are read, their first ``shape.samples[j]`` entries.
+    N : int
+    """
+    if shape.n_samples == 0:
+        return np.zeros((0, N))
+    s = np.asarray(samples, dtype=float)
+    if s.ndim != 3 or s.shape[:2] != (shape.eavesdroppers, N):
+        raise ValueError(f"samples must have shape (J, N, S) = ({shape.eavesdroppers}, {N}, S), "
+                         f"got {s.shape}")
+    rows = [s[j, :, :S].T for j, S in enumerate(shape.samples) if S > 0]
+    return np.vstack(rows)
+
+
+def steering_distances(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
+                       samples: np.ndarray | None = None) -> np.ndarray:
+    """Distances of every steering node of ``shape`` (user, targets, eavesdropper rows: the
+    estimate, or its disk samples), (N, K) metres, as the CasADi graphs compute them."""
+    rho = np.asarray(rho, dtype=float)
+    D = sc.altitude_m
+    cols = [model.distance_m(rho, sc.user_m, D)]
+    cols += [model.distance_m(rho, t, D) for t in sc.targets]
+    ev = sc.eavesdroppers
+    disk = None if shape.n_samples == 0 else sample_distances(sc, rho, samples)
+    for j, S in enumerate(shape.samples):
+        if S == 0:
+            cols.append(model.distance_m(rho, ev[j], D))
+        else:
+            cols += [disk[j, :, k] for k in range(S)]
+    return np.stack(cols, axis=-1)
+
+
+def steering_cosines(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
+                     samples: np.ndarray | None = None) -> np.ndarray:
+    """``kappa_o = D / d_o`` of every steering node (`steering_distances`), (N, K),
+    dimensionless (the paper's nodes: user, target, eavesdropper)."""
+    return sc.altitude_m / steering_distances(sc, rho, shape, samples)
+
+
+def gram(kappa: np.ndarray, M: int) -> np.ndarray:
+    """Closed-form Gram matrix ``G = Phi^H Phi`` of the steering vectors, (..., K, K) complex.
+
+    Parameters
+    ----------
+    kappa : (..., K) float
+        ``cos(theta_o)`` of K nodes (the columns of Phi).
+    M : int
+        Number of antennas.
+    """
+    kappa = np.asarray(kappa, dtype=float)
+    delta = math.pi * (kappa[..., None, :] - kappa[..., :, None])   # [i, j] = pi(k_j - k_i)
+    return dirichlet_kernel(delta, int(M))
+
+
+def steering_matrix(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
+                    samples: np.ndarray | None = None) -> np.ndarray:
+    """Explicit ``Phi = [Phi_u Phi_t... Phi_e...]`` per slot, (N, M, K) complex."""
+    kappa = steering_cosines(sc, rho, shape, samples)
+    m = np.arange(sc.antennas)
+    return np.exp(1j * math.pi * m[None, :, None] * kappa[:, None, :])
+
+
+def orthonormal_basis(phi: np.ndarray) -> np.ndarray:
+    """An orthonormal basis Q (N, M, 3) whose span contains the columns of phi (N, M, 3).
+
+    (QR; for the SDP of the beamforming step, where the steering vectors are fixed.)
+    """
+    Q, _ = np.linalg.qr(np.asarray(phi, dtype=complex))
+    return Q
+
+
+# --------------------------------------------------------------------------- coordinates
+def coordinate_map(G: np.ndarray, rtol: float = BASIS_RTOL) -> tuple[np.ndarray, np.ndarray]:
+    """Whitening coordinate map T with ``T^H G T = I_r`` on the kept directions.
+
+    Parameters
+    ----------
+    G : (N, K, K) complex
+        Gram matrices at the reference trajectory.
+    rtol : float
+        Eigenvalues below ``rtol * lambda_max`` (per slot) are dropped.
+
+    Returns
+    -------
+    T : (N, K, K) complex
+        Columns ``u_k / sqrt(lambda_k)`` in decreasing order of lambda, zero for dropped k.
+    rank : (N,) int
+        Number of kept directions per slot (1 .. K; at most M, the rank of Phi).
+    """
+    H = 0.5 * (G + np.conj(np.swapaxes(G, -1, -2)))
+    lam, U = np.linalg.eigh(H)
+    lam, U = lam[:, ::-1], U[:, :, ::-1]
+    keep = lam >= rtol * lam[:, :1]
+    scale = np.where(keep, 1.0 / np.sqrt(np.where(keep, lam, 1.0)), 0.0)
+    return U * scale[:, None, :], keep.sum(axis=1)
+
+
+def trajectory_map(sc: Scenario, rho: np.ndarray, rtol: float = BASIS_RTOL,
+                   shape: NodeShape = PAPER_SHAPE, samples: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """`coordinate_map` of the closed-form Gram matrices of every steering node of ``shape``
+    along trajectory rho (N, 2): (N, K, K) and the rank per slot (at most min(K, M))."""
+    return coordinate_map(gram(steering_cosines(sc, rho, shape, samples), sc.antennas), rtol)
+
+
+def tangent_generators(kappa: np.ndarray, M: int) -> np.ndarray:
+    """The generators ``[Phi_1 .. Phi_K, dPhi_1/dkappa .. dPhi_K/dkappa]`` of the tangent
+    basis, explicitly, (N, M, 2K) complex.
+
+    Parameters
+    ----------
+    kappa : (N, K) float
+        ``cos(theta_k)`` of the K steering nodes at the reference positions.
+    M : int
+        Antennas. ``Phi_k[m] = exp(j pi m kappa_k)``, ``dPhi_k/dkappa [m] = j pi m Phi_k[m]``.
+    """
+    m = np.arange(int(M), dtype=float)[None, :, None]
+    phi = np.exp(1j * math.pi * m * np.asarray(kappa, dtype=float)[:, None, :])
+    return np.concatenate([phi, 1j * math.pi * m * phi], axis=-1)
+
+
+def _orthonormal_columns(X: np.ndarray, rtol: float, ref: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SVD of X (N, M, k) truncated at ``sigma^2 >= rtol ref^2`` (ref (N,) per slot):
+    (Q (N, M, k) orthonormal kept columns, zero others; C (N, k, k) with ``Q = X C``;
+    keep (N, k) bool)."""
+    N, _, k = X.shape
+    U, sv, Vh = np.linalg.svd(X, full_matrices=False)               # sv (N, min(M, k))
+    j = sv.shape[1]
+    sig = np.zeros((N, k))
+    sig[:, :j] = sv
+    keep = (sig > 0.0) & (sig**2 >= rtol * np.asarray(ref)[:, None] ** 2)
+    inv = np.where(keep, 1.0 / np.where(keep, sig, 1.0), 0.0)
+    C = np.zeros((N, k, k), dtype=complex)
+    C[:, :, :j] = np.conj(np.swapaxes(Vh, -1, -2)) * inv[:, None, :j]
+    Q = np.zeros((N, X.shape[1], k), dtype=complex)
+    Q[:, :, :j] = U * keep[:, None, :j]
+    return Q, C, keep
+
+
+def tangent_map(sc: Scenario, rho: np.ndarray, rtol: float = BASIS_RTOL,
+                shape: NodeShape = PAPER_SHAPE, samples: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinate map of the fixed tangent basis at the reference trajectory rho (N, 2).
+
+    The steering vectors come first: their unit-norm columns are orthonormalized by an SVD
+    per slot (singular directions with ``sigma^2 < rtol sigma_max^2`` dropped: nodes that
+    nearly coincide), so the basis contains every ``Phi_k(rho)`` (to that tolerance). Then
+    the unit-norm derivatives, with their part in that span removed, add the directions of
+    their SVD with ``sigma^2 >= rtol`` (a derivative already in the span, or beyond rank M,
+    adds nothing).
+
+    Returns
+    -------
+    T : (N, 2K, 2K) complex
+        ``Q = G T`` (G the raw `tangent_generators`) is orthonormal on the kept columns (the
+        steering directions first), zero on the dropped ones (`tangent_basis`).
+    rank : (N,) int
+        Kept columns per slot (at most min(2K, M)); they are the first ``rank`` ones.
+    """
+    G = tangent_generators(steering_cosines(sc, rho, shape, samples), sc.antennas)
+    N, _, width = G.shape
+    K = width // 2
+    norms = np.linalg.norm(G, axis=1)                                   # (N, 2K)
+    nz = norms > 0.0
+    scale = np.where(nz, 1.0 / np.where(nz, norms, 1.0), 0.0)          # 0 for dPhi at M = 1
+    Gn = G * scale[:, None, :]
+    Q1, C1, keep1 = _orthonormal_columns(Gn[..., :K], rtol,
+                                         np.linalg.norm(Gn[..., :K], 2, axis=(1, 2)))
+    Q1h = np.conj(np.swapaxes(Q1, -1, -2))
+    R = Gn[..., K:] - Q1 @ (Q1h @ Gn[..., K:])                          # outside span(Q1)
+    _, C2, keep2 = _orthonormal_columns(R, rtol, np.ones(N))
+    # Q2 = R C2 = Gn_d C2 - Gn_phi C1 (Q1^H Gn_d C2)
+    T = np.zeros((N, width, width), dtype=complex)
+    T[:, :K, :K] = C1
+    T[:, :K, K:] = -C1 @ (Q1h @ Gn[..., K:] @ C2)
+    T[:, K:, K:] = C2
+    T = scale[:, :, None] * T
+    # kept columns first: steering directions, then derivative directions
+    order = np.argsort(~np.concatenate([keep1, keep2], axis=1), axis=1, kind="stable")
+    T = np.take_along_axis(T, order[:, None, :], axis=2)
+    return T, (keep1.sum(axis=1) + keep2.sum(axis=1)).astype(int)
+
+
+def tangent_basis(sc: Scenario, rho: np.ndarray, T: np.ndarray,
+                  shape: NodeShape = PAPER_SHAPE, samples: np.ndarray | None = None
+                  ) -> np.ndarray:
+    """The fixed tangent basis ``Q = G(rho) T`` (N, M, 2K) of `tangent_map` at rho (N, 2)."""
+    G = tangent_generators(steering_cosines(sc, rho, shape, samples), sc.antennas)
+    return G @ np.asarray(T, dtype=complex)
+
+
+def orthonormalized(B: np.ndarray) -> np.ndarray:
+    """``B R^{-1}`` with ``B^H B = R^H R`` (Cholesky, R upper triangular): the basis of the
+    same span, orthonormal, that the subspace NLP uses at a moved trajectory (numpy twin of
+    `nlp_isac.symbolic.graphs`'s graph).
+
+    Parameters
+    ----------
+    B : (N, M, r) complex
+        Basis per slot with linearly independent non-zero columns; zero columns (directions
+        dropped by `coordinate_map`) stay zero.
+
+    Returns
+    -------
+    (N, M, r) complex
+        Gram-Schmidt of B's columns in order: ``Q^H Q = I`` on the non-zero columns.
+    """
+    B = np.asarray(B, dtype=complex)
+    r = B.shape[-1]
+    H = np.conj(np.swapaxes(B, -1, -2)) @ B
+    unused = np.sum(np.abs(B) ** 2, axis=-2) == 0.0                  # (N, r)
+    H = H + unused[..., None] * np.eye(r)
+    # H = R^H R column by column, pivots floored as in the graph (a B that has become
+    # singular, the UAV on a coincidence, gives a finite basis, not an error)
+    R = np.zeros_like(H)
+    for j in range(r):
+        piv = H[..., j, j].real - np.sum(np.abs(R[..., :j, j]) ** 2, axis=-1)
+        R[..., j, j] = np.sqrt(np.maximum(piv, CHOLESKY_PIVOT_FLOOR))
+        for i in range(j + 1, r):
+            R[..., j, i] = (H[..., j, i] - np.sum(np.conj(R[..., :j, j]) * R[..., :j, i],
+                                                  axis=-1)) / R[..., j, j]
+    eye = np.broadcast_to(np.eye(r), R.shape)
+    return B @ np.linalg.solve(R, eye)
+
+
+def to_coordinates(B: np.ndarray, b: np.ndarray, A: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Coordinates of the projected design in an orthonormal basis B (N, M, r).
+
+    ``c = B^H b`` (N, r) and ``S = B^H A B`` (N, r, r): ``B c = P b`` and ``B S B^H = P A P``
+    with P the projector onto span(B) (zero columns of B give zero coordinates).
+    """
+    Bh = np.conj(np.swapaxes(B, -1, -2))
+    return np.einsum("nkm,nm->nk", Bh, b), Bh @ A @ B
+
+
+def from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``b = B c`` (N, M) and ``A_s = (B L)(B L)^H`` (N, M, M) of c (N, r), L (N, r, r)."""
+    b, V = factor_from_coordinates(B, c, L)
+    return b, factor_covariance(V)
+
+
+def factor_covariance(V: np.ndarray) -> np.ndarray:
+    """``A_s = V V^H`` (N, M, M) of a factor V (N, M, R)."""
+    return V @ np.conj(np.swapaxes(V, -1, -2))
+
+
+def factor_from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """``b = B c`` (N, M) and the factor ``V = B L`` (N, M, R) of ``A_s = V V^H`` of c (N, r)
+    and L (N, r', R) (r' <= r: L acts on the first r' columns of B)."""
+    return np.einsum("nmk,nk->nm", B, c), B[:, :, :L.shape[1]] @ L

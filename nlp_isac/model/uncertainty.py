@@ -1,0 +1,406 @@
+"""Eavesdroppers known up to an error disk: the worst case over a distance interval.
+
+Eavesdropper j is somewhere in the horizontal disk of radius r_j (``eavesdropper_error_m``)
+around its estimate e_j. With the vertical ULA everything the eavesdropper sees depends on its
+position only through its distance d to the UAV: its steering vector Phi(d) (phase
+``pi m D / d``), its channel ``sqrt(beta0) Phi(d) / d`` and its cap ``Gamma_e d^2`` (13d). So a
+disk maps to the distance interval
+
+    d in [d_min, d_max],  d_min = sqrt(max(0, delta - r)^2 + D^2),
+                          d_max = sqrt((delta + r)^2 + D^2),  delta = ||rho - e_j||,
+
+exactly (the nearest and farthest points of the disk; d_min = D when the disk contains the
+UAV's ground point). The worst case is taken over the whole interval, never only at samples:
+
+**The guarantee between samples.** Write u = D / d (the cosine of the paper's angle), so
+Phi_m = exp(j pi m u) and, for a Hermitian X, the gain g_X(u) = Phi^H X Phi is the
+trigonometric polynomial ``sum_k t_k exp(j pi k u)`` with t_k the sum of the k-th diagonal of
+X. Hence ``|g_X''(u)| <= C_X = pi^2 sum_k k^2 |t_k|``. For a C^2 function f on a subinterval
+[u_a, u_b] of width h, ``f - L = -(u - u_a)(u_b - u) f''(xi) / 2`` with L the chord, so
+
+    max f <= max(f(u_a), f(u_b)) + h^2 / 8 * max(0, -inf f'')                 (*)
+
+* Cap: f(u) = g_E(u) - Gamma D^2 / u^2 (E = b b^H + A_s) has f'' >= -(C_E + 6 Gamma D^2 /
+  u_a^4), so (*) bounds the beampattern's excess over the cap on every subinterval; the
+  scaled margin 1 - zeta / (Gamma d^2) is bounded below from it (`WorstCase.cap_bound`).
+* Rate: the SINR is N(u) / Den(u) with N = g_{bb^H} and Den = g_A + D^2 / (c^2 u^2)
+  (c^2 = beta0 / sigma^2). (*) bounds N from above with C_{bb^H}; the same argument bounds
+  Den from below with C_A + 6 D^2 / (c^2 u_a^4); their ratio bounds the SINR on the
+  subinterval (`WorstCase.rate_bound`).
+
+`worst_case` samples each interval uniformly in u, then splits every piece whose bound may
+exceed the best sampled value by more than `BOUND_RTOL` (relative), as a one-dimensional
+branch and bound, so the reported worst case and its bound agree to about that tolerance.
+An eavesdropper with r = 0 is evaluated at its one distance, exactly as `nlp_isac.model.secrecy`
+does.
+
+Finite models of a disk (the SDR, the closed forms, the global method) take it at rows of
+distances of its interval (`nlp_isac.model.secrecy.eavesdropper_rows`); the NLPs at disk samples s
+in [-1, 1], distances smooth in rho (`nlp_isac.model.subspace.sample_distances`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nlp_isac.core.scenario import Scenario
+
+#: Target relative slack of the between-sample bounds over the sampled values.
+BOUND_RTOL = 1e-9
+#: Samples of the first pass over each interval (uniform in u).
+MIN_SAMPLES = 33
+#: Each undecided piece is split into this many.
+SPLIT = 8
+#: Most refinement passes (the bound stays rigorous, only looser, when they run out).
+MAX_LEVELS = 12
+
+
+def horizontal_offset_m(sc: Scenario, rho: np.ndarray) -> np.ndarray:
+    """Horizontal distance delta = ||rho[n] - e_j|| of the UAV to each estimate, (J, N) m."""
+    rho = np.asarray(rho, dtype=float)
+    diff = rho[None, :, :] - sc.eavesdroppers[:, None, :]
+    return np.sqrt(np.sum(diff * diff, axis=-1))
+
+
+def distance_interval(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact range [d_min, d_max] of the UAV's distance to each eavesdropper's disk.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+        Trajectory, metres.
+
+    Returns
+    -------
+    d_min, d_max : (J, N) float
+        Metres; d_min = D where the disk contains the UAV's ground point.
+    """
+    delta = horizontal_offset_m(sc, rho)
+    r = sc.error_m[:, None]
+    D2 = sc.altitude_m ** 2
+    return np.sqrt(np.maximum(delta - r, 0.0) ** 2 + D2), np.sqrt((delta + r) ** 2 + D2)
+
+
+# --------------------------------------------------------------------------- gains in u
+def diagonal_sums(X: np.ndarray) -> np.ndarray:
+    """t_k = sum_m X[m, m + k] for k = 0 .. M - 1, (N, M) complex, of X (N, M, M)."""
+    M = X.shape[-1]
+    return np.stack([np.trace(X, offset=k, axis1=-2, axis2=-1) for k in range(M)], axis=-1)
+
+
+def gain_in_u(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """g(u) = t_0 + 2 Re sum_{k>0} t_k exp(j pi k u) per slot.
+
+    Parameters
+    ----------
+    t : (N, M) complex
+        `diagonal_sums` of a Hermitian X.
+    u : (N, S) float
+
+    Returns
+    -------
+    (N, S) float
+    """
+    k = np.arange(t.shape[-1])
+    ph = np.exp(1j * np.pi * u[..., None] * k)  # (N, S, M)
+    w = np.where(k == 0, 1.0, 2.0)
+    return np.real(np.einsum("nsk,nk->ns", ph, w * t))
+
+
+def curvature_bound(t: np.ndarray) -> np.ndarray:
+    """C = pi^2 sum_k k^2 |t_k| (both signs of k), bounding |g''(u)|, (N,) float."""
+    k = np.arange(t.shape[-1])
+    return np.pi ** 2 * 2.0 * np.sum(k * k * np.abs(t), axis=-1)
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """Worst case over every eavesdropper's disk, per eavesdropper and slot.
+
+    Attributes
+    ----------
+    rate_e : (J, N) float
+        Worst eavesdropping rate found (the largest sampled), bps/Hz.
+    rate_bound : (J, N) float
+        Rigorous upper bound of the worst rate over the whole interval, bps/Hz.
+    d_rate : (J, N) float
+        Distance of ``rate_e``, metres.
+    cap_margin : (J, N) float
+        Least sampled scaled cap margin 1 - zeta_e / (Gamma_e d^2) (13d).
+    cap_bound : (J, N) float
+        Rigorous lower bound of that margin over the whole interval.
+    d_cap : (J, N) float
+        Distance of ``cap_margin``, metres.
+    samples : (J,) int
+        Slots in which each eavesdropper was searched over an interval (0 when r_j = 0).
+    """
+
+    rate_e: np.ndarray
+    rate_bound: np.ndarray
+    d_rate: np.ndarray
+    cap_margin: np.ndarray
+    cap_bound: np.ndarray
+    d_cap: np.ndarray
+    samples: np.ndarray
+
+
+def _maximize(evaluate, bound, lo: np.ndarray, hi: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Maximize P functions of u, each on its interval [lo[i], hi[i]], with rigorous upper
+    bounds, all intervals at once (each is searched independently).
+
+    ``evaluate(u (S,), i (S,)) -> (S,)``: function i[s] at u[s];
+    ``bound(u_a, u_b, f_a, f_b, i) -> (Q,)``: an upper bound of function i[q] on each piece
+    [u_a, u_b]. Each interval is sampled at `MIN_SAMPLES` points; pieces whose bound
+    exceeds their function's best value by more than `BOUND_RTOL` (relative) are split into
+    `SPLIT` and evaluated again (a one-dimensional branch and bound), at most `MAX_LEVELS`
+    times.
+
+    Returns
+    -------
+    best, u_best, upper : (P,) float
+        The largest value found per interval, where, and an upper bound of its maximum.
+    """
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    P = len(lo)
+    u = lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, MIN_SAMPLES)[None, :]
+    own = np.repeat(np.arange(P), MIN_SAMPLES).reshape(P, MIN_SAMPLES)
+    f = evaluate(u.ravel(), own.ravel()).reshape(P, MIN_SAMPLES)
+    k = np.argmax(f, axis=1)
+    best, u_best = f[np.arange(P), k], u[np.arange(P), k]
+    ua, ub, fa, fb = u[:, :-1].ravel(), u[:, 1:].ravel(), f[:, :-1].ravel(), f[:, 1:].ravel()
+    owner = own[:, :-1].ravel()
+    upper = best.copy()
+    frac = np.linspace(0.0, 1.0, SPLIT + 1)[1:-1]
+    for _ in range(MAX_LEVELS):
+        ubd = bound(ua, ub, fa, fb, owner)
+        ref = best[owner]
+        keep = ubd > ref + BOUND_RTOL * np.maximum(np.abs(ref), 1e-300)
+        np.maximum.at(upper, owner[~keep], ubd[~keep])        # pieces settled
+        if not np.any(keep):
+            break
+        ua, ub, fa, fb, owner = ua[keep], ub[keep], fa[keep], fb[keep], owner[keep]
+        inner = ua[:, None] + (ub - ua)[:, None] * frac[None, :]   # (Q, SPLIT - 1)
+        fi = evaluate(inner.ravel(), np.repeat(owner, SPLIT - 1)).reshape(inner.shape)
+        kq = np.argmax(fi, axis=1)
+        q = np.arange(len(kq))
+        fq, uq = fi[q, kq], inner[q, kq]
+        # per interval the first piece with the largest new value, where it beats the best
+        order = np.lexsort((q, -fq, owner))
+        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
+        win = first[fq[first] > best[owner[first]]]
+        best[owner[win]], u_best[owner[win]] = fq[win], uq[win]
+        pts = np.concatenate([ua[:, None], inner, ub[:, None]], axis=1)
+        vals = np.concatenate([fa[:, None], fi, fb[:, None]], axis=1)
+        ua, ub = pts[:, :-1].ravel(), pts[:, 1:].ravel()
+        fa, fb = vals[:, :-1].ravel(), vals[:, 1:].ravel()
+        owner = np.repeat(owner, SPLIT)
+    else:
+        np.maximum.at(upper, owner, bound(ua, ub, fa, fb, owner))
+    return best, u_best, np.maximum(upper, best)
+
+
+def _gain_rows(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """g_i(u_i) = t_i0 + 2 Re sum_{k>0} t_ik exp(j pi k u_i) (`gain_in_u`, row by row) for
+    t (S, M) complex, u (S,) float; (S,) float."""
+    M = t.shape[-1]
+    if M == 1:
+        return np.real(t[:, 0])
+    z = np.exp(1j * np.pi * u)
+    acc = 2.0 * t[:, M - 1]
+    for k in range(M - 2, 0, -1):                # Horner in z = exp(j pi u)
+        acc = acc * z + 2.0 * t[:, k]
+    return np.real(acc * z + t[:, 0])
+
+
+_LAST: list[tuple[tuple, WorstCase]] = []
+
+
+def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
+    """Worst eavesdropping rate and cap margin over every disk, with rigorous bounds.
+
+    The last result is kept: the verifier, `nlp_isac.model.secrecy.rates` and `margins` ask for the
+    same design in a row.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+    b : (N, M) complex
+    A : (N, M, M) complex
+
+    Returns
+    -------
+    WorstCase
+        For r_j = 0 the values at the one distance (bounds equal to them).
+    """
+    rho = np.ascontiguousarray(rho, dtype=float)
+    b = np.ascontiguousarray(b, dtype=complex)
+    A = np.ascontiguousarray(A, dtype=complex)
+    key = (sc, rho.shape, b.shape, rho.tobytes(), b.tobytes(), A.tobytes())
+    if _LAST and _LAST[0][0] == key:
+        return _LAST[0][1]
+    out_wc = _worst_case(sc, rho, b, A)
+    for value in vars(out_wc).values():  # shared by the cache: read-only
+        value.flags.writeable = False
+    _LAST[:] = [(key, out_wc)]
+    return out_wc
+
+
+def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
+    J, N = sc.n_eavesdroppers, rho.shape[0]
+    M = b.shape[-1]
+    D = sc.altitude_m
+    c2 = sc.beta0 / sc.noise_w
+    gam = sc.gamma_e_all
+    d_min, d_max = distance_interval(sc, rho)
+    out = {k: np.empty((J, N)) for k in ("rate_e", "rate_bound", "d_rate", "cap_margin",
+                                         "cap_bound", "d_cap")}
+    samples = np.zeros(J, dtype=int)
+    Bb = np.einsum("ni,nj->nij", b, b.conj())
+    t_b, t_A = diagonal_sums(Bb), diagonal_sums(A)
+    t_E = t_b + t_A
+    k = np.arange(M)
+    w = np.where(k == 0, 1.0, 2.0)
+    C_b, C_A, C_E = curvature_bound(t_b), curvature_bound(t_A), curvature_bound(t_E)
+    G0 = np.sum(w * np.abs(t_E), axis=-1)                # |g_E| <= G0
+    G1 = np.pi * np.sum(w * k * np.abs(t_E), axis=-1)    # |g_E'| <= G1
+    floor_A = M * np.minimum(np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))
+                             [:, 0], 0.0)                # g_A >= M lambda_min(A_s)
+    u_lo, u_hi = D / d_max, D / d_min                    # (J, N): the intervals in u
+    one = (sc.error_m[:, None] == 0.0) | (u_hi <= u_lo)
+    scale = gam * D * D                                  # (J,)
+
+    def functions(jj: np.ndarray, nn: np.ndarray):
+        """The cap excess and the SINR of the intervals (jj[i], nn[i]), with their bounds
+        between samples (module text), as functions of (u, i)."""
+
+        def excess(u: np.ndarray, i: np.ndarray) -> np.ndarray:
+            return _gain_rows(t_E[nn[i]], u) * u * u / scale[jj[i]] - 1.0
+
+        def excess_bound(ua, ub, fa, fb, i) -> np.ndarray:
+            h, n = ub - ua, nn[i]
+            curv = (C_E[n] * ub * ub + 4.0 * G1[n] * ub + 2.0 * G0[n]) / scale[jj[i]]
+            return np.maximum(fa, fb) + h * h / 8.0 * curv
+
+        def sinr(u: np.ndarray, i: np.ndarray) -> np.ndarray:
+            n = nn[i]
+            return _gain_rows(t_b[n], u) / (_gain_rows(t_A[n], u) + (D / u) ** 2 / c2)
+
+        def sinr_bound(ua, ub, fa, fb, i) -> np.ndarray:
+            n = nn[i]
+            h2 = (ub - ua) ** 2 / 8.0
+            num = np.maximum(_gain_rows(t_b[n], ua), _gain_rows(t_b[n], ub)) + h2 * C_b[n]
+            den_a = _gain_rows(t_A[n], ua) + (D / ua) ** 2 / c2
+            den_b = _gain_rows(t_A[n], ub) + (D / ub) ** 2 / c2
+            den = np.minimum(den_a, den_b) - h2 * (C_A[n] + 6.0 * D * D / (c2 * ua ** 4))
+            den = np.maximum(den, (D / ub) ** 2 / c2 + floor_A[n])
+            return np.maximum(num, 0.0) / den
+
+        return excess, excess_bound, sinr, sinr_bound
+
+    # an exactly known eavesdropper (or a degenerate interval): its one distance
+    jj, nn = np.nonzero(one)
+    excess, _, sinr, _ = functions(jj, nn)
+    u1, i1 = u_lo[jj, nn], np.arange(len(jj))
+    e1, g1 = excess(u1, i1), sinr(u1, i1)
+    out["cap_margin"][jj, nn] = out["cap_bound"][jj, nn] = -e1
+    out["d_cap"][jj, nn] = out["d_rate"][jj, nn] = D / u1
+    out["rate_e"][jj, nn] = out["rate_bound"][jj, nn] = np.log2(1.0 + np.maximum(g1, 0.0))
+    jj, nn = np.nonzero(~one)                            # the intervals searched
+    if len(jj):
+        excess, excess_bound, sinr, sinr_bound = functions(jj, nn)
+        lo, hi = u_lo[jj, nn], u_hi[jj, nn]
+        e, e_u, e_up = _maximize(excess, excess_bound, lo, hi)
+        g, g_u, g_up = _maximize(sinr, sinr_bound, lo, hi)
+        np.add.at(samples, jj, 1)
+        out["cap_margin"][jj, nn], out["cap_bound"][jj, nn] = -e, -e_up
+        out["d_cap"][jj, nn] = D / e_u
+        out["rate_e"][jj, nn] = np.log2(1.0 + np.maximum(g, 0.0))
+        out["rate_bound"][jj, nn] = np.log2(1.0 + np.maximum(g_up, 0.0))
+        out["d_rate"][jj, nn] = D / g_u
+    return WorstCase(samples=samples, **out)
+
+
+def dense_check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+                samples: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Cap margins and eavesdropping rates at ``samples`` distances per disk (the
+    verification study's check), uniformly spaced in distance over [d_min, d_max].
+
+    Returns
+    -------
+    margin : (J, N) float
+        Least scaled cap margin 1 - zeta_e / (Gamma_e d^2) among the samples.
+    rate : (J, N) float
+        Largest eavesdropping rate among the samples, bps/Hz.
+    """
+    rho = np.asarray(rho, dtype=float)
+    J, N = sc.n_eavesdroppers, rho.shape[0]
+    D = sc.altitude_m
+    c2 = sc.beta0 / sc.noise_w
+    d_min, d_max = distance_interval(sc, rho)
+    E = np.einsum("ni,nj->nij", b, np.conj(b)) + A
+    t_E, t_b, t_A = diagonal_sums(E), diagonal_sums(np.einsum("ni,nj->nij", b, np.conj(b))), \
+        diagonal_sums(np.asarray(A, dtype=complex))
+    margin, rate = np.empty((J, N)), np.empty((J, N))
+    frac = np.linspace(0.0, 1.0, samples)
+    for j in range(J):
+        d = d_min[j][:, None] + (d_max[j] - d_min[j])[:, None] * frac[None, :]
+        u = D / d
+        margin[j] = np.min(1.0 - gain_in_u(t_E, u) / (sc.gamma_e_all[j] * d * d), axis=1)
+        rate[j] = np.max(np.log2(1.0 + gain_in_u(t_b, u) / (gain_in_u(t_A, u) + d * d / c2)),
+                         axis=1)
+    return margin, rate
+
+
+def contains_user(sc: Scenario) -> np.ndarray:
+    """Which eavesdroppers' disks contain the user's position, (J,) bool.
+
+    An eavesdropper that may stand where the user stands sees the user's channel, so its
+    worst-case rate equals the user's and the worst-case secrecy rate of every slot is 0.
+    """
+    gap = np.linalg.norm(sc.eavesdroppers - np.asarray(sc.user_m, dtype=float), axis=1)
+    return gap <= sc.error_m
+
+
+#: Relative slack below which a target floor in a disk's band counts as a knife edge.
+KNIFE_EDGE_RTOL = 1e-3
+
+
+def knife_edge(sc: Scenario, points: np.ndarray) -> np.ndarray:
+    """Positions where some target's floor and some disk's cap leave (almost) no room, (K,).
+
+    Where a target's distance d_t lies in eavesdropper j's interval [d_min, d_max], the
+    disk has a point at the target's distance, hence with the target's steering vector and
+    beampattern gain: the floor Gamma_t d_t^2 <= zeta_t <= Gamma_e d_t^2 (13c, 13d) leaves a
+    ratio of at most Gamma_e / Gamma_t. Below 1 + `KNIFE_EDGE_RTOL` (the paper's thresholds
+    are equal) only designs on the edge of both constraints remain there, so trajectory
+    starts avoid these positions (a flight can hop over such a band when it is narrower than
+    a slot's step).
+
+    Parameters
+    ----------
+    points : (K, 2) float
+        UAV horizontal positions, metres.
+    """
+    inside, tight, disk = _band_terms(sc, points)
+    return np.any(inside & tight[:, :, None] & disk, axis=(0, 1))
+
+
+def knife_edge_pairs(sc: Scenario, points: np.ndarray) -> np.ndarray:
+    """`knife_edge` per (target k, eavesdropper j) pair: (T, J, K) bool."""
+    inside, tight, disk = _band_terms(sc, points)
+    return inside & tight[:, :, None] & disk
+
+
+def _band_terms(sc: Scenario, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(inside (T, J, K): target k's distance in disk j's interval, tight (T, J): Gamma_e,j
+    <= Gamma_t,k (1 + `KNIFE_EDGE_RTOL`), disk (1, J, 1): radius > 0) of `knife_edge`."""
+    points = np.asarray(points, dtype=float)
+    d_min, d_max = distance_interval(sc, points)                       # (J, K)
+    D2 = sc.altitude_m ** 2
+    d_t = np.sqrt(np.sum((points[None] - sc.targets[:, None]) ** 2, axis=-1) + D2)  # (T, K)
+    tight = sc.gamma_e_all[None, :] <= sc.gamma_t_all[:, None] * (1.0 + KNIFE_EDGE_RTOL)
+    inside = (d_t[:, None] >= d_min[None]) & (d_t[:, None] <= d_max[None])  # (T, J, K)
+    return inside, tight, (sc.error_m > 0.0)[None, :, None]

@@ -1,0 +1,580 @@
+"""Initial trajectories and the threshold feasibility checks that run before any solver.
+
+The paper leaves the AO's initial trajectory open. Straight flight is a poor local optimum
+when it passes near the eavesdropper, so the AO starts from the best of several candidates:
+
+* ``straight``: the uniform-speed straight line, when every slot passes the test the DP
+  applies to a position (the closed-form check and, with disks, off the knife-edge bands);
+* ``dp``: a dynamic-programming path over a grid of the reachable region that maximizes the
+  sum over slots of a cheap per-position *proxy* secrecy rate, under the exact speed and
+  end-point constraints (1), (2). The proxy is the secrecy rate of the best single beam at
+  that position with no sensing covariance: the principal generalized eigenvector of
+  ``(I/P + H_u, I/P + H_e)`` (the rank-one secrecy beam), scaled down to meet the
+  eavesdropper cap (13d); positions where that beam misses the target floor (13c) count as
+  zero, positions where no covariance at all meets (13c) with (13d) are excluded;
+* ``dp (energy-weighted)``: with an energy budget that the ``dp`` path exceeds, the same DP
+  with every move charged a weighted propulsion energy, the least weight whose path meets
+  the budget (`budget_dp_path`): within the budget on admitted positions only (the AO also
+  keeps the candidates pulled towards the least-energy flight, `energy.within_budget`).
+
+Several targets and eavesdroppers: the eavesdroppers are rows of distances
+(`model.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
+weighs each eavesdropper's rows, the closed-form test takes the least over the rows (a
+necessary condition), and with disks the DP path is re-run until the beamforming step's most
+robust design keeps target slack at every slot (`_dp_path`).
+
+The same grid tells, before any solve, whether the thresholds can be met at all: a slot whose
+reachable positions all fail the closed-form test
+(`nlp_isac.steps.closed_forms.max_target_gain_w`) is reported with the threshold to change.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import numpy as np
+
+from nlp_isac.core.errors import ScenarioError, distinct
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import energy, uncertainty
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps.closed_forms import DISK_SAMPLES, max_target_gain_w, mrt_design, secrecy_beam
+
+#: Grid points per V_max in the DP initializer.
+GRID_PER_STEP = 3
+#: Largest number of grid points along a side of the DP grid (long paths get a coarser grid).
+MAX_GRID_SIDE = 240
+
+
+#: Largest estimated peak memory (bytes) and time (seconds) of one solve that `check_size`
+#: lets through.
+MEMORY_LIMIT_B = 8e9
+TIME_LIMIT_S = 24 * 3600.0
+
+
+# --------------------------------------------------------------------------- size estimate
+def size_estimate(sc: Scenario) -> tuple[float, float, str]:
+    """Rough peak memory and time of one AO solve of one scheme, and the dominant field.
+
+    A fit to ``nlp-isac run --schemes proposed`` on the 2-core development machine
+    (`scripts/size_measure.py`: N = 24..192 at M = 4, M = 4..128 at N = 24; within 25 %):
+
+    * memory ``0.25 GB + 130 kB N^2`` (the compiled cvxpy problems grow as N^2)
+      ``+ 110 B K M^2`` (the DP proxy's per-position M x M matrices over the K grid points)
+      ``+ 2 B N K`` (the DP's back pointers);
+    * time ``6.5 ns K M^3`` (the proxy's eigenproblems) ``+ 15 x 0.45 s (N / 24)^1.6``
+      (typical outer iterations times the time of one).
+
+    Returns
+    -------
+    memory_b, time_s : float
+    field : {"slots", "antennas"}
+        The field whose term dominates the memory.
+    """
+    N, M = float(sc.slots), float(sc.antennas)
+    K = float(np.prod(_grid_counts(sc)))
+    cvx = 1.3e5 * N**2
+    proxy = 110.0 * K * M**2
+    memory = 2.5e8 + cvx + proxy + 2.0 * N * K
+    seconds = 6.5e-9 * K * M**3 + 15 * 0.45 * (N / 24.0) ** 1.6
+    return memory, seconds, "slots" if cvx + 2.0 * N * K >= proxy else "antennas"
+
+
+def check_size(sc: Scenario) -> None:
+    """Refuse a scenario whose estimated memory or time (`size_estimate`) is over the limits
+    `MEMORY_LIMIT_B`, `TIME_LIMIT_S`, with the estimate in the message."""
+    memory, seconds, field = size_estimate(sc)
+    if memory <= MEMORY_LIMIT_B and seconds <= TIME_LIMIT_S:
+        return
+    raise ScenarioError(
+        field, f"is {getattr(sc, field)} (with slots = {sc.slots}, antennas = {sc.antennas}): "
+        f"one solve would need about {memory / 1e9:.3g} GB of memory and "
+        f"{seconds / 3600:.3g} h, over the limits {MEMORY_LIMIT_B / 1e9:g} GB and "
+        f"{TIME_LIMIT_S / 3600:g} h",
+        "use fewer slots or antennas")
+
+
+# --------------------------------------------------------------------------- the DP on disks
+#: Relative target slack of the most robust design that the DP start keeps, on scenarios
+#: with error disks, wherever a path with it exists (`_dp_path`).
+DISK_DP_MARGIN = 1e-3
+#: Most DP re-runs that exclude positions without that slack.
+DISK_DP_ROUNDS = 6
+
+
+# --------------------------------------------------------------------------- the proxy
+def row_secrecy_rate(geo: model.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
+    (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
+    r_u = np.log2(1.0 + model.sinr(geo.h_u, b, A))
+    r_e = np.max(np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e]), axis=0)
+    return np.maximum(r_u - r_e, 0.0)
+
+
+def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str,
+                bands: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Per-position proxy secrecy rate and feasibility, each (K,).
+
+    Parameters
+    ----------
+    points : (K, 2) float
+        Candidate UAV positions, metres.
+    beam : {"optimized", "mrt"}
+        Proxy beam: the secrecy beam of `secrecy_beam`, or the MRT design of `mrt_design`
+        (whose value is the scheme's true per-slot rate for known eavesdroppers). Disks are
+        evaluated at their `DISK_SAMPLES` rows.
+
+    Returns
+    -------
+    value : (K,) float, bps/Hz
+    feasible : (K,) bool
+        Whether some design may meet the thresholds at that position (`max_target_gain_w`;
+        for ``"mrt"``: whether the MRT design meets every target floor), and the position is
+        no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
+        checked with ``bands=False``).
+    """
+    geo = model.nodes(sc, points, DISK_SAMPLES)
+    need = geo.floor_w * (1.0 + 1e-6)
+    edge = np.zeros(len(points), bool)
+    if bands and sensing_security and sc.uncertain:
+        edge = uncertainty.knife_edge(sc, points)
+    if beam == "mrt":
+        b, A, feasible = mrt_design(sc, geo, rigorous=False)
+        feasible = feasible & ~edge
+        return np.where(feasible, row_secrecy_rate(geo, b, A), 0.0), feasible
+    b = secrecy_beam(sc, geo, sensing_security=sensing_security)
+    gain = np.abs(np.einsum("kni,ni->kn", geo.phi_t.conj(), b)) ** 2
+    meets = np.all(gain >= need, axis=0)
+    feasible = np.all(max_target_gain_w(sc, geo, sensing_security=sensing_security) >= need,
+                      axis=0) & ~edge
+    zero = np.zeros((len(points), sc.antennas, sc.antennas), complex)
+    return np.where(meets, row_secrecy_rate(geo, b, zero), 0.0), feasible
+
+
+# --------------------------------------------------------------------------- the DP path
+def _grid_layout(sc: Scenario) -> tuple[float, int, int, int, int]:
+    """Spacing h and the grid points left/right/below/above rho_I (see `_grid`)."""
+    # V_max / GRID_PER_STEP, coarsened (down to V_max) for long paths so that the grid keeps
+    # about MAX_GRID_SIDE points a side
+    h = min(sc.v_step_m, max(sc.v_step_m / GRID_PER_STEP, sc.max_path_m / MAX_GRID_SIDE))
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    centre = 0.5 * (start + end)
+    radius = 0.5 * sc.max_path_m + h
+    nx_lo = int(np.ceil((start[0] - (centre[0] - radius)) / h))
+    nx_hi = int(np.ceil(((centre[0] + radius) - start[0]) / h))
+    ny_lo = int(np.ceil((start[1] - (centre[1] - radius)) / h))
+    ny_hi = int(np.ceil(((centre[1] + radius) - start[1]) / h))
+    return h, nx_lo, nx_hi, ny_lo, ny_hi
+
+
+def _grid_counts(sc: Scenario) -> tuple[int, int]:
+    """Points of the DP grid along x and y (without building it)."""
+    _, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
+    return nx_lo + nx_hi + 1, ny_lo + ny_hi + 1
+
+
+def _grid(sc: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
+    """Grid anchored at rho_I covering the reachable ellipse; returns (xs, ys, spacing)."""
+    h, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
+    start = np.asarray(sc.start_m)
+    xs = start[0] + h * np.arange(-nx_lo, nx_hi + 1)
+    ys = start[1] + h * np.arange(-ny_lo, ny_hi + 1)
+    return xs, ys, h
+
+
+def _shift(a: np.ndarray, dy: int, dx: int, fill: float) -> np.ndarray:
+    """out[y, x] = a[y - dy, x - dx] (fill outside)."""
+    out = np.full_like(a, fill)
+    ny, nx = a.shape
+    ys_dst = slice(max(dy, 0), ny + min(dy, 0))
+    xs_dst = slice(max(dx, 0), nx + min(dx, 0))
+    ys_src = slice(max(-dy, 0), ny + min(-dy, 0))
+    xs_src = slice(max(-dx, 0), nx + min(-dx, 0))
+    out[ys_dst, xs_dst] = a[ys_src, xs_src]
+    return out
+
+
+def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                  *, what: str = "gamma_t",
+                  leg_cost: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """Trajectory maximizing sum_n value(rho[n]) - sum_n leg_cost(|rho[n+1] - rho[n]|)
+    over a grid under (1) and (2).
+
+    Parameters
+    ----------
+    value : callable
+        ``value(points (K, 2)) -> (value (K,), feasible (K,))``.
+    what : str
+        Threshold names for the error message.
+    leg_cost : callable, optional
+        ``leg_cost(lengths (L,) m) -> (L,)`` in the units of ``value``, charged for every
+        move (from rho_I, between grid points, to rho_F); None: no cost.
+
+    Returns
+    -------
+    (N, 2) float, metres
+
+    Raises
+    ------
+    ScenarioError
+        When no grid path meets the thresholds at every slot.
+    """
+    N, V = sc.slots, sc.v_step_m
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    xs, ys, h = _grid(sc)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    val, feas = value(pts)
+    val = val.reshape(gx.shape)
+    feas = feas.reshape(gx.shape)
+    d_start = np.hypot(gx - start[0], gy - start[1])
+    d_end = np.hypot(gx - end[0], gy - end[1])
+    tol = 1e-9 * V
+    r = int(np.floor(V / h + 1e-9))
+    offsets = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
+               if np.hypot(dx, dy) * h <= V + tol]
+    neg = -np.inf
+    # slot 1 (index 1) reachable from rho_I directly
+    score = np.where((d_start <= V + tol) & (d_end <= (N - 2) * V + tol) & feas, val, neg)
+    if leg_cost is not None:
+        score = score - leg_cost(d_start)
+        step_cost = leg_cost(np.array([np.hypot(dx, dy) * h for dy, dx in offsets]))
+    back: list[np.ndarray] = []
+    for n in range(2, N - 1):
+        allowed = (d_start <= n * V + tol) & (d_end <= (N - 1 - n) * V + tol) & feas
+        best = np.full(score.shape, neg)
+        arg = np.zeros(score.shape, dtype=np.int16)
+        for k, (dy, dx) in enumerate(offsets):
+            cand = _shift(score, dy, dx, neg)
+            if leg_cost is not None:
+                cand = cand - step_cost[k]
+            better = cand > best
+            best = np.where(better, cand, best)
+            arg = np.where(better, k, arg)
+        score = np.where(allowed & np.isfinite(best), best + val, neg)
+        back.append(arg)
+        if not np.any(np.isfinite(score)):
+            disk = (" (an error disk's band where a target's floor meets its cap, "
+                    "uncertainty.knife_edge, counts as not meeting them)" if sc.uncertain
+                    else "")
+            raise ScenarioError(
+                what, f"no reachable position at slot {n + 1} meets the beampattern "
+                f"thresholds{disk}",
+                "lower gamma_t, raise gamma_e or p_max_w, "
+                + ("shrink eavesdropper_error_m, " if sc.uncertain else "") + "or move the nodes")
+    final = np.where(d_end <= V + tol, score, neg)
+    if leg_cost is not None:
+        final = final - leg_cost(d_end)
+    if not np.any(np.isfinite(final)):
+        raise ScenarioError(what, "no flyable path meets the beampattern thresholds at every "
+                            "slot", "lower gamma_t, raise gamma_e or p_max_w")
+    iy, ix = np.unravel_index(int(np.argmax(final)), final.shape)
+    path = [(iy, ix)]
+    for arg in reversed(back):
+        dy, dx = offsets[int(arg[iy, ix])]
+        iy, ix = iy - dy, ix - dx
+        path.append((iy, ix))
+    path.reverse()
+    rho = np.empty((N, 2))
+    rho[0], rho[-1] = start, end
+    for n, (iy, ix) in enumerate(path, start=1):
+        rho[n] = (xs[ix], ys[iy])
+    return rho
+
+
+# --------------------------------------------------------------------------- checks
+def threshold_names(sensing_security: bool) -> str:
+    return "gamma_t/gamma_e" if sensing_security else "gamma_t"
+
+
+def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+                     beam: str = "optimized") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-slot test that some design may meet the thresholds at the positions ``rho``.
+
+    Exact for one target and one known eavesdropper; otherwise a necessary condition
+    (`max_target_gain_w`: a slot it rejects admits no design).
+
+    Returns
+    -------
+    ok : (N,) bool
+    gain : (T, N) float
+        Best target gain, or its upper bound (for ``beam="mrt"``: the MRT design's), watts.
+    need : (T, N) float
+        Target floors with the 1e-6 margin, watts.
+    """
+    geo = model.nodes(sc, rho, DISK_SAMPLES)
+    need = geo.floor_w * (1.0 + 1e-6)
+    if beam == "mrt":
+        b, A, ok = mrt_design(sc, geo)
+        gain = np.stack([model.beampattern(phi, b, A) for phi in geo.phi_t])
+        return ok, gain, need
+    gain = max_target_gain_w(sc, geo, sensing_security=sensing_security)
+    return np.all(gain >= need, axis=0), gain, need
+
+
+def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+                           beam: str = "optimized") -> None:
+    """Raise `ScenarioError` when some slot of a fixed trajectory admits no feasible beam."""
+    ok, gain, need = slot_feasibility(sc, rho, sensing_security=sensing_security, beam=beam)
+    bad = np.flatnonzero(~ok)
+    if len(bad):
+        n = int(bad[0])
+        k = int(np.argmin(gain[:, n] / need[:, n]))
+        g, f = distinct(float(gain[k, n]), float(need[k, n]))
+        which = f" of target {k + 1}" if sc.n_targets > 1 else ""
+        bound = "" if beam == "mrt" or not sc.features else " (an upper bound)"
+        raise ScenarioError(
+            threshold_names(sensing_security),
+            f"at slot {n + 1} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain"
+            f"{which} {g} W{bound} is below the floor gamma_t*d_t^2 = {f} W"
+            + (" under the eavesdropper cap" if sensing_security else ""),
+            "lower gamma_t, raise gamma_e or p_max_w")
+
+
+@functools.lru_cache(maxsize=16)
+def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
+    """End points checked exactly, then the DP path (read-only; cached so that the input
+    check and the AO's initial candidates compute it once).
+
+    With error disks the closed-form test of the proxy is only necessary (a relaxation, at
+    the rows), so the path may cross positions where no design meets (13c) with (13d) over
+    the whole disk, or only barely (the SDR then has no interior). Each slot of the path is
+    then checked by the beamforming step's most robust design (`robust_floor_margin`);
+    positions with less than `DISK_DP_MARGIN` of target slack, and their grid neighbours,
+    are excluded and the DP is run again, up to `DISK_DP_ROUNDS` times (the last path is
+    kept if none is clean: the input check stays a necessary condition).
+    """
+    ends = np.array([sc.start_m, sc.end_m])
+    check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
+    try:
+        rho = _DpSearch(sc, sensing_security, beam).path(None)
+    except ScenarioError:
+        if sensing_security and sc.uncertain:
+            _refuse_bands(sc, beam)   # say so when the knife-edge bands are the cause
+        raise
+    rho.setflags(write=False)
+    return rho
+
+
+def _refuse_bands(sc: Scenario, beam: str) -> None:
+    """When the DP finds no path only because every path on its grid puts some slot on a
+    knife-edge band (`uncertainty.knife_edge`: it does find one with the bands admitted),
+    raise the `ScenarioError` that says so, naming the target, the eavesdropper and the
+    fields to change; else return."""
+    search = _DpSearch(sc, True, beam, bands=False)
+    try:
+        rho = dp_trajectory(sc, search.value, what=search.what)
+    except ScenarioError:
+        return   # not the bands alone
+    pairs = uncertainty.knife_edge_pairs(sc, rho[1:-1])          # (T, J, K)
+    k, j = (int(v[0]) for v in np.nonzero(np.any(pairs, axis=2)))
+    which = (f" (target {k + 1}, eavesdropper {j + 1})" if sc.n_targets > 1 or
+             sc.n_eavesdroppers > 1 else "")
+    ratio = sc.gamma_e_all[j] / sc.gamma_t_all[k]
+    raise ScenarioError(
+        threshold_names(True),
+        f"every flyable path from start_m to end_m (on the DP grid of {search.h:.3g} m) puts "
+        f"some slot on the knife-edge band of the error disk{which}, where the target's "
+        f"distance lies in the disk's distance interval: there a point of the disk has the "
+        f"target's steering vector, so the floor gamma_t*d_t^2 and the cap gamma_e*d_t^2 leave "
+        f"no room (gamma_e/gamma_t = {ratio:.6g}, at most 1 + {uncertainty.KNIFE_EDGE_RTOL:g})",
+        f"shrink eavesdropper_error_m, raise gamma_e above (1 + "
+        f"{uncertainty.KNIFE_EDGE_RTOL:g}) gamma_t, or move the nodes")
+
+
+class _DpSearch:
+    """The DP over the proxy map of one scenario (`dp_trajectory`), the map computed once,
+    with the robust re-runs of `_dp_path` on scenarios with error disks."""
+
+    def __init__(self, sc: Scenario, sensing_security: bool, beam: str, *,
+                 bands: bool = True) -> None:
+        self.sc, self.sensing_security, self.beam = sc, sensing_security, beam
+        self.bands = bands   # False: knife-edge bands admitted (`_refuse_bands` only)
+        self.what = threshold_names(sensing_security)
+        self.xs, self.ys, self.h = _grid(sc)
+        self.excluded = np.zeros((len(self.ys), len(self.xs)), dtype=bool)
+        self._proxy: tuple[np.ndarray, np.ndarray] | None = None
+        #: robust target slack per position checked (`robust_floor_margin`)
+        self.known: dict[tuple[float, float], float] = {}
+
+    def value(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._proxy is None or len(self._proxy[0]) != len(p):
+            self._proxy = proxy_value(self.sc, p, sensing_security=self.sensing_security,
+                                      beam=self.beam, bands=self.bands)
+        val, feas = self._proxy
+        xs, ys, h = self.xs, self.ys, self.h
+        ix = np.clip(np.rint((p[:, 0] - xs[0]) / h).astype(int), 0, len(xs) - 1)
+        iy = np.clip(np.rint((p[:, 1] - ys[0]) / h).astype(int), 0, len(ys) - 1)
+        return val, feas & ~self.excluded[iy, ix]
+
+    def path(self, leg_cost: Callable[[np.ndarray], np.ndarray] | None,
+             robust: bool = True) -> np.ndarray:
+        """The DP path with ``leg_cost`` (see `dp_trajectory`); with disks (and ``robust``)
+        re-run while some slot lacks robust target slack (`_dp_path`)."""
+        sc = self.sc
+        rho = dp_trajectory(sc, self.value, what=self.what, leg_cost=leg_cost)
+        if not (robust and sc.uncertain and self.sensing_security and self.beam == "optimized"):
+            return rho
+        xs, ys, h = self.xs, self.ys, self.h
+        known = self.known
+        for _ in range(DISK_DP_ROUNDS):
+            # a slot's slack depends on its position only: check the positions that the
+            # earlier rounds' paths did not visit
+            keys = [(float(x), float(y)) for x, y in rho[1:-1]]
+            new = list(dict.fromkeys(k for k in keys if k not in known))
+            if new:
+                known.update(zip(new, robust_floor_margin(sc, np.array(new)).tolist(),
+                                 strict=True))
+            slack = np.array([known[k] for k in keys])
+            weak = np.flatnonzero(slack < DISK_DP_MARGIN) + 1
+            if len(weak) == 0:
+                break
+            for n in weak:
+                ix = int(np.rint((rho[n, 0] - xs[0]) / h))
+                iy = int(np.rint((rho[n, 1] - ys[0]) / h))
+                self.excluded[max(iy - 1, 0):iy + 2, max(ix - 1, 0):ix + 2] = True
+            try:
+                rho = dp_trajectory(sc, self.value, what=self.what, leg_cost=leg_cost)
+            except ScenarioError:
+                break
+        return rho
+
+
+#: Bisection steps on the energy weight of `budget_dp_path`.
+BUDGET_DP_BISECTIONS = 12
+
+
+@functools.lru_cache(maxsize=16)
+def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
+                   ) -> np.ndarray | None:
+    """A DP start within the energy budget that avoids what the DP avoids (read-only).
+
+    The DP of `_dp_path` with every move charged ``lam E_leg(length) / E_ref`` (proxy
+    bps/Hz; E_leg = t_s P(length / t_s) the move's propulsion energy, `nlp_isac.model.energy`,
+    E_ref the least flight energy per move): the least ``lam`` (bisection over
+    `BUDGET_DP_BISECTIONS` steps, ``lam`` first doubled until a path meets the budget)
+    whose path's exact energy meets ``energy_budget_j``; with disks the robust re-runs of
+    `_dp_path` at that weight, and the bisection again on the positions they leave when
+    their detours break the budget. Unlike pulling a path towards the
+    least-energy flight (`nlp_isac.model.energy.within_budget`), every slot stays on positions the
+    proxy map admits: off the knife-edge bands of error disks (the straight line crosses
+    the band of the paper's geometry) and, with disks, with robust target slack (the
+    re-runs).
+
+    When even the most energy-weighted path is over the budget (the grid's steps zigzag
+    about the straight line, about 2 % of the least flight energy on the paper's geometry),
+    that path pulled within the budget (`nlp_isac.model.energy.within_budget`) is returned if no
+    slot lands on a band.
+
+    Returns
+    -------
+    (N, 2) float or None
+        None without a budget, when the plain DP path already meets it, or when nothing
+        within it keeps off the bands.
+    """
+    budget = sc.energy_budget_j
+    if budget is None:
+        return None
+    plain = _dp_path(sc, sensing_security, beam)
+    if energy.flight_energy_j(sc, plain) <= budget:
+        return None
+    search = _DpSearch(sc, sensing_security, beam)
+    e_ref = energy.min_flight_energy_j(sc) / (sc.slots - 1)
+
+    def path(lam: float, robust: bool = False) -> np.ndarray:
+        def cost(length: np.ndarray) -> np.ndarray:
+            return lam * sc.slot_s * energy.propulsion_power_w(sc, length / sc.slot_s) / e_ref
+
+        return search.path(cost, robust=robust)
+
+    def fits(rho: np.ndarray) -> bool:
+        return energy.flight_energy_j(sc, rho) <= budget
+
+    for _ in range(DISK_DP_ROUNDS + 1):
+        # the least weight whose path meets the budget on the positions admitted so far
+        lo, hi = 0.0, 1.0
+        while not fits(path(hi)):
+            lo, hi = hi, 2.0 * hi
+            if hi > 2.0 ** 16:   # 1 J per move outweighs any proxy value: saturated
+                # the grid's least-energy admitted path is over the budget (its steps zigzag
+                # about the straight line; detours round a band): pulled within it, if that
+                # keeps every slot off the bands
+                rho = energy.within_budget(sc, path(hi))
+                edge = sensing_security and sc.uncertain and bool(np.any(
+                    uncertainty.knife_edge(sc, rho[1:-1])))
+                if edge:
+                    return None
+                rho.setflags(write=False)
+                return rho
+        for _ in range(BUDGET_DP_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if fits(path(mid)) else (mid, hi)
+        # with disks: the robust re-runs at that weight; when they detour over the budget,
+        # the weight is bisected again on the positions they left
+        rho = path(hi, robust=True)
+        if fits(rho):
+            rho.setflags(write=False)
+            return rho
+    return None
+
+
+def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
+    """Per slot, the least relative target slack ``zeta_t / (Gamma_t d_t^2) - 1`` of the
+    beamforming step's most robust design (`nlp_isac.steps.sdr.robust_slots`), which meets
+    every cap over every disk; -inf where it finds none. (N,)
+
+    Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""
+    # deferred: the SDR step imports cvxpy, which only the DP on error disks needs
+    from nlp_isac.steps import sdr as beamforming
+
+    rho = np.asarray(rho, dtype=float)
+    geo = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    N = rho.shape[0]
+    b, A, ok = beamforming.robust_slots(
+        sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),
+        sensing_security=True, use_subspace=True, solver="clarabel",
+        solver_options={"warm_start": False})
+    mg = model.margins(sc, rho, b, A)
+    slack = np.min(mg.target, axis=0)
+    feasible = np.all(mg.eavesdropper >= -1e-6, axis=0) & (mg.power >= -1e-6)
+    return np.where(feasible, slack, -np.inf)
+
+
+def check_thresholds(sc: Scenario, *, sensing_security: bool, beam: str = "optimized",
+                     fixed_trajectory: bool = False) -> None:
+    """Reject thresholds that no design can meet, before any solver runs.
+
+    End points are checked exactly; intermediate slots over the DP grid of the reachable
+    region (a path through feasible positions must exist).
+    """
+    if fixed_trajectory:
+        check_fixed_trajectory(sc, model.straight_trajectory(sc),
+                               sensing_security=sensing_security, beam=beam)
+    else:
+        _dp_path(sc, sensing_security, beam)
+
+
+def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "optimized"
+                       ) -> dict[str, np.ndarray]:
+    """Candidate initial trajectories of the AO, by name (see the module docstring).
+
+    Raises
+    ------
+    ScenarioError
+        When the thresholds cannot be met (see `check_thresholds`).
+    """
+    out = {"dp": _dp_path(sc, sensing_security, beam).copy()}
+    straight = model.straight_trajectory(sc)
+    # the straight line under the DP's own test of a position (`proxy_value`): it must pass
+    # the closed-form check and, with disks, keep off the knife-edge bands (a beamforming
+    # step there finds no design with room, only, at best, one at the edge of both)
+    edge = sensing_security and sc.uncertain and bool(np.any(
+        uncertainty.knife_edge(sc, straight)))
+    if not edge and np.all(slot_feasibility(sc, straight, sensing_security=sensing_security,
+                                            beam=beam)[0]):
+        out["straight"] = straight
+    budgeted = budget_dp_path(sc, sensing_security, beam)
+    if budgeted is not None:   # the DP path is over the energy budget
+        out["dp (energy-weighted)"] = budgeted.copy()
+    return out

@@ -1,0 +1,768 @@
+"""The paper's figures from stored results (matplotlib, no pyplot state).
+
+Every function takes stored designs (``{(scheme, method): Result}`` as returned by
+`nlp_isac.io.storage.read_results`, or a `nlp_isac.io.storage.SweepData`) and returns ``(fig, ax)``
+(``ax`` is an array of two axes for the beampattern). Figures are plain
+`matplotlib.figure.Figure` objects, so nothing depends on an interactive backend; save them
+with `save_figure` or ``fig.savefig``.
+
+=========================  ===========================================================
+function                   paper figure
+=========================  ===========================================================
+`plot_trajectories`        trajectories of the proposed design and the benchmark without
+                           sensing security, with the straight line and the nodes
+`plot_power`               power allocation ||b[n]||^2 and tr(A_s[n]) over the slots
+`plot_energy`              propulsion energy per slot and its running total against the
+                           budget (scenarios with ``energy_budget_j``; not in the paper)
+`plot_beampattern`         beampattern gain over the ground at one slot (two panels)
+`plot_secrecy_vs_antennas` average secrecy rate versus M with 95 % confidence bands
+`plot_convergence`         average secrecy rate after each outer iteration, one panel
+                           per scheme
+`plot_secrecy_map`         the per-position optimum F*(rho) over the reachable region
+                           (method ``global``) with every method's trajectory drawn over
+                           it (not in the paper)
+=========================  ===========================================================
+
+Journal style: every figure is drawn at its print width (``width``: ``"column"`` = 3.5 in,
+``"page"`` = 7.16 in, the IEEE sizes, or inches) with 8-pt text, so its fonts print at
+8 pt; PDF and PS files embed TrueType fonts (``pdf.fonttype = 42``; matplotlib's default
+Type 3 fonts fail IEEE's PDF check). Axis limits stay sensible for degenerate data (one M,
+one iteration): secrecy rates start at 0, a single x value gets a margin.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import textwrap
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import matplotlib
+import numpy as np
+from matplotlib import patheffects
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Ellipse
+from matplotlib.ticker import MaxNLocator
+
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import energy
+from nlp_isac.model import secrecy as model
+from nlp_isac.model.report import slot_report
+from nlp_isac.study.analysis import summarize
+
+__all__ = [
+    "LABELS",
+    "STYLE",
+    "WIDTHS_IN",
+    "figure_width",
+    "plot_beampattern",
+    "plot_convergence",
+    "plot_energy",
+    "plot_power",
+    "plot_secrecy_map",
+    "plot_secrecy_vs_antennas",
+    "plot_trajectories",
+    "save_figure",
+    "write_figures",
+]
+
+Results = Mapping[tuple[str, str], Result]
+
+#: Display names of the schemes.
+LABELS: dict[str, str] = {
+    "proposed": "proposed",
+    "no_sensing_security": "without sensing security",
+    "straight_flight": "straight flight",
+    "mrt": "MRT beamforming",
+}
+#: Line colours of the schemes.
+COLORS: dict[str, str] = {
+    "proposed": "tab:blue",
+    "no_sensing_security": "tab:orange",
+    "straight_flight": "tab:green",
+    "mrt": "tab:purple",
+}
+_MARKERS = {"proposed": "o", "no_sensing_security": "s", "straight_flight": "^", "mrt": "D"}
+_METHOD_STYLES = ("-", "--", ":", "-.")
+_NODE_STYLE = {
+    "user": dict(marker="^", color="tab:blue", label="user"),
+    "target": dict(marker="D", color="tab:green", label="target"),
+    "eavesdropper": dict(marker="X", color="tab:red", label="eavesdropper"),
+}
+DESIGN_SCHEMES = ("proposed", "no_sensing_security")
+
+#: Print widths, inches: an IEEE column and page (two columns).
+WIDTHS_IN: dict[str, float] = {"column": 3.5, "page": 7.16}
+#: matplotlib settings of every figure and file: 8-pt text at print size, thin lines, and
+#: TrueType (Type 42) fonts in PDF/PS instead of Type 3.
+STYLE: dict[str, Any] = {
+    "pdf.fonttype": 42, "ps.fonttype": 42,
+    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.labelsize": 8,
+    "ytick.labelsize": 8, "legend.fontsize": 8, "legend.title_fontsize": 8,
+    "figure.titlesize": 8, "lines.linewidth": 1.0, "lines.markersize": 3.5,
+    "axes.linewidth": 0.6, "grid.linewidth": 0.4, "xtick.major.width": 0.6,
+    "ytick.major.width": 0.6, "legend.handlelength": 1.8, "legend.borderpad": 0.3,
+    "legend.labelspacing": 0.3, "legend.framealpha": 0.9,
+}
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _styled(fn: _F) -> _F:
+    """Draw under `STYLE` (text sizes are fixed when an artist is made)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with matplotlib.rc_context(STYLE):
+            return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
+
+def figure_width(width: float | str | None, default: str = "column") -> float:
+    """Figure width in inches from ``"column"``, ``"page"``, a number of inches, or None.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--width`` for anything else (or a width outside 1..20 in).
+    """
+    if width is None:
+        width = default
+    if isinstance(width, str):
+        key = width.strip().lower()
+        if key in WIDTHS_IN:
+            return WIDTHS_IN[key]
+        try:
+            width = float(key)
+        except ValueError:
+            raise ScenarioError("--width", f"is {width!r}",
+                                "give column (3.5 in), page (7.16 in) or inches") from None
+    value = float(width)
+    if not (math.isfinite(value) and 1.0 <= value <= 20.0):
+        raise ScenarioError("--width", f"is {value:g} in", "use 1 to 20 inches")
+    return value
+
+
+# --------------------------------------------------------------------------- helpers
+def _label(scheme: str) -> str:
+    return LABELS.get(scheme, scheme)
+
+
+def _color(scheme: str, i: int = 0) -> str:
+    return COLORS.get(scheme, f"C{(i + 4) % 10}")
+
+
+def pick(results: Results, scheme: str, method: str | None = None) -> Result:
+    """The stored design of ``scheme`` (with ``method``, or the only/"ao" one).
+
+    Raises
+    ------
+    ResultsFileError
+        When the results hold no design for ``scheme`` (and ``method``).
+    """
+    have = sorted(k for k in results if k[0] == scheme)
+    if method is not None:
+        if (scheme, method) in results:
+            return results[(scheme, method)]
+    elif have:
+        methods = [m for _, m in have]
+        return results[(scheme, "ao" if "ao" in methods else methods[0])]
+    held = ", ".join(f"{s}/{m}" for s, m in sorted(results)) or "nothing"
+    want = f"{scheme}/{method}" if method else scheme
+    raise ResultsFileError(f"the results hold no design for {want} (they hold {held})")
+
+
+def _new_figure(width: float, height: float, nrows: int = 1, ncols: int = 1,
+                **kwargs: Any) -> tuple[Figure, Any]:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    fig.get_layout_engine().set(w_pad=0.02, h_pad=0.02)
+    ax = fig.subplots(nrows, ncols, squeeze=nrows * ncols == 1, **kwargs)
+    return fig, ax
+
+
+def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.0) -> None:
+    """Every ground node: the user, each target and each eavesdropper (numbered 1.. when a
+    role has several, as the ``target`` and ``eavesdropper`` axes of the HDF5 files), and the
+    error disk around each eavesdropper with a radius > 0 (dashed circle)."""
+    groups = {"user": np.asarray([sc.user_m], dtype=float),
+              "target": np.asarray(sc.targets, dtype=float),
+              "eavesdropper": np.asarray(sc.eavesdroppers, dtype=float)}
+    for node, pts in groups.items():
+        style = _NODE_STYLE[node]
+        name = style["label"] + ("s" if len(pts) > 1 else "")
+        ax.scatter(pts[:, 0], pts[:, 1], s=size, marker=style["marker"], color=style["color"],
+                   edgecolor="black", linewidth=0.5, zorder=5,
+                   label=name if labels else None)
+        if len(pts) > 1:
+            for i, (x, y) in enumerate(pts, start=1):
+                ax.annotate(f"{node[0]}{i}", (x, y), xytext=(3, 3), textcoords="offset points",
+                            fontsize=6, color=style["color"], zorder=6)
+    first = True
+    for (x, y), r in zip(groups["eavesdropper"], np.asarray(sc.error_m, dtype=float),
+                         strict=True):
+        if r > 0:
+            ax.add_patch(Circle((x, y), r, fill=False, ls="--", lw=0.8,
+                                color=_NODE_STYLE["eavesdropper"]["color"], zorder=4,
+                                label="error disk" if labels and first else None))
+            first = False
+
+
+def check_slot(sc: Scenario, slot: int) -> int:
+    """0-based index of the 1-based ``slot`` (ScenarioError naming --slot when out of range)."""
+    if not 1 <= slot <= sc.slots:
+        raise ScenarioError("--slot", f"is {slot}", f"choose a slot in 1..{sc.slots}")
+    return slot - 1
+
+
+# --------------------------------------------------------------------------- figures
+@_styled
+def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = None,
+                      schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None,
+                      width: float | str | None = None) -> tuple[Figure, Any]:
+    """UAV trajectories with the straight line, start/end and the three ground nodes.
+
+    Parameters
+    ----------
+    sc : Scenario
+    results : mapping
+        ``{(scheme, method): Result}``.
+    method : str, optional
+        Which method's designs to draw (default ``"ao"`` when stored).
+    schemes : sequence of str
+        Schemes to draw (default the proposed design and the benchmark without sensing
+        security, as in the paper).
+    ax : matplotlib Axes, optional
+    width : "column", "page" or inches, optional
+        Print width (default a column); the legend goes below the axes.
+
+    Returns
+    -------
+    (Figure, Axes)
+        Axes in metres with equal aspect ratio.
+    """
+    w = figure_width(width)
+    fig, ax = _new_figure(w, 1.15 * w) if ax is None else (ax.figure, ax)
+    straight = model.straight_trajectory(sc)
+    ax.plot(straight[:, 0], straight[:, 1], color="0.5", ls="--", lw=1.2,
+            label="straight flight")
+    for i, scheme in enumerate(schemes):
+        r = pick(results, scheme, method)
+        rho = np.asarray(r.trajectory_m)
+        ax.plot(rho[:, 0], rho[:, 1], color=_color(scheme, i), marker=_MARKERS.get(scheme, "o"),
+                ms=3, lw=1.1, label=f"{_label(scheme)} ({r.objective:.2f} bps/Hz)")
+    (x0, y0), (x1, y1) = sc.start_m, sc.end_m
+    ax.scatter([x0], [y0], s=40, marker="o", facecolor="white", edgecolor="black", zorder=6,
+               label=r"start $\rho_I$")
+    ax.scatter([x1], [y1], s=40, marker="s", facecolor="black", edgecolor="black", zorder=6,
+               label=r"end $\rho_F$")
+    _plot_nodes(ax, sc)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"UAV trajectories (M = {sc.antennas}, N = {sc.slots})")
+    ax.grid(True, alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    lines = [i for i, h in enumerate(handles) if hasattr(h, "get_xydata")]
+    marks = [i for i in range(len(handles)) if i not in lines]
+    # flight paths below the axes, one per row (they fit a column); point markers inside
+    fig.legend([handles[i] for i in lines], [labels[i] for i in lines],
+               loc="outside lower center", ncols=1)
+    ax.legend([handles[i] for i in marks], [labels[i] for i in marks], loc="best",
+              handletextpad=0.3)
+    return fig, ax
+
+
+@_styled
+def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
+               schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None,
+               width: float | str | None = None) -> tuple[Figure, Any]:
+    """Information power ||b[n]||^2 (solid) and sensing power tr(A_s[n]) (dashed) per slot.
+
+    Returns
+    -------
+    (Figure, Axes)
+        Slots 1..N on the x axis, watts on the y axis; two lines per scheme; the legend
+        below the axes.
+    """
+    w = figure_width(width)
+    fig, ax = _new_figure(w, 0.95 * w) if ax is None else (ax.figure, ax)
+    slots = np.arange(1, sc.slots + 1)
+    for i, scheme in enumerate(schemes):
+        r = pick(results, scheme, method)
+        info = np.sum(np.abs(np.asarray(r.b)) ** 2, axis=-1)
+        sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
+        c = _color(scheme, i)
+        m = _MARKERS.get(scheme, "o")
+        # later schemes are drawn on top with smaller markers, so overlapping lines stay visible
+        size, lw, z = 4.5 - 1.7 * min(i, 1), 1.5 - 0.6 * min(i, 1), 3 + i
+        ax.plot(slots, info, color=c, marker=m, ms=size, lw=lw, zorder=z,
+                label=rf"{_label(scheme)}: $\|b[n]\|^2$")
+        ax.plot(slots, sens, color=c, marker=m, ms=size, lw=lw, ls="--", mfc="white",
+                zorder=z, label=rf"{_label(scheme)}: tr$(A_s[n])$")
+    ax.axhline(sc.p_max_w, color="0.4", lw=0.8, ls=":", label=r"$P_{\max}$")
+    ax.set_xlabel("time slot n")
+    ax.set_ylabel("power (W)")
+    ax.set_xlim(0.5, sc.slots + 0.5)
+    ax.set_ylim(-0.03 * sc.p_max_w, 1.08 * sc.p_max_w)
+    ax.set_title("Power: communication and sensing")
+    ax.grid(True, alpha=0.3)
+    # colour = scheme, line style = quantity: short entries that fit a column
+
+    handles = [Line2D([], [], color=_color(sch, i), marker=_MARKERS.get(sch, "o"), ms=3.5,
+                      label=_label(sch)) for i, sch in enumerate(schemes)]
+    handles += [Line2D([], [], color="0.3", label=r"$\|b[n]\|^2$ (solid)"),
+                Line2D([], [], color="0.3", ls="--", label=r"tr$(A_s[n])$ (dashed)"),
+                Line2D([], [], color="0.4", lw=0.8, ls=":", label=r"$P_{\max}$")]
+    fig.legend(handles=handles, loc="outside lower center", ncols=2)
+    return fig, ax
+
+
+@_styled
+def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
+                schemes: Sequence[str] = DESIGN_SCHEMES, width: float | str | None = None
+                ) -> tuple[Figure, np.ndarray]:
+    """Propulsion energy of each slot and its running total against the budget.
+
+    Top: the energy t_s P(V[n]) of the flight from slot n to n+1 (rotary-wing model,
+    `nlp_isac.model.energy.energy_per_slot_j`), one line per scheme. Bottom: the cumulative
+    energy, with the least energy any flight from rho_I to rho_F needs
+    (`nlp_isac.model.energy.min_flight_energy_j`, dotted) and the budget ``energy_budget_j``
+    (when set, dashed) as horizontal lines; a design within budget ends below the budget.
+
+    Returns
+    -------
+    (Figure, ndarray of two Axes)
+    """
+    w = figure_width(width)
+    fig, axes = _new_figure(w, 1.45 * w, nrows=2, ncols=1, sharex=True)
+    axes = np.asarray(axes).ravel()
+    legs = np.arange(1, sc.slots)
+    for i, scheme in enumerate(schemes):
+        r = pick(results, scheme, method)
+        e = energy.energy_per_slot_j(sc, np.asarray(r.trajectory_m))
+        c, m = _color(scheme, i), _MARKERS.get(scheme, "o")
+        size, lw = 4.5 - 1.7 * min(i, 1), 1.5 - 0.6 * min(i, 1)
+        axes[0].plot(legs, e, color=c, marker=m, ms=size, lw=lw, zorder=3 + i,
+                     label=_label(scheme))
+        axes[1].plot(legs, np.cumsum(e), color=c, marker=m, ms=size, lw=lw, zorder=3 + i,
+                     label=f"{_label(scheme)} ({np.sum(e) / 1e3:.3g} kJ)")
+    least = energy.min_flight_energy_j(sc)
+    axes[1].axhline(least, color="0.5", lw=0.8, ls=":",
+                    label=f"least energy to reach $\\rho_F$ ({least / 1e3:.3g} kJ)")
+    if sc.energy_budget_j is not None:
+        axes[1].axhline(sc.energy_budget_j, color="tab:red", lw=1.0, ls="--",
+                        label=f"budget ({sc.energy_budget_j / 1e3:.3g} kJ)")
+    axes[0].set_ylabel("energy per slot (J)")
+    axes[0].set_title("Propulsion energy")
+    axes[1].set_ylabel("cumulative energy (J)")
+    axes[1].set_xlabel("flight from slot n to n+1")
+    axes[1].set_xlim(0.5, sc.slots - 0.5)
+    axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    # one legend below the axes (the colours are the same in both panels)
+    fig.legend(*axes[1].get_legend_handles_labels(), loc="outside lower center", ncols=1)
+    return fig, axes
+
+
+def ground_extent(sc: Scenario, trajectories: Iterable[np.ndarray], margin_m: float = 40.0
+                   ) -> tuple[float, float, float, float]:
+    """(x_min, x_max, y_min, y_max), metres, holding the start and end points, every node
+    with its error disk, and the trajectories, with ``margin_m`` around them."""
+    r = np.asarray(sc.error_m, dtype=float)[:, None]
+    eve = np.asarray(sc.eavesdroppers, dtype=float)
+    pts = [np.asarray([sc.start_m, sc.end_m]), np.asarray(sc.nodes_m, dtype=float),
+           eve - r, eve + r]
+    pts += [np.asarray(t) for t in trajectories]
+    allp = np.concatenate(pts)
+    lo = allp.min(axis=0) - margin_m
+    hi = allp.max(axis=0) + margin_m
+    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+
+
+def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                  capped: bool = True) -> str:
+    """The annotation of a beampattern panel: SINRs and beampattern gains of one slot
+    (arrays of that slot: rho (1, 2), b (1, M), A (1, M, M)).
+
+    The paper's scenario shows gamma_u, gamma_e, zeta_t and zeta_e against its cap. With
+    several nodes or error disks: the worst eavesdropper's SINR (over its disk) and its
+    number, and the least scaled margin over the targets' floors and the eavesdroppers'
+    caps (over their disks), with the node that has it; ``capped`` False (a scheme without
+    sensing security) marks the cap as not imposed.
+    """
+    rep = slot_report(sc, rho, b, A)
+    g_u = float(rep.sinr_user[0])
+    j = int(rep.worst_eavesdropper[0])
+    g_e = float(rep.sinr_eavesdroppers[j, 0])
+    if not sc.features & {"multiple_nodes", "uncertainty"}:
+        z_t = float(rep.beampattern_targets_w[0, 0])
+        z_e = float(rep.beampattern_eavesdroppers_w[0, 0])
+        cap = float(rep.eavesdropper_caps_w[0, 0])
+        return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g}" + "\n"
+                + rf"$\zeta_t$ = {z_t:.3g} W" + "\n"
+                + rf"$\zeta_e$ = {z_e:.2g} W (cap {cap:.2g} W)")
+    t = int(np.argmin(rep.target_margins[:, 0]))
+    k = int(np.argmin(rep.eavesdropper_margins[:, 0]))
+    bound = r"$\geq$" if sc.uncertain else "="  # over a disk: the rigorous lower bound
+    return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g} (e{j + 1}, worst)" + "\n"
+            + rf"min $\zeta_t$/floor $-$ 1 = {rep.target_margins[t, 0]:.2g} (t{t + 1})" + "\n"
+            + rf"min 1 $-$ $\zeta_e$/cap {bound} {rep.eavesdropper_margins[k, 0]:.2g} "
+            f"(e{k + 1}{'' if capped else ', not imposed'})")
+
+
+@_styled
+def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
+                     method: str | None = None, schemes: Sequence[str] = DESIGN_SCHEMES,
+                     resolution: int = 241, extent_m: Sequence[float] | None = None,
+                     width: float | str | None = None) -> tuple[Figure, np.ndarray]:
+    """Beampattern gain Phi^H (b b^H + A_s) Phi over the ground plane at one slot.
+
+    One panel per scheme with a shared colour scale (watts), the nodes and the UAV's
+    horizontal position marked, and the user's and eavesdropper's SINR (linear) annotated.
+
+    Parameters
+    ----------
+    slot : int
+        1-based slot number (the paper shows slot 10).
+    resolution : int
+        Grid points per axis.
+    extent_m : (x_min, x_max, y_min, y_max), optional
+        Ground region in metres (default: nodes and trajectories with a 40 m margin).
+    width : "column", "page" or inches, optional
+        Print width (default a page); below 5 in the panels are stacked.
+
+    Returns
+    -------
+    (Figure, ndarray of Axes)
+    """
+    n = check_slot(sc, slot)
+    designs = [pick(results, s, method) for s in schemes]
+    if extent_m is None:
+        extent_m = ground_extent(sc, [r.trajectory_m for r in designs])
+    x0, x1, y0, y1 = (float(v) for v in extent_m)
+    xs = np.linspace(x0, x1, resolution)
+    ys = np.linspace(y0, y1, resolution)
+    maps = [model.beampattern_map(sc, np.asarray(r.trajectory_m)[n], np.asarray(r.b)[n],
+                                  np.asarray(r.A_s)[n], xs, ys) for r in designs]
+    vmax = max(float(m.max()) for m in maps)
+    if not vmax > 0:
+        vmax = 1.0  # nothing radiated: a flat map still gets a colour scale
+    w = figure_width(width, "page")
+    k = len(designs)
+    rows, cols = (1, k) if w >= 5.0 else (k, 1)
+    panel_w = (w - 0.9) / cols
+    height = rows * panel_w * (y1 - y0) / (x1 - x0) + 0.2 + 0.25 * rows
+    fig, axes = _new_figure(w, height, nrows=rows, ncols=cols)
+    axes = np.atleast_1d(axes).ravel()
+    image = None
+    for ax, scheme, r, gain in zip(axes, schemes, designs, maps, strict=True):
+        image = ax.imshow(gain, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis",
+                          vmin=0.0, vmax=vmax, interpolation="bilinear", aspect="equal")
+        rho = np.asarray(r.trajectory_m)
+        ax.plot(rho[:, 0], rho[:, 1], color="white", lw=0.6, alpha=0.6, ls="-")
+        ax.scatter([rho[n, 0]], [rho[n, 1]], s=70, marker="*", color="white",
+                   edgecolor="black", zorder=6, label=f"UAV at slot {slot}")
+        _plot_nodes(ax, sc)
+        # the numbers in one corner box: labels next to nearby nodes would overlap
+        ax.text(0.98, 0.98, _slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
+                                          np.asarray(r.A_s)[n:n + 1],
+                                          capped=scheme != "no_sensing_security"),
+                transform=ax.transAxes, ha="right", va="top", zorder=7,
+                bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.5", alpha=0.85))
+        ax.set_title(f"{_label(scheme)}, slot {slot}")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+    axes[0].legend(loc="lower left", framealpha=0.85)
+    cbar = fig.colorbar(image, ax=list(axes), shrink=0.9)
+    cbar.set_label("beampattern gain (W)")
+    return fig, axes
+
+
+@_styled
+def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 0.95,
+                             ax: Any = None, width: float | str | None = None
+                             ) -> tuple[Figure, Any]:
+    """Average secrecy rate versus M, one line per scheme, with confidence bands.
+
+    Parameters
+    ----------
+    data : nlp_isac.io.storage.SweepData
+    paired : bool
+        Use only the runs where every scheme has a verified rate (see
+        `nlp_isac.study.analysis.summarize`).
+    level : float
+        Confidence level of the band (Student-t interval of the mean; none for one run).
+    width : "column", "page" or inches, optional
+        Print width (default a column).
+
+    Returns
+    -------
+    (Figure, Axes)
+        The y axis starts at 0 (secrecy rates are non-negative); one M gets a margin.
+    """
+    summ = summarize(data, paired=paired, level=level)
+    w = figure_width(width)
+    own = ax is None
+    fig, ax = _new_figure(w, 0.8 * w) if own else (ax.figure, ax)
+    m = np.asarray(data.antennas)
+    for s, scheme in enumerate(data.schemes):
+        mean, half = summ["mean"][s], summ["half_width"][s]
+        c = _color(scheme, s)
+        # the relaxation often coincides with the proposed design: draw the first scheme
+        # wider, below the others, so that both stay visible
+        first = s == 0
+        ax.plot(m, mean, color=c, marker=_MARKERS.get(scheme, "o"), lw=2.2 if first else 1.0,
+                ms=6 if first else 3.5, zorder=2 if first else 3, label=_label(scheme))
+        ok = np.isfinite(mean) & np.isfinite(half)
+        ax.fill_between(m[ok], (mean - half)[ok], (mean + half)[ok], color=c, alpha=0.18,
+                        lw=0)
+    n = summ["n"]
+    runs = f"{int(n.min())}" if n.min() == n.max() else f"{int(n.min())}-{int(n.max())}"
+    runs += " run" if runs == "1" else " runs"
+    ax.set_xlabel("number of antennas M")
+    ax.set_ylabel("average secrecy rate (bps/Hz)")
+    ax.set_xticks(m)
+    if m.size == 1 or m.min() == m.max():
+        ax.set_xlim(float(m.min()) - 1.0, float(m.max()) + 1.0)
+    top = np.nanmax(np.where(np.isfinite(summ["half_width"]),
+                             summ["mean"] + summ["half_width"], summ["mean"]),
+                    initial=0.0)
+    ax.set_ylim(0.0, 1.12 * top if np.isfinite(top) and top > 0 else 1.0)
+    cfg = data.config
+    nodes = "" if (cfg.targets, cfg.eavesdroppers) == (1, 1) else \
+        f"\n{cfg.targets} target(s), {cfg.eavesdroppers} eavesdropper(s) per run"
+    ax.set_title(f"Average secrecy rate vs. M ({runs}, {round(100 * level)}% CI){nodes}")
+    ax.grid(True, alpha=0.3)
+    if own:   # below the axes: inside, "best" had put it over the MRT line of the study
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2)
+    else:
+        ax.legend(loc="best")
+    return fig, ax
+
+
+@_styled
+def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
+                     methods: Sequence[str] | None = None, width: float | str | None = None
+                     ) -> tuple[Figure, np.ndarray]:
+    """Average secrecy rate after each outer iteration: one panel per scheme, one line per
+    method.
+
+    Iteration 0 is the initial design (after the first beamforming step); a scheme that
+    stops at once (straight flight) shows one marker.
+
+    Parameters
+    ----------
+    schemes, methods : sequence of str, optional
+        What to draw (default everything with a history).
+    width : "column", "page" or inches, optional
+        Print width (default a page: panels side by side; a column stacks them two per row).
+
+    Returns
+    -------
+    (Figure, ndarray of Axes)
+        One axes per drawn scheme, in the order of `LABELS`.
+    """
+    keys = sorted(results, key=lambda k: (list(LABELS).index(k[0]) if k[0] in LABELS
+                                          else len(LABELS), k[0], k[1]))
+    keys = [k for k in keys
+            if (schemes is None or k[0] in schemes) and (methods is None or k[1] in methods)
+            and np.asarray(results[k].objective_history).size]
+    if not keys:
+        raise ResultsFileError("the results hold no objective history to plot")
+    panels = list(dict.fromkeys(s for s, _ in keys))
+    all_methods = sorted({m for _, m in keys}, key=lambda m: (m != "ao", m))
+    style = {m: _METHOD_STYLES[i % len(_METHOD_STYLES)] for i, m in enumerate(all_methods)}
+    w = figure_width(width, "page")
+    cols = min(len(panels), 4 if w >= 5.0 else 2)
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = _new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.35, nrows=rows,
+                            ncols=cols)
+    axes = np.atleast_1d(axes).ravel()
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    for p, (ax, scheme) in enumerate(zip(axes, panels, strict=False)):
+        longest = 1
+        drawn = []
+        for j, method in enumerate(m for s, m in keys if s == scheme):
+            r = results[(scheme, method)]
+            hist = np.asarray(r.objective_history, dtype=float)
+            longest = max(longest, hist.size)
+            drawn.append(hist)
+            label = method
+            if str(r.stats.get("initial_trajectory", "")).startswith("warm start"):
+                label += " (warm start)"
+            ax.plot(np.arange(hist.size), hist, color=_color(scheme, p),
+                    ls=style[method], marker="os^D"[j % 4], ms=3.5, lw=1.0,
+                    mfc=None if j == 0 else "white", label=label)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlim(-0.5, max(longest - 1, 1) + 0.5)
+        # a band above every marker for the legend (wherever "best" put it, it could cover a
+        # single global marker at the top), and plain tick labels (a panel whose values
+        # differ by 1e-5, straight flight, got an offset label instead)
+        ys = np.concatenate(drawn)
+        ys = ys[np.isfinite(ys)]
+        if ys.size:
+            lo, hi = float(ys.min()), float(ys.max())
+            r = max(hi - lo, 1e-6 * max(abs(hi), 1.0))
+            ax.set_ylim(lo - 0.12 * r, hi + (0.3 + 0.28 * len(ax.get_lines())) * r)
+        ax.ticklabel_format(axis="y", useOffset=False)
+        narrow = w / cols < 2.2  # a column: wrap long scheme names
+        ax.set_title(textwrap.fill(_label(scheme), 16) if narrow else _label(scheme))
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper center")
+        if p % cols == 0:
+            ax.set_ylabel("avg. secrecy rate (bps/Hz)")
+        if p >= len(panels) - cols:
+            ax.set_xlabel("outer iteration")
+    return fig, axes[:len(panels)]
+
+
+# --------------------------------------------------------------------------- output
+def save_figure(fig: Figure, out_dir: str | os.PathLike[str], name: str, *,
+                formats: Sequence[str] = ("png", "pdf"), dpi: int = 150) -> list[Path]:
+    """Save ``fig`` as ``out_dir/name.<format>`` for each format; return the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for fmt in formats:
+        path = out / f"{name}.{fmt}"
+        with matplotlib.rc_context(STYLE):  # TrueType fonts: read when the file is written
+            fig.savefig(path, dpi=dpi)
+        paths.append(path)
+    return paths
+
+
+@_styled
+def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed",
+                     spacing_m: float | None = None, ax: Any = None,
+                     width: float | str | None = None) -> tuple[Figure, Any]:
+    """Heat map of F*(rho), the certified per-position optimum of (P2), with trajectories.
+
+    F*(rho) is the best secrecy rate any beamforming reaches with the UAV at rho
+    (`nlp_isac.methods.globalopt.position`); (P1) is the best flyable path over this map. Every
+    method's trajectory for ``scheme`` in ``results`` is drawn over it (the ``global`` one
+    bold), with the nodes: where a path leaves the bright ridge, its method stopped at a local
+    optimum.
+
+    Parameters
+    ----------
+    scheme : str
+        ``"proposed"`` (with the eavesdropper cap (13d)) or ``"no_sensing_security"``.
+    spacing_m : float, optional
+        Map resolution (default V_max / 3); the map is computed here (about 3000 positions).
+
+    Returns
+    -------
+    (Figure, Axes)
+    """
+    # deferred: the global method imports cvxpy and casadi, which no other figure needs
+    from nlp_isac.methods.globalopt import dp
+    from nlp_isac.methods.globalopt.method import value_map
+
+    sensing = scheme != "no_sensing_security"
+    h = float(spacing_m) if spacing_m is not None else sc.v_step_m / 3.0
+    grid = dp.raster(sc, h)
+    pts = grid.points
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    reach = (np.linalg.norm(pts - start, axis=1) + np.linalg.norm(pts - end, axis=1)
+             <= sc.max_path_m + 1e-9)
+    vals = np.full(len(pts), np.nan)
+    v, _, _ = value_map(sc, pts[reach], sensing_security=sensing)
+    vals[reach] = np.where(np.isfinite(v), v, np.nan)
+    w = figure_width(width)
+    fig, ax = _new_figure(w, 1.1 * w) if ax is None else (ax.figure, ax)
+    X = vals.reshape(grid.shape)
+    dx = 0.5 * h
+    mesh = ax.imshow(X, origin="lower", cmap="viridis", interpolation="nearest",
+                     extent=(grid.xs[0] - dx, grid.xs[-1] + dx, grid.ys[0] - dx,
+                             grid.ys[-1] + dx), vmin=0.0)
+    cbar = fig.colorbar(mesh, ax=ax, shrink=0.8)
+    cbar.set_label(r"$F^*(\rho)$ [bps/Hz]")
+    c = 0.5 * (start + end)
+    a = 0.5 * sc.max_path_m
+    bsemi = math.sqrt(max(a**2 - (0.5 * np.linalg.norm(end - start)) ** 2, 0.0))
+    angle = math.degrees(math.atan2(*(end - start)[::-1]))
+    ax.add_patch(Ellipse(tuple(c), 2 * a, 2 * bsemi, angle=angle, fill=False, ls=":",
+                         lw=0.6, color="white"))
+    mine = sorted(((m, r) for (s_, m), r in results.items() if s_ == scheme),
+                  key=lambda mr: mr[0] == "global")
+    for i, (m, r) in enumerate(mine):
+        rho = np.asarray(r.trajectory_m)
+        bold = m == "global"
+        ax.plot(rho[:, 0], rho[:, 1], color="white" if bold else f"C{(i + 1) % 10}",
+                lw=1.6 if bold else 0.9, ls="-" if bold else _METHOD_STYLES[i % 4],
+                marker="o" if bold else None, ms=2.2, mec="black", mew=0.3,
+                path_effects=[patheffects.withStroke(linewidth=2.4, foreground="black")]
+                if bold else None, label=f"{m} ({r.objective:.3f} bps/Hz)")
+    _plot_nodes(ax, sc, size=28.0)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal")
+    pad = 15.0
+    ax.set_xlim(c[0] - a - pad, c[0] + a + pad)
+    ax.set_ylim(c[1] - a - pad, c[1] + a + pad)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, fontsize=6,
+              frameon=False)
+    ax.set_title(f"secrecy map, {_label(scheme)}")
+    return fig, ax
+
+
+def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None = None,
+                  results: Results | None = None, sweep: Any = None,
+                  method: str | None = None, slot: int = 10,
+                  formats: Sequence[str] = ("png", "pdf"), dpi: int = 300,
+                  width: float | str | None = None) -> list[Path]:
+    """Write every figure the inputs allow.
+
+    With ``scenario`` and ``results``: ``trajectories``, ``power``, ``energy`` (when the
+    scenario sets an energy budget), ``beampattern_slot<N>`` (when both design schemes are
+    stored), ``convergence`` and, for each design scheme with a ``global`` result,
+    ``secrecy_map_<scheme>``; with ``sweep``:
+    ``secrecy_vs_antennas``. ``width`` applies to every figure (default: a column for the
+    single-panel figures, a page for the beampattern and convergence panels).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    written: list[Path] = []
+    if results is not None and scenario is not None:
+        have = {s for s, _ in results}
+        designs = [s for s in DESIGN_SCHEMES if s in have]
+        if designs:
+            fig, _ = plot_trajectories(scenario, results, method=method, schemes=designs,
+                                       width=width)
+            written += save_figure(fig, out_dir, "trajectories", formats=formats, dpi=dpi)
+            fig, _ = plot_power(scenario, results, method=method, schemes=designs,
+                                width=width)
+            written += save_figure(fig, out_dir, "power", formats=formats, dpi=dpi)
+            if scenario.energy_budget_j is not None:
+                fig, _ = plot_energy(scenario, results, method=method, schemes=designs,
+                                     width=width)
+                written += save_figure(fig, out_dir, "energy", formats=formats, dpi=dpi)
+            fig, _ = plot_beampattern(scenario, results, slot=slot, method=method,
+                                      schemes=designs, width=width)
+            written += save_figure(fig, out_dir, f"beampattern_slot{slot}", formats=formats,
+                                   dpi=dpi)
+        fig, _ = plot_convergence(results, width=width)
+        written += save_figure(fig, out_dir, "convergence", formats=formats, dpi=dpi)
+        for scheme in DESIGN_SCHEMES:  # the secrecy map where a global result is present
+            if (scheme, "global") in results:
+                fig, _ = plot_secrecy_map(scenario, results, scheme=scheme, width=width)
+                written += save_figure(fig, out_dir, f"secrecy_map_{scheme}", formats=formats,
+                                       dpi=dpi)
+    if sweep is not None:
+        fig, _ = plot_secrecy_vs_antennas(sweep, width=width)
+        written += save_figure(fig, out_dir, "secrecy_vs_antennas", formats=formats, dpi=dpi)
+    return written

@@ -1,0 +1,1009 @@
+"""Beamforming step (P2)/(P3): SDR + SCA in cvxpy and the rank-one recovery of Lemma 1.
+
+With the trajectory fixed, (P3) is solved by semidefinite relaxation (the rank constraint (14a)
+dropped) and successive convex approximation: at iterate l the concave-minus-concave
+objective is replaced by the minorizer (15) with the Taylor coefficients delta_u, Lambda_u,
+delta_e, Lambda_e of (16)-(19). Each convex subproblem is one cvxpy problem over all N slots,
+built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS. When
+the solver gives up on it, its slots are solved on their own (the one-slot problem, also built
+once), and a slot that fails again goes down `slot_attempts`: Clarabel regularized more, then
+the other solver, on that slot only.
+
+Several targets and eavesdroppers: every target's floor (13c) and every
+eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
+the linearized rates of all eavesdropper rows (`SdrProblem`). An eavesdropper with an error
+disk is a set of rows: `DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`
+filled by an exchange with `nlp_isac.model.uncertainty.worst_case` (the worst cap and rate
+distances of each solution, then a re-solve), the caps at a disk's rows tightened by
+`DISK_CAP_MARGIN`; `scale_into_caps` removes what the rigorous bound still finds. The problem
+separates over the slots: with more than one row it is solved slot by slot (the compilation of
+one joint problem grows as (N R)^2), and a slot whose solution fails the re-check keeps its
+last verified design (or, at the start, the most robust one of `FloorProblem`). The reported
+objective is always the true worst case (`nlp_isac.model.secrecy.average_secrecy_rate`).
+
+Scaling: channels are normalized by the noise, powers by ``P_max`` (variables
+``B / P_max``, ``A_s / P_max``), beampattern constraints by their thresholds, so every
+constraint of the cvxpy problem is O(1).
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import functools
+import time
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+
+from nlp_isac.core.errors import distinct
+from nlp_isac.core.options import BeamformingOptions
+from nlp_isac.core.result import Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.model import subspace, uncertainty
+from nlp_isac.model.secrecy import EavesdropperRows, Nodes
+from nlp_isac.steps import closed_forms
+
+#: Relative tightening of the beampattern and power constraints inside the solvers, so that a
+#: solution accurate to the solver's tolerance passes the verifier at 1e-6.
+FEAS_MARGIN = 1e-7
+
+#: Distances per error disk (uniform in u = D / d, both ends included) at which every SCA
+#: subproblem imposes the cap (13d) and the rate epigraph from the start.
+DISK_SAMPLES = 3
+#: Further rows per error disk for the exchange: the worst distances found between the
+#: samples (`exchange`); when all are used, the oldest is replaced.
+EXCHANGE_ROWS = 6
+#: Most exchange rounds (re-solves of one SCA subproblem with new distances).
+MAX_EXCHANGE_ROUNDS = 8
+#: Relative tightening of the caps (13d) at a disk's sampled distances: room for the excess
+#: between them, so that the exchange needs no distances closer than about
+#: sqrt(2 DISK_CAP_MARGIN / curvature) in u (near-duplicate rows stall the conic solver).
+DISK_CAP_MARGIN = 1e-4
+#: A worst distance closer than this fraction of the disk's interval (in u = D / d) to one of
+#: its rows is not added (`DISK_CAP_MARGIN` covers it; what is left is scaled away).
+EXCHANGE_MIN_GAP = 2e-3
+#: An eavesdropper's worst rate over its disk may exceed the largest at its rows by this much
+#: (bps/Hz) before its distance is added.
+RATE_EXCHANGE_TOL = 1e-6
+
+#: Defaults of the step's options (from `nlp_isac.core.options.BeamformingOptions`).
+DEFAULT_OPTIONS: dict[str, Any] = BeamformingOptions().to_dict()
+
+#: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
+#: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
+SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
+    # warm_start=False: cvxpy would otherwise update the previous Clarabel solver in place,
+    # whose result differs in the last digits from a fresh one, so a design would depend on
+    # what the process solved before (and a resumed sweep would not reproduce a fresh one)
+    "clarabel": {"margin": FEAS_MARGIN, "solver_options": {"warm_start": False}},
+    # no warm start: cvxpy would start SCS from the previous SCA subproblem's solution,
+    # which at these tolerances leaves points that fail the feasibility re-check
+    "scs": {"margin": 3e-5, "solver_options": {"eps_abs": 3e-6, "eps_rel": 3e-6,
+                                                "max_iters": 20000, "warm_start": False}},
+}
+
+#: Clarabel's settings for a slot it gave up on: its KKT system regularized more (static
+#: regularization 1e-6, default 1e-8). At the slot of the eavesdropper at (300, 540) in the
+#: paper's scenario, with the floor (13c) and the cap (13d) nearly the same functional, Clarabel
+#: stalls at the default at a gap of 1e-3 ("insufficient progress"), while 1e-7 to 1e-6 solve
+#: it in under 20 iterations (1e-6 the closest to SCS at 1e-10: 1e-8 in the objective);
+#: turning equilibration off or widening its bounds, shorter steps or more iterative refinement
+#: did not (the slot is not badly scaled: its constraints are O(1) as they are).
+CLARABEL_RETRY_OPTIONS: dict[str, Any] = {"static_regularization_constant": 1e-6}
+
+_SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
+_CVXPY_STATUS = {
+    cp.OPTIMAL: Status.CONVERGED,
+    cp.OPTIMAL_INACCURATE: Status.ACCEPTABLE,
+    cp.INFEASIBLE: Status.INFEASIBLE,
+    cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
+    cp.UNBOUNDED: Status.SOLVER_ERROR,
+    cp.UNBOUNDED_INACCURATE: Status.SOLVER_ERROR,
+    cp.USER_LIMIT: Status.ITERATION_LIMIT,
+}
+
+
+@dataclass
+class BeamformingResult:
+    """Outcome of the beamforming step at a fixed trajectory.
+
+    Attributes
+    ----------
+    b : (N, M) complex
+        Rank-one information beams recovered by Lemma 1 (eq. (20)).
+    A_s : (N, M, M) complex
+        Sensing covariances (eq. (22)), PSD.
+    objective : float
+        True average secrecy rate (1/N) sum [R_u - R_e]^+ at (b, A_s), bps/Hz.
+    feasible : bool
+        Whether (b, A_s) satisfies (13c)-(13e) at the trajectory (to 1e-6).
+    status : Status
+    iterations : int
+        SCA iterations (convex solves).
+    history : list of float
+        True objective after each SCA iteration.
+    time_s : float
+        Wall time of the step; ``solver_time_s`` the part inside the conic solver.
+    """
+
+    b: np.ndarray
+    A_s: np.ndarray
+    objective: float
+    feasible: bool
+    status: Status
+    iterations: int
+    history: list[float] = field(default_factory=list)
+    time_s: float = 0.0
+    solver_time_s: float = 0.0
+    message: str = ""
+
+
+def slot_attempts(solver: str, solver_options: dict[str, Any], margin: float
+                  ) -> list[tuple[str, str, dict[str, Any], float]]:
+    """The solves of one slot on its own once its N-slot subproblem failed, in order:
+    (what, solver, solver options, tightening). The first is the step's own solver and
+    settings; then Clarabel with `CLARABEL_RETRY_OPTIONS` and the other conic solver at its
+    defaults (each solver at its own tightening, `SOLVER_DEFAULTS`)."""
+    clarabel = SOLVER_DEFAULTS["clarabel"]
+    own = "as asked"
+    if solver == "clarabel":
+        return [(own, solver, solver_options, margin),
+                ("with Clarabel regularized more", "clarabel",
+                 {**solver_options, **CLARABEL_RETRY_OPTIONS}, margin),
+                ("with the other conic solver", "scs", SOLVER_DEFAULTS["scs"]["solver_options"],
+                 SOLVER_DEFAULTS["scs"]["margin"])]
+    return [(own, solver, solver_options, margin),
+            ("with the other conic solver", "clarabel", clarabel["solver_options"],
+             clarabel["margin"]),
+            ("with Clarabel regularized more", "clarabel",
+             {**clarabel["solver_options"], **CLARABEL_RETRY_OPTIONS}, clarabel["margin"])]
+
+
+# --------------------------------------------------------------------------- Lemma 1
+def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Rank-one recovery of Lemma 1 (eqs. (20)-(22)).
+
+    ``b = B g_u / sqrt(g_u^H B g_u)``, ``A_bar = B + A - b b^H``. The transmit covariance
+    ``B + A`` is unchanged, so every beampattern gain, the power and the user's terms are the
+    same; ``g_e^H b b^H g_e <= g_e^H B g_e`` (Cauchy-Schwarz, equality when B is rank one), so
+    the eavesdropper's rate can only drop. (The paper's appendix states equality for the
+    eavesdropper term, which holds only for rank-one B.)
+
+    Parameters
+    ----------
+    B, A : (N, M, M) complex Hermitian PSD
+    h_u : (N, M) complex
+        User channel (any positive scaling of g_u).
+
+    Returns
+    -------
+    b : (N, M) complex
+    A_bar : (N, M, M) complex, Hermitian PSD (tiny negative eigenvalues from round-off are
+        clipped).
+    """
+    Bg = np.einsum("nij,nj->ni", B, h_u)
+    gBg = np.real(np.einsum("ni,ni->n", h_u.conj(), Bg))
+    scale = np.sqrt(np.maximum(np.real(np.trace(B, axis1=1, axis2=2)), 0.0)) * np.linalg.norm(
+        h_u, axis=1)
+    # g^H B g is below round-off when B is (numerically) zero or orthogonal to g_u: b = 0.
+    ok = gBg > 1e-14 * np.maximum(scale**2, 1e-300)
+    b = np.where(ok[:, None], Bg / np.sqrt(np.where(ok, gBg, 1.0))[:, None], 0.0)
+    A_bar = B + A - np.einsum("ni,nj->nij", b, b.conj())
+    return b, project_psd(A_bar)
+
+
+def project_psd(X: np.ndarray) -> np.ndarray:
+    """Hermitian part of X with negative eigenvalues set to zero, (N, M, M)."""
+    H = 0.5 * (X + np.conj(np.swapaxes(X, -1, -2)))
+    w, V = np.linalg.eigh(H)
+    if np.all(w >= 0.0):
+        return H
+    return np.einsum("nij,nj,nkj->nik", V, np.maximum(w, 0.0), V.conj())
+
+
+# --------------------------------------------------------------------------- cvxpy problem
+def real_embedding(H: np.ndarray) -> np.ndarray:
+    """Real symmetric embedding [[Re H, -Im H], [Im H, Re H]] of Hermitian H, (..., 2M, 2M).
+
+    For Hermitian H, X: ``tr(H X) = tr(emb(H) emb(X)) / 2``, and X is PSD iff emb(X) is.
+    """
+    return np.block([[H.real, -H.imag], [H.imag, H.real]])
+
+
+def from_embedding(Y: np.ndarray, antennas: int) -> np.ndarray:
+    """Hermitian X from a real symmetric 2M x 2M matrix Y, (..., M, M).
+
+    Any PSD Y maps to a PSD X with the same value of every functional ``tr(emb(H) Y)/2``
+    (average of Y and J Y J^T, which has the embedding structure), so the real relaxation
+    needs no structure constraints.
+    """
+    M = antennas
+    Y11, Y12 = Y[..., :M, :M], Y[..., :M, M:]
+    Y21, Y22 = Y[..., M:, :M], Y[..., M:, M:]
+    return 0.5 * (Y11 + Y22) + 0.5j * (Y21 - Y12)
+
+
+def _triu(antennas: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row-major upper-triangle indices of a 2M x 2M matrix."""
+    return np.triu_indices(2 * antennas)
+
+
+def _unvec_matrix(antennas: int) -> sp.csr_matrix:
+    """Sparse T with vec_rowmajor(Y) = T @ x for the upper-triangle vector x of symmetric Y."""
+    K = 2 * antennas
+    iu, ju = _triu(antennas)
+    k = np.arange(len(iu))
+    rows = np.concatenate([iu * K + ju, (ju * K + iu)[iu != ju]])
+    cols = np.concatenate([k, k[iu != ju]])
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(K * K, len(iu)))
+
+
+def _coeffs(H: np.ndarray) -> np.ndarray:
+    """Row n: the vector c with ``c @ x_n = tr(H_n X_n)``, x_n the upper triangle of emb(X_n).
+
+    ``tr(H X) = <emb(H), emb(X)> / 2``; an off-diagonal upper entry stands for two entries.
+    """
+    M = H.shape[-1]
+    iu, ju = _triu(M)
+    weight = np.where(iu == ju, 0.5, 1.0)
+    return real_embedding(H)[..., iu, ju] * weight
+
+
+def _outer(v: np.ndarray) -> np.ndarray:
+    return np.einsum("...i,...j->...ij", v, v.conj())
+
+
+class SdrProblem:
+    """The SCA subproblem of (P3) for all N slots, built once per shape.
+
+    Variables per slot are the upper triangles of the real embeddings (2M x 2M, symmetric
+    PSD) of ``B[n] / P_max`` and ``A_s[n] / P_max``. Parameters, one row per slot, are the
+    linear functionals of ``Hu = P h_u h_u^H`` (noise-normalized channels),
+    ``Pt_k = P Phi_tk Phi_tk^H / (Gamma_t,k d_tk^2)`` for every target k (13c), and, for every
+    eavesdropper row r (`nlp_isac.model.secrecy.EavesdropperRows`: a known eavesdropper, or a
+    sampled distance of an error disk), ``He_r = P h_r h_r^H`` and
+    ``Pe_r = P Phi_r Phi_r^H / (Gamma_e d_r^2)`` (13d).
+
+    Objective, in nats, the minorizer (15) with the Taylor coefficients (16)-(19):
+
+    * one eavesdropper row (the paper's problem): (15) without its constant terms;
+    * R > 1 rows (several eavesdroppers, or disks): the worst eavesdropper by an epigraph,
+      ``sum_n log(1 + Hu.(B+A)) - Lambda_u.A - t_n`` with, for every row r,
+      ``t_n >= kappa_r + Lambda_e,r.(B+A) - log(1 + He_r.A)`` (the linearized upper bound of
+      R_e,r: log of the concave numerator replaced by its tangent), so t_n bounds the largest
+      linearized R_e,r.
+    """
+
+    def __init__(self, slots: int, antennas: int, sensing_security: bool, targets: int = 1,
+                 rows: int = 1) -> None:
+        N, M, T, R = slots, antennas, targets, rows
+        K = 2 * M
+        self.shape = (N, M, sensing_security, T, R)
+        nu = K * (K + 1) // 2
+        par = functools.partial(cp.Parameter, (N, nu))
+        self.cu = par()
+        self.ct = [par() for _ in range(T)]
+        self.ce = [par() for _ in range(R)]
+        self.cq = [par() for _ in range(R)] if sensing_security else []
+        # upper triangles of the embeddings of B[n]/P and A_s[n]/P, one row per slot
+        self.xb = cp.Variable((N, nu))
+        self.xa = cp.Variable((N, nu))
+        self._T = _unvec_matrix(M)
+        iu, ju = _triu(M)
+        diag = np.flatnonzero(iu == ju)
+
+        def psd(x: cp.Expression) -> cp.Constraint:
+            return cp.reshape(self._T @ x, (K, K), order="C") >> 0
+
+        def lin(c: cp.Parameter, v: cp.Expression) -> cp.Expression:
+            return cp.sum(cp.multiply(c, v), axis=1)
+
+        ve = self.xb + self.xa
+        if R == 1:
+            self.lb, self.la = par(), par()
+            objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0)
+                               + cp.log(lin(self.ce[0], self.xa) + 1.0)
+                               - lin(self.lb, self.xb) - lin(self.la, self.xa))
+        else:
+            self.lu = par()
+            self.le = [par() for _ in range(R)]
+            self.kappa = [cp.Parameter(N) for _ in range(R)]
+            self.t = cp.Variable(N)
+            objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) - lin(self.lu, self.xa) - self.t)
+        cons = [psd(self.xb[n]) for n in range(N)] + [psd(self.xa[n]) for n in range(N)]
+        #: relative tightening of (13c)-(13e); solver-dependent (see ``SOLVER_DEFAULTS``)
+        self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
+        cons += [lin(ct, ve) >= 1.0 + self.margin for ct in self.ct]
+        cons.append(0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - self.margin)
+        cons += [lin(cq, ve) <= 1.0 - self.margin for cq in self.cq]
+        if R > 1:
+            cons += [cp.log(lin(ce, self.xa) + 1.0) >= kap + lin(le, ve) - self.t
+                     for ce, le, kap in zip(self.ce, self.le, self.kappa, strict=True)]
+        self.problem = cp.Problem(cp.Maximize(objective), cons)
+        if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
+            raise RuntimeError("beamforming subproblem is not DPP")
+        #: the problem per conic solver, on the same variables and parameters: cvxpy keeps
+        #: the compilation of the last solver only, so one problem that alternated between
+        #: Clarabel and its SCS fallback was compiled again at every switch (about 11 s at
+        #: N = 192, two switches per SCA iteration where Clarabel kept failing)
+        self._by_solver: dict[str, cp.Problem] = {}
+
+    def _problem(self, solver: str) -> cp.Problem:
+        """The problem compiled for ``solver`` (`problem` itself for the first solver)."""
+        if solver not in self._by_solver:
+            self._by_solver[solver] = self.problem if not self._by_solver else cp.Problem(
+                self.problem.objective, self.problem.constraints)
+        return self._by_solver[solver]
+
+    def set_geometry(self, sc: Scenario, geo: Nodes, basis: np.ndarray | None = None
+                     ) -> None:
+        """Load the channel and threshold parameters of one trajectory.
+
+        Parameters
+        ----------
+        geo : Nodes
+            User, targets and eavesdropper rows (`nlp_isac.model.secrecy.nodes`).
+        basis : (N, M, r) complex, optional
+            Orthonormal per-slot basis Q of the subspace the variables live in (see
+            `subspace_basis`); the problem's variables are then ``Q^H X Q``. None: the full
+            space (r = M).
+        """
+        P = sc.p_max_w
+        N, r, _, T, R = self.shape
+        if geo.phi_t.shape[0] != T or geo.h_e.shape[0] != R:
+            raise ValueError(f"geometry with {geo.phi_t.shape[0]} targets and "
+                             f"{geo.h_e.shape[0]} eavesdropper rows != problem {T}, {R}")
+
+        def red(v: np.ndarray) -> np.ndarray:
+            return v if basis is None else np.einsum("nmr,...nm->...nr", basis.conj(), v)
+
+        h_u, phi_t, h_e, phi_e = red(geo.h_u), red(geo.phi_t), red(geo.h_e), red(geo.phi_e)
+        if h_u.shape[-1] != r:
+            raise ValueError(f"basis dimension {h_u.shape[-1]} != problem size {r}")
+        self._Hu = P * _outer(h_u)
+        # a row without a distance at a slot (an unused exchange row) drops out: zero
+        # coefficients, and its epigraph row made slack in `set_point`
+        self._active = geo.rows.active
+        self._He = [P * _outer(h) * a[:, None, None] for h, a in zip(h_e, self._active,
+                                                                     strict=True)]
+        self.cu.value = _coeffs(self._Hu)
+        for c, H in zip(self.ce, self._He, strict=True):
+            c.value = _coeffs(H)
+        # a disk's rows keep DISK_CAP_MARGIN, for the excess between the sampled distances
+        _load_thresholds(sc, geo, phi_t, phi_e, self.ct, self.cq, DISK_CAP_MARGIN)
+
+    def _rows(self) -> list[cp.Parameter]:
+        """Every parameter with one row per slot, in a fixed order."""
+        rows = [self.cu, *self.ct, *self.ce, *self.cq]
+        if self.shape[4] == 1:
+            return rows + [self.lb, self.la]
+        return rows + [self.lu, *self.le, *self.kappa]
+
+    def load_slot(self, joint: SdrProblem, n: int) -> None:
+        """Load slot ``n`` of the loaded problem ``joint`` (same shape but N) into this
+        one-slot problem: its rows of every parameter, as they are (not the margin)."""
+        if self.shape[0] != 1 or self.shape[1:] != joint.shape[1:]:
+            raise ValueError(f"slot of a {joint.shape} problem into a {self.shape} one")
+        for mine, theirs in zip(self._rows(), joint._rows(), strict=True):
+            mine.value = theirs.value[n:n + 1]
+
+    @contextlib.contextmanager
+    def stand_in(self, slots: np.ndarray, n: int) -> Iterator[None]:
+        """Within the block, slot ``n``'s rows stand in for those of ``slots`` (the problem
+        separates over the slots: the other slots' solutions are those of the problem as
+        loaded); the rows are restored after it."""
+        saved = [p.value for p in self._rows()]
+        for p, v in zip(self._rows(), saved, strict=True):
+            w = v.copy()
+            w[slots] = v[n]
+            p.value = w
+        try:
+            yield
+        finally:
+            for p, v in zip(self._rows(), saved, strict=True):
+                p.value = v
+
+    def set_point(self, B: np.ndarray, A: np.ndarray) -> None:
+        """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max (in the
+        problem's coordinates: ``Q^H X Q / P`` with a basis)."""
+        qu = np.real(np.einsum("nij,nji->n", self._Hu, A)) + 1.0
+        qe = [np.real(np.einsum("nij,nji->n", H, B + A)) + 1.0 for H in self._He]
+        lu = _coeffs(self._Hu / qu[:, None, None])
+        le = [_coeffs(H / q[:, None, None]) for H, q in zip(self._He, qe, strict=True)]
+        if self.shape[4] == 1:
+            self.lb.value = le[0]
+            self.la.value = lu + le[0]
+            return
+        self.lu.value = lu
+        for p, v in zip(self.le, le, strict=True):
+            p.value = v
+        for p, q, a in zip(self.kappa, qe, self._active, strict=True):
+            p.value = np.where(a, np.log(q) - 1.0 + 1.0 / q, -1.0)  # t >= -1: slack
+
+    def solve(self, solver: str, solver_options: dict[str, Any]
+              ) -> tuple[Status, np.ndarray | None, np.ndarray | None, float]:
+        """Solve; return (status, B / P, A / P, solver seconds)."""
+        problem = self._problem(solver)
+        try:
+            with warnings.catch_warnings():  # inaccuracy is reported through the status
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=_SOLVERS[solver], **solver_options)
+        except cp.error.SolverError:
+            return Status.SOLVER_ERROR, None, None, 0.0
+        stats = problem.solver_stats
+        t = float(stats.solve_time or 0.0) if stats is not None else 0.0
+        status = _CVXPY_STATUS.get(problem.status, Status.SOLVER_ERROR)
+        if status not in (Status.CONVERGED, Status.ACCEPTABLE):
+            return status, None, None, t
+        N, M = self.shape[:2]
+        K = 2 * M
+        YB = (self.xb.value @ self._T.T).reshape(N, K, K)
+        YA = (self.xa.value @ self._T.T).reshape(N, K, K)
+        B = project_psd(from_embedding(YB, M))
+        A = project_psd(from_embedding(YA, M))
+        return status, B, A, t
+
+
+def _load_thresholds(sc: Scenario, geo: Nodes, phi_t: np.ndarray, phi_e: np.ndarray,
+                     ct: list[cp.Parameter], cq: list[cp.Parameter], disk_margin: float
+                     ) -> None:
+    """Set the floor (13c) and cap (13d) functionals ``P Phi Phi^H / threshold`` of the
+    (reduced) steering vectors; an inactive eavesdropper row gets zero, a disk's rows the
+    relative tightening ``disk_margin``."""
+    P = sc.p_max_w
+    wt = P / geo.floor_w                                               # (T, n)
+    for c, row in zip(ct, _coeffs(wt[..., None, None] * _outer(phi_t)), strict=True):
+        c.value = row
+    if not cq:
+        return
+    disk = sc.error_m[geo.rows.owner] > 0.0
+    cap = geo.cap_w * np.where(disk, 1.0 - disk_margin, 1.0)[:, None]
+    we = P / cap * geo.rows.active                                     # (R, n)
+    for c, row in zip(cq, _coeffs(we[..., None, None] * _outer(phi_e)), strict=True):
+        c.value = row
+
+
+class FloorProblem:
+    """The most robust design of one slot: ``max t`` s.t. every target gain is at least t
+    times its floor (13c), every cap (13d) at the eavesdropper rows and the power (13e), over
+    the transmit covariance ``E / P_max`` (real embedding, PSD). Strictly feasible (E = 0
+    meets every cap), so an interior point method solves it accurately even where (P3) barely
+    has a feasible point; `optimize_beamforming` falls back on it for such slots.
+    """
+
+    def __init__(self, antennas: int, targets: int, rows: int) -> None:
+        M, K = antennas, 2 * antennas
+        nu = K * (K + 1) // 2
+        self.shape = (M, targets, rows)
+        par = functools.partial(cp.Parameter, (1, nu))
+        self.ct = [par() for _ in range(targets)]
+        self.cq = [par() for _ in range(rows)]
+        self.xe = cp.Variable((1, nu))
+        self.t = cp.Variable()
+        self._T = _unvec_matrix(M)
+        iu, ju = _triu(M)
+        diag = np.flatnonzero(iu == ju)
+        self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
+
+        def lin(c: cp.Parameter) -> cp.Expression:
+            return cp.sum(cp.multiply(c, self.xe))
+
+        cons = [cp.reshape(self._T @ self.xe[0], (K, K), order="C") >> 0,
+                0.5 * cp.sum(self.xe[0, diag]) <= 1.0 - self.margin]
+        cons += [lin(c) >= self.t for c in self.ct]
+        cons += [lin(c) <= 1.0 - self.margin for c in self.cq]
+        self.problem = cp.Problem(cp.Maximize(self.t), cons)
+        if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
+            raise RuntimeError("floor subproblem is not DPP")
+
+    def solve(self, sc: Scenario, geo: Nodes, basis: np.ndarray | None, solver: str,
+              solver_options: dict[str, Any]) -> tuple[float, np.ndarray | None]:
+        """Solve at the one-slot geometry ``geo``: (t, E (1, M, M) watts) or (nan, None)."""
+        def red(v: np.ndarray) -> np.ndarray:
+            return v if basis is None else np.einsum("nmr,...nm->...nr", basis.conj(), v)
+
+        _load_thresholds(sc, geo, red(geo.phi_t), red(geo.phi_e), self.ct, self.cq, 0.0)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                self.problem.solve(solver=_SOLVERS[solver], **solver_options)
+        except cp.error.SolverError:
+            return float("nan"), None
+        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return float("nan"), None
+        M = self.shape[0]
+        Y = (self.xe.value @ self._T.T).reshape(1, 2 * M, 2 * M)
+        E = project_psd(from_embedding(Y, M)) * sc.p_max_w
+        if basis is not None:
+            E = np.einsum("nmr,nrs,nks->nmk", basis, E, basis.conj())
+        return float(self.t.value), E
+
+
+@functools.lru_cache(maxsize=16)
+def floor_problem(dimension: int, targets: int, rows: int) -> FloorProblem:
+    """The cached `FloorProblem` of one shape."""
+    return FloorProblem(dimension, targets, rows)
+
+
+@functools.lru_cache(maxsize=16)
+def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int = 1,
+                rows: int = 1) -> SdrProblem:
+    """The cached `SdrProblem` of one shape (built once per process).
+
+    ``dimension`` is the size of the matrix variables: M for the full problem, or the
+    dimension r of the subspace of `subspace_basis`; ``targets`` T and eavesdropper ``rows``
+    R (`nlp_isac.model.secrecy.EavesdropperRows`).
+    """
+    return SdrProblem(slots, dimension, sensing_security, targets, rows)
+
+
+def subspace_basis(geo: Nodes) -> np.ndarray | None:
+    """Orthonormal basis of the span of every steering vector of (P3) per slot, or None.
+
+    The vectors are the user's, every target's and every eavesdropper row's (1 + T + R).
+    Every quantity of the sampled (P3) is a functional ``tr(H X)`` with H built from them,
+    plus the trace. Compressing ``X -> Q Q^H X Q Q^H`` keeps every functional and does not
+    raise the trace, so an optimal (B, A_s) of (P3), and of each SCA subproblem, lies in this
+    subspace: solving over ``Z = Q^H X Q`` (r x r, r = 1 + T + R) is exact, and the SDP no
+    longer grows with M. Returns None when M <= r (no reduction); else (N, M, r).
+    """
+    vectors = geo.phi                                   # (K, N, M): every row
+    M = vectors.shape[2]
+    if M <= vectors.shape[0]:
+        return None
+    # span(Phi) is contained in span(Q), always (nlp_isac.model.subspace: one place for the basis)
+    return subspace.orthonormal_basis(np.moveaxis(vectors, 0, 2))
+
+
+# --------------------------------------------------------------------------- the step
+def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
+                    sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Scale a slot's design down where the power (13e) or a cap (13d) is exceeded: by solver
+    round-off (e.g. from clipping tiny negative eigenvalues) or, on an error disk, between
+    the sampled distances (rigorous bound of `nlp_isac.model.uncertainty.worst_case`).
+
+    Scaling by ``s <= 1`` multiplies every gain by s, so it leaves the beam directions and
+    the SINRs' structure alone and only eats into the target margin, which the solver's
+    constraint tightening provides (on a disk the exchange of `optimize_beamforming` keeps
+    the excess small).
+    """
+    s = np.minimum(1.0, sc.p_max_w / np.maximum(model.power_w(b, A), 1e-300))
+    if sensing_security:
+        exact = sc.error_m[geo.rows.owner] == 0.0
+        for r in np.flatnonzero(exact):
+            zeta = model.beampattern(geo.phi_e[r], b, A)
+            s = np.minimum(s, geo.cap_w[r] / np.maximum(zeta, 1e-300))
+        if sc.uncertain:
+            wc = uncertainty.worst_case(sc, geo.rho, b, A)
+            bound = wc.cap_bound[sc.error_m > 0.0]
+            # the true ratio zeta / cap is at most 1 - bound, and scales with s
+            s = np.minimum(s, np.min((1.0 - 1e-9) / np.maximum(1.0 - bound, 1e-300), axis=0))
+    if np.all(s >= 1.0):
+        return b, A
+    return b * np.sqrt(s)[:, None], A * s[:, None, None]
+
+
+def slot_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                  sensing_security: bool, rtol: float = 1e-6) -> np.ndarray:
+    """Per slot, whether (b, A_s) satisfies (13c)-(13e) at trajectory rho to relative
+    ``rtol`` (every target, every eavesdropper over its whole disk:
+    `nlp_isac.model.secrecy.margins`), (N,) bool."""
+    mg = model.margins(sc, rho, b, A)
+    ok = np.all(mg.target >= -rtol, axis=0) & (mg.power >= -rtol)
+    if sensing_security:
+        ok &= np.all(mg.eavesdropper >= -rtol, axis=0)
+    return ok
+
+
+def is_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                sensing_security: bool, rtol: float = 1e-6) -> bool:
+    """Whether (b, A_s) satisfies (13c)-(13e) at trajectory rho, to relative ``rtol``."""
+    return bool(np.all(slot_feasible(sc, rho, b, A, sensing_security=sensing_security,
+                                     rtol=rtol)))
+
+
+def robust_slots(sc: Scenario, geo: Nodes, slots: np.ndarray, filled: np.ndarray, *,
+                 sensing_security: bool, use_subspace: bool, solver: str,
+                 solver_options: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Designs of the `FloorProblem` (the most target slack) at ``slots``, with the exchange
+    on the disks, rank-one recovered and scaled into the caps.
+
+    Returns
+    -------
+    b (S, M), A_s (S, M, M), ok (S,) bool: whether each meets (13c)-(13e).
+    """
+    M = sc.antennas
+    out_b = np.zeros((len(slots), M), complex)
+    out_A = np.zeros((len(slots), M, M), complex)
+    ok = np.zeros(len(slots), bool)
+    for i, n in enumerate(slots):
+        g = geo.slots(slice(n, n + 1))
+        used = filled[:, n:n + 1]
+        for _ in range(MAX_EXCHANGE_ROUNDS + 1):
+            Q = subspace_basis(g) if use_subspace else None
+            T, R = g.phi_t.shape[0], g.h_e.shape[0] if sensing_security else 0
+            _, E = floor_problem(M if Q is None else Q.shape[2], T, R).solve(
+                sc, g, Q, solver, solver_options)
+            if E is None:
+                break
+            b, A = rank_one_recovery(E, np.zeros_like(E), g.h_u)
+            if not sc.uncertain:
+                break
+            rows, used, _ = exchange(sc, g, b, A, used, sensing_security=sensing_security,
+                                     min_gap=0.0)
+            if rows is None:
+                break
+            g = g.with_rows(sc, rows)
+        if E is None:
+            continue
+        b, A = scale_into_caps(sc, g, b, A, sensing_security=sensing_security)
+        out_b[i], out_A[i] = b[0], A[0]
+        ok[i] = slot_feasible(sc, g.rho, b, A, sensing_security=sensing_security)[0]
+    return out_b, out_A, ok
+
+
+def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.ndarray,
+             *, sensing_security: bool, min_gap: float = EXCHANGE_MIN_GAP
+             ) -> tuple[EavesdropperRows | None, np.ndarray, np.ndarray]:
+    """One round of the exchange on the error disks: where the design (b, A_s) violates a cap
+    between the sampled distances (rigorous bound < 0), or an eavesdropper's worst rate over
+    its disk exceeds the largest at its rows by `RATE_EXCHANGE_TOL`, the worst distance found
+    by `nlp_isac.model.uncertainty.worst_case` replaces the eavesdropper's oldest exchange row at
+    that slot.
+
+    Parameters
+    ----------
+    filled : (J, N) int
+        Exchange rows used so far per eavesdropper and slot (updated copy returned).
+
+    Returns
+    -------
+    rows : EavesdropperRows or None
+        The new rows; None when nothing was added (the design passes the rigorous cap check
+        and its worst rates are at the rows, or no new distance is left to add).
+    filled : (J, N) int
+    changed : (N,) bool
+        The slots that got a new distance.
+    """
+    rows = geo.rows
+    wc = uncertainty.worst_case(sc, geo.rho, b, A)
+    r_rows = np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
+    r_rows = np.where(rows.active, r_rows, -np.inf)
+    d, active = rows.d.copy(), rows.active.copy()
+    filled = filled.copy()
+    changed = np.zeros(d.shape[1], dtype=bool)
+    D = sc.altitude_m
+    d_min, d_max = uncertainty.distance_interval(sc, geo.rho)
+    for j in np.flatnonzero(sc.error_m > 0.0):
+        width = D / d_min[j] - D / d_max[j]
+        mine = rows.owner == j
+        slots_extra = np.flatnonzero(mine & ~rows.fixed)
+        if len(slots_extra) == 0:
+            continue
+        worst_row = np.max(r_rows[mine], axis=0)
+        wants = [(wc.rate_e[j] > worst_row + RATE_EXCHANGE_TOL, wc.d_rate[j])]
+        if sensing_security:
+            wants.insert(0, (wc.cap_bound[j] < 0.0, wc.d_cap[j]))
+        for need, dist in wants:
+            for n in np.flatnonzero(need):
+                have = D / d[mine & active[:, n], n]
+                if np.min(np.abs(have - D / dist[n])) <= max(min_gap * width[n],
+                                                             1e-12 * have[0]):
+                    continue  # next to a row: DISK_CAP_MARGIN covers it
+                k = slots_extra[filled[j, n] % len(slots_extra)]
+                d[k, n] = dist[n]
+                active[k, n] = True
+                filled[j, n] += 1
+                changed[n] = True
+    if not np.any(changed):
+        return None, filled, changed
+    return EavesdropperRows(rows.owner, d, rows.fixed, active), filled, changed
+
+
+def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
+                         init: tuple[np.ndarray, np.ndarray] | None = None,
+                         options: dict[str, Any] | None = None) -> BeamformingResult:
+    """Solve (P2) at a fixed trajectory by SDR + SCA, eqs. (15)-(19), then Lemma 1.
+
+    Every target's floor (13c), every eavesdropper's cap (13d) and its rate term enter each
+    SCA subproblem. An eavesdropper with an error disk enters at `DISK_SAMPLES` distances of
+    its interval plus `EXCHANGE_ROWS` exchange rows: after each subproblem the worst
+    distances of the recovered design (`exchange`) are added and the subproblem is solved
+    again, up to `MAX_EXCHANGE_ROUNDS` times, so that the rigorous cap check passes; what is
+    left between the samples is removed by `scale_into_caps`. The objective is always the
+    true worst case (`nlp_isac.model.secrecy.average_secrecy_rate`).
+
+    Parameters
+    ----------
+    sc : Scenario
+    rho : (N, 2) float
+        Fixed trajectory, metres.
+    sensing_security : bool
+        Keep the eavesdropper beampattern caps (13d).
+    init : (b (N, M), A_s (N, M, M)), optional
+        Starting point. When it is missing or infeasible at ``rho``, a feasibility step
+        (the SCA subproblem linearized at zero; its solution is feasible for (P3)) provides
+        the first feasible point.
+    options : dict, optional
+        See `DEFAULT_OPTIONS`.
+
+    Returns
+    -------
+    BeamformingResult
+        The best verified iterate (never worse than a feasible ``init``).
+    """
+    opts = {**DEFAULT_OPTIONS, **(options or {})}
+    solver = str(opts["solver"]).lower()
+    if solver not in _SOLVERS:
+        raise ValueError(f"sdp solver must be one of {sorted(_SOLVERS)}, got {solver!r}")
+    t0 = time.perf_counter()
+    N, M, P = sc.slots, sc.antennas, sc.p_max_w
+    rho = np.asarray(rho, dtype=float)
+    geo = model.nodes(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
+    T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
+    use_subspace = bool(opts["subspace"])
+    Q = subspace_basis(geo) if use_subspace else None
+    # (P3) separates over the slots. The paper's shape is one problem over all N slots; with
+    # several eavesdropper rows one problem per slot (cvxpy's compilation grows about as
+    # (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
+    block = N if R == 1 else 1
+    prob = sdr_problem(block, M if Q is None else Q.shape[2], sensing_security, T, R)
+    defaults = SOLVER_DEFAULTS[solver]
+    margin = float(opts["margin"] if opts["margin"] is not None else defaults["margin"])
+    prob.margin.value = margin
+    split = 0  # N-slot subproblems that failed and were solved slot by slot
+    # the slots that stalled the N-slot subproblem (at its latest slot-by-slot solve), and
+    # the slots retried on their own, by the attempt that solved them
+    hard = np.zeros(N, dtype=bool)
+    retried: collections.Counter[str] = collections.Counter()
+    exchanges = 0
+    kept = 0
+    filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
+    solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
+    attempts = slot_attempts(solver, solver_options, margin)
+    solver_time = 0.0
+
+    def lift(Z: np.ndarray, basis: np.ndarray | None) -> np.ndarray:
+        return Z if basis is None else np.einsum("nmr,nrs,nks->nmk", basis, Z, basis.conj())
+
+    def point(b: np.ndarray, A: np.ndarray, basis: np.ndarray | None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(B, A_s) / P in the problem's coordinates: projected on span(Q) (exact for every
+        SCA iterate, which lies in it; a warm start from elsewhere is projected)."""
+        B = np.einsum("ni,nj->nij", b, b.conj())
+        if basis is None:
+            return B / P, A / P
+        return (np.einsum("nmr,nmk,nks->nrs", basis.conj(), B, basis) / P,
+                np.einsum("nmr,nmk,nks->nrs", basis.conj(), A, basis) / P)
+
+    def evaluate(b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
+        f = model.average_secrecy_rate(sc, rho, b, A)
+        return f, is_feasible(sc, rho, b, A, sensing_security=sensing_security)
+
+    def solve_once(joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        nonlocal solver_time, split
+        if not (joint and opts["fallback"]):
+            st, Bs, As, ts = prob.solve(solver, solver_options)
+            solver_time += ts
+            return st, Bs, As
+        known = np.flatnonzero(hard)
+        if 0 < len(known) < N:
+            # slots that stalled the N-slot problem at an earlier SCA iteration of this step
+            # (its geometry is the same): on their own, while a healthy slot stands in for
+            # them in the N-slot problem
+            own = solve_by_slot(known)
+            with prob.stand_in(known, int(np.flatnonzero(~hard)[0])):
+                st, Bs, As, ts = prob.solve(solver, solver_options)
+            solver_time += ts
+            if Bs is not None:
+                Bs[known], As[known] = own[1], own[2]
+                return st, Bs, As
+        else:
+            st, Bs, As, ts = prob.solve(solver, solver_options)
+            solver_time += ts
+            if st is not Status.SOLVER_ERROR:
+                return st, Bs, As
+        # e.g. Clarabel's "insufficient progress": one nearly degenerate slot stalls the whole
+        # N-slot problem (where the UAV is about as far from a target as from an eavesdropper,
+        # the floor (13c) and the cap (13d) are nearly the same functional). (P3) separates
+        # over the slots: each slot on its own, and only a slot that fails again goes down
+        # `slot_attempts` (SCS on the whole problem took 8 s a time)
+        split += 1
+        st, Bs, As = solve_by_slot(np.arange(N))
+        return (st, None, None) if np.all(np.isnan(Bs[:, 0, 0])) else (Status.CONVERGED, Bs, As)
+
+    def solve_by_slot(slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
+        """``slots`` of the N-slot subproblem loaded in ``prob``, each on its own:
+        (status of the last failed attempt, B / P, A / P (len(slots), r, r)), NaN at a slot
+        no attempt of `slot_attempts` solved; `hard` marks the slots whose first one failed."""
+        nonlocal solver_time
+        one = prob if N == 1 else sdr_problem(1, *prob.shape[1:])
+        # with one slot, the failed problem was the slot's first attempt
+        tried = attempts[1:] if one is prob else attempts
+        r = prob.shape[1]
+        Bs = np.full((len(slots), r, r), np.nan, complex)
+        As = np.full((len(slots), r, r), np.nan, complex)
+        st = Status.SOLVER_ERROR
+        for i, n in enumerate(slots):
+            if one is not prob:
+                one.load_slot(prob, n)
+            how = "unsolved"
+            for what, name, options, tightening in tried:
+                one.margin.value = tightening
+                st_n, B_n, A_n, ts = one.solve(name, options)
+                solver_time += ts
+                if B_n is not None:
+                    Bs[i], As[i], how = B_n[0], A_n[0], what
+                    break
+                st = st_n
+                if st_n is Status.INFEASIBLE:  # a certificate: no other settings will help
+                    break
+            one.margin.value = margin
+            hard[n] = how != attempts[0][0]
+            if hard[n]:
+                retried[how] += 1
+        return st, Bs, As
+
+    def solve_slots(which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
+                    ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        """The subproblems of the slots ``which`` (all of them for one joint problem),
+        linearized at (b_l, A_l): (status, B, A_s) in watts, M-dimensional, or None."""
+        B_out = np.zeros((len(which), M, M), complex)
+        A_out = np.zeros((len(which), M, M), complex)
+        blocks = [slice(0, N)] if block == N else [slice(n, n + 1) for n in which]
+        for i, sl in enumerate(blocks):
+            basis = None if Q is None else Q[sl]
+            prob.set_geometry(sc, geo if block == N else geo.slots(sl), basis)
+            prob.set_point(*point(b_l[sl], A_l[sl], basis))
+            st, Bs, As = solve_once(block == N)
+            out = slice(0, N) if block == N else slice(i, i + 1)
+            if Bs is None:
+                if block == N:
+                    return st, None, None
+                # one slot's subproblem failed: NaN marks it, its last design is kept
+                B_out[out] = A_out[out] = np.nan
+                continue
+            B_out[out], A_out[out] = lift(Bs, basis) * P, lift(As, basis) * P
+        return Status.CONVERGED, B_out, A_out
+
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    history: list[float] = []
+    iterations = 0
+    status = Status.CONVERGED
+    message = ""
+    if init is not None:
+        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
+        f0, ok0 = evaluate(b0, A0)
+        if ok0:
+            best = (f0, b0, A0)
+            history.append(f0)
+    if best is None:  # feasibility step: linearize at zero
+        b_l, A_l = np.zeros((N, M), complex), np.zeros((N, M, M), complex)
+    else:
+        b_l, A_l = best[1], best[2]
+    f_prev = best[0] if best is not None else -np.inf
+    every = np.arange(N)
+    for _ in range(int(opts["max_iterations"])):
+        st, Bw, Aw = solve_slots(every, b_l, A_l)
+        rounds = 0
+        while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
+            b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), geo.h_u)
+            rows, filled, changed = exchange(sc, geo, b, A, filled,
+                                             sensing_security=sensing_security)
+            if rows is None:
+                break
+            exchanges += 1  # re-solve the changed slots with the new distances
+            rounds += 1
+            geo = geo.with_rows(sc, rows)
+            Q = subspace_basis(geo) if use_subspace else None
+            which = every if block == N else np.flatnonzero(changed)
+            st, Bn, An = solve_slots(which, b_l, A_l)
+            if Bn is None:
+                Bw = None
+                break
+            Bw[which], Aw[which] = Bn, An
+        iterations += 1
+        if Bw is None:
+            status = st
+            message = f"SDP subproblem {st.value}"
+            if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
+                # a conic solver may stall instead of certifying infeasibility: explain
+                # with the closed-form per-slot test when it finds the culprit slots
+                explained = infeasibility_message(sc, rho, sensing_security)
+                if explained is not None:
+                    status, message = Status.INFEASIBLE, explained
+            break
+        failed = np.isnan(Bw[:, 0, 0])
+        Bw[failed] = Aw[failed] = 0.0
+        b, A = scale_into_caps(sc, geo, *rank_one_recovery(Bw, Aw, geo.h_u),
+                               sensing_security=sensing_security)
+        good = slot_feasible(sc, rho, b, A, sensing_security=sensing_security) & ~failed
+        if not np.all(good):
+            # (P3) separates over the slots: a slot whose solution fails the re-check (solver
+            # inaccuracy, e.g. where (13c) with (13d) barely holds) keeps its last verified
+            # design, or, before there is one, gets the most robust design of the slot
+            bad = np.flatnonzero(~good)
+            b, A = b.copy(), A.copy()
+            if best is not None:
+                b[bad], A[bad] = best[1][bad], best[2][bad]
+            else:
+                rb, rA, rok = robust_slots(sc, geo, bad, filled,
+                                           sensing_security=sensing_security,
+                                           use_subspace=use_subspace, solver=solver,
+                                           solver_options=solver_options)
+                b[bad], A[bad] = rb, rA
+            kept += len(bad)
+        f, ok = evaluate(b, A)
+        history.append(f)
+        if ok and (best is None or f > best[0]):
+            best = (f, b, A)
+        if not ok:  # solver inaccuracy: keep the best verified point and stop
+            status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
+            message = "SDP solution failed the feasibility re-check"
+            if best is None:
+                bad = np.flatnonzero(~slot_feasible(sc, rho, b, A,
+                                                    sensing_security=sensing_security)) + 1
+                explained = infeasibility_message(sc, rho, sensing_security)
+                status, message = ((Status.INFEASIBLE, explained) if explained is not None
+                                   else (status, f"{message} at slots {bad.tolist()[:8]}"))
+            break
+        b_l, A_l = b, A
+        if abs(f - f_prev) <= float(opts["tolerance"]) * max(1.0, abs(f)):
+            status = Status.CONVERGED
+            break
+        f_prev = f
+    else:
+        status = Status.ITERATION_LIMIT
+    elapsed = time.perf_counter() - t0
+    notes = [message] if message else []
+    if split:
+        notes.append(f"{split} {N}-slot subproblem(s) failed and were solved slot by slot")
+    if retried:
+        notes.append(f"{retried.total()} slot subproblem(s) retried on their own ("
+                     + ", ".join(f"{k} {what}" for what, k in sorted(retried.items())) + ")")
+    if exchanges:
+        notes.append(f"{exchanges} exchange round(s) on the error disks")
+    if kept:
+        notes.append(f"{kept} slot solution(s) failed the re-check and were replaced")
+    message = "; ".join(notes)
+    if best is None:
+        zeros = (np.zeros((N, M), complex), np.zeros((N, M, M), complex))
+        f, _ = evaluate(*zeros)
+        return BeamformingResult(zeros[0], zeros[1], f, False,
+                                 status if status is not Status.CONVERGED else Status.FAILED,
+                                 iterations, history, elapsed, solver_time,
+                                 message or "no feasible beamforming found")
+    return BeamformingResult(best[1], best[2], best[0], True, status, iterations, history,
+                             elapsed, solver_time, message)
+
+
+def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
+                          ) -> str | None:
+    """Explain which slots of trajectory rho admit no beam meeting (13c)-(13e).
+
+    None when the closed-form test of `nlp_isac.steps.closed_forms.max_target_gain_w` finds
+    every slot feasible (for several nodes or disks it is a necessary condition only).
+    """
+    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
+    gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
+    need = geo.floor_w
+    short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)
+    bad = np.flatnonzero(np.any(short, axis=0)) + 1
+    what = "gamma_t (target floor)" + (" with gamma_e (eavesdropper cap)"
+                                       if sensing_security else "")
+    if len(bad) == 0:
+        return None
+    n = bad[0] - 1
+    k = int(np.argmin(gain[:, n] / need[:, n]))
+    g, r = distinct(float(gain[k, n]), float(need[k, n]), 3)
+    which = f" (target {k + 1})" if sc.n_targets > 1 else ""
+    return (f"{what} cannot be met at slots {bad.tolist()[:8]} of this trajectory: "
+            f"best target gain{which} {g} W < required {r} W")

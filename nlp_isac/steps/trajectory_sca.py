@@ -1,0 +1,478 @@
+"""Trajectory step (P4)/(P5.l): the paper's trust-region SCA, for any number of nodes.
+
+With the beams fixed, the objective of (P4) is linearized in rho and each (P5.l) is an SOCP
+in cvxpy (built once per shape, DPP), with the trust region (24)
+``||rho[n] - rho^(l)[n]|| <= psi``. The gradients come from CasADi's automatic
+differentiation of `nlp_isac.symbolic.graphs` (`casadi_terms`): the user's rate, every
+eavesdropper's rate (the worst one enters through an epigraph of its linearized pieces, see
+`TrustRegionProblem`), every target's floor (23a) and every eavesdropper's cap (23b). The
+paper's own expressions - the expansion ``R_s = log2 eta_u + log2 xi_e - log2 xi_u - log2
+eta_e`` (``eq:objective_function_expansion_equation2``) with varrho
+(``eq:de_second_term_of_equation2``), iota (``eq:first-derivative_of_eta``), varsigma
+(``eq:first-derivative_of_xi``) and tau (``eq:first-derivative_of_first_part_of_eta``) - are
+`paper_gradients`, the test oracle for one target and one eavesdropper; option
+``gradients="auto"`` still uses them for the paper's node set, whose AO results then stay
+bit for bit (the AO amplifies round-off differences of the gradients). Error disks and energy
+budgets are not taken by this step (`nlp_isac.steps.protocol` refuses them; the IPOPT step
+takes them).
+
+Trust-region rule (the paper only says that a small enough psi converges): a step is
+accepted only when the true objective improves and the true constraints hold; the radius
+doubles after a step that achieves at least 3/4 of the predicted gain, halves after one that
+achieves less than 1/4, and halves on every rejected step. The step stops when psi or the
+accepted improvement becomes small.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import cvxpy as cp
+import numpy as np
+
+from nlp_isac.core.options import TrajectoryScaOptions
+from nlp_isac.core.result import Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy as model
+from nlp_isac.steps.sdr import FEAS_MARGIN
+from nlp_isac.symbolic import graphs as cm
+
+#: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
+#: of `nlp_isac.symbolic.graphs`, the paper's hand formulas (`paper_gradients`; one target and
+#: one eavesdropper only), or ``"auto"``: the paper's formulas for the paper's node set (so its
+#: results stay bit for bit what they were; the AO amplifies round-off differences of the
+#: gradients to ~1e-4 bps/Hz over its outer iterations), CasADi otherwise.
+GRADIENT_SOURCES = ("auto", "casadi", "paper")
+
+#: Defaults of the step's options (from `nlp_isac.core.options.TrajectoryScaOptions`; ``gradients``
+#: one of `GRADIENT_SOURCES`).
+DEFAULT_OPTIONS: dict[str, Any] = TrajectoryScaOptions().to_dict()
+
+Accept = Callable[[np.ndarray], tuple[float, bool]]
+
+
+@dataclass
+class TrajectoryResult:
+    """Outcome of one trajectory step.
+
+    Attributes
+    ----------
+    trajectory_m : (N, 2) float
+    objective : float
+        True average secrecy rate at the returned trajectory (fixed beams, or as judged by
+        the ``accept`` callable), bps/Hz.
+    iterations : int
+    status : Status
+    history : list of float
+        Objective after every accepted step (starting with the initial one).
+    time_s : float
+    """
+
+    trajectory_m: np.ndarray
+    objective: float
+    iterations: int
+    status: Status
+    history: list[float] = field(default_factory=list)
+    time_s: float = 0.0
+    message: str = ""
+
+
+# --------------------------------------------------------------------------- paper gradients
+@dataclass(frozen=True)
+class PaperTerms:
+    """The paper's trajectory-step quantities at (rho, E, A_s), per slot.
+
+    eta_*, xi_* : (N,) float, watts  (``eq:eta_of_c``, ``eq:mu_of_c``)
+    objective_grad : (N, 2) float, bps/Hz per metre: varrho_u - varrho_e, the gradient of
+        R_u - R_e.
+    target, eavesdropper : (N,) float: Xi_t / d_t^2 and Xi_e / d_e^2 (the left sides of
+        (23a), (23b) divided by d^2), watts per square metre.
+    target_grad, eavesdropper_grad : (N, 2): their gradients from tau.
+    """
+
+    eta_u: np.ndarray
+    xi_u: np.ndarray
+    eta_e: np.ndarray
+    xi_e: np.ndarray
+    objective_grad: np.ndarray
+    target: np.ndarray
+    eavesdropper: np.ndarray
+    target_grad: np.ndarray
+    eavesdropper_grad: np.ndarray
+
+
+def _eta_terms(X: np.ndarray, d: np.ndarray, D: float, noise_ratio: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(eta, sum term of iota) for matrix X (N, M, M) at distances d (N,).
+
+    eta = sum_p X_pp + 2 sum_{i<j} |X_ij| cos(theta_ij + pi (j-i) D / d) + (sigma^2/beta0) d^2
+    s   = sum_{i<j} 2 pi |X_ij| sin(theta_ij + pi (j-i) D / d) (j-i) D / d^3
+    """
+    M = X.shape[-1]
+    i, j = np.triu_indices(M, k=1)
+    mag = np.abs(X[:, i, j])
+    theta = np.angle(X[:, i, j])
+    k = (j - i)[None, :]
+    arg = theta + np.pi * k * D / d[:, None]
+    eta = (np.real(np.trace(X, axis1=1, axis2=2)) + 2.0 * np.sum(mag * np.cos(arg), axis=1)
+           + noise_ratio * d**2)
+    s = np.sum(2.0 * np.pi * mag * np.sin(arg) * k * D / d[:, None] ** 3, axis=1)
+    return eta, s
+
+
+def paper_gradients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> PaperTerms:
+    """Evaluate the paper's trajectory-step expressions at ``rho`` with beams (b, A_s) fixed.
+
+    Implements eta/xi (``eq:eta_of_c``, ``eq:mu_of_c``), iota/varsigma
+    (``eq:first-derivative_of_eta``, ``eq:first-derivative_of_xi``), varrho
+    (``eq:de_second_term_of_equation2``) and tau (``eq:first-derivative_of_first_part_of_eta``).
+
+    Parameters
+    ----------
+    rho : (N, 2) float, metres
+    b : (N, M) complex
+    A : (N, M, M) complex
+    """
+    rho = np.asarray(rho, dtype=float)
+    D = sc.altitude_m
+    nr = sc.noise_w / sc.beta0
+    E = model.covariance(b, A)
+    out: dict[str, Any] = {}
+    grads = {}
+    for o, node in (("u", sc.user_m), ("e", sc.eavesdroppers[0])):
+        rel = rho - np.asarray(node)
+        d = model.distance_m(rho, node, D)
+        eta, s_eta = _eta_terms(E, d, D, nr)
+        xi, s_xi = _eta_terms(A, d, D, nr)
+        iota = 2.0 * nr + s_eta
+        vsig = 2.0 * nr + s_xi
+        grads[o] = (model.LOG2E * (iota / eta - vsig / xi))[:, None] * rel
+        out[f"eta_{o}"], out[f"xi_{o}"] = eta, xi
+    for node, name in ((sc.targets[0], "target"), (sc.eavesdroppers[0], "eavesdropper")):
+        rel = rho - np.asarray(node)
+        d = model.distance_m(rho, node, D)
+        eta, s_eta = _eta_terms(E, d, D, nr)
+        Xi = eta - nr * d**2
+        tau = s_eta[:, None] * rel
+        out[name] = Xi / d**2
+        out[f"{name}_grad"] = (tau * d[:, None] ** 2 - 2.0 * Xi[:, None] * rel) / d[:, None] ** 4
+    return PaperTerms(objective_grad=grads["u"] - grads["e"], **out)
+
+
+# --------------------------------------------------------------------------- (P5.l)
+class TrustRegionProblem:
+    """(P5.l) as a cvxpy SOCP over the interior displacements, built once per shape.
+
+    Variable ``z[n] = (rho[n] - rho^(l)[n]) / V_max`` for the interior slots n = 2..N-1 (the end
+    points (1) are fixed). Parameters: the objective gradient ``g`` (bps/Hz per V_max), the
+    previous displacements ``dprev = diff(rho^(l)) / V_max`` with right-hand sides ``vrhs``
+    (speed (2)), the linearized (23a)/(23b) values and gradients (one set per target and per
+    eavesdropper), and the radius psi/V_max.
+
+    With several eavesdroppers the objective's worst eavesdropper rate is linearized piece by
+    piece: ``maximize sum(g z) - sum(t)`` with ``t[n] >= ecur_j[n] + ge_j[n] . z[n]`` for every
+    eavesdropper j (``ecur_j = R_e,j - max_j R_e,j <= 0`` at the linearization point, so
+    ``z = 0, t = 0`` is feasible); ``g`` is then the user's rate gradient alone. With one
+    eavesdropper ``g`` is the gradient of R_u - R_e and there is no ``t`` (the paper's
+    (P5.l)).
+    """
+
+    def __init__(self, slots: int, sensing_security: bool, targets: int = 1,
+                 eavesdroppers: int = 1) -> None:
+        K = slots - 2
+        self.targets, self.eavesdroppers = int(targets), int(eavesdroppers)
+        self.z = cp.Variable((K, 2))
+        self.g = cp.Parameter((K, 2))
+        self.dprev = cp.Parameter((slots - 1, 2))
+        self.vrhs = cp.Parameter(slots - 1, nonneg=True)
+        self.radius = cp.Parameter(nonneg=True)
+        zpad = cp.vstack([np.zeros((1, 2)), self.z, np.zeros((1, 2))])
+        steps = self.dprev + zpad[1:] - zpad[:-1]
+        cons = [cp.norm(steps, 2, axis=1) <= self.vrhs,
+                cp.norm(self.z, 2, axis=1) <= self.radius]
+        self.t0s, self.tgs, self.trhss = [], [], []
+        for _ in range(self.targets):
+            t0, tg, trhs = cp.Parameter(K), cp.Parameter((K, 2)), cp.Parameter(K)
+            cons.append(t0 + cp.sum(cp.multiply(tg, self.z), axis=1) >= trhs)
+            self.t0s.append(t0)
+            self.tgs.append(tg)
+            self.trhss.append(trhs)
+        self.e0s, self.egs, self.erhss = [], [], []
+        if sensing_security:
+            for _ in range(self.eavesdroppers):
+                e0, eg, erhs = cp.Parameter(K), cp.Parameter((K, 2)), cp.Parameter(K)
+                cons.append(e0 + cp.sum(cp.multiply(eg, self.z), axis=1) <= erhs)
+                self.e0s.append(e0)
+                self.egs.append(eg)
+                self.erhss.append(erhs)
+        gain = cp.sum(cp.multiply(self.g, self.z))
+        self.t = None
+        self.ecurs, self.rgs = [], []
+        if self.eavesdroppers > 1:
+            self.t = cp.Variable(K)
+            for _ in range(self.eavesdroppers):
+                ecur, rg = cp.Parameter(K, nonpos=True), cp.Parameter((K, 2))
+                cons.append(ecur + cp.sum(cp.multiply(rg, self.z), axis=1) <= self.t)
+                self.ecurs.append(ecur)
+                self.rgs.append(rg)
+            gain = gain - cp.sum(self.t)
+        self.gain = gain
+        self.problem = cp.Problem(cp.Maximize(gain), cons)
+        # the paper's single-node names
+        self.t0, self.tg, self.trhs = self.t0s[0], self.tgs[0], self.trhss[0]
+        self.e0 = self.e0s[0] if self.e0s else None
+        self.eg = self.egs[0] if self.egs else None
+        self.erhs = self.erhss[0] if self.erhss else None
+        if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
+            raise RuntimeError("trajectory subproblem is not DPP")
+
+    def predicted(self) -> float:
+        """The linearized gain of the solved step (bps/Hz)."""
+        return float(self.gain.value)
+
+
+@functools.lru_cache(maxsize=16)
+def trust_region_problem(slots: int, sensing_security: bool, targets: int = 1,
+                         eavesdroppers: int = 1) -> TrustRegionProblem:
+    """The cached `TrustRegionProblem` of one shape."""
+    return TrustRegionProblem(slots, sensing_security, targets, eavesdroppers)
+
+
+def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_security: bool,
+                        tol: float) -> Accept:
+    """True objective (with [.]^+) and feasibility of (P4) at a candidate trajectory, beams
+    fixed: end points (1), speed (2), every target's (23a), the energy budget (``Margins.energy``
+    is +inf without one) and, with sensing security, every eavesdropper's (23b) over its
+    whole error disk (the rigorous margins of `nlp_isac.model.secrecy.margins`); the objective
+    is the worst case."""
+
+    def accept(rho: np.ndarray) -> tuple[float, bool]:
+        mg = model.margins(sc, rho, b, A)
+        worst = [mg.target.min(), mg.speed.min(), mg.endpoints, mg.energy]
+        if sensing_security:
+            worst.append(mg.eavesdropper.min())
+        ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)
+        return model.average_secrecy_rate(sc, rho, b, A), ok
+
+    return accept
+
+
+def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+                            sensing_security: bool = True, options: dict[str, Any] | None = None,
+                            accept: Accept | None = None) -> TrajectoryResult:
+    """Solve (P4) by the paper's trust-region SCA (P5.l), beams fixed.
+
+    Parameters
+    ----------
+    rho0 : (N, 2) float
+        Feasible starting trajectory, metres.
+    b, A : (N, M), (N, M, M) complex
+        Fixed beams (their linearization drives the steps).
+    sensing_security : bool
+        Keep (23b).
+    options : dict, optional
+        See `DEFAULT_OPTIONS`.
+    accept : callable, optional
+        ``accept(rho) -> (objective, feasible)`` judging a candidate; default: the true (P4)
+        objective and constraints with the beams fixed. The MRT baseline passes one whose
+        beam follows the trajectory.
+
+    Returns
+    -------
+    TrajectoryResult
+        Never worse than ``rho0`` (rejected steps leave it unchanged).
+    """
+    opts = {**DEFAULT_OPTIONS, **(options or {})}
+    t_start = time.perf_counter()
+    N, V = sc.slots, sc.v_step_m
+    rho = np.array(rho0, dtype=float)
+    if accept is None:
+        accept = fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
+                                     tol=float(opts["feasibility_tol"]))
+    f, _ = accept(rho)
+    history = [f]
+    if N <= 2:
+        return TrajectoryResult(rho, f, 0, Status.CONVERGED, history,
+                                time.perf_counter() - t_start)
+    n_t, n_e = sc.n_targets, sc.n_eavesdroppers
+    prob = trust_region_problem(N, sensing_security, n_t, n_e)
+    source = str(opts["gradients"])
+    if source not in GRADIENT_SOURCES:
+        raise ValueError(f"options['gradients'] must be one of {GRADIENT_SOURCES}, "
+                         f"got {source!r}")
+    if source == "auto":
+        source = "paper" if n_t == 1 and n_e == 1 else "casadi"
+    if source == "paper" and (n_t > 1 or n_e > 1):
+        raise ValueError("options['gradients'] = 'paper' needs one target and one "
+                         "eavesdropper (the paper's formulas); use 'casadi'")
+    psi = float(opts["initial_radius_m"] or V)
+    psi_max = float(opts["max_radius_m"] or 4.0 * V)
+    psi_min = float(opts["min_radius_m"])
+    small = 0
+    status = Status.ITERATION_LIMIT
+    message = ""
+    iterations = 0
+    solver = {"clarabel": "CLARABEL", "scs": "SCS"}[str(opts["solver"]).lower()]
+    linearized_at: np.ndarray | None = None
+    for _ in range(int(opts["max_iterations"])):
+        if linearized_at is None or not np.array_equal(linearized_at, rho):
+            _load(prob, sc, rho, b, A, sensing_security, source)
+            linearized_at = rho.copy()
+        prob.radius.value = psi / V
+        iterations += 1
+        try:
+            with warnings.catch_warnings():  # inaccuracy is reported through the status
+                warnings.simplefilter("ignore", UserWarning)
+                prob.problem.solve(solver=solver, warm_start=False)  # deterministic
+        except cp.error.SolverError:
+            status, message = Status.SOLVER_ERROR, "trajectory SOCP solver error"
+            break
+        if prob.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            status, message = Status.SOLVER_ERROR, f"trajectory SOCP {prob.problem.status}"
+            break
+        z = prob.z.value
+        predicted = prob.predicted()
+        if predicted <= 1e-12 * max(1.0, abs(f)):
+            status, message = Status.CONVERGED, "no predicted improvement"
+            break
+        cand = rho.copy()
+        cand[1:-1] += V * z
+        fc, ok = accept(cand)
+        if ok and fc > f:
+            ratio = (fc - f) / predicted
+            gain = fc - f
+            rho, f = cand, fc
+            history.append(f)
+            if ratio > 0.75:
+                psi = min(2.0 * psi, psi_max)
+            elif ratio < 0.25:
+                psi *= 0.5
+            small = small + 1 if gain < float(opts["tolerance"]) * max(1.0, abs(f)) else 0
+            if small >= 3:
+                status, message = Status.CONVERGED, "improvement below tolerance"
+                break
+        else:
+            psi *= 0.5
+        if psi < psi_min:
+            status, message = Status.CONVERGED, "trust region below its minimum radius"
+            break
+    return TrajectoryResult(rho, f, iterations, status, history, time.perf_counter() - t_start,
+                            message)
+
+
+@functools.lru_cache(maxsize=16)
+def _sca_function(M: int, N: int, shape: cm.NodeShape) -> ca.Function:
+    """``(rho, b_re, b_im, A_re, A_im, p) -> (values, gradients)`` of the trust-region step:
+    R_u (1, N), R_e (J, N), the target margins (T, N), the eavesdropper margins (J, N) and
+    their transposed Jacobians in rho (2, k N each), from CasADi's automatic differentiation
+    of `nlp_isac.symbolic.graphs` (``sensing="covariance"``)."""
+    tf = cm.trajectory_functions(M, N, "covariance", shape)
+    rho = ca.SX.sym("rho", 2, N)
+    b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
+    A_re, A_im = ca.SX.sym("A_re", M, M * N), ca.SX.sym("A_im", M, M * N)
+    p = ca.SX.sym("p", cm.n_parameters(shape))
+    args = [rho, b_re, b_im, A_re, A_im, p]
+    out = dict(zip(cm.SLOT_OUTPUTS, tf.all(*args), strict=True))
+    grads = tf.gradients(*args)
+    values = [out["rate_u"], out["rate_e"], out["target_margin"], out["eavesdropper_margin"],
+              out["secrecy_diff"]]
+    return ca.Function(f"sca_M{M}_N{N}{shape.tag}", args,
+                       [*values, *grads, tf.secrecy_gradient(*args)])
+
+
+def casadi_terms(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
+                 ) -> dict[str, np.ndarray]:
+    """The trust-region step's values and gradients at (rho, b, A_s) by CasADi AD.
+
+    Returns
+    -------
+    dict of arrays
+        ``rate_u`` (N,), ``rate_e`` (J, N) bps/Hz; ``target`` (T, N), ``eavesdropper``
+        (J, N) the scaled margins of (23a), (23b); ``grad_rate_u`` (N, 2), ``grad_rate_e``
+        (J, N, 2), ``grad_target`` (T, N, 2), ``grad_eavesdropper`` (J, N, 2) per metre;
+        ``secrecy_grad`` (J, N, 2) the gradient of R_u - R_e,j (for one eavesdropper the
+        paper's varrho_u - varrho_e, `paper_gradients`). Eavesdroppers at their estimated
+        positions (the trust-region step does not take error disks).
+    """
+    rho = np.asarray(rho, dtype=float)
+    N, M = rho.shape[0], np.asarray(b).shape[1]
+    shape = cm.node_shape(sc, 0)
+    f = _sca_function(M, N, shape)
+    res = [np.asarray(v, dtype=float) for v in
+           f(*cm.trajectory_inputs(rho, b, A), cm.scenario_parameters(sc))]
+    r_u, r_e, tm, em, _, g_u, g_e, g_t, g_em, g_s = res
+
+    def per_row(g: np.ndarray, k: int) -> np.ndarray:   # (2, k N) slot-major -> (k, N, 2)
+        return g.reshape(2, N, k).transpose(2, 1, 0)
+
+    J, T = r_e.shape[0], tm.shape[0]
+    return {"rate_u": r_u.ravel(), "rate_e": r_e, "target": tm, "eavesdropper": em,
+            "grad_rate_u": g_u.T, "grad_rate_e": per_row(g_e, J),
+            "grad_target": per_row(g_t, T), "grad_eavesdropper": per_row(g_em, J),
+            "secrecy_grad": per_row(g_s, J)}
+
+
+def _load(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray,
+          A: np.ndarray, sensing_security: bool, source: str = "casadi") -> None:
+    """Set the (P5.l) parameters at the linearization point rho (scaled to O(1)), from the
+    CasADi gradients (`casadi_terms`) or the paper's (`paper_gradients`, ``source="paper"``:
+    one target, one eavesdropper)."""
+    if source == "paper":
+        _load_paper(prob, sc, rho, b, A, sensing_security)
+        return
+    V, N = sc.v_step_m, sc.slots
+    terms = casadi_terms(sc, rho, b, A)
+    inner = slice(1, N - 1)
+    cur = np.linalg.norm(np.diff(rho, axis=0), axis=1) / V
+    prob.dprev.value = np.diff(rho, axis=0) / V
+    prob.vrhs.value = np.maximum(1.0 - FEAS_MARGIN, cur)
+    if prob.eavesdroppers == 1:
+        prob.g.value = terms["secrecy_grad"][0, inner] * V / N
+    else:
+        prob.g.value = terms["grad_rate_u"][inner] * V / N
+        r_e = terms["rate_e"][:, inner]
+        worst = r_e.max(axis=0)
+        for j in range(prob.eavesdroppers):
+            prob.ecurs[j].value = np.minimum((r_e[j] - worst) / N, 0.0)
+            prob.rgs[j].value = terms["grad_rate_e"][j, inner] * V / N
+    for k in range(prob.targets):
+        # (23a) scaled: zeta_t / (Gamma_t d_t^2) = margin + 1
+        t0 = terms["target"][k, inner] + 1.0
+        prob.t0s[k].value = t0
+        prob.tgs[k].value = terms["grad_target"][k, inner] * V
+        prob.trhss[k].value = np.minimum(1.0 + FEAS_MARGIN, t0)
+    if sensing_security:
+        for j in range(prob.eavesdroppers):
+            # (23b) scaled: zeta_e / (Gamma_e d_e^2) = 1 - margin
+            e0 = 1.0 - terms["eavesdropper"][j, inner]
+            prob.e0s[j].value = e0
+            prob.egs[j].value = -terms["grad_eavesdropper"][j, inner] * V
+            prob.erhss[j].value = np.maximum(1.0 - FEAS_MARGIN, e0)
+
+
+def _load_paper(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray,
+                A: np.ndarray, sensing_security: bool) -> None:
+    """`_load` from the paper's hand gradients (`paper_gradients`), one target and one
+    eavesdropper."""
+    V, N = sc.v_step_m, sc.slots
+    terms = paper_gradients(sc, rho, b, A)
+    inner = slice(1, N - 1)
+    prob.g.value = terms.objective_grad[inner] * V / N
+    cur = np.linalg.norm(np.diff(rho, axis=0), axis=1) / V
+    prob.dprev.value = np.diff(rho, axis=0) / V
+    prob.vrhs.value = np.maximum(1.0 - FEAS_MARGIN, cur)
+    t0 = terms.target[inner] / sc.gamma_t_all[0]
+    prob.t0.value = t0
+    prob.tg.value = terms.target_grad[inner] * V / sc.gamma_t_all[0]
+    prob.trhs.value = np.minimum(1.0 + FEAS_MARGIN, t0)
+    if sensing_security:
+        e0 = terms.eavesdropper[inner] / sc.gamma_e_all[0]
+        prob.e0.value = e0
+        prob.eg.value = terms.eavesdropper_grad[inner] * V / sc.gamma_e_all[0]
+        prob.erhs.value = np.maximum(1.0 - FEAS_MARGIN, e0)
