@@ -80,3 +80,24 @@ def test_every_mutation_still_matches_exactly_once(monkeypatch, capsys) -> None:
     monkeypatch.syspath_prepend(str(REPO / "scripts"))
     check = importlib.import_module("mutation_check")
     assert check.main(["--check-patterns"]) == 0, capsys.readouterr().out
+
+
+def test_methods_keep_their_order_whatever_the_import_order() -> None:
+    """`methods()` (every table, figure and feature list loops over it) is ordered by rank,
+    not by the order the methods' modules were imported in: a fresh interpreter importing
+    the global method before the NLP methods (as a test module or a user script may) lists
+    the same methods in the same order as one importing the entry point."""
+    code = ("import sys\n"
+            "for m in sys.argv[1:]:\n"
+            "    __import__(m)\n"
+            "from nlp_isac.methods.registry import methods\n"
+            "print(' '.join(methods()))\n")
+    orders = set()
+    for first in (["nlp_isac.methods.globalopt", "nlp_isac.methods.api"],
+                  ["nlp_isac.methods.nlp", "nlp_isac.methods.api"],
+                  ["nlp_isac.methods.api"]):
+        out = subprocess.run([sys.executable, "-c", code, *first], capture_output=True,
+                             text=True, check=True, cwd=REPO,
+                             env={**os.environ, "PYTHONPATH": str(REPO)})
+        orders.add(out.stdout.strip())
+    assert orders == {"ao ao_ipopt joint_nlp joint_nlp_from_ao joint_nlp_cold global"}

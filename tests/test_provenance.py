@@ -107,7 +107,6 @@ def test_reading_the_versions_imports_no_solver() -> None:
 def test_ipopt_version_is_the_one_ipopt_prints() -> None:
     """The version read from casadi's IPOPT library is the one IPOPT's banner names in a
     solve through casadi."""
-    pytest.importorskip("casadi")
     code = ("import casadi as ca\nx = ca.SX.sym('x')\n"
             "s = ca.nlpsol('s', 'ipopt', {'x': x, 'f': (x - 1) ** 2}, "
             "{'ipopt.print_level': 5, 'ipopt.sb': 'no', 'print_time': False})\ns(x0=0)\n")
@@ -131,8 +130,7 @@ def test_ipopt_version_unknown_without_a_library(tmp_path: Path,
 
 def test_commit_is_head_of_the_checkout(monkeypatch: pytest.MonkeyPatch) -> None:
     head = _git("rev-parse", "HEAD")
-    if head is None:
-        pytest.skip("the package is not in a git checkout here")
+    assert head is not None, "the suite runs from a git checkout (a clone, as CI's)"
     status = _git("status", "--porcelain", "--untracked-files=no")
     rec = provenance.provenance()
     assert rec["git_commit"] == head.strip()
@@ -163,8 +161,7 @@ def test_no_commit_outside_a_checkout(tmp_path: Path) -> None:
 
 
 def test_no_commit_for_an_untracked_copy_inside_another_checkout(tmp_path: Path) -> None:
-    if shutil.which("git") is None:
-        pytest.skip("no git")
+    assert shutil.which("git"), "the suite needs git (it runs from a clone)"
     repo = tmp_path / "other"
     repo.mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("GIT_")}

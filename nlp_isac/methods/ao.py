@@ -238,4 +238,4 @@ AO_OPTIONS: dict[str, type] = {"ao": AOOptions, "beamforming": BeamformingOption
 
 register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
                 "trajectory (cvxpy)", options=AO_OPTIONS,
-                features=ao_method_features("trust_region_sca"))
+                features=ao_method_features("trust_region_sca"), rank=0)

@@ -383,15 +383,15 @@ register_method("ao_ipopt", _ao_ipopt, ("proposed", "no_sensing_security", "stra
                 "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)",
                 options={"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
                          "trajectory": opt.TrajectoryIpoptOptions, "ipopt": opt.IpoptOptions},
-                features=ao_method_features("ipopt"))
+                features=ao_method_features("ipopt"), rank=10)
 register_method("joint_nlp", _joint_nlp, JOINT_SCHEMES,
                 "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
                 "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT},
-                features=_sdr_start_features)
+                features=_sdr_start_features, rank=20)
 register_method("joint_nlp_from_ao", _joint_nlp_from_ao, JOINT_SCHEMES,
                 "joint NLP of (P1) by IPOPT, warm-started from the ao result (ao_ipopt when "
                 "the scenario has error disks or an energy budget)",
-                options={**AO_OPTIONS, **_JOINT}, features=_from_ao_features)
+                options={**AO_OPTIONS, **_JOINT}, features=_from_ao_features, rank=30)
 register_method("joint_nlp_cold", _joint_nlp_cold, JOINT_SCHEMES,
                 "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)",
-                options=_JOINT, features=NLP_FEATURES)
+                options=_JOINT, features=NLP_FEATURES, rank=40)

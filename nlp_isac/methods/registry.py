@@ -105,6 +105,11 @@ def solve_order(names: Iterable[str]) -> list[str]:
 Progress = Callable[[dict[str, Any]], None]
 Method = Callable[[Scenario, SchemeSpec, dict[str, Any], Result | None, Progress | None], Result]
 
+#: Where a method stands in every table, figure and loop over `methods()` unless it says:
+#: after the toolkit's own (ranks 0 to 100), ties by name. The order must not depend on the
+#: order in which the methods' modules happened to be imported.
+PLUGIN_RANK = 1000.0
+
 
 @dataclass(frozen=True)
 class MethodEntry:
@@ -120,6 +125,7 @@ class MethodEntry:
     description: str
     options: Mapping[str, type] = field(default_factory=dict)
     features: frozenset[str] | Callable[[SchemeSpec], frozenset[str]] = frozenset()
+    rank: float = PLUGIN_RANK
 
     def features_for(self, spec: SchemeSpec) -> frozenset[str]:
         """The scenario features the method honours for scheme ``spec``."""
@@ -128,6 +134,7 @@ class MethodEntry:
 
 
 _METHODS: dict[str, MethodEntry] = {}
+
 
 
 #: What a scenario can ask beyond the paper's problem (`Scenario.features`), and the
@@ -141,8 +148,8 @@ FEATURES: dict[str, str] = {
 
 def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",
                     options: Mapping[str, type] | None = None,
-                    features: Iterable[str] | Callable[[SchemeSpec], frozenset[str]] = ()
-                    ) -> None:
+                    features: Iterable[str] | Callable[[SchemeSpec], frozenset[str]] = (),
+                    rank: float = PLUGIN_RANK) -> None:
     """Register a method under ``name`` for the given schemes.
 
     Parameters
@@ -155,6 +162,9 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
         The `FEATURES` the method honours (per scheme, for a callable). A scenario that
         needs another one is refused by `check_inputs` before any solve (never silently
         ignored).
+    rank : float, optional
+        Where the method stands in `methods()` (lower first, ties by name); default
+        `PLUGIN_RANK`, after the toolkit's methods.
     """
     unknown = set() if callable(features) else set(features) - set(FEATURES)
     if unknown:
@@ -165,7 +175,8 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
             raise TypeError(f"method {name!r}: options section {section!r} must be a "
                             f"dataclass type, got {cls!r}")
     _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}),
-                                 features if callable(features) else frozenset(features))
+                                 features if callable(features) else frozenset(features),
+                                 float(rank))
 
 
 def check_features(sc: Scenario, method: str, scheme: str) -> None:
@@ -211,8 +222,9 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
 
 def methods() -> dict[str, MethodEntry]:
     """The methods registered so far (a method registers itself when its module is imported;
-    `nlp_isac.methods.api` imports every method of the toolkit)."""
-    return dict(_METHODS)
+    `nlp_isac.methods.api` imports every method of the toolkit), by rank, then name: the
+    same order whatever order their modules were imported in."""
+    return dict(sorted(_METHODS.items(), key=lambda kv: (kv[1].rank, kv[0])))
 
 
 def did_you_mean(name: str, known: tuple[str, ...]) -> str:

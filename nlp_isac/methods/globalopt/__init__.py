@@ -14,4 +14,4 @@ __all__ = ["GlobalOptions", "solve_global"]
 register_method("global", solve_global, SCHEMES,
                 "global optimum: certified per-position beamforming, DP over the secrecy map, "
                 "joint-NLP polish, and a cell-DP upper bound",
-                options={"global": GlobalOptions, **POLISH_OPTIONS}, features=global_features)
+                options={"global": GlobalOptions, **POLISH_OPTIONS}, features=global_features, rank=100)
