@@ -4,7 +4,6 @@ it bounds every flyable trajectory."""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -102,12 +101,32 @@ def test_pixel_bound_bounds_every_flyable_trajectory(seed: int) -> None:
             assert px <= total + 1e-12
 
 
-def test_branch_and_bound_ends_with_a_tighter_pixel_dp() -> None:
+class WorkClock:
+    """A `time` stand-in whose clock moves by ``tick`` seconds at every reading: a time
+    budget of the branch and bound becomes a budget of work (readings), the same on any
+    machine and under any load. (With the real clock, a loaded machine left the pixel DP
+    coarse pixels that did not beat the last cell DP, and the test failed.)"""
+
+    def __init__(self, tick: float) -> None:
+        self.now, self.tick = 0.0, tick
+
+    def perf_counter(self) -> float:
+        self.now += self.tick
+        return self.now
+
+
+def test_branch_and_bound_ends_with_a_tighter_pixel_dp(monkeypatch: pytest.MonkeyPatch
+                                                       ) -> None:
     """The last bound is the pixel DP's, at most every cell DP's before it."""
+    clock = WorkClock(0.25)                    # 3 rounds of refinement, about 5 s
+    monkeypatch.setattr(cells, "time", clock)
+    monkeypatch.setattr(pixels, "time", WorkClock(0.0))    # the pixel DP never runs late
+    monkeypatch.setattr(cells, "pass_seconds", lambda: 8.3e-9)   # measured here, fixed
     sc = Scenario(slots=8, start_m=(240.0, 440.0), end_m=(280.0, 460.0), v_max_m_s=5.0)
     out = cells.branch_and_bound(sc, sensing_security=True, incumbent=0.0, end_bounds=0.0,
                                  cell_m=sc.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
-                                 deadline=time.perf_counter() + 2.0)
+                                 deadline=clock.now + 2.0)
+    assert out["rounds"] >= 2                  # the cells were refined before the pixel DP
     assert out["pixel_m"] is not None and out["pixel_m"] < sc.v_step_m / 3
     assert out["bound"] == out["history"][-1] < out["cell_bound"] == min(out["history"][:-1])
 
