@@ -64,7 +64,8 @@ CLI_CODE = """\
 import json, time
 t0 = time.perf_counter()
 from nlp_isac.core.scenario import paper_scenario
-from nlp_isac.methods.registry import SCHEMES, solve_schemes
+from nlp_isac.methods.api import solve_schemes
+from nlp_isac.methods.registry import SCHEMES
 out = solve_schemes(paper_scenario(), list(SCHEMES))
 print(json.dumps({"objectives": {k: r.objective for k, r in out.items()},
                   "verified": {k: r.verified for k, r in out.items()},

@@ -51,7 +51,7 @@ def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
 
     out = workdir / "compare_paper.h5"
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "nlp_isac.cli.app", "compare", "--out", str(out),
+    proc = subprocess.run([sys.executable, "-m", "nlp_isac", "compare", "--out", str(out),
                            "--quiet", *([] if jobs is None else ["--workers", str(jobs)])],
                           capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0

@@ -184,7 +184,7 @@ def test_killed_sweep_process_resumes(reference: storage.SweepData, base_toml: P
                                       tmp_path: Path) -> None:
     """SIGKILL the CLI mid-sweep: the file stays valid, the same command finishes it."""
     out = tmp_path / "killed.h5"
-    cmd = [sys.executable, "-m", "nlp_isac.cli.app", *cli_args(out, base_toml)]
+    cmd = [sys.executable, "-m", "nlp_isac", *cli_args(out, base_toml)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
