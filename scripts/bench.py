@@ -47,9 +47,9 @@ import numpy as np
 from nlp_isac import __version__
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import provenance
 from nlp_isac.methods.api import solve_schemes
-from nlp_isac.methods.registry import SCHEMES
 
 REPO = Path(__file__).resolve().parents[1]
 SCHEME_NAMES = tuple(SCHEMES)
@@ -65,7 +65,7 @@ import json, time
 t0 = time.perf_counter()
 from nlp_isac.core.scenario import paper_scenario
 from nlp_isac.methods.api import solve_schemes
-from nlp_isac.methods.registry import SCHEMES
+from nlp_isac.core.schemes import SCHEMES
 out = solve_schemes(paper_scenario(), list(SCHEMES))
 print(json.dumps({"objectives": {k: r.objective for k, r in out.items()},
                   "verified": {k: r.verified for k, r in out.items()},

@@ -44,9 +44,9 @@ STARTS = ("cold", "sdr", "ao", "ao_plain", "resolve", "resolve_mult")
 def study_one(seed: int, k: int, antennas: int, slots: int, schemes: tuple[str, ...]
               ) -> dict[str, Any]:
     from nlp_isac.core.result import Result
+    from nlp_isac.core.schemes import SCHEMES
     from nlp_isac.methods import joint as joint_nlp
     from nlp_isac.methods.api import solve
-    from nlp_isac.methods.registry import SCHEMES
 
     warm_up(antennas, slots)
     sc, attempts = random_scenario(seed, k, antennas=antennas, slots=slots, schemes=schemes)

@@ -12,8 +12,8 @@ import nlp_isac.methods.ao
 import nlp_isac.steps.protocol
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods.api import solve
-from nlp_isac.methods.registry import SCHEMES
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming

@@ -734,8 +734,8 @@ def test_global_on_several_nodes_and_a_disk_is_verified_and_bounded() -> None:
     design whose value is at most its certified bound, which is above every verified value of
     the other methods that honour the scenario and above the straight flight's global value
     (a flyable design of the same problem)."""
+    from nlp_isac.core.schemes import scheme_spec
     from nlp_isac.methods.api import methods
-    from nlp_isac.methods.registry import scheme_spec
 
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0), **DISKS)
     g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}},

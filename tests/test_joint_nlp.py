@@ -10,9 +10,9 @@ import pytest
 
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.api import solve_schemes
-from nlp_isac.methods.registry import SCHEMES
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace
 from nlp_isac.model.verify import verify

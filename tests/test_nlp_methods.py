@@ -11,11 +11,11 @@ import pytest
 from nlp_isac.cli import app as cli
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import storage
 from nlp_isac.methods import joint as joint_nlp
 from nlp_isac.methods import nlp as nlp_methods
 from nlp_isac.methods.api import methods, solve, solve_schemes
-from nlp_isac.methods.registry import SCHEMES
 from nlp_isac.model.verify import verify
 
 JOINT = ("proposed", "no_sensing_security", "straight_flight")

@@ -10,9 +10,9 @@ import pytest
 
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES, solve_order, warm_start_for
 from nlp_isac.methods.ao import alternating_optimization
 from nlp_isac.methods.api import solve_schemes
-from nlp_isac.methods.registry import SCHEMES, solve_order, warm_start_for
 from nlp_isac.steps import protocol as steps
 
 

@@ -11,9 +11,9 @@ import pytest
 
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, random_scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.api import solve
-from nlp_isac.methods.registry import SCHEMES
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace as sub
 from nlp_isac.model.verify import verify

@@ -156,9 +156,9 @@ from nlp_isac.core.scenario import (
     place_nodes,
     random_positions,
 )
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import provenance
 from nlp_isac.methods import registry as schemes_mod
-from nlp_isac.methods.registry import SCHEMES
 from nlp_isac.model.report import slot_report
 from nlp_isac.model.verify import verify
 from nlp_isac.planning.initial import check_size
@@ -1139,7 +1139,7 @@ class SweepConfig:
         Seed (>= 0) of the node positions; run ``r`` uses its own stream, so the first runs of
         a longer sweep are those of a shorter one.
     schemes : sequence of str
-        Scheme names of `nlp_isac.methods.registry.SCHEMES`.
+        Scheme names of `nlp_isac.core.schemes.SCHEMES`.
     method : str
         A registered method (`nlp_isac.methods.api.methods`).
     base : Scenario

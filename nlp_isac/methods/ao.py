@@ -26,7 +26,8 @@ import numpy as np
 from nlp_isac.core.options import AOOptions, BeamformingOptions, TrajectoryScaOptions
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.methods.registry import SCHEMES, Progress, SchemeSpec, register_method
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
+from nlp_isac.methods.registry import Progress, register_method
 from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify

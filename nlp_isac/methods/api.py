@@ -19,18 +19,14 @@ import numpy as np
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES, did_you_mean, scheme_spec, solve_order, warm_start_for
 from nlp_isac.methods import ao, globalopt, nlp  # noqa: F401  (each registers its methods)
 from nlp_isac.methods.registry import (
-    SCHEMES,
     Progress,
     check_features,
-    did_you_mean,
     methods,
     run_method,
-    scheme_spec,
-    solve_order,
     validate_options,
-    warm_start_for,
 )
 from nlp_isac.model import energy, uncertainty
 from nlp_isac.model import secrecy as model

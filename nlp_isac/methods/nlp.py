@@ -64,15 +64,10 @@ import numpy as np
 from nlp_isac.core import options as opt
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods import joint as joint_nlp
 from nlp_isac.methods.ao import AO_OPTIONS, alternating_optimization, ao_method_features
-from nlp_isac.methods.registry import (
-    Progress,
-    SchemeSpec,
-    methods,
-    register_method,
-    run_method,
-)
+from nlp_isac.methods.registry import Progress, methods, register_method, run_method
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.protocol import BEAMFORMING_STEPS, TRAJECTORY_STEPS

@@ -1,26 +1,16 @@
-"""The paper's scheme and its three baselines, and the method registry.
-
-Schemes (Section IV):
-
-``proposed``             (P1) as stated.
-``no_sensing_security``  (P1) without the eavesdropper beampattern cap (13d).
-``straight_flight``      uniform-speed straight line; beamforming by the SDR+SCA step.
-``mrt``                  MRT information beam ``sqrt(min(P_max, P_c)) g_u/||g_u||`` (P_c the
-                         largest power meeting (13d)), A_s = 0; trajectory by the trust-region
-                         SCA, alternating because the beam follows rho; (13c) stays a
-                         constraint.
+"""The method registry: which methods exist, what they solve, and how one is run.
 
 A method registers itself (`register_method`) when its module is imported: ``ao`` in
 `nlp_isac.methods.ao`, the CasADi/IPOPT methods in `nlp_isac.methods.nlp`, ``global`` in
 `nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. This module imports no
 method. A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
-every result it returns is verified by `finalize`.
+every result it returns is verified by `finalize`. The schemes themselves are data in
+`nlp_isac.core.schemes`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping
@@ -33,73 +23,13 @@ from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import (
+    SchemeSpec,
+    did_you_mean,
+    scheme_spec,
+)
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
-
-
-@dataclass(frozen=True)
-class SchemeSpec:
-    """What a scheme optimizes: its whole semantics, read by every method.
-
-    Attributes
-    ----------
-    name : str
-    sensing_security : bool
-        Keep the eavesdropper cap (13d).
-    fixed_trajectory : bool
-        Straight flight (no trajectory optimization).
-    beam : str
-        The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS`: ``"optimized"``
-        (SDR+SCA, or the joint NLP's own beams) or ``"mrt"`` (the closed-form MRT beam).
-    warm_start_from : str or None
-        A scheme whose verified design is feasible here and starts this one (a relaxation
-        starts from the scheme it relaxes, so it never reports less): `solve_schemes` runs
-        that scheme first (`warm_start_for`).
-    """
-
-    name: str
-    sensing_security: bool
-    fixed_trajectory: bool
-    beam: str
-    warm_start_from: str | None = None
-
-
-SCHEMES: dict[str, SchemeSpec] = {
-    "proposed": SchemeSpec("proposed", True, False, "optimized"),
-    "no_sensing_security": SchemeSpec("no_sensing_security", False, False, "optimized",
-                                      warm_start_from="proposed"),
-    "straight_flight": SchemeSpec("straight_flight", True, True, "optimized"),
-    "mrt": SchemeSpec("mrt", True, False, "mrt"),
-}
-
-
-def warm_start_for(spec: SchemeSpec, results: Mapping[str, Result]) -> Result | None:
-    """The verified result among ``results`` that starts ``spec`` (its
-    ``warm_start_from``), or None."""
-    if spec.warm_start_from is None:
-        return None
-    r = results.get(spec.warm_start_from)
-    return r if r is not None and r.verified else None
-
-
-def solve_order(names: Iterable[str]) -> list[str]:
-    """``names`` reordered so that every scheme runs after the scheme it warm-starts from
-    (stable otherwise)."""
-    names = list(dict.fromkeys(names))
-    out: list[str] = []
-
-    def visit(name: str, seen: tuple[str, ...] = ()) -> None:
-        if name in out or name in seen:
-            return
-        src = SCHEMES[name].warm_start_from if name in SCHEMES else None
-        if src is not None and src in names:
-            visit(src, seen + (name,))
-        out.append(name)
-
-    for name in names:
-        visit(name)
-    return out
-
 
 #: A progress callback: called with a dict after each outer iteration.
 Progress = Callable[[dict[str, Any]], None]
@@ -225,19 +155,6 @@ def methods() -> dict[str, MethodEntry]:
     `nlp_isac.methods.api` imports every method of the toolkit), by rank, then name: the
     same order whatever order their modules were imported in."""
     return dict(sorted(_METHODS.items(), key=lambda kv: (kv[1].rank, kv[0])))
-
-
-def did_you_mean(name: str, known: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(name, known, n=1, cutoff=0.5)
-    return (f"did you mean {close[0]!r}? " if close else "") + "choose from " + ", ".join(known)
-
-
-def scheme_spec(name: str) -> SchemeSpec:
-    """The `SchemeSpec` of ``name`` (a `ScenarioError` naming --schemes when unknown)."""
-    if name not in SCHEMES:
-        raise ScenarioError("--schemes", f"unknown scheme {echo(name)}",
-                            did_you_mean(name, tuple(SCHEMES)))
-    return SCHEMES[name]
 
 
 #: Raw solver option names that make a backend write (or read) a file: IPOPT's

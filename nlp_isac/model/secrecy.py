@@ -334,6 +334,18 @@ def sinr(h: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     return beam_gain(h, b) / (quad(h, A) + 1.0)
 
 
+def rate(sinr_value, ops=np):
+    """The Shannon rate log2(1 + SINR) in bps/Hz, for numpy arrays or CasADi expressions.
+
+    Parameters
+    ----------
+    sinr_value : array or casadi expression, any shape
+    ops : module, optional
+        ``numpy`` (default) or ``casadi``: anything with ``log2``.
+    """
+    return ops.log2(1.0 + sinr_value)
+
+
 def eavesdropper_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
                        nd: Nodes | None = None) -> np.ndarray:
     """Worst-case rate of each eavesdropper over its disk, (J, N) bps/Hz.
@@ -344,7 +356,7 @@ def eavesdropper_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarr
     """
     nd = nodes(sc, rho) if nd is None else nd
     rows = range(nd.eavesdroppers.start, nd.eavesdroppers.stop)
-    out = np.stack([np.log2(1.0 + sinr(nd.h[k], b, A)) for k in rows])
+    out = np.stack([rate(sinr(nd.h[k], b, A)) for k in rows])
     if sc.uncertain:
         wc = uncertainty.worst_case(sc, rho, b, A)
         disk = sc.error_m > 0.0
@@ -357,7 +369,7 @@ def rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
     """Achievable rates R_u[n] and worst eavesdropping rate R_e[n] = max over every
     eavesdropper and every position of its disk, in bps/Hz, each (N,)."""
     nd = nodes(sc, rho)
-    r_u = np.log2(1.0 + sinr(nd.h[0], b, A))
+    r_u = rate(sinr(nd.h[0], b, A))
     return r_u, np.max(eavesdropper_rates(sc, rho, b, A, nd), axis=0)
 
 

@@ -2,7 +2,7 @@
 
 A *beamforming step* designs (b, A_s) at a fixed trajectory; a *trajectory step* moves the
 trajectory at fixed beams. The AO driver (`nlp_isac.methods.ao`) only talks to these
-protocols, so a scheme's beam is chosen by name in its `nlp_isac.methods.registry.SchemeSpec`
+protocols, so a scheme's beam is chosen by name in its `nlp_isac.core.schemes.SchemeSpec`
 and no driver branches on it. Each step states the scenario
 `FEATURES <nlp_isac.methods.registry.FEATURES>` it honours; a method built from steps honours
 what all of them do.

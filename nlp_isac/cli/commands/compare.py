@@ -32,9 +32,9 @@ from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import restrict
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES, scheme_spec, solve_order, warm_start_for
 from nlp_isac.io import storage
 from nlp_isac.methods import api
-from nlp_isac.methods.registry import SCHEMES, scheme_spec, solve_order, warm_start_for
 from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
 HELP = "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario side by side"

@@ -31,9 +31,9 @@ from nlp_isac.cli.commands import sweep as sweep_cmd
 from nlp_isac.core.errors import ResultsFileError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import provenance, storage
 from nlp_isac.methods.api import solve_schemes
-from nlp_isac.methods.registry import SCHEMES
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.report import slot_report
 from nlp_isac.report import plots

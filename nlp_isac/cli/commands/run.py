@@ -10,9 +10,9 @@ from typing import Any
 from nlp_isac.cli.commands import common
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import storage
 from nlp_isac.methods import api
-from nlp_isac.methods.registry import SCHEMES
 
 HELP = "solve the paper's scheme and baselines on one scenario, write an HDF5 file"
 

@@ -1,13 +1,14 @@
 """The global method: certified per-position beamforming optimum, a DP trajectory over the
 secrecy map F*, and an upper bound of (P1) by a DP over cells (see `method`)."""
 
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods.globalopt.method import (
     POLISH_OPTIONS,
     GlobalOptions,
     global_features,
     solve_global,
 )
-from nlp_isac.methods.registry import SCHEMES, register_method
+from nlp_isac.methods.registry import register_method
 
 __all__ = ["GlobalOptions", "solve_global"]
 

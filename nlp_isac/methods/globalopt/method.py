@@ -56,6 +56,7 @@ from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods import ao, nlp  # noqa: F401  (the polish methods: registered by import)
 from nlp_isac.methods.globalopt import cells as cellmod
 from nlp_isac.methods.globalopt import dp
@@ -67,7 +68,7 @@ from nlp_isac.methods.globalopt.position import (
     position_data,
     position_designs,
 )
-from nlp_isac.methods.registry import Progress, SchemeSpec, methods, run_method
+from nlp_isac.methods.registry import Progress, methods, run_method
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
