@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from nlp_isac.core import schemes as core_schemes
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
 from nlp_isac.methods import api
-from nlp_isac.methods import registry as schemes
 from nlp_isac.model import energy, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -294,7 +294,7 @@ def test_multi_node_toml_round_trip() -> None:
 def test_a_method_without_a_feature_refuses_before_any_solve() -> None:
     entry = api.methods()["ao"]
     sc = Scenario(energy_budget_j=5000.0)
-    assert "energy_budget" not in entry.features_for(schemes.SCHEMES["proposed"])
+    assert "energy_budget" not in entry.features_for(core_schemes.SCHEMES["proposed"])
     with pytest.raises(ScenarioError, match="does not support") as info:
         api.solve(sc, "proposed", "ao")
     assert info.value.field == "energy_budget_j"

@@ -410,6 +410,7 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
     import dataclasses
 
     from nlp_isac.cli.commands import compare
+    from nlp_isac.core import schemes as core_schemes
     from nlp_isac.methods import api
     from nlp_isac.methods import registry as schemes
 
@@ -419,7 +420,7 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
         for name, e in table.items()}
     monkeypatch.setattr(schemes, "_METHODS", patched)  # what every table lookup reads
     budget = Scenario(slots=8, energy_budget_j=1e5)
-    every = list(schemes.SCHEMES)
+    every = list(core_schemes.SCHEMES)
     assert compare.default_methods(budget, list(compare.DEFAULT_METHODS), every) == [
         "ao_ipopt", "joint_nlp"]
     assert "ao (no energy budget)" in caplog.text

@@ -14,10 +14,10 @@ from hypothesis import strategies as st
 import nlp_isac.methods.ao
 import nlp_isac.steps.protocol
 import nlp_isac.steps.sdr
+from nlp_isac.core import schemes as core_schemes
 from nlp_isac.core.errors import ECHO_LIMIT, ScenarioError, echo
 from nlp_isac.core.scenario import BOUNDS, MAX_FILE_BYTES, Scenario, paper_scenario
 from nlp_isac.methods import api
-from nlp_isac.methods import registry as schemes
 from nlp_isac.planning import initial
 
 REPO = Path(__file__).resolve().parents[1]
@@ -243,7 +243,7 @@ def no_solver(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     return calls
 
 
-@pytest.mark.parametrize("scheme", list(schemes.SCHEMES))
+@pytest.mark.parametrize("scheme", list(core_schemes.SCHEMES))
 def test_unreachable_target_floor_is_rejected_before_solving(scheme: str,
                                                              no_solver: list[str]) -> None:
     # gamma_t d_t^2 >= 1e-3 * 200^2 = 40 W > M P_max = 4 W: no beam anywhere

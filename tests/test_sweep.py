@@ -22,10 +22,10 @@ import pytest
 
 from nlp_isac.cli import app as cli
 from nlp_isac.cli.commands import common
+from nlp_isac.core import schemes as core_schemes
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.scenario import Scenario, random_positions
 from nlp_isac.io import storage
-from nlp_isac.methods import registry as schemes_mod
 from nlp_isac.study import analysis, executors, sweep
 
 BASE = Scenario(slots=6)
@@ -468,8 +468,8 @@ def test_default_schemes_follow_the_method() -> None:
 
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
-    assert sweep_cmd.config_from_args(args).schemes == tuple(schemes_mod.SCHEMES)
-    narrow = [m for m, e in methods().items() if set(e.schemes) != set(schemes_mod.SCHEMES)]
+    assert sweep_cmd.config_from_args(args).schemes == tuple(core_schemes.SCHEMES)
+    narrow = [m for m, e in methods().items() if set(e.schemes) != set(core_schemes.SCHEMES)]
     for m in narrow:
         args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5",
                                   "--method", m])

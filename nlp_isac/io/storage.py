@@ -146,6 +146,7 @@ import h5py
 import numpy as np
 
 from nlp_isac import __version__
+from nlp_isac.core import schemes as core_schemes
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import (
@@ -1233,9 +1234,9 @@ class SweepConfig:
             check_size(self.base.replace(antennas=m))
         if not self.schemes:
             raise ScenarioError("--schemes", "is empty",
-                                "choose from " + ", ".join(schemes_mod.SCHEMES))
+                                "choose from " + ", ".join(core_schemes.SCHEMES))
         for name in self.schemes:
-            schemes_mod.scheme_spec(name)
+            core_schemes.scheme_spec(name)
         dup_s = sorted({s for s in self.schemes if self.schemes.count(s) > 1})
         if dup_s:
             raise ScenarioError("--schemes", f"repeats {dup_s}", "give each scheme once")

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.cli.commands import common
+from nlp_isac.core import schemes as core_schemes
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.io import storage
 from nlp_isac.methods import api
@@ -80,7 +81,7 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     options = schemes_mod.validate_options(args.method, common.parse_options(args.options))
     if args.schemes is None:
         entry = api.methods().get(args.method)
-        names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)
+        names = tuple(s for s in core_schemes.SCHEMES if entry is None or s in entry.schemes)
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     ants = antennas if antennas is not None else common.parse_int_list(args.antennas)
