@@ -18,8 +18,8 @@ initial-trajectory candidates. Writes JSON (``--output``, default ``data/bench_a
 the versions and git commit under ``"provenance"``),
 prints a markdown report on stdout (progress on stderr), and exits 1 when a check fails:
 
-* paper: proposed >= 3.10, straight_flight >= 0.85, no_sensing_security >= proposed,
-  proposed > mrt, proposed > straight_flight, every result verified;
+* paper: proposed >= 3.10, straight_flight >= 0.85, no_sensing_security >= proposed (each
+  relaxation), proposed > straight_flight and > mrt (each baseline), every result verified;
 * random: every solved result verified, no_sensing_security >= proposed (guaranteed by the
   warm start).
 
@@ -47,7 +47,7 @@ import numpy as np
 from nlp_isac import __version__
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_scenario
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import SCHEMES, baselines_of, own_schemes
 from nlp_isac.io import provenance
 from nlp_isac.methods.api import solve_schemes
 
@@ -55,8 +55,10 @@ REPO = Path(__file__).resolve().parents[1]
 SCHEME_NAMES = tuple(SCHEMES)
 #: Best known average secrecy rates on the paper scenario, bps/Hz.
 BEST_KNOWN = {"proposed": 3.301, "no_sensing_security": 3.303, "straight_flight": 0.861}
-FLOOR_PROPOSED = 3.10
-FLOOR_STRAIGHT = 0.85
+#: Floors of the AO's values on the paper scenario, bps/Hz.
+FLOORS = {"proposed": 3.10, "straight_flight": 0.85}
+#: (relaxation, the scheme it relaxes): the relaxation never reports less.
+RELAXES = tuple((s.name, s.relaxes) for s in SCHEMES.values() if s.relaxes is not None)
 #: Slack of the guaranteed "relaxation >= proposed" comparison (verifier round-off).
 GUARANTEE_TOL = 1e-9
 
@@ -138,37 +140,37 @@ def paper_checks(paper: dict[str, Any]) -> list[dict[str, Any]]:
     s = paper["schemes"]
     obj = {k: (v["objective"] if v["objective"] is not None else float("nan"))
            for k, v in s.items()}
-    p, nss, sf, mrt = (obj["proposed"], obj["no_sensing_security"], obj["straight_flight"],
-                       obj["mrt"])
     unverified = [k for k, v in s.items() if not v["verified"]]
-    return [
-        check(f"paper: proposed >= {FLOOR_PROPOSED:.2f}", p >= FLOOR_PROPOSED, f"{p:.4f}"),
-        check(f"paper: straight_flight >= {FLOOR_STRAIGHT:.2f}", sf >= FLOOR_STRAIGHT, f"{sf:.4f}"),
-        check("paper: no_sensing_security >= proposed", nss >= p, f"{nss:.4f} vs {p:.4f}"),
-        check("paper: proposed > mrt", p > mrt, f"{p:.4f} vs {mrt:.4f}"),
-        check("paper: proposed > straight_flight", p > sf, f"{p:.4f} vs {sf:.4f}"),
-        check("paper: every result verified", not unverified,
-              "all verified" if not unverified else "not verified: " + ", ".join(unverified)),
-    ]
+    out = [check(f"paper: {k} >= {floor:.2f}", obj[k] >= floor, f"{obj[k]:.4f}")
+           for k, floor in FLOORS.items()]
+    out += [check(f"paper: {q} >= {p}", obj[q] >= obj[p], f"{obj[q]:.4f} vs {obj[p]:.4f}")
+            for q, p in RELAXES]
+    out += [check(f"paper: {p} > {b}", obj[p] > obj[b], f"{obj[p]:.4f} vs {obj[b]:.4f}")
+            for p in own_schemes() for b in baselines_of(p)]
+    out.append(check("paper: every result verified", not unverified,
+                     "all verified" if not unverified else "not verified: "
+                     + ", ".join(unverified)))
+    return out
 
 
 def random_checks(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    bad_verify, bad_order = [], []
+    bad_verify: list[str] = []
+    bad_order: dict[str, list[str]] = {q: [] for q, _ in RELAXES}
     for k, run in enumerate(runs):
         s = run["schemes"]
         for name, rec in s.items():
             if rec["status"] != "infeasible" and not rec["verified"]:
                 bad_verify.append(f"#{k}/{name}")
-        p, nss = s["proposed"], s["no_sensing_security"]
-        if p["verified"] and nss["verified"] and (
-                nss["objective"] < p["objective"] - GUARANTEE_TOL):
-            bad_order.append(f"#{k} ({nss['objective']:.4f} < {p['objective']:.4f})")
-    return [
-        check("random: every solved result verified", not bad_verify,
-              "all verified" if not bad_verify else ", ".join(bad_verify)),
-        check("random: no_sensing_security >= proposed", not bad_order,
-              "holds" if not bad_order else ", ".join(bad_order)),
-    ]
+        for q, name in RELAXES:
+            p, r = s[name], s[q]
+            if p["verified"] and r["verified"] and (
+                    r["objective"] < p["objective"] - GUARANTEE_TOL):
+                bad_order[q].append(f"#{k} ({r['objective']:.4f} < {p['objective']:.4f})")
+    return [check("random: every solved result verified", not bad_verify,
+                  "all verified" if not bad_verify else ", ".join(bad_verify))] + [
+        check(f"random: {q} >= {name}", not bad_order[q],
+              "holds" if not bad_order[q] else ", ".join(bad_order[q]))
+        for q, name in RELAXES]
 
 
 # --------------------------------------------------------------------------- report
@@ -315,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "n_random": args.random,
         "best_known": BEST_KNOWN,
-        "floors": {"proposed": FLOOR_PROPOSED, "straight_flight": FLOOR_STRAIGHT},
+        "floors": FLOORS,
         "paper": paper,
         "random": runs,
         "random_summary": summarize_random(runs),

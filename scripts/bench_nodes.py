@@ -44,12 +44,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from nlp_isac.core.errors import ScenarioError  # noqa: E402
+from nlp_isac.core.features import FEATURES  # noqa: E402
 from nlp_isac.core.result import Result  # noqa: E402
 from nlp_isac.core.scenario import Scenario, paper_scenario  # noqa: E402
 from nlp_isac.core.schemes import SCHEMES  # noqa: E402
 from nlp_isac.io import provenance  # noqa: E402
 from nlp_isac.methods.api import methods, solve, solve_schemes  # noqa: E402
-from nlp_isac.methods.registry import FEATURES  # noqa: E402
 from nlp_isac.model import energy, uncertainty  # noqa: E402
 
 VERIFY_RTOL = 1e-6

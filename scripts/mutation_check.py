@@ -68,7 +68,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("ao-time-limit",
              "if limit is not None and time.perf_counter() - t0 > float(limit):",
              "if False:", ("tests/test_regressions.py",)),
-    Mutation("sweep-warm-start", "    r = results.get(spec.warm_start_from)\n",
+    Mutation("sweep-warm-start", "    r = results.get(spec.relaxes)\n",
              "    r = None\n", ("tests/test_regressions.py", "tests/test_steps.py")),
     Mutation("trust-region-growth", "psi = min(2.0 * psi, psi_max)", "psi = psi",
              ("tests/test_regressions.py",)),

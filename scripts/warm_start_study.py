@@ -51,11 +51,10 @@ def study_one(seed: int, k: int, antennas: int, slots: int, schemes: tuple[str, 
     warm_up(antennas, slots)
     sc, attempts = random_scenario(seed, k, antennas=antennas, slots=slots, schemes=schemes)
     out: dict[str, Any] = {"scenario_toml": sc.to_toml(), "attempts": attempts}
-    ao: Result | None = None  # proposed's AO warm-starts the no_sensing_security AO
+    aos: dict[str, Result] = {}  # a relaxation's AO starts from the AO of what it relaxes
     for scheme in schemes:
         spec = SCHEMES[scheme]
-        warm = ao if scheme == "no_sensing_security" else None
-        ao = solve(sc, scheme, "ao", warm_start=warm)
+        ao = aos[scheme] = solve(sc, scheme, "ao", warm_start=aos.get(spec.relaxes or ""))
         out[f"{scheme}/ao_method/objective"] = ao.objective
         out[f"{scheme}/ao_method/time_s"] = ao.solve_time_s
         runs = {"cold": solve(sc, scheme, "joint_nlp_cold"),
@@ -158,11 +157,11 @@ def main(argv: list[str] | None = None) -> int:
         plot(args.out.with_suffix(".png"), done, meta)
         print(summary(done, meta["schemes"]))
         return 0
+    from nlp_isac.core.schemes import solve_order
     from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
     schemes = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
-    if "no_sensing_security" in schemes and "proposed" in schemes:
-        schemes = ("proposed",) + tuple(s for s in schemes if s != "proposed")
+    schemes = tuple(solve_order(schemes))  # a relaxation after the scheme it relaxes
     args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     rows: list[dict[str, Any] | None] = [None] * args.runs

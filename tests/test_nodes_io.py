@@ -22,6 +22,7 @@ from test_cli import one_error_line
 from test_formats import _assert_netcdf_attributes
 
 from nlp_isac.cli import app as cli
+from nlp_isac.core.features import FEATURES
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.io import storage
@@ -449,7 +450,7 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
 
     monkeypatch.setitem(schemes._METHODS, "stand_in", schemes.MethodEntry(
         _stand_in, ("proposed", "straight_flight"), "test stand-in", {},
-        frozenset(schemes.FEATURES)))
+        frozenset(FEATURES)))
     # the thresholds check of the initial path is the beamforming helper's (not this test's)
     monkeypatch.setattr(initial, "check_thresholds", lambda *a, **k: None)
     base = tmp_path / "base.toml"

@@ -12,6 +12,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.image import AxesImage
 
 from nlp_isac.cli import app as cli
+from nlp_isac.core import schemes
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import storage
@@ -114,7 +115,7 @@ def test_beampattern_shares_one_colour_scale(results) -> None:
 def test_secrecy_vs_antennas(sweep_data) -> None:
     fig, ax = plots.plot_secrecy_vs_antennas(sweep_data)
     lines = ax.get_lines()
-    assert [line.get_label() for line in lines] == [plots.LABELS[s] for s in SCHEMES]
+    assert [line.get_label() for line in lines] == [schemes.SCHEMES[s].label for s in SCHEMES]
     np.testing.assert_array_equal(lines[0].get_xdata(), [4, 6, 8])
     summ = analysis.summarize(sweep_data)
     np.testing.assert_allclose(lines[0].get_ydata(), summ["mean"][0])
@@ -131,14 +132,14 @@ def test_secrecy_vs_antennas(sweep_data) -> None:
     legend = fig.legends[0].get_window_extent(renderer)
     assert legend.y1 <= ax.xaxis.label.get_window_extent(renderer).y0 and legend.y0 >= 0.0
     assert 0.0 <= legend.x0 and legend.x1 <= fig.bbox.x1
-    assert [t.get_text() for t in fig.legends[0].get_texts()] == [plots.LABELS[s]
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == [schemes.SCHEMES[s].label
                                                                   for s in SCHEMES]
 
 
 def test_convergence_one_panel_per_scheme(results) -> None:
     both = {**results, **{(s, "other"): r for (s, _), r in results.items() if s != "mrt"}}
     fig, axes = plots.plot_convergence(both)
-    assert [ax.get_title().replace("\n", " ") for ax in axes] == [plots.LABELS[s]
+    assert [ax.get_title().replace("\n", " ") for ax in axes] == [schemes.SCHEMES[s].label
                                                                   for s in SCHEMES]
     for ax, scheme in zip(axes, SCHEMES, strict=True):
         lines = ax.get_lines()

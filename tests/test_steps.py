@@ -80,7 +80,20 @@ def test_every_beamforming_step_has_the_protocol(beam: str) -> None:
         step.follows_trajectory
 
 
-def test_the_steps_know_every_feature_of_the_registry() -> None:
-    from nlp_isac.methods.registry import FEATURES
+def test_the_features_are_written_once() -> None:
+    """The steps, the scenario and the refusals read `nlp_isac.core.features.FEATURES`: a
+    scenario asks for a feature exactly when its ``asked_by`` names one of its fields."""
+    from nlp_isac.core.features import FEATURES
+    from nlp_isac.core.scenario import Scenario
 
     assert steps.ALL_FEATURES == frozenset(FEATURES)
+    plain = Scenario()
+    assert plain.features == frozenset()
+    assert all(f.asked_by(plain) is None for f in FEATURES.values())
+    for sc, field in ((Scenario(target_m=[[250.0, 480.0], [260.0, 470.0]],
+                                gamma_t=[1e-6, 1e-6]), "target_m"),
+                      (Scenario(eavesdropper_m=[[350.0, 500.0], [360.0, 410.0]],
+                                gamma_e=[1e-6, 1e-6]), "eavesdropper_m"),
+                      (Scenario(eavesdropper_error_m=5.0), "eavesdropper_error_m")):
+        (name,) = sc.features
+        assert FEATURES[name].asked_by(sc) == field and field in FEATURES[name].fields

@@ -21,6 +21,7 @@ import numpy as np
 
 from nlp_isac.core import propulsion
 from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.features import FEATURES
 
 Point = tuple[float, float]
 
@@ -295,15 +296,9 @@ class Scenario:
 
     @property
     def features(self) -> frozenset[str]:
-        """What this scenario needs beyond the paper's problem: a subset of `FEATURES`."""
-        out = set()
-        if self.n_targets > 1 or self.n_eavesdroppers > 1:
-            out.add("multiple_nodes")
-        if self.uncertain:
-            out.add("uncertainty")
-        if self.energy_budget_j is not None:
-            out.add("energy_budget")
-        return frozenset(out)
+        """What this scenario needs beyond the paper's problem: the names of the
+        `nlp_isac.core.features.FEATURES` it asks for."""
+        return frozenset(name for name, f in FEATURES.items() if f.asked_by(self) is not None)
 
     def without_duplicates(self) -> Scenario:
         """The same problem with exact duplicate nodes dropped.

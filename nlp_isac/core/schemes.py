@@ -5,8 +5,9 @@
 ``straight_flight``      uniform-speed straight line; beamforming by the SDR+SCA step.
 ``mrt``                  the MRT information beam, A_s = 0; the trajectory by SCA.
 
-Every method, step, plot and study reads a scheme's semantics from its `SchemeSpec`; no
-module below ``methods`` tests a scheme's name.
+Every method, step, plot, study and floor check reads a scheme's semantics, its relations
+(``relaxes``, ``baseline_of``) and its display (``label``, ``color``, ...) from its
+`SchemeSpec`; none tests a scheme's name.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class SchemeSpec:
-    """What a scheme optimizes: its whole semantics, read by every method.
+    """What a scheme optimizes, how it relates to the others and how it is shown.
 
     Attributes
     ----------
@@ -36,47 +37,88 @@ class SchemeSpec:
     beam : str
         The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS`: ``"optimized"``
         (SDR+SCA, or the joint NLP's own beams) or ``"mrt"`` (the closed-form MRT beam).
-    warm_start_from : str or None
-        A scheme whose verified design is feasible here and starts this one (a relaxation
-        starts from the scheme it relaxes, so it never reports less): `solve_schemes` runs
-        that scheme first (`warm_start_for`).
+    label : str
+        The display name of plots and tables (default: the name).
+    short : str
+        The abbreviation of progress lines (default: the name).
+    color, marker : str
+        The matplotlib line colour and marker of the scheme's curves (default: chosen by
+        the plot).
+    relaxes : str or None
+        The scheme this one relaxes: every design of that scheme is feasible here, so this
+        one starts from its verified design (`warm_start_for`, run first by `solve_order`)
+        and never reports less (a floor check).
+    baseline_of : str or None
+        The scheme this one is a baseline of: the paper claims that scheme does better
+        (a floor check on means, not a guarantee).
     """
 
     name: str
     sensing_security: bool
     fixed_trajectory: bool
     beam: str
-    warm_start_from: str | None = None
+    label: str = ""
+    short: str = ""
+    color: str = ""
+    marker: str = ""
+    relaxes: str | None = None
+    baseline_of: str | None = None
+
+    def __post_init__(self) -> None:
+        for attr in ("label", "short"):
+            if not getattr(self, attr):
+                object.__setattr__(self, attr, self.name)
 
 
 SCHEMES: dict[str, SchemeSpec] = {
-    "proposed": SchemeSpec("proposed", True, False, "optimized"),
+    "proposed": SchemeSpec("proposed", True, False, "optimized", label="proposed",
+                           short="prop", color="tab:blue", marker="o"),
     "no_sensing_security": SchemeSpec("no_sensing_security", False, False, "optimized",
-                                      warm_start_from="proposed"),
-    "straight_flight": SchemeSpec("straight_flight", True, True, "optimized"),
-    "mrt": SchemeSpec("mrt", True, False, "mrt"),
+                                      label="without sensing security", short="nss",
+                                      color="tab:orange", marker="s", relaxes="proposed"),
+    "straight_flight": SchemeSpec("straight_flight", True, True, "optimized",
+                                  label="straight flight", short="sf", color="tab:green",
+                                  marker="^", baseline_of="proposed"),
+    "mrt": SchemeSpec("mrt", True, False, "mrt", label="MRT beamforming", short="mrt",
+                      color="tab:purple", marker="D", baseline_of="proposed"),
 }
 
 
+def own_schemes() -> list[str]:
+    """The schemes of their own, neither a relaxation nor a baseline (``proposed``): those
+    the others are measured against."""
+    return [s.name for s in SCHEMES.values() if s.relaxes is None and s.baseline_of is None]
+
+
+def relaxations_of(name: str) -> list[str]:
+    """The schemes that relax ``name`` (`SchemeSpec.relaxes`), in the order of `SCHEMES`."""
+    return [s.name for s in SCHEMES.values() if s.relaxes == name]
+
+
+def baselines_of(name: str) -> list[str]:
+    """The baselines of ``name`` (`SchemeSpec.baseline_of`), in the order of `SCHEMES`."""
+    return [s.name for s in SCHEMES.values() if s.baseline_of == name]
+
+
 def warm_start_for(spec: SchemeSpec, results: Mapping[str, Result]) -> Result | None:
-    """The verified result among ``results`` that starts ``spec`` (its
-    ``warm_start_from``), or None."""
-    if spec.warm_start_from is None:
+    """The verified result among ``results`` that starts ``spec`` (the one of the scheme it
+    relaxes), or None."""
+    if spec.relaxes is None:
         return None
-    r = results.get(spec.warm_start_from)
+    r = results.get(spec.relaxes)
     return r if r is not None and r.verified else None
 
 
 def solve_order(names: Iterable[str]) -> list[str]:
-    """``names`` reordered so that every scheme runs after the scheme it warm-starts from
-    (stable otherwise)."""
+    """``names`` reordered so that every relaxation runs after the scheme it relaxes (stable
+    otherwise)."""
     names = list(dict.fromkeys(names))
     out: list[str] = []
 
     def visit(name: str, seen: tuple[str, ...] = ()) -> None:
         if name in out or name in seen:
             return
-        src = SCHEMES[name].warm_start_from if name in SCHEMES else None
+        src = SCHEMES[name].relaxes if name in SCHEMES else None
         if src is not None and src in names:
             visit(src, seen + (name,))
         out.append(name)

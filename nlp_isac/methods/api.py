@@ -152,7 +152,7 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
                   infeasible: str = "raise") -> dict[str, Result]:
     """Solve several schemes; inputs are checked for all of them before any solve.
 
-    A scheme with ``warm_start_from`` (``no_sensing_security``, the relaxation of
+    A scheme with ``relaxes`` (``no_sensing_security``, the relaxation of
     ``proposed``) runs after that scheme when both are asked for, starting from its
     verified design (`warm_start_for`), so the relaxation never reports less.
 

@@ -64,7 +64,7 @@ import numpy as np
 from nlp_isac.core import options as opt
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SchemeSpec
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.methods import joint as joint_nlp
 from nlp_isac.methods.ao import AO_OPTIONS, alternating_optimization, ao_method_features
 from nlp_isac.methods.registry import Progress, methods, register_method, run_method
@@ -74,16 +74,21 @@ from nlp_isac.steps.protocol import BEAMFORMING_STEPS, TRAJECTORY_STEPS
 
 __all__ = [
     "JOINT_METHODS",
-    "JOINT_SCHEMES",
     "JOINT_SOLVER",
     "PER_SLOT_START_ITERATIONS",
+    "joint_applies",
     "joint_options",
     "map_multipliers",
     "start_beamforming_options",
 ]
 
-#: Schemes the joint NLP applies to (MRT stays AO-only: its beam is not optimized).
-JOINT_SCHEMES = ("proposed", "no_sensing_security", "straight_flight")
+
+def joint_applies(spec: SchemeSpec) -> bool:
+    """The schemes the joint NLP applies to: those whose beams are optimized (MRT, a
+    closed-form beam, stays with the AO methods)."""
+    return spec.beam == "optimized"
+
+
 #: The joint-NLP method names.
 JOINT_METHODS = ("joint_nlp", "joint_nlp_from_ao", "joint_nlp_cold")
 #: ``stats["solver"]`` of the joint methods.
@@ -356,7 +361,7 @@ def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 
 
 _JOINT = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions}
-#: What the CasADi methods honour (`nlp_isac.methods.registry.FEATURES`): several targets and
+#: What the CasADi methods honour (`nlp_isac.core.features.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
 NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
@@ -373,20 +378,19 @@ def _from_ao_features(spec: SchemeSpec) -> frozenset[str]:
     return NLP_FEATURES & (table["ao"].features_for(spec) | table["ao_ipopt"].features_for(spec))
 
 
-register_method("ao_ipopt", _ao_ipopt, ("proposed", "no_sensing_security", "straight_flight",
-                                        "mrt"),
+register_method("ao_ipopt", _ao_ipopt, SCHEMES,
                 "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)",
                 options={"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
                          "trajectory": opt.TrajectoryIpoptOptions, "ipopt": opt.IpoptOptions},
                 features=ao_method_features("ipopt"), rank=10)
-register_method("joint_nlp", _joint_nlp, JOINT_SCHEMES,
+register_method("joint_nlp", _joint_nlp, joint_applies,
                 "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
                 "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT},
                 features=_sdr_start_features, rank=20)
-register_method("joint_nlp_from_ao", _joint_nlp_from_ao, JOINT_SCHEMES,
+register_method("joint_nlp_from_ao", _joint_nlp_from_ao, joint_applies,
                 "joint NLP of (P1) by IPOPT, warm-started from the ao result (ao_ipopt when "
                 "the scenario has error disks or an energy budget)",
                 options={**AO_OPTIONS, **_JOINT}, features=_from_ao_features, rank=30)
-register_method("joint_nlp_cold", _joint_nlp_cold, JOINT_SCHEMES,
+register_method("joint_nlp_cold", _joint_nlp_cold, joint_applies,
                 "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)",
                 options=_JOINT, features=NLP_FEATURES, rank=40)

@@ -21,9 +21,11 @@ import numpy as np
 
 from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.features import FEATURES
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import (
+    SCHEMES,
     SchemeSpec,
     did_you_mean,
     scheme_spec,
@@ -67,16 +69,9 @@ _METHODS: dict[str, MethodEntry] = {}
 
 
 
-#: What a scenario can ask beyond the paper's problem (`Scenario.features`), and the
-#: scenario field that asks for it.
-FEATURES: dict[str, str] = {
-    "multiple_nodes": "target_m / eavesdropper_m (several points)",
-    "uncertainty": "eavesdropper_error_m",
-    "energy_budget": "energy_budget_j",
-}
-
-
-def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",
+def register_method(name: str, fn: Method,
+                    schemes: Callable[[SchemeSpec], bool] | Iterable[str],
+                    description: str = "",
                     options: Mapping[str, type] | None = None,
                     features: Iterable[str] | Callable[[SchemeSpec], frozenset[str]] = (),
                     rank: float = PLUGIN_RANK) -> None:
@@ -84,14 +79,18 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
 
     Parameters
     ----------
+    schemes : callable SchemeSpec -> bool, or iterable of str
+        The schemes the method applies to: a predicate on their `SchemeSpec` (e.g.
+        ``lambda spec: spec.beam == "optimized"``; `MethodEntry.schemes` is then every scheme
+        of `SCHEMES` it accepts, in that order) or their names.
     options : mapping of str -> dataclass type, optional
         The option sections the method reads, each a frozen dataclass (the toolkit's in
         `nlp_isac.core.options`, or the method's own); `solve` validates a caller's options
         against them before solving. Default: no options.
     features : iterable of str, or callable SchemeSpec -> frozenset of str
-        The `FEATURES` the method honours (per scheme, for a callable). A scenario that
-        needs another one is refused by `check_inputs` before any solve (never silently
-        ignored).
+        The `nlp_isac.core.features.FEATURES` the method honours (per scheme, for a
+        callable). A scenario that needs another one is refused by `check_inputs` before any
+        solve (never silently ignored).
     rank : float, optional
         Where the method stands in `methods()` (lower first, ties by name); default
         `PLUGIN_RANK`, after the toolkit's methods.
@@ -104,7 +103,12 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
         if not dataclasses.is_dataclass(cls) or not isinstance(cls, type):
             raise TypeError(f"method {name!r}: options section {section!r} must be a "
                             f"dataclass type, got {cls!r}")
-    _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}),
+    names = (tuple(s.name for s in SCHEMES.values() if schemes(s)) if callable(schemes)
+             else tuple(schemes))
+    if set(names) - set(SCHEMES):
+        raise ValueError(f"method {name!r}: unknown schemes {sorted(set(names) - set(SCHEMES))}; "
+                         f"known: {sorted(SCHEMES)}")
+    _METHODS[name] = MethodEntry(fn, names, description, dict(options or {}),
                                  features if callable(features) else frozenset(features),
                                  float(rank))
 
@@ -127,9 +131,7 @@ def check_features(sc: Scenario, method: str, scheme: str) -> None:
     feature = lacking[0]
     fix = (f"use method {' or '.join(able)}" if able
            else f"no method honours all of this scenario's features for {scheme} yet")
-    where = {"multiple_nodes": "eavesdropper_m" if sc.n_eavesdroppers > 1 else "target_m",
-             "uncertainty": "eavesdropper_error_m", "energy_budget": "energy_budget_j"}
-    raise ScenarioError(where[feature],
+    raise ScenarioError(FEATURES[feature].asked_by(sc) or feature,
                         f"needs {feature.replace('_', ' ')}, which method {method!r} does not "
                         f"support for scheme {scheme}", fix)
 

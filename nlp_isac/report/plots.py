@@ -51,13 +51,13 @@ from matplotlib.ticker import MaxNLocator
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.model import energy
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.report import slot_report
 from nlp_isac.study.analysis import summarize
 
 __all__ = [
-    "LABELS",
     "STYLE",
     "WIDTHS_IN",
     "figure_width",
@@ -74,28 +74,15 @@ __all__ = [
 
 Results = Mapping[tuple[str, str], Result]
 
-#: Display names of the schemes.
-LABELS: dict[str, str] = {
-    "proposed": "proposed",
-    "no_sensing_security": "without sensing security",
-    "straight_flight": "straight flight",
-    "mrt": "MRT beamforming",
-}
-#: Line colours of the schemes.
-COLORS: dict[str, str] = {
-    "proposed": "tab:blue",
-    "no_sensing_security": "tab:orange",
-    "straight_flight": "tab:green",
-    "mrt": "tab:purple",
-}
-_MARKERS = {"proposed": "o", "no_sensing_security": "s", "straight_flight": "^", "mrt": "D"}
 _METHOD_STYLES = ("-", "--", ":", "-.")
 _NODE_STYLE = {
     "user": dict(marker="^", color="tab:blue", label="user"),
     "target": dict(marker="D", color="tab:green", label="target"),
     "eavesdropper": dict(marker="X", color="tab:red", label="eavesdropper"),
 }
-DESIGN_SCHEMES = ("proposed", "no_sensing_security")
+#: The schemes whose designs the trajectory, power and beampattern figures draw: those that
+#: are no baseline (`nlp_isac.core.schemes.SchemeSpec.baseline_of`).
+DESIGN_SCHEMES = tuple(s.name for s in SCHEMES.values() if s.baseline_of is None)
 
 #: Print widths, inches: an IEEE column and page (two columns).
 WIDTHS_IN: dict[str, float] = {"column": 3.5, "page": 7.16}
@@ -152,11 +139,20 @@ def figure_width(width: float | str | None, default: str = "column") -> float:
 
 # --------------------------------------------------------------------------- helpers
 def _label(scheme: str) -> str:
-    return LABELS.get(scheme, scheme)
+    return SCHEMES[scheme].label if scheme in SCHEMES else scheme
 
 
 def _color(scheme: str, i: int = 0) -> str:
-    return COLORS.get(scheme, f"C{(i + 4) % 10}")
+    return (SCHEMES[scheme].color if scheme in SCHEMES else "") or f"C{(i + 4) % 10}"
+
+
+def _marker(scheme: str) -> str:
+    return (SCHEMES[scheme].marker if scheme in SCHEMES else "") or "o"
+
+
+def _sensing_security(scheme: str) -> bool:
+    """Whether ``scheme`` keeps the eavesdropper cap (13d) (an unknown name: it does)."""
+    return SCHEMES[scheme].sensing_security if scheme in SCHEMES else True
 
 
 def pick(results: Results, scheme: str, method: str | None = None) -> Result:
@@ -255,7 +251,7 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
     for i, scheme in enumerate(schemes):
         r = pick(results, scheme, method)
         rho = np.asarray(r.trajectory_m)
-        ax.plot(rho[:, 0], rho[:, 1], color=_color(scheme, i), marker=_MARKERS.get(scheme, "o"),
+        ax.plot(rho[:, 0], rho[:, 1], color=_color(scheme, i), marker=_marker(scheme),
                 ms=3, lw=1.1, label=f"{_label(scheme)} ({r.objective:.2f} bps/Hz)")
     (x0, y0), (x1, y1) = sc.start_m, sc.end_m
     ax.scatter([x0], [y0], s=40, marker="o", facecolor="white", edgecolor="black", zorder=6,
@@ -299,7 +295,7 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
         info = np.sum(np.abs(np.asarray(r.b)) ** 2, axis=-1)
         sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
         c = _color(scheme, i)
-        m = _MARKERS.get(scheme, "o")
+        m = _marker(scheme)
         # later schemes are drawn on top with smaller markers, so overlapping lines stay visible
         size, lw, z = 4.5 - 1.7 * min(i, 1), 1.5 - 0.6 * min(i, 1), 3 + i
         ax.plot(slots, info, color=c, marker=m, ms=size, lw=lw, zorder=z,
@@ -315,7 +311,7 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
     ax.grid(True, alpha=0.3)
     # colour = scheme, line style = quantity: short entries that fit a column
 
-    handles = [Line2D([], [], color=_color(sch, i), marker=_MARKERS.get(sch, "o"), ms=3.5,
+    handles = [Line2D([], [], color=_color(sch, i), marker=_marker(sch), ms=3.5,
                       label=_label(sch)) for i, sch in enumerate(schemes)]
     handles += [Line2D([], [], color="0.3", label=r"$\|b[n]\|^2$ (solid)"),
                 Line2D([], [], color="0.3", ls="--", label=r"tr$(A_s[n])$ (dashed)"),
@@ -347,7 +343,7 @@ def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
     for i, scheme in enumerate(schemes):
         r = pick(results, scheme, method)
         e = energy.energy_per_slot_j(sc, np.asarray(r.trajectory_m))
-        c, m = _color(scheme, i), _MARKERS.get(scheme, "o")
+        c, m = _color(scheme, i), _marker(scheme)
         size, lw = 4.5 - 1.7 * min(i, 1), 1.5 - 0.6 * min(i, 1)
         axes[0].plot(legs, e, color=c, marker=m, ms=size, lw=lw, zorder=3 + i,
                      label=_label(scheme))
@@ -474,7 +470,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         # the numbers in one corner box: labels next to nearby nodes would overlap
         ax.text(0.98, 0.98, _slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
                                           np.asarray(r.A_s)[n:n + 1],
-                                          capped=scheme != "no_sensing_security"),
+                                          capped=_sensing_security(scheme)),
                 transform=ax.transAxes, ha="right", va="top", zorder=7,
                 bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.5", alpha=0.85))
         ax.set_title(f"{_label(scheme)}, slot {slot}")
@@ -521,7 +517,7 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
         # the relaxation often coincides with the proposed design: draw the first scheme
         # wider, below the others, so that both stay visible
         first = s == 0
-        ax.plot(m, mean, color=c, marker=_MARKERS.get(scheme, "o"), lw=2.2 if first else 1.0,
+        ax.plot(m, mean, color=c, marker=_marker(scheme), lw=2.2 if first else 1.0,
                 ms=6 if first else 3.5, zorder=2 if first else 3, label=_label(scheme))
         ok = np.isfinite(mean) & np.isfinite(half)
         ax.fill_between(m[ok], (mean - half)[ok], (mean + half)[ok], color=c, alpha=0.18,
@@ -570,10 +566,10 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
     Returns
     -------
     (Figure, ndarray of Axes)
-        One axes per drawn scheme, in the order of `LABELS`.
+        One axes per drawn scheme, in the order of `SCHEMES`.
     """
-    keys = sorted(results, key=lambda k: (list(LABELS).index(k[0]) if k[0] in LABELS
-                                          else len(LABELS), k[0], k[1]))
+    keys = sorted(results, key=lambda k: (list(SCHEMES).index(k[0]) if k[0] in SCHEMES
+                                          else len(SCHEMES), k[0], k[1]))
     keys = [k for k in keys
             if (schemes is None or k[0] in schemes) and (methods is None or k[1] in methods)
             and np.asarray(results[k].objective_history).size]
@@ -669,7 +665,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     from nlp_isac.methods.globalopt import dp
     from nlp_isac.methods.globalopt.method import value_map
 
-    sensing = scheme != "no_sensing_security"
+    sensing = _sensing_security(scheme)
     h = float(spacing_m) if spacing_m is not None else sc.v_step_m / 3.0
     grid = dp.raster(sc, h)
     pts = grid.points

@@ -4,7 +4,7 @@ A *beamforming step* designs (b, A_s) at a fixed trajectory; a *trajectory step*
 trajectory at fixed beams. The AO driver (`nlp_isac.methods.ao`) only talks to these
 protocols, so a scheme's beam is chosen by name in its `nlp_isac.core.schemes.SchemeSpec`
 and no driver branches on it. Each step states the scenario
-`FEATURES <nlp_isac.methods.registry.FEATURES>` it honours; a method built from steps honours
+`FEATURES <nlp_isac.core.features.FEATURES>` it honours; a method built from steps honours
 what all of them do.
 
 Beamforming steps (`BEAMFORMING_STEPS`, keyed by ``SchemeSpec.beam``):
@@ -26,6 +26,7 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from nlp_isac.core.features import FEATURES
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
@@ -40,8 +41,8 @@ from nlp_isac.steps.trajectory_sca import (
 )
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
-#: Every scenario feature (`nlp_isac.methods.registry.FEATURES`).
-ALL_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
+#: Every scenario feature (`nlp_isac.core.features.FEATURES`).
+ALL_FEATURES = frozenset(FEATURES)
 
 
 class BeamformingStep(Protocol):

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.core.schemes import baselines_of, own_schemes, relaxations_of
 from nlp_isac.io.storage import SweepData
 
 __all__ = ["Check", "floor_checks", "summarize", "timing_table"]
@@ -78,21 +79,21 @@ class Check:
 def floor_checks(data: SweepData, *, rtol: float = 1e-6) -> list[Check]:
     """The paper's qualitative claims about the sweep, checked on paired runs.
 
-    For every M: the mean of ``proposed`` is at least that of ``straight_flight`` and of
-    ``mrt`` (over the runs where both have a verified rate); ``no_sensing_security`` is at
-    least ``proposed`` on every paired run (to ``rtol``); and the mean of ``proposed`` rises
-    with M. Checks whose schemes were not run are left out.
+    For every M: the mean of ``proposed`` (the scheme of its own,
+    `nlp_isac.core.schemes.own_schemes`) is at least that of each of its baselines
+    (``straight_flight``, ``mrt``; over the runs where both have a verified rate); each of its
+    relaxations (``no_sensing_security``) is at least it on every paired run (to ``rtol``);
+    and its mean rises with M. Checks whose schemes were not run are left out.
     """
     idx = {s: i for i, s in enumerate(data.schemes)}
     x = data.rate_bps_hz
     ants = data.config.antennas
     out: list[Check] = []
-    if "proposed" not in idx:
+    name = next(iter(own_schemes()), "")
+    if name not in idx:
         return out
-    p = x[idx["proposed"]]
-    for other in ("straight_flight", "mrt"):
-        if other not in idx:
-            continue
+    p = x[idx[name]]
+    for other in (s for s in baselines_of(name) if s in idx):
         o = x[idx[other]]
         bad, parts = [], []
         for k, m in enumerate(ants):
@@ -103,16 +104,16 @@ def floor_checks(data: SweepData, *, rtol: float = 1e-6) -> list[Check]:
             parts.append(f"M={m}: {mp:.3f} vs {mo:.3f} (n={int(both.sum())})")
             if mp < mo:
                 bad.append(m)
-        out.append(Check(f"mean proposed >= mean {other}", not bad and bool(parts),
+        out.append(Check(f"mean {name} >= mean {other}", not bad and bool(parts),
                          "; ".join(parts) + (f"; fails at M={bad}" if bad else "")))
-    if "no_sensing_security" in idx:
-        q = x[idx["no_sensing_security"]]
+    for relax in (s for s in relaxations_of(name) if s in idx):
+        q = x[idx[relax]]
         both = np.isfinite(p) & np.isfinite(q)
         gap = np.where(both, q - p, np.inf)
         tol = rtol * np.maximum(1.0, np.abs(np.where(both, p, 0.0)))
         worse = both & (gap < -tol)
         worst = float(np.min(np.where(both, gap, np.inf))) if both.any() else float("nan")
-        out.append(Check("no_sensing_security >= proposed on every paired run",
+        out.append(Check(f"{relax} >= {name} on every paired run",
                          bool(both.any()) and not worse.any(),
                          f"{int(both.sum())} paired runs, {int(worse.sum())} below, smallest "
                          f"difference {worst:.3g} bps/Hz"))
@@ -122,7 +123,7 @@ def floor_checks(data: SweepData, *, rtol: float = 1e-6) -> list[Check]:
         order = np.argsort(ants)
         seq = [means[i] for i in order]
         rising = all(b > a for a, b in zip(seq, seq[1:], strict=False))
-        out.append(Check("mean proposed rises with M", rising,
+        out.append(Check(f"mean {name} rises with M", rising,
                          ", ".join(f"M={ants[i]}: {means[i]:.3f}" for i in order)))
     return out
 

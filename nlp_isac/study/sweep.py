@@ -30,6 +30,7 @@ import numpy as np
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import storage
 from nlp_isac.io.storage import INFEASIBLE_INPUT, InstanceResult, SweepConfig, SweepData
 from nlp_isac.methods import api
@@ -246,8 +247,7 @@ def _describe(cfg: SweepConfig, k: int, r: int, res: InstanceResult | None) -> s
     head = f"M={cfg.antennas[k]} run {r}"
     if res is None:
         return head + " error"
-    short = {"proposed": "prop", "no_sensing_security": "nss", "straight_flight": "sf",
-             "mrt": "mrt"}
+    short = {name: spec.short for name, spec in SCHEMES.items()}
     parts = []
     for name, v, st in zip(cfg.schemes, res.rate_bps_hz, res.status, strict=True):
         parts.append(f"{short.get(name, name)} {v:.2f}" if np.isfinite(v)

@@ -31,7 +31,7 @@ from nlp_isac.cli.commands import sweep as sweep_cmd
 from nlp_isac.core.errors import ResultsFileError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import SCHEMES, own_schemes
 from nlp_isac.io import provenance, storage
 from nlp_isac.methods.api import solve_schemes
 from nlp_isac.model import secrecy as model
@@ -97,9 +97,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
     straight = model.straight_trajectory(sc)
     names = storage.node_names(sc.roles)
     roles = np.asarray(sc.roles)
-    for name in ("proposed", "no_sensing_security"):
-        if name not in res:
-            continue
+    for name in (s for s in plots.DESIGN_SCHEMES if s in res):
         rho = np.asarray(res[name].trajectory_m)
         # (K, N) horizontal distances to every node, of the design and of the straight line
         d = np.linalg.norm(rho[None] - sc.nodes_m[:, None], axis=-1)
@@ -120,13 +118,13 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
             title, toward and away and dev > sc.v_step_m,
             f"largest deviation from the straight line {dev:.1f} m; closest approach to "
             f"{closest}; mean distance to {mean}"))
-    if "proposed" in res:
-        r = res["proposed"]
+    for own in (s for s in own_schemes() if s in res):  # proposed
+        r = res[own]
         sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
         N = sc.slots
         mid = sens[N // 4: N - N // 4]
         checks.append(Check(
-            "proposed: sensing power near zero in the middle slots",
+            f"{own}: sensing power near zero in the middle slots",
             float(mid.max()) <= 0.05 * sc.p_max_w,
             f"max tr(A_s) over slots {N // 4 + 1}..{N - N // 4} is {mid.max():.3g} W; slot 2 "
             f"{sens[1]:.3g} W, slot {N} {sens[-1]:.3g} W (paper: ~0.15, ~0, ~0.2 W)"))
@@ -145,7 +143,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
         one = sc.n_eavesdroppers == 1
         who = "eavesdropper" if one else f"eavesdropper {j + 1} (the most illuminated)"
         checks.append(Check(
-            f"proposed: {'eavesdropper' if one else 'every eavesdropper'} in the low-gain "
+            f"{own}: {'eavesdropper' if one else 'every eavesdropper'} in the low-gain "
             f"region at slot {slot}",
             z_e <= 0.1 * float(gmap.max()),
             f"gain at {who} {z_e:.3g} W = {z_e / gmap.max():.1%} of the map's maximum "
