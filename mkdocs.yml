@@ -30,7 +30,11 @@ markdown_extensions:
   - tables
   - toc:
       permalink: true
-  - pymdownx.superfences
+  - pymdownx.superfences:
+      custom_fences:            # ```mermaid blocks drawn by mermaid.js (docs/design/layers.md)
+        - name: mermaid
+          class: mermaid
+          format: !!python/name:pymdownx.superfences.fence_code_format
   - pymdownx.highlight
   - pymdownx.arithmatex:
       generic: true
@@ -72,6 +76,7 @@ nav:
       - The global method and its bound: theory/global.md
   - Design:
       - Layout and development: design/layout.md
+      - The layers: design/layers.md
       - Internal contracts: design/contracts.md
   - API reference:
       - Overview: api/index.md

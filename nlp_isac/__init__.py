@@ -5,37 +5,45 @@ Beamforming and Trajectory Design" (IEEE WCL 2025): the paper's AO (SDR+SCA beam
 trust-region SCA trajectory), an AO with an exact IPOPT trajectory step, and a direct joint NLP
 in CasADi/IPOPT; the paper's baselines, figures and Monte Carlo study.
 
-The public objects: `Scenario` and `paper_scenario` (the problem), `solve` and
-`solve_schemes` (the entry point, `nlp_isac.methods.api`), `Result` and `Status` (what a
-method returns), `verify` (the independent verifier). The packages are layers, each
-importing only from those below it: core, model, symbolic, steps, planning, methods, io,
-study, report, cli (docs/design/contracts.md).
+The public objects (`__all__`): `Scenario` and `paper_scenario` (the problem),
+`ScenarioError` (every input error, naming its field), `SCHEMES` and `SchemeSpec` (the
+schemes as data), `FEATURES` (what a scenario may ask beyond the paper's problem), `solve`,
+`solve_schemes` and `methods` (the entry point and the table of methods,
+`nlp_isac.methods.api`), `register_method` (a plug-in's registration), `Result` and
+`Status` (what a method returns), `verify` (the independent verifier). The packages are
+layers, each importing only from those below it: core, model, backends, symbolic, steps,
+planning, methods, io, study, report, cli (docs/design/layers.md).
 """
 
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.features import FEATURES
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
+from nlp_isac.methods.registry import register_method
 from nlp_isac.model.verify import verify
 
 if TYPE_CHECKING:
-    from nlp_isac.methods.api import solve, solve_schemes
+    from nlp_isac.methods.api import methods, solve, solve_schemes
 
 try:
     __version__ = version("nlp_isac")
 except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+unknown"
 
-__all__ = ["Result", "Scenario", "Status", "__version__", "paper_scenario", "solve",
+__all__ = ["FEATURES", "SCHEMES", "Result", "Scenario", "ScenarioError", "SchemeSpec", "Status",
+           "__version__", "methods", "paper_scenario", "register_method", "solve",
            "solve_schemes", "verify"]
 
 #: Public names loaded on first use (see `__getattr__`).
-_LAZY = ("solve", "solve_schemes")
+_LAZY = ("methods", "solve", "solve_schemes")
 
 
 def __getattr__(name: str) -> Any:
-    """`solve` and `solve_schemes` on first use.
+    """`solve`, `solve_schemes` and `methods` on first use.
 
     A deliberate exception to imports at the top: `nlp_isac.methods.api` registers every
     method, which imports cvxpy and casadi (seconds), while ``import nlp_isac`` - the

@@ -15,7 +15,8 @@ block found on a page again and compares; a study rerun is therefore followed by
     python scripts/docs_blocks.py --write NAME ...   # these blocks only
     python scripts/docs_blocks.py                    # check only: exit 1 when one is stale
 
-``run-table`` solves the paper scenario (about 30 s); every other block only reads files.
+``run-table`` solves the paper scenario (about 30 s); every other block only reads files
+(``layers``: the package's own source, so a changed import makes it stale).
 Pages keep no provenance (no dates, times, commits): the data files hold it.
 """
 
@@ -537,6 +538,14 @@ def size_limits() -> str:
             f"{initial.TIME_LIMIT_S / 3600:g} h.")
 
 
+def layers() -> str:
+    """The packages and their imports as a mermaid diagram, read from the code
+    (``scripts/layers_diagram.py``, the layer order of ``pyproject.toml``)."""
+    import layers_diagram
+
+    return layers_diagram.block()
+
+
 BLOCKS: dict[str, Block] = {
     "run-table": Block("nlp-isac run --out results.h5", (), run_table),
     "synopsis": Block("nlp-isac COMMAND --help", (), synopsis),
@@ -582,6 +591,8 @@ BLOCKS: dict[str, Block] = {
                          ("nlp_isac/planning/initial.py",), size_limits),
     "figure-facts": Block("nlp-isac run --out data/paper_results.h5",
                           ("data/paper_results.h5",), figure_facts),
+    "layers": Block("scripts/layers_diagram.py", ("pyproject.toml", "scripts/layers_diagram.py"),
+                    layers),
 }
 
 

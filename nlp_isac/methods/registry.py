@@ -2,8 +2,9 @@
 
 A method registers itself (`register_method`) when its module is imported: ``ao`` in
 `nlp_isac.methods.ao`, the CasADi/IPOPT methods in `nlp_isac.methods.nlp`, ``global`` in
-`nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. This module imports no
-method. A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
+`nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. A plug-in registers
+by the same call, in a module imported by its user or named by an entry point of group
+``nlp_isac.methods`` (loaded on the first `methods` call). This module imports no method. A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
 every result it returns is verified by `finalize`. The schemes themselves are data in
 `nlp_isac.core.schemes`.
 """
@@ -13,8 +14,10 @@ from __future__ import annotations
 import dataclasses
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
+from importlib.metadata import entry_points
 from typing import Any
 
 import numpy as np
@@ -154,9 +157,40 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
 
 def methods() -> dict[str, MethodEntry]:
     """The methods registered so far (a method registers itself when its module is imported;
-    `nlp_isac.methods.api` imports every method of the toolkit), by rank, then name: the
-    same order whatever order their modules were imported in."""
+    `nlp_isac.methods.api` imports every method of the toolkit) and the plug-ins'
+    (`load_plugins`, on the first call), by rank, then name: the same order whatever order
+    their modules were imported in."""
+    load_plugins()
     return dict(sorted(_METHODS.items(), key=lambda kv: (kv[1].rank, kv[0])))
+
+
+#: The entry point group of plug-in methods: each entry point names a module whose import
+#: registers its methods (`register_method`), or a callable that does when called.
+PLUGIN_GROUP = "nlp_isac.methods"
+_plugins: list[str] | None = None  # the names of the plug-ins loaded, once loaded
+
+
+def load_plugins() -> list[str]:
+    """Load the entry points of `PLUGIN_GROUP` once (later calls only return their names).
+
+    A plug-in that fails to load is skipped with a `RuntimeWarning` naming it: a broken
+    third-party package does not stop the toolkit's own methods.
+    """
+    global _plugins
+    if _plugins is not None:
+        return list(_plugins)
+    _plugins = []  # before loading: a plug-in that calls `methods` does not recurse
+    for ep in entry_points(group=PLUGIN_GROUP):
+        try:
+            obj = ep.load()
+            if callable(obj):
+                obj()
+        except Exception as exc:  # any error of third-party code: skip that plug-in
+            warnings.warn(f"plug-in {ep.name!r} ({ep.value}) of {PLUGIN_GROUP} not loaded: "
+                          f"{type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)
+            continue
+        _plugins.append(ep.name)
+    return list(_plugins)
 
 
 #: Raw solver option names that make a backend write (or read) a file: IPOPT's
