@@ -50,6 +50,31 @@ def test_solve_order_puts_a_warm_start_source_first() -> None:
     assert solve_order(["mrt", "straight_flight"]) == ["mrt", "straight_flight"]
 
 
+def test_the_relations_between_schemes_are_spec_fields(monkeypatch) -> None:
+    """Relaxations, baselines and labels are `SchemeSpec` fields; a scheme added to
+    `SCHEMES` with them is ordered, warm-started and floor-checked with no other change."""
+    from nlp_isac.core import schemes
+    from nlp_isac.io import storage
+    from nlp_isac.study import analysis
+
+    assert schemes.own_schemes() == ["proposed"]
+    assert schemes.relaxations_of("proposed") == ["no_sensing_security"]
+    assert schemes.baselines_of("proposed") == ["straight_flight", "mrt"]
+    assert SCHEMES["mrt"].label == "MRT beamforming" and SCHEMES["mrt"].short == "mrt"
+    extra = schemes.SchemeSpec("loose", False, True, "optimized", relaxes="straight_flight",
+                               baseline_of="proposed")
+    monkeypatch.setitem(SCHEMES, "loose", extra)
+    assert extra.label == "loose"  # the name when no label is given
+    assert solve_order(["loose", "straight_flight"]) == ["straight_flight", "loose"]
+    assert schemes.baselines_of("proposed")[-1] == "loose"
+    data = storage.SweepData.empty(storage.SweepConfig(antennas=(4,), runs=2, seed=0))
+    data.rate_bps_hz[:] = 1.0
+    names = [c.name for c in analysis.floor_checks(data)]
+    assert names == ["mean proposed >= mean straight_flight", "mean proposed >= mean mrt",
+                     "mean proposed >= mean loose",  # the new baseline, by its field alone
+                     "no_sensing_security >= proposed on every paired run"]
+
+
 def test_warm_start_for_takes_only_a_verified_source() -> None:
     spec = SCHEMES["no_sensing_security"]
     z = np.zeros((2, 2))

@@ -1,8 +1,9 @@
-"""Layer 6: the solution methods, their registry and the entry point.
+"""The solution methods, their registry and the entry point.
 
-`registry` (`SchemeSpec`, `SCHEMES`, `register_method`, `MethodEntry`, the features,
-`run_method`; it imports no method), `ao` (the paper's alternating optimization, method
-``ao``), `nlp` (the CasADi/IPOPT methods), `joint` (the joint NLP of (P1)), `globalopt`
-(method ``global``), and `api` (`solve`, `solve_schemes`, `check_inputs`: it imports every
-method, so that each registers itself). A method calls the registry, never the api.
+`registry` (`register_method`, `MethodEntry`, `methods`, the option and feature checks,
+`run_method`, the plug-ins' entry points; it imports no method), `ao` (the paper's
+alternating optimization, method ``ao``), `nlp` (the CasADi/IPOPT methods), `joint` (the
+joint NLP of (P1)), `globalopt` (method ``global``), and `api` (`solve`, `solve_schemes`,
+`check_inputs`: it imports every method, so that each registers itself). A method calls
+the registry, never the api.
 """

@@ -4,9 +4,10 @@ A method registers itself (`register_method`) when its module is imported: ``ao`
 `nlp_isac.methods.ao`, the CasADi/IPOPT methods in `nlp_isac.methods.nlp`, ``global`` in
 `nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. A plug-in registers
 by the same call, in a module imported by its user or named by an entry point of group
-``nlp_isac.methods`` (loaded on the first `methods` call). This module imports no method. A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
+``nlp_isac.methods`` (loaded on the first `methods` call). This module imports no method.
+A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
 every result it returns is verified by `finalize`. The schemes themselves are data in
-`nlp_isac.core.schemes`.
+`nlp_isac.core.schemes`, the scenario features in `nlp_isac.core.features`.
 """
 
 from __future__ import annotations
