@@ -39,6 +39,8 @@ for _p in (ROOT, ROOT / "scripts"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 
+from nlp_isac.core.schemes import SCHEMES  # noqa: E402  (the repository on the path first)
+
 #: The pages that carry generated blocks.
 PAGES = ("README.md", "docs")
 
@@ -46,7 +48,6 @@ PAGES = ("README.md", "docs")
 BLOCK_RE = re.compile(r"<!-- (?P<name>[a-z0-9-]+):begin \((?P<command>[^\n]*?)\) -->\n"
                       r"(?P<body>.*?)\n?<!-- (?P=name):end -->", re.S)
 
-SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
 
 
 @dataclass(frozen=True)
