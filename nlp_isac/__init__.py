@@ -8,8 +8,8 @@ in CasADi/IPOPT; the paper's baselines, figures and Monte Carlo study.
 The public objects (`__all__`): `Scenario` and `paper_scenario` (the problem),
 `ScenarioError` (every input error, naming its field), `SCHEMES` and `SchemeSpec` (the
 schemes as data), `FEATURES` (what a scenario may ask beyond the paper's problem), `solve`,
-`solve_schemes` and `methods` (the entry point and the table of methods,
-`nlp_isac.methods.api`), `register_method` (a plug-in's registration), `Result` and
+`solve_schemes` (the entry point, `nlp_isac.methods.api`; its `methods` is the table of
+methods), `register_method` (a plug-in's registration), `Result` and
 `Status` (what a method returns), `verify` (the independent verifier). The packages are
 layers, each importing only from those below it: core, model, backends, symbolic, steps,
 planning, methods, io, study, report, cli (docs/design/layers.md).
@@ -27,7 +27,7 @@ from nlp_isac.methods.registry import register_method
 from nlp_isac.model.verify import verify
 
 if TYPE_CHECKING:
-    from nlp_isac.methods.api import methods, solve, solve_schemes
+    from nlp_isac.methods.api import solve, solve_schemes
 
 try:
     __version__ = version("nlp_isac")
@@ -35,15 +35,15 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0.0.0+unknown"
 
 __all__ = ["FEATURES", "SCHEMES", "Result", "Scenario", "ScenarioError", "SchemeSpec", "Status",
-           "__version__", "methods", "paper_scenario", "register_method", "solve",
+           "__version__", "paper_scenario", "register_method", "solve",
            "solve_schemes", "verify"]
 
 #: Public names loaded on first use (see `__getattr__`).
-_LAZY = ("methods", "solve", "solve_schemes")
+_LAZY = ("solve", "solve_schemes")
 
 
 def __getattr__(name: str) -> Any:
-    """`solve`, `solve_schemes` and `methods` on first use.
+    """`solve` and `solve_schemes` on first use.
 
     A deliberate exception to imports at the top: `nlp_isac.methods.api` registers every
     method, which imports cvxpy and casadi (seconds), while ``import nlp_isac`` - the

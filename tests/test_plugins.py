@@ -42,3 +42,11 @@ def test_register_method_refuses_an_unknown_scheme(monkeypatch) -> None:
     monkeypatch.setattr(registry, "_METHODS", dict(registry._METHODS))
     with pytest.raises(ValueError, match="unknown schemes"):
         registry.register_method("toy", _toy, ("propsed",))
+
+
+def test_the_package_lists_its_public_objects() -> None:
+    import nlp_isac
+
+    assert all(getattr(nlp_isac, name) is not None for name in nlp_isac.__all__)
+    assert nlp_isac.register_method is registry.register_method
+    assert set(nlp_isac.__all__) <= set(dir(nlp_isac))
