@@ -39,8 +39,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from compare_solvers import random_scenario  # noqa: E402
 
-JOINT_SCHEMES = ("proposed", "no_sensing_security", "straight_flight")
 TOL = 1e-9
+
+
+def joint_schemes() -> tuple[str, ...]:
+    """The schemes the joint NLP applies to, as its registration's predicate chose them."""
+    from nlp_isac.methods.api import methods  # deferred: loads cvxpy and CasADi
+
+    return methods()["joint_nlp_from_ao"].schemes
 
 
 def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
@@ -63,8 +69,9 @@ def random_case(seed: int, k: int) -> dict[str, Any]:
     """``ao`` and ``joint_nlp_from_ao`` (reusing that AO) on random scenario k."""
     from nlp_isac.cli.commands.compare import compare
 
-    sc, _ = random_scenario(seed, k, schemes=JOINT_SCHEMES)
-    planned = {"ao": list(JOINT_SCHEMES), "joint_nlp_from_ao": list(JOINT_SCHEMES)}
+    schemes = joint_schemes()
+    sc, _ = random_scenario(seed, k, schemes=schemes)
+    planned = {"ao": list(schemes), "joint_nlp_from_ao": list(schemes)}
     res, _ = compare(sc, planned, {}, workers=1)
     return {"scenario_toml": sc.to_toml(),
             **{f"{m}/{s}": {"objective": r.objective, "verified": r.verified,
@@ -126,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     floors.append(("`nlp-isac compare` wall, paper scenario", f"{wall:.1f} s "
                    f"(exit {code})", "<= 60 s, exit 0", wall <= 60.0 and code == 0))
     # 2. paper-scenario values
-    for s in JOINT_SCHEMES:
+    for s in joint_schemes():
         a, j = paper.get((s, "ao")), paper.get((s, "joint_nlp_from_ao"))
         ok = bool(a and j and a.verified and j.verified and j.objective >= a.objective - TOL)
         floors.append((f"paper {s}: joint_nlp_from_ao >= ao",
@@ -160,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
             cases.append(fut.result())
     report["random_cases"] = cases
     report["random_wall_s"] = time.perf_counter() - t0
-    for s in JOINT_SCHEMES:
+    for s in joint_schemes():
         gains = [c[f"joint_nlp_from_ao/{s}"]["objective"] - c[f"ao/{s}"]["objective"]
                  for c in cases]
         ok = all(c[f"joint_nlp_from_ao/{s}"]["verified"] and c[f"ao/{s}"]["verified"]
