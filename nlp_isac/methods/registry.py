@@ -2,10 +2,12 @@
 
 A method registers itself (`register_method`) when its module is imported: ``ao`` in
 `nlp_isac.methods.ao`, the CasADi/IPOPT methods in `nlp_isac.methods.nlp`, ``global`` in
-`nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. This module imports no
-method. A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
+`nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. A plug-in registers
+by the same call, in a module imported by its user or named by an entry point of group
+``nlp_isac.methods`` (loaded on the first `methods` call). This module imports no method.
+A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
 every result it returns is verified by `finalize`. The schemes themselves are data in
-`nlp_isac.core.schemes`.
+`nlp_isac.core.schemes`, the scenario features in `nlp_isac.core.features`.
 """
 
 from __future__ import annotations
@@ -13,17 +15,21 @@ from __future__ import annotations
 import dataclasses
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
+from importlib.metadata import entry_points
 from typing import Any
 
 import numpy as np
 
 from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.features import FEATURES
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import (
+    SCHEMES,
     SchemeSpec,
     did_you_mean,
     scheme_spec,
@@ -67,16 +73,9 @@ _METHODS: dict[str, MethodEntry] = {}
 
 
 
-#: What a scenario can ask beyond the paper's problem (`Scenario.features`), and the
-#: scenario field that asks for it.
-FEATURES: dict[str, str] = {
-    "multiple_nodes": "target_m / eavesdropper_m (several points)",
-    "uncertainty": "eavesdropper_error_m",
-    "energy_budget": "energy_budget_j",
-}
-
-
-def register_method(name: str, fn: Method, schemes: Iterable[str], description: str = "",
+def register_method(name: str, fn: Method,
+                    schemes: Callable[[SchemeSpec], bool] | Iterable[str],
+                    description: str = "",
                     options: Mapping[str, type] | None = None,
                     features: Iterable[str] | Callable[[SchemeSpec], frozenset[str]] = (),
                     rank: float = PLUGIN_RANK) -> None:
@@ -84,14 +83,18 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
 
     Parameters
     ----------
+    schemes : callable SchemeSpec -> bool, or iterable of str
+        The schemes the method applies to: a predicate on their `SchemeSpec` (e.g.
+        ``lambda spec: spec.beam == "optimized"``; `MethodEntry.schemes` is then every scheme
+        of `SCHEMES` it accepts, in that order) or their names.
     options : mapping of str -> dataclass type, optional
         The option sections the method reads, each a frozen dataclass (the toolkit's in
         `nlp_isac.core.options`, or the method's own); `solve` validates a caller's options
         against them before solving. Default: no options.
     features : iterable of str, or callable SchemeSpec -> frozenset of str
-        The `FEATURES` the method honours (per scheme, for a callable). A scenario that
-        needs another one is refused by `check_inputs` before any solve (never silently
-        ignored).
+        The `nlp_isac.core.features.FEATURES` the method honours (per scheme, for a
+        callable). A scenario that needs another one is refused by `check_inputs` before any
+        solve (never silently ignored).
     rank : float, optional
         Where the method stands in `methods()` (lower first, ties by name); default
         `PLUGIN_RANK`, after the toolkit's methods.
@@ -104,7 +107,12 @@ def register_method(name: str, fn: Method, schemes: Iterable[str], description: 
         if not dataclasses.is_dataclass(cls) or not isinstance(cls, type):
             raise TypeError(f"method {name!r}: options section {section!r} must be a "
                             f"dataclass type, got {cls!r}")
-    _METHODS[name] = MethodEntry(fn, tuple(schemes), description, dict(options or {}),
+    names = (tuple(s.name for s in SCHEMES.values() if schemes(s)) if callable(schemes)
+             else tuple(schemes))
+    if set(names) - set(SCHEMES):
+        raise ValueError(f"method {name!r}: unknown schemes {sorted(set(names) - set(SCHEMES))}; "
+                         f"known: {sorted(SCHEMES)}")
+    _METHODS[name] = MethodEntry(fn, names, description, dict(options or {}),
                                  features if callable(features) else frozenset(features),
                                  float(rank))
 
@@ -127,9 +135,7 @@ def check_features(sc: Scenario, method: str, scheme: str) -> None:
     feature = lacking[0]
     fix = (f"use method {' or '.join(able)}" if able
            else f"no method honours all of this scenario's features for {scheme} yet")
-    where = {"multiple_nodes": "eavesdropper_m" if sc.n_eavesdroppers > 1 else "target_m",
-             "uncertainty": "eavesdropper_error_m", "energy_budget": "energy_budget_j"}
-    raise ScenarioError(where[feature],
+    raise ScenarioError(FEATURES[feature].asked_by(sc) or feature,
                         f"needs {feature.replace('_', ' ')}, which method {method!r} does not "
                         f"support for scheme {scheme}", fix)
 
@@ -152,9 +158,40 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
 
 def methods() -> dict[str, MethodEntry]:
     """The methods registered so far (a method registers itself when its module is imported;
-    `nlp_isac.methods.api` imports every method of the toolkit), by rank, then name: the
-    same order whatever order their modules were imported in."""
+    `nlp_isac.methods.api` imports every method of the toolkit) and the plug-ins'
+    (`load_plugins`, on the first call), by rank, then name: the same order whatever order
+    their modules were imported in."""
+    load_plugins()
     return dict(sorted(_METHODS.items(), key=lambda kv: (kv[1].rank, kv[0])))
+
+
+#: The entry point group of plug-in methods: each entry point names a module whose import
+#: registers its methods (`register_method`), or a callable that does when called.
+PLUGIN_GROUP = "nlp_isac.methods"
+_plugins: list[str] | None = None  # the names of the plug-ins loaded, once loaded
+
+
+def load_plugins() -> list[str]:
+    """Load the entry points of `PLUGIN_GROUP` once (later calls only return their names).
+
+    A plug-in that fails to load is skipped with a `RuntimeWarning` naming it: a broken
+    third-party package does not stop the toolkit's own methods.
+    """
+    global _plugins
+    if _plugins is not None:
+        return list(_plugins)
+    _plugins = []  # before loading: a plug-in that calls `methods` does not recurse
+    for ep in entry_points(group=PLUGIN_GROUP):
+        try:
+            obj = ep.load()
+            if callable(obj):
+                obj()
+        except Exception as exc:  # any error of third-party code: skip that plug-in
+            warnings.warn(f"plug-in {ep.name!r} ({ep.value}) of {PLUGIN_GROUP} not loaded: "
+                          f"{type(exc).__name__}: {exc}", RuntimeWarning, stacklevel=2)
+            continue
+        _plugins.append(ep.name)
+    return list(_plugins)
 
 
 #: Raw solver option names that make a backend write (or read) a file: IPOPT's
