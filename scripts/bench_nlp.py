@@ -47,7 +47,7 @@ def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
                                                              dict[tuple[str, str], Any], str]:
     """Run ``nlp-isac compare`` (its default ``--workers`` when None) on the paper scenario;
     return (wall s, exit code, results, output)."""
-    from nlp_isac.io import storage
+    from nlp_isac.io import results_file
 
     out = workdir / "compare_paper.h5"
     t0 = time.perf_counter()
@@ -55,7 +55,7 @@ def compare_paper(workdir: Path, jobs: int | None) -> tuple[float, int,
                            "--quiet", *([] if jobs is None else ["--workers", str(jobs)])],
                           capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
-    results = storage.read_results(out)[1] if out.exists() else {}
+    results = results_file.read_results(out)[1] if out.exists() else {}
     return wall, proc.returncode, results, proc.stdout + proc.stderr
 
 

@@ -149,7 +149,7 @@ def write_h5(path: Path, rows: list[dict[str, Any]], meta: dict[str, Any]) -> No
     import h5py
 
     from nlp_isac.io import provenance
-    from nlp_isac.io.storage import atomic_h5
+    from nlp_isac.io.h5 import atomic_h5
 
     keys = sorted({k for r in rows for k in r})
     with atomic_h5(path) as f:

@@ -313,9 +313,9 @@ def global_paper() -> str:
 
 def global_pixels() -> str:
     """The bound's last step on the stored designs (``data/paper_results.h5``)."""
-    from nlp_isac.io import storage
+    from nlp_isac.io import results_file
 
-    _, res = storage.read_results(ROOT / "data" / "paper_results.h5")
+    _, res = results_file.read_results(ROOT / "data" / "paper_results.h5")
     stats = [r.stats for (s, m), r in res.items() if m == "global" and "bound_pixel_m" in r.stats]
     pix = max(s["bound_pixel_m"] for s in stats)
     cell = min(s["min_cell_m"] for s in stats)
@@ -348,9 +348,9 @@ def gap_m8() -> str:
 
 # --------------------------------------------------------------------------- Monte Carlo
 def _sweep(name: str) -> Any:
-    from nlp_isac.io import storage
+    from nlp_isac.study import sweep_file
 
-    return storage.read_sweep(ROOT / "data" / name)
+    return sweep_file.read_sweep(ROOT / "data" / name)
 
 
 def _means_table(data: Any) -> str:
@@ -488,10 +488,10 @@ def node_floors() -> str:
 
 def figure_facts() -> str:
     """What the power and beampattern figures show (``data/paper_results.h5``, ``ao``)."""
-    from nlp_isac.io import storage
+    from nlp_isac.io import results_file
     from nlp_isac.model import report
 
-    sc, res = storage.read_results(ROOT / "data" / "paper_results.h5")
+    sc, res = results_file.read_results(ROOT / "data" / "paper_results.h5")
 
     def power(r: Any) -> str:
         p = report.slot_report(sc, r.trajectory_m, r.b, r.A_s).sensing_power_w

@@ -101,8 +101,8 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_outputs.py",)),
     Mutation("enospc-temp-removed", "            tmp.unlink()\n        reason", "            "
              "pass\n        reason", ("tests/test_storage.py", "tests/test_outputs.py")),
-    Mutation("enospc-true-count", 'raise OutputWriteError(f"{exc}; {stored}/{total}',
-             'raise OutputWriteError(f"{exc}; {int(data.finished().sum())}/{total}',
+    Mutation("enospc-true-count", 'raise OutputWriteError(f"{exc}; {self.stored}/{self.total}',
+             'raise OutputWriteError(f"{exc}; {int(data.finished().sum())}/{self.total}',
              ("tests/test_outputs.py",)),
     # ---- processes (items 4-6)
     Mutation("worker-watchdog", "        watch_parent(parent_pid)", "        pass",
@@ -129,7 +129,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     # ---- files read back (item 7)
     Mutation("read-shapes", "ok = ds.ndim == 1 if want is None else ds.shape == want",
              "ok = True", ("tests/test_outputs.py",)),
-    Mutation("reverify-on-read", "res = storage.reverify(sc, stored)", "res = stored",
+    Mutation("reverify-on-read", "res = results_file.reverify(sc, stored)", "res = stored",
              ("tests/test_outputs.py",)),
     Mutation("external-links", "if isinstance(link, h5py.ExternalLink):", "if False:",
              ("tests/test_outputs.py",)),

@@ -83,7 +83,25 @@ NAMES: dict[str, dict[str, str]] = {
          "_repair_one_target", "_repair_lp"), "nlp_isac.steps.closed_forms"),
     "nlp_isac.study.analysis": dict.fromkeys(("SlotReport", "slot_report"),
                                              "nlp_isac.model.report"),
-    "nlp_isac.study.sweep": {"InstanceResult": "nlp_isac.io.storage"},
+    "nlp_isac.study.sweep": {"InstanceResult": "nlp_isac.study.data"},
+    # the storage module split by concept (``open_results_file`` is now `nlp_isac.io.h5.open_h5`)
+    "nlp_isac.io.storage": {
+        **dict.fromkeys(("atomic_h5", "write_bytes_atomic", "remove_stale_temps", "file_format",
+                         "file_provenance", "attr_str", "node_names", "check_roles",
+                         "PAPER_ROLES", "scenario_diff", "_os_write"), "nlp_isac.io.h5"),
+        **dict.fromkeys(("FORMAT", "FORMAT_VERSION", "READABLE_VERSIONS", "write_results",
+                         "read_results", "read_scenario", "reverify", "_jsonable",
+                         "_write_solution", "_write_header"), "nlp_isac.io.results_file"),
+        "sweep_lock": "nlp_isac.io.lock",
+        **dict.fromkeys(("SweepConfig", "SweepData", "InstanceResult", "NOT_RUN",
+                         "INFEASIBLE_INPUT", "ERROR", "PENDING_STATUSES", "SWEEP_STATUSES",
+                         "MAX_RUNS", "MAX_SEED", "SECONDS_PER_INSTANCE", "PAPER_ANTENNAS"),
+                        "nlp_isac.study.data"),
+        **dict.fromkeys(("SWEEP_FORMAT", "SWEEP_FORMAT_VERSION", "SWEEP_READABLE_VERSIONS",
+                         "write_sweep", "read_sweep", "check_same_sweep"),
+                        "nlp_isac.study.sweep_file"),
+        **dict.fromkeys(("ResultsFileError", "ScenarioError", "OutputWriteError"),
+                        "nlp_isac.core.errors")},
     # the registry apart from the entry point (outside nlp_isac/methods: a method calls
     # registry.run_method and registry.methods, never the api)
     "nlp_isac.methods.registry": {

@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from nlp_isac.core.errors import ResultsFileError
-from nlp_isac.io import storage
+from nlp_isac.study import sweep_file
+from nlp_isac.study.data import SweepData
 
 
-def _paired_gains(data: storage.SweepData, base: storage.SweepData
+def _paired_gains(data: SweepData, base: SweepData
                   ) -> list[tuple[str, int, int, np.ndarray]]:
     """(scheme, its index in ``data``, in ``base``, gain (K, R) bps/Hz) per scheme present in
     both, over the leading runs the two share (run r of a seed is the same node placement in
@@ -41,7 +42,7 @@ def _paired_gains(data: storage.SweepData, base: storage.SweepData
             for s, scheme in enumerate(data.schemes) if scheme in base.schemes]
 
 
-def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[str, float]]:
+def gains(data: SweepData, base: SweepData) -> dict[str, dict[str, float]]:
     """Per scheme present in both: min, mean and max gain (bps/Hz), the number of runs
     compared and the number below the baseline by more than 1e-9."""
     out: dict[str, dict[str, float]] = {}
@@ -54,7 +55,7 @@ def gains(data: storage.SweepData, base: storage.SweepData) -> dict[str, dict[st
     return out
 
 
-def differing(data: storage.SweepData, base: storage.SweepData, tol: float
+def differing(data: SweepData, base: SweepData, tol: float
               ) -> list[tuple[str, int, int, float, str, str]]:
     """(scheme, M, run, gain, baseline status, status) of every paired run whose gain differs
     from 0 by more than ``tol``."""
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also list every run whose gain differs from 0 by more than TOL")
     args = ap.parse_args(argv)
     try:
-        data, base = storage.read_sweep(args.sweep), storage.read_sweep(args.baseline)
+        data, base = sweep_file.read_sweep(args.sweep), sweep_file.read_sweep(args.baseline)
     except ResultsFileError as e:       # no such file, not a sweep, corrupt
         print(e, file=sys.stderr)
         return 2

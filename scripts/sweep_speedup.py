@@ -31,13 +31,14 @@ import numpy as np
 
 from nlp_isac import __version__
 from nlp_isac.cli.commands.common import SweepProgress, parse_int_list, setup_logging
-from nlp_isac.io import provenance, storage
+from nlp_isac.io import provenance
 from nlp_isac.study import executors, sweep
 from nlp_isac.study.analysis import timing_table
+from nlp_isac.study.data import SweepConfig, SweepData
 
 
-def measure(cfg: storage.SweepConfig, workers: int, folder: Path
-            ) -> tuple[float, storage.SweepData]:
+def measure(cfg: SweepConfig, workers: int, folder: Path
+            ) -> tuple[float, SweepData]:
     """Wall time (s) of the whole sweep on ``workers`` local processes, and its data."""
     out = folder / f"speedup_w{workers}.h5"
     if out.exists():
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         args.render.with_suffix(".md").write_text(text, encoding="utf-8")
         print(text, end="")
         return 0
-    cfg = storage.SweepConfig(antennas=parse_int_list(args.antennas), runs=args.runs,
+    cfg = SweepConfig(antennas=parse_int_list(args.antennas), runs=args.runs,
                               seed=args.seed, method=args.method)
     cfg.validate()
     counts = [int(w) for w in args.workers.split(",")]
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         folder = args.keep
         folder.mkdir(parents=True, exist_ok=True)
     walls: dict[int, float] = {}
-    datas: dict[int, storage.SweepData] = {}
+    datas: dict[int, SweepData] = {}
     loads: dict[int, list[float]] = {}
     for w in counts:
         print(f"speedup: {w} worker(s) ...", file=sys.stderr, flush=True)

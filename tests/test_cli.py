@@ -14,8 +14,9 @@ from nlp_isac.cli import app as cli
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
+from nlp_isac.io import results_file
 from nlp_isac.steps import sdr as beamforming
+from nlp_isac.study.data import SweepConfig
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = Scenario(slots=6)
@@ -51,7 +52,7 @@ def test_run_exit_0_writes_a_verified_file(tmp_path: Path, tiny_toml: Path) -> N
                  "--out", str(out), "--quiet", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "straight_flight" in p.stdout and "yes" in p.stdout
-    sc, results = storage.read_results(out)
+    sc, results = results_file.read_results(out)
     assert sc == TINY
     assert results[("straight_flight", "ao")].verified
     assert list(tmp_path.glob("*.tmp*")) == []
@@ -114,7 +115,7 @@ def test_a_failed_result_exits_1(tmp_path: Path, tiny_toml: Path, monkeypatch,
     assert code == 1
     text = capsys.readouterr().out
     assert "NO" in text and "reason:" in text
-    _, results = storage.read_results(out)
+    _, results = results_file.read_results(out)
     assert not results[("straight_flight", "ao")].verified
 
 
@@ -127,13 +128,12 @@ def test_a_failed_result_exits_1(tmp_path: Path, tiny_toml: Path, monkeypatch,
 def test_sweep_flags_are_bounded(tmp_path: Path, monkeypatch, args: tuple[str, ...],
                                  field: str, text: str,
                                  capsys: pytest.CaptureFixture[str]) -> None:
-    from nlp_isac.io import storage
 
     monkeypatch.chdir(tmp_path)
     cfg = {"--seed": "seed", "--runs": "runs", "--antennas": "antennas"}[args[0]]
     value = (int(args[1]),) if cfg == "antennas" else int(args[1])
     with pytest.raises(ScenarioError):       # the check itself (fails fast if it is gone)
-        storage.SweepConfig(**{cfg: value}).validate()
+        SweepConfig(**{cfg: value}).validate()
     base = {"--seed": "1", "--runs": "1", "--antennas": "2"}
     base.update(dict(zip(args[::2], args[1::2], strict=True)))
     argv = ["sweep", "--out", "s.h5", *[x for kv in base.items() for x in kv]]

@@ -13,7 +13,7 @@ import pytest
 
 from nlp_isac.cli import app as cli
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
+from nlp_isac.io import results_file
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = Scenario(slots=6)
@@ -91,7 +91,7 @@ def test_run_and_compare_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     captured = capsys.readouterr()
     doc = json.loads(captured.out)  # stdout is one JSON document, nothing else
     assert code == 0 and doc["command"] == "run" and doc["all_verified"] is True
-    _, stored = storage.read_results(out)
+    _, stored = results_file.read_results(out)
     (row,) = doc["results"]
     r = stored[("straight_flight", "ao")]
     assert row["scheme"] == "straight_flight" and row["method"] == "ao"

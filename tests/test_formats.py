@@ -18,7 +18,9 @@ import pytest
 import xarray as xr
 
 from nlp_isac.core.result import Status
-from nlp_isac.io import provenance, storage
+from nlp_isac.io import provenance, results_file
+from nlp_isac.study import sweep_file
+from nlp_isac.study.data import SweepConfig, SweepData
 
 DATA = Path(__file__).parent / "data"
 RESULTS_V1 = DATA / "results_v1.h5"
@@ -47,13 +49,13 @@ def test_version_1_files_are_read() -> None:
     with h5py.File(RESULTS_V1, "r") as f:
         assert int(f.attrs["format_version"]) == 1
         assert f["solutions/proposed/ao"].attrs["verified"].dtype == np.bool_
-    sc, res = storage.read_results(RESULTS_V1)
+    sc, res = results_file.read_results(RESULTS_V1)
     assert sc.slots == 6 and set(res) == {("proposed", "ao"), ("straight_flight", "ao")}
     prop = res[("proposed", "ao")]
     assert prop.verified and prop.status is Status.ITERATION_LIMIT
     assert prop.b.shape == (6, 4) and prop.b.dtype == np.complex128
     assert abs(prop.objective - 2.593809950289652) < 1e-12
-    data = storage.read_sweep(SWEEP_V1)
+    data = sweep_file.read_sweep(SWEEP_V1)
     assert data.config.schemes == ("proposed", "mrt") and data.config.antennas == (2, 3)
     assert data.config.region_m == ((200.0, 400.0), (400.0, 600.0))
     assert data.rate_bps_hz[0, 1, 2] == 1.25 and np.isnan(data.rate_bps_hz[1, 0, 2])
@@ -64,24 +66,24 @@ def test_version_1_files_are_read() -> None:
 def v2_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """The v1 fixtures rewritten by this version, plus a 4-scheme 4-run sweep (S = R)."""
     folder = tmp_path_factory.mktemp("v2")
-    sc, res = storage.read_results(RESULTS_V1)
+    sc, res = results_file.read_results(RESULTS_V1)
     results = folder / "results.h5"
-    storage.write_results(results, sc, res)
-    cfg = storage.SweepConfig(antennas=(2, 3, 5), runs=4, seed=2, base=sc)
-    d = storage.SweepData.empty(cfg)
+    results_file.write_results(results, sc, res)
+    cfg = SweepConfig(antennas=(2, 3, 5), runs=4, seed=2, base=sc)
+    d = SweepData.empty(cfg)
     d.rate_bps_hz[:] = np.arange(48, dtype=float).reshape(4, 3, 4) / 7
     d.status[:] = "converged"
     d.message[0, 0, 0] = "a message"
     d.iterations[:] = 3
     sweep = folder / "sweep.h5"
-    storage.write_sweep(sweep, d)
+    sweep_file.write_sweep(sweep, d)
     return results, sweep
 
 
 def test_current_layout(v2_files: tuple[Path, Path]) -> None:
     results, sweep = v2_files
     with h5py.File(results, "r") as f:
-        assert int(f.attrs["format_version"]) == storage.FORMAT_VERSION == 3
+        assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION == 3
         g = f["solutions/proposed/ao"]
         for name, dims in {**SOLUTION_DIMS, **REPORT_DIMS}.items():
             ds = g[name]
@@ -93,7 +95,7 @@ def test_current_layout(v2_files: tuple[Path, Path]) -> None:
         _assert_netcdf_attributes(f)
     with h5py.File(sweep, "r") as f:
         _assert_netcdf_attributes(f)
-        assert int(f.attrs["format_version"]) == storage.SWEEP_FORMAT_VERSION == 3
+        assert int(f.attrs["format_version"]) == sweep_file.SWEEP_FORMAT_VERSION == 3
         g = f["sweep"]
         assert g.attrs["region_m"].shape == (4,)
         for name, dims in SWEEP_DIMS.items():
@@ -119,7 +121,7 @@ def _assert_netcdf_attributes(f: h5py.File) -> None:
 def test_xarray_reads_a_results_file(v2_files: tuple[Path, Path], engine: str, kwargs: dict
                                      ) -> None:
     results, _ = v2_files
-    sc, res = storage.read_results(results)
+    sc, res = results_file.read_results(results)
     tree = xr.open_datatree(results, engine=engine, **kwargs)
     try:
         for node in tree.subtree:
@@ -154,7 +156,7 @@ def test_xarray_reads_a_results_file(v2_files: tuple[Path, Path], engine: str, k
 def test_xarray_reads_a_sweep_file(v2_files: tuple[Path, Path], engine: str, kwargs: dict
                                    ) -> None:
     _, sweep = v2_files
-    data = storage.read_sweep(sweep)
+    data = sweep_file.read_sweep(sweep)
     tree = xr.open_datatree(sweep, engine=engine, **kwargs)
     try:
         g = tree["sweep"]
@@ -180,14 +182,14 @@ def test_xarray_reads_a_sweep_file(v2_files: tuple[Path, Path], engine: str, kwa
 def test_appending_to_a_version_1_file_upgrades_it(tmp_path: Path) -> None:
     path = tmp_path / "old.h5"
     shutil.copy(RESULTS_V1, path)
-    sc, res = storage.read_results(path)
+    sc, res = results_file.read_results(path)
     new = res[("straight_flight", "ao")]
-    storage.write_results(path, sc, [new], mode="a")
+    results_file.write_results(path, sc, [new], mode="a")
     with h5py.File(path, "r") as f:
-        assert int(f.attrs["format_version"]) == storage.FORMAT_VERSION
+        assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION
         kept = f["solutions/proposed/ao/b"]
         assert [d.label for d in kept.dims] == ["slot", "antenna"]
-    _, again = storage.read_results(path)
+    _, again = results_file.read_results(path)
     np.testing.assert_array_equal(again[("proposed", "ao")].b, res[("proposed", "ao")].b)
     tree = xr.open_datatree(path, engine="h5netcdf")
     assert tree["solutions/proposed/ao/A_s"].dims == ("slot", "antenna", "antenna_col")

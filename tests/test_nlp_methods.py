@@ -12,7 +12,7 @@ from nlp_isac.cli import app as cli
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.io import storage
+from nlp_isac.io import results_file
 from nlp_isac.methods import joint as joint_nlp
 from nlp_isac.methods import nlp as nlp_methods
 from nlp_isac.methods.api import methods, solve, solve_schemes
@@ -159,7 +159,7 @@ def test_compare_command(tmp_path: Path, capsys: pytest.CaptureFixture[str], job
     text = capsys.readouterr().out
     assert code == 0, text
     assert "gain vs ao" in text and "joint_nlp_from_ao" in text
-    sc, stored = storage.read_results(out)
+    sc, stored = results_file.read_results(out)
     assert sc == Scenario(slots=6)
     expected = {("proposed", "ao"), ("proposed", "joint_nlp_from_ao"),
                 ("no_sensing_security", "ao"), ("no_sensing_security", "joint_nlp_from_ao")}

@@ -22,13 +22,17 @@ from test_cli import one_error_line
 from test_formats import _assert_netcdf_attributes
 
 from nlp_isac.cli import app as cli
+from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
-from nlp_isac.io import storage
+from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.io import h5, results_file
 from nlp_isac.methods.registry import finalize
 from nlp_isac.model import energy, report
 from nlp_isac.model import secrecy as model
 from nlp_isac.report import plots
+from nlp_isac.study import sweep_file
+from nlp_isac.study.data import SweepConfig, SweepData
 
 DATA = Path(__file__).parent / "data"
 ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
@@ -68,7 +72,7 @@ def design(sc: Scenario = SC, scheme: str = "proposed", bulge_m: float = 20.0) -
 @pytest.fixture(scope="module")
 def multi_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("multi") / "multi.h5"
-    storage.write_results(path, SC, [design(), design(scheme="no_sensing_security",
+    results_file.write_results(path, SC, [design(), design(scheme="no_sensing_security",
                                                       bulge_m=30.0)])
     return path
 
@@ -78,22 +82,22 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
     want = {("proposed", "joint_nlp"): design(),
             ("no_sensing_security", "joint_nlp"): design(scheme="no_sensing_security",
                                                          bulge_m=30.0)}
-    sc, got = storage.read_results(multi_file)
+    sc, got = results_file.read_results(multi_file)
     assert sc == SC and sc.n_targets == 2 and sc.n_eavesdroppers == 2
     assert sc.error_m.tolist() == [5.0, 10.0] and sc.energy_budget_j == SC.energy_budget_j
     assert set(got) == set(want)
     for key, r in want.items():
         for name in ("trajectory_m", "b", "A_s", "secrecy_rate_bps_hz"):
             assert getattr(got[key], name).tobytes() == getattr(r, name).tobytes(), name
-    again = storage.reverify(sc, got)
+    again = results_file.reverify(sc, got)
     for key, r in again.items():
         assert r.verified and r.status is Status.CONVERGED
         assert r.objective == pytest.approx(want[key].objective, rel=1e-12)
     with h5py.File(multi_file, "r") as f:
-        assert int(f.attrs["format_version"]) == storage.FORMAT_VERSION == 3
-        assert [storage.attr_str(v) for v in f["node"][()]] == [
+        assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION == 3
+        assert [h5.attr_str(v) for v in f["node"][()]] == [
             "user", "target1", "target2", "eavesdropper1", "eavesdropper2"]
-        assert [storage.attr_str(v) for v in f["role"][()]] == list(SC.roles)
+        assert [h5.attr_str(v) for v in f["role"][()]] == list(SC.roles)
         np.testing.assert_array_equal(f["positions_m"][()], SC.nodes_m)
         np.testing.assert_array_equal(f["eavesdropper_error_m"][()], [5.0, 10.0])
         assert f["target"][()].tolist() == [1, 2] and f["eavesdropper"][()].tolist() == [1, 2]
@@ -161,8 +165,8 @@ def test_tampered_report_or_node_table(multi_file: Path, tmp_path: Path) -> None
     path.write_bytes(multi_file.read_bytes())
     with h5py.File(path, "r+") as f:
         f["solutions/proposed/joint_nlp/rate_eavesdropper_bps_hz"][...] = 0.0
-    sc, res = storage.read_results(path)
-    again = storage.reverify(sc, res)
+    sc, res = results_file.read_results(path)
+    again = results_file.reverify(sc, res)
     assert again[("proposed", "joint_nlp")].verified
     rep = report.slot_report(sc, res[("proposed", "joint_nlp")].trajectory_m,
                              res[("proposed", "joint_nlp")].b,
@@ -179,47 +183,47 @@ def test_tampered_report_or_node_table(multi_file: Path, tmp_path: Path) -> None
                 g = f["solutions/proposed/joint_nlp"]
                 del g["target_margin"]
                 g["target_margin"] = np.zeros((3, SC.slots))
-        with pytest.raises(storage.ResultsFileError,
+        with pytest.raises(ResultsFileError,
                            match="positions_m|roles|target_margin"):
-            storage.read_results(path)
+            results_file.read_results(path)
 
 
 def test_paper_shape_has_no_budget_datasets_and_old_files_read(tmp_path: Path) -> None:
     for name in ("results_v1.h5", "results_v2.h5"):
-        sc, res = storage.read_results(DATA / name)
-        assert sc.roles == storage.PAPER_ROLES and not sc.features
+        sc, res = results_file.read_results(DATA / name)
+        assert sc.roles == h5.PAPER_ROLES and not sc.features
         assert ("proposed", "ao") in res
-        assert all(r.verified for r in storage.reverify(sc, res).values())
+        assert all(r.verified for r in results_file.reverify(sc, res).values())
     for name in ("sweep_v1.h5", "sweep_v2.h5"):
-        data = storage.read_sweep(DATA / name)
-        assert data.config.roles == storage.PAPER_ROLES
+        data = sweep_file.read_sweep(DATA / name)
+        assert data.config.roles == h5.PAPER_ROLES
         assert data.positions_m.shape == (data.config.runs, 3, 2)
-    data = storage.read_sweep(DATA / "sweep_v2.h5")
+    data = sweep_file.read_sweep(DATA / "sweep_v2.h5")
     np.testing.assert_array_equal(data.positions_m, data.config.positions())
     # the same command resumes a version-2 sweep (same settings, same placements)
-    storage.check_same_sweep(DATA / "sweep_v2.h5", data, storage.SweepConfig(
+    sweep_file.check_same_sweep(DATA / "sweep_v2.h5", data, SweepConfig(
         antennas=(2, 3), runs=3, seed=4, schemes=("proposed", "mrt"),
         base=data.config.base), data.config.positions())
     assert data.rate_bps_hz[0, 0, 1] == 1.5 and data.status[0, 1, 1] == "failed"
     # appending to a version-2 file upgrades it: node table and report for every solution
     path = tmp_path / "v2.h5"
     path.write_bytes((DATA / "results_v2.h5").read_bytes())
-    sc, res = storage.read_results(path)
-    storage.write_results(path, sc, [res[("straight_flight", "ao")]], mode="a")
+    sc, res = results_file.read_results(path)
+    results_file.write_results(path, sc, [res[("straight_flight", "ao")]], mode="a")
     with h5py.File(path, "r") as f:
         assert int(f.attrs["format_version"]) == 3
-        assert [storage.attr_str(v) for v in f["node"][()]] == list(storage.PAPER_ROLES)
+        assert [h5.attr_str(v) for v in f["node"][()]] == list(h5.PAPER_ROLES)
         g = f["solutions/proposed/ao"]
         assert g["worst_eavesdropper"][()].tolist() == [1] * sc.slots
         assert "energy_j" not in g and "leg" not in f  # no budget: no energy datasets
-    _, again = storage.read_results(path)
+    _, again = results_file.read_results(path)
     assert again[("proposed", "ao")].b.tobytes() == res[("proposed", "ao")].b.tobytes()
 
 
 # --------------------------------------------------------------------------- sweep file
 def test_sweep_config_draws_targets_and_eavesdroppers(tmp_path: Path) -> None:
-    paper = storage.SweepConfig(antennas=(4,), runs=3, seed=5)
-    cfg = storage.SweepConfig(antennas=(4,), runs=3, seed=5, targets=2, eavesdroppers=3)
+    paper = SweepConfig(antennas=(4,), runs=3, seed=5)
+    cfg = SweepConfig(antennas=(4,), runs=3, seed=5, targets=2, eavesdroppers=3)
     assert cfg.roles == ("user", "target", "target") + ("eavesdropper",) * 3
     pos = cfg.positions()
     assert pos.shape == (3, 6, 2)
@@ -228,16 +232,16 @@ def test_sweep_config_draws_targets_and_eavesdroppers(tmp_path: Path) -> None:
     sc = cfg.scenario(0, 2, pos)
     assert sc.n_targets == 2 and sc.n_eavesdroppers == 3
     np.testing.assert_array_equal(sc.nodes_m, pos[2])
-    data = storage.SweepData.empty(cfg)
+    data = SweepData.empty(cfg)
     data.rate_bps_hz[:, 0, 1] = 0.5
     data.status[:, 0, 1] = "converged"
-    path = storage.write_sweep(tmp_path / "s.h5", data)
-    back = storage.read_sweep(path)
+    path = sweep_file.write_sweep(tmp_path / "s.h5", data)
+    back = sweep_file.read_sweep(path)
     assert back.config == cfg and back.config.targets == 2 and back.config.eavesdroppers == 3
     np.testing.assert_array_equal(back.positions_m, pos)
     with h5py.File(path, "r") as f:
         assert int(f.attrs["format_version"]) == 3
-        assert [storage.attr_str(v) for v in f["sweep/role"][()]] == list(cfg.roles)
+        assert [h5.attr_str(v) for v in f["sweep/role"][()]] == list(cfg.roles)
         assert [d.label for d in f["sweep/positions_m"].dims] == ["run", "node", "xy"]
         _assert_netcdf_attributes(f)
     tree = xr.open_datatree(path, engine="h5netcdf")
@@ -249,27 +253,27 @@ def test_sweep_config_draws_targets_and_eavesdroppers(tmp_path: Path) -> None:
             pos[2, 2].tolist()
     finally:
         tree.close()
-    with pytest.raises(storage.ResultsFileError, match="eavesdroppers: file has 3, asked 2"):
-        storage.check_same_sweep(path, back, storage.SweepConfig(
+    with pytest.raises(ResultsFileError, match="eavesdroppers: file has 3, asked 2"):
+        sweep_file.check_same_sweep(path, back, SweepConfig(
             antennas=(4,), runs=3, seed=5, targets=2, eavesdroppers=2), pos)
 
 
 @pytest.mark.parametrize("changes, option", [
-    ({"eavesdroppers": 0}, "--eavesdroppers"),
-    ({"targets": 65}, "--targets"),
-    ({"eavesdroppers": 3, "base": BASE}, "--eavesdroppers"),  # 2 radii for 3 nodes
+    ({"eavesdroppers": 0}, "eavesdroppers"),
+    ({"targets": 65}, "targets"),
+    ({"eavesdroppers": 3, "base": BASE}, "eavesdroppers"),  # 2 radii for 3 nodes
 ])
 def test_bad_node_counts_are_refused(changes: dict, option: str) -> None:
-    with pytest.raises(storage.ScenarioError, match=option):
-        storage.SweepConfig(antennas=(4,), runs=2, **changes).validate()
+    with pytest.raises(ScenarioError, match=option):
+        SweepConfig(antennas=(4,), runs=2, **changes).validate()
 
 
 def test_sweep_csv_has_every_node(tmp_path: Path) -> None:
     from nlp_isac.cli.commands import export
 
-    cfg = storage.SweepConfig(antennas=(4,), runs=2, seed=1, targets=1, eavesdroppers=2,
+    cfg = SweepConfig(antennas=(4,), runs=2, seed=1, targets=1, eavesdroppers=2,
                               schemes=("proposed",))
-    data = storage.SweepData.empty(cfg)
+    data = SweepData.empty(cfg)
     export.export_sweep(tmp_path, data)
     with (tmp_path / "sweep_runs.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -306,7 +310,7 @@ def test_export_of_multi_node_results(multi_file: Path, tmp_path: Path) -> None:
 def test_figures_draw_every_node_disks_and_energy(multi_file: Path, tmp_path: Path) -> None:
     from matplotlib.patches import Circle
 
-    sc, res = storage.read_results(multi_file)
+    sc, res = results_file.read_results(multi_file)
     fig, ax = plots.plot_trajectories(sc, res, method="joint_nlp")
     offsets = np.concatenate([c.get_offsets() for c in ax.collections])
     for p in sc.nodes_m:  # every node is drawn
@@ -419,7 +423,7 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
         for name, e in table.items()}
     monkeypatch.setattr(schemes, "_METHODS", patched)  # what every table lookup reads
     budget = Scenario(slots=8, energy_budget_j=1e5)
-    every = list(schemes.SCHEMES)
+    every = list(SCHEMES)
     assert compare.default_methods(budget, list(compare.DEFAULT_METHODS), every) == [
         "ao_ipopt", "joint_nlp"]
     assert "ao (no energy budget)" in caplog.text
@@ -462,7 +466,7 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
     assert cli.main(args) == 0
     printed = capsys.readouterr().out
     assert "2 targets and 3 eavesdroppers per run" in printed
-    data = storage.read_sweep(out)
+    data = sweep_file.read_sweep(out)
     cfg = data.config
     assert (cfg.targets, cfg.eavesdroppers) == (2, 3) and data.positions_m.shape == (2, 6, 2)
     assert data.counts() == {"converged": 8}
@@ -494,7 +498,7 @@ def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> Non
     from nlp_isac.cli.commands import common
     from nlp_isac.cli.commands.run import format_table
 
-    sc, res = storage.read_results(multi_file)
+    sc, res = results_file.read_results(multi_file)
     text = format_table(res, scenario=sc).splitlines()
     assert text[0] == ("2 targets, 2 eavesdroppers (error disks 5, 10 m): rates are the worst "
                        "case over every eavesdropper and every position of its disk; energy "
@@ -528,7 +532,7 @@ def test_paper_scenario_keeps_the_papers_csv_columns() -> None:
 def test_reproduce_checks_read_every_node(multi_file: Path) -> None:
     from nlp_isac.cli.commands import reproduce
 
-    sc, res = storage.read_results(multi_file)
+    sc, res = results_file.read_results(multi_file)
     checks = {c.name: c for c in reproduce.paper_checks(sc, res, "joint_nlp", slot=4)}
     arc = checks["proposed: arc toward user and targets, away from the eavesdroppers"]
     for name in ("user", "target1", "target2", "eavesdropper1", "eavesdropper2"):

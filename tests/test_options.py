@@ -13,10 +13,10 @@ from nlp_isac.cli import app as cli
 from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
 from nlp_isac.methods import api
 from nlp_isac.methods import registry as schemes
 from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
+from nlp_isac.study.data import SweepConfig
 
 SC = Scenario(slots=6)
 
@@ -166,7 +166,7 @@ def test_defaults_come_from_the_dataclasses() -> None:
 
 def test_sweep_config_rejects_bad_options_before_writing(tmp_path: Path,
                                                          no_solve: list[str]) -> None:
-    cfg = storage.SweepConfig(antennas=(2,), runs=1, base=SC,
+    cfg = SweepConfig(antennas=(2,), runs=1, base=SC,
                               options={"beamforming": {"solver": "clarabl"}})
     with pytest.raises(ScenarioError, match="did you mean 'clarabel'"):
         cfg.validate()
@@ -179,7 +179,7 @@ def test_sweep_config_rejects_bad_options_before_writing(tmp_path: Path,
 def test_sweep_options_are_canonical(tmp_path: Path) -> None:
     from nlp_isac.cli.commands import sweep as sweep_cmd
 
-    def cfg(text: str) -> storage.SweepConfig:
+    def cfg(text: str) -> SweepConfig:
         args = cli.build_parser().parse_args(["sweep", "--out", str(tmp_path / "s.h5"),
                                               "--antennas", "2", "--runs", "1",
                                               "--options", text])

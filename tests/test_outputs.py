@@ -17,10 +17,11 @@ from nlp_isac.cli import app as cli
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
-from nlp_isac.io import storage
+from nlp_isac.io import h5, lock, results_file
 from nlp_isac.methods import api
 from nlp_isac.methods.registry import finalize
-from nlp_isac.study import sweep
+from nlp_isac.study import sweep, sweep_file
+from nlp_isac.study.data import SweepConfig, SweepData
 
 TINY = Scenario(slots=6)
 
@@ -65,7 +66,7 @@ def enospc(monkeypatch: pytest.MonkeyPatch, after_calls: int = 0) -> None:
             raise OSError(errno.ENOSPC, "No space left on device")
         return os.write(fd, data)
 
-    monkeypatch.setattr(storage, "_os_write", write)
+    monkeypatch.setattr(h5, "_os_write", write)
 
 
 # =========================================================================== run / compare
@@ -79,8 +80,8 @@ def test_outputs_that_are_not_ours_are_refused_before_solving(
         out.write_text("my notes", encoding="utf-8")
     elif victim == "sweep":
         out = tmp_path / "study.h5"
-        cfg = storage.SweepConfig(antennas=(2,), runs=1, seed=0, base=TINY)
-        storage.write_sweep(out, storage.SweepData.empty(cfg))
+        cfg = SweepConfig(antennas=(2,), runs=1, seed=0, base=TINY)
+        sweep_file.write_sweep(out, SweepData.empty(cfg))
     elif victim == "scenario":
         out = tiny_toml
     elif victim == "directory":
@@ -115,9 +116,9 @@ def test_existing_results_need_force_or_append(tmp_path: Path, tiny_toml: Path,
     assert "--force" in one_error_line(capsys.readouterr().err)
     assert out.read_bytes() == first
     assert run_cli(*base, "--schemes", "mrt", "--append") == 0          # adds mrt
-    assert set(storage.read_results(out)[1]) == {("straight_flight", "ao"), ("mrt", "ao")}
+    assert set(results_file.read_results(out)[1]) == {("straight_flight", "ao"), ("mrt", "ao")}
     assert run_cli(*base, "--schemes", "mrt", "--force") == 0           # replaces the file
-    assert set(storage.read_results(out)[1]) == {("mrt", "ao")}
+    assert set(results_file.read_results(out)[1]) == {("mrt", "ao")}
     other = tmp_path / "other.toml"
     other.write_text(TINY.replace(antennas=3).to_toml(), encoding="utf-8")
     capsys.readouterr()
@@ -146,12 +147,12 @@ def test_full_disk_exit_1_one_line_old_file_intact(tmp_path: Path, tiny_toml: Pa
 def test_sweep_on_a_full_disk_tells_the_true_count(tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "s.h5"
-    cfg = storage.SweepConfig(antennas=(2,), runs=4, seed=0, base=TINY,
+    cfg = SweepConfig(antennas=(2,), runs=4, seed=0, base=TINY,
                               options={"ao": {"max_outer": 1}}, schemes=("mrt",))
     enospc(monkeypatch, after_calls=2)         # the empty file and one instance fit
     with pytest.raises(OutputWriteError) as info:
         sweep.run_sweep(cfg, out)
-    stored = int(storage.read_sweep(out).finished().sum())
+    stored = int(sweep_file.read_sweep(out).finished().sum())
     assert stored == 1
     assert f"{stored}/4 instances are stored" in str(info.value)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]   # no temp, no lock
@@ -161,15 +162,15 @@ def test_sweep_lock_holds_through_a_symlink_and_leaves_no_lock_file(tmp_path: Pa
     real = tmp_path / "real.h5"
     link = tmp_path / "link.h5"
     link.symlink_to(real)
-    with storage.sweep_lock(real):
+    with lock.sweep_lock(real):
         with pytest.raises(ResultsFileError, match="another sweep"), \
-                storage.sweep_lock(link):
+                lock.sweep_lock(link):
             pass
         assert (tmp_path / ".real.h5.lock").exists()
     assert not (tmp_path / ".real.h5.lock").exists()
-    with storage.sweep_lock(link):      # free again
+    with lock.sweep_lock(link):      # free again
         pass
-    cfg = storage.SweepConfig(antennas=(2,), runs=1, seed=0, base=TINY, schemes=("mrt",),
+    cfg = SweepConfig(antennas=(2,), runs=1, seed=0, base=TINY, schemes=("mrt",),
                               options={"ao": {"max_outer": 1}})
     sweep.run_sweep(cfg, link)
     assert link.is_symlink() and real.is_file()                 # the link stays a link
@@ -186,7 +187,7 @@ def verified_file(tmp_path: Path) -> Path:
                  sensing_security=True)
     assert r.verified
     path = tmp_path / "good.h5"
-    storage.write_results(path, sc, [r])
+    results_file.write_results(path, sc, [r])
     return path
 
 
@@ -236,11 +237,11 @@ def test_wrong_shapes_and_links_exit_2_and_leave_nothing(verified_file: Path, tm
     assert cli.main(["figures", "--results", str(verified_file), "--out", str(out)]) == 2
     assert not out.exists()
     linked = tmp_path / "linked.h5"
-    storage.write_results(linked, TINY, [])
+    results_file.write_results(linked, TINY, [])
     with h5py.File(linked, "r+") as f:
         f["solutions/evil"] = h5py.ExternalLink(str(verified_file), "/solutions/proposed")
     with pytest.raises(ResultsFileError, match="external link"):
-        storage.read_results(linked)
+        results_file.read_results(linked)
 
 
 def test_failure_while_writing_leaves_no_partial_folder(verified_file: Path, tmp_path: Path,
@@ -270,17 +271,17 @@ def test_failure_while_writing_leaves_no_partial_folder(verified_file: Path, tmp
 
 def test_sweep_file_with_garbage_status_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "s.h5"
-    cfg = storage.SweepConfig(antennas=(2,), runs=2, seed=0, base=TINY, schemes=("mrt",))
-    storage.write_sweep(path, storage.SweepData.empty(cfg))
+    cfg = SweepConfig(antennas=(2,), runs=2, seed=0, base=TINY, schemes=("mrt",))
+    sweep_file.write_sweep(path, SweepData.empty(cfg))
     with h5py.File(path, "r+") as f:
         f["sweep/status"][0, 0, 0] = "done!!"
         f["sweep/avg_secrecy_rate_bps_hz"][0, 0, 0] = 250002.94
     with pytest.raises(ResultsFileError, match="unknown values"):
-        storage.read_sweep(path)
+        sweep_file.read_sweep(path)
     with h5py.File(path, "r+") as f:
         f["sweep/status"][0, 0, 0] = "not_run"
     with pytest.raises(ResultsFileError, match="not solved"):
-        storage.read_sweep(path)
+        sweep_file.read_sweep(path)
 
 
 @pytest.mark.parametrize("dpi", ["0", "100000"])

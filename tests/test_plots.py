@@ -14,11 +14,12 @@ from matplotlib.image import AxesImage
 from nlp_isac.cli import app as cli
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
+from nlp_isac.io import results_file
 from nlp_isac.methods.api import solve_schemes
 from nlp_isac.model import secrecy as model
 from nlp_isac.report import plots
-from nlp_isac.study import analysis
+from nlp_isac.study import analysis, sweep_file
+from nlp_isac.study.data import INFEASIBLE_INPUT, SweepConfig, SweepData
 
 SC = Scenario(slots=8)
 SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
@@ -32,17 +33,17 @@ def results() -> dict[tuple[str, str], Result]:
 
 
 @pytest.fixture(scope="module")
-def sweep_data() -> storage.SweepData:
+def sweep_data() -> SweepData:
     """A synthetic sweep (no solver): 4 schemes, M = 4, 6, 8, 5 runs."""
-    cfg = storage.SweepConfig(antennas=(4, 6, 8), runs=5, seed=0)
-    d = storage.SweepData.empty(cfg)
+    cfg = SweepConfig(antennas=(4, 6, 8), runs=5, seed=0)
+    d = SweepData.empty(cfg)
     rng = np.random.default_rng(1)
     for s in range(4):
         d.rate_bps_hz[s] = (np.array([3.0, 4.0, 5.0])[:, None] - 0.7 * s
                             + 0.2 * rng.standard_normal((3, 5)))
     d.rate_bps_hz[3, 0, 4] = np.nan
     d.status[:] = "converged"
-    d.status[3, 0, 4] = storage.INFEASIBLE_INPUT
+    d.status[3, 0, 4] = INFEASIBLE_INPUT
     d.message[3, 0, 4] = "gamma_t: no beam"
     d.instance_time_s[:] = 1.0
     return d
@@ -52,8 +53,8 @@ def sweep_data() -> storage.SweepData:
 def files(tmp_path_factory: pytest.TempPathFactory, results, sweep_data
           ) -> tuple[Path, Path]:
     folder = tmp_path_factory.mktemp("files")
-    res = storage.write_results(folder / "paper.h5", SC, results)
-    sw = storage.write_sweep(folder / "sweep.h5", sweep_data)
+    res = results_file.write_results(folder / "paper.h5", SC, results)
+    sw = sweep_file.write_sweep(folder / "sweep.h5", sweep_data)
     return res, sw
 
 
@@ -237,7 +238,7 @@ def test_export_command(files, results, sweep_data, tmp_path: Path) -> None:
     with (out / "sweep_runs.csv").open() as fh:
         runs = list(csv.DictReader(fh))
     assert len(runs) == 4 * 3 * 5
-    nan_row = next(x for x in runs if x["status"] == storage.INFEASIBLE_INPUT)
+    nan_row = next(x for x in runs if x["status"] == INFEASIBLE_INPUT)
     assert nan_row["avg_secrecy_rate_bps_hz"] == ""  # NaN is an empty field
     assert nan_row["message"] == "gamma_t: no beam" and nan_row["scheme"] == "mrt"
     # every row names the sweep's method and seed
@@ -298,8 +299,8 @@ def test_pdf_fonts_are_truetype_not_type3(results, tmp_path: Path) -> None:
 
 
 def test_degenerate_sweeps_get_sensible_limits() -> None:
-    cfg = storage.SweepConfig(antennas=(4,), runs=1, seed=0)
-    d = storage.SweepData.empty(cfg)
+    cfg = SweepConfig(antennas=(4,), runs=1, seed=0)
+    d = SweepData.empty(cfg)
     d.rate_bps_hz[:, 0, 0] = [3.3, 3.31, 2.5, 0.3]
     fig, ax = plots.plot_secrecy_vs_antennas(d)
     assert ax.get_ylim()[0] == 0.0 and ax.get_ylim()[1] >= 3.31
@@ -324,8 +325,8 @@ def test_figures_command_width(files, tmp_path: Path, capsys) -> None:
 def test_one_run_has_no_interval(tmp_path: Path) -> None:
     """n = 1: the mean is the run, its spread and 95 % interval are undefined (NaN, an empty
     CSV field), not zero."""
-    cfg = storage.SweepConfig(antennas=(4, 6), runs=2, seed=0, schemes=("proposed",))
-    d = storage.SweepData.empty(cfg)
+    cfg = SweepConfig(antennas=(4, 6), runs=2, seed=0, schemes=("proposed",))
+    d = SweepData.empty(cfg)
     d.rate_bps_hz[0] = [[3.0, np.nan], [4.0, 5.0]]
     summ = analysis.summarize(d)
     assert summ["n"].tolist() == [[1, 2]] and summ["mean"][0, 0] == 3.0

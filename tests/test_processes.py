@@ -20,8 +20,7 @@ import pytest
 
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
-from nlp_isac.study import executors
+from nlp_isac.study import executors, sweep_file
 
 REPO = Path(__file__).resolve().parents[1]
 #: The command line in a child process; SIGINT gets Python's default handler even when this
@@ -256,7 +255,7 @@ def test_ctrl_c_with_a_local_dask_cluster_prints_one_line(tmp_path: Path, tiny: 
     stored = int(DONE.match(([first] + progress)[-1])[1])  # type: ignore[index]
     assert last == (f"nlp-isac: interrupted: {stored}/60 instances are stored in d.h5 (run the "
                     "same command to resume)"), lines
-    assert int(storage.read_sweep(tmp_path / "d.h5").finished().sum()) == stored
+    assert int(sweep_file.read_sweep(tmp_path / "d.h5").finished().sum()) == stored
 
 
 #: Child code sending a terminal's Ctrl-C (SIGINT to its process group) at a chosen moment

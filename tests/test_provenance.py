@@ -24,8 +24,9 @@ import nlp_isac
 from nlp_isac.cli import app as cli
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import provenance, storage
-from nlp_isac.study import sweep
+from nlp_isac.io import h5, provenance, results_file
+from nlp_isac.study import sweep, sweep_file
+from nlp_isac.study.data import InstanceResult, SweepConfig, SweepData
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = Path(nlp_isac.__file__).resolve().parent
@@ -209,7 +210,7 @@ def test_run_writes_the_provenance_into_the_file_and_the_json(
     assert_current(doc["provenance"])
     with h5py.File(out, "r") as f:
         assert_current_attrs(f.attrs)
-    assert storage.file_provenance(out) == (provenance.provenance(), provenance.provenance())
+    assert h5.file_provenance(out) == (provenance.provenance(), provenance.provenance())
 
 
 def test_appending_keeps_the_first_writes_provenance(tmp_path: Path,
@@ -217,37 +218,37 @@ def test_appending_keeps_the_first_writes_provenance(tmp_path: Path,
     path = tmp_path / "r.h5"
     with monkeypatch.context() as m:
         _old_provenance(m)
-        storage.write_results(path, TINY, [_result()])
-    assert storage.file_provenance(path) == (OLD, OLD)
-    storage.write_results(path, TINY, [dataclasses.replace(_result(), method="joint_nlp")],
+        results_file.write_results(path, TINY, [_result()])
+    assert h5.file_provenance(path) == (OLD, OLD)
+    results_file.write_results(path, TINY, [dataclasses.replace(_result(), method="joint_nlp")],
                           mode="a")
-    last, first = storage.file_provenance(path)
+    last, first = h5.file_provenance(path)
     assert last == provenance.provenance() and first == OLD
     with h5py.File(path, "r") as f:
         assert_current_attrs(f.attrs)
         assert f.attrs["nlp_isac_version"] == nlp_isac.__version__
-    _, res = storage.read_results(path)
+    _, res = results_file.read_results(path)
     assert set(res) == {("proposed", "ao"), ("proposed", "joint_nlp")}
 
 
 def test_files_without_provenance_still_read_and_append(tmp_path: Path) -> None:
     """The v1 fixture (and the files in data/) predate provenance."""
     v1 = Path(__file__).parent / "data" / "results_v1.h5"
-    assert storage.file_provenance(v1) == (None, None)
-    sc, res = storage.read_results(v1)
+    assert h5.file_provenance(v1) == (None, None)
+    sc, res = results_file.read_results(v1)
     path = tmp_path / "r.h5"
     shutil.copy(v1, path)
     with h5py.File(path, "a") as f:   # a foreign attribute, and one of a later version's
         f.attrs["note"] = "kept"
         f.attrs["version_future_lib"] = "9.9"
-    storage.write_results(path, sc, [dataclasses.replace(res[("proposed", "ao")],
+    results_file.write_results(path, sc, [dataclasses.replace(res[("proposed", "ao")],
                                                          method="copy")], mode="a")
-    last, first = storage.file_provenance(path)
+    last, first = h5.file_provenance(path)
     assert last == provenance.provenance() and first is None   # its first write is unknown
     with h5py.File(path, "r") as f:
         assert f.attrs["note"] == "kept" and "version_future_lib" not in f.attrs
-    assert len(storage.read_results(path)[1]) == 3
-    data = storage.read_sweep(Path(__file__).parent / "data" / "sweep_v1.h5")
+    assert len(results_file.read_results(path)[1]) == 3
+    data = sweep_file.read_sweep(Path(__file__).parent / "data" / "sweep_v1.h5")
     assert data.created_provenance is None and data.last_provenance is None
 
 
@@ -255,18 +256,18 @@ def test_a_sweep_resumed_by_another_version_is_the_same_sweep(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A sweep started by an older version resumes (provenance is not a setting); the file
     then holds the first write's record and the last one's."""
-    cfg = storage.SweepConfig(antennas=(2,), runs=2, seed=3, base=TINY,
+    cfg = SweepConfig(antennas=(2,), runs=2, seed=3, base=TINY,
                               schemes=("straight_flight",))
     path = tmp_path / "s.h5"
     with monkeypatch.context() as m:
         _old_provenance(m)
-        data = storage.SweepData.empty(cfg)
-        storage.write_sweep(path, data)
-    assert storage.file_provenance(path) == (OLD, OLD)
+        data = SweepData.empty(cfg)
+        sweep_file.write_sweep(path, data)
+    assert h5.file_provenance(path) == (OLD, OLD)
 
-    def fake_instance(task: sweep.InstanceTask) -> storage.InstanceResult:
+    def fake_instance(task: sweep.InstanceTask) -> InstanceResult:
         n = len(task.schemes)
-        return storage.InstanceResult(task.k, task.r, np.full(n, 1.5), ("converged",) * n,
+        return InstanceResult(task.k, task.r, np.full(n, 1.5), ("converged",) * n,
                                       np.full(n, 0.5), np.ones(n, dtype=np.int64), ("",) * n,
                                       0.01)
 
@@ -274,11 +275,11 @@ def test_a_sweep_resumed_by_another_version_is_the_same_sweep(
     data = sweep.run_sweep(cfg, path)
     assert data.finished().all()
     assert data.created_provenance == OLD and data.last_provenance == provenance.provenance()
-    back = storage.read_sweep(path)
+    back = sweep_file.read_sweep(path)
     assert back.created_provenance == OLD and back.last_provenance == provenance.provenance()
     with h5py.File(path, "r") as f:
         assert_current_attrs(f.attrs)
-    storage.check_same_sweep(path, back, cfg, cfg.positions())   # no difference
+    sweep_file.check_same_sweep(path, back, cfg, cfg.positions())   # no difference
 
 
 # =========================================================================== --version
@@ -318,9 +319,9 @@ def test_every_writer_records_the_provenance() -> None:
     missing = []
     for path in sorted([*ROOT.glob("scripts/*.py"), *(ROOT / "nlp_isac").rglob("*.py")]):
         text = path.read_text(encoding="utf-8")
-        if path.name == "provenance.py":
-            continue
-        h5_writes = re.search(r"h5py\.File\([^)]*[\"']w[\"']|with atomic_h5\(", text)
+        if path.name == "provenance.py" or path.as_posix().endswith("nlp_isac/io/h5.py"):
+            continue  # the plumbing: its callers record the provenance
+        h5_writes = re.search(r"h5py\.File\([^)]*[\"']w[\"']|with (h5\.)?atomic_h5\(", text)
         if h5_writes and "to_attrs(" not in text:
             missing.append(f"{path.name}: HDF5 without provenance.to_attrs")
         for n, line in enumerate(text.splitlines(), 1):
@@ -362,7 +363,7 @@ def test_optimality_gap_keeps_the_first_writes_provenance(
         {m: 0.0 for m in og.METHODS}))
     monkeypatch.setattr(og, "plot", lambda *a, **k: None)
     assert og.main(["--runs", "2", "--antennas", "4", "--seed", "1", "--out", str(path)]) == 0
-    last, first = storage.file_provenance(path)
+    last, first = h5.file_provenance(path)
     assert last == provenance.provenance() and first == OLD
     assert og._read(path, 1, [4], 2, dict(og.NODE_ATTRS))[2].all()
 

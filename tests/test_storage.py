@@ -1,4 +1,4 @@
-"""Tests of the HDF5 results storage (nlp_isac.io.storage)."""
+"""Tests of the HDF5 plumbing (nlp_isac.io.h5) and the results file (nlp_isac.io.results_file)."""
 
 from __future__ import annotations
 
@@ -15,14 +15,9 @@ import nlp_isac
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
-from nlp_isac.io.storage import (
-    atomic_h5,
-    open_results_file,
-    read_results,
-    read_scenario,
-    write_results,
-)
+from nlp_isac.io import h5, results_file
+from nlp_isac.io.h5 import atomic_h5, open_h5
+from nlp_isac.io.results_file import read_results, read_scenario, write_results
 from nlp_isac.methods.registry import finalize
 from nlp_isac.model import secrecy as model
 
@@ -66,8 +61,8 @@ def assert_results_equal(got: Result, want: Result) -> None:
         assert np.isnan(got.avg_secrecy_rate_bps_hz)
     else:
         assert got.avg_secrecy_rate_bps_hz == want.avg_secrecy_rate_bps_hz
-    assert got.stats == json.loads(json.dumps(storage._jsonable(want.stats)))
-    assert got.history == json.loads(json.dumps(storage._jsonable(want.history)))
+    assert got.stats == json.loads(json.dumps(results_file._jsonable(want.stats)))
+    assert got.history == json.loads(json.dumps(results_file._jsonable(want.history)))
     assert got.iterations == want.iterations
     assert got.solve_time_s == pytest.approx(want.solve_time_s, nan_ok=True)
 
@@ -129,7 +124,7 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
         assert json.loads(g.attrs["stats_json"])["iterations"] == 7
         assert json.loads(g.attrs["history_json"])[0] == {"it": 1, "obj": 1.5}
         # version 3: the node table and the per-slot report of the paper's three nodes
-        assert [storage.attr_str(v) for v in f["role"][()]] == list(storage.PAPER_ROLES)
+        assert [h5.attr_str(v) for v in f["role"][()]] == list(h5.PAPER_ROLES)
         np.testing.assert_array_equal(f["positions_m"][()], SC.nodes_m)
         assert g["worst_eavesdropper"].shape == (N,) and g["target_margin"].shape == (1, N)
         assert g["rate_eavesdroppers_bps_hz"].shape == (1, N)
@@ -234,7 +229,7 @@ def test_failure_mid_write_keeps_previous_file(tmp_path: Path, monkeypatch: pyte
     write_results(path, SC, [r1])
     before = path.read_bytes()
 
-    real = storage._write_solution
+    real = results_file._write_solution
     calls = []
 
     def failing(sols: h5py.Group, r: Result, sc: Scenario) -> None:
@@ -243,7 +238,7 @@ def test_failure_mid_write_keeps_previous_file(tmp_path: Path, monkeypatch: pyte
         if len(calls) == 2:
             raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(storage, "_write_solution", failing)
+    monkeypatch.setattr(results_file, "_write_solution", failing)
     with pytest.raises(RuntimeError, match="disk on fire"):
         write_results(path, SC, [random_result("proposed", "ao", 5),
                                  random_result("proposed", "x", 6),
@@ -261,7 +256,7 @@ def test_failure_on_first_write_leaves_no_target(tmp_path: Path,
     def boom(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(storage, "_write_header", boom)
+    monkeypatch.setattr(results_file, "_write_header", boom)
     path = tmp_path / "res.h5"
     with pytest.raises(KeyboardInterrupt):
         write_results(path, SC, [random_result()])
@@ -276,7 +271,7 @@ def test_atomic_h5_renames_on_success_and_cleans_on_error(tmp_path: Path) -> Non
         f.attrs["format_version"] = 1
         f["x"] = np.arange(3)
     assert tmp_files(tmp_path) == []
-    with open_results_file(path, "nlp_isac-sweep") as g:
+    with open_h5(path, "nlp_isac-sweep") as g:
         assert list(g["x"][()]) == [0, 1, 2]
     before = path.read_bytes()
     with pytest.raises(ValueError, match="stop"), atomic_h5(path) as f:
@@ -336,7 +331,7 @@ def test_foreign_hdf5_file(tmp_path: Path) -> None:
 def test_wrong_format_and_version(tmp_path: Path) -> None:
     path = write_results(tmp_path / "res.h5", SC, [random_result()])
     with pytest.raises(ResultsFileError, match="expected 'nlp_isac-sweep'"):
-        open_results_file(path, "nlp_isac-sweep")
+        open_h5(path, "nlp_isac-sweep")
     with h5py.File(path, "a") as f:
         f.attrs["format_version"] = 99
     with pytest.raises(ResultsFileError, match="version 99"):
@@ -419,7 +414,7 @@ def enospc_after(monkeypatch: pytest.MonkeyPatch, nbytes: int) -> None:
         left[0] -= n
         return n
 
-    monkeypatch.setattr(storage, "_os_write", write)
+    monkeypatch.setattr(h5, "_os_write", write)
 
 
 @pytest.mark.parametrize("mode", ["w", "a"])

@@ -22,15 +22,25 @@ import pytest
 
 from nlp_isac.cli import app as cli
 from nlp_isac.cli.commands import common
+from nlp_isac.cli.commands.sweep import FLAGS
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.scenario import Scenario, random_positions
-from nlp_isac.io import storage
-from nlp_isac.methods import registry as schemes_mod
-from nlp_isac.study import analysis, executors, sweep
+from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.io import lock, results_file
+from nlp_isac.study import analysis, executors, sweep, sweep_file
+from nlp_isac.study.data import (
+    ERROR,
+    INFEASIBLE_INPUT,
+    NOT_RUN,
+    PAPER_ANTENNAS,
+    InstanceResult,
+    SweepConfig,
+    SweepData,
+)
 
 BASE = Scenario(slots=6)
 OPTIONS = {"ao": {"max_outer": 2}}
-TINY = storage.SweepConfig(antennas=(2, 3), runs=2, seed=3, base=BASE, options=OPTIONS)
+TINY = SweepConfig(antennas=(2, 3), runs=2, seed=3, base=BASE, options=OPTIONS)
 
 
 def cli_args(out: Path, toml: Path, *extra: str) -> list[str]:
@@ -47,11 +57,11 @@ def base_toml(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> storage.SweepData:
+def reference(tmp_path_factory: pytest.TempPathFactory) -> SweepData:
     """The tiny sweep, uninterrupted and in-process."""
     out = tmp_path_factory.mktemp("ref") / "ref.h5"
     sweep.run_sweep(TINY, out)
-    return storage.read_sweep(out)
+    return sweep_file.read_sweep(out)
 
 
 #: Relative agreement of two solves of one instance in processes with different histories
@@ -61,7 +71,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> storage.SweepData:
 SOLVE_RTOL = 1e-9
 
 
-def assert_same_numbers(a: storage.SweepData, b: storage.SweepData) -> None:
+def assert_same_numbers(a: SweepData, b: SweepData) -> None:
     np.testing.assert_allclose(a.rate_bps_hz, b.rate_bps_hz, rtol=SOLVE_RTOL, atol=1e-9)
     assert a.finished().all() and b.finished().all()
     assert set(a.status.ravel()) <= {"converged", "acceptable", "iteration_limit"}
@@ -69,11 +79,11 @@ def assert_same_numbers(a: storage.SweepData, b: storage.SweepData) -> None:
     assert a.config == b.config
 
 
-def fake_instance(task: sweep.InstanceTask) -> storage.InstanceResult:
+def fake_instance(task: sweep.InstanceTask) -> InstanceResult:
     """A deterministic stand-in for `solve_instance` (no solver)."""
     n = len(task.schemes)
     rate = np.array([task.scenario.antennas + 0.1 * task.r + 0.01 * i for i in range(n)])
-    return storage.InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
+    return InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
                                   np.ones(n, dtype=np.int64), ("",) * n, 0.01)
 
 
@@ -107,13 +117,17 @@ def test_positions_are_uniform_paired_and_prefix_stable() -> None:
     ({"method": "nope"}, "--method"),
 ])
 def test_bad_settings_are_rejected(changes: dict, option: str) -> None:
+    """The message names the field, or the flag the command line gives as its label."""
+    cfg = SweepConfig(**{**dict(antennas=(2,), runs=1), **changes})
+    with pytest.raises(ScenarioError, match=option.removeprefix("--")):
+        cfg.validate()
     with pytest.raises(ScenarioError, match=option):
-        storage.SweepConfig(**{**dict(antennas=(2,), runs=1), **changes}).validate()
+        cfg.validate(FLAGS)
 
 
 def test_parse_int_list() -> None:
-    assert common.parse_int_list("4,6,...,18") == storage.PAPER_ANTENNAS
-    assert common.parse_int_list("4:18:2") == storage.PAPER_ANTENNAS
+    assert common.parse_int_list("4,6,...,18") == PAPER_ANTENNAS
+    assert common.parse_int_list("4:18:2") == PAPER_ANTENNAS
     assert common.parse_int_list("2, 3") == (2, 3)
     for bad in ("a,b", "4,...,18", "4,6,...,17", "4:x"):
         with pytest.raises(ScenarioError, match="--antennas"):
@@ -121,7 +135,7 @@ def test_parse_int_list() -> None:
 
 
 # =========================================================================== real solves
-def test_sweep_file_layout_and_paired_results(reference: storage.SweepData, tmp_path: Path
+def test_sweep_file_layout_and_paired_results(reference: SweepData, tmp_path: Path
                                               ) -> None:
     S, K, R = TINY.shape
     d = reference
@@ -134,9 +148,9 @@ def test_sweep_file_layout_and_paired_results(reference: storage.SweepData, tmp_
                   >= d.rate_bps_hz[idx["proposed"]] - 1e-9)
     assert np.all(d.instance_time_s > 0)
     path = tmp_path / "copy.h5"
-    storage.write_sweep(path, d)
+    sweep_file.write_sweep(path, d)
     with h5py.File(path, "r") as f:
-        assert f.attrs["format"] == storage.SWEEP_FORMAT
+        assert f.attrs["format"] == sweep_file.SWEEP_FORMAT
         g = f["sweep"]
         assert g["antennas"][()].tolist() == [2, 3]
         assert [s.decode() for s in g["scheme"][()]] == list(TINY.schemes)
@@ -145,34 +159,34 @@ def test_sweep_file_layout_and_paired_results(reference: storage.SweepData, tmp_
             assert g[name].shape == (S, K, R)
         assert int(g.attrs["seed"]) == 3 and g.attrs["method"] == "ao"
         assert g.attrs["nlp_isac_version"]
-    again = storage.read_sweep(path)
+    again = sweep_file.read_sweep(path)
     assert again.config == TINY
     assert_same_numbers(again, d)
 
 
-def test_interrupted_sweep_resumes_with_the_same_numbers(reference: storage.SweepData,
+def test_interrupted_sweep_resumes_with_the_same_numbers(reference: SweepData,
                                                          tmp_path: Path) -> None:
     out = tmp_path / "s.h5"
     commits: list[tuple[int, int]] = []
 
-    def stop_after_two(data: storage.SweepData, res: storage.InstanceResult | None) -> None:
+    def stop_after_two(data: SweepData, res: InstanceResult | None) -> None:
         commits.append((res.k, res.r))
         if len(commits) == 2:
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
         sweep.run_sweep(TINY, out, progress=False, on_commit=stop_after_two)
-    partial = storage.read_sweep(out)
+    partial = sweep_file.read_sweep(out)
     done = partial.finished()
     assert int(done.sum()) == 2
     assert np.isnan(partial.rate_bps_hz[:, ~partial.finished()]).all()
-    assert set(partial.status[:, ~partial.finished()].ravel()) == {storage.NOT_RUN}
+    assert set(partial.status[:, ~partial.finished()].ravel()) == {NOT_RUN}
     resumed: list[tuple[int, int]] = []
     sweep.run_sweep(TINY, out, progress=False,
                     on_commit=lambda d, r: resumed.append((r.k, r.r)))
     assert sorted(resumed + commits) == sorted((k, r) for k in range(2) for r in range(2))
     assert not set(resumed) & set(commits)  # finished runs are not redone
-    final = storage.read_sweep(out)
+    final = sweep_file.read_sweep(out)
     for name in ("rate_bps_hz", "status", "solve_time_s", "iterations", "instance_time_s"):
         np.testing.assert_array_equal(getattr(final, name)[..., done],
                                       getattr(partial, name)[..., done])  # kept bit-exact
@@ -180,7 +194,7 @@ def test_interrupted_sweep_resumes_with_the_same_numbers(reference: storage.Swee
     assert_same_numbers(final, reference)
 
 
-def test_killed_sweep_process_resumes(reference: storage.SweepData, base_toml: Path,
+def test_killed_sweep_process_resumes(reference: SweepData, base_toml: Path,
                                       tmp_path: Path) -> None:
     """SIGKILL the CLI mid-sweep: the file stays valid, the same command finishes it."""
     out = tmp_path / "killed.h5"
@@ -189,31 +203,31 @@ def test_killed_sweep_process_resumes(reference: storage.SweepData, base_toml: P
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
-            if out.exists() and storage.read_sweep(out).finished().sum() >= 1:
+            if out.exists() and sweep_file.read_sweep(out).finished().sum() >= 1:
                 break
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait(timeout=30)
-    left = storage.read_sweep(out)  # valid after a kill at an arbitrary point
+    left = sweep_file.read_sweep(out)  # valid after a kill at an arbitrary point
     assert left.finished().sum() >= 1
     assert cli.main(cli_args(out, base_toml)) == 0
-    assert_same_numbers(storage.read_sweep(out), reference)
+    assert_same_numbers(sweep_file.read_sweep(out), reference)
     assert not list(tmp_path.glob(".killed.h5.*.tmp"))  # stale temporary files removed
 
 
 #: The M = 2 half of the tiny study (its instances are those of `TINY` at k = 0).
-HALF = storage.SweepConfig(antennas=(2,), runs=2, seed=3, base=BASE, options=OPTIONS)
+HALF = SweepConfig(antennas=(2,), runs=2, seed=3, base=BASE, options=OPTIONS)
 
 
-def assert_matches_reference_half(data: storage.SweepData, reference: storage.SweepData) -> None:
+def assert_matches_reference_half(data: SweepData, reference: SweepData) -> None:
     assert data.finished().all()
     np.testing.assert_array_equal(data.positions_m, reference.positions_m)
     np.testing.assert_allclose(data.rate_bps_hz[:, 0], reference.rate_bps_hz[:, 0],
                                rtol=SOLVE_RTOL, atol=1e-9)
 
 
-def test_local_process_pool_two_workers(reference: storage.SweepData, tmp_path: Path) -> None:
+def test_local_process_pool_two_workers(reference: SweepData, tmp_path: Path) -> None:
     before = {k: os.environ.get(k) for k in executors.THREAD_ENV}
     with executors.local_process_pool(2) as ex:
         env = [ex.submit(os.getenv, k).result() for k in executors.THREAD_ENV]
@@ -223,7 +237,7 @@ def test_local_process_pool_two_workers(reference: storage.SweepData, tmp_path: 
     assert_matches_reference_half(data, reference)
 
 
-def test_dask_local_cluster_two_workers(reference: storage.SweepData, tmp_path: Path) -> None:
+def test_dask_local_cluster_two_workers(reference: SweepData, tmp_path: Path) -> None:
     import distributed  # noqa: F401  (the test extra installs it: missing is a failure)
 
     with executors.dask_executor("local", workers=2) as ex:
@@ -232,15 +246,15 @@ def test_dask_local_cluster_two_workers(reference: storage.SweepData, tmp_path: 
         env = ex.submit(os.getenv, "OMP_NUM_THREADS").result()
     assert os.getpid() not in pids  # ran on the cluster's worker processes
     assert env == "1"
-    assert_matches_reference_half(storage.read_sweep(tmp_path / "dask.h5"), reference)
+    assert_matches_reference_half(sweep_file.read_sweep(tmp_path / "dask.h5"), reference)
     assert_matches_reference_half(data, reference)
 
 
 def test_infeasible_thresholds_are_recorded_not_raised(tmp_path: Path) -> None:
-    cfg = storage.SweepConfig(antennas=(2,), runs=2, seed=0, base=Scenario(slots=6, gamma_t=1.0),
+    cfg = SweepConfig(antennas=(2,), runs=2, seed=0, base=Scenario(slots=6, gamma_t=1.0),
                             options=OPTIONS)
     data = sweep.run_sweep(cfg, tmp_path / "inf.h5")
-    assert set(data.status.ravel()) == {storage.INFEASIBLE_INPUT}
+    assert set(data.status.ravel()) == {INFEASIBLE_INPUT}
     assert np.isnan(data.rate_bps_hz).all()
     assert "gamma_t" in data.message[0, 0, 0]
     assert data.finished().all()  # not retried on resume
@@ -268,10 +282,10 @@ def test_one_infeasible_scheme_leaves_the_others(monkeypatch: pytest.MonkeyPatch
         real(sc, names, method)
 
     monkeypatch.setattr(api, "check_inputs", check)
-    cfg = storage.SweepConfig(antennas=(2,), runs=1, seed=3, base=BASE, options=OPTIONS,
+    cfg = SweepConfig(antennas=(2,), runs=1, seed=3, base=BASE, options=OPTIONS,
                             schemes=("proposed", "no_sensing_security", "mrt"))
     data = sweep.run_sweep(cfg, tmp_path / "one.h5")
-    assert data.status[2, 0, 0] == storage.INFEASIBLE_INPUT
+    assert data.status[2, 0, 0] == INFEASIBLE_INPUT
     assert np.isnan(data.rate_bps_hz[2, 0, 0])
     assert np.isfinite(data.rate_bps_hz[:2, 0, 0]).all()
     assert data.rate_bps_hz[1, 0, 0] >= data.rate_bps_hz[0, 0, 0] - 1e-9
@@ -289,7 +303,7 @@ def test_existing_file_with_other_settings_is_refused(monkeypatch: pytest.Monkey
                                                   "schemes"),
                           ({"options": {}}, "options"),
                           ({"base": Scenario(slots=7)}, "slots")):
-        cfg = storage.SweepConfig(**{**TINY.__dict__, **changes})
+        cfg = SweepConfig(**{**TINY.__dict__, **changes})
         with pytest.raises(ResultsFileError, match=word) as exc:
             sweep.run_sweep(cfg, out)
         assert "another --out" in str(exc.value)
@@ -306,7 +320,7 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
                                                 caplog: pytest.LogCaptureFixture) -> None:
     calls = {"n": 0}
 
-    def flaky(task: sweep.InstanceTask) -> storage.InstanceResult:
+    def flaky(task: sweep.InstanceTask) -> InstanceResult:
         calls["n"] += 1
         if (task.k, task.r) == (1, 0):
             raise RuntimeError("boom")
@@ -316,18 +330,18 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
     out = tmp_path / "e.h5"
     with caplog.at_level("WARNING", logger="nlp_isac.study.sweep"):
         data = sweep.run_sweep(TINY, out)
-    assert set(data.status[:, 1, 0]) == {storage.ERROR}
+    assert set(data.status[:, 1, 0]) == {ERROR}
     assert "RuntimeError: boom" in data.message[0, 1, 0]
     assert "failed in the worker" in caplog.text
     assert data.pending() == [(1, 0)]
     monkeypatch.setattr(sweep, "solve_instance", fake_instance)
     data = sweep.run_sweep(TINY, out)
-    assert data.pending() == [] and storage.ERROR not in data.counts()
+    assert data.pending() == [] and ERROR not in data.counts()
 
 
 def test_a_second_driver_on_the_same_file_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "locked.h5"
-    with storage.sweep_lock(out), pytest.raises(ResultsFileError, match="another sweep"):
+    with lock.sweep_lock(out), pytest.raises(ResultsFileError, match="another sweep"):
         sweep.run_sweep(TINY, out)
 
 
@@ -361,30 +375,30 @@ def test_corrupt_foreign_and_truncated_files(monkeypatch: pytest.MonkeyPatch,
     junk = tmp_path / "junk.h5"
     junk.write_bytes(b"this is not HDF5" * 100)
     with pytest.raises(ResultsFileError, match="junk.h5"):
-        storage.read_sweep(junk)
+        sweep_file.read_sweep(junk)
     with pytest.raises(ResultsFileError):
         sweep.run_sweep(TINY, junk)
     assert junk.read_bytes() == b"this is not HDF5" * 100  # never overwritten
     results = tmp_path / "results.h5"
-    storage.write_results(results, BASE, [])
+    results_file.write_results(results, BASE, [])
     with pytest.raises(ResultsFileError, match="expected 'nlp_isac-sweep'"):
-        storage.read_sweep(results)
+        sweep_file.read_sweep(results)
     good = tmp_path / "good.h5"
     sweep.run_sweep(TINY, good)
     truncated = tmp_path / "truncated.h5"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(ResultsFileError, match="truncated.h5"):
-        storage.read_sweep(truncated)
+        sweep_file.read_sweep(truncated)
     broken = tmp_path / "broken.h5"
     broken.write_bytes(good.read_bytes())
     with h5py.File(broken, "a") as f:
         del f["sweep/status"]
     with pytest.raises(ResultsFileError, match="status"):
-        storage.read_sweep(broken)
+        sweep_file.read_sweep(broken)
     with h5py.File(broken, "a") as f:
         f["sweep/status"] = np.zeros((1, 1, 1), dtype="S3")
     with pytest.raises(ResultsFileError, match="shape"):
-        storage.read_sweep(broken)
+        sweep_file.read_sweep(broken)
     code = cli.main(["sweep", "--antennas", "2,3", "--runs", "2", "--out", str(junk),
                      "--no-progress"])
     assert code == 2 and "junk.h5" in capsys.readouterr().err
@@ -409,8 +423,8 @@ def test_cli_bad_input_is_one_line_exit_2(extra: list[str], word: str, tmp_path:
 
 
 def test_summary_and_floor_checks() -> None:
-    cfg = storage.SweepConfig(antennas=(4, 6), runs=3, seed=0)
-    d = storage.SweepData.empty(cfg)
+    cfg = SweepConfig(antennas=(4, 6), runs=3, seed=0)
+    d = SweepData.empty(cfg)
     base = np.array([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0]])  # (K, R)
     d.rate_bps_hz[0] = base            # proposed
     d.rate_bps_hz[1] = base + 0.1      # no sensing security
@@ -468,8 +482,8 @@ def test_default_schemes_follow_the_method() -> None:
 
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
-    assert sweep_cmd.config_from_args(args).schemes == tuple(schemes_mod.SCHEMES)
-    narrow = [m for m, e in methods().items() if set(e.schemes) != set(schemes_mod.SCHEMES)]
+    assert sweep_cmd.config_from_args(args).schemes == tuple(SCHEMES)
+    narrow = [m for m, e in methods().items() if set(e.schemes) != set(SCHEMES)]
     for m in narrow:
         args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5",
                                   "--method", m])
@@ -486,7 +500,7 @@ def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) 
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
     bench = importlib.import_module("bench")
     study = importlib.import_module("compare_solvers")
-    cfg = storage.SweepConfig(antennas=(4,), runs=3, seed=1)
+    cfg = SweepConfig(antennas=(4,), runs=3, seed=1)
     for r, sc in enumerate(bench.random_scenarios(3, 1)):
         ref = random_scenario(1, r)
         assert sc == ref
@@ -496,7 +510,7 @@ def test_one_random_scenario_generator_for_sweep_bench_and_studies(monkeypatch) 
     assert random_scenario(1, 0, redraw=1).user_m != random_scenario(1, 0).user_m
 
 
-def test_sweep_gain_script_compares_paired_runs(reference: storage.SweepData,
+def test_sweep_gain_script_compares_paired_runs(reference: SweepData,
                                                 monkeypatch: pytest.MonkeyPatch) -> None:
     """`scripts/sweep_gain.py` (the docs' per-run comparisons of two studies): the gain
     per scheme over paired runs (a shorter sweep: its runs, the first of the longer one), the

@@ -44,7 +44,7 @@ Files written more than once
     write: a sweep is rewritten after every instance, so a list would grow with the runs, and
     even a list of distinct records would not say which version computed which run.
     Provenance never makes a file another sweep: resuming compares the settings only
-    (`nlp_isac.io.storage.check_same_sweep`). JSON documents rewritten from an earlier one
+    (`nlp_isac.study.sweep_file.check_same_sweep`). JSON documents rewritten from an earlier one
     (`stamp` with ``previous``) keep its first record as ``"created_provenance"`` alike.
 
 HDF5 root attributes (`to_attrs`; scalars only, no booleans, so netCDF reads them)::

@@ -3,7 +3,7 @@
 `slot_report` is the one per-slot table of a design (powers, SINRs and rates of the user and
 of every eavesdropper, which eavesdropper is the worst, every target's and eavesdropper's
 beampattern, threshold and margin, the propulsion energy), read by the results file
-(`nlp_isac.io.storage`), the CSV export, the figures and the ``reproduce`` checks. Pure
+(`nlp_isac.io.results_file`), the CSV export, the figures and the ``reproduce`` checks. Pure
 physics of the arrays: built from `nlp_isac.model.secrecy` and `nlp_isac.model.energy`.
 """
 

@@ -1,8 +1,8 @@
 """The paper's figures from stored results (matplotlib, no pyplot state).
 
 Every function takes stored designs (``{(scheme, method): Result}`` as returned by
-`nlp_isac.io.storage.read_results`, or a `nlp_isac.io.storage.SweepData`) and returns ``(fig, ax)``
-(``ax`` is an array of two axes for the beampattern). Figures are plain
+`nlp_isac.io.results_file.read_results`, or a `nlp_isac.study.data.SweepData`) and returns
+``(fig, ax)`` (``ax`` is an array of two axes for the beampattern). Figures are plain
 `matplotlib.figure.Figure` objects, so nothing depends on an interactive backend; save them
 with `save_figure` or ``fig.savefig``.
 
@@ -496,7 +496,7 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
 
     Parameters
     ----------
-    data : nlp_isac.io.storage.SweepData
+    data : nlp_isac.study.data.SweepData
     paired : bool
         Use only the runs where every scheme has a verified rate (see
         `nlp_isac.study.analysis.summarize`).

@@ -1,9 +1,9 @@
 """Analysis of a Monte Carlo sweep: means with confidence intervals, the paper's qualitative
 claims as pass/fail checks, and timing tables.
 
-The functions take a `nlp_isac.io.storage.SweepData` (as read by
-`nlp_isac.io.storage.read_sweep`) and return plain arrays, dicts or `Check` records; nothing
-here solves or writes. The per-slot report of one design is `nlp_isac.model.report`.
+The functions take a `nlp_isac.study.data.SweepData` (as read by
+`nlp_isac.study.sweep_file.read_sweep`) and return plain arrays, dicts or `Check` records;
+nothing here solves or writes. The per-slot report of one design is `nlp_isac.model.report`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac.io.storage import SweepData
+from nlp_isac.study.data import SweepData
 
 __all__ = ["Check", "floor_checks", "summarize", "timing_table"]
 

@@ -8,8 +8,8 @@ every requested scheme in one go (`nlp_isac.methods.api.solve_schemes`, so the r
 
 Instances run on any `concurrent.futures.Executor` (`nlp_isac.study.executors`: in-process, a
 local spawn pool, a Dask cluster). Only the driver writes the file, after every finished
-instance, atomically; the file format, its lock and the resume rules live with the other
-formats in `nlp_isac.io.storage` (`SweepConfig`, `SweepData`, `write_sweep`, `read_sweep`).
+instance, atomically, under its lock (`nlp_isac.io.lock`); the data model is in
+`nlp_isac.study.data`, the file format and the resume rule in `nlp_isac.study.sweep_file`.
 The analysis of a finished sweep is in `nlp_isac.study.analysis`; the progress display belongs
 to the command line (`run_sweep` reports to a callback and logs to ``nlp_isac.study.sweep``).
 """
@@ -30,9 +30,11 @@ import numpy as np
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
-from nlp_isac.io.storage import INFEASIBLE_INPUT, InstanceResult, SweepConfig, SweepData
+from nlp_isac.io import h5
+from nlp_isac.io.lock import sweep_lock
 from nlp_isac.methods import api
+from nlp_isac.study import sweep_file
+from nlp_isac.study.data import INFEASIBLE_INPUT, InstanceResult, SweepConfig, SweepData
 from nlp_isac.study.executors import InProcessExecutor, deferred_interrupts, window
 
 __all__ = ["InstanceTask", "SweepEvent", "run_sweep", "solve_instance"]
@@ -157,26 +159,52 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
         raise ResultsFileError(f"cannot write {target}: it is a directory")
     if not target.parent.is_dir():
         raise ResultsFileError(f"cannot write {target}: folder {target.parent} does not exist")
-    with storage.sweep_lock(target):
-        storage.remove_stale_temps(target.resolve())
+    with sweep_lock(target):
+        h5.remove_stale_temps(target.resolve())
         positions = config.positions()
-        if target.exists():
-            data = storage.read_sweep(target)
-            storage.check_same_sweep(target, data, config, positions)
-        else:
-            data = SweepData.empty(config)
-            storage.write_sweep(target, data)
+        data = _start(config, target, positions)
         pending = data.pending()
         total = len(config.antennas) * config.runs
         if not pending:
             log.info("sweep: all %d instances of %s are already done", total, target)
             return data
-        done = total - len(pending)
-        stored = int(data.finished().sum())  # what the file holds (told on a stop)
         if progress:
-            progress(SweepEvent("start", total, done))
+            progress(SweepEvent("start", total, total - len(pending)))
         ex = InProcessExecutor() if executor is None else executor
-        in_flight = max_in_flight or window(ex, len(pending))
+        _Loop(config, target, data, positions, total, progress, on_commit).run(
+            ex, pending, max_in_flight or window(ex, len(pending)))
+        return data
+
+
+def _start(config: SweepConfig, target: Path, positions: np.ndarray) -> SweepData:
+    """The sweep stored in ``target`` if it holds the same settings, else a new empty one
+    (written at once)."""
+    if target.exists():
+        data = sweep_file.read_sweep(target)
+        sweep_file.check_same_sweep(target, data, config, positions)
+    else:
+        data = SweepData.empty(config)
+        sweep_file.write_sweep(target, data)
+    return data
+
+
+@dataclass
+class _Loop:
+    """The driver's loop: submit, wait, record, commit; tell how far it got when stopped."""
+
+    config: SweepConfig
+    target: Path
+    data: SweepData
+    positions: np.ndarray
+    total: int
+    progress: Callable[[SweepEvent], None] | None
+    on_commit: Callable[[SweepData, InstanceResult | None], None] | None
+    stored: int = 0  # instances the file holds (told on a stop)
+
+    def run(self, ex: cf.Executor, pending: list[tuple[int, int]], in_flight: int) -> None:
+        config, target, data = self.config, self.target, self.data
+        done = self.total - len(pending)
+        self.stored = int(data.finished().sum())
         todo = list(pending)
         running: dict[cf.Future, tuple[int, int]] = {}
         # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`); in-process
@@ -186,45 +214,50 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike[str], *,
                 while todo or running:
                     while todo and len(running) < in_flight:
                         k, r = todo.pop(0)
-                        task = InstanceTask(k, r, config.scenario(k, r, positions), config.schemes,
-                                            config.method, config.options)
+                        task = InstanceTask(k, r, config.scenario(k, r, self.positions),
+                                            config.schemes, config.method, config.options)
                         running[ex.submit(solve_instance, task)] = (k, r)
-                    finished = interrupts.wait_first(list(running))
-                    for fut in finished:
+                    for fut in interrupts.wait_first(list(running)):
                         k, r = running.pop(fut)
-                        res = _outcome(fut, k, r)
-                        if res is None:
-                            data.record_error(k, r, _error_text(fut))
-                            log.warning("sweep: M=%d run %d failed in the worker: %s (retried on "
-                                        "resume)", config.antennas[k], r, _error_text(fut))
-                        else:
-                            data.record(res)
-                        storage.write_sweep(target, data)
-                        stored = int(data.finished().sum())
                         done += 1
-                        if on_commit:
-                            on_commit(data, res)
-                        if progress:
-                            progress(SweepEvent("instance", total, done,
-                                                _describe(config, k, r, res)))
+                        self._commit(fut, k, r, done)
             except OutputWriteError as exc:  # e.g. disk full: one line, the true count
-                for fut in running:
-                    fut.cancel()
-                raise OutputWriteError(f"{exc}; {stored}/{total} instances are stored in "
-                                       f"{target} (make room and run the same command to "
-                                       "resume)") from None
+                _cancel(running)
+                raise OutputWriteError(f"{exc}; {self.stored}/{self.total} instances are "
+                                       f"stored in {target} (make room and run the same "
+                                       "command to resume)") from None
             except KeyboardInterrupt:  # Ctrl-C / SIGTERM: one line, told by the command line
-                for fut in running:
-                    fut.cancel()
-                raise KeyboardInterrupt(f"{stored}/{total} instances are stored in {target} (run "
-                                        "the same command to resume)") from None
+                _cancel(running)
+                raise KeyboardInterrupt(f"{self.stored}/{self.total} instances are stored in "
+                                        f"{target} (run the same command to resume)") from None
             except BaseException:
-                for fut in running:
-                    fut.cancel()
+                _cancel(running)
                 log.warning("sweep: stopped; %d/%d instances are stored in %s (run the same "
-                            "command to resume)", stored, total, target)
+                            "command to resume)", self.stored, self.total, target)
                 raise
-        return data
+
+    def _commit(self, fut: cf.Future, k: int, r: int, done: int) -> None:
+        """Record one finished instance and rewrite the file."""
+        config, data = self.config, self.data
+        res = _outcome(fut, k, r)
+        if res is None:
+            data.record_error(k, r, _error_text(fut))
+            log.warning("sweep: M=%d run %d failed in the worker: %s (retried on "
+                        "resume)", config.antennas[k], r, _error_text(fut))
+        else:
+            data.record(res)
+        sweep_file.write_sweep(self.target, data)
+        self.stored = int(data.finished().sum())
+        if self.on_commit:
+            self.on_commit(data, res)
+        if self.progress:
+            self.progress(SweepEvent("instance", self.total, done,
+                                     _describe(config, k, r, res)))
+
+
+def _cancel(running: Mapping[cf.Future, Any]) -> None:
+    for fut in running:
+        fut.cancel()
 
 
 def _outcome(fut: cf.Future, k: int, r: int) -> InstanceResult | None:

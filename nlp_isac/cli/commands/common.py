@@ -365,19 +365,22 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
                                    "overwrite it (choose another --out)")
     if not real.exists() or fmt is None:
         return path
-    from nlp_isac.io import storage  # deferred: h5py, which nlp-isac --version does not load
+    from nlp_isac.io import (  # deferred: h5py, which nlp-isac --version does not load
+        h5,
+        results_file,
+    )
 
-    have = storage.file_format(real)
+    have = h5.file_format(real)
     if have != fmt:
         what = f"an {have!r} file" if have else "not a file of this toolkit"
         raise ResultsFileError(f"{option} {path}: exists and is {what}, not an {fmt!r} "
                                "file; refusing to overwrite it (choose another --out or "
                                "delete it)")
     if append:
-        old = storage.read_scenario(real)
+        old = results_file.read_scenario(real)
         if scenario is not None and old != scenario:
             raise ResultsFileError(f"{option} {path}: --append to a file of another scenario "
-                                   f"({storage.scenario_diff(old, scenario)})")
+                                   f"({h5.scenario_diff(old, scenario)})")
     elif not force:
         raise ResultsFileError(f"{option} {path}: exists; pass --force to replace it or "
                                "--append to add these results to it")

@@ -4,7 +4,7 @@ Runs each method (default ``ao, ao_ipopt, joint_nlp, joint_nlp_from_ao``) on eve
 scheme it applies to (``mrt`` only for the AO-type methods), prints one table - per scheme the
 verified average secrecy rate, verified or not, solve time, iterations, IPOPT/AO status and
 the gain over ``ao`` - and writes every result to one HDF5 file
-(``/solutions/<scheme>/<method>/``, `nlp_isac.io.storage.write_results`).
+(``/solutions/<scheme>/<method>/``, `nlp_isac.io.results_file.write_results`).
 
 ``joint_nlp_from_ao`` reuses the ``ao`` results of the same run (the AO is not run twice); its
 no_sensing_security run also starts from its proposed design, so the relaxation never reports
@@ -33,7 +33,7 @@ from nlp_isac.core.options import restrict
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, scheme_spec, solve_order, warm_start_for
-from nlp_isac.io import storage
+from nlp_isac.io import results_file
 from nlp_isac.methods import api
 from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
@@ -207,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1")
     options = common.method_options(args)
     planned = plan(sc, methods, schemes, options)  # bad input: exit 2 before any solve
-    common.check_out(args.out, inputs=[args.scenario], fmt=storage.FORMAT, force=args.force,
+    common.check_out(args.out, inputs=[args.scenario], fmt=results_file.FORMAT, force=args.force,
                      append=args.append, scenario=sc)
     workers = common.useful_workers(args.workers, len(planned)) if args.workers > 1 else 1
     t0 = time.perf_counter()
@@ -215,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
                              progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
-    storage.write_results(args.out, sc, flat, mode="a" if args.append else "w")
+    results_file.write_results(args.out, sc, flat, mode="a" if args.append else "w")
     baseline = results.get("ao")
     if args.json:
         common.print_json({"command": "compare", "out": str(args.out), "wall_time_s": wall,

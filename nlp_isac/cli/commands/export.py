@@ -32,9 +32,10 @@ from nlp_isac.cli.commands.figures import load_inputs
 from nlp_isac.core.errors import OutputWriteError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
+from nlp_isac.io import h5
 from nlp_isac.model.report import slot_report
 from nlp_isac.study.analysis import summarize
+from nlp_isac.study.data import SweepData
 
 HELP = "export results and sweep files to CSV"
 
@@ -161,11 +162,11 @@ def export_results(out: Path, sc: Scenario, results: dict[tuple[str, str], Resul
     return written
 
 
-def export_sweep(out: Path, data: storage.SweepData) -> list[Path]:
+def export_sweep(out: Path, data: SweepData) -> list[Path]:
     """Write the CSV files of a sweep; return their paths."""
     cfg = data.config
     pos = data.positions_m
-    names = storage.node_names(cfg.roles)
+    names = h5.node_names(cfg.roles)
 
     def run_rows() -> Iterable[list[Any]]:
         for s, name in enumerate(cfg.schemes):

@@ -24,8 +24,10 @@ from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import storage
+from nlp_isac.io import results_file
 from nlp_isac.report import plots
+from nlp_isac.study import sweep_file
+from nlp_isac.study.data import SweepData
 
 HELP = "draw the paper's figures (PNG and PDF) from results and sweep files"
 
@@ -57,7 +59,7 @@ class Inputs:
 
     scenario: Scenario | None = None
     results: dict[tuple[str, str], Result] = field(default_factory=dict)
-    sweep: storage.SweepData | None = None
+    sweep: SweepData | None = None
     sources: list[Path] = field(default_factory=list)
     #: "scheme/method in FILE" of each design stored as verified that fails the verifier now
     failed_on_reading: list[str] = field(default_factory=list)
@@ -96,9 +98,9 @@ def load_inputs(paths: list[Path]) -> Inputs:
     out = Inputs()
     for path in paths:
         fmt = file_format(path)
-        if fmt == storage.FORMAT:
-            sc, stored = storage.read_results(path)
-            res = storage.reverify(sc, stored)  # stored flags and numbers are not trusted
+        if fmt == results_file.FORMAT:
+            sc, stored = results_file.read_results(path)
+            res = results_file.reverify(sc, stored)  # stored flags and numbers are not trusted
             for key, r in res.items():
                 if stored[key].verified and not r.verified:
                     out.failed_on_reading.append(f"{key[0]}/{key[1]} in {path}")
@@ -110,13 +112,13 @@ def load_inputs(paths: list[Path]) -> Inputs:
                                        f"{out.sources[0]}; give results of one scenario")
             out.scenario = sc
             out.results.update(res)
-        elif fmt == storage.SWEEP_FORMAT:
+        elif fmt == sweep_file.SWEEP_FORMAT:
             if out.sweep is not None:
                 raise ResultsFileError(f"{path}: only one sweep file can be drawn at a time")
-            out.sweep = storage.read_sweep(path)
+            out.sweep = sweep_file.read_sweep(path)
         else:
             raise ResultsFileError(f"{path}: is an {fmt!r} file, expected an "
-                                   f"{storage.FORMAT!r} or {storage.SWEEP_FORMAT!r} file")
+                                   f"{results_file.FORMAT!r} or {sweep_file.SWEEP_FORMAT!r} file")
         out.sources.append(path)
     return out
 

@@ -32,12 +32,13 @@ from nlp_isac.core.errors import ResultsFileError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.io import provenance, storage
+from nlp_isac.io import h5, provenance, results_file
 from nlp_isac.methods.api import solve_schemes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.report import slot_report
 from nlp_isac.report import plots
 from nlp_isac.study.analysis import Check, floor_checks, summarize, timing_table
+from nlp_isac.study.data import ERROR, PAPER_ANTENNAS, SweepData
 
 HELP = "reproduce the paper: its scenario, every figure and the Monte Carlo sweep"
 
@@ -68,7 +69,7 @@ def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
     """Solve (or reuse from ``path``) the schemes ``names`` on ``sc``; return the results."""
     if path.exists():
         try:
-            stored_sc, stored = storage.read_results(path)
+            stored_sc, stored = results_file.read_results(path)
         except ResultsFileError as exc:
             raise ResultsFileError(f"{exc}; delete it or use another --out") from None
         keys = [(s, method) for s in names]
@@ -80,8 +81,8 @@ def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
     res = solve_schemes(sc, list(names), method, options=options)
     log(f"reproduce: solved in {time.perf_counter() - t0:.1f} s: " + ", ".join(
         f"{s} {r.objective:.3f} ({r.status})" for s, r in res.items()))
-    storage.write_results(path, sc, res, mode="a" if path.exists() else "w")
-    _, stored = storage.read_results(path)
+    results_file.write_results(path, sc, res, mode="a" if path.exists() else "w")
+    _, stored = results_file.read_results(path)
     return stored
 
 
@@ -95,7 +96,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
                               ", ".join(f"{s} {r.objective:.3f} bps/Hz ({r.status})"
                                         for s, r in res.items())))
     straight = model.straight_trajectory(sc)
-    names = storage.node_names(sc.roles)
+    names = h5.node_names(sc.roles)
     roles = np.asarray(sc.roles)
     for name in ("proposed", "no_sensing_security"):
         if name not in res:
@@ -112,7 +113,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
                             for k in np.flatnonzero(near))
         mean = ", ".join(f"{names[k]} {d[k].mean():.1f} m (straight {d0[k].mean():.1f})"
                          for k in np.flatnonzero(~near))
-        if sc.roles == storage.PAPER_ROLES:
+        if sc.roles == h5.PAPER_ROLES:
             title = f"{name}: arc toward user and target, away from the eavesdropper"
         else:
             title = f"{name}: arc toward user and targets, away from the eavesdroppers"
@@ -155,7 +156,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
 
 
 # --------------------------------------------------------------------------- report
-def write_report(path: Path, checks: list[Check], data: storage.SweepData,
+def write_report(path: Path, checks: list[Check], data: SweepData,
                  timing: dict[str, Any], wall: dict[str, float]) -> None:
     """Write ``report.md``: checks, sweep means, timings and the versions."""
     lines = ["# nlp-isac reproduce report", ""]
@@ -178,7 +179,7 @@ def write_report(path: Path, checks: list[Check], data: storage.SweepData,
         lines.append(f"| {m} | {timing['n'][i]} | {timing['median_s'][i]:.1f} | "
                      f"{timing['mean_s'][i]:.1f} | {timing['max_s'][i]:.1f} |")
     full = timing_table(data, runs=100)
-    paper_k = [m for m in storage.PAPER_ANTENNAS if m not in cfg.antennas]
+    paper_k = [m for m in PAPER_ANTENNAS if m not in cfg.antennas]
     lines += ["", f"Projected serial time of this sweep: {timing['projected_serial_s'] / 60:.1f}"
               f" min; of {full['projected_runs']} runs at these M: "
               f"{full['projected_serial_s'] / 3600:.2f} h on one worker"
@@ -200,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     log = common.log.info
 
     if args.antennas is None:
-        antennas = QUICK_ANTENNAS if args.quick else storage.PAPER_ANTENNAS
+        antennas = QUICK_ANTENNAS if args.quick else PAPER_ANTENNAS
     else:
         antennas = common.parse_int_list(args.antennas)
     runs = args.runs if args.runs is not None else (QUICK_RUNS if args.quick else 100)
@@ -242,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {out / 'report.md'}")
     failed = [c for c in checks if not c.ok]
     counts = data.counts()
-    if counts.get("failed", 0) or counts.get(storage.ERROR, 0):
+    if counts.get("failed", 0) or counts.get(ERROR, 0):
         failed.append(Check("sweep runs", False, str(counts)))
     return 1 if failed else 0
 

@@ -11,7 +11,7 @@ from nlp_isac.cli.commands import common
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.io import storage
+from nlp_isac.io import results_file
 from nlp_isac.methods import api
 
 HELP = "solve the paper's scheme and baselines on one scenario, write an HDF5 file"
@@ -82,13 +82,13 @@ def run(args: argparse.Namespace) -> int:
     schemes = common.parse_list(args.schemes, "--schemes")
     options = common.method_options(args)
     api.check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
-    common.check_out(args.out, inputs=[args.scenario], fmt=storage.FORMAT, force=args.force,
+    common.check_out(args.out, inputs=[args.scenario], fmt=results_file.FORMAT, force=args.force,
                      append=args.append, scenario=sc)
     t0 = time.perf_counter()
     results = api.solve_schemes(sc, schemes, args.method, options=options,
                                 progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
-    storage.write_results(args.out, sc, list(results.values()),
+    results_file.write_results(args.out, sc, list(results.values()),
                           mode="a" if args.append else "w")
     if args.json:
         common.print_json({"command": "run", "out": str(args.out), "wall_time_s": wall,

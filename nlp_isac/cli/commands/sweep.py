@@ -27,13 +27,17 @@ import numpy as np
 
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ScenarioError
-from nlp_isac.io import storage
-from nlp_isac.methods import api
-from nlp_isac.methods import registry as schemes_mod
+from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.io import h5
+from nlp_isac.methods import api, registry
 from nlp_isac.study import executors, sweep
 from nlp_isac.study.analysis import summarize
+from nlp_isac.study.data import ERROR, SweepConfig, SweepData
 
 HELP = "Monte Carlo sweep of the average secrecy rate over the antenna number M (resumable)"
+#: The flag of each `SweepConfig` field, as the config's messages name it to a user here.
+FLAGS = {name: f"--{name}" for name in ("antennas", "runs", "seed", "targets",
+                                        "eavesdroppers", "schemes", "method")}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -72,23 +76,23 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | None = None,
-                     runs: int | None = None) -> storage.SweepConfig:
+                     runs: int | None = None) -> SweepConfig:
     """Build and validate the `SweepConfig` of the command line (ScenarioError on bad input)."""
     base = common.load_scenario(args.scenario)
     # checked and converted (1 -> 1.0 for a float option), so that equal settings give an
     # equal sweep file and a resume is not refused over a spelling
-    options = schemes_mod.validate_options(args.method, common.parse_options(args.options))
+    options = registry.validate_options(args.method, common.parse_options(args.options))
     if args.schemes is None:
         entry = api.methods().get(args.method)
-        names = tuple(s for s in schemes_mod.SCHEMES if entry is None or s in entry.schemes)
+        names = tuple(s for s in SCHEMES if entry is None or s in entry.schemes)
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     ants = antennas if antennas is not None else common.parse_int_list(args.antennas)
-    cfg = storage.SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
+    cfg = SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
                               seed=args.seed, schemes=names, method=args.method, base=base,
                               options=options, targets=getattr(args, "targets", None),
                               eavesdroppers=getattr(args, "eavesdroppers", None))
-    cfg.validate()
+    cfg.validate(FLAGS)
     return cfg
 
 
@@ -112,8 +116,8 @@ def executor_from_args(args: argparse.Namespace, tasks: int | None = None
         yield None
 
 
-def execute(cfg: storage.SweepConfig, out: Path, args: argparse.Namespace
-            ) -> storage.SweepData:
+def execute(cfg: SweepConfig, out: Path, args: argparse.Namespace
+            ) -> SweepData:
     """Run the sweep of ``cfg`` into ``out`` with the executor and progress of ``args``."""
     progress = common.SweepProgress(verbose=bool(args.verbose))
     tasks = len(cfg.antennas) * cfg.runs
@@ -131,13 +135,13 @@ class SweepAborted(RuntimeError):
     """The executor broke (a worker died); finished runs are stored."""
 
 
-def report(data: storage.SweepData, stream: Any = None) -> int:
+def report(data: SweepData, stream: Any = None) -> int:
     """Print per-M means and status counts; return 1 when a run failed, else 0."""
     stream = stream or sys.stdout
     summ = summarize(data)
     cfg = data.config
     width = max(len(s) for s in cfg.schemes)
-    nodes = "" if cfg.roles == storage.PAPER_ROLES else (
+    nodes = "" if cfg.roles == h5.PAPER_ROLES else (
         f", {cfg.targets} target{'s' if cfg.targets > 1 else ''} and {cfg.eavesdroppers} "
         f"eavesdropper{'s' if cfg.eavesdroppers > 1 else ''} per run")
     stream.write(f"average secrecy rate (bps/Hz), mean over verified runs [n], method "
@@ -153,7 +157,7 @@ def report(data: storage.SweepData, stream: Any = None) -> int:
     counts = data.counts()
     stream.write("runs by status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
                  + "\n")
-    bad = sum(v for k, v in counts.items() if k in ("failed", storage.ERROR))
+    bad = sum(v for k, v in counts.items() if k in ("failed", ERROR))
     return 1 if bad else 0
 
 

@@ -1,0 +1,437 @@
+"""HDF5 plumbing shared by the package's file formats: atomic writes, validated opening,
+reading helpers and the common messages.
+
+* `atomic_h5` builds a file in memory and `write_bytes_atomic` stages it as
+  ``.<name>.<pid>.<token>.tmp`` next to the target, then renames it onto the target
+  (``os.replace``): a crash or an exception never leaves a half-written target, and a failed
+  write raises `OutputWriteError` with the target untouched. `remove_stale_temps` deletes the
+  staged files of killed writers.
+* `open_h5` opens a file of this package read-only and checks its root ``format`` and
+  ``format_version``; it refuses soft and external links, virtual datasets and external
+  storage. Every problem with an input file (missing, not HDF5, truncated, foreign,
+  unexpected layout) raises `ResultsFileError` naming the file and the problem; `guard` turns
+  the low-level errors of a reader into one.
+* `axis` and `variable` write netCDF-readable dimension scales and datasets (``units``,
+  ``long_name``, attached axes); `attr_str`, `check_group` and `version` read them back.
+* The node table of both formats: `node_names`, `check_roles`, `PAPER_ROLES`.
+
+The formats themselves: `nlp_isac.io.results_file` and `nlp_isac.study.sweep_file`
+(layouts in docs/formats.md); why writes are staged: docs/design/files.md.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import re
+import secrets
+from collections.abc import Callable, Container, Iterator, Mapping, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError, echo
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import provenance
+
+__all__ = [
+    "PAPER_ROLES",
+    "STR",
+    "atomic_h5",
+    "attr_str",
+    "axis",
+    "check_group",
+    "check_roles",
+    "file_format",
+    "file_provenance",
+    "format_version",
+    "guard",
+    "node_names",
+    "open_h5",
+    "remove_stale_temps",
+    "scenario_diff",
+    "utc_now",
+    "variable",
+    "write_bytes_atomic",
+]
+
+#: Roles of the paper's three ground nodes (the node rows of version-1/2 files).
+PAPER_ROLES = ("user", "target", "eavesdropper")
+#: The dtype of every string dataset (UTF-8, variable length).
+STR = h5py.string_dtype(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- atomic writes
+def _temp_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
+def _fsync(path: Path) -> None:
+    """Best-effort flush of a file (and its folder entry) to disk."""
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_h5(path: str | os.PathLike[str], **h5_kwargs: Any) -> Iterator[h5py.File]:
+    """Write an HDF5 file atomically.
+
+    Yields an `h5py.File` open for writing on an in-memory buffer. When the ``with`` block
+    ends normally the file is closed and its bytes are written with plain file I/O to a
+    temporary file next to ``path``, flushed to disk and renamed onto ``path`` with
+    `os.replace` (atomic on POSIX and Windows). If the block raises, nothing is written.
+    HDF5 itself never touches the disk, so a full disk is an ordinary ``OSError`` of that
+    write (the HDF5 library can crash on one), reported as `OutputWriteError`: the temporary
+    file is removed and ``path`` keeps its old content. A symbolic link ``path`` stays a link:
+    the file it points to is replaced.
+
+    Parameters
+    ----------
+    path : path-like
+        Target file. Its folder must exist.
+    **h5_kwargs
+        Passed to `h5py.File` (e.g. ``libver``, ``track_order``).
+
+    Yields
+    ------
+    h5py.File
+
+    Raises
+    ------
+    ResultsFileError
+        If the folder is missing or ``path`` is a directory (checked before the block runs).
+    OutputWriteError
+        If the temporary file cannot be written or renamed onto ``path`` (disk full, no
+        permission, I/O error).
+
+    Examples
+    --------
+    >>> with atomic_h5("out.h5") as f:  # doctest: +SKIP
+    ...     f.attrs["format"] = "nlp_isac-sweep"
+    """
+    target = Path(path)
+    if target.is_symlink():
+        target = target.resolve()
+    if not target.parent.is_dir():
+        raise ResultsFileError(
+            f"cannot write {target}: folder {target.parent} does not exist")
+    if target.is_dir():
+        raise ResultsFileError(f"cannot write {target}: it is a directory")
+    # HDF5's in-memory "core" driver (not a Python file object: HDF5 would call back into
+    # Python for every write, where a Ctrl-C could interrupt it half-way)
+    handle = h5py.File(f"nlp_isac-{os.getpid()}-{secrets.token_hex(8)}.h5", "w",
+                       driver="core", backing_store=False, **h5_kwargs)
+    try:
+        yield handle
+        handle.flush()
+        image = handle.id.get_file_image()
+    finally:
+        handle.close()
+    write_bytes_atomic(target, image)
+
+
+def write_bytes_atomic(target: Path, data: bytes | memoryview) -> None:
+    """Write ``data`` to ``target`` through a temporary file and `os.replace`.
+
+    Raises
+    ------
+    OutputWriteError
+        On any OS error (the temporary file is removed, ``target`` is untouched).
+    """
+    tmp = _temp_path(target)
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[_os_write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, target)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        reason = exc.strerror or str(exc)
+        raise OutputWriteError(f"cannot write {target}: {reason} (errno {exc.errno}); "
+                               "nothing was changed there") from None
+    _fsync(target.parent)
+
+
+def _os_write(fd: int, data: memoryview) -> int:
+    """`os.write` (a seam for fault-injection tests)."""
+    return os.write(fd, data)
+
+
+def file_format(path: str | os.PathLike[str]) -> str | None:
+    """The root ``format`` attribute of an existing HDF5 file of this package, else None
+    (not HDF5, unreadable, or HDF5 without a ``format`` attribute)."""
+    p = Path(path)
+    try:
+        if not p.is_file() or not h5py.is_hdf5(p):
+            return None
+        with h5py.File(p, "r") as f:
+            value = f.attrs.get("format", None)
+    except (OSError, RuntimeError, ValueError):
+        return None
+    return None if value is None else attr_str(value)
+
+
+def file_provenance(path: str | os.PathLike[str]
+                    ) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    """(last write's, first write's) provenance records (`nlp_isac.io.provenance`) of any HDF5
+    file this package or its scripts wrote; None for what the file does not record (files
+    written before provenance was kept).
+
+    Raises
+    ------
+    ResultsFileError
+        If the file is missing or not a readable HDF5 file.
+    """
+    p = Path(path)
+    try:
+        with h5py.File(p, "r") as f:
+            attrs = dict(f.attrs)
+    except (OSError, RuntimeError, ValueError) as exc:
+        raise ResultsFileError(f"{p}: cannot be read as HDF5 ({exc})") from exc
+    return provenance.from_attrs(attrs), provenance.created_from_attrs(attrs)
+
+
+def remove_stale_temps(target: Path) -> None:
+    """Delete temporary files of `atomic_h5` left by killed writers of ``target``."""
+    pattern = re.compile(rf"^\.{re.escape(target.name)}\.(\d+)\.[0-9a-f]+\.tmp$")
+    for entry in target.parent.iterdir():
+        m = pattern.match(entry.name)
+        if not m:
+            continue
+        pid = int(m.group(1))
+        if pid == os.getpid() or _alive(pid):
+            continue
+        with contextlib.suppress(OSError):
+            entry.unlink()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
+# --------------------------------------------------------------------------- validated open
+def open_h5(path: str | os.PathLike[str], expect_format: str, *,
+            supported_versions: Container[int] | None = None) -> h5py.File:
+    """Open an HDF5 file of this package read-only and check its ``format`` attributes.
+
+    Parameters
+    ----------
+    path : path-like
+    expect_format : str
+        Required value of the root ``format`` attribute, e.g. ``"nlp_isac-results"`` or
+        ``"nlp_isac-sweep"``.
+    supported_versions : container of int or None
+        Accepted values of the root ``format_version`` attribute; None accepts any integer.
+
+    Returns
+    -------
+    h5py.File
+        Open read-only; the caller closes it (use it as a context manager).
+
+    Raises
+    ------
+    ResultsFileError
+        If the file is missing, not HDF5, corrupt/truncated, or lacks the expected
+        ``format``/``format_version``.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise ResultsFileError(f"{p}: no such file")
+    if p.is_dir():
+        raise ResultsFileError(f"{p}: is a directory, not an HDF5 file")
+    try:
+        is_hdf5 = h5py.is_hdf5(p)
+    except OSError as exc:
+        raise ResultsFileError(f"{p}: cannot be read: {exc}") from exc
+    if not is_hdf5:
+        raise ResultsFileError(
+            f"{p}: not an HDF5 file (no HDF5 signature; expected an {expect_format!r} file)")
+    try:
+        handle = h5py.File(p, "r")
+    except OSError as exc:
+        raise ResultsFileError(f"{p}: corrupt or truncated HDF5 file ({exc})") from exc
+    try:
+        _check_format(p, handle, expect_format, supported_versions)
+        _refuse_links(p, handle)
+    except BaseException:
+        handle.close()
+        raise
+    return handle
+
+
+def _refuse_links(p: Path, group: h5py.Group) -> None:
+    """Raise `ResultsFileError` for any link or dataset that reads outside the file.
+
+    The files of this package hold only hard links to groups and datasets with their data
+    inside the file; an external or soft link, a virtual dataset or external raw storage
+    would make a reader open (or point to) other files.
+    """
+    try:
+        names = list(group.keys())
+    except (OSError, RuntimeError, KeyError) as exc:
+        raise ResultsFileError(f"{p}: corrupt HDF5 file (cannot list {group.name}: {exc})"
+                               ) from exc
+    for name in names:
+        where = f"{group.name.rstrip('/')}/{name}"
+        link = group.get(name, getlink=True)
+        if isinstance(link, h5py.ExternalLink):
+            raise ResultsFileError(f"{p}: {where} is an external link to "
+                                   f"{link.filename}:{link.path}; refusing to follow it")
+        if isinstance(link, h5py.SoftLink):
+            raise ResultsFileError(f"{p}: {where} is a soft link; refusing to follow it")
+        try:
+            obj = group[name]
+        except (OSError, RuntimeError, KeyError) as exc:
+            raise ResultsFileError(f"{p}: corrupt HDF5 file ({where}: {exc})") from exc
+        if isinstance(obj, h5py.Group):
+            _refuse_links(p, obj)
+        elif isinstance(obj, h5py.Dataset) and (obj.is_virtual or obj.external):
+            raise ResultsFileError(f"{p}: dataset {where} keeps its data in other files; "
+                                   "refusing to read it")
+
+
+def _check_format(p: Path, handle: h5py.File, expect_format: str,
+                  supported_versions: Container[int] | None) -> None:
+    try:
+        attrs = dict(handle.attrs)
+    except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
+        raise ResultsFileError(f"{p}: corrupt HDF5 file (cannot read root attributes: {exc})"
+                               ) from exc
+    if "format" not in attrs:
+        raise ResultsFileError(
+            f"{p}: not an {expect_format!r} file (HDF5 file without a 'format' attribute; "
+            f"root contains {sorted(handle.keys())[:8]})")
+    fmt = attr_str(attrs["format"])
+    if fmt != expect_format:
+        raise ResultsFileError(f"{p}: is an {fmt!r} file, expected {expect_format!r}")
+    if "format_version" not in attrs:
+        raise ResultsFileError(f"{p}: {fmt!r} file without a 'format_version' attribute")
+    version = attrs["format_version"]
+    if isinstance(version, bool | np.bool_) or not isinstance(version, int | np.integer):
+        raise ResultsFileError(f"{p}: 'format_version' is {version!r}, expected an integer")
+    if supported_versions is not None and int(version) not in supported_versions:
+        raise ResultsFileError(
+            f"{p}: {fmt!r} format version {int(version)} is not supported by this nlp_isac "
+            "(upgrade nlp_isac to read it)")
+
+
+def guard(p: Path, fn: Callable[[], Any]) -> Any:
+    """Turn low-level h5py/numpy errors while reading into ResultsFileError."""
+    try:
+        return fn()
+    except ResultsFileError:
+        raise
+    except (OSError, RuntimeError, KeyError, TypeError, ValueError) as exc:
+        raise ResultsFileError(f"{p}: corrupt or unreadable content ({exc})") from exc
+
+
+def check_group(p: Path, parent: h5py.Group, name: str) -> None:
+    where = f"{parent.name.rstrip('/')}/{name}"
+    if name not in parent:
+        raise ResultsFileError(f"{p}: unexpected layout, group {where} is missing")
+    if not isinstance(parent[name], h5py.Group):
+        raise ResultsFileError(f"{p}: unexpected layout, {where} is not a group")
+
+
+def format_version(f: h5py.File) -> int:
+    """The file's ``format_version`` (checked when it was opened)."""
+    return int(f.attrs.get("format_version", 1))
+
+
+def attr_str(value: Any) -> str:
+    """An HDF5 attribute or dataset element (bytes, 0-d array, str) as a str."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    if isinstance(value, np.ndarray) and value.shape == ():
+        return attr_str(value[()])
+    return str(value)
+
+
+# --------------------------------------------------------------------------- writing
+def axis(group: h5py.Group, name: str, values: np.ndarray, units: str, long_name: str
+         ) -> h5py.Dataset:
+    """Create the 1-D dimension scale ``name`` (coordinate values, units, long name); an
+    object array is stored as UTF-8 strings."""
+    if values.dtype == object:
+        ds = group.create_dataset(name, data=values, dtype=STR)
+    else:
+        ds = group.create_dataset(name, data=values)
+    ds.make_scale(name)
+    ds.attrs["units"] = units
+    ds.attrs["long_name"] = long_name
+    return ds
+
+
+def variable(group: h5py.Group, name: str, data: np.ndarray, dims: tuple[str, ...],
+             units: str, long_name: str, scales: Mapping[str, h5py.Dataset],
+             dtype: Any = None) -> h5py.Dataset:
+    """Create a dataset with units and long name, its axes attached as dimension scales."""
+    ds = group.create_dataset(name, data=data, dtype=dtype)
+    for i, dim in enumerate(dims):
+        ds.dims[i].attach_scale(scales[dim])
+        ds.dims[i].label = dim
+    ds.attrs["units"] = units
+    ds.attrs["long_name"] = long_name
+    return ds
+
+
+def utc_now() -> str:
+    """The time now, as the ``created_utc``/``modified_utc`` attributes store it."""
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+# ------------------------------------------------------------ the node table, messages
+def node_names(roles: Sequence[str]) -> list[str]:
+    """Names of the node rows: the role for a role held once (the paper's ``user``,
+    ``target``, ``eavesdropper``), numbered from 1 for a role held several times
+    (``target1``, ``target2``)."""
+    count = {r: list(roles).count(r) for r in roles}
+    seen: dict[str, int] = {}
+    out = []
+    for r in roles:
+        seen[r] = seen.get(r, 0) + 1
+        out.append(r if count[r] == 1 else f"{r}{seen[r]}")
+    return out
+
+
+def check_roles(where: str, roles: Sequence[str]) -> tuple[int, int]:
+    """(T, J) of node roles laid out as `Scenario.roles` (user, T >= 1 targets, J >= 1
+    eavesdroppers); ResultsFileError naming ``where`` otherwise."""
+    roles = list(roles)
+    T = roles.count("target")
+    J = roles.count("eavesdropper")
+    if roles != ["user"] + ["target"] * T + ["eavesdropper"] * J or T < 1 or J < 1:
+        raise ResultsFileError(f"{where} holds roles {[echo(r, 20) for r in roles[:8]]}, "
+                               "expected user, then targets, then eavesdroppers")
+    return T, J
+
+
+def scenario_diff(a: Scenario, b: Scenario, labels: tuple[str, str] = ("file has", "given")
+                  ) -> str:
+    """The fields in which two scenarios differ, for a message ("no field differs")."""
+    parts = []
+    for f in dataclasses.fields(a):
+        va, vb = getattr(a, f.name), getattr(b, f.name)
+        if va != vb:
+            parts.append(f"{f.name}: {labels[0]} {va!r}, {labels[1]} {vb!r}")
+    return "; ".join(parts) or "no field differs"
