@@ -2,7 +2,8 @@
 
 Every HDF5 file this package or its scripts write records the provenance of the process that
 wrote it as root attributes, every JSON document as a top-level ``"provenance"`` key, and
-``nlp-isac --version`` prints it (`describe`). One record::
+``nlp-isac --version`` prints it (`describe`). One record (`provenance`, computed once per
+process)::
 
     {"versions": {"python": "3.11.7", "numpy": "2.4.6", "scipy": ..., "cvxpy": ...,
                   "clarabel": ..., "scs": ..., "casadi": ..., "ipopt": "3.14.19",
@@ -10,58 +11,21 @@ wrote it as root attributes, every JSON document as a top-level ``"provenance"``
      "git_commit": "<40 hex digits>" or null,
      "git_dirty": true, false or null}
 
-Versions
-    `importlib.metadata.version` of each distribution: nothing is imported to read a version
-    (``"not installed"`` when a distribution is missing); Python's is
-    `platform.python_version`.
-IPOPT
-    CasADi has no call that reports it: `casadi.CasadiMeta` names its plugins but not their
-    versions, an IPOPT solver's ``stats()`` carry none, and only IPOPT's own banner (printed
-    at ``print_level`` >= 5, which the package silences) names it. So the version is asked of
-    the IPOPT library CasADi's ``ipopt`` plugin loads: the ``libipopt`` in casadi's package
-    folder (the plugin finds it by its ``$ORIGIN`` rpath), through IPOPT's C function
-    ``GetIpoptVersion`` (IPOPT >= 3.14), loaded with `ctypes` without importing casadi (no
-    solve needed). ``"unknown"``, never a guess, when casadi ships no IPOPT library (a build
-    linked to a system IPOPT, e.g. conda's), it does not load, or it predates that function.
-Git commit
-    ``git rev-parse HEAD`` run in the package's folder, and ``git status --porcelain
-    --untracked-files=no`` for ``git_dirty`` (a tracked file modified anywhere in the work
-    tree; untracked files do not count), each with a timeout of `GIT_TIMEOUT_S`. Both are
-    None when git is missing, fails or times out, or the package folder is not tracked by
-    the repository around it (a copy installed inside some other checkout). Git runs without
-    the caller's ``GIT_*`` variables and with ``GIT_OPTIONAL_LOCKS=0`` (``git status`` then
-    never takes the index lock of a checkout someone is working in). Never raises.
-
-Everything is computed once per process (at the first write or ``--version``): the later
-writes of a long sweep record the state at its first.
-
-Files written more than once
-    A results file appended to (``--append``) and a resumed sweep are rewritten by later
-    processes, possibly of other versions. We record the **first and the last** write: the
-    root attributes below are the last write's, and ``created_provenance_json`` holds the
-    first write's record, carried over on every rewrite as ``created_utc`` is (absent when the
-    file was created before provenance was recorded: its first write is unknown). Not every
-    write: a sweep is rewritten after every instance, so a list would grow with the runs, and
-    even a list of distinct records would not say which version computed which run.
-    Provenance never makes a file another sweep: resuming compares the settings only
-    (`nlp_isac.study.sweep_file.check_same_sweep`). JSON documents rewritten from an earlier one
-    (`stamp` with ``previous``) keep its first record as ``"created_provenance"`` alike.
+Versions are read without importing the libraries; IPOPT's is asked of the library casadi
+loads (``"unknown"`` when it cannot tell); the git state is None outside the package's own
+checkout. Never raises. A file rewritten by later processes keeps the first write's record
+besides the last's. How each part is found, and why first and last: docs/design/files.md.
 
 HDF5 root attributes (`to_attrs`; scalars only, no booleans, so netCDF reads them)::
 
     versions_json             str   JSON object of the versions (the last write)
-    version_<name>            str   one per library: version_python, version_numpy, ...,
-                                    version_ipopt, version_nlp_isac
+    version_<name>            str   one per library: version_python, ..., version_nlp_isac
     git_commit                str   40 hex digits, "" when there is none
     git_dirty                 int8  1 dirty, 0 clean, -1 unknown (no commit)
     created_provenance_json   str   JSON of the first write's record
 
-The per-library names are ``version_<name>``, not ``<name>_version``: the older root attribute
-``nlp_isac_version`` keeps its meaning (in a sweep file, the version that created it). The
-``version_`` prefix is reserved: a rewrite replaces every such attribute of the old file
-instead of copying it over (a later version may record more libraries).
-Readers (`from_attrs`, `created_from_attrs`) return None for a file without them (the older
-files in ``data/``).
+The ``version_`` prefix is reserved (a rewrite replaces those attributes). Readers
+(`from_attrs`, `created_from_attrs`) return None for a file without them.
 """
 
 from __future__ import annotations
