@@ -46,6 +46,7 @@ __all__ = [
     "axis",
     "check_group",
     "check_roles",
+    "dataset",
     "file_format",
     "file_provenance",
     "format_version",
@@ -351,6 +352,15 @@ def check_group(p: Path, parent: h5py.Group, name: str) -> None:
         raise ResultsFileError(f"{p}: unexpected layout, group {where} is missing")
     if not isinstance(parent[name], h5py.Group):
         raise ResultsFileError(f"{p}: unexpected layout, {where} is not a group")
+
+
+def dataset(p: Path, group: h5py.Group, name: str) -> h5py.Dataset:
+    """The dataset ``name`` of ``group`` (not read yet: the caller checks its shape first);
+    ResultsFileError when it is missing or not a dataset."""
+    if name not in group or not isinstance(group[name], h5py.Dataset):
+        raise ResultsFileError(f"{p}: unexpected layout, dataset "
+                               f"{group.name.rstrip('/')}/{name} is missing")
+    return group[name]
 
 
 def format_version(f: h5py.File) -> int:

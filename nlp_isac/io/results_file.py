@@ -266,8 +266,7 @@ def _write_nodes(dst: h5py.File, sc: Scenario) -> None:
 def _check_nodes(p: Path, f: h5py.File, sc: Scenario) -> None:
     """Version 3: the node table agrees with the stored scenario."""
     for name in ("role", "positions_m", "eavesdropper_error_m"):
-        if name not in f or not isinstance(f[name], h5py.Dataset):
-            raise ResultsFileError(f"{p}: unexpected layout, dataset /{name} is missing")
+        h5.dataset(p, f, name)
     roles = [h5.attr_str(r) for r in f["role"][()]]
     h5.check_roles(f"{p}: /role", roles)
     if tuple(roles) != sc.roles:
@@ -544,9 +543,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         arrays[name] = ds[()]
     if h5.format_version(g.file) >= 3:
         for name, (dtype, _, shape) in _report_shapes(sc).items():
-            if name not in g or not isinstance(g[name], h5py.Dataset):
-                raise ResultsFileError(f"{p}: unexpected layout, dataset {where}/{name} is "
-                                       "missing")
+            h5.dataset(p, g, name)
             if g[name].dtype != np.dtype(dtype) or g[name].shape != shape:
                 raise ResultsFileError(f"{p}: {where}/{name} has shape {g[name].shape} and "
                                        f"dtype {g[name].dtype}, expected {shape} "

@@ -147,9 +147,7 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
             raise ResultsFileError(f"{p}: unexpected layout, /sweep lacks attribute {name!r}")
 
     def ds(name: str, ndim: int) -> np.ndarray:
-        if name not in g or not isinstance(g[name], h5py.Dataset):
-            raise ResultsFileError(f"{p}: unexpected layout, dataset /sweep/{name} is missing")
-        arr = g[name][()]
+        arr = h5.dataset(p, g, name)[()]
         if np.ndim(arr) != ndim:
             raise ResultsFileError(f"{p}: /sweep/{name} has {np.ndim(arr)} dimensions, "
                                    f"expected {ndim}")
