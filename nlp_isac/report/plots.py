@@ -51,8 +51,7 @@ from matplotlib.ticker import MaxNLocator
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import energy, secrecy
 from nlp_isac.model.report import slot_report
 from nlp_isac.study.analysis import summarize
 
@@ -249,7 +248,7 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
     """
     w = figure_width(width)
     fig, ax = _new_figure(w, 1.15 * w) if ax is None else (ax.figure, ax)
-    straight = model.straight_trajectory(sc)
+    straight = secrecy.straight_trajectory(sc)
     ax.plot(straight[:, 0], straight[:, 1], color="0.5", ls="--", lw=1.2,
             label="straight flight")
     for i, scheme in enumerate(schemes):
@@ -450,7 +449,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     x0, x1, y0, y1 = (float(v) for v in extent_m)
     xs = np.linspace(x0, x1, resolution)
     ys = np.linspace(y0, y1, resolution)
-    maps = [model.beampattern_map(sc, np.asarray(r.trajectory_m)[n], np.asarray(r.b)[n],
+    maps = [secrecy.beampattern_map(sc, np.asarray(r.trajectory_m)[n], np.asarray(r.b)[n],
                                   np.asarray(r.A_s)[n], xs, ys) for r in designs]
     vmax = max(float(m.max()) for m in maps)
     if not vmax > 0:

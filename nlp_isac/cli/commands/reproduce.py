@@ -34,7 +34,7 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import h5, provenance, results_file
 from nlp_isac.methods.api import solve_schemes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.report import slot_report
 from nlp_isac.report import plots
 from nlp_isac.study.analysis import Check, floor_checks, summarize, timing_table
@@ -95,7 +95,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
     checks.append(Check("every design verified", not unverified,
                               ", ".join(f"{s} {r.objective:.3f} bps/Hz ({r.status})"
                                         for s, r in res.items())))
-    straight = model.straight_trajectory(sc)
+    straight = secrecy.straight_trajectory(sc)
     names = h5.node_names(sc.roles)
     roles = np.asarray(sc.roles)
     for name in ("proposed", "no_sensing_security"):
@@ -135,7 +135,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
         rho = np.asarray(r.trajectory_m)
         ext = plots.ground_extent(sc, [rho])
         xs, ys = np.linspace(ext[0], ext[1], 121), np.linspace(ext[2], ext[3], 121)
-        gmap = model.beampattern_map(sc, rho[n], np.asarray(r.b)[n], np.asarray(r.A_s)[n],
+        gmap = secrecy.beampattern_map(sc, rho[n], np.asarray(r.b)[n], np.asarray(r.A_s)[n],
                                      xs, ys)
         rep = slot_report(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
                           np.asarray(r.A_s)[n:n + 1])
