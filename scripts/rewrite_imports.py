@@ -109,6 +109,10 @@ NAMES: dict[str, dict[str, str]] = {
                          "solve_schemes", "methods"), "nlp_isac.methods.api"),
         **dict.fromkeys(("AO_OPTIONS", "ao_method_features", "_ao"), "nlp_isac.methods.ao")},
 }
+#: Defining modules whose moved names are imported by name (``from nlp_isac.study.data import
+#: SweepData``), not used as ``module.name``: a module named ``data`` would be shadowed by the
+#: ``data`` variables of its users.
+BY_NAME = frozenset({"nlp_isac.study.data", "nlp_isac.core.errors"})
 _OLD = "|".join(sorted(MOVES, key=len, reverse=True))
 _DOTTED = re.compile(rf"(?<![\w.])nlp_isac\.({_OLD})(?![\w])(\.\w+)?")
 
@@ -230,7 +234,9 @@ def _moved_from(text: str) -> str:
 def _moved_attributes(text: str) -> str:
     """``alias.name`` of a moved name, where ``alias`` is a module of `NAMES`: the defining
     module's last component, imported next to the import of ``alias`` that the use follows
-    (the nearest one above it) when that import is not yet beside it."""
+    (the nearest one above it) when that import is not yet beside it; the names of a module
+    of `BY_NAME` are imported by name instead. The import of ``alias`` is left (unused once
+    every use moved: ``ruff check --select F401 --fix`` removes it)."""
     tree = ast.parse(text)
     bound: dict[str, list[tuple[str, ast.stmt]]] = {}   # local name -> [(module, import)]
     have: set[tuple[int, str]] = set()                  # (import line, module) added
@@ -248,7 +254,7 @@ def _moved_attributes(text: str) -> str:
     starts = [0]
     for line in text.splitlines(keepends=True):
         starts.append(starts[-1] + len(line))
-    adds: dict[int, tuple[str, str]] = {}          # line after which -> (indent, statement)
+    adds: dict[int, list[tuple[str, str]]] = {}    # line after which -> (indent, statement)
     out, pos = [], 0
     pattern = re.compile(r"(?<![\w.])(" + "|".join(map(re.escape, bound)) + r")\.(\w+)\b")
     for m in pattern.finditer(text):
@@ -263,19 +269,23 @@ def _moved_attributes(text: str) -> str:
         if target is None:
             continue
         parent, leaf = target.rsplit(".", 1)
-        out += [text[pos:m.start()], f"{leaf}.{m.group(2)}"]
+        if target in BY_NAME:   # import the name itself
+            parent, leaf, used = target, m.group(2), m.group(2)
+        else:
+            used = f"{leaf}.{m.group(2)}"
+        out += [text[pos:m.start()], used]
         pos = m.end()
         beside = any(n.module == parent and any((a.asname or a.name) == leaf for a in n.names)
                      and n.col_offset == node.col_offset and n.lineno <= line
                      for n in imports)
-        if not beside and (node.end_lineno, target) not in have:
-            adds.setdefault(node.end_lineno, (" " * node.col_offset,
-                                              f"from {parent} import {leaf}"))
-            have.add((node.end_lineno, target))
+        if not beside and (node.end_lineno, parent, leaf) not in have:
+            adds.setdefault(node.end_lineno, []).append(
+                (" " * node.col_offset, f"from {parent} import {leaf}"))
+            have.add((node.end_lineno, parent, leaf))
     text = "".join(out) + text[pos:]
     lines = text.splitlines(keepends=True)
-    for after, (indent, stmt) in sorted(adds.items(), reverse=True):
-        lines.insert(after, f"{indent}{stmt}\n")
+    for after, stmts in sorted(adds.items(), reverse=True):
+        lines[after:after] = [f"{indent}{stmt}\n" for indent, stmt in stmts]
     return "".join(lines)
 
 
