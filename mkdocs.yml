@@ -78,6 +78,7 @@ nav:
       - Layout and development: design/layout.md
       - The layers: design/layers.md
       - Internal contracts: design/contracts.md
+      - Files and provenance: design/files.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

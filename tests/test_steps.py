@@ -54,8 +54,8 @@ def test_the_relations_between_schemes_are_spec_fields(monkeypatch) -> None:
     """Relaxations, baselines and labels are `SchemeSpec` fields; a scheme added to
     `SCHEMES` with them is ordered, warm-started and floor-checked with no other change."""
     from nlp_isac.core import schemes
-    from nlp_isac.io import storage
     from nlp_isac.study import analysis
+    from nlp_isac.study.data import SweepConfig, SweepData
 
     assert schemes.own_schemes() == ["proposed"]
     assert schemes.relaxations_of("proposed") == ["no_sensing_security"]
@@ -67,7 +67,7 @@ def test_the_relations_between_schemes_are_spec_fields(monkeypatch) -> None:
     assert extra.label == "loose"  # the name when no label is given
     assert solve_order(["loose", "straight_flight"]) == ["straight_flight", "loose"]
     assert schemes.baselines_of("proposed")[-1] == "loose"
-    data = storage.SweepData.empty(storage.SweepConfig(antennas=(4,), runs=2, seed=0))
+    data = SweepData.empty(SweepConfig(antennas=(4,), runs=2, seed=0))
     data.rate_bps_hz[:] = 1.0
     names = [c.name for c in analysis.floor_checks(data)]
     assert names == ["mean proposed >= mean straight_flight", "mean proposed >= mean mrt",

@@ -1,8 +1,8 @@
 """The paper's figures from stored results (matplotlib, no pyplot state).
 
 Every function takes stored designs (``{(scheme, method): Result}`` as returned by
-`nlp_isac.io.storage.read_results`, or a `nlp_isac.io.storage.SweepData`) and returns ``(fig, ax)``
-(``ax`` is an array of two axes for the beampattern). Figures are plain
+`nlp_isac.io.results_file.read_results`, or a `nlp_isac.study.data.SweepData`) and returns
+``(fig, ax)`` (``ax`` is an array of two axes for the beampattern). Figures are plain
 `matplotlib.figure.Figure` objects, so nothing depends on an interactive backend; save them
 with `save_figure` or ``fig.savefig``.
 
@@ -52,8 +52,7 @@ from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.model import energy
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import energy, secrecy
 from nlp_isac.model.report import slot_report
 from nlp_isac.study.analysis import summarize
 
@@ -245,7 +244,7 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
     """
     w = figure_width(width)
     fig, ax = _new_figure(w, 1.15 * w) if ax is None else (ax.figure, ax)
-    straight = model.straight_trajectory(sc)
+    straight = secrecy.straight_trajectory(sc)
     ax.plot(straight[:, 0], straight[:, 1], color="0.5", ls="--", lw=1.2,
             label="straight flight")
     for i, scheme in enumerate(schemes):
@@ -446,7 +445,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     x0, x1, y0, y1 = (float(v) for v in extent_m)
     xs = np.linspace(x0, x1, resolution)
     ys = np.linspace(y0, y1, resolution)
-    maps = [model.beampattern_map(sc, np.asarray(r.trajectory_m)[n], np.asarray(r.b)[n],
+    maps = [secrecy.beampattern_map(sc, np.asarray(r.trajectory_m)[n], np.asarray(r.b)[n],
                                   np.asarray(r.A_s)[n], xs, ys) for r in designs]
     vmax = max(float(m.max()) for m in maps)
     if not vmax > 0:
@@ -492,7 +491,7 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
 
     Parameters
     ----------
-    data : nlp_isac.io.storage.SweepData
+    data : nlp_isac.study.data.SweepData
     paired : bool
         Use only the runs where every scheme has a verified rate (see
         `nlp_isac.study.analysis.summarize`).
