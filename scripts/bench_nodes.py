@@ -241,15 +241,17 @@ def time_one(name: str) -> dict[str, Any]:
 def hessian_instructions(sc: Scenario) -> int:
     """Instructions of the built joint NLP's Hessian of the Lagrangian (proposed, the
     default options) of ``sc``'s shape; it must have been solved in this process."""
-    from nlp_isac.methods import joint as joint_nlp
+    from nlp_isac.core.options import JointOptions
+    from nlp_isac.methods.joint import build
     from nlp_isac.symbolic import graphs as cm
 
-    shape = cm.node_shape(sc, int(joint_nlp.DEFAULT_OPTIONS["disk_samples"]))
+    defaults = JointOptions()
+    shape = cm.node_shape(sc, int(defaults.disk_samples))
     bands = tuple(cm.band_pairs(sc, shape))
-    par = joint_nlp.resolve_parameterization(str(joint_nlp.DEFAULT_OPTIONS["parameterization"]),
-                                             sc.antennas, shape.n_steering)
-    graph = joint_nlp._graph(joint_nlp._graph_antennas(sc.antennas, par), sc.slots, True, False,
-                             par, shape, False, bands, False)
+    par = build.resolve_parameterization(str(defaults.parameterization), sc.antennas,
+                                         shape.n_steering)
+    graph = build._graph(build.graph_antennas(sc.antennas, par), sc.slots, True, False,
+                         par, shape, False, bands, False)
     return int(graph.derivatives["hess_lag"].n_instructions())
 
 

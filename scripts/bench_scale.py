@@ -118,12 +118,13 @@ def peak_rss_mb() -> float:
 
 def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[str, Any],
            repeats: int, extra: dict[str, Any]) -> None:
+    from nlp_isac.core.options import JointOptions
     from nlp_isac.methods import joint as jn
 
     sc = scenario_of(case, value)
     rss0 = peak_rss_mb()
     rho, b, A = (np.asarray(start[k]) for k in ("rho", "b", "A"))
-    opts = {"parameterization": parameterization, **extra}
+    opts = JointOptions(parameterization=parameterization, **extra)
     t0 = time.perf_counter()
     runs = []
     for _ in range(repeats):
@@ -400,6 +401,7 @@ def plot(report: dict[str, Any], path: Path) -> None:
 def quality_study(args: argparse.Namespace) -> dict[str, Any]:
     from compare_solvers import random_scenario
 
+    from nlp_isac.core.options import JointOptions
     from nlp_isac.methods import joint as jn
     from nlp_isac.methods import nlp as nlp_methods  # noqa: F401  (registers the joint methods)
     from nlp_isac.methods.api import solve
@@ -413,7 +415,8 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
             space_opts = {"subspace": extra, "tangent": TANGENT_OPTIONS, "full": {}}
             outs = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s,
                                           sensing_security=True,
-                                          options={"parameterization": p, **space_opts[p]})
+                                          options=JointOptions(parameterization=p,
+                                                               **space_opts[p]))
                     for p in SPACES}
             f = outs["full"]
             row = {"M": M, "k": k, "ao": ao.objective}

@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from nlp_isac.core.options import JOINT_PARAMETERIZATIONS, JointOptions
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -87,7 +88,7 @@ def test_nlp_agrees_with_numpy_model(scheme: str) -> None:
     r_u, r_e = model.rates(sc, rho, b, A)
     assert f[0] == pytest.approx(-np.mean(r_u - r_e), rel=1e-10)
     mg = model.margins(sc, rho, b, A)
-    rows = js.constraint_rows
+    rows = js.layout.g
     np.testing.assert_allclose(g[rows["target"]], mg.target[0], rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(g[rows["power"]], mg.power, rtol=1e-10, atol=1e-12)
     assert ("eavesdropper" in rows) == spec.sensing_security
@@ -98,7 +99,7 @@ def test_nlp_agrees_with_numpy_model(scheme: str) -> None:
     if not spec.fixed_trajectory:
         np.testing.assert_allclose(g[rows["speed"]], 1.0 - (1.0 - mg.speed) ** 2, rtol=1e-10,
                                    atol=1e-12)
-    assert js.n_constraints == len(g)
+    assert js.layout.g.size == len(g)
     assert rows == jn.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
                                       fixed_trajectory=spec.fixed_trajectory)
 
@@ -107,18 +108,18 @@ def test_derivatives_finite_at_degenerate_points() -> None:
     """No sqrt/norm_2 at zero: zero steps, zero beams and zero A_s give finite derivatives."""
     sc = Scenario(slots=6)
     js = solver_for(sc, "proposed")
-    x = ca.SX.sym("x", js.layout.size)
+    x = ca.SX.sym("x", js.layout.x.size)
     p = ca.SX.sym("p", js.evaluate.size1_in(1))
     f, g = js.evaluate(x, p)
-    lam = ca.SX.sym("lam", js.n_constraints)
+    lam = ca.SX.sym("lam", js.layout.g.size)
     lag = f + ca.dot(lam, g)
     derivs = ca.Function("d", [x, p, lam], [ca.gradient(f, x), ca.jacobian(g, x),
                                             ca.hessian(lag, x)[0]])
     rho = model.straight_trajectory(sc)
     rho[2] = rho[3] = rho[1]                      # two zero-length steps
-    x0 = np.zeros(js.layout.size)                  # b = 0, L = 0 ...
-    x0[js.layout.z] = 0.0                          # ... and rho = rho_ref exactly
-    for out in derivs(x0, js.parameters(sc, rho), np.ones(js.n_constraints)):
+    x0 = np.zeros(js.layout.x.size)                # b = 0, L = 0 ...
+    x0[js.layout.x["z"]] = 0.0                     # ... and rho = rho_ref exactly
+    for out in derivs(x0, js.parameters(sc, rho), np.ones(js.layout.g.size)):
         assert np.all(np.isfinite(np.asarray(out.full())))
 
 
@@ -164,7 +165,7 @@ def test_iteration_limit_keeps_the_verified_start() -> None:
     sc, ao = small()
     r = ao["proposed"]
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
-                             options={"max_iter": 1})
+                             options=JointOptions(max_iter=1))
     assert out.status is Status.ITERATION_LIMIT
     assert out.return_status == "Maximum_Iterations_Exceeded" and out.iterations == 1
     assert out.verified and out.objective >= r.objective
@@ -182,7 +183,7 @@ def test_stall_stop_fires_only_in_the_last_barrier_stage() -> None:
 
     def solve(**options: float) -> jn.JointNlpResult:
         return jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
-                                  options={"parameterization": "subspace", **options})
+                                  options=JointOptions(parameterization="subspace", **options))
 
     ref = solve(stall_iterations=0)
     stop = solve(stall_rtol=1.0, stall_iterations=1)
@@ -193,7 +194,7 @@ def test_stall_stop_fires_only_in_the_last_barrier_stage() -> None:
     assert stop.objective == pytest.approx(ref.objective, abs=1e-6)
 
 
-@pytest.mark.parametrize("parameterization", jn.PARAMETERIZATIONS)
+@pytest.mark.parametrize("parameterization", JOINT_PARAMETERIZATIONS)
 def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterization: str) -> None:
     """A target floor 1000x too high (posed through the parameter vector): no solution."""
     sc, ao = small()
@@ -201,7 +202,7 @@ def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterizatio
     p = parameters_for(sc, r.trajectory_m, parameterization)
     p[cm.PARAMETER_NAMES.index("gamma_t0")] *= 1e3
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
-                             parameters=p, options={"parameterization": parameterization})
+                             parameters=p, options=JointOptions(parameterization=parameterization))
     assert out.parameterization == parameterization
     assert out.status in (Status.INFEASIBLE, Status.SOLVER_ERROR)
     assert out.return_status in ("Infeasible_Problem_Detected", "Restoration_Failed")
@@ -210,14 +211,14 @@ def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterizatio
     np.testing.assert_array_equal(out.trajectory_m, r.trajectory_m)
 
 
-@pytest.mark.parametrize("parameterization", jn.PARAMETERIZATIONS)
+@pytest.mark.parametrize("parameterization", JOINT_PARAMETERIZATIONS)
 def test_nan_in_evaluation_is_a_solver_error(parameterization: str) -> None:
     sc, ao = small()
     r = ao["proposed"]
     p = parameters_for(sc, r.trajectory_m, parameterization)
     p[cm.PARAMETER_NAMES.index("gain")] = np.nan
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
-                             parameters=p, options={"parameterization": parameterization})
+                             parameters=p, options=JointOptions(parameterization=parameterization))
     assert out.status is Status.SOLVER_ERROR
     assert out.return_status == "Invalid_Number_Detected"
     assert out.verified and not out.from_ipopt
@@ -238,10 +239,10 @@ def test_solver_built_once_per_shape_and_serves_other_scenarios() -> None:
     sc, ao = small()
     r = ao["proposed"]
     jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
-    misses = jn._build.cache_info().misses
+    misses = jn.build._build.cache_info().misses
     sc2 = sc.replace(user_m=(245.0, 515.0), eavesdropper_m=(355.0, 505.0), p_max_w=1.1)
     out = jn.solve_joint_nlp(sc2, r.trajectory_m, r.b, r.A_s, sensing_security=True)
-    assert jn._build.cache_info().misses == misses
+    assert jn.build._build.cache_info().misses == misses
     assert out.build_time_s == 0.0
     assert out.verified
     assert verify(sc2, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
@@ -260,14 +261,14 @@ def test_solvers_of_one_shape_share_the_derivatives_and_solve_the_same() -> None
     r = ao["proposed"]
     N, M = sc.slots, sc.antennas
     shape = dict(sensing_security=True, parameterization="full")
-    jn._build.cache_clear()
-    jn._graph.cache_clear()
+    jn.build._build.cache_clear()
+    jn.build._graph.cache_clear()
     first = jn.joint_solver(M, N, ipopt_options={"max_iter": 61}, **shape)
     again = jn.joint_solver(M, N, ipopt_options={"max_iter": 62}, **shape)
     assert again.solver is not first.solver
     assert again.build_time_s < 0.5 * first.build_time_s
-    jn._build.cache_clear()
-    jn._graph.cache_clear()
+    jn.build._build.cache_clear()
+    jn.build._graph.cache_clear()
     fresh = jn.joint_solver(M, N, ipopt_options={"max_iter": 62}, **shape)
     assert fresh.build_time_s > again.build_time_s
     x0 = fresh.pack(sc, r.trajectory_m, r.b, jn.triangular_factor(r.A_s), r.trajectory_m)
@@ -282,7 +283,8 @@ def test_cold_start_converges_to_a_verified_design() -> None:
     sc = Scenario(slots=6)
     rho, b, A = jn.cold_start(sc, sensing_security=False)
     np.testing.assert_array_equal(rho, model.straight_trajectory(sc))
-    out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=False, options={"warm": False})
+    out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=False,
+                             options=JointOptions(warm=False))
     assert out.status is Status.CONVERGED and out.verified and out.from_ipopt
     assert out.objective > 0.5
 

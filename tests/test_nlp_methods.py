@@ -129,11 +129,11 @@ def test_cold_method_runs_from_straight_flight() -> None:
 def test_map_multipliers_by_family() -> None:
     src = joint_nlp.constraint_rows(5, sensing_security=True)
     dst = joint_nlp.constraint_rows(5, sensing_security=False)
-    lam = np.arange(max(s.stop for s in src.values()), dtype=float)
+    lam = np.arange(src.size, dtype=float)
     stats = {"lam_g": lam.tolist(),
              "lam_g_rows": {k: [v.start, v.stop] for k, v in src.items()}}
-    n = max(s.stop for s in dst.values())
-    out = nlp_methods.map_multipliers(stats, dst, n)
+    n = dst.size
+    out = nlp_methods.map_multipliers(stats, dst)
     assert out is not None and out.shape == (n,)
     np.testing.assert_array_equal(out[dst["target"]], lam[src["target"]])
     np.testing.assert_array_equal(out[dst["power"]], lam[src["power"]])

@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from nlp_isac.core.options import JointOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import api
@@ -179,14 +180,14 @@ def test_joint_nlp_two_targets_two_eavesdroppers() -> None:
     sc = two_and_two()
     rho, b, A = jn.cold_start(sc, sensing_security=True)
     out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True,
-                             options={"parameterization": "full", "warm": False})
+                             options=JointOptions(parameterization="full", warm=False))
     assert out.verified and out.from_ipopt, out.message
     mg = model.margins(sc, out.trajectory_m, out.b, out.A_s)
     assert mg.target.shape == (2, sc.slots) and mg.eavesdropper.shape == (2, sc.slots)
     assert mg.target.min() >= -1e-6 and mg.eavesdropper.min() >= -1e-6
     assert out.constraint_rows["worst"].stop - out.constraint_rows["worst"].start == 2 * sc.slots
     sub = jn.solve_joint_nlp(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True,
-                             options={"parameterization": "subspace"})
+                             options=JointOptions(parameterization="subspace"))
     assert sub.verified and sub.parameterization == "subspace"
     assert sub.objective == pytest.approx(out.objective, abs=1e-6)
     assert np.all(sub.basis_rank <= sc.antennas)
@@ -199,7 +200,8 @@ def test_error_disks_exchange_until_the_dense_check_passes() -> None:
     sc = two_and_two(error_m=(5.0, 10.0))
     exact = two_and_two()
     rho, b, A = jn.cold_start(sc, sensing_security=True)
-    ref = jn.solve_joint_nlp(exact, rho, b, A, sensing_security=True, options={"warm": False})
+    ref = jn.solve_joint_nlp(exact, rho, b, A, sensing_security=True,
+                             options=JointOptions(warm=False))
     out = jn.solve_joint_nlp(sc, ref.trajectory_m, ref.b, ref.A_s, sensing_security=True)
     assert out.verified, out.message
     assert dense_ok(sc, out)
@@ -214,7 +216,8 @@ def test_energy_budget_is_met_and_binds() -> None:
     joint NLP meets it (exact energy model) and loses secrecy to it."""
     sc = two_and_two()
     rho, b, A = jn.cold_start(sc, sensing_security=True)
-    free = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options={"warm": False})
+    free = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True,
+                              options=JointOptions(warm=False))
     e_free = energy.flight_energy_j(sc, free.trajectory_m)
     e_min = energy.min_flight_energy_j(sc)
     assert e_free > e_min * 1.01
@@ -233,7 +236,8 @@ def test_trajectory_step_with_nodes_disks_and_budget() -> None:
     (rigorous disks, exact energy) and is no worse than the start."""
     sc0 = two_and_two(error_m=(4.0, 6.0))
     rho, b, A = jn.cold_start(sc0, sensing_security=True)
-    des = jn.solve_joint_nlp(sc0, rho, b, A, sensing_security=True, options={"warm": False})
+    des = jn.solve_joint_nlp(sc0, rho, b, A, sensing_security=True,
+                             options=JointOptions(warm=False))
     assert des.verified
     sc = sc0.replace(energy_budget_j=1.01 * energy.flight_energy_j(sc0, des.trajectory_m))
     out = optimize_trajectory_ipopt(sc, des.trajectory_m, des.b, des.A_s,
@@ -266,7 +270,7 @@ def test_trust_region_step_with_two_targets_and_two_eavesdroppers() -> None:
     rho, b, A = jn.cold_start(sc, sensing_security=True)
     # beams for the straight line: the joint NLP with the trajectory fixed
     des = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, fixed_trajectory=True,
-                             options={"warm": False})
+                             options=JointOptions(warm=False))
     assert des.verified
     out = optimize_trajectory_sca(sc, rho, des.b, des.A_s, sensing_security=True)
     assert verify(sc, out.trajectory_m, des.b, des.A_s).ok
@@ -370,7 +374,7 @@ def test_rows_met_by_less_than_the_margin_keep_the_verified_start_not_its_floore
     power), so IPOPT's point overspent the power by ~4e-6 and every exchange stalled on it."""
     sc = two_and_two(error_m=4.0, slots=8)
     rho, b, A = jn.cold_start(sc, sensing_security=True)
-    des = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options={"warm": False})
+    des = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options=JointOptions(warm=False))
     assert des.verified, des.message
     k = 1.0 / (1.0 - model.margins(sc, des.trajectory_m, des.b, des.A_s).power)  # (N,)
     b_full, A_full = des.b * np.sqrt(k)[:, None], des.A_s * k[:, None, None]

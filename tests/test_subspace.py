@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from nlp_isac.core.options import JOINT_PARAMETERIZATIONS, JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, random_scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -141,7 +142,7 @@ def test_one_subspace_solver_serves_every_array_size() -> None:
     a = jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="subspace")
     b = jn.joint_solver(64, SLOTS, sensing_security=True, parameterization="subspace")
     assert a is b and a.layout.M == 3
-    assert a.layout.size == 2 * (SLOTS - 2) + 15 * SLOTS
+    assert a.layout.x.size == 2 * (SLOTS - 2) + 15 * SLOTS
     with pytest.raises(ValueError, match="parameterization"):
         jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="fancy")
 
@@ -151,8 +152,8 @@ def test_one_subspace_solver_serves_every_array_size() -> None:
 def test_subspace_and_full_optima_agree_from_the_same_start(M: int) -> None:
     sc, ao = ao_design(M)
     out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                 options={"parameterization": p})
-           for p in jn.PARAMETERIZATIONS}
+                                 options=JointOptions(parameterization=p))
+           for p in JOINT_PARAMETERIZATIONS}
     for p, o in out.items():
         assert o.verified and o.from_ipopt and o.return_status == "Solve_Succeeded", p
         assert o.parameterization == p
@@ -231,7 +232,8 @@ def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
     spec = SCHEMES[scheme]
     r0, b0, A0 = jn.cold_start(sc, sensing_security=spec.sensing_security)
     out = jn.solve_joint_nlp(sc, r0, b0, A0, sensing_security=spec.sensing_security,
-                             fixed_trajectory=spec.fixed_trajectory, options={"warm": False})
+                             fixed_trajectory=spec.fixed_trajectory,
+                             options=JointOptions(warm=False))
     assert np.all(np.isfinite(out.b)) and np.all(np.isfinite(out.A_s))
     assert np.isfinite(out.nlp_objective)
     assert out.verified and out.from_ipopt, out.message
@@ -284,9 +286,9 @@ def test_hybrid_basis_gives_the_rates_and_beampatterns_of_the_full_arrays(M: int
     ref[2] = [300.0, 500.0]                   # equidistant from user and eavesdropper
     rho = ref + rng.normal(scale=3.0, size=(6, 2))
     T, _ = sub.trajectory_map(sc, ref)
-    frozen = jn.fixed_directions(T, 0.3)
+    frozen = jn.factors.fixed_directions(T, 0.3)
     frozen[4, 0] = True                      # a fixed strong direction, too
-    T_move, T_fix = jn._split_map(T, frozen)
+    T_move, T_fix = jn.factors.split_map(T, frozen)
     assert np.any(frozen) and not np.all(frozen)
     c, L = random_coordinates(rng, 6)
     B = sub.steering_matrix(sc, rho) @ T_move + sub.steering_matrix(sc, ref) @ T_fix
@@ -308,11 +310,11 @@ def test_fixed_directions_are_the_nearly_coinciding_ones() -> None:
     rho[2] = [400.0, 500.3]     # user (250, 520) and target (250, 480): almost the same distance
     T, rank = sub.trajectory_map(sc, rho)
     assert rank[2] == 3
-    frozen = jn.fixed_directions(T, 0.05)
+    frozen = jn.factors.fixed_directions(T, 0.05)
     assert frozen[2].tolist() == [False, False, True]
     lam = 1.0 / np.sum(np.abs(T) ** 2, axis=1)
     assert np.all(lam[frozen] < 0.05 * lam.max(axis=1, keepdims=True).repeat(3, 1)[frozen])
-    assert not np.any(jn.fixed_directions(T, 0.0))
+    assert not np.any(jn.factors.fixed_directions(T, 0.0))
 
 
 @functools.cache
@@ -327,9 +329,9 @@ def test_fixed_weak_directions_reach_the_same_point() -> None:
     ao = _paper_ao(8)
     base = {"parameterization": "subspace"}
     moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                options=base)
+                                options=JointOptions(**base))
     hybrid = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                options={**base, "fixed_rtol": 0.05, "basis_updates": 10})
+                                options=JointOptions(**base, fixed_rtol=0.05, basis_updates=10))
     assert moving.verified and hybrid.verified and hybrid.from_ipopt
     assert verify(sc, hybrid.trajectory_m, hybrid.b, hybrid.A_s, sensing_security=True).ok
     assert hybrid.status == moving.status == "converged"
@@ -341,15 +343,16 @@ def test_moving_basis_converges_at_m32() -> None:
     """Paper scenario, M = 32, from the ao design: the subspace NLP converges in few IPOPT
     iterations to the tangent form's point (an independent decision space). Before the basis
     was orthonormal at the moving trajectory, with l_ii >= 0 and one phase per slot fixed
-    (`nlp_isac.model.subspace.orthonormalized`, `joint_nlp._diagonal_bounds`, `_phase_fixed`), it
+    (`nlp_isac.model.subspace.orthonormalized`, `joint.warm.diagonal_bounds`,
+    `joint.factors.phase_fixed`), it
     stopped at the 500-iteration limit (9.1566 against 9.1590), with 159 and 224 iterations
     without either of the last two."""
     sc = Scenario(antennas=32, slots=24)
     ao = _paper_ao(32)
     moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                options={"parameterization": "subspace"})
+                                options=JointOptions(parameterization="subspace"))
     tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                 options={"parameterization": "tangent", "basis_updates": 10})
+                                 options=JointOptions(parameterization="tangent", basis_updates=10))
     assert moving.verified and moving.from_ipopt and moving.status == "converged"
     assert tangent.verified and tangent.status == "converged"
     assert moving.iterations <= 60, moving.message
@@ -366,9 +369,9 @@ def test_moving_basis_converges_on_a_random_scenario() -> None:
     sc = random_scenario(0, 1).replace(antennas=8, slots=24)
     ao = solve(sc, "proposed", "ao")
     moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                options={"parameterization": "subspace"})
+                                options=JointOptions(parameterization="subspace"))
     tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                 options={"parameterization": "tangent", "basis_updates": 10})
+                                 options=JointOptions(parameterization="tangent", basis_updates=10))
     assert moving.verified and moving.from_ipopt and moving.status == "converged"
     assert moving.iterations <= 60, moving.message
     assert tangent.verified and moving.objective == pytest.approx(tangent.objective, abs=1e-6)
@@ -461,7 +464,7 @@ def test_a_point_on_a_coincidence_is_rebuilt_not_dropped(monkeypatch: pytest.Mon
                   eavesdropper_m=(269.0877368816405, 599.712009093851))
     ao = solve(sc, "proposed", "ao")
     full = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                              options={"parameterization": "full"})
+                              options=JointOptions(parameterization="full"))
     # the optimum lies next to the bisector: the forced answer is a point IPOPT nearly returns
     _, n, off = _bisector_projection(sc, full.trajectory_m)
     assert off < 1e-3 * sc.v_step_m
@@ -478,7 +481,7 @@ def test_a_point_on_a_coincidence_is_rebuilt_not_dropped(monkeypatch: pytest.Mon
 
     monkeypatch.setattr(jn, "joint_solver", forced)
     out = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                             options={"parameterization": "subspace"})
+                             options=JointOptions(parameterization="subspace"))
     assert fake and fake[0].calls == 2 and fake[0].slot == n
     assert fake[0].moved_m < 1e-3 * sc.v_step_m           # a point next to IPOPT's own
     # the forced answer, on the bisector with the basis reduced there, fails the power check:
@@ -502,7 +505,8 @@ def test_a_near_coincidence_keeps_its_direction() -> None:
                   eavesdropper_m=(282.894383315489, 459.93774161288786))
     ao = solve(sc, "proposed", "ao")
     out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                 options={"parameterization": p}) for p in ("subspace", "full")}
+                                 options=JointOptions(parameterization=p))
+           for p in ("subspace", "full")}
     assert all(o.verified and o.from_ipopt for o in out.values())
     np.testing.assert_allclose(out["subspace"].trajectory_m, out["full"].trajectory_m,
                                atol=1e-3 * sc.v_step_m)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from test_subspace import assert_forms_match, mirror_scenario
 
+from nlp_isac.core.options import JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import joint as jn
@@ -104,7 +105,7 @@ def test_one_tangent_solver_serves_every_array_size() -> None:
     a = jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="tangent")
     b = jn.joint_solver(64, SLOTS, sensing_security=True, parameterization="tangent")
     assert a is b and a.layout.M == 6 and a.layout.R == 3
-    assert a.layout.size == 2 * (SLOTS - 2) + (12 + 9) * SLOTS
+    assert a.layout.x.size == 2 * (SLOTS - 2) + (12 + 9) * SLOTS
 
 
 @functools.cache
@@ -117,7 +118,8 @@ def _ao(M: int, slots: int = SLOTS) -> tuple[Scenario, Result]:
 def test_tangent_and_full_optima_agree_from_the_same_start(M: int) -> None:
     sc, ao = _ao(M)
     out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                 options={"parameterization": p}) for p in ("tangent", "full")}
+                                 options=JointOptions(parameterization=p))
+           for p in ("tangent", "full")}
     for p, o in out.items():
         assert o.verified and o.from_ipopt and o.return_status == "Solve_Succeeded", p
     t = out["tangent"]
@@ -142,7 +144,7 @@ def test_tangent_equidistant_nodes_no_nan_and_verified() -> None:
     sc = mirror_scenario(antennas=6)
     r0, b0, A0 = jn.cold_start(sc, sensing_security=True)
     out = jn.solve_joint_nlp(sc, r0, b0, A0, sensing_security=True,
-                             options={"warm": False, "parameterization": "tangent"})
+                             options=JointOptions(warm=False, parameterization="tangent"))
     assert np.all(np.isfinite(out.b)) and np.all(np.isfinite(out.A_s))
     assert out.verified and out.from_ipopt and out.objective > 0.5, out.message
     assert verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
@@ -156,12 +158,12 @@ def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
     derivative directions and the first solve ends within 1e-9 of the point)."""
     sc, ao = _ao(16, 24)
     moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                options={"parameterization": "subspace"})
+                                options=JointOptions(parameterization="subspace"))
     fixed = {"parameterization": "tangent", "basis_rtol": 1e-8}
     once = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                              options={**fixed, "basis_updates": 0})
+                              options=JointOptions(**fixed, basis_updates=0))
     tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
-                                 options=fixed)
+                                 options=JointOptions(**fixed))
     assert moving.verified and once.verified and tangent.verified
     assert tangent.solves == 2 and once.solves == 1
     assert tangent.objective == pytest.approx(moving.objective, abs=5e-10)

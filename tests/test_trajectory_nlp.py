@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 from designs import arc_trajectory, simple_beams
 
+from nlp_isac.backends import ipopt
+from nlp_isac.core.options import TrajectoryIpoptOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.model import secrecy as model
@@ -67,7 +69,7 @@ def test_iteration_limit_returns_feasible_point_no_worse() -> None:
     sc, rho0, b, A = paper_start()
     f0 = model.average_secrecy_rate(sc, rho0, b, A)
     r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True,
-                                     options={"max_iter": 1})
+                                     options=TrajectoryIpoptOptions(max_iter=1))
     assert r.status == Status.ITERATION_LIMIT
     assert r.iterations == 1
     assert r.objective >= f0
@@ -80,8 +82,8 @@ def test_solver_is_built_once_and_serves_other_scenarios() -> None:
     tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True)
     misses = tn._build_solver.cache_info().misses
     ts = tn.trajectory_solver(sc.antennas, sc.slots, sensing_security=True,
-                              ipopt_options={"max_iter": tn.DEFAULT_OPTIONS["max_iter"],
-                                             "tol": tn.DEFAULT_OPTIONS["tol"]})
+                              ipopt_options={"max_iter": TrajectoryIpoptOptions().max_iter,
+                                             "tol": TrajectoryIpoptOptions().tol})
     r1 = tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True)
     # another scenario of the same shape (moved user, more power): same solver, no rebuild
     sc2 = sc.replace(user_m=(240.0, 540.0), p_max_w=1.2)
@@ -89,8 +91,8 @@ def test_solver_is_built_once_and_serves_other_scenarios() -> None:
     r2 = tn.optimize_trajectory_ipopt(sc2, rho0, b2, A2, sensing_security=True)
     assert tn._build_solver.cache_info().misses == misses
     assert tn.trajectory_solver(sc.antennas, sc.slots, sensing_security=True,
-                                ipopt_options={"max_iter": tn.DEFAULT_OPTIONS["max_iter"],
-                                               "tol": tn.DEFAULT_OPTIONS["tol"]}) is ts
+                                ipopt_options={"max_iter": TrajectoryIpoptOptions().max_iter,
+                                               "tol": TrajectoryIpoptOptions().tol}) is ts
     assert r1.status == r2.status == Status.CONVERGED
     assert r2.objective >= model.average_secrecy_rate(sc2, rho0, b2, A2)
     assert verify(sc2, r2.trajectory_m, b2, A2, sensing_security=True).ok
@@ -157,7 +159,7 @@ def test_status_mapping() -> None:
         "Search_Direction_Becomes_Too_Small": Status.SOLVER_ERROR,
     }
     for ipopt_status, status in expected.items():
-        assert tn.map_ipopt_status(ipopt_status) == status
+        assert ipopt.map_status(ipopt_status) == status
 
 
 def test_shape_errors() -> None:
@@ -184,7 +186,7 @@ def test_subspace_form_gives_the_full_step(M: int) -> None:
     sc, rho0, b, A = beamformed(M)
     assert tn.span_coefficients(sc, rho0, b, A, 1e-9) is not None
     out = {p: tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True,
-                                           options={"parameterization": p})
+                                           options=TrajectoryIpoptOptions(parameterization=p))
            for p in ("subspace", "full")}
     assert out["subspace"].iterations == out["full"].iterations > 0
     np.testing.assert_allclose(out["subspace"].trajectory_m, out["full"].trajectory_m,
@@ -203,8 +205,8 @@ def test_beams_outside_the_span_use_the_full_form() -> None:
     assert tn.span_coefficients(sc, rho0, b2, A, 1e-9) is None
     auto = tn.optimize_trajectory_ipopt(sc, rho0, b2, A, sensing_security=True)
     full = tn.optimize_trajectory_ipopt(sc, rho0, b2, A, sensing_security=True,
-                                        options={"parameterization": "full"})
+                                        options=TrajectoryIpoptOptions(parameterization="full"))
     np.testing.assert_array_equal(auto.trajectory_m, full.trajectory_m)
     with pytest.raises(ValueError, match="parameterization"):
         tn.optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=True,
-                                     options={"parameterization": "fancy"})
+                                     options=TrajectoryIpoptOptions(parameterization="fancy"))

@@ -61,14 +61,15 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.backends.ipopt import Blocks
 from nlp_isac.core import options as opt
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
-from nlp_isac.methods import joint as joint_nlp
+from nlp_isac.methods import joint
 from nlp_isac.methods.ao import AO_OPTIONS, alternating_optimization, ao_method_features
 from nlp_isac.methods.registry import Progress, methods, register_method, run_method
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.protocol import BEAMFORMING_STEPS, TRAJECTORY_STEPS
 
@@ -104,35 +105,36 @@ def _ao_ipopt(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 # --------------------------------------------------------------------------- helpers
 def with_ipopt(options: dict[str, Any], section: str) -> dict[str, Any]:
     """``options`` with the method's one IPOPT namespace, ``options["ipopt"]`` (raw IPOPT
-    options), handed to the IPOPT solve that reads ``options[section]``."""
+    options), handed to the IPOPT solve that reads ``options[section]`` (the AO passes its
+    ``trajectory`` section to its step, `nlp_isac.steps.protocol.IpoptTrajectory`)."""
     inner = {**dict(options.get(section, {})), "ipopt": dict(options.get("ipopt", {}))}
     return {**options, section: inner}
 
 
-def joint_options(options: dict[str, Any]) -> dict[str, Any]:
-    """The options of `joint_nlp.solve_joint_nlp` from a method's nested options:
-    ``options["joint"]`` (without ``extra_starts``) with ``options["ipopt"]`` as its
-    ``"ipopt"`` entry."""
-    out = with_ipopt(options, "joint")["joint"]
-    out.pop("extra_starts", None)
-    return out
+def joint_options(options: dict[str, Any], *, cold: bool = False
+                  ) -> tuple[opt.JointOptions, opt.IpoptOptions]:
+    """The options of `nlp_isac.methods.joint.solve_joint_nlp` from a method's nested
+    (validated) options: ``options["joint"]`` without ``extra_starts`` (``cold``: ``warm``
+    False unless given) and ``options["ipopt"]``."""
+    given = {k: v for k, v in dict(options.get("joint", {})).items() if k != "extra_starts"}
+    if cold:
+        given.setdefault("warm", False)
+    return opt.JointOptions(**given), opt.IpoptOptions(dict(options.get("ipopt", {})))
 
 
-def map_multipliers(stats: dict[str, Any], rows: dict[str, slice], n_constraints: int
-                    ) -> np.ndarray | None:
+def map_multipliers(stats: dict[str, Any], rows: Blocks) -> np.ndarray | None:
     """Multipliers of an earlier joint solve (``stats["lam_g"]``), mapped family by family.
 
     Parameters
     ----------
     stats : dict
         ``Result.stats`` of a joint-NLP result (``lam_g``, ``lam_g_rows``).
-    rows : dict of str -> slice
-        Constraint rows of the target solver (`JointSolver.constraint_rows`).
-    n_constraints : int
+    rows : Blocks
+        Constraint rows of the target solver (`nlp_isac.methods.joint.constraint_rows`).
 
     Returns
     -------
-    (n_constraints,) float or None
+    (rows.size,) float or None
         Families present in both keep their multipliers (same length required), missing
         families get 0 (e.g. (13d) when going from proposed to no_sensing_security); None when
         nothing can be mapped.
@@ -142,7 +144,7 @@ def map_multipliers(stats: dict[str, Any], rows: dict[str, slice], n_constraints
     if lam is None or not isinstance(src, dict):
         return None
     lam = np.asarray(lam, dtype=float)
-    out = np.zeros(n_constraints)
+    out = np.zeros(rows.size)
     mapped = False
     for name, sl in rows.items():
         if name in src:
@@ -157,7 +159,7 @@ def _verified_for(sc: Scenario, spec: SchemeSpec, r: Result | None) -> bool:
     """Whether ``r`` is a verified design of this scheme's constraint set and shape."""
     if r is None or np.asarray(r.trajectory_m).shape != (sc.slots, 2):
         return False
-    if spec.fixed_trajectory and not np.allclose(r.trajectory_m, model.straight_trajectory(sc)):
+    if spec.fixed_trajectory and not np.allclose(r.trajectory_m, secrecy.straight_trajectory(sc)):
         return False
     return verify(sc, r.trajectory_m, r.b, r.A_s, sensing_security=spec.sensing_security).ok
 
@@ -176,10 +178,8 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, A
     ``starts`` are ``(label, source Result or None, rho, b, A_s)``; the source's stored
     multipliers are passed to IPOPT when its constraint families match.
     """
-    jopts = joint_options(options)
-    if cold:
-        jopts.setdefault("warm", False)
-    best: tuple[float, joint_nlp.JointNlpResult, str] | None = None
+    jopts, raw_ipopt = joint_options(options, cold=cold)
+    best: tuple[float, joint.JointNlpResult, str] | None = None
     runs: list[dict[str, Any]] = []
     history: list[dict[str, Any]] = []
     nlp_time = build_time = 0.0
@@ -188,15 +188,15 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, A
     for label, source, rho, b, A in starts:
         lam = None
         if source is not None and not cold:
-            rows = joint_nlp.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
-                                             fixed_trajectory=spec.fixed_trajectory)
-            lam = map_multipliers(source.stats, rows, max(sl.stop for sl in rows.values()))
+            rows = joint.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
+                                         fixed_trajectory=spec.fixed_trajectory)
+            lam = map_multipliers(source.stats, rows)
         _progress(progress, spec, method, event="nlp",
                   message=f"joint NLP from {label}" + (" (with multipliers)" if lam is not None
                                                        else ""))
-        out = joint_nlp.solve_joint_nlp(sc, rho, b, A, sensing_security=spec.sensing_security,
-                                        fixed_trajectory=spec.fixed_trajectory, options=jopts,
-                                        lam_g0=lam)
+        out = joint.solve_joint_nlp(sc, rho, b, A, sensing_security=spec.sensing_security,
+                                    fixed_trajectory=spec.fixed_trajectory, options=jopts,
+                                    ipopt=raw_ipopt, lam_g0=lam)
         nlp_time += out.time_s - out.build_time_s
         build_time += out.build_time_s
         iterations += out.iterations
@@ -349,7 +349,7 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                     warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
-    rho, b, A = joint_nlp.cold_start(sc, sensing_security=spec.sensing_security)
+    rho, b, A = joint.cold_start(sc, sensing_security=spec.sensing_security)
     return _run_joint(sc, spec, "joint_nlp_cold", options, [("cold", None, rho, b, A)], t0=t0,
                       warm_start_time_s=0.0, progress=progress,
                       extra_stats={"initial_trajectory": "straight"}, cold=True)

@@ -26,6 +26,7 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from nlp_isac.core.options import IpoptOptions, TrajectoryIpoptOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
@@ -169,8 +170,11 @@ class IpoptTrajectory:
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                  sensing_security: bool, options: Mapping[str, Any] | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
+        section = {k: v for k, v in dict(options or {}).items() if k != "ipopt"}
+        raw = IpoptOptions(dict(dict(options or {}).get("ipopt") or {}))
         return optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security,
-                                         options=dict(options or {}), accept=accept)
+                                         options=TrajectoryIpoptOptions(**section), ipopt=raw,
+                                         accept=accept)
 
 
 #: Beamforming steps by ``SchemeSpec.beam``.

@@ -46,7 +46,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from nlp_isac.core.options import TrajectoryIpoptOptions
+from nlp_isac.backends.ipopt import (
+    Blocks,
+    NlpLayout,
+    cache_key,
+    nlpsol,
+    raw_options,
+    solve_stats,
+)
+from nlp_isac.core.options import IpoptOptions, TrajectoryIpoptOptions
 from nlp_isac.core.result import Status, design_arrays
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import subspace
@@ -54,50 +62,14 @@ from nlp_isac.steps.trajectory_sca import TrajectoryResult, fixed_beam_acceptor
 from nlp_isac.symbolic import graphs as cm
 
 __all__ = [
-    "DEFAULT_OPTIONS",
-    "IPOPT_STATUS",
     "TrajectorySolver",
-    "map_ipopt_status",
     "optimize_trajectory_ipopt",
     "span_coefficients",
+    "trajectory_layout",
     "trajectory_solver",
 ]
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
-
-#: Options of `optimize_trajectory_ipopt` (`nlp_isac.core.options.TrajectoryIpoptOptions`, plus
-#: ``ipopt``: raw IPOPT options, the method's ``options["ipopt"]``); other keys are ignored.
-DEFAULT_OPTIONS: dict[str, Any] = {**TrajectoryIpoptOptions().to_dict(), "ipopt": {}}
-
-#: IPOPT options fixed by this module (overridable through ``options["ipopt"]``).
-_BASE_IPOPT: dict[str, Any] = {
-    "print_level": 0,
-    "sb": "yes",
-    "linear_solver": "mumps",
-    "constr_viol_tol": 1e-9,
-    "acceptable_constr_viol_tol": 1e-8,
-}
-
-#: IPOPT ``return_status`` -> `Status` (anything else is ``SOLVER_ERROR``).
-IPOPT_STATUS: dict[str, Status] = {
-    "Solve_Succeeded": Status.CONVERGED,
-    "Solved_To_Acceptable_Level": Status.ACCEPTABLE,
-    "Maximum_Iterations_Exceeded": Status.ITERATION_LIMIT,
-    "Maximum_CpuTime_Exceeded": Status.ITERATION_LIMIT,
-    "Maximum_WallTime_Exceeded": Status.ITERATION_LIMIT,
-    "Infeasible_Problem_Detected": Status.INFEASIBLE,
-}
-
-
-def map_ipopt_status(return_status: str) -> Status:
-    """Map IPOPT's ``return_status`` string to a `Status`.
-
-    ``Solve_Succeeded`` -> CONVERGED, ``Solved_To_Acceptable_Level`` -> ACCEPTABLE, iteration /
-    CPU / wall-time limits -> ITERATION_LIMIT, ``Infeasible_Problem_Detected`` -> INFEASIBLE,
-    everything else (``Restoration_Failed``, ``Invalid_Number_Detected``,
-    ``Error_In_Step_Computation``, ...) -> SOLVER_ERROR.
-    """
-    return IPOPT_STATUS.get(str(return_status), Status.SOLVER_ERROR)
 
 
 # --------------------------------------------------------------------------- the NLP
@@ -114,9 +86,8 @@ class TrajectorySolver:
         parameter vector as packed by `pack_parameters`.
     M, N : int
     sensing_security : bool
-    n_constraints : int
-        Rows of g: T (N-2) target [+ E (N-2) eavesdropper] + (N-1) speed [+ 1 energy]
-        [+ E N epigraph rows ``w[n] - R_e[n, row] >= 0``].
+    layout : NlpLayout
+        The blocks of x, p and g (`trajectory_layout`).
     build_time_s : float
         Wall time spent building the graph and the solver.
     parameterization : str
@@ -132,7 +103,7 @@ class TrajectorySolver:
     M: int
     N: int
     sensing_security: bool
-    n_constraints: int
+    layout: NlpLayout
     build_time_s: float
     parameterization: str = "full"
     shape: cm.NodeShape = cm.PAPER_SHAPE
@@ -156,15 +127,51 @@ class TrajectorySolver:
         appends the samples (J, N, S) (`nlp_isac.model.subspace.flat_samples`).
         """
         _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
-        parts = [cm.scenario_parameters(sc)] + [X.ravel(order="F")
-                                                for X in (b_re, b_im, A_re, A_im)]
+        parts = {"scenario": cm.scenario_parameters(sc)}
+        parts.update({k: X.ravel(order="F") for k, X in
+                      zip(("b_re", "b_im", "A_re", "A_im"), (b_re, b_im, A_re, A_im),
+                          strict=True)})
         if self.parameterization == "subspace":
             if rho_ref is None:
                 raise ValueError("the subspace trajectory solver needs rho_ref")
-            parts += [subspace.steering_cosines(sc, rho_ref, self.shape).ravel(),
-                      [float(sc.antennas)]]
-        parts.append(subspace.flat_samples(self.shape, samples, self.N).ravel(order="F"))
-        return np.concatenate(parts)
+            parts.update(kappa_ref=subspace.steering_cosines(sc, rho_ref, self.shape),
+                         antennas=float(sc.antennas))
+        parts["samples"] = subspace.flat_samples(self.shape, samples, self.N).ravel(order="F")
+        return self.layout.p.pack(parts)
+
+    def trajectory(self, sc: Scenario, x: np.ndarray) -> np.ndarray:
+        """The trajectory (N, 2) of a decision vector x (the end points from ``sc``)."""
+        return np.vstack([np.asarray(sc.start_m), self.layout.x.unpack(x)["rho"],
+                          np.asarray(sc.end_m)])
+
+
+def trajectory_layout(M: int, N: int, *, sensing_security: bool, parameterization: str,
+                      shape: cm.NodeShape, energy: bool) -> NlpLayout:
+    """The blocks of the (P4) NLP (M: the coordinates per slot of the beams' model).
+
+    x: ``rho`` (N-2, 2) the interior positions, metres; ``w`` (N,) the epigraph of the worst
+    eavesdropper rate per slot (bps/Hz; empty with one eavesdropper row). g: ``target``
+    (N-2, T) (23a), ``eavesdropper`` (N-2, E) (23b, with sensing security), ``speed`` (N-1,)
+    (2), ``energy`` (1,) (with a budget), ``worst`` (N, E) ``w[n] - R_e[n, row] >= 0``
+    (the epigraph). p: ``scenario``, ``b_re``, ``b_im`` (N, M), ``A_re``, ``A_im``
+    (N, M, M), for the subspace form ``kappa_ref`` (N, M) and ``antennas``, ``samples``.
+    """
+    E, T = shape.n_rows, shape.targets
+    x = Blocks([("rho", (N - 2, 2)), ("w", (N if E > 1 else 0,))])
+    g = [("target", (N - 2, T))]
+    if sensing_security:
+        g.append(("eavesdropper", (N - 2, E)))
+    g.append(("speed", (N - 1,)))
+    if energy:
+        g.append(("energy", (1,)))
+    if E > 1:
+        g.append(("worst", (N, E)))
+    p = [("scenario", (cm.n_parameters(shape),)), ("b_re", (N, M)), ("b_im", (N, M)),
+         ("A_re", (N, M, M)), ("A_im", (N, M, M))]
+    if parameterization == "subspace":
+        p += [("kappa_ref", (N, M)), ("antennas", (1,))]
+    p.append(("samples", (N, shape.n_samples)))
+    return NlpLayout(x, Blocks(p), Blocks(g))
 
 
 def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
@@ -200,8 +207,9 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
     sensing_security : bool
         Include (23b).
     ipopt_options : mapping, optional
-        IPOPT options (without the ``ipopt.`` prefix), merged over the module's defaults
-        (print_level 0, MUMPS, ...). Part of the cache key.
+        IPOPT options (without the ``ipopt.`` prefix), merged over
+        `nlp_isac.backends.ipopt.BASE_OPTIONS` (print_level 0, MUMPS, ...). Part of the cache
+        key.
     parameterization : {"full", "subspace"}
         ``"full"``: b, A_s as M-dimensional parameters (graph O(M^2 N)). ``"subspace"``: b,
         A_s by their coefficients in the steering vectors at the start trajectory
@@ -223,8 +231,7 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
     if parameterization not in ("full", "subspace"):
         raise ValueError(f"parameterization must be 'full' or 'subspace', got "
                          f"{parameterization!r}")
-    opts = {**_BASE_IPOPT, **dict(ipopt_options or {})}
-    key = tuple(sorted(opts.items()))
+    key = cache_key(ipopt_options)
     if parameterization == "subspace" and shape.n_samples:
         raise ValueError("the subspace trajectory solver needs a node shape without disks")
     M = int(M) if parameterization == "full" else shape.n_steering
@@ -279,17 +286,17 @@ def _build_solver(M: int, N: int, sensing_security: bool,
                         ca.vec(samples))
     xv = ca.vertcat(ca.vec(X), ca.vec(w))
     nlp = {"x": xv, "p": params, "f": objective, "g": g}
+    layout = trajectory_layout(M, N, sensing_security=sensing_security,
+                               parameterization=parameterization, shape=shape, energy=energy)
+    assert (xv.shape[0], params.shape[0], g.shape[0]) == (layout.x.size, layout.p.size,
+                                                          layout.g.size)
     shape_tag = "sub" if parameterization == "subspace" else f"M{M}"
     tag = (f"traj_ipopt_{shape_tag}_N{N}_{'ss' if sensing_security else 'nss'}{shape.tag}"
            f"{'_energy' if energy else ''}")
-    solver = ca.nlpsol(tag, "ipopt", nlp, {
-        "ipopt": dict(ipopt_items),
-        "print_time": False,
-        "error_on_fail": False,
-    })
+    solver = nlpsol(tag, nlp, ipopt_items)
     rates = ca.Function(tag + "_rate_e", [xv, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     evaluate = ca.Function(tag + "_g", [xv, params], [g], ["x", "p"], ["g"])
-    return TrajectorySolver(solver, M, N, sensing_security, int(g.shape[0]),
+    return TrajectorySolver(solver, M, N, sensing_security, layout,
                             time.perf_counter() - t0, parameterization, shape, energy, rates,
                             evaluate)
 
@@ -305,7 +312,9 @@ def _result(rho: np.ndarray, objective: float, iterations: int, status: Status,
 
 
 def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                              sensing_security: bool, options: dict[str, Any] | None = None,
+                              sensing_security: bool,
+                              options: TrajectoryIpoptOptions | None = None,
+                              ipopt: IpoptOptions | None = None,
                               accept: Accept | None = None) -> TrajectoryResult:
     """Solve the trajectory step (P4) exactly with IPOPT, beams (b, A_s) fixed.
 
@@ -320,15 +329,16 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         Fixed sensing covariances A_s (Hermitian PSD), W.
     sensing_security : bool
         Keep the eavesdropper cap (23b).
-    options : dict, optional
-        Keys of `DEFAULT_OPTIONS` (``max_iter``, ``tol``, ``max_cpu_time``, ``margin``,
-        ``feasibility_tol``, ``ipopt``, ``parameterization``, ``span_rtol``); unknown keys are
-        ignored. The IPOPT options are part of the solver cache key, so changing them builds
-        (and caches) another solver. ``parameterization``: ``"subspace"`` evaluates the fixed
-        beams through their coefficients in the steering vectors at rho0 (closed-form Gram
-        matrix, graph independent of M) when they lie in that span to ``span_rtol`` - as the
-        beamforming step's designs do - else the full form; ``"auto"`` (default) does so for
-        M > `nlp_isac.model.subspace.AUTO_FULL_MAX_ANTENNAS`; ``"full"`` never.
+    options : TrajectoryIpoptOptions, optional
+        The step's options (default: `TrajectoryIpoptOptions()`). The IPOPT options they
+        give are part of the solver cache key, so changing them builds (and caches) another
+        solver. ``parameterization``: ``"subspace"`` evaluates the fixed beams through their
+        coefficients in the steering vectors at rho0 (closed-form Gram matrix, graph
+        independent of M) when they lie in that span to ``span_rtol`` - as the beamforming
+        step's designs do - else the full form; ``"auto"`` (default) does so for M >
+        `nlp_isac.model.subspace.AUTO_FULL_MAX_ANTENNAS`; ``"full"`` never.
+    ipopt : IpoptOptions, optional
+        The method's raw IPOPT options (``options["ipopt"]``), over the step's.
     accept : callable, optional
         ``accept(rho) -> (objective, feasible)`` judging ``rho0`` and IPOPT's point instead of
         the fixed-beam evaluation (true objective with [.]^+ and the true margins of (1), (2),
@@ -339,128 +349,163 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     TrajectoryResult
         ``trajectory_m`` is IPOPT's point when it is feasible and better than ``rho0`` (or
         ``rho0`` is infeasible), else ``rho0``; ``status`` is IPOPT's status mapped by
-        `map_ipopt_status` in both cases (non-finite inputs: SOLVER_ERROR without running IPOPT);
-        ``iterations`` are IPOPT's; ``history`` is ``[objective(rho0)]``, followed by the
-        objective of IPOPT's point when it is accepted; ``message`` says which.
+        `nlp_isac.backends.ipopt.map_status` in both cases (non-finite inputs: SOLVER_ERROR
+        without running IPOPT); ``iterations`` are IPOPT's; ``history`` is
+        ``[objective(rho0)]``, followed by the objective of IPOPT's point when it is accepted;
+        ``message`` says which.
     """
     t_start = time.perf_counter()
-    opts = {**DEFAULT_OPTIONS, **(options or {})}
-    N, M = sc.slots, sc.antennas
+    opts = options if options is not None else TrajectoryIpoptOptions()
     rho0, b, A = design_arrays(sc, rho0, b, A)
     if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return _result(rho0, float("nan"), 0, Status.SOLVER_ERROR, [],
                        time.perf_counter() - t_start, "non-finite rho0, b or A_s; IPOPT not run")
     judge = accept or fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
-                                          tol=float(opts["feasibility_tol"]))
+                                          tol=float(opts.feasibility_tol))
     f0, ok0 = judge(rho0)
-    history = [float(f0)]
-    if N < 3:
-        return _result(rho0, f0, 0, Status.CONVERGED, history,
+    if sc.slots < 3:
+        return _result(rho0, f0, 0, Status.CONVERGED, [float(f0)],
                        time.perf_counter() - t_start, "no interior slots to optimize")
+    problem = _Problem.of(sc, rho0, b, A, opts, ipopt_options(opts, ipopt),
+                          sensing_security=sensing_security)
+    return problem.solve(rho0, f0, ok0, judge, t_start)
 
-    ipopt = {"max_iter": int(opts["max_iter"]), "tol": float(opts["tol"]),
-             **dict(opts["ipopt"] or {})}
-    if opts["max_cpu_time"] is not None:
-        ipopt["max_cpu_time"] = float(opts["max_cpu_time"])
-    par = str(opts["parameterization"])
-    if par not in ("auto", "subspace", "full"):
-        raise ValueError(f"options['parameterization'] must be 'auto', 'subspace' or 'full', "
-                         f"got {par!r}")
-    shape = cm.node_shape(sc, int(opts["disk_samples"]))
-    energy = sc.energy_budget_j is not None
-    n_ex = int(opts["exchange_slots"])
-    samples = cm.initial_samples(shape, N, n_ex)
-    coef = None
-    if shape.n_samples == 0 and (par == "subspace"
-                                 or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS)):
-        coef = span_coefficients(sc, rho0, b, A, float(opts["span_rtol"]), shape)
-    if coef is not None:
-        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt,
-                               parameterization="subspace", shape=shape, energy=energy)
 
-        def pack(smp: np.ndarray) -> np.ndarray:
-            return ts.pack_parameters(sc, coef[0], coef[1], rho0, smp)
-    else:   # full, or (b, A_s) not in the steering span of rho0
-        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=ipopt,
+def ipopt_options(opts: TrajectoryIpoptOptions, raw: IpoptOptions | None) -> dict[str, Any]:
+    """The IPOPT options of the step's solves, with the user's raw IPOPT options over them."""
+    options = {"max_iter": int(opts.max_iter), "tol": float(opts.tol),
+               **raw_options(raw)}
+    if opts.max_cpu_time is not None:
+        options["max_cpu_time"] = float(opts.max_cpu_time)
+    return options
+
+
+@dataclasses.dataclass
+class _Problem:
+    """The (P4) NLP of one step: the solver, the fixed beams in its parameters, the disk
+    samples and the extra room of the sampled caps."""
+
+    sc: Scenario
+    b: np.ndarray
+    A: np.ndarray
+    opts: TrajectoryIpoptOptions
+    sensing_security: bool
+    ts: TrajectorySolver
+    coef: tuple[np.ndarray, np.ndarray] | None
+    rho0: np.ndarray
+    samples: np.ndarray
+    delta: np.ndarray
+
+    @classmethod
+    def of(cls, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray,
+           opts: TrajectoryIpoptOptions, options: Mapping[str, Any], *,
+           sensing_security: bool) -> _Problem:
+        """The solver of the step: the subspace form when asked for (or ``auto`` with
+        M > `nlp_isac.model.subspace.AUTO_FULL_MAX_ANTENNAS`) and the beams lie in the
+        steering span of rho0, else the full form."""
+        N, M = sc.slots, sc.antennas
+        par = str(opts.parameterization)
+        shape = cm.node_shape(sc, int(opts.disk_samples))
+        energy = sc.energy_budget_j is not None
+        samples = cm.initial_samples(shape, N, int(opts.exchange_slots))
+        coef = None
+        if shape.n_samples == 0 and (par == "subspace"
+                                     or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS)):
+            coef = span_coefficients(sc, rho0, b, A, float(opts.span_rtol), shape)
+        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=options,
+                               parameterization="subspace" if coef is not None else "full",
                                shape=shape, energy=energy)
+        return cls(sc, b, A, opts, sensing_security, ts, coef, rho0, samples,
+                   np.zeros((shape.eavesdroppers, N)))
 
-        def pack(smp: np.ndarray) -> np.ndarray:
-            return ts.pack_parameters(sc, b, A, samples=smp)
-    margin = float(opts["margin"])
-    cap_rows = slice(shape.targets * (N - 2), (shape.targets + shape.n_rows) * (N - 2))
-    delta = np.zeros((shape.eavesdroppers, N))
+    def parameters(self, samples: np.ndarray) -> np.ndarray:
+        if self.coef is not None:
+            return self.ts.pack_parameters(self.sc, self.coef[0], self.coef[1], self.rho0,
+                                           samples)
+        return self.ts.pack_parameters(self.sc, self.b, self.A, samples=samples)
 
-    def lower_bounds() -> np.ndarray:
-        lbg = np.full(ts.n_constraints, margin)
-        if sensing_security and shape.n_samples:   # room for the beampattern between samples
-            lbg[cap_rows] = cm.disk_lower_bounds(shape, N, margin,
-                                                 float(opts["disk_margin"]) + delta,
-                                                 slice(1, N - 1))
+    def lower_bounds(self) -> np.ndarray:
+        """lbg: every row at least ``margin``; the sampled caps with room for the
+        beampattern between samples."""
+        shape, N, margin = self.ts.shape, self.sc.slots, float(self.opts.margin)
+        lbg = np.full(self.ts.layout.g.size, margin)
+        if self.sensing_security and shape.n_samples:
+            lbg[self.ts.layout.g["eavesdropper"]] = cm.disk_lower_bounds(
+                shape, N, margin, float(self.opts.disk_margin) + self.delta, slice(1, N - 1))
         return lbg
 
-    def start_point(r: np.ndarray, smp: np.ndarray) -> np.ndarray:
+    def start_point(self, r: np.ndarray, smp: np.ndarray) -> np.ndarray:
         """x of trajectory r (w at the worst sampled eavesdropper rate of r)."""
         x = r[1:-1].ravel()
-        if ts.epigraph:
-            x = np.concatenate([x, np.zeros(N)])
-            x[2 * (N - 2):] = np.max(np.asarray(ts.eavesdropper_rates(x, pack(smp))), axis=0)
+        if self.ts.epigraph:
+            x = np.concatenate([x, np.zeros(self.sc.slots)])
+            x[self.ts.layout.x["w"]] = np.max(np.asarray(
+                self.ts.eavesdropper_rates(x, self.parameters(smp))), axis=0)
         return x
 
-    x0 = start_point(rho0, samples)
-    rho, f, ok = rho0, f0, ok0
-    x0_ok = ok0          # whether x0 is a verified point (rho0, or the best so far)
-    iterations, exchanges, status, return_status = 0, 0, Status.SOLVER_ERROR, "not_run"
-    verdicts: list[str] = []
-    turn = np.zeros((shape.eavesdroppers, N), dtype=int)
-    for _ in range(1 + (int(opts["max_exchanges"]) if shape.n_samples else 0)):
-        pv = pack(samples)
-        lbg = lower_bounds()
-        if x0_ok and shape.n_samples:
-            # knife edges (as in `nlp_isac.methods.joint`): a verified start may meet a floor
-            # and a disk's cap with equality within the verifier's tolerance; a row it meets
-            # by less than the margin asks only what it achieves, so IPOPT starts feasible
-            g0 = np.asarray(ts.evaluate(x0, pv), dtype=float).ravel()
-            lbg = np.where(np.isfinite(g0) & (g0 < margin), np.minimum(lbg, g0), lbg)
-        try:
-            sol = ts.solver(x0=x0, p=pv, lbg=lbg, ubg=np.inf)
-            stats = ts.solver.stats()
-            return_status = str(stats.get("return_status", "unknown"))
-            iterations += int(stats.get("iter_count", 0))
-            x = np.asarray(sol["x"], dtype=float).ravel()
-        except RuntimeError as exc:  # evaluation errors that escape error_on_fail=False
-            return _result(rho, f, iterations, Status.SOLVER_ERROR, history,
-                           time.perf_counter() - t_start, f"IPOPT failed: {exc}")
-        status = map_ipopt_status(return_status)
-        cand = np.vstack([np.asarray(sc.start_m), x[:2 * (N - 2)].reshape(N - 2, 2),
-                          np.asarray(sc.end_m)])
-        finite = bool(np.all(np.isfinite(x)))
-        fc, okc = judge(cand) if finite else (float("nan"), False)
-        if okc and (fc > f or not ok):
-            rho, f, ok = cand, fc, True
-            verdicts.append("IPOPT point accepted")
-            history.append(float(f))
-        else:
-            verdicts.append("IPOPT point infeasible, kept the best point" if not okc
-                            else "IPOPT point not better, kept the best point")
-        if not (shape.n_samples and finite):
-            break
-        # error disks: exchange samples for the worst distances of IPOPT's point, re-solve
-        samples, changed, info = cm.exchange_samples(
-            sc, cand, b, A, samples, shape, sensing_security=sensing_security,
-            sampled_rate_e=np.asarray(ts.eavesdropper_rates(x, pv), dtype=float),
-            exchange_slots=n_ex, rate_tol=float(opts["rate_tol"]), turn=turn)
-        if not changed:
-            break
-        exchanges += 1
-        delta += 2.0 * info["shortfall"]    # room for what the samples missed, per slot
-        if okc or not ok:
-            x0, x0_ok = x, okc
-        else:   # go on from the best verified point, with the worst distances of IPOPT's
-            x0, x0_ok = start_point(rho, samples), True
-    verdict = verdicts[-1] if len(verdicts) == 1 else \
-        f"{exchanges} disk-sample exchanges; " + "; ".join(verdicts)
-    if rho is rho0:
-        verdict = verdict.replace("kept the best point", "kept rho0")
-    message = f"IPOPT {return_status} after {iterations} iterations; {verdict}"
-    return _result(rho, f, iterations, status, history, time.perf_counter() - t_start,
-                   message)
+    def solve(self, rho0: np.ndarray, f0: float, ok0: bool, judge: Accept, t_start: float
+              ) -> TrajectoryResult:
+        """IPOPT from rho0, then (error disks) re-solves with exchanged samples."""
+        sc, ts, opts, shape = self.sc, self.ts, self.opts, self.ts.shape
+        margin = float(opts.margin)
+        history = [float(f0)]
+        x0 = self.start_point(rho0, self.samples)
+        rho, f, ok = rho0, f0, ok0
+        x0_ok = ok0          # whether x0 is a verified point (rho0, or the best so far)
+        iterations, exchanges, status, return_status = 0, 0, Status.SOLVER_ERROR, "not_run"
+        verdicts: list[str] = []
+        turn = np.zeros((shape.eavesdroppers, sc.slots), dtype=int)
+        for _ in range(1 + (int(opts.max_exchanges) if shape.n_samples else 0)):
+            pv = self.parameters(self.samples)
+            lbg = self.lower_bounds()
+            if x0_ok and shape.n_samples:
+                # knife edges (as in `nlp_isac.methods.joint`): a verified start may meet a
+                # floor and a disk's cap with equality within the verifier's tolerance; a row
+                # it meets by less than the margin asks only what it achieves, so IPOPT
+                # starts feasible
+                g0 = np.asarray(ts.evaluate(x0, pv), dtype=float).ravel()
+                lbg = np.where(np.isfinite(g0) & (g0 < margin), np.minimum(lbg, g0), lbg)
+            try:
+                sol = ts.solver(x0=x0, p=pv, lbg=lbg, ubg=np.inf)
+                stats = solve_stats(ts.solver)
+                return_status = stats.return_status
+                iterations += stats.iterations
+                x = np.asarray(sol["x"], dtype=float).ravel()
+            except RuntimeError as exc:  # evaluation errors that escape error_on_fail=False
+                return _result(rho, f, iterations, Status.SOLVER_ERROR, history,
+                               time.perf_counter() - t_start, f"IPOPT failed: {exc}")
+            status = stats.status
+            cand = ts.trajectory(sc, x)
+            finite = bool(np.all(np.isfinite(x)))
+            fc, okc = judge(cand) if finite else (float("nan"), False)
+            if okc and (fc > f or not ok):
+                rho, f, ok = cand, fc, True
+                verdicts.append("IPOPT point accepted")
+                history.append(float(f))
+            else:
+                verdicts.append("IPOPT point infeasible, kept the best point" if not okc
+                                else "IPOPT point not better, kept the best point")
+            if not (shape.n_samples and finite):
+                break
+            # error disks: exchange samples for the worst distances of IPOPT's point, re-solve
+            self.samples, changed, info = cm.exchange_samples(
+                sc, cand, self.b, self.A, self.samples, shape,
+                sensing_security=self.sensing_security,
+                sampled_rate_e=np.asarray(ts.eavesdropper_rates(x, pv), dtype=float),
+                exchange_slots=int(opts.exchange_slots), rate_tol=float(opts.rate_tol),
+                turn=turn)
+            if not changed:
+                break
+            exchanges += 1
+            self.delta += 2.0 * info["shortfall"]    # room for what the samples missed
+            if okc or not ok:
+                x0, x0_ok = x, okc
+            else:   # go on from the best verified point, with the worst distances of IPOPT's
+                x0, x0_ok = self.start_point(rho, self.samples), True
+        verdict = verdicts[-1] if len(verdicts) == 1 else \
+            f"{exchanges} disk-sample exchanges; " + "; ".join(verdicts)
+        if rho is rho0:
+            verdict = verdict.replace("kept the best point", "kept rho0")
+        message = f"IPOPT {return_status} after {iterations} iterations; {verdict}"
+        return _result(rho, f, iterations, status, history, time.perf_counter() - t_start,
+                       message)

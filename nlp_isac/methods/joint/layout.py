@@ -1,0 +1,106 @@
+"""The named layout of the joint NLP: the blocks of x, p and g (`nlp_isac.backends.ipopt`).
+
+x (all O(1)): ``z`` (N-2, 2) the scaled trajectory offsets ``(rho - rho_ref) / V_max`` of the
+interior slots (empty with a fixed trajectory); ``u_re``, ``u_im`` (N, M) the scaled beams
+(or their coordinates); ``l_diag`` (N, R), ``l_re``, ``l_im`` (N, K) the factor L of the
+sensing covariance (R x R lower triangular, real diagonal, K = R (R-1) / 2 entries below it
+in the row-major order of `numpy.tril_indices`); ``w`` (N,) the epigraph of the worst
+eavesdropper rate per slot (bps/Hz; empty with one eavesdropper row). CasADi reads each block
+column-major, i.e. slot by slot.
+
+g: the constraint families in order (`constraint_rows`). p: the parameters in order
+(`parameter_blocks`). Shapes only: no solver is built here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from nlp_isac.backends.ipopt import Blocks, NlpLayout
+from nlp_isac.symbolic import graphs as cm
+
+__all__ = ["Layout", "constraint_rows", "parameter_blocks"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout(NlpLayout):
+    """The joint NLP's `NlpLayout` with its sizes: M coordinates of the beam per slot (the
+    antennas for the full form), N slots, R rows of L."""
+
+    M: int = 0
+    N: int = 0
+    R: int = 0
+    fixed_trajectory: bool = False
+
+    @classmethod
+    def of(cls, M: int, N: int, fixed_trajectory: bool, *, epigraph: bool = False,
+           R: int | None = None, g: Blocks | None = None, p: Blocks | None = None) -> Layout:
+        """``R``: rows and columns of L (default M; the tangent basis: its first K columns)."""
+        R = M if R is None else int(R)
+        K = R * (R - 1) // 2
+        x = Blocks([("z", (0 if fixed_trajectory else N - 2, 2)), ("u_re", (N, M)),
+                    ("u_im", (N, M)), ("l_diag", (N, R)), ("l_re", (N, K)), ("l_im", (N, K)),
+                    ("w", (N if epigraph else 0,))])
+        return cls(x, p if p is not None else Blocks([]), g if g is not None else Blocks([]),
+                   int(M), int(N), R, bool(fixed_trajectory))
+
+    @property
+    def epigraph(self) -> bool:
+        return self.x.shape("w")[0] > 0
+
+
+def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
+                    shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
+                    bands: int = 0) -> Blocks:
+    """Rows of the NLP's g per constraint family, in order (no solver is built).
+
+    With T targets and E = `casadi_model.NodeShape.n_rows` eavesdropper rows (one per exact
+    eavesdropper, one per disk sample): ``target`` (13c) T N rows, ``eavesdropper`` (13d) E N
+    rows (with sensing security), ``power`` (13e) N rows, ``speed`` (2) N-1 rows (unless the
+    trajectory is fixed), ``energy`` 1 row (with a budget, unless the trajectory is fixed),
+    ``worst`` E N rows ``w[n] - R_e[n, row] >= 0`` (the epigraph, when E > 1), ``bands``
+    ``bands`` N rows (`casadi_model.band_functions`: every slot on its side of each infeasible
+    target-in-disk band, with sensing security and a free trajectory); within a family slot by
+    slot.
+    """
+    T, E = shape.targets, shape.n_rows
+    sizes = [("target", (N, T))]
+    if sensing_security:
+        sizes.append(("eavesdropper", (N, E)))
+    sizes.append(("power", (N,)))
+    if not fixed_trajectory:
+        sizes.append(("speed", (N - 1,)))
+        if energy:
+            sizes.append(("energy", (1,)))
+    if E > 1:
+        sizes.append(("worst", (N, E)))
+    if bands and sensing_security and not fixed_trajectory:
+        sizes.append(("bands", (N, bands)))
+    return Blocks(sizes)
+
+
+def parameter_blocks(N: int, shape: cm.NodeShape, parameterization: str, width: int, *,
+                     hybrid: bool = False, bands: int = 0) -> Blocks:
+    """The blocks of the parameter vector p, in order (`JointSolver.parameters`).
+
+    ``scenario`` (`casadi_model.scenario_parameters`), ``rho_ref`` (N, 2), ``sqrt_p_max``;
+    for the subspace forms ``antennas`` (M) and ``T_re``, ``T_im`` (the coordinate map,
+    ``width`` x ``width`` per slot); ``samples`` (the disk samples, per slot); for the tangent
+    form ``kappa_ref`` (N, K); for the hybrid subspace ``Tf_re``, ``Tf_im``, ``kappa_ref``;
+    with bands ``above``, ``below`` (N, bands). Each block in CasADi's column-major order.
+    """
+    K = shape.n_steering
+    entries: list[tuple[str, tuple[int, ...]]] = [
+        ("scenario", (cm.n_parameters(shape),)), ("rho_ref", (N, 2)), ("sqrt_p_max", (1,))]
+    if parameterization in ("subspace", "tangent"):
+        entries += [("antennas", (1,)), ("T_re", (N, width, width)),
+                    ("T_im", (N, width, width))]
+    entries.append(("samples", (N, shape.n_samples)))
+    if parameterization == "tangent":
+        entries.append(("kappa_ref", (N, K)))
+    if hybrid:
+        entries += [("Tf_re", (N, width, width)), ("Tf_im", (N, width, width)),
+                    ("kappa_ref", (N, width))]
+    if bands:
+        entries += [("above", (N, bands)), ("below", (N, bands))]
+    return Blocks(entries)

@@ -1,0 +1,72 @@
+"""Polishing IPOPT's point of the joint NLP: the sensing power that only the ``l_ii >= 0``
+barrier kept open goes back to the beam, slot by slot (`barrier_residue_removed`).
+
+Input: a design (rho, b, V) with ``A_s = V V^H``. Output: (b, A_s), at least as good and as
+feasible in every slot (numpy only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import secrecy, subspace
+
+__all__ = ["barrier_residue_removed"]
+
+
+def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.ndarray, *,
+                            sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(b, A_s) without the sensing directions that only the ``l_ii >= 0`` barrier kept open.
+
+    IPOPT stops at a barrier parameter mu > 0, and a diagonal entry whose best value is 0 (no
+    sensing power wanted along it) ends at ``l_ii^2 = mu / (2 g)``, g the marginal cost of
+    sensing power there: a covariance of 1e-8 to 1e-6 P_max per slot that interferes with the
+    user and takes power from the beam (3.5e-8 bps/Hz on average over 20 random M = 6
+    instances, where the full form, whose diagonal is unbounded, reaches A_s = 0). Per slot,
+    the candidates keep the top k eigen-directions of ``A_s[n] = V[n] V[n]^H``, k = 0 .. R - 1,
+    and give the power of the others to the beam (b scaled so that ``||b||^2 + tr A_s`` is
+    what it was); a slot takes the candidate of the highest secrecy rate among those that
+    keep every one of its margins (13c), (13d) (with sensing security) and (13e) at least
+    where it was (or >= 0), and keeps (b, V V^H) as they are when none is better. Slots are
+    independent given the trajectory, so the result is at least as good and as feasible in
+    every slot.
+
+    Parameters
+    ----------
+    rho : (N, 2) float
+    b : (N, M) complex
+        sqrt(W).
+    V : (N, M, R) complex
+        The factor of the sensing covariances, ``A_s = V V^H``, sqrt(W).
+
+    Returns
+    -------
+    b : (N, M) complex
+    A : (N, M, M) complex
+        ``V V^H`` with the chosen slots replaced, the others as they were.
+    """
+    U, sv, _ = np.linalg.svd(V, full_matrices=False)       # (N, M, R), (N, R) descending
+    lam = sv ** 2
+    A = subspace.factor_covariance(V)
+    beam = np.sum(np.abs(b) ** 2, axis=1)                                 # (N,) W
+    total = beam + np.sum(lam, axis=1)
+
+    def scores(bx: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mg = secrecy.margins(sc, rho, bx, X)
+        rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if sensing_security else [])
+        return secrecy.secrecy_rate(sc, rho, bx, X), np.concatenate(rows, axis=0)
+
+    rate0, marg0 = scores(b, A)
+    floor = np.minimum(marg0, 0.0)
+    best_b, best_A, best_rate = b.copy(), A.copy(), rate0.copy()
+    for k in range(lam.shape[1]):
+        X = subspace.factor_covariance(U[:, :, :k] * sv[:, None, :k])
+        # a slot without a beam (below 1e-12 P_max) keeps the freed power unused
+        gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
+                                 out=np.ones_like(beam), where=beam > 1e-12 * sc.p_max_w))
+        bx = b * gain[:, None]
+        rate, marg = scores(bx, X)
+        take = np.all(marg >= floor, axis=0) & (rate > best_rate)
+        best_b[take], best_A[take], best_rate[take] = bx[take], X[take], rate[take]
+    return best_b, best_A

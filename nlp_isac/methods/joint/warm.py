@@ -1,0 +1,190 @@
+"""Starting the joint NLP: the cold start, a start's point in x with its bounds (the unused
+coordinates and one phase per slot fixed, ``l_ii >= 0``), and the warm-start IPOPT options.
+
+Inputs: a design (rho0, b0, A0) and the built `JointSolver`. Outputs: IPOPT's x0, the
+unperturbed start's x (for the knife-edge rows), lbx/ubx, and the coordinate map of the
+subspace forms (`start_point`); the IPOPT options of one solve (`ipopt_options`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from nlp_isac.core.options import JointOptions
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.joint.build import JointSolver
+from nlp_isac.methods.joint.factors import fixed_directions, phase_fixed, triangular_factor
+from nlp_isac.model import secrecy, subspace
+from nlp_isac.symbolic import graphs as cm
+
+__all__ = ["STALL_ERROR", "Start", "cold_start", "diagonal_bounds", "ipopt_options",
+           "start_point"]
+
+#: Scaled NLP error (IPOPT's ``acceptable_tol``) below which a stalled iteration counts
+#: (`ipopt_options`).
+STALL_ERROR = 1e-3
+
+
+def cold_start(sc: Scenario, *, sensing_security: bool, sensing_power: float = 0.05
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cold start: straight flight, MRT information beam, small isotropic A_s.
+
+    Parameters
+    ----------
+    sensing_power : float
+        Fraction of P_max given to ``A_s = (sensing_power P_max / M) I``.
+
+    Returns
+    -------
+    rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W
+        b is MRT towards the user, ``sqrt((1 - sensing_power) P_max) g_u / ||g_u||``, scaled
+        down to meet every eavesdropper's cap (13d) at its estimated position with sensing
+        security. The start may violate (13c)/(13d) (and the caps over the error disks);
+        IPOPT starts from infeasible points.
+    """
+    rho = secrecy.straight_trajectory(sc)
+    M, D = sc.antennas, sc.altitude_m
+    d_u = secrecy.distance_m(rho, sc.user_m, D)
+    h_u = secrecy.channel_gain(sc, d_u)[..., None] * secrecy.steering(d_u, D, M)
+    u = h_u / np.linalg.norm(h_u, axis=1, keepdims=True)
+    b = math.sqrt((1.0 - sensing_power) * sc.p_max_w) * u
+    if sensing_security:
+        scale = np.ones(sc.slots)
+        for e, gamma in zip(sc.eavesdroppers, sc.gamma_e_all, strict=True):
+            d_e = secrecy.distance_m(rho, e, D)
+            gain = secrecy.beam_gain(secrecy.steering(d_e, D, M), b)
+            cap = gamma * d_e**2 * (1.0 - 1e-7)
+            scale = np.minimum(scale, np.sqrt(np.minimum(1.0, cap / np.maximum(gain, 1e-300))))
+        b = b * scale[:, None]
+    A = np.broadcast_to(np.eye(M) * (sensing_power * sc.p_max_w / M),
+                        (sc.slots, M, M)).astype(complex)
+    return rho, b, A
+
+
+def diagonal_bounds(js: JointSolver, sc: Scenario, rho0: np.ndarray, kept2: np.ndarray
+                     ) -> np.ndarray:
+    """Where in x the used diagonal entries of L lie ((size,) bool), which get ``l_ii >= 0``.
+
+    Unbounded, ``l_ii`` and ``-l_ii`` give the same A_s, and ``l_ii = 0`` between them is a
+    stationary point in that direction whatever the sensing power is worth: a saddle where
+    more sensing power along it would help (measured on the paper scenario at M = 32 from the
+    ``ao`` design, where A_s = 0 in 23 of 24 slots: curvature -0.018, so IPOPT regularized its
+    Hessian by 1e-2 to 1e-1 on every iteration and crawled). With ``l_ii >= 0`` IPOPT's
+    barrier ``-mu sum log l_ii = -(mu / 2) log det S`` is the SDP barrier of ``S = L L^H``,
+    the Cholesky map is one-to-one on the interior, and the saddle is gone.
+    """
+    R = js.layout.R
+    diag = np.eye(R, dtype=bool)[None] & kept2                              # (N, R, R)
+    N = js.layout.N
+    flags = js.pack(sc, rho0, np.zeros((N, js.layout.M)), diag * 1.0, rho0)
+    return flags != 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Start:
+    """A start's point in x: ``x0`` (IPOPT's, with the sensing floor), ``x_start`` (the start
+    itself), the bounds, and for the subspace forms the coordinate map T (N, K, K), its fixed
+    directions and the basis rank per slot."""
+
+    x0: np.ndarray
+    x_start: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    T: np.ndarray | None
+    frozen: np.ndarray | None
+    rank: np.ndarray
+
+
+def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
+                A0: np.ndarray, opts: JointOptions, shape: cm.NodeShape,
+                samples: np.ndarray | None) -> Start:
+    """The start (rho0, b0, A0) in the decision space of ``js`` (see `Start`).
+
+    IPOPT starts from the triangular factor of ``A0 + sensing_floor P_max I`` (on the kept
+    directions for the subspace forms), so that no direction of A_s starts with a zero
+    gradient.
+    """
+    N, M = sc.slots, sc.antennas
+    K = js.layout.M                        # coordinates per slot (M with the full form)
+    rank = np.full(N, K, dtype=int)
+    floor = float(opts.sensing_floor) * sc.p_max_w
+    lbx = np.full(js.layout.x.size, -np.inf)
+    ubx = np.full(js.layout.x.size, np.inf)
+    if js.parameterization not in ("subspace", "tangent"):
+        L0 = triangular_factor(A0 + floor * np.eye(M)[None])
+        x0 = js.pack(sc, rho0, b0, L0, rho0)
+        x_start = js.pack(sc, rho0, b0, triangular_factor(A0), rho0)
+        return Start(x0, x_start, lbx, ubx, None, None, rank)
+    # the start's coordinates in the orthonormal basis B (B^H B = I_r): the whitened
+    # moving basis Phi(rho0) T, or the fixed tangent basis G(rho0) T
+    frozen = None
+    if js.parameterization == "tangent":
+        T, rank = subspace.tangent_map(sc, rho0, float(opts.basis_rtol), shape, samples)
+        B0 = subspace.tangent_basis(sc, rho0, T, shape, samples)
+    else:
+        T, rank = subspace.trajectory_map(sc, rho0, float(opts.basis_rtol), shape, samples)
+        frozen = fixed_directions(T, float(opts.fixed_rtol))
+        B0 = subspace.orthonormalized(subspace.steering_matrix(sc, rho0, shape, samples) @ T)
+    R = js.layout.R                    # the sensing factor acts on the first R columns
+    c0, S0 = subspace.to_coordinates(B0, b0, A0)
+    S0 = S0[:, :R, :R]
+    kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
+    kept2 = kept[:, :R, None] & kept[:, None, :R]
+    c0, phase_ref = phase_fixed(c0 * kept)
+    L0 = triangular_factor(S0 + floor * kept2 * np.eye(R)[None]) * kept2
+    x0 = js.pack(sc, rho0, c0, L0, rho0)
+    x_start = js.pack(sc, rho0, c0, triangular_factor(S0) * kept2, rho0)
+    # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
+    # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref); so is the
+    # imaginary part of each slot's phase reference (see `phase_fixed`)
+    unused = np.tril(~kept2) * (1.0 + 1.0j)
+    fixed = js.pack(sc, rho0, ~kept * (1.0 + 1.0j) + 1j * phase_ref, unused, rho0) != 0.0
+    lbx[fixed] = ubx[fixed] = 0.0
+    x0[fixed] = 0.0
+    # l_ii >= 0: the diagonal of L is a Cholesky factor's (see `diagonal_bounds`)
+    diag = diagonal_bounds(js, sc, rho0, kept2)
+    lbx[diag] = 0.0
+    x0[diag] = np.maximum(x0[diag], 0.0)
+    return Start(x0, x_start, lbx, ubx, T, frozen, rank)
+
+
+def ipopt_options(opts: JointOptions, raw: Mapping[str, Any], *, warm: bool,
+                  multipliers: bool) -> dict[str, Any]:
+    """The IPOPT options of one solve from the method's options, with ``raw`` (the user's raw
+    IPOPT options, `nlp_isac.backends.ipopt.raw_options`) over them.
+
+    The stall stop (``stall_iterations`` > 0) is IPOPT's "acceptable" test, set so that it
+    fires only in the last barrier stage (complementarity at most ``10 tol``), on a point
+    within the constraint tolerance, once the objective has changed by less than
+    ``stall_rtol`` (relative) in each of ``stall_iterations`` consecutive iterations and the
+    scaled NLP error is below `STALL_ERROR`. Without it IPOPT sat at one objective for 16
+    to 32 iterations of each solve (dual infeasibility 1e-6 to 1e-2, steps cut by the line
+    search), then spent 22 more in restoration: the N = 192, T = 12 s case of
+    `scripts/bench_scale.py` (495 iterations in two solves; 211 with the stop).
+    """
+    tol = float(opts.tol)
+    ipopt: dict[str, Any] = {"max_iter": int(opts.max_iter), "tol": tol}
+    if int(opts.stall_iterations) > 0:
+        ipopt.update({"acceptable_iter": int(opts.stall_iterations),
+                      "acceptable_obj_change_tol": float(opts.stall_rtol),
+                      "acceptable_tol": STALL_ERROR,
+                      "acceptable_compl_inf_tol": 10.0 * tol})
+    if opts.max_cpu_time is not None:
+        ipopt["max_cpu_time"] = float(opts.max_cpu_time)
+    if warm:
+        push = float(opts.warm_push)
+        ipopt.update({"mu_init": float(opts.warm_mu_init), "bound_push": push,
+                      "bound_frac": push, "slack_bound_push": push, "slack_bound_frac": push})
+    if multipliers:
+        push = float(opts.warm_push)
+        ipopt.update({"mu_init": float(opts.multiplier_mu_init),
+                      "warm_start_init_point": "yes", "warm_start_bound_push": push,
+                      "warm_start_bound_frac": push, "warm_start_slack_bound_push": push,
+                      "warm_start_slack_bound_frac": push, "warm_start_mult_bound_push": push})
+    ipopt.update(raw)
+    return ipopt
