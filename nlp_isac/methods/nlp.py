@@ -1,56 +1,28 @@
 """The CasADi/IPOPT methods, registered with `nlp_isac.methods.registry` when this module is
-imported.
+imported (their starts, options and statistics in detail: docs/design/joint_nlp.md).
 
 ``ao_ipopt``
     The paper's AO (`nlp_isac.methods.ao.alternating_optimization`) with the SDR+SCA
     beamforming step and the exact IPOPT trajectory step (P4)
     (`nlp_isac.steps.trajectory_ipopt`). All four schemes.
 ``joint_nlp``
-    The direct joint NLP of (P1) (`nlp_isac.methods.joint`), warm-started from the SDR
-    beamforming on the AO's initial trajectory: the AO's own choice of starting point
-    (`nlp_isac.planning.initial.initial_candidates`, one SDR+SCA beamforming step each, the best
-    kept) - obtained by running the AO with ``max_outer = 0`` - gives rho, the Lemma-1
-    rank-one b and A_s, whose triangular factor starts the NLP. With several eavesdropper
-    rows (several eavesdroppers, error disks) that step stops after its first verified SCA
-    iterate unless ``options["beamforming"]["max_iterations"]`` says otherwise
-    (`start_beamforming_options`). With a verified
-    ``warm_start`` (``solve_schemes`` passes the proposed design to no_sensing_security) the
-    NLP starts from the warm start instead (with its IPOPT multipliers, when stored), so the
-    relaxation never reports less. Schemes proposed, no_sensing_security, straight_flight
-    (trajectory fixed: b and A_s only).
+    The joint NLP of (P1) (`nlp_isac.methods.joint`) from the AO's own starting point (the
+    AO with ``max_outer = 0``: initial candidates, one SDR+SCA step each), or from a verified
+    ``warm_start`` (with its stored multipliers). Schemes proposed, no_sensing_security,
+    straight_flight.
 ``joint_nlp_from_ao``
-    The joint NLP started from the ``ao`` result (from ``ao_ipopt`` for a scenario with error
-    disks or an energy budget, which the trust-region step of ``ao`` does not take). If
-    ``warm_start`` is that AO's result of the same scheme it is used as is (``nlp-isac
-    compare`` passes it, so the AO is not run twice); otherwise the AO is run first,
-    warm-started from ``warm_start`` (as ``solve_schemes`` does for the AO). Never worse than
-    the AO: the best verified point is kept. Same schemes as ``joint_nlp``.
+    The joint NLP from the ``ao`` result (``ao_ipopt`` with error disks or an energy
+    budget), never worse than it; a passed AO result of the same scheme is reused.
 ``joint_nlp_cold``
-    The joint NLP from a cold start (straight flight, MRT b, small isotropic A_s; see
-    `nlp_isac.methods.joint.cold_start`) with IPOPT's default (cold) initialization, for the
-    warm-start study. It ignores ``warm_start`` by design, so its no_sensing_security value
-    may fall below its proposed value.
+    The joint NLP from a cold start (straight flight, MRT b, small isotropic A_s) with
+    IPOPT's cold initialization; it ignores ``warm_start``.
 
-Options (the nested ``options`` of `nlp_isac.methods.api.solve`)
--------------------------------------------------------------
-Each method's sections are frozen dataclasses of `nlp_isac.core.options` (``nlp-isac options
-METHOD`` lists them). ``options["joint"]``: `nlp_isac.core.options.JointOptions` (``max_iter``,
-``tol``, ``margin``, ``parameterization``, ...) plus ``extra_starts``: a list of verified
-`Result` designs from which the NLP is also started (the best verified point over all runs is
-kept). ``options["ipopt"]``: raw IPOPT options, the one IPOPT namespace, reaching every IPOPT
-solve of the method (the joint NLP; the trajectory step of ``ao_ipopt``).
-``options["ao"]``, ``["beamforming"]``, ``["trajectory"]`` go to the AO and its steps.
-
-Times in ``Result.stats``
--------------------------
-``solve_time_s`` is the end-to-end cost of the method *excluding* building CasADi solvers:
-``warm_start_time_s`` (the SDR start of ``joint_nlp``, 0 when it starts from a given warm
-start; for ``joint_nlp_from_ao`` the AO's own ``solve_time_s``, also when the AO result was
-passed in and reused; 0 for ``joint_nlp_cold``) plus ``nlp_time_s`` (all IPOPT runs with
-packing and verification). ``build_time_s`` is the time spent building
-solvers in this call (0 when they were cached) and ``wall_time_s`` the time actually spent in
-this call. ``iterations`` are IPOPT iterations (all runs), ``return_status`` IPOPT's status of
-the kept run, ``lam_g`` / ``lam_g_rows`` its multipliers by constraint family.
+Options: ``options["joint"]`` is a `nlp_isac.core.options.JointOptions` (plus
+``extra_starts``, verified `Result` designs the NLP also starts from); ``options["ipopt"]``
+the raw IPOPT options, reaching every IPOPT solve of the method. ``Result.stats`` holds
+``solve_time_s`` (``warm_start_time_s`` + ``nlp_time_s``, without building solvers),
+``build_time_s``, ``wall_time_s``, ``iterations`` (IPOPT, all runs), ``return_status`` and
+``lam_g`` / ``lam_g_rows`` of the kept run.
 """
 
 from __future__ import annotations

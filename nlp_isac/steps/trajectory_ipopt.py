@@ -1,38 +1,28 @@
 """Exact trajectory step (P4) as a nonlinear program solved by IPOPT, beams fixed.
 
 With b[n] and A_s[n] fixed, (P4) is solved directly, without the paper's linearizations
-(P5.l):
-
-* variables: the interior positions rho[2..N-1] (the end points (1) ``rho[1] = rho_I``,
-  ``rho[N] = rho_F`` are parameters, so (1) holds exactly);
-* objective: maximize ``(1/N) sum_n (R_u[n] - R_e[n])`` - the true objective of (P4) *without*
-  the ``[.]^+`` of `eq:secrecy_rate_from_UAV_to_user`, dropped for smoothness; with several
-  eavesdropper rows (J eavesdroppers, disk samples) R_e[n] is the epigraph variable w[n] >=
-  every row's rate, as in `nlp_isac.methods.joint`. The returned point is judged by the true
-  worst-case objective with ``[.]^+`` (`nlp_isac.model.secrecy.average_secrecy_rate`);
-* constraints (interior slots; the end slots are constants), all scaled to O(1) and tightened
-  by ``margin`` (default 1e-7) so that IPOPT's point passes the verifier strictly:
-
-  - (23a) every target's floor ``zeta_t / (Gamma_t d_t^2) - 1 >= margin``;
-  - (23b) every eavesdropper row's cap ``1 - zeta_e / (Gamma_e d_e^2) >= margin`` (only with
-    ``sensing_security``);
-  - (2) speed, squared: ``1 - ||rho[n+1] - rho[n]||^2 / V_max^2 >= margin``, n = 1..N-1;
-  - the energy budget (smooth conservative bound, when the scenario sets one).
+(P5.l). Variables: the interior positions rho[2..N-1] (the end points (1) are parameters, so
+(1) holds exactly), and with several eavesdropper rows (J eavesdroppers, disk samples) the
+epigraph w[n] >= every row's rate. Objective: maximize ``(1/N) sum_n (R_u[n] - R_e[n])``,
+(P4) without the ``[.]^+`` (dropped for smoothness). Rows, all O(1) and tightened by
+``margin``: (23a) every target's floor, (23b) every eavesdropper row's cap (with sensing
+security), (2) squared, and the energy budget (smooth conservative bound). The blocks of x,
+p and g are named by `trajectory_layout`.
 
 Error disks are sampled and the samples exchanged for the worst distances of IPOPT's point
-until the judge (rigorous over every disk) accepts, as in `nlp_isac.methods.joint`; as there, a
-verified start's rows met by less than the margin (knife edges: a floor and a disk's cap at
-equality) ask only what the start achieves, and an exchange round whose IPOPT point fails
-the judge goes on from the best verified point.
+until the judge (rigorous over every disk) accepts, as in `nlp_isac.methods.joint`
+(docs/design/joint_nlp.md): a verified start's rows met by less than the margin ask only what
+the start achieves, and an exchange round whose IPOPT point fails the judge goes on from the
+best verified point.
 
-The model is `nlp_isac.symbolic.graphs` (``sensing="covariance"``: A_s is a parameter); the
-scenario and the beams are NLP *parameters*, so one ``casadi.nlpsol`` serves every scenario
-and beam of a shape. Solvers are cached per ``(M, N, sensing_security, IPOPT options,
-parameterization, node shape, energy)``.
+The scenario and the beams are NLP parameters, so one ``casadi.nlpsol`` serves every
+scenario and beam of a shape; solvers are cached per ``(M, N, sensing_security, IPOPT
+options, parameterization, node shape, energy)``.
 
-The step never returns a worse point than ``rho0``: IPOPT's point is returned only when it is
-feasible (true margins >= -``feasibility_tol``) and its true objective is higher (or ``rho0``
-itself is infeasible); otherwise ``rho0`` is returned, with the mapped IPOPT status.
+Invariant: the step never returns a worse point than ``rho0``: IPOPT's point is returned only
+when the judge accepts it (true margins >= -``feasibility_tol``) and its true objective (with
+``[.]^+``) is higher, or ``rho0`` itself is infeasible; otherwise ``rho0``, with the mapped
+IPOPT status.
 """
 
 from __future__ import annotations
