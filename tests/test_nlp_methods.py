@@ -138,7 +138,7 @@ def test_map_multipliers_by_family() -> None:
     np.testing.assert_array_equal(out[dst["target"]], lam[src["target"]])
     np.testing.assert_array_equal(out[dst["power"]], lam[src["power"]])
     np.testing.assert_array_equal(out[dst["speed"]], lam[src["speed"]])
-    assert nlp_methods.map_multipliers({}, dst, n) is None
+    assert nlp_methods.map_multipliers({}, dst) is None
 
 
 # --------------------------------------------------------------------------- compare
