@@ -94,6 +94,8 @@ def test_the_api_reference_carries_no_provenance() -> None:
     bad = []
     for name in modules:
         path = ROOT / (name.replace(".", "/") + ".py")
+        if not path.is_file():   # a package: its __init__
+            path = ROOT / name.replace(".", "/") / "__init__.py"
         assert path.is_file(), name
         tree = ast.parse(path.read_text(encoding="utf-8"))
         nodes = [tree] + [n for n in ast.walk(tree) if isinstance(

@@ -432,11 +432,11 @@ class _FirstAnswerOnTheBisector:
             lay, V, N = self.js.layout, self.sc.v_step_m, self.sc.slots
             x = np.asarray(sol["x"], float).ravel().copy()
             rho = self.rho_ref.copy()
-            rho[1:-1] += x[lay.z].reshape(-1, 2) * V
+            rho[1:-1] += x[lay.x["z"]].reshape(-1, 2) * V
             on, n, self.moved_m = _bisector_projection(self.sc, rho)
             self.slot = n
-            x[lay.z] = ((on - self.rho_ref)[1:-1] / V).ravel()
-            for sl in (lay.u_re, lay.u_im, lay.l_diag, lay.l_re, lay.l_im):
+            x[lay.x["z"]] = ((on - self.rho_ref)[1:-1] / V).ravel()
+            for sl in (lay.x[k] for k in ("u_re", "u_im", "l_diag", "l_re", "l_im")):
                 k = (sl.stop - sl.start) // N                  # entries per slot
                 x[sl.start + n * k:sl.start + (n + 1) * k] *= math.sqrt(1 + self.POWER_EXCESS)
             sol = {**sol, "x": x}
@@ -479,7 +479,7 @@ def test_a_point_on_a_coincidence_is_rebuilt_not_dropped(monkeypatch: pytest.Mon
             fake.append(_FirstAnswerOnTheBisector(js, sc, ao.trajectory_m))
         return dataclasses.replace(js, solver=fake[0])
 
-    monkeypatch.setattr(jn, "joint_solver", forced)
+    monkeypatch.setattr(jn.build, "joint_solver", forced)
     out = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
                              options=JointOptions(parameterization="subspace"))
     assert fake and fake[0].calls == 2 and fake[0].slot == n

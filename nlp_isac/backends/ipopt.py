@@ -131,11 +131,6 @@ class Blocks(Mapping[str, slice]):
             start += size
         self.size = start
 
-    @classmethod
-    def of_slices(cls, rows: Mapping[str, slice]) -> Blocks:
-        """Blocks of consecutive one-dimensional slices (e.g. stored ``lam_g_rows``)."""
-        return cls([(k, (v.stop - v.start,)) for k, v in rows.items()])
-
     def __getitem__(self, name: str) -> slice:
         return self._slices[name]
 

@@ -22,7 +22,7 @@ from nlp_isac.core.options import IpoptOptions, JointOptions
 from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.joint import build
-from nlp_isac.methods.joint.build import JointSolver, joint_solver, resolve_parameterization
+from nlp_isac.methods.joint.build import JointSolver, resolve_parameterization
 from nlp_isac.methods.joint.layout import constraint_rows
 from nlp_isac.methods.joint.polish import barrier_residue_removed
 from nlp_isac.methods.joint.result import JointNlpResult, merged
@@ -258,11 +258,11 @@ class _Context:
                                 multipliers=use_lam)
         misses = build._build.cache_info().misses
         t_build = time.perf_counter()
-        js = joint_solver(sc.antennas, N, sensing_security=self.sensing_security,
-                          fixed_trajectory=self.fixed_trajectory, ipopt_options=options,
-                          parameterization=self.parameterization, shape=self.shape,
-                          energy=self.energy, bands=bands,
-                          hybrid=float(opts.fixed_rtol) > 0.0)
+        js = build.joint_solver(sc.antennas, N, sensing_security=self.sensing_security,
+                                fixed_trajectory=self.fixed_trajectory, ipopt_options=options,
+                                parameterization=self.parameterization, shape=self.shape,
+                                energy=self.energy, bands=bands,
+                                hybrid=float(opts.fixed_rtol) > 0.0)
         build_time = (time.perf_counter() - t_build
                       if build._build.cache_info().misses > misses else 0.0)
         rank = np.full(N, js.layout.M, dtype=int)
