@@ -49,7 +49,7 @@ from nlp_isac.core.result import Status, design_arrays
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import subspace
 from nlp_isac.steps.trajectory_sca import TrajectoryResult, fixed_beam_acceptor
-from nlp_isac.symbolic import graphs as cm
+from nlp_isac.symbolic import graphs
 
 __all__ = [
     "TrajectorySolver",
@@ -81,7 +81,7 @@ class TrajectorySolver:
     build_time_s : float
         Wall time spent building the graph and the solver.
     parameterization : str
-    shape : casadi_model.NodeShape
+    shape : nlp_isac.symbolic.graphs.NodeShape
     energy : bool
     eavesdropper_rates : casadi.Function
         ``(x, p) -> (E, N)``: the sampled eavesdropper rates, bps/Hz.
@@ -96,7 +96,7 @@ class TrajectorySolver:
     layout: NlpLayout
     build_time_s: float
     parameterization: str = "full"
-    shape: cm.NodeShape = cm.PAPER_SHAPE
+    shape: graphs.NodeShape = graphs.PAPER_SHAPE
     energy: bool = False
     eavesdropper_rates: ca.Function | None = None
     evaluate: ca.Function | None = None
@@ -108,7 +108,7 @@ class TrajectorySolver:
     def pack_parameters(self, sc: Scenario, b: np.ndarray, A: np.ndarray,
                         rho_ref: np.ndarray | None = None,
                         samples: np.ndarray | None = None) -> np.ndarray:
-        """NLP parameter vector: scenario (`casadi_model.scenario_parameters`), then
+        """NLP parameter vector: scenario (`nlp_isac.symbolic.graphs.scenario_parameters`), then
         vec(b_re), vec(b_im) (M x N), vec(A_re), vec(A_im) (M x M N), column-major.
 
         Subspace solver: b and A_s are given by their coefficients ``beta`` (N, K) and
@@ -116,8 +116,8 @@ class TrajectorySolver:
         see `span_coefficients`), then ``kappa(rho_ref)`` and M. A node shape with disks
         appends the samples (J, N, S) (`nlp_isac.model.subspace.flat_samples`).
         """
-        _, b_re, b_im, A_re, A_im = cm.trajectory_inputs(np.zeros((self.N, 2)), b, A)
-        parts = {"scenario": cm.scenario_parameters(sc)}
+        _, b_re, b_im, A_re, A_im = graphs.trajectory_inputs(np.zeros((self.N, 2)), b, A)
+        parts = {"scenario": graphs.scenario_parameters(sc)}
         parts.update({k: X.ravel(order="F") for k, X in
                       zip(("b_re", "b_im", "A_re", "A_im"), (b_re, b_im, A_re, A_im),
                           strict=True)})
@@ -136,7 +136,7 @@ class TrajectorySolver:
 
 
 def trajectory_layout(M: int, N: int, *, sensing_security: bool, parameterization: str,
-                      shape: cm.NodeShape, energy: bool) -> NlpLayout:
+                      shape: graphs.NodeShape, energy: bool) -> NlpLayout:
     """The blocks of the (P4) NLP (M: the coordinates per slot of the beams' model).
 
     x: ``rho`` (N-2, 2) the interior positions, metres; ``w`` (N,) the epigraph of the worst
@@ -156,7 +156,7 @@ def trajectory_layout(M: int, N: int, *, sensing_security: bool, parameterizatio
         g.append(("energy", (1,)))
     if E > 1:
         g.append(("worst", (N, E)))
-    p = [("scenario", (cm.n_parameters(shape),)), ("b_re", (N, M)), ("b_im", (N, M)),
+    p = [("scenario", (graphs.n_parameters(shape),)), ("b_re", (N, M)), ("b_im", (N, M)),
          ("A_re", (N, M, M)), ("A_im", (N, M, M))]
     if parameterization == "subspace":
         p += [("kappa_ref", (N, M)), ("antennas", (1,))]
@@ -165,7 +165,7 @@ def trajectory_layout(M: int, N: int, *, sensing_security: bool, parameterizatio
 
 
 def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
-                      rtol: float, shape: cm.NodeShape = cm.PAPER_SHAPE
+                      rtol: float, shape: graphs.NodeShape = graphs.PAPER_SHAPE
                       ) -> tuple[np.ndarray, np.ndarray] | None:
     """Coefficients (beta (N, K), Sigma (N, K, K)) with ``b = Phi(rho) beta`` and
     ``A_s = Phi(rho) Sigma Phi(rho)^H`` to relative residual ``rtol`` per slot, or None when
@@ -186,7 +186,7 @@ def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarra
 
 def trajectory_solver(M: int, N: int, *, sensing_security: bool,
                       ipopt_options: Mapping[str, Any] | None = None,
-                      parameterization: str = "full", shape: cm.NodeShape = cm.PAPER_SHAPE,
+                      parameterization: str = "full", shape: graphs.NodeShape = graphs.PAPER_SHAPE,
                       energy: bool = False) -> TrajectorySolver:
     """The (P4) IPOPT solver for shape (M, N), built once per options and then cached.
 
@@ -203,10 +203,10 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
     parameterization : {"full", "subspace"}
         ``"full"``: b, A_s as M-dimensional parameters (graph O(M^2 N)). ``"subspace"``: b,
         A_s by their coefficients in the steering vectors at the start trajectory
-        (`casadi_model.fixed_basis_trajectory_functions`; graph independent of M, which is
+        (`graphs.fixed_basis_trajectory_functions`; graph independent of M, which is
         not part of the cache key; only for node shapes without disks).
-    shape : casadi_model.NodeShape
-        Targets and eavesdropper rows (`casadi_model.node_shape`).
+    shape : nlp_isac.symbolic.graphs.NodeShape
+        Targets and eavesdropper rows (`nlp_isac.symbolic.graphs.node_shape`).
     energy : bool
         Include the energy budget.
 
@@ -232,14 +232,14 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
 @functools.cache
 def _build_solver(M: int, N: int, sensing_security: bool,
                   ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
-                  shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False
+                  shape: graphs.NodeShape = graphs.PAPER_SHAPE, energy: bool = False
                   ) -> TrajectorySolver:
     t0 = time.perf_counter()
-    ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
+    ix = {name: i for i, name in enumerate(graphs.PARAMETER_NAMES)}
     E = shape.n_rows
     X = ca.SX.sym("rho_interior", 2, N - 2)
     w = ca.SX.sym("w", 1, N if E > 1 else 0)               # epigraph of the worst R_e
-    p = ca.SX.sym("p", cm.n_parameters(shape))
+    p = ca.SX.sym("p", graphs.n_parameters(shape))
     b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
     A_re, A_im = ca.SX.sym("A_re", M, M * N), ca.SX.sym("A_im", M, M * N)
     samples = ca.SX.sym("samples", shape.n_samples, N)
@@ -250,14 +250,14 @@ def _build_solver(M: int, N: int, sensing_security: bool,
     extra = []
     if parameterization == "subspace":   # b, A_s: coefficients beta, Sigma (M = K here)
         kappa_ref, antennas = ca.SX.sym("kappa_ref", M, N), ca.SX.sym("M")
-        outs = cm.fixed_basis_trajectory_functions(N, shape)(rho, b_re, b_im, A_re, A_im,
+        outs = graphs.fixed_basis_trajectory_functions(N, shape)(rho, b_re, b_im, A_re, A_im,
                                                              kappa_ref, p, antennas,
                                                              *sample_args)
         extra = [ca.vec(kappa_ref), antennas]
     else:
-        outs = cm.trajectory_functions(M, N, "covariance", shape).all(rho, b_re, b_im, A_re,
+        outs = graphs.trajectory_functions(M, N, "covariance", shape).all(rho, b_re, b_im, A_re,
                                                                       A_im, p, *sample_args)
-    out = dict(zip(cm.SLOT_OUTPUTS, outs, strict=True))
+    out = dict(zip(graphs.SLOT_OUTPUTS, outs, strict=True))
     if E > 1:
         objective = -(ca.sum2(out["rate_u"]) - ca.sum2(w)) / N   # -(1/N) sum (R_u - max R_e)
     else:
@@ -266,9 +266,9 @@ def _build_solver(M: int, N: int, sensing_security: bool,
     g = [ca.vec(out["target_margin"][:, inner])]           # (23a), interior slots
     if sensing_security:
         g.append(ca.vec(out["eavesdropper_margin"][:, inner]))   # (23b)
-    g.append(cm.trajectory_functions(1, N, "factor", shape).speed_margin(rho, p).T)  # (2)
+    g.append(graphs.trajectory_functions(1, N, "factor", shape).speed_margin(rho, p).T)  # (2)
     if energy:
-        g.append(cm.energy_functions(N, shape).energy_margin(rho, p))
+        g.append(graphs.energy_functions(N, shape).energy_margin(rho, p))
     if E > 1:
         g.append(ca.vec(ca.repmat(w, E, 1) - out["rate_e"]))    # w[n] >= R_e[n, row]
     g = ca.vertcat(*g)
@@ -395,9 +395,9 @@ class _Problem:
         steering span of rho0, else the full form."""
         N, M = sc.slots, sc.antennas
         par = str(opts.parameterization)
-        shape = cm.node_shape(sc, int(opts.disk_samples))
+        shape = graphs.node_shape(sc, int(opts.disk_samples))
         energy = sc.energy_budget_j is not None
-        samples = cm.initial_samples(shape, N, int(opts.exchange_slots))
+        samples = graphs.initial_samples(shape, N, int(opts.exchange_slots))
         coef = None
         if shape.n_samples == 0 and (par == "subspace"
                                      or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS)):
@@ -420,7 +420,7 @@ class _Problem:
         shape, N, margin = self.ts.shape, self.sc.slots, float(self.opts.margin)
         lbg = np.full(self.ts.layout.g.size, margin)
         if self.sensing_security and shape.n_samples:
-            lbg[self.ts.layout.g["eavesdropper"]] = cm.disk_lower_bounds(
+            lbg[self.ts.layout.g["eavesdropper"]] = graphs.disk_lower_bounds(
                 shape, N, margin, float(self.opts.disk_margin) + self.delta, slice(1, N - 1))
         return lbg
 
@@ -478,7 +478,7 @@ class _Problem:
             if not (shape.n_samples and finite):
                 break
             # error disks: exchange samples for the worst distances of IPOPT's point, re-solve
-            self.samples, changed, info = cm.exchange_samples(
+            self.samples, changed, info = graphs.exchange_samples(
                 sc, cand, self.b, self.A, self.samples, shape,
                 sensing_security=self.sensing_security,
                 sampled_rate_e=np.asarray(ts.eavesdropper_rates(x, pv), dtype=float),

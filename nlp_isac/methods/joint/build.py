@@ -31,7 +31,7 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.joint.factors import split_map
 from nlp_isac.methods.joint.layout import Layout, constraint_rows, parameter_blocks
 from nlp_isac.model import subspace
-from nlp_isac.symbolic import graphs as cm
+from nlp_isac.symbolic import graphs
 
 __all__ = ["JointSolver", "joint_solver", "resolve_parameterization"]
 
@@ -70,7 +70,7 @@ class JointSolver:
         Wall time spent building the graph and the solver, seconds.
     ipopt_options : dict
     parameterization : str
-    shape : casadi_model.NodeShape
+    shape : nlp_isac.symbolic.graphs.NodeShape
     energy : bool
         Whether the energy budget is a row of g.
     eavesdropper_rates : casadi.Function
@@ -85,7 +85,7 @@ class JointSolver:
     build_time_s: float
     ipopt_options: dict[str, Any]
     parameterization: str = "full"
-    shape: cm.NodeShape = cm.PAPER_SHAPE
+    shape: graphs.NodeShape = graphs.PAPER_SHAPE
     energy: bool = False
     eavesdropper_rates: ca.Function | None = None
     bands: tuple[tuple[int, int], ...] = ()
@@ -103,7 +103,7 @@ class JointSolver:
         """
         rho_ref = np.asarray(rho_ref, dtype=float)
         N, K = self.layout.N, self.shape.n_steering
-        parts = {"scenario": cm.scenario_parameters(sc), "rho_ref": rho_ref,
+        parts = {"scenario": graphs.scenario_parameters(sc), "rho_ref": rho_ref,
                  "sqrt_p_max": math.sqrt(sc.p_max_w)}
         width = self.layout.M      # coordinates per slot: K (subspace), 2 K (tangent)
         if self.parameterization in ("subspace", "tangent"):
@@ -111,7 +111,7 @@ class JointSolver:
                 raise ValueError(f"the {self.parameterization} solver needs T of shape "
                                  f"{(N, width, width)}")
             T_move, T_fix = split_map(T, fixed)
-            _, _, _, T_re, T_im = cm.trajectory_inputs(rho_ref, np.zeros((N, width)), T_move)
+            _, _, _, T_re, T_im = graphs.trajectory_inputs(rho_ref, np.zeros((N, width)), T_move)
             parts.update(antennas=float(sc.antennas), T_re=T_re.ravel(order="F"),
                          T_im=T_im.ravel(order="F"))
         parts["samples"] = subspace.flat_samples(self.shape, samples, N).ravel(order="F")
@@ -119,12 +119,12 @@ class JointSolver:
             kappa = subspace.steering_cosines(sc, rho_ref, self.shape, samples)   # (N, K)
             parts["kappa_ref"] = kappa.T.ravel(order="F")
         if self.hybrid:
-            _, _, _, F_re, F_im = cm.trajectory_inputs(rho_ref, np.zeros((N, K)), T_fix)
+            _, _, _, F_re, F_im = graphs.trajectory_inputs(rho_ref, np.zeros((N, K)), T_fix)
             kappa = subspace.steering_cosines(sc, rho_ref, self.shape, samples)   # (N, K)
             parts.update(Tf_re=F_re.ravel(order="F"), Tf_im=F_im.ravel(order="F"),
                          kappa_ref=kappa.T.ravel(order="F"))
         if "bands" in self.layout.g:   # the side of every band, chosen at rho_ref
-            above, below = cm.band_sides(sc, rho_ref, self.shape)
+            above, below = graphs.band_sides(sc, rho_ref, self.shape)
             parts.update(above=above.ravel(order="F"), below=below.ravel(order="F"))
         return self.layout.p.pack(parts)
 
@@ -209,7 +209,7 @@ class JointSolver:
 
 def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
                  ipopt_options: Mapping[str, Any] | None = None,
-                 parameterization: str = "full", shape: cm.NodeShape = cm.PAPER_SHAPE,
+                 parameterization: str = "full", shape: graphs.NodeShape = graphs.PAPER_SHAPE,
                  energy: bool = False, bands: tuple[tuple[int, int], ...] = (),
                  hybrid: bool = False) -> JointSolver:
     """The joint (P1) IPOPT solver of shape (M, N), built once per options and then cached.
@@ -233,16 +233,16 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
         (`nlp_isac.model.subspace.tangent_map`).
         For both the graph does not depend on M (M is a parameter), so one solver serves
         every array size and M is not part of its cache key.
-    shape : casadi_model.NodeShape
-        Targets and eavesdropper rows (`casadi_model.node_shape`).
+    shape : nlp_isac.symbolic.graphs.NodeShape
+        Targets and eavesdropper rows (`nlp_isac.symbolic.graphs.node_shape`).
     energy : bool
         Include the energy budget (ignored with a fixed trajectory).
     bands : tuple of (k, j)
         Target-eavesdropper pairs whose bands the trajectory keeps out of
-        (`casadi_model.band_pairs`; with sensing security and a free trajectory only).
+        (`nlp_isac.symbolic.graphs.band_pairs`; with sensing security and a free trajectory only).
     hybrid : bool
         Subspace only: some basis directions are fixed vectors in C^M
-        (`casadi_model.hybrid_subspace_trajectory_functions`, option ``fixed_rtol``); the
+        (`graphs.hybrid_subspace_trajectory_functions`, option ``fixed_rtol``); the
         parameter vector then ends with T_f and kappa(rho_ref) (`JointSolver.parameters`).
 
     Returns
@@ -272,7 +272,7 @@ def graph_antennas(M: int, parameterization: str) -> int:
 @functools.cache
 def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
            ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
-           shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
+           shape: graphs.NodeShape = graphs.PAPER_SHAPE, energy: bool = False,
            bands: tuple[tuple[int, int], ...] = (), hybrid: bool = False) -> JointSolver:
     """The solver of one shape and one set of IPOPT options.
 
@@ -325,13 +325,13 @@ class _Symbols:
     V_im: ca.SX
 
 
-def _symbols(lay: Layout, shape: cm.NodeShape) -> _Symbols:
+def _symbols(lay: Layout, shape: graphs.NodeShape) -> _Symbols:
     """x, the scenario parameters, rho_ref, sqrt(P_max) and the samples as symbols; rho, b
     and the factor V = sqrt(P_max) L (R x R N, the slots' blocks side by side) of x."""
     M, N, R = lay.M, lay.N, lay.R
-    ix = {name: i for i, name in enumerate(cm.PARAMETER_NAMES)}
+    ix = {name: i for i, name in enumerate(graphs.PARAMETER_NAMES)}
     x = ca.SX.sym("x", lay.x.size)
-    p = ca.SX.sym("p", cm.n_parameters(shape))
+    p = ca.SX.sym("p", graphs.n_parameters(shape))
     rho_ref = ca.reshape(ca.SX.sym("rho_ref", 2 * N), 2, N)   # column n = rho_ref[n]
     s = ca.SX.sym("sqrt_p_max")                                # sqrt(P_max), sqrt(W)
     samples = ca.SX.sym("samples", shape.n_samples, N)         # disk samples, per slot
@@ -366,9 +366,9 @@ def _symbols(lay: Layout, shape: cm.NodeShape) -> _Symbols:
     return _Symbols(x, p, rho_ref, s, samples, rho, b_re, b_im, V_re, V_im)
 
 
-def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: cm.NodeShape,
+def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: graphs.NodeShape,
                   hybrid: bool) -> tuple[dict[str, ca.SX], list[ca.SX], list[ca.SX]]:
-    """The per-slot outputs (`casadi_model.SLOT_OUTPUTS`) of the parameterization's model,
+    """The per-slot outputs (`graphs.SLOT_OUTPUTS`) of the parameterization's model,
     and its parameters before and after the samples (M, T; the cosines at rho_ref, T_f)."""
     M, N = lay.M, lay.N
     sample_args = [sy.samples] if shape.n_samples else []
@@ -378,7 +378,7 @@ def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: cm.No
         T_re, T_im = ca.SX.sym("T_re", M, M * N), ca.SX.sym("T_im", M, M * N)
         kappa_ref = ca.SX.sym("kappa_ref", shape.n_steering, N)
         extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
-        outs = cm.tangent_trajectory_functions(N, shape)(
+        outs = graphs.tangent_trajectory_functions(N, shape)(
             *design, T_re, T_im, sy.p, antennas, *sample_args, kappa_ref)
         extra_after = [ca.vec(kappa_ref)]
     elif parameterization == "subspace":
@@ -388,21 +388,21 @@ def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: cm.No
         kappa_ref = ca.SX.sym("kappa_ref", M, N)
         extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
         if hybrid:
-            outs = cm.hybrid_subspace_trajectory_functions(N, shape)(
+            outs = graphs.hybrid_subspace_trajectory_functions(N, shape)(
                 *design, T_re, T_im, sy.p, antennas, *sample_args, Tf_re, Tf_im, kappa_ref)
             extra_after = [ca.vec(Tf_re), ca.vec(Tf_im), ca.vec(kappa_ref)]
         else:
-            outs = cm.subspace_trajectory_functions(N, shape)(
+            outs = graphs.subspace_trajectory_functions(N, shape)(
                 *design, T_re, T_im, sy.p, antennas, *sample_args)
             extra_after = []
     else:
-        outs = cm.trajectory_functions(M, N, "factor", shape).all(*design, sy.p, *sample_args)
+        outs = graphs.trajectory_functions(M, N, "factor", shape).all(*design, sy.p, *sample_args)
         extra, extra_after = [], []
-    return dict(zip(cm.SLOT_OUTPUTS, outs, strict=True)), extra, extra_after
+    return dict(zip(graphs.SLOT_OUTPUTS, outs, strict=True)), extra, extra_after
 
 
 def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
-                        sensing_security: bool, shape: cm.NodeShape, energy: bool,
+                        sensing_security: bool, shape: graphs.NodeShape, energy: bool,
                         bands: tuple[tuple[int, int], ...]
                         ) -> tuple[ca.SX, ca.SX, Blocks, list[ca.SX]]:
     """(f, g, the rows of g per family, the band sides' parameters)."""
@@ -417,10 +417,10 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
         g_parts.append(("eavesdropper", ca.vec(out["eavesdropper_margin"])))     # (13d)
     g_parts.append(("power", out["power_margin"].T))                            # (13e)
     if not lay.fixed_trajectory:
-        tf = cm.trajectory_functions(1, N, "factor", shape)
+        tf = graphs.trajectory_functions(1, N, "factor", shape)
         g_parts.append(("speed", tf.speed_margin(sy.rho, sy.p).T))             # (2), squared
         if energy:
-            g_parts.append(("energy", cm.energy_functions(N, shape).energy_margin(sy.rho,
+            g_parts.append(("energy", graphs.energy_functions(N, shape).energy_margin(sy.rho,
                                                                                    sy.p)))
     if lay.epigraph:
         g_parts.append(("worst", ca.vec(ca.repmat(w, E, 1) - out["rate_e"])))   # w >= R_e
@@ -428,7 +428,7 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
     if bands:
         above = ca.SX.sym("above", len(bands), N)
         below = ca.SX.sym("below", len(bands), N)
-        bf = cm.band_functions(N, shape, bands)
+        bf = graphs.band_functions(N, shape, bands)
         g_parts.append(("bands", ca.vec(bf.margins(sy.rho, sy.p, above, below))))
         side = [ca.vec(above), ca.vec(below)]
     rows = Blocks([(name, (int(e.shape[0]),)) for name, e in g_parts])
@@ -437,7 +437,7 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
 
 @functools.cache
 def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
-           parameterization: str, shape: cm.NodeShape, energy: bool,
+           parameterization: str, shape: graphs.NodeShape, energy: bool,
            bands: tuple[tuple[int, int], ...], hybrid: bool = False) -> _Graph:
     sub = parameterization == "subspace"
     tangent = parameterization == "tangent"

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nlp_isac.symbolic import graphs as cm
+from nlp_isac.symbolic import graphs
 
 __all__ = ["fixed_directions", "phase_fixed", "split_map", "triangular_factor"]
 
@@ -30,7 +30,7 @@ def triangular_factor(A: np.ndarray) -> np.ndarray:
     -------
     (..., M, M) complex, lower triangular.
     """
-    V = cm.covariance_factor(A)
+    V = graphs.covariance_factor(A)
     _, R = np.linalg.qr(np.conj(np.swapaxes(V, -1, -2)))
     d = np.diagonal(R, axis1=-2, axis2=-1)
     mag = np.abs(d)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 
 from nlp_isac.backends.ipopt import Blocks, NlpLayout
-from nlp_isac.symbolic import graphs as cm
+from nlp_isac.symbolic import graphs
 
 __all__ = ["Layout", "constraint_rows", "parameter_blocks"]
 
@@ -50,16 +50,16 @@ class Layout(NlpLayout):
 
 
 def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
-                    shape: cm.NodeShape = cm.PAPER_SHAPE, energy: bool = False,
+                    shape: graphs.NodeShape = graphs.PAPER_SHAPE, energy: bool = False,
                     bands: int = 0) -> Blocks:
     """Rows of the NLP's g per constraint family, in order (no solver is built).
 
-    With T targets and E = `casadi_model.NodeShape.n_rows` eavesdropper rows (one per exact
+    With T targets and E = `graphs.NodeShape.n_rows` eavesdropper rows (one per exact
     eavesdropper, one per disk sample): ``target`` (13c) T N rows, ``eavesdropper`` (13d) E N
     rows (with sensing security), ``power`` (13e) N rows, ``speed`` (2) N-1 rows (unless the
     trajectory is fixed), ``energy`` 1 row (with a budget, unless the trajectory is fixed),
     ``worst`` E N rows ``w[n] - R_e[n, row] >= 0`` (the epigraph, when E > 1), ``bands``
-    ``bands`` N rows (`casadi_model.band_functions`: every slot on its side of each infeasible
+    ``bands`` N rows (`graphs.band_functions`: every slot on its side of each infeasible
     target-in-disk band, with sensing security and a free trajectory); within a family slot by
     slot.
     """
@@ -79,11 +79,11 @@ def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = 
     return Blocks(sizes)
 
 
-def parameter_blocks(N: int, shape: cm.NodeShape, parameterization: str, width: int, *,
+def parameter_blocks(N: int, shape: graphs.NodeShape, parameterization: str, width: int, *,
                      hybrid: bool = False, bands: int = 0) -> Blocks:
     """The blocks of the parameter vector p, in order (`JointSolver.parameters`).
 
-    ``scenario`` (`casadi_model.scenario_parameters`), ``rho_ref`` (N, 2), ``sqrt_p_max``;
+    ``scenario`` (`graphs.scenario_parameters`), ``rho_ref`` (N, 2), ``sqrt_p_max``;
     for the subspace forms ``antennas`` (M) and ``T_re``, ``T_im`` (the coordinate map,
     ``width`` x ``width`` per slot); ``samples`` (the disk samples, per slot); for the tangent
     form ``kappa_ref`` (N, K); for the hybrid subspace ``Tf_re``, ``Tf_im``, ``kappa_ref``;
@@ -91,7 +91,7 @@ def parameter_blocks(N: int, shape: cm.NodeShape, parameterization: str, width: 
     """
     K = shape.n_steering
     entries: list[tuple[str, tuple[int, ...]]] = [
-        ("scenario", (cm.n_parameters(shape),)), ("rho_ref", (N, 2)), ("sqrt_p_max", (1,))]
+        ("scenario", (graphs.n_parameters(shape),)), ("rho_ref", (N, 2)), ("sqrt_p_max", (1,))]
     if parameterization in ("subspace", "tangent"):
         entries += [("antennas", (1,)), ("T_re", (N, width, width)),
                     ("T_im", (N, width, width))]

@@ -29,7 +29,7 @@ from nlp_isac.methods.joint.result import JointNlpResult, merged
 from nlp_isac.methods.joint.warm import Start, ipopt_options, start_point
 from nlp_isac.model import subspace
 from nlp_isac.model.verify import verify
-from nlp_isac.symbolic import graphs as cm
+from nlp_isac.symbolic import graphs
 
 __all__ = ["solve_joint_nlp"]
 
@@ -92,11 +92,11 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     opts = options if options is not None else JointOptions()
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
-    shape = cm.node_shape(sc, int(opts.disk_samples))
+    shape = graphs.node_shape(sc, int(opts.disk_samples))
     parameterization = resolve_parameterization(str(opts.parameterization), sc.antennas,
                                                 shape.n_steering)
     energy = sc.energy_budget_j is not None and not fixed_trajectory
-    samples = cm.initial_samples(shape, sc.slots, int(opts.exchange_slots))
+    samples = graphs.initial_samples(shape, sc.slots, int(opts.exchange_slots))
     ctx = _Context(sc, opts, raw_options(ipopt), parameterization, sensing_security,
                    fixed_trajectory, shape, energy)
     out = ctx.solve(rho0, b0, A0, f0, ok0, lam_g0, parameters, t_start, samples)
@@ -189,7 +189,7 @@ def _exchanged(ctx: _Context, out: JointNlpResult, total: JointNlpResult,
         if last.ipopt_point is None:
             break
         rho_i, b_i, A_i = last.ipopt_point
-        samples, changed, info = cm.exchange_samples(
+        samples, changed, info = graphs.exchange_samples(
             sc, rho_i, b_i, A_i, samples, shape, sensing_security=ctx.sensing_security,
             sampled_rate_e=last.sampled_rate_e, exchange_slots=int(opts.exchange_slots),
             rate_tol=float(opts.rate_tol), turn=turn)
@@ -215,7 +215,7 @@ def _exchanged(ctx: _Context, out: JointNlpResult, total: JointNlpResult,
 
 
 def _on_coincidence(sc: Scenario, out: JointNlpResult, parameterization: str,
-                    opts: JointOptions, shape: cm.NodeShape, samples: np.ndarray | None
+                    opts: JointOptions, shape: graphs.NodeShape, samples: np.ndarray | None
                     ) -> bool:
     """Whether ``out`` holds an unverified IPOPT point of the moving subspace basis that sits
     where the basis built at that point is reduced (two steering vectors nearly coincide at
@@ -238,7 +238,7 @@ class _Context:
     parameterization: str
     sensing_security: bool
     fixed_trajectory: bool
-    shape: cm.NodeShape
+    shape: graphs.NodeShape
     energy: bool
 
     def solve(self, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, f0: float, ok0: bool,
@@ -247,7 +247,7 @@ class _Context:
         """One IPOPT solve from a checked start (rho0, b0, A0) with verdict (f0, ok0)."""
         sc, opts = self.sc, self.opts
         N = sc.slots
-        bands = tuple(cm.band_pairs(sc, self.shape)) \
+        bands = tuple(graphs.band_pairs(sc, self.shape)) \
             if self.sensing_security and not self.fixed_trajectory else ()
         rows = constraint_rows(N, sensing_security=self.sensing_security,
                                fixed_trajectory=self.fixed_trajectory, shape=self.shape,
@@ -313,7 +313,7 @@ class _Context:
         margin = float(self.opts.margin)
         lbg = np.full(js.layout.g.size, margin)
         if self.sensing_security and shape.n_samples:   # room for the beampattern
-            lbg[js.layout.g["eavesdropper"]] = cm.disk_lower_bounds(
+            lbg[js.layout.g["eavesdropper"]] = graphs.disk_lower_bounds(
                 shape, N, margin, float(self.opts.disk_margin) + (
                     0.0 if disk_delta is None else np.asarray(disk_delta)))
         if ok0 and shape.n_samples and parameters is None:

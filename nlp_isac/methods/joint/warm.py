@@ -20,7 +20,7 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.joint.build import JointSolver
 from nlp_isac.methods.joint.factors import fixed_directions, phase_fixed, triangular_factor
 from nlp_isac.model import secrecy, subspace
-from nlp_isac.symbolic import graphs as cm
+from nlp_isac.symbolic import graphs
 
 __all__ = ["STALL_ERROR", "Start", "cold_start", "diagonal_bounds", "ipopt_options",
            "start_point"]
@@ -101,7 +101,7 @@ class Start:
 
 
 def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
-                A0: np.ndarray, opts: JointOptions, shape: cm.NodeShape,
+                A0: np.ndarray, opts: JointOptions, shape: graphs.NodeShape,
                 samples: np.ndarray | None) -> Start:
     """The start (rho0, b0, A0) in the decision space of ``js`` (see `Start`).
 
