@@ -79,6 +79,7 @@ nav:
       - The layers: design/layers.md
       - Internal contracts: design/contracts.md
       - Files and provenance: design/files.md
+      - The joint NLP: design/joint_nlp.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

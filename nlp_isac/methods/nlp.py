@@ -1,56 +1,28 @@
 """The CasADi/IPOPT methods, registered with `nlp_isac.methods.registry` when this module is
-imported.
+imported (their starts, options and statistics in detail: docs/design/joint_nlp.md).
 
 ``ao_ipopt``
     The paper's AO (`nlp_isac.methods.ao.alternating_optimization`) with the SDR+SCA
     beamforming step and the exact IPOPT trajectory step (P4)
     (`nlp_isac.steps.trajectory_ipopt`). All four schemes.
 ``joint_nlp``
-    The direct joint NLP of (P1) (`nlp_isac.methods.joint`), warm-started from the SDR
-    beamforming on the AO's initial trajectory: the AO's own choice of starting point
-    (`nlp_isac.planning.initial.initial_candidates`, one SDR+SCA beamforming step each, the best
-    kept) - obtained by running the AO with ``max_outer = 0`` - gives rho, the Lemma-1
-    rank-one b and A_s, whose triangular factor starts the NLP. With several eavesdropper
-    rows (several eavesdroppers, error disks) that step stops after its first verified SCA
-    iterate unless ``options["beamforming"]["max_iterations"]`` says otherwise
-    (`start_beamforming_options`). With a verified
-    ``warm_start`` (``solve_schemes`` passes the proposed design to no_sensing_security) the
-    NLP starts from the warm start instead (with its IPOPT multipliers, when stored), so the
-    relaxation never reports less. Schemes proposed, no_sensing_security, straight_flight
-    (trajectory fixed: b and A_s only).
+    The joint NLP of (P1) (`nlp_isac.methods.joint`) from the AO's own starting point (the
+    AO with ``max_outer = 0``: initial candidates, one SDR+SCA step each), or from a verified
+    ``warm_start`` (with its stored multipliers). Schemes proposed, no_sensing_security,
+    straight_flight.
 ``joint_nlp_from_ao``
-    The joint NLP started from the ``ao`` result (from ``ao_ipopt`` for a scenario with error
-    disks or an energy budget, which the trust-region step of ``ao`` does not take). If
-    ``warm_start`` is that AO's result of the same scheme it is used as is (``nlp-isac
-    compare`` passes it, so the AO is not run twice); otherwise the AO is run first,
-    warm-started from ``warm_start`` (as ``solve_schemes`` does for the AO). Never worse than
-    the AO: the best verified point is kept. Same schemes as ``joint_nlp``.
+    The joint NLP from the ``ao`` result (``ao_ipopt`` with error disks or an energy
+    budget), never worse than it; a passed AO result of the same scheme is reused.
 ``joint_nlp_cold``
-    The joint NLP from a cold start (straight flight, MRT b, small isotropic A_s; see
-    `nlp_isac.methods.joint.cold_start`) with IPOPT's default (cold) initialization, for the
-    warm-start study. It ignores ``warm_start`` by design, so its no_sensing_security value
-    may fall below its proposed value.
+    The joint NLP from a cold start (straight flight, MRT b, small isotropic A_s) with
+    IPOPT's cold initialization; it ignores ``warm_start``.
 
-Options (the nested ``options`` of `nlp_isac.methods.api.solve`)
--------------------------------------------------------------
-Each method's sections are frozen dataclasses of `nlp_isac.core.options` (``nlp-isac options
-METHOD`` lists them). ``options["joint"]``: `nlp_isac.core.options.JointOptions` (``max_iter``,
-``tol``, ``margin``, ``parameterization``, ...) plus ``extra_starts``: a list of verified
-`Result` designs from which the NLP is also started (the best verified point over all runs is
-kept). ``options["ipopt"]``: raw IPOPT options, the one IPOPT namespace, reaching every IPOPT
-solve of the method (the joint NLP; the trajectory step of ``ao_ipopt``).
-``options["ao"]``, ``["beamforming"]``, ``["trajectory"]`` go to the AO and its steps.
-
-Times in ``Result.stats``
--------------------------
-``solve_time_s`` is the end-to-end cost of the method *excluding* building CasADi solvers:
-``warm_start_time_s`` (the SDR start of ``joint_nlp``, 0 when it starts from a given warm
-start; for ``joint_nlp_from_ao`` the AO's own ``solve_time_s``, also when the AO result was
-passed in and reused; 0 for ``joint_nlp_cold``) plus ``nlp_time_s`` (all IPOPT runs with
-packing and verification). ``build_time_s`` is the time spent building
-solvers in this call (0 when they were cached) and ``wall_time_s`` the time actually spent in
-this call. ``iterations`` are IPOPT iterations (all runs), ``return_status`` IPOPT's status of
-the kept run, ``lam_g`` / ``lam_g_rows`` its multipliers by constraint family.
+Options: ``options["joint"]`` is a `nlp_isac.core.options.JointOptions` (plus
+``extra_starts``, verified `Result` designs the NLP also starts from); ``options["ipopt"]``
+the raw IPOPT options, reaching every IPOPT solve of the method. ``Result.stats`` holds
+``solve_time_s`` (``warm_start_time_s`` + ``nlp_time_s``, without building solvers),
+``build_time_s``, ``wall_time_s``, ``iterations`` (IPOPT, all runs), ``return_status`` and
+``lam_g`` / ``lam_g_rows`` of the kept run.
 """
 
 from __future__ import annotations
@@ -61,14 +33,15 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.backends.ipopt import Blocks
 from nlp_isac.core import options as opt
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
-from nlp_isac.methods import joint as joint_nlp
+from nlp_isac.methods import joint
 from nlp_isac.methods.ao import AO_OPTIONS, alternating_optimization, ao_method_features
 from nlp_isac.methods.registry import Progress, methods, register_method, run_method
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.protocol import BEAMFORMING_STEPS, TRAJECTORY_STEPS
 
@@ -109,35 +82,36 @@ def _ao_ipopt(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 # --------------------------------------------------------------------------- helpers
 def with_ipopt(options: dict[str, Any], section: str) -> dict[str, Any]:
     """``options`` with the method's one IPOPT namespace, ``options["ipopt"]`` (raw IPOPT
-    options), handed to the IPOPT solve that reads ``options[section]``."""
+    options), handed to the IPOPT solve that reads ``options[section]`` (the AO passes its
+    ``trajectory`` section to its step, `nlp_isac.steps.protocol.IpoptTrajectory`)."""
     inner = {**dict(options.get(section, {})), "ipopt": dict(options.get("ipopt", {}))}
     return {**options, section: inner}
 
 
-def joint_options(options: dict[str, Any]) -> dict[str, Any]:
-    """The options of `joint_nlp.solve_joint_nlp` from a method's nested options:
-    ``options["joint"]`` (without ``extra_starts``) with ``options["ipopt"]`` as its
-    ``"ipopt"`` entry."""
-    out = with_ipopt(options, "joint")["joint"]
-    out.pop("extra_starts", None)
-    return out
+def joint_options(options: dict[str, Any], *, cold: bool = False
+                  ) -> tuple[opt.JointOptions, opt.IpoptOptions]:
+    """The options of `nlp_isac.methods.joint.solve_joint_nlp` from a method's nested
+    (validated) options: ``options["joint"]`` without ``extra_starts`` (``cold``: ``warm``
+    False unless given) and ``options["ipopt"]``."""
+    given = {k: v for k, v in dict(options.get("joint", {})).items() if k != "extra_starts"}
+    if cold:
+        given.setdefault("warm", False)
+    return opt.JointOptions(**given), opt.IpoptOptions(dict(options.get("ipopt", {})))
 
 
-def map_multipliers(stats: dict[str, Any], rows: dict[str, slice], n_constraints: int
-                    ) -> np.ndarray | None:
+def map_multipliers(stats: dict[str, Any], rows: Blocks) -> np.ndarray | None:
     """Multipliers of an earlier joint solve (``stats["lam_g"]``), mapped family by family.
 
     Parameters
     ----------
     stats : dict
         ``Result.stats`` of a joint-NLP result (``lam_g``, ``lam_g_rows``).
-    rows : dict of str -> slice
-        Constraint rows of the target solver (`JointSolver.constraint_rows`).
-    n_constraints : int
+    rows : Blocks
+        Constraint rows of the target solver (`nlp_isac.methods.joint.constraint_rows`).
 
     Returns
     -------
-    (n_constraints,) float or None
+    (rows.size,) float or None
         Families present in both keep their multipliers (same length required), missing
         families get 0 (e.g. (13d) when going from proposed to no_sensing_security); None when
         nothing can be mapped.
@@ -147,7 +121,7 @@ def map_multipliers(stats: dict[str, Any], rows: dict[str, slice], n_constraints
     if lam is None or not isinstance(src, dict):
         return None
     lam = np.asarray(lam, dtype=float)
-    out = np.zeros(n_constraints)
+    out = np.zeros(rows.size)
     mapped = False
     for name, sl in rows.items():
         if name in src:
@@ -162,7 +136,7 @@ def _verified_for(sc: Scenario, spec: SchemeSpec, r: Result | None) -> bool:
     """Whether ``r`` is a verified design of this scheme's constraint set and shape."""
     if r is None or np.asarray(r.trajectory_m).shape != (sc.slots, 2):
         return False
-    if spec.fixed_trajectory and not np.allclose(r.trajectory_m, model.straight_trajectory(sc)):
+    if spec.fixed_trajectory and not np.allclose(r.trajectory_m, secrecy.straight_trajectory(sc)):
         return False
     return verify(sc, r.trajectory_m, r.b, r.A_s, sensing_security=spec.sensing_security).ok
 
@@ -181,10 +155,8 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, A
     ``starts`` are ``(label, source Result or None, rho, b, A_s)``; the source's stored
     multipliers are passed to IPOPT when its constraint families match.
     """
-    jopts = joint_options(options)
-    if cold:
-        jopts.setdefault("warm", False)
-    best: tuple[float, joint_nlp.JointNlpResult, str] | None = None
+    jopts, raw_ipopt = joint_options(options, cold=cold)
+    best: tuple[float, joint.JointNlpResult, str] | None = None
     runs: list[dict[str, Any]] = []
     history: list[dict[str, Any]] = []
     nlp_time = build_time = 0.0
@@ -193,15 +165,15 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, A
     for label, source, rho, b, A in starts:
         lam = None
         if source is not None and not cold:
-            rows = joint_nlp.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
-                                             fixed_trajectory=spec.fixed_trajectory)
-            lam = map_multipliers(source.stats, rows, max(sl.stop for sl in rows.values()))
+            rows = joint.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
+                                         fixed_trajectory=spec.fixed_trajectory)
+            lam = map_multipliers(source.stats, rows)
         _progress(progress, spec, method, event="nlp",
                   message=f"joint NLP from {label}" + (" (with multipliers)" if lam is not None
                                                        else ""))
-        out = joint_nlp.solve_joint_nlp(sc, rho, b, A, sensing_security=spec.sensing_security,
-                                        fixed_trajectory=spec.fixed_trajectory, options=jopts,
-                                        lam_g0=lam)
+        out = joint.solve_joint_nlp(sc, rho, b, A, sensing_security=spec.sensing_security,
+                                    fixed_trajectory=spec.fixed_trajectory, options=jopts,
+                                    ipopt=raw_ipopt, lam_g0=lam)
         nlp_time += out.time_s - out.build_time_s
         build_time += out.build_time_s
         iterations += out.iterations
@@ -354,7 +326,7 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                     warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
-    rho, b, A = joint_nlp.cold_start(sc, sensing_security=spec.sensing_security)
+    rho, b, A = joint.cold_start(sc, sensing_security=spec.sensing_security)
     return _run_joint(sc, spec, "joint_nlp_cold", options, [("cold", None, rho, b, A)], t0=t0,
                       warm_start_time_s=0.0, progress=progress,
                       extra_stats={"initial_trajectory": "straight"}, cold=True)
