@@ -38,6 +38,7 @@ import numpy as np
 
 from nlp_isac.core import scenario as scenario_mod
 from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.options import BeamformingOptions, TrajectoryScaOptions
 from nlp_isac.core.scenario import Scenario
 
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
@@ -81,9 +82,10 @@ def warm_up(antennas: int, slots: int) -> None:
     rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
     for solver in SDP_SOLVERS:
         bf = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
-                                              options={"solver": solver, "max_iterations": 1})
+                                              options=BeamformingOptions(solver=solver,
+                                                                         max_iterations=1))
     trajectory.optimize_trajectory_sca(sc, rho, bf.b, bf.A_s, sensing_security=True,
-                                       options={"max_iterations": 1})
+                                       options=TrajectoryScaOptions(max_iterations=1))
     trajectory_nlp.optimize_trajectory_ipopt(sc, rho, bf.b, bf.A_s, sensing_security=True)
     solve(sc, "proposed", "joint_nlp_from_ao", warm_start=None,
           options={"ao": {"max_outer": 1}})
@@ -108,7 +110,7 @@ def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
     for solver in SDP_SOLVERS:
         t = time.perf_counter()
         bf = beamforming.optimize_beamforming(sc, rho0, sensing_security=True,
-                                              options={"solver": solver})
+                                              options=BeamformingOptions(solver=solver))
         wall = time.perf_counter() - t
         ok = verify(sc, rho0, bf.b, bf.A_s, sensing_security=True).ok
         out.update({f"sdr/{solver}/objective": bf.objective if ok else np.nan,

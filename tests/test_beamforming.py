@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
@@ -302,7 +303,8 @@ def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_traje
     rho = arc_trajectory(sc, 50.0)
     b0, A0 = simple_beams(sc, rho)
     f0 = model.average_secrecy_rate(sc, rho, b0, A0)
-    r = bf.optimize_beamforming(sc, rho, init=(b0, A0), options={"max_iterations": 8})
+    r = bf.optimize_beamforming(sc, rho, init=(b0, A0),
+                                options=BeamformingOptions(max_iterations=8))
     assert_feasible_result(sc, rho, r)
     assert r.objective >= f0 and r.objective > f0 + 1.0       # 0.175 -> ~2.43
     assert r.history[0] == pytest.approx(f0, rel=1e-12)
@@ -313,7 +315,8 @@ def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_traje
     assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT)
     assert r.time_s >= r.solver_time_s > 0.0
     # restarting from the result: never worse
-    r2 = bf.optimize_beamforming(sc, rho, init=(r.b, r.A_s), options={"max_iterations": 2})
+    r2 = bf.optimize_beamforming(sc, rho, init=(r.b, r.A_s),
+                                 options=BeamformingOptions(max_iterations=2))
     assert_feasible_result(sc, rho, r2)
     assert r2.objective >= r.objective
 
@@ -322,7 +325,8 @@ def test_step_iteration_limit(small_scenario: Scenario, arc_trajectory, simple_b
     sc = small_scenario
     rho = arc_trajectory(sc, 50.0)
     b0, A0 = simple_beams(sc, rho)
-    r = bf.optimize_beamforming(sc, rho, init=(b0, A0), options={"max_iterations": 2})
+    r = bf.optimize_beamforming(sc, rho, init=(b0, A0),
+                                options=BeamformingOptions(max_iterations=2))
     assert r.status == Status.ITERATION_LIMIT and r.iterations == 2
     assert_feasible_result(sc, rho, r)
 
@@ -361,9 +365,9 @@ def test_scs_with_tight_tolerances_matches_clarabel(arc_trajectory) -> None:
     ref = bf.optimize_beamforming(sc, rho)
     # tight tolerances; no warm start, so the result does not depend on earlier solves of the
     # cached problem
-    r = bf.optimize_beamforming(sc, rho, options={
-        "solver": "scs",
-        "solver_options": {"eps_abs": 1e-9, "eps_rel": 1e-9, "warm_start": False}})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(
+        solver="scs",
+        solver_options={"eps_abs": 1e-9, "eps_rel": 1e-9, "warm_start": False}))
     assert_feasible_result(sc, rho, ref)
     assert_feasible_result(sc, rho, r)
     assert abs(r.objective - ref.objective) < 3e-3
@@ -375,7 +379,7 @@ def scs_versus_clarabel(sc: Scenario, rho: np.ndarray) -> tuple[bf.BeamformingRe
     shape is rebuilt, so SCS starts cold whatever ran before in this process."""
     bf.sdr_problem.cache_clear()
     ref = bf.optimize_beamforming(sc, rho)
-    return ref, bf.optimize_beamforming(sc, rho, options={"solver": "scs"})
+    return ref, bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
 
 
 def test_scs_default_options_match_clarabel(arc_trajectory) -> None:
@@ -402,8 +406,8 @@ def test_scs_cold_started_matches_clarabel_m4(arc_trajectory) -> None:
     rho = arc_trajectory(sc, 40.0)
     bf.sdr_problem.cache_clear()
     ref = bf.optimize_beamforming(sc, rho)
-    r = bf.optimize_beamforming(sc, rho, options={"solver": "scs",
-                                                  "solver_options": {"warm_start": False}})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs",
+                                                  solver_options={"warm_start": False}))
     assert_feasible_result(sc, rho, r)
     assert abs(r.objective - ref.objective) < 3e-3
 
@@ -411,7 +415,7 @@ def test_scs_cold_started_matches_clarabel_m4(arc_trajectory) -> None:
 def test_invalid_solver_name(small_scenario: Scenario) -> None:
     with pytest.raises(ValueError, match="clarabel"):
         bf.optimize_beamforming(small_scenario, model.straight_trajectory(small_scenario),
-                                options={"solver": "mosek"})
+                                options=BeamformingOptions(solver="mosek"))
 
 
 def bisector_geometry() -> tuple[Scenario, np.ndarray]:
@@ -427,7 +431,7 @@ def bisector_geometry() -> tuple[Scenario, np.ndarray]:
 
 def test_infeasible_slot_is_reported_scs() -> None:
     sc, rho = bisector_geometry()
-    r = bf.optimize_beamforming(sc, rho, options={"solver": "scs"})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
     assert not r.feasible
     assert r.status == Status.INFEASIBLE
     assert "slots [4]" in r.message and "gamma_t" in r.message
@@ -501,7 +505,7 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
         return out
 
     monkeypatch.setattr(bf.SdrProblem, "solve", solve)
-    r = bf.optimize_beamforming(sc, rho, options={"max_iterations": 3})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(max_iterations=3))
     assert_feasible_result(sc, rho, r)
     assert {c[2] for c in calls} == {"clarabel"}
     joint = [c[4] for c in calls if c[0] == sc.slots]
@@ -542,7 +546,7 @@ def test_subspace_reduction_gives_the_full_problems_optimum(arc_trajectory) -> N
     sc = Scenario(slots=6, antennas=5)
     rho = arc_trajectory(sc, 40.0)
     reduced = bf.optimize_beamforming(sc, rho)
-    full = bf.optimize_beamforming(sc, rho, options={"subspace": False})
+    full = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(subspace=False))
     assert_feasible_result(sc, rho, reduced)
     assert_feasible_result(sc, rho, full)
     assert reduced.objective == pytest.approx(full.objective, abs=1e-6)

@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import api
@@ -431,7 +432,7 @@ def test_trajectory_step_from_a_knife_edge_start_converges() -> None:
     rho = model.straight_trajectory(sc)
     assert np.flatnonzero(uncertainty.knife_edge(sc, rho)).tolist() == [5]
     bf = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
-                                          options={"max_iterations": 1})
+                                          options=BeamformingOptions(max_iterations=1))
     assert bf.feasible
     mg = model.margins(sc, rho, bf.b, bf.A_s)
     assert mg.target[0, 5] < 1e-7 and mg.eavesdropper[0, 5] < 1e-7   # below the margin

@@ -149,14 +149,15 @@ def test_a_method_registers_its_own_dataclass(monkeypatch: pytest.MonkeyPatch) -
 
 
 def test_defaults_come_from_the_dataclasses() -> None:
-    from nlp_isac.methods import ao
     from nlp_isac.methods import joint as joint_nlp
-    from nlp_isac.steps import sdr as beamforming
-    from nlp_isac.steps import trajectory_sca as trajectory
 
-    assert ao.DEFAULT_OPTIONS == opt.AOOptions().to_dict()
-    assert beamforming.DEFAULT_OPTIONS == opt.BeamformingOptions().to_dict()
-    assert trajectory.DEFAULT_OPTIONS == opt.TrajectoryScaOptions().to_dict()
+    # a method turns each section into its dataclass once (given keys over the defaults)
+    assert opt.as_section(opt.AOOptions) == opt.AOOptions()
+    bf = opt.BeamformingOptions(max_iterations=3)
+    assert opt.as_section(opt.BeamformingOptions, bf) is bf
+    assert opt.as_section(opt.BeamformingOptions, {"max_iterations": 3}) == bf
+    with pytest.raises(ScenarioError, match="options.trajectory.gradients"):
+        opt.as_section(opt.TrajectoryScaOptions, {"gradients": "hand"})
     assert set(joint_nlp.DEFAULT_OPTIONS) == (set(opt.JointOptions().to_dict())
                                              - {"extra_starts"}) | {"ipopt"}
     # a default that fails its own range is caught when the class is instantiated

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from designs import arc_trajectory, simple_beams
 
+from nlp_isac.core.options import BeamformingOptions, TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.methods import api
@@ -83,7 +84,7 @@ def test_failed_conic_subproblem_is_retried_with_the_other_solver(monkeypatch) -
 
     monkeypatch.setattr(beamforming.SdrProblem, "solve", clarabel_fails)
     res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
-                                           options={"max_iterations": 2})
+                                           options=BeamformingOptions(max_iterations=2))
     assert res.feasible, res.message
     # every slot on its own, by SCS: 6 slots at each of the 2 SCA iterations
     assert "2 6-slot subproblem(s) failed and were solved slot by slot" in res.message
@@ -92,7 +93,8 @@ def test_failed_conic_subproblem_is_retried_with_the_other_solver(monkeypatch) -
     assert verify(sc, rho, res.b, res.A_s).ok
     # and without the fallback the same step fails
     res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
-                                           options={"max_iterations": 2, "fallback": False})
+                                           options=BeamformingOptions(max_iterations=2,
+                                                                      fallback=False))
     assert not res.feasible
 
 
@@ -120,7 +122,7 @@ def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str)
 
     monkeypatch.setattr(beamforming.SdrProblem, "solve", fails_at_slot_3)
     res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
-                                           options={"max_iterations": 2})
+                                           options=BeamformingOptions(max_iterations=2))
     assert res.feasible, res.message
     assert verify(sc, rho, res.b, res.A_s).ok
     assert not [c for c in calls if c[0] == 6 and c[2] == "scs"]
@@ -156,7 +158,7 @@ def test_trust_region_grows_after_good_steps() -> None:
     r0 = 0.01 * V
     res = trajectory.optimize_trajectory_sca(
         sc, rho0, b, A, sensing_security=True,
-        options={"initial_radius_m": r0, "max_iterations": 10, "tolerance": 0.0})
+        options=TrajectoryScaOptions(initial_radius_m=r0, max_iterations=10, tolerance=0.0))
     moved = float(np.max(np.linalg.norm(res.trajectory_m - rho0, axis=1)))
     assert res.objective > res.history[0]
     assert moved > 3.0 * res.iterations * r0, (moved, res.iterations)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
@@ -201,7 +202,7 @@ def test_iteration_limit(small_scenario: Scenario, arc_trajectory, simple_beams)
     sc = small_scenario
     rho0 = arc_trajectory(sc, 50.0)
     b, A = simple_beams(sc, rho0)
-    r = tr.optimize_trajectory_sca(sc, rho0, b, A, options={"max_iterations": 1})
+    r = tr.optimize_trajectory_sca(sc, rho0, b, A, options=TrajectoryScaOptions(max_iterations=1))
     assert r.status == Status.ITERATION_LIMIT
     assert r.iterations == 1
     assert_step_result(sc, rho0, b, A, r, True)
@@ -269,9 +270,9 @@ def test_casadi_gradient_step_matches_the_paper_step(small_scenario: Scenario, a
     rho0 = arc_trajectory(sc, 40.0)
     b, A = simple_beams(sc, rho0)
     runs = {src: tr.optimize_trajectory_sca(sc, rho0, b, A, sensing_security=True,
-                                            options={"gradients": src})
+                                            options=TrajectoryScaOptions(gradients=src))
             for src in ("casadi", "paper")}
     assert runs["casadi"].objective > runs["casadi"].history[0]
     assert runs["casadi"].objective == pytest.approx(runs["paper"].objective, rel=1e-6)
     with pytest.raises(ValueError, match="gradients"):
-        tr.optimize_trajectory_sca(sc, rho0, b, A, options={"gradients": "hand"})
+        tr.optimize_trajectory_sca(sc, rho0, b, A, options=TrajectoryScaOptions(gradients="hand"))

@@ -21,8 +21,9 @@ section            dataclass                   read by
 `validate` checks a nested options mapping against a method's sections before anything is
 solved: an unknown section or key is rejected with the closest valid name (did-you-mean),
 a bad value with the field, the expected type or range, and the fix (`ScenarioError`, exit 2
-on the command line). The dataclass defaults are the single source of the defaults; the
-backends' ``DEFAULT_OPTIONS`` dicts are built from them.
+on the command line). The dataclass defaults are the single source of the defaults: a method
+turns each section into its dataclass once, at its entry (`as_section`), and its steps read
+attributes (``opts.max_outer``).
 
 A new method registers its own dataclass as one of its sections, e.g.::
 
@@ -59,6 +60,7 @@ __all__ = [
     "PARAMETERIZATIONS",
     "AOOptions",
     "as_dict",
+    "as_section",
     "BeamformingOptions",
     "IpoptOptions",
     "JointOptions",
@@ -356,6 +358,17 @@ def restrict(sections: Mapping[str, type], options: Mapping[str, Any] | None
     """The sections of ``options`` that a method accepts (for nested solves and for
     commands that pass one options mapping to several methods)."""
     return {k: v for k, v in dict(options or {}).items() if k in sections}
+
+
+def as_section(cls: type, values: Any = None) -> Any:
+    """One section's options as its dataclass ``cls``: the defaults for None, ``values``
+    itself when it already is a ``cls``, else the mapping checked by `parse_section` (the
+    fields it does not give at their defaults)."""
+    if values is None:
+        return cls()
+    if isinstance(values, cls):
+        return values
+    return parse_section(cls, values, getattr(cls, "SECTION", cls.__name__))
 
 
 def parse_section(cls: type, values: Any, section: str) -> Any:

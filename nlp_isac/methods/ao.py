@@ -23,7 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac.core.options import AOOptions, BeamformingOptions, TrajectoryScaOptions
+from nlp_isac.core.options import (
+    AOOptions,
+    BeamformingOptions,
+    TrajectoryScaOptions,
+    as_section,
+)
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
@@ -40,9 +45,6 @@ from nlp_isac.steps.protocol import (
     ao_features,
 )
 from nlp_isac.steps.sdr import BeamformingResult
-
-#: Defaults of ``options["ao"]`` (from `nlp_isac.core.options.AOOptions`).
-DEFAULT_OPTIONS: dict[str, Any] = AOOptions().to_dict()
 
 
 def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -71,8 +73,9 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     trajectory_step : TrajectoryStep
         `nlp_isac.steps.protocol.TrustRegionSca` (the paper) or `IpoptTrajectory`.
     options : dict, optional
-        Nested: ``{"ao": {...}, "beamforming": {...}, "trajectory": {...}}``; see the
-        ``DEFAULT_OPTIONS`` of each module.
+        Nested: ``{"ao": ..., "beamforming": ..., "trajectory": ...}``, each section its
+        dataclass (`AOOptions`, `BeamformingOptions`, the trajectory step's) or a mapping
+        of it (turned into the dataclass here, once).
     warm_start : Result, optional
         A verified design to start from (e.g. the proposed design for the relaxation without
         sensing security).
@@ -85,9 +88,9 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     """
     bstep: BeamformingStep = BEAMFORMING_STEPS[beam]
     options = options or {}
-    ao = {**DEFAULT_OPTIONS, **options.get("ao", {})}
-    bf_opts = options.get("beamforming", {})
-    tr_opts = options.get("trajectory", {})
+    ao = as_section(AOOptions, options.get("ao"))
+    bf_opts = as_section(BeamformingOptions, options.get("beamforming"))
+    tr_opts = options.get("trajectory")
     t0 = time.perf_counter()
     t_bf = t_tr = 0.0
     it_bf = it_tr = 0
@@ -152,7 +155,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     else:
         accept = bstep.acceptor(sc, sensing_security=sensing_security, tol=1e-9)
         small = 0
-        for k in range(1, int(ao["max_outer"]) + 1):
+        for k in range(1, int(ao.max_outer) + 1):
             t_it = time.perf_counter()
             try:
                 tr = trajectory_step(sc, rho, b, A, sensing_security=sensing_security,
@@ -185,12 +188,12 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
             if progress:
                 progress({"event": "outer", "scheme": scheme, "method": method, "iteration": k,
                           "objective": f, "time_s": time.perf_counter() - t0})
-            small = small + 1 if gain <= float(ao["tolerance"]) * max(1.0, abs(f)) else 0
-            if small >= int(ao["patience"]):
+            small = small + 1 if gain <= float(ao.tolerance) * max(1.0, abs(f)) else 0
+            if small >= int(ao.patience):
                 status = Status.CONVERGED
                 message = f"outer improvement below tolerance {small} times in a row"
                 break
-            limit = ao["time_limit_s"]
+            limit = ao.time_limit_s
             if limit is not None and time.perf_counter() - t0 > float(limit):
                 status, message = Status.ITERATION_LIMIT, "time limit reached"
                 break
@@ -209,7 +212,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
                   message=message, history=history)
 
 
-def _solver_name(bstep: BeamformingStep, bf_opts: dict[str, Any], step: TrajectoryStep,
+def _solver_name(bstep: BeamformingStep, bf_opts: BeamformingOptions, step: TrajectoryStep,
                  fixed: bool = False) -> str:
     parts = [bstep.solver_name(bf_opts)]
     if not fixed:

@@ -26,6 +26,7 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from nlp_isac.core.options import BeamformingOptions, TrajectoryScaOptions, as_section
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
@@ -63,7 +64,7 @@ class BeamformingStep(Protocol):
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
               init: tuple[np.ndarray, np.ndarray] | None,
-              options: Mapping[str, Any]) -> BeamformingResult:
+              options: BeamformingOptions) -> BeamformingResult:
         """The design at ``rho`` (N, 2); ``init`` a previous (b, A_s) to warm-start from."""
         ...
 
@@ -71,7 +72,7 @@ class BeamformingStep(Protocol):
         """How a trajectory step judges a candidate trajectory, or None: at fixed beams."""
         ...
 
-    def solver_name(self, options: Mapping[str, Any]) -> str:
+    def solver_name(self, options: BeamformingOptions) -> str:
         """The step's part of ``Result.stats["solver"]``."""
         ...
 
@@ -86,15 +87,15 @@ class SdrSca:
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
               init: tuple[np.ndarray, np.ndarray] | None,
-              options: Mapping[str, Any]) -> BeamformingResult:
+              options: BeamformingOptions) -> BeamformingResult:
         return optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
-                                    options=dict(options))
+                                    options=options)
 
     def acceptor(self, sc: Scenario, *, sensing_security: bool, tol: float) -> Accept | None:
         return None
 
-    def solver_name(self, options: Mapping[str, Any]) -> str:
-        return f"sdr-sca/cvxpy-{str(options.get('solver', 'clarabel')).lower()}"
+    def solver_name(self, options: BeamformingOptions) -> str:
+        return f"sdr-sca/cvxpy-{str(options.solver).lower()}"
 
 
 class Mrt:
@@ -112,7 +113,7 @@ class Mrt:
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
               init: tuple[np.ndarray, np.ndarray] | None,
-              options: Mapping[str, Any]) -> BeamformingResult:
+              options: BeamformingOptions) -> BeamformingResult:
         b, A = self.design(sc, rho)
         f = model.average_secrecy_rate(sc, rho, b, A)
         ok = verify(sc, rho, b, A, sensing_security=sensing_security).ok
@@ -126,7 +127,7 @@ class Mrt:
 
         return accept
 
-    def solver_name(self, options: Mapping[str, Any]) -> str:
+    def solver_name(self, options: BeamformingOptions) -> str:
         return "mrt"
 
 
@@ -140,6 +141,8 @@ class TrajectoryStep(Protocol):
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                  sensing_security: bool, options: Mapping[str, Any] | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
+        """The step from ``rho0`` (N, 2); ``options`` the method's ``trajectory`` section (its
+        dataclass, or a mapping the step turns into it)."""
         ...
 
 
@@ -155,7 +158,8 @@ class TrustRegionSca:
                  sensing_security: bool, options: Mapping[str, Any] | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
         return optimize_trajectory_sca(sc, rho0, b, A, sensing_security=sensing_security,
-                                       options=dict(options or {}), accept=accept)
+                                       options=as_section(TrajectoryScaOptions, options),
+                                       accept=accept)
 
 
 class IpoptTrajectory:

@@ -73,9 +73,6 @@ EXCHANGE_MIN_GAP = 2e-3
 #: (bps/Hz) before its distance is added.
 RATE_EXCHANGE_TOL = 1e-6
 
-#: Defaults of the step's options (from `nlp_isac.core.options.BeamformingOptions`).
-DEFAULT_OPTIONS: dict[str, Any] = BeamformingOptions().to_dict()
-
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
 SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
@@ -710,7 +707,7 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
 
 def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
                          init: tuple[np.ndarray, np.ndarray] | None = None,
-                         options: dict[str, Any] | None = None) -> BeamformingResult:
+                         options: BeamformingOptions | None = None) -> BeamformingResult:
     """Solve (P2) at a fixed trajectory by SDR + SCA, eqs. (15)-(19), then Lemma 1.
 
     Every target's floor (13c), every eavesdropper's cap (13d) and its rate term enter each
@@ -732,16 +729,16 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         Starting point. When it is missing or infeasible at ``rho``, a feasibility step
         (the SCA subproblem linearized at zero; its solution is feasible for (P3)) provides
         the first feasible point.
-    options : dict, optional
-        See `DEFAULT_OPTIONS`.
+    options : BeamformingOptions, optional
+        The step's options (default: `BeamformingOptions()`).
 
     Returns
     -------
     BeamformingResult
         The best verified iterate (never worse than a feasible ``init``).
     """
-    opts = {**DEFAULT_OPTIONS, **(options or {})}
-    solver = str(opts["solver"]).lower()
+    opts = options if options is not None else BeamformingOptions()
+    solver = str(opts.solver).lower()
     if solver not in _SOLVERS:
         raise ValueError(f"sdp solver must be one of {sorted(_SOLVERS)}, got {solver!r}")
     t0 = time.perf_counter()
@@ -749,7 +746,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     rho = np.asarray(rho, dtype=float)
     geo = model.nodes(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
-    use_subspace = bool(opts["subspace"])
+    use_subspace = bool(opts.subspace)
     Q = subspace_basis(geo) if use_subspace else None
     # (P3) separates over the slots. The paper's shape is one problem over all N slots; with
     # several eavesdropper rows one problem per slot (cvxpy's compilation grows about as
@@ -757,7 +754,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     block = N if R == 1 else 1
     prob = sdr_problem(block, M if Q is None else Q.shape[2], sensing_security, T, R)
     defaults = SOLVER_DEFAULTS[solver]
-    margin = float(opts["margin"] if opts["margin"] is not None else defaults["margin"])
+    margin = float(opts.margin if opts.margin is not None else defaults["margin"])
     prob.margin.value = margin
     split = 0  # N-slot subproblems that failed and were solved slot by slot
     # the slots that stalled the N-slot subproblem (at its latest slot-by-slot solve), and
@@ -767,7 +764,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     exchanges = 0
     kept = 0
     filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
-    solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
+    solver_options = {**defaults["solver_options"], **dict(opts.solver_options)}
     attempts = slot_attempts(solver, solver_options, margin)
     solver_time = 0.0
 
@@ -790,7 +787,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
 
     def solve_once(joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
         nonlocal solver_time, split
-        if not (joint and opts["fallback"]):
+        if not (joint and opts.fallback):
             st, Bs, As, ts = prob.solve(solver, solver_options)
             solver_time += ts
             return st, Bs, As
@@ -891,7 +888,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         b_l, A_l = best[1], best[2]
     f_prev = best[0] if best is not None else -np.inf
     every = np.arange(N)
-    for _ in range(int(opts["max_iterations"])):
+    for _ in range(int(opts.max_iterations)):
         st, Bw, Aw = solve_slots(every, b_l, A_l)
         rounds = 0
         while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
@@ -956,7 +953,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
                                    else (status, f"{message} at slots {bad.tolist()[:8]}"))
             break
         b_l, A_l = b, A
-        if abs(f - f_prev) <= float(opts["tolerance"]) * max(1.0, abs(f)):
+        if abs(f - f_prev) <= float(opts.tolerance) * max(1.0, abs(f)):
             status = Status.CONVERGED
             break
         f_prev = f

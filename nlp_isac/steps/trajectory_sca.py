@@ -50,10 +50,6 @@ from nlp_isac.symbolic import graphs as cm
 #: gradients to ~1e-4 bps/Hz over its outer iterations), CasADi otherwise.
 GRADIENT_SOURCES = ("auto", "casadi", "paper")
 
-#: Defaults of the step's options (from `nlp_isac.core.options.TrajectoryScaOptions`; ``gradients``
-#: one of `GRADIENT_SOURCES`).
-DEFAULT_OPTIONS: dict[str, Any] = TrajectoryScaOptions().to_dict()
-
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 
 
@@ -264,7 +260,8 @@ def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_s
 
 
 def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                            sensing_security: bool = True, options: dict[str, Any] | None = None,
+                            sensing_security: bool = True,
+                            options: TrajectoryScaOptions | None = None,
                             accept: Accept | None = None) -> TrajectoryResult:
     """Solve (P4) by the paper's trust-region SCA (P5.l), beams fixed.
 
@@ -276,8 +273,9 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
         Fixed beams (their linearization drives the steps).
     sensing_security : bool
         Keep (23b).
-    options : dict, optional
-        See `DEFAULT_OPTIONS`.
+    options : TrajectoryScaOptions, optional
+        The step's options (default: `TrajectoryScaOptions()`; ``gradients`` one of
+        `GRADIENT_SOURCES`).
     accept : callable, optional
         ``accept(rho) -> (objective, feasible)`` judging a candidate; default: the true (P4)
         objective and constraints with the beams fixed. The MRT baseline passes one whose
@@ -288,13 +286,13 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     TrajectoryResult
         Never worse than ``rho0`` (rejected steps leave it unchanged).
     """
-    opts = {**DEFAULT_OPTIONS, **(options or {})}
+    opts = options if options is not None else TrajectoryScaOptions()
     t_start = time.perf_counter()
     N, V = sc.slots, sc.v_step_m
     rho = np.array(rho0, dtype=float)
     if accept is None:
         accept = fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
-                                     tol=float(opts["feasibility_tol"]))
+                                     tol=float(opts.feasibility_tol))
     f, _ = accept(rho)
     history = [f]
     if N <= 2:
@@ -302,7 +300,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                                 time.perf_counter() - t_start)
     n_t, n_e = sc.n_targets, sc.n_eavesdroppers
     prob = trust_region_problem(N, sensing_security, n_t, n_e)
-    source = str(opts["gradients"])
+    source = str(opts.gradients)
     if source not in GRADIENT_SOURCES:
         raise ValueError(f"options['gradients'] must be one of {GRADIENT_SOURCES}, "
                          f"got {source!r}")
@@ -311,16 +309,16 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     if source == "paper" and (n_t > 1 or n_e > 1):
         raise ValueError("options['gradients'] = 'paper' needs one target and one "
                          "eavesdropper (the paper's formulas); use 'casadi'")
-    psi = float(opts["initial_radius_m"] or V)
-    psi_max = float(opts["max_radius_m"] or 4.0 * V)
-    psi_min = float(opts["min_radius_m"])
+    psi = float(opts.initial_radius_m or V)
+    psi_max = float(opts.max_radius_m or 4.0 * V)
+    psi_min = float(opts.min_radius_m)
     small = 0
     status = Status.ITERATION_LIMIT
     message = ""
     iterations = 0
-    solver = {"clarabel": "CLARABEL", "scs": "SCS"}[str(opts["solver"]).lower()]
+    solver = {"clarabel": "CLARABEL", "scs": "SCS"}[str(opts.solver).lower()]
     linearized_at: np.ndarray | None = None
-    for _ in range(int(opts["max_iterations"])):
+    for _ in range(int(opts.max_iterations)):
         if linearized_at is None or not np.array_equal(linearized_at, rho):
             _load(prob, sc, rho, b, A, sensing_security, source)
             linearized_at = rho.copy()
@@ -353,7 +351,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                 psi = min(2.0 * psi, psi_max)
             elif ratio < 0.25:
                 psi *= 0.5
-            small = small + 1 if gain < float(opts["tolerance"]) * max(1.0, abs(f)) else 0
+            small = small + 1 if gain < float(opts.tolerance) * max(1.0, abs(f)) else 0
             if small >= 3:
                 status, message = Status.CONVERGED, "improvement below tolerance"
                 break
