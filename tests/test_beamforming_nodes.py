@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import references
 
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
@@ -75,7 +76,7 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
     M, P = sc.antennas, sc.p_max_w
     rho = model.straight_trajectory(sc) + np.array([40.0, 0.0]) * np.sin(
         np.linspace(0, np.pi, sc.slots))[:, None]
-    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
+    geo = model.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     assert (T, R) == (2, 2)
     prob = bf.sdr_problem(1, M, True, T, R)
@@ -111,21 +112,21 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
 
 def test_paper_shape_is_one_joint_problem_and_more_rows_are_per_slot() -> None:
     sc = Scenario(slots=8)
-    geo = model.nodes(sc, model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
+    geo = model.nodes(sc, model.straight_trajectory(sc), CLOSED_FORM_DISK_SAMPLES)
     assert geo.phi_t.shape[0] == 1 and geo.h_e.shape[0] == 1
-    g2 = model.nodes(two_eavesdroppers(), model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
+    g2 = model.nodes(two_eavesdroppers(), model.straight_trajectory(sc), CLOSED_FORM_DISK_SAMPLES)
     assert g2.h_e.shape[0] == 2 and list(g2.rows.owner) == [0, 1]
     disk = model.nodes(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
-                            bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
-    R = bf.DISK_SAMPLES + bf.EXCHANGE_ROWS
+                            SDR_DISK_SAMPLES, bf.EXCHANGE_ROWS)
+    R = SDR_DISK_SAMPLES + bf.EXCHANGE_ROWS
     assert disk.h_e.shape[0] == R
-    assert np.all(disk.rows.active[:bf.DISK_SAMPLES]) and not np.any(
-        disk.rows.active[bf.DISK_SAMPLES:])
+    assert np.all(disk.rows.active[:SDR_DISK_SAMPLES]) and not np.any(
+        disk.rows.active[SDR_DISK_SAMPLES:])
     # the sampled rows span the exact distance interval, both ends included
     d_min, d_max = uncertainty.distance_interval(sc.replace(eavesdropper_error_m=5.0),
                                                  model.straight_trajectory(sc))
     np.testing.assert_allclose(disk.rows.d[0], d_max[0], rtol=1e-12)
-    np.testing.assert_allclose(disk.rows.d[bf.DISK_SAMPLES - 1], d_min[0], rtol=1e-12)
+    np.testing.assert_allclose(disk.rows.d[SDR_DISK_SAMPLES - 1], d_min[0], rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- the step
@@ -194,7 +195,7 @@ def test_error_disk_meets_every_cap_and_reports_the_worst_case(arc_trajectory,
 def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
     sc = Scenario(slots=8, antennas=16, eavesdropper_error_m=20.0)
     rho = model.straight_trajectory(sc)
-    geo = model.nodes(sc, rho, bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
+    geo = model.nodes(sc, rho, SDR_DISK_SAMPLES, bf.EXCHANGE_ROWS)
     N, M = sc.slots, sc.antennas
     # a beam on the steering vector a quarter into the interval (in u): its worst cap
     # ratio lies between the sampled rows (both ends and the middle)
@@ -281,7 +282,7 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
     sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
-    geo = model.nodes(sc, pts, closed_forms.DISK_SAMPLES)
+    geo = model.nodes(sc, pts, CLOSED_FORM_DISK_SAMPLES)
     bound = closed_forms.max_target_gain_w(sc, geo, sensing_security=True)
     M, P = sc.antennas, sc.p_max_w
     for n in range(len(pts)):

@@ -11,6 +11,7 @@ import references
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nlp_isac.core.constants import GLOBAL_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, random_scenario
 from nlp_isac.methods.api import solve
@@ -650,7 +651,7 @@ def test_interval_bound_holds_with_several_eavesdropper_rows() -> None:
     log2(f(t)/t) on a dense t grid of [a, b], with two eavesdroppers and a sampled disk."""
     sc = Scenario(**DISKS)
     d = gp.position_data(sc, _points(sc, 3, 21), sensing_security=True)
-    assert d.rows == 1 + gp.DISK_SAMPLES     # the exact eavesdropper, the disk's samples
+    assert d.rows == 1 + GLOBAL_DISK_SAMPLES     # the exact eavesdropper, the disk's samples
     b = 1.0 + 0.6 * (d.t_max() - 1.0)
     a = 1.0 + 0.4 * (d.t_max() - 1.0)
     res = gp.solve_f(d, b, margin=0.0)

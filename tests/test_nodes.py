@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from nlp_isac.core.constants import SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
 from nlp_isac.methods import api
@@ -126,9 +127,9 @@ def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> N
     np.testing.assert_array_equal(nd.d[nd.eavesdroppers], rows.d)
     np.testing.assert_array_equal(nd.phi_e, model.steering(rows.d, 100.0, sc.antennas))
     np.testing.assert_allclose(nd.cap_w, sc.gamma_e_all[rows.owner][:, None] * rows.d ** 2)
-    sdr = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    sdr = model.nodes(sc, rho, SDR_DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
     np.testing.assert_array_equal(
-        sdr.rows.d, model.eavesdropper_rows(sc, rho, beamforming.DISK_SAMPLES,
+        sdr.rows.d, model.eavesdropper_rows(sc, rho, SDR_DISK_SAMPLES,
                                             beamforming.EXCHANGE_ROWS).d)
     # the global method: |e_r|^2 = P_max |h_r|^2 = P_max M g^2 / d_r^2 at every row
     data = position.position_data(sc, rho, sensing_security=True, disk_samples=3)

@@ -2,11 +2,14 @@
 
 The option dataclasses (`nlp_isac.core.options`) take their defaults from here, and the model
 (`nlp_isac.model.subspace`) reads the same values, so the core layer needs no model import.
+The ``*_DISK_SAMPLES`` are the distances per error disk that each consumer samples, named by
+that consumer: they differ on purpose (each has its reason below).
 """
 
 from __future__ import annotations
 
-__all__ = ["BASIS_RTOL", "NLP_DISK_SAMPLES"]
+__all__ = ["BASIS_RTOL", "CLOSED_FORM_DISK_SAMPLES", "GLOBAL_DISK_SAMPLES", "NLP_DISK_SAMPLES",
+           "SDR_DISK_SAMPLES"]
 
 #: Relative eigenvalue floor of the steering Gram matrix G (`nlp_isac.model.subspace`) below
 #: which a direction is dropped from the basis. A kept direction at the floor is
@@ -20,3 +23,16 @@ BASIS_RTOL = 1e-10
 #: NLP) sample an uncertain eavesdropper's cap and rate by default
 #: (`JointOptions.disk_samples`, `nlp_isac.model.subspace.node_shape`).
 NLP_DISK_SAMPLES = 5
+#: Distances per error disk (uniform in u = D / d, both ends included) at which every SCA
+#: subproblem of the SDR step (`nlp_isac.steps.sdr`) imposes the cap (13d) and the rate
+#: epigraph from the start: few, since the exchange adds the worst distances found and every
+#: row is a constraint of each SDP.
+SDR_DISK_SAMPLES = 3
+#: Distances per error disk of the closed forms (`nlp_isac.steps.closed_forms`: the MRT repair
+#: directions, the per-slot feasibility test) and of the proxy map and input checks of
+#: `nlp_isac.planning.initial`: more, since they are cheap vector sums with no exchange.
+CLOSED_FORM_DISK_SAMPLES = 9
+#: Distances per error disk of the global method's sampled relaxation
+#: (`nlp_isac.methods.globalopt.position`): few, as in the SDR step, since the samples keep a
+#: relaxation (an upper bound at any count) and the caller exchanges the worst distances.
+GLOBAL_DISK_SAMPLES = 3

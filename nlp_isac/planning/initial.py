@@ -35,11 +35,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, uncertainty
 from nlp_isac.model import secrecy as model
-from nlp_isac.steps.closed_forms import DISK_SAMPLES, max_target_gain_w, mrt_design, secrecy_beam
+from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
 
 #: Grid points per V_max in the DP initializer.
 GRID_PER_STEP = 3
@@ -107,8 +108,8 @@ DISK_DP_ROUNDS = 6
 def row_secrecy_rate(geo: model.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
     (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
-    r_u = np.log2(1.0 + model.sinr(geo.h_u, b, A))
-    r_e = np.max(np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e]), axis=0)
+    r_u = model.rate(model.sinr(geo.h_u, b, A))
+    r_e = np.max(np.stack([model.rate(model.sinr(h, b, A)) for h in geo.h_e]), axis=0)
     return np.maximum(r_u - r_e, 0.0)
 
 
@@ -123,7 +124,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     beam : {"optimized", "mrt"}
         Proxy beam: the secrecy beam of `secrecy_beam`, or the MRT design of `mrt_design`
         (whose value is the scheme's true per-slot rate for known eavesdroppers). Disks are
-        evaluated at their `DISK_SAMPLES` rows.
+        evaluated at their `CLOSED_FORM_DISK_SAMPLES` rows.
 
     Returns
     -------
@@ -134,7 +135,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
         checked with ``bands=False``).
     """
-    geo = model.nodes(sc, points, DISK_SAMPLES)
+    geo = model.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
     if bands and sensing_security and sc.uncertain:
@@ -303,7 +304,7 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     need : (T, N) float
         Target floors with the 1e-6 margin, watts.
     """
-    geo = model.nodes(sc, rho, DISK_SAMPLES)
+    geo = model.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, ok = mrt_design(sc, geo)
@@ -529,7 +530,7 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     from nlp_isac.steps import sdr as beamforming
 
     rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    geo = model.nodes(sc, rho, SDR_DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
     N = rho.shape[0]
     b, A, ok = beamforming.robust_slots(
         sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),

@@ -23,18 +23,15 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize
 
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
 
-__all__ = ["CAP_MARGIN", "DISK_SAMPLES", "SPAN_RTOL", "cap_ratio_bound", "cap_scale",
+__all__ = ["CAP_MARGIN", "SPAN_RTOL", "cap_ratio_bound", "cap_scale",
            "gain_under_cap_w", "max_target_gain_w", "mrt_beam", "mrt_design", "secrecy_beam",
            "sensing_directions"]
 
-#: Distances per error disk (uniform in u = D / d, both ends included) at which the closed
-#: forms of this module (and the proxy map and input checks of `nlp_isac.planning.initial`,
-#: the MRT repair directions) sample a disk.
-DISK_SAMPLES = 9
 #: Relative singular-value floor of the numerical span of the eavesdroppers' steering vectors
 #: that the MRT repair keeps its sensing beams out of (the leakage left is bounded rigorously).
 SPAN_RTOL = 1e-6
@@ -159,13 +156,21 @@ def cap_ratio_bound(sc: Scenario, geo: model.Nodes, v: np.ndarray, *, rigorous: 
     return out
 
 
+def _nodes(sc: Scenario, where: np.ndarray | model.Nodes) -> model.Nodes:
+    """The nodes at a trajectory (N, 2), disks at `CLOSED_FORM_DISK_SAMPLES`, or ``where``
+    itself when it already is a `model.Nodes`."""
+    if isinstance(where, model.Nodes):
+        return where
+    return model.nodes(sc, where, CLOSED_FORM_DISK_SAMPLES)
+
+
 def cap_scale(sc: Scenario, where: np.ndarray | model.Nodes, b: np.ndarray, *,
               rigorous: bool = True) -> np.ndarray:
     """Amplitude factor <= 1 bringing beam b under every cap (13d) over every disk, (N,).
 
     ``where``: a trajectory (N, 2) or its `model.Nodes`.
     """
-    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
+    geo = _nodes(sc, where)
     if not sc.uncertain:  # the exact caps (the paper's formula)
         gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
         cap = geo.cap_w * (1.0 - CAP_MARGIN)
@@ -182,7 +187,7 @@ def mrt_beam(sc: Scenario, where: np.ndarray | model.Nodes, *,
     relative margin, so that the verifier's 1e-6 test holds; on a disk, less the rigorous
     bound's slack of `nlp_isac.model.uncertainty.BOUND_RTOL`).
     """
-    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
+    geo = _nodes(sc, where)
     u = geo.h_u / np.linalg.norm(geo.h_u, axis=1, keepdims=True)
     b = np.sqrt(sc.p_max_w) * u
     return b * cap_scale(sc, geo, b, rigorous=rigorous)[:, None]
@@ -209,7 +214,7 @@ def mrt_design(sc: Scenario, where: np.ndarray | model.Nodes, *,
         Bound the caps over whole disks (`cap_ratio_bound`); False: at the rows only (the
         proxy map of the DP start).
     """
-    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
+    geo = _nodes(sc, where)
     margin = 1.0 + CAP_MARGIN
     b = mrt_beam(sc, geo, rigorous=rigorous)
     N, M = b.shape

@@ -12,7 +12,7 @@ the other solver, on that slot only.
 Several targets and eavesdroppers: every target's floor (13c) and every
 eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
 the linearized rates of all eavesdropper rows (`SdrProblem`). An eavesdropper with an error
-disk is a set of rows: `DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`
+disk is a set of rows: `SDR_DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`
 filled by an exchange with `nlp_isac.model.uncertainty.worst_case` (the worst cap and rate
 distances of each solution, then a re-solve), the caps at a disk's rows tightened by
 `DISK_CAP_MARGIN`; `scale_into_caps` removes what the rigorous bound still finds. The problem
@@ -41,6 +41,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
@@ -54,9 +55,6 @@ from nlp_isac.steps import closed_forms
 #: solution accurate to the solver's tolerance passes the verifier at 1e-6.
 FEAS_MARGIN = 1e-7
 
-#: Distances per error disk (uniform in u = D / d, both ends included) at which every SCA
-#: subproblem imposes the cap (13d) and the rate epigraph from the start.
-DISK_SAMPLES = 3
 #: Further rows per error disk for the exchange: the worst distances found between the
 #: samples (`exchange`); when all are used, the oldest is replaced.
 EXCHANGE_ROWS = 6
@@ -672,7 +670,7 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
     """
     rows = geo.rows
     wc = uncertainty.worst_case(sc, geo.rho, b, A)
-    r_rows = np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
+    r_rows = np.stack([model.rate(model.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
     r_rows = np.where(rows.active, r_rows, -np.inf)
     d, active = rows.d.copy(), rows.active.copy()
     filled = filled.copy()
@@ -711,7 +709,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     """Solve (P2) at a fixed trajectory by SDR + SCA, eqs. (15)-(19), then Lemma 1.
 
     Every target's floor (13c), every eavesdropper's cap (13d) and its rate term enter each
-    SCA subproblem. An eavesdropper with an error disk enters at `DISK_SAMPLES` distances of
+    SCA subproblem. An eavesdropper with an error disk enters at `SDR_DISK_SAMPLES` distances of
     its interval plus `EXCHANGE_ROWS` exchange rows: after each subproblem the worst
     distances of the recovered design (`exchange`) are added and the subproblem is solved
     again, up to `MAX_EXCHANGE_ROUNDS` times, so that the rigorous cap check passes; what is
@@ -744,7 +742,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     t0 = time.perf_counter()
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
+    geo = model.nodes(sc, rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     use_subspace = bool(opts.subspace)
     Q = subspace_basis(geo) if use_subspace else None
@@ -989,7 +987,7 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     None when the closed-form test of `nlp_isac.steps.closed_forms.max_target_gain_w` finds
     every slot feasible (for several nodes or disks it is a necessary condition only).
     """
-    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
+    geo = model.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)

@@ -82,6 +82,7 @@ import math
 
 import numpy as np
 
+from nlp_isac.core.constants import GLOBAL_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt import ipm
 from nlp_isac.model import secrecy as model
@@ -89,7 +90,6 @@ from nlp_isac.model import subspace
 from nlp_isac.steps.sdr import FEAS_MARGIN, project_psd
 
 __all__ = [
-    "DISK_SAMPLES",
     "SDP_SLACK",
     "PositionData",
     "PositionOptimum",
@@ -105,10 +105,6 @@ __all__ = [
 SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
-#: Distances sampled per error disk in the sampled relaxation
-#: (`nlp_isac.model.secrecy.eavesdropper_rows`: uniform in D / d over the exact interval, both
-#: ends).
-DISK_SAMPLES = 3
 
 
 # --------------------------------------------------------------------------- data
@@ -182,7 +178,7 @@ class PositionData:
 
 
 def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
-                  disk_samples: int = DISK_SAMPLES,
+                  disk_samples: int = GLOBAL_DISK_SAMPLES,
                   extra_rows: tuple[np.ndarray, np.ndarray] | None = None,
                   stationary: np.ndarray | None = None) -> PositionData:
     """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
