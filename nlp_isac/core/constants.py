@@ -8,8 +8,13 @@ that consumer: they differ on purpose (each has its reason below).
 
 from __future__ import annotations
 
-__all__ = ["BASIS_RTOL", "CLOSED_FORM_DISK_SAMPLES", "GLOBAL_DISK_SAMPLES", "NLP_DISK_SAMPLES",
-           "SDR_DISK_SAMPLES"]
+__all__ = ["BASIS_RTOL", "CLOSED_FORM_DISK_SAMPLES", "FEAS_MARGIN", "GLOBAL_DISK_SAMPLES",
+           "NLP_DISK_SAMPLES", "SDR_DISK_SAMPLES"]
+
+#: Relative tightening of the beampattern and power constraints inside the conic solvers (the
+#: SDR step's Clarabel default, the trust-region step, the global method's SDPs), so that a
+#: solution accurate to the solver's tolerance passes the verifier at 1e-6.
+FEAS_MARGIN = 1e-7
 
 #: Relative eigenvalue floor of the steering Gram matrix G (`nlp_isac.model.subspace`) below
 #: which a direction is dropped from the basis. A kept direction at the floor is

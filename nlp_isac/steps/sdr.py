@@ -41,7 +41,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, FEAS_MARGIN, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
@@ -50,10 +50,7 @@ from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace, uncertainty
 from nlp_isac.model.secrecy import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
-
-#: Relative tightening of the beampattern and power constraints inside the solvers, so that a
-#: solution accurate to the solver's tolerance passes the verifier at 1e-6.
-FEAS_MARGIN = 1e-7
+from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
 
 #: Further rows per error disk for the exchange: the worst distances found between the
 #: samples (`exchange`); when all are used, the oldest is replaced.
@@ -159,49 +156,6 @@ def slot_attempts(solver: str, solver_options: dict[str, Any], margin: float
              clarabel["margin"]),
             ("with Clarabel regularized more", "clarabel",
              {**clarabel["solver_options"], **CLARABEL_RETRY_OPTIONS}, clarabel["margin"])]
-
-
-# --------------------------------------------------------------------------- Lemma 1
-def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Rank-one recovery of Lemma 1 (eqs. (20)-(22)).
-
-    ``b = B g_u / sqrt(g_u^H B g_u)``, ``A_bar = B + A - b b^H``. The transmit covariance
-    ``B + A`` is unchanged, so every beampattern gain, the power and the user's terms are the
-    same; ``g_e^H b b^H g_e <= g_e^H B g_e`` (Cauchy-Schwarz, equality when B is rank one), so
-    the eavesdropper's rate can only drop. (The paper's appendix states equality for the
-    eavesdropper term, which holds only for rank-one B.)
-
-    Parameters
-    ----------
-    B, A : (N, M, M) complex Hermitian PSD
-    h_u : (N, M) complex
-        User channel (any positive scaling of g_u).
-
-    Returns
-    -------
-    b : (N, M) complex
-    A_bar : (N, M, M) complex, Hermitian PSD (tiny negative eigenvalues from round-off are
-        clipped).
-    """
-    Bg = np.einsum("nij,nj->ni", B, h_u)
-    gBg = np.real(np.einsum("ni,ni->n", h_u.conj(), Bg))
-    scale = np.sqrt(np.maximum(np.real(np.trace(B, axis1=1, axis2=2)), 0.0)) * np.linalg.norm(
-        h_u, axis=1)
-    # g^H B g is below round-off when B is (numerically) zero or orthogonal to g_u: b = 0.
-    ok = gBg > 1e-14 * np.maximum(scale**2, 1e-300)
-    b = np.where(ok[:, None], Bg / np.sqrt(np.where(ok, gBg, 1.0))[:, None], 0.0)
-    A_bar = B + A - np.einsum("ni,nj->nij", b, b.conj())
-    return b, project_psd(A_bar)
-
-
-def project_psd(X: np.ndarray) -> np.ndarray:
-    """Hermitian part of X with negative eigenvalues set to zero, (N, M, M)."""
-    H = 0.5 * (X + np.conj(np.swapaxes(X, -1, -2)))
-    w, V = np.linalg.eigh(H)
-    if np.all(w >= 0.0):
-        return H
-    return np.einsum("nij,nj,nkj->nik", V, np.maximum(w, 0.0), V.conj())
 
 
 # --------------------------------------------------------------------------- cvxpy problem

@@ -36,11 +36,11 @@ import casadi as ca
 import cvxpy as cp
 import numpy as np
 
+from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
-from nlp_isac.steps.sdr import FEAS_MARGIN
 from nlp_isac.symbolic import graphs as cm
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation

@@ -53,6 +53,7 @@ import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from nlp_isac.core import options as opt
+from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
@@ -73,7 +74,6 @@ from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
-from nlp_isac.steps.sdr import FEAS_MARGIN
 
 __all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
            "solve_global", "value_map"]

@@ -40,7 +40,7 @@ eavesdropper row and (13c)-(13e), with B relaxed to ``B >= 0``. Then
   ``f(t) / t``.
 
 The relaxation ``B >= 0`` is tight: the rank-one construction of Lemma 1
-(`nlp_isac.steps.sdr.rank_one_recovery`: ``b = B h_u / sqrt(h_u^H B h_u)``,
+(`nlp_isac.steps.rank_one.rank_one_recovery`: ``b = B h_u / sqrt(h_u^H B h_u)``,
 ``A' = A_s + B - b b^H``) keeps ``h_u^H b b^H h_u = h_u^H B h_u``, ``h_u^H A' h_u = h_u^H A_s h_u``
 and ``B + A_s`` (so (13c)-(13e)), and by Cauchy-Schwarz ``|h_e^H b|^2 <= h_e^H B h_e``, which
 can only lower ``1 + SINR_e`` (of every row: the inequality holds for any vector in place
@@ -82,12 +82,12 @@ import math
 
 import numpy as np
 
-from nlp_isac.core.constants import GLOBAL_DISK_SAMPLES
+from nlp_isac.core.constants import FEAS_MARGIN, GLOBAL_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt import ipm
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace
-from nlp_isac.steps.sdr import FEAS_MARGIN, project_psd
+from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
 
 __all__ = [
     "SDP_SLACK",
@@ -551,14 +551,10 @@ def _meets_constraints(data: PositionData, E: np.ndarray, slack: float) -> np.nd
 
 def _rank_one(data: PositionData, B: np.ndarray, A: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray]:
-    """Lemma 1 in the reduced space: (b b^H, A + B - b b^H)."""
-    Bu = np.einsum("kij,kj->ki", B, data.u)
-    uBu = np.real(np.einsum("ki,ki->k", data.u.conj(), Bu))
-    ok = uBu > 1e-14 * np.maximum(np.real(np.trace(B, axis1=1, axis2=2)), 1e-300) * np.sum(
-        np.abs(data.u) ** 2, axis=1)
-    b = np.where(ok[:, None], Bu / np.sqrt(np.where(ok, uBu, 1.0))[:, None], 0.0)
-    Bb = np.einsum("ki,kj->kij", b, b.conj())
-    return Bb, project_psd(A + B - Bb)
+    """Lemma 1 in the reduced space (`nlp_isac.steps.rank_one.rank_one_recovery`):
+    (b b^H, A + B - b b^H)."""
+    b, A_bar = rank_one_recovery(B, A, data.u)
+    return np.einsum("ki,kj->kij", b, b.conj()), A_bar
 
 
 def interval_upper(ext: DualExtension, data: PositionData, a: np.ndarray, b: np.ndarray,
