@@ -13,8 +13,8 @@ from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import rank_one
 from nlp_isac.steps import sdr as bf
+from nlp_isac.steps.rank_one import rank_one_recovery
 
 LOG2E = model.LOG2E
 
@@ -54,7 +54,7 @@ def test_rank_one_recovery_lemma1(seed: int, M: int, N: int, rank_one: bool) -> 
     A = random_psd(rng, N, M, scale=0.5)
     h_u = cvec(rng, N, M, scale=3.0)
     h_e = cvec(rng, N, M, scale=2.0)
-    b, A_bar = rank_one.rank_one_recovery(B, A, h_u)
+    b, A_bar = rank_one_recovery(B, A, h_u)
     scale = float(np.max(np.linalg.norm(B + A, axis=(1, 2))))
     # b b^H + A_bar = B + A, A_bar Hermitian PSD
     np.testing.assert_allclose(outer(b) + A_bar, B + A, atol=1e-12 * scale)
@@ -87,7 +87,7 @@ def test_rank_one_recovery_full_rank_b_strictly_lowers_eavesdropper_rate() -> No
     B = random_psd(rng, 3, 4)
     A = random_psd(rng, 3, 4, scale=0.2)
     h_u, h_e = cvec(rng, 3, 4, 3.0), cvec(rng, 3, 4, 3.0)
-    b, A_bar = rank_one.rank_one_recovery(B, A, h_u)
+    b, A_bar = rank_one_recovery(B, A, h_u)
     assert np.all(model.beam_gain(h_e, b) < hquad(h_e, B) * (1 - 1e-3))
     assert np.all(np.log2(1 + model.sinr(h_e, b, A_bar)) < sdr_rate(h_e, B, A) - 1e-4)
 
@@ -96,7 +96,7 @@ def test_rank_one_recovery_of_a_rank_one_b_returns_b() -> None:
     rng = np.random.default_rng(8)
     v = cvec(rng, 2, 3)
     A = random_psd(rng, 2, 3)
-    b, A_bar = rank_one.rank_one_recovery(outer(v), A, cvec(rng, 2, 3))
+    b, A_bar = rank_one_recovery(outer(v), A, cvec(rng, 2, 3))
     # b = v up to a phase
     phase = np.einsum("ni,ni->n", v.conj(), b) / np.sum(np.abs(v) ** 2, axis=1)
     np.testing.assert_allclose(np.abs(phase), 1.0, rtol=1e-12)
@@ -107,7 +107,7 @@ def test_rank_one_recovery_of_a_rank_one_b_returns_b() -> None:
 def test_rank_one_recovery_of_zero_b() -> None:
     rng = np.random.default_rng(9)
     A = random_psd(rng, 2, 4)
-    b, A_bar = rank_one.rank_one_recovery(np.zeros((2, 4, 4), complex), A, cvec(rng, 2, 4))
+    b, A_bar = rank_one_recovery(np.zeros((2, 4, 4), complex), A, cvec(rng, 2, 4))
     assert np.all(np.isfinite(b)) and np.all(b == 0)
     np.testing.assert_allclose(A_bar, A, atol=1e-15)
 
@@ -120,7 +120,7 @@ def test_surrogate_after_recovery_is_never_lower() -> None:
     B, A = random_psd(rng, N, M), random_psd(rng, N, M, scale=0.3)
     Bl, Al = random_psd(rng, N, M), random_psd(rng, N, M, scale=0.3)
     h_u, h_e = cvec(rng, N, M, 3.0), cvec(rng, N, M, 3.0)
-    b, A_bar = rank_one.rank_one_recovery(B, A, h_u)
+    b, A_bar = rank_one_recovery(B, A, h_u)
     before = surrogate_15(h_u, h_e, B, A, Bl, Al)
     after = surrogate_15(h_u, h_e, outer(b), A_bar, Bl, Al)
     assert np.all(after >= before - 1e-12)

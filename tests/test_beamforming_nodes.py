@@ -15,8 +15,9 @@ from nlp_isac.model import secrecy as model
 from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
-from nlp_isac.steps import closed_forms, rank_one
+from nlp_isac.steps import closed_forms
 from nlp_isac.steps import sdr as bf
+from nlp_isac.steps.rank_one import rank_one_recovery
 
 LOG2E = model.LOG2E
 E2 = (350.0, 520.0)          # a second eavesdropper
@@ -49,7 +50,7 @@ def test_lemma1_never_raises_any_eavesdropper_rate(seed: int, random_psd) -> Non
     A = random_psd(rng, (N,), M, scale=0.5)
     h_u = 3.0 * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
     g = 2.0 * (rng.normal(size=(J, N, M)) + 1j * rng.normal(size=(J, N, M)))
-    b, A_bar = rank_one.rank_one_recovery(B, A, h_u)
+    b, A_bar = rank_one_recovery(B, A, h_u)
     for gj in g:
         before = np.log2(1.0 + hquad(gj, B) / (hquad(gj, A) + 1.0))
         after = np.log2(1.0 + model.sinr(gj, b, A_bar))

@@ -21,6 +21,7 @@ from nlp_isac.methods.globalopt import position as gp
 from nlp_isac.methods.globalopt.method import per_slot_optimum
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
+from nlp_isac.planning import raster
 from nlp_isac.steps.sdr import optimize_beamforming
 
 
@@ -496,7 +497,7 @@ def test_disk_max_matches_brute_force() -> None:
     rng = np.random.default_rng(1)
     a = rng.normal(size=(17, 13))
     radius = 3.7
-    out = dp.disk_max(a, radius)
+    out = raster.disk_max(a, radius)
     ys, xs = np.mgrid[0:17, 0:13]
     for iy in range(17):
         for ix in range(13):

@@ -159,7 +159,8 @@ def brute_force_best(sc: Scenario, value: np.ndarray, xs: np.ndarray, ys: np.nda
 
 def test_dp_path_is_optimal_on_its_grid_and_flyable() -> None:
     sc = Scenario(slots=4)                      # V = 75 m, 225 m of reach for 200 m
-    xs, ys, h = initial._grid(sc)
+    grid = initial.dp_grid(sc)
+    xs, ys, h = grid.xs, grid.ys, grid.spacing_m
     rng = np.random.default_rng(7)
     table = rng.uniform(0.0, 1.0, (len(ys), len(xs)))
 
@@ -207,7 +208,8 @@ def test_dp_reports_the_slot_without_feasible_positions() -> None:
 
 def test_grid_is_anchored_at_the_start_and_covers_the_reach() -> None:
     for sc in (paper_scenario(), Scenario(slots=4), Scenario(slots=200, duration_s=120.0)):
-        xs, ys, h = initial._grid(sc)
+        grid = initial.dp_grid(sc)
+        xs, ys, h = grid.xs, grid.ys, grid.spacing_m
         assert np.min(np.abs(xs - sc.start_m[0])) < 1e-9 * h
         assert np.min(np.abs(ys - sc.start_m[1])) < 1e-9 * h
         assert h <= sc.v_step_m * (1 + 1e-12)

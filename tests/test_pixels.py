@@ -10,6 +10,7 @@ import pytest
 
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt import cells, dp, pixels
+from nlp_isac.planning import raster
 
 #: Six slots, 12 m per slot, ends 40 m apart: a lens wide enough to bend the path.
 SC = Scenario(slots=6, start_m=(0.0, 0.0), end_m=(40.0, 0.0), v_max_m_s=5.0)
@@ -20,7 +21,7 @@ def test_footprint_max_matches_brute_force() -> None:
     a = rng.normal(size=(19, 23))
     a[rng.uniform(size=a.shape) < 0.2] = -np.inf
     widths = [4, 5, -1, 2, 0, 3]                   # any widths, a left-out offset among them
-    out = dp.footprint_max(a, widths)
+    out = raster.footprint_max(a, widths)
     for y in range(a.shape[0]):
         for x in range(a.shape[1]):
             vals = [a[y + k, x + d] for k in range(-5, 6) for d in range(-6, 7)

@@ -40,6 +40,7 @@ from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, uncertainty
 from nlp_isac.model import secrecy as model
+from nlp_isac.planning.raster import NoPath, Raster, best_path, raster_counts, reachable_raster
 from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
 
 #: Grid points per V_max in the DP initializer.
@@ -74,7 +75,7 @@ def size_estimate(sc: Scenario) -> tuple[float, float, str]:
         The field whose term dominates the memory.
     """
     N, M = float(sc.slots), float(sc.antennas)
-    K = float(np.prod(_grid_counts(sc)))
+    K = float(np.prod(raster_counts(sc, _spacing(sc))))
     cvx = 1.3e5 * N**2
     proxy = 110.0 * K * M**2
     memory = 2.5e8 + cvx + proxy + 2.0 * N * K
@@ -154,53 +155,22 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
 
 
 # --------------------------------------------------------------------------- the DP path
-def _grid_layout(sc: Scenario) -> tuple[float, int, int, int, int]:
-    """Spacing h and the grid points left/right/below/above rho_I (see `_grid`)."""
-    # V_max / GRID_PER_STEP, coarsened (down to V_max) for long paths so that the grid keeps
-    # about MAX_GRID_SIDE points a side
-    h = min(sc.v_step_m, max(sc.v_step_m / GRID_PER_STEP, sc.max_path_m / MAX_GRID_SIDE))
-    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
-    centre = 0.5 * (start + end)
-    radius = 0.5 * sc.max_path_m + h
-    nx_lo = int(np.ceil((start[0] - (centre[0] - radius)) / h))
-    nx_hi = int(np.ceil(((centre[0] + radius) - start[0]) / h))
-    ny_lo = int(np.ceil((start[1] - (centre[1] - radius)) / h))
-    ny_hi = int(np.ceil(((centre[1] + radius) - start[1]) / h))
-    return h, nx_lo, nx_hi, ny_lo, ny_hi
+def dp_grid(sc: Scenario) -> Raster:
+    """The DP's raster (`nlp_isac.planning.raster.reachable_raster`): spacing V_max /
+    `GRID_PER_STEP`, coarsened (down to V_max) for long paths so that the grid keeps about
+    `MAX_GRID_SIDE` points a side."""
+    return reachable_raster(sc, _spacing(sc))
 
 
-def _grid_counts(sc: Scenario) -> tuple[int, int]:
-    """Points of the DP grid along x and y (without building it)."""
-    _, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
-    return nx_lo + nx_hi + 1, ny_lo + ny_hi + 1
-
-
-def _grid(sc: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
-    """Grid anchored at rho_I covering the reachable ellipse; returns (xs, ys, spacing)."""
-    h, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
-    start = np.asarray(sc.start_m)
-    xs = start[0] + h * np.arange(-nx_lo, nx_hi + 1)
-    ys = start[1] + h * np.arange(-ny_lo, ny_hi + 1)
-    return xs, ys, h
-
-
-def _shift(a: np.ndarray, dy: int, dx: int, fill: float) -> np.ndarray:
-    """out[y, x] = a[y - dy, x - dx] (fill outside)."""
-    out = np.full_like(a, fill)
-    ny, nx = a.shape
-    ys_dst = slice(max(dy, 0), ny + min(dy, 0))
-    xs_dst = slice(max(dx, 0), nx + min(dx, 0))
-    ys_src = slice(max(-dy, 0), ny + min(-dy, 0))
-    xs_src = slice(max(-dx, 0), nx + min(-dx, 0))
-    out[ys_dst, xs_dst] = a[ys_src, xs_src]
-    return out
+def _spacing(sc: Scenario) -> float:
+    return min(sc.v_step_m, max(sc.v_step_m / GRID_PER_STEP, sc.max_path_m / MAX_GRID_SIDE))
 
 
 def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                   *, what: str = "gamma_t",
                   leg_cost: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
     """Trajectory maximizing sum_n value(rho[n]) - sum_n leg_cost(|rho[n+1] - rho[n]|)
-    over a grid under (1) and (2).
+    over the grid `dp_grid` under (1) and (2) (`nlp_isac.planning.raster.best_path`).
 
     Parameters
     ----------
@@ -221,66 +191,24 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
     ScenarioError
         When no grid path meets the thresholds at every slot.
     """
-    N, V = sc.slots, sc.v_step_m
-    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
-    xs, ys, h = _grid(sc)
-    gx, gy = np.meshgrid(xs, ys)
-    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    val, feas = value(pts)
-    val = val.reshape(gx.shape)
-    feas = feas.reshape(gx.shape)
-    d_start = np.hypot(gx - start[0], gy - start[1])
-    d_end = np.hypot(gx - end[0], gy - end[1])
-    tol = 1e-9 * V
-    r = int(np.floor(V / h + 1e-9))
-    offsets = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
-               if np.hypot(dx, dy) * h <= V + tol]
-    neg = -np.inf
-    # slot 1 (index 1) reachable from rho_I directly
-    score = np.where((d_start <= V + tol) & (d_end <= (N - 2) * V + tol) & feas, val, neg)
-    if leg_cost is not None:
-        score = score - leg_cost(d_start)
-        step_cost = leg_cost(np.array([np.hypot(dx, dy) * h for dy, dx in offsets]))
-    back: list[np.ndarray] = []
-    for n in range(2, N - 1):
-        allowed = (d_start <= n * V + tol) & (d_end <= (N - 1 - n) * V + tol) & feas
-        best = np.full(score.shape, neg)
-        arg = np.zeros(score.shape, dtype=np.int16)
-        for k, (dy, dx) in enumerate(offsets):
-            cand = _shift(score, dy, dx, neg)
-            if leg_cost is not None:
-                cand = cand - step_cost[k]
-            better = cand > best
-            best = np.where(better, cand, best)
-            arg = np.where(better, k, arg)
-        score = np.where(allowed & np.isfinite(best), best + val, neg)
-        back.append(arg)
-        if not np.any(np.isfinite(score)):
-            disk = (" (an error disk's band where a target's floor meets its cap, "
-                    "uncertainty.knife_edge, counts as not meeting them)" if sc.uncertain
-                    else "")
-            raise ScenarioError(
-                what, f"no reachable position at slot {n + 1} meets the beampattern "
-                f"thresholds{disk}",
-                "lower gamma_t, raise gamma_e or p_max_w, "
-                + ("shrink eavesdropper_error_m, " if sc.uncertain else "") + "or move the nodes")
-    final = np.where(d_end <= V + tol, score, neg)
-    if leg_cost is not None:
-        final = final - leg_cost(d_end)
-    if not np.any(np.isfinite(final)):
-        raise ScenarioError(what, "no flyable path meets the beampattern thresholds at every "
-                            "slot", "lower gamma_t, raise gamma_e or p_max_w")
-    iy, ix = np.unravel_index(int(np.argmax(final)), final.shape)
-    path = [(iy, ix)]
-    for arg in reversed(back):
-        dy, dx = offsets[int(arg[iy, ix])]
-        iy, ix = iy - dy, ix - dx
-        path.append((iy, ix))
-    path.reverse()
-    rho = np.empty((N, 2))
-    rho[0], rho[-1] = start, end
-    for n, (iy, ix) in enumerate(path, start=1):
-        rho[n] = (xs[ix], ys[iy])
+    grid = dp_grid(sc)
+    val, feas = value(grid.points)
+    admitted = np.where(feas, val, -np.inf).reshape(grid.shape)
+    try:
+        rho, _ = best_path(sc, grid, admitted, leg_cost=leg_cost, ties="last")
+    except NoPath as exc:
+        if exc.slot is None:
+            raise ScenarioError(what, "no flyable path meets the beampattern thresholds at "
+                                "every slot", "lower gamma_t, raise gamma_e or p_max_w"
+                                ) from None
+        disk = (" (an error disk's band where a target's floor meets its cap, "
+                "uncertainty.knife_edge, counts as not meeting them)" if sc.uncertain else "")
+        raise ScenarioError(
+            what, f"no reachable position at slot {exc.slot} meets the beampattern "
+            f"thresholds{disk}",
+            "lower gamma_t, raise gamma_e or p_max_w, "
+            + ("shrink eavesdropper_error_m, " if sc.uncertain else "") + "or move the nodes"
+        ) from None
     return rho
 
 
@@ -393,7 +321,8 @@ class _DpSearch:
         self.sc, self.sensing_security, self.beam = sc, sensing_security, beam
         self.bands = bands   # False: knife-edge bands admitted (`_refuse_bands` only)
         self.what = threshold_names(sensing_security)
-        self.xs, self.ys, self.h = _grid(sc)
+        grid = dp_grid(sc)
+        self.xs, self.ys, self.h = grid.xs, grid.ys, grid.spacing_m
         self.excluded = np.zeros((len(self.ys), len(self.xs)), dtype=bool)
         self._proxy: tuple[np.ndarray, np.ndarray] | None = None
         #: robust target slack per position checked (`robust_floor_margin`)

@@ -34,7 +34,8 @@ ends of a link (``2 sqrt(2) 1e-9 p <= 3e-9 V_max`` for pixels no larger than V_m
 Two pixels with centre offset ``(dx, dy) p`` are at most V_max apart iff
 ``(max(|dx| - 1, 0) p)^2 + (max(|dy| - 1, 0) p)^2 <= V_max^2``: a footprint with half width
 ``1 + floor(sqrt(R^2 - max(|dy| - 1, 0)^2))`` per row offset ``|dy| <= 1 + floor(R)``,
-``R = V_max / p``, so one slot costs O(R) running-maximum passes (`dp.footprint_max`).
+``R = V_max / p``, so one slot costs O(R) running-maximum passes
+(`nlp_isac.planning.raster.footprint_max`).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ import time
 import numpy as np
 
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.methods.globalopt.dp import footprint_max
+from nlp_isac.planning.raster import footprint_max
 
 __all__ = ["pass_seconds", "pixel_bound", "pixel_costs", "pixel_footprint"]
 
