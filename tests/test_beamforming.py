@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nlp_isac.backends import conic
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
@@ -593,7 +594,7 @@ def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajec
     monkeypatch.setattr(cp.Problem, "_construct_chain", counted)
     out = {}
     for solver in ("clarabel", "scs", "clarabel", "scs"):
-        st, B, A_s, _ = prob.solve(solver, bf.SOLVER_DEFAULTS[solver]["solver_options"])
+        st, B, A_s, _ = prob.solve(solver, conic.SOLVER_DEFAULTS[solver]["solver_options"])
         assert st is Status.CONVERGED, solver
         out.setdefault(solver, []).append(np.real(np.trace(B, axis1=1, axis2=2)))
     assert len(chains) == 2

@@ -6,8 +6,8 @@ objective is replaced by the minorizer (15) with the Taylor coefficients delta_u
 delta_e, Lambda_e of (16)-(19). Each convex subproblem is one cvxpy problem over all N slots,
 built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS. When
 the solver gives up on it, its slots are solved on their own (the one-slot problem, also built
-once), and a slot that fails again goes down `slot_attempts`: Clarabel regularized more, then
-the other solver, on that slot only.
+once), and a slot that fails again goes down `nlp_isac.backends.conic.attempts`: Clarabel
+regularized more, then the other solver, on that slot only.
 
 Several targets and eavesdroppers: every target's floor (13c) and every
 eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
@@ -32,7 +32,6 @@ import collections
 import contextlib
 import functools
 import time
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -41,6 +40,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from nlp_isac.backends import conic
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, FEAS_MARGIN, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
@@ -67,40 +67,6 @@ EXCHANGE_MIN_GAP = 2e-3
 #: An eavesdropper's worst rate over its disk may exceed the largest at its rows by this much
 #: (bps/Hz) before its distance is added.
 RATE_EXCHANGE_TOL = 1e-6
-
-#: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
-#: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
-SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
-    # warm_start=False: cvxpy would otherwise update the previous Clarabel solver in place,
-    # whose result differs in the last digits from a fresh one, so a design would depend on
-    # what the process solved before (and a resumed sweep would not reproduce a fresh one)
-    "clarabel": {"margin": FEAS_MARGIN, "solver_options": {"warm_start": False}},
-    # no warm start: cvxpy would start SCS from the previous SCA subproblem's solution,
-    # which at these tolerances leaves points that fail the feasibility re-check
-    "scs": {"margin": 3e-5, "solver_options": {"eps_abs": 3e-6, "eps_rel": 3e-6,
-                                                "max_iters": 20000, "warm_start": False}},
-}
-
-#: Clarabel's settings for a slot it gave up on: its KKT system regularized more (static
-#: regularization 1e-6, default 1e-8). At the slot of the eavesdropper at (300, 540) in the
-#: paper's scenario, with the floor (13c) and the cap (13d) nearly the same functional, Clarabel
-#: stalls at the default at a gap of 1e-3 ("insufficient progress"), while 1e-7 to 1e-6 solve
-#: it in under 20 iterations (1e-6 the closest to SCS at 1e-10: 1e-8 in the objective);
-#: turning equilibration off or widening its bounds, shorter steps or more iterative refinement
-#: did not (the slot is not badly scaled: its constraints are O(1) as they are).
-CLARABEL_RETRY_OPTIONS: dict[str, Any] = {"static_regularization_constant": 1e-6}
-
-_SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
-_CVXPY_STATUS = {
-    cp.OPTIMAL: Status.CONVERGED,
-    cp.OPTIMAL_INACCURATE: Status.ACCEPTABLE,
-    cp.INFEASIBLE: Status.INFEASIBLE,
-    cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
-    cp.UNBOUNDED: Status.SOLVER_ERROR,
-    cp.UNBOUNDED_INACCURATE: Status.SOLVER_ERROR,
-    cp.USER_LIMIT: Status.ITERATION_LIMIT,
-}
-
 
 @dataclass
 class BeamformingResult:
@@ -135,27 +101,6 @@ class BeamformingResult:
     time_s: float = 0.0
     solver_time_s: float = 0.0
     message: str = ""
-
-
-def slot_attempts(solver: str, solver_options: dict[str, Any], margin: float
-                  ) -> list[tuple[str, str, dict[str, Any], float]]:
-    """The solves of one slot on its own once its N-slot subproblem failed, in order:
-    (what, solver, solver options, tightening). The first is the step's own solver and
-    settings; then Clarabel with `CLARABEL_RETRY_OPTIONS` and the other conic solver at its
-    defaults (each solver at its own tightening, `SOLVER_DEFAULTS`)."""
-    clarabel = SOLVER_DEFAULTS["clarabel"]
-    own = "as asked"
-    if solver == "clarabel":
-        return [(own, solver, solver_options, margin),
-                ("with Clarabel regularized more", "clarabel",
-                 {**solver_options, **CLARABEL_RETRY_OPTIONS}, margin),
-                ("with the other conic solver", "scs", SOLVER_DEFAULTS["scs"]["solver_options"],
-                 SOLVER_DEFAULTS["scs"]["margin"])]
-    return [(own, solver, solver_options, margin),
-            ("with the other conic solver", "clarabel", clarabel["solver_options"],
-             clarabel["margin"]),
-            ("with Clarabel regularized more", "clarabel",
-             {**clarabel["solver_options"], **CLARABEL_RETRY_OPTIONS}, clarabel["margin"])]
 
 
 # --------------------------------------------------------------------------- cvxpy problem
@@ -268,7 +213,8 @@ class SdrProblem:
             self.t = cp.Variable(N)
             objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) - lin(self.lu, self.xa) - self.t)
         cons = [psd(self.xb[n]) for n in range(N)] + [psd(self.xa[n]) for n in range(N)]
-        #: relative tightening of (13c)-(13e); solver-dependent (see ``SOLVER_DEFAULTS``)
+        #: relative tightening of (13c)-(13e); solver-dependent
+        #: (`nlp_isac.backends.conic.SOLVER_DEFAULTS`)
         self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
         cons += [lin(ct, ve) >= 1.0 + self.margin for ct in self.ct]
         cons.append(0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - self.margin)
@@ -380,17 +326,9 @@ class SdrProblem:
     def solve(self, solver: str, solver_options: dict[str, Any]
               ) -> tuple[Status, np.ndarray | None, np.ndarray | None, float]:
         """Solve; return (status, B / P, A / P, solver seconds)."""
-        problem = self._problem(solver)
-        try:
-            with warnings.catch_warnings():  # inaccuracy is reported through the status
-                warnings.simplefilter("ignore", UserWarning)
-                problem.solve(solver=_SOLVERS[solver], **solver_options)
-        except cp.error.SolverError:
-            return Status.SOLVER_ERROR, None, None, 0.0
-        stats = problem.solver_stats
-        t = float(stats.solve_time or 0.0) if stats is not None else 0.0
-        status = _CVXPY_STATUS.get(problem.status, Status.SOLVER_ERROR)
-        if status not in (Status.CONVERGED, Status.ACCEPTABLE):
+        out = conic.solve(self._problem(solver), solver, solver_options)
+        status, t = out.status, out.solve_time_s
+        if not out.solved:
             return status, None, None, t
         N, M = self.shape[:2]
         K = 2 * M
@@ -460,13 +398,7 @@ class FloorProblem:
             return v if basis is None else np.einsum("nmr,...nm->...nr", basis.conj(), v)
 
         _load_thresholds(sc, geo, red(geo.phi_t), red(geo.phi_e), self.ct, self.cq, 0.0)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=_SOLVERS[solver], **solver_options)
-        except cp.error.SolverError:
-            return float("nan"), None
-        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        if not conic.solve(self.problem, solver, solver_options).solved:
             return float("nan"), None
         M = self.shape[0]
         Y = (self.xe.value @ self._T.T).reshape(1, 2 * M, 2 * M)
@@ -691,8 +623,8 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     """
     opts = options if options is not None else BeamformingOptions()
     solver = str(opts.solver).lower()
-    if solver not in _SOLVERS:
-        raise ValueError(f"sdp solver must be one of {sorted(_SOLVERS)}, got {solver!r}")
+    if solver not in conic.SOLVERS:
+        raise ValueError(f"sdp solver must be one of {sorted(conic.SOLVERS)}, got {solver!r}")
     t0 = time.perf_counter()
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = np.asarray(rho, dtype=float)
@@ -705,7 +637,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     # (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
     block = N if R == 1 else 1
     prob = sdr_problem(block, M if Q is None else Q.shape[2], sensing_security, T, R)
-    defaults = SOLVER_DEFAULTS[solver]
+    defaults = conic.SOLVER_DEFAULTS[solver]
     margin = float(opts.margin if opts.margin is not None else defaults["margin"])
     prob.margin.value = margin
     split = 0  # N-slot subproblems that failed and were solved slot by slot
@@ -717,7 +649,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     kept = 0
     filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
     solver_options = {**defaults["solver_options"], **dict(opts.solver_options)}
-    attempts = slot_attempts(solver, solver_options, margin)
+    attempts = conic.attempts(solver, solver_options, margin)
     solver_time = 0.0
 
     def lift(Z: np.ndarray, basis: np.ndarray | None) -> np.ndarray:
@@ -764,7 +696,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         # N-slot problem (where the UAV is about as far from a target as from an eavesdropper,
         # the floor (13c) and the cap (13d) are nearly the same functional). (P3) separates
         # over the slots: each slot on its own, and only a slot that fails again goes down
-        # `slot_attempts` (SCS on the whole problem took 8 s a time)
+        # `nlp_isac.backends.conic.attempts` (SCS on the whole problem took 8 s a time)
         split += 1
         st, Bs, As = solve_by_slot(np.arange(N))
         return (st, None, None) if np.all(np.isnan(Bs[:, 0, 0])) else (Status.CONVERGED, Bs, As)
@@ -772,9 +704,19 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     def solve_by_slot(slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
         """``slots`` of the N-slot subproblem loaded in ``prob``, each on its own:
         (status of the last failed attempt, B / P, A / P (len(slots), r, r)), NaN at a slot
-        no attempt of `slot_attempts` solved; `hard` marks the slots whose first one failed."""
+        no attempt of `nlp_isac.backends.conic.attempts` solved; `hard` marks the slots
+        whose first one failed."""
         nonlocal solver_time
         one = prob if N == 1 else sdr_problem(1, *prob.shape[1:])
+
+        def attempt(name: str, options: dict[str, Any], tightening: float
+                    ) -> tuple[Status, tuple[np.ndarray, np.ndarray] | None]:
+            nonlocal solver_time
+            one.margin.value = tightening
+            st_n, B_n, A_n, ts = one.solve(name, options)
+            solver_time += ts
+            return st_n, None if B_n is None else (B_n[0], A_n[0])
+
         # with one slot, the failed problem was the slot's first attempt
         tried = attempts[1:] if one is prob else attempts
         r = prob.shape[1]
@@ -784,17 +726,12 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         for i, n in enumerate(slots):
             if one is not prob:
                 one.load_slot(prob, n)
-            how = "unsolved"
-            for what, name, options, tightening in tried:
-                one.margin.value = tightening
-                st_n, B_n, A_n, ts = one.solve(name, options)
-                solver_time += ts
-                if B_n is not None:
-                    Bs[i], As[i], how = B_n[0], A_n[0], what
-                    break
-                st = st_n
-                if st_n is Status.INFEASIBLE:  # a certificate: no other settings will help
-                    break
+            how, failed, out = conic.first_solved(tried, attempt)
+            if failed is not None:
+                st = failed
+            if out is not None:
+                Bs[i], As[i] = out
+            how = how or "unsolved"
             one.margin.value = margin
             hard[n] = how != attempts[0][0]
             if hard[n]:

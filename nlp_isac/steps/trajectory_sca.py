@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import functools
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,6 +35,7 @@ import casadi as ca
 import cvxpy as cp
 import numpy as np
 
+from nlp_isac.backends import conic
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
@@ -316,7 +316,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     status = Status.ITERATION_LIMIT
     message = ""
     iterations = 0
-    solver = {"clarabel": "CLARABEL", "scs": "SCS"}[str(opts.solver).lower()]
+    solver = str(opts.solver).lower()
     linearized_at: np.ndarray | None = None
     for _ in range(int(opts.max_iterations)):
         if linearized_at is None or not np.array_equal(linearized_at, rho):
@@ -324,15 +324,9 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
             linearized_at = rho.copy()
         prob.radius.value = psi / V
         iterations += 1
-        try:
-            with warnings.catch_warnings():  # inaccuracy is reported through the status
-                warnings.simplefilter("ignore", UserWarning)
-                prob.problem.solve(solver=solver, warm_start=False)  # deterministic
-        except cp.error.SolverError:
-            status, message = Status.SOLVER_ERROR, "trajectory SOCP solver error"
-            break
-        if prob.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            status, message = Status.SOLVER_ERROR, f"trajectory SOCP {prob.problem.status}"
+        out = conic.solve(prob.problem, solver, {"warm_start": False})  # deterministic
+        if not out.solved:
+            status, message = Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"
             break
         z = prob.z.value
         predicted = prob.predicted()

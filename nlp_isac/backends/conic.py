@@ -1,0 +1,131 @@
+"""The conic backend: cvxpy's solvers behind one call, their settings, retries and status map.
+
+The steps build their cvxpy problems once per shape, with Parameters (DPP), and call `solve`
+with a solver name of `SOLVERS`; it returns the `nlp_isac.core.result.Status` (`STATUS_MAP`),
+the solver's own time and cvxpy's status, and turns a solver exception into SOLVER_ERROR.
+`SOLVER_DEFAULTS` holds each solver's settings and constraint tightening; `attempts` is the
+chain of settings a subproblem the solver gave up on goes down (the step's own solver, then
+Clarabel regularized more, then the other solver), and `first_solved` runs it.
+
+Imports only `nlp_isac.core`.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import cvxpy as cp
+
+from nlp_isac.core.constants import FEAS_MARGIN
+from nlp_isac.core.result import Status
+
+__all__ = ["CLARABEL_RETRY_OPTIONS", "SOLVERS", "SOLVER_DEFAULTS", "STATUS_MAP", "ConicSolve",
+           "attempts", "first_solved", "solve"]
+
+#: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
+#: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
+SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
+    # warm_start=False: cvxpy would otherwise update the previous Clarabel solver in place,
+    # whose result differs in the last digits from a fresh one, so a design would depend on
+    # what the process solved before (and a resumed sweep would not reproduce a fresh one)
+    "clarabel": {"margin": FEAS_MARGIN, "solver_options": {"warm_start": False}},
+    # no warm start: cvxpy would start SCS from the previous SCA subproblem's solution,
+    # which at these tolerances leaves points that fail the feasibility re-check
+    "scs": {"margin": 3e-5, "solver_options": {"eps_abs": 3e-6, "eps_rel": 3e-6,
+                                                "max_iters": 20000, "warm_start": False}},
+}
+
+#: Clarabel's settings for a slot it gave up on: its KKT system regularized more (static
+#: regularization 1e-6, default 1e-8). At the slot of the eavesdropper at (300, 540) in the
+#: paper's scenario, with the floor (13c) and the cap (13d) nearly the same functional, Clarabel
+#: stalls at the default at a gap of 1e-3 ("insufficient progress"), while 1e-7 to 1e-6 solve
+#: it in under 20 iterations (1e-6 the closest to SCS at 1e-10: 1e-8 in the objective);
+#: turning equilibration off or widening its bounds, shorter steps or more iterative refinement
+#: did not (the slot is not badly scaled: its constraints are O(1) as they are).
+CLARABEL_RETRY_OPTIONS: dict[str, Any] = {"static_regularization_constant": 1e-6}
+
+#: The conic solvers by option name (``BeamformingOptions.solver``,
+#: ``TrajectoryScaOptions.solver``).
+SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
+#: cvxpy's problem status -> `nlp_isac.core.result.Status` (any other: SOLVER_ERROR).
+STATUS_MAP = {
+    cp.OPTIMAL: Status.CONVERGED,
+    cp.OPTIMAL_INACCURATE: Status.ACCEPTABLE,
+    cp.INFEASIBLE: Status.INFEASIBLE,
+    cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
+    cp.UNBOUNDED: Status.SOLVER_ERROR,
+    cp.UNBOUNDED_INACCURATE: Status.SOLVER_ERROR,
+    cp.USER_LIMIT: Status.ITERATION_LIMIT,
+}
+
+
+class ConicSolve(NamedTuple):
+    """What one `solve` gives: the mapped status, the solver's own seconds and cvxpy's status
+    (``"solver error"`` when the solver raised)."""
+
+    status: Status
+    solve_time_s: float
+    cvxpy_status: str
+
+    @property
+    def solved(self) -> bool:
+        return self.status in (Status.CONVERGED, Status.ACCEPTABLE)
+
+
+def solve(problem: cp.Problem, solver: str, solver_options: dict[str, Any]) -> ConicSolve:
+    """Solve ``problem`` with the conic solver ``solver`` (a key of `SOLVERS`) and keyword
+    arguments ``solver_options``; inaccuracy is reported through the status."""
+    try:
+        with warnings.catch_warnings():  # inaccuracy is reported through the status
+            warnings.simplefilter("ignore", UserWarning)
+            problem.solve(solver=SOLVERS[solver], **solver_options)
+    except cp.error.SolverError:
+        return ConicSolve(Status.SOLVER_ERROR, 0.0, "solver error")
+    stats = problem.solver_stats
+    t = float(stats.solve_time or 0.0) if stats is not None else 0.0
+    return ConicSolve(STATUS_MAP.get(problem.status, Status.SOLVER_ERROR), t,
+                      str(problem.status))
+
+
+def attempts(solver: str, solver_options: dict[str, Any], margin: float
+                  ) -> list[tuple[str, str, dict[str, Any], float]]:
+    """The solves of one subproblem (an SDR slot on its own, once its N-slot subproblem
+    failed), in order:
+    (what, solver, solver options, tightening). The first is the step's own solver and
+    settings; then Clarabel with `CLARABEL_RETRY_OPTIONS` and the other conic solver at its
+    defaults (each solver at its own tightening, `SOLVER_DEFAULTS`)."""
+    clarabel = SOLVER_DEFAULTS["clarabel"]
+    own = "as asked"
+    if solver == "clarabel":
+        return [(own, solver, solver_options, margin),
+                ("with Clarabel regularized more", "clarabel",
+                 {**solver_options, **CLARABEL_RETRY_OPTIONS}, margin),
+                ("with the other conic solver", "scs", SOLVER_DEFAULTS["scs"]["solver_options"],
+                 SOLVER_DEFAULTS["scs"]["margin"])]
+    return [(own, solver, solver_options, margin),
+            ("with the other conic solver", "clarabel", clarabel["solver_options"],
+             clarabel["margin"]),
+            ("with Clarabel regularized more", "clarabel",
+             {**clarabel["solver_options"], **CLARABEL_RETRY_OPTIONS}, clarabel["margin"])]
+
+
+def first_solved(tried: list[tuple[str, str, dict[str, Any], float]],
+                 run: Callable[[str, dict[str, Any], float], tuple[Status, Any]]
+                 ) -> tuple[str | None, Status | None, Any]:
+    """Go down the chain ``tried`` (of `attempts`) until one solves.
+
+    ``run(solver, solver_options, tightening) -> (status, solution or None)``. Returns (what
+    solved it or None, the status of the last failed attempt or None, the solution or None);
+    an INFEASIBLE status ends the chain (a certificate: no other settings will help).
+    """
+    failed: Status | None = None
+    for what, name, options, tightening in tried:
+        st_n, out = run(name, options, tightening)
+        if out is not None:
+            return what, failed, out
+        failed = st_n
+        if st_n is Status.INFEASIBLE:  # a certificate: no other settings will help
+            break
+    return None, failed, None
