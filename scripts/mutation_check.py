@@ -54,7 +54,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_regressions.py",)),
     Mutation("hermitian", "if herm > rtol * scale:", "if False:",
              ("tests/test_regressions.py",)),
-    Mutation("conic-fallback", "if not (joint and opts.fallback):", "if True:",
+    Mutation("conic-fallback", "if not (joint and self.opts.fallback):", "if True:",
              ("tests/test_regressions.py",)),
     # ---- a slot the conic solver gives up on (issue 21)
     Mutation("slot-retry", "for what, name, options, tightening in tried:",

@@ -622,74 +622,139 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         The best verified iterate (never worse than a feasible ``init``).
     """
     opts = options if options is not None else BeamformingOptions()
-    solver = str(opts.solver).lower()
-    if solver not in conic.SOLVERS:
-        raise ValueError(f"sdp solver must be one of {sorted(conic.SOLVERS)}, got {solver!r}")
     t0 = time.perf_counter()
-    N, M, P = sc.slots, sc.antennas, sc.p_max_w
-    rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
-    T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
-    use_subspace = bool(opts.subspace)
-    Q = subspace_basis(geo) if use_subspace else None
-    # (P3) separates over the slots. The paper's shape is one problem over all N slots; with
-    # several eavesdropper rows one problem per slot (cvxpy's compilation grows about as
-    # (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
-    block = N if R == 1 else 1
-    prob = sdr_problem(block, M if Q is None else Q.shape[2], sensing_security, T, R)
-    defaults = conic.SOLVER_DEFAULTS[solver]
-    margin = float(opts.margin if opts.margin is not None else defaults["margin"])
-    prob.margin.value = margin
-    split = 0  # N-slot subproblems that failed and were solved slot by slot
-    # the slots that stalled the N-slot subproblem (at its latest slot-by-slot solve), and
-    # the slots retried on their own, by the attempt that solved them
-    hard = np.zeros(N, dtype=bool)
-    retried: collections.Counter[str] = collections.Counter()
-    exchanges = 0
-    kept = 0
-    filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
-    solver_options = {**defaults["solver_options"], **dict(opts.solver_options)}
-    attempts = conic.attempts(solver, solver_options, margin)
-    solver_time = 0.0
+    run = _SdrRun(sc, rho, sensing_security, opts)
+    # ---- start: a feasible init, else the feasibility step (linearized at zero)
+    best = run.start(init)
+    history = [best[0]] if best is not None else []
+    b_l, A_l = (best[1], best[2]) if best is not None else run.zeros()
+    f_prev = best[0] if best is not None else -np.inf
+    iterations = 0
+    status = Status.CONVERGED
+    message = ""
+    # ---- the SCA loop
+    for _ in range(int(opts.max_iterations)):
+        st, Bw, Aw = run.subproblem(b_l, A_l)
+        iterations += 1
+        if Bw is None:
+            status, message = run.failed_subproblem(st, best)
+            break
+        b, A = run.recover(Bw, Aw, best)
+        f, ok = run.evaluate(b, A)
+        history.append(f)
+        if ok and (best is None or f > best[0]):
+            best = (f, b, A)
+        if not ok:  # solver inaccuracy: keep the best verified point and stop
+            status, message = run.failed_recheck(b, A, best)
+            break
+        b_l, A_l = b, A
+        if abs(f - f_prev) <= float(opts.tolerance) * max(1.0, abs(f)):
+            status = Status.CONVERGED
+            break
+        f_prev = f
+    else:
+        status = Status.ITERATION_LIMIT
+    # ---- stats
+    return run.result(best, status, message, iterations, history, time.perf_counter() - t0)
 
+
+class _SdrRun:
+    """One beamforming step's state: the geometry (re-sampled by the exchange on the disks),
+    the cached cvxpy problem of its shape, the solver settings, the slots that stalled the
+    N-slot problem and the counts that the step's message reports."""
+
+    def __init__(self, sc: Scenario, rho: np.ndarray, sensing_security: bool,
+                 opts: BeamformingOptions) -> None:
+        solver = str(opts.solver).lower()
+        if solver not in conic.SOLVERS:
+            raise ValueError(f"sdp solver must be one of {sorted(conic.SOLVERS)}, "
+                             f"got {solver!r}")
+        self.sc, self.sensing_security, self.opts, self.solver = (sc, sensing_security, opts,
+                                                                  solver)
+        self.N, self.M, self.P = sc.slots, sc.antennas, sc.p_max_w
+        self.rho = np.asarray(rho, dtype=float)
+        self.geo = model.nodes(sc, self.rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
+        T, R = self.geo.phi_t.shape[0], self.geo.h_e.shape[0]
+        self.use_subspace = bool(opts.subspace)
+        self.Q = subspace_basis(self.geo) if self.use_subspace else None
+        # (P3) separates over the slots. The paper's shape is one problem over all N slots;
+        # with several eavesdropper rows one problem per slot (cvxpy's compilation grows about
+        # as (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
+        self.block = self.N if R == 1 else 1
+        self.prob = sdr_problem(self.block, self.M if self.Q is None else self.Q.shape[2],
+                                sensing_security, T, R)
+        defaults = conic.SOLVER_DEFAULTS[solver]
+        self.margin = float(opts.margin if opts.margin is not None else defaults["margin"])
+        self.prob.margin.value = self.margin
+        self.split = 0  # N-slot subproblems that failed and were solved slot by slot
+        # the slots that stalled the N-slot subproblem (at its latest slot-by-slot solve),
+        # and the slots retried on their own, by the attempt that solved them
+        self.hard = np.zeros(self.N, dtype=bool)
+        self.retried: collections.Counter[str] = collections.Counter()
+        self.exchanges = 0
+        self.kept = 0
+        self.filled = np.zeros((sc.n_eavesdroppers, self.N), dtype=int)
+        self.solver_options = {**defaults["solver_options"], **dict(opts.solver_options)}
+        self.attempts = conic.attempts(solver, self.solver_options, self.margin)
+        self.solver_time = 0.0
+
+    # ---- points and their evaluation
+    def zeros(self) -> tuple[np.ndarray, np.ndarray]:
+        return (np.zeros((self.N, self.M), complex),
+                np.zeros((self.N, self.M, self.M), complex))
+
+    def evaluate(self, b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
+        """True objective and feasibility of (b, A_s) at the trajectory."""
+        f = model.average_secrecy_rate(self.sc, self.rho, b, A)
+        return f, is_feasible(self.sc, self.rho, b, A, sensing_security=self.sensing_security)
+
+    def start(self, init: tuple[np.ndarray, np.ndarray] | None
+              ) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """(objective, b, A_s) of ``init`` when it is feasible, else None."""
+        if init is None:
+            return None
+        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
+        f0, ok0 = self.evaluate(b0, A0)
+        return (f0, b0, A0) if ok0 else None
+
+    @staticmethod
     def lift(Z: np.ndarray, basis: np.ndarray | None) -> np.ndarray:
         return Z if basis is None else np.einsum("nmr,nrs,nks->nmk", basis, Z, basis.conj())
 
-    def point(b: np.ndarray, A: np.ndarray, basis: np.ndarray | None
+    def point(self, b: np.ndarray, A: np.ndarray, basis: np.ndarray | None
               ) -> tuple[np.ndarray, np.ndarray]:
         """(B, A_s) / P in the problem's coordinates: projected on span(Q) (exact for every
         SCA iterate, which lies in it; a warm start from elsewhere is projected)."""
+        P = self.P
         B = np.einsum("ni,nj->nij", b, b.conj())
         if basis is None:
             return B / P, A / P
         return (np.einsum("nmr,nmk,nks->nrs", basis.conj(), B, basis) / P,
                 np.einsum("nmr,nmk,nks->nrs", basis.conj(), A, basis) / P)
 
-    def evaluate(b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
-        f = model.average_secrecy_rate(sc, rho, b, A)
-        return f, is_feasible(sc, rho, b, A, sensing_security=sensing_security)
-
-    def solve_once(joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
-        nonlocal solver_time, split
-        if not (joint and opts.fallback):
-            st, Bs, As, ts = prob.solve(solver, solver_options)
-            solver_time += ts
+    # ---- solving one subproblem
+    def solve_once(self, joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        """The loaded subproblem; a failed N-slot one (``joint``) slot by slot."""
+        prob, N, hard = self.prob, self.N, self.hard
+        if not (joint and self.opts.fallback):
+            st, Bs, As, ts = prob.solve(self.solver, self.solver_options)
+            self.solver_time += ts
             return st, Bs, As
         known = np.flatnonzero(hard)
         if 0 < len(known) < N:
             # slots that stalled the N-slot problem at an earlier SCA iteration of this step
             # (its geometry is the same): on their own, while a healthy slot stands in for
             # them in the N-slot problem
-            own = solve_by_slot(known)
+            own = self.solve_by_slot(known)
             with prob.stand_in(known, int(np.flatnonzero(~hard)[0])):
-                st, Bs, As, ts = prob.solve(solver, solver_options)
-            solver_time += ts
+                st, Bs, As, ts = prob.solve(self.solver, self.solver_options)
+            self.solver_time += ts
             if Bs is not None:
                 Bs[known], As[known] = own[1], own[2]
                 return st, Bs, As
         else:
-            st, Bs, As, ts = prob.solve(solver, solver_options)
-            solver_time += ts
+            st, Bs, As, ts = prob.solve(self.solver, self.solver_options)
+            self.solver_time += ts
             if st is not Status.SOLVER_ERROR:
                 return st, Bs, As
         # e.g. Clarabel's "insufficient progress": one nearly degenerate slot stalls the whole
@@ -697,24 +762,23 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         # the floor (13c) and the cap (13d) are nearly the same functional). (P3) separates
         # over the slots: each slot on its own, and only a slot that fails again goes down
         # `nlp_isac.backends.conic.attempts` (SCS on the whole problem took 8 s a time)
-        split += 1
-        st, Bs, As = solve_by_slot(np.arange(N))
+        self.split += 1
+        st, Bs, As = self.solve_by_slot(np.arange(N))
         return (st, None, None) if np.all(np.isnan(Bs[:, 0, 0])) else (Status.CONVERGED, Bs, As)
 
-    def solve_by_slot(slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
+    def solve_by_slot(self, slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
         """``slots`` of the N-slot subproblem loaded in ``prob``, each on its own:
         (status of the last failed attempt, B / P, A / P (len(slots), r, r)), NaN at a slot
         no attempt of `nlp_isac.backends.conic.attempts` solved; `hard` marks the slots
         whose first one failed."""
-        nonlocal solver_time
-        one = prob if N == 1 else sdr_problem(1, *prob.shape[1:])
+        prob, attempts = self.prob, self.attempts
+        one = prob if self.N == 1 else sdr_problem(1, *prob.shape[1:])
 
         def attempt(name: str, options: dict[str, Any], tightening: float
                     ) -> tuple[Status, tuple[np.ndarray, np.ndarray] | None]:
-            nonlocal solver_time
             one.margin.value = tightening
             st_n, B_n, A_n, ts = one.solve(name, options)
-            solver_time += ts
+            self.solver_time += ts
             return st_n, None if B_n is None else (B_n[0], A_n[0])
 
         # with one slot, the failed problem was the slot's first attempt
@@ -732,24 +796,26 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             if out is not None:
                 Bs[i], As[i] = out
             how = how or "unsolved"
-            one.margin.value = margin
-            hard[n] = how != attempts[0][0]
-            if hard[n]:
-                retried[how] += 1
+            one.margin.value = self.margin
+            self.hard[n] = how != attempts[0][0]
+            if self.hard[n]:
+                self.retried[how] += 1
         return st, Bs, As
 
-    def solve_slots(which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
+    def solve_slots(self, which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
                     ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
         """The subproblems of the slots ``which`` (all of them for one joint problem),
         linearized at (b_l, A_l): (status, B, A_s) in watts, M-dimensional, or None."""
+        N, M, P, block, Q = self.N, self.M, self.P, self.block, self.Q
         B_out = np.zeros((len(which), M, M), complex)
         A_out = np.zeros((len(which), M, M), complex)
         blocks = [slice(0, N)] if block == N else [slice(n, n + 1) for n in which]
         for i, sl in enumerate(blocks):
             basis = None if Q is None else Q[sl]
-            prob.set_geometry(sc, geo if block == N else geo.slots(sl), basis)
-            prob.set_point(*point(b_l[sl], A_l[sl], basis))
-            st, Bs, As = solve_once(block == N)
+            self.prob.set_geometry(self.sc, self.geo if block == N else self.geo.slots(sl),
+                                   basis)
+            self.prob.set_point(*self.point(b_l[sl], A_l[sl], basis))
+            st, Bs, As = self.solve_once(block == N)
             out = slice(0, N) if block == N else slice(i, i + 1)
             if Bs is None:
                 if block == N:
@@ -757,61 +823,46 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
                 # one slot's subproblem failed: NaN marks it, its last design is kept
                 B_out[out] = A_out[out] = np.nan
                 continue
-            B_out[out], A_out[out] = lift(Bs, basis) * P, lift(As, basis) * P
+            B_out[out], A_out[out] = self.lift(Bs, basis) * P, self.lift(As, basis) * P
         return Status.CONVERGED, B_out, A_out
 
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    history: list[float] = []
-    iterations = 0
-    status = Status.CONVERGED
-    message = ""
-    if init is not None:
-        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
-        f0, ok0 = evaluate(b0, A0)
-        if ok0:
-            best = (f0, b0, A0)
-            history.append(f0)
-    if best is None:  # feasibility step: linearize at zero
-        b_l, A_l = np.zeros((N, M), complex), np.zeros((N, M, M), complex)
-    else:
-        b_l, A_l = best[1], best[2]
-    f_prev = best[0] if best is not None else -np.inf
-    every = np.arange(N)
-    for _ in range(int(opts.max_iterations)):
-        st, Bw, Aw = solve_slots(every, b_l, A_l)
+    def subproblem(self, b_l: np.ndarray, A_l: np.ndarray
+                   ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        """One SCA subproblem linearized at (b_l, A_l), with the exchange rounds on the error
+        disks: (status, B, A_s) in watts (NaN at a slot that failed), or None."""
+        sc, every = self.sc, np.arange(self.N)
+        st, Bw, Aw = self.solve_slots(every, b_l, A_l)
         rounds = 0
         while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
-            b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), geo.h_u)
-            rows, filled, changed = exchange(sc, geo, b, A, filled,
-                                             sensing_security=sensing_security)
+            b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), self.geo.h_u)
+            rows, self.filled, changed = exchange(sc, self.geo, b, A, self.filled,
+                                                  sensing_security=self.sensing_security)
             if rows is None:
                 break
-            exchanges += 1  # re-solve the changed slots with the new distances
+            self.exchanges += 1  # re-solve the changed slots with the new distances
             rounds += 1
-            geo = geo.with_rows(sc, rows)
-            Q = subspace_basis(geo) if use_subspace else None
-            which = every if block == N else np.flatnonzero(changed)
-            st, Bn, An = solve_slots(which, b_l, A_l)
+            self.geo = self.geo.with_rows(sc, rows)
+            self.Q = subspace_basis(self.geo) if self.use_subspace else None
+            which = every if self.block == self.N else np.flatnonzero(changed)
+            st, Bn, An = self.solve_slots(which, b_l, A_l)
             if Bn is None:
                 Bw = None
                 break
             Bw[which], Aw[which] = Bn, An
-        iterations += 1
-        if Bw is None:
-            status = st
-            message = f"SDP subproblem {st.value}"
-            if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
-                # a conic solver may stall instead of certifying infeasibility: explain
-                # with the closed-form per-slot test when it finds the culprit slots
-                explained = infeasibility_message(sc, rho, sensing_security)
-                if explained is not None:
-                    status, message = Status.INFEASIBLE, explained
-            break
+        return st, Bw, Aw
+
+    # ---- from a subproblem's solution to a verified design
+    def recover(self, Bw: np.ndarray, Aw: np.ndarray,
+                best: tuple[float, np.ndarray, np.ndarray] | None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Lemma 1 and the scaling into the caps; a slot that failed or fails the re-check
+        keeps its last verified design (before there is one: the most robust design)."""
+        sc, ss = self.sc, self.sensing_security
         failed = np.isnan(Bw[:, 0, 0])
         Bw[failed] = Aw[failed] = 0.0
-        b, A = scale_into_caps(sc, geo, *rank_one_recovery(Bw, Aw, geo.h_u),
-                               sensing_security=sensing_security)
-        good = slot_feasible(sc, rho, b, A, sensing_security=sensing_security) & ~failed
+        b, A = scale_into_caps(sc, self.geo, *rank_one_recovery(Bw, Aw, self.geo.h_u),
+                               sensing_security=ss)
+        good = slot_feasible(sc, self.rho, b, A, sensing_security=ss) & ~failed
         if not np.all(good):
             # (P3) separates over the slots: a slot whose solution fails the re-check (solver
             # inaccuracy, e.g. where (13c) with (13d) barely holds) keeps its last verified
@@ -821,54 +872,68 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             if best is not None:
                 b[bad], A[bad] = best[1][bad], best[2][bad]
             else:
-                rb, rA, rok = robust_slots(sc, geo, bad, filled,
-                                           sensing_security=sensing_security,
-                                           use_subspace=use_subspace, solver=solver,
-                                           solver_options=solver_options)
+                rb, rA, rok = robust_slots(sc, self.geo, bad, self.filled,
+                                           sensing_security=ss,
+                                           use_subspace=self.use_subspace, solver=self.solver,
+                                           solver_options=self.solver_options)
                 b[bad], A[bad] = rb, rA
-            kept += len(bad)
-        f, ok = evaluate(b, A)
-        history.append(f)
-        if ok and (best is None or f > best[0]):
-            best = (f, b, A)
-        if not ok:  # solver inaccuracy: keep the best verified point and stop
-            status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
-            message = "SDP solution failed the feasibility re-check"
-            if best is None:
-                bad = np.flatnonzero(~slot_feasible(sc, rho, b, A,
-                                                    sensing_security=sensing_security)) + 1
-                explained = infeasibility_message(sc, rho, sensing_security)
-                status, message = ((Status.INFEASIBLE, explained) if explained is not None
-                                   else (status, f"{message} at slots {bad.tolist()[:8]}"))
-            break
-        b_l, A_l = b, A
-        if abs(f - f_prev) <= float(opts.tolerance) * max(1.0, abs(f)):
-            status = Status.CONVERGED
-            break
-        f_prev = f
-    else:
-        status = Status.ITERATION_LIMIT
-    elapsed = time.perf_counter() - t0
-    notes = [message] if message else []
-    if split:
-        notes.append(f"{split} {N}-slot subproblem(s) failed and were solved slot by slot")
-    if retried:
-        notes.append(f"{retried.total()} slot subproblem(s) retried on their own ("
-                     + ", ".join(f"{k} {what}" for what, k in sorted(retried.items())) + ")")
-    if exchanges:
-        notes.append(f"{exchanges} exchange round(s) on the error disks")
-    if kept:
-        notes.append(f"{kept} slot solution(s) failed the re-check and were replaced")
-    message = "; ".join(notes)
-    if best is None:
-        zeros = (np.zeros((N, M), complex), np.zeros((N, M, M), complex))
-        f, _ = evaluate(*zeros)
-        return BeamformingResult(zeros[0], zeros[1], f, False,
-                                 status if status is not Status.CONVERGED else Status.FAILED,
-                                 iterations, history, elapsed, solver_time,
-                                 message or "no feasible beamforming found")
-    return BeamformingResult(best[1], best[2], best[0], True, status, iterations, history,
-                             elapsed, solver_time, message)
+            self.kept += len(bad)
+        return b, A
+
+    def failed_subproblem(self, st: Status, best: tuple[float, np.ndarray, np.ndarray] | None
+                          ) -> tuple[Status, str]:
+        """Status and message when a subproblem found no solution."""
+        status, message = st, f"SDP subproblem {st.value}"
+        if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
+            # a conic solver may stall instead of certifying infeasibility: explain
+            # with the closed-form per-slot test when it finds the culprit slots
+            explained = infeasibility_message(self.sc, self.rho, self.sensing_security)
+            if explained is not None:
+                status, message = Status.INFEASIBLE, explained
+        return status, message
+
+    def failed_recheck(self, b: np.ndarray, A: np.ndarray,
+                       best: tuple[float, np.ndarray, np.ndarray] | None
+                       ) -> tuple[Status, str]:
+        """Status and message when a recovered design fails the feasibility re-check."""
+        status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
+        message = "SDP solution failed the feasibility re-check"
+        if best is None:
+            bad = np.flatnonzero(~slot_feasible(self.sc, self.rho, b, A,
+                                                sensing_security=self.sensing_security)) + 1
+            explained = infeasibility_message(self.sc, self.rho, self.sensing_security)
+            status, message = ((Status.INFEASIBLE, explained) if explained is not None
+                               else (status, f"{message} at slots {bad.tolist()[:8]}"))
+        return status, message
+
+    # ---- stats
+    def result(self, best: tuple[float, np.ndarray, np.ndarray] | None, status: Status,
+               message: str, iterations: int, history: list[float], elapsed: float
+               ) -> BeamformingResult:
+        """The step's result, its message with the notes of the fallbacks taken."""
+        N = self.N
+        notes = [message] if message else []
+        if self.split:
+            notes.append(f"{self.split} {N}-slot subproblem(s) failed and were solved slot "
+                         "by slot")
+        if self.retried:
+            notes.append(f"{self.retried.total()} slot subproblem(s) retried on their own ("
+                         + ", ".join(f"{k} {what}" for what, k in sorted(self.retried.items()))
+                         + ")")
+        if self.exchanges:
+            notes.append(f"{self.exchanges} exchange round(s) on the error disks")
+        if self.kept:
+            notes.append(f"{self.kept} slot solution(s) failed the re-check and were replaced")
+        message = "; ".join(notes)
+        if best is None:
+            zeros = self.zeros()
+            f, _ = self.evaluate(*zeros)
+            return BeamformingResult(zeros[0], zeros[1], f, False,
+                                     status if status is not Status.CONVERGED
+                                     else Status.FAILED, iterations, history, elapsed,
+                                     self.solver_time, message or "no feasible beamforming found")
+        return BeamformingResult(best[1], best[2], best[0], True, status, iterations, history,
+                                 elapsed, self.solver_time, message)
 
 
 def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
