@@ -70,7 +70,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              "if False:", ("tests/test_regressions.py",)),
     Mutation("sweep-warm-start", "    r = results.get(spec.warm_start_from)\n",
              "    r = None\n", ("tests/test_regressions.py", "tests/test_steps.py")),
-    Mutation("trust-region-growth", "psi = min(2.0 * psi, psi_max)", "psi = psi",
+    Mutation("trust-region-growth", "return min(2.0 * psi, psi_max)", "return psi",
              ("tests/test_regressions.py",)),
     # ---- input bounds and messages
     Mutation("scenario-bounds", "_check_range(name, getattr(self, name))", "pass",

@@ -90,22 +90,70 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     options = options or {}
     ao = as_section(AOOptions, options.get("ao"))
     bf_opts = as_section(BeamformingOptions, options.get("beamforming"))
-    tr_opts = options.get("trajectory")
     t0 = time.perf_counter()
-    t_bf = t_tr = 0.0
-    it_bf = it_tr = 0
     stats: dict[str, Any] = {}
-    history: list[dict[str, Any]] = []
+    beams = _BeamCalls(bstep, sc, sensing_security, bf_opts)
+    # ---- start
+    start = _starting_point(sc, beams, warm_start, sensing_security=sensing_security,
+                            fixed_trajectory=fixed_trajectory, beam=beam, stats=stats)
+    if start is None:
+        b, A = _zeros_like_design(sc)
+        rho = model.straight_trajectory(sc)
+        return Result(scheme, method, Status.INFEASIBLE, rho, b, A, np.zeros(0),
+                      {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
+                       "solver": _solver_name(bstep, bf_opts, trajectory_step), **stats},
+                      message="no feasible starting design found")
+    rho, bf = start
+    if progress:
+        progress({"event": "start", "scheme": scheme, "method": method,
+                  "objective": bf.objective, "initial": stats.get("initial_trajectory")})
+    # ---- the outer loop
+    loop = _OuterLoop(rho, bf.b, bf.A_s, bf.objective)
+    if fixed_trajectory:
+        loop.status, loop.message = bf.status, bf.message or "beamforming step finished"
+    else:
+        loop.run(sc, beams, trajectory_step, options.get("trajectory"), ao,
+                 sensing_security=sensing_security, progress=progress, scheme=scheme,
+                 method=method, t0=t0, stats=stats)
+    # ---- stats
+    stats.update({
+        "solve_time_s": time.perf_counter() - t0,
+        "iterations": len(loop.objective_history) - 1,
+        "solver": _solver_name(bstep, bf_opts, trajectory_step, fixed_trajectory),
+        "beamforming_time_s": beams.time_s,
+        "trajectory_time_s": loop.t_tr,
+        "beamforming_iterations": beams.iterations,
+        "trajectory_iterations": loop.it_tr,
+    })
+    return Result(scheme, method, loop.status, loop.rho, loop.b, loop.A,
+                  np.asarray(loop.objective_history), stats, message=loop.message,
+                  history=loop.history)
 
-    def beams(rho: np.ndarray, init: tuple[np.ndarray, np.ndarray] | None) -> BeamformingResult:
-        nonlocal t_bf, it_bf
-        r = bstep.solve(sc, rho, sensing_security=sensing_security, init=init,
-                        options=bf_opts)
-        t_bf += r.time_s
-        it_bf += r.iterations
+
+class _BeamCalls:
+    """The beamforming step as the AO calls it, its time and iterations summed."""
+
+    def __init__(self, step: BeamformingStep, sc: Scenario, sensing_security: bool,
+                 options: BeamformingOptions) -> None:
+        self.step, self.sc, self.sensing_security, self.options = (step, sc, sensing_security,
+                                                                   options)
+        self.time_s = 0.0
+        self.iterations = 0
+
+    def __call__(self, rho: np.ndarray, init: tuple[np.ndarray, np.ndarray] | None
+                 ) -> BeamformingResult:
+        r = self.step.solve(self.sc, rho, sensing_security=self.sensing_security, init=init,
+                            options=self.options)
+        self.time_s += r.time_s
+        self.iterations += r.iterations
         return r
 
-    # ---- starting point
+
+def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, *,
+                    sensing_security: bool, fixed_trajectory: bool, beam: str,
+                    stats: dict[str, Any]) -> tuple[np.ndarray, BeamformingResult] | None:
+    """(rho, its beamforming step) to start from: a verified warm start, else the best
+    initial candidate after one beamforming step (``stats`` records which), or None."""
     start: tuple[np.ndarray, BeamformingResult] | None = None
     if warm_start is not None and warm_start.trajectory_m.shape == (sc.slots, 2):
         v = verify(sc, warm_start.trajectory_m, warm_start.b, warm_start.A_s,
@@ -135,81 +183,78 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
                 start = (rho, r)
                 stats["initial_trajectory"] = name
         stats["initial_candidates"] = scores
-    if start is None:
-        b, A = _zeros_like_design(sc)
-        rho = model.straight_trajectory(sc)
-        return Result(scheme, method, Status.INFEASIBLE, rho, b, A, np.zeros(0),
-                      {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
-                       "solver": _solver_name(bstep, bf_opts, trajectory_step), **stats},
-                      message="no feasible starting design found")
-    rho, bf = start
-    b, A, f = bf.b, bf.A_s, bf.objective
-    objective_history = [f]
-    status = Status.ITERATION_LIMIT
-    message = ""
-    if progress:
-        progress({"event": "start", "scheme": scheme, "method": method, "objective": f,
-                  "initial": stats.get("initial_trajectory")})
-    if fixed_trajectory:
-        status, message = bf.status, bf.message or "beamforming step finished"
-    else:
-        accept = bstep.acceptor(sc, sensing_security=sensing_security, tol=1e-9)
+    return start
+
+
+class _OuterLoop:
+    """The AO's outer iterations from a verified design: the best verified iterate, the
+    objective after each iteration, and why the loop stopped."""
+
+    def __init__(self, rho: np.ndarray, b: np.ndarray, A: np.ndarray, f: float) -> None:
+        self.rho, self.b, self.A, self.f = rho, b, A, f
+        self.objective_history = [f]
+        self.history: list[dict[str, Any]] = []
+        self.status = Status.ITERATION_LIMIT
+        self.message = ""
+        self.t_tr = 0.0
+        self.it_tr = 0
+
+    def run(self, sc: Scenario, beams: _BeamCalls, trajectory_step: TrajectoryStep,
+            tr_opts: Any, ao: AOOptions, *, sensing_security: bool,
+            progress: Progress | None, scheme: str, method: str, t0: float,
+            stats: dict[str, Any]) -> None:
+        """Trajectory step, beamforming step, repeat (a step that fails or crashes stops
+        the loop at the last verified iterate)."""
+        accept = beams.step.acceptor(sc, sensing_security=sensing_security, tol=1e-9)
         small = 0
         for k in range(1, int(ao.max_outer) + 1):
             t_it = time.perf_counter()
+            rho, b, A, f = self.rho, self.b, self.A, self.f
             try:
                 tr = trajectory_step(sc, rho, b, A, sensing_security=sensing_security,
                                      options=tr_opts, accept=accept)
-                t_tr += tr.time_s
-                it_tr += tr.iterations
+                self.t_tr += tr.time_s
+                self.it_tr += tr.iterations
                 rho_new = tr.trajectory_m
                 new = beams(rho_new, (b, A))
             except Exception as exc:  # a backend crashed: keep the last verified iterate
-                status = Status.SOLVER_ERROR
-                message = f"outer iteration {k}: {type(exc).__name__}: {exc}"
+                self.status = Status.SOLVER_ERROR
+                self.message = f"outer iteration {k}: {type(exc).__name__}: {exc}"
                 stats["traceback"] = traceback.format_exc(limit=5)
                 break
             gain = new.objective - f if new.feasible else float("nan")
             if gain > 0.0:
-                rho, b, A, f = rho_new, new.b, new.A_s, new.objective
-            objective_history.append(f)
-            history.append({"iteration": k, "objective": f,
-                            "trajectory_objective": tr.objective,
-                            "trajectory_iterations": tr.iterations,
-                            "trajectory_status": str(tr.status),
-                            "beamforming_iterations": new.iterations,
-                            "beamforming_status": str(new.status),
-                            "time_s": time.perf_counter() - t_it})
+                self.rho, self.b, self.A, self.f = rho_new, new.b, new.A_s, new.objective
+            f = self.f
+            self.objective_history.append(f)
+            self.history.append({"iteration": k, "objective": f,
+                                 "trajectory_objective": tr.objective,
+                                 "trajectory_iterations": tr.iterations,
+                                 "trajectory_status": str(tr.status),
+                                 "beamforming_iterations": new.iterations,
+                                 "beamforming_status": str(new.status),
+                                 "time_s": time.perf_counter() - t_it})
             if not new.feasible:  # the step lost feasibility: stop at the last verified point
-                status = new.status if new.status not in (Status.CONVERGED, Status.ACCEPTABLE) \
-                    else Status.SOLVER_ERROR
-                message = f"outer iteration {k}: beamforming step failed ({new.message})"
+                self.status = (new.status if new.status not in (Status.CONVERGED,
+                                                                Status.ACCEPTABLE)
+                               else Status.SOLVER_ERROR)
+                self.message = f"outer iteration {k}: beamforming step failed ({new.message})"
                 break
             if progress:
-                progress({"event": "outer", "scheme": scheme, "method": method, "iteration": k,
-                          "objective": f, "time_s": time.perf_counter() - t0})
+                progress({"event": "outer", "scheme": scheme, "method": method,
+                          "iteration": k, "objective": f,
+                          "time_s": time.perf_counter() - t0})
             small = small + 1 if gain <= float(ao.tolerance) * max(1.0, abs(f)) else 0
             if small >= int(ao.patience):
-                status = Status.CONVERGED
-                message = f"outer improvement below tolerance {small} times in a row"
+                self.status = Status.CONVERGED
+                self.message = f"outer improvement below tolerance {small} times in a row"
                 break
             limit = ao.time_limit_s
             if limit is not None and time.perf_counter() - t0 > float(limit):
-                status, message = Status.ITERATION_LIMIT, "time limit reached"
+                self.status, self.message = Status.ITERATION_LIMIT, "time limit reached"
                 break
         else:
-            message = "maximum number of outer iterations reached"
-    stats.update({
-        "solve_time_s": time.perf_counter() - t0,
-        "iterations": len(objective_history) - 1,
-        "solver": _solver_name(bstep, bf_opts, trajectory_step, fixed_trajectory),
-        "beamforming_time_s": t_bf,
-        "trajectory_time_s": t_tr,
-        "beamforming_iterations": it_bf,
-        "trajectory_iterations": it_tr,
-    })
-    return Result(scheme, method, status, rho, b, A, np.asarray(objective_history), stats,
-                  message=message, history=history)
+            self.message = "maximum number of outer iterations reached"
 
 
 def _solver_name(bstep: BeamformingStep, bf_opts: BeamformingOptions, step: TrajectoryStep,

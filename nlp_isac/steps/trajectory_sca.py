@@ -274,8 +274,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     sensing_security : bool
         Keep (23b).
     options : TrajectoryScaOptions, optional
-        The step's options (default: `TrajectoryScaOptions()`; ``gradients`` one of
-        `GRADIENT_SOURCES`).
+        The step's options (default: `TrajectoryScaOptions()`).
     accept : callable, optional
         ``accept(rho) -> (objective, feasible)`` judging a candidate; default: the true (P4)
         objective and constraints with the beams fixed. The MRT baseline passes one whose
@@ -300,22 +299,11 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                                 time.perf_counter() - t_start)
     n_t, n_e = sc.n_targets, sc.n_eavesdroppers
     prob = trust_region_problem(N, sensing_security, n_t, n_e)
-    source = str(opts.gradients)
-    if source not in GRADIENT_SOURCES:
-        raise ValueError(f"options['gradients'] must be one of {GRADIENT_SOURCES}, "
-                         f"got {source!r}")
-    if source == "auto":
-        source = "paper" if n_t == 1 and n_e == 1 else "casadi"
-    if source == "paper" and (n_t > 1 or n_e > 1):
-        raise ValueError("options['gradients'] = 'paper' needs one target and one "
-                         "eavesdropper (the paper's formulas); use 'casadi'")
+    source = gradient_source(str(opts.gradients), n_t, n_e)
     psi = float(opts.initial_radius_m or V)
-    psi_max = float(opts.max_radius_m or 4.0 * V)
-    psi_min = float(opts.min_radius_m)
-    small = 0
-    status = Status.ITERATION_LIMIT
-    message = ""
-    iterations = 0
+    psi_max, psi_min = float(opts.max_radius_m or 4.0 * V), float(opts.min_radius_m)
+    small = iterations = 0
+    status, message = Status.ITERATION_LIMIT, ""
     solver = str(opts.solver).lower()
     linearized_at: np.ndarray | None = None
     for _ in range(int(opts.max_iterations)):
@@ -328,23 +316,18 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
         if not out.solved:
             status, message = Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"
             break
-        z = prob.z.value
         predicted = prob.predicted()
         if predicted <= 1e-12 * max(1.0, abs(f)):
             status, message = Status.CONVERGED, "no predicted improvement"
             break
         cand = rho.copy()
-        cand[1:-1] += V * z
+        cand[1:-1] += V * prob.z.value
         fc, ok = accept(cand)
         if ok and fc > f:
-            ratio = (fc - f) / predicted
-            gain = fc - f
+            ratio, gain = (fc - f) / predicted, fc - f
             rho, f = cand, fc
             history.append(f)
-            if ratio > 0.75:
-                psi = min(2.0 * psi, psi_max)
-            elif ratio < 0.25:
-                psi *= 0.5
+            psi = _resized(psi, ratio, psi_max)
             small = small + 1 if gain < float(opts.tolerance) * max(1.0, abs(f)) else 0
             if small >= 3:
                 status, message = Status.CONVERGED, "improvement below tolerance"
@@ -356,6 +339,30 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
             break
     return TrajectoryResult(rho, f, iterations, status, history, time.perf_counter() - t_start,
                             message)
+
+
+def _resized(psi: float, ratio: float, psi_max: float) -> float:
+    """The trust radius after an accepted step that achieved ``ratio`` of its predicted
+    gain: doubled (up to ``psi_max``) above 3/4, halved below 1/4."""
+    if ratio > 0.75:
+        return min(2.0 * psi, psi_max)
+    if ratio < 0.25:
+        return psi * 0.5
+    return psi
+
+
+def gradient_source(source: str, targets: int, eavesdroppers: int) -> str:
+    """The gradients the step uses (``"casadi"`` or ``"paper"``) for option ``gradients``
+    (one of `GRADIENT_SOURCES`) and the scenario's node counts."""
+    if source not in GRADIENT_SOURCES:
+        raise ValueError(f"options['gradients'] must be one of {GRADIENT_SOURCES}, "
+                         f"got {source!r}")
+    if source == "auto":
+        source = "paper" if targets == 1 and eavesdroppers == 1 else "casadi"
+    if source == "paper" and (targets > 1 or eavesdroppers > 1):
+        raise ValueError("options['gradients'] = 'paper' needs one target and one "
+                         "eavesdropper (the paper's formulas); use 'casadi'")
+    return source
 
 
 @functools.lru_cache(maxsize=16)
