@@ -73,6 +73,7 @@ nav:
   - Design:
       - Layout and development: design/layout.md
       - Internal contracts: design/contracts.md
+      - Proofs behind the steps and the global method: design/proofs.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

@@ -25,19 +25,11 @@ on the command line). The dataclass defaults are the single source of the defaul
 turns each section into its dataclass once, at its entry (`as_section`), and its steps read
 attributes (``opts.max_outer``).
 
-A new method registers its own dataclass as one of its sections, e.g.::
-
-    @dataclass(frozen=True)
-    class GlobalOptions:
-        max_nodes: int = 1000
-
-    register_method("global", fn, schemes, "...",
-                    options={"global": GlobalOptions, "beamforming": BeamformingOptions})
-
-A plain frozen dataclass works: unknown keys are checked against its fields, values against
-the type of the default (int, float, bool, str; None allowed when the default is None) and
-its own ``__post_init__``. Fields declared with `option` also carry a help text, choices and
-a range, which `describe` prints (``nlp-isac options``).
+A new method registers its own frozen dataclass as a section (``register_method(...,
+options={"global": GlobalOptions})``). Unknown keys are checked against its fields, values
+against the type of the default (None allowed when the default is None) and its own
+``__post_init__``; fields declared with `option` also carry a help text, choices and a range,
+which `describe` prints (``nlp-isac options``).
 """
 
 from __future__ import annotations

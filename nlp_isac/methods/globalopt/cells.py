@@ -1,77 +1,15 @@
 """An upper bound of (P1): cell bounds of F* and a DP over cells (branch and bound).
 
-Several targets and eavesdroppers, error disks (why one eavesdropper suffices)
-------------------------------------------------------------------------------
-Every cell bound below keeps *one* eavesdropper j at *one* chosen point of its disk per UAV
-position (`ChosenEavesdropper`) and drops every target floor. That is a relaxation of the
-worst-case (P2): the worst over all eavesdroppers and all disk points is at least that one
-eavesdropper's rate at that point (``R_u - max_j R_e,j <= R_u - R_e,j(e(rho))``), the cap
-(13d) must hold at every disk point (so at the chosen one), and dropping constraints can only
-raise the maximum. Each eavesdropper gives a bound; the smallest is kept (`cell_bounds`).
-
-Cell bound (phase-aligned transport; proof)
--------------------------------------------
-Keep one eavesdropper at its chosen point and drop the floors (above). What is left of (P2)
-depends on the UAV position through five scalars: the user's gain ``g_u = beta0 / (sigma^2
-d_u^2)``, the eavesdropper's gain ``g_e`` and cap ``Gamma_e d_e^2``, and the pair of steering
-vectors ``Phi_u, Phi_e`` (norm ``sqrt(M)``) through their Gram matrix only (the problem is
-invariant under unitary maps of C^M, which keep traces and quadratic forms). Multiplying
-``Phi_e`` by a unit phase changes none of its quadratic forms, so take
-``Phi_u^H Phi_e = M c`` real, ``c = |D(c_e - c_u)| / M`` with ``D(x) = sum_m exp(j pi m x)``
-(a Dirichlet kernel of the difference of the direction cosines ``c_o = D / d_o``). The Gram
-matrix is then ``G(c) = M [[1, c], [c, 1]]``: every such matrix has the eigenvectors
-``(1, +-1)`` and eigenvalues ``M (1 +- c)``.
-
-Transport. Let ``Phi0`` be a pair with cosine ``c0`` and ``G0 = G(c0)`` (invertible for
-``c0 < 1``). ``T^H = Phi G0^{-1} Phi0^H`` maps ``Phi0`` to ``Phi``, so every design X for the
-pair ``Phi`` gives ``X0 = T X T^H`` for the pair ``Phi0`` with the same four quadratic forms,
-``X0 >= 0``, ``B0 = T B T^H <= E0`` (congruence keeps the order), and ``tr X0 <= ||T||^2
-tr X``, ``||T||^2 = lambda_max(G0^{-1} G(c)) = max((1 + c) / (1 + c0), (1 - c) / (1 - c0))``
-(the common eigenbasis). Over a cell ``c`` lies in ``[c_lo, c_hi]`` (`cosine_range`:
-rigorous), so with ``kappa = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``
-(`aligned_transport`: the c0 that minimizes it) every design anywhere in the cell is
-carried to a design of the reference pair with power ``kappa P_max``. The scalars of (P2)
-move monotonically with the distances: the user's gain raises the objective, the
-eavesdropper's lowers it (``(1 + g a) / (1 + g e)`` with ``a <= e`` decreases in g), the cap
-``Gamma_e d_e^2`` relaxes at the largest distance. Hence
-
-    sup_{rho in C} F*(rho) <= F*_relaxed
-
-with the reference pair, power ``kappa P_max``, the user's gain at ``d_u,min``, the
-eavesdropper's gain and cap at the largest chosen distance (`ChosenEavesdropper.d_max`) and
-no floor, solved by the same certified t-search (`position.certified_optimum`, upper side)
-with the constraints relaxed by the verifier's tolerance. The bound holds on the
-equidistance line too (``c = 1`` is the pair's most aligned case, ``kappa`` stays finite for
-``c0 < 1``; ``c_lo = c_hi = 1`` gives ``c0 = 1`` and ``kappa = 1``: no transport is needed).
-Near that line the user's and the eavesdropper's vectors are nearly parallel (``c`` close
-to 1 over most of the paper's region, since the vertical ULA sees only distances), where
-``1 - c`` and so F* are very sensitive to position: the cosine's range, not kappa, is what
-makes a cell's bound loose there.
-
-``log2(1 + g^2 M P_max / d_u,min^2)`` (the user's rate with all power on it, SINR_e >= 0)
-is kept as a fallback.
-
-The DP over cells
------------------
-Slot n's cells must lie within ``(n-1) V_max`` of rho_I and ``(N-n) V_max`` of rho_F; cells
-of consecutive slots are linked when the distance between the squares is at most V_max. Every
-flyable trajectory visits one cell per slot along links, so the best linked sequence of cell
-bounds (plus the exact bounds at rho_I and rho_F) bounds N times (P1). A cell through which no
-linked sequence beats the incumbent design *at slot n* can be dropped from slot n (every
-trajectory there is worth at most the incumbent), for good: splitting only lowers bounds and
-removes links. So each cell carries the slots at which it still matters, and only consecutive
-slots' live cells are linked: the work follows the tube of near-optimal sequences slot by
-slot. The cells on near-optimal sequences are split in four (branch and bound), each child
-keeping its parent's live slots and the smaller of its own and its parent's bound.
-
-What keeps the bound above the value: each cell's bound exceeds F* inside it (O(side)), and
-the links let a sequence of cells of side s fly up to ``V_max + sqrt(2) s`` per slot; the
-paper's trajectories fly at full speed in every slot, where speed is worth much
-(`scripts/bench_global.py --speed` measures what a faster UAV gains). The second slack needs
-no new cell bound: the last step of the branch and bound paints the cells' bounds on pixels
-much smaller than the cells and runs the DP over pixels (`pixels.pixel_bound`), whose links
-let a sequence fly only ``V_max + sqrt(2) p`` per slot, on the finest pixels that a share of
-the budget (`PIXEL_SHARE`) affords.
+`cell_bounds` bounds F* over square cells of UAV positions: one eavesdropper kept at one
+chosen point of its disk (`ChosenEavesdropper`), the floors dropped, and every design in the
+cell carried to a reference pair of steering vectors by a phase-aligned transport that costs
+at most ``kappa P_max`` of power (`aligned_transport`, over the cell's rigorous cosine range
+`cosine_range`); the bound is the certified t-search of that relaxed problem
+(`nlp_isac.methods.globalopt.position.certified_optimum`). `cell_dp` links cells of
+consecutive slots at most V_max apart and returns the best linked sequence of bounds, an
+upper bound of N times (P1); `branch_and_bound` splits the cells on near-optimal sequences
+and ends with the pixel DP (`nlp_isac.methods.globalopt.pixels`). The proofs:
+``docs/design/proofs.md``.
 """
 
 from __future__ import annotations

@@ -23,22 +23,14 @@ F* (`nlp_isac.methods.globalopt.position`). Per scheme:
     the DP runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
     design is feasible for (P1)), so its gap only says how far MRT is from the best design.
 
-Several targets and eavesdroppers, error disks
-    F* is the per-position problem with every target's floor and every eavesdropper's cap
-    and rate (`nlp_isac.methods.globalopt.position`). With error disks the t-search imposes the caps
-    and rate terms at sampled distances of each disk: a relaxation, so its upper values (and
-    the map, the end points' and straight flight's bounds) remain bounds; its designs are
-    made to hold on the whole disk by an exchange of worst distances (`per_slot_optimum`)
-    and polished by the joint NLP, which supports disks itself. The cell bounds keep one
-    eavesdropper at a time (`nlp_isac.methods.globalopt.cells`). The energy budget is not supported:
-    the method declares no ``energy_budget`` feature, so such a scenario is refused before
-    any solve (`nlp_isac.methods.registry`).
+With several nodes or error disks F* keeps every floor, cap and rate (disks at sampled
+distances: a relaxation, its designs made to hold on the whole disk by an exchange,
+`per_slot_optimum`); the energy budget is not supported (no ``energy_budget`` feature).
 
-Every result goes through the verifier (`nlp_isac.methods.api.solve`). ``Result.stats`` adds
-``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (the bound rests only on the proofs
-in the docstrings here; False where a step could not be completed), ``gap_tol``, the cells and
-positions evaluated. The status is ``converged`` when the gap is within ``gap_tol`` (relative),
-``iteration_limit`` when the time limit stopped the refinement.
+``Result.stats`` adds ``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (False
+where a step of the bound could not be completed; the proofs: ``docs/design/proofs.md``),
+``gap_tol``, the cells and positions evaluated; ``converged`` when the gap is within
+``gap_tol`` (relative), ``iteration_limit`` when the time limit stopped the refinement.
 """
 
 from __future__ import annotations

@@ -1,41 +1,12 @@
 """The cell DP's links on a fine pixel raster: a tighter upper bound from the same cell bounds.
 
-Why
----
-The cell DP (`cells.cell_dp`) links two cells when the squares are at most V_max apart, so a
-sequence of cells of side s can fly up to ``V_max + sqrt(2) s`` per slot; over a mission
-flown at full speed that slack is a large part of the gap between the bound and the value
-(the cell bounds' own excess over F* is the rest). Splitting
-cells tightens both the cell bounds (each costs SDPs) and the links. This module tightens the
-links alone, with no new SDP: it paints the cell bounds on pixels of side ``p`` (much smaller
-than the cells) and runs the DP over pixels, where two pixels of consecutive slots are linked
-when the pixel squares are at most V_max apart. The slack per slot falls from about
-``sqrt(2) s`` to ``sqrt(2) p``.
-
-Proof that it bounds (P1)
--------------------------
-Let ``alive[n, c]`` be the cells that may hold the UAV at slot n (`cells.cell_dp`): a cell is
-left out of slot n only when no trajectory through it at slot n beats the incumbent. Paint
-each pixel, at slot n, with the largest bound of the alive cells that meet it (``-inf`` if
-none). Take any flyable trajectory worth more than the incumbent. At every interior slot its
-point lies in an alive cell c, and in a pixel meeting c, whose value is then at least
-``U_c >= F*(rho[n])``. Consecutive points are at most V_max apart (eq. (2)), so their pixels'
-squares are too, and the pixels are linked; the first and last interior pixels are within
-V_max of rho_I and rho_F (eq. (1)). So the best linked pixel sequence is worth at least the
-trajectory's interior sum. Pixels need not nest in the cells (a pixel meeting several cells
-takes the largest bound), so any pixel side is sound; nesting only makes it tighter.
-
-Rounding: a cell's pixels are found from its edges in pixel units with a tolerance of 1e-9
-(aligned edges land on integers only up to rounding), so a point of the cell within 1e-9 p of
-its edge may lie only in a pixel left out of it; it is within 1e-9 p of one kept. The links
-and the end checks accept distances up to ``V_max (1 + 3e-9)``, which covers that for both
-ends of a link (``2 sqrt(2) 1e-9 p <= 3e-9 V_max`` for pixels no larger than V_max).
-
-Two pixels with centre offset ``(dx, dy) p`` are at most V_max apart iff
-``(max(|dx| - 1, 0) p)^2 + (max(|dy| - 1, 0) p)^2 <= V_max^2``: a footprint with half width
-``1 + floor(sqrt(R^2 - max(|dy| - 1, 0)^2))`` per row offset ``|dy| <= 1 + floor(R)``,
-``R = V_max / p``, so one slot costs O(R) running-maximum passes
-(`nlp_isac.planning.raster.footprint_max`).
+`pixel_bound` paints the bounds of the cells alive at each slot (`cells.cell_dp`) on pixels of
+side ``p`` much smaller than the cells (a pixel takes the largest bound of the alive cells it
+meets) and runs the DP over pixels linked when their squares are at most V_max apart: the
+slack of the links falls from about ``sqrt(2) s`` per slot (cells of side s) to
+``sqrt(2) p``, with no new SDP. One slot costs O(V_max / p) running-maximum passes
+(`nlp_isac.planning.raster.footprint_max`). Why it bounds (P1), and the rounding tolerances:
+``docs/design/proofs.md``.
 """
 
 from __future__ import annotations

@@ -15,64 +15,12 @@ its error disk enters through the distance interval ``I_j = [d_min, d_max]``
 (`nlp_isac.model.uncertainty`); an exactly known eavesdropper has ``I_j = {d_hat}``. The value is
 never negative: the secrecy rate's ``[.]^+`` is met by ``B = 0`` whenever (P2) is feasible.
 
-Eavesdropper rows and the sampled relaxation
---------------------------------------------
-Every pair (eavesdropper j, distance d in I_j) is an *eavesdropper row*: one rate term
-``1 + SINR_e`` and, with sensing security, one cap. `PositionData` holds finitely many rows: the
-estimated distance of an exactly known eavesdropper (exact), sampled distances of an error
-disk (`nlp_isac.model.secrecy.eavesdropper_rows`). Imposing the rate terms and caps at
-finitely many distances of ``I_j`` keeps a subset of the constraints and of the terms of the
-worst case, so the sampled problem is a *relaxation*: its optimum, and every upper value
-below, bounds F* from above. Its designs need not meet the caps between samples, nor have
-their worst rate at a sample: designs are re-checked rigorously
-(`nlp_isac.model.uncertainty.worst_case`) by the caller
-(`nlp_isac.methods.globalopt.method.per_slot_optimum`, with an exchange of worst distances).
-
-The t-search (proof)
---------------------
-For ``t >= 1`` let ``f(t) = max (1 + SINR_u)`` subject to ``1 + SINR_e <= t`` for every
-eavesdropper row and (13c)-(13e), with B relaxed to ``B >= 0``. Then
-``F* = max_t log2(f(t) / t)``:
-
-* for every design whose worst row has ``1 + SINR_e = t'``, its ratio is at most
-  ``f(t') / t'``;
-* the maximizer of ``f(t)`` has ``1 + SINR_e <= t`` in every row, so its ratio is at least
-  ``f(t) / t``.
-
-The relaxation ``B >= 0`` is tight: the rank-one construction of Lemma 1
-(`nlp_isac.steps.rank_one.rank_one_recovery`: ``b = B h_u / sqrt(h_u^H B h_u)``,
-``A' = A_s + B - b b^H``) keeps ``h_u^H b b^H h_u = h_u^H B h_u``, ``h_u^H A' h_u = h_u^H A_s h_u``
-and ``B + A_s`` (so (13c)-(13e)), and by Cauchy-Schwarz ``|h_e^H b|^2 <= h_e^H B h_e``, which
-can only lower ``1 + SINR_e`` (of every row: the inequality holds for any vector in place
-of ``h_e``). With the Charnes-Cooper change of variables
-``xi = 1 / (h_u^H A_s h_u + 1)``, ``B~ = xi B``, ``A~ = xi A_s``, ``f(t)`` is the SDP
-
-    max  h_u^H B~ h_u + 1
-    s.t. h_u^H A~ h_u + xi = 1,
-         h_e^H (B~ + A~) h_e + xi <= t (h_e^H A~ h_e + xi)        (every row),
-         Phi_t^H (B~ + A~) Phi_t >= xi Gamma_t d_t^2               (every target),
-         Phi_e^H (B~ + A~) Phi_e <= xi Gamma_e d_e^2               (every row),
-         tr(B~ + A~) <= xi P_max,   B~, A~ >= 0,  xi >= 0.
-
-``f`` is nondecreasing in t, so on any grid ``1 = t_0 < ... < t_K = t_max`` the values
-``max_i log2(f(t_i) / t_i)`` (attained by a design) and ``max_i log2(f(t_{i+1}) / t_i)``
-bracket F*. The eavesdropper caps bound ``SINR_e`` (``t_max = 1 + max_rows g_e^2 Gamma_e`` with
-sensing security, ``1 + max_rows g_e^2 M P_max`` without, ``g_e^2 = beta0 / (sigma^2 d^2)``),
-beyond which ``f`` is constant and ``f(t) / t`` decreases. The search refines, per position,
-the intervals whose upper value exceeds the best lower value by more than the tolerance.
-
-Subspace (exact)
-----------------
-Every term is a functional ``tr(H X)`` with H built from the steering vectors used (the
-user's, every target's, every eavesdropper row's), plus the trace; compressing X onto their
-span keeps every functional and does not raise the trace, so each SDP is solved over
-``Q^H X Q`` with Q an orthonormal basis (M x r, r = min(M, number of vectors)) of a space that
-contains them all (the identity when there are M or more).
-
-The SDPs of all positions (and t values) of one round are solved together by the batched
-interior-point method of `nlp_isac.methods.globalopt.ipm`. The upper value of an SDP is the rigorous
-dual bound `ipm.dual_bound` of its dual point (valid whether or not the method converged),
-inflated by `SDP_SLACK` for floating-point round-off.
+`PositionData` holds finitely many eavesdropper rows (the estimated distance of a known
+eavesdropper, sampled distances of a disk): a relaxation, so every upper value bounds F*.
+`certified_optimum` brackets F* by a t-search over SDPs ``f(t)`` (Charnes-Cooper, B relaxed
+to PSD and made rank one by Lemma 1, `nlp_isac.steps.rank_one`), solved in the steering
+subspace by the batched interior-point method of `nlp_isac.methods.globalopt.ipm`, whose upper
+values are rigorous dual bounds. The proofs: ``docs/design/proofs.md``.
 """
 
 from __future__ import annotations
