@@ -38,7 +38,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -560,7 +560,6 @@ def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     `nlp_isac.methods.registry.register_method`)."""
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
-    ss = spec.sensing_security
     budget = opts.time_limit_s if opts.time_limit_s is not None else DEFAULT_BOUND_TIME_S
     stats: dict[str, Any] = {"solver": "global/t-search-ipm+dp+cell-bound", "gap_tol":
                              opts.gap_tol}
@@ -570,57 +569,80 @@ def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
             progress({"scheme": spec.name, "method": "global", **event})
 
     if spec.fixed_trajectory:
-        rho = model.straight_trajectory(sc)
-        b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
-                                           rel_tol=opts.gap_tol / 2, bound=opts.bound)
-        if opts.polish:
-            # the NLP may gain the last digits the bracket tolerance leaves; where a slot has
-            # no certified design (a target in a disk's band leaves a sliver only the
-            # verifier's tolerance admits), the AO's own design of that slot is a candidate
-            starts: list[tuple[str, Result | None]] = [
-                ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats))]
-            if not np.all(_slot_ok(sc, rho, b, A, ss)):
-                starts.append(("ao", None))
-            for pol in _polish(sc, spec, starts, options):
-                if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
-                    b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
-        value = model.average_secrecy_rate(sc, rho, b, A)
-        stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
-        if opts.bound:
-            bound = float(np.mean(np.maximum(up, 0.0)))
-            stats.update({"upper_bound_bps_hz": max(bound, value), "bound_certified": True,
-                          "bound_complete": True})
-        return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+        return _straight_flight(sc, spec, opts, options, stats, t0)
     if spec.beam == "mrt":
-        g, h, _ = opts.spacings(sc)
-        fine = dp.raster(sc, h)
-        pts = fine.points
-        vals = np.full(len(pts), -np.inf)
-        reach = np.flatnonzero(_reachable(sc, pts))
-        for s in range(0, len(reach), 20000):
-            sub = reach[s:s + 20000]
-            bb, AA, ok = closed_forms.mrt_design(sc, pts[sub])
-            r = model.secrecy_rate(sc, pts[sub], bb, AA)
-            vals[sub] = np.where(ok, r, -np.inf)
-        rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
-        b, A, _ = closed_forms.mrt_design(sc, rho)
-        value = model.average_secrecy_rate(sc, rho, b, A)
-        stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
-                      "dp_value_bps_hz": value})
-        if opts.polish:  # the raster path, refined by the AO's trajectory step (beam follows)
-            for st in (_design_result(sc, spec.name, rho, b, A, stats), None):
-                if not _honours(sc, "ao", spec):
-                    break
-                pol = run_method(sc, spec.name, "ao", warm_start=st,
-                                 options=opt.restrict(AO_POLISH_OPTIONS, options))
-                if pol.verified and pol.objective > value:
-                    value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
-        if opts.bound:  # every MRT design is feasible for (P1): its bound holds
-            bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget, report)
-            stats.update(_bound_stats(bd))
-            stats["bound_source"] = "bound of (P1) with sensing security"
-        return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
-    # proposed, no_sensing_security
+        return _mrt_on_map(sc, spec, opts, options, stats, t0, budget, report)
+    return _map_scheme(sc, spec, opts, options, warm_start, stats, t0, budget, report)
+
+
+def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
+                     options: dict[str, Any], stats: dict[str, Any], t0: float) -> Result:
+    """``straight_flight``: the certified F* at every slot of the straight line."""
+    ss = spec.sensing_security
+    rho = model.straight_trajectory(sc)
+    b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
+                                       rel_tol=opts.gap_tol / 2, bound=opts.bound)
+    if opts.polish:
+        # the NLP may gain the last digits the bracket tolerance leaves; where a slot has
+        # no certified design (a target in a disk's band leaves a sliver only the
+        # verifier's tolerance admits), the AO's own design of that slot is a candidate
+        starts: list[tuple[str, Result | None]] = [
+            ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats))]
+        if not np.all(_slot_ok(sc, rho, b, A, ss)):
+            starts.append(("ao", None))
+        for pol in _polish(sc, spec, starts, options):
+            if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
+                b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
+    value = model.average_secrecy_rate(sc, rho, b, A)
+    stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
+    if opts.bound:
+        bound = float(np.mean(np.maximum(up, 0.0)))
+        stats.update({"upper_bound_bps_hz": max(bound, value), "bound_certified": True,
+                      "bound_complete": True})
+    return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+
+
+def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: dict[str, Any],
+                stats: dict[str, Any], t0: float, budget: float,
+                report: Callable[..., None]) -> Result:
+    """``mrt``: the DP over the MRT design's value map on the fine raster, polished by the
+    AO; its bound is the proposed scheme's."""
+    g, h, _ = opts.spacings(sc)
+    fine = dp.raster(sc, h)
+    pts = fine.points
+    vals = np.full(len(pts), -np.inf)
+    reach = np.flatnonzero(_reachable(sc, pts))
+    for s in range(0, len(reach), 20000):
+        sub = reach[s:s + 20000]
+        bb, AA, ok = closed_forms.mrt_design(sc, pts[sub])
+        r = model.secrecy_rate(sc, pts[sub], bb, AA)
+        vals[sub] = np.where(ok, r, -np.inf)
+    rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
+    b, A, _ = closed_forms.mrt_design(sc, rho)
+    value = model.average_secrecy_rate(sc, rho, b, A)
+    stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
+                  "dp_value_bps_hz": value})
+    if opts.polish:  # the raster path, refined by the AO's trajectory step (beam follows)
+        for st in (_design_result(sc, spec.name, rho, b, A, stats), None):
+            if not _honours(sc, "ao", spec):
+                break
+            pol = run_method(sc, spec.name, "ao", warm_start=st,
+                             options=opt.restrict(AO_POLISH_OPTIONS, options))
+            if pol.verified and pol.objective > value:
+                value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
+    if opts.bound:  # every MRT design is feasible for (P1): its bound holds
+        bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget, report)
+        stats.update(_bound_stats(bd))
+        stats["bound_source"] = "bound of (P1) with sensing security"
+    return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+
+
+def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: dict[str, Any],
+                warm_start: Result | None, stats: dict[str, Any], t0: float, budget: float,
+                report: Callable[..., None]) -> Result:
+    """``proposed``, ``no_sensing_security``: the DP path over the F* map, polished by the
+    joint NLP (and the AO's starts), then the cell bound."""
+    ss = spec.sensing_security
     report(event="map", message="F* map and DP path")
     rho = _map_path(sc, ss, opts, stats)
     stats["map_time_s"] = time.perf_counter() - t0
