@@ -179,7 +179,7 @@ def cosine_range(M: int, d_lo: np.ndarray, d_hi: np.ndarray, *, samples: int = 3
 
 def aligned_transport(c_lo: np.ndarray, c_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reference cosine ``c0`` and power factor ``kappa`` of the transport of a cell whose
-    steering-vector cosine lies in ``[c_lo, c_hi]``, (C,) each (module docstring).
+    steering-vector cosine lies in ``[c_lo, c_hi]``, (C,) each (``docs/design/proofs.md``).
 
     ``kappa(c0) = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``: the first term
     decreases and the second increases in c0, so the smallest kappa is where they are equal,
@@ -233,7 +233,7 @@ def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_s
     """Sound upper bounds of F* over square cells, (C,) bps/Hz; and the SDPs solved.
 
     The smallest of: `crude_bound`; per eavesdropper j, the phase-aligned {Phi_u, Phi_e}
-    transport (module docstring) with eavesdropper j alone at its `ChosenEavesdropper`
+    transport (``docs/design/proofs.md``) with eavesdropper j alone at its `ChosenEavesdropper`
     point. Each is a bound of the worst-case F*: the worst over every eavesdropper and disk
     is at least eavesdropper j's rate at one point of its disk (``R_u - max_j R_e,j <=
     R_u - R_e,j``), keeping only j's cap at that point and dropping the floors removes

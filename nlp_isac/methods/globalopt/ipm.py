@@ -292,15 +292,7 @@ def _solve_batch(prob: BatchSdp, tol: float, max_iter: int, tail: float = 0.0
         mu = gap / n_total
         dres = np.sqrt(sum(np.real(np.einsum("kab,kab->k", R.conj(), R)) for R in Rd)
                        + np.sum(rd**2, axis=1))
-        # residuals stall near 1e-9 as the Schur complement loses accuracy: 10 tol for them
-        done = ((np.abs(pobj - dobj) <= tol * (1.0 + np.abs(pobj) + np.abs(dobj)))
-                & (np.linalg.norm(Rp, axis=1) <= 10.0 * tol * b_norm[active])
-                & (dres <= 10.0 * tol * c_norm[active]))
-        # late rows whose gap and residuals are small but stall above tol stop too
-        if it >= 30:
-            done |= ((np.abs(pobj - dobj) <= 1e-7 * (1.0 + np.abs(pobj) + np.abs(dobj)))
-                     & (np.linalg.norm(Rp, axis=1) <= 1e-7 * b_norm[active])
-                     & (dres <= 1e-7 * c_norm[active]))
+        done = _done(pobj, dobj, Rp, dres, b_norm[active], c_norm[active], tol, it)
         converged[active[done]] = True
         # rows that diverge (an infeasible or unbounded problem, round-off) leave the batch
         sane = np.isfinite(mu) & (mu < 1e14) & np.all(np.isfinite(ya), axis=1)
@@ -322,44 +314,15 @@ def _solve_batch(prob: BatchSdp, tol: float, max_iter: int, tail: float = 0.0
             Rd = [R[keep] for R in Rd]
         SX = [_inv_sqrt(Xj)[0] for Xj in Xa]
         SZ, Zi = zip(*(_inv_sqrt(Zj) for Zj in Za), strict=True)
-        # Schur complement M_il = <A_i, X A_l Z^-1> = sum_ab A_i[a,b] T_l[b,a] (+ LP part)
-        M = np.einsum("kip,kp,klp->kil", P.a, xa / za, P.a)
-        for Aj, Xj, Zij in zip(P.A, Xa, Zi, strict=True):
-            T = Xj[:, None] @ Aj @ Zij[:, None]
-            r2 = Aj.shape[-1] ** 2
-            M = M + np.real(Aj.reshape(len(Xj), m, r2)
-                            @ np.swapaxes(np.swapaxes(T, -1, -2).reshape(len(Xj), m, r2), 1, 2))
-        M = 0.5 * (M + np.swapaxes(M, 1, 2))
-        # a tiny ridge keeps M invertible where a constraint is (nearly) redundant
-        M = M + (1e-14 * np.max(np.abs(np.diagonal(M, axis1=1, axis2=2)), axis=1)
-                 + 1e-300)[:, None, None] * np.eye(m)
-
+        M = _schur_complement(P, Xa, list(Zi), xa, za, m)
         it_ = _Iterate(P, Xa, Za, xa, za, Rp, Rd, rd, list(Zi), SX, list(SZ), M)
-        zero = np.zeros(len(active))
-        dX, dx, dy, dZ, dz = _direction(it_, zero, None, None)
-        ap, ad = _steps(it_, dX, dx, dZ, dz)
-        ap1, ad1 = np.minimum(1.0, ap), np.minimum(1.0, ad)
-        gap_aff = np.sum((xa + ap1[:, None] * dx) * (za + ad1[:, None] * dz), axis=1)
-        for Xj, dXj, Zj, dZj in zip(Xa, dX, Za, dZ, strict=True):
-            gap_aff = gap_aff + _ip(Xj + ap1[:, None, None] * dXj,
-                                    Zj + ad1[:, None, None] * _herm(dZj))
-        sigma = np.clip(np.maximum(gap_aff, 0.0) / np.maximum(mu * n_total, 1e-300), 0.0,
-                        1.0) ** 3
-        corr = [dXj @ dZj for dXj, dZj in zip(dX, dZ, strict=True)]
-        dX, dx, dy, dZ, dz = _direction(it_, sigma * mu, corr, dx * dz)
-        ap, ad = _steps(it_, dX, dx, dZ, dz)
-        tau = 0.98
-        ap = np.minimum(1.0, tau * ap)
-        ad = np.minimum(1.0, tau * ad)
+        dX, dx, dy, dZ, dz, ap, ad = _predictor_corrector(it_, mu, n_total)
         newX = [_herm(Xa[j] + ap[:, None, None] * dX[j]) for j in range(len(X))]
         newZ = [_herm(Za[j] + ad[:, None, None] * _herm(dZ[j])) for j in range(len(X))]
         newx, newz, newy = xa + ap[:, None] * dx, za + ad[:, None] * dz, ya + ad[:, None] * dy
         # a step that breaks down (round-off near the end) is not taken: the row keeps its
         # last finite point and leaves the batch
-        fine = (np.all(np.isfinite(newx), 1) & np.all(np.isfinite(newz), 1)
-                & np.all(np.isfinite(newy), 1) & (ap > 1e-12) & (ad > 1e-12))
-        for Xj, Zj in zip(newX, newZ, strict=True):
-            fine &= np.all(np.isfinite(Xj), axis=(1, 2)) & np.all(np.isfinite(Zj), axis=(1, 2))
+        fine = _taken(newX, newZ, newx, newz, newy, ap, ad)
         rows = active[fine]
         for j in range(len(X)):
             X[j][rows] = newX[j][fine]
@@ -372,6 +335,68 @@ def _solve_batch(prob: BatchSdp, tol: float, max_iter: int, tail: float = 0.0
     for Xj in X:
         finite &= np.all(np.isfinite(Xj), axis=(1, 2))
     return IpmResult(X, x, y, converged & finite, it)
+
+
+def _done(pobj: np.ndarray, dobj: np.ndarray, Rp: np.ndarray, dres: np.ndarray,
+          b_norm: np.ndarray, c_norm: np.ndarray, tol: float, it: int) -> np.ndarray:
+    """The rows that have converged at iteration ``it``, (K,) bool."""
+    # residuals stall near 1e-9 as the Schur complement loses accuracy: 10 tol for them
+    done = ((np.abs(pobj - dobj) <= tol * (1.0 + np.abs(pobj) + np.abs(dobj)))
+            & (np.linalg.norm(Rp, axis=1) <= 10.0 * tol * b_norm)
+            & (dres <= 10.0 * tol * c_norm))
+    # late rows whose gap and residuals are small but stall above tol stop too
+    if it >= 30:
+        done |= ((np.abs(pobj - dobj) <= 1e-7 * (1.0 + np.abs(pobj) + np.abs(dobj)))
+                 & (np.linalg.norm(Rp, axis=1) <= 1e-7 * b_norm)
+                 & (dres <= 1e-7 * c_norm))
+    return done
+
+
+def _taken(newX: list[np.ndarray], newZ: list[np.ndarray], newx: np.ndarray,
+           newz: np.ndarray, newy: np.ndarray, ap: np.ndarray, ad: np.ndarray) -> np.ndarray:
+    """The rows whose step is taken: a finite new point after steps longer than 1e-12."""
+    fine = (np.all(np.isfinite(newx), 1) & np.all(np.isfinite(newz), 1)
+            & np.all(np.isfinite(newy), 1) & (ap > 1e-12) & (ad > 1e-12))
+    for Xj, Zj in zip(newX, newZ, strict=True):
+        fine &= np.all(np.isfinite(Xj), axis=(1, 2)) & np.all(np.isfinite(Zj), axis=(1, 2))
+    return fine
+
+
+def _schur_complement(P: BatchSdp, Xa: list[np.ndarray], Zi: list[np.ndarray],
+                      xa: np.ndarray, za: np.ndarray, m: int) -> np.ndarray:
+    """Schur complement M_il = <A_i, X A_l Z^-1> = sum_ab A_i[a,b] T_l[b,a] (+ LP part),
+    symmetrized, with a tiny ridge, (K, m, m)."""
+    M = np.einsum("kip,kp,klp->kil", P.a, xa / za, P.a)
+    for Aj, Xj, Zij in zip(P.A, Xa, Zi, strict=True):
+        T = Xj[:, None] @ Aj @ Zij[:, None]
+        r2 = Aj.shape[-1] ** 2
+        M = M + np.real(Aj.reshape(len(Xj), m, r2)
+                        @ np.swapaxes(np.swapaxes(T, -1, -2).reshape(len(Xj), m, r2), 1, 2))
+    M = 0.5 * (M + np.swapaxes(M, 1, 2))
+    # a tiny ridge keeps M invertible where a constraint is (nearly) redundant
+    return M + (1e-14 * np.max(np.abs(np.diagonal(M, axis1=1, axis2=2)), axis=1)
+                + 1e-300)[:, None, None] * np.eye(m)
+
+
+def _predictor_corrector(it_: _Iterate, mu: np.ndarray, n_total: int) -> tuple:
+    """Mehrotra's predictor-corrector direction at ``it_`` and its step lengths (the
+    fraction 0.98 of the way to the boundary, at most 1): (dX, dx, dy, dZ, dz, ap, ad)."""
+    Xa, Za, xa, za = it_.Xa, it_.Za, it_.xa, it_.za
+    zero = np.zeros(len(xa))
+    dX, dx, dy, dZ, dz = _direction(it_, zero, None, None)
+    ap, ad = _steps(it_, dX, dx, dZ, dz)
+    ap1, ad1 = np.minimum(1.0, ap), np.minimum(1.0, ad)
+    gap_aff = np.sum((xa + ap1[:, None] * dx) * (za + ad1[:, None] * dz), axis=1)
+    for Xj, dXj, Zj, dZj in zip(Xa, dX, Za, dZ, strict=True):
+        gap_aff = gap_aff + _ip(Xj + ap1[:, None, None] * dXj,
+                                Zj + ad1[:, None, None] * _herm(dZj))
+    sigma = np.clip(np.maximum(gap_aff, 0.0) / np.maximum(mu * n_total, 1e-300), 0.0,
+                    1.0) ** 3
+    corr = [dXj @ dZj for dXj, dZj in zip(dX, dZ, strict=True)]
+    dX, dx, dy, dZ, dz = _direction(it_, sigma * mu, corr, dx * dz)
+    ap, ad = _steps(it_, dX, dx, dZ, dz)
+    tau = 0.98
+    return dX, dx, dy, dZ, dz, np.minimum(1.0, tau * ap), np.minimum(1.0, tau * ad)
 
 
 def dual_bound(prob: BatchSdp, y: np.ndarray, trace_max: list[np.ndarray],

@@ -22,7 +22,7 @@ from nlp_isac.planning.raster import footprint_max
 
 __all__ = ["pass_seconds", "pixel_bound", "pixel_costs", "pixel_footprint"]
 
-#: Relative slack of the links and end checks (the rounding of `_boxes`: module docstring).
+#: Relative slack of the links and end checks (the rounding of `_boxes`: ``docs/design/proofs.md``).
 _TOL = 3e-9
 #: Largest frame (pixels) of one DP step: 2^24 doubles, 128 MiB, a few of which are alive.
 MAX_FRAME = 2**24

@@ -324,7 +324,7 @@ def _outer(v: np.ndarray) -> np.ndarray:
 
 def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
               ) -> tuple[ipm.BatchSdp, list[np.ndarray], np.ndarray]:
-    """The Charnes-Cooper SDP of ``f(t)`` (module docstring) in the form of `ipm.BatchSdp`.
+    """The Charnes-Cooper SDP of ``f(t)`` (``docs/design/proofs.md``) in the form of `ipm.BatchSdp`.
 
     Blocks ``B~``, ``A~`` (r x r); scalars ``[xi, s_1 .. s_{m-1}]`` (slacks of the
     inequalities). Rows: normalization, one ``1 + SINR_e <= t`` per eavesdropper row, (13e),
@@ -590,7 +590,7 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
                       slack: float | None = None) -> PositionOptimum:
     """Bracket F* at every position to ``upper - lower <= max(rel_tol * lower, abs_tol)``.
 
-    The t-search of the module docstring: points ``1 = t_0 < t_1 < ...`` on ``[1, t_max]``
+    The t-search (``docs/design/proofs.md``): points ``1 = t_0 < t_1 < ...`` on ``[1, t_max]``
     (``f(1)`` is never needed), each interval ``[t_i, t_i+1]`` bounded by `interval_upper`
     from the dual point of ``f(t_i+1)``; each round splits (geometrically) the open intervals
     (bound above the best lower value plus the tolerance) of every unfinished position, the
