@@ -635,81 +635,102 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
     idx = np.flatnonzero(feasible)
     sdps = rounds = 0
     if len(idx):
+        # ---- start: a log-spaced grid of t on [1, t_max]
         sub = data.take(idx)
         k = len(idx)
         n0 = max(2, int(initial_points))
         grid = np.exp(np.linspace(0.0, 1.0, n0)[None, :] * np.log(sub.t_max())[:, None])
-        pts = _Points.empty(k, n0 + 32, sub.rows, r)
-        pts.t[:, 0] = 1.0
-        lo = np.full(k, -np.inf)
-        # the converged SDPs' own values: the reference of the stopping test where no design
-        # is usable (a relaxed problem, margin < 0, computed for its upper value only)
-        lo_sdp = np.full(k, -np.inf)
-        Bk = np.zeros((k, r, r), complex)
-        Ak = np.zeros((k, r, r), complex)
-        rows_all = np.arange(k)
-
-        def evaluate(rows: np.ndarray, tvs: list[np.ndarray], lefts: list[np.ndarray]) -> None:
-            """Solve f at each ``tvs[i]`` for ``rows`` (one batch; rows may repeat), with left
-            neighbours ``lefts[i]``, and store the points."""
-            nonlocal sdps
-            part = sub.take(rows)
-            n_sub = len(tvs)
-            res = solve_f(sub.take(np.tile(rows, n_sub)), np.concatenate(tvs), margin=margin,
-                          tail=tail)
-            sdps += len(rows) * n_sub
-            K_ = len(rows)
-            cols = pts.allocate(rows, n_sub)
-            for i, (tv, a) in enumerate(zip(tvs, lefts, strict=True)):
-                sl = slice(i * K_, (i + 1) * K_)
-                j = cols[:, i]
-                pts.t[rows, j], pts.left[rows, j] = tv, a
-                e = res.extension.take(np.arange(sl.start, sl.stop))
-                pts.bound[rows, j], pts.slope[rows, j] = e.bound, e.slope
-                pts.Z[rows, j], pts.z[rows, j] = e.Z_A, e.z_xi
-                pts.iv[rows, j] = interval_upper(e, part, a, tv)
-                Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
-                usable = _meets_constraints(part, Bb + Ab, slack)
-                val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
-                               -np.inf)
-                # several entries of one row: the best of them (np.maximum.at), then its design
-                old = lo.copy()
-                np.maximum.at(lo, rows, val)
-                win = (val >= lo[rows]) & (val > old[rows])
-                Bk[rows[win]], Ak[rows[win]] = Bb[win], Ab[win]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    est = np.where(res.ok[sl], np.log2(res.f[sl] / tv), -np.inf)
-                np.maximum.at(lo_sdp, rows, np.where(np.isfinite(est), est, -np.inf))
-
-        evaluate(rows_all, [grid[:, jj] for jj in range(1, n0)],
-                 [grid[:, jj - 1] for jj in range(1, n0)])
+        search = _TSearch(sub, k, n0, r, margin=margin, tail=tail, slack=slack)
+        search.evaluate(np.arange(k), [grid[:, jj] for jj in range(1, n0)],
+                        [grid[:, jj - 1] for jj in range(1, n0)])
+        # ---- refine the open intervals until every bracket is within its tolerance
+        pts, lo = search.pts, search.lo
         while True:
-            ref = np.maximum(lo, lo_sdp)
+            ref = np.maximum(lo, search.lo_sdp)
             tol = np.maximum(rel_tol * np.maximum(ref, 0.0), abs_tol)
             up = np.maximum(np.max(pts.iv, axis=1), lo)
             todo = np.flatnonzero(up - ref > tol)
             if len(todo) == 0 or rounds >= max_rounds:
                 break
-            # a round of a small batch costs about the same for 1 or 60 points per position
-            small = len(todo) <= SMALL_BATCH // 4
-            pieces = 16 if small else 5 if len(todo) <= SMALL_BATCH else 2
-            width = 15 if small else 4 if len(todo) <= SMALL_BATCH else 1
-            order = np.argsort(-pts.iv[todo], axis=1)[:, :width]          # (P, width)
-            rr = np.repeat(todo, order.shape[1])
-            jb = order.ravel()
-            largest = np.tile(np.arange(order.shape[1]) == 0, len(todo))
-            open_ = largest | (pts.iv[rr, jb] > ref[rr] + tol[rr])
-            rr, jb = rr[open_], jb[open_]
-            a, b = pts.left[rr, jb], pts.t[rr, jb]
-            cuts = [a * (b / a) ** (i / pieces) for i in range(pieces + 1)]
-            evaluate(rr, cuts[1:-1], cuts[:-2])
-            # the old interval (a, b] becomes (last cut, b]: same dual point, shorter
-            pts.left[rr, jb] = cuts[-2]
-            pts.iv[rr, jb] = interval_upper(pts.extension(rr, jb), sub.take(rr), cuts[-2], b)
+            search.refine(todo, ref, tol)
             rounds += 1
+        # ---- stats
         lower[idx], upper[idx] = lo, np.maximum(np.max(pts.iv, axis=1), lo)
-        bestB[idx], bestA[idx] = Bk, Ak
+        bestB[idx], bestA[idx] = search.Bk, search.Ak
+        sdps = search.sdps
     return PositionOptimum(lower, upper, feasible, bestB, bestA, sdps, rounds)
+
+
+class _TSearch:
+    """The t-search's state at the positions of ``sub``: the points of t solved with their
+    interval bounds (`_Points`), the best usable lower value and its design per position,
+    and the converged SDPs' own values (the reference of the stopping test where no design
+    is usable: a relaxed problem, margin < 0, computed for its upper value only)."""
+
+    def __init__(self, sub: PositionData, k: int, n0: int, r: int, *, margin: float,
+                 tail: float, slack: float) -> None:
+        self.sub, self.margin, self.tail, self.slack = sub, margin, tail, slack
+        self.pts = _Points.empty(k, n0 + 32, sub.rows, r)
+        self.pts.t[:, 0] = 1.0
+        self.lo = np.full(k, -np.inf)
+        self.lo_sdp = np.full(k, -np.inf)
+        self.Bk = np.zeros((k, r, r), complex)
+        self.Ak = np.zeros((k, r, r), complex)
+        self.sdps = 0
+
+    def evaluate(self, rows: np.ndarray, tvs: list[np.ndarray], lefts: list[np.ndarray]
+                 ) -> None:
+        """Solve f at each ``tvs[i]`` for ``rows`` (one batch; rows may repeat), with left
+        neighbours ``lefts[i]``, and store the points."""
+        sub, pts, lo, lo_sdp = self.sub, self.pts, self.lo, self.lo_sdp
+        part = sub.take(rows)
+        n_sub = len(tvs)
+        res = solve_f(sub.take(np.tile(rows, n_sub)), np.concatenate(tvs), margin=self.margin,
+                      tail=self.tail)
+        self.sdps += len(rows) * n_sub
+        K_ = len(rows)
+        cols = pts.allocate(rows, n_sub)
+        for i, (tv, a) in enumerate(zip(tvs, lefts, strict=True)):
+            sl = slice(i * K_, (i + 1) * K_)
+            j = cols[:, i]
+            pts.t[rows, j], pts.left[rows, j] = tv, a
+            e = res.extension.take(np.arange(sl.start, sl.stop))
+            pts.bound[rows, j], pts.slope[rows, j] = e.bound, e.slope
+            pts.Z[rows, j], pts.z[rows, j] = e.Z_A, e.z_xi
+            pts.iv[rows, j] = interval_upper(e, part, a, tv)
+            Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
+            usable = _meets_constraints(part, Bb + Ab, self.slack)
+            val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
+                           -np.inf)
+            # several entries of one row: the best of them (np.maximum.at), then its design
+            old = lo.copy()
+            np.maximum.at(lo, rows, val)
+            win = (val >= lo[rows]) & (val > old[rows])
+            self.Bk[rows[win]], self.Ak[rows[win]] = Bb[win], Ab[win]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                est = np.where(res.ok[sl], np.log2(res.f[sl] / tv), -np.inf)
+            np.maximum.at(lo_sdp, rows, np.where(np.isfinite(est), est, -np.inf))
+
+    def refine(self, todo: np.ndarray, ref: np.ndarray, tol: np.ndarray) -> None:
+        """One round: split (geometrically) the open intervals of the positions ``todo``,
+        the largest first (a round of a small batch costs about the same for 1 or 60 points
+        per position)."""
+        pts = self.pts
+        small = len(todo) <= SMALL_BATCH // 4
+        pieces = 16 if small else 5 if len(todo) <= SMALL_BATCH else 2
+        width = 15 if small else 4 if len(todo) <= SMALL_BATCH else 1
+        order = np.argsort(-pts.iv[todo], axis=1)[:, :width]          # (P, width)
+        rr = np.repeat(todo, order.shape[1])
+        jb = order.ravel()
+        largest = np.tile(np.arange(order.shape[1]) == 0, len(todo))
+        open_ = largest | (pts.iv[rr, jb] > ref[rr] + tol[rr])
+        rr, jb = rr[open_], jb[open_]
+        a, b = pts.left[rr, jb], pts.t[rr, jb]
+        cuts = [a * (b / a) ** (i / pieces) for i in range(pieces + 1)]
+        self.evaluate(rr, cuts[1:-1], cuts[:-2])
+        # the old interval (a, b] becomes (last cut, b]: same dual point, shorter
+        pts.left[rr, jb] = cuts[-2]
+        pts.iv[rr, jb] = interval_upper(pts.extension(rr, jb), self.sub.take(rr), cuts[-2], b)
 
 
 def position_designs(data: PositionData, opt: PositionOptimum, p_max_w: float
