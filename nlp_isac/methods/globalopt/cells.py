@@ -401,6 +401,80 @@ def _pixel_level(sc: Scenario, cells: CellSet, masks: np.ndarray, cell_m: float,
     return float(sides[fits[-1]]), float(need[fits[-1]])
 
 
+def _initial_cells(sc: Scenario, h: float, *, sensing_security: bool, rel_tol: float
+                   ) -> tuple[CellSet, int]:
+    """The cells of side h anchored at rho_I that are reachable at some interior slot
+    (within the ellipse of the distance sum), with their bounds; and the SDPs solved."""
+    N = sc.slots
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    centre0 = 0.5 * (start + end)
+    a = 0.5 * sc.max_path_m + h
+    xs = start[0] + h * np.arange(-np.ceil((start[0] - centre0[0] + a) / h),
+                                  np.ceil((centre0[0] + a - start[0]) / h) + 1)
+    ys = start[1] + h * np.arange(-np.ceil((start[1] - centre0[1] + a) / h),
+                                  np.ceil((centre0[1] + a - start[1]) / h) + 1)
+    gx, gy = np.meshgrid(xs, ys)
+    centre = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    half = np.full(len(centre), h / 2.0)
+    probe = CellSet(centre, half, np.zeros(len(centre)))
+    keep = _slot_masks(sc, probe)[1:N - 1].any(axis=0)
+    centre, half = centre[keep], half[keep]
+    upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
+                              rel_tol=rel_tol)
+    return CellSet(centre, half, upper), sdps
+
+
+def _cells_to_split(cells: CellSet, through_n: np.ndarray, alive: np.ndarray,
+                    path: np.ndarray | list[int], cut: float, n_split: int) -> np.ndarray:
+    """The cells (indices into the alive ones) to split: the best sequence's own cells
+    (only splitting them can lower the bound) and, largest first (their bounds are the
+    loosest), then by value, up to ``n_split`` of those that can carry a sequence above
+    ``cut`` (the midpoint between the best one and the incumbent)."""
+    through = np.max(through_n[:, alive], axis=0)
+    path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
+    cand = np.flatnonzero(through >= cut)
+    if len(cand) == 0:
+        cand = np.array([int(np.argmax(through))])
+    order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
+    return np.unique(np.concatenate([path, order[:n_split]]))
+
+
+def _live(cells: CellSet, slots: np.ndarray) -> tuple[CellSet, np.ndarray, np.ndarray]:
+    """The cells that still matter at some slot, with their live slots, and the mask.
+
+    ``slots`` (N, C): where a sequence through the cell can still beat the incumbent; a cell
+    stops mattering at a slot for good (splitting only lowers bounds and removes links), and a
+    cell that matters at no slot is dropped."""
+    alive = slots.any(axis=0)
+    live = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
+    return live, slots[:, alive], alive
+
+
+def _split_and_bound(sc: Scenario, cells: CellSet, slots: np.ndarray, which: np.ndarray, *,
+                     sensing_security: bool, rel_tol: float
+                     ) -> tuple[CellSet, np.ndarray, int, int]:
+    """Split the cells ``which`` in four; each child keeps its parent's live slots and the
+    smaller of its own and its parent's bound: (cells, slots, SDPs, new cells)."""
+    cells, idx, origin = split(cells, which)
+    slots = slots[:, origin]
+    up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
+                        sensing_security=sensing_security, rel_tol=rel_tol)
+    cells.upper[idx] = np.minimum(up, cells.upper[idx])
+    return cells, slots, k, len(idx)
+
+
+def _pixel_pass(sc: Scenario, cells: CellSet, masks: np.ndarray, h: float, *,
+                origin: np.ndarray, budget: float) -> tuple[float | None, float | None]:
+    """The cell bounds on the finest pixels that ``budget`` seconds afford (at least the
+    reserved pixels, should the splitting have overrun the deadline): the pixel DP's total
+    and the pixel side, or (None, None) when it did not run."""
+    p, need = _pixel_level(sc, cells, masks, h, budget)
+    px = None if p is None else pixel_bound(
+        sc, cells.centre, cells.half, cells.upper, masks, origin=origin,
+        pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
+    return (None, None) if px is None else (px, p)
+
+
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
                      deadline: float, max_split: int = 400,
@@ -419,40 +493,18 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
 
     Returns
     -------
-    dict with ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
-    ``sdps``, ``rounds``, ``history`` (bound per round, the pixel DP's last), ``pixel_m``
-    (the pixel DP's pixel side, m; None if it did not run), ``cell_bound`` (the last cell
-    DP's bound).
+    dict: ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
+    ``sdps``, ``rounds``, ``history`` (per round, the pixel DP's last), ``pixel_m`` (None:
+    it did not run), ``cell_bound`` (the last cell DP's), ``initial_cells_s``, ``min_cell_m``.
     """
-    N = sc.slots
-    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
-    h = float(cell_m)
-    t_start = time.perf_counter()
-    centre0 = 0.5 * (start + end)
-    a = 0.5 * sc.max_path_m + h
-    xs = start[0] + h * np.arange(-np.ceil((start[0] - centre0[0] + a) / h),
-                                  np.ceil((centre0[0] + a - start[0]) / h) + 1)
-    ys = start[1] + h * np.arange(-np.ceil((start[1] - centre0[1] + a) / h),
-                                  np.ceil((centre0[1] + a - start[1]) / h) + 1)
-    gx, gy = np.meshgrid(xs, ys)
-    centre = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    half = np.full(len(centre), h / 2.0)
-    # keep cells reachable at some interior slot: within the ellipse (distance sum)
-    probe = CellSet(centre, half, np.zeros(len(centre)))
-    masks = _slot_masks(sc, probe)
-    keep = masks[1:N - 1].any(axis=0)
-    centre, half = centre[keep], half[keep]
-    upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
-                              rel_tol=rel_tol)
-    cells = CellSet(centre, half, upper)
-    t_first = time.perf_counter() - t_start
-    evaluated = len(half)
+    N, start, h, t_start = sc.slots, np.asarray(sc.start_m), float(cell_m), time.perf_counter()
+    # ---- start: the cells of side h over the reachable region, with their bounds
+    cells, sdps = _initial_cells(sc, h, sensing_security=sensing_security, rel_tol=rel_tol)
+    t_first, evaluated = time.perf_counter() - t_start, len(cells.half)
     history: list[float] = []
-    rounds = 0
-    bound = math.inf
-    complete = False
-    slots = _slot_masks(sc, cells)                     # (N, C): where each cell may matter
-    reserve = 0.0                                      # seconds kept for the pixel DP
+    rounds, bound, complete = 0, math.inf, False
+    # where each cell may matter (N, C); the seconds kept for the pixel DP
+    slots, reserve = _slot_masks(sc, cells), 0.0
     while True:
         total, through_n, path = cell_dp(sc, cells, slots)
         bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
@@ -462,13 +514,8 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
             complete = True
             break
-        # a cell stops mattering at a slot once no sequence through it there can beat the
-        # incumbent (for good: splitting only lowers bounds and removes links); a cell that
-        # matters at no slot is dropped
-        slots = through_n + end_bounds > incumbent * N * (1.0 + 1e-12)
-        alive = slots.any(axis=0)
-        cells = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
-        slots = slots[:, alive]
+        cells, slots, alive = _live(cells, through_n + end_bounds
+                                    > incumbent * N * (1.0 + 1e-12))
         if len(cells.half) == 0:
             bound, complete = incumbent, True
             history.append(bound)
@@ -480,48 +527,30 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         now = time.perf_counter()
         if now >= deadline - reserve:
             break
-        through = np.max(through_n[:, alive], axis=0)
-        path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
-        # split the best sequence's cells and those that can carry a sequence above the
-        # midpoint between the best one and the incumbent, the largest first (their bounds
-        # are the loosest), then by value
-        left_s = deadline - reserve - now
+        # as many splits as the time left affords at the cost per cell so far
         per_cell = (time.perf_counter() - t_start) / max(evaluated, 1)
-        n_split = int(min(max_split, max(1, left_s / (4.0 * per_cell))))
-        cut = total - 0.5 * (total + end_bounds - incumbent * N)
-        cand = np.flatnonzero(through >= cut)
-        if len(cand) == 0:
-            cand = np.array([int(np.argmax(through))])
-        order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
-        # the best sequence's own cells always: only splitting them can lower the bound
-        which = np.unique(np.concatenate([path, order[:n_split]]))
-        cells, idx, origin = split(cells, which)
-        slots = slots[:, origin]
-        up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
-                            sensing_security=sensing_security, rel_tol=rel_tol)
-        sdps += k
-        evaluated += len(idx)
-        cells.upper[idx] = np.minimum(up, cells.upper[idx])
-        rounds += 1
+        n_split = int(min(max_split, max(1, (deadline - reserve - now) / (4.0 * per_cell))))
+        which = _cells_to_split(cells, through_n, alive, path, total - 0.5 * (
+            total + end_bounds - incumbent * N), n_split)
+        cells, slots, k, n_new = _split_and_bound(sc, cells, slots, which,
+                                                  sensing_security=sensing_security,
+                                                  rel_tol=rel_tol)
+        sdps, evaluated, rounds = sdps + k, evaluated + n_new, rounds + 1
+    # ---- the pixel DP over the last cells
     pixel_m, cell_bound = None, bound
     if not complete and len(cells.half):
-        # the cell bounds on the finest pixels the time left affords: tighter links
-        # (at least the reserved pixels, should the splitting have overrun the deadline)
-        masks = _slot_masks(sc, cells) & slots
-        p, need = _pixel_level(sc, cells, masks, h, max(deadline - time.perf_counter(), reserve))
-        px = None if p is None else pixel_bound(
-            sc, cells.centre, cells.half, cells.upper, masks, origin=start - h / 2.0,
-            pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
-        if px is not None:
-            pixel_m = p
-            px_bound = max(incumbent, (px + end_bounds) / N) if np.isfinite(px) else incumbent
-            if px_bound < bound:
-                bound = px_bound
-                history.append(bound)
-                complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
+        px, pixel_m = _pixel_pass(sc, cells, _slot_masks(sc, cells) & slots, h,
+                                  origin=start - h / 2.0,
+                                  budget=max(deadline - time.perf_counter(), reserve))
+        px_bound = (None if px is None else max(incumbent, (px + end_bounds) / N)
+                    if np.isfinite(px) else incumbent)
+        if px_bound is not None and px_bound < bound:
+            bound = px_bound
+            history.append(bound)
+            complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
+    # ---- stats
     return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
-            "pixel_m": pixel_m, "cell_bound": float(cell_bound),
-            "initial_cells_s": t_first,
+            "pixel_m": pixel_m, "cell_bound": float(cell_bound), "initial_cells_s": t_first,
             "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
             "history": [float(v) for v in history],
             "min_cell_m": float(2.0 * np.min(cells.half)) if len(cells.half) else 0.0}

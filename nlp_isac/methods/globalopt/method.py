@@ -7,17 +7,14 @@ F* (`nlp_isac.methods.globalopt.position`). Per scheme:
 ``straight_flight``
     The certified F* at every slot of the straight line: value and bound per slot.
 ``proposed``, ``no_sensing_security``
-    1. F* on a raster of the reachable region (spacing ``grid_spacing_m``), interpolated to a
-       fine raster (``raster_spacing_m``) on which a DP (`nlp_isac.methods.globalopt.dp`) finds the
-       best flyable raster path under (1), (2);
-    2. the map is recomputed on a finer raster in a band around that path and the DP rerun;
-    3. the path, with the certified per-slot designs, is polished by the joint NLP
+    1. F* on a raster (``grid_spacing_m``) interpolated to a fine one (``raster_spacing_m``),
+       recomputed in a band around the DP path (`nlp_isac.methods.globalopt.dp`), DP rerun;
+    2. the path, with the certified per-slot designs, is polished by the joint NLP
        (``joint_nlp``, warm-started from it; also from a verified ``warm_start``);
-    4. the beamforming of the polished trajectory is re-solved per slot to its certified
+    3. the beamforming of the polished trajectory is re-solved per slot to its certified
        optimum (a slot keeps the better of the NLP's and the certified design).
-
-    The upper bound is the cell DP of `nlp_isac.methods.globalopt.cells`, refined until the gap is
-    within ``gap_tol`` or the time limit.
+    The upper bound: the cell DP of `nlp_isac.methods.globalopt.cells`, refined until the
+    gap is within ``gap_tol`` or the time limit.
 ``mrt``
     The MRT design has a closed form at each position (`nlp_isac.steps.closed_forms.mrt_design`):
     the DP runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
@@ -424,7 +421,7 @@ def _feasible_mask(sc: Scenario, grid: dp.Raster, sensing_security: bool) -> np.
 
 def _map_path(sc: Scenario, sensing_security: bool, opts: GlobalOptions, stats: dict
               ) -> np.ndarray:
-    """Steps 1-2 of the module docstring: the DP path over the F* map (N, 2)."""
+    """Step 1 of the module docstring: the DP path over the F* map (N, 2)."""
     g, h, band = opts.spacings(sc)
     coarse = dp.raster(sc, g)
     fine = dp.raster(sc, h)
