@@ -247,8 +247,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("refined-best", "win = first[fq[first] > best[owner[first]]]",
              "win = first[:0]",
              ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
-    Mutation("global-rows", "nd = model.nodes(sc, points, disk_samples)",
-             "nd = model.nodes(sc, points)",
+    Mutation("global-rows", "nd = secrecy.nodes(sc, points, disk_samples)",
+             "nd = secrecy.nodes(sc, points)",
              ("tests/test_nodes.py::test_one_row_generator_serves_the_nodes_the_sdr_and_the_"
               "global_method",)),
     Mutation("band-refusal", "            _refuse_bands(sc, beam)",

@@ -33,8 +33,7 @@ from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.methods.registry import Progress, register_method
-from nlp_isac.model import energy
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import energy, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps.protocol import (
@@ -98,7 +97,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
                             fixed_trajectory=fixed_trajectory, beam=beam, stats=stats)
     if start is None:
         b, A = _zeros_like_design(sc)
-        rho = model.straight_trajectory(sc)
+        rho = secrecy.straight_trajectory(sc)
         return Result(scheme, method, Status.INFEASIBLE, rho, b, A, np.zeros(0),
                       {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
                        "solver": _solver_name(bstep, bf_opts, trajectory_step), **stats},
@@ -159,13 +158,13 @@ def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, 
         v = verify(sc, warm_start.trajectory_m, warm_start.b, warm_start.A_s,
                    sensing_security=sensing_security)
         if v.ok and (not fixed_trajectory or np.allclose(warm_start.trajectory_m,
-                                                         model.straight_trajectory(sc))):
+                                                         secrecy.straight_trajectory(sc))):
             rho = np.array(warm_start.trajectory_m, dtype=float)
             start = (rho, beams(rho, (warm_start.b, warm_start.A_s)))
             stats["initial_trajectory"] = f"warm start ({warm_start.scheme}/{warm_start.method})"
     if start is None:
         if fixed_trajectory:
-            candidates = {"straight": model.straight_trajectory(sc)}
+            candidates = {"straight": secrecy.straight_trajectory(sc)}
         else:
             candidates = initial.initial_candidates(sc, sensing_security=sensing_security,
                                                     beam=beam)

@@ -18,7 +18,7 @@ when it passes near the eavesdropper, so the AO starts from the best of several 
   keeps the candidates pulled towards the least-energy flight, `energy.within_budget`).
 
 Several targets and eavesdroppers: the eavesdroppers are rows of distances
-(`model.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
+(`secrecy.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
 weighs each eavesdropper's rows, the closed-form test takes the least over the rows (a
 necessary condition), and with disks the DP path is re-run until the beamforming step's most
 robust design keeps target slack at every slot (`_dp_path`).
@@ -38,8 +38,7 @@ import numpy as np
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy, uncertainty
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import energy, secrecy, uncertainty
 from nlp_isac.planning.raster import NoPath, Raster, best_path, raster_counts, reachable_raster
 from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
 
@@ -106,11 +105,11 @@ DISK_DP_ROUNDS = 6
 
 
 # --------------------------------------------------------------------------- the proxy
-def row_secrecy_rate(geo: model.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+def row_secrecy_rate(geo: secrecy.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
     (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
-    r_u = model.rate(model.sinr(geo.h_u, b, A))
-    r_e = np.max(np.stack([model.rate(model.sinr(h, b, A)) for h in geo.h_e]), axis=0)
+    r_u = secrecy.rate(secrecy.sinr(geo.h_u, b, A))
+    r_e = np.max(np.stack([secrecy.rate(secrecy.sinr(h, b, A)) for h in geo.h_e]), axis=0)
     return np.maximum(r_u - r_e, 0.0)
 
 
@@ -136,7 +135,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
         checked with ``bands=False``).
     """
-    geo = model.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
+    geo = secrecy.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
     if bands and sensing_security and sc.uncertain:
@@ -232,11 +231,11 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     need : (T, N) float
         Target floors with the 1e-6 margin, watts.
     """
-    geo = model.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
+    geo = secrecy.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, ok = mrt_design(sc, geo)
-        gain = np.stack([model.beampattern(phi, b, A) for phi in geo.phi_t])
+        gain = np.stack([secrecy.beampattern(phi, b, A) for phi in geo.phi_t])
         return ok, gain, need
     gain = max_target_gain_w(sc, geo, sensing_security=sensing_security)
     return np.all(gain >= need, axis=0), gain, need
@@ -456,16 +455,16 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
 
     Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""
     # deferred: the SDR step imports cvxpy, which only the DP on error disks needs
-    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import sdr
 
     rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, SDR_DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    geo = secrecy.nodes(sc, rho, SDR_DISK_SAMPLES, sdr.EXCHANGE_ROWS)
     N = rho.shape[0]
-    b, A, ok = beamforming.robust_slots(
+    b, A, ok = sdr.robust_slots(
         sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),
         sensing_security=True, use_subspace=True, solver="clarabel",
         solver_options={"warm_start": False})
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     slack = np.min(mg.target, axis=0)
     feasible = np.all(mg.eavesdropper >= -1e-6, axis=0) & (mg.power >= -1e-6)
     return np.where(feasible, slack, -np.inf)
@@ -479,7 +478,7 @@ def check_thresholds(sc: Scenario, *, sensing_security: bool, beam: str = "optim
     region (a path through feasible positions must exist).
     """
     if fixed_trajectory:
-        check_fixed_trajectory(sc, model.straight_trajectory(sc),
+        check_fixed_trajectory(sc, secrecy.straight_trajectory(sc),
                                sensing_security=sensing_security, beam=beam)
     else:
         _dp_path(sc, sensing_security, beam)
@@ -495,7 +494,7 @@ def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "opt
         When the thresholds cannot be met (see `check_thresholds`).
     """
     out = {"dp": _dp_path(sc, sensing_security, beam).copy()}
-    straight = model.straight_trajectory(sc)
+    straight = secrecy.straight_trajectory(sc)
     # the straight line under the DP's own test of a position (`proxy_value`): it must pass
     # the closed-form check and, with disks, keep off the knife-edge bands (a beamforming
     # step there finds no design with room, only, at best, one at the edge of both)

@@ -29,7 +29,7 @@ import numpy as np
 from nlp_isac.core.options import BeamformingOptions, TrajectoryScaOptions, as_section
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
@@ -115,7 +115,7 @@ class Mrt:
               init: tuple[np.ndarray, np.ndarray] | None,
               options: BeamformingOptions) -> BeamformingResult:
         b, A = self.design(sc, rho)
-        f = model.average_secrecy_rate(sc, rho, b, A)
+        f = secrecy.average_secrecy_rate(sc, rho, b, A)
         ok = verify(sc, rho, b, A, sensing_security=sensing_security).ok
         return BeamformingResult(b, A, f, ok, Status.CONVERGED, 0, [f])
 

@@ -46,8 +46,7 @@ from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace, uncertainty
+from nlp_isac.model import secrecy, subspace, uncertainty
 from nlp_isac.model.secrecy import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
 from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
@@ -456,11 +455,11 @@ def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
     constraint tightening provides (on a disk the exchange of `optimize_beamforming` keeps
     the excess small).
     """
-    s = np.minimum(1.0, sc.p_max_w / np.maximum(model.power_w(b, A), 1e-300))
+    s = np.minimum(1.0, sc.p_max_w / np.maximum(secrecy.power_w(b, A), 1e-300))
     if sensing_security:
         exact = sc.error_m[geo.rows.owner] == 0.0
         for r in np.flatnonzero(exact):
-            zeta = model.beampattern(geo.phi_e[r], b, A)
+            zeta = secrecy.beampattern(geo.phi_e[r], b, A)
             s = np.minimum(s, geo.cap_w[r] / np.maximum(zeta, 1e-300))
         if sc.uncertain:
             wc = uncertainty.worst_case(sc, geo.rho, b, A)
@@ -477,7 +476,7 @@ def slot_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
     """Per slot, whether (b, A_s) satisfies (13c)-(13e) at trajectory rho to relative
     ``rtol`` (every target, every eavesdropper over its whole disk:
     `nlp_isac.model.secrecy.margins`), (N,) bool."""
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     ok = np.all(mg.target >= -rtol, axis=0) & (mg.power >= -rtol)
     if sensing_security:
         ok &= np.all(mg.eavesdropper >= -rtol, axis=0)
@@ -556,7 +555,7 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
     """
     rows = geo.rows
     wc = uncertainty.worst_case(sc, geo.rho, b, A)
-    r_rows = np.stack([model.rate(model.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
+    r_rows = np.stack([secrecy.rate(secrecy.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
     r_rows = np.where(rows.active, r_rows, -np.inf)
     d, active = rows.d.copy(), rows.active.copy()
     filled = filled.copy()
@@ -673,7 +672,7 @@ class _SdrRun:
                                                                   solver)
         self.N, self.M, self.P = sc.slots, sc.antennas, sc.p_max_w
         self.rho = np.asarray(rho, dtype=float)
-        self.geo = model.nodes(sc, self.rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
+        self.geo = secrecy.nodes(sc, self.rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
         T, R = self.geo.phi_t.shape[0], self.geo.h_e.shape[0]
         self.use_subspace = bool(opts.subspace)
         self.Q = subspace_basis(self.geo) if self.use_subspace else None
@@ -705,7 +704,7 @@ class _SdrRun:
 
     def evaluate(self, b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
         """True objective and feasibility of (b, A_s) at the trajectory."""
-        f = model.average_secrecy_rate(self.sc, self.rho, b, A)
+        f = secrecy.average_secrecy_rate(self.sc, self.rho, b, A)
         return f, is_feasible(self.sc, self.rho, b, A, sensing_security=self.sensing_security)
 
     def start(self, init: tuple[np.ndarray, np.ndarray] | None
@@ -943,7 +942,7 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     None when the closed-form test of `nlp_isac.steps.closed_forms.max_target_gain_w` finds
     every slot feasible (for several nodes or disks it is a necessary condition only).
     """
-    geo = model.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
+    geo = secrecy.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)

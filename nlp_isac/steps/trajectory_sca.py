@@ -40,7 +40,7 @@ from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.symbolic import graphs as cm
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
@@ -138,21 +138,21 @@ def paper_gradients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray)
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
     nr = sc.noise_w / sc.beta0
-    E = model.covariance(b, A)
+    E = secrecy.covariance(b, A)
     out: dict[str, Any] = {}
     grads = {}
     for o, node in (("u", sc.user_m), ("e", sc.eavesdroppers[0])):
         rel = rho - np.asarray(node)
-        d = model.distance_m(rho, node, D)
+        d = secrecy.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
         xi, s_xi = _eta_terms(A, d, D, nr)
         iota = 2.0 * nr + s_eta
         vsig = 2.0 * nr + s_xi
-        grads[o] = (model.LOG2E * (iota / eta - vsig / xi))[:, None] * rel
+        grads[o] = (secrecy.LOG2E * (iota / eta - vsig / xi))[:, None] * rel
         out[f"eta_{o}"], out[f"xi_{o}"] = eta, xi
     for node, name in ((sc.targets[0], "target"), (sc.eavesdroppers[0], "eavesdropper")):
         rel = rho - np.asarray(node)
-        d = model.distance_m(rho, node, D)
+        d = secrecy.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
         Xi = eta - nr * d**2
         tau = s_eta[:, None] * rel
@@ -249,12 +249,12 @@ def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_s
     is the worst case."""
 
     def accept(rho: np.ndarray) -> tuple[float, bool]:
-        mg = model.margins(sc, rho, b, A)
+        mg = secrecy.margins(sc, rho, b, A)
         worst = [mg.target.min(), mg.speed.min(), mg.endpoints, mg.energy]
         if sensing_security:
             worst.append(mg.eavesdropper.min())
         ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)
-        return model.average_secrecy_rate(sc, rho, b, A), ok
+        return secrecy.average_secrecy_rate(sc, rho, b, A), ok
 
     return accept
 

@@ -59,8 +59,7 @@ from nlp_isac.methods.globalopt.position import (
     position_designs,
 )
 from nlp_isac.methods.registry import Progress, methods, run_method
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import uncertainty
+from nlp_isac.model import secrecy, uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
 
@@ -172,8 +171,9 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     The designs solve (P2) with its constraints tightened by `FEAS_MARGIN` (so that they pass
     the verifier). With error disks the t-search runs on sampled distances (a relaxation,
     `nlp_isac.methods.globalopt.position`), so its designs are checked over the whole interval
-    (`nlp_isac.model.uncertainty.worst_case` through `model.margins` and `model.secrecy_rate`) and
-    the exchange `_disk_exchange` adds each slot's worst distances as rows until they pass;
+    (`nlp_isac.model.uncertainty.worst_case` through `secrecy.margins` and
+    `secrecy.secrecy_rate`) and the exchange `_disk_exchange` adds each slot's worst
+    distances as rows until they pass;
     ``lower`` is then the design's worst-case rate (``-inf`` where no design passed). With
     ``bound=True`` ``upper`` bounds (P2) with its constraints *relaxed* by the verifier's
     tolerance instead (one more t-search), so that no design the verifier accepts exceeds
@@ -231,7 +231,7 @@ def _target_rows(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     if len(disks) == 0:
         return None
     d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
-    nd = model.nodes(sc, rho)
+    nd = secrecy.nodes(sc, rho)
     d_t = nd.d[nd.targets]                                                 # (T, N)
     d = np.clip(d_t[:, None, :], d_min[disks][None], d_max[disks][None])   # (T, J', N)
     j = np.broadcast_to(disks[None, :, None], d.shape)
@@ -244,7 +244,7 @@ def _meeting_caps(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     only with the cap met with equality at that distance, inside the interval: there the
     scaled cap is stationary (`position_data`'s ``stationary`` rows)."""
     d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
-    nd = model.nodes(sc, rho)
+    nd = secrecy.nodes(sc, rho)
     d_t = nd.d[nd.targets]                                                 # (T, N)
     inside = (d_t[:, None] > d_min[None]) & (d_t[:, None] < d_max[None])   # (T, J, N)
     meet = sc.gamma_t_all[:, None] >= sc.gamma_e_all[None, :]              # (T, J)
@@ -276,7 +276,7 @@ def _edge_designs(sc: Scenario, rho: np.ndarray, sensing_security: bool, rel_tol
     sdps = 0
     meet = _meeting_caps(sc, rho) if sensing_security else np.zeros((N, 0, 0), bool)
     base = _target_rows(sc, rho)
-    nd = model.nodes(sc, rho)
+    nd = secrecy.nodes(sc, rho)
     d_t = nd.d[nd.targets].T                                                # (N, T)
     keys = meet.reshape(N, -1)
     for key in np.unique(keys, axis=0) if keys.size else [keys[0]]:
@@ -311,8 +311,8 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, PositionData, int]:
     """Make the sampled t-search's designs hold on the whole of every disk (exchange).
 
-    A round checks every slot's design rigorously (`_slot_ok`: `model.margins`, whose cap
-    margin is the rigorous lower bound over the disk, and `model.secrecy_rate`, the worst
+    A round checks every slot's design rigorously (`_slot_ok`: `secrecy.margins`, whose cap
+    margin is the rigorous lower bound over the disk, and `secrecy.secrecy_rate`, the worst
     case) and, for every slot whose design fails or whose worst-case rate falls more than the
     tolerance below its sampled value, adds the distances of its worst cap and worst rate of
     every disk (`uncertainty.worst_case`) as eavesdropper rows and solves it again. Each slot
@@ -340,7 +340,7 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
         if rnd == EXCHANGE_ROUNDS:
             b, A = _scale_into_disk_caps(sc, rho, b, A, sensing_security, margin)
         ok = _slot_ok(sc, rho, b, A, sensing_security)
-        val = np.where(ok, model.secrecy_rate(sc, rho, b, A), -np.inf)
+        val = np.where(ok, secrecy.secrecy_rate(sc, rho, b, A), -np.inf)
         take = val > best
         best[take], best_b[take], best_A[take] = val[take], b[take], A[take]
         tol = np.maximum(rel_tol * np.maximum(sampled, 0.0), rel_tol * 0.1)
@@ -381,7 +381,7 @@ def _scale_into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.nd
     """
     if not sensing_security:
         return b, A
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     c = np.min(mg.eavesdropper, axis=0)
     with np.errstate(divide="ignore"):
         s = np.where(c < margin, (1.0 - margin) / (1.0 - c), 1.0)
@@ -504,8 +504,8 @@ def _better_per_slot(sc: Scenario, rho: np.ndarray, first: tuple[np.ndarray, np.
                      second: tuple[np.ndarray, np.ndarray], sensing_security: bool
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Per slot, the design of higher secrecy rate among two feasible ones."""
-    r1 = model.secrecy_rate(sc, rho, *first)
-    r2 = model.secrecy_rate(sc, rho, *second)
+    r1 = secrecy.secrecy_rate(sc, rho, *first)
+    r2 = secrecy.secrecy_rate(sc, rho, *second)
     ok2 = _slot_ok(sc, rho, *second, sensing_security)
     ok1 = _slot_ok(sc, rho, *first, sensing_security)
     take2 = ok2 & ((r2 > r1) | ~ok1)
@@ -517,8 +517,8 @@ def _better_per_slot(sc: Scenario, rho: np.ndarray, first: tuple[np.ndarray, np.
 def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
              sensing_security: bool) -> np.ndarray:
     """Per slot, whether the design meets every floor, the power and (with sensing security)
-    every cap over the whole of every disk (`model.margins`: rigorous), (N,) bool."""
-    mg = model.margins(sc, rho, b, A)
+    every cap over the whole of every disk (`secrecy.margins`: rigorous), (N,) bool."""
+    mg = secrecy.margins(sc, rho, b, A)
     ok = np.all(mg.target >= -1e-7, axis=0) & (mg.power >= -1e-7)
     if sensing_security:
         ok &= np.all(mg.eavesdropper >= -1e-7, axis=0)
@@ -576,7 +576,7 @@ def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
                      options: dict[str, Any], stats: dict[str, Any], t0: float) -> Result:
     """``straight_flight``: the certified F* at every slot of the straight line."""
     ss = spec.sensing_security
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
                                        rel_tol=opts.gap_tol / 2, bound=opts.bound)
     if opts.polish:
@@ -590,7 +590,7 @@ def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
         for pol in _polish(sc, spec, starts, options):
             if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
                 b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
-    value = model.average_secrecy_rate(sc, rho, b, A)
+    value = secrecy.average_secrecy_rate(sc, rho, b, A)
     stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
     if opts.bound:
         bound = float(np.mean(np.maximum(up, 0.0)))
@@ -612,11 +612,11 @@ def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
     for s in range(0, len(reach), 20000):
         sub = reach[s:s + 20000]
         bb, AA, ok = closed_forms.mrt_design(sc, pts[sub])
-        r = model.secrecy_rate(sc, pts[sub], bb, AA)
+        r = secrecy.secrecy_rate(sc, pts[sub], bb, AA)
         vals[sub] = np.where(ok, r, -np.inf)
     rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
     b, A, _ = closed_forms.mrt_design(sc, rho)
-    value = model.average_secrecy_rate(sc, rho, b, A)
+    value = secrecy.average_secrecy_rate(sc, rho, b, A)
     stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
                   "dp_value_bps_hz": value})
     if opts.polish:  # the raster path, refined by the AO's trajectory step (beam follows)
@@ -645,7 +645,7 @@ def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
     stats["map_time_s"] = time.perf_counter() - t0
     b, A, _, _, k = per_slot_optimum(sc, rho, sensing_security=ss, rel_tol=opts.gap_tol / 2)
     stats["sdps"] = stats.get("map_sdps", 0) + k
-    dp_value = model.average_secrecy_rate(sc, rho, b, A)
+    dp_value = secrecy.average_secrecy_rate(sc, rho, b, A)
     stats["dp_value_bps_hz"] = dp_value
     report(event="outer", iteration=1, objective=dp_value, time_s=time.perf_counter() - t0)
     # a design with a slot that fails the rigorous check competes only when nothing else does
@@ -670,7 +670,7 @@ def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
                                                 rel_tol=opts.gap_tol / 2)
             stats["sdps"] += k2
             bb, AA = _better_per_slot(sc, pol.trajectory_m, (pol.b, pol.A_s), (b2, A2), ss)
-            v = model.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)
+            v = secrecy.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)
             if v > best[0]:
                 best = (v, v, pol.trajectory_m, bb, AA)
         report(event="outer", iteration=2, objective=best[1], time_s=time.perf_counter() - t0)
