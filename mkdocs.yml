@@ -80,6 +80,7 @@ nav:
       - Internal contracts: design/contracts.md
       - Files and provenance: design/files.md
       - The joint NLP: design/joint_nlp.md
+      - Proofs behind the steps and the global method: design/proofs.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

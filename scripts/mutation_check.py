@@ -54,7 +54,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_regressions.py",)),
     Mutation("hermitian", "if herm > rtol * scale:", "if False:",
              ("tests/test_regressions.py",)),
-    Mutation("conic-fallback", 'if not (joint and opts["fallback"]):', "if True:",
+    Mutation("conic-fallback", "if not (joint and self.opts.fallback):", "if True:",
              ("tests/test_regressions.py",)),
     # ---- a slot the conic solver gives up on (issue 21)
     Mutation("slot-retry", "for what, name, options, tightening in tried:",
@@ -70,7 +70,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              "if False:", ("tests/test_regressions.py",)),
     Mutation("sweep-warm-start", "    r = results.get(spec.relaxes)\n",
              "    r = None\n", ("tests/test_regressions.py", "tests/test_steps.py")),
-    Mutation("trust-region-growth", "psi = min(2.0 * psi, psi_max)", "psi = psi",
+    Mutation("trust-region-growth", "return min(2.0 * psi, psi_max)", "return psi",
              ("tests/test_regressions.py",)),
     # ---- input bounds and messages
     Mutation("scenario-bounds", "_check_range(name, getattr(self, name))", "pass",
@@ -197,7 +197,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("pixel-rounding-slack", "_TOL = 3e-9", "_TOL = 1e-12",
              ("tests/test_pixels.py::test_a_cell_edge_a_rounding_away_from_a_pixel_edge_is_"
               "still_reached",)),
-    Mutation("pixel-pass-kept", "            if px_bound < bound:", "            if False:",
+    Mutation("pixel-pass-kept", "        if px_bound is not None and px_bound < bound:",
+             "        if False:",
              ("tests/test_pixels.py::test_branch_and_bound_ends_with_a_tighter_pixel_dp",)),
     Mutation("footprint-lower-rows", "            np.maximum(out[k:], m[:Y - k], out=out[k:])",
              "            pass",
@@ -246,8 +247,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("refined-best", "win = first[fq[first] > best[owner[first]]]",
              "win = first[:0]",
              ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
-    Mutation("global-rows", "nd = model.nodes(sc, points, disk_samples)",
-             "nd = model.nodes(sc, points)",
+    Mutation("global-rows", "nd = secrecy.nodes(sc, points, disk_samples)",
+             "nd = secrecy.nodes(sc, points)",
              ("tests/test_nodes.py::test_one_row_generator_serves_the_nodes_the_sdr_and_the_"
               "global_method",)),
     Mutation("band-refusal", "            _refuse_bands(sc, beam)",

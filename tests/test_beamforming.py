@@ -8,11 +8,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from nlp_isac.backends import conic
+from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import sdr as bf
+from nlp_isac.steps.rank_one import rank_one_recovery
 
 LOG2E = model.LOG2E
 
@@ -52,7 +55,7 @@ def test_rank_one_recovery_lemma1(seed: int, M: int, N: int, rank_one: bool) -> 
     A = random_psd(rng, N, M, scale=0.5)
     h_u = cvec(rng, N, M, scale=3.0)
     h_e = cvec(rng, N, M, scale=2.0)
-    b, A_bar = bf.rank_one_recovery(B, A, h_u)
+    b, A_bar = rank_one_recovery(B, A, h_u)
     scale = float(np.max(np.linalg.norm(B + A, axis=(1, 2))))
     # b b^H + A_bar = B + A, A_bar Hermitian PSD
     np.testing.assert_allclose(outer(b) + A_bar, B + A, atol=1e-12 * scale)
@@ -85,7 +88,7 @@ def test_rank_one_recovery_full_rank_b_strictly_lowers_eavesdropper_rate() -> No
     B = random_psd(rng, 3, 4)
     A = random_psd(rng, 3, 4, scale=0.2)
     h_u, h_e = cvec(rng, 3, 4, 3.0), cvec(rng, 3, 4, 3.0)
-    b, A_bar = bf.rank_one_recovery(B, A, h_u)
+    b, A_bar = rank_one_recovery(B, A, h_u)
     assert np.all(model.beam_gain(h_e, b) < hquad(h_e, B) * (1 - 1e-3))
     assert np.all(np.log2(1 + model.sinr(h_e, b, A_bar)) < sdr_rate(h_e, B, A) - 1e-4)
 
@@ -94,7 +97,7 @@ def test_rank_one_recovery_of_a_rank_one_b_returns_b() -> None:
     rng = np.random.default_rng(8)
     v = cvec(rng, 2, 3)
     A = random_psd(rng, 2, 3)
-    b, A_bar = bf.rank_one_recovery(outer(v), A, cvec(rng, 2, 3))
+    b, A_bar = rank_one_recovery(outer(v), A, cvec(rng, 2, 3))
     # b = v up to a phase
     phase = np.einsum("ni,ni->n", v.conj(), b) / np.sum(np.abs(v) ** 2, axis=1)
     np.testing.assert_allclose(np.abs(phase), 1.0, rtol=1e-12)
@@ -105,7 +108,7 @@ def test_rank_one_recovery_of_a_rank_one_b_returns_b() -> None:
 def test_rank_one_recovery_of_zero_b() -> None:
     rng = np.random.default_rng(9)
     A = random_psd(rng, 2, 4)
-    b, A_bar = bf.rank_one_recovery(np.zeros((2, 4, 4), complex), A, cvec(rng, 2, 4))
+    b, A_bar = rank_one_recovery(np.zeros((2, 4, 4), complex), A, cvec(rng, 2, 4))
     assert np.all(np.isfinite(b)) and np.all(b == 0)
     np.testing.assert_allclose(A_bar, A, atol=1e-15)
 
@@ -118,7 +121,7 @@ def test_surrogate_after_recovery_is_never_lower() -> None:
     B, A = random_psd(rng, N, M), random_psd(rng, N, M, scale=0.3)
     Bl, Al = random_psd(rng, N, M), random_psd(rng, N, M, scale=0.3)
     h_u, h_e = cvec(rng, N, M, 3.0), cvec(rng, N, M, 3.0)
-    b, A_bar = bf.rank_one_recovery(B, A, h_u)
+    b, A_bar = rank_one_recovery(B, A, h_u)
     before = surrogate_15(h_u, h_e, B, A, Bl, Al)
     after = surrogate_15(h_u, h_e, outer(b), A_bar, Bl, Al)
     assert np.all(after >= before - 1e-12)
@@ -302,7 +305,8 @@ def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_traje
     rho = arc_trajectory(sc, 50.0)
     b0, A0 = simple_beams(sc, rho)
     f0 = model.average_secrecy_rate(sc, rho, b0, A0)
-    r = bf.optimize_beamforming(sc, rho, init=(b0, A0), options={"max_iterations": 8})
+    r = bf.optimize_beamforming(sc, rho, init=(b0, A0),
+                                options=BeamformingOptions(max_iterations=8))
     assert_feasible_result(sc, rho, r)
     assert r.objective >= f0 and r.objective > f0 + 1.0       # 0.175 -> ~2.43
     assert r.history[0] == pytest.approx(f0, rel=1e-12)
@@ -313,7 +317,8 @@ def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_traje
     assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT)
     assert r.time_s >= r.solver_time_s > 0.0
     # restarting from the result: never worse
-    r2 = bf.optimize_beamforming(sc, rho, init=(r.b, r.A_s), options={"max_iterations": 2})
+    r2 = bf.optimize_beamforming(sc, rho, init=(r.b, r.A_s),
+                                 options=BeamformingOptions(max_iterations=2))
     assert_feasible_result(sc, rho, r2)
     assert r2.objective >= r.objective
 
@@ -322,7 +327,8 @@ def test_step_iteration_limit(small_scenario: Scenario, arc_trajectory, simple_b
     sc = small_scenario
     rho = arc_trajectory(sc, 50.0)
     b0, A0 = simple_beams(sc, rho)
-    r = bf.optimize_beamforming(sc, rho, init=(b0, A0), options={"max_iterations": 2})
+    r = bf.optimize_beamforming(sc, rho, init=(b0, A0),
+                                options=BeamformingOptions(max_iterations=2))
     assert r.status == Status.ITERATION_LIMIT and r.iterations == 2
     assert_feasible_result(sc, rho, r)
 
@@ -361,9 +367,9 @@ def test_scs_with_tight_tolerances_matches_clarabel(arc_trajectory) -> None:
     ref = bf.optimize_beamforming(sc, rho)
     # tight tolerances; no warm start, so the result does not depend on earlier solves of the
     # cached problem
-    r = bf.optimize_beamforming(sc, rho, options={
-        "solver": "scs",
-        "solver_options": {"eps_abs": 1e-9, "eps_rel": 1e-9, "warm_start": False}})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(
+        solver="scs",
+        solver_options={"eps_abs": 1e-9, "eps_rel": 1e-9, "warm_start": False}))
     assert_feasible_result(sc, rho, ref)
     assert_feasible_result(sc, rho, r)
     assert abs(r.objective - ref.objective) < 3e-3
@@ -375,7 +381,7 @@ def scs_versus_clarabel(sc: Scenario, rho: np.ndarray) -> tuple[bf.BeamformingRe
     shape is rebuilt, so SCS starts cold whatever ran before in this process."""
     bf.sdr_problem.cache_clear()
     ref = bf.optimize_beamforming(sc, rho)
-    return ref, bf.optimize_beamforming(sc, rho, options={"solver": "scs"})
+    return ref, bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
 
 
 def test_scs_default_options_match_clarabel(arc_trajectory) -> None:
@@ -402,8 +408,8 @@ def test_scs_cold_started_matches_clarabel_m4(arc_trajectory) -> None:
     rho = arc_trajectory(sc, 40.0)
     bf.sdr_problem.cache_clear()
     ref = bf.optimize_beamforming(sc, rho)
-    r = bf.optimize_beamforming(sc, rho, options={"solver": "scs",
-                                                  "solver_options": {"warm_start": False}})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs",
+                                                  solver_options={"warm_start": False}))
     assert_feasible_result(sc, rho, r)
     assert abs(r.objective - ref.objective) < 3e-3
 
@@ -411,7 +417,7 @@ def test_scs_cold_started_matches_clarabel_m4(arc_trajectory) -> None:
 def test_invalid_solver_name(small_scenario: Scenario) -> None:
     with pytest.raises(ValueError, match="clarabel"):
         bf.optimize_beamforming(small_scenario, model.straight_trajectory(small_scenario),
-                                options={"solver": "mosek"})
+                                options=BeamformingOptions(solver="mosek"))
 
 
 def bisector_geometry() -> tuple[Scenario, np.ndarray]:
@@ -427,7 +433,7 @@ def bisector_geometry() -> tuple[Scenario, np.ndarray]:
 
 def test_infeasible_slot_is_reported_scs() -> None:
     sc, rho = bisector_geometry()
-    r = bf.optimize_beamforming(sc, rho, options={"solver": "scs"})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
     assert not r.feasible
     assert r.status == Status.INFEASIBLE
     assert "slots [4]" in r.message and "gamma_t" in r.message
@@ -501,7 +507,7 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
         return out
 
     monkeypatch.setattr(bf.SdrProblem, "solve", solve)
-    r = bf.optimize_beamforming(sc, rho, options={"max_iterations": 3})
+    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(max_iterations=3))
     assert_feasible_result(sc, rho, r)
     assert {c[2] for c in calls} == {"clarabel"}
     joint = [c[4] for c in calls if c[0] == sc.slots]
@@ -542,7 +548,7 @@ def test_subspace_reduction_gives_the_full_problems_optimum(arc_trajectory) -> N
     sc = Scenario(slots=6, antennas=5)
     rho = arc_trajectory(sc, 40.0)
     reduced = bf.optimize_beamforming(sc, rho)
-    full = bf.optimize_beamforming(sc, rho, options={"subspace": False})
+    full = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(subspace=False))
     assert_feasible_result(sc, rho, reduced)
     assert_feasible_result(sc, rho, full)
     assert reduced.objective == pytest.approx(full.objective, abs=1e-6)
@@ -588,7 +594,7 @@ def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajec
     monkeypatch.setattr(cp.Problem, "_construct_chain", counted)
     out = {}
     for solver in ("clarabel", "scs", "clarabel", "scs"):
-        st, B, A_s, _ = prob.solve(solver, bf.SOLVER_DEFAULTS[solver]["solver_options"])
+        st, B, A_s, _ = prob.solve(solver, conic.SOLVER_DEFAULTS[solver]["solver_options"])
         assert st is Status.CONVERGED, solver
         out.setdefault(solver, []).append(np.real(np.trace(B, axis1=1, axis2=2)))
     assert len(chains) == 2

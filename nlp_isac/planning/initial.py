@@ -18,7 +18,7 @@ when it passes near the eavesdropper, so the AO starts from the best of several 
   keeps the candidates pulled towards the least-energy flight, `energy.within_budget`).
 
 Several targets and eavesdroppers: the eavesdroppers are rows of distances
-(`model.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
+(`secrecy.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
 weighs each eavesdropper's rows, the closed-form test takes the least over the rows (a
 necessary condition), and with disks the DP path is re-run until the beamforming step's most
 robust design keeps target slack at every slot (`_dp_path`).
@@ -35,11 +35,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy, uncertainty
-from nlp_isac.model import secrecy as model
-from nlp_isac.steps.closed_forms import DISK_SAMPLES, max_target_gain_w, mrt_design, secrecy_beam
+from nlp_isac.model import energy, secrecy, uncertainty
+from nlp_isac.planning.raster import NoPath, Raster, best_path, raster_counts, reachable_raster
+from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
 
 #: Grid points per V_max in the DP initializer.
 GRID_PER_STEP = 3
@@ -73,7 +74,7 @@ def size_estimate(sc: Scenario) -> tuple[float, float, str]:
         The field whose term dominates the memory.
     """
     N, M = float(sc.slots), float(sc.antennas)
-    K = float(np.prod(_grid_counts(sc)))
+    K = float(np.prod(raster_counts(sc, _spacing(sc))))
     cvx = 1.3e5 * N**2
     proxy = 110.0 * K * M**2
     memory = 2.5e8 + cvx + proxy + 2.0 * N * K
@@ -104,11 +105,11 @@ DISK_DP_ROUNDS = 6
 
 
 # --------------------------------------------------------------------------- the proxy
-def row_secrecy_rate(geo: model.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+def row_secrecy_rate(geo: secrecy.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
     (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
-    r_u = np.log2(1.0 + model.sinr(geo.h_u, b, A))
-    r_e = np.max(np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e]), axis=0)
+    r_u = secrecy.rate(secrecy.sinr(geo.h_u, b, A))
+    r_e = np.max(np.stack([secrecy.rate(secrecy.sinr(h, b, A)) for h in geo.h_e]), axis=0)
     return np.maximum(r_u - r_e, 0.0)
 
 
@@ -123,7 +124,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     beam : {"optimized", "mrt"}
         Proxy beam: the secrecy beam of `secrecy_beam`, or the MRT design of `mrt_design`
         (whose value is the scheme's true per-slot rate for known eavesdroppers). Disks are
-        evaluated at their `DISK_SAMPLES` rows.
+        evaluated at their `CLOSED_FORM_DISK_SAMPLES` rows.
 
     Returns
     -------
@@ -134,7 +135,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
         checked with ``bands=False``).
     """
-    geo = model.nodes(sc, points, DISK_SAMPLES)
+    geo = secrecy.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
     if bands and sensing_security and sc.uncertain:
@@ -153,53 +154,22 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
 
 
 # --------------------------------------------------------------------------- the DP path
-def _grid_layout(sc: Scenario) -> tuple[float, int, int, int, int]:
-    """Spacing h and the grid points left/right/below/above rho_I (see `_grid`)."""
-    # V_max / GRID_PER_STEP, coarsened (down to V_max) for long paths so that the grid keeps
-    # about MAX_GRID_SIDE points a side
-    h = min(sc.v_step_m, max(sc.v_step_m / GRID_PER_STEP, sc.max_path_m / MAX_GRID_SIDE))
-    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
-    centre = 0.5 * (start + end)
-    radius = 0.5 * sc.max_path_m + h
-    nx_lo = int(np.ceil((start[0] - (centre[0] - radius)) / h))
-    nx_hi = int(np.ceil(((centre[0] + radius) - start[0]) / h))
-    ny_lo = int(np.ceil((start[1] - (centre[1] - radius)) / h))
-    ny_hi = int(np.ceil(((centre[1] + radius) - start[1]) / h))
-    return h, nx_lo, nx_hi, ny_lo, ny_hi
+def dp_grid(sc: Scenario) -> Raster:
+    """The DP's raster (`nlp_isac.planning.raster.reachable_raster`): spacing V_max /
+    `GRID_PER_STEP`, coarsened (down to V_max) for long paths so that the grid keeps about
+    `MAX_GRID_SIDE` points a side."""
+    return reachable_raster(sc, _spacing(sc))
 
 
-def _grid_counts(sc: Scenario) -> tuple[int, int]:
-    """Points of the DP grid along x and y (without building it)."""
-    _, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
-    return nx_lo + nx_hi + 1, ny_lo + ny_hi + 1
-
-
-def _grid(sc: Scenario) -> tuple[np.ndarray, np.ndarray, float]:
-    """Grid anchored at rho_I covering the reachable ellipse; returns (xs, ys, spacing)."""
-    h, nx_lo, nx_hi, ny_lo, ny_hi = _grid_layout(sc)
-    start = np.asarray(sc.start_m)
-    xs = start[0] + h * np.arange(-nx_lo, nx_hi + 1)
-    ys = start[1] + h * np.arange(-ny_lo, ny_hi + 1)
-    return xs, ys, h
-
-
-def _shift(a: np.ndarray, dy: int, dx: int, fill: float) -> np.ndarray:
-    """out[y, x] = a[y - dy, x - dx] (fill outside)."""
-    out = np.full_like(a, fill)
-    ny, nx = a.shape
-    ys_dst = slice(max(dy, 0), ny + min(dy, 0))
-    xs_dst = slice(max(dx, 0), nx + min(dx, 0))
-    ys_src = slice(max(-dy, 0), ny + min(-dy, 0))
-    xs_src = slice(max(-dx, 0), nx + min(-dx, 0))
-    out[ys_dst, xs_dst] = a[ys_src, xs_src]
-    return out
+def _spacing(sc: Scenario) -> float:
+    return min(sc.v_step_m, max(sc.v_step_m / GRID_PER_STEP, sc.max_path_m / MAX_GRID_SIDE))
 
 
 def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
                   *, what: str = "gamma_t",
                   leg_cost: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
     """Trajectory maximizing sum_n value(rho[n]) - sum_n leg_cost(|rho[n+1] - rho[n]|)
-    over a grid under (1) and (2).
+    over the grid `dp_grid` under (1) and (2) (`nlp_isac.planning.raster.best_path`).
 
     Parameters
     ----------
@@ -220,66 +190,24 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
     ScenarioError
         When no grid path meets the thresholds at every slot.
     """
-    N, V = sc.slots, sc.v_step_m
-    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
-    xs, ys, h = _grid(sc)
-    gx, gy = np.meshgrid(xs, ys)
-    pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    val, feas = value(pts)
-    val = val.reshape(gx.shape)
-    feas = feas.reshape(gx.shape)
-    d_start = np.hypot(gx - start[0], gy - start[1])
-    d_end = np.hypot(gx - end[0], gy - end[1])
-    tol = 1e-9 * V
-    r = int(np.floor(V / h + 1e-9))
-    offsets = [(dy, dx) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
-               if np.hypot(dx, dy) * h <= V + tol]
-    neg = -np.inf
-    # slot 1 (index 1) reachable from rho_I directly
-    score = np.where((d_start <= V + tol) & (d_end <= (N - 2) * V + tol) & feas, val, neg)
-    if leg_cost is not None:
-        score = score - leg_cost(d_start)
-        step_cost = leg_cost(np.array([np.hypot(dx, dy) * h for dy, dx in offsets]))
-    back: list[np.ndarray] = []
-    for n in range(2, N - 1):
-        allowed = (d_start <= n * V + tol) & (d_end <= (N - 1 - n) * V + tol) & feas
-        best = np.full(score.shape, neg)
-        arg = np.zeros(score.shape, dtype=np.int16)
-        for k, (dy, dx) in enumerate(offsets):
-            cand = _shift(score, dy, dx, neg)
-            if leg_cost is not None:
-                cand = cand - step_cost[k]
-            better = cand > best
-            best = np.where(better, cand, best)
-            arg = np.where(better, k, arg)
-        score = np.where(allowed & np.isfinite(best), best + val, neg)
-        back.append(arg)
-        if not np.any(np.isfinite(score)):
-            disk = (" (an error disk's band where a target's floor meets its cap, "
-                    "uncertainty.knife_edge, counts as not meeting them)" if sc.uncertain
-                    else "")
-            raise ScenarioError(
-                what, f"no reachable position at slot {n + 1} meets the beampattern "
-                f"thresholds{disk}",
-                "lower gamma_t, raise gamma_e or p_max_w, "
-                + ("shrink eavesdropper_error_m, " if sc.uncertain else "") + "or move the nodes")
-    final = np.where(d_end <= V + tol, score, neg)
-    if leg_cost is not None:
-        final = final - leg_cost(d_end)
-    if not np.any(np.isfinite(final)):
-        raise ScenarioError(what, "no flyable path meets the beampattern thresholds at every "
-                            "slot", "lower gamma_t, raise gamma_e or p_max_w")
-    iy, ix = np.unravel_index(int(np.argmax(final)), final.shape)
-    path = [(iy, ix)]
-    for arg in reversed(back):
-        dy, dx = offsets[int(arg[iy, ix])]
-        iy, ix = iy - dy, ix - dx
-        path.append((iy, ix))
-    path.reverse()
-    rho = np.empty((N, 2))
-    rho[0], rho[-1] = start, end
-    for n, (iy, ix) in enumerate(path, start=1):
-        rho[n] = (xs[ix], ys[iy])
+    grid = dp_grid(sc)
+    val, feas = value(grid.points)
+    admitted = np.where(feas, val, -np.inf).reshape(grid.shape)
+    try:
+        rho, _ = best_path(sc, grid, admitted, leg_cost=leg_cost, ties="last")
+    except NoPath as exc:
+        if exc.slot is None:
+            raise ScenarioError(what, "no flyable path meets the beampattern thresholds at "
+                                "every slot", "lower gamma_t, raise gamma_e or p_max_w"
+                                ) from None
+        disk = (" (an error disk's band where a target's floor meets its cap, "
+                "uncertainty.knife_edge, counts as not meeting them)" if sc.uncertain else "")
+        raise ScenarioError(
+            what, f"no reachable position at slot {exc.slot} meets the beampattern "
+            f"thresholds{disk}",
+            "lower gamma_t, raise gamma_e or p_max_w, "
+            + ("shrink eavesdropper_error_m, " if sc.uncertain else "") + "or move the nodes"
+        ) from None
     return rho
 
 
@@ -303,11 +231,11 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     need : (T, N) float
         Target floors with the 1e-6 margin, watts.
     """
-    geo = model.nodes(sc, rho, DISK_SAMPLES)
+    geo = secrecy.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, ok = mrt_design(sc, geo)
-        gain = np.stack([model.beampattern(phi, b, A) for phi in geo.phi_t])
+        gain = np.stack([secrecy.beampattern(phi, b, A) for phi in geo.phi_t])
         return ok, gain, need
     gain = max_target_gain_w(sc, geo, sensing_security=sensing_security)
     return np.all(gain >= need, axis=0), gain, need
@@ -392,7 +320,8 @@ class _DpSearch:
         self.sc, self.sensing_security, self.beam = sc, sensing_security, beam
         self.bands = bands   # False: knife-edge bands admitted (`_refuse_bands` only)
         self.what = threshold_names(sensing_security)
-        self.xs, self.ys, self.h = _grid(sc)
+        grid = dp_grid(sc)
+        self.xs, self.ys, self.h = grid.xs, grid.ys, grid.spacing_m
         self.excluded = np.zeros((len(self.ys), len(self.xs)), dtype=bool)
         self._proxy: tuple[np.ndarray, np.ndarray] | None = None
         #: robust target slack per position checked (`robust_floor_margin`)
@@ -526,16 +455,16 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
 
     Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""
     # deferred: the SDR step imports cvxpy, which only the DP on error disks needs
-    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import sdr
 
     rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    geo = secrecy.nodes(sc, rho, SDR_DISK_SAMPLES, sdr.EXCHANGE_ROWS)
     N = rho.shape[0]
-    b, A, ok = beamforming.robust_slots(
+    b, A, ok = sdr.robust_slots(
         sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),
         sensing_security=True, use_subspace=True, solver="clarabel",
         solver_options={"warm_start": False})
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     slack = np.min(mg.target, axis=0)
     feasible = np.all(mg.eavesdropper >= -1e-6, axis=0) & (mg.power >= -1e-6)
     return np.where(feasible, slack, -np.inf)
@@ -549,7 +478,7 @@ def check_thresholds(sc: Scenario, *, sensing_security: bool, beam: str = "optim
     region (a path through feasible positions must exist).
     """
     if fixed_trajectory:
-        check_fixed_trajectory(sc, model.straight_trajectory(sc),
+        check_fixed_trajectory(sc, secrecy.straight_trajectory(sc),
                                sensing_security=sensing_security, beam=beam)
     else:
         _dp_path(sc, sensing_security, beam)
@@ -565,7 +494,7 @@ def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "opt
         When the thresholds cannot be met (see `check_thresholds`).
     """
     out = {"dp": _dp_path(sc, sensing_security, beam).copy()}
-    straight = model.straight_trajectory(sc)
+    straight = secrecy.straight_trajectory(sc)
     # the straight line under the DP's own test of a position (`proxy_value`): it must pass
     # the closed-form check and, with disks, keep off the knife-edge bands (a beamforming
     # step there finds no design with room, only, at best, one at the edge of both)

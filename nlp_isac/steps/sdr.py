@@ -6,13 +6,13 @@ objective is replaced by the minorizer (15) with the Taylor coefficients delta_u
 delta_e, Lambda_e of (16)-(19). Each convex subproblem is one cvxpy problem over all N slots,
 built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS. When
 the solver gives up on it, its slots are solved on their own (the one-slot problem, also built
-once), and a slot that fails again goes down `slot_attempts`: Clarabel regularized more, then
-the other solver, on that slot only.
+once), and a slot that fails again goes down `nlp_isac.backends.conic.attempts`: Clarabel
+regularized more, then the other solver, on that slot only.
 
 Several targets and eavesdroppers: every target's floor (13c) and every
 eavesdropper's cap (13d) are constraints; the worst eavesdropper enters by an epigraph t_n over
 the linearized rates of all eavesdropper rows (`SdrProblem`). An eavesdropper with an error
-disk is a set of rows: `DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`
+disk is a set of rows: `SDR_DISK_SAMPLES` distances of its exact interval plus `EXCHANGE_ROWS`
 filled by an exchange with `nlp_isac.model.uncertainty.worst_case` (the worst cap and rate
 distances of each solution, then a re-solve), the caps at a disk's rows tightened by
 `DISK_CAP_MARGIN`; `scale_into_caps` removes what the rigorous bound still finds. The problem
@@ -32,7 +32,6 @@ import collections
 import contextlib
 import functools
 import time
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -41,22 +40,17 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from nlp_isac.backends import conic
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, FEAS_MARGIN, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace, uncertainty
+from nlp_isac.model import secrecy, subspace, uncertainty
 from nlp_isac.model.secrecy import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
+from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
 
-#: Relative tightening of the beampattern and power constraints inside the solvers, so that a
-#: solution accurate to the solver's tolerance passes the verifier at 1e-6.
-FEAS_MARGIN = 1e-7
-
-#: Distances per error disk (uniform in u = D / d, both ends included) at which every SCA
-#: subproblem imposes the cap (13d) and the rate epigraph from the start.
-DISK_SAMPLES = 3
 #: Further rows per error disk for the exchange: the worst distances found between the
 #: samples (`exchange`); when all are used, the oldest is replaced.
 EXCHANGE_ROWS = 6
@@ -72,43 +66,6 @@ EXCHANGE_MIN_GAP = 2e-3
 #: An eavesdropper's worst rate over its disk may exceed the largest at its rows by this much
 #: (bps/Hz) before its distance is added.
 RATE_EXCHANGE_TOL = 1e-6
-
-#: Defaults of the step's options (from `nlp_isac.core.options.BeamformingOptions`).
-DEFAULT_OPTIONS: dict[str, Any] = BeamformingOptions().to_dict()
-
-#: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
-#: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
-SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
-    # warm_start=False: cvxpy would otherwise update the previous Clarabel solver in place,
-    # whose result differs in the last digits from a fresh one, so a design would depend on
-    # what the process solved before (and a resumed sweep would not reproduce a fresh one)
-    "clarabel": {"margin": FEAS_MARGIN, "solver_options": {"warm_start": False}},
-    # no warm start: cvxpy would start SCS from the previous SCA subproblem's solution,
-    # which at these tolerances leaves points that fail the feasibility re-check
-    "scs": {"margin": 3e-5, "solver_options": {"eps_abs": 3e-6, "eps_rel": 3e-6,
-                                                "max_iters": 20000, "warm_start": False}},
-}
-
-#: Clarabel's settings for a slot it gave up on: its KKT system regularized more (static
-#: regularization 1e-6, default 1e-8). At the slot of the eavesdropper at (300, 540) in the
-#: paper's scenario, with the floor (13c) and the cap (13d) nearly the same functional, Clarabel
-#: stalls at the default at a gap of 1e-3 ("insufficient progress"), while 1e-7 to 1e-6 solve
-#: it in under 20 iterations (1e-6 the closest to SCS at 1e-10: 1e-8 in the objective);
-#: turning equilibration off or widening its bounds, shorter steps or more iterative refinement
-#: did not (the slot is not badly scaled: its constraints are O(1) as they are).
-CLARABEL_RETRY_OPTIONS: dict[str, Any] = {"static_regularization_constant": 1e-6}
-
-_SOLVERS = {"clarabel": "CLARABEL", "scs": "SCS"}
-_CVXPY_STATUS = {
-    cp.OPTIMAL: Status.CONVERGED,
-    cp.OPTIMAL_INACCURATE: Status.ACCEPTABLE,
-    cp.INFEASIBLE: Status.INFEASIBLE,
-    cp.INFEASIBLE_INACCURATE: Status.INFEASIBLE,
-    cp.UNBOUNDED: Status.SOLVER_ERROR,
-    cp.UNBOUNDED_INACCURATE: Status.SOLVER_ERROR,
-    cp.USER_LIMIT: Status.ITERATION_LIMIT,
-}
-
 
 @dataclass
 class BeamformingResult:
@@ -143,70 +100,6 @@ class BeamformingResult:
     time_s: float = 0.0
     solver_time_s: float = 0.0
     message: str = ""
-
-
-def slot_attempts(solver: str, solver_options: dict[str, Any], margin: float
-                  ) -> list[tuple[str, str, dict[str, Any], float]]:
-    """The solves of one slot on its own once its N-slot subproblem failed, in order:
-    (what, solver, solver options, tightening). The first is the step's own solver and
-    settings; then Clarabel with `CLARABEL_RETRY_OPTIONS` and the other conic solver at its
-    defaults (each solver at its own tightening, `SOLVER_DEFAULTS`)."""
-    clarabel = SOLVER_DEFAULTS["clarabel"]
-    own = "as asked"
-    if solver == "clarabel":
-        return [(own, solver, solver_options, margin),
-                ("with Clarabel regularized more", "clarabel",
-                 {**solver_options, **CLARABEL_RETRY_OPTIONS}, margin),
-                ("with the other conic solver", "scs", SOLVER_DEFAULTS["scs"]["solver_options"],
-                 SOLVER_DEFAULTS["scs"]["margin"])]
-    return [(own, solver, solver_options, margin),
-            ("with the other conic solver", "clarabel", clarabel["solver_options"],
-             clarabel["margin"]),
-            ("with Clarabel regularized more", "clarabel",
-             {**clarabel["solver_options"], **CLARABEL_RETRY_OPTIONS}, clarabel["margin"])]
-
-
-# --------------------------------------------------------------------------- Lemma 1
-def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """Rank-one recovery of Lemma 1 (eqs. (20)-(22)).
-
-    ``b = B g_u / sqrt(g_u^H B g_u)``, ``A_bar = B + A - b b^H``. The transmit covariance
-    ``B + A`` is unchanged, so every beampattern gain, the power and the user's terms are the
-    same; ``g_e^H b b^H g_e <= g_e^H B g_e`` (Cauchy-Schwarz, equality when B is rank one), so
-    the eavesdropper's rate can only drop. (The paper's appendix states equality for the
-    eavesdropper term, which holds only for rank-one B.)
-
-    Parameters
-    ----------
-    B, A : (N, M, M) complex Hermitian PSD
-    h_u : (N, M) complex
-        User channel (any positive scaling of g_u).
-
-    Returns
-    -------
-    b : (N, M) complex
-    A_bar : (N, M, M) complex, Hermitian PSD (tiny negative eigenvalues from round-off are
-        clipped).
-    """
-    Bg = np.einsum("nij,nj->ni", B, h_u)
-    gBg = np.real(np.einsum("ni,ni->n", h_u.conj(), Bg))
-    scale = np.sqrt(np.maximum(np.real(np.trace(B, axis1=1, axis2=2)), 0.0)) * np.linalg.norm(
-        h_u, axis=1)
-    # g^H B g is below round-off when B is (numerically) zero or orthogonal to g_u: b = 0.
-    ok = gBg > 1e-14 * np.maximum(scale**2, 1e-300)
-    b = np.where(ok[:, None], Bg / np.sqrt(np.where(ok, gBg, 1.0))[:, None], 0.0)
-    A_bar = B + A - np.einsum("ni,nj->nij", b, b.conj())
-    return b, project_psd(A_bar)
-
-
-def project_psd(X: np.ndarray) -> np.ndarray:
-    """Hermitian part of X with negative eigenvalues set to zero, (N, M, M)."""
-    H = 0.5 * (X + np.conj(np.swapaxes(X, -1, -2)))
-    w, V = np.linalg.eigh(H)
-    if np.all(w >= 0.0):
-        return H
-    return np.einsum("nij,nj,nkj->nik", V, np.maximum(w, 0.0), V.conj())
 
 
 # --------------------------------------------------------------------------- cvxpy problem
@@ -319,7 +212,8 @@ class SdrProblem:
             self.t = cp.Variable(N)
             objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) - lin(self.lu, self.xa) - self.t)
         cons = [psd(self.xb[n]) for n in range(N)] + [psd(self.xa[n]) for n in range(N)]
-        #: relative tightening of (13c)-(13e); solver-dependent (see ``SOLVER_DEFAULTS``)
+        #: relative tightening of (13c)-(13e); solver-dependent
+        #: (`nlp_isac.backends.conic.SOLVER_DEFAULTS`)
         self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
         cons += [lin(ct, ve) >= 1.0 + self.margin for ct in self.ct]
         cons.append(0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - self.margin)
@@ -431,17 +325,9 @@ class SdrProblem:
     def solve(self, solver: str, solver_options: dict[str, Any]
               ) -> tuple[Status, np.ndarray | None, np.ndarray | None, float]:
         """Solve; return (status, B / P, A / P, solver seconds)."""
-        problem = self._problem(solver)
-        try:
-            with warnings.catch_warnings():  # inaccuracy is reported through the status
-                warnings.simplefilter("ignore", UserWarning)
-                problem.solve(solver=_SOLVERS[solver], **solver_options)
-        except cp.error.SolverError:
-            return Status.SOLVER_ERROR, None, None, 0.0
-        stats = problem.solver_stats
-        t = float(stats.solve_time or 0.0) if stats is not None else 0.0
-        status = _CVXPY_STATUS.get(problem.status, Status.SOLVER_ERROR)
-        if status not in (Status.CONVERGED, Status.ACCEPTABLE):
+        out = conic.solve(self._problem(solver), solver, solver_options)
+        status, t = out.status, out.solve_time_s
+        if not out.solved:
             return status, None, None, t
         N, M = self.shape[:2]
         K = 2 * M
@@ -511,13 +397,7 @@ class FloorProblem:
             return v if basis is None else np.einsum("nmr,...nm->...nr", basis.conj(), v)
 
         _load_thresholds(sc, geo, red(geo.phi_t), red(geo.phi_e), self.ct, self.cq, 0.0)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=_SOLVERS[solver], **solver_options)
-        except cp.error.SolverError:
-            return float("nan"), None
-        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+        if not conic.solve(self.problem, solver, solver_options).solved:
             return float("nan"), None
         M = self.shape[0]
         Y = (self.xe.value @ self._T.T).reshape(1, 2 * M, 2 * M)
@@ -575,11 +455,11 @@ def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
     constraint tightening provides (on a disk the exchange of `optimize_beamforming` keeps
     the excess small).
     """
-    s = np.minimum(1.0, sc.p_max_w / np.maximum(model.power_w(b, A), 1e-300))
+    s = np.minimum(1.0, sc.p_max_w / np.maximum(secrecy.power_w(b, A), 1e-300))
     if sensing_security:
         exact = sc.error_m[geo.rows.owner] == 0.0
         for r in np.flatnonzero(exact):
-            zeta = model.beampattern(geo.phi_e[r], b, A)
+            zeta = secrecy.beampattern(geo.phi_e[r], b, A)
             s = np.minimum(s, geo.cap_w[r] / np.maximum(zeta, 1e-300))
         if sc.uncertain:
             wc = uncertainty.worst_case(sc, geo.rho, b, A)
@@ -596,7 +476,7 @@ def slot_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
     """Per slot, whether (b, A_s) satisfies (13c)-(13e) at trajectory rho to relative
     ``rtol`` (every target, every eavesdropper over its whole disk:
     `nlp_isac.model.secrecy.margins`), (N,) bool."""
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     ok = np.all(mg.target >= -rtol, axis=0) & (mg.power >= -rtol)
     if sensing_security:
         ok &= np.all(mg.eavesdropper >= -rtol, axis=0)
@@ -675,7 +555,7 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
     """
     rows = geo.rows
     wc = uncertainty.worst_case(sc, geo.rho, b, A)
-    r_rows = np.stack([np.log2(1.0 + model.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
+    r_rows = np.stack([secrecy.rate(secrecy.sinr(h, b, A)) for h in geo.h_e])  # (R, N)
     r_rows = np.where(rows.active, r_rows, -np.inf)
     d, active = rows.d.copy(), rows.active.copy()
     filled = filled.copy()
@@ -710,11 +590,11 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
 
 def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
                          init: tuple[np.ndarray, np.ndarray] | None = None,
-                         options: dict[str, Any] | None = None) -> BeamformingResult:
+                         options: BeamformingOptions | None = None) -> BeamformingResult:
     """Solve (P2) at a fixed trajectory by SDR + SCA, eqs. (15)-(19), then Lemma 1.
 
     Every target's floor (13c), every eavesdropper's cap (13d) and its rate term enter each
-    SCA subproblem. An eavesdropper with an error disk enters at `DISK_SAMPLES` distances of
+    SCA subproblem. An eavesdropper with an error disk enters at `SDR_DISK_SAMPLES` distances of
     its interval plus `EXCHANGE_ROWS` exchange rows: after each subproblem the worst
     distances of the recovered design (`exchange`) are added and the subproblem is solved
     again, up to `MAX_EXCHANGE_ROUNDS` times, so that the rigorous cap check passes; what is
@@ -732,100 +612,174 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         Starting point. When it is missing or infeasible at ``rho``, a feasibility step
         (the SCA subproblem linearized at zero; its solution is feasible for (P3)) provides
         the first feasible point.
-    options : dict, optional
-        See `DEFAULT_OPTIONS`.
+    options : BeamformingOptions, optional
+        The step's options (default: `BeamformingOptions()`).
 
     Returns
     -------
     BeamformingResult
         The best verified iterate (never worse than a feasible ``init``).
     """
-    opts = {**DEFAULT_OPTIONS, **(options or {})}
-    solver = str(opts["solver"]).lower()
-    if solver not in _SOLVERS:
-        raise ValueError(f"sdp solver must be one of {sorted(_SOLVERS)}, got {solver!r}")
+    opts = options if options is not None else BeamformingOptions()
     t0 = time.perf_counter()
-    N, M, P = sc.slots, sc.antennas, sc.p_max_w
-    rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
-    T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
-    use_subspace = bool(opts["subspace"])
-    Q = subspace_basis(geo) if use_subspace else None
-    # (P3) separates over the slots. The paper's shape is one problem over all N slots; with
-    # several eavesdropper rows one problem per slot (cvxpy's compilation grows about as
-    # (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
-    block = N if R == 1 else 1
-    prob = sdr_problem(block, M if Q is None else Q.shape[2], sensing_security, T, R)
-    defaults = SOLVER_DEFAULTS[solver]
-    margin = float(opts["margin"] if opts["margin"] is not None else defaults["margin"])
-    prob.margin.value = margin
-    split = 0  # N-slot subproblems that failed and were solved slot by slot
-    # the slots that stalled the N-slot subproblem (at its latest slot-by-slot solve), and
-    # the slots retried on their own, by the attempt that solved them
-    hard = np.zeros(N, dtype=bool)
-    retried: collections.Counter[str] = collections.Counter()
-    exchanges = 0
-    kept = 0
-    filled = np.zeros((sc.n_eavesdroppers, N), dtype=int)
-    solver_options = {**defaults["solver_options"], **dict(opts["solver_options"])}
-    attempts = slot_attempts(solver, solver_options, margin)
-    solver_time = 0.0
+    run = _SdrRun(sc, rho, sensing_security, opts)
+    # ---- start: a feasible init, else the feasibility step (linearized at zero)
+    best = run.start(init)
+    history = [best[0]] if best is not None else []
+    b_l, A_l = (best[1], best[2]) if best is not None else run.zeros()
+    f_prev = best[0] if best is not None else -np.inf
+    iterations = 0
+    status = Status.CONVERGED
+    message = ""
+    # ---- the SCA loop
+    for _ in range(int(opts.max_iterations)):
+        st, Bw, Aw = run.subproblem(b_l, A_l)
+        iterations += 1
+        if Bw is None:
+            status, message = run.failed_subproblem(st, best)
+            break
+        b, A = run.recover(Bw, Aw, best)
+        f, ok = run.evaluate(b, A)
+        history.append(f)
+        if ok and (best is None or f > best[0]):
+            best = (f, b, A)
+        if not ok:  # solver inaccuracy: keep the best verified point and stop
+            status, message = run.failed_recheck(b, A, best)
+            break
+        b_l, A_l = b, A
+        if abs(f - f_prev) <= float(opts.tolerance) * max(1.0, abs(f)):
+            status = Status.CONVERGED
+            break
+        f_prev = f
+    else:
+        status = Status.ITERATION_LIMIT
+    # ---- stats
+    return run.result(best, status, message, iterations, history, time.perf_counter() - t0)
 
+
+class _SdrRun:
+    """One beamforming step's state: the geometry (re-sampled by the exchange on the disks),
+    the cached cvxpy problem of its shape, the solver settings, the slots that stalled the
+    N-slot problem and the counts that the step's message reports."""
+
+    def __init__(self, sc: Scenario, rho: np.ndarray, sensing_security: bool,
+                 opts: BeamformingOptions) -> None:
+        solver = str(opts.solver).lower()
+        if solver not in conic.SOLVERS:
+            raise ValueError(f"sdp solver must be one of {sorted(conic.SOLVERS)}, "
+                             f"got {solver!r}")
+        self.sc, self.sensing_security, self.opts, self.solver = (sc, sensing_security, opts,
+                                                                  solver)
+        self.N, self.M, self.P = sc.slots, sc.antennas, sc.p_max_w
+        self.rho = np.asarray(rho, dtype=float)
+        self.geo = secrecy.nodes(sc, self.rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
+        T, R = self.geo.phi_t.shape[0], self.geo.h_e.shape[0]
+        self.use_subspace = bool(opts.subspace)
+        self.Q = subspace_basis(self.geo) if self.use_subspace else None
+        # (P3) separates over the slots. The paper's shape is one problem over all N slots;
+        # with several eavesdropper rows one problem per slot (cvxpy's compilation grows about
+        # as (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
+        self.block = self.N if R == 1 else 1
+        self.prob = sdr_problem(self.block, self.M if self.Q is None else self.Q.shape[2],
+                                sensing_security, T, R)
+        defaults = conic.SOLVER_DEFAULTS[solver]
+        self.margin = float(opts.margin if opts.margin is not None else defaults["margin"])
+        self.prob.margin.value = self.margin
+        self.split = 0  # N-slot subproblems that failed and were solved slot by slot
+        # the slots that stalled the N-slot subproblem (at its latest slot-by-slot solve),
+        # and the slots retried on their own, by the attempt that solved them
+        self.hard = np.zeros(self.N, dtype=bool)
+        self.retried: collections.Counter[str] = collections.Counter()
+        self.exchanges = 0
+        self.kept = 0
+        self.filled = np.zeros((sc.n_eavesdroppers, self.N), dtype=int)
+        self.solver_options = {**defaults["solver_options"], **dict(opts.solver_options)}
+        self.attempts = conic.attempts(solver, self.solver_options, self.margin)
+        self.solver_time = 0.0
+
+    # ---- points and their evaluation
+    def zeros(self) -> tuple[np.ndarray, np.ndarray]:
+        return (np.zeros((self.N, self.M), complex),
+                np.zeros((self.N, self.M, self.M), complex))
+
+    def evaluate(self, b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
+        """True objective and feasibility of (b, A_s) at the trajectory."""
+        f = secrecy.average_secrecy_rate(self.sc, self.rho, b, A)
+        return f, is_feasible(self.sc, self.rho, b, A, sensing_security=self.sensing_security)
+
+    def start(self, init: tuple[np.ndarray, np.ndarray] | None
+              ) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """(objective, b, A_s) of ``init`` when it is feasible, else None."""
+        if init is None:
+            return None
+        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
+        f0, ok0 = self.evaluate(b0, A0)
+        return (f0, b0, A0) if ok0 else None
+
+    @staticmethod
     def lift(Z: np.ndarray, basis: np.ndarray | None) -> np.ndarray:
         return Z if basis is None else np.einsum("nmr,nrs,nks->nmk", basis, Z, basis.conj())
 
-    def point(b: np.ndarray, A: np.ndarray, basis: np.ndarray | None
+    def point(self, b: np.ndarray, A: np.ndarray, basis: np.ndarray | None
               ) -> tuple[np.ndarray, np.ndarray]:
         """(B, A_s) / P in the problem's coordinates: projected on span(Q) (exact for every
         SCA iterate, which lies in it; a warm start from elsewhere is projected)."""
+        P = self.P
         B = np.einsum("ni,nj->nij", b, b.conj())
         if basis is None:
             return B / P, A / P
         return (np.einsum("nmr,nmk,nks->nrs", basis.conj(), B, basis) / P,
                 np.einsum("nmr,nmk,nks->nrs", basis.conj(), A, basis) / P)
 
-    def evaluate(b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
-        f = model.average_secrecy_rate(sc, rho, b, A)
-        return f, is_feasible(sc, rho, b, A, sensing_security=sensing_security)
-
-    def solve_once(joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
-        nonlocal solver_time, split
-        if not (joint and opts["fallback"]):
-            st, Bs, As, ts = prob.solve(solver, solver_options)
-            solver_time += ts
+    # ---- solving one subproblem
+    def solve_once(self, joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        """The loaded subproblem; a failed N-slot one (``joint``) slot by slot."""
+        prob, N, hard = self.prob, self.N, self.hard
+        if not (joint and self.opts.fallback):
+            st, Bs, As, ts = prob.solve(self.solver, self.solver_options)
+            self.solver_time += ts
             return st, Bs, As
         known = np.flatnonzero(hard)
         if 0 < len(known) < N:
             # slots that stalled the N-slot problem at an earlier SCA iteration of this step
             # (its geometry is the same): on their own, while a healthy slot stands in for
             # them in the N-slot problem
-            own = solve_by_slot(known)
+            own = self.solve_by_slot(known)
             with prob.stand_in(known, int(np.flatnonzero(~hard)[0])):
-                st, Bs, As, ts = prob.solve(solver, solver_options)
-            solver_time += ts
+                st, Bs, As, ts = prob.solve(self.solver, self.solver_options)
+            self.solver_time += ts
             if Bs is not None:
                 Bs[known], As[known] = own[1], own[2]
                 return st, Bs, As
         else:
-            st, Bs, As, ts = prob.solve(solver, solver_options)
-            solver_time += ts
+            st, Bs, As, ts = prob.solve(self.solver, self.solver_options)
+            self.solver_time += ts
             if st is not Status.SOLVER_ERROR:
                 return st, Bs, As
         # e.g. Clarabel's "insufficient progress": one nearly degenerate slot stalls the whole
         # N-slot problem (where the UAV is about as far from a target as from an eavesdropper,
         # the floor (13c) and the cap (13d) are nearly the same functional). (P3) separates
         # over the slots: each slot on its own, and only a slot that fails again goes down
-        # `slot_attempts` (SCS on the whole problem took 8 s a time)
-        split += 1
-        st, Bs, As = solve_by_slot(np.arange(N))
+        # `nlp_isac.backends.conic.attempts` (SCS on the whole problem took 8 s a time)
+        self.split += 1
+        st, Bs, As = self.solve_by_slot(np.arange(N))
         return (st, None, None) if np.all(np.isnan(Bs[:, 0, 0])) else (Status.CONVERGED, Bs, As)
 
-    def solve_by_slot(slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
+    def solve_by_slot(self, slots: np.ndarray) -> tuple[Status, np.ndarray, np.ndarray]:
         """``slots`` of the N-slot subproblem loaded in ``prob``, each on its own:
         (status of the last failed attempt, B / P, A / P (len(slots), r, r)), NaN at a slot
-        no attempt of `slot_attempts` solved; `hard` marks the slots whose first one failed."""
-        nonlocal solver_time
-        one = prob if N == 1 else sdr_problem(1, *prob.shape[1:])
+        no attempt of `nlp_isac.backends.conic.attempts` solved; `hard` marks the slots
+        whose first one failed."""
+        prob, attempts = self.prob, self.attempts
+        one = prob if self.N == 1 else sdr_problem(1, *prob.shape[1:])
+
+        def attempt(name: str, options: dict[str, Any], tightening: float
+                    ) -> tuple[Status, tuple[np.ndarray, np.ndarray] | None]:
+            one.margin.value = tightening
+            st_n, B_n, A_n, ts = one.solve(name, options)
+            self.solver_time += ts
+            return st_n, None if B_n is None else (B_n[0], A_n[0])
+
         # with one slot, the failed problem was the slot's first attempt
         tried = attempts[1:] if one is prob else attempts
         r = prob.shape[1]
@@ -835,35 +789,32 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
         for i, n in enumerate(slots):
             if one is not prob:
                 one.load_slot(prob, n)
-            how = "unsolved"
-            for what, name, options, tightening in tried:
-                one.margin.value = tightening
-                st_n, B_n, A_n, ts = one.solve(name, options)
-                solver_time += ts
-                if B_n is not None:
-                    Bs[i], As[i], how = B_n[0], A_n[0], what
-                    break
-                st = st_n
-                if st_n is Status.INFEASIBLE:  # a certificate: no other settings will help
-                    break
-            one.margin.value = margin
-            hard[n] = how != attempts[0][0]
-            if hard[n]:
-                retried[how] += 1
+            how, failed, out = conic.first_solved(tried, attempt)
+            if failed is not None:
+                st = failed
+            if out is not None:
+                Bs[i], As[i] = out
+            how = how or "unsolved"
+            one.margin.value = self.margin
+            self.hard[n] = how != attempts[0][0]
+            if self.hard[n]:
+                self.retried[how] += 1
         return st, Bs, As
 
-    def solve_slots(which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
+    def solve_slots(self, which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
                     ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
         """The subproblems of the slots ``which`` (all of them for one joint problem),
         linearized at (b_l, A_l): (status, B, A_s) in watts, M-dimensional, or None."""
+        N, M, P, block, Q = self.N, self.M, self.P, self.block, self.Q
         B_out = np.zeros((len(which), M, M), complex)
         A_out = np.zeros((len(which), M, M), complex)
         blocks = [slice(0, N)] if block == N else [slice(n, n + 1) for n in which]
         for i, sl in enumerate(blocks):
             basis = None if Q is None else Q[sl]
-            prob.set_geometry(sc, geo if block == N else geo.slots(sl), basis)
-            prob.set_point(*point(b_l[sl], A_l[sl], basis))
-            st, Bs, As = solve_once(block == N)
+            self.prob.set_geometry(self.sc, self.geo if block == N else self.geo.slots(sl),
+                                   basis)
+            self.prob.set_point(*self.point(b_l[sl], A_l[sl], basis))
+            st, Bs, As = self.solve_once(block == N)
             out = slice(0, N) if block == N else slice(i, i + 1)
             if Bs is None:
                 if block == N:
@@ -871,61 +822,46 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
                 # one slot's subproblem failed: NaN marks it, its last design is kept
                 B_out[out] = A_out[out] = np.nan
                 continue
-            B_out[out], A_out[out] = lift(Bs, basis) * P, lift(As, basis) * P
+            B_out[out], A_out[out] = self.lift(Bs, basis) * P, self.lift(As, basis) * P
         return Status.CONVERGED, B_out, A_out
 
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    history: list[float] = []
-    iterations = 0
-    status = Status.CONVERGED
-    message = ""
-    if init is not None:
-        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
-        f0, ok0 = evaluate(b0, A0)
-        if ok0:
-            best = (f0, b0, A0)
-            history.append(f0)
-    if best is None:  # feasibility step: linearize at zero
-        b_l, A_l = np.zeros((N, M), complex), np.zeros((N, M, M), complex)
-    else:
-        b_l, A_l = best[1], best[2]
-    f_prev = best[0] if best is not None else -np.inf
-    every = np.arange(N)
-    for _ in range(int(opts["max_iterations"])):
-        st, Bw, Aw = solve_slots(every, b_l, A_l)
+    def subproblem(self, b_l: np.ndarray, A_l: np.ndarray
+                   ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
+        """One SCA subproblem linearized at (b_l, A_l), with the exchange rounds on the error
+        disks: (status, B, A_s) in watts (NaN at a slot that failed), or None."""
+        sc, every = self.sc, np.arange(self.N)
+        st, Bw, Aw = self.solve_slots(every, b_l, A_l)
         rounds = 0
         while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
-            b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), geo.h_u)
-            rows, filled, changed = exchange(sc, geo, b, A, filled,
-                                             sensing_security=sensing_security)
+            b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), self.geo.h_u)
+            rows, self.filled, changed = exchange(sc, self.geo, b, A, self.filled,
+                                                  sensing_security=self.sensing_security)
             if rows is None:
                 break
-            exchanges += 1  # re-solve the changed slots with the new distances
+            self.exchanges += 1  # re-solve the changed slots with the new distances
             rounds += 1
-            geo = geo.with_rows(sc, rows)
-            Q = subspace_basis(geo) if use_subspace else None
-            which = every if block == N else np.flatnonzero(changed)
-            st, Bn, An = solve_slots(which, b_l, A_l)
+            self.geo = self.geo.with_rows(sc, rows)
+            self.Q = subspace_basis(self.geo) if self.use_subspace else None
+            which = every if self.block == self.N else np.flatnonzero(changed)
+            st, Bn, An = self.solve_slots(which, b_l, A_l)
             if Bn is None:
                 Bw = None
                 break
             Bw[which], Aw[which] = Bn, An
-        iterations += 1
-        if Bw is None:
-            status = st
-            message = f"SDP subproblem {st.value}"
-            if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
-                # a conic solver may stall instead of certifying infeasibility: explain
-                # with the closed-form per-slot test when it finds the culprit slots
-                explained = infeasibility_message(sc, rho, sensing_security)
-                if explained is not None:
-                    status, message = Status.INFEASIBLE, explained
-            break
+        return st, Bw, Aw
+
+    # ---- from a subproblem's solution to a verified design
+    def recover(self, Bw: np.ndarray, Aw: np.ndarray,
+                best: tuple[float, np.ndarray, np.ndarray] | None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Lemma 1 and the scaling into the caps; a slot that failed or fails the re-check
+        keeps its last verified design (before there is one: the most robust design)."""
+        sc, ss = self.sc, self.sensing_security
         failed = np.isnan(Bw[:, 0, 0])
         Bw[failed] = Aw[failed] = 0.0
-        b, A = scale_into_caps(sc, geo, *rank_one_recovery(Bw, Aw, geo.h_u),
-                               sensing_security=sensing_security)
-        good = slot_feasible(sc, rho, b, A, sensing_security=sensing_security) & ~failed
+        b, A = scale_into_caps(sc, self.geo, *rank_one_recovery(Bw, Aw, self.geo.h_u),
+                               sensing_security=ss)
+        good = slot_feasible(sc, self.rho, b, A, sensing_security=ss) & ~failed
         if not np.all(good):
             # (P3) separates over the slots: a slot whose solution fails the re-check (solver
             # inaccuracy, e.g. where (13c) with (13d) barely holds) keeps its last verified
@@ -935,54 +871,68 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
             if best is not None:
                 b[bad], A[bad] = best[1][bad], best[2][bad]
             else:
-                rb, rA, rok = robust_slots(sc, geo, bad, filled,
-                                           sensing_security=sensing_security,
-                                           use_subspace=use_subspace, solver=solver,
-                                           solver_options=solver_options)
+                rb, rA, rok = robust_slots(sc, self.geo, bad, self.filled,
+                                           sensing_security=ss,
+                                           use_subspace=self.use_subspace, solver=self.solver,
+                                           solver_options=self.solver_options)
                 b[bad], A[bad] = rb, rA
-            kept += len(bad)
-        f, ok = evaluate(b, A)
-        history.append(f)
-        if ok and (best is None or f > best[0]):
-            best = (f, b, A)
-        if not ok:  # solver inaccuracy: keep the best verified point and stop
-            status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
-            message = "SDP solution failed the feasibility re-check"
-            if best is None:
-                bad = np.flatnonzero(~slot_feasible(sc, rho, b, A,
-                                                    sensing_security=sensing_security)) + 1
-                explained = infeasibility_message(sc, rho, sensing_security)
-                status, message = ((Status.INFEASIBLE, explained) if explained is not None
-                                   else (status, f"{message} at slots {bad.tolist()[:8]}"))
-            break
-        b_l, A_l = b, A
-        if abs(f - f_prev) <= float(opts["tolerance"]) * max(1.0, abs(f)):
-            status = Status.CONVERGED
-            break
-        f_prev = f
-    else:
-        status = Status.ITERATION_LIMIT
-    elapsed = time.perf_counter() - t0
-    notes = [message] if message else []
-    if split:
-        notes.append(f"{split} {N}-slot subproblem(s) failed and were solved slot by slot")
-    if retried:
-        notes.append(f"{retried.total()} slot subproblem(s) retried on their own ("
-                     + ", ".join(f"{k} {what}" for what, k in sorted(retried.items())) + ")")
-    if exchanges:
-        notes.append(f"{exchanges} exchange round(s) on the error disks")
-    if kept:
-        notes.append(f"{kept} slot solution(s) failed the re-check and were replaced")
-    message = "; ".join(notes)
-    if best is None:
-        zeros = (np.zeros((N, M), complex), np.zeros((N, M, M), complex))
-        f, _ = evaluate(*zeros)
-        return BeamformingResult(zeros[0], zeros[1], f, False,
-                                 status if status is not Status.CONVERGED else Status.FAILED,
-                                 iterations, history, elapsed, solver_time,
-                                 message or "no feasible beamforming found")
-    return BeamformingResult(best[1], best[2], best[0], True, status, iterations, history,
-                             elapsed, solver_time, message)
+            self.kept += len(bad)
+        return b, A
+
+    def failed_subproblem(self, st: Status, best: tuple[float, np.ndarray, np.ndarray] | None
+                          ) -> tuple[Status, str]:
+        """Status and message when a subproblem found no solution."""
+        status, message = st, f"SDP subproblem {st.value}"
+        if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
+            # a conic solver may stall instead of certifying infeasibility: explain
+            # with the closed-form per-slot test when it finds the culprit slots
+            explained = infeasibility_message(self.sc, self.rho, self.sensing_security)
+            if explained is not None:
+                status, message = Status.INFEASIBLE, explained
+        return status, message
+
+    def failed_recheck(self, b: np.ndarray, A: np.ndarray,
+                       best: tuple[float, np.ndarray, np.ndarray] | None
+                       ) -> tuple[Status, str]:
+        """Status and message when a recovered design fails the feasibility re-check."""
+        status = Status.SOLVER_ERROR if best is None else Status.ACCEPTABLE
+        message = "SDP solution failed the feasibility re-check"
+        if best is None:
+            bad = np.flatnonzero(~slot_feasible(self.sc, self.rho, b, A,
+                                                sensing_security=self.sensing_security)) + 1
+            explained = infeasibility_message(self.sc, self.rho, self.sensing_security)
+            status, message = ((Status.INFEASIBLE, explained) if explained is not None
+                               else (status, f"{message} at slots {bad.tolist()[:8]}"))
+        return status, message
+
+    # ---- stats
+    def result(self, best: tuple[float, np.ndarray, np.ndarray] | None, status: Status,
+               message: str, iterations: int, history: list[float], elapsed: float
+               ) -> BeamformingResult:
+        """The step's result, its message with the notes of the fallbacks taken."""
+        N = self.N
+        notes = [message] if message else []
+        if self.split:
+            notes.append(f"{self.split} {N}-slot subproblem(s) failed and were solved slot "
+                         "by slot")
+        if self.retried:
+            notes.append(f"{self.retried.total()} slot subproblem(s) retried on their own ("
+                         + ", ".join(f"{k} {what}" for what, k in sorted(self.retried.items()))
+                         + ")")
+        if self.exchanges:
+            notes.append(f"{self.exchanges} exchange round(s) on the error disks")
+        if self.kept:
+            notes.append(f"{self.kept} slot solution(s) failed the re-check and were replaced")
+        message = "; ".join(notes)
+        if best is None:
+            zeros = self.zeros()
+            f, _ = self.evaluate(*zeros)
+            return BeamformingResult(zeros[0], zeros[1], f, False,
+                                     status if status is not Status.CONVERGED
+                                     else Status.FAILED, iterations, history, elapsed,
+                                     self.solver_time, message or "no feasible beamforming found")
+        return BeamformingResult(best[1], best[2], best[0], True, status, iterations, history,
+                                 elapsed, self.solver_time, message)
 
 
 def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
@@ -992,7 +942,7 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     None when the closed-form test of `nlp_isac.steps.closed_forms.max_target_gain_w` finds
     every slot feasible (for several nodes or disks it is a necessary condition only).
     """
-    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
+    geo = secrecy.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)

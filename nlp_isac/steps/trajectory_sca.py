@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import functools
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,11 +35,12 @@ import casadi as ca
 import cvxpy as cp
 import numpy as np
 
+from nlp_isac.backends import conic
+from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
-from nlp_isac.steps.sdr import FEAS_MARGIN
+from nlp_isac.model import secrecy
 from nlp_isac.symbolic import graphs as cm
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
@@ -49,10 +49,6 @@ from nlp_isac.symbolic import graphs as cm
 #: results stay bit for bit what they were; the AO amplifies round-off differences of the
 #: gradients to ~1e-4 bps/Hz over its outer iterations), CasADi otherwise.
 GRADIENT_SOURCES = ("auto", "casadi", "paper")
-
-#: Defaults of the step's options (from `nlp_isac.core.options.TrajectoryScaOptions`; ``gradients``
-#: one of `GRADIENT_SOURCES`).
-DEFAULT_OPTIONS: dict[str, Any] = TrajectoryScaOptions().to_dict()
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 
@@ -142,21 +138,21 @@ def paper_gradients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray)
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
     nr = sc.noise_w / sc.beta0
-    E = model.covariance(b, A)
+    E = secrecy.covariance(b, A)
     out: dict[str, Any] = {}
     grads = {}
     for o, node in (("u", sc.user_m), ("e", sc.eavesdroppers[0])):
         rel = rho - np.asarray(node)
-        d = model.distance_m(rho, node, D)
+        d = secrecy.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
         xi, s_xi = _eta_terms(A, d, D, nr)
         iota = 2.0 * nr + s_eta
         vsig = 2.0 * nr + s_xi
-        grads[o] = (model.LOG2E * (iota / eta - vsig / xi))[:, None] * rel
+        grads[o] = (secrecy.LOG2E * (iota / eta - vsig / xi))[:, None] * rel
         out[f"eta_{o}"], out[f"xi_{o}"] = eta, xi
     for node, name in ((sc.targets[0], "target"), (sc.eavesdroppers[0], "eavesdropper")):
         rel = rho - np.asarray(node)
-        d = model.distance_m(rho, node, D)
+        d = secrecy.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
         Xi = eta - nr * d**2
         tau = s_eta[:, None] * rel
@@ -253,18 +249,19 @@ def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_s
     is the worst case."""
 
     def accept(rho: np.ndarray) -> tuple[float, bool]:
-        mg = model.margins(sc, rho, b, A)
+        mg = secrecy.margins(sc, rho, b, A)
         worst = [mg.target.min(), mg.speed.min(), mg.endpoints, mg.energy]
         if sensing_security:
             worst.append(mg.eavesdropper.min())
         ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)
-        return model.average_secrecy_rate(sc, rho, b, A), ok
+        return secrecy.average_secrecy_rate(sc, rho, b, A), ok
 
     return accept
 
 
 def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                            sensing_security: bool = True, options: dict[str, Any] | None = None,
+                            sensing_security: bool = True,
+                            options: TrajectoryScaOptions | None = None,
                             accept: Accept | None = None) -> TrajectoryResult:
     """Solve (P4) by the paper's trust-region SCA (P5.l), beams fixed.
 
@@ -276,8 +273,8 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
         Fixed beams (their linearization drives the steps).
     sensing_security : bool
         Keep (23b).
-    options : dict, optional
-        See `DEFAULT_OPTIONS`.
+    options : TrajectoryScaOptions, optional
+        The step's options (default: `TrajectoryScaOptions()`).
     accept : callable, optional
         ``accept(rho) -> (objective, feasible)`` judging a candidate; default: the true (P4)
         objective and constraints with the beams fixed. The MRT baseline passes one whose
@@ -288,13 +285,13 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     TrajectoryResult
         Never worse than ``rho0`` (rejected steps leave it unchanged).
     """
-    opts = {**DEFAULT_OPTIONS, **(options or {})}
+    opts = options if options is not None else TrajectoryScaOptions()
     t_start = time.perf_counter()
     N, V = sc.slots, sc.v_step_m
     rho = np.array(rho0, dtype=float)
     if accept is None:
         accept = fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
-                                     tol=float(opts["feasibility_tol"]))
+                                     tol=float(opts.feasibility_tol))
     f, _ = accept(rho)
     history = [f]
     if N <= 2:
@@ -302,58 +299,36 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                                 time.perf_counter() - t_start)
     n_t, n_e = sc.n_targets, sc.n_eavesdroppers
     prob = trust_region_problem(N, sensing_security, n_t, n_e)
-    source = str(opts["gradients"])
-    if source not in GRADIENT_SOURCES:
-        raise ValueError(f"options['gradients'] must be one of {GRADIENT_SOURCES}, "
-                         f"got {source!r}")
-    if source == "auto":
-        source = "paper" if n_t == 1 and n_e == 1 else "casadi"
-    if source == "paper" and (n_t > 1 or n_e > 1):
-        raise ValueError("options['gradients'] = 'paper' needs one target and one "
-                         "eavesdropper (the paper's formulas); use 'casadi'")
-    psi = float(opts["initial_radius_m"] or V)
-    psi_max = float(opts["max_radius_m"] or 4.0 * V)
-    psi_min = float(opts["min_radius_m"])
-    small = 0
-    status = Status.ITERATION_LIMIT
-    message = ""
-    iterations = 0
-    solver = {"clarabel": "CLARABEL", "scs": "SCS"}[str(opts["solver"]).lower()]
+    source = gradient_source(str(opts.gradients), n_t, n_e)
+    psi = float(opts.initial_radius_m or V)
+    psi_max, psi_min = float(opts.max_radius_m or 4.0 * V), float(opts.min_radius_m)
+    small = iterations = 0
+    status, message = Status.ITERATION_LIMIT, ""
+    solver = str(opts.solver).lower()
     linearized_at: np.ndarray | None = None
-    for _ in range(int(opts["max_iterations"])):
+    for _ in range(int(opts.max_iterations)):
         if linearized_at is None or not np.array_equal(linearized_at, rho):
             _load(prob, sc, rho, b, A, sensing_security, source)
             linearized_at = rho.copy()
         prob.radius.value = psi / V
         iterations += 1
-        try:
-            with warnings.catch_warnings():  # inaccuracy is reported through the status
-                warnings.simplefilter("ignore", UserWarning)
-                prob.problem.solve(solver=solver, warm_start=False)  # deterministic
-        except cp.error.SolverError:
-            status, message = Status.SOLVER_ERROR, "trajectory SOCP solver error"
+        out = conic.solve(prob.problem, solver, {"warm_start": False})  # deterministic
+        if not out.solved:
+            status, message = Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"
             break
-        if prob.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            status, message = Status.SOLVER_ERROR, f"trajectory SOCP {prob.problem.status}"
-            break
-        z = prob.z.value
         predicted = prob.predicted()
         if predicted <= 1e-12 * max(1.0, abs(f)):
             status, message = Status.CONVERGED, "no predicted improvement"
             break
         cand = rho.copy()
-        cand[1:-1] += V * z
+        cand[1:-1] += V * prob.z.value
         fc, ok = accept(cand)
         if ok and fc > f:
-            ratio = (fc - f) / predicted
-            gain = fc - f
+            ratio, gain = (fc - f) / predicted, fc - f
             rho, f = cand, fc
             history.append(f)
-            if ratio > 0.75:
-                psi = min(2.0 * psi, psi_max)
-            elif ratio < 0.25:
-                psi *= 0.5
-            small = small + 1 if gain < float(opts["tolerance"]) * max(1.0, abs(f)) else 0
+            psi = _resized(psi, ratio, psi_max)
+            small = small + 1 if gain < float(opts.tolerance) * max(1.0, abs(f)) else 0
             if small >= 3:
                 status, message = Status.CONVERGED, "improvement below tolerance"
                 break
@@ -364,6 +339,30 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
             break
     return TrajectoryResult(rho, f, iterations, status, history, time.perf_counter() - t_start,
                             message)
+
+
+def _resized(psi: float, ratio: float, psi_max: float) -> float:
+    """The trust radius after an accepted step that achieved ``ratio`` of its predicted
+    gain: doubled (up to ``psi_max``) above 3/4, halved below 1/4."""
+    if ratio > 0.75:
+        return min(2.0 * psi, psi_max)
+    if ratio < 0.25:
+        return psi * 0.5
+    return psi
+
+
+def gradient_source(source: str, targets: int, eavesdroppers: int) -> str:
+    """The gradients the step uses (``"casadi"`` or ``"paper"``) for option ``gradients``
+    (one of `GRADIENT_SOURCES`) and the scenario's node counts."""
+    if source not in GRADIENT_SOURCES:
+        raise ValueError(f"options['gradients'] must be one of {GRADIENT_SOURCES}, "
+                         f"got {source!r}")
+    if source == "auto":
+        source = "paper" if targets == 1 and eavesdroppers == 1 else "casadi"
+    if source == "paper" and (targets > 1 or eavesdroppers > 1):
+        raise ValueError("options['gradients'] = 'paper' needs one target and one "
+                         "eavesdropper (the paper's formulas); use 'casadi'")
+    return source
 
 
 @functools.lru_cache(maxsize=16)

@@ -1,77 +1,15 @@
 """An upper bound of (P1): cell bounds of F* and a DP over cells (branch and bound).
 
-Several targets and eavesdroppers, error disks (why one eavesdropper suffices)
-------------------------------------------------------------------------------
-Every cell bound below keeps *one* eavesdropper j at *one* chosen point of its disk per UAV
-position (`ChosenEavesdropper`) and drops every target floor. That is a relaxation of the
-worst-case (P2): the worst over all eavesdroppers and all disk points is at least that one
-eavesdropper's rate at that point (``R_u - max_j R_e,j <= R_u - R_e,j(e(rho))``), the cap
-(13d) must hold at every disk point (so at the chosen one), and dropping constraints can only
-raise the maximum. Each eavesdropper gives a bound; the smallest is kept (`cell_bounds`).
-
-Cell bound (phase-aligned transport; proof)
--------------------------------------------
-Keep one eavesdropper at its chosen point and drop the floors (above). What is left of (P2)
-depends on the UAV position through five scalars: the user's gain ``g_u = beta0 / (sigma^2
-d_u^2)``, the eavesdropper's gain ``g_e`` and cap ``Gamma_e d_e^2``, and the pair of steering
-vectors ``Phi_u, Phi_e`` (norm ``sqrt(M)``) through their Gram matrix only (the problem is
-invariant under unitary maps of C^M, which keep traces and quadratic forms). Multiplying
-``Phi_e`` by a unit phase changes none of its quadratic forms, so take
-``Phi_u^H Phi_e = M c`` real, ``c = |D(c_e - c_u)| / M`` with ``D(x) = sum_m exp(j pi m x)``
-(a Dirichlet kernel of the difference of the direction cosines ``c_o = D / d_o``). The Gram
-matrix is then ``G(c) = M [[1, c], [c, 1]]``: every such matrix has the eigenvectors
-``(1, +-1)`` and eigenvalues ``M (1 +- c)``.
-
-Transport. Let ``Phi0`` be a pair with cosine ``c0`` and ``G0 = G(c0)`` (invertible for
-``c0 < 1``). ``T^H = Phi G0^{-1} Phi0^H`` maps ``Phi0`` to ``Phi``, so every design X for the
-pair ``Phi`` gives ``X0 = T X T^H`` for the pair ``Phi0`` with the same four quadratic forms,
-``X0 >= 0``, ``B0 = T B T^H <= E0`` (congruence keeps the order), and ``tr X0 <= ||T||^2
-tr X``, ``||T||^2 = lambda_max(G0^{-1} G(c)) = max((1 + c) / (1 + c0), (1 - c) / (1 - c0))``
-(the common eigenbasis). Over a cell ``c`` lies in ``[c_lo, c_hi]`` (`cosine_range`:
-rigorous), so with ``kappa = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``
-(`aligned_transport`: the c0 that minimizes it) every design anywhere in the cell is
-carried to a design of the reference pair with power ``kappa P_max``. The scalars of (P2)
-move monotonically with the distances: the user's gain raises the objective, the
-eavesdropper's lowers it (``(1 + g a) / (1 + g e)`` with ``a <= e`` decreases in g), the cap
-``Gamma_e d_e^2`` relaxes at the largest distance. Hence
-
-    sup_{rho in C} F*(rho) <= F*_relaxed
-
-with the reference pair, power ``kappa P_max``, the user's gain at ``d_u,min``, the
-eavesdropper's gain and cap at the largest chosen distance (`ChosenEavesdropper.d_max`) and
-no floor, solved by the same certified t-search (`position.certified_optimum`, upper side)
-with the constraints relaxed by the verifier's tolerance. The bound holds on the
-equidistance line too (``c = 1`` is the pair's most aligned case, ``kappa`` stays finite for
-``c0 < 1``; ``c_lo = c_hi = 1`` gives ``c0 = 1`` and ``kappa = 1``: no transport is needed).
-Near that line the user's and the eavesdropper's vectors are nearly parallel (``c`` close
-to 1 over most of the paper's region, since the vertical ULA sees only distances), where
-``1 - c`` and so F* are very sensitive to position: the cosine's range, not kappa, is what
-makes a cell's bound loose there.
-
-``log2(1 + g^2 M P_max / d_u,min^2)`` (the user's rate with all power on it, SINR_e >= 0)
-is kept as a fallback.
-
-The DP over cells
------------------
-Slot n's cells must lie within ``(n-1) V_max`` of rho_I and ``(N-n) V_max`` of rho_F; cells
-of consecutive slots are linked when the distance between the squares is at most V_max. Every
-flyable trajectory visits one cell per slot along links, so the best linked sequence of cell
-bounds (plus the exact bounds at rho_I and rho_F) bounds N times (P1). A cell through which no
-linked sequence beats the incumbent design *at slot n* can be dropped from slot n (every
-trajectory there is worth at most the incumbent), for good: splitting only lowers bounds and
-removes links. So each cell carries the slots at which it still matters, and only consecutive
-slots' live cells are linked: the work follows the tube of near-optimal sequences slot by
-slot. The cells on near-optimal sequences are split in four (branch and bound), each child
-keeping its parent's live slots and the smaller of its own and its parent's bound.
-
-What keeps the bound above the value: each cell's bound exceeds F* inside it (O(side)), and
-the links let a sequence of cells of side s fly up to ``V_max + sqrt(2) s`` per slot; the
-paper's trajectories fly at full speed in every slot, where speed is worth much
-(`scripts/bench_global.py --speed` measures what a faster UAV gains). The second slack needs
-no new cell bound: the last step of the branch and bound paints the cells' bounds on pixels
-much smaller than the cells and runs the DP over pixels (`pixels.pixel_bound`), whose links
-let a sequence fly only ``V_max + sqrt(2) p`` per slot, on the finest pixels that a share of
-the budget (`PIXEL_SHARE`) affords.
+`cell_bounds` bounds F* over square cells of UAV positions: one eavesdropper kept at one
+chosen point of its disk (`ChosenEavesdropper`), the floors dropped, and every design in the
+cell carried to a reference pair of steering vectors by a phase-aligned transport that costs
+at most ``kappa P_max`` of power (`aligned_transport`, over the cell's rigorous cosine range
+`cosine_range`); the bound is the certified t-search of that relaxed problem
+(`nlp_isac.methods.globalopt.position.certified_optimum`). `cell_dp` links cells of
+consecutive slots at most V_max apart and returns the best linked sequence of bounds, an
+upper bound of N times (P1); `branch_and_bound` splits the cells on near-optimal sequences
+and ends with the pixel DP (`nlp_isac.methods.globalopt.pixels`). The proofs:
+``docs/design/proofs.md``.
 """
 
 from __future__ import annotations
@@ -241,7 +179,7 @@ def cosine_range(M: int, d_lo: np.ndarray, d_hi: np.ndarray, *, samples: int = 3
 
 def aligned_transport(c_lo: np.ndarray, c_hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Reference cosine ``c0`` and power factor ``kappa`` of the transport of a cell whose
-    steering-vector cosine lies in ``[c_lo, c_hi]``, (C,) each (module docstring).
+    steering-vector cosine lies in ``[c_lo, c_hi]``, (C,) each (``docs/design/proofs.md``).
 
     ``kappa(c0) = max((1 + c_hi) / (1 + c0), (1 - c_lo) / (1 - c0))``: the first term
     decreases and the second increases in c0, so the smallest kappa is where they are equal,
@@ -295,7 +233,7 @@ def cell_bounds(sc: Scenario, centre: np.ndarray, half: np.ndarray, *, sensing_s
     """Sound upper bounds of F* over square cells, (C,) bps/Hz; and the SDPs solved.
 
     The smallest of: `crude_bound`; per eavesdropper j, the phase-aligned {Phi_u, Phi_e}
-    transport (module docstring) with eavesdropper j alone at its `ChosenEavesdropper`
+    transport (``docs/design/proofs.md``) with eavesdropper j alone at its `ChosenEavesdropper`
     point. Each is a bound of the worst-case F*: the worst over every eavesdropper and disk
     is at least eavesdropper j's rate at one point of its disk (``R_u - max_j R_e,j <=
     R_u - R_e,j``), keeping only j's cap at that point and dropping the floors removes
@@ -463,6 +401,80 @@ def _pixel_level(sc: Scenario, cells: CellSet, masks: np.ndarray, cell_m: float,
     return float(sides[fits[-1]]), float(need[fits[-1]])
 
 
+def _initial_cells(sc: Scenario, h: float, *, sensing_security: bool, rel_tol: float
+                   ) -> tuple[CellSet, int]:
+    """The cells of side h anchored at rho_I that are reachable at some interior slot
+    (within the ellipse of the distance sum), with their bounds; and the SDPs solved."""
+    N = sc.slots
+    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
+    centre0 = 0.5 * (start + end)
+    a = 0.5 * sc.max_path_m + h
+    xs = start[0] + h * np.arange(-np.ceil((start[0] - centre0[0] + a) / h),
+                                  np.ceil((centre0[0] + a - start[0]) / h) + 1)
+    ys = start[1] + h * np.arange(-np.ceil((start[1] - centre0[1] + a) / h),
+                                  np.ceil((centre0[1] + a - start[1]) / h) + 1)
+    gx, gy = np.meshgrid(xs, ys)
+    centre = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    half = np.full(len(centre), h / 2.0)
+    probe = CellSet(centre, half, np.zeros(len(centre)))
+    keep = _slot_masks(sc, probe)[1:N - 1].any(axis=0)
+    centre, half = centre[keep], half[keep]
+    upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
+                              rel_tol=rel_tol)
+    return CellSet(centre, half, upper), sdps
+
+
+def _cells_to_split(cells: CellSet, through_n: np.ndarray, alive: np.ndarray,
+                    path: np.ndarray | list[int], cut: float, n_split: int) -> np.ndarray:
+    """The cells (indices into the alive ones) to split: the best sequence's own cells
+    (only splitting them can lower the bound) and, largest first (their bounds are the
+    loosest), then by value, up to ``n_split`` of those that can carry a sequence above
+    ``cut`` (the midpoint between the best one and the incumbent)."""
+    through = np.max(through_n[:, alive], axis=0)
+    path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
+    cand = np.flatnonzero(through >= cut)
+    if len(cand) == 0:
+        cand = np.array([int(np.argmax(through))])
+    order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
+    return np.unique(np.concatenate([path, order[:n_split]]))
+
+
+def _live(cells: CellSet, slots: np.ndarray) -> tuple[CellSet, np.ndarray, np.ndarray]:
+    """The cells that still matter at some slot, with their live slots, and the mask.
+
+    ``slots`` (N, C): where a sequence through the cell can still beat the incumbent; a cell
+    stops mattering at a slot for good (splitting only lowers bounds and removes links), and a
+    cell that matters at no slot is dropped."""
+    alive = slots.any(axis=0)
+    live = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
+    return live, slots[:, alive], alive
+
+
+def _split_and_bound(sc: Scenario, cells: CellSet, slots: np.ndarray, which: np.ndarray, *,
+                     sensing_security: bool, rel_tol: float
+                     ) -> tuple[CellSet, np.ndarray, int, int]:
+    """Split the cells ``which`` in four; each child keeps its parent's live slots and the
+    smaller of its own and its parent's bound: (cells, slots, SDPs, new cells)."""
+    cells, idx, origin = split(cells, which)
+    slots = slots[:, origin]
+    up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
+                        sensing_security=sensing_security, rel_tol=rel_tol)
+    cells.upper[idx] = np.minimum(up, cells.upper[idx])
+    return cells, slots, k, len(idx)
+
+
+def _pixel_pass(sc: Scenario, cells: CellSet, masks: np.ndarray, h: float, *,
+                origin: np.ndarray, budget: float) -> tuple[float | None, float | None]:
+    """The cell bounds on the finest pixels that ``budget`` seconds afford (at least the
+    reserved pixels, should the splitting have overrun the deadline): the pixel DP's total
+    and the pixel side, or (None, None) when it did not run."""
+    p, need = _pixel_level(sc, cells, masks, h, budget)
+    px = None if p is None else pixel_bound(
+        sc, cells.centre, cells.half, cells.upper, masks, origin=origin,
+        pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
+    return (None, None) if px is None else (px, p)
+
+
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
                      deadline: float, max_split: int = 400,
@@ -481,40 +493,18 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
 
     Returns
     -------
-    dict with ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
-    ``sdps``, ``rounds``, ``history`` (bound per round, the pixel DP's last), ``pixel_m``
-    (the pixel DP's pixel side, m; None if it did not run), ``cell_bound`` (the last cell
-    DP's bound).
+    dict: ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
+    ``sdps``, ``rounds``, ``history`` (per round, the pixel DP's last), ``pixel_m`` (None:
+    it did not run), ``cell_bound`` (the last cell DP's), ``initial_cells_s``, ``min_cell_m``.
     """
-    N = sc.slots
-    start, end = np.asarray(sc.start_m), np.asarray(sc.end_m)
-    h = float(cell_m)
-    t_start = time.perf_counter()
-    centre0 = 0.5 * (start + end)
-    a = 0.5 * sc.max_path_m + h
-    xs = start[0] + h * np.arange(-np.ceil((start[0] - centre0[0] + a) / h),
-                                  np.ceil((centre0[0] + a - start[0]) / h) + 1)
-    ys = start[1] + h * np.arange(-np.ceil((start[1] - centre0[1] + a) / h),
-                                  np.ceil((centre0[1] + a - start[1]) / h) + 1)
-    gx, gy = np.meshgrid(xs, ys)
-    centre = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    half = np.full(len(centre), h / 2.0)
-    # keep cells reachable at some interior slot: within the ellipse (distance sum)
-    probe = CellSet(centre, half, np.zeros(len(centre)))
-    masks = _slot_masks(sc, probe)
-    keep = masks[1:N - 1].any(axis=0)
-    centre, half = centre[keep], half[keep]
-    upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
-                              rel_tol=rel_tol)
-    cells = CellSet(centre, half, upper)
-    t_first = time.perf_counter() - t_start
-    evaluated = len(half)
+    N, start, h, t_start = sc.slots, np.asarray(sc.start_m), float(cell_m), time.perf_counter()
+    # ---- start: the cells of side h over the reachable region, with their bounds
+    cells, sdps = _initial_cells(sc, h, sensing_security=sensing_security, rel_tol=rel_tol)
+    t_first, evaluated = time.perf_counter() - t_start, len(cells.half)
     history: list[float] = []
-    rounds = 0
-    bound = math.inf
-    complete = False
-    slots = _slot_masks(sc, cells)                     # (N, C): where each cell may matter
-    reserve = 0.0                                      # seconds kept for the pixel DP
+    rounds, bound, complete = 0, math.inf, False
+    # where each cell may matter (N, C); the seconds kept for the pixel DP
+    slots, reserve = _slot_masks(sc, cells), 0.0
     while True:
         total, through_n, path = cell_dp(sc, cells, slots)
         bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
@@ -524,13 +514,8 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
             complete = True
             break
-        # a cell stops mattering at a slot once no sequence through it there can beat the
-        # incumbent (for good: splitting only lowers bounds and removes links); a cell that
-        # matters at no slot is dropped
-        slots = through_n + end_bounds > incumbent * N * (1.0 + 1e-12)
-        alive = slots.any(axis=0)
-        cells = CellSet(cells.centre[alive], cells.half[alive], cells.upper[alive])
-        slots = slots[:, alive]
+        cells, slots, alive = _live(cells, through_n + end_bounds
+                                    > incumbent * N * (1.0 + 1e-12))
         if len(cells.half) == 0:
             bound, complete = incumbent, True
             history.append(bound)
@@ -542,48 +527,30 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         now = time.perf_counter()
         if now >= deadline - reserve:
             break
-        through = np.max(through_n[:, alive], axis=0)
-        path = (np.cumsum(alive) - 1)[np.asarray(path, int)[alive[path]]]
-        # split the best sequence's cells and those that can carry a sequence above the
-        # midpoint between the best one and the incumbent, the largest first (their bounds
-        # are the loosest), then by value
-        left_s = deadline - reserve - now
+        # as many splits as the time left affords at the cost per cell so far
         per_cell = (time.perf_counter() - t_start) / max(evaluated, 1)
-        n_split = int(min(max_split, max(1, left_s / (4.0 * per_cell))))
-        cut = total - 0.5 * (total + end_bounds - incumbent * N)
-        cand = np.flatnonzero(through >= cut)
-        if len(cand) == 0:
-            cand = np.array([int(np.argmax(through))])
-        order = cand[np.lexsort((-through[cand], -cells.half[cand]))]
-        # the best sequence's own cells always: only splitting them can lower the bound
-        which = np.unique(np.concatenate([path, order[:n_split]]))
-        cells, idx, origin = split(cells, which)
-        slots = slots[:, origin]
-        up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
-                            sensing_security=sensing_security, rel_tol=rel_tol)
-        sdps += k
-        evaluated += len(idx)
-        cells.upper[idx] = np.minimum(up, cells.upper[idx])
-        rounds += 1
+        n_split = int(min(max_split, max(1, (deadline - reserve - now) / (4.0 * per_cell))))
+        which = _cells_to_split(cells, through_n, alive, path, total - 0.5 * (
+            total + end_bounds - incumbent * N), n_split)
+        cells, slots, k, n_new = _split_and_bound(sc, cells, slots, which,
+                                                  sensing_security=sensing_security,
+                                                  rel_tol=rel_tol)
+        sdps, evaluated, rounds = sdps + k, evaluated + n_new, rounds + 1
+    # ---- the pixel DP over the last cells
     pixel_m, cell_bound = None, bound
     if not complete and len(cells.half):
-        # the cell bounds on the finest pixels the time left affords: tighter links
-        # (at least the reserved pixels, should the splitting have overrun the deadline)
-        masks = _slot_masks(sc, cells) & slots
-        p, need = _pixel_level(sc, cells, masks, h, max(deadline - time.perf_counter(), reserve))
-        px = None if p is None else pixel_bound(
-            sc, cells.centre, cells.half, cells.upper, masks, origin=start - h / 2.0,
-            pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
-        if px is not None:
-            pixel_m = p
-            px_bound = max(incumbent, (px + end_bounds) / N) if np.isfinite(px) else incumbent
-            if px_bound < bound:
-                bound = px_bound
-                history.append(bound)
-                complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
+        px, pixel_m = _pixel_pass(sc, cells, _slot_masks(sc, cells) & slots, h,
+                                  origin=start - h / 2.0,
+                                  budget=max(deadline - time.perf_counter(), reserve))
+        px_bound = (None if px is None else max(incumbent, (px + end_bounds) / N)
+                    if np.isfinite(px) else incumbent)
+        if px_bound is not None and px_bound < bound:
+            bound = px_bound
+            history.append(bound)
+            complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
+    # ---- stats
     return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
-            "pixel_m": pixel_m, "cell_bound": float(cell_bound),
-            "initial_cells_s": t_first,
+            "pixel_m": pixel_m, "cell_bound": float(cell_bound), "initial_cells_s": t_first,
             "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
             "history": [float(v) for v in history],
             "min_cell_m": float(2.0 * np.min(cells.half)) if len(cells.half) else 0.0}

@@ -7,38 +7,27 @@ F* (`nlp_isac.methods.globalopt.position`). Per scheme:
 ``straight_flight``
     The certified F* at every slot of the straight line: value and bound per slot.
 ``proposed``, ``no_sensing_security``
-    1. F* on a raster of the reachable region (spacing ``grid_spacing_m``), interpolated to a
-       fine raster (``raster_spacing_m``) on which a DP (`nlp_isac.methods.globalopt.dp`) finds the
-       best flyable raster path under (1), (2);
-    2. the map is recomputed on a finer raster in a band around that path and the DP rerun;
-    3. the path, with the certified per-slot designs, is polished by the joint NLP
+    1. F* on a raster (``grid_spacing_m``) interpolated to a fine one (``raster_spacing_m``),
+       recomputed in a band around the DP path (`nlp_isac.methods.globalopt.dp`), DP rerun;
+    2. the path, with the certified per-slot designs, is polished by the joint NLP
        (``joint_nlp``, warm-started from it; also from a verified ``warm_start``);
-    4. the beamforming of the polished trajectory is re-solved per slot to its certified
+    3. the beamforming of the polished trajectory is re-solved per slot to its certified
        optimum (a slot keeps the better of the NLP's and the certified design).
-
-    The upper bound is the cell DP of `nlp_isac.methods.globalopt.cells`, refined until the gap is
-    within ``gap_tol`` or the time limit.
+    The upper bound: the cell DP of `nlp_isac.methods.globalopt.cells`, refined until the
+    gap is within ``gap_tol`` or the time limit.
 ``mrt``
     The MRT design has a closed form at each position (`nlp_isac.steps.closed_forms.mrt_design`):
     the DP runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
     design is feasible for (P1)), so its gap only says how far MRT is from the best design.
 
-Several targets and eavesdroppers, error disks
-    F* is the per-position problem with every target's floor and every eavesdropper's cap
-    and rate (`nlp_isac.methods.globalopt.position`). With error disks the t-search imposes the caps
-    and rate terms at sampled distances of each disk: a relaxation, so its upper values (and
-    the map, the end points' and straight flight's bounds) remain bounds; its designs are
-    made to hold on the whole disk by an exchange of worst distances (`per_slot_optimum`)
-    and polished by the joint NLP, which supports disks itself. The cell bounds keep one
-    eavesdropper at a time (`nlp_isac.methods.globalopt.cells`). The energy budget is not supported:
-    the method declares no ``energy_budget`` feature, so such a scenario is refused before
-    any solve (`nlp_isac.methods.registry`).
+With several nodes or error disks F* keeps every floor, cap and rate (disks at sampled
+distances: a relaxation, its designs made to hold on the whole disk by an exchange,
+`per_slot_optimum`); the energy budget is not supported (no ``energy_budget`` feature).
 
-Every result goes through the verifier (`nlp_isac.methods.api.solve`). ``Result.stats`` adds
-``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (the bound rests only on the proofs
-in the docstrings here; False where a step could not be completed), ``gap_tol``, the cells and
-positions evaluated. The status is ``converged`` when the gap is within ``gap_tol`` (relative),
-``iteration_limit`` when the time limit stopped the refinement.
+``Result.stats`` adds ``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (False
+where a step of the bound could not be completed; the proofs: ``docs/design/proofs.md``),
+``gap_tol``, the cells and positions evaluated; ``converged`` when the gap is within
+``gap_tol`` (relative), ``iteration_limit`` when the time limit stopped the refinement.
 """
 
 from __future__ import annotations
@@ -46,13 +35,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 
 from nlp_isac.core import options as opt
+from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
@@ -69,11 +59,9 @@ from nlp_isac.methods.globalopt.position import (
     position_designs,
 )
 from nlp_isac.methods.registry import Progress, methods, run_method
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import uncertainty
+from nlp_isac.model import secrecy, uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
-from nlp_isac.steps.sdr import FEAS_MARGIN
 
 __all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
            "solve_global", "value_map"]
@@ -183,8 +171,9 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     The designs solve (P2) with its constraints tightened by `FEAS_MARGIN` (so that they pass
     the verifier). With error disks the t-search runs on sampled distances (a relaxation,
     `nlp_isac.methods.globalopt.position`), so its designs are checked over the whole interval
-    (`nlp_isac.model.uncertainty.worst_case` through `model.margins` and `model.secrecy_rate`) and
-    the exchange `_disk_exchange` adds each slot's worst distances as rows until they pass;
+    (`nlp_isac.model.uncertainty.worst_case` through `secrecy.margins` and
+    `secrecy.secrecy_rate`) and the exchange `_disk_exchange` adds each slot's worst
+    distances as rows until they pass;
     ``lower`` is then the design's worst-case rate (``-inf`` where no design passed). With
     ``bound=True`` ``upper`` bounds (P2) with its constraints *relaxed* by the verifier's
     tolerance instead (one more t-search), so that no design the verifier accepts exceeds
@@ -242,7 +231,7 @@ def _target_rows(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     if len(disks) == 0:
         return None
     d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
-    nd = model.nodes(sc, rho)
+    nd = secrecy.nodes(sc, rho)
     d_t = nd.d[nd.targets]                                                 # (T, N)
     d = np.clip(d_t[:, None, :], d_min[disks][None], d_max[disks][None])   # (T, J', N)
     j = np.broadcast_to(disks[None, :, None], d.shape)
@@ -255,7 +244,7 @@ def _meeting_caps(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     only with the cap met with equality at that distance, inside the interval: there the
     scaled cap is stationary (`position_data`'s ``stationary`` rows)."""
     d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
-    nd = model.nodes(sc, rho)
+    nd = secrecy.nodes(sc, rho)
     d_t = nd.d[nd.targets]                                                 # (T, N)
     inside = (d_t[:, None] > d_min[None]) & (d_t[:, None] < d_max[None])   # (T, J, N)
     meet = sc.gamma_t_all[:, None] >= sc.gamma_e_all[None, :]              # (T, J)
@@ -287,7 +276,7 @@ def _edge_designs(sc: Scenario, rho: np.ndarray, sensing_security: bool, rel_tol
     sdps = 0
     meet = _meeting_caps(sc, rho) if sensing_security else np.zeros((N, 0, 0), bool)
     base = _target_rows(sc, rho)
-    nd = model.nodes(sc, rho)
+    nd = secrecy.nodes(sc, rho)
     d_t = nd.d[nd.targets].T                                                # (N, T)
     keys = meet.reshape(N, -1)
     for key in np.unique(keys, axis=0) if keys.size else [keys[0]]:
@@ -322,8 +311,8 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, PositionData, int]:
     """Make the sampled t-search's designs hold on the whole of every disk (exchange).
 
-    A round checks every slot's design rigorously (`_slot_ok`: `model.margins`, whose cap
-    margin is the rigorous lower bound over the disk, and `model.secrecy_rate`, the worst
+    A round checks every slot's design rigorously (`_slot_ok`: `secrecy.margins`, whose cap
+    margin is the rigorous lower bound over the disk, and `secrecy.secrecy_rate`, the worst
     case) and, for every slot whose design fails or whose worst-case rate falls more than the
     tolerance below its sampled value, adds the distances of its worst cap and worst rate of
     every disk (`uncertainty.worst_case`) as eavesdropper rows and solves it again. Each slot
@@ -351,7 +340,7 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
         if rnd == EXCHANGE_ROUNDS:
             b, A = _scale_into_disk_caps(sc, rho, b, A, sensing_security, margin)
         ok = _slot_ok(sc, rho, b, A, sensing_security)
-        val = np.where(ok, model.secrecy_rate(sc, rho, b, A), -np.inf)
+        val = np.where(ok, secrecy.secrecy_rate(sc, rho, b, A), -np.inf)
         take = val > best
         best[take], best_b[take], best_A[take] = val[take], b[take], A[take]
         tol = np.maximum(rel_tol * np.maximum(sampled, 0.0), rel_tol * 0.1)
@@ -392,7 +381,7 @@ def _scale_into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.nd
     """
     if not sensing_security:
         return b, A
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     c = np.min(mg.eavesdropper, axis=0)
     with np.errstate(divide="ignore"):
         s = np.where(c < margin, (1.0 - margin) / (1.0 - c), 1.0)
@@ -432,7 +421,7 @@ def _feasible_mask(sc: Scenario, grid: dp.Raster, sensing_security: bool) -> np.
 
 def _map_path(sc: Scenario, sensing_security: bool, opts: GlobalOptions, stats: dict
               ) -> np.ndarray:
-    """Steps 1-2 of the module docstring: the DP path over the F* map (N, 2)."""
+    """Step 1 of the module docstring: the DP path over the F* map (N, 2)."""
     g, h, band = opts.spacings(sc)
     coarse = dp.raster(sc, g)
     fine = dp.raster(sc, h)
@@ -515,8 +504,8 @@ def _better_per_slot(sc: Scenario, rho: np.ndarray, first: tuple[np.ndarray, np.
                      second: tuple[np.ndarray, np.ndarray], sensing_security: bool
                      ) -> tuple[np.ndarray, np.ndarray]:
     """Per slot, the design of higher secrecy rate among two feasible ones."""
-    r1 = model.secrecy_rate(sc, rho, *first)
-    r2 = model.secrecy_rate(sc, rho, *second)
+    r1 = secrecy.secrecy_rate(sc, rho, *first)
+    r2 = secrecy.secrecy_rate(sc, rho, *second)
     ok2 = _slot_ok(sc, rho, *second, sensing_security)
     ok1 = _slot_ok(sc, rho, *first, sensing_security)
     take2 = ok2 & ((r2 > r1) | ~ok1)
@@ -528,8 +517,8 @@ def _better_per_slot(sc: Scenario, rho: np.ndarray, first: tuple[np.ndarray, np.
 def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
              sensing_security: bool) -> np.ndarray:
     """Per slot, whether the design meets every floor, the power and (with sensing security)
-    every cap over the whole of every disk (`model.margins`: rigorous), (N,) bool."""
-    mg = model.margins(sc, rho, b, A)
+    every cap over the whole of every disk (`secrecy.margins`: rigorous), (N,) bool."""
+    mg = secrecy.margins(sc, rho, b, A)
     ok = np.all(mg.target >= -1e-7, axis=0) & (mg.power >= -1e-7)
     if sensing_security:
         ok &= np.all(mg.eavesdropper >= -1e-7, axis=0)
@@ -568,7 +557,6 @@ def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     `nlp_isac.methods.registry.register_method`)."""
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
-    ss = spec.sensing_security
     budget = opts.time_limit_s if opts.time_limit_s is not None else DEFAULT_BOUND_TIME_S
     stats: dict[str, Any] = {"solver": "global/t-search-ipm+dp+cell-bound", "gap_tol":
                              opts.gap_tol}
@@ -578,63 +566,86 @@ def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
             progress({"scheme": spec.name, "method": "global", **event})
 
     if spec.fixed_trajectory:
-        rho = model.straight_trajectory(sc)
-        b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
-                                           rel_tol=opts.gap_tol / 2, bound=opts.bound)
-        if opts.polish:
-            # the NLP may gain the last digits the bracket tolerance leaves; where a slot has
-            # no certified design (a target in a disk's band leaves a sliver only the
-            # verifier's tolerance admits), the AO's own design of that slot is a candidate
-            starts: list[tuple[str, Result | None]] = [
-                ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats))]
-            if not np.all(_slot_ok(sc, rho, b, A, ss)):
-                starts.append(("ao", None))
-            for pol in _polish(sc, spec, starts, options):
-                if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
-                    b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
-        value = model.average_secrecy_rate(sc, rho, b, A)
-        stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
-        if opts.bound:
-            bound = float(np.mean(np.maximum(up, 0.0)))
-            stats.update({"upper_bound_bps_hz": max(bound, value), "bound_certified": True,
-                          "bound_complete": True})
-        return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+        return _straight_flight(sc, spec, opts, options, stats, t0)
     if spec.beam == "mrt":
-        g, h, _ = opts.spacings(sc)
-        fine = dp.raster(sc, h)
-        pts = fine.points
-        vals = np.full(len(pts), -np.inf)
-        reach = np.flatnonzero(_reachable(sc, pts))
-        for s in range(0, len(reach), 20000):
-            sub = reach[s:s + 20000]
-            bb, AA, ok = closed_forms.mrt_design(sc, pts[sub])
-            r = model.secrecy_rate(sc, pts[sub], bb, AA)
-            vals[sub] = np.where(ok, r, -np.inf)
-        rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
-        b, A, _ = closed_forms.mrt_design(sc, rho)
-        value = model.average_secrecy_rate(sc, rho, b, A)
-        stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
-                      "dp_value_bps_hz": value})
-        if opts.polish:  # the raster path, refined by the AO's trajectory step (beam follows)
-            for st in (_design_result(sc, spec.name, rho, b, A, stats), None):
-                if not _honours(sc, "ao", spec):
-                    break
-                pol = run_method(sc, spec.name, "ao", warm_start=st,
-                                 options=opt.restrict(AO_POLISH_OPTIONS, options))
-                if pol.verified and pol.objective > value:
-                    value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
-        if opts.bound:  # every MRT design is feasible for (P1): its bound holds
-            bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget, report)
-            stats.update(_bound_stats(bd))
-            stats["bound_source"] = "bound of (P1) with sensing security"
-        return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
-    # proposed, no_sensing_security
+        return _mrt_on_map(sc, spec, opts, options, stats, t0, budget, report)
+    return _map_scheme(sc, spec, opts, options, warm_start, stats, t0, budget, report)
+
+
+def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
+                     options: dict[str, Any], stats: dict[str, Any], t0: float) -> Result:
+    """``straight_flight``: the certified F* at every slot of the straight line."""
+    ss = spec.sensing_security
+    rho = secrecy.straight_trajectory(sc)
+    b, A, lo, up, k = per_slot_optimum(sc, rho, sensing_security=ss,
+                                       rel_tol=opts.gap_tol / 2, bound=opts.bound)
+    if opts.polish:
+        # the NLP may gain the last digits the bracket tolerance leaves; where a slot has
+        # no certified design (a target in a disk's band leaves a sliver only the
+        # verifier's tolerance admits), the AO's own design of that slot is a candidate
+        starts: list[tuple[str, Result | None]] = [
+            ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats))]
+        if not np.all(_slot_ok(sc, rho, b, A, ss)):
+            starts.append(("ao", None))
+        for pol in _polish(sc, spec, starts, options):
+            if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
+                b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
+    value = secrecy.average_secrecy_rate(sc, rho, b, A)
+    stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
+    if opts.bound:
+        bound = float(np.mean(np.maximum(up, 0.0)))
+        stats.update({"upper_bound_bps_hz": max(bound, value), "bound_certified": True,
+                      "bound_complete": True})
+    return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+
+
+def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: dict[str, Any],
+                stats: dict[str, Any], t0: float, budget: float,
+                report: Callable[..., None]) -> Result:
+    """``mrt``: the DP over the MRT design's value map on the fine raster, polished by the
+    AO; its bound is the proposed scheme's."""
+    g, h, _ = opts.spacings(sc)
+    fine = dp.raster(sc, h)
+    pts = fine.points
+    vals = np.full(len(pts), -np.inf)
+    reach = np.flatnonzero(_reachable(sc, pts))
+    for s in range(0, len(reach), 20000):
+        sub = reach[s:s + 20000]
+        bb, AA, ok = closed_forms.mrt_design(sc, pts[sub])
+        r = secrecy.secrecy_rate(sc, pts[sub], bb, AA)
+        vals[sub] = np.where(ok, r, -np.inf)
+    rho, _ = dp.dp_path(sc, fine, vals.reshape(fine.shape))
+    b, A, _ = closed_forms.mrt_design(sc, rho)
+    value = secrecy.average_secrecy_rate(sc, rho, b, A)
+    stats.update({"positions_evaluated": int(len(reach)), "raster_spacing_m": h,
+                  "dp_value_bps_hz": value})
+    if opts.polish:  # the raster path, refined by the AO's trajectory step (beam follows)
+        for st in (_design_result(sc, spec.name, rho, b, A, stats), None):
+            if not _honours(sc, "ao", spec):
+                break
+            pol = run_method(sc, spec.name, "ao", warm_start=st,
+                             options=opt.restrict(AO_POLISH_OPTIONS, options))
+            if pol.verified and pol.objective > value:
+                value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
+    if opts.bound:  # every MRT design is feasible for (P1): its bound holds
+        bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget, report)
+        stats.update(_bound_stats(bd))
+        stats["bound_source"] = "bound of (P1) with sensing security"
+    return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
+
+
+def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: dict[str, Any],
+                warm_start: Result | None, stats: dict[str, Any], t0: float, budget: float,
+                report: Callable[..., None]) -> Result:
+    """``proposed``, ``no_sensing_security``: the DP path over the F* map, polished by the
+    joint NLP (and the AO's starts), then the cell bound."""
+    ss = spec.sensing_security
     report(event="map", message="F* map and DP path")
     rho = _map_path(sc, ss, opts, stats)
     stats["map_time_s"] = time.perf_counter() - t0
     b, A, _, _, k = per_slot_optimum(sc, rho, sensing_security=ss, rel_tol=opts.gap_tol / 2)
     stats["sdps"] = stats.get("map_sdps", 0) + k
-    dp_value = model.average_secrecy_rate(sc, rho, b, A)
+    dp_value = secrecy.average_secrecy_rate(sc, rho, b, A)
     stats["dp_value_bps_hz"] = dp_value
     report(event="outer", iteration=1, objective=dp_value, time_s=time.perf_counter() - t0)
     # a design with a slot that fails the rigorous check competes only when nothing else does
@@ -659,7 +670,7 @@ def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                                                 rel_tol=opts.gap_tol / 2)
             stats["sdps"] += k2
             bb, AA = _better_per_slot(sc, pol.trajectory_m, (pol.b, pol.A_s), (b2, A2), ss)
-            v = model.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)
+            v = secrecy.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)
             if v > best[0]:
                 best = (v, v, pol.trajectory_m, bb, AA)
         report(event="outer", iteration=2, objective=best[1], time_s=time.perf_counter() - t0)

@@ -15,64 +15,12 @@ its error disk enters through the distance interval ``I_j = [d_min, d_max]``
 (`nlp_isac.model.uncertainty`); an exactly known eavesdropper has ``I_j = {d_hat}``. The value is
 never negative: the secrecy rate's ``[.]^+`` is met by ``B = 0`` whenever (P2) is feasible.
 
-Eavesdropper rows and the sampled relaxation
---------------------------------------------
-Every pair (eavesdropper j, distance d in I_j) is an *eavesdropper row*: one rate term
-``1 + SINR_e`` and, with sensing security, one cap. `PositionData` holds finitely many rows: the
-estimated distance of an exactly known eavesdropper (exact), sampled distances of an error
-disk (`nlp_isac.model.secrecy.eavesdropper_rows`). Imposing the rate terms and caps at
-finitely many distances of ``I_j`` keeps a subset of the constraints and of the terms of the
-worst case, so the sampled problem is a *relaxation*: its optimum, and every upper value
-below, bounds F* from above. Its designs need not meet the caps between samples, nor have
-their worst rate at a sample: designs are re-checked rigorously
-(`nlp_isac.model.uncertainty.worst_case`) by the caller
-(`nlp_isac.methods.globalopt.method.per_slot_optimum`, with an exchange of worst distances).
-
-The t-search (proof)
---------------------
-For ``t >= 1`` let ``f(t) = max (1 + SINR_u)`` subject to ``1 + SINR_e <= t`` for every
-eavesdropper row and (13c)-(13e), with B relaxed to ``B >= 0``. Then
-``F* = max_t log2(f(t) / t)``:
-
-* for every design whose worst row has ``1 + SINR_e = t'``, its ratio is at most
-  ``f(t') / t'``;
-* the maximizer of ``f(t)`` has ``1 + SINR_e <= t`` in every row, so its ratio is at least
-  ``f(t) / t``.
-
-The relaxation ``B >= 0`` is tight: the rank-one construction of Lemma 1
-(`nlp_isac.steps.sdr.rank_one_recovery`: ``b = B h_u / sqrt(h_u^H B h_u)``,
-``A' = A_s + B - b b^H``) keeps ``h_u^H b b^H h_u = h_u^H B h_u``, ``h_u^H A' h_u = h_u^H A_s h_u``
-and ``B + A_s`` (so (13c)-(13e)), and by Cauchy-Schwarz ``|h_e^H b|^2 <= h_e^H B h_e``, which
-can only lower ``1 + SINR_e`` (of every row: the inequality holds for any vector in place
-of ``h_e``). With the Charnes-Cooper change of variables
-``xi = 1 / (h_u^H A_s h_u + 1)``, ``B~ = xi B``, ``A~ = xi A_s``, ``f(t)`` is the SDP
-
-    max  h_u^H B~ h_u + 1
-    s.t. h_u^H A~ h_u + xi = 1,
-         h_e^H (B~ + A~) h_e + xi <= t (h_e^H A~ h_e + xi)        (every row),
-         Phi_t^H (B~ + A~) Phi_t >= xi Gamma_t d_t^2               (every target),
-         Phi_e^H (B~ + A~) Phi_e <= xi Gamma_e d_e^2               (every row),
-         tr(B~ + A~) <= xi P_max,   B~, A~ >= 0,  xi >= 0.
-
-``f`` is nondecreasing in t, so on any grid ``1 = t_0 < ... < t_K = t_max`` the values
-``max_i log2(f(t_i) / t_i)`` (attained by a design) and ``max_i log2(f(t_{i+1}) / t_i)``
-bracket F*. The eavesdropper caps bound ``SINR_e`` (``t_max = 1 + max_rows g_e^2 Gamma_e`` with
-sensing security, ``1 + max_rows g_e^2 M P_max`` without, ``g_e^2 = beta0 / (sigma^2 d^2)``),
-beyond which ``f`` is constant and ``f(t) / t`` decreases. The search refines, per position,
-the intervals whose upper value exceeds the best lower value by more than the tolerance.
-
-Subspace (exact)
-----------------
-Every term is a functional ``tr(H X)`` with H built from the steering vectors used (the
-user's, every target's, every eavesdropper row's), plus the trace; compressing X onto their
-span keeps every functional and does not raise the trace, so each SDP is solved over
-``Q^H X Q`` with Q an orthonormal basis (M x r, r = min(M, number of vectors)) of a space that
-contains them all (the identity when there are M or more).
-
-The SDPs of all positions (and t values) of one round are solved together by the batched
-interior-point method of `nlp_isac.methods.globalopt.ipm`. The upper value of an SDP is the rigorous
-dual bound `ipm.dual_bound` of its dual point (valid whether or not the method converged),
-inflated by `SDP_SLACK` for floating-point round-off.
+`PositionData` holds finitely many eavesdropper rows (the estimated distance of a known
+eavesdropper, sampled distances of a disk): a relaxation, so every upper value bounds F*.
+`certified_optimum` brackets F* by a t-search over SDPs ``f(t)`` (Charnes-Cooper, B relaxed
+to PSD and made rank one by Lemma 1, `nlp_isac.steps.rank_one`), solved in the steering
+subspace by the batched interior-point method of `nlp_isac.methods.globalopt.ipm`, whose upper
+values are rigorous dual bounds. The proofs: ``docs/design/proofs.md``.
 """
 
 from __future__ import annotations
@@ -82,14 +30,13 @@ import math
 
 import numpy as np
 
+from nlp_isac.core.constants import FEAS_MARGIN, GLOBAL_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt import ipm
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace
-from nlp_isac.steps.sdr import FEAS_MARGIN, project_psd
+from nlp_isac.model import secrecy, subspace
+from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
 
 __all__ = [
-    "DISK_SAMPLES",
     "SDP_SLACK",
     "PositionData",
     "PositionOptimum",
@@ -105,10 +52,6 @@ __all__ = [
 SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
-#: Distances sampled per error disk in the sampled relaxation
-#: (`nlp_isac.model.secrecy.eavesdropper_rows`: uniform in D / d over the exact interval, both
-#: ends).
-DISK_SAMPLES = 3
 
 
 # --------------------------------------------------------------------------- data
@@ -182,7 +125,7 @@ class PositionData:
 
 
 def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
-                  disk_samples: int = DISK_SAMPLES,
+                  disk_samples: int = GLOBAL_DISK_SAMPLES,
                   extra_rows: tuple[np.ndarray, np.ndarray] | None = None,
                   stationary: np.ndarray | None = None) -> PositionData:
     """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
@@ -206,7 +149,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     K, D, M = len(points), sc.altitude_m, sc.antennas
-    nd = model.nodes(sc, points, disk_samples)
+    nd = secrecy.nodes(sc, points, disk_samples)
     d_rows = nd.rows.d.T                                               # (K, R)
     owner = np.broadcast_to(nd.rows.owner, d_rows.shape)
     if extra_rows is not None:
@@ -214,7 +157,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
         owner = np.concatenate([owner, np.asarray(extra_rows[1], int)], axis=1)
     phi_u = nd.phi[nd.user]                                            # (K, M)
     phi_t = np.swapaxes(nd.phi[nd.targets], 0, 1)                      # (K, T, M)
-    phi_e = model.steering(d_rows, D, M)                               # (K, R, M)
+    phi_e = secrecy.steering(d_rows, D, M)                               # (K, R, M)
     vectors = np.concatenate([phi_u[:, None], phi_t, phi_e], axis=1)   # (K, 1 + T + R, M)
     if vectors.shape[1] >= M:
         Q = np.broadcast_to(np.eye(M, dtype=complex), (K, M, M)).copy()
@@ -233,12 +176,12 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     pe = (red(phi_e) * np.sqrt(P / (gamma_e * d_rows**2))[..., None]
           if sensing_security else None)
     u = sp_ * red(nd.h[nd.user])
-    e = sp_ * red(model.channel_gain(sc, d_rows)[..., None] * phi_e)
+    e = sp_ * red(secrecy.channel_gain(sc, d_rows)[..., None] * phi_e)
     flat = None
     if stationary is not None:
         d_s = np.asarray(stationary, float)                             # (K, S)
         uu = D / d_s
-        phi = model.steering(d_s, D, M)                                 # (K, S, M)
+        phi = secrecy.steering(d_s, D, M)                                 # (K, S, M)
         dphi = 1j * np.pi * np.arange(M) * phi                          # d Phi / du
         # d/du [u^2 Phi^H E Phi] = <2 u Phi Phi^H + u^2 (Phi' Phi^H + Phi Phi'^H), E>; the
         # constant P / (Gamma D^2) and the row's scale do not matter for "= 0": unit norm
@@ -380,7 +323,7 @@ def _outer(v: np.ndarray) -> np.ndarray:
 
 def f_problem(data: PositionData, t: np.ndarray, margin: float = FEAS_MARGIN
               ) -> tuple[ipm.BatchSdp, list[np.ndarray], np.ndarray]:
-    """The Charnes-Cooper SDP of ``f(t)`` (module docstring) in the form of `ipm.BatchSdp`.
+    """The Charnes-Cooper SDP of ``f(t)`` (``docs/design/proofs.md``) in the form of `ipm.BatchSdp`.
 
     Blocks ``B~``, ``A~`` (r x r); scalars ``[xi, s_1 .. s_{m-1}]`` (slacks of the
     inequalities). Rows: normalization, one ``1 + SINR_e <= t`` per eavesdropper row, (13e),
@@ -555,14 +498,10 @@ def _meets_constraints(data: PositionData, E: np.ndarray, slack: float) -> np.nd
 
 def _rank_one(data: PositionData, B: np.ndarray, A: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray]:
-    """Lemma 1 in the reduced space: (b b^H, A + B - b b^H)."""
-    Bu = np.einsum("kij,kj->ki", B, data.u)
-    uBu = np.real(np.einsum("ki,ki->k", data.u.conj(), Bu))
-    ok = uBu > 1e-14 * np.maximum(np.real(np.trace(B, axis1=1, axis2=2)), 1e-300) * np.sum(
-        np.abs(data.u) ** 2, axis=1)
-    b = np.where(ok[:, None], Bu / np.sqrt(np.where(ok, uBu, 1.0))[:, None], 0.0)
-    Bb = np.einsum("ki,kj->kij", b, b.conj())
-    return Bb, project_psd(A + B - Bb)
+    """Lemma 1 in the reduced space (`nlp_isac.steps.rank_one.rank_one_recovery`):
+    (b b^H, A + B - b b^H)."""
+    b, A_bar = rank_one_recovery(B, A, data.u)
+    return np.einsum("ki,kj->kij", b, b.conj()), A_bar
 
 
 def interval_upper(ext: DualExtension, data: PositionData, a: np.ndarray, b: np.ndarray,
@@ -650,7 +589,7 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
                       slack: float | None = None) -> PositionOptimum:
     """Bracket F* at every position to ``upper - lower <= max(rel_tol * lower, abs_tol)``.
 
-    The t-search of the module docstring: points ``1 = t_0 < t_1 < ...`` on ``[1, t_max]``
+    The t-search (``docs/design/proofs.md``): points ``1 = t_0 < t_1 < ...`` on ``[1, t_max]``
     (``f(1)`` is never needed), each interval ``[t_i, t_i+1]`` bounded by `interval_upper`
     from the dual point of ``f(t_i+1)``; each round splits (geometrically) the open intervals
     (bound above the best lower value plus the tolerance) of every unfinished position, the
@@ -695,81 +634,102 @@ def certified_optimum(data: PositionData, *, rel_tol: float = 5e-4, abs_tol: flo
     idx = np.flatnonzero(feasible)
     sdps = rounds = 0
     if len(idx):
+        # ---- start: a log-spaced grid of t on [1, t_max]
         sub = data.take(idx)
         k = len(idx)
         n0 = max(2, int(initial_points))
         grid = np.exp(np.linspace(0.0, 1.0, n0)[None, :] * np.log(sub.t_max())[:, None])
-        pts = _Points.empty(k, n0 + 32, sub.rows, r)
-        pts.t[:, 0] = 1.0
-        lo = np.full(k, -np.inf)
-        # the converged SDPs' own values: the reference of the stopping test where no design
-        # is usable (a relaxed problem, margin < 0, computed for its upper value only)
-        lo_sdp = np.full(k, -np.inf)
-        Bk = np.zeros((k, r, r), complex)
-        Ak = np.zeros((k, r, r), complex)
-        rows_all = np.arange(k)
-
-        def evaluate(rows: np.ndarray, tvs: list[np.ndarray], lefts: list[np.ndarray]) -> None:
-            """Solve f at each ``tvs[i]`` for ``rows`` (one batch; rows may repeat), with left
-            neighbours ``lefts[i]``, and store the points."""
-            nonlocal sdps
-            part = sub.take(rows)
-            n_sub = len(tvs)
-            res = solve_f(sub.take(np.tile(rows, n_sub)), np.concatenate(tvs), margin=margin,
-                          tail=tail)
-            sdps += len(rows) * n_sub
-            K_ = len(rows)
-            cols = pts.allocate(rows, n_sub)
-            for i, (tv, a) in enumerate(zip(tvs, lefts, strict=True)):
-                sl = slice(i * K_, (i + 1) * K_)
-                j = cols[:, i]
-                pts.t[rows, j], pts.left[rows, j] = tv, a
-                e = res.extension.take(np.arange(sl.start, sl.stop))
-                pts.bound[rows, j], pts.slope[rows, j] = e.bound, e.slope
-                pts.Z[rows, j], pts.z[rows, j] = e.Z_A, e.z_xi
-                pts.iv[rows, j] = interval_upper(e, part, a, tv)
-                Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
-                usable = _meets_constraints(part, Bb + Ab, slack)
-                val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
-                               -np.inf)
-                # several entries of one row: the best of them (np.maximum.at), then its design
-                old = lo.copy()
-                np.maximum.at(lo, rows, val)
-                win = (val >= lo[rows]) & (val > old[rows])
-                Bk[rows[win]], Ak[rows[win]] = Bb[win], Ab[win]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    est = np.where(res.ok[sl], np.log2(res.f[sl] / tv), -np.inf)
-                np.maximum.at(lo_sdp, rows, np.where(np.isfinite(est), est, -np.inf))
-
-        evaluate(rows_all, [grid[:, jj] for jj in range(1, n0)],
-                 [grid[:, jj - 1] for jj in range(1, n0)])
+        search = _TSearch(sub, k, n0, r, margin=margin, tail=tail, slack=slack)
+        search.evaluate(np.arange(k), [grid[:, jj] for jj in range(1, n0)],
+                        [grid[:, jj - 1] for jj in range(1, n0)])
+        # ---- refine the open intervals until every bracket is within its tolerance
+        pts, lo = search.pts, search.lo
         while True:
-            ref = np.maximum(lo, lo_sdp)
+            ref = np.maximum(lo, search.lo_sdp)
             tol = np.maximum(rel_tol * np.maximum(ref, 0.0), abs_tol)
             up = np.maximum(np.max(pts.iv, axis=1), lo)
             todo = np.flatnonzero(up - ref > tol)
             if len(todo) == 0 or rounds >= max_rounds:
                 break
-            # a round of a small batch costs about the same for 1 or 60 points per position
-            small = len(todo) <= SMALL_BATCH // 4
-            pieces = 16 if small else 5 if len(todo) <= SMALL_BATCH else 2
-            width = 15 if small else 4 if len(todo) <= SMALL_BATCH else 1
-            order = np.argsort(-pts.iv[todo], axis=1)[:, :width]          # (P, width)
-            rr = np.repeat(todo, order.shape[1])
-            jb = order.ravel()
-            largest = np.tile(np.arange(order.shape[1]) == 0, len(todo))
-            open_ = largest | (pts.iv[rr, jb] > ref[rr] + tol[rr])
-            rr, jb = rr[open_], jb[open_]
-            a, b = pts.left[rr, jb], pts.t[rr, jb]
-            cuts = [a * (b / a) ** (i / pieces) for i in range(pieces + 1)]
-            evaluate(rr, cuts[1:-1], cuts[:-2])
-            # the old interval (a, b] becomes (last cut, b]: same dual point, shorter
-            pts.left[rr, jb] = cuts[-2]
-            pts.iv[rr, jb] = interval_upper(pts.extension(rr, jb), sub.take(rr), cuts[-2], b)
+            search.refine(todo, ref, tol)
             rounds += 1
+        # ---- stats
         lower[idx], upper[idx] = lo, np.maximum(np.max(pts.iv, axis=1), lo)
-        bestB[idx], bestA[idx] = Bk, Ak
+        bestB[idx], bestA[idx] = search.Bk, search.Ak
+        sdps = search.sdps
     return PositionOptimum(lower, upper, feasible, bestB, bestA, sdps, rounds)
+
+
+class _TSearch:
+    """The t-search's state at the positions of ``sub``: the points of t solved with their
+    interval bounds (`_Points`), the best usable lower value and its design per position,
+    and the converged SDPs' own values (the reference of the stopping test where no design
+    is usable: a relaxed problem, margin < 0, computed for its upper value only)."""
+
+    def __init__(self, sub: PositionData, k: int, n0: int, r: int, *, margin: float,
+                 tail: float, slack: float) -> None:
+        self.sub, self.margin, self.tail, self.slack = sub, margin, tail, slack
+        self.pts = _Points.empty(k, n0 + 32, sub.rows, r)
+        self.pts.t[:, 0] = 1.0
+        self.lo = np.full(k, -np.inf)
+        self.lo_sdp = np.full(k, -np.inf)
+        self.Bk = np.zeros((k, r, r), complex)
+        self.Ak = np.zeros((k, r, r), complex)
+        self.sdps = 0
+
+    def evaluate(self, rows: np.ndarray, tvs: list[np.ndarray], lefts: list[np.ndarray]
+                 ) -> None:
+        """Solve f at each ``tvs[i]`` for ``rows`` (one batch; rows may repeat), with left
+        neighbours ``lefts[i]``, and store the points."""
+        sub, pts, lo, lo_sdp = self.sub, self.pts, self.lo, self.lo_sdp
+        part = sub.take(rows)
+        n_sub = len(tvs)
+        res = solve_f(sub.take(np.tile(rows, n_sub)), np.concatenate(tvs), margin=self.margin,
+                      tail=self.tail)
+        self.sdps += len(rows) * n_sub
+        K_ = len(rows)
+        cols = pts.allocate(rows, n_sub)
+        for i, (tv, a) in enumerate(zip(tvs, lefts, strict=True)):
+            sl = slice(i * K_, (i + 1) * K_)
+            j = cols[:, i]
+            pts.t[rows, j], pts.left[rows, j] = tv, a
+            e = res.extension.take(np.arange(sl.start, sl.stop))
+            pts.bound[rows, j], pts.slope[rows, j] = e.bound, e.slope
+            pts.Z[rows, j], pts.z[rows, j] = e.Z_A, e.z_xi
+            pts.iv[rows, j] = interval_upper(e, part, a, tv)
+            Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
+            usable = _meets_constraints(part, Bb + Ab, self.slack)
+            val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
+                           -np.inf)
+            # several entries of one row: the best of them (np.maximum.at), then its design
+            old = lo.copy()
+            np.maximum.at(lo, rows, val)
+            win = (val >= lo[rows]) & (val > old[rows])
+            self.Bk[rows[win]], self.Ak[rows[win]] = Bb[win], Ab[win]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                est = np.where(res.ok[sl], np.log2(res.f[sl] / tv), -np.inf)
+            np.maximum.at(lo_sdp, rows, np.where(np.isfinite(est), est, -np.inf))
+
+    def refine(self, todo: np.ndarray, ref: np.ndarray, tol: np.ndarray) -> None:
+        """One round: split (geometrically) the open intervals of the positions ``todo``,
+        the largest first (a round of a small batch costs about the same for 1 or 60 points
+        per position)."""
+        pts = self.pts
+        small = len(todo) <= SMALL_BATCH // 4
+        pieces = 16 if small else 5 if len(todo) <= SMALL_BATCH else 2
+        width = 15 if small else 4 if len(todo) <= SMALL_BATCH else 1
+        order = np.argsort(-pts.iv[todo], axis=1)[:, :width]          # (P, width)
+        rr = np.repeat(todo, order.shape[1])
+        jb = order.ravel()
+        largest = np.tile(np.arange(order.shape[1]) == 0, len(todo))
+        open_ = largest | (pts.iv[rr, jb] > ref[rr] + tol[rr])
+        rr, jb = rr[open_], jb[open_]
+        a, b = pts.left[rr, jb], pts.t[rr, jb]
+        cuts = [a * (b / a) ** (i / pieces) for i in range(pieces + 1)]
+        self.evaluate(rr, cuts[1:-1], cuts[:-2])
+        # the old interval (a, b] becomes (last cut, b]: same dual point, shorter
+        pts.left[rr, jb] = cuts[-2]
+        pts.iv[rr, jb] = interval_upper(pts.extension(rr, jb), self.sub.take(rr), cuts[-2], b)
 
 
 def position_designs(data: PositionData, opt: PositionOptimum, p_max_w: float
