@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import designs
 import numpy as np
 import pytest
 
@@ -81,7 +82,7 @@ def test_small_scheme_specifics(small_results: dict[str, Result],
         max(prop.stats["initial_candidates"].values()), rel=1e-12)
     # MRT: the information beam points along g_u in every slot
     mrt = small_results["mrt"]
-    h_u = model.links(sc, mrt.trajectory_m).h_u
+    h_u = designs.links(sc, mrt.trajectory_m).h_u
     align = np.abs(np.einsum("ni,ni->n", h_u.conj(), mrt.b))
     np.testing.assert_allclose(align, np.linalg.norm(h_u, axis=1)
                                * np.linalg.norm(mrt.b, axis=1), rtol=1e-9)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import cvxpy as cp
+import designs
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -10,6 +11,7 @@ from hypothesis import strategies as st
 
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import sdr as bf
@@ -86,7 +88,7 @@ def test_rank_one_recovery_full_rank_b_strictly_lowers_eavesdropper_rate() -> No
     A = random_psd(rng, 3, 4, scale=0.2)
     h_u, h_e = cvec(rng, 3, 4, 3.0), cvec(rng, 3, 4, 3.0)
     b, A_bar = bf.rank_one_recovery(B, A, h_u)
-    assert np.all(model.beam_gain(h_e, b) < hquad(h_e, B) * (1 - 1e-3))
+    assert np.all(kernels.beam_gain(h_e, b) < hquad(h_e, B) * (1 - 1e-3))
     assert np.all(np.log2(1 + model.sinr(h_e, b, A_bar)) < sdr_rate(h_e, B, A) - 1e-4)
 
 
@@ -189,33 +191,33 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
     b_l, A_l = simple_beams(sc, rho, p_info=0.1, cap_frac=0.5, p_sense=0.7)  # linearization
     assert verify(sc, rho, b, A).ok and verify(sc, rho, b_l, A_l).ok
     B, B_l = outer(b), outer(b_l)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     if space == "full":
         Q = None
         prob = bf.sdr_problem(N, M, sensing_security)
     else:
-        Q = bf.subspace_basis(model.nodes(sc, rho))
+        Q = bf.subspace_basis(nodes.nodes(sc, rho))
         assert Q is not None and Q.shape == (N, M, 3)
         prob = bf.sdr_problem(N, 3, sensing_security)
 
     def reduce(X: np.ndarray) -> np.ndarray:
         return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
 
-    prob.set_geometry(sc, model.nodes(sc, rho), Q)
+    prob.set_geometry(sc, nodes.nodes(sc, rho), Q)
     prob.set_point(reduce(B_l) / P, reduce(A_l) / P)
     load_variables(prob, reduce(B) / P, reduce(A) / P)
 
     # (15) by hand, in nats, without its constant terms
-    qu_l = model.quad(lk.h_u, A_l) + 1.0
-    qe_l = model.beam_gain(lk.h_e, b_l) + model.quad(lk.h_e, A_l) + 1.0
-    g_u, g_e = model.beam_gain(lk.h_u, b), model.beam_gain(lk.h_e, b)
-    a_u, a_e = model.quad(lk.h_u, A), model.quad(lk.h_e, A)
+    qu_l = kernels.quad(lk.h_u, A_l) + 1.0
+    qe_l = kernels.beam_gain(lk.h_e, b_l) + kernels.quad(lk.h_e, A_l) + 1.0
+    g_u, g_e = kernels.beam_gain(lk.h_u, b), kernels.beam_gain(lk.h_e, b)
+    a_u, a_e = kernels.quad(lk.h_u, A), kernels.quad(lk.h_e, A)
     nats = (np.log(g_u + a_u + 1.0) + np.log(a_e + 1.0)
             - g_e / qe_l - a_u / qu_l - a_e / qe_l)
     assert prob.problem.objective.value == pytest.approx(float(np.sum(nats)), rel=1e-10)
     # ... plus the constants: the paper's (15) in bits, and it minorizes R_u - R_e
-    const = np.sum(-np.log(qu_l) - np.log(qe_l) + model.quad(lk.h_u, A_l) / qu_l
-                   + (model.beam_gain(lk.h_e, b_l) + model.quad(lk.h_e, A_l)) / qe_l)
+    const = np.sum(-np.log(qu_l) - np.log(qe_l) + kernels.quad(lk.h_u, A_l) / qu_l
+                   + (kernels.beam_gain(lk.h_e, b_l) + kernels.quad(lk.h_e, A_l)) / qe_l)
     r_hat = LOG2E * (prob.problem.objective.value + const)
     assert r_hat == pytest.approx(float(np.sum(surrogate_15(lk.h_u, lk.h_e, B, A, B_l, A_l))),
                                   rel=1e-10)
@@ -253,13 +255,13 @@ def test_cvxpy_objective_is_tight_at_the_linearization_point(small_scenario: Sce
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = arc_trajectory(sc, 30.0)
     b, A = simple_beams(sc, rho)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     prob = bf.sdr_problem(N, M, True)
-    prob.set_geometry(sc, model.nodes(sc, rho))
+    prob.set_geometry(sc, nodes.nodes(sc, rho))
     prob.set_point(outer(b) / P, A / P)
     load_variables(prob, outer(b) / P, A / P)
-    qu = model.quad(lk.h_u, A) + 1.0
-    qe = model.beam_gain(lk.h_e, b) + model.quad(lk.h_e, A) + 1.0
+    qu = kernels.quad(lk.h_u, A) + 1.0
+    qe = kernels.beam_gain(lk.h_e, b) + kernels.quad(lk.h_e, A) + 1.0
     const = np.sum(-np.log(qu) - np.log(qe) + (qu - 1.0) / qu + (qe - 1.0) / qe)
     r_u, r_e = model.rates(sc, rho, b, A)
     assert LOG2E * (prob.problem.objective.value + const) == pytest.approx(
@@ -270,15 +272,15 @@ def test_subspace_basis_spans_the_steering_vectors(small_scenario: Scenario,
                                                    arc_trajectory) -> None:
     sc = small_scenario.replace(antennas=6)
     rho = arc_trajectory(sc, 30.0)
-    lk = model.links(sc, rho)
-    Q = bf.subspace_basis(model.nodes(sc, rho))
+    lk = designs.links(sc, rho)
+    Q = bf.subspace_basis(nodes.nodes(sc, rho))
     assert Q.shape == (sc.slots, 6, 3)
     np.testing.assert_allclose(np.conj(np.swapaxes(Q, 1, 2)) @ Q,
                                np.broadcast_to(np.eye(3), (sc.slots, 3, 3)), atol=1e-12)
     for phi in (lk.phi_u, lk.phi_t, lk.phi_e):
         proj = np.einsum("nmr,nkr,nk->nm", Q, Q.conj(), phi)
         np.testing.assert_allclose(proj, phi, atol=1e-12)
-    assert bf.subspace_basis(model.nodes(sc.replace(antennas=3), lk_rho(sc))) is None
+    assert bf.subspace_basis(nodes.nodes(sc.replace(antennas=3), lk_rho(sc))) is None
 
 
 def lk_rho(sc: Scenario) -> np.ndarray:
@@ -420,7 +422,7 @@ def bisector_geometry() -> tuple[Scenario, np.ndarray]:
     sc = Scenario(slots=8, gamma_t=1.5e-6)
     rho = model.straight_trajectory(sc)
     rho[3] = (300.0, 490.0)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     assert lk.d_t[3] == pytest.approx(lk.d_e[3], rel=1e-14)
     return sc, rho
 
@@ -474,7 +476,7 @@ def near_bisector_geometry() -> tuple[Scenario, np.ndarray]:
     sc = Scenario(slots=6, eavesdropper_m=(300.0, 540.0))
     rho = model.straight_trajectory(sc)
     rho[2] = (300.0, 58700.0 / 120.0 - 4e-3)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     assert lk.d_t[2] - lk.d_e[2] == pytest.approx(-1.16e-3, rel=1e-2)
     return sc, rho
 
@@ -485,7 +487,7 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
     slot fails again, which Clarabel with more regularization solves: SCS is never called
     (it took 8 s a time on the 24-slot problem), and the design verifies."""
     sc, rho = near_bisector_geometry()
-    geo = model.nodes(sc, rho)
+    geo = nodes.nodes(sc, rho)
     probe = bf.SdrProblem(sc.slots, 3, True)
     probe.set_geometry(sc, geo, bf.subspace_basis(geo))
     rows = probe.cu.value.copy()             # the user channel of each slot: which slot it is
@@ -553,8 +555,8 @@ def test_step_history_monotone_random_geometry(seed: int) -> None:
     """Nodes uniform in [200,400] x [400,600] m, the straight line: every SCA iterate is
     verified and the true objective never decreases (minorizer (15) + Lemma 1)."""
     rng = np.random.default_rng(seed)
-    nodes = [(float(rng.uniform(200, 400)), float(rng.uniform(400, 600))) for _ in range(3)]
-    sc = Scenario(slots=6, user_m=nodes[0], target_m=nodes[1], eavesdropper_m=nodes[2])
+    pts = [(float(rng.uniform(200, 400)), float(rng.uniform(400, 600))) for _ in range(3)]
+    sc = Scenario(slots=6, user_m=pts[0], target_m=pts[1], eavesdropper_m=pts[2])
     rho = model.straight_trajectory(sc)
     r = bf.optimize_beamforming(sc, rho)
     assert_feasible_result(sc, rho, r)
@@ -576,7 +578,7 @@ def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajec
     b, A = simple_beams(sc, rho)
     bf.sdr_problem.cache_clear()
     prob = bf.sdr_problem(N, M, True)
-    prob.set_geometry(sc, model.nodes(sc, rho))
+    prob.set_geometry(sc, nodes.nodes(sc, rho))
     prob.set_point(outer(b) / P, A / P)
     chains = []
     construct = cp.Problem._construct_chain

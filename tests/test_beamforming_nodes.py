@@ -10,8 +10,8 @@ import pytest
 import references
 
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.model import kernels, nodes, uncertainty
 from nlp_isac.model import secrecy as model
-from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps import closed_forms
@@ -75,7 +75,7 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
     M, P = sc.antennas, sc.p_max_w
     rho = model.straight_trajectory(sc) + np.array([40.0, 0.0]) * np.sin(
         np.linspace(0, np.pi, sc.slots))[:, None]
-    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
+    geo = nodes.nodes(sc, rho, closed_forms.DISK_SAMPLES)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     assert (T, R) == (2, 2)
     prob = bf.sdr_problem(1, M, True, T, R)
@@ -92,9 +92,9 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
         prob.xb.value = bf.real_embedding(outer(b) / P)[:, iu, ju]
         prob.xa.value = bf.real_embedding(A / P)[:, iu, ju]
         rates = [np.log(1.0 + model.sinr(h, b, A))[0] for h in g1.h_e]   # nats
-        qe_l = [1.0 + model.beam_gain(h, lin_b)[0] + model.quad(h, lin_A)[0] for h in g1.h_e]
-        rows = [np.log(q) - 1.0 + (1.0 + model.beam_gain(h, b)[0] + model.quad(h, A)[0]) / q
-                - np.log(1.0 + model.quad(h, A)[0]) for h, q in zip(g1.h_e, qe_l, strict=True)]
+        qe_l = [1.0 + kernels.beam_gain(h, lin_b)[0] + kernels.quad(h, lin_A)[0] for h in g1.h_e]
+        rows = [np.log(q) - 1.0 + (1.0 + kernels.beam_gain(h, b)[0] + kernels.quad(h, A)[0]) / q
+                - np.log(1.0 + kernels.quad(h, A)[0]) for h, q in zip(g1.h_e, qe_l, strict=True)]
         prob.t.value = np.array([max(rows)])
         epi = [c for c in prob.problem.constraints if isinstance(c, cp.constraints.ExpCone)
                or "log" in str(c)]
@@ -103,19 +103,19 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
             assert rows[r] >= rates[r] - 1e-12
             if tight:
                 assert rows[r] == pytest.approx(rates[r], rel=1e-10)
-        qu_l = 1.0 + model.quad(g1.h_u, lin_A)[0]
-        obj = (np.log(1.0 + model.beam_gain(g1.h_u, b)[0] + model.quad(g1.h_u, A)[0])
-               - model.quad(g1.h_u, A)[0] / qu_l - max(rows))
+        qu_l = 1.0 + kernels.quad(g1.h_u, lin_A)[0]
+        obj = (np.log(1.0 + kernels.beam_gain(g1.h_u, b)[0] + kernels.quad(g1.h_u, A)[0])
+               - kernels.quad(g1.h_u, A)[0] / qu_l - max(rows))
         assert prob.problem.objective.value == pytest.approx(obj, rel=1e-10)
 
 
 def test_paper_shape_is_one_joint_problem_and_more_rows_are_per_slot() -> None:
     sc = Scenario(slots=8)
-    geo = model.nodes(sc, model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
+    geo = nodes.nodes(sc, model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
     assert geo.phi_t.shape[0] == 1 and geo.h_e.shape[0] == 1
-    g2 = model.nodes(two_eavesdroppers(), model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
+    g2 = nodes.nodes(two_eavesdroppers(), model.straight_trajectory(sc), closed_forms.DISK_SAMPLES)
     assert g2.h_e.shape[0] == 2 and list(g2.rows.owner) == [0, 1]
-    disk = model.nodes(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
+    disk = nodes.nodes(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
                             bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
     R = bf.DISK_SAMPLES + bf.EXCHANGE_ROWS
     assert disk.h_e.shape[0] == R
@@ -149,8 +149,8 @@ def test_two_targets_two_eavesdroppers(arc_trajectory) -> None:
     assert mg.target.shape == (2, sc.slots) and mg.eavesdropper.shape == (2, sc.slots)
     # the second eavesdropper matters: the one-eavesdropper design leaks more to it
     one = bf.optimize_beamforming(Scenario(slots=8, target_m=(Scenario().target_m, T2)), rho)
-    r_e2 = np.log2(1.0 + model.sinr(model.nodes(sc, rho).h[-1], one.b, one.A_s))
-    r_e2_new = np.log2(1.0 + model.sinr(model.nodes(sc, rho).h[-1], r.b, r.A_s))
+    r_e2 = np.log2(1.0 + model.sinr(nodes.nodes(sc, rho).h[-1], one.b, one.A_s))
+    r_e2_new = np.log2(1.0 + model.sinr(nodes.nodes(sc, rho).h[-1], r.b, r.A_s))
     assert np.mean(r_e2_new) < np.mean(r_e2) - 1e-3
     assert r.objective <= one.objective + 1e-6       # one more constraint on the same path
 
@@ -181,7 +181,7 @@ def test_error_disk_meets_every_cap_and_reports_the_worst_case(arc_trajectory,
     wc = uncertainty.worst_case(sc, rho, r.b, r.A_s)
     assert np.all(wc.cap_bound >= -1e-6)
     # the reported worst rate is at least every densely sampled rate
-    r_u = np.log2(1.0 + model.sinr(model.nodes(sc, rho).h[0], r.b, r.A_s))
+    r_u = np.log2(1.0 + model.sinr(nodes.nodes(sc, rho).h[0], r.b, r.A_s))
     dense = np.mean(np.maximum(r_u - rate[0], 0.0))
     assert r.objective <= dense + 1e-9
     assert r.objective == pytest.approx(dense, abs=1e-6)
@@ -194,14 +194,14 @@ def test_error_disk_meets_every_cap_and_reports_the_worst_case(arc_trajectory,
 def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
     sc = Scenario(slots=8, antennas=16, eavesdropper_error_m=20.0)
     rho = model.straight_trajectory(sc)
-    geo = model.nodes(sc, rho, bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
+    geo = nodes.nodes(sc, rho, bf.DISK_SAMPLES, bf.EXCHANGE_ROWS)
     N, M = sc.slots, sc.antennas
     # a beam on the steering vector a quarter into the interval (in u): its worst cap
     # ratio lies between the sampled rows (both ends and the middle)
     D = sc.altitude_m
     d_min, d_max = uncertainty.distance_interval(sc, rho)
     u = D / d_max[0] + 0.25 * (D / d_min[0] - D / d_max[0])
-    b = model.steering(D / u, D, M) * np.sqrt(sc.p_max_w / M)
+    b = kernels.steering(D / u, D, M) * np.sqrt(sc.p_max_w / M)
     A = np.zeros((N, M, M), complex)
     filled = np.zeros((1, N), int)
     rows, filled, changed = bf.exchange(sc, geo, b, A, filled, sensing_security=True)
@@ -222,9 +222,9 @@ def test_mrt_power_is_the_largest_meeting_every_cap() -> None:
     sc = two_eavesdroppers()
     rho = model.straight_trajectory(sc)
     b = closed_forms.mrt_beam(sc, rho)
-    nd = model.nodes(sc, rho)
-    ratio = lambda v: np.stack([model.beam_gain(nd.phi[k], v) for k in (2, 3)]) / (  # noqa
-        model.eavesdropper_threshold_w(sc, nd.d[2:]))
+    nd = nodes.nodes(sc, rho)
+    ratio = lambda v: np.stack([kernels.beam_gain(nd.phi[k], v) for k in (2, 3)]) / (  # noqa
+        nodes.eavesdropper_threshold_w(sc, nd.d[2:]))
     assert np.all(ratio(b) <= 1.0)
     capped = np.sum(np.abs(b) ** 2, axis=1) < sc.p_max_w * (1 - 1e-9)
     assert np.any(capped)
@@ -281,7 +281,7 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
     sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
-    geo = model.nodes(sc, pts, closed_forms.DISK_SAMPLES)
+    geo = nodes.nodes(sc, pts, closed_forms.DISK_SAMPLES)
     bound = closed_forms.max_target_gain_w(sc, geo, sensing_security=True)
     M, P = sc.antennas, sc.p_max_w
     for n in range(len(pts)):

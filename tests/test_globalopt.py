@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import cvxpy as cp
+import designs
 import numpy as np
 import pytest
 import references
@@ -18,6 +19,7 @@ from nlp_isac.methods.globalopt import cells, dp, ipm
 from nlp_isac.methods.globalopt import method as gm
 from nlp_isac.methods.globalopt import position as gp
 from nlp_isac.methods.globalopt.method import per_slot_optimum
+from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.sdr import optimize_beamforming
@@ -36,8 +38,8 @@ MULTI = dict(target_m=((250.0, 480.0), (330.0, 420.0)), gamma_t=(1e-6, 5e-7),
 
 def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) -> float:
     """f(t) by cvxpy over full M x M Hermitian matrices (an independent formulation), every
-    target and every (exactly known) eavesdropper from `model.nodes`."""
-    nd = model.nodes(sc, rho[None])
+    target and every (exactly known) eavesdropper from `nodes.nodes`."""
+    nd = nodes.nodes(sc, rho[None])
     M, P = sc.antennas, sc.p_max_w
     hu = nd.h[nd.user, 0]
     B = cp.Variable((M, M), hermitian=True)
@@ -330,20 +332,20 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
     rng = np.random.default_rng(seed)
     pts = centre + rng.uniform(-half, half, size=(6, 2))
     M, P = sc.antennas, sc.p_max_w
-    lk = model.links(sc, pts)
+    lk = designs.links(sc, pts)
     for k in range(len(pts)):
         b = rng.normal(size=M) + 1j * rng.normal(size=M)
         V = rng.normal(size=(M, 2)) + 1j * rng.normal(size=(M, 2))
         A = V @ V.conj().T * rng.uniform(0, 1)
         bb = np.outer(b, b.conj())
         s = P / np.real(np.trace(bb + A))              # full power
-        cap = model.eavesdropper_threshold_w(sc, lk.d_e[k:k + 1])[0]
+        cap = nodes.eavesdropper_threshold_w(sc, lk.d_e[k:k + 1])[0]
         ze = np.real(lk.phi_e[k].conj() @ (bb + A) @ lk.phi_e[k]) * s
         s = s * min(1.0, cap / ze)                      # under the cap
         rate = model.secrecy_rate(sc, pts[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])[0]
         if ub[0] == -np.inf:       # an infeasible cell: no design meets the floor anywhere
             zt = model.beampattern(lk.phi_t[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])
-            assert zt[0] < model.target_threshold_w(sc, lk.d_t[k:k + 1])[0]
+            assert zt[0] < nodes.target_threshold_w(sc, lk.d_t[k:k + 1])[0]
         else:
             assert rate <= ub[0] + 1e-9
     # and the cell value is at least F* sampled densely inside the cell
@@ -365,8 +367,8 @@ def _aligned_pairs(sc: Scenario, centre: np.ndarray, half: np.ndarray, rng: np.r
     (it changes none of its quadratic forms): (C, 2), (C, M, 2)."""
     D, M = sc.altitude_m, sc.antennas
     p = centre + rng.uniform(-1.0, 1.0, centre.shape) * half[:, None]
-    pu = model.steering(model.distance_m(p, sc.user_m, D), D, M)
-    pe = model.steering(model.distance_m(p, sc.eavesdropper_m, D), D, M)
+    pu = kernels.steering(nodes.distance_m(p, sc.user_m, D), D, M)
+    pe = kernels.steering(nodes.distance_m(p, sc.eavesdropper_m, D), D, M)
     ip = np.einsum("cm,cm->c", pu.conj(), pe)
     pe = pe * (np.conj(ip) / np.abs(ip))[:, None]
     return p, np.stack([pu, pe], axis=-1)
@@ -391,7 +393,7 @@ def test_aligned_transport_carries_every_design_of_the_cell(samples: int) -> Non
     c0, kappa = cells.aligned_transport(c_lo, c_hi)
     assert np.all((c_lo <= c0) & (c0 <= c_hi)) and np.all(kappa >= 1.0)
     phi0 = np.zeros((C, M, 2), complex)
-    phi0[:, :, 0] = model.steering(np.full(C, sc.altitude_m), sc.altitude_m, M)  # all ones
+    phi0[:, :, 0] = kernels.steering(np.full(C, sc.altitude_m), sc.altitude_m, M)  # all ones
     # a pair with cosine c0: the second vector = c0 Phi_u + sqrt(1 - c0^2) (orthogonal part)
     w = np.exp(2j * np.pi * np.arange(M) / M)          # orthogonal to all ones, norm sqrt(M)
     phi0[:, :, 1] = c0[:, None] * phi0[:, :, 0] + np.sqrt(1 - c0**2)[:, None] * w
@@ -721,7 +723,7 @@ def test_chosen_eavesdropper_interval_contains_the_clamped_distance() -> None:
     D = sc.altitude_m
     for _ in range(10):
         pts = centre + rng.uniform(-1, 1, (30, 2)) * half[:, None]
-        d_u = model.nodes(sc, pts).d[0]
+        d_u = nodes.nodes(sc, pts).d[0]
         d_min, d_max = uncertainty.distance_interval(sc, pts)
         d_e = np.clip(d_u, d_min[1], d_max[1])
         diff = D / d_e - D / d_u
@@ -794,7 +796,7 @@ def test_a_floor_met_only_at_equality_by_a_known_eavesdropper_gets_a_design() ->
     t, e = np.asarray(sc.target_m, float), np.asarray(sc.eavesdropper_m, float)
     u = (t - e) / np.linalg.norm(t - e)
     pts = 0.5 * (t + e) + np.array([[-30.0], [25.0]]) * np.array([-u[1], u[0]])
-    nd = model.nodes(sc, pts)
+    nd = nodes.nodes(sc, pts)
     np.testing.assert_allclose(nd.d[nd.targets], nd.d[nd.eavesdroppers], rtol=1e-14)
     b, A, lower, _, _ = per_slot_optimum(sc, pts, sensing_security=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(lower > 0.0)
@@ -817,7 +819,7 @@ def test_stationary_row_is_the_derivative_of_the_scaled_cap(random_psd) -> None:
     E = np.einsum("kmr,jkrs,kns->jkmn", Q, X, Q.conj())
 
     def scaled(uu: np.ndarray) -> np.ndarray:                     # u^2 Phi^H E Phi, (j, K, S)
-        phi = model.steering(D / uu, D, M)
+        phi = kernels.steering(D / uu, D, M)
         return uu**2 * np.real(np.einsum("ksm,jkmn,ksn->jks", phi.conj(), E, phi))
 
     h = 1e-6

@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 
 import cvxpy as cp
+import designs
 import numpy as np
 import pytest
 import references
@@ -13,12 +14,13 @@ import scipy.linalg
 
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.planning import initial
 from nlp_isac.steps import closed_forms
 
 
-def sdp_max_target_gain(sc: Scenario, lk: model.Links, n: int, sensing_security: bool) -> float:
+def sdp_max_target_gain(sc: Scenario, lk: designs.Links, n: int, sensing_security: bool) -> float:
     """max Phi_t^H E Phi_t over E >= 0, tr E <= P (and Phi_e^H E Phi_e <= cap) by an SDP, W:
     E = P X with every constraint scaled to O(1), solved accurately (`references.solve`)."""
     M, P = sc.antennas, sc.p_max_w
@@ -26,7 +28,7 @@ def sdp_max_target_gain(sc: Scenario, lk: model.Links, n: int, sensing_security:
     pt, pe = lk.phi_t[n], lk.phi_e[n]
     cons = [X >> 0, cp.real(cp.trace(X)) <= 1.0]
     if sensing_security:
-        cap = float(model.eavesdropper_threshold_w(sc, lk.d_e)[n])
+        cap = float(nodes.eavesdropper_threshold_w(sc, lk.d_e)[n])
         cons.append(cp.real(pe.conj() @ X @ pe) * (P / cap) <= 1.0)
     return P * references.solve(cp.Problem(cp.Maximize(cp.real(pt.conj() @ X @ pt)), cons))
 
@@ -41,8 +43,8 @@ def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
     rng = np.random.default_rng(3)
     sc = Scenario(antennas=5, gamma_e=3e-7)
     pts = np.column_stack([rng.uniform(150, 450, 6), rng.uniform(350, 650, 6)])
-    lk = model.links(sc, pts)
-    closed = closed_forms.max_target_gain_w(sc, model.nodes(sc, pts),
+    lk = designs.links(sc, pts)
+    closed = closed_forms.max_target_gain_w(sc, nodes.nodes(sc, pts),
                                             sensing_security=sensing_security)[0]
     sdp = [sdp_max_target_gain(sc, lk, n, sensing_security) for n in range(len(pts))]
     np.testing.assert_allclose(closed, sdp, rtol=references.RTOL)
@@ -56,8 +58,8 @@ def test_secrecy_beam_is_the_generalized_eigenvector() -> None:
     rng = np.random.default_rng(0)
     sc = Scenario(antennas=4, gamma_e=1e-3)   # cap far away: the beam keeps full power
     pts = np.column_stack([rng.uniform(200, 400, 5), rng.uniform(400, 600, 5)])
-    lk = model.links(sc, pts)
-    b = closed_forms.secrecy_beam(sc, model.nodes(sc, pts), sensing_security=True)
+    lk = designs.links(sc, pts)
+    b = closed_forms.secrecy_beam(sc, nodes.nodes(sc, pts), sensing_security=True)
     np.testing.assert_allclose(np.linalg.norm(b, axis=1) ** 2, sc.p_max_w, rtol=1e-12)
     eye = np.eye(sc.antennas)
 
@@ -79,11 +81,11 @@ def test_secrecy_beam_is_the_generalized_eigenvector() -> None:
 def test_secrecy_beam_and_mrt_beam_respect_the_cap() -> None:
     sc = paper_scenario()
     rho = model.straight_trajectory(sc)
-    lk = model.links(sc, rho)
-    cap = model.eavesdropper_threshold_w(sc, lk.d_e)
-    for b in (closed_forms.secrecy_beam(sc, model.nodes(sc, rho), sensing_security=True),
+    lk = designs.links(sc, rho)
+    cap = nodes.eavesdropper_threshold_w(sc, lk.d_e)
+    for b in (closed_forms.secrecy_beam(sc, nodes.nodes(sc, rho), sensing_security=True),
               closed_forms.mrt_beam(sc, rho)):
-        assert np.all(model.beam_gain(lk.phi_e, b) <= cap)
+        assert np.all(kernels.beam_gain(lk.phi_e, b) <= cap)
         assert np.all(np.sum(abs(b) ** 2, axis=1) <= sc.p_max_w * (1 + 1e-12))
     b = closed_forms.mrt_beam(sc, rho)
     # the MRT direction is the user's channel (|cos| = 1)
@@ -91,11 +93,11 @@ def test_secrecy_beam_and_mrt_beam_respect_the_cap() -> None:
         np.linalg.norm(b, axis=1) * np.linalg.norm(lk.h_u, axis=1))
     np.testing.assert_allclose(cos, 1.0, rtol=1e-12)
     # power is min(P, cap power): full power where the cap does not bind
-    gain_full = model.beam_gain(lk.phi_e, np.sqrt(sc.p_max_w) * lk.h_u
+    gain_full = kernels.beam_gain(lk.phi_e, np.sqrt(sc.p_max_w) * lk.h_u
                                 / np.linalg.norm(lk.h_u, axis=1, keepdims=True))
     free = gain_full <= cap
     np.testing.assert_allclose(np.sum(abs(b[free]) ** 2, axis=1), sc.p_max_w, rtol=1e-12)
-    np.testing.assert_allclose(model.beam_gain(lk.phi_e, b)[~free], cap[~free] * (1 - 1e-7),
+    np.testing.assert_allclose(kernels.beam_gain(lk.phi_e, b)[~free], cap[~free] * (1 - 1e-7),
                                rtol=1e-9)
 
 
@@ -104,10 +106,10 @@ def test_mrt_repair_restores_the_target_floor_at_the_end_point() -> None:
     """At rho_F the MRT beam misses (13c); a sensing beam orthogonal to Phi_e restores it."""
     sc = paper_scenario()
     pts = np.array([sc.start_m, sc.end_m])
-    lk = model.links(sc, pts)
-    need = model.target_threshold_w(sc, lk.d_t)
+    lk = designs.links(sc, pts)
+    need = nodes.target_threshold_w(sc, lk.d_t)
     plain = closed_forms.mrt_beam(sc, pts)
-    assert model.beam_gain(lk.phi_t, plain)[1] < need[1]        # the case repaired
+    assert kernels.beam_gain(lk.phi_t, plain)[1] < need[1]        # the case repaired
     b, A, ok = closed_forms.mrt_design(sc, pts)
     assert ok.all()
     assert model.beampattern(lk.phi_t, b, A)[1] >= need[1]
@@ -119,12 +121,12 @@ def test_mrt_repair_restores_the_target_floor_at_the_end_point() -> None:
     assert eig[-1] > 0 and np.all(eig[:-1] > -1e-12 * eig[-1])
     assert np.all(eig[:-1] < 1e-9 * eig[-1])
     # where the MRT beam meets the floor, A_s = 0
-    if model.beam_gain(lk.phi_t, plain)[0] >= need[0] * (1 + 1e-7):
+    if kernels.beam_gain(lk.phi_t, plain)[0] >= need[0] * (1 + 1e-7):
         assert np.all(A[0] == 0)
     # the repaired design passes the verifier's families at those positions
-    assert np.all(model.beam_gain(lk.phi_e, b) + np.real(
+    assert np.all(kernels.beam_gain(lk.phi_e, b) + np.real(
         np.einsum("ni,nij,nj->n", lk.phi_e.conj(), A, lk.phi_e))
-        <= model.eavesdropper_threshold_w(sc, lk.d_e))
+        <= nodes.eavesdropper_threshold_w(sc, lk.d_e))
 
 
 def test_mrt_repair_is_impossible_with_one_antenna() -> None:
@@ -356,7 +358,7 @@ def test_below_the_floor_message_has_enough_digits_to_be_true() -> None:
     """A gain just under the floor must not print as equal to it."""
     sc = paper_scenario()
     rho = model.straight_trajectory(sc)
-    lk = model.links(sc, rho[:1])
+    lk = designs.links(sc, rho[:1])
     # choose gamma_t so that the floor (with the 1e-6 margin) is a hair above M P at slot 1
     d2 = float(lk.d_t[0]) ** 2
     bad = Scenario(gamma_t=sc.antennas * sc.p_max_w / d2 * (1 + 1e-7) / (1 + 1e-6) * (1 + 2e-6))

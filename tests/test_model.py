@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 
+import designs
 import numpy as np
 import pytest
 
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 
@@ -47,9 +49,9 @@ def test_scenario_unit_conversions() -> None:
 
 def test_distance_by_hand() -> None:
     # offsets (30, 40) m and D = 120 m: sqrt(900 + 1600 + 14400) = sqrt(16900) = 130 m
-    assert model.distance_m(np.array([130.0, 240.0]), (100.0, 200.0), 120.0) == 130.0
+    assert nodes.distance_m(np.array([130.0, 240.0]), (100.0, 200.0), 120.0) == 130.0
     # vectorized over slots; right above the node the distance is the altitude
-    d = model.distance_m(np.array([[130.0, 240.0], [100.0, 200.0], [70.0, 160.0]]),
+    d = nodes.distance_m(np.array([[130.0, 240.0], [100.0, 200.0], [70.0, 160.0]]),
                          np.array([100.0, 200.0]), 120.0)
     np.testing.assert_allclose(d, [130.0, 120.0, 130.0], rtol=1e-15)
 
@@ -58,7 +60,7 @@ def test_distance_by_hand() -> None:
 def test_nadir_steering_vector_alternates(M: int) -> None:
     """UAV right above the node: d = D, Phi[m] = exp(j pi m) = (-1)^m."""
     sc = hand_scenario(antennas=M)
-    lk = model.links(sc, np.zeros((2, 2)))
+    lk = designs.links(sc, np.zeros((2, 2)))
     np.testing.assert_allclose(lk.d_u, [200.0, 200.0], rtol=1e-15)
     expected = np.array([(-1.0) ** m for m in range(M)], complex)
     np.testing.assert_allclose(lk.phi_u, np.tile(expected, (2, 1)), atol=1e-15)
@@ -71,7 +73,7 @@ def test_nadir_steering_vector_alternates(M: int) -> None:
 
 def test_steering_vector_general_angle() -> None:
     # D / d = 1/3: phases 0, pi/3, 2 pi/3, pi
-    phi = model.steering(np.array([300.0]), 100.0, 4)
+    phi = kernels.steering(np.array([300.0]), 100.0, 4)
     expected = np.exp(1j * np.pi * np.arange(4) / 3.0)
     np.testing.assert_allclose(phi[0], expected, atol=1e-15)
     assert np.allclose(np.abs(phi), 1.0)
@@ -80,10 +82,10 @@ def test_steering_vector_general_angle() -> None:
 def test_channel_gain_by_hand() -> None:
     sc = hand_scenario()
     # sqrt(1e-6 / 1e-12) / 130 = 1000 / 130
-    assert model.channel_gain(sc, 130.0) == pytest.approx(1000.0 / 130.0, rel=1e-12)
+    assert nodes.channel_gain(sc, 130.0) == pytest.approx(1000.0 / 130.0, rel=1e-12)
     sc2 = hand_scenario(beta0_db=-50.0)          # beta0 = 1e-5: sqrt(1e7) / 130
-    assert model.channel_gain(sc2, 130.0) == pytest.approx(math.sqrt(1e7) / 130.0, rel=1e-12)
-    lk = model.links(sc, np.zeros((2, 2)))
+    assert nodes.channel_gain(sc2, 130.0) == pytest.approx(math.sqrt(1e7) / 130.0, rel=1e-12)
+    lk = designs.links(sc, np.zeros((2, 2)))
     # the noise-normalized channels: h = (1000 / d) Phi
     np.testing.assert_allclose(lk.h_u, 5.0 * lk.phi_u, rtol=1e-12)
     np.testing.assert_allclose(lk.h_e, 2.5 * lk.phi_e, rtol=1e-12)
@@ -105,7 +107,7 @@ def test_sinr_rates_by_hand_m2() -> None:
     """
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     np.testing.assert_allclose(model.sinr(lk.h_u, b, A), [2 / 3, 2 / 3], rtol=1e-12)
     np.testing.assert_allclose(model.sinr(lk.h_e, b, A), [2 / 9, 2 / 9], rtol=1e-12)
     r_u, r_e = model.rates(sc, rho, b, A)
@@ -133,7 +135,7 @@ def test_sinr_matches_unnormalized_paper_form() -> None:
     b = rng.normal(size=(24, 3)) + 1j * rng.normal(size=(24, 3))
     V = rng.normal(size=(24, 3, 3)) + 1j * rng.normal(size=(24, 3, 3))
     A = 0.1 * V @ np.conj(np.swapaxes(V, 1, 2))
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     for d, phi, h in ((lk.d_u, lk.phi_u, lk.h_u), (lk.d_e, lk.phi_e, lk.h_e)):
         g = (np.sqrt(sc.beta0) / d)[:, None] * phi
         num = np.abs(np.sum(g.conj() * b, axis=1)) ** 2
@@ -146,7 +148,7 @@ def test_beampattern_and_power_by_hand() -> None:
     eavesdropper (Phi_e = [1, j]: |0.2|^2 + 0.01 * 2); power ||b||^2 + tr A = 0.04 + 0.02."""
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     np.testing.assert_allclose(model.beampattern(lk.phi_t, b, A), [0.06, 0.06], rtol=1e-12)
     np.testing.assert_allclose(model.beampattern(lk.phi_e, b, A), [0.06, 0.06], rtol=1e-12)
     np.testing.assert_allclose(model.power_w(b, A), [0.06, 0.06], rtol=1e-12)
@@ -155,7 +157,7 @@ def test_beampattern_and_power_by_hand() -> None:
     np.testing.assert_allclose(model.beampattern(lk.phi_t, b2, A), [0.02, 0.02], atol=1e-15)
     # ... and at d_e = 2D (Phi = [1, j]): |0.2 - 0.2 j|^2 + 0.02 = 0.08 + 0.02
     np.testing.assert_allclose(model.beampattern(lk.phi_e, b2, A), [0.1, 0.1], rtol=1e-12)
-    E = model.covariance(b2, A)
+    E = kernels.covariance(b2, A)
     np.testing.assert_allclose(E[0], [[0.05, 0.04], [0.04, 0.05]], rtol=1e-12)
 
 
@@ -168,7 +170,7 @@ def test_beampattern_map_at_the_nodes() -> None:
     assert gain.shape == (2, 2)
     assert gain[0, 0] == pytest.approx(0.06, rel=1e-12)   # the target at nadir
     assert gain[0, 1] == pytest.approx(0.06, rel=1e-12)   # the eavesdropper
-    lk = model.links(sc.replace(target_m=(0.0, 10.0)), np.zeros((2, 2)))
+    lk = designs.links(sc.replace(target_m=(0.0, 10.0)), np.zeros((2, 2)))
     assert gain[1, 0] == pytest.approx(model.beampattern(lk.phi_t, b, A)[0], rel=1e-12)
 
 
@@ -234,7 +236,7 @@ def test_single_antenna_model() -> None:
     rho = np.zeros((2, 2))
     b = np.full((2, 1), 0.2, complex)
     A = np.full((2, 1, 1), 0.01, complex)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     np.testing.assert_allclose(model.sinr(lk.h_u, b, A), [0.8, 0.8], rtol=1e-12)
     # eavesdropper: 6.25 * 0.04 / (6.25 * 0.01 + 1) = 0.25 / 1.0625
     np.testing.assert_allclose(model.sinr(lk.h_e, b, A), [0.25 / 1.0625] * 2, rtol=1e-12)

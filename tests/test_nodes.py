@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import designs
 import numpy as np
 import pytest
 
@@ -12,7 +13,7 @@ from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
 from nlp_isac.methods import api
 from nlp_isac.methods import registry as schemes
-from nlp_isac.model import energy, uncertainty
+from nlp_isac.model import energy, kernels, nodes, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 
@@ -52,16 +53,16 @@ def test_nodes_rows_follow_the_roles() -> None:
     sc = Scenario(target_m=[[250.0, 480.0], [240.0, 470.0]],
                   eavesdropper_m=[[350.0, 500.0], [330.0, 590.0], [210.0, 410.0]])
     rho = model.straight_trajectory(sc)
-    nd = model.nodes(sc, rho)
+    nd = nodes.nodes(sc, rho)
     assert sc.roles == ("user", "target", "target", "eavesdropper", "eavesdropper",
                         "eavesdropper")
     assert (nd.user, nd.targets, nd.eavesdroppers) == (0, slice(1, 3), slice(3, 6))
     assert list(nd.rows.owner) == [0, 1, 2]
     assert nd.d.shape == (6, sc.slots) and nd.h.shape == (6, sc.slots, sc.antennas)
     np.testing.assert_allclose(nd.d[nd.eavesdroppers][1],
-                               model.distance_m(rho, (330.0, 590.0), sc.altitude_m))
-    with pytest.raises(ValueError, match="model.nodes"):
-        model.links(sc, rho)
+                               nodes.distance_m(rho, (330.0, 590.0), sc.altitude_m))
+    with pytest.raises(ValueError, match="nodes.nodes"):
+        designs.links(sc, rho)
 
 
 def test_worst_eavesdropper_is_the_max_over_eavesdroppers_and_targets_all_count() -> None:
@@ -81,7 +82,7 @@ def test_worst_eavesdropper_is_the_max_over_eavesdroppers_and_targets_all_count(
     np.testing.assert_array_equal(model.secrecy_rate(sc, rho, b, A),
                                   np.maximum(r_u - per.max(axis=0), 0.0))
     mg = model.margins(sc, rho, b, A)
-    nd = model.nodes(sc, rho)
+    nd = nodes.nodes(sc, rho)
     zeta = model.beampattern(nd.phi[2], b, A)
     np.testing.assert_allclose(mg.target[1], zeta / (3e-6 * nd.d[2] ** 2) - 1.0, rtol=1e-14)
 
@@ -102,9 +103,9 @@ def test_hand_computed_interval_of_a_disk_containing_the_ground_point() -> None:
 
 
 def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> None:
-    """`model.eavesdropper_rows`: a disk's rows are uniform in u = D/d over the exact
+    """`nodes.eavesdropper_rows`: a disk's rows are uniform in u = D/d over the exact
     interval with both ends (hand values for a disk containing the ground point), an exact
-    eavesdropper's row is its distance; `model.nodes`, the SDR's rows and the global
+    eavesdropper's row is its distance; `nodes.nodes`, the SDR's rows and the global
     method's `position_data` are built from these very rows."""
     from nlp_isac.methods.globalopt import position
     from nlp_isac.steps import sdr as beamforming
@@ -113,7 +114,7 @@ def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> N
                   target_m=(0.0, 50.0), eavesdropper_m=[[3.0, 4.0], [30.0, 40.0]],
                   eavesdropper_error_m=[10.0, 0.0], altitude_m=100.0, slots=2)
     rho = np.zeros((2, 2))
-    rows = model.eavesdropper_rows(sc, rho, 3, extra=2)
+    rows = nodes.eavesdropper_rows(sc, rho, 3, extra=2)
     u = 100.0 / np.array([math.sqrt(225.0 + 1e4), 100.0])   # d_max, d_min = D
     d3 = 100.0 / np.array([u[0], 0.5 * (u[0] + u[1]), u[1]])
     np.testing.assert_allclose(rows.d[:3, 0], d3, rtol=1e-15)
@@ -122,23 +123,23 @@ def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> N
     assert list(rows.owner) == [0] * 5 + [1] and list(rows.fixed) == [True] * 3 + [False] * 2 \
         + [True]
     assert not np.any(rows.active[3:5]) and np.all(rows.active[[0, 1, 2, 5]])
-    nd = model.nodes(sc, rho, 3, 2)
+    nd = nodes.nodes(sc, rho, 3, 2)
     np.testing.assert_array_equal(nd.d[nd.eavesdroppers], rows.d)
-    np.testing.assert_array_equal(nd.phi_e, model.steering(rows.d, 100.0, sc.antennas))
+    np.testing.assert_array_equal(nd.phi_e, kernels.steering(rows.d, 100.0, sc.antennas))
     np.testing.assert_allclose(nd.cap_w, sc.gamma_e_all[rows.owner][:, None] * rows.d ** 2)
-    sdr = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    sdr = nodes.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
     np.testing.assert_array_equal(
-        sdr.rows.d, model.eavesdropper_rows(sc, rho, beamforming.DISK_SAMPLES,
+        sdr.rows.d, nodes.eavesdropper_rows(sc, rho, beamforming.DISK_SAMPLES,
                                             beamforming.EXCHANGE_ROWS).d)
     # the global method: |e_r|^2 = P_max |h_r|^2 = P_max M g^2 / d_r^2 at every row
     data = position.position_data(sc, rho, sensing_security=True, disk_samples=3)
     e2 = np.sum(np.abs(data.e) ** 2, axis=2)                          # (K, R)
     d_back = np.sqrt(sc.p_max_w * sc.antennas * sc.beta0 / sc.noise_w / e2)
-    np.testing.assert_allclose(d_back.T, model.eavesdropper_rows(sc, rho, 3).d, rtol=1e-12)
+    np.testing.assert_allclose(d_back.T, nodes.eavesdropper_rows(sc, rho, 3).d, rtol=1e-12)
     # the default rows are the estimates (what model.rates evaluates for r = 0)
-    est = model.nodes(sc, rho)
+    est = nodes.nodes(sc, rho)
     np.testing.assert_array_equal(est.d[est.eavesdroppers], np.stack(
-        [model.distance_m(rho, e, 100.0) for e in sc.eavesdroppers]))
+        [nodes.distance_m(rho, e, 100.0) for e in sc.eavesdroppers]))
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -173,7 +174,7 @@ def test_first_pass_bounds_hold_where_the_beam_peaks_between_samples(monkeypatch
     D, M = sc.altitude_m, sc.antennas
     u_lo, u_hi = D / d_max[0], D / d_min[0]
     u_peak = u_lo + 0.5 * (u_hi - u_lo) / (uncertainty.MIN_SAMPLES - 1)
-    b = model.steering(D / u_peak, D, M) * math.sqrt(0.5 * sc.p_max_w / M)
+    b = kernels.steering(D / u_peak, D, M) * math.sqrt(0.5 * sc.p_max_w / M)
     A = np.broadcast_to(0.5 * sc.p_max_w / M * np.eye(M), (4, M, M)).astype(complex)
     wc = uncertainty.worst_case(sc, rho, b, A)
     margin, rate = uncertainty.dense_check(sc, rho, b, A, samples=200001)
@@ -188,7 +189,7 @@ def test_the_worst_position_can_be_inside_the_disk() -> None:
                   eavesdropper_error_m=15.0)
     exact = sc.replace(eavesdropper_error_m=0.0)
     rho = np.array([[300.0, 500.0], [300.0, 505.0]])
-    nd = model.nodes(exact, rho)
+    nd = nodes.nodes(exact, rho)
     # b along phi_u projected off phi_e: zero rate at the estimate
     P = np.eye(sc.antennas)[None] - np.einsum("ni,nj->nij", nd.phi[2], nd.phi[2].conj()) / \
         sc.antennas

@@ -26,7 +26,7 @@ from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.io import storage
 from nlp_isac.methods.registry import finalize
-from nlp_isac.model import energy, report
+from nlp_isac.model import energy, nodes, report
 from nlp_isac.model import secrecy as model
 from nlp_isac.report import plots
 
@@ -48,7 +48,7 @@ def safe_design(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     M = sc.antennas
     total = 0.9 * float(np.min(sc.gamma_e_all)) * sc.altitude_m**2 / M
     p_b, p_s = 0.5 * total, 0.5 * total
-    phi_u = model.nodes(sc, rho).phi[0]
+    phi_u = nodes.nodes(sc, rho).phi[0]
     b = np.sqrt(p_b / M) * phi_u
     A = np.broadcast_to(p_s / M * np.eye(M, dtype=complex), (sc.slots, M, M)).copy()
     return b, A
@@ -110,7 +110,7 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
         np.testing.assert_array_equal(g["rate_eavesdropper_bps_hz"][()], each[1])
         assert np.all(each[1] > each[0])
         # against the disk: the worst rate is at least the rate at the estimated position
-        nd = model.nodes(SC, r.trajectory_m)
+        nd = nodes.nodes(SC, r.trajectory_m)
         at_centre = np.log2(1.0 + model.sinr(nd.h[nd.eavesdroppers][1], r.b, r.A_s))
         assert np.all(each[1] >= at_centre) and np.any(each[1] > at_centre * (1 + 1e-6))
         np.testing.assert_allclose(g["secrecy_rate_bps_hz"][()],

@@ -13,7 +13,7 @@ from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import api
 from nlp_isac.methods import joint as jn
-from nlp_isac.model import energy, subspace, uncertainty
+from nlp_isac.model import energy, kernels, nodes, subspace, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt
@@ -49,8 +49,8 @@ def random_point(rng: np.random.Generator, M: int, N: int
 
 def rates_at(sc: Scenario, d: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """log2(1 + SINR) of a receiver at distances d (N, S) with beams b (N, M), A (N, M, M)."""
-    phi = model.steering(d, sc.altitude_m, sc.antennas)            # (N, S, M)
-    h = model.channel_gain(sc, d)[..., None] * phi
+    phi = kernels.steering(d, sc.altitude_m, sc.antennas)            # (N, S, M)
+    h = nodes.channel_gain(sc, d)[..., None] * phi
     beam = np.abs(np.einsum("nsm,nm->ns", h.conj(), b)) ** 2
     sens = np.real(np.einsum("nsi,nij,nsj->ns", h.conj(), A, h))
     return np.log2(1.0 + beam / (sens + 1.0))
@@ -102,7 +102,7 @@ def test_disk_rows_match_numpy_at_the_sample_distances() -> None:
         subspace.flat_samples(shape, s, N))), strict=True))
     d = subspace.sample_distances(sc, rho, s)[0]                     # (N, S)
     np.testing.assert_allclose(out["rate_e"][:S].T, rates_at(sc, d, b, A), rtol=RTOL)
-    phi = model.steering(d, sc.altitude_m, M)
+    phi = kernels.steering(d, sc.altitude_m, M)
     zeta = (np.abs(np.einsum("nsm,nm->ns", phi.conj(), b)) ** 2
             + np.real(np.einsum("nsi,nij,nsj->ns", phi.conj(), A, phi)))
     cap = 1.0 - zeta / (sc.gamma_e[0] * d**2)
@@ -333,7 +333,7 @@ def test_band_rows_keep_a_target_out_of_a_disk_interval() -> None:
     rng = np.random.default_rng(4)
     rho = np.stack([rng.uniform(200, 400, 400), rng.uniform(400, 600, 400)], axis=-1)
     d_min, d_max = uncertainty.distance_interval(sc, rho)
-    d_t = model.distance_m(rho, sc.targets[0], sc.altitude_m)
+    d_t = nodes.distance_m(rho, sc.targets[0], sc.altitude_m)
     inside = (d_t >= d_min[0]) & (d_t <= d_max[0])
     assert inside.any() and (~inside).any()
     f = cm.band_functions(400, shape, pairs).margins

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import designs
 import matplotlib.image
 import numpy as np
 import pytest
@@ -99,7 +100,7 @@ def test_beampattern_shares_one_colour_scale(results) -> None:
         texts = " ".join(t.get_text() for t in ax.texts)
         assert r"$\gamma_u$" in texts and r"$\gamma_e$" in texts
         r = results[(scheme, "ao")]
-        lk = model.links(SC, r.trajectory_m[3:4])
+        lk = designs.links(SC, r.trajectory_m[3:4])
         g_u = model.sinr(lk.h_u, r.b[3:4], r.A_s[3:4])[0]
         assert f"{g_u:.3g}" in texts
     # the map is the beampattern of the slot: its value at the eavesdropper matches

@@ -8,11 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from designs import arc_trajectory, simple_beams
+from designs import arc_trajectory, links, simple_beams
 
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.methods import api
+from nlp_isac.model import nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import sdr as beamforming
@@ -51,7 +52,7 @@ def test_verifier_rejects_an_indefinite_sensing_covariance(feasible_design) -> N
     eavesdropper beampatterns are unchanged and the power drops, so only the PSD check fails."""
     sc, rho, b, A = feasible_design
     n = 7
-    lk = model.links(sc, rho)
+    lk = links(sc, rho)
     w, V = np.linalg.eigh(A[n])
     basis = np.column_stack([lk.phi_t[n], lk.phi_e[n], V[:, -1]])
     Q, _ = np.linalg.qr(np.column_stack([basis, np.eye(sc.antennas)]))
@@ -103,7 +104,7 @@ def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str)
     that slot), the 6-slot problem is never handed to SCS, and the design verifies."""
     sc = Scenario(slots=6)
     rho = model.straight_trajectory(sc)
-    geo = model.nodes(sc, rho)
+    geo = nodes.nodes(sc, rho)
     probe = beamforming.SdrProblem(sc.slots, 3, True)
     probe.set_geometry(sc, geo, beamforming.subspace_basis(geo))
     marker = probe.cu.value[3].copy()        # slot 3's user channel, at every SCA iteration

@@ -6,6 +6,7 @@ import dataclasses
 import functools
 import math
 
+import designs
 import numpy as np
 import pytest
 
@@ -14,6 +15,7 @@ from nlp_isac.core.scenario import Scenario, random_scenario
 from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.api import solve
+from nlp_isac.model import kernels
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace as sub
 from nlp_isac.model.verify import verify
@@ -74,8 +76,8 @@ def test_closed_form_gram_matches_the_explicit_one_for_every_M() -> None:
 
 
 def test_sinc_is_continuous_across_the_taylor_switch() -> None:
-    y = sub.SINC_TAYLOR_RADIUS * np.array([1 - 1e-12, 1 + 1e-12, 0.5, 1e-8, 0.0, -0.7, 3.0])
-    np.testing.assert_allclose(sub.sinc(y), np.sinc(y / np.pi), rtol=1e-15, atol=0)
+    y = kernels.SINC_TAYLOR_RADIUS * np.array([1 - 1e-12, 1 + 1e-12, 0.5, 1e-8, 0.0, -0.7, 3.0])
+    np.testing.assert_allclose(kernels.sinc(y), np.sinc(y / np.pi), rtol=1e-15, atol=0)
 
 
 def test_coordinate_map_whitens_and_drops_coinciding_directions() -> None:
@@ -127,7 +129,7 @@ def test_projection_keeps_every_form_and_does_not_raise_the_power(random_psd) ->
     B = sub.steering_matrix(sc, rho) @ T
     c, S = sub.to_coordinates(B, b, A)
     b2, A2 = sub.from_coordinates(B, c, jn.triangular_factor(S))
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     for phi in (lk.phi_u, lk.phi_t, lk.phi_e):
         np.testing.assert_allclose(model.beampattern(phi, b2, A2), model.beampattern(phi, b, A),
                                    rtol=1e-10)
@@ -177,7 +179,7 @@ def test_barrier_residue_goes_back_to_the_beam() -> None:
     top = np.where(lam[:, -1] > 1e-3 * sc.p_max_w, lam[:, -1], 0.0)
     A = top[:, None, None] * U[:, :, -1, None] * np.conj(U[:, None, :, -1])
     assert verify(sc, rho, b, A).ok and np.any(top > 0.0) and np.any(top == 0.0)
-    phi = model.links(sc, rho)
+    phi = designs.links(sc, rho)
     # the residue: along the user's steering vector, orthogonal to A's range
     u = phi.phi_u - np.sum(np.conj(U[:, :, -1]) * phi.phi_u, axis=1, keepdims=True) * \
         U[:, :, -1] * (top > 0.0)[:, None]
@@ -225,7 +227,7 @@ def test_span_smaller_than_three(M: int) -> None:
 def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
     sc = mirror_scenario(antennas=6)
     rho = model.straight_trajectory(sc)
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     np.testing.assert_allclose(lk.phi_u, lk.phi_e, atol=1e-15)        # coinciding exactly
     assert np.all(sub.trajectory_map(sc, rho)[1] == 2)
     spec = SCHEMES[scheme]

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import designs
 import numpy as np
 import pytest
 
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import trajectory_sca as tr
@@ -89,8 +91,8 @@ def test_beampattern_constraint_gradients_match_finite_differences(M: int, seed:
     for name, node in (("target", sc.target_m), ("eavesdropper", sc.eavesdropper_m)):
 
         def ratio(r: np.ndarray, node=node) -> np.ndarray:
-            d = model.distance_m(r, node, sc.altitude_m)
-            phi = model.steering(d, sc.altitude_m, sc.antennas)
+            d = nodes.distance_m(r, node, sc.altitude_m)
+            phi = kernels.steering(d, sc.altitude_m, sc.antennas)
             return model.beampattern(phi, b, A) / d**2
 
         np.testing.assert_allclose(getattr(terms, name), ratio(rho), rtol=1e-11)
@@ -105,15 +107,15 @@ def test_eta_xi_are_model_quantities(M: int) -> None:
     rng = np.random.default_rng(42 + M)
     sc = random_scenario(rng, M)
     rho, b, A = random_design(rng, sc)
-    lk = model.links(sc, rho)
-    E = model.covariance(b, A)
+    lk = designs.links(sc, rho)
+    E = kernels.covariance(b, A)
     nr = sc.noise_w / sc.beta0
     terms = tr.paper_gradients(sc, rho, b, A)
     for o, d, phi in (("u", lk.d_u, lk.phi_u), ("e", lk.d_e, lk.phi_e)):
         np.testing.assert_allclose(getattr(terms, f"eta_{o}"),
-                                   model.quad(phi, E) + nr * d**2, rtol=1e-11)
+                                   kernels.quad(phi, E) + nr * d**2, rtol=1e-11)
         np.testing.assert_allclose(getattr(terms, f"xi_{o}"),
-                                   model.quad(phi, A) + nr * d**2, rtol=1e-11)
+                                   kernels.quad(phi, A) + nr * d**2, rtol=1e-11)
     r_u, r_e = model.rates(sc, rho, b, A)
     split = (np.log2(terms.eta_u) + np.log2(terms.xi_e) - np.log2(terms.xi_u)
              - np.log2(terms.eta_e))
@@ -132,7 +134,7 @@ def test_gradient_of_nadir_single_antenna_by_hand() -> None:
     d2 = 10.0**2 + 200.0**2
     eta, xi = 0.09 + 0.1 + c * d2, 0.1 + c * d2
     expected_u = model.LOG2E * (2 * c / eta - 2 * c / xi) * np.array([10.0, 0.0])
-    lk = model.links(sc, rho)
+    lk = designs.links(sc, rho)
     d_e2 = lk.d_e[1] ** 2
     eta_e, xi_e = 0.19 + c * d_e2, 0.1 + c * d_e2
     rel_e = rho[1] - np.asarray(sc.eavesdropper_m)

@@ -25,21 +25,39 @@ from nlp_isac.core.errors import ScenarioError
 if TYPE_CHECKING:  # annotations only: the scenario imports this module
     from nlp_isac.core.scenario import Scenario
 
-__all__ = ["check_budget", "min_flight_energy_j", "min_power_speed_m_s", "propulsion_power_w"]
+__all__ = ["check_budget", "min_flight_energy_j", "min_power_speed_m_s", "parasite_coefficient",
+           "power_of_speed2", "propulsion_power_w"]
+
+
+def parasite_coefficient(sc: Scenario) -> float:
+    """The parasite-power coefficient ``d0 rho_air s A / 2``, W s^3 / m^3."""
+    return 0.5 * math.prod(getattr(sc, name) for name in (
+        "fuselage_drag_ratio", "air_density_kg_m3", "rotor_solidity", "rotor_disc_area_m2"))
+
+
+def power_of_speed2(w, blade_w, induced_w, tip_m_s, v0_m_s, parasite, ops=np,
+                    smoothing: float = 0.0):
+    """P(V) from ``w = V^2`` ((m/s)^2) and the model's constants, for numpy arrays or CasADi
+    expressions (``ops``: anything with ``sqrt``).
+
+    ``smoothing`` > 0 replaces V^3 by the smooth upper bound ``(w + eps)^(3/2) - eps^(3/2)``,
+    ``eps = smoothing v0^2`` (the NLPs' `nlp_isac.symbolic` ``ENERGY_SMOOTHING``: finite
+    derivatives at hover); with 0 the term is ``w sqrt(w) = V^3`` exactly.
+    """
+    a = w / (2.0 * v0_m_s**2)
+    # sqrt(1 + a^2) - a, written as 1 / (sqrt(1 + a^2) + a): no cancellation at high speed
+    induced = ops.sqrt(1.0 / (ops.sqrt(1.0 + a**2) + a))
+    eps = smoothing * v0_m_s**2
+    cube = (w + eps) * ops.sqrt(w + eps) - eps * ops.sqrt(eps)     # >= w^(3/2) = V^3
+    return (blade_w * (1.0 + 3.0 * w / tip_m_s**2) + induced_w * induced + parasite * cube)
 
 
 def propulsion_power_w(sc: Scenario, speed_m_s: np.ndarray | float) -> np.ndarray:
     """Propulsion power P(V), watts, of the same shape as ``speed_m_s`` (m/s, >= 0)."""
     v = np.asarray(speed_m_s, dtype=float)
-    w = v * v
-    v0 = sc.mean_rotor_induced_velocity_m_s
-    a = w / (2.0 * v0 * v0)
-    # sqrt(1 + a^2) - a, written as 1 / (sqrt(1 + a^2) + a): no cancellation at high speed
-    induced = np.sqrt(1.0 / (np.sqrt(1.0 + a * a) + a))
-    parasite = 0.5 * sc.fuselage_drag_ratio * sc.air_density_kg_m3 * sc.rotor_solidity * \
-        sc.rotor_disc_area_m2 * w * v
-    return (sc.blade_profile_power_w * (1.0 + 3.0 * w / sc.rotor_tip_speed_m_s ** 2)
-            + sc.induced_power_w * induced + parasite)
+    return power_of_speed2(v * v, sc.blade_profile_power_w, sc.induced_power_w,
+                           sc.rotor_tip_speed_m_s, sc.mean_rotor_induced_velocity_m_s,
+                           parasite_coefficient(sc))
 
 
 def _speed_grid(sc: Scenario, points: int = 20001) -> np.ndarray:

@@ -181,8 +181,8 @@ from nlp_isac.core.options import JOINT_PARAMETERIZATIONS as PARAMETERIZATIONS
 from nlp_isac.core.options import JointOptions
 from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import kernels, nodes, subspace
 from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.trajectory_ipopt import map_ipopt_status
 from nlp_isac.symbolic import graphs as cm
@@ -819,15 +819,15 @@ def cold_start(sc: Scenario, *, sensing_security: bool, sensing_power: float = 0
     """
     rho = model.straight_trajectory(sc)
     M, D = sc.antennas, sc.altitude_m
-    d_u = model.distance_m(rho, sc.user_m, D)
-    h_u = model.channel_gain(sc, d_u)[..., None] * model.steering(d_u, D, M)
+    d_u = nodes.distance_m(rho, sc.user_m, D)
+    h_u = nodes.channel_gain(sc, d_u)[..., None] * kernels.steering(d_u, D, M)
     u = h_u / np.linalg.norm(h_u, axis=1, keepdims=True)
     b = math.sqrt((1.0 - sensing_power) * sc.p_max_w) * u
     if sensing_security:
         scale = np.ones(sc.slots)
         for e, gamma in zip(sc.eavesdroppers, sc.gamma_e_all, strict=True):
-            d_e = model.distance_m(rho, e, D)
-            gain = model.beam_gain(model.steering(d_e, D, M), b)
+            d_e = nodes.distance_m(rho, e, D)
+            gain = kernels.beam_gain(kernels.steering(d_e, D, M), b)
             cap = gamma * d_e**2 * (1.0 - 1e-7)
             scale = np.minimum(scale, np.sqrt(np.minimum(1.0, cap / np.maximum(gain, 1e-300))))
         b = b * scale[:, None]

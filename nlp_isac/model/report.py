@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy
+from nlp_isac.model import energy, nodes
 from nlp_isac.model import secrecy as model
 
 __all__ = ["SlotReport", "slot_report"]
@@ -82,7 +82,7 @@ def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     rho = np.asarray(rho, dtype=float)
     b = np.asarray(b, dtype=complex)
     A = np.asarray(A, dtype=complex)
-    nd = model.nodes(sc, rho)
+    nd = nodes.nodes(sc, rho)
     t, e = nd.targets, nd.eavesdroppers
     info = np.sum(np.abs(b) ** 2, axis=-1)
     sens = np.real(np.trace(A, axis1=-2, axis2=-1))
@@ -105,11 +105,11 @@ def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
         secrecy_rate_bps_hz=np.maximum(r_u - r_worst, 0.0),
         beampattern_targets_w=np.stack([model.beampattern(nd.phi[k], b, A)
                                         for k in range(t.start, t.stop)]),
-        target_floors_w=model.target_threshold_w(sc, nd.d[t]),
+        target_floors_w=nodes.target_threshold_w(sc, nd.d[t]),
         target_margins=np.asarray(mg.target),
         beampattern_eavesdroppers_w=np.stack([model.beampattern(nd.phi[k], b, A)
                                               for k in range(e.start, e.stop)]),
-        eavesdropper_caps_w=model.eavesdropper_threshold_w(sc, nd.d[e]),
+        eavesdropper_caps_w=nodes.eavesdropper_threshold_w(sc, nd.d[e]),
         eavesdropper_margins=np.asarray(mg.eavesdropper),
         energy_j=energy.energy_per_slot_j(sc, rho),
     )

@@ -24,9 +24,9 @@ Closed-form Gram matrix
 
 with ``sinc(y) = sin(y) / y``. Since ``kappa in (0, 1]``, ``|delta / 2| < pi / 2`` and the
 denominator ``sinc(delta / 2) >= 2 / pi`` never vanishes; ``sinc`` itself is evaluated by its
-Taylor series for ``|y| < SINC_TAYLOR_RADIUS`` (no 0/0 at coinciding nodes). The same formula
-is built in CasADi by `nlp_isac.symbolic.graphs` (M a parameter), so the NLP graph does not grow
-with M.
+Taylor series (`nlp_isac.model.kernels.sinc`: no 0/0 at coinciding nodes). The same kernel,
+over CasADi ``ops``, is built into the NLP graphs by `nlp_isac.symbolic` (M a parameter), so
+the NLP graph does not grow with M.
 
 Degenerate geometry
 -------------------
@@ -82,7 +82,7 @@ import numpy as np
 from nlp_isac.core.constants import BASIS_RTOL
 from nlp_isac.core.constants import NLP_DISK_SAMPLES as DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes
 
 __all__ = [
     "DISK_SAMPLES",
@@ -97,17 +97,13 @@ __all__ = [
     "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
     "CHOLESKY_PIVOT_FLOOR",
-    "SINC_TAYLOR_RADIUS",
-    "SINC_TAYLOR",
     "coordinate_map",
-    "dirichlet_kernel",
     "factor_covariance",
     "factor_from_coordinates",
     "from_coordinates",
     "gram",
     "orthonormal_basis",
     "orthonormalized",
-    "sinc",
     "steering_cosines",
     "steering_matrix",
     "to_coordinates",
@@ -127,43 +123,6 @@ AUTO_FULL_MAX_ANTENNAS = 4
 #: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
 #: has moved onto a coincidence of two kept steering directions.
 CHOLESKY_PIVOT_FLOOR = 1e-14
-#: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
-SINC_TAYLOR_RADIUS = 0.1
-#: Taylor coefficients of sinc in y^2: 1 - y^2/3! + y^4/5! - y^6/7! + y^8/9! (truncation error
-#: below 3e-18 for |y| < 0.1).
-SINC_TAYLOR: tuple[float, ...] = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(5))
-
-
-# --------------------------------------------------------------------------- the kernel
-def sinc(y: np.ndarray) -> np.ndarray:
-    """``sin(y) / y`` (1 at y = 0), unnormalized, accurate to round-off for every y."""
-    y = np.asarray(y, dtype=float)
-    y2 = y * y
-    small = y2 < SINC_TAYLOR_RADIUS**2
-    series = np.polynomial.polynomial.polyval(y2, SINC_TAYLOR)
-    safe = np.where(small, 1.0, y)
-    return np.where(small, series, np.sin(safe) / safe)
-
-
-def dirichlet_kernel(delta: np.ndarray, M: int) -> np.ndarray:
-    """``sum_{m=0}^{M-1} exp(j m delta)`` in closed form, for ``|delta| < pi``.
-
-    Parameters
-    ----------
-    delta : array of float
-        Phase differences ``pi (kappa_j - kappa_i)``, radians.
-    M : int
-        Number of antennas (>= 1).
-
-    Returns
-    -------
-    complex array of delta's shape
-    """
-    delta = np.asarray(delta, dtype=float)
-    mag = M * sinc(0.5 * M * delta) / sinc(0.5 * delta)
-    return np.exp(0.5j * (M - 1) * delta) * mag
-
-
 #: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
 #: the altitude D (``eps = DISK_SMOOTHING * D``).
 DISK_SMOOTHING = 1e-3
@@ -326,13 +285,13 @@ def steering_distances(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_S
     estimate, or its disk samples), (N, K) metres, as the CasADi graphs compute them."""
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
-    cols = [model.distance_m(rho, sc.user_m, D)]
-    cols += [model.distance_m(rho, t, D) for t in sc.targets]
+    cols = [nodes.distance_m(rho, sc.user_m, D)]
+    cols += [nodes.distance_m(rho, t, D) for t in sc.targets]
     ev = sc.eavesdroppers
     disk = None if shape.n_samples == 0 else sample_distances(sc, rho, samples)
     for j, S in enumerate(shape.samples):
         if S == 0:
-            cols.append(model.distance_m(rho, ev[j], D))
+            cols.append(nodes.distance_m(rho, ev[j], D))
         else:
             cols += [disk[j, :, k] for k in range(S)]
     return np.stack(cols, axis=-1)
@@ -357,7 +316,7 @@ def gram(kappa: np.ndarray, M: int) -> np.ndarray:
     """
     kappa = np.asarray(kappa, dtype=float)
     delta = math.pi * (kappa[..., None, :] - kappa[..., :, None])   # [i, j] = pi(k_j - k_i)
-    return dirichlet_kernel(delta, int(M))
+    return kernels.dirichlet_kernel(delta, int(M))
 
 
 def steering_matrix(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import kernels
 
 #: Target relative slack of the between-sample bounds over the sampled values.
 BOUND_RTOL = 1e-9
@@ -258,7 +259,7 @@ def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     out = {k: np.empty((J, N)) for k in ("rate_e", "rate_bound", "d_rate", "cap_margin",
                                          "cap_bound", "d_cap")}
     samples = np.zeros(J, dtype=int)
-    Bb = np.einsum("ni,nj->nij", b, b.conj())
+    Bb = kernels.outer(b)
     t_b, t_A = diagonal_sums(Bb), diagonal_sums(A)
     t_E = t_b + t_A
     k = np.arange(M)
@@ -340,8 +341,7 @@ def dense_check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     D = sc.altitude_m
     c2 = sc.beta0 / sc.noise_w
     d_min, d_max = distance_interval(sc, rho)
-    E = np.einsum("ni,nj->nij", b, np.conj(b)) + A
-    t_E, t_b, t_A = diagonal_sums(E), diagonal_sums(np.einsum("ni,nj->nij", b, np.conj(b))), \
+    t_E, t_b, t_A = diagonal_sums(kernels.covariance(b, A)), diagonal_sums(kernels.outer(b)), \
         diagonal_sums(np.asarray(A, dtype=complex))
     margin, rate = np.empty((J, N)), np.empty((J, N))
     frac = np.linspace(0.0, 1.0, samples)

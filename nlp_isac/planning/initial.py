@@ -18,7 +18,7 @@ when it passes near the eavesdropper, so the AO starts from the best of several 
   keeps the candidates pulled towards the least-energy flight, `energy.within_budget`).
 
 Several targets and eavesdroppers: the eavesdroppers are rows of distances
-(`model.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
+(`nodes.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
 weighs each eavesdropper's rows, the closed-form test takes the least over the rows (a
 necessary condition), and with disks the DP path is re-run until the beamforming step's most
 robust design keeps target slack at every slot (`_dp_path`).
@@ -37,7 +37,7 @@ import numpy as np
 
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy, uncertainty
+from nlp_isac.model import energy, nodes, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.steps.closed_forms import DISK_SAMPLES, max_target_gain_w, mrt_design, secrecy_beam
 
@@ -104,7 +104,7 @@ DISK_DP_ROUNDS = 6
 
 
 # --------------------------------------------------------------------------- the proxy
-def row_secrecy_rate(geo: model.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+def row_secrecy_rate(geo: nodes.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
     (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
     r_u = np.log2(1.0 + model.sinr(geo.h_u, b, A))
@@ -134,7 +134,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
         checked with ``bands=False``).
     """
-    geo = model.nodes(sc, points, DISK_SAMPLES)
+    geo = nodes.nodes(sc, points, DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
     if bands and sensing_security and sc.uncertain:
@@ -303,7 +303,7 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     need : (T, N) float
         Target floors with the 1e-6 margin, watts.
     """
-    geo = model.nodes(sc, rho, DISK_SAMPLES)
+    geo = nodes.nodes(sc, rho, DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, ok = mrt_design(sc, geo)
@@ -529,7 +529,7 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     from nlp_isac.steps import sdr as beamforming
 
     rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
+    geo = nodes.nodes(sc, rho, beamforming.DISK_SAMPLES, beamforming.EXCHANGE_ROWS)
     N = rho.shape[0]
     b, A, ok = beamforming.robust_slots(
         sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),

@@ -24,8 +24,7 @@ import numpy as np
 from scipy import optimize
 
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import uncertainty
+from nlp_isac.model import nodes, uncertainty
 
 __all__ = ["CAP_MARGIN", "DISK_SAMPLES", "SPAN_RTOL", "cap_ratio_bound", "cap_scale",
            "gain_under_cap_w", "max_target_gain_w", "mrt_beam", "mrt_design", "secrecy_beam",
@@ -73,7 +72,7 @@ def gain_under_cap_w(sc: Scenario, phi_t: np.ndarray, phi_e: np.ndarray, cap: np
     return np.where(x_free <= x_cap, M * P, (alpha * x + beta * y) ** 2)
 
 
-def max_target_gain_w(sc: Scenario, geo: model.Nodes, *, sensing_security: bool) -> np.ndarray:
+def max_target_gain_w(sc: Scenario, geo: nodes.Nodes, *, sensing_security: bool) -> np.ndarray:
     """Upper bound of each target's beampattern gain over the feasible designs, (T, N) watts.
 
     The least over the eavesdropper rows of `gain_under_cap_w` (each drops every other
@@ -87,7 +86,7 @@ def max_target_gain_w(sc: Scenario, geo: model.Nodes, *, sensing_security: bool)
     return np.min(g, axis=1)
 
 
-def sensing_directions(sc: Scenario, geo: model.Nodes) -> np.ndarray:
+def sensing_directions(sc: Scenario, geo: nodes.Nodes) -> np.ndarray:
     """Per target, the beam direction of most target gain per share of the caps,
     ``w_k ~ (sum_r Phi_r Phi_r^H / cap_r + I / P_max)^{-1} Phi_tk`` (rows r of the
     eavesdroppers), unit norm, (T, N, M)."""
@@ -98,12 +97,12 @@ def sensing_directions(sc: Scenario, geo: model.Nodes) -> np.ndarray:
     return w / np.linalg.norm(w, axis=2, keepdims=True)
 
 
-def _row_weights(rows: model.EavesdropperRows) -> np.ndarray:
+def _row_weights(rows: nodes.EavesdropperRows) -> np.ndarray:
     """1 / (rows of the same eavesdropper): each eavesdropper weighs 1 in a sum over rows."""
     return 1.0 / np.bincount(rows.owner)[rows.owner]
 
 
-def secrecy_beam(sc: Scenario, geo: model.Nodes, *, sensing_security: bool) -> np.ndarray:
+def secrecy_beam(sc: Scenario, geo: nodes.Nodes, *, sensing_security: bool) -> np.ndarray:
     """A good single beam without sensing covariance, scaled to the caps, (N, M) complex.
 
     The principal generalized eigenvector of ``(I/P + h_u h_u^H, I/P + sum_r w_r h_r h_r^H)``
@@ -131,14 +130,14 @@ def secrecy_beam(sc: Scenario, geo: model.Nodes, *, sensing_security: bool) -> n
     return b
 
 
-def _sampled_cap_scale(geo: model.Nodes, b: np.ndarray) -> np.ndarray:
+def _sampled_cap_scale(geo: nodes.Nodes, b: np.ndarray) -> np.ndarray:
     """Amplitude factor <= 1 bringing beam b under the caps at the rows, (N,)."""
     gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
     cap = geo.cap_w * (1.0 - CAP_MARGIN)
     return np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(gain, 1e-300), axis=0)))
 
 
-def cap_ratio_bound(sc: Scenario, geo: model.Nodes, v: np.ndarray, *, rigorous: bool = True
+def cap_ratio_bound(sc: Scenario, geo: nodes.Nodes, v: np.ndarray, *, rigorous: bool = True
                     ) -> np.ndarray:
     """Upper bound of ``max_d |Phi(d)^H v|^2 / (Gamma_e d^2)`` over each eavesdropper's
     positions, (J, N): the fraction of every cap (13d) a beam v (N, M) uses.
@@ -159,13 +158,13 @@ def cap_ratio_bound(sc: Scenario, geo: model.Nodes, v: np.ndarray, *, rigorous: 
     return out
 
 
-def cap_scale(sc: Scenario, where: np.ndarray | model.Nodes, b: np.ndarray, *,
+def cap_scale(sc: Scenario, where: np.ndarray | nodes.Nodes, b: np.ndarray, *,
               rigorous: bool = True) -> np.ndarray:
     """Amplitude factor <= 1 bringing beam b under every cap (13d) over every disk, (N,).
 
-    ``where``: a trajectory (N, 2) or its `model.Nodes`.
+    ``where``: a trajectory (N, 2) or its `nodes.Nodes`.
     """
-    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
+    geo = where if isinstance(where, nodes.Nodes) else nodes.nodes(sc, where, DISK_SAMPLES)
     if not sc.uncertain:  # the exact caps (the paper's formula)
         gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
         cap = geo.cap_w * (1.0 - CAP_MARGIN)
@@ -174,7 +173,7 @@ def cap_scale(sc: Scenario, where: np.ndarray | model.Nodes, b: np.ndarray, *,
     return np.sqrt(np.minimum(1.0, (1.0 - CAP_MARGIN) / np.maximum(ratio, 1e-300)))
 
 
-def mrt_beam(sc: Scenario, where: np.ndarray | model.Nodes, *,
+def mrt_beam(sc: Scenario, where: np.ndarray | nodes.Nodes, *,
              rigorous: bool = True) -> np.ndarray:
     """MRT baseline beam ``sqrt(min(P_max, P_c)) g_u / ||g_u||``, (N, M) complex.
 
@@ -182,13 +181,13 @@ def mrt_beam(sc: Scenario, where: np.ndarray | model.Nodes, *,
     relative margin, so that the verifier's 1e-6 test holds; on a disk, less the rigorous
     bound's slack of `nlp_isac.model.uncertainty.BOUND_RTOL`).
     """
-    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
+    geo = where if isinstance(where, nodes.Nodes) else nodes.nodes(sc, where, DISK_SAMPLES)
     u = geo.h_u / np.linalg.norm(geo.h_u, axis=1, keepdims=True)
     b = np.sqrt(sc.p_max_w) * u
     return b * cap_scale(sc, geo, b, rigorous=rigorous)[:, None]
 
 
-def mrt_design(sc: Scenario, where: np.ndarray | model.Nodes, *,
+def mrt_design(sc: Scenario, where: np.ndarray | nodes.Nodes, *,
                rigorous: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The MRT baseline design at each position: (b (N, M), A_s (N, M, M), feasible (N,)).
 
@@ -204,12 +203,12 @@ def mrt_design(sc: Scenario, where: np.ndarray | model.Nodes, *,
 
     Parameters
     ----------
-    where : (N, 2) trajectory (or positions) or its `model.Nodes`
+    where : (N, 2) trajectory (or positions) or its `nodes.Nodes`
     rigorous : bool
         Bound the caps over whole disks (`cap_ratio_bound`); False: at the rows only (the
         proxy map of the DP start).
     """
-    geo = where if isinstance(where, model.Nodes) else model.nodes(sc, where, DISK_SAMPLES)
+    geo = where if isinstance(where, nodes.Nodes) else nodes.nodes(sc, where, DISK_SAMPLES)
     margin = 1.0 + CAP_MARGIN
     b = mrt_beam(sc, geo, rigorous=rigorous)
     N, M = b.shape
@@ -244,7 +243,7 @@ def mrt_design(sc: Scenario, where: np.ndarray | model.Nodes, *,
     return b, A, feasible | fixable
 
 
-def _repair(sc: Scenario, geo: model.Nodes, slots: np.ndarray, avoid: np.ndarray | None,
+def _repair(sc: Scenario, geo: nodes.Nodes, slots: np.ndarray, avoid: np.ndarray | None,
             q: np.ndarray, a_gain: np.ndarray, need: np.ndarray, alpha: np.ndarray, *,
             rigorous: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The sensing repair of `mrt_design` at ``slots`` (S,): sensing directions w_k, the part

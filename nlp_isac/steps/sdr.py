@@ -45,9 +45,9 @@ from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import nodes, subspace, uncertainty
 from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace, uncertainty
-from nlp_isac.model.secrecy import EavesdropperRows, Nodes
+from nlp_isac.model.nodes import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
 
 #: Relative tightening of the beampattern and power constraints inside the solvers, so that a
@@ -747,7 +747,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     t0 = time.perf_counter()
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = np.asarray(rho, dtype=float)
-    geo = model.nodes(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
+    geo = nodes.nodes(sc, rho, DISK_SAMPLES, EXCHANGE_ROWS)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     use_subspace = bool(opts["subspace"])
     Q = subspace_basis(geo) if use_subspace else None
@@ -992,7 +992,7 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     None when the closed-form test of `nlp_isac.steps.closed_forms.max_target_gain_w` finds
     every slot feasible (for several nodes or disks it is a necessary condition only).
     """
-    geo = model.nodes(sc, rho, closed_forms.DISK_SAMPLES)
+    geo = nodes.nodes(sc, rho, closed_forms.DISK_SAMPLES)
     gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)

@@ -39,6 +39,7 @@ import numpy as np
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.steps.sdr import FEAS_MARGIN
 from nlp_isac.symbolic import graphs as cm
@@ -142,12 +143,12 @@ def paper_gradients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray)
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
     nr = sc.noise_w / sc.beta0
-    E = model.covariance(b, A)
+    E = kernels.covariance(b, A)
     out: dict[str, Any] = {}
     grads = {}
     for o, node in (("u", sc.user_m), ("e", sc.eavesdroppers[0])):
         rel = rho - np.asarray(node)
-        d = model.distance_m(rho, node, D)
+        d = nodes.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
         xi, s_xi = _eta_terms(A, d, D, nr)
         iota = 2.0 * nr + s_eta
@@ -156,7 +157,7 @@ def paper_gradients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray)
         out[f"eta_{o}"], out[f"xi_{o}"] = eta, xi
     for node, name in ((sc.targets[0], "target"), (sc.eavesdroppers[0], "eavesdropper")):
         rel = rho - np.asarray(node)
-        d = model.distance_m(rho, node, D)
+        d = nodes.distance_m(rho, node, D)
         eta, s_eta = _eta_terms(E, d, D, nr)
         Xi = eta - nr * d**2
         tau = s_eta[:, None] * rel

@@ -41,7 +41,7 @@ again returns the very same objects.
 
 Numerics
 --------
-* Channels are noise-normalized as in `nlp_isac.model.secrecy`: with ``g = sqrt(beta0 / sigma^2)``
+* Channels are noise-normalized as in `nlp_isac.model.nodes`: with ``g = sqrt(beta0 / sigma^2)``
   and ``q_o = d_o^2 / g^2`` (the paper's ``sigma^2 d_o^2 / beta0``, watts), the SINR is
   ``gamma_o = |Phi_o^H b|^2 / (Phi_o^H A_s Phi_o + q_o)`` and ``R_o = log1p(gamma_o) / ln 2``.
 * The square roots are ``d_o = sqrt(d_o^2)`` with ``d_o^2 >= D^2 - eps^2 > 0`` and delta_j
@@ -64,9 +64,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from nlp_isac.core import propulsion
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace, uncertainty
+from nlp_isac.model import kernels, secrecy, subspace, uncertainty
+from nlp_isac.model.nodes import distance_m
 from nlp_isac.model.subspace import (
     DISK_SAMPLES,
     DISK_SMOOTHING,
@@ -76,6 +77,7 @@ from nlp_isac.model.subspace import (
     sample_distances,
     samples_for_distance,
 )
+from nlp_isac.symbolic.ops import CASADI
 
 __all__ = [
     "BandFunctions",
@@ -172,8 +174,6 @@ SLOT_OUTPUTS: tuple[str, ...] = (
     "secrecy_diff", "rate_u", "rate_e", "target_margin", "eavesdropper_margin", "power_margin",
 )
 
-_LN2 = math.log(2.0)
-
 
 # --------------------------------------------------------------------------- parameters
 def scenario_parameters(sc: Scenario) -> np.ndarray:
@@ -196,8 +196,7 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
     energy = [getattr(sc, name) for name in (
         "blade_profile_power_w", "induced_power_w", "rotor_tip_speed_m_s",
         "mean_rotor_induced_velocity_m_s")]
-    drag = 0.5 * math.prod(getattr(sc, name) for name in (
-        "fuselage_drag_ratio", "air_density_kg_m3", "rotor_solidity", "rotor_disc_area_m2"))
+    drag = propulsion.parasite_coefficient(sc)
     return np.array([
         sc.altitude_m,
         math.sqrt(sc.beta0 / sc.noise_w),
@@ -280,7 +279,7 @@ def _sensing_form(c: ca.SX, s: ca.SX, S_re: ca.SX, S_im: ca.SX, sensing: str) ->
         im = S_re.T @ s - S_im.T @ c
         return ca.sumsqr(re) + ca.sumsqr(im)
     # Re[(c - j s)^T (A_re + j A_im)(c + j s)], valid for any (even non-Hermitian) A like
-    # np.real(v^H A v) in nlp_isac.model.secrecy.quad
+    # np.real(v^H A v) in nlp_isac.model.kernels.quad
     return (c.T @ S_re @ c + s.T @ S_re @ s - c.T @ S_im @ s + s.T @ S_im @ c)
 
 
@@ -381,26 +380,25 @@ def _slot_outputs(P: _Params, shape: NodeShape, nodes: list[tuple[ca.SX, ca.SX, 
                   power: ca.SX) -> dict[str, ca.SX]:
     """The `SLOT_OUTPUTS` of one slot from ``(d_o^2, |Phi_o^H b|^2, Phi_o^H A_s Phi_o)`` of
     every steering node (m^2, W, W; user, targets, eavesdropper rows) and the transmit power
-    ``||b||^2 + tr A_s`` (W)."""
+    ``||b||^2 + tr A_s`` (W), by `nlp_isac.model.secrecy.slot_algebra`: the SINR of steering
+    vectors has the noise ``d^2 / g^2`` (g^2 = beta0 / sigma^2)."""
     T = shape.targets
-    (d2_u, beam_u, sens_u) = nodes[0]
-    # gamma_o = (g^2/d^2)|Phi^H b|^2 / ((g^2/d^2) Phi^H A Phi + 1) = beam / (sens + d^2/g^2)
+    users, targets, rows = nodes[:1], nodes[1:1 + T], nodes[1 + T:]
+
+    def col(items: list[tuple[ca.SX, ca.SX, ca.SX]], i: int) -> ca.SX:
+        return ca.vertcat(*[x[i] for x in items])
+
     g2 = P["gain"] ** 2
-    gamma_u = beam_u / (sens_u + d2_u / g2)
-    log_u = ca.log1p(gamma_u)
-    log_e = [ca.log1p(beam / (sens + d2 / g2)) for d2, beam, sens in nodes[1 + T:]]
-    owner = shape.row_owner
-    return {
-        "secrecy_diff": ca.vertcat(*[(log_u - le) / _LN2 for le in log_e]),
-        "rate_u": log_u / _LN2,
-        "rate_e": ca.vertcat(*[le / _LN2 for le in log_e]),
-        "target_margin": ca.vertcat(*[(beam + sens) / (P.gamma_t(k) * d2) - 1.0
-                                      for k, (d2, beam, sens) in enumerate(nodes[1:1 + T])]),
-        "eavesdropper_margin": ca.vertcat(*[
-            1.0 - (beam + sens) / (P.gamma_e(int(owner[r])) * d2)
-            for r, (d2, beam, sens) in enumerate(nodes[1 + T:])]),
-        "power_margin": 1.0 - power / P["p_max_w"],
-    }
+    gamma_t = ca.vertcat(*[P.gamma_t(k) for k in range(T)])
+    gamma_e = ca.vertcat(*[P.gamma_e(int(j)) for j in shape.row_owner])
+    gains = secrecy.SlotGains(
+        signal_u=col(users, 1), interference_u=col(users, 2), noise_u=col(users, 0) / g2,
+        signal_e=col(rows, 1), interference_e=col(rows, 2), noise_e=col(rows, 0) / g2,
+        beam_t=col(targets, 1), sens_t=col(targets, 2), floor_t=gamma_t * col(targets, 0),
+        beam_e=col(rows, 1), sens_e=col(rows, 2), cap_e=gamma_e * col(rows, 0),
+        power=power, p_max=P["p_max_w"])
+    v = secrecy.slot_algebra(gains, CASADI)
+    return {k: getattr(v, k) for k in SLOT_OUTPUTS}
 
 
 # --------------------------------------------------------------------------- per slot
@@ -648,20 +646,15 @@ def energy_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> EnergyFunctions:
 
 
 def _energy_expressions(rho: ca.SX, p: ca.SX) -> ca.SX:
-    """Per-move energies (1, N-1), joules, of the smooth conservative power model."""
+    """Per-move energies (1, N-1), joules, of the smooth conservative power model
+    (`nlp_isac.core.propulsion.power_of_speed2` with ``ENERGY_SMOOTHING``)."""
     ts = p[_IDX["slot_s"]]
     step = rho[:, 1:] - rho[:, :-1]
     w = ca.sum1(step**2) / ts**2                          # V^2, (m/s)^2
-    v0 = p[_IDX["mean_rotor_induced_velocity_m_s"]]
-    a = w / (2.0 * v0**2)
-    # (sqrt(1 + a^2) - a)^(1/2) = (1 / (sqrt(1 + a^2) + a))^(1/2): argument in (0, 1]
-    induced = ca.sqrt(1.0 / (ca.sqrt(1.0 + a**2) + a))
-    eps = ENERGY_SMOOTHING * v0**2
-    cube = (w + eps) * ca.sqrt(w + eps) - eps * ca.sqrt(eps)   # >= w^(3/2) = V^3
-    tip = p[_IDX["rotor_tip_speed_m_s"]]
-    power = (p[_IDX["blade_profile_power_w"]] * (1.0 + 3.0 * w / tip**2)
-             + p[_IDX["induced_power_w"]] * induced + p[_IDX["parasite_coefficient"]] * cube)
-    return ts * power
+    return ts * propulsion.power_of_speed2(
+        w, p[_IDX["blade_profile_power_w"]], p[_IDX["induced_power_w"]],
+        p[_IDX["rotor_tip_speed_m_s"]], p[_IDX["mean_rotor_induced_velocity_m_s"]],
+        p[_IDX["parasite_coefficient"]], CASADI, ENERGY_SMOOTHING)
 
 
 @functools.cache
@@ -710,7 +703,7 @@ def band_sides(sc: Scenario, rho: np.ndarray, shape: NodeShape
     delta = uncertainty.horizontal_offset_m(sc, rho)
     above = np.zeros((len(pairs), rho.shape[0]))
     for i, (k, j) in enumerate(pairs):
-        d_t = model.distance_m(rho, sc.targets[k], sc.altitude_m)
+        d_t = distance_m(rho, sc.targets[k], sc.altitude_m)
         up = (d_t - d_min[j] >= d_max[j] - d_t) | (delta[j] <= sc.error_m[j])
         above[i] = up
     return above, 1.0 - above
@@ -760,23 +753,10 @@ def _band_functions(N: int, shape: NodeShape, pairs: tuple[tuple[int, int], ...]
 
 
 # --------------------------------------------------------------------------- subspace
-def _csinc(y: ca.SX) -> ca.SX:
-    """sin(y) / y with its Taylor series near 0 (`nlp_isac.model.subspace.sinc`); no 0/0."""
-    y2 = y * y
-    small = y2 < subspace.SINC_TAYLOR_RADIUS**2
-    series = 0
-    for coef in reversed(subspace.SINC_TAYLOR):
-        series = series * y2 + coef
-    safe = ca.if_else(small, 1.0, y)
-    return ca.if_else(small, series, ca.sin(safe) / safe)
-
-
 def _cdirichlet(delta: ca.SX, M: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """sum_{m<M} exp(j m delta) = exp(j (M-1) delta/2) M sinc(M delta/2) / sinc(delta/2),
-    as (real, imaginary) parts (`nlp_isac.model.subspace.dirichlet_kernel`), |delta| < pi."""
-    mag = M * _csinc(0.5 * M * delta) / _csinc(0.5 * delta)
-    arg = 0.5 * (M - 1) * delta
-    return mag * ca.cos(arg), mag * ca.sin(arg)
+    """sum_{m<M} exp(j m delta) as (real, imaginary) parts, |delta| < pi
+    (`nlp_isac.model.kernels.dirichlet_parts` over CasADi ops)."""
+    return kernels.dirichlet_parts(delta, M, CASADI)
 
 
 def _cmul(ar: ca.SX, ai: ca.SX, br: ca.SX, bi: ca.SX) -> tuple[ca.SX, ca.SX]:

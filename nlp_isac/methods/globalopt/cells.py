@@ -88,6 +88,7 @@ from nlp_isac.core.result import VERIFY_RTOL
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt.pixels import pass_seconds, pixel_bound, pixel_costs
 from nlp_isac.methods.globalopt.position import PositionData, certified_optimum
+from nlp_isac.model import kernels
 
 #: `ipm.solve_batch` tail fraction of the cell bounds (only their dual points matter).
 IPM_TAIL = 5e-3
@@ -203,15 +204,10 @@ def chosen_eavesdropper(sc: Scenario, centre: np.ndarray, half: np.ndarray, j: i
 
 
 def dirichlet_abs(delta: np.ndarray, M: int) -> np.ndarray:
-    """``|D(delta)| = |sum_m exp(j pi m delta)| = |sin(pi M delta / 2) / sin(pi delta / 2)|``
-    (m = 0 .. M-1), the modulus of the inner product of two steering vectors whose direction
-    cosines differ by delta; same shape as delta."""
-    delta = np.asarray(delta, float)
-    den = np.sin(0.5 * np.pi * delta)
-    small = np.abs(den) < 1e-9
-    with np.errstate(divide="ignore", invalid="ignore"):
-        val = np.abs(np.sin(0.5 * np.pi * M * delta) / np.where(small, 1.0, den))
-    return np.minimum(np.where(small, float(M), val), float(M))
+    """``|D(delta)| = |sum_m exp(j pi m delta)|`` (m = 0 .. M-1), the modulus of the inner
+    product of two steering vectors whose direction cosines differ by delta, |delta| < 1
+    (`nlp_isac.model.kernels.dirichlet_magnitude`); same shape as delta."""
+    return np.abs(kernels.dirichlet_magnitude(np.pi * np.asarray(delta, float), M))
 
 
 def cosine_range(M: int, d_lo: np.ndarray, d_hi: np.ndarray, *, samples: int = 33,

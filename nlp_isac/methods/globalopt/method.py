@@ -69,8 +69,8 @@ from nlp_isac.methods.globalopt.position import (
     position_designs,
 )
 from nlp_isac.methods.registry import Progress, methods, run_method
+from nlp_isac.model import nodes, uncertainty
 from nlp_isac.model import secrecy as model
-from nlp_isac.model import uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
 from nlp_isac.steps.sdr import FEAS_MARGIN
@@ -242,7 +242,7 @@ def _target_rows(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     if len(disks) == 0:
         return None
     d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
-    nd = model.nodes(sc, rho)
+    nd = nodes.nodes(sc, rho)
     d_t = nd.d[nd.targets]                                                 # (T, N)
     d = np.clip(d_t[:, None, :], d_min[disks][None], d_max[disks][None])   # (T, J', N)
     j = np.broadcast_to(disks[None, :, None], d.shape)
@@ -255,7 +255,7 @@ def _meeting_caps(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     only with the cap met with equality at that distance, inside the interval: there the
     scaled cap is stationary (`position_data`'s ``stationary`` rows)."""
     d_min, d_max = uncertainty.distance_interval(sc, rho)                  # (J, N)
-    nd = model.nodes(sc, rho)
+    nd = nodes.nodes(sc, rho)
     d_t = nd.d[nd.targets]                                                 # (T, N)
     inside = (d_t[:, None] > d_min[None]) & (d_t[:, None] < d_max[None])   # (T, J, N)
     meet = sc.gamma_t_all[:, None] >= sc.gamma_e_all[None, :]              # (T, J)
@@ -287,7 +287,7 @@ def _edge_designs(sc: Scenario, rho: np.ndarray, sensing_security: bool, rel_tol
     sdps = 0
     meet = _meeting_caps(sc, rho) if sensing_security else np.zeros((N, 0, 0), bool)
     base = _target_rows(sc, rho)
-    nd = model.nodes(sc, rho)
+    nd = nodes.nodes(sc, rho)
     d_t = nd.d[nd.targets].T                                                # (N, T)
     keys = meet.reshape(N, -1)
     for key in np.unique(keys, axis=0) if keys.size else [keys[0]]:

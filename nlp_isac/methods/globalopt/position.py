@@ -84,8 +84,7 @@ import numpy as np
 
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt import ipm
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace
+from nlp_isac.model import kernels, nodes, subspace
 from nlp_isac.steps.sdr import FEAS_MARGIN, project_psd
 
 __all__ = [
@@ -206,7 +205,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     """
     points = np.atleast_2d(np.asarray(points, dtype=float))
     K, D, M = len(points), sc.altitude_m, sc.antennas
-    nd = model.nodes(sc, points, disk_samples)
+    nd = nodes.nodes(sc, points, disk_samples)
     d_rows = nd.rows.d.T                                               # (K, R)
     owner = np.broadcast_to(nd.rows.owner, d_rows.shape)
     if extra_rows is not None:
@@ -214,7 +213,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
         owner = np.concatenate([owner, np.asarray(extra_rows[1], int)], axis=1)
     phi_u = nd.phi[nd.user]                                            # (K, M)
     phi_t = np.swapaxes(nd.phi[nd.targets], 0, 1)                      # (K, T, M)
-    phi_e = model.steering(d_rows, D, M)                               # (K, R, M)
+    phi_e = kernels.steering(d_rows, D, M)                               # (K, R, M)
     vectors = np.concatenate([phi_u[:, None], phi_t, phi_e], axis=1)   # (K, 1 + T + R, M)
     if vectors.shape[1] >= M:
         Q = np.broadcast_to(np.eye(M, dtype=complex), (K, M, M)).copy()
@@ -233,12 +232,12 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     pe = (red(phi_e) * np.sqrt(P / (gamma_e * d_rows**2))[..., None]
           if sensing_security else None)
     u = sp_ * red(nd.h[nd.user])
-    e = sp_ * red(model.channel_gain(sc, d_rows)[..., None] * phi_e)
+    e = sp_ * red(nodes.channel_gain(sc, d_rows)[..., None] * phi_e)
     flat = None
     if stationary is not None:
         d_s = np.asarray(stationary, float)                             # (K, S)
         uu = D / d_s
-        phi = model.steering(d_s, D, M)                                 # (K, S, M)
+        phi = kernels.steering(d_s, D, M)                                 # (K, S, M)
         dphi = 1j * np.pi * np.arange(M) * phi                          # d Phi / du
         # d/du [u^2 Phi^H E Phi] = <2 u Phi Phi^H + u^2 (Phi' Phi^H + Phi Phi'^H), E>; the
         # constant P / (Gamma D^2) and the row's scale do not matter for "= 0": unit norm

@@ -1,0 +1,251 @@
+"""Where the nodes are: the geometry of the ground nodes seen from the UAV, by role.
+
+A slot's *steering nodes* are the users, the T targets and the eavesdropper rows (one per
+eavesdropper at its estimate, or sampled distances over its error disk: `EavesdropperRows`).
+`nodes` computes, once, their distances ``d_o = sqrt(||rho - s_o||^2 + D^2)``, steering
+vectors ``Phi_o`` (`nlp_isac.model.kernels.steering`), noise-normalized channels
+``h_o = sqrt(beta0 / sigma^2) Phi_o / d_o`` and thresholds (floors Gamma_t d_t^2 (13c), caps
+Gamma_e d^2 (13d)); code reads the rows through the role views `Nodes.users`,
+`Nodes.targets` and `Nodes.eavesdroppers` (slices of the row axis), never by a literal row.
+
+Inputs: a `Scenario` and positions ``rho`` (N, 2), metres. Outputs: `Nodes` with a row axis
+first, then the slot axis (N), then the antenna axis (M).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.model import uncertainty
+from nlp_isac.model.kernels import steering
+
+__all__ = ["EavesdropperRows", "Nodes", "channel_gain", "distance_m", "eavesdropper_rows",
+           "eavesdropper_threshold_w", "nodes", "target_threshold_w"]
+
+
+#: Users per scenario (rows ``0 .. USERS - 1`` of `Nodes`): the paper's one user.
+USERS = 1
+
+
+def distance_m(rho: np.ndarray, node_m: tuple[float, float] | np.ndarray, altitude_m: float
+               ) -> np.ndarray:
+    """UAV-to-node distance d_o(rho) = sqrt(||rho - s_o||^2 + D^2), metres.
+
+    Parameters
+    ----------
+    rho : (..., 2) float
+        Horizontal UAV position(s), metres.
+    node_m : (2,) float
+        Horizontal node position s_o, metres.
+    altitude_m : float
+        Altitude D, metres.
+
+    Returns
+    -------
+    (...,) float
+    """
+    diff = np.asarray(rho, dtype=float) - np.asarray(node_m, dtype=float)
+    return np.sqrt(np.sum(diff**2, axis=-1) + altitude_m**2)
+
+
+def channel_gain(sc: Scenario, d_m: np.ndarray) -> np.ndarray:
+    """Noise-normalized channel amplitude sqrt(beta0 / sigma^2) / d, shape of ``d_m``."""
+    return np.sqrt(sc.beta0 / sc.noise_w) / np.asarray(d_m, dtype=float)
+
+
+@dataclass(frozen=True)
+class EavesdropperRows:
+    """The eavesdroppers' positions as rows of distances along a trajectory.
+
+    An exactly known eavesdropper is one row (its distance). An eavesdropper with an error
+    disk is one row at its estimate (``samples = 0``, `nodes`' default), or ``samples`` rows
+    at distances uniform in u = D / d over its exact distance interval
+    (`nlp_isac.model.uncertainty.distance_interval`, both ends included for ``samples >= 2``),
+    plus ``extra`` rows reserved for an exchange (`nlp_isac.steps.sdr`; filled with its
+    first sample). Every row is a distance the eavesdropper may be at, so imposing the caps
+    and rate terms at the rows only is a relaxation of the worst case over the disk.
+
+    Attributes
+    ----------
+    owner : (R,) int
+        Eavesdropper j of each row.
+    d : (R, N) float
+        Distances, metres.
+    fixed : (R,) bool
+        False for the exchange rows.
+    active : (R, N) bool
+        Whether a row holds a distance at a slot (an exchange row only once it is used).
+    """
+
+    owner: np.ndarray
+    d: np.ndarray
+    fixed: np.ndarray
+    active: np.ndarray
+
+    def slots(self, sel: slice | np.ndarray) -> EavesdropperRows:
+        """The rows at the slots ``sel``."""
+        return EavesdropperRows(self.owner, self.d[:, sel], self.fixed, self.active[:, sel])
+
+
+def eavesdropper_rows(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0
+                      ) -> EavesdropperRows:
+    """`EavesdropperRows` at trajectory (or positions) rho (N, 2): the one generator of the
+    rows of every finite model of the disks (beamforming, closed forms, the global method).
+
+    Parameters
+    ----------
+    samples : int
+        Rows per error disk (0: one row at the estimate; 1: the middle of the interval in
+        u; >= 2: uniform in u, both ends included).
+    extra : int
+        Exchange rows per error disk (with ``samples >= 1``).
+    """
+    rho = np.asarray(rho, dtype=float)
+    D = sc.altitude_m
+    if samples > 0 and sc.uncertain:
+        d_min, d_max = uncertainty.distance_interval(sc, rho)
+    owner: list[int] = []
+    rows: list[np.ndarray] = []
+    fixed: list[bool] = []
+    for j in range(sc.n_eavesdroppers):
+        if samples > 0 and sc.error_m[j] > 0.0:
+            frac = np.linspace(0.0, 1.0, samples) if samples > 1 else np.array([0.5])
+            u_lo, u_hi = D / d_max[j], D / d_min[j]
+            d = D / (u_lo[None, :] + (u_hi - u_lo)[None, :] * frac[:, None])
+            rows += [d, np.repeat(d[:1], extra, axis=0)]
+            owner += [j] * (len(frac) + extra)
+            fixed += [True] * len(frac) + [False] * extra
+        else:  # the estimate's distance
+            rows.append(distance_m(rho, sc.eavesdroppers[j], D)[None, :])
+            owner.append(j)
+            fixed.append(True)
+    d = np.concatenate(rows, axis=0)
+    fixed_rows = np.array(fixed, dtype=bool)
+    return EavesdropperRows(np.array(owner, dtype=int), d, fixed_rows,
+                            np.repeat(fixed_rows[:, None], d.shape[1], axis=1))
+
+
+@dataclass(frozen=True)
+class Nodes:
+    """The geometry of every steering node along a trajectory (or at any positions, one per
+    slot): distances, steering vectors, channels and thresholds (the one place they are
+    computed, `nodes`).
+
+    Rows are the users (`users`), the T targets (`targets`), then the eavesdropper rows
+    (`eavesdroppers`; `rows`: one per eavesdropper at its estimate, or the sampled distances
+    of its disk, `eavesdropper_rows`).
+
+    Attributes
+    ----------
+    rho : (N, 2) float
+        The positions, metres.
+    d : (U + T + R, N) float
+        Distances, metres.
+    phi : (U + T + R, N, M) complex
+        Steering vectors Phi_o(rho[n]).
+    h : (U + T + R, N, M) complex
+        Noise-normalized channels g_o / sigma.
+    rows : EavesdropperRows
+        The R eavesdropper rows.
+    floor_w : (T, N) float
+        Target floors Gamma_t d_t^2 (13c), watts.
+    cap_w : (R, N) float
+        Caps Gamma_e d^2 (13d) of the eavesdropper rows, watts.
+    """
+
+    rho: np.ndarray
+    d: np.ndarray
+    phi: np.ndarray
+    h: np.ndarray
+    rows: EavesdropperRows
+    floor_w: np.ndarray
+    cap_w: np.ndarray
+
+    @property
+    def users(self) -> slice:
+        """Rows of the users (the paper's one user: ``slice(0, 1)``)."""
+        return slice(0, USERS)
+
+    @property
+    def user(self) -> int:
+        """Row of the (one) user."""
+        return self.users.start
+
+    @property
+    def targets(self) -> slice:
+        """Rows of the targets."""
+        return slice(self.users.stop, self.users.stop + self.floor_w.shape[0])
+
+    @property
+    def eavesdroppers(self) -> slice:
+        """Rows of the eavesdropper rows."""
+        return slice(self.targets.stop, self.d.shape[0])
+
+    @property
+    def h_u(self) -> np.ndarray:
+        """The user's channel, (N, M)."""
+        return self.h[self.user]
+
+    @property
+    def phi_t(self) -> np.ndarray:
+        """The targets' steering vectors, (T, N, M)."""
+        return self.phi[self.targets]
+
+    @property
+    def phi_e(self) -> np.ndarray:
+        """The eavesdropper rows' steering vectors, (R, N, M)."""
+        return self.phi[self.eavesdroppers]
+
+    @property
+    def h_e(self) -> np.ndarray:
+        """The eavesdropper rows' channels, (R, N, M)."""
+        return self.h[self.eavesdroppers]
+
+    def slots(self, sel: slice | np.ndarray) -> Nodes:
+        """The nodes at the slots ``sel`` (a slice or an index array keeps the slot axis)."""
+        return Nodes(self.rho[sel], self.d[:, sel], self.phi[:, sel], self.h[:, sel],
+                     self.rows.slots(sel), self.floor_w[:, sel], self.cap_w[:, sel])
+
+    def with_rows(self, sc: Scenario, rows: EavesdropperRows) -> Nodes:
+        """The same nodes with other eavesdropper rows."""
+        return _assemble(sc, self.rho, self.d[:self.eavesdroppers.start], rows)
+
+
+def _assemble(sc: Scenario, rho: np.ndarray, d_ut: np.ndarray, rows: EavesdropperRows
+              ) -> Nodes:
+    """`Nodes` from the distances of the users and targets (U + T, N) and the rows."""
+    D, M = sc.altitude_m, sc.antennas
+    d = np.concatenate([d_ut, rows.d], axis=0)
+    phi = steering(d, D, M)
+    h = channel_gain(sc, d)[..., None] * phi
+    return Nodes(rho, d, phi, h, rows, target_threshold_w(sc, d_ut[USERS:]),
+                 sc.gamma_e_all[rows.owner][:, None] * rows.d**2)
+
+
+def nodes(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0) -> Nodes:
+    """The `Nodes` of trajectory (or positions) ``rho`` (N, 2) in scenario ``sc``;
+    ``samples``, ``extra``: the eavesdropper rows (`eavesdropper_rows`; default: one row per
+    eavesdropper, at its estimate)."""
+    rho = np.asarray(rho, dtype=float)
+    D = sc.altitude_m
+    d_ut = np.stack([distance_m(rho, p, D) for p in (sc.user_m, *sc.targets)])
+    return _assemble(sc, rho, d_ut, eavesdropper_rows(sc, rho, samples, extra))
+
+
+def target_threshold_w(sc: Scenario, d_t: np.ndarray) -> np.ndarray:
+    """Target floors Gamma_t d_t^2, watts (13c): ``d_t`` (T, N) -> (T, N); a (N,) ``d_t``
+    is the paper's one target."""
+    d_t = np.asarray(d_t)
+    g = sc.gamma_t_all
+    return (g[:, None] if d_t.ndim == 2 else g[0]) * d_t ** 2
+
+
+def eavesdropper_threshold_w(sc: Scenario, d_e: np.ndarray) -> np.ndarray:
+    """Eavesdropper caps Gamma_e d_e^2, watts (13d): ``d_e`` (J, N) -> (J, N); a (N,)
+    ``d_e`` is the paper's one eavesdropper."""
+    d_e = np.asarray(d_e)
+    g = sc.gamma_e_all
+    return (g[:, None] if d_e.ndim == 2 else g[0]) * d_e ** 2
