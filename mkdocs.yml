@@ -73,6 +73,7 @@ nav:
   - Design:
       - Layout and development: design/layout.md
       - Internal contracts: design/contracts.md
+      - The slot algebra: design/slot_algebra.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

@@ -214,8 +214,8 @@ MUTATIONS: tuple[Mutation, ...] = (
              "_gain_rows(t_b[n], ub)) + 0.0 * C_b[n]",
              ("tests/test_nodes.py::test_first_pass_bounds_hold_where_the_beam_peaks_between_"
               "samples",)),
-    Mutation("induced-power", "induced = np.sqrt(1.0 / (np.sqrt(1.0 + a * a) + a))",
-             "induced = np.sqrt(1.0 / (np.sqrt(1.0 + a * a) + 2.0 * a))",
+    Mutation("induced-power", "induced = ops.sqrt(1.0 / (ops.sqrt(1.0 + a**2) + a))",
+             "induced = ops.sqrt(1.0 / (ops.sqrt(1.0 + a**2) + 2.0 * a))",
              ("tests/test_nodes.py::test_propulsion_power_by_hand",)),
     Mutation("budget-refusal", "    if sc.energy_budget_j < need:", "    if False:",
              ("tests/test_nodes.py::test_a_budget_below_the_least_energy_is_refused",)),
@@ -226,8 +226,8 @@ MUTATIONS: tuple[Mutation, ...] = (
              "    if True:\n        return",
              ("tests/test_nodes.py::test_a_method_without_a_feature_refuses_before_any_solve",)),
     Mutation("worst-eavesdropper",
-             "return r_u, np.max(eavesdropper_rates(sc, rho, b, A, nd), axis=0)",
-             "return r_u, eavesdropper_rates(sc, rho, b, A, nd)[0]",
+             "return v.rate_u[0], np.max(v.rate_e, axis=0)",
+             "return v.rate_u[0], v.rate_e[0]",
              ("tests/test_nodes.py::test_worst_eavesdropper_is_the_max_over_eavesdroppers_"
               "and_targets_all_count",)),
     # ---- issue 9, last session: trigonometric disk rows, batched worst case, one row
@@ -246,8 +246,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("refined-best", "win = first[fq[first] > best[owner[first]]]",
              "win = first[:0]",
              ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
-    Mutation("global-rows", "nd = model.nodes(sc, points, disk_samples)",
-             "nd = model.nodes(sc, points)",
+    Mutation("global-rows", "nd = nodes.nodes(sc, points, disk_samples)",
+             "nd = nodes.nodes(sc, points)",
              ("tests/test_nodes.py::test_one_row_generator_serves_the_nodes_the_sdr_and_the_"
               "global_method",)),
     Mutation("band-refusal", "            _refuse_bands(sc, beam)",

@@ -1,1 +1,2 @@
-"""Layer 3: the model as CasADi graphs (`graphs`), above `nlp_isac.model.secrecy`."""
+"""Layer 3: the model as CasADi graphs (`graphs`), built from `nlp_isac.model.secrecy`'s slot
+algebra over the CasADi `ops` namespace (`ops`)."""

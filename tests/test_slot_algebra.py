@@ -1,0 +1,82 @@
+"""The one slot algebra (`nlp_isac.model.secrecy.slot_algebra`) evaluated over numpy and over
+CasADi gives the same numbers, and a hand-computed tiny case."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from nlp_isac.core import propulsion
+from nlp_isac.core.scenario import paper_scenario
+from nlp_isac.model import kernels, secrecy
+from nlp_isac.symbolic.ops import CASADI
+
+FIELDS = ("signal_u", "interference_u", "noise_u", "signal_e", "interference_e", "noise_e",
+          "beam_t", "sens_t", "floor_t", "beam_e", "sens_e", "cap_e", "power", "p_max")
+OUTPUTS = ("rate_u", "rate_e", "secrecy_diff", "zeta_t", "zeta_e", "target_margin",
+           "eavesdropper_margin", "power_margin")
+
+
+def test_a_hand_computed_slot() -> None:
+    g = secrecy.SlotGains(
+        signal_u=np.array([3.0]), interference_u=np.array([1.0]), noise_u=1.0,
+        signal_e=np.array([1.0]), interference_e=np.array([0.0]), noise_e=1.0,
+        beam_t=np.array([2.0]), sens_t=np.array([2.0]), floor_t=np.array([2.0]),
+        beam_e=np.array([1.0]), sens_e=np.array([1.0]), cap_e=np.array([4.0]),
+        power=1.0, p_max=4.0)
+    v = secrecy.slot_algebra(g)
+    assert v.rate_u[0] == pytest.approx(math.log2(2.5), rel=1e-15)     # SINR 3 / 2
+    assert v.rate_e[0] == pytest.approx(1.0, rel=1e-15)                # SINR 1
+    assert v.secrecy_diff[0] == pytest.approx(math.log2(1.25), rel=1e-14)
+    assert v.zeta_t[0] == 4.0 and v.target_margin[0] == 1.0
+    assert v.zeta_e[0] == 2.0 and v.eavesdropper_margin[0] == 0.5
+    assert v.power_margin == 0.75
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_numpy_and_casadi_evaluate_the_same_algebra(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    rows = {"u": 1, "e": int(rng.integers(1, 4)), "t": int(rng.integers(1, 3))}
+    size = {f: rows[f.split("_")[1]] if "_" in f and f != "p_max" else 1 for f in FIELDS}
+    values = {f: rng.uniform(0.1, 5.0, size[f]) for f in FIELDS}
+    num = secrecy.slot_algebra(secrecy.SlotGains(**values))
+    syms = {f: ca.SX.sym(f, size[f]) for f in FIELDS}
+    sym = secrecy.slot_algebra(secrecy.SlotGains(**syms), CASADI)
+    f = ca.Function("slot", [syms[k] for k in FIELDS], [getattr(sym, k) for k in OUTPUTS])
+    got = f(*[values[k] for k in FIELDS])
+    for k, v in zip(OUTPUTS, got, strict=True):
+        np.testing.assert_allclose(np.asarray(v).ravel(), np.ravel(getattr(num, k)),
+                                   rtol=1e-14, atol=1e-15, err_msg=k)
+
+
+def test_the_dirichlet_kernel_is_one_algebra() -> None:
+    rng = np.random.default_rng(3)
+    delta = rng.uniform(-3.0, 3.0, 50)
+    delta[:3] = [0.0, 1e-9, -1e-3]
+    for M in (1, 2, 7, 64):
+        explicit = np.exp(1j * np.multiply.outer(delta, np.arange(M))).sum(axis=1)
+        np.testing.assert_allclose(kernels.dirichlet_kernel(delta, M), explicit,
+                                   rtol=1e-12, atol=1e-12 * M)
+        x = ca.SX.sym("x")
+        re, im = kernels.dirichlet_parts(x, M, CASADI)
+        f = ca.Function("d", [x], [re, im])
+        got = np.array([complex(*(float(v) for v in f(d))) for d in delta])
+        np.testing.assert_allclose(got, kernels.dirichlet_kernel(delta, M), rtol=1e-15,
+                                   atol=1e-15 * M)
+
+
+def test_the_propulsion_power_is_one_formula() -> None:
+    sc = paper_scenario()
+    v = np.linspace(0.0, sc.v_max_m_s, 41)
+    consts = (sc.blade_profile_power_w, sc.induced_power_w, sc.rotor_tip_speed_m_s,
+              sc.mean_rotor_induced_velocity_m_s, propulsion.parasite_coefficient(sc))
+    w = ca.SX.sym("w")
+    f = ca.Function("p", [w], [propulsion.power_of_speed2(w, *consts, CASADI)])
+    got = np.array([float(f(x)) for x in v * v])
+    np.testing.assert_allclose(got, propulsion.propulsion_power_w(sc, v), rtol=1e-15)
+    smooth = np.array([float(ca.Function("q", [w], [propulsion.power_of_speed2(
+        w, *consts, CASADI, 1e-8)])(x)) for x in v * v])
+    assert np.all(smooth >= got) and np.max(smooth - got) < 1e-6
