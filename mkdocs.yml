@@ -74,6 +74,7 @@ nav:
       - Layout and development: design/layout.md
       - Internal contracts: design/contracts.md
       - The slot algebra: design/slot_algebra.md
+      - The CasADi graphs: design/symbolic.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

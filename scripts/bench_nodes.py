@@ -241,8 +241,8 @@ def time_one(name: str) -> dict[str, Any]:
 def hessian_instructions(sc: Scenario) -> int:
     """Instructions of the built joint NLP's Hessian of the Lagrangian (proposed, the
     default options) of ``sc``'s shape; it must have been solved in this process."""
+    from nlp_isac import symbolic as cm
     from nlp_isac.methods import joint as joint_nlp
-    from nlp_isac.symbolic import graphs as cm
 
     shape = cm.node_shape(sc, int(joint_nlp.DEFAULT_OPTIONS["disk_samples"]))
     bands = tuple(cm.band_pairs(sc, shape))

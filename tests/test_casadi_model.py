@@ -5,10 +5,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from slot_graphs import slot_functions, slot_inputs
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy as model
-from nlp_isac.symbolic import graphs as cm
 
 RTOL = 1e-10
 ANTENNAS = (1, 2, 4, 6)
@@ -129,11 +130,11 @@ def paper_secrecy_reference_value(sc: Scenario, rho: np.ndarray, b: np.ndarray, 
 @pytest.mark.parametrize("M", ANTENNAS)
 def test_slot_values_match_numpy(M: int, sensing: str) -> None:
     rng = np.random.default_rng(100 + M)
-    f = cm.slot_functions(M, sensing)
+    f = slot_functions(M, sensing)
     for _ in range(8):
         sc = random_scenario(rng, M)
         rho, b, V, A = random_point(rng, M)
-        args = [*cm.slot_inputs(rho, b, sensing_matrix(sensing, V, A)),
+        args = [*slot_inputs(rho, b, sensing_matrix(sensing, V, A)),
                 cm.scenario_parameters(sc)]
         ref = numpy_slot(sc, rho, b, A)
         combined = [float(v) for v in f.all(*args)]
@@ -180,10 +181,10 @@ def test_trajectory_maps_match_numpy(M: int, sensing: str) -> None:
     # gradients of the map are the per-slot gradients
     grads = np.asarray(tf.secrecy_gradient(*args))
     assert grads.shape == (2, N)
-    slot = cm.slot_functions(M, sensing)
+    slot = slot_functions(M, sensing)
     for n in range(N):
         g_n = np.asarray(slot.secrecy_gradient(
-            *cm.slot_inputs(rho[n], b[n], sensing_matrix(sensing, V[n], A[n])),
+            *slot_inputs(rho[n], b[n], sensing_matrix(sensing, V[n], A[n])),
             cm.scenario_parameters(sc))).ravel()
         np.testing.assert_allclose(grads[:, n], g_n, rtol=1e-12, atol=1e-15)
 
@@ -195,8 +196,8 @@ def test_factor_form_is_psd_by_construction() -> None:
     sc = random_scenario(rng, M)
     rho, b, V, A = random_point(rng, M)
     p = cm.scenario_parameters(sc)
-    out_v = cm.slot_functions(M, "factor").all(*cm.slot_inputs(rho, b, V), p)
-    out_a = cm.slot_functions(M, "covariance").all(*cm.slot_inputs(rho, b, A), p)
+    out_v = slot_functions(M, "factor").all(*slot_inputs(rho, b, V), p)
+    out_a = slot_functions(M, "covariance").all(*slot_inputs(rho, b, A), p)
     for x, y in zip(out_v, out_a, strict=True):
         assert_close(float(x), float(y), 1.0)
     W = cm.covariance_factor(A)
@@ -228,11 +229,11 @@ def central_difference(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarr
 @pytest.mark.parametrize("M", ANTENNAS)
 def test_gradient_matches_finite_difference_and_paper(M: int) -> None:
     rng = np.random.default_rng(300 + M)
-    f = cm.slot_functions(M)
+    f = slot_functions(M)
     for _ in range(6):
         sc = random_scenario(rng, M)
         rho, b, V, A = random_point(rng, M)
-        g = np.asarray(f.secrecy_gradient(*cm.slot_inputs(rho, b, V),
+        g = np.asarray(f.secrecy_gradient(*slot_inputs(rho, b, V),
                                           cm.scenario_parameters(sc))).ravel()
         scale = max(np.linalg.norm(g), 1e-6)
         fd = central_difference(sc, rho, b, A)
@@ -270,9 +271,9 @@ def test_gradient_finite_directly_above_a_node() -> None:
     sc = Scenario(antennas=M, slots=N, start_m=(250.0, 500.0), end_m=(250.0, 510.0))
     rng = np.random.default_rng(9)
     _, b, V, _ = random_point(rng, M)
-    f = cm.slot_functions(M)
+    f = slot_functions(M)
     rho = np.asarray(sc.user_m)
-    g = np.asarray(f.secrecy_gradient(*cm.slot_inputs(rho, b, V), cm.scenario_parameters(sc)))
+    g = np.asarray(f.secrecy_gradient(*slot_inputs(rho, b, V), cm.scenario_parameters(sc)))
     assert np.all(np.isfinite(g))
     tf = cm.trajectory_functions(M, N)
     x = ca.SX.sym("x", 2, N)
@@ -285,10 +286,10 @@ def test_gradient_finite_directly_above_a_node() -> None:
 # --------------------------------------------------------------------------- caching
 def test_functions_are_cached_and_serve_any_scenario() -> None:
     M, N = 4, 6
-    f = cm.slot_functions(M)
-    assert cm.slot_functions(M) is f
-    assert cm.slot_functions(M, "factor") is f
-    assert cm.slot_functions(M, "covariance") is not f
+    f = slot_functions(M)
+    assert slot_functions(M) is f
+    assert slot_functions(M, "factor") is f
+    assert slot_functions(M, "covariance") is not f
     tf = cm.trajectory_functions(M, N)
     assert cm.trajectory_functions(M, N) is tf
     assert cm.trajectory_functions(M, N + 1) is not tf
@@ -299,11 +300,11 @@ def test_functions_are_cached_and_serve_any_scenario() -> None:
     sc2 = sc1.replace(user_m=(330.0, 560.0), eavesdropper_m=(220.0, 430.0), p_max_w=1.7,
                       altitude_m=150.0, gamma_t=2e-6, beta0_db=-58.0)
     for sc in (sc1, sc2):
-        args = [*cm.slot_inputs(rho, b, V), cm.scenario_parameters(sc)]
+        args = [*slot_inputs(rho, b, V), cm.scenario_parameters(sc)]
         ref = numpy_slot(sc, rho, b, A)
-        for name, value in zip(cm.SLOT_OUTPUTS, cm.slot_functions(M).all(*args), strict=True):
+        for name, value in zip(cm.SLOT_OUTPUTS, slot_functions(M).all(*args), strict=True):
             assert_close(float(value), ref[name], 1e-3)
-    assert cm.slot_functions(M) is f
+    assert slot_functions(M) is f
     assert numpy_slot(sc1, rho, b, A)["power_margin"] != numpy_slot(sc2, rho, b, A)[
         "power_margin"]
 
@@ -317,4 +318,4 @@ def test_parameter_vector_layout() -> None:
     assert named["v_step_m"] == sc.v_step_m
     assert (named["end_x_m"], named["end_y_m"]) == sc.end_m
     with pytest.raises(ValueError):
-        cm.slot_functions(2, "cholesky")
+        slot_functions(2, "cholesky")

@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -16,7 +17,6 @@ from nlp_isac.methods.api import solve_schemes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace
 from nlp_isac.model.verify import verify
-from nlp_isac.symbolic import graphs as cm
 
 SLOTS = 8
 

@@ -8,7 +8,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from slot_graphs import slot_functions
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import api
@@ -17,7 +19,6 @@ from nlp_isac.model import energy, kernels, nodes, subspace, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt
-from nlp_isac.symbolic import graphs as cm
 
 RTOL = 1e-10
 
@@ -132,7 +133,7 @@ def test_disk_samples_cover_the_exact_interval_and_invert() -> None:
     x = ca.SX.sym("rho", 2)
     assert cm.subspace_slot_functions(shape).n_in() == 10
     p = cm.scenario_parameters(sc)
-    f = cm.slot_functions(2, "covariance", shape)
+    f = slot_functions(2, "covariance", shape)
     out = f.eavesdropper_margin(x, np.ones(2), np.zeros(2), np.eye(2), np.zeros((2, 2)), p,
                                 np.array([-1.0, 0.0, 1.0] * 2))
     jac = ca.Function("j", [x], [ca.jacobian(out, x)])

@@ -10,6 +10,7 @@ import designs
 import numpy as np
 import pytest
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, random_scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -19,7 +20,6 @@ from nlp_isac.model import kernels
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace as sub
 from nlp_isac.model.verify import verify
-from nlp_isac.symbolic import graphs as cm
 
 SLOTS = 8
 

@@ -1,5 +1,5 @@
 """The fixed tangent basis of the joint NLP (``parameterization="tangent"``,
-`nlp_isac.model.subspace.tangent_map`, `nlp_isac.symbolic.graphs.tangent_trajectory_functions`)."""
+`nlp_isac.model.subspace.tangent_map`, `nlp_isac.symbolic.basis.tangent_trajectory_functions`)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from test_subspace import assert_forms_match, mirror_scenario
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import joint as jn
@@ -17,7 +18,7 @@ from nlp_isac.methods.api import solve
 from nlp_isac.model import secrecy as model
 from nlp_isac.model import subspace as sub
 from nlp_isac.model.verify import verify
-from nlp_isac.symbolic import graphs as cm
+from nlp_isac.symbolic import basis
 
 SLOTS = 8
 
@@ -31,7 +32,7 @@ def _kernels(delta: np.ndarray, M: int) -> tuple[np.ndarray, np.ndarray]:
 def test_kernel_derivative_matches_the_explicit_sum_for_every_M() -> None:
     """D(delta) = sum_m exp(j m delta) and D'(delta) = sum_m j m exp(j m delta) in closed
     form, at 0, near the Taylor switch of both sincs and far from it."""
-    f = cm._kernel_with_derivative()
+    f = basis._kernel_with_derivative()
     for M in range(1, 65):
         delta = np.array([0.0, 1e-9, -3e-7, 0.2 / M, 0.1999 / M, 0.2001 / M, 0.19, 0.21, -1.3,
                           2.9, -3.1])

@@ -190,7 +190,7 @@ class TrajectoryScaOptions(_Section):
 class _DiskSampling(_Section):
     """Error disks in the CasADi NLPs: the cap and the worst rate at disk samples, exchanged
     for the worst distances found until the rigorous check passes
-    (`nlp_isac.symbolic.graphs.exchange_samples`)."""
+    (`nlp_isac.symbolic.samples.exchange_samples`)."""
 
     disk_samples: int = option(NLP_DISK_SAMPLES, "samples per error disk in the NLP", low=2)
     exchange_slots: int = option(2, "disk samples replaced by the worst distances found",

@@ -116,7 +116,7 @@ estimated position) or, with an error disk, one row per disk sample (E rows per 
 ``margin`` (default 1e-7) tightens every constraint so that IPOPT's point passes the verifier
 (relative 1e-6) strictly. The square roots in the graph are ``d_o = sqrt(d_o^2)`` with
 ``d_o^2 >= D^2 - eps^2 > 0`` and the smoothed horizontal offset of the disk samples
-(`nlp_isac.symbolic.graphs`); there is no ``norm_2``.
+(`nlp_isac.symbolic`); there is no ``norm_2``.
 
 Error disks
 -----------
@@ -141,8 +141,8 @@ verified start is then kept.
 
 Building and caching
 --------------------
-The model comes from `nlp_isac.symbolic.graphs` (``sensing="factor"``, or
-`nlp_isac.symbolic.graphs.subspace_trajectory_functions`); the scenario, ``rho_ref`` and
+The model comes from `nlp_isac.symbolic` (``sensing="factor"``, or
+`nlp_isac.symbolic.subspace.subspace_trajectory_functions`); the scenario, ``rho_ref`` and
 ``sqrt(P_max)`` (and for the subspace M, T and ``kappa(rho_ref)``) are NLP *parameters*, so
 one ``casadi.nlpsol`` serves every scenario of a shape. Solvers are cached per ``(M, N,
 sensing_security, fixed_trajectory, IPOPT options, parameterization, node shape, energy)``
@@ -177,6 +177,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.options import JOINT_PARAMETERIZATIONS as PARAMETERIZATIONS
 from nlp_isac.core.options import JointOptions
 from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays
@@ -185,7 +186,6 @@ from nlp_isac.model import kernels, nodes, subspace
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.trajectory_ipopt import map_ipopt_status
-from nlp_isac.symbolic import graphs as cm
 
 __all__ = [
     "DEFAULT_OPTIONS",

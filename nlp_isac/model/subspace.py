@@ -460,7 +460,7 @@ def tangent_basis(sc: Scenario, rho: np.ndarray, T: np.ndarray,
 def orthonormalized(B: np.ndarray) -> np.ndarray:
     """``B R^{-1}`` with ``B^H B = R^H R`` (Cholesky, R upper triangular): the basis of the
     same span, orthonormal, that the subspace NLP uses at a moved trajectory (numpy twin of
-    `nlp_isac.symbolic.graphs`'s graph).
+    `nlp_isac.symbolic`'s graph).
 
     Parameters
     ----------

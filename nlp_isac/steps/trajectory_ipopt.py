@@ -25,7 +25,7 @@ verified start's rows met by less than the margin (knife edges: a floor and a di
 equality) ask only what the start achieves, and an exchange round whose IPOPT point fails
 the judge goes on from the best verified point.
 
-The model is `nlp_isac.symbolic.graphs` (``sensing="covariance"``: A_s is a parameter); the
+The model is `nlp_isac.symbolic` (``sensing="covariance"``: A_s is a parameter); the
 scenario and the beams are NLP *parameters*, so one ``casadi.nlpsol`` serves every scenario
 and beam of a shape. Solvers are cached per ``(M, N, sensing_security, IPOPT options,
 parameterization, node shape, energy)``.
@@ -46,12 +46,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.options import TrajectoryIpoptOptions
 from nlp_isac.core.result import Status, design_arrays
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import subspace
 from nlp_isac.steps.trajectory_sca import TrajectoryResult, fixed_beam_acceptor
-from nlp_isac.symbolic import graphs as cm
 
 __all__ = [
     "DEFAULT_OPTIONS",

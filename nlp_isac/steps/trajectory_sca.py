@@ -3,7 +3,7 @@
 With the beams fixed, the objective of (P4) is linearized in rho and each (P5.l) is an SOCP
 in cvxpy (built once per shape, DPP), with the trust region (24)
 ``||rho[n] - rho^(l)[n]|| <= psi``. The gradients come from CasADi's automatic
-differentiation of `nlp_isac.symbolic.graphs` (`casadi_terms`): the user's rate, every
+differentiation of `nlp_isac.symbolic` (`casadi_terms`): the user's rate, every
 eavesdropper's rate (the worst one enters through an epigraph of its linearized pieces, see
 `TrustRegionProblem`), every target's floor (23a) and every eavesdropper's cap (23b). The
 paper's own expressions - the expansion ``R_s = log2 eta_u + log2 xi_e - log2 xi_u - log2
@@ -36,16 +36,16 @@ import casadi as ca
 import cvxpy as cp
 import numpy as np
 
+from nlp_isac import symbolic as cm
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.steps.sdr import FEAS_MARGIN
-from nlp_isac.symbolic import graphs as cm
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
-#: of `nlp_isac.symbolic.graphs`, the paper's hand formulas (`paper_gradients`; one target and
+#: of `nlp_isac.symbolic`, the paper's hand formulas (`paper_gradients`; one target and
 #: one eavesdropper only), or ``"auto"``: the paper's formulas for the paper's node set (so its
 #: results stay bit for bit what they were; the AO amplifies round-off differences of the
 #: gradients to ~1e-4 bps/Hz over its outer iterations), CasADi otherwise.
@@ -372,7 +372,7 @@ def _sca_function(M: int, N: int, shape: cm.NodeShape) -> ca.Function:
     """``(rho, b_re, b_im, A_re, A_im, p) -> (values, gradients)`` of the trust-region step:
     R_u (1, N), R_e (J, N), the target margins (T, N), the eavesdropper margins (J, N) and
     their transposed Jacobians in rho (2, k N each), from CasADi's automatic differentiation
-    of `nlp_isac.symbolic.graphs` (``sensing="covariance"``)."""
+    of `nlp_isac.symbolic` (``sensing="covariance"``)."""
     tf = cm.trajectory_functions(M, N, "covariance", shape)
     rho = ca.SX.sym("rho", 2, N)
     b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
