@@ -75,6 +75,8 @@ nav:
       - Internal contracts: design/contracts.md
       - The slot algebra: design/slot_algebra.md
       - The CasADi graphs: design/symbolic.md
+      - The steering subspace: design/subspace.md
+      - Error disks: design/uncertainty.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

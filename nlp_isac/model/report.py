@@ -76,8 +76,8 @@ class SlotReport:
 def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> SlotReport:
     """The `SlotReport` of design (rho (N, 2) m, b (N, M), A_s (N, M, M)) in scenario ``sc``.
 
-    Built from `nlp_isac.model.secrecy` (`nodes`, `eavesdropper_rates`, `margins`) and
-    `nlp_isac.model.energy`; nothing is recomputed here in another way.
+    Built from `nlp_isac.model.nodes`, `nlp_isac.model.secrecy` (`eavesdropper_rates`,
+    `margins`) and `nlp_isac.model.energy`; nothing is recomputed here in another way.
     """
     rho = np.asarray(rho, dtype=float)
     b = np.asarray(b, dtype=complex)

@@ -1,75 +1,17 @@
 """The steering subspace: the span of every steering vector per slot, its closed-form Gram
 matrix and the maps between M-dimensional designs and their coordinates in it.
 
-Why the subspace is exact
--------------------------
-Every quantity of (P1) - the SINRs (`eq:secrecy_rate_from_UAV_to_user`), the beampatterns
-(13c), (13d) - is a quadratic form ``Phi_o^H b``, ``Phi_o^H A_s Phi_o`` in the steering
-vectors ``Phi_o = Phi(rho, s_o)`` of the nodes: the user, the T targets and the J
-eavesdroppers (paper: ``o in {u, t, e}``), and the power (13e) is ``||b||^2 + tr A_s``. With
-P the orthogonal projector onto their span, ``b -> P b`` and ``A_s -> P A_s P`` keep every
-form and do not raise the power. So nothing is lost by designing ``b = Phi T c`` and
-``A_s = Phi T S T^H Phi^H`` with ``Phi = [Phi_u Phi_t... Phi_e...]`` (M x K), a fixed K x K
-coordinate map T and ``c in C^K``, ``S = L L^H``. With an error disk the cap and the worst
-rate are imposed at disk samples (`NodeShape`): the steering vectors at the sampled distances
-are columns of Phi too (exact for every sampled quantity; the span has dimension at most M).
+Every quantity of (P1) is a quadratic form in the steering vectors of the nodes, so designs
+``b = Phi T c``, ``A_s = Phi T S T^H Phi^H`` lose nothing (``Phi = [Phi_u Phi_t... Phi_e...]``,
+M x K, disk samples included). The Gram matrix ``G_ij = Phi_i^H Phi_j`` is the Dirichlet
+kernel of ``pi (kappa_j - kappa_i)`` (`nlp_isac.model.kernels`), so the NLP graphs
+(`nlp_isac.symbolic`) do not grow with M. `coordinate_map` whitens G at a reference trajectory
+(per-slot rank r), `orthonormalized` re-orthonormalizes at the decision point (Cholesky), and
+`tangent_map` fixes a basis of steering vectors and their derivatives in kappa at a reference.
 
-Closed-form Gram matrix
------------------------
-``Phi_o[m] = exp(j pi m kappa_o)``, ``kappa_o = cos(theta_o) = D / d_o``
-(`nlp_isac.model.secrecy`), so
-
-    G_ij = Phi_i^H Phi_j = sum_{m=0}^{M-1} exp(j m delta),  delta = pi (kappa_j - kappa_i),
-         = exp(j (M-1) delta / 2) M sinc(M delta / 2) / sinc(delta / 2)   (Dirichlet kernel)
-
-with ``sinc(y) = sin(y) / y``. Since ``kappa in (0, 1]``, ``|delta / 2| < pi / 2`` and the
-denominator ``sinc(delta / 2) >= 2 / pi`` never vanishes; ``sinc`` itself is evaluated by its
-Taylor series (`nlp_isac.model.kernels.sinc`: no 0/0 at coinciding nodes). The same kernel,
-over CasADi ``ops``, is built into the NLP graphs by `nlp_isac.symbolic` (M a parameter), so
-the NLP graph does not grow with M.
-
-Degenerate geometry
--------------------
-Where two nodes are (nearly) equidistant from the UAV their steering vectors (nearly)
-coincide and G is (nearly) singular; for M < 3 it is singular everywhere. `coordinate_map`
-whitens G at a reference trajectory: ``T = U_r diag(lambda_r)^{-1/2}`` over the eigenpairs with
-``lambda >= rtol lambda_max``, so that the basis ``B = Phi T`` is orthonormal at the reference
-(``B^H B = I_r``) and its unused columns are zero. The per-slot rank r (1..3) is returned so
-the NLP can fix the unused coordinates.
-
-Orthonormal at every position
------------------------------
-``Phi(rho) T`` is orthonormal only at the reference. Moving with the UAV, its Gram matrix
-``H(rho) = T^H G(rho) T`` drifts from the identity, by orders of magnitude in the directions
-of nearly coinciding nodes (their whitened difference ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||``
-shrinks or grows with the phase difference, which at M = 64 changes by about 0.2 rad per
-metre). The power ``c^H H(rho) c`` of fixed coordinates, an active constraint, then depends
-strongly and non-convexly on the trajectory, and so do the forms. The NLP therefore
-re-orthonormalizes at the decision point itself: ``B(rho) = Phi(rho) T R(rho)^{-1}`` with
-``H(rho) = R^H R`` (Cholesky, R upper triangular; `orthonormalized`). Then
-``B^H B = I``, the power is ``||c||^2 + ||L||_F^2`` whatever rho, and the forms are
-``Phi_o^H B = (G T R^{-1})_o``. The span is the same (R is invertible wherever H is), so
-nothing is lost; at the reference R = I. Columns of T that are zero (dropped directions) get
-R = 1 there and stay zero.
-
-A fixed tangent basis
----------------------
-A basis that moves with the UAV, ``Phi(rho) T``, is exact everywhere but singular where
-steering vectors coincide (the direction ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||`` turns over as
-the UAV crosses the equidistance line). `tangent_map` instead fixes, per slot, an orthonormal
-basis Q of the span of the steering vectors *and their derivatives in kappa* at a reference
-position, ``Phi_k(rho_ref)`` and ``dPhi_k / dkappa = j pi m * Phi_k(rho_ref)`` (2 K
-generators, `tangent_generators`): a fixed subspace of C^M, regular at every geometry, that
-contains ``Phi_k(rho)`` to second order in ``kappa(rho) - kappa(rho_ref)``. The forms of a
-design ``b = Q c`` at any rho use the closed-form cross kernels
-
-    Phi_o(rho)^H Phi_k(rho_ref) = D(delta),   Phi_o(rho)^H dPhi_k/dkappa = pi D'(delta),
-    delta = pi (kappa_k(rho_ref) - kappa_o(rho)),  D'(delta) = sum_m j m exp(j m delta),
-
-so the graph does not depend on M either, and ``||b||^2 = ||c||^2`` (Q is orthonormal). The
-joint NLP re-bases at its solution until the trajectory stops moving; at such a fixed point
-the basis contains the steering vectors at the trajectory itself, so the point is a KKT point
-of (P1) (every gradient of (P1) in b and A_s then lies in the span).
+Also here: the node structure the graphs are built for (`NodeShape`, `node_shape`) and the
+smooth disk-sample distances (`sample_distances`, `samples_for_distance`).
+docs/design/subspace.md gives why the subspace is exact and the degenerate cases.
 """
 
 from __future__ import annotations

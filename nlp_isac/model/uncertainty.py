@@ -1,42 +1,21 @@
 """Eavesdroppers known up to an error disk: the worst case over a distance interval.
 
-Eavesdropper j is somewhere in the horizontal disk of radius r_j (``eavesdropper_error_m``)
-around its estimate e_j. With the vertical ULA everything the eavesdropper sees depends on its
-position only through its distance d to the UAV: its steering vector Phi(d) (phase
-``pi m D / d``), its channel ``sqrt(beta0) Phi(d) / d`` and its cap ``Gamma_e d^2`` (13d). So a
-disk maps to the distance interval
+Eavesdropper j is somewhere in the horizontal disk of radius r_j around its estimate e_j; the
+vertical ULA sees it only through its distance d, so a disk maps exactly to the interval
 
     d in [d_min, d_max],  d_min = sqrt(max(0, delta - r)^2 + D^2),
-                          d_max = sqrt((delta + r)^2 + D^2),  delta = ||rho - e_j||,
+                          d_max = sqrt((delta + r)^2 + D^2),  delta = ||rho - e_j||
 
-exactly (the nearest and farthest points of the disk; d_min = D when the disk contains the
-UAV's ground point). The worst case is taken over the whole interval, never only at samples:
+(`distance_interval`). `worst_case` takes the worst cap margin and eavesdropping rate over
+the whole interval, never only at samples: in u = D / d every gain is a trigonometric
+polynomial with a bounded second derivative, so between samples a chord bound holds; pieces
+whose bound may exceed the best sampled value by more than `BOUND_RTOL` are split (a
+one-dimensional branch and bound). `WorstCase` carries the values, their rigorous bounds and
+the worst distances. An eavesdropper with r = 0 is evaluated at its one distance.
 
-**The guarantee between samples.** Write u = D / d (the cosine of the paper's angle), so
-Phi_m = exp(j pi m u) and, for a Hermitian X, the gain g_X(u) = Phi^H X Phi is the
-trigonometric polynomial ``sum_k t_k exp(j pi k u)`` with t_k the sum of the k-th diagonal of
-X. Hence ``|g_X''(u)| <= C_X = pi^2 sum_k k^2 |t_k|``. For a C^2 function f on a subinterval
-[u_a, u_b] of width h, ``f - L = -(u - u_a)(u_b - u) f''(xi) / 2`` with L the chord, so
-
-    max f <= max(f(u_a), f(u_b)) + h^2 / 8 * max(0, -inf f'')                 (*)
-
-* Cap: f(u) = g_E(u) - Gamma D^2 / u^2 (E = b b^H + A_s) has f'' >= -(C_E + 6 Gamma D^2 /
-  u_a^4), so (*) bounds the beampattern's excess over the cap on every subinterval; the
-  scaled margin 1 - zeta / (Gamma d^2) is bounded below from it (`WorstCase.cap_bound`).
-* Rate: the SINR is N(u) / Den(u) with N = g_{bb^H} and Den = g_A + D^2 / (c^2 u^2)
-  (c^2 = beta0 / sigma^2). (*) bounds N from above with C_{bb^H}; the same argument bounds
-  Den from below with C_A + 6 D^2 / (c^2 u_a^4); their ratio bounds the SINR on the
-  subinterval (`WorstCase.rate_bound`).
-
-`worst_case` samples each interval uniformly in u, then splits every piece whose bound may
-exceed the best sampled value by more than `BOUND_RTOL` (relative), as a one-dimensional
-branch and bound, so the reported worst case and its bound agree to about that tolerance.
-An eavesdropper with r = 0 is evaluated at its one distance, exactly as `nlp_isac.model.secrecy`
-does.
-
-Finite models of a disk (the SDR, the closed forms, the global method) take it at rows of
-distances of its interval (`nlp_isac.model.secrecy.eavesdropper_rows`); the NLPs at disk samples s
-in [-1, 1], distances smooth in rho (`nlp_isac.model.subspace.sample_distances`).
+Finite models of a disk take it at rows of distances (`nlp_isac.model.nodes.eavesdropper_rows`);
+the NLPs at disk samples (`nlp_isac.model.subspace.sample_distances`). The bound's derivation is
+in docs/design/uncertainty.md.
 """
 
 from __future__ import annotations

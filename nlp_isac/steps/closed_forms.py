@@ -1,6 +1,6 @@
 """Closed-form beams and bounds at given UAV positions, without a solver.
 
-For a trajectory (or any positions) and its `nlp_isac.model.secrecy.Nodes`:
+For a trajectory (or any positions) and its `nlp_isac.model.nodes.Nodes`:
 
 * `gain_under_cap_w`, `max_target_gain_w`: the best target gain under the power budget and
   one eavesdropper cap (exact for one target and one known eavesdropper; the least over the

@@ -268,7 +268,7 @@ class SdrProblem:
     PSD) of ``B[n] / P_max`` and ``A_s[n] / P_max``. Parameters, one row per slot, are the
     linear functionals of ``Hu = P h_u h_u^H`` (noise-normalized channels),
     ``Pt_k = P Phi_tk Phi_tk^H / (Gamma_t,k d_tk^2)`` for every target k (13c), and, for every
-    eavesdropper row r (`nlp_isac.model.secrecy.EavesdropperRows`: a known eavesdropper, or a
+    eavesdropper row r (`nlp_isac.model.nodes.EavesdropperRows`: a known eavesdropper, or a
     sampled distance of an error disk), ``He_r = P h_r h_r^H`` and
     ``Pe_r = P Phi_r Phi_r^H / (Gamma_e d_r^2)`` (13d).
 
@@ -350,7 +350,7 @@ class SdrProblem:
         Parameters
         ----------
         geo : Nodes
-            User, targets and eavesdropper rows (`nlp_isac.model.secrecy.nodes`).
+            User, targets and eavesdropper rows (`nlp_isac.model.nodes.nodes`).
         basis : (N, M, r) complex, optional
             Orthonormal per-slot basis Q of the subspace the variables live in (see
             `subspace_basis`); the problem's variables are then ``Q^H X Q``. None: the full
@@ -540,7 +540,7 @@ def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int
 
     ``dimension`` is the size of the matrix variables: M for the full problem, or the
     dimension r of the subspace of `subspace_basis`; ``targets`` T and eavesdropper ``rows``
-    R (`nlp_isac.model.secrecy.EavesdropperRows`).
+    R (`nlp_isac.model.nodes.EavesdropperRows`).
     """
     return SdrProblem(slots, dimension, sensing_security, targets, rows)
 

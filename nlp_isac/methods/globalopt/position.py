@@ -20,7 +20,7 @@ Eavesdropper rows and the sampled relaxation
 Every pair (eavesdropper j, distance d in I_j) is an *eavesdropper row*: one rate term
 ``1 + SINR_e`` and, with sensing security, one cap. `PositionData` holds finitely many rows: the
 estimated distance of an exactly known eavesdropper (exact), sampled distances of an error
-disk (`nlp_isac.model.secrecy.eavesdropper_rows`). Imposing the rate terms and caps at
+disk (`nlp_isac.model.nodes.eavesdropper_rows`). Imposing the rate terms and caps at
 finitely many distances of ``I_j`` keeps a subset of the constraints and of the terms of the
 worst case, so the sampled problem is a *relaxation*: its optimum, and every upper value
 below, bounds F* from above. Its designs need not meet the caps between samples, nor have
@@ -105,7 +105,7 @@ SMALL_BATCH = 256
 #: Relative slack added to the upper value of every SDP (the conic solver's accuracy).
 SDP_SLACK = 1e-10
 #: Distances sampled per error disk in the sampled relaxation
-#: (`nlp_isac.model.secrecy.eavesdropper_rows`: uniform in D / d over the exact interval, both
+#: (`nlp_isac.model.nodes.eavesdropper_rows`: uniform in D / d over the exact interval, both
 #: ends).
 DISK_SAMPLES = 3
 
@@ -186,7 +186,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
                   stationary: np.ndarray | None = None) -> PositionData:
     """`PositionData` of (P2) at the UAV positions ``points`` (K, 2), metres.
 
-    The eavesdropper rows are `nlp_isac.model.secrecy.eavesdropper_rows`; ``extra_rows = (d (K, X),
+    The eavesdropper rows are `nlp_isac.model.nodes.eavesdropper_rows`; ``extra_rows = (d (K, X),
     j (K, X))`` adds X rows per position at the given distances of the given eavesdroppers
     (the exchange step of `nlp_isac.methods.globalopt.method.per_slot_optimum`). The basis spans the
     user's, every target's and every row's steering vector (all of C^M when there are M or
