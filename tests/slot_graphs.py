@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nlp_isac.model.subspace import PAPER_SHAPE, NodeShape
+from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape
 from nlp_isac.symbolic.slot import SlotFunctions, build_slot_functions, check_sensing
 
 

@@ -11,6 +11,7 @@ import pytest
 from slot_graphs import slot_functions
 
 from nlp_isac import symbolic as cm
+from nlp_isac.core.constants import NLP_DISK_SAMPLES
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import api
@@ -89,7 +90,7 @@ def test_multi_node_graph_matches_numpy(M: int, T: int, J: int, sensing: str) ->
 
 def test_disk_rows_match_numpy_at_the_sample_distances() -> None:
     """Eavesdropper rows of an uncertain eavesdropper: rate and cap at the NLP's sample
-    distances (`subspace.sample_distances`) in CasADi and in numpy; exact rows unchanged."""
+    distances (`nodes.sample_distances`) in CasADi and in numpy; exact rows unchanged."""
     rng = np.random.default_rng(5)
     M, N, S = 4, 6, 4
     sc = random_nodes(rng, M, 2, 2, N).replace(eavesdropper_error_m=(8.0, 0.0))
@@ -101,7 +102,7 @@ def test_disk_rows_match_numpy_at_the_sample_distances() -> None:
     out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
         *cm.trajectory_inputs(rho, b, V), cm.scenario_parameters(sc),
         subspace.flat_samples(shape, s, N))), strict=True))
-    d = subspace.sample_distances(sc, rho, s)[0]                     # (N, S)
+    d = nodes.sample_distances(sc, rho, s)[0]                     # (N, S)
     np.testing.assert_allclose(out["rate_e"][:S].T, rates_at(sc, d, b, A), rtol=RTOL)
     phi = kernels.steering(d, sc.altitude_m, M)
     zeta = (np.abs(np.einsum("nsm,nm->ns", phi.conj(), b)) ** 2
@@ -120,13 +121,13 @@ def test_disk_samples_cover_the_exact_interval_and_invert() -> None:
     rho = np.array([[300.0, 400.0], [310.0, 455.0], [300.0, 450.0], [349.0, 500.5]])
     d_min, d_max = uncertainty.distance_interval(sc, rho)
     s = np.broadcast_to(np.linspace(-1.0, 1.0, 20001), (2, 4, 20001))
-    d = subspace.sample_distances(sc, rho, s)
+    d = nodes.sample_distances(sc, rho, s)
     eps = cm.DISK_SMOOTHING * sc.altitude_m
     assert np.all(d.min(axis=2) <= d_min + 1e-3)          # covers the interval's lower end
     assert np.all(d.max(axis=2) >= d_max - 1e-9)          # and its upper end
     assert np.all(d.min(axis=2) >= d_min - eps) and np.all(d.max(axis=2) <= d_max + eps)
     target = d_min + 0.37 * (d_max - d_min)
-    back = subspace.sample_distances(sc, rho, cm.samples_for_distance(sc, rho, target)[..., None])
+    back = nodes.sample_distances(sc, rho, cm.samples_for_distance(sc, rho, target)[..., None])
     np.testing.assert_allclose(back[..., 0], target, rtol=1e-12)
     # smooth above the estimate: finite derivatives of every sample distance
     shape = cm.NodeShape(1, (3, 3))
@@ -204,7 +205,7 @@ def test_error_disks_exchange_until_the_dense_check_passes() -> None:
     out = jn.solve_joint_nlp(sc, ref.trajectory_m, ref.b, ref.A_s, sensing_security=True)
     assert out.verified, out.message
     assert dense_ok(sc, out)
-    assert out.samples is not None and out.samples.shape == (2, sc.slots, cm.DISK_SAMPLES)
+    assert out.samples is not None and out.samples.shape == (2, sc.slots, NLP_DISK_SAMPLES)
     assert out.objective <= ref.objective + 1e-9
     wc = uncertainty.worst_case(sc, out.trajectory_m, out.b, out.A_s)
     assert np.all(np.asarray(wc.cap_bound) >= -1e-6)

@@ -18,5 +18,5 @@ __all__ = ["BASIS_RTOL", "NLP_DISK_SAMPLES"]
 BASIS_RTOL = 1e-10
 #: Distances per error disk at which the CasADi NLPs (the IPOPT trajectory step, the joint
 #: NLP) sample an uncertain eavesdropper's cap and rate by default
-#: (`JointOptions.disk_samples`, `nlp_isac.model.subspace.node_shape`).
+#: (`JointOptions.disk_samples`, `nlp_isac.model.nodes.node_shape`).
 NLP_DISK_SAMPLES = 5

@@ -202,7 +202,7 @@ __all__ = [
 
 def resolve_parameterization(name: str, M: int, n_steering: int = 3) -> str:
     """The decision space that option value ``name`` means for M antennas and ``n_steering``
-    steering nodes per slot (`nlp_isac.model.subspace.NodeShape.n_steering`; 3 for the paper's).
+    steering nodes per slot (`nlp_isac.model.nodes.NodeShape.n_steering`; 3 for the paper's).
 
     ``"auto"``: ``"subspace"`` where ``n_steering < M``, else ``"full"`` (the steering vectors
     then span all of C^M).

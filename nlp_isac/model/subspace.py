@@ -9,32 +9,24 @@ kernel of ``pi (kappa_j - kappa_i)`` (`nlp_isac.model.kernels`), so the NLP grap
 (per-slot rank r), `orthonormalized` re-orthonormalizes at the decision point (Cholesky), and
 `tangent_map` fixes a basis of steering vectors and their derivatives in kappa at a reference.
 
-Also here: the node structure the graphs are built for (`NodeShape`, `node_shape`) and the
-smooth disk-sample distances (`sample_distances`, `samples_for_distance`).
+The node structure the graphs are built for (`NodeShape`) and the disk-sample distances are
+in `nlp_isac.model.nodes`.
 docs/design/subspace.md gives why the subspace is exact and the degenerate cases.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from nlp_isac.core.constants import BASIS_RTOL
-from nlp_isac.core.constants import NLP_DISK_SAMPLES as DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import kernels, nodes
+from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape, sample_distances
 
 __all__ = [
-    "DISK_SAMPLES",
-    "DISK_SMOOTHING",
-    "NodeShape",
-    "PAPER_SHAPE",
     "flat_samples",
-    "node_shape",
-    "sample_distances",
-    "samples_for_distance",
     "steering_distances",
     "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
@@ -65,141 +57,6 @@ AUTO_FULL_MAX_ANTENNAS = 4
 #: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
 #: has moved onto a coincidence of two kept steering directions.
 CHOLESKY_PIVOT_FLOOR = 1e-14
-#: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
-#: the altitude D (``eps = DISK_SMOOTHING * D``).
-DISK_SMOOTHING = 1e-3
-
-
-# --------------------------------------------------------------------------- node shape
-@dataclass(frozen=True)
-class NodeShape:
-    """The node structure a CasADi graph is built for.
-
-    Attributes
-    ----------
-    targets : int
-        T >= 1.
-    samples : tuple of int
-        One entry per eavesdropper (J >= 1): 0 for a position known exactly (one row, no
-        sample), S >= 1 for an error disk (S rows, one per disk sample).
-    """
-
-    targets: int = 1
-    samples: tuple[int, ...] = (0,)
-
-    def __post_init__(self) -> None:
-        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0:
-            raise ValueError(f"invalid node shape {self}")
-
-    @property
-    def eavesdroppers(self) -> int:
-        """J."""
-        return len(self.samples)
-
-    @property
-    def rows(self) -> tuple[int, ...]:
-        """Rows per eavesdropper (1 for an exact position, S for a disk)."""
-        return tuple(max(int(s), 1) for s in self.samples)
-
-    @property
-    def n_rows(self) -> int:
-        """Eavesdropper rows per slot (E = sum of `rows`)."""
-        return sum(self.rows)
-
-    @property
-    def n_samples(self) -> int:
-        """Length of the per-slot sample input ``s``."""
-        return sum(int(s) for s in self.samples)
-
-    @property
-    def n_steering(self) -> int:
-        """Steering nodes per slot: 1 + T + E."""
-        return 1 + self.targets + self.n_rows
-
-    @property
-    def row_owner(self) -> np.ndarray:
-        """Eavesdropper index j of each eavesdropper row, (E,) int."""
-        return np.repeat(np.arange(self.eavesdroppers), self.rows)
-
-    @property
-    def disk_rows(self) -> np.ndarray:
-        """Which eavesdropper rows are disk samples (not an exact position), (E,) bool."""
-        return np.repeat(np.asarray(self.samples) > 0, self.rows)
-
-    @property
-    def tag(self) -> str:
-        """Short name for CasADi function names ('' for the paper's shape)."""
-        if self == PAPER_SHAPE:
-            return ""
-        return f"_T{self.targets}_E{'x'.join(str(s) for s in self.samples)}"
-
-
-#: The paper's nodes: one target, one exactly known eavesdropper.
-PAPER_SHAPE = NodeShape()
-
-
-def node_shape(sc: Scenario, samples: int = DISK_SAMPLES) -> NodeShape:
-    """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
-    eavesdropper."""
-    return NodeShape(sc.n_targets, tuple(int(samples) if r > 0.0 else 0 for r in sc.error_m))
-
-
-def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:
-    """The NLPs' distances to the disk samples of every eavesdropper (numpy twin of the graph).
-
-    Parameters
-    ----------
-    sc : Scenario
-    rho : (N, 2) float
-        Trajectory, metres.
-    samples : (J, N, S) float
-        Disk samples s in [-1, 1] (for an eavesdropper without a disk only s = 0 matters).
-
-    Returns
-    -------
-    (J, N, S) float
-        ``sqrt(||rho - e_j||^2 + 2 r_j s delta_j + r_j^2 s^2 + D^2)`` with
-        ``delta_j = sqrt(||rho - e_j||^2 + eps^2)``, eps = DISK_SMOOTHING D, metres (see the
-        module docstring).
-    """
-    rho = np.asarray(rho, dtype=float)
-    s = np.asarray(samples, dtype=float)
-    D = sc.altitude_m
-    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)[..., None]
-    r = sc.error_m[:, None, None]
-    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
-    return np.sqrt(h2 + 2.0 * r * s * delta + (r * s) ** 2 + D**2)
-
-
-def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
-    """The disk sample s in [-1, 1] whose `sample_distances` at ``rho`` is ``distance_m``.
-
-    Parameters
-    ----------
-    rho : (N, 2) float
-    distance_m : (J, N) float
-        Distances in the disks' intervals (e.g. `nlp_isac.model.uncertainty.WorstCase.d_cap`).
-
-    Returns
-    -------
-    (J, N) float
-        The root of ``r^2 s^2 + 2 r delta s + h^2 - (d^2 - D^2) = 0`` nearest to
-        ``(sqrt(d^2 - D^2) - delta) / r``, clipped to [-1, 1]; 0 where r = 0.
-    """
-    rho = np.asarray(rho, dtype=float)
-    d = np.asarray(distance_m, dtype=float)
-    D = sc.altitude_m
-    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)
-    r = sc.error_m[:, None]
-    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
-    # (delta + r s)^2 = d^2 - D^2 + eps^2  (h^2 = delta^2 - eps^2)
-    a = np.sqrt(np.maximum(d**2 - D**2, 0.0) + (DISK_SMOOTHING * D) ** 2)
-    safe = np.where(r > 0.0, r, 1.0)
-    up, down = (a - delta) / safe, (-a - delta) / safe
-    s = np.where(np.abs(up) <= 1.0 + 1e-12, up, down)
-    return np.where(r > 0.0, np.clip(s, -1.0, 1.0), 0.0)
-
-
 def flat_samples(shape: NodeShape, samples: np.ndarray | None, N: int) -> np.ndarray:
     """The per-slot sample input ``s`` of the CasADi functions, (n_samples, N).
 

@@ -14,7 +14,7 @@ one-dimensional branch and bound). `WorstCase` carries the values, their rigorou
 the worst distances. An eavesdropper with r = 0 is evaluated at its one distance.
 
 Finite models of a disk take it at rows of distances (`nlp_isac.model.nodes.eavesdropper_rows`);
-the NLPs at disk samples (`nlp_isac.model.subspace.sample_distances`). The bound's derivation is
+the NLPs at disk samples (`nlp_isac.model.nodes.sample_distances`). The bound's derivation is
 in docs/design/uncertainty.md.
 """
 

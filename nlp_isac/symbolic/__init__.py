@@ -8,8 +8,7 @@ input), `samples` (disk samples and their exchange), `packing` (numpy inputs). T
 objects are listed here; docs/design/symbolic.md gives the node and numerics conventions.
 """
 
-from nlp_isac.model.subspace import (
-    DISK_SAMPLES,
+from nlp_isac.model.nodes import (
     DISK_SMOOTHING,
     PAPER_SHAPE,
     NodeShape,
@@ -43,7 +42,7 @@ from nlp_isac.symbolic.subspace import (
 from nlp_isac.symbolic.trajectory import TrajectoryFunctions, trajectory_functions
 
 __all__ = [
-    "BandFunctions", "DISK_SAMPLES", "DISK_SMOOTHING", "ENERGY_SMOOTHING", "EnergyFunctions",
+    "BandFunctions", "DISK_SMOOTHING", "ENERGY_SMOOTHING", "EnergyFunctions",
     "FIXED_BASIS_INPUTS", "N_PARAMETERS", "NodeShape", "PAPER_SHAPE", "PARAMETER_NAMES",
     "SENSING_PARAMETRIZATIONS", "SLOT_OUTPUTS", "SUBSPACE_INPUTS", "TrajectoryFunctions",
     "band_functions", "band_pairs", "band_sides", "covariance_factor", "disk_lower_bounds",

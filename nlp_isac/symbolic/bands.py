@@ -13,8 +13,7 @@ import numpy as np
 
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import uncertainty
-from nlp_isac.model.nodes import distance_m
-from nlp_isac.model.subspace import DISK_SMOOTHING, NodeShape
+from nlp_isac.model.nodes import DISK_SMOOTHING, NodeShape, distance_m
 from nlp_isac.symbolic.params import Params, parameter_symbol
 
 

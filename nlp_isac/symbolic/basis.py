@@ -11,7 +11,7 @@ import math
 
 import casadi as ca
 
-from nlp_isac.model.subspace import PAPER_SHAPE, NodeShape
+from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape
 from nlp_isac.symbolic.params import Params, parameter_symbol
 from nlp_isac.symbolic.slot import SLOT_OUTPUTS, slot_outputs, steering_d2
 from nlp_isac.symbolic.subspace import SUBSPACE_INPUTS, cdirichlet, cmul

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from nlp_isac.core import propulsion
-from nlp_isac.model.subspace import PAPER_SHAPE, NodeShape
+from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape
 from nlp_isac.symbolic.ops import CASADI
 from nlp_isac.symbolic.params import INDEX, parameter_symbol
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from nlp_isac.core import propulsion
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model.subspace import PAPER_SHAPE, NodeShape
+from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape
 
 #: Entries of the parameter vector that do not depend on the node counts, in order.
 FIXED_NAMES: tuple[str, ...] = (

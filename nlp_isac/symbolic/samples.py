@@ -12,7 +12,7 @@ import numpy as np
 
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import uncertainty
-from nlp_isac.model.subspace import NodeShape, samples_for_distance
+from nlp_isac.model.nodes import NodeShape, samples_for_distance
 
 
 def initial_samples(shape: NodeShape, N: int, exchange_slots: int) -> np.ndarray:

@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from nlp_isac.model import secrecy
-from nlp_isac.model.subspace import DISK_SMOOTHING, PAPER_SHAPE, NodeShape
+from nlp_isac.model.nodes import DISK_SMOOTHING, PAPER_SHAPE, NodeShape
 from nlp_isac.symbolic.ops import CASADI
 from nlp_isac.symbolic.params import Params, parameter_symbol
 

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from nlp_isac.model.subspace import PAPER_SHAPE, NodeShape
+from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape
 from nlp_isac.symbolic.params import INDEX, parameter_symbol
 from nlp_isac.symbolic.slot import build_slot_functions, check_sensing
 
