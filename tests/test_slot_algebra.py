@@ -80,3 +80,28 @@ def test_the_propulsion_power_is_one_formula() -> None:
     smooth = np.array([float(ca.Function("q", [w], [propulsion.power_of_speed2(
         w, *consts, CASADI, 1e-8)])(x)) for x in v * v])
     assert np.all(smooth >= got) and np.max(smooth - got) < 1e-6
+
+
+def test_the_numpy_model_and_the_graphs_agree_on_a_design() -> None:
+    """`secrecy.evaluate` (channels, noise 1) and the CasADi trajectory map (steering vectors,
+    noise d^2 / g^2) evaluate the same algebra: equal to round-off on a random design."""
+    from nlp_isac import symbolic
+    from nlp_isac.model import nodes
+
+    sc = paper_scenario()
+    rng = np.random.default_rng(7)
+    N, M = sc.slots, sc.antennas
+    rho = secrecy.straight_trajectory(sc) + rng.normal(0.0, 20.0, (N, 2))
+    b = 0.1 * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
+    X = 0.1 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
+    A = X @ np.conj(np.swapaxes(X, -1, -2))
+    nd = nodes.nodes(sc, rho)
+    assert nd.users == slice(0, 1) and nd.user == 0 and nd.targets == slice(1, 2)
+    ref = secrecy.evaluate(sc, rho, b, A, nd)
+    tf = symbolic.trajectory_functions(M, N, "covariance")
+    out = tf.all(*symbolic.trajectory_inputs(rho, b, A), symbolic.scenario_parameters(sc))
+    got = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(v) for v in out), strict=True))
+    for k in ("rate_u", "rate_e", "secrecy_diff", "target_margin", "eavesdropper_margin",
+              "power_margin"):
+        np.testing.assert_allclose(got[k], np.atleast_2d(getattr(ref, k)), rtol=1e-9,
+                                   atol=1e-12, err_msg=k)
