@@ -81,6 +81,10 @@ nav:
       - Files and provenance: design/files.md
       - The joint NLP: design/joint_nlp.md
       - Proofs behind the steps and the global method: design/proofs.md
+      - The slot algebra: design/slot_algebra.md
+      - The CasADi graphs: design/symbolic.md
+      - The steering subspace: design/subspace.md
+      - Error disks: design/uncertainty.md
   - API reference:
       - Overview: api/index.md
       - Scenario: api/scenario.md

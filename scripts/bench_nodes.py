@@ -50,7 +50,11 @@ from nlp_isac.core.scenario import Scenario, paper_scenario  # noqa: E402
 from nlp_isac.core.schemes import SCHEMES  # noqa: E402
 from nlp_isac.io import provenance  # noqa: E402
 from nlp_isac.methods.api import methods, solve, solve_schemes  # noqa: E402
-from nlp_isac.model import energy, uncertainty  # noqa: E402
+from nlp_isac.model import (  # noqa: E402
+    energy,
+    nodes,  # noqa: E402
+    uncertainty,
+)
 
 VERIFY_RTOL = 1e-6
 
@@ -241,12 +245,12 @@ def time_one(name: str) -> dict[str, Any]:
 def hessian_instructions(sc: Scenario) -> int:
     """Instructions of the built joint NLP's Hessian of the Lagrangian (proposed, the
     default options) of ``sc``'s shape; it must have been solved in this process."""
+    from nlp_isac import symbolic as cm
     from nlp_isac.core.options import JointOptions
     from nlp_isac.methods.joint import build
-    from nlp_isac.symbolic import graphs as cm
 
     defaults = JointOptions()
-    shape = cm.node_shape(sc, int(defaults.disk_samples))
+    shape = nodes.node_shape(sc, int(defaults.disk_samples))
     bands = tuple(cm.band_pairs(sc, shape))
     par = build.resolve_parameterization(str(defaults.parameterization), sc.antennas,
                                          shape.n_steering)

@@ -8,17 +8,19 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 import pytest
+from slot_graphs import slot_functions
 
+from nlp_isac import symbolic as cm
+from nlp_isac.core.constants import NLP_DISK_SAMPLES
 from nlp_isac.core.options import BeamformingOptions, JointOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods import api
 from nlp_isac.methods import joint as jn
-from nlp_isac.model import energy, subspace, uncertainty
+from nlp_isac.model import energy, kernels, nodes, subspace, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt
-from nlp_isac.symbolic import graphs as cm
 
 RTOL = 1e-10
 
@@ -50,8 +52,8 @@ def random_point(rng: np.random.Generator, M: int, N: int
 
 def rates_at(sc: Scenario, d: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """log2(1 + SINR) of a receiver at distances d (N, S) with beams b (N, M), A (N, M, M)."""
-    phi = model.steering(d, sc.altitude_m, sc.antennas)            # (N, S, M)
-    h = model.channel_gain(sc, d)[..., None] * phi
+    phi = kernels.steering(d, sc.altitude_m, sc.antennas)            # (N, S, M)
+    h = nodes.channel_gain(sc, d)[..., None] * phi
     beam = np.abs(np.einsum("nsm,nm->ns", h.conj(), b)) ** 2
     sens = np.real(np.einsum("nsi,nij,nsj->ns", h.conj(), A, h))
     return np.log2(1.0 + beam / (sens + 1.0))
@@ -67,8 +69,8 @@ def test_multi_node_graph_matches_numpy(M: int, T: int, J: int, sensing: str) ->
     N = 5
     for _ in range(3):
         sc = random_nodes(rng, M, T, J, N)
-        shape = cm.node_shape(sc)
-        assert shape == cm.NodeShape(T, (0,) * J)
+        shape = nodes.node_shape(sc)
+        assert shape == nodes.NodeShape(T, (0,) * J)
         rho, b, V, A = random_point(rng, M, N)
         tf = cm.trajectory_functions(M, N, sensing, shape)
         out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
@@ -89,21 +91,21 @@ def test_multi_node_graph_matches_numpy(M: int, T: int, J: int, sensing: str) ->
 
 def test_disk_rows_match_numpy_at_the_sample_distances() -> None:
     """Eavesdropper rows of an uncertain eavesdropper: rate and cap at the NLP's sample
-    distances (`subspace.sample_distances`) in CasADi and in numpy; exact rows unchanged."""
+    distances (`nodes.sample_distances`) in CasADi and in numpy; exact rows unchanged."""
     rng = np.random.default_rng(5)
     M, N, S = 4, 6, 4
     sc = random_nodes(rng, M, 2, 2, N).replace(eavesdropper_error_m=(8.0, 0.0))
-    shape = cm.node_shape(sc, S)
-    assert shape == cm.NodeShape(2, (S, 0)) and shape.n_rows == S + 1
+    shape = nodes.node_shape(sc, S)
+    assert shape == nodes.NodeShape(2, (S, 0)) and shape.n_rows == S + 1
     rho, b, V, A = random_point(rng, M, N)
     s = rng.uniform(-1.0, 1.0, (2, N, S))
     tf = cm.trajectory_functions(M, N, "factor", shape)
     out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
         *cm.trajectory_inputs(rho, b, V), cm.scenario_parameters(sc),
         subspace.flat_samples(shape, s, N))), strict=True))
-    d = subspace.sample_distances(sc, rho, s)[0]                     # (N, S)
+    d = nodes.sample_distances(sc, rho, s)[0]                     # (N, S)
     np.testing.assert_allclose(out["rate_e"][:S].T, rates_at(sc, d, b, A), rtol=RTOL)
-    phi = model.steering(d, sc.altitude_m, M)
+    phi = kernels.steering(d, sc.altitude_m, M)
     zeta = (np.abs(np.einsum("nsm,nm->ns", phi.conj(), b)) ** 2
             + np.real(np.einsum("nsi,nij,nsj->ns", phi.conj(), A, phi)))
     cap = 1.0 - zeta / (sc.gamma_e[0] * d**2)
@@ -120,20 +122,20 @@ def test_disk_samples_cover_the_exact_interval_and_invert() -> None:
     rho = np.array([[300.0, 400.0], [310.0, 455.0], [300.0, 450.0], [349.0, 500.5]])
     d_min, d_max = uncertainty.distance_interval(sc, rho)
     s = np.broadcast_to(np.linspace(-1.0, 1.0, 20001), (2, 4, 20001))
-    d = subspace.sample_distances(sc, rho, s)
-    eps = cm.DISK_SMOOTHING * sc.altitude_m
+    d = nodes.sample_distances(sc, rho, s)
+    eps = nodes.DISK_SMOOTHING * sc.altitude_m
     assert np.all(d.min(axis=2) <= d_min + 1e-3)          # covers the interval's lower end
     assert np.all(d.max(axis=2) >= d_max - 1e-9)          # and its upper end
     assert np.all(d.min(axis=2) >= d_min - eps) and np.all(d.max(axis=2) <= d_max + eps)
     target = d_min + 0.37 * (d_max - d_min)
-    back = subspace.sample_distances(sc, rho, cm.samples_for_distance(sc, rho, target)[..., None])
+    back = nodes.sample_distances(sc, rho, nodes.samples_for_distance(sc, rho, target)[..., None])
     np.testing.assert_allclose(back[..., 0], target, rtol=1e-12)
     # smooth above the estimate: finite derivatives of every sample distance
-    shape = cm.NodeShape(1, (3, 3))
+    shape = nodes.NodeShape(1, (3, 3))
     x = ca.SX.sym("rho", 2)
     assert cm.subspace_slot_functions(shape).n_in() == 10
     p = cm.scenario_parameters(sc)
-    f = cm.slot_functions(2, "covariance", shape)
+    f = slot_functions(2, "covariance", shape)
     out = f.eavesdropper_margin(x, np.ones(2), np.zeros(2), np.eye(2), np.zeros((2, 2)), p,
                                 np.array([-1.0, 0.0, 1.0] * 2))
     jac = ca.Function("j", [x], [ca.jacobian(out, x)])
@@ -205,7 +207,7 @@ def test_error_disks_exchange_until_the_dense_check_passes() -> None:
     out = jn.solve_joint_nlp(sc, ref.trajectory_m, ref.b, ref.A_s, sensing_security=True)
     assert out.verified, out.message
     assert dense_ok(sc, out)
-    assert out.samples is not None and out.samples.shape == (2, sc.slots, cm.DISK_SAMPLES)
+    assert out.samples is not None and out.samples.shape == (2, sc.slots, NLP_DISK_SAMPLES)
     assert out.objective <= ref.objective + 1e-9
     wc = uncertainty.worst_case(sc, out.trajectory_m, out.b, out.A_s)
     assert np.all(np.asarray(wc.cap_bound) >= -1e-6)
@@ -282,7 +284,7 @@ def test_trust_region_step_with_two_targets_and_two_eavesdroppers() -> None:
 def test_disk_lower_bounds_raise_only_the_disk_rows_of_their_slot() -> None:
     """The exchange's extra room goes to the disk-sample rows of eavesdropper j in slot n
     (rows slot by slot, E per slot), never to an exact eavesdropper's row."""
-    shape = cm.NodeShape(1, (0, 3))
+    shape = nodes.NodeShape(1, (0, 3))
     delta = np.array([[9.0, 9.0, 9.0], [0.0, 0.5, 0.0]])     # (J, N): eavesdropper 0 exact
     lb = cm.disk_lower_bounds(shape, 3, 1e-7, delta).reshape(3, 4)
     np.testing.assert_allclose(lb[:, 0], 1e-7)                 # the exact row, every slot
@@ -300,7 +302,7 @@ def test_subspace_graph_with_disks_matches_the_full_graph(M: int) -> None:
     rng = np.random.default_rng(M)
     N = 5
     sc = random_nodes(rng, M, 2, 2, N).replace(eavesdropper_error_m=(0.0, 6.0))
-    shape = cm.node_shape(sc, 4)
+    shape = nodes.node_shape(sc, 4)
     K = shape.n_steering
     assert K == 8
     rho = np.stack([rng.uniform(200, 400, N), rng.uniform(400, 600, N)], axis=-1)
@@ -330,14 +332,14 @@ def test_band_rows_keep_a_target_out_of_a_disk_interval() -> None:
     the eavesdropper's disk interval (on either side chosen), and conservative: a positive
     row implies d_t outside [d_min, d_max]."""
     sc = Scenario(slots=6, eavesdropper_error_m=8.0)
-    shape = cm.node_shape(sc)
+    shape = nodes.node_shape(sc)
     pairs = tuple(cm.band_pairs(sc, shape))
     assert pairs == ((0, 0),)
     assert cm.band_pairs(sc.replace(gamma_t=0.5e-6), shape) == []
     rng = np.random.default_rng(4)
     rho = np.stack([rng.uniform(200, 400, 400), rng.uniform(400, 600, 400)], axis=-1)
     d_min, d_max = uncertainty.distance_interval(sc, rho)
-    d_t = model.distance_m(rho, sc.targets[0], sc.altitude_m)
+    d_t = nodes.distance_m(rho, sc.targets[0], sc.altitude_m)
     inside = (d_t >= d_min[0]) & (d_t <= d_max[0])
     assert inside.any() and (~inside).any()
     f = cm.band_functions(400, shape, pairs).margins

@@ -26,7 +26,7 @@ FEAS_MARGIN = 1e-7
 BASIS_RTOL = 1e-10
 #: Distances per error disk at which the CasADi NLPs (the IPOPT trajectory step, the joint
 #: NLP) sample an uncertain eavesdropper's cap and rate by default
-#: (`JointOptions.disk_samples`, `nlp_isac.model.subspace.node_shape`).
+#: (`JointOptions.disk_samples`, `nlp_isac.model.nodes.node_shape`).
 NLP_DISK_SAMPLES = 5
 #: Distances per error disk (uniform in u = D / d, both ends included) at which every SCA
 #: subproblem of the SDR step (`nlp_isac.steps.sdr`) imposes the cap (13d) and the rate

@@ -1,113 +1,43 @@
 """The steering subspace: the span of every steering vector per slot, its closed-form Gram
 matrix and the maps between M-dimensional designs and their coordinates in it.
 
-Why the subspace is exact
--------------------------
-Every quantity of (P1) - the SINRs (`eq:secrecy_rate_from_UAV_to_user`), the beampatterns
-(13c), (13d) - is a quadratic form ``Phi_o^H b``, ``Phi_o^H A_s Phi_o`` in the steering
-vectors ``Phi_o = Phi(rho, s_o)`` of the nodes: the user, the T targets and the J
-eavesdroppers (paper: ``o in {u, t, e}``), and the power (13e) is ``||b||^2 + tr A_s``. With
-P the orthogonal projector onto their span, ``b -> P b`` and ``A_s -> P A_s P`` keep every
-form and do not raise the power. So nothing is lost by designing ``b = Phi T c`` and
-``A_s = Phi T S T^H Phi^H`` with ``Phi = [Phi_u Phi_t... Phi_e...]`` (M x K), a fixed K x K
-coordinate map T and ``c in C^K``, ``S = L L^H``. With an error disk the cap and the worst
-rate are imposed at disk samples (`NodeShape`): the steering vectors at the sampled distances
-are columns of Phi too (exact for every sampled quantity; the span has dimension at most M).
+Every quantity of (P1) is a quadratic form in the steering vectors of the nodes, so designs
+``b = Phi T c``, ``A_s = Phi T S T^H Phi^H`` lose nothing (``Phi = [Phi_u Phi_t... Phi_e...]``,
+M x K, disk samples included). The Gram matrix ``G_ij = Phi_i^H Phi_j`` is the Dirichlet
+kernel of ``pi (kappa_j - kappa_i)`` (`nlp_isac.model.kernels`), so the NLP graphs
+(`nlp_isac.symbolic`) do not grow with M. `coordinate_map` whitens G at a reference trajectory
+(per-slot rank r), `orthonormalized` re-orthonormalizes at the decision point (Cholesky), and
+`tangent_map` fixes a basis of steering vectors and their derivatives in kappa at a reference.
 
-Closed-form Gram matrix
------------------------
-``Phi_o[m] = exp(j pi m kappa_o)``, ``kappa_o = cos(theta_o) = D / d_o``
-(`nlp_isac.model.secrecy`), so
-
-    G_ij = Phi_i^H Phi_j = sum_{m=0}^{M-1} exp(j m delta),  delta = pi (kappa_j - kappa_i),
-         = exp(j (M-1) delta / 2) M sinc(M delta / 2) / sinc(delta / 2)   (Dirichlet kernel)
-
-with ``sinc(y) = sin(y) / y``. Since ``kappa in (0, 1]``, ``|delta / 2| < pi / 2`` and the
-denominator ``sinc(delta / 2) >= 2 / pi`` never vanishes; ``sinc`` itself is evaluated by its
-Taylor series for ``|y| < SINC_TAYLOR_RADIUS`` (no 0/0 at coinciding nodes). The same formula
-is built in CasADi by `nlp_isac.symbolic.graphs` (M a parameter), so the NLP graph does not grow
-with M.
-
-Degenerate geometry
--------------------
-Where two nodes are (nearly) equidistant from the UAV their steering vectors (nearly)
-coincide and G is (nearly) singular; for M < 3 it is singular everywhere. `coordinate_map`
-whitens G at a reference trajectory: ``T = U_r diag(lambda_r)^{-1/2}`` over the eigenpairs with
-``lambda >= rtol lambda_max``, so that the basis ``B = Phi T`` is orthonormal at the reference
-(``B^H B = I_r``) and its unused columns are zero. The per-slot rank r (1..3) is returned so
-the NLP can fix the unused coordinates.
-
-Orthonormal at every position
------------------------------
-``Phi(rho) T`` is orthonormal only at the reference. Moving with the UAV, its Gram matrix
-``H(rho) = T^H G(rho) T`` drifts from the identity, by orders of magnitude in the directions
-of nearly coinciding nodes (their whitened difference ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||``
-shrinks or grows with the phase difference, which at M = 64 changes by about 0.2 rad per
-metre). The power ``c^H H(rho) c`` of fixed coordinates, an active constraint, then depends
-strongly and non-convexly on the trajectory, and so do the forms. The NLP therefore
-re-orthonormalizes at the decision point itself: ``B(rho) = Phi(rho) T R(rho)^{-1}`` with
-``H(rho) = R^H R`` (Cholesky, R upper triangular; `orthonormalized`). Then
-``B^H B = I``, the power is ``||c||^2 + ||L||_F^2`` whatever rho, and the forms are
-``Phi_o^H B = (G T R^{-1})_o``. The span is the same (R is invertible wherever H is), so
-nothing is lost; at the reference R = I. Columns of T that are zero (dropped directions) get
-R = 1 there and stay zero.
-
-A fixed tangent basis
----------------------
-A basis that moves with the UAV, ``Phi(rho) T``, is exact everywhere but singular where
-steering vectors coincide (the direction ``(Phi_i - Phi_j) / ||Phi_i - Phi_j||`` turns over as
-the UAV crosses the equidistance line). `tangent_map` instead fixes, per slot, an orthonormal
-basis Q of the span of the steering vectors *and their derivatives in kappa* at a reference
-position, ``Phi_k(rho_ref)`` and ``dPhi_k / dkappa = j pi m * Phi_k(rho_ref)`` (2 K
-generators, `tangent_generators`): a fixed subspace of C^M, regular at every geometry, that
-contains ``Phi_k(rho)`` to second order in ``kappa(rho) - kappa(rho_ref)``. The forms of a
-design ``b = Q c`` at any rho use the closed-form cross kernels
-
-    Phi_o(rho)^H Phi_k(rho_ref) = D(delta),   Phi_o(rho)^H dPhi_k/dkappa = pi D'(delta),
-    delta = pi (kappa_k(rho_ref) - kappa_o(rho)),  D'(delta) = sum_m j m exp(j m delta),
-
-so the graph does not depend on M either, and ``||b||^2 = ||c||^2`` (Q is orthonormal). The
-joint NLP re-bases at its solution until the trajectory stops moving; at such a fixed point
-the basis contains the steering vectors at the trajectory itself, so the point is a KKT point
-of (P1) (every gradient of (P1) in b and A_s then lies in the span).
+The node structure the graphs are built for (`NodeShape`) and the disk-sample distances are
+in `nlp_isac.model.nodes`.
+docs/design/subspace.md gives why the subspace is exact and the degenerate cases.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from nlp_isac.core.constants import BASIS_RTOL
-from nlp_isac.core.constants import NLP_DISK_SAMPLES as DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes
+from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape, sample_distances
 
 __all__ = [
-    "DISK_SAMPLES",
-    "DISK_SMOOTHING",
-    "NodeShape",
-    "PAPER_SHAPE",
     "flat_samples",
-    "node_shape",
-    "sample_distances",
-    "samples_for_distance",
     "steering_distances",
     "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
     "CHOLESKY_PIVOT_FLOOR",
-    "SINC_TAYLOR_RADIUS",
-    "SINC_TAYLOR",
     "coordinate_map",
-    "dirichlet_kernel",
     "factor_covariance",
     "factor_from_coordinates",
     "from_coordinates",
     "gram",
     "orthonormal_basis",
     "orthonormalized",
-    "sinc",
     "steering_cosines",
     "steering_matrix",
     "to_coordinates",
@@ -127,178 +57,6 @@ AUTO_FULL_MAX_ANTENNAS = 4
 #: orthonormal at the reference, so the pivots are O(1) there; they vanish only where the UAV
 #: has moved onto a coincidence of two kept steering directions.
 CHOLESKY_PIVOT_FLOOR = 1e-14
-#: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
-SINC_TAYLOR_RADIUS = 0.1
-#: Taylor coefficients of sinc in y^2: 1 - y^2/3! + y^4/5! - y^6/7! + y^8/9! (truncation error
-#: below 3e-18 for |y| < 0.1).
-SINC_TAYLOR: tuple[float, ...] = tuple((-1.0) ** k / math.factorial(2 * k + 1) for k in range(5))
-
-
-# --------------------------------------------------------------------------- the kernel
-def sinc(y: np.ndarray) -> np.ndarray:
-    """``sin(y) / y`` (1 at y = 0), unnormalized, accurate to round-off for every y."""
-    y = np.asarray(y, dtype=float)
-    y2 = y * y
-    small = y2 < SINC_TAYLOR_RADIUS**2
-    series = np.polynomial.polynomial.polyval(y2, SINC_TAYLOR)
-    safe = np.where(small, 1.0, y)
-    return np.where(small, series, np.sin(safe) / safe)
-
-
-def dirichlet_kernel(delta: np.ndarray, M: int) -> np.ndarray:
-    """``sum_{m=0}^{M-1} exp(j m delta)`` in closed form, for ``|delta| < pi``.
-
-    Parameters
-    ----------
-    delta : array of float
-        Phase differences ``pi (kappa_j - kappa_i)``, radians.
-    M : int
-        Number of antennas (>= 1).
-
-    Returns
-    -------
-    complex array of delta's shape
-    """
-    delta = np.asarray(delta, dtype=float)
-    mag = M * sinc(0.5 * M * delta) / sinc(0.5 * delta)
-    return np.exp(0.5j * (M - 1) * delta) * mag
-
-
-#: Smoothing of the UAV-to-estimate horizontal distance in the disk samples, as a fraction of
-#: the altitude D (``eps = DISK_SMOOTHING * D``).
-DISK_SMOOTHING = 1e-3
-
-
-# --------------------------------------------------------------------------- node shape
-@dataclass(frozen=True)
-class NodeShape:
-    """The node structure a CasADi graph is built for.
-
-    Attributes
-    ----------
-    targets : int
-        T >= 1.
-    samples : tuple of int
-        One entry per eavesdropper (J >= 1): 0 for a position known exactly (one row, no
-        sample), S >= 1 for an error disk (S rows, one per disk sample).
-    """
-
-    targets: int = 1
-    samples: tuple[int, ...] = (0,)
-
-    def __post_init__(self) -> None:
-        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0:
-            raise ValueError(f"invalid node shape {self}")
-
-    @property
-    def eavesdroppers(self) -> int:
-        """J."""
-        return len(self.samples)
-
-    @property
-    def rows(self) -> tuple[int, ...]:
-        """Rows per eavesdropper (1 for an exact position, S for a disk)."""
-        return tuple(max(int(s), 1) for s in self.samples)
-
-    @property
-    def n_rows(self) -> int:
-        """Eavesdropper rows per slot (E = sum of `rows`)."""
-        return sum(self.rows)
-
-    @property
-    def n_samples(self) -> int:
-        """Length of the per-slot sample input ``s``."""
-        return sum(int(s) for s in self.samples)
-
-    @property
-    def n_steering(self) -> int:
-        """Steering nodes per slot: 1 + T + E."""
-        return 1 + self.targets + self.n_rows
-
-    @property
-    def row_owner(self) -> np.ndarray:
-        """Eavesdropper index j of each eavesdropper row, (E,) int."""
-        return np.repeat(np.arange(self.eavesdroppers), self.rows)
-
-    @property
-    def disk_rows(self) -> np.ndarray:
-        """Which eavesdropper rows are disk samples (not an exact position), (E,) bool."""
-        return np.repeat(np.asarray(self.samples) > 0, self.rows)
-
-    @property
-    def tag(self) -> str:
-        """Short name for CasADi function names ('' for the paper's shape)."""
-        if self == PAPER_SHAPE:
-            return ""
-        return f"_T{self.targets}_E{'x'.join(str(s) for s in self.samples)}"
-
-
-#: The paper's nodes: one target, one exactly known eavesdropper.
-PAPER_SHAPE = NodeShape()
-
-
-def node_shape(sc: Scenario, samples: int = DISK_SAMPLES) -> NodeShape:
-    """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
-    eavesdropper."""
-    return NodeShape(sc.n_targets, tuple(int(samples) if r > 0.0 else 0 for r in sc.error_m))
-
-
-def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:
-    """The NLPs' distances to the disk samples of every eavesdropper (numpy twin of the graph).
-
-    Parameters
-    ----------
-    sc : Scenario
-    rho : (N, 2) float
-        Trajectory, metres.
-    samples : (J, N, S) float
-        Disk samples s in [-1, 1] (for an eavesdropper without a disk only s = 0 matters).
-
-    Returns
-    -------
-    (J, N, S) float
-        ``sqrt(||rho - e_j||^2 + 2 r_j s delta_j + r_j^2 s^2 + D^2)`` with
-        ``delta_j = sqrt(||rho - e_j||^2 + eps^2)``, eps = DISK_SMOOTHING D, metres (see the
-        module docstring).
-    """
-    rho = np.asarray(rho, dtype=float)
-    s = np.asarray(samples, dtype=float)
-    D = sc.altitude_m
-    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)[..., None]
-    r = sc.error_m[:, None, None]
-    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
-    return np.sqrt(h2 + 2.0 * r * s * delta + (r * s) ** 2 + D**2)
-
-
-def samples_for_distance(sc: Scenario, rho: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
-    """The disk sample s in [-1, 1] whose `sample_distances` at ``rho`` is ``distance_m``.
-
-    Parameters
-    ----------
-    rho : (N, 2) float
-    distance_m : (J, N) float
-        Distances in the disks' intervals (e.g. `nlp_isac.model.uncertainty.WorstCase.d_cap`).
-
-    Returns
-    -------
-    (J, N) float
-        The root of ``r^2 s^2 + 2 r delta s + h^2 - (d^2 - D^2) = 0`` nearest to
-        ``(sqrt(d^2 - D^2) - delta) / r``, clipped to [-1, 1]; 0 where r = 0.
-    """
-    rho = np.asarray(rho, dtype=float)
-    d = np.asarray(distance_m, dtype=float)
-    D = sc.altitude_m
-    h2 = np.sum((rho[None] - sc.eavesdroppers[:, None, :]) ** 2, axis=-1)
-    r = sc.error_m[:, None]
-    delta = np.sqrt(h2 + (DISK_SMOOTHING * D) ** 2)
-    # (delta + r s)^2 = d^2 - D^2 + eps^2  (h^2 = delta^2 - eps^2)
-    a = np.sqrt(np.maximum(d**2 - D**2, 0.0) + (DISK_SMOOTHING * D) ** 2)
-    safe = np.where(r > 0.0, r, 1.0)
-    up, down = (a - delta) / safe, (-a - delta) / safe
-    s = np.where(np.abs(up) <= 1.0 + 1e-12, up, down)
-    return np.where(r > 0.0, np.clip(s, -1.0, 1.0), 0.0)
-
-
 def flat_samples(shape: NodeShape, samples: np.ndarray | None, N: int) -> np.ndarray:
     """The per-slot sample input ``s`` of the CasADi functions, (n_samples, N).
 
@@ -326,13 +84,13 @@ def steering_distances(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_S
     estimate, or its disk samples), (N, K) metres, as the CasADi graphs compute them."""
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
-    cols = [model.distance_m(rho, sc.user_m, D)]
-    cols += [model.distance_m(rho, t, D) for t in sc.targets]
+    cols = [nodes.distance_m(rho, sc.user_m, D)]
+    cols += [nodes.distance_m(rho, t, D) for t in sc.targets]
     ev = sc.eavesdroppers
     disk = None if shape.n_samples == 0 else sample_distances(sc, rho, samples)
     for j, S in enumerate(shape.samples):
         if S == 0:
-            cols.append(model.distance_m(rho, ev[j], D))
+            cols.append(nodes.distance_m(rho, ev[j], D))
         else:
             cols += [disk[j, :, k] for k in range(S)]
     return np.stack(cols, axis=-1)
@@ -357,7 +115,7 @@ def gram(kappa: np.ndarray, M: int) -> np.ndarray:
     """
     kappa = np.asarray(kappa, dtype=float)
     delta = math.pi * (kappa[..., None, :] - kappa[..., :, None])   # [i, j] = pi(k_j - k_i)
-    return dirichlet_kernel(delta, int(M))
+    return kernels.dirichlet_kernel(delta, int(M))
 
 
 def steering_matrix(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
@@ -501,7 +259,7 @@ def tangent_basis(sc: Scenario, rho: np.ndarray, T: np.ndarray,
 def orthonormalized(B: np.ndarray) -> np.ndarray:
     """``B R^{-1}`` with ``B^H B = R^H R`` (Cholesky, R upper triangular): the basis of the
     same span, orthonormal, that the subspace NLP uses at a moved trajectory (numpy twin of
-    `nlp_isac.symbolic.graphs`'s graph).
+    `nlp_isac.symbolic`'s graph).
 
     Parameters
     ----------

@@ -18,7 +18,7 @@ when it passes near the eavesdropper, so the AO starts from the best of several 
   keeps the candidates pulled towards the least-energy flight, `energy.within_budget`).
 
 Several targets and eavesdroppers: the eavesdroppers are rows of distances
-(`secrecy.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
+(`nodes.EavesdropperRows`; a disk is sampled over its exact distance interval), the secrecy beam
 weighs each eavesdropper's rows, the closed-form test takes the least over the rows (a
 necessary condition), and with disks the DP path is re-run until the beamforming step's most
 robust design keeps target slack at every slot (`_dp_path`).
@@ -38,7 +38,7 @@ import numpy as np
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy, secrecy, uncertainty
+from nlp_isac.model import energy, nodes, secrecy, uncertainty
 from nlp_isac.planning.raster import NoPath, Raster, best_path, raster_counts, reachable_raster
 from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
 
@@ -105,7 +105,7 @@ DISK_DP_ROUNDS = 6
 
 
 # --------------------------------------------------------------------------- the proxy
-def row_secrecy_rate(geo: secrecy.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+def row_secrecy_rate(geo: nodes.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
     (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
     r_u = secrecy.rate(secrecy.sinr(geo.h_u, b, A))
@@ -135,7 +135,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
         no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
         checked with ``bands=False``).
     """
-    geo = secrecy.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
+    geo = nodes.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
     if bands and sensing_security and sc.uncertain:
@@ -231,7 +231,7 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     need : (T, N) float
         Target floors with the 1e-6 margin, watts.
     """
-    geo = secrecy.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
+    geo = nodes.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, ok = mrt_design(sc, geo)
@@ -458,7 +458,7 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     from nlp_isac.steps import sdr
 
     rho = np.asarray(rho, dtype=float)
-    geo = secrecy.nodes(sc, rho, SDR_DISK_SAMPLES, sdr.EXCHANGE_ROWS)
+    geo = nodes.nodes(sc, rho, SDR_DISK_SAMPLES, sdr.EXCHANGE_ROWS)
     N = rho.shape[0]
     b, A, ok = sdr.robust_slots(
         sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),

@@ -46,8 +46,8 @@ from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy, subspace, uncertainty
-from nlp_isac.model.secrecy import EavesdropperRows, Nodes
+from nlp_isac.model import nodes, secrecy, subspace, uncertainty
+from nlp_isac.model.nodes import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
 from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
 
@@ -161,7 +161,7 @@ class SdrProblem:
     PSD) of ``B[n] / P_max`` and ``A_s[n] / P_max``. Parameters, one row per slot, are the
     linear functionals of ``Hu = P h_u h_u^H`` (noise-normalized channels),
     ``Pt_k = P Phi_tk Phi_tk^H / (Gamma_t,k d_tk^2)`` for every target k (13c), and, for every
-    eavesdropper row r (`nlp_isac.model.secrecy.EavesdropperRows`: a known eavesdropper, or a
+    eavesdropper row r (`nlp_isac.model.nodes.EavesdropperRows`: a known eavesdropper, or a
     sampled distance of an error disk), ``He_r = P h_r h_r^H`` and
     ``Pe_r = P Phi_r Phi_r^H / (Gamma_e d_r^2)`` (13d).
 
@@ -244,7 +244,7 @@ class SdrProblem:
         Parameters
         ----------
         geo : Nodes
-            User, targets and eavesdropper rows (`nlp_isac.model.secrecy.nodes`).
+            User, targets and eavesdropper rows (`nlp_isac.model.nodes.nodes`).
         basis : (N, M, r) complex, optional
             Orthonormal per-slot basis Q of the subspace the variables live in (see
             `subspace_basis`); the problem's variables are then ``Q^H X Q``. None: the full
@@ -420,7 +420,7 @@ def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int
 
     ``dimension`` is the size of the matrix variables: M for the full problem, or the
     dimension r of the subspace of `subspace_basis`; ``targets`` T and eavesdropper ``rows``
-    R (`nlp_isac.model.secrecy.EavesdropperRows`).
+    R (`nlp_isac.model.nodes.EavesdropperRows`).
     """
     return SdrProblem(slots, dimension, sensing_security, targets, rows)
 
@@ -672,7 +672,7 @@ class _SdrRun:
                                                                   solver)
         self.N, self.M, self.P = sc.slots, sc.antennas, sc.p_max_w
         self.rho = np.asarray(rho, dtype=float)
-        self.geo = secrecy.nodes(sc, self.rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
+        self.geo = nodes.nodes(sc, self.rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
         T, R = self.geo.phi_t.shape[0], self.geo.h_e.shape[0]
         self.use_subspace = bool(opts.subspace)
         self.Q = subspace_basis(self.geo) if self.use_subspace else None
@@ -942,7 +942,7 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     None when the closed-form test of `nlp_isac.steps.closed_forms.max_target_gain_w` finds
     every slot feasible (for several nodes or disks it is a necessary condition only).
     """
-    geo = secrecy.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
+    geo = nodes.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)

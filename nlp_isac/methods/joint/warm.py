@@ -19,8 +19,7 @@ from nlp_isac.core.options import JointOptions
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.joint.build import JointSolver
 from nlp_isac.methods.joint.factors import fixed_directions, phase_fixed, triangular_factor
-from nlp_isac.model import secrecy, subspace
-from nlp_isac.symbolic import graphs
+from nlp_isac.model import kernels, nodes, secrecy, subspace
 
 __all__ = ["STALL_ERROR", "Start", "cold_start", "diagonal_bounds", "ipopt_options",
            "start_point"]
@@ -49,15 +48,15 @@ def cold_start(sc: Scenario, *, sensing_security: bool, sensing_power: float = 0
     """
     rho = secrecy.straight_trajectory(sc)
     M, D = sc.antennas, sc.altitude_m
-    d_u = secrecy.distance_m(rho, sc.user_m, D)
-    h_u = secrecy.channel_gain(sc, d_u)[..., None] * secrecy.steering(d_u, D, M)
+    d_u = nodes.distance_m(rho, sc.user_m, D)
+    h_u = nodes.channel_gain(sc, d_u)[..., None] * kernels.steering(d_u, D, M)
     u = h_u / np.linalg.norm(h_u, axis=1, keepdims=True)
     b = math.sqrt((1.0 - sensing_power) * sc.p_max_w) * u
     if sensing_security:
         scale = np.ones(sc.slots)
         for e, gamma in zip(sc.eavesdroppers, sc.gamma_e_all, strict=True):
-            d_e = secrecy.distance_m(rho, e, D)
-            gain = secrecy.beam_gain(secrecy.steering(d_e, D, M), b)
+            d_e = nodes.distance_m(rho, e, D)
+            gain = kernels.beam_gain(kernels.steering(d_e, D, M), b)
             cap = gamma * d_e**2 * (1.0 - 1e-7)
             scale = np.minimum(scale, np.sqrt(np.minimum(1.0, cap / np.maximum(gain, 1e-300))))
         b = b * scale[:, None]
@@ -101,7 +100,7 @@ class Start:
 
 
 def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
-                A0: np.ndarray, opts: JointOptions, shape: graphs.NodeShape,
+                A0: np.ndarray, opts: JointOptions, shape: nodes.NodeShape,
                 samples: np.ndarray | None) -> Start:
     """The start (rho0, b0, A0) in the decision space of ``js`` (see `Start`).
 
