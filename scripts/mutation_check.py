@@ -315,8 +315,22 @@ MUTATIONS: tuple[Mutation, ...] = (
              "stuck = np.flatnonzero(~np.isfinite(lower) & edge_ok & opt.feasible)",
              ("tests/test_globalopt.py::test_a_floor_met_only_at_equality_by_a_known_"
               "eavesdropper_gets_a_design",)),
+    # ---- what reaches a solver (issue 23)
+    Mutation("ipopt-no-optfile", 'options = {**dict(key), "option_file_name": ""}',
+             "options = dict(key)",
+             ("tests/test_solver_doors.py::test_ipopt_reads_no_options_file_of_the_working_"
+              "directory",)),
+    Mutation("raw-options-checked", "    check_raw_solver_options(out)\n    return out",
+             "    return out",
+             ("tests/test_solver_doors.py::test_bad_raw_options_exit_2_before_any_solve",)),
+    Mutation("allow-range", "if below or v > self.high:", "if False:",
+             ("tests/test_solver_doors.py::test_raw_ipopt_options_pass_only_from_the_allow_"
+              "list",)),
+    Mutation("allow-names", "rule = table.get(name) if isinstance(name, str) else None",
+             "rule = table.get(name, Num()) if isinstance(name, str) else None",
+             ("tests/test_solver_doors.py::test_raw_ipopt_options_pass_only_from_the_allow_"
+              "list",)),
 )
-
 
 def copy_project(dst: Path) -> None:
     """The working tree (tracked and untracked, not ignored files) into ``dst``."""

@@ -7,7 +7,10 @@ the solver's own time and cvxpy's status, and turns a solver exception into SOLV
 chain of settings a subproblem the solver gave up on goes down (the step's own solver, then
 Clarabel regularized more, then the other solver), and `first_solved` runs it.
 
-Imports only `nlp_isac.core`.
+`solve` passes only the keyword arguments of `nlp_isac.backends.allow.CONIC` (checked also
+when the options are validated, before any solve).
+
+Imports only `nlp_isac.core` (and the backends' `allow`).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from typing import Any, NamedTuple
 
 import cvxpy as cp
 
+from nlp_isac.backends.allow import check_conic_options
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.result import Status
 
@@ -76,7 +80,9 @@ class ConicSolve(NamedTuple):
 
 def solve(problem: cp.Problem, solver: str, solver_options: dict[str, Any]) -> ConicSolve:
     """Solve ``problem`` with the conic solver ``solver`` (a key of `SOLVERS`) and keyword
-    arguments ``solver_options``; inaccuracy is reported through the status."""
+    arguments ``solver_options`` (admitted by `nlp_isac.backends.allow.check_conic_options`);
+    inaccuracy is reported through the status."""
+    check_conic_options(solver, solver_options)
     try:
         with warnings.catch_warnings():  # inaccuracy is reported through the status
             warnings.simplefilter("ignore", UserWarning)

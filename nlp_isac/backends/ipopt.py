@@ -8,7 +8,10 @@ built ``casadi.Function`` (`nlpsol`), its cache key (`cache_key`), the `SolveSta
 * `BASE_OPTIONS` are the toolkit's IPOPT settings of every NLP (silent, MUMPS, the constraint
   tolerances the verifier's margin needs); a solve's own options go over them.
 * `raw_options` is the one place where the user's raw ``options["ipopt"]`` section enters an
-  IPOPT solve (a list of admitted names belongs here).
+  IPOPT solve; only the names of `nlp_isac.backends.allow.IPOPT` pass (checked also when the
+  options are validated, before any solve).
+* `nlpsol` sets ``option_file_name`` to ``""``: IPOPT reads no options file (by default it
+  reads ``ipopt.opt`` in the working directory).
 * `NlpLayout` names the blocks of x, p and g (a slice and a shape each), in the spirit of
   CasADi Opti's named handles: ``layout.x["rho"]`` is the slice of that block,
   ``layout.x.shape("rho")`` its shape, ``layout.x.unpack(x)`` a dict of arrays and
@@ -27,6 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from nlp_isac.backends.allow import check_ipopt_options
 from nlp_isac.core.options import IpoptOptions
 from nlp_isac.core.result import Status
 
@@ -76,8 +80,11 @@ def map_status(return_status: str) -> Status:
 
 def raw_options(ipopt: IpoptOptions | None) -> dict[str, Any]:
     """The user's raw IPOPT options (``options["ipopt"]``) as they enter a solve: the one
-    door from the options to IPOPT."""
-    return {} if ipopt is None else dict(ipopt.values)
+    door from the options to IPOPT (only the names of
+    `nlp_isac.backends.allow.IPOPT` pass)."""
+    values = {} if ipopt is None else dict(ipopt.values)
+    check_ipopt_options(values)
+    return values
 
 
 def cache_key(options: Mapping[str, Any] | None) -> tuple[tuple[str, Any], ...]:
@@ -89,8 +96,12 @@ def nlpsol(name: str, nlp: Mapping[str, Any], key: tuple[tuple[str, Any], ...],
            **extra: Any) -> ca.Function:
     """``casadi.nlpsol(name, "ipopt", nlp, ...)`` with the IPOPT options of ``key``
     (`cache_key`), silent and without raising on a failed solve; ``extra`` are further
-    nlpsol options (e.g. derivative functions ``grad_f``, ``jac_g``, ``hess_lag``)."""
-    return ca.nlpsol(name, "ipopt", dict(nlp), {"ipopt": dict(key), "print_time": False,
+    nlpsol options (e.g. derivative functions ``grad_f``, ``jac_g``, ``hess_lag``).
+
+    ``option_file_name = ""``: IPOPT reads no options file, whatever the working directory
+    holds (its default is ``./ipopt.opt``)."""
+    options = {**dict(key), "option_file_name": ""}
+    return ca.nlpsol(name, "ipopt", dict(nlp), {"ipopt": options, "print_time": False,
                                                "error_on_fail": False, **extra})
 
 

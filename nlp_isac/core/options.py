@@ -272,7 +272,9 @@ class IpoptOptions:
     """Raw IPOPT options (names as in the IPOPT documentation, e.g. ``mu_strategy``).
 
     Passed to every IPOPT solve of the method (the joint NLP and the IPOPT trajectory step),
-    over the toolkit's settings. IPOPT itself checks the names when a solver is built.
+    over the toolkit's settings. Only admitted names and values pass
+    (`nlp_isac.backends.allow.IPOPT`, checked by `nlp_isac.methods.registry.validate_options`
+    before any solve).
     """
 
     SECTION = "ipopt"

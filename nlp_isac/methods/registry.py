@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.backends import allow
 from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.features import FEATURES
@@ -153,7 +154,21 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
         raise ScenarioError("--method", f"unknown method {echo(method)}",
                             did_you_mean(method, tuple(table)))
     check_options(options)
-    return opt.validate(table[method].options, options, method)
+    out = opt.validate(table[method].options, options, method)
+    check_raw_solver_options(out)
+    return out
+
+
+def check_raw_solver_options(options: Mapping[str, Any]) -> None:
+    """The raw solver options of validated ``options`` against the backends' allow-lists
+    (`nlp_isac.backends.allow`), before any solve; a `ScenarioError` naming the first
+    option refused."""
+    if "ipopt" in options:
+        allow.check_ipopt_options(options["ipopt"])
+    beam = options.get("beamforming") or {}
+    if "solver_options" in beam:
+        solver = beam.get("solver", opt.BeamformingOptions().solver)
+        allow.check_conic_options(solver, beam["solver_options"])
 
 
 def methods() -> dict[str, MethodEntry]:
