@@ -330,8 +330,15 @@ MUTATIONS: tuple[Mutation, ...] = (
              "rule = table.get(name, Num()) if isinstance(name, str) else None",
              ("tests/test_solver_doors.py::test_raw_ipopt_options_pass_only_from_the_allow_"
               "list",)),
+    Mutation("verify-non-finite",
+             "reasons += _non_finite(mg, worst, rs, sensing_security, sc.energy_budget_j is not None)",
+             "pass",
+             ("tests/test_numbers.py::test_the_verifier_refuses_a_nan_rate_inside_its_psd_"
+              "tolerance",)),
+    Mutation("peak-snr", "if self.peak_snr <= PEAK_SNR_MAX:", "if True:",
+             ("tests/test_scenario.py::test_a_peak_snr_beyond_the_admitted_range_is_refused_"
+              "naming_beta0_db",)),
 )
-
 def copy_project(dst: Path) -> None:
     """The working tree (tracked and untracked, not ignored files) into ``dst``."""
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=REPO,

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import importlib.resources
+import math
 import tomllib
 from pathlib import Path
 
 import cvxpy as cp
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import nlp_isac.methods.ao
@@ -16,7 +17,13 @@ import nlp_isac.steps.protocol
 import nlp_isac.steps.sdr
 from nlp_isac.core import schemes as core_schemes
 from nlp_isac.core.errors import ECHO_LIMIT, ScenarioError, echo
-from nlp_isac.core.scenario import BOUNDS, MAX_FILE_BYTES, Scenario, paper_scenario
+from nlp_isac.core.scenario import (
+    BOUNDS,
+    MAX_FILE_BYTES,
+    PEAK_SNR_MAX,
+    Scenario,
+    paper_scenario,
+)
 from nlp_isac.methods import api
 from nlp_isac.planning import initial
 
@@ -76,13 +83,18 @@ def scenarios(draw: st.DrawFn) -> Scenario:
     reach = (slots - 1) * v_max * duration / slots
     frac = draw(st.floats(0.0, 0.99))
     end = (start[0] + frac * reach * 0.6, start[1] - frac * reach * 0.7)
+    altitude, antennas, p_max = draw(st.floats(1e-3, 1e5)), draw(st.integers(1, 64)), draw(positive)
+    noise = draw(st.floats(-200, 50))
+    # beta0_db up to the peak-SNR bound (PEAK_SNR_MAX) these fields admit
+    top = 10 * math.log10(PEAK_SNR_MAX * 10 ** ((noise - 30) / 10) * altitude ** 2
+                          / (p_max * antennas)) - 1e-9
+    assume(top >= -200)
     return Scenario(start_m=start, end_m=end, user_m=(draw(coord), draw(coord)),
                     target_m=(draw(coord), draw(coord)),
                     eavesdropper_m=(draw(coord), draw(coord)),
-                    altitude_m=draw(st.floats(1e-3, 1e5)),
-                    duration_s=duration, slots=slots, v_max_m_s=v_max,
-                    antennas=draw(st.integers(1, 64)), p_max_w=draw(positive),
-                    beta0_db=draw(st.floats(-200, 50)), noise_dbm=draw(st.floats(-200, 50)),
+                    altitude_m=altitude, duration_s=duration, slots=slots, v_max_m_s=v_max,
+                    antennas=antennas, p_max_w=p_max,
+                    beta0_db=draw(st.floats(-200, min(50.0, top))), noise_dbm=noise,
                     gamma_t=draw(positive), gamma_e=draw(positive))
 
 
@@ -331,6 +343,11 @@ def test_values_outside_the_bounds_name_field_and_range(text: str, field: str) -
 
 
 def test_bounds_are_inclusive_and_the_paper_scenario_is_inside() -> None:
+    # each end of these is admitted with another field that keeps the peak SNR in range
+    # (PEAK_SNR_MAX): e.g. beta0_db = 50 with noise_dbm = 50
+    keep_snr = {"beta0_db": {"noise_dbm": 50.0}, "p_max_w": {"noise_dbm": -80.0},
+                "antennas": {"noise_dbm": -80.0}, "altitude_m": {"beta0_db": -200.0},
+                "noise_dbm": {"beta0_db": -200.0}}
     for key, (lo, hi) in BOUNDS.items():
         if key == "coordinate_m":
             for v in (lo, hi):
@@ -342,7 +359,7 @@ def test_bounds_are_inclusive_and_the_paper_scenario_is_inside() -> None:
         for v in (lo, hi):
             if key in ("slots", "duration_s", "v_max_m_s"):
                 continue          # these also move the reachable distance: tested below
-            Scenario(**{key: v})
+            Scenario(**{key: v, **keep_snr.get(key, {})})
     Scenario(slots=BOUNDS["slots"][1])
     Scenario(v_max_m_s=BOUNDS["v_max_m_s"][1])
     Scenario(duration_s=BOUNDS["duration_s"][1])
@@ -408,7 +425,7 @@ def test_utf8_bom_is_accepted_and_other_encodings_are_one_line_errors(tmp_path: 
 
 @pytest.mark.parametrize(("changes", "field"), [
     ({"slots": 2000}, "slots"), ({"antennas": 2000}, "antennas"),
-    ({"slots": 99999}, "slots"), ({"antennas": 1_000_000}, "antennas"),
+    ({"slots": 99999}, "slots"), ({"antennas": 1_000_000, "noise_dbm": -80.0}, "antennas"),
 ])
 def test_sizes_are_bounded_by_a_memory_and_time_estimate(changes: dict, field: str,
                                                           no_solver: list[str]) -> None:
@@ -434,3 +451,20 @@ def test_size_estimate_matches_measured_runs() -> None:
     for M in (4, 18, 32, 64):
         initial.check_size(Scenario(antennas=M))
     initial.check_size(Scenario(slots=200))
+
+
+def test_a_peak_snr_beyond_the_admitted_range_is_refused_naming_beta0_db() -> None:
+    """beta0 = 50 dB, noise = -200 dBm (each inside its own range) gave NaN rates reported as
+    verified: the peak SNR beta0 P M / (sigma^2 H^2) is 10^24 there (paper: 100)."""
+    assert paper_scenario().peak_snr == pytest.approx(1e-6 * 1.0 * 4 / (1e-12 * 200.0 ** 2))
+    with pytest.raises(ScenarioError) as info:
+        paper_scenario().replace(beta0_db=50.0, noise_dbm=-200.0)
+    assert info.value.field == "beta0_db"
+    assert "240.0 dB, above the admitted 70 dB" in str(info.value)
+    assert "beta0_db must be in [-200, -120.00]" in str(info.value)
+    # exactly at the bound is admitted (hand value: -60 dB + 50 dB of headroom over 20 dB)
+    assert paper_scenario().replace(beta0_db=-10.0).peak_snr == pytest.approx(PEAK_SNR_MAX)
+    with pytest.raises(ScenarioError, match="beta0_db"):
+        paper_scenario().replace(beta0_db=-9.99)
+    with pytest.raises(ScenarioError, match="beta0_db"):  # or through altitude / antennas
+        paper_scenario().replace(beta0_db=-20.0, altitude_m=10.0)

@@ -38,6 +38,13 @@ ENERGY_FIELDS = ("blade_profile_power_w", "induced_power_w", "rotor_tip_speed_m_
                  "rotor_solidity", "rotor_disc_area_m2")
 _POSITIVE_FIELDS = ("altitude_m", "duration_s", "v_max_m_s", "p_max_w") + ENERGY_FIELDS
 _FLOAT_FIELDS = _POSITIVE_FIELDS + ("beta0_db", "noise_dbm")
+#: Largest admitted peak SNR, beta_0 P_max M / (sigma^2 H^2) (70 dB; the paper's is 20 dB):
+#: the SNR at a node right below the UAV with all power beamed to it. The verifier admits
+#: A_s eigenvalues down to -1e-6 P_max (`nlp_isac.core.result.VERIFY_RTOL`), which lower an
+#: SINR's denominator by up to 1e-6 times the peak SNR in units of the noise: above this
+#: bound that could turn it negative (a NaN rate) and the rates would rest on digits below
+#: the solvers' accuracy (docs/trust.md).
+PEAK_SNR_MAX = 1e7
 #: Most targets / eavesdroppers of one scenario.
 MAX_NODES_PER_ROLE = 64
 
@@ -209,9 +216,31 @@ class Scenario:
                 "can be flown",
                 "move end_m closer, or raise v_max_m_s, duration_s or slots",
             )
+        self._check_peak_snr()
         if self.energy_budget_j is not None:
             _check_range("energy_budget_j", self.energy_budget_j)
             propulsion.check_budget(self)  # after the fields it reads are validated
+
+    @property
+    def peak_snr(self) -> float:
+        """beta_0 P_max M / (sigma^2 H^2): the SNR at a node right below the UAV."""
+        return self.beta0 * self.p_max_w * self.antennas / (self.noise_w * self.altitude_m ** 2)
+
+    def _check_peak_snr(self) -> None:
+        """Refuse a scenario whose `peak_snr` exceeds `PEAK_SNR_MAX` (naming beta0_db and
+        its admitted range given the other fields)."""
+        if self.peak_snr <= PEAK_SNR_MAX:
+            return
+        db = 10.0 * math.log10(self.peak_snr)
+        top = self.beta0_db - db + 10.0 * math.log10(PEAK_SNR_MAX)
+        low = BOUNDS["beta0_db"][0]
+        fix = (f"with these noise_dbm, p_max_w, antennas and altitude_m, beta0_db must be in "
+               f"[{low:g}, {top:.2f}]; or raise noise_dbm or altitude_m" if top >= low else
+               "no beta0_db is admitted with these noise_dbm, p_max_w, antennas and "
+               "altitude_m: raise noise_dbm or altitude_m, or lower p_max_w or antennas")
+        raise ScenarioError(
+            "beta0_db", f"gives a peak SNR beta0*p_max_w*antennas/(noise*altitude^2) of "
+            f"{db:.1f} dB, above the admitted {10 * math.log10(PEAK_SNR_MAX):.0f} dB", fix)
 
     # ----------------------------------------------------------------- derived quantities
     @property

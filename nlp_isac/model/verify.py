@@ -72,6 +72,14 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
         return Verification(False, tuple(bad), float("nan"), np.full(N, np.nan), {})
     if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return Verification(False, ("non-finite entries",), float("nan"), np.full(N, np.nan), {})
+    with np.errstate(all="ignore"):  # a non-finite quantity is a reason below, not a warning
+        return _check(sc, rho, b, A, sensing_security, rtol)
+
+
+def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+           sensing_security: bool, rtol: float) -> Verification:
+    """`verify` on arrays of the right shapes and finite entries."""
+    N = sc.slots
     reasons: list[str] = []
     mg = model.margins(sc, rho, b, A)
     worst = {
@@ -105,4 +113,24 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     if lam_min < -rtol * scale:
         reasons.append(f"A_s not PSD (min eigenvalue {lam_min:.3g} W)")
     rs = model.secrecy_rate(sc, rho, b, A)
+    reasons += _non_finite(mg, worst, rs, sensing_security, sc.energy_budget_j is not None)
+    if reasons and not np.all(np.isfinite(rs)):
+        return Verification(False, tuple(reasons), float("nan"), np.full(N, np.nan), worst)
     return Verification(not reasons, tuple(reasons), float(np.mean(rs)), rs, worst)
+
+
+def _non_finite(mg: model.Margins, worst: dict[str, float], rs: np.ndarray,
+                sensing_security: bool, energy: bool) -> list[str]:
+    """A reason per recomputed family (margins, the PSD test, the secrecy rates) holding a
+    non-finite value: a comparison with NaN is false, so such a design would pass."""
+    families = ["endpoints", "speed", "target", "power"] + (
+        ["eavesdropper"] if sensing_security else []) + (["energy"] if energy else [])
+    out = [f"{name} margin is not finite (recomputed)" for name in families
+           if not np.all(np.isfinite(np.asarray(getattr(mg, name), dtype=float)))]
+    if not np.isfinite(worst.get("psd", 0.0)):
+        out.append("A_s eigenvalues are not finite (recomputed)")
+    if not np.all(np.isfinite(rs)):
+        slots = np.flatnonzero(~np.isfinite(rs)) + 1
+        out.append(f"secrecy rate is not finite at slots {list(map(int, slots[:6]))} "
+                   "(an SINR out of range: noise below what the arrays resolve)")
+    return out
