@@ -331,7 +331,8 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_solver_doors.py::test_raw_ipopt_options_pass_only_from_the_allow_"
               "list",)),
     Mutation("verify-non-finite",
-             "reasons += _non_finite(mg, worst, rs, sensing_security, sc.energy_budget_j is not None)",
+             "reasons += _non_finite(mg, worst, rs, sensing_security, sc.energy_budget_j is "
+             "not None)",
              "pass",
              ("tests/test_numbers.py::test_the_verifier_refuses_a_nan_rate_inside_its_psd_"
               "tolerance",)),
