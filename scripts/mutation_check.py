@@ -339,7 +339,16 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("peak-snr", "if self.peak_snr <= PEAK_SNR_MAX:", "if True:",
              ("tests/test_scenario.py::test_a_peak_snr_beyond_the_admitted_range_is_refused_"
               "naming_beta0_db",)),
+    Mutation("reproduce-reverify",
+             "stored = results_file.reverify(stored_sc, read)  # no stored flag or number "
+             "trusted", "stored = read",
+             ("tests/test_storage.py::test_reproduce_reverifies_a_stored_paper_file",)),
+    Mutation("append-reverify", "kept if checked.verified == kept.verified else checked",
+             "kept", ("tests/test_storage.py::test_append_keeps_a_tampered_design_only_as_"
+                      "failed",)),
 )
+
+
 def copy_project(dst: Path) -> None:
     """The working tree (tracked and untracked, not ignored files) into ``dst``."""
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=REPO,

@@ -81,11 +81,14 @@ def _admitted(beta0: float, noise: float, p_max: float, altitude: float) -> Scen
         return Scenario(**{**kw, "beta0_db": min(beta, beta0)})
 
 
-@pytest.mark.parametrize("corner", CORNERS)
+def test_some_corners_admit_no_beta0_and_say_so() -> None:
+    # e.g. noise -200 dBm, P_max 1e6 W, H = 1 mm: the peak SNR exceeds 70 dB at beta0 -200 dB
+    assert _admitted(-200.0, -200.0, 1e6, 1e-3) is None
+
+
+@pytest.mark.parametrize("corner", [c for c in CORNERS if _admitted(*c) is not None])
 def test_admitted_corners_give_finite_numbers_and_no_warning(corner: tuple) -> None:
     sc = _admitted(*corner)
-    if sc is None:
-        pytest.skip("no beta0_db is admitted with these fields")
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         results = api.solve_schemes(sc, ["mrt"], "ao", options={"ao": {"max_outer": 1}},

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from datetime import datetime
@@ -18,6 +19,7 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import h5, results_file
 from nlp_isac.io.h5 import atomic_h5, open_h5
 from nlp_isac.io.results_file import read_results, read_scenario, write_results
+from nlp_isac.methods import api
 from nlp_isac.methods.registry import finalize
 from nlp_isac.model import secrecy as model
 
@@ -160,7 +162,10 @@ def test_result_without_stats_and_nan_objective(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- append
 def test_append_merges_and_replaces(tmp_path: Path) -> None:
     path = tmp_path / "res.h5"
-    r1, r2 = random_result("proposed", "ao", 1), random_result("proposed", "joint_nlp", 2)
+    # random arrays are no design: stored as failed, they are kept bit-exact on appending
+    r1 = dataclasses.replace(random_result("proposed", "ao", 1), verified=False,
+                             status=Status.FAILED)
+    r2 = random_result("proposed", "joint_nlp", 2)
     write_results(path, SC, [r1, r2])
     with h5py.File(path, "r") as f:
         created = f.attrs["created_utc"]
@@ -440,3 +445,59 @@ def test_a_symlink_stays_a_link(tmp_path: Path) -> None:
     write_results(link, SC, [random_result("proposed", "x", 2)], mode="a")
     assert link.is_symlink() and link.resolve() == real
     assert set(read_results(real)[1]) == {("proposed", "ao"), ("proposed", "x")}
+
+
+def test_append_keeps_a_tampered_design_only_as_failed(tmp_path: Path) -> None:
+    """A design stored as verified whose arrays fail the verifier (here b tripled: 9 P_max,
+    objective edited to 99) is copied by an append as failed, with the verifier's reason
+    and its recomputed objective, not as the stored verified 99."""
+    path = tmp_path / "res.h5"
+    sc = Scenario(slots=6)
+    good = api.solve(sc, "mrt", "ao", options={"ao": {"max_outer": 1}})
+    assert good.verified
+    write_results(path, sc, [good])
+    with h5py.File(path, "r+") as f:
+        g = f["solutions/mrt/ao"]
+        g["b"][...] = 3 * g["b"][...]
+        g.attrs["avg_secrecy_rate_bps_hz"] = 99.0
+    _, raw = read_results(path)
+    assert raw[("mrt", "ao")].verified            # the file claims it...
+    write_results(path, sc, [dataclasses.replace(good, method="joint_nlp")], mode="a")
+    _, back = read_results(path)
+    kept = back[("mrt", "ao")]
+    assert not kept.verified and kept.status is Status.FAILED
+    assert "fails the verifier on reading" in kept.message and kept.objective != 99.0
+
+
+def test_reproduce_reverifies_a_stored_paper_file(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """``reproduce`` reused an existing file on its stored flags: b tripled and objective 99
+    gave "[pass] every design verified: proposed 99.000". Now the stored design fails the
+    verifier on reading, is solved again, and what is returned is the fresh design."""
+    from nlp_isac.cli.commands import reproduce
+
+    sc = Scenario(slots=6)
+    good = api.solve(sc, "mrt", "ao", options={"ao": {"max_outer": 1}})
+    path = tmp_path / "paper.h5"
+    write_results(path, sc, [good])
+    lines: list[str] = []
+    calls: list[list[str]] = []
+
+    def solve_again(sc_, names, method, options=None):
+        calls.append(list(names))
+        return {n: good for n in names}
+
+    monkeypatch.setattr(reproduce, "solve_schemes", solve_again)
+    res = reproduce.paper_results(path, sc, ("mrt",), "ao", {}, lines.append)
+    assert calls == [] and res[("mrt", "ao")].verified        # untouched: reused
+    with h5py.File(path, "r+") as f:
+        g = f["solutions/mrt/ao"]
+        g["b"][...] = 3 * g["b"][...]
+        g.attrs["avg_secrecy_rate_bps_hz"] = 99.0
+    res = reproduce.paper_results(path, sc, ("mrt",), "ao", {}, lines.append)
+    assert calls == [["mrt"]]
+    assert any("fails the verifier on reading" in line for line in lines), lines
+    r = res[("mrt", "ao")]
+    assert r.verified and r.objective == pytest.approx(good.objective, rel=1e-12)
+    checks = reproduce.paper_checks(sc, res, "ao", 1)
+    assert "99.000" not in checks[0].detail

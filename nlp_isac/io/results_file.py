@@ -302,8 +302,11 @@ def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key]
                 continue
             # read back and rewrite (not h5py's copy): the dimension scales of a solution
             # refer to objects of its own file, and a version-1 solution gets them now
+            # and re-verified: a design stored as verified that fails now is kept as failed
             h5.check_group(p, sgroup, method)
-            _write_solution(sols, _read_solution(p, sgroup[method], scheme, method, scenario),
+            kept = _read_solution(p, sgroup[method], scheme, method, scenario)
+            checked = reverify(scenario, {(scheme, method): kept})[(scheme, method)]
+            _write_solution(sols, kept if checked.verified == kept.verified else checked,
                             scenario)
 
 

@@ -69,12 +69,17 @@ def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
     """Solve (or reuse from ``path``) the schemes ``names`` on ``sc``; return the results."""
     if path.exists():
         try:
-            stored_sc, stored = results_file.read_results(path)
+            stored_sc, read = results_file.read_results(path)
         except ResultsFileError as exc:
             raise ResultsFileError(f"{exc}; delete it or use another --out") from None
+        stored = results_file.reverify(stored_sc, read)  # no stored flag or number trusted
         keys = [(s, method) for s in names]
+        tampered = [k for k in keys if k in read and read[k].verified and not stored[k].verified]
+        for k in tampered:
+            log(f"reproduce: {k[0]}/{k[1]} in {path} fails the verifier on reading "
+                f"({stored[k].message[:200]}); solving it again")
         if stored_sc == sc and all(k in stored and stored[k].verified for k in keys):
-            log(f"reproduce: reusing {path} (all schemes verified)")
+            log(f"reproduce: reusing {path} (all schemes verified again on reading)")
             return stored
     log(f"reproduce: solving the paper scenario, {len(names)} schemes, method {method}")
     t0 = time.perf_counter()
@@ -82,8 +87,8 @@ def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
     log(f"reproduce: solved in {time.perf_counter() - t0:.1f} s: " + ", ".join(
         f"{s} {r.objective:.3f} ({r.status})" for s, r in res.items()))
     results_file.write_results(path, sc, res, mode="a" if path.exists() else "w")
-    _, stored = results_file.read_results(path)
-    return stored
+    stored_sc, stored = results_file.read_results(path)
+    return results_file.reverify(stored_sc, stored)
 
 
 def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: str,
