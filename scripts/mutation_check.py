@@ -346,6 +346,12 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("append-reverify", "kept if checked.verified == kept.verified else checked",
              "kept", ("tests/test_storage.py::test_append_keeps_a_tampered_design_only_as_"
                       "failed",)),
+    Mutation("sweep-digest", "if h5.attr_str(stored[k, r]) != data.row_digest(k, r):",
+             "if False:", ("tests/test_sweep_values.py",)),
+    Mutation("sweep-verified-rate", "if np.any(~finite & ~no_solve):", "if False:",
+             ("tests/test_sweep_values.py",)),
+    Mutation("sweep-schemes", "if scheme not in SCHEMES:", "if False:",
+             ("tests/test_sweep_values.py",)),
 )
 
 

@@ -16,6 +16,7 @@ caller gives (the command line passes its flags). The file format: `nlp_isac.stu
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -358,6 +359,35 @@ class SweepData:
         self.iterations[:, k, r] = -1
         self.message[:, k, r] = message
         self.instance_time_s[k, r] = np.nan
+
+    def row_digest(self, k: int, r: int) -> str:
+        """sha256 of instance (k, r): its inputs (the config, M, the run and its positions)
+        and its values (every scheme's rate, status, time, iterations and message, the
+        instance's time), floats as exact hex. Stored per row, checked on reading, so an
+        edited value is refused."""
+        cfg = self.config
+
+        def exact(values: np.ndarray) -> list[str]:
+            return [float(v).hex() for v in np.asarray(values, dtype=float).ravel()]
+
+        row = {"seed": cfg.seed, "method": cfg.method, "options": cfg.options_json,
+               "base": cfg.base.to_toml(), "region": exact(np.asarray(cfg.region_m)),
+               "schemes": list(cfg.schemes), "antennas": int(cfg.antennas[k]), "run": int(r),
+               "positions": exact(self.positions_m[r]),
+               "rate": exact(self.rate_bps_hz[:, k, r]),
+               "status": [str(v) for v in self.status[:, k, r]],
+               "solve_time": exact(self.solve_time_s[:, k, r]),
+               "iterations": [int(v) for v in self.iterations[:, k, r]],
+               "message": [str(v) for v in self.message[:, k, r]],
+               "instance_time": exact(self.instance_time_s[k:k + 1, r])}
+        text = json.dumps(row, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+    def row_digests(self) -> np.ndarray:
+        """(K, R) object array of `row_digest`."""
+        K, R = self.instance_time_s.shape
+        return np.array([[self.row_digest(k, r) for r in range(R)] for k in range(K)],
+                        dtype=object).reshape(K, R)
 
     def counts(self) -> dict[str, int]:
         """Number of (scheme, M, run) entries per status."""

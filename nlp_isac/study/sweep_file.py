@@ -31,6 +31,7 @@ import numpy as np
 from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import h5, provenance
 from nlp_isac.study.data import (
     ERROR,
@@ -115,6 +116,9 @@ def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
         h5.variable(g, "instance_time_s", np.asarray(data.instance_time_s, dtype=np.float64),
                   ("antennas", "run"), "s", "wall time of the whole instance on its worker "
                   "(NaN: not run)", sc)
+        h5.variable(g, "row_sha256", data.row_digests(), ("antennas", "run"), "1",
+                  "sha256 of the instance's inputs and values (checked on reading)", sc,
+                  dtype=h5.STR)
     data.last_provenance = written
     return target
 
@@ -198,12 +202,66 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
             raise ResultsFileError(f"{p}: /sweep/{name} has shape {got[name].shape}, expected "
                                    f"{shape} (schemes x antennas x runs)")
     _check_sweep_values(p, data)
+    if "row_sha256" in g:  # written since the digests were added (older files: values only)
+        _check_digests(p, data, ds("row_sha256", 2))
     return data
 
 
 
+def _check_digests(p: Path, data: SweepData, stored: np.ndarray) -> None:
+    """Every row's `SweepData.row_digest` equals the stored one (else the row was edited)."""
+    K, R = data.instance_time_s.shape
+    if stored.shape != (K, R):
+        raise ResultsFileError(f"{p}: /sweep/row_sha256 has shape {stored.shape}, expected "
+                               f"{(K, R)} (antennas x runs)")
+    for k in range(K):
+        for r in range(R):
+            if h5.attr_str(stored[k, r]) != data.row_digest(k, r):
+                raise ResultsFileError(
+                    f"{p}: the row M = {data.config.antennas[k]}, run {r} does not match its "
+                    "digest (/sweep/row_sha256): a value or an input of it was edited; rerun "
+                    "that instance or the sweep")
+
+
+def _check_config(p: Path, data: SweepData) -> None:
+    """Schemes of `SCHEMES` once each, antennas >= 1 once each, positions finite and in the
+    sweep's region."""
+    cfg = data.config
+    for scheme in cfg.schemes:
+        if scheme not in SCHEMES:
+            raise ResultsFileError(f"{p}: /sweep/scheme holds unknown scheme {echo(scheme, 30)}")
+    if len(set(cfg.schemes)) != len(cfg.schemes):
+        raise ResultsFileError(f"{p}: /sweep/scheme repeats a scheme")
+    if len(set(cfg.antennas)) != len(cfg.antennas) or min(cfg.antennas, default=1) < 1:
+        raise ResultsFileError(f"{p}: /sweep/antennas repeats an M or holds one below 1")
+    pos = data.positions_m
+    (x0, x1), (y0, y1) = cfg.region_m
+    if not np.all(np.isfinite(pos)):
+        raise ResultsFileError(f"{p}: /sweep/positions_m holds non-finite positions")
+    if (np.any(pos[..., 0] < x0) or np.any(pos[..., 0] > x1) or np.any(pos[..., 1] < y0)
+            or np.any(pos[..., 1] > y1)):
+        raise ResultsFileError(f"{p}: /sweep/positions_m holds positions outside the region "
+                               f"{cfg.region_m} m")
+
+
+def _check_times(p: Path, data: SweepData, solved: np.ndarray) -> None:
+    """Times NaN (not run) or finite and >= 0, finite where a design verified; iterations
+    >= -1."""
+    for name, t in (("solve_time_s", data.solve_time_s),
+                    ("instance_time_s", data.instance_time_s)):
+        if np.any(np.isinf(t)) or np.any(t[np.isfinite(t)] < 0.0):
+            raise ResultsFileError(f"{p}: /sweep/{name} holds negative or infinite times")
+    if np.any(solved & ~np.isfinite(data.solve_time_s)):
+        raise ResultsFileError(f"{p}: /sweep/solve_time_s is NaN for a verified run")
+    if np.any(data.iterations < -1):
+        raise ResultsFileError(f"{p}: /sweep/iterations holds values below -1")
+
+
 def _check_sweep_values(p: Path, data: SweepData) -> None:
-    """Statuses from the vocabulary; a rate only where a solve finished (>= 0), NaN else."""
+    """Statuses from the vocabulary; a rate (finite, >= 0) exactly where a solve verified
+    (any solver status but ``failed``), NaN else; times and the config (`_check_config`,
+    `_check_times`)."""
+    _check_config(p, data)
     bad = sorted({str(s) for s in data.status.ravel()} - SWEEP_STATUSES)
     if bad:
         raise ResultsFileError(f"{p}: /sweep/status holds unknown values "
@@ -217,6 +275,10 @@ def _check_sweep_values(p: Path, data: SweepData) -> None:
     if np.any(np.isinf(rate)) or np.any(rate[finite] < 0.0):
         raise ResultsFileError(f"{p}: /sweep/avg_secrecy_rate_bps_hz holds negative or "
                                "infinite rates")
+    if np.any(~finite & ~no_solve):
+        raise ResultsFileError(f"{p}: /sweep/avg_secrecy_rate_bps_hz is NaN for a run whose "
+                               "status says it verified")
+    _check_times(p, data, ~no_solve)
 
 
 def check_same_sweep(p: Path, have: SweepData, want: SweepConfig, positions: np.ndarray
