@@ -469,6 +469,39 @@ def sweep_speedup() -> str:
 
 
 # --------------------------------------------------------------------------- nodes, figures
+def fuzz_inputs() -> str:
+    data = _json("fuzz_inputs.json")
+    kinds: dict[str, dict[str, int]] = {}
+    for key, n in data["counts"].items():
+        kind, outcome = key.split(": ", 1)
+        kinds.setdefault(kind, {})[outcome] = n
+    rows = ["| input | cases | outcomes |", "| --- | --- | --- |"]
+    for kind, out in kinds.items():
+        rows.append(f"| {kind} | {sum(out.values())} | "
+                    + ", ".join(f"{o}: {n}" for o, n in sorted(out.items())) + " |")
+    return (f"{data['cases']} cases (seed {data['seed']}; {data['subprocesses']} of the "
+            f"read cases as subprocesses, {data['solved']} solved for real), "
+            f"{len(data['failures'])} failures:\n\n" + "\n".join(rows))
+
+
+def allow_lists() -> str:
+    from nlp_isac.backends import allow
+
+    def rule(r: Any) -> str:
+        if isinstance(r, allow.Choice):
+            return " or ".join(f"`{v!r}`" if isinstance(v, str) else f"`{v}`" for v in r.values)
+        lo = "(" if r.low_open else "["
+        kind = "integer" if r.integer else "number"
+        return f"{kind} in {lo}{r.low:g}, {r.high:g}]"
+
+    rows = ["| solver | option | admitted values |", "| --- | --- | --- |"]
+    for solver, table in (("IPOPT", allow.IPOPT), *(
+            (name.capitalize() if name == "clarabel" else name.upper(), t)
+            for name, t in allow.CONIC.items())):
+        rows += [f"| {solver} | `{k}` | {rule(v)} |" for k, v in sorted(table.items())]
+    return "\n".join(rows)
+
+
 def features() -> str:
     """Which method honours which feature (the registry) and the energy model on the paper
     scenario (``data/bench_nodes.json``)."""
@@ -587,6 +620,9 @@ BLOCKS: dict[str, Block] = {
                            sweep_speedup),
     "features": Block("scripts/bench_nodes.py --part table", ("data/bench_nodes.json",),
                       features),
+    "allow-lists": Block("(the package's source)", ("nlp_isac/backends/allow.py",),
+                         allow_lists),
+    "fuzz-inputs": Block("scripts/fuzz_inputs.py", ("data/fuzz_inputs.json",), fuzz_inputs),
     "node-floors": Block("scripts/bench_nodes.py", ("data/bench_nodes.json",), node_floors),
     "size-limits": Block("nlp_isac.planning.initial.size_estimate",
                          ("nlp_isac/planning/initial.py",), size_limits),

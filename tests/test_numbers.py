@@ -26,7 +26,7 @@ def _nan_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     vector (inside the PSD tolerance of 1e-6 P_max): h^H A h + sigma^2 ~ sigma^2 (1 - 9
     (H/d)^2) < 0 and, with the beam's 5e6 (H/d)^2 sigma^2 over it, 1 + SINR < 0."""
     rho = model.straight_trajectory(sc)
-    N, M, P = sc.slots, sc.antennas, sc.p_max_w
+    M, P = sc.antennas, sc.p_max_w
     d = np.hypot(np.linalg.norm(rho - np.asarray(sc.user_m), axis=1), sc.altitude_m)
     phi = kernels.steering(d, sc.altitude_m, M)                 # (N, M)
     b = phi * math.sqrt(0.5 * P / M)
