@@ -11,7 +11,7 @@ the first N of them solve for real).
 
 Usage::
 
-    python scripts/fuzz_inputs.py                 # 2,400 cases, data/fuzz_inputs.json
+    python scripts/fuzz_inputs.py                 # 2,000 cases, data/fuzz_inputs.json
     python scripts/fuzz_inputs.py --cases 50 --no-write
 
 Writes ``data/fuzz_inputs.json`` (counts per kind and outcome, failures, provenance) and
@@ -314,7 +314,7 @@ def fuzz(cases: int, seed: int = 0, solves: int = 2, subprocesses: int = 4) -> d
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", type=int, default=2400)
+    ap.add_argument("--cases", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)

@@ -322,7 +322,8 @@ MUTATIONS: tuple[Mutation, ...] = (
               "directory",)),
     Mutation("raw-options-checked", "    check_raw_solver_options(out)\n    return out",
              "    return out",
-             ("tests/test_solver_doors.py::test_bad_raw_options_exit_2_before_any_solve",)),
+             ("tests/test_solver_doors.py::test_cvxpy_keywords_pass_only_from_the_allow_list",
+              "tests/test_solver_doors.py::test_bad_raw_options_exit_2_before_any_solve")),
     Mutation("allow-range", "if below or v > self.high:", "if False:",
              ("tests/test_solver_doors.py::test_raw_ipopt_options_pass_only_from_the_allow_"
               "list",)),
