@@ -556,7 +556,10 @@ def size_limits() -> str:
     base = paper_scenario()
 
     def fits(**kw: int) -> bool:
-        memory, seconds, _ = initial.size_estimate(dataclasses.replace(base, **kw))
+        # (a weaker channel keeps every M of the search inside the peak-SNR bound; the
+        # estimate depends on the sizes only)
+        memory, seconds, _ = initial.size_estimate(dataclasses.replace(base, beta0_db=-100.0,
+                                                                       **kw))
         return memory <= initial.MEMORY_LIMIT_B and seconds <= initial.TIME_LIMIT_S
 
     most = {}
