@@ -145,9 +145,11 @@ def write_bytes_atomic(target: Path, data: bytes | memoryview) -> None:
     Raises
     ------
     OutputWriteError
-        On any OS error (the temporary file is removed, ``target`` is untouched).
+        On any OS error. On any exception (an interrupt too) the temporary file is removed
+        and ``target`` is untouched.
     """
     tmp = _temp_path(target)
+    done = False
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         try:
@@ -158,12 +160,15 @@ def write_bytes_atomic(target: Path, data: bytes | memoryview) -> None:
         finally:
             os.close(fd)
         os.replace(tmp, target)
+        done = True
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
         reason = exc.strerror or str(exc)
         raise OutputWriteError(f"cannot write {target}: {reason} (errno {exc.errno}); "
                                "nothing was changed there") from None
+    finally:  # also on Ctrl-C (KeyboardInterrupt): no staged file is left behind
+        if not done:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
     _fsync(target.parent)
 
 

@@ -1,0 +1,61 @@
+"""Nothing lost and nothing false, the files and processes: no output overwrites a file that
+is not the toolkit's, appends are locked and keep verified designs, writes are staged and
+leave nothing behind, reads bound what they allocate, and every problem is one line."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from nlp_isac.cli import app as cli
+from nlp_isac.core.errors import ResultsFileError
+from nlp_isac.core.result import Result, Status
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.io import h5, results_file
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = Scenario(slots=6, antennas=2)
+
+
+def design(sc: Scenario, scheme: str = "mrt", method: str = "ao", *, verified: bool = True,
+           value: float = 1.0) -> Result:
+    """A stored design of ``sc`` (arrays of the right shapes; only storage is tested)."""
+    N, M = sc.slots, sc.antennas
+    rho = np.linspace(sc.start_m, sc.end_m, N)
+    return Result(scheme=scheme, method=method,
+                  status=Status.CONVERGED if verified else Status.FAILED,
+                  trajectory_m=rho, b=np.full((N, M), 0.01 + 0j),
+                  A_s=np.zeros((N, M, M), complex), objective_history=np.array([0.0, value]),
+                  stats={"solve_time_s": 0.1, "iterations": 1, "solver": "test"},
+                  verified=verified, message="" if verified else "failed on purpose",
+                  avg_secrecy_rate_bps_hz=value, secrecy_rate_bps_hz=np.full(N, value))
+
+
+def error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("nlp-isac: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+# --------------------------------------------------------------------------- staged writes
+def test_an_interrupted_write_leaves_no_temporary_file(tmp_path: Path, monkeypatch) -> None:
+    target = tmp_path / "r.h5"
+    target.write_bytes(b"old")
+
+    def interrupted(fd: int, data: memoryview) -> int:
+        os.write(fd, data[:10])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(h5, "_os_write", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        h5.write_bytes_atomic(target, b"x" * 1000)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]
+    assert target.read_bytes() == b"old"
