@@ -59,3 +59,31 @@ def test_an_interrupted_write_leaves_no_temporary_file(tmp_path: Path, monkeypat
         h5.write_bytes_atomic(target, b"x" * 1000)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.h5"]
     assert target.read_bytes() == b"old"
+
+
+# --------------------------------------------------------------------------- bounded input
+@pytest.mark.parametrize("antennas", ["4:1000000", "1:60000", "4,6,...,2000000",
+                                      ",".join(["4"] * 100000)])
+def test_a_huge_antenna_list_is_refused_at_once(antennas: str, tmp_path: Path,
+                                                capsys) -> None:
+    import time
+
+    t0 = time.perf_counter()
+    code = cli.main(["sweep", "--antennas", antennas, "--runs", "1",
+                     "--out", str(tmp_path / "s.h5")])
+    assert time.perf_counter() - t0 < 5.0  # measured: 45 s and a hang before the bound
+    assert code == 2
+    line = error_line(capsys)
+    assert "--antennas" in line and "at most 256" in line
+
+
+def test_repeated_antennas_are_found_in_linear_time() -> None:
+    import time
+
+    from nlp_isac.core.errors import ScenarioError
+    from nlp_isac.study.data import SweepConfig
+
+    t0 = time.perf_counter()
+    with pytest.raises(ScenarioError, match=r"repeats \[4\]"):
+        SweepConfig(antennas=(4,) * 30000 + (5,), runs=1).validate()
+    assert time.perf_counter() - t0 < 2.0  # quadratic: ~10 s

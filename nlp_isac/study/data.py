@@ -16,6 +16,8 @@ caller gives (the command line passes its flags). The file format: `nlp_isac.stu
 
 from __future__ import annotations
 
+import collections
+
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -157,7 +159,8 @@ class SweepConfig:
             if m < 1:
                 raise ScenarioError(name["antennas"], f"contains {m}",
                                     "use at least 1 antenna")
-        dup = sorted({m for m in self.antennas if self.antennas.count(m) > 1})
+        counts = collections.Counter(self.antennas)  # linear: a long list is no hang
+        dup = sorted(m for m, c in counts.items() if c > 1)
         if dup:
             raise ScenarioError(name["antennas"], f"repeats {dup}", "give each M once")
         if self.runs < 1:

@@ -263,15 +263,30 @@ def parse_list(text: str, option: str) -> list[str]:
     return items
 
 
+#: Most values a list flag (``--antennas``) may expand to; a range is measured before it is
+#: expanded, so ``4:1000000`` is refused at once.
+MAX_LIST_VALUES = 256
+
+
 def parse_int_list(text: str, option: str = "--antennas") -> tuple[int, ...]:
     """Parse ``"4,6,8"``, ``"4,6,...,18"`` or ``"4:18:2"`` (inclusive end) into integers.
 
     Raises
     ------
     ScenarioError
-        Naming ``option`` when the text is not a list of integers.
+        Naming ``option`` when the text is not a list of integers or holds more than
+        `MAX_LIST_VALUES` values (checked before a range is expanded).
     """
     text = text.strip()
+    values = _int_list(text, option)
+    if len(values) > MAX_LIST_VALUES:
+        raise ScenarioError(option, f"holds {len(values)} values",
+                            f"give at most {MAX_LIST_VALUES}")
+    return tuple(values)
+
+
+def _int_list(text: str, option: str) -> range | tuple[int, ...]:
+    """The values of `parse_int_list`'s text: a range stays a (lazy) range."""
     try:
         items = [x.strip() for x in text.split(",")]
         if "..." in items:  # arithmetic progression "4,6,...,18"
@@ -282,13 +297,15 @@ def parse_int_list(text: str, option: str = "--antennas") -> tuple[int, ...]:
             step = second - first
             if step <= 0 or (last - first) % step:
                 raise ValueError
-            return tuple(range(first, last + 1, step))
+            return range(first, last + 1, step)
         if ":" in text:
             parts = [int(x) for x in text.split(":")]
             if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] <= 0):
                 raise ValueError
             step = parts[2] if len(parts) == 3 else 1
-            return tuple(range(parts[0], parts[1] + 1, step))
+            return range(parts[0], parts[1] + 1, step)
+        if text.count(",") >= MAX_LIST_VALUES:
+            return range(text.count(",") + 1)  # only its length is looked at: refused
         return tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise ScenarioError(option, f"cannot read {text!r}",
