@@ -87,3 +87,25 @@ def test_repeated_antennas_are_found_in_linear_time() -> None:
     with pytest.raises(ScenarioError, match=r"repeats \[4\]"):
         SweepConfig(antennas=(4,) * 30000 + (5,), runs=1).validate()
     assert time.perf_counter() - t0 < 2.0  # quadratic: ~10 s
+
+
+def nlp_isac(*args: str, cwd: Path, timeout: float = 120,
+             env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """The command line in a fresh process (as ``nlp-isac`` would)."""
+    code = "import sys; from nlp_isac.cli.app import main; sys.exit(main())"
+    base = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg",
+            "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, "-c", code, *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout, env={**base, **(env or {})})
+
+
+@pytest.mark.parametrize("flag", ["--scenario", "--results"])
+def test_a_fifo_as_input_is_refused_not_waited_on(flag: str, tmp_path: Path) -> None:
+    fifo = tmp_path / "in.fifo"
+    os.mkfifo(fifo)
+    args = (["run", "--scenario", str(fifo), "--out", str(tmp_path / "r.h5")]
+            if flag == "--scenario" else
+            ["export", "--results", str(fifo), "--out", str(tmp_path / "csv")])
+    proc = nlp_isac(*args, cwd=tmp_path, timeout=60)  # blocked forever before the check
+    assert proc.returncode == 2, proc.stderr
+    assert "FIFO" in proc.stderr and "Traceback" not in proc.stderr

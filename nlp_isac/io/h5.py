@@ -26,6 +26,7 @@ import dataclasses
 import os
 import re
 import secrets
+import stat
 from collections.abc import Callable, Container, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -53,6 +54,7 @@ __all__ = [
     "guard",
     "node_names",
     "open_h5",
+    "regular_file_problem",
     "remove_stale_temps",
     "scenario_diff",
     "utc_now",
@@ -182,7 +184,7 @@ def file_format(path: str | os.PathLike[str]) -> str | None:
     (not HDF5, unreadable, or HDF5 without a ``format`` attribute)."""
     p = Path(path)
     try:
-        if not p.is_file() or not h5py.is_hdf5(p):
+        if regular_file_problem(p) is not None or not h5py.is_hdf5(p):
             return None
         with h5py.File(p, "r") as f:
             value = f.attrs.get("format", None)
@@ -236,6 +238,25 @@ def _alive(pid: int) -> bool:
 
 
 # --------------------------------------------------------------------------- validated open
+def regular_file_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` cannot be read as an input file ("no such file", "is a directory", "is
+    a FIFO ..."), or None for a regular file. Checked with `os.stat` before any open: a
+    FIFO, socket or device would block a reader or never end."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "no such file"
+    except OSError as exc:
+        return f"cannot be read: {exc.strerror or exc}"
+    if stat.S_ISDIR(mode):
+        return "is a directory, not a file"
+    if not stat.S_ISREG(mode):
+        kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "special")
+        return f"is {kind}, not a regular file; give a file"
+    return None
+
+
 def open_h5(path: str | os.PathLike[str], expect_format: str, *,
             supported_versions: Container[int] | None = None) -> h5py.File:
     """Open an HDF5 file of this package read-only and check its ``format`` attributes.
@@ -261,10 +282,9 @@ def open_h5(path: str | os.PathLike[str], expect_format: str, *,
         ``format``/``format_version``.
     """
     p = Path(path)
-    if not p.exists():
-        raise ResultsFileError(f"{p}: no such file")
-    if p.is_dir():
-        raise ResultsFileError(f"{p}: is a directory, not an HDF5 file")
+    problem = regular_file_problem(p)
+    if problem is not None:
+        raise ResultsFileError(f"{p}: {problem}")
     try:
         is_hdf5 = h5py.is_hdf5(p)
     except OSError as exc:

@@ -251,8 +251,16 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------- parsing
 def load_scenario(path: Path | None) -> Scenario:
-    """The scenario of ``--scenario`` (the paper's when None)."""
-    return Scenario() if path is None else Scenario.from_toml(path)
+    """The scenario of ``--scenario`` (the paper's when None); a FIFO, device or folder is
+    refused before it is opened (a FIFO would block the reader)."""
+    if path is None:
+        return Scenario()
+    from nlp_isac.io import h5  # deferred: h5py, which nlp-isac --version does not load
+
+    problem = h5.regular_file_problem(path)
+    if problem is not None:
+        raise ScenarioError("--scenario", f"{path} {problem}")
+    return Scenario.from_toml(path)
 
 
 def parse_list(text: str, option: str) -> list[str]:

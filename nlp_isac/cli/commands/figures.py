@@ -24,7 +24,7 @@ from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import results_file
+from nlp_isac.io import h5, results_file
 from nlp_isac.report import plots
 from nlp_isac.study import sweep_file
 from nlp_isac.study.data import SweepData
@@ -71,10 +71,9 @@ DPI_RANGE = (10, 1200)
 
 def file_format(path: Path) -> str:
     """The root ``format`` attribute of an HDF5 file (ResultsFileError when unreadable)."""
-    if not path.exists():
-        raise ResultsFileError(f"{path}: no such file")
-    if path.is_dir():
-        raise ResultsFileError(f"{path}: is a directory, expected an HDF5 file")
+    problem = h5.regular_file_problem(path)  # a FIFO would block the reader
+    if problem is not None:
+        raise ResultsFileError(f"{path}: {problem}")
     try:
         with h5py.File(path, "r") as f:
             value = f.attrs.get("format", None)
