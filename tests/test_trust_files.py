@@ -109,3 +109,78 @@ def test_a_fifo_as_input_is_refused_not_waited_on(flag: str, tmp_path: Path) -> 
     proc = nlp_isac(*args, cwd=tmp_path, timeout=60)  # blocked forever before the check
     assert proc.returncode == 2, proc.stderr
     assert "FIFO" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# --------------------------------------------------------------------------- tracebacks
+@pytest.fixture(scope="module")
+def solved() -> Result:
+    """The verified ``mrt/ao`` design of `TINY` (solved once, under a second)."""
+    from nlp_isac.methods import api
+
+    r = api.solve(TINY, "mrt", "ao")
+    assert r.verified
+    return r
+
+
+@pytest.fixture
+def results_h5(tmp_path: Path, solved: Result) -> Path:
+    """A results file of `TINY` with its verified ``mrt/ao`` design."""
+    path = tmp_path / "r.h5"
+    results_file.write_results(path, TINY, [solved])
+    return path
+
+
+def test_a_file_name_too_long_is_one_line(results_h5: Path, tmp_path: Path, capsys) -> None:
+    code = cli.main(["export", "--results", str(results_h5), "--out",
+                     str(tmp_path / ("x" * 300))])
+    assert code == 2
+    assert "too long" in error_line(capsys)
+
+
+def test_pgf_without_tex_is_refused_before_reading(results_h5: Path, tmp_path: Path,
+                                                   monkeypatch, capsys) -> None:
+    import shutil
+
+    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None)
+    code = cli.main(["figures", "--results", str(results_h5), "--out", str(tmp_path / "f"),
+                     "--formats", "png,pgf"])
+    assert code == 2
+    assert "--formats" in error_line(capsys)
+    assert not (tmp_path / "f").exists()
+
+
+def test_a_bogus_matplotlib_backend_does_not_stop_figures(results_h5: Path,
+                                                          tmp_path: Path) -> None:
+    proc = nlp_isac("figures", "--results", str(results_h5), "--out", str(tmp_path / "f"),
+                    "--formats", "png", "--slot", "2", cwd=tmp_path,
+                    env={"MPLBACKEND": "bogus"})
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert (tmp_path / "f" / "convergence.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("command", [["options"], ["export", "--results", "{h5}", "--out",
+                                                   "{csv}"]])
+def test_a_closed_pipe_ends_quietly(command: list[str], results_h5: Path,
+                                    tmp_path: Path) -> None:
+    args = [a.format(h5=results_h5, csv=tmp_path / "csv") for a in command]
+    code = "import sys; from nlp_isac.cli.app import main; sys.exit(main())"
+    env = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"}
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the first line (as `| head -0`)
+    proc = subprocess.run([sys.executable, "-c", code, *args], stdout=write_end,
+                          stderr=subprocess.PIPE, text=True, timeout=120, env=env)
+    os.close(write_end)
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+    assert proc.returncode in (0, 1), proc.stderr
+
+
+def test_non_numeric_stats_are_refused_on_reading(results_h5: Path, tmp_path: Path,
+                                                  capsys) -> None:
+    with h5py.File(results_h5, "a") as f:
+        f["solutions/mrt/ao"].attrs["stats_json"] = '{"solve_time_s": "slow"}'
+    with pytest.raises(ResultsFileError, match="solve_time_s"):
+        results_file.read_results(results_h5)
+    assert cli.main(["export", "--results", str(results_h5), "--out",
+                     str(tmp_path / "csv")]) == 2
+    assert "stats_json" in error_line(capsys)

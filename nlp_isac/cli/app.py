@@ -12,6 +12,7 @@ solvers they import) are loaded.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from types import ModuleType
 
@@ -98,7 +99,29 @@ def synopsis() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; every failure is one line on stderr, never a traceback: bad
+    input (a path the system refuses, such as a name too long) exits 2, a failed write 1, a
+    reader that closed the pipe (``| head``) ends quietly (`_quiet_broken_pipe`)."""
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
+
+
+def _quiet_broken_pipe() -> int:
+    """Stdout's reader went away: point stdout at /dev/null (so the interpreter's final
+    flush does not fail again) and exit 1, the way the Python docs advise (``signal``)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+    return 1
+
+
+def _main(argv: list[str] | None) -> int:
     args_in = sys.argv[1:] if argv is None else list(argv)
+    # the command line draws into files only: a bogus or GUI MPLBACKEND would otherwise make
+    # importing matplotlib fail (or open windows)
+    os.environ["MPLBACKEND"] = "Agg"
     if _asks_version(args_in):  # fast: no subcommand module (cvxpy, casadi) is imported
         try:
             sys.stdout.write(version_text() + "\n")
@@ -115,13 +138,22 @@ def main(argv: list[str] | None = None) -> int:
             return int(exc.code or 0)
         common.setup_logging(args)
         with common.sigterm_as_interrupt():  # every command: SIGTERM stops as Ctrl-C does
-            return int(args._run(args))
+            code = int(args._run(args))
+            sys.stdout.flush()  # a closed pipe fails here, inside the handlers below
+            return code
     except (ScenarioError, ResultsFileError) as exc:
         print(f"nlp-isac: error: {exc}", file=sys.stderr)
         return 2
     except OutputWriteError as exc:  # checked output, failed write (e.g. disk full)
         print(f"nlp-isac: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:
+        raise  # main: quietly
+    except OSError as exc:  # a path the system refuses (name too long, no permission, ...)
+        where = f"{exc.filename}: " if exc.filename else ""
+        reason = exc.strerror or str(exc)
+        print(f"nlp-isac: error: {common.shorten(where)}{reason}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt as exc:  # one line (a sweep says what its file holds)
         detail = str(exc).splitlines()[0] if str(exc) else ""
         print("nlp-isac: interrupted" + (f": {detail}" if detail else ""), file=sys.stderr)

@@ -565,6 +565,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
     if not isinstance(stats, dict) or not isinstance(history, list):
         raise ResultsFileError(f"{p}: {where} stats_json must hold an object and "
                                "history_json a list")
+    _check_stats(p, where, stats)
     return Result(
         scheme=scheme,
         method=method,
@@ -580,6 +581,33 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         avg_secrecy_rate_bps_hz=float(g.attrs["avg_secrecy_rate_bps_hz"]),
         secrecy_rate_bps_hz=arrays["secrecy_rate_bps_hz"],
     )
+
+
+#: Entries of ``stats_json`` that tables and exports read as numbers (an integer for
+#: ``iterations``); anything else in them is refused on reading.
+_NUMERIC_STATS = {"solve_time_s": float, "iterations": int, "upper_bound_bps_hz": float,
+                  "gap_bps_hz": float, "gap_tol": float}
+
+
+def _check_stats(p: Path, where: str, stats: Mapping[str, Any]) -> None:
+    """The numeric entries of a design's ``stats_json`` are numbers (not text, booleans or
+    lists), so that every table and export can format them."""
+    for key, kind in _NUMERIC_STATS.items():
+        if key not in stats or stats[key] is None:
+            continue
+        v = stats[key]
+        ok = (isinstance(v, int) if kind is int else isinstance(v, int | float)) \
+            and not isinstance(v, bool)
+        if not ok:
+            raise ResultsFileError(f"{p}: {where} stats_json entry {key!r} is "
+                                   f"{h5_echo(v)}, expected "
+                                   f"{'an integer' if kind is int else 'a number'}")
+
+
+def h5_echo(value: Any) -> str:
+    """A stored value in a message, cut to 40 characters."""
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _json_attr(p: Path, g: h5py.Group, name: str, *, default: Any) -> Any:

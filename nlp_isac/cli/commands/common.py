@@ -68,6 +68,7 @@ __all__ = [
     "require_out",
     "results_json",
     "setup_logging",
+    "shorten",
     "sigterm_as_interrupt",
     "staged_output",
     "useful_workers",
@@ -247,6 +248,11 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", dest="quiet", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("-v", "--verbose", action="count", default=0,
                    help="more detail (-vv: debug)")
+
+
+def shorten(text: str, limit: int = 160) -> str:
+    """``text`` cut to ``limit`` characters (a 300-character file name in a message)."""
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 # --------------------------------------------------------------------------- parsing

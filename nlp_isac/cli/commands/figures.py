@@ -132,6 +132,15 @@ def parse_formats(text: str) -> tuple[str, ...]:
         if f not in known:
             raise ScenarioError("--formats", f"unknown format {f!r}",
                                 "choose from " + ", ".join(sorted(known)))
+    if "pgf" in fmts:  # matplotlib's pgf backend runs a TeX program
+        import shutil
+
+        import matplotlib
+
+        tex = str(matplotlib.rcParams["pgf.texsystem"])
+        if shutil.which(tex) is None:
+            raise ScenarioError("--formats", f"pgf needs {tex}, which is not installed",
+                                "install a TeX system or choose png, pdf or svg")
     return fmts
 
 
