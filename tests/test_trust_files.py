@@ -184,3 +184,46 @@ def test_non_numeric_stats_are_refused_on_reading(results_h5: Path, tmp_path: Pa
     assert cli.main(["export", "--results", str(results_h5), "--out",
                      str(tmp_path / "csv")]) == 2
     assert "stats_json" in error_line(capsys)
+
+
+# --------------------------------------------------------------------------- bounded reads
+def _declare_huge(path: Path, where: str, shape: tuple[int, ...], dtype: str = "f8") -> None:
+    """Replace dataset ``where`` by one that declares ``shape`` (chunked, nothing stored:
+    the file stays small)."""
+    with h5py.File(path, "a") as f:
+        del f[where]
+        f.create_dataset(where, shape=shape, dtype=dtype, chunks=(1024,) * len(shape))
+
+
+def test_a_huge_declared_history_is_refused_before_reading(results_h5: Path, tmp_path: Path,
+                                                           capsys) -> None:
+    _declare_huge(results_h5, "solutions/mrt/ao/objective_history", (10**11,))
+    assert results_h5.stat().st_size < 1 << 20
+    with pytest.raises(ResultsFileError, match="objective_history"):
+        results_file.read_results(results_h5)
+    assert cli.main(["export", "--results", str(results_h5), "--out",
+                     str(tmp_path / "csv")]) == 2
+    assert "objective_history" in error_line(capsys)
+
+
+def test_a_huge_declared_node_table_is_refused_before_reading(results_h5: Path) -> None:
+    _declare_huge(results_h5, "positions_m", (10**6, 10**5))
+    with pytest.raises(ResultsFileError, match="positions_m"):
+        results_file.read_results(results_h5)
+
+
+def test_a_huge_declared_sweep_array_is_refused_before_reading(tmp_path: Path) -> None:
+    from nlp_isac.study import sweep_file
+    from nlp_isac.study.data import SweepConfig, SweepData
+
+    cfg = SweepConfig(antennas=(2,), runs=1, schemes=("mrt",), base=TINY)
+    path = tmp_path / "s.h5"
+    sweep_file.write_sweep(path, SweepData.empty(cfg))
+    sweep_file.read_sweep(path)
+    for name, shape in (("antennas", (10**11,)), ("avg_secrecy_rate_bps_hz",
+                                                  (10**4, 10**4, 10**4))):
+        broken = tmp_path / f"{name}.h5"
+        broken.write_bytes(path.read_bytes())
+        _declare_huge(broken, f"sweep/{name}", shape, "i8" if name == "antennas" else "f8")
+        with pytest.raises(ResultsFileError, match=name):
+            sweep_file.read_sweep(broken)

@@ -54,6 +54,7 @@ __all__ = [
     "guard",
     "node_names",
     "open_h5",
+    "read_dataset",
     "regular_file_problem",
     "remove_stale_temps",
     "scenario_diff",
@@ -386,6 +387,32 @@ def dataset(p: Path, group: h5py.Group, name: str) -> h5py.Dataset:
         raise ResultsFileError(f"{p}: unexpected layout, dataset "
                                f"{group.name.rstrip('/')}/{name} is missing")
     return group[name]
+
+
+#: Most elements any dataset of unknown length may declare (a history, a list of antenna
+#: numbers): reading it allocates no more than this, whatever the file declares.
+MAX_UNSIZED_ELEMENTS = 1 << 20
+
+
+def read_dataset(p: Path, group: h5py.Group, name: str, *,
+                 shape: tuple[int, ...] | None = None, ndim: int | None = None,
+                 max_elements: int = MAX_UNSIZED_ELEMENTS) -> np.ndarray:
+    """Read the dataset ``name`` of ``group`` after checking the shape it declares: exactly
+    ``shape`` when given (derived from the file's own scenario), else ``ndim`` dimensions and
+    at most ``max_elements`` elements. Nothing is allocated for a declared shape that fails:
+    a file declaring a (10^11,) history is a `ResultsFileError` naming the dataset."""
+    ds = dataset(p, group, name)
+    where = f"{group.name.rstrip('/')}/{name}"
+    if shape is not None and ds.shape != tuple(shape):
+        raise ResultsFileError(f"{p}: {where} has shape {ds.shape}, expected {tuple(shape)} "
+                               "for the file's own dimensions")
+    if ndim is not None and ds.ndim != ndim:
+        raise ResultsFileError(f"{p}: {where} has {ds.ndim} dimensions, expected {ndim}")
+    if shape is None and (ds.size or 0) > max_elements:
+        raise ResultsFileError(f"{p}: {where} declares {ds.size} elements (shape {ds.shape}), "
+                               f"more than the {max_elements} this reader accepts; the file "
+                               "is corrupt or not written by this toolkit")
+    return ds[()]
 
 
 def format_version(f: h5py.File) -> int:

@@ -118,6 +118,9 @@ _ENERGY = ("energy_j", np.float64, ("leg",), "J",
            "propulsion energy of the flight from slot n to n+1 (rotary-wing model)")
 
 Key = tuple[str, str]
+#: Most entries of a stored ``objective_history`` (one per outer iteration; the methods'
+#: iteration limits are far below): a longer declared history is refused before reading.
+MAX_HISTORY = 100_000
 
 
 def _axis(group: h5py.Group, name: str, values: np.ndarray) -> h5py.Dataset:
@@ -267,17 +270,17 @@ def _check_nodes(p: Path, f: h5py.File, sc: Scenario) -> None:
     """Version 3: the node table agrees with the stored scenario."""
     for name in ("role", "positions_m", "eavesdropper_error_m"):
         h5.dataset(p, f, name)
-    roles = [h5.attr_str(r) for r in f["role"][()]]
+    roles = [h5.attr_str(r) for r in h5.read_dataset(p, f, "role", ndim=1)]
     h5.check_roles(f"{p}: /role", roles)
     if tuple(roles) != sc.roles:
         raise ResultsFileError(f"{p}: /role disagrees with the stored scenario (file has "
                                f"{len(roles)} nodes, the scenario {len(sc.roles)})")
-    pos = f["positions_m"][()]
-    if pos.shape != sc.nodes_m.shape or not np.array_equal(pos, sc.nodes_m):
+    pos = h5.read_dataset(p, f, "positions_m", shape=sc.nodes_m.shape)
+    if not np.array_equal(pos, sc.nodes_m):
         raise ResultsFileError(f"{p}: /positions_m disagrees with the stored scenario's "
                                "node positions")
-    err = f["eavesdropper_error_m"][()]
-    if err.shape != sc.error_m.shape or not np.array_equal(err, sc.error_m):
+    err = h5.read_dataset(p, f, "eavesdropper_error_m", shape=sc.error_m.shape)
+    if not np.array_equal(err, sc.error_m):
         raise ResultsFileError(f"{p}: /eavesdropper_error_m disagrees with the stored "
                                "scenario")
 
@@ -536,6 +539,9 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         ok = ds.ndim == 1 if want is None else ds.shape == want
         if name == "secrecy_rate_bps_hz":
             ok = ds.shape in ((N,), (0,))  # (0,): never verified
+        if want is None and ok and ds.size > MAX_HISTORY:  # bounded before it is read
+            raise ResultsFileError(f"{p}: {where}/{name} declares {ds.size} entries, more "
+                                   f"than the {MAX_HISTORY} any method records")
         if not ok:
             raise ResultsFileError(f"{p}: {where}/{name} has shape {ds.shape}, expected "
                                    f"{want or '(K,)'} for the stored scenario (N = {N}, "

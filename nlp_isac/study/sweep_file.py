@@ -146,12 +146,9 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
         if name not in g.attrs:
             raise ResultsFileError(f"{p}: unexpected layout, /sweep lacks attribute {name!r}")
 
-    def ds(name: str, ndim: int) -> np.ndarray:
-        arr = h5.dataset(p, g, name)[()]
-        if np.ndim(arr) != ndim:
-            raise ResultsFileError(f"{p}: /sweep/{name} has {np.ndim(arr)} dimensions, "
-                                   f"expected {ndim}")
-        return arr
+    def ds(name: str, ndim: int, shape: tuple[int, ...] | None = None) -> np.ndarray:
+        # the declared shape is checked before anything is read (bounded allocation)
+        return h5.read_dataset(p, g, name, ndim=ndim, shape=shape)
 
     antennas = ds("antennas", 1)
     schemes = tuple(h5.attr_str(s) for s in ds("scheme" if "scheme" in g else "schemes", 1))
@@ -170,15 +167,16 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
     except (ScenarioError, json.JSONDecodeError) as exc:
         raise ResultsFileError(f"{p}: invalid sweep settings ({exc})") from exc
     S, K, R = cfg.shape
+    cube = (S, K, R)
     data = SweepData(
         config=cfg,
-        positions_m=ds("positions_m", 3).astype(float),
-        rate_bps_hz=ds("avg_secrecy_rate_bps_hz", 3).astype(float),
-        status=np.vectorize(h5.attr_str, otypes=[object])(ds("status", 3)),
-        solve_time_s=ds("solve_time_s", 3).astype(float),
-        iterations=ds("iterations", 3).astype(np.int64),
-        message=np.vectorize(h5.attr_str, otypes=[object])(ds("message", 3)),
-        instance_time_s=ds("instance_time_s", 2).astype(float),
+        positions_m=ds("positions_m", 3, (R, 1 + T + J, 2)).astype(float),
+        rate_bps_hz=ds("avg_secrecy_rate_bps_hz", 3, cube).astype(float),
+        status=np.vectorize(h5.attr_str, otypes=[object])(ds("status", 3, cube)),
+        solve_time_s=ds("solve_time_s", 3, cube).astype(float),
+        iterations=ds("iterations", 3, cube).astype(np.int64),
+        message=np.vectorize(h5.attr_str, otypes=[object])(ds("message", 3, cube)),
+        instance_time_s=ds("instance_time_s", 2, (K, R)).astype(float),
         created_utc=h5.attr_str(f.attrs.get("created_utc", "")),
         modified_utc=h5.attr_str(f.attrs.get("modified_utc", "")),
         nlp_isac_version=h5.attr_str(g.attrs.get("nlp_isac_version",
