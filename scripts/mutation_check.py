@@ -99,8 +99,9 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_outputs.py",)),
     Mutation("out-folder-first", "if not real.parent.is_dir():", "if False:",
              ("tests/test_outputs.py",)),
-    Mutation("enospc-temp-removed", "            tmp.unlink()\n        reason", "            "
-             "pass\n        reason", ("tests/test_storage.py", "tests/test_outputs.py")),
+    Mutation("enospc-temp-removed", "                tmp.unlink()\n    _fsync(target.parent)",
+             "                pass\n    _fsync(target.parent)",
+             ("tests/test_storage.py", "tests/test_outputs.py")),
     Mutation("enospc-true-count", 'raise OutputWriteError(f"{exc}; {self.stored}/{self.total}',
              'raise OutputWriteError(f"{exc}; {int(data.finished().sum())}/{self.total}',
              ("tests/test_outputs.py",)),

@@ -227,3 +227,92 @@ def test_a_huge_declared_sweep_array_is_refused_before_reading(tmp_path: Path) -
         _declare_huge(broken, f"sweep/{name}", shape, "i8" if name == "antennas" else "f8")
         with pytest.raises(ResultsFileError, match=name):
             sweep_file.read_sweep(broken)
+
+
+# --------------------------------------------------------------------------- output folders
+def test_export_never_overwrites_its_input_even_with_force(results_h5: Path, tmp_path: Path,
+                                                           capsys) -> None:
+    d = tmp_path / "d"
+    d.mkdir()
+    own = d / "designs.csv"
+    own.write_bytes(results_h5.read_bytes())
+    for force in ([], ["--force"]):
+        assert cli.main(["export", "--results", str(own), "--out", str(d), *force]) == 2
+        assert "input" in error_line(capsys)
+        assert own.read_bytes() == results_h5.read_bytes()
+    assert sorted(p.name for p in d.iterdir()) == ["designs.csv"]
+
+
+@pytest.mark.parametrize("command,name", [("export", "scenario.toml"),
+                                          ("figures", "convergence.png")])
+def test_a_users_file_in_the_output_folder_is_kept(command: str, name: str, results_h5: Path,
+                                                   tmp_path: Path, capsys) -> None:
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / name).write_text("the user's own", encoding="utf-8")
+    extra = ["--formats", "png", "--slot", "2"] if command == "figures" else []
+    assert cli.main([command, "--results", str(results_h5), "--out", str(d), *extra]) == 2
+    assert "--force" in error_line(capsys)
+    assert (d / name).read_text(encoding="utf-8") == "the user's own"
+    # a second run over the toolkit's own files needs no --force; a changed file does
+    assert cli.main([command, "--results", str(results_h5), "--out", str(d), *extra,
+                     "--force"]) == 0
+    assert (d / name).read_bytes() != b"the user's own"
+    capsys.readouterr()
+    assert cli.main([command, "--results", str(results_h5), "--out", str(d), *extra]) == 0
+    (d / name).write_text("edited", encoding="utf-8")
+    assert cli.main([command, "--results", str(results_h5), "--out", str(d), *extra]) == 2
+    assert (d / name).read_text(encoding="utf-8") == "edited"
+
+
+def test_reproduce_refuses_a_users_file_before_solving(tmp_path: Path, monkeypatch,
+                                                       capsys) -> None:
+    from nlp_isac.cli.commands import reproduce
+
+    (tmp_path / "figures").mkdir()
+    (tmp_path / "figures" / "power.png").write_bytes(b"mine")
+    monkeypatch.setattr(reproduce, "paper_results", lambda *a, **k: pytest.fail("solved"))
+    assert cli.main(["reproduce", "--quick", "--out", str(tmp_path)]) == 2
+    assert "power.png" in error_line(capsys)
+    assert (tmp_path / "figures" / "power.png").read_bytes() == b"mine"
+
+
+def test_an_interrupted_figure_leaves_no_partial_file(tmp_path: Path, monkeypatch) -> None:
+    import matplotlib.figure
+
+    from nlp_isac.report import plots
+
+    fig = matplotlib.figure.Figure()
+    fig.add_subplot().plot([0, 1], [1, 0])
+    plots.save_figure(fig, tmp_path, "f", formats=("pdf",))
+    good = (tmp_path / "f.pdf").read_bytes()
+    real = matplotlib.figure.Figure.savefig
+
+    def interrupted(self, fname, **kw):
+        real(self, fname, **kw)
+        with open(fname, "r+b") as fh:  # the drawing stopped half-way (Ctrl-C while writing)
+            fh.truncate(100)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        plots.save_figure(fig, tmp_path, "f", formats=("pdf",))
+    with pytest.raises(KeyboardInterrupt):
+        plots.save_figure(fig, tmp_path, "g", formats=("pdf",))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.pdf"]
+    assert (tmp_path / "f.pdf").read_bytes() == good and good.rstrip().endswith(b"%%EOF")
+
+
+def test_a_killed_writers_staging_folder_is_removed_by_the_next_run(results_h5: Path,
+                                                                    tmp_path: Path) -> None:
+    d = tmp_path / "figs"
+    d.mkdir()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    stale = d / f".nlp_isac-staging-{int(dead.stdout)}"  # that process has ended
+    stale.mkdir()
+    (stale / "power.pdf").write_bytes(b"%PDF-1.4 truncated")
+    assert cli.main(["figures", "--results", str(results_h5), "--out", str(d), "--formats",
+                     "png", "--slot", "2"]) == 0
+    assert not stale.exists()
+    assert not any(p.name.startswith(".nlp_isac-staging") for p in d.iterdir())

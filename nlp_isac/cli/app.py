@@ -18,7 +18,7 @@ from types import ModuleType
 
 from nlp_isac import __version__
 from nlp_isac.cli.commands import common
-from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError, echo
 from nlp_isac.io import provenance
 
 #: Subcommand names, in the order ``--help`` lists them (their modules: `subcommands`).
@@ -150,9 +150,8 @@ def _main(argv: list[str] | None) -> int:
     except BrokenPipeError:
         raise  # main: quietly
     except OSError as exc:  # a path the system refuses (name too long, no permission, ...)
-        where = f"{exc.filename}: " if exc.filename else ""
-        reason = exc.strerror or str(exc)
-        print(f"nlp-isac: error: {common.shorten(where)}{reason}", file=sys.stderr)
+        where = f"{echo(str(exc.filename), 160)}: " if exc.filename else ""
+        print(f"nlp-isac: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # one line (a sweep says what its file holds)
         detail = str(exc).splitlines()[0] if str(exc) else ""

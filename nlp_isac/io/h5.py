@@ -37,7 +37,7 @@ import numpy as np
 
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, echo
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import provenance
+from nlp_isac.io import files, provenance
 
 __all__ = [
     "PAPER_ROLES",
@@ -222,20 +222,10 @@ def remove_stale_temps(target: Path) -> None:
         if not m:
             continue
         pid = int(m.group(1))
-        if pid == os.getpid() or _alive(pid):
+        if pid == os.getpid() or files.pid_alive(pid):
             continue
         with contextlib.suppress(OSError):
             entry.unlink()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    return True
 
 
 # --------------------------------------------------------------------------- validated open

@@ -40,7 +40,7 @@ import h5py
 import numpy as np
 
 from nlp_isac import __version__
-from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -606,14 +606,8 @@ def _check_stats(p: Path, where: str, stats: Mapping[str, Any]) -> None:
             and not isinstance(v, bool)
         if not ok:
             raise ResultsFileError(f"{p}: {where} stats_json entry {key!r} is "
-                                   f"{h5_echo(v)}, expected "
+                                   f"{echo(v, 40)}, expected "
                                    f"{'an integer' if kind is int else 'a number'}")
-
-
-def h5_echo(value: Any) -> str:
-    """A stored value in a message, cut to 40 characters."""
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _json_attr(p: Path, g: h5py.Group, name: str, *, default: Any) -> Any:

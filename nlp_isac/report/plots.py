@@ -48,10 +48,11 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse
 from matplotlib.ticker import MaxNLocator
 
-from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.io import files
 from nlp_isac.model import energy, secrecy
 from nlp_isac.model.report import slot_report
 from nlp_isac.study.analysis import summarize
@@ -625,14 +626,22 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
 # --------------------------------------------------------------------------- output
 def save_figure(fig: Figure, out_dir: str | os.PathLike[str], name: str, *,
                 formats: Sequence[str] = ("png", "pdf"), dpi: int = 150) -> list[Path]:
-    """Save ``fig`` as ``out_dir/name.<format>`` for each format; return the paths."""
+    """Save ``fig`` as ``out_dir/name.<format>`` for each format; return the paths.
+
+    Each file is staged (`nlp_isac.io.files.staged_path`: a temporary file in the same
+    folder, flushed, renamed): a Ctrl-C or a kill never leaves a truncated figure, and a
+    failing backend (pgf without TeX) is an `OutputWriteError`.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt in formats:
         path = out / f"{name}.{fmt}"
-        with matplotlib.rc_context(STYLE):  # TrueType fonts: read when the file is written
-            fig.savefig(path, dpi=dpi)
+        with files.staged_path(path) as tmp, matplotlib.rc_context(STYLE):  # TrueType fonts
+            try:
+                fig.savefig(tmp, dpi=dpi, format=fmt)
+            except (RuntimeError, OSError) as exc:
+                raise OutputWriteError(f"cannot write {path}: {exc}") from exc
         paths.append(path)
     return paths
 

@@ -17,7 +17,6 @@ caller gives (the command line passes its flags). The file format: `nlp_isac.stu
 from __future__ import annotations
 
 import collections
-
 import json
 import math
 from collections.abc import Mapping, Sequence

@@ -47,6 +47,7 @@ from nlp_isac.model import energy
 
 __all__ = [
     "SweepProgress",
+    "add_force_outputs",
     "add_json",
     "add_method",
     "add_options",
@@ -68,7 +69,6 @@ __all__ = [
     "require_out",
     "results_json",
     "setup_logging",
-    "shorten",
     "sigterm_as_interrupt",
     "staged_output",
     "useful_workers",
@@ -250,11 +250,6 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
                    help="more detail (-vv: debug)")
 
 
-def shorten(text: str, limit: int = 160) -> str:
-    """``text`` cut to ``limit`` characters (a 300-character file name in a message)."""
-    return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
 # --------------------------------------------------------------------------- parsing
 def load_scenario(path: Path | None) -> Scenario:
     """The scenario of ``--scenario`` (the paper's when None); a FIFO, device or folder is
@@ -419,33 +414,42 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
 
 
 @contextlib.contextmanager
-def staged_output(out: Path) -> Iterator[Path]:
+def staged_output(out: Path, *, inputs: Iterable[Path] = (), force: bool = False
+                  ) -> Iterator[Path]:
     """A staging folder inside ``out`` whose files move into ``out`` only on success.
 
-    Yields the staging folder ``out/.nlp_isac-staging-<pid>``; when the block ends normally
-    its files are renamed into ``out`` (replacing files of the same name); when it raises,
-    the staging folder is removed, and so is ``out`` if this call created it, so nothing
-    partial is left in the output folder.
+    Yields the staging folder ``out/.nlp_isac-staging-<pid>`` (staging folders of killed
+    writers are removed first, `nlp_isac.io.files.remove_stale_staging`). When the block
+    ends normally, every target is checked (`nlp_isac.io.files.check_targets`: never one of
+    ``inputs``, never a file the toolkit did not write unless ``force``), then the files are
+    renamed into ``out`` and recorded in its manifest. When the block raises or a check
+    fails, the staging folder is removed, and so is ``out`` if this call created it: nothing
+    partial is left and no file is replaced.
 
     Raises
     ------
     ResultsFileError
-        If ``out`` cannot be created or written (before the block runs).
+        If ``out`` cannot be created or written, or a target may not be replaced (exit 2).
     OutputWriteError
         If moving the files fails.
     """
+    from nlp_isac.io import files  # deferred, as every io import of this module
 
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        stage = out / f".nlp_isac-staging-{os.getpid()}"
+        files.remove_stale_staging(out)
+        stage = out / f"{files.STAGING_PREFIX}{os.getpid()}"
         stage.mkdir(exist_ok=True)
     except OSError as exc:
         raise ResultsFileError(f"cannot write into {out}: {exc.strerror}") from exc
     try:
         yield stage
-        for item in sorted(stage.iterdir()):
-            os.replace(item, out / item.name)
+        names = sorted(item.name for item in stage.iterdir())
+        files.check_targets(out, names, inputs=inputs, force=force)
+        for name in names:
+            os.replace(stage / name, out / name)
+        files.record_outputs(out, names)
     except BaseException as exc:
         shutil.rmtree(stage, ignore_errors=True)
         if created:
@@ -455,6 +459,12 @@ def staged_output(out: Path) -> Iterator[Path]:
                                    "nothing was written there") from None
         raise
     stage.rmdir()
+
+
+def add_force_outputs(p: argparse.ArgumentParser) -> None:
+    """``--force``: replace files in the output folder that nlp-isac did not write."""
+    p.add_argument("--force", action="store_true",
+                   help="replace files in --out that nlp-isac did not write (never an input)")
 
 
 @contextlib.contextmanager

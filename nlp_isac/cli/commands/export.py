@@ -46,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="results file(s) and/or a sweep file (HDF5)")
     common.add_out(p, required=True, help="folder for the CSV files (created; required)",
                    aliases=("--csv",))
+    common.add_force_outputs(p)
     common.add_verbosity(p)
 
 
@@ -200,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     out = common.require_out(args, "give the folder for the CSV files")
     inputs = load_inputs(list(args.results))
     written: list[Path] = []
-    with common.staged_output(out) as stage:   # nothing partial on failure
+    with common.staged_output(out, inputs=args.results, force=args.force) as stage:
         if inputs.scenario is not None:
             written += export_results(stage, inputs.scenario, inputs.results)
         if inputs.sweep is not None:

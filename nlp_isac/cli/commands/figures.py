@@ -50,6 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print width of every figure: an IEEE column (3.5 in), a page "
                    "(7.16 in) or inches; text is 8 pt at that size (default: column, page "
                    "for the multi-panel figures)")
+    common.add_force_outputs(p)
     common.add_verbosity(p)
 
 
@@ -165,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = load_inputs(list(args.results))
     if inputs.scenario is not None and inputs.results:
         plots.check_slot(inputs.scenario, args.slot)
-    with common.staged_output(args.out) as stage:   # nothing partial on failure
+    with common.staged_output(args.out, inputs=args.results, force=args.force) as stage:
         written = plots.write_figures(stage, scenario=inputs.scenario,
                                       results=inputs.results or None, sweep=inputs.sweep,
                                       method=args.method, slot=args.slot, formats=formats,

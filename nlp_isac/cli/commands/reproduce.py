@@ -32,7 +32,7 @@ from nlp_isac.core.errors import ResultsFileError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, own_schemes
-from nlp_isac.io import h5, provenance, results_file
+from nlp_isac.io import files, h5, provenance, results_file
 from nlp_isac.methods.api import solve_schemes
 from nlp_isac.model import secrecy
 from nlp_isac.model.report import slot_report
@@ -60,6 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--antennas", default=None, metavar="LIST",
                    help="antenna numbers of the sweep (default 4,6,...,18; 4,6 with --quick)")
     p.add_argument("--slot", type=int, default=10, help="slot of the beampattern figure")
+    common.add_force_outputs(p)
     sweep_cmd.add_execution_arguments(p)
 
 
@@ -206,6 +207,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = sweep_cmd.config_from_args(args, antennas=antennas, runs=runs)
     plots.check_slot(cfg.base, args.slot)
     figures_cmd.make_output_dir(out)
+    _check_folders(out, args.force)  # before any solve: a user's file there stops the run
     wall: dict[str, float] = {}
 
     t0 = time.perf_counter()
@@ -225,16 +227,19 @@ def run(args: argparse.Namespace) -> int:
     wall["sweep"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    written = plots.write_figures(out / "figures", scenario=cfg.base, results=results,
-                                  sweep=data, method=cfg.method, slot=args.slot)
-    written += export_cmd.export_results(_mkdir(out / "csv"), cfg.base, results)
-    written += export_cmd.export_sweep(out / "csv", data)
+    with common.staged_output(out / "figures", force=args.force) as stage:
+        written = plots.write_figures(stage, scenario=cfg.base, results=results,
+                                      sweep=data, method=cfg.method, slot=args.slot)
+    with common.staged_output(out / "csv", force=args.force) as stage:
+        written += export_cmd.export_results(stage, cfg.base, results)
+        written += export_cmd.export_sweep(stage, data)
     wall["figures and CSV"] = time.perf_counter() - t0
     log(f"reproduce: wrote {len(written)} figure and CSV files under {out}")
 
     checks = paper_checks(cfg.base, results, cfg.method, args.slot) + floor_checks(data)
     timing = timing_table(data)
-    write_report(out / "report.md", checks, data, timing, wall)
+    with common.staged_output(out, force=args.force) as stage:
+        write_report(stage / "report.md", checks, data, timing, wall)
     sweep_cmd.report(data)
     for c in checks:
         print(f"[{'pass' if c.ok else 'FAIL'}] {c.name}: {c.detail}")
@@ -246,6 +251,13 @@ def run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _mkdir(path: Path) -> Path:
-    figures_cmd.make_output_dir(path)
-    return path
+def _check_folders(out: Path, force: bool) -> None:
+    """Refuse (before any solve) a ``report.md`` or a file in ``figures/`` or ``csv/`` under
+    ``out`` that nlp-isac did not write (`nlp_isac.io.files.check_targets`), unless
+    ``force``: the run would replace it at its end."""
+    files.check_targets(out, ["report.md"], force=force)
+    for sub in ("figures", "csv"):
+        folder = out / sub
+        if folder.is_dir():
+            names = [e.name for e in folder.iterdir() if not e.name.startswith(".")]
+            files.check_targets(folder, names, force=force)
