@@ -316,3 +316,97 @@ def test_a_killed_writers_staging_folder_is_removed_by_the_next_run(results_h5: 
                      "png", "--slot", "2"]) == 0
     assert not stale.exists()
     assert not any(p.name.startswith(".nlp_isac-staging") for p in d.iterdir())
+
+
+# --------------------------------------------------------------------------- appends
+def test_a_failed_design_does_not_replace_a_verified_one(results_h5: Path, solved: Result,
+                                                         caplog) -> None:
+    failed = design(TINY, "mrt", "ao", verified=False, value=0.0)
+    results_file.write_results(results_h5, TINY, [failed], mode="a")
+    _, stored = results_file.read_results(results_h5)
+    assert stored[("mrt", "ao")].verified
+    assert stored[("mrt", "ao")].objective == solved.objective
+    assert "kept the verified mrt/ao" in caplog.text
+    results_file.write_results(results_h5, TINY, [failed], mode="a", keep_verified=False)
+    _, stored = results_file.read_results(results_h5)
+    assert not stored[("mrt", "ao")].verified  # --append --force: replaced
+
+
+def test_run_append_keeps_the_verified_design_unless_forced(results_h5: Path, monkeypatch,
+                                                            tmp_path: Path, capsys) -> None:
+    from nlp_isac.methods import api
+
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(TINY.to_toml(), encoding="utf-8")
+    failed = design(TINY, "mrt", "ao", verified=False, value=0.0)
+    monkeypatch.setattr(api, "solve_schemes", lambda *a, **k: {"mrt": failed})
+    args = ["run", "--scenario", str(toml), "--schemes", "mrt", "--out", str(results_h5),
+            "--append", "-q"]
+    assert cli.main(args) == 1
+    assert "kept the verified mrt/ao" in capsys.readouterr().err
+    assert results_file.read_results(results_h5)[1][("mrt", "ao")].verified
+    assert cli.main([*args, "--force"]) == 1
+    assert not results_file.read_results(results_h5)[1][("mrt", "ao")].verified
+
+
+def test_append_onto_a_corrupt_design_fails_before_solving(results_h5: Path, monkeypatch,
+                                                           tmp_path: Path, capsys) -> None:
+    from nlp_isac.methods import api
+
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(TINY.to_toml(), encoding="utf-8")
+    with h5py.File(results_h5, "a") as f:
+        del f["solutions/mrt/ao/b"]
+    monkeypatch.setattr(api, "solve_schemes", lambda *a, **k: pytest.fail("solved"))
+    assert cli.main(["run", "--scenario", str(toml), "--schemes", "proposed", "--out",
+                     str(results_h5), "--append"]) == 2
+    assert "solutions/mrt/ao/b" in error_line(capsys)
+
+
+APPENDER = """
+import sys, time
+from pathlib import Path
+sys.path[:0] = [{repo!r}, {tests!r}]
+from nlp_isac.io import h5, results_file
+from test_trust_files import TINY, design
+path, scheme, hook = Path(sys.argv[1]), sys.argv[2], sys.argv[3:]
+children = []
+if hook:  # hold the file between its read and its write until the other appender ran
+    real = h5.write_bytes_atomic
+    def slow(*a, **k):
+        marker, other = Path(hook[0]), hook[1:]
+        import subprocess
+        child = subprocess.Popen([sys.executable, __file__, str(path), *other])
+        children.append(child)
+        while not marker.exists():  # the other appender is about to take the lock
+            time.sleep(0.01)
+        try:  # unlocked, it writes and exits at once; locked, it waits for this write
+            child.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            pass
+        real(*a, **k)
+    h5.write_bytes_atomic = slow
+else:
+    Path(str(path) + ".started").touch()
+results_file.write_results(path, TINY, [design(TINY, scheme)], mode="a")
+assert all(child.wait(timeout=120) == 0 for child in children)
+"""
+
+
+def test_two_concurrent_appends_keep_both_designs(tmp_path: Path) -> None:
+    path = tmp_path / "r.h5"
+    results_file.write_results(path, TINY, [design(TINY, "proposed")])
+    script = tmp_path / "appender.py"
+    import nlp_isac
+
+    script.write_text(APPENDER.format(repo=str(Path(nlp_isac.__file__).parents[1]),
+                                      tests=str(Path(__file__).resolve().parent)),
+                      encoding="utf-8")
+    marker = Path(str(path) + ".started")
+    proc = subprocess.run([sys.executable, str(script), str(path), "mrt", str(marker),
+                           "no_sensing_security"], capture_output=True, text=True, timeout=300,
+                          env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr
+    _, stored = results_file.read_results(path)
+    assert sorted(stored) == [("mrt", "ao"), ("no_sensing_security", "ao"), ("proposed", "ao")]
+    assert not list(tmp_path.glob(".*.lock")) and not list(tmp_path.glob(".*.tmp"))

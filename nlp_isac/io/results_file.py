@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import json
+import logging
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -44,7 +45,7 @@ from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.io import h5, provenance
+from nlp_isac.io import h5, lock, provenance
 from nlp_isac.model.report import slot_report
 from nlp_isac.model.verify import verify
 
@@ -118,6 +119,9 @@ _ENERGY = ("energy_j", np.float64, ("leg",), "J",
            "propulsion energy of the flight from slot n to n+1 (rotary-wing model)")
 
 Key = tuple[str, str]
+#: Longest wait (s) for another writer's lock on a results file (a write takes seconds).
+LOCK_WAIT_S = 120.0
+log = logging.getLogger("nlp_isac")
 #: Most entries of a stored ``objective_history`` (one per outer iteration; the methods'
 #: iteration limits are far below): a longer declared history is refused before reading.
 MAX_HISTORY = 100_000
@@ -130,7 +134,7 @@ def _axis(group: h5py.Group, name: str, values: np.ndarray) -> h5py.Dataset:
 
 def write_results(path: str | os.PathLike[str], scenario: Scenario,
                   results: Iterable[Result] | Mapping[Any, Result], *,
-                  mode: Literal["w", "a"] = "w") -> Path:
+                  mode: Literal["w", "a"] = "w", keep_verified: bool = True) -> Path:
     """Store a scenario and its designs in an HDF5 results file, atomically.
 
     Parameters
@@ -145,6 +149,11 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
         ``"w"`` replaces the file. ``"a"`` merges into an existing file: its solutions are
         kept except those with the same ``(scheme, method)``, which are replaced; the
         scenario must equal the file's. With ``"a"`` and no existing file, acts as ``"w"``.
+        The read, merge and write hold the file's lock (`nlp_isac.io.lock.file_lock`,
+        waiting up to `LOCK_WAIT_S` for another writer), so concurrent appends lose nothing.
+    keep_verified : bool
+        With ``"a"``: a new design that failed does not replace a stored one that passes the
+        verifier again now; the stored one is kept and a notice is logged.
 
     Returns
     -------
@@ -166,7 +175,36 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     target = Path(path)
     new = _collect(results)
-    merge = mode == "a" and target.exists()
+    with lock.file_lock(target, wait_s=LOCK_WAIT_S, what="writer of this results file"):
+        merge = mode == "a" and target.exists()
+        if merge and keep_verified:
+            new = _keep_verified(target, scenario, new)
+        _write_locked(target, scenario, new, merge)
+    return target
+
+
+def _keep_verified(p: Path, scenario: Scenario, new: dict[Key, Result]) -> dict[Key, Result]:
+    """``new`` without the failed designs whose stored counterpart in ``p`` verifies now."""
+    failed = [k for k, r in new.items() if not r.verified]
+    if not failed:
+        return new
+    stored_sc, stored = read_results(p)
+    if stored_sc != scenario:
+        return new  # the merge refuses it, naming the fields
+    again = reverify(stored_sc, {k: stored[k] for k in failed if k in stored})
+    out = dict(new)
+    for key, r in again.items():
+        if r.verified:
+            del out[key]
+            log.warning("nlp-isac: notice: kept the verified %s/%s stored in %s (%.4f bps/Hz);"
+                        " the new one failed (%s); --force replaces it", key[0], key[1], p,
+                        r.objective, echo(new[key].message, 120))
+    return out
+
+
+def _write_locked(target: Path, scenario: Scenario, new: dict[Key, Result],
+                  merge: bool) -> None:
+    """The write of `write_results` (its lock held)."""
     now = h5.utc_now()
     with h5.atomic_h5(target) as dst:
         _write_header(dst, scenario, created=now, modified=now)
@@ -180,7 +218,6 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
                 provenance.to_attrs(dst.attrs, created=provenance.created_from_attrs(src.attrs))
         for result in new.values():
             _write_solution(sols, result, scenario)
-    return target
 
 
 def _merge_from(p: Path, src: h5py.File, dst: h5py.File, scenario: Scenario,

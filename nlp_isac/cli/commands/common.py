@@ -352,13 +352,15 @@ def method_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def add_overwrite(p: argparse.ArgumentParser) -> None:
-    """``--force`` / ``--append``: what to do with an existing results file at ``--out``."""
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true",
-                   help="replace an existing results file at --out")
-    g.add_argument("--append", action="store_true",
+    """``--force`` / ``--append``: what to do with an existing results file at ``--out``
+    (both: append, and let a failed design replace a stored verified one)."""
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing results file at --out (with --append: replace "
+                   "stored verified designs by failed ones too)")
+    p.add_argument("--append", action="store_true",
                    help="add these results to an existing results file of the same scenario "
-                   "(same scheme and method: replaced)")
+                   "(same scheme and method: replaced, except a verified design by a failed "
+                   "one)")
 
 
 def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None] = (),
@@ -369,7 +371,8 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
     Refused: a directory, a missing or unwritable folder, one of the command's ``inputs``
     (e.g. ``--scenario``), and an existing file that is not an HDF5 file of format ``fmt``
     of this toolkit. With ``fmt`` given, an existing file of that format is replaced only
-    with ``force``, or merged with ``append`` (its scenario must equal ``scenario``).
+    with ``force``, or merged with ``append`` (its scenario must equal ``scenario``, and
+    every stored design must read back soundly: checked here, before any solve).
 
     Raises
     ------
@@ -402,8 +405,8 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
         raise ResultsFileError(f"{option} {path}: exists and is {what}, not an {fmt!r} "
                                "file; refusing to overwrite it (choose another --out or "
                                "delete it)")
-    if append:
-        old = results_file.read_scenario(real)
+    if append:  # the whole file is read and checked now, not after the solves
+        old, _ = results_file.read_results(real)
         if scenario is not None and old != scenario:
             raise ResultsFileError(f"{option} {path}: --append to a file of another scenario "
                                    f"({h5.scenario_diff(old, scenario)})")

@@ -215,7 +215,8 @@ def run(args: argparse.Namespace) -> int:
                              progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
-    results_file.write_results(args.out, sc, flat, mode="a" if args.append else "w")
+    results_file.write_results(args.out, sc, flat, mode="a" if args.append else "w",
+                               keep_verified=not args.force)
     baseline = results.get("ao")
     if args.json:
         common.print_json({"command": "compare", "out": str(args.out), "wall_time_s": wall,

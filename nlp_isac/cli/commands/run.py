@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
                                 progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     results_file.write_results(args.out, sc, list(results.values()),
-                          mode="a" if args.append else "w")
+                               mode="a" if args.append else "w", keep_verified=not args.force)
     if args.json:
         common.print_json({"command": "run", "out": str(args.out), "wall_time_s": wall,
                            "all_verified": all(r.verified for r in results.values()),
