@@ -410,3 +410,34 @@ def test_two_concurrent_appends_keep_both_designs(tmp_path: Path) -> None:
     _, stored = results_file.read_results(path)
     assert sorted(stored) == [("mrt", "ao"), ("no_sensing_security", "ao"), ("proposed", "ao")]
     assert not list(tmp_path.glob(".*.lock")) and not list(tmp_path.glob(".*.tmp"))
+
+
+# --------------------------------------------------------------------------- messages
+HOLDER = """
+import sys, h5py
+f = h5py.File(sys.argv[1], "a")  # an HDF5 writer keeps the file open (and locked)
+print("open", flush=True)
+sys.stdin.read()
+"""
+
+
+@pytest.mark.parametrize("command", ["export", "figures", "run"])
+def test_a_file_held_by_another_writer_is_called_busy_not_corrupt(
+        command: str, results_h5: Path, tmp_path: Path, capsys) -> None:
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(results_h5)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "open"
+        if command == "run":
+            toml = tmp_path / "tiny.toml"
+            toml.write_text(TINY.to_toml(), encoding="utf-8")
+            args = ["run", "--scenario", str(toml), "--schemes", "mrt", "--out",
+                    str(results_h5), "--append"]
+        else:
+            args = [command, "--results", str(results_h5), "--out", str(tmp_path / "o")]
+        assert cli.main(args) == 2
+        line = error_line(capsys)
+    finally:
+        holder.communicate("", timeout=60)
+    assert "another program" in line
+    assert "corrupt" not in line and "delete" not in line

@@ -53,6 +53,7 @@ __all__ = [
     "format_version",
     "guard",
     "node_names",
+    "open_error",
     "open_h5",
     "read_dataset",
     "regular_file_problem",
@@ -182,13 +183,16 @@ def _os_write(fd: int, data: memoryview) -> int:
 
 def file_format(path: str | os.PathLike[str]) -> str | None:
     """The root ``format`` attribute of an existing HDF5 file of this package, else None
-    (not HDF5, unreadable, or HDF5 without a ``format`` attribute)."""
+    (not HDF5, unreadable, or HDF5 without a ``format`` attribute); a `ResultsFileError`
+    when another program holds the file's HDF5 lock (`open_error`)."""
     p = Path(path)
     try:
         if regular_file_problem(p) is not None or not h5py.is_hdf5(p):
             return None
         with h5py.File(p, "r") as f:
             value = f.attrs.get("format", None)
+    except BlockingIOError as exc:  # another writer holds it: not "foreign", maybe good
+        raise open_error(p, exc) from exc
     except (OSError, RuntimeError, ValueError):
         return None
     return None if value is None else attr_str(value)
@@ -286,7 +290,7 @@ def open_h5(path: str | os.PathLike[str], expect_format: str, *,
     try:
         handle = h5py.File(p, "r")
     except OSError as exc:
-        raise ResultsFileError(f"{p}: corrupt or truncated HDF5 file ({exc})") from exc
+        raise open_error(p, exc) from exc
     try:
         _check_format(p, handle, expect_format, supported_versions)
         _refuse_links(p, handle)
@@ -294,6 +298,16 @@ def open_h5(path: str | os.PathLike[str], expect_format: str, *,
         handle.close()
         raise
     return handle
+
+
+def open_error(p: Path, exc: OSError) -> ResultsFileError:
+    """The error of an HDF5 file that would not open: held by another writer (HDF5's file
+    lock, a `BlockingIOError`: the file may be good, so no advice to delete it) or corrupt."""
+    if isinstance(exc, BlockingIOError) or "unable to lock file" in str(exc):
+        return ResultsFileError(f"{p}: is open in another program that is writing it (its "
+                                "HDF5 file lock is held); wait for that program to close it "
+                                "and try again")
+    return ResultsFileError(f"{p}: corrupt or truncated HDF5 file ({exc})")
 
 
 def _refuse_links(p: Path, group: h5py.Group) -> None:

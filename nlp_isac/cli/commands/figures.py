@@ -79,7 +79,9 @@ def file_format(path: Path) -> str:
         with h5py.File(path, "r") as f:
             value = f.attrs.get("format", None)
     except OSError as exc:
-        raise ResultsFileError(f"{path}: not an HDF5 file or corrupt ({exc})") from exc
+        if not h5py.is_hdf5(path):
+            raise ResultsFileError(f"{path}: not an HDF5 file (no HDF5 signature)") from exc
+        raise h5.open_error(path, exc) from exc
     if value is None:
         raise ResultsFileError(f"{path}: not an nlp_isac file (HDF5 without a 'format' "
                                "attribute)")

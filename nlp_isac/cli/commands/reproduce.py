@@ -72,6 +72,8 @@ def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
         try:
             stored_sc, stored = results_file.read_results(path)
         except ResultsFileError as exc:
+            if "lock is held" in str(exc):  # a writer has it open: the file may be good
+                raise
             raise ResultsFileError(f"{exc}; delete it or use another --out") from None
         keys = [(s, method) for s in names]
         if stored_sc == sc and all(k in stored and stored[k].verified for k in keys):
