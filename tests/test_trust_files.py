@@ -441,3 +441,25 @@ def test_a_file_held_by_another_writer_is_called_busy_not_corrupt(
         holder.communicate("", timeout=60)
     assert "another program" in line
     assert "corrupt" not in line and "delete" not in line
+
+
+def test_solver_output_goes_to_stderr_and_json_stays_valid(tmp_path: Path, monkeypatch,
+                                                           capfd, solved: Result) -> None:
+    import json
+
+    from nlp_isac.methods import api
+
+    def chatty(*a, **k):  # as IPOPT (C code, fd 1) and cvxpy (Python print) write their logs
+        os.write(1, b"This is Ipopt version 3.14\n")
+        print("CVXPY v1.5 verbose", flush=True)
+        return {"mrt": solved}
+
+    monkeypatch.setattr(api, "solve_schemes", chatty)
+    toml = tmp_path / "tiny.toml"
+    toml.write_text(TINY.to_toml(), encoding="utf-8")
+    assert cli.main(["run", "--scenario", str(toml), "--schemes", "mrt", "--out",
+                     str(tmp_path / "r.h5"), "--json"]) == 0
+    out, err = capfd.readouterr()
+    doc = json.loads(out)  # the whole of stdout is one JSON document
+    assert doc["all_verified"] is True
+    assert "Ipopt" in err and "CVXPY" in err

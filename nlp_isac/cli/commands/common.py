@@ -70,6 +70,7 @@ __all__ = [
     "results_json",
     "setup_logging",
     "sigterm_as_interrupt",
+    "solver_output_to_stderr",
     "staged_output",
     "useful_workers",
 ]
@@ -468,6 +469,25 @@ def add_force_outputs(p: argparse.ArgumentParser) -> None:
     """``--force``: replace files in the output folder that nlp-isac did not write."""
     p.add_argument("--force", action="store_true",
                    help="replace files in --out that nlp-isac did not write (never an input)")
+
+
+@contextlib.contextmanager
+def solver_output_to_stderr() -> Iterator[None]:
+    """Send everything written to stdout while the block runs to stderr, at the level of
+    file descriptor 1: the solvers' own logs (IPOPT's ``print_level``, cvxpy's ``verbose``,
+    written by C code or Python) never mix into the table or the ``--json`` document, and
+    workers started meanwhile inherit the same redirection."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        with contextlib.redirect_stdout(sys.stderr):  # Python's own writes to sys.stdout
+            yield
+    finally:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 @contextlib.contextmanager

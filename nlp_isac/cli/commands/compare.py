@@ -211,8 +211,9 @@ def run(args: argparse.Namespace) -> int:
                      append=args.append, scenario=sc)
     workers = common.useful_workers(args.workers, len(planned)) if args.workers > 1 else 1
     t0 = time.perf_counter()
-    results, walls = compare(sc, planned, options, workers=workers,
-                             progress=common.progress_printer(args))
+    with common.solver_output_to_stderr():  # solver logs never reach the table or JSON
+        results, walls = compare(sc, planned, options, workers=workers,
+                                 progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
     results_file.write_results(args.out, sc, flat, mode="a" if args.append else "w",

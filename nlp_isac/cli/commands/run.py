@@ -85,8 +85,9 @@ def run(args: argparse.Namespace) -> int:
     common.check_out(args.out, inputs=[args.scenario], fmt=results_file.FORMAT, force=args.force,
                      append=args.append, scenario=sc)
     t0 = time.perf_counter()
-    results = api.solve_schemes(sc, schemes, args.method, options=options,
-                                progress=common.progress_printer(args))
+    with common.solver_output_to_stderr():  # solver logs never reach the table or JSON
+        results = api.solve_schemes(sc, schemes, args.method, options=options,
+                                    progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
     results_file.write_results(args.out, sc, list(results.values()),
                                mode="a" if args.append else "w", keep_verified=not args.force)

@@ -121,8 +121,8 @@ def execute(cfg: SweepConfig, out: Path, args: argparse.Namespace
     """Run the sweep of ``cfg`` into ``out`` with the executor and progress of ``args``."""
     progress = common.SweepProgress(verbose=bool(args.verbose))
     tasks = len(cfg.antennas) * cfg.runs
-    with common.sigterm_as_interrupt(), executor_from_args(args, tasks) as ex, \
-            progress.active():
+    with common.sigterm_as_interrupt(), common.solver_output_to_stderr(), \
+            executor_from_args(args, tasks) as ex, progress.active():
         try:
             return sweep.run_sweep(cfg, out, executor=ex,
                                    progress=None if args.quiet else progress)
