@@ -63,6 +63,7 @@ nav:
       - Command line: cli.md
       - Python: python.md
       - File formats: formats.md
+      - What is checked and refused: trust.md
   - Studies:
       - The paper scenario: studies/paper-scenario.md
       - The paper's Monte Carlo study: studies/monte-carlo.md
