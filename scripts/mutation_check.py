@@ -48,6 +48,9 @@ class Mutation:
     tests: tuple[str, ...] = ()
 
 
+#: The tests of the files and processes (docs/trust.md).
+TRUST = "tests/test_trust_files.py::"
+
 MUTATIONS: tuple[Mutation, ...] = (
     # ---- the mutations of issue 11
     Mutation("psd", "if lam_min < -rtol * scale:", "if False:",
@@ -316,6 +319,50 @@ MUTATIONS: tuple[Mutation, ...] = (
              "stuck = np.flatnonzero(~np.isfinite(lower) & edge_ok & opt.feasible)",
              ("tests/test_globalopt.py::test_a_floor_met_only_at_equality_by_a_known_"
               "eavesdropper_gets_a_design",)),
+    # ---- files and processes: nothing lost, nothing false (docs/trust.md)
+    Mutation("output-not-ours", "if not force and not is_ours(target):", "if False:",
+             (TRUST + "test_a_users_file_in_the_output_folder_is_kept",)),
+    Mutation("output-is-input", "if inp.exists() and os.path.samefile(target, inp):",
+             "if False:", (TRUST + "test_export_never_overwrites_its_input_even_with_force",)),
+    Mutation("temp-removed-on-interrupt",
+             "behind\n        if not done:", "behind\n        if False:",
+             (TRUST + "test_an_interrupted_write_leaves_no_temporary_file",)),
+    Mutation("figure-staged", "fig.savefig(tmp, dpi=dpi, format=fmt)",
+             "fig.savefig(path, dpi=dpi, format=fmt)",
+             (TRUST + "test_an_interrupted_figure_leaves_no_partial_file",)),
+    Mutation("stale-staging", "        files.remove_stale_staging(out)\n", "        pass\n",
+             (TRUST + "test_a_killed_writers_staging_folder_is_removed_by_the_next_run",)),
+    Mutation("declared-size", "if shape is None and (ds.size or 0) > max_elements:",
+             "if False:", (TRUST + "test_a_huge_declared_sweep_array_is_refused_before_reading",)),
+    Mutation("history-size", "if want is None and ok and ds.size > MAX_HISTORY:", "if False:",
+             (TRUST + "test_a_huge_declared_history_is_refused_before_reading",)),
+    Mutation("input-regular", "if not stat.S_ISREG(mode):", "if False:",
+             (TRUST + "test_a_fifo_as_input_is_refused_not_waited_on",)),
+    Mutation("append-lock",
+             'with lock.file_lock(target, wait_s=LOCK_WAIT_S, what="writer of this results file"):',
+             "with open(os.devnull):",
+             (TRUST + "test_two_concurrent_appends_keep_both_designs",)),
+    Mutation("keep-verified", "if merge and keep_verified:", "if False:",
+             (TRUST + "test_a_failed_design_does_not_replace_a_verified_one",)),
+    Mutation("append-read-whole", "old, _ = results_file.read_results(real)",
+             "old = results_file.read_scenario(real)",
+             (TRUST + "test_append_onto_a_corrupt_design_fails_before_solving",)),
+    Mutation("busy-not-corrupt",
+             'if isinstance(exc, BlockingIOError) or "unable to lock file" in str(exc):',
+             "if False:",
+             (TRUST + "test_a_file_held_by_another_writer_is_called_busy_not_corrupt",)),
+    Mutation("solver-stdout", "        os.dup2(2, 1)\n", "        pass\n",
+             (TRUST + "test_solver_output_goes_to_stderr_and_json_stays_valid",)),
+    Mutation("stats-numeric", "    _check_stats(p, where, stats)\n", "    pass\n",
+             (TRUST + "test_non_numeric_stats_are_refused_on_reading",)),
+    Mutation("broken-pipe", "except BrokenPipeError:\n        return _quiet_broken_pipe()",
+             "except ZeroDivisionError:\n        return _quiet_broken_pipe()",
+             (TRUST + "test_a_closed_pipe_ends_quietly",)),
+    Mutation("pgf-tex", "if shutil.which(tex) is None:", "if False:",
+             (TRUST + "test_pgf_without_tex_is_refused_before_reading",)),
+    Mutation("os-error-line", "    except OSError as exc:  # a path the system refuses",
+             "    except ZeroDivisionError as exc:  # a path the system refuses",
+             (TRUST + "test_a_file_name_too_long_is_one_line",)),
 )
 
 
