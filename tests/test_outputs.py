@@ -124,7 +124,9 @@ def test_existing_results_need_force_or_append(tmp_path: Path, tiny_toml: Path,
     capsys.readouterr()
     assert run_cli("--scenario", str(other), "--out", str(out), "--append") == 2
     assert "antennas" in one_error_line(capsys.readouterr().err)
-    assert cli.main(["run", *base, "--force", "--append"]) == 2         # exclusive flags
+    # both: an append in which a failed design may replace a verified one (here none fails)
+    assert cli.main(["run", *base, "--schemes", "straight_flight", "--force", "--append"]) == 0
+    assert set(results_file.read_results(out)[1]) == {("straight_flight", "ao"), ("mrt", "ao")}
 
 
 def test_full_disk_exit_1_one_line_old_file_intact(tmp_path: Path, tiny_toml: Path,
