@@ -312,9 +312,13 @@ def test_a_killed_writers_staging_folder_is_removed_by_the_next_run(results_h5: 
     stale = d / f".nlp_isac-staging-{int(dead.stdout)}"  # that process has ended
     stale.mkdir()
     (stale / "power.pdf").write_bytes(b"%PDF-1.4 truncated")
+    stale_file = d / f".power.pdf.{int(dead.stdout)}.0123abcd.tmp"  # a killed save_figure
+    stale_file.write_bytes(b"%PDF-1.4 truncated")
+    users = d / ".notes.1.tmp"  # not a staged file's name: kept
+    users.write_bytes(b"mine")
     assert cli.main(["figures", "--results", str(results_h5), "--out", str(d), "--formats",
                      "png", "--slot", "2"]) == 0
-    assert not stale.exists()
+    assert not stale.exists() and not stale_file.exists() and users.exists()
     assert not any(p.name.startswith(".nlp_isac-staging") for p in d.iterdir())
 
 

@@ -8,8 +8,8 @@ own, and nothing is left half-written.
   every file the toolkit wrote there. `check_targets` refuses a target that is one of the
   command's inputs (always) or that exists and is not the toolkit's (its content is not the
   one the manifest records), unless ``force``; `record_outputs` updates the manifest.
-* `remove_stale_staging` deletes the staging folders ``.nlp_isac-staging-<pid>`` of killed
-  writers (a pid no longer running).
+* `remove_stale_staging` deletes the staging folders ``.nlp_isac-staging-<pid>`` and the
+  staged files of killed writers (a pid no longer running).
 
 Why and what is checked: docs/trust.md.
 """
@@ -148,12 +148,18 @@ def remove_stale_staging(folder: Path) -> None:
     """Delete the staging folders (``.nlp_isac-staging-<pid>``) of writers no longer
     running, and their staged temporary files."""
     pattern = re.compile(rf"^{re.escape(STAGING_PREFIX)}(\d+)$")
+    temp = re.compile(r"^\..+\.(\d+)\.[0-9a-f]{8}\.tmp$")  # a `staged_path` file
     with contextlib.suppress(OSError):
         for entry in folder.iterdir():
-            m = pattern.match(entry.name)
-            if m and int(m.group(1)) != os.getpid() and not pid_alive(int(m.group(1))) \
-                    and entry.is_dir() and not entry.is_symlink():
+            m = pattern.match(entry.name) or temp.match(entry.name)
+            if not m or int(m.group(1)) == os.getpid() or pid_alive(int(m.group(1))) \
+                    or entry.is_symlink():
+                continue
+            if entry.is_dir() and m.re is pattern:
                 shutil.rmtree(entry, ignore_errors=True)
+            elif entry.is_file() and m.re is temp:
+                with contextlib.suppress(OSError):
+                    entry.unlink()
 
 
 def pid_alive(pid: int) -> bool:
