@@ -320,6 +320,8 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_globalopt.py::test_a_floor_met_only_at_equality_by_a_known_"
               "eavesdropper_gets_a_design",)),
     # ---- files and processes: nothing lost, nothing false (docs/trust.md)
+    Mutation("list-bound", "if len(values) > MAX_LIST_VALUES:", "if False:",
+             (TRUST + "test_a_huge_antenna_list_is_refused_at_once",)),
     Mutation("output-not-ours", "if not force and not is_ours(target):", "if False:",
              (TRUST + "test_a_users_file_in_the_output_folder_is_kept",)),
     Mutation("output-is-input", "if inp.exists() and os.path.samefile(target, inp):",

@@ -62,7 +62,7 @@ def test_an_interrupted_write_leaves_no_temporary_file(tmp_path: Path, monkeypat
 
 
 # --------------------------------------------------------------------------- bounded input
-@pytest.mark.parametrize("antennas", ["4:1000000", "1:60000", "4,6,...,2000000",
+@pytest.mark.parametrize("antennas", ["1:300", "4:1000000", "1:60000", "4,6,...,2000000",
                                       ",".join(["4"] * 100000)])
 def test_a_huge_antenna_list_is_refused_at_once(antennas: str, tmp_path: Path,
                                                 capsys) -> None:
