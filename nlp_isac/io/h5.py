@@ -26,6 +26,7 @@ import dataclasses
 import os
 import re
 import secrets
+import stat
 from collections.abc import Callable, Container, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -36,7 +37,7 @@ import numpy as np
 
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, echo
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import provenance
+from nlp_isac.io import files, provenance
 
 __all__ = [
     "PAPER_ROLES",
@@ -52,7 +53,10 @@ __all__ = [
     "format_version",
     "guard",
     "node_names",
+    "open_error",
     "open_h5",
+    "read_dataset",
+    "regular_file_problem",
     "remove_stale_temps",
     "scenario_diff",
     "utc_now",
@@ -145,9 +149,11 @@ def write_bytes_atomic(target: Path, data: bytes | memoryview) -> None:
     Raises
     ------
     OutputWriteError
-        On any OS error (the temporary file is removed, ``target`` is untouched).
+        On any OS error. On any exception (an interrupt too) the temporary file is removed
+        and ``target`` is untouched.
     """
     tmp = _temp_path(target)
+    done = False
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         try:
@@ -158,12 +164,15 @@ def write_bytes_atomic(target: Path, data: bytes | memoryview) -> None:
         finally:
             os.close(fd)
         os.replace(tmp, target)
+        done = True
     except OSError as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
         reason = exc.strerror or str(exc)
         raise OutputWriteError(f"cannot write {target}: {reason} (errno {exc.errno}); "
                                "nothing was changed there") from None
+    finally:  # also on Ctrl-C (KeyboardInterrupt): no staged file is left behind
+        if not done:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
     _fsync(target.parent)
 
 
@@ -174,13 +183,16 @@ def _os_write(fd: int, data: memoryview) -> int:
 
 def file_format(path: str | os.PathLike[str]) -> str | None:
     """The root ``format`` attribute of an existing HDF5 file of this package, else None
-    (not HDF5, unreadable, or HDF5 without a ``format`` attribute)."""
+    (not HDF5, unreadable, or HDF5 without a ``format`` attribute); a `ResultsFileError`
+    when another program holds the file's HDF5 lock (`open_error`)."""
     p = Path(path)
     try:
-        if not p.is_file() or not h5py.is_hdf5(p):
+        if regular_file_problem(p) is not None or not h5py.is_hdf5(p):
             return None
         with h5py.File(p, "r") as f:
             value = f.attrs.get("format", None)
+    except BlockingIOError as exc:  # another writer holds it: not "foreign", maybe good
+        raise open_error(p, exc) from exc
     except (OSError, RuntimeError, ValueError):
         return None
     return None if value is None else attr_str(value)
@@ -214,23 +226,32 @@ def remove_stale_temps(target: Path) -> None:
         if not m:
             continue
         pid = int(m.group(1))
-        if pid == os.getpid() or _alive(pid):
+        if pid == os.getpid() or files.pid_alive(pid):
             continue
         with contextlib.suppress(OSError):
             entry.unlink()
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    return True
-
-
 # --------------------------------------------------------------------------- validated open
+def regular_file_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` cannot be read as an input file ("no such file", "is a directory", "is
+    a FIFO ..."), or None for a regular file. Checked with `os.stat` before any open: a
+    FIFO, socket or device would block a reader or never end."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "no such file"
+    except OSError as exc:
+        return f"cannot be read: {exc.strerror or exc}"
+    if stat.S_ISDIR(mode):
+        return "is a directory, not a file"
+    if not stat.S_ISREG(mode):
+        kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "special")
+        return f"is {kind}, not a regular file; give a file"
+    return None
+
+
 def open_h5(path: str | os.PathLike[str], expect_format: str, *,
             supported_versions: Container[int] | None = None) -> h5py.File:
     """Open an HDF5 file of this package read-only and check its ``format`` attributes.
@@ -256,10 +277,9 @@ def open_h5(path: str | os.PathLike[str], expect_format: str, *,
         ``format``/``format_version``.
     """
     p = Path(path)
-    if not p.exists():
-        raise ResultsFileError(f"{p}: no such file")
-    if p.is_dir():
-        raise ResultsFileError(f"{p}: is a directory, not an HDF5 file")
+    problem = regular_file_problem(p)
+    if problem is not None:
+        raise ResultsFileError(f"{p}: {problem}")
     try:
         is_hdf5 = h5py.is_hdf5(p)
     except OSError as exc:
@@ -270,7 +290,7 @@ def open_h5(path: str | os.PathLike[str], expect_format: str, *,
     try:
         handle = h5py.File(p, "r")
     except OSError as exc:
-        raise ResultsFileError(f"{p}: corrupt or truncated HDF5 file ({exc})") from exc
+        raise open_error(p, exc) from exc
     try:
         _check_format(p, handle, expect_format, supported_versions)
         _refuse_links(p, handle)
@@ -278,6 +298,16 @@ def open_h5(path: str | os.PathLike[str], expect_format: str, *,
         handle.close()
         raise
     return handle
+
+
+def open_error(p: Path, exc: OSError) -> ResultsFileError:
+    """The error of an HDF5 file that would not open: held by another writer (HDF5's file
+    lock, a `BlockingIOError`: the file may be good, so no advice to delete it) or corrupt."""
+    if isinstance(exc, BlockingIOError) or "unable to lock file" in str(exc):
+        return ResultsFileError(f"{p}: is open in another program that is writing it (its "
+                                "HDF5 file lock is held); wait for that program to close it "
+                                "and try again")
+    return ResultsFileError(f"{p}: corrupt or truncated HDF5 file ({exc})")
 
 
 def _refuse_links(p: Path, group: h5py.Group) -> None:
@@ -361,6 +391,32 @@ def dataset(p: Path, group: h5py.Group, name: str) -> h5py.Dataset:
         raise ResultsFileError(f"{p}: unexpected layout, dataset "
                                f"{group.name.rstrip('/')}/{name} is missing")
     return group[name]
+
+
+#: Most elements any dataset of unknown length may declare (a history, a list of antenna
+#: numbers): reading it allocates no more than this, whatever the file declares.
+MAX_UNSIZED_ELEMENTS = 1 << 20
+
+
+def read_dataset(p: Path, group: h5py.Group, name: str, *,
+                 shape: tuple[int, ...] | None = None, ndim: int | None = None,
+                 max_elements: int = MAX_UNSIZED_ELEMENTS) -> np.ndarray:
+    """Read the dataset ``name`` of ``group`` after checking the shape it declares: exactly
+    ``shape`` when given (derived from the file's own scenario), else ``ndim`` dimensions and
+    at most ``max_elements`` elements. Nothing is allocated for a declared shape that fails:
+    a file declaring a (10^11,) history is a `ResultsFileError` naming the dataset."""
+    ds = dataset(p, group, name)
+    where = f"{group.name.rstrip('/')}/{name}"
+    if shape is not None and ds.shape != tuple(shape):
+        raise ResultsFileError(f"{p}: {where} has shape {ds.shape}, expected {tuple(shape)} "
+                               "for the file's own dimensions")
+    if ndim is not None and ds.ndim != ndim:
+        raise ResultsFileError(f"{p}: {where} has {ds.ndim} dimensions, expected {ndim}")
+    if shape is None and (ds.size or 0) > max_elements:
+        raise ResultsFileError(f"{p}: {where} declares {ds.size} elements (shape {ds.shape}), "
+                               f"more than the {max_elements} this reader accepts; the file "
+                               "is corrupt or not written by this toolkit")
+    return ds[()]
 
 
 def format_version(f: h5py.File) -> int:

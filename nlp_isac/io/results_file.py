@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import json
+import logging
 import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -40,11 +41,11 @@ import h5py
 import numpy as np
 
 from nlp_isac import __version__
-from nlp_isac.core.errors import ResultsFileError, ScenarioError
+from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.io import h5, provenance
+from nlp_isac.io import h5, lock, provenance
 from nlp_isac.model.report import slot_report
 from nlp_isac.model.verify import verify
 
@@ -118,6 +119,12 @@ _ENERGY = ("energy_j", np.float64, ("leg",), "J",
            "propulsion energy of the flight from slot n to n+1 (rotary-wing model)")
 
 Key = tuple[str, str]
+#: Longest wait (s) for another writer's lock on a results file (a write takes seconds).
+LOCK_WAIT_S = 120.0
+log = logging.getLogger("nlp_isac")
+#: Most entries of a stored ``objective_history`` (one per outer iteration; the methods'
+#: iteration limits are far below): a longer declared history is refused before reading.
+MAX_HISTORY = 100_000
 
 
 def _axis(group: h5py.Group, name: str, values: np.ndarray) -> h5py.Dataset:
@@ -127,7 +134,7 @@ def _axis(group: h5py.Group, name: str, values: np.ndarray) -> h5py.Dataset:
 
 def write_results(path: str | os.PathLike[str], scenario: Scenario,
                   results: Iterable[Result] | Mapping[Any, Result], *,
-                  mode: Literal["w", "a"] = "w") -> Path:
+                  mode: Literal["w", "a"] = "w", keep_verified: bool = True) -> Path:
     """Store a scenario and its designs in an HDF5 results file, atomically.
 
     Parameters
@@ -142,6 +149,11 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
         ``"w"`` replaces the file. ``"a"`` merges into an existing file: its solutions are
         kept except those with the same ``(scheme, method)``, which are replaced; the
         scenario must equal the file's. With ``"a"`` and no existing file, acts as ``"w"``.
+        The read, merge and write hold the file's lock (`nlp_isac.io.lock.file_lock`,
+        waiting up to `LOCK_WAIT_S` for another writer), so concurrent appends lose nothing.
+    keep_verified : bool
+        With ``"a"``: a new design that failed does not replace a stored one that passes the
+        verifier again now; the stored one is kept and a notice is logged.
 
     Returns
     -------
@@ -163,7 +175,36 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
         raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     target = Path(path)
     new = _collect(results)
-    merge = mode == "a" and target.exists()
+    with lock.file_lock(target, wait_s=LOCK_WAIT_S, what="writer of this results file"):
+        merge = mode == "a" and target.exists()
+        if merge and keep_verified:
+            new = _keep_verified(target, scenario, new)
+        _write_locked(target, scenario, new, merge)
+    return target
+
+
+def _keep_verified(p: Path, scenario: Scenario, new: dict[Key, Result]) -> dict[Key, Result]:
+    """``new`` without the failed designs whose stored counterpart in ``p`` verifies now."""
+    failed = [k for k, r in new.items() if not r.verified]
+    if not failed:
+        return new
+    stored_sc, stored = read_results(p)
+    if stored_sc != scenario:
+        return new  # the merge refuses it, naming the fields
+    again = reverify(stored_sc, {k: stored[k] for k in failed if k in stored})
+    out = dict(new)
+    for key, r in again.items():
+        if r.verified:
+            del out[key]
+            log.warning("nlp-isac: notice: kept the verified %s/%s stored in %s (%.4f bps/Hz);"
+                        " the new one failed (%s); --force replaces it", key[0], key[1], p,
+                        r.objective, echo(new[key].message, 120))
+    return out
+
+
+def _write_locked(target: Path, scenario: Scenario, new: dict[Key, Result],
+                  merge: bool) -> None:
+    """The write of `write_results` (its lock held)."""
     now = h5.utc_now()
     with h5.atomic_h5(target) as dst:
         _write_header(dst, scenario, created=now, modified=now)
@@ -177,7 +218,6 @@ def write_results(path: str | os.PathLike[str], scenario: Scenario,
                 provenance.to_attrs(dst.attrs, created=provenance.created_from_attrs(src.attrs))
         for result in new.values():
             _write_solution(sols, result, scenario)
-    return target
 
 
 def _merge_from(p: Path, src: h5py.File, dst: h5py.File, scenario: Scenario,
@@ -267,17 +307,17 @@ def _check_nodes(p: Path, f: h5py.File, sc: Scenario) -> None:
     """Version 3: the node table agrees with the stored scenario."""
     for name in ("role", "positions_m", "eavesdropper_error_m"):
         h5.dataset(p, f, name)
-    roles = [h5.attr_str(r) for r in f["role"][()]]
+    roles = [h5.attr_str(r) for r in h5.read_dataset(p, f, "role", ndim=1)]
     h5.check_roles(f"{p}: /role", roles)
     if tuple(roles) != sc.roles:
         raise ResultsFileError(f"{p}: /role disagrees with the stored scenario (file has "
                                f"{len(roles)} nodes, the scenario {len(sc.roles)})")
-    pos = f["positions_m"][()]
-    if pos.shape != sc.nodes_m.shape or not np.array_equal(pos, sc.nodes_m):
+    pos = h5.read_dataset(p, f, "positions_m", shape=sc.nodes_m.shape)
+    if not np.array_equal(pos, sc.nodes_m):
         raise ResultsFileError(f"{p}: /positions_m disagrees with the stored scenario's "
                                "node positions")
-    err = f["eavesdropper_error_m"][()]
-    if err.shape != sc.error_m.shape or not np.array_equal(err, sc.error_m):
+    err = h5.read_dataset(p, f, "eavesdropper_error_m", shape=sc.error_m.shape)
+    if not np.array_equal(err, sc.error_m):
         raise ResultsFileError(f"{p}: /eavesdropper_error_m disagrees with the stored "
                                "scenario")
 
@@ -539,6 +579,9 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         ok = ds.ndim == 1 if want is None else ds.shape == want
         if name == "secrecy_rate_bps_hz":
             ok = ds.shape in ((N,), (0,))  # (0,): never verified
+        if want is None and ok and ds.size > MAX_HISTORY:  # bounded before it is read
+            raise ResultsFileError(f"{p}: {where}/{name} declares {ds.size} entries, more "
+                                   f"than the {MAX_HISTORY} any method records")
         if not ok:
             raise ResultsFileError(f"{p}: {where}/{name} has shape {ds.shape}, expected "
                                    f"{want or '(K,)'} for the stored scenario (N = {N}, "
@@ -568,6 +611,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
     if not isinstance(stats, dict) or not isinstance(history, list):
         raise ResultsFileError(f"{p}: {where} stats_json must hold an object and "
                                "history_json a list")
+    _check_stats(p, where, stats)
     return Result(
         scheme=scheme,
         method=method,
@@ -583,6 +627,27 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         avg_secrecy_rate_bps_hz=float(g.attrs["avg_secrecy_rate_bps_hz"]),
         secrecy_rate_bps_hz=arrays["secrecy_rate_bps_hz"],
     )
+
+
+#: Entries of ``stats_json`` that tables and exports read as numbers (an integer for
+#: ``iterations``); anything else in them is refused on reading.
+_NUMERIC_STATS = {"solve_time_s": float, "iterations": int, "upper_bound_bps_hz": float,
+                  "gap_bps_hz": float, "gap_tol": float}
+
+
+def _check_stats(p: Path, where: str, stats: Mapping[str, Any]) -> None:
+    """The numeric entries of a design's ``stats_json`` are numbers (not text, booleans or
+    lists), so that every table and export can format them."""
+    for key, kind in _NUMERIC_STATS.items():
+        if key not in stats or stats[key] is None:
+            continue
+        v = stats[key]
+        ok = (isinstance(v, int) if kind is int else isinstance(v, int | float)) \
+            and not isinstance(v, bool)
+        if not ok:
+            raise ResultsFileError(f"{p}: {where} stats_json entry {key!r} is "
+                                   f"{echo(v, 40)}, expected "
+                                   f"{'an integer' if kind is int else 'a number'}")
 
 
 def _json_attr(p: Path, g: h5py.Group, name: str, *, default: Any) -> Any:

@@ -47,6 +47,7 @@ from nlp_isac.model import energy
 
 __all__ = [
     "SweepProgress",
+    "add_force_outputs",
     "add_json",
     "add_method",
     "add_options",
@@ -69,6 +70,7 @@ __all__ = [
     "results_json",
     "setup_logging",
     "sigterm_as_interrupt",
+    "solver_output_to_stderr",
     "staged_output",
     "useful_workers",
 ]
@@ -251,8 +253,16 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
 
 # --------------------------------------------------------------------------- parsing
 def load_scenario(path: Path | None) -> Scenario:
-    """The scenario of ``--scenario`` (the paper's when None)."""
-    return Scenario() if path is None else Scenario.from_toml(path)
+    """The scenario of ``--scenario`` (the paper's when None); a FIFO, device or folder is
+    refused before it is opened (a FIFO would block the reader)."""
+    if path is None:
+        return Scenario()
+    from nlp_isac.io import h5  # deferred: h5py, which nlp-isac --version does not load
+
+    problem = h5.regular_file_problem(path)
+    if problem is not None:
+        raise ScenarioError("--scenario", f"{path} {problem}")
+    return Scenario.from_toml(path)
 
 
 def parse_list(text: str, option: str) -> list[str]:
@@ -263,15 +273,30 @@ def parse_list(text: str, option: str) -> list[str]:
     return items
 
 
+#: Most values a list flag (``--antennas``) may expand to; a range is measured before it is
+#: expanded, so ``4:1000000`` is refused at once.
+MAX_LIST_VALUES = 256
+
+
 def parse_int_list(text: str, option: str = "--antennas") -> tuple[int, ...]:
     """Parse ``"4,6,8"``, ``"4,6,...,18"`` or ``"4:18:2"`` (inclusive end) into integers.
 
     Raises
     ------
     ScenarioError
-        Naming ``option`` when the text is not a list of integers.
+        Naming ``option`` when the text is not a list of integers or holds more than
+        `MAX_LIST_VALUES` values (checked before a range is expanded).
     """
     text = text.strip()
+    values = _int_list(text, option)
+    if len(values) > MAX_LIST_VALUES:
+        raise ScenarioError(option, f"holds {len(values)} values",
+                            f"give at most {MAX_LIST_VALUES}")
+    return tuple(values)
+
+
+def _int_list(text: str, option: str) -> range | tuple[int, ...]:
+    """The values of `parse_int_list`'s text: a range stays a (lazy) range."""
     try:
         items = [x.strip() for x in text.split(",")]
         if "..." in items:  # arithmetic progression "4,6,...,18"
@@ -282,13 +307,15 @@ def parse_int_list(text: str, option: str = "--antennas") -> tuple[int, ...]:
             step = second - first
             if step <= 0 or (last - first) % step:
                 raise ValueError
-            return tuple(range(first, last + 1, step))
+            return range(first, last + 1, step)
         if ":" in text:
             parts = [int(x) for x in text.split(":")]
             if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2] <= 0):
                 raise ValueError
             step = parts[2] if len(parts) == 3 else 1
-            return tuple(range(parts[0], parts[1] + 1, step))
+            return range(parts[0], parts[1] + 1, step)
+        if text.count(",") >= MAX_LIST_VALUES:
+            return range(text.count(",") + 1)  # only its length is looked at: refused
         return tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise ScenarioError(option, f"cannot read {text!r}",
@@ -326,13 +353,15 @@ def method_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def add_overwrite(p: argparse.ArgumentParser) -> None:
-    """``--force`` / ``--append``: what to do with an existing results file at ``--out``."""
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true",
-                   help="replace an existing results file at --out")
-    g.add_argument("--append", action="store_true",
+    """``--force`` / ``--append``: what to do with an existing results file at ``--out``
+    (both: append, and let a failed design replace a stored verified one)."""
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing results file at --out (with --append: replace "
+                   "stored verified designs by failed ones too)")
+    p.add_argument("--append", action="store_true",
                    help="add these results to an existing results file of the same scenario "
-                   "(same scheme and method: replaced)")
+                   "(same scheme and method: replaced, except a verified design by a failed "
+                   "one)")
 
 
 def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None] = (),
@@ -343,7 +372,8 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
     Refused: a directory, a missing or unwritable folder, one of the command's ``inputs``
     (e.g. ``--scenario``), and an existing file that is not an HDF5 file of format ``fmt``
     of this toolkit. With ``fmt`` given, an existing file of that format is replaced only
-    with ``force``, or merged with ``append`` (its scenario must equal ``scenario``).
+    with ``force``, or merged with ``append`` (its scenario must equal ``scenario``, and
+    every stored design must read back soundly: checked here, before any solve).
 
     Raises
     ------
@@ -376,8 +406,8 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
         raise ResultsFileError(f"{option} {path}: exists and is {what}, not an {fmt!r} "
                                "file; refusing to overwrite it (choose another --out or "
                                "delete it)")
-    if append:
-        old = results_file.read_scenario(real)
+    if append:  # the whole file is read and checked now, not after the solves
+        old, _ = results_file.read_results(real)
         if scenario is not None and old != scenario:
             raise ResultsFileError(f"{option} {path}: --append to a file of another scenario "
                                    f"({h5.scenario_diff(old, scenario)})")
@@ -388,33 +418,42 @@ def check_out(path: Path, option: str = "--out", *, inputs: Iterable[Path | None
 
 
 @contextlib.contextmanager
-def staged_output(out: Path) -> Iterator[Path]:
+def staged_output(out: Path, *, inputs: Iterable[Path] = (), force: bool = False
+                  ) -> Iterator[Path]:
     """A staging folder inside ``out`` whose files move into ``out`` only on success.
 
-    Yields the staging folder ``out/.nlp_isac-staging-<pid>``; when the block ends normally
-    its files are renamed into ``out`` (replacing files of the same name); when it raises,
-    the staging folder is removed, and so is ``out`` if this call created it, so nothing
-    partial is left in the output folder.
+    Yields the staging folder ``out/.nlp_isac-staging-<pid>`` (staging folders of killed
+    writers are removed first, `nlp_isac.io.files.remove_stale_staging`). When the block
+    ends normally, every target is checked (`nlp_isac.io.files.check_targets`: never one of
+    ``inputs``, never a file the toolkit did not write unless ``force``), then the files are
+    renamed into ``out`` and recorded in its manifest. When the block raises or a check
+    fails, the staging folder is removed, and so is ``out`` if this call created it: nothing
+    partial is left and no file is replaced.
 
     Raises
     ------
     ResultsFileError
-        If ``out`` cannot be created or written (before the block runs).
+        If ``out`` cannot be created or written, or a target may not be replaced (exit 2).
     OutputWriteError
         If moving the files fails.
     """
+    from nlp_isac.io import files  # deferred, as every io import of this module
 
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        stage = out / f".nlp_isac-staging-{os.getpid()}"
+        files.remove_stale_staging(out)
+        stage = out / f"{files.STAGING_PREFIX}{os.getpid()}"
         stage.mkdir(exist_ok=True)
     except OSError as exc:
         raise ResultsFileError(f"cannot write into {out}: {exc.strerror}") from exc
     try:
         yield stage
-        for item in sorted(stage.iterdir()):
-            os.replace(item, out / item.name)
+        names = sorted(item.name for item in stage.iterdir())
+        files.check_targets(out, names, inputs=inputs, force=force)
+        for name in names:
+            os.replace(stage / name, out / name)
+        files.record_outputs(out, names)
     except BaseException as exc:
         shutil.rmtree(stage, ignore_errors=True)
         if created:
@@ -424,6 +463,31 @@ def staged_output(out: Path) -> Iterator[Path]:
                                    "nothing was written there") from None
         raise
     stage.rmdir()
+
+
+def add_force_outputs(p: argparse.ArgumentParser) -> None:
+    """``--force``: replace files in the output folder that nlp-isac did not write."""
+    p.add_argument("--force", action="store_true",
+                   help="replace files in --out that nlp-isac did not write (never an input)")
+
+
+@contextlib.contextmanager
+def solver_output_to_stderr() -> Iterator[None]:
+    """Send everything written to stdout while the block runs to stderr, at the level of
+    file descriptor 1: the solvers' own logs (IPOPT's ``print_level``, cvxpy's ``verbose``,
+    written by C code or Python) never mix into the table or the ``--json`` document, and
+    workers started meanwhile inherit the same redirection."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        with contextlib.redirect_stdout(sys.stderr):  # Python's own writes to sys.stdout
+            yield
+    finally:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 @contextlib.contextmanager

@@ -24,7 +24,7 @@ from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import results_file
+from nlp_isac.io import h5, results_file
 from nlp_isac.report import plots
 from nlp_isac.study import sweep_file
 from nlp_isac.study.data import SweepData
@@ -50,6 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print width of every figure: an IEEE column (3.5 in), a page "
                    "(7.16 in) or inches; text is 8 pt at that size (default: column, page "
                    "for the multi-panel figures)")
+    common.add_force_outputs(p)
     common.add_verbosity(p)
 
 
@@ -71,15 +72,16 @@ DPI_RANGE = (10, 1200)
 
 def file_format(path: Path) -> str:
     """The root ``format`` attribute of an HDF5 file (ResultsFileError when unreadable)."""
-    if not path.exists():
-        raise ResultsFileError(f"{path}: no such file")
-    if path.is_dir():
-        raise ResultsFileError(f"{path}: is a directory, expected an HDF5 file")
+    problem = h5.regular_file_problem(path)  # a FIFO would block the reader
+    if problem is not None:
+        raise ResultsFileError(f"{path}: {problem}")
     try:
         with h5py.File(path, "r") as f:
             value = f.attrs.get("format", None)
     except OSError as exc:
-        raise ResultsFileError(f"{path}: not an HDF5 file or corrupt ({exc})") from exc
+        if not h5py.is_hdf5(path):
+            raise ResultsFileError(f"{path}: not an HDF5 file (no HDF5 signature)") from exc
+        raise h5.open_error(path, exc) from exc
     if value is None:
         raise ResultsFileError(f"{path}: not an nlp_isac file (HDF5 without a 'format' "
                                "attribute)")
@@ -133,6 +135,15 @@ def parse_formats(text: str) -> tuple[str, ...]:
         if f not in known:
             raise ScenarioError("--formats", f"unknown format {f!r}",
                                 "choose from " + ", ".join(sorted(known)))
+    if "pgf" in fmts:  # matplotlib's pgf backend runs a TeX program
+        import shutil
+
+        import matplotlib
+
+        tex = str(matplotlib.rcParams["pgf.texsystem"])
+        if shutil.which(tex) is None:
+            raise ScenarioError("--formats", f"pgf needs {tex}, which is not installed",
+                                "install a TeX system or choose png, pdf or svg")
     return fmts
 
 
@@ -157,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     inputs = load_inputs(list(args.results))
     if inputs.scenario is not None and inputs.results:
         plots.check_slot(inputs.scenario, args.slot)
-    with common.staged_output(args.out) as stage:   # nothing partial on failure
+    with common.staged_output(args.out, inputs=args.results, force=args.force) as stage:
         written = plots.write_figures(stage, scenario=inputs.scenario,
                                       results=inputs.results or None, sweep=inputs.sweep,
                                       method=args.method, slot=args.slot, formats=formats,
