@@ -29,7 +29,7 @@ from nlp_isac.methods.registry import (
     validate_options,
 )
 from nlp_isac.model import energy, uncertainty
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.planning import initial
 
 __all__ = ["SCHEMES", "check_inputs", "check_uncertainty", "infeasible_result", "methods",
@@ -77,7 +77,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
                                 "applies to " + ", ".join(table[method].schemes))
         check_features(sc, method, name)
         if spec.fixed_trajectory and sc.energy_budget_j is not None:
-            need = energy.flight_energy_j(sc, model.straight_trajectory(sc))
+            need = energy.flight_energy_j(sc, secrecy.straight_trajectory(sc))
             if need > sc.energy_budget_j:
                 raise ScenarioError("energy_budget_j",
                                     f"scheme {name}: the straight flight needs {need:.6g} J, "
@@ -98,7 +98,7 @@ def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> R
     Marked by ``stats["infeasible_input"] = True`` (a sweep stores it as
     ``"infeasible_input"``, not as a solver's ``infeasible``).
     """
-    return Result(scheme, method, Status.INFEASIBLE, model.straight_trajectory(sc),
+    return Result(scheme, method, Status.INFEASIBLE, secrecy.straight_trajectory(sc),
                   np.zeros((sc.slots, sc.antennas), complex),
                   np.zeros((sc.slots, sc.antennas, sc.antennas), complex), np.zeros(0),
                   {"solve_time_s": 0.0, "iterations": 0, "solver": method,

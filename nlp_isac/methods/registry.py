@@ -34,7 +34,7 @@ from nlp_isac.core.schemes import (
     did_you_mean,
     scheme_spec,
 )
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 
 #: A progress callback: called with a dict after each outer iteration.
@@ -270,7 +270,7 @@ def run_method(sc: Scenario, scheme: str, method: str, *,
     except (ScenarioError, KeyboardInterrupt):
         raise
     except Exception as exc:  # a backend crashed: report, keep the warm start if any
-        rho = model.straight_trajectory(sc)
+        rho = secrecy.straight_trajectory(sc)
         b = np.zeros((sc.slots, sc.antennas), complex)
         A = np.zeros((sc.slots, sc.antennas, sc.antennas), complex)
         if warm_start is not None:

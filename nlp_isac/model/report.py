@@ -15,7 +15,7 @@ import numpy as np
 
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 
 __all__ = ["SlotReport", "slot_report"]
 
@@ -86,28 +86,28 @@ def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     t, e = nd.targets, nd.eavesdroppers
     info = np.sum(np.abs(b) ** 2, axis=-1)
     sens = np.real(np.trace(A, axis1=-2, axis2=-1))
-    g_u = model.sinr(nd.h[nd.user], b, A)
+    g_u = secrecy.sinr(nd.h[nd.user], b, A)
     r_u = np.log2(1.0 + g_u)
-    r_e = model.eavesdropper_rates(sc, rho, b, A, nd)
+    r_e = secrecy.eavesdropper_rates(sc, rho, b, A, nd)
     # exactly known eavesdroppers: their SINR as computed (the paper's numbers, bit for
     # bit); a disk: the SINR of its worst position, 2^R - 1
-    g_e = np.stack([model.sinr(nd.h[k], b, A) for k in range(e.start, e.stop)])
+    g_e = np.stack([secrecy.sinr(nd.h[k], b, A) for k in range(e.start, e.stop)])
     disk = np.asarray(sc.error_m) > 0.0
     g_e[disk] = np.exp2(r_e[disk]) - 1.0
     worst = np.argmax(r_e, axis=0)
     r_worst = r_e[worst, np.arange(r_e.shape[1])]
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     return SlotReport(
         info_power_w=info, sensing_power_w=sens, total_power_w=info + sens,
         sinr_user=g_u, rate_user_bps_hz=r_u, sinr_eavesdroppers=g_e,
         rate_eavesdroppers_bps_hz=r_e, worst_eavesdropper=worst.astype(np.int64),
         rate_eavesdropper_bps_hz=r_worst,
         secrecy_rate_bps_hz=np.maximum(r_u - r_worst, 0.0),
-        beampattern_targets_w=np.stack([model.beampattern(nd.phi[k], b, A)
+        beampattern_targets_w=np.stack([secrecy.beampattern(nd.phi[k], b, A)
                                         for k in range(t.start, t.stop)]),
         target_floors_w=nodes.target_threshold_w(sc, nd.d[t]),
         target_margins=np.asarray(mg.target),
-        beampattern_eavesdroppers_w=np.stack([model.beampattern(nd.phi[k], b, A)
+        beampattern_eavesdroppers_w=np.stack([secrecy.beampattern(nd.phi[k], b, A)
                                               for k in range(e.start, e.stop)]),
         eavesdropper_caps_w=nodes.eavesdropper_threshold_w(sc, nd.d[e]),
         eavesdropper_margins=np.asarray(mg.eavesdropper),

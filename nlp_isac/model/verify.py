@@ -14,7 +14,7 @@ import numpy as np
 
 from nlp_isac.core.result import VERIFY_RTOL
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 
 __all__ = ["Verification", "verify"]
 
@@ -73,7 +73,7 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return Verification(False, ("non-finite entries",), float("nan"), np.full(N, np.nan), {})
     reasons: list[str] = []
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     worst = {
         "endpoints": mg.endpoints,
         "speed": float(mg.speed.min()),
@@ -104,5 +104,5 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     worst["psd"] = lam_min / scale
     if lam_min < -rtol * scale:
         reasons.append(f"A_s not PSD (min eigenvalue {lam_min:.3g} W)")
-    rs = model.secrecy_rate(sc, rho, b, A)
+    rs = secrecy.secrecy_rate(sc, rho, b, A)
     return Verification(not reasons, tuple(reasons), float(np.mean(rs)), rs, worst)

@@ -35,7 +35,7 @@ import casadi as ca
 import cvxpy as cp
 import numpy as np
 
-from nlp_isac import symbolic as cm
+from nlp_isac import symbolic
 from nlp_isac.backends import conic
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
@@ -371,13 +371,13 @@ def _sca_function(M: int, N: int, shape: nodes.NodeShape) -> ca.Function:
     R_u (1, N), R_e (J, N), the target margins (T, N), the eavesdropper margins (J, N) and
     their transposed Jacobians in rho (2, k N each), from CasADi's automatic differentiation
     of `nlp_isac.symbolic` (``sensing="covariance"``)."""
-    tf = cm.trajectory_functions(M, N, "covariance", shape)
+    tf = symbolic.trajectory_functions(M, N, "covariance", shape)
     rho = ca.SX.sym("rho", 2, N)
     b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
     A_re, A_im = ca.SX.sym("A_re", M, M * N), ca.SX.sym("A_im", M, M * N)
-    p = ca.SX.sym("p", cm.n_parameters(shape))
+    p = ca.SX.sym("p", symbolic.n_parameters(shape))
     args = [rho, b_re, b_im, A_re, A_im, p]
-    out = dict(zip(cm.SLOT_OUTPUTS, tf.all(*args), strict=True))
+    out = dict(zip(symbolic.SLOT_OUTPUTS, tf.all(*args), strict=True))
     grads = tf.gradients(*args)
     values = [out["rate_u"], out["rate_e"], out["target_margin"], out["eavesdropper_margin"],
               out["secrecy_diff"]]
@@ -404,7 +404,7 @@ def casadi_terms(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
     shape = nodes.node_shape(sc, 0)
     f = _sca_function(M, N, shape)
     res = [np.asarray(v, dtype=float) for v in
-           f(*cm.trajectory_inputs(rho, b, A), cm.scenario_parameters(sc))]
+           f(*symbolic.trajectory_inputs(rho, b, A), symbolic.scenario_parameters(sc))]
     r_u, r_e, tm, em, _, g_u, g_e, g_t, g_em, g_s = res
 
     def per_row(g: np.ndarray, k: int) -> np.ndarray:   # (2, k N) slot-major -> (k, N, 2)

@@ -48,7 +48,7 @@ from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods import ao, nlp  # noqa: F401  (the polish methods: registered by import)
-from nlp_isac.methods.globalopt import cells as cellmod
+from nlp_isac.methods.globalopt import cells
 from nlp_isac.methods.globalopt import dp
 from nlp_isac.methods.globalopt.position import (
     PositionData,
@@ -537,7 +537,7 @@ def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptio
     ends = np.array([sc.start_m, sc.end_m])
     _, _, _, up_ends, _ = per_slot_optimum(sc, ends, sensing_security=sensing_security,
                                            rel_tol=opts.gap_tol / 2, bound=True)
-    out = cellmod.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
+    out = cells.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
                                    end_bounds=float(np.sum(up_ends)),
                                    cell_m=opts.cell_m or sc.v_step_m / INITIAL_CELL_STEPS,
                                    rel_tol=CELL_TOL,
