@@ -28,8 +28,7 @@ from nlp_isac.methods.registry import (
     run_method,
     validate_options,
 )
-from nlp_isac.model import energy, uncertainty
-from nlp_isac.model import secrecy
+from nlp_isac.model import energy, secrecy, uncertainty
 from nlp_isac.planning import initial
 
 __all__ = ["SCHEMES", "check_inputs", "check_uncertainty", "infeasible_result", "methods",

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy, nodes
-from nlp_isac.model import secrecy
+from nlp_isac.model import energy, nodes, secrecy
 
 __all__ = ["SlotReport", "slot_report"]
 

@@ -48,8 +48,7 @@ from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods import ao, nlp  # noqa: F401  (the polish methods: registered by import)
-from nlp_isac.methods.globalopt import cells
-from nlp_isac.methods.globalopt import dp
+from nlp_isac.methods.globalopt import cells, dp
 from nlp_isac.methods.globalopt.position import (
     PositionData,
     PositionOptimum,
