@@ -82,16 +82,17 @@ def random_case(seed: int, k: int) -> dict[str, Any]:
 def solve_timing(ao: Any, repeats: int) -> dict[str, Any]:
     """Build time and warm-started solve times at the paper scenario (M = 4, N = 24)."""
     from nlp_isac.core.scenario import paper_scenario
+    from nlp_isac.core.schemes import SCHEMES
     from nlp_isac.methods import joint as joint_nlp
 
     sc = paper_scenario()
     out: dict[str, Any] = {}
-    for scheme, ss in (("proposed", True), ("no_sensing_security", False)):
+    for scheme in ("proposed", "no_sensing_security"):
         r = ao[(scheme, "ao")]
-        first = joint_nlp.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=ss)
+        first = joint_nlp.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES[scheme])
         times, ipopt, iters = [], [], []
         for _ in range(repeats):
-            o = joint_nlp.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=ss)
+            o = joint_nlp.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES[scheme])
             assert o.build_time_s == 0.0
             times.append(o.time_s)
             ipopt.append(o.ipopt_time_s)

@@ -90,14 +90,14 @@ def write_table(out: dict[str, Any]) -> None:
     print(json.dumps(out["energy"], indent=1))
 
 
-def dense_ok(sc: Scenario, r: Result, sensing_security: bool) -> dict[str, float]:
+def dense_ok(sc: Scenario, r: Result, caps: bool) -> dict[str, float]:
     """Worst cap margin and target margin at 4000 distances per disk (exact points for
     radius 0) and whether both hold to the verifier's tolerance."""
     from nlp_isac.model import secrecy as model
 
     margin, _ = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
     mg = model.margins(sc, r.trajectory_m, r.b, r.A_s)
-    cap = float(margin.min()) if sensing_security else float("inf")
+    cap = float(margin.min()) if caps else float("inf")
     return {"cap_margin": cap, "target_margin": float(mg.target.min()),
             "ok": bool(cap >= -VERIFY_RTOL and mg.target.min() >= -VERIFY_RTOL)}
 

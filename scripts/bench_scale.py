@@ -119,6 +119,7 @@ def peak_rss_mb() -> float:
 def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[str, Any],
            repeats: int, extra: dict[str, Any]) -> None:
     from nlp_isac.core.options import JointOptions
+    from nlp_isac.core.schemes import SCHEMES
     from nlp_isac.methods import joint as jn
 
     sc = scenario_of(case, value)
@@ -129,7 +130,7 @@ def _child(conn: Any, case: str, value: int, parameterization: str, start: dict[
     runs = []
     for _ in range(repeats):
         c0 = time.process_time()
-        out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options=opts)
+        out = jn.solve_joint_nlp(sc, rho, b, A, spec=SCHEMES["proposed"], options=opts)
         cpu = time.process_time() - c0
         runs.append({"time_s": out.time_s - out.build_time_s, "build_time_s": out.build_time_s,
                      "cpu_s": cpu if out.build_time_s == 0.0 else float("nan"),
@@ -402,6 +403,7 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
     from compare_solvers import random_scenario
 
     from nlp_isac.core.options import JointOptions
+    from nlp_isac.core.schemes import SCHEMES
     from nlp_isac.methods import joint as jn
     from nlp_isac.methods import nlp as nlp_methods  # noqa: F401  (registers the joint methods)
     from nlp_isac.methods.api import solve
@@ -414,7 +416,7 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
             ao = solve(sc, "proposed", "ao")
             space_opts = {"subspace": extra, "tangent": TANGENT_OPTIONS, "full": {}}
             outs = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s,
-                                          sensing_security=True,
+                                          spec=SCHEMES["proposed"],
                                           options=JointOptions(parameterization=p,
                                                                **space_opts[p]))
                     for p in SPACES}

@@ -40,6 +40,7 @@ from nlp_isac.core import scenario as scenario_mod
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import BeamformingOptions, TrajectoryScaOptions
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 
 METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
 SDP_SOLVERS = ("clarabel", "scs")
@@ -79,14 +80,14 @@ def warm_up(antennas: int, slots: int) -> None:
     from nlp_isac.steps import trajectory_sca as trajectory
 
     sc = Scenario(antennas=antennas, slots=slots)
-    rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
+    rho = initial.initial_candidates(sc, spec=SCHEMES["proposed"])["dp"]
     for solver in SDP_SOLVERS:
-        bf = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
+        bf = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                               options=BeamformingOptions(solver=solver,
                                                                          max_iterations=1))
-    trajectory.optimize_trajectory_sca(sc, rho, bf.b, bf.A_s, sensing_security=True,
+    trajectory.optimize_trajectory_sca(sc, rho, bf.b, bf.A_s, spec=SCHEMES["proposed"],
                                        options=TrajectoryScaOptions(max_iterations=1))
-    trajectory_nlp.optimize_trajectory_ipopt(sc, rho, bf.b, bf.A_s, sensing_security=True)
+    trajectory_nlp.optimize_trajectory_ipopt(sc, rho, bf.b, bf.A_s, spec=SCHEMES["proposed"])
     solve(sc, "proposed", "joint_nlp_from_ao", warm_start=None,
           options={"ao": {"max_outer": 1}})
     _WARM.add((antennas, slots))
@@ -105,14 +106,14 @@ def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
     warm_up(antennas, slots)
     sc, attempts = random_scenario(seed, k, antennas=antennas, slots=slots)
     out: dict[str, Any] = {"scenario_toml": sc.to_toml(), "attempts": attempts}
-    rho0 = initial.initial_candidates(sc, sensing_security=True)["dp"]
+    rho0 = initial.initial_candidates(sc, spec=SCHEMES["proposed"])["dp"]
     beams = None
     for solver in SDP_SOLVERS:
         t = time.perf_counter()
-        bf = beamforming.optimize_beamforming(sc, rho0, sensing_security=True,
+        bf = beamforming.optimize_beamforming(sc, rho0, spec=SCHEMES["proposed"],
                                               options=BeamformingOptions(solver=solver))
         wall = time.perf_counter() - t
-        ok = verify(sc, rho0, bf.b, bf.A_s, sensing_security=True).ok
+        ok = verify(sc, rho0, bf.b, bf.A_s, caps=True).ok
         out.update({f"sdr/{solver}/objective": bf.objective if ok else np.nan,
                     f"sdr/{solver}/verified": float(ok), f"sdr/{solver}/time_s": wall,
                     f"sdr/{solver}/solver_time_s": bf.solver_time_s,
@@ -126,7 +127,7 @@ def study_one(seed: int, k: int, antennas: int, slots: int) -> dict[str, Any]:
     f_start = beams.objective
     for name, step in steps.items():
         t = time.perf_counter()
-        tr = step(sc, rho0, beams.b, beams.A_s, sensing_security=True)
+        tr = step(sc, rho0, beams.b, beams.A_s, spec=SCHEMES["proposed"])
         wall = time.perf_counter() - t
         out.update({f"traj/{name}/objective": tr.objective, f"traj/{name}/gain":
                     tr.objective - f_start, f"traj/{name}/time_s": wall,

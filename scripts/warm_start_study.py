@@ -76,8 +76,7 @@ def study_one(seed: int, k: int, antennas: int, slots: int, schemes: tuple[str, 
         lam = np.asarray(first.stats["lam_g"])
         for name, lam0 in (("resolve", None), ("resolve_mult", lam)):
             o = joint_nlp.solve_joint_nlp(sc2, first.trajectory_m, first.b, first.A_s,
-                                          sensing_security=spec.sensing_security,
-                                          fixed_trajectory=spec.fixed_trajectory, lam_g0=lam0)
+                                          spec=spec, lam_g0=lam0)
             out.update({f"{scheme}/{name}/iterations": float(o.iterations),
                         f"{scheme}/{name}/ipopt_time_s": o.ipopt_time_s,
                         f"{scheme}/{name}/objective": o.objective if o.verified else np.nan,

@@ -7,8 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import nodes
 from nlp_isac.model import secrecy as model
+
+
+def capped(caps: bool) -> SchemeSpec:
+    """The paper's scheme with the eavesdropper cap (13d) (``proposed``) or without it
+    (``no_sensing_security``): the two schemes that differ by the cap alone."""
+    return SCHEMES["proposed" if caps else "no_sensing_security"]
 
 
 def arc_trajectory(sc: Scenario, bulge_m: float) -> np.ndarray:

@@ -13,7 +13,7 @@ import nlp_isac.methods.ao
 import nlp_isac.steps.protocol
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.methods.api import solve
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -43,7 +43,7 @@ def test_small_all_schemes_verify(small_results: dict[str, Result],
         assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT, Status.ACCEPTABLE)
         assert np.isfinite(r.objective) and r.objective > 0.0
         v = verify(sc, r.trajectory_m, r.b, r.A_s,
-                   sensing_security=SCHEMES[name].sensing_security)
+                   caps=SCHEMES[name].sensing_security)
         assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r.objective, rel=1e-12)
         assert_monotone_history(r)
         for key in ("solve_time_s", "iterations", "solver", "beamforming_time_s",
@@ -108,14 +108,13 @@ class FailingBeamforming:
         self.loop_calls = 0
         self.good: list[BeamformingResult] = []
 
-    def __call__(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
+    def __call__(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
                  init: Any = None, options: Any = None) -> BeamformingResult:
         if init is not None:
             self.loop_calls += 1
             if self.loop_calls == self.fail_at:
                 return self.fail(sc)
-        r = optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
-                                 options=options)
+        r = optimize_beamforming(sc, rho, spec=spec, init=init, options=options)
         if init is not None:
             self.good.append(r)
         return r

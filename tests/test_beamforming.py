@@ -13,6 +13,7 @@ from nlp_isac.backends import conic
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -164,11 +165,11 @@ def test_real_embedding_identities() -> None:
 
 
 # --------------------------------------------------------------------------- cvxpy vs numpy
-@pytest.mark.parametrize("sensing_security", [True, False])
-def test_sdr_problem_is_dpp(sensing_security: bool) -> None:
-    prob = bf.sdr_problem(6, 3, sensing_security)
+@pytest.mark.parametrize("caps", [True, False])
+def test_sdr_problem_is_dpp(caps: bool) -> None:
+    prob = bf.sdr_problem(6, 3, caps)
     assert prob.problem.is_dpp()
-    assert prob is bf.sdr_problem(6, 3, sensing_security)       # cached per shape
+    assert prob is bf.sdr_problem(6, 3, caps)       # cached per shape
 
 
 def load_variables(prob: bf.SdrProblem, B: np.ndarray, A: np.ndarray) -> None:
@@ -180,9 +181,9 @@ def load_variables(prob: bf.SdrProblem, B: np.ndarray, A: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize("space", ["full", "subspace"])
-@pytest.mark.parametrize("sensing_security", [True, False])
+@pytest.mark.parametrize("caps", [True, False])
 def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, arc_trajectory,
-                                                     simple_beams, sensing_security: bool,
+                                                     simple_beams, caps: bool,
                                                      space: str) -> None:
     """The cvxpy objective at assigned variable values against (15) computed by hand from the
     numpy model; the constraint expressions against model.margins. The test beams lie in
@@ -197,11 +198,11 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
     lk = designs.links(sc, rho)
     if space == "full":
         Q = None
-        prob = bf.sdr_problem(N, M, sensing_security)
+        prob = bf.sdr_problem(N, M, caps)
     else:
         Q = bf.subspace_basis(nodes.nodes(sc, rho))
         assert Q is not None and Q.shape == (N, M, 3)
-        prob = bf.sdr_problem(N, 3, sensing_security)
+        prob = bf.sdr_problem(N, 3, caps)
 
     def reduce(X: np.ndarray) -> np.ndarray:
         return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
@@ -240,11 +241,11 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
                 upper.append((lo.value, float(hi.value)))
         else:                                    # the PSD cones hold at the assigned point
             assert np.max(c.violation()) <= 1e-12
-    assert len(lower) == 1 and len(upper) == (2 if sensing_security else 1)
+    assert len(lower) == 1 and len(upper) == (2 if caps else 1)
     # the bounds are 1, tightened by a small relative margin
     assert 1.0 <= lower[0][0] <= 1.0 + 1e-3
     np.testing.assert_allclose(lower[0][1], mg.target[0] + 1.0, rtol=1e-10)
-    expected_upper = [1.0 - mg.power] + ([1.0 - mg.eavesdropper[0]] if sensing_security else [])
+    expected_upper = [1.0 - mg.power] + ([1.0 - mg.eavesdropper[0]] if caps else [])
     for expected in expected_upper:
         hits = [c for v, c in upper if np.allclose(v, expected, rtol=1e-10, atol=0)]
         assert len(hits) == 1 and 1.0 - 1e-3 <= hits[0] <= 1.0
@@ -292,11 +293,11 @@ def lk_rho(sc: Scenario) -> np.ndarray:
 
 # --------------------------------------------------------------------------- the step
 def assert_feasible_result(sc: Scenario, rho: np.ndarray, r: bf.BeamformingResult,
-                           sensing_security: bool = True) -> None:
+                           caps: bool = True) -> None:
     assert r.feasible
     assert r.b.shape == (sc.slots, sc.antennas)
     assert r.A_s.shape == (sc.slots, sc.antennas, sc.antennas)
-    v = verify(sc, rho, r.b, r.A_s, sensing_security=sensing_security)
+    v = verify(sc, rho, r.b, r.A_s, caps=caps)
     assert v.ok, v.reasons
     assert r.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
 
@@ -345,7 +346,7 @@ def test_step_without_feasible_init(small_scenario: Scenario, arc_trajectory,
     if init == "infeasible":
         start = (np.zeros((sc.slots, sc.antennas), complex),
                  np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
-        assert not bf.is_feasible(sc, rho, *start, sensing_security=True)
+        assert not bf.is_feasible(sc, rho, *start, caps=True)
     r = bf.optimize_beamforming(sc, rho, init=start)
     assert_feasible_result(sc, rho, r)
     assert r.status == Status.CONVERGED
@@ -357,9 +358,9 @@ def test_step_without_feasible_init(small_scenario: Scenario, arc_trajectory,
 def test_relaxation_without_sensing_security(small_scenario: Scenario, arc_trajectory) -> None:
     sc = small_scenario
     rho = arc_trajectory(sc, 50.0)
-    r = bf.optimize_beamforming(sc, rho, sensing_security=True)
-    free = bf.optimize_beamforming(sc, rho, sensing_security=False, init=(r.b, r.A_s))
-    assert_feasible_result(sc, rho, free, sensing_security=False)
+    r = bf.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"])
+    free = bf.optimize_beamforming(sc, rho, spec=SCHEMES["no_sensing_security"], init=(r.b, r.A_s))
+    assert_feasible_result(sc, rho, free, caps=False)
     assert free.objective >= r.objective
 
 

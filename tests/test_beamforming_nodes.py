@@ -11,6 +11,7 @@ import references
 
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.model import kernels, nodes, uncertainty
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -206,7 +207,7 @@ def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
     b = kernels.steering(D / u, D, M) * np.sqrt(sc.p_max_w / M)
     A = np.zeros((N, M, M), complex)
     filled = np.zeros((1, N), int)
-    rows, filled, changed = bf.exchange(sc, geo, b, A, filled, sensing_security=True)
+    rows, filled, changed = bf.exchange(sc, geo, b, A, filled, caps=True)
     wc = uncertainty.worst_case(sc, rho, b, A)
     assert rows is not None and np.all(changed)         # a strong beam: caps violated
     for n in range(N):
@@ -214,7 +215,7 @@ def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
         assert np.min(np.abs(new - wc.d_cap[0, n])) <= 1e-9 * wc.d_cap[0, n]
     # once the worst distances are rows, the same design adds nothing new at them
     again, _, _ = bf.exchange(sc, geo.with_rows(sc, rows), b, A, filled,
-                              sensing_security=True)
+                              caps=True)
     if again is not None:
         assert np.sum(again.active) > np.sum(rows.active)
 
@@ -284,7 +285,7 @@ def test_target_gain_bound_is_an_upper_bound_of_the_multi_cap_sdp() -> None:
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(200, 400, 4), rng.uniform(400, 600, 4)])
     geo = nodes.nodes(sc, pts, CLOSED_FORM_DISK_SAMPLES)
-    bound = closed_forms.max_target_gain_w(sc, geo, sensing_security=True)
+    bound = closed_forms.max_target_gain_w(sc, geo, caps=True)
     M, P = sc.antennas, sc.p_max_w
     for n in range(len(pts)):
         for k in range(2):
@@ -304,7 +305,7 @@ def test_threshold_message_names_the_target() -> None:
 
     sc = Scenario(target_m=(Scenario().target_m, T2), gamma_t=(1e-6, 1e-3))
     with pytest.raises(ScenarioError) as info:
-        initial.check_thresholds(sc, sensing_security=False)
+        initial.check_thresholds(sc, spec=SCHEMES["no_sensing_security"])
     assert "of target 2" in str(info.value) and "slot 1" in str(info.value)
 
 
@@ -314,7 +315,7 @@ def test_dp_start_with_a_disk_keeps_target_slack() -> None:
     paper scenario with a 5 m disk the first path crosses a slot where the floor barely
     holds over the disk: robust slack ~2e-6)."""
     sc = paper_scenario().replace(eavesdropper_error_m=5.0)
-    rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
+    rho = initial.initial_candidates(sc, spec=SCHEMES["proposed"])["dp"]
     slack = initial.robust_floor_margin(sc, rho)
     assert np.all(slack[1:-1] >= initial.DISK_DP_MARGIN), slack
     assert np.all(np.linalg.norm(np.diff(rho, axis=0), axis=1) <= sc.v_step_m * (1 + 1e-9))
@@ -325,7 +326,7 @@ def test_beamforming_on_the_dp_start_with_a_disk() -> None:
     """Paper scenario, 5 m disk, its DP start: verified, 4000-distance check, below the
     known-position value (measured 2.7585 against 3.1043)."""
     sc = paper_scenario().replace(eavesdropper_error_m=5.0)
-    rho = initial.initial_candidates(sc, sensing_security=True)["dp"]
+    rho = initial.initial_candidates(sc, spec=SCHEMES["proposed"])["dp"]
     r = bf.optimize_beamforming(sc, rho)
     assert_verified(sc, rho, r)
     margin, _ = uncertainty.dense_check(sc, rho, r.b, r.A_s)

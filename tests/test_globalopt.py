@@ -38,7 +38,7 @@ MULTI = dict(target_m=((250.0, 480.0), (330.0, 420.0)), gamma_t=(1e-6, 5e-7),
              eavesdropper_m=((350.0, 440.0), (260.0, 400.0)))
 
 
-def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) -> float:
+def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, caps: bool) -> float:
     """f(t) by cvxpy over full M x M Hermitian matrices (an independent formulation), every
     target and every (exactly known) eavesdropper from `nodes.nodes`."""
     nd = nodes.nodes(sc, rho[None])
@@ -58,7 +58,7 @@ def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) ->
     for j, k in enumerate(range(nd.eavesdroppers.start, nd.eavesdroppers.stop)):
         he, pe = nd.h[k, 0], nd.phi[k, 0]
         cons.append(q(he, B + A) + xi <= t * (q(he, A) + xi))
-        if sensing_security:
+        if caps:
             cons.append(q(pe, B + A) / (sc.gamma_e_all[j] * nd.d[k, 0] ** 2) <= xi)
     return references.solve(cp.Problem(cp.Maximize(q(hu, B) + 1.0), cons))
 
@@ -81,7 +81,7 @@ def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool, mult
     reference."""
     sc = Scenario(antennas=antennas, **(MULTI if multi else {}))
     pts = _points(sc, 3, antennas)
-    data = gp.position_data(sc, pts, sensing_security=sensing)
+    data = gp.position_data(sc, pts, caps=sensing)
     keep = np.flatnonzero(gp.max_target_ratio(data) > 1.001)
     assert len(keep) >= 2
     for k in keep[:2]:
@@ -113,7 +113,7 @@ def test_a_singular_row_leaves_the_batch_instead_of_stopping_it() -> None:
 def test_dual_bound_is_valid_for_any_dual_point() -> None:
     """The certificate holds for a perturbed (infeasible) dual point too."""
     sc = Scenario()
-    d = gp.position_data(sc, _points(sc, 4, 3), sensing_security=True)
+    d = gp.position_data(sc, _points(sc, 4, 3), caps=True)
     t = 1.0 + 0.5 * (d.t_max() - 1.0)
     prob, tr, xm = gp.f_problem(d, t, margin=0.0)
     res = ipm.solve_batch(prob)
@@ -156,7 +156,7 @@ def test_tail_cut_keeps_every_dual_bound_valid(monkeypatch: pytest.MonkeyPatch) 
     ch = cells.chosen_eavesdropper(sc, centre, half, 0)
     c0, kappa = cells.aligned_transport(*cells.cosine_range(sc.antennas, ch.diff_lo,
                                                             ch.diff_hi))
-    d = cells.relaxed_data(sc, du_min, ch, c0, kappa, sensing_security=True)
+    d = cells.relaxed_data(sc, du_min, ch, c0, kappa, caps=True)
     assert not np.iscomplexobj(d.u) and not np.iscomplexobj(d.e)
     t = 1.0 + 0.3 * (d.t_max() - 1.0)
     full = gp.solve_f(d, t, margin=0.0)
@@ -215,7 +215,7 @@ def _check_cell_dp(sc: Scenario, cs: cells.CellSet, alive: np.ndarray | None) ->
 
 def test_left_extension_bounds_f_below_b() -> None:
     sc = Scenario()
-    d = gp.position_data(sc, _points(sc, 3, 5), sensing_security=True)
+    d = gp.position_data(sc, _points(sc, 3, 5), caps=True)
     b = 1.0 + 0.7 * (d.t_max() - 1.0)
     res = gp.solve_f(d, b, margin=0.0)
     for frac in (0.99, 0.9, 0.6):
@@ -233,7 +233,7 @@ def test_left_extension_is_a_dual_point_of_f_at_t(sensing: bool) -> None:
     its rigorous bound (`ipm.dual_bound` of the SDP at t) is no larger than the extension.
     A delta beyond the cone term's (the A~ block's slack must stay PSD) breaks this."""
     sc = Scenario()
-    d = gp.position_data(sc, _points(sc, 12, 7), sensing_security=sensing)
+    d = gp.position_data(sc, _points(sc, 12, 7), caps=sensing)
     b = 1.0 + 0.5 * (d.t_max() - 1.0)
     prob, tr, xm = gp.f_problem(d, b, margin=0.0)
     y = ipm.solve_batch(prob).y
@@ -287,7 +287,7 @@ def test_bracket_contains_brute_force_optimum(sensing: bool) -> None:
     """The certified bracket contains max over a fine t grid of log2(f(t)/t) (cvxpy)."""
     sc = Scenario()
     rho = _points(sc, 2, 11 + sensing)
-    data = gp.position_data(sc, rho, sensing_security=sensing)
+    data = gp.position_data(sc, rho, caps=sensing)
     opt = gp.certified_optimum(data, rel_tol=1e-4, abs_tol=1e-5, margin=0.0, max_rounds=30)
     for k in range(2):
         tmax = data.take(np.array([k])).t_max()[0]
@@ -303,7 +303,7 @@ def test_bracket_contains_brute_force_optimum(sensing: bool) -> None:
 def test_certified_optimum_beats_sdr_sca_from_several_starts(seed: int) -> None:
     sc = random_scenario(3, seed).replace(slots=4)
     rho = _points(sc, 4, seed)
-    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-4)
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-4)
     v = verify(sc, np.vstack([sc.start_m, rho[1:3], sc.end_m]), b, A)
     del v
     rates = model.secrecy_rate(sc, rho, b, A)
@@ -329,7 +329,7 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
                                                         seed: int) -> None:
     sc = Scenario()
     centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m)) + [cx, cy]
-    ub, _ = cells.cell_bounds(sc, centre[None], np.array([half]), sensing_security=True,
+    ub, _ = cells.cell_bounds(sc, centre[None], np.array([half]), caps=True,
                               rel_tol=5e-3)
     rng = np.random.default_rng(seed)
     pts = centre + rng.uniform(-half, half, size=(6, 2))
@@ -353,7 +353,7 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
     # and the cell value is at least F* sampled densely inside the cell
     dense = centre + np.stack(np.meshgrid(np.linspace(-half, half, 4),
                                           np.linspace(-half, half, 4)), -1).reshape(-1, 2)
-    opt = gp.certified_optimum(gp.position_data(sc, dense, sensing_security=True),
+    opt = gp.certified_optimum(gp.position_data(sc, dense, caps=True),
                                rel_tol=1e-3, abs_tol=1e-3)
     feas = opt.feasible
     if ub[0] > -np.inf:
@@ -433,11 +433,11 @@ def test_cell_bounds_hold_on_random_scenarios_and_the_equidistance_line(antennas
     centre = np.vstack([mid + rng.uniform(-100, 100, (4, 2)),
                         0.5 * (u + e) + np.outer(rng.uniform(-80, 80, 4), along)])
     half = rng.choice([0.25, 1.5, 6.25], len(centre))
-    ub, _ = cells.cell_bounds(sc, centre, half, sensing_security=sensing, rel_tol=1e-3)
+    ub, _ = cells.cell_bounds(sc, centre, half, caps=sensing, rel_tol=1e-3)
     g = np.linspace(-1.0, 1.0, 3)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     pts = (centre[:, None] + offs[None] * half[:, None, None]).reshape(-1, 2)
-    opt = gp.certified_optimum(gp.position_data(sc, pts, sensing_security=sensing),
+    opt = gp.certified_optimum(gp.position_data(sc, pts, caps=sensing),
                                rel_tol=1e-4, abs_tol=1e-4)
     lo = np.where(np.isfinite(opt.lower), opt.lower, -np.inf).reshape(len(centre), -1)
     assert np.all(lo <= ub[:, None] + 1e-9)
@@ -451,11 +451,11 @@ def test_cell_bounds_are_close_to_the_sampled_optimum_along_the_best_path() -> N
     sc = Scenario()
     pts = np.array([[240.6, 421.9], [210.9, 467.2], [199.2, 510.2], [241.8, 576.2]])
     half = np.full(len(pts), 0.5)
-    ub, _ = cells.cell_bounds(sc, pts, half, sensing_security=True, rel_tol=1e-3)
+    ub, _ = cells.cell_bounds(sc, pts, half, caps=True, rel_tol=1e-3)
     g = np.linspace(-0.5, 0.5, 5)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     dense = (pts[:, None] + offs[None]).reshape(-1, 2)
-    opt = gp.certified_optimum(gp.position_data(sc, dense, sensing_security=True),
+    opt = gp.certified_optimum(gp.position_data(sc, dense, caps=True),
                                rel_tol=1e-4, abs_tol=1e-4)
     sup = opt.upper.reshape(len(pts), -1).max(axis=1)
     assert np.all(ub >= sup - 1e-9)
@@ -526,10 +526,10 @@ def test_global_matches_brute_force_on_three_slots() -> None:
     pts = np.vstack([pts, arc_a * (1 - 1e-12) + 1e-12 * 410.0, arc_b])
     lens = (np.linalg.norm(pts - sc.start_m, axis=1) <= V + 1e-9) & (
         np.linalg.norm(pts - sc.end_m, axis=1) <= V + 1e-9)
-    opt = gp.certified_optimum(gp.position_data(sc, pts[lens], sensing_security=True),
+    opt = gp.certified_optimum(gp.position_data(sc, pts[lens], caps=True),
                                rel_tol=1e-4, abs_tol=1e-5)
     ends = gp.certified_optimum(gp.position_data(sc, np.array([sc.start_m, sc.end_m]),
-                                                 sensing_security=True), rel_tol=1e-4)
+                                                 caps=True), rel_tol=1e-4)
     brute = (np.max(opt.lower) + ends.lower.sum()) / 3.0
     assert res.objective >= brute - 1e-4          # at least the best sampled point
     assert res.objective <= brute + 2e-3          # and the dense samples come within 2e-3
@@ -605,7 +605,7 @@ def test_bounds_hold_for_designs_the_verifier_accepts() -> None:
     below the reported per-slot bound: the bound is of the relaxed problem."""
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
     rho = model.straight_trajectory(sc)
-    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(up >= lo)
     # scaling the design by (1 + 1e-6) keeps it within the verifier's tolerance
@@ -653,7 +653,7 @@ def test_interval_bound_holds_with_several_eavesdropper_rows() -> None:
     """interval_upper (the concave-chord bound from the dual point of f(b)) is at least
     log2(f(t)/t) on a dense t grid of [a, b], with two eavesdroppers and a sampled disk."""
     sc = Scenario(**DISKS)
-    d = gp.position_data(sc, _points(sc, 3, 21), sensing_security=True)
+    d = gp.position_data(sc, _points(sc, 3, 21), caps=True)
     assert d.rows == 1 + GLOBAL_DISK_SAMPLES     # the exact eavesdropper, the disk's samples
     b = 1.0 + 0.6 * (d.t_max() - 1.0)
     a = 1.0 + 0.4 * (d.t_max() - 1.0)
@@ -675,7 +675,7 @@ def test_sampled_disk_relaxation_bounds_the_robust_value() -> None:
 
     sc = Scenario(**DISKS)
     rho = _points(sc, 4, 22)
-    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(np.isfinite(lo))
     mg = model.margins(sc, rho, b, A)
@@ -698,7 +698,7 @@ def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
     rng = np.random.default_rng(4)
     centre = _points(sc, 6, 23)
     half = np.array([0.5, 2.0, 6.0, 0.5, 2.0, 6.0])
-    ub, _ = cells.cell_bounds(sc, centre, half, sensing_security=True, rel_tol=5e-3)
+    ub, _ = cells.cell_bounds(sc, centre, half, caps=True, rel_tol=5e-3)
     # the disk's eavesdropper alone already bounds: the minimum over eavesdroppers is kept
     for c in range(len(centre)):
         pts = centre[c] + rng.uniform(-half[c], half[c], size=(8, 2))
@@ -708,7 +708,7 @@ def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
     g = np.linspace(-1.0, 1.0, 3)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     grid = (centre[:, None, :] + offs[None] * half[:, None, None]).reshape(-1, 2)
-    _, _, lo, _, _ = per_slot_optimum(sc, grid, sensing_security=True, rel_tol=1e-2)
+    _, _, lo, _, _ = per_slot_optimum(sc, grid, caps=True, rel_tol=1e-2)
     assert np.all(lo.reshape(len(centre), -1) <= ub[:, None] + 1e-9)
 
 
@@ -783,7 +783,7 @@ def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
                      duration_s=2 * sc0.duration_s / (sc0.slots - 1))
     rho = model.straight_trajectory(sc)
     assert gm._meeting_caps(sc, rho)[1, 0, 0]            # the premise: floor meets cap
-    b, A, lower, _, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=5e-4)
+    b, A, lower, _, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(gm._slot_ok(sc, rho, b, A, True))
     r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
     assert r.verified and r.objective > 0.0
@@ -800,7 +800,7 @@ def test_a_floor_met_only_at_equality_by_a_known_eavesdropper_gets_a_design() ->
     pts = 0.5 * (t + e) + np.array([[-30.0], [25.0]]) * np.array([-u[1], u[0]])
     nd = nodes.nodes(sc, pts)
     np.testing.assert_allclose(nd.d[nd.targets], nd.d[nd.eavesdroppers], rtol=1e-14)
-    b, A, lower, _, _ = per_slot_optimum(sc, pts, sensing_security=True, rel_tol=5e-4)
+    b, A, lower, _, _ = per_slot_optimum(sc, pts, caps=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(lower > 0.0)
     assert np.all(gm._slot_ok(sc, pts, b, A, True))
     np.testing.assert_allclose(lower, model.secrecy_rate(sc, pts, b, A), rtol=1e-9)
@@ -815,7 +815,7 @@ def test_stationary_row_is_the_derivative_of_the_scaled_cap(random_psd) -> None:
     pts = _points(sc, 3, 4)
     D, M = sc.altitude_m, sc.antennas
     d = rng.uniform(205.0, 215.0, size=(3, 2))
-    data = gp.position_data(sc, pts, sensing_security=True, stationary=d)
+    data = gp.position_data(sc, pts, caps=True, stationary=d)
     Q, H = data.basis, data.stationary                            # (K, M, r), (K, S, r, r)
     X = random_psd(rng, (5, 3), Q.shape[-1])                      # (5 designs, K, r, r)
     E = np.einsum("kmr,jkrs,kns->jkmn", Q, X, Q.conj())

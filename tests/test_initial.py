@@ -14,28 +14,29 @@ import scipy.linalg
 
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.planning import initial
 from nlp_isac.steps import closed_forms
 
 
-def sdp_max_target_gain(sc: Scenario, lk: designs.Links, n: int, sensing_security: bool) -> float:
+def sdp_max_target_gain(sc: Scenario, lk: designs.Links, n: int, caps: bool) -> float:
     """max Phi_t^H E Phi_t over E >= 0, tr E <= P (and Phi_e^H E Phi_e <= cap) by an SDP, W:
     E = P X with every constraint scaled to O(1), solved accurately (`references.solve`)."""
     M, P = sc.antennas, sc.p_max_w
     X = cp.Variable((M, M), hermitian=True)
     pt, pe = lk.phi_t[n], lk.phi_e[n]
     cons = [X >> 0, cp.real(cp.trace(X)) <= 1.0]
-    if sensing_security:
+    if caps:
         cap = float(nodes.eavesdropper_threshold_w(sc, lk.d_e)[n])
         cons.append(cp.real(pe.conj() @ X @ pe) * (P / cap) <= 1.0)
     return P * references.solve(cp.Problem(cp.Maximize(cp.real(pt.conj() @ X @ pt)), cons))
 
 
 # --------------------------------------------------------------------------- closed forms
-@pytest.mark.parametrize("sensing_security", [True, False])
-def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
+@pytest.mark.parametrize("caps", [True, False])
+def test_max_target_gain_matches_an_sdp(caps: bool) -> None:
     """The closed form (exact up to round-off) against an accurate SDP: to the reference's
     accuracy, `references.RTOL`. (Clarabel at its defaults returned optimal_inaccurate at
     point 2, its cap violated by 1.3e-5 relative and its value 2.2e-6 above the closed form;
@@ -45,10 +46,10 @@ def test_max_target_gain_matches_an_sdp(sensing_security: bool) -> None:
     pts = np.column_stack([rng.uniform(150, 450, 6), rng.uniform(350, 650, 6)])
     lk = designs.links(sc, pts)
     closed = closed_forms.max_target_gain_w(sc, nodes.nodes(sc, pts),
-                                            sensing_security=sensing_security)[0]
-    sdp = [sdp_max_target_gain(sc, lk, n, sensing_security) for n in range(len(pts))]
+                                            caps=caps)[0]
+    sdp = [sdp_max_target_gain(sc, lk, n, caps) for n in range(len(pts))]
     np.testing.assert_allclose(closed, sdp, rtol=references.RTOL)
-    if sensing_security:   # the cap binds somewhere: the gain is below M P there
+    if caps:   # the cap binds somewhere: the gain is below M P there
         assert np.any(closed < sc.antennas * sc.p_max_w * (1 - 1e-3))
     else:
         np.testing.assert_allclose(closed, sc.antennas * sc.p_max_w)
@@ -59,7 +60,7 @@ def test_secrecy_beam_is_the_generalized_eigenvector() -> None:
     sc = Scenario(antennas=4, gamma_e=1e-3)   # cap far away: the beam keeps full power
     pts = np.column_stack([rng.uniform(200, 400, 5), rng.uniform(400, 600, 5)])
     lk = designs.links(sc, pts)
-    b = closed_forms.secrecy_beam(sc, nodes.nodes(sc, pts), sensing_security=True)
+    b = closed_forms.secrecy_beam(sc, nodes.nodes(sc, pts), caps=True)
     np.testing.assert_allclose(np.linalg.norm(b, axis=1) ** 2, sc.p_max_w, rtol=1e-12)
     eye = np.eye(sc.antennas)
 
@@ -83,7 +84,7 @@ def test_secrecy_beam_and_mrt_beam_respect_the_cap() -> None:
     rho = model.straight_trajectory(sc)
     lk = designs.links(sc, rho)
     cap = nodes.eavesdropper_threshold_w(sc, lk.d_e)
-    for b in (closed_forms.secrecy_beam(sc, nodes.nodes(sc, rho), sensing_security=True),
+    for b in (closed_forms.secrecy_beam(sc, nodes.nodes(sc, rho), caps=True),
               closed_forms.mrt_beam(sc, rho)):
         assert np.all(kernels.beam_gain(lk.phi_e, b) <= cap)
         assert np.all(np.sum(abs(b) ** 2, axis=1) <= sc.p_max_w * (1 + 1e-12))
@@ -225,25 +226,23 @@ def test_grid_is_anchored_at_the_start_and_covers_the_reach() -> None:
 # --------------------------------------------------------------------------- input checks
 def test_check_thresholds_accepts_the_paper_scenario_and_caches_the_path() -> None:
     sc = paper_scenario()
-    for ss in (True, False):
-        initial.check_thresholds(sc, sensing_security=ss)
-        initial.check_thresholds(sc, sensing_security=ss, fixed_trajectory=True)
-    initial.check_thresholds(sc, sensing_security=True, beam="mrt")
-    cands = initial.initial_candidates(sc, sensing_security=True)
+    for spec in SCHEMES.values():
+        initial.check_thresholds(sc, spec=spec)
+    cands = initial.initial_candidates(sc, spec=SCHEMES["proposed"])
     assert set(cands) == {"dp", "straight"}
     cands["dp"][3] = 0.0                  # a caller's change does not reach the cache
-    again = initial.initial_candidates(sc, sensing_security=True)
+    again = initial.initial_candidates(sc, spec=SCHEMES["proposed"])
     assert not np.array_equal(again["dp"][3], [0.0, 0.0])
-    ok, gain, need = initial.slot_feasibility(sc, again["dp"], sensing_security=True)
+    ok, gain, need = initial.slot_feasibility(sc, again["dp"], caps=True)
     assert ok.all() and np.all(gain >= need)
 
 
 def test_straight_candidate_left_out_when_the_straight_line_fails() -> None:
     sc = Scenario(gamma_t=1.2e-6)           # straight flight infeasible (test_scenario.py)
-    cands = initial.initial_candidates(sc, sensing_security=True)
+    cands = initial.initial_candidates(sc, spec=SCHEMES["proposed"])
     assert set(cands) == {"dp"}
     with pytest.raises(ScenarioError):
-        initial.check_thresholds(sc, sensing_security=True, fixed_trajectory=True)
+        initial.check_thresholds(sc, spec=SCHEMES["straight_flight"])
 
 
 def test_straight_candidate_left_out_when_it_crosses_a_knife_edge_band() -> None:
@@ -257,10 +256,11 @@ def test_straight_candidate_left_out_when_it_crosses_a_knife_edge_band() -> None
     sc = paper_scenario().replace(eavesdropper_error_m=5.0)
     straight = model.straight_trajectory(sc)
     assert np.any(uncertainty.knife_edge(sc, straight))
-    assert initial.slot_feasibility(sc, straight, sensing_security=True)[0].all()
-    assert set(initial.initial_candidates(sc, sensing_security=True)) == {"dp"}
+    assert initial.slot_feasibility(sc, straight, caps=True)[0].all()
+    assert set(initial.initial_candidates(sc, spec=SCHEMES["proposed"])) == {"dp"}
     # without the caps (13d) there is no knife edge
-    assert set(initial.initial_candidates(sc, sensing_security=False)) == {"dp", "straight"}
+    nss = SCHEMES["no_sensing_security"]
+    assert set(initial.initial_candidates(sc, spec=nss)) == {"dp", "straight"}
 
 
 def test_disk_dp_rounds_check_each_position_once(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -308,7 +308,7 @@ def test_budget_start_keeps_off_the_knife_edge_band_within_the_budget() -> None:
     assert energy.flight_energy_j(sc, plain) > sc.energy_budget_j
     pulled = energy.within_budget(sc, plain)
     assert np.any(uncertainty.knife_edge(sc, pulled[1:-1]))
-    cands = initial.initial_candidates(sc, sensing_security=True)
+    cands = initial.initial_candidates(sc, spec=SCHEMES["proposed"])
     rho = cands["dp (energy-weighted)"]
     assert energy.flight_energy_j(sc, rho) <= sc.energy_budget_j
     assert np.all(np.linalg.norm(np.diff(rho, axis=0), axis=1) <= sc.v_step_m * (1 + 1e-9))
@@ -329,7 +329,7 @@ def test_dp_leg_cost_trades_proxy_value_for_energy() -> None:
     sc = paper_scenario()
 
     def value(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return initial.proxy_value(sc, p, sensing_security=True, beam="optimized")
+        return initial.proxy_value(sc, p, caps=True, beam="optimized")
 
     def cost(lam: float):
         return lambda L: lam * sc.slot_s * energy.propulsion_power_w(sc, L / sc.slot_s)
@@ -351,7 +351,7 @@ def test_dp_leg_cost_trades_proxy_value_for_energy() -> None:
 def test_infeasible_end_point_is_named() -> None:
     sc = Scenario(gamma_t=1e-3)             # 40 W floor > M P = 4 W everywhere
     with pytest.raises(ScenarioError) as info:
-        initial.check_thresholds(sc, sensing_security=False)
+        initial.check_thresholds(sc, spec=SCHEMES["no_sensing_security"])
     assert info.value.field == "gamma_t"
     assert "slot 1" in str(info.value) and "below the floor" in str(info.value)
 
@@ -365,7 +365,7 @@ def test_below_the_floor_message_has_enough_digits_to_be_true() -> None:
     d2 = float(lk.d_t[0]) ** 2
     bad = Scenario(gamma_t=sc.antennas * sc.p_max_w / d2 * (1 + 1e-7) / (1 + 1e-6) * (1 + 2e-6))
     with pytest.raises(ScenarioError) as info:
-        initial.check_fixed_trajectory(bad, rho, sensing_security=False)
+        initial.check_fixed_trajectory(bad, rho, caps=False)
     text = str(info.value)
     import re
     gain, floor = (float(x) for x in re.findall(r"gain ([0-9.e+-]+) W is below the floor "

@@ -40,7 +40,7 @@ def random_point(rng: np.random.Generator, sc: Scenario
 
 def solver_for(sc: Scenario, scheme: str, parameterization: str = "full") -> jn.JointSolver:
     spec = SCHEMES[scheme]
-    return jn.joint_solver(sc.antennas, sc.slots, sensing_security=spec.sensing_security,
+    return jn.joint_solver(sc.antennas, sc.slots, caps=spec.sensing_security,
                            fixed_trajectory=spec.fixed_trajectory,
                            parameterization=parameterization)
 
@@ -100,7 +100,7 @@ def test_nlp_agrees_with_numpy_model(scheme: str) -> None:
         np.testing.assert_allclose(g[rows["speed"]], 1.0 - (1.0 - mg.speed) ** 2, rtol=1e-10,
                                    atol=1e-12)
     assert js.layout.g.size == len(g)
-    assert rows == jn.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
+    assert rows == jn.constraint_rows(sc.slots, caps=spec.sensing_security,
                                       fixed_trajectory=spec.fixed_trajectory)
 
 
@@ -129,14 +129,12 @@ def test_from_ao_design_verified_and_no_worse(scheme: str) -> None:
     sc, ao = small()
     spec = SCHEMES[scheme]
     r = ao[scheme]
-    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s,
-                             sensing_security=spec.sensing_security,
-                             fixed_trajectory=spec.fixed_trajectory)
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=spec)
     assert out.status is Status.CONVERGED and out.return_status == "Solve_Succeeded"
     assert out.verified and out.start_verified
     assert out.objective >= r.objective - 1e-12
     assert out.start_objective == pytest.approx(r.objective, rel=1e-12)
-    v = verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=spec.sensing_security)
+    v = verify(sc, out.trajectory_m, out.b, out.A_s, caps=spec.sensing_security)
     assert v.ok, v.reasons
     assert out.objective == v.avg_secrecy_rate_bps_hz
     assert out.iterations > 0 and out.ipopt_time_s > 0.0
@@ -152,9 +150,9 @@ def test_from_ao_design_verified_and_no_worse(scheme: str) -> None:
 def test_multipliers_speed_up_a_repeated_solve() -> None:
     sc, ao = small()
     r = ao["proposed"]
-    first = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
-    cold = jn.solve_joint_nlp(sc, first.trajectory_m, first.b, first.A_s, sensing_security=True)
-    warm = jn.solve_joint_nlp(sc, first.trajectory_m, first.b, first.A_s, sensing_security=True,
+    first = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"])
+    cold = jn.solve_joint_nlp(sc, first.trajectory_m, first.b, first.A_s, spec=SCHEMES["proposed"])
+    warm = jn.solve_joint_nlp(sc, first.trajectory_m, first.b, first.A_s, spec=SCHEMES["proposed"],
                               lam_g0=first.lam_g)
     assert warm.status is Status.CONVERGED and warm.verified
     assert warm.objective == pytest.approx(first.objective, abs=1e-6)
@@ -164,7 +162,7 @@ def test_multipliers_speed_up_a_repeated_solve() -> None:
 def test_iteration_limit_keeps_the_verified_start() -> None:
     sc, ao = small()
     r = ao["proposed"]
-    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"],
                              options=JointOptions(max_iter=1))
     assert out.status is Status.ITERATION_LIMIT
     assert out.return_status == "Maximum_Iterations_Exceeded" and out.iterations == 1
@@ -182,7 +180,7 @@ def test_stall_stop_fires_only_in_the_last_barrier_stage() -> None:
     r = ao["proposed"]
 
     def solve(**options: float) -> jn.JointNlpResult:
-        return jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+        return jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"],
                                   options=JointOptions(parameterization="subspace", **options))
 
     ref = solve(stall_iterations=0)
@@ -201,7 +199,7 @@ def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterizatio
     r = ao["proposed"]
     p = parameters_for(sc, r.trajectory_m, parameterization)
     p[cm.PARAMETER_NAMES.index("gamma_t0")] *= 1e3
-    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"],
                              parameters=p, options=JointOptions(parameterization=parameterization))
     assert out.parameterization == parameterization
     assert out.status in (Status.INFEASIBLE, Status.SOLVER_ERROR)
@@ -217,7 +215,7 @@ def test_nan_in_evaluation_is_a_solver_error(parameterization: str) -> None:
     r = ao["proposed"]
     p = parameters_for(sc, r.trajectory_m, parameterization)
     p[cm.PARAMETER_NAMES.index("gain")] = np.nan
-    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True,
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"],
                              parameters=p, options=JointOptions(parameterization=parameterization))
     assert out.status is Status.SOLVER_ERROR
     assert out.return_status == "Invalid_Number_Detected"
@@ -230,7 +228,7 @@ def test_non_finite_start_is_not_run() -> None:
     r = ao["proposed"]
     b = r.b.copy()
     b[2, 1] = np.nan
-    out = jn.solve_joint_nlp(sc, r.trajectory_m, b, r.A_s, sensing_security=True)
+    out = jn.solve_joint_nlp(sc, r.trajectory_m, b, r.A_s, spec=SCHEMES["proposed"])
     assert out.status is Status.SOLVER_ERROR and out.iterations == 0
     assert not out.verified
 
@@ -238,14 +236,14 @@ def test_non_finite_start_is_not_run() -> None:
 def test_solver_built_once_per_shape_and_serves_other_scenarios() -> None:
     sc, ao = small()
     r = ao["proposed"]
-    jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"])
     misses = jn.build._build.cache_info().misses
     sc2 = sc.replace(user_m=(245.0, 515.0), eavesdropper_m=(355.0, 505.0), p_max_w=1.1)
-    out = jn.solve_joint_nlp(sc2, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    out = jn.solve_joint_nlp(sc2, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"])
     assert jn.build._build.cache_info().misses == misses
     assert out.build_time_s == 0.0
     assert out.verified
-    assert verify(sc2, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
+    assert verify(sc2, out.trajectory_m, out.b, out.A_s, caps=True).ok
     first = solver_for(sc, "proposed")
     assert first.build_time_s > 0.0
     assert solver_for(sc2, "proposed") is first
@@ -260,7 +258,7 @@ def test_solvers_of_one_shape_share_the_derivatives_and_solve_the_same() -> None
     sc, ao = small()
     r = ao["proposed"]
     N, M = sc.slots, sc.antennas
-    shape = dict(sensing_security=True, parameterization="full")
+    shape = dict(caps=True, parameterization="full")
     jn.build._build.cache_clear()
     jn.build._graph.cache_clear()
     first = jn.joint_solver(M, N, ipopt_options={"max_iter": 61}, **shape)
@@ -281,9 +279,9 @@ def test_solvers_of_one_shape_share_the_derivatives_and_solve_the_same() -> None
 
 def test_cold_start_converges_to_a_verified_design() -> None:
     sc = Scenario(slots=6)
-    rho, b, A = jn.cold_start(sc, sensing_security=False)
+    rho, b, A = jn.cold_start(sc, spec=SCHEMES["no_sensing_security"])
     np.testing.assert_array_equal(rho, model.straight_trajectory(sc))
-    out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=False,
+    out = jn.solve_joint_nlp(sc, rho, b, A, spec=SCHEMES["no_sensing_security"],
                              options=JointOptions(warm=False))
     assert out.status is Status.CONVERGED and out.verified and out.from_ipopt
     assert out.objective > 0.5
@@ -293,6 +291,6 @@ def test_shape_errors() -> None:
     sc, ao = small()
     r = ao["proposed"]
     with pytest.raises(ValueError):
-        jn.solve_joint_nlp(sc, r.trajectory_m[:-1], r.b, r.A_s, sensing_security=True)
+        jn.solve_joint_nlp(sc, r.trajectory_m[:-1], r.b, r.A_s, spec=SCHEMES["proposed"])
     with pytest.raises(ValueError):
-        jn.joint_solver(4, 2, sensing_security=True)
+        jn.joint_solver(4, 2, caps=True)

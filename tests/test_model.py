@@ -227,7 +227,7 @@ def test_margins_violations_are_negative_by_hand() -> None:
     assert any(r.startswith("endpoints") for r in v.reasons)
     # the eavesdropper cap is ignored without sensing security
     assert not verify(sc_e, rho, b, A).ok
-    assert verify(sc_e, rho, b, A, sensing_security=False).ok
+    assert verify(sc_e, rho, b, A, caps=False).ok
 
 
 def test_single_antenna_model() -> None:

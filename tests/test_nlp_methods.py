@@ -127,8 +127,8 @@ def test_cold_method_runs_from_straight_flight() -> None:
 
 
 def test_map_multipliers_by_family() -> None:
-    src = joint_nlp.constraint_rows(5, sensing_security=True)
-    dst = joint_nlp.constraint_rows(5, sensing_security=False)
+    src = joint_nlp.constraint_rows(5, caps=True)
+    dst = joint_nlp.constraint_rows(5, caps=False)
     lam = np.arange(src.size, dtype=float)
     stats = {"lam_g": lam.tolist(),
              "lam_g_rows": {k: [v.start, v.stop] for k, v in src.items()}}
@@ -169,7 +169,7 @@ def test_compare_command(tmp_path: Path, capsys: pytest.CaptureFixture[str], job
     for (scheme, method), r in stored.items():
         assert r.verified
         spec = SCHEMES[scheme]
-        assert verify(sc, r.trajectory_m, r.b, r.A_s, sensing_security=spec.sensing_security).ok
+        assert verify(sc, r.trajectory_m, r.b, r.A_s, caps=spec.sensing_security).ok
         if method == "joint_nlp_from_ao":
             assert r.stats["ao_reused"] is True      # the AO of the same run was reused
             assert r.objective >= stored[(scheme, "ao")].objective - 1e-12

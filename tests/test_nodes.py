@@ -133,7 +133,7 @@ def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> N
         sdr.rows.d, nodes.eavesdropper_rows(sc, rho, SDR_DISK_SAMPLES,
                                             beamforming.EXCHANGE_ROWS).d)
     # the global method: |e_r|^2 = P_max |h_r|^2 = P_max M g^2 / d_r^2 at every row
-    data = position.position_data(sc, rho, sensing_security=True, disk_samples=3)
+    data = position.position_data(sc, rho, caps=True, disk_samples=3)
     e2 = np.sum(np.abs(data.e) ** 2, axis=2)                          # (K, R)
     d_back = np.sqrt(sc.p_max_w * sc.antennas * sc.beta0 / sc.noise_w / e2)
     np.testing.assert_allclose(d_back.T, nodes.eavesdropper_rows(sc, rho, 3).d, rtol=1e-12)

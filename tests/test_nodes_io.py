@@ -65,7 +65,7 @@ def design(sc: Scenario = SC, scheme: str = "proposed", bulge_m: float = 20.0) -
     b, A = safe_design(sc, rho)
     r = finalize(sc, Result(scheme, "joint_nlp", Status.CONVERGED, rho, b, A, np.zeros(1),
                             {"solve_time_s": 0.1, "iterations": 1, "solver": "test"}),
-                 sensing_security=scheme != "no_sensing_security")
+                 spec=SCHEMES[scheme])
     assert r.verified, r.message
     return r
 

@@ -15,6 +15,7 @@ from nlp_isac.core.constants import NLP_DISK_SAMPLES
 from nlp_isac.core.options import BeamformingOptions, JointOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import api
 from nlp_isac.methods import joint as jn
 from nlp_isac.model import energy, kernels, nodes, subspace, uncertainty
@@ -180,15 +181,15 @@ def test_joint_nlp_two_targets_two_eavesdroppers() -> None:
     """From the cold start: a verified design meeting both floors and both caps; the
     subspace form (5 steering vectors, rank <= M = 4) started there keeps its value."""
     sc = two_and_two()
-    rho, b, A = jn.cold_start(sc, sensing_security=True)
-    out = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True,
+    rho, b, A = jn.cold_start(sc, spec=SCHEMES["proposed"])
+    out = jn.solve_joint_nlp(sc, rho, b, A, spec=SCHEMES["proposed"],
                              options=JointOptions(parameterization="full", warm=False))
     assert out.verified and out.from_ipopt, out.message
     mg = model.margins(sc, out.trajectory_m, out.b, out.A_s)
     assert mg.target.shape == (2, sc.slots) and mg.eavesdropper.shape == (2, sc.slots)
     assert mg.target.min() >= -1e-6 and mg.eavesdropper.min() >= -1e-6
     assert out.constraint_rows["worst"].stop - out.constraint_rows["worst"].start == 2 * sc.slots
-    sub = jn.solve_joint_nlp(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True,
+    sub = jn.solve_joint_nlp(sc, out.trajectory_m, out.b, out.A_s, spec=SCHEMES["proposed"],
                              options=JointOptions(parameterization="subspace"))
     assert sub.verified and sub.parameterization == "subspace"
     assert sub.objective == pytest.approx(out.objective, abs=1e-6)
@@ -201,10 +202,10 @@ def test_error_disks_exchange_until_the_dense_check_passes() -> None:
     eavesdroppers' optimum from the same start."""
     sc = two_and_two(error_m=(5.0, 10.0))
     exact = two_and_two()
-    rho, b, A = jn.cold_start(sc, sensing_security=True)
-    ref = jn.solve_joint_nlp(exact, rho, b, A, sensing_security=True,
+    rho, b, A = jn.cold_start(sc, spec=SCHEMES["proposed"])
+    ref = jn.solve_joint_nlp(exact, rho, b, A, spec=SCHEMES["proposed"],
                              options=JointOptions(warm=False))
-    out = jn.solve_joint_nlp(sc, ref.trajectory_m, ref.b, ref.A_s, sensing_security=True)
+    out = jn.solve_joint_nlp(sc, ref.trajectory_m, ref.b, ref.A_s, spec=SCHEMES["proposed"])
     assert out.verified, out.message
     assert dense_ok(sc, out)
     assert out.samples is not None and out.samples.shape == (2, sc.slots, NLP_DISK_SAMPLES)
@@ -217,15 +218,15 @@ def test_energy_budget_is_met_and_binds() -> None:
     """A budget between the least flight energy and the unconstrained design's energy: the
     joint NLP meets it (exact energy model) and loses secrecy to it."""
     sc = two_and_two()
-    rho, b, A = jn.cold_start(sc, sensing_security=True)
-    free = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True,
+    rho, b, A = jn.cold_start(sc, spec=SCHEMES["proposed"])
+    free = jn.solve_joint_nlp(sc, rho, b, A, spec=SCHEMES["proposed"],
                               options=JointOptions(warm=False))
     e_free = energy.flight_energy_j(sc, free.trajectory_m)
     e_min = energy.min_flight_energy_j(sc)
     assert e_free > e_min * 1.01
     budget = e_min + 0.3 * (e_free - e_min)
     tight = sc.replace(energy_budget_j=budget)
-    out = jn.solve_joint_nlp(tight, free.trajectory_m, free.b, free.A_s, sensing_security=True)
+    out = jn.solve_joint_nlp(tight, free.trajectory_m, free.b, free.A_s, spec=SCHEMES["proposed"])
     assert out.verified, out.message
     assert energy.flight_energy_j(tight, out.trajectory_m) <= budget
     assert out.objective < free.objective
@@ -237,14 +238,14 @@ def test_trajectory_step_with_nodes_disks_and_budget() -> None:
     budget, beams fixed at a robust design: the returned trajectory meets every constraint
     (rigorous disks, exact energy) and is no worse than the start."""
     sc0 = two_and_two(error_m=(4.0, 6.0))
-    rho, b, A = jn.cold_start(sc0, sensing_security=True)
-    des = jn.solve_joint_nlp(sc0, rho, b, A, sensing_security=True,
+    rho, b, A = jn.cold_start(sc0, spec=SCHEMES["proposed"])
+    des = jn.solve_joint_nlp(sc0, rho, b, A, spec=SCHEMES["proposed"],
                              options=JointOptions(warm=False))
     assert des.verified
     sc = sc0.replace(energy_budget_j=1.01 * energy.flight_energy_j(sc0, des.trajectory_m))
     out = optimize_trajectory_ipopt(sc, des.trajectory_m, des.b, des.A_s,
-                                    sensing_security=True)
-    v = verify(sc, out.trajectory_m, des.b, des.A_s, sensing_security=True)
+                                    spec=SCHEMES["proposed"])
+    v = verify(sc, out.trajectory_m, des.b, des.A_s, caps=True)
     assert v.ok, v.reasons
     assert out.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
     assert out.objective >= out.history[0]
@@ -257,8 +258,8 @@ def test_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
     sc = Scenario(slots=8)
     twin = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m), gamma_e=1e-6)
     r = api.solve(sc, "proposed", "ao")
-    one = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True)
-    two = jn.solve_joint_nlp(twin, r.trajectory_m, r.b, r.A_s, sensing_security=True)
+    one = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"])
+    two = jn.solve_joint_nlp(twin, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"])
     assert one.verified and two.verified and two.from_ipopt
     assert two.objective == pytest.approx(one.objective, abs=1e-7)
 
@@ -269,12 +270,12 @@ def test_trust_region_step_with_two_targets_and_two_eavesdroppers() -> None:
     from nlp_isac.steps.trajectory_sca import optimize_trajectory_sca
 
     sc = two_and_two()
-    rho, b, A = jn.cold_start(sc, sensing_security=True)
+    rho, b, A = jn.cold_start(sc, spec=SCHEMES["proposed"])
     # beams for the straight line: the joint NLP with the trajectory fixed
-    des = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, fixed_trajectory=True,
+    des = jn.solve_joint_nlp(sc, rho, b, A, spec=SCHEMES["straight_flight"],
                              options=JointOptions(warm=False))
     assert des.verified
-    out = optimize_trajectory_sca(sc, rho, des.b, des.A_s, sensing_security=True)
+    out = optimize_trajectory_sca(sc, rho, des.b, des.A_s, spec=SCHEMES["proposed"])
     assert verify(sc, out.trajectory_m, des.b, des.A_s).ok
     assert out.objective > out.history[0] + 1e-3
     assert out.objective == pytest.approx(
@@ -375,13 +376,14 @@ def test_rows_met_by_less_than_the_margin_keep_the_verified_start_not_its_floore
     IPOPT's x0, which carries the sensing floor (A_s + 1e-6 P_max I, M = 4 times that in
     power), so IPOPT's point overspent the power by ~4e-6 and every exchange stalled on it."""
     sc = two_and_two(error_m=4.0, slots=8)
-    rho, b, A = jn.cold_start(sc, sensing_security=True)
-    des = jn.solve_joint_nlp(sc, rho, b, A, sensing_security=True, options=JointOptions(warm=False))
+    rho, b, A = jn.cold_start(sc, spec=SCHEMES["proposed"])
+    des = jn.solve_joint_nlp(sc, rho, b, A, spec=SCHEMES["proposed"],
+                             options=JointOptions(warm=False))
     assert des.verified, des.message
     k = 1.0 / (1.0 - model.margins(sc, des.trajectory_m, des.b, des.A_s).power)  # (N,)
     b_full, A_full = des.b * np.sqrt(k)[:, None], des.A_s * k[:, None, None]
     assert verify(sc, des.trajectory_m, b_full, A_full).ok
-    out = jn.solve_joint_nlp(sc, des.trajectory_m, b_full, A_full, sensing_security=True)
+    out = jn.solve_joint_nlp(sc, des.trajectory_m, b_full, A_full, spec=SCHEMES["proposed"])
     assert out.ipopt_point is not None
     v = verify(sc, *out.ipopt_point)
     assert v.worst["power"] >= -1e-7, v.reasons
@@ -396,12 +398,12 @@ def test_joint_nlp_starts_from_the_first_sdr_iterate_with_several_eavesdropper_r
     from nlp_isac.methods.nlp import start_beamforming_options
 
     paper = Scenario(slots=8)
-    assert start_beamforming_options(paper, {}) == {}
-    assert start_beamforming_options(paper.replace(eavesdropper_error_m=3.0), {}) == {
-        "max_iterations": 1}
+    assert start_beamforming_options(paper, {}) == BeamformingOptions()
+    assert start_beamforming_options(paper.replace(eavesdropper_error_m=3.0), None) == (
+        BeamformingOptions(max_iterations=1))
     sc = two_and_two(error_m=4.0, slots=8)
-    given = {"beamforming": {"max_iterations": 4, "solver": "clarabel"}}
-    assert start_beamforming_options(sc, given) == given["beamforming"]
+    given = {"max_iterations": 4, "solver": "clarabel"}
+    assert start_beamforming_options(sc, given) == BeamformingOptions(**given)
     r = api.solve(sc, "proposed", "joint_nlp")
     assert r.verified, r.message
     assert r.stats["beamforming_iterations"] == 1
@@ -436,12 +438,12 @@ def test_trajectory_step_from_a_knife_edge_start_converges() -> None:
     sc = Scenario(slots=12, eavesdropper_error_m=5.0)
     rho = model.straight_trajectory(sc)
     assert np.flatnonzero(uncertainty.knife_edge(sc, rho)).tolist() == [5]
-    bf = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
+    bf = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                           options=BeamformingOptions(max_iterations=1))
     assert bf.feasible
     mg = model.margins(sc, rho, bf.b, bf.A_s)
     assert mg.target[0, 5] < 1e-7 and mg.eavesdropper[0, 5] < 1e-7   # below the margin
-    out = optimize_trajectory_ipopt(sc, rho, bf.b, bf.A_s, sensing_security=True)
+    out = optimize_trajectory_ipopt(sc, rho, bf.b, bf.A_s, spec=SCHEMES["proposed"])
     assert out.status is Status.CONVERGED and out.iterations < 100, out.message
     assert verify(sc, out.trajectory_m, bf.b, bf.A_s).ok
     assert out.objective > out.history[0] + 0.05

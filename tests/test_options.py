@@ -96,9 +96,9 @@ def test_one_ipopt_namespace_reaches_the_trajectory_step(monkeypatch: pytest.Mon
     seen: list[dict] = []
     original = trajectory_nlp.trajectory_solver
 
-    def spy(M, N, *, sensing_security, ipopt_options=None, **kw):
+    def spy(M, N, *, caps, ipopt_options=None, **kw):
         seen.append(dict(ipopt_options or {}))
-        return original(M, N, sensing_security=sensing_security, ipopt_options=ipopt_options,
+        return original(M, N, caps=caps, ipopt_options=ipopt_options,
                         **kw)
 
     monkeypatch.setattr(trajectory_nlp, "trajectory_solver", spy)

@@ -17,6 +17,7 @@ from nlp_isac.cli import app as cli
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import h5, lock, results_file
 from nlp_isac.methods import api
 from nlp_isac.methods.registry import finalize
@@ -184,7 +185,7 @@ def verified_file(tmp_path: Path) -> Path:
     rho = arc_trajectory(sc, 50.0)
     b, A = simple_beams(sc, rho)
     r = finalize(sc, Result("proposed", "ao", Status.CONVERGED, rho, b, A, np.zeros(1)),
-                 sensing_security=True)
+                 spec=SCHEMES["proposed"])
     assert r.verified
     path = tmp_path / "good.h5"
     results_file.write_results(path, sc, [r])

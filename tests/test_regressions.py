@@ -13,6 +13,7 @@ from designs import arc_trajectory, links, simple_beams
 from nlp_isac.core.options import BeamformingOptions, TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import api
 from nlp_isac.model import nodes
 from nlp_isac.model import secrecy as model
@@ -84,7 +85,7 @@ def test_failed_conic_subproblem_is_retried_with_the_other_solver(monkeypatch) -
         return real(self, solver, solver_options)
 
     monkeypatch.setattr(beamforming.SdrProblem, "solve", clarabel_fails)
-    res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
+    res = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                            options=BeamformingOptions(max_iterations=2))
     assert res.feasible, res.message
     # every slot on its own, by SCS: 6 slots at each of the 2 SCA iterations
@@ -93,7 +94,7 @@ def test_failed_conic_subproblem_is_retried_with_the_other_solver(monkeypatch) -
         in res.message
     assert verify(sc, rho, res.b, res.A_s).ok
     # and without the fallback the same step fails
-    res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
+    res = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                            options=BeamformingOptions(max_iterations=2,
                                                                       fallback=False))
     assert not res.feasible
@@ -122,7 +123,7 @@ def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str)
         return real(self, solver, solver_options)
 
     monkeypatch.setattr(beamforming.SdrProblem, "solve", fails_at_slot_3)
-    res = beamforming.optimize_beamforming(sc, rho, sensing_security=True,
+    res = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                            options=BeamformingOptions(max_iterations=2))
     assert res.feasible, res.message
     assert verify(sc, rho, res.b, res.A_s).ok
@@ -158,7 +159,7 @@ def test_trust_region_grows_after_good_steps() -> None:
     V = sc.v_step_m
     r0 = 0.01 * V
     res = trajectory.optimize_trajectory_sca(
-        sc, rho0, b, A, sensing_security=True,
+        sc, rho0, b, A, spec=SCHEMES["proposed"],
         options=TrajectoryScaOptions(initial_radius_m=r0, max_iterations=10, tolerance=0.0))
     moved = float(np.max(np.linalg.norm(res.trajectory_m - rho0, axis=1)))
     assert res.objective > res.history[0]

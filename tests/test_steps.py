@@ -10,7 +10,7 @@ import pytest
 
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES, solve_order, warm_start_for
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec, solve_order, warm_start_for
 from nlp_isac.methods.ao import alternating_optimization
 from nlp_isac.methods.api import solve_schemes
 from nlp_isac.steps import protocol as steps
@@ -36,9 +36,8 @@ def test_a_new_beamforming_step_runs_through_the_driver_unchanged(monkeypatch) -
     step = Counting()
     monkeypatch.setitem(steps.BEAMFORMING_STEPS, "counting", step)
     sc = Scenario(slots=8)
-    r = alternating_optimization(sc, sensing_security=True, fixed_trajectory=False,
-                                 beam="counting", scheme="custom",
-                                 options={"ao": {"max_outer": 2}})
+    spec = SchemeSpec("custom", True, False, "counting")
+    r = alternating_optimization(sc, spec, options={"ao": {"max_outer": 2}})
     assert step.calls >= 2
     assert r.stats["solver"].startswith("counting + trust-region-sca")
 
@@ -101,7 +100,7 @@ def test_every_beamforming_step_has_the_protocol(beam: str) -> None:
     step = steps.BEAMFORMING_STEPS[beam]
     assert isinstance(step.name, str) and isinstance(step.features, frozenset)
     assert isinstance(step.follows_trajectory, bool)
-    assert (step.acceptor(Scenario(), sensing_security=True, tol=1e-9) is None) != \
+    assert (step.acceptor(Scenario(), spec=SCHEMES["proposed"], tol=1e-9) is None) != \
         step.follows_trajectory
 
 

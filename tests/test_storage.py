@@ -15,6 +15,7 @@ import nlp_isac
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import h5, results_file
 from nlp_isac.io.h5 import atomic_h5, open_h5
 from nlp_isac.io.results_file import read_results, read_scenario, write_results
@@ -137,7 +138,7 @@ def test_round_trip_finalized_failed_result(tmp_path: Path) -> None:
                  np.zeros((N, M), complex), np.zeros((N, M, M), complex),
                  np.array([0.0, 0.1]), stats={"solve_time_s": 0.25, "iterations": 2,
                                               "solver": "ipopt"})
-    r = finalize(SC, raw, sensing_security=True)
+    r = finalize(SC, raw, spec=SCHEMES["proposed"])
     assert r.status is Status.FAILED and not r.verified  # zero power misses the target floor
     path = write_results(tmp_path / "res.h5", SC, {("proposed", "joint_nlp"): r})
     _, results = read_results(path)

@@ -141,19 +141,19 @@ def test_projection_keeps_every_form_and_does_not_raise_the_power(random_psd) ->
 
 
 def test_one_subspace_solver_serves_every_array_size() -> None:
-    a = jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="subspace")
-    b = jn.joint_solver(64, SLOTS, sensing_security=True, parameterization="subspace")
+    a = jn.joint_solver(4, SLOTS, caps=True, parameterization="subspace")
+    b = jn.joint_solver(64, SLOTS, caps=True, parameterization="subspace")
     assert a is b and a.layout.M == 3
     assert a.layout.x.size == 2 * (SLOTS - 2) + 15 * SLOTS
     with pytest.raises(ValueError, match="parameterization"):
-        jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="fancy")
+        jn.joint_solver(4, SLOTS, caps=True, parameterization="fancy")
 
 
 # --------------------------------------------------------------------------- solving
 @pytest.mark.parametrize("M", [4, 6])
 def test_subspace_and_full_optima_agree_from_the_same_start(M: int) -> None:
     sc, ao = ao_design(M)
-    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(parameterization=p))
            for p in JOINT_PARAMETERIZATIONS}
     for p, o in out.items():
@@ -189,7 +189,7 @@ def test_barrier_residue_goes_back_to_the_beam() -> None:
     V = np.stack([np.sqrt(top)[:, None] * U[:, :, -1], np.sqrt(eps) * u], axis=2)  # (N, M, 2)
     A_res = V @ np.conj(np.swapaxes(V, 1, 2))
     b_res = b * np.sqrt(1.0 - eps / np.sum(np.abs(b) ** 2, axis=1))[:, None]
-    b2, A2 = jn.barrier_residue_removed(sc, rho, b_res, V, sensing_security=True)
+    b2, A2 = jn.barrier_residue_removed(sc, rho, b_res, V, caps=True)
     before = model.secrecy_rate(sc, rho, b_res, A_res)
     after = model.secrecy_rate(sc, rho, b2, A2)
     assert np.all(after > before)
@@ -203,7 +203,7 @@ def test_barrier_residue_goes_back_to_the_beam() -> None:
     A_t = V @ np.conj(np.swapaxes(V, 1, 2))
     zeta = model.beampattern(phi.phi_t, b_res, A_t)
     tight = sc.replace(gamma_t=float(np.min(zeta / phi.d_t ** 2)))
-    b3, A3 = jn.barrier_residue_removed(tight, rho, b_res, V, sensing_security=True)
+    b3, A3 = jn.barrier_residue_removed(tight, rho, b_res, V, caps=True)
     worst = int(np.argmin(zeta / phi.d_t ** 2))
     np.testing.assert_array_equal(A3[worst], A_t[worst])
     np.testing.assert_array_equal(b3[worst], b_res[worst])
@@ -232,14 +232,13 @@ def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
     np.testing.assert_allclose(lk.phi_u, lk.phi_e, atol=1e-15)        # coinciding exactly
     assert np.all(sub.trajectory_map(sc, rho)[1] == 2)
     spec = SCHEMES[scheme]
-    r0, b0, A0 = jn.cold_start(sc, sensing_security=spec.sensing_security)
-    out = jn.solve_joint_nlp(sc, r0, b0, A0, sensing_security=spec.sensing_security,
-                             fixed_trajectory=spec.fixed_trajectory,
+    r0, b0, A0 = jn.cold_start(sc, spec=spec)
+    out = jn.solve_joint_nlp(sc, r0, b0, A0, spec=spec,
                              options=JointOptions(warm=False))
     assert np.all(np.isfinite(out.b)) and np.all(np.isfinite(out.A_s))
     assert np.isfinite(out.nlp_objective)
     assert out.verified and out.from_ipopt, out.message
-    v = verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=spec.sensing_security)
+    v = verify(sc, out.trajectory_m, out.b, out.A_s, caps=spec.sensing_security)
     assert v.ok and v.avg_secrecy_rate_bps_hz == out.objective
     if scheme == "proposed":
         # the UAV leaves the mirror line, where no secrecy is possible; the basis follows
@@ -272,7 +271,7 @@ def test_warm_start_from_each_source_verifies() -> None:
     for r in (sdr, from_ao, again):
         assert r.verified and r.stats["parameterization"] == "subspace"
         assert r.b.shape == (SLOTS, 5) and r.A_s.shape == (SLOTS, 5, 5)
-        assert verify(sc, r.trajectory_m, r.b, r.A_s, sensing_security=True).ok
+        assert verify(sc, r.trajectory_m, r.b, r.A_s, caps=True).ok
     assert from_ao.objective >= ao.objective
     assert again.objective >= full.objective - 1e-9
     assert from_ao.stats["ao_reused"]
@@ -330,12 +329,12 @@ def test_fixed_weak_directions_reach_the_same_point() -> None:
     sc = Scenario(antennas=8, slots=24)
     ao = _paper_ao(8)
     base = {"parameterization": "subspace"}
-    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                 options=JointOptions(**base))
-    hybrid = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    hybrid = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                 options=JointOptions(**base, fixed_rtol=0.05, basis_updates=10))
     assert moving.verified and hybrid.verified and hybrid.from_ipopt
-    assert verify(sc, hybrid.trajectory_m, hybrid.b, hybrid.A_s, sensing_security=True).ok
+    assert verify(sc, hybrid.trajectory_m, hybrid.b, hybrid.A_s, caps=True).ok
     assert hybrid.status == moving.status == "converged"
     assert hybrid.objective == pytest.approx(moving.objective, abs=1e-6)
     assert hybrid.objective > ao.objective + 1e-3
@@ -351,9 +350,9 @@ def test_moving_basis_converges_at_m32() -> None:
     without either of the last two."""
     sc = Scenario(antennas=32, slots=24)
     ao = _paper_ao(32)
-    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                 options=JointOptions(parameterization="subspace"))
-    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(parameterization="tangent", basis_updates=10))
     assert moving.verified and moving.from_ipopt and moving.status == "converged"
     assert tangent.verified and tangent.status == "converged"
@@ -370,9 +369,9 @@ def test_moving_basis_converges_on_a_random_scenario() -> None:
     point and returned the ao design (6.0879 against 6.1800)."""
     sc = random_scenario(0, 1).replace(antennas=8, slots=24)
     ao = solve(sc, "proposed", "ao")
-    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                 options=JointOptions(parameterization="subspace"))
-    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(parameterization="tangent", basis_updates=10))
     assert moving.verified and moving.from_ipopt and moving.status == "converged"
     assert moving.iterations <= 60, moving.message
@@ -465,7 +464,7 @@ def test_a_point_on_a_coincidence_is_rebuilt_not_dropped(monkeypatch: pytest.Mon
                   target_m=(311.8149075813136, 505.669309692075),
                   eavesdropper_m=(269.0877368816405, 599.712009093851))
     ao = solve(sc, "proposed", "ao")
-    full = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    full = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                               options=JointOptions(parameterization="full"))
     # the optimum lies next to the bisector: the forced answer is a point IPOPT nearly returns
     _, n, off = _bisector_projection(sc, full.trajectory_m)
@@ -482,7 +481,7 @@ def test_a_point_on_a_coincidence_is_rebuilt_not_dropped(monkeypatch: pytest.Mon
         return dataclasses.replace(js, solver=fake[0])
 
     monkeypatch.setattr(jn.build, "joint_solver", forced)
-    out = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    out = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                              options=JointOptions(parameterization="subspace"))
     assert fake and fake[0].calls == 2 and fake[0].slot == n
     assert fake[0].moved_m < 1e-3 * sc.v_step_m           # a point next to IPOPT's own
@@ -493,7 +492,7 @@ def test_a_point_on_a_coincidence_is_rebuilt_not_dropped(monkeypatch: pytest.Mon
     assert out.verified and out.from_ipopt
     assert full.verified and out.objective == pytest.approx(full.objective, abs=1e-6)
     assert out.objective > ao.objective + 1e-2
-    assert verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
+    assert verify(sc, out.trajectory_m, out.b, out.A_s, caps=True).ok
 
 
 def test_a_near_coincidence_keeps_its_direction() -> None:
@@ -506,7 +505,7 @@ def test_a_near_coincidence_keeps_its_direction() -> None:
                   target_m=(327.2743546537997, 517.3388141246637),
                   eavesdropper_m=(282.894383315489, 459.93774161288786))
     ao = solve(sc, "proposed", "ao")
-    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(parameterization=p))
            for p in ("subspace", "full")}
     assert all(o.verified and o.from_ipopt for o in out.values())

@@ -14,6 +14,7 @@ from nlp_isac import symbolic as cm
 from nlp_isac.core.options import JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.api import solve
 from nlp_isac.model import secrecy as model
@@ -103,8 +104,8 @@ def test_tangent_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: in
 
 
 def test_one_tangent_solver_serves_every_array_size() -> None:
-    a = jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="tangent")
-    b = jn.joint_solver(64, SLOTS, sensing_security=True, parameterization="tangent")
+    a = jn.joint_solver(4, SLOTS, caps=True, parameterization="tangent")
+    b = jn.joint_solver(64, SLOTS, caps=True, parameterization="tangent")
     assert a is b and a.layout.M == 6 and a.layout.R == 3
     assert a.layout.x.size == 2 * (SLOTS - 2) + (12 + 9) * SLOTS
 
@@ -118,7 +119,7 @@ def _ao(M: int, slots: int = SLOTS) -> tuple[Scenario, Result]:
 @pytest.mark.parametrize("M", [4, 6])
 def test_tangent_and_full_optima_agree_from_the_same_start(M: int) -> None:
     sc, ao = _ao(M)
-    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(parameterization=p))
            for p in ("tangent", "full")}
     for p, o in out.items():
@@ -127,7 +128,7 @@ def test_tangent_and_full_optima_agree_from_the_same_start(M: int) -> None:
     assert t.parameterization == "tangent" and t.b.shape == (SLOTS, M)
     assert t.objective == pytest.approx(out["full"].objective, abs=1e-6)
     np.testing.assert_allclose(t.trajectory_m, out["full"].trajectory_m, atol=1e-2)
-    assert verify(sc, t.trajectory_m, t.b, t.A_s, sensing_security=True).ok
+    assert verify(sc, t.trajectory_m, t.b, t.A_s, caps=True).ok
 
 
 @pytest.mark.parametrize("M", [1, 2])
@@ -143,12 +144,12 @@ def test_tangent_span_of_small_arrays(M: int) -> None:
 
 def test_tangent_equidistant_nodes_no_nan_and_verified() -> None:
     sc = mirror_scenario(antennas=6)
-    r0, b0, A0 = jn.cold_start(sc, sensing_security=True)
-    out = jn.solve_joint_nlp(sc, r0, b0, A0, sensing_security=True,
+    r0, b0, A0 = jn.cold_start(sc, spec=SCHEMES["proposed"])
+    out = jn.solve_joint_nlp(sc, r0, b0, A0, spec=SCHEMES["proposed"],
                              options=JointOptions(warm=False, parameterization="tangent"))
     assert np.all(np.isfinite(out.b)) and np.all(np.isfinite(out.A_s))
     assert out.verified and out.from_ipopt and out.objective > 0.5, out.message
-    assert verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
+    assert verify(sc, out.trajectory_m, out.b, out.A_s, caps=True).ok
 
 
 def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
@@ -158,12 +159,12 @@ def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
     directions below 1e-8 of the largest eigenvalue (at the default 1e-10 they keep more
     derivative directions and the first solve ends within 1e-9 of the point)."""
     sc, ao = _ao(16, 24)
-    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                 options=JointOptions(parameterization="subspace"))
     fixed = {"parameterization": "tangent", "basis_rtol": 1e-8}
-    once = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    once = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                               options=JointOptions(**fixed, basis_updates=0))
-    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(**fixed))
     assert moving.verified and once.verified and tangent.verified
     assert tangent.solves == 2 and once.solves == 1

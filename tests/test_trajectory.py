@@ -5,10 +5,12 @@ from __future__ import annotations
 import designs
 import numpy as np
 import pytest
+from designs import capped
 
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.model import kernels, nodes
 from nlp_isac.model import secrecy as model
 from nlp_isac.model.verify import verify
@@ -144,15 +146,15 @@ def test_gradient_of_nadir_single_antenna_by_hand() -> None:
 
 
 # --------------------------------------------------------------------------- (P5.l)
-@pytest.mark.parametrize("sensing_security", [True, False])
-def test_trust_region_problem_is_dpp(sensing_security: bool) -> None:
-    prob = tr.trust_region_problem(8, sensing_security)
+@pytest.mark.parametrize("caps", [True, False])
+def test_trust_region_problem_is_dpp(caps: bool) -> None:
+    prob = tr.trust_region_problem(8, caps)
     assert prob.problem.is_dpp()
-    assert prob is tr.trust_region_problem(8, sensing_security)       # cached per shape
+    assert prob is tr.trust_region_problem(8, caps)       # cached per shape
 
 
 def assert_step_result(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray,
-                       r: tr.TrajectoryResult, sensing_security: bool) -> None:
+                       r: tr.TrajectoryResult, caps: bool) -> None:
     f0 = model.average_secrecy_rate(sc, rho0, b, A)
     assert r.objective >= f0                                     # never worse
     assert r.objective == pytest.approx(model.average_secrecy_rate(sc, r.trajectory_m, b, A),
@@ -167,36 +169,36 @@ def assert_step_result(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndar
     assert mg.speed.min() >= -1e-6
     # (23a), (23b) hold to the step's own test (1e-9 relative)
     assert mg.target.min() >= -1e-9
-    if sensing_security:
+    if caps:
         assert mg.eavesdropper.min() >= -1e-9
-    assert verify(sc, r.trajectory_m, b, A, sensing_security=sensing_security).ok
+    assert verify(sc, r.trajectory_m, b, A, caps=caps).ok
 
 
-@pytest.mark.parametrize("sensing_security", [True, False])
+@pytest.mark.parametrize("caps", [True, False])
 def test_step_from_simple_beams(small_scenario: Scenario, arc_trajectory, simple_beams,
-                                sensing_security: bool) -> None:
+                                caps: bool) -> None:
     sc = small_scenario
     rho0 = arc_trajectory(sc, 50.0)
     b, A = simple_beams(sc, rho0)
     assert verify(sc, rho0, b, A).ok
-    r = tr.optimize_trajectory_sca(sc, rho0, b, A, sensing_security=sensing_security)
+    r = tr.optimize_trajectory_sca(sc, rho0, b, A, spec=capped(caps))
     assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT)
     assert r.iterations > 0 and r.time_s > 0.0
-    assert_step_result(sc, rho0, b, A, r, sensing_security)
+    assert_step_result(sc, rho0, b, A, r, caps)
     assert r.objective > model.average_secrecy_rate(sc, rho0, b, A)   # it does move
 
 
-@pytest.mark.parametrize("sensing_security", [True, False])
+@pytest.mark.parametrize("caps", [True, False])
 def test_step_with_optimized_beams_keeps_active_constraints(
-        small_scenario: Scenario, arc_trajectory, sensing_security: bool) -> None:
+        small_scenario: Scenario, arc_trajectory, caps: bool) -> None:
     """Beams from the beamforming step sit on their constraints (the eavesdropper cap is
     tight): the step must still improve without breaking them."""
     sc = small_scenario
     rho0 = arc_trajectory(sc, 50.0)
-    bf = optimize_beamforming(sc, rho0, sensing_security=sensing_security)
+    bf = optimize_beamforming(sc, rho0, spec=capped(caps))
     assert bf.feasible
-    r = tr.optimize_trajectory_sca(sc, rho0, bf.b, bf.A_s, sensing_security=sensing_security)
-    assert_step_result(sc, rho0, bf.b, bf.A_s, r, sensing_security)
+    r = tr.optimize_trajectory_sca(sc, rho0, bf.b, bf.A_s, spec=capped(caps))
+    assert_step_result(sc, rho0, bf.b, bf.A_s, r, caps)
     assert r.objective > bf.objective + 0.05          # 2.436 -> 2.621 on this start
 
 
@@ -271,7 +273,7 @@ def test_casadi_gradient_step_matches_the_paper_step(small_scenario: Scenario, a
     sc = small_scenario
     rho0 = arc_trajectory(sc, 40.0)
     b, A = simple_beams(sc, rho0)
-    runs = {src: tr.optimize_trajectory_sca(sc, rho0, b, A, sensing_security=True,
+    runs = {src: tr.optimize_trajectory_sca(sc, rho0, b, A, spec=SCHEMES["proposed"],
                                             options=TrajectoryScaOptions(gradients=src))
             for src in ("casadi", "paper")}
     assert runs["casadi"].objective > runs["casadi"].history[0]

@@ -463,7 +463,7 @@ def reverify(sc: Scenario, results: Mapping[Key, Result]) -> dict[Key, Result]:
     for key, r in results.items():
         spec = SCHEMES.get(r.scheme)
         v = verify(sc, r.trajectory_m, r.b, r.A_s,
-                   sensing_security=True if spec is None else spec.sensing_security)
+                   caps=True if spec is None else spec.sensing_security)
         verified, status, message = r.verified and v.ok, r.status, r.message
         if not v.ok:
             status = Status.FAILED

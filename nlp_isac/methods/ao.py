@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -26,6 +27,7 @@ import numpy as np
 from nlp_isac.core.options import (
     AOOptions,
     BeamformingOptions,
+    IpoptOptions,
     TrajectoryScaOptions,
     as_section,
 )
@@ -51,30 +53,59 @@ def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
             np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
 
 
-def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_trajectory: bool,
-                             beam: str, scheme: str, method: str = "ao",
+@dataclass(frozen=True)
+class AoSettings:
+    """The AO's options, each section its dataclass (built once, at a method's entry, by
+    `ao_settings`).
+
+    Attributes
+    ----------
+    ao : AOOptions
+    beamforming : BeamformingOptions
+    trajectory : dataclass or None
+        The trajectory step's ``options_type`` (None: its defaults).
+    ipopt : IpoptOptions
+        The method's raw IPOPT options (read by an IPOPT trajectory step).
+    """
+
+    ao: AOOptions = field(default_factory=AOOptions)
+    beamforming: BeamformingOptions = field(default_factory=BeamformingOptions)
+    trajectory: Any = None
+    ipopt: IpoptOptions = field(default_factory=IpoptOptions)
+
+
+def ao_settings(options: Mapping[str, Any] | AoSettings | None,
+                trajectory_step: TrajectoryStep) -> AoSettings:
+    """The AO's `AoSettings` from a method's nested (validated) options: each section turned
+    into its dataclass (`nlp_isac.core.options.as_section`); an `AoSettings` as it is."""
+    if isinstance(options, AoSettings):
+        return options
+    sections = dict(options or {})
+    return AoSettings(as_section(AOOptions, sections.get("ao")),
+                      as_section(BeamformingOptions, sections.get("beamforming")),
+                      as_section(trajectory_step.options_type, sections.get("trajectory")),
+                      as_section(IpoptOptions, sections.get("ipopt")))
+
+
+def alternating_optimization(sc: Scenario, spec: SchemeSpec, *, method: str = "ao",
                              trajectory_step: TrajectoryStep = TRAJECTORY_STEPS[
                                  "trust_region_sca"],
-                             options: dict[str, Any] | None = None,
+                             options: AoSettings | Mapping[str, Any] | None = None,
                              warm_start: Result | None = None,
                              progress: Progress | None = None) -> Result:
-    """Run the AO of the paper for one scheme.
+    """Run the AO of the paper for scheme ``spec``.
 
     Parameters
     ----------
-    sensing_security : bool
-        Keep the eavesdropper cap (13d).
-    fixed_trajectory : bool
-        Straight flight: only the beamforming step runs.
-    beam : str
-        The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS` (``"optimized"``:
-        SDR+SCA; ``"mrt"``: the MRT baseline, whose beam follows rho).
+    spec : SchemeSpec
+        The scheme: ``sensing_security`` (keep the eavesdropper cap (13d)),
+        ``fixed_trajectory`` (straight flight: only the beamforming step runs) and ``beam``
+        (the beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS`).
     trajectory_step : TrajectoryStep
         `nlp_isac.steps.protocol.TrustRegionSca` (the paper) or `IpoptTrajectory`.
-    options : dict, optional
-        Nested: ``{"ao": ..., "beamforming": ..., "trajectory": ...}``, each section its
-        dataclass (`AOOptions`, `BeamformingOptions`, the trajectory step's) or a mapping
-        of it (turned into the dataclass here, once).
+    options : AoSettings or mapping, optional
+        The `AoSettings`, or the nested ``{"ao": ..., "beamforming": ..., "trajectory": ...,
+        "ipopt": ...}`` they are built from (`ao_settings`, once, here).
     warm_start : Result, optional
         A verified design to start from (e.g. the proposed design for the relaxation without
         sensing security).
@@ -85,16 +116,14 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
         Unverified (the caller runs `nlp_isac.methods.registry.finalize`), holding the best verified
         iterate, with the objective after every outer iteration.
     """
-    bstep: BeamformingStep = BEAMFORMING_STEPS[beam]
-    options = options or {}
-    ao = as_section(AOOptions, options.get("ao"))
-    bf_opts = as_section(BeamformingOptions, options.get("beamforming"))
+    bstep: BeamformingStep = BEAMFORMING_STEPS[spec.beam]
+    settings = ao_settings(options, trajectory_step)
+    bf_opts, scheme, fixed_trajectory = settings.beamforming, spec.name, spec.fixed_trajectory
     t0 = time.perf_counter()
     stats: dict[str, Any] = {}
-    beams = _BeamCalls(bstep, sc, sensing_security, bf_opts)
+    beams = _BeamCalls(bstep, sc, spec, bf_opts)
     # ---- start
-    start = _starting_point(sc, beams, warm_start, sensing_security=sensing_security,
-                            fixed_trajectory=fixed_trajectory, beam=beam, stats=stats)
+    start = _starting_point(sc, beams, warm_start, spec=spec, stats=stats)
     if start is None:
         b, A = _zeros_like_design(sc)
         rho = secrecy.straight_trajectory(sc)
@@ -111,8 +140,7 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
     if fixed_trajectory:
         loop.status, loop.message = bf.status, bf.message or "beamforming step finished"
     else:
-        loop.run(sc, beams, trajectory_step, options.get("trajectory"), ao,
-                 sensing_security=sensing_security, progress=progress, scheme=scheme,
+        loop.run(sc, beams, trajectory_step, settings, spec=spec, progress=progress,
                  method=method, t0=t0, stats=stats)
     # ---- stats
     stats.update({
@@ -132,16 +160,15 @@ def alternating_optimization(sc: Scenario, *, sensing_security: bool, fixed_traj
 class _BeamCalls:
     """The beamforming step as the AO calls it, its time and iterations summed."""
 
-    def __init__(self, step: BeamformingStep, sc: Scenario, sensing_security: bool,
+    def __init__(self, step: BeamformingStep, sc: Scenario, spec: SchemeSpec,
                  options: BeamformingOptions) -> None:
-        self.step, self.sc, self.sensing_security, self.options = (step, sc, sensing_security,
-                                                                   options)
+        self.step, self.sc, self.spec, self.options = step, sc, spec, options
         self.time_s = 0.0
         self.iterations = 0
 
     def __call__(self, rho: np.ndarray, init: tuple[np.ndarray, np.ndarray] | None
                  ) -> BeamformingResult:
-        r = self.step.solve(self.sc, rho, sensing_security=self.sensing_security, init=init,
+        r = self.step.solve(self.sc, rho, spec=self.spec, init=init,
                             options=self.options)
         self.time_s += r.time_s
         self.iterations += r.iterations
@@ -149,14 +176,15 @@ class _BeamCalls:
 
 
 def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, *,
-                    sensing_security: bool, fixed_trajectory: bool, beam: str,
-                    stats: dict[str, Any]) -> tuple[np.ndarray, BeamformingResult] | None:
+                    spec: SchemeSpec, stats: dict[str, Any]
+                    ) -> tuple[np.ndarray, BeamformingResult] | None:
     """(rho, its beamforming step) to start from: a verified warm start, else the best
     initial candidate after one beamforming step (``stats`` records which), or None."""
     start: tuple[np.ndarray, BeamformingResult] | None = None
+    fixed_trajectory = spec.fixed_trajectory
     if warm_start is not None and warm_start.trajectory_m.shape == (sc.slots, 2):
         v = verify(sc, warm_start.trajectory_m, warm_start.b, warm_start.A_s,
-                   sensing_security=sensing_security)
+                   caps=spec.sensing_security)
         if v.ok and (not fixed_trajectory or np.allclose(warm_start.trajectory_m,
                                                          secrecy.straight_trajectory(sc))):
             rho = np.array(warm_start.trajectory_m, dtype=float)
@@ -166,8 +194,7 @@ def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, 
         if fixed_trajectory:
             candidates = {"straight": secrecy.straight_trajectory(sc)}
         else:
-            candidates = initial.initial_candidates(sc, sensing_security=sensing_security,
-                                                    beam=beam)
+            candidates = initial.initial_candidates(sc, spec=spec)
             # a start over the energy budget is pulled towards the least-energy flight
             for name, rho in list(candidates.items()):
                 fit = energy.within_budget(sc, rho)
@@ -199,19 +226,19 @@ class _OuterLoop:
         self.it_tr = 0
 
     def run(self, sc: Scenario, beams: _BeamCalls, trajectory_step: TrajectoryStep,
-            tr_opts: Any, ao: AOOptions, *, sensing_security: bool,
-            progress: Progress | None, scheme: str, method: str, t0: float,
-            stats: dict[str, Any]) -> None:
+            settings: AoSettings, *, spec: SchemeSpec, progress: Progress | None,
+            method: str, t0: float, stats: dict[str, Any]) -> None:
         """Trajectory step, beamforming step, repeat (a step that fails or crashes stops
         the loop at the last verified iterate)."""
-        accept = beams.step.acceptor(sc, sensing_security=sensing_security, tol=1e-9)
+        accept = beams.step.acceptor(sc, spec=spec, tol=1e-9)
+        ao, scheme = settings.ao, spec.name
         small = 0
         for k in range(1, int(ao.max_outer) + 1):
             t_it = time.perf_counter()
             rho, b, A, f = self.rho, self.b, self.A, self.f
             try:
-                tr = trajectory_step(sc, rho, b, A, sensing_security=sensing_security,
-                                     options=tr_opts, accept=accept)
+                tr = trajectory_step(sc, rho, b, A, spec=spec, options=settings.trajectory,
+                                     ipopt=settings.ipopt, accept=accept)
                 self.t_tr += tr.time_s
                 self.it_tr += tr.iterations
                 rho_new = tr.trajectory_m
@@ -267,9 +294,9 @@ def _solver_name(bstep: BeamformingStep, bf_opts: BeamformingOptions, step: Traj
 # --------------------------------------------------------------------------- the method
 def _ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any], warm_start: Result | None,
         progress: Progress | None) -> Result:
-    return alternating_optimization(sc, sensing_security=spec.sensing_security,
-                                    fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
-                                    scheme=spec.name, method="ao", options=options,
+    step = TRAJECTORY_STEPS["trust_region_sca"]
+    return alternating_optimization(sc, spec, method="ao", trajectory_step=step,
+                                    options=ao_settings(options, step),
                                     warm_start=warm_start, progress=progress)
 
 

@@ -83,8 +83,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
                                     f"above the budget {sc.energy_budget_j:.6g} J",
                                     f"raise the budget, or leave {name} out of --schemes")
         try:
-            initial.check_thresholds(sc, sensing_security=spec.sensing_security,
-                                     beam=spec.beam, fixed_trajectory=spec.fixed_trajectory)
+            initial.check_thresholds(sc, spec=spec)
         except ScenarioError as exc:
             raise ScenarioError(exc.field, f"scheme {name}: {exc.problem}",
                                 exc.fix + (f", or leave {name} out of --schemes"

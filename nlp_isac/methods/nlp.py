@@ -28,18 +28,33 @@ the raw IPOPT options, reaching every IPOPT solve of the method. ``Result.stats`
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from nlp_isac.backends.ipopt import Blocks
-from nlp_isac.core import options as opt
+from nlp_isac.core.options import (
+    AOOptions,
+    BeamformingOptions,
+    IpoptOptions,
+    JointOptions,
+    TrajectoryIpoptOptions,
+    as_section,
+    restrict,
+)
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.methods import joint
-from nlp_isac.methods.ao import AO_OPTIONS, alternating_optimization, ao_method_features
+from nlp_isac.methods.ao import (
+    AO_OPTIONS,
+    AoSettings,
+    alternating_optimization,
+    ao_method_features,
+    ao_settings,
+)
 from nlp_isac.methods.registry import Progress, methods, register_method, run_method
 from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
@@ -49,8 +64,9 @@ __all__ = [
     "JOINT_METHODS",
     "JOINT_SOLVER",
     "PER_SLOT_START_ITERATIONS",
+    "JointSettings",
     "joint_applies",
-    "joint_options",
+    "joint_settings",
     "map_multipliers",
     "start_beamforming_options",
 ]
@@ -71,32 +87,31 @@ JOINT_SOLVER = "joint-nlp/casadi-ipopt-mumps"
 # --------------------------------------------------------------------------- ao_ipopt
 def _ao_ipopt(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
               warm_start: Result | None, progress: Progress | None) -> Result:
-    options = with_ipopt(options, "trajectory")
-    return alternating_optimization(sc, sensing_security=spec.sensing_security,
-                                    fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
-                                    scheme=spec.name, method="ao_ipopt",
-                                    trajectory_step=TRAJECTORY_STEPS["ipopt"], options=options,
+    step = TRAJECTORY_STEPS["ipopt"]
+    return alternating_optimization(sc, spec, method="ao_ipopt", trajectory_step=step,
+                                    options=ao_settings(options, step),
                                     warm_start=warm_start, progress=progress)
 
 
 # --------------------------------------------------------------------------- helpers
-def with_ipopt(options: dict[str, Any], section: str) -> dict[str, Any]:
-    """``options`` with the method's one IPOPT namespace, ``options["ipopt"]`` (raw IPOPT
-    options), handed to the IPOPT solve that reads ``options[section]`` (the AO passes its
-    ``trajectory`` section to its step, `nlp_isac.steps.protocol.IpoptTrajectory`)."""
-    inner = {**dict(options.get(section, {})), "ipopt": dict(options.get("ipopt", {}))}
-    return {**options, section: inner}
+@dataclass(frozen=True)
+class JointSettings:
+    """The joint methods' options as dataclasses (built once, at a method's entry, by
+    `joint_settings`): ``joint`` for `nlp_isac.methods.joint.solve_joint_nlp` (its
+    ``extra_starts`` read by the method, not the solve) and the raw ``ipopt`` options."""
+
+    joint: JointOptions
+    ipopt: IpoptOptions
 
 
-def joint_options(options: dict[str, Any], *, cold: bool = False
-                  ) -> tuple[opt.JointOptions, opt.IpoptOptions]:
-    """The options of `nlp_isac.methods.joint.solve_joint_nlp` from a method's nested
-    (validated) options: ``options["joint"]`` without ``extra_starts`` (``cold``: ``warm``
-    False unless given) and ``options["ipopt"]``."""
-    given = {k: v for k, v in dict(options.get("joint", {})).items() if k != "extra_starts"}
-    if cold:
-        given.setdefault("warm", False)
-    return opt.JointOptions(**given), opt.IpoptOptions(dict(options.get("ipopt", {})))
+def joint_settings(options: Mapping[str, Any], *, cold: bool = False) -> JointSettings:
+    """The `JointSettings` of a method's nested (validated) options: the ``joint`` and
+    ``ipopt`` sections as their dataclasses (``cold``: ``warm`` False unless given)."""
+    section = options.get("joint") or {}
+    joint_opts = as_section(JointOptions, section)
+    if cold and "warm" not in section:
+        joint_opts = replace(joint_opts, warm=False)
+    return JointSettings(joint_opts, as_section(IpoptOptions, options.get("ipopt")))
 
 
 def map_multipliers(stats: dict[str, Any], rows: Blocks) -> np.ndarray | None:
@@ -138,7 +153,7 @@ def _verified_for(sc: Scenario, spec: SchemeSpec, r: Result | None) -> bool:
         return False
     if spec.fixed_trajectory and not np.allclose(r.trajectory_m, secrecy.straight_trajectory(sc)):
         return False
-    return verify(sc, r.trajectory_m, r.b, r.A_s, sensing_security=spec.sensing_security).ok
+    return verify(sc, r.trajectory_m, r.b, r.A_s, caps=spec.sensing_security).ok
 
 
 def _progress(progress: Progress | None, spec: SchemeSpec, method: str, **event: Any) -> None:
@@ -146,7 +161,7 @@ def _progress(progress: Progress | None, spec: SchemeSpec, method: str, **event:
         progress({"scheme": spec.name, "method": method, **event})
 
 
-def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, Any],
+def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, settings: JointSettings,
                starts: Sequence[tuple[str, Result | None, np.ndarray, np.ndarray, np.ndarray]],
                *, t0: float, warm_start_time_s: float, progress: Progress | None,
                extra_stats: dict[str, Any], cold: bool = False) -> Result:
@@ -155,7 +170,7 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, A
     ``starts`` are ``(label, source Result or None, rho, b, A_s)``; the source's stored
     multipliers are passed to IPOPT when its constraint families match.
     """
-    jopts, raw_ipopt = joint_options(options, cold=cold)
+    jopts = replace(settings.joint, extra_starts=())
     best: tuple[float, joint.JointNlpResult, str] | None = None
     runs: list[dict[str, Any]] = []
     history: list[dict[str, Any]] = []
@@ -165,15 +180,14 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, A
     for label, source, rho, b, A in starts:
         lam = None
         if source is not None and not cold:
-            rows = joint.constraint_rows(sc.slots, sensing_security=spec.sensing_security,
+            rows = joint.constraint_rows(sc.slots, caps=spec.sensing_security,
                                          fixed_trajectory=spec.fixed_trajectory)
             lam = map_multipliers(source.stats, rows)
         _progress(progress, spec, method, event="nlp",
                   message=f"joint NLP from {label}" + (" (with multipliers)" if lam is not None
                                                        else ""))
-        out = joint.solve_joint_nlp(sc, rho, b, A, sensing_security=spec.sensing_security,
-                                    fixed_trajectory=spec.fixed_trajectory, options=jopts,
-                                    ipopt=raw_ipopt, lam_g0=lam)
+        out = joint.solve_joint_nlp(sc, rho, b, A, spec=spec, options=jopts,
+                                    ipopt=settings.ipopt, lam_g0=lam)
         nlp_time += out.time_s - out.build_time_s
         build_time += out.build_time_s
         iterations += out.iterations
@@ -216,11 +230,10 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, options: dict[str, A
                   history=history)
 
 
-def _extra_starts(sc: Scenario, spec: SchemeSpec, options: dict[str, Any]
+def _extra_starts(sc: Scenario, spec: SchemeSpec, settings: JointSettings
                   ) -> list[tuple[str, Result | None, np.ndarray, np.ndarray, np.ndarray]]:
-    extra = dict(options.get("joint", {})).get("extra_starts") or []
     out = []
-    for r in extra:
+    for r in settings.joint.extra_starts:
         if isinstance(r, Result) and _verified_for(sc, spec, r):
             out.append((f"{r.scheme}/{r.method}", r, r.trajectory_m, r.b, r.A_s))
     return out
@@ -240,6 +253,7 @@ def _infeasible(sc: Scenario, spec: SchemeSpec, method: str, start: Result, t0: 
 def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
+    settings = joint_settings(options)
     if _verified_for(sc, spec, warm_start):
         assert warm_start is not None
         starts = [(f"{warm_start.scheme}/{warm_start.method}", warm_start,
@@ -248,11 +262,9 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         t_ws = 0.0
     else:
         # the AO's own starting point: initial candidates + one beamforming step each
-        ao_opts = {**options, "ao": {**dict(options.get("ao", {})), "max_outer": 0},
-                   "beamforming": start_beamforming_options(sc, options)}
-        sdr = alternating_optimization(sc, sensing_security=spec.sensing_security,
-                                       fixed_trajectory=spec.fixed_trajectory, beam=spec.beam,
-                                       scheme=spec.name, method="joint_nlp", options=ao_opts)
+        start = AoSettings(ao=AOOptions(max_outer=0),
+                           beamforming=start_beamforming_options(sc, options.get("beamforming")))
+        sdr = alternating_optimization(sc, spec, method="joint_nlp", options=start)
         t_ws = time.perf_counter() - t0
         extra = {k: sdr.stats[k] for k in ("initial_trajectory", "initial_candidates",
                                            "beamforming_time_s", "beamforming_iterations")
@@ -260,8 +272,8 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         if not _verified_for(sc, spec, sdr):
             return _infeasible(sc, spec, "joint_nlp", sdr, t0)
         starts = [("sdr", None, sdr.trajectory_m, sdr.b, sdr.A_s)]
-    starts += _extra_starts(sc, spec, options)
-    return _run_joint(sc, spec, "joint_nlp", options, starts, t0=t0, warm_start_time_s=t_ws,
+    starts += _extra_starts(sc, spec, settings)
+    return _run_joint(sc, spec, "joint_nlp", settings, starts, t0=t0, warm_start_time_s=t_ws,
                       progress=progress, extra_stats=extra)
 
 
@@ -269,10 +281,12 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 PER_SLOT_START_ITERATIONS = 1
 
 
-def start_beamforming_options(sc: Scenario, options: dict[str, Any]) -> dict[str, Any]:
-    """The beamforming options of ``joint_nlp``'s start: the caller's ``options["beamforming"]``;
-    with several eavesdropper rows (more than one eavesdropper, or an error disk) and no
-    ``max_iterations`` given, `PER_SLOT_START_ITERATIONS` SCA iterations.
+def start_beamforming_options(sc: Scenario, section: Mapping[str, Any] | None
+                              ) -> BeamformingOptions:
+    """The beamforming options of ``joint_nlp``'s start: the caller's (validated)
+    ``beamforming`` section as its dataclass; with several eavesdropper rows (more than one
+    eavesdropper, or an error disk) and no ``max_iterations`` given,
+    `PER_SLOT_START_ITERATIONS` SCA iterations.
 
     There the SDR step solves one SDP per slot and, with disks, exchange rounds per
     iteration (about 0.5 s per SCA iteration on 2 targets and 2 eavesdroppers with 5 m
@@ -282,9 +296,10 @@ def start_beamforming_options(sc: Scenario, options: dict[str, Any]) -> dict[str
     The paper's shape (one exact eavesdropper) keeps the full SDR+SCA start, and its
     results.
     """
-    bf = dict(options.get("beamforming", {}))
-    if (sc.n_eavesdroppers > 1 or sc.uncertain) and "max_iterations" not in bf:
-        bf["max_iterations"] = PER_SLOT_START_ITERATIONS
+    section = section or {}
+    bf = as_section(BeamformingOptions, section)
+    if (sc.n_eavesdroppers > 1 or sc.uncertain) and "max_iterations" not in section:
+        bf = replace(bf, max_iterations=PER_SLOT_START_ITERATIONS)
     return bf
 
 
@@ -304,10 +319,8 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         ao_result = warm_start
         extra = {"ao_reused": True}
     else:
-        if ao_method == "ao":
-            ao_opts = opt.restrict(AO_OPTIONS, options)
-        else:   # the SCA step's "trajectory" section does not apply to the IPOPT step
-            ao_opts = {k: v for k, v in options.items() if k in ("ao", "beamforming", "ipopt")}
+        # the SCA step's "trajectory" section does not apply to the IPOPT step
+        ao_opts = restrict(AO_OPTIONS if ao_method == "ao" else _AO_IPOPT_START, options)
         ao_result = run_method(sc, spec.name, ao_method, options=ao_opts,
                                warm_start=warm_start, progress=progress)
         extra = {"ao_reused": False}
@@ -317,8 +330,8 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     if not _verified_for(sc, spec, ao_result):
         return _infeasible(sc, spec, "joint_nlp_from_ao", ao_result, t0)
     starts = [(ao_method, ao_result, ao_result.trajectory_m, ao_result.b, ao_result.A_s)]
-    starts += _extra_starts(sc, spec, options)
-    return _run_joint(sc, spec, "joint_nlp_from_ao", options, starts, t0=t0,
+    starts += _extra_starts(sc, spec, joint_settings(options))
+    return _run_joint(sc, spec, "joint_nlp_from_ao", joint_settings(options), starts, t0=t0,
                       warm_start_time_s=ao_result.solve_time_s, progress=progress,
                       extra_stats=extra)
 
@@ -326,13 +339,16 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                     warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
-    rho, b, A = joint.cold_start(sc, sensing_security=spec.sensing_security)
-    return _run_joint(sc, spec, "joint_nlp_cold", options, [("cold", None, rho, b, A)], t0=t0,
-                      warm_start_time_s=0.0, progress=progress,
-                      extra_stats={"initial_trajectory": "straight"}, cold=True)
+    rho, b, A = joint.cold_start(sc, spec=spec)
+    return _run_joint(sc, spec, "joint_nlp_cold", joint_settings(options, cold=True),
+                      [("cold", None, rho, b, A)], t0=t0, warm_start_time_s=0.0,
+                      progress=progress, extra_stats={"initial_trajectory": "straight"},
+                      cold=True)
 
 
-_JOINT = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions}
+_JOINT = {"joint": JointOptions, "ipopt": IpoptOptions}
+#: The sections ``joint_nlp_from_ao`` hands to its ``ao_ipopt`` start.
+_AO_IPOPT_START = {"ao": AOOptions, "beamforming": BeamformingOptions, "ipopt": IpoptOptions}
 #: What the CasADi methods honour (`nlp_isac.core.features.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
@@ -352,12 +368,12 @@ def _from_ao_features(spec: SchemeSpec) -> frozenset[str]:
 
 register_method("ao_ipopt", _ao_ipopt, SCHEMES,
                 "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)",
-                options={"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
-                         "trajectory": opt.TrajectoryIpoptOptions, "ipopt": opt.IpoptOptions},
+                options={"ao": AOOptions, "beamforming": BeamformingOptions,
+                         "trajectory": TrajectoryIpoptOptions, "ipopt": IpoptOptions},
                 features=ao_method_features("ipopt"), rank=10)
 register_method("joint_nlp", _joint_nlp, joint_applies,
                 "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
-                "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT},
+                "initial trajectory", options={"beamforming": BeamformingOptions, **_JOINT},
                 features=_sdr_start_features, rank=20)
 register_method("joint_nlp_from_ao", _joint_nlp_from_ao, joint_applies,
                 "joint NLP of (P1) by IPOPT, warm-started from the ao result (ao_ipopt when "

@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.features import FEATURES
+from nlp_isac.core.options import validate
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import (
@@ -153,7 +153,7 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
         raise ScenarioError("--method", f"unknown method {echo(method)}",
                             did_you_mean(method, tuple(table)))
     check_options(options)
-    return opt.validate(table[method].options, options, method)
+    return validate(table[method].options, options, method)
 
 
 def methods() -> dict[str, MethodEntry]:
@@ -228,12 +228,13 @@ def check_options(options: Mapping[str, Any] | None, where: str = "--options") -
     walk(options, "")
 
 
-def finalize(sc: Scenario, result: Result, *, sensing_security: bool) -> Result:
-    """Run the verifier on ``result`` and fill its objective; failures become ``FAILED``.
+def finalize(sc: Scenario, result: Result, *, spec: SchemeSpec) -> Result:
+    """Run the verifier on ``result`` (a design of scheme ``spec``) and fill its objective;
+    failures become ``FAILED``.
 
     The objective always comes from the verifier's recomputation, never from a solver.
     """
-    v = verify(sc, result.trajectory_m, result.b, result.A_s, sensing_security=sensing_security)
+    v = verify(sc, result.trajectory_m, result.b, result.A_s, caps=spec.sensing_security)
     status = result.status
     message = result.message
     if not v.ok:
@@ -280,4 +281,4 @@ def run_method(sc: Scenario, scheme: str, method: str, *,
                          "solver": method,
                          "traceback": traceback.format_exc(limit=5)},
                         message=f"{type(exc).__name__}: {exc}")
-    return finalize(sc, result, sensing_security=spec.sensing_security)
+    return finalize(sc, result, spec=spec)

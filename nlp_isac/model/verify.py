@@ -43,12 +43,12 @@ class Verification:
 
 
 def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-           sensing_security: bool = True, rtol: float = VERIFY_RTOL) -> Verification:
+           caps: bool = True, rtol: float = VERIFY_RTOL) -> Verification:
     """Re-check a design from its arrays alone.
 
     Checks shapes and finiteness, the end points (1), the speed limit (2), every target's
     floor (13c), every eavesdropper's cap (13d) at every position of its error disk (by the
-    rigorous between-sample bound of `nlp_isac.model.uncertainty`; unless ``sensing_security`` is
+    rigorous between-sample bound of `nlp_isac.model.uncertainty`; unless ``caps`` is
     False), the power budget (13e), the flight-energy budget (when the scenario sets one),
     that every A_s[n] is Hermitian PSD, and recomputes the worst-case secrecy rates (every
     eavesdropper, every position of its disk). Each constraint is scaled by its threshold and
@@ -80,7 +80,7 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
         "target": float(mg.target.min()),
         "power": float(mg.power.min()),
     }
-    if sensing_security:
+    if caps:
         worst["eavesdropper"] = float(mg.eavesdropper.min())
     if sc.energy_budget_j is not None:
         worst["energy"] = mg.energy

@@ -38,6 +38,7 @@ import numpy as np
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import energy, nodes, secrecy, uncertainty
 from nlp_isac.planning.raster import NoPath, Raster, best_path, raster_counts, reachable_raster
 from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
@@ -113,7 +114,7 @@ def row_secrecy_rate(geo: nodes.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarr
     return np.maximum(r_u - r_e, 0.0)
 
 
-def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, beam: str,
+def proxy_value(sc: Scenario, points: np.ndarray, *, caps: bool, beam: str,
                 bands: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Per-position proxy secrecy rate and feasibility, each (K,).
 
@@ -138,16 +139,16 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     geo = nodes.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
-    if bands and sensing_security and sc.uncertain:
+    if bands and caps and sc.uncertain:
         edge = uncertainty.knife_edge(sc, points)
     if beam == "mrt":
         b, A, feasible = mrt_design(sc, geo, rigorous=False)
         feasible = feasible & ~edge
         return np.where(feasible, row_secrecy_rate(geo, b, A), 0.0), feasible
-    b = secrecy_beam(sc, geo, sensing_security=sensing_security)
+    b = secrecy_beam(sc, geo, caps=caps)
     gain = np.abs(np.einsum("kni,ni->kn", geo.phi_t.conj(), b)) ** 2
     meets = np.all(gain >= need, axis=0)
-    feasible = np.all(max_target_gain_w(sc, geo, sensing_security=sensing_security) >= need,
+    feasible = np.all(max_target_gain_w(sc, geo, caps=caps) >= need,
                       axis=0) & ~edge
     zero = np.zeros((len(points), sc.antennas, sc.antennas), complex)
     return np.where(meets, row_secrecy_rate(geo, b, zero), 0.0), feasible
@@ -212,11 +213,11 @@ def dp_trajectory(sc: Scenario, value: Callable[[np.ndarray], tuple[np.ndarray, 
 
 
 # --------------------------------------------------------------------------- checks
-def threshold_names(sensing_security: bool) -> str:
-    return "gamma_t/gamma_e" if sensing_security else "gamma_t"
+def threshold_names(caps: bool) -> str:
+    return "gamma_t/gamma_e" if caps else "gamma_t"
 
 
-def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+def slot_feasibility(sc: Scenario, rho: np.ndarray, *, caps: bool,
                      beam: str = "optimized") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-slot test that some design may meet the thresholds at the positions ``rho``.
 
@@ -237,14 +238,14 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
         b, A, ok = mrt_design(sc, geo)
         gain = np.stack([secrecy.beampattern(phi, b, A) for phi in geo.phi_t])
         return ok, gain, need
-    gain = max_target_gain_w(sc, geo, sensing_security=sensing_security)
+    gain = max_target_gain_w(sc, geo, caps=caps)
     return np.all(gain >= need, axis=0), gain, need
 
 
-def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, caps: bool,
                            beam: str = "optimized") -> None:
     """Raise `ScenarioError` when some slot of a fixed trajectory admits no feasible beam."""
-    ok, gain, need = slot_feasibility(sc, rho, sensing_security=sensing_security, beam=beam)
+    ok, gain, need = slot_feasibility(sc, rho, caps=caps, beam=beam)
     bad = np.flatnonzero(~ok)
     if len(bad):
         n = int(bad[0])
@@ -253,15 +254,15 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, sensing_security: b
         which = f" of target {k + 1}" if sc.n_targets > 1 else ""
         bound = "" if beam == "mrt" or not sc.features else " (an upper bound)"
         raise ScenarioError(
-            threshold_names(sensing_security),
+            threshold_names(caps),
             f"at slot {n + 1} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain"
             f"{which} {g} W{bound} is below the floor gamma_t*d_t^2 = {f} W"
-            + (" under the eavesdropper cap" if sensing_security else ""),
+            + (" under the eavesdropper cap" if caps else ""),
             "lower gamma_t, raise gamma_e or p_max_w")
 
 
 @functools.lru_cache(maxsize=16)
-def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
+def _dp_path(sc: Scenario, caps: bool, beam: str) -> np.ndarray:
     """End points checked exactly, then the DP path (read-only; cached so that the input
     check and the AO's initial candidates compute it once).
 
@@ -274,11 +275,11 @@ def _dp_path(sc: Scenario, sensing_security: bool, beam: str) -> np.ndarray:
     kept if none is clean: the input check stays a necessary condition).
     """
     ends = np.array([sc.start_m, sc.end_m])
-    check_fixed_trajectory(sc, ends, sensing_security=sensing_security, beam=beam)
+    check_fixed_trajectory(sc, ends, caps=caps, beam=beam)
     try:
-        rho = _DpSearch(sc, sensing_security, beam).path(None)
+        rho = _DpSearch(sc, caps, beam).path(None)
     except ScenarioError:
-        if sensing_security and sc.uncertain:
+        if caps and sc.uncertain:
             _refuse_bands(sc, beam)   # say so when the knife-edge bands are the cause
         raise
     rho.setflags(write=False)
@@ -315,11 +316,11 @@ class _DpSearch:
     """The DP over the proxy map of one scenario (`dp_trajectory`), the map computed once,
     with the robust re-runs of `_dp_path` on scenarios with error disks."""
 
-    def __init__(self, sc: Scenario, sensing_security: bool, beam: str, *,
+    def __init__(self, sc: Scenario, caps: bool, beam: str, *,
                  bands: bool = True) -> None:
-        self.sc, self.sensing_security, self.beam = sc, sensing_security, beam
+        self.sc, self.caps, self.beam = sc, caps, beam
         self.bands = bands   # False: knife-edge bands admitted (`_refuse_bands` only)
-        self.what = threshold_names(sensing_security)
+        self.what = threshold_names(caps)
         grid = dp_grid(sc)
         self.xs, self.ys, self.h = grid.xs, grid.ys, grid.spacing_m
         self.excluded = np.zeros((len(self.ys), len(self.xs)), dtype=bool)
@@ -329,7 +330,7 @@ class _DpSearch:
 
     def value(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._proxy is None or len(self._proxy[0]) != len(p):
-            self._proxy = proxy_value(self.sc, p, sensing_security=self.sensing_security,
+            self._proxy = proxy_value(self.sc, p, caps=self.caps,
                                       beam=self.beam, bands=self.bands)
         val, feas = self._proxy
         xs, ys, h = self.xs, self.ys, self.h
@@ -343,7 +344,7 @@ class _DpSearch:
         re-run while some slot lacks robust target slack (`_dp_path`)."""
         sc = self.sc
         rho = dp_trajectory(sc, self.value, what=self.what, leg_cost=leg_cost)
-        if not (robust and sc.uncertain and self.sensing_security and self.beam == "optimized"):
+        if not (robust and sc.uncertain and self.caps and self.beam == "optimized"):
             return rho
         xs, ys, h = self.xs, self.ys, self.h
         known = self.known
@@ -375,7 +376,7 @@ BUDGET_DP_BISECTIONS = 12
 
 
 @functools.lru_cache(maxsize=16)
-def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
+def budget_dp_path(sc: Scenario, caps: bool, beam: str = "optimized"
                    ) -> np.ndarray | None:
     """A DP start within the energy budget that avoids what the DP avoids (read-only).
 
@@ -405,10 +406,10 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
     budget = sc.energy_budget_j
     if budget is None:
         return None
-    plain = _dp_path(sc, sensing_security, beam)
+    plain = _dp_path(sc, caps, beam)
     if energy.flight_energy_j(sc, plain) <= budget:
         return None
-    search = _DpSearch(sc, sensing_security, beam)
+    search = _DpSearch(sc, caps, beam)
     e_ref = energy.min_flight_energy_j(sc) / (sc.slots - 1)
 
     def path(lam: float, robust: bool = False) -> np.ndarray:
@@ -430,7 +431,7 @@ def budget_dp_path(sc: Scenario, sensing_security: bool, beam: str = "optimized"
                 # about the straight line; detours round a band): pulled within it, if that
                 # keeps every slot off the bands
                 rho = energy.within_budget(sc, path(hi))
-                edge = sensing_security and sc.uncertain and bool(np.any(
+                edge = caps and sc.uncertain and bool(np.any(
                     uncertainty.knife_edge(sc, rho[1:-1])))
                 if edge:
                     return None
@@ -462,7 +463,7 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     N = rho.shape[0]
     b, A, ok = sdr.robust_slots(
         sc, geo, np.arange(N), np.zeros((sc.n_eavesdroppers, N), dtype=int),
-        sensing_security=True, use_subspace=True, solver="clarabel",
+        caps=True, use_subspace=True, solver="clarabel",
         solver_options={"warm_start": False})
     mg = secrecy.margins(sc, rho, b, A)
     slack = np.min(mg.target, axis=0)
@@ -470,40 +471,40 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     return np.where(feasible, slack, -np.inf)
 
 
-def check_thresholds(sc: Scenario, *, sensing_security: bool, beam: str = "optimized",
-                     fixed_trajectory: bool = False) -> None:
-    """Reject thresholds that no design can meet, before any solver runs.
+def check_thresholds(sc: Scenario, *, spec: SchemeSpec) -> None:
+    """Reject thresholds that no design of scheme ``spec`` can meet, before any solver runs.
 
     End points are checked exactly; intermediate slots over the DP grid of the reachable
     region (a path through feasible positions must exist).
     """
-    if fixed_trajectory:
+    if spec.fixed_trajectory:
         check_fixed_trajectory(sc, secrecy.straight_trajectory(sc),
-                               sensing_security=sensing_security, beam=beam)
+                               caps=spec.sensing_security, beam=spec.beam)
     else:
-        _dp_path(sc, sensing_security, beam)
+        _dp_path(sc, spec.sensing_security, spec.beam)
 
 
-def initial_candidates(sc: Scenario, *, sensing_security: bool, beam: str = "optimized"
-                       ) -> dict[str, np.ndarray]:
-    """Candidate initial trajectories of the AO, by name (see the module docstring).
+def initial_candidates(sc: Scenario, *, spec: SchemeSpec) -> dict[str, np.ndarray]:
+    """Candidate initial trajectories of the AO for scheme ``spec``, by name (see the module
+    docstring).
 
     Raises
     ------
     ScenarioError
         When the thresholds cannot be met (see `check_thresholds`).
     """
-    out = {"dp": _dp_path(sc, sensing_security, beam).copy()}
+    caps, beam = spec.sensing_security, spec.beam
+    out = {"dp": _dp_path(sc, caps, beam).copy()}
     straight = secrecy.straight_trajectory(sc)
     # the straight line under the DP's own test of a position (`proxy_value`): it must pass
     # the closed-form check and, with disks, keep off the knife-edge bands (a beamforming
     # step there finds no design with room, only, at best, one at the edge of both)
-    edge = sensing_security and sc.uncertain and bool(np.any(
+    edge = caps and sc.uncertain and bool(np.any(
         uncertainty.knife_edge(sc, straight)))
-    if not edge and np.all(slot_feasibility(sc, straight, sensing_security=sensing_security,
+    if not edge and np.all(slot_feasibility(sc, straight, caps=caps,
                                             beam=beam)[0]):
         out["straight"] = straight
-    budgeted = budget_dp_path(sc, sensing_security, beam)
+    budgeted = budget_dp_path(sc, caps, beam)
     if budgeted is not None:   # the DP path is over the energy budget
         out["dp (energy-weighted)"] = budgeted.copy()
     return out

@@ -672,7 +672,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     reach = (np.linalg.norm(pts - start, axis=1) + np.linalg.norm(pts - end, axis=1)
              <= sc.max_path_m + 1e-9)
     vals = np.full(len(pts), np.nan)
-    v, _, _ = value_map(sc, pts[reach], sensing_security=sensing)
+    v, _, _ = value_map(sc, pts[reach], caps=sensing)
     vals[reach] = np.where(np.isfinite(v), v, np.nan)
     w = figure_width(width)
     fig, ax = _new_figure(w, 1.1 * w) if ax is None else (ax.figure, ax)

@@ -69,7 +69,7 @@ def gain_under_cap_w(sc: Scenario, phi_t: np.ndarray, phi_e: np.ndarray, cap: np
     return np.where(x_free <= x_cap, M * P, (alpha * x + beta * y) ** 2)
 
 
-def max_target_gain_w(sc: Scenario, geo: nodes.Nodes, *, sensing_security: bool) -> np.ndarray:
+def max_target_gain_w(sc: Scenario, geo: nodes.Nodes, *, caps: bool) -> np.ndarray:
     """Upper bound of each target's beampattern gain over the feasible designs, (T, N) watts.
 
     The least over the eavesdropper rows of `gain_under_cap_w` (each drops every other
@@ -77,7 +77,7 @@ def max_target_gain_w(sc: Scenario, geo: nodes.Nodes, *, sensing_security: bool)
     design. For one target and one exactly known eavesdropper it is the exact optimum.
     """
     T, N = geo.floor_w.shape
-    if not sensing_security:
+    if not caps:
         return np.full((T, N), sc.antennas * sc.p_max_w)
     g = gain_under_cap_w(sc, geo.phi_t[:, None], geo.phi_e[None], geo.cap_w[None])
     return np.min(g, axis=1)
@@ -99,7 +99,7 @@ def _row_weights(rows: nodes.EavesdropperRows) -> np.ndarray:
     return 1.0 / np.bincount(rows.owner)[rows.owner]
 
 
-def secrecy_beam(sc: Scenario, geo: nodes.Nodes, *, sensing_security: bool) -> np.ndarray:
+def secrecy_beam(sc: Scenario, geo: nodes.Nodes, *, caps: bool) -> np.ndarray:
     """A good single beam without sensing covariance, scaled to the caps, (N, M) complex.
 
     The principal generalized eigenvector of ``(I/P + h_u h_u^H, I/P + sum_r w_r h_r h_r^H)``
@@ -122,7 +122,7 @@ def secrecy_beam(sc: Scenario, geo: nodes.Nodes, *, sensing_security: bool) -> n
     v = np.einsum("nji,nj->ni", Li.conj(), V[:, :, -1])  # L^{-H} y
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     b = np.sqrt(P) * v
-    if sensing_security:
+    if caps:
         b *= _sampled_cap_scale(geo, b)[:, None]
     return b
 

@@ -21,7 +21,7 @@ Trajectory steps (`TRAJECTORY_STEPS`):
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
@@ -32,10 +32,10 @@ from nlp_isac.core.options import (
     IpoptOptions,
     TrajectoryIpoptOptions,
     TrajectoryScaOptions,
-    as_section,
 )
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
@@ -69,13 +69,13 @@ class BeamformingStep(Protocol):
     features: frozenset[str]
     follows_trajectory: bool
 
-    def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+    def solve(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
               init: tuple[np.ndarray, np.ndarray] | None,
               options: BeamformingOptions) -> BeamformingResult:
         """The design at ``rho`` (N, 2); ``init`` a previous (b, A_s) to warm-start from."""
         ...
 
-    def acceptor(self, sc: Scenario, *, sensing_security: bool, tol: float) -> Accept | None:
+    def acceptor(self, sc: Scenario, *, spec: SchemeSpec, tol: float) -> Accept | None:
         """How a trajectory step judges a candidate trajectory, or None: at fixed beams."""
         ...
 
@@ -92,13 +92,13 @@ class SdrSca:
     features: ClassVar[frozenset[str]] = ALL_FEATURES
     follows_trajectory = False
 
-    def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+    def solve(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
               init: tuple[np.ndarray, np.ndarray] | None,
               options: BeamformingOptions) -> BeamformingResult:
-        return optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
+        return optimize_beamforming(sc, rho, spec=spec, init=init,
                                     options=options)
 
-    def acceptor(self, sc: Scenario, *, sensing_security: bool, tol: float) -> Accept | None:
+    def acceptor(self, sc: Scenario, *, spec: SchemeSpec, tol: float) -> Accept | None:
         return None
 
     def solver_name(self, options: BeamformingOptions) -> str:
@@ -118,18 +118,18 @@ class Mrt:
         b, A, _ = closed_forms.mrt_design(sc, rho)
         return b, A
 
-    def solve(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
+    def solve(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
               init: tuple[np.ndarray, np.ndarray] | None,
               options: BeamformingOptions) -> BeamformingResult:
         b, A = self.design(sc, rho)
         f = secrecy.average_secrecy_rate(sc, rho, b, A)
-        ok = verify(sc, rho, b, A, sensing_security=sensing_security).ok
+        ok = verify(sc, rho, b, A, caps=spec.sensing_security).ok
         return BeamformingResult(b, A, f, ok, Status.CONVERGED, 0, [f])
 
-    def acceptor(self, sc: Scenario, *, sensing_security: bool, tol: float) -> Accept | None:
+    def acceptor(self, sc: Scenario, *, spec: SchemeSpec, tol: float) -> Accept | None:
         def accept(rho: np.ndarray) -> tuple[float, bool]:
             b, A = self.design(sc, rho)
-            return fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
+            return fixed_beam_acceptor(sc, b, A, caps=spec.sensing_security,
                                        tol=tol)(rho)
 
         return accept
@@ -144,12 +144,15 @@ class TrajectoryStep(Protocol):
     name: str
     features: frozenset[str]
     solver_name: str
+    #: the dataclass of the method's ``trajectory`` section
+    options_type: type
 
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                 sensing_security: bool, options: Mapping[str, Any] | None = None,
+                 spec: SchemeSpec, options: Any, ipopt: IpoptOptions | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
-        """The step from ``rho0`` (N, 2); ``options`` the method's ``trajectory`` section (its
-        dataclass, or a mapping the step turns into it)."""
+        """The step from ``rho0`` (N, 2) for scheme ``spec``; ``options`` the method's
+        ``trajectory`` section as the step's `options_type`; ``ipopt`` the method's raw IPOPT
+        options (read by the steps that solve with IPOPT)."""
         ...
 
 
@@ -160,12 +163,12 @@ class TrustRegionSca:
     #: error disks and energy budgets: the IPOPT step (the paper's linearization has neither)
     features: ClassVar[frozenset[str]] = frozenset({"multiple_nodes"})
     solver_name = "trust-region-sca/cvxpy"
+    options_type = TrajectoryScaOptions
 
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                 sensing_security: bool, options: Mapping[str, Any] | None = None,
+                 spec: SchemeSpec, options: Any, ipopt: IpoptOptions | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
-        return optimize_trajectory_sca(sc, rho0, b, A, sensing_security=sensing_security,
-                                       options=as_section(TrajectoryScaOptions, options),
+        return optimize_trajectory_sca(sc, rho0, b, A, spec=spec, options=options,
                                        accept=accept)
 
 
@@ -176,15 +179,13 @@ class IpoptTrajectory:
     name = "ipopt_trajectory"
     features: ClassVar[frozenset[str]] = ALL_FEATURES
     solver_name = "exact-trajectory/casadi-ipopt-mumps"
+    options_type = TrajectoryIpoptOptions
 
     def __call__(self, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                 sensing_security: bool, options: Mapping[str, Any] | None = None,
+                 spec: SchemeSpec, options: Any, ipopt: IpoptOptions | None = None,
                  accept: Accept | None = None) -> TrajectoryResult:
-        section = {k: v for k, v in dict(options or {}).items() if k != "ipopt"}
-        raw = IpoptOptions(dict(dict(options or {}).get("ipopt") or {}))
-        return optimize_trajectory_ipopt(sc, rho0, b, A, sensing_security=sensing_security,
-                                         options=TrajectoryIpoptOptions(**section), ipopt=raw,
-                                         accept=accept)
+        return optimize_trajectory_ipopt(sc, rho0, b, A, spec=spec, options=options,
+                                         ipopt=ipopt, accept=accept)
 
 
 #: Beamforming steps by ``SchemeSpec.beam``.

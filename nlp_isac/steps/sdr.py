@@ -46,6 +46,7 @@ from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import nodes, secrecy, subspace, uncertainty
 from nlp_isac.model.nodes import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
@@ -175,17 +176,17 @@ class SdrProblem:
       linearized R_e,r.
     """
 
-    def __init__(self, slots: int, antennas: int, sensing_security: bool, targets: int = 1,
+    def __init__(self, slots: int, antennas: int, caps: bool, targets: int = 1,
                  rows: int = 1) -> None:
         N, M, T, R = slots, antennas, targets, rows
         K = 2 * M
-        self.shape = (N, M, sensing_security, T, R)
+        self.shape = (N, M, caps, T, R)
         nu = K * (K + 1) // 2
         par = functools.partial(cp.Parameter, (N, nu))
         self.cu = par()
         self.ct = [par() for _ in range(T)]
         self.ce = [par() for _ in range(R)]
-        self.cq = [par() for _ in range(R)] if sensing_security else []
+        self.cq = [par() for _ in range(R)] if caps else []
         # upper triangles of the embeddings of B[n]/P and A_s[n]/P, one row per slot
         self.xb = cp.Variable((N, nu))
         self.xa = cp.Variable((N, nu))
@@ -414,7 +415,7 @@ def floor_problem(dimension: int, targets: int, rows: int) -> FloorProblem:
 
 
 @functools.lru_cache(maxsize=16)
-def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int = 1,
+def sdr_problem(slots: int, dimension: int, caps: bool, targets: int = 1,
                 rows: int = 1) -> SdrProblem:
     """The cached `SdrProblem` of one shape (built once per process).
 
@@ -422,7 +423,7 @@ def sdr_problem(slots: int, dimension: int, sensing_security: bool, targets: int
     dimension r of the subspace of `subspace_basis`; ``targets`` T and eavesdropper ``rows``
     R (`nlp_isac.model.nodes.EavesdropperRows`).
     """
-    return SdrProblem(slots, dimension, sensing_security, targets, rows)
+    return SdrProblem(slots, dimension, caps, targets, rows)
 
 
 def subspace_basis(geo: Nodes) -> np.ndarray | None:
@@ -445,7 +446,7 @@ def subspace_basis(geo: Nodes) -> np.ndarray | None:
 
 # --------------------------------------------------------------------------- the step
 def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
-                    sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
+                    caps: bool) -> tuple[np.ndarray, np.ndarray]:
     """Scale a slot's design down where the power (13e) or a cap (13d) is exceeded: by solver
     round-off (e.g. from clipping tiny negative eigenvalues) or, on an error disk, between
     the sampled distances (rigorous bound of `nlp_isac.model.uncertainty.worst_case`).
@@ -456,7 +457,7 @@ def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
     the excess small).
     """
     s = np.minimum(1.0, sc.p_max_w / np.maximum(secrecy.power_w(b, A), 1e-300))
-    if sensing_security:
+    if caps:
         exact = sc.error_m[geo.rows.owner] == 0.0
         for r in np.flatnonzero(exact):
             zeta = secrecy.beampattern(geo.phi_e[r], b, A)
@@ -472,26 +473,26 @@ def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
 
 
 def slot_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                  sensing_security: bool, rtol: float = 1e-6) -> np.ndarray:
+                  caps: bool, rtol: float = 1e-6) -> np.ndarray:
     """Per slot, whether (b, A_s) satisfies (13c)-(13e) at trajectory rho to relative
     ``rtol`` (every target, every eavesdropper over its whole disk:
     `nlp_isac.model.secrecy.margins`), (N,) bool."""
     mg = secrecy.margins(sc, rho, b, A)
     ok = np.all(mg.target >= -rtol, axis=0) & (mg.power >= -rtol)
-    if sensing_security:
+    if caps:
         ok &= np.all(mg.eavesdropper >= -rtol, axis=0)
     return ok
 
 
 def is_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                sensing_security: bool, rtol: float = 1e-6) -> bool:
+                caps: bool, rtol: float = 1e-6) -> bool:
     """Whether (b, A_s) satisfies (13c)-(13e) at trajectory rho, to relative ``rtol``."""
-    return bool(np.all(slot_feasible(sc, rho, b, A, sensing_security=sensing_security,
+    return bool(np.all(slot_feasible(sc, rho, b, A, caps=caps,
                                      rtol=rtol)))
 
 
 def robust_slots(sc: Scenario, geo: Nodes, slots: np.ndarray, filled: np.ndarray, *,
-                 sensing_security: bool, use_subspace: bool, solver: str,
+                 caps: bool, use_subspace: bool, solver: str,
                  solver_options: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Designs of the `FloorProblem` (the most target slack) at ``slots``, with the exchange
     on the disks, rank-one recovered and scaled into the caps.
@@ -509,7 +510,7 @@ def robust_slots(sc: Scenario, geo: Nodes, slots: np.ndarray, filled: np.ndarray
         used = filled[:, n:n + 1]
         for _ in range(MAX_EXCHANGE_ROUNDS + 1):
             Q = subspace_basis(g) if use_subspace else None
-            T, R = g.phi_t.shape[0], g.h_e.shape[0] if sensing_security else 0
+            T, R = g.phi_t.shape[0], g.h_e.shape[0] if caps else 0
             _, E = floor_problem(M if Q is None else Q.shape[2], T, R).solve(
                 sc, g, Q, solver, solver_options)
             if E is None:
@@ -517,21 +518,21 @@ def robust_slots(sc: Scenario, geo: Nodes, slots: np.ndarray, filled: np.ndarray
             b, A = rank_one_recovery(E, np.zeros_like(E), g.h_u)
             if not sc.uncertain:
                 break
-            rows, used, _ = exchange(sc, g, b, A, used, sensing_security=sensing_security,
+            rows, used, _ = exchange(sc, g, b, A, used, caps=caps,
                                      min_gap=0.0)
             if rows is None:
                 break
             g = g.with_rows(sc, rows)
         if E is None:
             continue
-        b, A = scale_into_caps(sc, g, b, A, sensing_security=sensing_security)
+        b, A = scale_into_caps(sc, g, b, A, caps=caps)
         out_b[i], out_A[i] = b[0], A[0]
-        ok[i] = slot_feasible(sc, g.rho, b, A, sensing_security=sensing_security)[0]
+        ok[i] = slot_feasible(sc, g.rho, b, A, caps=caps)[0]
     return out_b, out_A, ok
 
 
 def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.ndarray,
-             *, sensing_security: bool, min_gap: float = EXCHANGE_MIN_GAP
+             *, caps: bool, min_gap: float = EXCHANGE_MIN_GAP
              ) -> tuple[EavesdropperRows | None, np.ndarray, np.ndarray]:
     """One round of the exchange on the error disks: where the design (b, A_s) violates a cap
     between the sampled distances (rigorous bound < 0), or an eavesdropper's worst rate over
@@ -570,7 +571,7 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
             continue
         worst_row = np.max(r_rows[mine], axis=0)
         wants = [(wc.rate_e[j] > worst_row + RATE_EXCHANGE_TOL, wc.d_rate[j])]
-        if sensing_security:
+        if caps:
             wants.insert(0, (wc.cap_bound[j] < 0.0, wc.d_cap[j]))
         for need, dist in wants:
             for n in np.flatnonzero(need):
@@ -588,7 +589,8 @@ def exchange(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, filled: np.
     return EavesdropperRows(rows.owner, d, rows.fixed, active), filled, changed
 
 
-def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
+def optimize_beamforming(sc: Scenario, rho: np.ndarray, *,
+                         spec: SchemeSpec = SCHEMES["proposed"],
                          init: tuple[np.ndarray, np.ndarray] | None = None,
                          options: BeamformingOptions | None = None) -> BeamformingResult:
     """Solve (P2) at a fixed trajectory by SDR + SCA, eqs. (15)-(19), then Lemma 1.
@@ -606,8 +608,8 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     sc : Scenario
     rho : (N, 2) float
         Fixed trajectory, metres.
-    sensing_security : bool
-        Keep the eavesdropper beampattern caps (13d).
+    spec : SchemeSpec
+        The scheme (``spec.sensing_security``: keep the eavesdropper beampattern caps (13d)).
     init : (b (N, M), A_s (N, M, M)), optional
         Starting point. When it is missing or infeasible at ``rho``, a feasibility step
         (the SCA subproblem linearized at zero; its solution is feasible for (P3)) provides
@@ -622,7 +624,7 @@ def optimize_beamforming(sc: Scenario, rho: np.ndarray, *, sensing_security: boo
     """
     opts = options if options is not None else BeamformingOptions()
     t0 = time.perf_counter()
-    run = _SdrRun(sc, rho, sensing_security, opts)
+    run = _SdrRun(sc, rho, spec.sensing_security, opts)
     # ---- start: a feasible init, else the feasibility step (linearized at zero)
     best = run.start(init)
     history = [best[0]] if best is not None else []
@@ -662,14 +664,13 @@ class _SdrRun:
     the cached cvxpy problem of its shape, the solver settings, the slots that stalled the
     N-slot problem and the counts that the step's message reports."""
 
-    def __init__(self, sc: Scenario, rho: np.ndarray, sensing_security: bool,
+    def __init__(self, sc: Scenario, rho: np.ndarray, caps: bool,
                  opts: BeamformingOptions) -> None:
         solver = str(opts.solver).lower()
         if solver not in conic.SOLVERS:
             raise ValueError(f"sdp solver must be one of {sorted(conic.SOLVERS)}, "
                              f"got {solver!r}")
-        self.sc, self.sensing_security, self.opts, self.solver = (sc, sensing_security, opts,
-                                                                  solver)
+        self.sc, self.caps, self.opts, self.solver = (sc, caps, opts, solver)
         self.N, self.M, self.P = sc.slots, sc.antennas, sc.p_max_w
         self.rho = np.asarray(rho, dtype=float)
         self.geo = nodes.nodes(sc, self.rho, SDR_DISK_SAMPLES, EXCHANGE_ROWS)
@@ -681,7 +682,7 @@ class _SdrRun:
         # as (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
         self.block = self.N if R == 1 else 1
         self.prob = sdr_problem(self.block, self.M if self.Q is None else self.Q.shape[2],
-                                sensing_security, T, R)
+                                caps, T, R)
         defaults = conic.SOLVER_DEFAULTS[solver]
         self.margin = float(opts.margin if opts.margin is not None else defaults["margin"])
         self.prob.margin.value = self.margin
@@ -705,7 +706,7 @@ class _SdrRun:
     def evaluate(self, b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
         """True objective and feasibility of (b, A_s) at the trajectory."""
         f = secrecy.average_secrecy_rate(self.sc, self.rho, b, A)
-        return f, is_feasible(self.sc, self.rho, b, A, sensing_security=self.sensing_security)
+        return f, is_feasible(self.sc, self.rho, b, A, caps=self.caps)
 
     def start(self, init: tuple[np.ndarray, np.ndarray] | None
               ) -> tuple[float, np.ndarray, np.ndarray] | None:
@@ -835,7 +836,7 @@ class _SdrRun:
         while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
             b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), self.geo.h_u)
             rows, self.filled, changed = exchange(sc, self.geo, b, A, self.filled,
-                                                  sensing_security=self.sensing_security)
+                                                  caps=self.caps)
             if rows is None:
                 break
             self.exchanges += 1  # re-solve the changed slots with the new distances
@@ -856,12 +857,12 @@ class _SdrRun:
                 ) -> tuple[np.ndarray, np.ndarray]:
         """Lemma 1 and the scaling into the caps; a slot that failed or fails the re-check
         keeps its last verified design (before there is one: the most robust design)."""
-        sc, ss = self.sc, self.sensing_security
+        sc, ss = self.sc, self.caps
         failed = np.isnan(Bw[:, 0, 0])
         Bw[failed] = Aw[failed] = 0.0
         b, A = scale_into_caps(sc, self.geo, *rank_one_recovery(Bw, Aw, self.geo.h_u),
-                               sensing_security=ss)
-        good = slot_feasible(sc, self.rho, b, A, sensing_security=ss) & ~failed
+                               caps=ss)
+        good = slot_feasible(sc, self.rho, b, A, caps=ss) & ~failed
         if not np.all(good):
             # (P3) separates over the slots: a slot whose solution fails the re-check (solver
             # inaccuracy, e.g. where (13c) with (13d) barely holds) keeps its last verified
@@ -872,7 +873,7 @@ class _SdrRun:
                 b[bad], A[bad] = best[1][bad], best[2][bad]
             else:
                 rb, rA, rok = robust_slots(sc, self.geo, bad, self.filled,
-                                           sensing_security=ss,
+                                           caps=ss,
                                            use_subspace=self.use_subspace, solver=self.solver,
                                            solver_options=self.solver_options)
                 b[bad], A[bad] = rb, rA
@@ -886,7 +887,7 @@ class _SdrRun:
         if best is None and st in (Status.INFEASIBLE, Status.SOLVER_ERROR):
             # a conic solver may stall instead of certifying infeasibility: explain
             # with the closed-form per-slot test when it finds the culprit slots
-            explained = infeasibility_message(self.sc, self.rho, self.sensing_security)
+            explained = infeasibility_message(self.sc, self.rho, self.caps)
             if explained is not None:
                 status, message = Status.INFEASIBLE, explained
         return status, message
@@ -899,8 +900,8 @@ class _SdrRun:
         message = "SDP solution failed the feasibility re-check"
         if best is None:
             bad = np.flatnonzero(~slot_feasible(self.sc, self.rho, b, A,
-                                                sensing_security=self.sensing_security)) + 1
-            explained = infeasibility_message(self.sc, self.rho, self.sensing_security)
+                                                caps=self.caps)) + 1
+            explained = infeasibility_message(self.sc, self.rho, self.caps)
             status, message = ((Status.INFEASIBLE, explained) if explained is not None
                                else (status, f"{message} at slots {bad.tolist()[:8]}"))
         return status, message
@@ -935,7 +936,7 @@ class _SdrRun:
                                  elapsed, self.solver_time, message)
 
 
-def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
+def infeasibility_message(sc: Scenario, rho: np.ndarray, caps: bool
                           ) -> str | None:
     """Explain which slots of trajectory rho admit no beam meeting (13c)-(13e).
 
@@ -943,12 +944,12 @@ def infeasibility_message(sc: Scenario, rho: np.ndarray, sensing_security: bool
     every slot feasible (for several nodes or disks it is a necessary condition only).
     """
     geo = nodes.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
-    gain = closed_forms.max_target_gain_w(sc, geo, sensing_security=sensing_security)
+    gain = closed_forms.max_target_gain_w(sc, geo, caps=caps)
     need = geo.floor_w
     short = gain < need * (1.0 + FEAS_MARGIN)                     # (T, N)
     bad = np.flatnonzero(np.any(short, axis=0)) + 1
     what = "gamma_t (target floor)" + (" with gamma_e (eavesdropper cap)"
-                                       if sensing_security else "")
+                                       if caps else "")
     if len(bad) == 0:
         return None
     n = bad[0] - 1

@@ -16,7 +16,7 @@ the start achieves, and an exchange round whose IPOPT point fails the judge goes
 best verified point.
 
 The scenario and the beams are NLP parameters, so one ``casadi.nlpsol`` serves every
-scenario and beam of a shape; solvers are cached per ``(M, N, sensing_security, IPOPT
+scenario and beam of a shape; solvers are cached per ``(M, N, caps, IPOPT
 options, parameterization, node shape, energy)``.
 
 Invariant: the step never returns a worse point than ``rho0``: IPOPT's point is returned only
@@ -48,6 +48,7 @@ from nlp_isac.backends.ipopt import (
 from nlp_isac.core.options import IpoptOptions, TrajectoryIpoptOptions
 from nlp_isac.core.result import Status, design_arrays
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import nodes, subspace
 from nlp_isac.steps.trajectory_sca import TrajectoryResult, fixed_beam_acceptor
 
@@ -75,7 +76,7 @@ class TrajectorySolver:
         row the epigraph ``w`` (N,) of the worst eavesdropper rate per slot (bps/Hz);
         parameter vector as packed by `pack_parameters`.
     M, N : int
-    sensing_security : bool
+    caps : bool
     layout : NlpLayout
         The blocks of x, p and g (`trajectory_layout`).
     build_time_s : float
@@ -92,7 +93,7 @@ class TrajectorySolver:
     solver: ca.Function
     M: int
     N: int
-    sensing_security: bool
+    caps: bool
     layout: NlpLayout
     build_time_s: float
     parameterization: str = "full"
@@ -135,7 +136,7 @@ class TrajectorySolver:
                           np.asarray(sc.end_m)])
 
 
-def trajectory_layout(M: int, N: int, *, sensing_security: bool, parameterization: str,
+def trajectory_layout(M: int, N: int, *, caps: bool, parameterization: str,
                       shape: nodes.NodeShape, energy: bool) -> NlpLayout:
     """The blocks of the (P4) NLP (M: the coordinates per slot of the beams' model).
 
@@ -149,7 +150,7 @@ def trajectory_layout(M: int, N: int, *, sensing_security: bool, parameterizatio
     E, T = shape.n_rows, shape.targets
     x = Blocks([("rho", (N - 2, 2)), ("w", (N if E > 1 else 0,))])
     g = [("target", (N - 2, T))]
-    if sensing_security:
+    if caps:
         g.append(("eavesdropper", (N - 2, E)))
     g.append(("speed", (N - 1,)))
     if energy:
@@ -184,7 +185,7 @@ def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarra
     return np.einsum("nij,nj->ni", T, c), T @ S @ Th
 
 
-def trajectory_solver(M: int, N: int, *, sensing_security: bool,
+def trajectory_solver(M: int, N: int, *, caps: bool,
                       ipopt_options: Mapping[str, Any] | None = None,
                       parameterization: str = "full", shape: nodes.NodeShape = nodes.PAPER_SHAPE,
                       energy: bool = False) -> TrajectorySolver:
@@ -194,7 +195,7 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
     ----------
     M, N : int
         Antennas and slots (N >= 3: with N = 2 there is nothing to optimize).
-    sensing_security : bool
+    caps : bool
         Include (23b).
     ipopt_options : mapping, optional
         IPOPT options (without the ``ipopt.`` prefix), merged over
@@ -213,7 +214,7 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
     Returns
     -------
     TrajectorySolver
-        The same object for the same ``(M, N, sensing_security, ipopt_options,
+        The same object for the same ``(M, N, caps, ipopt_options,
         parameterization, shape, energy)``.
     """
     if int(N) < 3:
@@ -225,12 +226,12 @@ def trajectory_solver(M: int, N: int, *, sensing_security: bool,
     if parameterization == "subspace" and shape.n_samples:
         raise ValueError("the subspace trajectory solver needs a node shape without disks")
     M = int(M) if parameterization == "full" else shape.n_steering
-    return _build_solver(M, int(N), bool(sensing_security), key, parameterization, shape,
+    return _build_solver(M, int(N), bool(caps), key, parameterization, shape,
                          bool(energy))
 
 
 @functools.cache
-def _build_solver(M: int, N: int, sensing_security: bool,
+def _build_solver(M: int, N: int, caps: bool,
                   ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
                   shape: nodes.NodeShape = nodes.PAPER_SHAPE, energy: bool = False
                   ) -> TrajectorySolver:
@@ -264,7 +265,7 @@ def _build_solver(M: int, N: int, sensing_security: bool,
         objective = -ca.sum2(out["secrecy_diff"]) / N      # minimize -(1/N) sum (R_u - R_e)
     inner = slice(1, N - 1)
     g = [ca.vec(out["target_margin"][:, inner])]           # (23a), interior slots
-    if sensing_security:
+    if caps:
         g.append(ca.vec(out["eavesdropper_margin"][:, inner]))   # (23b)
     g.append(symbolic.trajectory_functions(1, N, "factor", shape).speed_margin(rho, p).T)  # (2)
     if energy:
@@ -276,17 +277,17 @@ def _build_solver(M: int, N: int, sensing_security: bool,
                         ca.vec(samples))
     xv = ca.vertcat(ca.vec(X), ca.vec(w))
     nlp = {"x": xv, "p": params, "f": objective, "g": g}
-    layout = trajectory_layout(M, N, sensing_security=sensing_security,
+    layout = trajectory_layout(M, N, caps=caps,
                                parameterization=parameterization, shape=shape, energy=energy)
     assert (xv.shape[0], params.shape[0], g.shape[0]) == (layout.x.size, layout.p.size,
                                                           layout.g.size)
     shape_tag = "sub" if parameterization == "subspace" else f"M{M}"
-    tag = (f"traj_ipopt_{shape_tag}_N{N}_{'ss' if sensing_security else 'nss'}{shape.tag}"
+    tag = (f"traj_ipopt_{shape_tag}_N{N}_{'ss' if caps else 'nss'}{shape.tag}"
            f"{'_energy' if energy else ''}")
     solver = nlpsol(tag, nlp, ipopt_items)
     rates = ca.Function(tag + "_rate_e", [xv, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     evaluate = ca.Function(tag + "_g", [xv, params], [g], ["x", "p"], ["g"])
-    return TrajectorySolver(solver, M, N, sensing_security, layout,
+    return TrajectorySolver(solver, M, N, caps, layout,
                             time.perf_counter() - t0, parameterization, shape, energy, rates,
                             evaluate)
 
@@ -302,7 +303,7 @@ def _result(rho: np.ndarray, objective: float, iterations: int, status: Status,
 
 
 def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                              sensing_security: bool,
+                              spec: SchemeSpec,
                               options: TrajectoryIpoptOptions | None = None,
                               ipopt: IpoptOptions | None = None,
                               accept: Accept | None = None) -> TrajectoryResult:
@@ -317,8 +318,8 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         Fixed information beams, sqrt(W).
     A : (N, M, M) complex
         Fixed sensing covariances A_s (Hermitian PSD), W.
-    sensing_security : bool
-        Keep the eavesdropper cap (23b).
+    spec : SchemeSpec
+        The scheme (``spec.sensing_security``: keep the eavesdropper cap (23b)).
     options : TrajectoryIpoptOptions, optional
         The step's options (default: `TrajectoryIpoptOptions()`). The IPOPT options they
         give are part of the solver cache key, so changing them builds (and caches) another
@@ -350,14 +351,14 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return _result(rho0, float("nan"), 0, Status.SOLVER_ERROR, [],
                        time.perf_counter() - t_start, "non-finite rho0, b or A_s; IPOPT not run")
-    judge = accept or fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
+    judge = accept or fixed_beam_acceptor(sc, b, A, caps=spec.sensing_security,
                                           tol=float(opts.feasibility_tol))
     f0, ok0 = judge(rho0)
     if sc.slots < 3:
         return _result(rho0, f0, 0, Status.CONVERGED, [float(f0)],
                        time.perf_counter() - t_start, "no interior slots to optimize")
     problem = _Problem.of(sc, rho0, b, A, opts, ipopt_options(opts, ipopt),
-                          sensing_security=sensing_security)
+                          caps=spec.sensing_security)
     return problem.solve(rho0, f0, ok0, judge, t_start)
 
 
@@ -379,7 +380,7 @@ class _Problem:
     b: np.ndarray
     A: np.ndarray
     opts: TrajectoryIpoptOptions
-    sensing_security: bool
+    caps: bool
     ts: TrajectorySolver
     coef: tuple[np.ndarray, np.ndarray] | None
     rho0: np.ndarray
@@ -389,7 +390,7 @@ class _Problem:
     @classmethod
     def of(cls, sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray,
            opts: TrajectoryIpoptOptions, options: Mapping[str, Any], *,
-           sensing_security: bool) -> _Problem:
+           caps: bool) -> _Problem:
         """The solver of the step: the subspace form when asked for (or ``auto`` with
         M > `nlp_isac.model.subspace.AUTO_FULL_MAX_ANTENNAS`) and the beams lie in the
         steering span of rho0, else the full form."""
@@ -402,10 +403,10 @@ class _Problem:
         if shape.n_samples == 0 and (par == "subspace"
                                      or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS)):
             coef = span_coefficients(sc, rho0, b, A, float(opts.span_rtol), shape)
-        ts = trajectory_solver(M, N, sensing_security=sensing_security, ipopt_options=options,
+        ts = trajectory_solver(M, N, caps=caps, ipopt_options=options,
                                parameterization="subspace" if coef is not None else "full",
                                shape=shape, energy=energy)
-        return cls(sc, b, A, opts, sensing_security, ts, coef, rho0, samples,
+        return cls(sc, b, A, opts, caps, ts, coef, rho0, samples,
                    np.zeros((shape.eavesdroppers, N)))
 
     def parameters(self, samples: np.ndarray) -> np.ndarray:
@@ -419,7 +420,7 @@ class _Problem:
         beampattern between samples."""
         shape, N, margin = self.ts.shape, self.sc.slots, float(self.opts.margin)
         lbg = np.full(self.ts.layout.g.size, margin)
-        if self.sensing_security and shape.n_samples:
+        if self.caps and shape.n_samples:
             lbg[self.ts.layout.g["eavesdropper"]] = symbolic.disk_lower_bounds(
                 shape, N, margin, float(self.opts.disk_margin) + self.delta, slice(1, N - 1))
         return lbg
@@ -480,7 +481,7 @@ class _Problem:
             # error disks: exchange samples for the worst distances of IPOPT's point, re-solve
             self.samples, changed, info = symbolic.exchange_samples(
                 sc, cand, self.b, self.A, self.samples, shape,
-                sensing_security=self.sensing_security,
+                caps=self.caps,
                 sampled_rate_e=np.asarray(ts.eavesdropper_rates(x, pv), dtype=float),
                 exchange_slots=int(opts.exchange_slots), rate_tol=float(opts.rate_tol),
                 turn=turn)

@@ -41,6 +41,7 @@ from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import kernels, nodes, secrecy
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
@@ -179,7 +180,7 @@ class TrustRegionProblem:
     (P5.l)).
     """
 
-    def __init__(self, slots: int, sensing_security: bool, targets: int = 1,
+    def __init__(self, slots: int, caps: bool, targets: int = 1,
                  eavesdroppers: int = 1) -> None:
         K = slots - 2
         self.targets, self.eavesdroppers = int(targets), int(eavesdroppers)
@@ -200,7 +201,7 @@ class TrustRegionProblem:
             self.tgs.append(tg)
             self.trhss.append(trhs)
         self.e0s, self.egs, self.erhss = [], [], []
-        if sensing_security:
+        if caps:
             for _ in range(self.eavesdroppers):
                 e0, eg, erhs = cp.Parameter(K), cp.Parameter((K, 2)), cp.Parameter(K)
                 cons.append(e0 + cp.sum(cp.multiply(eg, self.z), axis=1) <= erhs)
@@ -234,13 +235,13 @@ class TrustRegionProblem:
 
 
 @functools.lru_cache(maxsize=16)
-def trust_region_problem(slots: int, sensing_security: bool, targets: int = 1,
+def trust_region_problem(slots: int, caps: bool, targets: int = 1,
                          eavesdroppers: int = 1) -> TrustRegionProblem:
     """The cached `TrustRegionProblem` of one shape."""
-    return TrustRegionProblem(slots, sensing_security, targets, eavesdroppers)
+    return TrustRegionProblem(slots, caps, targets, eavesdroppers)
 
 
-def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_security: bool,
+def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, caps: bool,
                         tol: float) -> Accept:
     """True objective (with [.]^+) and feasibility of (P4) at a candidate trajectory, beams
     fixed: end points (1), speed (2), every target's (23a), the energy budget (``Margins.energy``
@@ -251,7 +252,7 @@ def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_s
     def accept(rho: np.ndarray) -> tuple[float, bool]:
         mg = secrecy.margins(sc, rho, b, A)
         worst = [mg.target.min(), mg.speed.min(), mg.endpoints, mg.energy]
-        if sensing_security:
+        if caps:
             worst.append(mg.eavesdropper.min())
         ok = bool(np.all(np.isfinite(rho)) and min(worst) >= -tol)
         return secrecy.average_secrecy_rate(sc, rho, b, A), ok
@@ -260,7 +261,7 @@ def fixed_beam_acceptor(sc: Scenario, b: np.ndarray, A: np.ndarray, *, sensing_s
 
 
 def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-                            sensing_security: bool = True,
+                            spec: SchemeSpec = SCHEMES["proposed"],
                             options: TrajectoryScaOptions | None = None,
                             accept: Accept | None = None) -> TrajectoryResult:
     """Solve (P4) by the paper's trust-region SCA (P5.l), beams fixed.
@@ -271,8 +272,8 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
         Feasible starting trajectory, metres.
     b, A : (N, M), (N, M, M) complex
         Fixed beams (their linearization drives the steps).
-    sensing_security : bool
-        Keep (23b).
+    spec : SchemeSpec
+        The scheme (``spec.sensing_security``: keep (23b)).
     options : TrajectoryScaOptions, optional
         The step's options (default: `TrajectoryScaOptions()`).
     accept : callable, optional
@@ -290,7 +291,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     N, V = sc.slots, sc.v_step_m
     rho = np.array(rho0, dtype=float)
     if accept is None:
-        accept = fixed_beam_acceptor(sc, b, A, sensing_security=sensing_security,
+        accept = fixed_beam_acceptor(sc, b, A, caps=spec.sensing_security,
                                      tol=float(opts.feasibility_tol))
     f, _ = accept(rho)
     history = [f]
@@ -298,7 +299,8 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
         return TrajectoryResult(rho, f, 0, Status.CONVERGED, history,
                                 time.perf_counter() - t_start)
     n_t, n_e = sc.n_targets, sc.n_eavesdroppers
-    prob = trust_region_problem(N, sensing_security, n_t, n_e)
+    caps = spec.sensing_security
+    prob = trust_region_problem(N, caps, n_t, n_e)
     source = gradient_source(str(opts.gradients), n_t, n_e)
     psi = float(opts.initial_radius_m or V)
     psi_max, psi_min = float(opts.max_radius_m or 4.0 * V), float(opts.min_radius_m)
@@ -308,7 +310,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     linearized_at: np.ndarray | None = None
     for _ in range(int(opts.max_iterations)):
         if linearized_at is None or not np.array_equal(linearized_at, rho):
-            _load(prob, sc, rho, b, A, sensing_security, source)
+            _load(prob, sc, rho, b, A, caps, source)
             linearized_at = rho.copy()
         prob.radius.value = psi / V
         iterations += 1
@@ -418,12 +420,12 @@ def casadi_terms(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
 
 
 def _load(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray,
-          A: np.ndarray, sensing_security: bool, source: str = "casadi") -> None:
+          A: np.ndarray, caps: bool, source: str = "casadi") -> None:
     """Set the (P5.l) parameters at the linearization point rho (scaled to O(1)), from the
     CasADi gradients (`casadi_terms`) or the paper's (`paper_gradients`, ``source="paper"``:
     one target, one eavesdropper)."""
     if source == "paper":
-        _load_paper(prob, sc, rho, b, A, sensing_security)
+        _load_paper(prob, sc, rho, b, A, caps)
         return
     V, N = sc.v_step_m, sc.slots
     terms = casadi_terms(sc, rho, b, A)
@@ -446,7 +448,7 @@ def _load(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray
         prob.t0s[k].value = t0
         prob.tgs[k].value = terms["grad_target"][k, inner] * V
         prob.trhss[k].value = np.minimum(1.0 + FEAS_MARGIN, t0)
-    if sensing_security:
+    if caps:
         for j in range(prob.eavesdroppers):
             # (23b) scaled: zeta_e / (Gamma_e d_e^2) = 1 - margin
             e0 = 1.0 - terms["eavesdropper"][j, inner]
@@ -456,7 +458,7 @@ def _load(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray
 
 
 def _load_paper(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.ndarray,
-                A: np.ndarray, sensing_security: bool) -> None:
+                A: np.ndarray, caps: bool) -> None:
     """`_load` from the paper's hand gradients (`paper_gradients`), one target and one
     eavesdropper."""
     V, N = sc.v_step_m, sc.slots
@@ -470,7 +472,7 @@ def _load_paper(prob: TrustRegionProblem, sc: Scenario, rho: np.ndarray, b: np.n
     prob.t0.value = t0
     prob.tg.value = terms.target_grad[inner] * V / sc.gamma_t_all[0]
     prob.trhs.value = np.minimum(1.0 + FEAS_MARGIN, t0)
-    if sensing_security:
+    if caps:
         e0 = terms.eavesdropper[inner] / sc.gamma_e_all[0]
         prob.e0.value = e0
         prob.eg.value = terms.eavesdropper_grad[inner] * V / sc.gamma_e_all[0]

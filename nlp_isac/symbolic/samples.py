@@ -36,7 +36,7 @@ def initial_samples(shape: NodeShape, N: int, exchange_slots: int) -> np.ndarray
 
 
 def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
-                     samples: np.ndarray, shape: NodeShape, *, sensing_security: bool,
+                     samples: np.ndarray, shape: NodeShape, *, caps: bool,
                      sampled_rate_e: np.ndarray | None, exchange_slots: int, rate_tol: float,
                      turn: np.ndarray) -> tuple[np.ndarray, int, dict[str, float]]:
     """Replace exchange samples by the worst distances of a design (one exchange step).
@@ -83,7 +83,7 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
         wants = []
         cap = np.asarray(wc.cap_bound)[j]
         info["cap_bound_min"] = min(info["cap_bound_min"], float(cap.min()))
-        if sensing_security:
+        if caps:
             wants.append((cap < 0.0, s_cap[j]))
             info["shortfall"][j] = np.maximum(-cap, 0.0)
             changed += int(np.sum(cap < 0.0))

@@ -152,7 +152,7 @@ def value_map(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     sdps = 0
     for s in range(0, len(points), chunk):
         part = points[s:s + chunk]
-        data = position_data(sc, part, sensing_security=sensing_security)
+        data = position_data(sc, part, caps=sensing_security)
         opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol, max_rounds=max_rounds,
                                 initial_points=4)
         value[s:s + chunk] = np.where(np.isfinite(opt.lower), opt.lower, -np.inf)
@@ -178,7 +178,7 @@ def per_slot_optimum(sc: Scenario, rho: np.ndarray, *, sensing_security: bool,
     tolerance instead (one more t-search), so that no design the verifier accepts exceeds
     it; otherwise ``upper`` is the tightened (sampled) problem's.
     """
-    data = position_data(sc, rho, sensing_security=sensing_security)
+    data = position_data(sc, rho, caps=sensing_security)
     opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25)
     b, A = position_designs(data, opt, sc.p_max_w)
     lower, upper, sdps = opt.lower, opt.upper, opt.sdps
@@ -284,7 +284,7 @@ def _edge_designs(sc: Scenario, rho: np.ndarray, sensing_security: bool, rel_tol
         ti = np.flatnonzero(np.any(key.reshape(meet.shape[1:]), axis=1))
         stat = d_t[idx][:, ti] if len(ti) else None           # (slots, S) distances
         rows = None if base is None else (base[0][idx], base[1][idx])
-        data = position_data(sc, rho[idx], sensing_security=sensing_security,
+        data = position_data(sc, rho[idx], caps=sensing_security,
                              extra_rows=rows, stationary=stat)
         opt = certified_optimum(data, rel_tol=rel_tol, abs_tol=rel_tol * 0.1,
                                 max_rounds=EDGE_ROUNDS, margin=EDGE_MARGIN, slack=EDGE_SLACK,
@@ -353,7 +353,7 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
         extra_d = np.concatenate([extra_d, *(c.T for c in cols)], axis=1)
         extra_j = np.concatenate([extra_j] + [np.broadcast_to(uncertain, (N, len(uncertain)))
                                               for _ in cols], axis=1)
-        sub = position_data(sc, rho[todo], sensing_security=sensing_security,
+        sub = position_data(sc, rho[todo], caps=sensing_security,
                             extra_rows=(extra_d[todo], extra_j[todo]), stationary=stat(todo))
         o = certified_optimum(sub, rel_tol=rel_tol, abs_tol=rel_tol * 0.1, max_rounds=25,
                               margin=margin, slack=slack)
@@ -362,7 +362,7 @@ def _disk_exchange(sc: Scenario, rho: np.ndarray, sensing_security: bool, data: 
         b, A = b.copy(), A.copy()
         b[todo], A[todo] = b2, A2
         sampled[todo] = np.minimum(sampled[todo], o.lower)
-    data = position_data(sc, rho, sensing_security=sensing_security,
+    data = position_data(sc, rho, caps=sensing_security,
                          extra_rows=(extra_d, extra_j), stationary=stat(slice(None)))
     return best_b, best_A, best, data, sdps
 
@@ -413,7 +413,7 @@ def _feasible_mask(sc: Scenario, grid: dp.Raster, sensing_security: bool) -> np.
     idx = np.flatnonzero(reach)
     for s in range(0, len(idx), 20000):
         sub = idx[s:s + 20000]
-        data = position_data(sc, pts[sub], sensing_security=sensing_security)
+        data = position_data(sc, pts[sub], caps=sensing_security)
         ok[sub] = max_target_ratio(data) >= 1.0 + 1e-6
     return ok.reshape(grid.shape)
 
@@ -660,7 +660,7 @@ def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
             ("joint_nlp", _design_result(sc, spec.name, rho, b, A, stats)),
             ("joint_nlp", None), ("joint_nlp_from_ao", None)]
         if warm_start is not None and verify(sc, warm_start.trajectory_m, warm_start.b,
-                                             warm_start.A_s, sensing_security=ss).ok:
+                                             warm_start.A_s, caps=ss).ok:
             starts.append(("joint_nlp", warm_start))
         for pol in _polish(sc, spec, starts, options):
             if not pol.verified:

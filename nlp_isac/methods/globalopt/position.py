@@ -124,7 +124,7 @@ class PositionData:
         return 1.0 + np.max(np.minimum(e2 * self.power[:, None], e2 / pe2), axis=1)
 
 
-def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
+def position_data(sc: Scenario, points: np.ndarray, *, caps: bool,
                   disk_samples: int = GLOBAL_DISK_SAMPLES,
                   extra_rows: tuple[np.ndarray, np.ndarray] | None = None,
                   stationary: np.ndarray | None = None) -> PositionData:
@@ -174,7 +174,7 @@ def position_data(sc: Scenario, points: np.ndarray, *, sensing_security: bool,
     d_t = nd.d[nd.targets].T                                           # (K, T)
     pt = red(phi_t) * np.sqrt(P / (gamma_t[None] * d_t**2))[..., None]
     pe = (red(phi_e) * np.sqrt(P / (gamma_e * d_rows**2))[..., None]
-          if sensing_security else None)
+          if caps else None)
     u = sp_ * red(nd.h[nd.user])
     e = sp_ * red(nodes.channel_gain(sc, d_rows)[..., None] * phi_e)
     flat = None

@@ -65,7 +65,7 @@ class JointSolver:
         ``(x, p) -> (f, g)``: the NLP's objective and constraint rows (for tests and checks).
     layout : Layout
         The blocks of x, p and g (``layout.g``: the rows per family, `constraint_rows`).
-    sensing_security, fixed_trajectory : bool
+    caps, fixed_trajectory : bool
     build_time_s : float
         Wall time spent building the graph and the solver, seconds.
     ipopt_options : dict
@@ -80,7 +80,7 @@ class JointSolver:
     solver: ca.Function
     evaluate: ca.Function
     layout: Layout
-    sensing_security: bool
+    caps: bool
     fixed_trajectory: bool
     build_time_s: float
     ipopt_options: dict[str, Any]
@@ -207,7 +207,7 @@ class JointSolver:
         return rho, b, L
 
 
-def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
+def joint_solver(M: int, N: int, *, caps: bool, fixed_trajectory: bool = False,
                  ipopt_options: Mapping[str, Any] | None = None,
                  parameterization: str = "full", shape: nodes.NodeShape = nodes.PAPER_SHAPE,
                  energy: bool = False, bands: tuple[tuple[int, int], ...] = (),
@@ -218,7 +218,7 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     ----------
     M, N : int
         Antennas and slots (N >= 3 unless ``fixed_trajectory``; N >= 2 always).
-    sensing_security : bool
+    caps : bool
         Include the eavesdropper cap (13d).
     fixed_trajectory : bool
         Trajectory fixed to the parameter ``rho_ref`` (the straight-flight scheme).
@@ -256,10 +256,10 @@ def joint_solver(M: int, N: int, *, sensing_security: bool, fixed_trajectory: bo
     if parameterization not in JOINT_PARAMETERIZATIONS:
         raise ValueError(f"parameterization must be one of {JOINT_PARAMETERIZATIONS}, "
                          f"got {parameterization!r}")
-    return _build(graph_antennas(M, parameterization), int(N), bool(sensing_security),
+    return _build(graph_antennas(M, parameterization), int(N), bool(caps),
                   bool(fixed_trajectory), ipopt.cache_key(ipopt_options), parameterization,
                   shape, bool(energy) and not fixed_trajectory,
-                  tuple(bands) if sensing_security and not fixed_trajectory else (),
+                  tuple(bands) if caps and not fixed_trajectory else (),
                   bool(hybrid) and parameterization == "subspace")
 
 
@@ -270,7 +270,7 @@ def graph_antennas(M: int, parameterization: str) -> int:
 
 
 @functools.cache
-def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
+def _build(M: int, N: int, caps: bool, fixed_trajectory: bool,
            ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
            shape: nodes.NodeShape = nodes.PAPER_SHAPE, energy: bool = False,
            bands: tuple[tuple[int, int], ...] = (), hybrid: bool = False) -> JointSolver:
@@ -282,7 +282,7 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     reuses them and only wraps them in a new ``casadi.nlpsol``.
     """
     t0 = time.perf_counter()
-    graph = _graph(M, N, sensing_security, fixed_trajectory, parameterization, shape, energy,
+    graph = _graph(M, N, caps, fixed_trajectory, parameterization, shape, energy,
                    bands, hybrid)
     derivatives = dict(graph.derivatives)
     solver = ipopt.nlpsol(graph.tag, graph.nlp, ipopt_items, **derivatives)
@@ -290,7 +290,7 @@ def _build(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
         graph.derivatives.update({"grad_f": solver.get_function("nlp_grad_f"),
                                   "jac_g": solver.get_function("nlp_jac_g"),
                                   "hess_lag": solver.get_function("nlp_hess_l")})
-    return JointSolver(solver, graph.evaluate, graph.layout, sensing_security,
+    return JointSolver(solver, graph.evaluate, graph.layout, caps,
                        fixed_trajectory, time.perf_counter() - t0, dict(ipopt_items),
                        parameterization, shape, energy, graph.rates, bands, hybrid)
 
@@ -402,7 +402,7 @@ def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: nodes
 
 
 def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
-                        sensing_security: bool, shape: nodes.NodeShape, energy: bool,
+                        caps: bool, shape: nodes.NodeShape, energy: bool,
                         bands: tuple[tuple[int, int], ...]
                         ) -> tuple[ca.SX, ca.SX, Blocks, list[ca.SX]]:
     """(f, g, the rows of g per family, the band sides' parameters)."""
@@ -413,7 +413,7 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
     else:
         f = -ca.sum2(out["secrecy_diff"]) / N              # -(1/N) sum (R_u - R_e), bps/Hz
     g_parts: list[tuple[str, ca.SX]] = [("target", ca.vec(out["target_margin"]))]   # (13c)
-    if sensing_security:
+    if caps:
         g_parts.append(("eavesdropper", ca.vec(out["eavesdropper_margin"])))     # (13d)
     g_parts.append(("power", out["power_margin"].T))                            # (13e)
     if not lay.fixed_trajectory:
@@ -436,14 +436,14 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
 
 
 @functools.cache
-def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
+def _graph(M: int, N: int, caps: bool, fixed_trajectory: bool,
            parameterization: str, shape: nodes.NodeShape, energy: bool,
            bands: tuple[tuple[int, int], ...], hybrid: bool = False) -> _Graph:
     sub = parameterization == "subspace"
     tangent = parameterization == "tangent"
     M = shape.n_steering if sub else 2 * shape.n_steering if tangent else M   # per slot
     R = shape.n_steering if tangent else M       # rows of the sensing factor L
-    g_rows = constraint_rows(N, sensing_security=sensing_security,
+    g_rows = constraint_rows(N, caps=caps,
                              fixed_trajectory=fixed_trajectory, shape=shape, energy=energy,
                              bands=len(bands))
     p_blocks = parameter_blocks(N, shape, parameterization, M, hybrid=hybrid,
@@ -452,7 +452,7 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
                     p=p_blocks)
     sy = _symbols(lay, shape)
     out, extra, extra_after = _slot_outputs(sy, lay, parameterization, shape, hybrid)
-    f, g, rows, side = _objective_and_rows(sy, lay, out, sensing_security, shape, energy,
+    f, g, rows, side = _objective_and_rows(sy, lay, out, caps, shape, energy,
                                            bands)
     assert rows.rows() == g_rows.rows()
     params = ca.vertcat(sy.p, ca.vec(sy.rho_ref), sy.s, *extra, ca.vec(sy.samples),
@@ -461,7 +461,7 @@ def _graph(M: int, N: int, sensing_security: bool, fixed_trajectory: bool,
     x = sy.x
     nlp = {"x": x, "p": params, "f": f, "g": g}
     space = 'sub' if sub else 'tan' if tangent else f'M{M}'
-    tag = (f"joint_{space}_N{N}_{'ss' if sensing_security else 'nss'}"
+    tag = (f"joint_{space}_N{N}_{'ss' if caps else 'nss'}"
            f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}"
            f"{'_hybrid' if hybrid else ''}")
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])

@@ -50,7 +50,7 @@ class Layout(NlpLayout):
         return self.x.shape("w")[0] > 0
 
 
-def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = False,
+def constraint_rows(N: int, *, caps: bool, fixed_trajectory: bool = False,
                     shape: nodes.NodeShape = nodes.PAPER_SHAPE, energy: bool = False,
                     bands: int = 0) -> Blocks:
     """Rows of the NLP's g per constraint family, in order (no solver is built).
@@ -66,7 +66,7 @@ def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = 
     """
     T, E = shape.targets, shape.n_rows
     sizes = [("target", (N, T))]
-    if sensing_security:
+    if caps:
         sizes.append(("eavesdropper", (N, E)))
     sizes.append(("power", (N,)))
     if not fixed_trajectory:
@@ -75,7 +75,7 @@ def constraint_rows(N: int, *, sensing_security: bool, fixed_trajectory: bool = 
             sizes.append(("energy", (1,)))
     if E > 1:
         sizes.append(("worst", (N, E)))
-    if bands and sensing_security and not fixed_trajectory:
+    if bands and caps and not fixed_trajectory:
         sizes.append(("bands", (N, bands)))
     return Blocks(sizes)
 

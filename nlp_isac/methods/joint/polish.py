@@ -16,7 +16,7 @@ __all__ = ["barrier_residue_removed"]
 
 
 def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.ndarray, *,
-                            sensing_security: bool) -> tuple[np.ndarray, np.ndarray]:
+                            caps: bool) -> tuple[np.ndarray, np.ndarray]:
     """(b, A_s) without the sensing directions that only the ``l_ii >= 0`` barrier kept open.
 
     IPOPT stops at a barrier parameter mu > 0, and a diagonal entry whose best value is 0 (no
@@ -54,7 +54,7 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
 
     def scores(bx: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mg = secrecy.margins(sc, rho, bx, X)
-        rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if sensing_security else [])
+        rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if caps else [])
         return secrecy.secrecy_rate(sc, rho, bx, X), np.concatenate(rows, axis=0)
 
     rate0, marg0 = scores(b, A)

@@ -22,6 +22,7 @@ from nlp_isac.backends.ipopt import SolveStats, raw_options, solve_stats
 from nlp_isac.core.options import IpoptOptions, JointOptions
 from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods.joint import build
 from nlp_isac.methods.joint.build import JointSolver, resolve_parameterization
 from nlp_isac.methods.joint.layout import constraint_rows
@@ -38,17 +39,17 @@ __all__ = ["solve_joint_nlp"]
 REBASE_MOVE = 1e-4
 
 
-def _judge(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, sensing_security: bool
+def _judge(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, caps: bool
            ) -> tuple[float, bool]:
     if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return float("nan"), False
-    v = verify(sc, rho, b, A, sensing_security=sensing_security, rtol=VERIFY_RTOL)
+    v = verify(sc, rho, b, A, caps=caps, rtol=VERIFY_RTOL)
     return (v.avg_secrecy_rate_bps_hz if v.ok else float("nan")), v.ok
 
 
 def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, *,
-                    sensing_security: bool, fixed_trajectory: bool = False,
-                    options: JointOptions | None = None, ipopt: IpoptOptions | None = None,
+                    spec: SchemeSpec, options: JointOptions | None = None,
+                    ipopt: IpoptOptions | None = None,
                     lam_g0: np.ndarray | None = None,
                     parameters: np.ndarray | None = None) -> JointNlpResult:
     """Solve (P1) jointly over (rho, b, A_s) with IPOPT from the start (rho0, b0, A0).
@@ -65,10 +66,9 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         Starting sensing covariances (Hermitian PSD), W. IPOPT starts from the triangular factor
         of ``A0 + sensing_floor P_max I`` (`nlp_isac.methods.joint.warm.start_point`); the
         unperturbed start is what is verified and kept.
-    sensing_security : bool
-        Keep the eavesdropper caps (13d).
-    fixed_trajectory : bool
-        Optimize b and A_s only (straight flight).
+    spec : SchemeSpec
+        The scheme: ``sensing_security`` (keep the eavesdropper caps (13d)) and
+        ``fixed_trajectory`` (optimize b and A_s only: straight flight).
     options : JointOptions, optional
         The method's ``options["joint"]`` (default: `JointOptions()`; ``extra_starts`` is not
         read here). The IPOPT options they give are part of the solver cache key.
@@ -90,14 +90,15 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     """
     t_start = time.perf_counter()
     opts = options if options is not None else JointOptions()
+    caps, fixed_trajectory = spec.sensing_security, spec.fixed_trajectory
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
-    f0, ok0 = _judge(sc, rho0, b0, A0, sensing_security)
+    f0, ok0 = _judge(sc, rho0, b0, A0, caps)
     shape = nodes.node_shape(sc, int(opts.disk_samples))
     parameterization = resolve_parameterization(str(opts.parameterization), sc.antennas,
                                                 shape.n_steering)
     energy = sc.energy_budget_j is not None and not fixed_trajectory
     samples = symbolic.initial_samples(shape, sc.slots, int(opts.exchange_slots))
-    ctx = _Context(sc, opts, raw_options(ipopt), parameterization, sensing_security,
+    ctx = _Context(sc, opts, raw_options(ipopt), parameterization, caps,
                    fixed_trajectory, shape, energy)
     out = ctx.solve(rho0, b0, A0, f0, ok0, lam_g0, parameters, t_start, samples)
     out, total = _rebased(ctx, out, rho0, parameters, samples)
@@ -190,7 +191,7 @@ def _exchanged(ctx: _Context, out: JointNlpResult, total: JointNlpResult,
             break
         rho_i, b_i, A_i = last.ipopt_point
         samples, changed, info = symbolic.exchange_samples(
-            sc, rho_i, b_i, A_i, samples, shape, sensing_security=ctx.sensing_security,
+            sc, rho_i, b_i, A_i, samples, shape, caps=ctx.caps,
             sampled_rate_e=last.sampled_rate_e, exchange_slots=int(opts.exchange_slots),
             rate_tol=float(opts.rate_tol), turn=turn)
         if not changed:
@@ -203,7 +204,7 @@ def _exchanged(ctx: _Context, out: JointNlpResult, total: JointNlpResult,
             # more than that point achieves), with the worst distances of IPOPT's point added
             rho_i, b_i, A_i = best.trajectory_m, best.b, best.A_s
             lam = best.lam_g if best.lam_g.shape == last.lam_g.shape else None
-        f_i, ok_i = _judge(sc, rho_i, b_i, A_i, ctx.sensing_security)
+        f_i, ok_i = _judge(sc, rho_i, b_i, A_i, ctx.caps)
         last = ctx.solve(rho_i, b_i, A_i, f_i, ok_i, lam, None, time.perf_counter(), samples,
                          delta)
         total = merged(total, last, f"exchange {exchanges} ({changed} samples, cap bound "
@@ -236,7 +237,7 @@ class _Context:
     opts: JointOptions
     raw_ipopt: Mapping[str, Any]
     parameterization: str
-    sensing_security: bool
+    caps: bool
     fixed_trajectory: bool
     shape: nodes.NodeShape
     energy: bool
@@ -248,8 +249,8 @@ class _Context:
         sc, opts = self.sc, self.opts
         N = sc.slots
         bands = tuple(symbolic.band_pairs(sc, self.shape)) \
-            if self.sensing_security and not self.fixed_trajectory else ()
-        rows = constraint_rows(N, sensing_security=self.sensing_security,
+            if self.caps and not self.fixed_trajectory else ()
+        rows = constraint_rows(N, caps=self.caps,
                                fixed_trajectory=self.fixed_trajectory, shape=self.shape,
                                energy=self.energy, bands=len(bands))
         use_lam = (lam_g0 is not None and bool(opts.multipliers)
@@ -258,7 +259,7 @@ class _Context:
                                 multipliers=use_lam)
         misses = build._build.cache_info().misses
         t_build = time.perf_counter()
-        js = build.joint_solver(sc.antennas, N, sensing_security=self.sensing_security,
+        js = build.joint_solver(sc.antennas, N, caps=self.caps,
                                 fixed_trajectory=self.fixed_trajectory, ipopt_options=options,
                                 parameterization=self.parameterization, shape=self.shape,
                                 energy=self.energy, bands=bands,
@@ -312,7 +313,7 @@ class _Context:
         shape, N = self.shape, self.sc.slots
         margin = float(self.opts.margin)
         lbg = np.full(js.layout.g.size, margin)
-        if self.sensing_security and shape.n_samples:   # room for the beampattern
+        if self.caps and shape.n_samples:   # room for the beampattern
             lbg[js.layout.g["eavesdropper"]] = symbolic.disk_lower_bounds(
                 shape, N, margin, float(self.opts.disk_margin) + (
                     0.0 if disk_delta is None else np.asarray(disk_delta)))
@@ -333,7 +334,7 @@ class _Context:
                  A0: np.ndarray, f0: float, ok0: bool, samples: np.ndarray, t_start: float,
                  t_ipopt: float, build_time: float) -> JointNlpResult:
         """IPOPT's point unpacked, polished and judged; the better of it and the start."""
-        sc, sensing_security = self.sc, self.sensing_security
+        sc, caps = self.sc, self.caps
         x = np.asarray(sol["x"], dtype=float).ravel()
         lam_g = np.asarray(sol["lam_g"], dtype=float).ravel()
         nlp_f = -float(np.asarray(sol["f"]).ravel()[0])
@@ -344,10 +345,10 @@ class _Context:
             if (self.parameterization in ("subspace", "tangent") and np.all(np.isfinite(V))
                     and np.all(np.isfinite(b))):
                 # the sensing power the l_ii >= 0 barrier left open goes back to the beam
-                b, A = barrier_residue_removed(sc, rho, b, V, sensing_security=sensing_security)
+                b, A = barrier_residue_removed(sc, rho, b, V, caps=caps)
             else:
                 A = subspace.factor_covariance(V)
-            fc, okc = _judge(sc, rho, b, A, sensing_security)
+            fc, okc = _judge(sc, rho, b, A, caps)
             if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A)):
                 ipopt_point = (rho, b, A)
                 sampled = np.asarray(js.eavesdropper_rates(x, pv), dtype=float)

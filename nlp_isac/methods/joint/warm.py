@@ -17,6 +17,7 @@ import numpy as np
 
 from nlp_isac.core.options import JointOptions
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods.joint.build import JointSolver
 from nlp_isac.methods.joint.factors import fixed_directions, phase_fixed, triangular_factor
 from nlp_isac.model import kernels, nodes, secrecy, subspace
@@ -29,12 +30,15 @@ __all__ = ["STALL_ERROR", "Start", "cold_start", "diagonal_bounds", "ipopt_optio
 STALL_ERROR = 1e-3
 
 
-def cold_start(sc: Scenario, *, sensing_security: bool, sensing_power: float = 0.05
+def cold_start(sc: Scenario, *, spec: SchemeSpec, sensing_power: float = 0.05
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The cold start: straight flight, MRT information beam, small isotropic A_s.
+    """The cold start of scheme ``spec``: straight flight, MRT information beam, small
+    isotropic A_s.
 
     Parameters
     ----------
+    spec : SchemeSpec
+        With ``sensing_security``, b is scaled into the eavesdroppers' caps.
     sensing_power : float
         Fraction of P_max given to ``A_s = (sensing_power P_max / M) I``.
 
@@ -52,7 +56,7 @@ def cold_start(sc: Scenario, *, sensing_security: bool, sensing_power: float = 0
     h_u = nodes.channel_gain(sc, d_u)[..., None] * kernels.steering(d_u, D, M)
     u = h_u / np.linalg.norm(h_u, axis=1, keepdims=True)
     b = math.sqrt((1.0 - sensing_power) * sc.p_max_w) * u
-    if sensing_security:
+    if spec.sensing_security:
         scale = np.ones(sc.slots)
         for e, gamma in zip(sc.eavesdroppers, sc.gamma_e_all, strict=True):
             d_e = nodes.distance_m(rho, e, D)
