@@ -4,6 +4,7 @@ points at the code it mutates."""
 
 from __future__ import annotations
 
+import ast
 import os
 import shutil
 import subprocess
@@ -101,3 +102,65 @@ def test_methods_keep_their_order_whatever_the_import_order() -> None:
                              env={**os.environ, "PYTHONPATH": str(REPO)})
         orders.add(out.stdout.strip())
     assert orders == {"ao ao_ipopt joint_nlp joint_nlp_from_ao joint_nlp_cold global"}
+
+
+# --------------------------------------------------------------------------- shape rules
+#: The longest a function or method may be: ``end_lineno - lineno + 1`` of its ``def``, its
+#: docstring included (decorators not).
+MAX_FUNCTION_LINES = 80
+#: The longest a module docstring may be, in lines (what, inputs, outputs, invariants; proofs,
+#: measurements and history go to docs/design/).
+MAX_MODULE_DOCSTRING_LINES = 30
+
+
+def shape_problems(source: str, where: str) -> list[str]:
+    """What in ``source`` breaks the package's shape rules: a function over
+    `MAX_FUNCTION_LINES`, a module docstring over `MAX_MODULE_DOCSTRING_LINES`, the name
+    ``DEFAULT_OPTIONS``, an annotation ``spec: Any``, and ``importlib.import_module`` with a
+    literal module name (a plug-in registers by entry point or by an import)."""
+    tree = ast.parse(source)
+    out = []
+    doc = ast.get_docstring(tree, clean=False)
+    if doc is not None and len(doc.splitlines()) > MAX_MODULE_DOCSTRING_LINES:
+        out.append(f"{where}: module docstring of {len(doc.splitlines())} lines")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            n = node.end_lineno - node.lineno + 1
+            if n > MAX_FUNCTION_LINES:
+                out.append(f"{where}:{node.lineno}: {node.name} has {n} lines")
+        if isinstance(node, ast.Name | ast.alias) and "DEFAULT_OPTIONS" in (
+                getattr(node, "id", None), getattr(node, "name", None),
+                getattr(node, "asname", None)):
+            out.append(f"{where}:{node.lineno}: DEFAULT_OPTIONS")
+        if (isinstance(node, ast.arg) and node.arg == "spec" and node.annotation is not None
+                and ast.unparse(node.annotation) in ("Any", "typing.Any")):
+            out.append(f"{where}:{node.lineno}: spec: Any")
+        if (isinstance(node, ast.Call) and ast.unparse(node.func).endswith("import_module")
+                and node.args and isinstance(node.args[0], ast.Constant)):
+            out.append(f"{where}:{node.lineno}: import_module({node.args[0].value!r})")
+    return out
+
+
+def test_the_package_keeps_its_shape_rules() -> None:
+    problems = []
+    for path in sorted((REPO / "nlp_isac").rglob("*.py")):
+        problems += shape_problems(path.read_text(), str(path.relative_to(REPO)))
+    assert not problems, "\n".join(problems)
+
+
+def test_the_shape_rules_catch_what_they_name() -> None:
+    long_body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES))
+    doc = '"""' + "line\n" * (MAX_MODULE_DOCSTRING_LINES + 1) + '"""\n'
+    source = (doc + "import importlib\nfrom typing import Any\n"
+              "DEFAULT_OPTIONS = {}\n"
+              f"def long():\n{long_body}\n"
+              f"def short():\n{long_body.splitlines()[0]}\n"
+              "def typed(spec: Any) -> None:\n    importlib.import_module('nlp_isac.x')\n")
+    found = shape_problems(source, "m.py")
+    assert len(found) == 5, found
+    assert found[0] == f"m.py: module docstring of {MAX_MODULE_DOCSTRING_LINES + 1} lines"
+    assert any(f"long has {MAX_FUNCTION_LINES + 1} lines" in p for p in found)
+    assert not any("short" in p for p in found)
+    assert sum("DEFAULT_OPTIONS" in p for p in found) == 1
+    assert any("spec: Any" in p for p in found)
+    assert any("import_module('nlp_isac.x')" in p for p in found)

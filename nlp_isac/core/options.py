@@ -1,9 +1,8 @@
 """Typed, validated solver options: one frozen dataclass per step and method.
 
 The nested ``options`` of `nlp_isac.methods.api.solve` is a mapping
-``{section: {key: value}}``. Each method accepts a fixed set of sections (registered with the
-method,
-`nlp_isac.methods.registry.register_method`), and each section is a frozen dataclass here:
+``{section: {key: value}}``. Each method accepts a fixed set of sections (registered with
+the method, `nlp_isac.methods.registry.register_method`), each a frozen dataclass here:
 
 =================  ==========================  =============================================
 section            dataclass                   read by
@@ -13,23 +12,20 @@ section            dataclass                   read by
 ``trajectory``     `TrajectoryScaOptions`      the trust-region SCA step (``ao``)
 ``trajectory``     `TrajectoryIpoptOptions`    the IPOPT trajectory step (``ao_ipopt``)
 ``joint``          `JointOptions`              the joint NLP (`nlp_isac.methods.joint`)
-``ipopt``          `IpoptOptions`              raw IPOPT options: the one IPOPT namespace,
-                                               reaching every IPOPT solve of the method
-                                               (the joint NLP and the IPOPT trajectory step)
+``ipopt``          `IpoptOptions`              raw IPOPT options, reaching every IPOPT solve
+                                               of the method
 =================  ==========================  =============================================
 
-`validate` checks a nested options mapping against a method's sections before anything is
-solved: an unknown section or key is rejected with the closest valid name (did-you-mean),
-a bad value with the field, the expected type or range, and the fix (`ScenarioError`, exit 2
-on the command line). The dataclass defaults are the single source of the defaults: a method
-turns each section into its dataclass once, at its entry (`as_section`), and its steps read
-attributes (``opts.max_outer``).
+`validate` checks a nested mapping against a method's sections before anything is solved:
+an unknown section or key is rejected with the closest valid name, a bad value with the
+field, the expected type or range and the fix (`ScenarioError`, exit 2 on the command
+line). The dataclass defaults are the only defaults: a method turns each section into its
+dataclass once, at its entry (`as_section`), and hands the dataclasses down; the steps and
+backends read attributes (``opts.max_outer``), never a merged dict.
 
-A new method registers its own frozen dataclass as a section (``register_method(...,
-options={"global": GlobalOptions})``). Unknown keys are checked against its fields, values
-against the type of the default (None allowed when the default is None) and its own
-``__post_init__``; fields declared with `option` also carry a help text, choices and a range,
-which `describe` prints (``nlp-isac options``).
+A new method registers its own frozen dataclass as a section (``options={"global":
+GlobalOptions}``); fields declared with `option` also carry a help text, choices and a
+range, which `describe` prints (``nlp-isac options``).
 """
 
 from __future__ import annotations
@@ -115,7 +111,8 @@ class _Section:
             object.__setattr__(self, f.name, _check_value(section, f, getattr(self, f.name)))
 
     def to_dict(self) -> dict[str, Any]:
-        """The options as a plain dict (what the backends read)."""
+        """The options as a plain dict (what `validate` returns and the options command
+        prints)."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}  # type: ignore[arg-type]
 
 

@@ -149,7 +149,7 @@ def _marker(scheme: str) -> str:
     return (SCHEMES[scheme].marker if scheme in SCHEMES else "") or "o"
 
 
-def _sensing_security(scheme: str) -> bool:
+def _capped(scheme: str) -> bool:
     """Whether ``scheme`` keeps the eavesdropper cap (13d) (an unknown name: it does)."""
     return SCHEMES[scheme].sensing_security if scheme in SCHEMES else True
 
@@ -469,7 +469,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         # the numbers in one corner box: labels next to nearby nodes would overlap
         ax.text(0.98, 0.98, _slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
                                           np.asarray(r.A_s)[n:n + 1],
-                                          capped=_sensing_security(scheme)),
+                                          capped=_capped(scheme)),
                 transform=ax.transAxes, ha="right", va="top", zorder=7,
                 bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.5", alpha=0.85))
         ax.set_title(f"{_label(scheme)}, slot {slot}")
@@ -664,7 +664,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     from nlp_isac.methods.globalopt import dp
     from nlp_isac.methods.globalopt.method import value_map
 
-    sensing = _sensing_security(scheme)
+    sensing = _capped(scheme)
     h = float(spacing_m) if spacing_m is not None else sc.v_step_m / 3.0
     grid = dp.raster(sc, h)
     pts = grid.points

@@ -298,8 +298,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     if N <= 2:
         return TrajectoryResult(rho, f, 0, Status.CONVERGED, history,
                                 time.perf_counter() - t_start)
-    n_t, n_e = sc.n_targets, sc.n_eavesdroppers
-    caps = spec.sensing_security
+    n_t, n_e, caps = sc.n_targets, sc.n_eavesdroppers, spec.sensing_security
     prob = trust_region_problem(N, caps, n_t, n_e)
     source = gradient_source(str(opts.gradients), n_t, n_e)
     psi = float(opts.initial_radius_m or V)
