@@ -105,3 +105,44 @@ def test_the_numpy_model_and_the_graphs_agree_on_a_design() -> None:
               "power_margin"):
         np.testing.assert_allclose(got[k], np.atleast_2d(getattr(ref, k)), rtol=1e-9,
                                    atol=1e-12, err_msg=k)
+
+
+def test_the_global_methods_position_values_are_the_slot_algebra() -> None:
+    """The global method's per-position value and margins (reduced, scaled channels) come
+    from `secrecy.slot_algebra`: they equal the numpy model's rates and margins of the design
+    lifted to M antennas (1e-9: the reduction and the scaling reorder the float operations)
+    and the closed form log2((1 + SINR_u) / max (1 + SINR_e)) of the reduced data."""
+    from nlp_isac.methods.globalopt import position
+
+    sc = paper_scenario()
+    rng = np.random.default_rng(3)
+    pts = np.array([[-20.0, 10.0], [0.0, 40.0], [15.0, -30.0]])
+    data = position.position_data(sc, pts, caps=True)
+    K, r = data.size, data.rank
+    b = rng.normal(size=(K, r)) + 1j * rng.normal(size=(K, r))
+    b *= 0.3 / np.linalg.norm(b, axis=1, keepdims=True)
+    G = rng.normal(size=(K, r, r)) + 1j * rng.normal(size=(K, r, r))
+    A = np.einsum("kij,klj->kil", G, G.conj())
+    A *= 0.5 / np.real(np.trace(A, axis1=1, axis2=2))[:, None, None]
+    B = np.einsum("ki,kj->kij", b, b.conj())
+    values = position.slot_values(data, B, A)
+    value = np.min(values.secrecy_diff, axis=1)
+    # the closed form of the reduced data
+    def q(v, X):
+        return np.real(np.einsum("k...i,kij,k...j->k...", v.conj(), X, v))
+
+    ratio = (1 + q(data.u, B + A)) / (1 + q(data.u, A)) * np.min(
+        (1 + q(data.e, A)) / (1 + q(data.e, B + A)), axis=1)
+    np.testing.assert_allclose(value, np.log2(ratio), rtol=0, atol=1e-12)
+    # the numpy model of the lifted design, one position as one slot each
+    P, Q = sc.p_max_w, data.basis
+    b_full = math.sqrt(P) * np.einsum("kmr,kr->km", Q, b)
+    A_full = P * np.einsum("kmr,krs,kns->kmn", Q, A, Q.conj())
+    nd = secrecy.nodes(sc, pts)
+    full = secrecy.slot_algebra(secrecy.slot_gains(sc, nd, b_full, A_full))
+    np.testing.assert_allclose(value, full.rate_u[0] - np.max(full.rate_e, axis=0),
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(values.target_margin.T, full.target_margin, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(values.eavesdropper_margin.T, full.eavesdropper_margin,
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(values.power_margin, full.power_margin, rtol=0, atol=1e-12)

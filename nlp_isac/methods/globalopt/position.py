@@ -33,7 +33,7 @@ import numpy as np
 from nlp_isac.core.constants import FEAS_MARGIN, GLOBAL_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.methods.globalopt import ipm
-from nlp_isac.model import kernels, nodes, subspace
+from nlp_isac.model import kernels, nodes, secrecy, subspace
 from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
 
 __all__ = [
@@ -476,24 +476,36 @@ def _q(v: np.ndarray, X: np.ndarray) -> np.ndarray:
     return np.real(np.einsum("k...i,kij,k...j->k...", v.conj(), X, v))
 
 
-def _ratio(data: PositionData, B: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """``(1 + SINR_u) / (1 + SINR_e)`` of reduced designs (units of P_max), the worst
-    eavesdropper row, (K,)."""
-    E = B + A
-    return (1.0 + _q(data.u, E)) / (1.0 + _q(data.u, A)) * np.min(
-        (1.0 + _q(data.e, A)) / (1.0 + _q(data.e, E)), axis=1)
+def slot_values(data: PositionData, B: np.ndarray, A: np.ndarray) -> secrecy.SlotValues:
+    """`nlp_isac.model.secrecy.slot_algebra` of reduced designs B = b b^H and A_s (K, r, r),
+    units of P_max, at the K positions of ``data``: positions first, then rows. The reduced
+    channels are noise-normalized (noise 1) and the target and cap rows scaled (floors and
+    caps 1); the user's row is (K, 1), so ``secrecy_diff`` is (K, R)."""
+    none = np.zeros((data.size, 0, data.rank))
+    pt = data.pt if data.pt is not None else none
+    pe = data.pe if data.pe is not None else none
+    gains = secrecy.SlotGains(
+        signal_u=_q(data.u, B)[:, None], interference_u=_q(data.u, A)[:, None], noise_u=1.0,
+        signal_e=_q(data.e, B), interference_e=_q(data.e, A), noise_e=1.0,
+        beam_t=_q(pt, B), sens_t=_q(pt, A), floor_t=1.0,
+        beam_e=_q(pe, B), sens_e=_q(pe, A), cap_e=1.0,
+        power=np.real(np.trace(B + A, axis1=1, axis2=2)), p_max=data.power)
+    return secrecy.slot_algebra(gains)
 
 
-def _meets_constraints(data: PositionData, E: np.ndarray, slack: float) -> np.ndarray:
-    """Whether the transmit covariances E (units of P_max) meet (13c)-(13e) (every target,
-    every cap row) with relative ``slack`` to spare (`certified_optimum`: by default half
-    the solver's tightening, so that the verifier's 1e-6 holds after lifting), (K,)."""
-    ok = np.real(np.trace(E, axis1=1, axis2=2)) <= data.power * (1.0 - slack)
-    if data.pt is not None:
-        ok &= np.all(_q(data.pt, E) >= 1.0 + slack, axis=1)
-    if data.pe is not None:
-        ok &= np.all(_q(data.pe, E) <= 1.0 - slack, axis=1)
-    return ok & np.all(np.isfinite(E), axis=(1, 2))
+def _secrecy_value(values: secrecy.SlotValues) -> np.ndarray:
+    """The worst eavesdropper row's ``R_u - R_e`` (bps/Hz; [.]^+ not applied), (K,)."""
+    return np.min(values.secrecy_diff, axis=1)
+
+
+def _meets_constraints(values: secrecy.SlotValues, slack: float) -> np.ndarray:
+    """Whether the margins of `slot_values` meet (13c)-(13e) (every target, every cap row)
+    with relative ``slack`` to spare (`certified_optimum`: by default half the solver's
+    tightening, so that the verifier's 1e-6 holds after lifting), (K,)."""
+    ok = values.power_margin >= slack
+    ok &= np.all(values.target_margin >= slack, axis=1)
+    ok &= np.all(values.eavesdropper_margin >= slack, axis=1)
+    return ok & np.isfinite(_secrecy_value(values))
 
 
 def _rank_one(data: PositionData, B: np.ndarray, A: np.ndarray
@@ -698,9 +710,10 @@ class _TSearch:
             pts.Z[rows, j], pts.z[rows, j] = e.Z_A, e.z_xi
             pts.iv[rows, j] = interval_upper(e, part, a, tv)
             Bb, Ab = _rank_one(part, res.B[sl], res.A[sl])
-            usable = _meets_constraints(part, Bb + Ab, self.slack)
-            val = np.where(usable, np.log2(np.maximum(_ratio(part, Bb, Ab), 1e-300)),
-                           -np.inf)
+            values = slot_values(part, Bb, Ab)
+            with np.errstate(invalid="ignore"):
+                usable = _meets_constraints(values, self.slack)
+            val = np.where(usable, _secrecy_value(values), -np.inf)
             # several entries of one row: the best of them (np.maximum.at), then its design
             old = lo.copy()
             np.maximum.at(lo, rows, val)
