@@ -449,12 +449,12 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
                                                          capsys) -> None:
     """``nlp-isac sweep --targets 2 --eavesdroppers 3``: every run places 6 nodes, solves
     them, stores the node table; the figure of the sweep and the CSV read it back."""
-    from nlp_isac.methods import registry as schemes
+    from nlp_isac.methods import registry
     from nlp_isac.planning import initial
 
-    monkeypatch.setitem(schemes._METHODS, "stand_in", schemes.MethodEntry(
-        _stand_in, ("proposed", "straight_flight"), "test stand-in", {},
-        frozenset(FEATURES)))
+    monkeypatch.setitem(registry._METHODS, "stand_in", registry.MethodEntry(
+        _stand_in, lambda spec: spec.name in ("proposed", "straight_flight"), "test stand-in",
+        {}, frozenset(FEATURES)))
     # the thresholds check of the initial path is the beamforming helper's (not this test's)
     monkeypatch.setattr(initial, "check_thresholds", lambda *a, **k: None)
     base = tmp_path / "base.toml"

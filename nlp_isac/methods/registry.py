@@ -49,19 +49,26 @@ PLUGIN_RANK = 1000.0
 
 @dataclass(frozen=True)
 class MethodEntry:
-    """A registered method: its function, schemes, description and option sections.
+    """A registered method: its function, the schemes it applies to, its description and
+    option sections.
 
-    ``options`` maps each section of the nested options the method reads (``"ao"``,
+    ``applies`` is a predicate on a `SchemeSpec`, read whenever `schemes` is (a scheme added
+    to `SCHEMES` later is covered by it too). ``options`` maps each section of the nested options the method reads (``"ao"``,
     ``"beamforming"``, ...) to its frozen dataclass (`nlp_isac.core.options`); any other section
     is rejected before a solve.
     """
 
     fn: Method
-    schemes: tuple[str, ...]
+    applies: Callable[[SchemeSpec], bool]
     description: str
     options: Mapping[str, type] = field(default_factory=dict)
     features: frozenset[str] | Callable[[SchemeSpec], frozenset[str]] = frozenset()
     rank: float = PLUGIN_RANK
+
+    @property
+    def schemes(self) -> tuple[str, ...]:
+        """The names of the schemes of `SCHEMES` the method applies to, in that order."""
+        return tuple(s.name for s in SCHEMES.values() if self.applies(s))
 
     def features_for(self, spec: SchemeSpec) -> frozenset[str]:
         """The scenario features the method honours for scheme ``spec``."""
@@ -86,7 +93,8 @@ def register_method(name: str, fn: Method,
     schemes : callable SchemeSpec -> bool, or iterable of str
         The schemes the method applies to: a predicate on their `SchemeSpec` (e.g.
         ``lambda spec: spec.beam == "optimized"``; `MethodEntry.schemes` is then every scheme
-        of `SCHEMES` it accepts, in that order) or their names.
+        of `SCHEMES` it accepts, in that order, also one added later), `SCHEMES` itself
+        (every scheme, also one added later) or their names.
     options : mapping of str -> dataclass type, optional
         The option sections the method reads, each a frozen dataclass (the toolkit's in
         `nlp_isac.core.options`, or the method's own); `solve` validates a caller's options
@@ -107,14 +115,25 @@ def register_method(name: str, fn: Method,
         if not dataclasses.is_dataclass(cls) or not isinstance(cls, type):
             raise TypeError(f"method {name!r}: options section {section!r} must be a "
                             f"dataclass type, got {cls!r}")
-    names = (tuple(s.name for s in SCHEMES.values() if schemes(s)) if callable(schemes)
-             else tuple(schemes))
-    if set(names) - set(SCHEMES):
-        raise ValueError(f"method {name!r}: unknown schemes {sorted(set(names) - set(SCHEMES))}; "
-                         f"known: {sorted(SCHEMES)}")
-    _METHODS[name] = MethodEntry(fn, names, description, dict(options or {}),
+    applies = schemes if callable(schemes) else _every_scheme if schemes is SCHEMES else None
+    if applies is None:
+        names = frozenset(schemes)
+        if names - set(SCHEMES):
+            raise ValueError(f"method {name!r}: unknown schemes {sorted(names - set(SCHEMES))}; "
+                             f"known: {sorted(SCHEMES)}")
+        applies = _named(names)
+    _METHODS[name] = MethodEntry(fn, applies, description, dict(options or {}),
                                  features if callable(features) else frozenset(features),
                                  float(rank))
+
+
+def _every_scheme(spec: SchemeSpec) -> bool:
+    return True
+
+
+def _named(names: frozenset[str]) -> Callable[[SchemeSpec], bool]:
+    """The predicate of a method registered with a list of scheme names."""
+    return lambda spec: spec.name in names
 
 
 def check_features(sc: Scenario, method: str, scheme: str) -> None:
