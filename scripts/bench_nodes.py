@@ -245,13 +245,13 @@ def time_one(name: str) -> dict[str, Any]:
 def hessian_instructions(sc: Scenario) -> int:
     """Instructions of the built joint NLP's Hessian of the Lagrangian (proposed, the
     default options) of ``sc``'s shape; it must have been solved in this process."""
-    from nlp_isac import symbolic as cm
+    from nlp_isac import symbolic
     from nlp_isac.core.options import JointOptions
     from nlp_isac.methods.joint import build
 
     defaults = JointOptions()
     shape = nodes.node_shape(sc, int(defaults.disk_samples))
-    bands = tuple(cm.band_pairs(sc, shape))
+    bands = tuple(symbolic.band_pairs(sc, shape))
     par = build.resolve_parameterization(str(defaults.parameterization), sc.antennas,
                                          shape.n_steering)
     graph = build._graph(build.graph_antennas(sc.antennas, par), sc.slots, True, False,

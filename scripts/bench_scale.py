@@ -405,7 +405,7 @@ def quality_study(args: argparse.Namespace) -> dict[str, Any]:
     from nlp_isac.core.options import JointOptions
     from nlp_isac.core.schemes import SCHEMES
     from nlp_isac.methods import joint as jn
-    from nlp_isac.methods import nlp as nlp_methods  # noqa: F401  (registers the joint methods)
+    from nlp_isac.methods import nlp  # noqa: F401  (registers the joint methods)
     from nlp_isac.methods.api import solve
 
     extra = json.loads(args.options)   # for the subspace form only

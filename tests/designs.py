@@ -8,8 +8,7 @@ import numpy as np
 
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
-from nlp_isac.model import nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import nodes, secrecy
 
 
 def capped(caps: bool) -> SchemeSpec:
@@ -21,7 +20,7 @@ def capped(caps: bool) -> SchemeSpec:
 def arc_trajectory(sc: Scenario, bulge_m: float) -> np.ndarray:
     """Straight flight bowed west (towards the user and target) by ``bulge_m`` at mid-flight."""
     s = np.linspace(0.0, 1.0, sc.slots)[:, None]
-    return model.straight_trajectory(sc) + bulge_m * np.sin(np.pi * s) * np.array([-1.0, 0.0])
+    return secrecy.straight_trajectory(sc) + bulge_m * np.sin(np.pi * s) * np.array([-1.0, 0.0])
 
 
 def simple_beams(sc: Scenario, rho: np.ndarray, *, p_info: float = 0.2, cap_frac: float = 0.8,

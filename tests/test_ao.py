@@ -15,7 +15,7 @@ from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.methods.api import solve
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
 
@@ -67,12 +67,12 @@ def test_small_scheme_specifics(small_results: dict[str, Result],
                                 small_scenario: Scenario) -> None:
     sc = small_scenario
     sf = small_results["straight_flight"]
-    np.testing.assert_allclose(sf.trajectory_m, model.straight_trajectory(sc), rtol=0, atol=0)
+    np.testing.assert_allclose(sf.trajectory_m, secrecy.straight_trajectory(sc), rtol=0, atol=0)
     assert sf.stats["trajectory_time_s"] == 0.0 and len(sf.objective_history) == 1
     # the trajectory schemes really move, and keep rho_I, rho_F exactly
     for name in ("proposed", "no_sensing_security", "mrt"):
         rho = small_results[name].trajectory_m
-        assert np.max(np.abs(rho - model.straight_trajectory(sc))) > 1.0, name
+        assert np.max(np.abs(rho - secrecy.straight_trajectory(sc))) > 1.0, name
         np.testing.assert_array_equal(rho[0], sc.start_m)
         np.testing.assert_array_equal(rho[-1], sc.end_m)
     prop = small_results["proposed"]
@@ -212,4 +212,4 @@ def test_paper_floors(paper_results: dict[str, Result]) -> None:
 def test_paper_straight_flight_is_straight(paper_results: dict[str, Result]) -> None:
     sc = Scenario()
     np.testing.assert_array_equal(paper_results["straight_flight"].trajectory_m,
-                                  model.straight_trajectory(sc))
+                                  secrecy.straight_trajectory(sc))

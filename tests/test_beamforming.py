@@ -14,13 +14,12 @@ from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.model import kernels, nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes, secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import sdr as bf
+from nlp_isac.steps import sdr
 from nlp_isac.steps.rank_one import rank_one_recovery
 
-LOG2E = model.LOG2E
+LOG2E = secrecy.LOG2E
 
 
 # --------------------------------------------------------------------------- helpers
@@ -66,18 +65,18 @@ def test_rank_one_recovery_lemma1(seed: int, M: int, N: int, rank_one: bool) -> 
     assert np.min(np.linalg.eigvalsh(A_bar)) >= -1e-12 * scale
     # user rate unchanged: |h_u^H b|^2 = h_u^H B h_u and h_u^H A_bar h_u = h_u^H A h_u
     r_u_before = sdr_rate(h_u, B, A)
-    r_u_after = np.log2(1.0 + model.sinr(h_u, b, A_bar))
+    r_u_after = np.log2(1.0 + secrecy.sinr(h_u, b, A_bar))
     np.testing.assert_allclose(r_u_after, r_u_before, rtol=1e-10, atol=1e-12)
     # every beampattern gain and the power unchanged
     for _ in range(3):
         phi = np.exp(1j * rng.uniform(0, 2 * np.pi, size=(N, M)))
-        np.testing.assert_allclose(model.beampattern(phi, b, A_bar), hquad(phi, B + A),
+        np.testing.assert_allclose(secrecy.beampattern(phi, b, A_bar), hquad(phi, B + A),
                                    rtol=1e-10, atol=1e-12 * scale)
-    np.testing.assert_allclose(model.power_w(b, A_bar),
+    np.testing.assert_allclose(secrecy.power_w(b, A_bar),
                                np.real(np.trace(B + A, axis1=1, axis2=2)), rtol=1e-12)
     # eavesdropper rate: never more (Cauchy-Schwarz); equal only for rank-one B
     r_e_before = sdr_rate(h_e, B, A)
-    r_e_after = np.log2(1.0 + model.sinr(h_e, b, A_bar))
+    r_e_after = np.log2(1.0 + secrecy.sinr(h_e, b, A_bar))
     assert np.all(r_e_after <= r_e_before + 1e-12)
     if rank_one:
         np.testing.assert_allclose(r_e_after, r_e_before, rtol=1e-9, atol=1e-12)
@@ -93,7 +92,7 @@ def test_rank_one_recovery_full_rank_b_strictly_lowers_eavesdropper_rate() -> No
     h_u, h_e = cvec(rng, 3, 4, 3.0), cvec(rng, 3, 4, 3.0)
     b, A_bar = rank_one_recovery(B, A, h_u)
     assert np.all(kernels.beam_gain(h_e, b) < hquad(h_e, B) * (1 - 1e-3))
-    assert np.all(np.log2(1 + model.sinr(h_e, b, A_bar)) < sdr_rate(h_e, B, A) - 1e-4)
+    assert np.all(np.log2(1 + secrecy.sinr(h_e, b, A_bar)) < sdr_rate(h_e, B, A) - 1e-4)
 
 
 def test_rank_one_recovery_of_a_rank_one_b_returns_b() -> None:
@@ -149,35 +148,35 @@ def test_real_embedding_identities() -> None:
     H = 0.5 * (H + np.conj(np.swapaxes(H, 1, 2)))         # Hermitian
     X = random_psd(rng, 3, 4)
     lhs = np.real(np.einsum("nij,nji->n", H, X))
-    rhs = 0.5 * np.einsum("nij,nji->n", bf.real_embedding(H), bf.real_embedding(X))
+    rhs = 0.5 * np.einsum("nij,nji->n", sdr.real_embedding(H), sdr.real_embedding(X))
     np.testing.assert_allclose(lhs, rhs, rtol=1e-12)
-    np.testing.assert_allclose(bf.from_embedding(bf.real_embedding(X), 4), X, atol=1e-15)
-    Y = bf.real_embedding(X)
+    np.testing.assert_allclose(sdr.from_embedding(sdr.real_embedding(X), 4), X, atol=1e-15)
+    Y = sdr.real_embedding(X)
     np.testing.assert_allclose(Y, np.swapaxes(Y, 1, 2), atol=0)           # symmetric
     # a PSD Y without the embedding structure maps to a PSD X with equal functionals
     W = rng.normal(size=(3, 8, 8))
     Y = W @ np.swapaxes(W, 1, 2)
-    Xy = bf.from_embedding(Y, 4)
+    Xy = sdr.from_embedding(Y, 4)
     assert np.min(np.linalg.eigvalsh(Xy)) >= -1e-12
     np.testing.assert_allclose(np.real(np.einsum("nij,nji->n", H, Xy)),
-                               0.5 * np.einsum("nij,nji->n", bf.real_embedding(H), Y),
+                               0.5 * np.einsum("nij,nji->n", sdr.real_embedding(H), Y),
                                rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- cvxpy vs numpy
 @pytest.mark.parametrize("caps", [True, False])
 def test_sdr_problem_is_dpp(caps: bool) -> None:
-    prob = bf.sdr_problem(6, 3, caps)
+    prob = sdr.sdr_problem(6, 3, caps)
     assert prob.problem.is_dpp()
-    assert prob is bf.sdr_problem(6, 3, caps)       # cached per shape
+    assert prob is sdr.sdr_problem(6, 3, caps)       # cached per shape
 
 
-def load_variables(prob: bf.SdrProblem, B: np.ndarray, A: np.ndarray) -> None:
+def load_variables(prob: sdr.SdrProblem, B: np.ndarray, A: np.ndarray) -> None:
     """Assign the variables from the real embeddings of (already scaled) B and A: the upper
     triangle, row-major, of each 2r x 2r embedding."""
     iu, ju = np.triu_indices(2 * B.shape[-1])
-    prob.xb.value = bf.real_embedding(B)[:, iu, ju]
-    prob.xa.value = bf.real_embedding(A)[:, iu, ju]
+    prob.xb.value = sdr.real_embedding(B)[:, iu, ju]
+    prob.xa.value = sdr.real_embedding(A)[:, iu, ju]
 
 
 @pytest.mark.parametrize("space", ["full", "subspace"])
@@ -186,7 +185,7 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
                                                      simple_beams, caps: bool,
                                                      space: str) -> None:
     """The cvxpy objective at assigned variable values against (15) computed by hand from the
-    numpy model; the constraint expressions against model.margins. The test beams lie in
+    numpy model; the constraint expressions against secrecy.margins. The test beams lie in
     span{Phi_u, Phi_t, Phi_e}, so the subspace-reduced problem must give the same numbers."""
     sc = small_scenario.replace(p_max_w=1.5)            # P != 1 exercises the 1/P scaling
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
@@ -198,11 +197,11 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
     lk = designs.links(sc, rho)
     if space == "full":
         Q = None
-        prob = bf.sdr_problem(N, M, caps)
+        prob = sdr.sdr_problem(N, M, caps)
     else:
-        Q = bf.subspace_basis(nodes.nodes(sc, rho))
+        Q = sdr.subspace_basis(nodes.nodes(sc, rho))
         assert Q is not None and Q.shape == (N, M, 3)
-        prob = bf.sdr_problem(N, 3, caps)
+        prob = sdr.sdr_problem(N, 3, caps)
 
     def reduce(X: np.ndarray) -> np.ndarray:
         return X if Q is None else np.einsum("nmr,nmk,nks->nrs", Q.conj(), X, Q)
@@ -225,12 +224,12 @@ def test_cvxpy_objective_and_constraints_match_numpy(small_scenario: Scenario, a
     r_hat = LOG2E * (prob.problem.objective.value + const)
     assert r_hat == pytest.approx(float(np.sum(surrogate_15(lk.h_u, lk.h_e, B, A, B_l, A_l))),
                                   rel=1e-10)
-    r_u, r_e = model.rates(sc, rho, b, A)
+    r_u, r_e = secrecy.rates(sc, rho, b, A)
     assert r_hat <= float(np.sum(r_u - r_e)) + 1e-12
     assert r_hat < float(np.sum(r_u - r_e)) - 1e-3          # strictly, away from the point
 
     # constraints: target / Gamma_t d_t^2, power / P_max, eavesdropper / Gamma_e d_e^2
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     lower, upper = [], []
     for c in prob.problem.constraints:
         if isinstance(c, cp.constraints.Inequality):
@@ -260,14 +259,14 @@ def test_cvxpy_objective_is_tight_at_the_linearization_point(small_scenario: Sce
     rho = arc_trajectory(sc, 30.0)
     b, A = simple_beams(sc, rho)
     lk = designs.links(sc, rho)
-    prob = bf.sdr_problem(N, M, True)
+    prob = sdr.sdr_problem(N, M, True)
     prob.set_geometry(sc, nodes.nodes(sc, rho))
     prob.set_point(outer(b) / P, A / P)
     load_variables(prob, outer(b) / P, A / P)
     qu = kernels.quad(lk.h_u, A) + 1.0
     qe = kernels.beam_gain(lk.h_e, b) + kernels.quad(lk.h_e, A) + 1.0
     const = np.sum(-np.log(qu) - np.log(qe) + (qu - 1.0) / qu + (qe - 1.0) / qe)
-    r_u, r_e = model.rates(sc, rho, b, A)
+    r_u, r_e = secrecy.rates(sc, rho, b, A)
     assert LOG2E * (prob.problem.objective.value + const) == pytest.approx(
         float(np.sum(r_u - r_e)), rel=1e-10)
 
@@ -277,22 +276,22 @@ def test_subspace_basis_spans_the_steering_vectors(small_scenario: Scenario,
     sc = small_scenario.replace(antennas=6)
     rho = arc_trajectory(sc, 30.0)
     lk = designs.links(sc, rho)
-    Q = bf.subspace_basis(nodes.nodes(sc, rho))
+    Q = sdr.subspace_basis(nodes.nodes(sc, rho))
     assert Q.shape == (sc.slots, 6, 3)
     np.testing.assert_allclose(np.conj(np.swapaxes(Q, 1, 2)) @ Q,
                                np.broadcast_to(np.eye(3), (sc.slots, 3, 3)), atol=1e-12)
     for phi in (lk.phi_u, lk.phi_t, lk.phi_e):
         proj = np.einsum("nmr,nkr,nk->nm", Q, Q.conj(), phi)
         np.testing.assert_allclose(proj, phi, atol=1e-12)
-    assert bf.subspace_basis(nodes.nodes(sc.replace(antennas=3), lk_rho(sc))) is None
+    assert sdr.subspace_basis(nodes.nodes(sc.replace(antennas=3), lk_rho(sc))) is None
 
 
 def lk_rho(sc: Scenario) -> np.ndarray:
-    return model.straight_trajectory(sc)
+    return secrecy.straight_trajectory(sc)
 
 
 # --------------------------------------------------------------------------- the step
-def assert_feasible_result(sc: Scenario, rho: np.ndarray, r: bf.BeamformingResult,
+def assert_feasible_result(sc: Scenario, rho: np.ndarray, r: sdr.BeamformingResult,
                            caps: bool = True) -> None:
     assert r.feasible
     assert r.b.shape == (sc.slots, sc.antennas)
@@ -307,8 +306,8 @@ def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_traje
     sc = small_scenario
     rho = arc_trajectory(sc, 50.0)
     b0, A0 = simple_beams(sc, rho)
-    f0 = model.average_secrecy_rate(sc, rho, b0, A0)
-    r = bf.optimize_beamforming(sc, rho, init=(b0, A0),
+    f0 = secrecy.average_secrecy_rate(sc, rho, b0, A0)
+    r = sdr.optimize_beamforming(sc, rho, init=(b0, A0),
                                 options=BeamformingOptions(max_iterations=8))
     assert_feasible_result(sc, rho, r)
     assert r.objective >= f0 and r.objective > f0 + 1.0       # 0.175 -> ~2.43
@@ -320,7 +319,7 @@ def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_traje
     assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT)
     assert r.time_s >= r.solver_time_s > 0.0
     # restarting from the result: never worse
-    r2 = bf.optimize_beamforming(sc, rho, init=(r.b, r.A_s),
+    r2 = sdr.optimize_beamforming(sc, rho, init=(r.b, r.A_s),
                                  options=BeamformingOptions(max_iterations=2))
     assert_feasible_result(sc, rho, r2)
     assert r2.objective >= r.objective
@@ -330,7 +329,7 @@ def test_step_iteration_limit(small_scenario: Scenario, arc_trajectory, simple_b
     sc = small_scenario
     rho = arc_trajectory(sc, 50.0)
     b0, A0 = simple_beams(sc, rho)
-    r = bf.optimize_beamforming(sc, rho, init=(b0, A0),
+    r = sdr.optimize_beamforming(sc, rho, init=(b0, A0),
                                 options=BeamformingOptions(max_iterations=2))
     assert r.status == Status.ITERATION_LIMIT and r.iterations == 2
     assert_feasible_result(sc, rho, r)
@@ -346,8 +345,8 @@ def test_step_without_feasible_init(small_scenario: Scenario, arc_trajectory,
     if init == "infeasible":
         start = (np.zeros((sc.slots, sc.antennas), complex),
                  np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
-        assert not bf.is_feasible(sc, rho, *start, caps=True)
-    r = bf.optimize_beamforming(sc, rho, init=start)
+        assert not sdr.is_feasible(sc, rho, *start, caps=True)
+    r = sdr.optimize_beamforming(sc, rho, init=start)
     assert_feasible_result(sc, rho, r)
     assert r.status == Status.CONVERGED
     assert len(r.history) == r.iterations
@@ -358,8 +357,8 @@ def test_step_without_feasible_init(small_scenario: Scenario, arc_trajectory,
 def test_relaxation_without_sensing_security(small_scenario: Scenario, arc_trajectory) -> None:
     sc = small_scenario
     rho = arc_trajectory(sc, 50.0)
-    r = bf.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"])
-    free = bf.optimize_beamforming(sc, rho, spec=SCHEMES["no_sensing_security"], init=(r.b, r.A_s))
+    r = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"])
+    free = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["no_sensing_security"], init=(r.b, r.A_s))
     assert_feasible_result(sc, rho, free, caps=False)
     assert free.objective >= r.objective
 
@@ -367,10 +366,10 @@ def test_relaxation_without_sensing_security(small_scenario: Scenario, arc_traje
 def test_scs_with_tight_tolerances_matches_clarabel(arc_trajectory) -> None:
     sc = Scenario(slots=6, antennas=2)
     rho = arc_trajectory(sc, 40.0)
-    ref = bf.optimize_beamforming(sc, rho)
+    ref = sdr.optimize_beamforming(sc, rho)
     # tight tolerances; no warm start, so the result does not depend on earlier solves of the
     # cached problem
-    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(
+    r = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(
         solver="scs",
         solver_options={"eps_abs": 1e-9, "eps_rel": 1e-9, "warm_start": False}))
     assert_feasible_result(sc, rho, ref)
@@ -378,13 +377,13 @@ def test_scs_with_tight_tolerances_matches_clarabel(arc_trajectory) -> None:
     assert abs(r.objective - ref.objective) < 3e-3
 
 
-def scs_versus_clarabel(sc: Scenario, rho: np.ndarray) -> tuple[bf.BeamformingResult,
-                                                                 bf.BeamformingResult]:
+def scs_versus_clarabel(sc: Scenario, rho: np.ndarray) -> tuple[sdr.BeamformingResult,
+                                                                 sdr.BeamformingResult]:
     """(Clarabel, SCS with the default options) on fresh problems: the cached problem of the
     shape is rebuilt, so SCS starts cold whatever ran before in this process."""
-    bf.sdr_problem.cache_clear()
-    ref = bf.optimize_beamforming(sc, rho)
-    return ref, bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
+    sdr.sdr_problem.cache_clear()
+    ref = sdr.optimize_beamforming(sc, rho)
+    return ref, sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
 
 
 def test_scs_default_options_match_clarabel(arc_trajectory) -> None:
@@ -409,9 +408,9 @@ def test_scs_default_options_match_clarabel_m4(small_scenario: Scenario,
 def test_scs_cold_started_matches_clarabel_m4(arc_trajectory) -> None:
     sc = Scenario(slots=6)
     rho = arc_trajectory(sc, 40.0)
-    bf.sdr_problem.cache_clear()
-    ref = bf.optimize_beamforming(sc, rho)
-    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs",
+    sdr.sdr_problem.cache_clear()
+    ref = sdr.optimize_beamforming(sc, rho)
+    r = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs",
                                                   solver_options={"warm_start": False}))
     assert_feasible_result(sc, rho, r)
     assert abs(r.objective - ref.objective) < 3e-3
@@ -419,7 +418,7 @@ def test_scs_cold_started_matches_clarabel_m4(arc_trajectory) -> None:
 
 def test_invalid_solver_name(small_scenario: Scenario) -> None:
     with pytest.raises(ValueError, match="clarabel"):
-        bf.optimize_beamforming(small_scenario, model.straight_trajectory(small_scenario),
+        sdr.optimize_beamforming(small_scenario, secrecy.straight_trajectory(small_scenario),
                                 options=BeamformingOptions(solver="mosek"))
 
 
@@ -427,7 +426,7 @@ def bisector_geometry() -> tuple[Scenario, np.ndarray]:
     """Slot 4 at (300, 490) m, where d_t = d_e: Phi_t = Phi_e, so the target gain is at most
     the eavesdropper cap Gamma_e d^2 < Gamma_t d^2 when Gamma_t = 1.5 Gamma_e."""
     sc = Scenario(slots=8, gamma_t=1.5e-6)
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     rho[3] = (300.0, 490.0)
     lk = designs.links(sc, rho)
     assert lk.d_t[3] == pytest.approx(lk.d_e[3], rel=1e-14)
@@ -436,7 +435,7 @@ def bisector_geometry() -> tuple[Scenario, np.ndarray]:
 
 def test_infeasible_slot_is_reported_scs() -> None:
     sc, rho = bisector_geometry()
-    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
+    r = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(solver="scs"))
     assert not r.feasible
     assert r.status == Status.INFEASIBLE
     assert "slots [4]" in r.message and "gamma_t" in r.message
@@ -449,8 +448,8 @@ def test_infeasible_thresholds_do_not_raise(geometry: str) -> None:
         sc, rho = bisector_geometry()
     else:
         sc = Scenario(slots=8, gamma_t=1e-3)
-        rho = model.straight_trajectory(sc)
-    r = bf.optimize_beamforming(sc, rho)
+        rho = secrecy.straight_trajectory(sc)
+    r = sdr.optimize_beamforming(sc, rho)
     assert not r.feasible
     assert r.status in (Status.INFEASIBLE, Status.SOLVER_ERROR, Status.FAILED)
     assert np.isfinite(r.objective)
@@ -461,14 +460,14 @@ def test_infeasible_thresholds_do_not_raise(geometry: str) -> None:
 def test_infeasible_everywhere_names_all_slots() -> None:
     """gamma_t d_t^2 >= 40 W > M P_max: every slot is reported."""
     sc = Scenario(slots=8, gamma_t=1e-3)
-    r = bf.optimize_beamforming(sc, model.straight_trajectory(sc))
+    r = sdr.optimize_beamforming(sc, secrecy.straight_trajectory(sc))
     assert not r.feasible and r.status == Status.INFEASIBLE
     assert "slots [1, 2, 3, 4, 5, 6, 7, 8]" in r.message and "gamma_t" in r.message
 
 
 def test_infeasible_slot_is_named_with_default_solver() -> None:
     sc, rho = bisector_geometry()
-    r = bf.optimize_beamforming(sc, rho)
+    r = sdr.optimize_beamforming(sc, rho)
     assert not r.feasible
     assert "slots [4]" in r.message and "gamma_t" in r.message
 
@@ -481,7 +480,7 @@ def near_bisector_geometry() -> tuple[Scenario, np.ndarray]:
     ("insufficient progress"), on its own and in the 6-slot problem (from 2 to 10 mm short
     of that point; at 1 mm and less it returns inaccurate solutions instead)."""
     sc = Scenario(slots=6, eavesdropper_m=(300.0, 540.0))
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     rho[2] = (300.0, 58700.0 / 120.0 - 4e-3)
     lk = designs.links(sc, rho)
     assert lk.d_t[2] - lk.d_e[2] == pytest.approx(-1.16e-3, rel=1e-2)
@@ -495,10 +494,10 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
     (it took 8 s a time on the 24-slot problem), and the design verifies."""
     sc, rho = near_bisector_geometry()
     geo = nodes.nodes(sc, rho)
-    probe = bf.SdrProblem(sc.slots, 3, True)
-    probe.set_geometry(sc, geo, bf.subspace_basis(geo))
+    probe = sdr.SdrProblem(sc.slots, 3, True)
+    probe.set_geometry(sc, geo, sdr.subspace_basis(geo))
     rows = probe.cu.value.copy()             # the user channel of each slot: which slot it is
-    real_solve = bf.SdrProblem.solve
+    real_solve = sdr.SdrProblem.solve
     calls = []
 
     def solve(self, solver, solver_options):
@@ -509,8 +508,8 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
                       regularized, out[0]))
         return out
 
-    monkeypatch.setattr(bf.SdrProblem, "solve", solve)
-    r = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(max_iterations=3))
+    monkeypatch.setattr(sdr.SdrProblem, "solve", solve)
+    r = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(max_iterations=3))
     assert_feasible_result(sc, rho, r)
     assert {c[2] for c in calls} == {"clarabel"}
     joint = [c[4] for c in calls if c[0] == sc.slots]
@@ -530,7 +529,7 @@ def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
     from nlp_isac.methods import api
 
     sc = Scenario(eavesdropper_m=(300.0, 540.0))
-    real_solve = bf.SdrProblem.solve
+    real_solve = sdr.SdrProblem.solve
     calls = []
 
     def solve(self, solver, solver_options):
@@ -538,7 +537,7 @@ def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
         calls.append((self.shape[0], solver, out[0]))
         return out
 
-    monkeypatch.setattr(bf.SdrProblem, "solve", solve)
+    monkeypatch.setattr(sdr.SdrProblem, "solve", solve)
     r = api.solve(sc, "proposed", options={"ao": {"max_outer": 3}})
     assert r.verified, r.message
     # the point of the test: the placement still stalls Clarabel on the whole SDP
@@ -550,8 +549,8 @@ def test_subspace_reduction_gives_the_full_problems_optimum(arc_trajectory) -> N
     """M = 5 > 3: the SDP over span{Phi_u, Phi_t, Phi_e} reaches the full SDP's optimum."""
     sc = Scenario(slots=6, antennas=5)
     rho = arc_trajectory(sc, 40.0)
-    reduced = bf.optimize_beamforming(sc, rho)
-    full = bf.optimize_beamforming(sc, rho, options=BeamformingOptions(subspace=False))
+    reduced = sdr.optimize_beamforming(sc, rho)
+    full = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(subspace=False))
     assert_feasible_result(sc, rho, reduced)
     assert_feasible_result(sc, rho, full)
     assert reduced.objective == pytest.approx(full.objective, abs=1e-6)
@@ -564,8 +563,8 @@ def test_step_history_monotone_random_geometry(seed: int) -> None:
     rng = np.random.default_rng(seed)
     pts = [(float(rng.uniform(200, 400)), float(rng.uniform(400, 600))) for _ in range(3)]
     sc = Scenario(slots=6, user_m=pts[0], target_m=pts[1], eavesdropper_m=pts[2])
-    rho = model.straight_trajectory(sc)
-    r = bf.optimize_beamforming(sc, rho)
+    rho = secrecy.straight_trajectory(sc)
+    r = sdr.optimize_beamforming(sc, rho)
     assert_feasible_result(sc, rho, r)
     assert r.status == Status.CONVERGED
     assert len(r.history) == r.iterations >= 2
@@ -583,8 +582,8 @@ def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajec
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = arc_trajectory(sc, 50.0)
     b, A = simple_beams(sc, rho)
-    bf.sdr_problem.cache_clear()
-    prob = bf.sdr_problem(N, M, True)
+    sdr.sdr_problem.cache_clear()
+    prob = sdr.sdr_problem(N, M, True)
     prob.set_geometry(sc, nodes.nodes(sc, rho))
     prob.set_point(outer(b) / P, A / P)
     chains = []
@@ -603,4 +602,4 @@ def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajec
     assert len(chains) == 2
     np.testing.assert_allclose(out["clarabel"][0], out["clarabel"][1], rtol=1e-9)
     np.testing.assert_allclose(out["scs"][0], out["clarabel"][0], rtol=1e-3)
-    bf.sdr_problem.cache_clear()
+    sdr.sdr_problem.cache_clear()

@@ -12,15 +12,13 @@ import references
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.model import kernels, nodes, uncertainty
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes, secrecy, uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
-from nlp_isac.steps import closed_forms
-from nlp_isac.steps import sdr as bf
+from nlp_isac.steps import closed_forms, sdr
 from nlp_isac.steps.rank_one import rank_one_recovery
 
-LOG2E = model.LOG2E
+LOG2E = secrecy.LOG2E
 E2 = (350.0, 520.0)          # a second eavesdropper
 T2 = (280.0, 560.0)          # a second target
 
@@ -54,7 +52,7 @@ def test_lemma1_never_raises_any_eavesdropper_rate(seed: int, random_psd) -> Non
     b, A_bar = rank_one_recovery(B, A, h_u)
     for gj in g:
         before = np.log2(1.0 + hquad(gj, B) / (hquad(gj, A) + 1.0))
-        after = np.log2(1.0 + model.sinr(gj, b, A_bar))
+        after = np.log2(1.0 + secrecy.sinr(gj, b, A_bar))
         assert np.all(after <= before + 1e-12)
         assert np.all(after < before - 1e-6)          # full-rank B: strictly, each one
         # the linearized row at any point (qe_l): its value can only drop as well
@@ -64,7 +62,7 @@ def test_lemma1_never_raises_any_eavesdropper_rate(seed: int, random_psd) -> Non
             return np.log(q) - 1.0 + (1.0 + hquad(g, X + Y)) / q - np.log(1.0 + hquad(g, Y))
 
         assert np.all(row(outer(b), A_bar) <= row(B, A) + 1e-12)
-    np.testing.assert_allclose(np.log2(1.0 + model.sinr(h_u, b, A_bar)),
+    np.testing.assert_allclose(np.log2(1.0 + secrecy.sinr(h_u, b, A_bar)),
                                np.log2(1.0 + hquad(h_u, B) / (hquad(h_u, A) + 1.0)),
                                rtol=1e-10)
 
@@ -76,12 +74,12 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
     tight at the linearization point."""
     sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     M, P = sc.antennas, sc.p_max_w
-    rho = model.straight_trajectory(sc) + np.array([40.0, 0.0]) * np.sin(
+    rho = secrecy.straight_trajectory(sc) + np.array([40.0, 0.0]) * np.sin(
         np.linspace(0, np.pi, sc.slots))[:, None]
     geo = nodes.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     T, R = geo.phi_t.shape[0], geo.h_e.shape[0]
     assert (T, R) == (2, 2)
-    prob = bf.sdr_problem(1, M, True, T, R)
+    prob = sdr.sdr_problem(1, M, True, T, R)
     assert prob.problem.is_dpp()
     rng = np.random.default_rng(1)
     n = 3
@@ -92,9 +90,9 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
         prob.set_geometry(sc, g1, None)
         prob.set_point(outer(lin_b) / P, lin_A / P)
         iu, ju = np.triu_indices(2 * M)
-        prob.xb.value = bf.real_embedding(outer(b) / P)[:, iu, ju]
-        prob.xa.value = bf.real_embedding(A / P)[:, iu, ju]
-        rates = [np.log(1.0 + model.sinr(h, b, A))[0] for h in g1.h_e]   # nats
+        prob.xb.value = sdr.real_embedding(outer(b) / P)[:, iu, ju]
+        prob.xa.value = sdr.real_embedding(A / P)[:, iu, ju]
+        rates = [np.log(1.0 + secrecy.sinr(h, b, A))[0] for h in g1.h_e]   # nats
         qe_l = [1.0 + kernels.beam_gain(h, lin_b)[0] + kernels.quad(h, lin_A)[0] for h in g1.h_e]
         rows = [np.log(q) - 1.0 + (1.0 + kernels.beam_gain(h, b)[0] + kernels.quad(h, A)[0]) / q
                 - np.log(1.0 + kernels.quad(h, A)[0]) for h, q in zip(g1.h_e, qe_l, strict=True)]
@@ -114,29 +112,29 @@ def test_epigraph_subproblem_matches_numpy(simple_beams) -> None:
 
 def test_paper_shape_is_one_joint_problem_and_more_rows_are_per_slot() -> None:
     sc = Scenario(slots=8)
-    geo = nodes.nodes(sc, model.straight_trajectory(sc), CLOSED_FORM_DISK_SAMPLES)
+    geo = nodes.nodes(sc, secrecy.straight_trajectory(sc), CLOSED_FORM_DISK_SAMPLES)
     assert geo.phi_t.shape[0] == 1 and geo.h_e.shape[0] == 1
-    g2 = nodes.nodes(two_eavesdroppers(), model.straight_trajectory(sc), CLOSED_FORM_DISK_SAMPLES)
+    g2 = nodes.nodes(two_eavesdroppers(), secrecy.straight_trajectory(sc), CLOSED_FORM_DISK_SAMPLES)
     assert g2.h_e.shape[0] == 2 and list(g2.rows.owner) == [0, 1]
-    disk = nodes.nodes(sc.replace(eavesdropper_error_m=5.0), model.straight_trajectory(sc),
-                            SDR_DISK_SAMPLES, bf.EXCHANGE_ROWS)
-    R = SDR_DISK_SAMPLES + bf.EXCHANGE_ROWS
+    disk = nodes.nodes(sc.replace(eavesdropper_error_m=5.0), secrecy.straight_trajectory(sc),
+                            SDR_DISK_SAMPLES, sdr.EXCHANGE_ROWS)
+    R = SDR_DISK_SAMPLES + sdr.EXCHANGE_ROWS
     assert disk.h_e.shape[0] == R
     assert np.all(disk.rows.active[:SDR_DISK_SAMPLES]) and not np.any(
         disk.rows.active[SDR_DISK_SAMPLES:])
     # the sampled rows span the exact distance interval, both ends included
     d_min, d_max = uncertainty.distance_interval(sc.replace(eavesdropper_error_m=5.0),
-                                                 model.straight_trajectory(sc))
+                                                 secrecy.straight_trajectory(sc))
     np.testing.assert_allclose(disk.rows.d[0], d_max[0], rtol=1e-12)
     np.testing.assert_allclose(disk.rows.d[SDR_DISK_SAMPLES - 1], d_min[0], rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- the step
-def assert_verified(sc: Scenario, rho: np.ndarray, r: bf.BeamformingResult) -> None:
+def assert_verified(sc: Scenario, rho: np.ndarray, r: sdr.BeamformingResult) -> None:
     assert r.feasible, r.message
     v = verify(sc, rho, r.b, r.A_s)
     assert v.ok, v.reasons
-    assert r.objective == pytest.approx(model.average_secrecy_rate(sc, rho, r.b, r.A_s),
+    assert r.objective == pytest.approx(secrecy.average_secrecy_rate(sc, rho, r.b, r.A_s),
                                         rel=1e-12)
     assert r.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
 
@@ -144,16 +142,16 @@ def assert_verified(sc: Scenario, rho: np.ndarray, r: bf.BeamformingResult) -> N
 def test_two_targets_two_eavesdroppers(arc_trajectory) -> None:
     sc = two_eavesdroppers(target_m=(Scenario().target_m, T2))
     rho = arc_trajectory(sc, 50.0)
-    r = bf.optimize_beamforming(sc, rho)
+    r = sdr.optimize_beamforming(sc, rho)
     assert_verified(sc, rho, r)
-    assert r.status == bf.Status.CONVERGED
+    assert r.status == sdr.Status.CONVERGED
     assert np.all(np.diff(r.history) >= -1e-7), r.history
-    mg = model.margins(sc, rho, r.b, r.A_s)
+    mg = secrecy.margins(sc, rho, r.b, r.A_s)
     assert mg.target.shape == (2, sc.slots) and mg.eavesdropper.shape == (2, sc.slots)
     # the second eavesdropper matters: the one-eavesdropper design leaks more to it
-    one = bf.optimize_beamforming(Scenario(slots=8, target_m=(Scenario().target_m, T2)), rho)
-    r_e2 = np.log2(1.0 + model.sinr(nodes.nodes(sc, rho).h[-1], one.b, one.A_s))
-    r_e2_new = np.log2(1.0 + model.sinr(nodes.nodes(sc, rho).h[-1], r.b, r.A_s))
+    one = sdr.optimize_beamforming(Scenario(slots=8, target_m=(Scenario().target_m, T2)), rho)
+    r_e2 = np.log2(1.0 + secrecy.sinr(nodes.nodes(sc, rho).h[-1], one.b, one.A_s))
+    r_e2_new = np.log2(1.0 + secrecy.sinr(nodes.nodes(sc, rho).h[-1], r.b, r.A_s))
     assert np.mean(r_e2_new) < np.mean(r_e2) - 1e-3
     assert r.objective <= one.objective + 1e-6       # one more constraint on the same path
 
@@ -162,8 +160,8 @@ def test_second_eavesdropper_on_the_first_changes_nothing(arc_trajectory) -> Non
     sc1 = Scenario(slots=8)
     sc2 = sc1.replace(eavesdropper_m=(sc1.eavesdropper_m, sc1.eavesdropper_m))
     rho = arc_trajectory(sc1, 50.0)
-    r1 = bf.optimize_beamforming(sc1, rho)
-    r2 = bf.optimize_beamforming(sc2, rho)
+    r1 = sdr.optimize_beamforming(sc1, rho)
+    r2 = sdr.optimize_beamforming(sc2, rho)
     assert_verified(sc2, rho, r2)
     # different formulations (joint vs per-slot epigraph): the same optimum to solver accuracy
     assert r2.objective == pytest.approx(r1.objective, abs=2e-5)
@@ -177,27 +175,27 @@ def test_error_disk_meets_every_cap_and_reports_the_worst_case(arc_trajectory,
     sc0 = Scenario(slots=8)
     sc = sc0.replace(eavesdropper_error_m=radius)
     rho = arc_trajectory(sc, 50.0)
-    r = bf.optimize_beamforming(sc, rho)
+    r = sdr.optimize_beamforming(sc, rho)
     assert_verified(sc, rho, r)
     margin, rate = uncertainty.dense_check(sc, rho, r.b, r.A_s)
     assert margin.min() >= -1e-6
     wc = uncertainty.worst_case(sc, rho, r.b, r.A_s)
     assert np.all(wc.cap_bound >= -1e-6)
     # the reported worst rate is at least every densely sampled rate
-    r_u = np.log2(1.0 + model.sinr(nodes.nodes(sc, rho).h[0], r.b, r.A_s))
+    r_u = np.log2(1.0 + secrecy.sinr(nodes.nodes(sc, rho).h[0], r.b, r.A_s))
     dense = np.mean(np.maximum(r_u - rate[0], 0.0))
     assert r.objective <= dense + 1e-9
     assert r.objective == pytest.approx(dense, abs=1e-6)
-    known = bf.optimize_beamforming(sc0, rho)
+    known = sdr.optimize_beamforming(sc0, rho)
     assert r.objective <= known.objective + 1e-6
     # the same design judged at the estimated position only is better: the disk costs
-    assert model.average_secrecy_rate(sc0, rho, r.b, r.A_s) >= r.objective
+    assert secrecy.average_secrecy_rate(sc0, rho, r.b, r.A_s) >= r.objective
 
 
 def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
     sc = Scenario(slots=8, antennas=16, eavesdropper_error_m=20.0)
-    rho = model.straight_trajectory(sc)
-    geo = nodes.nodes(sc, rho, SDR_DISK_SAMPLES, bf.EXCHANGE_ROWS)
+    rho = secrecy.straight_trajectory(sc)
+    geo = nodes.nodes(sc, rho, SDR_DISK_SAMPLES, sdr.EXCHANGE_ROWS)
     N, M = sc.slots, sc.antennas
     # a beam on the steering vector a quarter into the interval (in u): its worst cap
     # ratio lies between the sampled rows (both ends and the middle)
@@ -207,14 +205,14 @@ def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
     b = kernels.steering(D / u, D, M) * np.sqrt(sc.p_max_w / M)
     A = np.zeros((N, M, M), complex)
     filled = np.zeros((1, N), int)
-    rows, filled, changed = bf.exchange(sc, geo, b, A, filled, caps=True)
+    rows, filled, changed = sdr.exchange(sc, geo, b, A, filled, caps=True)
     wc = uncertainty.worst_case(sc, rho, b, A)
     assert rows is not None and np.all(changed)         # a strong beam: caps violated
     for n in range(N):
         new = rows.d[rows.active[:, n] & ~rows.fixed, n]
         assert np.min(np.abs(new - wc.d_cap[0, n])) <= 1e-9 * wc.d_cap[0, n]
     # once the worst distances are rows, the same design adds nothing new at them
-    again, _, _ = bf.exchange(sc, geo.with_rows(sc, rows), b, A, filled,
+    again, _, _ = sdr.exchange(sc, geo.with_rows(sc, rows), b, A, filled,
                               caps=True)
     if again is not None:
         assert np.sum(again.active) > np.sum(rows.active)
@@ -223,7 +221,7 @@ def test_exchange_adds_the_worst_distance_and_skips_known_ones() -> None:
 # --------------------------------------------------------------------------- MRT and checks
 def test_mrt_power_is_the_largest_meeting_every_cap() -> None:
     sc = two_eavesdroppers()
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     b = closed_forms.mrt_beam(sc, rho)
     nd = nodes.nodes(sc, rho)
     ratio = lambda v: np.stack([kernels.beam_gain(nd.phi[k], v) for k in (2, 3)]) / (  # noqa
@@ -275,7 +273,7 @@ def test_mrt_design_with_two_targets_meets_both_floors() -> None:
     pts = np.array([sc.start_m, sc.end_m])
     b, A, ok = closed_forms.mrt_design(sc, pts)
     assert ok.all()
-    mg = model.margins(sc, pts, b, A)
+    mg = secrecy.margins(sc, pts, b, A)
     assert mg.target.min() >= 0.0 and mg.eavesdropper.min() >= 0.0 and mg.power.min() >= 0.0
     assert np.any(np.real(np.trace(A, axis1=1, axis2=2)) > 0)   # a repair happened
 
@@ -327,7 +325,7 @@ def test_beamforming_on_the_dp_start_with_a_disk() -> None:
     known-position value (measured 2.7585 against 3.1043)."""
     sc = paper_scenario().replace(eavesdropper_error_m=5.0)
     rho = initial.initial_candidates(sc, spec=SCHEMES["proposed"])["dp"]
-    r = bf.optimize_beamforming(sc, rho)
+    r = sdr.optimize_beamforming(sc, rho)
     assert_verified(sc, rho, r)
     margin, _ = uncertainty.dense_check(sc, rho, r.b, r.A_s)
     assert margin.min() >= -1e-6

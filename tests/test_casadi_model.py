@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from slot_graphs import slot_functions, slot_inputs
 
-from nlp_isac import symbolic as cm
+from nlp_isac import symbolic
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 
 RTOL = 1e-10
 ANTENNAS = (1, 2, 4, 6)
@@ -51,9 +51,9 @@ def sensing_matrix(sensing: str, V: np.ndarray, A: np.ndarray) -> np.ndarray:
 
 def numpy_slot(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> dict:
     """Numpy reference values of every `SLOT_OUTPUTS` quantity for one slot."""
-    r_u, r_e = model.rates(sc, rho[None], b[None], A[None])
+    r_u, r_e = secrecy.rates(sc, rho[None], b[None], A[None])
     # margins needs N >= 1 for rho; one slot gives an empty speed family, which is fine
-    mg = model.margins(sc, rho[None], b[None], A[None])
+    mg = secrecy.margins(sc, rho[None], b[None], A[None])
     return {
         "secrecy_diff": float(r_u[0] - r_e[0]),
         "rate_u": float(r_u[0]),
@@ -65,7 +65,7 @@ def numpy_slot(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> d
 
 
 def numpy_secrecy_diff(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> float:
-    r_u, r_e = model.rates(sc, rho[None], b[None], A[None])
+    r_u, r_e = secrecy.rates(sc, rho[None], b[None], A[None])
     return float(r_u[0] - r_e[0])
 
 
@@ -104,7 +104,7 @@ def paper_secrecy_gradient(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.n
         d = float(np.sqrt(np.sum((rho - s) ** 2) + D**2))
         eta, iota = eta_iota(E, d)
         xi, varsigma = eta_iota(A, d)
-        return model.LOG2E * (iota / eta - varsigma / xi) * (rho - s)
+        return secrecy.LOG2E * (iota / eta - varsigma / xi) * (rho - s)
 
     return varrho(sc.user_m) - varrho(sc.eavesdropper_m)
 
@@ -135,10 +135,10 @@ def test_slot_values_match_numpy(M: int, sensing: str) -> None:
         sc = random_scenario(rng, M)
         rho, b, V, A = random_point(rng, M)
         args = [*slot_inputs(rho, b, sensing_matrix(sensing, V, A)),
-                cm.scenario_parameters(sc)]
+                symbolic.scenario_parameters(sc)]
         ref = numpy_slot(sc, rho, b, A)
         combined = [float(v) for v in f.all(*args)]
-        for name, value in zip(cm.SLOT_OUTPUTS, combined, strict=True):
+        for name, value in zip(symbolic.SLOT_OUTPUTS, combined, strict=True):
             single = float(getattr(f, name)(*args))
             scale = 1.0 if "margin" in name else max(ref["rate_u"], ref["rate_e"], 1e-3)
             assert_close(value, ref[name], scale)
@@ -152,18 +152,18 @@ def test_trajectory_maps_match_numpy(M: int, sensing: str) -> None:
     N = 7
     sc = random_scenario(rng, M, N)
     rho, b, V, A = random_point(rng, M, N)
-    tf = cm.trajectory_functions(M, N, sensing)
-    args = [*cm.trajectory_inputs(rho, b, sensing_matrix(sensing, V, A)),
-            cm.scenario_parameters(sc)]
-    r_u, r_e = model.rates(sc, rho, b, A)
-    mg = model.margins(sc, rho, b, A)
+    tf = symbolic.trajectory_functions(M, N, sensing)
+    args = [*symbolic.trajectory_inputs(rho, b, sensing_matrix(sensing, V, A)),
+            symbolic.scenario_parameters(sc)]
+    r_u, r_e = secrecy.rates(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     refs = {
         "secrecy_diff": r_u - r_e, "rate_u": r_u, "rate_e": r_e, "target_margin": mg.target[0],
         "eavesdropper_margin": mg.eavesdropper[0], "power_margin": mg.power,
     }
     outs = tf.all(*args)
     scale = max(np.max(r_u), np.max(r_e), 1e-3)
-    for name, value in zip(cm.SLOT_OUTPUTS, outs, strict=True):
+    for name, value in zip(symbolic.SLOT_OUTPUTS, outs, strict=True):
         value = np.asarray(value).ravel()
         assert value.shape == (N,)
         single = np.asarray(getattr(tf, name)(*args)).ravel()
@@ -185,7 +185,7 @@ def test_trajectory_maps_match_numpy(M: int, sensing: str) -> None:
     for n in range(N):
         g_n = np.asarray(slot.secrecy_gradient(
             *slot_inputs(rho[n], b[n], sensing_matrix(sensing, V[n], A[n])),
-            cm.scenario_parameters(sc))).ravel()
+            symbolic.scenario_parameters(sc))).ravel()
         np.testing.assert_allclose(grads[:, n], g_n, rtol=1e-12, atol=1e-15)
 
 
@@ -195,12 +195,12 @@ def test_factor_form_is_psd_by_construction() -> None:
     M = 4
     sc = random_scenario(rng, M)
     rho, b, V, A = random_point(rng, M)
-    p = cm.scenario_parameters(sc)
+    p = symbolic.scenario_parameters(sc)
     out_v = slot_functions(M, "factor").all(*slot_inputs(rho, b, V), p)
     out_a = slot_functions(M, "covariance").all(*slot_inputs(rho, b, A), p)
     for x, y in zip(out_v, out_a, strict=True):
         assert_close(float(x), float(y), 1.0)
-    W = cm.covariance_factor(A)
+    W = symbolic.covariance_factor(A)
     np.testing.assert_allclose(W @ W.conj().T, A, atol=1e-13)
 
 
@@ -234,7 +234,7 @@ def test_gradient_matches_finite_difference_and_paper(M: int) -> None:
         sc = random_scenario(rng, M)
         rho, b, V, A = random_point(rng, M)
         g = np.asarray(f.secrecy_gradient(*slot_inputs(rho, b, V),
-                                          cm.scenario_parameters(sc))).ravel()
+                                          symbolic.scenario_parameters(sc))).ravel()
         scale = max(np.linalg.norm(g), 1e-6)
         fd = central_difference(sc, rho, b, A)
         np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-6 * scale)
@@ -257,9 +257,9 @@ def test_gradient_matches_trajectory_paper_gradients() -> None:
         N = 5
         sc = random_scenario(rng, M, N)
         rho, b, V, A = random_point(rng, M, N)
-        tf = cm.trajectory_functions(M, N)
-        g = np.asarray(tf.secrecy_gradient(*cm.trajectory_inputs(rho, b, V),
-                                           cm.scenario_parameters(sc))).T
+        tf = symbolic.trajectory_functions(M, N)
+        g = np.asarray(tf.secrecy_gradient(*symbolic.trajectory_inputs(rho, b, V),
+                                           symbolic.scenario_parameters(sc))).T
         paper = np.asarray(_paper_gradient_difference(sc, rho, b, A)).reshape(N, 2)
         scale = np.max(np.linalg.norm(g, axis=1))
         np.testing.assert_allclose(paper, g, rtol=1e-8, atol=1e-9 * scale)
@@ -273,11 +273,11 @@ def test_gradient_finite_directly_above_a_node() -> None:
     _, b, V, _ = random_point(rng, M)
     f = slot_functions(M)
     rho = np.asarray(sc.user_m)
-    g = np.asarray(f.secrecy_gradient(*slot_inputs(rho, b, V), cm.scenario_parameters(sc)))
+    g = np.asarray(f.secrecy_gradient(*slot_inputs(rho, b, V), symbolic.scenario_parameters(sc)))
     assert np.all(np.isfinite(g))
-    tf = cm.trajectory_functions(M, N)
+    tf = symbolic.trajectory_functions(M, N)
     x = ca.SX.sym("x", 2, N)
-    jac = ca.Function("j", [x], [ca.jacobian(tf.speed_margin(x, cm.scenario_parameters(sc)),
+    jac = ca.Function("j", [x], [ca.jacobian(tf.speed_margin(x, symbolic.scenario_parameters(sc)),
                                               x)])
     rho_t = np.array([[250.0, 500.0], [250.0, 500.0], [250.0, 510.0]]).T  # zero first step
     assert np.all(np.isfinite(np.asarray(jac(rho_t))))
@@ -290,9 +290,9 @@ def test_functions_are_cached_and_serve_any_scenario() -> None:
     assert slot_functions(M) is f
     assert slot_functions(M, "factor") is f
     assert slot_functions(M, "covariance") is not f
-    tf = cm.trajectory_functions(M, N)
-    assert cm.trajectory_functions(M, N) is tf
-    assert cm.trajectory_functions(M, N + 1) is not tf
+    tf = symbolic.trajectory_functions(M, N)
+    assert symbolic.trajectory_functions(M, N) is tf
+    assert symbolic.trajectory_functions(M, N + 1) is not tf
 
     rng = np.random.default_rng(11)
     rho, b, V, A = random_point(rng, M)
@@ -300,9 +300,9 @@ def test_functions_are_cached_and_serve_any_scenario() -> None:
     sc2 = sc1.replace(user_m=(330.0, 560.0), eavesdropper_m=(220.0, 430.0), p_max_w=1.7,
                       altitude_m=150.0, gamma_t=2e-6, beta0_db=-58.0)
     for sc in (sc1, sc2):
-        args = [*slot_inputs(rho, b, V), cm.scenario_parameters(sc)]
+        args = [*slot_inputs(rho, b, V), symbolic.scenario_parameters(sc)]
         ref = numpy_slot(sc, rho, b, A)
-        for name, value in zip(cm.SLOT_OUTPUTS, slot_functions(M).all(*args), strict=True):
+        for name, value in zip(symbolic.SLOT_OUTPUTS, slot_functions(M).all(*args), strict=True):
             assert_close(float(value), ref[name], 1e-3)
     assert slot_functions(M) is f
     assert numpy_slot(sc1, rho, b, A)["power_margin"] != numpy_slot(sc2, rho, b, A)[
@@ -311,9 +311,9 @@ def test_functions_are_cached_and_serve_any_scenario() -> None:
 
 def test_parameter_vector_layout() -> None:
     sc = Scenario()
-    p = cm.scenario_parameters(sc)
-    assert p.shape == (cm.N_PARAMETERS,) == (len(cm.PARAMETER_NAMES),)
-    named = dict(zip(cm.PARAMETER_NAMES, p, strict=True))
+    p = symbolic.scenario_parameters(sc)
+    assert p.shape == (symbolic.N_PARAMETERS,) == (len(symbolic.PARAMETER_NAMES),)
+    named = dict(zip(symbolic.PARAMETER_NAMES, p, strict=True))
     assert named["gain"] == pytest.approx(np.sqrt(sc.beta0 / sc.noise_w))
     assert named["v_step_m"] == sc.v_step_m
     assert (named["end_x_m"], named["end_y_m"]) == sc.end_m

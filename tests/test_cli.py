@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import results_file
-from nlp_isac.steps import sdr as beamforming
+from nlp_isac.steps import sdr
 from nlp_isac.study.data import SweepConfig
 
 REPO = Path(__file__).resolve().parents[1]
@@ -69,7 +69,7 @@ def test_bad_input_exit_2_one_line(tmp_path: Path, args: tuple[str, ...], field:
                                    monkeypatch, capsys: pytest.CaptureFixture[str]) -> None:
     (tmp_path / "victim.txt").write_text("keep me", encoding="utf-8")
     monkeypatch.chdir(tmp_path)
-    assert cli.main(list(args)) == 2
+    assert app.main(list(args)) == 2
     assert field in one_error_line(capsys.readouterr().err)
     assert (tmp_path / "victim.txt").read_text(encoding="utf-8") == "keep me"
     assert not (tmp_path / "results.h5").exists() and not (tmp_path / "s.h5").exists()
@@ -97,7 +97,7 @@ def test_hostile_scenarios_exit_2_in_process(tmp_path: Path, text: bytes, field:
                                              capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "s.toml"
     path.write_bytes(text)
-    code = cli.main(["run", "--scenario", str(path), "--out", str(tmp_path / "r.h5"),
+    code = app.main(["run", "--scenario", str(path), "--out", str(tmp_path / "r.h5"),
                      "--quiet"])
     assert code == 2
     line = one_error_line(capsys.readouterr().err)
@@ -107,10 +107,10 @@ def test_hostile_scenarios_exit_2_in_process(tmp_path: Path, text: bytes, field:
 def test_a_failed_result_exits_1(tmp_path: Path, tiny_toml: Path, monkeypatch,
                                  capsys: pytest.CaptureFixture[str]) -> None:
     """Both conic solvers fail on every subproblem: the result is reported, not verified."""
-    monkeypatch.setattr(beamforming.SdrProblem, "solve",
+    monkeypatch.setattr(sdr.SdrProblem, "solve",
                         lambda self, solver, opts: (Status.SOLVER_ERROR, None, None, 0.0))
     out = tmp_path / "r.h5"
-    code = cli.main(["run", "--scenario", str(tiny_toml), "--schemes", "straight_flight",
+    code = app.main(["run", "--scenario", str(tiny_toml), "--schemes", "straight_flight",
                      "--out", str(out), "--quiet"])
     assert code == 1
     text = capsys.readouterr().out
@@ -137,7 +137,7 @@ def test_sweep_flags_are_bounded(tmp_path: Path, monkeypatch, args: tuple[str, .
     base = {"--seed": "1", "--runs": "1", "--antennas": "2"}
     base.update(dict(zip(args[::2], args[1::2], strict=True)))
     argv = ["sweep", "--out", "s.h5", *[x for kv in base.items() for x in kv]]
-    assert cli.main(argv) == 2
+    assert app.main(argv) == 2
     line = one_error_line(capsys.readouterr().err)
     assert field in line and text in line and len(line) < 300
     assert list(tmp_path.iterdir()) == []
@@ -145,6 +145,6 @@ def test_sweep_flags_are_bounded(tmp_path: Path, monkeypatch, args: tuple[str, .
 
 @pytest.mark.parametrize("flag", ["--schemes", "--method"])
 def test_huge_flag_values_are_cut_in_the_message(flag: str, capsys) -> None:
-    assert cli.main(["run", flag, "x" * 10_000, "--quiet"]) == 2
+    assert app.main(["run", flag, "x" * 10_000, "--quiet"]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert len(line) < 400 and "[...]" in line

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import results_file
 
@@ -20,7 +20,7 @@ TINY = Scenario(slots=6)
 
 
 def subparsers() -> dict:
-    parser = cli.build_parser()
+    parser = app.build_parser()
     action = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
     return action.choices
 
@@ -31,13 +31,13 @@ def test_readme_synopsis_is_exactly_help(capsys: pytest.CaptureFixture) -> None:
         block = re.search(r"<!-- synopsis:begin \(nlp-isac COMMAND --help\) -->\n```text\n"
                           r"(.*?)\n```\n<!-- synopsis:end -->", text, re.S)
         assert block, f"{page} lacks the synopsis block"
-        assert block.group(1) == cli.synopsis(), (
+        assert block.group(1) == app.synopsis(), (
             f"{page}'s synopsis is stale; rewrite it with "
             "python scripts/docs_blocks.py --write synopsis")
-    for name in cli.COMMANDS:  # and it is what --help prints
-        assert cli.main([name, "--help"]) == 0
+    for name in app.COMMANDS:  # and it is what --help prints
+        assert app.main([name, "--help"]) == 0
         out = capsys.readouterr().out
-        usage = next(u for u in cli.synopsis().split("usage: ")[1:]
+        usage = next(u for u in app.synopsis().split("usage: ")[1:]
                      if u.startswith(f"nlp-isac {name} "))
         assert out.startswith("usage: " + usage.rstrip("\n")), name
 
@@ -72,9 +72,9 @@ def test_same_flags_on_every_subcommand() -> None:
 ])
 def test_old_spellings_are_hidden_aliases(argv: list[str], dest: str, value: object,
                                           capsys: pytest.CaptureFixture) -> None:
-    args = cli.build_parser().parse_args(argv)
+    args = app.build_parser().parse_args(argv)
     assert getattr(args, dest) == value
-    assert cli.main([argv[0], "--help"]) == 0
+    assert app.main([argv[0], "--help"]) == 0
     helptext = capsys.readouterr().out
     for old in ("--no-progress", "--jobs", "--csv"):
         assert old not in helptext
@@ -86,7 +86,7 @@ def test_run_and_compare_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     toml = tmp_path / "tiny.toml"
     toml.write_text(TINY.to_toml(), encoding="utf-8")
     out = tmp_path / "r.h5"
-    code = cli.main(["run", "--scenario", str(toml), "--schemes", "straight_flight",
+    code = app.main(["run", "--scenario", str(toml), "--schemes", "straight_flight",
                      "--out", str(out), "--json"])
     captured = capsys.readouterr()
     doc = json.loads(captured.out)  # stdout is one JSON document, nothing else
@@ -99,7 +99,7 @@ def test_run_and_compare_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     assert row["status"] == str(r.status) and row["iterations"] == r.iterations
 
     out2 = tmp_path / "c.h5"
-    code = cli.main(["compare", "--scenario", str(toml), "--schemes", "straight_flight",
+    code = app.main(["compare", "--scenario", str(toml), "--schemes", "straight_flight",
                      "--methods", "ao", "--out", str(out2), "--json", "-q"])
     doc = json.loads(capsys.readouterr().out)
     assert code == 0 and doc["command"] == "compare"

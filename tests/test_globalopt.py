@@ -20,8 +20,7 @@ from nlp_isac.methods.globalopt import cells, dp, ipm
 from nlp_isac.methods.globalopt import method as gm
 from nlp_isac.methods.globalopt import position as gp
 from nlp_isac.methods.globalopt.method import per_slot_optimum
-from nlp_isac.model import kernels, nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import raster
 from nlp_isac.steps.sdr import optimize_beamforming
@@ -306,9 +305,9 @@ def test_certified_optimum_beats_sdr_sca_from_several_starts(seed: int) -> None:
     b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-4)
     v = verify(sc, np.vstack([sc.start_m, rho[1:3], sc.end_m]), b, A)
     del v
-    rates = model.secrecy_rate(sc, rho, b, A)
+    rates = secrecy.secrecy_rate(sc, rho, b, A)
     np.testing.assert_allclose(rates, lo, atol=1e-9)
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     assert mg.target.min() >= -1e-6 and mg.eavesdropper.min() >= -1e-6
     assert mg.power.min() >= -1e-6
     rng = np.random.default_rng(seed)
@@ -317,7 +316,7 @@ def test_certified_optimum_beats_sdr_sca_from_several_starts(seed: int) -> None:
         b0 = (rng.normal(size=(4, M)) + 1j * rng.normal(size=(4, M))) * 1e-3
         sdr = optimize_beamforming(sc, rho, init=(b0, np.zeros((4, M, M), complex)))
         if sdr.feasible:
-            per_slot = model.secrecy_rate(sc, rho, sdr.b, sdr.A_s)
+            per_slot = secrecy.secrecy_rate(sc, rho, sdr.b, sdr.A_s)
             assert np.all(per_slot <= up + 1e-9)
             assert np.all(per_slot <= lo + 1e-4)
 
@@ -344,9 +343,9 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
         cap = nodes.eavesdropper_threshold_w(sc, lk.d_e[k:k + 1])[0]
         ze = np.real(lk.phi_e[k].conj() @ (bb + A) @ lk.phi_e[k]) * s
         s = s * min(1.0, cap / ze)                      # under the cap
-        rate = model.secrecy_rate(sc, pts[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])[0]
+        rate = secrecy.secrecy_rate(sc, pts[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])[0]
         if ub[0] == -np.inf:       # an infeasible cell: no design meets the floor anywhere
-            zt = model.beampattern(lk.phi_t[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])
+            zt = secrecy.beampattern(lk.phi_t[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])
             assert zt[0] < nodes.target_threshold_w(sc, lk.d_t[k:k + 1])[0]
         else:
             assert rate <= ub[0] + 1e-9
@@ -597,20 +596,20 @@ def test_straight_flight_global_is_certified_per_slot() -> None:
     assert r.verified and r.status == "converged"
     assert r.objective >= ao.objective - 1e-6
     assert r.stats["gap_bps_hz"] <= 1e-3 * r.objective
-    assert np.allclose(r.trajectory_m, model.straight_trajectory(sc))
+    assert np.allclose(r.trajectory_m, secrecy.straight_trajectory(sc))
 
 
 def test_bounds_hold_for_designs_the_verifier_accepts() -> None:
     """A design that violates the constraints by the verifier's tolerance (1e-6) still stays
     below the reported per-slot bound: the bound is of the relaxed problem."""
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(up >= lo)
     # scaling the design by (1 + 1e-6) keeps it within the verifier's tolerance
     s = 1.0 + 0.9e-6
-    big = model.secrecy_rate(sc, rho, b * math.sqrt(s), A * s)
+    big = secrecy.secrecy_rate(sc, rho, b * math.sqrt(s), A * s)
     assert verify(sc, rho, b * math.sqrt(s), A * s).ok
     assert np.all(big <= up + 1e-12)
 
@@ -639,12 +638,12 @@ def _designs_under_caps(sc: Scenario, rho: np.ndarray, rng: np.random.Generator
     b = rng.normal(size=(K, M)) + 1j * rng.normal(size=(K, M))
     V = rng.normal(size=(K, M, 2)) + 1j * rng.normal(size=(K, M, 2))
     A = np.einsum("kmi,kni->kmn", V, V.conj()) * rng.uniform(0, 1, (K, 1, 1))
-    s = P / model.power_w(b, A)
+    s = P / secrecy.power_w(b, A)
     b, A = b * np.sqrt(s)[:, None], A * s[:, None, None]
-    c = np.min(model.margins(sc, rho, b, A).eavesdropper, axis=0)
+    c = np.min(secrecy.margins(sc, rho, b, A).eavesdropper, axis=0)
     s = np.minimum(1.0, (1.0 - 1e-9) / (1.0 - c))
     b, A = b * np.sqrt(s)[:, None], A * s[:, None, None]
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     assert np.all(mg.eavesdropper >= -1e-12)
     return b, A, np.all(mg.target >= 0.0, axis=0)
 
@@ -678,16 +677,16 @@ def test_sampled_disk_relaxation_bounds_the_robust_value() -> None:
     b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(np.isfinite(lo))
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     assert mg.target.min() >= -1e-7 and mg.eavesdropper.min() >= -1e-7
     dense_margin, _ = uncertainty.dense_check(sc, rho, b, A)
     assert dense_margin.min() >= -1e-7
-    np.testing.assert_allclose(lo, model.secrecy_rate(sc, rho, b, A), atol=1e-12)
+    np.testing.assert_allclose(lo, secrecy.secrecy_rate(sc, rho, b, A), atol=1e-12)
     assert np.all(up >= lo)
     rng = np.random.default_rng(3)
     for _ in range(20):
         bb, AA, ok = _designs_under_caps(sc, rho, rng)
-        rate = model.secrecy_rate(sc, rho, bb, AA)
+        rate = secrecy.secrecy_rate(sc, rho, bb, AA)
         assert np.all(rate[ok] <= up[ok] + 1e-9)
 
 
@@ -704,7 +703,7 @@ def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
         pts = centre[c] + rng.uniform(-half[c], half[c], size=(8, 2))
         for _ in range(4):
             bb, AA, ok = _designs_under_caps(sc, pts, rng)
-            assert np.all(model.secrecy_rate(sc, pts, bb, AA)[ok] <= ub[c] + 1e-9)
+            assert np.all(secrecy.secrecy_rate(sc, pts, bb, AA)[ok] <= ub[c] + 1e-9)
     g = np.linspace(-1.0, 1.0, 3)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     grid = (centre[:, None, :] + offs[None] * half[:, None, None]).reshape(-1, 2)
@@ -762,7 +761,7 @@ def test_global_refuses_an_energy_budget_but_straight_flight_honours_it() -> Non
 
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
     sc = sc.replace(energy_budget_j=2.0 * energy.flight_energy_j(sc,
-                                                                 model.straight_trajectory(sc)))
+                                                                 secrecy.straight_trajectory(sc)))
     for scheme in ("proposed", "no_sensing_security"):
         with pytest.raises(ScenarioError, match="energy_budget_j"):
             solve(sc, scheme, "global")
@@ -778,10 +777,10 @@ def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
     AO that the method then asked: reported failed)."""
     sc0 = Scenario(**{**DISKS, "eavesdropper_m": ((350.0, 440.0), (260.0, 400.0)),
                       "eavesdropper_error_m": (5.0, 0.0)})
-    rho = model.straight_trajectory(sc0)
+    rho = secrecy.straight_trajectory(sc0)
     sc = sc0.replace(start_m=tuple(rho[6]), end_m=tuple(rho[8]), slots=3,
                      duration_s=2 * sc0.duration_s / (sc0.slots - 1))
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     assert gm._meeting_caps(sc, rho)[1, 0, 0]            # the premise: floor meets cap
     b, A, lower, _, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(gm._slot_ok(sc, rho, b, A, True))
@@ -803,7 +802,7 @@ def test_a_floor_met_only_at_equality_by_a_known_eavesdropper_gets_a_design() ->
     b, A, lower, _, _ = per_slot_optimum(sc, pts, caps=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(lower > 0.0)
     assert np.all(gm._slot_ok(sc, pts, b, A, True))
-    np.testing.assert_allclose(lower, model.secrecy_rate(sc, pts, b, A), rtol=1e-9)
+    np.testing.assert_allclose(lower, secrecy.secrecy_rate(sc, pts, b, A), rtol=1e-9)
 
 
 def test_stationary_row_is_the_derivative_of_the_scaled_cap(random_psd) -> None:

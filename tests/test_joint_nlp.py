@@ -8,15 +8,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nlp_isac import symbolic as cm
+from nlp_isac import symbolic
 from nlp_isac.core.options import JOINT_PARAMETERIZATIONS, JointOptions
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.api import solve_schemes
-from nlp_isac.model import secrecy as model
-from nlp_isac.model import subspace
+from nlp_isac.model import secrecy, subspace
 from nlp_isac.model.verify import verify
 
 SLOTS = 8
@@ -32,7 +31,7 @@ def small() -> tuple[Scenario, dict[str, Result]]:
 def random_point(rng: np.random.Generator, sc: Scenario
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     N, M = sc.slots, sc.antennas
-    rho = model.straight_trajectory(sc) + rng.normal(scale=10.0, size=(N, 2))
+    rho = secrecy.straight_trajectory(sc) + rng.normal(scale=10.0, size=(N, 2))
     b = 0.3 * (rng.normal(size=(N, M)) + 1j * rng.normal(size=(N, M)))
     V = 0.2 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
     return rho, b, V @ np.conj(np.swapaxes(V, 1, 2))
@@ -75,7 +74,7 @@ def test_nlp_agrees_with_numpy_model(scheme: str) -> None:
     rng = np.random.default_rng(7)
     rho, b, A = random_point(rng, sc)
     if spec.fixed_trajectory:
-        rho = model.straight_trajectory(sc)
+        rho = secrecy.straight_trajectory(sc)
     rho[0], rho[-1] = sc.start_m, sc.end_m
     rho_ref = rho + rng.normal(scale=5.0, size=rho.shape) * (not spec.fixed_trajectory)
     x = js.pack(sc, rho, b, jn.triangular_factor(A), rho_ref)
@@ -85,9 +84,9 @@ def test_nlp_agrees_with_numpy_model(scheme: str) -> None:
     np.testing.assert_allclose(A2, A, atol=1e-12)
     f, g = (np.asarray(v, dtype=float).ravel() for v in js.evaluate(x, js.parameters(sc,
                                                                                       rho_ref)))
-    r_u, r_e = model.rates(sc, rho, b, A)
+    r_u, r_e = secrecy.rates(sc, rho, b, A)
     assert f[0] == pytest.approx(-np.mean(r_u - r_e), rel=1e-10)
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     rows = js.layout.g
     np.testing.assert_allclose(g[rows["target"]], mg.target[0], rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(g[rows["power"]], mg.power, rtol=1e-10, atol=1e-12)
@@ -115,7 +114,7 @@ def test_derivatives_finite_at_degenerate_points() -> None:
     lag = f + ca.dot(lam, g)
     derivs = ca.Function("d", [x, p, lam], [ca.gradient(f, x), ca.jacobian(g, x),
                                             ca.hessian(lag, x)[0]])
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     rho[2] = rho[3] = rho[1]                      # two zero-length steps
     x0 = np.zeros(js.layout.x.size)                # b = 0, L = 0 ...
     x0[js.layout.x["z"]] = 0.0                     # ... and rho = rho_ref exactly
@@ -198,7 +197,7 @@ def test_infeasible_problem_maps_to_a_status_and_keeps_the_start(parameterizatio
     sc, ao = small()
     r = ao["proposed"]
     p = parameters_for(sc, r.trajectory_m, parameterization)
-    p[cm.PARAMETER_NAMES.index("gamma_t0")] *= 1e3
+    p[symbolic.PARAMETER_NAMES.index("gamma_t0")] *= 1e3
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"],
                              parameters=p, options=JointOptions(parameterization=parameterization))
     assert out.parameterization == parameterization
@@ -214,7 +213,7 @@ def test_nan_in_evaluation_is_a_solver_error(parameterization: str) -> None:
     sc, ao = small()
     r = ao["proposed"]
     p = parameters_for(sc, r.trajectory_m, parameterization)
-    p[cm.PARAMETER_NAMES.index("gain")] = np.nan
+    p[symbolic.PARAMETER_NAMES.index("gain")] = np.nan
     out = jn.solve_joint_nlp(sc, r.trajectory_m, r.b, r.A_s, spec=SCHEMES["proposed"],
                              parameters=p, options=JointOptions(parameterization=parameterization))
     assert out.status is Status.SOLVER_ERROR
@@ -280,7 +279,7 @@ def test_solvers_of_one_shape_share_the_derivatives_and_solve_the_same() -> None
 def test_cold_start_converges_to_a_verified_design() -> None:
     sc = Scenario(slots=6)
     rho, b, A = jn.cold_start(sc, spec=SCHEMES["no_sensing_security"])
-    np.testing.assert_array_equal(rho, model.straight_trajectory(sc))
+    np.testing.assert_array_equal(rho, secrecy.straight_trajectory(sc))
     out = jn.solve_joint_nlp(sc, rho, b, A, spec=SCHEMES["no_sensing_security"],
                              options=JointOptions(warm=False))
     assert out.status is Status.CONVERGED and out.verified and out.from_ipopt

@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import kernels, nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes, secrecy
 from nlp_isac.model.verify import verify
 
 # An eavesdropper at horizontal distance sqrt(120000) m from the nadir point, D = 200 m:
@@ -108,13 +107,13 @@ def test_sinr_rates_by_hand_m2() -> None:
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
     lk = designs.links(sc, rho)
-    np.testing.assert_allclose(model.sinr(lk.h_u, b, A), [2 / 3, 2 / 3], rtol=1e-12)
-    np.testing.assert_allclose(model.sinr(lk.h_e, b, A), [2 / 9, 2 / 9], rtol=1e-12)
-    r_u, r_e = model.rates(sc, rho, b, A)
+    np.testing.assert_allclose(secrecy.sinr(lk.h_u, b, A), [2 / 3, 2 / 3], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.sinr(lk.h_e, b, A), [2 / 9, 2 / 9], rtol=1e-12)
+    r_u, r_e = secrecy.rates(sc, rho, b, A)
     np.testing.assert_allclose(r_u, math.log2(5 / 3), rtol=1e-12)
     np.testing.assert_allclose(r_e, math.log2(11 / 9), rtol=1e-12)
-    np.testing.assert_allclose(model.secrecy_rate(sc, rho, b, A), math.log2(15 / 11), rtol=1e-12)
-    assert model.average_secrecy_rate(sc, rho, b, A) == pytest.approx(math.log2(15 / 11),
+    np.testing.assert_allclose(secrecy.secrecy_rate(sc, rho, b, A), math.log2(15 / 11), rtol=1e-12)
+    assert secrecy.average_secrecy_rate(sc, rho, b, A) == pytest.approx(math.log2(15 / 11),
                                                                        rel=1e-12)
 
 
@@ -122,9 +121,9 @@ def test_secrecy_rate_is_clipped_at_zero() -> None:
     # swap the roles: the eavesdropper at nadir, the user 400 m away
     sc = hand_scenario(user_m=(E_OFFSET, 0.0), eavesdropper_m=(0.0, 0.0))
     rho, b, A = hand_design(sc)
-    r_u, r_e = model.rates(sc, rho, b, A)
+    r_u, r_e = secrecy.rates(sc, rho, b, A)
     np.testing.assert_allclose(r_u - r_e, math.log2(11 / 15), rtol=1e-12)   # negative
-    np.testing.assert_array_equal(model.secrecy_rate(sc, rho, b, A), [0.0, 0.0])
+    np.testing.assert_array_equal(secrecy.secrecy_rate(sc, rho, b, A), [0.0, 0.0])
 
 
 def test_sinr_matches_unnormalized_paper_form() -> None:
@@ -140,7 +139,7 @@ def test_sinr_matches_unnormalized_paper_form() -> None:
         g = (np.sqrt(sc.beta0) / d)[:, None] * phi
         num = np.abs(np.sum(g.conj() * b, axis=1)) ** 2
         den = np.real(np.einsum("ni,nij,nj->n", g.conj(), A, g)) + sc.noise_w
-        np.testing.assert_allclose(model.sinr(h, b, A), num / den, rtol=1e-10)
+        np.testing.assert_allclose(secrecy.sinr(h, b, A), num / den, rtol=1e-10)
 
 
 def test_beampattern_and_power_by_hand() -> None:
@@ -149,14 +148,14 @@ def test_beampattern_and_power_by_hand() -> None:
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
     lk = designs.links(sc, rho)
-    np.testing.assert_allclose(model.beampattern(lk.phi_t, b, A), [0.06, 0.06], rtol=1e-12)
-    np.testing.assert_allclose(model.beampattern(lk.phi_e, b, A), [0.06, 0.06], rtol=1e-12)
-    np.testing.assert_allclose(model.power_w(b, A), [0.06, 0.06], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.beampattern(lk.phi_t, b, A), [0.06, 0.06], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.beampattern(lk.phi_e, b, A), [0.06, 0.06], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.power_w(b, A), [0.06, 0.06], rtol=1e-12)
     # b = [0.2, 0.2]: at nadir (Phi = [1, -1]) the two antennas cancel: 0 + 0.02
     b2 = np.tile(np.array([0.2, 0.2], complex), (2, 1))
-    np.testing.assert_allclose(model.beampattern(lk.phi_t, b2, A), [0.02, 0.02], atol=1e-15)
+    np.testing.assert_allclose(secrecy.beampattern(lk.phi_t, b2, A), [0.02, 0.02], atol=1e-15)
     # ... and at d_e = 2D (Phi = [1, j]): |0.2 - 0.2 j|^2 + 0.02 = 0.08 + 0.02
-    np.testing.assert_allclose(model.beampattern(lk.phi_e, b2, A), [0.1, 0.1], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.beampattern(lk.phi_e, b2, A), [0.1, 0.1], rtol=1e-12)
     E = kernels.covariance(b2, A)
     np.testing.assert_allclose(E[0], [[0.05, 0.04], [0.04, 0.05]], rtol=1e-12)
 
@@ -166,25 +165,25 @@ def test_beampattern_map_at_the_nodes() -> None:
     _, b, A = hand_design(sc)
     xs = np.array([0.0, E_OFFSET])
     ys = np.array([0.0, 10.0])
-    gain = model.beampattern_map(sc, np.zeros(2), b[0], A[0], xs, ys)
+    gain = secrecy.beampattern_map(sc, np.zeros(2), b[0], A[0], xs, ys)
     assert gain.shape == (2, 2)
     assert gain[0, 0] == pytest.approx(0.06, rel=1e-12)   # the target at nadir
     assert gain[0, 1] == pytest.approx(0.06, rel=1e-12)   # the eavesdropper
     lk = designs.links(sc.replace(target_m=(0.0, 10.0)), np.zeros((2, 2)))
-    assert gain[1, 0] == pytest.approx(model.beampattern(lk.phi_t, b, A)[0], rel=1e-12)
+    assert gain[1, 0] == pytest.approx(secrecy.beampattern(lk.phi_t, b, A)[0], rel=1e-12)
 
 
 def test_straight_trajectory() -> None:
     sc = Scenario(slots=5)      # (300, 400) -> (300, 600), V_max = 25 * 12/5 = 60 m
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     expected = [[300.0, 400.0], [300.0, 450.0], [300.0, 500.0], [300.0, 550.0], [300.0, 600.0]]
     np.testing.assert_allclose(rho, expected, rtol=1e-15)
     b = np.zeros((5, 4), complex)
     A = np.zeros((5, 4, 4), complex)
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     np.testing.assert_allclose(mg.speed, np.full(4, 1.0 - 50.0 / 60.0), rtol=1e-12)
     assert mg.endpoints == 0.0
-    diag = model.straight_trajectory(Scenario(start_m=(0.0, 0.0), end_m=(30.0, 40.0), slots=3))
+    diag = secrecy.straight_trajectory(Scenario(start_m=(0.0, 0.0), end_m=(30.0, 40.0), slots=3))
     np.testing.assert_allclose(diag, [[0.0, 0.0], [15.0, 20.0], [30.0, 40.0]], rtol=1e-15)
 
 
@@ -194,7 +193,7 @@ def test_margins_feasible_are_positive_by_hand() -> None:
     power 1 - 0.06 / 1 = 0.94; speed 1 - 0 / 150 = 1; end points exact: 0."""
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     np.testing.assert_allclose(mg.target[0], [0.5, 0.5], rtol=1e-12)
     np.testing.assert_allclose(mg.eavesdropper[0], [0.625, 0.625], rtol=1e-12)
     np.testing.assert_allclose(mg.power, [0.94, 0.94], rtol=1e-12)
@@ -209,16 +208,16 @@ def test_margins_violations_are_negative_by_hand() -> None:
     (V_max = 150): speed 1 - 2 = -1, end point -300 / 150 = -2."""
     sc = hand_scenario()
     rho, b, A = hand_design(sc)
-    mg = model.margins(sc, rho, b / math.sqrt(2.0), A / 2.0)
+    mg = secrecy.margins(sc, rho, b / math.sqrt(2.0), A / 2.0)
     np.testing.assert_allclose(mg.target[0], [-0.25, -0.25], rtol=1e-12)
     sc_e = hand_scenario(gamma_e=0.3e-6)
-    np.testing.assert_allclose(model.margins(sc_e, rho, b, A).eavesdropper[0], [-0.25, -0.25],
+    np.testing.assert_allclose(secrecy.margins(sc_e, rho, b, A).eavesdropper[0], [-0.25, -0.25],
                                rtol=1e-12)
     sc_p = hand_scenario(p_max_w=0.05)
-    np.testing.assert_allclose(model.margins(sc_p, rho, b, A).power, [-0.2, -0.2], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.margins(sc_p, rho, b, A).power, [-0.2, -0.2], rtol=1e-12)
     moved = rho.copy()
     moved[1] = (0.0, 300.0)
-    mg = model.margins(sc, moved, b, A)
+    mg = secrecy.margins(sc, moved, b, A)
     np.testing.assert_allclose(mg.speed, [-1.0], rtol=1e-12)
     assert mg.endpoints == pytest.approx(-2.0, rel=1e-12)
     v = verify(sc, moved, b, A)
@@ -237,7 +236,7 @@ def test_single_antenna_model() -> None:
     b = np.full((2, 1), 0.2, complex)
     A = np.full((2, 1, 1), 0.01, complex)
     lk = designs.links(sc, rho)
-    np.testing.assert_allclose(model.sinr(lk.h_u, b, A), [0.8, 0.8], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.sinr(lk.h_u, b, A), [0.8, 0.8], rtol=1e-12)
     # eavesdropper: 6.25 * 0.04 / (6.25 * 0.01 + 1) = 0.25 / 1.0625
-    np.testing.assert_allclose(model.sinr(lk.h_e, b, A), [0.25 / 1.0625] * 2, rtol=1e-12)
-    np.testing.assert_allclose(model.beampattern(lk.phi_t, b, A), [0.05, 0.05], rtol=1e-12)
+    np.testing.assert_allclose(secrecy.sinr(lk.h_e, b, A), [0.25 / 1.0625] * 2, rtol=1e-12)
+    np.testing.assert_allclose(secrecy.beampattern(lk.phi_t, b, A), [0.05, 0.05], rtol=1e-12)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -153,7 +153,7 @@ def test_compare_command(tmp_path: Path, capsys: pytest.CaptureFixture[str], job
     scen = write_small(tmp_path)
     out = tmp_path / "cmp.h5"
     schemes = "proposed,no_sensing_security,mrt" if jobs == 1 else "proposed,no_sensing_security"
-    code = cli.main(["compare", "--scenario", str(scen), "--out", str(out), "--methods",
+    code = app.main(["compare", "--scenario", str(scen), "--out", str(out), "--methods",
                      "ao,joint_nlp_from_ao", "--schemes", schemes, "--jobs", str(jobs),
                      "--quiet"])
     text = capsys.readouterr().out
@@ -185,7 +185,7 @@ def test_compare_command(tmp_path: Path, capsys: pytest.CaptureFixture[str], job
 ])
 def test_compare_bad_input_exits_2(tmp_path: Path, argv: list[str],
                                    capsys: pytest.CaptureFixture[str]) -> None:
-    code = cli.main(["compare", "--out", str(tmp_path / "x.h5"), "--quiet", *argv])
+    code = app.main(["compare", "--out", str(tmp_path / "x.h5"), "--quiet", *argv])
     assert code == 2
     assert "error" in capsys.readouterr().err
     assert not (tmp_path / "x.h5").exists()

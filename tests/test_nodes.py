@@ -9,13 +9,12 @@ import designs
 import numpy as np
 import pytest
 
-from nlp_isac.core import schemes as core_schemes
+from nlp_isac.core import schemes
 from nlp_isac.core.constants import SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
 from nlp_isac.methods import api
-from nlp_isac.model import energy, kernels, nodes, uncertainty
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import energy, kernels, nodes, secrecy, uncertainty
 from nlp_isac.model.verify import verify
 
 
@@ -41,11 +40,11 @@ def test_a_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
     sc = paper_scenario()
     two = sc.replace(eavesdropper_m=(sc.eavesdropper_m, sc.eavesdropper_m))
     rng = np.random.default_rng(0)
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     b, A = random_design(rng, sc.slots, sc.antennas)
-    np.testing.assert_array_equal(model.secrecy_rate(two, rho, b, A),
-                                  model.secrecy_rate(sc, rho, b, A))
-    m1, m2 = model.margins(sc, rho, b, A), model.margins(two, rho, b, A)
+    np.testing.assert_array_equal(secrecy.secrecy_rate(two, rho, b, A),
+                                  secrecy.secrecy_rate(sc, rho, b, A))
+    m1, m2 = secrecy.margins(sc, rho, b, A), secrecy.margins(two, rho, b, A)
     np.testing.assert_array_equal(m2.eavesdropper, np.vstack([m1.eavesdropper] * 2))
     assert verify(two, rho, b, A).worst == verify(sc, rho, b, A).worst
 
@@ -53,7 +52,7 @@ def test_a_second_eavesdropper_on_top_of_the_first_changes_nothing() -> None:
 def test_nodes_rows_follow_the_roles() -> None:
     sc = Scenario(target_m=[[250.0, 480.0], [240.0, 470.0]],
                   eavesdropper_m=[[350.0, 500.0], [330.0, 590.0], [210.0, 410.0]])
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     nd = nodes.nodes(sc, rho)
     assert sc.roles == ("user", "target", "target", "eavesdropper", "eavesdropper",
                         "eavesdropper")
@@ -70,21 +69,21 @@ def test_worst_eavesdropper_is_the_max_over_eavesdroppers_and_targets_all_count(
     rng = np.random.default_rng(1)
     sc = Scenario(target_m=[[250.0, 480.0], [260.0, 560.0]], gamma_t=[1e-6, 3e-6],
                   eavesdropper_m=[[350.0, 500.0], [310.0, 420.0]], slots=6)
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     b, A = random_design(rng, sc.slots, sc.antennas)
-    per = model.eavesdropper_rates(sc, rho, b, A)
+    per = secrecy.eavesdropper_rates(sc, rho, b, A)
     singles = [sc.replace(eavesdropper_m=e, gamma_e=1e-6) for e in sc.eavesdropper_m]
     for j, one in enumerate(singles):
-        np.testing.assert_array_equal(per[j], model.rates(one, rho, b, A)[1])
-    rate, which = model.worst_eavesdropper(sc, rho, b, A)
+        np.testing.assert_array_equal(per[j], secrecy.rates(one, rho, b, A)[1])
+    rate, which = secrecy.worst_eavesdropper(sc, rho, b, A)
     np.testing.assert_array_equal(rate, per.max(axis=0))
     np.testing.assert_array_equal(which, per.argmax(axis=0))
-    r_u, _ = model.rates(sc, rho, b, A)
-    np.testing.assert_array_equal(model.secrecy_rate(sc, rho, b, A),
+    r_u, _ = secrecy.rates(sc, rho, b, A)
+    np.testing.assert_array_equal(secrecy.secrecy_rate(sc, rho, b, A),
                                   np.maximum(r_u - per.max(axis=0), 0.0))
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     nd = nodes.nodes(sc, rho)
-    zeta = model.beampattern(nd.phi[2], b, A)
+    zeta = secrecy.beampattern(nd.phi[2], b, A)
     np.testing.assert_allclose(mg.target[1], zeta / (3e-6 * nd.d[2] ** 2) - 1.0, rtol=1e-14)
 
 
@@ -137,7 +136,7 @@ def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> N
     e2 = np.sum(np.abs(data.e) ** 2, axis=2)                          # (K, R)
     d_back = np.sqrt(sc.p_max_w * sc.antennas * sc.beta0 / sc.noise_w / e2)
     np.testing.assert_allclose(d_back.T, nodes.eavesdropper_rows(sc, rho, 3).d, rtol=1e-12)
-    # the default rows are the estimates (what model.rates evaluates for r = 0)
+    # the default rows are the estimates (what secrecy.rates evaluates for r = 0)
     est = nodes.nodes(sc, rho)
     np.testing.assert_array_equal(est.d[est.eavesdroppers], np.stack(
         [nodes.distance_m(rho, e, 100.0) for e in sc.eavesdroppers]))
@@ -152,7 +151,7 @@ def test_between_sample_bounds_hold_against_dense_sampling(seed: int) -> None:
     r = float(rng.uniform(1.0, 40.0))
     sc = Scenario(slots=4, antennas=M, eavesdropper_error_m=r,
                   eavesdropper_m=(float(rng.uniform(280, 380)), float(rng.uniform(420, 580))))
-    rho = model.straight_trajectory(sc) + rng.normal(scale=20.0, size=(4, 2))
+    rho = secrecy.straight_trajectory(sc) + rng.normal(scale=20.0, size=(4, 2))
     b, A = random_design(rng, 4, M)
     wc = uncertainty.worst_case(sc, rho, b, A)
     margin, rate = uncertainty.dense_check(sc, rho, b, A, samples=200001)
@@ -170,7 +169,7 @@ def test_first_pass_bounds_hold_where_the_beam_peaks_between_samples(monkeypatch
     flat (low noise), so only the numerator's curvature term covers the peak."""
     monkeypatch.setattr(uncertainty, "MAX_LEVELS", 0)
     sc = Scenario(slots=4, antennas=8, eavesdropper_error_m=20.0, noise_dbm=-130.0)
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     d_min, d_max = uncertainty.distance_interval(sc, rho)
     D, M = sc.altitude_m, sc.antennas
     u_lo, u_hi = D / d_max[0], D / d_min[0]
@@ -185,7 +184,7 @@ def test_first_pass_bounds_hold_where_the_beam_peaks_between_samples(monkeypatch
 
 def test_the_worst_position_can_be_inside_the_disk() -> None:
     """A null steered at the estimate: the worst case over the disk is above the estimate's
-    rate, and model.rates reports it."""
+    rate, and secrecy.rates reports it."""
     sc = Scenario(slots=2, start_m=(300.0, 500.0), end_m=(300.0, 505.0),
                   eavesdropper_error_m=15.0)
     exact = sc.replace(eavesdropper_error_m=0.0)
@@ -197,8 +196,8 @@ def test_the_worst_position_can_be_inside_the_disk() -> None:
     b = np.einsum("nij,nj->ni", P, nd.phi[0])
     b /= np.linalg.norm(b, axis=1, keepdims=True)
     A = np.zeros((2, sc.antennas, sc.antennas), complex)
-    assert np.all(model.rates(exact, rho, b, A)[1] < 1e-20)
-    r_e = model.rates(sc, rho, b, A)[1]
+    assert np.all(secrecy.rates(exact, rho, b, A)[1] < 1e-20)
+    r_e = secrecy.rates(sc, rho, b, A)[1]
     _, dense = uncertainty.dense_check(sc, rho, b, A)
     assert np.all(r_e > 1e-3)
     np.testing.assert_allclose(r_e, dense.max(axis=0), rtol=1e-6)
@@ -230,7 +229,7 @@ def test_flight_energy_and_the_least_energy() -> None:
     hover = np.repeat(np.array([[300.0, 500.0]]), sc.slots, axis=0)
     assert energy.flight_energy_j(sc, hover) == pytest.approx(
         (sc.slots - 1) * sc.slot_s * (79.86 + 88.63), rel=1e-14)
-    straight = model.straight_trajectory(sc)
+    straight = secrecy.straight_trajectory(sc)
     v = 200.0 / ((sc.slots - 1) * sc.slot_s)   # above the least-power speed (~10.2 m/s)
     need = (sc.slots - 1) * sc.slot_s * float(energy.propulsion_power_w(sc, v))
     assert energy.min_flight_energy_j(sc) == pytest.approx(need, rel=1e-12)
@@ -253,7 +252,7 @@ def test_a_budget_below_the_least_energy_is_refused() -> None:
 
 def test_verify_checks_the_budget() -> None:
     sc = paper_scenario()
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     rng = np.random.default_rng(4)
     b, A = random_design(rng, sc.slots, sc.antennas, power=0.5)
     e = energy.flight_energy_j(sc, rho)
@@ -296,7 +295,7 @@ def test_multi_node_toml_round_trip() -> None:
 def test_a_method_without_a_feature_refuses_before_any_solve() -> None:
     entry = api.methods()["ao"]
     sc = Scenario(energy_budget_j=5000.0)
-    assert "energy_budget" not in entry.features_for(core_schemes.SCHEMES["proposed"])
+    assert "energy_budget" not in entry.features_for(schemes.SCHEMES["proposed"])
     with pytest.raises(ScenarioError, match="does not support") as info:
         api.solve(sc, "proposed", "ao")
     assert info.value.field == "energy_budget_j"
@@ -306,13 +305,13 @@ def test_a_method_without_a_feature_refuses_before_any_solve() -> None:
 
 def test_straight_flight_over_the_budget_is_refused() -> None:
     sc = paper_scenario()
-    need = energy.flight_energy_j(sc, model.straight_trajectory(sc))
+    need = energy.flight_energy_j(sc, secrecy.straight_trajectory(sc))
     tight = sc.replace(energy_budget_j=energy.min_flight_energy_j(sc) * 1.0001)
     assert need <= tight.energy_budget_j      # the straight flight is the least-energy one
     zig = sc.replace(end_m=(300.0, 500.0), energy_budget_j=None)
     low = zig.replace(energy_budget_j=energy.min_flight_energy_j(zig) * 1.0001)
     # ending 100 m away in 11.5 s: the straight line flies below the least-power speed
-    assert energy.flight_energy_j(low, model.straight_trajectory(low)) > low.energy_budget_j
+    assert energy.flight_energy_j(low, secrecy.straight_trajectory(low)) > low.energy_budget_j
     with pytest.raises(ScenarioError, match="straight flight needs") as info:
         api.check_inputs(low, ["straight_flight"], "ao_ipopt")
     assert info.value.field == "energy_budget_j"
@@ -365,11 +364,11 @@ def test_starts_are_pulled_within_the_budget(end: tuple[float, float]) -> None:
     assert energy.flight_energy_j(tight, low) == pytest.approx(need, rel=1e-9)  # exact least
     assert verify(tight, low, np.zeros((sc.slots, sc.antennas)),
                   np.zeros((sc.slots, sc.antennas, sc.antennas))).worst["speed"] >= -1e-12
-    wander = model.straight_trajectory(sc) + np.vstack(
+    wander = secrecy.straight_trajectory(sc) + np.vstack(
         [[0, 0], 40.0 * np.sin(np.linspace(0, 3, sc.slots - 2))[:, None] * [1, 0], [0, 0]])
     fit = energy.within_budget(tight, wander)
     assert energy.flight_energy_j(tight, fit) <= tight.energy_budget_j
-    mg = model.margins(tight, fit, np.zeros((sc.slots, sc.antennas)),
+    mg = secrecy.margins(tight, fit, np.zeros((sc.slots, sc.antennas)),
                        np.zeros((sc.slots, sc.antennas, sc.antennas)))
     assert mg.speed.min() >= -1e-12 and mg.endpoints == 0.0
     assert energy.within_budget(sc, wander) is wander or np.array_equal(

@@ -21,7 +21,7 @@ import xarray as xr
 from test_cli import one_error_line
 from test_formats import _assert_netcdf_attributes
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.features import FEATURES
 from nlp_isac.core.result import Result, Status
@@ -29,8 +29,7 @@ from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import h5, results_file
 from nlp_isac.methods.registry import finalize
-from nlp_isac.model import energy, nodes, report
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import energy, nodes, report, secrecy
 from nlp_isac.report import plots
 from nlp_isac.study import sweep_file
 from nlp_isac.study.data import SweepConfig, SweepData
@@ -44,7 +43,7 @@ BASE = Scenario(slots=8, antennas=4, gamma_t=1e-8,
                 target_m=((250.0, 480.0), (230.0, 560.0)),
                 eavesdropper_m=((420.0, 500.0), (320.0, 520.0)),
                 eavesdropper_error_m=(5.0, 10.0))
-STRAIGHT_J = energy.flight_energy_j(BASE, model.straight_trajectory(BASE))
+STRAIGHT_J = energy.flight_energy_j(BASE, secrecy.straight_trajectory(BASE))
 SC = BASE.replace(energy_budget_j=1.5 * STRAIGHT_J)
 
 
@@ -61,7 +60,7 @@ def safe_design(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def design(sc: Scenario = SC, scheme: str = "proposed", bulge_m: float = 20.0) -> Result:
     s = np.linspace(0.0, 1.0, sc.slots)[:, None]
-    rho = model.straight_trajectory(sc) + bulge_m * np.sin(np.pi * s) * np.array([-1.0, 0.0])
+    rho = secrecy.straight_trajectory(sc) + bulge_m * np.sin(np.pi * s) * np.array([-1.0, 0.0])
     b, A = safe_design(sc, rho)
     r = finalize(sc, Result(scheme, "joint_nlp", Status.CONVERGED, rho, b, A, np.zeros(1),
                             {"solve_time_s": 0.1, "iterations": 1, "solver": "test"}),
@@ -108,7 +107,7 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
         rep = report.slot_report(SC, r.trajectory_m, r.b, r.A_s)
         each = g["rate_eavesdroppers_bps_hz"][()]
         assert each.shape == (2, SC.slots)
-        np.testing.assert_array_equal(each, model.eavesdropper_rates(SC, r.trajectory_m, r.b,
+        np.testing.assert_array_equal(each, secrecy.eavesdropper_rates(SC, r.trajectory_m, r.b,
                                                                      r.A_s))
         # the second eavesdropper is the nearer one: the worst in every slot, by its number
         assert g["worst_eavesdropper"][()].tolist() == [2] * SC.slots
@@ -116,12 +115,12 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
         assert np.all(each[1] > each[0])
         # against the disk: the worst rate is at least the rate at the estimated position
         nd = nodes.nodes(SC, r.trajectory_m)
-        at_centre = np.log2(1.0 + model.sinr(nd.h[nd.eavesdroppers][1], r.b, r.A_s))
+        at_centre = np.log2(1.0 + secrecy.sinr(nd.h[nd.eavesdroppers][1], r.b, r.A_s))
         assert np.all(each[1] >= at_centre) and np.any(each[1] > at_centre * (1 + 1e-6))
         np.testing.assert_allclose(g["secrecy_rate_bps_hz"][()],
                                    np.maximum(g["rate_user_bps_hz"][()] - each[1], 0.0),
                                    rtol=0, atol=1e-15)
-        margins = model.margins(SC, r.trajectory_m, r.b, r.A_s)
+        margins = secrecy.margins(SC, r.trajectory_m, r.b, r.A_s)
         np.testing.assert_array_equal(g["target_margin"][()], margins.target)
         np.testing.assert_array_equal(g["eavesdropper_margin"][()], margins.eavesdropper)
         assert g["target_margin"].shape == (2, SC.slots)
@@ -286,7 +285,7 @@ def test_sweep_csv_has_every_node(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- CSV export
 def test_export_of_multi_node_results(multi_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "csv"
-    assert cli.main(["export", "--results", str(multi_file), "--out", str(out),
+    assert app.main(["export", "--results", str(multi_file), "--out", str(out),
                      "--quiet"]) == 0
     with (out / "design_proposed_joint_nlp.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -328,7 +327,7 @@ def test_figures_draw_every_node_disks_and_energy(multi_file: Path, tmp_path: Pa
               if len(set(line.get_ydata())) == 1]
     assert sc.energy_budget_j in levels and energy.min_flight_energy_j(sc) in levels
     out = tmp_path / "figs"
-    assert cli.main(["figures", "--results", str(multi_file), "--out", str(out),
+    assert app.main(["figures", "--results", str(multi_file), "--out", str(out),
                      "--method", "joint_nlp", "--formats", "png", "--dpi", "60",
                      "--slot", "4", "--quiet"]) == 0
     assert {p.name for p in out.iterdir()} >= {"trajectories.png", "power.png", "energy.png",
@@ -346,7 +345,7 @@ def budget_toml(tmp_path: Path) -> Path:
     """The 8-slot paper scenario with an energy budget: the AO (trust-region SCA) does not
     honour budgets (issue 9), so it must refuse this scenario before any solve."""
     sc = Scenario(slots=8)
-    budget = 1.2 * energy.flight_energy_j(sc, model.straight_trajectory(sc))
+    budget = 1.2 * energy.flight_energy_j(sc, secrecy.straight_trajectory(sc))
     path = tmp_path / "budget.toml"
     path.write_text(sc.replace(energy_budget_j=budget).to_toml(), encoding="utf-8")
     return path
@@ -361,16 +360,16 @@ def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tm
 
     monkeypatch.setattr(api, "solve", no_solve)
     out = tmp_path / "r.h5"
-    assert cli.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--out",
+    assert app.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--out",
                      str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert "energy_budget_j" in line and "'ao'" in line
     assert not out.exists()
-    assert cli.main(["compare", "--scenario", str(budget_toml), "--methods", "ao,joint_nlp",
+    assert app.main(["compare", "--scenario", str(budget_toml), "--methods", "ao,joint_nlp",
                      "--out", str(out)]) == 2
     assert "energy_budget_j" in one_error_line(capsys.readouterr().err)
     sweep_out = tmp_path / "s.h5"
-    assert cli.main(["sweep", "--scenario", str(budget_toml), "--method", "ao", "--antennas",
+    assert app.main(["sweep", "--scenario", str(budget_toml), "--method", "ao", "--antennas",
                      "4", "--runs", "1", "--out", str(sweep_out)]) == 2
     assert "energy_budget_j" in one_error_line(capsys.readouterr().err)
     assert not sweep_out.exists()
@@ -404,7 +403,7 @@ def test_bad_node_input_exits_2_naming_the_field(lines: str, field: str, text: s
 
     monkeypatch.setattr(api, "solve", no_solve)
     out = tmp_path / "r.h5"
-    assert cli.main(["run", "--scenario", str(path), "--method", "joint_nlp", "--schemes",
+    assert app.main(["run", "--scenario", str(path), "--method", "joint_nlp", "--schemes",
                      "proposed", "--out", str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert field in line and text in line
@@ -439,7 +438,7 @@ def test_compare_leaves_out_default_methods_that_lack_a_feature(monkeypatch, cap
 
 def _stand_in(sc, spec, options, warm_start, progress) -> Result:
     """A method that returns the feasible-by-construction design (for the sweep's I/O)."""
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     b, A = safe_design(sc, rho)
     return Result(spec.name, "stand_in", Status.CONVERGED, rho, b, A, np.zeros(1),
                   {"solve_time_s": 0.0, "iterations": 1, "solver": "stand_in"})
@@ -464,7 +463,7 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
     args = ["sweep", "--scenario", str(base), "--targets", "2", "--eavesdroppers", "3",
             "--antennas", "2,4", "--runs", "2", "--seed", "3", "--method", "stand_in",
             "--schemes", "proposed,straight_flight", "--out", str(out), "--quiet"]
-    assert cli.main(args) == 0
+    assert app.main(args) == 0
     printed = capsys.readouterr().out
     assert "2 targets and 3 eavesdroppers per run" in printed
     data = sweep_file.read_sweep(out)
@@ -475,20 +474,20 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
         for r in range(2):
             sc = cfg.scenario(k, r, data.positions_m)
             assert sc.error_m.tolist() == [2.0] * 3
-            rho = model.straight_trajectory(sc)
+            rho = secrecy.straight_trajectory(sc)
             b, A = safe_design(sc, rho)
             assert data.rate_bps_hz[0, k, r] == pytest.approx(
-                model.average_secrecy_rate(sc, rho, b, A), rel=1e-12)
+                secrecy.average_secrecy_rate(sc, rho, b, A), rel=1e-12)
     # the same command resumes (nothing to do); other node counts are refused
-    assert cli.main(args) == 0
+    assert app.main(args) == 0
     capsys.readouterr()
     other = list(args)
     other[other.index("--eavesdroppers") + 1] = "2"
-    assert cli.main(other) == 2
+    assert app.main(other) == 2
     line = one_error_line(capsys.readouterr().err)
     assert "eavesdroppers: file has 3, asked 2" in line and "seed" not in line
     figs = tmp_path / "figs"
-    assert cli.main(["figures", "--results", str(out), "--out", str(figs), "--formats",
+    assert app.main(["figures", "--results", str(out), "--out", str(figs), "--formats",
                      "png", "--dpi", "60", "--quiet"]) == 0
     assert (figs / "secrecy_vs_antennas.png").exists()
     fig, ax = plots.plot_secrecy_vs_antennas(data)
@@ -549,7 +548,7 @@ def test_reproduce_checks_read_every_node(multi_file: Path) -> None:
 @pytest.mark.parametrize("flag, value", [("--targets", "0"), ("--eavesdroppers", "100")])
 def test_node_count_flags_are_bounded(flag: str, value: str, tmp_path: Path, capsys) -> None:
     out = tmp_path / "s.h5"
-    assert cli.main(["sweep", flag, value, "--antennas", "4", "--runs", "1", "--out",
+    assert app.main(["sweep", flag, value, "--antennas", "4", "--runs", "1", "--out",
                      str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert flag in line and "1 to 64" in line

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from slot_graphs import slot_functions
 
-from nlp_isac import symbolic as cm
+from nlp_isac import symbolic
 from nlp_isac.core.constants import NLP_DISK_SAMPLES
 from nlp_isac.core.options import BeamformingOptions, JointOptions
 from nlp_isac.core.result import Status
@@ -61,7 +61,7 @@ def rates_at(sc: Scenario, d: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.nd
 
 
 # --------------------------------------------------------------------------- the graphs
-@pytest.mark.parametrize("sensing", cm.SENSING_PARAMETRIZATIONS)
+@pytest.mark.parametrize("sensing", symbolic.SENSING_PARAMETRIZATIONS)
 @pytest.mark.parametrize(("M", "T", "J"), [(1, 2, 2), (4, 2, 3), (6, 3, 1)])
 def test_multi_node_graph_matches_numpy(M: int, T: int, J: int, sensing: str) -> None:
     """Every target floor, every eavesdropper's cap and rate of the mapped CasADi functions
@@ -73,10 +73,10 @@ def test_multi_node_graph_matches_numpy(M: int, T: int, J: int, sensing: str) ->
         shape = nodes.node_shape(sc)
         assert shape == nodes.NodeShape(T, (0,) * J)
         rho, b, V, A = random_point(rng, M, N)
-        tf = cm.trajectory_functions(M, N, sensing, shape)
-        out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
-            *cm.trajectory_inputs(rho, b, V if sensing == "factor" else A),
-            cm.scenario_parameters(sc))), strict=True))
+        tf = symbolic.trajectory_functions(M, N, sensing, shape)
+        out = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
+            *symbolic.trajectory_inputs(rho, b, V if sensing == "factor" else A),
+            symbolic.scenario_parameters(sc))), strict=True))
         mg = model.margins(sc, rho, b, A)
         r_u, _ = model.rates(sc, rho, b, A)
         r_e = model.eavesdropper_rates(sc, rho, b, A)
@@ -100,9 +100,9 @@ def test_disk_rows_match_numpy_at_the_sample_distances() -> None:
     assert shape == nodes.NodeShape(2, (S, 0)) and shape.n_rows == S + 1
     rho, b, V, A = random_point(rng, M, N)
     s = rng.uniform(-1.0, 1.0, (2, N, S))
-    tf = cm.trajectory_functions(M, N, "factor", shape)
-    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
-        *cm.trajectory_inputs(rho, b, V), cm.scenario_parameters(sc),
+    tf = symbolic.trajectory_functions(M, N, "factor", shape)
+    out = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(v) for v in tf.all(
+        *symbolic.trajectory_inputs(rho, b, V), symbolic.scenario_parameters(sc),
         subspace.flat_samples(shape, s, N))), strict=True))
     d = nodes.sample_distances(sc, rho, s)[0]                     # (N, S)
     np.testing.assert_allclose(out["rate_e"][:S].T, rates_at(sc, d, b, A), rtol=RTOL)
@@ -134,8 +134,8 @@ def test_disk_samples_cover_the_exact_interval_and_invert() -> None:
     # smooth above the estimate: finite derivatives of every sample distance
     shape = nodes.NodeShape(1, (3, 3))
     x = ca.SX.sym("rho", 2)
-    assert cm.subspace_slot_functions(shape).n_in() == 10
-    p = cm.scenario_parameters(sc)
+    assert symbolic.subspace_slot_functions(shape).n_in() == 10
+    p = symbolic.scenario_parameters(sc)
     f = slot_functions(2, "covariance", shape)
     out = f.eavesdropper_margin(x, np.ones(2), np.zeros(2), np.eye(2), np.zeros((2, 2)), p,
                                 np.array([-1.0, 0.0, 1.0] * 2))
@@ -150,14 +150,14 @@ def test_smooth_energy_bounds_the_exact_energy_tightly() -> None:
     sc = Scenario(slots=8, energy_budget_j=1e5)
     rho = model.straight_trajectory(sc) + rng.normal(scale=3.0, size=(8, 2))
     rho[3] = rho[2]                                          # one hover move
-    ef = cm.energy_functions(8)
-    ours = np.asarray(ef.energy_per_slot(rho.T, cm.scenario_parameters(sc))).ravel()
+    ef = symbolic.energy_functions(8)
+    ours = np.asarray(ef.energy_per_slot(rho.T, symbolic.scenario_parameters(sc))).ravel()
     exact = energy.energy_per_slot_j(sc, rho)
     assert np.all(ours >= exact) and np.all(ours - exact <= 1e-9 * exact)
-    margin = float(ef.energy_margin(rho.T, cm.scenario_parameters(sc)))
+    margin = float(ef.energy_margin(rho.T, symbolic.scenario_parameters(sc)))
     assert margin == pytest.approx(1.0 - energy.flight_energy_j(sc, rho) / 1e5, abs=1e-9)
     x = ca.SX.sym("x", 2, 8)
-    hess = ca.Function("h", [x], [ca.hessian(ef.energy_margin(x, cm.scenario_parameters(sc)),
+    hess = ca.Function("h", [x], [ca.hessian(ef.energy_margin(x, symbolic.scenario_parameters(sc)),
                                              x)[0]])
     assert np.all(np.isfinite(np.asarray(hess(rho.T))))
 
@@ -287,11 +287,11 @@ def test_disk_lower_bounds_raise_only_the_disk_rows_of_their_slot() -> None:
     (rows slot by slot, E per slot), never to an exact eavesdropper's row."""
     shape = nodes.NodeShape(1, (0, 3))
     delta = np.array([[9.0, 9.0, 9.0], [0.0, 0.5, 0.0]])     # (J, N): eavesdropper 0 exact
-    lb = cm.disk_lower_bounds(shape, 3, 1e-7, delta).reshape(3, 4)
+    lb = symbolic.disk_lower_bounds(shape, 3, 1e-7, delta).reshape(3, 4)
     np.testing.assert_allclose(lb[:, 0], 1e-7)                 # the exact row, every slot
     np.testing.assert_allclose(lb[1, 1:], 0.5 + 1e-7)
     np.testing.assert_allclose(lb[[0, 2], 1:], 1e-7)
-    inner = cm.disk_lower_bounds(shape, 3, 0.0, delta, slice(1, 2))
+    inner = symbolic.disk_lower_bounds(shape, 3, 0.0, delta, slice(1, 2))
     np.testing.assert_allclose(inner, [0.0, 0.5, 0.5, 0.5])
 
 
@@ -315,14 +315,14 @@ def test_subspace_graph_with_disks_matches_the_full_graph(M: int) -> None:
     Phi = subspace.steering_matrix(sc, rho, shape, s)
     b, A = subspace.from_coordinates(Phi @ T, c, L)
     flat = subspace.flat_samples(shape, s, N)
-    ins = cm.trajectory_inputs(rho, c, L)
-    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
-    sub_out = cm.subspace_trajectory_functions(N, shape)(*ins, T_re, T_im,
-                                                         cm.scenario_parameters(sc), M, flat)
-    V = cm.covariance_factor(A)
-    full_out = cm.trajectory_functions(M, N, "factor", shape).all(
-        *cm.trajectory_inputs(rho, b, V), cm.scenario_parameters(sc), flat)
-    for name, x, y in zip(cm.SLOT_OUTPUTS, sub_out, full_out, strict=True):
+    ins = symbolic.trajectory_inputs(rho, c, L)
+    _, _, _, T_re, T_im = symbolic.trajectory_inputs(rho, c, T)
+    sub_out = symbolic.subspace_trajectory_functions(N, shape)(*ins, T_re, T_im,
+                                                         symbolic.scenario_parameters(sc), M, flat)
+    V = symbolic.covariance_factor(A)
+    full_out = symbolic.trajectory_functions(M, N, "factor", shape).all(
+        *symbolic.trajectory_inputs(rho, b, V), symbolic.scenario_parameters(sc), flat)
+    for name, x, y in zip(symbolic.SLOT_OUTPUTS, sub_out, full_out, strict=True):
         x, y = np.asarray(x), np.asarray(y)
         np.testing.assert_allclose(x, y, rtol=1e-8, atol=1e-9 * (1 + np.abs(y).max()),
                                    err_msg=name)
@@ -334,24 +334,24 @@ def test_band_rows_keep_a_target_out_of_a_disk_interval() -> None:
     row implies d_t outside [d_min, d_max]."""
     sc = Scenario(slots=6, eavesdropper_error_m=8.0)
     shape = nodes.node_shape(sc)
-    pairs = tuple(cm.band_pairs(sc, shape))
+    pairs = tuple(symbolic.band_pairs(sc, shape))
     assert pairs == ((0, 0),)
-    assert cm.band_pairs(sc.replace(gamma_t=0.5e-6), shape) == []
+    assert symbolic.band_pairs(sc.replace(gamma_t=0.5e-6), shape) == []
     rng = np.random.default_rng(4)
     rho = np.stack([rng.uniform(200, 400, 400), rng.uniform(400, 600, 400)], axis=-1)
     d_min, d_max = uncertainty.distance_interval(sc, rho)
     d_t = nodes.distance_m(rho, sc.targets[0], sc.altitude_m)
     inside = (d_t >= d_min[0]) & (d_t <= d_max[0])
     assert inside.any() and (~inside).any()
-    f = cm.band_functions(400, shape, pairs).margins
-    p = cm.scenario_parameters(sc)
+    f = symbolic.band_functions(400, shape, pairs).margins
+    p = symbolic.scenario_parameters(sc)
     one, zero = np.ones((1, 400)), np.zeros((1, 400))
     far = np.asarray(f(rho.T, p, one, zero)).ravel()
     near = np.asarray(f(rho.T, p, zero, one)).ravel()
     assert np.all(far[inside] < 0) and np.all(near[inside] < 0)
     assert np.all(d_t[far > 0] >= d_max[0][far > 0])
     assert np.all(d_t[near > 0] <= d_min[0][near > 0])
-    above, below = cm.band_sides(sc, rho, shape)
+    above, below = symbolic.band_sides(sc, rho, shape)
     assert np.all(above + below == 1.0)
 
 
@@ -433,12 +433,12 @@ def test_trajectory_step_from_a_knife_edge_start_converges() -> None:
     met at equality, both rows below the NLP's margin). Like the joint NLP, the step asks
     there only what the start achieves, so IPOPT starts feasible and converges; before, it
     ran into its iteration limit (300)."""
-    from nlp_isac.steps import sdr as beamforming
+    from nlp_isac.steps import sdr
 
     sc = Scenario(slots=12, eavesdropper_error_m=5.0)
     rho = model.straight_trajectory(sc)
     assert np.flatnonzero(uncertainty.knife_edge(sc, rho)).tolist() == [5]
-    bf = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
+    bf = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                           options=BeamformingOptions(max_iterations=1))
     assert bf.feasible
     mg = model.margins(sc, rho, bf.b, bf.A_s)

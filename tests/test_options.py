@@ -9,13 +9,12 @@ from pathlib import Path
 import cvxpy as cp
 import pytest
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.methods import api
-from nlp_isac.methods import registry as schemes
-from nlp_isac.steps import trajectory_ipopt as trajectory_nlp
+from nlp_isac.methods import api, registry
+from nlp_isac.steps import trajectory_ipopt
 from nlp_isac.study.data import SweepConfig
 
 SC = Scenario(slots=6)
@@ -69,18 +68,18 @@ def test_bad_options_are_rejected_before_any_solve(options: dict, field: str, te
 
 def test_method_sections_differ_and_check_their_own_fields(no_solve: list[str]) -> None:
     # the IPOPT trajectory step has max_iter/tol, not the SCA's radii; ipopt is accepted
-    schemes.validate_options("ao_ipopt", {"trajectory": {"max_iter": 5},
+    registry.validate_options("ao_ipopt", {"trajectory": {"max_iter": 5},
                                           "ipopt": {"mu_strategy": "adaptive"}})
     with pytest.raises(ScenarioError, match="options.trajectory.initial_radius_m"):
-        schemes.validate_options("ao_ipopt", {"trajectory": {"initial_radius_m": 3.0}})
+        registry.validate_options("ao_ipopt", {"trajectory": {"initial_radius_m": 3.0}})
     with pytest.raises(ScenarioError, match="did you mean 'parameterization'"):
-        schemes.validate_options("joint_nlp", {"joint": {"parametrization": "full"}})
+        registry.validate_options("joint_nlp", {"joint": {"parametrization": "full"}})
     with pytest.raises(ScenarioError, match="did you mean 'full'"):
-        schemes.validate_options("joint_nlp", {"joint": {"parameterization": "ful"}})
+        registry.validate_options("joint_nlp", {"joint": {"parameterization": "ful"}})
     with pytest.raises(ScenarioError, match=r"options.ipopt.max_iter: must be a number"):
-        schemes.validate_options("joint_nlp", {"ipopt": {"max_iter": [1]}})
+        registry.validate_options("joint_nlp", {"ipopt": {"max_iter": [1]}})
     # only the given keys come back (what a sweep file stores), values converted
-    assert schemes.validate_options("ao", {"ao": {"tolerance": 1}}) == {"ao": {"tolerance": 1.0}}
+    assert registry.validate_options("ao", {"ao": {"tolerance": 1}}) == {"ao": {"tolerance": 1.0}}
     assert no_solve == []
 
 
@@ -94,14 +93,14 @@ def test_valid_option_takes_effect() -> None:
 def test_one_ipopt_namespace_reaches_the_trajectory_step(monkeypatch: pytest.MonkeyPatch
                                                          ) -> None:
     seen: list[dict] = []
-    original = trajectory_nlp.trajectory_solver
+    original = trajectory_ipopt.trajectory_solver
 
     def spy(M, N, *, caps, ipopt_options=None, **kw):
         seen.append(dict(ipopt_options or {}))
         return original(M, N, caps=caps, ipopt_options=ipopt_options,
                         **kw)
 
-    monkeypatch.setattr(trajectory_nlp, "trajectory_solver", spy)
+    monkeypatch.setattr(trajectory_ipopt, "trajectory_solver", spy)
     r = api.solve(SC, "proposed", "ao_ipopt",
                       options={"ao": {"max_outer": 1}, "ipopt": {"mu_strategy": "adaptive"},
                                "trajectory": {"max_iter": 50}})
@@ -128,8 +127,8 @@ def test_a_method_registers_its_own_dataclass(monkeypatch: pytest.MonkeyPatch) -
         got.append(options)
         raise RuntimeError("stop here")  # becomes a solver_error result
 
-    monkeypatch.setattr(schemes, "_METHODS", dict(schemes._METHODS))
-    schemes.register_method("toy", toy, ("proposed",), "a toy",
+    monkeypatch.setattr(registry, "_METHODS", dict(registry._METHODS))
+    registry.register_method("toy", toy, ("proposed",), "a toy",
                             options={"toy": ToyOptions, "ao": opt.AOOptions})
     with pytest.raises(ScenarioError, match="options.toy.dept: unknown option .*'depth'"):
         api.solve(SC, "proposed", "toy", options={"toy": {"dept": 2}}, check=False)
@@ -137,15 +136,15 @@ def test_a_method_registers_its_own_dataclass(monkeypatch: pytest.MonkeyPatch) -
         api.solve(SC, "proposed", "toy", options={"toy": {"depth": "2"}}, check=False)
     with pytest.raises(ScenarioError, match="options.toy: rule must be best or depth"):
         api.solve(SC, "proposed", "toy", options={"toy": {"rule": "x"}}, check=False)
-    assert schemes.validate_options("toy", {"toy": {"seeds": [3, 4], "limit": 2.5}}) == {
+    assert registry.validate_options("toy", {"toy": {"seeds": [3, 4], "limit": 2.5}}) == {
         "toy": {"seeds": (3, 4), "limit": 2.5}}  # a JSON list fills a tuple field
     with pytest.raises(ScenarioError, match="options.toy.seeds: must be a list"):
-        schemes.validate_options("toy", {"toy": {"seeds": 3}})
+        registry.validate_options("toy", {"toy": {"seeds": 3}})
     assert "depth" in "\n".join(opt.describe({"toy": ToyOptions}))
     r = api.solve(SC, "proposed", "toy", options={"toy": {"depth": 5}}, check=False)
     assert got == [{"toy": {"depth": 5}}] and not r.verified and "stop here" in r.message
     with pytest.raises(TypeError, match="dataclass"):
-        schemes.register_method("bad", toy, ("proposed",), options={"x": dict})
+        registry.register_method("bad", toy, ("proposed",), options={"x": dict})
 
 
 def test_defaults_come_from_the_dataclasses() -> None:
@@ -168,7 +167,7 @@ def test_sweep_config_rejects_bad_options_before_writing(tmp_path: Path,
     with pytest.raises(ScenarioError, match="did you mean 'clarabel'"):
         cfg.validate()
     out = tmp_path / "s.h5"
-    code = cli.main(["sweep", "--antennas", "2", "--runs", "1", "--out", str(out), "-q",
+    code = app.main(["sweep", "--antennas", "2", "--runs", "1", "--out", str(out), "-q",
                      "--options", json.dumps({"ao": {"max_outr": 3}})])
     assert code == 2 and not out.exists() and no_solve == []
 
@@ -177,7 +176,7 @@ def test_sweep_options_are_canonical(tmp_path: Path) -> None:
     from nlp_isac.cli.commands import sweep as sweep_cmd
 
     def cfg(text: str) -> SweepConfig:
-        args = cli.build_parser().parse_args(["sweep", "--out", str(tmp_path / "s.h5"),
+        args = app.build_parser().parse_args(["sweep", "--out", str(tmp_path / "s.h5"),
                                               "--antennas", "2", "--runs", "1",
                                               "--options", text])
         return sweep_cmd.config_from_args(args)
@@ -195,7 +194,7 @@ def test_cli_options_exit_2_and_listing(tmp_path: Path, capsys: pytest.CaptureFi
                  ["run", "--method", "aoo"],
                  ["compare", "--methods", "ao,joint_nlp", "--options", '{"jont": {}}'],
                  ["compare", "--options", '{"joint": {"max_itr": 3}}']):
-        code = cli.main([*argv, "--scenario", str(toml), "--out", str(tmp_path / "x.h5"),
+        code = app.main([*argv, "--scenario", str(toml), "--out", str(tmp_path / "x.h5"),
                          "-q"])
         err = capsys.readouterr().err.strip()
         assert code == 2 and len(err.splitlines()) == 1 and err.startswith("nlp-isac: error:")
@@ -203,7 +202,7 @@ def test_cli_options_exit_2_and_listing(tmp_path: Path, capsys: pytest.CaptureFi
                                            capsys)
     assert not (tmp_path / "x.h5").exists() and no_solve == []
 
-    assert cli.main(["options"]) == 0
+    assert app.main(["options"]) == 0
     text = capsys.readouterr().out
     for name, entry in api.methods().items():
         assert text.count(f"{name}: {entry.description}") == 1
@@ -213,13 +212,13 @@ def test_cli_options_exit_2_and_listing(tmp_path: Path, capsys: pytest.CaptureFi
             if not f.metadata.get("internal"):
                 assert f"    {f.name:<20} " in text, f.name
     assert "extra_starts" not in text
-    assert cli.main(["options", "ao"]) == 0
+    assert app.main(["options", "ao"]) == 0
     one = capsys.readouterr().out
     assert "[trajectory]" in one and "initial_radius_m" in one and "[joint]" not in one
-    assert cli.main(["options", "aoo"]) == 2
+    assert app.main(["options", "aoo"]) == 2
     assert "did you mean 'ao'" in capsys.readouterr().err
 
 
 def cli_err(argv: list[str], capsys: pytest.CaptureFixture) -> str:
-    assert cli.main(argv) == 2
+    assert app.main(argv) == 2
     return capsys.readouterr().err

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from designs import arc_trajectory, simple_beams
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
@@ -54,7 +54,7 @@ def tiny_toml(tmp_path: Path) -> Path:
 
 
 def run_cli(*args: str) -> int:
-    return cli.main(["run", *args, "--quiet"])
+    return app.main(["run", *args, "--quiet"])
 
 
 def enospc(monkeypatch: pytest.MonkeyPatch, after_calls: int = 0) -> None:
@@ -92,7 +92,7 @@ def test_outputs_that_are_not_ours_are_refused_before_solving(
         out = tmp_path / "no_such_folder" / "x.h5"
     before = out.read_bytes() if out.is_file() else None
     extra = ["--methods", "ao"] if command == "compare" else []
-    code = cli.main([command, "--scenario", str(tiny_toml), "--out", str(out), "--schemes",
+    code = app.main([command, "--scenario", str(tiny_toml), "--out", str(out), "--schemes",
                      "straight_flight", "--quiet", "--force", *extra])
     assert code == 2
     line = one_error_line(capsys.readouterr().err)
@@ -125,7 +125,7 @@ def test_existing_results_need_force_or_append(tmp_path: Path, tiny_toml: Path,
     capsys.readouterr()
     assert run_cli("--scenario", str(other), "--out", str(out), "--append") == 2
     assert "antennas" in one_error_line(capsys.readouterr().err)
-    assert cli.main(["run", *base, "--force", "--append"]) == 2         # exclusive flags
+    assert app.main(["run", *base, "--force", "--append"]) == 2         # exclusive flags
 
 
 def test_full_disk_exit_1_one_line_old_file_intact(tmp_path: Path, tiny_toml: Path,
@@ -193,7 +193,7 @@ def verified_file(tmp_path: Path) -> Path:
 
 
 def export(path: Path, out: Path) -> int:
-    return cli.main(["export", "--results", str(path), "--out", str(out), "--quiet"])
+    return app.main(["export", "--results", str(path), "--out", str(out), "--quiet"])
 
 
 def designs_csv(out: Path) -> dict[str, str]:
@@ -235,7 +235,7 @@ def test_wrong_shapes_and_links_exit_2_and_leave_nothing(verified_file: Path, tm
     assert export(verified_file, out) == 2
     assert "shape" in one_error_line(capsys.readouterr().err)
     assert not out.exists()
-    assert cli.main(["figures", "--results", str(verified_file), "--out", str(out)]) == 2
+    assert app.main(["figures", "--results", str(verified_file), "--out", str(out)]) == 2
     assert not out.exists()
     linked = tmp_path / "linked.h5"
     results_file.write_results(linked, TINY, [])
@@ -287,6 +287,6 @@ def test_sweep_file_with_garbage_status_is_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("dpi", ["0", "100000"])
 def test_dpi_is_bounded(verified_file: Path, tmp_path: Path, dpi: str, capsys) -> None:
-    assert cli.main(["figures", "--results", str(verified_file), "--out",
+    assert app.main(["figures", "--results", str(verified_file), "--out",
                      str(tmp_path / "f"), "--dpi", dpi]) == 2
     assert "--dpi" in one_error_line(capsys.readouterr().err)

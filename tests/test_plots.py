@@ -12,7 +12,7 @@ import pytest
 from matplotlib.collections import PolyCollection
 from matplotlib.image import AxesImage
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core import schemes
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
@@ -193,7 +193,7 @@ def test_missing_design_is_a_clear_error(results) -> None:
 
 def test_figures_command_writes_png_and_pdf(files, tmp_path: Path) -> None:
     out = tmp_path / "figs"
-    assert cli.main(["figures", "--results", str(files[0]), str(files[1]), "--out",
+    assert app.main(["figures", "--results", str(files[0]), str(files[1]), "--out",
                      str(out), "--slot", "4", "--dpi", "60"]) == 0
     names = ("trajectories", "power", "beampattern_slot4", "convergence",
              "secrecy_vs_antennas")
@@ -218,14 +218,14 @@ def test_figures_command_errors(files, tmp_path: Path, capsys) -> None:
         ["--results", str(files[1]), str(files[1])],
     ]
     for case in cases:
-        assert cli.main(["figures", *case, "--out", str(tmp_path / "o")]) == 2, case
+        assert app.main(["figures", *case, "--out", str(tmp_path / "o")]) == 2, case
         err = capsys.readouterr().err.strip()
         assert err.startswith("nlp-isac: error:") and len(err.splitlines()) == 1
 
 
 def test_export_command(files, results, sweep_data, tmp_path: Path) -> None:
     out = tmp_path / "csv"
-    assert cli.main(["export", "--results", str(files[0]), str(files[1]), "--csv",
+    assert app.main(["export", "--results", str(files[0]), str(files[1]), "--csv",
                      str(out)]) == 0
     with (out / "designs.csv").open() as fh:
         rows = list(csv.DictReader(fh))
@@ -315,11 +315,11 @@ def test_degenerate_sweeps_get_sensible_limits() -> None:
 
 def test_figures_command_width(files, tmp_path: Path, capsys) -> None:
     out = tmp_path / "w"
-    assert cli.main(["figures", "--results", str(files[1]), "--out", str(out), "--width",
+    assert app.main(["figures", "--results", str(files[1]), "--out", str(out), "--width",
                      "page", "--formats", "png", "--dpi", "100", "-q"]) == 0
     img = matplotlib.image.imread(out / "secrecy_vs_antennas.png")
     assert img.shape[1] == pytest.approx(716, abs=2)  # 7.16 in at 100 dpi
-    assert cli.main(["figures", "--results", str(files[1]), "--out", str(out), "--width",
+    assert app.main(["figures", "--results", str(files[1]), "--out", str(out), "--width",
                      "wide"]) == 2
     assert "--width" in capsys.readouterr().err
 

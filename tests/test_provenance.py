@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import nlp_isac
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import h5, provenance, results_file
@@ -203,7 +203,7 @@ def test_run_writes_the_provenance_into_the_file_and_the_json(
     toml = tmp_path / "tiny.toml"
     toml.write_text(TINY.to_toml(), encoding="utf-8")
     out = tmp_path / "r.h5"
-    code = cli.main(["run", "--scenario", str(toml), "--schemes", "straight_flight",
+    code = app.main(["run", "--scenario", str(toml), "--schemes", "straight_flight",
                      "--out", str(out), "--json"])
     doc = json.loads(capsys.readouterr().out)
     assert code == 0
@@ -284,7 +284,7 @@ def test_a_sweep_resumed_by_another_version_is_the_same_sweep(
 
 # =========================================================================== --version
 def test_version_prints_every_library_and_the_commit(capsys: pytest.CaptureFixture) -> None:
-    assert cli.main(["--version"]) == 0
+    assert app.main(["--version"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0] == f"nlp-isac {nlp_isac.__version__}"
     rec = provenance.provenance()
@@ -296,7 +296,7 @@ def test_version_prints_every_library_and_the_commit(capsys: pytest.CaptureFixtu
         assert table["git"].startswith(rec["git_commit"])
     # argparse's own handling (e.g. an abbreviation) prints the same
     with pytest.raises(SystemExit) as exc:
-        cli.build_parser().parse_args(["--vers"])
+        app.build_parser().parse_args(["--vers"])
     assert exc.value.code == 0
     assert capsys.readouterr().out.splitlines() == lines
 

@@ -15,11 +15,9 @@ from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import api
-from nlp_isac.model import nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import nodes, secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import sdr as beamforming
-from nlp_isac.steps import trajectory_sca as trajectory
+from nlp_isac.steps import sdr, trajectory_sca
 from nlp_isac.study import sweep
 
 
@@ -62,7 +60,7 @@ def test_verifier_rejects_an_indefinite_sensing_covariance(feasible_design) -> N
     assert abs(v.conj() @ lk.phi_t[n]) < 1e-9 and abs(v.conj() @ lk.phi_e[n]) < 1e-9
     bad = A.copy()
     bad[n] -= 1e-3 * np.outer(v, v.conj())
-    mg_good, mg_bad = model.margins(sc, rho, b, A), model.margins(sc, rho, b, bad)
+    mg_good, mg_bad = secrecy.margins(sc, rho, b, A), secrecy.margins(sc, rho, b, bad)
     np.testing.assert_allclose(mg_bad.target, mg_good.target, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(mg_bad.eavesdropper, mg_good.eavesdropper, rtol=1e-9,
                                atol=1e-12)
@@ -76,16 +74,16 @@ def test_verifier_rejects_an_indefinite_sensing_covariance(feasible_design) -> N
 def test_failed_conic_subproblem_is_retried_with_the_other_solver(monkeypatch) -> None:
     """Clarabel "fails" on every subproblem: the SCS retry must still give a verified point."""
     sc = Scenario(slots=6)
-    rho = model.straight_trajectory(sc)
-    real = beamforming.SdrProblem.solve
+    rho = secrecy.straight_trajectory(sc)
+    real = sdr.SdrProblem.solve
 
     def clarabel_fails(self, solver, solver_options):
         if solver == "clarabel":
             return Status.SOLVER_ERROR, None, None, 0.0
         return real(self, solver, solver_options)
 
-    monkeypatch.setattr(beamforming.SdrProblem, "solve", clarabel_fails)
-    res = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
+    monkeypatch.setattr(sdr.SdrProblem, "solve", clarabel_fails)
+    res = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                            options=BeamformingOptions(max_iterations=2))
     assert res.feasible, res.message
     # every slot on its own, by SCS: 6 slots at each of the 2 SCA iterations
@@ -94,7 +92,7 @@ def test_failed_conic_subproblem_is_retried_with_the_other_solver(monkeypatch) -
         in res.message
     assert verify(sc, rho, res.b, res.A_s).ok
     # and without the fallback the same step fails
-    res = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
+    res = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                            options=BeamformingOptions(max_iterations=2,
                                                                       fallback=False))
     assert not res.feasible
@@ -106,12 +104,12 @@ def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str)
     regularization): only that slot is retried on its own (regularized Clarabel, then SCS on
     that slot), the 6-slot problem is never handed to SCS, and the design verifies."""
     sc = Scenario(slots=6)
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     geo = nodes.nodes(sc, rho)
-    probe = beamforming.SdrProblem(sc.slots, 3, True)
-    probe.set_geometry(sc, geo, beamforming.subspace_basis(geo))
+    probe = sdr.SdrProblem(sc.slots, 3, True)
+    probe.set_geometry(sc, geo, sdr.subspace_basis(geo))
     marker = probe.cu.value[3].copy()        # slot 3's user channel, at every SCA iteration
-    real = beamforming.SdrProblem.solve
+    real = sdr.SdrProblem.solve
     calls = []
 
     def fails_at_slot_3(self, solver, solver_options):
@@ -122,8 +120,8 @@ def test_a_slot_clarabel_fails_on_is_retried_on_its_own(monkeypatch, fails: str)
             return Status.SOLVER_ERROR, None, None, 0.0
         return real(self, solver, solver_options)
 
-    monkeypatch.setattr(beamforming.SdrProblem, "solve", fails_at_slot_3)
-    res = beamforming.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
+    monkeypatch.setattr(sdr.SdrProblem, "solve", fails_at_slot_3)
+    res = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
                                            options=BeamformingOptions(max_iterations=2))
     assert res.feasible, res.message
     assert verify(sc, rho, res.b, res.A_s).ok
@@ -158,7 +156,7 @@ def test_trust_region_grows_after_good_steps() -> None:
     b, A = simple_beams(sc, rho0)
     V = sc.v_step_m
     r0 = 0.01 * V
-    res = trajectory.optimize_trajectory_sca(
+    res = trajectory_sca.optimize_trajectory_sca(
         sc, rho0, b, A, spec=SCHEMES["proposed"],
         options=TrajectoryScaOptions(initial_radius_m=r0, max_iterations=10, tolerance=0.0))
     moved = float(np.max(np.linalg.norm(res.trajectory_m - rho0, axis=1)))

@@ -20,7 +20,7 @@ from nlp_isac.io import h5, results_file
 from nlp_isac.io.h5 import atomic_h5, open_h5
 from nlp_isac.io.results_file import read_results, read_scenario, write_results
 from nlp_isac.methods.registry import finalize
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 
 SC = Scenario(slots=6, antennas=3)
 
@@ -134,7 +134,7 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
 
 def test_round_trip_finalized_failed_result(tmp_path: Path) -> None:
     N, M = SC.slots, SC.antennas
-    raw = Result("proposed", "joint_nlp", Status.CONVERGED, model.straight_trajectory(SC),
+    raw = Result("proposed", "joint_nlp", Status.CONVERGED, secrecy.straight_trajectory(SC),
                  np.zeros((N, M), complex), np.zeros((N, M, M), complex),
                  np.array([0.0, 0.1]), stats={"solve_time_s": 0.25, "iterations": 2,
                                               "solver": "ipopt"})

@@ -10,7 +10,7 @@ import designs
 import numpy as np
 import pytest
 
-from nlp_isac import symbolic as cm
+from nlp_isac import symbolic
 from nlp_isac.core.options import JOINT_PARAMETERIZATIONS, JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, random_scenario
@@ -111,11 +111,11 @@ def test_subspace_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: i
     rho = rho + rng.normal(scale=2.0, size=(6, 2))           # moved: Phi(rho) T not orthonormal
     rho[2] = [300.0, 500.0]
     b, A = sub.from_coordinates(sub.orthonormalized(sub.steering_matrix(sc, rho) @ T), c, L)
-    f = cm.subspace_trajectory_functions(6)
-    ins = cm.trajectory_inputs(rho, c, L)
-    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
-    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
-        *ins, T_re, T_im, cm.scenario_parameters(sc), M)), strict=True))
+    f = symbolic.subspace_trajectory_functions(6)
+    ins = symbolic.trajectory_inputs(rho, c, L)
+    _, _, _, T_re, T_im = symbolic.trajectory_inputs(rho, c, T)
+    out = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
+        *ins, T_re, T_im, symbolic.scenario_parameters(sc), M)), strict=True))
     assert_forms_match(out, sc, rho, b, A)
 
 
@@ -294,13 +294,13 @@ def test_hybrid_basis_gives_the_rates_and_beampatterns_of_the_full_arrays(M: int
     c, L = random_coordinates(rng, 6)
     B = sub.steering_matrix(sc, rho) @ T_move + sub.steering_matrix(sc, ref) @ T_fix
     b, A = sub.from_coordinates(sub.orthonormalized(B), c, L)
-    f = cm.hybrid_subspace_trajectory_functions(6)
-    ins = cm.trajectory_inputs(rho, c, L)
-    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T_move)
-    _, _, _, F_re, F_im = cm.trajectory_inputs(rho, c, T_fix)
+    f = symbolic.hybrid_subspace_trajectory_functions(6)
+    ins = symbolic.trajectory_inputs(rho, c, L)
+    _, _, _, T_re, T_im = symbolic.trajectory_inputs(rho, c, T_move)
+    _, _, _, F_re, F_im = symbolic.trajectory_inputs(rho, c, T_fix)
     kappa = sub.steering_cosines(sc, ref).T
-    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
-        *ins, T_re, T_im, cm.scenario_parameters(sc), M, F_re, F_im, kappa)), strict=True))
+    out = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
+        *ins, T_re, T_im, symbolic.scenario_parameters(sc), M, F_re, F_im, kappa)), strict=True))
     assert_forms_match(out, sc, rho, b, A)
 
 

@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 import pytest
 
-from nlp_isac.cli import app as cli
+from nlp_isac.cli import app
 from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands.sweep import FLAGS
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
@@ -211,7 +211,7 @@ def test_killed_sweep_process_resumes(reference: SweepData, base_toml: Path,
         proc.wait(timeout=30)
     left = sweep_file.read_sweep(out)  # valid after a kill at an arbitrary point
     assert left.finished().sum() >= 1
-    assert cli.main(cli_args(out, base_toml)) == 0
+    assert app.main(cli_args(out, base_toml)) == 0
     assert_same_numbers(sweep_file.read_sweep(out), reference)
     assert not list(tmp_path.glob(".killed.h5.*.tmp"))  # stale temporary files removed
 
@@ -309,7 +309,7 @@ def test_existing_file_with_other_settings_is_refused(monkeypatch: pytest.Monkey
         assert "another --out" in str(exc.value)
     assert out.read_bytes() == before
     # through the command line: exit 2, one line
-    code = cli.main(["sweep", "--antennas", "2,3", "--runs", "2", "--seed", "9", "--out",
+    code = app.main(["sweep", "--antennas", "2,3", "--runs", "2", "--seed", "9", "--out",
                      str(out), "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "different sweep" in err
@@ -399,7 +399,7 @@ def test_corrupt_foreign_and_truncated_files(monkeypatch: pytest.MonkeyPatch,
         f["sweep/status"] = np.zeros((1, 1, 1), dtype="S3")
     with pytest.raises(ResultsFileError, match="shape"):
         sweep_file.read_sweep(broken)
-    code = cli.main(["sweep", "--antennas", "2,3", "--runs", "2", "--out", str(junk),
+    code = app.main(["sweep", "--antennas", "2,3", "--runs", "2", "--out", str(junk),
                      "--no-progress"])
     assert code == 2 and "junk.h5" in capsys.readouterr().err
 
@@ -416,7 +416,7 @@ def test_cli_bad_input_is_one_line_exit_2(extra: list[str], word: str, tmp_path:
                                           capsys) -> None:
     args = ["sweep", "--antennas", "2", "--runs", "1", "--out", str(tmp_path / "x.h5"),
             "--no-progress", *extra]
-    assert cli.main(args) == 2
+    assert app.main(args) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and word in err
     assert not (tmp_path / "x.h5").exists()
@@ -454,7 +454,7 @@ def test_reproduce_on_a_tiny_study(base_toml: Path, tmp_path: Path) -> None:
     args = ["reproduce", "--out", str(out), "--scenario", str(base_toml), "--antennas", "2,3",
             "--runs", "1", "--seed", "3", "--options", json.dumps(OPTIONS), "--slot", "3",
             "--no-progress"]
-    code = cli.main(args)
+    code = app.main(args)
     assert code in (0, 1)  # a tiny study need not show every claim of the paper
     for name in ("paper.h5", "sweep.h5", "report.md", "csv/sweep_runs.csv",
                  "csv/designs.csv", "figures/trajectories.png", "figures/power.pdf",
@@ -464,14 +464,14 @@ def test_reproduce_on_a_tiny_study(base_toml: Path, tmp_path: Path) -> None:
     report = (out / "report.md").read_text()
     assert "mean proposed >= mean straight_flight" in report and "## Timing" in report
     mtime = (out / "paper.h5").stat().st_mtime_ns
-    assert cli.main(args) == code  # everything reused
+    assert app.main(args) == code  # everything reused
     assert (out / "paper.h5").stat().st_mtime_ns == mtime
 
 
 @pytest.mark.slow
 def test_reproduce_quick_within_five_minutes(tmp_path: Path) -> None:
     t0 = time.perf_counter()
-    code = cli.main(["reproduce", "--quick", "--out", str(tmp_path / "q"), "--no-progress"])
+    code = app.main(["reproduce", "--quick", "--out", str(tmp_path / "q"), "--no-progress"])
     assert time.perf_counter() - t0 < 300
     assert code == 0, (tmp_path / "q" / "report.md").read_text()
 
@@ -480,7 +480,7 @@ def test_default_schemes_follow_the_method() -> None:
     from nlp_isac.cli.commands import sweep as sweep_cmd
     from nlp_isac.methods.api import methods
 
-    parser = cli.build_parser()
+    parser = app.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
     assert sweep_cmd.config_from_args(args).schemes == tuple(SCHEMES)
     narrow = [m for m, e in methods().items() if set(e.schemes) != set(SCHEMES)]

@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 from test_subspace import assert_forms_match, mirror_scenario
 
-from nlp_isac import symbolic as cm
+from nlp_isac import symbolic
 from nlp_isac.core.options import JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.api import solve
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model import subspace as sub
 from nlp_isac.model.verify import verify
 from nlp_isac.symbolic import basis
@@ -48,7 +48,7 @@ def test_kernel_derivative_matches_the_explicit_sum_for_every_M() -> None:
 def test_tangent_basis_is_orthonormal_and_contains_the_steering_vectors(M: int) -> None:
     rng = np.random.default_rng(20 + M)
     sc = Scenario(slots=6, antennas=M, eavesdropper_m=(350.0, 520.0))
-    rho = model.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
+    rho = secrecy.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
     rho[2] = [300.0, 500.0]                   # equidistant from user and eavesdropper
     T, rank = sub.tangent_map(sc, rho)
     Q = sub.tangent_basis(sc, rho, T)
@@ -81,7 +81,7 @@ def test_tangent_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: in
     cross kernels: CasADi equals numpy on the reconstructed M-dim design."""
     rng = np.random.default_rng(30 + M)
     sc = Scenario(slots=6, antennas=M, p_max_w=1.3, eavesdropper_m=(350.0, 520.0))
-    ref = model.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
+    ref = secrecy.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
     ref[2] = [300.0, 500.0]
     rho = ref + rng.normal(scale=3.0, size=(6, 2))
     T, rank = sub.tangent_map(sc, ref)
@@ -93,13 +93,13 @@ def test_tangent_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: in
     b = np.einsum("nmk,nk->nm", Q, c)
     V = Q[..., :3] @ L
     A = V @ np.conj(np.swapaxes(V, 1, 2))
-    f = cm.tangent_trajectory_functions(6)
-    ins = cm.trajectory_inputs(rho, c, np.zeros((6, 6, 6)))[:3] + cm.trajectory_inputs(
+    f = symbolic.tangent_trajectory_functions(6)
+    ins = symbolic.trajectory_inputs(rho, c, np.zeros((6, 6, 6)))[:3] + symbolic.trajectory_inputs(
         rho, c[:, :3], L)[3:]
-    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
+    _, _, _, T_re, T_im = symbolic.trajectory_inputs(rho, c, T)
     kappa = sub.steering_cosines(sc, ref).T
-    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
-        *ins, T_re, T_im, cm.scenario_parameters(sc), M, kappa)), strict=True))
+    out = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
+        *ins, T_re, T_im, symbolic.scenario_parameters(sc), M, kappa)), strict=True))
     assert_forms_match(out, sc, rho, b, A)
 
 

@@ -11,10 +11,9 @@ from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.model import kernels, nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes, secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import trajectory_sca as tr
+from nlp_isac.steps import trajectory_sca
 from nlp_isac.steps.sdr import optimize_beamforming
 
 ANTENNAS = (1, 2, 4, 6)
@@ -73,10 +72,10 @@ def test_objective_gradient_matches_finite_differences(M: int, seed: int) -> Non
     rho, b, A = random_design(rng, sc)
 
     def diff(r: np.ndarray) -> np.ndarray:
-        r_u, r_e = model.rates(sc, r, b, A)
+        r_u, r_e = secrecy.rates(sc, r, b, A)
         return r_u - r_e
 
-    terms = tr.paper_gradients(sc, rho, b, A)
+    terms = trajectory_sca.paper_gradients(sc, rho, b, A)
     fd = central_difference(diff, rho)
     assert np.max(np.abs(fd)) > 1e-6           # a real, non-trivial gradient
     assert_gradient_close(terms.objective_grad, fd)
@@ -86,17 +85,17 @@ def test_objective_gradient_matches_finite_differences(M: int, seed: int) -> Non
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_beampattern_constraint_gradients_match_finite_differences(M: int, seed: int) -> None:
     """Xi_o / d_o^2 and its gradient from tau (eq:first-derivative_of_first_part_of_eta),
-    the left sides of (23a), (23b), against model.beampattern / d^2."""
+    the left sides of (23a), (23b), against secrecy.beampattern / d^2."""
     rng = np.random.default_rng(7000 + 100 * M + seed)
     sc = random_scenario(rng, M)
     rho, b, A = random_design(rng, sc)
-    terms = tr.paper_gradients(sc, rho, b, A)
+    terms = trajectory_sca.paper_gradients(sc, rho, b, A)
     for name, node in (("target", sc.target_m), ("eavesdropper", sc.eavesdropper_m)):
 
         def ratio(r: np.ndarray, node=node) -> np.ndarray:
             d = nodes.distance_m(r, node, sc.altitude_m)
             phi = kernels.steering(d, sc.altitude_m, sc.antennas)
-            return model.beampattern(phi, b, A) / d**2
+            return secrecy.beampattern(phi, b, A) / d**2
 
         np.testing.assert_allclose(getattr(terms, name), ratio(rho), rtol=1e-11)
         assert_gradient_close(getattr(terms, f"{name}_grad"), central_difference(ratio, rho))
@@ -113,13 +112,13 @@ def test_eta_xi_are_model_quantities(M: int) -> None:
     lk = designs.links(sc, rho)
     E = kernels.covariance(b, A)
     nr = sc.noise_w / sc.beta0
-    terms = tr.paper_gradients(sc, rho, b, A)
+    terms = trajectory_sca.paper_gradients(sc, rho, b, A)
     for o, d, phi in (("u", lk.d_u, lk.phi_u), ("e", lk.d_e, lk.phi_e)):
         np.testing.assert_allclose(getattr(terms, f"eta_{o}"),
                                    kernels.quad(phi, E) + nr * d**2, rtol=1e-11)
         np.testing.assert_allclose(getattr(terms, f"xi_{o}"),
                                    kernels.quad(phi, A) + nr * d**2, rtol=1e-11)
-    r_u, r_e = model.rates(sc, rho, b, A)
+    r_u, r_e = secrecy.rates(sc, rho, b, A)
     split = (np.log2(terms.eta_u) + np.log2(terms.xi_e) - np.log2(terms.xi_u)
              - np.log2(terms.eta_e))
     np.testing.assert_allclose(split, r_u - r_e, rtol=1e-9, atol=1e-12)
@@ -132,39 +131,39 @@ def test_gradient_of_nadir_single_antenna_by_hand() -> None:
     rho = np.array([[250.0, 520.0], [260.0, 520.0]])    # slot 1 at the user's nadir
     b = np.full((2, 1), 0.3, complex)
     A = np.full((2, 1, 1), 0.1, complex)
-    terms = tr.paper_gradients(sc, rho, b, A)
+    terms = trajectory_sca.paper_gradients(sc, rho, b, A)
     c = sc.noise_w / sc.beta0
     d2 = 10.0**2 + 200.0**2
     eta, xi = 0.09 + 0.1 + c * d2, 0.1 + c * d2
-    expected_u = model.LOG2E * (2 * c / eta - 2 * c / xi) * np.array([10.0, 0.0])
+    expected_u = secrecy.LOG2E * (2 * c / eta - 2 * c / xi) * np.array([10.0, 0.0])
     lk = designs.links(sc, rho)
     d_e2 = lk.d_e[1] ** 2
     eta_e, xi_e = 0.19 + c * d_e2, 0.1 + c * d_e2
     rel_e = rho[1] - np.asarray(sc.eavesdropper_m)
-    expected_e = model.LOG2E * (2 * c / eta_e - 2 * c / xi_e) * rel_e
+    expected_e = secrecy.LOG2E * (2 * c / eta_e - 2 * c / xi_e) * rel_e
     np.testing.assert_allclose(terms.objective_grad[1], expected_u - expected_e, rtol=1e-10)
 
 
 # --------------------------------------------------------------------------- (P5.l)
 @pytest.mark.parametrize("caps", [True, False])
 def test_trust_region_problem_is_dpp(caps: bool) -> None:
-    prob = tr.trust_region_problem(8, caps)
+    prob = trajectory_sca.trust_region_problem(8, caps)
     assert prob.problem.is_dpp()
-    assert prob is tr.trust_region_problem(8, caps)       # cached per shape
+    assert prob is trajectory_sca.trust_region_problem(8, caps)       # cached per shape
 
 
 def assert_step_result(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np.ndarray,
-                       r: tr.TrajectoryResult, caps: bool) -> None:
-    f0 = model.average_secrecy_rate(sc, rho0, b, A)
+                       r: trajectory_sca.TrajectoryResult, caps: bool) -> None:
+    f0 = secrecy.average_secrecy_rate(sc, rho0, b, A)
     assert r.objective >= f0                                     # never worse
-    assert r.objective == pytest.approx(model.average_secrecy_rate(sc, r.trajectory_m, b, A),
+    assert r.objective == pytest.approx(secrecy.average_secrecy_rate(sc, r.trajectory_m, b, A),
                                         rel=1e-12)
     assert r.history[0] == pytest.approx(f0, rel=1e-12) and r.history[-1] == r.objective
     assert np.all(np.diff(r.history) > 0.0)                      # accepted steps improve
     # end points (1) exactly, speed (2) to 1e-6 relative
     np.testing.assert_array_equal(r.trajectory_m[0], sc.start_m)
     np.testing.assert_array_equal(r.trajectory_m[-1], sc.end_m)
-    mg = model.margins(sc, r.trajectory_m, b, A)
+    mg = secrecy.margins(sc, r.trajectory_m, b, A)
     assert mg.endpoints == 0.0
     assert mg.speed.min() >= -1e-6
     # (23a), (23b) hold to the step's own test (1e-9 relative)
@@ -181,11 +180,11 @@ def test_step_from_simple_beams(small_scenario: Scenario, arc_trajectory, simple
     rho0 = arc_trajectory(sc, 50.0)
     b, A = simple_beams(sc, rho0)
     assert verify(sc, rho0, b, A).ok
-    r = tr.optimize_trajectory_sca(sc, rho0, b, A, spec=capped(caps))
+    r = trajectory_sca.optimize_trajectory_sca(sc, rho0, b, A, spec=capped(caps))
     assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT)
     assert r.iterations > 0 and r.time_s > 0.0
     assert_step_result(sc, rho0, b, A, r, caps)
-    assert r.objective > model.average_secrecy_rate(sc, rho0, b, A)   # it does move
+    assert r.objective > secrecy.average_secrecy_rate(sc, rho0, b, A)   # it does move
 
 
 @pytest.mark.parametrize("caps", [True, False])
@@ -197,7 +196,7 @@ def test_step_with_optimized_beams_keeps_active_constraints(
     rho0 = arc_trajectory(sc, 50.0)
     bf = optimize_beamforming(sc, rho0, spec=capped(caps))
     assert bf.feasible
-    r = tr.optimize_trajectory_sca(sc, rho0, bf.b, bf.A_s, spec=capped(caps))
+    r = trajectory_sca.optimize_trajectory_sca(sc, rho0, bf.b, bf.A_s, spec=capped(caps))
     assert_step_result(sc, rho0, bf.b, bf.A_s, r, caps)
     assert r.objective > bf.objective + 0.05          # 2.436 -> 2.621 on this start
 
@@ -206,7 +205,8 @@ def test_iteration_limit(small_scenario: Scenario, arc_trajectory, simple_beams)
     sc = small_scenario
     rho0 = arc_trajectory(sc, 50.0)
     b, A = simple_beams(sc, rho0)
-    r = tr.optimize_trajectory_sca(sc, rho0, b, A, options=TrajectoryScaOptions(max_iterations=1))
+    r = trajectory_sca.optimize_trajectory_sca(sc, rho0, b, A,
+                                               options=TrajectoryScaOptions(max_iterations=1))
     assert r.status == Status.ITERATION_LIMIT
     assert r.iterations == 1
     assert_step_result(sc, rho0, b, A, r, True)
@@ -223,7 +223,7 @@ def test_rejecting_acceptor_keeps_the_start(small_scenario: Scenario, arc_trajec
         seen.append(np.array(rho))
         return (1.0, True) if np.array_equal(rho, rho0) else (2.0, False)
 
-    r = tr.optimize_trajectory_sca(sc, rho0, b, A, accept=accept)
+    r = trajectory_sca.optimize_trajectory_sca(sc, rho0, b, A, accept=accept)
     np.testing.assert_array_equal(r.trajectory_m, rho0)
     assert r.objective == 1.0 and r.history == [1.0]
     assert r.status == Status.CONVERGED        # the radius shrinks below its minimum
@@ -232,9 +232,9 @@ def test_rejecting_acceptor_keeps_the_start(small_scenario: Scenario, arc_trajec
 
 def test_two_slots_have_nothing_to_move(simple_beams) -> None:
     sc = Scenario(slots=2, duration_s=20.0)
-    rho0 = model.straight_trajectory(sc)
+    rho0 = secrecy.straight_trajectory(sc)
     b, A = simple_beams(sc, rho0)
-    r = tr.optimize_trajectory_sca(sc, rho0, b, A)
+    r = trajectory_sca.optimize_trajectory_sca(sc, rho0, b, A)
     assert r.status == Status.CONVERGED and r.iterations == 0
     np.testing.assert_array_equal(r.trajectory_m, rho0)
 
@@ -248,8 +248,8 @@ def test_casadi_gradients_match_the_paper_formulas(M: int) -> None:
     for _ in range(3):
         sc = random_scenario(rng, M)
         rho, b, A = random_design(rng, sc)
-        paper = tr.paper_gradients(sc, rho, b, A)
-        ad = tr.casadi_terms(sc, rho, b, A)
+        paper = trajectory_sca.paper_gradients(sc, rho, b, A)
+        ad = trajectory_sca.casadi_terms(sc, rho, b, A)
         scale = np.max(np.abs(paper.objective_grad))
         np.testing.assert_allclose(ad["secrecy_grad"][0], paper.objective_grad, rtol=1e-8,
                                    atol=1e-10 * scale)
@@ -273,10 +273,11 @@ def test_casadi_gradient_step_matches_the_paper_step(small_scenario: Scenario, a
     sc = small_scenario
     rho0 = arc_trajectory(sc, 40.0)
     b, A = simple_beams(sc, rho0)
-    runs = {src: tr.optimize_trajectory_sca(sc, rho0, b, A, spec=SCHEMES["proposed"],
+    runs = {src: trajectory_sca.optimize_trajectory_sca(sc, rho0, b, A, spec=SCHEMES["proposed"],
                                             options=TrajectoryScaOptions(gradients=src))
             for src in ("casadi", "paper")}
     assert runs["casadi"].objective > runs["casadi"].history[0]
     assert runs["casadi"].objective == pytest.approx(runs["paper"].objective, rel=1e-6)
     with pytest.raises(ValueError, match="gradients"):
-        tr.optimize_trajectory_sca(sc, rho0, b, A, options=TrajectoryScaOptions(gradients="hand"))
+        trajectory_sca.optimize_trajectory_sca(sc, rho0, b, A,
+                                               options=TrajectoryScaOptions(gradients="hand"))

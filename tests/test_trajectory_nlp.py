@@ -13,9 +13,9 @@ from nlp_isac.core.options import TrajectoryIpoptOptions
 from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import trajectory_ipopt as tn
+from nlp_isac.steps import trajectory_ipopt
 
 
 # --------------------------------------------------------------------------- fixtures
@@ -30,7 +30,7 @@ def paper_start() -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
 
 def strictly_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
                       caps: bool) -> bool:
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     worst = [mg.target.min(), mg.speed.min(), mg.endpoints, mg.power.min()]
     if caps:
         worst.append(mg.eavesdropper.min())
@@ -49,13 +49,13 @@ def test_fixture_start_is_feasible() -> None:
 @pytest.mark.parametrize("caps", [True, False])
 def test_improves_feasible_start_on_paper_scenario(caps: bool) -> None:
     sc, rho0, b, A = paper_start()
-    f0 = model.average_secrecy_rate(sc, rho0, b, A)
-    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=capped(caps))
+    f0 = secrecy.average_secrecy_rate(sc, rho0, b, A)
+    r = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=capped(caps))
     assert r.status == Status.CONVERGED
     assert r.trajectory_m.shape == (sc.slots, 2)
     assert r.objective >= f0
     assert r.objective > f0 + 0.02          # IPOPT really moves on this start (0.18 -> 0.26)
-    assert r.objective == pytest.approx(model.average_secrecy_rate(sc, r.trajectory_m, b, A),
+    assert r.objective == pytest.approx(secrecy.average_secrecy_rate(sc, r.trajectory_m, b, A),
                                         rel=1e-12)
     assert r.history == [pytest.approx(f0), pytest.approx(r.objective)]
     assert r.iterations > 0 and r.time_s > 0.0
@@ -68,8 +68,8 @@ def test_improves_feasible_start_on_paper_scenario(caps: bool) -> None:
 
 def test_iteration_limit_returns_feasible_point_no_worse() -> None:
     sc, rho0, b, A = paper_start()
-    f0 = model.average_secrecy_rate(sc, rho0, b, A)
-    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
+    f0 = secrecy.average_secrecy_rate(sc, rho0, b, A)
+    r = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
                                      options=TrajectoryIpoptOptions(max_iter=1))
     assert r.status == Status.ITERATION_LIMIT
     assert r.iterations == 1
@@ -80,25 +80,25 @@ def test_iteration_limit_returns_feasible_point_no_worse() -> None:
 
 def test_solver_is_built_once_and_serves_other_scenarios() -> None:
     sc, rho0, b, A = paper_start()
-    tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"])
-    misses = tn._build_solver.cache_info().misses
-    ts = tn.trajectory_solver(sc.antennas, sc.slots, caps=True,
+    trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"])
+    misses = trajectory_ipopt._build_solver.cache_info().misses
+    ts = trajectory_ipopt.trajectory_solver(sc.antennas, sc.slots, caps=True,
                               ipopt_options={"max_iter": TrajectoryIpoptOptions().max_iter,
                                              "tol": TrajectoryIpoptOptions().tol})
-    r1 = tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"])
+    r1 = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"])
     # another scenario of the same shape (moved user, more power): same solver, no rebuild
     sc2 = sc.replace(user_m=(240.0, 540.0), p_max_w=1.2)
     b2, A2 = simple_beams(sc2, rho0)
-    r2 = tn.optimize_trajectory_ipopt(sc2, rho0, b2, A2, spec=SCHEMES["proposed"])
-    assert tn._build_solver.cache_info().misses == misses
-    assert tn.trajectory_solver(sc.antennas, sc.slots, caps=True,
+    r2 = trajectory_ipopt.optimize_trajectory_ipopt(sc2, rho0, b2, A2, spec=SCHEMES["proposed"])
+    assert trajectory_ipopt._build_solver.cache_info().misses == misses
+    assert trajectory_ipopt.trajectory_solver(sc.antennas, sc.slots, caps=True,
                                 ipopt_options={"max_iter": TrajectoryIpoptOptions().max_iter,
                                                "tol": TrajectoryIpoptOptions().tol}) is ts
     assert r1.status == r2.status == Status.CONVERGED
-    assert r2.objective >= model.average_secrecy_rate(sc2, rho0, b2, A2)
+    assert r2.objective >= secrecy.average_secrecy_rate(sc2, rho0, b2, A2)
     assert verify(sc2, r2.trajectory_m, b2, A2, caps=True).ok
     # a different shape or constraint set is a different solver
-    assert tn.trajectory_solver(sc.antennas, sc.slots, caps=False) is not ts
+    assert trajectory_ipopt.trajectory_solver(sc.antennas, sc.slots, caps=False) is not ts
 
 
 def test_accept_callable_decides() -> None:
@@ -110,7 +110,7 @@ def test_accept_callable_decides() -> None:
         is_start = np.array_equal(rho, rho0)
         return (1.0 if is_start else 2.0), is_start
 
-    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
+    r = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
                                      accept=reject_all_but_start)
     assert len(calls) == 2
     np.testing.assert_array_equal(r.trajectory_m, rho0)
@@ -123,8 +123,8 @@ def test_infeasible_start_is_repaired() -> None:
     sc, rho0, b, A = paper_start()
     bad = rho0.copy()
     bad[5] += np.array([15.0, 0.0])
-    assert model.margins(sc, bad, b, A).speed.min() < 0.0
-    r = tn.optimize_trajectory_ipopt(sc, bad, b, A, spec=SCHEMES["proposed"])
+    assert secrecy.margins(sc, bad, b, A).speed.min() < 0.0
+    r = trajectory_ipopt.optimize_trajectory_ipopt(sc, bad, b, A, spec=SCHEMES["proposed"])
     assert r.status == Status.CONVERGED
     assert verify(sc, r.trajectory_m, b, A, caps=True).ok
 
@@ -133,16 +133,16 @@ def test_invalid_numbers_keep_rho0() -> None:
     sc, rho0, b, A = paper_start()
     b_nan = b.copy()
     b_nan[3, 0] = np.nan
-    r = tn.optimize_trajectory_ipopt(sc, rho0, b_nan, A, spec=SCHEMES["proposed"])
+    r = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b_nan, A, spec=SCHEMES["proposed"])
     assert r.status == Status.SOLVER_ERROR
     np.testing.assert_array_equal(r.trajectory_m, rho0)
 
 
 def test_two_slots_have_nothing_to_optimize() -> None:
     sc = Scenario(slots=2, duration_s=20.0)
-    rho0 = model.straight_trajectory(sc)
+    rho0 = secrecy.straight_trajectory(sc)
     b, A = simple_beams(sc, rho0)
-    r = tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"])
+    r = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"])
     assert r.status == Status.CONVERGED and r.iterations == 0
     np.testing.assert_array_equal(r.trajectory_m, rho0)
 
@@ -166,7 +166,7 @@ def test_status_mapping() -> None:
 def test_shape_errors() -> None:
     sc, rho0, b, A = paper_start()
     with pytest.raises(ValueError):
-        tn.optimize_trajectory_ipopt(sc, rho0[:-1], b, A, spec=SCHEMES["proposed"])
+        trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0[:-1], b, A, spec=SCHEMES["proposed"])
 
 
 # --------------------------------------------------------------------------- subspace form
@@ -185,17 +185,17 @@ def beamformed(M: int) -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
 def test_subspace_form_gives_the_full_step(M: int) -> None:
     """Beams in the steering span of rho0: the M-independent NLP returns the full one's point."""
     sc, rho0, b, A = beamformed(M)
-    assert tn.span_coefficients(sc, rho0, b, A, 1e-9) is not None
-    out = {p: tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
+    assert trajectory_ipopt.span_coefficients(sc, rho0, b, A, 1e-9) is not None
+    out = {p: trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
                                            options=TrajectoryIpoptOptions(parameterization=p))
            for p in ("subspace", "full")}
     assert out["subspace"].iterations == out["full"].iterations > 0
     np.testing.assert_allclose(out["subspace"].trajectory_m, out["full"].trajectory_m,
                                atol=1e-6)
     assert out["subspace"].objective == pytest.approx(out["full"].objective, abs=1e-9)
-    ts = tn.trajectory_solver(M, 8, caps=True, ipopt_options={
+    ts = trajectory_ipopt.trajectory_solver(M, 8, caps=True, ipopt_options={
         "max_iter": 300, "tol": 1e-8}, parameterization="subspace")
-    assert ts is tn.trajectory_solver(64, 8, caps=True, ipopt_options={
+    assert ts is trajectory_ipopt.trajectory_solver(64, 8, caps=True, ipopt_options={
         "max_iter": 300, "tol": 1e-8}, parameterization="subspace")
 
 
@@ -203,11 +203,11 @@ def test_beams_outside_the_span_use_the_full_form() -> None:
     sc, rho0, b, A = beamformed(6)
     rng = np.random.default_rng(2)
     b2 = b + 1e-3 * (rng.normal(size=b.shape) + 1j * rng.normal(size=b.shape))
-    assert tn.span_coefficients(sc, rho0, b2, A, 1e-9) is None
-    auto = tn.optimize_trajectory_ipopt(sc, rho0, b2, A, spec=SCHEMES["proposed"])
-    full = tn.optimize_trajectory_ipopt(sc, rho0, b2, A, spec=SCHEMES["proposed"],
+    assert trajectory_ipopt.span_coefficients(sc, rho0, b2, A, 1e-9) is None
+    auto = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b2, A, spec=SCHEMES["proposed"])
+    full = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b2, A, spec=SCHEMES["proposed"],
                                         options=TrajectoryIpoptOptions(parameterization="full"))
     np.testing.assert_array_equal(auto.trajectory_m, full.trajectory_m)
     with pytest.raises(ValueError, match="parameterization"):
-        tn.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
+        trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=SCHEMES["proposed"],
                                      options=TrajectoryIpoptOptions(parameterization="fancy"))

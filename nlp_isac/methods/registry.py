@@ -53,9 +53,9 @@ class MethodEntry:
     option sections.
 
     ``applies`` is a predicate on a `SchemeSpec`, read whenever `schemes` is (a scheme added
-    to `SCHEMES` later is covered by it too). ``options`` maps each section of the nested options the method reads (``"ao"``,
-    ``"beamforming"``, ...) to its frozen dataclass (`nlp_isac.core.options`); any other section
-    is rejected before a solve.
+    to `SCHEMES` later is covered by it too). ``options`` maps each section of the nested
+    options the method reads (``"ao"``, ``"beamforming"``, ...) to its frozen dataclass
+    (`nlp_isac.core.options`); any other section is rejected before a solve.
     """
 
     fn: Method
