@@ -349,6 +349,13 @@ def restrict(sections: Mapping[str, type], options: Mapping[str, Any] | None
     return {k: v for k, v in dict(options or {}).items() if k in sections}
 
 
+def given(options: Mapping[str, Any] | None, section: str) -> Mapping[str, Any]:
+    """What a caller gave in ``section`` of a nested (validated) options mapping, as given
+    (empty when nothing): a method's entry reads its sections by this, then turns each into
+    its dataclass (`as_section`)."""
+    return (options or {}).get(section) or {}
+
+
 def as_section(cls: type, values: Any = None) -> Any:
     """One section's options as its dataclass ``cls``: the defaults for None, ``values``
     itself when it already is a ``cls``, else the mapping checked by `parse_section` (the

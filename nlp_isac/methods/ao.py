@@ -30,6 +30,7 @@ from nlp_isac.core.options import (
     IpoptOptions,
     TrajectoryScaOptions,
     as_section,
+    given,
 )
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
@@ -80,11 +81,10 @@ def ao_settings(options: Mapping[str, Any] | AoSettings | None,
     into its dataclass (`nlp_isac.core.options.as_section`); an `AoSettings` as it is."""
     if isinstance(options, AoSettings):
         return options
-    sections = dict(options or {})
-    return AoSettings(as_section(AOOptions, sections.get("ao")),
-                      as_section(BeamformingOptions, sections.get("beamforming")),
-                      as_section(trajectory_step.options_type, sections.get("trajectory")),
-                      as_section(IpoptOptions, sections.get("ipopt")))
+    return AoSettings(as_section(AOOptions, given(options, "ao")),
+                      as_section(BeamformingOptions, given(options, "beamforming")),
+                      as_section(trajectory_step.options_type, given(options, "trajectory")),
+                      as_section(IpoptOptions, given(options, "ipopt")))
 
 
 def alternating_optimization(sc: Scenario, spec: SchemeSpec, *, method: str = "ao",

@@ -42,6 +42,7 @@ from nlp_isac.core.options import (
     JointOptions,
     TrajectoryIpoptOptions,
     as_section,
+    given,
     restrict,
 )
 from nlp_isac.core.result import Result, Status
@@ -107,11 +108,11 @@ class JointSettings:
 def joint_settings(options: Mapping[str, Any], *, cold: bool = False) -> JointSettings:
     """The `JointSettings` of a method's nested (validated) options: the ``joint`` and
     ``ipopt`` sections as their dataclasses (``cold``: ``warm`` False unless given)."""
-    section = options.get("joint") or {}
+    section = given(options, "joint")
     joint_opts = as_section(JointOptions, section)
     if cold and "warm" not in section:
         joint_opts = replace(joint_opts, warm=False)
-    return JointSettings(joint_opts, as_section(IpoptOptions, options.get("ipopt")))
+    return JointSettings(joint_opts, as_section(IpoptOptions, given(options, "ipopt")))
 
 
 def map_multipliers(stats: dict[str, Any], rows: Blocks) -> np.ndarray | None:
@@ -263,7 +264,8 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     else:
         # the AO's own starting point: initial candidates + one beamforming step each
         start = AoSettings(ao=AOOptions(max_outer=0),
-                           beamforming=start_beamforming_options(sc, options.get("beamforming")))
+                           beamforming=start_beamforming_options(sc, given(options,
+                                                                           "beamforming")))
         sdr = alternating_optimization(sc, spec, method="joint_nlp", options=start)
         t_ws = time.perf_counter() - t0
         extra = {k: sdr.stats[k] for k in ("initial_trajectory", "initial_candidates",
