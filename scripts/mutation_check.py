@@ -301,6 +301,10 @@ MUTATIONS: tuple[Mutation, ...] = (
              "if res.verified", ("tests/test_sweep.py::test_a_verified_run_that_stopped_short_"
                                  "says_how",)),
     # ---- issue 21: results that hold across solver releases
+    # ---- issue 22: a scheme added to SCHEMES later is one of every method's that takes them all
+    Mutation("every-scheme-lazy", "else _every_scheme if schemes is SCHEMES else None",
+             "else _named(frozenset(SCHEMES)) if schemes is SCHEMES else None",
+             ("tests/test_plugins.py::test_a_new_scheme_by_its_fields_alone_is_solved",)),
     Mutation("f-capped", "    f = np.minimum(f, f_up)\n", "    pass\n",
              ("tests/test_globalopt.py::test_f_matches_cvxpy_and_upper_is_a_bound",)),
     Mutation("edge-slack", "max_rounds=EDGE_ROUNDS, margin=EDGE_MARGIN, slack=EDGE_SLACK,",

@@ -155,7 +155,7 @@ def test_tail_cut_keeps_every_dual_bound_valid(monkeypatch: pytest.MonkeyPatch) 
     ch = cells.chosen_eavesdropper(sc, centre, half, 0)
     c0, kappa = cells.aligned_transport(*cells.cosine_range(sc.antennas, ch.diff_lo,
                                                             ch.diff_hi))
-    d = cells.relaxed_data(sc, du_min, ch, c0, kappa, caps=True)
+    d = cells.relaxed_data(sc, du_min, ch, c0, kappa, sensing_security=True)
     assert not np.iscomplexobj(d.u) and not np.iscomplexobj(d.e)
     t = 1.0 + 0.3 * (d.t_max() - 1.0)
     full = gp.solve_f(d, t, margin=0.0)
@@ -302,7 +302,7 @@ def test_bracket_contains_brute_force_optimum(sensing: bool) -> None:
 def test_certified_optimum_beats_sdr_sca_from_several_starts(seed: int) -> None:
     sc = random_scenario(3, seed).replace(slots=4)
     rho = _points(sc, 4, seed)
-    b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-4)
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-4)
     v = verify(sc, np.vstack([sc.start_m, rho[1:3], sc.end_m]), b, A)
     del v
     rates = secrecy.secrecy_rate(sc, rho, b, A)
@@ -328,7 +328,7 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
                                                         seed: int) -> None:
     sc = Scenario()
     centre = 0.5 * (np.asarray(sc.start_m) + np.asarray(sc.end_m)) + [cx, cy]
-    ub, _ = cells.cell_bounds(sc, centre[None], np.array([half]), caps=True,
+    ub, _ = cells.cell_bounds(sc, centre[None], np.array([half]), sensing_security=True,
                               rel_tol=5e-3)
     rng = np.random.default_rng(seed)
     pts = centre + rng.uniform(-half, half, size=(6, 2))
@@ -432,7 +432,7 @@ def test_cell_bounds_hold_on_random_scenarios_and_the_equidistance_line(antennas
     centre = np.vstack([mid + rng.uniform(-100, 100, (4, 2)),
                         0.5 * (u + e) + np.outer(rng.uniform(-80, 80, 4), along)])
     half = rng.choice([0.25, 1.5, 6.25], len(centre))
-    ub, _ = cells.cell_bounds(sc, centre, half, caps=sensing, rel_tol=1e-3)
+    ub, _ = cells.cell_bounds(sc, centre, half, sensing_security=sensing, rel_tol=1e-3)
     g = np.linspace(-1.0, 1.0, 3)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     pts = (centre[:, None] + offs[None] * half[:, None, None]).reshape(-1, 2)
@@ -450,7 +450,7 @@ def test_cell_bounds_are_close_to_the_sampled_optimum_along_the_best_path() -> N
     sc = Scenario()
     pts = np.array([[240.6, 421.9], [210.9, 467.2], [199.2, 510.2], [241.8, 576.2]])
     half = np.full(len(pts), 0.5)
-    ub, _ = cells.cell_bounds(sc, pts, half, caps=True, rel_tol=1e-3)
+    ub, _ = cells.cell_bounds(sc, pts, half, sensing_security=True, rel_tol=1e-3)
     g = np.linspace(-0.5, 0.5, 5)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     dense = (pts[:, None] + offs[None]).reshape(-1, 2)
@@ -604,7 +604,7 @@ def test_bounds_hold_for_designs_the_verifier_accepts() -> None:
     below the reported per-slot bound: the bound is of the relaxed problem."""
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
     rho = secrecy.straight_trajectory(sc)
-    b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-3,
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(up >= lo)
     # scaling the design by (1 + 1e-6) keeps it within the verifier's tolerance
@@ -674,7 +674,7 @@ def test_sampled_disk_relaxation_bounds_the_robust_value() -> None:
 
     sc = Scenario(**DISKS)
     rho = _points(sc, 4, 22)
-    b, A, lo, up, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=1e-3,
+    b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(np.isfinite(lo))
     mg = secrecy.margins(sc, rho, b, A)
@@ -697,7 +697,7 @@ def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
     rng = np.random.default_rng(4)
     centre = _points(sc, 6, 23)
     half = np.array([0.5, 2.0, 6.0, 0.5, 2.0, 6.0])
-    ub, _ = cells.cell_bounds(sc, centre, half, caps=True, rel_tol=5e-3)
+    ub, _ = cells.cell_bounds(sc, centre, half, sensing_security=True, rel_tol=5e-3)
     # the disk's eavesdropper alone already bounds: the minimum over eavesdroppers is kept
     for c in range(len(centre)):
         pts = centre[c] + rng.uniform(-half[c], half[c], size=(8, 2))
@@ -707,7 +707,7 @@ def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
     g = np.linspace(-1.0, 1.0, 3)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     grid = (centre[:, None, :] + offs[None] * half[:, None, None]).reshape(-1, 2)
-    _, _, lo, _, _ = per_slot_optimum(sc, grid, caps=True, rel_tol=1e-2)
+    _, _, lo, _, _ = per_slot_optimum(sc, grid, sensing_security=True, rel_tol=1e-2)
     assert np.all(lo.reshape(len(centre), -1) <= ub[:, None] + 1e-9)
 
 
@@ -782,7 +782,7 @@ def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
                      duration_s=2 * sc0.duration_s / (sc0.slots - 1))
     rho = secrecy.straight_trajectory(sc)
     assert gm._meeting_caps(sc, rho)[1, 0, 0]            # the premise: floor meets cap
-    b, A, lower, _, _ = per_slot_optimum(sc, rho, caps=True, rel_tol=5e-4)
+    b, A, lower, _, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(gm._slot_ok(sc, rho, b, A, True))
     r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
     assert r.verified and r.objective > 0.0
@@ -799,7 +799,7 @@ def test_a_floor_met_only_at_equality_by_a_known_eavesdropper_gets_a_design() ->
     pts = 0.5 * (t + e) + np.array([[-30.0], [25.0]]) * np.array([-u[1], u[0]])
     nd = nodes.nodes(sc, pts)
     np.testing.assert_allclose(nd.d[nd.targets], nd.d[nd.eavesdroppers], rtol=1e-14)
-    b, A, lower, _, _ = per_slot_optimum(sc, pts, caps=True, rel_tol=5e-4)
+    b, A, lower, _, _ = per_slot_optimum(sc, pts, sensing_security=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(lower > 0.0)
     assert np.all(gm._slot_ok(sc, pts, b, A, True))
     np.testing.assert_allclose(lower, secrecy.secrecy_rate(sc, pts, b, A), rtol=1e-9)

@@ -124,7 +124,7 @@ def test_branch_and_bound_ends_with_a_tighter_pixel_dp(monkeypatch: pytest.Monke
     monkeypatch.setattr(pixels, "time", WorkClock(0.0))    # the pixel DP never runs late
     monkeypatch.setattr(cells, "pass_seconds", lambda: 8.3e-9)   # measured here, fixed
     sc = Scenario(slots=8, start_m=(240.0, 440.0), end_m=(280.0, 460.0), v_max_m_s=5.0)
-    out = cells.branch_and_bound(sc, caps=True, incumbent=0.0, end_bounds=0.0,
+    out = cells.branch_and_bound(sc, sensing_security=True, incumbent=0.0, end_bounds=0.0,
                                  cell_m=sc.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
                                  deadline=clock.now + 2.0)
     assert out["rounds"] >= 2                  # the cells were refined before the pixel DP
