@@ -190,7 +190,7 @@ class Fuzzer:
                     g = f[f"solutions/{row['scheme']}/{row['method']}"]
                     arrays = [g[n][()] for n in ("trajectory_m", "b", "A_s")]
                 v = verify(self.sc, *arrays,
-                           sensing_security=SCHEMES[row["scheme"]].sensing_security)
+                           caps=SCHEMES[row["scheme"]].sensing_security)
             except Exception as exc:  # noqa: BLE001
                 return self.fail(kind, i, argv, f"verified row, arrays unreadable: {exc}")
             rate = float(row["avg_secrecy_rate_bps_hz"] or "nan")

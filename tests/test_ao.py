@@ -13,9 +13,9 @@ import nlp_isac.methods.ao
 import nlp_isac.steps.protocol
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.methods.api import solve
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
 
@@ -43,7 +43,7 @@ def test_small_all_schemes_verify(small_results: dict[str, Result],
         assert r.status in (Status.CONVERGED, Status.ITERATION_LIMIT, Status.ACCEPTABLE)
         assert np.isfinite(r.objective) and r.objective > 0.0
         v = verify(sc, r.trajectory_m, r.b, r.A_s,
-                   sensing_security=SCHEMES[name].sensing_security)
+                   caps=SCHEMES[name].sensing_security)
         assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r.objective, rel=1e-12)
         assert_monotone_history(r)
         for key in ("solve_time_s", "iterations", "solver", "beamforming_time_s",
@@ -67,12 +67,12 @@ def test_small_scheme_specifics(small_results: dict[str, Result],
                                 small_scenario: Scenario) -> None:
     sc = small_scenario
     sf = small_results["straight_flight"]
-    np.testing.assert_allclose(sf.trajectory_m, model.straight_trajectory(sc), rtol=0, atol=0)
+    np.testing.assert_allclose(sf.trajectory_m, secrecy.straight_trajectory(sc), rtol=0, atol=0)
     assert sf.stats["trajectory_time_s"] == 0.0 and len(sf.objective_history) == 1
     # the trajectory schemes really move, and keep rho_I, rho_F exactly
     for name in ("proposed", "no_sensing_security", "mrt"):
         rho = small_results[name].trajectory_m
-        assert np.max(np.abs(rho - model.straight_trajectory(sc))) > 1.0, name
+        assert np.max(np.abs(rho - secrecy.straight_trajectory(sc))) > 1.0, name
         np.testing.assert_array_equal(rho[0], sc.start_m)
         np.testing.assert_array_equal(rho[-1], sc.end_m)
     prop = small_results["proposed"]
@@ -108,14 +108,13 @@ class FailingBeamforming:
         self.loop_calls = 0
         self.good: list[BeamformingResult] = []
 
-    def __call__(self, sc: Scenario, rho: np.ndarray, *, sensing_security: bool = True,
+    def __call__(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
                  init: Any = None, options: Any = None) -> BeamformingResult:
         if init is not None:
             self.loop_calls += 1
             if self.loop_calls == self.fail_at:
                 return self.fail(sc)
-        r = optimize_beamforming(sc, rho, sensing_security=sensing_security, init=init,
-                                 options=options)
+        r = optimize_beamforming(sc, rho, spec=spec, init=init, options=options)
         if init is not None:
             self.good.append(r)
         return r
@@ -213,4 +212,4 @@ def test_paper_floors(paper_results: dict[str, Result]) -> None:
 def test_paper_straight_flight_is_straight(paper_results: dict[str, Result]) -> None:
     sc = Scenario()
     np.testing.assert_array_equal(paper_results["straight_flight"].trajectory_m,
-                                  model.straight_trajectory(sc))
+                                  secrecy.straight_trajectory(sc))

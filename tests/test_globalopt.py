@@ -20,8 +20,7 @@ from nlp_isac.methods.globalopt import cells, dp, ipm
 from nlp_isac.methods.globalopt import method as gm
 from nlp_isac.methods.globalopt import position as gp
 from nlp_isac.methods.globalopt.method import per_slot_optimum
-from nlp_isac.model import kernels, nodes
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import kernels, nodes, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import raster
 from nlp_isac.steps.sdr import optimize_beamforming
@@ -38,7 +37,7 @@ MULTI = dict(target_m=((250.0, 480.0), (330.0, 420.0)), gamma_t=(1e-6, 5e-7),
              eavesdropper_m=((350.0, 440.0), (260.0, 400.0)))
 
 
-def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) -> float:
+def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, caps: bool) -> float:
     """f(t) by cvxpy over full M x M Hermitian matrices (an independent formulation), every
     target and every (exactly known) eavesdropper from `nodes.nodes`."""
     nd = nodes.nodes(sc, rho[None])
@@ -58,7 +57,7 @@ def _f_cvxpy(sc: Scenario, rho: np.ndarray, t: float, sensing_security: bool) ->
     for j, k in enumerate(range(nd.eavesdroppers.start, nd.eavesdroppers.stop)):
         he, pe = nd.h[k, 0], nd.phi[k, 0]
         cons.append(q(he, B + A) + xi <= t * (q(he, A) + xi))
-        if sensing_security:
+        if caps:
             cons.append(q(pe, B + A) / (sc.gamma_e_all[j] * nd.d[k, 0] ** 2) <= xi)
     return references.solve(cp.Problem(cp.Maximize(q(hu, B) + 1.0), cons))
 
@@ -81,7 +80,7 @@ def test_f_matches_cvxpy_and_upper_is_a_bound(antennas: int, sensing: bool, mult
     reference."""
     sc = Scenario(antennas=antennas, **(MULTI if multi else {}))
     pts = _points(sc, 3, antennas)
-    data = gp.position_data(sc, pts, sensing_security=sensing)
+    data = gp.position_data(sc, pts, caps=sensing)
     keep = np.flatnonzero(gp.max_target_ratio(data) > 1.001)
     assert len(keep) >= 2
     for k in keep[:2]:
@@ -113,7 +112,7 @@ def test_a_singular_row_leaves_the_batch_instead_of_stopping_it() -> None:
 def test_dual_bound_is_valid_for_any_dual_point() -> None:
     """The certificate holds for a perturbed (infeasible) dual point too."""
     sc = Scenario()
-    d = gp.position_data(sc, _points(sc, 4, 3), sensing_security=True)
+    d = gp.position_data(sc, _points(sc, 4, 3), caps=True)
     t = 1.0 + 0.5 * (d.t_max() - 1.0)
     prob, tr, xm = gp.f_problem(d, t, margin=0.0)
     res = ipm.solve_batch(prob)
@@ -215,7 +214,7 @@ def _check_cell_dp(sc: Scenario, cs: cells.CellSet, alive: np.ndarray | None) ->
 
 def test_left_extension_bounds_f_below_b() -> None:
     sc = Scenario()
-    d = gp.position_data(sc, _points(sc, 3, 5), sensing_security=True)
+    d = gp.position_data(sc, _points(sc, 3, 5), caps=True)
     b = 1.0 + 0.7 * (d.t_max() - 1.0)
     res = gp.solve_f(d, b, margin=0.0)
     for frac in (0.99, 0.9, 0.6):
@@ -233,7 +232,7 @@ def test_left_extension_is_a_dual_point_of_f_at_t(sensing: bool) -> None:
     its rigorous bound (`ipm.dual_bound` of the SDP at t) is no larger than the extension.
     A delta beyond the cone term's (the A~ block's slack must stay PSD) breaks this."""
     sc = Scenario()
-    d = gp.position_data(sc, _points(sc, 12, 7), sensing_security=sensing)
+    d = gp.position_data(sc, _points(sc, 12, 7), caps=sensing)
     b = 1.0 + 0.5 * (d.t_max() - 1.0)
     prob, tr, xm = gp.f_problem(d, b, margin=0.0)
     y = ipm.solve_batch(prob).y
@@ -287,7 +286,7 @@ def test_bracket_contains_brute_force_optimum(sensing: bool) -> None:
     """The certified bracket contains max over a fine t grid of log2(f(t)/t) (cvxpy)."""
     sc = Scenario()
     rho = _points(sc, 2, 11 + sensing)
-    data = gp.position_data(sc, rho, sensing_security=sensing)
+    data = gp.position_data(sc, rho, caps=sensing)
     opt = gp.certified_optimum(data, rel_tol=1e-4, abs_tol=1e-5, margin=0.0, max_rounds=30)
     for k in range(2):
         tmax = data.take(np.array([k])).t_max()[0]
@@ -306,9 +305,9 @@ def test_certified_optimum_beats_sdr_sca_from_several_starts(seed: int) -> None:
     b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-4)
     v = verify(sc, np.vstack([sc.start_m, rho[1:3], sc.end_m]), b, A)
     del v
-    rates = model.secrecy_rate(sc, rho, b, A)
+    rates = secrecy.secrecy_rate(sc, rho, b, A)
     np.testing.assert_allclose(rates, lo, atol=1e-9)
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     assert mg.target.min() >= -1e-6 and mg.eavesdropper.min() >= -1e-6
     assert mg.power.min() >= -1e-6
     rng = np.random.default_rng(seed)
@@ -317,7 +316,7 @@ def test_certified_optimum_beats_sdr_sca_from_several_starts(seed: int) -> None:
         b0 = (rng.normal(size=(4, M)) + 1j * rng.normal(size=(4, M))) * 1e-3
         sdr = optimize_beamforming(sc, rho, init=(b0, np.zeros((4, M, M), complex)))
         if sdr.feasible:
-            per_slot = model.secrecy_rate(sc, rho, sdr.b, sdr.A_s)
+            per_slot = secrecy.secrecy_rate(sc, rho, sdr.b, sdr.A_s)
             assert np.all(per_slot <= up + 1e-9)
             assert np.all(per_slot <= lo + 1e-4)
 
@@ -344,16 +343,16 @@ def test_cell_bound_holds_for_random_designs_and_points(cx: float, cy: float, ha
         cap = nodes.eavesdropper_threshold_w(sc, lk.d_e[k:k + 1])[0]
         ze = np.real(lk.phi_e[k].conj() @ (bb + A) @ lk.phi_e[k]) * s
         s = s * min(1.0, cap / ze)                      # under the cap
-        rate = model.secrecy_rate(sc, pts[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])[0]
+        rate = secrecy.secrecy_rate(sc, pts[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])[0]
         if ub[0] == -np.inf:       # an infeasible cell: no design meets the floor anywhere
-            zt = model.beampattern(lk.phi_t[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])
+            zt = secrecy.beampattern(lk.phi_t[k:k + 1], (b * math.sqrt(s))[None], (A * s)[None])
             assert zt[0] < nodes.target_threshold_w(sc, lk.d_t[k:k + 1])[0]
         else:
             assert rate <= ub[0] + 1e-9
     # and the cell value is at least F* sampled densely inside the cell
     dense = centre + np.stack(np.meshgrid(np.linspace(-half, half, 4),
                                           np.linspace(-half, half, 4)), -1).reshape(-1, 2)
-    opt = gp.certified_optimum(gp.position_data(sc, dense, sensing_security=True),
+    opt = gp.certified_optimum(gp.position_data(sc, dense, caps=True),
                                rel_tol=1e-3, abs_tol=1e-3)
     feas = opt.feasible
     if ub[0] > -np.inf:
@@ -437,7 +436,7 @@ def test_cell_bounds_hold_on_random_scenarios_and_the_equidistance_line(antennas
     g = np.linspace(-1.0, 1.0, 3)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     pts = (centre[:, None] + offs[None] * half[:, None, None]).reshape(-1, 2)
-    opt = gp.certified_optimum(gp.position_data(sc, pts, sensing_security=sensing),
+    opt = gp.certified_optimum(gp.position_data(sc, pts, caps=sensing),
                                rel_tol=1e-4, abs_tol=1e-4)
     lo = np.where(np.isfinite(opt.lower), opt.lower, -np.inf).reshape(len(centre), -1)
     assert np.all(lo <= ub[:, None] + 1e-9)
@@ -455,7 +454,7 @@ def test_cell_bounds_are_close_to_the_sampled_optimum_along_the_best_path() -> N
     g = np.linspace(-0.5, 0.5, 5)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     dense = (pts[:, None] + offs[None]).reshape(-1, 2)
-    opt = gp.certified_optimum(gp.position_data(sc, dense, sensing_security=True),
+    opt = gp.certified_optimum(gp.position_data(sc, dense, caps=True),
                                rel_tol=1e-4, abs_tol=1e-4)
     sup = opt.upper.reshape(len(pts), -1).max(axis=1)
     assert np.all(ub >= sup - 1e-9)
@@ -526,10 +525,10 @@ def test_global_matches_brute_force_on_three_slots() -> None:
     pts = np.vstack([pts, arc_a * (1 - 1e-12) + 1e-12 * 410.0, arc_b])
     lens = (np.linalg.norm(pts - sc.start_m, axis=1) <= V + 1e-9) & (
         np.linalg.norm(pts - sc.end_m, axis=1) <= V + 1e-9)
-    opt = gp.certified_optimum(gp.position_data(sc, pts[lens], sensing_security=True),
+    opt = gp.certified_optimum(gp.position_data(sc, pts[lens], caps=True),
                                rel_tol=1e-4, abs_tol=1e-5)
     ends = gp.certified_optimum(gp.position_data(sc, np.array([sc.start_m, sc.end_m]),
-                                                 sensing_security=True), rel_tol=1e-4)
+                                                 caps=True), rel_tol=1e-4)
     brute = (np.max(opt.lower) + ends.lower.sum()) / 3.0
     assert res.objective >= brute - 1e-4          # at least the best sampled point
     assert res.objective <= brute + 2e-3          # and the dense samples come within 2e-3
@@ -597,20 +596,20 @@ def test_straight_flight_global_is_certified_per_slot() -> None:
     assert r.verified and r.status == "converged"
     assert r.objective >= ao.objective - 1e-6
     assert r.stats["gap_bps_hz"] <= 1e-3 * r.objective
-    assert np.allclose(r.trajectory_m, model.straight_trajectory(sc))
+    assert np.allclose(r.trajectory_m, secrecy.straight_trajectory(sc))
 
 
 def test_bounds_hold_for_designs_the_verifier_accepts() -> None:
     """A design that violates the constraints by the verifier's tolerance (1e-6) still stays
     below the reported per-slot bound: the bound is of the relaxed problem."""
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(up >= lo)
     # scaling the design by (1 + 1e-6) keeps it within the verifier's tolerance
     s = 1.0 + 0.9e-6
-    big = model.secrecy_rate(sc, rho, b * math.sqrt(s), A * s)
+    big = secrecy.secrecy_rate(sc, rho, b * math.sqrt(s), A * s)
     assert verify(sc, rho, b * math.sqrt(s), A * s).ok
     assert np.all(big <= up + 1e-12)
 
@@ -639,12 +638,12 @@ def _designs_under_caps(sc: Scenario, rho: np.ndarray, rng: np.random.Generator
     b = rng.normal(size=(K, M)) + 1j * rng.normal(size=(K, M))
     V = rng.normal(size=(K, M, 2)) + 1j * rng.normal(size=(K, M, 2))
     A = np.einsum("kmi,kni->kmn", V, V.conj()) * rng.uniform(0, 1, (K, 1, 1))
-    s = P / model.power_w(b, A)
+    s = P / secrecy.power_w(b, A)
     b, A = b * np.sqrt(s)[:, None], A * s[:, None, None]
-    c = np.min(model.margins(sc, rho, b, A).eavesdropper, axis=0)
+    c = np.min(secrecy.margins(sc, rho, b, A).eavesdropper, axis=0)
     s = np.minimum(1.0, (1.0 - 1e-9) / (1.0 - c))
     b, A = b * np.sqrt(s)[:, None], A * s[:, None, None]
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     assert np.all(mg.eavesdropper >= -1e-12)
     return b, A, np.all(mg.target >= 0.0, axis=0)
 
@@ -653,7 +652,7 @@ def test_interval_bound_holds_with_several_eavesdropper_rows() -> None:
     """interval_upper (the concave-chord bound from the dual point of f(b)) is at least
     log2(f(t)/t) on a dense t grid of [a, b], with two eavesdroppers and a sampled disk."""
     sc = Scenario(**DISKS)
-    d = gp.position_data(sc, _points(sc, 3, 21), sensing_security=True)
+    d = gp.position_data(sc, _points(sc, 3, 21), caps=True)
     assert d.rows == 1 + GLOBAL_DISK_SAMPLES     # the exact eavesdropper, the disk's samples
     b = 1.0 + 0.6 * (d.t_max() - 1.0)
     a = 1.0 + 0.4 * (d.t_max() - 1.0)
@@ -678,16 +677,16 @@ def test_sampled_disk_relaxation_bounds_the_robust_value() -> None:
     b, A, lo, up, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=1e-3,
                                        bound=True)
     assert np.all(np.isfinite(lo))
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     assert mg.target.min() >= -1e-7 and mg.eavesdropper.min() >= -1e-7
     dense_margin, _ = uncertainty.dense_check(sc, rho, b, A)
     assert dense_margin.min() >= -1e-7
-    np.testing.assert_allclose(lo, model.secrecy_rate(sc, rho, b, A), atol=1e-12)
+    np.testing.assert_allclose(lo, secrecy.secrecy_rate(sc, rho, b, A), atol=1e-12)
     assert np.all(up >= lo)
     rng = np.random.default_rng(3)
     for _ in range(20):
         bb, AA, ok = _designs_under_caps(sc, rho, rng)
-        rate = model.secrecy_rate(sc, rho, bb, AA)
+        rate = secrecy.secrecy_rate(sc, rho, bb, AA)
         assert np.all(rate[ok] <= up[ok] + 1e-9)
 
 
@@ -704,7 +703,7 @@ def test_cell_bounds_hold_with_several_eavesdroppers_and_disks() -> None:
         pts = centre[c] + rng.uniform(-half[c], half[c], size=(8, 2))
         for _ in range(4):
             bb, AA, ok = _designs_under_caps(sc, pts, rng)
-            assert np.all(model.secrecy_rate(sc, pts, bb, AA)[ok] <= ub[c] + 1e-9)
+            assert np.all(secrecy.secrecy_rate(sc, pts, bb, AA)[ok] <= ub[c] + 1e-9)
     g = np.linspace(-1.0, 1.0, 3)
     offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
     grid = (centre[:, None, :] + offs[None] * half[:, None, None]).reshape(-1, 2)
@@ -762,7 +761,7 @@ def test_global_refuses_an_energy_budget_but_straight_flight_honours_it() -> Non
 
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0))
     sc = sc.replace(energy_budget_j=2.0 * energy.flight_energy_j(sc,
-                                                                 model.straight_trajectory(sc)))
+                                                                 secrecy.straight_trajectory(sc)))
     for scheme in ("proposed", "no_sensing_security"):
         with pytest.raises(ScenarioError, match="energy_budget_j"):
             solve(sc, scheme, "global")
@@ -778,10 +777,10 @@ def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
     AO that the method then asked: reported failed)."""
     sc0 = Scenario(**{**DISKS, "eavesdropper_m": ((350.0, 440.0), (260.0, 400.0)),
                       "eavesdropper_error_m": (5.0, 0.0)})
-    rho = model.straight_trajectory(sc0)
+    rho = secrecy.straight_trajectory(sc0)
     sc = sc0.replace(start_m=tuple(rho[6]), end_m=tuple(rho[8]), slots=3,
                      duration_s=2 * sc0.duration_s / (sc0.slots - 1))
-    rho = model.straight_trajectory(sc)
+    rho = secrecy.straight_trajectory(sc)
     assert gm._meeting_caps(sc, rho)[1, 0, 0]            # the premise: floor meets cap
     b, A, lower, _, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(gm._slot_ok(sc, rho, b, A, True))
@@ -803,7 +802,7 @@ def test_a_floor_met_only_at_equality_by_a_known_eavesdropper_gets_a_design() ->
     b, A, lower, _, _ = per_slot_optimum(sc, pts, sensing_security=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(lower > 0.0)
     assert np.all(gm._slot_ok(sc, pts, b, A, True))
-    np.testing.assert_allclose(lower, model.secrecy_rate(sc, pts, b, A), rtol=1e-9)
+    np.testing.assert_allclose(lower, secrecy.secrecy_rate(sc, pts, b, A), rtol=1e-9)
 
 
 def test_stationary_row_is_the_derivative_of_the_scaled_cap(random_psd) -> None:
@@ -815,7 +814,7 @@ def test_stationary_row_is_the_derivative_of_the_scaled_cap(random_psd) -> None:
     pts = _points(sc, 3, 4)
     D, M = sc.altitude_m, sc.antennas
     d = rng.uniform(205.0, 215.0, size=(3, 2))
-    data = gp.position_data(sc, pts, sensing_security=True, stationary=d)
+    data = gp.position_data(sc, pts, caps=True, stationary=d)
     Q, H = data.basis, data.stationary                            # (K, M, r), (K, S, r, r)
     X = random_psd(rng, (5, 3), Q.shape[-1])                      # (5 designs, K, r, r)
     E = np.einsum("kmr,jkrs,kns->jkmn", Q, X, Q.conj())

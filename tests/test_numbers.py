@@ -41,7 +41,7 @@ def test_the_verifier_refuses_a_nan_rate_inside_its_psd_tolerance() -> None:
     rho, b, A = _nan_design(sc)
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)  # no warning either
-        v = verify(sc, rho, b, A, sensing_security=False)   # (the MRT scheme's check)
+        v = verify(sc, rho, b, A, caps=False)   # (the MRT scheme's check)
     assert not v.ok
     assert v.reasons == ("secrecy rate is not finite at slots [1, 2, 3, 4, 5, 6] (an SINR "
                          "out of range: noise below what the arrays resolve)",), v.reasons
@@ -97,7 +97,7 @@ def test_admitted_corners_give_finite_numbers_and_no_warning(corner: tuple) -> N
         if r.verified:
             assert math.isfinite(r.objective) and np.all(np.isfinite(r.secrecy_rate_bps_hz))
             v = verify(sc, r.trajectory_m, r.b, r.A_s,
-                       sensing_security=SCHEMES[r.scheme].sensing_security)
+                       caps=SCHEMES[r.scheme].sensing_security)
             assert v.ok and math.isfinite(v.avg_secrecy_rate_bps_hz)
         else:
             assert r.message, "a failed design says why"

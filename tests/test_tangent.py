@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 from test_subspace import assert_forms_match, mirror_scenario
 
-from nlp_isac import symbolic as cm
+from nlp_isac import symbolic
 from nlp_isac.core.options import JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.api import solve
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model import subspace as sub
 from nlp_isac.model.verify import verify
 from nlp_isac.symbolic import basis
@@ -47,7 +48,7 @@ def test_kernel_derivative_matches_the_explicit_sum_for_every_M() -> None:
 def test_tangent_basis_is_orthonormal_and_contains_the_steering_vectors(M: int) -> None:
     rng = np.random.default_rng(20 + M)
     sc = Scenario(slots=6, antennas=M, eavesdropper_m=(350.0, 520.0))
-    rho = model.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
+    rho = secrecy.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
     rho[2] = [300.0, 500.0]                   # equidistant from user and eavesdropper
     T, rank = sub.tangent_map(sc, rho)
     Q = sub.tangent_basis(sc, rho, T)
@@ -80,7 +81,7 @@ def test_tangent_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: in
     cross kernels: CasADi equals numpy on the reconstructed M-dim design."""
     rng = np.random.default_rng(30 + M)
     sc = Scenario(slots=6, antennas=M, p_max_w=1.3, eavesdropper_m=(350.0, 520.0))
-    ref = model.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
+    ref = secrecy.straight_trajectory(sc) + rng.normal(scale=30.0, size=(6, 2))
     ref[2] = [300.0, 500.0]
     rho = ref + rng.normal(scale=3.0, size=(6, 2))
     T, rank = sub.tangent_map(sc, ref)
@@ -92,19 +93,19 @@ def test_tangent_model_gives_the_rates_and_beampatterns_of_the_full_arrays(M: in
     b = np.einsum("nmk,nk->nm", Q, c)
     V = Q[..., :3] @ L
     A = V @ np.conj(np.swapaxes(V, 1, 2))
-    f = cm.tangent_trajectory_functions(6)
-    ins = cm.trajectory_inputs(rho, c, np.zeros((6, 6, 6)))[:3] + cm.trajectory_inputs(
+    f = symbolic.tangent_trajectory_functions(6)
+    ins = symbolic.trajectory_inputs(rho, c, np.zeros((6, 6, 6)))[:3] + symbolic.trajectory_inputs(
         rho, c[:, :3], L)[3:]
-    _, _, _, T_re, T_im = cm.trajectory_inputs(rho, c, T)
+    _, _, _, T_re, T_im = symbolic.trajectory_inputs(rho, c, T)
     kappa = sub.steering_cosines(sc, ref).T
-    out = dict(zip(cm.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
-        *ins, T_re, T_im, cm.scenario_parameters(sc), M, kappa)), strict=True))
+    out = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(v).ravel() for v in f(
+        *ins, T_re, T_im, symbolic.scenario_parameters(sc), M, kappa)), strict=True))
     assert_forms_match(out, sc, rho, b, A)
 
 
 def test_one_tangent_solver_serves_every_array_size() -> None:
-    a = jn.joint_solver(4, SLOTS, sensing_security=True, parameterization="tangent")
-    b = jn.joint_solver(64, SLOTS, sensing_security=True, parameterization="tangent")
+    a = jn.joint_solver(4, SLOTS, caps=True, parameterization="tangent")
+    b = jn.joint_solver(64, SLOTS, caps=True, parameterization="tangent")
     assert a is b and a.layout.M == 6 and a.layout.R == 3
     assert a.layout.x.size == 2 * (SLOTS - 2) + (12 + 9) * SLOTS
 
@@ -118,7 +119,7 @@ def _ao(M: int, slots: int = SLOTS) -> tuple[Scenario, Result]:
 @pytest.mark.parametrize("M", [4, 6])
 def test_tangent_and_full_optima_agree_from_the_same_start(M: int) -> None:
     sc, ao = _ao(M)
-    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    out = {p: jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(parameterization=p))
            for p in ("tangent", "full")}
     for p, o in out.items():
@@ -127,7 +128,7 @@ def test_tangent_and_full_optima_agree_from_the_same_start(M: int) -> None:
     assert t.parameterization == "tangent" and t.b.shape == (SLOTS, M)
     assert t.objective == pytest.approx(out["full"].objective, abs=1e-6)
     np.testing.assert_allclose(t.trajectory_m, out["full"].trajectory_m, atol=1e-2)
-    assert verify(sc, t.trajectory_m, t.b, t.A_s, sensing_security=True).ok
+    assert verify(sc, t.trajectory_m, t.b, t.A_s, caps=True).ok
 
 
 @pytest.mark.parametrize("M", [1, 2])
@@ -143,12 +144,12 @@ def test_tangent_span_of_small_arrays(M: int) -> None:
 
 def test_tangent_equidistant_nodes_no_nan_and_verified() -> None:
     sc = mirror_scenario(antennas=6)
-    r0, b0, A0 = jn.cold_start(sc, sensing_security=True)
-    out = jn.solve_joint_nlp(sc, r0, b0, A0, sensing_security=True,
+    r0, b0, A0 = jn.cold_start(sc, spec=SCHEMES["proposed"])
+    out = jn.solve_joint_nlp(sc, r0, b0, A0, spec=SCHEMES["proposed"],
                              options=JointOptions(warm=False, parameterization="tangent"))
     assert np.all(np.isfinite(out.b)) and np.all(np.isfinite(out.A_s))
     assert out.verified and out.from_ipopt and out.objective > 0.5, out.message
-    assert verify(sc, out.trajectory_m, out.b, out.A_s, sensing_security=True).ok
+    assert verify(sc, out.trajectory_m, out.b, out.A_s, caps=True).ok
 
 
 def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
@@ -158,12 +159,12 @@ def test_tangent_rebases_to_the_kkt_point_of_the_moving_basis() -> None:
     directions below 1e-8 of the largest eigenvalue (at the default 1e-10 they keep more
     derivative directions and the first solve ends within 1e-9 of the point)."""
     sc, ao = _ao(16, 24)
-    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    moving = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                 options=JointOptions(parameterization="subspace"))
     fixed = {"parameterization": "tangent", "basis_rtol": 1e-8}
-    once = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    once = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                               options=JointOptions(**fixed, basis_updates=0))
-    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, sensing_security=True,
+    tangent = jn.solve_joint_nlp(sc, ao.trajectory_m, ao.b, ao.A_s, spec=SCHEMES["proposed"],
                                  options=JointOptions(**fixed))
     assert moving.verified and once.verified and tangent.verified
     assert tangent.solves == 2 and once.solves == 1

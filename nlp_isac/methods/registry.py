@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.backends import allow
-from nlp_isac.core import options as opt
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.features import FEATURES
+from nlp_isac.core.options import BeamformingOptions, validate
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import (
@@ -35,7 +35,7 @@ from nlp_isac.core.schemes import (
     did_you_mean,
     scheme_spec,
 )
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 
 #: A progress callback: called with a dict after each outer iteration.
@@ -50,19 +50,26 @@ PLUGIN_RANK = 1000.0
 
 @dataclass(frozen=True)
 class MethodEntry:
-    """A registered method: its function, schemes, description and option sections.
+    """A registered method: its function, the schemes it applies to, its description and
+    option sections.
 
-    ``options`` maps each section of the nested options the method reads (``"ao"``,
-    ``"beamforming"``, ...) to its frozen dataclass (`nlp_isac.core.options`); any other section
-    is rejected before a solve.
+    ``applies`` is a predicate on a `SchemeSpec`, read whenever `schemes` is (a scheme added
+    to `SCHEMES` later is covered by it too). ``options`` maps each section of the nested
+    options the method reads (``"ao"``, ``"beamforming"``, ...) to its frozen dataclass
+    (`nlp_isac.core.options`); any other section is rejected before a solve.
     """
 
     fn: Method
-    schemes: tuple[str, ...]
+    applies: Callable[[SchemeSpec], bool]
     description: str
     options: Mapping[str, type] = field(default_factory=dict)
     features: frozenset[str] | Callable[[SchemeSpec], frozenset[str]] = frozenset()
     rank: float = PLUGIN_RANK
+
+    @property
+    def schemes(self) -> tuple[str, ...]:
+        """The names of the schemes of `SCHEMES` the method applies to, in that order."""
+        return tuple(s.name for s in SCHEMES.values() if self.applies(s))
 
     def features_for(self, spec: SchemeSpec) -> frozenset[str]:
         """The scenario features the method honours for scheme ``spec``."""
@@ -87,7 +94,8 @@ def register_method(name: str, fn: Method,
     schemes : callable SchemeSpec -> bool, or iterable of str
         The schemes the method applies to: a predicate on their `SchemeSpec` (e.g.
         ``lambda spec: spec.beam == "optimized"``; `MethodEntry.schemes` is then every scheme
-        of `SCHEMES` it accepts, in that order) or their names.
+        of `SCHEMES` it accepts, in that order, also one added later), `SCHEMES` itself
+        (every scheme, also one added later) or their names.
     options : mapping of str -> dataclass type, optional
         The option sections the method reads, each a frozen dataclass (the toolkit's in
         `nlp_isac.core.options`, or the method's own); `solve` validates a caller's options
@@ -108,14 +116,25 @@ def register_method(name: str, fn: Method,
         if not dataclasses.is_dataclass(cls) or not isinstance(cls, type):
             raise TypeError(f"method {name!r}: options section {section!r} must be a "
                             f"dataclass type, got {cls!r}")
-    names = (tuple(s.name for s in SCHEMES.values() if schemes(s)) if callable(schemes)
-             else tuple(schemes))
-    if set(names) - set(SCHEMES):
-        raise ValueError(f"method {name!r}: unknown schemes {sorted(set(names) - set(SCHEMES))}; "
-                         f"known: {sorted(SCHEMES)}")
-    _METHODS[name] = MethodEntry(fn, names, description, dict(options or {}),
+    applies = schemes if callable(schemes) else _every_scheme if schemes is SCHEMES else None
+    if applies is None:
+        names = frozenset(schemes)
+        if names - set(SCHEMES):
+            raise ValueError(f"method {name!r}: unknown schemes {sorted(names - set(SCHEMES))}; "
+                             f"known: {sorted(SCHEMES)}")
+        applies = _named(names)
+    _METHODS[name] = MethodEntry(fn, applies, description, dict(options or {}),
                                  features if callable(features) else frozenset(features),
                                  float(rank))
+
+
+def _every_scheme(spec: SchemeSpec) -> bool:
+    return True
+
+
+def _named(names: frozenset[str]) -> Callable[[SchemeSpec], bool]:
+    """The predicate of a method registered with a list of scheme names."""
+    return lambda spec: spec.name in names
 
 
 def check_features(sc: Scenario, method: str, scheme: str) -> None:
@@ -154,7 +173,7 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
         raise ScenarioError("--method", f"unknown method {echo(method)}",
                             did_you_mean(method, tuple(table)))
     check_options(options)
-    out = opt.validate(table[method].options, options, method)
+    out = validate(table[method].options, options, method)
     check_raw_solver_options(out)
     return out
 
@@ -167,7 +186,7 @@ def check_raw_solver_options(options: Mapping[str, Any]) -> None:
         allow.check_ipopt_options(options["ipopt"])
     beam = options.get("beamforming") or {}
     if "solver_options" in beam:
-        solver = beam.get("solver", opt.BeamformingOptions().solver)
+        solver = beam.get("solver", BeamformingOptions().solver)
         allow.check_conic_options(solver, beam["solver_options"])
 
 
@@ -243,12 +262,13 @@ def check_options(options: Mapping[str, Any] | None, where: str = "--options") -
     walk(options, "")
 
 
-def finalize(sc: Scenario, result: Result, *, sensing_security: bool) -> Result:
-    """Run the verifier on ``result`` and fill its objective; failures become ``FAILED``.
+def finalize(sc: Scenario, result: Result, *, spec: SchemeSpec) -> Result:
+    """Run the verifier on ``result`` (a design of scheme ``spec``) and fill its objective;
+    failures become ``FAILED``.
 
     The objective always comes from the verifier's recomputation, never from a solver.
     """
-    v = verify(sc, result.trajectory_m, result.b, result.A_s, sensing_security=sensing_security)
+    v = verify(sc, result.trajectory_m, result.b, result.A_s, caps=spec.sensing_security)
     status = result.status
     message = result.message
     if not v.ok:
@@ -285,7 +305,7 @@ def run_method(sc: Scenario, scheme: str, method: str, *,
     except (ScenarioError, KeyboardInterrupt):
         raise
     except Exception as exc:  # a backend crashed: report, keep the warm start if any
-        rho = model.straight_trajectory(sc)
+        rho = secrecy.straight_trajectory(sc)
         b = np.zeros((sc.slots, sc.antennas), complex)
         A = np.zeros((sc.slots, sc.antennas, sc.antennas), complex)
         if warm_start is not None:
@@ -295,4 +315,4 @@ def run_method(sc: Scenario, scheme: str, method: str, *,
                          "solver": method,
                          "traceback": traceback.format_exc(limit=5)},
                         message=f"{type(exc).__name__}: {exc}")
-    return finalize(sc, result, sensing_security=spec.sensing_security)
+    return finalize(sc, result, spec=spec)

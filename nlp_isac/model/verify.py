@@ -14,7 +14,7 @@ import numpy as np
 
 from nlp_isac.core.result import VERIFY_RTOL
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy as model
+from nlp_isac.model import secrecy
 
 __all__ = ["Verification", "verify"]
 
@@ -43,12 +43,12 @@ class Verification:
 
 
 def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
-           sensing_security: bool = True, rtol: float = VERIFY_RTOL) -> Verification:
+           caps: bool = True, rtol: float = VERIFY_RTOL) -> Verification:
     """Re-check a design from its arrays alone.
 
     Checks shapes and finiteness, the end points (1), the speed limit (2), every target's
     floor (13c), every eavesdropper's cap (13d) at every position of its error disk (by the
-    rigorous between-sample bound of `nlp_isac.model.uncertainty`; unless ``sensing_security`` is
+    rigorous between-sample bound of `nlp_isac.model.uncertainty`; unless ``caps`` is
     False), the power budget (13e), the flight-energy budget (when the scenario sets one),
     that every A_s[n] is Hermitian PSD, and recomputes the worst-case secrecy rates (every
     eavesdropper, every position of its disk). Each constraint is scaled by its threshold and
@@ -73,22 +73,22 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return Verification(False, ("non-finite entries",), float("nan"), np.full(N, np.nan), {})
     with np.errstate(all="ignore"):  # a non-finite quantity is a reason below, not a warning
-        return _check(sc, rho, b, A, sensing_security, rtol)
+        return _check(sc, rho, b, A, caps, rtol)
 
 
 def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
-           sensing_security: bool, rtol: float) -> Verification:
+           caps: bool, rtol: float) -> Verification:
     """`verify` on arrays of the right shapes and finite entries."""
     N = sc.slots
     reasons: list[str] = []
-    mg = model.margins(sc, rho, b, A)
+    mg = secrecy.margins(sc, rho, b, A)
     worst = {
         "endpoints": mg.endpoints,
         "speed": float(mg.speed.min()),
         "target": float(mg.target.min()),
         "power": float(mg.power.min()),
     }
-    if sensing_security:
+    if caps:
         worst["eavesdropper"] = float(mg.eavesdropper.min())
     if sc.energy_budget_j is not None:
         worst["energy"] = mg.energy
@@ -112,19 +112,19 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     worst["psd"] = lam_min / scale
     if lam_min < -rtol * scale:
         reasons.append(f"A_s not PSD (min eigenvalue {lam_min:.3g} W)")
-    rs = model.secrecy_rate(sc, rho, b, A)
-    reasons += _non_finite(mg, worst, rs, sensing_security, sc.energy_budget_j is not None)
+    rs = secrecy.secrecy_rate(sc, rho, b, A)
+    reasons += _non_finite(mg, worst, rs, caps, sc.energy_budget_j is not None)
     if reasons and not np.all(np.isfinite(rs)):
         return Verification(False, tuple(reasons), float("nan"), np.full(N, np.nan), worst)
     return Verification(not reasons, tuple(reasons), float(np.mean(rs)), rs, worst)
 
 
-def _non_finite(mg: model.Margins, worst: dict[str, float], rs: np.ndarray,
-                sensing_security: bool, energy: bool) -> list[str]:
+def _non_finite(mg: secrecy.Margins, worst: dict[str, float], rs: np.ndarray,
+                caps: bool, energy: bool) -> list[str]:
     """A reason per recomputed family (margins, the PSD test, the secrecy rates) holding a
     non-finite value: a comparison with NaN is false, so such a design would pass."""
     families = ["endpoints", "speed", "target", "power"] + (
-        ["eavesdropper"] if sensing_security else []) + (["energy"] if energy else [])
+        ["eavesdropper"] if caps else []) + (["energy"] if energy else [])
     out = [f"{name} margin is not finite (recomputed)" for name in families
            if not np.all(np.isfinite(np.asarray(getattr(mg, name), dtype=float)))]
     if not np.isfinite(worst.get("psd", 0.0)):
