@@ -197,8 +197,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("pixel-rounding-slack", "_TOL = 3e-9", "_TOL = 1e-12",
              ("tests/test_pixels.py::test_a_cell_edge_a_rounding_away_from_a_pixel_edge_is_"
               "still_reached",)),
-    Mutation("pixel-pass-kept", "        if px_bound is not None and px_bound < bound:",
-             "        if False:",
+    Mutation("pixel-pass-kept", "    if px_bound < bound:", "    if False:",
              ("tests/test_pixels.py::test_branch_and_bound_ends_with_a_tighter_pixel_dp",)),
     Mutation("footprint-lower-rows", "            np.maximum(out[k:], m[:Y - k], out=out[k:])",
              "            pass",

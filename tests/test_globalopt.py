@@ -511,7 +511,7 @@ def test_global_matches_brute_force_on_three_slots() -> None:
     """N = 3: only rho[2] is free, in the lens |rho - rho_I|, |rho - rho_F| <= V_max."""
     sc = Scenario(slots=3, duration_s=1.5, start_m=(300.0, 400.0), end_m=(300.0, 420.0),
                   v_max_m_s=25.0)                   # V_max = 12.5 m, ends 20 m apart
-    res = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}})
+    res = solve(sc, "proposed", "global", options={"global": {"bound_cells": 200}})
     assert res.verified
     V = sc.v_step_m
     xs = np.arange(300.0 - V, 300.0 + V + 1e-9, 1.0)
@@ -542,7 +542,7 @@ def test_global_matches_brute_force_on_three_slots() -> None:
 def test_bound_exceeds_other_methods_on_small_random_instances() -> None:
     for run in range(2):
         sc = random_scenario(7, run).replace(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
-        g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}})
+        g = solve(sc, "proposed", "global", options={"global": {"bound_cells": 200}})
         assert g.verified and g.stats["bound_certified"]
         for method in ("ao", "joint_nlp"):
             r = solve(sc, "proposed", method)
@@ -569,10 +569,36 @@ def test_bad_global_options_exit_2_on_the_command_line(tmp_path, capsys) -> None
     assert not (tmp_path / "x.h5").exists()
 
 
-def test_time_limited_run_reports_its_bound_truthfully() -> None:
+def test_the_default_bound_is_the_same_on_a_machine_100x_slower(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """With the default options the bound stops on work, not on the clock: with every clock
+    the method and its bound read running 100 times faster than real time (a machine 100x
+    slower, or a loaded one), the bound, the value and the work done are the same."""
+    import time
+    import types
+
+    from nlp_isac.methods.globalopt import pixels
+
+    sc = Scenario(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
+    options = {"global": {"polish": False, "bound_cells": 120}}
+    quick = solve(sc, "proposed", "global", options=options)
+    slow = types.SimpleNamespace(perf_counter=lambda: 100.0 * time.perf_counter())
+    for mod in (gm, cells, pixels):
+        monkeypatch.setattr(mod, "time", slow)
+    late = solve(sc, "proposed", "global", options=options)
+    assert quick.stats["bound_work"]["rounds"] >= 1 and quick.stats["bound_work"]["stop"] in (
+        "cells", "gap")
+    assert late.stats["upper_bound_bps_hz"] == pytest.approx(
+        quick.stats["upper_bound_bps_hz"], abs=1e-12, rel=0)
+    assert late.objective == quick.objective
+    assert late.stats["bound_work"] == quick.stats["bound_work"]
+    assert late.stats["bound_history"] == quick.stats["bound_history"]
+
+
+def test_a_run_stopped_by_its_work_budget_reports_its_bound_truthfully() -> None:
     sc = Scenario(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
     events: list[dict] = []
-    r = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 0.3}},
+    r = solve(sc, "proposed", "global", options={"global": {"bound_cells": 40}},
               progress=events.append)
     assert r.verified
     # progress shows the value and the bound closing: bounds never rise, the last is reported
@@ -620,7 +646,7 @@ def test_global_is_never_below_joint_nlp_on_the_study_instance() -> None:
     """Run 16 of seed 1 at M = 8: the joint NLP from its own SDR start found 2.7e-4 more than
     the polished DP path before global also polished from that start."""
     sc = random_scenario(1, 16).replace(antennas=8)
-    g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 2.0}})
+    g = solve(sc, "proposed", "global", options={"global": {"bound_cells": 400}})
     j = solve(sc, "proposed", "joint_nlp")
     assert g.objective >= j.objective - 1e-6
 
@@ -742,7 +768,7 @@ def test_global_on_several_nodes_and_a_disk_is_verified_and_bounded() -> None:
     from nlp_isac.methods.api import methods
 
     sc = Scenario(slots=4, duration_s=2.0, end_m=(300.0, 430.0), **DISKS)
-    g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 1.0}},
+    g = solve(sc, "proposed", "global", options={"global": {"bound_cells": 200}},
               check=False)
     assert g.verified and g.stats["bound_certified"]
     ub = g.stats["upper_bound_bps_hz"]
@@ -838,7 +864,7 @@ def test_global_never_returns_a_dp_design_that_fails_the_rigorous_check() -> Non
     fails the rigorous check at one slot (2.1001 when its zero slot is counted); the method
     returns the best verified polish instead (1.9502 measured), never the failing design."""
     sc = Scenario(slots=8, duration_s=4.0, end_m=(300.0, 470.0), **DISKS)
-    g = solve(sc, "proposed", "global", options={"global": {"time_limit_s": 2.0}})
+    g = solve(sc, "proposed", "global", options={"global": {"bound_cells": 400}})
     assert g.verified
     j = solve(sc, "proposed", "joint_nlp")
     assert not j.verified or g.objective >= j.objective - 1e-6

@@ -103,10 +103,8 @@ def test_pixel_bound_bounds_every_flyable_trajectory(seed: int) -> None:
 
 
 class WorkClock:
-    """A `time` stand-in whose clock moves by ``tick`` seconds at every reading: a time
-    budget of the branch and bound becomes a budget of work (readings), the same on any
-    machine and under any load. (With the real clock, a loaded machine left the pixel DP
-    coarse pixels that did not beat the last cell DP, and the test failed.)"""
+    """A `time` stand-in whose clock moves by ``tick`` seconds at every reading (a machine as
+    slow or as loaded as one likes)."""
 
     def __init__(self, tick: float) -> None:
         self.now, self.tick = 0.0, tick
@@ -116,20 +114,50 @@ class WorkClock:
         return self.now
 
 
-def test_branch_and_bound_ends_with_a_tighter_pixel_dp(monkeypatch: pytest.MonkeyPatch
-                                                       ) -> None:
-    """The last bound is the pixel DP's, at most every cell DP's before it."""
-    clock = WorkClock(0.25)                    # 3 rounds of refinement, about 5 s
+#: Eight slots over a short lens, the cells bounded with sensing security.
+SC8 = Scenario(slots=8, start_m=(240.0, 440.0), end_m=(280.0, 460.0), v_max_m_s=5.0)
+
+
+def _bnb(work: cells.Work) -> dict:
+    return cells.branch_and_bound(SC8, sensing_security=True, incumbent=0.0, end_bounds=0.0,
+                                  cell_m=SC8.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
+                                  work=work)
+
+
+def test_branch_and_bound_ends_with_a_tighter_pixel_dp() -> None:
+    """The last bound is the pixel DP's, at most every cell DP's before it; the work done is
+    the budget's (a round that starts within it is finished)."""
+    out = _bnb(cells.Work(cells=400, pixel_elements=2e7))
+    assert out["rounds"] >= 2                  # the cells were refined before the pixel DP
+    assert out["stop"] == "cells" and out["cells_refined"] >= 120
+    assert out["cells_refined"] == out["history_cells"][-1] - out["history_cells"][0]
+    assert out["pixel_m"] is not None and out["pixel_m"] < SC8.v_step_m / 3
+    assert 0 < out["pixel_elements"] <= 2e7
+    assert out["bound"] == out["history"][-1] < out["cell_bound"] == min(out["history"][:-1])
+
+
+def test_the_bound_is_the_same_under_any_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without a time cap no decision reads the clock: a clock 100x slower than the real one
+    (every reading a second later) gives the same bound, to the last bit."""
+    work = cells.Work(cells=400, pixel_elements=2e7)
+    quick = _bnb(work)
+    monkeypatch.setattr(cells, "time", WorkClock(1.0))
+    monkeypatch.setattr(pixels, "time", WorkClock(1.0))
+    slow = _bnb(work)
+    assert slow["bound"] == pytest.approx(quick["bound"], abs=1e-12, rel=0)
+    for key in ("history", "cells_evaluated", "sdps", "rounds", "pixel_m", "pixel_elements"):
+        assert slow[key] == quick[key], key
+
+
+def test_a_time_cap_still_stops_the_refinement(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With a cap (`Work.deadline`) a slow clock stops the rounds before the cell budget."""
+    clock = WorkClock(0.25)
     monkeypatch.setattr(cells, "time", clock)
     monkeypatch.setattr(pixels, "time", WorkClock(0.0))    # the pixel DP never runs late
     monkeypatch.setattr(cells, "pass_seconds", lambda: 8.3e-9)   # measured here, fixed
-    sc = Scenario(slots=8, start_m=(240.0, 440.0), end_m=(280.0, 460.0), v_max_m_s=5.0)
-    out = cells.branch_and_bound(sc, sensing_security=True, incumbent=0.0, end_bounds=0.0,
-                                 cell_m=sc.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
-                                 deadline=clock.now + 2.0)
-    assert out["rounds"] >= 2                  # the cells were refined before the pixel DP
-    assert out["pixel_m"] is not None and out["pixel_m"] < sc.v_step_m / 3
-    assert out["bound"] == out["history"][-1] < out["cell_bound"] == min(out["history"][:-1])
+    out = _bnb(cells.Work(cells=10**6, pixel_elements=2e8, deadline=clock.now + 2.0))
+    assert out["stop"] == "time" and out["cells_refined"] < 10**6
+    assert out["bound"] <= out["cell_bound"]
 
 
 @pytest.mark.parametrize("k", [2, 8])

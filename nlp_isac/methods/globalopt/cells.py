@@ -30,12 +30,13 @@ from nlp_isac.model import kernels
 
 #: `ipm.solve_batch` tail fraction of the cell bounds (only their dual points matter).
 IPM_TAIL = 5e-3
-#: Share of the branch and bound's budget that its last step, the pixel DP
-#: (`pixels.pixel_bound`), may take: it runs on the finest pixels that fit.
+#: Under a wall-clock cap (`Work.deadline`), the share of the time that the last step, the
+#: pixel DP (`pixels.pixel_bound`), may take: it runs on the finest pixels that fit.
 PIXEL_SHARE = 0.15
 
-__all__ = ["CellSet", "ChosenEavesdropper", "cell_bounds", "cell_dp", "chosen_eavesdropper",
-           "aligned_transport", "cosine_range", "dirichlet_abs", "relaxed_data"]
+__all__ = ["CellSet", "ChosenEavesdropper", "Work", "aligned_transport", "branch_and_bound",
+           "cell_bounds", "cell_dp", "chosen_eavesdropper", "cosine_range", "dirichlet_abs",
+           "relaxed_data"]
 
 
 @dataclasses.dataclass
@@ -384,14 +385,15 @@ def split(cells: CellSet, which: np.ndarray) -> tuple[CellSet, np.ndarray, np.nd
 
 
 def _pixel_level(sc: Scenario, cells: CellSet, masks: np.ndarray, cell_m: float,
-                 budget_s: float) -> tuple[float | None, float]:
+                 max_elements: float) -> tuple[float | None, float]:
     """The finest pixel side ``cell_m / 2^j`` (j = 1 .. 12) whose pixel DP over the cells
-    alive in ``masks`` (N, C) is predicted to take at most ``budget_s`` seconds, and that
-    prediction; ``(None, 0)`` if none fits. (Pixels coarser than some cells still bound
-    (P1), if less tightly there: the caller keeps the smaller of the two bounds.)"""
+    alive in ``masks`` (N, C) processes at most ``max_elements`` elements
+    (`pixels.pixel_costs`: a count, the same on every machine), and that count; ``(None, 0)``
+    if none fits. (Pixels coarser than some cells still bound (P1), if less tightly there:
+    the caller keeps the smaller of the two bounds.)"""
     sides = cell_m / 2.0 ** np.arange(1, 13)
-    need = pixel_costs(sc, cells.centre, cells.half, masks, sides) * pass_seconds()
-    fits = np.flatnonzero(np.cumprod(need <= budget_s))
+    need = pixel_costs(sc, cells.centre, cells.half, masks, sides)
+    fits = np.flatnonzero(np.cumprod(need <= max_elements))
     if len(fits) == 0:
         return None, 0.0
     return float(sides[fits[-1]]), float(need[fits[-1]])
@@ -460,23 +462,55 @@ def _split_and_bound(sc: Scenario, cells: CellSet, slots: np.ndarray, which: np.
 
 
 def _pixel_pass(sc: Scenario, cells: CellSet, masks: np.ndarray, h: float, *,
-                origin: np.ndarray, budget: float) -> tuple[float | None, float | None]:
-    """The cell bounds on the finest pixels that ``budget`` seconds afford (at least the
-    reserved pixels, should the splitting have overrun the deadline): the pixel DP's total
-    and the pixel side, or (None, None) when it did not run."""
-    p, need = _pixel_level(sc, cells, masks, h, budget)
+                origin: np.ndarray, max_elements: float, deadline: float
+                ) -> tuple[float | None, float | None, float]:
+    """The cell bounds on the finest pixels that ``max_elements`` afford: the pixel DP's
+    total, the pixel side and the elements processed, or (None, None, 0) when it did not run
+    (no level fits, or a time cap ``deadline`` passed first)."""
+    p, need = _pixel_level(sc, cells, masks, h, max_elements)
     px = None if p is None else pixel_bound(
         sc, cells.centre, cells.half, cells.upper, masks, origin=origin,
-        pixel_m=p, deadline=time.perf_counter() + 2.0 * need + 0.1)
-    return (None, None) if px is None else (px, p)
+        pixel_m=p, deadline=deadline)
+    return (None, None, 0.0) if px is None else (px, p, need)
+
+
+@dataclasses.dataclass(frozen=True)
+class Work:
+    """The work the branch and bound may do: machine-independent counts, and an optional
+    wall-clock cap on top.
+
+    Attributes
+    ----------
+    cells : int
+        Cell bounds the refinement may compute (after the initial cells; a round that starts
+        within the budget is finished, so the count may exceed it by one round).
+    pixel_elements : float
+        Elements the pixel DP's running-maximum passes may process (`pixels.pixel_costs`).
+    deadline : float
+        `time.perf_counter` time after which no round starts and the pixel DP gives up
+        (default: none, so the bound is the same on every machine and under any load).
+    """
+
+    cells: int
+    pixel_elements: float
+    deadline: float = math.inf
+
+
+def _time_capped_pixels(sc: Scenario, cells: CellSet, masks: np.ndarray, h: float,
+                        work: Work, seconds: float) -> tuple[float, float]:
+    """With a wall-clock cap: the pixel elements that ``seconds`` afford on this machine
+    (never more than ``work.pixel_elements``) and the seconds that level is predicted to
+    take (`pixels.pass_seconds`)."""
+    elements = min(work.pixel_elements, seconds / pass_seconds())
+    return elements, _pixel_level(sc, cells, masks, h, elements)[1] * pass_seconds()
 
 
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
-                     deadline: float, max_split: int = 400,
+                     work: Work, max_split: int = 400,
                      progress: Callable[[float, int], None] | None = None) -> dict:
     """Upper bound of (P1) by the cell DP with refinement until ``gap <= gap_tol * value`` or
-    the deadline (`time.perf_counter` seconds), then the pixel DP over the last cells.
+    the work budget ``work`` is spent, then the pixel DP over the last cells.
 
     Parameters
     ----------
@@ -486,67 +520,106 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         Sum of the upper bounds of F* at rho_I and rho_F (the fixed slots), bps/Hz.
     cell_m : float
         Side of the initial cells, metres.
+    work : Work
+        The budget: cell bounds, pixel elements and an optional wall-clock cap. Without the
+        cap every decision depends on counts only, so the bound is the same on any machine.
 
     Returns
     -------
-    dict: ``bound`` (bps/Hz), ``complete`` (gap reached), ``cells``, ``cells_evaluated``,
-    ``sdps``, ``rounds``, ``history`` (per round, the pixel DP's last), ``pixel_m`` (None:
-    it did not run), ``cell_bound`` (the last cell DP's), ``initial_cells_s``, ``min_cell_m``.
+    dict: ``bound`` (bps/Hz), ``complete`` (gap reached), ``stop`` (``"gap"``, ``"cells"``
+    or ``"time"``), ``cells``, ``cells_evaluated``, ``cells_refined``, ``sdps``, ``rounds``,
+    ``history`` (per round, the pixel DP's last), ``history_cells`` (cells evaluated at each
+    entry of ``history``), ``pixel_m`` (None: it did not run), ``pixel_elements``,
+    ``cell_bound`` (the last cell DP's), ``initial_cells_s``, ``min_cell_m``.
     """
     N, start, h, t_start = sc.slots, np.asarray(sc.start_m), float(cell_m), time.perf_counter()
-    # ---- start: the cells of side h over the reachable region, with their bounds
     cells, sdps = _initial_cells(sc, h, sensing_security=sensing_security, rel_tol=rel_tol)
     t_first, evaluated = time.perf_counter() - t_start, len(cells.half)
     history: list[float] = []
-    rounds, bound, complete = 0, math.inf, False
-    # where each cell may matter (N, C); the seconds kept for the pixel DP
+    hist_cells: list[int] = []
+    rounds, bound, stop = 0, math.inf, "cells"
+    capped = math.isfinite(work.deadline)
+    # where each cell may matter (N, C); the seconds kept for the pixel DP under a time cap
     slots, reserve = _slot_masks(sc, cells), 0.0
     while True:
         total, through_n, path = cell_dp(sc, cells, slots)
         bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
         history.append(bound)
+        hist_cells.append(evaluated)
         if progress is not None:
             progress(bound, len(cells.half))
         if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
-            complete = True
+            stop = "gap"
             break
         cells, slots, alive = _live(cells, through_n + end_bounds
                                     > incumbent * N * (1.0 + 1e-12))
         if len(cells.half) == 0:
-            bound, complete = incumbent, True
+            bound, stop = incumbent, "gap"
             history.append(bound)
+            hist_cells.append(evaluated)
             break
-        # the pixel DP at the end keeps what the finest pixels that a share of the budget
-        # affords need (the tube shrinks as cells die, and with it their price)
-        reserve = _pixel_level(sc, cells, _slot_masks(sc, cells) & slots, h,
-                               PIXEL_SHARE * (deadline - t_start))[1]
-        now = time.perf_counter()
-        if now >= deadline - reserve:
+        refined = evaluated - hist_cells[0]
+        if refined >= work.cells:
             break
-        # as many splits as the time left affords at the cost per cell so far
-        per_cell = (time.perf_counter() - t_start) / max(evaluated, 1)
-        n_split = int(min(max_split, max(1, (deadline - reserve - now) / (4.0 * per_cell))))
+        # a round spends at most half of the cells left (4 per split), so that the
+        # later rounds, on the narrower tube, still get theirs
+        n_split = int(min(max_split, max(1, (work.cells - refined) // 8)))
+        if capped:
+            # the pixel DP at the end keeps what a share of the time affords (the tube
+            # shrinks as cells die, and with it their price); the splits, what is left
+            reserve = _time_capped_pixels(sc, cells, _slot_masks(sc, cells) & slots, h, work,
+                                          PIXEL_SHARE * (work.deadline - t_start))[1]
+            now = time.perf_counter()
+            if now >= work.deadline - reserve:
+                stop = "time"
+                break
+            per_cell = (now - t_start) / max(evaluated, 1)
+            n_split = int(min(n_split, max(1, (work.deadline - reserve - now)
+                                           / (4.0 * per_cell))))
         which = _cells_to_split(cells, through_n, alive, path, total - 0.5 * (
             total + end_bounds - incumbent * N), n_split)
         cells, slots, k, n_new = _split_and_bound(sc, cells, slots, which,
                                                   sensing_security=sensing_security,
                                                   rel_tol=rel_tol)
         sdps, evaluated, rounds = sdps + k, evaluated + n_new, rounds + 1
-    # ---- the pixel DP over the last cells
-    pixel_m, cell_bound = None, bound
-    if not complete and len(cells.half):
-        px, pixel_m = _pixel_pass(sc, cells, _slot_masks(sc, cells) & slots, h,
-                                  origin=start - h / 2.0,
-                                  budget=max(deadline - time.perf_counter(), reserve))
-        px_bound = (None if px is None else max(incumbent, (px + end_bounds) / N)
-                    if np.isfinite(px) else incumbent)
-        if px_bound is not None and px_bound < bound:
-            bound = px_bound
-            history.append(bound)
-            complete = bound - incumbent <= gap_tol * max(incumbent, 1e-9)
-    # ---- stats
-    return {"bound": float(bound), "complete": bool(complete), "cells": int(len(cells.half)),
-            "pixel_m": pixel_m, "cell_bound": float(cell_bound), "initial_cells_s": t_first,
-            "cells_evaluated": int(evaluated), "sdps": int(sdps), "rounds": int(rounds),
-            "history": [float(v) for v in history],
-            "min_cell_m": float(2.0 * np.min(cells.half)) if len(cells.half) else 0.0}
+    out = {"cells": int(len(cells.half)), "cell_bound": float(bound),
+           "initial_cells_s": t_first, "cells_evaluated": int(evaluated),
+           "cells_refined": int(evaluated - hist_cells[0]), "sdps": int(sdps),
+           "rounds": int(rounds), "pixel_m": None, "pixel_elements": 0.0,
+           "min_cell_m": float(2.0 * np.min(cells.half)) if len(cells.half) else 0.0}
+    if stop != "gap" and len(cells.half):
+        bound, stop = _last_pixels(sc, cells, slots, h, start, work, reserve, bound, stop,
+                                   incumbent, end_bounds, gap_tol, history, hist_cells, out)
+        if progress is not None and bound < out["cell_bound"]:
+            progress(bound, len(cells.half))
+    out.update({"bound": float(bound), "complete": stop == "gap", "stop": stop,
+                "history": [float(v) for v in history], "history_cells": hist_cells})
+    return out
+
+
+def _last_pixels(sc: Scenario, cells: CellSet, slots: np.ndarray, h: float,
+                 start: np.ndarray, work: Work, reserve: float, bound: float, stop: str,
+                 incumbent: float, end_bounds: float, gap_tol: float, history: list[float],
+                 hist_cells: list[int], out: dict) -> tuple[float, str]:
+    """The pixel DP over the last cells (`_pixel_pass`): the bound (the smaller of the cell
+    DP's and the pixel DP's) and why the refinement stopped (``"gap"`` if the pixels close
+    it); ``history`` and ``out`` (pixel side and elements) are updated in place."""
+    masks = _slot_masks(sc, cells) & slots
+    elements, deadline = work.pixel_elements, math.inf
+    if math.isfinite(work.deadline):
+        left = max(work.deadline - time.perf_counter(), reserve)
+        elements, seconds = _time_capped_pixels(sc, cells, masks, h, work, left)
+        deadline = time.perf_counter() + 2.0 * seconds + 0.1
+    px, pixel_m, need = _pixel_pass(sc, cells, masks, h, origin=start - h / 2.0,
+                                    max_elements=elements, deadline=deadline)
+    out.update({"pixel_m": pixel_m, "pixel_elements": float(need)})
+    if px is None:
+        return bound, stop
+    px_bound = max(incumbent, (px + end_bounds) / sc.slots) if np.isfinite(px) else incumbent
+    if px_bound < bound:
+        bound = px_bound
+        history.append(bound)
+        hist_cells.append(hist_cells[-1])
+        if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
+            stop = "gap"
+    return bound, stop

@@ -14,7 +14,7 @@ F* (`nlp_isac.methods.globalopt.position`). Per scheme:
     3. the beamforming of the polished trajectory is re-solved per slot to its certified
        optimum (a slot keeps the better of the NLP's and the certified design).
     The upper bound: the cell DP of `nlp_isac.methods.globalopt.cells`, refined until the
-    gap is within ``gap_tol`` or the time limit.
+    gap is within ``gap_tol`` or the work budget (``bound_cells``, ``pixel_elements``).
 ``mrt``
     The MRT design has a closed form at each position (`nlp_isac.steps.closed_forms.mrt_design`):
     the DP runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
@@ -26,8 +26,10 @@ distances: a relaxation, its designs made to hold on the whole disk by an exchan
 
 ``Result.stats`` adds ``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (False
 where a step of the bound could not be completed; the proofs: ``docs/design/proofs.md``),
-``gap_tol``, the cells and positions evaluated; ``converged`` when the gap is within
-``gap_tol`` (relative), ``iteration_limit`` when the time limit stopped the refinement.
+``gap_tol``, the cells and positions evaluated, ``bound_work`` (the work done and its
+budget: rounds, cells, SDPs, pixel side and elements, why it stopped) and
+``bound_relaxation`` (its parts); ``converged`` when the gap is within ``gap_tol``
+(relative), ``iteration_limit`` when the work budget (or a time cap) stopped the refinement.
 """
 
 from __future__ import annotations
@@ -76,8 +78,12 @@ AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
 #: The last bound of (P1) with sensing security per scenario (the MRT scheme reuses it).
 _BOUNDS: dict[Scenario, dict] = {}
 
-#: Default wall-clock budget of the bound's refinement per scheme, seconds.
-DEFAULT_BOUND_TIME_S = 15.0
+#: Default work of the bound's refinement per scheme: cell bounds computed after the initial
+#: cells (a count, so that one input gives one bound on every machine and under any load).
+DEFAULT_BOUND_CELLS = 5000
+#: Default work of the bound's last step, the pixel DP: elements of its running-maximum
+#: passes (`pixels.pixel_costs`).
+DEFAULT_PIXEL_ELEMENTS = 3.0e8
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
 CELL_TOL = 1e-3
 #: The bound's initial cells have side V_max / this. With the 15 s default limit (paper
@@ -115,9 +121,17 @@ class GlobalOptions:
 
     gap_tol: float = opt.option(1e-3, "relative gap (bound - value) / value at which the "
                                 "bound's refinement stops, in (0, 1)", low=0.0, low_open=True)
-    time_limit_s: float | None = opt.option(None, "wall-clock budget of the bound's refinement "
-                                            "per scheme, s (default 15)", kind=float, low=0.0,
-                                            low_open=True)
+    bound_cells: int | None = opt.option(None, "cell bounds the bound's refinement computes "
+                                         "per scheme at most (default "
+                                         f"{DEFAULT_BOUND_CELLS})", kind=int, low=0.0)
+    pixel_elements: float | None = opt.option(None, "elements the bound's last step, the pixel "
+                                              "DP, processes at most (default "
+                                              f"{DEFAULT_PIXEL_ELEMENTS:.0e})", kind=float,
+                                              low=0.0)
+    time_limit_s: float | None = opt.option(None, "optional wall-clock cap of the bound's "
+                                            "refinement per scheme, s (default: none; a cap "
+                                            "makes the bound depend on the machine's load)",
+                                            kind=float, low=0.0, low_open=True)
     grid_spacing_m: float | None = opt.option(None, "spacing of the F* map, m (default "
                                               "V_max/2)", kind=float, low=0.0, low_open=True)
     raster_spacing_m: float | None = opt.option(None, "spacing of the DP raster, m (default "
@@ -526,27 +540,40 @@ def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     return ok & (lam >= -1e-9 * sc.p_max_w)
 
 
+def _work(opts: GlobalOptions) -> cellmod.Work:
+    """The bound's work budget from the options (`cells.Work`): counts, and the optional
+    wall-clock cap read from the clock only when one is given."""
+    cap = (math.inf if opts.time_limit_s is None
+           else time.perf_counter() + float(opts.time_limit_s))
+    return cellmod.Work(
+        DEFAULT_BOUND_CELLS if opts.bound_cells is None else int(opts.bound_cells),
+        DEFAULT_PIXEL_ELEMENTS if opts.pixel_elements is None else float(opts.pixel_elements),
+        cap)
+
+
 def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptions,
-           budget_s: float, report: Any = None) -> dict:
+           report: Any = None) -> dict:
     """The cell DP's bound (`cells.branch_and_bound`) beside a verified value (stats dict).
 
     The initial cells have side V_max/3 (`INITIAL_CELL_STEPS`); the refinement runs until
-    the gap is within ``gap_tol`` or ``budget_s`` seconds have passed.
+    the gap is within ``gap_tol`` or the work budget (`_work`) is spent.
     """
-    deadline = time.perf_counter() + budget_s
+    work = _work(opts)
     ends = np.array([sc.start_m, sc.end_m])
-    _, _, _, up_ends, _ = per_slot_optimum(sc, ends, sensing_security=sensing_security,
+    _, _, _, up_ends, k_ends = per_slot_optimum(sc, ends, sensing_security=sensing_security,
                                            rel_tol=opts.gap_tol / 2, bound=True)
     out = cellmod.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
                                    end_bounds=float(np.sum(up_ends)),
                                    cell_m=opts.cell_m or sc.v_step_m / INITIAL_CELL_STEPS,
                                    rel_tol=CELL_TOL,
-                                   gap_tol=opts.gap_tol, deadline=deadline,
+                                   gap_tol=opts.gap_tol, work=work,
                                    progress=None if report is None else (
                                        lambda ub, n: report(event="bound", message=(
                                            f"value {value:.4f}, bound {ub:.4f} bps/Hz "
                                            f"({n} cells)"))))
     out["upper_bound_bps_hz"] = max(out.pop("bound"), float(value))
+    out["work"] = {"cell_budget": work.cells, "pixel_budget": work.pixel_elements,
+                   "time_limit_s": opts.time_limit_s, "end_sdps": int(k_ends)}
     return out
 
 
@@ -557,7 +584,6 @@ def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     `nlp_isac.methods.registry.register_method`)."""
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
-    budget = opts.time_limit_s if opts.time_limit_s is not None else DEFAULT_BOUND_TIME_S
     stats: dict[str, Any] = {"solver": "global/t-search-ipm+dp+cell-bound", "gap_tol":
                              opts.gap_tol}
 
@@ -568,8 +594,8 @@ def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     if spec.fixed_trajectory:
         return _straight_flight(sc, spec, opts, options, stats, t0)
     if spec.beam == "mrt":
-        return _mrt_on_map(sc, spec, opts, options, stats, t0, budget, report)
-    return _map_scheme(sc, spec, opts, options, warm_start, stats, t0, budget, report)
+        return _mrt_on_map(sc, spec, opts, options, stats, t0, report)
+    return _map_scheme(sc, spec, opts, options, warm_start, stats, t0, report)
 
 
 def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
@@ -600,8 +626,7 @@ def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
 
 
 def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: dict[str, Any],
-                stats: dict[str, Any], t0: float, budget: float,
-                report: Callable[..., None]) -> Result:
+                stats: dict[str, Any], t0: float, report: Callable[..., None]) -> Result:
     """``mrt``: the DP over the MRT design's value map on the fine raster, polished by the
     AO; its bound is the proposed scheme's."""
     g, h, _ = opts.spacings(sc)
@@ -628,14 +653,14 @@ def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
             if pol.verified and pol.objective > value:
                 value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
     if opts.bound:  # every MRT design is feasible for (P1): its bound holds
-        bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, budget, report)
+        bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, report)
         stats.update(_bound_stats(bd))
         stats["bound_source"] = "bound of (P1) with sensing security"
     return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
 
 
 def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: dict[str, Any],
-                warm_start: Result | None, stats: dict[str, Any], t0: float, budget: float,
+                warm_start: Result | None, stats: dict[str, Any], t0: float,
                 report: Callable[..., None]) -> Result:
     """``proposed``, ``no_sensing_security``: the DP path over the F* map, polished by the
     joint NLP (and the AO's starts), then the cell bound."""
@@ -679,7 +704,7 @@ def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
     if opts.bound:
         report(event="bound", message=f"cell bound (value {value:.4f})")
         t_b = time.perf_counter()
-        bd = _bound(sc, ss, value, opts, budget, report)
+        bd = _bound(sc, ss, value, opts, report)
         if ss:
             _BOUNDS[sc] = bd
         stats.update(_bound_stats(bd))
@@ -724,12 +749,31 @@ def global_features(spec: SchemeSpec) -> frozenset[str]:
     return OWN_FEATURES
 
 
+#: The parts of the bound's relaxation, as stored with every bound (``bound_relaxation``;
+#: the proofs: ``docs/design/proofs.md``).
+RELAXATION = {
+    "cell": "per cell, the least of the user's rate at full power and, per eavesdropper, the "
+            "phase-aligned {Phi_u, Phi_e} transport with the eavesdropper at one chosen point "
+            "of its disk; target floors dropped; t-search dual bounds, constraints relaxed by "
+            "the verifier's tolerance",
+    "links": "cells of consecutive slots linked when their squares are at most V_max apart",
+    "ends": "(P2) at rho_I and rho_F, relaxed by the verifier's tolerance",
+    "pixels": "the last cells painted on square pixels, a DP over pixels at most V_max apart",
+}
+
+
 def _bound_stats(bd: dict) -> dict:
+    """The bound's stats: value, work done and budget, and the relaxation it came from."""
+    work = {"rounds": bd["rounds"], "cells_evaluated": bd["cells_evaluated"],
+            "cells_refined": bd["cells_refined"], "sdps": bd["sdps"],
+            "pixel_m": bd["pixel_m"], "pixel_elements": bd["pixel_elements"],
+            "stop": bd["stop"], **bd["work"]}
     return {"upper_bound_bps_hz": bd["upper_bound_bps_hz"], "bound_certified": True,
             "bound_complete": bd["complete"], "cells_evaluated": bd["cells_evaluated"],
             "bound_sdps": bd["sdps"], "bound_rounds": bd["rounds"],
-            "bound_history": bd["history"], "min_cell_m": bd["min_cell_m"],
-            "bound_pixel_m": bd["pixel_m"],
+            "bound_history": bd["history"], "bound_history_cells": bd["history_cells"],
+            "min_cell_m": bd["min_cell_m"], "bound_pixel_m": bd["pixel_m"],
+            "bound_work": work, "bound_relaxation": dict(RELAXATION),
             "initial_cells_time_s": bd["initial_cells_s"]}
 
 
