@@ -13,6 +13,12 @@ certified gap. Writes ``data/bench_global.json``.
     python scripts/bench_global.py --speed    # M = 4, proposed: the global value with a
                                               # 2 % and a 4 % faster UAV (why the cell DP's
                                               # link slack matters), data/bench_global_speed.json
+    python scripts/bench_global.py --work 3000 1e9   # the bound alone against work (cells,
+                                              # pixel elements): data/bench_global_work.json
+                                              # and docs/studies/global_bound_work.png
+    python scripts/bench_global.py --figure   # the figure again from that file
+    farm-bench -n 1 -- nlp-isac run --method global --out d.h5   # then, with its medians:
+    python scripts/bench_global.py --record d.h5 WALL CPU   # data/bench_global_default.json
     python scripts/bench_global.py --readme   # the docs' block from the JSON files
                                               # (scripts/docs_blocks.py --write global-paper)
 
@@ -115,7 +121,7 @@ def readme_block(rows: list[dict], longer: list[dict]) -> str:
              f"{p8['avg_secrecy_rate_bps_hz']:.4f} against a bound of "
              f"{p8['upper_bound_bps_hz']:.4f}, "
              f"{100 * (p8['upper_bound_bps_hz'] / p8['avg_secrecy_rate_bps_hz'] - 1):.1f} %), "
-             f"with the default `time_limit_s` of the bound (15 s per scheme).")
+             f"with a wall-clock budget of 15 s of bound per scheme (`time_limit_s = 15`).")
     for rec in longer:
         parts = [f"{r['scheme']} {r['upper_bound_bps_hz']:.4f} "
                  f"({100 * (r['upper_bound_bps_hz'] / r['avg_secrecy_rate_bps_hz'] - 1):.1f} %)"
@@ -158,6 +164,129 @@ def speed_sentence(rows: list[dict]) -> str:
             + ", ".join(parts) + f", against {base:.4f}.")
 
 
+#: Values of the paper scenario's designs that ``--work`` bounds (`BEST_KNOWN`, as the
+#: default run finds them), bps/Hz.
+WORK_INCUMBENT = {"proposed": 3.3010487487620193, "no_sensing_security": 3.3033057675899298}
+
+
+def work_case(cells: int, pixel_elements: float) -> list[dict]:
+    """The bound alone (`globalopt.method._bound`, the default run's) of the paper scenario
+    beside the default run's values, for proposed and no_sensing_security, with a budget of
+    ``cells`` cell bounds and ``pixel_elements``: per round the bound and the cells evaluated
+    (the gap closing against work), and the work done. Seconds are CPU seconds of this
+    process (`time.process_time`), a stand-in for a quiet machine's wall time."""
+    from nlp_isac.core.scenario import Scenario
+    from nlp_isac.methods.globalopt import method as gm
+
+    sc, rows = Scenario(), []
+    for scheme, value in WORK_INCUMBENT.items():
+        opts = gm.GlobalOptions(bound_cells=cells, pixel_elements=pixel_elements)
+        t0 = time.process_time()
+        bd = gm._bound(sc, scheme == "proposed", value, opts)
+        cpu = time.process_time() - t0
+        stats = gm._bound_stats(bd)
+        rows.append({"scheme": scheme, "value_bps_hz": value, "cpu_s": cpu,
+                     "upper_bound_bps_hz": stats["upper_bound_bps_hz"],
+                     "history": stats["bound_history"],
+                     "history_cells": stats["bound_history_cells"],
+                     "work": stats["bound_work"]})
+        gap = 100 * (stats["upper_bound_bps_hz"] / value - 1)
+        print(f"  {scheme:<20} bound {stats['upper_bound_bps_hz']:.4f}  gap {gap:.2f} %  "
+              f"CPU {cpu:.1f} s  {stats['bound_work']}")
+    return rows
+
+
+#: The ``--work`` data file the docs' figure and block read.
+WORK_FILE = Path("data/bench_global_work.json")
+#: The figure of the bound against work.
+WORK_FIGURE = Path("docs/studies/global_bound_work.png")
+
+
+def work_figure(rows: list[dict], out: Path) -> None:
+    """The gap (bound over value, minus 1) against the cells evaluated, round by round, one
+    line per scheme; the last point of each line is the pixel DP's (same cells)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.0, 3.2), dpi=150)
+    for r, mark in zip(rows, ("o", "s"), strict=False):
+        gap = [100 * (b / r["value_bps_hz"] - 1) for b in r["history"]]
+        ax.plot(r["history_cells"], gap, marker=mark, ms=4, label=r["scheme"])
+        ax.annotate("pixel DP", (r["history_cells"][-1], gap[-1]), textcoords="offset points",
+                    xytext=(-52, -12), fontsize=7)
+    ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
+    ax.set_xlabel("cell bounds computed (initial cells and refinement)")
+    ax.set_ylabel("certified gap (%)")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+
+
+def work_block(rows: list[dict]) -> str:
+    """The docs' sentence of the ``--work`` run (block ``global-work`` of `docs_blocks`)."""
+    w = rows[0]["work"]
+    parts = []
+    for r in rows:
+        first, last = r["history"][0], r["upper_bound_bps_hz"]
+        parts.append(f"{r['scheme']} from {100 * (first / r['value_bps_hz'] - 1):.1f} % "
+                     f"(initial cells) to {100 * (last / r['value_bps_hz'] - 1):.2f} % "
+                     f"({r['work']['rounds']} rounds, {r['work']['cells_evaluated']} cell "
+                     f"bounds, pixels of {r['work']['pixel_m']:.2f} m, {r['cpu_s']:.0f} CPU s)")
+    return (f"With a budget of {w['cell_budget']} refined cells and {w['pixel_budget']:.1e} "
+            "pixel elements per scheme, the gap closes " + "; ".join(parts) + ".\n")
+
+
+#: The default run of the paper scenario (``--record``).
+DEFAULT_FILE = Path("data/bench_global_default.json")
+#: Gap floors of the default run, relative.
+GAP_FLOOR = {"proposed": 0.01, "no_sensing_security": 0.02}
+
+
+def record_default(h5: Path, wall_s: float, cpu_s: float) -> list[dict]:
+    """Rows of a default ``nlp-isac run --method global`` of the paper scenario, read from its
+    results file ``h5`` (the value, the bound and the bound's work per scheme), with the
+    whole process's wall and CPU seconds as ``farm-bench`` measured them (median)."""
+    from nlp_isac.io.results_file import read_results
+
+    _, results = read_results(h5)
+    rows = []
+    for (scheme, _method), r in results.items():
+        st = r.stats
+        rows.append({"scheme": scheme, "value_bps_hz": float(r.objective),
+                     "upper_bound_bps_hz": st.get("upper_bound_bps_hz"),
+                     "status": str(r.status), "verified": bool(r.verified),
+                     "bound_work": st.get("bound_work"), "bound_source": st.get("bound_source")})
+    return [{"wall_time_s": wall_s, "cpu_time_s": cpu_s, "results": rows}]
+
+
+def default_block(rec: dict) -> str:
+    """The docs' table of the default run (block ``global-default`` of `docs_blocks`)."""
+    out = ["| scheme | value [bps/Hz] | certified bound | gap | floor | work of the bound |",
+           "| --- | ---: | ---: | ---: | ---: | --- |"]
+    for r in rec["results"]:
+        v, ub, w = r["value_bps_hz"], r["upper_bound_bps_hz"], r["bound_work"]
+        if r["scheme"] == "mrt":
+            out.append(f"| mrt | {v:.4f} | {ub:.4f} (the bound of (P1)) | – | – | – |")
+            continue
+        gap = (ub - v) / v
+        floor = GAP_FLOOR.get(r["scheme"])
+        work = ("per slot" if w is None else f"{w['rounds']} rounds, {w['cells_evaluated']} "
+                f"cells, {w['sdps']} SDPs, pixels {w['pixel_m']:.2f} m")
+        out.append(f"| {r['scheme']} | {v:.4f} | {ub:.4f} | {100 * gap:.2f} % | "
+                   + ("–" if floor is None else f"{100 * floor:.0f} % "
+                      + ("(met)" if gap <= floor else "(not met)"))
+                   + f" | {work} |")
+    return ("\n".join(out) + f"\n\nThe whole `nlp-isac run --method global` took "
+            f"{rec['wall_time_s']:.0f} s of wall time ({rec['cpu_time_s']:.0f} CPU seconds; "
+            f"floor: {TIME_FLOOR_S[4]:.0f} s on a quiet machine).\n")
+
+
 def write_rows(path: Path, rows: list[dict]) -> None:
     """Write ``rows`` with this run's provenance (a list cannot hold a ``"provenance"``
     key, so the file is ``{"rows": rows, "provenance": ...}``)."""
@@ -180,6 +309,21 @@ def main() -> int:
 
         for page in docs_blocks.write({"global-paper"}):
             print(f"wrote {page}")
+        return 0
+    if "--work" in sys.argv:
+        i = sys.argv.index("--work")
+        cells, elements = int(sys.argv[i + 1]), float(sys.argv[i + 2])
+        rows = work_case(cells, elements)
+        write_rows(WORK_FILE, rows)
+        work_figure(rows, WORK_FIGURE)
+        return 0
+    if "--record" in sys.argv:
+        i = sys.argv.index("--record")
+        write_rows(DEFAULT_FILE, record_default(Path(sys.argv[i + 1]), float(sys.argv[i + 2]),
+                                                float(sys.argv[i + 3])))
+        return 0
+    if "--figure" in sys.argv:
+        work_figure(read_rows(WORK_FILE), WORK_FIGURE)
         return 0
     if "--speed" in sys.argv:
         write_rows(Path("data/bench_global_speed.json"), speed_case())

@@ -121,15 +121,15 @@ SC8 = Scenario(slots=8, start_m=(240.0, 440.0), end_m=(280.0, 460.0), v_max_m_s=
 def _bnb(work: cells.Work) -> dict:
     return cells.branch_and_bound(SC8, sensing_security=True, incumbent=0.0, end_bounds=0.0,
                                   cell_m=SC8.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
-                                  work=work)
+                                  work=work, max_split=30)     # several rounds of few cells
 
 
 def test_branch_and_bound_ends_with_a_tighter_pixel_dp() -> None:
     """The last bound is the pixel DP's, at most every cell DP's before it; the work done is
     the budget's (a round that starts within it is finished)."""
-    out = _bnb(cells.Work(cells=400, pixel_elements=2e7))
+    out = _bnb(cells.Work(cells=300, pixel_elements=2e7))
     assert out["rounds"] >= 2                  # the cells were refined before the pixel DP
-    assert out["stop"] == "cells" and out["cells_refined"] >= 120
+    assert out["stop"] == "cells" and out["cells_refined"] >= 300
     assert out["cells_refined"] == out["history_cells"][-1] - out["history_cells"][0]
     assert out["pixel_m"] is not None and out["pixel_m"] < SC8.v_step_m / 3
     assert 0 < out["pixel_elements"] <= 2e7
@@ -139,7 +139,7 @@ def test_branch_and_bound_ends_with_a_tighter_pixel_dp() -> None:
 def test_the_bound_is_the_same_under_any_clock(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without a time cap no decision reads the clock: a clock 100x slower than the real one
     (every reading a second later) gives the same bound, to the last bit."""
-    work = cells.Work(cells=400, pixel_elements=2e7)
+    work = cells.Work(cells=300, pixel_elements=2e7)
     quick = _bnb(work)
     monkeypatch.setattr(cells, "time", WorkClock(1.0))
     monkeypatch.setattr(pixels, "time", WorkClock(1.0))

@@ -80,10 +80,10 @@ _BOUNDS: dict[Scenario, dict] = {}
 
 #: Default work of the bound's refinement per scheme: cell bounds computed after the initial
 #: cells (a count, so that one input gives one bound on every machine and under any load).
-DEFAULT_BOUND_CELLS = 5000
+DEFAULT_BOUND_CELLS = 3500
 #: Default work of the bound's last step, the pixel DP: elements of its running-maximum
 #: passes (`pixels.pixel_costs`).
-DEFAULT_PIXEL_ELEMENTS = 3.0e8
+DEFAULT_PIXEL_ELEMENTS = 4.0e8
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
 CELL_TOL = 1e-3
 #: The bound's initial cells have side V_max / this. With the 15 s default limit (paper
