@@ -561,10 +561,10 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
         refined = evaluated - hist_cells[0]
         if refined >= work.cells:
             break
-        # as many splits as the cells left afford (4 per split), at most max_split a round
-        # (measured on the paper scenario: spending half of what is left per round gave
-        # more rounds of fewer splits and a looser bound for the same cells)
-        n_split = int(min(max_split, max(1, (work.cells - refined) // 4)))
+        # a round spends at most half of the cells left (4 per split), at most max_split
+        # splits: on the paper scenario (3500 cells) the later, smaller rounds on the
+        # narrower tube gave a tighter bound than spending the cells in fewer rounds
+        n_split = int(min(max_split, max(1, (work.cells - refined) // 8)))
         if capped:
             # the pixel DP at the end keeps what a share of the time affords (the tube
             # shrinks as cells die, and with it their price); the splits, what is left
