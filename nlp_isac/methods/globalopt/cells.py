@@ -505,6 +505,20 @@ def _time_capped_pixels(sc: Scenario, cells: CellSet, masks: np.ndarray, h: floa
     return elements, _pixel_level(sc, cells, masks, h, elements)[1] * pass_seconds()
 
 
+def _capped_splits(sc: Scenario, cells: CellSet, slots: np.ndarray, h: float, work: Work,
+                   t_start: float, evaluated: int, n_split: int) -> tuple[int, float]:
+    """Under a wall-clock cap: the splits the time left affords at the cost per cell so far
+    (at most ``n_split``; 0: stop now) and the seconds kept for the pixel DP (what a share of
+    the time affords: the tube shrinks as cells die, and with it their price)."""
+    reserve = _time_capped_pixels(sc, cells, _slot_masks(sc, cells) & slots, h, work,
+                                  PIXEL_SHARE * (work.deadline - t_start))[1]
+    now = time.perf_counter()
+    if now >= work.deadline - reserve:
+        return 0, reserve
+    per_cell = (now - t_start) / max(evaluated, 1)
+    return int(min(n_split, max(1, (work.deadline - reserve - now) / (4.0 * per_cell)))), reserve
+
+
 def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                      end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
                      work: Work, max_split: int = 400,
@@ -521,8 +535,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     cell_m : float
         Side of the initial cells, metres.
     work : Work
-        The budget: cell bounds, pixel elements and an optional wall-clock cap. Without the
-        cap every decision depends on counts only, so the bound is the same on any machine.
+        The budget (without its optional cap, counts only: the same bound on any machine).
 
     Returns
     -------
@@ -536,16 +549,14 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     cells, sdps = _initial_cells(sc, h, sensing_security=sensing_security, rel_tol=rel_tol)
     t_first, evaluated = time.perf_counter() - t_start, len(cells.half)
     history: list[float] = []
-    hist_cells: list[int] = []
+    hist_cells: list[int] = []                  # cells evaluated at each entry of history
     rounds, bound, stop = 0, math.inf, "cells"
-    capped = math.isfinite(work.deadline)
     # where each cell may matter (N, C); the seconds kept for the pixel DP under a time cap
     slots, reserve = _slot_masks(sc, cells), 0.0
     while True:
         total, through_n, path = cell_dp(sc, cells, slots)
         bound = max(incumbent, (total + end_bounds) / N) if np.isfinite(total) else incumbent
-        history.append(bound)
-        hist_cells.append(evaluated)
+        history, hist_cells = [*history, bound], [*hist_cells, evaluated]
         if progress is not None:
             progress(bound, len(cells.half))
         if bound - incumbent <= gap_tol * max(incumbent, 1e-9):
@@ -555,28 +566,20 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                                     > incumbent * N * (1.0 + 1e-12))
         if len(cells.half) == 0:
             bound, stop = incumbent, "gap"
-            history.append(bound)
-            hist_cells.append(evaluated)
+            history, hist_cells = [*history, bound], [*hist_cells, evaluated]
             break
         refined = evaluated - hist_cells[0]
         if refined >= work.cells:
             break
-        # a round spends at most half of the cells left (4 per split), at most max_split
-        # splits: on the paper scenario (3500 cells) the later, smaller rounds on the
-        # narrower tube gave a tighter bound than spending the cells in fewer rounds
+        # a round spends at most half of the cells left (4 per split): on the paper
+        # scenario the later, smaller rounds on the narrower tube bound tighter
         n_split = int(min(max_split, max(1, (work.cells - refined) // 8)))
-        if capped:
-            # the pixel DP at the end keeps what a share of the time affords (the tube
-            # shrinks as cells die, and with it their price); the splits, what is left
-            reserve = _time_capped_pixels(sc, cells, _slot_masks(sc, cells) & slots, h, work,
-                                          PIXEL_SHARE * (work.deadline - t_start))[1]
-            now = time.perf_counter()
-            if now >= work.deadline - reserve:
+        if math.isfinite(work.deadline):
+            n_split, reserve = _capped_splits(sc, cells, slots, h, work, t_start, evaluated,
+                                              n_split)
+            if n_split == 0:
                 stop = "time"
                 break
-            per_cell = (now - t_start) / max(evaluated, 1)
-            n_split = int(min(n_split, max(1, (work.deadline - reserve - now)
-                                           / (4.0 * per_cell))))
         which = _cells_to_split(cells, through_n, alive, path, total - 0.5 * (
             total + end_bounds - incumbent * N), n_split)
         cells, slots, k, n_new = _split_and_bound(sc, cells, slots, which,
