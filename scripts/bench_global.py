@@ -211,17 +211,25 @@ def work_figure(rows: list[dict], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.0, 3.2), dpi=150)
-    for r, mark in zip(rows, ("o", "s"), strict=False):
+    for k, (r, mark) in enumerate(zip(rows, ("o", "s"), strict=False)):
         gap = [100 * (b / r["value_bps_hz"] - 1) for b in r["history"]]
-        ax.plot(r["history_cells"], gap, marker=mark, ms=4, label=r["scheme"])
-        ax.annotate("pixel DP", (r["history_cells"][-1], gap[-1]), textcoords="offset points",
-                    xytext=(-52, -12), fontsize=7)
-    ax.axhline(1.0, color="0.5", lw=0.8, ls="--")
+        cells = r["history_cells"]
+        pixels = r["work"]["pixel_m"] is not None and len(gap) > 1 and cells[-1] == cells[-2]
+        last = len(gap) - 1 if pixels else len(gap)
+        line, = ax.plot(cells[:last], gap[:last], marker=mark, ms=4,
+                        label=f"{r['scheme']}, cell DP per round")
+        if pixels:
+            ax.plot(cells[-2:], gap[-2:], color=line.get_color(), ls=":")
+            ax.plot(cells[-1:], gap[-1:], marker="*", ms=9, ls="none",
+                    color=line.get_color(),
+                    label=f"{r['scheme']}, pixel DP ({r['work']['pixel_m']:.2f} m)"
+                    if k == 0 else f"{r['scheme']}, pixel DP")
+    ax.axhline(1.0, color="0.5", lw=0.8, ls="--", label="1 %")
     ax.set_xlabel("cell bounds computed (initial cells and refinement)")
     ax.set_ylabel("certified gap (%)")
-    ax.set_ylim(bottom=0.0)
+    ax.set_ylim(0.0, 1.45 * max(100 * (r["history"][0] / r["value_bps_hz"] - 1) for r in rows))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
