@@ -264,7 +264,8 @@ def record_default(h5: Path, wall_s: float, cpu_s: float) -> list[dict]:
 
     _, results = read_results(h5)
     rows = []
-    for (scheme, _method), r in results.items():
+    order = ("proposed", "no_sensing_security", "straight_flight", "mrt")
+    for (scheme, _method), r in sorted(results.items(), key=lambda kv: order.index(kv[0][0])):
         st = r.stats
         rows.append({"scheme": scheme, "value_bps_hz": float(r.objective),
                      "upper_bound_bps_hz": st.get("upper_bound_bps_hz"),
@@ -291,8 +292,10 @@ def default_block(rec: dict) -> str:
                       + ("(met)" if gap <= floor else "(not met)"))
                    + f" | {work} |")
     return ("\n".join(out) + f"\n\nThe whole `nlp-isac run --method global` took "
-            f"{rec['wall_time_s']:.0f} s of wall time ({rec['cpu_time_s']:.0f} CPU seconds; "
-            f"floor: {TIME_FLOOR_S[4]:.0f} s on a quiet machine).\n")
+            f"{rec['cpu_time_s']:.0f} CPU seconds and {rec['wall_time_s']:.0f} s of wall time "
+            "on a machine shared with other jobs, where the CPU time is the closer measure of a "
+            f"quiet machine's wall time (floor: {TIME_FLOOR_S[4]:.0f} s, quiet). The bounds are "
+            "the same under any load.\n")
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:

@@ -313,6 +313,21 @@ def global_paper() -> str:
     return block.rstrip("\n") + bench_global.speed_sentence(rows("bench_global_speed.json"))
 
 
+def global_work() -> str:
+    """The bound against work on the paper scenario (``scripts/bench_global.py --work``)."""
+    import bench_global
+
+    return bench_global.work_block(bench_global.read_rows(ROOT / bench_global.WORK_FILE))
+
+
+def global_default() -> str:
+    """The default run of the paper scenario (``scripts/bench_global.py --record``)."""
+    import bench_global
+
+    return bench_global.default_block(
+        bench_global.read_rows(ROOT / bench_global.DEFAULT_FILE)[0])
+
+
 def global_pixels() -> str:
     """The bound's last step on the stored designs (``data/paper_results.h5``)."""
     from nlp_isac.io import results_file
@@ -568,6 +583,11 @@ BLOCKS: dict[str, Block] = {
     "global-paper": Block("scripts/bench_global.py; --time-limit 60; --speed",
                           ("data/bench_global.json", "data/bench_global_longer.json",
                            "data/bench_global_speed.json"), global_paper),
+    "global-work": Block("scripts/bench_global.py --work 3500 4e8",
+                         ("data/bench_global_work.json",), global_work),
+    "global-default": Block("farm-bench -n 1 -- nlp-isac run --method global; "
+                            "scripts/bench_global.py --record", ("data/bench_global_default.json",),
+                            global_default),
     "global-pixels": Block("scripts/bench_global.py --store data/paper_results.h5",
                            ("data/paper_results.h5",), global_pixels),
     "gap-m4": Block("scripts/optimality_gap.py --runs 20 --antennas 4 --seed 1 "
