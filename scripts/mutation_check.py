@@ -201,8 +201,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_pixels.py::test_branch_and_bound_ends_with_a_tighter_pixel_dp",)),
     Mutation("bound-stops-on-work", "    cap = (math.inf if opts.time_limit_s is None",
              "    cap = (time.perf_counter() + 15.0 if opts.time_limit_s is None",
-             ("tests/test_globalopt.py::test_the_default_bound_is_the_same_on_a_machine_100x_"
-              "slower",)),
+             ("tests/test_globalopt.py::test_the_default_budget_reads_no_clock",)),
     Mutation("footprint-lower-rows", "            np.maximum(out[k:], m[:Y - k], out=out[k:])",
              "            pass",
              ("tests/test_pixels.py::test_footprint_max_matches_brute_force",)),

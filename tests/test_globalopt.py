@@ -569,6 +569,23 @@ def test_bad_global_options_exit_2_on_the_command_line(tmp_path, capsys) -> None
     assert not (tmp_path / "x.h5").exists()
 
 
+def test_the_default_budget_reads_no_clock(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The default work budget is counts only (no deadline, the clock never read); a
+    ``time_limit_s`` adds a deadline that many seconds from now."""
+    import types
+
+    def no_clock() -> float:
+        raise AssertionError("the default bound read the clock")
+
+    monkeypatch.setattr(gm, "time", types.SimpleNamespace(perf_counter=no_clock))
+    work = gm._work(gm.GlobalOptions())
+    assert work == cells.Work(gm.DEFAULT_BOUND_CELLS, gm.DEFAULT_PIXEL_ELEMENTS, math.inf)
+    assert gm._work(gm.GlobalOptions(bound_cells=7, pixel_elements=9.0)) == cells.Work(
+        7, 9.0, math.inf)
+    monkeypatch.setattr(gm, "time", types.SimpleNamespace(perf_counter=lambda: 100.0))
+    assert gm._work(gm.GlobalOptions(time_limit_s=5.0)).deadline == 105.0
+
+
 def test_the_default_bound_is_the_same_on_a_machine_100x_slower(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """With the default options the bound stops on work, not on the clock: with every clock
