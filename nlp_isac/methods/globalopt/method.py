@@ -539,12 +539,12 @@ def _slot_ok(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     return ok & (lam >= -1e-9 * sc.p_max_w)
 
 
-def _work(opts: GlobalOptions) -> cellmod.Work:
+def _work(opts: GlobalOptions) -> cells.Work:
     """The bound's work budget from the options (`cells.Work`): counts, and the optional
     wall-clock cap read from the clock only when one is given."""
     cap = (math.inf if opts.time_limit_s is None
            else time.perf_counter() + float(opts.time_limit_s))
-    return cellmod.Work(
+    return cells.Work(
         DEFAULT_BOUND_CELLS if opts.bound_cells is None else int(opts.bound_cells),
         DEFAULT_PIXEL_ELEMENTS if opts.pixel_elements is None else float(opts.pixel_elements),
         cap)
