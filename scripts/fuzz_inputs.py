@@ -308,8 +308,7 @@ def fuzz(cases: int, seed: int = 0, solves: int = 2, subprocesses: int = 4) -> d
         signal.signal(signal.SIGALRM, old)
         api.solve_schemes = real
     return {"cases": cases, "seed": seed, "solved": solved[0], "subprocesses": fz.subprocesses,
-            "counts": dict(sorted(fz.counts.items())), "failures": fz.failures,
-            "provenance": provenance.provenance()}
+            "counts": dict(sorted(fz.counts.items())), "failures": fz.failures}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -319,9 +318,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     summary = fuzz(args.cases, args.seed)
-    print(json.dumps({k: v for k, v in summary.items() if k != "provenance"}, indent=1))
+    print(json.dumps(summary, indent=1))
     if not args.no_write:
-        (REPO / "data" / "fuzz_inputs.json").write_text(json.dumps(summary, indent=1) + "\n")
+        out = REPO / "data" / "fuzz_inputs.json"
+        previous = json.loads(out.read_text()) if out.exists() else None
+        out.write_text(json.dumps(provenance.stamp(summary, previous), indent=1) + "\n")
         subprocess.run([sys.executable, str(REPO / "scripts" / "docs_blocks.py"), "--write",
                         "fuzz-inputs"], cwd=REPO, check=False)
     return 1 if summary["failures"] else 0

@@ -73,6 +73,7 @@ def v2_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     d = SweepData.empty(cfg)
     d.rate_bps_hz[:] = np.arange(48, dtype=float).reshape(4, 3, 4) / 7
     d.status[:] = "converged"
+    d.solve_time_s[:] = 0.25  # a verified run always records its solve time
     d.message[0, 0, 0] = "a message"
     d.iterations[:] = 3
     sweep = folder / "sweep.h5"

@@ -235,6 +235,7 @@ def test_sweep_config_draws_targets_and_eavesdroppers(tmp_path: Path) -> None:
     data = SweepData.empty(cfg)
     data.rate_bps_hz[:, 0, 1] = 0.5
     data.status[:, 0, 1] = "converged"
+    data.solve_time_s[:, 0, 1] = 0.5  # a verified run always records its solve time
     path = sweep_file.write_sweep(tmp_path / "s.h5", data)
     back = sweep_file.read_sweep(path)
     assert back.config == cfg and back.config.targets == 2 and back.config.eavesdroppers == 3

@@ -48,6 +48,7 @@ def sweep_data() -> SweepData:
     d.status[3, 0, 4] = INFEASIBLE_INPUT
     d.message[3, 0, 4] = "gamma_t: no beam"
     d.instance_time_s[:] = 1.0
+    d.solve_time_s[:] = 0.5  # a verified run always records its solve time
     return d
 
 
