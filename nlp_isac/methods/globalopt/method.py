@@ -24,12 +24,9 @@ With several nodes or error disks F* keeps every floor, cap and rate (disks at s
 distances: a relaxation, its designs made to hold on the whole disk by an exchange,
 `per_slot_optimum`); the energy budget is not supported (no ``energy_budget`` feature).
 
-``Result.stats`` adds ``upper_bound_bps_hz``, ``gap_bps_hz``, ``bound_certified`` (False
-where a step of the bound could not be completed; the proofs: ``docs/design/proofs.md``),
-``gap_tol``, the cells and positions evaluated, ``bound_work`` (the work done and its
-budget: rounds, cells, SDPs, pixel side and elements, why it stopped) and
-``bound_relaxation`` (its parts); ``converged`` when the gap is within ``gap_tol``
-(relative), ``iteration_limit`` when the work budget (or a time cap) stopped the refinement.
+``Result.stats`` adds the bound, the gap, ``bound_certified``, ``bound_work`` (work done,
+budget, why it stopped) and ``bound_relaxation``; the proofs: ``docs/design/proofs.md``.
+``converged`` when the gap is within ``gap_tol`` (relative), else ``iteration_limit``.
 """
 
 from __future__ import annotations
