@@ -15,46 +15,55 @@ layers, each importing only from those below it: core, model, backends, symbolic
 planning, methods, io, study, report, cli (docs/design/layers.md).
 """
 
-from importlib.metadata import PackageNotFoundError, version
+import importlib
 from typing import TYPE_CHECKING, Any
 
-from nlp_isac.core.errors import ScenarioError
-from nlp_isac.core.features import FEATURES
-from nlp_isac.core.result import Result, Status
-from nlp_isac.core.scenario import Scenario, paper_scenario
-from nlp_isac.core.schemes import SCHEMES, SchemeSpec
-from nlp_isac.methods.registry import register_method
-from nlp_isac.model.verify import verify
-
 if TYPE_CHECKING:
+    from nlp_isac.core.errors import ScenarioError
+    from nlp_isac.core.features import FEATURES
+    from nlp_isac.core.result import Result, Status
+    from nlp_isac.core.scenario import Scenario, paper_scenario
+    from nlp_isac.core.schemes import SCHEMES, SchemeSpec
     from nlp_isac.methods.api import solve, solve_schemes
-
-try:
-    __version__ = version("nlp_isac")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+    from nlp_isac.methods.registry import register_method
+    from nlp_isac.model.verify import verify
 
 __all__ = ["FEATURES", "SCHEMES", "Result", "Scenario", "ScenarioError", "SchemeSpec", "Status",
            "__version__", "paper_scenario", "register_method", "solve",
            "solve_schemes", "verify"]
 
-#: Public names loaded on first use (see `__getattr__`).
-_LAZY = ("solve", "solve_schemes")
+#: Public names loaded on first use (see `__getattr__`), by the module that defines them.
+_LAZY = {"ScenarioError": "nlp_isac.core.errors", "FEATURES": "nlp_isac.core.features",
+         "Result": "nlp_isac.core.result", "Status": "nlp_isac.core.result",
+         "Scenario": "nlp_isac.core.scenario", "paper_scenario": "nlp_isac.core.scenario",
+         "SCHEMES": "nlp_isac.core.schemes", "SchemeSpec": "nlp_isac.core.schemes",
+         "register_method": "nlp_isac.methods.registry", "verify": "nlp_isac.model.verify",
+         "solve": "nlp_isac.methods.api", "solve_schemes": "nlp_isac.methods.api"}
 
 
 def __getattr__(name: str) -> Any:
-    """`solve` and `solve_schemes` on first use.
+    """Every public name (and ``__version__``) on first use, then cached in the module.
 
-    A deliberate exception to imports at the top: `nlp_isac.methods.api` registers every
-    method, which imports cvxpy and casadi (seconds), while ``import nlp_isac`` - the
-    scenario, the result type, the verifier - stays light.
+    A deliberate exception to imports at the top: ``import nlp_isac`` (which the command
+    line and ``python -m nlp_isac`` start with) loads nothing but this module, so that
+    ``nlp-isac --help`` does not wait for numpy; `solve` loads the solvers only on a
+    method's first run (`nlp_isac.methods.toolkit`).
     """
-    if name in _LAZY:
-        from nlp_isac.methods import api  # deferred: cvxpy and casadi (see the docstring)
+    if name == "__version__":  # importlib.metadata: a tenth of a second
+        from importlib.metadata import PackageNotFoundError, version
 
-        return getattr(api, name)
+        try:
+            value = version("nlp_isac")
+        except PackageNotFoundError:  # pragma: no cover - running from a source tree
+            value = "0.0.0+unknown"
+        globals()[name] = value
+        return value
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'nlp_isac' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | {"__version__"})

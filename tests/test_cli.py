@@ -148,3 +148,65 @@ def test_huge_flag_values_are_cut_in_the_message(flag: str, capsys) -> None:
     assert cli.main(["run", flag, "x" * 10_000, "--quiet"]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert len(line) < 400 and "[...]" in line
+
+
+#: What a usage text, the options' list and an input error must not wait for.
+HEAVY = ("cvxpy", "casadi", "dask", "matplotlib", "xarray")
+_LOADED = ("import json, runpy, sys\n"
+           "sys.argv = ['nlp-isac', *sys.argv[1:]]\n"
+           "try:\n"
+           "    runpy.run_module('nlp_isac', run_name='__main__', alter_sys=True)\n"
+           "except SystemExit as exc:\n"
+           "    code = exc.code\n"
+           "print('LOADED ' + json.dumps([code, sorted(m for m in sys.modules if '.' not in m)]),"
+           " file=sys.stderr)\n")
+
+
+def loaded_modules(*args: str, cwd: Path) -> tuple[int, set[str], str]:
+    """(exit code, top-level modules imported, stderr) of ``python -m nlp_isac ARGS`` in a
+    fresh interpreter."""
+    p = subprocess.run([sys.executable, "-c", _LOADED, *args], cwd=cwd, capture_output=True,
+                       text=True, timeout=300, env={"PYTHONPATH": str(REPO),
+                                                    "PATH": "/usr/bin:/bin"})
+    marker = [ln for ln in p.stderr.splitlines() if ln.startswith("LOADED ")]
+    assert marker, p.stderr
+    code, mods = json.loads(marker[-1][len("LOADED "):])
+    return int(code or 0), set(mods), p.stderr
+
+
+@pytest.mark.parametrize(("args", "code"), [
+    (("--help",), 0),
+    (("run", "--help"), 0),
+    (("figures", "--help"), 0),
+    (("reproduce", "--help"), 0),
+    (("options",), 0),
+    (("options", "joint_nlp"), 0),
+    (("options", "joint_nlpp"), 2),
+    (("run", "--method", "nope"), 2),
+    (("run", "--schemes", "propsed"), 2),
+    (("run", "--options", "{not json"), 2),
+    (("run", "--options", '{"ao": {"max_outerr": 3}}'), 2),
+    (("run", "--scenario", "bad.toml"), 2),
+    (("compare", "--methods", "ao,nope"), 2),
+])
+def test_usage_options_and_input_errors_load_no_solver(tmp_path: Path, args: tuple[str, ...],
+                                                        code: int) -> None:
+    """``--help``, ``COMMAND --help``, ``options`` and input errors (a bad TOML value, an
+    unknown scheme or method, bad ``--options``) answer without importing cvxpy, casadi,
+    dask, matplotlib or xarray (seconds of imports); ``--help`` without numpy either."""
+    (tmp_path / "bad.toml").write_text("antennas = \"four\"\n", encoding="utf-8")
+    got, mods, err = loaded_modules(*args, cwd=tmp_path)
+    assert got == code, err
+    assert not mods & set(HEAVY), (args, sorted(mods & set(HEAVY)))
+    if args == ("--help",):
+        assert "numpy" not in mods, "nlp-isac --help imported numpy"
+    assert not (tmp_path / "results.h5").exists()
+
+
+def test_a_run_does_load_the_solver(tmp_path: Path, tiny_toml: Path) -> None:
+    """The check above can fail: a real solve through the same runner imports cvxpy."""
+    code, mods, err = loaded_modules("run", "--scenario", str(tiny_toml), "--schemes",
+                                     "straight_flight", "--out", str(tmp_path / "r.h5"),
+                                     "--quiet", cwd=tmp_path)
+    assert code == 0, err
+    assert "cvxpy" in mods

@@ -1,27 +1,43 @@
 """Command line: ``nlp-isac run | compare | figures | sweep | reproduce | export | options``.
 
-Each subcommand lives in ``nlp_isac/cli/commands/<name>.py`` and defines ``HELP``,
-``add_arguments(parser)`` and ``run(args) -> int``. Exit codes: 0 when every requested
-result verified, 1 when one failed, 2 on bad input (a one-line message, no traceback).
+Each subcommand lives in ``nlp_isac/cli/commands/<name>.py`` and defines
+``add_arguments(parser)`` and ``run(args) -> int``; its one-line help is in `COMMANDS`. Exit
+codes: 0 when every requested result verified, 1 when one failed, 2 on bad input (a one-line
+message, no traceback).
 
+Light where the user waits: ``nlp-isac --help`` imports no subcommand module (their helps are
+`COMMANDS`), ``nlp-isac COMMAND ...`` imports only that command's module, and the modules
+import their solvers (cvxpy, casadi) only inside ``run``, after the input checks.
 ``nlp-isac --version`` prints the package's version and the versions and git commit every
-output records (`nlp_isac.io.provenance`); it is answered before the subcommands (and the
-solvers they import) are loaded.
+output records (`nlp_isac.io.provenance`).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+from collections.abc import Sequence
 from types import ModuleType
 
-from nlp_isac import __version__
+import nlp_isac
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
-from nlp_isac.io import provenance
 
-#: Subcommand names, in the order ``--help`` lists them (their modules: `subcommands`).
-COMMANDS = ("run", "compare", "figures", "sweep", "reproduce", "export", "options")
+#: The subcommands and their one-line helps, in the order ``--help`` lists them (their
+#: modules: `subcommand`).
+COMMANDS: dict[str, str] = {
+    "run": "solve the paper's scheme and baselines on one scenario, write an HDF5 file",
+    "compare": "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario "
+               "side by side",
+    "figures": "draw the paper's figures (PNG and PDF) from results and sweep files",
+    "sweep": "Monte Carlo sweep of the average secrecy rate over the antenna number M "
+             "(resumable)",
+    "reproduce": "reproduce the paper: its scenario, every figure and the Monte Carlo sweep",
+    "export": "export results and sweep files to CSV",
+    "options": "list the solver options of a method (default: every method) with defaults "
+               "and meaning",
+}
 #: Width of ``--help`` (fixed, so that the README's synopsis is exactly ``--help``'s).
 HELP_WIDTH = 92
 
@@ -33,7 +49,9 @@ def _formatter(prog: str) -> argparse.HelpFormatter:
 def version_text() -> str:
     """What ``--version`` prints: ``nlp-isac <version>``, then one line per library and the
     git commit (`nlp_isac.io.provenance.describe`)."""
-    return f"nlp-isac {__version__}\n{provenance.describe()}"
+    from nlp_isac.io import provenance  # deferred: ctypes, subprocess; only --version needs it
+
+    return f"nlp-isac {nlp_isac.__version__}\n{provenance.describe()}"
 
 
 class _VersionAction(argparse.Action):
@@ -63,17 +81,24 @@ def _asks_version(argv: list[str]) -> bool:
     return False
 
 
+def subcommand(name: str) -> ModuleType:
+    """The module of subcommand ``name`` (`nlp_isac.cli.commands`), imported now."""
+    return importlib.import_module(f"nlp_isac.cli.commands.{name}")
+
+
 def subcommands() -> dict[str, ModuleType]:
-    """The subcommand modules by name, in the order of `COMMANDS`."""
-    # deferred: the subcommands import the solvers (cvxpy, casadi); --version answers first
-    from nlp_isac.cli.commands import compare, export, figures, options, reproduce, run, sweep
-
-    modules = {"run": run, "compare": compare, "figures": figures, "sweep": sweep,
-               "reproduce": reproduce, "export": export, "options": options}
-    return {name: modules[name] for name in COMMANDS}
+    """Every subcommand module by name, in the order of `COMMANDS`."""
+    return {name: subcommand(name) for name in COMMANDS}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names (its first operand: the top level has options only)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser of ``nlp-isac``; with ``argv``, only the subcommand it names gets its
+    arguments (and its module imported): the others are only listed by ``--help``."""
     parser = argparse.ArgumentParser(
         prog="nlp-isac", description="Secure UAV-enabled ISAC design (AO, CasADi/IPOPT).",
         formatter_class=_formatter)
@@ -81,11 +106,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help="show the version, the versions of the libraries and the git "
                         "commit, and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name, module in subcommands().items():
-        p = sub.add_parser(name, help=module.HELP, description=module.HELP,
+    wanted = set(COMMANDS) if argv is None else {_command_in(argv)}
+    for name, help_text in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text,
                            formatter_class=_formatter)
-        module.add_arguments(p)
-        p.set_defaults(_run=module.run)
+        if name in wanted:
+            module = subcommand(name)
+            module.add_arguments(p)
+            p.set_defaults(_run=module.run)
     return parser
 
 
@@ -99,7 +127,7 @@ def synopsis() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args_in = sys.argv[1:] if argv is None else list(argv)
-    if _asks_version(args_in):  # fast: no subcommand module (cvxpy, casadi) is imported
+    if _asks_version(args_in):  # fast: no subcommand module is imported
         try:
             sys.stdout.write(version_text() + "\n")
             sys.stdout.flush()
@@ -108,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             return 130
         return 0
     try:  # a Ctrl-C while the modules load is one line too
-        parser = build_parser()
+        parser = build_parser(args_in)
         try:
             args = parser.parse_args(args_in)
         except SystemExit as exc:  # argparse: 2 on bad usage, 0 on --help

@@ -13,6 +13,7 @@ section            dataclass                   read by
 ``trajectory``     `TrajectoryScaOptions`      the trust-region SCA step (``ao``)
 ``trajectory``     `TrajectoryIpoptOptions`    the IPOPT trajectory step (``ao_ipopt``)
 ``joint``          `JointOptions`              the joint NLP (`nlp_isac.methods.joint`)
+``global``         `GlobalOptions`             method ``global`` (`nlp_isac.methods.globalopt`)
 ``ipopt``          `IpoptOptions`              raw IPOPT options: the one IPOPT namespace,
                                                reaching every IPOPT solve of the method
                                                (the joint NLP and the IPOPT trajectory step)
@@ -41,11 +42,14 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from nlp_isac.core.constants import BASIS_RTOL, NLP_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import VERIFY_RTOL
+
+if TYPE_CHECKING:
+    from nlp_isac.core.scenario import Scenario
 
 __all__ = [
     "JOINT_PARAMETERIZATIONS",
@@ -289,6 +293,39 @@ class IpoptOptions:
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.values)
+
+
+@dataclass(frozen=True)
+class GlobalOptions:
+    """Options of method ``global`` (section ``global``), listed by ``nlp-isac options``."""
+
+    gap_tol: float = option(1e-3, "relative gap (bound - value) / value at which the "
+                            "bound's refinement stops, in (0, 1)", low=0.0, low_open=True)
+    time_limit_s: float | None = option(None, "wall-clock budget of the bound's refinement "
+                                        "per scheme, s (default 15)", kind=float, low=0.0,
+                                        low_open=True)
+    grid_spacing_m: float | None = option(None, "spacing of the F* map, m (default "
+                                          "V_max/2)", kind=float, low=0.0, low_open=True)
+    raster_spacing_m: float | None = option(None, "spacing of the DP raster, m (default "
+                                            "V_max/12)", kind=float, low=0.0,
+                                            low_open=True)
+    band_spacing_m: float | None = option(None, "spacing of the refined map within "
+                                          "V_max/2 of the first DP path, m (default "
+                                          "V_max/4)", kind=float, low=0.0, low_open=True)
+    cell_m: float | None = option(None, "side of the bound's initial cells, m (default "
+                                  "V_max/3)", kind=float, low=0.0, low_open=True)
+    polish: bool = option(True, "polish the DP path with the joint NLP")
+    bound: bool = option(True, "compute the upper bound (false: none is reported)")
+
+    def __post_init__(self) -> None:
+        if not float(self.gap_tol) < 1.0:
+            raise ScenarioError("options.global.gap_tol", f"is {self.gap_tol!r}",
+                                "use a relative gap in (0, 1), e.g. 1e-3")
+
+    def spacings(self, sc: Scenario) -> tuple[float, float, float]:
+        V = sc.v_step_m
+        return (self.grid_spacing_m or V / 2.0, self.raster_spacing_m or V / 12.0,
+                self.band_spacing_m or V / 4.0)
 
 
 # --------------------------------------------------------------------------- validation

@@ -10,8 +10,8 @@ proxy secrecy map, and the straight line when feasible), each pulled within the 
 (`nlp_isac.model.energy.within_budget`) when the scenario sets one; or the point of a verified warm
 start.
 
-Registered as method ``ao`` (the trust-region SCA trajectory step, `AO_OPTIONS`) when imported;
-`nlp_isac.methods.nlp` registers ``ao_ipopt``, the same loop with the IPOPT trajectory step.
+Registered as method ``ao`` (the trust-region SCA trajectory step) by `nlp_isac.methods.toolkit`,
+beside ``ao_ipopt``, the same loop with the IPOPT trajectory step (`nlp_isac.methods.nlp`).
 """
 
 from __future__ import annotations
@@ -26,13 +26,12 @@ import numpy as np
 from nlp_isac.core.options import (
     AOOptions,
     BeamformingOptions,
-    TrajectoryScaOptions,
     as_section,
 )
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES, SchemeSpec
-from nlp_isac.methods.registry import Progress, register_method
+from nlp_isac.core.schemes import SchemeSpec
+from nlp_isac.methods.registry import Progress
 from nlp_isac.model import energy, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
@@ -280,10 +279,5 @@ def ao_method_features(trajectory: str) -> Callable[[SchemeSpec], frozenset[str]
     return lambda spec: ao_features(spec.beam, spec.fixed_trajectory, step)
 
 
-#: Option sections of the AO with the trust-region SCA trajectory step.
-AO_OPTIONS: dict[str, type] = {"ao": AOOptions, "beamforming": BeamformingOptions,
-                               "trajectory": TrajectoryScaOptions}
-
-register_method("ao", _ao, SCHEMES, "the paper's AO: SDR+SCA beamforming, trust-region SCA "
-                "trajectory (cvxpy)", options=AO_OPTIONS,
-                features=ao_method_features("trust_region_sca"), rank=0)
+#: The per-scheme features of method ``ao`` (registered by `nlp_isac.methods.toolkit`).
+ao_sca_features = ao_method_features("trust_region_sca")

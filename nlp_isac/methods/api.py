@@ -1,12 +1,11 @@
 """The entry point: `solve` one scheme, `solve_schemes` several, after `check_inputs`.
 
-Importing this module registers every method of the toolkit: ``ao`` (`nlp_isac.methods.ao`),
-the CasADi/IPOPT methods (`nlp_isac.methods.nlp`) and ``global``
-(`nlp_isac.methods.globalopt`), each by the import of its module (no plug-in strings), so
-`methods` here is the whole table. `check_inputs` refuses, before anything is solved, what no
-method can solve (unknown names, bad options, sizes, thresholds no design meets, features a
-method lacks); `solve` then runs the method through `nlp_isac.methods.registry.run_method`,
-which verifies every result.
+Importing this module registers every method of the toolkit (`nlp_isac.methods.toolkit`: a
+static table whose solver code is imported on a method's first run), so `methods` here is the
+whole table, and this module imports neither cvxpy nor casadi. `check_inputs` refuses,
+before anything is solved, what no method can solve (unknown names, bad options, sizes,
+thresholds no design meets, features a method lacks); `solve` then runs the method through
+`nlp_isac.methods.registry.run_method`, which verifies every result.
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, did_you_mean, scheme_spec, solve_order, warm_start_for
-from nlp_isac.methods import ao, globalopt, nlp  # noqa: F401  (each registers its methods)
+from nlp_isac.methods import toolkit  # noqa: F401  (registers the toolkit's methods)
 from nlp_isac.methods.registry import (
     Progress,
     check_features,

@@ -1,5 +1,5 @@
-"""The CasADi/IPOPT methods, registered with `nlp_isac.methods.registry` when this module is
-imported (their starts, options and statistics in detail: docs/design/joint_nlp.md).
+"""The CasADi/IPOPT methods, registered by `nlp_isac.methods.toolkit` (their starts, options
+and statistics in detail: docs/design/joint_nlp.md).
 
 ``ao_ipopt``
     The paper's AO (`nlp_isac.methods.ao.alternating_optimization`) with the SDR+SCA
@@ -37,10 +37,11 @@ from nlp_isac.backends.ipopt import Blocks
 from nlp_isac.core import options as opt
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES, SchemeSpec
+from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods import joint
-from nlp_isac.methods.ao import AO_OPTIONS, alternating_optimization, ao_method_features
-from nlp_isac.methods.registry import Progress, methods, register_method, run_method
+from nlp_isac.methods.ao import alternating_optimization, ao_method_features
+from nlp_isac.methods.registry import Progress, methods, run_method
+from nlp_isac.methods.toolkit import AO_OPTIONS, joint_applies
 from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps.protocol import BEAMFORMING_STEPS, TRAJECTORY_STEPS
@@ -54,12 +55,6 @@ __all__ = [
     "map_multipliers",
     "start_beamforming_options",
 ]
-
-
-def joint_applies(spec: SchemeSpec) -> bool:
-    """The schemes the joint NLP applies to: those whose beams are optimized (MRT, a
-    closed-form beam, stays with the AO methods)."""
-    return spec.beam == "optimized"
 
 
 #: The joint-NLP method names.
@@ -332,37 +327,27 @@ def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                       extra_stats={"initial_trajectory": "straight"}, cold=True)
 
 
-_JOINT = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions}
 #: What the CasADi methods honour (`nlp_isac.core.features.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
 NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
 
 
-def _sdr_start_features(spec: SchemeSpec) -> frozenset[str]:
+def sdr_start_features(spec: SchemeSpec) -> frozenset[str]:
     """``joint_nlp``: what the NLP and its start (the AO's beamforming step) both honour."""
     return NLP_FEATURES & BEAMFORMING_STEPS[spec.beam].features
 
 
-def _from_ao_features(spec: SchemeSpec) -> frozenset[str]:
+def from_ao_features(spec: SchemeSpec) -> frozenset[str]:
     """``joint_nlp_from_ao``: what the NLP and one of its warm-start AOs honour."""
     table = methods()
     return NLP_FEATURES & (table["ao"].features_for(spec) | table["ao_ipopt"].features_for(spec))
 
 
-register_method("ao_ipopt", _ao_ipopt, SCHEMES,
-                "AO with SDR+SCA beamforming and the exact IPOPT trajectory step (P4)",
-                options={"ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
-                         "trajectory": opt.TrajectoryIpoptOptions, "ipopt": opt.IpoptOptions},
-                features=ao_method_features("ipopt"), rank=10)
-register_method("joint_nlp", _joint_nlp, joint_applies,
-                "joint NLP of (P1) by IPOPT, warm-started from the SDR beamforming on the AO's "
-                "initial trajectory", options={"beamforming": opt.BeamformingOptions, **_JOINT},
-                features=_sdr_start_features, rank=20)
-register_method("joint_nlp_from_ao", _joint_nlp_from_ao, joint_applies,
-                "joint NLP of (P1) by IPOPT, warm-started from the ao result (ao_ipopt when "
-                "the scenario has error disks or an energy budget)",
-                options={**AO_OPTIONS, **_JOINT}, features=_from_ao_features, rank=30)
-register_method("joint_nlp_cold", _joint_nlp_cold, joint_applies,
-                "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)",
-                options=_JOINT, features=NLP_FEATURES, rank=40)
+def cold_features(spec: SchemeSpec) -> frozenset[str]:
+    """``joint_nlp_cold``: what the NLP honours."""
+    return NLP_FEATURES
+
+
+#: The per-scheme features of method ``ao_ipopt``.
+ao_ipopt_features = ao_method_features("ipopt")

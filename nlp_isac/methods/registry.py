@@ -1,10 +1,12 @@
 """The method registry: which methods exist, what they solve, and how one is run.
 
-A method registers itself (`register_method`) when its module is imported: ``ao`` in
-`nlp_isac.methods.ao`, the CasADi/IPOPT methods in `nlp_isac.methods.nlp`, ``global`` in
-`nlp_isac.methods.globalopt`; `nlp_isac.methods.api` imports them all. A plug-in registers
-by the same call, in a module imported by its user or named by an entry point of group
-``nlp_isac.methods`` (loaded on the first `methods` call). This module imports no method.
+The toolkit's methods (``ao``, the CasADi/IPOPT methods, ``global``) are registered by
+`nlp_isac.methods.toolkit`, a static table that imports none of their solver code: each
+function is a `Deferred` reference, imported on its first call (`nlp_isac.methods.api`
+imports the table, so listing the methods or checking options loads no solver). A plug-in
+registers by the same call, in a module imported by its user or named by an entry point of
+group ``nlp_isac.methods`` (loaded on the first `methods` call). This module imports no
+method.
 A method that runs another one calls `run_method` (never `nlp_isac.methods.api.solve`);
 every result it returns is verified by `finalize`. The schemes themselves are data in
 `nlp_isac.core.schemes`, the scenario features in `nlp_isac.core.features`.
@@ -13,6 +15,7 @@ every result it returns is verified by `finalize`. The schemes themselves are da
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import time
 import traceback
 import warnings
@@ -72,8 +75,23 @@ class MethodEntry:
 _METHODS: dict[str, MethodEntry] = {}
 
 
+@dataclass(frozen=True)
+class Deferred:
+    """A callable named ``"package.module:attribute"``, imported on its first call: how a
+    method's function (or features) is registered without importing its solver code."""
 
-def register_method(name: str, fn: Method,
+    target: str
+
+    def resolve(self) -> Callable[..., Any]:
+        """The named object (its module imported now, once)."""
+        module, _, attr = self.target.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.resolve()(*args, **kwargs)
+
+
+def register_method(name: str, fn: Method | Deferred,
                     schemes: Callable[[SchemeSpec], bool] | Iterable[str],
                     description: str = "",
                     options: Mapping[str, type] | None = None,
@@ -83,6 +101,8 @@ def register_method(name: str, fn: Method,
 
     Parameters
     ----------
+    fn : callable, or Deferred
+        The method; a `Deferred` reference is imported on the method's first run.
     schemes : callable SchemeSpec -> bool, or iterable of str
         The schemes the method applies to: a predicate on their `SchemeSpec` (e.g.
         ``lambda spec: spec.beam == "optimized"``; `MethodEntry.schemes` is then every scheme
@@ -157,10 +177,9 @@ def validate_options(method: str, options: Mapping[str, Any] | None) -> dict[str
 
 
 def methods() -> dict[str, MethodEntry]:
-    """The methods registered so far (a method registers itself when its module is imported;
-    `nlp_isac.methods.api` imports every method of the toolkit) and the plug-ins'
-    (`load_plugins`, on the first call), by rank, then name: the same order whatever order
-    their modules were imported in."""
+    """The methods registered so far (the toolkit's by `nlp_isac.methods.toolkit`, which
+    `nlp_isac.methods.api` imports) and the plug-ins' (`load_plugins`, on the first call),
+    by rank, then name: the same order whatever order their modules were imported in."""
     load_plugins()
     return dict(sorted(_METHODS.items(), key=lambda kv: (kv[1].rank, kv[0])))
 

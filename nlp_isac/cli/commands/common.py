@@ -34,16 +34,12 @@ import signal
 import sys
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any, TextIO
-
-import numpy as np
-from tqdm import tqdm
-from tqdm.contrib.logging import logging_redirect_tqdm
+from typing import TYPE_CHECKING, Any, TextIO
 
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
-from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import provenance
-from nlp_isac.model import energy
+
+if TYPE_CHECKING:
+    from nlp_isac.core.scenario import Scenario
 
 __all__ = [
     "SweepProgress",
@@ -183,6 +179,9 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
 
 def flight_energy_j(sc: Scenario, r: Any) -> float:
     """Propulsion energy of design ``r``'s trajectory, J (NaN when it is not finite)."""
+    import numpy as np  # deferred: numpy, which nlp-isac --help does not load
+
+    from nlp_isac.model import energy
     rho = np.asarray(r.trajectory_m, dtype=float)
     return float(energy.flight_energy_j(sc, rho)) if np.all(np.isfinite(rho)) else math.nan
 
@@ -223,6 +222,8 @@ def fractions(r: Any, ref: Any) -> tuple[float, float, bool] | None:
 def print_json(document: Mapping[str, Any]) -> None:
     """Write ``document`` as one JSON document on stdout (strict JSON: no NaN), with the
     ``"provenance"`` of this process (`nlp_isac.io.provenance.stamp`)."""
+    from nlp_isac.io import provenance  # deferred: importlib.metadata (see `flight_energy_j`)
+
     sys.stdout.write(json.dumps(provenance.stamp(document), indent=2, allow_nan=False) + "\n")
     sys.stdout.flush()
 
@@ -252,6 +253,8 @@ def add_verbosity(p: argparse.ArgumentParser) -> None:
 # --------------------------------------------------------------------------- parsing
 def load_scenario(path: Path | None) -> Scenario:
     """The scenario of ``--scenario`` (the paper's when None)."""
+    from nlp_isac.core.scenario import Scenario  # deferred: numpy (see `flight_energy_j`)
+
     return Scenario() if path is None else Scenario.from_toml(path)
 
 
@@ -513,6 +516,8 @@ class SweepProgress:
     def __call__(self, event: Any) -> None:
         if event.kind == "start":
             if self.bar:
+                from tqdm import tqdm  # deferred: tqdm, which nlp-isac --help does not load
+
                 self._tqdm = tqdm(total=event.total, initial=event.done, file=self.stream,
                                   bar_format=self.BAR_FORMAT, dynamic_ncols=False,
                                   leave=True)
@@ -537,6 +542,8 @@ class SweepProgress:
         """Use as ``with progress.active():``; log lines go above the bar meanwhile."""
         try:
             if self.bar:
+                from tqdm.contrib.logging import logging_redirect_tqdm  # deferred (tqdm)
+
                 with logging_redirect_tqdm(loggers=[log]):
                     yield self
             else:

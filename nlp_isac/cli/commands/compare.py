@@ -37,8 +37,6 @@ from nlp_isac.io import results_file
 from nlp_isac.methods import api
 from nlp_isac.study.executors import deferred_interrupts, local_process_pool
 
-HELP = "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario side by side"
-
 #: Default ``--methods``.
 DEFAULT_METHODS = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
 
@@ -102,7 +100,7 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
     for name in schemes:
         scheme_spec(name)
     out: dict[str, list[str]] = {}
-    for m in methods:
+    for m in methods:  # the names first: they need no method's code
         if m not in table:
             raise ScenarioError("--methods", f"unknown method {m!r}",
                                 "choose from " + ", ".join(table))
@@ -111,13 +109,14 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
             raise ScenarioError("--methods", f"method {m!r} applies to none of the schemes "
                                 f"{', '.join(schemes)}",
                                 "it applies to " + ", ".join(table[m].schemes))
-        api.check_inputs(sc, applicable, m, restrict(table[m].options, options))
         out[m] = applicable
     read = {s for m in methods for s in table[m].options}
     for section in options or {}:
         if section not in read:
             raise ScenarioError(f"options.{section}", "is read by none of the methods "
                                 + ", ".join(methods), "valid sections: " + ", ".join(sorted(read)))
+    for m in methods:
+        api.check_inputs(sc, out[m], m, restrict(table[m].options, options))
     return out
 
 

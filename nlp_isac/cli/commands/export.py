@@ -37,8 +37,6 @@ from nlp_isac.model.report import slot_report
 from nlp_isac.study.analysis import summarize
 from nlp_isac.study.data import SweepData
 
-HELP = "export results and sweep files to CSV"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac export``."""

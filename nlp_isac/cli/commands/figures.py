@@ -18,18 +18,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
-from matplotlib.backend_bases import FigureCanvasBase
 
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import results_file
-from nlp_isac.report import plots
 from nlp_isac.study import sweep_file
 from nlp_isac.study.data import SweepData
-
-HELP = "draw the paper's figures (PNG and PDF) from results and sweep files"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -125,6 +121,8 @@ def load_inputs(paths: list[Path]) -> Inputs:
 
 def parse_formats(text: str) -> tuple[str, ...]:
     """``"png,pdf"`` -> ("png", "pdf") (ScenarioError for an unknown format)."""
+    from matplotlib.backend_bases import FigureCanvasBase  # deferred: matplotlib (seconds)
+
     known = FigureCanvasBase.get_supported_filetypes()
     fmts = tuple(f.strip().lower().lstrip(".") for f in text.split(",") if f.strip())
     if not fmts:
@@ -148,6 +146,8 @@ def make_output_dir(path: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac figures``."""
+    from nlp_isac.report import plots  # deferred: matplotlib, which --help does not load
+
     formats = parse_formats(args.formats)
     lo, hi = DPI_RANGE
     if not lo <= args.dpi <= hi:

@@ -10,10 +10,8 @@ from __future__ import annotations
 import argparse
 
 from nlp_isac.core.options import describe
-from nlp_isac.methods import api
-from nlp_isac.methods.registry import validate_options
-
-HELP = "list the solver options of a method (default: every method) with defaults and meaning"
+from nlp_isac.methods import toolkit  # noqa: F401  (registers the toolkit's methods)
+from nlp_isac.methods.registry import methods, validate_options
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -24,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac options``."""
-    table = api.methods()
+    table = methods()  # the static table: no solver (nor scipy) is imported
     if args.method is not None:
         validate_options(args.method, None)  # unknown method: exit 2 with did-you-mean
     names = [args.method] if args.method is not None else list(table)

@@ -36,11 +36,8 @@ from nlp_isac.io import h5, provenance, results_file
 from nlp_isac.methods.api import solve_schemes
 from nlp_isac.model import secrecy
 from nlp_isac.model.report import slot_report
-from nlp_isac.report import plots
 from nlp_isac.study.analysis import Check, floor_checks, summarize, timing_table
 from nlp_isac.study.data import ERROR, PAPER_ANTENNAS, SweepData
-
-HELP = "reproduce the paper: its scenario, every figure and the Monte Carlo sweep"
 
 #: Sweep of --quick: antenna numbers and runs.
 QUICK_ANTENNAS = (4, 6)
@@ -89,6 +86,8 @@ def paper_results(path: Path, sc: Scenario, names: tuple[str, ...], method: str,
 def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: str,
                  slot: int) -> list[Check]:
     """The qualitative claims of the paper's figures on its scenario."""
+    from nlp_isac.report import plots  # deferred: matplotlib, which --help does not load
+
     checks = []
     res = {s: results[(s, method)] for s in SCHEMES if (s, method) in results}
     unverified = [s for s, r in res.items() if not r.verified]
@@ -194,6 +193,8 @@ def write_report(path: Path, checks: list[Check], data: SweepData,
 # --------------------------------------------------------------------------- entry point
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac reproduce``."""
+    from nlp_isac.report import plots  # deferred: matplotlib, which --help does not load
+
     out: Path = args.out
 
     log = common.log.info

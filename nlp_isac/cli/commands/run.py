@@ -14,8 +14,6 @@ from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import results_file
 from nlp_isac.methods import api
 
-HELP = "solve the paper's scheme and baselines on one scenario, write an HDF5 file"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_scenario(p)

@@ -34,7 +34,6 @@ from nlp_isac.study import executors, sweep
 from nlp_isac.study.analysis import summarize
 from nlp_isac.study.data import ERROR, SweepConfig, SweepData
 
-HELP = "Monte Carlo sweep of the average secrecy rate over the antenna number M (resumable)"
 #: The flag of each `SweepConfig` field, as the config's messages name it to a user here.
 FLAGS = {name: f"--{name}" for name in ("antennas", "runs", "seed", "targets",
                                         "eavesdroppers", "schemes", "method")}

@@ -32,7 +32,6 @@ where a step of the bound could not be completed; the proofs: ``docs/design/proo
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -43,11 +42,10 @@ from scipy.interpolate import RegularGridInterpolator
 
 from nlp_isac.core import options as opt
 from nlp_isac.core.constants import FEAS_MARGIN
-from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.options import GlobalOptions
 from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
-from nlp_isac.methods import ao, nlp  # noqa: F401  (the polish methods: registered by import)
 from nlp_isac.methods.globalopt import cells as cellmod
 from nlp_isac.methods.globalopt import dp
 from nlp_isac.methods.globalopt.position import (
@@ -59,6 +57,7 @@ from nlp_isac.methods.globalopt.position import (
     position_designs,
 )
 from nlp_isac.methods.registry import Progress, methods, run_method
+from nlp_isac.methods.toolkit import POLISH_OPTIONS  # (the toolkit registers the polish methods)
 from nlp_isac.model import nodes, secrecy, uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
@@ -66,10 +65,6 @@ from nlp_isac.steps import closed_forms
 __all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
            "solve_global", "value_map"]
 
-#: Option sections of the joint NLP that polishes the DP path (and of the AO it may run).
-POLISH_OPTIONS: dict[str, type] = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions,
-                                   "ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
-                                   "trajectory": opt.TrajectoryScaOptions}
 #: Option sections of the AO that refines the MRT raster path.
 AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
                                       for k in ("ao", "beamforming", "trajectory")}
@@ -107,39 +102,6 @@ EDGE_SLACK = 1.5 * EDGE_MARGIN
 EDGE_ROUNDS = 4
 #: DP reruns of `_checked_path` when the raster's feasibility mask is only necessary.
 PATH_CHECKS = 8
-
-
-@dataclasses.dataclass(frozen=True)
-class GlobalOptions:
-    """Options of method ``global`` (section ``global``), listed by ``nlp-isac options``."""
-
-    gap_tol: float = opt.option(1e-3, "relative gap (bound - value) / value at which the "
-                                "bound's refinement stops, in (0, 1)", low=0.0, low_open=True)
-    time_limit_s: float | None = opt.option(None, "wall-clock budget of the bound's refinement "
-                                            "per scheme, s (default 15)", kind=float, low=0.0,
-                                            low_open=True)
-    grid_spacing_m: float | None = opt.option(None, "spacing of the F* map, m (default "
-                                              "V_max/2)", kind=float, low=0.0, low_open=True)
-    raster_spacing_m: float | None = opt.option(None, "spacing of the DP raster, m (default "
-                                                "V_max/12)", kind=float, low=0.0,
-                                                low_open=True)
-    band_spacing_m: float | None = opt.option(None, "spacing of the refined map within "
-                                              "V_max/2 of the first DP path, m (default "
-                                              "V_max/4)", kind=float, low=0.0, low_open=True)
-    cell_m: float | None = opt.option(None, "side of the bound's initial cells, m (default "
-                                      "V_max/3)", kind=float, low=0.0, low_open=True)
-    polish: bool = opt.option(True, "polish the DP path with the joint NLP")
-    bound: bool = opt.option(True, "compute the upper bound (false: none is reported)")
-
-    def __post_init__(self) -> None:
-        if not float(self.gap_tol) < 1.0:
-            raise ScenarioError("options.global.gap_tol", f"is {self.gap_tol!r}",
-                                "use a relative gap in (0, 1), e.g. 1e-3")
-
-    def spacings(self, sc: Scenario) -> tuple[float, float, float]:
-        V = sc.v_step_m
-        return (self.grid_spacing_m or V / 2.0, self.raster_spacing_m or V / 12.0,
-                self.band_spacing_m or V / 4.0)
 
 
 # --------------------------------------------------------------------------- building blocks
