@@ -371,3 +371,33 @@ def test_below_the_floor_message_has_enough_digits_to_be_true() -> None:
     gain, floor = (float(x) for x in re.findall(r"gain ([0-9.e+-]+) W is below the floor "
                                                 r"gamma_t\*d_t\^2 = ([0-9.e+-]+) W", text)[0])
     assert gain < floor, text
+
+
+def test_the_proxy_beam_at_many_antennas_is_the_full_pencil_in_the_channels_span(
+        monkeypatch) -> None:
+    """From `SUBSPACE_MIN_M` antennas on, `secrecy_beam` solves its pencil in the span of
+    the user's and the rows' channels: the same secrecy rate and target gain as the M x M
+    form (which it no longer builds: at M = 1024 the proxy allocates nothing M x M)."""
+    import tracemalloc
+
+    rng = np.random.default_rng(3)
+    pts = np.column_stack([rng.uniform(150, 450, 12), rng.uniform(350, 650, 12)])
+    for err in (0.0, 5.0):
+        sc = Scenario(antennas=64, eavesdropper_error_m=err)
+        geo = nodes.nodes(sc, pts, 9)
+        fast = closed_forms.secrecy_beam(sc, geo, sensing_security=True)
+        with monkeypatch.context() as m:
+            m.setattr(closed_forms, "SUBSPACE_MIN_M", 10**9)   # the M x M form
+            full = closed_forms.secrecy_beam(sc, geo, sensing_security=True)
+        rate = [initial.row_secrecy_rate(geo, b, None) for b in (fast, full)]
+        np.testing.assert_allclose(rate[0], rate[1], rtol=1e-9, atol=1e-12)
+        assert np.all(rate[1] > 0)   # a real comparison: the rates are not clipped at 0
+        gain = [np.abs(np.einsum("kni,ni->kn", geo.phi_t.conj(), b)) ** 2 for b in (fast, full)]
+        np.testing.assert_allclose(gain[0], gain[1], rtol=1e-8)
+    sc = Scenario(antennas=1024)
+    geo = nodes.nodes(sc, pts, 9)
+    tracemalloc.start()
+    initial.proxy_value(sc, pts, sensing_security=True, beam="optimized")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 12 * 1024 * 1024 * 16 / 4, peak  # well below one M x M matrix per point

@@ -38,7 +38,7 @@ import numpy as np
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import energy, nodes, secrecy, uncertainty
+from nlp_isac.model import energy, kernels, nodes, secrecy, uncertainty
 from nlp_isac.planning.raster import NoPath, Raster, best_path, raster_counts, reachable_raster
 from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
 
@@ -105,11 +105,15 @@ DISK_DP_ROUNDS = 6
 
 
 # --------------------------------------------------------------------------- the proxy
-def row_secrecy_rate(geo: nodes.Nodes, b: np.ndarray, A: np.ndarray) -> np.ndarray:
+def row_secrecy_rate(geo: nodes.Nodes, b: np.ndarray, A: np.ndarray | None) -> np.ndarray:
     """``[R_u - max_r R_e,r]^+`` over the eavesdropper rows, bps/Hz, (N,): the secrecy rate
-    (exact for known eavesdroppers; on a disk, the worst over its rows only)."""
-    r_u = secrecy.rate(secrecy.sinr(geo.h_u, b, A))
-    r_e = np.max(np.stack([secrecy.rate(secrecy.sinr(h, b, A)) for h in geo.h_e]), axis=0)
+    (exact for known eavesdroppers; on a disk, the worst over its rows only). ``A`` None: no
+    sensing covariance (nothing M x M is allocated)."""
+    def sinr(h: np.ndarray) -> np.ndarray:
+        return kernels.beam_gain(h, b) if A is None else secrecy.sinr(h, b, A)
+
+    r_u = secrecy.rate(sinr(geo.h_u))
+    r_e = np.max(np.stack([secrecy.rate(sinr(h)) for h in geo.h_e]), axis=0)
     return np.maximum(r_u - r_e, 0.0)
 
 
@@ -149,8 +153,7 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, sensing_security: bool, bea
     meets = np.all(gain >= need, axis=0)
     feasible = np.all(max_target_gain_w(sc, geo, sensing_security=sensing_security) >= need,
                       axis=0) & ~edge
-    zero = np.zeros((len(points), sc.antennas, sc.antennas), complex)
-    return np.where(meets, row_secrecy_rate(geo, b, zero), 0.0), feasible
+    return np.where(meets, row_secrecy_rate(geo, b, None), 0.0), feasible
 
 
 # --------------------------------------------------------------------------- the DP path

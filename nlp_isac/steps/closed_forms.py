@@ -94,6 +94,11 @@ def sensing_directions(sc: Scenario, geo: nodes.Nodes) -> np.ndarray:
     return w / np.linalg.norm(w, axis=2, keepdims=True)
 
 
+#: Antennas from which `secrecy_beam` solves its pencil in the span of the channels (below, the
+#: M x M form is as cheap and is kept as it was).
+SUBSPACE_MIN_M = 32
+
+
 def _row_weights(rows: nodes.EavesdropperRows) -> np.ndarray:
     """1 / (rows of the same eavesdropper): each eavesdropper weighs 1 in a sum over rows."""
     return 1.0 / np.bincount(rows.owner)[rows.owner]
@@ -105,21 +110,34 @@ def secrecy_beam(sc: Scenario, geo: nodes.Nodes, *, sensing_security: bool) -> n
     The principal generalized eigenvector of ``(I/P + h_u h_u^H, I/P + sum_r w_r h_r h_r^H)``
     at full power (rows r of the eavesdroppers, each eavesdropper's rows weighing 1 in
     total); for one known eavesdropper it maximizes ``(1 + |h_u^H b|^2) / (1 + |h_e^H b|^2)``.
-    It is scaled down, when needed, to meet the caps (13d) at the rows.
+    It is scaled down, when needed, to meet the caps (13d) at the rows. From
+    `SUBSPACE_MIN_M` antennas on, the pencil is solved in the span of the user's and the rows'
+    channels (on its complement both forms are I/P: the generalized eigenvalue there is 1, and
+    a beam there has no secrecy rate), so the cost does not grow as M^3.
     """
     M, P = sc.antennas, sc.p_max_w
-    eye = np.eye(M)[None]
-    Qu = eye / P + np.einsum("ni,nj->nij", geo.h_u, geo.h_u.conj())
+    h_u, h_e = geo.h_u, geo.h_e                      # (N, M), (R, N, M)
     w = _row_weights(geo.rows)
+    basis = None
+    if M >= SUBSPACE_MIN_M and 1 + len(w) < M:
+        # the pencil is I/P on the complement of span{h_u, h_r}: solve it in that span
+        basis, _ = np.linalg.qr(np.concatenate([h_u[:, :, None],
+                                                np.moveaxis(h_e, 0, 2)], axis=2))  # (N, M, r)
+        h_u = np.einsum("nmi,nm->ni", basis.conj(), h_u)
+        h_e = np.einsum("nmi,rnm->rni", basis.conj(), h_e)
+    eye = np.eye(h_u.shape[1])[None]
+    Qu = eye / P + np.einsum("ni,nj->nij", h_u, h_u.conj())
     if len(w) == 1:
-        Qe = eye / P + np.einsum("ni,nj->nij", geo.h_e[0], geo.h_e[0].conj())
+        Qe = eye / P + np.einsum("ni,nj->nij", h_e[0], h_e[0].conj())
     else:
-        Qe = eye / P + np.einsum("r,rni,rnj->nij", w, geo.h_e, geo.h_e.conj())
+        Qe = eye / P + np.einsum("r,rni,rnj->nij", w, h_e, h_e.conj())
     L = np.linalg.cholesky(Qe)
     Li = np.linalg.inv(L)
     C = Li @ Qu @ np.conj(np.swapaxes(Li, 1, 2))
     _, V = np.linalg.eigh(C)
     v = np.einsum("nji,nj->ni", Li.conj(), V[:, :, -1])  # L^{-H} y
+    if basis is not None:
+        v = np.einsum("nmi,ni->nm", basis, v)
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     b = np.sqrt(P) * v
     if sensing_security:
