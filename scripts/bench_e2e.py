@@ -6,10 +6,10 @@ time, its CPU time (user + system of the child), its exit code and, for a refuse
 (exit 2), the one-line message. Cases (paper scenario unless said):
 
 * ``help``: ``nlp-isac --help`` (median of ``--repeats`` runs);
-* ``method``: ``run --method METHOD`` with the schemes each method applies to, for ``ao``,
-  ``ao_ipopt``, ``joint_nlp``, ``joint_nlp_from_ao`` and ``global``;
 * ``M``: ``run --method joint_nlp --schemes proposed`` at M = 4, 16, 64, 256, 1024 (N = 24);
 * ``N``: the same at N = 24, 96, 192, 384 (M = 4) with T = N / 2 s (slot length 0.5 s);
+* ``method``: ``run --method METHOD`` with the schemes each method applies to, for ``ao``,
+  ``ao_ipopt``, ``joint_nlp``, ``joint_nlp_from_ao`` and ``global``;
 * ``random``: ``run`` (``ao``, all four schemes) on 30 random placements (the sweep's
   generator, `nlp_isac.core.scenario.random_scenario`, seed 1): median, p95 and max.
 
@@ -65,14 +65,14 @@ def cases(quick: bool) -> list[dict[str, Any]]:
 
     table = methods()
     out = [_case("help", "help", ["--help"], None)]
-    for m in METHODS[:1] if quick else METHODS:
-        out.append(_case(f"method:{m}", "method",
-                         ["run", "--method", m, "--schemes", ",".join(table[m].schemes)], None))
     joint = ["run", "--method", "joint_nlp", "--schemes", "proposed"]
     for M in ANTENNAS[:2] if quick else ANTENNAS:
         out.append(_case(f"M:{M}", "M", joint, {"antennas": M}))
     for N in SLOTS[:2] if quick else SLOTS:
         out.append(_case(f"N:{N}", "N", joint, {"slots": N, "duration_s": N / 2.0}))
+    for m in METHODS[:1] if quick else METHODS:
+        out.append(_case(f"method:{m}", "method",
+                         ["run", "--method", m, "--schemes", ",".join(table[m].schemes)], None))
     for k in range(5 if quick else PLACEMENTS):
         sc = random_scenario(1, k)
         out.append(_case(f"random:{k}", "random", ["run", "--method", "ao"],
