@@ -67,6 +67,7 @@ nav:
       - The paper scenario: studies/paper-scenario.md
       - The paper's Monte Carlo study: studies/monte-carlo.md
       - The joint NLP at any array size: studies/array-size.md
+      - The whole command, as a user waits for it: studies/whole-command.md
       - How far from the best design: studies/global.md
       - Several nodes, disks, budgets: studies/nodes.md
       - The paper's figures: studies/figures.md

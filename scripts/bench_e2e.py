@@ -120,7 +120,8 @@ def run_case(case: dict[str, Any], cap_s: float) -> dict[str, Any]:
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     row = {**_public(case), "wall_s": wall, "cpu_s": cpu, "exit": p.returncode}
-    row["status"] = {0: "verified", 1: "failed", 2: "refused"}.get(p.returncode, "error")
+    row["status"] = {0: "verified" if argv[0] == "run" else "ok", 1: "failed",
+                     2: "refused"}.get(p.returncode, "error")
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     row["message"] = lines[-1] if p.returncode != 0 and lines else ""
     if p.returncode in (0, 1) and argv[0] == "run":
@@ -202,17 +203,18 @@ def _command(r: dict[str, Any]) -> str:
 
 
 def markdown(report: dict[str, Any]) -> str:
-    """The docs' block ``e2e-table``: every case but the placements, their summary, the
-    floors."""
-    lines = ["| command | wall | CPU | outcome |", "| --- | ---: | ---: | --- |"]
+    """The docs' block ``e2e-table``: every case but the placements (with the machine's
+    1-minute load average when it ended), their summary, the floors."""
+    lines = ["| command | wall | CPU | load | outcome |", "| --- | ---: | ---: | ---: | --- |"]
     for r in report["cases"]:
         if r["group"] == "random":
             continue
         outcome = r["status"]
         if r["status"] in ("refused", "failed", "timed_out", "error") and r["message"]:
             outcome += ": " + r["message"].replace("|", "\\|")
+        load = r.get("load_average_1m")
         lines.append(f"| {_command(r)} | {_cell(r['wall_s'])} | {_cell(r['cpu_s'])} "
-                     f"| {outcome} |")
+                     f"| {'–' if load is None else format(load, '.1f')} | {outcome} |")
     rnd = report.get("random", {})
     if rnd:
         lines += ["", f"`nlp-isac run --method ao` on {rnd['runs']} random placements "

@@ -539,6 +539,13 @@ def size_limits() -> str:
             f"{initial.TIME_LIMIT_S / 3600:g} h.")
 
 
+def e2e_table() -> str:
+    """Whole-command times (``scripts/bench_e2e.py``, ``data/bench_e2e.json``)."""
+    import bench_e2e
+
+    return bench_e2e.markdown(_json("bench_e2e.json")).rstrip("\n")
+
+
 def layers() -> str:
     """The packages and their imports as a mermaid diagram, read from the code
     (``scripts/layers_diagram.py``, the layer order of ``pyproject.toml``)."""
@@ -561,6 +568,7 @@ BLOCKS: dict[str, Block] = {
                               ("data/warm_start_study.h5",), warm_start_study),
     "scale-table": Block("scripts/bench_scale.py --cap 60", ("data/bench_scale.json",),
                          scale_table),
+    "e2e-table": Block("scripts/bench_e2e.py", ("data/bench_e2e.json",), e2e_table),
     "scale-summary": Block("scripts/bench_scale.py --cap 60", ("data/bench_scale.json",),
                            scale_summary),
     "scale-quality": Block("scripts/bench_scale.py --quality",

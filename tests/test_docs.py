@@ -152,3 +152,25 @@ def test_data_links_of_the_pages_exist_and_are_served() -> None:
             assert any(fnmatch.fnmatch(path, "*" + pat[1:]) for pat in patterns), (
                 f"{rel(page)}: {target} is not served (scripts/mkdocs_hooks.py SERVED)")
     assert seen > 10
+
+
+def test_the_whole_command_table_is_the_bench_json() -> None:
+    """The block ``e2e-table`` shows every case of ``data/bench_e2e.json`` but the random
+    placements, with its wall time and outcome, and the placements' summary is the
+    median, p95 and max of their times (hand-computed on a small report)."""
+    import json
+
+    import bench_e2e
+
+    report = json.loads((ROOT / "data" / "bench_e2e.json").read_text(encoding="utf-8"))
+    text = bench_e2e.markdown(report)
+    for r in report["cases"]:
+        if r["group"] != "random":
+            assert bench_e2e._command(r) in text, r["id"]
+            assert f"| {bench_e2e._cell(r['wall_s'])} |" in text, r["id"]
+    rows = [{"group": "random", "wall_s": w, "status": "verified"} for w in (4.0, 1.0, 3.0, 2.0,
+                                                                              10.0)]
+    s = bench_e2e.summary(rows)
+    assert s["median_s"] == 3.0 and s["max_s"] == 10.0 and s["runs"] == 5
+    assert s["p95_s"] == pytest.approx(4.0 + 0.8 * 6.0)   # between the 4th and 5th of 5
+    assert s["max_over_median"] == pytest.approx(10.0 / 3.0)
