@@ -256,6 +256,12 @@ MUTATIONS: tuple[Mutation, ...] = (
              ("tests/test_nodes.py::test_a_disk_whose_band_no_flight_avoids_is_refused",)),
     Mutation("relaxed-bound", "max_rounds=25, margin=-VERIFY_RTOL,", "max_rounds=25, margin=1e-3,",
              ("tests/test_globalopt.py::test_bounds_hold_for_designs_the_verifier_accepts",)),
+    Mutation("size-guard-mrt-path", 'if "mrt" in set(beams) or M < SUBSPACE_MIN_M:',
+             "if M < SUBSPACE_MIN_M:",
+             ("tests/test_scenario.py::test_the_size_guard_estimates_the_path_of_the_schemes_asked",)),
+    Mutation("proxy-subspace", "if M >= SUBSPACE_MIN_M and 1 + len(w) < M:", "if False:",
+             ("tests/test_initial.py::"
+              "test_the_proxy_beam_at_many_antennas_is_the_full_pencil_in_the_channels_span",)),
     Mutation("methods-rank-order",
              "return dict(sorted(_METHODS.items(), key=lambda kv: (kv[1].rank, kv[0])))",
              "return dict(_METHODS)",

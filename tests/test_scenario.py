@@ -418,9 +418,28 @@ def test_sizes_are_bounded_by_a_memory_and_time_estimate(changes: dict, field: s
     with raises_on(field, "GB of memory", " h, over the limits") as info:
         api.check_inputs(sc, ["proposed"])      # first, the DP would need it all)
     assert no_solver == []
-    memory, seconds, _ = initial.size_estimate(sc)
+    memory, seconds, _ = initial.size_estimate(sc, ("optimized",))   # proposed's path
     assert f"{memory / 1e9:.3g} GB" in str(info.value)
     assert memory > initial.MEMORY_LIMIT_B or seconds > initial.TIME_LIMIT_S
+
+
+def test_the_size_guard_estimates_the_path_of_the_schemes_asked() -> None:
+    """The optimized beams' proxy no longer grows as M^2 per grid point from
+    `SUBSPACE_MIN_M` antennas on: 1024 antennas pass for proposed (the estimate: the
+    designs' N x M x M arrays, 128 B N M^2 of it), while the MRT scheme's proxy (an M x M
+    covariance per grid point) still refuses them, and so does the default (every scheme)."""
+    from nlp_isac.steps.closed_forms import SUBSPACE_MIN_M
+
+    sc = Scenario(antennas=1024)
+    memory, seconds, field = initial.size_estimate(sc, ("optimized",))
+    assert memory <= initial.MEMORY_LIMIT_B and seconds <= initial.TIME_LIMIT_S
+    assert memory >= 128.0 * sc.slots * sc.antennas**2   # the designs' arrays are counted
+    initial.check_size(sc, ("optimized",))
+    for beams in (("mrt",), ("optimized", "mrt"), initial.ALL_BEAMS):
+        with raises_on("antennas", "GB of memory"):
+            initial.check_size(sc, beams)
+    below = Scenario(antennas=SUBSPACE_MIN_M - 1)   # below: the M x M proxy, as measured
+    assert initial.size_estimate(below, ("optimized",)) == initial.size_estimate(below)
 
 
 def test_size_estimate_matches_measured_runs() -> None:

@@ -62,7 +62,9 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
         ``gamma_t``/``gamma_e``) and the fix.
     """
     sc = sc.without_duplicates()  # what the methods solve (see `solve`)
-    initial.check_size(sc)
+    schemes = list(schemes)
+    initial.check_size(sc, {SCHEMES[n].beam for n in schemes if n in SCHEMES}
+                       or initial.ALL_BEAMS)  # what these schemes' path allocates
     table = methods()
     validate_options(method, options)
     if method not in table:

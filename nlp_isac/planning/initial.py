@@ -31,7 +31,7 @@ reachable positions all fail the closed-form test
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -40,7 +40,12 @@ from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, kernels, nodes, secrecy, uncertainty
 from nlp_isac.planning.raster import NoPath, Raster, best_path, raster_counts, reachable_raster
-from nlp_isac.steps.closed_forms import max_target_gain_w, mrt_design, secrecy_beam
+from nlp_isac.steps.closed_forms import (
+    SUBSPACE_MIN_M,
+    max_target_gain_w,
+    mrt_design,
+    secrecy_beam,
+)
 
 #: Grid points per V_max in the DP initializer.
 GRID_PER_STEP = 3
@@ -55,7 +60,12 @@ TIME_LIMIT_S = 24 * 3600.0
 
 
 # --------------------------------------------------------------------------- size estimate
-def size_estimate(sc: Scenario) -> tuple[float, float, str]:
+#: The beams of every scheme (`nlp_isac.core.schemes.SchemeSpec.beam`): `size_estimate`'s
+#: default, the most a solve of any scheme may need.
+ALL_BEAMS = ("optimized", "mrt")
+
+
+def size_estimate(sc: Scenario, beams: Iterable[str] = ALL_BEAMS) -> tuple[float, float, str]:
     """Rough peak memory and time of one AO solve of one scheme, and the dominant field.
 
     A fit to ``nlp-isac run --schemes proposed`` on the 2-core development machine
@@ -67,6 +77,14 @@ def size_estimate(sc: Scenario) -> tuple[float, float, str]:
     * time ``6.5 ns K M^3`` (the proxy's eigenproblems) ``+ 15 x 0.45 s (N / 24)^1.6``
       (typical outer iterations times the time of one).
 
+    The proxy of the optimized beams is solved in the channels' span from
+    `nlp_isac.steps.closed_forms.SUBSPACE_MIN_M` antennas on: when ``beams`` (those of the
+    schemes asked for) hold no ``"mrt"`` (whose proxy, the MRT design, keeps an M x M
+    sensing covariance per grid point), its terms are ``64 B K M V`` and ``2 ns K M V^2``
+    instead (V the channel and steering vectors per position), and the designs' own
+    N x M x M arrays (``128 B N M^2``, ``5 ns N M^3`` for their eigendecompositions) are
+    what grows with M.
+
     Returns
     -------
     memory_b, time_s : float
@@ -76,16 +94,24 @@ def size_estimate(sc: Scenario) -> tuple[float, float, str]:
     N, M = float(sc.slots), float(sc.antennas)
     K = float(np.prod(raster_counts(sc, _spacing(sc))))
     cvx = 1.3e5 * N**2
-    proxy = 110.0 * K * M**2
+    steady = 15 * 0.45 * (N / 24.0) ** 1.6
+    if "mrt" in set(beams) or M < SUBSPACE_MIN_M:
+        proxy, proxy_s = 110.0 * K * M**2, 6.5e-9 * K * M**3
+    else:
+        V = 1.0 + sc.n_targets + sum(CLOSED_FORM_DISK_SAMPLES if r > 0 else 1
+                                     for r in sc.error_m)
+        proxy = 64.0 * K * M * V + 128.0 * N * M**2
+        proxy_s = 2e-9 * K * M * V**2 + 5e-9 * N * M**3
     memory = 2.5e8 + cvx + proxy + 2.0 * N * K
-    seconds = 6.5e-9 * K * M**3 + 15 * 0.45 * (N / 24.0) ** 1.6
+    seconds = proxy_s + steady
     return memory, seconds, "slots" if cvx + 2.0 * N * K >= proxy else "antennas"
 
 
-def check_size(sc: Scenario) -> None:
-    """Refuse a scenario whose estimated memory or time (`size_estimate`) is over the limits
-    `MEMORY_LIMIT_B`, `TIME_LIMIT_S`, with the estimate in the message."""
-    memory, seconds, field = size_estimate(sc)
+def check_size(sc: Scenario, beams: Iterable[str] = ALL_BEAMS) -> None:
+    """Refuse a scenario whose estimated memory or time (`size_estimate`, for the schemes'
+    ``beams``) is over the limits `MEMORY_LIMIT_B`, `TIME_LIMIT_S`, with the estimate in the
+    message."""
+    memory, seconds, field = size_estimate(sc, beams)
     if memory <= MEMORY_LIMIT_B and seconds <= TIME_LIMIT_S:
         return
     raise ScenarioError(
