@@ -12,6 +12,7 @@ section            dataclass                   read by
 ``trajectory``     `TrajectoryScaOptions`      the trust-region SCA step (``ao``)
 ``trajectory``     `TrajectoryIpoptOptions`    the IPOPT trajectory step (``ao_ipopt``)
 ``joint``          `JointOptions`              the joint NLP (`nlp_isac.methods.joint`)
+``global``         `GlobalOptions`             method ``global`` (`nlp_isac.methods.globalopt`)
 ``ipopt``          `IpoptOptions`              raw IPOPT options, reaching every IPOPT solve
                                                of the method
 =================  ==========================  =============================================
@@ -37,19 +38,25 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from nlp_isac.core.constants import BASIS_RTOL, NLP_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.result import VERIFY_RTOL
 
+if TYPE_CHECKING:
+    from nlp_isac.core.scenario import Scenario
+
 __all__ = [
+    "DEFAULT_BOUND_CELLS",
+    "DEFAULT_PIXEL_ELEMENTS",
     "JOINT_PARAMETERIZATIONS",
     "PARAMETERIZATIONS",
     "AOOptions",
     "as_dict",
     "as_section",
     "BeamformingOptions",
+    "GlobalOptions",
     "IpoptOptions",
     "JointOptions",
     "TrajectoryIpoptOptions",
@@ -288,6 +295,57 @@ class IpoptOptions:
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.values)
+
+
+#: Default work of the global bound's refinement per scheme (``GlobalOptions.bound_cells``):
+#: cell bounds computed after the initial cells (a count, so that one input gives one bound on
+#: every machine and under any load).
+DEFAULT_BOUND_CELLS = 3500
+#: Default work of the global bound's last step, the pixel DP
+#: (``GlobalOptions.pixel_elements``): elements of its running-maximum passes
+#: (`nlp_isac.methods.globalopt.pixels.pixel_costs`).
+DEFAULT_PIXEL_ELEMENTS = 4.0e8
+
+
+@dataclass(frozen=True)
+class GlobalOptions:
+    """Options of method ``global`` (section ``global``), listed by ``nlp-isac options``."""
+
+    gap_tol: float = option(1e-3, "relative gap (bound - value) / value at which the "
+                            "bound's refinement stops, in (0, 1)", low=0.0, low_open=True)
+    bound_cells: int | None = option(None, "cell bounds the bound's refinement computes "
+                                     "per scheme at most (default "
+                                     f"{DEFAULT_BOUND_CELLS})", kind=int, low=0.0)
+    pixel_elements: float | None = option(None, "elements the bound's last step, the pixel "
+                                          "DP, processes at most (default "
+                                          f"{DEFAULT_PIXEL_ELEMENTS:.0e})", kind=float,
+                                          low=0.0)
+    time_limit_s: float | None = option(None, "optional wall-clock cap of the bound's "
+                                        "refinement per scheme, s (default: none; a cap "
+                                        "makes the bound depend on the machine's load)",
+                                        kind=float, low=0.0, low_open=True)
+    grid_spacing_m: float | None = option(None, "spacing of the F* map, m (default "
+                                          "V_max/2)", kind=float, low=0.0, low_open=True)
+    raster_spacing_m: float | None = option(None, "spacing of the DP raster, m (default "
+                                            "V_max/12)", kind=float, low=0.0,
+                                            low_open=True)
+    band_spacing_m: float | None = option(None, "spacing of the refined map within "
+                                          "V_max/2 of the first DP path, m (default "
+                                          "V_max/4)", kind=float, low=0.0, low_open=True)
+    cell_m: float | None = option(None, "side of the bound's initial cells, m (default "
+                                  "V_max/3)", kind=float, low=0.0, low_open=True)
+    polish: bool = option(True, "polish the DP path with the joint NLP")
+    bound: bool = option(True, "compute the upper bound (false: none is reported)")
+
+    def __post_init__(self) -> None:
+        if not float(self.gap_tol) < 1.0:
+            raise ScenarioError("options.global.gap_tol", f"is {self.gap_tol!r}",
+                                "use a relative gap in (0, 1), e.g. 1e-3")
+
+    def spacings(self, sc: Scenario) -> tuple[float, float, float]:
+        V = sc.v_step_m
+        return (self.grid_spacing_m or V / 2.0, self.raster_spacing_m or V / 12.0,
+                self.band_spacing_m or V / 4.0)
 
 
 # --------------------------------------------------------------------------- validation

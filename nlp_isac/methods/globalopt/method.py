@@ -31,7 +31,6 @@ budget, why it stopped) and ``bound_relaxation``; the proofs: ``docs/design/proo
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -42,11 +41,10 @@ from scipy.interpolate import RegularGridInterpolator
 
 from nlp_isac.core import options as opt
 from nlp_isac.core.constants import FEAS_MARGIN
-from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.options import DEFAULT_BOUND_CELLS, DEFAULT_PIXEL_ELEMENTS, GlobalOptions
 from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
-from nlp_isac.methods import ao, nlp  # noqa: F401  (the polish methods: registered by import)
 from nlp_isac.methods.globalopt import cells, dp
 from nlp_isac.methods.globalopt.position import (
     PositionData,
@@ -57,6 +55,7 @@ from nlp_isac.methods.globalopt.position import (
     position_designs,
 )
 from nlp_isac.methods.registry import Progress, methods, run_method
+from nlp_isac.methods.toolkit import POLISH_OPTIONS  # (the toolkit registers the polish methods)
 from nlp_isac.model import nodes, secrecy, uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
@@ -64,22 +63,12 @@ from nlp_isac.steps import closed_forms
 __all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
            "solve_global", "value_map"]
 
-#: Option sections of the joint NLP that polishes the DP path (and of the AO it may run).
-POLISH_OPTIONS: dict[str, type] = {"joint": opt.JointOptions, "ipopt": opt.IpoptOptions,
-                                   "ao": opt.AOOptions, "beamforming": opt.BeamformingOptions,
-                                   "trajectory": opt.TrajectoryScaOptions}
 #: Option sections of the AO that refines the MRT raster path.
 AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
                                       for k in ("ao", "beamforming", "trajectory")}
 #: The last bound of (P1) with sensing security per scenario (the MRT scheme reuses it).
 _BOUNDS: dict[Scenario, dict] = {}
 
-#: Default work of the bound's refinement per scheme: cell bounds computed after the initial
-#: cells (a count, so that one input gives one bound on every machine and under any load).
-DEFAULT_BOUND_CELLS = 3500
-#: Default work of the bound's last step, the pixel DP: elements of its running-maximum
-#: passes (`pixels.pixel_costs`).
-DEFAULT_PIXEL_ELEMENTS = 4.0e8
 #: Tolerance of the t-search in a cell bound: the relaxation itself is looser than this.
 CELL_TOL = 1e-3
 #: The bound's initial cells have side V_max / this. With the 15 s default limit (paper
@@ -109,47 +98,6 @@ EDGE_SLACK = 1.5 * EDGE_MARGIN
 EDGE_ROUNDS = 4
 #: DP reruns of `_checked_path` when the raster's feasibility mask is only necessary.
 PATH_CHECKS = 8
-
-
-@dataclasses.dataclass(frozen=True)
-class GlobalOptions:
-    """Options of method ``global`` (section ``global``), listed by ``nlp-isac options``."""
-
-    gap_tol: float = opt.option(1e-3, "relative gap (bound - value) / value at which the "
-                                "bound's refinement stops, in (0, 1)", low=0.0, low_open=True)
-    bound_cells: int | None = opt.option(None, "cell bounds the bound's refinement computes "
-                                         "per scheme at most (default "
-                                         f"{DEFAULT_BOUND_CELLS})", kind=int, low=0.0)
-    pixel_elements: float | None = opt.option(None, "elements the bound's last step, the pixel "
-                                              "DP, processes at most (default "
-                                              f"{DEFAULT_PIXEL_ELEMENTS:.0e})", kind=float,
-                                              low=0.0)
-    time_limit_s: float | None = opt.option(None, "optional wall-clock cap of the bound's "
-                                            "refinement per scheme, s (default: none; a cap "
-                                            "makes the bound depend on the machine's load)",
-                                            kind=float, low=0.0, low_open=True)
-    grid_spacing_m: float | None = opt.option(None, "spacing of the F* map, m (default "
-                                              "V_max/2)", kind=float, low=0.0, low_open=True)
-    raster_spacing_m: float | None = opt.option(None, "spacing of the DP raster, m (default "
-                                                "V_max/12)", kind=float, low=0.0,
-                                                low_open=True)
-    band_spacing_m: float | None = opt.option(None, "spacing of the refined map within "
-                                              "V_max/2 of the first DP path, m (default "
-                                              "V_max/4)", kind=float, low=0.0, low_open=True)
-    cell_m: float | None = opt.option(None, "side of the bound's initial cells, m (default "
-                                      "V_max/3)", kind=float, low=0.0, low_open=True)
-    polish: bool = opt.option(True, "polish the DP path with the joint NLP")
-    bound: bool = opt.option(True, "compute the upper bound (false: none is reported)")
-
-    def __post_init__(self) -> None:
-        if not float(self.gap_tol) < 1.0:
-            raise ScenarioError("options.global.gap_tol", f"is {self.gap_tol!r}",
-                                "use a relative gap in (0, 1), e.g. 1e-3")
-
-    def spacings(self, sc: Scenario) -> tuple[float, float, float]:
-        V = sc.v_step_m
-        return (self.grid_spacing_m or V / 2.0, self.raster_spacing_m or V / 12.0,
-                self.band_spacing_m or V / 4.0)
 
 
 # --------------------------------------------------------------------------- building blocks
