@@ -25,9 +25,9 @@ from nlp_isac.core.features import FEATURES
 
 Point = tuple[float, float]
 
-_POINT_FIELDS = ("start_m", "end_m", "user_m")
-#: Node fields that take one point or a list of points (T targets, J eavesdroppers).
-_NODE_FIELDS = ("target_m", "eavesdropper_m")
+_POINT_FIELDS = ("start_m", "end_m")
+#: Node fields that take one point or a list of points (K users, T targets, J eavesdroppers).
+_NODE_FIELDS = ("user_m", "target_m", "eavesdropper_m")
 #: Per-node fields: a scalar or one value per node of the named node field.
 _PER_NODE_FIELDS = {"gamma_t": "target_m", "gamma_e": "eavesdropper_m",
                     "eavesdropper_error_m": "eavesdropper_m"}
@@ -45,8 +45,15 @@ _FLOAT_FIELDS = _POSITIVE_FIELDS + ("beta0_db", "noise_dbm")
 #: bound that could turn it negative (a NaN rate) and the rates would rest on digits below
 #: the solvers' accuracy (docs/trust.md).
 PEAK_SNR_MAX = 1e7
-#: Most targets / eavesdroppers of one scenario.
+#: Most users / targets / eavesdroppers of one scenario.
 MAX_NODES_PER_ROLE = 64
+#: Least horizontal distance, metres, between two users and between a user and an
+#: eavesdropper's estimated position, in a scenario with several users (`Scenario`
+#: refuses closer ones: their channels, hence their streams, cannot be told apart).
+MIN_USER_SEPARATION_M = 1.0
+#: The values of `Scenario.objective`: the sum of the users' average secrecy rates, or the
+#: least of them (max-min fairness).
+OBJECTIVES = ("sum", "min")
 
 #: Inclusive range of every numeric field (units as in the names; for the points: each
 #: coordinate). Wide enough for any physical scenario, narrow enough that every derived
@@ -93,8 +100,11 @@ class Scenario:
     ----------
     start_m, end_m : (float, float)
         Horizontal start and end points rho_I, rho_F of the UAV, metres (eq. (1)).
-    user_m : (float, float)
-        Horizontal position s_u of the user, metres.
+    user_m : (float, float) or sequence of them
+        Horizontal positions s_k of the K >= 1 users, metres; one user is stored as a point
+        (the paper), several as a tuple of points (array `users` (K, 2)). With K >= 2, two
+        users closer than `MIN_USER_SEPARATION_M` horizontally, or a user that close to an
+        eavesdropper's estimated position, are refused.
     target_m, eavesdropper_m : (float, float) or sequence of them
         Horizontal positions of the T >= 1 targets and the J >= 1 eavesdroppers (their
         estimated positions), metres. One node is stored as a point (the paper), several as
@@ -134,11 +144,19 @@ class Scenario:
     rotor_disc_area_m2 : float
         Constants P0, P_i, U_tip, v0, d0, rho_air, s, A of the rotary-wing power model
         P(V) (Zeng, Xu and Zhang, IEEE TWC 2019), with that paper's values as defaults.
+    objective : {"sum", "min"}
+        With several users: maximize (1/N) sum_n sum_k R_k[n] ("sum", the default) or
+        min_k (1/N) sum_n R_k[n] ("min", max-min fairness); both are the paper's objective
+        for K = 1 (`nlp_isac.model.secrecy.objective_value`).
+    eavesdropper_cancels_streams : bool
+        False (the default): an eavesdropper decoding stream k hears the other users'
+        streams as noise; True: the cautious model, it removes them (only A_s and its
+        noise remain). No effect for K = 1.
     """
 
     start_m: Point = (300.0, 400.0)
     end_m: Point = (300.0, 600.0)
-    user_m: Point = (250.0, 520.0)
+    user_m: Point | tuple[Point, ...] = (250.0, 520.0)
     target_m: Point | tuple[Point, ...] = (250.0, 480.0)
     eavesdropper_m: Point | tuple[Point, ...] = (350.0, 500.0)
     altitude_m: float = 200.0
@@ -161,6 +179,8 @@ class Scenario:
     air_density_kg_m3: float = 1.225
     rotor_solidity: float = 0.05
     rotor_disc_area_m2: float = 0.503
+    objective: str = "sum"
+    eavesdropper_cancels_streams: bool = False
 
     def __post_init__(self) -> None:
         for name in _POINT_FIELDS:
@@ -217,9 +237,39 @@ class Scenario:
                 "move end_m closer, or raise v_max_m_s, duration_s or slots",
             )
         self._check_peak_snr()
+        self._check_users()
         if self.energy_budget_j is not None:
             _check_range("energy_budget_j", self.energy_budget_j)
             propulsion.check_budget(self)  # after the fields it reads are validated
+
+    def _check_users(self) -> None:
+        """Validate `objective`, `eavesdropper_cancels_streams` and, with several users,
+        their separations (`MIN_USER_SEPARATION_M`)."""
+        if not isinstance(self.objective, str) or self.objective not in OBJECTIVES:
+            raise ScenarioError("objective", f"is {echo(self.objective)}",
+                                'use objective = "sum" (sum of the users\' secrecy rates) or '
+                                '"min" (max-min fairness)')
+        if not isinstance(self.eavesdropper_cancels_streams, bool):
+            got = echo(self.eavesdropper_cancels_streams)
+            raise ScenarioError("eavesdropper_cancels_streams", f"must be true or false, got {got}",
+                                "write eavesdropper_cancels_streams = true (the cautious "
+                                "model) or false")
+        if self.n_users < 2:
+            return
+        u, e, gap = self.users, self.eavesdroppers, MIN_USER_SEPARATION_M
+        for i in range(len(u)):
+            for k in range(i + 1, len(u)):
+                if math.dist(u[i], u[k]) < gap:
+                    raise ScenarioError(
+                        "user_m", f"users {i + 1} and {k + 1} are {math.dist(u[i], u[k]):.3g} m "
+                        "apart (coincident)", f"keep users at least {gap:g} m apart "
+                        "horizontally, or merge them into one user")
+            for j in range(len(e)):
+                if math.dist(u[i], e[j]) < gap:
+                    raise ScenarioError(
+                        "user_m", f"user {i + 1} is {math.dist(u[i], e[j]):.3g} m from "
+                        f"eavesdropper {j + 1} (on top of it)", f"keep every user at least "
+                        f"{gap:g} m horizontally from every eavesdropper_m")
 
     @property
     def peak_snr(self) -> float:
@@ -270,6 +320,16 @@ class Scenario:
 
     # ----------------------------------------------------------------- node arrays
     @property
+    def users(self) -> np.ndarray:
+        """User positions, (K, 2) float, metres."""
+        return np.array(_point_list(self.user_m), dtype=float).reshape(-1, 2)
+
+    @property
+    def n_users(self) -> int:
+        """Number K of users."""
+        return len(_point_list(self.user_m))
+
+    @property
     def targets(self) -> np.ndarray:
         """Target positions, (T, 2) float, metres."""
         return np.array(_point_list(self.target_m), dtype=float).reshape(-1, 2)
@@ -313,15 +373,16 @@ class Scenario:
 
     @property
     def nodes_m(self) -> np.ndarray:
-        """Every ground node, (K, 2) float, metres: rows user, targets, eavesdroppers."""
-        return np.vstack([np.asarray(self.user_m, dtype=float)[None], self.targets,
-                          self.eavesdroppers])
+        """Every ground node, (K + T + J, 2) float, metres: rows users, targets,
+        eavesdroppers."""
+        return np.vstack([self.users, self.targets, self.eavesdroppers])
 
     @property
     def roles(self) -> tuple[str, ...]:
-        """Role of each row of `nodes_m`: "user", "target" (T times), "eavesdropper" (J)."""
-        return ("user",) + ("target",) * self.n_targets + ("eavesdropper",) * \
-            self.n_eavesdroppers
+        """Role of each row of `nodes_m`: "user" (K times), "target" (T), "eavesdropper"
+        (J)."""
+        return ("user",) * self.n_users + ("target",) * self.n_targets + \
+            ("eavesdropper",) * self.n_eavesdroppers
 
     @property
     def features(self) -> frozenset[str]:
@@ -381,12 +442,15 @@ class Scenario:
 
         The fields added for several nodes, error disks and energy budgets are left out
         while they hold their defaults' meaning (no disk, no budget: the energy constants
-        then play no part), so a paper-shaped scenario gives the same 15 keys as before.
+        then play no part; the default objective and eavesdropper model), so a
+        paper-shaped scenario gives the same 15 keys as before.
         """
         out: dict[str, Any] = {}
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name == "eavesdropper_error_m" and not self.uncertain:
+                continue
+            if f.name in _USER_MODEL_FIELDS and value == f.default:
                 continue
             if (f.name == "energy_budget_j" or f.name in ENERGY_FIELDS) and \
                     self.energy_budget_j is None:
@@ -478,7 +542,7 @@ PAPER_REGION_M: Region = ((200.0, 400.0), (400.0, 600.0))
 
 
 def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M, *,
-                     targets: int = 1, eavesdroppers: int = 1) -> np.ndarray:
+                     targets: int = 1, eavesdroppers: int = 1, users: int = 1) -> np.ndarray:
     """Uniform ground-node positions of ``runs`` random scenarios (the one generator).
 
     Run ``r`` is `run_positions` ``(seed, r)``, so positions do not depend on ``runs`` (the
@@ -492,61 +556,71 @@ def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M, *,
     runs : int
     region_m : ((x_min, x_max), (y_min, y_max))
         Metres; default the paper's region.
-    targets, eavesdroppers : int
-        Nodes per role (T, J >= 1).
+    targets, eavesdroppers, users : int
+        Nodes per role (T, J, K >= 1).
 
     Returns
     -------
-    (runs, 1 + T + J, 2) float
-        Horizontal positions, metres, rows as `Scenario.nodes_m`: user, targets,
+    (runs, K + T + J, 2) float
+        Horizontal positions, metres, rows as `Scenario.nodes_m`: users, targets,
         eavesdroppers.
     """
-    out = np.empty((runs, 1 + targets + eavesdroppers, 2))
+    out = np.empty((runs, users + targets + eavesdroppers, 2))
     for r in range(runs):
-        out[r] = run_positions(seed, r, region_m, targets=targets, eavesdroppers=eavesdroppers)
+        out[r] = run_positions(seed, r, region_m, targets=targets, eavesdroppers=eavesdroppers,
+                               users=users)
     return out
 
 
 def run_positions(seed: int, run: int, region_m: Region = PAPER_REGION_M, *,
-                  redraw: int = 0, targets: int = 1, eavesdroppers: int = 1) -> np.ndarray:
-    """Positions of random scenario ``run`` of ``seed``, (1 + T + J, 2) metres (rows user,
-    targets, eavesdroppers; the paper's (3, 2) for T = J = 1).
+                  redraw: int = 0, targets: int = 1, eavesdroppers: int = 1,
+                  users: int = 1) -> np.ndarray:
+    """Positions of random scenario ``run`` of ``seed``, (K + T + J, 2) metres (rows users,
+    targets, eavesdroppers; the paper's (3, 2) for K = T = J = 1).
 
     Drawn from ``SeedSequence(seed, spawn_key=(run,))``; ``redraw = j > 0`` draws the j-th
     replacement of that run from ``spawn_key=(run, j)`` (for studies that need scenarios whose
     thresholds can be met: they redraw a run that cannot). The first three rows are drawn
-    first, as (user, target 1, eavesdropper 1), so a run with more nodes keeps the
-    placement of its one-target, one-eavesdropper version and adds nodes to it.
+    first, as (user 1, target 1, eavesdropper 1), then further targets, further
+    eavesdroppers and further users, so a run with more nodes keeps the placement of its
+    one-user, one-target, one-eavesdropper version and adds nodes to it.
     """
-    if targets < 1 or eavesdroppers < 1:
-        raise ValueError("targets and eavesdroppers must be >= 1")
+    if targets < 1 or eavesdroppers < 1 or users < 1:
+        raise ValueError("users, targets and eavesdroppers must be >= 1")
     key = (run,) if redraw == 0 else (run, redraw)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
     (x0, x1), (y0, y1) = region_m
-    u = rng.random((1 + targets + eavesdroppers, 2))
+    n = 1 + targets + eavesdroppers
+    u = rng.random((n + users - 1, 2))
     pts = np.stack([x0 + (x1 - x0) * u[:, 0], y0 + (y1 - y0) * u[:, 1]], axis=-1)
-    # draw order: user, target 1, eavesdropper 1, further targets, further eavesdroppers
-    order = [0, 1] + list(range(3, 2 + targets)) + [2] + list(range(2 + targets,
-                                                                     1 + targets + eavesdroppers))
+    # draw order: user 1, target 1, eavesdropper 1, further targets, further
+    # eavesdroppers, further users
+    order = [0] + list(range(n, n + users - 1)) + [1] + list(range(3, 2 + targets)) + [2] + \
+        list(range(2 + targets, n))
     return pts[order]
 
 
-def place_nodes(base: Scenario, positions: np.ndarray, targets: int | None = None) -> Scenario:
-    """``base`` with its ground nodes at ``positions`` ((1 + T + J, 2) metres, rows as
+def place_nodes(base: Scenario, positions: np.ndarray, targets: int | None = None,
+                users: int = 1) -> Scenario:
+    """``base`` with its ground nodes at ``positions`` ((K + T + J, 2) metres, rows as
     `Scenario.nodes_m`).
 
-    ``targets`` is T (default: the base's T when the row count allows it, else 1). Per-node
-    values of the base (thresholds, radii) are kept when their count matches, else their
-    first value is used for every node.
+    ``users`` is K (default 1); ``targets`` is T (default: the base's T when the row count
+    allows it, else 1). Per-node values of the base (thresholds, radii) are kept when their
+    count matches, else their first value is used for every node.
     """
     p = np.asarray(positions, dtype=float)
-    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 3:
-        raise ValueError(f"positions must be (1 + T + J, 2) with T, J >= 1; got {p.shape}")
-    T = targets if targets is not None else (base.n_targets if p.shape[0] - 1 - base.n_targets
+    K = int(users)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < K + 2 or K < 1:
+        raise ValueError(f"positions must be (K + T + J, 2) with K = {users}, T, J >= 1; "
+                         f"got {p.shape}")
+    rest = p.shape[0] - K
+    T = targets if targets is not None else (base.n_targets if rest - base.n_targets
                                              >= 1 else 1)
-    J = p.shape[0] - 1 - T
+    J = rest - T
     if T < 1 or J < 1:
-        raise ValueError(f"positions {p.shape} do not hold {T} targets and an eavesdropper")
+        raise ValueError(f"positions {p.shape} do not hold {K} users, {T} targets and an "
+                         "eavesdropper")
 
     def pts(rows: np.ndarray) -> Point | tuple[Point, ...]:
         out = tuple((float(x), float(y)) for x, y in rows)
@@ -556,15 +630,15 @@ def place_nodes(base: Scenario, positions: np.ndarray, targets: int | None = Non
         values = _values(value)
         return value if len(values) in (1, count) else values[0]
 
-    return base.replace(user_m=(float(p[0, 0]), float(p[0, 1])), target_m=pts(p[1:1 + T]),
-                        eavesdropper_m=pts(p[1 + T:]), gamma_t=per(base.gamma_t, T),
+    return base.replace(user_m=pts(p[:K]), target_m=pts(p[K:K + T]),
+                        eavesdropper_m=pts(p[K + T:]), gamma_t=per(base.gamma_t, T),
                         gamma_e=per(base.gamma_e, J),
                         eavesdropper_error_m=per(base.eavesdropper_error_m, J))
 
 
 def random_scenario(seed: int, run: int, base: Scenario | None = None,
                     region_m: Region = PAPER_REGION_M, *, redraw: int = 0, targets: int = 1,
-                    eavesdroppers: int = 1) -> Scenario:
+                    eavesdroppers: int = 1, users: int = 1) -> Scenario:
     """Random scenario ``run`` of ``seed``: `run_positions` placed into ``base``.
 
     Parameters
@@ -575,16 +649,38 @@ def random_scenario(seed: int, run: int, base: Scenario | None = None,
     region_m : ((x_min, x_max), (y_min, y_max))
     redraw : int
         0 for the run itself (as in the sweep), j > 0 for its j-th replacement.
-    targets, eavesdroppers : int
-        Nodes per role (T, J).
+    targets, eavesdroppers, users : int
+        Nodes per role (T, J, K).
     """
     pos = run_positions(seed, run, region_m, redraw=redraw, targets=targets,
-                        eavesdroppers=eavesdroppers)
-    return place_nodes(Scenario() if base is None else base, pos, targets=targets)
+                        eavesdroppers=eavesdroppers, users=users)
+    return place_nodes(Scenario() if base is None else base, pos, targets=targets, users=users)
 
 
 # --------------------------------------------------------------------- helpers
+#: Fields of the K-user model, left out of `Scenario.to_dict` at their defaults.
+_USER_MODEL_FIELDS = ("objective", "eavesdropper_cancels_streams")
+
+
+def check_user_count(sc: Scenario, limit: int, who: str) -> None:
+    """Refuse a scenario with more users than ``who`` (a scheme or method) serves: the hook
+    of a scheme whose user beams need K <= ``limit`` (zero-forcing: K <= M antennas).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``user_m``.
+    """
+    if sc.n_users > limit:
+        raise ScenarioError("user_m", f"lists {sc.n_users} users but {who} serves at most "
+                            f"{limit}", f"use at most {limit} users, or another scheme")
+
+
 def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, int) and not isinstance(value, bool):

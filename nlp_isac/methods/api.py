@@ -36,17 +36,20 @@ __all__ = ["SCHEMES", "check_inputs", "check_uncertainty", "infeasible_result", 
 
 
 def check_uncertainty(sc: Scenario) -> None:
-    """Refuse a scenario whose worst-case secrecy is zero in every slot: an eavesdropper
-    disk that contains the user's position (the eavesdropper may stand on the user)."""
+    """Refuse a scenario in which a user's worst-case secrecy is zero in every slot: an
+    eavesdropper disk that contains a user's position (the eavesdropper may stand on it)."""
     inside = np.flatnonzero(uncertainty.contains_user(sc))
     if inside.size:
         j = int(inside[0])
-        gap = float(np.linalg.norm(sc.eavesdroppers[j] - np.asarray(sc.user_m)))
+        gaps = np.linalg.norm(sc.users - sc.eavesdroppers[j], axis=1)
+        k = int(np.argmin(gaps))
+        gap = float(gaps[k])
+        who = "user_m" if sc.n_users == 1 else f"user {k + 1} of user_m"
         raise ScenarioError(
             "eavesdropper_error_m",
-            f"eavesdropper {j + 1}'s disk (radius {sc.error_m[j]:g} m) contains user_m "
+            f"eavesdropper {j + 1}'s disk (radius {sc.error_m[j]:g} m) contains {who} "
             f"({gap:.3g} m away): the eavesdropper may stand where the user is, so the "
-            "worst-case secrecy rate is 0 in every slot whatever the design",
+            "user's worst-case secrecy rate is 0 in every slot whatever the design",
             f"use a radius below {gap:.3g} m, or move the user or the eavesdropper")
 
 
@@ -97,7 +100,7 @@ def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> R
     ``"infeasible_input"``, not as a solver's ``infeasible``).
     """
     return Result(scheme, method, Status.INFEASIBLE, secrecy.straight_trajectory(sc),
-                  np.zeros((sc.slots, sc.antennas), complex),
+                  np.zeros((sc.slots, sc.n_users, sc.antennas), complex),
                   np.zeros((sc.slots, sc.antennas, sc.antennas), complex), np.zeros(0),
                   {"solve_time_s": 0.0, "iterations": 0, "solver": method,
                    "infeasible_input": True},

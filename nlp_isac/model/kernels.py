@@ -3,8 +3,9 @@ per-slot quadratic forms, each written once.
 
 The scalar kernels (`sinc`, `dirichlet_magnitude`, `dirichlet_parts`) take an ``ops``
 namespace: `NUMPY` (the default) or `nlp_isac.symbolic.ops.CASADI` (CasADi SX), with ``sin``,
-``cos``, ``sqrt``, ``where(cond, a, b)`` and ``log2_1p(x) = log2(1 + x)`` (numpy:
-``log2(1 + x)``; CasADi, which has no log2: ``log1p(x) / ln 2``), so the NLP graphs and the
+``cos``, ``sqrt``, ``where(cond, a, b)``, ``log2_1p(x) = log2(1 + x)`` (numpy:
+``log2(1 + x)``; CasADi, which has no log2: ``log1p(x) / ln 2``) and ``stack(list)`` (rows
+of values as one array: numpy ``np.stack``, CasADi ``vertcat``), so the NLP graphs and the
 numpy model use the same algebra. The forms (`quad`, `beam_gain`, `covariance`) are numpy.
 
 Conventions: the vertical half-wavelength ULA has ``Phi_o[m] = exp(j pi m kappa_o)``,
@@ -33,7 +34,7 @@ SINC_TAYLOR: tuple[float, ...] = tuple((-1.0) ** k / math.factorial(2 * k + 1) f
 
 #: The numpy ``ops`` namespace of the kernels and of `nlp_isac.model.secrecy.slot_algebra`.
 NUMPY = SimpleNamespace(sin=np.sin, cos=np.cos, sqrt=np.sqrt, where=np.where,
-                        log2_1p=lambda x: np.log2(1.0 + x))
+                        log2_1p=lambda x: np.log2(1.0 + x), stack=np.stack)
 
 
 # --------------------------------------------------------------------------- steering

@@ -1,6 +1,6 @@
 """Where the nodes are: the geometry of the ground nodes seen from the UAV, by role.
 
-A slot's *steering nodes* are the users, the T targets and the eavesdropper rows (one per
+A slot's *steering nodes* are the K users, the T targets and the eavesdropper rows (one per
 eavesdropper at its estimate, or sampled distances over its error disk: `EavesdropperRows`).
 `nodes` computes, once, their distances ``d_o = sqrt(||rho - s_o||^2 + D^2)``, steering
 vectors ``Phi_o`` (`nlp_isac.model.kernels.steering`), noise-normalized channels
@@ -33,7 +33,7 @@ __all__ = ["DISK_SMOOTHING", "PAPER_SHAPE", "EavesdropperRows", "NodeShape", "No
            "target_threshold_w"]
 
 
-#: Users per scenario (rows ``0 .. USERS - 1`` of `Nodes`): the paper's one user.
+#: Users of the paper's problem (a scenario has K = `Scenario.n_users`: `Nodes.users`).
 USERS = 1
 
 
@@ -141,7 +141,7 @@ class Nodes:
     slot): distances, steering vectors, channels and thresholds (the one place they are
     computed, `nodes`).
 
-    Rows are the users (`users`), the T targets (`targets`), then the eavesdropper rows
+    Rows are the K users (`users`), the T targets (`targets`), then the eavesdropper rows
     (`eavesdroppers`; `rows`: one per eavesdropper at its estimate, or the sampled distances
     of its disk, `eavesdropper_rows`).
 
@@ -149,11 +149,11 @@ class Nodes:
     ----------
     rho : (N, 2) float
         The positions, metres.
-    d : (U + T + R, N) float
+    d : (K + T + R, N) float
         Distances, metres.
-    phi : (U + T + R, N, M) complex
+    phi : (K + T + R, N, M) complex
         Steering vectors Phi_o(rho[n]).
-    h : (U + T + R, N, M) complex
+    h : (K + T + R, N, M) complex
         Noise-normalized channels g_o / sigma.
     rows : EavesdropperRows
         The R eavesdropper rows.
@@ -161,6 +161,8 @@ class Nodes:
         Target floors Gamma_t d_t^2 (13c), watts.
     cap_w : (R, N) float
         Caps Gamma_e d^2 (13d) of the eavesdropper rows, watts.
+    n_users : int
+        K, the number of user rows.
     """
 
     rho: np.ndarray
@@ -170,16 +172,31 @@ class Nodes:
     rows: EavesdropperRows
     floor_w: np.ndarray
     cap_w: np.ndarray
+    n_users: int = USERS
 
     @property
     def users(self) -> slice:
-        """Rows of the users (the paper's one user: ``slice(0, 1)``)."""
-        return slice(0, USERS)
+        """Rows of the K users."""
+        return slice(0, self.n_users)
 
     @property
     def user(self) -> int:
-        """Row of the (one) user."""
+        """Row of the one user of a single-user scenario (the single-user steps' view).
+
+        Raises
+        ------
+        ValueError
+            With several users: read the rows `users` instead.
+        """
+        if self.n_users != 1:
+            raise ValueError(f"{self.n_users} users: a single-user step cannot serve them "
+                             "(read Nodes.users / h_users)")
         return self.users.start
+
+    @property
+    def h_users(self) -> np.ndarray:
+        """The users' channels, (K, N, M)."""
+        return self.h[self.users]
 
     @property
     def targets(self) -> slice:
@@ -193,7 +210,7 @@ class Nodes:
 
     @property
     def h_u(self) -> np.ndarray:
-        """The user's channel, (N, M)."""
+        """The one user's channel, (N, M) (single-user scenarios, `user`)."""
         return self.h[self.user]
 
     @property
@@ -214,7 +231,8 @@ class Nodes:
     def slots(self, sel: slice | np.ndarray) -> Nodes:
         """The nodes at the slots ``sel`` (a slice or an index array keeps the slot axis)."""
         return Nodes(self.rho[sel], self.d[:, sel], self.phi[:, sel], self.h[:, sel],
-                     self.rows.slots(sel), self.floor_w[:, sel], self.cap_w[:, sel])
+                     self.rows.slots(sel), self.floor_w[:, sel], self.cap_w[:, sel],
+                     self.n_users)
 
     def with_rows(self, sc: Scenario, rows: EavesdropperRows) -> Nodes:
         """The same nodes with other eavesdropper rows."""
@@ -223,13 +241,13 @@ class Nodes:
 
 def _assemble(sc: Scenario, rho: np.ndarray, d_ut: np.ndarray, rows: EavesdropperRows
               ) -> Nodes:
-    """`Nodes` from the distances of the users and targets (U + T, N) and the rows."""
-    D, M = sc.altitude_m, sc.antennas
+    """`Nodes` from the distances of the users and targets (K + T, N) and the rows."""
+    D, M, K = sc.altitude_m, sc.antennas, sc.n_users
     d = np.concatenate([d_ut, rows.d], axis=0)
     phi = steering(d, D, M)
     h = channel_gain(sc, d)[..., None] * phi
-    return Nodes(rho, d, phi, h, rows, target_threshold_w(sc, d_ut[USERS:]),
-                 sc.gamma_e_all[rows.owner][:, None] * rows.d**2)
+    return Nodes(rho, d, phi, h, rows, target_threshold_w(sc, d_ut[K:]),
+                 sc.gamma_e_all[rows.owner][:, None] * rows.d**2, K)
 
 
 def nodes(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0) -> Nodes:
@@ -238,7 +256,7 @@ def nodes(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0) -> No
     eavesdropper, at its estimate)."""
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
-    d_ut = np.stack([distance_m(rho, p, D) for p in (sc.user_m, *sc.targets)])
+    d_ut = np.stack([distance_m(rho, p, D) for p in (*sc.users, *sc.targets)])
     return _assemble(sc, rho, d_ut, eavesdropper_rows(sc, rho, samples, extra))
 
 

@@ -20,10 +20,12 @@ in docs/design/uncertainty.md.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
+from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import kernels
 
@@ -99,16 +101,21 @@ def curvature_bound(t: np.ndarray) -> np.ndarray:
 class WorstCase:
     """Worst case over every eavesdropper's disk, per eavesdropper and slot.
 
+    The rate fields are per stream k, (K, J, N), for a design with K beams (N, K, M), and
+    (J, N) for one beam (N, M); the eavesdropper on stream k hears the other streams as noise
+    unless `Scenario.eavesdropper_cancels_streams`.
+
     Attributes
     ----------
-    rate_e : (J, N) float
+    rate_e : (K, J, N) or (J, N) float
         Worst eavesdropping rate found (the largest sampled), bps/Hz.
-    rate_bound : (J, N) float
+    rate_bound : (K, J, N) or (J, N) float
         Rigorous upper bound of the worst rate over the whole interval, bps/Hz.
-    d_rate : (J, N) float
+    d_rate : (K, J, N) or (J, N) float
         Distance of ``rate_e``, metres.
     cap_margin : (J, N) float
-        Least sampled scaled cap margin 1 - zeta_e / (Gamma_e d^2) (13d).
+        Least sampled scaled cap margin 1 - zeta_e / (Gamma_e d^2) (13d) of the whole
+        covariance sum_k b_k b_k^H + A_s.
     cap_bound : (J, N) float
         Rigorous lower bound of that margin over the whole interval.
     d_cap : (J, N) float
@@ -199,7 +206,8 @@ _LAST: list[tuple[tuple, WorstCase]] = []
 
 
 def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
-    """Worst eavesdropping rate and cap margin over every disk, with rigorous bounds.
+    """Worst eavesdropping rate (per stream) and cap margin over every disk, with rigorous
+    bounds.
 
     The last result is kept: the verifier, `nlp_isac.model.secrecy.rates` and `margins` ask for the
     same design in a row.
@@ -207,7 +215,7 @@ def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> W
     Parameters
     ----------
     rho : (N, 2) float
-    b : (N, M) complex
+    b : (N, K, M) or (N, M) complex
     A : (N, M, M) complex
 
     Returns
@@ -216,45 +224,69 @@ def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> W
         For r_j = 0 the values at the one distance (bounds equal to them).
     """
     rho = np.ascontiguousarray(rho, dtype=float)
-    b = np.ascontiguousarray(b, dtype=complex)
+    one = np.ndim(b) == 2
+    b = np.ascontiguousarray(beams(b), dtype=complex)
     A = np.ascontiguousarray(A, dtype=complex)
     key = (sc, rho.shape, b.shape, rho.tobytes(), b.tobytes(), A.tobytes())
     if _LAST and _LAST[0][0] == key:
-        return _LAST[0][1]
-    out_wc = _worst_case(sc, rho, b, A)
-    for value in vars(out_wc).values():  # shared by the cache: read-only
-        value.flags.writeable = False
-    _LAST[:] = [(key, out_wc)]
+        out_wc = _LAST[0][1]
+    else:
+        out_wc = _worst_case(sc, rho, b, A)
+        for value in vars(out_wc).values():  # shared by the cache: read-only
+            value.flags.writeable = False
+        _LAST[:] = [(key, out_wc)]
+    if one:
+        return dataclasses.replace(out_wc, **{k: getattr(out_wc, k)[0] for k in _STREAM_FIELDS})
     return out_wc
 
 
+#: The per-stream fields of `WorstCase`.
+_STREAM_FIELDS = ("rate_e", "rate_bound", "d_rate")
+
+
+def _stream_sums(sc: Scenario, b: np.ndarray, A: np.ndarray
+                 ) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+    """`diagonal_sums` per stream k of its beam b_k b_k^H and of what the eavesdropper hears
+    as interference on it (A_s, plus the other streams unless they are cancelled), and of
+    the whole covariance: (K of (N, M), K of (N, M), (N, M)) complex."""
+    K = b.shape[1]
+    t_b = [diagonal_sums(kernels.outer(b[:, k])) for k in range(K)]
+    t_A = diagonal_sums(A)
+    t_I = []
+    for k in range(K):
+        others = [t_b[j] for j in range(K) if j != k]
+        t_I.append(t_A + sum(others[1:], others[0]) if others and
+                   not sc.eavesdropper_cancels_streams else t_A)
+    t_E = sum(t_b[1:], t_b[0]) + t_A
+    return t_b, t_I, t_E
+
+
 def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> WorstCase:
-    J, N = sc.n_eavesdroppers, rho.shape[0]
+    J, N, K = sc.n_eavesdroppers, rho.shape[0], b.shape[1]
     M = b.shape[-1]
     D = sc.altitude_m
     c2 = sc.beta0 / sc.noise_w
     gam = sc.gamma_e_all
     d_min, d_max = distance_interval(sc, rho)
-    out = {k: np.empty((J, N)) for k in ("rate_e", "rate_bound", "d_rate", "cap_margin",
-                                         "cap_bound", "d_cap")}
+    out = {k: np.empty((K, J, N) if k in _STREAM_FIELDS else (J, N))
+           for k in ("rate_e", "rate_bound", "d_rate", "cap_margin", "cap_bound", "d_cap")}
     samples = np.zeros(J, dtype=int)
-    Bb = kernels.outer(b)
-    t_b, t_A = diagonal_sums(Bb), diagonal_sums(A)
-    t_E = t_b + t_A
+    t_bs, t_Is, t_E = _stream_sums(sc, b, A)
     k = np.arange(M)
     w = np.where(k == 0, 1.0, 2.0)
-    C_b, C_A, C_E = curvature_bound(t_b), curvature_bound(t_A), curvature_bound(t_E)
+    C_E = curvature_bound(t_E)
     G0 = np.sum(w * np.abs(t_E), axis=-1)                # |g_E| <= G0
     G1 = np.pi * np.sum(w * k * np.abs(t_E), axis=-1)    # |g_E'| <= G1
+    # g_I >= g_A >= M lambda_min(A_s): the other streams only add PSD terms
     floor_A = M * np.minimum(np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))
-                             [:, 0], 0.0)                # g_A >= M lambda_min(A_s)
+                             [:, 0], 0.0)
     u_lo, u_hi = D / d_max, D / d_min                    # (J, N): the intervals in u
     one = (sc.error_m[:, None] == 0.0) | (u_hi <= u_lo)
     scale = gam * D * D                                  # (J,)
 
-    def functions(jj: np.ndarray, nn: np.ndarray):
-        """The cap excess and the SINR of the intervals (jj[i], nn[i]), with their bounds
-        between samples (module text), as functions of (u, i)."""
+    def excess_functions(jj: np.ndarray, nn: np.ndarray):
+        """The cap excess of the intervals (jj[i], nn[i]) and its bound between samples
+        (module text), as functions of (u, i)."""
 
         def excess(u: np.ndarray, i: np.ndarray) -> np.ndarray:
             return _gain_rows(t_E[nn[i]], u) * u * u / scale[jj[i]] - 1.0
@@ -264,43 +296,68 @@ def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
             curv = (C_E[n] * ub * ub + 4.0 * G1[n] * ub + 2.0 * G0[n]) / scale[jj[i]]
             return np.maximum(fa, fb) + h * h / 8.0 * curv
 
+        return excess, excess_bound
+
+    # an exactly known eavesdropper (or a degenerate interval): its one distance
+    jj, nn = np.nonzero(one)
+    excess, _ = excess_functions(jj, nn)
+    u1, i1 = u_lo[jj, nn], np.arange(len(jj))
+    e1 = excess(u1, i1)
+    out["cap_margin"][jj, nn] = out["cap_bound"][jj, nn] = -e1
+    out["d_cap"][jj, nn] = D / u1
+    jj2, nn2 = np.nonzero(~one)                          # the intervals searched
+    if len(jj2):
+        excess, excess_bound = excess_functions(jj2, nn2)
+        lo, hi = u_lo[jj2, nn2], u_hi[jj2, nn2]
+        e, e_u, e_up = _maximize(excess, excess_bound, lo, hi)
+        np.add.at(samples, jj2, 1)
+        out["cap_margin"][jj2, nn2], out["cap_bound"][jj2, nn2] = -e, -e_up
+        out["d_cap"][jj2, nn2] = D / e_u
+    for s in range(K):
+        _stream_rates(t_bs[s], t_Is[s], floor_A, (D, c2), (u_lo, u_hi, one),
+                      {name: out[name][s] for name in _STREAM_FIELDS})
+    return WorstCase(samples=samples, **out)
+
+
+def _stream_rates(t_b: np.ndarray, t_I: np.ndarray, floor_A: np.ndarray,
+                  consts: tuple[float, float], intervals: tuple, out: dict[str, np.ndarray]
+                  ) -> None:
+    """The worst eavesdropping rate on one stream (beam sums ``t_b``, interference sums
+    ``t_I``, (N, M)) over every interval, into ``out`` (rate_e, rate_bound, d_rate (J, N))."""
+    D, c2 = consts
+    u_lo, u_hi, one = intervals
+    C_b, C_A = curvature_bound(t_b), curvature_bound(t_I)
+
+    def functions(nn: np.ndarray):
         def sinr(u: np.ndarray, i: np.ndarray) -> np.ndarray:
             n = nn[i]
-            return _gain_rows(t_b[n], u) / (_gain_rows(t_A[n], u) + (D / u) ** 2 / c2)
+            return _gain_rows(t_b[n], u) / (_gain_rows(t_I[n], u) + (D / u) ** 2 / c2)
 
         def sinr_bound(ua, ub, fa, fb, i) -> np.ndarray:
             n = nn[i]
             h2 = (ub - ua) ** 2 / 8.0
             num = np.maximum(_gain_rows(t_b[n], ua), _gain_rows(t_b[n], ub)) + h2 * C_b[n]
-            den_a = _gain_rows(t_A[n], ua) + (D / ua) ** 2 / c2
-            den_b = _gain_rows(t_A[n], ub) + (D / ub) ** 2 / c2
+            den_a = _gain_rows(t_I[n], ua) + (D / ua) ** 2 / c2
+            den_b = _gain_rows(t_I[n], ub) + (D / ub) ** 2 / c2
             den = np.minimum(den_a, den_b) - h2 * (C_A[n] + 6.0 * D * D / (c2 * ua ** 4))
             den = np.maximum(den, (D / ub) ** 2 / c2 + floor_A[n])
             return np.maximum(num, 0.0) / den
 
-        return excess, excess_bound, sinr, sinr_bound
+        return sinr, sinr_bound
 
-    # an exactly known eavesdropper (or a degenerate interval): its one distance
     jj, nn = np.nonzero(one)
-    excess, _, sinr, _ = functions(jj, nn)
-    u1, i1 = u_lo[jj, nn], np.arange(len(jj))
-    e1, g1 = excess(u1, i1), sinr(u1, i1)
-    out["cap_margin"][jj, nn] = out["cap_bound"][jj, nn] = -e1
-    out["d_cap"][jj, nn] = out["d_rate"][jj, nn] = D / u1
+    sinr, _ = functions(nn)
+    u1 = u_lo[jj, nn]
+    g1 = sinr(u1, np.arange(len(jj)))
+    out["d_rate"][jj, nn] = D / u1
     out["rate_e"][jj, nn] = out["rate_bound"][jj, nn] = np.log2(1.0 + np.maximum(g1, 0.0))
-    jj, nn = np.nonzero(~one)                            # the intervals searched
+    jj, nn = np.nonzero(~one)
     if len(jj):
-        excess, excess_bound, sinr, sinr_bound = functions(jj, nn)
-        lo, hi = u_lo[jj, nn], u_hi[jj, nn]
-        e, e_u, e_up = _maximize(excess, excess_bound, lo, hi)
-        g, g_u, g_up = _maximize(sinr, sinr_bound, lo, hi)
-        np.add.at(samples, jj, 1)
-        out["cap_margin"][jj, nn], out["cap_bound"][jj, nn] = -e, -e_up
-        out["d_cap"][jj, nn] = D / e_u
+        sinr, sinr_bound = functions(nn)
+        g, g_u, g_up = _maximize(sinr, sinr_bound, u_lo[jj, nn], u_hi[jj, nn])
         out["rate_e"][jj, nn] = np.log2(1.0 + np.maximum(g, 0.0))
         out["rate_bound"][jj, nn] = np.log2(1.0 + np.maximum(g_up, 0.0))
         out["d_rate"][jj, nn] = D / g_u
-    return WorstCase(samples=samples, **out)
 
 
 def dense_check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
@@ -308,39 +365,47 @@ def dense_check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     """Cap margins and eavesdropping rates at ``samples`` distances per disk (the
     verification study's check), uniformly spaced in distance over [d_min, d_max].
 
+    Parameters
+    ----------
+    b : (N, K, M) or (N, M) complex
+
     Returns
     -------
     margin : (J, N) float
         Least scaled cap margin 1 - zeta_e / (Gamma_e d^2) among the samples.
-    rate : (J, N) float
-        Largest eavesdropping rate among the samples, bps/Hz.
+    rate : (K, J, N) float ((J, N) for a (N, M) ``b``)
+        Largest eavesdropping rate on each stream among the samples, bps/Hz.
     """
     rho = np.asarray(rho, dtype=float)
-    J, N = sc.n_eavesdroppers, rho.shape[0]
+    b3 = beams(b)
+    J, N, K = sc.n_eavesdroppers, rho.shape[0], b3.shape[1]
     D = sc.altitude_m
     c2 = sc.beta0 / sc.noise_w
     d_min, d_max = distance_interval(sc, rho)
-    t_E, t_b, t_A = diagonal_sums(kernels.covariance(b, A)), diagonal_sums(kernels.outer(b)), \
-        diagonal_sums(np.asarray(A, dtype=complex))
-    margin, rate = np.empty((J, N)), np.empty((J, N))
+    A = np.asarray(A, dtype=complex)
+    t_bs, t_Is, _ = _stream_sums(sc, b3, A)
+    t_E = diagonal_sums(sum((kernels.outer(b3[:, k]) for k in range(K)), A))
+    margin, rate = np.empty((J, N)), np.empty((K, J, N))
     frac = np.linspace(0.0, 1.0, samples)
     for j in range(J):
         d = d_min[j][:, None] + (d_max[j] - d_min[j])[:, None] * frac[None, :]
         u = D / d
         margin[j] = np.min(1.0 - gain_in_u(t_E, u) / (sc.gamma_e_all[j] * d * d), axis=1)
-        rate[j] = np.max(np.log2(1.0 + gain_in_u(t_b, u) / (gain_in_u(t_A, u) + d * d / c2)),
-                         axis=1)
-    return margin, rate
+        for k in range(K):
+            rate[k, j] = np.max(np.log2(1.0 + gain_in_u(t_bs[k], u) /
+                                        (gain_in_u(t_Is[k], u) + d * d / c2)), axis=1)
+    return margin, rate[0] if np.ndim(b) == 2 else rate
 
 
 def contains_user(sc: Scenario) -> np.ndarray:
-    """Which eavesdroppers' disks contain the user's position, (J,) bool.
+    """Which eavesdroppers' disks contain a user's position, (J,) bool (any of the K users).
 
-    An eavesdropper that may stand where the user stands sees the user's channel, so its
-    worst-case rate equals the user's and the worst-case secrecy rate of every slot is 0.
+    An eavesdropper that may stand where a user stands sees that user's channel, so its
+    worst-case rate on that user's stream equals the user's and that user's worst-case
+    secrecy rate is 0 in every slot (for K = 1: the objective is 0).
     """
-    gap = np.linalg.norm(sc.eavesdroppers - np.asarray(sc.user_m, dtype=float), axis=1)
-    return gap <= sc.error_m
+    gap = np.linalg.norm(sc.eavesdroppers[None] - sc.users[:, None], axis=-1)   # (K, J)
+    return np.any(gap <= sc.error_m[None], axis=0)
 
 
 #: Relative slack below which a target floor in a disk's band counts as a knife edge.

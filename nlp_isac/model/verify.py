@@ -8,11 +8,12 @@ flight energy of `nlp_isac.model.energy`); it imports no solver, no step and no 
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from nlp_isac.core.result import VERIFY_RTOL
+from nlp_isac.core.result import VERIFY_RTOL, beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy
 
@@ -29,10 +30,14 @@ class Verification:
     reasons : tuple of str
         Human-readable violations (empty when ``ok``).
     avg_secrecy_rate_bps_hz : float
-        Recomputed objective (1/N) sum [R_u - R_e]^+.
+        Recomputed objective (`nlp_isac.model.secrecy.objective_value`; K = 1:
+        (1/N) sum [R_u - R_e]^+).
     secrecy_rate_bps_hz : (N,) float
+        Per slot sum_k R_k[n].
     worst : dict
         Most negative scaled margin per constraint family.
+    user_secrecy_rate_bps_hz : (N, K) float
+        Per slot and user R_k[n] = [R_k - max_e R_{e,k}]^+.
     """
 
     ok: bool
@@ -40,6 +45,8 @@ class Verification:
     avg_secrecy_rate_bps_hz: float
     secrecy_rate_bps_hz: np.ndarray
     worst: dict[str, float]
+    user_secrecy_rate_bps_hz: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros((0, 0)))
 
 
 def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
@@ -57,15 +64,17 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     Parameters
     ----------
     rho : (N, 2) float
-    b : (N, M) complex
-        One vector per slot: B[n] = b b^H is rank one by construction.
+    b : (N, K, M) complex
+        One vector per slot and user: each B_k[n] = b_k b_k^H is rank one by construction;
+        a (N, M) array is the beam of a single-user scenario's user.
     A : (N, M, M) complex
     """
-    N, M = sc.slots, sc.antennas
+    N, M, K = sc.slots, sc.antennas, sc.n_users
     rho = np.asarray(rho)
     b = np.asarray(b)
+    b = beams(b) if b.ndim == 2 and K == 1 else b
     A = np.asarray(A)
-    shapes = {"trajectory": (rho.shape, (N, 2)), "b": (b.shape, (N, M)),
+    shapes = {"trajectory": (rho.shape, (N, 2)), "b": (b.shape, (N, K, M)),
               "A_s": (A.shape, (N, M, M))}
     bad = [f"{k} has shape {s}, expected {e}" for k, (s, e) in shapes.items() if s != e]
     if bad:
@@ -112,11 +121,14 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     worst["psd"] = lam_min / scale
     if lam_min < -rtol * scale:
         reasons.append(f"A_s not PSD (min eigenvalue {lam_min:.3g} W)")
-    rs = secrecy.secrecy_rate(sc, rho, b, A)
+    per_user = secrecy.user_secrecy_rates(sc, rho, b, A)               # (K, N)
+    rs = np.sum(per_user, axis=0)
     reasons += _non_finite(mg, worst, rs, caps, sc.energy_budget_j is not None)
     if reasons and not np.all(np.isfinite(rs)):
-        return Verification(False, tuple(reasons), float("nan"), np.full(N, np.nan), worst)
-    return Verification(not reasons, tuple(reasons), float(np.mean(rs)), rs, worst)
+        return Verification(False, tuple(reasons), float("nan"), np.full(N, np.nan), worst,
+                            per_user.T)
+    return Verification(not reasons, tuple(reasons), secrecy.objective_value(sc, per_user),
+                        rs, worst, per_user.T)
 
 
 def _non_finite(mg: secrecy.Margins, worst: dict[str, float], rs: np.ndarray,
