@@ -139,8 +139,8 @@ def test_the_global_methods_position_values_are_the_slot_algebra() -> None:
     b_full = math.sqrt(P) * np.einsum("kmr,kr->km", Q, b)
     A_full = P * np.einsum("kmr,krs,kns->kmn", Q, A, Q.conj())
     nd = secrecy.nodes(sc, pts)
-    full = secrecy.slot_algebra(secrecy.slot_gains(sc, nd, b_full, A_full))
-    np.testing.assert_allclose(value, full.rate_u[0] - np.max(full.rate_e, axis=0),
+    full = secrecy.users_algebra(secrecy.user_gains(sc, nd, b_full, A_full))
+    np.testing.assert_allclose(value, full.rate_u[0] - np.max(full.rate_e[0], axis=0),
                                rtol=0, atol=1e-9)
     np.testing.assert_allclose(values.target_margin.T, full.target_margin, rtol=0, atol=1e-9)
     np.testing.assert_allclose(values.eavesdropper_margin.T, full.eavesdropper_margin,

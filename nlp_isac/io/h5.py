@@ -481,14 +481,16 @@ def node_names(roles: Sequence[str]) -> list[str]:
 
 
 def check_roles(where: str, roles: Sequence[str]) -> tuple[int, int]:
-    """(T, J) of node roles laid out as `Scenario.roles` (user, T >= 1 targets, J >= 1
-    eavesdroppers); ResultsFileError naming ``where`` otherwise."""
+    """(T, J) of node roles laid out as `Scenario.roles` (K >= 1 users, T >= 1 targets,
+    J >= 1 eavesdroppers; K is ``roles.count("user")``); ResultsFileError naming ``where``
+    otherwise."""
     roles = list(roles)
+    K = roles.count("user")
     T = roles.count("target")
     J = roles.count("eavesdropper")
-    if roles != ["user"] + ["target"] * T + ["eavesdropper"] * J or T < 1 or J < 1:
+    if roles != ["user"] * K + ["target"] * T + ["eavesdropper"] * J or min(K, T, J) < 1:
         raise ResultsFileError(f"{where} holds roles {[echo(r, 20) for r in roles[:8]]}, "
-                               "expected user, then targets, then eavesdroppers")
+                               "expected users, then targets, then eavesdroppers")
     return T, J
 
 

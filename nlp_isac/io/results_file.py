@@ -1,4 +1,4 @@
-"""The results file (format ``"nlp_isac-results"``, version 3): a scenario and its designs.
+"""The results file (format ``"nlp_isac-results"``, version 4): a scenario and its designs.
 
 `write_results` stores a `Scenario` and `Result`s under ``/solutions/<scheme>/<method>``,
 atomically (`nlp_isac.io.h5.atomic_h5`), replacing the file or merging into it (``mode="a"``:
@@ -14,9 +14,10 @@ Invariants
     reading only their layout is checked. `reverify` recomputes everything from the arrays:
     no stored number or flag is trusted.
 Compatibility
-    Versions 2 (the paper's three nodes only: no node table, no per-slot report) and 1 (also
-    no axes, units or long names; ``verified`` a boolean) are still read; appending to one
-    upgrades it to version 3.
+    Version 4 has the ``user`` axis (b (slot, user, antenna), per-user report datasets);
+    versions 3 (b (slot, antenna): one user), 2 (the paper's three nodes only: no node
+    table, no per-slot report) and 1 (also no axes, units or long names; ``verified`` a
+    boolean) are still read, their b as K = 1; appending to one upgrades it to version 4.
 netCDF
     Every dataset has ``units`` and ``long_name`` and its axes attached as dimension scales,
     and every attribute is a scalar or 1-D array (no booleans), so
@@ -57,20 +58,21 @@ FORMAT = "nlp_isac-results"
 #: Value of the root ``format_version`` attribute written by this module (2: dimension
 #: scales, units and long names, netCDF-readable attributes; 3: the node table and the
 #: per-slot, per-node report of each design for several targets and eavesdroppers, error
-#: disks and energy budgets).
-FORMAT_VERSION = 3
+#: disks and energy budgets; 4: the ``user`` axis, b (N, K, M) and per-user reports).
+FORMAT_VERSION = 4
 #: Results format versions `read_results` reads.
-READABLE_VERSIONS = (1, 2, 3)
+READABLE_VERSIONS = (1, 2, 3, 4)
 
 #: Datasets of a solution group: dtype, dimensions (HDF5 dimension scales), units, long name.
 _VARIABLES: dict[str, tuple[type, tuple[str, ...], str, str]] = {
     "trajectory_m": (np.float64, ("slot", "xy"), "m", "UAV horizontal position rho[n]"),
-    "b": (np.complex128, ("slot", "antenna"), "W^0.5",
-          "information beam b[n] (|b[n]|^2 is its power in W)"),
+    "b": (np.complex128, ("slot", "user", "antenna"), "W^0.5",
+          "information beam b_k[n] of user k (|b_k[n]|^2 is its power in W)"),
     "A_s": (np.complex128, ("slot", "antenna", "antenna_col"), "W",
             "sensing covariance A_s[n] (row: antenna, column: antenna_col)"),
     "secrecy_rate_bps_hz": (np.float64, ("slot",), "bit/s/Hz",
-                            "secrecy rate of slot n, [R_u - R_e]^+"),
+                            "secrecy rate of slot n summed over the users, "
+                            "sum_k [R_k - R_e,k]^+"),
     "objective_history": (np.float64, ("iteration",), "bit/s/Hz",
                           "average secrecy rate after each outer iteration (0: the start)"),
 }
@@ -80,6 +82,7 @@ _DATASETS: dict[str, type] = {name: v[0] for name, v in _VARIABLES.items()}
 _AXES: dict[str, tuple[str, str]] = {
     "slot": ("1", "time slot n (1-based)"),
     "antenna": ("1", "antenna m of the ULA (1-based)"),
+    "user": ("1", "user k (1-based)"),
     "antenna_col": ("1", "antenna m' of the ULA (1-based), column index of A_s"),
     "xy": ("1", "horizontal coordinate"),
     "iteration": ("1", "outer iteration (0: the start)"),
@@ -89,23 +92,28 @@ _REQUIRED_ATTRS = ("avg_secrecy_rate_bps_hz", "status", "verified", "solve_time_
 _OWN_ROOT_ATTRS = ("format", "format_version", "nlp_isac_version", "created_utc",
                    "modified_utc", "scenario_toml", *provenance.ATTRS)
 _OWN_ROOT_MEMBERS = ("scenario", "solutions", "slot", "antenna", "antenna_col", "xy", "node",
-                     "target", "eavesdropper", "leg", "role", "positions_m",
+                     "user", "target", "eavesdropper", "leg", "role", "positions_m",
                      "eavesdropper_error_m")
-#: Per-slot report of each design (version 3; `nlp_isac.model.report.slot_report`): attribute of
-#: the report, dtype, dimensions, units, long name. Written from the design's arrays; on
-#: reading only their layout is checked: every number shown is recomputed from the arrays.
+#: Per-slot report of each design (`nlp_isac.model.report.slot_report`): attribute of the
+#: report, dtype, dimensions, units, long name. Written from the design's arrays; on reading
+#: only their layout is checked: every number shown is recomputed from the arrays. A
+#: dimension ``user`` is the report's first (row) axis, stored last.
 _REPORT: dict[str, tuple[str, type, tuple[str, ...], str, str]] = {
-    "rate_user_bps_hz": ("rate_user_bps_hz", np.float64, ("slot",), "bit/s/Hz",
-                         "user rate R_u[n]"),
+    "rate_user_bps_hz": ("rate_per_user_bps_hz", np.float64, ("slot", "user"), "bit/s/Hz",
+                         "rate R_k[n] of user k"),
     "rate_eavesdropper_bps_hz": (
-        "rate_eavesdropper_bps_hz", np.float64, ("slot",), "bit/s/Hz",
-        "rate R_e[n] of the worst eavesdropper (worst position of its error disk)"),
-    "worst_eavesdropper": ("worst_eavesdropper", np.int64, ("slot",), "1",
+        "rate_eavesdropper_per_user_bps_hz", np.float64, ("slot", "user"), "bit/s/Hz",
+        "rate R_e,k[n] of the worst eavesdropper on user k's stream (worst position of its "
+        "error disk)"),
+    "worst_eavesdropper": ("worst_eavesdropper_per_user", np.int64, ("slot", "user"), "1",
                            "number (1-based, on the eavesdropper axis) of the worst "
-                           "eavesdropper in slot n"),
+                           "eavesdropper on user k's stream in slot n"),
     "rate_eavesdroppers_bps_hz": (
-        "rate_eavesdroppers_bps_hz", np.float64, ("eavesdropper", "slot"), "bit/s/Hz",
-        "rate of each eavesdropper at the worst position of its error disk"),
+        "rate_eavesdroppers_per_user_bps_hz", np.float64, ("eavesdropper", "slot", "user"),
+        "bit/s/Hz", "rate of each eavesdropper on user k's stream at the worst position of "
+        "its error disk"),
+    "secrecy_rate_user_bps_hz": ("secrecy_rate_per_user_bps_hz", np.float64, ("slot", "user"),
+                                 "bit/s/Hz", "secrecy rate [R_k - R_e,k]^+ of user k"),
     "target_margin": ("target_margins", np.float64, ("target", "slot"), "1",
                       "scaled margin zeta_t / (Gamma_t d_t^2) - 1 of each target's floor "
                       "(13c), >= 0 when met"),
@@ -114,6 +122,11 @@ _REPORT: dict[str, tuple[str, type, tuple[str, ...], str, str]] = {
                             "eavesdropper's cap (13d), least over its error disk (a rigorous "
                             "lower bound), >= 0 when met"),
 }
+#: The report of version 3 (one user, no ``user`` axis): dataset -> dimensions.
+_REPORT_V3: dict[str, tuple[str, ...]] = {
+    "rate_user_bps_hz": ("slot",), "rate_eavesdropper_bps_hz": ("slot",),
+    "worst_eavesdropper": ("slot",), "rate_eavesdroppers_bps_hz": ("eavesdropper", "slot"),
+    "target_margin": ("target", "slot"), "eavesdropper_margin": ("eavesdropper", "slot")}
 #: With an energy budget: propulsion energy per flight leg (slot n to n+1).
 _ENERGY = ("energy_j", np.float64, ("leg",), "J",
            "propulsion energy of the flight from slot n to n+1 (rotary-wing model)")
@@ -270,11 +283,14 @@ def _write_header(dst: h5py.File, sc: Scenario, *, created: str, modified: str) 
     provenance.to_attrs(dst.attrs)
     _axis(dst, "slot", np.arange(1, sc.slots + 1, dtype=np.int64))
     _axis(dst, "antenna", np.arange(1, sc.antennas + 1, dtype=np.int64))
+    _axis(dst, "user", np.arange(1, sc.n_users + 1, dtype=np.int64))
     _axis(dst, "antenna_col", np.arange(1, sc.antennas + 1, dtype=np.int64))
     _axis(dst, "xy", np.array(["x", "y"], dtype=object))
     grp = dst.create_group("scenario")
     for name, value in sc.to_dict().items():  # the fields a paper-shaped scenario leaves
-        if isinstance(value, list):             # at their defaults are not written
+        if isinstance(value, bool | str):       # at their defaults are not written
+            grp.attrs[name] = np.int8(value) if isinstance(value, bool) else value
+        elif isinstance(value, list):
             # flat: netCDF reads only 1-D attributes (K points are (2K,))
             grp.attrs[name] = np.asarray(value, dtype=np.float64).ravel()
         elif isinstance(value, int):
@@ -350,11 +366,12 @@ def _copy_existing(p: Path, src: h5py.File, dst: h5py.File, *, replace: set[Key]
                             scenario)
 
 
-def _design_shapes(sc: Scenario) -> dict[str, tuple[int, ...]]:
-    """Shapes of the design datasets of one solution of scenario ``sc``."""
-    N, M = sc.slots, sc.antennas
-    return {"trajectory_m": (N, 2), "b": (N, M), "A_s": (N, M, M),
-            "secrecy_rate_bps_hz": (N,)}
+def _design_shapes(sc: Scenario, version: int = FORMAT_VERSION) -> dict[str, tuple[int, ...]]:
+    """Shapes of the design datasets of one solution of scenario ``sc`` (b without the user
+    axis before version 4)."""
+    N, M, K = sc.slots, sc.antennas, sc.n_users
+    return {"trajectory_m": (N, 2), "b": (N, K, M) if version >= 4 else (N, M),
+            "A_s": (N, M, M), "secrecy_rate_bps_hz": (N,)}
 
 
 def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
@@ -370,7 +387,7 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
     root = sols.file
     hist = _as_array(r, "objective_history", np.float64)
     scales = {name: root[name] for name in ("slot", "antenna", "antenna_col", "xy", "target",
-                                            "eavesdropper", "leg") if name in root}
+                                            "eavesdropper", "leg", "user") if name in root}
     scales["iteration"] = _axis(g, "iteration", np.arange(hist.shape[0], dtype=np.int64))
     for name, (dtype, dims, units, long_name) in _VARIABLES.items():
         h5.variable(g, name, _as_array(r, name, dtype), dims, units, long_name, scales)
@@ -396,11 +413,15 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
         g.attrs["bound_certified"] = np.int8(bool(r.stats.get("bound_certified", False)))
 
 
-def _report_shapes(sc: Scenario) -> dict[str, tuple[type, tuple[str, ...], tuple[int, ...]]]:
-    """Datasets of the per-slot report of a design of ``sc``: dtype, dimensions, shape."""
+def _report_shapes(sc: Scenario, version: int = FORMAT_VERSION
+                   ) -> dict[str, tuple[type, tuple[str, ...], tuple[int, ...]]]:
+    """Datasets of the per-slot report of a design of ``sc`` in a file of ``version``
+    (>= 3): dtype, dimensions, shape."""
     size = {"slot": sc.slots, "target": sc.n_targets, "eavesdropper": sc.n_eavesdroppers,
-            "leg": sc.slots - 1}
+            "leg": sc.slots - 1, "user": sc.n_users}
     spec = {name: (v[1], v[2]) for name, v in _REPORT.items()}
+    if version < 4:
+        spec = {name: (_REPORT[name][1], dims) for name, dims in _REPORT_V3.items()}
     if sc.energy_budget_j is not None:
         spec[_ENERGY[0]] = (_ENERGY[1], _ENERGY[2])
     return {name: (dtype, dims, tuple(size[d] for d in dims))
@@ -426,6 +447,8 @@ def _report_arrays(sc: Scenario, r: Result
             data = np.full(shapes[name][2], 0 if dtype is np.int64 else np.nan)
         else:
             data = np.asarray(getattr(rep, attr))
+            if "user" in dims:
+                data = np.moveaxis(data, 0, -1)
             if name == "worst_eavesdropper":
                 data = data + 1  # the number on the eavesdropper axis
         out[name] = (dtype, dims, units, long_name, data)
@@ -565,7 +588,8 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
     where = g.name
     arrays: dict[str, np.ndarray] = {}
     N, M = sc.slots, sc.antennas
-    shapes = _design_shapes(sc)
+    version = h5.format_version(g.file)
+    shapes = _design_shapes(sc, version)
     for name, dtype in _DATASETS.items():
         if name not in g:
             raise ResultsFileError(f"{p}: unexpected layout, dataset {where}/{name} is missing")
@@ -584,11 +608,11 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
                                    f"than the {MAX_HISTORY} any method records")
         if not ok:
             raise ResultsFileError(f"{p}: {where}/{name} has shape {ds.shape}, expected "
-                                   f"{want or '(K,)'} for the stored scenario (N = {N}, "
-                                   f"M = {M})")
+                                   f"{want or '(I,)'} for the stored scenario (N = {N}, "
+                                   f"K = {sc.n_users}, M = {M})")
         arrays[name] = ds[()]
-    if h5.format_version(g.file) >= 3:
-        for name, (dtype, _, shape) in _report_shapes(sc).items():
+    if version >= 3:
+        for name, (dtype, _, shape) in _report_shapes(sc, version).items():
             h5.dataset(p, g, name)
             if g[name].dtype != np.dtype(dtype) or g[name].shape != shape:
                 raise ResultsFileError(f"{p}: {where}/{name} has shape {g[name].shape} and "
@@ -665,6 +689,8 @@ def _from_mirror(value: Any, like: Any) -> Any:
     (the field as parsed from the authoritative ``scenario_toml``): a list of K points,
     stored flat (2K,), becomes K pairs again."""
     v = _py_value(value)
+    if isinstance(like, bool) and isinstance(v, int):   # stored as int8 0/1
+        return bool(v)
     if (isinstance(like, tuple) and like and isinstance(like[0], tuple)
             and isinstance(v, list) and len(v) == 2 * len(like)):
         return [v[i:i + 2] for i in range(0, len(v), 2)]

@@ -188,7 +188,7 @@ def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, 
         if v.ok and (not fixed_trajectory or np.allclose(warm_start.trajectory_m,
                                                          secrecy.straight_trajectory(sc))):
             rho = np.array(warm_start.trajectory_m, dtype=float)
-            start = (rho, beams(rho, (warm_start.b, warm_start.A_s)))
+            start = (rho, beams(rho, (warm_start.beam, warm_start.A_s)))
             stats["initial_trajectory"] = f"warm start ({warm_start.scheme}/{warm_start.method})"
     if start is None:
         if fixed_trajectory:

@@ -306,7 +306,7 @@ def run_method(sc: Scenario, scheme: str, method: str, *,
         raise
     except Exception as exc:  # a backend crashed: report, keep the warm start if any
         rho = secrecy.straight_trajectory(sc)
-        b = np.zeros((sc.slots, sc.antennas), complex)
+        b = np.zeros((sc.slots, sc.n_users, sc.antennas), complex)
         A = np.zeros((sc.slots, sc.antennas, sc.antennas), complex)
         if warm_start is not None:
             rho, b, A = warm_start.trajectory_m, warm_start.b, warm_start.A_s

@@ -3,8 +3,9 @@
 `slot_report` is the one per-slot table of a design (powers, SINRs and rates of every user
 and of every eavesdropper on each user's stream, which eavesdropper is the worst, every
 target's and eavesdropper's beampattern, threshold and margin, the propulsion energy), read
-by the results file (`nlp_isac.io.results_file`), the CSV export, the figures and the ``reproduce`` checks. Pure
-physics of the arrays: built from `nlp_isac.model.secrecy` and `nlp_isac.model.energy`.
+by the results file (`nlp_isac.io.results_file`), the CSV export, the figures and the
+``reproduce`` checks. Pure physics of the arrays: built from `nlp_isac.model.secrecy` and
+`nlp_isac.model.energy`.
 """
 
 from __future__ import annotations

@@ -292,7 +292,7 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
     slots = np.arange(1, sc.slots + 1)
     for i, scheme in enumerate(schemes):
         r = pick(results, scheme, method)
-        info = np.sum(np.abs(np.asarray(r.b)) ** 2, axis=-1)
+        info = np.sum(np.sum(np.abs(np.asarray(r.b)) ** 2, axis=-1), axis=-1)  # (N, K, M)
         sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
         c = _color(scheme, i)
         m = _marker(scheme)

@@ -46,7 +46,7 @@ from nlp_isac.backends.ipopt import (
     solve_stats,
 )
 from nlp_isac.core.options import IpoptOptions, TrajectoryIpoptOptions
-from nlp_isac.core.result import Status, design_arrays
+from nlp_isac.core.result import Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import nodes, subspace
@@ -348,6 +348,7 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     t_start = time.perf_counter()
     opts = options if options is not None else TrajectoryIpoptOptions()
     rho0, b, A = design_arrays(sc, rho0, b, A)
+    b = single_beam(b)  # the trajectory step of one user's beam
     if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return _result(rho0, float("nan"), 0, Status.SOLVER_ERROR, [],
                        time.perf_counter() - t_start, "non-finite rho0, b or A_s; IPOPT not run")

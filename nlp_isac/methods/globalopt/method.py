@@ -611,7 +611,7 @@ def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
             starts.append(("ao", None))
         for pol in _polish(sc, spec, starts, options):
             if np.allclose(pol.trajectory_m, rho):  # per slot: each slot checked alone
-                b, A = _better_per_slot(sc, rho, (b, A), (pol.b, pol.A_s), ss)
+                b, A = _better_per_slot(sc, rho, (b, A), (pol.beam, pol.A_s), ss)
     value = secrecy.average_secrecy_rate(sc, rho, b, A)
     stats.update({"positions_evaluated": sc.slots, "sdps": k, "cells_evaluated": 0})
     if opts.bound:
@@ -647,7 +647,7 @@ def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
             pol = run_method(sc, spec.name, "ao", warm_start=st,
                              options=opt.restrict(AO_POLISH_OPTIONS, options))
             if pol.verified and pol.objective > value:
-                value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
+                value, rho, b, A = pol.objective, pol.trajectory_m, pol.beam, pol.A_s
     if opts.bound:  # every MRT design is feasible for (P1): its bound holds
         bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, report)
         stats.update(_bound_stats(bd))
@@ -690,7 +690,7 @@ def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
             b2, A2, _, _, k2 = per_slot_optimum(sc, pol.trajectory_m, sensing_security=ss,
                                                 rel_tol=opts.gap_tol / 2)
             stats["sdps"] += k2
-            bb, AA = _better_per_slot(sc, pol.trajectory_m, (pol.b, pol.A_s), (b2, A2), ss)
+            bb, AA = _better_per_slot(sc, pol.trajectory_m, (pol.beam, pol.A_s), (b2, A2), ss)
             v = secrecy.average_secrecy_rate(sc, pol.trajectory_m, bb, AA)
             if v > best[0]:
                 best = (v, v, pol.trajectory_m, bb, AA)

@@ -20,7 +20,7 @@ import numpy as np
 from nlp_isac import symbolic
 from nlp_isac.backends.ipopt import SolveStats, raw_options, solve_stats
 from nlp_isac.core.options import IpoptOptions, JointOptions
-from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays
+from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods.joint import build
@@ -92,6 +92,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     opts = options if options is not None else JointOptions()
     caps, fixed_trajectory = spec.sensing_security, spec.fixed_trajectory
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
+    b0 = single_beam(b0)  # the joint NLP of one user
     f0, ok0 = _judge(sc, rho0, b0, A0, caps)
     shape = nodes.node_shape(sc, int(opts.disk_samples))
     parameterization = resolve_parameterization(str(opts.parameterization), sc.antennas,
