@@ -27,13 +27,14 @@ RESULTS_V1 = DATA / "results_v1.h5"
 SWEEP_V1 = DATA / "sweep_v1.h5"
 ENGINES = [("h5netcdf", {}), ("netcdf4", {"auto_complex": True})]
 
-SOLUTION_DIMS = {"trajectory_m": ("slot", "xy"), "b": ("slot", "antenna"),
+SOLUTION_DIMS = {"trajectory_m": ("slot", "xy"), "b": ("slot", "user", "antenna"),
                  "A_s": ("slot", "antenna", "antenna_col"), "secrecy_rate_bps_hz": ("slot",),
                  "objective_history": ("iteration",)}
-#: The per-slot report of version 3 (recomputed from the arrays, not read back as a Result).
-REPORT_DIMS = {"rate_user_bps_hz": ("slot",), "rate_eavesdropper_bps_hz": ("slot",),
-               "worst_eavesdropper": ("slot",),
-               "rate_eavesdroppers_bps_hz": ("eavesdropper", "slot"),
+#: The per-slot report of version 4 (recomputed from the arrays, not read back as a Result).
+REPORT_DIMS = {"rate_user_bps_hz": ("slot", "user"), "rate_eavesdropper_bps_hz": ("slot", "user"),
+               "worst_eavesdropper": ("slot", "user"),
+               "secrecy_rate_user_bps_hz": ("slot", "user"),
+               "rate_eavesdroppers_bps_hz": ("eavesdropper", "slot", "user"),
                "target_margin": ("target", "slot"),
                "eavesdropper_margin": ("eavesdropper", "slot")}
 SWEEP_DIMS = {"positions_m": ("run", "node", "xy"), "role": ("node",),
@@ -53,7 +54,7 @@ def test_version_1_files_are_read() -> None:
     assert sc.slots == 6 and set(res) == {("proposed", "ao"), ("straight_flight", "ao")}
     prop = res[("proposed", "ao")]
     assert prop.verified and prop.status is Status.ITERATION_LIMIT
-    assert prop.b.shape == (6, 4) and prop.b.dtype == np.complex128
+    assert prop.b.shape == (6, 1, 4) and prop.b.dtype == np.complex128  # (slot, user, antenna)
     assert abs(prop.objective - 2.593809950289652) < 1e-12
     data = sweep_file.read_sweep(SWEEP_V1)
     assert data.config.schemes == ("proposed", "mrt") and data.config.antennas == (2, 3)
@@ -84,7 +85,7 @@ def v2_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def test_current_layout(v2_files: tuple[Path, Path]) -> None:
     results, sweep = v2_files
     with h5py.File(results, "r") as f:
-        assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION == 3
+        assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION == 4
         g = f["solutions/proposed/ao"]
         for name, dims in {**SOLUTION_DIMS, **REPORT_DIMS}.items():
             ds = g[name]
@@ -189,7 +190,7 @@ def test_appending_to_a_version_1_file_upgrades_it(tmp_path: Path) -> None:
     with h5py.File(path, "r") as f:
         assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION
         kept = f["solutions/proposed/ao/b"]
-        assert [d.label for d in kept.dims] == ["slot", "antenna"]
+        assert [d.label for d in kept.dims] == ["slot", "user", "antenna"]
     _, again = results_file.read_results(path)
     np.testing.assert_array_equal(again[("proposed", "ao")].b, res[("proposed", "ao")].b)
     tree = xr.open_datatree(path, engine="h5netcdf")

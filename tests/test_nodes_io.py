@@ -94,7 +94,7 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
         assert r.verified and r.status is Status.CONVERGED
         assert r.objective == pytest.approx(want[key].objective, rel=1e-12)
     with h5py.File(multi_file, "r") as f:
-        assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION == 3
+        assert int(f.attrs["format_version"]) == results_file.FORMAT_VERSION == 4
         assert [h5.attr_str(v) for v in f["node"][()]] == [
             "user", "target1", "target2", "eavesdropper1", "eavesdropper2"]
         assert [h5.attr_str(v) for v in f["role"][()]] == list(SC.roles)
@@ -105,20 +105,20 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
         g = f["solutions/proposed/joint_nlp"]
         r = want[("proposed", "joint_nlp")]
         rep = report.slot_report(SC, r.trajectory_m, r.b, r.A_s)
-        each = g["rate_eavesdroppers_bps_hz"][()]
-        assert each.shape == (2, SC.slots)
+        assert g["rate_eavesdroppers_bps_hz"].shape == (2, SC.slots, 1)   # the one user
+        each = g["rate_eavesdroppers_bps_hz"][()][..., 0]
         np.testing.assert_array_equal(each, secrecy.eavesdropper_rates(SC, r.trajectory_m, r.b,
-                                                                     r.A_s))
+                                                                     r.A_s)[0])
         # the second eavesdropper is the nearer one: the worst in every slot, by its number
-        assert g["worst_eavesdropper"][()].tolist() == [2] * SC.slots
-        np.testing.assert_array_equal(g["rate_eavesdropper_bps_hz"][()], each[1])
+        assert g["worst_eavesdropper"][()][:, 0].tolist() == [2] * SC.slots
+        np.testing.assert_array_equal(g["rate_eavesdropper_bps_hz"][()][:, 0], each[1])
         assert np.all(each[1] > each[0])
         # against the disk: the worst rate is at least the rate at the estimated position
         nd = nodes.nodes(SC, r.trajectory_m)
-        at_centre = np.log2(1.0 + secrecy.sinr(nd.h[nd.eavesdroppers][1], r.b, r.A_s))
+        at_centre = np.log2(1.0 + secrecy.sinr(nd.h[nd.eavesdroppers][1], r.beam, r.A_s))
         assert np.all(each[1] >= at_centre) and np.any(each[1] > at_centre * (1 + 1e-6))
         np.testing.assert_allclose(g["secrecy_rate_bps_hz"][()],
-                                   np.maximum(g["rate_user_bps_hz"][()] - each[1], 0.0),
+                                   np.maximum(g["rate_user_bps_hz"][()][:, 0] - each[1], 0.0),
                                    rtol=0, atol=1e-15)
         margins = secrecy.margins(SC, r.trajectory_m, r.b, r.A_s)
         np.testing.assert_array_equal(g["target_margin"][()], margins.target)
@@ -147,7 +147,7 @@ def test_xarray_reads_the_node_table_and_report(multi_file: Path, engine: str,
         assert tree["positions_m"].dims == ("node", "xy")
         assert tree["role"].sel(node="eavesdropper2").item() == "eavesdropper"
         g = tree["solutions/proposed/joint_nlp"]
-        assert g["rate_eavesdroppers_bps_hz"].dims == ("eavesdropper", "slot")
+        assert g["rate_eavesdroppers_bps_hz"].dims == ("eavesdropper", "slot", "user")
         assert g["target_margin"].dims == ("target", "slot")
         assert g["energy_j"].dims == ("leg",)
         # the worst eavesdropper's number selects its rate along the eavesdropper axis
@@ -211,10 +211,10 @@ def test_paper_shape_has_no_budget_datasets_and_old_files_read(tmp_path: Path) -
     sc, res = results_file.read_results(path)
     results_file.write_results(path, sc, [res[("straight_flight", "ao")]], mode="a")
     with h5py.File(path, "r") as f:
-        assert int(f.attrs["format_version"]) == 3
+        assert int(f.attrs["format_version"]) == 4
         assert [h5.attr_str(v) for v in f["node"][()]] == list(h5.PAPER_ROLES)
         g = f["solutions/proposed/ao"]
-        assert g["worst_eavesdropper"][()].tolist() == [1] * sc.slots
+        assert g["worst_eavesdropper"][()][:, 0].tolist() == [1] * sc.slots
         assert "energy_j" not in g and "leg" not in f  # no budget: no energy datasets
     _, again = results_file.read_results(path)
     assert again[("proposed", "ao")].b.tobytes() == res[("proposed", "ao")].b.tobytes()

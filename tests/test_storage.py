@@ -94,7 +94,7 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
     path = write_results(tmp_path / "res.h5", SC, [r])
     with h5py.File(path, "r") as f:
         assert f.attrs["format"] == "nlp_isac-results"
-        assert int(f.attrs["format_version"]) == 3
+        assert int(f.attrs["format_version"]) == 4
         assert f.attrs["nlp_isac_version"] == nlp_isac.__version__
         created = datetime.fromisoformat(f.attrs["created_utc"])
         assert created.utcoffset() is not None and created.utcoffset().total_seconds() == 0
@@ -112,7 +112,7 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
         g = f["solutions/proposed/ao"]
         N, M = SC.slots, SC.antennas
         assert g["trajectory_m"].shape == (N, 2) and g["trajectory_m"].dtype == np.float64
-        assert g["b"].shape == (N, M) and g["b"].dtype == np.complex128
+        assert g["b"].shape == (N, 1, M) and g["b"].dtype == np.complex128  # (slot, user, ..)
         assert g["A_s"].shape == (N, M, M) and g["A_s"].dtype == np.complex128
         assert g["secrecy_rate_bps_hz"].shape == (N,)
         assert g["objective_history"].shape == (5,)
@@ -126,11 +126,12 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
         assert g.attrs["message"] == r.message
         assert json.loads(g.attrs["stats_json"])["iterations"] == 7
         assert json.loads(g.attrs["history_json"])[0] == {"it": 1, "obj": 1.5}
-        # version 3: the node table and the per-slot report of the paper's three nodes
+        # the node table and the per-slot report of the paper's three nodes (version 4: a
+        # user axis of length 1)
         assert [h5.attr_str(v) for v in f["role"][()]] == list(h5.PAPER_ROLES)
         np.testing.assert_array_equal(f["positions_m"][()], SC.nodes_m)
-        assert g["worst_eavesdropper"].shape == (N,) and g["target_margin"].shape == (1, N)
-        assert g["rate_eavesdroppers_bps_hz"].shape == (1, N)
+        assert g["worst_eavesdropper"].shape == (N, 1) and g["target_margin"].shape == (1, N)
+        assert g["rate_eavesdroppers_bps_hz"].shape == (1, N, 1)
         assert "energy_j" not in g  # no energy budget
 
 
