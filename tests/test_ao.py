@@ -83,7 +83,7 @@ def test_small_scheme_specifics(small_results: dict[str, Result],
     # MRT: the information beam points along g_u in every slot
     mrt = small_results["mrt"]
     h_u = designs.links(sc, mrt.trajectory_m).h_u
-    align = np.abs(np.einsum("ni,ni->n", h_u.conj(), mrt.b))
+    align = np.abs(np.einsum("ni,ni->n", h_u.conj(), mrt.beam))
     np.testing.assert_allclose(align, np.linalg.norm(h_u, axis=1)
                                * np.linalg.norm(mrt.b, axis=1), rtol=1e-9)
 

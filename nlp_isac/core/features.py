@@ -45,7 +45,8 @@ def _nodes(sc: Scenario) -> str | None:
 
 
 FEATURES: dict[str, Feature] = {f.name: f for f in (
-    Feature("users", ("user_m",), "several users (a list of points), each with its own beam",
+    Feature("multiple_users", ("user_m",),
+            "several users (a list of points), each with its own beam",
             lambda sc: "user_m" if sc.n_users > 1 else None),
     Feature("multiple_nodes", ("target_m", "eavesdropper_m"),
             "several targets or eavesdroppers (lists of points)", _nodes),

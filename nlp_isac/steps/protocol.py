@@ -48,8 +48,9 @@ from nlp_isac.steps.trajectory_sca import (
 )
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
-#: Every scenario feature (`nlp_isac.core.features.FEATURES`).
-ALL_FEATURES = frozenset(FEATURES)
+#: Every scenario feature (`nlp_isac.core.features.FEATURES`) of a one-user problem: the
+#: steps here serve one user's beam, so none honours ``multiple_users``.
+ALL_FEATURES = frozenset(FEATURES) - {"multiple_users"}
 
 
 class BeamformingStep(Protocol):
