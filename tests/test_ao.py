@@ -85,7 +85,7 @@ def test_small_scheme_specifics(small_results: dict[str, Result],
     h_u = designs.links(sc, mrt.trajectory_m).h_u
     align = np.abs(np.einsum("ni,ni->n", h_u.conj(), mrt.beam))
     np.testing.assert_allclose(align, np.linalg.norm(h_u, axis=1)
-                               * np.linalg.norm(mrt.b, axis=1), rtol=1e-9)
+                               * np.linalg.norm(mrt.beam, axis=1), rtol=1e-9)
 
 
 def test_progress_events(small_scenario: Scenario) -> None:
@@ -149,7 +149,7 @@ def assert_last_verified_point(sc: Scenario, r: Result, fake: FailingBeamforming
     assert np.isfinite(r.objective) and np.all(np.isfinite(r.objective_history))
     last = fake.good[-1]
     assert last.feasible
-    np.testing.assert_array_equal(r.b, last.b)
+    np.testing.assert_array_equal(r.beam, last.b)
     np.testing.assert_array_equal(r.A_s, last.A_s)
     assert r.objective == pytest.approx(last.objective, rel=1e-12)
     assert_monotone_history(r)

@@ -167,7 +167,7 @@ def test_iteration_limit_keeps_the_verified_start() -> None:
     assert out.return_status == "Maximum_Iterations_Exceeded" and out.iterations == 1
     assert out.verified and out.objective >= r.objective
     if not out.from_ipopt:
-        np.testing.assert_array_equal(out.b, r.b)
+        np.testing.assert_array_equal(out.b, r.beam)
 
 
 def test_stall_stop_fires_only_in_the_last_barrier_stage() -> None:
@@ -225,7 +225,7 @@ def test_nan_in_evaluation_is_a_solver_error(parameterization: str) -> None:
 def test_non_finite_start_is_not_run() -> None:
     sc, ao = small()
     r = ao["proposed"]
-    b = r.b.copy()
+    b = r.beam.copy()
     b[2, 1] = np.nan
     out = jn.solve_joint_nlp(sc, r.trajectory_m, b, r.A_s, spec=SCHEMES["proposed"])
     assert out.status is Status.SOLVER_ERROR and out.iterations == 0
@@ -268,7 +268,7 @@ def test_solvers_of_one_shape_share_the_derivatives_and_solve_the_same() -> None
     jn.build._graph.cache_clear()
     fresh = jn.joint_solver(M, N, ipopt_options={"max_iter": 62}, **shape)
     assert fresh.build_time_s > again.build_time_s
-    x0 = fresh.pack(sc, r.trajectory_m, r.b, jn.triangular_factor(r.A_s), r.trajectory_m)
+    x0 = fresh.pack(sc, r.trajectory_m, r.beam, jn.triangular_factor(r.A_s), r.trajectory_m)
     p = fresh.parameters(sc, r.trajectory_m)
     kw = {"x0": x0, "p": p, "lbg": 1e-7, "ubg": np.inf}
     a, b = again.solver(**kw), fresh.solver(**kw)

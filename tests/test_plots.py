@@ -83,7 +83,7 @@ def test_power(results) -> None:
     lines = ax.get_lines()
     assert len(lines) == 5  # ||b||^2 and tr(A_s) for two designs, and P_max
     r = results[("proposed", "ao")]
-    np.testing.assert_allclose(lines[0].get_ydata(), np.sum(np.abs(r.b) ** 2, axis=1))
+    np.testing.assert_allclose(lines[0].get_ydata(), np.sum(np.abs(r.beam) ** 2, axis=1))
     np.testing.assert_allclose(lines[1].get_ydata(),
                                np.real(np.trace(r.A_s, axis1=1, axis2=2)), atol=1e-12)
     np.testing.assert_array_equal(lines[0].get_xdata(), np.arange(1, SC.slots + 1))
@@ -104,7 +104,7 @@ def test_beampattern_shares_one_colour_scale(results) -> None:
         assert r"$\gamma_u$" in texts and r"$\gamma_e$" in texts
         r = results[(scheme, "ao")]
         lk = designs.links(SC, r.trajectory_m[3:4])
-        g_u = model.sinr(lk.h_u, r.b[3:4], r.A_s[3:4])[0]
+        g_u = model.sinr(lk.h_u, r.beam[3:4], r.A_s[3:4])[0]
         assert f"{g_u:.3g}" in texts
     # the map is the beampattern of the slot: its value at the eavesdropper matches
     r = results[("proposed", "ao")]

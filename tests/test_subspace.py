@@ -173,7 +173,7 @@ def test_barrier_residue_goes_back_to_the_beam() -> None:
     """A small covariance along the user's steering vector only interferes: it is removed and
     its power given to the beam, slot by slot; a covariance the target floor needs is kept."""
     sc, ao = ao_design(4)
-    rho, b = ao.trajectory_m, ao.b
+    rho, b = ao.trajectory_m, ao.beam
     # ao's covariance without its own interior-point leftovers: the top direction where it
     # carries power, none elsewhere
     lam, U = np.linalg.eigh(ao.A_s)
@@ -270,7 +270,7 @@ def test_warm_start_from_each_source_verifies() -> None:
     again = solve(sc, "proposed", "joint_nlp", warm_start=full)     # from any verified Result
     for r in (sdr, from_ao, again):
         assert r.verified and r.stats["parameterization"] == "subspace"
-        assert r.b.shape == (SLOTS, 5) and r.A_s.shape == (SLOTS, 5, 5)
+        assert r.b.shape == (SLOTS, 1, 5) and r.A_s.shape == (SLOTS, 5, 5)
         assert verify(sc, r.trajectory_m, r.b, r.A_s, caps=True).ok
     assert from_ao.objective >= ao.objective
     assert again.objective >= full.objective - 1e-9

@@ -44,7 +44,7 @@ from nlp_isac.backends import conic
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, FEAS_MARGIN, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
-from nlp_isac.core.result import Status
+from nlp_isac.core.result import Status, single_beam
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import nodes, secrecy, subspace, uncertainty
@@ -713,7 +713,8 @@ class _SdrRun:
         """(objective, b, A_s) of ``init`` when it is feasible, else None."""
         if init is None:
             return None
-        b0, A0 = np.asarray(init[0], dtype=complex), np.asarray(init[1], dtype=complex)
+        b0 = single_beam(np.asarray(init[0], dtype=complex))   # a Result's (N, 1, M) too
+        A0 = np.asarray(init[1], dtype=complex)
         f0, ok0 = self.evaluate(b0, A0)
         return (f0, b0, A0) if ok0 else None
 

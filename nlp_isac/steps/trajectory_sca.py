@@ -39,7 +39,7 @@ from nlp_isac import symbolic
 from nlp_isac.backends import conic
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
-from nlp_isac.core.result import Status
+from nlp_isac.core.result import Status, single_beam
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import kernels, nodes, secrecy
@@ -290,6 +290,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     t_start = time.perf_counter()
     N, V = sc.slots, sc.v_step_m
     rho = np.array(rho0, dtype=float)
+    b = single_beam(b)  # one user's beam ((N, 1, M) of a Result, or (N, M))
     if accept is None:
         accept = fixed_beam_acceptor(sc, b, A, caps=spec.sensing_security,
                                      tol=float(opts.feasibility_tol))
