@@ -45,9 +45,6 @@ def _nodes(sc: Scenario) -> str | None:
 
 
 FEATURES: dict[str, Feature] = {f.name: f for f in (
-    Feature("multiple_users", ("user_m",),
-            "several users (a list of points), each with its own beam",
-            lambda sc: "user_m" if sc.n_users > 1 else None),
     Feature("multiple_nodes", ("target_m", "eavesdropper_m"),
             "several targets or eavesdroppers (lists of points)", _nodes),
     Feature("uncertainty", ("eavesdropper_error_m",),
@@ -56,4 +53,7 @@ FEATURES: dict[str, Feature] = {f.name: f for f in (
     Feature("energy_budget", ("energy_budget_j",),
             "a budget on the propulsion energy of the flight",
             lambda sc: "energy_budget_j" if sc.energy_budget_j is not None else None),
+    Feature("multiple_users", ("user_m",),
+            "several users (a list of points), each with its own beam",
+            lambda sc: "user_m" if sc.n_users > 1 else None),
 )}
