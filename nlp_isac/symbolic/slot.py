@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 
 from nlp_isac.model import secrecy
-from nlp_isac.model.nodes import DISK_SMOOTHING, PAPER_SHAPE, NodeShape
+from nlp_isac.model.nodes import DISK_SMOOTHING, PAPER_SHAPE, USERS, NodeShape
 from nlp_isac.symbolic.ops import CASADI
 from nlp_isac.symbolic.params import Params, parameter_symbol
 
@@ -171,8 +171,8 @@ def slot_outputs(P: Params, shape: NodeShape, nodes: list[tuple[ca.SX, ca.SX, ca
     every steering node (m^2, W, W; user, targets, eavesdropper rows) and the transmit power
     ``||b||^2 + tr A_s`` (W), by `nlp_isac.model.secrecy.slot_algebra`: the SINR of steering
     vectors has the noise ``d^2 / g^2`` (g^2 = beta0 / sigma^2)."""
-    T = shape.targets
-    users, targets, rows = nodes[:1], nodes[1:1 + T], nodes[1 + T:]
+    T, U = shape.targets, USERS  # the graphs serve one user (`NodeShape` has no users)
+    users, targets, rows = nodes[:U], nodes[U:U + T], nodes[U + T:]
 
     def col(items: list[tuple[ca.SX, ca.SX, ca.SX]], i: int) -> ca.SX:
         return ca.vertcat(*[x[i] for x in items])
