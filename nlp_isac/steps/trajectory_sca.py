@@ -289,8 +289,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     opts = options if options is not None else TrajectoryScaOptions()
     t_start = time.perf_counter()
     N, V = sc.slots, sc.v_step_m
-    rho = np.array(rho0, dtype=float)
-    b = single_beam(b)  # one user's beam ((N, 1, M) of a Result, or (N, M))
+    rho, b = np.array(rho0, dtype=float), single_beam(b)  # b: also a Result's (N, 1, M)
     if accept is None:
         accept = fixed_beam_acceptor(sc, b, A, caps=spec.sensing_security,
                                      tol=float(opts.feasibility_tol))
