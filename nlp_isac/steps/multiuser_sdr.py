@@ -1,0 +1,304 @@
+"""K-user SDR + SCA at one slot and the rank-one recovery of its covariances.
+
+Variables B_k / P_max (k = 1..K) and A_s / P_max, PSD (real embeddings, as in
+`nlp_isac.steps.sdr`); the problem is built once per shape with Parameters (DPP,
+`covariance_problem`). Each SCA subproblem maximizes, in nats, per user
+``log(1 + h_k^H E h_k) - tangent[log(1 + I_k)] - t_k`` (E the whole covariance, I_k the
+interference) with the epigraph ``t_k >= tangent[log(1 + S_rk)] - log(1 + I_rk)`` over every
+eavesdropper row r: the sum over k, or its least (``objective = "min"``), under the floors,
+caps and power, all O(1). For K = 1 it is the subproblem of `nlp_isac.steps.sdr`.
+
+Recovery (`lemma_one`, the K-user Lemma 1): ``b_k = B_k h_k / sqrt(h_k^H B_k h_k)`` and every
+residual ``B_k - b_k b_k^H`` (PSD, with ``(B_k - b_k b_k^H) h_k = 0``) moved into A_s. The
+whole covariance is unchanged, so are the floors, caps and power; user k keeps its signal,
+and the interference it sees from stream j is ``h_k^H B_j h_k`` before and after, so every
+user's SINR equals its relaxed value; each stream's signal at an eavesdropper can only drop
+while its signal plus interference is unchanged (or, cancelling, its interference grows), so
+every eavesdropper's SINR can only drop. Hence the recovered design is worth at least the
+relaxed value. `randomized` draws seeded Gaussian candidates ``B_k^{1/2} xi_k`` (own signal
+matched, scaled into power and caps with A_s fixed, floors checked); `sdr_design` keeps the
+best verified candidate and refines it by the SCA on the beams
+(`nlp_isac.steps.multiuser_beams.refine_beams`).
+
+Inputs: `nlp_isac.steps.multiuser.SlotInputs`; outputs: `MultiuserDesign` (b (K, M) sqrt(W),
+A_s (M, M) W, value bps/Hz).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Iterator
+
+import cvxpy as cp
+import numpy as np
+
+from nlp_isac.backends import conic
+from nlp_isac.steps import multiuser, sdr
+from nlp_isac.steps.multiuser import (MultiuserDesign, MultiuserOptions, SlotInputs, design,
+                                      feasible, objective_value, scale_design, user_secrecy)
+from nlp_isac.steps.multiuser_beams import refine_beams
+from nlp_isac.steps.rank_one import project_psd
+
+__all__ = ["CovarianceProblem", "covariance_problem", "lemma_one", "randomized",
+           "rank_ratios", "sdr_design", "sdr_sca"]
+
+
+
+def _outer(v: np.ndarray) -> np.ndarray:
+    return np.einsum("...i,...j->...ij", v, v.conj())
+
+
+class CovarianceProblem:
+    """The K-user SCA subproblem at one slot over (B_k / P, A_s / P), built once per shape."""
+
+    def __init__(self, users: int, antennas: int, targets: int, rows: int, caps: bool,
+                 cancels: bool, objective: str) -> None:
+        K, M, T, R = users, antennas, targets, rows
+        n2 = 2 * M
+        nu = n2 * (n2 + 1) // 2
+        self.shape = (K, M, T, R, caps, cancels, objective)
+        self._p = 1.0  # P_max of the loaded slot, W
+        self._T = sdr._unvec_matrix(M)
+        diag = np.flatnonzero(sdr._triu(M)[0] == sdr._triu(M)[1])
+        self.xb, self.xa, t = cp.Variable((K, nu)), cp.Variable(nu), cp.Variable(K)
+        self.cu, self.gu, self.ku = cp.Parameter((K, nu)), cp.Parameter((K, nu)), cp.Parameter(K)
+        self.ct = cp.Parameter((T, nu))
+        self.cq = cp.Parameter((R, nu)) if caps and R else None
+        self.margin = cp.Parameter(nonneg=True, value=0.0)
+        total = cp.sum(self.xb, axis=0) + self.xa
+        ru = (cp.log(self.cu @ total + 1.0) - self.gu @ total
+              + cp.sum(cp.multiply(self.gu, self.xb), axis=1) + self.ku - t)
+
+        def psd(x: cp.Expression) -> cp.Constraint:
+            return cp.reshape(self._T @ x, (n2, n2), order="C") >> 0
+
+        cons = [psd(self.xb[k]) for k in range(K)] + [psd(self.xa),
+                0.5 * cp.sum(total[diag]) <= 1.0 - self.margin,
+                self.ct @ total >= 1.0 + self.margin]
+        if self.cq is not None:
+            cons.append(self.cq @ total <= 1.0 - self.margin)
+        cons += self._eavesdroppers(t, total) if R else [t == 0.0]
+        if objective == "sum":
+            self.problem = cp.Problem(cp.Maximize(cp.sum(ru)), cons)
+        else:
+            tau = cp.Variable()
+            self.problem = cp.Problem(cp.Maximize(tau), [*cons, ru >= tau])
+        if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
+            raise RuntimeError("K-user covariance subproblem is not DPP")
+
+    def _eavesdroppers(self, t: cp.Variable, total: cp.Expression) -> list[cp.Constraint]:
+        """``log(1 + I_rk) >= ke_rk + ge_rk . S_rk - t_k``, row r K + k for row r, stream k."""
+        K, _, _, R, _, cancels, _ = self.shape
+        nu = self.xa.shape[0]
+        sel = np.kron(np.ones((R, 1)), np.eye(K))                       # (R K, K)
+        ones = np.ones((R * K, 1))
+        self.ce, self.ge = cp.Parameter((R * K, nu)), cp.Parameter((R * K, nu))
+        self.ke = cp.Parameter(R * K)
+        xa_rows, own = ones @ cp.reshape(self.xa, (1, nu), order="C"), sel @ self.xb
+        if cancels:
+            inner, signal = xa_rows, own + xa_rows
+        else:
+            every = ones @ cp.reshape(total, (1, nu), order="C")
+            inner, signal = every - own, every
+        return [cp.log(cp.sum(cp.multiply(self.ce, inner), axis=1) + 1.0)
+                >= self.ke + cp.sum(cp.multiply(self.ge, signal), axis=1) - sel @ t]
+
+    def load(self, inp: SlotInputs) -> None:
+        """The channel, floor and cap functionals of ``inp`` (noise-normalized, / P_max)."""
+        P, K, R = inp.p_max_w, inp.shape[0], inp.shape[3]
+        if (K, *inp.shape[1:], inp.caps, inp.cancels_streams, inp.objective) != self.shape:
+            raise ValueError(f"slot of shape {inp.shape} into a {self.shape} problem")
+        self._p = P
+        self.cu.value = sdr._coeffs(P * _outer(inp.h_u))
+        self.ct.value = sdr._coeffs(P * _outer(inp.phi_t) / inp.floor_w[:, None, None])
+        if self.cq is not None:
+            self.cq.value = sdr._coeffs(P * _outer(inp.phi_e) / inp.cap_w[:, None, None])
+        if R:
+            self.ce.value = np.repeat(sdr._coeffs(P * _outer(inp.h_e)), K, axis=0)
+
+    def linearize(self, inp: SlotInputs, B: np.ndarray, A: np.ndarray) -> None:
+        """The tangents at the point (B (K, M, M), A_s (M, M)), watts."""
+        qu = np.real(np.einsum("km,jmn,kn->kj", inp.h_u.conj(), B, inp.h_u))
+        au = np.real(np.einsum("km,mn,kn->k", inp.h_u.conj(), A, inp.h_u))
+        inter = np.sum(qu, axis=1) - np.diag(qu) + au
+        self.gu.value = self.cu.value / (1.0 + inter)[:, None]
+        self.ku.value = inter / (1.0 + inter) - np.log1p(inter)
+        if not inp.shape[3]:
+            return
+        qe = np.real(np.einsum("rm,kmn,rn->rk", inp.h_e.conj(), B, inp.h_e))
+        ae = np.real(np.einsum("rm,mn,rn->r", inp.h_e.conj(), A, inp.h_e))
+        s = (qe if inp.cancels_streams else np.sum(qe, axis=1, keepdims=True)) + ae[:, None]
+        s = np.broadcast_to(s, qe.shape).reshape(-1)                    # row r K + k
+        self.ge.value = self.ce.value / (1.0 + s)[:, None]
+        self.ke.value = np.log1p(s) - s / (1.0 + s)
+
+    def solve(self, solver: str) -> tuple[np.ndarray | None, np.ndarray | None, str]:
+        """Down `nlp_isac.backends.conic.attempts`: (B (K, M, M), A_s (M, M)) in watts of
+        the loaded subproblem, or None, and what solved it (or the last status)."""
+        defaults = conic.SOLVER_DEFAULTS[solver]
+
+        def run(name: str, options: dict, tightening: float) -> tuple:
+            self.margin.value = tightening
+            out = conic.solve(self.problem, name, options)
+            return out.status, self._solution() if out.solved else None
+
+        how, failed, sol = conic.first_solved(
+            conic.attempts(solver, defaults["solver_options"], defaults["margin"]), run)
+        if sol is None:
+            return None, None, str(getattr(failed, "value", failed))
+        return sol[0], sol[1], str(how)
+
+    def _solution(self) -> tuple[np.ndarray, np.ndarray]:
+        K, M = self.shape[:2]
+        n2, P = 2 * M, self._p
+        YB = (self.xb.value @ self._T.T).reshape(K, n2, n2)
+        YA = (self.xa.value @ self._T.T).reshape(1, n2, n2)
+        return (project_psd(sdr.from_embedding(YB, M)) * P,
+                project_psd(sdr.from_embedding(YA, M))[0] * P)
+
+
+@functools.lru_cache(maxsize=32)
+def covariance_problem(users: int, antennas: int, targets: int, rows: int, caps: bool,
+                       cancels: bool, objective: str) -> CovarianceProblem:
+    """The cached `CovarianceProblem` of one shape (K, M, T, R, caps, cancels, objective)."""
+    return CovarianceProblem(users, antennas, targets, rows, caps, cancels, objective)
+
+
+def _relaxed(inp: SlotInputs, B: np.ndarray, A: np.ndarray) -> float:
+    """The objective of the relaxed design (B_k as covariances), bps/Hz."""
+    return objective_value(inp, user_secrecy(inp, B, A))
+
+
+def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
+            init: tuple[np.ndarray, np.ndarray] | None = None
+            ) -> tuple[np.ndarray | None, np.ndarray | None, dict]:
+    """SCA over the relaxation at one slot: (B (K, M, M) W, A_s (M, M) W, stats), the best
+    relaxed iterate (None when no subproblem was solved).
+
+    ``init`` (B, A_s) starts it when it meets the floors, caps and power; otherwise the first
+    subproblem is linearized at zero (its solution is feasible: the constraints are exact).
+    Stops when the relaxed objective changes less than ``tolerance`` (relative).
+    """
+    opts = options if options is not None else MultiuserOptions()
+    K, M = inp.shape[:2]
+    prob = covariance_problem(*inp.shape, inp.caps, inp.cancels_streams, inp.objective)
+    prob.load(inp)
+    B, A = np.zeros((K, M, M), complex), np.zeros((M, M), complex)
+    if init is not None and feasible(inp, *init):
+        B, A = np.asarray(init[0], complex), np.asarray(init[1], complex)
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    history: list[float] = []
+    how = "not run"
+    f_prev = -np.inf
+    for _ in range(int(opts.max_iterations)):
+        prob.linearize(inp, B, A)
+        Bn, An, how = prob.solve(opts.solver)
+        if Bn is None:
+            break
+        B, A = Bn, An
+        f = _relaxed(inp, B, A)
+        history.append(f)
+        if best is None or f > best[0]:
+            best = (f, B, A)
+        if abs(f - f_prev) <= float(opts.tolerance) * max(1.0, abs(f)):
+            break
+        f_prev = f
+    stats = {"relaxed_history": history, "sdr_iterations": len(history), "sdr_solve": how}
+    if best is None:
+        return None, None, stats
+    return best[1], best[2], {**stats, "relaxed_value": best[0]}
+
+
+def rank_ratios(B: np.ndarray) -> np.ndarray:
+    """Per user, the second largest eigenvalue of B_k over its largest (0 for B_k = 0), (K,)."""
+    w = np.linalg.eigvalsh(0.5 * (B + np.conj(np.swapaxes(B, 1, 2))))
+    top = w[:, -1]
+    second = w[:, -2] if B.shape[1] > 1 else np.zeros(len(B))
+    return np.where(top > 1e-300, np.maximum(second, 0.0) / np.maximum(top, 1e-300), 0.0)
+
+
+def lemma_one(inp: SlotInputs, B: np.ndarray, A: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The K-user Lemma 1 (module docstring): b (K, M) and A_s (M, M) with
+    ``sum_k b_k b_k^H + A_s = sum_k B_k + A``; for K = 1 `nlp_isac.steps.rank_one`."""
+    K, M = inp.shape[:2]
+    b = np.zeros((K, M), complex)
+    for k in range(K):
+        h = inp.h_u[k]
+        Bh = B[k] @ h
+        g = float(np.real(h.conj() @ Bh))
+        scale = max(float(np.real(np.trace(B[k]))), 0.0) * float(np.real(h.conj() @ h))
+        if g > 1e-14 * max(scale, 1e-300):
+            b[k] = Bh / np.sqrt(g)
+    A_bar = A + np.sum(B, axis=0) - np.einsum("ki,kj->ij", b, b.conj())
+    return b, project_psd(A_bar[None])[0]
+
+
+def _scale_into(inp: SlotInputs, b: np.ndarray, A: np.ndarray) -> float:
+    """The largest s <= 1 with (sqrt(s) b, A_s) inside the power and the caps (0 if none)."""
+    used = float(np.sum(np.abs(b) ** 2))
+    room = inp.p_max_w * (1.0 - multiuser.SCALE_MARGIN) - float(np.real(np.trace(A)))
+    s = min(1.0, room / max(used, 1e-300))
+    if inp.caps and inp.shape[3]:
+        beam = np.sum(np.abs(inp.phi_e.conj() @ b.T) ** 2, axis=1)
+        sens = np.real(np.einsum("rm,mn,rn->r", inp.phi_e.conj(), A, inp.phi_e))
+        s = min(s, float(np.min((inp.cap_w * (1.0 - multiuser.SCALE_MARGIN) - sens)
+                                / np.maximum(beam, 1e-300))))
+    return max(s, 0.0)
+
+
+def randomized(inp: SlotInputs, B: np.ndarray, A: np.ndarray, candidates: int, seed: int
+               ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Seeded Gaussian candidates (b (K, M), A_s (M, M)): ``b_k = B_k^{1/2} xi_k``, xi_k
+    standard complex normal, scaled so that ``|h_k^H b_k|^2 = h_k^H B_k h_k``, then by one
+    factor into the power and the caps with A_s kept (the floors are the caller's check)."""
+    rng = np.random.default_rng(seed)
+    K, M = inp.shape[:2]
+    w, V = np.linalg.eigh(0.5 * (B + np.conj(np.swapaxes(B, 1, 2))))
+    roots = V * np.sqrt(np.maximum(w, 0.0))[:, None, :]                 # (K, M, M)
+    want = np.real(np.einsum("km,kmn,kn->k", inp.h_u.conj(), B, inp.h_u))
+    for _ in range(int(candidates)):
+        xi = (rng.standard_normal((K, M)) + 1j * rng.standard_normal((K, M))) / np.sqrt(2.0)
+        b = np.einsum("kmn,kn->km", roots, xi)
+        got = np.abs(np.einsum("km,km->k", inp.h_u.conj(), b)) ** 2
+        b *= np.sqrt(np.where(got > 1e-300, want / np.maximum(got, 1e-300), 1.0))[:, None]
+        yield b * np.sqrt(_scale_into(inp, b, A)), A
+
+
+def sdr_design(inp: SlotInputs, options: MultiuserOptions | None = None,
+               init: tuple[np.ndarray, np.ndarray] | None = None) -> MultiuserDesign:
+    """K-user SDR + SCA (`sdr_sca`), rank-one recovery and the SCA on the beams at one slot.
+
+    Candidates: `lemma_one` first, then ``options.candidates`` of `randomized` (seeded by
+    ``options.seed``); the best verified one (highest objective, the first on a tie) is
+    refined by `nlp_isac.steps.multiuser_beams.refine_beams` when ``options.refine``.
+    ``rank_one`` reports whether every B_k was rank one (``options.rank_tol``).
+    """
+    opts = options if options is not None else MultiuserOptions()
+    B, A, stats = sdr_sca(inp, opts, init)
+    K, M = inp.shape[:2]
+    if B is None:
+        out = design(inp, np.zeros((K, M), complex), np.zeros((M, M), complex), **stats)
+        out.feasible = False
+        return out
+    ratios = rank_ratios(B)
+    cands = [scale_design(inp, *lemma_one(inp, B, A)),
+             *randomized(inp, B, A, opts.candidates, opts.seed)]
+    found = [design(inp, b, As) for b, As in cands]
+    ok = [i for i, d in enumerate(found) if d.feasible]
+    if not ok:
+        out = found[0]
+        out.stats = {**stats, "rank_ratios": ratios}
+        return out
+    kept = max(ok, key=lambda i: (found[i].value, -i))
+    best = found[kept]
+    stats = {**stats, "rank_ratios": ratios, "kept_candidate": kept,
+             "lemma_one_value": found[0].value, "recovered_value": best.value}
+    if opts.refine:
+        refined = refine_beams(inp, best.b, best.A_s, opts)
+        stats.update(refined.stats)
+        if refined.feasible and refined.value > best.value:
+            best = refined
+    best.rank_one = bool(np.all(ratios <= opts.rank_tol))
+    best.stats = stats
+    return best
