@@ -27,8 +27,13 @@ import numpy as np
 
 from nlp_isac.backends import conic
 from nlp_isac.steps import sdr
-from nlp_isac.steps.multiuser import (MultiuserDesign, MultiuserOptions, SlotInputs, design,
-                                      scale_design)
+from nlp_isac.steps.multiuser import (
+    MultiuserDesign,
+    MultiuserOptions,
+    SlotInputs,
+    design,
+    scale_design,
+)
 from nlp_isac.steps.rank_one import project_psd
 
 __all__ = ["BeamProblem", "beam_problem", "refine_beams"]

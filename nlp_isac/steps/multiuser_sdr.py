@@ -34,8 +34,16 @@ import numpy as np
 
 from nlp_isac.backends import conic
 from nlp_isac.steps import multiuser, sdr
-from nlp_isac.steps.multiuser import (MultiuserDesign, MultiuserOptions, SlotInputs, design,
-                                      feasible, objective_value, scale_design, user_secrecy)
+from nlp_isac.steps.multiuser import (
+    MultiuserDesign,
+    MultiuserOptions,
+    SlotInputs,
+    design,
+    feasible,
+    objective_value,
+    scale_design,
+    user_secrecy,
+)
 from nlp_isac.steps.multiuser_beams import refine_beams
 from nlp_isac.steps.rank_one import project_psd
 
