@@ -104,7 +104,7 @@ def design_arrays(sc: Scenario, rho: Any, b: Any, A: Any
     return rho, b, A
 
 
-@dataclass
+@dataclass(repr=False)
 class Result:
     """The outcome of one method on one scheme and scenario.
 
@@ -118,7 +118,7 @@ class Result:
         The K users' beams; a (N, M) array given to the constructor is one user's beam and
         is stored as (N, 1, M) (`beams`).
     A_s : (N, M, M) complex
-    objective_history : (K,) float
+    objective_history : (I,) float
         Verified average secrecy rate after each outer iteration, bps/Hz.
     stats : dict
         ``solve_time_s``, ``iterations``, ``solver`` and method-specific timings.
@@ -169,3 +169,53 @@ class Result:
     @property
     def iterations(self) -> int:
         return int(self.stats.get("iterations", 0))
+
+    def __repr__(self) -> str:
+        """A few lines, as `scipy.optimize.OptimizeResult` prints: what, how it ended, the value."""
+        N, K, M = np.shape(beams(self.b)) if np.ndim(self.b) >= 2 else (0, 0, 0)
+        check = "verified" if self.verified else "NOT verified"
+        lines = [f"Result({self.scheme} / {self.method}): {self.status}, {check}",
+                 f"  objective: {self.objective:.6g} bps/Hz",
+                 f"  design: {N} slots, {K} user(s), {M} antennas",
+                 f"  iterations: {self.iterations}, solve time: {self.solve_time_s:.3g} s"]
+        if self.message:
+            first = self.message.splitlines()[0]
+            lines.append("  message: " + (first if len(first) <= 90 else first[:87] + "..."))
+        return "\n".join(lines)
+
+    def _repr_html_(self) -> str:
+        """The short repr for notebooks."""
+        import html
+
+        return "<pre>" + html.escape(repr(self)) + "</pre>"
+
+    def to_xarray(self) -> Any:
+        """The design as an `xarray.Dataset` with named dimensions and units.
+
+        Dimensions ``slot`` (N), ``user`` (K), ``antenna`` and ``antenna_col`` (M), ``xy`` (2)
+        and ``iteration``; attributes scheme, method, status, verified, objective and the
+        scalar stats. Needs xarray (``pip install xarray``).
+        """
+        try:
+            import xarray as xr
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("Result.to_xarray needs xarray: pip install xarray") from exc
+        b = beams(self.b)
+        data = {
+            "trajectory_m": (("slot", "xy"), np.asarray(self.trajectory_m), {"units": "m"}),
+            "b": (("slot", "user", "antenna"), b, {"units": "sqrt(W)"}),
+            "A_s": (("slot", "antenna", "antenna_col"), np.asarray(self.A_s), {"units": "W"}),
+            "objective_history": (("iteration",), np.asarray(self.objective_history, float),
+                                  {"units": "bps/Hz"})}
+        if np.size(self.secrecy_rate_bps_hz) == b.shape[0]:
+            data["secrecy_rate_bps_hz"] = (("slot",), np.asarray(self.secrecy_rate_bps_hz),
+                                           {"units": "bps/Hz"})
+        scalars = {k: v for k, v in self.stats.items()
+                   if isinstance(v, (bool, int, float, str)) and not isinstance(v, np.generic)}
+        attrs = {"scheme": self.scheme, "method": self.method, "status": str(self.status),
+                 "verified": int(self.verified), "objective_bps_hz": float(self.objective),
+                 "message": self.message, **{f"stats_{k}": (int(v) if isinstance(v, bool) else v)
+                                             for k, v in scalars.items()}}
+        coords = {"xy": ["x", "y"], "slot": np.arange(b.shape[0]), "user": np.arange(b.shape[1])}
+        return xr.Dataset({k: xr.Variable(*v) for k, v in data.items()}, coords=coords,
+                          attrs=attrs)
