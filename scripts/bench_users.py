@@ -1,0 +1,214 @@
+"""Floors of issue 26: several legitimate users, every method, the bound.
+
+Parts (``--part``, default all):
+
+``reduction``  K = 1 given as a one-point list is the paper's problem: every method and scheme
+               gives the same objective and arrays as the point form (to 1e-12), and the
+               stored paper results (``data/paper_results.h5``) re-verify to their values.
+``random``     K = 2, 3, 4 on ``--runs`` random placements (the sweep's generator) at M = 4
+               and 8: every design verifies; ``joint_nlp_from_ao`` >= ``ao``; ``global``
+               (sum) >= every other method and its bound >= every value (where the methods
+               accept K users; a refusal is recorded with its message).
+``monotone``   proposed, users added one at a time, each solve warm-started from the
+               previous design with a zero beam for the new user: the sum secrecy does not
+               fall.
+``time``       whole processes: ``nlp-isac run`` at K = 4, M = 8 against K = 1 (the paper's
+               placement), interleaved ``--repeats`` times in one run.
+``dense``      every stored design of ``random`` on a disk scenario checked at 4000 points
+               per disk, every user and eavesdropper, against its stored per-user rates.
+
+Writes ``data/bench_users.json`` (with provenance); ``--quick`` runs a reduced set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from nlp_isac.core.errors import ScenarioError  # noqa: E402
+from nlp_isac.core.result import Result  # noqa: E402
+from nlp_isac.core.scenario import Scenario, paper_scenario, random_scenario  # noqa: E402
+from nlp_isac.io import provenance, results_file  # noqa: E402
+from nlp_isac.methods.api import solve  # noqa: E402
+from nlp_isac.model import secrecy, uncertainty  # noqa: E402
+from nlp_isac.model.verify import verify  # noqa: E402
+
+OUT = REPO / "data" / "bench_users.json"
+METHODS = ("ao", "joint_nlp_from_ao", "global")
+#: Values compared across methods agree to this (solver tolerances are ~1e-8 relative).
+VALUE_TOL = 1e-6
+
+
+def _solve(sc: Scenario, scheme: str, method: str, **kw: Any) -> Result | str:
+    """A verified result, or the one-line reason the method refused or failed."""
+    try:
+        r = solve(sc, scheme, method, **kw)
+    except ScenarioError as exc:
+        return f"refused: {exc}"
+    return r if r.verified else f"{r.status}: {r.message.splitlines()[0] if r.message else ''}"
+
+
+def _arrays_equal(a: Result, b: Result) -> float:
+    return max(float(np.max(np.abs(a.trajectory_m - b.trajectory_m))),
+               float(np.max(np.abs(a.b - b.b))), float(np.max(np.abs(a.A_s - b.A_s))),
+               abs(a.objective - b.objective))
+
+
+def part_reduction(quick: bool) -> dict[str, Any]:
+    sc = Scenario(slots=8) if quick else paper_scenario()
+    listed = sc.replace(user_m=[sc.user_m])
+    rows = []
+    for method in ("ao",) if quick else ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao"):
+        for scheme in ("proposed", "no_sensing_security", "straight_flight", "mrt"):
+            a, b = _solve(sc, scheme, method), _solve(listed, scheme, method)
+            ok = isinstance(a, Result) and isinstance(b, Result)
+            rows.append({"method": method, "scheme": scheme,
+                         "max_difference": _arrays_equal(a, b) if ok else None,
+                         "note": "" if ok else f"{a if isinstance(a, str) else b}"})
+    stored = []
+    path = REPO / "data" / "paper_results.h5"
+    if path.exists():
+        scenario, results = results_file.read_results(path)
+        for (scheme, method), r in results.items():
+            v = verify(scenario, r.trajectory_m, r.b, r.A_s)
+            stored.append({"scheme": scheme, "method": method, "verified": bool(v.ok),
+                           "difference": abs(v.avg_secrecy_rate_bps_hz - r.objective)})
+    return {"rows": rows, "stored": stored,
+            "floor_met": all(r["max_difference"] is not None and r["max_difference"] <= 1e-12
+                             for r in rows)}
+
+
+def _instance(K: int, M: int, run: int, quick: bool) -> Scenario:
+    base = Scenario(antennas=M, slots=8 if quick else 24)
+    return random_scenario(26, run, base, users=K)
+
+
+def part_random(runs: int, quick: bool) -> dict[str, Any]:
+    rows = []
+    for K in (2, 3, 4):
+        for M in (4, 8):
+            for run in range(runs):
+                sc = _instance(K, M, run, quick)
+                got = {m: _solve(sc, "proposed", m) for m in METHODS}
+                vals = {m: r.objective for m, r in got.items() if isinstance(r, Result)}
+                bound = (got["global"].stats.get("upper_bound_bps_hz")
+                         if isinstance(got["global"], Result) else None)
+                rows.append({
+                    "K": K, "M": M, "run": run, "values": vals,
+                    "refused": {m: r for m, r in got.items() if isinstance(r, str)},
+                    "bound": bound,
+                    "joint_ge_ao": (vals["joint_nlp_from_ao"] >= vals["ao"] - VALUE_TOL
+                                    if {"ao", "joint_nlp_from_ao"} <= vals.keys() else None),
+                    "global_ge_all": (all(vals["global"] >= v - VALUE_TOL for v in vals.values())
+                                      if "global" in vals else None),
+                    "bound_ge_all": (all(bound >= v - VALUE_TOL for v in vals.values())
+                                     if bound is not None else None)})
+                print(json.dumps(rows[-1]), file=sys.stderr)
+    return {"rows": rows}
+
+
+def _with_zero_beam(r: Result, sc: Scenario) -> Result:
+    """``r``'s design with a zero beam for one more user (feasible: the covariance is the same)."""
+    N, K, M = r.b.shape
+    b = np.concatenate([r.b, np.zeros((N, 1, M), complex)], axis=1)
+    return Result(r.scheme, r.method, r.status, r.trajectory_m.copy(), b, r.A_s.copy(),
+                  r.objective_history, verified=bool(verify(sc, r.trajectory_m, b, r.A_s).ok))
+
+
+def part_monotone(runs: int, quick: bool) -> dict[str, Any]:
+    rows = []
+    for run in range(runs):
+        full = _instance(4, 4, run, quick)
+        users = np.atleast_2d(np.asarray(full.user_m, float))
+        prev: Result | None = None
+        values = []
+        for K in range(1, 5):
+            pts = [tuple(map(float, p)) for p in users[:K]]
+            sc = full.replace(user_m=pts[0] if K == 1 else pts)
+            warm = None if prev is None else _with_zero_beam(prev, sc)
+            r = _solve(sc, "proposed", "ao", warm_start=warm)
+            values.append(r.objective if isinstance(r, Result) else r)
+            prev = r if isinstance(r, Result) else None
+            if prev is None:
+                break
+        nums = [v for v in values if isinstance(v, float)]
+        rows.append({"run": run, "values": values,
+                     "nondecreasing": all(b >= a - VALUE_TOL for a, b in zip(nums, nums[1:], strict=False))})
+    return {"rows": rows}
+
+
+def _whole_run(sc: Scenario, tmp: Path, tag: str) -> float:
+    path = tmp / f"{tag}.toml"
+    path.write_text(sc.to_toml())
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "nlp_isac", "run", "--scenario", str(path),
+                    "--out", str(tmp / f"{tag}.h5"), "--force"], check=True,
+                   capture_output=True)
+    return time.perf_counter() - t
+
+
+def part_time(repeats: int) -> dict[str, Any]:
+    one = Scenario(antennas=8)
+    four = _instance(4, 8, 0, False)
+    ratios = []
+    with tempfile.TemporaryDirectory() as d:
+        for i in range(repeats):
+            t1 = _whole_run(one, Path(d), f"k1_{i}")
+            t4 = _whole_run(four, Path(d), f"k4_{i}")
+            ratios.append(t4 / t1)
+    return {"ratios": ratios, "median": float(np.median(ratios)),
+            "floor_met": float(np.median(ratios)) <= 3.0}
+
+
+def part_dense(runs: int, quick: bool) -> dict[str, Any]:
+    rows = []
+    for K in (2, 3):
+        sc = _instance(K, 4, 0, quick).replace(eavesdropper_error_m=3.0)
+        for m in ("joint_nlp_from_ao", "ao"):
+            r = _solve(sc, "proposed", m)
+            if not isinstance(r, Result):
+                rows.append({"K": K, "method": m, "note": r})
+                continue
+            margin, rate = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
+            stored = secrecy.eavesdropper_rates(sc, r.trajectory_m, r.b, r.A_s)
+            rows.append({"K": K, "method": m, "min_cap_margin": float(np.min(margin)),
+                         "rate_excess": float(np.max(rate - stored))})
+    return {"rows": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--part", action="append",
+                    choices=("reduction", "random", "monotone", "time", "dense"))
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    parts = args.part or ["reduction", "random", "monotone", "time", "dense"]
+    old = json.loads(OUT.read_text()) if OUT.exists() else {}
+    doc = dict(old)
+    runs = 2 if args.quick else args.runs
+    todo = {"reduction": lambda: part_reduction(args.quick),
+            "random": lambda: part_random(runs, args.quick),
+            "monotone": lambda: part_monotone(runs, args.quick),
+            "time": lambda: part_time(args.repeats), "dense": lambda: part_dense(runs, args.quick)}
+    for p in parts:
+        doc[p] = todo[p]() | {"quick": args.quick}
+        print(f"{p}: done", file=sys.stderr)
+    OUT.write_text(json.dumps(provenance.stamp(doc, old or None), indent=1, default=str) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
