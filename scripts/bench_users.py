@@ -143,8 +143,9 @@ def part_monotone(runs: int, quick: bool) -> dict[str, Any]:
             if prev is None:
                 break
         nums = [v for v in values if isinstance(v, float)]
+        steps = zip(nums, nums[1:], strict=False)
         rows.append({"run": run, "values": values,
-                     "nondecreasing": all(b >= a - VALUE_TOL for a, b in zip(nums, nums[1:], strict=False))})
+                     "nondecreasing": all(b >= a - VALUE_TOL for a, b in steps)})
     return {"rows": rows}
 
 
