@@ -179,8 +179,8 @@ def test_interrupted_sweep_resumes_with_the_same_numbers(reference: SweepData,
     partial = sweep_file.read_sweep(out)
     done = partial.finished()
     assert int(done.sum()) == 2
-    assert np.isnan(partial.rate_bps_hz[:, ~partial.finished()]).all()
-    assert set(partial.status[:, ~partial.finished()].ravel()) == {NOT_RUN}
+    assert np.isnan(partial.rate_bps_hz[:, ~done[0]]).all()
+    assert set(partial.status[:, ~done[0]].ravel()) == {NOT_RUN}
     resumed: list[tuple[int, int]] = []
     sweep.run_sweep(TINY, out, progress=False,
                     on_commit=lambda d, r: resumed.append((r.k, r.r)))
@@ -188,8 +188,8 @@ def test_interrupted_sweep_resumes_with_the_same_numbers(reference: SweepData,
     assert not set(resumed) & set(commits)  # finished runs are not redone
     final = sweep_file.read_sweep(out)
     for name in ("rate_bps_hz", "status", "solve_time_s", "iterations", "instance_time_s"):
-        np.testing.assert_array_equal(getattr(final, name)[..., done],
-                                      getattr(partial, name)[..., done])  # kept bit-exact
+        np.testing.assert_array_equal(getattr(final, name)[..., done[0]],
+                                      getattr(partial, name)[..., done[0]])  # kept bit-exact
     assert final.created_utc == partial.created_utc
     assert_same_numbers(final, reference)
 
@@ -298,9 +298,10 @@ def test_existing_file_with_other_settings_is_refused(monkeypatch: pytest.Monkey
     out = tmp_path / "s.h5"
     sweep.run_sweep(TINY, out)
     before = out.read_bytes()
-    for changes, word in (({"seed": 4}, "seed"), ({"antennas": (2, 4)}, "antennas"),
-                          ({"runs": 3}, "runs"), ({"method": "ao", "schemes": ("proposed",)},
-                                                  "schemes"),
+    for changes, word in (({"seed": 4}, "seed"), ({"region_m": ((0, 500), (0, 900))},
+                                                   "region_m"),
+                          ({"eavesdroppers": 2}, "eavesdroppers"),
+                          ({"vary": (("p_max_w", (1.0,)),)}, "varied fields"),
                           ({"options": {}}, "options"),
                           ({"base": Scenario(slots=7)}, "slots")):
         cfg = SweepConfig(**{**TINY.__dict__, **changes})
@@ -333,7 +334,7 @@ def test_worker_errors_are_recorded_and_retried(monkeypatch: pytest.MonkeyPatch,
     assert set(data.status[:, 1, 0]) == {ERROR}
     assert "RuntimeError: boom" in data.message[0, 1, 0]
     assert "failed in the worker" in caplog.text
-    assert data.pending() == [(1, 0)]
+    assert data.pending() == [(0, 1, 0)]
     monkeypatch.setattr(sweep, "solve_instance", fake_instance)
     data = sweep.run_sweep(TINY, out)
     assert data.pending() == [] and ERROR not in data.counts()
@@ -520,7 +521,7 @@ def test_sweep_gain_script_compares_paired_runs(reference: SweepData,
 
     monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
     sg = importlib.import_module("sweep_gain")
-    lower = dataclasses.replace(reference, rate_bps_hz=reference.rate_bps_hz.copy())
+    lower = dataclasses.replace(reference, rates=reference.rates.copy())
     lower.rate_bps_hz[0, 0, 0] -= 0.25
     g = sg.gains(reference, lower)
     first = reference.schemes[0]
@@ -532,7 +533,7 @@ def test_sweep_gain_script_compares_paired_runs(reference: SweepData,
     assert row[:3] == (first, reference.antennas[0], 0) and row[3] == pytest.approx(-0.25)
     R = reference.positions_m.shape[0]
     head = dataclasses.replace(lower, positions_m=lower.positions_m[:1],
-                               rate_bps_hz=lower.rate_bps_hz[:, :, :1])
+                               rates=lower.rates[..., :1])
     assert sg.gains(head, reference)[first]["runs"] == np.isfinite(
         reference.rate_bps_hz[0, :, :1]).sum() < np.isfinite(reference.rate_bps_hz[0]).sum()
     assert sg.gains(head, reference)[first]["min"] == pytest.approx(-0.25) and R > 1

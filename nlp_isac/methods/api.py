@@ -147,7 +147,8 @@ def solve(sc: Scenario, scheme: str = "proposed", method: str = "ao", *,
 
 def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
                   options: dict[str, Any] | None = None, progress: Progress | None = None,
-                  infeasible: str = "raise") -> dict[str, Result]:
+                  infeasible: str = "raise",
+                  warm_starts: Mapping[str, Result] | None = None) -> dict[str, Result]:
     """Solve several schemes; inputs are checked for all of them before any solve.
 
     A scheme with ``relaxes`` (``no_sensing_security``, the relaxation of
@@ -162,6 +163,10 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
         ``INFEASIBLE`` result for it and solve the others (Monte Carlo sweeps). Such a
         result has ``stats["infeasible_input"] = True``; so has one whose solve raised
         `ScenarioError` (e.g. no flyable initial path) in ``"record"`` mode.
+    warm_starts : mapping, optional
+        Verified results of this scenario by scheme, solved earlier: a relaxation starts
+        from the one of the scheme it relaxes when that is not solved here (a sweep that
+        adds ``no_sensing_security`` to stored ``proposed`` designs).
     """
     names = list(dict.fromkeys(schemes))
     out: dict[str, Result] = {}
@@ -176,7 +181,7 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
             except ScenarioError as exc:
                 out[name] = infeasible_result(sc, name, method, str(exc))
     for name in solve_order(n for n in names if n not in out):
-        warm = warm_start_for(SCHEMES[name], out)
+        warm = warm_start_for(SCHEMES[name], {**dict(warm_starts or {}), **out})
         try:
             out[name] = solve(sc, name, method, options=options, warm_start=warm,
                               progress=progress, check=False)
