@@ -17,7 +17,7 @@ import numpy as np
 from nlp_isac.core.schemes import baselines_of, own_schemes, relaxations_of
 from nlp_isac.study.data import SweepData
 
-__all__ = ["Check", "floor_checks", "summarize", "timing_table"]
+__all__ = ["Check", "floor_checks", "summarize", "summarize_rates", "timing_table"]
 
 
 def summarize(data: SweepData, *, paired: bool = False, level: float = 0.95
@@ -41,9 +41,16 @@ def summarize(data: SweepData, *, paired: bool = False, level: float = 0.95
         ``half_width`` are NaN where fewer than two runs are (one run says nothing about
         the spread).
     """
+    return summarize_rates(data.rate_bps_hz, paired=paired, level=level)
+
+
+def summarize_rates(rates: np.ndarray, *, paired: bool = False, level: float = 0.95
+                    ) -> dict[str, np.ndarray]:
+    """`summarize` of a (S, P, R) array of rates (schemes, points, runs), e.g. one method's
+    ``SweepData.rates[q]``; each result is (S, P)."""
     from scipy import stats  # deferred: scipy.stats takes seconds to import (the intervals)
 
-    x = np.array(data.rate_bps_hz, dtype=float)
+    x = np.array(rates, dtype=float)
     if paired:
         ok = np.all(np.isfinite(x), axis=0, keepdims=True)
         x = np.where(ok, x, np.nan)
@@ -64,7 +71,6 @@ def summarize(data: SweepData, *, paired: bool = False, level: float = 0.95
                 half[s, k] = t * std[s, k] / math.sqrt(v.size)
             # one run: the spread and the interval are undefined (NaN), not zero
     return {"mean": mean, "half_width": half, "std": std, "n": n}
-
 
 
 @dataclass(frozen=True)

@@ -331,30 +331,52 @@ class SweepConfig:
                 raise ScenarioError(name["method"], f"unknown method {echo(method)}",
                                     "choose from " + ", ".join(table))
             registry.validate_options(method, self.options)
-        for scheme in self.schemes:
-            if not any(scheme in table[m].schemes for m in self.methods):
-                one = self.methods[0] if len(self.methods) == 1 else None
-                raise ScenarioError(name["method"], (
-                    f"method {one!r} does not apply to {scheme!r}" if one else
-                    f"no method of {list(self.methods)} applies to {scheme!r}"),
-                    "applies to " + ", ".join(table[one].schemes) if one else
-                    "drop the scheme or add a method that solves it")
-        # the features can change from point to point (a varied radius makes disks)
-        pos = self.positions(runs=1)
-        for p in range(self.n_points):
-            sc = self.scenario(p, 0, pos)
-            for q, s in zip(*np.nonzero(self.applicable()), strict=True):
-                registry.check_features(sc, self.methods[q], self.schemes[s])
+        if len(self.methods) == 1 and not self.vary:  # one method: it must apply to all
+            method = self.methods[0]
+            for scheme in self.schemes:
+                if scheme not in table[method].schemes:
+                    raise ScenarioError(name["method"], f"method {method!r} does not apply "
+                                        f"to {scheme!r}", "applies to "
+                                        + ", ".join(table[method].schemes))
+            sc = self.scenario(0, 0, self.positions(runs=1))
+            for scheme in self.schemes:
+                registry.check_features(sc, method, scheme)
+            return
+        ok, why = self.applicability()
+        for s, scheme in enumerate(self.schemes):
+            if not ok[:, s, :].any():
+                raise ScenarioError(name["method"], f"no method of {list(self.methods)} "
+                                    f"solves {scheme!r} at any point: " + why[(0, s, 0)],
+                                    "drop the scheme, or add a method that solves it")
 
-    def applicable(self) -> np.ndarray:
-        """(Q, S) bool: method q solves scheme s (all True for one method)."""
-        if len(self.methods) == 1:
-            return np.ones((1, len(self.schemes)), dtype=bool)
+    def applicability(self) -> tuple[np.ndarray, dict[tuple[int, int, int], str]]:
+        """Which method solves which scheme at which point: (Q, S, P) bool, and for each
+        (q, s, p) it does not, why (the method does not take the scheme, or lacks a feature
+        the point's scenario needs, e.g. error disks; `registry.check_features`)."""
         from nlp_isac.methods import api  # deferred, as in validate
 
         table = api.methods()
-        return np.array([[m in table and s in table[m].schemes for s in self.schemes]
-                         for m in self.methods], dtype=bool).reshape(len(self.methods), -1)
+        Q, S, P = len(self.methods), len(self.schemes), self.n_points
+        ok = np.ones((Q, S, P), dtype=bool)
+        why: dict[tuple[int, int, int], str] = {}
+        pos = self.positions(runs=1)
+        scenarios = [self.scenario(p, 0, pos) for p in range(P)]
+        for q, method in enumerate(self.methods):
+            for s, scheme in enumerate(self.schemes):
+                if method not in table:
+                    continue  # `validate` names it
+                if scheme not in table[method].schemes:
+                    ok[q, s] = False
+                    why.update({(q, s, p): f"method {method!r} does not apply to {scheme!r}"
+                                for p in range(P)})
+                    continue
+                for p, sc in enumerate(scenarios):
+                    try:
+                        registry.check_features(sc, method, scheme)
+                    except ScenarioError as exc:
+                        ok[q, s, p] = False
+                        why[(q, s, p)] = str(exc)
+        return ok, why
 
     @property
     def options_json(self) -> str:
@@ -554,10 +576,14 @@ class SweepData:
         shape = config.full_shape
         now = h5.utc_now()
         status = np.full(shape, NOT_RUN, dtype=object)
-        status[~config.applicable()] = NOT_APPLICABLE
+        message = np.full(shape, "", dtype=object)
+        if len(config.methods) > 1 or config.vary:  # one method over M: it applies (validate)
+            ok, why = config.applicability()
+            status[~ok] = NOT_APPLICABLE
+            for (q, s, p), text in why.items():
+                message[q, s, p, :] = text
         return cls(config, config.positions(), np.full(shape, np.nan), status,
-                   np.full(shape, np.nan), np.full(shape, -1, dtype=np.int64),
-                   np.full(shape, "", dtype=object),
+                   np.full(shape, np.nan), np.full(shape, -1, dtype=np.int64), message,
                    np.full((shape[0],) + shape[2:], np.nan), {}, now, now, __version__,
                    created_provenance=provenance.provenance())
 

@@ -1,16 +1,20 @@
-"""``nlp-isac sweep``: the Monte Carlo study of the average secrecy rate versus M.
+"""``nlp-isac sweep``: a Monte Carlo study over the antenna number M and any numeric
+Scenario field, by one or several methods; its file grows.
 
 Examples
 --------
 ::
 
     nlp-isac sweep --antennas 4,6,...,18 --runs 100 --seed 1 --out sweep.h5 --workers 2
+    nlp-isac sweep --vary p_max_w=0.25,0.5,1,2 --vary eavesdropper_error_m=0:10:6 --runs 5 \
+        --methods ao,joint_nlp_from_ao --out power.h5     # a grid: 4 x 6 points, M = 4
+    nlp-isac sweep --vary p_max_w=0.5,1 --vary gamma_e=1e-6,1e-5 --zip ... # 2 points
     nlp-isac sweep --antennas 4,6 --runs 5 --seed 1 --out s.h5 --scheduler local --workers 4
-    nlp-isac sweep ... --scheduler tcp://10.0.0.5:8786     # an existing Dask cluster
     nlp-isac sweep --antennas 4 --runs 20 --targets 2 --eavesdroppers 3 --method joint_nlp \
         --out multi.h5                 # 2 targets and 3 eavesdroppers placed per run
 
-Run the same command again to resume an interrupted sweep.
+Run the same command again to resume an interrupted sweep; run it with more runs, values,
+methods or schemes to grow the file (only what is missing runs).
 """
 
 from __future__ import annotations
@@ -26,25 +30,32 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.cli.commands import common
-from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import h5
 from nlp_isac.methods import api, registry
 from nlp_isac.study import executors, sweep
-from nlp_isac.study.analysis import summarize
-from nlp_isac.study.data import ERROR, SweepConfig, SweepData
+from nlp_isac.study.analysis import summarize_rates
+from nlp_isac.study.data import ERROR, PAPER_ANTENNAS, SweepConfig, SweepData, vary_fields
 
-HELP = "Monte Carlo sweep of the average secrecy rate over the antenna number M (resumable)"
+HELP = ("Monte Carlo sweep of the average secrecy rate over M and any Scenario field "
+        "(resumable, growable)")
 #: The flag of each `SweepConfig` field, as the config's messages name it to a user here.
 FLAGS = {name: f"--{name}" for name in ("antennas", "runs", "seed", "targets",
-                                        "eavesdroppers", "schemes", "method")}
+                                        "eavesdroppers", "schemes", "method", "vary")}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``nlp-isac sweep``."""
-    p.add_argument("--antennas", default="4,6,...,18", metavar="LIST",
+    p.add_argument("--antennas", default=None, metavar="LIST",
                    help="antenna numbers M: '4,6,8', '4,6,...,18' or '4:18:2' "
-                   "(default: the paper's 4,6,...,18)")
+                   "(default: the paper's 4,6,...,18; with --vary, the scenario's M)")
+    p.add_argument("--vary", action="append", default=None, metavar="FIELD=VALUES",
+                   help="a numeric Scenario field and its values, 'p_max_w=0.5,1,2' or "
+                   "'eavesdropper_error_m=0:10:6' (start:stop:count, evenly spaced); repeat "
+                   "for a grid")
+    p.add_argument("--zip", action="store_true",
+                   help="zip the --vary lists (equal lengths) instead of taking their grid")
     p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (default 100)")
     p.add_argument("--seed", type=int, default=1, help="seed of the node positions (default 1)")
     p.add_argument("--targets", type=int, default=None, metavar="T",
@@ -77,23 +88,93 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | None = None,
                      runs: int | None = None) -> SweepConfig:
-    """Build and validate the `SweepConfig` of the command line (ScenarioError on bad input)."""
+    """Build and validate the `SweepConfig` of the command line (ScenarioError on bad input).
+
+    ``--method`` (alias ``--methods``) may list several methods, comma-separated."""
     base = common.load_scenario(args.scenario)
+    methods = tuple(m.strip() for m in str(args.method).split(",") if m.strip())
+    if not methods:
+        raise ScenarioError("--method", "is empty", "give e.g. ao or ao,joint_nlp_from_ao")
+    raw = common.parse_options(args.options)
     # checked and converted (1 -> 1.0 for a float option), so that equal settings give an
     # equal sweep file and a resume is not refused over a spelling
-    options = registry.validate_options(args.method, common.parse_options(args.options))
+    options = raw
+    for method in methods:
+        options = registry.validate_options(method, raw)
+    table = api.methods()
     if args.schemes is None:
-        entry = api.methods().get(args.method)
-        names = tuple(s for s in SCHEMES if entry is None or s in entry.schemes)
+        names = tuple(s for s in SCHEMES
+                      if any(m not in table or s in table[m].schemes for m in methods))
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
-    ants = antennas if antennas is not None else common.parse_int_list(args.antennas)
+    vary = parse_vary(getattr(args, "vary", None) or [])
+    if antennas is not None:
+        ants = antennas
+    elif getattr(args, "antennas", None) is not None:
+        ants = common.parse_int_list(args.antennas)
+    else:
+        ants = (base.antennas,) if vary else PAPER_ANTENNAS
     cfg = SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
-                              seed=args.seed, schemes=names, method=args.method, base=base,
-                              options=options, targets=getattr(args, "targets", None),
-                              eavesdroppers=getattr(args, "eavesdroppers", None))
+                      seed=args.seed, schemes=names, methods=methods, base=base,
+                      options=options, targets=getattr(args, "targets", None),
+                      eavesdroppers=getattr(args, "eavesdroppers", None), vary=vary,
+                      zipped=bool(getattr(args, "zip", False)))
     cfg.validate(FLAGS)
     return cfg
+
+
+def parse_vary(items: list[str]) -> tuple[tuple[str, tuple[float | int, ...]], ...]:
+    """The ``--vary FIELD=VALUES`` flags: ``FIELD=v1,v2,...`` or ``FIELD=start:stop:count``
+    (``count`` evenly spaced values from start to stop inclusive).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--vary`` and the field: an unknown field (with the valid ones), unreadable
+        values, more than `nlp_isac.cli.commands.common.MAX_LIST_VALUES` values, a
+        non-integer value of an integer field.
+    """
+    fields = vary_fields()
+    out = []
+    for item in items:
+        name, eq, text = item.partition("=")
+        name = name.strip()
+        if not eq or not text.strip():
+            raise ScenarioError("--vary", f"cannot read {echo(item)}",
+                                "give FIELD=v1,v2,... or FIELD=start:stop:count")
+        if name not in fields:
+            hint = ("it has its own flag: use --antennas" if name == "antennas"
+                    else "valid fields: " + ", ".join(fields))
+            raise ScenarioError("--vary", f"{echo(name)} is not a numeric Scenario field", hint)
+        values = _numbers(name, text.strip())
+        if fields[name] is int:
+            if not all(float(v).is_integer() for v in values):
+                raise ScenarioError("--vary", f"{name} takes integers, got {text.strip()}")
+            values = [int(v) for v in values]
+        out.append((name, tuple(values)))
+    return tuple(out)
+
+
+def _numbers(name: str, text: str) -> list[float]:
+    """The values of one ``--vary`` (see `parse_vary`)."""
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            n = int(count)
+            if not 1 <= n <= common.MAX_LIST_VALUES:
+                raise ScenarioError("--vary", f"{name}: count {n} is out of range",
+                                    f"give 1 to {common.MAX_LIST_VALUES}")
+            return [float(v) for v in np.linspace(float(start), float(stop), n)]
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ScenarioError("--vary", f"{name}: cannot read {echo(text)}",
+                            "give numbers like 0.5,1,2 or a range start:stop:count") from None
+    if len(values) > common.MAX_LIST_VALUES:
+        raise ScenarioError("--vary", f"{name} holds {len(values)} values",
+                            f"give at most {common.MAX_LIST_VALUES}")
+    if not all(np.isfinite(values)):
+        raise ScenarioError("--vary", f"{name}: {echo(text)} holds a non-finite value")
+    return values
 
 
 @contextlib.contextmanager
@@ -120,7 +201,7 @@ def execute(cfg: SweepConfig, out: Path, args: argparse.Namespace
             ) -> SweepData:
     """Run the sweep of ``cfg`` into ``out`` with the executor and progress of ``args``."""
     progress = common.SweepProgress(verbose=bool(args.verbose))
-    tasks = len(cfg.antennas) * cfg.runs
+    tasks = len(cfg.methods) * cfg.n_points * cfg.runs
     with common.sigterm_as_interrupt(), common.solver_output_to_stderr(), \
             executor_from_args(args, tasks) as ex, progress.active():
         try:
@@ -136,24 +217,31 @@ class SweepAborted(RuntimeError):
 
 
 def report(data: SweepData, stream: Any = None) -> int:
-    """Print per-M means and status counts; return 1 when a run failed, else 0."""
+    """Print the means per method, scheme and point, and the status counts; return 1 when a
+    run failed, else 0."""
     stream = stream or sys.stdout
-    summ = summarize(data)
     cfg = data.config
     width = max(len(s) for s in cfg.schemes)
     nodes = "" if cfg.roles == h5.PAPER_ROLES else (
         f", {cfg.targets} target{'s' if cfg.targets > 1 else ''} and {cfg.eavesdroppers} "
         f"eavesdropper{'s' if cfg.eavesdroppers > 1 else ''} per run")
-    stream.write(f"average secrecy rate (bps/Hz), mean over verified runs [n], method "
-                 f"{cfg.method}{nodes}\n")
-    stream.write(" " * (width + 2) + "".join(f"{'M=' + str(m):>14}" for m in cfg.antennas)
-                 + "\n")
-    for s, name in enumerate(cfg.schemes):
-        cells = "".join(
-            f"{summ['mean'][s, k]:>9.3f} [{int(summ['n'][s, k]):>2}]"
-            if np.isfinite(summ["mean"][s, k]) else f"{'-':>14}"
-            for k in range(len(cfg.antennas)))
-        stream.write(f"{name:<{width + 2}}{cells}\n")
+    for q, method in enumerate(cfg.methods):
+        summ = summarize_rates(data.rates[q])
+        stream.write(f"average secrecy rate (bps/Hz), mean over verified runs [n], method "
+                     f"{method}{nodes}\n")
+        if not cfg.vary:
+            _table(stream, cfg, summ, width)
+            continue
+        heads = [("M" if f == "antennas" else f) for f in cfg.fields]
+        cols = [max(len(h), 8) for h in heads]
+        stream.write("  ".join(f"{h:>{c}}" for h, c in zip(heads, cols, strict=True))
+                     + "".join(f"{s:>{max(len(s), 9) + 7}}" for s in cfg.schemes) + "\n")
+        for p in range(cfg.n_points):
+            vals = "  ".join(f"{v:>{c}g}" for v, c in zip(cfg.point(p).values(), cols,
+                                                           strict=True))
+            cells = "".join(_cell(summ, s, p, max(len(name), 9) + 7)
+                            for s, name in enumerate(cfg.schemes))
+            stream.write(vals + cells + "\n")
     counts = data.counts()
     stream.write("runs by status: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
                  + "\n")
@@ -161,10 +249,45 @@ def report(data: SweepData, stream: Any = None) -> int:
     return 1 if bad else 0
 
 
+def _cell(summ: dict[str, np.ndarray], s: int, p: int, width: int) -> str:
+    if not np.isfinite(summ["mean"][s, p]):
+        return f"{'-':>{width}}"
+    return f"{summ['mean'][s, p]:>{width - 5}.3f} [{int(summ['n'][s, p]):>2}]"
+
+
+def _table(stream: Any, cfg: SweepConfig, summ: dict[str, np.ndarray], width: int) -> None:
+    """One method's table of a sweep over M only: a row per scheme, a column per M."""
+    stream.write(" " * (width + 2) + "".join(f"{'M=' + str(m):>14}" for m in cfg.antennas)
+                 + "\n")
+    for s, name in enumerate(cfg.schemes):
+        cells = "".join(_cell(summ, s, k, 14) for k in range(len(cfg.antennas)))
+        stream.write(f"{name:<{width + 2}}{cells}\n")
+
+
+def skipped(cfg: SweepConfig) -> list[str]:
+    """One line per (method, scheme) that some points leave out, with the reason (stored as
+    ``not_applicable``)."""
+    if len(cfg.methods) == 1 and not cfg.vary:
+        return []
+    ok, why = cfg.applicability()
+    out = []
+    for q, method in enumerate(cfg.methods):
+        for s, scheme in enumerate(cfg.schemes):
+            miss = [p for p in range(cfg.n_points) if not ok[q, s, p]]
+            if miss:
+                where = "" if len(miss) == cfg.n_points else \
+                    f" at {len(miss)} of {cfg.n_points} points"
+                out.append(f"{method} skips {scheme}{where}: {why[(q, s, miss[0])]}")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac sweep``."""
     cfg = config_from_args(args)
     common.check_out(args.out, inputs=[args.scenario])  # a foreign file: read_sweep refuses
+    if not args.quiet:
+        for line in skipped(cfg):
+            print(f"nlp-isac sweep: {line}", file=sys.stderr)
     try:
         data = execute(cfg, args.out, args)
     except SweepAborted as exc:
