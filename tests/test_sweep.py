@@ -84,7 +84,8 @@ def fake_instance(task: sweep.InstanceTask) -> InstanceResult:
     n = len(task.schemes)
     rate = np.array([task.scenario.antennas + 0.1 * task.r + 0.01 * i for i in range(n)])
     return InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
-                                  np.ones(n, dtype=np.int64), ("",) * n, 0.01)
+                          np.ones(n, dtype=np.int64), ("",) * n, 0.01, q=task.q,
+                          schemes=task.schemes)
 
 
 # =========================================================================== configuration
