@@ -138,7 +138,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("external-links", "if isinstance(link, h5py.ExternalLink):", "if False:",
              ("tests/test_outputs.py",)),
     Mutation("sweep-status-vocabulary",
-             "bad = sorted({str(s) for s in data.status.ravel()} - SWEEP_STATUSES)",
+             "bad = sorted({str(s) for s in data.statuses.ravel()} - SWEEP_STATUSES)",
              "bad = []", ("tests/test_outputs.py",)),
     Mutation("no-partial-output", "shutil.rmtree(stage, ignore_errors=True)", "pass",
              ("tests/test_outputs.py",)),
@@ -356,7 +356,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("append-reverify", "kept if checked.verified == kept.verified else checked",
              "kept", ("tests/test_storage.py::test_append_keeps_a_tampered_design_only_as_"
                       "failed",)),
-    Mutation("sweep-digest", "if h5.attr_str(stored[k, r]) != data.row_digest(k, r):",
+    Mutation("sweep-digest", "if h5.attr_str(stored[k, r]) != digest(k, r):",
              "if False:", ("tests/test_sweep_values.py",)),
     Mutation("sweep-verified-rate", "if np.any(~finite & ~no_solve):", "if False:",
              ("tests/test_sweep_values.py",)),

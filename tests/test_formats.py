@@ -96,7 +96,7 @@ def test_current_layout(v2_files: tuple[Path, Path]) -> None:
         _assert_netcdf_attributes(f)
     with h5py.File(sweep, "r") as f:
         _assert_netcdf_attributes(f)
-        assert int(f.attrs["format_version"]) == sweep_file.SWEEP_FORMAT_VERSION == 3
+        assert int(f.attrs["format_version"]) == sweep_file.SWEEP_FORMAT_VERSION == 4
         g = f["sweep"]
         assert g.attrs["region_m"].shape == (4,)
         for name, dims in SWEEP_DIMS.items():

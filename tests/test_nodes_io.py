@@ -241,7 +241,7 @@ def test_sweep_config_draws_targets_and_eavesdroppers(tmp_path: Path) -> None:
     assert back.config == cfg and back.config.targets == 2 and back.config.eavesdroppers == 3
     np.testing.assert_array_equal(back.positions_m, pos)
     with h5py.File(path, "r") as f:
-        assert int(f.attrs["format_version"]) == 3
+        assert int(f.attrs["format_version"]) == sweep_file.SWEEP_FORMAT_VERSION
         assert [h5.attr_str(v) for v in f["sweep/role"][()]] == list(cfg.roles)
         assert [d.label for d in f["sweep/positions_m"].dims] == ["run", "node", "xy"]
         _assert_netcdf_attributes(f)
