@@ -186,6 +186,48 @@ def test_a_scheme_added_later_starts_from_the_stored_design(tmp_path: Path,
     assert np.all(grown.rates[0, 1] >= grown.rates[0, 0] - 1e-9)
 
 
+def test_continuation_starts_each_point_from_its_neighbours_design(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[tuple[int, dict[str, bytes]]] = []
+    real = sweep.solve_instance
+
+    def spy(task: sweep.InstanceTask) -> InstanceResult:
+        seen.append((task.k, {n: r.trajectory_m.tobytes() + r.b.tobytes()
+                              for n, r in task.warm_starts.items()}))
+        return real(task)
+
+    monkeypatch.setattr(sweep, "solve_instance", spy)
+    cfg = SweepConfig(antennas=(3,), runs=1, seed=2, base=BASE, options=OPTIONS,
+                      schemes=("proposed", "no_sensing_security"),
+                      vary=(("p_max_w", (0.5, 1.0)), ("gamma_e", (1e-6,))),
+                      continuation="p_max_w")
+    assert [cfg.predecessor(p) for p in range(2)] == [None, 0]
+    data = sweep.run_sweep(cfg, tmp_path / "c.h5")
+    assert [k for k, _ in seen] == [0, 1] and seen[0][1] == {}
+    for s, name in enumerate(cfg.schemes):  # each scheme from its own design at p_max_w 0.5
+        d = data.designs[(0, s, 0, 0)]
+        assert seen[1][1][name] == d["trajectory_m"].tobytes() + d["b"].tobytes()
+    assert np.isfinite(data.rates).all()
+    assert sweep_file.read_sweep(tmp_path / "c.h5").config.continuation == "p_max_w"
+    # without continuation the same file is another sweep
+    with pytest.raises(ResultsFileError, match="continuation: file has 'p_max_w', asked None"):
+        sweep.run_sweep(SweepConfig(**{**cfg.__dict__, "continuation": None}),
+                        tmp_path / "c.h5")
+
+
+@pytest.mark.parametrize("changes, word", [
+    ({"continuation": "gamma_e"}, "'gamma_e' is not a varied field"),
+    ({"continuation": "slots", "vary": (("slots", (6, 8)),)}, "changes the design's shape"),
+    ({"continuation": "p_max_w", "zipped": True,
+      "vary": (("p_max_w", (0.5, 1.0)), ("altitude_m", (150, 200)))}, "not zipped"),
+])
+def test_bad_continuation_is_refused(changes: dict, word: str) -> None:
+    cfg = SweepConfig(**{**dict(antennas=(2,), runs=1, base=BASE,
+                                vary=(("p_max_w", (0.5, 1.0)),)), **changes})
+    with pytest.raises(ScenarioError, match=word):
+        cfg.validate()
+
+
 # =========================================================================== growth and refusal
 def test_methods_values_and_schemes_grow_and_only_the_missing_run(tmp_path: Path,
                                                                   faked: list) -> None:

@@ -164,9 +164,9 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
         result has ``stats["infeasible_input"] = True``; so has one whose solve raised
         `ScenarioError` (e.g. no flyable initial path) in ``"record"`` mode.
     warm_starts : mapping, optional
-        Verified results of this scenario by scheme, solved earlier: a relaxation starts
-        from the one of the scheme it relaxes when that is not solved here (a sweep that
-        adds ``no_sensing_security`` to stored ``proposed`` designs).
+        A verified design to start each scheme from (by scheme name), used unless the
+        scheme relaxes one solved and verified here: e.g. a sweep's stored ``proposed``
+        design for a ``no_sensing_security`` added later, or a neighbouring point's design.
     """
     names = list(dict.fromkeys(schemes))
     out: dict[str, Result] = {}
@@ -181,7 +181,7 @@ def solve_schemes(sc: Scenario, schemes: Iterable[str], method: str = "ao", *,
             except ScenarioError as exc:
                 out[name] = infeasible_result(sc, name, method, str(exc))
     for name in solve_order(n for n in names if n not in out):
-        warm = warm_start_for(SCHEMES[name], {**dict(warm_starts or {}), **out})
+        warm = warm_start_for(SCHEMES[name], out) or dict(warm_starts or {}).get(name)
         try:
             out[name] = solve(sc, name, method, options=options, warm_start=warm,
                               progress=progress, check=False)

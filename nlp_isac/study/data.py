@@ -168,6 +168,10 @@ class SweepConfig:
     methods : sequence of str, optional
         Several methods, each solving every scheme it applies to (the others are stored
         as `NOT_APPLICABLE`); default ``(method,)``.
+    continuation : str, optional
+        A varied field (of a grid, a float) to continue along: each point starts every
+        scheme from the verified design of the point before it on that axis (same method,
+        run and other fields), when there is one (`predecessor`).
     """
 
     antennas: tuple[int, ...] = PAPER_ANTENNAS
@@ -183,6 +187,7 @@ class SweepConfig:
     vary: Vary = ()
     zipped: bool = False
     methods: tuple[str, ...] | None = None
+    continuation: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.base, Scenario):
@@ -207,6 +212,8 @@ class SweepConfig:
         object.__setattr__(self, "region_m", _as_region(self.region_m))
         object.__setattr__(self, "vary", _as_vary(self.vary))
         object.__setattr__(self, "zipped", bool(self.zipped) and bool(self.vary))
+        object.__setattr__(self, "continuation", None if not self.continuation
+                           else str(self.continuation))
 
     def validate(self, labels: Mapping[str, str] | None = None) -> None:
         """Check names, ranges and every point's scenario (no solver runs).
@@ -226,11 +233,12 @@ class SweepConfig:
         """
         name = dict(labels or {})
         for key in ("antennas", "runs", "seed", "targets", "eavesdroppers", "schemes",
-                    "method", "vary"):
+                    "method", "vary", "continuation"):
             name.setdefault(key, key)
         self._check_ranges(name)
         self._check_nodes(name)
         self._check_vary(name)
+        self._check_continuation(name)
         for p in range(self.n_points):
             check_size(self.point_scenario(p))
         self._check_schemes_and_method(name)
@@ -288,6 +296,22 @@ class SweepConfig:
         if self.n_points > MAX_POINTS:
             raise ScenarioError(name["vary"], f"gives {self.n_points} points",
                                 f"use at most {MAX_POINTS}")
+
+    def _check_continuation(self, name: Mapping[str, str]) -> None:
+        """The continued field is a varied float field of a grid."""
+        field_ = self.continuation
+        if field_ is None:
+            return
+        fields = [f for f, _ in self.vary]
+        if field_ not in fields:
+            raise ScenarioError(name["continuation"], f"{echo(field_)} is not a varied field",
+                                "give one of " + (", ".join(fields) or "the --vary fields"))
+        if self.zipped:
+            raise ScenarioError(name["continuation"], "needs a grid, not zipped fields",
+                                "drop --zip")
+        if vary_fields()[field_] is not float:
+            raise ScenarioError(name["continuation"], f"{field_} changes the design's "
+                                "shape", "continue along a float field")
 
     def _check_nodes(self, name: Mapping[str, str]) -> None:
         """Node counts per run, and the base's per-node values for them."""
@@ -417,6 +441,18 @@ class SweepConfig:
         out["antennas"] = self.antennas[idx[-1]]
         return out
 
+    def predecessor(self, p: int) -> int | None:
+        """The point before ``p`` on the `continuation` axis (the other fields the same),
+        None at its first value or without continuation."""
+        if self.continuation is None:
+            return None
+        axis = [f for f, _ in self.vary].index(self.continuation)
+        idx = list(np.unravel_index(p, self.grid_shape))
+        if idx[axis] == 0:
+            return None
+        idx[axis] -= 1
+        return int(np.ravel_multi_index(tuple(idx), self.grid_shape))
+
     def point_keys(self) -> list[tuple[Any, ...]]:
         """Each point's values of `fields`, in point order."""
         return [tuple(self.point(p).values()) for p in range(self.n_points)]
@@ -458,7 +494,7 @@ class SweepConfig:
         meaning of stored rows: seed, region, node counts, options, the base scenario, the
         varied fields or the zip. Empty: ``asked`` can grow this sweep (`grown`)."""
         diffs = []
-        for name in ("seed", "region_m", "targets", "eavesdroppers", "zipped"):
+        for name in ("seed", "region_m", "targets", "eavesdroppers", "zipped", "continuation"):
             va, vb = getattr(self, name), getattr(asked, name)
             if va != vb:
                 diffs.append(f"{name}: file has {_show(va)}, asked {_show(vb)}")

@@ -63,8 +63,9 @@ WRITE_BUDGET = 4.0
 class InstanceTask:
     """One (method, point, run) instance, as sent to a worker (picklable).
 
-    ``k`` is the point index, ``q`` the method index; ``warm_starts`` holds the stored
-    verified results of the instance's other schemes (the relaxation's start)."""
+    ``k`` is the point index, ``q`` the method index; ``warm_starts`` holds a stored
+    verified design to start a scheme from (`nlp_isac.methods.api.solve_schemes`): the
+    stored design of the scheme it relaxes, or the continuation's neighbour's."""
 
     k: int
     r: int
@@ -234,6 +235,7 @@ class _Loop:
     written_at: float = 0.0  # when the last write ended (perf_counter)
     write_s: float = 0.0  # how long it took
     unwritten: bool = False  # instances recorded since
+    open: set[tuple[int, int, int]] = field(default_factory=set)  # not yet attempted
 
     def run(self, ex: cf.Executor, pending: list[tuple[int, int, int]], in_flight: int
             ) -> None:
@@ -242,16 +244,21 @@ class _Loop:
         self.stored = int(data.finished().sum())
         todo = list(pending)
         running: dict[cf.Future, tuple[int, int, int]] = {}
+        self.open = set(pending)
         # a Ctrl-C lands between two waits, not inside one (`deferred_interrupts`); in-process
         # solves run in this thread and stay interruptible
         with deferred_interrupts(active=not isinstance(ex, InProcessExecutor)) as interrupts:
             try:
                 while todo or running:
                     while todo and len(running) < in_flight:
-                        q, k, r = todo.pop(0)
+                        i = self._next(todo)
+                        if i is None and running:
+                            break  # every one left waits for its neighbour
+                        q, k, r = todo.pop(i or 0)
                         running[ex.submit(solve_instance, self._task(q, k, r))] = (q, k, r)
                     for fut in interrupts.wait_first(list(running)):
                         q, k, r = running.pop(fut)
+                        self.open.discard((q, k, r))
                         done += 1
                         self._commit(fut, q, k, r, done, last=not (todo or running))
             except OutputWriteError as exc:  # e.g. disk full: one line, the true count
@@ -271,16 +278,33 @@ class _Loop:
                             "command to resume)", self.stored, self.total, target)
                 raise
 
+    def _next(self, todo: list[tuple[int, int, int]]) -> int | None:
+        """Index in ``todo`` of the first instance whose continuation neighbour is done
+        (attempted in this loop, or before), None when each waits for one."""
+        for i, (q, k, r) in enumerate(todo):
+            pred = self.config.predecessor(k)
+            if pred is None or (q, pred, r) not in self.open:
+                return i
+        return None
+
     def _task(self, q: int, k: int, r: int) -> InstanceTask:
-        """The task of instance (q, k, r): its pending schemes, its stored verified results
-        of the others as warm starts."""
+        """The task of instance (q, k, r): its pending schemes, each with its start: the
+        stored verified design of the scheme it relaxes (solved earlier), else, with
+        continuation, its own design at the neighbouring point."""
         cfg, data = self.config, self.data
         todo = data.pending_schemes(q, k, r)
-        stored = {cfg.schemes[s]: res for s in range(len(cfg.schemes))
-                  if cfg.schemes[s] not in todo
-                  and (res := data.result(q, s, k, r)) is not None}
+        pred = cfg.predecessor(k)
+        starts: dict[str, Result] = {}
+        for name in todo:
+            src = SCHEMES[name].relaxes
+            if src is not None and src in cfg.schemes and src not in todo:
+                res = data.result(q, cfg.schemes.index(src), k, r)
+            else:
+                res = None if pred is None else data.result(q, cfg.schemes.index(name), pred, r)
+            if res is not None:
+                starts[name] = res
         return InstanceTask(k, r, cfg.scenario(k, r, self.positions), todo, cfg.methods[q],
-                            cfg.options, q=q, warm_starts=stored)
+                            cfg.options, q=q, warm_starts=starts)
 
     def _commit(self, fut: cf.Future, q: int, k: int, r: int, done: int, last: bool) -> None:
         """Record one finished instance; write the file when due (`WRITE_BUDGET`) or last."""

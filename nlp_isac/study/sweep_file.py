@@ -128,6 +128,7 @@ def write_sweep(path: str | os.PathLike[str], data: SweepData) -> Path:
         g.attrs["region_m"] = np.asarray(cfg.region_m, dtype=np.float64).ravel()
         g.attrs["varied_fields"] = ",".join(f for f, _ in cfg.vary)
         g.attrs["zipped"] = np.int8(cfg.zipped)  # 0/1: netCDF has no boolean
+        g.attrs["continuation"] = cfg.continuation or ""
         sc = _write_axes(g, cfg)
         _write_values(g, data, sc)
         _write_designs(g, data, sc)
@@ -303,7 +304,8 @@ def _read_config(p: Path, f: h5py.File, g: h5py.Group) -> SweepConfig:
                            base=base, options=options,
                            region_m=np.asarray(g.attrs["region_m"], dtype=float)
                            .reshape(2, 2).tolist(), targets=T, eavesdroppers=J, vary=vary,
-                           zipped=bool(int(g.attrs.get("zipped", 0))))
+                           zipped=bool(int(g.attrs.get("zipped", 0))),
+                           continuation=h5.attr_str(g.attrs.get("continuation", "")) or None)
     except (ScenarioError, json.JSONDecodeError) as exc:
         raise ResultsFileError(f"{p}: invalid sweep settings ({exc})") from exc
 

@@ -42,7 +42,8 @@ HELP = ("Monte Carlo sweep of the average secrecy rate over M and any Scenario f
         "(resumable, growable)")
 #: The flag of each `SweepConfig` field, as the config's messages name it to a user here.
 FLAGS = {name: f"--{name}" for name in ("antennas", "runs", "seed", "targets",
-                                        "eavesdroppers", "schemes", "method", "vary")}
+                                        "eavesdroppers", "schemes", "method", "vary",
+                                        "continuation")}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -56,6 +57,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "for a grid")
     p.add_argument("--zip", action="store_true",
                    help="zip the --vary lists (equal lengths) instead of taking their grid")
+    p.add_argument("--continuation", default=None, metavar="FIELD",
+                   help="start each point from the verified design of the point before it "
+                   "along this --vary field (in its --vary order)")
     p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (default 100)")
     p.add_argument("--seed", type=int, default=1, help="seed of the node positions (default 1)")
     p.add_argument("--targets", type=int, default=None, metavar="T",
@@ -118,7 +122,8 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
                       seed=args.seed, schemes=names, methods=methods, base=base,
                       options=options, targets=getattr(args, "targets", None),
                       eavesdroppers=getattr(args, "eavesdroppers", None), vary=vary,
-                      zipped=bool(getattr(args, "zip", False)))
+                      zipped=bool(getattr(args, "zip", False)),
+                      continuation=getattr(args, "continuation", None))
     cfg.validate(FLAGS)
     return cfg
 
