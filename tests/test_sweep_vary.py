@@ -255,7 +255,7 @@ def test_methods_values_and_schemes_grow_and_only_the_missing_run(tmp_path: Path
         # `method` clashes with sel's own argument: select it with a dict
         sel = rate.sel({"method": "joint_nlp"}).sel(scheme="proposed", p_max_w=2.0)
         np.testing.assert_array_equal(sel.values[0], data.rates[1, 0, 2])
-    with pytest.raises(ValueError, match="read its"):
+    with pytest.raises(ResultsFileError, match="read its"):
         data.rate_bps_hz  # noqa: B018 - the (S, K, R) view needs one method, no varied field
     one = data.for_method("joint_nlp")
     assert one.config.methods == ("joint_nlp",) and one.rates.shape == (1, 2, 3, 2)

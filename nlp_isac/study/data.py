@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from nlp_isac import __version__
-from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import (
     MAX_NODES_PER_ROLE,
@@ -627,10 +627,11 @@ class SweepData:
     def _one(self, values: np.ndarray) -> np.ndarray:
         cfg = self.config
         if len(cfg.methods) != 1 or cfg.vary:
-            raise ValueError(
-                f"this sweep has methods {list(cfg.methods)} and varied fields "
-                f"{list(cfg.fields[:-1])}: read its (Q, S, P, R) arrays (rates, statuses, ...) "
-                "or for_method(name), or open the file with xarray")
+            raise ResultsFileError(
+                f"this reads a sweep of one method over M alone; this one has methods "
+                f"{list(cfg.methods)} and varied fields {list(cfg.fields[:-1])}: read its "
+                "(Q, S, P, R) arrays (rates, statuses, ...) or for_method(name), or open the "
+                "file with xarray")
         return values[0]
 
     @property
