@@ -3,7 +3,8 @@
 once cold, on the same runs.
 
 Writes a JSON (provenance-stamped) with, per point, the mean rate of both, the smallest
-paired difference (continuation - cold) and the summed solve times; prints a table.
+paired difference (continuation - cold), the summed solve times and outer iterations;
+prints a table.
 
 Usage::
 
@@ -47,6 +48,9 @@ def measure(runs: int, method: str, field: str, values: tuple[float, ...],
     out["cold_solve_s"] = float(np.nansum(cold.solve_times))
     out["continuation_solve_s"] = float(np.nansum(cont.solve_times))
     out["time_ratio"] = out["continuation_solve_s"] / out["cold_solve_s"]
+    # outer iterations: a measure of the work that a busy machine does not distort
+    out["cold_iterations"] = int(cold.iteration_counts.sum())
+    out["continuation_iterations"] = int(cont.iteration_counts.sum())
     out["below_cold"] = int(np.sum(y < x - 1e-9))
     out["pairs"] = int(np.sum(np.isfinite(x) & np.isfinite(y)))
     return out
@@ -69,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{pt['value']:>10g} {pt['cold_mean']:>8.4f} {pt['continuation_mean']:>8.4f} "
               f"{pt['least_difference']:>+11.2e} {pt['cold_solve_s']:>8.1f} "
               f"{pt['continuation_solve_s']:>8.1f}")
-    print(f"time ratio (continuation / cold) {res['time_ratio']:.3f}; "
+    print(f"time ratio (continuation / cold) {res['time_ratio']:.3f}, iterations "
+          f"{res['continuation_iterations']} / {res['cold_iterations']}; "
           f"{res['below_cold']} of {res['pairs']} paired runs below the cold start")
     if args.out:
         args.out.write_text(json.dumps(provenance.stamp(res), indent=1) + "\n",

@@ -309,6 +309,12 @@ def test_zipped_fields_share_one_point_axis(tmp_path: Path, faked: list) -> None
 
 
 def test_files_written_by_earlier_versions_read_and_grow(tmp_path: Path, faked: list) -> None:
+    # version 3: a study of the docs, written by the code before varied fields
+    v3 = Path(__file__).resolve().parents[1] / "data" / "sweep_paper_seed1.h5"
+    with h5py.File(v3, "r") as f:
+        assert int(f.attrs["format_version"]) == 3
+    paper = sweep_file.read_sweep(v3)  # values and every row digest checked
+    assert paper.rate_bps_hz.shape == (4, 8, 100) and not paper.designs
     for name in ("sweep_v1.h5", "sweep_v2.h5"):
         old = sweep_file.read_sweep(DATA / name)
         assert old.config.methods == (old.config.method,) and not old.config.vary
