@@ -380,7 +380,8 @@ def test_vary_values_parse_and_convert() -> None:
 # =========================================================================== the full floor
 @pytest.mark.slow
 def test_floor_full_size(tmp_path: Path) -> None:
-    """The issue's floor as given (about 30 min on one core)."""
+    """The issue's floor as given: 12 points x 2 methods x 5 runs of the paper's scenario,
+    then 5 more runs (long: the joint NLP over error disks starts from `ao_ipopt`)."""
     out = tmp_path / "floor.h5"
     args = ["sweep", "--vary", "p_max_w=0.25,0.5,1,2", "--vary", "eavesdropper_error_m=0,2,5",
             "--methods", "ao,joint_nlp_from_ao", "--out", str(out), "-q"]
