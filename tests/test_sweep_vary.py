@@ -193,7 +193,7 @@ def test_continuation_starts_each_point_from_its_neighbours_design(
 
     def spy(task: sweep.InstanceTask) -> InstanceResult:
         seen.append((task.k, {n: r.trajectory_m.tobytes() + r.b.tobytes()
-                              for n, r in task.warm_starts.items()}))
+                              for n, r in task.neighbour.items()}))
         return real(task)
 
     monkeypatch.setattr(sweep, "solve_instance", spy)
@@ -209,6 +209,12 @@ def test_continuation_starts_each_point_from_its_neighbours_design(
         assert seen[1][1][name] == d["trajectory_m"].tobytes() + d["b"].tobytes()
     assert np.isfinite(data.rates).all()
     assert sweep_file.read_sweep(tmp_path / "c.h5").config.continuation == "p_max_w"
+    # the better of the cold and the continued solve: never below the cold sweep
+    cold = sweep.run_sweep(SweepConfig(**{**cfg.__dict__, "continuation": None}),
+                           tmp_path / "cold.h5")
+    assert np.all(data.rates >= cold.rates) and data.rates[:, :, 0].tobytes() == \
+        cold.rates[:, :, 0].tobytes()  # the first point has no neighbour: cold alone
+    assert np.all(data.solve_times[:, :, 1] > cold.solve_times[:, :, 1])  # both solves
     # without continuation the same file is another sweep
     with pytest.raises(ResultsFileError, match="continuation: file has 'p_max_w', asked None"):
         sweep.run_sweep(SweepConfig(**{**cfg.__dict__, "continuation": None}),

@@ -21,6 +21,7 @@ logs to ``nlp_isac.study.sweep``).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import logging
 import os
 import time
@@ -63,9 +64,9 @@ WRITE_BUDGET = 4.0
 class InstanceTask:
     """One (method, point, run) instance, as sent to a worker (picklable).
 
-    ``k`` is the point index, ``q`` the method index; ``warm_starts`` holds a stored
-    verified design to start a scheme from (`nlp_isac.methods.api.solve_schemes`): the
-    stored design of the scheme it relaxes, or the continuation's neighbour's."""
+    ``k`` is the point index, ``q`` the method index; ``warm_starts`` holds, by scheme, the
+    stored verified design of the scheme it relaxes (`nlp_isac.methods.api.solve_schemes`);
+    ``neighbour`` the continuation's: each scheme's design at the point before."""
 
     k: int
     r: int
@@ -75,6 +76,7 @@ class InstanceTask:
     options: Mapping[str, Any]
     q: int = 0
     warm_starts: Mapping[str, Result] = field(default_factory=dict)
+    neighbour: Mapping[str, Result] = field(default_factory=dict)
 
 
 def solve_instance(task: InstanceTask) -> InstanceResult:
@@ -83,12 +85,20 @@ def solve_instance(task: InstanceTask) -> InstanceResult:
     `nlp_isac.methods.api.solve_schemes` with ``infeasible="record"``: a scheme whose
     thresholds no design can meet gets status ``"infeasible_input"`` and NaN instead of an
     exception, and the others are still solved; ``proposed`` runs first and its verified design
-    warm-starts ``no_sensing_security``. Each verified design is returned with the values.
+    warm-starts ``no_sensing_security``. With a continuation ``neighbour``, the schemes are
+    solved cold and again from the neighbour's designs, and each keeps the better verified
+    result (so never below the cold one; its time and iterations are those of both). Each
+    verified design is returned with the values.
     """
     t0 = time.perf_counter()
     results = api.solve_schemes(task.scenario, task.schemes, task.method,
                                 options=dict(task.options), infeasible="record",
                                 warm_starts=task.warm_starts)
+    if task.neighbour:
+        warm = api.solve_schemes(task.scenario, task.schemes, task.method,
+                                 options=dict(task.options), infeasible="record",
+                                 warm_starts={**task.warm_starts, **task.neighbour})
+        results = {name: _better(results[name], warm[name]) for name in task.schemes}
     n = len(task.schemes)
     rate = np.full(n, np.nan)
     times = np.full(n, np.nan)
@@ -115,6 +125,18 @@ def solve_instance(task: InstanceTask) -> InstanceResult:
     return InstanceResult(task.k, task.r, rate, tuple(status), times, iters, tuple(message),
                           time.perf_counter() - t0, q=task.q, schemes=tuple(task.schemes),
                           designs=tuple(designs))
+
+
+def _better(cold: Result, warm: Result) -> Result:
+    """The better verified of a cold and a continued solve of one scheme (the cold one on a
+    tie), with the time and iterations of both and ``stats["continuation"]`` telling which
+    was kept."""
+    keep = warm if warm.verified and (not cold.verified or warm.objective > cold.objective) \
+        else cold
+    stats = {**keep.stats, "solve_time_s": cold.solve_time_s + warm.solve_time_s,
+             "iterations": cold.iterations + warm.iterations,
+             "continuation": "kept" if keep is warm else "cold kept"}
+    return dataclasses.replace(keep, stats=stats)
 
 
 # =========================================================================== driver
@@ -295,16 +317,19 @@ class _Loop:
         todo = data.pending_schemes(q, k, r)
         pred = cfg.predecessor(k)
         starts: dict[str, Result] = {}
+        neighbour: dict[str, Result] = {}
         for name in todo:
             src = SCHEMES[name].relaxes
             if src is not None and src in cfg.schemes and src not in todo:
                 res = data.result(q, cfg.schemes.index(src), k, r)
-            else:
-                res = None if pred is None else data.result(q, cfg.schemes.index(name), pred, r)
-            if res is not None:
-                starts[name] = res
+                if res is not None:
+                    starts[name] = res
+            if pred is not None:
+                res = data.result(q, cfg.schemes.index(name), pred, r)
+                if res is not None:
+                    neighbour[name] = res
         return InstanceTask(k, r, cfg.scenario(k, r, self.positions), todo, cfg.methods[q],
-                            cfg.options, q=q, warm_starts=starts)
+                            cfg.options, q=q, warm_starts=starts, neighbour=neighbour)
 
     def _commit(self, fut: cf.Future, q: int, k: int, r: int, done: int, last: bool) -> None:
         """Record one finished instance; write the file when due (`WRITE_BUDGET`) or last."""
