@@ -169,9 +169,10 @@ class SweepConfig:
         Several methods, each solving every scheme it applies to (the others are stored
         as `NOT_APPLICABLE`); default ``(method,)``.
     continuation : str, optional
-        A varied field (of a grid, a float) to continue along: each point starts every
+        A varied field (of a grid, a float) to continue along: each point also solves every
         scheme from the verified design of the point before it on that axis (same method,
-        run and other fields), when there is one (`predecessor`).
+        run and other fields; `predecessor`) and keeps the better of that and the cold
+        solve (`nlp_isac.study.sweep.solve_instance`).
     """
 
     antennas: tuple[int, ...] = PAPER_ANTENNAS
