@@ -58,8 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zip", action="store_true",
                    help="zip the --vary lists (equal lengths) instead of taking their grid")
     p.add_argument("--continuation", default=None, metavar="FIELD",
-                   help="start each point from the verified design of the point before it "
-                   "along this --vary field (in its --vary order)")
+                   help="also solve each point from the verified design of the point "
+                   "before it along this --vary field (in its --vary order) and keep the "
+                   "better of that and the cold solve")
     p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs (default 100)")
     p.add_argument("--seed", type=int, default=1, help="seed of the node positions (default 1)")
     p.add_argument("--targets", type=int, default=None, metavar="T",
