@@ -32,8 +32,8 @@ COMMANDS: dict[str, str] = {
     "compare": "run several methods (AO, AO with IPOPT trajectory, joint NLP) on one scenario "
                "side by side",
     "figures": "draw the paper's figures (PNG and PDF) from results and sweep files",
-    "sweep": "Monte Carlo sweep of the average secrecy rate over the antenna number M "
-             "(resumable)",
+    "sweep": "Monte Carlo sweep of the average secrecy rate over M and any Scenario field "
+             "(resumable, growable)",
     "reproduce": "reproduce the paper: its scenario, every figure and the Monte Carlo sweep",
     "export": "export results and sweep files to CSV",
     "options": "list the solver options of a method (default: every method) with defaults "
