@@ -109,7 +109,7 @@ def test_floor_small_grid_grows_by_runs_bit_identically(tmp_path: Path, counted:
         p = cfg.point_keys().index((1.0, 2e-6, 4))
         assert float(v) == first.rates[0, 0, p, 1]
         assert ds["b"].dims == ("scheme", "p_max_w", "gamma_e", "antennas", "run", "slot",
-                                "antenna")
+                                "user", "antenna")
         np.testing.assert_array_equal(
             ds["b"].sel(scheme="mrt", p_max_w=1.0, gamma_e=2e-6, antennas=4, run=1).values,
             first.designs[(0, 1, p, 1)]["b"])
@@ -147,7 +147,7 @@ def test_a_stored_design_is_verified_again_from_the_file(tmp_path: Path) -> None
     for p in range(2):
         res = back.result(0, 0, p, 0)
         assert res is not None and res.trajectory_m.shape == (6, 2)
-        assert res.b.shape == (6, 3) and res.A_s.shape == (6, 3, 3)
+        assert res.b.shape == (6, 1, 3) and res.A_s.shape == (6, 3, 3)  # b (N, K, M)
         sc = back.config.scenario(p, 0)
         assert sc.altitude_m == (150.0, 200.0)[p] and sc.antennas == 3
         v = verify(sc, res.trajectory_m, res.b, res.A_s,
