@@ -104,9 +104,12 @@ def readme_block(rows: list[dict], longer: list[dict]) -> str:
     out = ["| M = 4 (paper) | value [bps/Hz] | certified bound | gap | status |",
            "| --- | ---: | ---: | ---: | --- |"]
     by_m = {r["antennas"]: r for r in rows}
+    prop = {r["scheme"]: r["avg_secrecy_rate_bps_hz"] for r in by_m[4]["results"]}["proposed"]
     for r in by_m[4]["results"]:
         v, ub = r["avg_secrecy_rate_bps_hz"], r.get("upper_bound_bps_hz")
-        if r["scheme"] == "mrt":
+        # a run before the MRT scheme's own bound reported the bound of (P1) (above the
+        # proposed value, which an MRT bound of the paper scenario never reaches)
+        if r["scheme"] == "mrt" and (r.get("bound_source") or ub >= prop):
             out.append(f"| mrt | {v:.4f} | {ub:.4f} (the bound of (P1)) | – | {r['status']} |")
             continue
         pct = 100 * (ub - v) / v
@@ -176,13 +179,14 @@ def work_case(cells: int, pixel_elements: float) -> list[dict]:
     (the gap closing against work), and the work done. Seconds are CPU seconds of this
     process (`time.process_time`), a stand-in for a quiet machine's wall time."""
     from nlp_isac.core.scenario import Scenario
+    from nlp_isac.core.schemes import SCHEMES
     from nlp_isac.methods.globalopt import method as gm
 
     sc, rows = Scenario(), []
     for scheme, value in WORK_INCUMBENT.items():
         opts = gm.GlobalOptions(bound_cells=cells, pixel_elements=pixel_elements)
         t0 = time.process_time()
-        bd = gm._bound(sc, scheme == "proposed", value, opts)
+        bd = gm._bound(sc, SCHEMES[scheme], value, opts)
         cpu = time.process_time() - t0
         stats = gm._bound_stats(bd)
         rows.append({"scheme": scheme, "value_bps_hz": value, "cpu_s": cpu,
@@ -280,13 +284,14 @@ def default_block(rec: dict) -> str:
            "| --- | ---: | ---: | ---: | ---: | --- |"]
     for r in rec["results"]:
         v, ub, w = r["value_bps_hz"], r["upper_bound_bps_hz"], r["bound_work"]
-        if r["scheme"] == "mrt":
+        if r["scheme"] == "mrt" and r.get("bound_source"):   # a run before its own bound
             out.append(f"| mrt | {v:.4f} | {ub:.4f} (the bound of (P1)) | – | – | – |")
             continue
         gap = (ub - v) / v
         floor = GAP_FLOOR.get(r["scheme"])
         work = ("per slot" if w is None else f"{w['rounds']} rounds, {w['cells_evaluated']} "
-                f"cells, {w['sdps']} SDPs, pixels {w['pixel_m']:.2f} m")
+                f"cells, {w['sdps']} SDPs, pixels {w['pixel_m']:.2f} m"
+                + (" (closed-form cells)" if r["scheme"] == "mrt" else ""))
         out.append(f"| {r['scheme']} | {v:.4f} | {ub:.4f} | {100 * gap:.2f} % | "
                    + ("–" if floor is None else f"{100 * floor:.0f} % "
                       + ("(met)" if gap <= floor else "(not met)"))

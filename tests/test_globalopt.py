@@ -884,3 +884,67 @@ def test_global_never_returns_a_dp_design_that_fails_the_rigorous_check() -> Non
     assert g.verified
     j = solve(sc, "proposed", "joint_nlp")
     assert not j.verified or g.objective >= j.objective - 1e-6
+
+
+#: The MRT cell bound's scenarios: the paper's, two targets and two known eavesdroppers, and
+#: an error disk (where no cell is proven free of the floor repair).
+MRT_CASES = [Scenario(), Scenario(**MULTI), Scenario(antennas=8),
+             Scenario(eavesdropper_error_m=(5.0,))]
+
+
+@pytest.mark.parametrize("sc", MRT_CASES, ids=["paper", "multi", "m8", "disk"])
+def test_mrt_cell_bounds_hold_at_every_point_of_their_cells(sc: Scenario) -> None:
+    """`mrtcells.mrt_cell_bounds` is at least the MRT design's worst-case rate
+    (`closed_forms.mrt_design`, `secrecy.secrecy_rate`) at random points of random cells of
+    several sizes (points included: side 0), and converges to it on small cells where the
+    repair cannot run; the fixed ends' bound is the design's own rate."""
+    from nlp_isac.methods.globalopt import mrtcells
+    from nlp_isac.steps import closed_forms
+
+    rng = np.random.default_rng(3)
+    for half in (0.0, 0.25, 2.0, 10.0):
+        # the rigorous disk check and the several targets' repair LPs are costly
+        n = 6 if sc.uncertain else 60 if sc.n_targets > 1 else 300
+        centre = rng.uniform([150.0, 350.0], [450.0, 650.0], size=(n, 2))
+        hv = np.full(len(centre), half)
+        ub, sdps = mrtcells.mrt_cell_bounds(sc, centre, hv)
+        assert sdps == 0 and np.all(ub >= 0.0)
+        for _ in range(1 if sc.uncertain else 3):
+            pts = centre + rng.uniform(-1.0, 1.0, size=centre.shape) * half
+            b, A, ok = closed_forms.mrt_design(sc, pts)
+            v = secrecy.secrecy_rate(sc, pts, b, A)
+            assert np.all(ub[ok] >= v[ok] - 1e-12)
+        if half == 0.0 and not sc.uncertain:
+            plain = mrtcells.no_repair(sc, centre, hv)
+            assert plain.mean() > 0.3          # most points need no repair
+            b, A, ok = closed_forms.mrt_design(sc, centre)
+            v = secrecy.secrecy_rate(sc, centre, b, A)
+            assert np.all(np.abs(A[plain]) == 0.0)     # proven: no repair there
+            assert np.allclose(ub[plain], np.maximum(v[plain], 0.0), atol=1e-6)
+    ends = np.array([sc.start_m, sc.end_m])
+    b, A, _ = closed_forms.mrt_design(sc, ends)
+    assert np.allclose(mrtcells.mrt_end_bounds(sc, ends), secrecy.secrecy_rate(sc, ends, b, A),
+                       atol=1e-8)
+
+
+def test_the_mrt_bound_is_its_own_and_the_same_alone_or_with_proposed() -> None:
+    """The MRT scheme's bound is a function of the scenario, the scheme and the options: run
+    alone, after the proposed scheme in one call, and alone again, its stats are identical;
+    it is no bound of (P1) (far below the proposed value) yet above the AO's MRT value."""
+    from nlp_isac.methods.api import solve_schemes
+
+    sc = Scenario(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
+    options = {"global": {"polish": False, "bound_cells": 40}}
+    keys = ("upper_bound_bps_hz", "bound_work", "bound_history", "bound_history_cells",
+            "bound_relaxation", "bound_pixel_m", "min_cell_m", "cells_evaluated")
+    alone = solve(sc, "mrt", "global", options=options)
+    both = solve_schemes(sc, ["proposed", "mrt"], "global", options=options)
+    again = solve(sc, "mrt", "global", options=options)
+    for r in (both["mrt"], again):
+        assert {k: r.stats[k] for k in keys} == {k: alone.stats[k] for k in keys}
+    ub = alone.stats["upper_bound_bps_hz"]
+    assert alone.verified and alone.stats["bound_certified"] and alone.stats["bound_sdps"] == 0
+    assert alone.objective <= ub < both["proposed"].objective
+    assert "MRT" in alone.stats["bound_relaxation"]["cell"]
+    ao = solve(sc, "mrt", "ao")
+    assert ao.verified and ao.objective <= ub + 1e-9

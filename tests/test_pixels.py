@@ -119,9 +119,10 @@ SC8 = Scenario(slots=8, start_m=(240.0, 440.0), end_m=(280.0, 460.0), v_max_m_s=
 
 
 def _bnb(work: cells.Work) -> dict:
-    return cells.branch_and_bound(SC8, sensing_security=True, incumbent=0.0, end_bounds=0.0,
-                                  cell_m=SC8.v_step_m / 3, rel_tol=1e-3, gap_tol=1e-3,
-                                  work=work, max_split=30)     # several rounds of few cells
+    return cells.branch_and_bound(SC8, bound_fn=cells.f_star_bounds(True, 1e-3),
+                                  incumbent=0.0, end_bounds=0.0, cell_m=SC8.v_step_m / 3,
+                                  gap_tol=1e-3, work=work,
+                                  max_split=30)     # several rounds of few cells
 
 
 def test_branch_and_bound_ends_with_a_tighter_pixel_dp() -> None:

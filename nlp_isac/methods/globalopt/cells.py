@@ -34,9 +34,9 @@ IPM_TAIL = 5e-3
 #: pixel DP (`pixels.pixel_bound`), may take: it runs on the finest pixels that fit.
 PIXEL_SHARE = 0.15
 
-__all__ = ["CellSet", "ChosenEavesdropper", "Work", "aligned_transport", "branch_and_bound",
-           "cell_bounds", "cell_dp", "chosen_eavesdropper", "cosine_range", "dirichlet_abs",
-           "relaxed_data"]
+__all__ = ["CellBoundFn", "CellSet", "ChosenEavesdropper", "Work", "aligned_transport",
+           "branch_and_bound", "cell_bounds", "cell_dp", "chosen_eavesdropper", "cosine_range",
+           "dirichlet_abs", "f_star_bounds", "relaxed_data"]
 
 
 @dataclasses.dataclass
@@ -399,8 +399,19 @@ def _pixel_level(sc: Scenario, cells: CellSet, masks: np.ndarray, cell_m: float,
     return float(sides[fits[-1]]), float(need[fits[-1]])
 
 
-def _initial_cells(sc: Scenario, h: float, *, sensing_security: bool, rel_tol: float
-                   ) -> tuple[CellSet, int]:
+#: A cell-bound function: (scenario, centres (C, 2), half sides (C,)) -> (bounds (C,), SDPs).
+CellBoundFn = Callable[[Scenario, np.ndarray, np.ndarray], tuple[np.ndarray, int]]
+
+
+def f_star_bounds(sensing_security: bool, rel_tol: float) -> CellBoundFn:
+    """`cell_bounds` of F* (with or without the caps) as a `CellBoundFn`."""
+    def fn(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, int]:
+        return cell_bounds(sc, centre, half, sensing_security=sensing_security,
+                           rel_tol=rel_tol)
+    return fn
+
+
+def _initial_cells(sc: Scenario, h: float, bound_fn: CellBoundFn) -> tuple[CellSet, int]:
     """The cells of side h anchored at rho_I that are reachable at some interior slot
     (within the ellipse of the distance sum), with their bounds; and the SDPs solved."""
     N = sc.slots
@@ -417,8 +428,7 @@ def _initial_cells(sc: Scenario, h: float, *, sensing_security: bool, rel_tol: f
     probe = CellSet(centre, half, np.zeros(len(centre)))
     keep = _slot_masks(sc, probe)[1:N - 1].any(axis=0)
     centre, half = centre[keep], half[keep]
-    upper, sdps = cell_bounds(sc, centre, half, sensing_security=sensing_security,
-                              rel_tol=rel_tol)
+    upper, sdps = bound_fn(sc, centre, half)
     return CellSet(centre, half, upper), sdps
 
 
@@ -448,15 +458,13 @@ def _live(cells: CellSet, slots: np.ndarray) -> tuple[CellSet, np.ndarray, np.nd
     return live, slots[:, alive], alive
 
 
-def _split_and_bound(sc: Scenario, cells: CellSet, slots: np.ndarray, which: np.ndarray, *,
-                     sensing_security: bool, rel_tol: float
-                     ) -> tuple[CellSet, np.ndarray, int, int]:
+def _split_and_bound(sc: Scenario, cells: CellSet, slots: np.ndarray, which: np.ndarray,
+                     bound_fn: CellBoundFn) -> tuple[CellSet, np.ndarray, int, int]:
     """Split the cells ``which`` in four; each child keeps its parent's live slots and the
     smaller of its own and its parent's bound: (cells, slots, SDPs, new cells)."""
     cells, idx, origin = split(cells, which)
     slots = slots[:, origin]
-    up, k = cell_bounds(sc, cells.centre[idx], cells.half[idx],
-                        sensing_security=sensing_security, rel_tol=rel_tol)
+    up, k = bound_fn(sc, cells.centre[idx], cells.half[idx])
     cells.upper[idx] = np.minimum(up, cells.upper[idx])
     return cells, slots, k, len(idx)
 
@@ -519,15 +527,18 @@ def _capped_splits(sc: Scenario, cells: CellSet, slots: np.ndarray, h: float, wo
     return int(min(n_split, max(1, (work.deadline - reserve - now) / (4.0 * per_cell)))), reserve
 
 
-def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
-                     end_bounds: float, cell_m: float, rel_tol: float, gap_tol: float,
-                     work: Work, max_split: int = 400,
+def branch_and_bound(sc: Scenario, *, bound_fn: CellBoundFn, incumbent: float,
+                     end_bounds: float, cell_m: float, gap_tol: float, work: Work,
+                     max_split: int = 400,
                      progress: Callable[[float, int], None] | None = None) -> dict:
     """Upper bound of (P1) by the cell DP with refinement until ``gap <= gap_tol * value`` or
     the work budget ``work`` is spent, then the pixel DP over the last cells.
 
     Parameters
     ----------
+    bound_fn : CellBoundFn
+        Bounds of the scheme's per-position value over cells (`f_star_bounds`, or
+        `mrtcells.mrt_cell_bounds`).
     incumbent : float
         Average secrecy rate of the best verified design (bps/Hz).
     end_bounds : float
@@ -546,7 +557,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
     ``cell_bound`` (the last cell DP's), ``initial_cells_s``, ``min_cell_m``.
     """
     N, start, h, t_start = sc.slots, np.asarray(sc.start_m), float(cell_m), time.perf_counter()
-    cells, sdps = _initial_cells(sc, h, sensing_security=sensing_security, rel_tol=rel_tol)
+    cells, sdps = _initial_cells(sc, h, bound_fn)
     t_first, evaluated = time.perf_counter() - t_start, len(cells.half)
     history: list[float] = []
     hist_cells: list[int] = []                  # cells evaluated at each entry of history
@@ -568,8 +579,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
             bound, stop = incumbent, "gap"
             history, hist_cells = [*history, bound], [*hist_cells, evaluated]
             break
-        refined = evaluated - hist_cells[0]
-        if refined >= work.cells:
+        if (refined := evaluated - hist_cells[0]) >= work.cells:
             break
         # a round spends at most half of the cells left (4 per split): on the paper
         # scenario the later, smaller rounds on the narrower tube bound tighter
@@ -582,9 +592,7 @@ def branch_and_bound(sc: Scenario, *, sensing_security: bool, incumbent: float,
                 break
         which = _cells_to_split(cells, through_n, alive, path, total - 0.5 * (
             total + end_bounds - incumbent * N), n_split)
-        cells, slots, k, n_new = _split_and_bound(sc, cells, slots, which,
-                                                  sensing_security=sensing_security,
-                                                  rel_tol=rel_tol)
+        cells, slots, k, n_new = _split_and_bound(sc, cells, slots, which, bound_fn)
         sdps, evaluated, rounds = sdps + k, evaluated + n_new, rounds + 1
     out = {"cells": int(len(cells.half)), "cell_bound": float(bound),
            "initial_cells_s": t_first, "cells_evaluated": int(evaluated),

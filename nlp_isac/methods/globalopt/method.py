@@ -17,8 +17,8 @@ F* (`nlp_isac.methods.globalopt.position`). Per scheme:
     gap is within ``gap_tol`` or the work budget (``bound_cells``, ``pixel_elements``).
 ``mrt``
     The MRT design has a closed form at each position (`nlp_isac.steps.closed_forms.mrt_design`):
-    the DP runs over its value map on the fine raster. Its bound is the proposed scheme's (every MRT
-    design is feasible for (P1)), so its gap only says how far MRT is from the best design.
+    the DP runs over its value map on the fine raster. Its bound: the same cell DP over
+    closed-form cell bounds of that value (`nlp_isac.methods.globalopt.mrtcells`).
 
 With several nodes or error disks F* keeps every floor, cap and rate (disks at sampled
 distances: a relaxation, its designs made to hold on the whole disk by an exchange,
@@ -47,7 +47,7 @@ from nlp_isac.core.result import VERIFY_RTOL, Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.methods import ao, nlp  # noqa: F401  (the polish methods: registered by import)
-from nlp_isac.methods.globalopt import cells, dp
+from nlp_isac.methods.globalopt import cells, dp, mrtcells
 from nlp_isac.methods.globalopt.position import (
     PositionData,
     PositionOptimum,
@@ -71,9 +71,6 @@ POLISH_OPTIONS: dict[str, type] = {"joint": opt.JointOptions, "ipopt": opt.Ipopt
 #: Option sections of the AO that refines the MRT raster path.
 AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
                                       for k in ("ao", "beamforming", "trajectory")}
-#: The last bound of (P1) with sensing security per scenario (the MRT scheme reuses it).
-_BOUNDS: dict[Scenario, dict] = {}
-
 #: Default work of the bound's refinement per scheme: cell bounds computed after the initial
 #: cells (a count, so that one input gives one bound on every machine and under any load).
 DEFAULT_BOUND_CELLS = 3500
@@ -547,29 +544,38 @@ def _work(opts: GlobalOptions) -> cells.Work:
         cap)
 
 
-def _bound(sc: Scenario, sensing_security: bool, value: float, opts: GlobalOptions,
+def _bound(sc: Scenario, spec: SchemeSpec, value: float, opts: GlobalOptions,
            report: Any = None) -> dict:
-    """The cell DP's bound (`cells.branch_and_bound`) beside a verified value (stats dict).
+    """The cell DP's bound (`cells.branch_and_bound`) of scheme ``spec`` beside a verified
+    value (stats dict): a function of the scenario, the scheme and the options only.
 
-    The initial cells have side V_max/3 (`INITIAL_CELL_STEPS`); the refinement runs until
-    the gap is within ``gap_tol`` or the work budget (`_work`) is spent.
+    The cells bound F* (`cells.f_star_bounds`, with the caps if the scheme keeps them) or,
+    for ``mrt``, the MRT design's value (`mrtcells.mrt_cell_bounds`, closed form); the
+    initial cells have side V_max/3 (`INITIAL_CELL_STEPS`); the refinement runs until the
+    gap is within ``gap_tol`` or the work budget (`_work`) is spent.
     """
     work = _work(opts)
     ends = np.array([sc.start_m, sc.end_m])
-    _, _, _, up_ends, k_ends = per_slot_optimum(sc, ends, sensing_security=sensing_security,
-                                           rel_tol=opts.gap_tol / 2, bound=True)
-    out = cells.branch_and_bound(sc, sensing_security=sensing_security, incumbent=value,
-                                   end_bounds=float(np.sum(up_ends)),
-                                   cell_m=opts.cell_m or sc.v_step_m / INITIAL_CELL_STEPS,
-                                   rel_tol=CELL_TOL,
-                                   gap_tol=opts.gap_tol, work=work,
-                                   progress=None if report is None else (
-                                       lambda ub, n: report(event="bound", message=(
-                                           f"value {value:.4f}, bound {ub:.4f} bps/Hz "
-                                           f"({n} cells)"))))
+    if spec.beam == "mrt":
+        bound_fn: cells.CellBoundFn = mrtcells.mrt_cell_bounds
+        up_ends, k_ends = mrtcells.mrt_end_bounds(sc, ends), 0
+    else:
+        bound_fn = cells.f_star_bounds(spec.sensing_security, CELL_TOL)
+        _, _, _, up_ends, k_ends = per_slot_optimum(
+            sc, ends, sensing_security=spec.sensing_security, rel_tol=opts.gap_tol / 2,
+            bound=True)
+    out = cells.branch_and_bound(sc, bound_fn=bound_fn, incumbent=value,
+                                 end_bounds=float(np.sum(up_ends)),
+                                 cell_m=opts.cell_m or sc.v_step_m / INITIAL_CELL_STEPS,
+                                 gap_tol=opts.gap_tol, work=work,
+                                 progress=None if report is None else (
+                                     lambda ub, n: report(event="bound", message=(
+                                         f"value {value:.4f}, bound {ub:.4f} bps/Hz "
+                                         f"({n} cells)"))))
     out["upper_bound_bps_hz"] = max(out.pop("bound"), float(value))
     out["work"] = {"cell_budget": work.cells, "pixel_budget": work.pixel_elements,
                    "time_limit_s": opts.time_limit_s, "end_sdps": int(k_ends)}
+    out["relaxation"] = dict(MRT_RELAXATION if spec.beam == "mrt" else RELAXATION)
     return out
 
 
@@ -624,7 +630,7 @@ def _straight_flight(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions,
 def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: dict[str, Any],
                 stats: dict[str, Any], t0: float, report: Callable[..., None]) -> Result:
     """``mrt``: the DP over the MRT design's value map on the fine raster, polished by the
-    AO; its bound is the proposed scheme's."""
+    AO; its own bound (`_bound`: closed-form cell bounds of the MRT value)."""
     g, h, _ = opts.spacings(sc)
     fine = dp.raster(sc, h)
     pts = fine.points
@@ -648,10 +654,9 @@ def _mrt_on_map(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
                              options=opt.restrict(AO_POLISH_OPTIONS, options))
             if pol.verified and pol.objective > value:
                 value, rho, b, A = pol.objective, pol.trajectory_m, pol.b, pol.A_s
-    if opts.bound:  # every MRT design is feasible for (P1): its bound holds
-        bd = _BOUNDS.get(sc) or _bound(sc, True, value, opts, report)
+    if opts.bound:  # the MRT scheme's own bound: the cell DP over its closed-form value
+        bd = _bound(sc, spec, value, opts, report)
         stats.update(_bound_stats(bd))
-        stats["bound_source"] = "bound of (P1) with sensing security"
     return _finish(sc, spec, rho, b, A, stats, t0, value, opts)
 
 
@@ -700,9 +705,7 @@ def _map_scheme(sc: Scenario, spec: SchemeSpec, opts: GlobalOptions, options: di
     if opts.bound:
         report(event="bound", message=f"cell bound (value {value:.4f})")
         t_b = time.perf_counter()
-        bd = _bound(sc, ss, value, opts, report)
-        if ss:
-            _BOUNDS[sc] = bd
+        bd = _bound(sc, spec, value, opts, report)
         stats.update(_bound_stats(bd))
         stats["bound_time_s"] = time.perf_counter() - t_b
         report(event="bound", message=f"bound {bd['upper_bound_bps_hz']:.4f}")
@@ -757,6 +760,17 @@ RELAXATION = {
     "pixels": "the last cells painted on square pixels, a DP over pixels at most V_max apart",
 }
 
+#: The parts of the MRT scheme's bound (``bound_relaxation`` of ``mrt``).
+MRT_RELAXATION = {
+    "cell": "per cell, the MRT design's secrecy rate bounded in closed form from the cell's "
+            "distance and cosine ranges, per eavesdropper at one chosen point of its disk; "
+            "where the floor repair may run, every sensing covariance under the caps and the "
+            "power (mrtcells.mrt_cell_bounds)",
+    "links": RELAXATION["links"],
+    "ends": "the MRT design's own rate at rho_I and rho_F (a function of the position)",
+    "pixels": RELAXATION["pixels"],
+}
+
 
 def _bound_stats(bd: dict) -> dict:
     """The bound's stats: value, work done and budget, and the relaxation it came from."""
@@ -769,7 +783,7 @@ def _bound_stats(bd: dict) -> dict:
             "bound_sdps": bd["sdps"], "bound_rounds": bd["rounds"],
             "bound_history": bd["history"], "bound_history_cells": bd["history_cells"],
             "min_cell_m": bd["min_cell_m"], "bound_pixel_m": bd["pixel_m"],
-            "bound_work": work, "bound_relaxation": dict(RELAXATION),
+            "bound_work": work, "bound_relaxation": bd["relaxation"],
             "initial_cells_time_s": bd["initial_cells_s"]}
 
 
