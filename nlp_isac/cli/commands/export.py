@@ -1,27 +1,33 @@
-"""``nlp-isac export``: results and sweep files as CSV, for plotting elsewhere.
+"""``nlp-isac export``: results and sweep files as CSV (and netCDF), for plotting elsewhere.
 
 Files written into ``--out DIR`` (NaN is written as an empty field):
 
-From a results file
-    ``designs.csv``                 one row per (scheme, method): status, objective, time
+From results files (any number, of one scenario or several)
+    ``designs.csv``                 one row per design: source file, scenario tag, scheme,
+                                    method, status, objective, time, its per-slot file
     ``design_<scheme>_<method>.csv`` one row per slot: position, powers, SINRs, rates,
-                                    beampattern gains and their thresholds
-    ``convergence.csv``             objective after each outer iteration
-    ``scenario.toml``               the scenario
+                                    beampattern gains and their thresholds (``_<i>``
+                                    appended when several files hold that scheme/method)
+    ``convergence.csv``             objective after each outer iteration, per design
+    ``scenario.toml``               the scenario (several: ``scenario_<tag>.toml`` each)
+    ``designs.nc``                  with ``--netcdf``: every design with its beams
 From a sweep file
     ``sweep_runs.csv``              one row per (scheme, M, run): method, seed, positions of
                                     every node (``user_x_m``, ..., numbered ``target2_x_m``
                                     with several), rate, status, time, iterations, message
     ``sweep_summary.csv``           one row per (scheme, M): method, seed, n, mean, 95 %
                                     interval, std (empty interval and std for n < 2)
+A design two files hold twice is told on stderr; both rows stay, told apart by ``source``.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import math
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +38,7 @@ from nlp_isac.cli.commands.figures import load_inputs
 from nlp_isac.core.errors import OutputWriteError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.io import h5
+from nlp_isac.io import h5, provenance
 from nlp_isac.model.report import slot_report
 from nlp_isac.study.analysis import summarize
 from nlp_isac.study.data import SweepData
@@ -44,6 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="results file(s) and/or a sweep file (HDF5)")
     common.add_out(p, required=True, help="folder for the CSV files (created; required)",
                    aliases=("--csv",))
+    p.add_argument("--netcdf", action="store_true",
+                   help="also write designs.nc: every design with its beams (xarray, netCDF)")
     common.add_force_outputs(p)
     common.add_verbosity(p)
 
@@ -133,32 +141,138 @@ def design_rows(sc: Scenario, r: Result) -> tuple[list[str], list[list[Any]]]:
     return header, rows
 
 
-def export_results(out: Path, sc: Scenario, results: dict[tuple[str, str], Result]
-                   ) -> list[Path]:
-    """Write the CSV files of a results file; return their paths."""
-    written = []
-    keys = sorted(results)
-    written.append(write_csv(
+@dataclass(frozen=True)
+class Entry:
+    """One design of one results file, as exported: where it came from and its CSV file."""
+
+    source: Path
+    scenario: Scenario
+    #: the scenario's tag: the first 8 hex digits of the sha256 of its TOML (`scenario_tag`)
+    tag: str
+    scheme: str
+    method: str
+    result: Result
+    #: name of its per-slot CSV file
+    file: str
+
+
+def scenario_tag(sc: Scenario) -> str:
+    """A short name of a scenario that depends on its content only (8 hex digits)."""
+    return hashlib.sha256(sc.to_toml().encode("utf-8")).hexdigest()[:8]
+
+
+def entries(files: Sequence[tuple[Path, Scenario, dict[tuple[str, str], Result]]]
+            ) -> list[Entry]:
+    """The designs of the results files, in file and then (scheme, method) order.
+
+    A (scheme, method) held by one file only keeps the file name ``design_<scheme>_<method>
+    .csv``; one held by several gets the 1-based position of its file on the command line
+    appended (``design_proposed_ao_2.csv``).
+    """
+    count: dict[tuple[str, str], int] = {}
+    for _, _, res in files:
+        for key in res:
+            count[key] = count.get(key, 0) + 1
+    out = []
+    for i, (path, sc, res) in enumerate(files, start=1):
+        tag = scenario_tag(sc)
+        for s, m in sorted(res):
+            suffix = f"_{i}" if count[(s, m)] > 1 else ""
+            out.append(Entry(path, sc, tag, s, m, res[(s, m)], f"design_{s}_{m}{suffix}.csv"))
+    return out
+
+
+def same_design(a: Result, b: Result) -> bool:
+    """Bit for bit the same trajectory, beams and sensing covariance."""
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
+               ((a.trajectory_m, b.trajectory_m), (a.b, b.b), (a.A_s, b.A_s)))
+
+
+def tell_duplicates(items: Sequence[Entry]) -> None:
+    """Say on stderr which designs two files hold twice, and which (scenario, scheme,
+    method) two files hold with different designs: every row stays, tagged by its source."""
+    first: dict[tuple[str, str, str], Entry] = {}
+    for e in items:
+        key = (e.tag, e.scheme, e.method)
+        if key not in first:
+            first[key] = e
+            continue
+        seen = first[key]
+        what = ("the same design as" if same_design(seen.result, e.result)
+                else "another design of the same scenario than")
+        common.log.warning("nlp-isac: note: %s/%s in %s is %s in %s (both rows kept, told "
+                           "apart by the source column)", e.scheme, e.method, e.source, what,
+                           seen.source)
+
+
+def export_results(out: Path, items: Sequence[Entry]) -> list[Path]:
+    """Write the CSV files of results files' designs; return their paths.
+
+    Every row of ``designs.csv`` and ``convergence.csv`` names its source file and its
+    scenario's tag; with one scenario it is written to ``scenario.toml``, with several to
+    ``scenario_<tag>.toml`` each.
+    """
+    written = [write_csv(
         out / "designs.csv",
-        ["scheme", "method", "status", "verified", "avg_secrecy_rate_bps_hz", "solve_time_s",
-         "iterations", "message"],
-        ([s, m, str(results[(s, m)].status), results[(s, m)].verified,
-          results[(s, m)].objective, results[(s, m)].solve_time_s,
-          results[(s, m)].iterations, results[(s, m)].message] for s, m in keys)))
-    for s, m in keys:
-        header, rows = design_rows(sc, results[(s, m)])
-        written.append(write_csv(out / f"design_{s}_{m}.csv", header, rows))
+        ["source", "scenario", "scheme", "method", "status", "verified",
+         "avg_secrecy_rate_bps_hz", "solve_time_s", "iterations", "message", "design_file"],
+        ([str(e.source), e.tag, e.scheme, e.method, str(e.result.status), e.result.verified,
+          e.result.objective, e.result.solve_time_s, e.result.iterations, e.result.message,
+          e.file] for e in items))]
+    for e in items:
+        header, rows = design_rows(e.scenario, e.result)
+        written.append(write_csv(out / e.file, header, rows))
     written.append(write_csv(
-        out / "convergence.csv", ["scheme", "method", "iteration", "avg_secrecy_rate_bps_hz"],
-        ([s, m, i, float(v)] for s, m in keys
-         for i, v in enumerate(np.asarray(results[(s, m)].objective_history)))))
-    path = out / "scenario.toml"
-    try:
-        path.write_text(sc.to_toml(), encoding="utf-8")
-    except OSError as exc:
-        raise OutputWriteError(f"cannot write {path}: {exc.strerror}") from exc
-    written.append(path)
+        out / "convergence.csv",
+        ["source", "scenario", "scheme", "method", "iteration", "avg_secrecy_rate_bps_hz"],
+        ([str(e.source), e.tag, e.scheme, e.method, i, float(v)] for e in items
+         for i, v in enumerate(np.asarray(e.result.objective_history)))))
+    scenarios = {e.tag: e.scenario for e in items}
+    for tag, sc in scenarios.items():
+        path = out / ("scenario.toml" if len(scenarios) == 1 else f"scenario_{tag}.toml")
+        try:
+            path.write_text(sc.to_toml(), encoding="utf-8")
+        except OSError as exc:
+            raise OutputWriteError(f"cannot write {path}: {exc.strerror}") from exc
+        written.append(path)
     return written
+
+
+def export_netcdf(out: Path, items: Sequence[Entry]) -> Path:
+    """Write ``designs.nc``: every design along a ``design`` dimension, with its trajectory,
+    beams and sensing covariance (real and imaginary parts apart: netCDF has no complex
+    type) padded with NaN to the largest N, K and M, and per design its source, scenario
+    tag, scheme, method, status, verification and objective."""
+    import xarray as xr  # deferred: xarray takes a second to import
+
+    sets = []
+    for i, e in enumerate(items):
+        ds = e.result.to_xarray()
+        for name in ("b", "A_s"):
+            units = ds[name].attrs.get("units", "")
+            ds[f"{name}_real"] = ds[name].real.assign_attrs(units=units)
+            ds[f"{name}_imag"] = ds[name].imag.assign_attrs(units=units)
+            ds = ds.drop_vars(name)
+        ds = ds.assign_coords({d: np.arange(ds.sizes[d]) for d in
+                               ("antenna", "antenna_col", "iteration")})
+        ds.attrs = {}
+        per = {"source": str(e.source), "scenario": e.tag, "scheme": e.scheme,
+               "method": e.method, "status": str(e.result.status),
+               "verified": np.int8(e.result.verified),
+               "objective_bps_hz": float(e.result.objective)}
+        sets.append(ds.expand_dims(design=[i]).assign_coords(
+            {k: ("design", [v]) for k, v in per.items()}))
+    combined = xr.concat(sets, dim="design", join="outer", fill_value=np.nan,
+                         coords="different", compat="equals")
+    combined["objective_bps_hz"].attrs["units"] = "bps/Hz"
+    combined.attrs["title"] = "nlp_isac designs exported by nlp-isac export"
+    provenance.to_attrs(combined.attrs)   # versions and commit, as in the results files
+    path = out / "designs.nc"
+    try:
+        combined.to_netcdf(path, engine="h5netcdf")
+    except OSError as exc:
+        raise OutputWriteError(f"cannot write {path}: {exc}") from exc
+    return path
 
 
 def export_sweep(out: Path, data: SweepData) -> list[Path]:
@@ -197,11 +311,15 @@ def export_sweep(out: Path, data: SweepData) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``nlp-isac export``."""
     out = common.require_out(args, "give the folder for the CSV files")
-    inputs = load_inputs(list(args.results))
+    inputs = load_inputs(list(args.results), one_scenario=False)
+    items = entries(inputs.files)
+    tell_duplicates(items)
     written: list[Path] = []
     with common.staged_output(out, inputs=args.results, force=args.force) as stage:
-        if inputs.scenario is not None:
-            written += export_results(stage, inputs.scenario, inputs.results)
+        if items:
+            written += export_results(stage, items)
+            if args.netcdf:
+                written.append(export_netcdf(stage, items))
         if inputs.sweep is not None:
             written += export_sweep(stage, inputs.sweep)
     for path in written:

@@ -60,6 +60,9 @@ class Inputs:
     sources: list[Path] = field(default_factory=list)
     #: "scheme/method in FILE" of each design stored as verified that fails the verifier now
     failed_on_reading: list[str] = field(default_factory=list)
+    #: every results file as read: (path, its scenario, its re-verified designs), in order
+    files: list[tuple[Path, Scenario, dict[tuple[str, str], Result]]] = field(
+        default_factory=list)
 
 
 #: Accepted ``--dpi`` (inclusive): a 6 x 4 inch figure at 1200 dpi has 35 Mpixel.
@@ -84,17 +87,21 @@ def file_format(path: Path) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
-def load_inputs(paths: list[Path]) -> Inputs:
-    """Read results and sweep files; several results files must share one scenario.
+def load_inputs(paths: list[Path], *, one_scenario: bool = True) -> Inputs:
+    """Read results and sweep files; with ``one_scenario``, several results files must share
+    one scenario (`Inputs.scenario`, `Inputs.results`); otherwise `Inputs.files` holds each
+    file's own and `Inputs.scenario` is the last one read.
 
     Raises
     ------
     ResultsFileError
-        For a missing, corrupt or foreign file, two sweep files, or results files with
-        different scenarios.
+        For a missing, corrupt or foreign file, the same file twice, two sweep files, or
+        (``one_scenario``) results files with different scenarios.
     """
     out = Inputs()
     for path in paths:
+        if any(path.resolve() == seen.resolve() for seen in out.sources):
+            raise ResultsFileError(f"{path}: is given twice; give each file once")
         fmt = file_format(path)
         if fmt == results_file.FORMAT:
             sc, stored = results_file.read_results(path)
@@ -105,11 +112,12 @@ def load_inputs(paths: list[Path]) -> Inputs:
                     common.log.warning("nlp-isac: warning: %s/%s in %s fails the verifier on "
                                        "reading (%s); reported as failed", key[0], key[1], path,
                                        r.message[:200])
-            if out.scenario is not None and sc != out.scenario:
+            if one_scenario and out.scenario is not None and sc != out.scenario:
                 raise ResultsFileError(f"{path}: its scenario differs from that of "
                                        f"{out.sources[0]}; give results of one scenario")
             out.scenario = sc
             out.results.update(res)
+            out.files.append((path, sc, res))
         elif fmt == sweep_file.SWEEP_FORMAT:
             if out.sweep is not None:
                 raise ResultsFileError(f"{path}: only one sweep file can be drawn at a time")
