@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cvxpy as cp
 import designs
 import numpy as np
@@ -487,11 +489,13 @@ def near_bisector_geometry() -> tuple[Scenario, np.ndarray]:
     return sc, rho
 
 
-def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.MonkeyPatch
-                                                           ) -> None:
+@pytest.mark.parametrize("per_slot", [False, True])
+def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.MonkeyPatch,
+                                                           per_slot: bool) -> None:
     """The 6-slot problem fails; every slot is solved on its own and only the near-bisector
     slot fails again, which Clarabel with more regularization solves: SCS is never called
-    (it took 8 s a time on the 24-slot problem), and the design verifies."""
+    (it took 8 s a time on the 24-slot problem), and the design verifies. Clarabel on each
+    slot's program (``per_slot``) stalls at the same slot and takes the same path."""
     sc, rho = near_bisector_geometry()
     geo = nodes.nodes(sc, rho)
     probe = sdr.SdrProblem(sc.slots, 3, True)
@@ -509,7 +513,8 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
         return out
 
     monkeypatch.setattr(sdr.SdrProblem, "solve", solve)
-    r = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(max_iterations=3))
+    r = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(max_iterations=3,
+                                                                     per_slot=per_slot))
     assert_feasible_result(sc, rho, r)
     assert {c[2] for c in calls} == {"clarabel"}
     joint = [c[4] for c in calls if c[0] == sc.slots]
@@ -575,15 +580,17 @@ def test_step_history_monotone_random_geometry(seed: int) -> None:
 def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajectory,
                                             simple_beams, monkeypatch: pytest.MonkeyPatch
                                             ) -> None:
-    """Clarabel, then its SCS fallback, then Clarabel again: each solver's compilation is
-    kept (cvxpy keeps only the last solver's per problem: one problem recompiled at every
-    switch, 11 s a time at N = 192), and both give the same subproblem's solution."""
+    """Clarabel, then its SCS fallback, then Clarabel again: SCS's compilation is kept
+    (cvxpy keeps only the last solver's per problem: one problem recompiled at every switch,
+    11 s a time at N = 192), Clarabel's solves compile nothing (the slots' conic programs
+    come from the parameters), and both give the same subproblem's solution."""
     sc = small_scenario
     N, M, P = sc.slots, sc.antennas, sc.p_max_w
     rho = arc_trajectory(sc, 50.0)
     b, A = simple_beams(sc, rho)
     sdr.sdr_problem.cache_clear()
     prob = sdr.sdr_problem(N, M, True)
+    prob.per_slot = True
     prob.set_geometry(sc, nodes.nodes(sc, rho))
     prob.set_point(outer(b) / P, A / P)
     chains = []
@@ -599,7 +606,106 @@ def test_a_solver_switch_does_not_recompile(small_scenario: Scenario, arc_trajec
         st, B, A_s, _ = prob.solve(solver, conic.SOLVER_DEFAULTS[solver]["solver_options"])
         assert st is Status.CONVERGED, solver
         out.setdefault(solver, []).append(np.real(np.trace(B, axis1=1, axis2=2)))
-    assert len(chains) == 2
+    assert chains == ["SCS"]
     np.testing.assert_allclose(out["clarabel"][0], out["clarabel"][1], rtol=1e-9)
     np.testing.assert_allclose(out["scs"][0], out["clarabel"][0], rtol=1e-3)
+    prob.per_slot = False            # one cvxpy problem: compiled for each solver once
+    chains.clear()
+    for solver in ("clarabel", "scs", "clarabel"):
+        assert prob.solve(solver, conic.SOLVER_DEFAULTS[solver]["solver_options"])[0] \
+            is Status.CONVERGED
+    assert chains == ["CLARABEL"]
     sdr.sdr_problem.cache_clear()
+
+
+@pytest.mark.parametrize("rows", [1, 3])
+def test_clarabel_slot_programs_solve_the_cvxpy_problem(small_scenario: Scenario,
+                                                         arc_trajectory, simple_beams,
+                                                         rows: int) -> None:
+    """The slots' conic programs (`SdrProblem.conic_data`, solved by Clarabel one by one) are
+    the cvxpy problem's slots: their solution, loaded into the cvxpy variables, meets every
+    constraint of the N-slot cvxpy problem and reaches the optimum cvxpy's own Clarabel solve
+    finds (1e-7 relative), for one eavesdropper row (two logs) and for the epigraph of
+    several rows (three eavesdroppers)."""
+    sc = small_scenario
+    rho = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho)                 # the point of the linearization
+    if rows > 1:
+        sc = dataclasses.replace(sc, eavesdropper_m=((350.0, 500.0), (150.0, 420.0),
+                                                     (420.0, 300.0)))
+    N, M, P = sc.slots, sc.antennas, sc.p_max_w
+    geo = nodes.nodes(sc, rho)
+    assert geo.h_e.shape[0] == rows
+    prob = sdr.SdrProblem(N, M, True, 1, rows)
+    prob.set_geometry(sc, geo)
+    prob.set_point(outer(b) / P, A / P)
+    q, Ac, bc, cones = prob.conic_data()
+    statuses, x, _ = conic.clarabel_batch(q, Ac, bc, cones, {})
+    assert all(st is Status.CONVERGED for st in statuses)
+    assert conic.solve(prob.problem, "clarabel", {}).solved
+    optimum = prob.problem.value
+    xb, xa = prob.triangles(x)
+    prob.xb.value, prob.xa.value = xb, xa
+    if rows > 1:
+        prob.t.value = x[:, -1]
+    for c in prob.problem.constraints:
+        assert np.all(c.violation() <= 1e-7), c
+    assert prob.problem.objective.value == pytest.approx(optimum, rel=1e-7)
+
+
+def test_per_slot_step_reaches_the_n_slot_problems_objective(arc_trajectory) -> None:
+    """The step with each slot's program solved by Clarabel (``per_slot``, the joint NLP's
+    start) reaches the objective of the step over one N-slot cvxpy problem, verified, and
+    the joint NLP's start asks for it."""
+    from nlp_isac.methods.nlp import start_beamforming_options
+
+    sc = Scenario(slots=8)
+    rho = arc_trajectory(sc, 50.0)
+    ref = sdr.optimize_beamforming(sc, rho)
+    r = sdr.optimize_beamforming(sc, rho, options=BeamformingOptions(per_slot=True))
+    assert_feasible_result(sc, rho, ref)
+    assert_feasible_result(sc, rho, r)
+    assert r.objective == pytest.approx(ref.objective, rel=1e-6)
+    assert start_beamforming_options(sc, None).per_slot
+    assert not start_beamforming_options(sc, {"per_slot": False}).per_slot
+
+
+# --------------------------------------------------------------------------- clarabel_batch
+def test_clarabel_batch_psd_triangle_is_the_upper_triangle_by_columns() -> None:
+    """min <C, X> s.t. tr X = 1, X PSD (3 x 3) is C's smallest eigenvalue at X = v v^T
+    (numpy's eigenvector): Clarabel's x is v v^T's upper triangle by columns, (0,0), (0,1),
+    (1,1), (0,2), (1,2), (2,2), the off-diagonal entries times sqrt 2 (by rows, or
+    unscaled, the objective and x would differ)."""
+    C = np.array([[4.0, 1.0, -2.0], [1.0, 3.0, 0.5], [-2.0, 0.5, 1.0]])
+    cols = [(0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)]
+    r2 = np.sqrt(2.0)
+    c = np.array([C[i, j] * (1.0 if i == j else r2) for i, j in cols])   # <C, X> = c @ x
+    tr = np.array([1.0 if i == j else 0.0 for i, j in cols])
+    A = np.vstack([tr, -tr, -np.eye(6)])[None]          # tr X <= 1, -tr X <= -1, x in PSD
+    b = np.concatenate([[1.0, -1.0], np.zeros(6)])[None]
+    st, x, _ = conic.clarabel_batch(c[None], A, b, [("nonneg", 2), ("psd", 3)], {})
+    w, V = np.linalg.eigh(C)
+    X = np.outer(V[:, 0], V[:, 0])
+    assert st == [Status.CONVERGED]
+    assert c @ x[0] == pytest.approx(w[0], abs=1e-7)
+    np.testing.assert_allclose(x[0], [X[i, j] * (1.0 if i == j else r2) for i, j in cols],
+                               atol=1e-6)
+
+
+def test_clarabel_batch_exp_cone_statuses_and_non_finite_data() -> None:
+    """Three programs of one shape: max tau s.t. (tau, 1, z) in K_exp, i.e. exp(tau) <= z
+    (y exp(x / y) <= z), and tau <= u: z = 3 gives log 3; u = -1 with 0 <= tau infeasible;
+    a NaN in the data is not handed to Clarabel. Only solved programs have an x."""
+    q = np.array([[-1.0]] * 3)
+    A = np.array([[[-1.0], [0.0], [0.0], [1.0], [-1.0]]] * 3)
+    b = np.array([[0.0, 1.0, 3.0, 10.0, 0.0], [0.0, 1.0, 3.0, -1.0, 0.0],
+                  [0.0, 1.0, 3.0, 10.0, 10.0]])
+    A[2, 4, 0] = np.nan
+    st, x, _ = conic.clarabel_batch(q, A, b, [("exp", 1), ("nonneg", 2)], {})
+    assert st == [Status.CONVERGED, Status.INFEASIBLE, Status.SOLVER_ERROR]
+    assert x[0, 0] == pytest.approx(np.log(3.0), rel=1e-7)
+    assert np.all(np.isnan(x[1:]))
+    b[0, 4] = -2.0                        # tau >= 2 > log 3 with the iteration limit 1
+    st, x, _ = conic.clarabel_batch(q[:1], A[:1], b[:1], [("exp", 1), ("nonneg", 2)],
+                                    {"max_iter": 1})
+    assert st == [Status.ITERATION_LIMIT] and np.all(np.isnan(x))

@@ -6,6 +6,8 @@ the solver's own time and cvxpy's status, and turns a solver exception into SOLV
 `SOLVER_DEFAULTS` holds each solver's settings and constraint tightening; `attempts` is the
 chain of settings a subproblem the solver gave up on goes down (the step's own solver, then
 Clarabel regularized more, then the other solver), and `first_solved` runs it.
+`clarabel_batch` solves programs of one shape given as conic data (q, A, b, cones), each
+with a fresh Clarabel solver, without cvxpy (the SDR step's slots: no compilation).
 
 `solve` passes only the keyword arguments of `nlp_isac.backends.allow.CONIC` (checked also
 when the options are validated, before any solve).
@@ -20,13 +22,14 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import cvxpy as cp
+import numpy as np
 
 from nlp_isac.backends.allow import check_conic_options
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.result import Status
 
-__all__ = ["CLARABEL_RETRY_OPTIONS", "SOLVERS", "SOLVER_DEFAULTS", "STATUS_MAP", "ConicSolve",
-           "attempts", "first_solved", "solve"]
+__all__ = ["CLARABEL_RETRY_OPTIONS", "CLARABEL_STATUS", "SOLVERS", "SOLVER_DEFAULTS",
+           "STATUS_MAP", "ConicSolve", "attempts", "clarabel_batch", "first_solved", "solve"]
 
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
@@ -65,6 +68,17 @@ STATUS_MAP = {
 }
 
 
+#: Clarabel's own status -> `Status`, as cvxpy maps it (`STATUS_MAP`; any other: SOLVER_ERROR).
+CLARABEL_STATUS = {
+    "Solved": Status.CONVERGED,
+    "AlmostSolved": Status.ACCEPTABLE,
+    "PrimalInfeasible": Status.INFEASIBLE,
+    "AlmostPrimalInfeasible": Status.INFEASIBLE,
+    "MaxIterations": Status.ITERATION_LIMIT,
+    "MaxTime": Status.ITERATION_LIMIT,
+}
+
+
 class ConicSolve(NamedTuple):
     """What one `solve` gives: the mapped status, the solver's own seconds and cvxpy's status
     (``"solver error"`` when the solver raised)."""
@@ -93,6 +107,67 @@ def solve(problem: cp.Problem, solver: str, solver_options: dict[str, Any]) -> C
     t = float(stats.solve_time or 0.0) if stats is not None else 0.0
     return ConicSolve(STATUS_MAP.get(problem.status, Status.SOLVER_ERROR), t,
                       str(problem.status))
+
+
+def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
+                   cones: list[tuple[str, int]], solver_options: dict[str, Any]
+                   ) -> tuple[list[Status], np.ndarray, float]:
+    """S linear conic programs of one shape, each its own fresh Clarabel solve:
+    ``min q_k^T x`` s.t. ``A_k x + s = b_k``, ``s`` in the cones.
+
+    Parameters
+    ----------
+    q : (S, n), A : (S, m, n), b : (S, m) float
+    cones : list of (kind, size)
+        In row order: ``("nonneg", k)``, ``("exp", 1)`` (3 rows: ``y exp(x / y) <= z``),
+        ``("psd", K)`` (K (K + 1) / 2 rows: the upper triangle by columns, off-diagonal
+        entries scaled by sqrt 2).
+    solver_options : dict
+        Clarabel settings as for `solve` (checked); ``warm_start`` is cvxpy's and ignored:
+        every solve starts cold, so a result never depends on what was solved before.
+        A limit (``max_iter``, ``time_limit``) applies to each program.
+
+    Returns
+    -------
+    status per program, x (S, n) (NaN where not solved), Clarabel's seconds (sum)
+
+    A program with a non-finite entry is not solved (SOLVER_ERROR: Clarabel would read an
+    infinite ``b`` as no bound), nor is a solution with one kept (SOLVER_ERROR).
+    """
+    import clarabel
+    import scipy.sparse as sp
+
+    check_conic_options("clarabel", solver_options)
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    for key, value in solver_options.items():
+        if key != "warm_start":
+            setattr(settings, key, value)
+    kinds = {"nonneg": clarabel.NonnegativeConeT, "exp": lambda _: clarabel.ExponentialConeT(),
+             "psd": clarabel.PSDTriangleConeT}
+    K = [kinds[kind](size) for kind, size in cones]
+    S, _, n = A.shape
+    P = sp.csc_matrix((n, n))
+    x = np.full((S, n), np.nan)
+    statuses = []
+    seconds = 0.0
+    finite = np.isfinite(q).all(axis=1) & np.isfinite(A).all(axis=(1, 2)) \
+        & np.isfinite(b).all(axis=1)
+    for k in range(S):
+        if not finite[k]:
+            statuses.append(Status.SOLVER_ERROR)
+            continue
+        sol = clarabel.DefaultSolver(P, q[k], sp.csc_matrix(A[k]), b[k], K, settings).solve()
+        st = CLARABEL_STATUS.get(str(sol.status), Status.SOLVER_ERROR)
+        seconds += float(sol.solve_time)
+        xk = np.asarray(sol.x, dtype=float)
+        if st in (Status.CONVERGED, Status.ACCEPTABLE):
+            if np.all(np.isfinite(xk)):
+                x[k] = xk
+            else:
+                st = Status.SOLVER_ERROR
+        statuses.append(st)
+    return statuses, x, seconds
 
 
 def attempts(solver: str, solver_options: dict[str, Any], margin: float

@@ -157,6 +157,9 @@ class BeamformingOptions(_Section):
                                   low=0.0)
     fallback: bool = option(True, "solve a failed N-slot subproblem slot by slot; a slot "
                             "failing again: Clarabel regularized more, then the other solver")
+    per_slot: bool = option(False, "Clarabel solves each slot's program from the parameters "
+                            "(no cvxpy compilation; the joint NLP's start) instead of one "
+                            "cvxpy problem over the slots")
 
 
 @dataclass(frozen=True)

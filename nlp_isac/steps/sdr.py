@@ -4,7 +4,9 @@ With the trajectory fixed, (P3) is solved by semidefinite relaxation (the rank c
 dropped) and successive convex approximation: at iterate l the concave-minus-concave
 objective is replaced by the minorizer (15) with the Taylor coefficients delta_u, Lambda_u,
 delta_e, Lambda_e of (16)-(19). Each convex subproblem is one cvxpy problem over all N slots,
-built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS. When
+built once per shape with Parameters (it is DPP), solved by Clarabel (default) or SCS; with
+``per_slot`` Clarabel solves each slot's program straight from the Parameters (no cvxpy
+compilation: `SdrProblem.conic_data`). When
 the solver gives up on it, its slots are solved on their own (the one-slot problem, also built
 once), and a slot that fails again goes down `nlp_isac.backends.conic.attempts`: Clarabel
 regularized more, then the other solver, on that slot only.
@@ -140,6 +142,17 @@ def _unvec_matrix(antennas: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(K * K, len(iu)))
 
 
+@functools.cache
+def _svec(antennas: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Clarabel's PSD triangle of a 2M x 2M matrix (the upper triangle by columns, the
+    off-diagonal entries times sqrt 2) against `_triu`'s order: (order: the `_triu` index of
+    each Clarabel entry, scale: sqrt 2 or 1, diag: 1.0 on the diagonal entries), each (nu,)."""
+    iu, ju = _triu(antennas)
+    order = np.lexsort((iu, ju))
+    on_diag = iu[order] == ju[order]
+    return order, np.where(on_diag, 1.0, np.sqrt(2.0)), on_diag.astype(float)
+
+
 def _coeffs(H: np.ndarray) -> np.ndarray:
     """Row n: the vector c with ``c @ x_n = tr(H_n X_n)``, x_n the upper triangle of emb(X_n).
 
@@ -191,6 +204,30 @@ class SdrProblem:
         self.xb = cp.Variable((N, nu))
         self.xa = cp.Variable((N, nu))
         self._T = _unvec_matrix(M)
+        if R == 1:
+            self.lb, self.la = par(), par()
+        else:
+            self.lu = par()
+            self.le = [par() for _ in range(R)]
+            self.kappa = [cp.Parameter(N) for _ in range(R)]
+            self.t = cp.Variable(N)
+        #: relative tightening of (13c)-(13e); solver-dependent
+        #: (`nlp_isac.backends.conic.SOLVER_DEFAULTS`)
+        self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
+        #: the problem per conic solver, on the same variables and parameters: cvxpy keeps
+        #: the compilation of the last solver only, so one problem that alternated between
+        #: Clarabel and its SCS fallback was compiled again at every switch (about 11 s at
+        #: N = 192, two switches per SCA iteration where Clarabel kept failing)
+        self._by_solver: dict[str, cp.Problem] = {}
+        #: Clarabel on each slot's program (`solve`); set by the step from its options
+        self.per_slot = False
+
+    @functools.cached_property
+    def problem(self) -> cp.Problem:
+        """The subproblem as one cvxpy problem over the N slots (DPP), built on first use:
+        Clarabel solves the slots from the parameters without it (`solve`)."""
+        N, M, _, _, R = self.shape
+        K = 2 * M
         iu, ju = _triu(M)
         diag = np.flatnonzero(iu == ju)
 
@@ -202,34 +239,22 @@ class SdrProblem:
 
         ve = self.xb + self.xa
         if R == 1:
-            self.lb, self.la = par(), par()
             objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0)
                                + cp.log(lin(self.ce[0], self.xa) + 1.0)
                                - lin(self.lb, self.xb) - lin(self.la, self.xa))
         else:
-            self.lu = par()
-            self.le = [par() for _ in range(R)]
-            self.kappa = [cp.Parameter(N) for _ in range(R)]
-            self.t = cp.Variable(N)
             objective = cp.sum(cp.log(lin(self.cu, ve) + 1.0) - lin(self.lu, self.xa) - self.t)
         cons = [psd(self.xb[n]) for n in range(N)] + [psd(self.xa[n]) for n in range(N)]
-        #: relative tightening of (13c)-(13e); solver-dependent
-        #: (`nlp_isac.backends.conic.SOLVER_DEFAULTS`)
-        self.margin = cp.Parameter(nonneg=True, value=FEAS_MARGIN)
         cons += [lin(ct, ve) >= 1.0 + self.margin for ct in self.ct]
         cons.append(0.5 * cp.sum(ve[:, diag], axis=1) <= 1.0 - self.margin)
         cons += [lin(cq, ve) <= 1.0 - self.margin for cq in self.cq]
         if R > 1:
             cons += [cp.log(lin(ce, self.xa) + 1.0) >= kap + lin(le, ve) - self.t
                      for ce, le, kap in zip(self.ce, self.le, self.kappa, strict=True)]
-        self.problem = cp.Problem(cp.Maximize(objective), cons)
-        if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
+        problem = cp.Problem(cp.Maximize(objective), cons)
+        if not problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("beamforming subproblem is not DPP")
-        #: the problem per conic solver, on the same variables and parameters: cvxpy keeps
-        #: the compilation of the last solver only, so one problem that alternated between
-        #: Clarabel and its SCS fallback was compiled again at every switch (about 11 s at
-        #: N = 192, two switches per SCA iteration where Clarabel kept failing)
-        self._by_solver: dict[str, cp.Problem] = {}
+        return problem
 
     def _problem(self, solver: str) -> cp.Problem:
         """The problem compiled for ``solver`` (`problem` itself for the first solver)."""
@@ -323,17 +348,107 @@ class SdrProblem:
         for p, q, a in zip(self.kappa, qe, self._active, strict=True):
             p.value = np.where(a, np.log(q) - 1.0 + 1.0 / q, -1.0)  # t >= -1: slack
 
+    def conic_data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[str, int]]]:
+        """The loaded subproblem of each slot as a conic program (q (N, n), A (N, m, n),
+        b (N, m), cones) of `nlp_isac.backends.conic.clarabel_batch`, the same program as
+        `problem`'s slot.
+
+        x per slot: the two triangles in Clarabel's order (`_svec`), then two epigraph
+        variables of the logs (one eavesdropper row: tau_u, tau_e; several: tau_u, t).
+        Rows: the floors (13c), the power (13e), the caps (13d) (non-negative); one
+        exponential cone per log; the two PSD blocks.
+        """
+        N, M, _, _, R = self.shape
+        K = 2 * M
+        order, scale, diag = _svec(M)
+        nu = len(order)
+        n = 2 * nu + 2
+        margin = float(self.margin.value)
+
+        def cl(p: cp.Parameter) -> np.ndarray:       # coefficients of the svec triangle
+            return np.asarray(p.value, dtype=float)[:, order] / scale
+
+        rows: list[np.ndarray] = []
+        rhs: list[float | np.ndarray] = []
+
+        def row(ve: np.ndarray | float = 0.0, va: np.ndarray | float = 0.0,
+                aux: tuple[float, float] = (0.0, 0.0), b: float | np.ndarray = 0.0) -> None:
+            a = np.zeros((N, n))
+            a[:, :nu] = ve
+            a[:, nu:2 * nu] = np.asarray(ve) + np.asarray(va)
+            a[:, 2 * nu:] = aux
+            rows.append(a)
+            rhs.append(b)
+
+        for ct in self.ct:                                   # ct.(B+A) >= 1 + margin
+            row(ve=-cl(ct), b=-(1.0 + margin))
+        row(ve=0.5 * diag, b=1.0 - margin)                   # tr(B+A)/P <= 1 - margin
+        for cq in self.cq:                                   # cq.(B+A) <= 1 - margin
+            row(ve=cl(cq), b=1.0 - margin)
+        n_lin = len(rows)
+        cu = cl(self.cu)
+        # (tau_u, 1, 1 + cu.(B+A)) in K_exp: tau_u <= log(1 + cu.(B+A))
+        row(aux=(-1.0, 0.0)), row(b=1.0), row(ve=-cu, b=1.0)
+        q = np.zeros((N, n))
+        q[:, 2 * nu] = -1.0
+        if R == 1:   # (tau_e, 1, 1 + ce.A) in K_exp
+            row(aux=(0.0, -1.0)), row(b=1.0), row(va=-cl(self.ce[0]), b=1.0)
+            q[:, :nu], q[:, nu:2 * nu], q[:, 2 * nu + 1] = cl(self.lb), cl(self.la), -1.0
+        else:        # (kappa_r + le_r.(B+A) - t, 1, 1 + ce_r.A) in K_exp, every row r
+            for ce, le, kap in zip(self.ce, self.le, self.kappa, strict=True):
+                row(ve=-cl(le), aux=(0.0, 1.0), b=np.asarray(kap.value, dtype=float))
+                row(b=1.0), row(va=-cl(ce), b=1.0)
+            q[:, nu:2 * nu], q[:, 2 * nu + 1] = cl(self.lu), 1.0
+        n_exp = (len(rows) - n_lin) // 3
+        psd = np.zeros((N, 2 * nu, n))
+        psd[:, np.arange(2 * nu), np.arange(2 * nu)] = -1.0
+        A = np.concatenate([np.stack(rows, axis=1), psd], axis=1)
+        b = np.concatenate([np.stack([np.broadcast_to(v, (N,)) for v in rhs], axis=1),
+                            np.zeros((N, 2 * nu))], axis=1)
+        cones = [("nonneg", n_lin)] + [("exp", 1)] * n_exp + [("psd", K)] * 2
+        return q, A, b, cones
+
+    def triangles(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(xb, xa) (N, nu), the upper triangles in `problem`'s order, of the conic
+        programs' solutions x (N, n) (`conic_data`)."""
+        order, scale, _ = _svec(self.shape[1])
+        nu = len(order)
+        xb = np.empty((x.shape[0], nu))
+        xa = np.empty((x.shape[0], nu))
+        xb[:, order] = x[:, :nu] / scale
+        xa[:, order] = x[:, nu:2 * nu] / scale
+        return xb, xa
+
     def solve(self, solver: str, solver_options: dict[str, Any]
               ) -> tuple[Status, np.ndarray | None, np.ndarray | None, float]:
-        """Solve; return (status, B / P, A / P, solver seconds)."""
-        out = conic.solve(self._problem(solver), solver, solver_options)
-        status, t = out.status, out.solve_time_s
-        if not out.solved:
-            return status, None, None, t
+        """Solve; return (status, B / P, A / P, solver seconds).
+
+        With `per_slot`, Clarabel solves each slot on its own, from the parameters
+        (`conic_data`; the problem separates over the slots, and one N-slot cvxpy problem
+        took 20 s to compile and 1.2 s a solve at N = 192 against about 2 ms a slot); the
+        status is the worst slot's (a failed slot fails the whole solve, as one N-slot
+        problem would). Otherwise, and for SCS, the N-slot cvxpy `problem` is solved.
+        """
+        if solver == "clarabel" and self.per_slot:
+            q, A, b, cones = self.conic_data()
+            statuses, x, t = conic.clarabel_batch(q, A, b, cones, solver_options)
+            failed = [st for st in statuses if st not in (Status.CONVERGED, Status.ACCEPTABLE)]
+            if failed:
+                return (Status.INFEASIBLE if Status.INFEASIBLE in failed else failed[0],
+                        None, None, t)
+            status = Status.CONVERGED if all(st is Status.CONVERGED for st in statuses) \
+                else Status.ACCEPTABLE
+            xb, xa = self.triangles(x)
+        else:
+            out = conic.solve(self._problem(solver), solver, solver_options)
+            status, t = out.status, out.solve_time_s
+            if not out.solved:
+                return status, None, None, t
+            xb, xa = self.xb.value, self.xa.value
         N, M = self.shape[:2]
         K = 2 * M
-        YB = (self.xb.value @ self._T.T).reshape(N, K, K)
-        YA = (self.xa.value @ self._T.T).reshape(N, K, K)
+        YB = (xb @ self._T.T).reshape(N, K, K)
+        YA = (xa @ self._T.T).reshape(N, K, K)
         B = project_psd(from_embedding(YB, M))
         A = project_psd(from_embedding(YA, M))
         return status, B, A, t
@@ -737,6 +852,7 @@ class _SdrRun:
     def solve_once(self, joint: bool) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
         """The loaded subproblem; a failed N-slot one (``joint``) slot by slot."""
         prob, N, hard = self.prob, self.N, self.hard
+        prob.per_slot = bool(self.opts.per_slot)    # the cached problem serves every step
         if not (joint and self.opts.fallback):
             st, Bs, As, ts = prob.solve(self.solver, self.solver_options)
             self.solver_time += ts
@@ -774,6 +890,7 @@ class _SdrRun:
         whose first one failed."""
         prob, attempts = self.prob, self.attempts
         one = prob if self.N == 1 else sdr_problem(1, *prob.shape[1:])
+        one.per_slot = bool(self.opts.per_slot)
 
         def attempt(name: str, options: dict[str, Any], tightening: float
                     ) -> tuple[Status, tuple[np.ndarray, np.ndarray] | None]:
