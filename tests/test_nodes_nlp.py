@@ -394,16 +394,17 @@ def test_rows_met_by_less_than_the_margin_keep_the_verified_start_not_its_floore
 def test_joint_nlp_starts_from_the_first_sdr_iterate_with_several_eavesdropper_rows() -> None:
     """With several eavesdropper rows (per-slot SDPs, exchange rounds on the disks) the SDR
     start of joint_nlp stops after one SCA iteration unless the caller sets max_iterations;
-    the paper's shape keeps the full SDR+SCA start (and its numbers)."""
+    the paper's shape keeps the full SDR+SCA start (its slots solved one by one, ``per_slot``:
+    the same subproblems without cvxpy's compilation)."""
     from nlp_isac.methods.nlp import start_beamforming_options
 
     paper = Scenario(slots=8)
-    assert start_beamforming_options(paper, {}) == BeamformingOptions()
+    assert start_beamforming_options(paper, {}) == BeamformingOptions(per_slot=True)
     assert start_beamforming_options(paper.replace(eavesdropper_error_m=3.0), None) == (
-        BeamformingOptions(max_iterations=1))
+        BeamformingOptions(max_iterations=1, per_slot=True))
     sc = two_and_two(error_m=4.0, slots=8)
     given = {"max_iterations": 4, "solver": "clarabel"}
-    assert start_beamforming_options(sc, given) == BeamformingOptions(**given)
+    assert start_beamforming_options(sc, given) == BeamformingOptions(**given, per_slot=True)
     r = api.solve(sc, "proposed", "joint_nlp")
     assert r.verified, r.message
     assert r.stats["beamforming_iterations"] == 1

@@ -288,11 +288,15 @@ def start_beamforming_options(sc: Scenario, section: Mapping[str, Any] | None
     disks, against 0.1 s for the paper's one problem over all slots), while the joint NLP,
     which moves the trajectory and exchanges disk samples itself, reached the same design
     from the first verified iterate on the scenarios measured (`scripts/bench_nodes.py`).
-    The paper's shape (one exact eavesdropper) keeps the full SDR+SCA start, and its
-    results.
+    The paper's shape (one exact eavesdropper) keeps the full SDR+SCA start. Its slots'
+    programs are solved one by one (``per_slot``, unless the section says otherwise): one
+    cvxpy problem over N slots took 20 s to compile at N = 192; on the paper's scenario the
+    start moves by 1e-7 relative and the joint NLP's designs by 1e-15 at most.
     """
     section = section or {}
     bf = as_section(BeamformingOptions, section)
+    if "per_slot" not in section:
+        bf = replace(bf, per_slot=True)
     if (sc.n_eavesdroppers > 1 or sc.uncertain) and "max_iterations" not in section:
         bf = replace(bf, max_iterations=PER_SLOT_START_ITERATIONS)
     return bf
