@@ -157,6 +157,9 @@ class BeamformingOptions(_Section):
                                   low=0.0)
     fallback: bool = option(True, "solve a failed N-slot subproblem slot by slot; a slot "
                             "failing again: Clarabel regularized more, then the other solver")
+    # off for the AO (on for the joint NLP's start): the AO's path follows the subproblems'
+    # last digits; on the paper's scenario per_slot moved proposed from 3.28533 (13 outer
+    # iterations) to 3.28471 (12), 2e-4, beyond the run table the docs pin
     per_slot: bool = option(False, "Clarabel solves each slot's program from the parameters "
                             "(no cvxpy compilation; the joint NLP's start) instead of one "
                             "cvxpy problem over the slots")
