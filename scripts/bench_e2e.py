@@ -16,14 +16,16 @@ time, its CPU time (user + system of the child), its exit code and, for a refuse
 A case over ``--cap`` seconds is killed and recorded as ``timed_out``; the JSON is rewritten
 after every case (``"complete": false`` until the last), with the 1-minute load average
 beside each case (the machine may be shared). ``--quick`` runs a
-subset (help, ``ao``, M = 4 and 16, N = 24 and 96, 5 placements). Writes (atomically)
-``data/bench_e2e.json`` (with this run's ``"provenance"``, `nlp_isac.io.provenance`) and the
-docs' block ``e2e-table`` renders it (`markdown`); then ``python scripts/docs_blocks.py
---write e2e-table``.
+subset (help, ``ao``, M = 4 and 16, N = 24 and 96, 5 placements); ``--only N:192,...`` runs
+only the cases of those ids and puts them in place of their rows of the existing JSON (the
+other cases keep their numbers; a re-run case records its run's ``"provenance"``). Writes
+(atomically) ``data/bench_e2e.json`` (with the last run's ``"provenance"`` and the first's
+``"created_provenance"``, `nlp_isac.io.provenance`) and the docs' block ``e2e-table``
+renders it (`markdown`); then ``python scripts/docs_blocks.py --write e2e-table``.
 
 Usage::
 
-    python scripts/bench_e2e.py [--quick] [--cap 600] [--out data/bench_e2e.json]
+    python scripts/bench_e2e.py [--quick] [--cap 600] [--only ID,...] [--out data/bench_e2e.json]
 """
 
 from __future__ import annotations
@@ -229,11 +231,13 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_json(path: Path, report: dict[str, Any]) -> None:
-    """``report`` with this run's provenance, written atomically."""
+def write_json(path: Path, report: dict[str, Any], previous: dict[str, Any] | None = None
+               ) -> None:
+    """``report`` with this run's provenance (``previous``: the file it rewrites, whose first
+    record it keeps), written atomically."""
     from nlp_isac.io import provenance
 
-    text = json.dumps(provenance.stamp(report), indent=1) + "\n"
+    text = json.dumps(provenance.stamp(report, previous), indent=1) + "\n"
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
@@ -244,10 +248,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="a subset (module docstring)")
     ap.add_argument("--cap", type=float, default=600.0, help="seconds per case (default 600)")
     ap.add_argument("--repeats", type=int, default=5, help="runs of --help (default 5)")
+    ap.add_argument("--only", default="",
+                    help="comma-separated case ids (e.g. N:192): run only these and keep the "
+                         "other cases of --out")
     ap.add_argument("--out", type=Path, default=ROOT / "data" / "bench_e2e.json")
     args = ap.parse_args(argv)
-    rows = []
-    for case in cases(args.quick):
+    todo = cases(args.quick)
+    previous, rows = None, []
+    if args.only:
+        only = args.only.split(",")
+        unknown = sorted(set(only) - {c["id"] for c in todo})
+        if unknown:
+            ap.error(f"--only: unknown case ids {unknown}")
+        todo = [c for c in todo if c["id"] in only]
+        if args.out.is_file():
+            previous = json.loads(args.out.read_text(encoding="utf-8"))
+            rows = list(previous["cases"])
+            args.quick = previous.get("quick", args.quick)
+    for case in todo:
         if case["id"] == "help":
             runs = [run_case(case, args.cap) for _ in range(args.repeats + 1)][1:]  # 1 warm-up
             row = dict(runs[len(runs) // 2])
@@ -257,14 +275,32 @@ def main(argv: list[str] | None = None) -> int:
         else:
             row = run_case(case, args.cap)
         row["load_average_1m"] = os.getloadavg()[0]  # the machine is shared: say how busy
-        rows.append(row)
+        _put(rows, row, previous is not None)
         print(f"{row['id']:<20} {_cell(row['wall_s']):>10}  {row['status']}"
               f"{'  ' + row['message'] if row['message'] else ''}", flush=True)
-        write_json(args.out, report_of(rows, args, complete=False))  # a killed run keeps these
-    report = report_of(rows, args, complete=True)
-    write_json(args.out, report)
+        # a killed run keeps these
+        write_json(args.out, report_of(rows, args, complete=False), previous)
+    complete = previous.get("complete", True) if previous is not None else True
+    report = report_of(rows, args, complete=complete)
+    write_json(args.out, report, previous)
     print(markdown(report))
     return 0
+
+
+def _put(rows: list[dict[str, Any]], row: dict[str, Any], merge: bool) -> None:
+    """Append ``row``; when merging into an earlier run, in place of that run's row of the
+    same case (appended if it has none), with this run's provenance."""
+    if not merge:
+        rows.append(row)
+        return
+    from nlp_isac.io import provenance
+
+    row["provenance"] = provenance.provenance()
+    at = [i for i, r in enumerate(rows) if r["id"] == row["id"]]
+    if at:
+        rows[at[0]] = row
+    else:
+        rows.append(row)
 
 
 def report_of(rows: list[dict[str, Any]], args: argparse.Namespace, *, complete: bool

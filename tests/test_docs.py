@@ -174,3 +174,8 @@ def test_the_whole_command_table_is_the_bench_json() -> None:
     assert s["median_s"] == 3.0 and s["max_s"] == 10.0 and s["runs"] == 5
     assert s["p95_s"] == pytest.approx(4.0 + 0.8 * 6.0)   # between the 4th and 5th of 5
     assert s["max_over_median"] == pytest.approx(10.0 / 3.0)
+    kept = [{"id": "help", "wall_s": 0.2}, {"id": "N:192", "wall_s": 201.0}]
+    bench_e2e._put(kept, {"id": "N:192", "wall_s": 30.0}, merge=True)   # --only N:192
+    assert [r["id"] for r in kept] == ["help", "N:192"] and kept[0] == {"id": "help",
+                                                                         "wall_s": 0.2}
+    assert kept[1]["wall_s"] == 30.0 and "git_commit" in kept[1]["provenance"]
