@@ -709,3 +709,35 @@ def test_clarabel_batch_exp_cone_statuses_and_non_finite_data() -> None:
     st, x, _ = conic.clarabel_batch(q[:1], A[:1], b[:1], [("exp", 1), ("nonneg", 2)],
                                     {"max_iter": 1})
     assert st == [Status.ITERATION_LIMIT] and np.all(np.isnan(x))
+
+
+@pytest.mark.parametrize("slots, worst", [
+    ([Status.CONVERGED, Status.ACCEPTABLE], Status.ACCEPTABLE),
+    ([Status.ITERATION_LIMIT, Status.SOLVER_ERROR], Status.SOLVER_ERROR),
+    ([Status.SOLVER_ERROR, Status.INFEASIBLE], Status.INFEASIBLE),
+    ([Status.CONVERGED, Status.ITERATION_LIMIT], Status.ITERATION_LIMIT)])
+def test_per_slot_status_is_the_worst_slots(small_scenario: Scenario, arc_trajectory,
+                                            simple_beams, monkeypatch: pytest.MonkeyPatch,
+                                            slots: list[Status], worst: Status) -> None:
+    """The slots solved on their own (the last two with these statuses): a failed slot
+    fails the solve, INFEASIBLE (a certificate) before SOLVER_ERROR (which sends the step's
+    slots down their own fallback, an iteration limit among them) before an iteration
+    limit; the design only when every slot is solved."""
+    sc = small_scenario
+    rho = arc_trajectory(sc, 50.0)
+    b, A = simple_beams(sc, rho)
+    slots = [Status.CONVERGED] * (sc.slots - 2) + slots
+    prob = sdr.SdrProblem(sc.slots, sc.antennas, True)
+    prob.per_slot = True
+    prob.set_geometry(sc, nodes.nodes(sc, rho))
+    prob.set_point(outer(b) / sc.p_max_w, A / sc.p_max_w)
+    real = conic.clarabel_batch
+
+    def batch(*args):
+        _, x, t = real(*args)
+        return list(slots), x, t
+
+    monkeypatch.setattr(conic, "clarabel_batch", batch)
+    st, B, A_s, _ = prob.solve("clarabel", {})
+    assert st is worst
+    assert (B is None) is (worst not in (Status.CONVERGED, Status.ACCEPTABLE))

@@ -427,15 +427,18 @@ class SdrProblem:
         (`conic_data`; the problem separates over the slots, and one N-slot cvxpy problem
         took 20 s to compile and 1.2 s a solve at N = 192 against about 2 ms a slot); the
         status is the worst slot's (a failed slot fails the whole solve, as one N-slot
-        problem would). Otherwise, and for SCS, the N-slot cvxpy `problem` is solved.
+        problem would): INFEASIBLE, else SOLVER_ERROR (the step then solves the slots on
+        their own, down `nlp_isac.backends.conic.attempts`), else the first failed slot's.
+        Otherwise, and for SCS, the N-slot cvxpy `problem` is solved.
         """
         if solver == "clarabel" and self.per_slot:
             q, A, b, cones = self.conic_data()
             statuses, x, t = conic.clarabel_batch(q, A, b, cones, solver_options)
             failed = [st for st in statuses if st not in (Status.CONVERGED, Status.ACCEPTABLE)]
             if failed:
-                return (Status.INFEASIBLE if Status.INFEASIBLE in failed else failed[0],
-                        None, None, t)
+                worst = next((w for w in (Status.INFEASIBLE, Status.SOLVER_ERROR)
+                              if w in failed), failed[0])
+                return worst, None, None, t
             status = Status.CONVERGED if all(st is Status.CONVERGED for st in statuses) \
                 else Status.ACCEPTABLE
             xb, xa = self.triangles(x)
