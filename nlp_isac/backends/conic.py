@@ -24,6 +24,7 @@ from typing import Any, NamedTuple
 import cvxpy as cp
 import numpy as np
 
+from nlp_isac.backends import history
 from nlp_isac.backends.allow import check_conic_options
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.result import Status
@@ -102,11 +103,14 @@ def solve(problem: cp.Problem, solver: str, solver_options: dict[str, Any]) -> C
             warnings.simplefilter("ignore", UserWarning)
             problem.solve(solver=SOLVERS[solver], **solver_options)
     except cp.error.SolverError:
+        history.record_conic(solver, "conic", None, None, Status.SOLVER_ERROR.value)
         return ConicSolve(Status.SOLVER_ERROR, 0.0, "solver error")
     stats = problem.solver_stats
     t = float(stats.solve_time or 0.0) if stats is not None else 0.0
-    return ConicSolve(STATUS_MAP.get(problem.status, Status.SOLVER_ERROR), t,
-                      str(problem.status))
+    status = STATUS_MAP.get(problem.status, Status.SOLVER_ERROR)
+    history.record_conic(solver, "conic", getattr(stats, "num_iters", None), problem.value,
+                         status.value)
+    return ConicSolve(status, t, str(problem.status))
 
 
 def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
@@ -156,6 +160,7 @@ def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
     for k in range(S):
         if not finite[k]:
             statuses.append(Status.SOLVER_ERROR)
+            history.record_conic("clarabel", "conic", None, None, Status.SOLVER_ERROR.value)
             continue
         sol = clarabel.DefaultSolver(P, q[k], sp.csc_matrix(A[k]), b[k], K, settings).solve()
         st = CLARABEL_STATUS.get(str(sol.status), Status.SOLVER_ERROR)
@@ -167,6 +172,7 @@ def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
             else:
                 st = Status.SOLVER_ERROR
         statuses.append(st)
+        history.record_conic("clarabel", "conic", int(sol.iterations), sol.obj_val, st.value)
     return statuses, x, seconds
 
 

@@ -30,6 +30,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from nlp_isac.backends import history
 from nlp_isac.backends.allow import check_ipopt_options
 from nlp_isac.core.options import IpoptOptions
 from nlp_isac.core.result import Status
@@ -115,10 +116,13 @@ class SolveStats:
 
 
 def solve_stats(solver: ca.Function) -> SolveStats:
-    """The `SolveStats` of the last call of an `nlpsol` solver."""
+    """The `SolveStats` of the last call of an `nlpsol` solver (its iterations go to the
+    solver history being recorded, `nlp_isac.backends.history`)."""
     st = solver.stats()
     return_status = str(st.get("return_status", "unknown"))
-    return SolveStats(return_status, map_status(return_status), int(st.get("iter_count", 0)))
+    status = map_status(return_status)
+    history.record_ipopt(solver.name(), st, status.value)
+    return SolveStats(return_status, status, int(st.get("iter_count", 0)))
 
 
 # --------------------------------------------------------------------------- layout

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.core.history import SolverHistory
 from nlp_isac.core.scenario import Scenario
 
 #: Relative feasibility tolerance of the verifier.
@@ -127,6 +128,9 @@ class Result:
         Why it stopped, or why verification failed.
     history : list of dict
         Per-iteration records (method-specific).
+    solver_history : SolverHistory
+        Every solver call of the solve, a row per IPOPT iteration and per conic solve
+        (`nlp_isac.core.history`).
     """
 
     scheme: str
@@ -142,6 +146,7 @@ class Result:
     history: list[dict[str, Any]] = field(default_factory=list)
     avg_secrecy_rate_bps_hz: float = float("nan")
     secrecy_rate_bps_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    solver_history: SolverHistory = field(default_factory=SolverHistory.empty)
 
     def __post_init__(self) -> None:
         if np.ndim(self.b) == 2:
@@ -178,6 +183,8 @@ class Result:
                  f"  objective: {self.objective:.6g} bps/Hz",
                  f"  design: {N} slots, {K} user(s), {M} antennas",
                  f"  iterations: {self.iterations}, solve time: {self.solve_time_s:.3g} s"]
+        if len(self.solver_history):
+            lines.append(f"  solver history: {self.solver_history!r}")
         if self.message:
             first = self.message.splitlines()[0]
             lines.append("  message: " + (first if len(first) <= 90 else first[:87] + "..."))
@@ -192,8 +199,9 @@ class Result:
     def to_xarray(self) -> Any:
         """The design as an `xarray.Dataset` with named dimensions and units.
 
-        Dimensions ``slot`` (N), ``user`` (K), ``antenna`` and ``antenna_col`` (M), ``xy`` (2)
-        and ``iteration``; attributes scheme, method, status, verified, objective and the
+        Dimensions ``slot`` (N), ``user`` (K), ``antenna`` and ``antenna_col`` (M), ``xy`` (2),
+        ``iteration`` and ``history_row`` (the solver history's columns, ``solver_<column>``);
+        attributes scheme, method, status, verified, objective and the
         scalar stats. Needs xarray (``pip install xarray``).
         """
         try:
@@ -207,6 +215,8 @@ class Result:
             "A_s": (("slot", "antenna", "antenna_col"), np.asarray(self.A_s), {"units": "W"}),
             "objective_history": (("iteration",), np.asarray(self.objective_history, float),
                                   {"units": "bps/Hz"})}
+        for name, values in self.solver_history.columns().items():
+            data[f"solver_{name}"] = (("history_row",), values, {})
         if np.size(self.secrecy_rate_bps_hz) == b.shape[0]:
             data["secrecy_rate_bps_hz"] = (("slot",), np.asarray(self.secrecy_rate_bps_hz),
                                            {"units": "bps/Hz"})

@@ -43,6 +43,7 @@ import numpy as np
 
 from nlp_isac import __version__
 from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
+from nlp_isac.core.history import COLUMNS, INT_COLUMNS, STR_COLUMNS, SolverHistory
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -407,6 +408,7 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
     g.attrs["message"] = str(r.message)
     g.attrs["stats_json"] = json.dumps(_jsonable(dict(r.stats)))
     g.attrs["history_json"] = json.dumps(_jsonable(list(r.history)))
+    _write_solver_history(g, r.solver_history)
     if "upper_bound_bps_hz" in r.stats:  # a method that reports a bound (``global``)
         for name in ("upper_bound_bps_hz", "gap_bps_hz", "gap_tol"):
             g.attrs[name] = np.float64(r.stats.get(name, np.nan))
@@ -636,6 +638,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         raise ResultsFileError(f"{p}: {where} stats_json must hold an object and "
                                "history_json a list")
     _check_stats(p, where, stats)
+    solver_history = _read_solver_history(p, g)
     return Result(
         scheme=scheme,
         method=method,
@@ -650,7 +653,61 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         history=history,
         avg_secrecy_rate_bps_hz=float(g.attrs["avg_secrecy_rate_bps_hz"]),
         secrecy_rate_bps_hz=arrays["secrecy_rate_bps_hz"],
+        solver_history=solver_history,
     )
+
+
+#: Units and long names of the solver history's columns (`nlp_isac.core.history`).
+_HISTORY_COLUMNS = {
+    "call": ("1", "0-based number of the solver call within the solve"),
+    "solver": ("1", "solver: ipopt, clarabel or scs"),
+    "name": ("1", "what the call solved (the NLP's name; conic: a conic subproblem)"),
+    "iteration": ("1", "IPOPT iteration (0: the start); conic: the solve's iteration count"),
+    "objective": ("1", "the solver's own objective of the problem as built (not the rate)"),
+    "inf_pr": ("1", "IPOPT primal infeasibility"), "inf_du": ("1", "IPOPT dual infeasibility"),
+    "mu": ("1", "IPOPT barrier parameter"), "alpha_pr": ("1", "IPOPT primal step size"),
+    "alpha_du": ("1", "IPOPT dual step size"), "status": ("1", "outcome of the call")}
+
+
+def _write_solver_history(g: h5py.Group, hist: SolverHistory) -> None:
+    """The optional group ``solver_history``: one dataset per column along ``history_row``."""
+    if not len(hist):
+        return
+    sub = g.create_group("solver_history")
+    row = _axis(sub, "history_row", np.arange(len(hist), dtype=np.int64))
+    for name, values in hist.columns().items():
+        units, long_name = _HISTORY_COLUMNS[name]
+        h5.variable(sub, name, values, ("history_row",), units, long_name,
+                    {"history_row": row}, dtype=h5.STR if name in STR_COLUMNS else None)
+
+
+def _read_solver_history(p: Path, g: h5py.Group) -> SolverHistory:
+    """The ``solver_history`` group, every column checked (dtype, one length, bounded);
+    an empty history when the group is absent (files before it, or a solve without
+    solver calls)."""
+    if "solver_history" not in g:
+        return SolverHistory.empty()
+    h5.check_group(p, g, "solver_history")
+    sub = g["solver_history"]
+    cols: dict[str, np.ndarray] = {}
+    for name in COLUMNS:
+        data = h5.read_dataset(p, sub, name, ndim=1)
+        where = f"{sub.name}/{name}"
+        if name in STR_COLUMNS:
+            if data.dtype.kind not in "OSU":
+                raise ResultsFileError(f"{p}: {where} holds {data.dtype}, expected text")
+            data = np.array([h5.attr_str(v) for v in data], dtype=object)
+        elif name in INT_COLUMNS:
+            if data.dtype.kind not in "iu":
+                raise ResultsFileError(f"{p}: {where} holds {data.dtype}, expected integers")
+            data = data.astype(np.int64)
+        elif data.dtype != np.float64:
+            raise ResultsFileError(f"{p}: {where} holds {data.dtype}, expected float64")
+        cols[name] = data
+    try:
+        return SolverHistory(**cols)
+    except ValueError as exc:
+        raise ResultsFileError(f"{p}: {sub.name}: {exc}") from None
 
 
 #: Entries of ``stats_json`` that tables and exports read as numbers (an integer for

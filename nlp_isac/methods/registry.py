@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from nlp_isac.backends import allow
+from nlp_isac.backends import allow, history
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.features import FEATURES
 from nlp_isac.core.options import BeamformingOptions, validate
@@ -320,7 +320,9 @@ def run_method(sc: Scenario, scheme: str, method: str, *,
     entry = methods()[method]
     t0 = time.perf_counter()
     try:
-        result = entry.fn(core, spec, opts, warm_start, progress)
+        with history.recording() as rec:
+            result = entry.fn(core, spec, opts, warm_start, progress)
+        result = replace(result, solver_history=rec.table())
     except (ScenarioError, KeyboardInterrupt):
         raise
     except Exception as exc:  # a backend crashed: report, keep the warm start if any

@@ -9,6 +9,8 @@ From results files (any number, of one scenario or several)
                                     beampattern gains and their thresholds (``_<i>``
                                     appended when several files hold that scheme/method)
     ``convergence.csv``             objective after each outer iteration, per design
+    ``solver_history.csv``          every solver call's iterations, per design
+                                    (`nlp_isac.core.history`)
     ``scenario.toml``               the scenario (several: ``scenario_<tag>.toml`` each)
     ``designs.nc``                  with ``--netcdf``: every design with its beams
 From a sweep file
@@ -36,6 +38,7 @@ import numpy as np
 from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands.figures import load_inputs
 from nlp_isac.core.errors import OutputWriteError
+from nlp_isac.core.history import COLUMNS
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.io import h5, provenance
@@ -227,6 +230,10 @@ def export_results(out: Path, items: Sequence[Entry]) -> list[Path]:
         ["source", "scenario", "scheme", "method", "iteration", "avg_secrecy_rate_bps_hz"],
         ([str(e.source), e.tag, e.scheme, e.method, i, float(v)] for e in items
          for i, v in enumerate(np.asarray(e.result.objective_history)))))
+    written.append(write_csv(
+        out / "solver_history.csv", ["source", "scenario", "scheme", "method", *COLUMNS],
+        ([str(e.source), e.tag, e.scheme, e.method, *row] for e in items
+         for row in zip(*e.result.solver_history.columns().values(), strict=True))))
     scenarios = {e.tag: e.scenario for e in items}
     for tag, sc in scenarios.items():
         path = out / ("scenario.toml" if len(scenarios) == 1 else f"scenario_{tag}.toml")
@@ -247,7 +254,9 @@ def export_netcdf(out: Path, items: Sequence[Entry]) -> Path:
 
     sets = []
     for i, e in enumerate(items):
-        ds = e.result.to_xarray()
+        ds = e.result.to_xarray()   # the solver history goes to solver_history.csv
+        ds = ds.drop_vars([v for v in ds.data_vars if str(v).startswith("solver_")])
+        ds = ds.drop_dims([d for d in ("history_row",) if d in ds.dims])
         for name in ("b", "A_s"):
             units = ds[name].attrs.get("units", "")
             ds[f"{name}_real"] = ds[name].real.assign_attrs(units=units)
