@@ -239,7 +239,8 @@ def run(args: argparse.Namespace) -> int:
         written = plots.write_figures(stage, scenario=cfg.base, results=results,
                                       sweep=data, method=cfg.method, slot=args.slot)
     with common.staged_output(out / "csv", force=args.force) as stage:
-        written += export_cmd.export_results(stage, cfg.base, results)
+        written += export_cmd.export_results(stage, export_cmd.entries(
+            [(out / "paper.h5", cfg.base, results)]))
         written += export_cmd.export_sweep(stage, data)
     wall["figures and CSV"] = time.perf_counter() - t0
     log(f"reproduce: wrote {len(written)} figure and CSV files under {out}")
