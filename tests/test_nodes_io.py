@@ -354,6 +354,8 @@ def budget_toml(tmp_path: Path) -> Path:
 
 def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tmp_path: Path,
                                                            capsys, monkeypatch) -> None:
+    """Schemes named with --schemes that the chosen methods cannot solve: exit 2 before any
+    solve, in every subcommand, one line naming the field and the method that can."""
     from nlp_isac.methods import api
 
     def no_solve(*args, **kwargs):  # the refusal comes before any solve
@@ -361,19 +363,46 @@ def test_a_method_lacking_a_feature_is_refused_in_one_line(budget_toml: Path, tm
 
     monkeypatch.setattr(api, "solve", no_solve)
     out = tmp_path / "r.h5"
-    assert app.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--out",
-                     str(out)]) == 2
+    assert app.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--schemes",
+                     "proposed,straight_flight", "--out", str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
-    assert "energy_budget_j" in line and "'ao'" in line
+    assert "--schemes" in line and "proposed" in line and "'ao'" in line
+    assert "energy budget" in line and "use method ao_ipopt" in line
     assert not out.exists()
-    assert app.main(["compare", "--scenario", str(budget_toml), "--methods", "ao,joint_nlp",
-                     "--out", str(out)]) == 2
-    assert "energy_budget_j" in one_error_line(capsys.readouterr().err)
+    assert app.main(["compare", "--scenario", str(budget_toml), "--methods", "ao",
+                     "--schemes", "proposed", "--out", str(out)]) == 2
+    assert "use method ao_ipopt" in one_error_line(capsys.readouterr().err)
     sweep_out = tmp_path / "s.h5"
     assert app.main(["sweep", "--scenario", str(budget_toml), "--method", "ao", "--antennas",
-                     "4", "--runs", "1", "--out", str(sweep_out)]) == 2
+                     "4", "--runs", "1", "--schemes", "proposed", "--out", str(sweep_out)]) == 2
     assert "energy_budget_j" in one_error_line(capsys.readouterr().err)
     assert not sweep_out.exists()
+
+
+def test_the_default_schemes_skip_what_a_method_cannot_solve_with_one_line_each(
+        budget_toml: Path, tmp_path: Path, capsys) -> None:
+    """The one rule (`api.select`): with the default schemes, run skips each scheme the
+    method cannot solve with a line naming the reason and the method that can, and solves
+    the rest; compare does the same per method."""
+    out = tmp_path / "r.h5"
+    assert app.main(["run", "--scenario", str(budget_toml), "--method", "ao", "--out",
+                     str(out), "-q"]) == 0
+    err = capsys.readouterr().err
+    notes = [ln for ln in err.splitlines() if ln.startswith("nlp-isac: note: ao skips ")]
+    skipped = {ln.split("ao skips ")[1].split(":")[0] for ln in notes}
+    assert skipped == {"proposed", "no_sensing_security", "mrt"}, err
+    assert all("energy budget" in ln and "solves it" in ln for ln in notes)
+    _, stored = results_file.read_results(out)
+    assert set(stored) == {("straight_flight", "ao")} and stored[("straight_flight", "ao")].verified
+    sk = api_skip(budget_toml, "mrt", "joint_nlp")
+    assert sk is not None and "does not apply" in sk.reason and "ao_ipopt" in sk.able
+    assert api_skip(budget_toml, "proposed", "ao_ipopt") is None
+
+
+def api_skip(toml: Path, scheme: str, method: str):
+    from nlp_isac.methods import api
+
+    return api.skip(Scenario.from_toml(toml), scheme, method)
 
 
 @pytest.mark.parametrize(("lines", "field", "text"), [

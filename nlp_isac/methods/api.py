@@ -11,11 +11,13 @@ thresholds no design meets, features a method lacks); `solve` then runs the meth
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.features import FEATURES
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, did_you_mean, scheme_spec, solve_order, warm_start_for
@@ -30,8 +32,8 @@ from nlp_isac.methods.registry import (
 from nlp_isac.model import energy, secrecy, uncertainty
 from nlp_isac.planning import initial
 
-__all__ = ["SCHEMES", "check_inputs", "check_uncertainty", "infeasible_result", "methods",
-           "solve", "solve_schemes"]
+__all__ = ["SCHEMES", "Skip", "check_inputs", "check_uncertainty", "infeasible_result",
+           "methods", "select", "skip", "solve", "solve_schemes", "why_not"]
 
 
 def check_uncertainty(sc: Scenario) -> None:
@@ -50,6 +52,94 @@ def check_uncertainty(sc: Scenario) -> None:
             f"({gap:.3g} m away): the eavesdropper may stand where the user is, so the "
             "user's worst-case secrecy rate is 0 in every slot whatever the design",
             f"use a radius below {gap:.3g} m, or move the user or the eavesdropper")
+
+
+@dataclass(frozen=True)
+class Skip:
+    """A requested (scheme, method) pair that is not solved: why, and the methods of the
+    table that would solve the scheme on this scenario."""
+
+    scheme: str
+    method: str
+    reason: str
+    able: tuple[str, ...]
+
+    @property
+    def detail(self) -> str:
+        """The reason and the fix."""
+        fix = (f"method {' or '.join(self.able)} solves it" if self.able
+               else "no method solves it on this scenario yet")
+        return f"{self.reason}; {fix}"
+
+    def __str__(self) -> str:
+        return f"{self.method} skips {self.scheme}: {self.detail}"
+
+
+def why_not(sc: Scenario, scheme: str, method: str) -> str | None:
+    """Why registered ``method`` cannot solve ``scheme`` on ``sc`` (it does not take the
+    scheme, or lacks a feature the scenario needs), or None when it can; the one rule every
+    subcommand applies (`select`, the sweep's `SweepConfig.applicability`)."""
+    entry = methods()[method]
+    if scheme not in entry.schemes:
+        return f"method {method!r} does not apply to {scheme!r}"
+    lacking = sorted(sc.features - entry.features_for(scheme_spec(scheme)))
+    if lacking:
+        field = FEATURES[lacking[0]].asked_by(sc) or lacking[0]
+        return (f"method {method!r} does not support {lacking[0].replace('_', ' ')} "
+                f"(asked for by {field}) for {scheme}")
+    return None
+
+
+def skip(sc: Scenario, scheme: str, method: str) -> Skip | None:
+    """The `Skip` of the pair, with the methods that can solve the scheme; None if none."""
+    reason = why_not(sc, scheme, method)
+    if reason is None:
+        return None
+    able = tuple(m for m in methods() if why_not(sc, scheme, m) is None)
+    return Skip(scheme, method, reason, able)
+
+
+def select(sc: Scenario, schemes: Iterable[str], chosen: Iterable[str], *,
+           explicit: bool) -> tuple[dict[str, list[str]], list[Skip]]:
+    """The one rule for schemes a method cannot solve: per method of ``chosen``, the
+    requested schemes it solves on ``sc``, and a `Skip` for every other pair (told on
+    stderr by the commands, one line each).
+
+    Raises
+    ------
+    ScenarioError
+        ``--schemes`` when a scheme asked for ``explicit``-ly is solved by none of the
+        chosen methods, or when no pair is left at all; naming the methods that can.
+    """
+    sc = sc.without_duplicates()
+    names = list(dict.fromkeys(schemes))
+    for name in names:
+        scheme_spec(name)
+    table = methods()
+    for m in chosen:
+        if m not in table:
+            raise ScenarioError("--method", f"unknown method {echo(m)}",
+                                did_you_mean(m, tuple(table)))
+    out: dict[str, list[str]] = {m: [] for m in dict.fromkeys(chosen)}
+    skipped: list[Skip] = []
+    for m in out:
+        for name in names:
+            sk = skip(sc, name, m)
+            if sk is None:
+                out[m].append(name)
+            else:
+                skipped.append(sk)
+    for name in names:
+        if not any(name in v for v in out.values()) and (explicit or len(names) == 1):
+            sk = next(k for k in skipped if k.scheme == name)
+            fix = (f"use method {' or '.join(sk.able)}" if sk.able else
+                   f"leave {name} out of --schemes: no method solves it on this scenario")
+            raise ScenarioError("--schemes", f"{name} is solved by none of the methods "
+                                f"{', '.join(out)} ({sk.reason})", fix)
+    if not any(out.values()):
+        raise ScenarioError("--schemes", "none of the schemes is solved by the methods "
+                            f"{', '.join(out)}", "; ".join(str(k) for k in skipped[:1]))
+    return {m: v for m, v in out.items() if v}, skipped
 
 
 def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",

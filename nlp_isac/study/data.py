@@ -390,17 +390,11 @@ class SweepConfig:
             for s, scheme in enumerate(self.schemes):
                 if method not in table:
                     continue  # `validate` names it
-                if scheme not in table[method].schemes:
-                    ok[q, s] = False
-                    why.update({(q, s, p): f"method {method!r} does not apply to {scheme!r}"
-                                for p in range(P)})
-                    continue
-                for p, sc in enumerate(scenarios):
-                    try:
-                        registry.check_features(sc, method, scheme)
-                    except ScenarioError as exc:
+                for p, sc in enumerate(scenarios):   # the one rule of every subcommand
+                    sk = api.skip(sc, scheme, method)
+                    if sk is not None:
                         ok[q, s, p] = False
-                        why[(q, s, p)] = str(exc)
+                        why[(q, s, p)] = sk.detail
         return ok, why
 
     @property

@@ -106,6 +106,13 @@ def add_schemes(p: argparse.ArgumentParser, default: str | None, help: str) -> N
     p.add_argument("--schemes", default=default, metavar="LIST", help=help)
 
 
+def tell_skips(skipped: Iterable[Any]) -> None:
+    """One line on stderr per (scheme, method) pair not solved (`nlp_isac.methods.api.Skip`):
+    the reason and the method that can."""
+    for sk in skipped:
+        log.warning("nlp-isac: note: %s", sk)
+
+
 def add_method(p: argparse.ArgumentParser, default: str = "ao") -> None:
     """``--method NAME`` (hidden alias ``--methods``)."""
     p.add_argument("--method", default=default, metavar="NAME",

@@ -32,7 +32,7 @@ from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import restrict
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES, scheme_spec, solve_order, warm_start_for
+from nlp_isac.core.schemes import SCHEMES, solve_order, warm_start_for
 from nlp_isac.io import results_file
 from nlp_isac.methods import api
 from nlp_isac.study.executors import deferred_interrupts, local_process_pool
@@ -84,8 +84,11 @@ def default_methods(sc: Scenario, methods: list[str], schemes: list[str]) -> lis
 
 
 def plan(sc: Scenario, methods: list[str], schemes: list[str],
-         options: dict[str, Any] | None = None) -> dict[str, list[str]]:
-    """The schemes each method runs: requested ones it applies to (inputs checked first).
+         options: dict[str, Any] | None = None, *, explicit: bool = True
+         ) -> dict[str, list[str]]:
+    """The schemes each method runs: the requested ones it solves on ``sc``
+    (`nlp_isac.methods.api.select`; ``explicit``: the schemes were named by the user), the
+    others told on stderr (inputs checked first).
 
     ``options`` is shared by the methods: each gets the sections it reads
     (`nlp_isac.core.options.restrict`), and a section that no method reads is an error.
@@ -97,25 +100,20 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
         options, or thresholds that no design can meet.
     """
     table = api.methods()
-    for name in schemes:
-        scheme_spec(name)
-    out: dict[str, list[str]] = {}
     for m in methods:  # the names first: they need no method's code
         if m not in table:
             raise ScenarioError("--methods", f"unknown method {m!r}",
                                 "choose from " + ", ".join(table))
-        applicable = [s for s in schemes if s in table[m].schemes]
-        if not applicable:
-            raise ScenarioError("--methods", f"method {m!r} applies to none of the schemes "
-                                f"{', '.join(schemes)}",
-                                "it applies to " + ", ".join(table[m].schemes))
-        out[m] = applicable
+    # the one rule: a pair a method cannot solve is skipped with a line; a scheme asked for
+    # by name that no chosen method solves is an error
+    out, skipped = api.select(sc, schemes, methods, explicit=explicit)
+    common.tell_skips(skipped)
     read = {s for m in methods for s in table[m].options}
     for section in options or {}:
         if section not in read:
             raise ScenarioError(f"options.{section}", "is read by none of the methods "
                                 + ", ".join(methods), "valid sections: " + ", ".join(sorted(read)))
-    for m in methods:
+    for m in out:
         api.check_inputs(sc, out[m], m, restrict(table[m].options, options))
     return out
 
@@ -205,7 +203,8 @@ def run(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise ScenarioError("--workers", f"is {args.workers}", "use at least 1")
     options = common.method_options(args)
-    planned = plan(sc, methods, schemes, options)  # bad input: exit 2 before any solve
+    planned = plan(sc, methods, schemes, options,  # bad input: exit 2 before any solve
+                   explicit=args.schemes != ",".join(SCHEMES))
     common.check_out(args.out, inputs=[args.scenario], fmt=results_file.FORMAT, force=args.force,
                      append=args.append, scenario=sc)
     workers = common.useful_workers(args.workers, len(planned)) if args.workers > 1 else 1
@@ -214,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
         results, walls = compare(sc, planned, options, workers=workers,
                                  progress=common.progress_printer(args))
     wall = time.perf_counter() - t0
+    methods = [m for m in methods if m in results]   # a method left with no scheme: skipped
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]
     results_file.write_results(args.out, sc, flat, mode="a" if args.append else "w",
                                keep_verified=not args.force)

@@ -79,6 +79,12 @@ def run(args: argparse.Namespace) -> int:
     sc = common.load_scenario(args.scenario)
     schemes = common.parse_list(args.schemes, "--schemes")
     options = common.method_options(args)
+    api.validate_options(args.method, options)   # names and options first: no solver loaded
+    # a scheme the method cannot solve: skipped with a line, or exit 2 when asked for by name
+    planned, skipped = api.select(sc, schemes, [args.method],
+                                  explicit=args.schemes != ",".join(SCHEMES))
+    common.tell_skips(skipped)
+    schemes = planned[args.method]
     api.check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
     common.check_out(args.out, inputs=[args.scenario], fmt=results_file.FORMAT, force=args.force,
                      append=args.append, scenario=sc)

@@ -104,10 +104,10 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     options = raw
     for method in methods:
         options = registry.validate_options(method, raw)
-    table = api.methods()
-    if args.schemes is None:
-        names = tuple(s for s in SCHEMES
-                      if any(m not in table or s in table[m].schemes for m in methods))
+    if args.schemes is None:   # the schemes some method solves; the others told, one line each
+        planned, skipped = api.select(base, SCHEMES, methods, explicit=False)
+        names = tuple(s for s in SCHEMES if any(s in v for v in planned.values()))
+        common.tell_skips(k for k in skipped if k.scheme not in names)
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     vary = parse_vary(getattr(args, "vary", None) or [])
