@@ -106,6 +106,42 @@ def add_schemes(p: argparse.ArgumentParser, default: str | None, help: str) -> N
     p.add_argument("--schemes", default=default, metavar="LIST", help=help)
 
 
+def add_warm_start(p: argparse.ArgumentParser) -> None:
+    """``--warm-start FILE``."""
+    p.add_argument("--warm-start", type=Path, default=None, metavar="FILE",
+                   help="start each scheme from its verified design in this results file "
+                   "(same N, K and M; the same method's design first, else the best)")
+
+
+def warm_starts(path: Path | None, sc: Scenario, method: str) -> dict[str, Any]:
+    """The warm start of each scheme from the results file ``path`` (none without one): its
+    designs read back and verified again on their own scenario, then per scheme the verified
+    design of ``method``, else the best verified one of any method. A file whose designs
+    have another shape than ``sc``'s is refused (exit 2) before any solve."""
+    if path is None:
+        return {}
+    from nlp_isac.io import results_file  # deferred, as every io import of this module
+
+    stored_sc, stored = results_file.read_results(path)
+    shape = (stored_sc.slots, stored_sc.n_users, stored_sc.antennas)
+    want = (sc.slots, sc.n_users, sc.antennas)
+    if shape != want:
+        raise ScenarioError("--warm-start", f"{path} holds designs of N, K, M = {shape}, "
+                            f"this scenario has {want}", "give a results file of the same "
+                            "slots, users and antennas")
+    checked = results_file.reverify(stored_sc, stored)   # never trust stored flags
+    out: dict[str, Any] = {}
+    for (scheme, m), r in sorted(checked.items(), key=lambda kv: (kv[0][1] != method,
+                                                                  -kv[1].objective)):
+        if r.verified and scheme not in out:
+            out[scheme] = r
+            log.info("nlp-isac: %s starts from %s/%s of %s", scheme, scheme, m, path)
+    if not out:
+        log.warning("nlp-isac: warning: --warm-start %s holds no verified design; every "
+                    "scheme starts cold", path)
+    return out
+
+
 def tell_skips(skipped: Iterable[Any]) -> None:
     """One line on stderr per (scheme, method) pair not solved (`nlp_isac.methods.api.Skip`):
     the reason and the method that can."""

@@ -51,6 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")
     common.add_options(p)
+    common.add_warm_start(p)
     common.add_workers(p, default=1, help="worker processes, one method per task (default 1: "
                        "run in this process)")
     common.add_overwrite(p)
@@ -120,16 +121,18 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
 
 def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str, Any],
                ao_results: dict[str, Result] | None = None,
-               progress: Callable[[dict[str, Any]], None] | None = None
-               ) -> dict[str, Result]:
-    """Solve ``schemes`` with ``method``; ``joint_nlp_from_ao`` reuses ``ao_results``.
+               progress: Callable[[dict[str, Any]], None] | None = None,
+               warm: dict[str, Result] | None = None) -> dict[str, Result]:
+    """Solve ``schemes`` with ``method``; ``joint_nlp_from_ao`` reuses ``ao_results``; the
+    others start from ``warm`` (by scheme, ``--warm-start``) where given.
 
     Other methods go through `nlp_isac.methods.api.solve_schemes` (no_sensing_security
     warm-started from proposed).
     """
     options = restrict(api.methods()[method].options, options)
     if method != "joint_nlp_from_ao" or not ao_results:
-        return api.solve_schemes(sc, schemes, method, options=options, progress=progress)
+        return api.solve_schemes(sc, schemes, method, options=options, progress=progress,
+                                 warm_starts=warm)
     out: dict[str, Result] = {}
     for name in solve_order(schemes):
         opts = options
@@ -144,14 +147,17 @@ def run_method(sc: Scenario, method: str, schemes: list[str], options: dict[str,
 
 
 def _task(sc_toml: str, method: str, schemes: list[str], options: dict[str, Any],
-          ao_results: dict[str, Result] | None) -> tuple[dict[str, Result], float]:
+          ao_results: dict[str, Result] | None, warm: dict[str, Result] | None = None
+          ) -> tuple[dict[str, Result], float]:
     t0 = time.perf_counter()
     sc = Scenario.from_toml_text(sc_toml)
-    return run_method(sc, method, schemes, options, ao_results), time.perf_counter() - t0
+    return (run_method(sc, method, schemes, options, ao_results, warm=warm),
+            time.perf_counter() - t0)
 
 
 def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any], *,
-            workers: int = 1, progress: Callable[[dict[str, Any]], None] | None = None
+            workers: int = 1, progress: Callable[[dict[str, Any]], None] | None = None,
+            warm: dict[str, dict[str, Result]] | None = None
             ) -> tuple[dict[str, dict[str, Result]], dict[str, float]]:
     """Run every planned method; return ``{method: {scheme: Result}}`` and per-method walls.
 
@@ -167,7 +173,8 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
             if m == from_ao and dependent and "ao" not in results:
                 continue
             t0 = time.perf_counter()
-            results[m] = run_method(sc, m, schemes, options, results.get("ao"), progress)
+            results[m] = run_method(sc, m, schemes, options, results.get("ao"), progress,
+                                    warm=(warm or {}).get(m))
             walls[m] = time.perf_counter() - t0
             if m == "ao" and dependent and from_ao not in results:
                 t0 = time.perf_counter()
@@ -181,8 +188,8 @@ def compare(sc: Scenario, planned: dict[str, list[str]], options: dict[str, Any]
         first = ["ao"] if "ao" in planned else []
         first += [m for m in planned if m not in ("ao", from_ao) or (m == from_ao
                                                                       and not dependent)]
-        futures = {pool.submit(_task, toml, m, planned[m], options, None): m
-                   for m in first}
+        futures = {pool.submit(_task, toml, m, planned[m], options, None,
+                               (warm or {}).get(m)): m for m in first}
         while futures:
             done = interrupts.wait_first(futures)
             for fut in done:
@@ -205,13 +212,17 @@ def run(args: argparse.Namespace) -> int:
     options = common.method_options(args)
     planned = plan(sc, methods, schemes, options,  # bad input: exit 2 before any solve
                    explicit=args.schemes != ",".join(SCHEMES))
-    common.check_out(args.out, inputs=[args.scenario], fmt=results_file.FORMAT, force=args.force,
-                     append=args.append, scenario=sc)
+    common.check_out(args.out, inputs=[args.scenario] + ([] if args.append else
+                                                         [args.warm_start]),
+                     fmt=results_file.FORMAT, force=args.force, append=args.append,
+                     scenario=sc)
+    warm = {m: common.warm_starts(args.warm_start, sc, m) for m in planned} \
+        if args.warm_start is not None else None
     workers = common.useful_workers(args.workers, len(planned)) if args.workers > 1 else 1
     t0 = time.perf_counter()
     with common.solver_output_to_stderr():  # solver logs never reach the table or JSON
         results, walls = compare(sc, planned, options, workers=workers,
-                                 progress=common.progress_printer(args))
+                                 progress=common.progress_printer(args), warm=warm)
     wall = time.perf_counter() - t0
     methods = [m for m in methods if m in results]   # a method left with no scheme: skipped
     flat = [results[m][s] for s in schemes for m in methods if s in results[m]]

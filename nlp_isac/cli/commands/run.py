@@ -24,6 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")
     common.add_options(p)
+    common.add_warm_start(p)
     common.add_overwrite(p)
     common.add_json(p)
     common.add_verbosity(p)
@@ -86,12 +87,16 @@ def run(args: argparse.Namespace) -> int:
     common.tell_skips(skipped)
     schemes = planned[args.method]
     api.check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
-    common.check_out(args.out, inputs=[args.scenario], fmt=results_file.FORMAT, force=args.force,
-                     append=args.append, scenario=sc)
+    common.check_out(args.out, inputs=[args.scenario] + ([] if args.append else
+                                                         [args.warm_start]),
+                     fmt=results_file.FORMAT, force=args.force, append=args.append,
+                     scenario=sc)
+    warm = common.warm_starts(args.warm_start, sc, args.method)
     t0 = time.perf_counter()
     with common.solver_output_to_stderr():  # solver logs never reach the table or JSON
         results = api.solve_schemes(sc, schemes, args.method, options=options,
-                                    progress=common.progress_printer(args))
+                                    progress=common.progress_printer(args),
+                                    warm_starts=warm)
     wall = time.perf_counter() - t0
     results_file.write_results(args.out, sc, list(results.values()),
                                mode="a" if args.append else "w", keep_verified=not args.force)
