@@ -131,3 +131,26 @@ def test_a_file_without_the_group_reads_an_empty_history(tmp_path: Path) -> None
         del f["solutions/mrt/ao/solver_history"]
     _, back = results_file.read_results(path)
     assert len(back[("mrt", "ao")].solver_history) == 0
+
+
+def test_vv_prints_the_solvers_logs_on_stderr_only(tmp_path: Path) -> None:
+    """``-vv``: IPOPT's own iteration log reaches stderr, never the --json document on
+    stdout; without it no solver log is printed; the results are the same."""
+    import json
+    import subprocess
+    import sys
+
+    toml = tmp_path / "s.toml"
+    toml.write_text(SMALL.to_toml(), encoding="utf-8")
+    out = {}
+    for flag in ("-vv", "-q"):
+        p = subprocess.run([sys.executable, "-m", "nlp_isac", "run", "--scenario", str(toml),
+                            "--schemes", "proposed", "--method", "joint_nlp", "--json",
+                            "--out", str(tmp_path / f"r{flag}.h5"), flag],
+                           capture_output=True, text=True, timeout=300, check=False)
+        assert p.returncode == 0, p.stderr[-2000:]
+        doc = json.loads(p.stdout)                 # stdout is the JSON document alone
+        out[flag] = (doc["results"][0]["avg_secrecy_rate_bps_hz"], p.stderr)
+    assert "iter    objective    inf_pr" in out["-vv"][1]
+    assert "inf_pr" not in out["-q"][1]
+    assert out["-vv"][0] == out["-q"][0]

@@ -101,7 +101,8 @@ def solve(problem: cp.Problem, solver: str, solver_options: dict[str, Any]) -> C
     try:
         with warnings.catch_warnings():  # inaccuracy is reported through the status
             warnings.simplefilter("ignore", UserWarning)
-            problem.solve(solver=SOLVERS[solver], **solver_options)
+            problem.solve(solver=SOLVERS[solver], **solver_options,
+                          **({"verbose": True} if history.solver_logs() else {}))
     except cp.error.SolverError:
         history.record_conic(solver, "conic", None, None, Status.SOLVER_ERROR.value)
         return ConicSolve(Status.SOLVER_ERROR, 0.0, "solver error")
@@ -143,7 +144,7 @@ def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
 
     check_conic_options("clarabel", solver_options)
     settings = clarabel.DefaultSettings()
-    settings.verbose = False
+    settings.verbose = history.solver_logs()
     for key, value in solver_options.items():
         if key != "warm_start":
             setattr(settings, key, value)

@@ -1,4 +1,5 @@
-"""Recording solver histories: every solver call made inside `recording()` adds its rows.
+"""Recording solver histories: every solver call made inside `recording()` adds its rows;
+and whether the solvers print their own logs (`solver_logs`, ``nlp-isac -vv``).
 
 Inputs: the backends' calls (`record_ipopt` from `nlp_isac.backends.ipopt.solve_stats`,
 `record_conic` from `nlp_isac.backends.conic`). Output: the `Recorder`'s
@@ -14,12 +15,23 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
+import os
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 from nlp_isac.core.history import FLOAT_COLUMNS, SolverHistory
 
-__all__ = ["Recorder", "record_conic", "record_ipopt", "recording"]
+__all__ = ["SOLVER_LOGS_ENV", "Recorder", "record_conic", "record_ipopt", "recording",
+           "solver_logs"]
+
+#: When set to "1" (``nlp-isac -vv``), every solver prints its own log (to stdout, which the
+#: command line sends to stderr); the results do not change.
+SOLVER_LOGS_ENV = "NLP_ISAC_SOLVER_LOGS"
+
+
+def solver_logs() -> bool:
+    """Whether the solvers print their own logs (`SOLVER_LOGS_ENV`)."""
+    return os.environ.get(SOLVER_LOGS_ENV) == "1"
 
 #: IPOPT's names (CasADi's ``stats()["iterations"]``) of the float columns.
 _IPOPT_KEYS = {"objective": "obj", **{c: c for c in FLOAT_COLUMNS if c != "objective"}}

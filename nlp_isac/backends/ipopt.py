@@ -89,8 +89,11 @@ def raw_options(ipopt: IpoptOptions | None) -> dict[str, Any]:
 
 
 def cache_key(options: Mapping[str, Any] | None) -> tuple[tuple[str, Any], ...]:
-    """`BASE_OPTIONS` with ``options`` over them, as a hashable, order-free key."""
-    return tuple(sorted({**BASE_OPTIONS, **dict(options or {})}.items()))
+    """`BASE_OPTIONS` with ``options`` over them, as a hashable, order-free key (with the
+    solver log's settings while `nlp_isac.backends.history.solver_logs` is on, so that a
+    solver built for ``-vv`` is never reused silent, nor the other way round)."""
+    logs = {"print_level": 5, "sb": "no"} if history.solver_logs() else {}
+    return tuple(sorted({**BASE_OPTIONS, **dict(options or {}), **logs}.items()))
 
 
 def nlpsol(name: str, nlp: Mapping[str, Any], key: tuple[tuple[str, Any], ...],

@@ -389,6 +389,12 @@ def parse_options(text: str | None) -> dict[str, Any]:
     return options
 
 
+#: Set (to "1") by ``-vv``: the backends print their solvers' logs
+#: (`nlp_isac.backends.history.SOLVER_LOGS_ENV`, the same name: the backends are not
+#: imported here, so that ``--help`` and input errors load no solver).
+SOLVER_LOGS_ENV = "NLP_ISAC_SOLVER_LOGS"
+
+
 def method_options(args: argparse.Namespace) -> dict[str, Any]:
     """``--options`` with ``--sdp-solver`` (when given) as ``beamforming.solver``."""
     options = parse_options(getattr(args, "options", None))
@@ -573,6 +579,13 @@ def setup_logging(args: argparse.Namespace, stream: TextIO | None = None) -> Non
     log.addHandler(handler)
     log.setLevel(level)
     log.propagate = False
+    # -vv: the solvers' own logs too (IPOPT, Clarabel, SCS), on stderr through
+    # `solver_output_to_stderr`; an environment variable, so spawned workers see it and the
+    # options (and a sweep's meaning) stay as they are
+    if verbose >= 2 and not quiet:
+        os.environ[SOLVER_LOGS_ENV] = "1"
+    else:
+        os.environ.pop(SOLVER_LOGS_ENV, None)
 
 
 def progress_printer(args: argparse.Namespace) -> Callable[[dict[str, Any]], None] | None:
