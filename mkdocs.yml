@@ -72,6 +72,9 @@ nav:
       - How far from the best design: studies/global.md
       - Several nodes, disks, budgets: studies/nodes.md
       - The paper's figures: studies/figures.md
+  - Examples:
+      - A warm-start study: examples/warm-start.md
+      - The methods against the global bound: examples/solver-comparison.md
   - Theory:
       - Reading the paper: paper.md
       - The joint NLP's decision spaces: theory/joint-nlp.md

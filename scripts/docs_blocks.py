@@ -597,6 +597,43 @@ def e2e_table() -> str:
     return bench_e2e.markdown(_json("bench_e2e.json")).rstrip("\n")
 
 
+def _source(path: str) -> str:
+    """A worked example's script, as the page shows it."""
+    return "```python\n" + (ROOT / path).read_text(encoding="utf-8").rstrip("\n") + "\n```"
+
+
+def example_warm_start() -> str:
+    """The warm-start example's numbers (``docs/examples/warm_start.py``)."""
+    data = _json("example_warm_start.json")
+    lines = ["| P_max (W) | cold (bps/Hz) | warm (bps/Hz) | outer iterations cold / warm "
+             "| time cold / warm (s) |", "|---:|---:|---:|---:|---:|"]
+    for r in data["rows"]:
+        lines.append(f"| {r['p_max_w']:g} | {r['cold_bps_hz']:.4f} | {r['warm_bps_hz']:.4f} "
+                     f"| {r['cold_iterations']} / {r['warm_iterations']} "
+                     f"| {r['cold_s']:.1f} / {r['warm_s']:.1f} |")
+    rows = data["rows"][1:]
+    cold_s, warm_s = sum(r["cold_s"] for r in rows), sum(r["warm_s"] for r in rows)
+    cold_i = sum(r["cold_iterations"] for r in rows)
+    warm_i = sum(r["warm_iterations"] for r in rows)
+    gain = max(r["warm_bps_hz"] - r["cold_bps_hz"] for r in rows)
+    loss = max(r["cold_bps_hz"] - r["warm_bps_hz"] for r in rows)
+    return ("\n".join(lines) + f"\n\nOver the warm-started budgets (all but the first), the "
+            f"warm starts take {warm_i} outer iterations against {cold_i} cold and "
+            f"{warm_s / cold_s:.2f}× the time; the warm value is at most {gain:.4f} bps/Hz "
+            f"above and at most {loss:.4f} bps/Hz below the cold one.")
+
+
+def example_solver_comparison() -> str:
+    """The solver-comparison example's numbers (``docs/examples/solver_comparison.py``)."""
+    data = _json("example_solver_comparison.json")
+    lines = ["| M | method | value (bps/Hz) | of the bound | time (s) |",
+             "|---:|:---|---:|---:|---:|"]
+    for r in data["rows"]:
+        lines.append(f"| {r['antennas']} | {r['method']} | {r['value_bps_hz']:.4f} "
+                     f"| {r['of_bound']:.4f} | {r['time_s']:.1f} |")
+    return "\n".join(lines)
+
+
 def layers() -> str:
     """The packages and their imports as a mermaid diagram, read from the code
     (``scripts/layers_diagram.py``, the layer order of ``pyproject.toml``)."""
@@ -659,6 +696,17 @@ BLOCKS: dict[str, Block] = {
                          ("nlp_isac/planning/initial.py",), size_limits),
     "figure-facts": Block("nlp-isac run --out data/paper_results.h5",
                           ("data/paper_results.h5",), figure_facts),
+    "example-warm-start-source": Block("(the script)", ("docs/examples/warm_start.py",),
+                                       lambda: _source("docs/examples/warm_start.py")),
+    "example-warm-start": Block("python docs/examples/warm_start.py --out "
+                                "data/example_warm_start.json",
+                                ("data/example_warm_start.json",), example_warm_start),
+    "example-comparison-source": Block("(the script)", ("docs/examples/solver_comparison.py",),
+                                       lambda: _source("docs/examples/solver_comparison.py")),
+    "example-comparison": Block("python docs/examples/solver_comparison.py --out "
+                                "data/example_solver_comparison.json",
+                                ("data/example_solver_comparison.json",),
+                                example_solver_comparison),
     "layers": Block("scripts/layers_diagram.py", ("pyproject.toml", "scripts/layers_diagram.py"),
                     layers),
 }
