@@ -492,7 +492,8 @@ def test_sweep_with_targets_and_eavesdroppers_end_to_end(tmp_path: Path, monkeyp
                      "png", "--dpi", "60", "--quiet"]) == 0
     assert (figs / "secrecy_vs_antennas.png").exists()
     fig, ax = plots.plot_secrecy_vs_antennas(data)
-    assert ax.get_title().endswith("CI)\n2 target(s), 3 eavesdropper(s) per run")
+    assert fig.legends[0].get_title().get_text().endswith(
+        "CI\n2 target(s), 3 eavesdropper(s) per run")
 
 
 def test_tables_say_what_the_rates_are_worst_cases_over(multi_file: Path) -> None:

@@ -69,11 +69,19 @@ def test_trajectories(results) -> None:
     assert labels[1].startswith("proposed") and labels[2].startswith("without sensing")
     np.testing.assert_allclose(ax.get_lines()[1].get_xydata(),
                                results[("proposed", "ao")].trajectory_m)
-    legend = [t.get_text() for t in ax.get_legend().get_texts()]
-    legend += [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert ax.get_legend() is None and ax.get_title() == ""  # outside; the caption: docs
+    legend = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
     for name in ("user", "target", "eavesdropper", r"start $\rho_I$", r"end $\rho_F$",
                  "straight flight"):
         assert name in legend
+    # values to 4 digits: the paper's two designs differ in the third (3.2853, 3.2940)
+    for i, scheme in ((1, "proposed"), (2, "no_sensing_security")):
+        assert f"({results[(scheme, 'ao')].objective:.4f} bps/Hz)" in labels[i]
+    # the first drawn wide below, the second thin, dashed and hollow on top
+    first, second = ax.get_lines()[1:3]
+    assert first.get_linewidth() > second.get_linewidth()
+    assert second.get_zorder() > first.get_zorder()
+    assert first.get_linestyle() != second.get_linestyle()
     assert ax.get_aspect() == 1.0
     assert "(m)" in ax.get_xlabel() and "(m)" in ax.get_ylabel()
 
@@ -142,8 +150,8 @@ def test_secrecy_vs_antennas(sweep_data) -> None:
 def test_convergence_one_panel_per_scheme(results) -> None:
     both = {**results, **{(s, "other"): r for (s, _), r in results.items() if s != "mrt"}}
     fig, axes = plots.plot_convergence(both)
-    assert [ax.get_title().replace("\n", " ") for ax in axes] == [schemes.SCHEMES[s].label
-                                                                  for s in SCHEMES]
+    assert [ax.get_title().replace("\n", " ") for ax in axes] == [
+        f"({p}) {schemes.SCHEMES[s].label}" for p, s in zip("abcd", SCHEMES, strict=True)]
     for ax, scheme in zip(axes, SCHEMES, strict=True):
         lines = ax.get_lines()
         methods = ["ao"] + (["other"] if scheme != "mrt" else [])
@@ -157,30 +165,35 @@ def test_convergence_one_panel_per_scheme(results) -> None:
     assert len(axes) == 2 and fig.get_size_inches()[0] == pytest.approx(3.5)
 
 
-def test_convergence_legends_cover_no_marker(results) -> None:
-    """A single-point history at the top of a panel (the global value beside AO's curve)
-    stays visible: no marker lies under the legend."""
+def test_convergence_one_legend_below_and_plain_ticks(results) -> None:
+    """One legend below the panels (inside, legends covered curves and spilled into the next
+    panel), a method styled alike in every panel, and the one-point straight-flight panel
+    with ticks of at most 4 significant digits (it showed 7-digit ticks)."""
     import dataclasses
 
-    both = {}
-    for (s, m), r in results.items():
-        # the shape of the paper's no-sensing-security panel: AO rising over four
-        # iterations to 65 % of the way up to the global value
-        lo, d = 3.2875, 0.0158
-        both[(s, m)] = dataclasses.replace(r, objective_history=list(
-            lo + d * np.array([0.0, 0.52, 0.62, 0.65])))
-        both[(s, "global")] = dataclasses.replace(r, method="global",
-                                                  objective_history=[lo + d])
-    fig, axes = plots.plot_convergence(both)
-    fig.canvas.draw()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    both = dict(results)
+    for (s, _), r in results.items():
+        both[(s, "global")] = dataclasses.replace(r, method="global", stats={},
+                                                  objective_history=[r.objective + 0.01])
+    fig, axes = plots.plot_convergence(both, width="column")
+    FigureCanvasAgg(fig).draw()
+    assert all(ax.get_legend() is None for ax in axes) and len(fig.legends) == 1
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == [
+        "ao (warm start in (b))", "global"]
+    box = fig.legends[0].get_window_extent()
     for ax in axes:
-        box = ax.get_legend().get_window_extent()
+        assert box.y1 <= ax.get_window_extent().y0  # below every panel
         for ln in ax.get_lines():
-            xy = ax.transData.transform(np.c_[ln.get_xdata(), ln.get_ydata()])
-            assert not any(box.contains(x, y) for x, y in xy), ax.get_title()
-        lo, hi = ax.get_ylim()
-        ys = np.concatenate([ln.get_ydata() for ln in ax.get_lines()])
-        assert lo < ys.min() and ys.max() < hi
+            assert ln.get_linestyle() == ("-" if ln.get_label().startswith("ao") else "--")
+    straight = axes[SCHEMES.index("straight_flight")]
+    assert len(straight.get_lines()[0].get_xdata()) == 1
+    lo, hi = straight.get_ylim()
+    v = results[("straight_flight", "ao")].objective
+    assert hi - lo >= 0.02 * v and lo < v < hi
+    for t in straight.yaxis.get_ticklabels():
+        assert len(t.get_text().replace(".", "").lstrip("0")) <= 4, t.get_text()
 
 
 def test_missing_design_is_a_clear_error(results) -> None:
@@ -308,7 +321,7 @@ def test_degenerate_sweeps_get_sensible_limits() -> None:
     fig, ax = plots.plot_secrecy_vs_antennas(d)
     assert ax.get_ylim()[0] == 0.0 and ax.get_ylim()[1] >= 3.31
     assert ax.get_xlim()[0] < 4 < ax.get_xlim()[1] and ax.get_xlim()[1] - ax.get_xlim()[0] >= 2
-    assert "1 run," in ax.get_title()
+    assert ax.get_title() == "" and "of 1 run," in fig.legends[0].get_title().get_text()
     d.rate_bps_hz[:] = np.nan  # nothing verified: still a valid axis
     fig, ax = plots.plot_secrecy_vs_antennas(d)
     assert ax.get_ylim() == (0.0, 1.0)

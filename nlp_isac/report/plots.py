@@ -36,7 +36,7 @@ import functools
 import math
 import os
 import textwrap
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -60,7 +60,9 @@ from nlp_isac.study.analysis import summarize
 __all__ = [
     "STYLE",
     "WIDTHS_IN",
+    "compared_rows",
     "figure_width",
+    "iter_figures",
     "plot_beampattern",
     "plot_convergence",
     "plot_energy",
@@ -199,7 +201,7 @@ def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.
         if len(pts) > 1:
             for i, (x, y) in enumerate(pts, start=1):
                 ax.annotate(f"{node[0]}{i}", (x, y), xytext=(3, 3), textcoords="offset points",
-                            fontsize=6, color=style["color"], zorder=6)
+                            fontsize=8, color=style["color"], zorder=6)
     first = True
     for (x, y), r in zip(groups["eavesdropper"], np.asarray(sc.error_m, dtype=float),
                          strict=True):
@@ -208,6 +210,32 @@ def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.
                                 color=_NODE_STYLE["eavesdropper"]["color"], zorder=4,
                                 label="error disk" if labels and first else None))
             first = False
+
+
+_PANEL = "abcdefghijklmnopqrstuvwxyz"
+
+
+def _method_style(method: str, methods: Sequence[str]) -> dict[str, Any]:
+    """Colour, dashes and marker of ``method`` among ``methods`` (the same in every panel;
+    hollow markers after the first, so that coinciding curves stay visible)."""
+    j = list(methods).index(method)
+    return dict(color=f"C{j % 10}", ls=_METHOD_STYLES[j % len(_METHOD_STYLES)],
+                marker="os^Dv<>p"[j % 8], ms=4.0 if j == 0 else 3.0, lw=1.0,
+                mfc=None if j == 0 else "white", zorder=3 + j)
+
+
+def _value_limits(ax: Any, values: np.ndarray) -> None:
+    """y limits around ``values`` spanning at least 2 % of their size (at least 0.01 bps/Hz):
+    a panel whose values differ by 1e-6 (straight flight, one point) showed 7-digit ticks."""
+    ys = values[np.isfinite(values)]
+    if ys.size:
+        lo, hi = float(ys.min()), float(ys.max())
+        span = max(hi - lo, 0.02 * max(abs(hi), 0.5))
+        mid = 0.5 * (lo + hi)
+        lo, hi = min(lo, mid - 0.5 * span), max(hi, mid + 0.5 * span)
+        ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10]))
+    ax.ticklabel_format(axis="y", useOffset=False)
 
 
 def check_slot(sc: Scenario, slot: int) -> int:
@@ -244,15 +272,20 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
         Axes in metres with equal aspect ratio.
     """
     w = figure_width(width)
-    fig, ax = _new_figure(w, 1.15 * w) if ax is None else (ax.figure, ax)
+    fig, ax = _new_figure(w, 1.25 * w) if ax is None else (ax.figure, ax)
     straight = secrecy.straight_trajectory(sc)
-    ax.plot(straight[:, 0], straight[:, 1], color="0.5", ls="--", lw=1.2,
+    ax.plot(straight[:, 0], straight[:, 1], color="0.5", ls="--", lw=1.0,
             label="straight flight")
     for i, scheme in enumerate(schemes):
         r = pick(results, scheme, method)
         rho = np.asarray(r.trajectory_m)
+        # designs that nearly coincide (the relaxation next to the proposed one): the first
+        # wide with filled markers below, the others thin, dashed, hollow markers on top
         ax.plot(rho[:, 0], rho[:, 1], color=_color(scheme, i), marker=_marker(scheme),
-                ms=3, lw=1.1, label=f"{_label(scheme)} ({r.objective:.2f} bps/Hz)")
+                ms=4.5 if i == 0 else 3.0, lw=2.0 if i == 0 else 0.9,
+                ls="-" if i == 0 else _METHOD_STYLES[1 + (i - 1) % 3],
+                mfc=None if i == 0 else "white", zorder=2 + i,
+                label=f"{_label(scheme)} ({r.objective:.4f} bps/Hz)")
     (x0, y0), (x1, y1) = sc.start_m, sc.end_m
     ax.scatter([x0], [y0], s=40, marker="o", facecolor="white", edgecolor="black", zorder=6,
                label=r"start $\rho_I$")
@@ -262,16 +295,16 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"UAV trajectories (M = {sc.antennas}, N = {sc.slots})")
     ax.grid(True, alpha=0.3)
     handles, labels = ax.get_legend_handles_labels()
     lines = [i for i, h in enumerate(handles) if hasattr(h, "get_xydata")]
     marks = [i for i in range(len(handles)) if i not in lines]
-    # flight paths below the axes, one per row (they fit a column); point markers inside
+    # outside the axes, so that no legend covers a node or a path: the points above, the
+    # flight paths below, one per row (with their values they fill a column)
+    fig.legend([handles[i] for i in marks], [labels[i] for i in marks],
+               loc="outside upper center", ncols=3, handletextpad=0.3, columnspacing=1.0)
     fig.legend([handles[i] for i in lines], [labels[i] for i in lines],
                loc="outside lower center", ncols=1)
-    ax.legend([handles[i] for i in marks], [labels[i] for i in marks], loc="best",
-              handletextpad=0.3)
     return fig, ax
 
 
@@ -307,7 +340,6 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
     ax.set_ylabel("power (W)")
     ax.set_xlim(0.5, sc.slots + 0.5)
     ax.set_ylim(-0.03 * sc.p_max_w, 1.08 * sc.p_max_w)
-    ax.set_title("Power: communication and sensing")
     ax.grid(True, alpha=0.3)
     # colour = scheme, line style = quantity: short entries that fit a column
 
@@ -348,7 +380,7 @@ def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
         axes[0].plot(legs, e, color=c, marker=m, ms=size, lw=lw, zorder=3 + i,
                      label=_label(scheme))
         axes[1].plot(legs, np.cumsum(e), color=c, marker=m, ms=size, lw=lw, zorder=3 + i,
-                     label=f"{_label(scheme)} ({np.sum(e) / 1e3:.3g} kJ)")
+                     label=f"{_label(scheme)} ({np.sum(e) / 1e3:.4g} kJ)")
     least = energy.min_flight_energy_j(sc)
     axes[1].axhline(least, color="0.5", lw=0.8, ls=":",
                     label=f"least energy to reach $\\rho_F$ ({least / 1e3:.3g} kJ)")
@@ -356,7 +388,6 @@ def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
         axes[1].axhline(sc.energy_budget_j, color="tab:red", lw=1.0, ls="--",
                         label=f"budget ({sc.energy_budget_j / 1e3:.3g} kJ)")
     axes[0].set_ylabel("energy per slot (J)")
-    axes[0].set_title("Propulsion energy")
     axes[1].set_ylabel("cumulative energy (J)")
     axes[1].set_xlabel("flight from slot n to n+1")
     axes[1].set_xlim(0.5, sc.slots - 0.5)
@@ -454,12 +485,12 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     w = figure_width(width, "page")
     k = len(designs)
     rows, cols = (1, k) if w >= 5.0 else (k, 1)
-    panel_w = (w - 0.9) / cols
-    height = rows * panel_w * (y1 - y0) / (x1 - x0) + 0.2 + 0.25 * rows
+    panel_w = (w - 1.0 - 0.45 * cols) / cols  # the colour bar and the y labels take the rest
+    height = rows * (panel_w * (y1 - y0) / (x1 - x0) + 0.85) + 0.3
     fig, axes = _new_figure(w, height, nrows=rows, ncols=cols)
     axes = np.atleast_1d(axes).ravel()
     image = None
-    for ax, scheme, r, gain in zip(axes, schemes, designs, maps, strict=True):
+    for p, (ax, scheme, r, gain) in enumerate(zip(axes, schemes, designs, maps, strict=True)):
         image = ax.imshow(gain, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis",
                           vmin=0.0, vmax=vmax, interpolation="bilinear", aspect="equal")
         rho = np.asarray(r.trajectory_m)
@@ -467,19 +498,21 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         ax.scatter([rho[n, 0]], [rho[n, 1]], s=70, marker="*", color="white",
                    edgecolor="black", zorder=6, label=f"UAV at slot {slot}")
         _plot_nodes(ax, sc)
-        # the numbers in one corner box: labels next to nearby nodes would overlap
-        ax.text(0.98, 0.98, _slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
-                                          np.asarray(r.A_s)[n:n + 1],
-                                          capped=_capped(scheme)),
-                transform=ax.transAxes, ha="right", va="top", zorder=7,
-                bbox=dict(boxstyle="round,pad=0.25", fc="white", ec="0.5", alpha=0.85))
-        ax.set_title(f"{_label(scheme)}, slot {slot}")
+        # the numbers below the x label (labels next to nearby nodes would overlap, and a
+        # box in a corner covered the path)
+        ax.annotate(_slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
+                                  np.asarray(r.A_s)[n:n + 1], capped=_capped(scheme)),
+                    xy=(0.5, 0.0), xycoords="axes fraction", xytext=(0, -30),
+                    textcoords="offset points", ha="center", va="top")
+        ax.set_title(f"({_PANEL[p]}) {_label(scheme)}, slot {slot}")  # panel label
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-    axes[0].legend(loc="lower left", framealpha=0.85)
     cbar = fig.colorbar(image, ax=list(axes), shrink=0.9)
+    # below the panels: inside, a legend covered the path or a node
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=3,
+               handletextpad=0.3, columnspacing=1.0)
     cbar.set_label("beampattern gain (W)")
     return fig, axes
 
@@ -537,12 +570,14 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     cfg = data.config
     nodes = "" if (cfg.targets, cfg.eavesdroppers) == (1, 1) else \
         f"\n{cfg.targets} target(s), {cfg.eavesdroppers} eavesdropper(s) per run"
-    ax.set_title(f"Average secrecy rate vs. M ({runs}, {round(100 * level)}% CI){nodes}")
+    # what the curves are goes in the legend's title (no figure title: IEEE captions)
+    title = f"mean of {runs}, {round(100 * level)}% CI{nodes}"
     ax.grid(True, alpha=0.3)
     if own:   # below the axes: inside, "best" had put it over the MRT line of the study
-        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2)
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncols=2,
+                   title=title)
     else:
-        ax.legend(loc="best")
+        ax.legend(loc="best", title=title)
     return fig, ax
 
 
@@ -577,19 +612,19 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
         raise ResultsFileError("the results hold no objective history to plot")
     panels = list(dict.fromkeys(s for s, _ in keys))
     all_methods = sorted({m for _, m in keys}, key=lambda m: (m != "ao", m))
-    style = {m: _METHOD_STYLES[i % len(_METHOD_STYLES)] for i, m in enumerate(all_methods)}
     w = figure_width(width, "page")
     cols = min(len(panels), 4 if w >= 5.0 else 2)
     rows = math.ceil(len(panels) / cols)
-    fig, axes = _new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.35, nrows=rows,
+    fig, axes = _new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.45, nrows=rows,
                             ncols=cols)
     axes = np.atleast_1d(axes).ravel()
     for ax in axes[len(panels):]:
         ax.set_visible(False)
+    warm: dict[str, list[str]] = {}  # method -> the panels where it was warm-started
     for p, (ax, scheme) in enumerate(zip(axes, panels, strict=False)):
         longest = 1
         drawn = []
-        for j, method in enumerate(m for s, m in keys if s == scheme):
+        for method in (m for s, m in keys if s == scheme):
             r = results[(scheme, method)]
             hist = np.asarray(r.objective_history, dtype=float)
             longest = max(longest, hist.size)
@@ -597,29 +632,27 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
             label = method
             if str(r.stats.get("initial_trajectory", "")).startswith("warm start"):
                 label += " (warm start)"
-            ax.plot(np.arange(hist.size), hist, color=_color(scheme, p),
-                    ls=style[method], marker="os^D"[j % 4], ms=3.5, lw=1.0,
-                    mfc=None if j == 0 else "white", label=label)
+                warm.setdefault(method, []).append(f"({_PANEL[p]})")
+            ax.plot(np.arange(hist.size), hist, label=label, **_method_style(method,
+                                                                            all_methods))
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlim(-0.5, max(longest - 1, 1) + 0.5)
-        # a band above every marker for the legend (wherever "best" put it, it could cover a
-        # single global marker at the top), and plain tick labels (a panel whose values
-        # differ by 1e-5, straight flight, got an offset label instead)
-        ys = np.concatenate(drawn)
-        ys = ys[np.isfinite(ys)]
-        if ys.size:
-            lo, hi = float(ys.min()), float(ys.max())
-            r = max(hi - lo, 1e-6 * max(abs(hi), 1.0))
-            ax.set_ylim(lo - 0.12 * r, hi + (0.3 + 0.28 * len(ax.get_lines())) * r)
-        ax.ticklabel_format(axis="y", useOffset=False)
+        _value_limits(ax, np.concatenate(drawn))
         narrow = w / cols < 2.2  # a column: wrap long scheme names
-        ax.set_title(textwrap.fill(_label(scheme), 16) if narrow else _label(scheme))
+        name = f"({_PANEL[p]}) {_label(scheme)}"  # a panel label, not a title
+        ax.set_title(textwrap.fill(name, 18) if narrow else name)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper center")
         if p % cols == 0:
             ax.set_ylabel("avg. secrecy rate (bps/Hz)")
         if p >= len(panels) - cols:
             ax.set_xlabel("outer iteration")
+    # one legend below the panels (a method has one style in every panel): inside, the
+    # legends covered curves and spilled into the next panel
+    handles = [Line2D([], [], **_method_style(m, all_methods),
+                      label=m + (f" (warm start in {', '.join(warm[m])})" if m in warm
+                                 else "")) for m in all_methods]
+    fig.legend(handles=handles, loc="outside lower center",
+               ncols=min(len(handles), 4 if w >= 5.0 else 1 if warm else 2))
     return fig, axes[:len(panels)]
 
 
@@ -681,17 +714,17 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     reach = (np.linalg.norm(pts - start, axis=1) + np.linalg.norm(pts - end, axis=1)
              <= sc.max_path_m + 1e-9)
     vals = np.full(len(pts), np.nan)
-    v, _, _ = value_map(sc, pts[reach], caps=sensing)
+    v, _, _ = value_map(sc, pts[reach], sensing_security=sensing)
     vals[reach] = np.where(np.isfinite(v), v, np.nan)
     w = figure_width(width)
-    fig, ax = _new_figure(w, 1.1 * w) if ax is None else (ax.figure, ax)
+    fig, ax = _new_figure(w, 1.02 * w) if ax is None else (ax.figure, ax)
     X = vals.reshape(grid.shape)
     dx = 0.5 * h
     mesh = ax.imshow(X, origin="lower", cmap="viridis", interpolation="nearest",
                      extent=(grid.xs[0] - dx, grid.xs[-1] + dx, grid.ys[0] - dx,
                              grid.ys[-1] + dx), vmin=0.0)
     cbar = fig.colorbar(mesh, ax=ax, shrink=0.8)
-    cbar.set_label(r"$F^*(\rho)$ [bps/Hz]")
+    cbar.set_label(r"$F^*(\rho)$ (bps/Hz)")
     c = 0.5 * (start + end)
     a = 0.5 * sc.max_path_m
     bsemi = math.sqrt(max(a**2 - (0.5 * np.linalg.norm(end - start)) ** 2, 0.0))
@@ -699,7 +732,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     ax.add_patch(Ellipse(tuple(c), 2 * a, 2 * bsemi, angle=angle, fill=False, ls=":",
                          lw=0.6, color="white"))
     mine = sorted(((m, r) for (s_, m), r in results.items() if s_ == scheme),
-                  key=lambda mr: mr[0] == "global")
+                  key=lambda mr: mr[0] != "global")  # global first: bold, below the others
     for i, (m, r) in enumerate(mine):
         rho = np.asarray(r.trajectory_m)
         bold = m == "global"
@@ -707,18 +740,75 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
                 lw=1.6 if bold else 0.9, ls="-" if bold else _METHOD_STYLES[i % 4],
                 marker="o" if bold else None, ms=2.2, mec="black", mew=0.3,
                 path_effects=[patheffects.withStroke(linewidth=2.4, foreground="black")]
-                if bold else None, label=f"{m} ({r.objective:.3f} bps/Hz)")
+                if bold else None, label=f"{m} ({r.objective:.4f} bps/Hz)")
     _plot_nodes(ax, sc, size=28.0)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
     pad = 15.0
     ax.set_xlim(c[0] - a - pad, c[0] + a + pad)
     ax.set_ylim(c[1] - a - pad, c[1] + a + pad)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, fontsize=6,
-              frameon=False)
-    ax.set_title(f"secrecy map, {_label(scheme)}")
+    handles, labels = ax.get_legend_handles_labels()
+    paths = [i for i, h in enumerate(handles) if hasattr(h, "get_xydata")]
+    points = [i for i in range(len(handles)) if i not in paths]
+    # outside the map, at 8 pt: the nodes above, the paths with their values below
+    fig.legend([handles[i] for i in points], [labels[i] for i in points],
+               loc="outside upper center", ncols=4, handletextpad=0.3, columnspacing=0.8)
+    fig.legend([handles[i] for i in paths], [labels[i] for i in paths],
+               loc="outside lower center", ncols=1)
     return fig, ax
+
+
+def iter_figures(*, scenario: Scenario | None = None, results: Results | None = None,
+                 sweep: Any = None, method: str | None = None, slot: int = 10,
+                 width: float | str | None = None, map_spacing_m: float | None = None
+                 ) -> Iterator[tuple[str, Figure]]:
+    """``(name, figure)`` of every figure the inputs allow, one at a time (see
+    `write_figures`); ``map_spacing_m`` is the secrecy maps' resolution (default V_max / 3)."""
+    if results is not None and scenario is not None:
+        have = {s for s, _ in results}
+        designs = [s for s in DESIGN_SCHEMES if s in have]
+        kw = dict(method=method, schemes=designs, width=width)
+        if designs:
+            yield "trajectories", plot_trajectories(scenario, results, **kw)[0]
+            yield "power", plot_power(scenario, results, **kw)[0]
+            if scenario.energy_budget_j is not None:
+                yield "energy", plot_energy(scenario, results, **kw)[0]
+            yield f"beampattern_slot{slot}", plot_beampattern(scenario, results, slot=slot,
+                                                              **kw)[0]
+        yield "convergence", plot_convergence(results, width=width)[0]
+        for scheme in DESIGN_SCHEMES:  # the secrecy map where a global result is present
+            if (scheme, "global") in results:
+                yield f"secrecy_map_{scheme}", plot_secrecy_map(
+                    scenario, results, scheme=scheme, spacing_m=map_spacing_m,
+                    width=width)[0]
+    if sweep is not None and not sweep.config.vary:  # against M: one figure per method
+        ms = sweep.config.methods
+        for m in ms:
+            name = "secrecy_vs_antennas" + (f"_{m}" if len(ms) > 1 else "")
+            yield name, plot_secrecy_vs_antennas(sweep.for_method(m), width=width)[0]
+    rows = compared_rows(results, sweep)
+    if rows:
+        from nlp_isac.report import comparison  # deferred: it imports this module
+
+        yield "method_scatter", comparison.plot_method_scatter(rows, width=width)[0]
+        yield "performance_profiles", comparison.plot_performance_profiles(
+            rows, width=width)[0]
+
+
+def compared_rows(results: Results | None, sweep: Any) -> list[Any]:
+    """The method-comparison table (`nlp_isac.report.comparison.comparison_rows`) of the
+    schemes of ``results`` solved by at least 2 methods and of a sweep of at least 2
+    methods; [] when that leaves fewer than 2 methods."""
+    from nlp_isac.report import comparison
+
+    count: dict[str, int] = {}
+    for s, _ in results or {}:
+        count[s] = count.get(s, 0) + 1
+    compared = {k: r for k, r in (results or {}).items() if count[k[0]] >= 2}
+    many_sweep = sweep is not None and len(sweep.config.methods) >= 2
+    rows = comparison.comparison_rows(compared, sweep if many_sweep else None)
+    return rows if len(comparison.methods_of(rows)) >= 2 else []
 
 
 def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None = None,
@@ -731,9 +821,12 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
     With ``scenario`` and ``results``: ``trajectories``, ``power``, ``energy`` (when the
     scenario sets an energy budget), ``beampattern_slot<N>`` (when both design schemes are
     stored), ``convergence`` and, for each design scheme with a ``global`` result,
-    ``secrecy_map_<scheme>``; with ``sweep``:
-    ``secrecy_vs_antennas``. ``width`` applies to every figure (default: a column for the
-    single-panel figures, a page for the beampattern and convergence panels).
+    ``secrecy_map_<scheme>``; with ``sweep`` (no varied field): ``secrecy_vs_antennas``
+    (``secrecy_vs_antennas_<method>`` for each method of a several-method sweep). When the
+    results hold 2 or more methods for a scheme, or the sweep 2 or more methods:
+    ``method_scatter``, ``performance_profiles`` and the table ``method_comparison.csv``
+    (`nlp_isac.report.comparison`). ``width`` applies to every figure (default: a column for
+    the single-panel figures, a page for the beampattern and convergence panels).
 
     Returns
     -------
@@ -741,32 +834,14 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
         The files written.
     """
     written: list[Path] = []
-    if results is not None and scenario is not None:
-        have = {s for s, _ in results}
-        designs = [s for s in DESIGN_SCHEMES if s in have]
-        if designs:
-            fig, _ = plot_trajectories(scenario, results, method=method, schemes=designs,
-                                       width=width)
-            written += save_figure(fig, out_dir, "trajectories", formats=formats, dpi=dpi)
-            fig, _ = plot_power(scenario, results, method=method, schemes=designs,
-                                width=width)
-            written += save_figure(fig, out_dir, "power", formats=formats, dpi=dpi)
-            if scenario.energy_budget_j is not None:
-                fig, _ = plot_energy(scenario, results, method=method, schemes=designs,
-                                     width=width)
-                written += save_figure(fig, out_dir, "energy", formats=formats, dpi=dpi)
-            fig, _ = plot_beampattern(scenario, results, slot=slot, method=method,
-                                      schemes=designs, width=width)
-            written += save_figure(fig, out_dir, f"beampattern_slot{slot}", formats=formats,
-                                   dpi=dpi)
-        fig, _ = plot_convergence(results, width=width)
-        written += save_figure(fig, out_dir, "convergence", formats=formats, dpi=dpi)
-        for scheme in DESIGN_SCHEMES:  # the secrecy map where a global result is present
-            if (scheme, "global") in results:
-                fig, _ = plot_secrecy_map(scenario, results, scheme=scheme, width=width)
-                written += save_figure(fig, out_dir, f"secrecy_map_{scheme}", formats=formats,
-                                       dpi=dpi)
-    if sweep is not None:
-        fig, _ = plot_secrecy_vs_antennas(sweep, width=width)
-        written += save_figure(fig, out_dir, "secrecy_vs_antennas", formats=formats, dpi=dpi)
+    for name, fig in iter_figures(scenario=scenario, results=results, sweep=sweep,
+                                  method=method, slot=slot, width=width):
+        written += save_figure(fig, out_dir, name, formats=formats, dpi=dpi)
+    rows = compared_rows(results, sweep)
+    if rows:
+        from nlp_isac.report import comparison
+
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        written.append(comparison.write_comparison_csv(Path(out_dir) / "method_comparison.csv",
+                                                       rows))
     return written
