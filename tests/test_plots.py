@@ -218,6 +218,9 @@ def test_figures_command_writes_png_and_pdf(files, tmp_path: Path) -> None:
         img = matplotlib.image.imread(png)
         assert img.shape[0] > 100 and img.shape[1] > 100
         assert img[..., :3].std() > 0.05  # not blank
+    # one method per scheme: no method comparison
+    assert not (out / "method_comparison.csv").exists()
+    assert not (out / "performance_profiles.png").exists()
 
 
 def test_figures_command_errors(files, tmp_path: Path, capsys) -> None:
@@ -356,3 +359,132 @@ def test_one_run_has_no_interval(tmp_path: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert rows[0]["ci95_low_bps_hz"] == "" and rows[0]["std_bps_hz"] == ""
     assert float(rows[1]["ci95_high_bps_hz"]) == pytest.approx(4.5 + 12.7062047 * 0.5)
+
+
+# --------------------------------------------------------------------------- method comparison
+def _toy(results) -> dict[tuple[str, str], Result]:
+    """3 instances (schemes) x 2 methods, values and times chosen by hand; joint_nlp fails
+    on straight flight (unverified) although it is the faster there."""
+    import dataclasses
+
+    table = {"proposed": ((2.0, 1.0), (1.0, 4.0)),
+             "no_sensing_security": ((1.5, 2.0), (3.0, 1.0)),
+             "straight_flight": ((4.0, 1.0), (None, 0.5))}
+    out = {}
+    for scheme, rows in table.items():
+        for method, (value, t) in zip(("ao", "joint_nlp"), rows, strict=True):
+            r = results[(scheme, "ao")]
+            out[(scheme, method)] = dataclasses.replace(
+                r, method=method, verified=value is not None, stats={"solve_time_s": t},
+                avg_secrecy_rate_bps_hz=float("nan") if value is None else value)
+    return out
+
+
+def test_performance_profiles_by_hand(results) -> None:
+    """Dolan–Moré on the toy: value ratios best/F = (1, 2), (2, 1), (1, inf) and time ratios
+    (1, 4), (2, 1), (1, inf) (a failed solve never counts, however fast), so
+    rho_ao = 2/3 at tau = 1 and 1 from tau = 2; rho_joint_nlp = 1/3 at 1, 2/3 from 2 (value)
+    or from 4 (time), and never more."""
+    from nlp_isac.report import comparison
+
+    rows = comparison.comparison_rows(_toy(results))
+    assert [(r.instance, r.method) for r in rows] == [
+        ("no_sensing_security", "ao"), ("no_sensing_security", "joint_nlp"),
+        ("proposed", "ao"), ("proposed", "joint_nlp"), ("straight_flight", "ao"),
+        ("straight_flight", "joint_nlp")]
+    assert [r.ratio for r in rows][:5] == [0.5, 1.0, 1.0, 0.5, 1.0]
+    assert np.isnan(rows[5].ratio) and {r.reference for r in rows} == {"best"}
+    methods = comparison.methods_of(rows)
+    assert methods == ["ao", "joint_nlp"]
+    inst, t_cost, v_cost = comparison.profile_costs(rows, methods)
+    assert len(inst) == 3
+    taus = [1.0, 1.5, 2.0, 3.99, 4.0, 1e9]
+    value = comparison.performance_profile(v_cost, taus)
+    time = comparison.performance_profile(t_cost, taus)
+    third = 1 / 3
+    assert value.tolist() == [[2 * third, 2 * third, 1, 1, 1, 1],
+                              [third, third, 2 * third, 2 * third, 2 * third, 2 * third]]
+    assert time.tolist() == [[2 * third, 2 * third, 1, 1, 1, 1],
+                             [third, third, third, third, 2 * third, 2 * third]]
+    # the drawn step curves hold the same values
+    fig, axes = comparison.plot_performance_profiles(rows)
+    ao_time = axes[0].get_lines()[0]
+    assert ao_time.get_label() == "ao"
+    np.testing.assert_array_equal(ao_time.get_xdata()[:4], [1.0, 1.0, 1.0, 2.0])
+    assert ao_time.get_ydata().tolist()[:4] == [2 * third, 2 * third, 2 * third, 1.0]
+    assert fig.legends[0].get_title().get_text() == "3 instances"
+
+
+def test_comparison_uses_the_certified_bound_and_writes_a_table(results, tmp_path) -> None:
+    import csv as csv_
+    import dataclasses
+
+    from nlp_isac.report import comparison
+
+    toy = _toy(results)
+    g = toy[("proposed", "ao")]
+    toy[("proposed", "global")] = dataclasses.replace(
+        g, method="global", stats={"solve_time_s": 9.0, "upper_bound_bps_hz": 2.5,
+                                   "bound_certified": True})
+    rows = comparison.comparison_rows(toy)
+    prop = {r.method: r for r in rows if r.scheme == "proposed"}
+    assert {r.reference for r in prop.values()} == {"bound"}
+    assert prop["ao"].ratio == 2.0 / 2.5 and prop["joint_nlp"].ratio == 1.0 / 2.5
+    fig, ax = comparison.plot_method_scatter(rows)
+    assert ax.get_ylabel() == "value / certified bound (else best value)"
+    assert ax.get_xscale() == "log" and ax.get_xlabel() == "solve time (s)"
+    ao = ax.collections[0]
+    assert ao.get_label().startswith("ao")
+    np.testing.assert_array_equal(ao.get_offsets()[:, 1], [0.5, 0.8, 1.0])
+    # an uncertified bound is no reference
+    toy[("proposed", "global")].stats["bound_certified"] = False
+    assert {r.reference for r in comparison.comparison_rows(toy)} == {"best"}
+    path = comparison.write_comparison_csv(tmp_path / "t.csv", rows)
+    with path.open() as fh:
+        table = list(csv_.DictReader(fh))
+    assert tuple(table[0]) == comparison.COLUMNS and len(table) == 7
+    failed = next(r for r in table if r["scheme"] == "straight_flight"
+                  and r["method"] == "joint_nlp")
+    assert failed["value_bps_hz"] == "" and failed["ratio"] == "" and failed["time_s"] == "0.5"
+    assert float(next(r for r in table if r["instance"] == "proposed"
+                      and r["method"] == "ao")["bound_bps_hz"]) == 2.5
+
+
+def test_comparison_of_a_sweep_of_two_methods() -> None:
+    """A (scheme, point, run) is an instance; pairs a method does not solve have no row."""
+    from nlp_isac.report import comparison
+    from nlp_isac.study.data import NOT_APPLICABLE
+
+    cfg = SweepConfig(antennas=(4, 6), runs=2, seed=0, methods=("ao", "joint_nlp"))
+    d = SweepData.empty(cfg)
+    ok = d.statuses != NOT_APPLICABLE
+    d.rates[ok] = 2.0
+    d.rates[1][ok[1]] = 1.0
+    d.statuses[ok] = "converged"
+    d.solve_times[ok] = 1.0
+    rows = comparison.comparison_rows(sweep=d)
+    assert len(rows) == int(ok.sum())
+    assert {r.instance for r in rows} >= {"proposed|antennas=4|run=0"}
+    assert all(r.ratio == (1.0 if r.method == "ao" else 0.5) for r in rows)
+    assert plots.compared_rows(None, d) == rows
+    assert plots.compared_rows(None, d.for_method("ao")) == []  # one method: no comparison
+
+
+def test_figures_command_compares_methods(results, tmp_path: Path) -> None:
+    """A results file with two methods per scheme (as `compare` writes) gives the
+    comparison figures and the tidy table; one method gives neither."""
+    import dataclasses
+
+    two = dict(results)
+    for (s, _), r in results.items():
+        two[(s, "ao_copy")] = dataclasses.replace(
+            r, method="ao_copy", stats={**r.stats, "solve_time_s": 2.0 * r.solve_time_s})
+    path = results_file.write_results(tmp_path / "compare.h5", SC, two)
+    out = tmp_path / "figs"
+    assert app.main(["figures", "--results", str(path), "--out", str(out), "--slot", "4",
+                     "--formats", "png", "--dpi", "60", "-q"]) == 0
+    assert (out / "method_scatter.png").exists() and (out / "performance_profiles.png").exists()
+    with (out / "method_comparison.csv").open() as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == 8 and {r["method"] for r in table} == {"ao", "ao_copy"}
+    assert all(float(r["ratio"]) == 1.0 for r in table)  # the same designs

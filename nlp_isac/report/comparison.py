@@ -32,7 +32,7 @@ from matplotlib.ticker import MaxNLocator
 
 from nlp_isac.core.result import Result
 from nlp_isac.io import files
-from nlp_isac.report.plots import _new_figure, _styled, figure_width
+from nlp_isac.report.style import figure_width, new_figure, styled
 from nlp_isac.study.data import NOT_APPLICABLE, NOT_RUN
 
 __all__ = ["COLUMNS", "Row", "comparison_rows", "methods_of", "performance_profile",
@@ -175,14 +175,14 @@ def _reference_label(rows: Sequence[Row]) -> str:
     return "value / certified bound (else best value)"
 
 
-@_styled
+@styled
 def plot_method_scatter(rows: Sequence[Row], *, width: float | str | None = None
                         ) -> tuple[Figure, Any]:
     """Value ratio (`Row.ratio`) against solve time, one marker per method; the y label
     says whether the ratio is to the certified bound or to the instance's best value."""
     methods = methods_of(rows)
     w = figure_width(width)
-    fig, ax = _new_figure(w, 0.85 * w)
+    fig, ax = new_figure(w, 0.85 * w)
     for j, m in enumerate(methods):
         mine = [r for r in rows if r.method == m and math.isfinite(r.ratio)
                 and math.isfinite(r.time_s)]
@@ -213,14 +213,14 @@ def _steps(ratios: np.ndarray, top: float) -> tuple[np.ndarray, np.ndarray]:
     return taus, rho
 
 
-@_styled
+@styled
 def plot_performance_profiles(rows: Sequence[Row], *, width: float | str | None = None
                               ) -> tuple[Figure, np.ndarray]:
     """Dolan–Moré profiles of the solve time (top, log tau) and the value (bottom)."""
     methods = methods_of(rows)
     inst, t_cost, v_cost = profile_costs(rows, methods)
     w = figure_width(width)
-    fig, axes = _new_figure(w, 1.3 * w, nrows=2, ncols=1)
+    fig, axes = new_figure(w, 1.3 * w, nrows=2, ncols=1)
     axes = np.asarray(axes).ravel()
     for ax, cost, what in ((axes[0], t_cost, "time"), (axes[1], v_cost, "value")):
         r = profile_ratios(cost)

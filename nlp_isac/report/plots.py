@@ -32,13 +32,12 @@ one iteration): secrecy rates start at 0, a single x value gets a margin.
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import textwrap
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import matplotlib
 import numpy as np
@@ -55,6 +54,8 @@ from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import files
 from nlp_isac.model import energy, secrecy
 from nlp_isac.model.report import slot_report
+from nlp_isac.report import comparison
+from nlp_isac.report.style import STYLE, WIDTHS_IN, figure_width, new_figure, styled
 from nlp_isac.study.analysis import summarize
 
 __all__ = [
@@ -85,59 +86,6 @@ _NODE_STYLE = {
 #: The schemes whose designs the trajectory, power and beampattern figures draw: those that
 #: are no baseline (`nlp_isac.core.schemes.SchemeSpec.baseline_of`).
 DESIGN_SCHEMES = tuple(s.name for s in SCHEMES.values() if s.baseline_of is None)
-
-#: Print widths, inches: an IEEE column and page (two columns).
-WIDTHS_IN: dict[str, float] = {"column": 3.5, "page": 7.16}
-#: matplotlib settings of every figure and file: 8-pt text at print size, thin lines, and
-#: TrueType (Type 42) fonts in PDF/PS instead of Type 3.
-STYLE: dict[str, Any] = {
-    "pdf.fonttype": 42, "ps.fonttype": 42,
-    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.labelsize": 8,
-    "ytick.labelsize": 8, "legend.fontsize": 8, "legend.title_fontsize": 8,
-    "figure.titlesize": 8, "lines.linewidth": 1.0, "lines.markersize": 3.5,
-    "axes.linewidth": 0.6, "grid.linewidth": 0.4, "xtick.major.width": 0.6,
-    "ytick.major.width": 0.6, "legend.handlelength": 1.8, "legend.borderpad": 0.3,
-    "legend.labelspacing": 0.3, "legend.framealpha": 0.9,
-}
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-
-def _styled(fn: _F) -> _F:
-    """Draw under `STYLE` (text sizes are fixed when an artist is made)."""
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        with matplotlib.rc_context(STYLE):
-            return fn(*args, **kwargs)
-
-    return wrapper  # type: ignore[return-value]
-
-
-def figure_width(width: float | str | None, default: str = "column") -> float:
-    """Figure width in inches from ``"column"``, ``"page"``, a number of inches, or None.
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``--width`` for anything else (or a width outside 1..20 in).
-    """
-    if width is None:
-        width = default
-    if isinstance(width, str):
-        key = width.strip().lower()
-        if key in WIDTHS_IN:
-            return WIDTHS_IN[key]
-        try:
-            width = float(key)
-        except ValueError:
-            raise ScenarioError("--width", f"is {width!r}",
-                                "give column (3.5 in), page (7.16 in) or inches") from None
-    value = float(width)
-    if not (math.isfinite(value) and 1.0 <= value <= 20.0):
-        raise ScenarioError("--width", f"is {value:g} in", "use 1 to 20 inches")
-    return value
-
 
 # --------------------------------------------------------------------------- helpers
 def _label(scheme: str) -> str:
@@ -175,14 +123,6 @@ def pick(results: Results, scheme: str, method: str | None = None) -> Result:
     held = ", ".join(f"{s}/{m}" for s, m in sorted(results)) or "nothing"
     want = f"{scheme}/{method}" if method else scheme
     raise ResultsFileError(f"the results hold no design for {want} (they hold {held})")
-
-
-def _new_figure(width: float, height: float, nrows: int = 1, ncols: int = 1,
-                **kwargs: Any) -> tuple[Figure, Any]:
-    fig = Figure(figsize=(width, height), layout="constrained")
-    fig.get_layout_engine().set(w_pad=0.02, h_pad=0.02)
-    ax = fig.subplots(nrows, ncols, squeeze=nrows * ncols == 1, **kwargs)
-    return fig, ax
 
 
 def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.0) -> None:
@@ -246,7 +186,7 @@ def check_slot(sc: Scenario, slot: int) -> int:
 
 
 # --------------------------------------------------------------------------- figures
-@_styled
+@styled
 def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = None,
                       schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None,
                       width: float | str | None = None) -> tuple[Figure, Any]:
@@ -272,7 +212,7 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
         Axes in metres with equal aspect ratio.
     """
     w = figure_width(width)
-    fig, ax = _new_figure(w, 1.25 * w) if ax is None else (ax.figure, ax)
+    fig, ax = new_figure(w, 1.25 * w) if ax is None else (ax.figure, ax)
     straight = secrecy.straight_trajectory(sc)
     ax.plot(straight[:, 0], straight[:, 1], color="0.5", ls="--", lw=1.0,
             label="straight flight")
@@ -308,7 +248,7 @@ def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = No
     return fig, ax
 
 
-@_styled
+@styled
 def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
                schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None,
                width: float | str | None = None) -> tuple[Figure, Any]:
@@ -321,7 +261,7 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
         below the axes.
     """
     w = figure_width(width)
-    fig, ax = _new_figure(w, 0.95 * w) if ax is None else (ax.figure, ax)
+    fig, ax = new_figure(w, 0.95 * w) if ax is None else (ax.figure, ax)
     slots = np.arange(1, sc.slots + 1)
     for i, scheme in enumerate(schemes):
         r = pick(results, scheme, method)
@@ -352,7 +292,7 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
     return fig, ax
 
 
-@_styled
+@styled
 def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
                 schemes: Sequence[str] = DESIGN_SCHEMES, width: float | str | None = None
                 ) -> tuple[Figure, np.ndarray]:
@@ -369,7 +309,7 @@ def plot_energy(sc: Scenario, results: Results, *, method: str | None = None,
     (Figure, ndarray of two Axes)
     """
     w = figure_width(width)
-    fig, axes = _new_figure(w, 1.45 * w, nrows=2, ncols=1, sharex=True)
+    fig, axes = new_figure(w, 1.45 * w, nrows=2, ncols=1, sharex=True)
     axes = np.asarray(axes).ravel()
     legs = np.arange(1, sc.slots)
     for i, scheme in enumerate(schemes):
@@ -445,7 +385,7 @@ def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
             f"(e{k + 1}{'' if capped else ', not imposed'})")
 
 
-@_styled
+@styled
 def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
                      method: str | None = None, schemes: Sequence[str] = DESIGN_SCHEMES,
                      resolution: int = 241, extent_m: Sequence[float] | None = None,
@@ -487,7 +427,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     rows, cols = (1, k) if w >= 5.0 else (k, 1)
     panel_w = (w - 1.0 - 0.45 * cols) / cols  # the colour bar and the y labels take the rest
     height = rows * (panel_w * (y1 - y0) / (x1 - x0) + 0.85) + 0.3
-    fig, axes = _new_figure(w, height, nrows=rows, ncols=cols)
+    fig, axes = new_figure(w, height, nrows=rows, ncols=cols)
     axes = np.atleast_1d(axes).ravel()
     image = None
     for p, (ax, scheme, r, gain) in enumerate(zip(axes, schemes, designs, maps, strict=True)):
@@ -517,7 +457,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     return fig, axes
 
 
-@_styled
+@styled
 def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 0.95,
                              ax: Any = None, width: float | str | None = None
                              ) -> tuple[Figure, Any]:
@@ -542,7 +482,7 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     summ = summarize(data, paired=paired, level=level)
     w = figure_width(width)
     own = ax is None
-    fig, ax = _new_figure(w, 0.8 * w) if own else (ax.figure, ax)
+    fig, ax = new_figure(w, 0.8 * w) if own else (ax.figure, ax)
     m = np.asarray(data.antennas)
     for s, scheme in enumerate(data.schemes):
         mean, half = summ["mean"][s], summ["half_width"][s]
@@ -581,7 +521,7 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     return fig, ax
 
 
-@_styled
+@styled
 def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
                      methods: Sequence[str] | None = None, width: float | str | None = None
                      ) -> tuple[Figure, np.ndarray]:
@@ -615,7 +555,7 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
     w = figure_width(width, "page")
     cols = min(len(panels), 4 if w >= 5.0 else 2)
     rows = math.ceil(len(panels) / cols)
-    fig, axes = _new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.45, nrows=rows,
+    fig, axes = new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.45, nrows=rows,
                             ncols=cols)
     axes = np.atleast_1d(axes).ravel()
     for ax in axes[len(panels):]:
@@ -679,7 +619,7 @@ def save_figure(fig: Figure, out_dir: str | os.PathLike[str], name: str, *,
     return paths
 
 
-@_styled
+@styled
 def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed",
                      spacing_m: float | None = None, ax: Any = None,
                      width: float | str | None = None) -> tuple[Figure, Any]:
@@ -717,7 +657,7 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
     v, _, _ = value_map(sc, pts[reach], sensing_security=sensing)
     vals[reach] = np.where(np.isfinite(v), v, np.nan)
     w = figure_width(width)
-    fig, ax = _new_figure(w, 1.02 * w) if ax is None else (ax.figure, ax)
+    fig, ax = new_figure(w, 1.02 * w) if ax is None else (ax.figure, ax)
     X = vals.reshape(grid.shape)
     dx = 0.5 * h
     mesh = ax.imshow(X, origin="lower", cmap="viridis", interpolation="nearest",
@@ -789,8 +729,6 @@ def iter_figures(*, scenario: Scenario | None = None, results: Results | None = 
             yield name, plot_secrecy_vs_antennas(sweep.for_method(m), width=width)[0]
     rows = compared_rows(results, sweep)
     if rows:
-        from nlp_isac.report import comparison  # deferred: it imports this module
-
         yield "method_scatter", comparison.plot_method_scatter(rows, width=width)[0]
         yield "performance_profiles", comparison.plot_performance_profiles(
             rows, width=width)[0]
@@ -800,8 +738,6 @@ def compared_rows(results: Results | None, sweep: Any) -> list[Any]:
     """The method-comparison table (`nlp_isac.report.comparison.comparison_rows`) of the
     schemes of ``results`` solved by at least 2 methods and of a sweep of at least 2
     methods; [] when that leaves fewer than 2 methods."""
-    from nlp_isac.report import comparison
-
     count: dict[str, int] = {}
     for s, _ in results or {}:
         count[s] = count.get(s, 0) + 1
@@ -839,8 +775,6 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
         written += save_figure(fig, out_dir, name, formats=formats, dpi=dpi)
     rows = compared_rows(results, sweep)
     if rows:
-        from nlp_isac.report import comparison
-
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         written.append(comparison.write_comparison_csv(Path(out_dir) / "method_comparison.csv",
                                                        rows))

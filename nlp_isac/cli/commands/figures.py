@@ -7,7 +7,10 @@ Examples
     nlp-isac figures --results paper.h5 sweep.h5 --out figs/
 
 A results file (``run``/``reproduce``) gives the trajectory, power, beampattern and
-convergence figures; a sweep file (``sweep``) gives the secrecy rate versus M.
+convergence figures; a sweep file (``sweep``) gives the secrecy rate versus M. Several
+methods per scheme (a ``compare`` file) or a sweep of several methods also give the method
+comparison: ``method_scatter``, ``performance_profiles`` and the table
+``method_comparison.csv`` (`nlp_isac.report.comparison`).
 """
 
 from __future__ import annotations
