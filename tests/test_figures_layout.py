@@ -37,11 +37,18 @@ from nlp_isac.study.data import NOT_APPLICABLE, SweepConfig, SweepData
 SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
 
 
-def _with_second_method(res: dict[str, Result]) -> dict[tuple[str, str], Result]:
+def _with_second_method(res: dict[str, Result], third: bool = False
+                        ) -> dict[tuple[str, str], Result]:
     """``{(scheme, "ao"): ...}`` plus a ``global`` entry per design scheme: the AO design
     with a certified bound 2 % above it (a real global solve takes minutes; the figures'
-    layout is what is tested here)."""
+    layout is what is tested here); ``third``: and a copy named ``joint_nlp_from_ao`` of
+    every scheme's (a long name in the legends)."""
     out = {(s, r.method): r for s, r in res.items()}
+    if third:
+        for s, r in res.items():
+            out[(s, "joint_nlp_from_ao")] = dataclasses.replace(
+                r, method="joint_nlp_from_ao",
+                stats={**r.stats, "solve_time_s": 3.0 * r.solve_time_s})
     for s in ("proposed", "no_sensing_security"):
         r = res[s]
         out[(s, "global")] = dataclasses.replace(
@@ -54,7 +61,8 @@ def _with_second_method(res: dict[str, Result]) -> dict[tuple[str, str], Result]
 @pytest.fixture(scope="module")
 def paper_like() -> tuple[Scenario, dict[tuple[str, str], Result]]:
     sc = Scenario(slots=8)
-    return sc, _with_second_method(solve_schemes(sc, SCHEMES, options={"ao": {"max_outer": 2}}))
+    res = solve_schemes(sc, SCHEMES, options={"ao": {"max_outer": 2}})
+    return sc, _with_second_method(res, third=True)
 
 
 @pytest.fixture(scope="module")

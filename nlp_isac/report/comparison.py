@@ -28,17 +28,20 @@ from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
 from nlp_isac.core.result import Result
 from nlp_isac.io import files
-from nlp_isac.report.style import figure_width, new_figure, styled
+from nlp_isac.report.style import figure_width, legend_columns, new_figure, styled
 from nlp_isac.study.data import NOT_APPLICABLE, NOT_RUN
 
 __all__ = ["COLUMNS", "Row", "comparison_rows", "methods_of", "performance_profile",
            "plot_method_scatter", "plot_performance_profiles", "profile_ratios",
            "write_comparison_csv"]
 
+#: Ratios r_ps <= 1 + TIE_RTOL count as 1: two methods that reach the same design give
+#: values that differ in the last bits (3.098955580640015 and ...0158).
+TIE_RTOL = 1e-9
 #: Columns of the tidy table (`write_comparison_csv`).
 COLUMNS = ("instance", "scheme", "method", "value_bps_hz", "bound_bps_hz", "reference",
            "ratio", "time_s", "status")
@@ -125,12 +128,13 @@ def methods_of(rows: Iterable[Row]) -> list[str]:
 def profile_ratios(costs: np.ndarray) -> np.ndarray:
     """(P, S) performance ratios r_ps = c_ps / min_s c_ps of (P, S) costs (lower is better);
     a cost that is not finite and > 0 is a failure (inf), as is every method of an instance
-    that all fail."""
+    that all fail; a ratio within `TIE_RTOL` of 1 is 1."""
     c = np.asarray(costs, dtype=float)
     c = np.where(np.isfinite(c) & (c > 0), c, np.inf)
     best = c.min(axis=1, keepdims=True)
     with np.errstate(invalid="ignore"):
         r = c / best
+    r = np.where(r <= 1.0 + TIE_RTOL, 1.0, r)  # equal values but for rounding: both best
     return np.where(np.isfinite(best), r, np.inf)
 
 
@@ -166,6 +170,15 @@ def _style(j: int) -> dict[str, Any]:
                 ls=("-", "--", ":", "-.")[j % 4])
 
 
+def _log_ticks(axis: Any) -> None:
+    """A log axis labelled 0.1, 0.2, 0.5, 1, 2, 5, ... in plain numbers (matplotlib's
+    labelled minor ticks of a short range overlapped)."""
+    axis.axes.set_xscale("log")
+    axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def _reference_label(rows: Sequence[Row]) -> str:
     refs = {r.reference for r in rows if math.isfinite(r.ratio)}
     if refs == {"bound"}:
@@ -187,11 +200,12 @@ def plot_method_scatter(rows: Sequence[Row], *, width: float | str | None = None
         mine = [r for r in rows if r.method == m and math.isfinite(r.ratio)
                 and math.isfinite(r.time_s)]
         st = _style(j)
+        ran = sum(1 for r in rows if r.method == m)
         ax.scatter([max(r.time_s, 1e-3) for r in mine], [r.ratio for r in mine], s=18,
                    marker=st["marker"], facecolor="none" if j else st["color"],
                    edgecolor=st["color"], linewidth=0.9, zorder=3 + j,
-                   label=f"{m} ({len(mine)} verified)")
-    ax.set_xscale("log")
+                   label=m if len(mine) == ran else f"{m} ({len(mine)} of {ran} verified)")
+    _log_ticks(ax.xaxis)
     ax.set_xlabel("solve time (s)")
     ax.set_ylabel(_reference_label(rows))
     ratios = [r.ratio for r in rows if math.isfinite(r.ratio)]
@@ -200,8 +214,8 @@ def plot_method_scatter(rows: Sequence[Row], *, width: float | str | None = None
     ax.set_ylim(lo - 0.1 * span, max(1.0, max(ratios, default=1.0)) + 0.1 * span)
     ax.axhline(1.0, color="0.5", lw=0.6, ls=":", zorder=1)
     ax.grid(True, alpha=0.3)
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center",
-               ncols=min(len(methods), 2))
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=legend_columns(labels, w))
     return fig, ax
 
 
@@ -233,7 +247,7 @@ def plot_performance_profiles(rows: Sequence[Row], *, width: float | str | None 
             ax.step(taus, rho, where="post", color=st["color"], ls=st["ls"], lw=1.2,
                     zorder=3 + j, label=m)
         if what == "time":
-            ax.set_xscale("log")
+            _log_ticks(ax.xaxis)
         ax.set_xlim(1.0, top)
         ax.set_ylim(-0.03, 1.05)
         ax.yaxis.set_major_locator(MaxNLocator(nbins=5))
@@ -241,8 +255,9 @@ def plot_performance_profiles(rows: Sequence[Row], *, width: float | str | None 
                       else r"$\tau$: value $\geq$ the best / $\tau$")
         ax.set_ylabel(r"$\rho_m(\tau)$, " + what)
         ax.grid(True, alpha=0.3)
-    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center",
-               ncols=min(len(methods), 3), title=f"{len(inst)} instances")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", title=f"{len(inst)} instances",
+               ncols=legend_columns(labels, w))
     return fig, axes
 
 

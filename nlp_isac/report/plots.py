@@ -55,7 +55,14 @@ from nlp_isac.io import files
 from nlp_isac.model import energy, secrecy
 from nlp_isac.model.report import slot_report
 from nlp_isac.report import comparison
-from nlp_isac.report.style import STYLE, WIDTHS_IN, figure_width, new_figure, styled
+from nlp_isac.report.style import (
+    STYLE,
+    WIDTHS_IN,
+    figure_width,
+    legend_columns,
+    new_figure,
+    styled,
+)
 from nlp_isac.study.analysis import summarize
 
 __all__ = [
@@ -588,11 +595,13 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
             ax.set_xlabel("outer iteration")
     # one legend below the panels (a method has one style in every panel): inside, the
     # legends covered curves and spilled into the next panel
+    same = len(warm) == len(all_methods) and len({tuple(v) for v in warm.values()}) == 1
+    title = f"warm start in {', '.join(next(iter(warm.values())))}" if same else None
     handles = [Line2D([], [], **_method_style(m, all_methods),
-                      label=m + (f" (warm start in {', '.join(warm[m])})" if m in warm
-                                 else "")) for m in all_methods]
-    fig.legend(handles=handles, loc="outside lower center",
-               ncols=min(len(handles), 4 if w >= 5.0 else 1 if warm else 2))
+                      label=m + (f" (warm start in {', '.join(warm[m])})"
+                                 if m in warm and not same else "")) for m in all_methods]
+    fig.legend(handles=handles, loc="outside lower center", title=title,
+               ncols=legend_columns([h.get_label() for h in handles], w))
     return fig, axes[:len(panels)]
 
 

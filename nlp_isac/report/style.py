@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import matplotlib
@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from nlp_isac.core.errors import ScenarioError
 
-__all__ = ["STYLE", "WIDTHS_IN", "figure_width", "new_figure", "styled"]
+__all__ = ["STYLE", "WIDTHS_IN", "figure_width", "legend_columns", "new_figure", "styled"]
 
 #: Print widths, inches: an IEEE column and page (two columns).
 WIDTHS_IN: dict[str, float] = {"column": 3.5, "page": 7.16}
@@ -78,3 +78,11 @@ def new_figure(width: float, height: float, nrows: int = 1, ncols: int = 1,
     fig.get_layout_engine().set(w_pad=0.02, h_pad=0.02)
     ax = fig.subplots(nrows, ncols, squeeze=nrows * ncols == 1, **kwargs)
     return fig, ax
+
+
+def legend_columns(labels: Sequence[str], width_in: float, most: int = 4) -> int:
+    """Columns of a legend of ``labels`` that fits ``width_in`` at 8 pt: about 0.065 in per
+    character and 0.45 in for a handle and the gaps (a legend wider than the figure is cut)."""
+    longest = max((len(t) for t in labels), default=1)
+    per = 0.065 * longest + 0.45
+    return max(1, min(len(labels), most, int((width_in - 0.1) // per)))
