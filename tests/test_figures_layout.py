@@ -209,3 +209,8 @@ def test_the_layout_check_sees_a_covered_point() -> None:
     text = "\n".join(layout_problems("toy", fig))
     for what in ("legend covers", "a title", "brackets", "digits", "alike"):
         assert what in text, (what, text)
+    fig = Figure(figsize=(3.5, 3.0))
+    ax = fig.subplots()
+    ax.plot(x, x, label="a")
+    fig.legend(loc="center left", bbox_to_anchor=(0.9, 0.5))  # half out of the figure
+    assert [p for p in layout_problems("toy", fig) if "leaves the figure" in p]

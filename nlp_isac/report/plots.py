@@ -23,11 +23,11 @@ function                   paper figure
                            it (not in the paper)
 =========================  ===========================================================
 
-Journal style: every figure is drawn at its print width (``width``: ``"column"`` = 3.5 in,
-``"page"`` = 7.16 in, the IEEE sizes, or inches) with 8-pt text, so its fonts print at
-8 pt; PDF and PS files embed TrueType fonts (``pdf.fonttype = 42``; matplotlib's default
-Type 3 fonts fail IEEE's PDF check). Axis limits stay sensible for degenerate data (one M,
-one iteration): secrecy rates start at 0, a single x value gets a margin.
+Journal style (`nlp_isac.report.style`): print width ``"column"`` (3.5 in), ``"page"``
+(7.16 in) or inches, 8-pt text, TrueType fonts in PDF/PS; no titles (panel labels "(a) ..."),
+legends outside the data (tests/test_figures_layout.py). Several methods: the comparison
+figures of `nlp_isac.report.comparison` (`iter_figures`, `write_figures`). Degenerate data
+(one M, one iteration) keeps sensible axis limits.
 """
 
 from __future__ import annotations
