@@ -1,5 +1,6 @@
 """The layout of every figure `nlp_isac.report.plots.iter_figures` draws (the ones
-`write_figures` saves), at IEEE column width, measured on the rendered canvas.
+`write_figures` saves), at IEEE column width and at the default widths, measured on the
+rendered canvas.
 
 For the paper-like 8-slot scenario and for one with 3 targets and 2 eavesdroppers (and an
 energy budget, so that the energy figure is drawn too), with two methods per design scheme
@@ -167,26 +168,33 @@ def layout_problems(name: str, fig) -> list[str]:
     return bad
 
 
-def _all_figures(sc, results, sweep_data) -> dict[str, object]:
+def _all_figures(sc, results, sweep_data, width) -> dict[str, object]:
     figs = dict(plots.iter_figures(scenario=sc, results=results, sweep=sweep_data, slot=4,
-                                   width="column", map_spacing_m=4.0 * sc.v_step_m))
+                                   width=width, map_spacing_m=4.0 * sc.v_step_m))
     assert {"trajectories", "power", "beampattern_slot4", "convergence",
             "secrecy_map_proposed", "secrecy_map_no_sensing_security", "method_scatter",
             "performance_profiles"} <= set(figs)
     return figs
 
 
-def test_paper_like_figures_keep_their_layout(paper_like, sweep) -> None:
+#: A column for every figure, and the widths `nlp-isac figures` uses by default (a page for
+#: the beampattern and convergence panels).
+WIDTHS = ("column", None)
+
+
+@pytest.mark.parametrize("width", WIDTHS)
+def test_paper_like_figures_keep_their_layout(paper_like, sweep, width) -> None:
     sc, results = paper_like
-    figs = _all_figures(sc, results, sweep)
+    figs = _all_figures(sc, results, sweep, width)
     assert {"secrecy_vs_antennas_ao", "secrecy_vs_antennas_joint_nlp"} <= set(figs)
     problems = [p for name, fig in figs.items() for p in layout_problems(name, fig)]
     assert not problems, "\n".join(problems)
 
 
-def test_many_node_figures_keep_their_layout(many_nodes) -> None:
+@pytest.mark.parametrize("width", WIDTHS)
+def test_many_node_figures_keep_their_layout(many_nodes, width) -> None:
     sc, results = many_nodes
-    figs = _all_figures(sc, results, None)
+    figs = _all_figures(sc, results, None, width)
     assert "energy" in figs
     problems = [p for name, fig in figs.items() for p in layout_problems(name, fig)]
     assert not problems, "\n".join(problems)
