@@ -597,6 +597,23 @@ def e2e_table() -> str:
     return bench_e2e.markdown(_json("bench_e2e.json")).rstrip("\n")
 
 
+def sweep_continuation() -> str:
+    """``--continuation`` against cold starts (``scripts/sweep_continuation.py``,
+    ``data/sweep_continuation.json``)."""
+    d = _json("sweep_continuation.json")
+    lines = [f"| {d['field']} | cold mean (bps/Hz) | continuation mean (bps/Hz) | least paired "
+             "difference | solve time cold / continuation (s) |", "|---:|---:|---:|---:|---:|"]
+    for p in d["points"]:
+        lines.append(f"| {p['value']:g} | {p['cold_mean']:.4f} | {p['continuation_mean']:.4f} "
+                     f"| {p['least_difference']:+.1e} | {p['cold_solve_s']:.1f} / "
+                     f"{p['continuation_solve_s']:.1f} |")
+    return ("\n".join(lines) + f"\n\n{d['runs']} runs per point, method {d['method']}, M = 4: "
+            f"{d['below_cold']} of {d['pairs']} paired runs end below the cold start; the "
+            f"continuation takes {d['time_ratio']:.2f}× the cold sweep's solve time "
+            f"({d['continuation_iterations']} outer iterations against "
+            f"{d['cold_iterations']}), since each point is solved cold and continued.")
+
+
 def _source(path: str) -> str:
     """A worked example's script, as the page shows it."""
     return "```python\n" + (ROOT / path).read_text(encoding="utf-8").rstrip("\n") + "\n```"
@@ -696,6 +713,9 @@ BLOCKS: dict[str, Block] = {
                          ("nlp_isac/planning/initial.py",), size_limits),
     "figure-facts": Block("nlp-isac run --out data/paper_results.h5",
                           ("data/paper_results.h5",), figure_facts),
+    "sweep-continuation": Block("scripts/sweep_continuation.py --runs 5 --out "
+                                "data/sweep_continuation.json", ("data/sweep_continuation.json",),
+                                sweep_continuation),
     "example-warm-start-source": Block("(the script)", ("docs/examples/warm_start.py",),
                                        lambda: _source("docs/examples/warm_start.py")),
     "example-warm-start": Block("python docs/examples/warm_start.py --out "
