@@ -217,12 +217,14 @@ def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
     return best[1], best[2], {**stats, "relaxed_value": best[0]}
 
 
-def rank_ratios(B: np.ndarray) -> np.ndarray:
-    """Per user, the second largest eigenvalue of B_k over its largest (0 for B_k = 0), (K,)."""
+def rank_ratios(B: np.ndarray, zero_w: float = 1e-300) -> np.ndarray:
+    """Per user, the second largest eigenvalue of B_k over its largest, (K,); 0 for a B_k
+    whose largest eigenvalue is at most ``zero_w`` watts (numerically zero: the user is not
+    served, and the zero beam recovers it)."""
     w = np.linalg.eigvalsh(0.5 * (B + np.conj(np.swapaxes(B, 1, 2))))
     top = w[:, -1]
     second = w[:, -2] if B.shape[1] > 1 else np.zeros(len(B))
-    return np.where(top > 1e-300, np.maximum(second, 0.0) / np.maximum(top, 1e-300), 0.0)
+    return np.where(top > zero_w, np.maximum(second, 0.0) / np.maximum(top, 1e-300), 0.0)
 
 
 def lemma_one(inp: SlotInputs, B: np.ndarray, A: np.ndarray
@@ -280,7 +282,8 @@ def sdr_design(inp: SlotInputs, options: MultiuserOptions | None = None,
     Candidates: `lemma_one` first, then ``options.candidates`` of `randomized` (seeded by
     ``options.seed``); the best verified one (highest objective, the first on a tie) is
     refined by `nlp_isac.steps.multiuser_beams.refine_beams` when ``options.refine``.
-    ``rank_one`` reports whether every B_k was rank one (``options.rank_tol``).
+    ``rank_one`` reports whether every B_k was rank one (``options.rank_tol``), a B_k whose
+    largest eigenvalue is below ``rank_tol`` P_max counting as zero (that user unserved).
     """
     opts = options if options is not None else MultiuserOptions()
     B, A, stats = sdr_sca(inp, opts, init)
@@ -289,7 +292,7 @@ def sdr_design(inp: SlotInputs, options: MultiuserOptions | None = None,
         out = design(inp, np.zeros((K, M), complex), np.zeros((M, M), complex), **stats)
         out.feasible = False
         return out
-    ratios = rank_ratios(B)
+    ratios = rank_ratios(B, opts.rank_tol * inp.p_max_w)  # an unserved user's B_k ~ 0
     cands = [scale_design(inp, *lemma_one(inp, B, A)),
              *randomized(inp, B, A, opts.candidates, opts.seed)]
     found = [design(inp, b, As) for b, As in cands]

@@ -14,7 +14,8 @@ eta_e`` (``eq:objective_function_expansion_equation2``) with varrho
 ``gradients="auto"`` still uses them for the paper's node set, whose AO results then stay
 bit for bit (the AO amplifies round-off differences of the gradients). Error disks and energy
 budgets are not taken by this step (`nlp_isac.steps.protocol` refuses them; the IPOPT step
-takes them).
+takes them). For K > 1 users the subproblem is the K-user one of
+`nlp_isac.steps.multiuser_trajectory` (the sum objective, hand gradients), the same loop.
 
 Trust-region rule (the paper only says that a small enough psi converges): a step is
 accepted only when the true objective improves and the true constraints hold; the radius
@@ -39,10 +40,11 @@ from nlp_isac import symbolic
 from nlp_isac.backends import conic
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.options import TrajectoryScaOptions
-from nlp_isac.core.result import Status, single_beam
+from nlp_isac.core.result import Status, beams, single_beam
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import kernels, nodes, secrecy
+from nlp_isac.steps import multiuser_trajectory
 
 #: Sources of the step's gradients (option ``gradients``): CasADi's automatic differentiation
 #: of `nlp_isac.symbolic`, the paper's hand formulas (`paper_gradients`; one target and
@@ -289,7 +291,8 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     opts = options if options is not None else TrajectoryScaOptions()
     t_start = time.perf_counter()
     N, V = sc.slots, sc.v_step_m
-    rho, b = np.array(rho0, dtype=float), single_beam(b)  # b: also a Result's (N, 1, M)
+    rho = np.array(rho0, dtype=float)
+    b = single_beam(b) if sc.n_users == 1 else beams(b, sc.n_users)  # a Result's (N, 1, M)
     if accept is None:
         accept = fixed_beam_acceptor(sc, b, A, caps=spec.sensing_security,
                                      tol=float(opts.feasibility_tol))
@@ -298,9 +301,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     if N <= 2:
         return TrajectoryResult(rho, f, 0, Status.CONVERGED, history,
                                 time.perf_counter() - t_start)
-    n_t, n_e, caps = sc.n_targets, sc.n_eavesdroppers, spec.sensing_security
-    prob = trust_region_problem(N, caps, n_t, n_e)
-    source = gradient_source(str(opts.gradients), n_t, n_e)
+    prob, load = _subproblem(sc, b, A, spec.sensing_security, str(opts.gradients))
     psi = float(opts.initial_radius_m or V)
     psi_max, psi_min = float(opts.max_radius_m or 4.0 * V), float(opts.min_radius_m)
     small = iterations = 0
@@ -309,7 +310,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     linearized_at: np.ndarray | None = None
     for _ in range(int(opts.max_iterations)):
         if linearized_at is None or not np.array_equal(linearized_at, rho):
-            _load(prob, sc, rho, b, A, caps, source)
+            load(rho)
             linearized_at = rho.copy()
         prob.radius.value = psi / V
         iterations += 1
@@ -340,6 +341,22 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
             break
     return TrajectoryResult(rho, f, iterations, status, history, time.perf_counter() - t_start,
                             message)
+
+
+def _subproblem(sc: Scenario, b: np.ndarray, A: np.ndarray, caps: bool, gradients: str
+                ) -> tuple[Any, Callable[[np.ndarray], None]]:
+    """The cached (P5.l) of ``sc``'s shape and its loader at the fixed beams: one user's
+    (`TrustRegionProblem`, `_load` from option ``gradients``), or for K > 1 the K-user one
+    (`nlp_isac.steps.multiuser_trajectory`, hand gradients: ``gradients`` "auto" or "paper")."""
+    if sc.n_users > 1:
+        if gradients == "casadi":
+            raise ValueError("options['gradients'] = 'casadi' serves one user (the CasADi "
+                             "graphs); use 'auto' for several users")
+        return multiuser_trajectory.users_problem(sc, b, A, caps)
+    n_t, n_e = sc.n_targets, sc.n_eavesdroppers
+    prob = trust_region_problem(sc.slots, caps, n_t, n_e)
+    source = gradient_source(gradients, n_t, n_e)
+    return prob, lambda rho: _load(prob, sc, rho, b, A, caps, source)
 
 
 def _resized(psi: float, ratio: float, psi_max: float) -> float:

@@ -1,0 +1,204 @@
+"""K-user beamforming steps over a whole trajectory: the per-slot algorithms of
+`nlp_isac.steps.multiuser_sdr` and `nlp_isac.steps.multiuser_closed` run slot by slot.
+
+* `users_sdr` (the ``"optimized"`` beam for K > 1): `multiuser_sdr.sdr_design` at every slot,
+  warm-started from the slot's previous design; a slot keeps its previous design when that is
+  feasible at the trajectory and worth more (so, the sum objective separating over the
+  slots, a warm-started step never returns less than its start). It counts the slots whose
+  SDR solution was already rank one (`UsersBeamformingResult`).
+* `closed_design` (``"mrt"`` for K > 1, ``"zf"`` for every K): per-user MRT with the power
+  split equally, or zero forcing with A_s from the SDP of `multiuser_closed.zf_design`.
+  `ZeroForcing` is the beamforming step of scheme ``zf``: its beam follows the trajectory,
+  as MRT's does.
+
+Refused before any solve (`ScenarioError`): the ``"min"`` objective with K > 1 for the SDR step
+(min_k (1/N) sum_n R_k[n] does not separate over the slots, and this step solves slot by
+slot), and error disks with K > 1 (the per-slot algorithms check the caps at sampled rows
+only).
+
+Inputs: a `Scenario`, a trajectory rho (N, 2) m; outputs: b (N, K, M) sqrt(W), A_s
+(N, M, M) W in a `nlp_isac.steps.sdr.BeamformingResult`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.features import FEATURES
+from nlp_isac.core.options import BeamformingOptions
+from nlp_isac.core.result import Status, beams
+from nlp_isac.core.scenario import Scenario, check_user_count
+from nlp_isac.core.schemes import SchemeSpec
+from nlp_isac.model import nodes, secrecy
+from nlp_isac.model.verify import verify
+from nlp_isac.steps import multiuser_closed, multiuser_sdr
+from nlp_isac.steps.multiuser import MultiuserDesign, MultiuserOptions, SlotInputs, slot_inputs
+from nlp_isac.steps.sdr import BeamformingResult, slot_feasible
+from nlp_isac.steps.trajectory_sca import fixed_beam_acceptor
+
+__all__ = ["UsersBeamformingResult", "ZeroForcing", "check_users_model", "closed_design",
+           "multiuser_options", "users_sdr"]
+
+Accept = Callable[[np.ndarray], tuple[float, bool]]
+
+
+@dataclass
+class UsersBeamformingResult(BeamformingResult):
+    """A K-user step's `BeamformingResult` with its rank-one count: ``rank_one_slots`` of the
+    ``sdr_slots`` SDR solutions had every B_k rank one (`MultiuserOptions.rank_tol`)."""
+
+    rank_one_slots: int = 0
+    sdr_slots: int = 0
+
+
+def multiuser_options(options: BeamformingOptions) -> MultiuserOptions:
+    """The per-slot options from the step's: its solver, SCA iterations and tolerance."""
+    return MultiuserOptions(solver=str(options.solver).lower(),
+                            max_iterations=int(options.max_iterations),
+                            tolerance=float(options.tolerance))
+
+
+def check_users_model(sc: Scenario, *, optimized: bool) -> None:
+    """Refuse what the K-user steps do not solve (module docstring), naming the field."""
+    if sc.n_users < 2:
+        return
+    if sc.uncertain:
+        raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
+                            "supported by the K-user beamforming steps (their caps are "
+                            "checked at the eavesdropper rows only)",
+                            "set eavesdropper_error_m = 0, or use one user")
+    if optimized and sc.objective == "min":
+        raise ScenarioError("objective", "\"min\" (max-min fairness over the users' average "
+                            "rates) does not separate over the slots, and the K-user SDR "
+                            "step of method ao solves slot by slot",
+                            "use objective = \"sum\", or the scheme mrt or zf (closed-form "
+                            "beams, the trajectory step takes the min objective)")
+
+
+def _inputs(sc: Scenario, geo: nodes.Nodes, n: int, caps: bool) -> SlotInputs:
+    return slot_inputs(geo, n, sc.p_max_w, caps=caps,
+                       cancels_streams=sc.eavesdropper_cancels_streams,
+                       objective=sc.objective)
+
+
+def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
+              init: tuple[np.ndarray, np.ndarray] | None,
+              options: BeamformingOptions) -> UsersBeamformingResult:
+    """The K-user SDR + SCA step at trajectory ``rho`` (module docstring); ``init`` (b
+    (N, K, M), A_s (N, M, M)) warm-starts every slot."""
+    check_users_model(sc, optimized=True)
+    t0 = time.perf_counter()
+    caps = spec.sensing_security
+    rho = np.asarray(rho, dtype=float)
+    geo = nodes.nodes(sc, rho)
+    N, K, M = sc.slots, sc.n_users, sc.antennas
+    opts = multiuser_options(options)
+    b, A = np.zeros((N, K, M), complex), np.zeros((N, M, M), complex)
+    keep = np.zeros(N, bool)
+    if init is not None:
+        b0, A0 = beams(np.asarray(init[0], complex), K), np.asarray(init[1], complex)
+        keep = slot_feasible(sc, rho, b0, A0, caps=caps)
+    rank_one = iterations = 0
+    ok = np.ones(N, bool)
+    for n in range(N):
+        inp = _inputs(sc, geo, n, caps)
+        start = (np.einsum("ki,kj->kij", b0[n], b0[n].conj()), A0[n]) if keep[n] else None
+        d = multiuser_sdr.sdr_design(inp, opts, start)
+        ratios = d.stats.get("rank_ratios")  # absent when no SDR subproblem was solved
+        rank_one += ratios is not None and bool(np.all(ratios <= opts.rank_tol))
+        iterations += int(d.stats.get("sdr_iterations", 0)) + int(
+            d.stats.get("refine_iterations", 0))
+        if keep[n]:
+            old = multiuser_sdr.design(inp, b0[n], A0[n])
+            if not d.feasible or old.value >= d.value:
+                d = old
+        b[n], A[n], ok[n] = d.b, d.A_s, d.feasible
+    return _result(sc, rho, b, A, caps, ok, iterations, t0, rank_one, N)
+
+
+def _result(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, caps: bool,
+            ok: np.ndarray, iterations: int, t0: float, rank_one: int = 0, sdr_slots: int = 0
+            ) -> UsersBeamformingResult:
+    """The step's result, verified over the whole trajectory."""
+    f = secrecy.average_secrecy_rate(sc, rho, b, A)
+    feasible = bool(np.all(ok)) and bool(np.all(slot_feasible(sc, rho, b, A, caps=caps)))
+    bad = np.flatnonzero(~ok) + 1
+    message = "" if feasible else (f"no feasible K-user design at slots {bad.tolist()[:8]}"
+                                   if len(bad) else "the design failed the re-check")
+    return UsersBeamformingResult(b, A, f, feasible,
+                                  Status.CONVERGED if feasible else Status.FAILED,
+                                  iterations, [f], time.perf_counter() - t0, 0.0, message,
+                                  rank_one_slots=rank_one, sdr_slots=sdr_slots)
+
+
+def closed_design(sc: Scenario, where: np.ndarray | nodes.Nodes, beam: str, *,
+                  caps: bool = True, solver: str = "clarabel"
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The per-slot closed-form K-user design at each position: ``beam`` ``"mrt"`` (per-user
+    MRT, equal split) or ``"zf"`` (zero forcing): (b (N, K, M), A_s (N, M, M), feasible (N,)).
+
+    A slot where zero forcing has no direction for some user (its channel in the span of the
+    others': the steering depends on the distance only, so two users equidistant from the
+    UAV) is infeasible there (zero beams), not an error: the trajectory can move off it.
+    """
+    geo = where if isinstance(where, nodes.Nodes) else nodes.nodes(sc, where)
+    N, K, M = geo.rho.shape[0], sc.n_users, sc.antennas
+    b, A = np.zeros((N, K, M), complex), np.zeros((N, M, M), complex)
+    ok = np.zeros(N, bool)
+    for n in range(N):
+        inp = _inputs(sc, geo, n, caps)
+        try:
+            d: MultiuserDesign = (multiuser_closed.mrt_design(inp) if beam == "mrt"
+                                  else multiuser_closed.zf_design(inp, solver))
+        except ValueError:  # zero forcing: a user channel in the others' span (K <= M)
+            continue
+        b[n], A[n], ok[n] = d.b, d.A_s, d.feasible
+    return b, A, ok
+
+
+class ZeroForcing:
+    """The beamforming step of scheme ``zf`` (`closed_design` with ``"zf"``): zero-forcing
+    user beams, water-filled powers, A_s from an SDP with the beams fixed. For K = 1 the ZF
+    direction is the user's channel (MRT's) with all the power it can take, and A_s the
+    sensing covariance leaking least into the user that meets the floors. Like MRT its beam
+    follows the trajectory; it ignores ``init`` and the SCA options."""
+
+    name = "zf"
+    features: ClassVar[frozenset[str]] = frozenset(FEATURES) - {"uncertainty"}
+    follows_trajectory = True
+
+    def design(self, sc: Scenario, rho: np.ndarray, caps: bool = True
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The zero-forcing (b (N, K, M), A_s, feasible (N,)) at trajectory ``rho``."""
+        check_user_count(sc, sc.antennas, f"scheme zf (zero forcing, M = {sc.antennas} "
+                         "antennas)")
+        check_users_model(sc, optimized=False)
+        return closed_design(sc, rho, "zf", caps=caps)
+
+    def solve(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
+              init: tuple[np.ndarray, np.ndarray] | None,
+              options: BeamformingOptions) -> BeamformingResult:
+        t0 = time.perf_counter()
+        b, A, ok = self.design(sc, rho, spec.sensing_security)
+        f = secrecy.average_secrecy_rate(sc, rho, b, A)
+        good = bool(np.all(ok)) and verify(sc, rho, b, A, caps=spec.sensing_security).ok
+        return BeamformingResult(b, A, f, good, Status.CONVERGED if good else Status.FAILED,
+                                 0, [f], time.perf_counter() - t0, 0.0,
+                                 "" if good else "zero-forcing design infeasible")
+
+    def acceptor(self, sc: Scenario, *, spec: SchemeSpec, tol: float) -> Accept | None:
+        def accept(rho: np.ndarray) -> tuple[float, bool]:
+            b, A, ok = self.design(sc, rho, spec.sensing_security)
+            f, good = fixed_beam_acceptor(sc, b, A, caps=spec.sensing_security, tol=tol)(rho)
+            return f, good and bool(np.all(ok))
+
+        return accept
+
+    def solver_name(self, options: BeamformingOptions) -> str:
+        return f"zero-forcing/cvxpy-{str(options.solver).lower()}"
