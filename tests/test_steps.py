@@ -58,7 +58,7 @@ def test_the_relations_between_schemes_are_spec_fields(monkeypatch) -> None:
 
     assert schemes.own_schemes() == ["proposed"]
     assert schemes.relaxations_of("proposed") == ["no_sensing_security"]
-    assert schemes.baselines_of("proposed") == ["straight_flight", "mrt"]
+    assert schemes.baselines_of("proposed") == ["straight_flight", "mrt", "zf"]
     assert SCHEMES["mrt"].label == "MRT beamforming" and SCHEMES["mrt"].short == "mrt"
     extra = schemes.SchemeSpec("loose", False, True, "optimized", relaxes="straight_flight",
                                baseline_of="proposed")
@@ -110,7 +110,9 @@ def test_the_features_are_written_once() -> None:
     from nlp_isac.core.features import FEATURES
     from nlp_isac.core.scenario import Scenario
 
-    assert steps.ALL_FEATURES == frozenset(FEATURES)
+    # the one-user steps honour all but multiple_users; the K-user ones every feature
+    assert steps.ALL_FEATURES == frozenset(FEATURES) - {"multiple_users"}
+    assert steps.USERS_FEATURES == frozenset(FEATURES)
     plain = Scenario()
     assert plain.features == frozenset()
     assert all(f.asked_by(plain) is None for f in FEATURES.values())

@@ -44,12 +44,14 @@ from nlp_isac.steps.protocol import (
     BeamformingStep,
     TrajectoryStep,
     ao_features,
+    check_ao_users,
 )
 from nlp_isac.steps.sdr import BeamformingResult
 
 
 def _zeros_like_design(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    return (np.zeros((sc.slots, sc.antennas), complex),
+    shape = (sc.slots, sc.antennas) if sc.n_users == 1 else (sc.slots, sc.n_users, sc.antennas)
+    return (np.zeros(shape, complex),
             np.zeros((sc.slots, sc.antennas, sc.antennas), complex))
 
 
@@ -116,6 +118,7 @@ def alternating_optimization(sc: Scenario, spec: SchemeSpec, *, method: str = "a
         iterate, with the objective after every outer iteration.
     """
     bstep: BeamformingStep = BEAMFORMING_STEPS[spec.beam]
+    check_ao_users(sc, spec, trajectory_step)  # K users: what the steps take, before a solve
     settings = ao_settings(options, trajectory_step)
     bf_opts, scheme, fixed_trajectory = settings.beamforming, spec.name, spec.fixed_trajectory
     t0 = time.perf_counter()
@@ -150,6 +153,7 @@ def alternating_optimization(sc: Scenario, spec: SchemeSpec, *, method: str = "a
         "trajectory_time_s": loop.t_tr,
         "beamforming_iterations": beams.iterations,
         "trajectory_iterations": loop.it_tr,
+        **beams.users_stats(),
     })
     return Result(scheme, method, loop.status, loop.rho, loop.b, loop.A,
                   np.asarray(loop.objective_history), stats, message=loop.message,
@@ -164,6 +168,7 @@ class _BeamCalls:
         self.step, self.sc, self.spec, self.options = step, sc, spec, options
         self.time_s = 0.0
         self.iterations = 0
+        self.rank_one_slots = self.sdr_slots = 0
 
     def __call__(self, rho: np.ndarray, init: tuple[np.ndarray, np.ndarray] | None
                  ) -> BeamformingResult:
@@ -171,7 +176,17 @@ class _BeamCalls:
                             options=self.options)
         self.time_s += r.time_s
         self.iterations += r.iterations
+        self.rank_one_slots += int(getattr(r, "rank_one_slots", 0))
+        self.sdr_slots += int(getattr(r, "sdr_slots", 0))
         return r
+
+    def users_stats(self) -> dict[str, Any]:
+        """For the K-user SDR step (K > 1): how many of its per-slot SDR solutions, over
+        every call, were already rank one (no such keys for one user)."""
+        if self.sdr_slots == 0:
+            return {}
+        return {"sdr_rank_one_slots": self.rank_one_slots, "sdr_slots": self.sdr_slots,
+                "sdr_rank_one_fraction": self.rank_one_slots / self.sdr_slots}
 
 
 def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, *,
@@ -187,7 +202,8 @@ def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, 
         if v.ok and (not fixed_trajectory or np.allclose(warm_start.trajectory_m,
                                                          secrecy.straight_trajectory(sc))):
             rho = np.array(warm_start.trajectory_m, dtype=float)
-            start = (rho, beams(rho, (warm_start.beam, warm_start.A_s)))
+            b0 = warm_start.beam if sc.n_users == 1 else warm_start.b
+            start = (rho, beams(rho, (b0, warm_start.A_s)))
             stats["initial_trajectory"] = f"warm start ({warm_start.scheme}/{warm_start.method})"
     if start is None:
         if fixed_trajectory:

@@ -12,6 +12,12 @@ Beamforming steps (`BEAMFORMING_STEPS`, keyed by ``SchemeSpec.beam``):
 ``SdrSca``  the paper's SDR + SCA step (P3) in cvxpy with the Lemma-1 rank-one recovery.
 ``Mrt``     the MRT baseline: a closed-form beam that follows the trajectory, so the
             trajectory step judges every move with the beam recomputed at it.
+``ZeroForcing``  zero-forcing user beams (`nlp_isac.steps.multiuser_step`), A_s by SDP.
+
+For K > 1 users ``SdrSca`` runs the K-user SDR step (`nlp_isac.steps.multiuser_step.users_sdr`)
+and ``Mrt`` per-user MRT with the power split equally; the trust-region SCA takes the K-user
+sum objective (`nlp_isac.steps.multiuser_trajectory`). `check_ao_users` refuses, before any
+solve, what the K-user steps do not take.
 
 Trajectory steps (`TRAJECTORY_STEPS`):
 
@@ -38,7 +44,7 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import closed_forms
+from nlp_isac.steps import closed_forms, multiuser_step, multiuser_trajectory
 from nlp_isac.steps.sdr import BeamformingResult, optimize_beamforming
 from nlp_isac.steps.trajectory_ipopt import optimize_trajectory_ipopt  # CasADi on demand
 from nlp_isac.steps.trajectory_sca import (
@@ -49,8 +55,10 @@ from nlp_isac.steps.trajectory_sca import (
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 #: Every scenario feature (`nlp_isac.core.features.FEATURES`) of a one-user problem: the
-#: steps here serve one user's beam, so none honours ``multiple_users``.
+#: IPOPT trajectory step serves one user's beam, so it does not honour ``multiple_users``.
 ALL_FEATURES = frozenset(FEATURES) - {"multiple_users"}
+#: The SDR and MRT beamforming steps serve K users too (`nlp_isac.steps.multiuser_step`).
+USERS_FEATURES = frozenset(FEATURES)
 
 
 class BeamformingStep(Protocol):
@@ -90,12 +98,14 @@ class SdrSca:
 
     name = "sdr_sca"
     #: at a fixed trajectory the energy budget does not constrain the beams
-    features: ClassVar[frozenset[str]] = ALL_FEATURES
+    features: ClassVar[frozenset[str]] = USERS_FEATURES
     follows_trajectory = False
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
               init: tuple[np.ndarray, np.ndarray] | None,
               options: BeamformingOptions) -> BeamformingResult:
+        if sc.n_users > 1:
+            return multiuser_step.users_sdr(sc, rho, spec=spec, init=init, options=options)
         return optimize_beamforming(sc, rho, spec=spec, init=init,
                                     options=options)
 
@@ -108,14 +118,19 @@ class SdrSca:
 
 class Mrt:
     """The MRT baseline beam (`nlp_isac.steps.closed_forms.mrt_design`); A_s only where the target
-    floor needs it. It ignores ``init`` and ``options``: it has a closed form."""
+    floor needs it. It ignores ``init`` and ``options``: it has a closed form. For K > 1:
+    per-user MRT with the power split equally (`nlp_isac.steps.multiuser_step.closed_design`)."""
 
     name = "mrt"
-    features: ClassVar[frozenset[str]] = ALL_FEATURES
+    features: ClassVar[frozenset[str]] = USERS_FEATURES
     follows_trajectory = True
 
     def design(self, sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The MRT (b, A_s) at trajectory ``rho``."""
+        if sc.n_users > 1:
+            b, A, _ = multiuser_step.closed_design(sc, rho, "mrt",
+                                                   caps=True)
+            return b, A
         b, A, _ = closed_forms.mrt_design(sc, rho)
         return b, A
 
@@ -162,7 +177,7 @@ class TrustRegionSca:
 
     name = "trust_region_sca"
     #: error disks and energy budgets: the IPOPT step (the paper's linearization has neither)
-    features: ClassVar[frozenset[str]] = frozenset({"multiple_nodes"})
+    features: ClassVar[frozenset[str]] = frozenset({"multiple_nodes", "multiple_users"})
     solver_name = "trust-region-sca/cvxpy"
     options_type = TrajectoryScaOptions
 
@@ -190,7 +205,8 @@ class IpoptTrajectory:
 
 
 #: Beamforming steps by ``SchemeSpec.beam``.
-BEAMFORMING_STEPS: dict[str, BeamformingStep] = {"optimized": SdrSca(), "mrt": Mrt()}
+BEAMFORMING_STEPS: dict[str, BeamformingStep] = {"optimized": SdrSca(), "mrt": Mrt(),
+                                                  "zf": multiuser_step.ZeroForcing()}
 #: Trajectory steps by name.
 TRAJECTORY_STEPS: dict[str, TrajectoryStep] = {"trust_region_sca": TrustRegionSca(),
                                                "ipopt": IpoptTrajectory()}
@@ -205,3 +221,14 @@ def ao_features(beam: str, fixed_trajectory: bool, trajectory: TrajectoryStep
     if fixed_trajectory:
         return step.features | {"energy_budget"}
     return step.features & trajectory.features
+
+
+def check_ao_users(sc: Scenario, spec: SchemeSpec, trajectory: TrajectoryStep) -> None:
+    """Refuse, before any solve, what an AO's K-user steps do not take (a `ScenarioError`
+    naming the field): error disks with several users, and the ``"min"`` objective with
+    several users (the SDR step solves slot by slot, the trajectory step linearizes the sum)."""
+    if sc.n_users < 2:
+        return
+    multiuser_step.check_users_model(sc, optimized=spec.beam == "optimized")
+    if not spec.fixed_trajectory and trajectory.name == "trust_region_sca":
+        multiuser_trajectory.check_users_trajectory(sc)
