@@ -39,7 +39,7 @@ for _p in (ROOT, ROOT / "scripts"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 
-from nlp_isac.core.schemes import SCHEMES  # noqa: E402  (the repository on the path first)
+from nlp_isac.core.schemes import default_schemes  # noqa: E402  (the repository on the path first)
 
 #: The pages that carry generated blocks.
 PAGES = ("README.md", "docs")
@@ -102,7 +102,7 @@ def run_table(results: dict[Any, Any] | None = None) -> str:
     if results is None:
         from nlp_isac.methods.api import solve_schemes
 
-        results = solve_schemes(paper_scenario(), SCHEMES)
+        results = solve_schemes(paper_scenario(), default_schemes())
     table = format_table(results, scenario=paper_scenario(), times=False)
     return "```text\n" + "\n".join(line.rstrip() for line in table.splitlines()) + "\n```"
 
@@ -123,7 +123,7 @@ def paper_methods() -> str:
     methods = ("ao", "ao_ipopt", "joint_nlp", "joint_nlp_from_ao")
     lines = ["| scheme | " + " | ".join(f"`{m}`" for m in methods) + " | best known |",
              "| --- |" + " ---: |" * (len(methods) + 1)]
-    for s in SCHEMES:
+    for s in default_schemes():
         cells = []
         for m in methods:
             r = res.get(f"{s}/{m}")

@@ -13,7 +13,7 @@ import nlp_isac.methods.ao
 import nlp_isac.steps.protocol
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES, SchemeSpec
+from nlp_isac.core.schemes import SCHEMES, SchemeSpec, default_schemes
 from nlp_isac.methods.api import solve
 from nlp_isac.model import secrecy
 from nlp_isac.model.verify import verify
@@ -36,7 +36,7 @@ def assert_monotone_history(r: Result) -> None:
 def test_small_all_schemes_verify(small_results: dict[str, Result],
                                   small_scenario: Scenario) -> None:
     sc = small_scenario
-    assert list(small_results) == list(SCHEMES)
+    assert list(small_results) == list(default_schemes())
     for name, r in small_results.items():
         assert r.scheme == name and r.method == "ao"
         assert r.verified, (name, r.message)

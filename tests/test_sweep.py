@@ -25,7 +25,7 @@ from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands.sweep import FLAGS
 from nlp_isac.core.errors import ResultsFileError, ScenarioError
 from nlp_isac.core.scenario import Scenario, random_positions
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import SCHEMES, default_schemes
 from nlp_isac.io import lock, results_file
 from nlp_isac.study import analysis, executors, sweep, sweep_file
 from nlp_isac.study.data import (
@@ -482,7 +482,7 @@ def test_default_schemes_follow_the_method() -> None:
 
     parser = app.build_parser()
     args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5"])
-    assert sweep_cmd.config_from_args(args).schemes == tuple(SCHEMES)
+    assert sweep_cmd.config_from_args(args).schemes == default_schemes()
     narrow = [m for m, e in methods().items() if set(e.schemes) != set(SCHEMES)]
     for m in narrow:
         args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out", "x.h5",

@@ -3,7 +3,11 @@
 ``proposed``             (P1) as stated.
 ``no_sensing_security``  (P1) without the eavesdropper beampattern cap (13d).
 ``straight_flight``      uniform-speed straight line; beamforming by the SDR+SCA step.
-``mrt``                  the MRT information beam, A_s = 0; the trajectory by SCA.
+``mrt``                  the MRT information beam, A_s = 0; the trajectory by SCA (K users:
+                         per-user MRT, the power split equally).
+``zf``                   zero-forcing user beams (out of the other users' span, and the
+                         eavesdroppers' where M allows), A_s by SDP; K <= M. Not in the
+                         default scheme lists (`default_schemes`): asked for by name.
 
 Every method, step, plot, study and floor check reads a scheme's semantics, its relations
 (``relaxes``, ``baseline_of``) and its display (``label``, ``color``, ...) from its
@@ -18,9 +22,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.scenario import check_user_count
 
 if TYPE_CHECKING:
     from nlp_isac.core.result import Result
+    from nlp_isac.core.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -36,7 +42,8 @@ class SchemeSpec:
         Straight flight (no trajectory optimization).
     beam : str
         The beamforming step, a key of `nlp_isac.steps.protocol.BEAMFORMING_STEPS`: ``"optimized"``
-        (SDR+SCA, or the joint NLP's own beams) or ``"mrt"`` (the closed-form MRT beam).
+        (SDR+SCA, or the joint NLP's own beams), ``"mrt"`` (the closed-form MRT beam) or
+        ``"zf"`` (zero forcing).
     label : str
         The display name of plots and tables (default: the name).
     short : str
@@ -51,6 +58,11 @@ class SchemeSpec:
     baseline_of : str or None
         The scheme this one is a baseline of: the paper claims that scheme does better
         (a floor check on means, not a guarantee).
+    users_within_antennas : bool
+        The scheme serves at most M users (zero forcing): `check_scheme_scenario` refuses
+        K > M before any solve.
+    default : bool
+        In the default scheme lists of ``compare``, ``sweep`` and the docs (`default_schemes`).
     """
 
     name: str
@@ -63,6 +75,8 @@ class SchemeSpec:
     marker: str = ""
     relaxes: str | None = None
     baseline_of: str | None = None
+    users_within_antennas: bool = False
+    default: bool = True
 
     def __post_init__(self) -> None:
         for attr in ("label", "short"):
@@ -81,7 +95,23 @@ SCHEMES: dict[str, SchemeSpec] = {
                                   marker="^", baseline_of="proposed"),
     "mrt": SchemeSpec("mrt", True, False, "mrt", label="MRT beamforming", short="mrt",
                       color="tab:purple", marker="D", baseline_of="proposed"),
+    "zf": SchemeSpec("zf", True, False, "zf", label="zero forcing", short="zf",
+                     color="tab:brown", marker="v", baseline_of="proposed",
+                     users_within_antennas=True, default=False),
 }
+
+
+def default_schemes() -> tuple[str, ...]:
+    """The schemes run when none are named (`SchemeSpec.default`), in the order of `SCHEMES`."""
+    return tuple(s.name for s in SCHEMES.values() if s.default)
+
+
+def check_scheme_scenario(spec: SchemeSpec, sc: Scenario) -> None:
+    """Refuse a scenario scheme ``spec`` cannot serve, before any solve (a `ScenarioError`
+    naming the field): more users than antennas for `SchemeSpec.users_within_antennas`."""
+    if spec.users_within_antennas:
+        check_user_count(sc, sc.antennas, f"scheme {spec.name} (zero forcing, M = "
+                         f"{sc.antennas} antennas)")
 
 
 def own_schemes() -> list[str]:

@@ -18,7 +18,14 @@ import numpy as np
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES, did_you_mean, scheme_spec, solve_order, warm_start_for
+from nlp_isac.core.schemes import (
+    SCHEMES,
+    check_scheme_scenario,
+    did_you_mean,
+    scheme_spec,
+    solve_order,
+    warm_start_for,
+)
 from nlp_isac.methods import toolkit  # noqa: F401  (registers the toolkit's methods)
 from nlp_isac.methods.registry import (
     Progress,
@@ -75,6 +82,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
     check_uncertainty(sc)
     for name in schemes:
         spec = scheme_spec(name)
+        check_scheme_scenario(spec, sc)  # e.g. zero forcing with more users than antennas
         if name not in table[method].schemes:
             raise ScenarioError("--method", f"method {method!r} does not apply to {name!r}",
                                 "applies to " + ", ".join(table[method].schemes))

@@ -22,13 +22,19 @@ from nlp_isac.core import options as opt
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.methods.registry import Deferred, register_method
 
-__all__ = ["AO_OPTIONS", "JOINT_OPTIONS", "POLISH_OPTIONS", "joint_applies"]
+__all__ = ["AO_OPTIONS", "JOINT_OPTIONS", "POLISH_OPTIONS", "global_applies", "joint_applies"]
 
 
 def joint_applies(spec: SchemeSpec) -> bool:
     """The schemes the joint NLP applies to: those whose beams are optimized (MRT, a
     closed-form beam, stays with the AO methods)."""
     return spec.beam == "optimized"
+
+
+def global_applies(spec: SchemeSpec) -> bool:
+    """The schemes the global method applies to: the optimized beams and MRT (its value maps
+    know no other beam)."""
+    return spec.beam in ("optimized", "mrt")
 
 
 #: Option sections of the AO with the trust-region SCA trajectory step.
@@ -65,7 +71,8 @@ register_method("joint_nlp_cold", Deferred("nlp_isac.methods.nlp:_joint_nlp_cold
                 "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)",
                 options=JOINT_OPTIONS, features=Deferred("nlp_isac.methods.nlp:cold_features"),
                 rank=40)
-register_method("global", Deferred("nlp_isac.methods.globalopt.method:solve_global"), SCHEMES,
+register_method("global", Deferred("nlp_isac.methods.globalopt.method:solve_global"),
+                global_applies,
                 "global optimum: certified per-position beamforming, DP over the secrecy map, "
                 "joint-NLP polish, and a cell-DP upper bound",
                 options={"global": opt.GlobalOptions, **POLISH_OPTIONS},

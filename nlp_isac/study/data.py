@@ -37,7 +37,7 @@ from nlp_isac.core.scenario import (
     place_nodes,
     random_positions,
 )
-from nlp_isac.core.schemes import SCHEMES, scheme_spec
+from nlp_isac.core.schemes import SCHEMES, default_schemes, scheme_spec
 from nlp_isac.io import h5, provenance
 from nlp_isac.methods import registry
 from nlp_isac.planning.initial import check_size
@@ -66,7 +66,7 @@ SWEEP_STATUSES = frozenset({NOT_RUN, INFEASIBLE_INPUT, ERROR} | {str(s) for s in
 
 
 def _all_schemes() -> tuple[str, ...]:
-    return tuple(SCHEMES)
+    return default_schemes()
 
 
 @dataclass(frozen=True)

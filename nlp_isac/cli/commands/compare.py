@@ -32,7 +32,13 @@ from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import restrict
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES, scheme_spec, solve_order, warm_start_for
+from nlp_isac.core.schemes import (
+    SCHEMES,
+    default_schemes,
+    scheme_spec,
+    solve_order,
+    warm_start_for,
+)
 from nlp_isac.io import results_file
 from nlp_isac.methods import api
 from nlp_isac.study.executors import deferred_interrupts, local_process_pool
@@ -46,7 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_out(p, default=Path("compare.h5"),
                    help="output HDF5 file (default: compare.h5)")
     common.add_methods(p, ",".join(DEFAULT_METHODS))
-    common.add_schemes(p, ",".join(SCHEMES), "comma-separated schemes; each method runs "
+    common.add_schemes(p, ",".join(default_schemes()), "comma-separated schemes; each method runs "
                        "those it applies to (default: %(default)s)")
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")

@@ -27,7 +27,7 @@ import numpy as np
 
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ScenarioError
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import default_schemes
 from nlp_isac.io import h5
 from nlp_isac.methods import api, registry
 from nlp_isac.study import executors, sweep
@@ -83,7 +83,7 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     options = registry.validate_options(args.method, common.parse_options(args.options))
     if args.schemes is None:
         entry = api.methods().get(args.method)
-        names = tuple(s for s in SCHEMES if entry is None or s in entry.schemes)
+        names = tuple(s for s in default_schemes() if entry is None or s in entry.schemes)
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     ants = antennas if antennas is not None else common.parse_int_list(args.antennas)
