@@ -10,16 +10,18 @@ from typing import Any
 from nlp_isac.cli.commands import common
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import default_schemes
 from nlp_isac.io import results_file
 from nlp_isac.methods import api
+from nlp_isac.model import secrecy
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     common.add_scenario(p)
     common.add_out(p, default=Path("results.h5"),
                    help="output HDF5 file (default: results.h5)")
-    common.add_schemes(p, ",".join(SCHEMES), "comma-separated schemes (default: %(default)s)")
+    common.add_schemes(p, ",".join(default_schemes()),
+                       "comma-separated schemes (default: %(default)s)")
     common.add_method(p)
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")
@@ -39,7 +41,9 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
     a ``scenario`` beyond the paper's (several nodes, error disks, an energy budget) a first
     line says what the rates are worst cases over, and with a budget a column "energy [kJ]"
     holds each design's propulsion energy. ``times=False`` leaves out the column "time [s]"
-    (the README's copy of the table: times vary from run to run).
+    (the README's copy of the table: times vary from run to run). With a ``scenario`` of
+    K > 1 users a line under each row holds every user's average secrecy rate
+    (`user_rates_line`).
     """
     ref = common.global_reference(results.values())
     budget = scenario is not None and scenario.energy_budget_j is not None
@@ -70,9 +74,18 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
                 of_g, of_b, certified = frac
                 row += f"  {of_g:>9.4f}  {of_b:>7.4f}{'' if certified else '*'}"
         lines.append(row.rstrip())
+        if scenario is not None and scenario.n_users > 1:
+            lines.append(user_rates_line(scenario, r))
         if not r.verified:
             lines.append(f"    reason: {r.message}")
     return "\n".join(lines)
+
+
+def user_rates_line(sc: Scenario, r: Result) -> str:
+    """``    users: 1 x.xxxx  2 x.xxxx ...``: each user's average secrecy rate (1/N) sum_n
+    R_k[n] of the design ``r`` (recomputed by the model), bps/Hz."""
+    per_user = secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s).mean(axis=1)
+    return "    users: " + "  ".join(f"{k + 1} {v:.4f}" for k, v in enumerate(per_user))
 
 
 def run(args: argparse.Namespace) -> int:
