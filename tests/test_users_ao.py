@@ -1,0 +1,212 @@
+"""Method ao and the schemes with K > 1 users (issue 26 items 2, 5 and the run/compare lines).
+
+Small scenarios (6 slots, M = 4) through `nlp_isac.methods.api.solve`: every design verifies,
+the AO's objective history never decreases, per-user MRT splits the power equally, zero
+forcing with K > M is refused before any solve, the K-user trajectory step's hand gradients
+match finite differences of the numpy model, and ``run`` prints a per-user line when K > 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nlp_isac.cli import app
+from nlp_isac.cli.commands.run import format_table, user_rates_line
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES, default_schemes
+from nlp_isac.methods import api
+from nlp_isac.model import nodes, secrecy
+from nlp_isac.model.verify import verify
+from nlp_isac.steps import multiuser_sdr, multiuser_step, multiuser_trajectory
+
+USERS = ((0.0, 60.0), (40.0, 90.0), (-40.0, 120.0))
+
+
+def users_scenario(k: int, **changes) -> Scenario:
+    return Scenario(slots=6, antennas=4, user_m=USERS[:k], **changes)
+
+
+@pytest.fixture(scope="module")
+def proposed_k2():
+    sc = users_scenario(2)
+    return sc, api.solve(sc, "proposed", "ao")
+
+
+def assert_verified_ao(sc: Scenario, r) -> None:
+    assert r.verified, r.message
+    v = verify(sc, r.trajectory_m, r.b, r.A_s, caps=SCHEMES[r.scheme].sensing_security)
+    assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r.objective, rel=1e-12)
+    assert r.b.shape == (sc.slots, sc.n_users, sc.antennas)
+    h = np.asarray(r.objective_history)
+    assert h.size >= 1 and np.all(np.diff(h) >= 0.0), h  # the AO keeps its best iterate
+    assert r.objective == pytest.approx(h[-1], rel=1e-12)  # the last entry is the design
+
+
+def test_proposed_k2_verifies_and_never_decreases(proposed_k2) -> None:
+    sc, r = proposed_k2
+    assert_verified_ao(sc, r)
+    # the sum objective: (1/N) sum_n sum_k R_k[n] from the model's per-user rates
+    per_user = secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s)
+    assert r.objective == pytest.approx(per_user.mean(axis=1).sum(), rel=1e-12)
+    # how often the SDR was rank one is reported (K-user stats, one count per slot solve)
+    n, ones = r.stats["sdr_slots"], r.stats["sdr_rank_one_slots"]
+    assert n >= sc.slots and n % sc.slots == 0 and 0 <= ones <= n
+    assert ones == n  # here every slot's SDR solution was rank one (one user served)
+    assert r.stats["sdr_rank_one_fraction"] == pytest.approx(ones / n)
+
+
+def test_an_unserved_user_counts_as_rank_one() -> None:
+    # the sum optimum often serves one user of two close ones: the other B_k is solver noise
+    # (~1e-8 W, eigenvalues alike) and must not count as a failed rank-one relaxation
+    B = np.zeros((2, 4, 4), complex)
+    B[0] = 1e-9 * np.eye(4)
+    B[1, 0, 0] = 0.9
+    assert multiuser_sdr.rank_ratios(B)[0] == pytest.approx(1.0)  # default: no floor
+    assert multiuser_sdr.rank_ratios(B, 1e-6).tolist() == [0.0, 0.0]
+
+
+@pytest.mark.parametrize("scheme", ["straight_flight", "mrt", "zf"])
+def test_k3_schemes_verify(scheme: str) -> None:
+    sc = users_scenario(3)
+    r = api.solve(sc, scheme, "ao")
+    assert_verified_ao(sc, r)
+    if SCHEMES[scheme].fixed_trajectory:
+        assert np.allclose(r.trajectory_m, secrecy.straight_trajectory(sc))
+
+
+def test_k2_with_several_targets_and_eavesdroppers() -> None:
+    # the trajectory step's epigraph over every eavesdropper on every stream
+    sc = Scenario(slots=5, antennas=4, user_m=[(0.0, 60.0), (200.0, 300.0)],
+                  target_m=[(250.0, 480.0), (100.0, 300.0)],
+                  eavesdropper_m=[(350.0, 500.0), (-100.0, 200.0)])
+    r = api.solve(sc, "proposed", "ao")
+    assert_verified_ao(sc, r)
+    assert len(r.objective_history) > 1 and r.objective_history[-1] > r.objective_history[0]
+
+
+def test_zf_serves_one_user_too() -> None:
+    sc = Scenario(slots=6, antennas=4)
+    r = api.solve(sc, "zf", "ao")
+    assert_verified_ao(sc, r)
+    assert r.stats["solver"].startswith("zero-forcing/")
+
+
+def test_no_sensing_security_starts_from_proposed(proposed_k2) -> None:
+    sc, prop = proposed_k2
+    out = api.solve(sc, "no_sensing_security", "ao", warm_start=prop)
+    assert_verified_ao(sc, out)
+    assert out.objective >= prop.objective - 1e-12  # a relaxation started at its design
+
+
+def test_mrt_splits_the_power_equally() -> None:
+    sc = users_scenario(2, gamma_e=1e3)  # caps far away: the full budget, split in two
+    r = api.solve(sc, "mrt", "ao")
+    assert_verified_ao(sc, r)
+    nd = nodes.nodes(sc, r.trajectory_m)
+    h = nd.h[nd.users]                                                  # (K, N, M)
+    b = np.transpose(r.b, (1, 0, 2))                                    # (K, N, M)
+    power = np.sum(np.abs(b) ** 2, axis=2)                              # (K, N)
+    # b_k = sqrt(P / K) h_k / ||h_k||: the same power for each user, along its own channel;
+    # P_max / 2 each wherever no sensing covariance was needed for the floors (the end
+    # points of this scenario need one, and the MRT power shrinks to make room for it)
+    assert power[1] == pytest.approx(power[0], rel=1e-12)
+    free = np.real(np.trace(r.A_s, axis1=1, axis2=2)) == 0.0
+    assert 0 < np.sum(free) < sc.slots and not free[0]
+    assert power[:, free] == pytest.approx(np.full((2, np.sum(free)), sc.p_max_w / 2),
+                                           rel=1e-12)
+    align = np.abs(np.sum(h.conj() * b, axis=2)) / (np.linalg.norm(h, axis=2)
+                                                     * np.linalg.norm(b, axis=2))
+    assert align == pytest.approx(np.ones_like(align), rel=1e-12)
+
+
+def test_zf_with_more_users_than_antennas_is_refused_before_any_solve(monkeypatch) -> None:
+    sc = Scenario(slots=6, antennas=2, user_m=USERS)
+
+    def boom(*args, **kwargs):
+        raise AssertionError("solved")
+
+    monkeypatch.setattr(multiuser_step.ZeroForcing, "solve", boom)
+    monkeypatch.setattr(multiuser_step, "users_sdr", boom)
+    with pytest.raises(ScenarioError) as err:
+        api.solve_schemes(sc, ["proposed", "zf"])
+    assert err.value.field == "user_m" and "zf" in str(err.value)
+    assert "3 users" in str(err.value) and "2" in str(err.value)
+
+
+def test_zf_is_asked_for_by_name() -> None:
+    assert "zf" in SCHEMES and "zf" not in default_schemes()
+    assert default_schemes() == ("proposed", "no_sensing_security", "straight_flight", "mrt")
+    assert "zf" not in api.methods()["global"].schemes  # its value maps know no zf beam
+    assert "zf" not in api.methods()["joint_nlp"].schemes
+
+
+def test_min_objective_is_refused_naming_the_field() -> None:
+    sc = users_scenario(2, objective="min")
+    with pytest.raises(ScenarioError) as err:
+        api.solve(sc, "mrt", "ao")
+    assert err.value.field == "objective"
+
+
+def test_hand_gradients_match_finite_differences() -> None:
+    sc = users_scenario(3, target_m=[(250.0, 480.0), (100.0, 300.0)],
+                        eavesdropper_m=[(350.0, 500.0), (-100.0, 200.0)])
+    for cancels in (False, True):
+        sc = sc.replace(eavesdropper_cancels_streams=cancels)
+        rng = np.random.default_rng(3)
+        N, K, M = sc.slots, sc.n_users, sc.antennas
+        rho = secrecy.straight_trajectory(sc) + rng.normal(0.0, 20.0, (N, 2))
+        b = (rng.normal(size=(N, K, M)) + 1j * rng.normal(size=(N, K, M))) * 0.1
+        G = rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M))
+        A = 0.01 * G @ np.conj(np.swapaxes(G, 1, 2))
+        t = multiuser_trajectory.users_terms(sc, rho, b, A)
+        v = secrecy.evaluate(sc, rho, b, A)
+        assert t["rate_u"] == pytest.approx(v.rate_u, rel=1e-10)          # vs the model
+        assert t["rate_e"] == pytest.approx(v.rate_e, rel=1e-10)
+        assert t["target"] - 1.0 == pytest.approx(v.target_margin, rel=1e-9, abs=1e-12)
+        assert 1.0 - t["cap"] == pytest.approx(v.eavesdropper_margin, rel=1e-9, abs=1e-12)
+        step = 1e-4  # metres: central differences, error O(step^2) ~ 1e-9 relative
+        for axis in (0, 1):
+            d = np.zeros_like(rho)
+            d[:, axis] = step
+            up, down = (multiuser_trajectory.users_terms(sc, rho + s * d, b, A)
+                        for s in (1.0, -1.0))
+            for key in ("rate_u", "rate_e", "target", "cap"):
+                fd = (up[key] - down[key]) / (2 * step)
+                assert t[f"grad_{key}"][..., axis] == pytest.approx(fd, rel=1e-5, abs=1e-10)
+
+
+def test_per_user_lines_in_the_table(proposed_k2) -> None:
+    sc, r = proposed_k2
+    table = format_table({"proposed": r}, scenario=sc)
+    v = verify(sc, r.trajectory_m, r.b, r.A_s)
+    k1, k2 = v.user_secrecy_rate_bps_hz.mean(axis=0)
+    assert f"    users: 1 {k1:.4f}  2 {k2:.4f}" in table.splitlines()
+    assert user_rates_line(sc, r) == f"    users: 1 {k1:.4f}  2 {k2:.4f}"
+
+
+def test_one_user_table_has_no_user_line() -> None:
+    sc = Scenario(slots=6, antennas=4)
+    r = api.solve(sc, "straight_flight", "ao")
+    table = format_table({"straight_flight": r}, scenario=sc)
+    assert "users:" not in table and len(table.splitlines()) == 3  # head, rule, one row
+
+
+def test_run_prints_the_users_under_each_row(tmp_path, capsys) -> None:
+    sc = users_scenario(2)
+    path = tmp_path / "k2.toml"
+    path.write_text(sc.to_toml(), encoding="utf-8")
+    code = app.main(["run", "--scenario", str(path), "--schemes", "mrt,zf",
+                     "--out", str(tmp_path / "r.h5"), "--quiet"])
+    assert code == 0
+    lines = capsys.readouterr().out.splitlines()
+    for scheme in ("mrt", "zf"):
+        row = next(i for i, ln in enumerate(lines) if ln.startswith(scheme))
+        assert lines[row + 1].startswith("    users: 1 ") and " 2 " in lines[row + 1]
+    k3 = Scenario(slots=6, antennas=2, user_m=USERS)
+    path.write_text(k3.to_toml(), encoding="utf-8")
+    code = app.main(["run", "--scenario", str(path), "--schemes", "zf",
+                     "--out", str(tmp_path / "z.h5"), "--quiet"])
+    assert code == 2 and "user_m" in capsys.readouterr().err
+    assert not (tmp_path / "z.h5").exists()
