@@ -86,6 +86,17 @@ def test_k2_with_several_targets_and_eavesdroppers() -> None:
     assert len(r.objective_history) > 1 and r.objective_history[-1] > r.objective_history[0]
 
 
+@pytest.mark.parametrize("scheme", ["mrt", "proposed"])
+def test_the_cautious_eavesdropper_model(scheme: str) -> None:
+    # the eavesdropper removes the other streams: a stricter model, never a higher rate
+    sc = users_scenario(2, eavesdropper_cancels_streams=True)
+    r = api.solve(sc, scheme, "ao")
+    assert_verified_ao(sc, r)
+    lenient = secrecy.average_secrecy_rate(sc.replace(eavesdropper_cancels_streams=False),
+                                           r.trajectory_m, r.b, r.A_s)
+    assert lenient >= r.objective - 1e-12
+
+
 def test_zf_serves_one_user_too() -> None:
     sc = Scenario(slots=6, antennas=4)
     r = api.solve(sc, "zf", "ao")
