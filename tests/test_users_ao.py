@@ -153,11 +153,23 @@ def test_zf_is_asked_for_by_name() -> None:
     assert "zf" not in api.methods()["joint_nlp"].schemes
 
 
-def test_min_objective_is_refused_naming_the_field() -> None:
+@pytest.mark.parametrize("scheme", ["proposed", "straight_flight"])
+def test_min_objective_with_the_sdr_step_is_refused_naming_the_field(scheme: str,
+                                                                     monkeypatch) -> None:
     sc = users_scenario(2, objective="min")
+    monkeypatch.setattr(multiuser_sdr, "sdr_design", None)  # nothing may be solved
     with pytest.raises(ScenarioError) as err:
-        api.solve(sc, "mrt", "ao")
-    assert err.value.field == "objective"
+        api.solve(sc, scheme, "ao")
+    assert err.value.field == "objective" and "\"sum\"" in err.value.fix
+
+
+def test_min_objective_with_mrt_raises_the_least_user() -> None:
+    sc = users_scenario(2, objective="min")
+    r = api.solve(sc, "mrt", "ao")
+    assert_verified_ao(sc, r)
+    per_user = secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s).mean(axis=1)
+    assert r.objective == pytest.approx(per_user.min(), rel=1e-12)  # min_k of the averages
+    assert len(r.objective_history) > 1 and r.objective_history[-1] > r.objective_history[0]
 
 
 def test_hand_gradients_match_finite_differences() -> None:

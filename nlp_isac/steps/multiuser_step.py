@@ -38,7 +38,13 @@ from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import nodes, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import multiuser_closed, multiuser_sdr
-from nlp_isac.steps.multiuser import MultiuserDesign, MultiuserOptions, SlotInputs, slot_inputs
+from nlp_isac.steps.multiuser import (
+    MultiuserDesign,
+    MultiuserOptions,
+    SlotInputs,
+    design,
+    slot_inputs,
+)
 from nlp_isac.steps.sdr import BeamformingResult, slot_feasible
 from nlp_isac.steps.trajectory_sca import fixed_beam_acceptor
 
@@ -115,7 +121,7 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
         iterations += int(d.stats.get("sdr_iterations", 0)) + int(
             d.stats.get("refine_iterations", 0))
         if keep[n]:
-            old = multiuser_sdr.design(inp, b0[n], A0[n])
+            old = design(inp, b0[n], A0[n])
             if not d.feasible or old.value >= d.value:
                 d = old
         b[n], A[n], ok[n] = d.b, d.A_s, d.feasible

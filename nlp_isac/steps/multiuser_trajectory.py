@@ -1,5 +1,5 @@
 """The trust-region SCA trajectory step for K users: the (P5.l) subproblem of
-`nlp_isac.steps.trajectory_sca` with the K-user sum objective, from hand gradients.
+`nlp_isac.steps.trajectory_sca` with the K-user objective (sum or min), from hand gradients.
 
 With the beams fixed every rate is a ratio of quadratic forms in the steering vector of one
 node: with ``eta(X, o) = a_o^H X a_o + (sigma^2 / beta_0) d_o^2`` (the paper's eta,
@@ -13,11 +13,12 @@ beta_0) d^2)``, so with E = sum_j b_j b_j^H + A_s
 ``grad eta(X, o) = (2 sigma^2 / beta_0 + s) (rho - s_o)`` with s the paper's iota sum
 (``eq:first-derivative_of_eta``), the same for the floors (23a) and caps (23b) of E; for
 K = 1 these are `nlp_isac.steps.trajectory_sca.paper_gradients`. The subproblem
-(`UsersTrustRegionProblem`) maximizes ``sum_k (g_k . z - sum t_k)`` with the epigraph ``t_k[n]
->= ecur_kj[n] + ge_kj[n] . z[n]`` of every eavesdropper j on stream k (``ecur <= 0`` at the
-linearization point, so z = 0, t = 0 is feasible), under the speed, trust-region, floor and
-cap constraints of (P5.l). The ``"min"`` objective is refused for K > 1
-(`check_users_trajectory`); error disks too (the step takes none, as for one user).
+(`UsersTrustRegionProblem`) maximizes ``sum_k L_k`` with ``L_k = g_k . z - sum t_k`` and the
+epigraph ``t_k[n] >= ecur_kj[n] + ge_kj[n] . z[n]`` of every eavesdropper j on stream k (``ecur
+<= 0`` at the linearization point, so z = 0, t = 0 is feasible), under the speed,
+trust-region, floor and cap constraints of (P5.l); for ``objective = "min"`` it maximizes s
+with ``s <= c_k + L_k`` for every user (c_k user k's average secrecy rate now: an epigraph of
+the least). Error disks are refused for K > 1 (`check_users_trajectory`), as for one user.
 """
 
 from __future__ import annotations
@@ -41,10 +42,6 @@ def check_users_trajectory(sc: Scenario) -> None:
     """Refuse what the K-user trajectory step does not take, naming the field."""
     if sc.n_users < 2:
         return
-    if sc.objective == "min":
-        raise ScenarioError("objective", "\"min\" (max-min fairness) is not taken by the "
-                            "K-user trajectory step of method ao (it linearizes the sum of "
-                            "the users' secrecy rates)", "use objective = \"sum\"")
     if sc.uncertain:
         raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
                             "taken by the K-user trajectory step",
@@ -125,13 +122,13 @@ def users_terms(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
 
 
 class UsersTrustRegionProblem:
-    """(P5.l) with the K-user sum objective as a cvxpy SOCP (module docstring), built once
-    per shape; the attributes the trust-region loop of
+    """(P5.l) with the K-user sum (``minimum``: the least) objective as a cvxpy SOCP (module
+    docstring), built once per shape; the attributes the trust-region loop of
     `nlp_isac.steps.trajectory_sca.optimize_trajectory_sca` reads (``z``, ``radius``,
     ``problem``, `predicted`) are those of `nlp_isac.steps.trajectory_sca.TrustRegionProblem`."""
 
     def __init__(self, slots: int, caps: bool, users: int, targets: int,
-                 eavesdroppers: int) -> None:
+                 eavesdroppers: int, minimum: bool = False) -> None:
         n = slots - 2
         self.z = cp.Variable((n, 2))
         self.dprev = cp.Parameter((slots - 1, 2))
@@ -158,14 +155,21 @@ class UsersTrustRegionProblem:
         self.ecur = [[cp.Parameter(n, nonpos=True) for _ in range(eavesdroppers)]
                      for _ in range(users)]
         self.ge = [[cp.Parameter((n, 2)) for _ in range(eavesdroppers)] for _ in range(users)]
-        gain = 0
+        lin = []
         for k in range(users):
             for j in range(eavesdroppers):
                 cons.append(self.ecur[k][j] + cp.sum(cp.multiply(self.ge[k][j], self.z),
                                                      axis=1) <= self.t[k])
-            gain = gain + cp.sum(cp.multiply(self.g[k], self.z)) - cp.sum(self.t[k])
-        self.gain = gain
-        self.problem = cp.Problem(cp.Maximize(gain), cons)
+            lin.append(cp.sum(cp.multiply(self.g[k], self.z)) - cp.sum(self.t[k]))
+        self.average = cp.Parameter(users)  # the users' average secrecy rates now ("min")
+        self.least = cp.Parameter()         # their least
+        if minimum:
+            s = cp.Variable()
+            cons += [s <= self.average[k] + lin[k] for k in range(users)]
+            self.gain = s - self.least
+        else:
+            self.gain = functools.reduce(lambda x, y: x + y, lin)
+        self.problem = cp.Problem(cp.Maximize(self.gain), cons)
         if not self.problem.is_dpp():  # pragma: no cover - guarded by a test
             raise RuntimeError("K-user trajectory subproblem is not DPP")
 
@@ -178,6 +182,8 @@ class UsersTrustRegionProblem:
         one-user `nlp_isac.steps.trajectory_sca._load`)."""
         V, N = sc.v_step_m, sc.slots
         terms = users_terms(sc, rho, b, A)
+        average = secrecy.user_secrecy_rates(sc, rho, b, A).mean(axis=1)
+        self.average.value, self.least.value = average, float(np.min(average))
         inner = slice(1, N - 1)
         cur = np.linalg.norm(np.diff(rho, axis=0), axis=1) / V
         self.dprev.value = np.diff(rho, axis=0) / V
@@ -200,16 +206,17 @@ class UsersTrustRegionProblem:
 
 
 @functools.lru_cache(maxsize=16)
-def _problem(slots: int, caps: bool, users: int, targets: int, eavesdroppers: int
-             ) -> UsersTrustRegionProblem:
-    return UsersTrustRegionProblem(slots, caps, users, targets, eavesdroppers)
+def _problem(slots: int, caps: bool, users: int, targets: int, eavesdroppers: int,
+             minimum: bool) -> UsersTrustRegionProblem:
+    return UsersTrustRegionProblem(slots, caps, users, targets, eavesdroppers, minimum)
 
 
 def users_problem(sc: Scenario, b: np.ndarray, A: np.ndarray, caps: bool
                   ) -> tuple[UsersTrustRegionProblem, Callable[[np.ndarray], None]]:
     """The cached subproblem of ``sc``'s shape and its loader at the fixed beams (b, A_s)."""
     check_users_trajectory(sc)
-    prob = _problem(sc.slots, bool(caps), sc.n_users, sc.n_targets, sc.n_eavesdroppers)
+    prob = _problem(sc.slots, bool(caps), sc.n_users, sc.n_targets, sc.n_eavesdroppers,
+                    sc.objective == "min")
     b3 = beams(np.asarray(b, complex), sc.n_users)
     A = np.asarray(A, complex)
     return prob, lambda rho: prob.load(sc, rho, b3, A)

@@ -226,7 +226,9 @@ def ao_features(beam: str, fixed_trajectory: bool, trajectory: TrajectoryStep
 def check_ao_users(sc: Scenario, spec: SchemeSpec, trajectory: TrajectoryStep) -> None:
     """Refuse, before any solve, what an AO's K-user steps do not take (a `ScenarioError`
     naming the field): error disks with several users, and the ``"min"`` objective with
-    several users (the SDR step solves slot by slot, the trajectory step linearizes the sum)."""
+    several users for the optimized beams (the SDR step solves slot by slot, and the least
+    of the users' averages does not separate over the slots; MRT and zero forcing take it,
+    their trajectory step by an epigraph)."""
     if sc.n_users < 2:
         return
     multiuser_step.check_users_model(sc, optimized=spec.beam == "optimized")
