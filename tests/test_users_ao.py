@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from nlp_isac.cli import app
+from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands.run import format_table, user_rates_line
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario
@@ -207,6 +208,19 @@ def test_per_user_lines_in_the_table(proposed_k2) -> None:
     k1, k2 = v.user_secrecy_rate_bps_hz.mean(axis=0)
     assert f"    users: 1 {k1:.4f}  2 {k2:.4f}" in table.splitlines()
     assert user_rates_line(sc, r) == f"    users: 1 {k1:.4f}  2 {k2:.4f}"
+
+
+def test_per_user_rates_in_the_json(proposed_k2) -> None:
+    sc, r = proposed_k2
+    (row,) = common.results_json([r], scenario=sc)
+    v = verify(sc, r.trajectory_m, r.b, r.A_s)
+    assert row["user_secrecy_rates_bps_hz"] == pytest.approx(
+        v.user_secrecy_rate_bps_hz.mean(axis=0).tolist(), rel=1e-12)
+    assert sum(row["user_secrecy_rates_bps_hz"]) == pytest.approx(r.objective, rel=1e-12)
+    assert row["sdr_slots"] == r.stats["sdr_slots"] > 0
+    one = Scenario(slots=6, antennas=4)
+    (plain,) = common.results_json([api.solve(one, "mrt", "ao")], scenario=one)
+    assert "user_secrecy_rates_bps_hz" not in plain and "sdr_slots" not in plain
 
 
 def test_one_user_table_has_no_user_line() -> None:

@@ -64,6 +64,7 @@ __all__ = [
     "progress_printer",
     "require_out",
     "results_json",
+    "user_rates",
     "setup_logging",
     "sigterm_as_interrupt",
     "solver_output_to_stderr",
@@ -148,7 +149,9 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
     ``avg_secrecy_rate_bps_hz``, ``verified``, ``status``, ``iterations``, ``solve_time_s``,
     ``message``, with ``baseline`` (``{scheme: Result}`` of ``ao``) ``gain_vs_ao``
     (null when either is not verified), and with a ``scenario`` that sets an energy budget
-    ``flight_energy_j`` (the design's propulsion energy).
+    ``flight_energy_j`` (the design's propulsion energy). With a ``scenario`` of K > 1 users,
+    ``user_secrecy_rates_bps_hz`` (each user's average, `user_rates`) and, from the K-user SDR
+    step, ``sdr_rank_one_slots`` of ``sdr_slots`` (its solutions already rank one).
     """
     def num(v: float) -> float | None:
         v = float(v)
@@ -165,6 +168,11 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
             "solve_time_s": num(r.solve_time_s), "message": str(r.message)}
         if scenario is not None and scenario.energy_budget_j is not None:
             row["flight_energy_j"] = num(flight_energy_j(scenario, r))
+        if scenario is not None and scenario.n_users > 1:
+            row["user_secrecy_rates_bps_hz"] = [num(v) for v in user_rates(scenario, r)]
+            for key in ("sdr_rank_one_slots", "sdr_slots"):
+                if key in r.stats:
+                    row[key] = int(r.stats[key])
         if baseline is not None:
             ref = baseline.get(r.scheme)
             row["gain_vs_ao"] = (num(r.objective - ref.objective)
@@ -177,6 +185,15 @@ def results_json(results: Iterable[Any], baseline: Mapping[str, Any] | None = No
             row["fraction_of_global"], row["fraction_of_bound"] = num(frac[0]), num(frac[1])
         rows.append(row)
     return rows
+
+
+def user_rates(sc: Scenario, r: Any) -> list[float]:
+    """Each user's average secrecy rate (1/N) sum_n R_k[n] of design ``r``, bps/Hz
+    (recomputed by the model)."""
+    from nlp_isac.model import secrecy
+
+    per_user = secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s)
+    return [float(v) for v in per_user.mean(axis=1)]
 
 
 def flight_energy_j(sc: Scenario, r: Any) -> float:

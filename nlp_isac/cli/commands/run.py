@@ -13,7 +13,6 @@ from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import default_schemes
 from nlp_isac.io import results_file
 from nlp_isac.methods import api
-from nlp_isac.model import secrecy
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -84,8 +83,8 @@ def format_table(results: dict[Any, Result], baseline: dict[str, Result] | None 
 def user_rates_line(sc: Scenario, r: Result) -> str:
     """``    users: 1 x.xxxx  2 x.xxxx ...``: each user's average secrecy rate (1/N) sum_n
     R_k[n] of the design ``r`` (recomputed by the model), bps/Hz."""
-    per_user = secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s).mean(axis=1)
-    return "    users: " + "  ".join(f"{k + 1} {v:.4f}" for k, v in enumerate(per_user))
+    rates = common.user_rates(sc, r)
+    return "    users: " + "  ".join(f"{k + 1} {v:.4f}" for k, v in enumerate(rates))
 
 
 def run(args: argparse.Namespace) -> int:
