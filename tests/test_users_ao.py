@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nlp_isac.backends import conic
 from nlp_isac.cli import app
 from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands.run import format_table, user_rates_line
@@ -199,6 +200,29 @@ def test_hand_gradients_match_finite_differences() -> None:
             for key in ("rate_u", "rate_e", "target", "cap"):
                 fd = (up[key] - down[key]) / (2 * step)
                 assert t[f"grad_{key}"][..., axis] == pytest.approx(fd, rel=1e-5, abs=1e-10)
+
+
+@pytest.mark.parametrize("objective", ["sum", "min"])
+def test_the_subproblem_predicts_the_first_order_gain(objective: str) -> None:
+    # (P5.l)'s scaling (g = grad V / N per user, z the displacement over V_max, the epigraph
+    # of the least user): its predicted gain is the objective's change to first order
+    sc = Scenario(slots=6, antennas=4, user_m=[(0.0, 60.0), (200.0, 300.0)],
+                  objective=objective)
+    r = api.solve(sc, "mrt", "ao", options={"ao": {"max_outer": 1}})
+    rho, b, A = r.trajectory_m, r.b, r.A_s
+    prob, load = multiuser_trajectory.users_problem(sc, b, A, True)
+    load(rho)
+    f0 = secrecy.average_secrecy_rate(sc, rho, b, A)
+    errors = []
+    for radius in (1e-2, 1e-3):
+        prob.radius.value = radius
+        assert conic.solve(prob.problem, "clarabel", {"warm_start": False}).solved
+        cand = rho.copy()
+        cand[1:-1] += sc.v_step_m * prob.z.value
+        gain = secrecy.average_secrecy_rate(sc, cand, b, A) - f0
+        assert prob.predicted() > 0.0 and gain > 0.0
+        errors.append(abs(gain / prob.predicted() - 1.0))
+    assert errors[1] < 2e-3 and errors[1] < errors[0]  # O(radius): the error shrinks with it
 
 
 def test_per_user_lines_in_the_table(proposed_k2) -> None:
