@@ -21,7 +21,7 @@ from nlp_isac.core.schemes import SCHEMES, default_schemes
 from nlp_isac.methods import api
 from nlp_isac.model import nodes, secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import multiuser_sdr, multiuser_step, multiuser_trajectory
+from nlp_isac.steps import multiuser, multiuser_sdr, multiuser_step, multiuser_trajectory
 
 USERS = ((0.0, 60.0), (40.0, 90.0), (-40.0, 120.0))
 
@@ -67,6 +67,24 @@ def test_an_unserved_user_counts_as_rank_one() -> None:
     B[1, 0, 0] = 0.9
     assert multiuser_sdr.rank_ratios(B)[0] == pytest.approx(1.0)  # default: no floor
     assert multiuser_sdr.rank_ratios(B, 1e-6).tolist() == [0.0, 0.0]
+
+
+def test_the_subspace_sdr_is_the_full_one() -> None:
+    # M = 8 antennas, K = 2 users, one target, one eavesdropper: the span has r = 4
+    # dimensions; the design found there is the full problem's, to the SCA's tolerance 1e-5
+    sc = Scenario(slots=6, antennas=8, user_m=[(0.0, 60.0), (200.0, 300.0)])
+    geo = nodes.nodes(sc, secrecy.straight_trajectory(sc))
+    opts = multiuser.MultiuserOptions()
+    for n in (1, 4):
+        inp = multiuser.slot_inputs(geo, n, sc.p_max_w)
+        full = multiuser_sdr.sdr_design(inp, opts)
+        sub = multiuser_step.subspace_sdr_design(inp, opts, None)
+        assert sub.stats["subspace_dim"] == 4 and sub.feasible and full.feasible
+        assert sub.value == pytest.approx(full.value, rel=1e-5)
+        assert sub.b.shape == (2, 8) and sub.A_s.shape == (8, 8)
+        # evaluated in the full space: the same numbers as the model's own evaluation
+        assert sub.secrecy == pytest.approx(multiuser.user_secrecy(inp, sub.b, sub.A_s),
+                                            rel=1e-12)
 
 
 @pytest.mark.parametrize("scheme", ["straight_flight", "mrt", "zf"])

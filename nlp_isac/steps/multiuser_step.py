@@ -5,7 +5,8 @@
   warm-started from the slot's previous design; a slot keeps its previous design when that is
   feasible at the trajectory and worth more (so, the sum objective separating over the
   slots, a warm-started step never returns less than its start). It counts the slots whose
-  SDR solution was already rank one (`UsersBeamformingResult`).
+  SDR solution was already rank one (`UsersBeamformingResult`). Each slot is solved over the
+  span of its channels and steering vectors (`subspace_sdr_design`): r <= K + T + 2R, not M.
 * `closed_design` (``"mrt"`` for K > 1, ``"zf"`` for every K): per-user MRT with the power
   split equally, or zero forcing with A_s from the SDP of `multiuser_closed.zf_design`.
   `ZeroForcing` is the beamforming step of scheme ``zf``: its beam follows the trajectory,
@@ -22,6 +23,7 @@ Inputs: a `Scenario`, a trajectory rho (N, 2) m; outputs: b (N, K, M) sqrt(W), A
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -115,7 +117,7 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
     for n in range(N):
         inp = _inputs(sc, geo, n, caps)
         start = (np.einsum("ki,kj->kij", b0[n], b0[n].conj()), A0[n]) if keep[n] else None
-        d = multiuser_sdr.sdr_design(inp, opts, start)
+        d = subspace_sdr_design(inp, opts, start)
         ratios = d.stats.get("rank_ratios")  # absent when no SDR subproblem was solved
         rank_one += ratios is not None and bool(np.all(ratios <= opts.rank_tol))
         iterations += int(d.stats.get("sdr_iterations", 0)) + int(
@@ -126,6 +128,41 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
                 d = old
         b[n], A[n], ok[n] = d.b, d.A_s, d.feasible
     return _result(sc, rho, b, A, caps, ok, iterations, t0, rank_one, N)
+
+
+#: Relative singular-value floor of the span of a slot's channels and steering vectors
+#: (`subspace_sdr_design`); what is dropped below it is re-checked in the full space.
+SUBSPACE_RTOL = 1e-12
+
+
+def subspace_sdr_design(inp: SlotInputs, opts: MultiuserOptions,
+                        start: tuple[np.ndarray, np.ndarray] | None) -> MultiuserDesign:
+    """`multiuser_sdr.sdr_design` over the span Q (M x r) of the slot's user channels,
+    eavesdropper rows and target and eavesdropper steering vectors, mapped back and
+    evaluated at ``inp`` itself.
+
+    Every quantity of the slot is a functional v^H X v (or |v^H b|^2) with v in that span, so
+    X -> Q^H X Q keeps them all and does not raise the power (tr Q^H X Q <= tr X): the
+    relaxation's optimum, every candidate and the beams' SCA live in the span, and the
+    problem has r <= K + T + 2R instead of M dimensions (the same design, faster for large
+    M). ``start`` (B (K, M, M), A_s) enters projected."""
+    M = inp.shape[1]
+    rows = np.vstack([inp.h_u, inp.h_e, inp.phi_t, inp.phi_e])
+    U, sv, _ = np.linalg.svd(rows.T, full_matrices=False)
+    r = int(np.sum(sv > SUBSPACE_RTOL * sv[0]))
+    if r >= M:
+        return multiuser_sdr.sdr_design(inp, opts, start)
+    Q = U[:, :r]                                          # (M, r) orthonormal columns
+    c = Q.conj()
+    small = dataclasses.replace(inp, h_u=inp.h_u @ c, h_e=inp.h_e @ c, phi_t=inp.phi_t @ c,
+                                phi_e=inp.phi_e @ c)
+    if start is not None:
+        start = (np.einsum("mi,kmn,nj->kij", c, start[0], Q), c.T @ start[1] @ Q)
+    d = multiuser_sdr.sdr_design(small, opts, start)
+    b, A = d.b @ Q.T, Q @ d.A_s @ Q.conj().T
+    out = design(inp, b, 0.5 * (A + A.conj().T), d.rank_one, **d.stats, subspace_dim=r)
+    out.feasible = out.feasible and d.feasible
+    return out
 
 
 def _result(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, caps: bool,
