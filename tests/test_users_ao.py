@@ -21,7 +21,13 @@ from nlp_isac.core.schemes import SCHEMES, default_schemes
 from nlp_isac.methods import api
 from nlp_isac.model import nodes, secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import multiuser, multiuser_sdr, multiuser_step, multiuser_trajectory
+from nlp_isac.steps import (
+    multiuser,
+    multiuser_beams,
+    multiuser_sdr,
+    multiuser_step,
+    multiuser_trajectory,
+)
 
 USERS = ((0.0, 60.0), (40.0, 90.0), (-40.0, 120.0))
 
@@ -85,6 +91,21 @@ def test_the_subspace_sdr_is_the_full_one() -> None:
         # evaluated in the full space: the same numbers as the model's own evaluation
         assert sub.secrecy == pytest.approx(multiuser.user_secrecy(inp, sub.b, sub.A_s),
                                             rel=1e-12)
+
+
+def test_the_beams_sca_runs_only_without_rank_one(monkeypatch) -> None:
+    sc = users_scenario(2)
+    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 2,
+                                sc.p_max_w)
+    calls = []
+    real = multiuser_beams.refine_beams
+    monkeypatch.setattr(multiuser_beams, "refine_beams",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    d = multiuser_step.subspace_sdr_design(inp, multiuser.MultiuserOptions(), None)
+    assert d.rank_one and d.feasible and calls == []  # rank one: the SDR's point is kept
+    monkeypatch.setattr(multiuser_sdr, "rank_ratios", lambda B, zero_w=0.0: np.ones(len(B)))
+    d = multiuser_step.subspace_sdr_design(inp, multiuser.MultiuserOptions(), None)
+    assert not d.rank_one and d.feasible and calls == [1] and "refine_iterations" in d.stats
 
 
 @pytest.mark.parametrize("scheme", ["straight_flight", "mrt", "zf"])

@@ -39,7 +39,7 @@ from nlp_isac.core.scenario import Scenario, check_user_count
 from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import nodes, secrecy
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import multiuser_closed, multiuser_sdr
+from nlp_isac.steps import multiuser_beams, multiuser_closed, multiuser_sdr
 from nlp_isac.steps.multiuser import (
     MultiuserDesign,
     MultiuserOptions,
@@ -145,24 +145,42 @@ def subspace_sdr_design(inp: SlotInputs, opts: MultiuserOptions,
     X -> Q^H X Q keeps them all and does not raise the power (tr Q^H X Q <= tr X): the
     relaxation's optimum, every candidate and the beams' SCA live in the span, and the
     problem has r <= K + T + 2R instead of M dimensions (the same design, faster for large
-    M). ``start`` (B (K, M, M), A_s) enters projected."""
+    M). ``start`` (B (K, M, M), A_s) enters projected. The SCA on the beams runs only when
+    some B_k is not rank one (`_refined`)."""
     M = inp.shape[1]
     rows = np.vstack([inp.h_u, inp.h_e, inp.phi_t, inp.phi_e])
     U, sv, _ = np.linalg.svd(rows.T, full_matrices=False)
     r = int(np.sum(sv > SUBSPACE_RTOL * sv[0]))
     if r >= M:
-        return multiuser_sdr.sdr_design(inp, opts, start)
+        return _refined(inp, opts, start)
     Q = U[:, :r]                                          # (M, r) orthonormal columns
     c = Q.conj()
     small = dataclasses.replace(inp, h_u=inp.h_u @ c, h_e=inp.h_e @ c, phi_t=inp.phi_t @ c,
                                 phi_e=inp.phi_e @ c)
     if start is not None:
         start = (np.einsum("mi,kmn,nj->kij", c, start[0], Q), c.T @ start[1] @ Q)
-    d = multiuser_sdr.sdr_design(small, opts, start)
+    d = _refined(small, opts, start)
     b, A = d.b @ Q.T, Q @ d.A_s @ Q.conj().T
     out = design(inp, b, 0.5 * (A + A.conj().T), d.rank_one, **d.stats, subspace_dim=r)
     out.feasible = out.feasible and d.feasible
     return out
+
+
+def _refined(inp: SlotInputs, opts: MultiuserOptions,
+             start: tuple[np.ndarray, np.ndarray] | None) -> MultiuserDesign:
+    """`multiuser_sdr.sdr_design`, its SCA on the beams skipped when every B_k was rank one:
+    the recovered beams are then the relaxation's SCA point itself (a stationary point of
+    the beams' problem too), and the refinement, the step's costliest part at K = 4 (10 s of
+    12 at a slot), measured no gain there beyond the SCA's tolerance."""
+    d = multiuser_sdr.sdr_design(inp, dataclasses.replace(opts, refine=False), start)
+    if not (opts.refine and d.feasible and not d.rank_one):
+        return d
+    refined = multiuser_beams.refine_beams(inp, d.b, d.A_s, opts)
+    stats = {**d.stats, **refined.stats}
+    if refined.feasible and refined.value > d.value:
+        d = refined
+    d.rank_one, d.stats = False, stats
+    return d
 
 
 def _result(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, caps: bool,
