@@ -31,7 +31,7 @@ import numpy as np
 
 from nlp_isac.cli.commands import common
 from nlp_isac.core.errors import ScenarioError, echo
-from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.core.schemes import default_schemes
 from nlp_isac.io import h5
 from nlp_isac.methods import api, registry
 from nlp_isac.study import executors, sweep
@@ -105,8 +105,8 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     for method in methods:
         options = registry.validate_options(method, raw)
     if args.schemes is None:   # the schemes some method solves; the others told, one line each
-        planned, skipped = api.select(base, SCHEMES, methods, explicit=False)
-        names = tuple(s for s in SCHEMES if any(s in v for v in planned.values()))
+        planned, skipped = api.select(base, default_schemes(), methods, explicit=False)
+        names = tuple(s for s in default_schemes() if any(s in v for v in planned.values()))
         common.tell_skips(k for k in skipped if k.scheme not in names)
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
