@@ -293,13 +293,21 @@ class NodeShape:
     samples : tuple of int
         One entry per eavesdropper (J >= 1): 0 for a position known exactly (one row, no
         sample), S >= 1 for an error disk (S rows, one per disk sample).
+    users : int
+        K >= 1 users (each with its own beam; the steering nodes start with them).
+    cancels : bool
+        The eavesdroppers remove the other users' streams
+        (`Scenario.eavesdropper_cancels_streams`; only with K >= 2).
     """
 
     targets: int = 1
     samples: tuple[int, ...] = (0,)
+    users: int = USERS
+    cancels: bool = False
 
     def __post_init__(self) -> None:
-        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0:
+        if int(self.targets) < 1 or len(self.samples) < 1 or min(self.samples) < 0 \
+                or int(self.users) < 1 or (self.cancels and int(self.users) < 2):
             raise ValueError(f"invalid node shape {self}")
 
     @property
@@ -324,8 +332,8 @@ class NodeShape:
 
     @property
     def n_steering(self) -> int:
-        """Steering nodes per slot: 1 + T + E."""
-        return 1 + self.targets + self.n_rows
+        """Steering nodes per slot: K + T + E."""
+        return self.users + self.targets + self.n_rows
 
     @property
     def row_owner(self) -> np.ndarray:
@@ -342,7 +350,8 @@ class NodeShape:
         """Short name for CasADi function names ('' for the paper's shape)."""
         if self == PAPER_SHAPE:
             return ""
-        return f"_T{self.targets}_E{'x'.join(str(s) for s in self.samples)}"
+        users = f"_U{self.users}{'c' if self.cancels else ''}" if self.users > 1 else ""
+        return f"_T{self.targets}_E{'x'.join(str(s) for s in self.samples)}{users}"
 
 
 #: The paper's nodes: one target, one exactly known eavesdropper.
@@ -351,8 +360,10 @@ PAPER_SHAPE = NodeShape()
 
 def node_shape(sc: Scenario, samples: int = NLP_DISK_SAMPLES) -> NodeShape:
     """The `NodeShape` of scenario ``sc`` with ``samples`` disk samples per uncertain
-    eavesdropper."""
-    return NodeShape(sc.n_targets, tuple(int(samples) if r > 0.0 else 0 for r in sc.error_m))
+    eavesdropper (its K users; ``cancels`` only where K >= 2)."""
+    K = sc.n_users
+    return NodeShape(sc.n_targets, tuple(int(samples) if r > 0.0 else 0 for r in sc.error_m),
+                     K, bool(sc.eavesdropper_cancels_streams) and K > 1)
 
 
 def sample_distances(sc: Scenario, rho: np.ndarray, samples: np.ndarray) -> np.ndarray:

@@ -80,11 +80,11 @@ def flat_samples(shape: NodeShape, samples: np.ndarray | None, N: int) -> np.nda
 
 def steering_distances(sc: Scenario, rho: np.ndarray, shape: NodeShape = PAPER_SHAPE,
                        samples: np.ndarray | None = None) -> np.ndarray:
-    """Distances of every steering node of ``shape`` (user, targets, eavesdropper rows: the
-    estimate, or its disk samples), (N, K) metres, as the CasADi graphs compute them."""
+    """Distances of every steering node of ``shape`` (its users, targets, eavesdropper rows:
+    the estimate, or its disk samples), (N, K) metres, as the CasADi graphs compute them."""
     rho = np.asarray(rho, dtype=float)
     D = sc.altitude_m
-    cols = [nodes.distance_m(rho, sc.user_m, D)]
+    cols = [nodes.distance_m(rho, u, D) for u in sc.users[:shape.users]]
     cols += [nodes.distance_m(rho, t, D) for t in sc.targets]
     ev = sc.eavesdroppers
     disk = None if shape.n_samples == 0 else sample_distances(sc, rho, samples)
@@ -295,9 +295,12 @@ def to_coordinates(B: np.ndarray, b: np.ndarray, A: np.ndarray
     """Coordinates of the projected design in an orthonormal basis B (N, M, r).
 
     ``c = B^H b`` (N, r) and ``S = B^H A B`` (N, r, r): ``B c = P b`` and ``B S B^H = P A P``
-    with P the projector onto span(B) (zero columns of B give zero coordinates).
+    with P the projector onto span(B) (zero columns of B give zero coordinates); for K
+    beams b (N, K, M), c is (N, K, r).
     """
     Bh = np.conj(np.swapaxes(B, -1, -2))
+    if np.ndim(b) == 3:
+        return np.einsum("nrm,nkm->nkr", Bh, b), Bh @ A @ B
     return np.einsum("nkm,nm->nk", Bh, b), Bh @ A @ B
 
 
@@ -316,5 +319,8 @@ def factor_covariance(V: np.ndarray) -> np.ndarray:
 def factor_from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
     """``b = B c`` (N, M) and the factor ``V = B L`` (N, M, R) of ``A_s = V V^H`` of c (N, r)
-    and L (N, r', R) (r' <= r: L acts on the first r' columns of B)."""
+    and L (N, r', R) (r' <= r: L acts on the first r' columns of B); for K beams c (N, K, r),
+    b is (N, K, M)."""
+    if np.ndim(c) == 3:
+        return np.einsum("nmr,nkr->nkm", B, c), B[:, :, :L.shape[1]] @ L
     return np.einsum("nmk,nk->nm", B, c), B[:, :, :L.shape[1]] @ L

@@ -43,10 +43,10 @@ def _kernel_with_derivative() -> ca.Function:
 
 def _tangent_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, ca.SX]]:
     """Symbols and per-slot outputs of the fixed tangent basis (`tangent_trajectory_functions`)."""
-    K = shape.n_steering
+    K, U = shape.n_steering, shape.users
     r = 2 * K
     rho = ca.SX.sym("rho", 2)
-    c_re, c_im = ca.SX.sym("c_re", r), ca.SX.sym("c_im", r)
+    c_re, c_im = ca.SX.sym("c_re", r, U), ca.SX.sym("c_im", r, U)     # column u: user u
     L_re, L_im = ca.SX.sym("L_re", K, K), ca.SX.sym("L_im", K, K)
     T_re, T_im = ca.SX.sym("T_re", r, r), ca.SX.sym("T_im", r, r)
     kappa_ref = ca.SX.sym("kappa_ref", K)
@@ -60,11 +60,11 @@ def _tangent_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, ca.SX
             X_re[o, k], X_im[o, k] = dr, di
             X_re[o, K + k], X_im[o, K + k] = math.pi * ddr, math.pi * ddi
     W_re, W_im = cmul(X_re, X_im, T_re, T_im)          # row o: Phi_o^H Q, Q = G T
-    a_re, a_im = cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b
+    a_re, a_im = cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b_u (row o, column u)
     F_re, F_im = cmul(W_re[:, :K], W_im[:, :K], L_re, L_im)   # rows: Phi_o^H Q_K L
     power = ca.sumsqr(c_re) + ca.sumsqr(c_im) + ca.sumsqr(L_re) + ca.sumsqr(L_im)  # Q^H Q = I
-    nodes = [(d2[o], a_re[o] ** 2 + a_im[o] ** 2, ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :]))
-             for o in range(K)]
+    nodes = [(d2[o], tuple(a_re[o, u] ** 2 + a_im[o, u] ** 2 for u in range(U)),
+              ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :])) for o in range(K)]
     inputs = [rho, c_re, c_im, L_re, L_im, T_re, T_im, p, M] + \
         ([s] if shape.n_samples else []) + [kappa_ref]
     return inputs, slot_outputs(P, shape, nodes, power)
@@ -79,7 +79,8 @@ def tangent_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> ca.F
     and their derivatives in kappa (2K generators, K = `NodeShape.n_steering`), fixed in C^M
     while rho moves. Every form ``Phi_o(rho)^H Q`` comes from the closed-form cross kernels
     D and D' (`nlp_isac.model.subspace`), so the graph does not depend on M (a scalar input), and
-    the power is ``||c||^2 + ||L||_F^2``. Inputs rho (2, N), c_re, c_im (2K, N), L_re, L_im
+    the power is ``||c||^2 + ||L||_F^2``. Inputs rho (2, N), c_re, c_im (2K, U N) (U =
+    `NodeShape.users` beams, user u of slot n in column ``U n + u``), L_re, L_im
     (K, K N), T_re, T_im (2K, 2K N) (slot n in columns ``2K n : 2K (n+1)``), p, M[, s
     (n_samples, N)],
     kappa_ref (K, N). Built once per N and node shape.
@@ -115,7 +116,7 @@ def _fixed_basis_expressions(shape: NodeShape) -> tuple[list[ca.SX], dict[str, c
         w_re, w_im = ca.horzcat(*cr), ca.horzcat(*ci)                  # (1, K)
         a_re, a_im = cmul(w_re, w_im, beta_re, beta_im)               # Phi_o^H b
         s_re, _ = cmul(*cmul(w_re, w_im, Sig_re, Sig_im), w_re.T, -w_im.T)  # w Sigma w^H
-        nodes.append((d2[o], a_re**2 + a_im**2, s_re))
+        nodes.append((d2[o], (a_re**2 + a_im**2,), s_re))
     power = ca.SX(0.0)   # not used: the beams are fixed in the trajectory step
     inputs = [rho, beta_re, beta_im, Sig_re, Sig_im, kappa_ref, p, M] + \
         ([s] if shape.n_samples else [])

@@ -33,15 +33,20 @@ def trajectory_inputs(rho: np.ndarray, b: np.ndarray, S: np.ndarray) -> list[np.
     ----------
     rho : (N, 2) float
         Trajectory in the model's layout; returned transposed, (2, N).
-    b : (N, M) complex
-        Returned as (M, N) real and imaginary parts.
+    b : (N, M) or (N, K, M) complex
+        Returned as (M, N) real and imaginary parts; K beams as (M, K N), user k of slot n
+        in column ``n K + k`` (the per-slot (M, K) input of a K-user graph, mapped).
     S : (N, M, M) complex
         V[n] or A_s[n]; returned as (M, M N) with slot n in columns ``n M : (n+1) M``.
     """
     rho = np.asarray(rho, dtype=float)
     b = np.asarray(b, dtype=complex)
     S = np.asarray(S, dtype=complex)
-    N, M = b.shape
+    if b.ndim == 3:
+        N, K, M = b.shape
+        b = b.reshape(N * K, M)
+    else:
+        N, M = b.shape
 
     def blocks(X: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(X.transpose(1, 0, 2).reshape(M, N * M))

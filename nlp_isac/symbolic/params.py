@@ -38,17 +38,20 @@ INDEX = {name: i for i, name in enumerate(FIXED_NAMES)}
 N_FIXED = len(FIXED_NAMES)
 
 
-def parameter_names(targets: int = 1, eavesdroppers: int = 1) -> tuple[str, ...]:
+def parameter_names(targets: int = 1, eavesdroppers: int = 1, users: int = 1
+                    ) -> tuple[str, ...]:
     """Names of the entries of the flat scenario parameter vector for T targets, J
-    eavesdroppers, in order: `FIXED_NAMES`, then ``target{k}_x_m, target{k}_y_m`` (T),
-    ``eavesdropper{j}_x_m, ...`` (J), ``gamma_t{k}`` (T), ``gamma_e{j}`` (J),
-    ``error{j}_m`` (J)."""
+    eavesdroppers, K users, in order: `FIXED_NAMES` (``user_x_m, user_y_m``: the first
+    user), then ``target{k}_x_m, target{k}_y_m`` (T), ``eavesdropper{j}_x_m, ...`` (J),
+    ``gamma_t{k}`` (T), ``gamma_e{j}`` (J), ``error{j}_m`` (J), ``user{k}_x_m, user{k}_y_m``
+    (the other K - 1 users, k = 1 .. K - 1)."""
     T, J = int(targets), int(eavesdroppers)
     return (FIXED_NAMES
             + tuple(f"target{k}_{c}_m" for k in range(T) for c in "xy")
             + tuple(f"eavesdropper{j}_{c}_m" for j in range(J) for c in "xy")
             + tuple(f"gamma_t{k}" for k in range(T)) + tuple(f"gamma_e{j}" for j in range(J))
-            + tuple(f"error{j}_m" for j in range(J)))
+            + tuple(f"error{j}_m" for j in range(J))
+            + tuple(f"user{k}_{c}_m" for k in range(1, int(users)) for c in "xy"))
 
 
 #: Names of the parameter vector of the paper's node set (one target, one eavesdropper).
@@ -69,9 +72,9 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
     (len(parameter_names(T, J)),) float
         In the order of `parameter_names`: D (m), ``sqrt(beta0 / sigma^2)``, P_max (W),
         V_max (m), rho_I, rho_F (m), t_s (s), the propulsion constants P0, P_i (W), U_tip,
-        v0 (m/s), ``d0 rho_air s A / 2``, the energy budget (J; 1 without one), s_u, the
-        targets, the eavesdroppers' estimates (m), Gamma_t (T), Gamma_e (J) (W/m^2), the
-        error radii (J, m).
+        v0 (m/s), ``d0 rho_air s A / 2``, the energy budget (J; 1 without one), the first
+        user, the targets, the eavesdroppers' estimates (m), Gamma_t (T), Gamma_e (J)
+        (W/m^2), the error radii (J, m), the other users (m).
     """
     budget = sc.energy_budget_j
     energy = [getattr(sc, name) for name in (
@@ -84,9 +87,9 @@ def scenario_parameters(sc: Scenario) -> np.ndarray:
         sc.p_max_w, sc.v_step_m,
         *sc.start_m, *sc.end_m,
         sc.slot_s, *energy, drag, 1.0 if budget is None else float(budget),
-        *sc.user_m,
+        *sc.users[0],
         *sc.targets.ravel(), *sc.eavesdroppers.ravel(),
-        *sc.gamma_t_all, *sc.gamma_e_all, *sc.error_m,
+        *sc.gamma_t_all, *sc.gamma_e_all, *sc.error_m, *sc.users[1:].ravel(),
     ], dtype=float)
 
 
@@ -95,6 +98,13 @@ class Params:
 
     def __init__(self, p: ca.SX, shape: NodeShape) -> None:
         self.p, self.T, self.J = p, shape.targets, shape.eavesdroppers
+
+    def user(self, k: int) -> ca.SX:
+        """User k's position (2,), metres (k = 0: ``user_x_m, user_y_m``)."""
+        if k == 0:
+            return self.point("user")
+        i = N_FIXED + 3 * self.T + 4 * self.J + 2 * (k - 1)
+        return self.p[i:i + 2]
 
     def __getitem__(self, name: str) -> ca.SX:
         return self.p[INDEX[name]]
@@ -123,7 +133,7 @@ class Params:
 
 def n_parameters(shape: NodeShape = PAPER_SHAPE) -> int:
     """Length of the parameter vector of a node shape."""
-    return N_FIXED + 3 * shape.targets + 4 * shape.eavesdroppers
+    return N_FIXED + 3 * shape.targets + 4 * shape.eavesdroppers + 2 * (shape.users - 1)
 
 
 def parameter_symbol(shape: NodeShape) -> ca.SX:

@@ -1,10 +1,11 @@
 """The per-slot CasADi graph of the model: the steering nodes' distances and gains, fed to the
 one slot algebra (`nlp_isac.model.secrecy.slot_algebra` over `nlp_isac.symbolic.ops.CASADI`).
 
-Per slot the inputs are ``rho`` (2,) metres; ``b_re``, ``b_im`` (M,) sqrt(W); the sensing
-covariance as ``V_re, V_im`` (M, M) with ``A_s = V V^H`` (``sensing="factor"``) or ``A_re,
-A_im`` (``"covariance"``); ``p`` (`nlp_isac.symbolic.params`); and for shapes with error disks
-``s`` (`NodeShape.n_samples`,), the disk samples in [-1, 1]. The steering nodes are the user,
+Per slot the inputs are ``rho`` (2,) metres; ``b_re``, ``b_im`` (M, K) sqrt(W), column k
+user k's beam (K = `NodeShape.users`); the sensing covariance as ``V_re, V_im`` (M, M) with
+``A_s = V V^H`` (``sensing="factor"``) or ``A_re, A_im`` (``"covariance"``); ``p``
+(`nlp_isac.symbolic.params`); and for shapes with error disks ``s`` (`NodeShape.n_samples`,),
+the disk samples in [-1, 1]. The steering nodes are the K users,
 the T targets and the eavesdropper rows: one per known eavesdropper, one per disk sample of an
 uncertain one, at ``d^2 = (delta + r s)^2 + D^2 - eps^2`` with ``delta = sqrt(h^2 + eps^2)``,
 ``eps = DISK_SMOOTHING D`` (docs/design/symbolic.md).
@@ -24,25 +25,26 @@ import casadi as ca
 import numpy as np
 
 from nlp_isac.model import secrecy
-from nlp_isac.model.nodes import DISK_SMOOTHING, PAPER_SHAPE, USERS, NodeShape
+from nlp_isac.model.nodes import DISK_SMOOTHING, PAPER_SHAPE, NodeShape
 from nlp_isac.symbolic.ops import CASADI
 from nlp_isac.symbolic.params import Params, parameter_symbol
 
 #: The two parametrizations of the sensing covariance.
 SENSING_PARAMETRIZATIONS = ("factor", "covariance")
 
-#: Outputs of the combined per-slot function ``SlotFunctions.all``, in order: ``rate_u``,
-#: ``power_margin`` (1 row each), ``target_margin`` (T rows), ``secrecy_diff``, ``rate_e``,
-#: ``eavesdropper_margin`` (one row per eavesdropper row, `NodeShape.n_rows`).
+#: Outputs of the combined per-slot function ``SlotFunctions.all``, in order: ``rate_u``
+#: (K rows, one per user), ``power_margin`` (1 row), ``target_margin`` (T rows),
+#: ``secrecy_diff``, ``rate_e`` (K E rows, stream-major: row k E + r for stream k and
+#: eavesdropper row r, E = `NodeShape.n_rows`), ``eavesdropper_margin`` (E rows).
 SLOT_OUTPUTS: tuple[str, ...] = (
     "secrecy_diff", "rate_u", "rate_e", "target_margin", "eavesdropper_margin", "power_margin",
 )
 
 
 def steering_d2(rho: ca.SX, P: Params, shape: NodeShape, s: ca.SX) -> list[ca.SX]:
-    """d_o^2 (m^2) of every steering node in order: user, targets, eavesdropper rows."""
+    """d_o^2 (m^2) of every steering node in order: users, targets, eavesdropper rows."""
     D = P["altitude_m"]
-    d2 = [ca.sumsqr(rho - P.point("user")) + D**2]
+    d2 = [ca.sumsqr(rho - P.user(k)) + D**2 for k in range(shape.users)]
     d2 += [ca.sumsqr(rho - P.target(k)) + D**2 for k in range(shape.targets)]
     i = 0
     eps2 = (DISK_SMOOTHING * D) ** 2
@@ -125,10 +127,11 @@ def _slot_expressions(M: int, sensing: str, shape: NodeShape
                       ) -> tuple[_SlotSymbols, dict[str, ca.SX]]:
     """Symbols and SX expressions of every per-slot quantity."""
     names = _input_names(sensing, shape)
+    K = shape.users
     sym = _SlotSymbols(
         rho=ca.SX.sym(names[0], 2),
-        b_re=ca.SX.sym(names[1], M),
-        b_im=ca.SX.sym(names[2], M),
+        b_re=ca.SX.sym(names[1], M, K),
+        b_im=ca.SX.sym(names[2], M, K),
         S_re=ca.SX.sym(names[3], M, M),
         S_im=ca.SX.sym(names[4], M, M),
         p=parameter_symbol(shape),
@@ -138,25 +141,27 @@ def _slot_expressions(M: int, sensing: str, shape: NodeShape
     D = P["altitude_m"]
     m = ca.DM(np.arange(M, dtype=float))
 
-    br, bi = sym.b_re, sym.b_im
-    # diagonal sums of b b^H and A_s (`_diagonal_sums`), shared by every disk-sample row
-    t_b = _diagonal_sums(br, bi) if shape.n_samples else None
+    streams = [(sym.b_re[:, k], sym.b_im[:, k]) for k in range(K)]
+    # diagonal sums of b_k b_k^H and A_s (`_diagonal_sums`), shared by every disk-sample row
+    t_b = [_diagonal_sums(br, bi) for br, bi in streams] if shape.n_samples else None
     t_s = _diagonal_sums(sym.S_re, sym.S_im) if shape.n_samples and sensing == "factor" \
         else None
 
-    def node(d2: ca.SX, sample: bool) -> tuple[ca.SX, ca.SX, ca.SX]:
-        """d_o^2 (m^2), |Phi_o^H b|^2 and Phi_o^H A_s Phi_o (W) of one steering node."""
+    def node(d2: ca.SX, sample: bool) -> tuple[ca.SX, tuple[ca.SX, ...], ca.SX]:
+        """d_o^2 (m^2), |Phi_o^H b_k|^2 of every beam and Phi_o^H A_s Phi_o (W) of one
+        steering node."""
         d = ca.sqrt(d2)                                         # safe: d2 >= D^2 - eps^2 > 0
         phase = (math.pi * D / d) * m                           # pi m cos(theta_o)
         c, s = ca.cos(phase), ca.sin(phase)
         if sample and t_b is not None:   # the trigonometric polynomial in u = D / d
-            beam = _trig_gain(t_b, c, s)
+            beams = tuple(_trig_gain(t, c, s) for t in t_b)
             sens = _trig_gain(t_s, c, s) if t_s is not None else \
                 _sensing_form(c, s, sym.S_re, sym.S_im, sensing)
-            return d2, beam, sens
-        beam = (c.T @ br + s.T @ bi) ** 2 + (c.T @ bi - s.T @ br) ** 2   # |Phi^H b|^2, W
+            return d2, beams, sens
+        beams = tuple((c.T @ br + s.T @ bi) ** 2 + (c.T @ bi - s.T @ br) ** 2   # |Phi^H b|^2
+                      for br, bi in streams)
         sens = _sensing_form(c, s, sym.S_re, sym.S_im, sensing)          # Phi^H A_s Phi, W
-        return d2, beam, sens
+        return d2, beams, sens
 
     d2s = steering_d2(sym.rho, P, shape, sym.s)
     nodes = [node(d2, True) for d2 in d2s]
@@ -165,28 +170,34 @@ def _slot_expressions(M: int, sensing: str, shape: NodeShape
     return sym, slot_outputs(P, shape, nodes, power)
 
 
-def slot_outputs(P: Params, shape: NodeShape, nodes: list[tuple[ca.SX, ca.SX, ca.SX]],
-                  power: ca.SX) -> dict[str, ca.SX]:
-    """The `SLOT_OUTPUTS` of one slot from ``(d_o^2, |Phi_o^H b|^2, Phi_o^H A_s Phi_o)`` of
-    every steering node (m^2, W, W; user, targets, eavesdropper rows) and the transmit power
-    ``||b||^2 + tr A_s`` (W), by `nlp_isac.model.secrecy.slot_algebra`: the SINR of steering
-    vectors has the noise ``d^2 / g^2`` (g^2 = beta0 / sigma^2)."""
-    T, U = shape.targets, USERS  # the graphs serve one user (`NodeShape` has no users)
+def slot_outputs(P: Params, shape: NodeShape,
+                 nodes: list[tuple[ca.SX, tuple[ca.SX, ...], ca.SX]], power: ca.SX
+                 ) -> dict[str, ca.SX]:
+    """The `SLOT_OUTPUTS` of one slot from ``(d_o^2, (|Phi_o^H b_k|^2 for k < K),
+    Phi_o^H A_s Phi_o)`` of every steering node (m^2, W, W; users, targets, eavesdropper
+    rows) and the transmit power ``sum_k ||b_k||^2 + tr A_s`` (W), by
+    `nlp_isac.model.secrecy.users_algebra` (for K = 1 the single-stream `slot_algebra`,
+    operation for operation): the SINR of steering vectors has the noise ``d^2 / g^2``
+    (g^2 = beta0 / sigma^2)."""
+    T, U = shape.targets, shape.users
     users, targets, rows = nodes[:U], nodes[U:U + T], nodes[U + T:]
 
-    def col(items: list[tuple[ca.SX, ca.SX, ca.SX]], i: int) -> ca.SX:
+    def col(items: list[tuple[ca.SX, tuple[ca.SX, ...], ca.SX]], i: int) -> ca.SX:
         return ca.vertcat(*[x[i] for x in items])
+
+    def beam(items: list[tuple[ca.SX, tuple[ca.SX, ...], ca.SX]]) -> tuple[ca.SX, ...]:
+        return tuple(ca.vertcat(*[x[1][k] for x in items]) for k in range(U))
 
     g2 = P["gain"] ** 2
     gamma_t = ca.vertcat(*[P.gamma_t(k) for k in range(T)])
     gamma_e = ca.vertcat(*[P.gamma_e(int(j)) for j in shape.row_owner])
-    gains = secrecy.SlotGains(
-        signal_u=col(users, 1), interference_u=col(users, 2), noise_u=col(users, 0) / g2,
-        signal_e=col(rows, 1), interference_e=col(rows, 2), noise_e=col(rows, 0) / g2,
-        beam_t=col(targets, 1), sens_t=col(targets, 2), floor_t=gamma_t * col(targets, 0),
-        beam_e=col(rows, 1), sens_e=col(rows, 2), cap_e=gamma_e * col(rows, 0),
-        power=power, p_max=P["p_max_w"])
-    v = secrecy.slot_algebra(gains, CASADI)
+    gains = secrecy.UserGains(
+        signal_u=beam(users), interference_u=col(users, 2), noise_u=col(users, 0) / g2,
+        signal_e=beam(rows), interference_e=col(rows, 2), noise_e=col(rows, 0) / g2,
+        beam_t=beam(targets), sens_t=col(targets, 2), floor_t=gamma_t * col(targets, 0),
+        beam_e=beam(rows), sens_e=col(rows, 2), cap_e=gamma_e * col(rows, 0),
+        power=power, p_max=P["p_max_w"], cancels=shape.cancels)
+    v = secrecy.users_algebra(gains, CASADI)
     return {k: getattr(v, k) for k in SLOT_OUTPUTS}
 
 
@@ -197,17 +208,18 @@ class SlotFunctions:
     (and ``s``, the disk samples, for a shape with disks).
 
     ``S_re, S_im`` are ``V_re, V_im`` (``A_s = V V^H``) for ``sensing="factor"`` and
-    ``A_re, A_im`` for ``sensing="covariance"``; shapes rho (2,1), b (M,1), S (M,M),
+    ``A_re, A_im`` for ``sensing="covariance"``; shapes rho (2,1), b (M,K), S (M,M),
     p (`parameter_names` (T, J),1), s (`NodeShape.n_samples`, 1). With E =
     `NodeShape.n_rows` eavesdropper rows:
 
     Attributes
     ----------
     secrecy_diff : casadi.Function
-        (E, 1): R_u - R_e per eavesdropper row, bps/Hz (eqs. (achievable rates); the [.]^+ of
+        (K E, 1): R_k - R_e,k per stream k and eavesdropper row (row k E + r), bps/Hz (eqs.
+        (achievable rates); the [.]^+ of
         `eq:secrecy_rate_from_UAV_to_user` is *not* applied, so it may be negative).
     rate_u, rate_e : casadi.Function
-        R_u = log2(1 + gamma_u) (1, 1) and R_e = log2(1 + gamma_e) (E, 1), bps/Hz.
+        R_k = log2(1 + gamma_k) (K, 1) and R_e,k = log2(1 + gamma_e,k) (K E, 1), bps/Hz.
     target_margin : casadi.Function
         (T, 1): zeta_t / (Gamma_t d_t^2) - 1, feasible when >= 0 ((13c) / (23a)).
     eavesdropper_margin : casadi.Function

@@ -74,9 +74,9 @@ def _subspace_expressions(shape: NodeShape, hybrid: bool = False
                           ) -> tuple[list[ca.SX], dict[str, ca.SX]]:
     """Symbols and per-slot outputs of the subspace parametrization (`subspace_slot_functions`;
     ``hybrid``: `hybrid_subspace_trajectory_functions`)."""
-    r = shape.n_steering
+    r, K = shape.n_steering, shape.users
     rho = ca.SX.sym("rho", 2)
-    c_re, c_im = ca.SX.sym("c_re", r), ca.SX.sym("c_im", r)
+    c_re, c_im = ca.SX.sym("c_re", r, K), ca.SX.sym("c_im", r, K)     # column k: user k
     L_re, L_im = ca.SX.sym("L_re", r, r), ca.SX.sym("L_im", r, r)
     T_re, T_im = ca.SX.sym("T_re", r, r), ca.SX.sym("T_im", r, r)
     p = parameter_symbol(shape)
@@ -126,13 +126,14 @@ def _subspace_expressions(shape: NodeShape, hybrid: bool = False
         norm2 = [v + ca.sumsqr(Tf_re[:, k]) + ca.sumsqr(Tf_im[:, k]) for k, v in enumerate(norm2)]
     unused = [ca.if_else(v == 0.0, 1.0, 0.0) for v in norm2]
     W_re, W_im = _right_divide_cholesky(W_re, W_im, H_re, H_im, unused)
-    a_re, a_im = cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b
+    a_re, a_im = cmul(W_re, W_im, c_re, c_im)          # Phi_o^H b_k (row o, column k)
     F_re, F_im = cmul(W_re, W_im, L_re, L_im)          # rows: Phi_o^H B L
     used = ca.vertcat(*[1.0 - v for v in unused])       # B^H B = diag(used)
-    power = (ca.dot(used, c_re ** 2 + c_im ** 2)        # ||b||^2 = ||c||^2 on the used
+    c2 = c_re ** 2 + c_im ** 2 if K == 1 else ca.sum2(c_re ** 2 + c_im ** 2)
+    power = (ca.dot(used, c2)                           # sum_k ||b_k||^2 = ||c_k||^2 (used)
              + ca.dot(used, ca.sum2(L_re ** 2 + L_im ** 2)))   # tr A_s = ||L||_F^2 (used rows)
-    nodes = [(d2[o], a_re[o] ** 2 + a_im[o] ** 2, ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :]))
-             for o in range(r)]
+    nodes = [(d2[o], tuple(a_re[o, k] ** 2 + a_im[o, k] ** 2 for k in range(K)),
+              ca.sumsqr(F_re[o, :]) + ca.sumsqr(F_im[o, :])) for o in range(r)]
     return inputs, slot_outputs(P, shape, nodes, power)
 
 
@@ -144,14 +145,16 @@ def subspace_slot_functions(shape: NodeShape = PAPER_SHAPE) -> ca.Function:
     """Per-slot outputs of the subspace parametrization, independent of M (built once per
     node shape).
 
-    With K = `NodeShape.n_steering` steering nodes, inputs ``(rho (2,), c_re, c_im (K,),
-    L_re, L_im (K, K), T_re, T_im (K, K), p, M[, s])``: the design is ``b = B c``,
+    With K = `NodeShape.n_steering` steering nodes and U = `NodeShape.users` users, inputs
+    ``(rho (2,), c_re, c_im (K, U), L_re, L_im (K, K), T_re, T_im (K, K), p, M[, s])``:
+    the design is ``b_u = B c_u`` (column u of c),
     ``A_s = (B L)(B L)^H`` with ``B = Phi(rho) T R^{-1}``, ``Phi = [Phi_u Phi_t... Phi_e...]``
     (M x K, every steering node of the shape, disk samples included), T a fixed coordinate
     map (`nlp_isac.model.subspace.coordinate_map`; its columns beyond the rank, at most M, are
     zero) and R the Cholesky factor of ``T^H Phi^H Phi T`` at rho, so that B is orthonormal
     at every rho (`nlp_isac.model.subspace.orthonormalized`) and the power is ``||c||^2 +
-    ||L||_F^2`` on the used coordinates. Every quadratic form is evaluated through the
+    ||L||_F^2`` on the used coordinates (``sum_u ||c_u||^2`` for U users). Every quadratic
+    form is evaluated through the
     closed-form Gram matrix ``Phi^H Phi``
     (Dirichlet kernel, `nlp_isac.model.subspace`), so M (antennas) is a scalar *input*. Outputs:
     the `SLOT_OUTPUTS`, in order.
@@ -171,8 +174,9 @@ def subspace_trajectory_functions(N: int, shape: NodeShape = PAPER_SHAPE) -> ca.
     """`subspace_slot_functions` mapped over N slots (p and M shared; built once per N and
     node shape).
 
-    Inputs rho (2, N), c_re, c_im (K, N), L_re, L_im, T_re, T_im (K, K N) with slot n in
-    columns ``K n : K (n+1)``, p, M[, s (n_samples, N)]; each output a (rows, N) matrix.
+    Inputs rho (2, N), c_re, c_im (K, U N) (user u of slot n in column ``U n + u``), L_re,
+    L_im, T_re, T_im (K, K N) with slot n in columns ``K n : K (n+1)``, p, M[, s
+    (n_samples, N)]; each output a (rows, N) matrix.
     """
     if int(N) < 1:
         raise ValueError(f"N must be at least 1, got {N}")

@@ -18,7 +18,8 @@ from nlp_isac.symbolic.slot import build_slot_functions, check_sensing
 class TrajectoryFunctions:
     """Whole-trajectory maps over N slots (``casadi.Function.map``, scenario input shared).
 
-    Inputs of the mapped functions: rho (2, N), b_re, b_im (M, N), S_re, S_im (M, M N) with
+    Inputs of the mapped functions: rho (2, N), b_re, b_im (M, K N) (K = `NodeShape.users`
+    beams per slot, user k of slot n in column ``n K + k``), S_re, S_im (M, M N) with
     slot n's matrix in columns ``n M : (n+1) M`` (see `trajectory_inputs`), p, and for a shape
     with disks s (n_samples, N). Each per-slot quantity of k rows becomes a (k, N) matrix;
     ``secrecy_gradient`` becomes (2, E N), ``gradients`` (2, k N) each.
