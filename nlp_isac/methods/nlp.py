@@ -54,6 +54,7 @@ from nlp_isac.methods.ao import (
     ao_method_features,
     ao_settings,
 )
+from nlp_isac.methods.joint.users import users_start
 from nlp_isac.methods.registry import Progress, methods, run_method
 from nlp_isac.methods.toolkit import AO_OPTIONS, joint_applies
 from nlp_isac.model import secrecy
@@ -233,6 +234,16 @@ def _extra_starts(sc: Scenario, spec: SchemeSpec, settings: JointSettings
     return out
 
 
+def _no_users_start(sc: Scenario, spec: SchemeSpec, stats: dict[str, Any], t0: float
+                    ) -> Result:
+    """No verified K-user SDR start: a failed result (zero beams), nothing run."""
+    N, K, M = sc.slots, sc.n_users, sc.antennas
+    start = Result(spec.name, "joint_nlp", Status.FAILED, secrecy.straight_trajectory(sc),
+                   np.zeros((N, K, M), complex), np.zeros((N, M, M), complex), np.zeros(0),
+                   stats, message="no verified K-user SDR design on any initial trajectory")
+    return _infeasible(sc, spec, "joint_nlp", start, t0)
+
+
 def _infeasible(sc: Scenario, spec: SchemeSpec, method: str, start: Result, t0: float
                 ) -> Result:
     """No verified starting design: report the start's status, run nothing."""
@@ -254,6 +265,13 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                    warm_start.trajectory_m, warm_start.b, warm_start.A_s)]
         extra = {"initial_trajectory": f"warm start ({warm_start.scheme}/{warm_start.method})"}
         t_ws = 0.0
+    elif sc.n_users > 1:   # the K-user per-slot SDR recovery along the initial trajectories
+        found, extra = users_start(sc, spec, start_beamforming_options(
+            sc, given(options, "beamforming")))
+        t_ws = time.perf_counter() - t0
+        if found is None:
+            return _no_users_start(sc, spec, extra, t0)
+        starts = [("sdr", None, found[1], found[2], found[3])]
     else:
         # the AO's own starting point: initial candidates + one beamforming step each
         start = AoSettings(ao=AOOptions(max_outer=0),
@@ -346,12 +364,15 @@ _AO_IPOPT_START = {"ao": AOOptions, "beamforming": BeamformingOptions, "ipopt": 
 #: What the CasADi methods honour (`nlp_isac.core.features.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
-NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
+#: Several users (K >= 2, without error disks: `nlp_isac.methods.joint.solve.check_users`).
+NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget", "multiple_users"})
 
 
 def sdr_start_features(spec: SchemeSpec) -> frozenset[str]:
-    """``joint_nlp``: what the NLP and its start (the AO's beamforming step) both honour."""
-    return NLP_FEATURES & BEAMFORMING_STEPS[spec.beam].features
+    """``joint_nlp``: what the NLP and its start (the AO's beamforming step; for several users
+    the K-user per-slot SDR, `nlp_isac.methods.joint.users`) both honour."""
+    users = {"multiple_users"} if spec.beam == "optimized" else set()
+    return NLP_FEATURES & (BEAMFORMING_STEPS[spec.beam].features | users)
 
 
 def from_ao_features(spec: SchemeSpec) -> frozenset[str]:

@@ -166,6 +166,10 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, caps: bool, beam: str,
         no knife edge of a floor and a disk's cap (`nlp_isac.model.uncertainty.knife_edge`; not
         checked with ``bands=False``).
     """
+    if sc.n_users > 1:  # K users: the sum of each user's one-user proxy (a heuristic start)
+        parts = [proxy_value(sc.replace(user_m=(float(u[0]), float(u[1]))), points,
+                             caps=caps, beam="optimized", bands=bands) for u in sc.users]
+        return np.sum([p[0] for p in parts], axis=0), parts[0][1]
     geo = nodes.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
@@ -263,7 +267,7 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, caps: bool,
     """
     geo = nodes.nodes(sc, rho, CLOSED_FORM_DISK_SAMPLES)
     need = geo.floor_w * (1.0 + 1e-6)
-    if beam == "mrt":
+    if beam == "mrt" and sc.n_users == 1:  # K users: the bound of any design
         b, A, ok = mrt_design(sc, geo)
         gain = np.stack([secrecy.beampattern(phi, b, A) for phi in geo.phi_t])
         return ok, gain, need

@@ -74,7 +74,8 @@ class JointSolver:
     energy : bool
         Whether the energy budget is a row of g.
     eavesdropper_rates : casadi.Function
-        ``(x, p) -> (E, N)``: the sampled eavesdropper rates R_e per row and slot, bps/Hz.
+        ``(x, p) -> (E, N)``: the sampled eavesdropper rates R_e per row and slot, bps/Hz
+        ((U E, N) for U users, stream-major: row k E + r).
     """
 
     solver: ca.Function
@@ -131,14 +132,16 @@ class JointSolver:
     def pack(self, sc: Scenario, rho: np.ndarray, b: np.ndarray, L: np.ndarray,
              rho_ref: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
         """Decision vector x of (rho, b, L) (``A_s = L L^H``, L lower triangular), scaled; ``w``
-        (N,) the epigraph variables (bps/Hz), 0 when not given."""
+        (N,) the epigraph variables (bps/Hz; (N, U) for U users), 0 when not given; b is
+        (N, M), or (N, U, M) for U >= 2 users (`Layout.beam_shape`)."""
         lay = self.layout
-        M, N, R = lay.M, lay.N, lay.R
+        N, R = lay.N, lay.R
         s = math.sqrt(sc.p_max_w)
         b = np.asarray(b, dtype=complex) / s
         L = np.asarray(L, dtype=complex) / s
-        if b.shape != (N, M) or L.shape != (N, R, R):
-            raise ValueError(f"expected b {(N, M)} and L {(N, R, R)}, got {b.shape}, {L.shape}")
+        if b.shape != lay.beam_shape or L.shape != (N, R, R):
+            raise ValueError(f"expected b {lay.beam_shape} and L {(N, R, R)}, got {b.shape}, "
+                             f"{L.shape}")
         il = np.tril_indices(R, -1)
         blocks = {"u_re": b.real, "u_im": b.imag,
                   "l_diag": np.real(np.diagonal(L, axis1=1, axis2=2)),
@@ -154,7 +157,8 @@ class JointSolver:
                T: np.ndarray | None = None, samples: np.ndarray | None = None,
                fixed: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rho (N, 2) m, b (N, M) sqrt(W), A_s (N, M, M) W) of a decision vector x.
+        """(rho (N, 2) m, b (N, M) sqrt(W) ((N, U, M) for U users), A_s (N, M, M) W) of a
+        decision vector x.
 
         For the subspace solver, with the coordinate map T (N, K, K) and the samples of the
         solve, b and A_s are reconstructed in M dimensions at the unpacked trajectory:
@@ -211,7 +215,7 @@ def joint_solver(M: int, N: int, *, caps: bool, fixed_trajectory: bool = False,
                  ipopt_options: Mapping[str, Any] | None = None,
                  parameterization: str = "full", shape: nodes.NodeShape = nodes.PAPER_SHAPE,
                  energy: bool = False, bands: tuple[tuple[int, int], ...] = (),
-                 hybrid: bool = False) -> JointSolver:
+                 hybrid: bool = False, fair: bool = False) -> JointSolver:
     """The joint (P1) IPOPT solver of shape (M, N), built once per options and then cached.
 
     Parameters
@@ -244,6 +248,10 @@ def joint_solver(M: int, N: int, *, caps: bool, fixed_trajectory: bool = False,
         Subspace only: some basis directions are fixed vectors in C^M
         (`symbolic.hybrid_subspace_trajectory_functions`, option ``fixed_rtol``); the
         parameter vector then ends with T_f and kappa(rho_ref) (`JointSolver.parameters`).
+    fair : bool
+        With U >= 2 users (``shape.users``): maximize the least user's average secrecy
+        difference through an epigraph variable ``t`` (the objective "min") instead of their
+        sum.
 
     Returns
     -------
@@ -260,7 +268,8 @@ def joint_solver(M: int, N: int, *, caps: bool, fixed_trajectory: bool = False,
                   bool(fixed_trajectory), ipopt.cache_key(ipopt_options), parameterization,
                   shape, bool(energy) and not fixed_trajectory,
                   tuple(bands) if caps and not fixed_trajectory else (),
-                  bool(hybrid) and parameterization == "subspace")
+                  bool(hybrid) and parameterization == "subspace",
+                  bool(fair) and shape.users > 1)
 
 
 def graph_antennas(M: int, parameterization: str) -> int:
@@ -273,7 +282,8 @@ def graph_antennas(M: int, parameterization: str) -> int:
 def _build(M: int, N: int, caps: bool, fixed_trajectory: bool,
            ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
            shape: nodes.NodeShape = nodes.PAPER_SHAPE, energy: bool = False,
-           bands: tuple[tuple[int, int], ...] = (), hybrid: bool = False) -> JointSolver:
+           bands: tuple[tuple[int, int], ...] = (), hybrid: bool = False,
+           fair: bool = False) -> JointSolver:
     """The solver of one shape and one set of IPOPT options.
 
     The NLP's graph and its derivative functions (gradient of f, Jacobian of g, Hessian of
@@ -283,7 +293,7 @@ def _build(M: int, N: int, caps: bool, fixed_trajectory: bool,
     """
     t0 = time.perf_counter()
     graph = _graph(M, N, caps, fixed_trajectory, parameterization, shape, energy,
-                   bands, hybrid)
+                   bands, hybrid, fair)
     derivatives = dict(graph.derivatives)
     solver = ipopt.nlpsol(graph.tag, graph.nlp, ipopt_items, **derivatives)
     if not derivatives:   # the first solver of this shape generated them: keep them
@@ -342,8 +352,9 @@ def _symbols(lay: Layout, shape: nodes.NodeShape) -> _Symbols:
         start = p[ix["start_x_m"]:ix["start_x_m"] + 2]
         end = p[ix["end_x_m"]:ix["end_x_m"] + 2]
         rho = ca.horzcat(start, rho_ref[:, 1:N - 1] + p[ix["v_step_m"]] * z, end)
-    b_re = s * ca.reshape(x[lay.x["u_re"]], M, N)
-    b_im = s * ca.reshape(x[lay.x["u_im"]], M, N)
+    U = lay.users              # beams per slot: user k of slot n in column U n + k
+    b_re = s * ca.reshape(x[lay.x["u_re"]], M, U * N)
+    b_im = s * ca.reshape(x[lay.x["u_im"]], M, U * N)
     # L per slot (R x R, lower triangular, real diagonal), blocks side by side (R x R N)
     diag = ca.reshape(x[lay.x["l_diag"]], R, N)
     K = R * (R - 1) // 2
@@ -406,12 +417,20 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
                         bands: tuple[tuple[int, int], ...]
                         ) -> tuple[ca.SX, ca.SX, Blocks, list[ca.SX]]:
     """(f, g, the rows of g per family, the band sides' parameters)."""
-    N, E = lay.N, shape.n_rows
+    N, E, U = lay.N, shape.n_rows, lay.users
     if lay.epigraph:
-        w = sy.x[lay.x["w"]].T                             # (1, N) worst R_e per slot
+        # (1, N) worst R_e per slot; (U, N) per stream for U users
+        w = sy.x[lay.x["w"]].T if U == 1 else ca.reshape(sy.x[lay.x["w"]], U, N)
         f = -(ca.sum2(out["rate_u"]) - ca.sum2(w)) / N      # -(1/N) sum (R_u - max R_e)
     else:
         f = -ca.sum2(out["secrecy_diff"]) / N              # -(1/N) sum (R_u - R_e), bps/Hz
+    if U > 1:
+        f = ca.sum1(f)                                      # the sum over the users
+    fair = None
+    if lay.fair:   # "min": t <= (1/N) sum_n (R_k - max R_e,k) for every user k, maximize t
+        per_user = ca.sum2(out["rate_u"] - w) if lay.epigraph else ca.sum2(out["secrecy_diff"])
+        t = sy.x[lay.x["t"]]
+        f, fair = -t, per_user / N - t
     g_parts: list[tuple[str, ca.SX]] = [("target", ca.vec(out["target_margin"]))]   # (13c)
     if caps:
         g_parts.append(("eavesdropper", ca.vec(out["eavesdropper_margin"])))     # (13d)
@@ -422,8 +441,11 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
         if energy:
             g_parts.append(("energy", symbolic.energy_functions(N, shape).energy_margin(sy.rho,
                                                                                    sy.p)))
-    if lay.epigraph:
+    if lay.epigraph and U == 1:
         g_parts.append(("worst", ca.vec(ca.repmat(w, E, 1) - out["rate_e"])))   # w >= R_e
+    elif lay.epigraph:   # w_k >= R_e,k, rows stream-major (k E + r) as ``rate_e``
+        ww = ca.vertcat(*[ca.repmat(w[k, :], E, 1) for k in range(U)])
+        g_parts.append(("worst", ca.vec(ww - out["rate_e"])))
     side = []
     if bands:
         above = ca.SX.sym("above", len(bands), N)
@@ -431,6 +453,8 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
         bf = symbolic.band_functions(N, shape, bands)
         g_parts.append(("bands", ca.vec(bf.margins(sy.rho, sy.p, above, below))))
         side = [ca.vec(above), ca.vec(below)]
+    if fair is not None:
+        g_parts.append(("fair", fair))
     rows = Blocks([(name, (int(e.shape[0]),)) for name, e in g_parts])
     return f, ca.vertcat(*(e for _, e in g_parts)), rows, side
 
@@ -438,18 +462,19 @@ def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
 @functools.cache
 def _graph(M: int, N: int, caps: bool, fixed_trajectory: bool,
            parameterization: str, shape: nodes.NodeShape, energy: bool,
-           bands: tuple[tuple[int, int], ...], hybrid: bool = False) -> _Graph:
+           bands: tuple[tuple[int, int], ...], hybrid: bool = False, fair: bool = False
+           ) -> _Graph:
     sub = parameterization == "subspace"
     tangent = parameterization == "tangent"
     M = shape.n_steering if sub else 2 * shape.n_steering if tangent else M   # per slot
     R = shape.n_steering if tangent else M       # rows of the sensing factor L
     g_rows = constraint_rows(N, caps=caps,
                              fixed_trajectory=fixed_trajectory, shape=shape, energy=energy,
-                             bands=len(bands))
+                             bands=len(bands), fair=fair)
     p_blocks = parameter_blocks(N, shape, parameterization, M, hybrid=hybrid,
                                 bands=len(bands))
     lay = Layout.of(M, N, fixed_trajectory, epigraph=shape.n_rows > 1, R=R, g=g_rows,
-                    p=p_blocks)
+                    p=p_blocks, users=shape.users, fair=fair)
     sy = _symbols(lay, shape)
     out, extra, extra_after = _slot_outputs(sy, lay, parameterization, shape, hybrid)
     f, g, rows, side = _objective_and_rows(sy, lay, out, caps, shape, energy,
@@ -463,7 +488,7 @@ def _graph(M: int, N: int, caps: bool, fixed_trajectory: bool,
     space = 'sub' if sub else 'tan' if tangent else f'M{M}'
     tag = (f"joint_{space}_N{N}_{'ss' if caps else 'nss'}"
            f"{'_fixed' if fixed_trajectory else ''}{shape.tag}{'_energy' if energy else ''}"
-           f"{'_hybrid' if hybrid else ''}")
+           f"{'_hybrid' if hybrid else ''}{'_min' if fair else ''}")
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
     rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     return _Graph(tag, nlp, lay, evaluate, rates)

@@ -75,9 +75,14 @@ def phase_fixed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Hessian (``delta_w > 0``) on every iteration. Holding the imaginary part of one
     coordinate at 0 removes that freedom without losing any design (any b can be rotated so;
     where that coordinate vanishes it costs nothing either). The largest one at the start
-    is chosen, so that the fixed direction is a well-determined one.
+    is chosen, so that the fixed direction is a well-determined one. With several users, c
+    (N, U, r): each user's beam has its own phase, fixed the same way.
     """
     c = np.asarray(c, dtype=complex)
+    if c.ndim == 3:
+        N, U, r = c.shape
+        flat, where = phase_fixed(c.reshape(N * U, r))
+        return flat.reshape(N, U, r), where.reshape(N, U, r)
     k = np.argmax(np.abs(c), axis=1)
     ref = c[np.arange(c.shape[0]), k]
     mag = np.abs(ref)

@@ -2,11 +2,12 @@
 
 x (all O(1)): ``z`` (N-2, 2) the scaled trajectory offsets ``(rho - rho_ref) / V_max`` of the
 interior slots (empty with a fixed trajectory); ``u_re``, ``u_im`` (N, M) the scaled beams
-(or their coordinates); ``l_diag`` (N, R), ``l_re``, ``l_im`` (N, K) the factor L of the
-sensing covariance (R x R lower triangular, real diagonal, K = R (R-1) / 2 entries below it
-in the row-major order of `numpy.tril_indices`); ``w`` (N,) the epigraph of the worst
-eavesdropper rate per slot (bps/Hz; empty with one eavesdropper row). CasADi reads each block
-column-major, i.e. slot by slot.
+(or their coordinates; (N, U, M) for U >= 2 users); ``l_diag`` (N, R), ``l_re``, ``l_im``
+(N, K) the factor L of the sensing covariance (R x R lower triangular, real diagonal, K =
+R (R-1) / 2 entries below it in the row-major order of `numpy.tril_indices`); ``w`` (N,) the
+epigraph of the worst eavesdropper rate per slot ((N, U) per stream; bps/Hz; empty with one
+eavesdropper row); ``t`` (1,) the epigraph of the least user's average (objective "min",
+U >= 2 only). CasADi reads each block column-major, i.e. slot by slot.
 
 g: the constraint families in order (`constraint_rows`). p: the parameters in order
 (`parameter_blocks`). Shapes only: no solver is built here.
@@ -32,39 +33,57 @@ class Layout(NlpLayout):
     N: int = 0
     R: int = 0
     fixed_trajectory: bool = False
+    users: int = 1
 
     @classmethod
     def of(cls, M: int, N: int, fixed_trajectory: bool, *, epigraph: bool = False,
-           R: int | None = None, g: Blocks | None = None, p: Blocks | None = None) -> Layout:
-        """``R``: rows and columns of L (default M; the tangent basis: its first K columns)."""
+           R: int | None = None, g: Blocks | None = None, p: Blocks | None = None,
+           users: int = 1, fair: bool = False) -> Layout:
+        """``R``: rows and columns of L (default M; the tangent basis: its first K columns);
+        ``users`` U beams per slot; ``fair``: the epigraph ``t`` of the "min" objective."""
         R = M if R is None else int(R)
         K = R * (R - 1) // 2
-        x = Blocks([("z", (0 if fixed_trajectory else N - 2, 2)), ("u_re", (N, M)),
-                    ("u_im", (N, M)), ("l_diag", (N, R)), ("l_re", (N, K)), ("l_im", (N, K)),
-                    ("w", (N if epigraph else 0,))])
+        U = int(users)
+        beam = (N, M) if U == 1 else (N, U, M)
+        w = (N if epigraph else 0,) if U == 1 else (N if epigraph else 0, U)
+        x = Blocks([("z", (0 if fixed_trajectory else N - 2, 2)), ("u_re", beam),
+                    ("u_im", beam), ("l_diag", (N, R)), ("l_re", (N, K)), ("l_im", (N, K)),
+                    ("w", w)] + ([("t", (1,))] if fair else []))
         return cls(x, p if p is not None else Blocks([]), g if g is not None else Blocks([]),
-                   int(M), int(N), R, bool(fixed_trajectory))
+                   int(M), int(N), R, bool(fixed_trajectory), U)
 
     @property
     def epigraph(self) -> bool:
         return self.x.shape("w")[0] > 0
 
+    @property
+    def fair(self) -> bool:
+        """Whether x holds the epigraph ``t`` of the "min" objective."""
+        return "t" in self.x
+
+    @property
+    def beam_shape(self) -> tuple[int, ...]:
+        """The numpy shape of the beams' (or coordinates') block: (N, M) or (N, U, M)."""
+        return self.x.shape("u_re")
+
 
 def constraint_rows(N: int, *, caps: bool, fixed_trajectory: bool = False,
                     shape: nodes.NodeShape = nodes.PAPER_SHAPE, energy: bool = False,
-                    bands: int = 0) -> Blocks:
+                    bands: int = 0, fair: bool = False) -> Blocks:
     """Rows of the NLP's g per constraint family, in order (no solver is built).
 
     With T targets and E = `nodes.NodeShape.n_rows` eavesdropper rows (one per exact
     eavesdropper, one per disk sample): ``target`` (13c) T N rows, ``eavesdropper`` (13d) E N
     rows (with sensing security), ``power`` (13e) N rows, ``speed`` (2) N-1 rows (unless the
     trajectory is fixed), ``energy`` 1 row (with a budget, unless the trajectory is fixed),
-    ``worst`` E N rows ``w[n] - R_e[n, row] >= 0`` (the epigraph, when E > 1), ``bands``
+    ``worst`` E N rows ``w[n] - R_e[n, row] >= 0`` (the epigraph, when E > 1; U E N rows
+    ``w[n, k] - R_e,k[n, row]`` for U users, stream-major within a slot), ``bands``
     ``bands`` N rows (`symbolic.band_functions`: every slot on its side of each infeasible
-    target-in-disk band, with sensing security and a free trajectory); within a family slot by
-    slot.
+    target-in-disk band, with sensing security and a free trajectory), ``fair`` U rows
+    ``(1/N) sum_n (R_k[n] - R_e,k[n]) - t >= 0`` (objective "min", ``fair``); within a
+    family slot by slot.
     """
-    T, E = shape.targets, shape.n_rows
+    T, E, U = shape.targets, shape.n_rows, shape.users
     sizes = [("target", (N, T))]
     if caps:
         sizes.append(("eavesdropper", (N, E)))
@@ -74,9 +93,11 @@ def constraint_rows(N: int, *, caps: bool, fixed_trajectory: bool = False,
         if energy:
             sizes.append(("energy", (1,)))
     if E > 1:
-        sizes.append(("worst", (N, E)))
+        sizes.append(("worst", (N, E) if U == 1 else (N, U * E)))
     if bands and caps and not fixed_trajectory:
         sizes.append(("bands", (N, bands)))
+    if fair:
+        sizes.append(("fair", (U,)))
     return Blocks(sizes)
 
 

@@ -30,33 +30,41 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     keep every one of its margins (13c), (13d) (with sensing security) and (13e) at least
     where it was (or >= 0), and keeps (b, V V^H) as they are when none is better. Slots are
     independent given the trajectory, so the result is at least as good and as feasible in
-    every slot.
+    every slot. With several users (b (N, K, M)) all beams are scaled by one factor and a
+    candidate must also keep every user's secrecy rate in the slot at least where it was, so
+    that both objectives ("sum", "min") can only grow.
 
     Parameters
     ----------
     rho : (N, 2) float
-    b : (N, M) complex
+    b : (N, M) or (N, K, M) complex
         sqrt(W).
     V : (N, M, R) complex
         The factor of the sensing covariances, ``A_s = V V^H``, sqrt(W).
 
     Returns
     -------
-    b : (N, M) complex
+    b : (N, M) or (N, K, M) complex
     A : (N, M, M) complex
         ``V V^H`` with the chosen slots replaced, the others as they were.
     """
     U, sv, _ = np.linalg.svd(V, full_matrices=False)       # (N, M, R), (N, R) descending
     lam = sv ** 2
     A = subspace.factor_covariance(V)
-    beam = np.sum(np.abs(b) ** 2, axis=1)                                 # (N,) W
+    users = np.ndim(b) == 3
+    beam = np.sum(np.abs(b) ** 2, axis=(1, 2) if users else 1)            # (N,) W
     total = beam + np.sum(lam, axis=1)
 
     def scores(bx: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mg = secrecy.margins(sc, rho, bx, X)
         rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if caps else [])
+        if users:   # every user's rate first: the sum only counts if none drops
+            per_user = secrecy.user_secrecy_rates(sc, rho, bx, X)
+            return per_user, np.concatenate(rows, axis=0)
         return secrecy.secrecy_rate(sc, rho, bx, X), np.concatenate(rows, axis=0)
 
+    if users:
+        return _users_polished(sc, b, A, U, sv, lam, beam, total, scores)
     rate0, marg0 = scores(b, A)
     floor = np.minimum(marg0, 0.0)
     best_b, best_A, best_rate = b.copy(), A.copy(), rate0.copy()
@@ -69,4 +77,24 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
         rate, marg = scores(bx, X)
         take = np.all(marg >= floor, axis=0) & (rate > best_rate)
         best_b[take], best_A[take], best_rate[take] = bx[take], X[take], rate[take]
+    return best_b, best_A
+
+
+def _users_polished(sc: Scenario, b: np.ndarray, A: np.ndarray, U: np.ndarray, sv: np.ndarray,
+                    lam: np.ndarray, beam: np.ndarray, total: np.ndarray, scores
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """`barrier_residue_removed` for K >= 2 beams b (N, K, M): a slot takes a candidate that
+    keeps its margins and every user's secrecy rate and raises their sum."""
+    per0, marg0 = scores(b, A)                                            # (K, N), (rows, N)
+    floor = np.minimum(marg0, 0.0)
+    best_b, best_A, best = b.copy(), A.copy(), per0.copy()
+    for k in range(lam.shape[1]):
+        X = subspace.factor_covariance(U[:, :, :k] * sv[:, None, :k])
+        gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
+                                 out=np.ones_like(beam), where=beam > 1e-12 * sc.p_max_w))
+        bx = b * gain[:, None, None]
+        per, marg = scores(bx, X)
+        take = (np.all(marg >= floor, axis=0) & np.all(per >= best, axis=0)
+                & (np.sum(per, axis=0) > np.sum(best, axis=0)))
+        best_b[take], best_A[take], best[:, take] = bx[take], X[take], per[:, take]
     return best_b, best_A

@@ -19,6 +19,7 @@ import numpy as np
 
 from nlp_isac import symbolic
 from nlp_isac.backends.ipopt import SolveStats, raw_options, solve_stats
+from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import IpoptOptions, JointOptions
 from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
@@ -61,7 +62,8 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         Starting trajectory, metres; it is the NLP's ``rho_ref`` (``z = 0``). With
         ``fixed_trajectory`` it is the trajectory (kept as is).
     b0 : (N, M) complex
-        Starting information beams, sqrt(W).
+        Starting information beams, sqrt(W); (N, K, M) for K >= 2 users (the objective
+        "sum", or "min" through an epigraph variable, `nlp_isac.methods.joint.build`).
     A0 : (N, M, M) complex
         Starting sensing covariances (Hermitian PSD), W. IPOPT starts from the triangular factor
         of ``A0 + sensing_floor P_max I`` (`nlp_isac.methods.joint.warm.start_point`); the
@@ -87,12 +89,19 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     -------
     JointNlpResult
         The best verified point among the start and IPOPT's points, with IPOPT's status.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``eavesdropper_error_m``: error disks with several users (`check_users`).
     """
     t_start = time.perf_counter()
+    check_users(sc)
     opts = options if options is not None else JointOptions()
     caps, fixed_trajectory = spec.sensing_security, spec.fixed_trajectory
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
-    b0 = single_beam(b0)  # the joint NLP of one user
+    if sc.n_users == 1:
+        b0 = single_beam(b0)  # the joint NLP of one user: its (N, M) form
     f0, ok0 = _judge(sc, rho0, b0, A0, caps)
     shape = nodes.node_shape(sc, int(opts.disk_samples))
     parameterization = resolve_parameterization(str(opts.parameterization), sc.antennas,
@@ -100,7 +109,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     energy = sc.energy_budget_j is not None and not fixed_trajectory
     samples = symbolic.initial_samples(shape, sc.slots, int(opts.exchange_slots))
     ctx = _Context(sc, opts, raw_options(ipopt), parameterization, caps,
-                   fixed_trajectory, shape, energy)
+                   fixed_trajectory, shape, energy, sc.n_users > 1 and sc.objective == "min")
     out = ctx.solve(rho0, b0, A0, f0, ok0, lam_g0, parameters, t_start, samples)
     out, total = _rebased(ctx, out, rho0, parameters, samples)
     best, total, samples, exchanges = _exchanged(ctx, out, total, samples, parameters)
@@ -114,6 +123,13 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     return dataclasses.replace(best, time_s=time.perf_counter() - t_start, exchanges=exchanges,
                                samples=samples if shape.n_samples else None)
 
+def check_users(sc: Scenario) -> None:
+    """Refuse what the joint NLP does not solve with K >= 2 users, before any solve: error
+    disks (the disk-sample exchanges and the bands serve one stream)."""
+    if sc.n_users > 1 and sc.uncertain:
+        raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
+                            "supported by the joint NLP (its disk-sample exchanges serve one "
+                            "stream)", "set eavesdropper_error_m = 0, or use one user")
 
 
 def _rebased(ctx: _Context, out: JointNlpResult, rho0: np.ndarray,
@@ -229,6 +245,16 @@ def _on_coincidence(sc: Scenario, out: JointNlpResult, parameterization: str,
     return bool(np.any(rank < out.basis_rank))
 
 
+def _worst_rates(js: JointSolver, x: np.ndarray, pv: np.ndarray) -> np.ndarray:
+    """The epigraph block ``w`` at x: the worst sampled eavesdropper rate per slot (and per
+    stream for several users, in the block's (N, U) order), bps/Hz."""
+    rates = np.asarray(js.eavesdropper_rates(x, pv), dtype=float)        # (U E, N)
+    U = js.layout.users
+    if U == 1:
+        return np.max(rates, axis=0)
+    return np.max(rates.reshape(U, -1, rates.shape[1]), axis=1).T.ravel()
+
+
 # --------------------------------------------------------------------------- one solve
 @dataclasses.dataclass(frozen=True)
 class _Context:
@@ -242,6 +268,7 @@ class _Context:
     fixed_trajectory: bool
     shape: nodes.NodeShape
     energy: bool
+    fair: bool = False
 
     def solve(self, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, f0: float, ok0: bool,
               lam_g0: np.ndarray | None, parameters: np.ndarray | None, t_start: float,
@@ -253,7 +280,7 @@ class _Context:
             if self.caps and not self.fixed_trajectory else ()
         rows = constraint_rows(N, caps=self.caps,
                                fixed_trajectory=self.fixed_trajectory, shape=self.shape,
-                               energy=self.energy, bands=len(bands))
+                               energy=self.energy, bands=len(bands), fair=self.fair)
         use_lam = (lam_g0 is not None and bool(opts.multipliers)
                    and np.asarray(lam_g0).shape == (rows.size,))
         options = ipopt_options(opts, self.raw_ipopt, warm=bool(opts.warm),
@@ -264,7 +291,7 @@ class _Context:
                                 fixed_trajectory=self.fixed_trajectory, ipopt_options=options,
                                 parameterization=self.parameterization, shape=self.shape,
                                 energy=self.energy, bands=bands,
-                                hybrid=float(opts.fixed_rtol) > 0.0)
+                                hybrid=float(opts.fixed_rtol) > 0.0, fair=self.fair)
         build_time = (time.perf_counter() - t_build
                       if build._build.cache_info().misses > misses else 0.0)
         rank = np.full(N, js.layout.M, dtype=int)
@@ -285,9 +312,13 @@ class _Context:
         pv = js.parameters(sc, rho0, st.T, samples, st.frozen) if parameters is None else \
             np.asarray(parameters, float)
         if js.layout.epigraph:   # w starts at the worst sampled eavesdropper rate
-            w = js.layout.x["w"]
-            st.x0[w] = np.max(np.asarray(js.eavesdropper_rates(st.x0, pv)), axis=0)
-            st.x_start[w] = np.max(np.asarray(js.eavesdropper_rates(st.x_start, pv)), axis=0)
+            for x in (st.x0, st.x_start):
+                x[js.layout.x["w"]] = _worst_rates(js, x, pv)
+        if js.layout.fair:       # t starts at the least user's average, within the margin
+            for x in (st.x0, st.x_start):
+                x[js.layout.x["t"]] = 0.0
+                g = np.asarray(js.evaluate(x, pv)[1], dtype=float).ravel()
+                x[js.layout.x["t"]] = np.min(g[js.layout.g["fair"]]) - float(opts.margin)
         kwargs: dict[str, Any] = {"x0": st.x0, "p": pv,
                                   "lbg": self._lower_bounds(js, st, pv, ok0, parameters,
                                                             disk_delta),

@@ -48,10 +48,13 @@ def cold_start(sc: Scenario, *, spec: SchemeSpec, sensing_power: float = 0.05
         b is MRT towards the user, ``sqrt((1 - sensing_power) P_max) g_u / ||g_u||``, scaled
         down to meet every eavesdropper's cap (13d) at its estimated position with sensing
         security. The start may violate (13c)/(13d) (and the caps over the error disks);
-        IPOPT starts from infeasible points.
+        IPOPT starts from infeasible points. With K >= 2 users b is (N, K, M): per-user MRT
+        with the beam power split equally, one scale for all beams.
     """
     rho = secrecy.straight_trajectory(sc)
     M, D = sc.antennas, sc.altitude_m
+    if sc.n_users > 1:
+        return _cold_users(sc, rho, spec, sensing_power)
     d_u = nodes.distance_m(rho, sc.user_m, D)
     h_u = nodes.channel_gain(sc, d_u)[..., None] * kernels.steering(d_u, D, M)
     u = h_u / np.linalg.norm(h_u, axis=1, keepdims=True)
@@ -69,6 +72,24 @@ def cold_start(sc: Scenario, *, spec: SchemeSpec, sensing_power: float = 0.05
     return rho, b, A
 
 
+def _cold_users(sc: Scenario, rho: np.ndarray, spec: SchemeSpec, sensing_power: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`cold_start` with K >= 2 users: per-user MRT, equal split, scaled into the caps."""
+    N, M, K = sc.slots, sc.antennas, sc.n_users
+    geo = nodes.nodes(sc, rho)
+    h = geo.h_users                                                        # (K, N, M)
+    u = np.swapaxes(h / np.linalg.norm(h, axis=2, keepdims=True), 0, 1)    # (N, K, M)
+    b = math.sqrt((1.0 - sensing_power) * sc.p_max_w / K) * u
+    if spec.sensing_security:
+        zeta = np.stack([secrecy.beampattern(geo.phi[r], b, np.zeros((N, M, M)))
+                         for r in range(geo.eavesdroppers.start, geo.eavesdroppers.stop)])
+        cap = geo.cap_w * (1.0 - 1e-7)
+        scale = np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(zeta, 1e-300), axis=0)))
+        b = b * scale[:, None, None]
+    A = np.broadcast_to(np.eye(M) * (sensing_power * sc.p_max_w / M), (N, M, M)).astype(complex)
+    return rho, b, A
+
+
 def diagonal_bounds(js: JointSolver, sc: Scenario, rho0: np.ndarray, kept2: np.ndarray
                      ) -> np.ndarray:
     """Where in x the used diagonal entries of L lie ((size,) bool), which get ``l_ii >= 0``.
@@ -83,8 +104,7 @@ def diagonal_bounds(js: JointSolver, sc: Scenario, rho0: np.ndarray, kept2: np.n
     """
     R = js.layout.R
     diag = np.eye(R, dtype=bool)[None] & kept2                              # (N, R, R)
-    N = js.layout.N
-    flags = js.pack(sc, rho0, np.zeros((N, js.layout.M)), diag * 1.0, rho0)
+    flags = js.pack(sc, rho0, np.zeros(js.layout.beam_shape), diag * 1.0, rho0)
     return flags != 0.0
 
 
@@ -138,7 +158,8 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     S0 = S0[:, :R, :R]
     kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
     kept2 = kept[:, :R, None] & kept[:, None, :R]
-    c0, phase_ref = phase_fixed(c0 * kept)
+    kept_c = kept if c0.ndim == 2 else kept[:, None, :]               # per user's beam
+    c0, phase_ref = phase_fixed(c0 * kept_c)
     L0 = triangular_factor(S0 + floor * kept2 * np.eye(R)[None]) * kept2
     x0 = js.pack(sc, rho0, c0, L0, rho0)
     x_start = js.pack(sc, rho0, c0, triangular_factor(S0) * kept2, rho0)
@@ -146,7 +167,7 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref); so is the
     # imaginary part of each slot's phase reference (see `phase_fixed`)
     unused = np.tril(~kept2) * (1.0 + 1.0j)
-    fixed = js.pack(sc, rho0, ~kept * (1.0 + 1.0j) + 1j * phase_ref, unused, rho0) != 0.0
+    fixed = js.pack(sc, rho0, ~kept_c * (1.0 + 1.0j) + 1j * phase_ref, unused, rho0) != 0.0
     lbx[fixed] = ubx[fixed] = 0.0
     x0[fixed] = 0.0
     # l_ii >= 0: the diagonal of L is a Cholesky factor's (see `diagonal_bounds`)
