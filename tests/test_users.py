@@ -356,12 +356,12 @@ def test_a_two_user_results_file_round_trips_and_xarray_reads_it(tmp_path: Path)
 
 
 # --------------------------------------------------------------------------- refusals
-@pytest.mark.parametrize("method", ["ao", "joint_nlp", "global"])
+@pytest.mark.parametrize("method", ["ao", "global"])  # joint_nlp: tests/test_users_joint.py
 def test_methods_refuse_several_users_naming_the_feature(method: str) -> None:
     with pytest.raises(ScenarioError) as exc:
         api.check_inputs(TWO, ["proposed"], method)
     assert exc.value.field == "user_m"
     assert "needs multiple users" in str(exc.value) and repr(method) in str(exc.value)
-    assert "no method honours" in str(exc.value)  # until a K-user method registers
+    assert "use method joint_nlp" in str(exc.value)  # the K-user joint NLP registers it
     with pytest.raises(ScenarioError, match="multiple users"):
         api.solve(TWO, "proposed", method)

@@ -258,6 +258,7 @@ def _infeasible(sc: Scenario, spec: SchemeSpec, method: str, start: Result, t0: 
 def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
+    joint.check_users(sc)
     settings = joint_settings(options)
     if _verified_for(sc, spec, warm_start):
         assert warm_start is not None
@@ -326,6 +327,7 @@ def _warm_ao_method(sc: Scenario, spec: SchemeSpec) -> str:
 def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                        warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
+    joint.check_users(sc)
     ao_method = _warm_ao_method(sc, spec)
     if (warm_start is not None and warm_start.method == ao_method
             and warm_start.scheme == spec.name and warm_start.verified):
@@ -352,6 +354,7 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                     warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
+    joint.check_users(sc)
     rho, b, A = joint.cold_start(sc, spec=spec)
     return _run_joint(sc, spec, "joint_nlp_cold", joint_settings(options, cold=True),
                       [("cold", None, rho, b, A)], t0=t0, warm_start_time_s=0.0,

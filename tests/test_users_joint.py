@@ -1,0 +1,261 @@
+"""The joint NLP with K users (issue 26, item 3): the CasADi K-user graphs against the numpy
+model at random points (every decision space, both objectives, both eavesdropper models),
+K = 2 and 3 designs that verify and never fall below their K-user SDR start, the "min"
+objective through its epigraph, the per-user cold start and polish, and the refusal of error
+disks with several users before any solve."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from nlp_isac import symbolic
+from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.options import BeamformingOptions, JointOptions
+from nlp_isac.core.result import Result
+from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.methods import api
+from nlp_isac.methods import joint as jn
+from nlp_isac.methods.joint import users as joint_users
+from nlp_isac.methods.joint.warm import start_point
+from nlp_isac.methods.registry import run_method
+from nlp_isac.model import nodes, secrecy, subspace
+from nlp_isac.model.verify import verify
+from nlp_isac.steps import multiuser_sdr
+
+U2 = ((240.0, 530.0), (330.0, 430.0))
+U3 = (*U2, (150.0, 450.0))
+#: Two eavesdroppers (the worst per stream by the epigraph w).
+E2 = ((400.0, 300.0), (200.0, 200.0))
+#: Relative agreement of the NLP's rows with the numpy model: the same algebra in a different
+#: order of floating-point operations (Dirichlet kernels for the subspace forms).
+RTOL = 1e-9
+
+
+def scenario(users: tuple, **changes: object) -> Scenario:
+    return Scenario(slots=6, user_m=users, antennas=4).replace(**changes)
+
+
+# --------------------------------------------------------------------------- the graphs
+def random_x(js: jn.JointSolver, sc: Scenario, rho_ref: np.ndarray, T: np.ndarray | None,
+             rng: np.random.Generator) -> np.ndarray:
+    """A random decision vector, the coordinates a start holds fixed (beyond a slot's basis
+    rank; one phase per beam) at 0, as IPOPT sees them."""
+    N, K, M = sc.slots, sc.n_users, sc.antennas
+    b0 = rng.normal(size=(N, K, M)) + 1j * rng.normal(size=(N, K, M))
+    st = start_point(js, sc, rho_ref, b0, np.zeros((N, M, M), complex), JointOptions(),
+                     nodes.node_shape(sc), None)
+    if T is not None:
+        np.testing.assert_allclose(st.T, T)
+    x = rng.normal(scale=0.3, size=js.layout.x.size)
+    x[js.layout.x["z"]] *= 0.3
+    x[st.lbx == st.ubx] = 0.0
+    return x
+
+
+@pytest.mark.parametrize(("users", "parameterization", "objective", "cancels", "eaves"), [
+    (U2, "full", "sum", False, None),
+    (U2, "subspace", "min", True, None),
+    (U2, "tangent", "sum", False, None),
+    (U3, "full", "min", False, E2),
+    (U3, "subspace", "sum", True, E2),
+])
+def test_the_nlp_is_the_numpy_k_user_model_at_random_points(users: tuple, parameterization: str,
+                                                            objective: str, cancels: bool,
+                                                            eaves: tuple | None) -> None:
+    """f and every row of g equal the numpy model (`secrecy.evaluate`, `secrecy.margins`) of
+    the unpacked design: rates per user, per stream and eavesdropper, the worst-eavesdropper
+    and min epigraphs, floors, caps and power of the whole covariance."""
+    sc = scenario(users, antennas=6, objective=objective, eavesdropper_cancels_streams=cancels)
+    if eaves is not None:
+        sc = sc.replace(eavesdropper_m=eaves)
+    K, N = sc.n_users, sc.slots
+    shape = nodes.node_shape(sc)
+    assert shape.users == K and shape.cancels == cancels and shape.n_steering == K + 1 + len(
+        sc.eavesdroppers)
+    js = jn.joint_solver(sc.antennas, N, caps=True, parameterization=parameterization,
+                         shape=shape, fair=objective == "min")
+    rng = np.random.default_rng(5)
+    rho_ref = secrecy.straight_trajectory(sc) + rng.normal(scale=5.0, size=(N, 2))
+    rho_ref[0], rho_ref[-1] = sc.start_m, sc.end_m
+    T = {"subspace": subspace.trajectory_map, "tangent": subspace.tangent_map}.get(
+        parameterization)
+    T = None if T is None else T(sc, rho_ref, shape=shape)[0]
+    x = random_x(js, sc, rho_ref, T, rng)
+    pv = js.parameters(sc, rho_ref, T)
+    f, g = (np.asarray(v, float).ravel() for v in js.evaluate(x, pv))
+    rho, b, A = js.unpack(sc, x, rho_ref, T)
+    assert b.shape == (N, K, sc.antennas)
+    v, mg, rows = secrecy.evaluate(sc, rho, b, A), secrecy.margins(sc, rho, b, A), js.layout.g
+    if js.layout.epigraph:        # w (N, K): g holds w_k - R_e,k per stream and eavesdropper
+        w = x[js.layout.x["w"]].reshape(N, K).T
+        np.testing.assert_allclose(
+            g[rows["worst"]], np.transpose(w[:, None] - v.rate_e, (2, 0, 1)).ravel(),
+            rtol=RTOL, atol=RTOL)
+        per_user = np.mean(v.rate_u - w, axis=1)
+    else:
+        per_user = np.mean(v.secrecy_diff[:, 0], axis=1)
+    if objective == "min":        # f = -t; the rows (1/N) sum_n (R_k - R_e,k) - t
+        t = float(x[js.layout.x["t"]][0])
+        assert f[0] == -t
+        np.testing.assert_allclose(g[rows["fair"]], per_user - t, rtol=RTOL, atol=RTOL)
+    else:
+        assert "fair" not in rows
+        assert f[0] == pytest.approx(-np.sum(per_user), rel=RTOL, abs=RTOL)
+    for name, want in (("target", mg.target), ("eavesdropper", mg.eavesdropper)):
+        np.testing.assert_allclose(g[rows[name]], want.T.ravel(), rtol=RTOL, atol=RTOL)
+    np.testing.assert_allclose(g[rows["power"]], mg.power, rtol=RTOL, atol=RTOL)
+    np.testing.assert_allclose(g[rows["speed"]], 1.0 - (1.0 - mg.speed) ** 2, rtol=RTOL,
+                               atol=RTOL)
+
+
+@pytest.mark.parametrize("cancels", [False, True])
+def test_the_slot_graph_is_the_numpy_k_user_algebra(cancels: bool) -> None:
+    """The mapped per-slot graph (beams (M, K N)) against `secrecy.evaluate` at a random
+    design: every user's rate, every stream's eavesdropper rates and differences (row k E +
+    r), margins of the whole covariance, to 1e-9."""
+    sc = scenario(U3, eavesdropper_m=E2, eavesdropper_cancels_streams=cancels)
+    K, N, M = sc.n_users, sc.slots, sc.antennas
+    shape = nodes.node_shape(sc)
+    rng = np.random.default_rng(9)
+    rho = secrecy.straight_trajectory(sc) + rng.normal(scale=20.0, size=(N, 2))
+    b = 0.4 * (rng.normal(size=(N, K, M)) + 1j * rng.normal(size=(N, K, M)))
+    V = 0.3 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
+    tf = symbolic.trajectory_functions(M, N, "factor", shape)
+    out = dict(zip(symbolic.SLOT_OUTPUTS, (np.asarray(o, float) for o in tf.all(
+        *symbolic.trajectory_inputs(rho, b, V), symbolic.scenario_parameters(sc))),
+        strict=True))
+    v = secrecy.evaluate(sc, rho, b, V @ np.conj(np.swapaxes(V, 1, 2)))
+    E = len(sc.eavesdroppers)
+    np.testing.assert_allclose(out["rate_u"], v.rate_u, rtol=RTOL)
+    np.testing.assert_allclose(out["rate_e"], v.rate_e.reshape(K * E, N), rtol=RTOL)
+    np.testing.assert_allclose(out["secrecy_diff"], v.secrecy_diff.reshape(K * E, N),
+                               rtol=RTOL, atol=RTOL)
+    np.testing.assert_allclose(out["target_margin"], v.target_margin, rtol=RTOL, atol=RTOL)
+    np.testing.assert_allclose(out["eavesdropper_margin"], v.eavesdropper_margin, rtol=RTOL,
+                               atol=RTOL)
+    np.testing.assert_allclose(out["power_margin"].ravel(), v.power_margin, rtol=RTOL,
+                               atol=RTOL)
+    # the cautious eavesdropper sees less interference: its rates are at least as high
+    other = secrecy.evaluate(sc.replace(eavesdropper_cancels_streams=not cancels), rho, b,
+                             V @ np.conj(np.swapaxes(V, 1, 2)))
+    hi, lo = (v, other) if cancels else (other, v)
+    assert np.all(hi.rate_e >= lo.rate_e) and np.any(hi.rate_e > lo.rate_e + 1e-3)
+
+
+# --------------------------------------------------------------------------- the solves
+@functools.cache
+def solved(users: tuple, scheme: str = "proposed", method: str = "joint_nlp",
+           **changes: object) -> tuple[Scenario, Result]:
+    sc = scenario(users, **changes)
+    return sc, api.solve(sc, scheme, method)
+
+
+@pytest.mark.parametrize(("users", "scheme"), [(U2, "proposed"), (U3, "proposed"),
+                                               (U2, "no_sensing_security"),
+                                               (U2, "straight_flight")])
+def test_k_user_designs_verify_and_beat_their_sdr_start(users: tuple, scheme: str) -> None:
+    sc, r = solved(users, scheme)
+    K = sc.n_users
+    spec = SCHEMES[scheme]
+    assert r.b.shape == (sc.slots, K, sc.antennas)
+    v = verify(sc, r.trajectory_m, r.b, r.A_s, caps=spec.sensing_security)
+    assert r.verified and v.ok, v.reasons
+    assert r.objective == v.avg_secrecy_rate_bps_hz
+    # the start: the K-user SDR recovery on the AO's candidates, recomputed here
+    found, stats = joint_users.users_start(sc, spec, BeamformingOptions())
+    assert found is not None and stats["initial_trajectory"] == r.stats["initial_trajectory"]
+    assert r.stats["start_verified"]
+    assert r.stats["start_objective"] == pytest.approx(found[4]["objective"], rel=1e-12)
+    start = verify(sc, found[1], found[2], found[3], caps=spec.sensing_security)
+    assert start.ok and start.avg_secrecy_rate_bps_hz == pytest.approx(
+        r.stats["start_objective"], rel=1e-12)
+    assert r.objective >= r.stats["start_objective"]          # never below the start
+    if spec.fixed_trajectory:   # the per-slot SDR start is close to the optimum already
+        np.testing.assert_array_equal(r.trajectory_m, secrecy.straight_trajectory(sc))
+    else:                       # moving the trajectory with the beams gains
+        assert r.stats["from_ipopt"] and r.objective > r.stats["start_objective"] + 1e-3
+
+
+def test_the_cautious_eavesdropper_model_verifies_and_costs_rate() -> None:
+    sc, r = solved(U2, eavesdropper_cancels_streams=True)
+    assert r.verified and verify(sc, r.trajectory_m, r.b, r.A_s).ok
+    # an eavesdropper that removes the other streams can only learn more
+    _, plain = solved(U2)
+    sc_plain = scenario(U2)
+    assert secrecy.average_secrecy_rate(sc_plain, r.trajectory_m, r.b, r.A_s) >= r.objective
+
+
+def test_the_min_objective_maximizes_the_least_user() -> None:
+    sc, r = solved(U2, objective="min")
+    assert r.verified and verify(sc, r.trajectory_m, r.b, r.A_s).ok
+    per_user = np.mean(secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s), axis=1)
+    assert r.objective == pytest.approx(np.min(per_user), rel=1e-12)
+    # the epigraph t <= (1/N) sum_n (R_k - R_e,k) <= the true average of [.]^+ of every user
+    assert r.stats["nlp_objective"] <= r.objective + 1e-9
+    assert r.stats["nlp_objective"] == pytest.approx(r.objective, abs=1e-6)
+    assert r.objective > r.stats["start_objective"] + 1e-3
+    # the sum design leaves its least user less than the min design gives it (this instance)
+    sc_sum, r_sum = solved(U2)
+    least_of_sum = np.min(np.mean(secrecy.user_secrecy_rates(
+        sc_sum, r_sum.trajectory_m, r_sum.b, r_sum.A_s), axis=1))
+    assert r.objective > least_of_sum + 0.1
+    # and with the sum objective the NLP has no epigraph t
+    shape = nodes.node_shape(sc)
+    assert jn.joint_solver(4, 6, caps=True, shape=shape, fair=True).layout.fair
+    assert not jn.joint_solver(4, 6, caps=True, shape=shape).layout.fair
+
+
+def test_the_cold_start_and_its_solve_for_k_users() -> None:
+    sc = scenario(U2)
+    rho, b, A = jn.cold_start(sc, spec=SCHEMES["proposed"])
+    assert b.shape == (sc.slots, 2, sc.antennas)
+    power = np.sum(np.abs(b) ** 2, axis=2)                           # equal split, then
+    np.testing.assert_allclose(power[:, 0], power[:, 1], rtol=1e-12)  # one scale per slot
+    # the beams alone within the caps (the isotropic A_s may exceed them, as for K = 1)
+    assert np.all(secrecy.margins(sc, rho, b, 0.0 * A).eavesdropper >= 0.0)
+    h = nodes.nodes(sc, rho).h_users                                  # per-user MRT
+    for k in range(2):
+        cos = np.abs(np.sum(h[k].conj() * b[:, k], axis=1)) / (
+            np.linalg.norm(h[k], axis=1) * np.linalg.norm(b[:, k], axis=1))
+        np.testing.assert_allclose(cos, 1.0, rtol=1e-12)
+    _, r = solved(U2, method="joint_nlp_cold")
+    assert r.verified and verify(sc, r.trajectory_m, r.b, r.A_s).ok
+
+
+def test_the_polish_keeps_every_users_rate() -> None:
+    """`barrier_residue_removed` with K beams: a slot takes a candidate only when no user's
+    secrecy rate and no margin drops."""
+    sc = scenario(U2)
+    rng = np.random.default_rng(2)
+    N, M = sc.slots, sc.antennas
+    rho = secrecy.straight_trajectory(sc)
+    b = 0.3 * (rng.normal(size=(N, 2, M)) + 1j * rng.normal(size=(N, 2, M)))
+    V = 1e-3 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
+    b2, A2 = jn.barrier_residue_removed(sc, rho, b, V, caps=False)
+    A = V @ np.conj(np.swapaxes(V, 1, 2))
+    before = secrecy.user_secrecy_rates(sc, rho, b, A)
+    after = secrecy.user_secrecy_rates(sc, rho, b2, A2)
+    assert np.all(after >= before)
+    assert np.any(np.sum(after, axis=0) > np.sum(before, axis=0))      # something was freed
+    np.testing.assert_allclose(secrecy.power_w(b2, A2), secrecy.power_w(b, A), rtol=1e-12)
+
+
+def test_error_disks_with_k_users_are_refused_before_any_solve(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    def no_solve(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a K-user SDR ran before the refusal")
+
+    monkeypatch.setattr(multiuser_sdr, "sdr_design", no_solve)
+    sc = scenario(U2, eavesdropper_error_m=5.0)
+    for method in ("joint_nlp", "joint_nlp_cold"):
+        with pytest.raises(ScenarioError) as exc:   # (api.solve's threshold check first)
+            run_method(sc, "proposed", method)
+        assert exc.value.field == "eavesdropper_error_m"
+        assert "several users" in str(exc.value)
+    with pytest.raises(ScenarioError, match="several users"):
+        jn.solve_joint_nlp(sc, *jn.cold_start(sc, spec=SCHEMES["proposed"]),
+                           spec=SCHEMES["proposed"])
