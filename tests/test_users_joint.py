@@ -1,8 +1,9 @@
 """The joint NLP with K users (issue 26, item 3): the CasADi K-user graphs against the numpy
 model at random points (every decision space, both objectives, both eavesdropper models),
 K = 2 and 3 designs that verify and never fall below their K-user SDR start, the "min"
-objective through its epigraph, the per-user cold start and polish, and the refusal of error
-disks with several users before any solve."""
+objective through its epigraph, the per-user cold start and polish, the exact IPOPT
+trajectory step with K fixed beams, and the refusal of error disks with several users before
+any solve."""
 
 from __future__ import annotations
 
@@ -17,14 +18,14 @@ from nlp_isac.core.options import BeamformingOptions, JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
-from nlp_isac.methods import api
+from nlp_isac.methods import api, nlp
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.joint import users as joint_users
 from nlp_isac.methods.joint.warm import start_point
 from nlp_isac.methods.registry import run_method
 from nlp_isac.model import nodes, secrecy, subspace
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import multiuser_sdr
+from nlp_isac.steps import multiuser_sdr, trajectory_ipopt
 
 U2 = ((240.0, 530.0), (330.0, 430.0))
 U3 = (*U2, (150.0, 450.0))
@@ -166,7 +167,7 @@ def test_k_user_designs_verify_and_beat_their_sdr_start(users: tuple, scheme: st
     assert r.verified and v.ok, v.reasons
     assert r.objective == v.avg_secrecy_rate_bps_hz
     # the start: the K-user SDR recovery on the AO's candidates, recomputed here
-    found, stats = joint_users.users_start(sc, spec, BeamformingOptions())
+    found, stats = joint_users.users_start(sc, spec, nlp.users_start_options(None))
     assert found is not None and stats["initial_trajectory"] == r.stats["initial_trajectory"]
     assert r.stats["start_verified"]
     assert r.stats["start_objective"] == pytest.approx(found[4]["objective"], rel=1e-12)
@@ -178,6 +179,16 @@ def test_k_user_designs_verify_and_beat_their_sdr_start(users: tuple, scheme: st
         np.testing.assert_array_equal(r.trajectory_m, secrecy.straight_trajectory(sc))
     else:                       # moving the trajectory with the beams gains
         assert r.stats["from_ipopt"] and r.objective > r.stats["start_objective"] + 1e-3
+
+
+def test_the_k_user_start_options() -> None:
+    """The K-user start runs `USERS_START_ITERATIONS` SCA iterations per slot unless the
+    caller gives ``max_iterations``; the rest of the section is the caller's."""
+    assert nlp.users_start_options(None).max_iterations == nlp.USERS_START_ITERATIONS == 3
+    bf = nlp.users_start_options({"max_iterations": 7, "solver": "scs"})
+    assert (bf.max_iterations, bf.solver) == (7, "scs")
+    assert nlp.users_start_options({"tolerance": 1e-3}) == BeamformingOptions(
+        max_iterations=3, tolerance=1e-3)
 
 
 def test_the_cautious_eavesdropper_model_verifies_and_costs_rate() -> None:
@@ -259,3 +270,42 @@ def test_error_disks_with_k_users_are_refused_before_any_solve(
     with pytest.raises(ScenarioError, match="several users"):
         jn.solve_joint_nlp(sc, *jn.cold_start(sc, spec=SCHEMES["proposed"]),
                            spec=SCHEMES["proposed"])
+
+
+# --------------------------------------------------------------------------- the (P4) step
+@pytest.mark.parametrize("objective", ["sum", "min"])
+def test_the_ipopt_trajectory_step_takes_k_users(objective: str) -> None:
+    """The exact (P4) step with K fixed beams: its rows against the numpy model at a random
+    trajectory (per-stream epigraph, the min rows), and from the K-user SDR start a verified
+    trajectory no worse than the start."""
+    sc = scenario(U3, eavesdropper_m=E2, objective=objective)
+    spec = SCHEMES["proposed"]
+    found, _ = joint_users.users_start(sc, spec, BeamformingOptions())
+    assert found is not None
+    _, rho0, b, A, st = found
+    shape = nodes.node_shape(sc)
+    ts = trajectory_ipopt.trajectory_solver(sc.antennas, sc.slots, caps=True, shape=shape,
+                                            fair=objective == "min")
+    rng = np.random.default_rng(4)
+    rho = rho0 + np.vstack([np.zeros(2), rng.normal(scale=5.0, size=(sc.slots - 2, 2)),
+                            np.zeros(2)])
+    x = np.concatenate([rho[1:-1].ravel(), rng.uniform(0.0, 2.0, ts.layout.x.size - 8)])
+    g = np.asarray(ts.evaluate(x, ts.pack_parameters(sc, b, A)), dtype=float).ravel()
+    v, rows = secrecy.evaluate(sc, rho, b, A), ts.layout.g
+    w = x[ts.layout.x["w"]].reshape(sc.slots, 3).T                         # (K, N)
+    np.testing.assert_allclose(g[rows["worst"]], np.transpose(
+        w[:, None] - v.rate_e, (2, 0, 1)).ravel(), rtol=RTOL, atol=RTOL)
+    np.testing.assert_allclose(g[rows["target"]], v.target_margin[:, 1:-1].T.ravel(),
+                               rtol=RTOL, atol=RTOL)
+    assert ("fair" in rows) == (objective == "min")
+    if objective == "min":
+        t = float(x[ts.layout.x["t"]][0])
+        np.testing.assert_allclose(g[rows["fair"]], np.mean(v.rate_u - w, axis=1) - t,
+                                   rtol=RTOL, atol=RTOL)
+    r = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=spec)
+    check = verify(sc, r.trajectory_m, b, A)
+    assert check.ok and r.objective == check.avg_secrecy_rate_bps_hz
+    assert r.objective >= st["objective"]
+    with pytest.raises(ScenarioError, match="several users"):
+        trajectory_ipopt.optimize_trajectory_ipopt(sc.replace(eavesdropper_error_m=5.0), rho0,
+                                                   b, A, spec=spec)

@@ -65,11 +65,13 @@ __all__ = [
     "JOINT_METHODS",
     "JOINT_SOLVER",
     "PER_SLOT_START_ITERATIONS",
+    "USERS_START_ITERATIONS",
     "JointSettings",
     "joint_applies",
     "joint_settings",
     "map_multipliers",
     "start_beamforming_options",
+    "users_start_options",
 ]
 
 
@@ -267,8 +269,7 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         extra = {"initial_trajectory": f"warm start ({warm_start.scheme}/{warm_start.method})"}
         t_ws = 0.0
     elif sc.n_users > 1:   # the K-user per-slot SDR recovery along the initial trajectories
-        found, extra = users_start(sc, spec, start_beamforming_options(
-            sc, given(options, "beamforming")))
+        found, extra = users_start(sc, spec, users_start_options(given(options, "beamforming")))
         t_ws = time.perf_counter() - t0
         if found is None:
             return _no_users_start(sc, spec, extra, t0)
@@ -314,6 +315,27 @@ def start_beamforming_options(sc: Scenario, section: Mapping[str, Any] | None
     bf = as_section(BeamformingOptions, section)
     if (sc.n_eavesdroppers > 1 or sc.uncertain) and "max_iterations" not in section:
         bf = replace(bf, max_iterations=PER_SLOT_START_ITERATIONS)
+    return bf
+
+
+#: SCA iterations per slot of ``joint_nlp``'s K-user SDR start (`users_start_options`).
+USERS_START_ITERATIONS = 3
+
+
+def users_start_options(section: Mapping[str, Any] | None) -> BeamformingOptions:
+    """The beamforming options of ``joint_nlp``'s K-user start: the caller's (validated)
+    ``beamforming`` section; without ``max_iterations``, `USERS_START_ITERATIONS`.
+
+    The per-slot K-user SDR costs about 0.4 s per SCA iteration and slot at K = 3, M = 8
+    (8 slots, two initial candidates: 115 s with the default 30, i.e. 10 used per slot,
+    against 3.4 s for the NLP). From 3 iterations the NLP reached the design of the full
+    start (7.0594 bps/Hz on a random K = 3, M = 8 placement, the start 6.364 against 6.737);
+    from 1 it stopped at a worse one (6.712).
+    """
+    section = section or {}
+    bf = as_section(BeamformingOptions, section)
+    if "max_iterations" not in section:
+        bf = replace(bf, max_iterations=USERS_START_ITERATIONS)
     return bf
 
 

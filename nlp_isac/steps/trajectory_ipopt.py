@@ -45,6 +45,7 @@ from nlp_isac.backends.ipopt import (
     raw_options,
     solve_stats,
 )
+from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import IpoptOptions, TrajectoryIpoptOptions
 from nlp_isac.core.result import Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
@@ -137,18 +138,22 @@ class TrajectorySolver:
 
 
 def trajectory_layout(M: int, N: int, *, caps: bool, parameterization: str,
-                      shape: nodes.NodeShape, energy: bool) -> NlpLayout:
+                      shape: nodes.NodeShape, energy: bool, fair: bool = False) -> NlpLayout:
     """The blocks of the (P4) NLP (M: the coordinates per slot of the beams' model).
 
     x: ``rho`` (N-2, 2) the interior positions, metres; ``w`` (N,) the epigraph of the worst
-    eavesdropper rate per slot (bps/Hz; empty with one eavesdropper row). g: ``target``
-    (N-2, T) (23a), ``eavesdropper`` (N-2, E) (23b, with sensing security), ``speed`` (N-1,)
-    (2), ``energy`` (1,) (with a budget), ``worst`` (N, E) ``w[n] - R_e[n, row] >= 0``
-    (the epigraph). p: ``scenario``, ``b_re``, ``b_im`` (N, M), ``A_re``, ``A_im``
-    (N, M, M), for the subspace form ``kappa_ref`` (N, M) and ``antennas``, ``samples``.
+    eavesdropper rate per slot (bps/Hz; empty with one eavesdropper row); ``t`` (1,) the
+    epigraph of the least user's average (``fair``: objective "min" with U >= 2 users). g:
+    ``target`` (N-2, T) (23a), ``eavesdropper`` (N-2, E) (23b, with sensing security),
+    ``speed`` (N-1,) (2), ``energy`` (1,) (with a budget), ``worst`` (N, E) ``w[n] -
+    R_e[n, row] >= 0`` (the epigraph), ``fair`` (U,) ``(1/N) sum_n (R_k - w_k) - t >= 0``.
+    p: ``scenario``, ``b_re``, ``b_im`` (N, M), ``A_re``, ``A_im`` (N, M, M), for the
+    subspace form ``kappa_ref`` (N, M) and ``antennas``, ``samples``. With U = `NodeShape.users`
+    >= 2 the beams are (N, U, M), ``w`` (N, U) and ``worst`` (N, U E) (stream-major).
     """
-    E, T = shape.n_rows, shape.targets
-    x = Blocks([("rho", (N - 2, 2)), ("w", (N if E > 1 else 0,))])
+    E, T, U = shape.n_rows, shape.targets, shape.users
+    w = (N if E > 1 else 0,) if U == 1 else (N if E > 1 else 0, U)
+    x = Blocks([("rho", (N - 2, 2)), ("w", w)] + ([("t", (1,))] if fair else []))
     g = [("target", (N - 2, T))]
     if caps:
         g.append(("eavesdropper", (N - 2, E)))
@@ -156,8 +161,11 @@ def trajectory_layout(M: int, N: int, *, caps: bool, parameterization: str,
     if energy:
         g.append(("energy", (1,)))
     if E > 1:
-        g.append(("worst", (N, E)))
-    p = [("scenario", (symbolic.n_parameters(shape),)), ("b_re", (N, M)), ("b_im", (N, M)),
+        g.append(("worst", (N, E) if U == 1 else (N, U * E)))
+    if fair:
+        g.append(("fair", (U,)))
+    beam = (N, M) if U == 1 else (N, U, M)
+    p = [("scenario", (symbolic.n_parameters(shape),)), ("b_re", beam), ("b_im", beam),
          ("A_re", (N, M, M)), ("A_im", (N, M, M))]
     if parameterization == "subspace":
         p += [("kappa_ref", (N, M)), ("antennas", (1,))]
@@ -188,7 +196,7 @@ def span_coefficients(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarra
 def trajectory_solver(M: int, N: int, *, caps: bool,
                       ipopt_options: Mapping[str, Any] | None = None,
                       parameterization: str = "full", shape: nodes.NodeShape = nodes.PAPER_SHAPE,
-                      energy: bool = False) -> TrajectorySolver:
+                      energy: bool = False, fair: bool = False) -> TrajectorySolver:
     """The (P4) IPOPT solver for shape (M, N), built once per options and then cached.
 
     Parameters
@@ -210,6 +218,9 @@ def trajectory_solver(M: int, N: int, *, caps: bool,
         Targets and eavesdropper rows (`nlp_isac.model.nodes.node_shape`).
     energy : bool
         Include the energy budget.
+    fair : bool
+        With U >= 2 users (``shape.users``, full form only): the objective "min" through an
+        epigraph variable ``t`` instead of the users' sum.
 
     Returns
     -------
@@ -223,25 +234,27 @@ def trajectory_solver(M: int, N: int, *, caps: bool,
         raise ValueError(f"parameterization must be 'full' or 'subspace', got "
                          f"{parameterization!r}")
     key = cache_key(ipopt_options)
-    if parameterization == "subspace" and shape.n_samples:
-        raise ValueError("the subspace trajectory solver needs a node shape without disks")
+    if parameterization == "subspace" and (shape.n_samples or shape.users > 1):
+        raise ValueError("the subspace trajectory solver needs a node shape without disks "
+                         "and with one user")
     M = int(M) if parameterization == "full" else shape.n_steering
     return _build_solver(M, int(N), bool(caps), key, parameterization, shape,
-                         bool(energy))
+                         bool(energy), bool(fair) and shape.users > 1)
 
 
 @functools.cache
 def _build_solver(M: int, N: int, caps: bool,
                   ipopt_items: tuple[tuple[str, Any], ...], parameterization: str = "full",
-                  shape: nodes.NodeShape = nodes.PAPER_SHAPE, energy: bool = False
-                  ) -> TrajectorySolver:
+                  shape: nodes.NodeShape = nodes.PAPER_SHAPE, energy: bool = False,
+                  fair: bool = False) -> TrajectorySolver:
     t0 = time.perf_counter()
     ix = {name: i for i, name in enumerate(symbolic.PARAMETER_NAMES)}
-    E = shape.n_rows
+    E, U = shape.n_rows, shape.users
     X = ca.SX.sym("rho_interior", 2, N - 2)
-    w = ca.SX.sym("w", 1, N if E > 1 else 0)               # epigraph of the worst R_e
+    w = ca.SX.sym("w", U, N if E > 1 else 0)               # epigraph of the worst R_e(,k)
+    t = ca.SX.sym("t", 1 if fair else 0)                   # epigraph of the least user
     p = ca.SX.sym("p", symbolic.n_parameters(shape))
-    b_re, b_im = ca.SX.sym("b_re", M, N), ca.SX.sym("b_im", M, N)
+    b_re, b_im = ca.SX.sym("b_re", M, U * N), ca.SX.sym("b_im", M, U * N)
     A_re, A_im = ca.SX.sym("A_re", M, M * N), ca.SX.sym("A_im", M, M * N)
     samples = ca.SX.sym("samples", shape.n_samples, N)
     sample_args = [samples] if shape.n_samples else []
@@ -259,10 +272,7 @@ def _build_solver(M: int, N: int, caps: bool,
         outs = symbolic.trajectory_functions(M, N, "covariance", shape).all(rho, b_re, b_im, A_re,
                                                                       A_im, p, *sample_args)
     out = dict(zip(symbolic.SLOT_OUTPUTS, outs, strict=True))
-    if E > 1:
-        objective = -(ca.sum2(out["rate_u"]) - ca.sum2(w)) / N   # -(1/N) sum (R_u - max R_e)
-    else:
-        objective = -ca.sum2(out["secrecy_diff"]) / N      # minimize -(1/N) sum (R_u - R_e)
+    objective, fair_rows = _objective(out, w, t, N, U, E)
     inner = slice(1, N - 1)
     g = [ca.vec(out["target_margin"][:, inner])]           # (23a), interior slots
     if caps:
@@ -270,26 +280,47 @@ def _build_solver(M: int, N: int, caps: bool,
     g.append(symbolic.trajectory_functions(1, N, "factor", shape).speed_margin(rho, p).T)  # (2)
     if energy:
         g.append(symbolic.energy_functions(N, shape).energy_margin(rho, p))
-    if E > 1:
+    if E > 1 and U == 1:
         g.append(ca.vec(ca.repmat(w, E, 1) - out["rate_e"]))    # w[n] >= R_e[n, row]
-    g = ca.vertcat(*g)
+    elif E > 1:     # w_k[n] >= R_e,k[n, row], stream-major as ``rate_e``
+        g.append(ca.vec(ca.vertcat(*[ca.repmat(w[k, :], E, 1) for k in range(U)])
+                        - out["rate_e"]))
+    g = ca.vertcat(*g, *fair_rows)
     params = ca.vertcat(p, ca.vec(b_re), ca.vec(b_im), ca.vec(A_re), ca.vec(A_im), *extra,
                         ca.vec(samples))
-    xv = ca.vertcat(ca.vec(X), ca.vec(w))
+    xv = ca.vertcat(ca.vec(X), ca.vec(w), t)
     nlp = {"x": xv, "p": params, "f": objective, "g": g}
-    layout = trajectory_layout(M, N, caps=caps,
-                               parameterization=parameterization, shape=shape, energy=energy)
+    layout = trajectory_layout(M, N, caps=caps, parameterization=parameterization,
+                               shape=shape, energy=energy, fair=fair)
     assert (xv.shape[0], params.shape[0], g.shape[0]) == (layout.x.size, layout.p.size,
                                                           layout.g.size)
     shape_tag = "sub" if parameterization == "subspace" else f"M{M}"
     tag = (f"traj_ipopt_{shape_tag}_N{N}_{'ss' if caps else 'nss'}{shape.tag}"
-           f"{'_energy' if energy else ''}")
+           f"{'_energy' if energy else ''}{'_min' if fair else ''}")
     solver = nlpsol(tag, nlp, ipopt_items)
     rates = ca.Function(tag + "_rate_e", [xv, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
     evaluate = ca.Function(tag + "_g", [xv, params], [g], ["x", "p"], ["g"])
     return TrajectorySolver(solver, M, N, caps, layout,
                             time.perf_counter() - t0, parameterization, shape, energy, rates,
                             evaluate)
+
+
+def _objective(out: dict[str, ca.SX], w: ca.SX, t: ca.SX, N: int, U: int, E: int
+               ) -> tuple[ca.SX, list[ca.SX]]:
+    """The objective of (P4) and the ``fair`` rows: -(1/N) sum_n sum_k (R_k - max R_e,k)
+    (the epigraph w for E > 1), or for ``t`` (the objective "min") -t with the rows
+    ``(1/N) sum_n (R_k - max R_e,k) - t``."""
+    if E > 1:
+        per_user = ca.sum2(out["rate_u"] - w) / N          # (1/N) sum (R_u - max R_e)
+    else:
+        per_user = ca.sum2(out["secrecy_diff"]) / N        # (1/N) sum (R_u - R_e)
+    if t.shape[0]:
+        return -t, [per_user - t]
+    if U == 1 and E > 1:   # the one-user graph as it was, operation for operation
+        return -(ca.sum2(out["rate_u"]) - ca.sum2(w)) / N, []
+    if U == 1:
+        return -ca.sum2(out["secrecy_diff"]) / N, []
+    return -ca.sum1(per_user), []
 
 
 # --------------------------------------------------------------------------- the step
@@ -315,7 +346,8 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     rho0 : (N, 2) float
         Starting trajectory, metres (IPOPT's initial point; the fallback result).
     b : (N, M) complex
-        Fixed information beams, sqrt(W).
+        Fixed information beams, sqrt(W); (N, K, M) for K >= 2 users (the full form, the
+        objective "sum" or "min", no error disks).
     A : (N, M, M) complex
         Fixed sensing covariances A_s (Hermitian PSD), W.
     spec : SchemeSpec
@@ -344,11 +376,21 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         without running IPOPT); ``iterations`` are IPOPT's; ``history`` is
         ``[objective(rho0)]``, followed by the objective of IPOPT's point when it is accepted;
         ``message`` says which.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``eavesdropper_error_m``: error disks with several users.
     """
     t_start = time.perf_counter()
+    if sc.n_users > 1 and sc.uncertain:
+        raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
+                            "supported by the IPOPT trajectory step (its disk-sample exchanges "
+                            "serve one stream)", "set eavesdropper_error_m = 0, or use one user")
     opts = options if options is not None else TrajectoryIpoptOptions()
     rho0, b, A = design_arrays(sc, rho0, b, A)
-    b = single_beam(b)  # the trajectory step of one user's beam
+    if sc.n_users == 1:
+        b = single_beam(b)  # the trajectory step of one user's beam: its (N, M) form
     if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return _result(rho0, float("nan"), 0, Status.SOLVER_ERROR, [],
                        time.perf_counter() - t_start, "non-finite rho0, b or A_s; IPOPT not run")
@@ -401,12 +443,13 @@ class _Problem:
         energy = sc.energy_budget_j is not None
         samples = symbolic.initial_samples(shape, N, int(opts.exchange_slots))
         coef = None
-        if shape.n_samples == 0 and (par == "subspace"
-                                     or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS)):
+        if shape.n_samples == 0 and shape.users == 1 and (
+                par == "subspace" or (par == "auto" and M > subspace.AUTO_FULL_MAX_ANTENNAS)):
             coef = span_coefficients(sc, rho0, b, A, float(opts.span_rtol), shape)
         ts = trajectory_solver(M, N, caps=caps, ipopt_options=options,
                                parameterization="subspace" if coef is not None else "full",
-                               shape=shape, energy=energy)
+                               shape=shape, energy=energy,
+                               fair=shape.users > 1 and sc.objective == "min")
         return cls(sc, b, A, opts, caps, ts, coef, rho0, samples,
                    np.zeros((shape.eavesdroppers, N)))
 
@@ -427,12 +470,21 @@ class _Problem:
         return lbg
 
     def start_point(self, r: np.ndarray, smp: np.ndarray) -> np.ndarray:
-        """x of trajectory r (w at the worst sampled eavesdropper rate of r)."""
+        """x of trajectory r (w at the worst sampled eavesdropper rate of r, per stream for
+        several users; t at the least user's average, within the margin)."""
         x = r[1:-1].ravel()
-        if self.ts.epigraph:
-            x = np.concatenate([x, np.zeros(self.sc.slots)])
-            x[self.ts.layout.x["w"]] = np.max(np.asarray(
-                self.ts.eavesdropper_rates(x, self.parameters(smp))), axis=0)
+        lay, U = self.ts.layout, self.ts.shape.users
+        if self.ts.epigraph or "t" in lay.x:
+            x = np.concatenate([x, np.zeros(lay.x.size - x.size)])
+        pv = self.parameters(smp) if self.ts.epigraph or "t" in lay.x else None
+        if self.ts.epigraph and U == 1:
+            x[lay.x["w"]] = np.max(np.asarray(self.ts.eavesdropper_rates(x, pv)), axis=0)
+        elif self.ts.epigraph:
+            rates = np.asarray(self.ts.eavesdropper_rates(x, pv), dtype=float)   # (U E, N)
+            x[lay.x["w"]] = np.max(rates.reshape(U, -1, rates.shape[1]), axis=1).T.ravel()
+        if "t" in lay.x:
+            g = np.asarray(self.ts.evaluate(x, pv), dtype=float).ravel()      # at t = 0
+            x[lay.x["t"]] = np.min(g[lay.g["fair"]]) - float(self.opts.margin)
         return x
 
     def solve(self, rho0: np.ndarray, f0: float, ok0: bool, judge: Accept, t_start: float

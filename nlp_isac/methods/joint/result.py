@@ -23,6 +23,7 @@ class JointNlpResult:
     ----------
     trajectory_m : (N, 2) float
     b : (N, M) complex
+        (N, K, M) for K >= 2 users.
     A_s : (N, M, M) complex
         The best verified point among the start and IPOPT's point (the start if neither is
         verified and IPOPT's point is not finite; otherwise IPOPT's point).
