@@ -237,6 +237,19 @@ def test_the_cold_start_and_its_solve_for_k_users() -> None:
     assert r.verified and verify(sc, r.trajectory_m, r.b, r.A_s).ok
 
 
+def test_subnormal_coordinates_give_a_finite_start() -> None:
+    """A beam of a user left without rate can come out of the SDR with coordinates of
+    ~1e-310 (subnormal), where numpy's ``z / |z|`` is inf: the phase reference and the
+    triangular factor treat such entries as 0 instead of starting IPOPT from NaN."""
+    c = np.array([[[1e-310 + 2e-310j, 5e-311, 0.0], [0.3 + 0.1j, 0.2, 0.1j]]])
+    rotated, where = jn.factors.phase_fixed(c)
+    assert np.all(np.isfinite(rotated)) and where.sum() == 2
+    np.testing.assert_allclose(np.abs(rotated), np.abs(c), rtol=1e-15)
+    assert abs(rotated[0, 1, 0].imag) < 1e-15 and rotated[0, 1, 0].real > 0.0
+    A = np.diag([1e-310, 1.0, 0.0]).astype(complex)[None]
+    assert np.all(np.isfinite(jn.triangular_factor(A)))
+
+
 def test_the_polish_keeps_every_users_rate() -> None:
     """`barrier_residue_removed` with K beams: a slot takes a candidate only when no user's
     secrecy rate and no margin drops."""

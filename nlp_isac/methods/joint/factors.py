@@ -13,6 +13,11 @@ from nlp_isac import symbolic
 
 __all__ = ["fixed_directions", "phase_fixed", "split_map", "triangular_factor"]
 
+#: The smallest normal float: numpy's ``z / |z|`` overflows to inf for a subnormal |z|
+#: (measured: 1e-310 gives inf - inf j), which reached x0 as NaN through a K-user SDR start
+#: whose beam of a user left without rate had coordinates of ~1e-310.
+_TINY = float(np.finfo(float).tiny)
+
 
 def triangular_factor(A: np.ndarray) -> np.ndarray:
     """Lower-triangular L with real non-negative diagonal and ``L L^H = A`` (Hermitian PSD A).
@@ -34,7 +39,8 @@ def triangular_factor(A: np.ndarray) -> np.ndarray:
     _, R = np.linalg.qr(np.conj(np.swapaxes(V, -1, -2)))
     d = np.diagonal(R, axis1=-2, axis2=-1)
     mag = np.abs(d)
-    phase = np.where(mag > 0.0, d / np.where(mag > 0.0, mag, 1.0), 1.0)
+    ok = mag >= _TINY        # a subnormal entry is 0 here: d / |d| would overflow to inf
+    phase = np.where(ok, d / np.where(ok, mag, 1.0), 1.0)
     R = np.conj(phase)[..., :, None] * R
     L = np.conj(np.swapaxes(R, -1, -2))
     return np.tril(L)
@@ -86,7 +92,8 @@ def phase_fixed(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k = np.argmax(np.abs(c), axis=1)
     ref = c[np.arange(c.shape[0]), k]
     mag = np.abs(ref)
-    rot = np.where(mag > 0.0, np.conj(ref) / np.where(mag > 0.0, mag, 1.0), 1.0)
+    ok = mag >= _TINY        # a subnormal entry (a beam of ~1e-310) is 0: see `_TINY`
+    rot = np.where(ok, np.conj(ref) / np.where(ok, mag, 1.0), 1.0)
     where = np.zeros(c.shape, dtype=bool)
     where[np.arange(c.shape[0]), k] = True
     return c * rot[:, None], where
