@@ -181,6 +181,25 @@ def test_k_user_designs_verify_and_beat_their_sdr_start(users: tuple, scheme: st
         assert r.stats["from_ipopt"] and r.objective > r.stats["start_objective"] + 1e-3
 
 
+def test_adding_a_user_with_a_zero_beam_never_lowers_the_sum() -> None:
+    """The K = 1 design with a zero beam for a second user is feasible for K = 2 (the same
+    covariance) and worth the same (the new user's rate is 0); joint_nlp warm-started from it
+    keeps at least that value (issue 26: sum secrecy nondecreasing in K)."""
+    one = scenario(U2[0])
+    r1 = api.solve(one, "proposed", "joint_nlp")
+    sc = scenario(U2)
+    N, _, M = r1.b.shape
+    b = np.concatenate([r1.b, np.zeros((N, 1, M), complex)], axis=1)
+    warm = Result("proposed", "joint_nlp", r1.status, r1.trajectory_m, b, r1.A_s,
+                  r1.objective_history, dict(r1.stats))
+    v = verify(sc, warm.trajectory_m, warm.b, warm.A_s)
+    assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r1.objective, rel=1e-12)
+    r2 = api.solve(sc, "proposed", "joint_nlp", warm_start=warm)
+    assert r2.stats["initial_trajectory"].startswith("warm start")
+    assert r2.verified and r2.objective >= r1.objective
+    assert r2.objective > r1.objective + 1e-3       # the second user's beam gains
+
+
 def test_the_k_user_start_options() -> None:
     """The K-user start runs `USERS_START_ITERATIONS` SCA iterations per slot unless the
     caller gives ``max_iterations``; the rest of the section is the caller's."""

@@ -22,8 +22,8 @@ from nlp_isac.methods.joint.build import JointSolver
 from nlp_isac.methods.joint.factors import fixed_directions, phase_fixed, triangular_factor
 from nlp_isac.model import kernels, nodes, secrecy, subspace
 
-__all__ = ["STALL_ERROR", "Start", "cold_start", "diagonal_bounds", "ipopt_options",
-           "start_point"]
+__all__ = ["STALL_ERROR", "Start", "beam_floor", "cold_start", "diagonal_bounds",
+           "ipopt_options", "start_point"]
 
 #: Scaled NLP error (IPOPT's ``acceptable_tol``) below which a stalled iteration counts
 #: (`ipopt_options`).
@@ -130,7 +130,7 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
 
     IPOPT starts from the triangular factor of ``A0 + sensing_floor P_max I`` (on the kept
     directions for the subspace forms), so that no direction of A_s starts with a zero
-    gradient.
+    gradient; with several users, from beams of at least that power (`beam_floor`).
     """
     N, M = sc.slots, sc.antennas
     K = js.layout.M                        # coordinates per slot (M with the full form)
@@ -138,9 +138,10 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     floor = float(opts.sensing_floor) * sc.p_max_w
     lbx = np.full(js.layout.x.size, -np.inf)
     ubx = np.full(js.layout.x.size, np.inf)
+    b_ipopt = beam_floor(sc, rho0, b0, floor)
     if js.parameterization not in ("subspace", "tangent"):
         L0 = triangular_factor(A0 + floor * np.eye(M)[None])
-        x0 = js.pack(sc, rho0, b0, L0, rho0)
+        x0 = js.pack(sc, rho0, b_ipopt, L0, rho0)
         x_start = js.pack(sc, rho0, b0, triangular_factor(A0), rho0)
         return Start(x0, x_start, lbx, ubx, None, None, rank)
     # the start's coordinates in the orthonormal basis B (B^H B = I_r): the whitened
@@ -159,9 +160,14 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
     kept2 = kept[:, :R, None] & kept[:, None, :R]
     kept_c = kept if c0.ndim == 2 else kept[:, None, :]               # per user's beam
-    c0, phase_ref = phase_fixed(c0 * kept_c)
+    if b_ipopt is b0:
+        c0, phase_ref = phase_fixed(c0 * kept_c)
+        c_ipopt = c0
+    else:   # the floored beams set the phase references (the start's own are ~0 there)
+        c_ipopt, phase_ref = phase_fixed(subspace.to_coordinates(B0, b_ipopt, A0)[0] * kept_c)
+        c0 = _rotated_as(c0 * kept_c, phase_ref)
     L0 = triangular_factor(S0 + floor * kept2 * np.eye(R)[None]) * kept2
-    x0 = js.pack(sc, rho0, c0, L0, rho0)
+    x0 = js.pack(sc, rho0, c_ipopt, L0, rho0)
     x_start = js.pack(sc, rho0, c0, triangular_factor(S0) * kept2, rho0)
     # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
     # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref); so is the
@@ -175,6 +181,35 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     lbx[diag] = 0.0
     x0[diag] = np.maximum(x0[diag], 0.0)
     return Start(x0, x_start, lbx, ubx, T, frozen, rank)
+
+
+def beam_floor(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, floor: float) -> np.ndarray:
+    """IPOPT's start of the beams: ``b0`` itself for one user; with K >= 2 users (b0 (N, K,
+    M)) a user's beam of power below ``floor`` (W) in a slot becomes ``sqrt(floor)`` times
+    its unit channel direction (``b0`` itself, the same object, when none is).
+
+    A zero beam is a stationary point of its user's rate (``|h^H b|^2`` is quadratic in b)
+    and of every other row, so IPOPT never leaves it: a user the start serves nothing (a
+    design of K - 1 users with a zero beam added, or a per-slot SDR that gave one user no
+    rate) would stay unserved.
+    """
+    if np.ndim(b0) != 3:
+        return b0
+    weak = np.sum(np.abs(b0) ** 2, axis=2) < floor                           # (N, K)
+    if not np.any(weak):
+        return b0
+    h = np.swapaxes(nodes.nodes(sc, rho0).h_users, 0, 1)                    # (N, K, M)
+    u = h / np.linalg.norm(h, axis=2, keepdims=True)
+    return np.where(weak[..., None], math.sqrt(floor) * u, b0)
+
+
+def _rotated_as(c: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """c (N, U, r) rotated per beam so that its entry at ``where`` (one per beam) is real
+    and non-negative, as IPOPT's start holds it (a zero entry leaves its beam as it is)."""
+    at = np.sum(np.where(where, c, 0.0), axis=-1, keepdims=True)
+    mag = np.abs(at)
+    ok = mag >= float(np.finfo(float).tiny)
+    return c * np.where(ok, np.conj(at) / np.where(ok, mag, 1.0), 1.0)
 
 
 def ipopt_options(opts: JointOptions, raw: Mapping[str, Any], *, warm: bool,
