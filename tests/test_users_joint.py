@@ -200,6 +200,24 @@ def test_adding_a_user_with_a_zero_beam_never_lowers_the_sum() -> None:
     assert r2.objective > r1.objective + 1e-3       # the second user's beam gains
 
 
+def test_the_beam_floor_seeds_only_unserved_users() -> None:
+    sc = scenario(U3)
+    rho = secrecy.straight_trajectory(sc)
+    rng = np.random.default_rng(1)
+    b = 0.1 * (rng.normal(size=(sc.slots, 3, 4)) + 0j)
+    b[:, 2] = 0.0                      # user 3 unserved
+    b[2, 1] = 0.0                      # user 2 off in one slot only
+    floor = 1e-6 * sc.p_max_w
+    got = jn.warm.beam_floor(sc, rho, b, floor)
+    np.testing.assert_array_equal(got[:, :2], b[:, :2])
+    np.testing.assert_allclose(np.sum(np.abs(got[:, 2]) ** 2, axis=1), floor, rtol=1e-12)
+    h = nodes.nodes(sc, rho).h_users[2]
+    np.testing.assert_allclose(np.abs(np.sum(h.conj() * got[:, 2], axis=1)),
+                               np.linalg.norm(h, axis=1) * np.sqrt(floor), rtol=1e-12)
+    one = b[:, 0]
+    assert jn.warm.beam_floor(scenario(U2[0]), rho, one, floor) is one
+
+
 def test_the_k_user_start_options() -> None:
     """The K-user start runs `USERS_START_ITERATIONS` SCA iterations per slot unless the
     caller gives ``max_iterations``; the rest of the section is the caller's."""

@@ -185,17 +185,20 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
 
 def beam_floor(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, floor: float) -> np.ndarray:
     """IPOPT's start of the beams: ``b0`` itself for one user; with K >= 2 users (b0 (N, K,
-    M)) a user's beam of power below ``floor`` (W) in a slot becomes ``sqrt(floor)`` times
-    its unit channel direction (``b0`` itself, the same object, when none is).
+    M)) the beams of a user whose power is below ``floor`` (W) in every slot become
+    ``sqrt(floor)`` times its unit channel direction (``b0`` itself, the same object, when
+    no user is unserved).
 
     A zero beam is a stationary point of its user's rate (``|h^H b|^2`` is quadratic in b)
     and of every other row, so IPOPT never leaves it: a user the start serves nothing (a
-    design of K - 1 users with a zero beam added, or a per-slot SDR that gave one user no
-    rate) would stay unserved.
+    design of K - 1 users with a zero beam added) would stay unserved. Slots where the start
+    turned one user's beam off are left as they are: seeding them too led IPOPT to a worse
+    local optimum on a random K = 3, M = 8 placement (6.912 against 7.059 bps/Hz).
     """
     if np.ndim(b0) != 3:
         return b0
     weak = np.sum(np.abs(b0) ** 2, axis=2) < floor                           # (N, K)
+    weak &= np.all(weak, axis=0, keepdims=True)        # only users the start leaves unserved
     if not np.any(weak):
         return b0
     h = np.swapaxes(nodes.nodes(sc, rho0).h_users, 0, 1)                    # (N, K, M)
