@@ -54,6 +54,7 @@ from nlp_isac.methods.ao import (
     ao_method_features,
     ao_settings,
 )
+from nlp_isac.methods.joint.users import users_start
 from nlp_isac.methods.registry import Progress, methods, run_method
 from nlp_isac.methods.toolkit import AO_OPTIONS, joint_applies
 from nlp_isac.model import secrecy
@@ -64,11 +65,13 @@ __all__ = [
     "JOINT_METHODS",
     "JOINT_SOLVER",
     "PER_SLOT_START_ITERATIONS",
+    "USERS_START_ITERATIONS",
     "JointSettings",
     "joint_applies",
     "joint_settings",
     "map_multipliers",
     "start_beamforming_options",
+    "users_start_options",
 ]
 
 
@@ -233,6 +236,16 @@ def _extra_starts(sc: Scenario, spec: SchemeSpec, settings: JointSettings
     return out
 
 
+def _no_users_start(sc: Scenario, spec: SchemeSpec, stats: dict[str, Any], t0: float
+                    ) -> Result:
+    """No verified K-user SDR start: a failed result (zero beams), nothing run."""
+    N, K, M = sc.slots, sc.n_users, sc.antennas
+    start = Result(spec.name, "joint_nlp", Status.FAILED, secrecy.straight_trajectory(sc),
+                   np.zeros((N, K, M), complex), np.zeros((N, M, M), complex), np.zeros(0),
+                   stats, message="no verified K-user SDR design on any initial trajectory")
+    return _infeasible(sc, spec, "joint_nlp", start, t0)
+
+
 def _infeasible(sc: Scenario, spec: SchemeSpec, method: str, start: Result, t0: float
                 ) -> Result:
     """No verified starting design: report the start's status, run nothing."""
@@ -247,6 +260,7 @@ def _infeasible(sc: Scenario, spec: SchemeSpec, method: str, start: Result, t0: 
 def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
+    joint.check_users(sc)
     settings = joint_settings(options)
     if _verified_for(sc, spec, warm_start):
         assert warm_start is not None
@@ -254,6 +268,12 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                    warm_start.trajectory_m, warm_start.b, warm_start.A_s)]
         extra = {"initial_trajectory": f"warm start ({warm_start.scheme}/{warm_start.method})"}
         t_ws = 0.0
+    elif sc.n_users > 1:   # the K-user per-slot SDR recovery along the initial trajectories
+        found, extra = users_start(sc, spec, users_start_options(given(options, "beamforming")))
+        t_ws = time.perf_counter() - t0
+        if found is None:
+            return _no_users_start(sc, spec, extra, t0)
+        starts = [("sdr", None, found[1], found[2], found[3])]
     else:
         # the AO's own starting point: initial candidates + one beamforming step each
         start = AoSettings(ao=AOOptions(max_outer=0),
@@ -302,6 +322,27 @@ def start_beamforming_options(sc: Scenario, section: Mapping[str, Any] | None
     return bf
 
 
+#: SCA iterations per slot of ``joint_nlp``'s K-user SDR start (`users_start_options`).
+USERS_START_ITERATIONS = 3
+
+
+def users_start_options(section: Mapping[str, Any] | None) -> BeamformingOptions:
+    """The beamforming options of ``joint_nlp``'s K-user start: the caller's (validated)
+    ``beamforming`` section; without ``max_iterations``, `USERS_START_ITERATIONS`.
+
+    The per-slot K-user SDR costs about 0.4 s per SCA iteration and slot at K = 3, M = 8
+    (8 slots, two initial candidates: 115 s with the default 30, i.e. 10 used per slot,
+    against 3.4 s for the NLP). From 3 iterations the NLP reached the design of the full
+    start (7.0594 bps/Hz on a random K = 3, M = 8 placement, the start 6.364 against 6.737);
+    from 1 it stopped at a worse one (6.712).
+    """
+    section = section or {}
+    bf = as_section(BeamformingOptions, section)
+    if "max_iterations" not in section:
+        bf = replace(bf, max_iterations=USERS_START_ITERATIONS)
+    return bf
+
+
 def _warm_ao_method(sc: Scenario, spec: SchemeSpec) -> str:
     """The AO that warm-starts ``joint_nlp_from_ao``: the paper's ``ao`` when it honours the
     scenario's features, else ``ao_ipopt`` (error disks, energy budget: the trust-region step
@@ -312,6 +353,7 @@ def _warm_ao_method(sc: Scenario, spec: SchemeSpec) -> str:
 def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                        warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
+    joint.check_users(sc)
     ao_method = _warm_ao_method(sc, spec)
     if (warm_start is not None and warm_start.method == ao_method
             and warm_start.scheme == spec.name and warm_start.verified):
@@ -338,6 +380,7 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                     warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
+    joint.check_users(sc)
     rho, b, A = joint.cold_start(sc, spec=spec)
     return _run_joint(sc, spec, "joint_nlp_cold", joint_settings(options, cold=True),
                       [("cold", None, rho, b, A)], t0=t0, warm_start_time_s=0.0,
@@ -350,12 +393,15 @@ _AO_IPOPT_START = {"ao": AOOptions, "beamforming": BeamformingOptions, "ipopt": 
 #: What the CasADi methods honour (`nlp_isac.core.features.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
-NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget"})
+#: Several users (K >= 2, without error disks: `nlp_isac.methods.joint.solve.check_users`).
+NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget", "multiple_users"})
 
 
 def sdr_start_features(spec: SchemeSpec) -> frozenset[str]:
-    """``joint_nlp``: what the NLP and its start (the AO's beamforming step) both honour."""
-    return NLP_FEATURES & BEAMFORMING_STEPS[spec.beam].features
+    """``joint_nlp``: what the NLP and its start (the AO's beamforming step; for several users
+    the K-user per-slot SDR, `nlp_isac.methods.joint.users`) both honour."""
+    users = {"multiple_users"} if spec.beam == "optimized" else set()
+    return NLP_FEATURES & (BEAMFORMING_STEPS[spec.beam].features | users)
 
 
 def from_ao_features(spec: SchemeSpec) -> frozenset[str]:

@@ -22,8 +22,8 @@ from nlp_isac.methods.joint.build import JointSolver
 from nlp_isac.methods.joint.factors import fixed_directions, phase_fixed, triangular_factor
 from nlp_isac.model import kernels, nodes, secrecy, subspace
 
-__all__ = ["STALL_ERROR", "Start", "cold_start", "diagonal_bounds", "ipopt_options",
-           "start_point"]
+__all__ = ["STALL_ERROR", "Start", "beam_floor", "cold_start", "diagonal_bounds",
+           "ipopt_options", "start_point"]
 
 #: Scaled NLP error (IPOPT's ``acceptable_tol``) below which a stalled iteration counts
 #: (`ipopt_options`).
@@ -48,10 +48,13 @@ def cold_start(sc: Scenario, *, spec: SchemeSpec, sensing_power: float = 0.05
         b is MRT towards the user, ``sqrt((1 - sensing_power) P_max) g_u / ||g_u||``, scaled
         down to meet every eavesdropper's cap (13d) at its estimated position with sensing
         security. The start may violate (13c)/(13d) (and the caps over the error disks);
-        IPOPT starts from infeasible points.
+        IPOPT starts from infeasible points. With K >= 2 users b is (N, K, M): per-user MRT
+        with the beam power split equally, one scale for all beams.
     """
     rho = secrecy.straight_trajectory(sc)
     M, D = sc.antennas, sc.altitude_m
+    if sc.n_users > 1:
+        return _cold_users(sc, rho, spec, sensing_power)
     d_u = nodes.distance_m(rho, sc.user_m, D)
     h_u = nodes.channel_gain(sc, d_u)[..., None] * kernels.steering(d_u, D, M)
     u = h_u / np.linalg.norm(h_u, axis=1, keepdims=True)
@@ -69,6 +72,24 @@ def cold_start(sc: Scenario, *, spec: SchemeSpec, sensing_power: float = 0.05
     return rho, b, A
 
 
+def _cold_users(sc: Scenario, rho: np.ndarray, spec: SchemeSpec, sensing_power: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`cold_start` with K >= 2 users: per-user MRT, equal split, scaled into the caps."""
+    N, M, K = sc.slots, sc.antennas, sc.n_users
+    geo = nodes.nodes(sc, rho)
+    h = geo.h_users                                                        # (K, N, M)
+    u = np.swapaxes(h / np.linalg.norm(h, axis=2, keepdims=True), 0, 1)    # (N, K, M)
+    b = math.sqrt((1.0 - sensing_power) * sc.p_max_w / K) * u
+    if spec.sensing_security:
+        zeta = np.stack([secrecy.beampattern(geo.phi[r], b, np.zeros((N, M, M)))
+                         for r in range(geo.eavesdroppers.start, geo.eavesdroppers.stop)])
+        cap = geo.cap_w * (1.0 - 1e-7)
+        scale = np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(zeta, 1e-300), axis=0)))
+        b = b * scale[:, None, None]
+    A = np.broadcast_to(np.eye(M) * (sensing_power * sc.p_max_w / M), (N, M, M)).astype(complex)
+    return rho, b, A
+
+
 def diagonal_bounds(js: JointSolver, sc: Scenario, rho0: np.ndarray, kept2: np.ndarray
                      ) -> np.ndarray:
     """Where in x the used diagonal entries of L lie ((size,) bool), which get ``l_ii >= 0``.
@@ -83,8 +104,7 @@ def diagonal_bounds(js: JointSolver, sc: Scenario, rho0: np.ndarray, kept2: np.n
     """
     R = js.layout.R
     diag = np.eye(R, dtype=bool)[None] & kept2                              # (N, R, R)
-    N = js.layout.N
-    flags = js.pack(sc, rho0, np.zeros((N, js.layout.M)), diag * 1.0, rho0)
+    flags = js.pack(sc, rho0, np.zeros(js.layout.beam_shape), diag * 1.0, rho0)
     return flags != 0.0
 
 
@@ -110,7 +130,7 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
 
     IPOPT starts from the triangular factor of ``A0 + sensing_floor P_max I`` (on the kept
     directions for the subspace forms), so that no direction of A_s starts with a zero
-    gradient.
+    gradient; with several users, from beams of at least that power (`beam_floor`).
     """
     N, M = sc.slots, sc.antennas
     K = js.layout.M                        # coordinates per slot (M with the full form)
@@ -118,9 +138,10 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     floor = float(opts.sensing_floor) * sc.p_max_w
     lbx = np.full(js.layout.x.size, -np.inf)
     ubx = np.full(js.layout.x.size, np.inf)
+    b_ipopt = beam_floor(sc, rho0, b0, floor)
     if js.parameterization not in ("subspace", "tangent"):
         L0 = triangular_factor(A0 + floor * np.eye(M)[None])
-        x0 = js.pack(sc, rho0, b0, L0, rho0)
+        x0 = js.pack(sc, rho0, b_ipopt, L0, rho0)
         x_start = js.pack(sc, rho0, b0, triangular_factor(A0), rho0)
         return Start(x0, x_start, lbx, ubx, None, None, rank)
     # the start's coordinates in the orthonormal basis B (B^H B = I_r): the whitened
@@ -138,15 +159,21 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     S0 = S0[:, :R, :R]
     kept = np.arange(K)[None, :] < rank[:, None]                      # (N, K)
     kept2 = kept[:, :R, None] & kept[:, None, :R]
-    c0, phase_ref = phase_fixed(c0 * kept)
+    kept_c = kept if c0.ndim == 2 else kept[:, None, :]               # per user's beam
+    if b_ipopt is b0:
+        c0, phase_ref = phase_fixed(c0 * kept_c)
+        c_ipopt = c0
+    else:   # the floored beams set the phase references (the start's own are ~0 there)
+        c_ipopt, phase_ref = phase_fixed(subspace.to_coordinates(B0, b_ipopt, A0)[0] * kept_c)
+        c0 = _rotated_as(c0 * kept_c, phase_ref)
     L0 = triangular_factor(S0 + floor * kept2 * np.eye(R)[None]) * kept2
-    x0 = js.pack(sc, rho0, c0, L0, rho0)
+    x0 = js.pack(sc, rho0, c_ipopt, L0, rho0)
     x_start = js.pack(sc, rho0, c0, triangular_factor(S0) * kept2, rho0)
     # unused coordinates (rows and columns of L beyond the slot's rank) are fixed at 0:
     # flag them with 1 + 1j and see where they land in x (z = 0 at rho_ref); so is the
     # imaginary part of each slot's phase reference (see `phase_fixed`)
     unused = np.tril(~kept2) * (1.0 + 1.0j)
-    fixed = js.pack(sc, rho0, ~kept * (1.0 + 1.0j) + 1j * phase_ref, unused, rho0) != 0.0
+    fixed = js.pack(sc, rho0, ~kept_c * (1.0 + 1.0j) + 1j * phase_ref, unused, rho0) != 0.0
     lbx[fixed] = ubx[fixed] = 0.0
     x0[fixed] = 0.0
     # l_ii >= 0: the diagonal of L is a Cholesky factor's (see `diagonal_bounds`)
@@ -154,6 +181,38 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     lbx[diag] = 0.0
     x0[diag] = np.maximum(x0[diag], 0.0)
     return Start(x0, x_start, lbx, ubx, T, frozen, rank)
+
+
+def beam_floor(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, floor: float) -> np.ndarray:
+    """IPOPT's start of the beams: ``b0`` itself for one user; with K >= 2 users (b0 (N, K,
+    M)) the beams of a user whose power is below ``floor`` (W) in every slot become
+    ``sqrt(floor)`` times its unit channel direction (``b0`` itself, the same object, when
+    no user is unserved).
+
+    A zero beam is a stationary point of its user's rate (``|h^H b|^2`` is quadratic in b)
+    and of every other row, so IPOPT never leaves it: a user the start serves nothing (a
+    design of K - 1 users with a zero beam added) would stay unserved. Slots where the start
+    turned one user's beam off are left as they are: seeding them too led IPOPT to a worse
+    local optimum on a random K = 3, M = 8 placement (6.912 against 7.059 bps/Hz).
+    """
+    if np.ndim(b0) != 3:
+        return b0
+    weak = np.sum(np.abs(b0) ** 2, axis=2) < floor                           # (N, K)
+    weak &= np.all(weak, axis=0, keepdims=True)        # only users the start leaves unserved
+    if not np.any(weak):
+        return b0
+    h = np.swapaxes(nodes.nodes(sc, rho0).h_users, 0, 1)                    # (N, K, M)
+    u = h / np.linalg.norm(h, axis=2, keepdims=True)
+    return np.where(weak[..., None], math.sqrt(floor) * u, b0)
+
+
+def _rotated_as(c: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """c (N, U, r) rotated per beam so that its entry at ``where`` (one per beam) is real
+    and non-negative, as IPOPT's start holds it (a zero entry leaves its beam as it is)."""
+    at = np.sum(np.where(where, c, 0.0), axis=-1, keepdims=True)
+    mag = np.abs(at)
+    ok = mag >= float(np.finfo(float).tiny)
+    return c * np.where(ok, np.conj(at) / np.where(ok, mag, 1.0), 1.0)
 
 
 def ipopt_options(opts: JointOptions, raw: Mapping[str, Any], *, warm: bool,
