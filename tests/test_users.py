@@ -366,3 +366,26 @@ def test_methods_refuse_several_users_naming_the_feature(method: str) -> None:
     assert "use method ao" in msg and "joint_nlp" in msg
     with pytest.raises(ScenarioError, match="multiple users"):
         api.solve(TWO, "proposed", method)
+
+
+def test_disks_with_several_users_are_refused_by_every_command_naming_the_field(
+        tmp_path, capsys) -> None:
+    """No method serves error disks with K > 1 yet: the API and every subcommand refuse the
+    scenario before any solve (the threshold checks serve one user with disks and crashed
+    with a ValueError), naming eavesdropper_error_m, never a method that would refuse too."""
+    from nlp_isac.cli import app
+
+    sc = TWO.replace(eavesdropper_error_m=5.0)
+    for method in ("ao", "joint_nlp", "ao_ipopt", "global"):
+        with pytest.raises(ScenarioError) as exc:
+            api.solve(sc, "proposed", method)
+        assert exc.value.field == "eavesdropper_error_m"
+        assert api.skip(sc, "proposed", method).able == ()
+    toml = tmp_path / "s.toml"
+    toml.write_text(sc.to_toml(), encoding="utf-8")
+    for cmd in (["run"], ["compare"], ["sweep", "--runs", "1", "--antennas", "4"]):
+        out = tmp_path / f"{cmd[0]}.h5"
+        assert app.main([*cmd, "--scenario", str(toml), "--out", str(out)]) == 2, cmd
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("nlp-isac: error: eavesdropper_error_m:"), err
+        assert not out.exists()
