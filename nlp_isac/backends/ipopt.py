@@ -124,7 +124,8 @@ def solve_stats(solver: ca.Function) -> SolveStats:
     st = solver.stats()
     return_status = str(st.get("return_status", "unknown"))
     status = map_status(return_status)
-    history.record_ipopt(solver.name(), st, status.value)
+    name = solver.name() if hasattr(solver, "name") else type(solver).__name__  # a stand-in
+    history.record_ipopt(name, st, status.value)
     return SolveStats(return_status, status, int(st.get("iter_count", 0)))
 
 
