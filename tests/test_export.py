@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
 
 from nlp_isac.cli import app
 from nlp_isac.core.scenario import Scenario
@@ -91,7 +92,6 @@ def test_the_same_design_twice_is_told_and_kept_and_the_same_file_twice_refused(
 
 
 def test_netcdf_holds_every_design_with_its_beams(files: list[Path], tmp_path: Path) -> None:
-    xr = pytest.importorskip("xarray")
     out = tmp_path / "nc"
     assert app.main(["export", "--results", *map(str, files), "--out", str(out), "--netcdf",
                      "-q"]) == 0

@@ -418,7 +418,8 @@ def test_aligned_transport_carries_every_design_of_the_cell(samples: int) -> Non
         assert np.all(tr0 <= kappa * tr * (1 + 1e-9))
 
 
-@pytest.mark.parametrize(("antennas", "sensing"), [(2, True), (3, False), (8, True)])
+@pytest.mark.parametrize(("antennas", "sensing"), [
+    (2, True), pytest.param(3, False, marks=pytest.mark.slow), (8, True)])
 def test_cell_bounds_hold_on_random_scenarios_and_the_equidistance_line(antennas: int,
                                                                         sensing: bool) -> None:
     """Random placements (the sweep's generator), other array sizes, cells straddling the
@@ -538,16 +539,17 @@ def test_global_matches_brute_force_on_three_slots() -> None:
     assert np.linalg.norm(free - sc.end_m) <= V * (1 + 1e-9)
 
 
-def test_bound_exceeds_other_methods_on_small_random_instances() -> None:
-    for run in range(2):
-        sc = random_scenario(7, run).replace(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
-        g = solve(sc, "proposed", "global", options={"global": {"bound_cells": 200}})
-        assert g.verified and g.stats["bound_certified"]
-        for method in ("ao", "joint_nlp"):
-            r = solve(sc, "proposed", method)
-            if r.verified:
-                assert r.objective <= g.stats["upper_bound_bps_hz"] + 1e-9
-                assert r.objective <= g.objective + 1e-6 or method == "joint_nlp"
+@pytest.mark.parametrize("run", [0, pytest.param(1, marks=pytest.mark.slow)])
+def test_bound_exceeds_other_methods_on_small_random_instances(run: int) -> None:
+    """One random instance by default, a second with -m slow (the suite's time)."""
+    sc = random_scenario(7, run).replace(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
+    g = solve(sc, "proposed", "global", options={"global": {"bound_cells": 200}})
+    assert g.verified and g.stats["bound_certified"]
+    for method in ("ao", "joint_nlp"):
+        r = solve(sc, "proposed", method)
+        if r.verified:
+            assert r.objective <= g.stats["upper_bound_bps_hz"] + 1e-9
+            assert r.objective <= g.objective + 1e-6 or method == "joint_nlp"
 
 
 @pytest.mark.parametrize("bad", [{"grid_spacing_m": 0.0}, {"raster_spacing_m": -1.0},

@@ -7,7 +7,7 @@ bound: how far each method is, at most, from the best design. A bound is used on
 the global method certifies it.
 
     python docs/examples/solver_comparison.py            # 12 slots, M = 4, 8, 16
-    python docs/examples/solver_comparison.py --quick    # 6 slots, M = 4 (a test runs it)
+    python docs/examples/solver_comparison.py --quick    # 5 slots, M = 4 (a test runs it)
     python docs/examples/solver_comparison.py --out comparison.json
 """
 
@@ -40,11 +40,11 @@ def compare(sc: nlp_isac.Scenario, antennas: list[int], bound_cells: int) -> lis
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="6 slots, M = 4, a small bound budget")
+    ap.add_argument("--quick", action="store_true", help="5 slots, M = 4, a small bound budget")
     ap.add_argument("--out", default=None, help="write the rows and provenance as JSON")
     args = ap.parse_args()
-    sc = nlp_isac.Scenario(slots=6 if args.quick else 12)
-    rows = compare(sc, [4] if args.quick else [4, 8, 16], 200 if args.quick else 2000)
+    sc = nlp_isac.Scenario(slots=5 if args.quick else 12)
+    rows = compare(sc, [4] if args.quick else [4, 8, 16], 100 if args.quick else 2000)
     print(f"{'M':>3} {'method':<18} {'value':>8} {'of bound':>9} {'time [s]':>9}")
     for r in rows:
         print(f"{r['antennas']:>3} {r['method']:<18} {r['value_bps_hz']:>8.4f} "

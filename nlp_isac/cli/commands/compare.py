@@ -113,7 +113,6 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
     # the one rule: a pair a method cannot solve is skipped with a line; a scheme asked for
     # by name that no chosen method solves is an error
     out, skipped = api.select(sc, schemes, methods, explicit=explicit)
-    common.tell_skips(skipped)
     read = {s for m in methods for s in table[m].options}
     for section in options or {}:
         if section not in read:
@@ -121,6 +120,7 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
                                 + ", ".join(methods), "valid sections: " + ", ".join(sorted(read)))
     for m in out:
         api.check_inputs(sc, out[m], m, restrict(table[m].options, options))
+    common.tell_skips(skipped)   # once every input is checked: no note before an error
     return out
 
 

@@ -96,7 +96,6 @@ def run(args: argparse.Namespace) -> int:
     # a scheme the method cannot solve: skipped with a line, or exit 2 when asked for by name
     planned, skipped = api.select(sc, schemes, [args.method],
                                   explicit=args.schemes != ",".join(default_schemes()))
-    common.tell_skips(skipped)
     schemes = planned[args.method]
     api.check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
     common.check_out(args.out, inputs=[args.scenario] + ([] if args.append else
@@ -104,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
                      fmt=results_file.FORMAT, force=args.force, append=args.append,
                      scenario=sc)
     warm = common.warm_starts(args.warm_start, sc, args.method)
+    common.tell_skips(skipped)   # once every input is checked: no note before an error
     t0 = time.perf_counter()
     with common.solver_output_to_stderr():  # solver logs never reach the table or JSON
         results = api.solve_schemes(sc, schemes, args.method, options=options,
