@@ -298,9 +298,13 @@ def default_block(rec: dict) -> str:
                    + f" | {work} |")
     return ("\n".join(out) + f"\n\nThe whole `nlp-isac run --method global` took "
             f"{rec['cpu_time_s']:.0f} CPU seconds and {rec['wall_time_s']:.0f} s of wall time "
-            "on a machine shared with other jobs, where the CPU time is the closer measure of a "
-            f"quiet machine's wall time (floor: {TIME_FLOOR_S[4]:.0f} s, quiet). The bounds are "
-            "the same under any load.\n")
+            + ("on a quiet machine (wall within 10 % of CPU)"
+               if rec["wall_time_s"] <= 1.1 * rec["cpu_time_s"] else
+               "on a machine shared with other jobs, where the CPU time is the closer measure "
+               "of a quiet machine's wall time")
+            + f" (floor: {TIME_FLOOR_S[4]:.0f} s, quiet: "
+            + ("met" if min(rec["wall_time_s"], rec["cpu_time_s"]) <= TIME_FLOOR_S[4]
+               else "not met") + "). The bounds are the same under any load.\n")
 
 
 def write_rows(path: Path, rows: list[dict]) -> None:
