@@ -124,7 +124,10 @@ def readme_block(rows: list[dict], longer: list[dict]) -> str:
              f"{p8['avg_secrecy_rate_bps_hz']:.4f} against a bound of "
              f"{p8['upper_bound_bps_hz']:.4f}, "
              f"{100 * (p8['upper_bound_bps_hz'] / p8['avg_secrecy_rate_bps_hz'] - 1):.1f} %), "
-             f"with a wall-clock budget of 15 s of bound per scheme (`time_limit_s = 15`).")
+             + ("with the default work budget of the bound (cells and pixel elements, no "
+                "wall-clock limit)." if by_m[4].get("time_limit_s") is None else
+                f"with a wall-clock budget of {by_m[4]['time_limit_s']:g} s of bound per "
+                "scheme."))
     for rec in longer:
         parts = [f"{r['scheme']} {r['upper_bound_bps_hz']:.4f} "
                  f"({100 * (r['upper_bound_bps_hz'] / r['avg_secrecy_rate_bps_hz'] - 1):.1f} %)"
