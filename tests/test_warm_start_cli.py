@@ -75,3 +75,24 @@ def test_other_shapes_and_the_output_itself_are_refused_before_any_solve(
     assert app.main(["run", "--scenario", str(toml), "--out", str(out), "--warm-start",
                      str(tmp_path / "missing.h5")]) == 2
     assert not out.exists()
+
+
+def test_the_same_methods_design_first_else_the_best_verified(tmp_path: Path) -> None:
+    """`common.warm_starts`: per scheme the verified design of the run's method, else the best
+    verified one; a failed design (NaN objective after verification) is never chosen."""
+    from dataclasses import replace
+
+    from nlp_isac.cli.commands import common
+    from nlp_isac.core.result import Status
+    from nlp_isac.methods import api
+
+    ao = api.solve(SC, "proposed", "ao")
+    joint = api.solve(SC, "proposed", "joint_nlp")
+    broken = replace(api.solve(SC, "mrt", "ao"), method="joint_nlp", status=Status.FAILED,
+                     A_s=ao.A_s * 50.0)   # far above the power budget: fails the verifier
+    assert ao.verified and joint.verified and joint.objective > ao.objective
+    path = results_file.write_results(tmp_path / "two.h5", SC, [ao, joint, broken])
+    assert common.warm_starts(path, SC, "ao")["proposed"].method == "ao"
+    assert common.warm_starts(path, SC, "joint_nlp")["proposed"].method == "joint_nlp"
+    assert common.warm_starts(path, SC, "ao_ipopt")["proposed"].method == "joint_nlp"  # best
+    assert "mrt" not in common.warm_starts(path, SC, "joint_nlp")     # its only design failed

@@ -132,9 +132,10 @@ def warm_starts(path: Path | None, sc: Scenario, method: str) -> dict[str, Any]:
                             "slots, users and antennas")
     checked = results_file.reverify(stored_sc, stored)   # never trust stored flags
     out: dict[str, Any] = {}
-    for (scheme, m), r in sorted(checked.items(), key=lambda kv: (kv[0][1] != method,
-                                                                  -kv[1].objective)):
-        if r.verified and scheme not in out:
+    verified = [(key, r) for key, r in sorted(checked.items()) if r.verified]  # finite values
+    for (scheme, m), r in sorted(verified, key=lambda kv: (kv[0][1] != method,
+                                                           -kv[1].objective)):
+        if scheme not in out:
             out[scheme] = r
             log.info("nlp-isac: %s starts from %s/%s of %s", scheme, scheme, m, path)
     if not out:
