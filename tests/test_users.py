@@ -222,11 +222,12 @@ def test_k1_is_the_paper_model_bit_for_bit(radius: float) -> None:
 
 
 def test_k1_files_written_before_the_user_axis_read_the_same() -> None:
-    """The paper's results file (version 3, b (N, M)) reads as K = 1 and re-verifies to its
-    stored values (1e-12)."""
+    """A results file of version 3 (b (N, M): the paper's results as the docs stored them
+    before the user axis, kept in tests/data) reads as K = 1 and re-verifies to its stored
+    values (1e-12)."""
     import h5py
 
-    path = DATA / "paper_results.h5"
+    path = Path(__file__).resolve().parent / "data" / "results_v3.h5"
     with h5py.File(path, "r") as f:
         assert int(f.attrs["format_version"]) == 3
         stored = {k: float(f[f"solutions/{k}"].attrs["avg_secrecy_rate_bps_hz"])
