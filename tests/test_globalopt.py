@@ -613,6 +613,7 @@ def test_the_default_bound_is_the_same_on_a_machine_100x_slower(
     assert late.stats["bound_history"] == quick.stats["bound_history"]
 
 
+@pytest.mark.slow  # about 20 s; the default run keeps a bound-vs-values check
 def test_a_run_stopped_by_its_work_budget_reports_its_bound_truthfully() -> None:
     sc = Scenario(slots=5, duration_s=2.5, end_m=(300.0, 440.0))
     events: list[dict] = []
@@ -777,6 +778,7 @@ def test_chosen_eavesdropper_interval_contains_the_clamped_distance() -> None:
         assert np.all(d_e <= ch.d_max + 1e-9)
 
 
+@pytest.mark.slow  # about 20 s; the default run keeps a bound-vs-values check
 def test_global_on_several_nodes_and_a_disk_is_verified_and_bounded() -> None:
     """Method global on two targets, two eavesdroppers (one with a disk), N = 4: a verified
     design whose value is at most its certified bound, which is above every verified value of
