@@ -202,7 +202,7 @@ def tell_duplicates(items: Sequence[Entry]) -> None:
             continue
         seen = first[key]
         what = ("the same design as" if same_design(seen.result, e.result)
-                else "another design of the same scenario than")
+                else "a different design from the one")
         common.log.warning("nlp-isac: note: %s/%s in %s is %s in %s (both rows kept, told "
                            "apart by the source column)", e.scheme, e.method, e.source, what,
                            seen.source)
