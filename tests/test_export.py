@@ -116,3 +116,18 @@ def test_netcdf_holds_every_design_with_its_beams(files: list[Path], tmp_path: P
                 assert np.isnan(b[N:]).all() and np.isnan(b[:, :, M:]).all()  # padding
                 assert float(d["objective_bps_hz"]) == stored[key].objective
                 i += 1
+
+
+def test_another_design_of_the_same_scenario_is_told(files: list[Path], tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    from dataclasses import replace
+
+    sc, stored = results_file.read_results(files[0])
+    r = stored[("mrt", "ao")]
+    other = replace(r, trajectory_m=r.trajectory_m + np.array([0.0, 1e-3]))
+    path = results_file.write_results(tmp_path / "other.h5", sc, [other])
+    assert app.main(["export", "--results", str(files[0]), str(path), "--out",
+                     str(tmp_path / "o"), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "mrt/ao in" in err and "a different design from the one in" in err
+    assert "straight_flight" not in err          # held by one file only: nothing to tell
