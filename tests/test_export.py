@@ -13,7 +13,9 @@ import xarray as xr
 
 from nlp_isac.cli import app
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.core.schemes import scheme_spec
 from nlp_isac.io import results_file
+from nlp_isac.methods.registry import finalize
 
 #: two scenarios of different sizes (M = 4 and M = 3, N = 6 and 5): padding is exercised
 SCENARIOS = (Scenario(slots=6, antennas=4), Scenario(slots=5, antennas=3, p_max_w=0.5))
@@ -124,7 +126,9 @@ def test_another_design_of_the_same_scenario_is_told(files: list[Path], tmp_path
 
     sc, stored = results_file.read_results(files[0])
     r = stored[("mrt", "ao")]
-    other = replace(r, trajectory_m=r.trajectory_m + np.array([0.0, 1e-3]))
+    # a moved design, verified again so that its stored flag and numbers are its own
+    other = finalize(sc, replace(r, trajectory_m=r.trajectory_m + np.array([0.0, 1e-3])),
+                     spec=scheme_spec("mrt"))
     path = results_file.write_results(tmp_path / "other.h5", sc, [other])
     assert app.main(["export", "--results", str(files[0]), str(path), "--out",
                      str(tmp_path / "o"), "-q"]) == 0
