@@ -206,7 +206,7 @@ def ao_start(sc: Any, starts: Path | None = None, name: str = ""
             v = verify(sc, start["rho"], start["b"], start["A"])
             if not v.ok:
                 raise SystemExit(f"--starts: {path} does not verify ({'; '.join(v.reasons)})")
-            return start, v.avg_secrecy_rate_bps_hz, float(z["time_s"]), \
+            return start, v.objective, float(z["time_s"]), \
                 f"cached {path.name} ({z['created_utc']})"
     t0 = time.perf_counter()
     r = solve(sc, "proposed", "ao")

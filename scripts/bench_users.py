@@ -83,7 +83,7 @@ def part_reduction(quick: bool) -> dict[str, Any]:
         for (scheme, method), r in results.items():
             v = verify(scenario, r.trajectory_m, r.b, r.A_s)
             stored.append({"scheme": scheme, "method": method, "verified": bool(v.ok),
-                           "difference": abs(v.avg_secrecy_rate_bps_hz - r.objective)})
+                           "difference": abs(v.objective - r.objective)})
     return {"rows": rows, "stored": stored,
             "floor_met": all(r["max_difference"] is not None and r["max_difference"] <= 1e-12
                              for r in rows)}

@@ -194,9 +194,9 @@ class Fuzzer:
             except Exception as exc:  # noqa: BLE001
                 return self.fail(kind, i, argv, f"verified row, arrays unreadable: {exc}")
             rate = float(row["avg_secrecy_rate_bps_hz"] or "nan")
-            if not (v.ok and math.isclose(rate, v.avg_secrecy_rate_bps_hz, rel_tol=1e-9)):
+            if not (v.ok and math.isclose(rate, v.objective, rel_tol=1e-9)):
                 return self.fail(kind, i, argv, f"reported verified {rate} but the verifier "
-                                 f"says ok={v.ok} {v.avg_secrecy_rate_bps_hz}")
+                                 f"says ok={v.ok} {v.objective}")
 
     # ------------------------------------------------------------------ generators
     def _toml(self, d: Path, out: Path) -> tuple[list[str], set[str]]:

@@ -44,7 +44,7 @@ def test_small_all_schemes_verify(small_results: dict[str, Result],
         assert np.isfinite(r.objective) and r.objective > 0.0
         v = verify(sc, r.trajectory_m, r.b, r.A_s,
                    caps=SCHEMES[name].sensing_security)
-        assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r.objective, rel=1e-12)
+        assert v.ok and v.objective == pytest.approx(r.objective, rel=1e-12)
         assert_monotone_history(r)
         for key in ("solve_time_s", "iterations", "solver", "beamforming_time_s",
                     "trajectory_time_s"):

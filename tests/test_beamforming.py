@@ -300,7 +300,7 @@ def assert_feasible_result(sc: Scenario, rho: np.ndarray, r: sdr.BeamformingResu
     assert r.A_s.shape == (sc.slots, sc.antennas, sc.antennas)
     v = verify(sc, rho, r.b, r.A_s, caps=caps)
     assert v.ok, v.reasons
-    assert r.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
+    assert r.objective == pytest.approx(v.objective, rel=1e-12)
 
 
 def test_step_from_feasible_init_never_worse(small_scenario: Scenario, arc_trajectory,

@@ -136,7 +136,7 @@ def assert_verified(sc: Scenario, rho: np.ndarray, r: sdr.BeamformingResult) -> 
     assert v.ok, v.reasons
     assert r.objective == pytest.approx(secrecy.average_secrecy_rate(sc, rho, r.b, r.A_s),
                                         rel=1e-12)
-    assert r.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
+    assert r.objective == pytest.approx(v.objective, rel=1e-12)
 
 
 def test_two_targets_two_eavesdroppers(arc_trajectory) -> None:

@@ -135,7 +135,7 @@ def test_from_ao_design_verified_and_no_worse(scheme: str) -> None:
     assert out.start_objective == pytest.approx(r.objective, rel=1e-12)
     v = verify(sc, out.trajectory_m, out.b, out.A_s, caps=spec.sensing_security)
     assert v.ok, v.reasons
-    assert out.objective == v.avg_secrecy_rate_bps_hz
+    assert out.objective == v.objective
     assert out.iterations > 0 and out.ipopt_time_s > 0.0
     assert out.lam_g.shape == (len(out.lam_g),) and np.all(np.isfinite(out.lam_g))
     np.testing.assert_array_equal(out.trajectory_m[0], sc.start_m)

@@ -247,7 +247,7 @@ def test_trajectory_step_with_nodes_disks_and_budget() -> None:
                                     spec=SCHEMES["proposed"])
     v = verify(sc, out.trajectory_m, des.b, des.A_s, caps=True)
     assert v.ok, v.reasons
-    assert out.objective == pytest.approx(v.avg_secrecy_rate_bps_hz, rel=1e-12)
+    assert out.objective == pytest.approx(v.objective, rel=1e-12)
     assert out.objective >= out.history[0]
     assert energy.flight_energy_j(sc, out.trajectory_m) <= sc.energy_budget_j
 

@@ -45,7 +45,7 @@ def test_the_verifier_refuses_a_nan_rate_inside_its_psd_tolerance() -> None:
     assert not v.ok
     assert v.reasons == ("secrecy rate is not finite at slots [1, 2, 3, 4, 5, 6] (an SINR "
                          "out of range: noise below what the arrays resolve)",), v.reasons
-    assert math.isnan(v.avg_secrecy_rate_bps_hz)
+    assert math.isnan(v.objective)
 
 
 def test_the_verifier_refuses_non_finite_inputs() -> None:
@@ -98,6 +98,6 @@ def test_admitted_corners_give_finite_numbers_and_no_warning(corner: tuple) -> N
             assert math.isfinite(r.objective) and np.all(np.isfinite(r.secrecy_rate_bps_hz))
             v = verify(sc, r.trajectory_m, r.b, r.A_s,
                        caps=SCHEMES[r.scheme].sensing_security)
-            assert v.ok and math.isfinite(v.avg_secrecy_rate_bps_hz)
+            assert v.ok and math.isfinite(v.objective)
         else:
             assert r.message, "a failed design says why"

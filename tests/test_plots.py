@@ -376,7 +376,7 @@ def _toy(results) -> dict[tuple[str, str], Result]:
             r = results[(scheme, "ao")]
             out[(scheme, method)] = dataclasses.replace(
                 r, method=method, verified=value is not None, stats={"solve_time_s": t},
-                avg_secrecy_rate_bps_hz=float("nan") if value is None else value)
+                objective=float("nan") if value is None else value)
     return out
 
 

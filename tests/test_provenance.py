@@ -64,7 +64,7 @@ def _result(sc: Scenario = TINY) -> Result:
                   trajectory_m=rng.normal(size=(N, 2)) * 100.0,
                   b=rng.normal(size=(N, M)) + 0j, A_s=np.zeros((N, M, M), complex),
                   objective_history=rng.random(3), stats={"solver": "clarabel"},
-                  verified=True, avg_secrecy_rate_bps_hz=1.0,
+                  verified=True, objective=1.0,
                   secrecy_rate_bps_hz=rng.random(N))
 
 

@@ -43,8 +43,7 @@ def test_verifier_rejects_a_non_hermitian_sensing_covariance(feasible_design) ->
     assert not v.ok
     assert any("not Hermitian" in r for r in v.reasons), v.reasons
     assert not any("not PSD" in r for r in v.reasons)
-    assert v.avg_secrecy_rate_bps_hz == pytest.approx(verify(sc, rho, b, A)
-                                                      .avg_secrecy_rate_bps_hz, rel=1e-12)
+    assert v.objective == pytest.approx(verify(sc, rho, b, A).objective, rel=1e-12)
 
 
 def test_verifier_rejects_an_indefinite_sensing_covariance(feasible_design) -> None:

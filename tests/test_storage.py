@@ -45,7 +45,7 @@ def random_result(scheme: str = "proposed", method: str = "ao", seed: int = 0,
         verified=True,
         message="converged after 7 iterations",
         history=[{"it": 1, "obj": np.float64(1.5)}, {"it": 2, "obj": 2.5}],
-        avg_secrecy_rate_bps_hz=float(rng.random()),
+        objective=float(rng.random()),
         secrecy_rate_bps_hz=rng.random(N),
     )
 
@@ -60,10 +60,10 @@ def assert_results_equal(got: Result, want: Result) -> None:
     assert got.status is Status(want.status)
     assert got.verified is bool(want.verified)
     assert got.message == want.message
-    if np.isnan(want.avg_secrecy_rate_bps_hz):
-        assert np.isnan(got.avg_secrecy_rate_bps_hz)
+    if np.isnan(want.objective):
+        assert np.isnan(got.objective)
     else:
-        assert got.avg_secrecy_rate_bps_hz == want.avg_secrecy_rate_bps_hz
+        assert got.objective == want.objective
     assert got.stats == json.loads(json.dumps(results_file._jsonable(want.stats)))
     assert got.history == json.loads(json.dumps(results_file._jsonable(want.history)))
     assert got.iterations == want.iterations
@@ -122,7 +122,7 @@ def test_layout_matches_spec(tmp_path: Path) -> None:
         assert g.attrs["iterations"] == 7
         assert g.attrs["solver"] == "clarabel"
         assert g.attrs["solve_time_s"] == r.stats["solve_time_s"]
-        assert g.attrs["avg_secrecy_rate_bps_hz"] == r.avg_secrecy_rate_bps_hz
+        assert g.attrs["avg_secrecy_rate_bps_hz"] == r.objective
         assert g.attrs["message"] == r.message
         assert json.loads(g.attrs["stats_json"])["iterations"] == 7
         assert json.loads(g.attrs["history_json"])[0] == {"it": 1, "obj": 1.5}

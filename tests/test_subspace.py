@@ -239,7 +239,7 @@ def test_equidistant_nodes_no_nan_and_verified(scheme: str) -> None:
     assert np.isfinite(out.nlp_objective)
     assert out.verified and out.from_ipopt, out.message
     v = verify(sc, out.trajectory_m, out.b, out.A_s, caps=spec.sensing_security)
-    assert v.ok and v.avg_secrecy_rate_bps_hz == out.objective
+    assert v.ok and v.objective == out.objective
     if scheme == "proposed":
         # the UAV leaves the mirror line, where no secrecy is possible; the basis follows
         assert out.objective > 0.5 and out.solves == 2

@@ -152,7 +152,7 @@ def test_a_stored_design_is_verified_again_from_the_file(tmp_path: Path) -> None
         assert sc.altitude_m == (150.0, 200.0)[p] and sc.antennas == 3
         v = verify(sc, res.trajectory_m, res.b, res.A_s,
                    caps=SCHEMES["proposed"].sensing_security)
-        assert v.ok and v.avg_secrecy_rate_bps_hz == data.rates[0, 0, p, 0]
+        assert v.ok and v.objective == data.rates[0, 0, p, 0]
     # a design that no longer verifies (written with a consistent digest) is refused
     bad = sweep_file.read_sweep(out)
     d = bad.designs[(0, 0, 1, 0)]

@@ -42,7 +42,7 @@ def test_fixture_start_is_feasible() -> None:
     v = verify(sc, rho0, b, A, caps=True)
     assert v.ok, v.reasons
     assert min(v.worst["target"], v.worst["eavesdropper"], v.worst["speed"]) > 0.05
-    assert v.avg_secrecy_rate_bps_hz > 0.1
+    assert v.objective > 0.1
 
 
 # --------------------------------------------------------------------------- the step

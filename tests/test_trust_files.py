@@ -34,7 +34,7 @@ def design(sc: Scenario, scheme: str = "mrt", method: str = "ao", *, verified: b
                   A_s=np.zeros((N, M, M), complex), objective_history=np.array([0.0, value]),
                   stats={"solve_time_s": 0.1, "iterations": 1, "solver": "test"},
                   verified=verified, message="" if verified else "failed on purpose",
-                  avg_secrecy_rate_bps_hz=value, secrecy_rate_bps_hz=np.full(N, value))
+                  objective=value, secrecy_rate_bps_hz=np.full(N, value))
 
 
 def error_line(capsys: pytest.CaptureFixture[str]) -> str:

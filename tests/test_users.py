@@ -216,7 +216,7 @@ def test_k1_is_the_paper_model_bit_for_bit(radius: float) -> None:
     for name in ("target", "eavesdropper", "power"):
         assert np.array_equal(getattr(m, name), getattr(m3, name)), name
     v, v3 = verify(sc, rho, b, A), verify(sc, rho, b3, A)
-    assert v.avg_secrecy_rate_bps_hz == v3.avg_secrecy_rate_bps_hz
+    assert v.objective == v3.objective
     assert np.array_equal(v.secrecy_rate_bps_hz, np.maximum(ru - re, 0.0))
     assert v3.user_secrecy_rate_bps_hz.shape == (sc.slots, 1)
 
@@ -294,7 +294,7 @@ def test_the_verifier_recomputes_per_user_rates() -> None:
     assert v.user_secrecy_rate_bps_hz.shape == (TWO.slots, 2)
     np.testing.assert_array_equal(v.user_secrecy_rate_bps_hz.T,
                                   secrecy.user_secrecy_rates(TWO, rho, b, A))
-    assert v.avg_secrecy_rate_bps_hz == secrecy.average_secrecy_rate(TWO, rho, b, A)
+    assert v.objective == secrecy.average_secrecy_rate(TWO, rho, b, A)
     bad = verify(TWO, rho, b[:, :1], A)
     assert not bad.ok and "b has shape" in bad.reasons[0] and "(24, 2, 4)" in bad.reasons[0]
     rep = report.slot_report(TWO, rho, b, A)
@@ -325,9 +325,9 @@ def test_a_two_user_results_file_round_trips_and_xarray_reads_it(tmp_path: Path)
     rho, b, A = random_design(sc, seed=5, scale=0.01)
     v = verify(sc, rho, b, A)
     r = Result("proposed", "ao", Status.CONVERGED, rho, b, A,
-               np.array([v.avg_secrecy_rate_bps_hz]),
+               np.array([v.objective]),
                {"solve_time_s": 1.0, "iterations": 1, "solver": "test"}, verified=v.ok,
-               avg_secrecy_rate_bps_hz=v.avg_secrecy_rate_bps_hz,
+               objective=v.objective,
                secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)
     path = results_file.write_results(tmp_path / "two.h5", sc, [r])
     sc2, res = results_file.read_results(path)
@@ -336,7 +336,7 @@ def test_a_two_user_results_file_round_trips_and_xarray_reads_it(tmp_path: Path)
     assert got.b.shape == (sc.slots, 2, sc.antennas) and got.b.tobytes() == b.tobytes()
     again = results_file.reverify(sc2, res)[("proposed", "ao")]
     assert again.verified == v.ok
-    assert again.objective == v.avg_secrecy_rate_bps_hz
+    assert again.objective == v.objective
     tree = xr.open_datatree(path, engine="h5netcdf")
     try:
         g = tree["solutions/proposed/ao"]

@@ -45,7 +45,7 @@ def proposed_k2():
 def assert_verified_ao(sc: Scenario, r) -> None:
     assert r.verified, r.message
     v = verify(sc, r.trajectory_m, r.b, r.A_s, caps=SCHEMES[r.scheme].sensing_security)
-    assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r.objective, rel=1e-12)
+    assert v.ok and v.objective == pytest.approx(r.objective, rel=1e-12)
     assert r.b.shape == (sc.slots, sc.n_users, sc.antennas)
     h = np.asarray(r.objective_history)
     assert h.size >= 1 and np.all(np.diff(h) >= 0.0), h  # the AO keeps its best iterate

@@ -165,14 +165,14 @@ def test_k_user_designs_verify_and_beat_their_sdr_start(users: tuple, scheme: st
     assert r.b.shape == (sc.slots, K, sc.antennas)
     v = verify(sc, r.trajectory_m, r.b, r.A_s, caps=spec.sensing_security)
     assert r.verified and v.ok, v.reasons
-    assert r.objective == v.avg_secrecy_rate_bps_hz
+    assert r.objective == v.objective
     # the start: the K-user SDR recovery on the AO's candidates, recomputed here
     found, stats = joint_users.users_start(sc, spec, nlp.users_start_options(None))
     assert found is not None and stats["initial_trajectory"] == r.stats["initial_trajectory"]
     assert r.stats["start_verified"]
     assert r.stats["start_objective"] == pytest.approx(found[4]["objective"], rel=1e-12)
     start = verify(sc, found[1], found[2], found[3], caps=spec.sensing_security)
-    assert start.ok and start.avg_secrecy_rate_bps_hz == pytest.approx(
+    assert start.ok and start.objective == pytest.approx(
         r.stats["start_objective"], rel=1e-12)
     assert r.objective >= r.stats["start_objective"]          # never below the start
     if spec.fixed_trajectory:   # the per-slot SDR start is close to the optimum already
@@ -193,7 +193,7 @@ def test_adding_a_user_with_a_zero_beam_never_lowers_the_sum() -> None:
     warm = Result("proposed", "joint_nlp", r1.status, r1.trajectory_m, b, r1.A_s,
                   r1.objective_history, dict(r1.stats))
     v = verify(sc, warm.trajectory_m, warm.b, warm.A_s)
-    assert v.ok and v.avg_secrecy_rate_bps_hz == pytest.approx(r1.objective, rel=1e-12)
+    assert v.ok and v.objective == pytest.approx(r1.objective, rel=1e-12)
     r2 = api.solve(sc, "proposed", "joint_nlp", warm_start=warm)
     assert r2.stats["initial_trajectory"].startswith("warm start")
     assert r2.verified and r2.objective >= r1.objective
@@ -354,7 +354,7 @@ def test_the_ipopt_trajectory_step_takes_k_users(objective: str) -> None:
                                    rtol=RTOL, atol=RTOL)
     r = trajectory_ipopt.optimize_trajectory_ipopt(sc, rho0, b, A, spec=spec)
     check = verify(sc, r.trajectory_m, b, A)
-    assert check.ok and r.objective == check.avg_secrecy_rate_bps_hz
+    assert check.ok and r.objective == check.objective
     assert r.objective >= st["objective"]
     with pytest.raises(ScenarioError, match="several users"):
         trajectory_ipopt.optimize_trajectory_ipopt(sc.replace(eavesdropper_error_m=5.0), rho0,

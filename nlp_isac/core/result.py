@@ -11,6 +11,7 @@ tolerance `VERIFY_RTOL`.
 from __future__ import annotations
 
 import enum
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,6 +22,10 @@ from nlp_isac.core.scenario import Scenario
 
 #: Relative feasibility tolerance of the verifier.
 VERIFY_RTOL = 1e-6
+#: The warning of the deprecated Python name ``avg_secrecy_rate_bps_hz`` (of `Result` and
+#: `nlp_isac.model.verify.Verification`; ``{}``: the class).
+DEPRECATED_RATE_NAME = ("{}.avg_secrecy_rate_bps_hz is deprecated: use .objective (the same "
+                        "value; files keep the name avg_secrecy_rate_bps_hz)")
 
 
 class Status(enum.StrEnum):
@@ -131,6 +136,13 @@ class Result:
     solver_history : SolverHistory
         Every solver call of the solve, a row per IPOPT iteration and per conic solve
         (`nlp_isac.core.history`).
+    objective : float
+        The average secrecy rate of the design, bps/Hz, as recomputed by the verifier (NaN
+        before verification). Files store it under the name that carries its unit,
+        ``avg_secrecy_rate_bps_hz`` (the HDF5 attribute of a design, the CSV and JSON
+        column); ``Result.avg_secrecy_rate_bps_hz`` is a deprecated alias of this field.
+    secrecy_rate_bps_hz : (N,) float
+        The verifier's per-slot secrecy rate (summed over the users), bps/Hz.
     """
 
     scheme: str
@@ -144,7 +156,7 @@ class Result:
     verified: bool = False
     message: str = ""
     history: list[dict[str, Any]] = field(default_factory=list)
-    avg_secrecy_rate_bps_hz: float = float("nan")
+    objective: float = float("nan")
     secrecy_rate_bps_hz: np.ndarray = field(default_factory=lambda: np.zeros(0))
     solver_history: SolverHistory = field(default_factory=SolverHistory.empty)
 
@@ -158,9 +170,11 @@ class Result:
         return single_beam(self.b)
 
     @property
-    def objective(self) -> float:
-        """Average secrecy rate, bps/Hz (recomputed by the verifier)."""
-        return self.avg_secrecy_rate_bps_hz
+    def avg_secrecy_rate_bps_hz(self) -> float:
+        """Deprecated alias of `objective` (the name the files store it under)."""
+        warnings.warn(DEPRECATED_RATE_NAME.format(type(self).__name__), DeprecationWarning,
+                      stacklevel=2)
+        return self.objective
 
     @property
     def ok(self) -> bool:

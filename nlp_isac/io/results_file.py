@@ -399,7 +399,7 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
     except ValueError:
         raise ValueError(f"{r.scheme}/{r.method}: unknown status {r.status!r}; use one of "
                          f"{[s.value for s in Status]}") from None
-    g.attrs["avg_secrecy_rate_bps_hz"] = np.float64(r.avg_secrecy_rate_bps_hz)
+    g.attrs["avg_secrecy_rate_bps_hz"] = np.float64(r.objective)
     g.attrs["status"] = status.value
     g.attrs["verified"] = np.int8(bool(r.verified))  # 0/1: netCDF has no boolean
     g.attrs["solve_time_s"] = np.float64(r.solve_time_s)
@@ -539,7 +539,7 @@ def reverify(sc: Scenario, results: Mapping[Key, Result]) -> dict[Key, Result]:
                 message = "stored as verified, but fails the verifier on reading: " \
                     + "; ".join(v.reasons)
         out[key] = dataclasses.replace(r, verified=verified, status=status, message=message,
-                                       avg_secrecy_rate_bps_hz=v.avg_secrecy_rate_bps_hz,
+                                       objective=v.objective,
                                        secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)
     return out
 
@@ -651,7 +651,7 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
         verified=bool(g.attrs["verified"]),  # v1: HDF5 boolean, v2: int8 0/1
         message=h5.attr_str(g.attrs.get("message", "")),
         history=history,
-        avg_secrecy_rate_bps_hz=float(g.attrs["avg_secrecy_rate_bps_hz"]),
+        objective=float(g.attrs["avg_secrecy_rate_bps_hz"]),
         secrecy_rate_bps_hz=arrays["secrecy_rate_bps_hz"],
         solver_history=solver_history,
     )

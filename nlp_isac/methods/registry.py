@@ -295,7 +295,7 @@ def finalize(sc: Scenario, result: Result, *, spec: SchemeSpec) -> Result:
         message = (message + "; " if message else "") + "verification failed: " + "; ".join(
             v.reasons)
     return replace(result, status=status, verified=v.ok, message=message,
-                   avg_secrecy_rate_bps_hz=v.avg_secrecy_rate_bps_hz,
+                   objective=v.objective,
                    secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)
 
 

@@ -9,11 +9,12 @@ flight energy of `nlp_isac.model.energy`); it imports no solver, no step and no 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from nlp_isac.core.result import VERIFY_RTOL, beams
+from nlp_isac.core.result import DEPRECATED_RATE_NAME, VERIFY_RTOL, beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy
 
@@ -29,9 +30,10 @@ class Verification:
     ok : bool
     reasons : tuple of str
         Human-readable violations (empty when ``ok``).
-    avg_secrecy_rate_bps_hz : float
-        Recomputed objective (`nlp_isac.model.secrecy.objective_value`; K = 1:
-        (1/N) sum [R_u - R_e]^+).
+    objective : float
+        Recomputed objective, bps/Hz (`nlp_isac.model.secrecy.objective_value`; K = 1:
+        (1/N) sum [R_u - R_e]^+), as `nlp_isac.core.result.Result.objective`;
+        ``avg_secrecy_rate_bps_hz`` is a deprecated alias.
     secrecy_rate_bps_hz : (N,) float
         Per slot sum_k R_k[n].
     worst : dict
@@ -42,11 +44,18 @@ class Verification:
 
     ok: bool
     reasons: tuple[str, ...]
-    avg_secrecy_rate_bps_hz: float
+    objective: float
     secrecy_rate_bps_hz: np.ndarray
     worst: dict[str, float]
     user_secrecy_rate_bps_hz: np.ndarray = dataclasses.field(
         default_factory=lambda: np.zeros((0, 0)))
+
+    @property
+    def avg_secrecy_rate_bps_hz(self) -> float:
+        """Deprecated alias of `objective`."""
+        warnings.warn(DEPRECATED_RATE_NAME.format(type(self).__name__), DeprecationWarning,
+                      stacklevel=2)
+        return self.objective
 
 
 def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,

@@ -762,7 +762,7 @@ class SweepData:
                       {"solve_time_s": float(self.solve_times[q, s, p, r]),
                        "iterations": int(self.iteration_counts[q, s, p, r])},
                       verified=True, message=str(self.messages[q, s, p, r]),
-                      avg_secrecy_rate_bps_hz=float(self.rates[q, s, p, r]))
+                      objective=float(self.rates[q, s, p, r]))
 
     # ------------------------------------------------------------ digests
     def row_digest(self, k: int, r: int) -> str:

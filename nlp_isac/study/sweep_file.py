@@ -399,10 +399,9 @@ def _reverify(p: Path, data: SweepData) -> None:
         if not v.ok:
             raise ResultsFileError(f"{p}: the stored design of {where} fails the verifier on "
                                    "reading: " + "; ".join(v.reasons[:3]))
-        if not abs(v.avg_secrecy_rate_bps_hz - stored) <= REVERIFY_RTOL * max(1.0,
-                                                                            abs(stored)):
+        if not abs(v.objective - stored) <= REVERIFY_RTOL * max(1.0, abs(stored)):
             raise ResultsFileError(f"{p}: the stored design of {where} recomputes to "
-                                   f"{v.avg_secrecy_rate_bps_hz!r} bps/Hz, stored {stored!r}")
+                                   f"{v.objective!r} bps/Hz, stored {stored!r}")
 
 
 def _check_digests(p: Path, data: SweepData, stored: np.ndarray, legacy: bool) -> None:

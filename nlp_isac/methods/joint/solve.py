@@ -45,7 +45,7 @@ def _judge(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, caps: bo
     if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
         return float("nan"), False
     v = verify(sc, rho, b, A, caps=caps, rtol=VERIFY_RTOL)
-    return (v.avg_secrecy_rate_bps_hz if v.ok else float("nan")), v.ok
+    return (v.objective if v.ok else float("nan")), v.ok
 
 
 def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarray, *,

@@ -83,7 +83,7 @@ def users_start(sc: Scenario, spec: SchemeSpec, bf: BeamformingOptions
     for name, rho in initial_trajectories(sc, spec).items():
         b, A, st = users_sdr(sc, rho, caps=caps, options=opts)
         v = verify(sc, rho, b, A, caps=caps)
-        scores[name] = v.avg_secrecy_rate_bps_hz if v.ok else float("-inf")
+        scores[name] = v.objective if v.ok else float("-inf")
         if v.ok and (best is None or scores[name] > best[4]["objective"]):
             best = (name, rho, b, A, {**st, "objective": scores[name]})
     stats: dict[str, Any] = {"initial_candidates": scores,
