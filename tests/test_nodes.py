@@ -87,6 +87,17 @@ def test_worst_eavesdropper_is_the_max_over_eavesdroppers_and_targets_all_count(
     np.testing.assert_allclose(mg.target[1], zeta / (3e-6 * nd.d[2] ** 2) - 1.0, rtol=1e-14)
 
 
+def test_the_verifier_numbers_slots_and_nodes_from_1_in_its_messages() -> None:
+    """A message numbers slots and nodes alike, from 1 (as `--slot`, the files' node axes
+    and the CSV columns): without power every floor fails, at every slot of every target."""
+    sc = Scenario(target_m=[[250.0, 480.0], [260.0, 560.0]], slots=3)
+    M = sc.antennas
+    v = verify(sc, secrecy.straight_trajectory(sc), np.zeros((3, M), complex),
+               np.zeros((3, M, M), complex))
+    target = [r for r in v.reasons if r.startswith("target constraint")]
+    assert len(target) == 1 and target[0].endswith("at slots [1, 2, 3] (targets [1, 2])")
+
+
 # --------------------------------------------------------------------------- error disks
 def test_hand_computed_interval_of_a_disk_containing_the_ground_point() -> None:
     """UAV over (0, 0) at D = 100 m; estimate at (3, 4) (delta = 5 m), radius 10 m: the disk

@@ -111,6 +111,7 @@ def test_multi_node_round_trip_and_reverify(multi_file: Path) -> None:
                                                                      r.A_s)[0])
         # the second eavesdropper is the nearer one: the worst in every slot, by its number
         assert g["worst_eavesdropper"][()][:, 0].tolist() == [2] * SC.slots
+        assert rep.worst_eavesdropper.tolist() == [1] * SC.slots   # Python's index: 0-based
         np.testing.assert_array_equal(g["rate_eavesdropper_bps_hz"][()][:, 0], each[1])
         assert np.all(each[1] > each[0])
         # against the disk: the worst rate is at least the rate at the estimated position

@@ -109,7 +109,7 @@ class SlotReport:
 
     @property
     def worst_eavesdropper(self) -> np.ndarray:
-        """The worst eavesdropper j per slot, (N,) int (K = 1)."""
+        """The worst eavesdropper's 0-based index j per slot, (N,) int (K = 1)."""
         return self._one("worst_eavesdropper_per_user")
 
     @property

@@ -374,8 +374,8 @@ def rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
 
 def worst_eavesdropper(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """Per stream and slot the worst eavesdropper's rate, bps/Hz, and its index j (int),
-    each (K, N) ((N,) for a (N, M) ``b``)."""
+    """Per stream and slot the worst eavesdropper's rate, bps/Hz, and its 0-based index j
+    (int, into ``sc.eavesdropper_m``), each (K, N) ((N,) for a (N, M) ``b``)."""
     r = eavesdropper_rates(sc, rho, b, A)
     j = np.argmax(r, axis=-2)
     return np.take_along_axis(r, j[..., None, :], axis=-2)[..., 0, :], j

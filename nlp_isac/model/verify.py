@@ -117,8 +117,8 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
             slots = np.unique(np.nonzero(family < -rtol)[-1]) + 1 if family.ndim else []
             where = f" at slots {list(map(int, slots[:6]))}" if len(slots) else ""
             rows = ""
-            if family.ndim == 2 and family.shape[0] > 1:
-                bad_rows = np.unique(np.nonzero(family < -rtol)[0])
+            if family.ndim == 2 and family.shape[0] > 1:  # numbered 1.. as the slots
+                bad_rows = np.unique(np.nonzero(family < -rtol)[0]) + 1
                 rows = f" ({name}s {list(map(int, bad_rows[:6]))})"
             reasons.append(f"{name} constraint violated by {-value:.3g} (relative){where}"
                            f"{rows}")

@@ -95,7 +95,8 @@ def design_rows(sc: Scenario, r: Result) -> tuple[list[str], list[list[Any]]]:
     The paper's scenario gives the paper's 15 columns. With several targets or
     eavesdroppers the per-node columns are numbered (``beampattern_target2_w``,
     ``sinr_eavesdropper2``, ...), ``rate_eavesdropper_bps_hz`` is the worst eavesdropper's
-    rate and ``worst_eavesdropper`` its number; a scenario with any feature beyond the
+    rate and ``worst_eavesdropper`` its number (1-based, as in the column names; 0-based
+    in Python, `nlp_isac.model.report.SlotReport`); a scenario with any feature beyond the
     paper's also gets every target's and eavesdropper's scaled margin (the eavesdropper's
     the least over its error disk), and one with an energy budget ``energy_j``: the
     propulsion energy of the flight from slot n to n+1 (empty in the last slot).
