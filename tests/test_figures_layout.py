@@ -222,3 +222,28 @@ def test_the_layout_check_sees_a_covered_point() -> None:
     ax.plot(x, x, label="a")
     fig.legend(loc="center left", bbox_to_anchor=(0.9, 0.5))  # half out of the figure
     assert [p for p in layout_problems("toy", fig) if "leaves the figure" in p]
+
+
+@pytest.fixture(scope="module")
+def with_joint(paper_like) -> dict[tuple[str, str], Result]:
+    """The paper-like designs and real ``joint_nlp`` solves (their IPOPT iterations in the
+    solver history) of the three schemes it solves (about 3 s)."""
+    sc, results = paper_like
+    joint = solve_schemes(sc, SCHEMES[:3], method="joint_nlp")
+    assert all(len(r.solver_history.of("ipopt")) > 3 for r in joint.values())
+    return {**results, **{(s, r.method): r for s, r in joint.items()}}
+
+
+@pytest.mark.parametrize("width", WIDTHS)
+@pytest.mark.parametrize("x", plots.CONVERGENCE_AXES)
+def test_convergence_on_each_axis_keeps_its_layout(with_joint, x, width) -> None:
+    """Outer and IPOPT iterations (two rows of panels) and the time axis (log): no legend
+    over data, labelled axes, 8-pt text, short ticks."""
+    fig, axes = plots.plot_convergence(with_joint, x=x, width=width)
+    labels = {ax.get_xlabel() for ax in axes} - {""}
+    want = ({plots.OUTER_AXIS, plots.IPOPT_AXIS} if x == "iterations"
+            else {plots.TIME_AXIS})
+    assert labels == want
+    assert len(axes) == (4 + 3 if x == "iterations" else 4)
+    problems = layout_problems(f"convergence ({x})", fig)
+    assert not problems, "\n".join(problems)

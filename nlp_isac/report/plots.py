@@ -16,8 +16,8 @@ function                   paper figure
                            budget (scenarios with ``energy_budget_j``; not in the paper)
 `plot_beampattern`         beampattern gain over the ground at one slot (two panels)
 `plot_secrecy_vs_antennas` average secrecy rate versus M with 95 % confidence bands
-`plot_convergence`         average secrecy rate after each outer iteration, one panel
-                           per scheme
+`plot_convergence`         the objective along each method's own iterations (AO outer,
+                           IPOPT) or against time, one panel per scheme and axis
 `plot_secrecy_map`         the per-position optimum F*(rho) over the reachable region
                            (method ``global``) with every method's trajectory drawn over
                            it (not in the paper)
@@ -45,7 +45,7 @@ from matplotlib import patheffects
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse
-from matplotlib.ticker import MaxNLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
@@ -66,9 +66,14 @@ from nlp_isac.report.style import (
 from nlp_isac.study.analysis import summarize
 
 __all__ = [
+    "CONVERGENCE_AXES",
+    "IPOPT_AXIS",
+    "OUTER_AXIS",
     "STYLE",
+    "TIME_AXIS",
     "WIDTHS_IN",
     "compared_rows",
+    "convergence_line",
     "figure_width",
     "iter_figures",
     "plot_beampattern",
@@ -528,71 +533,214 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
     return fig, ax
 
 
+#: The x axes `plot_convergence` offers: each method's own iterations, or the solve's time.
+CONVERGENCE_AXES = ("iterations", "time")
+#: The axis labels of the convergence figure: x by kind of curve, and the y of each kind.
+OUTER_AXIS, IPOPT_AXIS, TIME_AXIS = ("AO outer iteration", "IPOPT iteration",
+                                     "time since start (s)")
+_RATE_LABEL = "avg. secrecy rate (bps/Hz)"
+_Y_LABELS = {OUTER_AXIS: _RATE_LABEL, TIME_AXIS: _RATE_LABEL,
+             IPOPT_AXIS: "NLP objective \u2212f (bps/Hz)"}
+
+
+def _joint_iterations(r: Result) -> tuple[np.ndarray, np.ndarray]:
+    """The IPOPT iterations of the joint NLP calls of ``r`` (solver history rows of solver
+    ``ipopt`` whose name starts with ``joint``): x the IPOPT iterations so far (call c's
+    iteration i at the iterations of calls before c plus i, so the last x is their total)
+    and y = -objective, the NLP's objective (P1) in bps/Hz at IPOPT's iterate (the NLP
+    minimizes f = -(1/N) sum_n (R_u - R_e); IPOPT reports f unscaled); NaN between calls."""
+    h = r.solver_history
+    keep = (h.solver == "ipopt") & np.array([str(n).startswith("joint") for n in h.name],
+                                            dtype=bool)
+    calls, its, f = h.call[keep], h.iteration[keep], h.objective[keep]
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    done = 0
+    for c in dict.fromkeys(calls.tolist()):
+        k = calls == c
+        if xs:
+            xs.append(np.array([np.nan]))
+            ys.append(np.array([np.nan]))
+        xs.append(done + its[k].astype(float))
+        ys.append(-f[k])
+        done += int(its[k].max())
+    if not xs:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def _history_times(r: Result) -> np.ndarray:
+    """Seconds since the solve's start of each point of ``r.objective_history`` (NaN where
+    the result holds no time for it); the last point is the solve's end, ``solve_time_s``.
+
+    The AO's outer iterations (``history`` records with ``iteration`` and ``time_s``, one per
+    point after the first): each point at the solve time less the times of the iterations
+    after it. A joint NLP (``stats["warm_start_time_s"]``): its starts when the warm start
+    was ready, its verified end at the solve time. Anything else: the last point only. The
+    solve time is the method's own ``solve_time_s`` (a joint NLP's leaves out building the
+    solver)."""
+    oh = np.asarray(r.objective_history, dtype=float)
+    t = np.full(oh.size, np.nan)
+    end = r.solve_time_s
+    if not oh.size or not np.isfinite(end):
+        return t
+    steps = [h["time_s"] for h in r.history
+             if isinstance(h, Mapping) and "iteration" in h and "time_s" in h]
+    start = r.stats.get("warm_start_time_s")
+    if len(steps) == oh.size - 1 and np.all(np.isfinite(np.asarray(steps, dtype=float))):
+        after = np.concatenate([np.cumsum(np.asarray(steps, dtype=float)[::-1])[::-1], [0.0]])
+        t = end - after
+    elif isinstance(start, int | float) and r.verified and oh.size >= 2:
+        t[:-1] = float(start)
+    t[-1] = end
+    return t
+
+
+def convergence_line(r: Result, x: str = "iterations") -> tuple[str, np.ndarray, np.ndarray]:
+    """``(x label, x, y)`` of the curve of ``r`` on the convergence figure.
+
+    ``x = "iterations"``: a joint NLP (method ``joint_nlp*``) with IPOPT rows of the joint
+    NLP in its solver history on `IPOPT_AXIS` (`_joint_iterations`: y is the NLP's objective
+    -f at each IPOPT iterate, bps/Hz, not verified); any other result on `OUTER_AXIS`, its
+    ``objective_history`` (the verified average secrecy rate after each outer iteration,
+    bps/Hz; iteration 0 is the initial design). ``x = "time"``: `TIME_AXIS`, the
+    ``objective_history`` points whose time the result holds (`_history_times`).
+
+    Raises
+    ------
+    ValueError
+        For an ``x`` not in `CONVERGENCE_AXES`.
+    """
+    if x not in CONVERGENCE_AXES:
+        raise ValueError(f"x is {x!r}; choose one of {', '.join(CONVERGENCE_AXES)}")
+    oh = np.asarray(r.objective_history, dtype=float)
+    if x == "time":
+        t = _history_times(r)
+        known = np.isfinite(t) & (t > 0.0)  # a log axis: a point at t = 0 is left out
+        return TIME_AXIS, t[known], oh[known]
+    if r.method.startswith("joint_nlp"):
+        xs, ys = _joint_iterations(r)
+        if xs.size:
+            return IPOPT_AXIS, xs, ys
+    return OUTER_AXIS, np.arange(oh.size, dtype=float), oh
+
+
+def _convergence_panels(curves: Mapping[tuple[str, str], tuple[str, np.ndarray, np.ndarray]],
+                        w: float) -> tuple[Figure, list[tuple[Any, str, str, bool]], int]:
+    """The figure of `plot_convergence` at width ``w`` (inches), its panels ``(axes, x axis,
+    scheme, whether it carries the x label)``, rows of panels for each x axis in turn, and
+    the number of columns."""
+    kinds = [a for a in (OUTER_AXIS, IPOPT_AXIS, TIME_AXIS)
+             if any(c[0] == a for c in curves.values())]
+    blocks = [(a, list(dict.fromkeys(s for (s, _), c in curves.items() if c[0] == a)))
+              for a in kinds]
+    cols = min(max(len(p) for _, p in blocks), 4 if w >= 5.0 else 2)
+    rows = sum(math.ceil(len(p) / cols) for _, p in blocks)
+    fig, grid = new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.45, nrows=rows,
+                           ncols=cols)
+    grid = np.atleast_1d(grid).reshape(rows, cols)
+    panels = []
+    row = 0
+    for kind, schemes_of in blocks:
+        n = len(schemes_of)
+        for i, scheme in enumerate(schemes_of):  # the x label where no panel is below
+            panels.append((grid[row + i // cols, i % cols], kind, scheme, i + cols >= n))
+        for i in range(n, math.ceil(n / cols) * cols):
+            grid[row + i // cols, i % cols].set_visible(False)
+        row += math.ceil(n / cols)
+    return fig, panels, cols
+
+
+def _convergence_limits(ax: Any, kind: str, xs: np.ndarray, ys: np.ndarray) -> None:
+    """Axis limits and ticks of a convergence panel of x axis ``kind`` over the points
+    ``xs``, ``ys``: iterations on integer ticks, one iteration visible at least; time on a
+    log axis with plain-number ticks 1, 2, 5 per decade (1, 3 over more than a decade,
+    which would crowd a narrow panel); the values by `_value_limits`."""
+    if kind == TIME_AXIS:
+        decades = math.log10(float(np.max(xs)) / float(np.min(xs)))
+        ax.set_xscale("log")
+        ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)
+                                              if decades <= 1.0 else (1.0, 3.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
+    else:
+        longest = max(float(np.nanmax(xs)), 1.0)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, integer=True))
+        pad = 0.5 if kind == OUTER_AXIS else max(0.5, 0.03 * longest)
+        ax.set_xlim(-pad, longest + pad)
+    _value_limits(ax, ys)
+
+
 @styled
 def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
-                     methods: Sequence[str] | None = None, width: float | str | None = None
-                     ) -> tuple[Figure, np.ndarray]:
-    """Average secrecy rate after each outer iteration: one panel per scheme, one line per
-    method.
+                     methods: Sequence[str] | None = None, x: str = "iterations",
+                     width: float | str | None = None) -> tuple[Figure, np.ndarray]:
+    """The objective along each method's own iterations, or against time: one panel per
+    scheme and x axis, one line per method (`convergence_line`).
 
-    Iteration 0 is the initial design (after the first beamforming step); a scheme that
-    stops at once (straight flight) shows one marker.
+    ``x = "iterations"``: the joint NLPs (``joint_nlp*``) on "IPOPT iteration", the NLP's
+    own objective -f (bps/Hz, at IPOPT's iterates, unverified) from the solver history;
+    every other method (``ao``, ``ao_ipopt``; ``global`` as one marker; a joint NLP read
+    from a file without a solver history) on "AO outer iteration", the verified average
+    secrecy rate after each outer iteration (iteration 0 is the initial design); a row of
+    panels for each of the two axes present.
+    ``x = "time"``: every method's verified rate against the seconds since its solve started
+    (log scale), one row of panels: a common axis.
 
     Parameters
     ----------
     schemes, methods : sequence of str, optional
         What to draw (default everything with a history).
+    x : "iterations" or "time"
+        The x axis (`CONVERGENCE_AXES`).
     width : "column", "page" or inches, optional
-        Print width (default a page: panels side by side; a column stacks them two per row).
+        Print width (default a page: panels side by side; a column puts two per row).
 
     Returns
     -------
     (Figure, ndarray of Axes)
-        One axes per drawn scheme, in the order of `SCHEMES`.
+        One axes per drawn panel: for each x axis (outer iterations, then IPOPT iterations),
+        one per scheme in the order of `SCHEMES`.
+
+    Raises
+    ------
+    ValueError for an unknown ``x``; ResultsFileError when nothing selected has a history.
     """
+    if x not in CONVERGENCE_AXES:
+        raise ValueError(f"x is {x!r}; choose one of {', '.join(CONVERGENCE_AXES)}")
     keys = sorted(results, key=lambda k: (list(SCHEMES).index(k[0]) if k[0] in SCHEMES
                                           else len(SCHEMES), k[0], k[1]))
     keys = [k for k in keys
-            if (schemes is None or k[0] in schemes) and (methods is None or k[1] in methods)
-            and np.asarray(results[k].objective_history).size]
-    if not keys:
+            if (schemes is None or k[0] in schemes) and (methods is None or k[1] in methods)]
+    curves = {k: convergence_line(results[k], x) for k in keys}
+    curves = {k: c for k, c in curves.items() if np.isfinite(c[2]).any()}
+    if not curves:
         raise ResultsFileError("the results hold no objective history to plot")
-    panels = list(dict.fromkeys(s for s, _ in keys))
-    all_methods = sorted({m for _, m in keys}, key=lambda m: (m != "ao", m))
+    all_methods = sorted({m for _, m in curves}, key=lambda m: (m != "ao", m))
     w = figure_width(width, "page")
-    cols = min(len(panels), 4 if w >= 5.0 else 2)
-    rows = math.ceil(len(panels) / cols)
-    fig, axes = new_figure(w, rows * min(0.95 * w / cols, 2.3) + 0.45, nrows=rows,
-                            ncols=cols)
-    axes = np.atleast_1d(axes).ravel()
-    for ax in axes[len(panels):]:
-        ax.set_visible(False)
+    fig, panels, cols = _convergence_panels(curves, w)
     warm: dict[str, list[str]] = {}  # method -> the panels where it was warm-started
-    for p, (ax, scheme) in enumerate(zip(axes, panels, strict=False)):
-        longest = 1
-        drawn = []
-        for method in (m for s, m in keys if s == scheme):
-            r = results[(scheme, method)]
-            hist = np.asarray(r.objective_history, dtype=float)
-            longest = max(longest, hist.size)
-            drawn.append(hist)
+    for p, (ax, kind, scheme, xlabel) in enumerate(panels):
+        mine = {m: c for (s, m), c in curves.items() if s == scheme and c[0] == kind}
+        for method, (_, xs, ys) in mine.items():
             label = method
-            if str(r.stats.get("initial_trajectory", "")).startswith("warm start"):
+            if str(results[(scheme, method)].stats.get("initial_trajectory",
+                                                       "")).startswith("warm start"):
                 label += " (warm start)"
                 warm.setdefault(method, []).append(f"({_PANEL[p]})")
-            ax.plot(np.arange(hist.size), hist, label=label, **_method_style(method,
-                                                                            all_methods))
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xlim(-0.5, max(longest - 1, 1) + 0.5)
-        _value_limits(ax, np.concatenate(drawn))
-        narrow = w / cols < 2.2  # a column: wrap long scheme names
+            style = _method_style(method, all_methods)
+            if kind != OUTER_AXIS:
+                style["markevery"] = max(1, xs.size // 10)  # tens of IPOPT iterations
+            ax.plot(xs, ys, label=label, **style)
+        _convergence_limits(ax, kind, np.concatenate([c[1] for c in mine.values()]),
+                            np.concatenate([c[2] for c in mine.values()]))
         name = f"({_PANEL[p]}) {_label(scheme)}"  # a panel label, not a title
-        ax.set_title(textwrap.fill(name, 18) if narrow else name)
+        ax.set_title(textwrap.fill(name, 18) if w / cols < 2.2 else name)  # column: wrap
         ax.grid(True, alpha=0.3)
-        if p % cols == 0:
-            ax.set_ylabel("avg. secrecy rate (bps/Hz)")
-        if p >= len(panels) - cols:
-            ax.set_xlabel("outer iteration")
+        if ax.get_subplotspec().colspan.start == 0:
+            ax.set_ylabel(_Y_LABELS[kind])
+        if xlabel:
+            ax.set_xlabel(kind)
     # one legend below the panels (a method has one style in every panel): inside, the
     # legends covered curves and spilled into the next panel
     same = len(warm) == len(all_methods) and len({tuple(v) for v in warm.values()}) == 1
@@ -602,7 +750,7 @@ def plot_convergence(results: Results, *, schemes: Sequence[str] | None = None,
                                  if m in warm and not same else "")) for m in all_methods]
     fig.legend(handles=handles, loc="outside lower center", title=title,
                ncols=legend_columns([h.get_label() for h in handles], w))
-    return fig, axes[:len(panels)]
+    return fig, np.array([ax for ax, *_ in panels], dtype=object)
 
 
 # --------------------------------------------------------------------------- output
@@ -710,10 +858,11 @@ def plot_secrecy_map(sc: Scenario, results: Results, *, scheme: str = "proposed"
 
 def iter_figures(*, scenario: Scenario | None = None, results: Results | None = None,
                  sweep: Any = None, method: str | None = None, slot: int = 10,
-                 width: float | str | None = None, map_spacing_m: float | None = None
-                 ) -> Iterator[tuple[str, Figure]]:
+                 width: float | str | None = None, map_spacing_m: float | None = None,
+                 convergence_x: str = "iterations") -> Iterator[tuple[str, Figure]]:
     """``(name, figure)`` of every figure the inputs allow, one at a time (see
-    `write_figures`); ``map_spacing_m`` is the secrecy maps' resolution (default V_max / 3)."""
+    `write_figures`); ``map_spacing_m`` is the secrecy maps' resolution (default V_max / 3),
+    ``convergence_x`` the x axis of the convergence figure (`plot_convergence`)."""
     if results is not None and scenario is not None:
         have = {s for s, _ in results}
         designs = [s for s in DESIGN_SCHEMES if s in have]
@@ -725,7 +874,7 @@ def iter_figures(*, scenario: Scenario | None = None, results: Results | None = 
                 yield "energy", plot_energy(scenario, results, **kw)[0]
             yield f"beampattern_slot{slot}", plot_beampattern(scenario, results, slot=slot,
                                                               **kw)[0]
-        yield "convergence", plot_convergence(results, width=width)[0]
+        yield "convergence", plot_convergence(results, x=convergence_x, width=width)[0]
         for scheme in DESIGN_SCHEMES:  # the secrecy map where a global result is present
             if (scheme, "global") in results:
                 yield f"secrecy_map_{scheme}", plot_secrecy_map(
@@ -760,7 +909,8 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
                   results: Results | None = None, sweep: Any = None,
                   method: str | None = None, slot: int = 10,
                   formats: Sequence[str] = ("png", "pdf"), dpi: int = 300,
-                  width: float | str | None = None) -> list[Path]:
+                  width: float | str | None = None, convergence_x: str = "iterations"
+                  ) -> list[Path]:
     """Write every figure the inputs allow.
 
     With ``scenario`` and ``results``: ``trajectories``, ``power``, ``energy`` (when the
@@ -771,7 +921,9 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
     results hold 2 or more methods for a scheme, or the sweep 2 or more methods:
     ``method_scatter``, ``performance_profiles`` and the table ``method_comparison.csv``
     (`nlp_isac.report.comparison`). ``width`` applies to every figure (default: a column for
-    the single-panel figures, a page for the beampattern and convergence panels).
+    the single-panel figures, a page for the beampattern and convergence panels);
+    ``convergence_x`` is the convergence figure's x axis, ``"iterations"`` (each method's
+    own) or ``"time"`` (`plot_convergence`).
 
     Returns
     -------
@@ -780,7 +932,8 @@ def write_figures(out_dir: str | os.PathLike[str], *, scenario: Scenario | None 
     """
     written: list[Path] = []
     for name, fig in iter_figures(scenario=scenario, results=results, sweep=sweep,
-                                  method=method, slot=slot, width=width):
+                                  method=method, slot=slot, width=width,
+                                  convergence_x=convergence_x):
         written += save_figure(fig, out_dir, name, formats=formats, dpi=dpi)
     rows = compared_rows(results, sweep)
     if rows:

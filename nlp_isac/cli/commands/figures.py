@@ -49,6 +49,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="print width of every figure: an IEEE column (3.5 in), a page "
                    "(7.16 in) or inches; text is 8 pt at that size (default: column, page "
                    "for the multi-panel figures)")
+    p.add_argument("--convergence-axis", default="iterations", choices=("iterations", "time"),
+                   metavar="iterations|time",
+                   help="x axis of the convergence figure: each method's own iterations (AO "
+                   "outer iterations, IPOPT iterations of the joint NLP) or the seconds since "
+                   "each solve started, a common axis (default iterations)")
     common.add_force_outputs(p)
     common.add_verbosity(p)
 
@@ -183,7 +188,8 @@ def run(args: argparse.Namespace) -> int:
         written = plots.write_figures(stage, scenario=inputs.scenario,
                                       results=inputs.results or None, sweep=inputs.sweep,
                                       method=args.method, slot=args.slot, formats=formats,
-                                      dpi=args.dpi, width=args.width)
+                                      dpi=args.dpi, width=args.width,
+                                      convergence_x=args.convergence_axis)
     for path in written:
         print(args.out / Path(path).name)
     return 1 if inputs.failed_on_reading else 0
