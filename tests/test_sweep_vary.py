@@ -197,6 +197,14 @@ def test_continuation_starts_each_point_from_its_neighbours_design(
         return real(task)
 
     monkeypatch.setattr(sweep, "solve_instance", spy)
+    solves: list[float] = []   # p_max_w of every solve_schemes call
+    real_schemes = sweep.api.solve_schemes
+
+    def count(sc, *args, **kwargs):  # type: ignore[no-untyped-def]
+        solves.append(sc.p_max_w)
+        return real_schemes(sc, *args, **kwargs)
+
+    monkeypatch.setattr(sweep.api, "solve_schemes", count)
     cfg = SweepConfig(antennas=(3,), runs=1, seed=2, base=BASE, options=OPTIONS,
                       schemes=("proposed", "no_sensing_security"),
                       vary=(("p_max_w", (0.5, 1.0)), ("gamma_e", (1e-6,))),
@@ -214,7 +222,9 @@ def test_continuation_starts_each_point_from_its_neighbours_design(
                            tmp_path / "cold.h5")
     assert np.all(data.rates >= cold.rates) and data.rates[:, :, 0].tobytes() == \
         cold.rates[:, :, 0].tobytes()  # the first point has no neighbour: cold alone
-    assert np.all(data.solve_times[:, :, 1] > cold.solve_times[:, :, 1])  # both solves
+    # the second point solved twice (cold, then from its neighbour), the first once; then
+    # the cold sweep once per point (counted, not timed: times depend on the machine's load)
+    assert solves == [0.5, 1.0, 1.0, 0.5, 1.0]
     # without continuation the same file is another sweep
     with pytest.raises(ResultsFileError, match="continuation: file has 'p_max_w', asked None"):
         sweep.run_sweep(SweepConfig(**{**cfg.__dict__, "continuation": None}),
