@@ -357,16 +357,18 @@ def test_a_two_user_results_file_round_trips_and_xarray_reads_it(tmp_path: Path)
 
 
 # --------------------------------------------------------------------------- refusals
-@pytest.mark.parametrize("method", ["global"])  # ao: test_users_ao.py, joint: test_users_joint.py
-def test_methods_refuse_several_users_naming_the_feature(method: str) -> None:
+def test_global_refuses_mrt_with_several_users_naming_the_feature() -> None:
+    """``global`` serves K users for the optimized beams (tests/test_global_users.py); its
+    bound's reduction does not hold for MRT, which it refuses before any solve."""
     with pytest.raises(ScenarioError) as exc:
-        api.check_inputs(TWO, ["proposed"], method)
+        api.check_inputs(TWO, ["mrt"], "global")
     assert exc.value.field == "user_m"
-    assert "needs multiple users" in str(exc.value) and repr(method) in str(exc.value)
-    msg = str(exc.value)   # the K-user AO and joint NLP are named as the fix
-    assert "use method ao" in msg and "joint_nlp" in msg
+    assert "needs multiple users" in str(exc.value) and "'global'" in str(exc.value)
+    assert "scheme mrt" in str(exc.value)
+    assert "use method ao" in str(exc.value)   # the K-user AO is named as the fix
     with pytest.raises(ScenarioError, match="multiple users"):
-        api.solve(TWO, "proposed", method)
+        api.solve(TWO, "mrt", "global")
+    api.check_inputs(TWO, ["proposed", "no_sensing_security", "straight_flight"], "global")
 
 
 def test_disks_with_several_users_are_refused_by_every_command_naming_the_field(

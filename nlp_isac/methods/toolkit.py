@@ -71,7 +71,7 @@ register_method("joint_nlp_cold", Deferred("nlp_isac.methods.nlp:_joint_nlp_cold
                 "joint NLP of (P1) by IPOPT from a cold start (straight flight, MRT, small A_s)",
                 options=JOINT_OPTIONS, features=Deferred("nlp_isac.methods.nlp:cold_features"),
                 rank=40)
-register_method("global", Deferred("nlp_isac.methods.globalopt.method:solve_global"),
+register_method("global", Deferred("nlp_isac.methods.globalopt.users:solve_global"),
                 global_applies,
                 "global optimum: certified per-position beamforming, DP over the secrecy map, "
                 "joint-NLP polish, and a cell-DP upper bound",

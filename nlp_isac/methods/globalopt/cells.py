@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -36,7 +36,7 @@ PIXEL_SHARE = 0.15
 
 __all__ = ["CellBoundFn", "CellSet", "ChosenEavesdropper", "Work", "aligned_transport",
            "branch_and_bound", "cell_bounds", "cell_dp", "chosen_eavesdropper", "cosine_range",
-           "dirichlet_abs", "f_star_bounds", "relaxed_data"]
+           "dirichlet_abs", "f_star_bounds", "relaxed_data", "summed_bounds"]
 
 
 @dataclasses.dataclass
@@ -408,6 +408,19 @@ def f_star_bounds(sensing_security: bool, rel_tol: float) -> CellBoundFn:
     def fn(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, int]:
         return cell_bounds(sc, centre, half, sensing_security=sensing_security,
                            rel_tol=rel_tol)
+    return fn
+
+
+def summed_bounds(bound_fn: CellBoundFn, scenarios: Sequence[Scenario]) -> CellBoundFn:
+    """The sum over ``scenarios`` of ``bound_fn``'s cell bounds, as a `CellBoundFn` (each term
+    reads its own scenario; the one the cell DP passes only shares their geometry): the
+    K-user bound of the sum objective (`nlp_isac.methods.globalopt.users`)."""
+    def fn(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, int]:
+        total, sdps = np.zeros(len(centre)), 0
+        for s in scenarios:
+            up, k = bound_fn(s, centre, half)
+            total, sdps = total + up, sdps + k
+        return total, sdps
     return fn
 
 

@@ -23,6 +23,7 @@ F* (`nlp_isac.methods.globalopt.position`). Per scheme:
 With several nodes or error disks F* keeps every floor, cap and rate (disks at sampled
 distances: a relaxation, its designs made to hold on the whole disk by an exchange,
 `per_slot_optimum`); the energy budget is not supported (no ``energy_budget`` feature).
+This module serves one user (`solve_one_user`); several: `nlp_isac.methods.globalopt.users`.
 
 ``Result.stats`` adds the bound, the gap, ``bound_certified``, ``bound_work`` (work done,
 budget, why it stopped) and ``bound_relaxation``; the proofs: ``docs/design/proofs.md``.
@@ -61,7 +62,7 @@ from nlp_isac.model.verify import verify
 from nlp_isac.steps import closed_forms
 
 __all__ = ["OWN_FEATURES", "GlobalOptions", "global_features", "per_slot_optimum",
-           "solve_global", "value_map"]
+           "solve_one_user", "value_map"]
 
 #: Option sections of the AO that refines the MRT raster path.
 AO_POLISH_OPTIONS: dict[str, type] = {k: POLISH_OPTIONS[k]
@@ -512,8 +513,17 @@ def _bound(sc: Scenario, spec: SchemeSpec, value: float, opts: GlobalOptions,
         _, _, _, up_ends, k_ends = per_slot_optimum(
             sc, ends, sensing_security=spec.sensing_security, rel_tol=opts.gap_tol / 2,
             bound=True)
+    return run_bound(sc, bound_fn, float(np.sum(up_ends)), int(k_ends), value, opts, work,
+                     MRT_RELAXATION if spec.beam == "mrt" else RELAXATION, report)
+
+
+def run_bound(sc: Scenario, bound_fn: cells.CellBoundFn, end_bounds: float, end_sdps: int,
+              value: float, opts: GlobalOptions, work: cells.Work, relaxation: dict,
+              report: Any = None) -> dict:
+    """`cells.branch_and_bound` of ``bound_fn`` (ends ``end_bounds``, bps/Hz summed) beside
+    the verified ``value``, its work and ``relaxation`` stored with it (`_bound_stats`)."""
     out = cells.branch_and_bound(sc, bound_fn=bound_fn, incumbent=value,
-                                 end_bounds=float(np.sum(up_ends)),
+                                 end_bounds=end_bounds,
                                  cell_m=opts.cell_m or sc.v_step_m / INITIAL_CELL_STEPS,
                                  gap_tol=opts.gap_tol, work=work,
                                  progress=None if report is None else (
@@ -522,16 +532,17 @@ def _bound(sc: Scenario, spec: SchemeSpec, value: float, opts: GlobalOptions,
                                          f"({n} cells)"))))
     out["upper_bound_bps_hz"] = max(out.pop("bound"), float(value))
     out["work"] = {"cell_budget": work.cells, "pixel_budget": work.pixel_elements,
-                   "time_limit_s": opts.time_limit_s, "end_sdps": int(k_ends)}
-    out["relaxation"] = dict(MRT_RELAXATION if spec.beam == "mrt" else RELAXATION)
+                   "time_limit_s": opts.time_limit_s, "end_sdps": int(end_sdps)}
+    out["relaxation"] = dict(relaxation)
     return out
 
 
 # --------------------------------------------------------------------------- the method
-def solve_global(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
-                 warm_start: Result | None, progress: Progress | None) -> Result:
-    """Method ``global`` for one scheme (signature of
-    `nlp_isac.methods.registry.register_method`)."""
+def solve_one_user(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
+                   warm_start: Result | None, progress: Progress | None) -> Result:
+    """Method ``global`` for one scheme of a one-user scenario (signature of
+    `nlp_isac.methods.registry.register_method`; the registered function,
+    `nlp_isac.methods.globalopt.users.solve_global`, calls it for K = 1)."""
     opts = opt.parse_section(GlobalOptions, options.get("global") or {}, "global")
     t0 = time.perf_counter()
     stats: dict[str, Any] = {"solver": "global/t-search-ipm+dp+cell-bound", "gap_tol":
@@ -676,9 +687,13 @@ def _honours(sc: Scenario, method: str, spec: SchemeSpec) -> bool:
     return sc.features <= methods()[method].features_for(spec)
 
 
-#: What `solve_global` honours itself: several targets and eavesdroppers and error disks
+#: What `solve_one_user` honours itself: several targets and eavesdroppers and error disks
 #: (`nlp_isac.methods.globalopt.position`), not the energy budget.
 OWN_FEATURES = frozenset({"multiple_nodes", "uncertainty"})
+#: Several users, for the optimized beams only (`nlp_isac.methods.globalopt.users`: the
+#: bound's argument holds for a scheme whose one-user problem constrains A_s only through
+#: the whole covariance; MRT's fixes A_s by its beam, so it is refused there).
+USERS_FEATURE = frozenset({"multiple_users"})
 
 
 def global_features(spec: SchemeSpec) -> frozenset[str]:
@@ -687,13 +702,14 @@ def global_features(spec: SchemeSpec) -> frozenset[str]:
     MRT designs come from `nlp_isac.steps.closed_forms.mrt_design` and are refined by the ``ao``
     method, so that scheme honours only what both do. A fixed (straight) trajectory also
     honours an energy budget: its energy is checked against the budget before any solve
-    (`nlp_isac.methods.api.check_inputs`), and no step of the method moves it.
+    (`nlp_isac.methods.api.check_inputs`), and no step of the method moves it. Several
+    users: the optimized beams only (`USERS_FEATURE`).
     """
     if spec.beam == "mrt":
         return OWN_FEATURES & methods()["ao"].features_for(spec)
     if spec.fixed_trajectory:
-        return OWN_FEATURES | {"energy_budget"}
-    return OWN_FEATURES
+        return OWN_FEATURES | {"energy_budget"} | USERS_FEATURE
+    return OWN_FEATURES | USERS_FEATURE
 
 
 #: The parts of the bound's relaxation, as stored with every bound (``bound_relaxation``;

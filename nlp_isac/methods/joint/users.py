@@ -52,9 +52,9 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, caps: bool,
               ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """`multiuser_sdr.sdr_design` at every slot of ``rho``: (b (N, K, M), A_s (N, M, M),
     stats with ``rank_one_slots``, the slots whose SDR solution was rank one, and
-    ``sdr_iterations``)."""
+    ``sdr_iterations``); ``rho`` may be any N positions (each solved as one slot)."""
     geo = nodes.nodes(sc, rho)
-    N, K, M = sc.slots, sc.n_users, sc.antennas
+    N, K, M = len(rho), sc.n_users, sc.antennas
     b, A = np.zeros((N, K, M), complex), np.zeros((N, M, M), complex)
     rank_one = iterations = 0
     for n in range(N):
