@@ -399,10 +399,12 @@ def test_a_10_m_disk_on_the_paper_scenario_is_solved() -> None:
 
 
 def test_a_disk_whose_band_no_flight_avoids_is_refused() -> None:
-    """Paper scenario, 20 m disk: every flyable path puts a slot on the knife-edge band."""
+    """Paper scenario, 20 m disk: the start and end points lie on the knife-edge band (the
+    target's slant distance from the start, 221.1 m, lies in the disk's interval [220.1,
+    239.5] m there; from the end 238.5 m), so every flight puts slots 1 and N on it."""
     sc = paper_scenario().replace(eavesdropper_error_m=20.0)
-    with pytest.raises(ScenarioError, match="every flyable path from start_m to end_m .* "
-                       "knife-edge band") as info:
+    with pytest.raises(ScenarioError, match=r"slots 1, 24 \(start_m and end_m, where every "
+                       r"flight is\) lie on the knife-edge band") as info:
         api.check_inputs(sc, ["proposed"], "joint_nlp")
     assert "eavesdropper_error_m" in info.value.fix and "gamma_e" in info.value.fix
     assert "gamma_e/gamma_t = 1," in str(info.value)

@@ -99,7 +99,9 @@ def solve(problem: cp.Problem, solver: str, solver_options: dict[str, Any]) -> C
     inaccuracy is reported through the status."""
     check_conic_options(solver, solver_options)
     try:
-        with warnings.catch_warnings():  # inaccuracy is reported through the status
+        # inaccuracy is reported through the status; cvxpy's evaluation of the objective
+        # at an inaccurate point (a log of a slightly negative argument) is not ours to tell
+        with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
             warnings.simplefilter("ignore", UserWarning)
             problem.solve(solver=SOLVERS[solver], **solver_options,
                           **({"verbose": True} if history.solver_logs() else {}))

@@ -132,7 +132,9 @@ def alternating_optimization(sc: Scenario, spec: SchemeSpec, *, method: str = "a
         return Result(scheme, method, Status.INFEASIBLE, rho, b, A, np.zeros(0),
                       {"solve_time_s": time.perf_counter() - t0, "iterations": 0,
                        "solver": _solver_name(bstep, bf_opts, trajectory_step), **stats},
-                      message="no feasible starting design found")
+                      message="no feasible starting design found"
+                      + "".join(f"; {name}: {why}" for name, why in
+                                stats.get("initial_failures", {}).items()))
     rho, bf = start
     if progress:
         progress({"event": "start", "scheme": scheme, "method": method,
@@ -216,14 +218,18 @@ def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, 
                 if fit is not rho:
                     del candidates[name]
                     candidates[f"{name} (within the energy budget)"] = fit
-        scores = {}
+        scores, failures = {}, {}
         for name, rho in candidates.items():
             r = beams(rho, None)
             scores[name] = r.objective if r.feasible else float("-inf")
+            if not r.feasible:
+                failures[name] = r.message or r.status.value
             if r.feasible and (start is None or r.objective > start[1].objective):
                 start = (rho, r)
                 stats["initial_trajectory"] = name
         stats["initial_candidates"] = scores
+        if start is None and failures:
+            stats["initial_failures"] = failures   # each candidate's beamforming message
     return start
 
 

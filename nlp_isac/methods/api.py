@@ -39,8 +39,9 @@ from nlp_isac.methods.registry import (
 from nlp_isac.model import energy, secrecy, uncertainty
 from nlp_isac.planning import initial
 
-__all__ = ["SCHEMES", "Skip", "check_inputs", "check_uncertainty", "infeasible_result",
-           "methods", "select", "skip", "solve", "solve_schemes", "why_not"]
+__all__ = ["SCHEMES", "Skip", "check_inputs", "check_scheme_thresholds", "check_uncertainty",
+           "infeasible_result", "methods", "select", "skip", "solve", "solve_schemes",
+           "why_not", "without_refused"]
 
 
 def check_uncertainty(sc: Scenario) -> None:
@@ -70,16 +71,18 @@ class Skip:
     method: str
     reason: str
     able: tuple[str, ...]
+    fix: str = ""
 
     @property
     def detail(self) -> str:
         """The reason and the fix."""
-        fix = (f"method {' or '.join(self.able)} solves it" if self.able
-               else "no method solves it on this scenario yet")
+        fix = self.fix or (f"method {' or '.join(self.able)} solves it" if self.able
+                           else "no method solves it on this scenario yet")
         return f"{self.reason}; {fix}"
 
     def __str__(self) -> str:
-        return f"{self.method} skips {self.scheme}: {self.detail}"
+        verb = "skip" if " and " in self.method else "skips"
+        return f"{self.method} {verb} {self.scheme}: {self.detail}"
 
 
 #: Why no method serves this combination of features yet ((the features), the reason).
@@ -186,8 +189,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
     """
     sc = sc.without_duplicates()  # what the methods solve (see `solve`)
     schemes = list(schemes)
-    initial.check_size(sc, {SCHEMES[n].beam for n in schemes if n in SCHEMES}
-                       or initial.ALL_BEAMS)  # what these schemes' path allocates
+    _check_size(sc, schemes)
     table = methods()
     validate_options(method, options)
     if method not in table:
@@ -202,19 +204,68 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
             raise ScenarioError("--method", f"method {method!r} does not apply to {name!r}",
                                 "applies to " + ", ".join(table[method].schemes))
         check_features(sc, method, name)
-        if spec.fixed_trajectory and sc.energy_budget_j is not None:
-            need = energy.flight_energy_j(sc, secrecy.straight_trajectory(sc))
-            if need > sc.energy_budget_j:
-                raise ScenarioError("energy_budget_j",
-                                    f"scheme {name}: the straight flight needs {need:.6g} J, "
-                                    f"above the budget {sc.energy_budget_j:.6g} J",
-                                    f"raise the budget, or leave {name} out of --schemes")
+        check_scheme_thresholds(sc, name)
+
+
+def _check_size(sc: Scenario, schemes: Iterable[str]) -> None:
+    """The size guard for what these schemes' path allocates, before anything else runs."""
+    initial.check_size(sc, {SCHEMES[n].beam for n in schemes if n in SCHEMES}
+                       or initial.ALL_BEAMS)
+
+
+def check_scheme_thresholds(sc: Scenario, name: str) -> None:
+    """Refuse scheme ``name`` when no design of it meets the scenario's thresholds or energy
+    budget (whatever the method), before solving.
+
+    Raises
+    ------
+    ScenarioError
+        ``scheme NAME: ...``, naming the field and the fix (or leaving the scheme out).
+    """
+    spec = scheme_spec(name)
+    if spec.fixed_trajectory and sc.energy_budget_j is not None:
+        need = energy.flight_energy_j(sc, secrecy.straight_trajectory(sc))
+        if need > sc.energy_budget_j:
+            raise ScenarioError("energy_budget_j",
+                                f"scheme {name}: the straight flight needs {need:.6g} J, "
+                                f"above the budget {sc.energy_budget_j:.6g} J",
+                                f"raise the budget, or leave {name} out of --schemes")
+    try:
+        initial.check_thresholds(sc, spec=spec)
+    except ScenarioError as exc:
+        raise ScenarioError(exc.field, f"scheme {name}: {exc.problem}",
+                            exc.fix + (f", or leave {name} out of --schemes"
+                                       if exc.fix else "")) from exc
+
+
+def without_refused(sc: Scenario, planned: Mapping[str, list[str]], *, explicit: bool
+                    ) -> tuple[dict[str, list[str]], list[Skip]]:
+    """The schemes of ``planned`` (method -> schemes, from `select`) that are not asked for
+    by name and that no design can solve on ``sc`` (`check_scheme_thresholds`) are left out
+    with a `Skip` each, so that e.g. a straight flight on a knife-edge band does not stop the
+    other schemes of a default run; asked for by name (``explicit``), or when nothing would
+    be left, they stay, for `check_inputs` to refuse with exit 2."""
+    if explicit:
+        return dict(planned), []
+    sc = sc.without_duplicates()
+    names = list(dict.fromkeys(n for v in planned.values() for n in v))
+    _check_size(sc, names)   # the threshold checks allocate: a huge scenario is refused first
+    check_uncertainty(sc)
+    refused: dict[str, ScenarioError] = {}
+    for name in names:
         try:
-            initial.check_thresholds(sc, spec=spec)
+            check_scheme_thresholds(sc, name)
         except ScenarioError as exc:
-            raise ScenarioError(exc.field, f"scheme {name}: {exc.problem}",
-                                exc.fix + (f", or leave {name} out of --schemes"
-                                           if exc.fix else "")) from exc
+            refused[name] = exc
+    out = {m: [n for n in names if n not in refused] for m, names in planned.items()}
+    if not refused or not any(out.values()):
+        return dict(planned), []
+    skips = []
+    for name, exc in refused.items():   # one line per scheme: the reason is the scenario's
+        by = " and ".join(m for m, names in planned.items() if name in names)
+        problem = exc.problem.removeprefix(f"scheme {name}: ")
+        skips.append(Skip(name, by, f"{exc.field}: {problem}", (), fix=exc.fix))
+    return {m: v for m, v in out.items() if v}, skips
 
 
 def infeasible_result(sc: Scenario, scheme: str, method: str, message: str) -> Result:

@@ -281,6 +281,11 @@ def check_options(options: Mapping[str, Any] | None, where: str = "--options") -
     walk(options, "")
 
 
+def holds_design(result: Result) -> bool:
+    """False for the all-zero placeholder a method returns when it found no design."""
+    return bool(np.any(result.b != 0) or np.any(result.A_s != 0))
+
+
 def finalize(sc: Scenario, result: Result, *, spec: SchemeSpec) -> Result:
     """Run the verifier on ``result`` (a design of scheme ``spec``) and fill its objective;
     failures become ``FAILED``.
@@ -292,8 +297,11 @@ def finalize(sc: Scenario, result: Result, *, spec: SchemeSpec) -> Result:
     message = result.message
     if not v.ok:
         status = Status.FAILED
-        message = (message + "; " if message else "") + "verification failed: " + "; ".join(
-            v.reasons)
+        if holds_design(result):   # a placeholder's violations would name every slot
+            message = (message + "; " if message else "") + "verification failed: " + (
+                "; ".join(v.reasons))
+        elif not message:
+            message = "no design found"
     return replace(result, status=status, verified=v.ok, message=message,
                    avg_secrecy_rate_bps_hz=v.avg_secrecy_rate_bps_hz,
                    secrecy_rate_bps_hz=v.secrecy_rate_bps_hz)

@@ -109,7 +109,7 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
             where = f" at slots {list(map(int, slots[:6]))}" if len(slots) else ""
             rows = ""
             if family.ndim == 2 and family.shape[0] > 1:
-                bad_rows = np.unique(np.nonzero(family < -rtol)[0])
+                bad_rows = np.unique(np.nonzero(family < -rtol)[0]) + 1  # 1-based, as slots
                 rows = f" ({name}s {list(map(int, bad_rows[:6]))})"
             reasons.append(f"{name} constraint violated by {-value:.3g} (relative){where}"
                            f"{rows}")

@@ -276,8 +276,14 @@ def slot_feasibility(sc: Scenario, rho: np.ndarray, *, caps: bool,
 
 
 def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, caps: bool,
-                           beam: str = "optimized") -> None:
-    """Raise `ScenarioError` when some slot of a fixed trajectory admits no feasible beam."""
+                           beam: str = "optimized", slots: np.ndarray | None = None) -> None:
+    """Raise `ScenarioError` when some slot of a fixed trajectory admits no feasible beam.
+
+    ``slots`` are the 1-based slot numbers of the rows of ``rho`` (default 1..len(rho);
+    the end points alone: ``[1, N]``)."""
+    numbers = np.arange(1, len(rho) + 1) if slots is None else np.asarray(slots)
+    if caps and sc.uncertain:
+        _refuse_fixed_bands(sc, rho, numbers)
     ok, gain, need = slot_feasibility(sc, rho, caps=caps, beam=beam)
     bad = np.flatnonzero(~ok)
     if len(bad):
@@ -288,7 +294,7 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, caps: bool,
         bound = "" if beam == "mrt" or not sc.features else " (an upper bound)"
         raise ScenarioError(
             threshold_names(caps),
-            f"at slot {n + 1} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain"
+            f"at slot {numbers[n]} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain"
             f"{which} {g} W{bound} is below the floor gamma_t*d_t^2 = {f} W"
             + (" under the eavesdropper cap" if caps else ""),
             "lower gamma_t, raise gamma_e or p_max_w")
@@ -308,7 +314,7 @@ def _dp_path(sc: Scenario, caps: bool, beam: str) -> np.ndarray:
     kept if none is clean: the input check stays a necessary condition).
     """
     ends = np.array([sc.start_m, sc.end_m])
-    check_fixed_trajectory(sc, ends, caps=caps, beam=beam)
+    check_fixed_trajectory(sc, ends, caps=caps, beam=beam, slots=np.array([1, sc.slots]))
     try:
         rho = _DpSearch(sc, caps, beam).path(None)
     except ScenarioError:
@@ -317,6 +323,58 @@ def _dp_path(sc: Scenario, caps: bool, beam: str) -> np.ndarray:
         raise
     rho.setflags(write=False)
     return rho
+
+
+def slot_spans(slots: np.ndarray) -> str:
+    """1-based slot numbers as spans: ``[10, 11, 12, 19]`` -> ``"10-12, 19"``."""
+    spans: list[list[int]] = []
+    for n in np.unique(np.asarray(slots, dtype=int)).tolist():
+        if spans and spans[-1][1] == n - 1:
+            spans[-1][1] = n
+        else:
+            spans.append([n, n])
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in spans)
+
+
+def _slots_text(slots: np.ndarray) -> str:
+    """``"slot 19"`` or ``"slots 10-12, 19"`` (1-based numbers)."""
+    return ("slot " if len(slots) == 1 else "slots ") + slot_spans(slots)
+
+
+def _band_reason(sc: Scenario, k: int, j: int) -> tuple[str, str]:
+    """Why a slot on the knife-edge band of (target k, eavesdropper j) leaves no room, and
+    the fix (`uncertainty.knife_edge`)."""
+    ratio = sc.gamma_e_all[j] / sc.gamma_t_all[k]
+    return (f"the target's distance lies in the disk's distance interval: there a point of "
+            f"the disk has the target's steering vector, so the floor gamma_t*d_t^2 and the "
+            f"cap gamma_e*d_t^2 leave no room (gamma_e/gamma_t = {ratio:.6g}, at most 1 + "
+            f"{uncertainty.KNIFE_EDGE_RTOL:g}; a design could only meet both at equality)",
+            f"shrink eavesdropper_error_m, raise gamma_e above (1 + "
+            f"{uncertainty.KNIFE_EDGE_RTOL:g}) gamma_t, or move the nodes")
+
+
+def _refuse_fixed_bands(sc: Scenario, rho: np.ndarray, numbers: np.ndarray) -> None:
+    """The rule for a fixed trajectory (and the fixed end points) on a knife-edge band: a
+    slot where some target's floor and some disk's cap coincide admits a design only at the
+    equality of both, which no solver meets with the verifier's margin; every method and
+    scheme refuses it before solving, naming the slots (``numbers``: 1-based, of the rows of
+    ``rho``) and the pairs."""
+    pairs = uncertainty.knife_edge_pairs(sc, rho)                  # (T, J, len(rho))
+    if not pairs.any():
+        return
+    slots = numbers[np.any(pairs, axis=(0, 1))]
+    named = [(int(k), int(j)) for k, j in zip(*np.nonzero(np.any(pairs, axis=2)),
+                                               strict=True)]
+    which = ", ".join(f"target {k + 1} in eavesdropper {j + 1}'s band at "
+                      f"{_slots_text(numbers[pairs[k, j]])}" for k, j in named)
+    ends = {1: "start_m", sc.slots: "end_m"}
+    where = (" (" + " and ".join(ends[int(n)] for n in slots) + ", where every flight is)"
+             if len(rho) == 2 and slots.size else f" (of 1-{sc.slots})")
+    why, fix = _band_reason(sc, *named[0])
+    raise ScenarioError(
+        threshold_names(True),
+        f"{_slots_text(slots)}{where} lie on the knife-edge band of an error disk ({which}): "
+        f"{why}", fix)
 
 
 def _refuse_bands(sc: Scenario, beam: str) -> None:
@@ -333,16 +391,11 @@ def _refuse_bands(sc: Scenario, beam: str) -> None:
     k, j = (int(v[0]) for v in np.nonzero(np.any(pairs, axis=2)))
     which = (f" (target {k + 1}, eavesdropper {j + 1})" if sc.n_targets > 1 or
              sc.n_eavesdroppers > 1 else "")
-    ratio = sc.gamma_e_all[j] / sc.gamma_t_all[k]
+    why, fix = _band_reason(sc, k, j)
     raise ScenarioError(
         threshold_names(True),
         f"every flyable path from start_m to end_m (on the DP grid of {search.h:.3g} m) puts "
-        f"some slot on the knife-edge band of the error disk{which}, where the target's "
-        f"distance lies in the disk's distance interval: there a point of the disk has the "
-        f"target's steering vector, so the floor gamma_t*d_t^2 and the cap gamma_e*d_t^2 leave "
-        f"no room (gamma_e/gamma_t = {ratio:.6g}, at most 1 + {uncertainty.KNIFE_EDGE_RTOL:g})",
-        f"shrink eavesdropper_error_m, raise gamma_e above (1 + "
-        f"{uncertainty.KNIFE_EDGE_RTOL:g}) gamma_t, or move the nodes")
+        f"some slot on the knife-edge band of the error disk{which}, where {why}", fix)
 
 
 class _DpSearch:

@@ -113,6 +113,8 @@ def plan(sc: Scenario, methods: list[str], schemes: list[str],
     # the one rule: a pair a method cannot solve is skipped with a line; a scheme asked for
     # by name that no chosen method solves is an error
     out, skipped = api.select(sc, schemes, methods, explicit=explicit)
+    out, refused = api.without_refused(sc, out, explicit=explicit)
+    skipped += refused   # a default scheme no design meets: a line, the others solved
     read = {s for m in methods for s in table[m].options}
     for section in options or {}:
         if section not in read:

@@ -94,8 +94,10 @@ def run(args: argparse.Namespace) -> int:
     options = common.method_options(args)
     api.validate_options(args.method, options)   # names and options first: no solver loaded
     # a scheme the method cannot solve: skipped with a line, or exit 2 when asked for by name
-    planned, skipped = api.select(sc, schemes, [args.method],
-                                  explicit=args.schemes != ",".join(default_schemes()))
+    explicit = args.schemes != ",".join(default_schemes())
+    planned, skipped = api.select(sc, schemes, [args.method], explicit=explicit)
+    planned, refused = api.without_refused(sc, planned, explicit=explicit)
+    skipped += refused   # a default scheme no design meets: a line, the others solved
     schemes = planned[args.method]
     api.check_inputs(sc, schemes, args.method, options)  # bad input: exit 2 before any solve
     common.check_out(args.out, inputs=[args.scenario] + ([] if args.append else
