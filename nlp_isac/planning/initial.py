@@ -294,8 +294,8 @@ def check_fixed_trajectory(sc: Scenario, rho: np.ndarray, *, caps: bool,
         bound = "" if beam == "mrt" or not sc.features else " (an upper bound)"
         raise ScenarioError(
             threshold_names(caps),
-            f"at slot {numbers[n]} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best target gain"
-            f"{which} {g} W{bound} is below the floor gamma_t*d_t^2 = {f} W"
+            f"at slot {numbers[n]} (UAV at ({rho[n, 0]:.2f}, {rho[n, 1]:.2f}) m) the best "
+            f"target gain{which} {g} W{bound} is below the floor gamma_t*d_t^2 = {f} W"
             + (" under the eavesdropper cap" if caps else ""),
             "lower gamma_t, raise gamma_e or p_max_w")
 
