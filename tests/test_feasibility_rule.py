@@ -180,3 +180,18 @@ def test_the_disk_scenario_verifies_under_every_accepting_method(scheme: str) ->
     for method in _accepting(sc, scheme):
         r = api.solve(sc, scheme, method)
         assert r.verified, (method, r.status, r.message)
+
+
+def test_an_end_point_is_named_by_its_slot_number() -> None:
+    """The end points are checked as the rows [start, end] of a two-row trajectory: a floor
+    that only the end point misses is reported at slot N, not at "slot 2"."""
+    from nlp_isac.planning import initial
+
+    sc = Scenario(target_m=[300.0, 410.0])   # near the start, 190 m from the end
+    ends = np.array([sc.start_m, sc.end_m])
+    _, gain, need = initial.slot_feasibility(sc, ends, caps=False)
+    room = gain[0] / need[0]                  # floor / best gain at start and end
+    assert room[0] > room[1]
+    tight = sc.replace(gamma_t=sc.gamma_t_all[0] * float(np.sqrt(room[0] * room[1])))
+    with pytest.raises(ScenarioError, match=r"at slot 24 \(UAV at \(300.00, 600.00\) m\)"):
+        initial.check_fixed_trajectory(tight, ends, caps=False, slots=np.array([1, 24]))
