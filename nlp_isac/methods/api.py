@@ -39,9 +39,9 @@ from nlp_isac.methods.registry import (
 from nlp_isac.model import energy, secrecy, uncertainty
 from nlp_isac.planning import initial
 
-__all__ = ["SCHEMES", "Skip", "check_inputs", "check_scheme_thresholds", "check_uncertainty",
-           "infeasible_result", "methods", "select", "skip", "solve", "solve_schemes",
-           "why_not", "without_refused"]
+__all__ = ["DEFAULT_METHODS", "SCHEMES", "Skip", "check_inputs", "check_scheme_thresholds",
+           "check_uncertainty", "default_method", "infeasible_result", "methods", "select",
+           "skip", "solve", "solve_schemes", "why_not", "without_refused"]
 
 
 def check_uncertainty(sc: Scenario) -> None:
@@ -121,6 +121,27 @@ def why_not(sc: Scenario, scheme: str, method: str) -> str | None:
         return (f"method {method!r} does not support {lacking[0].replace('_', ' ')} "
                 f"(asked for by {field}) for {scheme}")
     return None
+
+
+#: The default method of ``run``, in order of preference: the paper's AO, then the AO with
+#: the IPOPT trajectory step, which honours error disks and energy budgets for every scheme.
+DEFAULT_METHODS = ("ao", "ao_ipopt")
+
+
+def default_method(sc: Scenario, schemes: Iterable[str]) -> tuple[str, str | None]:
+    """The method a command runs when none is named: the first of `DEFAULT_METHODS` that
+    solves every requested scheme on ``sc`` (`why_not`), else the one that solves the most;
+    and why ``ao`` was passed over (None when it is ``ao``)."""
+    if not sc.features:   # the paper's problem: ao (and no method's code loaded to say so)
+        return DEFAULT_METHODS[0], None
+    names = [n for n in dict.fromkeys(schemes) if n in SCHEMES]
+    served = {m: sum(why_not(sc, n, m) is None for n in names) for m in DEFAULT_METHODS}
+    best = max(DEFAULT_METHODS, key=lambda m: (served[m], -DEFAULT_METHODS.index(m)))
+    if best == DEFAULT_METHODS[0]:
+        return best, None
+    reason = next(why for n in names
+                  if (why := why_not(sc, n, DEFAULT_METHODS[0])) is not None)
+    return best, reason
 
 
 def skip(sc: Scenario, scheme: str, method: str) -> Skip | None:

@@ -151,11 +151,12 @@ def tell_skips(skipped: Iterable[Any]) -> None:
         log.warning("nlp-isac: note: %s", sk)
 
 
-def add_method(p: argparse.ArgumentParser, default: str = "ao") -> None:
+def add_method(p: argparse.ArgumentParser, default: str | None = "ao",
+               help_default: str = "%(default)s") -> None:
     """``--method NAME`` (hidden alias ``--methods``)."""
     p.add_argument("--method", default=default, metavar="NAME",
-                   help="solution method: ao, ao_ipopt, joint_nlp, ... (default: %(default)s; "
-                   "list them with `nlp-isac options`)")
+                   help=f"solution method: ao, ao_ipopt, joint_nlp, ... (default: {help_default}"
+                   "; list them with `nlp-isac options`)")
     p.add_argument("--methods", dest="method", help=argparse.SUPPRESS)
 
 

@@ -21,7 +21,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="output HDF5 file (default: results.h5)")
     common.add_schemes(p, ",".join(default_schemes()),
                        "comma-separated schemes (default: %(default)s)")
-    common.add_method(p)
+    common.add_method(p, None, "ao, or ao_ipopt where ao does not honour the scenario's "
+                      "disks or energy budget")
     p.add_argument("--sdp-solver", choices=("clarabel", "scs"), default=None,
                    help="conic solver of the SDR beamforming step (default: clarabel)")
     common.add_options(p)
@@ -92,6 +93,9 @@ def run(args: argparse.Namespace) -> int:
     sc = common.load_scenario(args.scenario)
     schemes = common.parse_list(args.schemes, "--schemes")
     options = common.method_options(args)
+    passed_over = None
+    if args.method is None:   # not named: the first default method that solves the schemes
+        args.method, passed_over = api.default_method(sc, schemes)
     api.validate_options(args.method, options)   # names and options first: no solver loaded
     # a scheme the method cannot solve: skipped with a line, or exit 2 when asked for by name
     explicit = args.schemes != ",".join(default_schemes())
@@ -105,7 +109,9 @@ def run(args: argparse.Namespace) -> int:
                      fmt=results_file.FORMAT, force=args.force, append=args.append,
                      scenario=sc)
     warm = common.warm_starts(args.warm_start, sc, args.method)
-    common.tell_skips(skipped)   # once every input is checked: no note before an error
+    if passed_over is not None:  # once every input is checked: no note before an error
+        common.log.warning("nlp-isac: note: method %s (not ao: %s)", args.method, passed_over)
+    common.tell_skips(skipped)
     t0 = time.perf_counter()
     with common.solver_output_to_stderr():  # solver logs never reach the table or JSON
         results = api.solve_schemes(sc, schemes, args.method, options=options,
