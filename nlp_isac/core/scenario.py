@@ -542,7 +542,8 @@ PAPER_REGION_M: Region = ((200.0, 400.0), (400.0, 600.0))
 
 
 def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M, *,
-                     targets: int = 1, eavesdroppers: int = 1, users: int = 1) -> np.ndarray:
+                     targets: int = 1, eavesdroppers: int = 1, users: int = 1,
+                     base: Scenario | None = None) -> np.ndarray:
     """Uniform ground-node positions of ``runs`` random scenarios (the one generator).
 
     Run ``r`` is `run_positions` ``(seed, r)``, so positions do not depend on ``runs`` (the
@@ -558,6 +559,10 @@ def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M, *,
         Metres; default the paper's region.
     targets, eavesdroppers, users : int
         Nodes per role (T, J, K >= 1).
+    base : Scenario, optional
+        With K >= 2 users: a run whose users ``base`` refuses (`valid_run_positions`: two
+        users, or a user and an eavesdropper, closer than `MIN_USER_SEPARATION_M`) is drawn
+        again. Without it, or with one user, every run is `run_positions` itself.
 
     Returns
     -------
@@ -567,9 +572,47 @@ def random_positions(seed: int, runs: int, region_m: Region = PAPER_REGION_M, *,
     """
     out = np.empty((runs, users + targets + eavesdroppers, 2))
     for r in range(runs):
-        out[r] = run_positions(seed, r, region_m, targets=targets, eavesdroppers=eavesdroppers,
-                               users=users)
+        if base is not None and users > 1:
+            out[r] = valid_run_positions(base, seed, r, region_m, targets=targets,
+                                         eavesdroppers=eavesdroppers, users=users)
+        else:
+            out[r] = run_positions(seed, r, region_m, targets=targets,
+                                   eavesdroppers=eavesdroppers, users=users)
     return out
+
+
+#: Draws `valid_run_positions` tries for one run before it gives up.
+MAX_REDRAWS = 1000
+
+
+def valid_run_positions(base: Scenario, seed: int, run: int, region_m: Region = PAPER_REGION_M,
+                        *, targets: int = 1, eavesdroppers: int = 1, users: int = 1
+                        ) -> np.ndarray:
+    """`run_positions` of run ``run``, or its first replacement (``redraw = 1, 2, ...``)
+    whose users ``base`` accepts when placed at them (`place_nodes`: the Scenario's own
+    checks of ``user_m``, no user within `MIN_USER_SEPARATION_M` of another user or of an
+    eavesdropper); deterministic in (seed, run). (K + T + J, 2) metres.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``users`` when `MAX_REDRAWS` draws hold no valid placement (a region too
+        small for K separated users).
+    """
+    for redraw in range(MAX_REDRAWS):
+        pos = run_positions(seed, run, region_m, redraw=redraw, targets=targets,
+                            eavesdroppers=eavesdroppers, users=users)
+        try:
+            place_nodes(base, pos, targets=targets, users=users)
+        except ScenarioError as exc:
+            if exc.field != "user_m":
+                raise
+            continue
+        return pos
+    raise ScenarioError("users", f"{users} users: no valid placement in {MAX_REDRAWS} draws "
+                        f"of run {run} in the region {region_m} m",
+                        f"use fewer users or a larger region (users keep "
+                        f"{MIN_USER_SEPARATION_M:g} m apart and from every eavesdropper)")
 
 
 def run_positions(seed: int, run: int, region_m: Region = PAPER_REGION_M, *,

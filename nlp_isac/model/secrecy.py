@@ -389,6 +389,13 @@ def user_secrecy_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarr
     return secrecy_of(v.rate_u, v.rate_e)
 
 
+def user_average_rates(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
+                       ) -> np.ndarray:
+    """Each user's average secrecy rate (1/N) sum_n R_k[n] (`user_secrecy_rates`), (K,)
+    bps/Hz."""
+    return user_secrecy_rates(sc, rho, b, A).mean(axis=1)
+
+
 def objective_value(sc: Scenario, per_user: np.ndarray) -> float:
     """The objective of (P1) from the per-user secrecy rates (K, N), bps/Hz:
     (1/N) sum_n sum_k R_k[n] for ``sc.objective == "sum"``, min_k (1/N) sum_n R_k[n] for

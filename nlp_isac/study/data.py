@@ -160,6 +160,11 @@ class SweepConfig:
         Targets T and eavesdroppers J drawn per run; default those of ``base``. Per-node
         values of ``base`` (``gamma_t``, ``gamma_e``, ``eavesdropper_error_m``) must be one
         value or one per node.
+    users : int, optional
+        Users K drawn per run (default those of ``base``); with K >= 2 a run whose users the
+        Scenario refuses (coincident, or on an eavesdropper) is drawn again
+        (`nlp_isac.core.scenario.valid_run_positions`), and every entry also keeps each
+        user's average secrecy rate.
     vary : sequence of (str, sequence of float)
         Scenario fields (`vary_fields`) and their values, e.g. ``(("p_max_w", (0.5, 1.0)),)``:
         one axis each (the grid), or one ``point`` axis when ``zipped``.
@@ -189,6 +194,7 @@ class SweepConfig:
     zipped: bool = False
     methods: tuple[str, ...] | None = None
     continuation: str | None = None
+    users: int | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.base, Scenario):
@@ -198,6 +204,8 @@ class SweepConfig:
         object.__setattr__(self, "eavesdroppers", _as_int(
             "eavesdroppers",
             self.base.n_eavesdroppers if self.eavesdroppers is None else self.eavesdroppers))
+        object.__setattr__(self, "users", _as_int(
+            "users", self.base.n_users if self.users is None else self.users))
         object.__setattr__(self, "antennas", tuple(_int_list("antennas", self.antennas)))
         object.__setattr__(self, "schemes", tuple(self.schemes))
         object.__setattr__(self, "runs", _as_int("runs", self.runs))
@@ -223,7 +231,8 @@ class SweepConfig:
         ----------
         labels : mapping, optional
             How the messages name each field (``antennas``, ``runs``, ``seed``, ``targets``,
-            ``eavesdroppers``, ``schemes``, ``method``, ``vary``); default the field's name.
+            ``eavesdroppers``, ``users``, ``schemes``, ``method``, ``vary``); default the
+            field's name.
             The command line passes its flags (``--runs``, ...).
 
         Raises
@@ -233,13 +242,14 @@ class SweepConfig:
             Scenario field.
         """
         name = dict(labels or {})
-        for key in ("antennas", "runs", "seed", "targets", "eavesdroppers", "schemes",
-                    "method", "vary", "continuation"):
+        for key in ("antennas", "runs", "seed", "targets", "eavesdroppers", "users",
+                    "schemes", "method", "vary", "continuation"):
             name.setdefault(key, key)
         self._check_ranges(name)
         self._check_nodes(name)
         self._check_vary(name)
         self._check_continuation(name)
+        self._check_served(name)
         for p in range(self.n_points):
             check_size(self.point_scenario(p))
         self._check_schemes_and_method(name)
@@ -316,7 +326,8 @@ class SweepConfig:
 
     def _check_nodes(self, name: Mapping[str, str]) -> None:
         """Node counts per run, and the base's per-node values for them."""
-        for key, count in (("targets", self.targets), ("eavesdroppers", self.eavesdroppers)):
+        for key, count in (("targets", self.targets), ("eavesdroppers", self.eavesdroppers),
+                           ("users", self.users)):
             if not 1 <= count <= MAX_NODES_PER_ROLE:
                 raise ScenarioError(name[key], f"is {echo(count)}",
                                     f"use 1 to {MAX_NODES_PER_ROLE} nodes per run")
@@ -330,6 +341,18 @@ class SweepConfig:
                 raise ScenarioError(name[key], f"is {count}, but the base scenario gives {n} "
                                     f"values of {value}",
                                     f"give one {value} (used for every node) or {count}")
+
+    def _check_served(self, name: Mapping[str, str]) -> None:
+        """Every point's scenario is a combination of features some method serves
+        (`nlp_isac.methods.api.unserved`: error disks with several users are not)."""
+        from nlp_isac.methods import api  # deferred, as in `_check_schemes_and_method`
+
+        pos = self.positions(runs=1)
+        for p in range(self.n_points):
+            why = api.unserved(self.scenario(p, 0, pos))
+            if why is not None:
+                raise ScenarioError("eavesdropper_error_m", why,
+                                    f"use {name['users']} 1, or eavesdropper_error_m = 0")
 
     def _check_schemes_and_method(self, name: Mapping[str, str]) -> None:
         """Known schemes, once each; registered methods, once each, with valid options; with
@@ -469,27 +492,33 @@ class SweepConfig:
     @property
     def roles(self) -> tuple[str, ...]:
         """Role of each node row (as `Scenario.roles`): user, targets, eavesdroppers."""
-        return ("user",) + ("target",) * self.targets + ("eavesdropper",) * self.eavesdroppers
+        return ("user",) * self.users + ("target",) * self.targets + \
+            ("eavesdropper",) * self.eavesdroppers
 
     def positions(self, runs: int | None = None) -> np.ndarray:
-        """Node positions of every run (or of the first ``runs``), (R, 1 + T + J, 2) metres,
-        rows as `roles` (the paper's (R, 3, 2) for one target and one eavesdropper)."""
+        """Node positions of every run (or of the first ``runs``), (R, K + T + J, 2) metres,
+        rows as `roles` (the paper's (R, 3, 2) for one user, target and eavesdropper); with
+        K >= 2 users, each run's valid placement (`random_positions` with ``base``)."""
         return random_positions(self.seed, self.runs if runs is None else runs,
                                 self.region_m, targets=self.targets,
-                                eavesdroppers=self.eavesdroppers)
+                                eavesdroppers=self.eavesdroppers, users=self.users,
+                                base=self.base)
 
     def scenario(self, p: int, r: int, positions: np.ndarray | None = None) -> Scenario:
         """The scenario of point ``p`` (the antenna index without varied fields), run ``r``."""
         pos = self.positions() if positions is None else positions
-        return place_nodes(self.point_scenario(p), pos[r], targets=self.targets)
+        return place_nodes(self.point_scenario(p), pos[r], targets=self.targets,
+                           users=self.users)
 
     # ------------------------------------------------------------------ growth
     def meaning_diffs(self, asked: SweepConfig) -> list[str]:
         """What differs between this (stored) config and ``asked`` that would change the
-        meaning of stored rows: seed, region, node counts, options, the base scenario, the
-        varied fields or the zip. Empty: ``asked`` can grow this sweep (`grown`)."""
+        meaning of stored rows: seed, region, node counts (users, targets, eavesdroppers),
+        options, the base scenario, the varied fields or the zip. Empty: ``asked`` can grow
+        this sweep (`grown`)."""
         diffs = []
-        for name in ("seed", "region_m", "targets", "eavesdroppers", "zipped", "continuation"):
+        for name in ("seed", "region_m", "users", "targets", "eavesdroppers", "zipped",
+                     "continuation"):
             va, vb = getattr(self, name), getattr(asked, name)
             if va != vb:
                 diffs.append(f"{name}: file has {_show(va)}, asked {_show(vb)}")
@@ -545,6 +574,9 @@ class InstanceResult:
         The schemes solved (default all of the config's, in its order).
     designs : tuple of (Design or None), optional
         Each scheme's verified design (`DESIGN_NAMES` -> array), None where none verified.
+    user_rates : (S, K) float, optional
+        Each user's verified average secrecy rate (NaN where not verified); default: the
+        rate itself for one user, NaN for several.
     """
 
     k: int
@@ -558,6 +590,7 @@ class InstanceResult:
     q: int = 0
     schemes: tuple[str, ...] | None = None
     designs: tuple[Design | None, ...] | None = None
+    user_rates: np.ndarray | None = None
 
 
 @dataclass
@@ -567,7 +600,7 @@ class SweepData:
     Attributes
     ----------
     config : SweepConfig
-    positions_m : (R, 1 + T + J, 2) float
+    positions_m : (R, K + T + J, 2) float
     rates, solve_times : (Q, S, P, R) float
     statuses, messages : (Q, S, P, R) object (str)
     iteration_counts : (Q, S, P, R) int64
@@ -580,6 +613,9 @@ class SweepData:
         The provenance records (`nlp_isac.io.provenance`) of the file's first and last write
         (None: unknown, a file written before they were kept); `write_sweep` keeps the
         first and sets the last.
+    user_rates : (Q, S, P, R, K) float
+        Each user's verified average secrecy rate (NaN where the rate is); for one user the
+        rate itself (default None: filled so).
 
     A sweep of one method and no varied field also has the (S, K, R) views
     ``rate_bps_hz``, ``status``, ``solve_time_s``, ``iterations``, ``message`` and the
@@ -600,6 +636,13 @@ class SweepData:
     nlp_isac_version: str = ""
     created_provenance: dict[str, Any] | None = None
     last_provenance: dict[str, Any] | None = None
+    user_rates: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.user_rates is None:
+            K = self.config.users
+            self.user_rates = (self.rates[..., None].copy() if K == 1
+                               else np.full(self.rates.shape + (K,), np.nan))
 
     @classmethod
     def empty(cls, config: SweepConfig) -> SweepData:
@@ -677,6 +720,7 @@ class SweepData:
             self, config=cfg, rates=self.rates[sl], statuses=self.statuses[sl],
             solve_times=self.solve_times[sl], iteration_counts=self.iteration_counts[sl],
             messages=self.messages[sl], instance_times=self.instance_times[sl],
+            user_rates=self.user_rates[sl],
             designs={(0,) + k[1:]: v for k, v in self.designs.items() if k[0] == q})
 
     def grown(self, asked: SweepConfig) -> SweepData:
@@ -696,7 +740,8 @@ class SweepData:
         pi = [where[key] for key in old.point_keys()]
         R = old.runs
         ix = np.ix_(qi, si, pi, range(R))
-        for name in ("rates", "statuses", "solve_times", "iteration_counts", "messages"):
+        for name in ("rates", "statuses", "solve_times", "iteration_counts", "messages",
+                     "user_rates"):
             getattr(new, name)[ix] = getattr(self, name)
         new.instance_times[np.ix_(qi, pi, range(R))] = self.instance_times
         for (q, s, p, r), d in self.designs.items():
@@ -732,6 +777,9 @@ class SweepData:
             self.solve_times[q, s, k, r] = res.solve_time_s[i]
             self.iteration_counts[q, s, k, r] = res.iterations[i]
             self.messages[q, s, k, r] = str(res.message[i])
+            self.user_rates[q, s, k, r] = (
+                res.user_rates[i] if res.user_rates is not None
+                else res.rate_bps_hz[i] if self.config.users == 1 else np.nan)
             design = None if res.designs is None else res.designs[i]
             self.designs.pop((q, s, k, r), None)
             if design is not None:
@@ -745,6 +793,7 @@ class SweepData:
         resume)."""
         todo = np.isin(self.statuses[q, :, k, r], list(PENDING_STATUSES))
         self.rates[q, todo, k, r] = np.nan
+        self.user_rates[q, todo, k, r] = np.nan
         self.statuses[q, todo, k, r] = ERROR
         self.solve_times[q, todo, k, r] = np.nan
         self.iteration_counts[q, todo, k, r] = -1
@@ -769,7 +818,8 @@ class SweepData:
         """sha256 of instance row ``k`` = q * P + p (method q, point p), run ``r``: its inputs
         (the config, the point, the run and its positions) and its values (every scheme's
         rate, status, time, iterations, message and design, the instance's time), floats
-        as exact hex. Stored per row, checked on reading, so an edited value is refused."""
+        as exact hex; with several users, each user's rate too. Stored per row, checked on
+        reading, so an edited value is refused."""
         cfg = self.config
         q, p = divmod(k, cfg.n_points)
         designs = []
@@ -788,6 +838,8 @@ class SweepData:
                "iterations": [int(v) for v in self.iteration_counts[q, :, p, r]],
                "message": [str(v) for v in self.messages[q, :, p, r]],
                "instance_time": _exact(self.instance_times[q, p, r]), "designs": designs}
+        if cfg.users > 1:  # one user: the rate is the user's (and the digest as before)
+            row["user_rates"] = _exact(self.user_rates[q, :, p, r])
         text = json.dumps(row, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode("utf-8")).hexdigest()
 

@@ -39,6 +39,7 @@ from nlp_isac.core.schemes import SCHEMES
 from nlp_isac.io import h5
 from nlp_isac.io.lock import sweep_lock
 from nlp_isac.methods import api
+from nlp_isac.model import secrecy
 from nlp_isac.study import sweep_file
 from nlp_isac.study.data import (
     DESIGN_NAMES,
@@ -106,6 +107,8 @@ def solve_instance(task: InstanceTask) -> InstanceResult:
     status: list[str] = []
     message: list[str] = []
     designs: list[dict[str, np.ndarray] | None] = []
+    K = task.scenario.n_users
+    users = np.full((n, K), np.nan)
     for i, name in enumerate(task.schemes):
         res = results[name]
         designs.append({n: np.asarray(getattr(res, n)) for n in DESIGN_NAMES}
@@ -120,11 +123,14 @@ def solve_instance(task: InstanceTask) -> InstanceResult:
         message.append("" if res.verified and res.status is Status.CONVERGED
                        else str(res.message))
         rate[i] = res.objective if res.verified else np.nan
+        if res.verified:  # one user: the rate is the user's
+            users[i] = rate[i] if K == 1 else secrecy.user_average_rates(
+                task.scenario, res.trajectory_m, res.b, res.A_s)
         times[i] = res.solve_time_s
         iters[i] = res.iterations
     return InstanceResult(task.k, task.r, rate, tuple(status), times, iters, tuple(message),
                           time.perf_counter() - t0, q=task.q, schemes=tuple(task.schemes),
-                          designs=tuple(designs))
+                          designs=tuple(designs), user_rates=users)
 
 
 def _better(cold: Result, warm: Result) -> Result:

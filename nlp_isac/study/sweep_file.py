@@ -1,10 +1,13 @@
 """The sweep file (format ``"nlp_isac-sweep"``, version 4): a `SweepData` on disk.
 
 `write_sweep` stores a sweep's settings (`SweepConfig`: seed, methods, runs, options, base
-scenario, region, varied fields) and its outcomes per (method, scheme, point, run) with
-each verified design, atomically (`nlp_isac.io.h5.atomic_h5`). Every point axis is a named
-dimension: each varied field (or ``point`` with the fields as its coordinates, zipped),
-then ``antennas``; ``method`` leads when there are several. `read_sweep` reads it back,
+scenario, region, varied fields; the node counts K, T, J as the ``role`` of each ``node``
+row) and its outcomes per (method, scheme, point, run) with each verified design,
+atomically (`nlp_isac.io.h5.atomic_h5`). Every point axis is a named dimension: each varied
+field (or ``point`` with the fields as its coordinates, zipped), then ``antennas``;
+``method`` leads when there are several. With K >= 2 users the ``user`` dimension (K) and
+each user's rate ``user_secrecy_rate_bps_hz`` (per entry, then ``user``) are stored too;
+a one-user file has neither. `read_sweep` reads it back,
 checks layout, shapes, values and row digests, and re-verifies every stored design
 (`nlp_isac.model.verify.verify`). `check_same_sweep` refuses to grow a file by settings
 that would change the meaning of its rows, naming the differences.
@@ -155,6 +158,9 @@ def _write_axes(g: h5py.Group, cfg: SweepConfig) -> dict[str, h5py.Dataset]:
     sc["run"] = h5.axis(g, "run", np.arange(cfg.runs, dtype=np.int64), "1",
                         "Monte Carlo run (node placement)")
     sc["node"] = h5.axis(g, "node", names, "1", "ground node")
+    if cfg.users > 1:
+        sc["user"] = h5.axis(g, "user", np.arange(cfg.users, dtype=np.int64), "1",
+                             "legitimate user (its row among the user nodes)")
     sc["xy"] = h5.axis(g, "xy", np.array(["x", "y"], dtype=object), "1",
                        "horizontal coordinate")
     if cfg.zipped:  # each field a coordinate along ``point`` (netCDF's ``coordinates``)
@@ -194,6 +200,11 @@ def _write_values(g: h5py.Group, data: SweepData, sc: dict[str, h5py.Dataset]) -
         h5.variable(g, "row_sha256", _to_file(cfg, _rows(cfg, data.row_digests()), False),
                     inst, "1", "sha256 of the instance's inputs and values (checked on "
                     "reading)", sc, dtype=h5.STR)]
+    if cfg.users > 1:
+        out.append(h5.variable(
+            g, "user_secrecy_rate_bps_hz", _to_file(cfg, data.user_rates.astype(np.float64)),
+            per + ("user",), "bit/s/Hz", "verified average secrecy rate of each user (NaN: "
+            "not run or not verified)", sc))
     if cfg.zipped:
         for ds in out:
             ds.attrs["coordinates"] = " ".join(f for f, _ in cfg.vary)
@@ -291,6 +302,7 @@ def _read_config(p: Path, f: h5py.File, g: h5py.Group) -> SweepConfig:
     roles = ([h5.attr_str(r) for r in ds("role", 1)] if version >= 3
              else list(h5.PAPER_ROLES))
     T, J = h5.check_roles(f"{p}: /sweep/role", roles)
+    K = roles.count("user")
     methods = ((h5.attr_str(m) for m in ds("method", 1)) if "method" in g
                else [h5.attr_str(g.attrs["method"])])
     fields = [x for x in h5.attr_str(g.attrs.get("varied_fields", "")).split(",") if x]
@@ -303,7 +315,8 @@ def _read_config(p: Path, f: h5py.File, g: h5py.Group) -> SweepConfig:
                            seed=int(g.attrs["seed"]), schemes=schemes, methods=tuple(methods),
                            base=base, options=options,
                            region_m=np.asarray(g.attrs["region_m"], dtype=float)
-                           .reshape(2, 2).tolist(), targets=T, eavesdroppers=J, vary=vary,
+                           .reshape(2, 2).tolist(), targets=T, eavesdroppers=J, users=K,
+                           vary=vary,
                            zipped=bool(int(g.attrs.get("zipped", 0))),
                            continuation=h5.attr_str(g.attrs.get("continuation", "")) or None)
     except (ScenarioError, json.JSONDecodeError) as exc:
@@ -327,10 +340,10 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
     def text(name: str) -> np.ndarray:
         return np.vectorize(h5.attr_str, otypes=[object])(ds(name, per))
 
-    T, J = cfg.targets, cfg.eavesdroppers
+    K, T, J = cfg.users, cfg.targets, cfg.eavesdroppers
     data = SweepData(
         config=cfg,
-        positions_m=h5.read_dataset(p, g, "positions_m", shape=(R, 1 + T + J, 2)).astype(float),
+        positions_m=h5.read_dataset(p, g, "positions_m", shape=(R, K + T + J, 2)).astype(float),
         rates=ds("avg_secrecy_rate_bps_hz", per).astype(float), statuses=text("status"),
         solve_times=ds("solve_time_s", per).astype(float),
         iteration_counts=ds("iterations", per).astype(np.int64), messages=text("message"),
@@ -341,6 +354,8 @@ def _read_sweep_from(p: Path, f: h5py.File) -> SweepData:
                                                  f.attrs.get("nlp_isac_version", ""))),
         created_provenance=provenance.created_from_attrs(f.attrs),
         last_provenance=provenance.from_attrs(f.attrs),
+        user_rates=None if K == 1 else ds("user_secrecy_rate_bps_hz", per + (K,)
+                                          ).astype(float),
     )
     _check_positions(p, data)
     if "has_design" in g:
@@ -403,6 +418,14 @@ def _reverify(p: Path, data: SweepData) -> None:
                                                                             abs(stored)):
             raise ResultsFileError(f"{p}: the stored design of {where} recomputes to "
                                    f"{v.avg_secrecy_rate_bps_hz!r} bps/Hz, stored {stored!r}")
+        if cfg.users > 1:
+            users = v.user_secrecy_rate_bps_hz.mean(axis=0)
+            kept = data.user_rates[q, s, pt, r]
+            if not np.all(np.abs(users - kept) <= REVERIFY_RTOL * np.maximum(1.0,
+                                                                           np.abs(kept))):
+                raise ResultsFileError(f"{p}: the stored design of {where} recomputes to "
+                                       f"user rates {users.tolist()} bps/Hz, stored "
+                                       f"{kept.tolist()}")
 
 
 def _check_digests(p: Path, data: SweepData, stored: np.ndarray, legacy: bool) -> None:
@@ -476,6 +499,11 @@ def _check_sweep_values(p: Path, data: SweepData) -> None:
     rate = data.rates
     finite = np.isfinite(rate)
     no_solve = np.isin(data.statuses, list(NO_SOLVE_STATUSES))
+    users = data.user_rates
+    if np.any(np.isfinite(users) != finite[..., None]) or np.any(users[np.isfinite(users)]
+                                                                 < 0.0):
+        raise ResultsFileError(f"{p}: /sweep/user_secrecy_rate_bps_hz is not a rate >= 0 for "
+                               "each user exactly where the entry has one")
     if np.any(finite & no_solve):
         raise ResultsFileError(f"{p}: /sweep/avg_secrecy_rate_bps_hz has values for runs that "
                                "were not solved or did not verify")

@@ -236,8 +236,7 @@ def user_rates(sc: Scenario, r: Any) -> list[float]:
     (recomputed by the model)."""
     from nlp_isac.model import secrecy
 
-    per_user = secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s)
-    return [float(v) for v in per_user.mean(axis=1)]
+    return [float(v) for v in secrecy.user_average_rates(sc, r.trajectory_m, r.b, r.A_s)]
 
 
 def flight_energy_j(sc: Scenario, r: Any) -> float:

@@ -12,6 +12,7 @@ Examples
     nlp-isac sweep --antennas 4,6 --runs 5 --seed 1 --out s.h5 --scheduler local --workers 4
     nlp-isac sweep --antennas 4 --runs 20 --targets 2 --eavesdroppers 3 --method joint_nlp \
         --out multi.h5                 # 2 targets and 3 eavesdroppers placed per run
+    nlp-isac sweep --antennas 4 --runs 20 --users 3 --out users.h5   # 3 users per run
 
 Run the same command again to resume an interrupted sweep; run it with more runs, values,
 methods or schemes to grow the file (only what is missing runs).
@@ -40,8 +41,8 @@ from nlp_isac.study.data import ERROR, PAPER_ANTENNAS, SweepConfig, SweepData, v
 
 #: The flag of each `SweepConfig` field, as the config's messages name it to a user here.
 FLAGS = {name: f"--{name}" for name in ("antennas", "runs", "seed", "targets",
-                                        "eavesdroppers", "schemes", "method", "vary",
-                                        "continuation")}
+                                        "eavesdroppers", "users", "schemes", "method",
+                                        "vary", "continuation")}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -67,6 +68,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eavesdroppers", type=int, default=None, metavar="J",
                    help="eavesdroppers drawn per run (default: those of --scenario, 1 for "
                    "the paper); error radii and thresholds come from --scenario")
+    p.add_argument("--users", type=int, default=None, metavar="K",
+                   help="users drawn per run (default: those of --scenario, 1 for the "
+                   "paper); a run with coincident users or a user on an eavesdropper is "
+                   "drawn again")
     common.add_out(p, required=True,
                    help="sweep HDF5 file (resumed when it exists with the same settings)")
     add_execution_arguments(p)
@@ -104,10 +109,11 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     options = raw
     for method in methods:
         options = registry.validate_options(method, raw)
+    skips: list[api.Skip] = []
     if args.schemes is None:   # the schemes some method solves; the others told, one line each
         planned, skipped = api.select(base, default_schemes(), methods, explicit=False)
         names = tuple(s for s in default_schemes() if any(s in v for v in planned.values()))
-        common.tell_skips(k for k in skipped if k.scheme not in names)
+        skips = [k for k in skipped if k.scheme not in names]
     else:
         names = tuple(s.strip() for s in args.schemes.split(",") if s.strip())
     vary = parse_vary(getattr(args, "vary", None) or [])
@@ -120,10 +126,12 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
     cfg = SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
                       seed=args.seed, schemes=names, methods=methods, base=base,
                       options=options, targets=getattr(args, "targets", None),
-                      eavesdroppers=getattr(args, "eavesdroppers", None), vary=vary,
+                      eavesdroppers=getattr(args, "eavesdroppers", None),
+                      users=getattr(args, "users", None), vary=vary,
                       zipped=bool(getattr(args, "zip", False)),
                       continuation=getattr(args, "continuation", None))
     cfg.validate(FLAGS)
+    common.tell_skips(skips)  # once the settings are valid (a refusal comes alone)
     return cfg
 
 
@@ -227,7 +235,8 @@ def report(data: SweepData, stream: Any = None) -> int:
     cfg = data.config
     width = max(len(s) for s in cfg.schemes)
     nodes = "" if cfg.roles == h5.PAPER_ROLES else (
-        f", {cfg.targets} target{'s' if cfg.targets > 1 else ''} and {cfg.eavesdroppers} "
+        (f", {cfg.users} users ({cfg.base.objective} objective)" if cfg.users > 1 else "")
+        + f", {cfg.targets} target{'s' if cfg.targets > 1 else ''} and {cfg.eavesdroppers} "
         f"eavesdropper{'s' if cfg.eavesdroppers > 1 else ''} per run")
     for q, method in enumerate(cfg.methods):
         summ = summarize_rates(data.rates[q])
