@@ -488,3 +488,55 @@ def test_figures_command_compares_methods(results, tmp_path: Path) -> None:
         table = list(csv.DictReader(fh))
     assert len(table) == 8 and {r["method"] for r in table} == {"ao", "ao_copy"}
     assert all(float(r["ratio"]) == 1.0 for r in table)  # the same designs
+
+
+def test_secrecy_vs_users_leaves_a_missing_point_out() -> None:
+    """A refused or unverified point (value None) is a gap (NaN) in its curve, never 0; a
+    verified 0 stays 0; K and the schemes are sorted (schemes in SCHEMES order)."""
+    from nlp_isac.report.users import plot_secrecy_vs_users, secrecy_table
+
+    rows = [{"objective": "sum", "users": 2, "scheme": "zf", "value": None},
+            {"objective": "sum", "users": 1, "scheme": "zf", "value": 2.5},
+            {"objective": "sum", "users": 2, "scheme": "proposed", "value": 4.0},
+            {"objective": "sum", "users": 1, "scheme": "proposed", "value": 3.0},
+            {"objective": "min", "users": 1, "scheme": "proposed", "value": 3.0},
+            {"objective": "min", "users": 2, "scheme": "proposed", "value": 0.0}]
+    ks, schemes, tables = secrecy_table(rows)
+    assert list(ks) == [1, 2] and schemes == ("proposed", "zf")
+    np.testing.assert_array_equal(tables["sum"], [[3.0, 4.0], [2.5, np.nan]])
+    np.testing.assert_array_equal(tables["min"], [[3.0, 0.0], [np.nan, np.nan]])
+    fig, axes = plot_secrecy_vs_users(rows)
+    zf = [ln for ln in axes[0].get_lines() if ln.get_label() == "zero forcing"][0]
+    np.testing.assert_array_equal(zf.get_ydata(), [2.5, np.nan])
+
+
+def test_trajectories_and_beampattern_draw_every_user() -> None:
+    """With K = 3 users the trajectory figure marks each user (U1..U3 at its position) and
+    the beampattern panels name the weakest user; the layout rules hold."""
+    from matplotlib.collections import PathCollection
+    from test_figures_layout import layout_problems
+
+    from nlp_isac.core.result import Status
+
+    users = ((250.0, 520.0), (330.0, 560.0), (220.0, 430.0))
+    sc = Scenario(slots=6, user_m=users)
+    rho = model.straight_trajectory(sc)
+    b = np.full((6, 3, sc.antennas), 0.1 + 0.0j)
+    A = np.broadcast_to(0.1 * np.eye(sc.antennas), (6, sc.antennas, sc.antennas)).astype(complex)
+    r = Result("proposed", "ao", Status.CONVERGED, rho, b, A, np.zeros(0),
+               avg_secrecy_rate_bps_hz=1.0)
+    results = {("proposed", "ao"): r, ("no_sensing_security", "ao"):
+               Result("no_sensing_security", "ao", Status.CONVERGED, rho, b, A, np.zeros(0),
+                      avg_secrecy_rate_bps_hz=1.0)}
+    fig, ax = plots.plot_trajectories(sc, results)
+    marks = [c for c in ax.collections if isinstance(c, PathCollection)
+             and c.get_label() == "users"]
+    assert len(marks) == 1
+    np.testing.assert_array_equal(marks[0].get_offsets(), np.asarray(users))
+    tags = {t.get_text(): t.xy for t in ax.texts}
+    assert {k: tuple(v) for k, v in tags.items()} == {f"U{i + 1}": u for i, u in enumerate(users)}
+    assert not layout_problems("trajectories K=3", fig)
+    fig, axes = plots.plot_beampattern(sc, results, slot=3, resolution=21)
+    numbers = [t.get_text() for t in axes[0].texts if "gamma" in t.get_text()]
+    assert len(numbers) == 1 and numbers[0].startswith("min $\\gamma_u$ = ")
+    assert "(U" in numbers[0] and "on U" in numbers[0]

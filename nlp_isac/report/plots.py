@@ -133,10 +133,11 @@ def pick(results: Results, scheme: str, method: str | None = None) -> Result:
 
 
 def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.0) -> None:
-    """Every ground node: the user, each target and each eavesdropper (numbered 1.. when a
-    role has several, as the ``target`` and ``eavesdropper`` axes of the HDF5 files), and the
-    error disk around each eavesdropper with a radius > 0 (dashed circle)."""
-    groups = {"user": np.asarray([sc.user_m], dtype=float),
+    """Every ground node: each user, each target and each eavesdropper (numbered 1.. when a
+    role has several, as the ``user``, ``target`` and ``eavesdropper`` axes of the HDF5
+    files: U1..UK, t1.., e1..), and the error disk around each eavesdropper with a radius > 0
+    (dashed circle)."""
+    groups = {"user": np.asarray(sc.users, dtype=float),
               "target": np.asarray(sc.targets, dtype=float),
               "eavesdropper": np.asarray(sc.eavesdroppers, dtype=float)}
     for node, pts in groups.items():
@@ -146,9 +147,12 @@ def _plot_nodes(ax: Any, sc: Scenario, *, labels: bool = True, size: float = 36.
                    edgecolor="black", linewidth=0.5, zorder=5,
                    label=name if labels else None)
         if len(pts) > 1:
+            tag = "U" if node == "user" else node[0]
             for i, (x, y) in enumerate(pts, start=1):
-                ax.annotate(f"{node[0]}{i}", (x, y), xytext=(3, 3), textcoords="offset points",
-                            fontsize=8, color=style["color"], zorder=6)
+                ax.annotate(f"{tag}{i}", (x, y), xytext=(3, 3), textcoords="offset points",
+                            fontsize=8, color=style["color"], zorder=6,  # readable over a path
+                            path_effects=[patheffects.withStroke(linewidth=2.0,
+                                                                 foreground="white")])
     first = True
     for (x, y), r in zip(groups["eavesdropper"], np.asarray(sc.error_m, dtype=float),
                          strict=True):
@@ -197,7 +201,8 @@ def check_slot(sc: Scenario, slot: int) -> int:
 def plot_trajectories(sc: Scenario, results: Results, *, method: str | None = None,
                       schemes: Sequence[str] = DESIGN_SCHEMES, ax: Any = None,
                       width: float | str | None = None) -> tuple[Figure, Any]:
-    """UAV trajectories with the straight line, start/end and the three ground nodes.
+    """UAV trajectories with the straight line, start/end and every ground node (each user,
+    target and eavesdropper; several of a role are labelled U1..UK, t1.., e1..).
 
     Parameters
     ----------
@@ -370,9 +375,19 @@ def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
     several nodes or error disks: the worst eavesdropper's SINR (over its disk) and its
     number, and the least scaled margin over the targets' floors and the eavesdroppers'
     caps (over their disks), with the node that has it; ``capped`` False (a scheme without
-    sensing security) marks the cap as not imposed.
+    sensing security) marks the cap as not imposed. With several users (b (1, K, M)): the
+    least user SINR and the largest eavesdropper SINR over every user's stream, with the
+    user (U1..UK) and the eavesdropper, then the margins.
     """
     rep = slot_report(sc, rho, b, A)
+    if sc.n_users > 1:
+        u = int(np.argmin(rep.sinr_per_user[:, 0]))
+        ue, j = (int(i) for i in np.unravel_index(
+            np.argmax(rep.sinr_eavesdroppers_per_user[:, :, 0]),
+            rep.sinr_eavesdroppers_per_user.shape[:2]))
+        head = (rf"min $\gamma_u$ = {rep.sinr_per_user[u, 0]:.3g} (U{u + 1}), max $\gamma_e$ = "
+                f"{rep.sinr_eavesdroppers_per_user[ue, j, 0]:.3g} (e{j + 1} on U{ue + 1})")
+        return head + "\n" + _margin_lines(sc, rep, capped)
     g_u = float(rep.sinr_user[0])
     j = int(rep.worst_eavesdropper[0])
     g_e = float(rep.sinr_eavesdroppers[j, 0])
@@ -383,11 +398,17 @@ def _slot_numbers(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
         return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g}" + "\n"
                 + rf"$\zeta_t$ = {z_t:.3g} W" + "\n"
                 + rf"$\zeta_e$ = {z_e:.2g} W (cap {cap:.2g} W)")
+    return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g} (e{j + 1}, worst)" + "\n"
+            + _margin_lines(sc, rep, capped))
+
+
+def _margin_lines(sc: Scenario, rep: Any, capped: bool) -> str:
+    """The two margin lines of `_slot_numbers`: the least target floor and eavesdropper cap
+    margins of the slot, with their nodes."""
     t = int(np.argmin(rep.target_margins[:, 0]))
     k = int(np.argmin(rep.eavesdropper_margins[:, 0]))
     bound = r"$\geq$" if sc.uncertain else "="  # over a disk: the rigorous lower bound
-    return (rf"$\gamma_u$ = {g_u:.3g}, $\gamma_e$ = {g_e:.3g} (e{j + 1}, worst)" + "\n"
-            + rf"min $\zeta_t$/floor $-$ 1 = {rep.target_margins[t, 0]:.2g} (t{t + 1})" + "\n"
+    return (rf"min $\zeta_t$/floor $-$ 1 = {rep.target_margins[t, 0]:.2g} (t{t + 1})" + "\n"
             + rf"min 1 $-$ $\zeta_e$/cap {bound} {rep.eavesdropper_margins[k, 0]:.2g} "
             f"(e{k + 1}{'' if capped else ', not imposed'})")
 
@@ -515,8 +536,9 @@ def plot_secrecy_vs_antennas(data: Any, *, paired: bool = False, level: float = 
                     initial=0.0)
     ax.set_ylim(0.0, 1.12 * top if np.isfinite(top) and top > 0 else 1.0)
     cfg = data.config
-    nodes = "" if (cfg.targets, cfg.eavesdroppers) == (1, 1) else \
-        f"\n{cfg.targets} target(s), {cfg.eavesdroppers} eavesdropper(s) per run"
+    nodes = "" if (cfg.users, cfg.targets, cfg.eavesdroppers) == (1, 1, 1) else (
+        f"\n{cfg.users} users ({cfg.base.objective}), " if cfg.users > 1 else "\n") + \
+        f"{cfg.targets} target(s), {cfg.eavesdroppers} eavesdropper(s) per run"
     # what the curves are goes in the legend's title (no figure title: IEEE captions)
     title = f"mean of {runs}, {round(100 * level)}% CI{nodes}"
     ax.grid(True, alpha=0.3)
