@@ -71,6 +71,7 @@ nav:
       - The whole command, as a user waits for it: studies/whole-command.md
       - How far from the best design: studies/global.md
       - Several nodes, disks, budgets: studies/nodes.md
+      - Several users, the rate against K: studies/users.md
       - The paper's figures: studies/figures.md
   - Examples:
       - A warm-start study: examples/warm-start.md

@@ -651,6 +651,45 @@ def example_solver_comparison() -> str:
     return "\n".join(lines)
 
 
+def users_study() -> str:
+    """The secrecy rate against K (``scripts/users_study.py``, ``data/users_study.json``):
+    one table per objective, a row per K, a column per scheme; "–" where a point was refused
+    or did not verify, with the reasons below."""
+    from nlp_isac.core.schemes import SCHEMES
+    from nlp_isac.report.users import PANELS, secrecy_table
+
+    d = _json("users_study.json")
+    ks, schemes, tables = secrecy_table(d["rows"])
+    out = []
+    for objective, _ in PANELS:
+        out.append(f"**objective {objective}** (bps/Hz)\n")
+        out.append("| K | " + " | ".join(SCHEMES[s].label for s in schemes) + " |")
+        out.append("|---:|" + "---:|" * len(schemes))
+        for i, k in enumerate(ks):
+            cells = [("–" if not np.isfinite(v) else f"{v:.4f}") for v in tables[objective][:, i]]
+            out.append(f"| {k} | " + " | ".join(cells) + " |")
+        out.append("")
+    why: dict[str, list[dict[str, Any]]] = {}
+    for r in d["rows"]:   # one line per reason (K written as K), without its fix
+        if r["value"] is None:
+            text = re.sub(r"lists \d+ users", "lists K users",
+                          r["message"].removeprefix("refused: ")).split(" (use ")[0]
+            why.setdefault(text, []).append(r)
+    lines = [f"Method {d['method']}, N = {d['slots']} slots, M = {d['antennas']} antennas; "
+             f"users at {', '.join(f'({x:.0f}, {y:.0f})' for x, y in d['user_points_m'])}"
+             " m (in the order they are added). Every value is the verified objective; a "
+             "missing one (–) is a point with no verified design:"]
+    for text, where in why.items():
+        names = ", ".join(SCHEMES[s].label for s in schemes if any(r["scheme"] == s
+                                                                    for r in where))
+        users = sorted({r["users"] for r in where})
+        objs = " and ".join(o for o, _ in PANELS if any(r["objective"] == o for r in where))
+        status = " or ".join(sorted({r["status"] for r in where}))
+        lines.append(f"- {names} at K = {', '.join(map(str, users))} ({objs}), {status}: "
+                     f"{text}")
+    return "\n".join(out + lines)
+
+
 def layers() -> str:
     """The packages and their imports as a mermaid diagram, read from the code
     (``scripts/layers_diagram.py``, the layer order of ``pyproject.toml``)."""
@@ -727,6 +766,7 @@ BLOCKS: dict[str, Block] = {
                                 "data/example_solver_comparison.json",
                                 ("data/example_solver_comparison.json",),
                                 example_solver_comparison),
+    "users-study": Block("scripts/users_study.py", ("data/users_study.json",), users_study),
     "layers": Block("scripts/layers_diagram.py", ("pyproject.toml", "scripts/layers_diagram.py"),
                     layers),
 }

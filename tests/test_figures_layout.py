@@ -222,3 +222,29 @@ def test_the_layout_check_sees_a_covered_point() -> None:
     ax.plot(x, x, label="a")
     fig.legend(loc="center left", bbox_to_anchor=(0.9, 0.5))  # half out of the figure
     assert [p for p in layout_problems("toy", fig) if "leaves the figure" in p]
+
+
+def _users_rows() -> list[dict]:
+    """Rows of the secrecy-against-K study (`nlp_isac.report.users`): five schemes, K = 1..6,
+    values as the study's (sum rising, min collapsing to near 0), zero forcing refused above
+    K = 4 and the SDR schemes refused with the min objective for K > 1 (None)."""
+    rows = []
+    for obj in ("sum", "min"):
+        for k in range(1, 7):
+            for s, name in enumerate(SCHEMES + ("zf",)):
+                value = (3.2 + 0.3 * k - 0.8 * s if obj == "sum" else 3.2 / k ** 3 - 0.01 * s)
+                if (name == "zf" and k > 4) or (obj == "min" and k > 1 and s < 3):
+                    value = None
+                rows.append({"objective": obj, "users": k, "scheme": name,
+                             "value": None if value is None else max(value, 0.0)})
+    return rows
+
+
+@pytest.mark.parametrize("width", ("column", "page"))
+def test_secrecy_vs_users_keeps_its_layout(width) -> None:
+    from nlp_isac.report.users import plot_secrecy_vs_users
+
+    fig, axes = plot_secrecy_vs_users(_users_rows(), width=width)
+    assert len(axes) == 2
+    problems = layout_problems("secrecy_vs_users", fig)
+    assert not problems, "\n".join(problems)
