@@ -22,7 +22,7 @@ def test_users_study_points_are_verified_or_missing() -> None:
     assert data["user_points_m"][0] == [250.0, 520.0]   # the paper's user first
     assert data["user_points_m"] == [list(p) for p in users_study.user_points(
         users_study.paper_scenario().replace(slots=4), 2, 1)]   # the same draw again
-    for (objective, k, scheme), r in rows.items():
+    for (objective, k, _scheme), r in rows.items():
         if r["value"] is None:
             assert r["status"] == "refused" and r["message"] and r["user_values"] is None
             continue
