@@ -162,3 +162,20 @@ def test_error_disks_with_several_users_are_refused(tmp_path: Path, capsys) -> N
         assert code == 2 and len(err.splitlines()) == 1, err
         assert "eavesdropper_error_m" in err and "several users" in err and "--users 1" in err
     assert not out.exists()
+
+
+def test_export_writes_each_users_rate(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    import csv
+
+    monkeypatch.setattr(sweep, "solve_instance", split_instance)
+    out = tmp_path / "x.h5"
+    sweep.run_sweep(SweepConfig(antennas=(2,), runs=2, seed=1, base=BASE, users=2,
+                                schemes=("proposed",)), out)
+    assert app.main(["export", "--results", str(out), "--out", str(tmp_path / "csv"),
+                     "-q"]) == 0
+    with open(tmp_path / "csv" / "sweep_runs.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [float(r["user2_secrecy_rate_bps_hz"]) for r in rows] == [0.2 * 2, 0.2 * 3]
+    assert [float(r["avg_secrecy_rate_bps_hz"]) for r in rows] == [
+        float(r["user1_secrecy_rate_bps_hz"]) + float(r["user2_secrecy_rate_bps_hz"])
+        for r in rows]

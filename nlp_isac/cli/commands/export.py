@@ -290,6 +290,8 @@ def export_sweep(out: Path, data: SweepData) -> list[Path]:
     pos = data.positions_m
     names = h5.node_names(cfg.roles)
 
+    users = data.user_rates[0] if cfg.users > 1 else None   # (S, K, R, users)
+
     def run_rows() -> Iterable[list[Any]]:
         for s, name in enumerate(cfg.schemes):
             for k, m in enumerate(cfg.antennas):
@@ -297,12 +299,16 @@ def export_sweep(out: Path, data: SweepData) -> list[Path]:
                     yield [cfg.method, cfg.seed, name, m, r, *pos[r].ravel().tolist(),
                            data.rate_bps_hz[s, k, r], data.status[s, k, r],
                            data.solve_time_s[s, k, r], data.iterations[s, k, r],
-                           data.message[s, k, r]]
+                           data.message[s, k, r],
+                           *([] if users is None else users[s, k, r].tolist())]
 
-    # method and seed on every row: a CSV can be traced back to its sweep
+    # method and seed on every row: a CSV can be traced back to its sweep; with several
+    # users, each user's rate last
     header = ["method", "seed", "scheme", "antennas", "run",
               *(f"{name}_{xy}_m" for name in names for xy in "xy"),
-              "avg_secrecy_rate_bps_hz", "status", "solve_time_s", "iterations", "message"]
+              "avg_secrecy_rate_bps_hz", "status", "solve_time_s", "iterations", "message",
+              *(f"user{u + 1}_secrecy_rate_bps_hz" for u in range(cfg.users)
+                if users is not None)]
     written = [write_csv(out / "sweep_runs.csv", header, run_rows())]
     summ = summarize(data)
     rows = []
