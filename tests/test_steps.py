@@ -110,9 +110,11 @@ def test_the_features_are_written_once() -> None:
     from nlp_isac.core.features import FEATURES
     from nlp_isac.core.scenario import Scenario
 
-    # the one-user steps honour all but multiple_users; the K-user ones every feature
-    assert steps.ALL_FEATURES == frozenset(FEATURES) - {"multiple_users"}
+    # the one-user steps honour all but the users' features; MRT every feature, the SDR
+    # step all but the min objective with several users (it solves slot by slot)
+    assert steps.ALL_FEATURES == frozenset(FEATURES) - {"multiple_users", "max_min_fairness"}
     assert steps.USERS_FEATURES == frozenset(FEATURES)
+    assert steps.SdrSca.features == frozenset(FEATURES) - {"max_min_fairness"}
     plain = Scenario()
     assert plain.features == frozenset()
     assert all(f.asked_by(plain) is None for f in FEATURES.values())
@@ -120,6 +122,10 @@ def test_the_features_are_written_once() -> None:
                                 gamma_t=[1e-6, 1e-6]), "target_m"),
                       (Scenario(eavesdropper_m=[[350.0, 500.0], [360.0, 410.0]],
                                 gamma_e=[1e-6, 1e-6]), "eavesdropper_m"),
-                      (Scenario(eavesdropper_error_m=5.0), "eavesdropper_error_m")):
+                      (Scenario(eavesdropper_error_m=5.0), "eavesdropper_error_m"),
+                      (Scenario(objective="min"), None)):
+        if field is None:   # one user: "min" is the paper's objective, no feature asked
+            assert sc.features == frozenset()
+            continue
         (name,) = sc.features
         assert FEATURES[name].asked_by(sc) == field and field in FEATURES[name].fields

@@ -179,3 +179,44 @@ def test_export_writes_each_users_rate(monkeypatch: pytest.MonkeyPatch, tmp_path
     assert [float(r["avg_secrecy_rate_bps_hz"]) for r in rows] == [
         float(r["user1_secrecy_rate_bps_hz"]) + float(r["user2_secrecy_rate_bps_hz"])
         for r in rows]
+
+
+def test_the_min_objective_pairs_ao_does_not_serve_are_skipped_up_front(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys) -> None:
+    """K = 2 under ``objective = "min"``: ao's SDR-based schemes are not applicable before any
+    run (stored ``not_applicable`` with the rule's reason, never run into an
+    ``infeasible_input``), the others run; with ao alone the sweep exits 2 naming the
+    field."""
+    from nlp_isac.cli.commands.sweep import skipped
+
+    tasks: list[tuple[int, tuple[str, ...]]] = []
+
+    def stand_in(task: sweep.InstanceTask) -> InstanceResult:
+        tasks.append((task.q, tuple(task.schemes)))
+        return split_instance(task)
+
+    monkeypatch.setattr(sweep, "solve_instance", stand_in)
+    base = BASE.replace(objective="min")
+    cfg = SweepConfig(antennas=(2,), runs=2, seed=1, base=base, users=2,
+                      methods=("ao", "joint_nlp"),
+                      schemes=("proposed", "no_sensing_security", "straight_flight", "mrt"))
+    lines = skipped(cfg)
+    assert len(lines) == 4, lines
+    for scheme in ("proposed", "no_sensing_security", "straight_flight"):
+        line = next(ln for ln in lines if ln.startswith(f"ao skips {scheme}:"))
+        assert "(asked for by objective)" in line and "joint_nlp" in line
+    data = sweep.run_sweep(cfg, tmp_path / "m.h5")
+    st = data.statuses[..., 0, :]                 # (Q, S, R) at the one point
+    assert not np.isin(data.statuses, ["infeasible_input"]).any()
+    assert (st[0, :3] == "not_applicable").all() and (st[1, 3] == "not_applicable").all()
+    assert (st[0, 3] == "converged").all() and (st[1, :3] == "converged").all()
+    assert {s for q, s in tasks if q == 0} == {("mrt",)}    # ao ran only mrt
+    # ao alone: the pairs of the asked schemes it cannot solve are an input error
+    toml = tmp_path / "min.toml"
+    toml.write_text(base.to_toml(), encoding="utf-8")
+    out = tmp_path / "a.h5"
+    code = app.main(["sweep", "--antennas", "2", "--runs", "1", "--users", "2", "--method",
+                     "ao", "--scenario", str(toml), "--out", str(out), "-q"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "objective" in err[0], err
+    assert "joint_nlp" in err[0] and not out.exists()

@@ -58,7 +58,8 @@ def test_user_m_takes_a_list_and_k1_serializes_as_before() -> None:
     assert sc.replace(user_m=[[250.0, 520.0]]) == sc          # a one-point list: the point
     assert sc.features == frozenset() and sc.roles == ("user", "target", "eavesdropper")
     two = TWO.replace(objective="min", eavesdropper_cancels_streams=True)
-    assert two.n_users == 2 and two.features == {"multiple_users"}
+    assert two.n_users == 2 and two.features == {"multiple_users", "max_min_fairness"}
+    assert TWO.features == {"multiple_users"}           # the sum objective asks for no more
     assert two.roles[:3] == ("user", "user", "target")
     assert two.nodes_m[:2].tolist() == [[250.0, 520.0], [330.0, 430.0]]
     text = two.to_toml()
@@ -367,6 +368,11 @@ def test_methods_refuse_several_users_naming_the_feature(method: str) -> None:
     assert "use method ao" in msg and "joint_nlp" in msg
     with pytest.raises(ScenarioError, match="multiple users"):
         api.solve(TWO, "proposed", method)
+    # under "min" the prerequisite is still named first (FEATURES order, not the alphabet)
+    with pytest.raises(ScenarioError) as exc:
+        api.check_inputs(TWO.replace(objective="min"), ["proposed"], method)
+    assert exc.value.field == "user_m" and "needs multiple users" in str(exc.value)
+    assert "use method joint_nlp or joint_nlp_cold" in str(exc.value)
 
 
 def test_disks_with_several_users_are_refused_by_every_command_naming_the_field(

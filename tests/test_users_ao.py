@@ -194,14 +194,85 @@ def test_zf_is_asked_for_by_name() -> None:
     assert "zf" not in api.methods()["joint_nlp"].schemes
 
 
+SDR_SCHEMES = ("proposed", "no_sensing_security", "straight_flight")
+
+
+@pytest.mark.parametrize("scheme", SDR_SCHEMES)
+def test_min_objective_with_the_sdr_step_is_skipped_by_the_one_rule(scheme: str,
+                                                                   monkeypatch) -> None:
+    """ao's SDR step does not take the min objective with K >= 2: the skip rule says so
+    (naming the field and the methods that can) before any solve, and `solve` refuses it
+    at its input checks."""
+    sc = users_scenario(2, objective="min")
+    monkeypatch.setattr(multiuser_sdr, "sdr_design", None)  # nothing may be solved
+    assert sc.features == {"multiple_users", "max_min_fairness"}
+    for method in ("ao", "joint_nlp_from_ao"):   # the last starts from an AO
+        why = api.why_not(sc, scheme, method)
+        assert why is not None and "max min fairness" in why and "objective" in why, why
+    # ao_ipopt: the prerequisite is named first (its IPOPT step serves one user), except on
+    # the straight flight, where only its SDR step runs
+    why = api.why_not(sc, scheme, "ao_ipopt")
+    assert why is not None and ("max min fairness" if scheme == "straight_flight"
+                                else "multiple users") in why, why
+    assert api.why_not(sc, scheme, "joint_nlp") is None       # the epigraph NLP takes it
+    assert api.why_not(sc, scheme, "joint_nlp_cold") is None
+    sk = api.skip(sc, scheme, "ao")
+    assert sk.able == ("joint_nlp", "joint_nlp_cold")
+    assert str(sk).startswith(f"ao skips {scheme}: ") and "method joint_nlp or" in str(sk)
+    with pytest.raises(ScenarioError) as err:
+        api.solve(sc, scheme, "ao")
+    assert err.value.field == "objective" and "use method joint_nlp" in err.value.fix
+    # the closed-form schemes keep ao, and one user is the paper's problem under "min"
+    assert api.why_not(sc, "mrt", "ao") is None and api.why_not(sc, "zf", "ao") is None
+    one = users_scenario(1, objective="min")
+    assert one.features == frozenset() and api.why_not(one, scheme, "ao") is None
+
+
 @pytest.mark.parametrize("scheme", ["proposed", "straight_flight"])
-def test_min_objective_with_the_sdr_step_is_refused_naming_the_field(scheme: str,
-                                                                     monkeypatch) -> None:
+def test_the_refusal_inside_ao_stays_as_a_guard(scheme: str, monkeypatch) -> None:
+    """Called past the rule, the AO still refuses the min objective with the SDR step before
+    any solve (`check_ao_users`)."""
+    from nlp_isac.methods import ao
+
     sc = users_scenario(2, objective="min")
     monkeypatch.setattr(multiuser_sdr, "sdr_design", None)  # nothing may be solved
     with pytest.raises(ScenarioError) as err:
-        api.solve(sc, scheme, "ao")
+        ao.alternating_optimization(sc, SCHEMES[scheme])
     assert err.value.field == "objective" and "\"sum\"" in err.value.fix
+
+
+def test_run_skips_the_sdr_schemes_under_min_with_one_line_each(tmp_path, capsys,
+                                                                 monkeypatch) -> None:
+    """``run --method ao`` on K = 2 and ``objective = "min"``: one line per SDR scheme naming
+    the field and the methods that can, mrt solved; asked for by name: exit 2."""
+    sc = users_scenario(2, objective="min")
+    path = tmp_path / "min.toml"
+    path.write_text(sc.to_toml(), encoding="utf-8")
+    solved: list[list[str]] = []
+    real = api.solve_schemes
+
+    def spy(sc, schemes, method, **kw):
+        solved.append(list(schemes))
+        return real(sc, schemes, method, **kw)
+
+    monkeypatch.setattr(api, "solve_schemes", spy)
+    code = app.main(["run", "--scenario", str(path), "--method", "ao", "--options",
+                     '{"ao": {"max_outer": 1}}', "--out", str(tmp_path / "r.h5"), "--quiet"])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 0 and solved == [["mrt"]], (code, solved, err)
+    assert len(err) == 3, err
+    for line, scheme in zip(err, SDR_SCHEMES, strict=True):
+        assert f"ao skips {scheme}: " in line and "(asked for by objective)" in line
+        assert "method joint_nlp or joint_nlp_cold solves it" in line
+    for schemes in ("proposed", "straight_flight,mrt"):
+        out = tmp_path / "x.h5"
+        code = app.main(["run", "--scenario", str(path), "--method", "ao", "--schemes",
+                         schemes, "--out", str(out), "--quiet"])
+        err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+        assert code == 2 and len(err) == 1 and "--schemes" in err[0], err
+        assert "objective" in err[0] and "use method joint_nlp" in err[0]
+        assert not out.exists()
+    assert solved == [["mrt"]]
 
 
 def test_min_objective_with_mrt_raises_the_least_user() -> None:

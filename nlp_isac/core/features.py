@@ -5,12 +5,15 @@ description, and ``asked_by``, which names the field of a given scenario that as
 (None when the scenario does not). `nlp_isac.core.scenario.Scenario.features` is the set of
 names a scenario asks for; a method states the features it honours
 (`nlp_isac.methods.registry.register_method`), and a scenario asking for another one is
-refused before any solve, naming the field ``asked_by`` gives.
+refused before any solve, naming the field ``asked_by`` gives. `in_order` lists a set of
+names in the order of `FEATURES`, so a refusal names the first lacking feature of that
+order (``multiple_users`` before ``max_min_fairness``, which only a scenario with several
+users asks for).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -56,4 +59,14 @@ FEATURES: dict[str, Feature] = {f.name: f for f in (
     Feature("multiple_users", ("user_m",),
             "several users (a list of points), each with its own beam",
             lambda sc: "user_m" if sc.n_users > 1 else None),
+    Feature("max_min_fairness", ("objective",),
+            'the least of several users\' average secrecy rates as the objective '
+            '(objective = "min" with K >= 2; for one user it is the paper\'s objective)',
+            lambda sc: "objective" if sc.n_users > 1 and sc.objective == "min" else None),
 )}
+
+
+def in_order(names: Iterable[str]) -> list[str]:
+    """The feature ``names`` in the order of `FEATURES` (unknown names last, sorted)."""
+    names = set(names)
+    return [n for n in FEATURES if n in names] + sorted(names - set(FEATURES))

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.core.errors import ScenarioError, echo
-from nlp_isac.core.features import FEATURES
+from nlp_isac.core.features import FEATURES, in_order
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import (
@@ -112,7 +112,7 @@ def why_not(sc: Scenario, scheme: str, method: str) -> str | None:
         return combo
     if scheme not in entry.schemes:
         return f"method {method!r} does not apply to {scheme!r}"
-    lacking = sorted(sc.features - entry.features_for(scheme_spec(scheme)))
+    lacking = in_order(sc.features - entry.features_for(scheme_spec(scheme)))
     if lacking:
         field = FEATURES[lacking[0]].asked_by(sc) or lacking[0]
         return (f"method {method!r} does not support {lacking[0].replace('_', ' ')} "

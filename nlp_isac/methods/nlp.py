@@ -393,19 +393,24 @@ _AO_IPOPT_START = {"ao": AOOptions, "beamforming": BeamformingOptions, "ipopt": 
 #: What the CasADi methods honour (`nlp_isac.core.features.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
-#: Several users (K >= 2, without error disks: `nlp_isac.methods.joint.solve.check_users`).
-NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget", "multiple_users"})
+#: Several users (K >= 2, without error disks: `nlp_isac.methods.joint.solve.check_users`),
+#: under either objective (the min by an epigraph variable, `nlp_isac.methods.joint.layout`).
+NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget", "multiple_users",
+                          "max_min_fairness"})
 
 
 def sdr_start_features(spec: SchemeSpec) -> frozenset[str]:
     """``joint_nlp``: what the NLP and its start (the AO's beamforming step; for several users
-    the K-user per-slot SDR, `nlp_isac.methods.joint.users`) both honour."""
-    users = {"multiple_users"} if spec.beam == "optimized" else set()
+    the K-user per-slot SDR, `nlp_isac.methods.joint.users`, which takes the least user's
+    rate per slot for the min objective) both honour."""
+    users = {"multiple_users", "max_min_fairness"} if spec.beam == "optimized" else set()
     return NLP_FEATURES & (BEAMFORMING_STEPS[spec.beam].features | users)
 
 
 def from_ao_features(spec: SchemeSpec) -> frozenset[str]:
-    """``joint_nlp_from_ao``: what the NLP and one of its warm-start AOs honour."""
+    """``joint_nlp_from_ao``: what the NLP and one of its warm-start AOs honour (so not the
+    min objective with several users for the optimized beams: neither AO's SDR step takes
+    it)."""
     table = methods()
     return NLP_FEATURES & (table["ao"].features_for(spec) | table["ao_ipopt"].features_for(spec))
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from nlp_isac.backends import allow, history
 from nlp_isac.core.errors import ScenarioError, echo
-from nlp_isac.core.features import FEATURES
+from nlp_isac.core.features import FEATURES, in_order
 from nlp_isac.core.options import BeamformingOptions, validate
 from nlp_isac.core.result import Result, Status
 from nlp_isac.core.scenario import Scenario
@@ -167,7 +167,7 @@ def check_features(sc: Scenario, method: str, scheme: str) -> None:
     """
     table = methods()
     spec = scheme_spec(scheme)
-    lacking = sorted(sc.features - table[method].features_for(spec))
+    lacking = in_order(sc.features - table[method].features_for(spec))
     if not lacking:
         return
     able = [name for name, entry in table.items()

@@ -16,8 +16,10 @@ Beamforming steps (`BEAMFORMING_STEPS`, keyed by ``SchemeSpec.beam``):
 
 For K > 1 users ``SdrSca`` runs the K-user SDR step (`nlp_isac.steps.multiuser_step.users_sdr`)
 and ``Mrt`` per-user MRT with the power split equally; the trust-region SCA takes the K-user
-sum objective (`nlp_isac.steps.multiuser_trajectory`). `check_ao_users` refuses, before any
-solve, what the K-user steps do not take.
+sum or min objective (`nlp_isac.steps.multiuser_trajectory`). What each step honours is its
+``features`` (``SdrSca`` not ``max_min_fairness``: the min objective with several users), which
+the methods' registration reads; `check_ao_users` still refuses, before any solve, what the
+K-user steps do not take, as a guard for a caller that bypasses the registry.
 
 Trajectory steps (`TRAJECTORY_STEPS`):
 
@@ -54,11 +56,17 @@ from nlp_isac.steps.trajectory_sca import (
 )
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
+#: The features only a scenario with several users asks for.
+USERS_ONLY = frozenset({"multiple_users", "max_min_fairness"})
 #: Every scenario feature (`nlp_isac.core.features.FEATURES`) of a one-user problem: the
-#: IPOPT trajectory step serves one user's beam, so it does not honour ``multiple_users``.
-ALL_FEATURES = frozenset(FEATURES) - {"multiple_users"}
-#: The SDR and MRT beamforming steps serve K users too (`nlp_isac.steps.multiuser_step`).
+#: IPOPT trajectory step serves one user's beam, so it honours neither of `USERS_ONLY`.
+ALL_FEATURES = frozenset(FEATURES) - USERS_ONLY
+#: The MRT beamforming step serves K users under either objective
+#: (`nlp_isac.steps.multiuser_step`).
 USERS_FEATURES = frozenset(FEATURES)
+#: The SDR step serves K users, but not ``max_min_fairness``: it solves slot by slot, and the
+#: least of the users' averages does not separate over the slots (`check_ao_users`).
+SDR_FEATURES = USERS_FEATURES - {"max_min_fairness"}
 
 
 class BeamformingStep(Protocol):
@@ -98,7 +106,7 @@ class SdrSca:
 
     name = "sdr_sca"
     #: at a fixed trajectory the energy budget does not constrain the beams
-    features: ClassVar[frozenset[str]] = USERS_FEATURES
+    features: ClassVar[frozenset[str]] = SDR_FEATURES
     follows_trajectory = False
 
     def solve(self, sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
@@ -176,8 +184,9 @@ class TrustRegionSca:
     """The paper's trust-region SCA trajectory step (`optimize_trajectory_sca`)."""
 
     name = "trust_region_sca"
-    #: error disks and energy budgets: the IPOPT step (the paper's linearization has neither)
-    features: ClassVar[frozenset[str]] = frozenset({"multiple_nodes", "multiple_users"})
+    #: error disks and energy budgets: the IPOPT step (the paper's linearization has neither);
+    #: the K-user step takes the min objective by an epigraph (`multiuser_trajectory`)
+    features: ClassVar[frozenset[str]] = frozenset({"multiple_nodes"}) | USERS_ONLY
     solver_name = "trust-region-sca/cvxpy"
     options_type = TrajectoryScaOptions
 
