@@ -1,5 +1,6 @@
 """Secrecy rate against the number K of users: K = 1..6, sum and min objective, every scheme
-that serves K users, method ao.
+that serves K users, each by method ao where it can, else the first method the skip rule
+names.
 
 Placement family (fixed, deterministic): the paper scenario at ``--slots`` slots; user 1 is
 the paper's user, users 2..6 are added one at a time on points of the paper's node region
@@ -8,13 +9,17 @@ scenario's own checks refuse (closer than `nlp_isac.core.scenario.MIN_USER_SEPAR
 a user or an eavesdropper) skipped for the next draw. Scenario K holds the first K points
 (K = 1: the paper's point form).
 
-Per (objective, K, scheme): the schemes are those of `nlp_isac.core.schemes.SCHEMES` that
-``ao`` solves on the scenario (`nlp_isac.methods.api.select`) and whose inputs pass
-`nlp_isac.methods.api.check_inputs` (zero forcing needs K <= M); each is solved by
+Per (objective, K, scheme): every scheme of `nlp_isac.core.schemes.SCHEMES`, solved by
+`METHOD` (``ao``) when the one skip rule (`nlp_isac.methods.api.skip`) lets it, else by the
+first method that rule names as able (for the min objective with K >= 2 and the SDR-based
+schemes, which ``ao`` does not serve: ``joint_nlp``, the joint NLP from its K-user per-slot
+SDR start). A scheme whose inputs fail `nlp_isac.methods.api.check_inputs` (zero forcing
+needs K <= M) is refused. The schemes of one method are solved together by
 `nlp_isac.methods.api.solve_schemes` (so ``no_sensing_security`` starts from ``proposed``).
-A point is its verified objective (bps/Hz: the sum or the least of the users' average
-secrecy rates) and each user's average secrecy rate; a refused, skipped or unverified
-point stores ``value`` null and the reason (the figure leaves it out, never draws 0).
+A point is its method, its verified objective (bps/Hz: the sum or the least of the users'
+average secrecy rates) and each user's average secrecy rate; a refused, skipped or
+unverified point stores ``value`` null and the reason (the figure leaves it out, never
+draws 0).
 
 Writes ``--out`` (JSON with provenance) and the figure
 (`nlp_isac.report.users.plot_secrecy_vs_users`) to ``--figure``::
@@ -74,39 +79,52 @@ def scenario(base: Scenario, points: list[tuple[float, float]], k: int,
     return base.replace(user_m=users, objective=objective)
 
 
+def point_method(sc: Scenario, scheme: str) -> tuple[str | None, str | None]:
+    """The method of one point and, when no method solves it, why: `METHOD` when the skip
+    rule lets it, else the first method the rule names as able."""
+    sk = api.skip(sc, scheme, METHOD)
+    if sk is None:
+        return METHOD, None
+    return (sk.able[0], None) if sk.able else (None, sk.detail)
+
+
 def study_point(sc: Scenario) -> list[dict[str, Any]]:
     """Every scheme's row at one scenario (solved, or why not)."""
     rows: list[dict[str, Any]] = []
-    solvable = []
+    solvable: dict[str, list[str]] = {}
     for name in SCHEMES:
-        sk = api.skip(sc, name, METHOD)
-        reason = None if sk is None else sk.reason
-        if reason is None:
+        method, reason = point_method(sc, name)
+        if method is not None:
             try:
-                api.check_inputs(sc, [name], METHOD)
+                api.check_inputs(sc, [name], method)
             except ScenarioError as exc:
                 reason = f"refused: {exc}"
         if reason is None:
-            solvable.append(name)
+            solvable.setdefault(str(method), []).append(name)
         else:
-            rows.append({"scheme": name, "value": None, "user_values": None,
-                         "status": "refused", "message": reason, "solve_time_s": None})
+            rows.append({"scheme": name, "method": method, "value": None,
+                         "user_values": None, "status": "refused", "message": reason,
+                         "solve_time_s": None})
     t0 = time.perf_counter()
-    results = api.solve_schemes(sc, solvable, METHOD, infeasible="record") if solvable else {}
-    for name, r in results.items():
-        ok = bool(r.verified)
-        per_user = (secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s).mean(axis=1)
-                    if ok else None)
-        rows.append({"scheme": name, "value": float(r.objective) if ok else None,
-                     "user_values": None if per_user is None else [float(v) for v in per_user],
-                     # a scenario the method refuses inside its solve: not a solver's status
-                     "status": "refused" if r.stats.get("infeasible_input") else str(r.status),
-                     "message": "" if ok else str(r.message),
-                     "solve_time_s": float(r.solve_time_s), "iterations": int(r.iterations)})
+    for method, names in solvable.items():
+        for name, r in api.solve_schemes(sc, names, method, infeasible="record").items():
+            ok = bool(r.verified)
+            per_user = (secrecy.user_secrecy_rates(sc, r.trajectory_m, r.b, r.A_s)
+                        .mean(axis=1) if ok else None)
+            rows.append({"scheme": name, "method": method,
+                         "value": float(r.objective) if ok else None,
+                         "user_values": None if per_user is None
+                         else [float(v) for v in per_user],
+                         # a scenario the method refuses inside its solve: not a solver's
+                         "status": "refused" if r.stats.get("infeasible_input")
+                         else str(r.status),
+                         "message": "" if ok else str(r.message),
+                         "solve_time_s": float(r.solve_time_s),
+                         "iterations": int(r.iterations)})
     order = list(SCHEMES)
     rows.sort(key=lambda row: order.index(row["scheme"]))
     print(f"  K={sc.n_users} {sc.objective}: " + ", ".join(
-        f"{row['scheme']} {row['value']:.4f}" if row["value"] is not None
+        f"{row['scheme']} ({row['method']}) {row['value']:.4f}" if row["value"] is not None
         else f"{row['scheme']} -" for row in rows) + f" ({time.perf_counter() - t0:.0f} s)",
         flush=True)
     return rows
@@ -121,7 +139,7 @@ def run(slots: int, users: int, seed: int) -> dict[str, Any]:
             sc = scenario(base, points, k, objective)
             for row in study_point(sc):
                 rows.append({"objective": objective, "users": k, **row})
-    return {"method": METHOD, "seed": seed, "slots": slots, "antennas": base.antennas,
+    return {"preferred_method": METHOD, "seed": seed, "slots": slots, "antennas": base.antennas,
             "user_points_m": [list(p) for p in points], "base_scenario": base.to_dict(),
             "rows": rows, "provenance": provenance.provenance()}
 

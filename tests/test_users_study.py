@@ -1,6 +1,7 @@
 """``scripts/users_study.py`` at a tiny size (K = 1, 2; 4 slots): each stored point is a
 verified design whose per-user rates give its objective, K = 1 is one problem under both
-objectives, and a point the method refuses is stored as missing (None), never as 0."""
+objectives, each point names the method that solved it (ao, else the skip rule's first
+able method), and a point no method solves is stored as missing (None), never as 0."""
 
 from __future__ import annotations
 
@@ -32,6 +33,12 @@ def test_users_study_points_are_verified_or_missing() -> None:
         assert r["value"] == pytest.approx(want, rel=1e-12, abs=1e-12)
     for scheme in ("proposed", "straight_flight", "mrt", "zf"):   # K = 1: the same problem
         assert rows[("sum", 1, scheme)]["value"] == rows[("min", 1, scheme)]["value"]
-    # ao's SDR step does not take the min objective with two users: refused, stored as None
-    assert rows[("min", 2, "proposed")]["value"] is None
-    assert rows[("min", 2, "mrt")]["value"] is not None
+    # each point is solved by ao where the skip rule lets it, else by the first method the
+    # rule names (the min objective with two users and an SDR-based scheme: joint_nlp)
+    for (objective, k, scheme), r in rows.items():
+        sdr = scheme in ("proposed", "no_sensing_security", "straight_flight")
+        want = "joint_nlp" if (objective == "min" and k >= 2 and sdr) else "ao"
+        assert r["method"] == want, (objective, k, scheme, r["method"])
+    assert data["preferred_method"] == "ao"
+    for scheme in ("proposed", "no_sensing_security", "straight_flight", "mrt"):
+        assert rows[("min", 2, scheme)]["value"] is not None, rows[("min", 2, scheme)]
