@@ -654,7 +654,8 @@ def example_solver_comparison() -> str:
 def users_study() -> str:
     """The secrecy rate against K (``scripts/users_study.py``, ``data/users_study.json``):
     one table per objective, a row per K, a column per scheme; "–" where a point was refused
-    or did not verify, with the reasons below."""
+    or did not verify, with the reasons below, and which points a method other than the
+    preferred one solved."""
     from nlp_isac.core.schemes import SCHEMES
     from nlp_isac.report.users import PANELS, secrecy_table
 
@@ -675,7 +676,21 @@ def users_study() -> str:
             text = re.sub(r"lists \d+ users", "lists K users",
                           r["message"].removeprefix("refused: ")).split(" (use ")[0]
             why.setdefault(text, []).append(r)
-    lines = [f"Method {d['method']}, N = {d['slots']} slots, M = {d['antennas']} antennas; "
+    preferred = d["preferred_method"]
+    by = []   # the points another method solved (the skip rule's first able one)
+    for method in dict.fromkeys(r.get("method") for r in d["rows"]):
+        for objective, _ in PANELS:
+            w = [r for r in d["rows"] if r.get("method") == method
+                 and r["objective"] == objective]
+            if method in (None, preferred) or not w:
+                continue
+            names = ", ".join(SCHEMES[s].label for s in schemes
+                              if any(r["scheme"] == s for r in w))
+            users = ", ".join(map(str, sorted({r["users"] for r in w})))
+            by.append(f"{method} for {names} at K = {users}, objective {objective}")
+    lines = [f"Method {preferred} where the skip rule lets it, else the first method the rule "
+             "names as able" + (f" ({'; '.join(by)})" if by else "") + f". N = {d['slots']} "
+             f"slots, M = {d['antennas']} antennas; "
              f"users at {', '.join(f'({x:.0f}, {y:.0f})' for x, y in d['user_points_m'])}"
              " m (in the order they are added). Every value is the verified objective; a "
              "missing one (–) is a point with no verified design:"]
@@ -687,6 +702,18 @@ def users_study() -> str:
         status = " or ".join(sorted({r["status"] for r in where}))
         lines.append(f"- {names} at K = {', '.join(map(str, users))} ({objs}), {status}: "
                      f"{text}")
+    # any one design's least user has at most 1/K of its sum: a min design whose users sum
+    # to more than the sum column shows that column's design is not the best sum there
+    sums = {(r["users"], r["scheme"]): r["value"] for r in d["rows"]
+            if r["objective"] == "sum" and r["value"] is not None}
+    above = [f"for {SCHEMES[r['scheme']].label} at K = {r['users']} ({sum(r['user_values']):.4f} "
+             f"against {sums[(r['users'], r['scheme'])]:.4f})" for r in d["rows"]
+             if r["objective"] == "min" and r["users"] > 1 and r["user_values"] is not None
+             and (r["users"], r["scheme"]) in sums
+             and sum(r["user_values"]) > sums[(r["users"], r["scheme"])]]
+    if above:
+        lines.append("\nThe users of the min design sum to more than the sum objective's design "
+                     + "; ".join(above) + ": both are local optima, not bounds.")
     return "\n".join(out + lines)
 
 
