@@ -693,7 +693,7 @@ OWN_FEATURES = frozenset({"multiple_nodes", "uncertainty"})
 #: Several users, for the optimized beams only (`nlp_isac.methods.globalopt.users`: the
 #: bound's argument holds for a scheme whose one-user problem constrains A_s only through
 #: the whole covariance; MRT's fixes A_s by its beam, so it is refused there).
-USERS_FEATURE = frozenset({"multiple_users"})
+USERS_FEATURE = frozenset({"multiple_users", "max_min_fairness"})
 
 
 def global_features(spec: SchemeSpec) -> frozenset[str]:
