@@ -217,7 +217,7 @@ def test_min_objective_with_the_sdr_step_is_skipped_by_the_one_rule(scheme: str,
     assert api.why_not(sc, scheme, "joint_nlp") is None       # the epigraph NLP takes it
     assert api.why_not(sc, scheme, "joint_nlp_cold") is None
     sk = api.skip(sc, scheme, "ao")
-    assert sk.able == ("joint_nlp", "joint_nlp_cold")
+    assert sk.able == ("joint_nlp", "joint_nlp_cold", "global")
     assert str(sk).startswith(f"ao skips {scheme}: ") and "method joint_nlp or" in str(sk)
     with pytest.raises(ScenarioError) as err:
         api.solve(sc, scheme, "ao")
@@ -263,7 +263,7 @@ def test_run_skips_the_sdr_schemes_under_min_with_one_line_each(tmp_path, capsys
     assert len(err) == 3, err
     for line, scheme in zip(err, SDR_SCHEMES, strict=True):
         assert f"ao skips {scheme}: " in line and "(asked for by objective)" in line
-        assert "method joint_nlp or joint_nlp_cold solves it" in line
+        assert "method joint_nlp or joint_nlp_cold or global solves it" in line
     for schemes in ("proposed", "straight_flight,mrt"):
         out = tmp_path / "x.h5"
         code = app.main(["run", "--scenario", str(path), "--method", "ao", "--schemes",
