@@ -91,7 +91,7 @@ def test_bound_is_certified_and_above_the_verified_value(objective: str) -> None
     ub = r.stats["upper_bound_bps_hz"]
     assert np.isfinite(ub) and ub >= r.objective - TOL
     assert r.objective == pytest.approx(verify(sc, r.trajectory_m, r.b, r.A_s).
-                                        avg_secrecy_rate_bps_hz, rel=1e-12)
+                                        objective, rel=1e-12)
     assert objective in r.stats["bound_relaxation"]["users"] or "least" in \
         r.stats["bound_relaxation"]["users"]
     if objective == "min":

@@ -524,10 +524,10 @@ def test_trajectories_and_beampattern_draw_every_user() -> None:
     b = np.full((6, 3, sc.antennas), 0.1 + 0.0j)
     A = np.broadcast_to(0.1 * np.eye(sc.antennas), (6, sc.antennas, sc.antennas)).astype(complex)
     r = Result("proposed", "ao", Status.CONVERGED, rho, b, A, np.zeros(0),
-               avg_secrecy_rate_bps_hz=1.0)
+               objective=1.0)
     results = {("proposed", "ao"): r, ("no_sensing_security", "ao"):
                Result("no_sensing_security", "ao", Status.CONVERGED, rho, b, A, np.zeros(0),
-                      avg_secrecy_rate_bps_hz=1.0)}
+                      objective=1.0)}
     fig, ax = plots.plot_trajectories(sc, results)
     marks = [c for c in ax.collections if isinstance(c, PathCollection)
              and c.get_label() == "users"]
