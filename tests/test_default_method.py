@@ -76,3 +76,38 @@ def test_an_input_error_comes_alone(tmp_path: Path, capsys: pytest.CaptureFixtur
                      "--out", str(tmp_path / "r.h5")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "propsed" in err[0], err
+
+
+def test_the_sweep_default_follows_its_points(tmp_path: Path,
+                                              caplog: pytest.LogCaptureFixture) -> None:
+    """`sweep` without --method: ao on the paper's points, ao_ipopt when a varied field gives
+    some point a disk; a file that exists keeps its own methods (a resume adds none)."""
+    from nlp_isac.cli.commands import sweep as sweep_cmd
+    from nlp_isac.study import sweep
+
+    parser = app.build_parser()
+
+    def config(*extra: str, out: Path = tmp_path / "x.h5"):  # type: ignore[no-untyped-def]
+        args = parser.parse_args(["sweep", "--antennas", "2", "--runs", "1", "--out",
+                                  str(out), *extra])
+        return sweep_cmd.config_from_args(args)
+
+    assert config().methods == ("ao",)
+    assert "note: method" not in caplog.text
+    cfg = config("--vary", "eavesdropper_error_m=0,5")
+    assert cfg.methods == ("ao_ipopt",)
+    assert "note: method ao_ipopt (not ao: method 'ao' does not support uncertainty" in \
+        caplog.text
+    # named, the method is the one named
+    assert config("--vary", "eavesdropper_error_m=0,5", "--method", "ao").methods == ("ao",)
+    # a resume keeps the file's methods
+    small = Scenario(slots=4, antennas=2)
+    toml = tmp_path / "small.toml"
+    toml.write_text("slots = 4\nantennas = 2\n")
+    first = config("--scenario", str(toml), "--schemes", "straight_flight",
+                   out=tmp_path / "s.h5")
+    assert first.methods == ("ao",) and first.base == small
+    sweep.run_sweep(first, tmp_path / "s.h5")
+    again = config("--scenario", str(toml), "--schemes", "straight_flight",
+                   "--vary", "eavesdropper_error_m=0,5", out=tmp_path / "s.h5")
+    assert again.methods == ("ao",)

@@ -31,11 +31,12 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.cli.commands import common
-from nlp_isac.core.errors import ScenarioError, echo
+from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
+from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import default_schemes
 from nlp_isac.io import h5
 from nlp_isac.methods import api, registry
-from nlp_isac.study import executors, sweep
+from nlp_isac.study import executors, sweep, sweep_file
 from nlp_isac.study.analysis import summarize_rates
 from nlp_isac.study.data import ERROR, PAPER_ANTENNAS, SweepConfig, SweepData, vary_fields
 
@@ -81,7 +82,8 @@ def add_execution_arguments(p: argparse.ArgumentParser) -> None:
     """Options shared with ``nlp-isac reproduce``: schemes, method, scenario, executor."""
     common.add_schemes(p, None, "comma-separated schemes (default: all four, or those the "
                        "method applies to)")
-    common.add_method(p)
+    common.add_method(p, None, "ao, or ao_ipopt where ao does not honour the points' disks "
+                      "or energy budget")
     common.add_scenario(p, help="base scenario TOML (start/end, altitude, power, ...); node "
                         "positions and M are set per run (default: the paper's)")
     common.add_options(p)
@@ -100,6 +102,9 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
 
     ``--method`` (alias ``--methods``) may list several methods, comma-separated."""
     base = common.load_scenario(args.scenario)
+    note = None
+    if args.method is None:   # not named: ao, or the default method that solves every point
+        args.method, note = _default_method(args, base, antennas)
     methods = tuple(m.strip() for m in str(args.method).split(",") if m.strip())
     if not methods:
         raise ScenarioError("--method", "is empty", "give e.g. ao or ao,joint_nlp_from_ao")
@@ -131,8 +136,46 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
                       zipped=bool(getattr(args, "zip", False)),
                       continuation=getattr(args, "continuation", None))
     cfg.validate(FLAGS)
-    common.tell_skips(skips)  # once the settings are valid (a refusal comes alone)
+    if note is not None:      # once the settings are valid (a refusal comes alone)
+        common.log.warning("nlp-isac: note: method %s (not ao: %s)", args.method, note)
+    common.tell_skips(skips)
     return cfg
+
+
+def _default_method(args: argparse.Namespace, base: Scenario,
+                    antennas: tuple[int, ...] | None) -> tuple[str, str | None]:
+    """`nlp_isac.methods.api.default_method` over the sweep's points (run 0 of each, with the
+    drawn node counts and the varied fields): the first default method that solves the
+    requested schemes everywhere it can, and why ``ao`` was passed over (None for ao). A
+    sweep file that exists keeps its own methods (a resume adds none)."""
+    out = getattr(args, "out", None)
+    if out is not None and Path(out).is_file():   # a resume keeps the file's methods
+        try:
+            return ",".join(sweep_file.read_sweep(out, verify_designs=False).config.methods), None
+        except (ResultsFileError, OSError, KeyError, ValueError):
+            pass   # not a readable sweep: the checks below say so
+    schemes = (default_schemes() if args.schemes is None else
+               tuple(s.strip() for s in args.schemes.split(",") if s.strip()))
+    try:
+        probe = SweepConfig(antennas=antennas or (base.antennas,), runs=1, seed=args.seed,
+                            schemes=tuple(schemes), methods=(api.DEFAULT_METHODS[0],),
+                            base=base, targets=getattr(args, "targets", None),
+                            eavesdroppers=getattr(args, "eavesdroppers", None),
+                            users=getattr(args, "users", None),
+                            vary=parse_vary(getattr(args, "vary", None) or []),
+                            zipped=bool(getattr(args, "zip", False)))
+        probe.validate(FLAGS)
+        points = [probe.scenario(p, 0) for p in range(probe.n_points)]
+    except (ScenarioError, ValueError):
+        return api.DEFAULT_METHODS[0], None   # the real checks below say what is wrong
+    picks = [api.default_method(sc, schemes) for sc in points]
+    if all(c == api.DEFAULT_METHODS[0] for c, _ in picks):
+        return api.DEFAULT_METHODS[0], None
+    served = {m: sum(api.why_not(sc, n, m) is None for sc in points for n in schemes)
+              for m in api.DEFAULT_METHODS}
+    chosen = max(api.DEFAULT_METHODS, key=lambda m: (served[m], -api.DEFAULT_METHODS.index(m)))
+    return chosen, (next(why for c, why in picks if why) if chosen != api.DEFAULT_METHODS[0]
+                    else None)
 
 
 def parse_vary(items: list[str]) -> tuple[tuple[str, tuple[float | int, ...]], ...]:
