@@ -39,6 +39,7 @@ sys.path.insert(0, str(REPO))
 from nlp_isac.core.errors import ScenarioError  # noqa: E402
 from nlp_isac.core.result import Result  # noqa: E402
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_scenario  # noqa: E402
+from nlp_isac.core.schemes import SCHEMES  # noqa: E402
 from nlp_isac.io import provenance, results_file  # noqa: E402
 from nlp_isac.methods.api import solve  # noqa: E402
 from nlp_isac.model import secrecy, uncertainty  # noqa: E402
@@ -81,12 +82,14 @@ def part_reduction(quick: bool) -> dict[str, Any]:
     if path.exists():
         scenario, results = results_file.read_results(path)
         for (scheme, method), r in results.items():
-            v = verify(scenario, r.trajectory_m, r.b, r.A_s)
+            v = verify(scenario, r.trajectory_m, r.b, r.A_s,
+                       caps=SCHEMES[scheme].sensing_security)
             stored.append({"scheme": scheme, "method": method, "verified": bool(v.ok),
                            "difference": abs(v.objective - r.objective)})
     return {"rows": rows, "stored": stored,
             "floor_met": all(r["max_difference"] is not None and r["max_difference"] <= 1e-12
-                             for r in rows)}
+                             for r in rows if "does not apply" not in r["note"])
+            and all(s["verified"] and s["difference"] <= 1e-12 for s in stored)}
 
 
 def _instance(K: int, M: int, run: int, quick: bool) -> Scenario:
