@@ -153,8 +153,9 @@ def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
     kinds = {"nonneg": clarabel.NonnegativeConeT, "exp": lambda _: clarabel.ExponentialConeT(),
              "psd": clarabel.PSDTriangleConeT}
     K = [kinds[kind](size) for kind, size in cones]
-    S, _, n = A.shape
+    S, m, n = A.shape
     P = sp.csc_matrix((n, n))
+    columns = csc_parts(A)
     x = np.full((S, n), np.nan)
     statuses = []
     seconds = 0.0
@@ -165,7 +166,8 @@ def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
             statuses.append(Status.SOLVER_ERROR)
             history.record_conic("clarabel", "conic", None, None, Status.SOLVER_ERROR.value)
             continue
-        sol = clarabel.DefaultSolver(P, q[k], sp.csc_matrix(A[k]), b[k], K, settings).solve()
+        A_k = sp.csc_matrix(columns[k], shape=(m, n))
+        sol = clarabel.DefaultSolver(P, q[k], A_k, b[k], K, settings).solve()
         st = CLARABEL_STATUS.get(str(sol.status), Status.SOLVER_ERROR)
         seconds += float(sol.solve_time)
         xk = np.asarray(sol.x, dtype=float)
@@ -177,6 +179,24 @@ def clarabel_batch(q: np.ndarray, A: np.ndarray, b: np.ndarray,
         statuses.append(st)
         history.record_conic("clarabel", "conic", int(sol.iterations), sol.obj_val, st.value)
     return statuses, x, seconds
+
+
+def csc_parts(A: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``(data, indices, indptr)`` of each matrix of the stack A (S, m, n) in compressed
+    sparse column form, as ``scipy.sparse.csc_matrix(A[k])`` stores it (the nonzeros of each
+    column in row order; a zero, also -0.0, is not stored), for the whole stack at once."""
+    S, m, n = A.shape
+    At = np.ascontiguousarray(np.swapaxes(A, 1, 2))          # (S, n, m): column-major order
+    kk, cc, rr = np.nonzero(At)                              # sorted by (k, column, row)
+    data = At[kk, cc, rr]
+    per_column = np.bincount(kk * n + cc, minlength=S * n).reshape(S, n)
+    indptr = np.zeros((S, n + 1), dtype=np.int32)
+    np.cumsum(per_column, axis=1, out=indptr[:, 1:])
+    ends = np.cumsum(indptr[:, -1])
+    starts = ends - indptr[:, -1]
+    rows = rr.astype(np.int32)
+    return [(data[a:e], rows[a:e], indptr[k]) for k, (a, e) in enumerate(zip(starts, ends,
+                                                                              strict=True))]
 
 
 def attempts(solver: str, solver_options: dict[str, Any], margin: float
