@@ -29,9 +29,11 @@ from nlp_isac.backends import ipopt
 from nlp_isac.backends.ipopt import Blocks
 from nlp_isac.core.options import JOINT_PARAMETERIZATIONS
 from nlp_isac.core.scenario import Scenario
+from nlp_isac.methods.joint import hessian
 from nlp_isac.methods.joint.factors import split_map
 from nlp_isac.methods.joint.layout import Layout, constraint_rows, parameter_blocks
 from nlp_isac.model import nodes, subspace
+from nlp_isac.symbolic.slot import build_slot_functions
 
 __all__ = ["JointSolver", "joint_solver", "resolve_parameterization"]
 
@@ -296,10 +298,10 @@ def _build(M: int, N: int, caps: bool, fixed_trajectory: bool,
                    bands, hybrid, fair)
     derivatives = dict(graph.derivatives)
     solver = ipopt.nlpsol(graph.tag, graph.nlp, ipopt_items, **derivatives)
-    if not derivatives:   # the first solver of this shape generated them: keep them
-        graph.derivatives.update({"grad_f": solver.get_function("nlp_grad_f"),
-                                  "jac_g": solver.get_function("nlp_jac_g"),
-                                  "hess_lag": solver.get_function("nlp_hess_l")})
+    made = {"grad_f": "nlp_grad_f", "jac_g": "nlp_jac_g", "hess_lag": "nlp_hess_l"}
+    for key, name in made.items():   # those the first solver of this shape generated: keep
+        if key not in derivatives:
+            graph.derivatives[key] = solver.get_function(name)
     return JointSolver(solver, graph.evaluate, graph.layout, caps,
                        fixed_trajectory, time.perf_counter() - t0, dict(ipopt_items),
                        parameterization, shape, energy, graph.rates, bands, hybrid)
@@ -315,7 +317,8 @@ class _Graph:
     layout: Layout
     evaluate: ca.Function
     rates: ca.Function
-    #: ``grad_f``, ``jac_g``, ``hess_lag`` once the first solver made them
+    #: ``hess_lag`` (per slot, `nlp_isac.methods.joint.hessian`), and ``grad_f``, ``jac_g``
+    #: (and ``hess_lag`` where the per-slot one does not apply) once the first solver made them
     derivatives: dict[str, ca.Function] = dataclasses.field(default_factory=dict)
 
 
@@ -378,9 +381,12 @@ def _symbols(lay: Layout, shape: nodes.NodeShape) -> _Symbols:
 
 
 def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: nodes.NodeShape,
-                  hybrid: bool) -> tuple[dict[str, ca.SX], list[ca.SX], list[ca.SX]]:
+                  hybrid: bool
+                  ) -> tuple[dict[str, ca.SX], list[ca.SX], list[ca.SX], ca.Function, list[ca.SX]]:
     """The per-slot outputs (`symbolic.SLOT_OUTPUTS`) of the parameterization's model,
-    and its parameters before and after the samples (M, T; the cosines at rho_ref, T_f)."""
+    its parameters before and after the samples (M, T; the cosines at rho_ref, T_f), and
+    the model at one slot with the arguments of its map over the N slots (for the Hessian,
+    `nlp_isac.methods.joint.hessian`)."""
     M, N = lay.M, lay.N
     sample_args = [sy.samples] if shape.n_samples else []
     design = (sy.rho, sy.b_re, sy.b_im, sy.V_re, sy.V_im)
@@ -389,8 +395,8 @@ def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: nodes
         T_re, T_im = ca.SX.sym("T_re", M, M * N), ca.SX.sym("T_im", M, M * N)
         kappa_ref = ca.SX.sym("kappa_ref", shape.n_steering, N)
         extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
-        outs = symbolic.tangent_trajectory_functions(N, shape)(
-            *design, T_re, T_im, sy.p, antennas, *sample_args, kappa_ref)
+        args = [*design, T_re, T_im, sy.p, antennas, *sample_args, kappa_ref]
+        maps = symbolic.tangent_trajectory_functions
         extra_after = [ca.vec(kappa_ref)]
     elif parameterization == "subspace":
         antennas = ca.SX.sym("M")
@@ -399,17 +405,22 @@ def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: nodes
         kappa_ref = ca.SX.sym("kappa_ref", M, N)
         extra = [antennas, ca.vec(T_re), ca.vec(T_im)]
         if hybrid:
-            outs = symbolic.hybrid_subspace_trajectory_functions(N, shape)(
-                *design, T_re, T_im, sy.p, antennas, *sample_args, Tf_re, Tf_im, kappa_ref)
+            args = [*design, T_re, T_im, sy.p, antennas, *sample_args, Tf_re, Tf_im, kappa_ref]
+            maps = symbolic.hybrid_subspace_trajectory_functions
             extra_after = [ca.vec(Tf_re), ca.vec(Tf_im), ca.vec(kappa_ref)]
         else:
-            outs = symbolic.subspace_trajectory_functions(N, shape)(
-                *design, T_re, T_im, sy.p, antennas, *sample_args)
+            args = [*design, T_re, T_im, sy.p, antennas, *sample_args]
+            maps = symbolic.subspace_trajectory_functions
             extra_after = []
     else:
-        outs = symbolic.trajectory_functions(M, N, "factor", shape).all(*design, sy.p, *sample_args)
+        args = [*design, sy.p, *sample_args]
         extra, extra_after = [], []
-    return dict(zip(symbolic.SLOT_OUTPUTS, outs, strict=True)), extra, extra_after
+        outs = symbolic.trajectory_functions(M, N, "factor", shape).all(*args)
+        slot = build_slot_functions(M, "factor", shape).all
+        return dict(zip(symbolic.SLOT_OUTPUTS, outs, strict=True)), extra, extra_after, slot, args
+    outs = maps(N, shape)(*args)
+    return (dict(zip(symbolic.SLOT_OUTPUTS, outs, strict=True)), extra, extra_after,
+            maps(1, shape), args)
 
 
 def _objective_and_rows(sy: _Symbols, lay: Layout, out: dict[str, ca.SX],
@@ -476,7 +487,8 @@ def _graph(M: int, N: int, caps: bool, fixed_trajectory: bool,
     lay = Layout.of(M, N, fixed_trajectory, epigraph=shape.n_rows > 1, R=R, g=g_rows,
                     p=p_blocks, users=shape.users, fair=fair)
     sy = _symbols(lay, shape)
-    out, extra, extra_after = _slot_outputs(sy, lay, parameterization, shape, hybrid)
+    out, extra, extra_after, slot, args = _slot_outputs(sy, lay, parameterization, shape,
+                                                        hybrid)
     f, g, rows, side = _objective_and_rows(sy, lay, out, caps, shape, energy,
                                            bands)
     assert rows.rows() == g_rows.rows()
@@ -491,4 +503,15 @@ def _graph(M: int, N: int, caps: bool, fixed_trajectory: bool,
            f"{'_hybrid' if hybrid else ''}{'_min' if fair else ''}")
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
     rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
-    return _Graph(tag, nlp, lay, evaluate, rates)
+    # the Lagrangian over symbols in place of the slot outputs, for the per-slot Hessian
+    symbols = {k: ca.SX.sym(k, v.shape[0], v.shape[1]) for k, v in out.items()}
+    f_o, g_o, _, side_o = _objective_and_rows(sy, lay, symbols, caps, shape, energy, bands)
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
+    outer = lam_f * f_o + ca.dot(lam_g, g_o)
+    if side:                                   # the same band sides as the NLP's parameters
+        outer = ca.substitute(outer, ca.vertcat(*side_o), ca.vertcat(*side))
+    hess = hessian.slot_separable_hessian(x, params, slot, N, args,
+                                          [symbols[k] for k in symbolic.SLOT_OUTPUTS],
+                                          outer, lam_f, lam_g)
+    return _Graph(tag, nlp, lay, evaluate, rates,
+                  {} if hess is None else {"hess_lag": hess})
