@@ -47,7 +47,7 @@ def slot_separable_hessian(x: ca.SX, p: ca.SX, slot: ca.Function, N: int, args: 
     """
     if slot.n_in() != len(args) or slot.n_out() != len(outputs):
         return None
-    O = ca.vertcat(*[ca.vec(o) for o in outputs])
+    every_output = ca.vertcat(*[ca.vec(o) for o in outputs])
     cols = [_columns(a.sparsity(), slot.sparsity_in(i), N) for i, a in enumerate(args)]
     if any(c == -1 for c in cols):
         return None
@@ -58,10 +58,10 @@ def slot_separable_hessian(x: ca.SX, p: ca.SX, slot: ca.Function, N: int, args: 
     weights = [ca.reshape(ca.gradient(outer, ca.vec(o)), o.shape[0], o.shape[1])
                for o in outputs]
     W = ca.vertcat(*[ca.vec(w) for w in weights])
-    if ca.depends_on(W, ca.vertcat(x, O)):
+    if ca.depends_on(W, ca.vertcat(x, every_output)):
         return None
     outer_hess = ca.hessian(outer, x)[0]
-    if ca.depends_on(outer_hess, O):
+    if ca.depends_on(outer_hess, every_output):
         return None
     # slot n's x-dependent arguments, slot-major, and their (constant) Jacobian in x
     d_all = ca.vertcat(*[ca.vertcat(*[ca.vec(args[i][:, cols[i] * n:cols[i] * (n + 1)])
