@@ -29,7 +29,7 @@ from nlp_isac.backends import ipopt
 from nlp_isac.backends.ipopt import Blocks
 from nlp_isac.core.options import JOINT_PARAMETERIZATIONS
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.methods.joint import hessian
+from nlp_isac.methods.joint import derivatives
 from nlp_isac.methods.joint.factors import split_map
 from nlp_isac.methods.joint.layout import Layout, constraint_rows, parameter_blocks
 from nlp_isac.model import nodes, subspace
@@ -296,11 +296,11 @@ def _build(M: int, N: int, caps: bool, fixed_trajectory: bool,
     t0 = time.perf_counter()
     graph = _graph(M, N, caps, fixed_trajectory, parameterization, shape, energy,
                    bands, hybrid, fair)
-    derivatives = dict(graph.derivatives)
-    solver = ipopt.nlpsol(graph.tag, graph.nlp, ipopt_items, **derivatives)
+    given = dict(graph.derivatives)
+    solver = ipopt.nlpsol(graph.tag, graph.nlp, ipopt_items, **given)
     made = {"grad_f": "nlp_grad_f", "jac_g": "nlp_jac_g", "hess_lag": "nlp_hess_l"}
     for key, name in made.items():   # those the first solver of this shape generated: keep
-        if key not in derivatives:
+        if key not in given:
             graph.derivatives[key] = solver.get_function(name)
     return JointSolver(solver, graph.evaluate, graph.layout, caps,
                        fixed_trajectory, time.perf_counter() - t0, dict(ipopt_items),
@@ -317,8 +317,8 @@ class _Graph:
     layout: Layout
     evaluate: ca.Function
     rates: ca.Function
-    #: ``hess_lag`` (per slot, `nlp_isac.methods.joint.hessian`), and ``grad_f``, ``jac_g``
-    #: (and ``hess_lag`` where the per-slot one does not apply) once the first solver made them
+    #: ``grad_f``, ``jac_g``, ``hess_lag``: per slot (`nlp_isac.methods.joint.derivatives`), or,
+    #: where those do not apply, CasADi's own once the first solver made them
     derivatives: dict[str, ca.Function] = dataclasses.field(default_factory=dict)
 
 
@@ -386,7 +386,7 @@ def _slot_outputs(sy: _Symbols, lay: Layout, parameterization: str, shape: nodes
     """The per-slot outputs (`symbolic.SLOT_OUTPUTS`) of the parameterization's model,
     its parameters before and after the samples (M, T; the cosines at rho_ref, T_f), and
     the model at one slot with the arguments of its map over the N slots (for the Hessian,
-    `nlp_isac.methods.joint.hessian`)."""
+    `nlp_isac.methods.joint.derivatives`)."""
     M, N = lay.M, lay.N
     sample_args = [sy.samples] if shape.n_samples else []
     design = (sy.rho, sy.b_re, sy.b_im, sy.V_re, sy.V_im)
@@ -503,15 +503,12 @@ def _graph(M: int, N: int, caps: bool, fixed_trajectory: bool,
            f"{'_hybrid' if hybrid else ''}{'_min' if fair else ''}")
     evaluate = ca.Function(tag + "_eval", [x, params], [f, g], ["x", "p"], ["f", "g"])
     rates = ca.Function(tag + "_rate_e", [x, params], [out["rate_e"]], ["x", "p"], ["rate_e"])
-    # the Lagrangian over symbols in place of the slot outputs, for the per-slot Hessian
+    # f and g over symbols in place of the slot outputs, for the per-slot derivatives
     symbols = {k: ca.SX.sym(k, v.shape[0], v.shape[1]) for k, v in out.items()}
     f_o, g_o, _, side_o = _objective_and_rows(sy, lay, symbols, caps, shape, energy, bands)
-    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
-    outer = lam_f * f_o + ca.dot(lam_g, g_o)
     if side:                                   # the same band sides as the NLP's parameters
-        outer = ca.substitute(outer, ca.vertcat(*side_o), ca.vertcat(*side))
-    hess = hessian.slot_separable_hessian(x, params, slot, N, args,
-                                          [symbols[k] for k in symbolic.SLOT_OUTPUTS],
-                                          outer, lam_f, lam_g)
-    return _Graph(tag, nlp, lay, evaluate, rates,
-                  {} if hess is None else {"hess_lag": hess})
+        f_o, g_o = ca.substitute([f_o, g_o], [ca.vertcat(*side_o)], [ca.vertcat(*side)])
+    derived = derivatives.slot_derivatives(x, params, slot, N, args,
+                                           [symbols[k] for k in symbolic.SLOT_OUTPUTS],
+                                           f_o, g_o, f, g)
+    return _Graph(tag, nlp, lay, evaluate, rates, derived)

@@ -1,5 +1,6 @@
-"""The per-slot Hessian of the joint NLP's Lagrangian (`nlp_isac.methods.joint.hessian`) against
-CasADi's own Hessian of the whole graph, for every parameterization and graph option."""
+"""The per-slot derivatives of the joint NLP (`nlp_isac.methods.joint.derivatives`: the gradient of
+f, the Jacobian of g, the Hessian of the Lagrangian) against CasADi's own of the whole graph,
+for every parameterization and graph option."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 from nlp_isac import symbolic
 from nlp_isac.backends import ipopt
 from nlp_isac.core.scenario import Scenario, paper_scenario
-from nlp_isac.methods.joint import build, hessian
+from nlp_isac.methods.joint import build, derivatives
 from nlp_isac.model import nodes
 
 PAPER = paper_scenario()
@@ -72,41 +73,53 @@ def _point(graph: build._Graph, sc: Scenario, seed: int) -> list:
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_per_slot_hessian_matches_casadis_whole_graph_hessian(case: str) -> None:
+def test_per_slot_derivatives_match_casadis_whole_graph_ones(case: str) -> None:
     graph, sc = _graph(case)
-    ours = graph.derivatives.get("hess_lag")
-    assert ours is not None, "the per-slot Hessian applies to every graph of the toolkit"
-    reference = ipopt.nlpsol("reference", graph.nlp, ipopt.cache_key(None)
-                             ).get_function("nlp_hess_l")
-    assert ours.sparsity_out(0) == reference.sparsity_out(0)   # the same rows for IPOPT
-    for seed in range(3):
-        args = _point(graph, sc, seed)
-        got = np.asarray(ca.DM(ours(*args)).full())
-        want = np.asarray(ca.DM(reference(*args)).full())
-        # the same terms summed in another order: the trajectory's entries (z, z) are sums
-        # of second derivatives in rho of every row, scaled by V_max^2, that cancel to about
-        # 1e-6 of their terms (seen: 5e-10 of such an entry, 1e-11 of the matrix's largest);
-        # a wrong term would be off by its own size
-        scale = np.abs(want).max()
-        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-10 * scale)
+    assert set(graph.derivatives) == {"grad_f", "jac_g", "hess_lag"}, \
+        "the per-slot derivatives apply to every graph of the toolkit"
+    solver = ipopt.nlpsol("reference", graph.nlp, ipopt.cache_key(None))
+    for key, name in (("grad_f", "nlp_grad_f"), ("jac_g", "nlp_jac_g"),
+                      ("hess_lag", "nlp_hess_l")):
+        ours, reference = graph.derivatives[key], solver.get_function(name)
+        # the same structure for IPOPT
+        assert [ours.sparsity_out(i) for i in range(ours.n_out())] == \
+            [reference.sparsity_out(i) for i in range(reference.n_out())], key
+        for seed in range(3):
+            args = _point(graph, sc, seed)[:ours.n_in()]
+            for got, want in zip(ours.call(args), reference.call(args), strict=True):
+                got, want = np.asarray(ca.DM(got).full()), np.asarray(ca.DM(want).full())
+                # the same terms summed in another order: the trajectory's entries (z, z)
+                # of the Hessian are sums of second derivatives in rho of every row, scaled
+                # by V_max^2, that cancel to about 1e-6 of their terms (seen: 5e-10 of such
+                # an entry, 1e-11 of the matrix's largest); a wrong term would be off by its
+                # own size
+                scale = max(np.abs(want).max(), 1.0)
+                np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-10 * scale,
+                                           err_msg=key)
 
 
-def test_a_lagrangian_nonlinear_in_the_slot_outputs_is_left_to_casadi() -> None:
-    """The structure the per-slot Hessian needs (outer part linear in the outputs) is checked,
-    not assumed: with a product of two outputs it declines."""
+def test_a_problem_nonlinear_in_the_slot_outputs_is_left_to_casadi() -> None:
+    """The structure the per-slot derivatives need (f and g linear in the slot outputs, the
+    slot arguments affine in x) is checked, not assumed."""
     x = ca.SX.sym("x", 2)
     p = ca.SX.sym("p", 1)
     rho = ca.reshape(x, 1, 2)
     a = ca.SX.sym("a", 1, 1)
     slot = ca.Function("slot", [a], [a**2, ca.sin(a)])
     outs = [ca.SX.sym("o0", 1, 2), ca.SX.sym("o1", 1, 2)]
-    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 0)
-    linear = lam_f * (ca.sum2(outs[0]) + ca.sum2(outs[1]))
-    assert hessian.slot_separable_hessian(x, p, slot, 2, [rho], outs, linear, lam_f,
-                                          lam_g) is not None
-    product = lam_f * ca.sum2(outs[0] * outs[1])
-    assert hessian.slot_separable_hessian(x, p, slot, 2, [rho], outs, product, lam_f,
-                                          lam_g) is None
-    # an argument not affine in x
-    assert hessian.slot_separable_hessian(x, p, slot, 2, [rho**2], outs, linear, lam_f,
-                                          lam_g) is None
+
+    def built(f_o: ca.SX, arg: ca.SX) -> dict:
+        real = ca.substitute(f_o, ca.vertcat(*[ca.vec(o) for o in outs]),
+                             ca.vertcat(*[ca.vec(v) for v in slot.map(2)(arg)]))
+        return derivatives.slot_derivatives(x, p, slot, 2, [arg], outs, f_o, ca.SX(0, 1), real,
+                                        ca.SX(0, 1))
+
+    linear = ca.sum2(outs[0]) + p * ca.sum2(outs[1]) + ca.sumsqr(x)
+    found = built(linear, rho)
+    assert set(found) == {"grad_f", "jac_g", "hess_lag"}
+    # the per-slot Hessian at x = (0.3, -0.2): 2 + sin''(x_n) p + 2 on the diagonal
+    H = np.asarray(ca.DM(found["hess_lag"]([0.3, -0.2], [1.5], 1.0, ca.DM(0, 1))).full())
+    np.testing.assert_allclose(H, np.diag(4.0 - 1.5 * np.sin([0.3, -0.2])), rtol=1e-14)
+    assert built(ca.sum2(outs[0] * outs[1]), rho) == {}     # a product of outputs
+    assert built(ca.sum2(outs[0]) * x[0], rho) == {}        # a weight that moves with x
+    assert built(linear, rho**2) == {}                      # an argument not affine in x
