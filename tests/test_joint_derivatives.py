@@ -109,10 +109,7 @@ def test_a_problem_nonlinear_in_the_slot_outputs_is_left_to_casadi() -> None:
     outs = [ca.SX.sym("o0", 1, 2), ca.SX.sym("o1", 1, 2)]
 
     def built(f_o: ca.SX, arg: ca.SX) -> dict:
-        real = ca.substitute(f_o, ca.vertcat(*[ca.vec(o) for o in outs]),
-                             ca.vertcat(*[ca.vec(v) for v in slot.map(2)(arg)]))
-        return derivatives.slot_derivatives(x, p, slot, 2, [arg], outs, f_o, ca.SX(0, 1), real,
-                                        ca.SX(0, 1))
+        return derivatives.slot_derivatives(x, p, slot, 2, [arg], outs, f_o, ca.SX(0, 1))
 
     linear = ca.sum2(outs[0]) + p * ca.sum2(outs[1]) + ca.sumsqr(x)
     found = built(linear, rho)

@@ -510,5 +510,5 @@ def _graph(M: int, N: int, caps: bool, fixed_trajectory: bool,
         f_o, g_o = ca.substitute([f_o, g_o], [ca.vertcat(*side_o)], [ca.vertcat(*side)])
     derived = derivatives.slot_derivatives(x, params, slot, N, args,
                                            [symbols[k] for k in symbolic.SLOT_OUTPUTS],
-                                           f_o, g_o, f, g)
+                                           f_o, g_o)
     return _Graph(tag, nlp, lay, evaluate, rates, derived)

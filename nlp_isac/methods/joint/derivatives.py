@@ -1,7 +1,7 @@
 """The joint NLP's derivatives (gradient of f, Jacobian of g, Hessian of the Lagrangian), built
 per slot so that their build does not grow with N.
 
-Inputs: the NLP's decision and parameter symbols ``x``, ``p`` (CasADi SX) and its f, g; the
+Inputs: the NLP's decision and parameter symbols ``x``, ``p`` (CasADi SX); the
 model at one slot ``slot`` and the arguments ``args`` with which its map over N slots gives the
 slot outputs (each input either shared by every slot, or (rows, c N) with slot n in columns
 ``c n : c (n+1)``); f and g written over symbols ``outputs`` (output k of the map, (rows_k, N))
@@ -38,15 +38,17 @@ def _columns(sp_N: ca.Sparsity, sp_1: ca.Sparsity, N: int) -> int | None:
 
 
 def slot_derivatives(x: ca.SX, p: ca.SX, slot: ca.Function, N: int, args: list[ca.SX],
-                     outputs: list[ca.SX], f_outer: ca.SX, g_outer: ca.SX, f: ca.SX, g: ca.SX
+                     outputs: list[ca.SX], f_outer: ca.SX, g_outer: ca.SX
                      ) -> dict[str, ca.Function]:
     """``grad_f``, ``jac_g`` and ``hess_lag`` of the NLP (module docstring) as the options of
-    ``casadi.nlpsol``, or ``{}`` where their structure does not hold.
+    ``casadi.nlpsol``, or ``{}`` where their structure does not hold. The values of f and g
+    that ``grad_f`` and ``jac_g`` give beside the derivatives are ``G O + ...`` (equal to the
+    NLP's to rounding; IPOPT takes its values from the NLP itself).
 
     ``slot``: the model at one slot (inputs and outputs of one slot's shapes); ``args``: the
     arguments of its map over ``N`` slots; ``outputs``: SX symbols (rows_k, N) of the map's
     outputs, over which ``f_outer`` and ``g_outer`` (SX of x, p and ``outputs``) write the
-    NLP's objective and rows; ``f``, ``g``: the NLP's own (the values of ``grad_f``, ``jac_g``).
+    NLP's objective and rows.
     """
     if slot.n_in() != len(args) or slot.n_out() != len(outputs):
         return {}
@@ -83,30 +85,34 @@ def slot_derivatives(x: ca.SX, p: ca.SX, slot: ca.Function, N: int, args: list[c
     d = ca.vertcat(*[ca.vec(syms[i]) for i in moving])[used]
     w = ca.SX.sym("w", n_o)
     shared = [i for i, c in enumerate(cols) if c is None]
-    jac_map = ca.Function("slot_jac", syms, [ca.jacobian(o, d)]).map(
+    jac_map = ca.Function("slot_jac", syms, [o, ca.jacobian(o, d)]).map(
         "slot_jac_map", "serial", N, shared, [])
     hess_map = ca.Function("slot_hess", [*syms, w], [ca.hessian(ca.dot(w, o), d)[0]]).map(
         "slot_hess_map", "serial", N, shared, [])
-    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g_outer.shape[0])
     lam = ca.vertcat(lam_f, lam_g)
     outer_hess = ca.jacobian(ca.mtimes(D.T, lam), x)     # d^2 (lam . fg) / dx^2 at fixed outputs
     # the assembly in MX
     X, P = ca.MX.sym("x", x.sparsity()), ca.MX.sym("p", p.sparsity())
-    lf, lg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    lf, lg = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g_outer.shape[0])
     args_mx = ca.Function("slot_args", [x, p], args).call([X, P])
     G_mx, J_mx = ca.Function("slot_linear", [p], [G, J]).call([P])
     D_mx = ca.Function("direct_jac", [x, p], [D]).call([X, P])[0]
-    f_mx, g_mx = ca.Function("nlp_fg", [x, p], [f, g]).call([X, P])
-    B = ca.diagcat(*ca.horzsplit(jac_map.call(args_mx)[0], nd))      # (n_o N, nd N)
+    # (f, g) = G O + their terms of x alone (the outputs at zero); O and its Jacobian per slot
+    fg_0 = ca.substitute(fg, every_output, ca.DM.zeros(every_output.shape))
+    fg_0_mx = ca.Function("direct_fg", [x, p], [fg_0]).call([X, P])[0]
+    O_mx, jacobians = jac_map.call(args_mx)
+    fg_mx = ca.mtimes(G_mx, ca.vec(O_mx)) + fg_0_mx   # O (n_o, N): slot-major, as G's columns
+    B = ca.diagcat(*ca.horzsplit(jacobians, nd))                      # (n_o N, nd N)
     full = ca.mtimes(G_mx, ca.mtimes(B, J_mx)) + D_mx                 # d(f, g)/dx
     weights = ca.reshape(ca.mtimes(G_mx.T, ca.vertcat(lf, lg)), n_o, N)
     Hb = ca.diagcat(*ca.horzsplit(hess_map.call([*args_mx, weights])[0], nd))
     Ho = ca.Function("outer_hess", [x, p, lam_f, lam_g], [outer_hess]).call([X, P, lf, lg])[0]
     H = ca.mtimes(ca.mtimes(J_mx.T, Hb), J_mx) + Ho
     return {
-        "grad_f": ca.Function("nlp_grad_f", [X, P], [f_mx, ca.densify(full[0, :].T)],
+        "grad_f": ca.Function("nlp_grad_f", [X, P], [fg_mx[0], ca.densify(full[0, :].T)],
                               ["x", "p"], ["f", "grad_f_x"]),
-        "jac_g": ca.Function("nlp_jac_g", [X, P], [g_mx, full[1:, :]], ["x", "p"],
+        "jac_g": ca.Function("nlp_jac_g", [X, P], [fg_mx[1:], full[1:, :]], ["x", "p"],
                              ["g", "jac_g_x"]),
         "hess_lag": ca.Function("nlp_hess_l", [X, P, lf, lg], [ca.triu(H)],
                                 ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"]),
