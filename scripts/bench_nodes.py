@@ -245,7 +245,9 @@ def time_one(name: str) -> dict[str, Any]:
 
 def hessian_instructions(sc: Scenario) -> int:
     """Instructions of the built joint NLP's Hessian of the Lagrangian (proposed, the
-    default options) of ``sc``'s shape; it must have been solved in this process."""
+    default options) of ``sc``'s shape, as scalar (SX) operations: the per-slot form
+    (`nlp_isac.methods.joint.derivatives`, a map assembled in MX) expanded over its slots;
+    it must have been solved in this process."""
     from nlp_isac import symbolic
     from nlp_isac.core.options import JointOptions
     from nlp_isac.methods.joint import build
@@ -257,7 +259,8 @@ def hessian_instructions(sc: Scenario) -> int:
                                          shape.n_steering)
     graph = build._graph(build.graph_antennas(sc.antennas, par), sc.slots, True, False,
                          par, shape, False, bands, False)
-    return int(graph.derivatives["hess_lag"].n_instructions())
+    hess = graph.derivatives["hess_lag"]
+    return int((hess.expand() if hess.is_a("MXFunction") else hess).n_instructions())
 
 
 def _spread(values: list[float]) -> dict[str, float]:
