@@ -671,6 +671,26 @@ def test_per_slot_step_reaches_the_n_slot_problems_objective(arc_trajectory) -> 
 
 
 # --------------------------------------------------------------------------- clarabel_batch
+def test_csc_parts_store_each_matrix_as_scipy_does() -> None:
+    """`conic.csc_parts` (one pass over the stack) gives each matrix the arrays that
+    ``scipy.sparse.csc_matrix`` of it stores: Clarabel gets the same data, so the same solve."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((7, 9, 5))
+    A[rng.random(A.shape) < 0.6] = 0.0
+    A[1] = 0.0                  # an all-zero matrix
+    A[2, :, 3] = -0.0           # a negative zero is not stored either
+    A[4, :, 0] = 0.0            # an empty first column
+    A[5] = 1.0                  # a dense one
+    for k, parts in enumerate(conic.csc_parts(A)):
+        want = sp.csc_matrix(A[k])
+        got = sp.csc_matrix(parts, shape=A[k].shape)
+        for name in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+            assert getattr(got, name).dtype == getattr(want, name).dtype, (k, name)
+
+
 def test_clarabel_batch_psd_triangle_is_the_upper_triangle_by_columns() -> None:
     """min <C, X> s.t. tr X = 1, X PSD (3 x 3) is C's smallest eigenvalue at X = v v^T
     (numpy's eigenvector): Clarabel's x is v v^T's upper triangle by columns, (0,0), (0,1),

@@ -30,7 +30,8 @@ from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.result import Status
 
 __all__ = ["CLARABEL_RETRY_OPTIONS", "CLARABEL_STATUS", "SOLVERS", "SOLVER_DEFAULTS",
-           "STATUS_MAP", "ConicSolve", "attempts", "clarabel_batch", "first_solved", "solve"]
+           "STATUS_MAP", "ConicSolve", "attempts", "clarabel_batch", "csc_parts", "first_solved",
+           "solve"]
 
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
