@@ -651,6 +651,28 @@ def example_solver_comparison() -> str:
     return "\n".join(lines)
 
 
+def users_reduction() -> str:
+    """K = 1 as a one-element list against the point form (``scripts/bench_users.py --part
+    reduction``, ``data/bench_users.json``): per method, the schemes compared and the largest
+    difference of any array or objective; the stored paper results re-verified."""
+    d = _json("bench_users.json")["reduction"]
+    by: dict[str, list[dict[str, Any]]] = {}
+    for r in d["rows"]:
+        by.setdefault(r["method"], []).append(r)
+    out = ["| method | schemes compared | largest difference |", "|---|---|---:|"]
+    for method, rows in by.items():
+        done = [r for r in rows if r["max_difference"] is not None]
+        out.append(f"| {method} | {', '.join(r['scheme'] for r in done)} | "
+                   f"{max(r['max_difference'] for r in done):.3g} |")
+    stored = d["stored"]
+    ok = sum(s["verified"] and s["difference"] <= 1e-12 for s in stored)
+    out.append("")
+    out.append(f"The paper's stored results (data/paper_results.h5): {ok} of {len(stored)} "
+               "re-verify to their stored objective within 1e-12. Floor (every difference "
+               f"≤ 1e-12): {'met' if d['floor_met'] else 'not met'}.")
+    return "\n".join(out)
+
+
 def users_study() -> str:
     """The secrecy rate against K (``scripts/users_study.py``, ``data/users_study.json``):
     one table per objective, a row per K, a column per scheme; "–" where a point was refused
@@ -794,6 +816,8 @@ BLOCKS: dict[str, Block] = {
                                 ("data/example_solver_comparison.json",),
                                 example_solver_comparison),
     "users-study": Block("scripts/users_study.py", ("data/users_study.json",), users_study),
+    "users-reduction": Block("scripts/bench_users.py --part reduction",
+                             ("data/bench_users.json",), users_reduction),
     "layers": Block("scripts/layers_diagram.py", ("pyproject.toml", "scripts/layers_diagram.py"),
                     layers),
 }
