@@ -57,7 +57,29 @@ def direct_secrecy(inp: mu.SlotInputs, b: np.ndarray, A: np.ndarray) -> np.ndarr
 
 def direct_margins(inp: mu.SlotInputs, b: np.ndarray, A: np.ndarray) -> float:
     """The least relative margin of the floors, caps and power (direct sums)."""
-    E = sum(np.outer(v, v.conj()) for v in b) + A
+    return direct_covariance_margins(inp, sum(np.outer(v, v.conj()) for v in b) + A)
+
+
+def direct_relaxed_secrecy(inp: mu.SlotInputs, B: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """The users' secrecy rates of covariances B (K, M, M) (h^H B_k h for |h^H b_k|^2), by
+    loops over users, streams and rows."""
+    K = len(B)
+
+    def q(h: np.ndarray, X: np.ndarray) -> float:
+        return float(np.real(np.vdot(h, X @ h)))
+
+    out = np.zeros(K)
+    for k in range(K):
+        def sinr(h, others, k=k):
+            inter = sum(q(h, B[j]) for j in range(K) if j != k) if others else 0.0
+            return q(h, B[k]) / (inter + q(h, A) + 1.0)
+        re = max(np.log2(1 + sinr(h, not inp.cancels_streams)) for h in inp.h_e)
+        out[k] = max(np.log2(1 + sinr(inp.h_u[k], True)) - re, 0.0)
+    return out
+
+
+def direct_covariance_margins(inp: mu.SlotInputs, E: np.ndarray) -> float:
+    """The least relative margin of the floors, caps and power of the whole covariance E."""
     zt = np.real(np.einsum("tm,mn,tn->t", inp.phi_t.conj(), E, inp.phi_t))
     ze = np.real(np.einsum("rm,mn,rn->r", inp.phi_e.conj(), E, inp.phi_e))
     m = [np.min(zt / inp.floor_w - 1.0), 1.0 - np.real(np.trace(E)) / inp.p_max_w]
@@ -152,6 +174,31 @@ def test_sdr_design_is_verified_by_the_direct_formula(objective: str) -> None:
     # the recovered design is worth at least the relaxation (the K-user Lemma 1)
     assert d.value >= d.stats["relaxed_value"] - 1e-9
     assert d.stats["refined_value"] >= d.stats["recovered_value"] - 1e-12
+
+
+def test_a_stretched_sca_step_is_feasible_and_worth_at_least_the_step() -> None:
+    """`extrapolated` against the direct sums: along the SCA from zero the point it returns
+    is PSD, meets the floors, caps and power exactly, and is worth (the direct formula) at
+    least the subproblem's solution; some steps are stretched; ``limit`` 1 is the solution."""
+    inp = instance(11, 3, 4, 2)
+    K, M = inp.shape[:2]
+    prob = ms.covariance_problem(*inp.shape, inp.caps, False, "sum")
+    prob.load(inp)
+    B, A = np.zeros((K, M, M), complex), np.zeros((M, M), complex)
+    factors = []
+    for _ in range(8):
+        prob.linearize(inp, B, A)
+        Bn, An, _ = prob.solve("clarabel")
+        f1, B1, A1, a1 = ms.extrapolated(inp, (B, A), (Bn, An), 1.0, 1e-7)
+        assert a1 == 1.0 and B1 is Bn and A1 is An
+        f, B, A, a = ms.extrapolated(inp, (B, A), (Bn, An), 256.0, 1e-7)
+        assert f == pytest.approx(np.sum(direct_relaxed_secrecy(inp, B, A)), rel=1e-12)
+        assert f >= np.sum(direct_relaxed_secrecy(inp, Bn, An)) - 1e-12
+        assert direct_covariance_margins(inp, B.sum(axis=0) + A) >= -1e-12
+        for X in (*B, A):
+            assert np.min(np.linalg.eigvalsh(X)) >= -1e-12 * max(np.real(np.trace(X)), 1e-300)
+        factors.append(a)
+    assert max(factors) > 1.0
 
 
 def test_rank_one_detection() -> None:

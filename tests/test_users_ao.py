@@ -93,6 +93,26 @@ def test_the_subspace_sdr_is_the_full_one() -> None:
                                             rel=1e-12)
 
 
+def test_stretched_sca_steps_reach_more_in_fewer_solves() -> None:
+    """Slot 1 of the straight flight in the K = 4, M = 8 case of scripts/bench_users.py's
+    ``time`` part: without stretching (`multiuser_sdr.extrapolated`) the SCA over the
+    relaxation still rises by ~3.5e-4 bps/Hz a step at its 30-step limit (sensing power moving
+    into A_s); stretched it stops at its tolerance in fewer solves, at a higher value."""
+    from nlp_isac.core.scenario import random_scenario
+    sc = random_scenario(26, 0, Scenario(antennas=8, slots=24), users=4)
+    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 0,
+                                sc.p_max_w)
+    plain = multiuser.MultiuserOptions(extrapolate=1.0, refine=False)
+    stretched = multiuser.MultiuserOptions(refine=False)
+    a = multiuser_step.subspace_sdr_design(inp, plain, None)
+    b = multiuser_step.subspace_sdr_design(inp, stretched, None)
+    assert a.feasible and b.feasible
+    assert a.stats["sdr_iterations"] == plain.max_iterations      # the limit, still rising
+    assert a.stats["relaxed_history"][-1] - a.stats["relaxed_history"][-2] > 1e-4
+    assert b.stats["sdr_iterations"] < plain.max_iterations and b.stats["extrapolated_steps"]
+    assert b.value > a.value + 1e-2
+
+
 def test_the_beams_sca_runs_only_without_rank_one(monkeypatch) -> None:
     sc = users_scenario(2)
     inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 2,

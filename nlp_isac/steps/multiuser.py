@@ -124,6 +124,9 @@ class MultiuserOptions:
         Run the SCA on the beams (`nlp_isac.steps.multiuser_sdr.refine_beams`).
     rank_tol : float
         A B_k is rank one when its second eigenvalue is at most rank_tol times its first.
+    extrapolate : float
+        The SCA over the relaxation tries each step at 2, 4, ... up to this many times its
+        length (`nlp_isac.steps.multiuser_sdr.extrapolated`); 1 turns it off.
     """
 
     solver: str = "clarabel"
@@ -133,6 +136,7 @@ class MultiuserOptions:
     seed: int = 0
     refine: bool = True
     rank_tol: float = 1e-6
+    extrapolate: float = 256.0
 
 
 @dataclass

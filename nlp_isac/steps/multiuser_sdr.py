@@ -6,7 +6,8 @@ Variables B_k / P_max (k = 1..K) and A_s / P_max, PSD (real embeddings, as in
 ``log(1 + h_k^H E h_k) - tangent[log(1 + I_k)] - t_k`` (E the whole covariance, I_k the
 interference) with the epigraph ``t_k >= tangent[log(1 + S_rk)] - log(1 + I_rk)`` over every
 eavesdropper row r: the sum over k, or its least (``objective = "min"``), under the floors,
-caps and power, all O(1). For K = 1 it is the subproblem of `nlp_isac.steps.sdr`.
+caps and power, all O(1). For K = 1 it is the subproblem of `nlp_isac.steps.sdr`. Each step
+of the SCA is stretched (`extrapolated`) while that stays feasible and gains.
 
 Recovery (`lemma_one`, the K-user Lemma 1): ``b_k = B_k h_k / sqrt(h_k^H B_k h_k)`` and every
 residual ``B_k - b_k b_k^H`` (PSD, with ``(B_k - b_k b_k^H) h_k = 0``) moved into A_s. The
@@ -47,7 +48,7 @@ from nlp_isac.steps.multiuser import (
 from nlp_isac.steps.multiuser_beams import refine_beams
 from nlp_isac.steps.rank_one import project_psd
 
-__all__ = ["CovarianceProblem", "covariance_problem", "lemma_one", "randomized",
+__all__ = ["CovarianceProblem", "covariance_problem", "extrapolated", "lemma_one", "randomized",
            "rank_ratios", "sdr_design", "sdr_sca"]
 
 
@@ -198,23 +199,62 @@ def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
     history: list[float] = []
     how = "not run"
     f_prev = -np.inf
+    margin = float(conic.SOLVER_DEFAULTS[opts.solver]["margin"])
+    stretched = 0
     for _ in range(int(opts.max_iterations)):
         prob.linearize(inp, B, A)
         Bn, An, how = prob.solve(opts.solver)
         if Bn is None:
             break
-        B, A = Bn, An
-        f = _relaxed(inp, B, A)
+        f, B, A, factor = extrapolated(inp, (B, A), (Bn, An), opts.extrapolate, margin)
+        stretched += factor > 1.0
         history.append(f)
         if best is None or f > best[0]:
             best = (f, B, A)
         if abs(f - f_prev) <= float(opts.tolerance) * max(1.0, abs(f)):
             break
         f_prev = f
-    stats = {"relaxed_history": history, "sdr_iterations": len(history), "sdr_solve": how}
+    stats = {"relaxed_history": history, "sdr_iterations": len(history), "sdr_solve": how,
+             "extrapolated_steps": stretched}
     if best is None:
         return None, None, stats
     return best[1], best[2], {**stats, "relaxed_value": best[0]}
+
+
+def extrapolated(inp: SlotInputs, point: tuple[np.ndarray, np.ndarray],
+                 solved: tuple[np.ndarray, np.ndarray], limit: float, margin: float
+                 ) -> tuple[float, np.ndarray, np.ndarray, float]:
+    """The SCA step from ``point`` to the subproblem's solution ``solved`` (each (B (K, M, M),
+    A_s (M, M)), W), stretched: (relaxed value, B, A_s, factor) of the best of the solution
+    and the points ``point + a (solved - point)``, a = 2, 4, ... <= ``limit``, each made PSD
+    (`project_psd`) and scaled by one factor into ``1 - margin`` of the power; a stretched
+    point counts only when it meets the floors, caps and power exactly (relative tolerance
+    0) and is worth more than the one before it, and the first that is not ends the search.
+
+    The surrogate's optimum moves little per step where the objective is flat but rising
+    (at the K = 4, M = 8 case of scripts/bench_users.py, sensing power moved into A_s by
+    about 3e-4 W a step, still rising at the 30-step limit); stretching takes many such
+    steps in one. The value never
+    falls below the solution's, every point is feasible, and the next linearization is at
+    the returned point, so the SCA stays monotone. ``limit`` <= 1: the solution itself."""
+    B0, A0 = point
+    B1, A1 = solved
+    best = (_relaxed(inp, B1, A1), B1, A1, 1.0)
+    a = 2.0
+    while a <= limit:
+        Bt = project_psd(B0 + a * (B1 - B0))
+        At = project_psd((A0 + a * (A1 - A0))[None])[0]
+        power = float(np.real(np.trace(Bt, axis1=1, axis2=2)).sum() + np.real(np.trace(At)))
+        s = min(1.0, inp.p_max_w * (1.0 - margin) / max(power, 1e-300))
+        Bt, At = Bt * s, At * s
+        if not feasible(inp, Bt, At, rtol=0.0):
+            break
+        f = _relaxed(inp, Bt, At)
+        if not f > best[0]:
+            break
+        best = (f, Bt, At, a)
+        a *= 2.0
+    return best
 
 
 def rank_ratios(B: np.ndarray, zero_w: float = 1e-300) -> np.ndarray:
