@@ -201,6 +201,19 @@ def test_a_stretched_sca_step_is_feasible_and_worth_at_least_the_step() -> None:
     assert max(factors) > 1.0
 
 
+def test_a_warm_start_at_its_fixed_point_takes_one_solve() -> None:
+    """The first step's change is counted from ``init``'s relaxed value (the AO's warm-started
+    slots): started at the point it converged to, the SCA solves once and keeps its value."""
+    inp = instance(11, 3, 4, 2)
+    opts = mu.MultiuserOptions()
+    B, A, cold = ms.sdr_sca(inp, opts)
+    assert cold["sdr_iterations"] > 1
+    _, _, warm = ms.sdr_sca(inp, opts, (B, A))
+    assert warm["sdr_iterations"] == 1
+    assert warm["relaxed_value"] == pytest.approx(cold["relaxed_value"], rel=opts.tolerance)
+    assert warm["relaxed_value"] >= cold["relaxed_value"] - 1e-9
+
+
 def test_rank_one_detection() -> None:
     """K = 1 at a paper slot: the SDR solution is rank one (Lemma 1); a rank-two B is not."""
     d = ms.sdr_design(mu.slot_inputs(GEO, 5, SC.p_max_w))

@@ -186,19 +186,21 @@ def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
 
     ``init`` (B, A_s) starts it when it meets the floors, caps and power; otherwise the first
     subproblem is linearized at zero (its solution is feasible: the constraints are exact).
-    Stops when the relaxed objective changes less than ``tolerance`` (relative).
+    Stops when the relaxed objective changes less than ``tolerance`` (relative) in a step,
+    the first step's change counted from ``init``'s value.
     """
     opts = options if options is not None else MultiuserOptions()
     K, M = inp.shape[:2]
     prob = covariance_problem(*inp.shape, inp.caps, inp.cancels_streams, inp.objective)
     prob.load(inp)
     B, A = np.zeros((K, M, M), complex), np.zeros((M, M), complex)
+    f_prev = -np.inf
     if init is not None and feasible(inp, *init):
         B, A = np.asarray(init[0], complex), np.asarray(init[1], complex)
+        f_prev = _relaxed(inp, B, A)   # a first step that changes it less stops the SCA
     best: tuple[float, np.ndarray, np.ndarray] | None = None
     history: list[float] = []
     how = "not run"
-    f_prev = -np.inf
     margin = float(conic.SOLVER_DEFAULTS[opts.solver]["margin"])
     stretched = 0
     for _ in range(int(opts.max_iterations)):
