@@ -236,9 +236,9 @@ def extrapolated(inp: SlotInputs, point: tuple[np.ndarray, np.ndarray],
     The surrogate's optimum moves little per step where the objective is flat but rising
     (at the K = 4, M = 8 case of scripts/bench_users.py, sensing power moved into A_s by
     about 3e-4 W a step, still rising at the 30-step limit); stretching takes many such
-    steps in one. The value never
-    falls below the solution's, every point is feasible, and the next linearization is at
-    the returned point, so the SCA stays monotone. ``limit`` <= 1: the solution itself."""
+    steps in one. The value never falls below the solution's, every point is feasible, and
+    the next linearization is at the returned point, so the SCA stays monotone. ``limit``
+    <= 1: the solution itself."""
     B0, A0 = point
     B1, A1 = solved
     best = (_relaxed(inp, B1, A1), B1, A1, 1.0)
