@@ -195,3 +195,4 @@ def test_an_end_point_is_named_by_its_slot_number() -> None:
     tight = sc.replace(gamma_t=sc.gamma_t_all[0] * float(np.sqrt(room[0] * room[1])))
     with pytest.raises(ScenarioError, match=r"at slot 24 \(UAV at \(300.00, 600.00\) m\)"):
         initial.check_fixed_trajectory(tight, ends, caps=False, slots=np.array([1, 24]))
+

@@ -210,7 +210,7 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
     """
     sc = sc.without_duplicates()  # what the methods solve (see `solve`)
     schemes = list(schemes)
-    _check_size(sc, schemes)
+    _check_size(sc, schemes, method, options)
     table = methods()
     validate_options(method, options)
     if method not in table:
@@ -228,10 +228,20 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
         check_scheme_thresholds(sc, name)
 
 
-def _check_size(sc: Scenario, schemes: Iterable[str]) -> None:
-    """The size guard for what these schemes' path allocates, before anything else runs."""
+#: The methods that build no N-slot cvxpy problem (the joint NLP from its per-slot SDR start):
+#: the size guard's ``"nlp"`` path (`nlp_isac.planning.initial.size_estimate`).
+NLP_PATH_METHODS = frozenset({"joint_nlp", "joint_nlp_cold"})
+
+
+def _check_size(sc: Scenario, schemes: Iterable[str], method: str | None = None,
+                options: Mapping[str, Any] | None = None) -> None:
+    """The size guard for what these schemes' path allocates with ``method`` (None: the AO's,
+    the largest) and its ``options`` (a joint NLP asked for one N-slot SDR start,
+    ``beamforming.per_slot = false``, builds the AO's problem), before anything else runs."""
+    per_slot = dict(dict(options or {}).get("beamforming") or {}).get("per_slot", True)
+    nlp = method in NLP_PATH_METHODS and per_slot is not False
     initial.check_size(sc, {SCHEMES[n].beam for n in schemes if n in SCHEMES}
-                       or initial.ALL_BEAMS)
+                       or initial.ALL_BEAMS, path="nlp" if nlp else "ao")
 
 
 def check_scheme_thresholds(sc: Scenario, name: str) -> None:
@@ -270,7 +280,8 @@ def without_refused(sc: Scenario, planned: Mapping[str, list[str]], *, explicit:
         return dict(planned), []
     sc = sc.without_duplicates()
     names = list(dict.fromkeys(n for v in planned.values() for n in v))
-    _check_size(sc, names)   # the threshold checks allocate: a huge scenario is refused first
+    for m, v in planned.items():   # the threshold checks allocate: a huge scenario first
+        _check_size(sc, v, m)
     check_uncertainty(sc)
     refused: dict[str, ScenarioError] = {}
     for name in names:

@@ -66,8 +66,15 @@ TIME_LIMIT_S = 24 * 3600.0
 ALL_BEAMS = ("optimized", "mrt")
 
 
-def size_estimate(sc: Scenario, beams: Iterable[str] = ALL_BEAMS) -> tuple[float, float, str]:
-    """Rough peak memory and time of one AO solve of one scheme, and the dominant field.
+def size_estimate(sc: Scenario, beams: Iterable[str] = ALL_BEAMS, *, path: str = "ao"
+                  ) -> tuple[float, float, str]:
+    """Rough peak memory and time of one solve of one scheme, and the dominant field.
+
+    ``path`` is what the method builds: ``"ao"`` (an N-slot cvxpy problem per step: every
+    AO, and the methods that run one) or ``"nlp"`` (the joint NLP from its per-slot SDR
+    start, no N-slot cvxpy problem: ``0.25 GB + 2.2 kB N^2`` for IPOPT's factorization and
+    ``0.06 s N``, fitted to ``joint_nlp`` at N = 96, 192, 384: 0.25, 0.25, 0.56 GB peak and
+    4, 8, 19 s on the quiet development machine); the proxy terms below are common.
 
     A fit to ``nlp-isac run --schemes proposed`` on the 2-core development machine
     (`scripts/size_measure.py`: N = 24..192 at M = 4, M = 4..128 at N = 24; within 25 %):
@@ -94,8 +101,10 @@ def size_estimate(sc: Scenario, beams: Iterable[str] = ALL_BEAMS) -> tuple[float
     """
     N, M = float(sc.slots), float(sc.antennas)
     K = float(np.prod(raster_counts(sc, _spacing(sc))))
-    cvx = 1.3e5 * N**2
-    steady = 15 * 0.45 * (N / 24.0) ** 1.6
+    if path == "nlp":
+        cvx, steady = 2.2e3 * N**2, 0.06 * N
+    else:
+        cvx, steady = 1.3e5 * N**2, 15 * 0.45 * (N / 24.0) ** 1.6
     if "mrt" in set(beams) or M < SUBSPACE_MIN_M:
         proxy, proxy_s = 110.0 * K * M**2, 6.5e-9 * K * M**3
     else:
@@ -108,11 +117,11 @@ def size_estimate(sc: Scenario, beams: Iterable[str] = ALL_BEAMS) -> tuple[float
     return memory, seconds, "slots" if cvx + 2.0 * N * K >= proxy else "antennas"
 
 
-def check_size(sc: Scenario, beams: Iterable[str] = ALL_BEAMS) -> None:
+def check_size(sc: Scenario, beams: Iterable[str] = ALL_BEAMS, *, path: str = "ao") -> None:
     """Refuse a scenario whose estimated memory or time (`size_estimate`, for the schemes'
-    ``beams``) is over the limits `MEMORY_LIMIT_B`, `TIME_LIMIT_S`, with the estimate in the
-    message."""
-    memory, seconds, field = size_estimate(sc, beams)
+    ``beams`` and the method's ``path``) is over the limits `MEMORY_LIMIT_B`, `TIME_LIMIT_S`,
+    with the estimate in the message."""
+    memory, seconds, field = size_estimate(sc, beams, path=path)
     if memory <= MEMORY_LIMIT_B and seconds <= TIME_LIMIT_S:
         return
     raise ScenarioError(
