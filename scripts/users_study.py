@@ -141,7 +141,7 @@ def run(slots: int, users: int, seed: int) -> dict[str, Any]:
                 rows.append({"objective": objective, "users": k, **row})
     return {"preferred_method": METHOD, "seed": seed, "slots": slots, "antennas": base.antennas,
             "user_points_m": [list(p) for p in points], "base_scenario": base.to_dict(),
-            "rows": rows, "provenance": provenance.provenance()}
+            "rows": rows}
 
 
 def plot(data: dict[str, Any], figure: Path) -> Path:
@@ -165,7 +165,10 @@ def main(argv: list[str] | None = None) -> int:
         data = json.loads(args.out.read_text(encoding="utf-8"))
     else:
         data = run(args.slots, args.users, args.seed)
-        args.out.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+        old = (json.loads(args.out.read_text(encoding="utf-8")) if args.out.exists()
+               else None)
+        args.out.write_text(json.dumps(provenance.stamp(data, old), indent=1) + "\n",
+                            encoding="utf-8")
         print(f"wrote {args.out}")
     print(f"wrote {plot(data, args.figure)}")
     return 0

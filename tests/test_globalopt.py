@@ -820,8 +820,10 @@ def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
     """Slot 2 of 3 has target 0's distance inside the disk's distance interval with Gamma_t =
     Gamma_e: floor and cap meet at one distance, so no design has the solver's tightening
     to spare; the slot is solved within the verifier's tolerance by the t-search itself
-    (`method._edge_designs`; before, it got no design, and with Clarabel 0.11 neither did the
-    AO that the method then asked: reported failed)."""
+    (`method._edge_designs`, which serves the slots of a free flight's path that land on a
+    band; before, it got no design). The straight flight itself is refused before solving,
+    by `global` as by every method (the one rule of tests/test_feasibility_rule.py); run
+    without the input check, the method still meets it."""
     sc0 = Scenario(**{**DISKS, "eavesdropper_m": ((350.0, 440.0), (260.0, 400.0)),
                       "eavesdropper_error_m": (5.0, 0.0)})
     rho = secrecy.straight_trajectory(sc0)
@@ -831,7 +833,10 @@ def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
     assert gm._meeting_caps(sc, rho)[1, 0, 0]            # the premise: floor meets cap
     b, A, lower, _, _ = per_slot_optimum(sc, rho, sensing_security=True, rel_tol=5e-4)
     assert np.all(np.isfinite(lower)) and np.all(gm._slot_ok(sc, rho, b, A, True))
-    r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
+    with pytest.raises(ScenarioError, match=r"slot 2 \(of 1-3\) lies on the knife-edge band"):
+        solve(sc, "straight_flight", "global", options={"global": {"bound": False}})
+    r = solve(sc, "straight_flight", "global", options={"global": {"bound": False}},
+              check=False)
     assert r.verified and r.objective > 0.0
 
 

@@ -282,8 +282,11 @@ def check_options(options: Mapping[str, Any] | None, where: str = "--options") -
 
 
 def holds_design(result: Result) -> bool:
-    """False for the all-zero placeholder a method returns when it found no design."""
-    return bool(np.any(result.b != 0) or np.any(result.A_s != 0))
+    """False for the placeholder a method returns when it found no design: all-zero arrays
+    under a status that says so (``infeasible`` or ``solver_error``); zero arrays a method
+    reports as its solution are a design, and the verifier's reasons are told."""
+    found_none = result.status in (Status.INFEASIBLE, Status.SOLVER_ERROR)
+    return not found_none or bool(np.any(result.b != 0) or np.any(result.A_s != 0))
 
 
 def finalize(sc: Scenario, result: Result, *, spec: SchemeSpec) -> Result:

@@ -382,7 +382,8 @@ def _refuse_fixed_bands(sc: Scenario, rho: np.ndarray, numbers: np.ndarray) -> N
     why, fix = _band_reason(sc, *named[0])
     raise ScenarioError(
         threshold_names(True),
-        f"{_slots_text(slots)}{where} lie on the knife-edge band of an error disk ({which}): "
+        f"{_slots_text(slots)}{where} {'lies' if len(slots) == 1 else 'lie'} on the "
+        f"knife-edge band of an error disk ({which}): "
         f"{why}", fix)
 
 
