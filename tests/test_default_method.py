@@ -40,7 +40,7 @@ def test_the_cli_tells_the_method_it_runs(tmp_path: Path, capsys: pytest.Capture
                                           monkeypatch: pytest.MonkeyPatch) -> None:
     """Checked up to the solve (the solve itself is the methods' tests' business)."""
     toml = tmp_path / "disks.toml"
-    toml.write_text("target_m = [[250.0, 480.0], [240.0, 560.0]]\ngamma_t = 0.8e-6\n"
+    toml.write_text("slots = 8\ntarget_m = [[250.0, 480.0], [240.0, 560.0]]\ngamma_t = 0.8e-6\n"
                     "eavesdropper_m = [[350.0, 500.0], [330.0, 420.0]]\n"
                     "eavesdropper_error_m = [5.0, 10.0]\n")
     asked: list[tuple[str, list[str]]] = []
