@@ -41,3 +41,10 @@ CLOSED_FORM_DISK_SAMPLES = 9
 #: (`nlp_isac.methods.globalopt.position`): few, as in the SDR step, since the samples keep a
 #: relaxation (an upper bound at any count) and the caller exchanges the worst distances.
 GLOBAL_DISK_SAMPLES = 3
+
+
+#: Above this many antennas the dense M x M linear algebra outside the solvers switches to
+#: forms whose cost or rounding differs (BLAS products instead of einsum, a sketched PSD
+#: bound in the verifier); at and below it, the forms the paper's stored results were made
+#: with, so those stay bit-identical.
+LARGE_M = 64

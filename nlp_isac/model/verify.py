@@ -14,11 +14,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nlp_isac.core.constants import LARGE_M
 from nlp_isac.core.result import DEPRECATED_RATE_NAME, VERIFY_RTOL, beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy
 
-__all__ = ["Verification", "verify"]
+__all__ = ["Verification", "min_eigenvalue_bound", "verify"]
+
+#: Up to this many antennas the PSD check computes every eigenvalue (LAPACK); above, a
+#: certified lower bound from a low-rank sketch (`min_eigenvalue_bound`).
+EXACT_EIGEN_MAX_M = LARGE_M
+#: Columns of the sketch's seeded Gaussian test matrix.
+SKETCH_COLUMNS = 48
 
 
 @dataclass(frozen=True)
@@ -56,6 +63,40 @@ class Verification:
         warnings.warn(DEPRECATED_RATE_NAME.format(type(self).__name__), DeprecationWarning,
                       stacklevel=2)
         return self.objective
+
+
+def min_eigenvalue_bound(H: np.ndarray, tol: float) -> float:
+    """A lower bound of the least eigenvalue of the Hermitian matrices ``H`` (N, M, M) over
+    the slots, in their unit: exact (`numpy.linalg.eigvalsh`) up to `EXACT_EIGEN_MAX_M`.
+
+    Above, per slot: Q, an orthonormal basis of H Omega (Omega (M, p) a Gaussian test matrix
+    of a fixed seed, p = `SKETCH_COLUMNS`), P = Q Q^H and T = Q^H H Q. PHP has the eigenvalues
+    of T and M - p zeros, and by Weyl's inequality
+
+        lambda_min(H) >= min(lambda_min(T), 0) - ||H - PHP||_F,
+
+    a bound that costs O(M^2 p) instead of the O(M^3) of every eigenvalue, and is within
+    round-off of lambda_min for a design of rank below p (the designs of the steering
+    subspace). A slot whose bound falls below ``-tol`` (no certificate) is computed exactly,
+    so a design is refused only on its exact least eigenvalue; the same input gives the same
+    bound on every run (the seed is fixed).
+    """
+    N, M = H.shape[0], H.shape[-1]
+    if M <= EXACT_EIGEN_MAX_M or N == 0:
+        return float(np.min(np.linalg.eigvalsh(H))) if N else float("inf")
+    rng = np.random.default_rng(20261222)
+    omega = (rng.standard_normal((M, SKETCH_COLUMNS))
+             + 1j * rng.standard_normal((M, SKETCH_COLUMNS)))
+    least = float("inf")
+    for h in H:
+        Q, _ = np.linalg.qr(h @ omega)                                   # (M, p)
+        T = Q.conj().T @ h @ Q                                           # (p, p)
+        residual = float(np.linalg.norm(h - Q @ T @ Q.conj().T))
+        bound = min(float(np.min(np.linalg.eigvalsh(0.5 * (T + T.conj().T)))), 0.0) - residual
+        if bound < -tol:
+            bound = float(np.min(np.linalg.eigvalsh(h)))
+        least = min(least, bound)
+    return least
 
 
 def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
@@ -126,7 +167,8 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     scale = max(sc.p_max_w, 1e-300)
     if herm > rtol * scale:
         reasons.append(f"A_s not Hermitian (max asymmetry {herm:.3g} W)")
-    lam_min = float(np.min(np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))))
+    lam_min = min_eigenvalue_bound(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))),
+                                   rtol * scale)
     worst["psd"] = lam_min / scale
     if lam_min < -rtol * scale:
         reasons.append(f"A_s not PSD (min eigenvalue {lam_min:.3g} W)")

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from nlp_isac.core.constants import LARGE_M
+
 __all__ = ["project_psd", "rank_one_recovery"]
 
 
@@ -49,9 +51,15 @@ def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
 
 
 def project_psd(X: np.ndarray) -> np.ndarray:
-    """Hermitian part of X with negative eigenvalues set to zero, (N, M, M)."""
+    """Hermitian part of X with negative eigenvalues set to zero, (N, M, M).
+
+    Above `nlp_isac.core.constants.LARGE_M` antennas the product V diag(w+) V^H is a BLAS
+    matrix product (the einsum took 0.85 s a call at M = 1024); below, the einsum, whose
+    rounding the stored results of the paper's sizes were made with."""
     H = 0.5 * (X + np.conj(np.swapaxes(X, -1, -2)))
     w, V = np.linalg.eigh(H)
     if np.all(w >= 0.0):
         return H
+    if X.shape[-1] > LARGE_M:
+        return (V * np.maximum(w, 0.0)[..., None, :]) @ np.conj(np.swapaxes(V, -1, -2))
     return np.einsum("nij,nj,nkj->nik", V, np.maximum(w, 0.0), V.conj())
