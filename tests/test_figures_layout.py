@@ -191,7 +191,7 @@ def test_paper_like_figures_keep_their_layout(paper_like, sweep, width) -> None:
     assert not problems, "\n".join(problems)
 
 
-@pytest.mark.parametrize("width", WIDTHS)
+@pytest.mark.parametrize("width", ["column", pytest.param(None, marks=pytest.mark.slow)])
 def test_many_node_figures_keep_their_layout(many_nodes, width) -> None:
     sc, results = many_nodes
     figs = _all_figures(sc, results, None, width)

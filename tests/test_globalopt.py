@@ -816,6 +816,7 @@ def test_global_refuses_an_energy_budget_but_straight_flight_honours_it() -> Non
     assert r.verified
 
 
+@pytest.mark.slow  # (the suite's 10 minutes: -m slow runs it)
 def test_straight_flight_through_a_target_in_a_disk_band_is_verified() -> None:
     """Slot 2 of 3 has target 0's distance inside the disk's distance interval with Gamma_t =
     Gamma_e: floor and cap meet at one distance, so no design has the solver's tightening
@@ -936,6 +937,7 @@ def test_mrt_cell_bounds_hold_at_every_point_of_their_cells(sc: Scenario) -> Non
                        atol=1e-8)
 
 
+@pytest.mark.slow  # (the suite's 10 minutes: -m slow runs it)
 def test_the_mrt_bound_is_its_own_and_the_same_alone_or_with_proposed() -> None:
     """The MRT scheme's bound is a function of the scenario, the scheme and the options: run
     alone, after the proposed scheme in one call, and alone again, its stats are identical;

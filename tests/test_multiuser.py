@@ -121,6 +121,7 @@ def test_the_subproblems_are_dpp() -> None:
             assert mb.beam_problem(2, 4, 1, 2, True, cancels, obj).problem.is_dpp()
 
 
+@pytest.mark.slow  # (the suite's 10 minutes: -m slow runs it)
 def test_k1_reproduces_the_single_user_sdr() -> None:
     """Same subproblems: for K = 1 the covariance SCA is `SdrProblem`'s (its linearization at
     (B, A) equals the one at the Lemma 1 point: h_u^H A h_u and the whole covariance are

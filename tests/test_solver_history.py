@@ -133,6 +133,7 @@ def test_a_file_without_the_group_reads_an_empty_history(tmp_path: Path) -> None
     assert len(back[("mrt", "ao")].solver_history) == 0
 
 
+@pytest.mark.slow  # (the suite's 10 minutes: -m slow runs it)
 def test_vv_prints_the_solvers_logs_on_stderr_only(tmp_path: Path) -> None:
     """``-vv``: IPOPT's own iteration log reaches stderr, never the --json document on
     stdout; without it no solver log is printed; the results are the same."""

@@ -323,7 +323,7 @@ def test_error_disks_with_k_users_are_refused_before_any_solve(
 
 
 # --------------------------------------------------------------------------- the (P4) step
-@pytest.mark.parametrize("objective", ["sum", "min"])
+@pytest.mark.parametrize("objective", ["sum", pytest.param("min", marks=pytest.mark.slow)])
 def test_the_ipopt_trajectory_step_takes_k_users(objective: str) -> None:
     """The exact (P4) step with K fixed beams: its rows against the numpy model at a random
     trajectory (per-stream epigraph, the min rows), and from the K-user SDR start a verified
