@@ -56,44 +56,25 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     total = beam + np.sum(lam, axis=1)
 
     def scores(bx: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-user secrecy rates (K, N) (one row for the point form) and margins."""
         mg = secrecy.margins(sc, rho, bx, X)
         rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if caps else [])
-        if users:   # every user's rate first: the sum only counts if none drops
-            per_user = secrecy.user_secrecy_rates(sc, rho, bx, X)
-            return per_user, np.concatenate(rows, axis=0)
-        return secrecy.secrecy_rate(sc, rho, bx, X), np.concatenate(rows, axis=0)
+        per_user = (secrecy.user_secrecy_rates(sc, rho, bx, X) if users
+                    else secrecy.secrecy_rate(sc, rho, bx, X)[None])
+        return per_user, np.concatenate(rows, axis=0)
 
-    if users:
-        return _users_polished(sc, b, A, U, sv, lam, beam, total, scores)
-    rate0, marg0 = scores(b, A)
+    per0, marg0 = scores(b, A)
     floor = np.minimum(marg0, 0.0)
-    best_b, best_A, best_rate = b.copy(), A.copy(), rate0.copy()
+    best_b, best_A, best = b.copy(), A.copy(), per0.copy()
     for k in range(lam.shape[1]):
         X = subspace.factor_covariance(U[:, :, :k] * sv[:, None, :k])
         # a slot without a beam (below 1e-12 P_max) keeps the freed power unused
         gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
                                  out=np.ones_like(beam), where=beam > 1e-12 * sc.p_max_w))
-        bx = b * gain[:, None]
-        rate, marg = scores(bx, X)
-        take = np.all(marg >= floor, axis=0) & (rate > best_rate)
-        best_b[take], best_A[take], best_rate[take] = bx[take], X[take], rate[take]
-    return best_b, best_A
-
-
-def _users_polished(sc: Scenario, b: np.ndarray, A: np.ndarray, U: np.ndarray, sv: np.ndarray,
-                    lam: np.ndarray, beam: np.ndarray, total: np.ndarray, scores
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """`barrier_residue_removed` for K >= 2 beams b (N, K, M): a slot takes a candidate that
-    keeps its margins and every user's secrecy rate and raises their sum."""
-    per0, marg0 = scores(b, A)                                            # (K, N), (rows, N)
-    floor = np.minimum(marg0, 0.0)
-    best_b, best_A, best = b.copy(), A.copy(), per0.copy()
-    for k in range(lam.shape[1]):
-        X = subspace.factor_covariance(U[:, :, :k] * sv[:, None, :k])
-        gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
-                                 out=np.ones_like(beam), where=beam > 1e-12 * sc.p_max_w))
-        bx = b * gain[:, None, None]
+        bx = b * gain.reshape((-1,) + (1,) * (b.ndim - 1))
         per, marg = scores(bx, X)
+        # every user's rate kept (the sum only counts if none drops); with one user this
+        # is the rate raised
         take = (np.all(marg >= floor, axis=0) & np.all(per >= best, axis=0)
                 & (np.sum(per, axis=0) > np.sum(best, axis=0)))
         best_b[take], best_A[take], best[:, take] = bx[take], X[take], per[:, take]
