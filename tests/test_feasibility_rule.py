@@ -171,6 +171,25 @@ def test_a_default_run_leaves_out_the_refused_scheme_with_a_line() -> None:
     assert api.without_refused(sc, only, explicit=False) == (only, [])
 
 
+def test_the_skip_rule_and_the_input_check_check_a_fixed_trajectory_once(monkeypatch
+                                                                          ) -> None:
+    """A default run asks the threshold question twice (`api.without_refused`, then
+    `api.check_inputs`); the straight flight's slot-by-slot check is done once per scenario
+    (the DP path was already cached)."""
+    from nlp_isac.planning import initial
+    calls = []
+    real = initial.check_fixed_trajectory
+    monkeypatch.setattr(initial, "check_fixed_trajectory",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    initial._straight_checked.cache_clear()
+    sc = Scenario(slots=8)
+    planned = {"ao": ["straight_flight"]}
+    kept, skips = api.without_refused(sc, planned, explicit=False)
+    assert (kept, skips) == (planned, [])
+    api.check_inputs(sc, kept["ao"], "ao")
+    assert len(calls) == 1
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["proposed", "no_sensing_security"])
 def test_the_disk_scenario_verifies_under_every_accepting_method(scheme: str) -> None:

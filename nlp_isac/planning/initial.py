@@ -574,10 +574,18 @@ def check_thresholds(sc: Scenario, *, spec: SchemeSpec) -> None:
     region (a path through feasible positions must exist).
     """
     if spec.fixed_trajectory:
-        check_fixed_trajectory(sc, secrecy.straight_trajectory(sc),
-                               caps=spec.sensing_security, beam=spec.beam)
+        _straight_checked(sc, spec.sensing_security, spec.beam)
     else:
         _dp_path(sc, spec.sensing_security, spec.beam)
+
+
+@functools.lru_cache(maxsize=16)
+def _straight_checked(sc: Scenario, caps: bool, beam: str) -> bool:
+    """`check_fixed_trajectory` of the straight flight, once per scenario (cached like
+    `_dp_path`: the default run's skip rule and the input check both ask; a refusal raises
+    and is not cached)."""
+    check_fixed_trajectory(sc, secrecy.straight_trajectory(sc), caps=caps, beam=beam)
+    return True
 
 
 def initial_candidates(sc: Scenario, *, spec: SchemeSpec) -> dict[str, np.ndarray]:
