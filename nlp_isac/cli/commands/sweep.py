@@ -24,7 +24,7 @@ import argparse
 import concurrent.futures as cf
 import contextlib
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -128,17 +128,30 @@ def config_from_args(args: argparse.Namespace, *, antennas: tuple[int, ...] | No
         ants = common.parse_int_list(args.antennas)
     else:
         ants = (base.antennas,) if vary else PAPER_ANTENNAS
-    cfg = SweepConfig(antennas=ants, runs=args.runs if runs is None else runs,
-                      seed=args.seed, schemes=names, methods=methods, base=base,
-                      options=options, targets=getattr(args, "targets", None),
-                      eavesdroppers=getattr(args, "eavesdroppers", None),
-                      users=getattr(args, "users", None), vary=vary,
-                      zipped=bool(getattr(args, "zip", False)),
-                      continuation=getattr(args, "continuation", None))
-    cfg.validate(FLAGS)
+    cfg = _sweep_config(args, base, antennas=ants, runs=args.runs if runs is None else runs,
+                        schemes=names, methods=methods, options=options,
+                        continuation=getattr(args, "continuation", None))
     if note is not None:      # once the settings are valid (a refusal comes alone)
         common.log.warning("nlp-isac: note: method %s (not ao: %s)", args.method, note)
     common.tell_skips(skips)
+    return cfg
+
+
+def _sweep_config(args: argparse.Namespace, base: Scenario, *, antennas: tuple[int, ...],
+                  runs: int, schemes: tuple[str, ...], methods: tuple[str, ...],
+                  options: Mapping[str, Any] | None = None,
+                  continuation: str | None = None) -> SweepConfig:
+    """The validated `SweepConfig` of these settings and the command line's node counts,
+    varied fields and ``--zip`` (the real one, and the default-method probe's)."""
+    cfg = SweepConfig(antennas=antennas, runs=runs, seed=args.seed, schemes=schemes,
+                      methods=methods, base=base,
+                      options={} if options is None else options,
+                      targets=getattr(args, "targets", None),
+                      eavesdroppers=getattr(args, "eavesdroppers", None),
+                      users=getattr(args, "users", None),
+                      vary=parse_vary(getattr(args, "vary", None) or []),
+                      zipped=bool(getattr(args, "zip", False)), continuation=continuation)
+    cfg.validate(FLAGS)
     return cfg
 
 
@@ -157,14 +170,8 @@ def _default_method(args: argparse.Namespace, base: Scenario,
     schemes = (default_schemes() if args.schemes is None else
                tuple(s.strip() for s in args.schemes.split(",") if s.strip()))
     try:
-        probe = SweepConfig(antennas=antennas or (base.antennas,), runs=1, seed=args.seed,
-                            schemes=tuple(schemes), methods=(api.DEFAULT_METHODS[0],),
-                            base=base, targets=getattr(args, "targets", None),
-                            eavesdroppers=getattr(args, "eavesdroppers", None),
-                            users=getattr(args, "users", None),
-                            vary=parse_vary(getattr(args, "vary", None) or []),
-                            zipped=bool(getattr(args, "zip", False)))
-        probe.validate(FLAGS)
+        probe = _sweep_config(args, base, antennas=antennas or (base.antennas,), runs=1,
+                              schemes=tuple(schemes), methods=(api.DEFAULT_METHODS[0],))
         points = [probe.scenario(p, 0) for p in range(probe.n_points)]
     except (ScenarioError, ValueError):
         return api.DEFAULT_METHODS[0], None   # the real checks below say what is wrong
