@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import fake_sweeps
 import h5py
 import numpy as np
 import pytest
@@ -82,10 +83,8 @@ def assert_same_numbers(a: SweepData, b: SweepData) -> None:
 def fake_instance(task: sweep.InstanceTask) -> InstanceResult:
     """A deterministic stand-in for `solve_instance` (no solver)."""
     n = len(task.schemes)
-    rate = np.array([task.scenario.antennas + 0.1 * task.r + 0.01 * i for i in range(n)])
-    return InstanceResult(task.k, task.r, rate, ("converged",) * n, np.full(n, 0.5),
-                          np.ones(n, dtype=np.int64), ("",) * n, 0.01, q=task.q,
-                          schemes=task.schemes)
+    return fake_sweeps.converged(task, np.array([task.scenario.antennas + 0.1 * task.r
+                                                 + 0.01 * i for i in range(n)]))
 
 
 # =========================================================================== configuration

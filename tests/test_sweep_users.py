@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import fake_sweeps
 import h5py
 import numpy as np
 import pytest
@@ -34,9 +35,7 @@ def split_instance(task: sweep.InstanceTask) -> InstanceResult:
     n, K = len(task.schemes), task.scenario.n_users
     users = np.array([[(k + 1) / 10 * (task.scenario.antennas + task.r + i)
                        for k in range(K)] for i in range(n)])
-    return InstanceResult(task.k, task.r, users.sum(axis=1), ("converged",) * n,
-                          np.full(n, 0.5), np.ones(n, dtype=np.int64), ("",) * n, 0.01,
-                          q=task.q, schemes=task.schemes, user_rates=users)
+    return fake_sweeps.converged(task, users.sum(axis=1), users)
 
 
 def test_users_are_drawn_deterministically_by_the_sweep_generator() -> None:
