@@ -110,10 +110,11 @@ def test_the_features_are_written_once() -> None:
     from nlp_isac.core.features import FEATURES
     from nlp_isac.core.scenario import Scenario
 
-    # the one-user steps honour all but the users' features; MRT every feature, the SDR
-    # step all but the min objective with several users (it solves slot by slot)
-    assert steps.ALL_FEATURES == frozenset(FEATURES) - {"multiple_users", "max_min_fairness"}
+    # MRT and the IPOPT trajectory step (K fixed beams, the min by an epigraph) honour
+    # every feature, the SDR step all but the min objective with several users (it solves
+    # slot by slot)
     assert steps.USERS_FEATURES == frozenset(FEATURES)
+    assert steps.IpoptTrajectory.features == frozenset(FEATURES)
     assert steps.SdrSca.features == frozenset(FEATURES) - {"max_min_fairness"}
     plain = Scenario()
     assert plain.features == frozenset()

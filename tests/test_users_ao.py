@@ -18,7 +18,8 @@ from nlp_isac.cli.commands.run import format_table, user_rates_line
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, default_schemes
-from nlp_isac.methods import api
+from nlp_isac.io import results_file
+from nlp_isac.methods import api, registry
 from nlp_isac.model import nodes, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import (
@@ -229,11 +230,9 @@ def test_min_objective_with_the_sdr_step_is_skipped_by_the_one_rule(scheme: str,
     for method in ("ao", "joint_nlp_from_ao"):   # the last starts from an AO
         why = api.why_not(sc, scheme, method)
         assert why is not None and "max min fairness" in why and "objective" in why, why
-    # ao_ipopt: the prerequisite is named first (its IPOPT step serves one user), except on
-    # the straight flight, where only its SDR step runs
+    # ao_ipopt: its IPOPT trajectory step takes the min, its SDR step does not
     why = api.why_not(sc, scheme, "ao_ipopt")
-    assert why is not None and ("max min fairness" if scheme == "straight_flight"
-                                else "multiple users") in why, why
+    assert why is not None and "max min fairness" in why and "objective" in why, why
     assert api.why_not(sc, scheme, "joint_nlp") is None       # the epigraph NLP takes it
     assert api.why_not(sc, scheme, "joint_nlp_cold") is None
     sk = api.skip(sc, scheme, "ao")
@@ -293,6 +292,43 @@ def test_run_skips_the_sdr_schemes_under_min_with_one_line_each(tmp_path, capsys
         assert "objective" in err[0] and "use method joint_nlp" in err[0]
         assert not out.exists()
     assert solved == [["mrt"]]
+
+
+ALL_SCHEMES = (*SDR_SCHEMES, "mrt", "zf")
+
+
+def test_ao_ipopt_serves_several_users_under_the_one_rule(tmp_path) -> None:
+    """``ao_ipopt``'s IPOPT trajectory step takes K fixed beams (the sum, or the min by an
+    epigraph variable), so its registration honours several users for every scheme: the
+    feature check and the skip rule accept it, and ``run --method ao_ipopt`` on K = 2
+    writes designs whose IPOPT step ran and that re-verify from the file."""
+    sc = users_scenario(2)
+    for scheme in ALL_SCHEMES:
+        registry.check_features(sc, "ao_ipopt", scheme)          # raised before: one user
+        assert api.why_not(sc, scheme, "ao_ipopt") is None
+    planned, skips = api.select(sc, ALL_SCHEMES, ["ao_ipopt"], explicit=False)
+    assert planned == {"ao_ipopt": list(ALL_SCHEMES)} and skips == []
+    assert api.without_refused(sc, planned, explicit=False) == (planned, [])
+    # the min objective: the closed-form beams take it, the SDR step does not
+    fair = users_scenario(2, objective="min")
+    for scheme in ("mrt", "zf"):
+        registry.check_features(fair, "ao_ipopt", scheme)
+    with pytest.raises(ScenarioError) as err:
+        registry.check_features(fair, "ao_ipopt", "proposed")
+    assert err.value.field == "objective" and "joint_nlp" in err.value.fix
+    path, out = tmp_path / "k2.toml", tmp_path / "r.h5"
+    path.write_text(sc.to_toml(), encoding="utf-8")
+    code = app.main(["run", "--scenario", str(path), "--method", "ao_ipopt", "--schemes",
+                     "proposed,mrt", "--options", '{"ao": {"max_outer": 2}}',
+                     "--out", str(out), "--quiet"])
+    assert code == 0
+    stored, results = results_file.read_results(out)
+    assert stored == sc and sorted(results) == [("mrt", "ao_ipopt"), ("proposed", "ao_ipopt")]
+    for r in results.values():
+        assert_verified_ao(sc, r)
+        assert "exact-trajectory/casadi-ipopt" in r.stats["solver"], r.stats["solver"]
+    moved = results[("proposed", "ao_ipopt")].trajectory_m
+    assert not np.allclose(moved, secrecy.straight_trajectory(sc))   # the trajectory moved
 
 
 def test_min_objective_with_mrt_raises_the_least_user() -> None:

@@ -16,7 +16,8 @@ Beamforming steps (`BEAMFORMING_STEPS`, keyed by ``SchemeSpec.beam``):
 
 For K > 1 users ``SdrSca`` runs the K-user SDR step (`nlp_isac.steps.multiuser_step.users_sdr`)
 and ``Mrt`` per-user MRT with the power split equally; the trust-region SCA takes the K-user
-sum or min objective (`nlp_isac.steps.multiuser_trajectory`). What each step honours is its
+sum or min objective (`nlp_isac.steps.multiuser_trajectory`), and so does the IPOPT step (the
+K fixed beams, the min by an epigraph variable). What each step honours is its
 ``features`` (``SdrSca`` not ``max_min_fairness``: the min objective with several users), which
 the methods' registration reads; `check_ao_users` still refuses, before any solve, what the
 K-user steps do not take, as a guard for a caller that bypasses the registry.
@@ -58,11 +59,10 @@ from nlp_isac.steps.trajectory_sca import (
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 #: The features only a scenario with several users asks for.
 USERS_ONLY = frozenset({"multiple_users", "max_min_fairness"})
-#: Every scenario feature (`nlp_isac.core.features.FEATURES`) of a one-user problem: the
-#: IPOPT trajectory step serves one user's beam, so it honours neither of `USERS_ONLY`.
-ALL_FEATURES = frozenset(FEATURES) - USERS_ONLY
-#: The MRT beamforming step serves K users under either objective
-#: (`nlp_isac.steps.multiuser_step`).
+#: Every scenario feature (`nlp_isac.core.features.FEATURES`): the MRT beamforming step
+#: serves K users under either objective (`nlp_isac.steps.multiuser_step`), and so does the
+#: IPOPT trajectory step (K fixed beams, the sum or, by an epigraph variable, the least
+#: user's average).
 USERS_FEATURES = frozenset(FEATURES)
 #: The SDR step serves K users, but not ``max_min_fairness``: it solves slot by slot, and the
 #: least of the users' averages does not separate over the slots (`check_ao_users`).
@@ -202,7 +202,9 @@ class IpoptTrajectory:
     (`nlp_isac.steps.trajectory_ipopt.optimize_trajectory_ipopt`)."""
 
     name = "ipopt_trajectory"
-    features: ClassVar[frozenset[str]] = ALL_FEATURES
+    #: K users under either objective (`nlp_isac.steps.trajectory_ipopt`: the beams
+    #: (N, K, M), the "min" by an epigraph variable)
+    features: ClassVar[frozenset[str]] = USERS_FEATURES
     solver_name = "exact-trajectory/casadi-ipopt-mumps"
     options_type = TrajectoryIpoptOptions
 
