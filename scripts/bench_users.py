@@ -9,15 +9,22 @@ Parts (``--part``, default all):
                and 8: every design verifies; ``joint_nlp_from_ao`` >= ``ao``; ``global``
                (sum) >= every other method and its bound >= every value (where the methods
                accept K users; a refusal is recorded with its message).
-``monotone``   proposed, users added one at a time, each solve warm-started from the
-               previous design with a zero beam for the new user: the sum secrecy does not
-               fall.
+``monotone``   proposed by ``joint_nlp``, users added one at a time (K = 1 to 4) on
+               ``--runs`` random placements (N = 16, M = 4): the K design padded with a zero
+               beam for the new user is feasible with the K design's sum secrecy, so the
+               K + 1 solve is warm-started from it (the new beam set to a tiny multiple of
+               the new user's steering vector, as a zero beam is a stationary point of the
+               NLP in that beam), and its sum secrecy must not fall (to `VALUE_TOL`); the
+               solve from the method's own start beside it, the chain going on from the
+               better of the two. Written to
+               ``data/bench_users_monotone.json`` (the docs block ``users-monotone``).
 ``time``       whole processes: ``nlp-isac run`` at K = 4, M = 8 against K = 1 (the paper's
                placement), interleaved ``--repeats`` times in one run.
 ``dense``      every stored design of ``random`` on a disk scenario checked at 4000 points
                per disk, every user and eavesdropper, against its stored per-user rates.
 
-Writes ``data/bench_users.json`` (with provenance); ``--quick`` runs a reduced set.
+Writes ``data/bench_users.json`` (``monotone``: ``data/bench_users_monotone.json``), with
+provenance; ``--quick`` runs a reduced set. Exit 1 when the ``monotone`` floor is not met.
 """
 
 from __future__ import annotations
@@ -42,10 +49,11 @@ from nlp_isac.core.scenario import Scenario, paper_scenario, random_scenario  # 
 from nlp_isac.core.schemes import SCHEMES  # noqa: E402
 from nlp_isac.io import provenance, results_file  # noqa: E402
 from nlp_isac.methods.api import solve  # noqa: E402
-from nlp_isac.model import secrecy, uncertainty  # noqa: E402
+from nlp_isac.model import nodes, secrecy, uncertainty  # noqa: E402
 from nlp_isac.model.verify import verify  # noqa: E402
 
 OUT = REPO / "data" / "bench_users.json"
+MONOTONE_OUT = REPO / "data" / "bench_users_monotone.json"
 METHODS = ("ao", "joint_nlp_from_ao", "global")
 #: Values compared across methods agree to this (solver tolerances are ~1e-8 relative).
 VALUE_TOL = 1e-6
@@ -121,35 +129,85 @@ def part_random(runs: int, quick: bool) -> dict[str, Any]:
     return {"rows": rows}
 
 
-def _with_zero_beam(r: Result, sc: Scenario) -> Result:
-    """``r``'s design with a zero beam for one more user (feasible: the covariance is the same)."""
+#: The new user's beam in a warm start, as a fraction of sqrt(P_max): 1e-10 of the power
+#: budget, so the start stays feasible to the verifier's relative 1e-6 and its objective
+#: within about 1e-8 of the zero beam's, while the NLP's gradient in that beam is not zero.
+NEW_BEAM_SCALE = 1e-5
+#: The placements (``--runs``) and sizes of ``monotone``.
+MONOTONE_SLOTS, MONOTONE_ANTENNAS, MONOTONE_USERS = 16, 4, 4
+
+
+def padded(r: Result, sc: Scenario, scale: float = 0.0) -> tuple[Result, float]:
+    """``r``'s design with one more beam, ``scale sqrt(P_max)`` times the new user's unit
+    steering vector at each slot (``scale = 0``: a zero beam, feasible with ``r``'s objective:
+    the covariance is the same and the new user's secrecy rate is 0); ``sc`` has the one more
+    user last. Returns the result (``verified`` by the verifier) and its verified objective
+    (nan when it does not verify)."""
     N, K, M = r.b.shape
-    b = np.concatenate([r.b, np.zeros((N, 1, M), complex)], axis=1)
-    return Result(r.scheme, r.method, r.status, r.trajectory_m.copy(), b, r.A_s.copy(),
-                  r.objective_history, verified=bool(verify(sc, r.trajectory_m, b, r.A_s).ok))
+    phi = nodes.nodes(sc, r.trajectory_m).phi[K]                          # (N, M)
+    new = scale * np.sqrt(sc.p_max_w) * phi / np.linalg.norm(phi, axis=1, keepdims=True)
+    b = np.concatenate([r.b, new[:, None, :]], axis=1)
+    v = verify(sc, r.trajectory_m, b, r.A_s, caps=SCHEMES[r.scheme].sensing_security)
+    out = Result(r.scheme, r.method, r.status, r.trajectory_m.copy(), b, r.A_s.copy(),
+                 r.objective_history, verified=bool(v.ok))
+    return out, (v.objective if v.ok else float("nan"))
+
+
+def monotone_instance(run: int, quick: bool) -> Scenario:
+    """Placement ``run`` of ``monotone``: the sweep's generator with `MONOTONE_USERS` users."""
+    base = Scenario(antennas=MONOTONE_ANTENNAS, slots=8 if quick else MONOTONE_SLOTS)
+    return random_scenario(26, run, base, users=MONOTONE_USERS)
 
 
 def part_monotone(runs: int, quick: bool) -> dict[str, Any]:
+    """Per placement and K: the solve warm-started from the padded K design (``warm``) and the
+    solve from the method's own start (``own``); the chain goes on from the better of the two
+    (``objective``), so each warm start pads the best design found at K."""
+    method = "joint_nlp"
     rows = []
     for run in range(runs):
-        full = _instance(4, 4, run, quick)
-        users = np.atleast_2d(np.asarray(full.user_m, float))
+        full = monotone_instance(run, quick)
+        users = [tuple(map(float, p)) for p in np.atleast_2d(np.asarray(full.user_m, float))]
         prev: Result | None = None
-        values = []
-        for K in range(1, 5):
-            pts = [tuple(map(float, p)) for p in users[:K]]
-            sc = full.replace(user_m=pts[0] if K == 1 else pts)
-            warm = None if prev is None else _with_zero_beam(prev, sc)
-            r = _solve(sc, "proposed", "ao", warm_start=warm)
-            values.append(r.objective if isinstance(r, Result) else r)
-            prev = r if isinstance(r, Result) else None
-            if prev is None:
+        steps: list[dict[str, Any]] = []
+        for K in range(1, MONOTONE_USERS + 1):
+            sc = full.replace(user_m=users[0] if K == 1 else users[:K])
+            step: dict[str, Any] = {"K": K}
+            t = time.perf_counter()
+            own = _solve(sc, "proposed", method)
+            got = {"own": own}
+            if prev is not None:
+                zero, f_zero = padded(prev, sc)
+                start, f_start = padded(prev, sc, NEW_BEAM_SCALE)
+                step.update(zero_start_verified=zero.verified,
+                            zero_start_difference=abs(f_zero - prev.objective),
+                            start_verified=start.verified, start_objective=f_start)
+                got["warm"] = warm = _solve(sc, "proposed", method, warm_start=start)
+                step["warm_start"] = warm.stats.get("warm_start") \
+                    if isinstance(warm, Result) else None
+            step["time_s"] = time.perf_counter() - t
+            for name, r in got.items():
+                step[name] = r.objective if isinstance(r, Result) else r
+            solved = [r for r in got.values() if isinstance(r, Result)]
+            if not solved:
+                steps.append(step)
                 break
-        nums = [v for v in values if isinstance(v, float)]
-        steps = zip(nums, nums[1:], strict=False)
-        rows.append({"run": run, "values": values,
-                     "nondecreasing": all(b >= a - VALUE_TOL for a, b in steps)})
-    return {"rows": rows}
+            prev = max(solved, key=lambda r: r.objective)
+            rates = secrecy.user_secrecy_rates(sc, prev.trajectory_m, prev.b, prev.A_s)
+            step.update(objective=prev.objective,
+                        user_rates=[float(x) for x in rates.mean(axis=1)])
+            steps.append(step)
+            print(json.dumps({"run": run, **step}), file=sys.stderr)
+        ok = len(steps) == MONOTONE_USERS and all(
+            isinstance(s.get("warm"), float) and s["warm"] >= a["objective"] - VALUE_TOL
+            and s["zero_start_verified"] and s["zero_start_difference"] <= 1e-12
+            and s["start_verified"] and s["warm_start"] == f"proposed/{method}"
+            for a, s in zip(steps, steps[1:], strict=False))
+        rows.append({"run": run, "users_m": users, "steps": steps, "nondecreasing": ok})
+    return {"method": method, "slots": 8 if quick else MONOTONE_SLOTS,
+            "antennas": MONOTONE_ANTENNAS, "new_beam_scale": NEW_BEAM_SCALE,
+            "tolerance": VALUE_TOL, "rows": rows,
+            "floor_met": bool(rows) and all(r["nondecreasing"] for r in rows)}
 
 
 def _whole_run(sc: Scenario, tmp: Path, tag: str) -> float:
@@ -207,11 +265,23 @@ def main(argv: list[str] | None = None) -> int:
             "random": lambda: part_random(runs, args.quick),
             "monotone": lambda: part_monotone(runs, args.quick),
             "time": lambda: part_time(args.repeats), "dense": lambda: part_dense(runs, args.quick)}
+    code = 0
     for p in parts:
+        if p == "monotone":   # a data file of its own
+            before = json.loads(MONOTONE_OUT.read_text()) if MONOTONE_OUT.exists() else None
+            mono = todo[p]() | {"quick": args.quick}
+            MONOTONE_OUT.write_text(json.dumps(provenance.stamp(mono, before), indent=1,
+                                               default=str) + "\n")
+            print(f"monotone: floor {'met' if mono['floor_met'] else 'NOT met'}",
+                  file=sys.stderr)
+            code = 0 if mono["floor_met"] else 1
+            continue
         doc[p] = todo[p]() | {"quick": args.quick}
         print(f"{p}: done", file=sys.stderr)
-    OUT.write_text(json.dumps(provenance.stamp(doc, old or None), indent=1, default=str) + "\n")
-    return 0
+    if set(parts) - {"monotone"}:
+        OUT.write_text(json.dumps(provenance.stamp(doc, old or None), indent=1, default=str)
+                       + "\n")
+    return code
 
 
 if __name__ == "__main__":

@@ -673,6 +673,39 @@ def users_reduction() -> str:
     return "\n".join(out)
 
 
+def users_monotone() -> str:
+    """Users added one at a time (``scripts/bench_users.py --part monotone``,
+    ``data/bench_users_monotone.json``): per placement and K, the solve warm-started from the
+    padded K - 1 design, the solve from the method's own start and the design kept; the
+    floor."""
+    d = _json("bench_users_monotone.json")
+    out = ["| placement | K | from the K − 1 design | own start | kept |",
+           "|---:|---:|---:|---:|---:|"]
+    own_better = warm_better = 0
+    for row in d["rows"]:
+        for s in row["steps"]:
+            warm, own = s.get("warm"), s.get("own")
+            num = [v for v in (warm, own) if isinstance(v, float)]
+            if len(num) == 2:
+                own_better += own > warm + d["tolerance"]
+                warm_better += warm > own + d["tolerance"]
+            out.append(f"| {row['run'] + 1} | {s['K']} | "
+                       f"{_f(warm) if isinstance(warm, float) else '–'} | "
+                       f"{_f(own) if isinstance(own, float) else '–'} | "
+                       f"{_f(s.get('objective'))} |")
+    steps = sum(len(r["steps"]) - 1 for r in d["rows"])
+    out += ["", f"Method {d['method']}, N = {d['slots']} slots, M = {d['antennas']} antennas, "
+            f"{len(d['rows'])} placements of the sweep's generator; the new user's beam in "
+            f"each warm start is {d['new_beam_scale']:g} sqrt(P_max) along its steering "
+            "vector. Of the "
+            f"{steps} steps K − 1 → K, the own start ended higher at {own_better} and the warm "
+            f"start at {warm_better}: both are local optima. Floor (every warm-started solve "
+            f"at least the K − 1 design it started from, to {d['tolerance']:g}; every padded "
+            "zero-beam start verified, its objective the K − 1 design's to 1e-12): "
+            f"{'met' if d['floor_met'] else 'not met'}."]
+    return "\n".join(out)
+
+
 def users_study() -> str:
     """The secrecy rate against K (``scripts/users_study.py``, ``data/users_study.json``):
     one table per objective, a row per K, a column per scheme; "–" where a point was refused
@@ -818,6 +851,8 @@ BLOCKS: dict[str, Block] = {
     "users-study": Block("scripts/users_study.py", ("data/users_study.json",), users_study),
     "users-reduction": Block("scripts/bench_users.py --part reduction",
                              ("data/bench_users.json",), users_reduction),
+    "users-monotone": Block("scripts/bench_users.py --part monotone --runs 5",
+                            ("data/bench_users_monotone.json",), users_monotone),
     "layers": Block("scripts/layers_diagram.py", ("pyproject.toml", "scripts/layers_diagram.py"),
                     layers),
 }
