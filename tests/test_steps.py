@@ -111,11 +111,11 @@ def test_the_features_are_written_once() -> None:
     from nlp_isac.core.scenario import Scenario
 
     # MRT and the IPOPT trajectory step (K fixed beams, the min by an epigraph) honour
-    # every feature, the SDR step all but the min objective with several users (it solves
-    # slot by slot)
-    assert steps.USERS_FEATURES == frozenset(FEATURES)
-    assert steps.IpoptTrajectory.features == frozenset(FEATURES)
-    assert steps.SdrSca.features == frozenset(FEATURES) - {"max_min_fairness"}
+    # every feature but error disks with several users (the joint NLP's), the SDR step also
+    # not the min objective with several users (it solves slot by slot)
+    assert steps.USERS_FEATURES == frozenset(FEATURES) - {"disks_with_users"}
+    assert steps.IpoptTrajectory.features == steps.USERS_FEATURES
+    assert steps.SdrSca.features == steps.USERS_FEATURES - {"max_min_fairness"}
     plain = Scenario()
     assert plain.features == frozenset()
     assert all(f.asked_by(plain) is None for f in FEATURES.values())

@@ -289,6 +289,46 @@ def test_the_disk_worst_case_per_stream_against_a_dense_check() -> None:
     assert one.rate_e.shape == (1, sc.slots)
 
 
+@pytest.mark.parametrize("cancels", [False, True])
+def test_the_disk_worst_case_per_stream_by_hand(cancels: bool) -> None:
+    """A design seen alike in every direction (every beam and A_s on the first antenna
+    element, whose steering entry is 1): each gain is the power on that element, so the SINR
+    of eavesdropper j on stream k is p_k / (I_k + d^2 / c2), largest at the disk's nearest
+    point d_min = sqrt((||rho - e_j|| - r_j)^2 + D^2); I_k = p_A plus the other stream's
+    power unless the eavesdropper cancels streams. The verifier's per-user rates are
+    [R_k - max_j R_e,k]^+ with these, and a dense check agrees."""
+    sc = TWO.replace(slots=5, eavesdropper_m=((350.0, 500.0), (200.0, 430.0)),
+                     gamma_e=(1e-6, 1e-6), eavesdropper_error_m=(20.0, 5.0),
+                     eavesdropper_cancels_streams=cancels)
+    N, M = sc.slots, sc.antennas
+    rho = secrecy.straight_trajectory(sc)
+    p = np.array([0.4, 0.1])                  # W on the element, streams 1 and 2
+    p_A = 0.05
+    b = np.zeros((N, 2, M), complex)
+    b[:, :, 0] = np.sqrt(p)
+    A = np.zeros((N, M, M), complex)
+    A[:, 0, 0] = p_A
+    c2, D = sc.beta0 / sc.noise_w, sc.altitude_m
+    heard = p_A + (np.zeros(2) if cancels else p[::-1])                    # (K,)
+    delta = np.linalg.norm(rho[None] - np.asarray(sc.eavesdropper_m)[:, None], axis=-1)
+    r = np.asarray(sc.eavesdropper_error_m)[:, None]
+    d_min = np.sqrt(np.maximum(delta - r, 0.0) ** 2 + D * D)              # (J, N)
+    hand_e = np.log2(1.0 + p[:, None, None] / (heard[:, None, None] + d_min[None] ** 2 / c2))
+    wc = uncertainty.worst_case(sc, rho, b, A)
+    np.testing.assert_allclose(wc.rate_e, hand_e, rtol=1e-12)
+    np.testing.assert_allclose(wc.d_rate, np.broadcast_to(d_min, (2, *d_min.shape)),
+                               rtol=1e-9)
+    d_u = np.linalg.norm(rho[None] - sc.users[:, None], axis=-1) ** 2 + D * D   # (K, N)
+    I_u = p_A + p[::-1]                       # the users never cancel
+    hand_u = np.log2(1.0 + p[:, None] / (I_u[:, None] + d_u / c2))
+    hand = np.maximum(hand_u - hand_e.max(axis=1), 0.0)
+    v = verify(sc, rho, b, A, caps=False)
+    np.testing.assert_allclose(v.user_secrecy_rate_bps_hz.T, hand, rtol=1e-12, atol=1e-15)
+    assert v.objective == pytest.approx(hand.mean(axis=1).sum(), rel=1e-12)
+    _, dense = uncertainty.dense_check(sc, rho, b, A, samples=4000)
+    np.testing.assert_allclose(dense, hand_e, rtol=1e-12)   # d_min is a sample (the end)
+
+
 def test_the_verifier_recomputes_per_user_rates() -> None:
     rho, b, A = random_design(TWO, seed=3, scale=0.01)
     v = verify(TWO, rho, b, A, caps=False)
@@ -377,24 +417,28 @@ def test_global_refuses_mrt_with_several_users_naming_the_feature() -> None:
     assert "use method ao" in str(exc.value)
 
 
-def test_disks_with_several_users_are_refused_by_every_command_naming_the_field(
+def test_disks_with_several_users_are_refused_by_every_method_but_the_joint_nlp(
         tmp_path, capsys) -> None:
-    """No method serves error disks with K > 1 yet: the API and every subcommand refuse the
-    scenario before any solve (the threshold checks serve one user with disks and crashed
-    with a ValueError), naming eavesdropper_error_m, never a method that would refuse too."""
+    """Error disks with K > 1 (feature ``disks_with_users``) are served by the joint NLP
+    only: every other method is refused by the API and every subcommand before any solve,
+    naming eavesdropper_error_m and the methods that serve them."""
     from nlp_isac.cli import app
 
     sc = TWO.replace(eavesdropper_error_m=5.0)
-    for method in ("ao", "joint_nlp", "ao_ipopt", "global"):
+    assert "disks_with_users" in sc.features
+    for method in ("ao", "ao_ipopt", "joint_nlp_from_ao", "global"):
         with pytest.raises(ScenarioError) as exc:
             api.solve(sc, "proposed", method)
         assert exc.value.field == "eavesdropper_error_m"
-        assert api.skip(sc, "proposed", method).able == ()
+        assert "use method joint_nlp or joint_nlp_cold" in exc.value.fix
+        assert api.skip(sc, "proposed", method).able == ("joint_nlp", "joint_nlp_cold")
     toml = tmp_path / "s.toml"
     toml.write_text(sc.to_toml(), encoding="utf-8")
-    for cmd in (["run"], ["compare"], ["sweep", "--runs", "1", "--antennas", "4"]):
+    for cmd in (["run"], ["compare", "--methods", "ao,global"],
+                ["sweep", "--runs", "1", "--antennas", "4"]):
         out = tmp_path / f"{cmd[0]}.h5"
         assert app.main([*cmd, "--scenario", str(toml), "--out", str(out)]) == 2, cmd
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("nlp-isac: error: eavesdropper_error_m:"), err
+        assert len(err) == 1 and "eavesdropper_error_m" in err[0], err
+        assert "joint_nlp or joint_nlp_cold" in err[0], err
         assert not out.exists()

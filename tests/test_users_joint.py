@@ -18,14 +18,14 @@ from nlp_isac.core.options import BeamformingOptions, JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES
+from nlp_isac.io import results_file
 from nlp_isac.methods import api, nlp
 from nlp_isac.methods import joint as jn
 from nlp_isac.methods.joint import users as joint_users
 from nlp_isac.methods.joint.warm import start_point
-from nlp_isac.methods.registry import run_method
-from nlp_isac.model import nodes, secrecy, subspace
+from nlp_isac.model import nodes, secrecy, subspace, uncertainty
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import multiuser_sdr, trajectory_ipopt
+from nlp_isac.steps import trajectory_ipopt
 
 U2 = ((240.0, 530.0), (330.0, 430.0))
 U3 = (*U2, (150.0, 450.0))
@@ -305,21 +305,77 @@ def test_the_polish_keeps_every_users_rate() -> None:
     np.testing.assert_allclose(secrecy.power_w(b2, A2), secrecy.power_w(b, A), rtol=1e-12)
 
 
-def test_error_disks_with_k_users_are_refused_before_any_solve(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    def no_solve(*args: object, **kwargs: object) -> None:
-        raise AssertionError("a K-user SDR ran before the refusal")
+def test_the_exchange_adds_each_streams_worst_distance() -> None:
+    """The disk samples are shared by the streams; where only stream 2's sampled worst rate
+    falls short of its refined one, stream 2's worst distance is what enters the samples."""
+    sc = scenario(U2, eavesdropper_error_m=15.0)
+    shape = nodes.node_shape(sc, 9)
+    rng = np.random.default_rng(4)
+    N, M = sc.slots, sc.antennas
+    rho = secrecy.straight_trajectory(sc) + rng.normal(0.0, 10.0, (N, 2))
+    b = 0.1 * (rng.normal(size=(N, 2, M)) + 1j * rng.normal(size=(N, 2, M)))
+    X = 0.1 * (rng.normal(size=(N, M, M)) + 1j * rng.normal(size=(N, M, M)))
+    A = X @ np.conj(np.swapaxes(X, -1, -2))
+    wc = uncertainty.worst_case(sc, rho, b, A)
+    assert not np.allclose(wc.d_rate[0], wc.d_rate[1])           # the streams differ
+    samples = symbolic.initial_samples(shape, N, 3)
+    E = shape.n_rows
+    sampled = np.zeros((2 * E, N))
+    sampled[:E] = wc.rate_e[0, 0]          # stream 1 sampled at its worst: no gap
+    new, changed, info = symbolic.exchange_samples(
+        sc, rho, b, A, samples, shape, caps=False, sampled_rate_e=sampled, exchange_slots=3,
+        rate_tol=1e-9, turn=np.zeros((1, N), dtype=int))
+    assert changed == N and info["rate_gap_max"] == pytest.approx(np.max(wc.rate_e[1, 0]))
+    want = nodes.samples_for_distance(sc, rho, np.asarray(wc.d_rate[1]))[0]     # stream 2's
+    np.testing.assert_array_equal(new[0, :, -3], want)
+    np.testing.assert_array_equal(new[0, :, :-3], samples[0, :, :-3])
 
-    monkeypatch.setattr(multiuser_sdr, "sdr_design", no_solve)
+
+def _dense_against_file(sc: Scenario, path, scheme: str) -> None:
+    """A stored design of ``path`` checked at 4000 distances per disk: its per-user,
+    per-eavesdropper rates (the worst position of each disk for each stream) agree with the
+    dense maximum to 1e-6 (and bound it), and every cap holds there."""
+    import h5py
+
+    _, results = results_file.read_results(path)
+    r = results[(scheme, "joint_nlp")]
+    assert r.verified, r.message
+    with h5py.File(path) as f:
+        stored = np.asarray(f[f"solutions/{scheme}/joint_nlp/rate_eavesdroppers_bps_hz"])
+    stored = np.moveaxis(stored, -1, 0)                                # (K, J, N)
+    margin, dense = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
+    assert stored.shape == dense.shape == (sc.n_users, sc.n_eavesdroppers, sc.slots)
+    assert np.all(stored >= dense - 1e-12)          # the stored worst case bounds the samples
+    np.testing.assert_allclose(stored, dense, rtol=0, atol=1e-6)
+    if SCHEMES[scheme].sensing_security:
+        assert margin.min() >= -1e-6                 # every cap, 4000 points per disk
+
+
+def _run_file(tmp_path, sc: Scenario, schemes: str):
+    from nlp_isac.cli import app
+
+    toml, out = tmp_path / "s.toml", tmp_path / "r.h5"
+    toml.write_text(sc.to_toml(), encoding="utf-8")
+    assert app.main(["run", "--scenario", str(toml), "--method", "joint_nlp", "--schemes",
+                     schemes, "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_error_disks_with_k_users_by_the_joint_nlp(tmp_path) -> None:
+    """K = 2 with an error disk: ``run --method joint_nlp`` writes a verified design whose
+    stored per-user eavesdropper rates a dense check confirms."""
     sc = scenario(U2, eavesdropper_error_m=5.0)
-    for method in ("joint_nlp", "joint_nlp_cold"):
-        with pytest.raises(ScenarioError) as exc:   # (api.solve's threshold check first)
-            run_method(sc, "proposed", method)
-        assert exc.value.field == "eavesdropper_error_m"
-        assert "several users" in str(exc.value)
-    with pytest.raises(ScenarioError, match="several users"):
-        jn.solve_joint_nlp(sc, *jn.cold_start(sc, spec=SCHEMES["proposed"]),
-                           spec=SCHEMES["proposed"])
+    _dense_against_file(sc, _run_file(tmp_path, sc, "proposed"), "proposed")
+
+
+@pytest.mark.slow
+def test_error_disks_with_k_users_every_user_every_eavesdropper(tmp_path) -> None:
+    """Two eavesdroppers with disks of 5 and 10 m, with and without sensing security: the
+    dense check for every user and every eavesdropper."""
+    sc = scenario(U2, eavesdropper_m=E2, gamma_e=(1e-6, 1e-6), eavesdropper_error_m=(5.0, 10.0))
+    out = _run_file(tmp_path, sc, "proposed,no_sensing_security")
+    for scheme in ("proposed", "no_sensing_security"):
+        _dense_against_file(sc, out, scheme)
 
 
 # --------------------------------------------------------------------------- the (P4) step

@@ -7,8 +7,8 @@ names a scenario asks for; a method states the features it honours
 (`nlp_isac.methods.registry.register_method`), and a scenario asking for another one is
 refused before any solve, naming the field ``asked_by`` gives. `in_order` lists a set of
 names in the order of `FEATURES`, so a refusal names the first lacking feature of that
-order (``multiple_users`` before ``max_min_fairness``, which only a scenario with several
-users asks for).
+order (``multiple_users`` before ``disks_with_users`` and ``max_min_fairness``, which only a
+scenario with several users asks for).
 """
 
 from __future__ import annotations
@@ -59,11 +59,19 @@ FEATURES: dict[str, Feature] = {f.name: f for f in (
     Feature("multiple_users", ("user_m",),
             "several users (a list of points), each with its own beam",
             lambda sc: "user_m" if sc.n_users > 1 else None),
+    Feature("disks_with_users", ("eavesdropper_error_m",),
+            "error disks with several users (the worst position of each disk for each "
+            "user's stream)",
+            lambda sc: "eavesdropper_error_m" if sc.uncertain and sc.n_users > 1 else None),
     Feature("max_min_fairness", ("objective",),
             'the least of several users\' average secrecy rates as the objective '
             '(objective = "min" with K >= 2; for one user it is the paper\'s objective)',
             lambda sc: "objective" if sc.n_users > 1 and sc.objective == "min" else None),
 )}
+
+
+#: The fix of every step's refusal of error disks with several users (``disks_with_users``).
+DISKS_WITH_USERS_FIX = "use method joint_nlp, or set eavesdropper_error_m = 0, or use one user"
 
 
 def in_order(names: Iterable[str]) -> list[str]:

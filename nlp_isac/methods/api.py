@@ -85,34 +85,11 @@ class Skip:
         return f"{self.method} {verb} {self.scheme}: {self.detail}"
 
 
-#: Why no method serves this combination of features yet ((the features), the reason).
-UNSERVED = ((frozenset({"uncertainty", "multiple_users"}),
-             "error disks with several users: no method serves them yet (the K-user steps "
-             "check the caps at sampled positions only)"),)
-
-
-def unserved(sc: Scenario) -> str | None:
-    """The reason no method serves ``sc``'s combination of features, or None."""
-    return next((why for combo, why in UNSERVED if combo <= sc.features), None)
-
-
-def check_served(sc: Scenario) -> None:
-    """Refuse a combination of features no method serves (`UNSERVED`), naming the field."""
-    combo = unserved(sc)
-    if combo is not None:
-        raise ScenarioError("eavesdropper_error_m", combo,
-                            "use one user (user_m a point), or eavesdropper_error_m = 0")
-
-
 def why_not(sc: Scenario, scheme: str, method: str) -> str | None:
     """Why registered ``method`` cannot solve ``scheme`` on ``sc`` (it does not take the
-    scheme, or lacks a feature the scenario needs, or no method serves the scenario's
-    combination of features), or None when it can; the one rule every subcommand applies
-    (`select`, the sweep's `SweepConfig.applicability`)."""
+    scheme, or lacks a feature the scenario needs), or None when it can; the one rule every
+    subcommand applies (`select`, the sweep's `SweepConfig.applicability`)."""
     entry = methods()[method]
-    combo = unserved(sc)
-    if combo is not None:
-        return combo
     if scheme not in entry.schemes:
         return f"method {method!r} does not apply to {scheme!r}"
     lacking = in_order(sc.features - entry.features_for(scheme_spec(scheme)))
@@ -166,7 +143,6 @@ def select(sc: Scenario, schemes: Iterable[str], chosen: Iterable[str], *,
         chosen methods, or when no pair is left at all; naming the methods that can.
     """
     sc = sc.without_duplicates()
-    check_served(sc)   # no scheme of any method: the field, not --schemes, is the fix
     names = list(dict.fromkeys(schemes))
     for name in names:
         scheme_spec(name)
@@ -217,7 +193,6 @@ def check_inputs(sc: Scenario, schemes: Iterable[str], method: str = "ao",
         raise ScenarioError("--method", f"unknown method {echo(method)}",
                             did_you_mean(method, tuple(table)))
     check_uncertainty(sc)
-    check_served(sc)   # before the threshold checks, which serve one user with disks
     for name in schemes:
         spec = scheme_spec(name)
         check_scheme_scenario(spec, sc)  # e.g. zero forcing with more users than antennas

@@ -260,7 +260,6 @@ def _infeasible(sc: Scenario, spec: SchemeSpec, method: str, start: Result, t0: 
 def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
-    joint.check_users(sc)
     settings = joint_settings(options)
     if _verified_for(sc, spec, warm_start):
         assert warm_start is not None
@@ -353,7 +352,6 @@ def _warm_ao_method(sc: Scenario, spec: SchemeSpec) -> str:
 def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                        warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
-    joint.check_users(sc)
     ao_method = _warm_ao_method(sc, spec)
     if (warm_start is not None and warm_start.method == ao_method
             and warm_start.scheme == spec.name and warm_start.verified):
@@ -380,7 +378,6 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
 def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                     warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
-    joint.check_users(sc)
     rho, b, A = joint.cold_start(sc, spec=spec)
     return _run_joint(sc, spec, "joint_nlp_cold", joint_settings(options, cold=True),
                       [("cold", None, rho, b, A)], t0=t0, warm_start_time_s=0.0,
@@ -393,17 +390,20 @@ _AO_IPOPT_START = {"ao": AOOptions, "beamforming": BeamformingOptions, "ipopt": 
 #: What the CasADi methods honour (`nlp_isac.core.features.FEATURES`): several targets and
 #: eavesdroppers, error disks (disk samples exchanged until the rigorous check passes) and the
 #: energy budget (a smooth conservative row of every NLP with a free trajectory).
-#: Several users (K >= 2, without error disks: `nlp_isac.methods.joint.solve.check_users`),
-#: under either objective (the min by an epigraph variable, `nlp_isac.methods.joint.layout`).
+#: Several users (K >= 2), under either objective (the min by an epigraph variable,
+#: `nlp_isac.methods.joint.layout`), also with error disks (each stream's worst distance
+#: exchanged into the shared samples, `nlp_isac.symbolic.exchange_samples`).
 NLP_FEATURES = frozenset({"multiple_nodes", "uncertainty", "energy_budget", "multiple_users",
-                          "max_min_fairness"})
+                          "disks_with_users", "max_min_fairness"})
 
 
 def sdr_start_features(spec: SchemeSpec) -> frozenset[str]:
     """``joint_nlp``: what the NLP and its start (the AO's beamforming step; for several users
     the K-user per-slot SDR, `nlp_isac.methods.joint.users`, which takes the least user's
-    rate per slot for the min objective) both honour."""
-    users = {"multiple_users", "max_min_fairness"} if spec.beam == "optimized" else set()
+    rate per slot for the min objective and error disks at sampled rows, scaled into the
+    caps over each disk) both honour."""
+    users = ({"multiple_users", "disks_with_users", "max_min_fairness"}
+             if spec.beam == "optimized" else set())
     return NLP_FEATURES & (BEAMFORMING_STEPS[spec.beam].features | users)
 
 

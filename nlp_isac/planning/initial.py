@@ -550,11 +550,15 @@ def robust_floor_margin(sc: Scenario, rho: np.ndarray) -> np.ndarray:
     beamforming step's most robust design (`nlp_isac.steps.sdr.robust_slots`), which meets
     every cap over every disk; -inf where it finds none. (N,)
 
-    Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions."""
+    Each slot's value depends on its position alone: ``rho`` may be any (K, 2) positions.
+    The floors and caps constrain the whole covariance only, so with several users the
+    design is the first user's (its beam plus A_s is a covariance any K beams can split)."""
     # deferred: the SDR step imports cvxpy, which only the DP on error disks needs
     from nlp_isac.steps import sdr
 
     rho = np.asarray(rho, dtype=float)
+    if sc.n_users > 1:   # the slack is the whole covariance's: one user's step splits it
+        sc = sc.replace(user_m=tuple(map(float, sc.users[0])))
     geo = nodes.nodes(sc, rho, SDR_DISK_SAMPLES, sdr.EXCHANGE_ROWS)
     N = rho.shape[0]
     b, A, ok = sdr.robust_slots(

@@ -32,7 +32,7 @@ from typing import ClassVar
 import numpy as np
 
 from nlp_isac.core.errors import ScenarioError
-from nlp_isac.core.features import FEATURES
+from nlp_isac.core.features import DISKS_WITH_USERS_FIX, FEATURES
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status, beams
 from nlp_isac.core.scenario import Scenario, check_user_count
@@ -80,7 +80,7 @@ def check_users_model(sc: Scenario, *, optimized: bool) -> None:
         raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
                             "supported by the K-user beamforming steps (their caps are "
                             "checked at the eavesdropper rows only)",
-                            "set eavesdropper_error_m = 0, or use one user")
+                            DISKS_WITH_USERS_FIX)
     if optimized and sc.objective == "min":
         raise ScenarioError("objective", "\"min\" (max-min fairness over the users' average "
                             "rates) does not separate over the slots, and the K-user SDR "
@@ -231,7 +231,8 @@ class ZeroForcing:
     follows the trajectory; it ignores ``init`` and the SCA options."""
 
     name = "zf"
-    features: ClassVar[frozenset[str]] = frozenset(FEATURES) - {"uncertainty"}
+    features: ClassVar[frozenset[str]] = frozenset(FEATURES) - {"uncertainty",
+                                                                 "disks_with_users"}
     follows_trajectory = True
 
     def design(self, sc: Scenario, rho: np.ndarray, caps: bool = True

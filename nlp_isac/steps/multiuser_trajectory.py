@@ -31,6 +31,7 @@ import numpy as np
 
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.features import DISKS_WITH_USERS_FIX
 from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import nodes, secrecy
@@ -45,7 +46,7 @@ def check_users_trajectory(sc: Scenario) -> None:
     if sc.uncertain:
         raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
                             "taken by the K-user trajectory step",
-                            "set eavesdropper_error_m = 0, or use one user")
+                            DISKS_WITH_USERS_FIX)
 
 
 def _form(X: np.ndarray, d: np.ndarray, D: float) -> tuple[np.ndarray, np.ndarray]:

@@ -59,11 +59,12 @@ from nlp_isac.steps.trajectory_sca import (
 Accept = Callable[[np.ndarray], tuple[float, bool]]
 #: The features only a scenario with several users asks for.
 USERS_ONLY = frozenset({"multiple_users", "max_min_fairness"})
-#: Every scenario feature (`nlp_isac.core.features.FEATURES`): the MRT beamforming step
-#: serves K users under either objective (`nlp_isac.steps.multiuser_step`), and so does the
-#: IPOPT trajectory step (K fixed beams, the sum or, by an epigraph variable, the least
-#: user's average).
-USERS_FEATURES = frozenset(FEATURES)
+#: Every scenario feature (`nlp_isac.core.features.FEATURES`) but error disks with several
+#: users (``disks_with_users``: the K-user steps impose the caps at the eavesdropper rows
+#: only; the joint NLP serves them): the MRT beamforming step serves K users under either
+#: objective (`nlp_isac.steps.multiuser_step`), and so does the IPOPT trajectory step (K
+#: fixed beams, the sum or, by an epigraph variable, the least user's average).
+USERS_FEATURES = frozenset(FEATURES) - {"disks_with_users"}
 #: The SDR step serves K users, but not ``max_min_fairness``: it solves slot by slot, and the
 #: least of the users' averages does not separate over the slots (`check_ao_users`).
 SDR_FEATURES = USERS_FEATURES - {"max_min_fairness"}

@@ -46,6 +46,7 @@ from nlp_isac.backends.ipopt import (
     solve_stats,
 )
 from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.features import DISKS_WITH_USERS_FIX
 from nlp_isac.core.options import IpoptOptions, TrajectoryIpoptOptions
 from nlp_isac.core.result import Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
@@ -385,8 +386,7 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
     t_start = time.perf_counter()
     if sc.n_users > 1 and sc.uncertain:
         raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
-                            "supported by the IPOPT trajectory step (its disk-sample exchanges "
-                            "serve one stream)", "set eavesdropper_error_m = 0, or use one user")
+                            "supported by the IPOPT trajectory step", DISKS_WITH_USERS_FIX)
     opts = options if options is not None else TrajectoryIpoptOptions()
     rho0, b, A = design_arrays(sc, rho0, b, A)
     if sc.n_users == 1:

@@ -249,7 +249,6 @@ class SweepConfig:
         self._check_nodes(name)
         self._check_vary(name)
         self._check_continuation(name)
-        self._check_served(name)
         for p in range(self.n_points):
             check_size(self.point_scenario(p))
         self._check_schemes_and_method(name)
@@ -341,18 +340,6 @@ class SweepConfig:
                 raise ScenarioError(name[key], f"is {count}, but the base scenario gives {n} "
                                     f"values of {value}",
                                     f"give one {value} (used for every node) or {count}")
-
-    def _check_served(self, name: Mapping[str, str]) -> None:
-        """Every point's scenario is a combination of features some method serves
-        (`nlp_isac.methods.api.unserved`: error disks with several users are not)."""
-        from nlp_isac.methods import api  # deferred, as in `_check_schemes_and_method`
-
-        pos = self.positions(runs=1)
-        for p in range(self.n_points):
-            why = api.unserved(self.scenario(p, 0, pos))
-            if why is not None:
-                raise ScenarioError("eavesdropper_error_m", why,
-                                    f"use {name['users']} 1, or eavesdropper_error_m = 0")
 
     def _check_schemes_and_method(self, name: Mapping[str, str]) -> None:
         """Known schemes, once each; registered methods, once each, with valid options; with

@@ -43,11 +43,13 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
 
     Parameters
     ----------
-    rho, b, A : the design (N, 2), (N, M), (N, M, M)
+    rho, b, A : the design (N, 2), (N, M) or (N, K, M), (N, M, M)
     samples : (J, N, S) float
-        The current disk samples (`initial_samples`).
+        The current disk samples (`initial_samples`), shared by the K streams.
     sampled_rate_e : (E, N) float or None
-        The NLP's eavesdropper rates at the samples (`JointSolver.eavesdropper_rates`).
+        The NLP's eavesdropper rates at the samples (`JointSolver.eavesdropper_rates`);
+        (K E, N), stream-major, for K >= 2 streams: each stream's worst distance is wanted
+        where its refined worst rate exceeds its sampled one.
     exchange_slots : int
         The last ``exchange_slots`` samples of a disk may be replaced.
     rate_tol : float
@@ -72,7 +74,14 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
     S = out.shape[2]
     n_ex = min(int(exchange_slots), S)
     s_cap = samples_for_distance(sc, rho, np.asarray(wc.d_cap))
-    s_rate = samples_for_distance(sc, rho, np.asarray(wc.d_rate))
+    # per stream k (one for a (N, M) b): the worst eavesdropper distance of that stream
+    rate_e, d_rate = np.asarray(wc.rate_e), np.asarray(wc.d_rate)
+    if rate_e.ndim == 2:
+        rate_e, d_rate = rate_e[None], d_rate[None]
+    s_rate = [samples_for_distance(sc, rho, d) for d in d_rate]
+    if sampled_rate_e is not None:     # stream-major rows: (K, E, N)
+        sampled_rate_e = np.asarray(sampled_rate_e).reshape(len(rate_e), -1,
+                                                            np.shape(sampled_rate_e)[-1])
     owner = shape.row_owner
     changed = 0
     info: dict[str, Any] = {"cap_bound_min": float("inf"), "rate_gap_max": 0.0,
@@ -88,9 +97,10 @@ def exchange_samples(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
             info["shortfall"][j] = np.maximum(-cap, 0.0)
             changed += int(np.sum(cap < 0.0))
         if sampled_rate_e is not None:
-            gap = np.asarray(wc.rate_e)[j] - np.max(sampled_rate_e[owner == j], axis=0)
-            info["rate_gap_max"] = max(info["rate_gap_max"], float(gap.max()))
-            wants.append((gap > rate_tol, s_rate[j]))
+            for k, sampled in enumerate(sampled_rate_e):
+                gap = rate_e[k, j] - np.max(sampled[owner == j], axis=0)
+                info["rate_gap_max"] = max(info["rate_gap_max"], float(gap.max()))
+                wants.append((gap > rate_tol, s_rate[k][j]))
         for need, s_new in wants:
             for n in np.flatnonzero(need):
                 if n_ex == 0 or np.min(np.abs(out[j, n] - s_new[n])) <= 1e-9:

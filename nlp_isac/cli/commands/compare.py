@@ -212,7 +212,6 @@ def run(args: argparse.Namespace) -> int:
     sc = common.load_scenario(args.scenario)
     methods = list(dict.fromkeys(common.parse_list(args.methods, "--methods")))
     schemes = list(dict.fromkeys(common.parse_list(args.schemes, "--schemes")))
-    api.check_served(sc)   # a scenario no method serves: one line, before any notice
     if args.methods == ",".join(DEFAULT_METHODS):
         methods = default_methods(sc, methods, schemes)
     if args.workers < 1:

@@ -22,7 +22,8 @@ Modules, one concern each:
 * `users`: the K-user start (the per-slot K-user SDR recovery on the initial trajectories).
 
 K >= 2 users: per-user beams (coordinates) per slot, the worst eavesdropper per stream, the
-objective "sum" or "min" (an epigraph ``t``); error disks refused (`check_users`).
+objective "sum" or "min" (an epigraph ``t``); error disks sampled as for one user, each
+stream's worst distance of a disk exchanged into the disk's shared samples.
 
 Invariant: `solve_joint_nlp` returns the best point the numpy verifier accepts among the start
 and IPOPT's points, never worse than a verified start.
@@ -33,7 +34,7 @@ from nlp_isac.methods.joint.factors import triangular_factor
 from nlp_isac.methods.joint.layout import Layout, constraint_rows
 from nlp_isac.methods.joint.polish import barrier_residue_removed
 from nlp_isac.methods.joint.result import JointNlpResult
-from nlp_isac.methods.joint.solve import check_users, solve_joint_nlp
+from nlp_isac.methods.joint.solve import solve_joint_nlp
 from nlp_isac.methods.joint.warm import cold_start
 
 __all__ = [
@@ -41,7 +42,6 @@ __all__ = [
     "JointSolver",
     "Layout",
     "barrier_residue_removed",
-    "check_users",
     "cold_start",
     "constraint_rows",
     "joint_solver",

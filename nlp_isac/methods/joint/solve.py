@@ -19,7 +19,6 @@ import numpy as np
 
 from nlp_isac import symbolic
 from nlp_isac.backends.ipopt import SolveStats, raw_options, solve_stats
-from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import IpoptOptions, JointOptions
 from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
@@ -89,14 +88,8 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     -------
     JointNlpResult
         The best verified point among the start and IPOPT's points, with IPOPT's status.
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``eavesdropper_error_m``: error disks with several users (`check_users`).
     """
     t_start = time.perf_counter()
-    check_users(sc)
     opts = options if options is not None else JointOptions()
     caps, fixed_trajectory = spec.sensing_security, spec.fixed_trajectory
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
@@ -122,15 +115,6 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
                             and np.array_equal(best.b, b0) and np.array_equal(best.A_s, A0)))
     return dataclasses.replace(best, time_s=time.perf_counter() - t_start, exchanges=exchanges,
                                samples=samples if shape.n_samples else None)
-
-def check_users(sc: Scenario) -> None:
-    """Refuse what the joint NLP does not solve with K >= 2 users, before any solve: error
-    disks (the disk-sample exchanges and the bands serve one stream)."""
-    if sc.n_users > 1 and sc.uncertain:
-        raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
-                            "supported by the joint NLP (its disk-sample exchanges serve one "
-                            "stream)", "set eavesdropper_error_m = 0, or use one user")
-
 
 def _rebased(ctx: _Context, out: JointNlpResult, rho0: np.ndarray,
              parameters: np.ndarray | None, samples: np.ndarray

@@ -25,15 +25,21 @@ import numpy as np
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
-from nlp_isac.model import energy, nodes, secrecy
+from nlp_isac.model import energy, nodes, secrecy, uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
 from nlp_isac.steps import multiuser, multiuser_sdr
 
-__all__ = ["UsersStart", "initial_trajectories", "users_sdr", "users_start"]
+__all__ = ["START_DISK_ROWS", "UsersStart", "initial_trajectories", "into_disk_caps",
+           "users_sdr", "users_start"]
 
 #: (name, rho, b, A_s, stats) of a verified start.
 UsersStart = tuple[str, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]
+#: Rows per error disk of the start's per-slot problems (uniform in u = D / d, both ends of
+#: the disk's distance interval included): their caps and eavesdropper rates are imposed at
+#: these distances, then each slot is scaled into the caps over the whole disk
+#: (`into_disk_caps`).
+START_DISK_ROWS = 9
 
 
 def initial_trajectories(sc: Scenario, spec: SchemeSpec) -> dict[str, np.ndarray]:
@@ -53,7 +59,7 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, caps: bool,
     """`multiuser_sdr.sdr_design` at every slot of ``rho``: (b (N, K, M), A_s (N, M, M),
     stats with ``rank_one_slots``, the slots whose SDR solution was rank one, and
     ``sdr_iterations``); ``rho`` may be any N positions (each solved as one slot)."""
-    geo = nodes.nodes(sc, rho)
+    geo = nodes.nodes(sc, rho, START_DISK_ROWS if sc.uncertain else 0)
     N, K, M = len(rho), sc.n_users, sc.antennas
     b, A = np.zeros((N, K, M), complex), np.zeros((N, M, M), complex)
     rank_one = iterations = 0
@@ -65,7 +71,20 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, caps: bool,
         b[n], A[n] = d.b, d.A_s
         rank_one += bool(d.rank_one)
         iterations += int(d.stats.get("sdr_iterations", 0))
+    if caps and sc.uncertain:
+        b, A = into_disk_caps(sc, rho, b, A)
     return b, A, {"rank_one_slots": rank_one, "sdr_iterations": iterations}
+
+
+def into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(b, A_s) with each slot scaled into every cap over every disk: by 1 / (1 - m) where
+    the rigorous lower bound m of the slot's least scaled cap margin
+    (`nlp_isac.model.uncertainty.worst_case`) is negative (a beampattern is linear in the
+    covariance, so the cap margin becomes >= 0); unchanged elsewhere. b (N, K, M)."""
+    low = np.min(np.asarray(uncertainty.worst_case(sc, rho, b, A).cap_bound), axis=0)   # (N,)
+    s = np.where(low < 0.0, 1.0 / (1.0 - np.minimum(low, 0.0)), 1.0)
+    return b * np.sqrt(s)[:, None, None], A * s[:, None, None]
 
 
 def users_start(sc: Scenario, spec: SchemeSpec, bf: BeamformingOptions
