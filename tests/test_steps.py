@@ -110,12 +110,14 @@ def test_the_features_are_written_once() -> None:
     from nlp_isac.core.features import FEATURES
     from nlp_isac.core.scenario import Scenario
 
-    # MRT and the IPOPT trajectory step (K fixed beams, the min by an epigraph) honour
-    # every feature but error disks with several users (the joint NLP's), the SDR step also
-    # not the min objective with several users (it solves slot by slot)
+    # the IPOPT trajectory step (K fixed beams, the min by an epigraph, the disk samples
+    # exchanged per stream) honours every feature, MRT all but error disks with several
+    # users (its caps at the rows only), the SDR step all but the min objective with several
+    # users (it solves slot by slot)
+    assert steps.IpoptTrajectory.features == frozenset(FEATURES)
     assert steps.USERS_FEATURES == frozenset(FEATURES) - {"disks_with_users"}
-    assert steps.IpoptTrajectory.features == steps.USERS_FEATURES
-    assert steps.SdrSca.features == steps.USERS_FEATURES - {"max_min_fairness"}
+    assert steps.Mrt.features == steps.USERS_FEATURES
+    assert steps.SdrSca.features == frozenset(FEATURES) - {"max_min_fairness"}
     plain = Scenario()
     assert plain.features == frozenset()
     assert all(f.asked_by(plain) is None for f in FEATURES.values())

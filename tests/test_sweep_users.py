@@ -153,19 +153,20 @@ def test_bad_users_flag_is_exit_2_naming_it(value: str, tmp_path: Path, capsys) 
 
 
 def test_error_disks_with_several_users_name_the_joint_nlp(tmp_path: Path, capsys) -> None:
-    """Error disks with K >= 2 are the joint NLP's (feature ``disks_with_users``): a sweep by
-    the default method (an AO) exits 2 in one line naming the field and the methods that
-    serve them, before anything runs."""
+    """Error disks with K >= 2 (feature ``disks_with_users``): a sweep of proposed by
+    ``global``, which does not honour them, exits 2 in one line naming the field and the
+    methods that serve them, before anything runs."""
     toml = tmp_path / "disk.toml"
     toml.write_text(Scenario(slots=6, eavesdropper_error_m=5.0).to_toml(), encoding="utf-8")
     out = tmp_path / "d.h5"
     for extra in ([], ["--vary", "p_max_w=0.5,1"]):
         code = app.main(["sweep", "--antennas", "2", "--runs", "1", "--users", "2",
+                         "--method", "global", "--schemes", "proposed",
                          "--scenario", str(toml), "--out", str(out), *extra])
         err = capsys.readouterr().err.strip()
         assert code == 2 and len(err.splitlines()) == 1, err
         assert "eavesdropper_error_m" in err and "disks with users" in err, err
-        assert "joint_nlp or joint_nlp_cold" in err, err
+        assert "joint_nlp" in err, err
     assert not out.exists()
 
 

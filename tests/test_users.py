@@ -417,28 +417,32 @@ def test_global_refuses_mrt_with_several_users_naming_the_feature() -> None:
     assert "use method ao" in str(exc.value)
 
 
-def test_disks_with_several_users_are_refused_by_every_method_but_the_joint_nlp(
+def test_disks_with_several_users_are_refused_by_the_methods_that_lack_them(
         tmp_path, capsys) -> None:
-    """Error disks with K > 1 (feature ``disks_with_users``) are served by the joint NLP
-    only: every other method is refused by the API and every subcommand before any solve,
-    naming eavesdropper_error_m and the methods that serve them."""
+    """Error disks with K > 1 (feature ``disks_with_users``) are served by the joint NLP and
+    by the AO with the IPOPT trajectory step (the SDR beams): ``ao`` (whose trust-region step
+    takes no disk) and ``global`` are refused by the API and every subcommand before any
+    solve, naming eavesdropper_error_m and the methods that serve them."""
     from nlp_isac.cli import app
 
     sc = TWO.replace(eavesdropper_error_m=5.0)
     assert "disks_with_users" in sc.features
-    for method in ("ao", "ao_ipopt", "joint_nlp_from_ao", "global"):
+    able = ("ao_ipopt", "joint_nlp", "joint_nlp_from_ao", "joint_nlp_cold")
+    for method in ("ao", "global"):
         with pytest.raises(ScenarioError) as exc:
             api.solve(sc, "proposed", method)
         assert exc.value.field == "eavesdropper_error_m"
-        assert "use method joint_nlp or joint_nlp_cold" in exc.value.fix
-        assert api.skip(sc, "proposed", method).able == ("joint_nlp", "joint_nlp_cold")
+        assert f"use method {' or '.join(able)}" in exc.value.fix
+        assert api.skip(sc, "proposed", method).able == able
+    assert api.skip(sc, "mrt", "ao_ipopt").able == ()     # the closed forms: rows only
     toml = tmp_path / "s.toml"
     toml.write_text(sc.to_toml(), encoding="utf-8")
-    for cmd in (["run"], ["compare", "--methods", "ao,global"],
-                ["sweep", "--runs", "1", "--antennas", "4"]):
+    for cmd in (["run", "--method", "global"], ["compare", "--methods", "ao,global"],
+                ["sweep", "--runs", "1", "--antennas", "4", "--method", "global"]):
         out = tmp_path / f"{cmd[0]}.h5"
-        assert app.main([*cmd, "--scenario", str(toml), "--out", str(out)]) == 2, cmd
+        assert app.main([*cmd, "--schemes", "proposed", "--scenario", str(toml),
+                         "--out", str(out)]) == 2, cmd
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "eavesdropper_error_m" in err[0], err
-        assert "joint_nlp or joint_nlp_cold" in err[0], err
+        assert "joint_nlp" in err[0], err
         assert not out.exists()

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from nlp_isac import symbolic
-from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.options import BeamformingOptions, JointOptions
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
@@ -25,7 +24,7 @@ from nlp_isac.methods.joint import users as joint_users
 from nlp_isac.methods.joint.warm import start_point
 from nlp_isac.model import nodes, secrecy, subspace, uncertainty
 from nlp_isac.model.verify import verify
-from nlp_isac.steps import trajectory_ipopt
+from nlp_isac.steps import multiuser_step, trajectory_ipopt
 
 U2 = ((240.0, 530.0), (330.0, 430.0))
 U3 = (*U2, (150.0, 450.0))
@@ -331,17 +330,17 @@ def test_the_exchange_adds_each_streams_worst_distance() -> None:
     np.testing.assert_array_equal(new[0, :, :-3], samples[0, :, :-3])
 
 
-def _dense_against_file(sc: Scenario, path, scheme: str) -> None:
+def _dense_against_file(sc: Scenario, path, scheme: str, method: str = "joint_nlp") -> None:
     """A stored design of ``path`` checked at 4000 distances per disk: its per-user,
     per-eavesdropper rates (the worst position of each disk for each stream) agree with the
     dense maximum to 1e-6 (and bound it), and every cap holds there."""
     import h5py
 
     _, results = results_file.read_results(path)
-    r = results[(scheme, "joint_nlp")]
+    r = results[(scheme, method)]
     assert r.verified, r.message
     with h5py.File(path) as f:
-        stored = np.asarray(f[f"solutions/{scheme}/joint_nlp/rate_eavesdroppers_bps_hz"])
+        stored = np.asarray(f[f"solutions/{scheme}/{method}/rate_eavesdroppers_bps_hz"])
     stored = np.moveaxis(stored, -1, 0)                                # (K, J, N)
     margin, dense = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
     assert stored.shape == dense.shape == (sc.n_users, sc.n_eavesdroppers, sc.slots)
@@ -351,13 +350,14 @@ def _dense_against_file(sc: Scenario, path, scheme: str) -> None:
         assert margin.min() >= -1e-6                 # every cap, 4000 points per disk
 
 
-def _run_file(tmp_path, sc: Scenario, schemes: str):
+def _run_file(tmp_path, sc: Scenario, schemes: str, method: str = "joint_nlp",
+              *options: str):
     from nlp_isac.cli import app
 
     toml, out = tmp_path / "s.toml", tmp_path / "r.h5"
     toml.write_text(sc.to_toml(), encoding="utf-8")
-    assert app.main(["run", "--scenario", str(toml), "--method", "joint_nlp", "--schemes",
-                     schemes, "--out", str(out), "--quiet"]) == 0
+    assert app.main(["run", "--scenario", str(toml), "--method", method, "--schemes",
+                     schemes, "--out", str(out), "--quiet", *options]) == 0
     return out
 
 
@@ -376,6 +376,56 @@ def test_error_disks_with_k_users_every_user_every_eavesdropper(tmp_path) -> Non
     out = _run_file(tmp_path, sc, "proposed,no_sensing_security")
     for scheme in ("proposed", "no_sensing_security"):
         _dense_against_file(sc, out, scheme)
+
+
+def test_into_disk_caps_scales_exactly_the_violated_slots() -> None:
+    """A slot over a cap somewhere on a disk is scaled by 1 / (1 - m), m its least rigorous
+    scaled cap margin: its least margin becomes 0 (the beampattern is linear in the
+    covariance); the other slots are left bit for bit."""
+    sc = scenario(U2, eavesdropper_error_m=15.0)
+    rng = np.random.default_rng(6)
+    N, M = sc.slots, sc.antennas
+    rho = secrecy.straight_trajectory(sc)
+    b = rng.normal(size=(N, 2, M)) + 1j * rng.normal(size=(N, 2, M))
+    b *= np.linspace(0.005, 0.5, N)[:, None, None]          # small slots meet the caps
+    A = np.zeros((N, M, M), complex)
+    low = np.min(uncertainty.worst_case(sc, rho, b, A).cap_bound, axis=0)
+    over = low < 0.0
+    assert over.any() and not over.all()
+    b2, A2 = multiuser_step.into_disk_caps(sc, rho, b, A)
+    np.testing.assert_array_equal(b2[~over], b[~over])
+    np.testing.assert_allclose(b2[over], b[over] / np.sqrt(1.0 - low[over])[:, None, None],
+                               rtol=1e-15)
+    after = np.min(uncertainty.worst_case(sc, rho, b2, A2).cap_bound, axis=0)
+    np.testing.assert_allclose(after[over], 0.0, atol=1e-9)
+    assert np.all(after >= -1e-9)
+
+
+def test_the_ao_sdr_step_takes_error_disks_on_the_straight_flight() -> None:
+    """``ao`` on the straight flight (no trajectory step) with K = 2 and a disk: the K-user
+    SDR step's design verifies, and a dense check at 4000 points per disk confirms each
+    stream's worst-case rate and the caps."""
+    sc = scenario(U2, eavesdropper_error_m=5.0, gamma_e=1.5e-6)   # off the knife edge
+    r = api.solve(sc, "straight_flight", "ao")
+    assert r.verified, r.message
+    margin, dense = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
+    stored = secrecy.eavesdropper_rates(sc, r.trajectory_m, r.b, r.A_s)
+    assert np.all(stored >= dense - 1e-12)
+    np.testing.assert_allclose(stored, dense, rtol=0, atol=1e-6)
+    assert margin.min() >= -1e-6
+
+
+@pytest.mark.slow
+def test_error_disks_with_k_users_by_ao_ipopt(tmp_path) -> None:
+    """The AO with the IPOPT trajectory step takes them too: its K-user SDR step at 9 rows
+    per disk scaled into the caps over each disk, its trajectory step with the samples
+    exchanged per stream; the dense check of the stored rates."""
+    sc = scenario(U2, eavesdropper_error_m=5.0)
+    out = _run_file(tmp_path, sc, "proposed", "ao_ipopt", "--options",
+                    '{"ao": {"max_outer": 2}}')
+    _dense_against_file(sc, out, "proposed", "ao_ipopt")
+    _, results = results_file.read_results(out)
+    assert "exact-trajectory" in results[("proposed", "ao_ipopt")].stats["solver"]
 
 
 # --------------------------------------------------------------------------- the (P4) step
@@ -412,6 +462,3 @@ def test_the_ipopt_trajectory_step_takes_k_users(objective: str) -> None:
     check = verify(sc, r.trajectory_m, b, A)
     assert check.ok and r.objective == check.objective
     assert r.objective >= st["objective"]
-    with pytest.raises(ScenarioError, match="several users"):
-        trajectory_ipopt.optimize_trajectory_ipopt(sc.replace(eavesdropper_error_m=5.0), rho0,
-                                                   b, A, spec=spec)

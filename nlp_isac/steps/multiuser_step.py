@@ -12,10 +12,12 @@
   `ZeroForcing` is the beamforming step of scheme ``zf``: its beam follows the trajectory,
   as MRT's does.
 
-Refused before any solve (`ScenarioError`): the ``"min"`` objective with K > 1 for the SDR step
-(min_k (1/N) sum_n R_k[n] does not separate over the slots, and this step solves slot by
-slot), and error disks with K > 1 (the per-slot algorithms check the caps at sampled rows
-only).
+Error disks with K > 1: the SDR step imposes its per-slot caps and eavesdropper rates at
+`DISK_ROWS` distances per disk, then scales each slot into the caps over the whole disk by
+the rigorous bound (`into_disk_caps`). Refused before any solve (`ScenarioError`): the
+``"min"`` objective with K > 1 for the SDR step (min_k (1/N) sum_n R_k[n] does not separate
+over the slots, and this step solves slot by slot), and error disks with K > 1 for the
+closed-form beams (their caps are checked at the eavesdropper rows only).
 
 Inputs: a `Scenario`, a trajectory rho (N, 2) m; outputs: b (N, K, M) sqrt(W), A_s
 (N, M, M) W in a `nlp_isac.steps.sdr.BeamformingResult`.
@@ -37,7 +39,7 @@ from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status, beams
 from nlp_isac.core.scenario import Scenario, check_user_count
 from nlp_isac.core.schemes import SchemeSpec
-from nlp_isac.model import nodes, secrecy
+from nlp_isac.model import nodes, secrecy, uncertainty
 from nlp_isac.model.verify import verify
 from nlp_isac.steps import multiuser_beams, multiuser_closed, multiuser_sdr
 from nlp_isac.steps.multiuser import (
@@ -76,9 +78,9 @@ def check_users_model(sc: Scenario, *, optimized: bool) -> None:
     """Refuse what the K-user steps do not solve (module docstring), naming the field."""
     if sc.n_users < 2:
         return
-    if sc.uncertain:
+    if sc.uncertain and not optimized:
         raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
-                            "supported by the K-user beamforming steps (their caps are "
+                            "supported by the K-user closed-form beams (their caps are "
                             "checked at the eavesdropper rows only)",
                             DISKS_WITH_USERS_FIX)
     if optimized and sc.objective == "min":
@@ -95,6 +97,24 @@ def _inputs(sc: Scenario, geo: nodes.Nodes, n: int, caps: bool) -> SlotInputs:
                        objective=sc.objective)
 
 
+#: Rows per error disk of the per-slot problems (uniform in u = D / d, both ends of
+#: the disk's distance interval included): their caps and eavesdropper rates are imposed at
+#: these distances, then each slot is scaled into the caps over the whole disk
+#: (`into_disk_caps`).
+DISK_ROWS = 9
+
+
+def into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(b, A_s) with each slot scaled into every cap over every disk: by 1 / (1 - m) where
+    the rigorous lower bound m of the slot's least scaled cap margin
+    (`nlp_isac.model.uncertainty.worst_case`) is negative (a beampattern is linear in the
+    covariance, so the cap margin becomes >= 0); unchanged elsewhere. b (N, K, M)."""
+    low = np.min(np.asarray(uncertainty.worst_case(sc, rho, b, A).cap_bound), axis=0)   # (N,)
+    s = np.where(low < 0.0, 1.0 / (1.0 - np.minimum(low, 0.0)), 1.0)
+    return b * np.sqrt(s)[:, None, None], A * s[:, None, None]
+
+
 def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
               init: tuple[np.ndarray, np.ndarray] | None,
               options: BeamformingOptions) -> UsersBeamformingResult:
@@ -104,7 +124,7 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
     t0 = time.perf_counter()
     caps = spec.sensing_security
     rho = np.asarray(rho, dtype=float)
-    geo = nodes.nodes(sc, rho)
+    geo = nodes.nodes(sc, rho, DISK_ROWS if sc.uncertain else 0)
     N, K, M = sc.slots, sc.n_users, sc.antennas
     opts = multiuser_options(options)
     b, A = np.zeros((N, K, M), complex), np.zeros((N, M, M), complex)
@@ -127,6 +147,8 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
             if not d.feasible or old.value >= d.value:
                 d = old
         b[n], A[n], ok[n] = d.b, d.A_s, d.feasible
+    if caps and sc.uncertain:
+        b, A = into_disk_caps(sc, rho, b, A)
     return _result(sc, rho, b, A, caps, ok, iterations, t0, rank_one, N)
 
 

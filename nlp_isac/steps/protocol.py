@@ -18,7 +18,8 @@ For K > 1 users ``SdrSca`` runs the K-user SDR step (`nlp_isac.steps.multiuser_s
 and ``Mrt`` per-user MRT with the power split equally; the trust-region SCA takes the K-user
 sum or min objective (`nlp_isac.steps.multiuser_trajectory`), and so does the IPOPT step (the
 K fixed beams, the min by an epigraph variable). What each step honours is its
-``features`` (``SdrSca`` not ``max_min_fairness``: the min objective with several users), which
+``features`` (``SdrSca`` not ``max_min_fairness``: the min objective with several users; the
+closed forms not ``disks_with_users``), which
 the methods' registration reads; `check_ao_users` still refuses, before any solve, what the
 K-user steps do not take, as a guard for a caller that bypasses the registry.
 
@@ -60,14 +61,14 @@ Accept = Callable[[np.ndarray], tuple[float, bool]]
 #: The features only a scenario with several users asks for.
 USERS_ONLY = frozenset({"multiple_users", "max_min_fairness"})
 #: Every scenario feature (`nlp_isac.core.features.FEATURES`) but error disks with several
-#: users (``disks_with_users``: the K-user steps impose the caps at the eavesdropper rows
-#: only; the joint NLP serves them): the MRT beamforming step serves K users under either
-#: objective (`nlp_isac.steps.multiuser_step`), and so does the IPOPT trajectory step (K
-#: fixed beams, the sum or, by an epigraph variable, the least user's average).
+#: users (``disks_with_users``: the K-user closed forms impose the caps at the eavesdropper
+#: rows only): the MRT beamforming step serves K users under either objective
+#: (`nlp_isac.steps.multiuser_step`).
 USERS_FEATURES = frozenset(FEATURES) - {"disks_with_users"}
-#: The SDR step serves K users, but not ``max_min_fairness``: it solves slot by slot, and the
-#: least of the users' averages does not separate over the slots (`check_ao_users`).
-SDR_FEATURES = USERS_FEATURES - {"max_min_fairness"}
+#: The SDR step serves K users, also with error disks (`nlp_isac.steps.multiuser_step`), but
+#: not ``max_min_fairness``: it solves slot by slot, and the least of the users' averages does
+#: not separate over the slots (`check_ao_users`).
+SDR_FEATURES = frozenset(FEATURES) - {"max_min_fairness"}
 
 
 class BeamformingStep(Protocol):
@@ -204,8 +205,9 @@ class IpoptTrajectory:
 
     name = "ipopt_trajectory"
     #: K users under either objective (`nlp_isac.steps.trajectory_ipopt`: the beams
-    #: (N, K, M), the "min" by an epigraph variable)
-    features: ClassVar[frozenset[str]] = USERS_FEATURES
+    #: (N, K, M), the "min" by an epigraph variable), also with error disks (the samples
+    #: exchanged per stream)
+    features: ClassVar[frozenset[str]] = frozenset(FEATURES)
     solver_name = "exact-trajectory/casadi-ipopt-mumps"
     options_type = TrajectoryIpoptOptions
 
@@ -237,8 +239,9 @@ def ao_features(beam: str, fixed_trajectory: bool, trajectory: TrajectoryStep
 
 def check_ao_users(sc: Scenario, spec: SchemeSpec, trajectory: TrajectoryStep) -> None:
     """Refuse, before any solve, what an AO's K-user steps do not take (a `ScenarioError`
-    naming the field): error disks with several users, and the ``"min"`` objective with
-    several users for the optimized beams (the SDR step solves slot by slot, and the least
+    naming the field): error disks with several users for the closed-form beams and the
+    trust-region trajectory step, and the ``"min"`` objective with several users for the
+    optimized beams (the SDR step solves slot by slot, and the least
     of the users' averages does not separate over the slots; MRT and zero forcing take it,
     their trajectory step by an epigraph)."""
     if sc.n_users < 2:

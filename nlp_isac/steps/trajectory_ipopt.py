@@ -45,8 +45,6 @@ from nlp_isac.backends.ipopt import (
     raw_options,
     solve_stats,
 )
-from nlp_isac.core.errors import ScenarioError
-from nlp_isac.core.features import DISKS_WITH_USERS_FIX
 from nlp_isac.core.options import IpoptOptions, TrajectoryIpoptOptions
 from nlp_isac.core.result import Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
@@ -348,7 +346,8 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         Starting trajectory, metres (IPOPT's initial point; the fallback result).
     b : (N, M) complex
         Fixed information beams, sqrt(W); (N, K, M) for K >= 2 users (the full form, the
-        objective "sum" or "min", no error disks).
+        objective "sum" or "min"; error disks with the samples shared by the streams and
+        each stream's worst distance exchanged, `nlp_isac.symbolic.exchange_samples`).
     A : (N, M, M) complex
         Fixed sensing covariances A_s (Hermitian PSD), W.
     spec : SchemeSpec
@@ -377,16 +376,8 @@ def optimize_trajectory_ipopt(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: 
         without running IPOPT); ``iterations`` are IPOPT's; ``history`` is
         ``[objective(rho0)]``, followed by the objective of IPOPT's point when it is accepted;
         ``message`` says which.
-
-    Raises
-    ------
-    ScenarioError
-        Naming ``eavesdropper_error_m``: error disks with several users.
     """
     t_start = time.perf_counter()
-    if sc.n_users > 1 and sc.uncertain:
-        raise ScenarioError("eavesdropper_error_m", "error disks with several users are not "
-                            "supported by the IPOPT trajectory step", DISKS_WITH_USERS_FIX)
     opts = options if options is not None else TrajectoryIpoptOptions()
     rho0, b, A = design_arrays(sc, rho0, b, A)
     if sc.n_users == 1:

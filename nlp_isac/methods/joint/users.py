@@ -8,7 +8,9 @@ Initial trajectories (`initial_trajectories`): the AO's candidates
 the straight flight where it passes the closed-form test), each pulled into the energy budget
 as the AO does; the straight flight alone for a fixed trajectory. The per-slot problems
 take the scenario's objective per slot (the sum, or the least user's rate for ``"min"``)
-and its eavesdropper model (`Scenario.eavesdropper_cancels_streams`).
+and its eavesdropper model (`Scenario.eavesdropper_cancels_streams`); error disks as the AO's
+K-user step takes them (`nlp_isac.steps.multiuser_step.DISK_ROWS` rows per disk, then each
+slot scaled into the caps over the whole disk, `into_disk_caps`).
 
 Inputs: a `Scenario` with K >= 2 users, the scheme and the beamforming options; output: the
 start's name, (rho (N, 2) m, b (N, K, M) sqrt(W), A_s (N, M, M) W) and statistics, or None
@@ -25,21 +27,15 @@ import numpy as np
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
-from nlp_isac.model import energy, nodes, secrecy, uncertainty
+from nlp_isac.model import energy, nodes, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
-from nlp_isac.steps import multiuser, multiuser_sdr
+from nlp_isac.steps import multiuser, multiuser_sdr, multiuser_step
 
-__all__ = ["START_DISK_ROWS", "UsersStart", "initial_trajectories", "into_disk_caps",
-           "users_sdr", "users_start"]
+__all__ = ["UsersStart", "initial_trajectories", "users_sdr", "users_start"]
 
 #: (name, rho, b, A_s, stats) of a verified start.
 UsersStart = tuple[str, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]
-#: Rows per error disk of the start's per-slot problems (uniform in u = D / d, both ends of
-#: the disk's distance interval included): their caps and eavesdropper rates are imposed at
-#: these distances, then each slot is scaled into the caps over the whole disk
-#: (`into_disk_caps`).
-START_DISK_ROWS = 9
 
 
 def initial_trajectories(sc: Scenario, spec: SchemeSpec) -> dict[str, np.ndarray]:
@@ -59,7 +55,7 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, caps: bool,
     """`multiuser_sdr.sdr_design` at every slot of ``rho``: (b (N, K, M), A_s (N, M, M),
     stats with ``rank_one_slots``, the slots whose SDR solution was rank one, and
     ``sdr_iterations``); ``rho`` may be any N positions (each solved as one slot)."""
-    geo = nodes.nodes(sc, rho, START_DISK_ROWS if sc.uncertain else 0)
+    geo = nodes.nodes(sc, rho, multiuser_step.DISK_ROWS if sc.uncertain else 0)
     N, K, M = len(rho), sc.n_users, sc.antennas
     b, A = np.zeros((N, K, M), complex), np.zeros((N, M, M), complex)
     rank_one = iterations = 0
@@ -72,19 +68,8 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, caps: bool,
         rank_one += bool(d.rank_one)
         iterations += int(d.stats.get("sdr_iterations", 0))
     if caps and sc.uncertain:
-        b, A = into_disk_caps(sc, rho, b, A)
+        b, A = multiuser_step.into_disk_caps(sc, rho, b, A)
     return b, A, {"rank_one_slots": rank_one, "sdr_iterations": iterations}
-
-
-def into_disk_caps(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """(b, A_s) with each slot scaled into every cap over every disk: by 1 / (1 - m) where
-    the rigorous lower bound m of the slot's least scaled cap margin
-    (`nlp_isac.model.uncertainty.worst_case`) is negative (a beampattern is linear in the
-    covariance, so the cap margin becomes >= 0); unchanged elsewhere. b (N, K, M)."""
-    low = np.min(np.asarray(uncertainty.worst_case(sc, rho, b, A).cap_bound), axis=0)   # (N,)
-    s = np.where(low < 0.0, 1.0 / (1.0 - np.minimum(low, 0.0)), 1.0)
-    return b * np.sqrt(s)[:, None, None], A * s[:, None, None]
 
 
 def users_start(sc: Scenario, spec: SchemeSpec, bf: BeamformingOptions
