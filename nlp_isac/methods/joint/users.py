@@ -8,7 +8,9 @@ Initial trajectories (`initial_trajectories`): the AO's candidates
 the straight flight where it passes the closed-form test), each pulled into the energy budget
 as the AO does; the straight flight alone for a fixed trajectory. The per-slot problems
 take the scenario's objective per slot (the sum, or the least user's rate for ``"min"``)
-and its eavesdropper model (`Scenario.eavesdropper_cancels_streams`).
+and its eavesdropper model (`Scenario.eavesdropper_cancels_streams`); error disks as the AO's
+K-user step takes them (`nlp_isac.steps.multiuser_step.DISK_ROWS` rows per disk, then each
+slot scaled into the caps over the whole disk, `into_disk_caps`).
 
 Inputs: a `Scenario` with K >= 2 users, the scheme and the beamforming options; output: the
 start's name, (rho (N, 2) m, b (N, K, M) sqrt(W), A_s (N, M, M) W) and statistics, or None
@@ -28,7 +30,7 @@ from nlp_isac.core.schemes import SchemeSpec
 from nlp_isac.model import energy, nodes, secrecy
 from nlp_isac.model.verify import verify
 from nlp_isac.planning import initial
-from nlp_isac.steps import multiuser, multiuser_sdr
+from nlp_isac.steps import multiuser, multiuser_sdr, multiuser_step
 
 __all__ = ["UsersStart", "initial_trajectories", "users_sdr", "users_start"]
 
@@ -53,7 +55,7 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, caps: bool,
     """`multiuser_sdr.sdr_design` at every slot of ``rho``: (b (N, K, M), A_s (N, M, M),
     stats with ``rank_one_slots``, the slots whose SDR solution was rank one, and
     ``sdr_iterations``); ``rho`` may be any N positions (each solved as one slot)."""
-    geo = nodes.nodes(sc, rho)
+    geo = nodes.nodes(sc, rho, multiuser_step.DISK_ROWS if sc.uncertain else 0)
     N, K, M = len(rho), sc.n_users, sc.antennas
     b, A = np.zeros((N, K, M), complex), np.zeros((N, M, M), complex)
     rank_one = iterations = 0
@@ -65,6 +67,8 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, caps: bool,
         b[n], A[n] = d.b, d.A_s
         rank_one += bool(d.rank_one)
         iterations += int(d.stats.get("sdr_iterations", 0))
+    if caps and sc.uncertain:
+        b, A = multiuser_step.into_disk_caps(sc, rho, b, A)
     return b, A, {"rank_one_slots": rank_one, "sdr_iterations": iterations}
 
 
