@@ -16,6 +16,7 @@ from nlp_isac.cli import app
 from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands.run import format_table, user_rates_line
 from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, default_schemes
 from nlp_isac.methods import api
@@ -27,6 +28,7 @@ from nlp_isac.steps import (
     multiuser_sdr,
     multiuser_step,
     multiuser_trajectory,
+    trajectory_sca,
 )
 
 USERS = ((0.0, 60.0), (40.0, 90.0), (-40.0, 120.0))
@@ -401,3 +403,62 @@ def test_run_prints_the_users_under_each_row(tmp_path, capsys) -> None:
                      "--out", str(tmp_path / "z.h5"), "--quiet"])
     assert code == 2 and "user_m" in capsys.readouterr().err
     assert not (tmp_path / "z.h5").exists()
+
+
+def _saturated_caps_case():
+    """K = 2, M = 4, N = 8 (placement 0 of scripts/bench_users.py's generator): the K-user SDR
+    design at the straight flight meets the eavesdropper's cap (13d) with equality at some
+    slots (the sensing covariance jams it up to the cap)."""
+    from nlp_isac.core.scenario import random_scenario
+    sc = random_scenario(26, 0, Scenario(antennas=4, slots=8), users=2)
+    rho = secrecy.straight_trajectory(sc)
+    bf = multiuser_step.users_sdr(sc, rho, spec=SCHEMES["proposed"], init=None,
+                                  options=BeamformingOptions())
+    assert bf.feasible
+    assert np.min(secrecy.margins(sc, rho, bf.b, bf.A_s).eavesdropper) < 1e-9  # saturated
+    return sc, rho, bf
+
+
+def test_a_broken_cap_raises_its_curvature_bound_and_the_resolve_holds() -> None:
+    # the linearized cap lets the beampattern's curvature break the true cap at a radius of
+    # V_max / 5; learn() bounds that curvature at the broken rows only (2 of the 6 interior
+    # slots here), and the re-solve at the same radius gives a step the true constraints
+    # accept
+    sc, rho, bf = _saturated_caps_case()
+    prob, load = multiuser_trajectory.users_problem(sc, bf.b, bf.A_s, True)
+    accept = trajectory_sca.fixed_beam_acceptor(sc, bf.b, bf.A_s, caps=True, tol=1e-9)
+    f0, _ = accept(rho)
+    load(rho)
+    prob.radius.value = 0.2
+    assert conic.solve(prob.problem, "clarabel", {"warm_start": False}).solved
+    cand = rho.copy()
+    cand[1:-1] += sc.v_step_m * prob.z.value
+    f1, ok = accept(cand)
+    assert not ok and f1 > f0                        # better, but over the true cap
+    broken = secrecy.margins(sc, cand, bf.b, bf.A_s).eavesdropper[0, 1:-1] < -1e-9
+    assert prob.learn(cand)
+    curv = prob.caps[0][3].value
+    assert 0 < np.sum(broken) < broken.size
+    assert np.all(curv[broken] > 0.0) and np.all(curv[~broken] == 0.0)
+    assert np.all(prob.floors[0][3].value == 0.0)    # the floors held: nothing learned
+    assert conic.solve(prob.problem, "clarabel", {"warm_start": False}).solved
+    again = rho.copy()
+    again[1:-1] += sc.v_step_m * prob.z.value
+    f2, ok2 = accept(again)
+    assert ok2 and f2 > f0
+    # a new step (new beams) forgets the bounds
+    prob2, _ = multiuser_trajectory.users_problem(sc, bf.b, bf.A_s, True)
+    assert prob2 is prob and np.all(prob.caps[0][3].value == 0.0)
+
+
+def test_the_k_user_step_goes_past_a_saturated_cap(monkeypatch) -> None:
+    # with the paper's rule (halve on every rejected step) the trust region collapses onto
+    # the saturated caps; bounding their curvature gains several times more in the step
+    sc, rho, bf = _saturated_caps_case()
+    spec = SCHEMES["proposed"]
+    learned = trajectory_sca.optimize_trajectory_sca(sc, rho, bf.b, bf.A_s, spec=spec)
+    monkeypatch.setattr(multiuser_trajectory.UsersTrustRegionProblem, "learn",
+                        lambda self, candidate: False)
+    halved = trajectory_sca.optimize_trajectory_sca(sc, rho, bf.b, bf.A_s, spec=spec)
+    assert halved.message == "trust region below its minimum radius"
+    assert learned.objective - bf.objective > 3.0 * (halved.objective - bf.objective) > 0.0

@@ -19,6 +19,15 @@ epigraph ``t_k[n] >= ecur_kj[n] + ge_kj[n] . z[n]`` of every eavesdropper j on s
 trust-region, floor and cap constraints of (P5.l); for ``objective = "min"`` it maximizes s
 with ``s <= c_k + L_k`` for every user (c_k user k's average secrecy rate now: an epigraph of
 the least). Error disks are refused for K > 1 (`check_users_trajectory`), as for one user.
+
+Each floor and cap row carries a curvature bound c[n] >= 0 (``lin - c ||z[n]||^2 >= rhs``
+for a floor, ``lin + c ||z[n]||^2 <= rhs`` for a cap; zero when a step's problem is set up):
+the K-user SDR step leaves the eavesdropper's cap met with equality at most slots, where the
+linearized cap lets any step break the true one by its curvature, so the paper's rule
+(halve the radius) shrank the trust region to millimetres and the step crept to its solve
+limit. `UsersTrustRegionProblem.learn` raises the bound of every row a rejected candidate
+broke to twice the curvature it showed, and the trust-region loop re-solves at the same
+radius.
 """
 
 from __future__ import annotations
@@ -102,8 +111,7 @@ def users_terms(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
     B = np.einsum("nki,nkj->knij", b3, b3.conj())                       # (K, N, M, M)
     E = np.sum(B, axis=0) + A
     K = b3.shape[1]
-    out: dict[str, list] = {k: [] for k in ("rate_u", "grad_rate_u", "rate_e", "grad_rate_e",
-                                            "target", "grad_target", "cap", "grad_cap")}
+    out: dict[str, list] = {k: [] for k in ("rate_u", "grad_rate_u", "rate_e", "grad_rate_e")}
     for k in range(K):
         v, g = _log_ratio(sc, rho, sc.users[k], E, E - B[k])
         out["rate_u"].append(v)
@@ -112,6 +120,14 @@ def users_terms(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray
         pairs = [_log_ratio(sc, rho, e, top, bottom) for e in sc.eavesdroppers]
         out["rate_e"].append([p[0] for p in pairs])
         out["grad_rate_e"].append([p[1] for p in pairs])
+    return {**{k: np.asarray(v, dtype=float) for k, v in out.items()},
+            **_patterns(sc, rho, E)}
+
+
+def _patterns(sc: Scenario, rho: np.ndarray, E: np.ndarray) -> dict[str, np.ndarray]:
+    """``target`` (T, N) and ``cap`` (J, N), the scaled beampatterns zeta / (Gamma d^2) of
+    the whole covariance E (N, M, M), with their gradients ``grad_target``, ``grad_cap``."""
+    out: dict[str, list] = {k: [] for k in ("target", "grad_target", "cap", "grad_cap")}
     for nodes_m, gammas, key in ((sc.targets, sc.gamma_t_all, "target"),
                                  (sc.eavesdroppers, sc.gamma_e_all, "cap")):
         for node, gamma in zip(nodes_m, gammas, strict=True):
@@ -138,13 +154,16 @@ class UsersTrustRegionProblem:
         steps = self.dprev + zpad[1:] - zpad[:-1]
         cons = [cp.norm(steps, 2, axis=1) <= self.vrhs,
                 cp.norm(self.z, 2, axis=1) <= self.radius]
+        squares = cp.sum(cp.square(self.z), axis=1)       # ||z[n]||^2, (n,)
 
         def rows(count: int, sense: str) -> list[tuple[cp.Parameter, ...]]:
             out = []
             for _ in range(count):
-                p = (cp.Parameter(n), cp.Parameter((n, 2)), cp.Parameter(n))
+                p = (cp.Parameter(n), cp.Parameter((n, 2)), cp.Parameter(n),
+                     cp.Parameter(n, nonneg=True, value=np.zeros(n)))
                 lin = p[0] + cp.sum(cp.multiply(p[1], self.z), axis=1)
-                cons.append(lin >= p[2] if sense == ">=" else lin <= p[2])
+                bend = cp.multiply(p[3], squares)          # the row's curvature bound
+                cons.append(lin - bend >= p[2] if sense == ">=" else lin + bend <= p[2])
                 out.append(p)
             return out
 
@@ -195,14 +214,47 @@ class UsersTrustRegionProblem:
             for j in range(len(self.ecur[k])):
                 self.ecur[k][j].value = np.minimum((r_e[j] - worst) / N, 0.0)
                 self.ge[k][j].value = terms["grad_rate_e"][k, j, inner] * V / N
-        for (t0, tg, rhs), v, g in zip(self.floors, terms["target"], terms["grad_target"],
-                                       strict=True):
+        for (t0, tg, rhs, _), v, g in zip(self.floors, terms["target"], terms["grad_target"],
+                                          strict=True):
             t0.value, tg.value = v[inner], g[inner] * V
             rhs.value = np.minimum(1.0 + FEAS_MARGIN, v[inner])
-        for (e0, eg, rhs), v, g in zip(self.caps, terms["cap"], terms["grad_cap"],
-                                       strict=False):
+        for (e0, eg, rhs, _), v, g in zip(self.caps, terms["cap"], terms["grad_cap"],
+                                          strict=False):
             e0.value, eg.value = v[inner], g[inner] * V
             rhs.value = np.maximum(1.0 - FEAS_MARGIN, v[inner])
+        self._at = (sc, np.array(rho, dtype=float), np.sum(
+            np.einsum("nki,nkj->nkij", b, b.conj()), axis=1) + A)
+
+    def reset(self) -> None:
+        """Forget the curvature bounds (new beams: new beampatterns)."""
+        for row in (*self.floors, *self.caps):
+            row[3].value = np.zeros(row[3].shape)
+
+    def learn(self, candidate: np.ndarray) -> bool:
+        """After a candidate ``candidate`` (N, 2) the true constraints rejected: raise the
+        curvature bound of every floor and cap row to twice what the candidate showed,
+        ``c[n] >= 2 (model[n] - true[n]) / ||z[n]||^2`` (the model's error at z, on the
+        unsafe side), so the next solve backs off the rows whose linearization it
+        overstepped. True when a row the candidate broke got a larger bound (a re-solve at
+        the same radius then differs)."""
+        sc, rho, E = self._at
+        V, inner = sc.v_step_m, slice(1, sc.slots - 1)
+        z = (np.asarray(candidate, dtype=float) - rho)[inner] / V
+        squares = np.sum(z ** 2, axis=1)
+        true = _patterns(sc, candidate, E)
+        raised = False
+        for rows, values, sign in ((self.floors, true["target"], 1.0),
+                                   (self.caps, true["cap"], -1.0)):
+            for (v0, g, rhs, curv), v in zip(rows, values, strict=False):
+                model = v0.value + np.sum(g.value * z, axis=1)
+                error = sign * (model - v[inner])       # > 0: the model was optimistic
+                need = np.where(squares > 0.0, 2.0 * error / np.maximum(squares, 1e-300), 0.0)
+                broken = sign * (v[inner] - rhs.value) < 0.0
+                grow = (need > curv.value) & broken
+                if np.any(grow):
+                    curv.value = np.where(grow, need, curv.value)
+                    raised = True
+        return raised
 
 
 @functools.lru_cache(maxsize=16)
@@ -219,4 +271,5 @@ def users_problem(sc: Scenario, b: np.ndarray, A: np.ndarray, caps: bool
                     sc.objective == "min")
     b3 = beams(np.asarray(b, complex), sc.n_users)
     A = np.asarray(A, complex)
+    prob.reset()
     return prob, lambda rho: prob.load(sc, rho, b3, A)

@@ -20,8 +20,10 @@ takes them). For K > 1 users the subproblem is the K-user one of
 Trust-region rule (the paper only says that a small enough psi converges): a step is
 accepted only when the true objective improves and the true constraints hold; the radius
 doubles after a step that achieves at least 3/4 of the predicted gain, halves after one that
-achieves less than 1/4, and halves on every rejected step. The step stops when psi or the
-accepted improvement becomes small.
+achieves less than 1/4, and halves on every rejected step (except a K-user step whose
+subproblem learned a curvature bound from the rejected candidate: it re-solves at the same
+radius, `TrustRegionProblem.learn`). The step stops when psi or the accepted improvement
+becomes small.
 """
 
 from __future__ import annotations
@@ -235,6 +237,12 @@ class TrustRegionProblem:
         """The linearized gain of the solved step (bps/Hz)."""
         return float(self.gain.value)
 
+    def learn(self, candidate: np.ndarray) -> bool:
+        """The paper's rule for a candidate the true constraints rejected: nothing to learn,
+        the radius halves (the K-user problem backs off the broken rows instead,
+        `nlp_isac.steps.multiuser_trajectory.UsersTrustRegionProblem.learn`)."""
+        return False
+
 
 @functools.lru_cache(maxsize=16)
 def trust_region_problem(slots: int, caps: bool, targets: int = 1,
@@ -334,7 +342,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
             if small >= 3:
                 status, message = Status.CONVERGED, "improvement below tolerance"
                 break
-        else:
+        elif ok or not prob.learn(cand):
             psi *= 0.5
         if psi < psi_min:
             status, message = Status.CONVERGED, "trust region below its minimum radius"
