@@ -462,3 +462,65 @@ def test_the_k_user_step_goes_past_a_saturated_cap(monkeypatch) -> None:
     halved = trajectory_sca.optimize_trajectory_sca(sc, rho, bf.b, bf.A_s, spec=spec)
     assert halved.message == "trust region below its minimum radius"
     assert learned.objective - bf.objective > 3.0 * (halved.objective - bf.objective) > 0.0
+
+
+def _counting(monkeypatch) -> list[dict]:
+    """Every conic solve's options, in order (`conic.solve` wrapped)."""
+    calls: list[dict] = []
+    real = conic.solve
+
+    def counted(problem, solver, options):
+        calls.append(dict(options))
+        return real(problem, solver, options)
+
+    monkeypatch.setattr(conic, "solve", counted)
+    return calls
+
+
+def test_a_slot_met_again_is_not_solved_again(monkeypatch) -> None:
+    # the K-user slot design is a function of its inputs: the straight flight solved after
+    # proposed's straight candidate (the same slots) costs no solve and gives the same arrays
+    # and counts
+    sc = users_scenario(2)
+    rho = secrecy.straight_trajectory(sc)
+    monkeypatch.setattr(multiuser_step, "_SLOTS", type(multiuser_step._SLOTS)())
+    calls = _counting(monkeypatch)
+    spec, bf = SCHEMES["proposed"], BeamformingOptions()
+    first = multiuser_step.users_sdr(sc, rho, spec=spec, init=None, options=bf)
+    solved = len(calls)
+    assert solved >= sc.slots                       # at least one SDP a slot
+    again = multiuser_step.users_sdr(sc, rho, spec=spec, init=None, options=bf)
+    assert len(calls) == solved                     # nothing solved the second time
+    assert np.array_equal(again.b, first.b) and np.array_equal(again.A_s, first.A_s)
+    assert again.iterations == first.iterations and again.objective == first.objective
+    again.b[0] = 0.0                                # a copy: the memory is not aliased
+    third = multiuser_step.users_sdr(sc, rho, spec=spec, init=None, options=bf)
+    assert np.array_equal(third.b, first.b)
+    # another slot input (the caps off) or another start is solved
+    multiuser_step.users_sdr(sc, rho, spec=SCHEMES["no_sensing_security"], init=None,
+                             options=bf)
+    assert len(calls) > solved
+    # a bounded memory
+    assert len(multiuser_step._SLOTS) <= multiuser_step.SLOT_MEMORY
+
+
+def test_the_k_user_sdps_skip_clarabels_refinement_to_the_same_design(monkeypatch) -> None:
+    # the K-user per-slot SDPs ask Clarabel for no iterative refinement (a third of each
+    # solve at K = 4, M = 8); the design is the one the refined solves give, to 1e-6
+    sc = users_scenario(2)
+    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 2,
+                                sc.p_max_w)
+    calls = _counting(monkeypatch)
+    opts = multiuser.MultiuserOptions()
+    fast = multiuser_step.subspace_sdr_design(inp, opts, None)
+    assert calls and all(c.get("iterative_refinement_enable") is False for c in calls)
+    monkeypatch.setattr(conic, "CLARABEL_SDP_OPTIONS", {})
+    refined = multiuser_step.subspace_sdr_design(inp, opts, None)
+    assert "iterative_refinement_enable" not in calls[-1]
+    assert fast.feasible and refined.feasible
+    assert fast.value == pytest.approx(refined.value, rel=1e-6)
+    # one user: the paper's SDR step keeps Clarabel's defaults
+    one = Scenario(slots=4, antennas=4)
+    del calls[:]
+    api.solve(one, "straight_flight", "ao")
+    assert calls and all("iterative_refinement_enable" not in c for c in calls)

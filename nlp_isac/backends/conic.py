@@ -29,9 +29,9 @@ from nlp_isac.backends.allow import check_conic_options
 from nlp_isac.core.constants import FEAS_MARGIN
 from nlp_isac.core.result import Status
 
-__all__ = ["CLARABEL_RETRY_OPTIONS", "CLARABEL_STATUS", "SOLVERS", "SOLVER_DEFAULTS",
-           "STATUS_MAP", "ConicSolve", "attempts", "clarabel_batch", "csc_parts", "first_solved",
-           "solve"]
+__all__ = ["CLARABEL_RETRY_OPTIONS", "CLARABEL_SDP_OPTIONS", "CLARABEL_STATUS", "SOLVERS",
+           "SOLVER_DEFAULTS", "STATUS_MAP", "ConicSolve", "attempts", "clarabel_batch",
+           "csc_parts", "first_solved", "solve", "users_sdp_options"]
 
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
@@ -54,6 +54,13 @@ SOLVER_DEFAULTS: dict[str, dict[str, Any]] = {
 #: turning equilibration off or widening its bounds, shorter steps or more iterative refinement
 #: did not (the slot is not badly scaled: its constraints are O(1) as they are).
 CLARABEL_RETRY_OPTIONS: dict[str, Any] = {"static_regularization_constant": 1e-6}
+
+#: Clarabel's settings for the K-user per-slot SDPs (`users_sdp_options`): without iterative
+#: refinement of its KKT solves. Their five dense PSD blocks (2r x 2r each) made the
+#: refinement's residuals a third of every solve: 236 solves of the straight flight at K = 4,
+#: M = 8 took 19 s instead of 28, to the same design (7.3188960 bps/Hz both, 1e-7 apart);
+#: Clarabel still stops at its own tolerances, checked on the true residuals.
+CLARABEL_SDP_OPTIONS: dict[str, Any] = {"iterative_refinement_enable": False}
 
 #: The conic solvers by option name (``BeamformingOptions.solver``,
 #: ``TrajectoryScaOptions.solver``).
@@ -198,6 +205,15 @@ def csc_parts(A: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     rows = rr.astype(np.int32)
     return [(data[a:e], rows[a:e], indptr[k]) for k, (a, e) in enumerate(zip(starts, ends,
                                                                               strict=True))]
+
+
+def users_sdp_options(solver: str) -> dict[str, Any]:
+    """The first attempt's solver options of a K-user per-slot SDP (`SOLVER_DEFAULTS`, and
+    for Clarabel `CLARABEL_SDP_OPTIONS`)."""
+    options = dict(SOLVER_DEFAULTS[solver]["solver_options"])
+    if solver == "clarabel":
+        options.update(CLARABEL_SDP_OPTIONS)
+    return options
 
 
 def attempts(solver: str, solver_options: dict[str, Any], margin: float

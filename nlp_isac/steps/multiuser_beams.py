@@ -155,7 +155,7 @@ class BeamProblem:
             return out.status, self._solution() if out.solved else None
 
         return conic.first_solved(
-            conic.attempts(solver, defaults["solver_options"], defaults["margin"]), run)[2]
+            conic.attempts(solver, conic.users_sdp_options(solver), defaults["margin"]), run)[2]
 
     def _solution(self) -> tuple[np.ndarray, np.ndarray]:
         M = self.shape[1]

@@ -152,7 +152,7 @@ class CovarianceProblem:
             return out.status, self._solution() if out.solved else None
 
         how, failed, sol = conic.first_solved(
-            conic.attempts(solver, defaults["solver_options"], defaults["margin"]), run)
+            conic.attempts(solver, conic.users_sdp_options(solver), defaults["margin"]), run)
         if sol is None:
             return None, None, str(getattr(failed, "value", failed))
         return sol[0], sol[1], str(how)
