@@ -6,7 +6,9 @@
   feasible at the trajectory and worth more (so, the sum objective separating over the
   slots, a warm-started step never returns less than its start). It counts the slots whose
   SDR solution was already rank one (`UsersBeamformingResult`). Each slot is solved over the
-  span of its channels and steering vectors (`subspace_sdr_design`): r <= K + T + 2R, not M.
+  span of its channels and steering vectors (`subspace_sdr_design`): r <= K + T + 2R, not M;
+  a slot whose inputs and start were solved before in the process is not solved again
+  (`_remembered`: the straight flight's slots after proposed's straight candidate).
 * `closed_design` (``"mrt"`` for K > 1, ``"zf"`` for every K): per-user MRT with the power
   split equally, or zero forcing with A_s from the SDP of `multiuser_closed.zf_design`.
   `ZeroForcing` is the beamforming step of scheme ``zf``: its beam follows the trajectory,
@@ -23,7 +25,10 @@ Inputs: a `Scenario`, a trajectory rho (N, 2) m; outputs: b (N, K, M) sqrt(W), A
 
 from __future__ import annotations
 
+import collections
+import copy
 import dataclasses
+import hashlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -117,7 +122,7 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
     for n in range(N):
         inp = _inputs(sc, geo, n, caps)
         start = (np.einsum("ki,kj->kij", b0[n], b0[n].conj()), A0[n]) if keep[n] else None
-        d = subspace_sdr_design(inp, opts, start)
+        d = _remembered(inp, opts, start)
         ratios = d.stats.get("rank_ratios")  # absent when no SDR subproblem was solved
         rank_one += ratios is not None and bool(np.all(ratios <= opts.rank_tol))
         iterations += int(d.stats.get("sdr_iterations", 0)) + int(
@@ -128,6 +133,45 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
                 d = old
         b[n], A[n], ok[n] = d.b, d.A_s, d.feasible
     return _result(sc, rho, b, A, caps, ok, iterations, t0, rank_one, N)
+
+
+#: How many K-user slot designs `_remembered` keeps (least recently used out).
+SLOT_MEMORY = 512
+_SLOTS: collections.OrderedDict[bytes, MultiuserDesign] = collections.OrderedDict()
+
+
+def _slot_key(inp: SlotInputs, opts: MultiuserOptions,
+              start: tuple[np.ndarray, np.ndarray] | None) -> bytes:
+    """A digest of everything `subspace_sdr_design` reads: the slot's arrays and flags, the
+    options and the start."""
+    h = hashlib.blake2b(digest_size=20)
+    for field in dataclasses.fields(inp):
+        value = getattr(inp, field.name)
+        h.update(np.ascontiguousarray(value).tobytes() if isinstance(value, np.ndarray)
+                 else repr(value).encode())
+    h.update(repr(opts).encode())
+    for part in start or ():
+        h.update(np.ascontiguousarray(part).tobytes())
+    h.update(b"start" if start is not None else b"cold")
+    return h.digest()
+
+
+def _remembered(inp: SlotInputs, opts: MultiuserOptions,
+                start: tuple[np.ndarray, np.ndarray] | None) -> MultiuserDesign:
+    """`subspace_sdr_design`, solved once per distinct input in a process: a deterministic
+    function of its inputs (every conic solve starts cold), so a slot met again (the straight
+    flight's slots after proposed's straight candidate, a fixed end point whose design is
+    already its fixed point) gets a copy of the same design, iteration counts included."""
+    key = _slot_key(inp, opts, start)
+    found = _SLOTS.get(key)
+    if found is None:
+        found = subspace_sdr_design(inp, opts, start)
+        _SLOTS[key] = found
+        while len(_SLOTS) > SLOT_MEMORY:
+            _SLOTS.popitem(last=False)
+    else:
+        _SLOTS.move_to_end(key)
+    return copy.deepcopy(found)
 
 
 #: Relative singular-value floor of the span of a slot's channels and steering vectors
