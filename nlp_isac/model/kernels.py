@@ -22,6 +22,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from nlp_isac.core.constants import LARGE_M
+
 __all__ = ["NUMPY", "SINC_TAYLOR", "SINC_TAYLOR_RADIUS", "beam_gain", "covariance",
            "dirichlet_kernel", "dirichlet_magnitude", "dirichlet_parts", "outer", "quad", "sinc",
            "steering"]
@@ -117,6 +119,19 @@ def quad(v: np.ndarray, X: np.ndarray) -> np.ndarray:
     (N,) float
     """
     return np.real(np.einsum("ni,nij,nj->n", v.conj(), X, v))
+
+
+def quads(groups: tuple[np.ndarray, ...], X: np.ndarray) -> tuple[np.ndarray, ...]:
+    """`quad` of every row of each group (rows, N, M) against X (N, M, M): a tuple of
+    (rows, N) float. Above `nlp_isac.core.constants.LARGE_M` antennas in one pass over X
+    (``X V`` by BLAS for all rows at once: X is read once, not once a row); at and below,
+    row by row with `quad`, whose rounding the stored results were made with."""
+    if X.shape[-1] <= LARGE_M:
+        return tuple(np.stack([quad(v[k], X) for k in range(v.shape[0])]) for v in groups)
+    sizes = [v.shape[0] for v in groups]
+    V = np.ascontiguousarray(np.moveaxis(np.concatenate(groups, axis=0), 0, 2))  # (N, M, rows)
+    q = np.real(np.sum(V.conj() * (X @ V), axis=1)).T                   # (rows, N)
+    return tuple(np.split(q, np.cumsum(sizes)[:-1], axis=0))
 
 
 def beam_gain(v: np.ndarray, b: np.ndarray) -> np.ndarray:

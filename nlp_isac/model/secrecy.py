@@ -37,7 +37,7 @@ import numpy as np
 from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, uncertainty
-from nlp_isac.model.kernels import NUMPY, beam_gain, quad, steering
+from nlp_isac.model.kernels import NUMPY, beam_gain, quad, quads, steering
 from nlp_isac.model.nodes import Nodes, distance_m, nodes
 
 LOG2E = 1.0 / np.log(2.0)
@@ -313,14 +313,15 @@ def user_gains(sc: Scenario, nd: Nodes, b: np.ndarray, A: np.ndarray) -> UserGai
     streams = [b3[:, j] for j in range(b3.shape[1])]
     h_u, h_e = nd.h[nd.users], nd.h[nd.eavesdroppers]
     phi_t, phi_e = nd.phi[nd.targets], nd.phi[nd.eavesdroppers]
+    q_u, q_e, q_t, q_s = quads((h_u, h_e, phi_t, phi_e), A)
     return UserGains(
         signal_u=tuple(rows(h_u, beam_gain, x) for x in streams),
-        interference_u=rows(h_u, quad, A), noise_u=1.0,
+        interference_u=q_u, noise_u=1.0,
         signal_e=tuple(rows(h_e, beam_gain, x) for x in streams),
-        interference_e=rows(h_e, quad, A), noise_e=1.0,
-        beam_t=tuple(rows(phi_t, beam_gain, x) for x in streams), sens_t=rows(phi_t, quad, A),
+        interference_e=q_e, noise_e=1.0,
+        beam_t=tuple(rows(phi_t, beam_gain, x) for x in streams), sens_t=q_t,
         floor_t=nd.floor_w,
-        beam_e=tuple(rows(phi_e, beam_gain, x) for x in streams), sens_e=rows(phi_e, quad, A),
+        beam_e=tuple(rows(phi_e, beam_gain, x) for x in streams), sens_e=q_s,
         cap_e=nd.cap_w, power=power_w(b3, A), p_max=sc.p_max_w,
         cancels=sc.eavesdropper_cancels_streams)
 

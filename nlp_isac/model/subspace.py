@@ -31,11 +31,13 @@ __all__ = [
     "AUTO_FULL_MAX_ANTENNAS",
     "BASIS_RTOL",
     "CHOLESKY_PIVOT_FLOOR",
+    "compressed",
     "coordinate_map",
     "factor_covariance",
     "factor_from_coordinates",
     "from_coordinates",
     "gram",
+    "lifted",
     "orthonormal_basis",
     "orthonormalized",
     "steering_cosines",
@@ -309,6 +311,18 @@ def from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
     """``b = B c`` (N, M) and ``A_s = (B L)(B L)^H`` (N, M, M) of c (N, r), L (N, r, r)."""
     b, V = factor_from_coordinates(B, c, L)
     return b, factor_covariance(V)
+
+
+def compressed(Q: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``Q^H X Q`` (N, r, r) of X (N, M, M) in the basis Q (N, M, r) (BLAS products, O(M^2 r)
+    a slot)."""
+    return np.conj(np.swapaxes(Q, -1, -2)) @ (X @ Q)
+
+
+def lifted(Q: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """``Q Z Q^H`` (N, M, M) of coordinates Z (N, r, r) in the basis Q (N, M, r) (BLAS
+    products, O(M^2 r) a slot)."""
+    return (Q @ Z) @ np.conj(np.swapaxes(Q, -1, -2))
 
 
 def factor_covariance(V: np.ndarray) -> np.ndarray:

@@ -17,12 +17,13 @@ import numpy as np
 from nlp_isac.core.constants import LARGE_M
 from nlp_isac.core.result import DEPRECATED_RATE_NAME, VERIFY_RTOL, beams
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy
+from nlp_isac.model import nodes, secrecy, subspace
 
 __all__ = ["Verification", "min_eigenvalue_bound", "verify"]
 
 #: Up to this many antennas the PSD check computes every eigenvalue (LAPACK); above, a
-#: certified lower bound from a low-rank sketch (`min_eigenvalue_bound`).
+#: certified lower bound from the steering subspace or a low-rank sketch
+#: (`min_eigenvalue_bound`).
 EXACT_EIGEN_MAX_M = LARGE_M
 #: Columns of the sketch's seeded Gaussian test matrix.
 SKETCH_COLUMNS = 48
@@ -65,38 +66,58 @@ class Verification:
         return self.objective
 
 
-def min_eigenvalue_bound(H: np.ndarray, tol: float) -> float:
+def min_eigenvalue_bound(H: np.ndarray, tol: float, basis: np.ndarray | None = None
+                         ) -> float:
     """A lower bound of the least eigenvalue of the Hermitian matrices ``H`` (N, M, M) over
     the slots, in their unit: exact (`numpy.linalg.eigvalsh`) up to `EXACT_EIGEN_MAX_M`.
 
-    Above, per slot: Q, an orthonormal basis of H Omega (Omega (M, p) a Gaussian test matrix
-    of a fixed seed, p = `SKETCH_COLUMNS`), P = Q Q^H and T = Q^H H Q. PHP has the eigenvalues
-    of T and M - p zeros, and by Weyl's inequality
+    Above, per slot, with Q (M, p) orthonormal, P = Q Q^H and T = Q^H H Q: PHP has the
+    eigenvalues of T and M - p zeros, and by Weyl's inequality
 
         lambda_min(H) >= min(lambda_min(T), 0) - ||H - PHP||_F,
 
-    a bound that costs O(M^2 p) instead of the O(M^3) of every eigenvalue, and is within
-    round-off of lambda_min for a design of rank below p (the designs of the steering
-    subspace). A slot whose bound falls below ``-tol`` (no certificate) is computed exactly,
-    so a design is refused only on its exact least eigenvalue; the same input gives the same
+    a bound that costs O(M^2 p) instead of the O(M^3) of every eigenvalue. Q is first
+    ``basis[n]`` (N, M, r), when given: the steering vectors of the nodes, so an H in their
+    span (``H = PHP``, the residual at round-off) is certified exactly by the r x r T; then
+    an orthonormal basis of H Omega (Omega (M, p) a Gaussian test matrix of a fixed seed,
+    p = `SKETCH_COLUMNS`), within round-off of lambda_min for an H of rank below p. A slot
+    whose bound falls below ``-tol`` under both (no certificate) is computed exactly, so a
+    design is refused only on its exact least eigenvalue; the same input gives the same
     bound on every run (the seed is fixed).
     """
     N, M = H.shape[0], H.shape[-1]
     if M <= EXACT_EIGEN_MAX_M or N == 0:
         return float(np.min(np.linalg.eigvalsh(H))) if N else float("inf")
+    omega = _test_matrix(M)
+    return min(_slot_bound(h, tol, None if basis is None else basis[n], omega)
+               for n, h in enumerate(H))
+
+
+def _test_matrix(M: int) -> np.ndarray:
+    """The sketch's Gaussian test matrix (M, `SKETCH_COLUMNS`), of a fixed seed."""
     rng = np.random.default_rng(20261222)
-    omega = (rng.standard_normal((M, SKETCH_COLUMNS))
-             + 1j * rng.standard_normal((M, SKETCH_COLUMNS)))
-    least = float("inf")
-    for h in H:
-        Q, _ = np.linalg.qr(h @ omega)                                   # (M, p)
-        T = Q.conj().T @ h @ Q                                           # (p, p)
-        residual = float(np.linalg.norm(h - Q @ T @ Q.conj().T))
-        bound = min(float(np.min(np.linalg.eigvalsh(0.5 * (T + T.conj().T)))), 0.0) - residual
-        if bound < -tol:
-            bound = float(np.min(np.linalg.eigvalsh(h)))
-        least = min(least, bound)
-    return least
+    return (rng.standard_normal((M, SKETCH_COLUMNS))
+            + 1j * rng.standard_normal((M, SKETCH_COLUMNS)))
+
+
+def _slot_bound(h: np.ndarray, tol: float, q: np.ndarray | None, omega: np.ndarray
+                ) -> float:
+    """`min_eigenvalue_bound` of one Hermitian h (M, M): the steering basis q (M, r) or
+    None, then the sketch, then every eigenvalue."""
+    bound = -np.inf if q is None else _weyl_bound(h, q)
+    if bound < -tol:
+        bound = _weyl_bound(h, np.linalg.qr(h @ omega)[0])
+    if bound < -tol:
+        bound = float(np.min(np.linalg.eigvalsh(h)))
+    return bound
+
+
+def _weyl_bound(h: np.ndarray, Q: np.ndarray) -> float:
+    """``min(lambda_min(Q^H h Q), 0) - ||h - Q Q^H h Q Q^H||_F`` of one Hermitian h (M, M)
+    and an orthonormal Q (M, p) (`min_eigenvalue_bound`)."""
+    T = Q.conj().T @ (h @ Q)                                             # (p, p)
+    residual = float(np.linalg.norm(h - (Q @ T) @ Q.conj().T))
+    return min(float(np.min(np.linalg.eigvalsh(0.5 * (T + T.conj().T)))), 0.0) - residual
 
 
 def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
@@ -163,12 +184,10 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
                 rows = f" ({name}s {list(map(int, bad_rows[:6]))})"
             reasons.append(f"{name} constraint violated by {-value:.3g} (relative){where}"
                            f"{rows}")
-    herm = np.max(np.abs(A - np.conj(np.swapaxes(A, -1, -2))))
     scale = max(sc.p_max_w, 1e-300)
+    herm, lam_min = _psd_check(sc, rho, A, rtol * scale)
     if herm > rtol * scale:
         reasons.append(f"A_s not Hermitian (max asymmetry {herm:.3g} W)")
-    lam_min = min_eigenvalue_bound(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))),
-                                   rtol * scale)
     worst["psd"] = lam_min / scale
     if lam_min < -rtol * scale:
         reasons.append(f"A_s not PSD (min eigenvalue {lam_min:.3g} W)")
@@ -180,6 +199,28 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
                             per_user.T)
     return Verification(not reasons, tuple(reasons), secrecy.objective_value(sc, per_user),
                         rs, worst, per_user.T)
+
+
+def _psd_check(sc: Scenario, rho: np.ndarray, A: np.ndarray, tol: float
+               ) -> tuple[float, float]:
+    """(the largest |A - A^H| entry, `min_eigenvalue_bound` of the Hermitian part), W.
+
+    Above `EXACT_EIGEN_MAX_M` antennas slot by slot (no (N, M, M) temporaries), the bound
+    first from an orthonormal basis of the steering vectors of every user, target and
+    eavesdropper (at its estimate) along rho: a design of the steering subspace is certified
+    by its r x r coordinates.
+    """
+    if sc.antennas <= EXACT_EIGEN_MAX_M:
+        herm = float(np.max(np.abs(A - np.conj(np.swapaxes(A, -1, -2)))))
+        return herm, min_eigenvalue_bound(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))), tol)
+    basis = subspace.orthonormal_basis(np.moveaxis(nodes.nodes(sc, rho).phi, 0, 2))
+    omega = _test_matrix(sc.antennas)
+    herm, least = 0.0, float("inf")
+    for n, a in enumerate(A):
+        d = a - a.conj().T
+        herm = max(herm, float(np.max(np.abs(d))))
+        least = min(least, _slot_bound(a - 0.5 * d, tol, basis[n], omega))
+    return herm, least
 
 
 def _non_finite(mg: secrecy.Margins, worst: dict[str, float], rs: np.ndarray,

@@ -14,12 +14,17 @@ from __future__ import annotations
 import numpy as np
 
 from nlp_isac.core.constants import LARGE_M
+from nlp_isac.model import subspace
 
-__all__ = ["project_psd", "rank_one_recovery"]
+__all__ = ["SPAN_RTOL", "coordinate_recovery", "project_psd", "rank_one_recovery"]
+
+#: A Hermitian PSD X lies in span(Q) when ``tr X - tr Q^H X Q`` (``= tr (I-P) X (I-P)``,
+#: P = Q Q^H, zero exactly then) is at most this fraction of ``tr X`` (`rank_one_recovery`).
+SPAN_RTOL = 1e-12
 
 
-def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray,
+                      basis: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Rank-one recovery of Lemma 1 (eqs. (20)-(22)).
 
     ``b = B g_u / sqrt(g_u^H B g_u)``, ``A_bar = B + A - b b^H``. The transmit covariance
@@ -31,6 +36,15 @@ def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
     B, A : (N, M, M) complex Hermitian PSD
     h_u : (N, M) complex
         User channel (any positive scaling of g_u).
+    basis : (N, M, r) complex, optional
+        An orthonormal basis Q whose span holds h_u (the SDR's steering subspace,
+        `nlp_isac.steps.sdr.subspace_basis`). Above `nlp_isac.core.constants.LARGE_M`
+        antennas, the slots whose B and A lie in span(Q) (trace test, `SPAN_RTOL`) are
+        recovered from their coordinates ``Q^H B Q``, ``Q^H A Q``, ``Q^H h_u`` and lifted
+        back: ``Q Z Q^H`` has the eigenvalues of Z and M - r zeros and its PSD projection
+        is ``Q proj(Z) Q^H``, so this is the same recovery with r x r eigendecompositions
+        instead of M x M (O(M^2 r) a slot, not O(M^3)); other slots, and every slot at and
+        below LARGE_M antennas, take the M x M form.
 
     Returns
     -------
@@ -40,6 +54,8 @@ def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
     A_bar : (N, M, M) complex, Hermitian PSD (tiny negative eigenvalues from round-off are
         clipped).
     """
+    if basis is not None and B.shape[-1] > LARGE_M:
+        return _recovered_in_span(B, A, h_u, basis)
     Bg = np.einsum("nij,nj->ni", B, h_u)
     gBg = np.real(np.einsum("ni,ni->n", h_u.conj(), Bg))
     scale = np.sqrt(np.maximum(np.real(np.trace(B, axis1=1, axis2=2)), 0.0)) * np.linalg.norm(
@@ -48,6 +64,35 @@ def rank_one_recovery(B: np.ndarray, A: np.ndarray, h_u: np.ndarray
     b = np.where(ok[:, None], Bg / np.sqrt(np.where(ok, gBg, 1.0))[:, None], 0.0)
     A_bar = B + A - np.einsum("ni,nj->nij", b, b.conj())
     return b, project_psd(A_bar)
+
+
+def _recovered_in_span(B: np.ndarray, A: np.ndarray, h_u: np.ndarray, Q: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """`rank_one_recovery` with a basis above LARGE_M antennas (its docstring)."""
+    ZB, ZA = subspace.compressed(Q, B), subspace.compressed(Q, A)
+    inside = _in_span(B, ZB) & _in_span(A, ZA)
+    b, A_bar = coordinate_recovery(ZB, ZA, h_u, Q)
+    if not np.all(inside):
+        out = ~inside
+        b[out], A_bar[out] = rank_one_recovery(B[out], A[out], h_u[out])
+    return b, A_bar
+
+
+def coordinate_recovery(ZB: np.ndarray, ZA: np.ndarray, h_u: np.ndarray, Q: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """`rank_one_recovery` of ``Q ZB Q^H``, ``Q ZA Q^H`` from the coordinates ZB, ZA
+    (N, r, r) in an orthonormal basis Q (N, M, r) whose span holds h_u (N, M): the recovery
+    of the coordinates (r x r) with ``Q^H h_u``, lifted back: (b (N, M), A_bar (N, M, M))."""
+    c, Z = rank_one_recovery(ZB, ZA, np.einsum("nmr,nm->nr", Q.conj(), h_u))
+    return np.einsum("nmr,nr->nm", Q, c), subspace.lifted(Q, Z)
+
+
+def _in_span(X: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """Per slot, whether the Hermitian PSD X (N, M, M) lies in span(Q) given its coordinates
+    ``Z = Q^H X Q``: ``tr X - tr Z = tr (I-P) X (I-P) >= 0`` vanishes exactly when it does
+    (`SPAN_RTOL`), (N,) bool."""
+    t = np.real(np.trace(X, axis1=1, axis2=2))
+    return t - np.real(np.trace(Z, axis1=1, axis2=2)) <= SPAN_RTOL * np.maximum(t, 0.0)
 
 
 def project_psd(X: np.ndarray) -> np.ndarray:

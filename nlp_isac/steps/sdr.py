@@ -43,7 +43,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from nlp_isac.backends import conic
-from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, FEAS_MARGIN, SDR_DISK_SAMPLES
+from nlp_isac.core.constants import (
+    CLOSED_FORM_DISK_SAMPLES,
+    FEAS_MARGIN,
+    LARGE_M,
+    SDR_DISK_SAMPLES,
+)
 from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
 from nlp_isac.core.result import Status, single_beam
@@ -52,7 +57,7 @@ from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import nodes, secrecy, subspace, uncertainty
 from nlp_isac.model.nodes import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
-from nlp_isac.steps.rank_one import project_psd, rank_one_recovery
+from nlp_isac.steps.rank_one import coordinate_recovery, project_psd, rank_one_recovery
 
 #: Further rows per error disk for the exchange: the worst distances found between the
 #: samples (`exchange`); when all are used, the oldest is replaced.
@@ -521,9 +526,7 @@ class FloorProblem:
         M = self.shape[0]
         Y = (self.xe.value @ self._T.T).reshape(1, 2 * M, 2 * M)
         E = project_psd(from_embedding(Y, M)) * sc.p_max_w
-        if basis is not None:
-            E = np.einsum("nmr,nrs,nks->nmk", basis, E, basis.conj())
-        return float(self.t.value), E
+        return float(self.t.value), _SdrRun.lift(E, basis)
 
 
 @functools.lru_cache(maxsize=16)
@@ -633,7 +636,7 @@ def robust_slots(sc: Scenario, geo: Nodes, slots: np.ndarray, filled: np.ndarray
                 sc, g, Q, solver, solver_options)
             if E is None:
                 break
-            b, A = rank_one_recovery(E, np.zeros_like(E), g.h_u)
+            b, A = rank_one_recovery(E, np.zeros_like(E), g.h_u, Q)
             if not sc.uncertain:
                 break
             rows, used, _ = exchange(sc, g, b, A, used, caps=caps,
@@ -795,6 +798,10 @@ class _SdrRun:
         T, R = self.geo.phi_t.shape[0], self.geo.h_e.shape[0]
         self.use_subspace = bool(opts.subspace)
         self.Q = subspace_basis(self.geo) if self.use_subspace else None
+        # above LARGE_M antennas the subproblems' solutions stay coordinates in the basis
+        # `Qw` until their recovery (`recovered`): no M x M lift, compression or eigh
+        self.coords = self.Q is not None and self.M > LARGE_M
+        self.Qw = self.Q
         # (P3) separates over the slots. The paper's shape is one problem over all N slots;
         # with several eavesdropper rows one problem per slot (cvxpy's compilation grows about
         # as (N R)^2: 54 s at N = 24, R = 11 against 0.1 s for one slot)
@@ -838,13 +845,25 @@ class _SdrRun:
 
     @staticmethod
     def lift(Z: np.ndarray, basis: np.ndarray | None) -> np.ndarray:
-        return Z if basis is None else np.einsum("nmr,nrs,nks->nmk", basis, Z, basis.conj())
+        """``Q Z Q^H``: above LARGE_M antennas by BLAS products (the three-operand einsum
+        loops over every (m, r, s, k), 0.2 s a call at M = 1024), below by the einsum the
+        stored results were made with."""
+        if basis is None:
+            return Z
+        if basis.shape[1] > LARGE_M:
+            return subspace.lifted(basis, Z)
+        return np.einsum("nmr,nrs,nks->nmk", basis, Z, basis.conj())
 
     def point(self, b: np.ndarray, A: np.ndarray, basis: np.ndarray | None
               ) -> tuple[np.ndarray, np.ndarray]:
         """(B, A_s) / P in the problem's coordinates: projected on span(Q) (exact for every
-        SCA iterate, which lies in it; a warm start from elsewhere is projected)."""
+        SCA iterate, which lies in it; a warm start from elsewhere is projected). Above
+        LARGE_M antennas ``c = Q^H b``, ``c c^H`` and ``Q^H A Q`` (BLAS, no M x M b b^H)."""
         P = self.P
+        if basis is not None and basis.shape[1] > LARGE_M:
+            c = np.einsum("nmr,nm->nr", basis.conj(), b)
+            return (np.einsum("ni,nj->nij", c, c.conj()) / P,
+                    subspace.compressed(basis, A) / P)
         B = np.einsum("ni,nj->nij", b, b.conj())
         if basis is None:
             return B / P, A / P
@@ -926,10 +945,12 @@ class _SdrRun:
     def solve_slots(self, which: np.ndarray, b_l: np.ndarray, A_l: np.ndarray
                     ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
         """The subproblems of the slots ``which`` (all of them for one joint problem),
-        linearized at (b_l, A_l): (status, B, A_s) in watts, M-dimensional, or None."""
-        N, M, P, block, Q = self.N, self.M, self.P, self.block, self.Q
-        B_out = np.zeros((len(which), M, M), complex)
-        A_out = np.zeros((len(which), M, M), complex)
+        linearized at (b_l, A_l): (status, B, A_s) in watts, M-dimensional (with `coords`,
+        their coordinates in the slots' basis Q), or None."""
+        N, P, block, Q = self.N, self.P, self.block, self.Q
+        d = Q.shape[2] if self.coords else self.M
+        B_out = np.zeros((len(which), d, d), complex)
+        A_out = np.zeros((len(which), d, d), complex)
         blocks = [slice(0, N)] if block == N else [slice(n, n + 1) for n in which]
         for i, sl in enumerate(blocks):
             basis = None if Q is None else Q[sl]
@@ -944,18 +965,23 @@ class _SdrRun:
                 # one slot's subproblem failed: NaN marks it, its last design is kept
                 B_out[out] = A_out[out] = np.nan
                 continue
-            B_out[out], A_out[out] = self.lift(Bs, basis) * P, self.lift(As, basis) * P
+            if self.coords:
+                B_out[out], A_out[out] = Bs * P, As * P
+            else:
+                B_out[out], A_out[out] = self.lift(Bs, basis) * P, self.lift(As, basis) * P
         return Status.CONVERGED, B_out, A_out
 
     def subproblem(self, b_l: np.ndarray, A_l: np.ndarray
                    ) -> tuple[Status, np.ndarray | None, np.ndarray | None]:
         """One SCA subproblem linearized at (b_l, A_l), with the exchange rounds on the error
-        disks: (status, B, A_s) in watts (NaN at a slot that failed), or None."""
+        disks: (status, B, A_s) in watts (NaN at a slot that failed; with `coords`, their
+        coordinates in `Qw`), or None."""
         sc, every = self.sc, np.arange(self.N)
         st, Bw, Aw = self.solve_slots(every, b_l, A_l)
+        self.Qw = self.Q
         rounds = 0
         while Bw is not None and sc.uncertain and rounds < MAX_EXCHANGE_ROUNDS:
-            b, A = rank_one_recovery(np.nan_to_num(Bw), np.nan_to_num(Aw), self.geo.h_u)
+            b, A = self.recovered(np.nan_to_num(Bw), np.nan_to_num(Aw))
             rows, self.filled, changed = exchange(sc, self.geo, b, A, self.filled,
                                                   caps=self.caps)
             if rows is None:
@@ -970,7 +996,17 @@ class _SdrRun:
                 Bw = None
                 break
             Bw[which], Aw[which] = Bn, An
+            if self.coords:   # the re-solved slots' coordinates are in the new basis
+                self.Qw = self.Qw.copy()
+                self.Qw[which] = self.Q[which]
         return st, Bw, Aw
+
+    def recovered(self, Bw: np.ndarray, Aw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lemma 1 of a subproblem's solution (`subproblem`): of its coordinates in `Qw`
+        with `coords` (`nlp_isac.steps.rank_one.coordinate_recovery`), else M x M."""
+        if self.coords:
+            return coordinate_recovery(Bw, Aw, self.geo.h_u, self.Qw)
+        return rank_one_recovery(Bw, Aw, self.geo.h_u)
 
     # ---- from a subproblem's solution to a verified design
     def recover(self, Bw: np.ndarray, Aw: np.ndarray,
@@ -981,8 +1017,7 @@ class _SdrRun:
         sc, ss = self.sc, self.caps
         failed = np.isnan(Bw[:, 0, 0])
         Bw[failed] = Aw[failed] = 0.0
-        b, A = scale_into_caps(sc, self.geo, *rank_one_recovery(Bw, Aw, self.geo.h_u),
-                               caps=ss)
+        b, A = scale_into_caps(sc, self.geo, *self.recovered(Bw, Aw), caps=ss)
         good = slot_feasible(sc, self.rho, b, A, caps=ss) & ~failed
         if not np.all(good):
             # (P3) separates over the slots: a slot whose solution fails the re-check (solver

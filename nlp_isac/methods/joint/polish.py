@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy, subspace
 
@@ -56,12 +57,15 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     total = beam + np.sum(lam, axis=1)
 
     def scores(bx: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        mg = secrecy.margins(sc, rho, bx, X)
-        rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if caps else [])
+        # one evaluation for the margins and the rates (those of `secrecy.margins` and
+        # `secrecy.user_secrecy_rates`, the same arithmetic: one pass over X, not two)
+        v = secrecy.evaluate(sc, rho, beams(bx), X)
+        rows = [v.target_margin, v.power_margin[None]] + (
+            [v.eavesdropper_margin] if caps else [])
+        per_user = secrecy.secrecy_of(v.rate_u, v.rate_e)
         if users:   # every user's rate first: the sum only counts if none drops
-            per_user = secrecy.user_secrecy_rates(sc, rho, bx, X)
             return per_user, np.concatenate(rows, axis=0)
-        return secrecy.secrecy_rate(sc, rho, bx, X), np.concatenate(rows, axis=0)
+        return np.sum(per_user, axis=0), np.concatenate(rows, axis=0)
 
     if users:
         return _users_polished(sc, b, A, U, sv, lam, beam, total, scores)
