@@ -117,6 +117,18 @@ def test_no_m_by_m_eigendecomposition_above_large_m(monkeypatch: pytest.MonkeyPa
     Q = subspace.orthonormal_basis(np.moveaxis(nodes.nodes(sc, rho).phi, 0, 2))
     np.testing.assert_allclose(subspace.lifted(Q, subspace.compressed(Q, r.A_s)), r.A_s,
                                rtol=0, atol=1e-12 * sc.p_max_w)
+    # a negative direction off the span, where Q^H A_s Q stays PSD: refused on the exact
+    # least eigenvalue
+    rng = np.random.default_rng(4)
+    u = rng.standard_normal(M) + 1j * rng.standard_normal(M)
+    u -= Q[1] @ (Q[1].conj().T @ u)
+    u /= np.linalg.norm(u)
+    A = r.A_s.copy()
+    A[1] -= 1e-3 * sc.p_max_w * np.outer(u, u.conj())
+    bad = verify(sc, rho, r.b, A)
+    assert not bad.ok and any("not PSD" in why for why in bad.reasons)
+    exact = float(np.min(np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, 1, 2))))))
+    assert bad.worst["psd"] * sc.p_max_w == pytest.approx(exact, rel=1e-9)
 
 
 def test_no_m_by_m_eigendecomposition_in_the_joint_nlp(monkeypatch: pytest.MonkeyPatch

@@ -142,7 +142,7 @@ def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     worst = np.argmax(r_e, axis=1)                                  # (K, N)
     r_worst = np.take_along_axis(r_e, worst[:, None, :], axis=1)[:, 0, :]
     per_user = np.maximum(r_u - r_worst, 0.0)
-    mg = secrecy.margins(sc, rho, b, A)
+    mg = secrecy.margins_of(sc, rho, v)
     return SlotReport(
         info_power_w=info, sensing_power_w=sens, total_power_w=info + sens,
         sinr_per_user=g_u, rate_per_user_bps_hz=r_u, sinr_eavesdroppers_per_user=g_e,

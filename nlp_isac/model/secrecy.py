@@ -450,8 +450,13 @@ class Margins:
 
 def margins(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> Margins:
     """Scaled margins of every constraint of (P1) at (rho, b, A_s)."""
+    return margins_of(sc, rho, evaluate(sc, rho, b, A))
+
+
+def margins_of(sc: Scenario, rho: np.ndarray, v: UserValues) -> Margins:
+    """`margins` from the design's `evaluate` values ``v`` at trajectory rho (N, 2): for a
+    caller that also needs the rates, one evaluation (one pass over A_s) for both."""
     rho = np.asarray(rho, dtype=float)
-    v = evaluate(sc, rho, b, A)
     step = np.linalg.norm(np.diff(rho, axis=0), axis=1)
     ends = max(np.linalg.norm(rho[0] - np.asarray(sc.start_m)),
                np.linalg.norm(rho[-1] - np.asarray(sc.end_m)))

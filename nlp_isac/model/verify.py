@@ -161,7 +161,8 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     """`verify` on arrays of the right shapes and finite entries."""
     N = sc.slots
     reasons: list[str] = []
-    mg = secrecy.margins(sc, rho, b, A)
+    values = secrecy.evaluate(sc, rho, b, A)      # once: the margins and the rates
+    mg = secrecy.margins_of(sc, rho, values)
     worst = {
         "endpoints": mg.endpoints,
         "speed": float(mg.speed.min()),
@@ -191,7 +192,7 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     worst["psd"] = lam_min / scale
     if lam_min < -rtol * scale:
         reasons.append(f"A_s not PSD (min eigenvalue {lam_min:.3g} W)")
-    per_user = secrecy.user_secrecy_rates(sc, rho, b, A)               # (K, N)
+    per_user = secrecy.secrecy_of(values.rate_u, values.rate_e)       # (K, N)
     rs = np.sum(per_user, axis=0)
     reasons += _non_finite(mg, worst, rs, caps, sc.energy_budget_j is not None)
     if reasons and not np.all(np.isfinite(rs)):
@@ -219,7 +220,12 @@ def _psd_check(sc: Scenario, rho: np.ndarray, A: np.ndarray, tol: float
     for n, a in enumerate(A):
         d = a - a.conj().T
         herm = max(herm, float(np.max(np.abs(d))))
-        least = min(least, _slot_bound(a - 0.5 * d, tol, basis[n], omega))
+        # the steering bound from a itself: Q^H h Q is the Hermitian part of Q^H a Q, and
+        # h - Q Q^H h Q Q^H is that of a - Q Q^H a Q Q^H, whose norm is no smaller
+        bound = _weyl_bound(a, basis[n])
+        if bound < -tol:
+            bound = _slot_bound(a - 0.5 * d, tol, None, omega)
+        least = min(least, bound)
     return herm, least
 
 

@@ -51,7 +51,7 @@ from nlp_isac.core.constants import (
 )
 from nlp_isac.core.errors import distinct
 from nlp_isac.core.options import BeamformingOptions
-from nlp_isac.core.result import Status, single_beam
+from nlp_isac.core.result import Status, beams, single_beam
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import nodes, secrecy, subspace, uncertainty
@@ -598,7 +598,11 @@ def slot_feasible(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *
     """Per slot, whether (b, A_s) satisfies (13c)-(13e) at trajectory rho to relative
     ``rtol`` (every target, every eavesdropper over its whole disk:
     `nlp_isac.model.secrecy.margins`), (N,) bool."""
-    mg = secrecy.margins(sc, rho, b, A)
+    return _feasible_slots(secrecy.margins(sc, rho, b, A), caps=caps, rtol=rtol)
+
+
+def _feasible_slots(mg: secrecy.Margins, *, caps: bool, rtol: float) -> np.ndarray:
+    """`slot_feasible` from the design's margins, (N,) bool."""
     ok = np.all(mg.target >= -rtol, axis=0) & (mg.power >= -rtol)
     if caps:
         ok &= np.all(mg.eavesdropper >= -rtol, axis=0)
@@ -829,9 +833,12 @@ class _SdrRun:
                 np.zeros((self.N, self.M, self.M), complex))
 
     def evaluate(self, b: np.ndarray, A: np.ndarray) -> tuple[float, bool]:
-        """True objective and feasibility of (b, A_s) at the trajectory."""
-        f = secrecy.average_secrecy_rate(self.sc, self.rho, b, A)
-        return f, is_feasible(self.sc, self.rho, b, A, caps=self.caps)
+        """True objective and feasibility of (b, A_s) at the trajectory (those of
+        `secrecy.average_secrecy_rate` and `is_feasible`, from one evaluation)."""
+        v = secrecy.evaluate(self.sc, self.rho, beams(b), A)
+        f = secrecy.objective_value(self.sc, secrecy.secrecy_of(v.rate_u, v.rate_e))
+        mg = secrecy.margins_of(self.sc, self.rho, v)
+        return f, bool(np.all(_feasible_slots(mg, caps=self.caps, rtol=1e-6)))
 
     def start(self, init: tuple[np.ndarray, np.ndarray] | None
               ) -> tuple[float, np.ndarray, np.ndarray] | None:
