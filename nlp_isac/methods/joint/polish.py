@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import secrecy, subspace
 
@@ -57,11 +58,12 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
 
     def scores(bx: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per-user secrecy rates (K, N) (one row for the point form) and margins."""
-        mg = secrecy.margins(sc, rho, bx, X)
-        rows = [mg.target, mg.power[None]] + ([mg.eavesdropper] if caps else [])
-        per_user = (secrecy.user_secrecy_rates(sc, rho, bx, X) if users
-                    else secrecy.secrecy_rate(sc, rho, bx, X)[None])
-        return per_user, np.concatenate(rows, axis=0)
+        # one evaluation for the margins and the rates (those of `secrecy.margins` and
+        # `secrecy.user_secrecy_rates`, the same arithmetic: one pass over X, not two)
+        v = secrecy.evaluate(sc, rho, beams(bx), X)
+        rows = [v.target_margin, v.power_margin[None]] + (
+            [v.eavesdropper_margin] if caps else [])
+        return secrecy.secrecy_of(v.rate_u, v.rate_e), np.concatenate(rows, axis=0)
 
     per0, marg0 = scores(b, A)
     floor = np.minimum(marg0, 0.0)
