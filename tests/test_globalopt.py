@@ -445,9 +445,10 @@ def test_cell_bounds_hold_on_random_scenarios_and_the_equidistance_line(antennas
 
 def test_cell_bounds_are_close_to_the_sampled_optimum_along_the_best_path() -> None:
     """1 m cells at points of the paper's best trajectory: the bound is above F* sampled on a
-    5 x 5 grid of each cell, by at most 0.15 bps/Hz summed over the four cells (0.12 with
-    the phase-aligned transport; the transport of the complex Gram matrices, without the
-    phase alignment, gave 0.23)."""
+    5 x 5 grid of each cell, by at most 0.04 bps/Hz summed over the four cells (0.019 with
+    the cosine difference's centred range, `cells.difference_range`; 0.12 with its decoupled
+    range alone; the transport of the complex Gram matrices, without the phase alignment,
+    gave 0.23)."""
     sc = Scenario()
     pts = np.array([[240.6, 421.9], [210.9, 467.2], [199.2, 510.2], [241.8, 576.2]])
     half = np.full(len(pts), 0.5)
@@ -459,7 +460,7 @@ def test_cell_bounds_are_close_to_the_sampled_optimum_along_the_best_path() -> N
                                rel_tol=1e-4, abs_tol=1e-4)
     sup = opt.upper.reshape(len(pts), -1).max(axis=1)
     assert np.all(ub >= sup - 1e-9)
-    assert np.sum(ub - sup) <= 0.15
+    assert np.sum(ub - sup) <= 0.04
 
 
 def test_dp_path_is_flyable_and_optimal_on_a_small_raster() -> None:
@@ -776,6 +777,115 @@ def test_chosen_eavesdropper_interval_contains_the_clamped_distance() -> None:
         diff = D / d_e - D / d_u
         assert np.all(diff >= ch.diff_lo - 1e-12) and np.all(diff <= ch.diff_hi + 1e-12)
         assert np.all(d_e <= ch.d_max + 1e-9)
+
+
+def _cosine_difference(sc: Scenario, p: np.ndarray, node: np.ndarray) -> np.ndarray:
+    """``D/d_node - D/d_u`` at points p (..., 2): the brute-force reference."""
+    D = sc.altitude_m
+
+    def c(o: np.ndarray) -> np.ndarray:
+        return D / np.sqrt(np.sum((p - np.asarray(o, float)) ** 2, axis=-1) + D * D)
+    return c(node) - c(sc.user_m)
+
+
+def _cosine_difference_gradient(sc: Scenario, p: np.ndarray, node: np.ndarray
+                                ) -> np.ndarray:
+    """The gradient of `_cosine_difference` at one point p (2,): ``grad D/d_o = -D (p - o)
+    / d_o^3``."""
+    D = sc.altitude_m
+
+    def g(o: np.ndarray) -> np.ndarray:
+        v = p - np.asarray(o, float)
+        return -D * v / (np.sum(v**2) + D * D) ** 1.5
+    return g(node) - g(sc.user_m)
+
+
+def _exact_difference_range(sc: Scenario, centre: np.ndarray, half: float
+                            ) -> tuple[float, float]:
+    """The exact range of ``c_e - c_u`` over one square: scipy's bounded minimizer from the
+    best point of a 21 x 21 grid, each way, its status checked."""
+    from scipy.optimize import minimize
+
+    e = np.asarray(sc.eavesdropper_m, float)
+    g = np.linspace(-1.0, 1.0, 21)
+    grid = centre + np.stack(np.meshgrid(g, g), -1).reshape(-1, 2) * half
+    box = [(centre[i] - half, centre[i] + half) for i in range(2)]
+    ext = []
+    for sign in (1.0, -1.0):
+        vals = sign * _cosine_difference(sc, grid, e)
+        res = minimize(lambda p, s=sign: s * _cosine_difference(sc, p, e),
+                       grid[int(np.argmin(vals))], bounds=box, method="L-BFGS-B",
+                       jac=lambda p, s=sign: s * _cosine_difference_gradient(sc, p, e),
+                       options={"ftol": 1e-12, "gtol": 1e-9})
+        assert res.success, res.message
+        ext.append(sign * min(float(res.fun), float(vals.min())))
+    return ext[0], ext[1]
+
+
+def test_difference_range_encloses_the_exact_range_and_is_tight() -> None:
+    """`cells.difference_range` against the exact range of ``c_e - c_u`` over each square
+    (`_exact_difference_range`): it contains it on squares from 0.5 m to 80 m, also right
+    above the user and the eavesdropper; on 2 m squares at points of the paper's best
+    trajectory (west of both nodes, where the two gradients point the same way) it is within
+    15 % of the exact width (the gradient box's excess, about 3 h / d per term: measured 5 to
+    10 %), where the decoupled range is more than 1.5 times as wide (measured 1.9 to 4)."""
+    sc = Scenario()
+    e, u = np.asarray(sc.eavesdropper_m, float), np.asarray(sc.user_m, float)
+    rng = np.random.default_rng(11)
+    C = 40
+    centre = rng.uniform([150.0, 380.0], [420.0, 640.0], (C, 2))
+    centre[:3] = u + rng.uniform(-1, 1, (3, 2))
+    centre[3:6] = e + rng.uniform(-1, 1, (3, 2))
+    half = rng.choice([0.25, 1.0, 2.0, 10.0, 40.0], C)
+    lo, hi = cells.difference_range(sc, centre, half, e, u)
+    for k in range(C):
+        true_lo, true_hi = _exact_difference_range(sc, centre[k], half[k])
+        assert lo[k] <= true_lo and hi[k] >= true_hi
+    path = np.array([[258.6, 427.9], [225.2, 464.8], [210.3, 499.1], [217.8, 547.3],
+                     [276.2, 592.4]])
+    hp = np.full(len(path), 1.0)
+    lo_p, hi_p = cells.difference_range(sc, path, hp, e, u)
+    D = sc.altitude_m
+    du_min, du_max = cells._distance_range(sc, path, hp, u)
+    de_min, de_max = cells._distance_range(sc, path, hp, e)
+    decoupled = (D / de_min - D / du_max) - (D / de_max - D / du_min)
+    for k in range(len(path)):
+        true_lo, true_hi = _exact_difference_range(sc, path[k], 1.0)
+        assert lo_p[k] <= true_lo and hi_p[k] >= true_hi
+        assert hi_p[k] - lo_p[k] <= 1.15 * (true_hi - true_lo)
+        assert decoupled[k] > 1.5 * (hi_p[k] - lo_p[k])
+
+
+@pytest.mark.slow  # about 10 s; the default run keeps the path's cells (close_to_the_sampled)
+def test_cell_bounds_hold_against_dense_f_star_where_the_cosine_range_matters(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Cells of 2 m and 4 m on the paper's best trajectory (its start, middle and end, where
+    the floor binds) and on the equidistance line: F* at a 5 x 5 grid of each cell (the
+    certified designs' rates) stays below the cell bound. The instance can tell a sound
+    bound from an unsound one: with the cosine's range collapsed to its value at the centre
+    (an enclosure too narrow), F* exceeds the bound in some cell."""
+    sc = Scenario()
+    centre = np.array([[258.6, 427.9], [213.8, 487.1], [209.3, 523.9], [288.0, 596.6],
+                       [300.0, 510.0]])
+    half = np.array([1.0, 2.0, 1.0, 1.0, 2.0])
+    ub, _ = cells.cell_bounds(sc, centre, half, sensing_security=True, rel_tol=1e-3)
+    g = np.linspace(-1.0, 1.0, 5)
+    offs = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    dense = (centre[:, None, :] + offs[None] * half[:, None, None]).reshape(-1, 2)
+    opt = gp.certified_optimum(gp.position_data(sc, dense, caps=True), rel_tol=1e-3,
+                               abs_tol=1e-3)
+    sup = opt.lower.reshape(len(centre), -1).max(axis=1)
+    assert np.all(np.isfinite(sup)) and np.all(sup <= ub + 1e-9)
+
+    def collapsed(sc_, c, h, node, ref):
+        mid, _ = cells._distance_range(sc_, c, 0.0 * h, node)
+        mr, _ = cells._distance_range(sc_, c, 0.0 * h, ref)
+        v = sc_.altitude_m / mid - sc_.altitude_m / mr
+        return v, v
+
+    monkeypatch.setattr(cells, "difference_range", collapsed)
+    bad, _ = cells.cell_bounds(sc, centre, half, sensing_security=True, rel_tol=1e-3)
+    assert np.any(sup > bad + 1e-3)
 
 
 @pytest.mark.slow  # about 20 s; the default run keeps a bound-vs-values check

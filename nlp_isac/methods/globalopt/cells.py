@@ -36,7 +36,7 @@ PIXEL_SHARE = 0.15
 
 __all__ = ["CellBoundFn", "CellSet", "ChosenEavesdropper", "Work", "aligned_transport",
            "branch_and_bound", "cell_bounds", "cell_dp", "chosen_eavesdropper", "cosine_range",
-           "dirichlet_abs", "f_star_bounds", "relaxed_data", "summed_bounds"]
+           "difference_range", "dirichlet_abs", "f_star_bounds", "relaxed_data", "summed_bounds"]
 
 
 @dataclasses.dataclass
@@ -75,6 +75,63 @@ def _distance_range(sc: Scenario, centre: np.ndarray, half: np.ndarray, node: np
     return np.sqrt(h_min**2 + D2), np.sqrt(h_max**2 + D2)
 
 
+def _cosine_gradient_box(sc: Scenario, centre: np.ndarray, half: np.ndarray,
+                         node: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Componentwise interval of ``grad c(rho) = -D (rho - o) / d_o(rho)^3`` over squares,
+    ``c = D / d_o`` the ULA's direction cosine of the ground point o: (lo (C, 2), hi (C, 2)).
+
+    Over the square each component ``x - o_x`` lies in ``[x_c - h - o_x, x_c + h - o_x]`` and
+    ``d_o`` in its exact range (`_distance_range`); a quotient ``X / d^3`` with ``d > 0`` is
+    at least the smaller of ``X_lo / d_min^3`` and ``X_lo / d_max^3`` and at most the larger of
+    ``X_hi / d_min^3`` and ``X_hi / d_max^3`` (the box of both, which contains their joint
+    range)."""
+    D = sc.altitude_m
+    node = np.asarray(node, float)
+    d_lo, d_hi = _distance_range(sc, centre, half, node)
+    x_lo = centre - half[:, None] - node
+    x_hi = centre + half[:, None] - node
+    a3, b3 = (d_lo**3)[:, None], (d_hi**3)[:, None]
+    q_lo = np.minimum(x_lo / a3, x_lo / b3)
+    q_hi = np.maximum(x_hi / a3, x_hi / b3)
+    return -D * q_hi, -D * q_lo
+
+
+def difference_range(sc: Scenario, centre: np.ndarray, half: np.ndarray, node: np.ndarray,
+                     ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rigorous range of the direction-cosine difference ``delta(rho) = D/d_node - D/d_ref``
+    over squares, (C,) each: the intersection of two enclosures.
+
+    * *Decoupled*: ``[D/d_node,max - D/d_ref,min, D/d_node,min - D/d_ref,max]`` from the exact
+      distance ranges (each term at its own extreme, which the other need not share).
+    * *Centred* (mean value theorem): delta is smooth, so for rho in the square of centre
+      r_c and half side h, ``delta(rho) - delta(r_c) = grad delta(xi) . (rho - r_c)`` at a
+      point xi of the segment (in the square), hence ``|delta(rho) - delta(r_c)| <= h (G_x +
+      G_y)`` with ``G_i`` the largest ``|d delta / d x_i|`` over the square, bounded by the
+      componentwise intervals of the two gradients (`_cosine_gradient_box`). Where the two
+      gradients point the same way (a UAV on one side of both nodes) they cancel, and this
+      is several times narrower than the decoupled range.
+
+    Both contain the range, so their intersection does; the round-off of either is covered
+    by a pad of 1e-12 times the terms' size on both sides.
+    """
+    D = sc.altitude_m
+    node, ref = np.asarray(node, float), np.asarray(ref, float)
+    dn_min, dn_max = _distance_range(sc, centre, half, node)
+    dr_min, dr_max = _distance_range(sc, centre, half, ref)
+    lo = D / dn_max - D / dr_min
+    hi = D / dn_min - D / dr_max
+    gn_lo, gn_hi = _cosine_gradient_box(sc, centre, half, node)
+    gr_lo, gr_hi = _cosine_gradient_box(sc, centre, half, ref)
+    g = np.maximum(np.abs(gn_lo - gr_hi), np.abs(gn_hi - gr_lo))          # (C, 2)
+    zero = np.zeros(len(half))
+    dn_c, _ = _distance_range(sc, centre, zero, node)
+    dr_c, _ = _distance_range(sc, centre, zero, ref)
+    mid = D / dn_c - D / dr_c
+    reach = half * (g[:, 0] + g[:, 1])
+    pad = 1e-12 * (D / dn_c + D / dr_c + reach)
+    return np.maximum(lo, mid - reach) - pad, np.minimum(hi, mid + reach) + pad
+
+
 @dataclasses.dataclass(frozen=True)
 class ChosenEavesdropper:
     """One eavesdropper position per UAV position of each cell, and what it implies.
@@ -90,7 +147,9 @@ class ChosenEavesdropper:
     is nondecreasing in both clamp limits, so over a cell it lies in
     ``[clamp(0, min c_lo - max c_u, min c_hi - max c_u), clamp(0, max c_lo - min c_u,
     max c_hi - min c_u)]``, and ``d_e(rho) <= min(max d_max, max(max d_u, max d_min))``
-    (maxima and minima over the cell, exact). With radius 0 this is the estimated position.
+    (maxima and minima over the cell, exact). With radius 0 this is the estimated position,
+    the difference is ``D/d_e - D/d_u`` itself, and its interval is `difference_range`'s
+    (the same decoupled one intersected with a centred one).
 
     Attributes
     ----------
@@ -138,6 +197,8 @@ def chosen_eavesdropper(sc: Scenario, centre: np.ndarray, half: np.ndarray, j: i
 
     diff_lo = clamp0(clo_min - cu_max, chi_min - cu_max)
     diff_hi = clamp0(clo_max - cu_min, chi_max - cu_min)
+    if r == 0.0:  # c_e - c_u itself: its centred enclosure too (`difference_range`)
+        diff_lo, diff_hi = difference_range(sc, centre, half, e_hat, user)
     d_max = np.minimum(dmax_hi, np.maximum(dist(hu_max), dmin_hi))
     return ChosenEavesdropper(diff_lo, diff_hi, d_max, float(sc.gamma_e_all[j]))
 

@@ -38,11 +38,8 @@ _TOL = VERIFY_RTOL
 def _diff_range(sc: Scenario, centre: np.ndarray, half: np.ndarray, node: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Range of ``D/d_node - D/d_u`` (the direction-cosine difference of a node and the
-    user) over the cells, (C,) each."""
-    D = sc.altitude_m
-    du_min, du_max = cells._distance_range(sc, centre, half, sc.user_m)
-    dn_min, dn_max = cells._distance_range(sc, centre, half, node)
-    return D / dn_max - D / du_min, D / dn_min - D / du_max
+    user) over the cells, (C,) each (`cells.difference_range`)."""
+    return cells.difference_range(sc, centre, half, node, np.asarray(sc.user_m, float))
 
 
 def no_repair(sc: Scenario, centre: np.ndarray, half: np.ndarray) -> np.ndarray:
