@@ -112,11 +112,17 @@ def _slot_bound(h: np.ndarray, tol: float, q: np.ndarray | None, omega: np.ndarr
     return bound
 
 
-def _weyl_bound(h: np.ndarray, Q: np.ndarray) -> float:
+def _weyl_bound(h: np.ndarray, Q: np.ndarray, out: np.ndarray | None = None) -> float:
     """``min(lambda_min(Q^H h Q), 0) - ||h - Q Q^H h Q Q^H||_F`` of one Hermitian h (M, M)
-    and an orthonormal Q (M, p) (`min_eigenvalue_bound`)."""
+    and an orthonormal Q (M, p) (`min_eigenvalue_bound`); ``out``: an (M, M) complex
+    buffer for the residual (no temporaries of that size)."""
     T = Q.conj().T @ (h @ Q)                                             # (p, p)
-    residual = float(np.linalg.norm(h - (Q @ T) @ Q.conj().T))
+    if out is None:
+        residual = float(np.linalg.norm(h - (Q @ T) @ Q.conj().T))
+    else:
+        np.matmul(Q @ T, Q.conj().T, out=out)
+        np.subtract(h, out, out=out)
+        residual = float(np.sqrt(np.vdot(out, out).real))
     return min(float(np.min(np.linalg.eigvalsh(0.5 * (T + T.conj().T)))), 0.0) - residual
 
 
@@ -217,12 +223,15 @@ def _psd_check(sc: Scenario, rho: np.ndarray, A: np.ndarray, tol: float
     basis = subspace.orthonormal_basis(np.moveaxis(nodes.nodes(sc, rho).phi, 0, 2))
     omega = _test_matrix(sc.antennas)
     herm, least = 0.0, float("inf")
+    M = sc.antennas
+    d, work, size = (np.empty((M, M), complex), np.empty((M, M), complex),
+                     np.empty((M, M)))                     # buffers reused slot by slot
     for n, a in enumerate(A):
-        d = a - a.conj().T
-        herm = max(herm, float(np.max(np.abs(d))))
+        np.subtract(a, np.conjugate(a.T, out=d), out=d)                 # a - a^H
+        herm = max(herm, float(np.max(np.abs(d, out=size))))
         # the steering bound from a itself: Q^H h Q is the Hermitian part of Q^H a Q, and
         # h - Q Q^H h Q Q^H is that of a - Q Q^H a Q Q^H, whose norm is no smaller
-        bound = _weyl_bound(a, basis[n])
+        bound = _weyl_bound(a, basis[n], work)
         if bound < -tol:
             bound = _slot_bound(a - 0.5 * d, tol, None, omega)
         least = min(least, bound)
