@@ -144,3 +144,30 @@ def test_no_m_by_m_eigendecomposition_in_the_joint_nlp(monkeypatch: pytest.Monke
     r = run_method(sc, "proposed", "joint_nlp")
     assert r.verified and r.method == "joint_nlp" and r.stats["iterations"] > 0
     assert counter.calls == {"eigh": 0, "eigvalsh": 0, "svd": 0, "qr": 0}
+
+
+def test_the_factored_polish_is_the_dense_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above LARGE_M antennas `barrier_residue_removed` scores its candidates from their
+    factors: the same designs as the M x M scoring (forced here by a LARGE_M above M) to
+    round-off, and the quadratic forms and powers of a factor are those of V V^H."""
+    from nlp_isac.methods.joint import polish
+    from nlp_isac.model import kernels
+
+    rng = np.random.default_rng(8)
+    sc = Scenario(slots=6, antennas=M, gamma_t=1e-9, gamma_e=1e-3)   # loose thresholds
+    rho = secrecy.straight_trajectory(sc)
+    h = nodes.nodes(sc, rho).h_u
+    b = 0.7 * h / np.linalg.norm(h, axis=1, keepdims=True)             # MRT, 0.49 W
+    V = 0.01 * (rng.standard_normal((6, M, 3)) + 1j * rng.standard_normal((6, M, 3)))
+    vecs = nodes.nodes(sc, rho).phi
+    A = subspace.factor_covariance(V)
+    f = kernels.CovarianceFactor(V)
+    for dense, fact in zip(kernels.quads((vecs,), A), kernels.quads((vecs,), f), strict=True):
+        np.testing.assert_allclose(fact, dense, rtol=1e-12)
+    np.testing.assert_allclose(secrecy.power_w(b, f), secrecy.power_w(b, A), rtol=1e-14)
+    b1, A1 = polish.barrier_residue_removed(sc, rho, b, V, caps=True)
+    monkeypatch.setattr(polish, "LARGE_M", M)                       # the dense scoring
+    b2, A2 = polish.barrier_residue_removed(sc, rho, b, V, caps=True)
+    np.testing.assert_allclose(b1, b2, rtol=0, atol=1e-13 * np.abs(b2).max())
+    np.testing.assert_allclose(A1, A2, rtol=0, atol=1e-13 * np.abs(A2).max())
+    assert np.any(b2 != b) and not np.array_equal(A2, A)            # some slot was polished

@@ -18,6 +18,7 @@ sinc(delta / 2)``, valid for ``|delta| < pi`` (docs/design/slot_algebra.md).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
@@ -121,14 +122,28 @@ def quad(v: np.ndarray, X: np.ndarray) -> np.ndarray:
     return np.real(np.einsum("ni,nij,nj->n", v.conj(), X, v))
 
 
-def quads(groups: tuple[np.ndarray, ...], X: np.ndarray) -> tuple[np.ndarray, ...]:
+@dataclass(frozen=True)
+class CovarianceFactor:
+    """A sensing covariance ``A = V V^H`` held by its factor V (N, M, R): what `quads` and
+    `nlp_isac.model.secrecy.power_w` read without forming the (N, M, M) array."""
+
+    V: np.ndarray
+
+
+def quads(groups: tuple[np.ndarray, ...], X: np.ndarray | CovarianceFactor
+          ) -> tuple[np.ndarray, ...]:
     """`quad` of every row of each group (rows, N, M) against X (N, M, M): a tuple of
     (rows, N) float. Above `nlp_isac.core.constants.LARGE_M` antennas in one pass over X
     (``X V`` by BLAS for all rows at once: X is read once, not once a row); at and below,
-    row by row with `quad`, whose rounding the stored results were made with."""
+    row by row with `quad`, whose rounding the stored results were made with. For a
+    `CovarianceFactor`, ``||V^H v||^2`` (O(M R) a row and slot)."""
+    sizes = [v.shape[0] for v in groups]
+    if isinstance(X, CovarianceFactor):
+        W = np.einsum("nmr,knm->knr", X.V.conj(), np.concatenate(groups, axis=0))
+        q = np.sum(np.abs(W) ** 2, axis=-1)                              # (rows, N)
+        return tuple(np.split(q, np.cumsum(sizes)[:-1], axis=0))
     if X.shape[-1] <= LARGE_M:
         return tuple(np.stack([quad(v[k], X) for k in range(v.shape[0])]) for v in groups)
-    sizes = [v.shape[0] for v in groups]
     V = np.ascontiguousarray(np.moveaxis(np.concatenate(groups, axis=0), 0, 2))  # (N, M, rows)
     q = np.real(np.sum(V.conj() * (X @ V), axis=1)).T                   # (rows, N)
     return tuple(np.split(q, np.cumsum(sizes)[:-1], axis=0))

@@ -37,7 +37,7 @@ import numpy as np
 from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, uncertainty
-from nlp_isac.model.kernels import NUMPY, beam_gain, quad, quads, steering
+from nlp_isac.model.kernels import NUMPY, CovarianceFactor, beam_gain, quad, quads, steering
 from nlp_isac.model.nodes import Nodes, distance_m, nodes
 
 LOG2E = 1.0 / np.log(2.0)
@@ -296,10 +296,12 @@ def beampattern(phi: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
 
 def power_w(b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """Transmit power sum_k ||b_k||^2 + tr(A_s) per slot, watts, (N,), for b (N, K, M) or
-    (N, M)."""
+    (N, M) and A (N, M, M) or a `nlp_isac.model.kernels.CovarianceFactor`."""
     info = np.sum(np.abs(b) ** 2, axis=-1)
     if np.ndim(b) == 3:
         info = np.sum(info, axis=-1)
+    if isinstance(A, CovarianceFactor):          # tr V V^H = ||V||_F^2
+        return info + np.sum(np.abs(A.V) ** 2, axis=(1, 2))
     return info + np.real(np.trace(A, axis1=-2, axis2=-1))
 
 

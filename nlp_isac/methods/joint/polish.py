@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from nlp_isac.core.constants import LARGE_M
 from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import secrecy, subspace
+from nlp_isac.model import kernels, secrecy, subspace
 
 __all__ = ["barrier_residue_removed"]
 
@@ -51,8 +52,11 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     """
     U, sv, _ = np.linalg.svd(V, full_matrices=False)       # (N, M, R), (N, R) descending
     lam = sv ** 2
-    A = subspace.factor_covariance(V)
     users = np.ndim(b) == 3
+    # above LARGE_M antennas (one user, no disks) the candidates are scored from their
+    # factors (`kernels.CovarianceFactor`) and only the chosen design is formed, M x M
+    factored = V.shape[1] > LARGE_M and not users and not sc.uncertain
+    A = kernels.CovarianceFactor(V) if factored else subspace.factor_covariance(V)
     beam = np.sum(np.abs(b) ** 2, axis=(1, 2) if users else 1)            # (N,) W
     total = beam + np.sum(lam, axis=1)
 
@@ -71,17 +75,22 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
         return _users_polished(sc, b, A, U, sv, lam, beam, total, scores)
     rate0, marg0 = scores(b, A)
     floor = np.minimum(marg0, 0.0)
-    best_b, best_A, best_rate = b.copy(), A.copy(), rate0.copy()
-    for k in range(lam.shape[1]):
-        X = subspace.factor_covariance(U[:, :, :k] * sv[:, None, :k])
+    best_b, best_A, best_rate = b.copy(), (V.copy() if factored else A.copy()), rate0.copy()
+    R = lam.shape[1]
+    for k in range(R):
+        if factored:     # the top k directions, the others' columns zero: (N, M, R)
+            W = U * np.where(np.arange(R) < k, sv, 0.0)[:, None, :]
+            X = kernels.CovarianceFactor(W)
+        else:
+            X = W = subspace.factor_covariance(U[:, :, :k] * sv[:, None, :k])
         # a slot without a beam (below 1e-12 P_max) keeps the freed power unused
         gain = np.sqrt(np.divide(total - np.sum(lam[:, :k], axis=1), beam,
                                  out=np.ones_like(beam), where=beam > 1e-12 * sc.p_max_w))
         bx = b * gain[:, None]
         rate, marg = scores(bx, X)
         take = np.all(marg >= floor, axis=0) & (rate > best_rate)
-        best_b[take], best_A[take], best_rate[take] = bx[take], X[take], rate[take]
-    return best_b, best_A
+        best_b[take], best_A[take], best_rate[take] = bx[take], W[take], rate[take]
+    return best_b, (subspace.factor_covariance(best_A) if factored else best_A)
 
 
 def _users_polished(sc: Scenario, b: np.ndarray, A: np.ndarray, U: np.ndarray, sv: np.ndarray,
