@@ -524,3 +524,26 @@ def test_the_k_user_sdps_skip_clarabels_refinement_to_the_same_design(monkeypatc
     del calls[:]
     api.solve(one, "straight_flight", "ao")
     assert calls and all("iterative_refinement_enable" not in c for c in calls)
+
+
+def test_no_gaussian_candidates_for_a_rank_one_relaxation(monkeypatch) -> None:
+    # every B_k rank one: each Gaussian candidate is the Lemma-1 beam up to a phase per user,
+    # so none is drawn; drawn anyway (the previous rule), the best of them gains < 1e-5
+    sc = users_scenario(2)
+    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 2,
+                                sc.p_max_w)
+    drawn = []
+    real = multiuser_sdr.randomized
+    monkeypatch.setattr(multiuser_sdr, "randomized",
+                        lambda *a: drawn.append(a[3]) or real(*a))
+    opts = multiuser.MultiuserOptions(refine=False)
+    d = multiuser_sdr.sdr_design(inp, opts)
+    assert d.rank_one and d.feasible and drawn == [0] and d.stats["kept_candidate"] == 0
+    B, A, _ = multiuser_sdr.sdr_sca(inp, opts)
+    best = max(multiuser.design(inp, b, As).value
+               for b, As in real(inp, B, A, opts.candidates, opts.seed))
+    assert best <= d.value + 1e-5
+    # not rank one: the candidates are drawn
+    monkeypatch.setattr(multiuser_sdr, "rank_ratios", lambda B, zero_w=0.0: np.ones(len(B)))
+    d = multiuser_sdr.sdr_design(inp, opts)
+    assert not d.rank_one and drawn[-1] == opts.candidates

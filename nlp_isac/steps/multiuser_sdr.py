@@ -17,9 +17,9 @@ user's SINR equals its relaxed value; each stream's signal at an eavesdropper ca
 while its signal plus interference is unchanged (or, cancelling, its interference grows), so
 every eavesdropper's SINR can only drop. Hence the recovered design is worth at least the
 relaxed value. `randomized` draws seeded Gaussian candidates ``B_k^{1/2} xi_k`` (own signal
-matched, scaled into power and caps with A_s fixed, floors checked); `sdr_design` keeps the
-best verified candidate and refines it by the SCA on the beams
-(`nlp_isac.steps.multiuser_beams.refine_beams`).
+matched, scaled into power and caps with A_s fixed, floors checked) when some B_k is not
+rank one or the Lemma-1 design fails; `sdr_design` keeps the best verified candidate and
+refines it by the SCA on the beams (`nlp_isac.steps.multiuser_beams.refine_beams`).
 
 Inputs: `nlp_isac.steps.multiuser.SlotInputs`; outputs: `MultiuserDesign` (b (K, M) sqrt(W),
 A_s (M, M) W, value bps/Hz).
@@ -321,8 +321,9 @@ def sdr_design(inp: SlotInputs, options: MultiuserOptions | None = None,
                init: tuple[np.ndarray, np.ndarray] | None = None) -> MultiuserDesign:
     """K-user SDR + SCA (`sdr_sca`), rank-one recovery and the SCA on the beams at one slot.
 
-    Candidates: `lemma_one` first, then ``options.candidates`` of `randomized` (seeded by
-    ``options.seed``); the best verified one (highest objective, the first on a tie) is
+    Candidates: `lemma_one` first, then, unless every B_k is rank one and the Lemma-1
+    design verifies, ``options.candidates`` of `randomized` (seeded by ``options.seed``); the
+    best verified one (highest objective, the first on a tie) is
     refined by `nlp_isac.steps.multiuser_beams.refine_beams` when ``options.refine``.
     ``rank_one`` reports whether every B_k was rank one (``options.rank_tol``), a B_k whose
     largest eigenvalue is below ``rank_tol`` P_max counting as zero (that user unserved).
@@ -335,9 +336,12 @@ def sdr_design(inp: SlotInputs, options: MultiuserOptions | None = None,
         out.feasible = False
         return out
     ratios = rank_ratios(B, opts.rank_tol * inp.p_max_w)  # an unserved user's B_k ~ 0
-    cands = [scale_design(inp, *lemma_one(inp, B, A)),
-             *randomized(inp, B, A, opts.candidates, opts.seed)]
-    found = [design(inp, b, As) for b, As in cands]
+    first = design(inp, *scale_design(inp, *lemma_one(inp, B, A)))
+    # every B_k rank one: each Gaussian candidate is the Lemma-1 beam up to a phase per user
+    # (the same design but for how the round-off is scaled out, measured <= 1.3e-6 bps/Hz
+    # better), so none is drawn unless the Lemma-1 design fails its check
+    draws = 0 if first.feasible and np.all(ratios <= opts.rank_tol) else opts.candidates
+    found = [first, *(design(inp, b, As) for b, As in randomized(inp, B, A, draws, opts.seed))]
     ok = [i for i, d in enumerate(found) if d.feasible]
     if not ok:
         out = found[0]
