@@ -1,7 +1,9 @@
-"""Shared fixtures: the paper-scenario solve (once per session) and feasible test designs."""
+"""Shared fixtures: the paper-scenario solve (once per session), feasible test designs, and
+no remembered K-user slot designs at the start of a test."""
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 
 import designs
@@ -12,6 +14,16 @@ from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, paper_scenario
 
 ALL_SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
+
+
+@pytest.fixture(autouse=True)
+def _no_remembered_slots() -> None:
+    """Each test starts without the process's remembered K-user slot designs
+    (`nlp_isac.steps.multiuser_step._remembered`): a test that patches a solver or a rule
+    must not be served a design solved without the patch."""
+    module = sys.modules.get("nlp_isac.steps.multiuser_step")
+    if module is not None:
+        module._SLOTS.clear()
 
 
 # --------------------------------------------------------------------------- helpers
