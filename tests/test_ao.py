@@ -209,6 +209,22 @@ def test_paper_floors(paper_results: dict[str, Result]) -> None:
     assert obj["proposed"] > obj["straight_flight"], obj
 
 
+def test_paper_ao_is_not_below_its_stored_designs(paper_results: dict[str, Result]) -> None:
+    """The AO on the paper's scenario reaches at least the stored designs of
+    ``data/paper_results.h5`` (made by an earlier version) in every scheme: with the
+    trust-region step's corrections (`nlp_isac.steps.trajectory_sca.correct_bounds`) the
+    outer gains decay geometrically, and two small ones in a row stopped proposed at 3.28470
+    against the stored 3.28533; three in a row (``AOOptions.patience``) reach 3.28538."""
+    from pathlib import Path
+
+    from nlp_isac.io import results_file
+
+    _, stored = results_file.read_results(Path(__file__).resolve().parents[1] / "data"
+                                          / "paper_results.h5")
+    for name, r in paper_results.items():
+        assert r.objective >= stored[(name, "ao")].objective - 1e-9, name
+
+
 def test_paper_straight_flight_is_straight(paper_results: dict[str, Result]) -> None:
     sc = Scenario()
     np.testing.assert_array_equal(paper_results["straight_flight"].trajectory_m,

@@ -281,3 +281,64 @@ def test_casadi_gradient_step_matches_the_paper_step(small_scenario: Scenario, a
     with pytest.raises(ValueError, match="gradients"):
         trajectory_sca.optimize_trajectory_sca(sc, rho0, b, A,
                                                options=TrajectoryScaOptions(gradients="hand"))
+
+
+# --------------------------------------------------------------------------- curved floors
+@pytest.fixture(scope="module")
+def straight_paper_design() -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's straight flight with its beamforming step's beams, whose target floors
+    (13c) are tight (~1 s)."""
+    sc = Scenario()
+    rho = secrecy.straight_trajectory(sc)
+    bf = optimize_beamforming(sc, rho, spec=SCHEMES["straight_flight"])
+    assert bf.feasible
+    return sc, rho, bf.b, bf.A_s
+
+
+def test_second_order_correction_steps_back_inside_a_curved_floor(
+        straight_paper_design) -> None:
+    """At radius V/20 the tangent step leaves the curved floor (23a) by 1e-4 (the radius
+    would have to shrink about 30-fold to stay within FEAS_MARGIN); `correct_bounds` moves
+    each violated bound by its row's linearization error, and the re-solved step at the
+    same radius meets the floor and still gains (0.861 -> 0.892 bps/Hz)."""
+    from nlp_isac.backends import conic
+
+    sc, rho, b, A = straight_paper_design
+    V, f0 = sc.v_step_m, secrecy.average_secrecy_rate(sc, rho, b, A)
+    prob, load = trajectory_sca._subproblem(sc, b, A, True, "auto")
+    load(rho)
+    prob.radius.value = 0.05
+
+    def step() -> np.ndarray:
+        assert conic.solve(prob.problem, "clarabel", {"warm_start": False}).solved
+        cand = rho.copy()
+        cand[1:-1] += V * prob.z.value
+        return cand
+
+    first = step()
+    before = [row[2].value.copy() for row in prob.bound_rows()]
+    assert secrecy.margins(sc, first, b, A).target.min() < -1e-5
+    assert trajectory_sca.correct_bounds(prob, sc, first, b, A, caps=True)
+    # the floor's bound moved up by the linearization error where the floor was missed
+    value, grad, bound, _ = prob.bound_rows()[0]
+    truth = secrecy.margins(sc, first, b, A).target[0, 1:-1] + 1.0
+    error = value.value + np.sum(grad.value * prob.z.value, axis=1) - truth
+    missed = truth < before[0]
+    assert np.any(missed)
+    np.testing.assert_allclose(bound.value[missed], before[0][missed] + error[missed],
+                               rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(bound.value[~missed], before[0][~missed])
+    second = step()
+    mg = secrecy.margins(sc, second, b, A)
+    assert mg.target.min() >= 0.0 and mg.eavesdropper[:, 1:-1].min() >= 0.0
+    assert secrecy.average_secrecy_rate(sc, second, b, A) > f0 + 0.02
+
+
+def test_step_along_a_curved_floor_does_not_crawl(straight_paper_design) -> None:
+    """From the straight flight's beams, whose floors are tight, the step moved the paper's
+    flight only from 0.8611 to 0.8630 bps/Hz (every tangent step left the floor, the radius
+    fell below its minimum after 24 solves); with the corrections it reaches 1.285."""
+    sc, rho, b, A = straight_paper_design
+    r = trajectory_sca.optimize_trajectory_sca(sc, rho, b, A)
+    assert_step_result(sc, rho, b, A, r, True)
+    assert r.objective > secrecy.average_secrecy_rate(sc, rho, b, A) + 0.3

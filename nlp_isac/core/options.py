@@ -135,7 +135,7 @@ class AOOptions(_Section):
                             low=0)
     tolerance: float = option(5e-4, "an outer iteration gaining less (relative) is small",
                               low=0.0)
-    patience: int = option(2, "stop after this many small outer iterations in a row", low=1)
+    patience: int = option(3, "stop after this many small outer iterations in a row", low=1)
     time_limit_s: float | None = option(None, "wall-clock budget of the AO loop, seconds",
                                         kind=float, low=0.0, low_open=True)
 

@@ -20,8 +20,12 @@ takes them). For K > 1 users the subproblem is the K-user one of
 Trust-region rule (the paper only says that a small enough psi converges): a step is
 accepted only when the true objective improves and the true constraints hold; the radius
 doubles after a step that achieves at least 3/4 of the predicted gain, halves after one that
-achieves less than 1/4, and halves on every rejected step. The step stops when psi or the
-accepted improvement becomes small.
+achieves less than 1/4, and halves on every rejected step. A step that would gain but leaves a
+floor (23a) or a cap (23b) first gets up to `MAX_CORRECTIONS` second-order corrections at the
+same radius (`correct_bounds`: each missed bound moves by its row's linearization error), so
+the step follows a curved floor instead of shrinking the radius until the curvature is below
+the solver margin (where every outer iteration of the AO moved the flight by centimetres). The
+step stops when psi or the accepted improvement becomes small.
 """
 
 from __future__ import annotations
@@ -54,6 +58,10 @@ from nlp_isac.steps import multiuser_trajectory
 GRADIENT_SOURCES = ("auto", "casadi", "paper")
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
+
+#: Most second-order corrections of the linearized bounds at one trust radius
+#: (`correct_bounds`) before the radius halves.
+MAX_CORRECTIONS = 3
 
 
 @dataclass
@@ -235,6 +243,12 @@ class TrustRegionProblem:
         """The linearized gain of the solved step (bps/Hz)."""
         return float(self.gain.value)
 
+    def bound_rows(self) -> list[tuple[cp.Parameter, cp.Parameter, cp.Parameter, float]]:
+        """The linearized floors then caps as (value, gradient, bound, sign): ``sign (value +
+        gradient . z) >= sign bound``, per slot."""
+        return ([(*r, 1.0) for r in zip(self.t0s, self.tgs, self.trhss, strict=True)]
+                + [(*r, -1.0) for r in zip(self.e0s, self.egs, self.erhss, strict=True)])
+
 
 @functools.lru_cache(maxsize=16)
 def trust_region_problem(slots: int, caps: bool, targets: int = 1,
@@ -308,34 +322,47 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     status, message = Status.ITERATION_LIMIT, ""
     solver = str(opts.solver).lower()
     linearized_at: np.ndarray | None = None
+    corrections, saved = 0, []   # bound corrections at this radius, the bounds before them
     for _ in range(int(opts.max_iterations)):
         if linearized_at is None or not np.array_equal(linearized_at, rho):
             load(rho)
-            linearized_at = rho.copy()
+            linearized_at, corrections = rho.copy(), 0
         prob.radius.value = psi / V
         iterations += 1
         out = conic.solve(prob.problem, solver, {"warm_start": False})  # deterministic
-        if not out.solved:
-            status, message = Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"
+        predicted = prob.predicted() if out.solved else 0.0
+        step = out.solved and predicted > 1e-12 * max(1.0, abs(f))
+        if not step and corrections == 0:
+            if not out.solved:
+                status, message = Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"
+            else:
+                status, message = Status.CONVERGED, "no predicted improvement"
             break
-        predicted = prob.predicted()
-        if predicted <= 1e-12 * max(1.0, abs(f)):
-            status, message = Status.CONVERGED, "no predicted improvement"
-            break
-        cand = rho.copy()
-        cand[1:-1] += V * prob.z.value
-        fc, ok = accept(cand)
-        if ok and fc > f:
-            ratio, gain = (fc - f) / predicted, fc - f
-            rho, f = cand, fc
-            history.append(f)
-            psi = _resized(psi, ratio, psi_max)
-            small = small + 1 if gain < float(opts.tolerance) * max(1.0, abs(f)) else 0
-            if small >= 3:
-                status, message = Status.CONVERGED, "improvement below tolerance"
-                break
-        else:
-            psi *= 0.5
+        if step:   # (a corrected subproblem without a step is a rejected step)
+            cand = rho.copy()
+            cand[1:-1] += V * prob.z.value
+            fc, ok = accept(cand)
+            if ok and fc > f:
+                ratio, gain = (fc - f) / predicted, fc - f
+                rho, f = cand, fc
+                history.append(f)
+                psi = _resized(psi, ratio, psi_max)
+                small = small + 1 if gain < float(opts.tolerance) * max(1.0, abs(f)) else 0
+                if small >= 3:
+                    status, message = Status.CONVERGED, "improvement below tolerance"
+                    break
+                continue
+            if not ok and fc > f and corrections < MAX_CORRECTIONS:
+                before = [row[2].value for row in prob.bound_rows()]
+                if correct_bounds(prob, sc, cand, b, A, caps=spec.sensing_security):
+                    saved = before if corrections == 0 else saved
+                    corrections += 1
+                    continue   # the same radius, the bounds moved by the curvature seen
+        if corrections:
+            for row, value in zip(prob.bound_rows(), saved, strict=True):
+                row[2].value = value
+            corrections = 0
+        psi *= 0.5
         if psi < psi_min:
             status, message = Status.CONVERGED, "trust region below its minimum radius"
             break
@@ -367,6 +394,31 @@ def _resized(psi: float, ratio: float, psi_max: float) -> float:
     if ratio < 0.25:
         return psi * 0.5
     return psi
+
+
+def correct_bounds(prob: Any, sc: Scenario, cand: np.ndarray, b: np.ndarray, A: np.ndarray,
+                   *, caps: bool) -> bool:
+    """Second-order correction of the linearized floors (23a) and caps (23b) after the
+    candidate ``cand`` (the step ``prob.z`` of the solved subproblem) failed the true
+    constraints: where a row's true value (beams fixed, `nlp_isac.model.secrecy.margins`) misses
+    its bound, the bound moves by the row's linearization error at the step, so that the next
+    solve at the same radius steps back inside by the curvature just seen (a floor bends away
+    from its tangent: without it the radius shrinks until the curvature is below
+    `FEAS_MARGIN`, and the step crawls along the floor). Returns whether a bound moved."""
+    mg = secrecy.margins(sc, cand, b, A)
+    inner = slice(1, sc.slots - 1)
+    true = list(mg.target[:, inner] + 1.0)
+    if caps:
+        true += list(1.0 - mg.eavesdropper[:, inner])
+    z = prob.z.value
+    moved = False
+    for (value, grad, bound, sign), t in zip(prob.bound_rows(), true, strict=True):
+        err = sign * (value.value + np.sum(grad.value * z, axis=1) - t)   # > 0: optimistic
+        fix = (err > 0.0) & (sign * (t - bound.value) < 0.0)
+        if np.any(fix):
+            bound.value = bound.value + sign * np.where(fix, err, 0.0)
+            moved = True
+    return moved
 
 
 def gradient_source(source: str, targets: int, eavesdroppers: int) -> str:
