@@ -165,6 +165,22 @@ def test_real_embedding_identities() -> None:
                                rtol=1e-12)
 
 
+
+@pytest.mark.parametrize("M", [1, 2, 4, 5])
+def test_coefficients_read_the_embedding_from_its_blocks(M: int) -> None:
+    """`_coeffs` reads each upper-triangle entry of emb(H) from H itself (no 2M x 2M
+    embedding a row): the same numbers, bit for bit, and tr(H X) from them."""
+    rng = np.random.default_rng(M)
+    Z = rng.normal(size=(2, 3, M, M)) + 1j * rng.normal(size=(2, 3, M, M))
+    H = Z + np.conj(np.swapaxes(Z, -1, -2))
+    iu, ju = sdr._triu(M)
+    full = sdr.real_embedding(H)[..., iu, ju] * np.where(iu == ju, 0.5, 1.0)
+    np.testing.assert_array_equal(sdr._coeffs(H), full)
+    X = random_psd(rng, 3, M)
+    x = sdr.real_embedding(X)[:, iu, ju]
+    np.testing.assert_allclose(np.einsum("ni,ni->n", sdr._coeffs(H[0]), x),
+                               np.real(np.einsum("nij,nji->n", H[0], X)), rtol=1e-12)
+
 # --------------------------------------------------------------------------- cvxpy vs numpy
 @pytest.mark.parametrize("caps", [True, False])
 def test_sdr_problem_is_dpp(caps: bool) -> None:
@@ -527,13 +543,15 @@ def test_a_slot_that_stalls_clarabel_is_retried_on_its_own(monkeypatch: pytest.M
 
 def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The eavesdropper at (300, 540) m in the paper's scenario: by the third AO iteration the
-    trajectory has a slot next to the point equidistant from target and eavesdropper, where
-    Clarabel stalls on the 24-slot SDP. SCS ran on the whole SDP there (6 solves, 33 s of
-    the command's 36.7 s); now no 24-slot problem goes to SCS, and the design verifies."""
-    from nlp_isac.methods import api
-
+    """The eavesdropper at (300, 540) m in the paper's scenario, and a slot of the straight
+    flight 3 mm from the point equidistant from target and eavesdropper (where the AO's
+    trajectory ended a slot by its third iteration, before the step's second-order
+    corrections): Clarabel stalls on the 24-slot SDP. SCS ran on the whole SDP there (6
+    solves, 33 s of the command's 36.7 s); now no 24-slot problem goes to SCS, and the
+    design verifies."""
     sc = Scenario(eavesdropper_m=(300.0, 540.0))
+    rho = secrecy.straight_trajectory(sc)
+    rho[10, 1] = 58700.0 / 120.0 - 3e-3      # |rho - t| = |rho - e| at y = 489.1667 m
     real_solve = sdr.SdrProblem.solve
     calls = []
 
@@ -543,9 +561,10 @@ def test_the_placement_of_issue_21_never_hands_the_whole_sdp_to_scs(
         return out
 
     monkeypatch.setattr(sdr.SdrProblem, "solve", solve)
-    r = api.solve(sc, "proposed", options={"ao": {"max_outer": 3}})
-    assert r.verified, r.message
-    # the point of the test: the placement still stalls Clarabel on the whole SDP
+    bf = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"],
+                                  options=BeamformingOptions(max_iterations=3))
+    assert bf.feasible and verify(sc, rho, bf.b, bf.A_s).ok, bf.message
+    # the point of the test: the slot stalls Clarabel on the whole SDP
     assert (sc.slots, "clarabel", Status.SOLVER_ERROR) in calls
     assert not [c for c in calls if c[0] == sc.slots and c[1] == "scs"]
 

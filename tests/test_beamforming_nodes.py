@@ -330,3 +330,47 @@ def test_beamforming_on_the_dp_start_with_a_disk() -> None:
     margin, _ = uncertainty.dense_check(sc, rho, r.b, r.A_s)
     assert margin.min() >= -1e-6
     assert 2.0 < r.objective < 3.1043
+
+
+def test_disk_step_loads_its_parameters_without_cvxpy_validation(
+        monkeypatch: pytest.MonkeyPatch, arc_trajectory) -> None:
+    """A disk's rows make one-slot problems with about 40 parameter values a solve; cvxpy's
+    setter validated each (a projection and an allclose, 16 s of an 82 s straight flight
+    with two disks): 2030 validations in the 52 solves of this step. `conic.set_value`
+    stores them as they are, so only the margin (a non-negative parameter) is validated."""
+    from cvxpy.expressions.leaf import Leaf
+
+    from nlp_isac.backends import conic
+
+    sc = Scenario(slots=4, eavesdropper_error_m=5.0)
+    rho = arc_trajectory(sc, 30.0)
+    count = {"validated": 0, "solves": 0}
+    validate, solve = Leaf._validate_value, conic.solve
+
+    def counted_validate(self, *args, **kwargs):
+        count["validated"] += 1
+        return validate(self, *args, **kwargs)
+
+    def counted_solve(*args, **kwargs):
+        count["solves"] += 1
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(Leaf, "_validate_value", counted_validate)
+    monkeypatch.setattr(conic, "solve", counted_solve)
+    bf = sdr.optimize_beamforming(sc, rho, spec=SCHEMES["proposed"])
+    assert bf.feasible and count["solves"] >= 20
+    assert count["validated"] <= 2
+
+
+def test_set_value_checks_what_it_skips() -> None:
+    from nlp_isac.backends import conic
+
+    p, q = cp.Parameter((2, 3)), cp.Parameter(2, nonneg=True)
+    conic.set_value(p, np.arange(6.0).reshape(2, 3))
+    np.testing.assert_array_equal(p.value, np.arange(6.0).reshape(2, 3))
+    with pytest.raises(ValueError, match="shape"):
+        conic.set_value(p, np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="complex"):
+        conic.set_value(p, np.zeros((2, 3), complex))
+    with pytest.raises(ValueError):                 # an attribute: cvxpy's own check
+        conic.set_value(q, np.array([1.0, -1.0]))

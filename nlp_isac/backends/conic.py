@@ -31,7 +31,7 @@ from nlp_isac.core.result import Status
 
 __all__ = ["CLARABEL_RETRY_OPTIONS", "CLARABEL_STATUS", "SOLVERS", "SOLVER_DEFAULTS",
            "STATUS_MAP", "ConicSolve", "attempts", "clarabel_batch", "csc_parts", "first_solved",
-           "solve"]
+           "set_value", "solve"]
 
 #: Per-solver defaults: the relative tightening of the constraints must exceed the solver's
 #: feasibility accuracy so that its solutions pass the verifier (relative 1e-6).
@@ -92,6 +92,29 @@ class ConicSolve(NamedTuple):
     @property
     def solved(self) -> bool:
         return self.status in (Status.CONVERGED, Status.ACCEPTABLE)
+
+
+def set_value(param: cp.Parameter, value: Any) -> None:
+    """Load ``value`` into the Parameter ``param`` of a problem built once: a real array of
+    its shape, stored as it is when the parameter has no attribute (sign, symmetry) to
+    check. cvxpy's own setter projects every value onto the attributes and compares the two
+    (``np.allclose``), about 0.6 ms a call: 16 s of an 82 s straight flight with two error
+    disks, whose one-slot problems take 76 values a solve. A parameter with attributes goes
+    through the setter.
+
+    Raises
+    ------
+    ValueError
+        A value of another shape, or a complex one.
+    """
+    arr = np.asarray(value)
+    if arr.shape != param.shape or np.iscomplexobj(arr):
+        raise ValueError(f"value of shape {arr.shape} ({arr.dtype}) for parameter "
+                         f"{param.name()} of shape {param.shape} (real)")
+    if param.num_attributes:
+        param.value = arr
+    else:
+        param.save_value(arr.astype(float, copy=False))
 
 
 def solve(problem: cp.Problem, solver: str, solver_options: dict[str, Any]) -> ConicSolve:

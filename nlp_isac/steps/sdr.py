@@ -127,9 +127,12 @@ def from_embedding(Y: np.ndarray, antennas: int) -> np.ndarray:
     return 0.5 * (Y11 + Y22) + 0.5j * (Y21 - Y12)
 
 
+@functools.cache
 def _triu(antennas: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row-major upper-triangle indices of a 2M x 2M matrix."""
-    return np.triu_indices(2 * antennas)
+    """Row-major upper-triangle indices of a 2M x 2M matrix (read-only: shared)."""
+    iu, ju = np.triu_indices(2 * antennas)
+    iu.flags.writeable = ju.flags.writeable = False
+    return iu, ju
 
 
 def _unvec_matrix(antennas: int) -> sp.csr_matrix:
@@ -158,10 +161,23 @@ def _coeffs(H: np.ndarray) -> np.ndarray:
 
     ``tr(H X) = <emb(H), emb(X)> / 2``; an off-diagonal upper entry stands for two entries.
     """
-    M = H.shape[-1]
+    rows, cols, real, weight = _coeff_index(H.shape[-1])
+    h = H[..., rows, cols]
+    return np.where(real, h.real, -h.imag) * weight
+
+
+@functools.cache
+def _coeff_index(antennas: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where `_coeffs` reads each upper-triangle entry (i, j) of emb(H) in H: (rows, cols,
+    real, weight), each (nu,): ``emb(H)[i, j]`` is ``Re H[rows, cols]`` where ``real``, else
+    ``-Im H[rows, cols]`` (the block above the diagonal), weighted 1/2 on the diagonal."""
+    M = antennas
     iu, ju = _triu(M)
-    weight = np.where(iu == ju, 0.5, 1.0)
-    return real_embedding(H)[..., iu, ju] * weight
+    rows, cols = np.where(iu >= M, iu - M, iu), np.where(ju >= M, ju - M, ju)
+    out = (rows, cols, (ju < M) | (iu >= M), np.where(iu == ju, 0.5, 1.0))
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def _outer(v: np.ndarray) -> np.ndarray:
@@ -294,9 +310,9 @@ class SdrProblem:
         self._active = geo.rows.active
         self._He = [P * _outer(h) * a[:, None, None] for h, a in zip(h_e, self._active,
                                                                      strict=True)]
-        self.cu.value = _coeffs(self._Hu)
+        conic.set_value(self.cu, _coeffs(self._Hu))
         for c, H in zip(self.ce, self._He, strict=True):
-            c.value = _coeffs(H)
+            conic.set_value(c, _coeffs(H))
         # a disk's rows keep DISK_CAP_MARGIN, for the excess between the sampled distances
         _load_thresholds(sc, geo, phi_t, phi_e, self.ct, self.cq, DISK_CAP_MARGIN)
 
@@ -313,7 +329,7 @@ class SdrProblem:
         if self.shape[0] != 1 or self.shape[1:] != joint.shape[1:]:
             raise ValueError(f"slot of a {joint.shape} problem into a {self.shape} one")
         for mine, theirs in zip(self._rows(), joint._rows(), strict=True):
-            mine.value = theirs.value[n:n + 1]
+            conic.set_value(mine, theirs.value[n:n + 1])
 
     @contextlib.contextmanager
     def stand_in(self, slots: np.ndarray, n: int) -> Iterator[None]:
@@ -324,12 +340,12 @@ class SdrProblem:
         for p, v in zip(self._rows(), saved, strict=True):
             w = v.copy()
             w[slots] = v[n]
-            p.value = w
+            conic.set_value(p, w)
         try:
             yield
         finally:
             for p, v in zip(self._rows(), saved, strict=True):
-                p.value = v
+                conic.set_value(p, v)
 
     def set_point(self, B: np.ndarray, A: np.ndarray) -> None:
         """Load the Taylor coefficients (17), (19) at the scaled point (B, A) / P_max (in the
@@ -339,14 +355,14 @@ class SdrProblem:
         lu = _coeffs(self._Hu / qu[:, None, None])
         le = [_coeffs(H / q[:, None, None]) for H, q in zip(self._He, qe, strict=True)]
         if self.shape[4] == 1:
-            self.lb.value = le[0]
-            self.la.value = lu + le[0]
+            conic.set_value(self.lb, le[0])
+            conic.set_value(self.la, lu + le[0])
             return
-        self.lu.value = lu
+        conic.set_value(self.lu, lu)
         for p, v in zip(self.le, le, strict=True):
-            p.value = v
+            conic.set_value(p, v)
         for p, q, a in zip(self.kappa, qe, self._active, strict=True):
-            p.value = np.where(a, np.log(q) - 1.0 + 1.0 / q, -1.0)  # t >= -1: slack
+            conic.set_value(p, np.where(a, np.log(q) - 1.0 + 1.0 / q, -1.0))  # t >= -1: slack
 
     def conic_data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[str, int]]]:
         """The loaded subproblem of each slot as a conic program (q (N, n), A (N, m, n),
@@ -466,14 +482,14 @@ def _load_thresholds(sc: Scenario, geo: Nodes, phi_t: np.ndarray, phi_e: np.ndar
     P = sc.p_max_w
     wt = P / geo.floor_w                                               # (T, n)
     for c, row in zip(ct, _coeffs(wt[..., None, None] * _outer(phi_t)), strict=True):
-        c.value = row
+        conic.set_value(c, row)
     if not cq:
         return
     disk = sc.error_m[geo.rows.owner] > 0.0
     cap = geo.cap_w * np.where(disk, 1.0 - disk_margin, 1.0)[:, None]
     we = P / cap * geo.rows.active                                     # (R, n)
     for c, row in zip(cq, _coeffs(we[..., None, None] * _outer(phi_e)), strict=True):
-        c.value = row
+        conic.set_value(c, row)
 
 
 class FloorProblem:
