@@ -217,10 +217,14 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("cap-between-samples", "return np.maximum(fa, fb) + h * h / 8.0 * curv",
              "return np.maximum(fa, fb)",
              ("tests/test_nodes.py::test_between_sample_bounds_hold_against_dense_sampling",)),
-    Mutation("sinr-between-samples", "_gain_rows(t_b[n], ub)) + h2 * C_b[n]",
-             "_gain_rows(t_b[n], ub)) + 0.0 * C_b[n]",
+    Mutation("sinr-between-samples", "top + h2 * (C_b[n] + np.abs(lam) * curv_den)",
+             "top + 0.0 * (C_b[n] + np.abs(lam) * curv_den)",
              ("tests/test_nodes.py::test_first_pass_bounds_hold_where_the_beam_peaks_between_"
               "samples",)),
+    Mutation("floor-correction", "bound.value = bound.value + sign * np.where(fix, err, 0.0)",
+             "bound.value = bound.value + 0.0 * np.where(fix, err, 0.0)",
+             ("tests/test_trajectory.py::test_second_order_correction_steps_back_inside_a_"
+              "curved_floor",)),
     Mutation("induced-power", "induced = ops.sqrt(1.0 / (ops.sqrt(1.0 + a**2) + a))",
              "induced = ops.sqrt(1.0 / (ops.sqrt(1.0 + a**2) + 2.0 * a))",
              ("tests/test_nodes.py::test_propulsion_power_by_hand",)),

@@ -12,6 +12,7 @@ import pytest
 from nlp_isac.core import schemes
 from nlp_isac.core.constants import SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError
+from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario, paper_scenario, random_positions, random_scenario
 from nlp_isac.methods import api
 from nlp_isac.model import energy, kernels, nodes, secrecy, uncertainty
@@ -153,10 +154,8 @@ def test_one_row_generator_serves_the_nodes_the_sdr_and_the_global_method() -> N
         [nodes.distance_m(rho, e, 100.0) for e in sc.eavesdroppers]))
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_between_sample_bounds_hold_against_dense_sampling(seed: int) -> None:
-    """The rigorous bounds contain the worst case of 200001 distances per disk, and the
-    reported worst case is within the bound's slack of it."""
+def random_disk_case(seed: int) -> tuple[Scenario, np.ndarray, np.ndarray, np.ndarray]:
+    """A random 4-slot design near a random disk (2 to 8 antennas, radius 1 to 40 m)."""
     rng = np.random.default_rng(seed)
     M = int(rng.integers(2, 9))
     r = float(rng.uniform(1.0, 40.0))
@@ -164,6 +163,14 @@ def test_between_sample_bounds_hold_against_dense_sampling(seed: int) -> None:
                   eavesdropper_m=(float(rng.uniform(280, 380)), float(rng.uniform(420, 580))))
     rho = secrecy.straight_trajectory(sc) + rng.normal(scale=20.0, size=(4, 2))
     b, A = random_design(rng, 4, M)
+    return sc, rho, b, A
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_between_sample_bounds_hold_against_dense_sampling(seed: int) -> None:
+    """The rigorous bounds contain the worst case of 200001 distances per disk, and the
+    reported worst case is within the bound's slack of it."""
+    sc, rho, b, A = random_disk_case(seed)
     wc = uncertainty.worst_case(sc, rho, b, A)
     margin, rate = uncertainty.dense_check(sc, rho, b, A, samples=200001)
     assert np.all(wc.cap_bound <= margin + 1e-12)
@@ -172,6 +179,28 @@ def test_between_sample_bounds_hold_against_dense_sampling(seed: int) -> None:
     np.testing.assert_allclose(wc.rate_e, rate, rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(wc.cap_margin, margin, rtol=1e-7, atol=1e-9)
     assert np.all(wc.rate_bound - wc.rate_e <= 1e-6 * (1.0 + wc.rate_e))
+
+
+@pytest.mark.parametrize("seed", [1, 4, 5])
+def test_the_rate_bound_settles_near_its_maximum(monkeypatch: pytest.MonkeyPatch,
+                                                 seed: int) -> None:
+    """The SINR's bound between samples is second order (``num - lam den`` by its chord), so
+    the pieces next to the worst distance settle within `BOUND_RTOL` after a few splits: one
+    worst case evaluates under 10^4 gains in these designs, where the first-order bound
+    (slack h |sinr'|) kept 2.8 times more pieces a level and evaluated 264791 to 945517 (0.2 s
+    a call, 19 s of a straight flight with two disks)."""
+    sc, rho, b, A = random_disk_case(seed)
+    points = [0]
+    gains = uncertainty._gain_rows
+
+    def counted(t: np.ndarray, u: np.ndarray) -> np.ndarray:
+        points[0] += len(u)
+        return gains(t, u)
+
+    monkeypatch.setattr(uncertainty, "_gain_rows", counted)
+    wc = uncertainty._worst_case(sc, np.ascontiguousarray(rho), beams(b), A)
+    assert points[0] < 10_000
+    assert np.all(wc.rate_bound - wc.rate_e <= 2e-9 * (1.0 + wc.rate_e))
 
 
 def test_first_pass_bounds_hold_where_the_beam_peaks_between_samples(monkeypatch) -> None:

@@ -431,9 +431,9 @@ def test_budget_on_two_targets_and_two_eavesdroppers_with_disks() -> None:
 def test_trajectory_step_from_a_knife_edge_start_converges() -> None:
     """ao_ipopt's trajectory step from a verified start with a knife-edge slot (the paper's
     straight flight with a 5 m disk crosses the band at slot 6: the floor and the disk's cap
-    met at equality, both rows below the NLP's margin). Like the joint NLP, the step asks
-    there only what the start achieves, so IPOPT starts feasible and converges; before, it
-    ran into its iteration limit (300)."""
+    met at equality: the floor below the NLP's margin 1e-7, the cap within 1e-6 of 0). Like
+    the joint NLP, the step asks there only what the start achieves, so IPOPT starts
+    feasible and converges; before, it ran into its iteration limit (300)."""
     from nlp_isac.steps import sdr
 
     sc = Scenario(slots=12, eavesdropper_error_m=5.0)
@@ -443,7 +443,8 @@ def test_trajectory_step_from_a_knife_edge_start_converges() -> None:
                                           options=BeamformingOptions(max_iterations=1))
     assert bf.feasible
     mg = model.margins(sc, rho, bf.b, bf.A_s)
-    assert mg.target[0, 5] < 1e-7 and mg.eavesdropper[0, 5] < 1e-7   # below the margin
+    assert mg.target[0, 5] < 1e-7                 # below the margin (-4.2e-7)
+    assert mg.eavesdropper[0, 5] < 1e-6           # and the cap at it (4.2e-7)
     out = optimize_trajectory_ipopt(sc, rho, bf.b, bf.A_s, spec=SCHEMES["proposed"])
     assert out.status is Status.CONVERGED and out.iterations < 100, out.message
     assert verify(sc, out.trajectory_m, bf.b, bf.A_s).ok

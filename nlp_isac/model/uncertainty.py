@@ -336,12 +336,21 @@ def _stream_rates(t_b: np.ndarray, t_I: np.ndarray, floor_A: np.ndarray,
         def sinr_bound(ua, ub, fa, fb, i) -> np.ndarray:
             n = nn[i]
             h2 = (ub - ua) ** 2 / 8.0
-            num = np.maximum(_gain_rows(t_b[n], ua), _gain_rows(t_b[n], ub)) + h2 * C_b[n]
+            num_a, num_b = _gain_rows(t_b[n], ua), _gain_rows(t_b[n], ub)
             den_a = _gain_rows(t_I[n], ua) + (D / ua) ** 2 / c2
             den_b = _gain_rows(t_I[n], ub) + (D / ub) ** 2 / c2
-            den = np.minimum(den_a, den_b) - h2 * (C_A[n] + 6.0 * D * D / (c2 * ua ** 4))
+            curv_den = C_A[n] + 6.0 * D * D / (c2 * ua ** 4)   # |den''| on the piece
+            den = np.minimum(den_a, den_b) - h2 * curv_den
             den = np.maximum(den, (D / ub) ** 2 / c2 + floor_A[n])
-            return np.maximum(num, 0.0) / den
+            first = np.maximum(np.maximum(num_a, num_b) + h2 * C_b[n], 0.0) / den
+            # second order: with lam the larger end value, num - lam den is at most 0 at
+            # both ends and its curvature at most C_b + |lam| curv_den, so on the piece
+            # num / den <= lam + max(0, its chord bound) / den (the first order bound
+            # above leaves a slack of h |sinr'|: its pieces near the maximum never settle)
+            lam = np.maximum(fa, fb)
+            top = np.maximum(num_a - lam * den_a, num_b - lam * den_b)
+            second = lam + np.maximum(top + h2 * (C_b[n] + np.abs(lam) * curv_den), 0.0) / den
+            return np.minimum(first, second)
 
         return sinr, sinr_bound
 

@@ -321,22 +321,17 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     small = iterations = 0
     status, message = Status.ITERATION_LIMIT, ""
     solver = str(opts.solver).lower()
-    linearized_at: np.ndarray | None = None
-    corrections, saved = 0, []   # bound corrections at this radius, the bounds before them
+    corrections = _Loaded(prob, load)
     for _ in range(int(opts.max_iterations)):
-        if linearized_at is None or not np.array_equal(linearized_at, rho):
-            load(rho)
-            linearized_at, corrections = rho.copy(), 0
+        corrections.at(rho)
         prob.radius.value = psi / V
         iterations += 1
         out = conic.solve(prob.problem, solver, {"warm_start": False})  # deterministic
         predicted = prob.predicted() if out.solved else 0.0
         step = out.solved and predicted > 1e-12 * max(1.0, abs(f))
-        if not step and corrections == 0:
-            if not out.solved:
-                status, message = Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"
-            else:
-                status, message = Status.CONVERGED, "no predicted improvement"
+        if not step and corrections.count == 0:
+            status, message = ((Status.CONVERGED, "no predicted improvement") if out.solved
+                               else (Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"))
             break
         if step:   # (a corrected subproblem without a step is a rejected step)
             cand = rho.copy()
@@ -352,16 +347,9 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                     status, message = Status.CONVERGED, "improvement below tolerance"
                     break
                 continue
-            if not ok and fc > f and corrections < MAX_CORRECTIONS:
-                before = [row[2].value for row in prob.bound_rows()]
-                if correct_bounds(prob, sc, cand, b, A, caps=spec.sensing_security):
-                    saved = before if corrections == 0 else saved
-                    corrections += 1
-                    continue   # the same radius, the bounds moved by the curvature seen
-        if corrections:
-            for row, value in zip(prob.bound_rows(), saved, strict=True):
-                row[2].value = value
-            corrections = 0
+            if not ok and fc > f and corrections.apply(sc, cand, b, A, caps=spec.sensing_security):
+                continue   # the same radius, the bounds moved by the curvature seen
+        corrections.undo()
         psi *= 0.5
         if psi < psi_min:
             status, message = Status.CONVERGED, "trust region below its minimum radius"
@@ -394,6 +382,42 @@ def _resized(psi: float, ratio: float, psi_max: float) -> float:
     if ratio < 0.25:
         return psi * 0.5
     return psi
+
+
+class _Loaded:
+    """The (P5.l) subproblem as loaded: its linearization point and the second-order
+    corrections (`correct_bounds`) at the current trust radius (how many, and the bounds
+    before the first)."""
+
+    def __init__(self, prob: Any, load: Callable[[np.ndarray], None]) -> None:
+        self.prob, self.load, self.count, self.saved = prob, load, 0, []
+        self.rho: np.ndarray | None = None
+
+    def at(self, rho: np.ndarray) -> None:
+        """Linearize at ``rho`` unless already there (no correction then)."""
+        if self.rho is None or not np.array_equal(self.rho, rho):
+            self.load(rho)
+            self.rho, self.count = rho.copy(), 0
+
+    def apply(self, sc: Scenario, cand: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+              caps: bool) -> bool:
+        """Correct the bounds after the rejected ``cand`` (at most `MAX_CORRECTIONS` times);
+        whether a bound moved."""
+        if self.count >= MAX_CORRECTIONS:
+            return False
+        before = [row[2].value for row in self.prob.bound_rows()]
+        if not correct_bounds(self.prob, sc, cand, b, A, caps=caps):
+            return False
+        self.saved = before if self.count == 0 else self.saved
+        self.count += 1
+        return True
+
+    def undo(self) -> None:
+        """Restore the bounds as loaded (before the radius changes)."""
+        if self.count:
+            for row, value in zip(self.prob.bound_rows(), self.saved, strict=True):
+                row[2].value = value
+            self.count = 0
 
 
 def correct_bounds(prob: Any, sc: Scenario, cand: np.ndarray, b: np.ndarray, A: np.ndarray,
