@@ -20,10 +20,14 @@ takes them). For K > 1 users the subproblem is the K-user one of
 Trust-region rule (the paper only says that a small enough psi converges): a step is
 accepted only when the true objective improves and the true constraints hold; the radius
 doubles after a step that achieves at least 3/4 of the predicted gain, halves after one that
-achieves less than 1/4, and halves on every rejected step (except a K-user step whose
-subproblem learned a curvature bound from the rejected candidate: it re-solves at the same
-radius, `TrustRegionProblem.learn`). The step stops when psi or the accepted improvement
-becomes small.
+achieves less than 1/4, and halves on every rejected step. A step that would gain but leaves a
+floor (23a) or a cap (23b) first gets up to `MAX_CORRECTIONS` second-order corrections at the
+same radius (`correct_bounds`: each missed bound moves by its row's linearization error), so
+the step follows a curved floor instead of shrinking the radius until the curvature is below
+the solver margin (where every outer iteration of the AO moved the flight by centimetres); a
+K-user subproblem that then learns a curvature bound from the rejected candidate
+(`TrustRegionProblem.learn`) also re-solves at the same radius. The step stops when psi or the
+accepted improvement becomes small.
 """
 
 from __future__ import annotations
@@ -56,6 +60,10 @@ from nlp_isac.steps import multiuser_trajectory
 GRADIENT_SOURCES = ("auto", "casadi", "paper")
 
 Accept = Callable[[np.ndarray], tuple[float, bool]]
+
+#: Most second-order corrections of the linearized bounds at one trust radius
+#: (`correct_bounds`) before the radius halves.
+MAX_CORRECTIONS = 3
 
 
 @dataclass
@@ -243,6 +251,12 @@ class TrustRegionProblem:
         `nlp_isac.steps.multiuser_trajectory.UsersTrustRegionProblem.learn`)."""
         return False
 
+    def bound_rows(self) -> list[tuple[cp.Parameter, cp.Parameter, cp.Parameter, float]]:
+        """The linearized floors then caps as (value, gradient, bound, sign): ``sign (value +
+        gradient . z) >= sign bound``, per slot."""
+        return ([(*r, 1.0) for r in zip(self.t0s, self.tgs, self.trhss, strict=True)]
+                + [(*r, -1.0) for r in zip(self.e0s, self.egs, self.erhss, strict=True)])
+
 
 @functools.lru_cache(maxsize=16)
 def trust_region_problem(slots: int, caps: bool, targets: int = 1,
@@ -315,35 +329,38 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     small = iterations = 0
     status, message = Status.ITERATION_LIMIT, ""
     solver = str(opts.solver).lower()
-    linearized_at: np.ndarray | None = None
+    corrections = _Loaded(prob, load)
     for _ in range(int(opts.max_iterations)):
-        if linearized_at is None or not np.array_equal(linearized_at, rho):
-            load(rho)
-            linearized_at = rho.copy()
+        corrections.at(rho)
         prob.radius.value = psi / V
         iterations += 1
         out = conic.solve(prob.problem, solver, {"warm_start": False})  # deterministic
-        if not out.solved:
-            status, message = Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"
+        predicted = prob.predicted() if out.solved else 0.0
+        step = out.solved and predicted > 1e-12 * max(1.0, abs(f))
+        if not step and corrections.count == 0:
+            status, message = ((Status.CONVERGED, "no predicted improvement") if out.solved
+                               else (Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"))
             break
-        predicted = prob.predicted()
-        if predicted <= 1e-12 * max(1.0, abs(f)):
-            status, message = Status.CONVERGED, "no predicted improvement"
-            break
-        cand = rho.copy()
-        cand[1:-1] += V * prob.z.value
-        fc, ok = accept(cand)
-        if ok and fc > f:
-            ratio, gain = (fc - f) / predicted, fc - f
-            rho, f = cand, fc
-            history.append(f)
-            psi = _resized(psi, ratio, psi_max)
-            small = small + 1 if gain < float(opts.tolerance) * max(1.0, abs(f)) else 0
-            if small >= 3:
-                status, message = Status.CONVERGED, "improvement below tolerance"
-                break
-        elif ok or not prob.learn(cand):
-            psi *= 0.5
+        if step:   # (a corrected subproblem without a step is a rejected step)
+            cand = rho.copy()
+            cand[1:-1] += V * prob.z.value
+            fc, ok = accept(cand)
+            if ok and fc > f:
+                ratio, gain = (fc - f) / predicted, fc - f
+                rho, f = cand, fc
+                history.append(f)
+                psi = _resized(psi, ratio, psi_max)
+                small = small + 1 if gain < float(opts.tolerance) * max(1.0, abs(f)) else 0
+                if small >= 3:
+                    status, message = Status.CONVERGED, "improvement below tolerance"
+                    break
+                continue
+            if not ok and fc > f and corrections.apply(sc, cand, b, A, caps=spec.sensing_security):
+                continue   # the same radius, the bounds moved by the curvature seen
+            if not ok and prob.learn(cand):
+                continue   # the same radius, a curvature bound on the rows it broke
+        corrections.undo()
+        psi *= 0.5
         if psi < psi_min:
             status, message = Status.CONVERGED, "trust region below its minimum radius"
             break
@@ -375,6 +392,67 @@ def _resized(psi: float, ratio: float, psi_max: float) -> float:
     if ratio < 0.25:
         return psi * 0.5
     return psi
+
+
+class _Loaded:
+    """The (P5.l) subproblem as loaded: its linearization point and the second-order
+    corrections (`correct_bounds`) at the current trust radius (how many, and the bounds
+    before the first)."""
+
+    def __init__(self, prob: Any, load: Callable[[np.ndarray], None]) -> None:
+        self.prob, self.load, self.count, self.saved = prob, load, 0, []
+        self.rho: np.ndarray | None = None
+
+    def at(self, rho: np.ndarray) -> None:
+        """Linearize at ``rho`` unless already there (no correction then)."""
+        if self.rho is None or not np.array_equal(self.rho, rho):
+            self.load(rho)
+            self.rho, self.count = rho.copy(), 0
+
+    def apply(self, sc: Scenario, cand: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+              caps: bool) -> bool:
+        """Correct the bounds after the rejected ``cand`` (at most `MAX_CORRECTIONS` times);
+        whether a bound moved."""
+        if self.count >= MAX_CORRECTIONS:
+            return False
+        before = [row[2].value for row in self.prob.bound_rows()]
+        if not correct_bounds(self.prob, sc, cand, b, A, caps=caps):
+            return False
+        self.saved = before if self.count == 0 else self.saved
+        self.count += 1
+        return True
+
+    def undo(self) -> None:
+        """Restore the bounds as loaded (before the radius changes)."""
+        if self.count:
+            for row, value in zip(self.prob.bound_rows(), self.saved, strict=True):
+                row[2].value = value
+            self.count = 0
+
+
+def correct_bounds(prob: Any, sc: Scenario, cand: np.ndarray, b: np.ndarray, A: np.ndarray,
+                   *, caps: bool) -> bool:
+    """Second-order correction of the linearized floors (23a) and caps (23b) after the
+    candidate ``cand`` (the step ``prob.z`` of the solved subproblem) failed the true
+    constraints: where a row's true value (beams fixed, `nlp_isac.model.secrecy.margins`) misses
+    its bound, the bound moves by the row's linearization error at the step, so that the next
+    solve at the same radius steps back inside by the curvature just seen (a floor bends away
+    from its tangent: without it the radius shrinks until the curvature is below
+    `FEAS_MARGIN`, and the step crawls along the floor). Returns whether a bound moved."""
+    mg = secrecy.margins(sc, cand, b, A)
+    inner = slice(1, sc.slots - 1)
+    true = list(mg.target[:, inner] + 1.0)
+    if caps:
+        true += list(1.0 - mg.eavesdropper[:, inner])
+    z = prob.z.value
+    moved = False
+    for (value, grad, bound, sign), t in zip(prob.bound_rows(), true, strict=True):
+        err = sign * (value.value + np.sum(grad.value * z, axis=1) - t)   # > 0: optimistic
+        fix = (err > 0.0) & (sign * (t - bound.value) < 0.0)
+        if np.any(fix):
+            bound.value = bound.value + sign * np.where(fix, err, 0.0)
+            moved = True
+    return moved
 
 
 def gradient_source(source: str, targets: int, eavesdroppers: int) -> str:
