@@ -490,8 +490,11 @@ def test_a_broken_cap_raises_its_curvature_bound_and_the_resolve_holds() -> None
 def test_the_k_user_step_goes_past_a_saturated_cap(monkeypatch) -> None:
     # with the paper's rule (halve on every rejected step) the trust region collapses onto
     # the saturated caps; bounding their curvature gains several times more in the step
+    # (the bound corrections, which every step gets first, off in both runs: they alone
+    # also get past it)
     sc, rho, bf = _saturated_caps_case()
     spec = SCHEMES["proposed"]
+    monkeypatch.setattr(trajectory_sca, "correct_bounds", lambda *a, **k: False)
     learned = trajectory_sca.optimize_trajectory_sca(sc, rho, bf.b, bf.A_s, spec=spec)
     monkeypatch.setattr(multiuser_trajectory.UsersTrustRegionProblem, "learn",
                         lambda self, candidate: False)

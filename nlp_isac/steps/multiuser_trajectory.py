@@ -199,8 +199,10 @@ class UsersTrustRegionProblem:
 
     def bound_rows(self) -> list[tuple[cp.Parameter, cp.Parameter, cp.Parameter, float]]:
         """The linearized floors then caps as (value, gradient, bound, sign), as
-        `nlp_isac.steps.trajectory_sca.TrustRegionProblem.bound_rows`."""
-        return [(*r, 1.0) for r in self.floors] + [(*r, -1.0) for r in self.caps]
+        `nlp_isac.steps.trajectory_sca.TrustRegionProblem.bound_rows` (without the rows'
+        curvature bounds, `learn`)."""
+        return ([(*r[:3], 1.0) for r in self.floors]
+                + [(*r[:3], -1.0) for r in self.caps])
 
     def load(self, sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> None:
         """Set the parameters at the linearization point ``rho`` (scaled to O(1), as the
