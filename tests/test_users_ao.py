@@ -586,3 +586,21 @@ def test_no_gaussian_candidates_for_a_rank_one_relaxation(monkeypatch) -> None:
     monkeypatch.setattr(multiuser_sdr, "rank_ratios", lambda B, zero_w=0.0: np.ones(len(B)))
     d = multiuser_sdr.sdr_design(inp, opts)
     assert not d.rank_one and drawn[-1] == opts.candidates
+
+
+def test_remembered_slot_designs_stay_within_their_byte_budget(monkeypatch) -> None:
+    # an A_s is M x M: the memory counts bytes as well as entries (at M = 1024, 512 entries
+    # would hold 8 GB); a budget of two designs keeps at most two, the newest
+    sc = users_scenario(2)
+    rho = secrecy.straight_trajectory(sc)
+    monkeypatch.setattr(multiuser_step, "_SLOTS", type(multiuser_step._SLOTS)())
+    spec, bf = SCHEMES["proposed"], BeamformingOptions()
+    first = multiuser_step.users_sdr(sc, rho, spec=spec, init=None, options=bf)
+    one = multiuser_step._design_bytes(next(iter(multiuser_step._SLOTS.values())))
+    assert one == (first.b[0].nbytes + first.A_s[0].nbytes
+                   + 8 * sc.n_users)          # b (K, M), A_s (M, M), secrecy (K,)
+    assert len(multiuser_step._SLOTS) >= sc.slots
+    monkeypatch.setattr(multiuser_step, "_SLOTS", type(multiuser_step._SLOTS)())
+    monkeypatch.setattr(multiuser_step, "SLOT_MEMORY_BYTES", 2 * one)
+    multiuser_step.users_sdr(sc, rho, spec=spec, init=None, options=bf)
+    assert 1 <= len(multiuser_step._SLOTS) <= 2

@@ -157,9 +157,17 @@ def users_sdr(sc: Scenario, rho: np.ndarray, *, spec: SchemeSpec,
     return _result(sc, rho, b, A, caps, ok, iterations, t0, rank_one, N)
 
 
-#: How many K-user slot designs `_remembered` keeps (least recently used out).
+#: How many K-user slot designs `_remembered` keeps (least recently used out) ...
 SLOT_MEMORY = 512
+#: ... and how many bytes of design arrays at most (an A_s is M x M: at M = 1024 one slot's
+#: design is 16 MB, and 512 of them would be 8 GB).
+SLOT_MEMORY_BYTES = 64 * 2**20
 _SLOTS: collections.OrderedDict[bytes, MultiuserDesign] = collections.OrderedDict()
+
+
+def _design_bytes(d: MultiuserDesign) -> int:
+    """The bytes of a design's arrays (b, A_s, secrecy)."""
+    return int(d.b.nbytes + d.A_s.nbytes + np.asarray(d.secrecy).nbytes)
 
 
 def _slot_key(inp: SlotInputs, opts: MultiuserOptions,
@@ -189,8 +197,9 @@ def _remembered(inp: SlotInputs, opts: MultiuserOptions,
     if found is None:
         found = subspace_sdr_design(inp, opts, start)
         _SLOTS[key] = found
-        while len(_SLOTS) > SLOT_MEMORY:
-            _SLOTS.popitem(last=False)
+        held = sum(_design_bytes(d) for d in _SLOTS.values())
+        while _SLOTS and (len(_SLOTS) > SLOT_MEMORY or held > SLOT_MEMORY_BYTES):
+            held -= _design_bytes(_SLOTS.popitem(last=False)[1])
     else:
         _SLOTS.move_to_end(key)
     return copy.deepcopy(found)
