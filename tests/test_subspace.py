@@ -193,7 +193,12 @@ def test_barrier_residue_goes_back_to_the_beam() -> None:
     before = model.secrecy_rate(sc, rho, b_res, A_res)
     after = model.secrecy_rate(sc, rho, b2, A2)
     assert np.all(after > before)
-    np.testing.assert_allclose(A2, A, atol=1e-12 * sc.p_max_w)
+    # per slot the residue goes; the top direction stays, or goes too where the slot keeps
+    # its margins without it (the AO's sensing power there is more than the floor needs)
+    kept = np.all(np.abs(A2 - A) <= 1e-12 * sc.p_max_w, axis=(1, 2))
+    gone = np.all(A2 == 0.0, axis=(1, 2))
+    assert np.all(kept | gone) and np.any(kept & (top > 0.0))
+    assert np.all(model.margins(sc, rho, b2, A2).target[:, gone] >= 0.0)
     np.testing.assert_allclose(model.power_w(b2, A2), model.power_w(b_res, A_res), rtol=1e-12)
     assert verify(sc, rho, b2, A2).ok
     # the same residue along the target, with the floor raised to what it gives: removing it

@@ -301,9 +301,8 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
     options : TrajectoryScaOptions, optional
         The step's options (default: `TrajectoryScaOptions()`).
     accept : callable, optional
-        ``accept(rho) -> (objective, feasible)`` judging a candidate; default: the true (P4)
-        objective and constraints with the beams fixed. The MRT baseline passes one whose
-        beam follows the trajectory.
+        ``accept(rho) -> (objective, feasible)``; default: the true (P4) objective and
+        constraints, beams fixed (the MRT baseline passes one whose beam follows rho).
 
     Returns
     -------
@@ -342,8 +341,7 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                                else (Status.SOLVER_ERROR, f"trajectory SOCP {out.cvxpy_status}"))
             break
         if step:   # (a corrected subproblem without a step is a rejected step)
-            cand = rho.copy()
-            cand[1:-1] += V * prob.z.value
+            cand = rho + V * np.pad(prob.z.value, ((1, 1), (0, 0)))   # ends fixed
             fc, ok = accept(cand)
             if ok and fc > f:
                 ratio, gain = (fc - f) / predicted, fc - f
@@ -355,10 +353,10 @@ def optimize_trajectory_sca(sc: Scenario, rho0: np.ndarray, b: np.ndarray, A: np
                     status, message = Status.CONVERGED, "improvement below tolerance"
                     break
                 continue
-            if not ok and fc > f and corrections.apply(sc, cand, b, A, caps=spec.sensing_security):
-                continue   # the same radius, the bounds moved by the curvature seen
-            if not ok and prob.learn(cand):
-                continue   # the same radius, a curvature bound on the rows it broke
+            if not ok and ((fc > f and corrections.apply(sc, cand, b, A,
+                                                          caps=spec.sensing_security))
+                           or prob.learn(cand)):
+                continue   # the same radius: bounds moved (K users: curvature bounds)
         corrections.undo()
         psi *= 0.5
         if psi < psi_min:
