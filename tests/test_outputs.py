@@ -218,6 +218,7 @@ def test_tampered_design_is_reported_failed_whatever_its_flag(verified_file: Pat
     assert "power" in row["message"]
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")   # the table shows inf, not a warning
 def test_random_bytes_in_a_design_fail_verification(verified_file: Path,
                                                     tmp_path: Path) -> None:
     with h5py.File(verified_file, "r+") as f:

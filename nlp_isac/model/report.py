@@ -132,7 +132,10 @@ def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     t, e = nd.targets, nd.eavesdroppers
     info = np.sum(np.sum(np.abs(b) ** 2, axis=-1), axis=-1)
     sens = np.real(np.trace(A, axis1=-2, axis2=-1))
-    v = secrecy.evaluate(sc, rho, b, A, nd)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        # a design read back that fails verification (bytes changed on disk) may overflow:
+        # its table shows inf or nan, the verifier says why; no warning
+        v = secrecy.evaluate(sc, rho, b, A, nd)
     g_u, r_u, r_e = v.sinr_u, v.rate_u, v.rate_e                   # (K, N), (K, N), (K, J, N)
     # exactly known eavesdroppers: their SINR as computed (the paper's numbers, bit for
     # bit); a disk: the SINR of its worst position, 2^R - 1
