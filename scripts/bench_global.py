@@ -19,6 +19,9 @@ certified gap. Writes ``data/bench_global.json``.
     python scripts/bench_global.py --figure   # the figure again from that file
     farm-bench -n 1 -- nlp-isac run --method global --out d.h5   # then, with its medians:
     python scripts/bench_global.py --record d.h5 WALL CPU   # data/bench_global_default.json
+    python scripts/bench_global.py --determinism   # the default run twice, alone and beside
+                                              # one CPU-bound job per core: the same values
+                                              # and bounds? data/bench_global_determinism.json
     python scripts/bench_global.py --readme   # the docs' block from the JSON files
                                               # (scripts/docs_blocks.py --write global-paper)
 
@@ -310,6 +313,73 @@ def default_block(rec: dict) -> str:
                else "not met") + "). The bounds are the same under any load.\n")
 
 
+#: The determinism check (``--determinism``).
+DETERMINISM_FILE = Path("data/bench_global_determinism.json")
+#: Relative difference of the values and bounds that the determinism floor admits.
+DETERMINISM_RTOL = 1e-12
+
+
+def determinism_case(workdir: Path) -> list[dict]:
+    """The default ``run --method global`` of the paper scenario twice: alone, then beside one
+    CPU-bound process per core (busy loops, killed after the run). A row per run, with the load
+    average before it and every scheme's value and bound at full precision."""
+    import os
+
+    rows = []
+    for load in ("alone", "beside CPU-bound jobs"):
+        hogs = [] if load == "alone" else [
+            subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            for _ in range(os.cpu_count() or 1)]
+        try:
+            before = os.getloadavg()[0]
+            rec = run(4, workdir)
+        finally:
+            for h in hogs:
+                h.kill()
+                h.wait()
+        rows.append({"load": load, "hogs": len(hogs), "loadavg_1min_before": before,
+                     "wall_time_s": rec["wall_time_s"],
+                     "results": [{k: r.get(k) for k in ("scheme", "avg_secrecy_rate_bps_hz",
+                                                          "upper_bound_bps_hz", "status",
+                                                          "verified")}
+                                 for r in rec["results"]]})
+        print(f"{load}: wall {rec['wall_time_s']:.1f} s")
+    return rows
+
+
+def determinism_differences(rows: list[dict]) -> dict[str, float]:
+    """Per scheme, the largest relative difference of the value and the bound between the
+    runs of `determinism_case` (0.0: bit-identical)."""
+    out: dict[str, float] = {}
+    by_run = [{r["scheme"]: r for r in row["results"]} for row in rows]
+    for scheme in by_run[0]:
+        worst = 0.0
+        for key in ("avg_secrecy_rate_bps_hz", "upper_bound_bps_hz"):
+            vals = [run[scheme][key] for run in by_run]
+            if any(v is None for v in vals):
+                if not all(v is None for v in vals):
+                    worst = float("inf")
+                continue
+            worst = max(worst, max(abs(v - vals[0]) / max(abs(vals[0]), 1e-300) for v in vals))
+        out[scheme] = worst
+    return out
+
+
+def determinism_block(rows: list[dict]) -> str:
+    """The docs' sentence of the determinism check (block ``global-determinism``)."""
+    diff = determinism_differences(rows)
+    worst = max(diff.values())
+    walls = ", ".join(f"{r['wall_time_s']:.0f} s {r['load']}" for r in rows)
+    same = ("bit-identical" if worst == 0.0 else
+            f"the same to {worst:.1e} (relative)" if worst <= DETERMINISM_RTOL else
+            f"different by up to {worst:.1e} (relative)")
+    verdict = "met" if worst <= DETERMINISM_RTOL else "not met"
+    return (f"The default run of the paper scenario, once alone and once beside "
+            f"{rows[1]['hogs']} CPU-bound jobs (one per core; wall {walls}), gave values and "
+            f"bounds of all {len(diff)} schemes that are {same} (floor: "
+            f"{DETERMINISM_RTOL:.0e}, {verdict}).\n")
+
+
 def write_rows(path: Path, rows: list[dict]) -> None:
     """Write ``rows`` with this run's provenance (a list cannot hold a ``"provenance"``
     key, so the file is ``{"rows": rows, "provenance": ...}``)."""
@@ -348,6 +418,12 @@ def main() -> int:
     if "--figure" in sys.argv:
         work_figure(read_rows(WORK_FILE), WORK_FIGURE)
         return 0
+    if "--determinism" in sys.argv:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = determinism_case(Path(tmp))
+        write_rows(DETERMINISM_FILE, rows)
+        print(determinism_block(rows), end="")
+        return 0 if max(determinism_differences(rows).values()) <= DETERMINISM_RTOL else 1
     if "--speed" in sys.argv:
         write_rows(Path("data/bench_global_speed.json"), speed_case())
         return 0
