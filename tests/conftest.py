@@ -1,8 +1,11 @@
 """Shared fixtures: the paper-scenario solve (once per session), feasible test designs, and
-no remembered K-user slot designs at the start of a test."""
+no remembered K-user slot designs at the start of a test. The suite runs without compiled
+CasADi functions (`nlp_isac.backends.compiled`; tests/test_compiled.py turns them on): no
+background compiler, and nothing read from the user's cache."""
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable
 
@@ -14,6 +17,7 @@ from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario, paper_scenario
 
 ALL_SCHEMES = ("proposed", "no_sensing_security", "straight_flight", "mrt")
+os.environ["NLP_ISAC_COMPILE"] = "0"   # inherited by the CLI processes the tests start
 
 
 @pytest.fixture(autouse=True)

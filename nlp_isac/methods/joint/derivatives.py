@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from nlp_isac.backends.compiled import compiled
+
 __all__ = ["slot_derivatives"]
 
 
@@ -79,16 +81,16 @@ def slot_derivatives(x: ca.SX, p: ca.SX, slot: ca.Function, N: int, args: list[c
     J = J[[n * per_slot + r for n in range(N) for r in used], :]
     nd = len(used)
     # one slot's Jacobian of its outputs and Hessian of their weighted sum in those entries,
-    # mapped over the slots
+    # mapped over the slots (compiled where the cache has them: `nlp_isac.backends.compiled`)
     syms = [ca.SX.sym(f"a{i}", slot.sparsity_in(i)) for i in range(slot.n_in())]
     o = ca.vertcat(*[ca.vec(v) for v in slot.call(syms)])
     d = ca.vertcat(*[ca.vec(syms[i]) for i in moving])[used]
     w = ca.SX.sym("w", n_o)
     shared = [i for i, c in enumerate(cols) if c is None]
-    jac_map = ca.Function("slot_jac", syms, [o, ca.jacobian(o, d)]).map(
+    jac_map = compiled(ca.Function("slot_jac", syms, [o, ca.jacobian(o, d)])).map(
         "slot_jac_map", "serial", N, shared, [])
-    hess_map = ca.Function("slot_hess", [*syms, w], [ca.hessian(ca.dot(w, o), d)[0]]).map(
-        "slot_hess_map", "serial", N, shared, [])
+    hess = ca.Function("slot_hess", [*syms, w], [ca.hessian(ca.dot(w, o), d)[0]])
+    hess_map = compiled(hess).map("slot_hess_map", "serial", N, shared, [])
     lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g_outer.shape[0])
     lam = ca.vertcat(lam_f, lam_g)
     outer_hess = ca.jacobian(ca.mtimes(D.T, lam), x)     # d^2 (lam . fg) / dx^2 at fixed outputs
