@@ -13,6 +13,14 @@ time, its CPU time (user + system of the child), its exit code and, for a refuse
 * ``random``: ``run`` (``ao``, all four schemes) on 30 random placements (the sweep's
   generator, `nlp_isac.core.scenario.random_scenario`, seed 1): median, p95 and max.
 
+* ``cold``: ``M:4`` and ``M:1024`` again, each with an empty cache of compiled CasADi
+  functions (`nlp_isac.backends.compiled`): a user's first run of a shape.
+
+Every other case runs with a cache folder of the benchmark's own, warmed before the first
+case by one untimed ``run --method joint_nlp`` (the joint NLP's schemes) and its background
+builds (the report's ``"compiled_cache"`` says how many libraries it held): the runs after a
+user's first.
+
 A case over ``--cap`` seconds is killed and recorded as ``timed_out``; the JSON is rewritten
 after every case (``"complete": false`` until the last), with the 1-minute load average
 beside each case (the machine may be shared). ``--quick`` runs a
@@ -34,6 +42,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -79,7 +88,29 @@ def cases(quick: bool) -> list[dict[str, Any]]:
         sc = random_scenario(1, k)
         out.append(_case(f"random:{k}", "random", ["run", "--method", "ao"],
                          {"toml": sc.to_toml()}))
+    for M in (4,) if quick else (4, 1024):
+        out.append({**_case(f"cold:M:{M}", "cold", joint, {"antennas": M}), "cold": True})
     return out
+
+
+#: The untimed run that warms the benchmark's cache of compiled functions.
+WARM_UP = ["run", "--method", "joint_nlp", "--schemes",
+           "proposed,no_sensing_security,straight_flight"]
+
+
+def warm_cache(folder: Path, cap_s: float) -> dict[str, Any]:
+    """Run `WARM_UP` with the cache ``folder``, then wait (at most ``cap_s``) until every
+    library it started to build is in place or failed; what the folder then holds."""
+    run_case(_case("warm-up", "warm-up", WARM_UP, None), cap_s, cache=folder)
+    deadline = time.monotonic() + cap_s
+    while True:
+        pending = [c for c in folder.glob("*.c") if not c.with_suffix(".so").exists()
+                   and not c.with_suffix(".failed").exists()]
+        if not pending or time.monotonic() > deadline:
+            break
+        time.sleep(1.0)
+    return {"libraries": len(list(folder.glob("*.so"))),
+            "failed": len(list(folder.glob("*.failed"))), "pending": len(pending)}
 
 
 def _scenario_file(folder: Path, spec: dict[str, Any] | None) -> Path | None:
@@ -99,17 +130,22 @@ def _scenario_file(folder: Path, spec: dict[str, Any] | None) -> Path | None:
     return path
 
 
-def run_case(case: dict[str, Any], cap_s: float) -> dict[str, Any]:
-    """One whole process of the case: wall and CPU seconds, exit code, refusal message."""
+def run_case(case: dict[str, Any], cap_s: float, cache: Path | None = None
+             ) -> dict[str, Any]:
+    """One whole process of the case: wall and CPU seconds, exit code, refusal message.
+    ``cache``: the folder of compiled functions (a ``"cold"`` case gets an empty one)."""
     with tempfile.TemporaryDirectory(prefix="bench_e2e_") as tmp:
         folder = Path(tmp)
+        if case.get("cold") or cache is None:
+            cache = folder / "compiled"
         argv = list(case["argv"])
         toml = _scenario_file(folder, case["scenario"])
         if argv[0] == "run":
             argv += ["--out", str(folder / "r.h5"), "--quiet", "--json"]
             if toml is not None:
                 argv += ["--scenario", str(toml)]
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "NLP_ISAC_CACHE_DIR": str(cache)}
+        env.pop("NLP_ISAC_COMPILE", None)
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         try:
@@ -201,7 +237,7 @@ def _command(r: dict[str, Any]) -> str:
     spec = r["scenario"]
     if spec and not spec.get("random_placement"):
         text += " (" + ", ".join(f"{k} = {v:g}" for k, v in spec.items()) + ")"
-    return f"`{text}`"
+    return f"`{text}`" + (", first run (empty cache)" if r["group"] == "cold" else "")
 
 
 def markdown(report: dict[str, Any]) -> str:
@@ -217,6 +253,11 @@ def markdown(report: dict[str, Any]) -> str:
         load = r.get("load_average_1m")
         lines.append(f"| {_command(r)} | {_cell(r['wall_s'])} | {_cell(r['cpu_s'])} "
                      f"| {'–' if load is None else format(load, '.1f')} | {outcome} |")
+    cache = report.get("compiled_cache")
+    if cache:
+        lines += ["", f"The cases other than the first runs shared a cache of "
+                  f"{cache['libraries']} compiled CasADi functions, built by one untimed run "
+                  "before them; a first run builds them in the background while it solves."]
     rnd = report.get("random", {})
     if rnd:
         lines += ["", f"`nlp-isac run --method ao` on {rnd['runs']} random placements "
@@ -265,23 +306,28 @@ def main(argv: list[str] | None = None) -> int:
             previous = json.loads(args.out.read_text(encoding="utf-8"))
             rows = list(previous["cases"])
             args.quick = previous.get("quick", args.quick)
+    cache = Path(tempfile.mkdtemp(prefix="bench_e2e_cache_"))
+    compiled_cache = warm_cache(cache, args.cap)
+    print(f"compiled cache: {compiled_cache}", flush=True)
     for case in todo:
         if case["id"] == "help":
-            runs = [run_case(case, args.cap) for _ in range(args.repeats + 1)][1:]  # 1 warm-up
+            runs = [run_case(case, args.cap, cache)
+                    for _ in range(args.repeats + 1)][1:]  # 1 warm-up
             row = dict(runs[len(runs) // 2])
             row["wall_s"] = statistics.median(r["wall_s"] for r in runs)
             row["cpu_s"] = statistics.median(r["cpu_s"] for r in runs)
             row["repeats"] = len(runs)
         else:
-            row = run_case(case, args.cap)
+            row = run_case(case, args.cap, cache)
         row["load_average_1m"] = os.getloadavg()[0]  # the machine is shared: say how busy
         _put(rows, row, previous is not None)
         print(f"{row['id']:<20} {_cell(row['wall_s']):>10}  {row['status']}"
               f"{'  ' + row['message'] if row['message'] else ''}", flush=True)
         # a killed run keeps these
-        write_json(args.out, report_of(rows, args, complete=False), previous)
+        write_json(args.out, report_of(rows, args, compiled_cache, complete=False), previous)
+    shutil.rmtree(cache, ignore_errors=True)
     complete = previous.get("complete", True) if previous is not None else True
-    report = report_of(rows, args, complete=complete)
+    report = report_of(rows, args, compiled_cache, complete=complete)
     write_json(args.out, report, previous)
     print(markdown(report))
     return 0
@@ -303,11 +349,12 @@ def _put(rows: list[dict[str, Any]], row: dict[str, Any], merge: bool) -> None:
         rows.append(row)
 
 
-def report_of(rows: list[dict[str, Any]], args: argparse.Namespace, *, complete: bool
-              ) -> dict[str, Any]:
+def report_of(rows: list[dict[str, Any]], args: argparse.Namespace,
+              compiled_cache: dict[str, Any], *, complete: bool) -> dict[str, Any]:
     """The JSON report of the cases run so far."""
     report: dict[str, Any] = {"quick": args.quick, "cap_s": args.cap, "complete": complete,
-                              "cpus": os.cpu_count(), "cases": rows}
+                              "cpus": os.cpu_count(), "compiled_cache": compiled_cache,
+                              "cases": rows}
     report["random"] = summary(rows)
     report["floors"] = floors(report)
     return report
