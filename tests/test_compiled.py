@@ -50,7 +50,9 @@ def test_a_built_library_gives_the_sx_outputs_to_the_bit(cache):
     f = _function()
     lib = C.compiled(f, wait=True)
     assert lib.class_name() == "External"
-    assert C.library_path(f).exists()
+    so = C.library_path(f)
+    assert so.exists()
+    assert not so.with_suffix(".c").exists() and not so.with_suffix(".casadi").exists()
     for seed in range(5):   # other inputs than the build's checks (uniform in [0.5, 1.5])
         for a, b in zip(_evaluate(f, seed), _evaluate(lib, seed), strict=True):
             assert np.array_equal(a, b, equal_nan=True)

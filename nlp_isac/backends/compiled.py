@@ -181,7 +181,8 @@ def build(so: Path) -> bool:
     """Build the library ``so`` from the ``.c`` and ``.casadi`` files beside it: compile to a
     temporary name, load, compare with the SX function on `BUILD_CHECKS` random inputs, and
     rename into place. One build per library at a time (a file lock); a failure leaves a
-    ``.failed`` file with the reason. Returns whether the library is in place."""
+    ``.failed`` file with the reason (and keeps the sources); once the library is in place,
+    the sources are removed. Returns whether the library is in place."""
     from filelock import FileLock, Timeout
 
     so = Path(so)
@@ -191,6 +192,7 @@ def build(so: Path) -> bool:
     except (Timeout, OSError):
         return so.exists()
     tmp = so.with_name(f".{so.name}.{os.getpid()}.tmp")
+    inputs = (so.with_suffix(".c"), so.with_suffix(".casadi"))
     try:
         if so.exists():
             return True
@@ -210,6 +212,9 @@ def build(so: Path) -> bool:
         return False
     finally:
         tmp.unlink(missing_ok=True)
+        if so.exists():     # the library is in place: its sources are no longer needed
+            for path in inputs:
+                path.unlink(missing_ok=True)
         lock.release()
 
 
