@@ -65,6 +65,13 @@ def test_another_process_loads_the_cached_library(cache):
     assert C.compiled(_function()).class_name() == "External"
 
 
+def test_a_large_function_stays_interpreted(cache, monkeypatch):
+    f = _function()
+    monkeypatch.setattr(C, "MAX_INSTRUCTIONS", f.n_instructions() - 1)
+    assert C.compiled(f, wait=True) is f
+    assert not any(cache.iterdir())
+
+
 def test_the_key_changes_with_the_function(cache):
     assert C.library_path(_function(power=3.0)) != C.library_path(_function(power=2.0))
 

@@ -19,6 +19,7 @@ Invariants:
 * A library read back is checked again against the SX function at one random input before
   it is used; a library that disagrees, or does not load, is not used.
 * So a solve gives the same output, to the bit, compiled or interpreted.
+* A function of more than `MAX_INSTRUCTIONS` instructions is never compiled.
 
 Environment: ``NLP_ISAC_COMPILE=0`` turns compilation off (the test suite does);
 ``NLP_ISAC_CACHE_DIR`` is the cache folder (default ``$XDG_CACHE_HOME/nlp_isac/casadi``, or
@@ -41,13 +42,18 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["CFLAGS", "build", "cache_dir", "compiled", "enabled", "library_path"]
+__all__ = ["CFLAGS", "MAX_INSTRUCTIONS", "build", "cache_dir", "compiled", "enabled",
+           "library_path"]
 
 log = logging.getLogger(__name__)
 
 #: Flags of the C compiler: optimized, position-independent, IEEE arithmetic as written (no
 #: fast-math, no contraction of a * b + c into one rounding).
 CFLAGS = ("-O1", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+#: Functions of more instructions stay interpreted: the C compiler's time and memory grow
+#: faster than the code (the paper scenario's slot Hessian, 23 000 instructions, compiles in
+#: about 11 s and 200 MB; a four-user one of 800 000 held 2.7 GB after two minutes).
+MAX_INSTRUCTIONS = 100_000
 #: Random inputs on which a build compares the library with the SX function.
 BUILD_CHECKS = 3
 #: Libraries loaded in this process, by key (None: not usable).
@@ -126,7 +132,7 @@ def compiled(f: ca.Function, *, wait: bool = False) -> ca.Function:
         Build the library now, in this process, when the cache has none (tests, warm-up);
         by default the build runs in the background and ``f`` itself is returned.
     """
-    if not enabled() or not f.is_a("SXFunction"):
+    if not enabled() or not f.is_a("SXFunction") or f.n_instructions() > MAX_INSTRUCTIONS:
         return f
     so = library_path(f)
     key = so.stem
