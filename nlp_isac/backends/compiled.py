@@ -168,7 +168,7 @@ def _start(f: ca.Function, so: Path, wait: bool) -> None:
         os.replace(work / saved.name, saved)
         work.rmdir()
     except Exception as exc:  # noqa: BLE001 - an unwritable cache: stay interpreted
-        log.warning("no compiled library for %s: %s", f.name(), exc)
+        log.info("no compiled library for %s (cache not writable?): %s", f.name(), exc)
         return
     if wait:
         build(so)
@@ -178,7 +178,7 @@ def _start(f: ca.Function, so: Path, wait: bool) -> None:
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, start_new_session=True)
     except OSError as exc:
-        log.warning("no background build of %s: %s", so.name, exc)
+        log.info("no background build of %s: %s", so.name, exc)
         return
     threading.Thread(target=proc.wait, daemon=True).start()   # reap it when it ends
 
