@@ -147,3 +147,12 @@ def test_the_joint_nlp_is_the_same_compiled_or_interpreted(cache, monkeypatch):
     assert fast.iterations == plain.iterations
     for name in ("trajectory_m", "b", "A_s"):
         assert np.array_equal(getattr(fast, name), getattr(plain, name))
+
+
+def test_an_unusable_cache_folder_leaves_the_function_interpreted(cache, monkeypatch):
+    blocker = cache / "a_file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("NLP_ISAC_CACHE_DIR", str(blocker / "casadi"))
+    f = _function()
+    assert C.compiled(f, wait=True) is f
+    assert blocker.read_text() == "not a folder"
