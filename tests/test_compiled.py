@@ -13,8 +13,6 @@ import pytest
 
 from nlp_isac.backends import compiled as C
 
-pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
-
 
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
