@@ -1,7 +1,9 @@
 """One result type for every method, one status vocabulary and the one shape of a design.
 
 A design is ``rho`` (N, 2) m, ``b`` (N, K, M) complex sqrt(W) (the K users' beams; K = 1 for
-the paper) and ``A_s`` (N, M, M) complex W. `beams` is the one place a beam array is brought
+the paper) and ``A_s`` (N, M, M) complex W, dense or held by its factor
+(`nlp_isac.core.covariance.CovarianceFactor`, A_s = V V^H: the joint NLP's designs above
+`nlp_isac.core.constants.LARGE_M` antennas). `beams` is the one place a beam array is brought
 to (N, K, M): a (N, M) array is one user's beam (the form the single-user steps work in),
 so K = 1 designs keep their numbers; `single_beam` is the way back for those steps. What
 "verified" means is the independent verifier's (`nlp_isac.model.verify`), at the relative
@@ -17,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.core.covariance import CovarianceFactor
 from nlp_isac.core.history import SolverHistory
 from nlp_isac.core.scenario import Scenario
 
@@ -92,7 +95,8 @@ def design_arrays(sc: Scenario, rho: Any, b: Any, A: Any
     """A design as fresh float / complex arrays of the scenario's shapes.
 
     Returns ``rho`` (N, 2) float (a copy), ``b`` (N, K, M) complex (a (N, M) ``b`` is read
-    as K = 1, `beams`) and ``A_s`` (N, M, M) complex.
+    as K = 1, `beams`) and ``A_s`` (N, M, M) complex (a `CovarianceFactor` stays one, its
+    V complex).
 
     Raises
     ------
@@ -103,7 +107,8 @@ def design_arrays(sc: Scenario, rho: Any, b: Any, A: Any
     rho = np.array(rho, dtype=float)
     b = np.asarray(b, dtype=complex)
     b = b[:, None, :] if b.ndim == 2 and K == 1 else b
-    A = np.asarray(A, dtype=complex)
+    A = CovarianceFactor(np.asarray(A.V, dtype=complex)) if isinstance(A, CovarianceFactor) \
+        else np.asarray(A, dtype=complex)
     if rho.shape != (N, 2) or b.shape != (N, K, M) or A.shape != (N, M, M):
         raise ValueError(f"expected trajectory {(N, 2)}, b {(N, K, M)}, A_s {(N, M, M)}; "
                          f"got {rho.shape}, {b.shape}, {A.shape}")
@@ -123,7 +128,11 @@ class Result:
     b : (N, K, M) complex
         The K users' beams; a (N, M) array given to the constructor is one user's beam and
         is stored as (N, 1, M) (`beams`).
-    A_s : (N, M, M) complex
+    A_s : (N, M, M) complex, or a `CovarianceFactor`
+        Above `nlp_isac.core.constants.LARGE_M` antennas the joint NLP's design holds its
+        factor V (N, M, R), the one source of truth: ``A_s[n]`` forms slot n's M x M matrix,
+        ``numpy.asarray(A_s)`` every slot's (N M^2 complex: 403 MB at N = 24, M = 1024),
+        on demand; `nlp_isac.core.covariance` reads either form without forming it.
     objective_history : (I,) float
         Verified average secrecy rate after each outer iteration, bps/Hz.
     stats : dict
@@ -150,7 +159,7 @@ class Result:
     status: Status
     trajectory_m: np.ndarray
     b: np.ndarray
-    A_s: np.ndarray
+    A_s: np.ndarray | CovarianceFactor
     objective_history: np.ndarray
     stats: dict[str, Any] = field(default_factory=dict)
     verified: bool = False
@@ -215,8 +224,9 @@ class Result:
 
         Dimensions ``slot`` (N), ``user`` (K), ``antenna`` and ``antenna_col`` (M), ``xy`` (2),
         ``iteration`` and ``history_row`` (the solver history's columns, ``solver_<column>``);
-        attributes scheme, method, status, verified, objective and the
-        scalar stats. Needs xarray (``pip install xarray``).
+        a factored design has ``A_s_factor`` (slot, antenna, sensing_rank), sqrt(W), with
+        A_s = V V^H, instead of the dense ``A_s``; attributes scheme, method, status,
+        verified, objective and the scalar stats. Needs xarray (``pip install xarray``).
         """
         try:
             import xarray as xr
@@ -226,7 +236,10 @@ class Result:
         data = {
             "trajectory_m": (("slot", "xy"), np.asarray(self.trajectory_m), {"units": "m"}),
             "b": (("slot", "user", "antenna"), b, {"units": "sqrt(W)"}),
-            "A_s": (("slot", "antenna", "antenna_col"), np.asarray(self.A_s), {"units": "W"}),
+            **({"A_s_factor": (("slot", "antenna", "sensing_rank"), self.A_s.V,
+                               {"units": "sqrt(W)"})} if isinstance(self.A_s, CovarianceFactor)
+               else {"A_s": (("slot", "antenna", "antenna_col"), np.asarray(self.A_s),
+                             {"units": "W"})}),
             "objective_history": (("iteration",), np.asarray(self.objective_history, float),
                                   {"units": "bps/Hz"})}
         for name, values in self.solver_history.columns().items():

@@ -42,6 +42,8 @@ import h5py
 import numpy as np
 
 from nlp_isac import __version__
+from nlp_isac.core.constants import LARGE_M
+from nlp_isac.core.covariance import CovarianceFactor, all_finite
 from nlp_isac.core.errors import ResultsFileError, ScenarioError, echo
 from nlp_isac.core.history import COLUMNS, INT_COLUMNS, STR_COLUMNS, SolverHistory
 from nlp_isac.core.result import Result, Status
@@ -78,6 +80,12 @@ _VARIABLES: dict[str, tuple[type, tuple[str, ...], str, str]] = {
                           "average secrecy rate after each outer iteration (0: the start)"),
 }
 _DATASETS: dict[str, type] = {name: v[0] for name, v in _VARIABLES.items()}
+#: The dataset that replaces ``A_s`` for a factored design (`CovarianceFactor`, above
+#: `LARGE_M` antennas): V (N, M, R) with A_s[n] = V[n] V[n]^H, along the solution's own
+#: ``sensing_rank`` axis (1..R).
+_FACTOR: tuple[str, type, tuple[str, ...], str, str] = (
+    "A_s_factor", np.complex128, ("slot", "antenna", "sensing_rank"), "W^0.5",
+    "factor V[n] of the sensing covariance A_s[n] = V[n] V[n]^H (column: sensing_rank)")
 #: Axes (dimension scales) of a results file: units and long name; ``iteration`` lives in
 #: each solution group (its length differs per solution), the others at the root.
 _AXES: dict[str, tuple[str, str]] = {
@@ -87,6 +95,7 @@ _AXES: dict[str, tuple[str, str]] = {
     "antenna_col": ("1", "antenna m' of the ULA (1-based), column index of A_s"),
     "xy": ("1", "horizontal coordinate"),
     "iteration": ("1", "outer iteration (0: the start)"),
+    "sensing_rank": ("1", "column r of the sensing covariance's factor (1-based)"),
 }
 _REQUIRED_ATTRS = ("avg_secrecy_rate_bps_hz", "status", "verified", "solve_time_s",
                    "iterations", "solver")
@@ -390,7 +399,15 @@ def _write_solution(sols: h5py.Group, r: Result, sc: Scenario) -> None:
     scales = {name: root[name] for name in ("slot", "antenna", "antenna_col", "xy", "target",
                                             "eavesdropper", "leg", "user") if name in root}
     scales["iteration"] = _axis(g, "iteration", np.arange(hist.shape[0], dtype=np.int64))
+    factored = isinstance(r.A_s, CovarianceFactor) and sc.antennas > LARGE_M
     for name, (dtype, dims, units, long_name) in _VARIABLES.items():
+        if name == "A_s" and factored:   # the factor alone: one source of truth
+            fname, fdtype, fdims, funits, flong = _FACTOR
+            V = _as_array(r, fname, fdtype, r.A_s.V)
+            scales["sensing_rank"] = _axis(g, "sensing_rank",
+                                           np.arange(1, V.shape[2] + 1, dtype=np.int64))
+            h5.variable(g, fname, V, fdims, funits, flong, scales)
+            continue
         h5.variable(g, name, _as_array(r, name, dtype), dims, units, long_name, scales)
     for name, (dtype, dims, units, long_name, data) in _report_arrays(sc, r).items():
         h5.variable(g, name, data.astype(dtype), dims, units, long_name, scales)
@@ -434,9 +451,10 @@ def _report_arrays(sc: Scenario, r: Result
                    ) -> dict[str, tuple[type, tuple[str, ...], str, str, np.ndarray]]:
     """The per-slot report of design ``r`` (`nlp_isac.model.report.slot_report`) as datasets;
     NaN (and worst eavesdropper 0) for a design whose arrays are not finite."""
-    arrays = (np.asarray(r.trajectory_m), np.asarray(r.b), np.asarray(r.A_s))
+    arrays = (np.asarray(r.trajectory_m), np.asarray(r.b),
+              r.A_s if isinstance(r.A_s, CovarianceFactor) else np.asarray(r.A_s))
     rep = None
-    if all(np.all(np.isfinite(a)) for a in arrays):
+    if all(all_finite(a) for a in arrays):
         with np.errstate(invalid="ignore", divide="ignore"):  # a failed design: NaN rates
             rep = slot_report(sc, *arrays)
     spec = {name: (v[0], v[1], v[2], v[3], v[4]) for name, v in _REPORT.items()}
@@ -457,8 +475,9 @@ def _report_arrays(sc: Scenario, r: Result
     return out
 
 
-def _as_array(r: Result, name: str, dtype: type) -> np.ndarray:
-    arr = np.asarray(getattr(r, name))
+def _as_array(r: Result, name: str, dtype: type, value: Any = None) -> np.ndarray:
+    """``r.<name>`` (or ``value``, stored as ``name``) as a contiguous array of ``dtype``."""
+    arr = np.asarray(getattr(r, name) if value is None else value)
     if arr.dtype == object or not np.can_cast(arr.dtype, dtype, casting="same_kind"):
         raise ValueError(f"{r.scheme}/{r.method}: {name} has dtype {arr.dtype}, cannot be "
                          f"stored as {np.dtype(dtype)}")
@@ -586,6 +605,19 @@ def _read_scenario_from(p: Path, f: h5py.File) -> Scenario:
     return sc
 
 
+def _read_factor(p: Path, g: h5py.Group, sc: Scenario) -> np.ndarray:
+    """The stored factor V (N, M, R) of a design's A_s, R <= M, checked before it is read."""
+    name, dtype = _FACTOR[0], _FACTOR[1]
+    ds = h5.dataset(p, g, name)
+    N, M = sc.slots, sc.antennas
+    if ds.dtype != np.dtype(dtype) or ds.ndim != 3 or ds.shape[:2] != (N, M) \
+            or ds.shape[2] > M:
+        raise ResultsFileError(f"{p}: {g.name}/{name} has shape {ds.shape} and dtype "
+                               f"{ds.dtype}, expected (N, M, R) = ({N}, {M}, R <= {M}) "
+                               f"{np.dtype(dtype)} for the stored scenario")
+    return ds[()]
+
+
 def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenario) -> Result:
     where = g.name
     arrays: dict[str, np.ndarray] = {}
@@ -593,6 +625,12 @@ def _read_solution(p: Path, g: h5py.Group, scheme: str, method: str, sc: Scenari
     version = h5.format_version(g.file)
     shapes = _design_shapes(sc, version)
     for name, dtype in _DATASETS.items():
+        if name == "A_s" and _FACTOR[0] in g:
+            if name in g:
+                raise ResultsFileError(f"{p}: unexpected layout, {where} holds both {name} "
+                                       f"and {_FACTOR[0]}")
+            arrays[name] = CovarianceFactor(_read_factor(p, g, sc))
+            continue
         if name not in g:
             raise ResultsFileError(f"{p}: unexpected layout, dataset {where}/{name} is missing")
         ds = g[name]

@@ -205,7 +205,8 @@ def _starting_point(sc: Scenario, beams: _BeamCalls, warm_start: Result | None, 
                                                          secrecy.straight_trajectory(sc))):
             rho = np.array(warm_start.trajectory_m, dtype=float)
             b0 = warm_start.beam if sc.n_users == 1 else warm_start.b
-            start = (rho, beams(rho, (b0, warm_start.A_s)))
+            # the beamforming steps work on dense covariances (a factored A_s formed)
+            start = (rho, beams(rho, (b0, np.asarray(warm_start.A_s))))
             stats["initial_trajectory"] = f"warm start ({warm_start.scheme}/{warm_start.method})"
     if start is None:
         if fixed_trajectory:

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from nlp_isac.backends import allow, history
+from nlp_isac.core.covariance import has_nonzero
 from nlp_isac.core.errors import ScenarioError, echo
 from nlp_isac.core.features import FEATURES, in_order
 from nlp_isac.core.options import BeamformingOptions, validate
@@ -286,7 +287,7 @@ def holds_design(result: Result) -> bool:
     under a status that says so (``infeasible`` or ``solver_error``); zero arrays a method
     reports as its solution are a design, and the verifier's reasons are told."""
     found_none = result.status in (Status.INFEASIBLE, Status.SOLVER_ERROR)
-    return not found_none or bool(np.any(result.b != 0) or np.any(result.A_s != 0))
+    return not found_none or bool(np.any(result.b != 0) or has_nonzero(result.A_s))
 
 
 def finalize(sc: Scenario, result: Result, *, spec: SchemeSpec) -> Result:

@@ -18,16 +18,16 @@ sinc(delta / 2)``, valid for ``|delta| < pi`` (docs/design/slot_algebra.md).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
 
 from nlp_isac.core.constants import LARGE_M
+from nlp_isac.core.covariance import CovarianceFactor
 
-__all__ = ["NUMPY", "SINC_TAYLOR", "SINC_TAYLOR_RADIUS", "beam_gain", "covariance",
-           "dirichlet_kernel", "dirichlet_magnitude", "dirichlet_parts", "outer", "quad", "sinc",
-           "steering"]
+__all__ = ["NUMPY", "CovarianceFactor", "SINC_TAYLOR", "SINC_TAYLOR_RADIUS", "beam_gain",
+           "covariance", "dirichlet_kernel", "dirichlet_magnitude", "dirichlet_parts", "outer",
+           "quad", "quads", "sinc", "steering"]
 
 #: ``sinc(y)`` uses its Taylor series for ``y^2 < SINC_TAYLOR_RADIUS^2``.
 SINC_TAYLOR_RADIUS = 0.1
@@ -107,27 +107,21 @@ def dirichlet_kernel(delta: np.ndarray, M: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- per-slot forms
-def quad(v: np.ndarray, X: np.ndarray) -> np.ndarray:
+def quad(v: np.ndarray, X: np.ndarray | CovarianceFactor) -> np.ndarray:
     """Real quadratic form v^H X v per slot.
 
     Parameters
     ----------
     v : (N, M) complex
-    X : (N, M, M) complex Hermitian
+    X : (N, M, M) complex Hermitian, or a `CovarianceFactor` (``||V^H v||^2``, O(M R))
 
     Returns
     -------
     (N,) float
     """
+    if isinstance(X, CovarianceFactor):
+        return np.sum(np.abs(np.einsum("nmr,nm->nr", X.V.conj(), v)) ** 2, axis=-1)
     return np.real(np.einsum("ni,nij,nj->n", v.conj(), X, v))
-
-
-@dataclass(frozen=True)
-class CovarianceFactor:
-    """A sensing covariance ``A = V V^H`` held by its factor V (N, M, R): what `quads` and
-    `nlp_isac.model.secrecy.power_w` read without forming the (N, M, M) array."""
-
-    V: np.ndarray
 
 
 def quads(groups: tuple[np.ndarray, ...], X: np.ndarray | CovarianceFactor

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nlp_isac.core.covariance import CovarianceFactor, sensing_power_w
 from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, nodes, secrecy
@@ -120,18 +121,19 @@ class SlotReport:
 
 def slot_report(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> SlotReport:
     """The `SlotReport` of design (rho (N, 2) m, b (N, K, M) or (N, M) for K = 1,
-    A_s (N, M, M)) in scenario ``sc``.
+    A_s (N, M, M) or its `nlp_isac.core.covariance.CovarianceFactor`, read from V) in
+    scenario ``sc``.
 
     Built from `nlp_isac.model.nodes`, `nlp_isac.model.secrecy` (`evaluate`, `margins`) and
     `nlp_isac.model.energy`; nothing is recomputed here in another way.
     """
     rho = np.asarray(rho, dtype=float)
     b = beams(np.asarray(b, dtype=complex))
-    A = np.asarray(A, dtype=complex)
+    A = A if isinstance(A, CovarianceFactor) else np.asarray(A, dtype=complex)
     nd = nodes.nodes(sc, rho)
     t, e = nd.targets, nd.eavesdroppers
     info = np.sum(np.sum(np.abs(b) ** 2, axis=-1), axis=-1)
-    sens = np.real(np.trace(A, axis1=-2, axis2=-1))
+    sens = sensing_power_w(A)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         # a design read back that fails verification (bytes changed on disk) may overflow:
         # its table shows inf or nan, the verifier says why; no warning

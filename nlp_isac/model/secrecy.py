@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
+from nlp_isac.core.covariance import sensing_power_w
 from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import energy, uncertainty
-from nlp_isac.model.kernels import NUMPY, CovarianceFactor, beam_gain, quad, quads, steering
+from nlp_isac.model.kernels import NUMPY, beam_gain, quad, quads, steering
 from nlp_isac.model.nodes import Nodes, distance_m, nodes
 
 LOG2E = 1.0 / np.log(2.0)
@@ -300,9 +301,7 @@ def power_w(b: np.ndarray, A: np.ndarray) -> np.ndarray:
     info = np.sum(np.abs(b) ** 2, axis=-1)
     if np.ndim(b) == 3:
         info = np.sum(info, axis=-1)
-    if isinstance(A, CovarianceFactor):          # tr V V^H = ||V||_F^2
-        return info + np.sum(np.abs(A.V) ** 2, axis=(1, 2))
-    return info + np.real(np.trace(A, axis1=-2, axis2=-1))
+    return info + sensing_power_w(A)             # a factor: tr V V^H = ||V||_F^2
 
 
 def user_gains(sc: Scenario, nd: Nodes, b: np.ndarray, A: np.ndarray) -> UserGains:

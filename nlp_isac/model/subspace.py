@@ -20,7 +20,8 @@ import math
 
 import numpy as np
 
-from nlp_isac.core.constants import BASIS_RTOL
+from nlp_isac.core.constants import BASIS_RTOL, LARGE_M
+from nlp_isac.core.covariance import CovarianceFactor, factor_product
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import kernels, nodes
 from nlp_isac.model.nodes import PAPER_SHAPE, NodeShape, sample_distances
@@ -298,12 +299,18 @@ def to_coordinates(B: np.ndarray, b: np.ndarray, A: np.ndarray
 
     ``c = B^H b`` (N, r) and ``S = B^H A B`` (N, r, r): ``B c = P b`` and ``B S B^H = P A P``
     with P the projector onto span(B) (zero columns of B give zero coordinates); for K
-    beams b (N, K, M), c is (N, K, r).
+    beams b (N, K, M), c is (N, K, r). A may be a `CovarianceFactor`.
     """
     Bh = np.conj(np.swapaxes(B, -1, -2))
+    # a factor: S = (B^H V)(B^H V)^H, O(M r R) a slot; above LARGE_M antennas a dense A by
+    # BLAS products (`compressed`), at and below it the products the stored results used
+    if isinstance(A, CovarianceFactor):
+        S = factor_product(Bh @ A.V)
+    else:
+        S = compressed(B, A) if np.shape(A)[-1] > LARGE_M else Bh @ A @ B
     if np.ndim(b) == 3:
-        return np.einsum("nrm,nkm->nkr", Bh, b), Bh @ A @ B
-    return np.einsum("nkm,nm->nk", Bh, b), Bh @ A @ B
+        return np.einsum("nrm,nkm->nkr", Bh, b), S
+    return np.einsum("nkm,nm->nk", Bh, b), S
 
 
 def from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray
@@ -327,7 +334,7 @@ def lifted(Q: np.ndarray, Z: np.ndarray) -> np.ndarray:
 
 def factor_covariance(V: np.ndarray) -> np.ndarray:
     """``A_s = V V^H`` (N, M, M) of a factor V (N, M, R)."""
-    return V @ np.conj(np.swapaxes(V, -1, -2))
+    return factor_product(V)
 
 
 def factor_from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nlp_isac.core.covariance import CovarianceFactor
 from nlp_isac.core.result import beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import kernels
@@ -66,8 +67,15 @@ def distance_interval(sc: Scenario, rho: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 # --------------------------------------------------------------------------- gains in u
-def diagonal_sums(X: np.ndarray) -> np.ndarray:
-    """t_k = sum_m X[m, m + k] for k = 0 .. M - 1, (N, M) complex, of X (N, M, M)."""
+def diagonal_sums(X: np.ndarray | CovarianceFactor) -> np.ndarray:
+    """t_k = sum_m X[m, m + k] for k = 0 .. M - 1, (N, M) complex, of X (N, M, M).
+
+    For a `CovarianceFactor` (X = V V^H) from V: t_k = sum_r sum_m V[m, r] conj(V[m + k, r]),
+    the columns' autocorrelations, by FFTs of length 2M (O(M log M R) a slot, no M x M)."""
+    if isinstance(X, CovarianceFactor):
+        M = X.V.shape[1]
+        F = np.fft.fft(X.V, n=2 * M, axis=1)                       # (N, 2M, R)
+        return np.fft.fft(np.sum(np.abs(F) ** 2, axis=-1), axis=-1)[:, :M] / (2 * M)
     M = X.shape[-1]
     return np.stack([np.trace(X, offset=k, axis1=-2, axis2=-1) for k in range(M)], axis=-1)
 
@@ -216,7 +224,7 @@ def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> W
     ----------
     rho : (N, 2) float
     b : (N, K, M) or (N, M) complex
-    A : (N, M, M) complex
+    A : (N, M, M) complex, or a `CovarianceFactor` (PSD by construction)
 
     Returns
     -------
@@ -226,8 +234,13 @@ def worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> W
     rho = np.ascontiguousarray(rho, dtype=float)
     one = np.ndim(b) == 2
     b = np.ascontiguousarray(beams(b), dtype=complex)
-    A = np.ascontiguousarray(A, dtype=complex)
-    key = (sc, rho.shape, b.shape, rho.tobytes(), b.tobytes(), A.tobytes())
+    if isinstance(A, CovarianceFactor):     # read from its factor V (N, M, R)
+        A = CovarianceFactor(np.ascontiguousarray(A.V, dtype=complex))
+        form = ("factor", A.V.shape, A.V.tobytes())
+    else:
+        A = np.ascontiguousarray(A, dtype=complex)
+        form = (A.tobytes(),)
+    key = (sc, rho.shape, b.shape, rho.tobytes(), b.tobytes(), *form)
     if _LAST and _LAST[0][0] == key:
         out_wc = _LAST[0][1]
     else:
@@ -278,8 +291,9 @@ def _worst_case(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray) -> 
     G0 = np.sum(w * np.abs(t_E), axis=-1)                # |g_E| <= G0
     G1 = np.pi * np.sum(w * k * np.abs(t_E), axis=-1)    # |g_E'| <= G1
     # g_I >= g_A >= M lambda_min(A_s): the other streams only add PSD terms
-    floor_A = M * np.minimum(np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))
-                             [:, 0], 0.0)
+    # (0 for a factor: V V^H is PSD by construction)
+    floor_A = np.zeros(N) if isinstance(A, CovarianceFactor) else M * np.minimum(
+        np.linalg.eigvalsh(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))))[:, 0], 0.0)
     u_lo, u_hi = D / d_max, D / d_min                    # (J, N): the intervals in u
     one = (sc.error_m[:, None] == 0.0) | (u_hi <= u_lo)
     scale = gam * D * D                                  # (J,)
@@ -391,9 +405,10 @@ def dense_check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
     D = sc.altitude_m
     c2 = sc.beta0 / sc.noise_w
     d_min, d_max = distance_interval(sc, rho)
-    A = np.asarray(A, dtype=complex)
-    t_bs, t_Is, _ = _stream_sums(sc, b3, A)
-    t_E = diagonal_sums(sum((kernels.outer(b3[:, k]) for k in range(K)), A))
+    A = A if isinstance(A, CovarianceFactor) else np.asarray(A, dtype=complex)
+    t_bs, t_Is, t_E = _stream_sums(sc, b3, A)
+    if not isinstance(A, CovarianceFactor):   # the dense sum's own rounding, as stored
+        t_E = diagonal_sums(sum((kernels.outer(b3[:, k]) for k in range(K)), A))
     margin, rate = np.empty((J, N)), np.empty((K, J, N))
     frac = np.linspace(0.0, 1.0, samples)
     for j in range(J):

@@ -4,6 +4,13 @@
 (`nlp_isac.model.secrecy`, the rigorous disk bounds of `nlp_isac.model.uncertainty`, the
 flight energy of `nlp_isac.model.energy`); it imports no solver, no step and no method
 (an import-linter contract in pyproject.toml says so), so a solver's error cannot hide in it.
+
+A design's sensing covariance is dense (N, M, M) or a
+`nlp_isac.core.covariance.CovarianceFactor` (A_s = V V^H, V (N, M, R); the joint NLP's form
+above `nlp_isac.core.constants.LARGE_M` antennas). A factored design is checked from V alone:
+it is Hermitian PSD by construction (so its PSD test is exact: the least eigenvalue is >= 0,
+reported as the bound 0), every quadratic form h^H A_s h is ||V^H h||^2 and the power
+tr A_s is ||V||_F^2, so nothing is M x M.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nlp_isac.core.constants import LARGE_M
+from nlp_isac.core.covariance import CovarianceFactor, all_finite
 from nlp_isac.core.result import DEPRECATED_RATE_NAME, VERIFY_RTOL, beams
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.model import nodes, secrecy, subspace
@@ -126,7 +134,7 @@ def _weyl_bound(h: np.ndarray, Q: np.ndarray, out: np.ndarray | None = None) -> 
     return min(float(np.min(np.linalg.eigvalsh(0.5 * (T + T.conj().T)))), 0.0) - residual
 
 
-def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
+def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray | CovarianceFactor, *,
            caps: bool = True, rtol: float = VERIFY_RTOL) -> Verification:
     """Re-check a design from its arrays alone.
 
@@ -144,25 +152,26 @@ def verify(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, *,
     b : (N, K, M) complex
         One vector per slot and user: each B_k[n] = b_k b_k^H is rank one by construction;
         a (N, M) array is the beam of a single-user scenario's user.
-    A : (N, M, M) complex
+    A : (N, M, M) complex, or a `CovarianceFactor` of V (N, M, R)
+        A factor is PSD by construction (module text): its ``worst["psd"]`` is 0.
     """
     N, M, K = sc.slots, sc.antennas, sc.n_users
     rho = np.asarray(rho)
     b = np.asarray(b)
     b = beams(b) if b.ndim == 2 and K == 1 else b
-    A = np.asarray(A)
+    A = A if isinstance(A, CovarianceFactor) else np.asarray(A)
     shapes = {"trajectory": (rho.shape, (N, 2)), "b": (b.shape, (N, K, M)),
               "A_s": (A.shape, (N, M, M))}
     bad = [f"{k} has shape {s}, expected {e}" for k, (s, e) in shapes.items() if s != e]
     if bad:
         return Verification(False, tuple(bad), float("nan"), np.full(N, np.nan), {})
-    if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
+    if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and all_finite(A)):
         return Verification(False, ("non-finite entries",), float("nan"), np.full(N, np.nan), {})
     with np.errstate(all="ignore"):  # a non-finite quantity is a reason below, not a warning
         return _check(sc, rho, b, A, caps, rtol)
 
 
-def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
+def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray | CovarianceFactor,
            caps: bool, rtol: float) -> Verification:
     """`verify` on arrays of the right shapes and finite entries."""
     N = sc.slots
@@ -208,15 +217,18 @@ def _check(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray,
                         rs, worst, per_user.T)
 
 
-def _psd_check(sc: Scenario, rho: np.ndarray, A: np.ndarray, tol: float
+def _psd_check(sc: Scenario, rho: np.ndarray, A: np.ndarray | CovarianceFactor, tol: float
                ) -> tuple[float, float]:
     """(the largest |A - A^H| entry, `min_eigenvalue_bound` of the Hermitian part), W.
 
+    A `CovarianceFactor` V V^H is Hermitian PSD by construction: (0, 0), nothing computed.
     Above `EXACT_EIGEN_MAX_M` antennas slot by slot (no (N, M, M) temporaries), the bound
     first from an orthonormal basis of the steering vectors of every user, target and
     eavesdropper (at its estimate) along rho: a design of the steering subspace is certified
     by its r x r coordinates.
     """
+    if isinstance(A, CovarianceFactor):
+        return 0.0, 0.0
     if sc.antennas <= EXACT_EIGEN_MAX_M:
         herm = float(np.max(np.abs(A - np.conj(np.swapaxes(A, -1, -2)))))
         return herm, min_eigenvalue_bound(0.5 * (A + np.conj(np.swapaxes(A, -1, -2))), tol)

@@ -47,6 +47,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse
 from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
+from nlp_isac.core import covariance
 from nlp_isac.core.errors import OutputWriteError, ResultsFileError, ScenarioError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
@@ -283,7 +284,7 @@ def plot_power(sc: Scenario, results: Results, *, method: str | None = None,
     for i, scheme in enumerate(schemes):
         r = pick(results, scheme, method)
         info = np.sum(np.sum(np.abs(np.asarray(r.b)) ** 2, axis=-1), axis=-1)  # (N, K, M)
-        sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
+        sens = covariance.sensing_power_w(r.A_s)
         c = _color(scheme, i)
         m = _marker(scheme)
         # later schemes are drawn on top with smaller markers, so overlapping lines stay visible
@@ -451,7 +452,7 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
     xs = np.linspace(x0, x1, resolution)
     ys = np.linspace(y0, y1, resolution)
     maps = [secrecy.beampattern_map(sc, np.asarray(r.trajectory_m)[n], np.asarray(r.b)[n],
-                                  np.asarray(r.A_s)[n], xs, ys) for r in designs]
+                                  covariance.dense_slots(r.A_s, n), xs, ys) for r in designs]
     vmax = max(float(m.max()) for m in maps)
     if not vmax > 0:
         vmax = 1.0  # nothing radiated: a flat map still gets a colour scale
@@ -474,7 +475,8 @@ def plot_beampattern(sc: Scenario, results: Results, *, slot: int = 10,
         # the numbers below the x label (labels next to nearby nodes would overlap, and a
         # box in a corner covered the path)
         ax.annotate(_slot_numbers(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
-                                  np.asarray(r.A_s)[n:n + 1], capped=_capped(scheme)),
+                                  covariance.dense_slots(r.A_s, slice(n, n + 1)),
+                                  capped=_capped(scheme)),
                     xy=(0.5, 0.0), xycoords="axes fraction", xytext=(0, -30),
                     textcoords="offset points", ha="center", va="top")
         ax.set_title(f"({_PANEL[p]}) {_label(scheme)}, slot {slot}")  # panel label

@@ -37,6 +37,7 @@ import numpy as np
 
 from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands.figures import load_inputs
+from nlp_isac.core import covariance
 from nlp_isac.core.errors import OutputWriteError
 from nlp_isac.core.history import COLUMNS
 from nlp_isac.core.result import Result
@@ -188,8 +189,9 @@ def entries(files: Sequence[tuple[Path, Scenario, dict[tuple[str, str], Result]]
 
 def same_design(a: Result, b: Result) -> bool:
     """Bit for bit the same trajectory, beams and sensing covariance."""
-    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
-               ((a.trajectory_m, b.trajectory_m), (a.b, b.b), (a.A_s, b.A_s)))
+    return covariance.same_covariance(a.A_s, b.A_s) and all(
+        np.array_equal(np.asarray(x), np.asarray(y))
+        for x, y in ((a.trajectory_m, b.trajectory_m), (a.b, b.b)))
 
 
 def tell_duplicates(items: Sequence[Entry]) -> None:
@@ -248,9 +250,10 @@ def export_results(out: Path, items: Sequence[Entry]) -> list[Path]:
 
 def export_netcdf(out: Path, items: Sequence[Entry]) -> Path:
     """Write ``designs.nc``: every design along a ``design`` dimension, with its trajectory,
-    beams and sensing covariance (real and imaginary parts apart: netCDF has no complex
-    type) padded with NaN to the largest N, K and M, and per design its source, scenario
-    tag, scheme, method, status, verification and objective."""
+    beams and sensing covariance (a factored design's factor ``A_s_factor`` along
+    ``sensing_rank``; real and imaginary parts apart: netCDF has no complex type) padded
+    with NaN to the largest N, K and M, and per design its source, scenario tag, scheme,
+    method, status, verification and objective."""
     import xarray as xr  # deferred: xarray takes a second to import
 
     sets = []
@@ -258,13 +261,14 @@ def export_netcdf(out: Path, items: Sequence[Entry]) -> Path:
         ds = e.result.to_xarray()   # the solver history goes to solver_history.csv
         ds = ds.drop_vars([v for v in ds.data_vars if str(v).startswith("solver_")])
         ds = ds.drop_dims([d for d in ("history_row",) if d in ds.dims])
-        for name in ("b", "A_s"):
+        for name in (v for v in ("b", "A_s", "A_s_factor") if v in ds):   # factored: V
             units = ds[name].attrs.get("units", "")
             ds[f"{name}_real"] = ds[name].real.assign_attrs(units=units)
             ds[f"{name}_imag"] = ds[name].imag.assign_attrs(units=units)
             ds = ds.drop_vars(name)
         ds = ds.assign_coords({d: np.arange(ds.sizes[d]) for d in
-                               ("antenna", "antenna_col", "iteration")})
+                               ("antenna", "antenna_col", "sensing_rank", "iteration")
+                               if d in ds.dims})
         ds.attrs = {}
         per = {"source": str(e.source), "scenario": e.tag, "scheme": e.scheme,
                "method": e.method, "status": str(e.result.status),

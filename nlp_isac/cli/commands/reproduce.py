@@ -28,6 +28,7 @@ from nlp_isac.cli.commands import common
 from nlp_isac.cli.commands import export as export_cmd
 from nlp_isac.cli.commands import figures as figures_cmd
 from nlp_isac.cli.commands import sweep as sweep_cmd
+from nlp_isac.core import covariance
 from nlp_isac.core.errors import ResultsFileError
 from nlp_isac.core.result import Result
 from nlp_isac.core.scenario import Scenario
@@ -128,7 +129,7 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
             f"{closest}; mean distance to {mean}"))
     for own in (s for s in own_schemes() if s in res):  # proposed
         r = res[own]
-        sens = np.real(np.trace(np.asarray(r.A_s), axis1=-2, axis2=-1))
+        sens = covariance.sensing_power_w(r.A_s)
         N = sc.slots
         mid = sens[N // 4: N - N // 4]
         checks.append(Check(
@@ -140,10 +141,10 @@ def paper_checks(sc: Scenario, results: dict[tuple[str, str], Result], method: s
         rho = np.asarray(r.trajectory_m)
         ext = plots.ground_extent(sc, [rho])
         xs, ys = np.linspace(ext[0], ext[1], 121), np.linspace(ext[2], ext[3], 121)
-        gmap = secrecy.beampattern_map(sc, rho[n], np.asarray(r.b)[n], np.asarray(r.A_s)[n],
-                                     xs, ys)
+        gmap = secrecy.beampattern_map(sc, rho[n], np.asarray(r.b)[n],
+                                     covariance.dense_slots(r.A_s, n), xs, ys)
         rep = slot_report(sc, rho[n:n + 1], np.asarray(r.b)[n:n + 1],
-                          np.asarray(r.A_s)[n:n + 1])
+                          covariance.dense_slots(r.A_s, slice(n, n + 1)))
         j = int(np.argmax(rep.beampattern_eavesdroppers_w[:, 0]))  # the most illuminated
         z_e = float(rep.beampattern_eavesdroppers_w[j, 0])
         g_u = float(rep.sinr_user[0])

@@ -2,7 +2,9 @@
 barrier kept open goes back to the beam, slot by slot (`barrier_residue_removed`).
 
 Input: a design (rho, b, V) with ``A_s = V V^H``. Output: (b, A_s), at least as good and as
-feasible in every slot (numpy only).
+feasible in every slot (numpy only); A_s is dense (N, M, M) at and below
+`nlp_isac.core.constants.LARGE_M` antennas and a `nlp_isac.core.covariance.CovarianceFactor`
+(N, M, R) above.
 """
 
 from __future__ import annotations
@@ -47,15 +49,16 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
     Returns
     -------
     b : (N, M) or (N, K, M) complex
-    A : (N, M, M) complex
-        ``V V^H`` with the chosen slots replaced, the others as they were.
+    A : (N, M, M) complex, or a CovarianceFactor (N, M, R) above ``LARGE_M`` antennas
+        ``V V^H`` with the chosen slots replaced, the others as they were (a chosen slot's
+        dropped columns zero in the factor).
     """
     U, sv, _ = np.linalg.svd(V, full_matrices=False)       # (N, M, R), (N, R) descending
     lam = sv ** 2
     users = np.ndim(b) == 3
-    # above LARGE_M antennas (one user, no disks) the candidates are scored from their
-    # factors (`kernels.CovarianceFactor`) and only the chosen design is formed, M x M
-    factored = V.shape[1] > LARGE_M and not users and not sc.uncertain
+    # above LARGE_M antennas the candidates are scored from their factors
+    # (`kernels.CovarianceFactor`) and the chosen design is returned as its factor
+    factored = V.shape[1] > LARGE_M
     A = kernels.CovarianceFactor(V) if factored else subspace.factor_covariance(V)
     beam = np.sum(np.abs(b) ** 2, axis=(1, 2) if users else 1)            # (N,) W
     total = beam + np.sum(lam, axis=1)
@@ -89,4 +92,4 @@ def barrier_residue_removed(sc: Scenario, rho: np.ndarray, b: np.ndarray, V: np.
         take = (np.all(marg >= floor, axis=0) & np.all(per >= best, axis=0)
                 & (np.sum(per, axis=0) > np.sum(best, axis=0)))
         best_b[take], best_A[take], best[:, take] = bx[take], W[take], per[:, take]
-    return best_b, (subspace.factor_covariance(best_A) if factored else best_A)
+    return best_b, (kernels.CovarianceFactor(best_A) if factored else best_A)

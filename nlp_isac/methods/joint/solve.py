@@ -19,6 +19,8 @@ import numpy as np
 
 from nlp_isac import symbolic
 from nlp_isac.backends.ipopt import SolveStats, raw_options, solve_stats
+from nlp_isac.core.constants import LARGE_M
+from nlp_isac.core.covariance import CovarianceFactor, all_finite, same_covariance
 from nlp_isac.core.options import IpoptOptions, JointOptions
 from nlp_isac.core.result import VERIFY_RTOL, Status, design_arrays, single_beam
 from nlp_isac.core.scenario import Scenario
@@ -41,7 +43,7 @@ REBASE_MOVE = 1e-4
 
 def _judge(sc: Scenario, rho: np.ndarray, b: np.ndarray, A: np.ndarray, caps: bool
            ) -> tuple[float, bool]:
-    if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A))):
+    if not (np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and all_finite(A)):
         return float("nan"), False
     v = verify(sc, rho, b, A, caps=caps, rtol=VERIFY_RTOL)
     return (v.objective if v.ok else float("nan")), v.ok
@@ -112,7 +114,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
             build_time_s=total.build_time_s, start_objective=f0, start_verified=ok0,
             solves=total.solves, message=total.message,
             from_ipopt=not (np.array_equal(best.trajectory_m, rho0)
-                            and np.array_equal(best.b, b0) and np.array_equal(best.A_s, A0)))
+                            and np.array_equal(best.b, b0) and same_covariance(best.A_s, A0)))
     return dataclasses.replace(best, time_s=time.perf_counter() - t_start, exchanges=exchanges,
                                samples=samples if shape.n_samples else None)
 
@@ -288,8 +290,7 @@ class _Context:
                                   np.zeros(js.layout.g.size), js.layout.g, message,
                                   self.parameterization, rank)
 
-        if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b0))
-                and np.all(np.isfinite(A0))):
+        if not (np.all(np.isfinite(rho0)) and np.all(np.isfinite(b0)) and all_finite(A0)):
             return fallback(Status.SOLVER_ERROR, "not_run", 0, 0.0,
                             "non-finite start; IPOPT not run")
         st = start_point(js, sc, rho0, b0, A0, opts, self.shape, samples)
@@ -362,10 +363,12 @@ class _Context:
                     and np.all(np.isfinite(b))):
                 # the sensing power the l_ii >= 0 barrier left open goes back to the beam
                 b, A = barrier_residue_removed(sc, rho, b, V, caps=caps)
+            elif sc.antennas > LARGE_M:   # the factor is the design (`core.covariance`)
+                A = CovarianceFactor(V)
             else:
                 A = subspace.factor_covariance(V)
             fc, okc = _judge(sc, rho, b, A, caps)
-            if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and np.all(np.isfinite(A)):
+            if np.all(np.isfinite(rho)) and np.all(np.isfinite(b)) and all_finite(A):
                 ipopt_point = (rho, b, A)
                 sampled = np.asarray(js.eavesdropper_rates(x, pv), dtype=float)
         else:

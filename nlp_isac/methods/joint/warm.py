@@ -126,7 +126,9 @@ class Start:
 def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
                 A0: np.ndarray, opts: JointOptions, shape: nodes.NodeShape,
                 samples: np.ndarray | None) -> Start:
-    """The start (rho0, b0, A0) in the decision space of ``js`` (see `Start`).
+    """The start (rho0, b0, A0) in the decision space of ``js`` (see `Start`); A0 dense
+    (N, M, M) or a `nlp_isac.core.covariance.CovarianceFactor` (the subspace forms read its
+    coordinates from V).
 
     IPOPT starts from the triangular factor of ``A0 + sensing_floor P_max I`` (on the kept
     directions for the subspace forms), so that no direction of A_s starts with a zero
@@ -140,6 +142,7 @@ def start_point(js: JointSolver, sc: Scenario, rho0: np.ndarray, b0: np.ndarray,
     ubx = np.full(js.layout.x.size, np.inf)
     b_ipopt = beam_floor(sc, rho0, b0, floor)
     if js.parameterization not in ("subspace", "tangent"):
+        A0 = np.asarray(A0)    # the full form's factor is M x M: a CovarianceFactor formed
         L0 = triangular_factor(A0 + floor * np.eye(M)[None])
         x0 = js.pack(sc, rho0, b_ipopt, L0, rho0)
         x_start = js.pack(sc, rho0, b0, triangular_factor(A0), rho0)
