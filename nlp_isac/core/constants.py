@@ -45,6 +45,8 @@ GLOBAL_DISK_SAMPLES = 3
 
 #: Above this many antennas the dense M x M linear algebra outside the solvers switches to
 #: forms whose cost or rounding differs (BLAS products instead of einsum, a sketched PSD
-#: bound in the verifier); at and below it, the forms the paper's stored results were made
-#: with, so those stay bit-identical.
+#: bound in the verifier), and the joint NLP's sensing covariance is carried and stored as
+#: its factor V (N, M, R), A_s = V V^H (`nlp_isac.core.covariance.CovarianceFactor`, the
+#: results file's ``A_s_factor``); at and below it, the dense forms the paper's stored
+#: results were made with, so those stay bit-identical.
 LARGE_M = 64
