@@ -6,6 +6,9 @@ same scenario required, designs of the same ``(scheme, method)`` replaced). `rea
 gives them back bit-exact, `read_scenario` only the scenario.
 
 Invariants
+    A design holds ``A_s`` (N, M, M) or, factored (`nlp_isac.core.covariance`, above
+    `nlp_isac.core.constants.LARGE_M` antennas), ``A_s_factor`` V (N, M, R) with its own
+    ``sensing_rank`` axis, never both; a factor is read back as one and re-verified from V.
     ``scenario_toml`` (root attribute) is the authoritative scenario; the ``/scenario``
     group mirrors it for tools that do not parse TOML and the reader checks that both agree.
     The node table (``/role``, ``/positions_m``, ``/eavesdropper_error_m``) and the per-slot
