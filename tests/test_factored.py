@@ -277,3 +277,25 @@ def test_export_reads_a_factored_file(stored, tmp_path: Path) -> None:
     assert ds["A_s_factor_real"].dims[-2:] == ("antenna", "sensing_rank")
     assert "A_s_real" not in ds
     json.dumps(sorted(ds.data_vars))   # plain names
+
+
+def test_the_start_is_verified_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """joint_nlp verifies its SDR start once (the method's check is handed to the NLP's
+    judge), IPOPT's point once and the reported design once (`finalize`): 3 passes of the
+    verifier, not 4, and the same arrays are never checked twice before the report."""
+    from nlp_isac.model import verify as verify_module
+
+    seen: list[bytes] = []
+    check = verify_module._check
+
+    def counted(sc, rho, b, A, caps, rtol):
+        seen.append(np.asarray(rho).tobytes() + np.asarray(b).tobytes()
+                    + np.asarray(A).tobytes())
+        return check(sc, rho, b, A, caps, rtol)
+
+    monkeypatch.setattr(verify_module, "_check", counted)
+    sc = dataclasses.replace(_scenario(4), slots=4)
+    r = api.solve(sc, "proposed", "joint_nlp", check=False)
+    assert r.verified and r.stats["start_verified"]
+    assert len(seen) == 3
+    assert len(set(seen[:2])) == 2          # the start, then IPOPT's point

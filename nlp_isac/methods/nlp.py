@@ -144,13 +144,21 @@ def map_multipliers(stats: dict[str, Any], rows: Blocks) -> np.ndarray | None:
     return out if mapped and np.all(np.isfinite(out)) else None
 
 
-def _verified_for(sc: Scenario, spec: SchemeSpec, r: Result | None) -> bool:
-    """Whether ``r`` is a verified design of this scheme's constraint set and shape."""
+#: A start of the joint NLP: (label, source Result or None, rho, b, A_s, the verifier's
+#: (objective, ok) at it when already known, else None).
+JointStart = tuple[str, Result | None, np.ndarray, np.ndarray, Any, tuple[float, bool] | None]
+
+
+def _start_verdict(sc: Scenario, spec: SchemeSpec, r: Result | None) -> tuple[float, bool]:
+    """The verifier's (objective, ok) of ``r`` as a design of this scheme's constraint set and
+    shape (objective NaN unless ok), as `nlp_isac.methods.joint.solve_joint_nlp` judges a
+    start, so that it need not verify the same arrays again."""
     if r is None or np.asarray(r.trajectory_m).shape != (sc.slots, 2):
-        return False
+        return float("nan"), False
     if spec.fixed_trajectory and not np.allclose(r.trajectory_m, secrecy.straight_trajectory(sc)):
-        return False
-    return verify(sc, r.trajectory_m, r.b, r.A_s, caps=spec.sensing_security).ok
+        return float("nan"), False
+    v = verify(sc, r.trajectory_m, r.b, r.A_s, caps=spec.sensing_security)
+    return (v.objective if v.ok else float("nan")), v.ok
 
 
 def _progress(progress: Progress | None, spec: SchemeSpec, method: str, **event: Any) -> None:
@@ -159,13 +167,14 @@ def _progress(progress: Progress | None, spec: SchemeSpec, method: str, **event:
 
 
 def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, settings: JointSettings,
-               starts: Sequence[tuple[str, Result | None, np.ndarray, np.ndarray, np.ndarray]],
+               starts: Sequence[JointStart],
                *, t0: float, warm_start_time_s: float, progress: Progress | None,
                extra_stats: dict[str, Any], cold: bool = False) -> Result:
     """Run the joint NLP from each start; return the best verified point as a `Result`.
 
-    ``starts`` are ``(label, source Result or None, rho, b, A_s)``; the source's stored
-    multipliers are passed to IPOPT when its constraint families match.
+    ``starts`` are `JointStart` ``(label, source Result or None, rho, b, A_s, verdict)``;
+    the source's stored multipliers are passed to IPOPT when its constraint families match,
+    and a known verdict (`_start_verdict`, on this ``sc``) is not recomputed.
     """
     jopts = replace(settings.joint, extra_starts=())
     best: tuple[float, joint.JointNlpResult, str] | None = None
@@ -174,7 +183,7 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, settings: JointSetti
     nlp_time = build_time = 0.0
     iterations = 0
     objective_history: list[float] = []
-    for label, source, rho, b, A in starts:
+    for label, source, rho, b, A, verdict in starts:
         lam = None
         if source is not None and not cold:
             rows = joint.constraint_rows(sc.slots, caps=spec.sensing_security,
@@ -184,7 +193,7 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, settings: JointSetti
                   message=f"joint NLP from {label}" + (" (with multipliers)" if lam is not None
                                                        else ""))
         out = joint.solve_joint_nlp(sc, rho, b, A, spec=spec, options=jopts,
-                                    ipopt=settings.ipopt, lam_g0=lam)
+                                    ipopt=settings.ipopt, lam_g0=lam, start_verdict=verdict)
         nlp_time += out.time_s - out.build_time_s
         build_time += out.build_time_s
         iterations += out.iterations
@@ -228,11 +237,12 @@ def _run_joint(sc: Scenario, spec: SchemeSpec, method: str, settings: JointSetti
 
 
 def _extra_starts(sc: Scenario, spec: SchemeSpec, settings: JointSettings
-                  ) -> list[tuple[str, Result | None, np.ndarray, np.ndarray, np.ndarray]]:
-    out = []
+                  ) -> list[JointStart]:
+    out: list[JointStart] = []
     for r in settings.joint.extra_starts:
-        if isinstance(r, Result) and _verified_for(sc, spec, r):
-            out.append((f"{r.scheme}/{r.method}", r, r.trajectory_m, r.b, r.A_s))
+        verdict = _start_verdict(sc, spec, r) if isinstance(r, Result) else (np.nan, False)
+        if verdict[1]:
+            out.append((f"{r.scheme}/{r.method}", r, r.trajectory_m, r.b, r.A_s, verdict))
     return out
 
 
@@ -261,10 +271,12 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
                warm_start: Result | None, progress: Progress | None) -> Result:
     t0 = time.perf_counter()
     settings = joint_settings(options)
-    if _verified_for(sc, spec, warm_start):
+    verdict = _start_verdict(sc, spec, warm_start)
+    starts: list[JointStart]
+    if verdict[1]:
         assert warm_start is not None
         starts = [(f"{warm_start.scheme}/{warm_start.method}", warm_start,
-                   warm_start.trajectory_m, warm_start.b, warm_start.A_s)]
+                   warm_start.trajectory_m, warm_start.b, warm_start.A_s, verdict)]
         extra = {"initial_trajectory": f"warm start ({warm_start.scheme}/{warm_start.method})"}
         t_ws = 0.0
     elif sc.n_users > 1:   # the K-user per-slot SDR recovery along the initial trajectories
@@ -272,7 +284,7 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         t_ws = time.perf_counter() - t0
         if found is None:
             return _no_users_start(sc, spec, extra, t0)
-        starts = [("sdr", None, found[1], found[2], found[3])]
+        starts = [("sdr", None, found[1], found[2], found[3], None)]
     else:
         # the AO's own starting point: initial candidates + one beamforming step each
         start = AoSettings(ao=AOOptions(max_outer=0),
@@ -283,9 +295,10 @@ def _joint_nlp(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
         extra = {k: sdr.stats[k] for k in ("initial_trajectory", "initial_candidates",
                                            "beamforming_time_s", "beamforming_iterations")
                  if k in sdr.stats}
-        if not _verified_for(sc, spec, sdr):
+        verdict = _start_verdict(sc, spec, sdr)
+        if not verdict[1]:
             return _infeasible(sc, spec, "joint_nlp", sdr, t0)
-        starts = [("sdr", None, sdr.trajectory_m, sdr.b, sdr.A_s)]
+        starts = [("sdr", None, sdr.trajectory_m, sdr.b, sdr.A_s, verdict)]
     starts += _extra_starts(sc, spec, settings)
     return _run_joint(sc, spec, "joint_nlp", settings, starts, t0=t0, warm_start_time_s=t_ws,
                       progress=progress, extra_stats=extra)
@@ -366,9 +379,11 @@ def _joint_nlp_from_ao(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     extra.update({"ao_method": ao_method, "ao_objective": ao_result.objective,
                   "ao_status": str(ao_result.status), "ao_iterations": ao_result.iterations,
                   "initial_trajectory": ao_result.stats.get("initial_trajectory")})
-    if not _verified_for(sc, spec, ao_result):
+    verdict = _start_verdict(sc, spec, ao_result)
+    if not verdict[1]:
         return _infeasible(sc, spec, "joint_nlp_from_ao", ao_result, t0)
-    starts = [(ao_method, ao_result, ao_result.trajectory_m, ao_result.b, ao_result.A_s)]
+    starts: list[JointStart] = [(ao_method, ao_result, ao_result.trajectory_m, ao_result.b,
+                                 ao_result.A_s, verdict)]
     starts += _extra_starts(sc, spec, joint_settings(options))
     return _run_joint(sc, spec, "joint_nlp_from_ao", joint_settings(options), starts, t0=t0,
                       warm_start_time_s=ao_result.solve_time_s, progress=progress,
@@ -380,7 +395,7 @@ def _joint_nlp_cold(sc: Scenario, spec: SchemeSpec, options: dict[str, Any],
     t0 = time.perf_counter()
     rho, b, A = joint.cold_start(sc, spec=spec)
     return _run_joint(sc, spec, "joint_nlp_cold", joint_settings(options, cold=True),
-                      [("cold", None, rho, b, A)], t0=t0, warm_start_time_s=0.0,
+                      [("cold", None, rho, b, A, None)], t0=t0, warm_start_time_s=0.0,
                       progress=progress, extra_stats={"initial_trajectory": "straight"},
                       cold=True)
 

@@ -53,7 +53,8 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
                     spec: SchemeSpec, options: JointOptions | None = None,
                     ipopt: IpoptOptions | None = None,
                     lam_g0: np.ndarray | None = None,
-                    parameters: np.ndarray | None = None) -> JointNlpResult:
+                    parameters: np.ndarray | None = None,
+                    start_verdict: tuple[float, bool] | None = None) -> JointNlpResult:
     """Solve (P1) jointly over (rho, b, A_s) with IPOPT from the start (rho0, b0, A0).
 
     Parameters
@@ -85,6 +86,9 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
         Override of the NLP parameter vector (see `JointSolver.parameters`), e.g. to pose a
         modified problem in tests; the returned point is still verified against ``sc`` (no
         sample exchange).
+    start_verdict : (float, bool), optional
+        The verifier's (objective, ok) of the start on ``sc`` with this scheme's caps (the
+        objective NaN unless ok), when the caller has just computed it: not recomputed.
 
     Returns
     -------
@@ -97,7 +101,7 @@ def solve_joint_nlp(sc: Scenario, rho0: np.ndarray, b0: np.ndarray, A0: np.ndarr
     rho0, b0, A0 = design_arrays(sc, rho0, b0, A0)
     if sc.n_users == 1:
         b0 = single_beam(b0)  # the joint NLP of one user: its (N, M) form
-    f0, ok0 = _judge(sc, rho0, b0, A0, caps)
+    f0, ok0 = _judge(sc, rho0, b0, A0, caps) if start_verdict is None else start_verdict
     shape = nodes.node_shape(sc, int(opts.disk_samples))
     parameterization = resolve_parameterization(str(opts.parameterization), sc.antennas,
                                                 shape.n_steering)
