@@ -231,7 +231,7 @@ def test_a_dense_file_of_the_old_layout_still_reads(stored, tmp_path: Path) -> N
 
 
 def test_xarray_reads_the_factor_with_its_own_dimension(stored) -> None:
-    xr = pytest.importorskip("xarray")
+    import xarray as xr
     sc, r, path = stored
     tree = xr.open_datatree(path, engine="h5netcdf")
     ds = tree["solutions/proposed/joint_nlp"].to_dataset()
@@ -263,7 +263,7 @@ def test_warm_start_from_a_factored_file(stored, tmp_path: Path) -> None:
 def test_export_reads_a_factored_file(stored, tmp_path: Path) -> None:
     """The CSV of the slots (the report from V) and the netCDF (the factor, real and
     imaginary apart, along sensing_rank) of a factored design."""
-    xr = pytest.importorskip("xarray")
+    import xarray as xr
     sc, r, path = stored
     out = tmp_path / "out"
     assert app.main(["export", "--results", str(path), "--out", str(out), "--netcdf",
