@@ -299,3 +299,30 @@ def test_the_start_is_verified_once(monkeypatch: pytest.MonkeyPatch) -> None:
     assert r.verified and r.stats["start_verified"]
     assert len(seen) == 3
     assert len(set(seen[:2])) == 2          # the start, then IPOPT's point
+
+
+@pytest.mark.parametrize("kind", ["disk", "two_users"])
+def test_the_factored_polish_with_disks_and_users_is_the_dense_one(
+        monkeypatch: pytest.MonkeyPatch, kind: str) -> None:
+    """Above LARGE_M the polish scores its candidates from their factors also with an error
+    disk (the worst case from V) and with two users, and returns the factor: the same design
+    as the dense scoring (forced by a LARGE_M at M) to round-off."""
+    from nlp_isac.methods.joint import polish
+
+    kw = {"disk": {"eavesdropper_error_m": (10.0,)},
+          "two_users": {"user_m": ((250.0, 520.0), (600.0, 300.0))}}[kind]
+    sc = Scenario(slots=4, antennas=M_BIG, gamma_t=1e-9, gamma_e=1e-3, **kw)  # loose
+    rng = np.random.default_rng(5)
+    rho = secrecy.straight_trajectory(sc)
+    nd = nodes.nodes(sc, rho)
+    h = np.moveaxis(nd.h[nd.users], 0, 1)                                 # (N, K, M)
+    b = 0.6 * h / np.linalg.norm(h, axis=-1, keepdims=True) / np.sqrt(sc.n_users)
+    b = b[:, 0] if sc.n_users == 1 else b
+    V = 0.01 * (rng.standard_normal((4, M_BIG, 3)) + 1j * rng.standard_normal((4, M_BIG, 3)))
+    b1, A1 = polish.barrier_residue_removed(sc, rho, b, V, caps=True)
+    monkeypatch.setattr(polish, "LARGE_M", M_BIG)                     # the dense scoring
+    b2, A2 = polish.barrier_residue_removed(sc, rho, b, V, caps=True)
+    assert isinstance(A1, CovarianceFactor) and type(A2) is np.ndarray
+    np.testing.assert_allclose(b1, b2, rtol=0, atol=1e-13 * np.abs(b2).max())
+    np.testing.assert_allclose(np.asarray(A1), A2, rtol=0, atol=1e-13 * np.abs(A2).max())
+    assert np.any(b2 != b)                                          # some slot was polished

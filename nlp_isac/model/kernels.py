@@ -120,7 +120,7 @@ def quad(v: np.ndarray, X: np.ndarray | CovarianceFactor) -> np.ndarray:
     (N,) float
     """
     if isinstance(X, CovarianceFactor):
-        return np.sum(np.abs(np.einsum("nmr,nm->nr", X.V.conj(), v)) ** 2, axis=-1)
+        return quads((v[None],), X)[0][0]
     return np.real(np.einsum("ni,nij,nj->n", v.conj(), X, v))
 
 
