@@ -19,8 +19,8 @@ certified gap. Writes ``data/bench_global.json``.
     python scripts/bench_global.py --figure   # the figure again from that file
     farm-bench -n 1 -- nlp-isac run --method global --out d.h5   # then, with its medians:
     python scripts/bench_global.py --record d.h5 WALL CPU   # data/bench_global_default.json
-    python scripts/bench_global.py --determinism   # the default run twice, alone and beside
-                                              # one CPU-bound job per core: the same values
+    python scripts/bench_global.py --determinism   # the default run twice, the second with
+                                              # one more CPU-bound job per core: the same values
                                               # and bounds? data/bench_global_determinism.json
     python scripts/bench_global.py --readme   # the docs' block from the JSON files
                                               # (scripts/docs_blocks.py --write global-paper)
@@ -320,14 +320,15 @@ DETERMINISM_RTOL = 1e-12
 
 
 def determinism_case(workdir: Path) -> list[dict]:
-    """The default ``run --method global`` of the paper scenario twice: alone, then beside one
-    CPU-bound process per core (busy loops, killed after the run). A row per run, with the load
-    average before it and every scheme's value and bound at full precision."""
+    """The default ``run --method global`` of the paper scenario twice: on the machine as it
+    is, then with one more CPU-bound process per core (busy loops, killed after the run). A row
+    per run, with the load average before it and every scheme's value and bound at full
+    precision."""
     import os
 
     rows = []
-    for load in ("alone", "beside CPU-bound jobs"):
-        hogs = [] if load == "alone" else [
+    for load in ("as the machine was", "with one more CPU-bound job per core"):
+        hogs = [] if load == "as the machine was" else [
             subprocess.Popen([sys.executable, "-c", "while True: pass"])
             for _ in range(os.cpu_count() or 1)]
         try:
@@ -369,13 +370,13 @@ def determinism_block(rows: list[dict]) -> str:
     """The docs' sentence of the determinism check (block ``global-determinism``)."""
     diff = determinism_differences(rows)
     worst = max(diff.values())
-    walls = ", ".join(f"{r['wall_time_s']:.0f} s {r['load']}" for r in rows)
+    walls = "; ".join(f"{r['wall_time_s']:.0f} s {r['load']} (1-minute load "
+                      f"{r['loadavg_1min_before']:.1f} before it)" for r in rows)
     same = ("bit-identical" if worst == 0.0 else
             f"the same to {worst:.1e} (relative)" if worst <= DETERMINISM_RTOL else
             f"different by up to {worst:.1e} (relative)")
     verdict = "met" if worst <= DETERMINISM_RTOL else "not met"
-    return (f"The default run of the paper scenario, once alone and once beside "
-            f"{rows[1]['hogs']} CPU-bound jobs (one per core; wall {walls}), gave values and "
+    return (f"The default run of the paper scenario, twice (wall {walls}), gave values and "
             f"bounds of all {len(diff)} schemes that are {same} (floor: "
             f"{DETERMINISM_RTOL:.0e}, {verdict}).\n")
 
