@@ -327,13 +327,15 @@ def determinism_case(workdir: Path) -> list[dict]:
     import os
 
     rows = []
-    for load in ("as the machine was", "with one more CPU-bound job per core"):
+    for i, load in enumerate(("as the machine was", "with one more CPU-bound job per core")):
+        folder = workdir / f"run{i}"       # its own results file
+        folder.mkdir()
         hogs = [] if load == "as the machine was" else [
             subprocess.Popen([sys.executable, "-c", "while True: pass"])
             for _ in range(os.cpu_count() or 1)]
         try:
             before = os.getloadavg()[0]
-            rec = run(4, workdir)
+            rec = run(4, folder)
         finally:
             for h in hogs:
                 h.kill()
