@@ -310,7 +310,7 @@ def default_block(rec: dict) -> str:
                "of a quiet machine's wall time")
             + f" (floor: {TIME_FLOOR_S[4]:.0f} s, quiet: "
             + ("met" if min(rec["wall_time_s"], rec["cpu_time_s"]) <= TIME_FLOOR_S[4]
-               else "not met") + "). The bounds are the same under any load.\n")
+               else "not met") + ").\n")
 
 
 #: The determinism check (``--determinism``).

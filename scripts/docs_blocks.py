@@ -328,6 +328,14 @@ def global_default() -> str:
         bench_global.read_rows(ROOT / bench_global.DEFAULT_FILE)[0])
 
 
+def global_determinism() -> str:
+    """The default run twice under different loads (``scripts/bench_global.py --determinism``)."""
+    import bench_global
+
+    return bench_global.determinism_block(
+        bench_global.read_rows(ROOT / bench_global.DETERMINISM_FILE))
+
+
 def global_pixels() -> str:
     """The bound's last step on the stored designs (``data/paper_results.h5``)."""
     from nlp_isac.io import results_file
@@ -807,6 +815,8 @@ BLOCKS: dict[str, Block] = {
     "global-default": Block("farm-bench -n 1 -- nlp-isac run --method global; "
                             "scripts/bench_global.py --record", ("data/bench_global_default.json",),
                             global_default),
+    "global-determinism": Block("scripts/bench_global.py --determinism",
+                                ("data/bench_global_determinism.json",), global_determinism),
     "global-pixels": Block("scripts/bench_global.py --store data/paper_results.h5",
                            ("data/paper_results.h5",), global_pixels),
     "gap-m4": Block("scripts/optimality_gap.py --runs 20 --antennas 4 --seed 1 "
