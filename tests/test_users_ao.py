@@ -504,15 +504,21 @@ def test_the_k_user_step_goes_past_a_saturated_cap(monkeypatch) -> None:
 
 
 def _counting(monkeypatch) -> list[dict]:
-    """Every conic solve's options, in order (`conic.solve` wrapped)."""
+    """Every conic solve's options, in order (`conic.solve` and each program of
+    `conic.clarabel_batch` wrapped)."""
     calls: list[dict] = []
-    real = conic.solve
+    real, batch = conic.solve, conic.clarabel_batch
 
     def counted(problem, solver, options):
         calls.append(dict(options))
         return real(problem, solver, options)
 
+    def counted_batch(q, A, b, cones, options):
+        calls.extend(dict(options) for _ in range(len(q)))
+        return batch(q, A, b, cones, options)
+
     monkeypatch.setattr(conic, "solve", counted)
+    monkeypatch.setattr(conic, "clarabel_batch", counted_batch)
     return calls
 
 

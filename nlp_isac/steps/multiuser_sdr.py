@@ -32,8 +32,10 @@ from collections.abc import Iterator
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from nlp_isac.backends import conic
+from nlp_isac.core.result import Status
 from nlp_isac.steps import multiuser, sdr
 from nlp_isac.steps.multiuser import (
     MultiuserDesign,
@@ -49,7 +51,8 @@ from nlp_isac.steps.multiuser_beams import refine_beams
 from nlp_isac.steps.rank_one import project_psd
 
 __all__ = ["CovarianceProblem", "covariance_problem", "extrapolated", "lemma_one", "randomized",
-           "rank_ratios", "sdr_design", "sdr_sca"]
+           "rank_ratios", "real_coeffs", "real_slot", "sdr_design", "sdr_sca", "svec_order",
+           "symmetric_unvec"]
 
 
 
@@ -58,17 +61,23 @@ def _outer(v: np.ndarray) -> np.ndarray:
 
 
 class CovarianceProblem:
-    """The K-user SCA subproblem at one slot over (B_k / P, A_s / P), built once per shape."""
+    """The K-user SCA subproblem at one slot over (B_k / P, A_s / P), built once per shape.
+
+    ``real``: a slot whose vectors are all real (`real_slot`), over real symmetric B_k, A_s
+    (M x M, not their 2M x 2M embeddings): every functional ``v^T X v`` of a complex PSD X
+    is that of Re X, PSD with the same trace, so nothing is lost."""
 
     def __init__(self, users: int, antennas: int, targets: int, rows: int, caps: bool,
-                 cancels: bool, objective: str) -> None:
+                 cancels: bool, objective: str, real: bool = False) -> None:
         K, M, T, R = users, antennas, targets, rows
-        n2 = 2 * M
+        n2 = M if real else 2 * M
         nu = n2 * (n2 + 1) // 2
         self.shape = (K, M, T, R, caps, cancels, objective)
+        self.real = real
         self._p = 1.0  # P_max of the loaded slot, W
-        self._T = sdr._unvec_matrix(M)
-        diag = np.flatnonzero(sdr._triu(M)[0] == sdr._triu(M)[1])
+        self._T = symmetric_unvec(n2) if real else sdr._unvec_matrix(M)
+        iu, ju = np.triu_indices(n2)
+        diag = np.flatnonzero(iu == ju)
         self.xb, self.xa, t = cp.Variable((K, nu)), cp.Variable(nu), cp.Variable(K)
         self.cu, self.gu, self.ku = cp.Parameter((K, nu)), cp.Parameter((K, nu)), cp.Parameter(K)
         self.ct = cp.Parameter((T, nu))
@@ -82,7 +91,7 @@ class CovarianceProblem:
             return cp.reshape(self._T @ x, (n2, n2), order="C") >> 0
 
         cons = [psd(self.xb[k]) for k in range(K)] + [psd(self.xa),
-                0.5 * cp.sum(total[diag]) <= 1.0 - self.margin,
+                (1.0 if real else 0.5) * cp.sum(total[diag]) <= 1.0 - self.margin,
                 self.ct @ total >= 1.0 + self.margin]
         if self.cq is not None:
             cons.append(self.cq @ total <= 1.0 - self.margin)
@@ -117,13 +126,17 @@ class CovarianceProblem:
         P, K, R = inp.p_max_w, inp.shape[0], inp.shape[3]
         if (K, *inp.shape[1:], inp.caps, inp.cancels_streams, inp.objective) != self.shape:
             raise ValueError(f"slot of shape {inp.shape} into a {self.shape} problem")
+        if real_slot(inp) != self.real:
+            raise ValueError(f"a {'real' if real_slot(inp) else 'complex'} slot into a "
+                             f"{'real' if self.real else 'complex'} problem")
+        coeffs = real_coeffs if self.real else sdr._coeffs
         self._p = P
-        self.cu.value = sdr._coeffs(P * _outer(inp.h_u))
-        self.ct.value = sdr._coeffs(P * _outer(inp.phi_t) / inp.floor_w[:, None, None])
+        self.cu.value = coeffs(P * _outer(inp.h_u))
+        self.ct.value = coeffs(P * _outer(inp.phi_t) / inp.floor_w[:, None, None])
         if self.cq is not None:
-            self.cq.value = sdr._coeffs(P * _outer(inp.phi_e) / inp.cap_w[:, None, None])
+            self.cq.value = coeffs(P * _outer(inp.phi_e) / inp.cap_w[:, None, None])
         if R:
-            self.ce.value = np.repeat(sdr._coeffs(P * _outer(inp.h_e)), K, axis=0)
+            self.ce.value = np.repeat(coeffs(P * _outer(inp.h_e)), K, axis=0)
 
     def linearize(self, inp: SlotInputs, B: np.ndarray, A: np.ndarray) -> None:
         """The tangents at the point (B (K, M, M), A_s (M, M)), watts."""
@@ -141,36 +154,180 @@ class CovarianceProblem:
         self.ge.value = self.ce.value / (1.0 + s)[:, None]
         self.ke.value = np.log1p(s) - s / (1.0 + s)
 
+    def conic_data(self, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  list[tuple[str, int]]]:
+        """The loaded subproblem at tightening ``margin`` as one conic program (q (1, n),
+        A (1, m, n), b (1, m), cones) of `nlp_isac.backends.conic.clarabel_batch`, the same
+        program as `problem`.
+
+        x: the K + 1 triangles (B_k, then A_s) in Clarabel's order (`svec_order`), t (K,)
+        when there are eavesdropper rows, the users' log epigraphs tau_u (K,), and tau for
+        the ``"min"`` objective. Rows: the power, floors, caps (and for ``"min"`` the users'
+        ``ru_k >= tau``), non-negative; one exponential cone per user and per eavesdropper
+        row and stream; the K + 1 PSD blocks.
+        """
+        K, M, T, R, _, cancels, objective = self.shape
+        n2 = M if self.real else 2 * M
+        order, scale = svec_order(n2)
+        nu = len(order)
+        nt = K if R else 0
+        i_t, i_u = (K + 1) * nu, (K + 1) * nu + nt
+        n = i_u + K + (objective == "min")
+        on_diag = np.zeros(nu)
+        on_diag[np.flatnonzero(scale == 1.0)] = 1.0 if self.real else 0.5
+
+        def cl(c: np.ndarray) -> np.ndarray:      # coefficients of the svec triangle
+            return np.asarray(c, dtype=float)[..., order] / scale
+
+        rows: list[np.ndarray] = []
+        rhs: list[float] = []
+
+        def row(blocks: dict[int, np.ndarray] | None = None, total: np.ndarray | None = None,
+                aux: dict[int, float] | None = None, b: float = 0.0) -> None:
+            a = np.zeros(n)
+            if total is not None:
+                a[:(K + 1) * nu] = np.tile(total, K + 1)
+            for k, c in (blocks or {}).items():
+                a[k * nu:(k + 1) * nu] += c
+            for i, v in (aux or {}).items():
+                a[i] += v
+            rows.append(a)
+            rhs.append(float(b))
+
+        cu, gu, ku = cl(self.cu.value), cl(self.gu.value), np.asarray(self.ku.value, float)
+        row(total=on_diag, b=1.0 - margin)                               # power
+        for ct in cl(self.ct.value):                                     # floors
+            row(total=-ct, b=-(1.0 + margin))
+        for cq in (cl(self.cq.value) if self.cq is not None else ()):    # caps
+            row(total=cq, b=1.0 - margin)
+        # ru_k = tau_u_k - gu_k . total + gu_k . B_k + ku_k - t_k
+        q = np.zeros(n)
+        for k in range(K):
+            ru = np.zeros(n)
+            ru[:(K + 1) * nu] = np.tile(-gu[k], K + 1)
+            ru[k * nu:(k + 1) * nu] += gu[k]
+            ru[i_u + k] = 1.0
+            if R:
+                ru[i_t + k] = -1.0
+            if objective == "sum":
+                q -= ru
+            else:                                                        # tau - ru_k <= ku_k
+                rows.append(-ru)
+                rows[-1][n - 1] = 1.0
+                rhs.append(float(ku[k]))
+        if objective == "min":
+            q[n - 1] = -1.0
+        n_lin = len(rows)
+        for k in range(K):             # (tau_u_k, 1, 1 + cu_k . total) in K_exp
+            row(aux={i_u + k: -1.0}), row(b=1.0), row(total=-cu[k], b=1.0)
+        if R:                          # (ke_i + ge_i . S_i - t_k, 1, 1 + ce_i . I_i) in K_exp
+            ce, ge = cl(self.ce.value), cl(self.ge.value)
+            ke = np.asarray(self.ke.value, float)
+            for i in range(R * K):
+                k = i % K
+                if cancels:            # S = B_k + A_s, I = A_s
+                    row(blocks={k: -ge[i], K: -ge[i]}, aux={i_t + k: 1.0}, b=ke[i])
+                    row(b=1.0), row(blocks={K: -ce[i]}, b=1.0)
+                else:                  # S = total, I = total - B_k
+                    row(total=-ge[i], aux={i_t + k: 1.0}, b=ke[i])
+                    row(b=1.0), row(total=-ce[i], blocks={k: ce[i]}, b=1.0)
+        n_exp = (len(rows) - n_lin) // 3
+        psd = np.zeros(((K + 1) * nu, n))
+        psd[np.arange((K + 1) * nu), np.arange((K + 1) * nu)] = -1.0
+        A = np.vstack([np.stack(rows), psd])
+        b = np.concatenate([rhs, np.zeros((K + 1) * nu)])
+        cones = [("nonneg", n_lin)] + [("exp", 1)] * n_exp + [("psd", n2)] * (K + 1)
+        return q[None], A[None], b[None], cones
+
     def solve(self, solver: str) -> tuple[np.ndarray | None, np.ndarray | None, str]:
         """Down `nlp_isac.backends.conic.attempts`: (B (K, M, M), A_s (M, M)) in watts of
-        the loaded subproblem, or None, and what solved it (or the last status)."""
+        the loaded subproblem, or None, and what solved it (or the last status). Clarabel
+        solves the program of `conic_data` itself (no compilation); SCS the cvxpy
+        `problem`."""
         defaults = conic.SOLVER_DEFAULTS[solver]
+        K = self.shape[0]
 
         def run(name: str, options: dict, tightening: float) -> tuple:
+            if name == "clarabel":
+                statuses, x, _ = conic.clarabel_batch(*self.conic_data(tightening), options)
+                if statuses[0] not in (Status.CONVERGED, Status.ACCEPTABLE):
+                    return statuses[0], None
+                order, scale = svec_order(M if self.real else 2 * M)
+                nu = len(order)
+                tri = np.empty((K + 1, nu))
+                tri[:, order] = x[0, :(K + 1) * nu].reshape(K + 1, nu) / scale
+                return statuses[0], self._solution(tri[:K], tri[K])
             self.margin.value = tightening
             out = conic.solve(self.problem, name, options)
-            return out.status, self._solution() if out.solved else None
+            return out.status, (self._solution(self.xb.value, self.xa.value) if out.solved
+                                else None)
 
+        M = self.shape[1]
         how, failed, sol = conic.first_solved(
             conic.attempts(solver, conic.users_sdp_options(solver), defaults["margin"]), run)
         if sol is None:
             return None, None, str(getattr(failed, "value", failed))
         return sol[0], sol[1], str(how)
 
-    def _solution(self) -> tuple[np.ndarray, np.ndarray]:
+    def _solution(self, xb: np.ndarray, xa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B (K, M, M), A_s (M, M)) W of the triangles xb (K, nu), xa (nu,) (row-major)."""
         K, M = self.shape[:2]
-        n2, P = 2 * M, self._p
-        YB = (self.xb.value @ self._T.T).reshape(K, n2, n2)
-        YA = (self.xa.value @ self._T.T).reshape(1, n2, n2)
+        P = self._p
+        if self.real:
+            XB = (xb @ self._T.T).reshape(K, M, M).astype(complex)
+            XA = (xa @ self._T.T).reshape(1, M, M).astype(complex)
+            return project_psd(XB) * P, project_psd(XA)[0] * P
+        n2 = 2 * M
+        YB = (xb @ self._T.T).reshape(K, n2, n2)
+        YA = (xa @ self._T.T).reshape(1, n2, n2)
         return (project_psd(sdr.from_embedding(YB, M)) * P,
                 project_psd(sdr.from_embedding(YA, M))[0] * P)
 
 
 @functools.lru_cache(maxsize=32)
 def covariance_problem(users: int, antennas: int, targets: int, rows: int, caps: bool,
-                       cancels: bool, objective: str) -> CovarianceProblem:
-    """The cached `CovarianceProblem` of one shape (K, M, T, R, caps, cancels, objective)."""
-    return CovarianceProblem(users, antennas, targets, rows, caps, cancels, objective)
+                       cancels: bool, objective: str, real: bool = False) -> CovarianceProblem:
+    """The cached `CovarianceProblem` of one shape (K, M, T, R, caps, cancels, objective,
+    real)."""
+    return CovarianceProblem(users, antennas, targets, rows, caps, cancels, objective, real)
+
+
+def real_slot(inp: SlotInputs) -> bool:
+    """Whether every vector of the slot (channels, steering vectors) is real (a real dtype):
+    `CovarianceProblem` then solves over real symmetric covariances."""
+    return all(np.isrealobj(v) for v in (inp.h_u, inp.h_e, inp.phi_t, inp.phi_e))
+
+
+@functools.cache
+def symmetric_unvec(n: int) -> sp.csr_matrix:
+    """Sparse T (n^2, n (n + 1) / 2) with vec_rowmajor(X) = T @ x for the row-major upper
+    triangle x of a symmetric n x n X (`nlp_isac.steps.sdr._unvec_matrix` is the 2M case)."""
+    iu, ju = np.triu_indices(n)
+    k = np.arange(len(iu))
+    off = iu != ju
+    rows = np.concatenate([iu * n + ju, (ju * n + iu)[off]])
+    cols = np.concatenate([k, k[off]])
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n * n, len(iu)))
+
+
+@functools.cache
+def svec_order(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Clarabel's PSD triangle of an n x n matrix (the upper triangle by columns, the
+    off-diagonal entries times sqrt 2) against the row-major upper triangle: (order: the
+    row-major index of each Clarabel entry, scale: sqrt 2 or 1), each (n (n + 1) / 2,)."""
+    iu, ju = np.triu_indices(n)
+    order = np.lexsort((iu, ju))
+    scale = np.where(iu[order] == ju[order], 1.0, np.sqrt(2.0))
+    for a in (order, scale):
+        a.flags.writeable = False
+    return order, scale
+
+
+def real_coeffs(H: np.ndarray) -> np.ndarray:
+    """Row i: c with ``c @ x = tr(H_i X)`` for real symmetric H (..., n, n) and X, x the
+    row-major upper triangle of X (an off-diagonal entry stands for two)."""
+    iu, ju = np.triu_indices(H.shape[-1])
+    return np.real(H[..., iu, ju]) * np.where(iu == ju, 1.0, 2.0)
 
 
 def _relaxed(inp: SlotInputs, B: np.ndarray, A: np.ndarray) -> float:
@@ -191,7 +348,8 @@ def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
     """
     opts = options if options is not None else MultiuserOptions()
     K, M = inp.shape[:2]
-    prob = covariance_problem(*inp.shape, inp.caps, inp.cancels_streams, inp.objective)
+    prob = covariance_problem(*inp.shape, inp.caps, inp.cancels_streams, inp.objective,
+                              real_slot(inp))
     prob.load(inp)
     B, A = np.zeros((K, M, M), complex), np.zeros((M, M), complex)
     f_prev = -np.inf

@@ -208,6 +208,53 @@ def _remembered(inp: SlotInputs, opts: MultiuserOptions,
 #: Relative singular-value floor of the span of a slot's channels and steering vectors
 #: (`subspace_sdr_design`); what is dropped below it is re-checked in the full space.
 SUBSPACE_RTOL = 1e-12
+#: How far, relative to its norm, a vector may be from conjugate-symmetric up to a phase
+#: (``J conj(v) = s v``, `real_frame`): the round-off of a ULA steering vector is ~1e-15.
+CENTRO_RTOL = 1e-12
+
+
+def centro_unitary(M: int) -> np.ndarray:
+    """The unitary U (M x M) whose columns are conjugate-symmetric (``J conj(u) = u``, J the
+    exchange matrix) and span them over the reals: ``(e_i + e_{M-1-i}) / sqrt 2``, the middle
+    ``e_{(M-1)/2}`` when M is odd, ``j (e_i - e_{M-1-i}) / sqrt 2``; so ``U^H v`` is real for
+    every conjugate-symmetric v."""
+    k = M // 2
+    U = np.zeros((M, M), complex)
+    i = np.arange(k)
+    U[i, i] = U[M - 1 - i, i] = 1.0 / np.sqrt(2.0)
+    if M % 2:
+        U[k, k] = 1.0
+    U[i, M - k + i], U[M - 1 - i, M - k + i] = 1j / np.sqrt(2.0), -1j / np.sqrt(2.0)
+    return U
+
+
+def real_frame(rows: np.ndarray, rtol: float = SUBSPACE_RTOL
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """An orthonormal Q (M x r) of the span of ``rows`` (I, M) in which every row is real up
+    to a phase: (Q, Y) with Y (I, r) real, ``Y_i = s_i^{1/2} Q^H v_i``, |s_i| = 1; or None when
+    some row is not conjugate-symmetric up to a phase (`CENTRO_RTOL`).
+
+    A ULA steering vector ``exp(j pi m u)``, m = 0..M-1, is ``exp(j pi (M-1) u / 2)`` times a
+    conjugate-symmetric vector, and the channels are real multiples of steering vectors; as
+    every quantity of a slot is a quadratic form ``v^H X v`` (or ``|v^H b|^2``), a phase per
+    row changes none of them, and the slot's problem in these coordinates has real vectors
+    (`nlp_isac.steps.multiuser_sdr.real_slot`)."""
+    M = rows.shape[1]
+    norm2 = np.sum(np.abs(rows) ** 2, axis=1)
+    flipped = rows[:, ::-1].conj()                                      # J conj(v)
+    s = np.sum(rows.conj() * flipped, axis=1) / np.maximum(norm2, 1e-300)
+    s = np.where(norm2 > 0.0, s, 1.0)
+    if np.any(np.linalg.norm(flipped - s[:, None] * rows, axis=1)
+              > CENTRO_RTOL * np.sqrt(norm2)):
+        return None
+    U = centro_unitary(M)
+    Z = (np.sqrt(s)[:, None] * rows) @ U.conj()                         # rows of (U^H v')^T
+    if np.any(np.abs(Z.imag) > CENTRO_RTOL * np.sqrt(norm2)[:, None]):
+        return None
+    W, sv, _ = np.linalg.svd(Z.real.T, full_matrices=False)
+    r = int(np.sum(sv > rtol * sv[0])) if sv.size and sv[0] > 0.0 else 0
+    Qr = W[:, :max(r, 1)]
+    return U @ Qr, Z.real @ Qr
 
 
 def subspace_sdr_design(inp: SlotInputs, opts: MultiuserOptions,
@@ -220,20 +267,36 @@ def subspace_sdr_design(inp: SlotInputs, opts: MultiuserOptions,
     X -> Q^H X Q keeps them all and does not raise the power (tr Q^H X Q <= tr X): the
     relaxation's optimum, every candidate and the beams' SCA live in the span, and the
     problem has r <= K + T + 2R instead of M dimensions (the same design, faster for large
-    M). ``start`` (B (K, M, M), A_s) enters projected. The SCA on the beams runs only when
-    some B_k is not rank one (`_refined`)."""
+    M). When the vectors are conjugate-symmetric up to a phase (ULA steering vectors and
+    their channels, `real_frame`), Q is chosen so that they are real in it, up to a phase
+    each (which no quantity sees): the relaxation is then solved over real symmetric r x r
+    covariances (`nlp_isac.steps.multiuser_sdr.CovarianceProblem`), not 2r x 2r embeddings.
+    ``start`` (B (K, M, M), A_s) enters projected (its real part in a real frame: the same
+    functionals and trace, PSD). The SCA on the beams runs only when some B_k is not rank
+    one (`_refined`)."""
     M = inp.shape[1]
     rows = np.vstack([inp.h_u, inp.h_e, inp.phi_t, inp.phi_e])
-    U, sv, _ = np.linalg.svd(rows.T, full_matrices=False)
-    r = int(np.sum(sv > SUBSPACE_RTOL * sv[0]))
-    if r >= M:
-        return _refined(inp, opts, start)
-    Q = U[:, :r]                                          # (M, r) orthonormal columns
-    c = Q.conj()
-    small = dataclasses.replace(inp, h_u=inp.h_u @ c, h_e=inp.h_e @ c, phi_t=inp.phi_t @ c,
-                                phi_e=inp.phi_e @ c)
+    frame = real_frame(rows)
+    if frame is not None:
+        Q, Y = frame
+        ends = np.cumsum([len(inp.h_u), len(inp.h_e), len(inp.phi_t)])
+        h_u, h_e, phi_t, phi_e = np.split(Y, ends)
+        small = dataclasses.replace(inp, h_u=h_u, h_e=h_e, phi_t=phi_t, phi_e=phi_e)
+        r = Q.shape[1]
+    else:
+        U, sv, _ = np.linalg.svd(rows.T, full_matrices=False)
+        r = int(np.sum(sv > SUBSPACE_RTOL * sv[0]))
+        if r >= M:
+            return _refined(inp, opts, start)
+        Q = U[:, :r]                                      # (M, r) orthonormal columns
+        c = Q.conj()
+        small = dataclasses.replace(inp, h_u=inp.h_u @ c, h_e=inp.h_e @ c,
+                                    phi_t=inp.phi_t @ c, phi_e=inp.phi_e @ c)
     if start is not None:
+        c = Q.conj()
         start = (np.einsum("mi,kmn,nj->kij", c, start[0], Q), c.T @ start[1] @ Q)
+        if frame is not None:
+            start = (start[0].real.astype(complex), start[1].real.astype(complex))
     d = _refined(small, opts, start)
     b, A = d.b @ Q.T, Q @ d.A_s @ Q.conj().T
     out = design(inp, b, 0.5 * (A + A.conj().T), d.rank_one, **d.stats, subspace_dim=r)
