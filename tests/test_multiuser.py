@@ -9,7 +9,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from nlp_isac.backends import conic
 from nlp_isac.core.options import BeamformingOptions
+from nlp_isac.core.result import Status
 from nlp_isac.core.scenario import paper_scenario
 from nlp_isac.model import nodes, secrecy
 from nlp_isac.model.kernels import steering
@@ -280,3 +282,124 @@ def test_sum_objective_beats_mrt(seed: int) -> None:
     assert d.value >= m.value - 1e-6
     b_eq = np.sqrt(inp.p_max_w / 2) * inp.h_u / np.linalg.norm(inp.h_u, axis=1)[:, None]
     assert np.allclose(np.abs(m.b), np.abs(b_eq) * np.abs(m.b[0, 0] / b_eq[0, 0]))
+
+
+def test_real_frame_by_hand_and_for_ula_rows() -> None:
+    """M = 2, v = (1, e^{j theta}): J conj(v) = e^{-j theta} v, so v' = e^{-j theta / 2} v is
+    conjugate-symmetric and U^H v' = sqrt 2 (cos(theta / 2), -sin(theta / 2)); every row of a
+    slot (ULA channels and steering vectors) is real in the frame, up to a phase, and keeps
+    its norm; a generic complex vector has no such frame."""
+    from nlp_isac.steps import multiuser_step as mst
+
+    theta = 0.7
+    U = mst.centro_unitary(2)
+    np.testing.assert_allclose(U.conj().T @ U, np.eye(2), atol=1e-15)
+    v = np.array([1.0, np.exp(1j * theta)])
+    np.testing.assert_allclose(U.conj().T @ (np.exp(-0.5j * theta) * v),
+                               np.sqrt(2.0) * np.array([np.cos(theta / 2), -np.sin(theta / 2)]),
+                               atol=1e-15)
+    Q, Y = mst.real_frame(v[None])
+    assert Q.shape == (2, 1) and np.isrealobj(Y)
+    assert abs(abs(np.vdot(Q[:, 0], v)) - np.sqrt(2.0)) < 1e-14 and abs(Y[0, 0]) == \
+        pytest.approx(np.sqrt(2.0), rel=1e-14)
+    for M in (4, 5):                       # even and odd M (the middle column of U)
+        inp = instance(11, 3, M, 2)
+        rows = np.vstack([inp.h_u, inp.h_e, inp.phi_t, inp.phi_e])
+        Q, Y = mst.real_frame(rows)
+        np.testing.assert_allclose(Q.conj().T @ Q, np.eye(Q.shape[1]), atol=1e-13)
+        proj = rows @ Q.conj()                                 # rows of Q^H v
+        # the same vector up to a unit phase: |<Y_i, Q^H v_i>| = |Y_i| |Q^H v_i| = |v_i|
+        np.testing.assert_allclose(np.abs(np.sum(Y * proj, axis=1)),
+                                   np.sum(np.abs(rows) ** 2, axis=1), rtol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(Y, axis=1), np.linalg.norm(rows, axis=1),
+                                   rtol=1e-12)
+    rng = np.random.default_rng(0)
+    assert mst.real_frame(rng.standard_normal((2, 4)) + 1j * rng.standard_normal((2, 4))) \
+        is None
+
+
+def _real_slot(inp: mu.SlotInputs) -> mu.SlotInputs:
+    from nlp_isac.steps import multiuser_step as mst
+
+    Y = mst.real_frame(np.vstack([inp.h_u, inp.h_e, inp.phi_t, inp.phi_e]))[1]
+    h_u, h_e, phi_t, phi_e = np.split(Y, np.cumsum([len(inp.h_u), len(inp.h_e),
+                                                    len(inp.phi_t)]))
+    return dataclasses.replace(inp, h_u=h_u, h_e=h_e, phi_t=phi_t, phi_e=phi_e)
+
+
+@pytest.mark.parametrize("objective", mu.OBJECTIVES)
+@pytest.mark.parametrize("cancels", [False, True])
+@pytest.mark.parametrize("J", [0, 2])
+def test_the_conic_program_is_the_cvxpy_problem(objective: str, cancels: bool, J: int
+                                                ) -> None:
+    """`CovarianceProblem.conic_data` solved by Clarabel directly and the cvxpy `problem`
+    reach the same optimum (to Clarabel's 1e-8), in the complex embedding and over real
+    covariances; and the real frame's subproblem has the complex one's optimum (every
+    functional of X is that of Re X)."""
+    values = []
+    for real in (False, True):
+        inp = instance(11, 3, 4, J, cancels_streams=cancels, objective=objective)
+        inp = _real_slot(inp) if real else inp
+        prob = ms.covariance_problem(*inp.shape, inp.caps, cancels, objective, real)
+        prob.load(inp)
+        K, M = inp.shape[:2]
+        prob.linearize(inp, np.stack([0.05 * np.eye(M, dtype=complex)] * K),
+                       0.02 * np.eye(M, dtype=complex))
+        prob.margin.value = 1e-7
+        assert conic.solve(prob.problem, "clarabel", {}).solved
+        q, A, b, cones = prob.conic_data(1e-7)
+        status, x, _ = conic.clarabel_batch(q, A, b, cones, {})
+        assert status[0] is Status.CONVERGED
+        const = float(np.sum(prob.ku.value)) if objective == "sum" else 0.0
+        assert -q[0] @ x[0] + const == pytest.approx(prob.problem.value, abs=1e-7)
+        assert [size for kind, size in cones if kind == "psd"] == [M if real else 2 * M] * (
+            K + 1)
+        values.append(prob.problem.value)
+    assert values[1] == pytest.approx(values[0], abs=1e-7)
+
+
+def test_the_k_user_sdps_are_real_and_skip_cvxpy(monkeypatch) -> None:
+    """At a slot of ULA vectors every SCA subproblem is handed to Clarabel as a conic
+    program (no cvxpy solve) with K + 1 PSD blocks of the span's dimension r, not 2r."""
+    from nlp_isac.steps import multiuser_step as mst
+
+    inp = instance(11, 3, 8, 1)
+    cones_seen, cvxpy_solves = [], []
+    batch, solve = conic.clarabel_batch, conic.solve
+    monkeypatch.setattr(conic, "clarabel_batch",
+                        lambda q, A, b, cones, o: cones_seen.append(cones)
+                        or batch(q, A, b, cones, o))
+    monkeypatch.setattr(conic, "solve", lambda *a: cvxpy_solves.append(a) or solve(*a))
+    d = mst.subspace_sdr_design(inp, mu.MultiuserOptions(refine=False), None)
+    r = d.stats["subspace_dim"]
+    assert d.feasible and r == 3 + 1 + 1          # K users, a target, one eavesdropper row
+    assert cones_seen and not cvxpy_solves
+    assert len(cones_seen) == d.stats["sdr_iterations"]
+    for cones in cones_seen:
+        assert [size for kind, size in cones if kind == "psd"] == [r] * 4
+
+
+def test_the_sca_goes_on_while_the_steps_barely_shrink(monkeypatch) -> None:
+    """Scripted relaxed values: after 0.5 and 0.6 the steps are 2e-5 q^i, q = 0.95, and
+    the tolerance 1e-5 (f < 1: absolute). A step below it (i = 14: 2e-5 0.95^14 = 9.8e-6)
+    stops the SCA only once the geometric tail step q / (1 - q) = 19 step is below it too:
+    step <= 5.26e-7, i = ln(0.0263) / ln(0.95) -> 71, 2 + 71 + 1 = 74 solves in all (the
+    rule of a step alone: 17)."""
+    q, tol = 0.95, 1e-5
+    values = [0.5, 0.6]
+    while len(values) < 200:
+        values.append(values[-1] + 2e-5 * q ** (len(values) - 2))
+    first_small = next(i for i in range(100) if 2e-5 * q**i <= tol)
+    last = next(i for i in range(100) if 2e-5 * q**i <= tol and 2e-5 * q**i * q / (1 - q)
+                <= tol)
+    assert (first_small, last) == (14, 71)
+    assert ms.left_estimate(1e-6, 2e-6) == pytest.approx(1e-6)     # q = 1/2: tail = step
+    assert ms.left_estimate(1e-6, 1e-6) == np.inf and ms.left_estimate(1.0, np.inf) == 0.0
+    inp = instance(11, 2, 4, 1)
+    K, M = inp.shape[:2]
+    calls = iter(values)
+    zero = (np.zeros((K, M, M), complex), np.zeros((M, M), complex))
+    monkeypatch.setattr(ms.CovarianceProblem, "solve", lambda self, solver: (*zero, "as asked"))
+    monkeypatch.setattr(ms, "extrapolated", lambda *a: (next(calls), *zero, 1.0))
+    _, _, stats = ms.sdr_sca(inp, mu.MultiuserOptions(tolerance=tol, max_iterations=500))
+    assert stats["sdr_iterations"] == 2 + last + 1

@@ -28,7 +28,7 @@ A_s (M, M) W, value bps/Hz).
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import cvxpy as cp
 import numpy as np
@@ -50,9 +50,9 @@ from nlp_isac.steps.multiuser import (
 from nlp_isac.steps.multiuser_beams import refine_beams
 from nlp_isac.steps.rank_one import project_psd
 
-__all__ = ["CovarianceProblem", "covariance_problem", "extrapolated", "lemma_one", "randomized",
-           "rank_ratios", "real_coeffs", "real_slot", "sdr_design", "sdr_sca", "svec_order",
-           "symmetric_unvec"]
+__all__ = ["CovarianceProblem", "covariance_problem", "extrapolated", "left_estimate",
+           "lemma_one", "randomized", "rank_ratios", "real_coeffs", "real_slot", "sdr_design",
+           "sdr_sca", "svec_order", "symmetric_unvec"]
 
 
 
@@ -166,7 +166,7 @@ class CovarianceProblem:
         ``ru_k >= tau``), non-negative; one exponential cone per user and per eavesdropper
         row and stream; the K + 1 PSD blocks.
         """
-        K, M, T, R, _, cancels, objective = self.shape
+        K, M, _, R, _, _, objective = self.shape
         n2 = M if self.real else 2 * M
         order, scale = svec_order(n2)
         nu = len(order)
@@ -220,17 +220,8 @@ class CovarianceProblem:
         n_lin = len(rows)
         for k in range(K):             # (tau_u_k, 1, 1 + cu_k . total) in K_exp
             row(aux={i_u + k: -1.0}), row(b=1.0), row(total=-cu[k], b=1.0)
-        if R:                          # (ke_i + ge_i . S_i - t_k, 1, 1 + ce_i . I_i) in K_exp
-            ce, ge = cl(self.ce.value), cl(self.ge.value)
-            ke = np.asarray(self.ke.value, float)
-            for i in range(R * K):
-                k = i % K
-                if cancels:            # S = B_k + A_s, I = A_s
-                    row(blocks={k: -ge[i], K: -ge[i]}, aux={i_t + k: 1.0}, b=ke[i])
-                    row(b=1.0), row(blocks={K: -ce[i]}, b=1.0)
-                else:                  # S = total, I = total - B_k
-                    row(total=-ge[i], aux={i_t + k: 1.0}, b=ke[i])
-                    row(b=1.0), row(total=-ce[i], blocks={k: ce[i]}, b=1.0)
+        if R:
+            self._eavesdropper_rows(row, cl, i_t)
         n_exp = (len(rows) - n_lin) // 3
         psd = np.zeros(((K + 1) * nu, n))
         psd[np.arange((K + 1) * nu), np.arange((K + 1) * nu)] = -1.0
@@ -238,6 +229,22 @@ class CovarianceProblem:
         b = np.concatenate([rhs, np.zeros((K + 1) * nu)])
         cones = [("nonneg", n_lin)] + [("exp", 1)] * n_exp + [("psd", n2)] * (K + 1)
         return q[None], A[None], b[None], cones
+
+    def _eavesdropper_rows(self, row: Callable[..., None],
+                           cl: Callable[[np.ndarray], np.ndarray], i_t: int) -> None:
+        """`conic_data`'s exponential cones ``(ke_i + ge_i . S_i - t_k, 1, 1 + ce_i . I_i)``,
+        row i = r K + k (t_k at column ``i_t + k``)."""
+        K, cancels = self.shape[0], self.shape[5]
+        ce, ge = cl(self.ce.value), cl(self.ge.value)
+        ke = np.asarray(self.ke.value, float)
+        for i in range(len(ke)):
+            k = i % K
+            if cancels:            # S = B_k + A_s, I = A_s
+                row(blocks={k: -ge[i], K: -ge[i]}, aux={i_t + k: 1.0}, b=ke[i])
+                row(b=1.0), row(blocks={K: -ce[i]}, b=1.0)
+            else:                  # S = total, I = total - B_k
+                row(total=-ge[i], aux={i_t + k: 1.0}, b=ke[i])
+                row(b=1.0), row(total=-ce[i], blocks={k: ce[i]}, b=1.0)
 
     def solve(self, solver: str) -> tuple[np.ndarray | None, np.ndarray | None, str]:
         """Down `nlp_isac.backends.conic.attempts`: (B (K, M, M), A_s (M, M)) in watts of
@@ -344,7 +351,11 @@ def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
     ``init`` (B, A_s) starts it when it meets the floors, caps and power; otherwise the first
     subproblem is linearized at zero (its solution is feasible: the constraints are exact).
     Stops when the relaxed objective changes less than ``tolerance`` (relative) in a step,
-    the first step's change counted from ``init``'s value.
+    the first step's change counted from ``init``'s value, and what is left to gain, as the
+    last two steps extrapolate it (`left_estimate`), is below it too: the relaxation's SCA
+    creeps where the objective is flat but rising (a step of 4e-4 bps/Hz, then 5e-4, ...
+    for twenty steps at a slot of the K = 4, M = 8 case of scripts/bench_users.py), and a
+    step below the tolerance there is not the end of the climb.
     """
     opts = options if options is not None else MultiuserOptions()
     K, M = inp.shape[:2]
@@ -361,6 +372,7 @@ def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
     how = "not run"
     margin = float(conic.SOLVER_DEFAULTS[opts.solver]["margin"])
     stretched = 0
+    last = np.inf          # the previous step's change (none yet)
     for _ in range(int(opts.max_iterations)):
         prob.linearize(inp, B, A)
         Bn, An, how = prob.solve(opts.solver)
@@ -371,14 +383,27 @@ def sdr_sca(inp: SlotInputs, options: MultiuserOptions | None = None,
         history.append(f)
         if best is None or f > best[0]:
             best = (f, B, A)
-        if abs(f - f_prev) <= float(opts.tolerance) * max(1.0, abs(f)):
+        tol = float(opts.tolerance) * max(1.0, abs(f))
+        step = abs(f - f_prev)
+        if step <= tol and left_estimate(step, last) <= tol:
             break
-        f_prev = f
+        last, f_prev = step, f
     stats = {"relaxed_history": history, "sdr_iterations": len(history), "sdr_solve": how,
              "extrapolated_steps": stretched}
     if best is None:
         return None, None, stats
     return best[1], best[2], {**stats, "relaxed_value": best[0]}
+
+
+def left_estimate(step: float, previous: float) -> float:
+    """What a linearly converging sequence has left to gain after a step of ``step``
+    following one of ``previous``: ``step q / (1 - q)`` with ``q = step / previous`` (the
+    geometric tail), infinite when the steps do not shrink, 0 when there is no previous
+    step (``previous`` infinite: the first step, or one from ``init``)."""
+    if not np.isfinite(previous):
+        return 0.0
+    q = step / max(previous, 1e-300)
+    return np.inf if q >= 1.0 else step * q / (1.0 - q)
 
 
 def extrapolated(inp: SlotInputs, point: tuple[np.ndarray, np.ndarray],
