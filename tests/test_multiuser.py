@@ -403,3 +403,20 @@ def test_the_sca_goes_on_while_the_steps_barely_shrink(monkeypatch) -> None:
     monkeypatch.setattr(ms, "extrapolated", lambda *a: (next(calls), *zero, 1.0))
     _, _, stats = ms.sdr_sca(inp, mu.MultiuserOptions(tolerance=tol, max_iterations=500))
     assert stats["sdr_iterations"] == 2 + last + 1
+
+
+def test_a_design_is_evaluated_once(monkeypatch) -> None:
+    """`design` (and each stretched SCA point) evaluates the slot once: `evaluated` gives
+    `user_secrecy` and `feasible` from one `slot_values`, the same numbers as the two."""
+    inp = instance(11, 3, 4, 2)
+    d = ms.sdr_design(inp, mu.MultiuserOptions(candidates=0, refine=False))
+    s, ok = mu.evaluated(inp, d.b, d.A_s)
+    assert np.array_equal(s, mu.user_secrecy(inp, d.b, d.A_s))
+    assert ok == mu.feasible(inp, d.b, d.A_s) and ok
+    assert mu.evaluated(inp, 2.0 * d.b, d.A_s)[1] == mu.feasible(inp, 2.0 * d.b, d.A_s) \
+        is False                                                    # 4 times the power
+    calls = []
+    real = mu.slot_values
+    monkeypatch.setattr(mu, "slot_values", lambda *a: calls.append(1) or real(*a))
+    again = mu.design(inp, d.b, d.A_s)
+    assert len(calls) == 1 and again.value == d.value and again.feasible

@@ -27,7 +27,7 @@ from nlp_isac.model.nodes import Nodes
 from nlp_isac.model.secrecy import SlotGains, SlotValues, slot_algebra
 
 __all__ = ["OBJECTIVES", "MultiuserDesign", "MultiuserOptions", "SlotInputs", "design",
-           "feasible", "objective_value", "scale_design", "slot_inputs", "slot_values",
+           "evaluated", "feasible", "objective_value", "scale_design", "slot_inputs", "slot_values",
            "user_secrecy"]
 
 #: The objectives over the users' secrecy rates.
@@ -215,7 +215,11 @@ def slot_values(inp: SlotInputs, b: np.ndarray, A: np.ndarray) -> SlotValues:
 
 def user_secrecy(inp: SlotInputs, b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """The users' secrecy rates [R_k - max_r R_{r,k}]^+, (K,) bps/Hz."""
-    v = slot_values(inp, b, A)
+    return _secrecy(inp, slot_values(inp, b, A))
+
+
+def _secrecy(inp: SlotInputs, v: SlotValues) -> np.ndarray:
+    """`user_secrecy` from the design's `slot_values` ``v``."""
     worst = np.max(v.rate_e, axis=0) if inp.h_e.shape[0] else 0.0
     return np.maximum(v.rate_u - worst, 0.0)
 
@@ -228,7 +232,11 @@ def objective_value(inp: SlotInputs, secrecy: np.ndarray) -> float:
 def feasible(inp: SlotInputs, b: np.ndarray, A: np.ndarray, rtol: float = 1e-6) -> bool:
     """Whether (b, A_s) meets the floors, the caps (when imposed) and the power, to relative
     ``rtol``, with A_s PSD (to round-off)."""
-    v = slot_values(inp, b, A)
+    return _feasible(inp, slot_values(inp, b, A), A, rtol)
+
+
+def _feasible(inp: SlotInputs, v: SlotValues, A: np.ndarray, rtol: float) -> bool:
+    """`feasible` from the design's `slot_values` ``v`` and its A_s."""
     ok = bool(np.all(v.target_margin >= -rtol) and v.power_margin >= -rtol)
     if inp.caps:
         ok &= bool(np.all(v.eavesdropper_margin >= -rtol))
@@ -236,13 +244,20 @@ def feasible(inp: SlotInputs, b: np.ndarray, A: np.ndarray, rtol: float = 1e-6) 
     return ok and bool(np.min(np.linalg.eigvalsh(0.5 * (A + A.conj().T))) >= -1e-9 * scale)
 
 
+def evaluated(inp: SlotInputs, b: np.ndarray, A: np.ndarray, rtol: float = 1e-6
+              ) -> tuple[np.ndarray, bool]:
+    """(`user_secrecy`, `feasible`) of one design from one `slot_values` (the same numbers
+    as the two calls)."""
+    v = slot_values(inp, b, A)
+    return _secrecy(inp, v), _feasible(inp, v, A, rtol)
+
+
 def design(inp: SlotInputs, b: np.ndarray, A: np.ndarray, rank_one: bool = True,
            **stats: object) -> MultiuserDesign:
     """The `MultiuserDesign` of (b, A_s) at ``inp``, evaluated and checked."""
-    s = user_secrecy(inp, b, A)
+    s, ok = evaluated(inp, b, A)
     return MultiuserDesign(np.asarray(b, complex), np.asarray(A, complex),
-                           objective_value(inp, s), s, feasible(inp, b, A), rank_one,
-                           dict(stats))
+                           objective_value(inp, s), s, ok, rank_one, dict(stats))
 
 
 def scale_design(inp: SlotInputs, b: np.ndarray, A: np.ndarray

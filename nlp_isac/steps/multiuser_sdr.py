@@ -42,6 +42,7 @@ from nlp_isac.steps.multiuser import (
     MultiuserOptions,
     SlotInputs,
     design,
+    evaluated,
     feasible,
     objective_value,
     scale_design,
@@ -131,28 +132,28 @@ class CovarianceProblem:
                              f"{'real' if self.real else 'complex'} problem")
         coeffs = real_coeffs if self.real else sdr._coeffs
         self._p = P
-        self.cu.value = coeffs(P * _outer(inp.h_u))
-        self.ct.value = coeffs(P * _outer(inp.phi_t) / inp.floor_w[:, None, None])
+        conic.set_value(self.cu, coeffs(P * _outer(inp.h_u)))
+        conic.set_value(self.ct, coeffs(P * _outer(inp.phi_t) / inp.floor_w[:, None, None]))
         if self.cq is not None:
-            self.cq.value = coeffs(P * _outer(inp.phi_e) / inp.cap_w[:, None, None])
+            conic.set_value(self.cq, coeffs(P * _outer(inp.phi_e) / inp.cap_w[:, None, None]))
         if R:
-            self.ce.value = np.repeat(coeffs(P * _outer(inp.h_e)), K, axis=0)
+            conic.set_value(self.ce, np.repeat(coeffs(P * _outer(inp.h_e)), K, axis=0))
 
     def linearize(self, inp: SlotInputs, B: np.ndarray, A: np.ndarray) -> None:
         """The tangents at the point (B (K, M, M), A_s (M, M)), watts."""
         qu = np.real(np.einsum("km,jmn,kn->kj", inp.h_u.conj(), B, inp.h_u))
         au = np.real(np.einsum("km,mn,kn->k", inp.h_u.conj(), A, inp.h_u))
         inter = np.sum(qu, axis=1) - np.diag(qu) + au
-        self.gu.value = self.cu.value / (1.0 + inter)[:, None]
-        self.ku.value = inter / (1.0 + inter) - np.log1p(inter)
+        conic.set_value(self.gu, self.cu.value / (1.0 + inter)[:, None])
+        conic.set_value(self.ku, inter / (1.0 + inter) - np.log1p(inter))
         if not inp.shape[3]:
             return
         qe = np.real(np.einsum("rm,kmn,rn->rk", inp.h_e.conj(), B, inp.h_e))
         ae = np.real(np.einsum("rm,mn,rn->r", inp.h_e.conj(), A, inp.h_e))
         s = (qe if inp.cancels_streams else np.sum(qe, axis=1, keepdims=True)) + ae[:, None]
         s = np.broadcast_to(s, qe.shape).reshape(-1)                    # row r K + k
-        self.ge.value = self.ce.value / (1.0 + s)[:, None]
-        self.ke.value = np.log1p(s) - s / (1.0 + s)
+        conic.set_value(self.ge, self.ce.value / (1.0 + s)[:, None])
+        conic.set_value(self.ke, np.log1p(s) - s / (1.0 + s))
 
     def conic_data(self, margin: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                   list[tuple[str, int]]]:
@@ -279,16 +280,13 @@ class CovarianceProblem:
     def _solution(self, xb: np.ndarray, xa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(B (K, M, M), A_s (M, M)) W of the triangles xb (K, nu), xa (nu,) (row-major)."""
         K, M = self.shape[:2]
-        P = self._p
-        if self.real:
-            XB = (xb @ self._T.T).reshape(K, M, M).astype(complex)
-            XA = (xa @ self._T.T).reshape(1, M, M).astype(complex)
-            return project_psd(XB) * P, project_psd(XA)[0] * P
-        n2 = 2 * M
-        YB = (xb @ self._T.T).reshape(K, n2, n2)
-        YA = (xa @ self._T.T).reshape(1, n2, n2)
-        return (project_psd(sdr.from_embedding(YB, M)) * P,
-                project_psd(sdr.from_embedding(YA, M))[0] * P)
+        n2 = M if self.real else 2 * M
+        iu, ju = np.triu_indices(n2)
+        Y = np.zeros((K + 1, n2, n2))
+        Y[:, iu, ju] = Y[:, ju, iu] = np.vstack([xb, xa[None]])     # symmetric, unpacked
+        X = Y.astype(complex) if self.real else sdr.from_embedding(Y, M)
+        X = project_psd(X) * self._p
+        return X[:K], X[K]
 
 
 @functools.lru_cache(maxsize=32)
@@ -432,9 +430,10 @@ def extrapolated(inp: SlotInputs, point: tuple[np.ndarray, np.ndarray],
         power = float(np.real(np.trace(Bt, axis1=1, axis2=2)).sum() + np.real(np.trace(At)))
         s = min(1.0, inp.p_max_w * (1.0 - margin) / max(power, 1e-300))
         Bt, At = Bt * s, At * s
-        if not feasible(inp, Bt, At, rtol=0.0):
+        secrecy, ok = evaluated(inp, Bt, At, rtol=0.0)
+        if not ok:
             break
-        f = _relaxed(inp, Bt, At)
+        f = objective_value(inp, secrecy)
         if not f > best[0]:
             break
         best = (f, Bt, At, a)
