@@ -420,3 +420,22 @@ def test_a_design_is_evaluated_once(monkeypatch) -> None:
     monkeypatch.setattr(mu, "slot_values", lambda *a: calls.append(1) or real(*a))
     again = mu.design(inp, d.b, d.A_s)
     assert len(calls) == 1 and again.value == d.value and again.feasible
+
+
+def test_a_subproblem_clarabel_gives_up_on_goes_to_scs_through_cvxpy(monkeypatch) -> None:
+    """Clarabel's conic programs failing (both its attempts), each SCA subproblem is solved
+    by SCS through the cvxpy `problem` (the end of `conic.attempts`), to a design that the
+    direct check verifies."""
+    inp = instance(11, 2, 4, 1)
+    tried = []
+
+    def fails(q, A, b, cones, options):
+        tried.append(dict(options))
+        return [Status.SOLVER_ERROR] * len(q), np.full((len(q), A.shape[2]), np.nan), 0.0
+
+    monkeypatch.setattr(conic, "clarabel_batch", fails)
+    d = ms.sdr_design(inp, mu.MultiuserOptions(candidates=0, refine=False))
+    assert d.feasible and d.stats["sdr_solve"] == "with the other conic solver"
+    assert direct_margins(inp, d.b, d.A_s) >= -1e-6
+    assert len(tried) == 2 * d.stats["sdr_iterations"]          # as asked, regularized more
+    assert tried[1]["static_regularization_constant"] == 1e-6
