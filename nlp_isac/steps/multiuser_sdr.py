@@ -1,8 +1,10 @@
 """K-user SDR + SCA at one slot and the rank-one recovery of its covariances.
 
-Variables B_k / P_max (k = 1..K) and A_s / P_max, PSD (real embeddings, as in
-`nlp_isac.steps.sdr`); the problem is built once per shape with Parameters (DPP,
-`covariance_problem`). Each SCA subproblem maximizes, in nats, per user
+Variables B_k / P_max (k = 1..K) and A_s / P_max, PSD: real embeddings (2M x 2M, as in
+`nlp_isac.steps.sdr`), or for a slot whose vectors are real (`real_slot`) real symmetric
+M x M matrices; the problem is built once per shape with Parameters (DPP,
+`covariance_problem`), and Clarabel solves its conic program (`CovarianceProblem.conic_data`)
+directly, SCS the cvxpy problem. Each SCA subproblem maximizes, in nats, per user
 ``log(1 + h_k^H E h_k) - tangent[log(1 + I_k)] - t_k`` (E the whole covariance, I_k the
 interference) with the epigraph ``t_k >= tangent[log(1 + S_rk)] - log(1 + I_rk)`` over every
 eavesdropper row r: the sum over k, or its least (``objective = "min"``), under the floors,

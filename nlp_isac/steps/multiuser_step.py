@@ -6,7 +6,8 @@
   feasible at the trajectory and worth more (so, the sum objective separating over the
   slots, a warm-started step never returns less than its start). It counts the slots whose
   SDR solution was already rank one (`UsersBeamformingResult`). Each slot is solved over the
-  span of its channels and steering vectors (`subspace_sdr_design`): r <= K + T + 2R, not M;
+  span of its channels and steering vectors (`subspace_sdr_design`): r <= K + T + 2R, not M,
+  in a frame where ULA vectors are real (`real_frame`: real r x r covariances);
   a slot whose inputs and start were solved before in the process is not solved again
   (`_remembered`: the straight flight's slots after proposed's straight candidate).
 * `closed_design` (``"mrt"`` for K > 1, ``"zf"`` for every K): per-user MRT with the power
