@@ -12,6 +12,7 @@ import pytest
 import references
 import scipy.linalg
 
+from nlp_isac.core.constants import LARGE_M
 from nlp_isac.core.errors import ScenarioError
 from nlp_isac.core.scenario import Scenario, paper_scenario
 from nlp_isac.core.schemes import SCHEMES
@@ -401,3 +402,70 @@ def test_the_proxy_beam_at_many_antennas_is_the_full_pencil_in_the_channels_span
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert peak < 12 * 1024 * 1024 * 16 / 4, peak  # well below one M x M matrix per point
+
+
+
+def _random_scenario(rng: np.random.Generator, antennas: int) -> Scenario:
+    """Two targets, two eavesdroppers (one with an error disk) at random places of the
+    paper's area, random thresholds around the paper's."""
+    def place() -> tuple[float, float]:
+        return float(rng.uniform(200, 400)), float(rng.uniform(420, 580))
+
+    return Scenario(antennas=antennas, user_m=place(), target_m=(place(), place()),
+                    eavesdropper_m=(place(), place()),
+                    eavesdropper_error_m=(float(rng.uniform(2, 20)), 0.0),
+                    gamma_t=tuple(float(g) for g in 10 ** rng.uniform(-6.5, -5.5, 2)),
+                    gamma_e=tuple(float(g) for g in 10 ** rng.uniform(-6, -5, 2)))
+
+
+def _dense_proxy(monkeypatch: pytest.MonkeyPatch, sc: Scenario, pts: np.ndarray, caps: bool,
+                 pencil: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """`proxy_value` of the optimized beam from the steering vectors (LARGE_M forced above
+    M): by the full M x M pencil (``pencil``: SUBSPACE_MIN_M forced above M too), else by
+    the pencil in the channels' QR span."""
+    with monkeypatch.context() as m:
+        m.setattr(initial, "LARGE_M", 10**9)
+        if pencil:
+            m.setattr(closed_forms, "SUBSPACE_MIN_M", 10**9)
+        return initial.proxy_value(sc, pts, caps=caps, beam="optimized")
+
+
+def test_the_proxy_above_large_m_is_the_dense_one_from_the_gram(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above LARGE_M antennas `proxy_value` (optimized beam) works from the closed-form Gram
+    of the steering vectors (`closed_forms.span_gains_w`): the same feasibility and, to
+    1e-9 bps/Hz, the same value as the full M x M pencil, on the paper's nodes (with and
+    without a disk) and a random scenario (two targets, two eavesdroppers), with and
+    without the caps. The tolerance: the Gram route squares the steering vectors'
+    condition number (a disk's nine rows are nearly parallel), about 1e-10 measured here;
+    near the perpendicular bisector of the user and an eavesdropper (equal distances, equal
+    steering vectors) it loses more, and random positions are not on it."""
+    antennas = 2 * LARGE_M
+    rng = np.random.default_rng(antennas)
+    pts = np.column_stack([rng.uniform(150, 450, 60), rng.uniform(350, 650, 60)])
+    verdicts = set()
+    for sc in (Scenario(antennas=antennas), Scenario(antennas=antennas, eavesdropper_error_m=5.0),
+               _random_scenario(rng, antennas)):
+        for caps in (True, False):
+            fast, fast_ok = initial.proxy_value(sc, pts, caps=caps, beam="optimized")
+            dense, dense_ok = _dense_proxy(monkeypatch, sc, pts, caps)
+            np.testing.assert_array_equal(fast_ok, dense_ok)
+            np.testing.assert_allclose(fast, dense, rtol=0, atol=1e-9)
+            assert np.sum(dense > 0) > len(pts) // 10     # real values are compared
+            verdicts.update(dense_ok.tolist())
+    assert verdicts == {True, False}                      # both verdicts are compared
+
+
+@pytest.mark.parametrize("err", [0.0, 5.0])
+def test_the_dp_above_large_m_flies_the_dense_proxys_path(
+        monkeypatch: pytest.MonkeyPatch, err: float) -> None:
+    """The DP over the Gram proxy picks the path of the DP over the proxy from the steering
+    vectors (in the channels' QR span, the form before; paper scenario at 2 LARGE_M
+    antennas, with and without a disk; at 1024 antennas, checked once by hand: the same
+    path, in 0.04 s against 1.7 s)."""
+    sc = Scenario(antennas=2 * LARGE_M, eavesdropper_error_m=err)
+    fast = initial.dp_trajectory(sc, lambda p: initial.proxy_value(
+        sc, p, caps=True, beam="optimized"))
+    dense = initial.dp_trajectory(sc, lambda p: _dense_proxy(monkeypatch, sc, p, True,
+                                                             pencil=False))
+    np.testing.assert_array_equal(fast, dense)

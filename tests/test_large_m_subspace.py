@@ -171,3 +171,36 @@ def test_the_factored_polish_is_the_dense_one(monkeypatch: pytest.MonkeyPatch) -
     np.testing.assert_allclose(b1, b2, rtol=0, atol=1e-13 * np.abs(b2).max())
     np.testing.assert_allclose(A1, A2, rtol=0, atol=1e-13 * np.abs(A2).max())
     assert np.any(b2 != b) and not np.array_equal(A2, A)            # some slot was polished
+
+
+def test_no_steering_vectors_over_the_dp_raster_above_large_m(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The input check of a trajectory scheme (`check_thresholds`: the DP's proxy over its
+    raster, the end points) at M > LARGE_M builds no (positions, M) steering array over the
+    raster: the proxy works in the closed-form Gram (`closed_forms.span_gains_w`); steering
+    vectors only at a trajectory's few positions. At LARGE_M antennas the dense proxy, over
+    every grid point, is kept (counted: the largest number of positions of a steering call)."""
+    from nlp_isac.core.schemes import SCHEMES
+    from nlp_isac.model import kernels
+    from nlp_isac.planning import initial
+
+    def largest_call(antennas: int) -> int:
+        sizes = [0]
+        original = kernels.steering
+
+        def counted(d_m, altitude_m, m):
+            sizes.append(np.shape(d_m)[-1] if np.ndim(d_m) else 1)   # d: (rows, positions)
+            return original(d_m, altitude_m, m)
+
+        with monkeypatch.context() as mp:
+            mp.setattr(kernels, "steering", counted)
+            mp.setattr(nodes, "steering", counted)
+            sc = Scenario(antennas=antennas)
+            initial._dp_path.cache_clear()
+            initial.check_thresholds(sc, spec=SCHEMES["proposed"])
+        return max(sizes)
+
+    raster = len(initial.dp_grid(Scenario()).points)
+    assert largest_call(M) <= Scenario().slots < raster
+    assert largest_call(LARGE_M) == raster
+

@@ -29,8 +29,8 @@ from nlp_isac.model.kernels import steering
 
 __all__ = ["DISK_SMOOTHING", "PAPER_SHAPE", "EavesdropperRows", "NodeShape", "Nodes",
            "channel_gain", "distance_m", "eavesdropper_rows", "eavesdropper_threshold_w",
-           "node_shape", "nodes", "sample_distances", "samples_for_distance",
-           "target_threshold_w"]
+           "node_distances", "node_shape", "nodes", "row_caps_w", "sample_distances",
+           "samples_for_distance", "target_threshold_w"]
 
 
 #: Users of the paper's problem (a scenario has K = `Scenario.n_users`: `Nodes.users`).
@@ -246,8 +246,19 @@ def _assemble(sc: Scenario, rho: np.ndarray, d_ut: np.ndarray, rows: Eavesdroppe
     d = np.concatenate([d_ut, rows.d], axis=0)
     phi = steering(d, D, M)
     h = channel_gain(sc, d)[..., None] * phi
-    return Nodes(rho, d, phi, h, rows, target_threshold_w(sc, d_ut[K:]),
-                 sc.gamma_e_all[rows.owner][:, None] * rows.d**2, K)
+    return Nodes(rho, d, phi, h, rows, target_threshold_w(sc, d_ut[K:]), row_caps_w(sc, rows),
+                 K)
+
+
+def node_distances(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0
+                   ) -> tuple[np.ndarray, EavesdropperRows]:
+    """The distances of `nodes` without its M-vectors: the users' and targets' (K + T, N)
+    metres, and the eavesdropper rows (`eavesdropper_rows`), at positions ``rho`` (N, 2).
+    What the closed forms in the steering vectors' Gram matrix read (O(N), not O(N M))."""
+    rho = np.asarray(rho, dtype=float)
+    D = sc.altitude_m
+    d_ut = np.stack([distance_m(rho, p, D) for p in (*sc.users, *sc.targets)])
+    return d_ut, eavesdropper_rows(sc, rho, samples, extra)
 
 
 def nodes(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0) -> Nodes:
@@ -255,9 +266,12 @@ def nodes(sc: Scenario, rho: np.ndarray, samples: int = 0, extra: int = 0) -> No
     ``samples``, ``extra``: the eavesdropper rows (`eavesdropper_rows`; default: one row per
     eavesdropper, at its estimate)."""
     rho = np.asarray(rho, dtype=float)
-    D = sc.altitude_m
-    d_ut = np.stack([distance_m(rho, p, D) for p in (*sc.users, *sc.targets)])
-    return _assemble(sc, rho, d_ut, eavesdropper_rows(sc, rho, samples, extra))
+    return _assemble(sc, rho, *node_distances(sc, rho, samples, extra))
+
+
+def row_caps_w(sc: Scenario, rows: EavesdropperRows) -> np.ndarray:
+    """Caps Gamma_e d^2 (13d) of the eavesdropper rows, (R, N) watts (`Nodes.cap_w`)."""
+    return sc.gamma_e_all[rows.owner][:, None] * rows.d**2
 
 
 def target_threshold_w(sc: Scenario, d_t: np.ndarray) -> np.ndarray:

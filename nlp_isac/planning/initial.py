@@ -35,7 +35,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, SDR_DISK_SAMPLES
+from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES, LARGE_M, SDR_DISK_SAMPLES
 from nlp_isac.core.errors import ScenarioError, distinct
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SchemeSpec
@@ -46,6 +46,7 @@ from nlp_isac.steps.closed_forms import (
     max_target_gain_w,
     mrt_design,
     secrecy_beam,
+    span_gains_w,
 )
 
 #: Grid points per V_max in the DP initializer.
@@ -89,9 +90,11 @@ def size_estimate(sc: Scenario, beams: Iterable[str] = ALL_BEAMS, *, path: str =
     `nlp_isac.steps.closed_forms.SUBSPACE_MIN_M` antennas on: when ``beams`` (those of the
     schemes asked for) hold no ``"mrt"`` (whose proxy, the MRT design, keeps an M x M
     sensing covariance per grid point), its terms are ``64 B K M V`` and ``2 ns K M V^2``
-    instead (V the channel and steering vectors per position), and the designs' own
-    N x M x M arrays (``128 B N M^2``, ``5 ns N M^3`` for their eigendecompositions) are
-    what grows with M.
+    instead (V the channel and steering vectors per position); above
+    `nlp_isac.core.constants.LARGE_M` antennas, where it works in their closed-form Gram
+    (`proxy_value`), ``160 B K V^2`` and ``0.2 us K V^3`` (measured at M = 1024, V = 3
+    and 11: about 110 and 160 B, 0.2 and 0.08 us). The designs' own N x M x M arrays
+    (``128 B N M^2``, ``5 ns N M^3`` for their eigendecompositions) are what grows with M.
 
     Returns
     -------
@@ -110,8 +113,10 @@ def size_estimate(sc: Scenario, beams: Iterable[str] = ALL_BEAMS, *, path: str =
     else:
         V = 1.0 + sc.n_targets + sum(CLOSED_FORM_DISK_SAMPLES if r > 0 else 1
                                      for r in sc.error_m)
-        proxy = 64.0 * K * M * V + 128.0 * N * M**2
-        proxy_s = 2e-9 * K * M * V**2 + 5e-9 * N * M**3
+        grid, grid_s = ((160.0 * K * V**2, 2e-7 * K * V**3) if M > LARGE_M
+                        else (64.0 * K * M * V, 2e-9 * K * M * V**2))
+        proxy = grid + 128.0 * N * M**2
+        proxy_s = grid_s + 5e-9 * N * M**3
     memory = 2.5e8 + cvx + proxy + 2.0 * N * K
     seconds = proxy_s + steady
     return memory, seconds, "slots" if cvx + 2.0 * N * K >= proxy else "antennas"
@@ -148,8 +153,14 @@ def row_secrecy_rate(geo: nodes.Nodes, b: np.ndarray, A: np.ndarray | None) -> n
     def sinr(h: np.ndarray) -> np.ndarray:
         return kernels.beam_gain(h, b) if A is None else secrecy.sinr(h, b, A)
 
-    r_u = secrecy.rate(sinr(geo.h_u))
-    r_e = np.max(np.stack([secrecy.rate(sinr(h)) for h in geo.h_e]), axis=0)
+    return _secrecy_of_sinr(sinr(geo.h_u), [sinr(h) for h in geo.h_e])
+
+
+def _secrecy_of_sinr(sinr_u: np.ndarray, sinr_e: Iterable[np.ndarray]) -> np.ndarray:
+    """``[R_u - max_r R_e,r]^+`` (N,) bps/Hz from the user's SINR (N,) and the rows' ((N,)
+    each)."""
+    r_u = secrecy.rate(sinr_u)
+    r_e = np.max(np.stack([secrecy.rate(s) for s in sinr_e]), axis=0)
     return np.maximum(r_u - r_e, 0.0)
 
 
@@ -166,6 +177,11 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, caps: bool, beam: str,
         (whose value is the scheme's true per-slot rate for known eavesdroppers). Disks are
         evaluated at their `CLOSED_FORM_DISK_SAMPLES` rows.
 
+    Above `nlp_isac.core.constants.LARGE_M` antennas the optimized beam's proxy is computed
+    from the nodes' distances and the closed-form Gram of their steering vectors
+    (`nlp_isac.steps.closed_forms.span_gains_w`): no (K, M) array; at and below, from the
+    steering vectors.
+
     Returns
     -------
     value : (K,) float, bps/Hz
@@ -179,11 +195,13 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, caps: bool, beam: str,
         parts = [proxy_value(sc.replace(user_m=(float(u[0]), float(u[1]))), points,
                              caps=caps, beam="optimized", bands=bands) for u in sc.users]
         return np.sum([p[0] for p in parts], axis=0), parts[0][1]
-    geo = nodes.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
-    need = geo.floor_w * (1.0 + 1e-6)
     edge = np.zeros(len(points), bool)
     if bands and caps and sc.uncertain:
         edge = uncertainty.knife_edge(sc, points)
+    if beam == "optimized" and sc.antennas > LARGE_M:   # no M-vector over the raster
+        return _span_proxy(sc, points, caps=caps, edge=edge)
+    geo = nodes.nodes(sc, points, CLOSED_FORM_DISK_SAMPLES)
+    need = geo.floor_w * (1.0 + 1e-6)
     if beam == "mrt":
         b, A, feasible = mrt_design(sc, geo, rigorous=False)
         feasible = feasible & ~edge
@@ -194,6 +212,22 @@ def proxy_value(sc: Scenario, points: np.ndarray, *, caps: bool, beam: str,
     feasible = np.all(max_target_gain_w(sc, geo, caps=caps) >= need,
                       axis=0) & ~edge
     return np.where(meets, row_secrecy_rate(geo, b, None), 0.0), feasible
+
+
+def _span_proxy(sc: Scenario, points: np.ndarray, *, caps: bool, edge: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """`proxy_value` of the optimized beam above `nlp_isac.core.constants.LARGE_M` antennas:
+    the same value and test from the closed forms in the steering vectors' Gram matrix
+    (`nlp_isac.steps.closed_forms.span_gains_w`), without an M-vector per grid point (one
+    user; ``edge`` the knife-edge positions)."""
+    d_ut, rows = nodes.node_distances(sc, points, CLOSED_FORM_DISK_SAMPLES)
+    zeta, bound = span_gains_w(sc, d_ut, rows, caps=caps)
+    T = d_ut.shape[0] - 1
+    need = nodes.target_threshold_w(sc, d_ut[1:]) * (1.0 + 1e-6)
+    sinr = nodes.channel_gain(sc, np.concatenate([d_ut, rows.d], axis=0)) ** 2 * zeta
+    meets = np.all(zeta[1:T + 1] >= need, axis=0)
+    feasible = np.all(bound >= need, axis=0) & ~edge
+    return np.where(meets, _secrecy_of_sinr(sinr[0], sinr[T + 1:]), 0.0), feasible
 
 
 # --------------------------------------------------------------------------- the DP path

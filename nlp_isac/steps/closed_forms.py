@@ -10,7 +10,10 @@ For a trajectory (or any positions) and its `nlp_isac.model.nodes.Nodes`:
 * `mrt_beam`, `mrt_design`: the MRT baseline (scheme ``mrt``), with the least sensing
   covariance that restores the target floors where MRT alone misses them;
 * `cap_ratio_bound`, `cap_scale`: the share of each cap (13d) a beam uses, rigorous over the
-  error disks, and the amplitude that brings it under every cap.
+  error disks, and the amplitude that brings it under every cap;
+* `span_gains_w`: the secrecy beam's gains and the target-gain bound from the nodes'
+  distances alone (the steering vectors' closed-form Gram: no M-vector), for the DP's proxy
+  above `nlp_isac.core.constants.LARGE_M` antennas.
 
 Read by the SDR step's infeasibility message (`nlp_isac.steps.sdr`), the MRT step
 (`nlp_isac.steps.protocol`), the initial trajectories and input checks
@@ -25,11 +28,11 @@ from scipy import optimize
 
 from nlp_isac.core.constants import CLOSED_FORM_DISK_SAMPLES
 from nlp_isac.core.scenario import Scenario
-from nlp_isac.model import nodes, uncertainty
+from nlp_isac.model import nodes, subspace, uncertainty
 
-__all__ = ["CAP_MARGIN", "SPAN_RTOL", "cap_ratio_bound", "cap_scale",
+__all__ = ["CAP_MARGIN", "SPAN_GRAM_RTOL", "SPAN_RTOL", "cap_ratio_bound", "cap_scale",
            "gain_under_cap_w", "max_target_gain_w", "mrt_beam", "mrt_design", "secrecy_beam",
-           "sensing_directions"]
+           "sensing_directions", "span_gains_w"]
 
 #: Relative singular-value floor of the numerical span of the eavesdroppers' steering vectors
 #: that the MRT repair keeps its sensing beams out of (the leakage left is bounded rigorously).
@@ -59,8 +62,13 @@ def gain_under_cap_w(sc: Scenario, phi_t: np.ndarray, phi_e: np.ndarray, cap: np
     -------
     (...) float, watts
     """
+    alpha = np.abs(np.sum(phi_e.conj() * phi_t, axis=-1)) / np.sqrt(sc.antennas)
+    return _gain_for_alpha(sc, alpha, cap)
+
+
+def _gain_for_alpha(sc: Scenario, alpha: np.ndarray, cap: np.ndarray) -> np.ndarray:
+    """`gain_under_cap_w` from ``alpha = |u_e^H Phi_t|`` (broadcasting with ``cap``)."""
     M, P = sc.antennas, sc.p_max_w
-    alpha = np.abs(np.sum(phi_e.conj() * phi_t, axis=-1)) / np.sqrt(M)
     beta = np.sqrt(np.maximum(M - alpha**2, 0.0))
     x_free = np.sqrt(P) * alpha / np.sqrt(M)
     x_cap = np.sqrt(cap / M)
@@ -125,17 +133,7 @@ def secrecy_beam(sc: Scenario, geo: nodes.Nodes, *, caps: bool) -> np.ndarray:
                                                 np.moveaxis(h_e, 0, 2)], axis=2))  # (N, M, r)
         h_u = np.einsum("nmi,nm->ni", basis.conj(), h_u)
         h_e = np.einsum("nmi,rnm->rni", basis.conj(), h_e)
-    eye = np.eye(h_u.shape[1])[None]
-    Qu = eye / P + np.einsum("ni,nj->nij", h_u, h_u.conj())
-    if len(w) == 1:
-        Qe = eye / P + np.einsum("ni,nj->nij", h_e[0], h_e[0].conj())
-    else:
-        Qe = eye / P + np.einsum("r,rni,rnj->nij", w, h_e, h_e.conj())
-    L = np.linalg.cholesky(Qe)
-    Li = np.linalg.inv(L)
-    C = Li @ Qu @ np.conj(np.swapaxes(Li, 1, 2))
-    _, V = np.linalg.eigh(C)
-    v = np.einsum("nji,nj->ni", Li.conj(), V[:, :, -1])  # L^{-H} y
+    v = _pencil_vector(h_u, h_e, w, P)
     if basis is not None:
         v = np.einsum("nmi,ni->nm", basis, v)
     v /= np.linalg.norm(v, axis=1, keepdims=True)
@@ -145,11 +143,100 @@ def secrecy_beam(sc: Scenario, geo: nodes.Nodes, *, caps: bool) -> np.ndarray:
     return b
 
 
+def _pencil_vector(h_u: np.ndarray, h_e: np.ndarray, w: np.ndarray, P: float,
+                   keep: np.ndarray | None = None) -> np.ndarray:
+    """The principal generalized eigenvector ``v = L^{-H} y`` (not normalized), (N, r), of
+    ``(I/P + h_u h_u^H, I/P + sum_r w_r h_r h_r^H)`` in coordinates: h_u (N, r), h_e (R, N, r),
+    row weights w (R,) (`secrecy_beam`). ``keep`` (N, r) bool: coordinates off the span
+    (zero columns of a whitening map, where every h is 0) get 0 instead of 1/P in the first
+    form, so the principal vector never lies there (None: every coordinate kept)."""
+    eye = np.eye(h_u.shape[1])[None]
+    first = eye if keep is None else eye * keep[:, None, :]
+    Qu = first / P + np.einsum("ni,nj->nij", h_u, h_u.conj())
+    if len(w) == 1:
+        Qe = eye / P + np.einsum("ni,nj->nij", h_e[0], h_e[0].conj())
+    else:
+        Qe = eye / P + np.einsum("r,rni,rnj->nij", w, h_e, h_e.conj())
+    L = np.linalg.cholesky(Qe)
+    Li = np.linalg.inv(L)
+    C = Li @ Qu @ np.conj(np.swapaxes(Li, 1, 2))
+    _, V = np.linalg.eigh(C)
+    return np.einsum("nji,nj->ni", Li.conj(), V[:, :, -1])  # L^{-H} y
+
+
 def _sampled_cap_scale(geo: nodes.Nodes, b: np.ndarray) -> np.ndarray:
     """Amplitude factor <= 1 bringing beam b under the caps at the rows, (N,)."""
-    gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
-    cap = geo.cap_w * (1.0 - CAP_MARGIN)
+    return _cap_amplitude(np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2, geo.cap_w)
+
+
+def _cap_amplitude(gain: np.ndarray, cap_w: np.ndarray) -> np.ndarray:
+    """Amplitude factor <= 1 bringing the gains (R, N) W at the rows under their caps
+    ``cap_w`` (R, N) W, less `CAP_MARGIN`, (N,)."""
+    cap = cap_w * (1.0 - CAP_MARGIN)
     return np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(gain, 1e-300), axis=0)))
+
+
+#: Relative eigenvalue floor of the span's Gram matrix in `span_gains_w`: the Gram route
+#: squares the steering vectors' condition number, so it drops only directions near the
+#: round-off of G (about 1e-16 of its largest eigenvalue); at `nlp_isac.core.constants.BASIS_RTOL`
+#: (1e-10) the dropped directions of an error disk's nearly parallel rows cost up to 1e-7 bps/Hz
+#: of proxy value, here about 1e-11 against the M x M pencil (tests/test_initial.py).
+SPAN_GRAM_RTOL = 1e-14
+
+
+def span_gains_w(sc: Scenario, d_ut: np.ndarray, rows: nodes.EavesdropperRows, *, caps: bool
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """`secrecy_beam`'s beampattern gains at every node and `max_target_gain_w`, for one
+    user, from the nodes' distances alone: no M-vector, O(V^3) a position whatever M.
+
+    The secrecy beam lies in ``span{Phi_u, Phi_r}`` (the pencil is I/P on its complement).
+    In its whitened basis ``Q = [Phi_u Phi_r] T`` (`nlp_isac.model.subspace.coordinate_map`
+    of their Gram matrix, ``T^H G_ss T = I`` on the kept directions) every steering vector
+    has the coordinates ``Q^H Phi_o = T^H G_so``, G the closed-form Gram of all the nodes
+    (`nlp_isac.model.subspace.gram`, a Dirichlet kernel). So the pencil is solved in those
+    coordinates and a beam ``b = Q y`` has the gains ``|Phi_o^H b|^2 = |(T^H G_so)^H y|^2``
+    and the power ``||y||^2``; the cap bound reads ``|Phi_r^H Phi_t| = |G_rt|``. The same
+    quantities as `secrecy_beam` and `max_target_gain_w`, in other floating-point rounding
+    (directions of the span below `SPAN_GRAM_RTOL` of its largest are dropped: nodes that
+    nearly coincide).
+
+    Parameters
+    ----------
+    d_ut : (1 + T, N) float
+        The user's and the targets' distances, metres (`nlp_isac.model.nodes.node_distances`).
+    rows : nodes.EavesdropperRows
+        The R eavesdropper rows.
+
+    Returns
+    -------
+    zeta : (1 + T + R, N) float
+        ``|Phi_o^H b|^2`` of the secrecy beam, scaled to the caps when ``caps``, at the user,
+        the targets and the rows (the rows of `nlp_isac.model.nodes.Nodes`), watts.
+    bound : (T, N) float
+        `max_target_gain_w`, watts.
+    """
+    M, P = sc.antennas, sc.p_max_w
+    T = d_ut.shape[0] - 1
+    d = np.concatenate([d_ut, rows.d], axis=0)                         # (V, N)
+    G = subspace.gram(sc.altitude_m / d.T, M)                           # (N, V, V)
+    span = np.r_[0, T + 1:d.shape[0]]
+    Tw, rank = subspace.coordinate_map(G[:, span][:, :, span], SPAN_GRAM_RTOL)  # (N, r, r)
+    X = np.conj(np.swapaxes(Tw, 1, 2)) @ G[:, span, :]                  # (N, r, V): Q^H Phi
+    keep = np.arange(len(span))[None, :] < rank[:, None]                # (N, r)
+    g = nodes.channel_gain(sc, d)                                       # (V, N)
+    h_u = X[:, :, 0] * g[0][:, None]
+    h_e = np.moveaxis(X[:, :, T + 1:], 2, 0) * g[T + 1:, :, None]       # (R, N, r)
+    v = _pencil_vector(h_u, h_e, _row_weights(rows), P, keep) * keep
+    y = np.sqrt(P) * v / np.linalg.norm(v, axis=1, keepdims=True)
+    zeta = np.abs(np.einsum("nro,nr->on", X.conj(), y)) ** 2           # (V, N)
+    cap_w = nodes.row_caps_w(sc, rows)
+    if caps:
+        zeta = zeta * _cap_amplitude(zeta[T + 1:], cap_w)[None] ** 2
+        alpha = np.abs(G[:, 1:T + 1, T + 1:]).transpose(1, 2, 0) / np.sqrt(M)   # (T, R, N)
+        bound = np.min(_gain_for_alpha(sc, alpha, cap_w[None]), axis=1)
+    else:
+        bound = np.full((T, d.shape[1]), M * P)
+    return zeta, bound
 
 
 def cap_ratio_bound(sc: Scenario, geo: nodes.Nodes, v: np.ndarray, *, rigorous: bool = True
@@ -189,9 +276,7 @@ def cap_scale(sc: Scenario, where: np.ndarray | nodes.Nodes, b: np.ndarray, *,
     """
     geo = _nodes(sc, where)
     if not sc.uncertain:  # the exact caps (the paper's formula)
-        gain = np.abs(np.einsum("rni,ni->rn", geo.phi_e.conj(), b)) ** 2
-        cap = geo.cap_w * (1.0 - CAP_MARGIN)
-        return np.sqrt(np.minimum(1.0, np.min(cap / np.maximum(gain, 1e-300), axis=0)))
+        return _sampled_cap_scale(geo, b)
     ratio = np.max(cap_ratio_bound(sc, geo, b, rigorous=rigorous), axis=0)
     return np.sqrt(np.minimum(1.0, (1.0 - CAP_MARGIN) / np.maximum(ratio, 1e-300)))
 
