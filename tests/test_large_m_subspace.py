@@ -204,3 +204,43 @@ def test_no_steering_vectors_over_the_dp_raster_above_large_m(
     assert largest_call(M) <= Scenario().slots < raster
     assert largest_call(LARGE_M) == raster
 
+
+def test_the_sdr_step_keeps_its_designs_as_factors_above_large_m(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Above LARGE_M antennas (no error disk) the SDR step's recovered designs stay factors
+    ``A_s = V V^H`` through the re-checks, the caps' scaling and the next linearization:
+    no ``Q Z Q^H`` lift, and the one M x M array formed is the returned design (counted). One
+    SCA iteration gives the design of the lifted M x M recovery to round-off; the whole
+    step's design verifies."""
+    from nlp_isac.core.options import BeamformingOptions
+    from nlp_isac.model import kernels
+
+    sc = Scenario(slots=4, antennas=M)
+    rho = secrecy.straight_trajectory(sc)
+    calls = {"lifted": 0, "dense": 0}
+
+    def counting(name, f):
+        def wrapped(*args, **kwargs):
+            calls[name] += 1
+            return f(*args, **kwargs)
+        return wrapped
+
+    with monkeypatch.context() as m:
+        m.setattr(subspace, "lifted", counting("lifted", subspace.lifted))
+        m.setattr(kernels.CovarianceFactor, "dense",
+                  counting("dense", kernels.CovarianceFactor.dense))
+        r = sdr.optimize_beamforming(sc, rho)
+    assert r.feasible and r.iterations >= 2
+    assert calls == {"lifted": 0, "dense": 1}
+    assert verify(sc, rho, r.b, r.A_s).ok
+    one = BeamformingOptions(max_iterations=1)
+    fact = sdr.optimize_beamforming(sc, rho, options=one)
+    with monkeypatch.context() as m:   # the M x M recovery of the coordinates
+        m.setattr(sdr._SdrRun, "factor_recovered",
+                  lambda self, Bw, Aw: self.recovered(Bw, Aw))
+        lift = sdr.optimize_beamforming(sc, rho, options=one)
+    np.testing.assert_allclose(fact.b, lift.b, rtol=0, atol=1e-12 * np.sqrt(sc.p_max_w))
+    top = np.abs(lift.A_s).max()      # small (1.5e-8 W): the floor needs little sensing
+    assert top > 0.0
+    np.testing.assert_allclose(fact.A_s, lift.A_s, rtol=0, atol=1e-10 * top)
+    assert fact.objective == pytest.approx(lift.objective, rel=1e-12)

@@ -107,18 +107,20 @@ def dirichlet_kernel(delta: np.ndarray, M: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- per-slot forms
-def quad(v: np.ndarray, X: np.ndarray) -> np.ndarray:
+def quad(v: np.ndarray, X: np.ndarray | CovarianceFactor) -> np.ndarray:
     """Real quadratic form v^H X v per slot.
 
     Parameters
     ----------
     v : (N, M) complex
-    X : (N, M, M) complex Hermitian
+    X : (N, M, M) complex Hermitian, or a `CovarianceFactor` (then ``||V^H v||^2``)
 
     Returns
     -------
     (N,) float
     """
+    if isinstance(X, CovarianceFactor):
+        return quads((v[None],), X)[0][0]
     return np.real(np.einsum("ni,nij,nj->n", v.conj(), X, v))
 
 
@@ -128,6 +130,18 @@ class CovarianceFactor:
     `nlp_isac.model.secrecy.power_w` read without forming the (N, M, M) array."""
 
     V: np.ndarray
+
+    def __getitem__(self, sel: slice | np.ndarray) -> CovarianceFactor:
+        """The factor of the slots ``sel``."""
+        return CovarianceFactor(self.V[sel])
+
+    def scaled(self, s: np.ndarray) -> CovarianceFactor:
+        """The factor of ``s[n] A[n]`` for s (N,) >= 0."""
+        return CovarianceFactor(self.V * np.sqrt(s)[:, None, None])
+
+    def dense(self) -> np.ndarray:
+        """``A = V V^H``, (N, M, M) complex."""
+        return self.V @ np.conj(np.swapaxes(self.V, -1, -2))
 
 
 def quads(groups: tuple[np.ndarray, ...], X: np.ndarray | CovarianceFactor

@@ -327,7 +327,7 @@ def lifted(Q: np.ndarray, Z: np.ndarray) -> np.ndarray:
 
 def factor_covariance(V: np.ndarray) -> np.ndarray:
     """``A_s = V V^H`` (N, M, M) of a factor V (N, M, R)."""
-    return V @ np.conj(np.swapaxes(V, -1, -2))
+    return kernels.CovarianceFactor(V).dense()
 
 
 def factor_from_coordinates(B: np.ndarray, c: np.ndarray, L: np.ndarray

@@ -55,6 +55,7 @@ from nlp_isac.core.result import Status, beams, single_beam
 from nlp_isac.core.scenario import Scenario
 from nlp_isac.core.schemes import SCHEMES, SchemeSpec
 from nlp_isac.model import nodes, secrecy, subspace, uncertainty
+from nlp_isac.model.kernels import CovarianceFactor
 from nlp_isac.model.nodes import EavesdropperRows, Nodes
 from nlp_isac.steps import closed_forms
 from nlp_isac.steps.rank_one import coordinate_recovery, project_psd, rank_one_recovery
@@ -606,6 +607,8 @@ def scale_into_caps(sc: Scenario, geo: Nodes, b: np.ndarray, A: np.ndarray, *,
             s = np.minimum(s, np.min((1.0 - 1e-9) / np.maximum(1.0 - bound, 1e-300), axis=0))
     if np.all(s >= 1.0):
         return b, A
+    if isinstance(A, CovarianceFactor):
+        return b * np.sqrt(s)[:, None], A.scaled(s)
     return b * np.sqrt(s)[:, None], A * s[:, None, None]
 
 
@@ -819,8 +822,11 @@ class _SdrRun:
         self.use_subspace = bool(opts.subspace)
         self.Q = subspace_basis(self.geo) if self.use_subspace else None
         # above LARGE_M antennas the subproblems' solutions stay coordinates in the basis
-        # `Qw` until their recovery (`recovered`): no M x M lift, compression or eigh
+        # `Qw` until their recovery (`recovered`): no M x M lift, compression or eigh; without
+        # error disks the recovered designs stay factors A_s = V V^H (V = Q L, N x M x r)
+        # through the checks and the next linearization, formed M x M once, in `result`
         self.coords = self.Q is not None and self.M > LARGE_M
+        self.factored = self.coords and not sc.uncertain
         self.Qw = self.Q
         # (P3) separates over the slots. The paper's shape is one problem over all N slots;
         # with several eavesdropper rows one problem per slot (cvxpy's compilation grows about
@@ -844,7 +850,10 @@ class _SdrRun:
         self.solver_time = 0.0
 
     # ---- points and their evaluation
-    def zeros(self) -> tuple[np.ndarray, np.ndarray]:
+    def zeros(self) -> tuple[np.ndarray, np.ndarray | CovarianceFactor]:
+        if self.factored:
+            return np.zeros((self.N, self.M), complex), CovarianceFactor(
+                np.zeros((self.N, self.M, 1), complex))
         return (np.zeros((self.N, self.M), complex),
                 np.zeros((self.N, self.M, self.M), complex))
 
@@ -885,6 +894,10 @@ class _SdrRun:
         P = self.P
         if basis is not None and basis.shape[1] > LARGE_M:
             c = np.einsum("nmr,nm->nr", basis.conj(), b)
+            if isinstance(A, CovarianceFactor):     # Q^H V V^H Q
+                W = np.conj(np.swapaxes(basis, -1, -2)) @ A.V
+                return (np.einsum("ni,nj->nij", c, c.conj()) / P,
+                        W @ np.conj(np.swapaxes(W, -1, -2)) / P)
             return (np.einsum("ni,nj->nij", c, c.conj()) / P,
                     subspace.compressed(basis, A) / P)
         B = np.einsum("ni,nj->nij", b, b.conj())
@@ -1024,6 +1037,17 @@ class _SdrRun:
                 self.Qw[which] = self.Q[which]
         return st, Bw, Aw
 
+    def factor_recovered(self, Bw: np.ndarray, Aw: np.ndarray
+                         ) -> tuple[np.ndarray, CovarianceFactor]:
+        """`recovered` of coordinates in `Qw` (with `factored`), A_s kept as its factor
+        ``Q L`` (``Z = L L^H`` by an r x r eigendecomposition of the recovered coordinates,
+        negative round-off clipped): the same design, nothing M x M."""
+        Q = self.Qw
+        c, Z = rank_one_recovery(Bw, Aw, np.einsum("nmr,nm->nr", Q.conj(), self.geo.h_u))
+        w, U = np.linalg.eigh(0.5 * (Z + np.conj(np.swapaxes(Z, -1, -2))))
+        L = U * np.sqrt(np.maximum(w, 0.0))[:, None, :]
+        return np.einsum("nmr,nr->nm", Q, c), CovarianceFactor(Q @ L)
+
     def recovered(self, Bw: np.ndarray, Aw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Lemma 1 of a subproblem's solution (`subproblem`): of its coordinates in `Qw`
         with `coords` (`nlp_isac.steps.rank_one.coordinate_recovery`), else M x M."""
@@ -1040,16 +1064,18 @@ class _SdrRun:
         sc, ss = self.sc, self.caps
         failed = np.isnan(Bw[:, 0, 0])
         Bw[failed] = Aw[failed] = 0.0
-        b, A = scale_into_caps(sc, self.geo, *self.recovered(Bw, Aw), caps=ss)
+        recovered = (self.factor_recovered(Bw, Aw) if self.factored
+                     else self.recovered(Bw, Aw))
+        b, A = scale_into_caps(sc, self.geo, *recovered, caps=ss)
         good = slot_feasible(sc, self.rho, b, A, caps=ss) & ~failed
         if not np.all(good):
             # (P3) separates over the slots: a slot whose solution fails the re-check (solver
             # inaccuracy, e.g. where (13c) with (13d) barely holds) keeps its last verified
             # design, or, before there is one, gets the most robust design of the slot
             bad = np.flatnonzero(~good)
-            b, A = b.copy(), A.copy()
+            b, A = b.copy(), _dense(A).copy()   # the rare replacement: M x M
             if best is not None:
-                b[bad], A[bad] = best[1][bad], best[2][bad]
+                b[bad], A[bad] = best[1][bad], _dense(best[2][bad])
             else:
                 rb, rA, rok = robust_slots(sc, self.geo, bad, self.filled,
                                            caps=ss,
@@ -1107,12 +1133,17 @@ class _SdrRun:
         if best is None:
             zeros = self.zeros()
             f, _ = self.evaluate(*zeros)
-            return BeamformingResult(zeros[0], zeros[1], f, False,
+            return BeamformingResult(zeros[0], _dense(zeros[1]), f, False,
                                      status if status is not Status.CONVERGED
                                      else Status.FAILED, iterations, history, elapsed,
                                      self.solver_time, message or "no feasible beamforming found")
-        return BeamformingResult(best[1], best[2], best[0], True, status, iterations, history,
-                                 elapsed, self.solver_time, message)
+        return BeamformingResult(best[1], _dense(best[2]), best[0], True, status, iterations,
+                                 history, elapsed, self.solver_time, message)
+
+
+def _dense(A: np.ndarray | CovarianceFactor) -> np.ndarray:
+    """A sensing covariance as its (N, M, M) array (a factor formed)."""
+    return A.dense() if isinstance(A, CovarianceFactor) else A
 
 
 def infeasibility_message(sc: Scenario, rho: np.ndarray, caps: bool
