@@ -419,6 +419,14 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("os-error-line", "    except OSError as exc:  # a path the system refuses",
              "    except ZeroDivisionError as exc:  # a path the system refuses",
              (TRUST + "test_a_file_name_too_long_is_one_line",)),
+    # ---- issue 27: nothing outside the joint NLP's solve grows with M
+    Mutation("proxy-gram", 'if beam == "optimized" and sc.antennas > LARGE_M:', "if False:",
+             ("tests/test_large_m_subspace.py::"
+              "test_no_steering_vectors_over_the_dp_raster_above_large_m",)),
+    Mutation("sdr-factored", "self.factored = self.coords and not sc.uncertain",
+             "self.factored = False",
+             ("tests/test_large_m_subspace.py::"
+              "test_the_sdr_step_keeps_its_designs_as_factors_above_large_m",)),
 )
 
 
