@@ -76,6 +76,10 @@ class CovarianceFactor:
         """The dense covariance V V^H (N, M, M) complex, W."""
         return factor_product(self.V)
 
+    def scaled(self, s: np.ndarray) -> CovarianceFactor:
+        """The factor of ``s[n] A[n]``, s (N,) >= 0."""
+        return CovarianceFactor(self.V * np.sqrt(s)[:, None, None])
+
     def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
         out = self.dense()
         return out if dtype is None else out.astype(dtype, copy=False)

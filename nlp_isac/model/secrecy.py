@@ -297,7 +297,7 @@ def beampattern(phi: np.ndarray, b: np.ndarray, A: np.ndarray) -> np.ndarray:
 
 def power_w(b: np.ndarray, A: np.ndarray) -> np.ndarray:
     """Transmit power sum_k ||b_k||^2 + tr(A_s) per slot, watts, (N,), for b (N, K, M) or
-    (N, M) and A (N, M, M) or a `nlp_isac.model.kernels.CovarianceFactor`."""
+    (N, M) and A (N, M, M) or a `nlp_isac.core.covariance.CovarianceFactor`."""
     info = np.sum(np.abs(b) ** 2, axis=-1)
     if np.ndim(b) == 3:
         info = np.sum(info, axis=-1)
