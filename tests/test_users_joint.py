@@ -344,7 +344,10 @@ def _dense_against_file(sc: Scenario, path, scheme: str, method: str = "joint_nl
     stored = np.moveaxis(stored, -1, 0)                                # (K, J, N)
     margin, dense = uncertainty.dense_check(sc, r.trajectory_m, r.b, r.A_s, samples=4000)
     assert stored.shape == dense.shape == (sc.n_users, sc.n_eavesdroppers, sc.slots)
-    assert np.all(stored >= dense - 1e-12)          # the stored worst case bounds the samples
+    # the stored worst case bounds the samples, up to the rounding of log2(1 + SINR) taken
+    # in two orders of operations (the disk's closed form against the sampled points): the
+    # paper-sized values here (0.1 to 0.6 bps/Hz) differ by up to 2.3e-12 (5 m and 10 m disks)
+    assert np.all(stored >= dense - 1e-10)
     np.testing.assert_allclose(stored, dense, rtol=0, atol=1e-6)
     if SCHEMES[scheme].sensing_security:
         assert margin.min() >= -1e-6                 # every cap, 4000 points per disk
