@@ -342,3 +342,38 @@ def test_step_along_a_curved_floor_does_not_crawl(straight_paper_design) -> None
     r = trajectory_sca.optimize_trajectory_sca(sc, rho, b, A)
     assert_step_result(sc, rho, b, A, r, True)
     assert r.objective > secrecy.average_secrecy_rate(sc, rho, b, A) + 0.3
+
+
+def _paper_sums(X: np.ndarray, d: np.ndarray, D: float, nr: float) -> tuple:
+    """The paper's eta and iota sums over i < j, written out (the reference)."""
+    M = X.shape[-1]
+    i, j = np.triu_indices(M, k=1)
+    k = (j - i)[None, :]
+    arg = np.angle(X[:, i, j]) + np.pi * k * D / d[:, None]
+    mag = np.abs(X[:, i, j])
+    eta = np.real(np.trace(X, axis1=1, axis2=2)) + 2 * np.sum(mag * np.cos(arg), axis=1) \
+        + nr * d**2
+    s = np.sum(2 * np.pi * mag * np.sin(arg) * k * D / d[:, None] ** 3, axis=1)
+    return eta, s
+
+
+@pytest.mark.parametrize("M", [8, 65, 128])
+def test_the_paper_sums_are_quadratic_forms_in_the_steering_vector(M: int) -> None:
+    """eta = a^H X a + (sigma^2/beta0) d^2 and its i < j sine sum is (1/d) d(a^H X a)/dd:
+    the quadratic form that replaces the entry-by-entry sums above LARGE_M antennas agrees
+    with them to rounding (relative 1e-12: sums of M^2 terms against two matrix-vector
+    products), and at and below LARGE_M the paper's sums are what runs, bit for bit."""
+    from nlp_isac.core.constants import LARGE_M
+    from nlp_isac.steps import trajectory_sca as T
+
+    rng = np.random.default_rng(M)
+    V = rng.normal(size=(6, M, 3)) + 1j * rng.normal(size=(6, M, 3))
+    X = V @ np.conj(np.swapaxes(V, 1, 2)) / M
+    d = rng.uniform(200.0, 450.0, 6)
+    ref_eta, ref_s = _paper_sums(X, d, 200.0, 1e-3)
+    eta, s = T._eta_terms_quadratic(X, d, 200.0, 1e-3)
+    np.testing.assert_allclose(eta, ref_eta, rtol=1e-12)
+    np.testing.assert_allclose(s, ref_s, rtol=0, atol=1e-12 * np.max(np.abs(ref_s)))
+    got = T._eta_terms(X, d, 200.0, 1e-3)
+    want = (eta, s) if M > LARGE_M else (ref_eta, ref_s)
+    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))

@@ -44,7 +44,7 @@ import numpy as np
 
 from nlp_isac import symbolic
 from nlp_isac.backends import conic
-from nlp_isac.core.constants import FEAS_MARGIN
+from nlp_isac.core.constants import FEAS_MARGIN, LARGE_M
 from nlp_isac.core.options import TrajectoryScaOptions
 from nlp_isac.core.result import Status, beams, single_beam
 from nlp_isac.core.scenario import Scenario
@@ -122,8 +122,13 @@ def _eta_terms(X: np.ndarray, d: np.ndarray, D: float, noise_ratio: float
 
     eta = sum_p X_pp + 2 sum_{i<j} |X_ij| cos(theta_ij + pi (j-i) D / d) + (sigma^2/beta0) d^2
     s   = sum_{i<j} 2 pi |X_ij| sin(theta_ij + pi (j-i) D / d) (j-i) D / d^3
+
+    Above `LARGE_M` antennas as the quadratic forms these sums are (`_eta_terms_quadratic`):
+    the paper's sums take a magnitude, an angle and a cosine of every entry of X.
     """
     M = X.shape[-1]
+    if M > LARGE_M:
+        return _eta_terms_quadratic(X, d, D, noise_ratio)
     i, j = np.triu_indices(M, k=1)
     mag = np.abs(X[:, i, j])
     theta = np.angle(X[:, i, j])
@@ -132,6 +137,21 @@ def _eta_terms(X: np.ndarray, d: np.ndarray, D: float, noise_ratio: float
     eta = (np.real(np.trace(X, axis1=1, axis2=2)) + 2.0 * np.sum(mag * np.cos(arg), axis=1)
            + noise_ratio * d**2)
     s = np.sum(2.0 * np.pi * mag * np.sin(arg) * k * D / d[:, None] ** 3, axis=1)
+    return eta, s
+
+
+def _eta_terms_quadratic(X: np.ndarray, d: np.ndarray, D: float, noise_ratio: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """`_eta_terms` of a Hermitian X (N, M, M) as quadratic forms in the steering vector
+    ``a[m] = exp(j pi m D / d)``: ``eta = a^H X a + (sigma^2/beta0) d^2`` and
+    ``s = (1/d) d(a^H X a)/dd = (2/d) Re(a'^H X a)`` with ``a' = -j pi (D / d^2) m a``
+    (the paper's sums over i < j are the off-diagonal halves of these forms)."""
+    m = np.arange(X.shape[-1])
+    a = np.exp(1j * np.pi * np.multiply.outer(D / d, m))                 # (N, M)
+    da = (-1j * np.pi * D / d**2)[:, None] * m[None, :] * a
+    Xa = np.einsum("nij,nj->ni", X, a)
+    eta = np.real(np.einsum("ni,ni->n", a.conj(), Xa)) + noise_ratio * d**2
+    s = 2.0 * np.real(np.einsum("ni,ni->n", da.conj(), Xa)) / d
     return eta, s
 
 
