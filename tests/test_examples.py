@@ -35,6 +35,7 @@ def test_warm_start_example(tmp_path: Path) -> None:
     assert rows[0]["warm_bps_hz"] == rows[0]["cold_bps_hz"]     # the first point is cold
 
 
+@pytest.mark.slow      # a study: four methods on the paper scenario (16 s)
 def test_solver_comparison_example(tmp_path: Path) -> None:
     data = _run("solver_comparison.py", tmp_path / "sc.json")
     rows = data["rows"]

@@ -450,6 +450,7 @@ def test_summary_and_floor_checks() -> None:
 
 
 # =========================================================================== reproduce
+@pytest.mark.slow      # a study (14 s); CI runs `nlp-isac reproduce --quick` after the suite
 def test_reproduce_on_a_tiny_study(base_toml: Path, tmp_path: Path) -> None:
     out = tmp_path / "repro"
     args = ["reproduce", "--out", str(out), "--scenario", str(base_toml), "--antennas", "2,3",
