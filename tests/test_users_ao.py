@@ -55,6 +55,12 @@ def assert_verified_ao(sc: Scenario, r) -> None:
     assert r.objective == pytest.approx(h[-1], rel=1e-12)  # the last entry is the design
 
 
+def _straight_slot(sc: Scenario, n: int) -> multiuser.SlotInputs:
+    """The K-user slot inputs of slot ``n`` on the straight flight of ``sc``."""
+    return multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), n,
+                                 sc.p_max_w)
+
+
 def test_proposed_k2_verifies_and_never_decreases(proposed_k2) -> None:
     sc, r = proposed_k2
     assert_verified_ao(sc, r)
@@ -103,8 +109,7 @@ def test_stretched_sca_steps_reach_more_in_fewer_solves() -> None:
     into A_s); stretched it stops at its tolerance in fewer solves, at a higher value."""
     from nlp_isac.core.scenario import random_scenario
     sc = random_scenario(26, 0, Scenario(antennas=8, slots=24), users=4)
-    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 0,
-                                sc.p_max_w)
+    inp = _straight_slot(sc, 0)
     plain = multiuser.MultiuserOptions(extrapolate=1.0, refine=False)
     stretched = multiuser.MultiuserOptions(refine=False)
     a = multiuser_step.subspace_sdr_design(inp, plain, None)
@@ -118,8 +123,7 @@ def test_stretched_sca_steps_reach_more_in_fewer_solves() -> None:
 
 def test_the_beams_sca_runs_only_without_rank_one(monkeypatch) -> None:
     sc = users_scenario(2)
-    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 2,
-                                sc.p_max_w)
+    inp = _straight_slot(sc, 2)
     calls = []
     real = multiuser_beams.refine_beams
     monkeypatch.setattr(multiuser_beams, "refine_beams",
@@ -553,8 +557,7 @@ def test_the_k_user_sdps_skip_clarabels_refinement_to_the_same_design(monkeypatc
     # the K-user per-slot SDPs ask Clarabel for no iterative refinement (a third of each
     # solve at K = 4, M = 8); the design is the one the refined solves give, to 1e-6
     sc = users_scenario(2)
-    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 2,
-                                sc.p_max_w)
+    inp = _straight_slot(sc, 2)
     calls = _counting(monkeypatch)
     opts = multiuser.MultiuserOptions()
     fast = multiuser_step.subspace_sdr_design(inp, opts, None)
@@ -575,8 +578,7 @@ def test_no_gaussian_candidates_for_a_rank_one_relaxation(monkeypatch) -> None:
     # every B_k rank one: each Gaussian candidate is the Lemma-1 beam up to a phase per user,
     # so none is drawn; drawn anyway (the previous rule), the best of them gains < 1e-5
     sc = users_scenario(2)
-    inp = multiuser.slot_inputs(nodes.nodes(sc, secrecy.straight_trajectory(sc)), 2,
-                                sc.p_max_w)
+    inp = _straight_slot(sc, 2)
     drawn = []
     real = multiuser_sdr.randomized
     monkeypatch.setattr(multiuser_sdr, "randomized",
