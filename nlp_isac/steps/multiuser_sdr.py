@@ -34,7 +34,6 @@ from collections.abc import Callable, Iterator
 
 import cvxpy as cp
 import numpy as np
-import scipy.sparse as sp
 
 from nlp_isac.backends import conic
 from nlp_isac.core.result import Status
@@ -55,7 +54,7 @@ from nlp_isac.steps.rank_one import project_psd
 
 __all__ = ["CovarianceProblem", "covariance_problem", "extrapolated", "left_estimate",
            "lemma_one", "randomized", "rank_ratios", "real_coeffs", "real_slot", "sdr_design",
-           "sdr_sca", "svec_order", "symmetric_unvec"]
+           "sdr_sca"]
 
 
 
@@ -78,7 +77,7 @@ class CovarianceProblem:
         self.shape = (K, M, T, R, caps, cancels, objective)
         self.real = real
         self._p = 1.0  # P_max of the loaded slot, W
-        self._T = symmetric_unvec(n2) if real else sdr._unvec_matrix(M)
+        self._T = sdr.symmetric_unvec(n2) if real else sdr._unvec_matrix(M)
         iu, ju = np.triu_indices(n2)
         diag = np.flatnonzero(iu == ju)
         self.xb, self.xa, t = cp.Variable((K, nu)), cp.Variable(nu), cp.Variable(K)
@@ -163,7 +162,8 @@ class CovarianceProblem:
         A (1, m, n), b (1, m), cones) of `nlp_isac.backends.conic.clarabel_batch`, the same
         program as `problem`.
 
-        x: the K + 1 triangles (B_k, then A_s) in Clarabel's order (`svec_order`), t (K,)
+        x: the K + 1 triangles (B_k, then A_s) in Clarabel's order
+        (`nlp_isac.steps.sdr.svec_order`), t (K,)
         when there are eavesdropper rows, the users' log epigraphs tau_u (K,), and tau for
         the ``"min"`` objective. Rows: the power, floors, caps (and for ``"min"`` the users'
         ``ru_k >= tau``), non-negative; one exponential cone per user and per eavesdropper
@@ -171,7 +171,7 @@ class CovarianceProblem:
         """
         K, M, _, R, _, _, objective = self.shape
         n2 = M if self.real else 2 * M
-        order, scale = svec_order(n2)
+        order, scale = sdr.svec_order(n2)
         nu = len(order)
         nt = K if R else 0
         i_t, i_u = (K + 1) * nu, (K + 1) * nu + nt
@@ -262,7 +262,7 @@ class CovarianceProblem:
                 statuses, x, _ = conic.clarabel_batch(*self.conic_data(tightening), options)
                 if statuses[0] not in (Status.CONVERGED, Status.ACCEPTABLE):
                     return statuses[0], None
-                order, scale = svec_order(M if self.real else 2 * M)
+                order, scale = sdr.svec_order(M if self.real else 2 * M)
                 nu = len(order)
                 tri = np.empty((K + 1, nu))
                 tri[:, order] = x[0, :(K + 1) * nu].reshape(K + 1, nu) / scale
@@ -303,31 +303,6 @@ def real_slot(inp: SlotInputs) -> bool:
     """Whether every vector of the slot (channels, steering vectors) is real (a real dtype):
     `CovarianceProblem` then solves over real symmetric covariances."""
     return all(np.isrealobj(v) for v in (inp.h_u, inp.h_e, inp.phi_t, inp.phi_e))
-
-
-@functools.cache
-def symmetric_unvec(n: int) -> sp.csr_matrix:
-    """Sparse T (n^2, n (n + 1) / 2) with vec_rowmajor(X) = T @ x for the row-major upper
-    triangle x of a symmetric n x n X (`nlp_isac.steps.sdr._unvec_matrix` is the 2M case)."""
-    iu, ju = np.triu_indices(n)
-    k = np.arange(len(iu))
-    off = iu != ju
-    rows = np.concatenate([iu * n + ju, (ju * n + iu)[off]])
-    cols = np.concatenate([k, k[off]])
-    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n * n, len(iu)))
-
-
-@functools.cache
-def svec_order(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Clarabel's PSD triangle of an n x n matrix (the upper triangle by columns, the
-    off-diagonal entries times sqrt 2) against the row-major upper triangle: (order: the
-    row-major index of each Clarabel entry, scale: sqrt 2 or 1), each (n (n + 1) / 2,)."""
-    iu, ju = np.triu_indices(n)
-    order = np.lexsort((iu, ju))
-    scale = np.where(iu[order] == ju[order], 1.0, np.sqrt(2.0))
-    for a in (order, scale):
-        a.flags.writeable = False
-    return order, scale
 
 
 def real_coeffs(H: np.ndarray) -> np.ndarray:

@@ -141,25 +141,41 @@ def _triu(antennas: int) -> tuple[np.ndarray, np.ndarray]:
     return iu, ju
 
 
-def _unvec_matrix(antennas: int) -> sp.csr_matrix:
-    """Sparse T with vec_rowmajor(Y) = T @ x for the upper-triangle vector x of symmetric Y."""
-    K = 2 * antennas
-    iu, ju = _triu(antennas)
+@functools.cache
+def symmetric_unvec(n: int) -> sp.csr_matrix:
+    """Sparse T (n^2, n (n + 1) / 2) with vec_rowmajor(X) = T @ x for the row-major upper
+    triangle x of a symmetric n x n X (read-only: shared)."""
+    iu, ju = np.triu_indices(n)
     k = np.arange(len(iu))
-    rows = np.concatenate([iu * K + ju, (ju * K + iu)[iu != ju]])
-    cols = np.concatenate([k, k[iu != ju]])
-    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(K * K, len(iu)))
+    off = iu != ju
+    rows = np.concatenate([iu * n + ju, (ju * n + iu)[off]])
+    cols = np.concatenate([k, k[off]])
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n * n, len(iu)))
+
+
+def _unvec_matrix(antennas: int) -> sp.csr_matrix:
+    """`symmetric_unvec` of the 2M x 2M real embedding (`_triu`'s order)."""
+    return symmetric_unvec(2 * antennas)
+
+
+@functools.cache
+def svec_order(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Clarabel's PSD triangle of an n x n matrix (the upper triangle by columns, the
+    off-diagonal entries times sqrt 2) against the row-major upper triangle: (order: the
+    row-major index of each Clarabel entry, scale: sqrt 2 or 1), each (n (n + 1) / 2,)."""
+    iu, ju = np.triu_indices(n)
+    order = np.lexsort((iu, ju))
+    scale = np.where(iu[order] == ju[order], 1.0, np.sqrt(2.0))
+    for a in (order, scale):
+        a.flags.writeable = False
+    return order, scale
 
 
 @functools.cache
 def _svec(antennas: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Clarabel's PSD triangle of a 2M x 2M matrix (the upper triangle by columns, the
-    off-diagonal entries times sqrt 2) against `_triu`'s order: (order: the `_triu` index of
-    each Clarabel entry, scale: sqrt 2 or 1, diag: 1.0 on the diagonal entries), each (nu,)."""
-    iu, ju = _triu(antennas)
-    order = np.lexsort((iu, ju))
-    on_diag = iu[order] == ju[order]
-    return order, np.where(on_diag, 1.0, np.sqrt(2.0)), on_diag.astype(float)
+    """`svec_order` of the 2M x 2M embedding, with diag: 1.0 on the diagonal entries, (nu,)."""
+    order, scale = svec_order(2 * antennas)
+    return order, scale, (scale == 1.0).astype(float)
 
 
 def _coeffs(H: np.ndarray) -> np.ndarray:
