@@ -146,9 +146,9 @@ def _eta_terms_quadratic(X: np.ndarray, d: np.ndarray, D: float, noise_ratio: fl
     ``a[m] = exp(j pi m D / d)``: ``eta = a^H X a + (sigma^2/beta0) d^2`` and
     ``s = (1/d) d(a^H X a)/dd = (2/d) Re(a'^H X a)`` with ``a' = -j pi (D / d^2) m a``
     (the paper's sums over i < j are the off-diagonal halves of these forms)."""
-    m = np.arange(X.shape[-1])
-    a = np.exp(1j * np.pi * np.multiply.outer(D / d, m))                 # (N, M)
-    da = (-1j * np.pi * D / d**2)[:, None] * m[None, :] * a
+    M = X.shape[-1]
+    a = kernels.steering(d, D, M)                                         # (N, M)
+    da = (-1j * np.pi * D / d**2)[:, None] * np.arange(M)[None, :] * a
     Xa = np.einsum("nij,nj->ni", X, a)
     eta = np.real(np.einsum("ni,ni->n", a.conj(), Xa)) + noise_ratio * d**2
     s = 2.0 * np.real(np.einsum("ni,ni->n", da.conj(), Xa)) / d
